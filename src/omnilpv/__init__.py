@@ -1,0 +1,36 @@
+"""omnilpv: switching quasi-LPV model-reference tracking control of a four-wheeled omnidirectional robot.
+
+Implements Rotondo, Nejjari and Puig, *Model Reference Switching Quasi-LPV Control
+of a Four Wheeled Omnidirectional Robot*: robot and reference models, the exact
+quasi-LPV error model, certified LMI synthesis with pole clustering over a
+switching polytopic partition, and the sampled-data closed loop.
+
+>>> import omnilpv
+>>> d = omnilpv.design(omnilpv.RobotParams.paper(), sigma=0.1)       # doctest: +SKIP
+>>> r = omnilpv.simulate(d, omnilpv.Circle(radius=2.0, period=20.0))  # doctest: +SKIP
+>>> r.metrics["final_position_error_m"] < 5e-3                       # doctest: +SKIP
+True
+"""
+
+from .design import Design, design
+from .errors import (
+    CertificateError,
+    ConfigError,
+    DesignFileError,
+    InfeasibleDesignError,
+    OmnilpvError,
+    SimulationError,
+    SolverError,
+)
+from .lpv import LMIRegion
+from .params import Coefficients, RobotParams
+from .simulate import Result, simulate
+from .trajectory import Circle, Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "design", "Design", "simulate", "Result", "RobotParams", "Coefficients", "Circle", "Trajectory",
+    "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError", "SolverError",
+    "CertificateError", "SimulationError", "__version__",
+]

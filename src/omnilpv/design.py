@@ -1,0 +1,339 @@
+"""Certified switching quasi-LPV design for the robot: ``design()`` and the ``Design`` file.
+
+``design(params)`` builds the vertex systems (41)-(42) of the error model (13)
+over the Section 5 box and the chosen switching partition, solves the LMIs
+(44)-(45), and certifies the answer independently (:mod:`omnilpv.lpv.certificate`)
+on the vertices and on a dense sampling of the true parameter set
+(heading over [0, 2 pi), |omega| <= omega_bar). A design that fails is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .controller import GainSchedule
+from .errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
+from .errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, SolverError
+from .io import write_json
+from .lpv.certificate import Certificate, FrozenSamples, certify
+from .lpv.lmiregion import LMIRegion
+from .lpv.polytope import Box
+from .lpv.regions import CirclePartition
+from .lpv.synthesis import SwitchingPolytopicSystem, synthesize
+from .params import Coefficients, RobotParams
+
+__all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
+
+DESIGN_FORMAT = "omnilpv.design/1"
+
+#: Acceptable sizes for Bryson's rule (``Q = diag(1/e_max^2)``, ``R = I / u_max^2``):
+#: position 0.1 m, velocity 0.5 m/s, heading 0.1 rad, angular rate 1 rad/s.
+DEFAULT_ERROR_SCALES = (0.1, 0.5, 0.1, 1.0)
+
+
+def bryson_weights(u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``Q, R`` for the guaranteed-cost objective from acceptable error and voltage sizes."""
+    pos, vel, head, rate = scales
+    Q = np.diag(1.0 / np.array([pos, vel, pos, vel, head, rate]) ** 2)
+    R = np.eye(4) / u_max**2
+    return Q, R
+
+
+def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
+    """``"quadrants"`` (the paper), ``"single"`` (the standard LPV polytope), or a number of sectors."""
+    if isinstance(partition, CirclePartition):
+        return partition
+    if partition == "quadrants":
+        return CirclePartition.sectors_of(4)
+    if partition == "single":
+        return CirclePartition.single()
+    if isinstance(partition, str) and partition.startswith("sectors") and partition[7:].isdigit():
+        return CirclePartition.sectors_of(int(partition[7:]))
+    if isinstance(partition, int) and not isinstance(partition, bool):
+        return CirclePartition.sectors_of(partition)
+    raise ConfigError(
+        f"partition must be 'quadrants', 'single', 'sectorsN' or an integer N >= 3 of sectors, got {partition!r}"
+    )
+
+
+def _check_sigma(sigma: float) -> float:
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma < 0:
+        raise ConfigError(f"sigma (decay rate of the LMI region Re z < -sigma) must be a finite number >= 0, got {sigma!r}")
+    return float(sigma)
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A certified switching LPV error-feedback design.
+
+    Attributes
+    ----------
+    params : RobotParams
+        The robot the design was made for.
+    sigma : float
+        LMI region ``Re z < -sigma``.
+    partition : CirclePartition
+        Switching regions of the heading.
+    box : Box
+        Bounds of ``(th1, th2, th3)``; vertex gains in ``itertools.product`` order.
+    X : ndarray (6, 6)
+        Common Lyapunov matrix (``V(e) = e^T X^-1 e``).
+    gains : ndarray (R, 8, 4, 6)
+        Vertex gains ``K_i^(r)``; ``du = K e``, ``u = u^r - du``.
+    certificate : Certificate
+        Margins of the independent check.
+    """
+
+    params: RobotParams
+    sigma: float
+    partition: CirclePartition
+    box: Box
+    X: np.ndarray
+    gains: np.ndarray
+    certificate: Certificate
+    objective: str = "guaranteed_cost"
+    synthesis_time_s: float = float("nan")
+    solver: str = "CLARABEL"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def coefficients(self) -> Coefficients:
+        return self.params.coefficients()
+
+    @property
+    def schedule(self) -> GainSchedule:
+        return GainSchedule(self.box, self.partition, self.gains)
+
+    @property
+    def max_gain(self) -> float:
+        """Largest absolute entry of any vertex gain [V per unit of error]."""
+        return float(np.max(np.abs(self.gains)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document of the design (format ``omnilpv.design/1``)."""
+        numbers = _numbers(self.params, self.sigma, self.box, self.partition, self.X, self.gains)
+        return {
+            "format": DESIGN_FORMAT,
+            **numbers,
+            "partition": {"name": self.partition.name, "n_regions": self.partition.n_regions,
+                          "offset": self.partition.offset},
+            "objective": self.objective,
+            "solver": self.solver,
+            "synthesis_time_s": self.synthesis_time_s,
+            "certificate": self.certificate.to_dict(),
+            "convention": "du = K e, u = sat(u^r - du); e = q_r - q; q = (x, vx, y, vy, theta, omega); "
+                          "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3",
+            "sha256": _digest(numbers),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the design as JSON, atomically."""
+        return write_json(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Design":
+        """Read a design file and certify it again; a file whose numbers were edited is refused.
+
+        Raises
+        ------
+        DesignFileError
+            Missing, truncated, not JSON, of another format, or malformed.
+        CertificateError
+            The numbers do not match their checksum, or fail the certificate.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise DesignFileError(f"design file {str(path)!r} does not exist") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DesignFileError(f"design file {str(path)!r} cannot be read: {exc}") from None
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise DesignFileError(f"design file {str(path)!r} is not valid JSON (truncated?): {exc}") from None
+        return cls.from_dict(doc, source=f"design file {str(path)!r}")
+
+    @classmethod
+    def from_dict(cls, doc: Any, *, source: str = "design") -> "Design":
+        if not isinstance(doc, dict):
+            raise DesignFileError(f"{source}: expected a JSON object, got {type(doc).__name__}")
+        fmt = doc.get("format")
+        if fmt != DESIGN_FORMAT:
+            raise DesignFileError(f"{source}: format {fmt!r} is not supported; expected {DESIGN_FORMAT!r}")
+        try:
+            params = RobotParams.from_mapping(doc["params"], source=f"{source}: params")
+            sigma = _check_sigma(doc["sigma"])
+            part = doc["partition"]
+            if part["name"] == "single":
+                partition = CirclePartition.single()
+            else:
+                partition = CirclePartition.sectors_of(int(part["n_regions"]), offset=float(part["offset"]))
+            lo_hi = np.array(doc["theta_box"], dtype=float)
+            box = Box(lo_hi[:, 0], lo_hi[:, 1])
+            X = np.array(doc["X"], dtype=float)
+            gains = np.array([r["K"] for r in doc["regions"]], dtype=float)
+            objective = str(doc.get("objective", "unknown"))
+            solver = str(doc.get("solver", "unknown"))
+            synthesis_time = float(doc.get("synthesis_time_s") or float("nan"))
+            digest = doc["sha256"]
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            if isinstance(exc, (ConfigError,)):
+                raise DesignFileError(f"{source}: {exc}") from None
+            raise DesignFileError(f"{source}: malformed or missing field ({type(exc).__name__}: {exc})") from None
+        expected_shape = (partition.n_regions, box.n_vertices, 4, 6)
+        if X.shape != (6, 6) or gains.shape != expected_shape or box.dim != 3:
+            raise DesignFileError(
+                f"{source}: X must be 6x6 and K must have shape {expected_shape}, got {X.shape} and {gains.shape}"
+            )
+        if _digest(_numbers(params, sigma, box, partition, X, gains)) != digest:
+            raise CertificateError(
+                f"{source}: the numbers do not match the checksum written with them (the file was edited); "
+                "redesign with `omnilpv design` instead of editing gains by hand"
+            )
+        cert = certify_design(params, sigma, partition, box, X, gains)
+        return cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver)
+
+
+def _numbers(params: RobotParams, sigma: float, box: Box, partition: CirclePartition,
+             X: np.ndarray, gains: np.ndarray) -> dict[str, Any]:
+    """The fields that define a design's behaviour, as plain JSON values."""
+    return {
+        "params": params.to_dict(),
+        "sigma": sigma,
+        "X": X.tolist(),
+        "theta_box": np.column_stack([box.lower, box.upper]).tolist(),
+        "regions": [
+            {"theta_interval": [s.start, s.stop], "vertices": s.polygon.vertices.tolist(), "K": K.tolist()}
+            for s, K in zip(partition.sectors, gains)
+        ],
+    }
+
+
+def _digest(numbers: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
+
+
+def frozen_samples(co: Coefficients, box: Box, partition: CirclePartition, *,
+                   n_theta: int = 720, n_omega: int = 25, omega_max: float | None = None) -> FrozenSamples:
+    """Dense sampling of the true parameter set: heading over [0, 2 pi), |omega| <= omega_max."""
+    w = co.omega_bar if omega_max is None else omega_max
+    theta, omega = np.meshgrid(np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False),
+                               np.linspace(-w, w, n_omega), indexing="ij")
+    q = np.zeros(theta.shape + (6,))
+    q[..., 4], q[..., 5] = theta, omega
+    th = scheduling_parameters(q.reshape(-1, 6), co)
+    A, B = error_matrices(th, co)
+    region = np.array([partition.region_of(a) for a in theta.ravel()])
+    return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
+
+
+def certify_design(params: RobotParams, sigma: float, partition: CirclePartition, box: Box,
+                   X: np.ndarray, gains: np.ndarray) -> Certificate:
+    """The independent check of item 7: vertex LMIs, X > 0, and the dense frozen sampling."""
+    co = params.coefficients()
+    system = polytopic_system(co, box, partition)
+    samples = frozen_samples(co, box, partition, omega_max=_box_omega(co, box))
+    return certify(system, LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
+
+
+def _box_omega(co: Coefficients, box: Box) -> float:
+    """The angular-speed bound a box was built for (inverse of :func:`theta_box`)."""
+    return float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
+
+
+def design(
+    params: RobotParams | None = None,
+    *,
+    sigma: float = 0.1,
+    partition: str | int | CirclePartition = "quadrants",
+    objective: str = "guaranteed_cost",
+    omega_max: float | None = None,
+    error_scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES,
+    margin: float = 1e-6,
+    formulation: str = "clarabel",
+    solver: str = "CLARABEL",
+) -> Design:
+    """Design and certify the switching quasi-LPV tracking controller of Section 4.
+
+    Parameters
+    ----------
+    params
+        Robot parameters; Table 1 (:meth:`RobotParams.paper`) when omitted.
+    sigma
+        Pole region ``Re z < -sigma`` of (45); the paper uses 0.1.
+    partition
+        ``"quadrants"`` (the paper's four regions, switching at ``theta = k pi/2``),
+        an integer ``N >= 3`` of equal sectors, or ``"single"`` (one polytope around
+        the circle, which contains the origin and is infeasible).
+    objective
+        ``"guaranteed_cost"`` (default; Bryson weights from ``error_scales`` and
+        ``u_max``), ``"min_gain"`` or ``"feasibility"``: see :mod:`omnilpv.lpv.synthesis`.
+    omega_max
+        Angular-speed bound of the ``th2, th3`` box; ``omega_bar`` of Section 5 by default.
+    error_scales
+        Acceptable (position [m], velocity [m/s], heading [rad], angular rate [rad/s]).
+    margin, formulation, solver
+        Passed to :func:`omnilpv.lpv.synthesize`.
+
+    Raises
+    ------
+    InfeasibleDesignError
+        With the reason when the LMIs have no solution.
+    CertificateError
+        When the solver's answer fails the independent check.
+    """
+    params = RobotParams.paper() if params is None else params
+    if not isinstance(params, RobotParams):
+        raise ConfigError(f"params must be a RobotParams, got {type(params).__name__}")
+    sigma = _check_sigma(sigma)
+    part = make_partition(partition)
+    co = params.coefficients()
+    if omega_max is not None and not (math.isfinite(omega_max) and omega_max >= 0):
+        raise ConfigError(f"omega_max must be a finite number >= 0 rad/s, got {omega_max!r}")
+    box = theta_box(co, omega_max=omega_max)
+    system = polytopic_system(co, box, part)
+    Q, R = bryson_weights(co.u_max, error_scales)
+    region = LMIRegion.halfplane(sigma)
+    try:
+        solution = synthesize(system, region, objective=objective,  # type: ignore[arg-type]
+                              state_weight=Q, input_weight=R, margin=margin, formulation=formulation,
+                              solver=solver)
+    except (InfeasibleDesignError, SolverError) as exc:
+        # An objective can make the solver stumble on an infeasible problem (numerical
+        # error instead of a certificate of infeasibility). The bare LMIs (44)-(45)
+        # decide: infeasible there means the specification itself cannot be met.
+        try:
+            synthesize(system, region, objective="feasibility", margin=margin, formulation=formulation,
+                       solver=solver)
+        except InfeasibleDesignError as bare:
+            raise InfeasibleDesignError(_infeasibility_reason(co, part, sigma, str(bare))) from None
+        raise SolverError(f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
+                          "is what failed: try objective='min_gain' or 'feasibility'") from None
+    gains = np.array(solution.gains)
+    cert = certify_design(params, sigma, part, box, solution.X, gains)
+    return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s,
+                  solution.solver)
+
+
+def _infeasibility_reason(co: Coefficients, part: CirclePartition, sigma: float, solver_message: str) -> str:
+    origin = np.zeros(2)
+    holding = [k for k, s in enumerate(part.sectors) if s.polygon.contains(origin)]
+    if holding:
+        rank = int(np.linalg.matrix_rank(input_matrix_lpv(0.0, 0.0, co)))
+        return (
+            f"partition {part.name!r} is infeasible: the polytope of (sin theta, cos theta) of region(s) "
+            f"{holding} contains the origin, where B(theta) loses rank (rank {rank} of 6x4, eq. (40): only the "
+            "heading row remains), so the translation errors are uncontrollable there and no gain can place "
+            f"the poles in Re z < {-sigma:g}. Use partition='quadrants' or more sectors. ({solver_message})"
+        )
+    return (f"{solver_message}. The specification Re z < {-sigma:g} cannot be met with partition "
+            f"{part.name!r}; try a smaller sigma, more sectors, or a smaller omega_max")

@@ -1,0 +1,236 @@
+"""State-feedback synthesis for switching polytopic LPV systems, LMIs (44)-(45).
+
+The system is ``x' = A(gamma) x + B(delta) u`` in each region ``r`` of a switching
+partition, with ``A`` a convex combination of the region's vertex matrices
+``A_i^(r)`` (coordinates ``gamma``) and ``B`` one of ``B_w^(r)`` (coordinates
+``delta``). The gain ``K^(r)(gamma) = sum_i gamma_i K_i^(r)`` is scheduled on
+``gamma`` only, so ``A + B K = sum_i sum_w gamma_i delta_w (A_i + B_w K_i)`` and
+the vertex LMIs cover every point of each region exactly.
+
+With a common ``X = X^T > 0`` and the change of variables ``Gamma_i = K_i X``:
+
+* (44)  ``A_i X + B_w Gamma_i + (.)^T < 0``                     (quadratic stability)
+* (45)  ``[alpha_kl X + beta_kl (A_i X + B_w Gamma_i) + beta_lk (.)^T] < 0``  (poles in D)
+
+**Normalisation.** The bare LMIs are homogeneous in ``(X, Gamma)``: any feasible
+point scaled by ``c > 0`` is feasible again, so an interior-point solver on the
+feasibility problem wanders toward huge or vanishing scales (YALMIP + SeDuMi
+report "numerical problems" on the paper's problem for this reason). Every
+objective here fixes the scale, and every strict inequality gets an explicit
+margin ``<= -margin * I``:
+
+* ``"guaranteed_cost"`` (default): minimise ``trace(Z)``, ``Z >= X^-1``, subject to
+  ``He(A_i X + B_w Gamma_i) + X Q X + Gamma_i^T R Gamma_i < 0`` (by a Schur
+  complement, an LMI of size ``2n + m``). Then ``V(e) = e^T X^-1 e`` bounds the
+  cost ``int e^T Q e + u^T R u dt`` of every frozen and every time-varying
+  trajectory of the polytope, and ``trace(X^-1)`` is its average over unit
+  initial errors: the quadratic terms fix the scale, and ``Q, R`` (Bryson's rule:
+  inverse squares of acceptable errors and inputs) balance every loop, so no
+  mode is left barely inside the LMI region. This LMI implies (44).
+* ``"min_gain"``: ``X >= I`` and minimise ``kappa`` with
+  ``[[X, Gamma_i^T], [Gamma_i, kappa I]] >= 0``, i.e. ``K_i X K_i^T <= kappa I``,
+  hence ``||K_i||_2 <= sqrt(kappa)``. The smallest gains that meet the LMI
+  region; the slowest modes then sit close to its boundary.
+* ``"feasibility"``: ``I <= X <= x_max I`` and no objective (the paper's problem).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import ConfigError, SolverError
+from .lmi import ClarabelModeller, CvxpyModeller, raise_for_status
+from .lmiregion import LMIRegion
+
+__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize"]
+
+
+@dataclass(frozen=True, eq=False)
+class PolytopicRegion:
+    """Vertex systems of one region: ``A`` of shape ``(N, n, n)``, ``B`` of shape ``(W, n, m)``.
+
+    One gain ``K_i`` is designed per ``A`` vertex; it must serve every ``B`` vertex.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+
+    def __post_init__(self) -> None:
+        A = np.asarray(self.A, dtype=float)
+        B = np.asarray(self.B, dtype=float)
+        if A.ndim != 3 or A.shape[1] != A.shape[2]:
+            raise ConfigError(f"PolytopicRegion: A must have shape (N, n, n), got {A.shape}")
+        if B.ndim != 3 or B.shape[1] != A.shape[1]:
+            raise ConfigError(f"PolytopicRegion: B must have shape (W, n, m) with n = {A.shape[1]}, got {B.shape}")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ConfigError("PolytopicRegion: vertex matrices must be finite")
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchingPolytopicSystem:
+    """A switching polytopic LPV system: one :class:`PolytopicRegion` per switching region."""
+
+    regions: tuple[PolytopicRegion, ...]
+
+    def __post_init__(self) -> None:
+        regions = tuple(self.regions)
+        if not regions:
+            raise ConfigError("SwitchingPolytopicSystem: need at least one region")
+        shapes = {(r.A.shape[1], r.B.shape[2]) for r in regions}
+        if len(shapes) != 1:
+            raise ConfigError(f"SwitchingPolytopicSystem: regions disagree on (n_states, n_inputs): {shapes}")
+        object.__setattr__(self, "regions", regions)
+
+    @property
+    def n_states(self) -> int:
+        return int(self.regions[0].A.shape[1])
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.regions[0].B.shape[2])
+
+    @property
+    def n_lmis(self) -> int:
+        """Number of vertex LMIs (45): the sum over regions of ``N_r * W_r``."""
+        return sum(r.A.shape[0] * r.B.shape[0] for r in self.regions)
+
+
+@dataclass(frozen=True, eq=False)
+class StateFeedback:
+    """Solution of the LMIs: common ``X``, vertex gains ``K[r]`` of shape ``(N_r, m, n)``.
+
+    Convention: ``u = K(gamma) x`` closes the loop as ``A + B K``.
+    """
+
+    X: np.ndarray
+    gains: tuple[np.ndarray, ...]
+    solver: str
+    status: str
+    solve_time_s: float
+    objective: str
+    gain_bound: float
+    """Largest spectral norm of a vertex gain."""
+
+
+Objective = Literal["guaranteed_cost", "min_gain", "feasibility"]
+
+
+def synthesize(
+    system: SwitchingPolytopicSystem,
+    region: LMIRegion,
+    *,
+    objective: Objective = "guaranteed_cost",
+    state_weight: np.ndarray | None = None,
+    input_weight: np.ndarray | None = None,
+    margin: float = 1e-6,
+    x_max: float = 1e6,
+    formulation: Literal["clarabel", "cvxpy"] = "clarabel",
+    solver: str = "CLARABEL",
+) -> StateFeedback:
+    """Solve (44)-(45) for a common ``X`` and vertex gains, then recover ``K_i = Gamma_i X^-1``.
+
+    Parameters
+    ----------
+    system
+        Vertex systems of every region.
+    region
+        LMI region for the frozen closed-loop poles (``LMIRegion.halfplane(sigma)`` in the paper).
+    objective
+        ``"guaranteed_cost"`` (default), ``"min_gain"`` or ``"feasibility"``; see the
+        module docstring.
+    state_weight, input_weight
+        ``Q`` (n x n) and ``R`` (m x m), symmetric positive semidefinite, for
+        ``"guaranteed_cost"``; identity when omitted.
+    margin
+        Strictness margin: every LMI ``<= -margin * I``.
+    x_max
+        Upper bound of ``X`` for ``"feasibility"``.
+    formulation
+        ``"clarabel"`` builds Clarabel's conic form directly (fast); ``"cvxpy"``
+        hands the same LMIs to cvxpy with ``solver`` (the reference).
+
+    Raises
+    ------
+    InfeasibleDesignError
+        When the solver proves the LMIs infeasible.
+    SolverError
+        When the solver stops without a solution for another reason.
+    """
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ConfigError(f"synthesize: margin must be finite and >= 0, got {margin!r}")
+    if objective not in ("guaranteed_cost", "min_gain", "feasibility"):
+        raise ConfigError(
+            f"synthesize: objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', got {objective!r}"
+        )
+    if formulation == "clarabel":
+        if solver.upper() != "CLARABEL":
+            raise ConfigError(f"synthesize: formulation 'clarabel' uses Clarabel; for solver {solver!r} "
+                              "use formulation='cvxpy'")
+        modeller: Any = ClarabelModeller()
+    elif formulation == "cvxpy":
+        modeller = CvxpyModeller(solver)
+    else:
+        raise ConfigError(f"synthesize: formulation must be 'clarabel' or 'cvxpy', got {formulation!r}")
+    n, m = system.n_states, system.n_inputs
+    Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
+    eye_n = np.eye(n)
+    x_key, X = modeller.symmetric(n)
+    gamma_keys = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
+    if objective == "guaranteed_cost":
+        _, Z = modeller.symmetric(n)
+        modeller.psd(X, margin)
+        modeller.psd(modeller.bmat([[Z, eye_n], [eye_n, X]]))  # Z >= X^-1
+        modeller.minimize(modeller.trace(Z))
+    elif objective == "min_gain":
+        _, kappa = modeller.scalar()
+        modeller.psd(X - eye_n)
+        modeller.minimize(kappa)
+    else:
+        modeller.psd(X - eye_n)
+        modeller.psd(x_max * eye_n - X)
+        modeller.minimize(None)
+    for reg, reg_gammas in zip(system.regions, gamma_keys):
+        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
+            for B_w in reg.B:
+                M = A_i @ X + B_w @ Gamma_i
+                if objective == "guaranteed_cost":  # implies (44)
+                    modeller.nsd(modeller.bmat([
+                        [M + M.T, X @ Q_half, Gamma_i.T @ R_half],
+                        [Q_half @ X, -eye_n, np.zeros((n, m))],
+                        [R_half @ Gamma_i, np.zeros((m, n)), -np.eye(m)],
+                    ]), margin)
+                else:
+                    modeller.nsd(M + M.T, margin)  # (44)
+                modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)  # (45)
+            if objective == "min_gain":
+                modeller.psd(modeller.bmat([[X, Gamma_i.T], [Gamma_i, modeller.scaled_identity(kappa, m)]]))
+
+    outcome = modeller.solve()
+    raise_for_status(outcome, f"the LMIs (44)-(45) for {region.description}")
+    X_val = outcome.values[x_key]
+    if X_val is None or not np.all(np.isfinite(X_val)):
+        raise SolverError(f"synthesize: the solver reported {outcome.status!r} but returned no usable X")
+    X_val = 0.5 * (X_val + X_val.T)
+    X_inv = np.linalg.inv(X_val)
+    gains = tuple(np.array([outcome.values[key] @ X_inv for key, _ in reg_gammas]) for reg_gammas in gamma_keys)
+    bound = max(float(np.max(np.linalg.norm(g, ord=2, axis=(1, 2)))) for g in gains)
+    return StateFeedback(X=X_val, gains=gains, solver=f"{formulation}:{solver}", status=outcome.status,
+                         solve_time_s=outcome.solve_time_s, objective=objective, gain_bound=bound)
+
+
+def _weight_root(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:
+    """Symmetric square root of a PSD weight matrix (identity when ``None``)."""
+    if weight is None:
+        return np.eye(size)
+    W = np.asarray(weight, dtype=float)
+    if W.shape != (size, size) or not np.all(np.isfinite(W)) or not np.allclose(W, W.T):
+        raise ConfigError(f"synthesize: {name} must be a finite symmetric {size}x{size} matrix, got shape {W.shape}")
+    vals, vecs = np.linalg.eigh(W)
+    if vals.min() < -1e-12 * max(1.0, vals.max()):
+        raise ConfigError(f"synthesize: {name} must be positive semidefinite, smallest eigenvalue {vals.min():.3g}")
+    return (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T

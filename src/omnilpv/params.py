@@ -1,0 +1,210 @@
+"""Robot parameters (Table 1 of the paper) and the model coefficients derived from them.
+
+The coefficients follow the definitions under equation (6), with one correction
+(PAPER-NOTES §2): the back-EMF term of ``A11`` and ``A22`` is *negative*. The
+transcribed positive sign would make a short-circuited robot speed up on its own.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import ConfigError
+
+__all__ = ["RobotParams", "Coefficients"]
+
+# Fields that are physical magnitudes and must be strictly positive.
+_POSITIVE = ("Kt", "l", "r", "R", "M", "d", "J", "u_max")
+# Friction coefficients: zero is allowed (an ideal robot), negative is not.
+_NON_NEGATIVE = ("Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
+
+_DESCRIPTIONS = {
+    "Kt": "motor torque constant [V s/rad]",
+    "l": "gearbox reduction [-]",
+    "r": "wheel radius [m]",
+    "R": "motor resistance [ohm]",
+    "M": "mass [kg]",
+    "d": "distance between wheels and robot centre [m]",
+    "J": "moment of inertia [kg m^2]",
+    "Bv": "front viscous friction [N s/m]",
+    "Bvn": "orthogonal viscous friction [N s/m]",
+    "Bw": "angular viscous friction [N m s/rad]",
+    "Cv": "front Coulomb friction [N]",
+    "Cvn": "orthogonal Coulomb friction [N]",
+    "Cw": "angular Coulomb friction [N m]",
+    "u_max": "motor voltage saturation [V]",
+}
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """Coefficients of the dynamic model (1)-(6), derived from :class:`RobotParams`.
+
+    Attributes
+    ----------
+    A11, A22, A33 : float
+        Viscous and back-EMF terms (all negative for a physical robot).
+    b : float
+        ``l Kt / (r R M)``; ``B14 = B21 = b`` and ``B12 = B23 = -b``.
+    b3 : float
+        ``l Kt d / (r R J)``; ``B31 = B32 = B33 = B34 = b3``.
+    K11, K22, K33 : float
+        Coulomb friction terms (non-positive).
+    u_max : float
+        Saturation of every motor voltage [V].
+    """
+
+    A11: float
+    A22: float
+    A33: float
+    b: float
+    b3: float
+    K11: float
+    K22: float
+    K33: float
+    u_max: float
+
+    @property
+    def B12(self) -> float:
+        return -self.b
+
+    @property
+    def B23(self) -> float:
+        return -self.b
+
+    @property
+    def B14(self) -> float:
+        return self.b
+
+    @property
+    def B21(self) -> float:
+        return self.b
+
+    @property
+    def omega_bar(self) -> float:
+        """Largest angular speed reachable under saturation (Section 5).
+
+        ``|(sum_j B3j u_max + K33) / A33|``: the steady state of (6) with every
+        wheel at ``u_max`` and Coulomb friction opposing the motion.
+        """
+        return abs((4.0 * self.b3 * self.u_max + self.K33) / self.A33)
+
+    def as_array(self) -> "list[float]":
+        """The coefficients in the order the compiled kernels expect."""
+        return [self.A11, self.A22, self.A33, self.b, self.b3, self.K11, self.K22, self.K33, self.u_max]
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of a four-wheeled omnidirectional robot (Table 1).
+
+    Use :meth:`paper` for the values of the paper, :meth:`from_toml` or
+    :meth:`from_mapping` for a robot of your own. Every field is validated on
+    construction; the object is immutable.
+    """
+
+    Kt: float
+    l: float
+    r: float
+    R: float
+    M: float
+    d: float
+    J: float
+    Bv: float
+    Bvn: float
+    Bw: float
+    Cv: float
+    Cvn: float
+    Cw: float
+    u_max: float = 12.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(
+                    f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]}) must be a number, "
+                    f"got {value!r}"
+                )
+            if not math.isfinite(value):
+                raise ConfigError(
+                    f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]}) must be finite, got {value!r}"
+                )
+            object.__setattr__(self, f.name, float(value))
+        for name in _POSITIVE:
+            if getattr(self, name) <= 0.0:
+                raise ConfigError(
+                    f"robot parameter {name!r} ({_DESCRIPTIONS[name]}) must be > 0, "
+                    f"got {getattr(self, name)!r}"
+                )
+        for name in _NON_NEGATIVE:
+            if getattr(self, name) < 0.0:
+                raise ConfigError(
+                    f"robot parameter {name!r} ({_DESCRIPTIONS[name]}) must be >= 0 "
+                    f"(friction opposes motion), got {getattr(self, name)!r}"
+                )
+
+    @classmethod
+    def paper(cls) -> "RobotParams":
+        """Table 1 of the paper (values from Oliveira et al., 2009), saturation 12 V."""
+        return cls(
+            Kt=0.0259, l=5.0, r=0.0325, R=4.3111, M=2.34, d=0.089, J=0.0228,
+            Bv=0.4978, Bvn=0.6763, Bw=0.0141, Cv=1.8738, Cvn=2.2198, Cw=0.1385,
+            u_max=12.0,
+        )
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot parameters") -> "RobotParams":
+        """Build from a mapping of field names to numbers, rejecting unknown keys.
+
+        Missing keys take the paper's value, so a file may override only what differs.
+        """
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{source}: expected a table of parameters, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(
+                f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; "
+                f"allowed: {', '.join(sorted(known))}"
+            )
+        values = asdict(cls.paper())
+        values.update(data)
+        return cls(**values)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "RobotParams":
+        """Read parameters from a TOML file: top-level keys, or a ``[robot]`` table."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"robot file {str(path)!r} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"robot file {str(path)!r} is not valid TOML: {exc}") from None
+        if set(data) == {"robot"}:
+            data = data["robot"]
+        return cls.from_mapping(data, source=f"robot file {str(path)!r}")
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain dictionary of the fields (for JSON files)."""
+        return asdict(self)
+
+    def coefficients(self) -> Coefficients:
+        """Model coefficients under equation (6), with the physical back-EMF sign."""
+        emf = 2.0 * self.Kt**2 * self.l**2 / (self.r**2 * self.R * self.M)
+        return Coefficients(
+            A11=-emf - self.Bv / self.M,
+            A22=-emf - self.Bvn / self.M,
+            A33=-4.0 * self.d**2 * self.Kt**2 * self.l**2 / (self.r**2 * self.R * self.J) - self.Bw / self.J,
+            b=self.l * self.Kt / (self.r * self.R * self.M),
+            b3=self.l * self.Kt * self.d / (self.r * self.R * self.J),
+            K11=-self.Cv / self.M,
+            K22=-self.Cvn / self.M,
+            K33=-self.Cw / self.J,
+            u_max=self.u_max,
+        )

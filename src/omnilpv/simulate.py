@@ -1,0 +1,220 @@
+"""Sampled-data closed-loop simulation: the Section 5 experiment and any other run.
+
+Each controller sample ``t_k = k / rate``:
+
+1. read the robot state ``q_k``;
+2. compute ``u^r_k`` from (23)-(26) with the desired rates at the mid-point
+   ``t_k + dt/2`` of the hold interval (second-order accurate hold);
+3. schedule the gain on ``(th1, th2, th3)`` and the heading's region and apply
+   ``u_k = sat(u^r_k - K e_k)``;
+4. advance the reference model one step on the held sample ``q_k`` (PAPER-NOTES §7:
+   the Coulomb cancellation then holds exactly and the reference stays on the path);
+5. integrate the robot with ``u_k`` held (RK4, ``substeps`` steps per sample).
+
+Two engines run the same loop: ``"compiled"`` (numba, :mod:`omnilpv.kernels`) and
+``"numpy"`` (the plain reference path, about 500 times slower).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from .analysis import tracking_metrics
+from .controller import saturate
+from .design import Design
+from .errors import ConfigError, SimulationError
+from .io import atomic_write
+from .kernels import STATUS_OK, closed_loop
+from .params import RobotParams
+from .reference import feedforward, reference_derivative
+from .robot import robot_derivative
+from .trajectory import Circle, Trajectory
+
+__all__ = ["Result", "simulate", "CSV_COLUMNS"]
+
+CSV_COLUMNS = ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,"
+               "u0,u1,u2,u3,ur0,ur1,ur2,ur3").split(",")
+
+#: Longest run accepted in one call, in samples (keeps memory predictable: ~ 200 B per sample).
+MAX_SAMPLES = 50_000_000
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """One closed-loop run. Row ``k`` holds the state at ``t[k]`` and the input on ``[t_k, t_k+1)``.
+
+    Attributes
+    ----------
+    t : (N+1,) time [s]
+    q, qr : (N+1, 6) robot and reference-model states
+    u, ur : (N+1, 4) applied voltages and feedforward [V]
+    desired : (N+1, 3) desired ``(x_d, y_d, theta_d)``
+    saturated : (N+1,) whether any wheel was clipped at that sample
+    metrics : dict of the run's metrics (:func:`omnilpv.analysis.tracking_metrics`)
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qr: np.ndarray
+    u: np.ndarray
+    ur: np.ndarray
+    desired: np.ndarray
+    saturated: np.ndarray
+    metrics: dict
+    rate: float
+    engine: str
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Tracking errors ``e = q_r - q`` (the paper's Fig. 4)."""
+        return self.qr - self.q
+
+    def table(self) -> np.ndarray:
+        """The run as one array in the column order of :data:`CSV_COLUMNS`."""
+        return np.column_stack([self.t, self.q, self.qr, self.desired, self.u, self.ur])
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write ``trajectory.csv`` atomically (one row per controller sample)."""
+        table = self.table()
+        return atomic_write(path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS),
+                                                       comments="", fmt="%.12g"))
+
+
+def _check_positive(name: str, value: float, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+    return float(value)
+
+
+def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
+    if value is None:
+        return default.astype(float)
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (6,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be 6 finite numbers (x, vx, y, vy, theta, omega), got {value!r}")
+    return arr
+
+
+def simulate(
+    design: Design,
+    trajectory: Trajectory | None = None,
+    *,
+    duration: float = 20.0,
+    rate: float = 1000.0,
+    initial_state: np.ndarray | None = None,
+    initial_reference: np.ndarray | None = None,
+    plant: RobotParams | None = None,
+    substeps: int = 1,
+    engine: Literal["compiled", "numpy"] = "compiled",
+) -> Result:
+    """Run the sampled-data closed loop of Section 5.
+
+    Parameters
+    ----------
+    design
+        A certified :class:`~omnilpv.design.Design`.
+    trajectory
+        Desired path; the paper's ``Circle(radius=2, period=20)`` by default.
+    duration, rate
+        Length of the run [s] and controller rate [Hz] (1 kHz in the paper's setting).
+    initial_state
+        Robot state at ``t = 0``; zero (the paper) by default.
+    initial_reference
+        Reference-model state at ``t = 0``; the desired state at ``t = 0`` by default.
+    plant
+        Parameters of the robot actually driven, when it differs from the design model.
+    substeps
+        RK4 steps of the plant per controller sample.
+    engine
+        ``"compiled"`` (default) or ``"numpy"``.
+    """
+    if not isinstance(design, Design):
+        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
+    trajectory = Circle() if trajectory is None else trajectory
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    duration = _check_positive("duration", duration, "s")
+    rate = _check_positive("rate", rate, "Hz")
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
+        raise ConfigError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
+    n_samples = int(round(duration * rate))
+    if n_samples < 1 or n_samples > MAX_SAMPLES:
+        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n_samples}")
+    if engine not in ("compiled", "numpy"):
+        raise ConfigError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
+    plant = design.params if plant is None else plant
+    if not isinstance(plant, RobotParams):
+        raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
+    dt = 1.0 / rate
+    t = np.arange(n_samples + 1) * dt
+    q0 = _state("initial_state", initial_state, np.zeros(6))
+    qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
+    p_d, _, _ = trajectory.evaluate(t)
+    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
+    desired_rates = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
+    if not np.all(np.isfinite(desired_rates)):
+        raise ConfigError("trajectory: its derivatives are not finite on the run's time grid")
+
+    run = _run_compiled if engine == "compiled" else _run_numpy
+    q, qr, u, ur, sat = run(design, plant, dt, substeps, desired_rates, q0, qr0)
+    desired = np.ascontiguousarray(p_d.T)
+    metrics = tracking_metrics(t, q, qr, desired, u, sat)
+    return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
+
+
+def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
+                  q0: np.ndarray, qr0: np.ndarray) -> tuple[np.ndarray, ...]:
+    n = desired_rates.shape[0]
+    out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
+    out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
+    out_sat = np.empty(n, dtype=np.bool_)
+    status = closed_loop(
+        np.array(design.coefficients.as_array()), np.array(plant.coefficients().as_array()),
+        design.box.lower, design.box.upper, design.partition.offset, np.ascontiguousarray(design.gains),
+        dt, substeps, desired_rates, q0, qr0, out_q, out_qr, out_u, out_ur, out_sat,
+    )
+    if status != STATUS_OK:
+        raise SimulationError(f"the closed loop diverged (non-finite state, kernel status {status}); "
+                              "lower the initial error, raise the rate, or check the plant parameters")
+    return out_q, out_qr, out_u, out_ur, out_sat
+
+
+def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def _run_numpy(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
+               q0: np.ndarray, qr0: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The plain NumPy loop: matrix products where the kernel has explicit sums."""
+    co, co_plant = design.coefficients, plant.coefficients()
+    schedule = design.schedule
+    n = desired_rates.shape[0]
+    out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
+    out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
+    out_sat = np.empty(n, dtype=bool)
+    q, qr = q0.copy(), qr0.copy()
+    h = dt / substeps
+    for k in range(n):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qr))):
+            raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
+        ur = feedforward(q, desired_rates[k, :3], desired_rates[k, 3:], co)
+        command = ur - schedule.gain(q, co) @ (qr - q)  # (28): du = K e, u = u^r - du
+        u = saturate(command, co.u_max)
+        out_q[k], out_qr[k], out_u[k], out_ur[k] = q, qr, u, ur
+        out_sat[k] = bool(np.any(np.abs(command) > co.u_max))
+        if k == n - 1:
+            break
+        held = q.copy()
+        qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
+        for _ in range(substeps):
+            q = _rk4(lambda x: robot_derivative(x, u, co_plant), q, h)
+    return out_q, out_qr, out_u, out_ur, out_sat
