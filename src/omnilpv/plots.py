@@ -1,0 +1,121 @@
+"""Figures like the paper's Figs. 2-5, written as PNG and SVG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .io import atomic_write
+from .lpv.regions import CirclePartition
+from .simulate import Result
+
+__all__ = ["figure_polytopes", "figure_paths", "figure_errors", "figure_inputs", "save_figure", "paper_figures"]
+
+
+def _pyplot():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, never a window
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (atomically) and close it."""
+    stem = Path(path_stem)
+    written = []
+    for ext in ("png", "svg"):
+        written.append(atomic_write(stem.with_suffix(f".{ext}"),
+                                    lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight")))
+    _pyplot().close(fig)
+    return written
+
+
+def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[no-untyped-def]
+    """Fig. 2: the unit circle of ``(sin theta, cos theta)``, the single polytope and the switching polygons."""
+    plt = _pyplot()
+    partition = CirclePartition.sectors_of(4) if partition is None else partition
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    a = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.sin(a), np.cos(a), "b-", lw=2, label="admissible (sin θ, cos θ)")
+    square = CirclePartition.single().sectors[0].polygon.vertices
+    ax.plot(*np.vstack([square, square[:1]]).T, "k-.", lw=1.5, label="polytopic LPV (contains the origin)")
+    for k, sector in enumerate(partition.sectors):
+        v = sector.polygon.vertices
+        ax.plot(*np.vstack([v, v[:1]]).T, "r--", lw=1.2, label="switching LPV regions" if k == 0 else None)
+    ax.plot(0, 0, "kx", ms=8, label="B loses rank (40)")
+    ax.set_xlabel("ϑ4 = sin θ [-]")
+    ax.set_ylabel("ϑ5 = cos θ [-]")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title("Fig. 2: polytopic and switching polytopic approximations")
+    return fig
+
+
+def figure_paths(result: Result):  # type: ignore[no-untyped-def]
+    """Fig. 3: desired, reference-model and robot paths in the plane."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(result.desired[:, 0], result.desired[:, 1], "k-", lw=2.5, label="desired")
+    ax.plot(result.qr[:, 0], result.qr[:, 2], "r--", lw=1.5, label="reference model")
+    ax.plot(result.q[:, 0], result.q[:, 2], "b-", lw=1.2, label="robot")
+    ax.plot(result.q[0, 0], result.q[0, 2], "bo", ms=5)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Fig. 3: tracking of the desired trajectory")
+    return fig
+
+
+_ERROR_LABELS = ("e1 = x_r - x [m]", "e2 = vx_r - vx [m/s]", "e3 = y_r - y [m]",
+                 "e4 = vy_r - vy [m/s]", "e5 = θ_r - θ [rad]", "e6 = ω_r - ω [rad/s]")
+
+
+def figure_errors(result: Result):  # type: ignore[no-untyped-def]
+    """Fig. 4: the six tracking errors."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(9, 7), sharex=True)
+    e = result.errors
+    for i, ax in enumerate(axes.T.ravel()):
+        ax.plot(result.t, e[:, i], "b-", lw=1)
+        ax.set_ylabel(_ERROR_LABELS[i], fontsize=8)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle("Fig. 4: tracking errors")
+    fig.tight_layout()
+    return fig
+
+
+def figure_inputs(result: Result, u_max: float):  # type: ignore[no-untyped-def]
+    """Fig. 5: the four motor voltages with the saturation limits."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(result.t, result.u[:, j], "b-", lw=1, label="applied u")
+        ax.plot(result.t, result.ur[:, j], "g:", lw=1, label="feedforward u^r")
+        for level in (-u_max, u_max):
+            ax.axhline(level, color="r", ls="--", lw=0.8)
+        ax.set_ylabel(f"u{j} [V]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("Fig. 5: control inputs (saturation at ±%g V)" % u_max)
+    fig.tight_layout()
+    return fig
+
+
+def paper_figures(result: Result, partition: CirclePartition, u_max: float, out_dir: str | Path) -> list[Path]:
+    """Write Figs. 2-5 into ``out_dir`` as PNG and SVG."""
+    out = Path(out_dir)
+    written: list[Path] = []
+    written += save_figure(figure_polytopes(partition), out / "fig2_polytopes")
+    written += save_figure(figure_paths(result), out / "fig3_paths")
+    written += save_figure(figure_errors(result), out / "fig4_errors")
+    written += save_figure(figure_inputs(result, u_max), out / "fig5_inputs")
+    return written
