@@ -52,17 +52,26 @@ class Circle(Trajectory):
         use ``clockwise=True`` to go round the other way.
     clockwise : bool
         Reverse the direction of travel (and of rotation).
+    heading_offset : float
+        Constant added to the heading, ``theta_d = 2 pi t / T + offset`` [rad]. The
+        paper's 0 keeps the robot's front velocity at zero all the way round (its
+        Coulomb sign flips constantly); any other value gives velocities whose signs
+        never change.
     """
 
     radius: float = 2.0
     period: float = 20.0
     clockwise: bool = False
+    heading_offset: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("radius", "period"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"Circle: {name} must be a finite number > 0, got {value!r}")
+        if isinstance(self.heading_offset, bool) or not isinstance(self.heading_offset, (int, float)) \
+                or not math.isfinite(self.heading_offset):
+            raise ConfigError(f"Circle: heading_offset must be a finite number [rad], got {self.heading_offset!r}")
 
     @property
     def angular_rate(self) -> float:
@@ -75,10 +84,11 @@ class Circle(Trajectory):
         phase = w * t
         s, c = np.sin(phase), np.cos(phase)
         zero = np.zeros_like(t)
-        p = np.stack([rho * c, rho * s, phase])  # (14)-(16)
+        p = np.stack([rho * c, rho * s, phase + self.heading_offset])  # (14)-(16)
         dp = np.stack([-rho * w * s, rho * w * c, zero + w])  # (17)-(19)
         ddp = np.stack([-rho * w**2 * c, -rho * w**2 * s, zero])  # (20)-(22)
         return p, dp, ddp
 
     def to_dict(self) -> dict[str, object]:
-        return {"kind": "circle", "radius": self.radius, "period": self.period, "clockwise": self.clockwise}
+        return {"kind": "circle", "radius": self.radius, "period": self.period, "clockwise": self.clockwise,
+                "heading_offset": self.heading_offset}

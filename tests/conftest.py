@@ -1,0 +1,33 @@
+"""Shared fixtures: the paper's design and Section 5 run are computed once per session."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import omnilpv
+
+
+@pytest.fixture(scope="session")
+def paper_params() -> omnilpv.RobotParams:
+    return omnilpv.RobotParams.paper()
+
+
+@pytest.fixture(scope="session")
+def co(paper_params):
+    return paper_params.coefficients()
+
+
+@pytest.fixture(scope="session")
+def paper_design(paper_params) -> omnilpv.Design:
+    return omnilpv.design(paper_params, sigma=0.1, partition="quadrants")
+
+
+@pytest.fixture(scope="session")
+def paper_run(paper_design) -> omnilpv.Result:
+    return omnilpv.simulate(paper_design, omnilpv.Circle(radius=2.0, period=20.0), duration=20.0, rate=1000.0)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(20261214)

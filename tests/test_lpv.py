@@ -1,0 +1,220 @@
+"""The generic LPV machinery on a toy plant (no robot anywhere in this file).
+
+Toy plant: x' = A(p) x + B(a) u with A(p) = [[0, 1], [p, -0.5]], p in [-1, 1], and
+B(a) = [[0, 0], [sin a, cos a]]: B vanishes at the origin of (sin a, cos a), like the robot's.
+"""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from omnilpv.errors import CertificateError, ConfigError, InfeasibleDesignError
+from omnilpv.lpv import (
+    Box,
+    CirclePartition,
+    ConvexPolygon,
+    FrozenSamples,
+    LMIRegion,
+    PolytopicRegion,
+    SwitchingPolytopicSystem,
+    certify,
+    synthesize,
+)
+
+SIGMA = 0.5
+
+
+def toy_A(p):
+    return np.array([[0.0, 1.0], [p, -0.5]])
+
+
+def toy_B(s, c):
+    return np.array([[0.0, 0.0], [s, c]])
+
+
+def toy_system(partition):
+    box = Box([-1.0], [1.0])
+    A = np.array([toy_A(v[0]) for v in box.vertices()])
+    regions = [PolytopicRegion(A, np.array([toy_B(*v) for v in sec.polygon.vertices])) for sec in partition.sectors]
+    return box, SwitchingPolytopicSystem(tuple(regions))
+
+
+def toy_samples(box, partition, n=400):
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-1, 1, n)
+    a = rng.uniform(0, 2 * np.pi, n)
+    return FrozenSamples(
+        region=np.array([partition.region_of(x) for x in a]),
+        gamma=box.coordinates(p[:, None]),
+        A=np.array([toy_A(x) for x in p]),
+        B=np.array([toy_B(np.sin(x), np.cos(x)) for x in a]),
+    ), p, a
+
+
+# -- polytopes ------------------------------------------------------------------
+
+def test_box_vertices_follow_itertools_product_order():
+    box = Box([0, 10, 100], [1, 11, 101])
+    expected = np.array(list(itertools.product([0, 1], [10, 11], [100, 101])), dtype=float)
+    np.testing.assert_array_equal(box.vertices(), expected)
+
+
+def test_multilinear_coordinates_reproduce_multi_affine_functions(rng):
+    box = Box([-2, 0, 1], [1, 3, 5])
+    V = box.vertices()
+    f = lambda x: 1 + 2 * x[..., 0] - x[..., 1] + 0.5 * x[..., 0] * x[..., 2] + x[..., 0] * x[..., 1] * x[..., 2]  # noqa: E731
+    for _ in range(100):
+        p = box.lower + rng.uniform(size=3) * (box.upper - box.lower)
+        g = box.coordinates(p)
+        assert np.all(g >= 0) and g.sum() == pytest.approx(1)
+        np.testing.assert_allclose(g @ V, p, atol=1e-12)
+        assert g @ f(V) == pytest.approx(f(p))
+
+
+def test_coordinates_clip_outside_the_box():
+    box = Box([0.0], [1.0])
+    np.testing.assert_allclose(box.coordinates(np.array([2.0])), [0.0, 1.0])
+    np.testing.assert_allclose(box.coordinates(np.array([2.0]), clip=False), [-1.0, 2.0])
+
+
+def test_bad_boxes_are_refused():
+    with pytest.raises(ConfigError):
+        Box([1.0], [1.0])
+    with pytest.raises(ConfigError):
+        Box([0.0, 0.0], [1.0])
+
+
+def test_polygon_contains():
+    tri = ConvexPolygon(np.array([[0, 1], [1, 1], [1, 0]]))
+    assert tri.contains(np.array([0.9, 0.9]))
+    assert tri.contains(np.array([0.5, 0.5]))  # on the chord
+    assert not tri.contains(np.array([0.2, 0.2]))
+    assert not tri.contains(np.zeros(2))
+
+
+# -- partitions -------------------------------------------------------------------
+
+def test_quadrants_are_the_papers_triangles():
+    part = CirclePartition.sectors_of(4)
+    first = part.sectors[0].polygon.vertices  # theta in [0, pi/2): sin >= 0, cos >= 0
+    np.testing.assert_allclose(first, [[0, 1], [1, 1], [1, 0]], atol=1e-12)
+    for sec in part.sectors:
+        assert not sec.polygon.contains(np.zeros(2))
+        corners = np.abs(sec.polygon.vertices[1])
+        np.testing.assert_allclose(corners, [1, 1], atol=1e-12)
+    assert part.covers_circle()
+
+
+@pytest.mark.parametrize("n", [3, 5, 8, 16, 32])
+def test_sector_partitions_hold_their_arcs_and_exclude_the_origin(n):
+    part = CirclePartition.sectors_of(n, offset=0.1)
+    assert part.n_regions == n and part.covers_circle()
+    assert all(not s.polygon.contains(np.zeros(2)) for s in part.sectors)
+
+
+def test_region_of_switches_at_k_pi_over_2():
+    part = CirclePartition.sectors_of(4)
+    assert [part.region_of(a) for a in (0.0, np.pi / 2 - 1e-9, np.pi / 2, np.pi, 3 * np.pi / 2, 2 * np.pi - 1e-12,
+                                        2 * np.pi, -0.1)] == [0, 0, 1, 2, 3, 3, 0, 3]
+
+
+def test_single_polytope_contains_the_origin():
+    assert CirclePartition.single().sectors[0].polygon.contains(np.zeros(2))
+
+
+def test_too_few_sectors_are_refused():
+    with pytest.raises(ConfigError, match=">= 3"):
+        CirclePartition.sectors_of(2)
+
+
+# -- LMI regions ------------------------------------------------------------------
+
+def test_lmi_regions_membership():
+    assert LMIRegion.halfplane(0.1).contains(-0.2 + 5j)
+    assert not LMIRegion.halfplane(0.1).contains(-0.05)
+    disk = LMIRegion.disk(center=-2.0, radius=1.0)
+    assert disk.contains(-2.5 + 0.5j) and not disk.contains(-0.5)
+    cone = LMIRegion.sector(np.pi / 4)
+    assert cone.contains(-1 + 0.5j) and not cone.contains(-1 + 2j)
+    both = LMIRegion.halfplane(1.0).intersect(disk)
+    assert both.contains(-2.0) and not both.contains(-1.0 + 0.0j + 0.1)
+
+
+def test_region_block_of_the_halfplane_is_the_shifted_lyapunov_matrix(rng):
+    X = np.eye(3) + 0.1 * rng.normal(size=(3, 3)); X = X @ X.T  # noqa: E702
+    M = rng.normal(size=(3, 3))
+    np.testing.assert_allclose(LMIRegion.halfplane(0.3).block(X, M), 0.6 * X + M + M.T)
+
+
+# -- synthesis and certificate ------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def toy_design():
+    part = CirclePartition.sectors_of(4)
+    box, system = toy_system(part)
+    sol = synthesize(system, LMIRegion.halfplane(SIGMA))
+    return part, box, system, sol
+
+
+def test_switching_design_is_certified_and_places_the_poles(toy_design):
+    part, box, system, sol = toy_design
+    samples, p, a = toy_samples(box, part)
+    cert = certify(system, LMIRegion.halfplane(SIGMA), sol.X, sol.gains, samples=samples)
+    assert cert.passed and cert.max_eig_region_lmi < 0 and cert.min_eig_X > 0
+    # independent of the certificate: frozen closed loops at random points
+    for pk, ak in zip(p, a):
+        r = part.region_of(ak)
+        K = np.tensordot(box.coordinates(np.array([pk])), sol.gains[r], axes=1)
+        eig = np.linalg.eigvals(toy_A(pk) + toy_B(np.sin(ak), np.cos(ak)) @ K)
+        assert eig.real.max() < -SIGMA
+
+
+def test_single_polytope_is_infeasible():
+    _, system = toy_system(CirclePartition.single())
+    with pytest.raises(InfeasibleDesignError):
+        synthesize(system, LMIRegion.halfplane(SIGMA), objective="feasibility")
+
+
+@pytest.mark.parametrize("objective", ["guaranteed_cost", "min_gain", "feasibility"])
+def test_direct_clarabel_form_agrees_with_cvxpy(objective):
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    a = synthesize(system, LMIRegion.halfplane(SIGMA), objective=objective, formulation="clarabel")
+    b = synthesize(system, LMIRegion.halfplane(SIGMA), objective=objective, formulation="cvxpy")
+    for sol in (a, b):
+        certify(system, LMIRegion.halfplane(SIGMA), sol.X, sol.gains)
+    if objective == "guaranteed_cost":
+        assert np.trace(np.linalg.inv(a.X)) == pytest.approx(np.trace(np.linalg.inv(b.X)), rel=1e-4)
+    if objective == "min_gain":
+        # the optimal kappa is unique: ||K_i X^{1/2}|| agrees
+        def kappa(sol):
+            L = np.linalg.cholesky(sol.X)
+            return max(np.linalg.norm(K @ L, 2) for g in sol.gains for K in g)
+        assert kappa(a) == pytest.approx(kappa(b), rel=1e-4)
+
+
+def test_certificate_rejects_tampered_gains(toy_design):
+    part, box, system, sol = toy_design
+    tampered = [g.copy() for g in sol.gains]
+    tampered[2][1] *= -1.0  # one vertex gain with its sign flipped
+    with pytest.raises(CertificateError, match="refused"):
+        certify(system, LMIRegion.halfplane(SIGMA), sol.X, tampered)
+    cert = certify(system, LMIRegion.halfplane(SIGMA), sol.X, tampered, raise_on_failure=False)
+    assert not cert.passed and cert.max_eig_region_lmi > 0
+
+
+def test_certificate_rejects_an_indefinite_X(toy_design):
+    part, box, system, sol = toy_design
+    with pytest.raises(CertificateError):
+        certify(system, LMIRegion.halfplane(SIGMA), -sol.X, sol.gains)
+
+
+def test_synthesis_options_are_validated(toy_design):
+    _, _, system, _ = toy_design
+    with pytest.raises(ConfigError, match="objective"):
+        synthesize(system, LMIRegion.halfplane(SIGMA), objective="fastest")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="margin"):
+        synthesize(system, LMIRegion.halfplane(SIGMA), margin=-1.0)
+    with pytest.raises(ConfigError, match="state_weight"):
+        synthesize(system, LMIRegion.halfplane(SIGMA), state_weight=-np.eye(2))

@@ -1,0 +1,101 @@
+"""Feedforward (23)-(26) and the reference model (7)-(12)."""
+
+import numpy as np
+import pytest
+
+from omnilpv import Circle
+from omnilpv.reference import feedforward, feedforward_rhs, reference_derivative
+from omnilpv.robot import coulomb_sign, input_matrix
+
+
+def corrected_beta(q, t, rho, T, co):
+    """(25) derived again by hand for the circle (PAPER-NOTES §5), written out in scalars."""
+    w = 2 * np.pi / T
+    st, ct = np.sin(w * t), np.cos(w * t)
+    _, vx, _, vy, theta, omega = q
+    s, c = np.sin(theta), np.cos(theta)
+    th1 = co.A11 * c**2 + co.A22 * s**2
+    th2 = (co.A11 - co.A22) * s * c - omega
+    th3 = (co.A11 - co.A22) * s * c + omega
+    sf, sn = coulomb_sign(vx * c + vy * s), coulomb_sign(-vx * s + vy * c)
+    b1 = rho * w * (st * th1 - ct * (th2 + w)) - co.K11 * c * sf + co.K22 * s * sn  # + on K22: the fix
+    b2 = rho * w * (st * (th3 - w) - ct * (co.A11 * s**2 + co.A22 * c**2)) - co.K11 * s * sf - co.K22 * c * sn
+    b3 = -co.A33 * w - co.K33 * coulomb_sign(omega)
+    return np.array([b1, b2, b3])
+
+
+def test_feedforward_rhs_equals_the_corrected_25(co, rng):
+    traj = Circle(radius=2.0, period=20.0)
+    for _ in range(200):
+        q = rng.normal(size=6) * 2
+        t = rng.uniform(0, 20)
+        _, dp, ddp = traj.evaluate(np.array(t))
+        np.testing.assert_allclose(feedforward_rhs(q, dp, ddp, co), corrected_beta(q, t, 2.0, 20.0, co),
+                                   atol=1e-12)
+
+
+def test_pseudo_inverse_solves_23_exactly(co, rng):
+    for _ in range(100):
+        q = rng.normal(size=6)
+        dp, ddp = rng.normal(size=3), rng.normal(size=3)
+        ur = feedforward(q, dp, ddp, co)
+        np.testing.assert_allclose(input_matrix(q[4], co) @ ur, feedforward_rhs(q, dp, ddp, co), atol=1e-12)
+        # least norm: orthogonal to the null space of A_ref
+        null = np.linalg.svd(input_matrix(q[4], co))[2][-1]
+        assert abs(null @ ur) < 1e-10
+
+
+def _drive_reference(beta_fn, co, rng, *, seconds=20.0, dt=1e-3):
+    """Run the reference model alone, scheduled on an arbitrary wandering 'robot' state held per sample."""
+    traj = Circle(radius=2.0, period=20.0)
+    qr = traj.initial_reference_state()
+    q = np.array([0.0, 0.3, 0.0, -0.2, 0.5, 0.4])
+    worst = 0.0
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        q = q + rng.normal(size=6) * np.array([0, 0.05, 0, 0.05, 0.02, 0.05])  # robot wanders, signs flip
+        _, dp, ddp = traj.evaluate(np.array(t + dt / 2))
+        ur = np.linalg.pinv(input_matrix(q[4], co)) @ beta_fn(q, t + dt / 2, dp, ddp)
+        f = lambda x: reference_derivative(x, q, ur, co)  # noqa: E731
+        k1 = f(qr); k2 = f(qr + dt / 2 * k1); k3 = f(qr + dt / 2 * k2); k4 = f(qr + dt * k3)  # noqa: E702
+        qr = qr + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        pd = traj.state(t + dt)
+        worst = max(worst, np.hypot(qr[0] - pd[0], qr[2] - pd[2]))
+    return worst
+
+
+def test_reference_stays_on_the_circle_whatever_the_robot_does(co):
+    worst = _drive_reference(lambda q, t, dp, ddp: feedforward_rhs(q, dp, ddp, co), co,
+                             np.random.default_rng(1), seconds=10.0)
+    assert worst < 1e-6
+
+
+def test_the_transcribed_25_would_leave_the_circle(co):
+    """With the K22 sign of the transcription the same run drifts: the test above can fail."""
+    def transcribed(q, t, dp, ddp):
+        beta = feedforward_rhs(q, dp, ddp, co)
+        s, c = np.sin(q[4]), np.cos(q[4])
+        sn = coulomb_sign(-q[1] * s + q[3] * c)
+        beta[0] -= 2 * co.K22 * s * sn  # flip the K22 term back to the transcription's sign
+        return beta
+    worst = _drive_reference(transcribed, co, np.random.default_rng(1), seconds=10.0)
+    assert worst > 1e-2
+
+
+def test_circle_derivatives_are_consistent():
+    traj = Circle(radius=1.5, period=7.0, heading_offset=0.3)
+    t = np.linspace(0, 7, 50)
+    h = 1e-6
+    p, dp, ddp = traj.evaluate(t)
+    pp, dpp, _ = traj.evaluate(t + h)
+    pm, dpm, _ = traj.evaluate(t - h)
+    np.testing.assert_allclose((pp - pm) / (2 * h), dp, atol=1e-6)
+    np.testing.assert_allclose((dpp - dpm) / (2 * h), ddp, atol=1e-6)
+    assert np.hypot(p[0], p[1]) == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize("kw", [{"radius": 0}, {"period": -1}, {"radius": float("nan")}, {"heading_offset": float("inf")}])
+def test_bad_circles_are_refused(kw):
+    from omnilpv import ConfigError
+    with pytest.raises(ConfigError):
+        Circle(**kw)
