@@ -1,0 +1,78 @@
+"""The command line: reproduce writes everything; bad input exits 2 with one line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from omnilpv.cli import main
+
+
+def test_reproduce_writes_every_result(tmp_path, capsys):
+    out = tmp_path / "results"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    for name in ("gains.json", "trajectory.csv", "metrics.json"):
+        assert (out / name).is_file()
+    for fig in ("fig2_polytopes", "fig3_paths", "fig4_errors", "fig5_inputs"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000
+        assert (out / f"{fig}.svg").read_text().lstrip().startswith("<?xml")
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m",
+                "rms_position_error_m", "last_saturation_time_s", "certificate", "synthesis_time_s"):
+        assert key in metrics
+    assert metrics["certificate"]["passed"] is True
+    assert metrics["final_position_error_m"] <= 5e-3
+    gains = json.loads((out / "gains.json").read_text())
+    assert gains["format"] == "omnilpv.design/1"
+    assert [np.array(r["K"]).shape for r in gains["regions"]] == [(8, 4, 6)] * 4
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporary files
+    assert "results written" in capsys.readouterr().out
+
+
+def test_design_then_simulate(tmp_path):
+    gains = tmp_path / "d.json"
+    assert main(["design", "--objective", "feasibility", "--out", str(gains)]) == 0
+    assert main(["simulate", "--design", str(gains), "--out", str(tmp_path / "sim"), "--duration", "2"]) == 0
+    assert (tmp_path / "sim" / "trajectory.csv").is_file()
+
+
+@pytest.mark.parametrize("argv,field", [
+    (["design", "--sigma", "-1", "--out", "x.json"], "sigma"),
+    (["design", "--partition", "single", "--out", "x.json"], "loses rank"),
+    (["design", "--partition", "two", "--out", "x.json"], "partition"),
+    (["simulate", "--design", "missing.json", "--out", "o"], "does not exist"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch, argv, field):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("omnilpv: error:") and field in err
+
+
+def test_truncated_design_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "d.json"
+    bad.write_text('{"format": "omnilpv.design/1", "X": [[1,')
+    assert main(["simulate", "--design", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_bad_robot_file_exits_2(tmp_path, capsys):
+    robot = tmp_path / "robot.toml"
+    robot.write_text("M = -2.0\n")
+    assert main(["design", "--params", str(robot), "--out", str(tmp_path / "d.json")]) == 2
+    assert "'M'" in capsys.readouterr().err
+
+
+def test_bad_simulation_option_exits_2(tmp_path, capsys, paper_design):
+    path = paper_design.save(tmp_path / "d.json")
+    assert main(["simulate", "--design", str(path), "--out", str(tmp_path / "o"), "--rate", "-5"]) == 2
+    assert "rate" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["reproduce", "design", "simulate"])
+def test_help_explains_every_option(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    assert "--out" in text and "default" in text

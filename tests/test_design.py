@@ -1,0 +1,104 @@
+"""The paper's design: certified, saved, reloaded, and the standard LPV design refused with its reason."""
+
+import json
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError
+from omnilpv.design import certify_design, make_partition
+from omnilpv.errormodel import error_matrices, scheduling_parameters
+
+
+def test_paper_design_is_certified(paper_design):
+    c = paper_design.certificate
+    assert c.passed
+    assert c.min_eig_X > 0
+    assert c.max_eig_stability_lmi < 0 and c.max_eig_region_lmi < 0
+    assert c.n_vertex_lmis == 4 * 8 * 3  # regions x A-vertices x triangle vertices
+    assert c.n_samples >= 10_000
+    assert c.max_sampled_real_part < -0.1 and c.max_sampled_lyapunov < 0
+    assert paper_design.gains.shape == (4, 8, 4, 6)
+
+
+def test_scheduled_gain_places_the_frozen_poles_everywhere(paper_design, co, rng):
+    """Independent of the certificate code: random headings and angular speeds up to omega_bar."""
+    schedule = paper_design.schedule
+    for _ in range(300):
+        q = np.array([0, 0, 0, 0, rng.uniform(-10, 10), rng.uniform(-co.omega_bar, co.omega_bar)])
+        A, B = error_matrices(scheduling_parameters(q, co), co)
+        eig = np.linalg.eigvals(A + B @ schedule.gain(q, co))
+        assert eig.real.max() < -0.1
+
+
+def test_single_polytope_is_reported_infeasible_with_the_reason(paper_params):
+    with pytest.raises(InfeasibleDesignError, match="contains the origin.*loses rank"):
+        omnilpv.design(paper_params, partition="single")
+
+
+def test_more_sectors_are_a_parameter(paper_params):
+    d = omnilpv.design(paper_params, partition=8, objective="feasibility")
+    assert d.gains.shape == (8, 8, 4, 6) and d.certificate.passed
+
+
+def test_save_and_load_round_trip(paper_design, tmp_path):
+    path = paper_design.save(tmp_path / "gains.json")
+    doc = json.loads(path.read_text())
+    assert doc["format"] == "omnilpv.design/1"
+    assert len(doc["regions"]) == 4 and np.array(doc["regions"][0]["K"]).shape == (8, 4, 6)
+    assert np.array(doc["X"]).shape == (6, 6) and np.array(doc["theta_box"]).shape == (3, 2)
+    assert doc["regions"][1]["theta_interval"] == pytest.approx([np.pi / 2, np.pi])
+    loaded = omnilpv.Design.load(path)
+    np.testing.assert_array_equal(loaded.gains, paper_design.gains)
+    np.testing.assert_array_equal(loaded.X, paper_design.X)
+    assert loaded.certificate.passed
+
+
+def test_edited_gains_fail_on_load(paper_design, tmp_path):
+    path = paper_design.save(tmp_path / "gains.json")
+    doc = json.loads(path.read_text())
+    doc["regions"][0]["K"][3][1][0] += 1e-3
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CertificateError, match="edited"):
+        omnilpv.Design.load(path)
+
+
+def test_certificate_rejects_a_tampered_gain(paper_design):
+    gains = paper_design.gains.copy()
+    gains[1, 5] = -gains[1, 5]
+    with pytest.raises(CertificateError, match="refused"):
+        certify_design(paper_design.params, 0.1, paper_design.partition, paper_design.box, paper_design.X, gains)
+
+
+@pytest.mark.parametrize("content,match", [
+    ('{"format": "omnilpv.design/1", "params"', "not valid JSON"),
+    ("[1, 2]", "JSON object"),
+    ('{"format": "omnilpv.design/9"}', "format"),
+    ('{"format": "omnilpv.design/1"}', "malformed or missing"),
+])
+def test_bad_design_files(tmp_path, content, match):
+    path = tmp_path / "bad.json"
+    path.write_text(content)
+    with pytest.raises(DesignFileError, match=match):
+        omnilpv.Design.load(path)
+
+
+def test_missing_design_file(tmp_path):
+    with pytest.raises(DesignFileError, match="does not exist"):
+        omnilpv.Design.load(tmp_path / "none.json")
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"sigma": -0.1}, "sigma"), ({"sigma": float("nan")}, "sigma"), ({"partition": "hexagons"}, "partition"),
+    ({"partition": 2}, "sectors"), ({"omega_max": -1.0}, "omega_max"), ({"objective": "fast"}, "objective"),
+])
+def test_bad_design_options(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        omnilpv.design(**kw)
+
+
+def test_make_partition_names():
+    assert make_partition("quadrants").n_regions == 4
+    assert make_partition("sectors6").n_regions == 6
+    assert make_partition("single").name == "single"

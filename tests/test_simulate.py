@@ -1,0 +1,75 @@
+"""The sampled-data closed loop: the paper's Section 5 numbers, and the compiled kernel against NumPy."""
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv import Circle, ConfigError
+
+
+def test_section_5_experiment(paper_run, paper_design):
+    m = paper_run.metrics
+    assert m["final_position_error_m"] <= 5e-3
+    assert m["final_heading_error_rad"] <= 1e-3
+    assert m["max_reference_deviation_m"] <= 1e-3
+    assert m["last_saturation_time_s"] is not None and m["last_saturation_time_s"] <= 1.0
+    assert paper_run.t[-1] == pytest.approx(20.0) and len(paper_run.t) == 20001
+    # the robot started at rest at the origin, the reference on the circle
+    np.testing.assert_array_equal(paper_run.q[0], np.zeros(6))
+    np.testing.assert_allclose(paper_run.qr[0], [2, 0, 0, 2 * np.pi * 2 / 20, 0, 2 * np.pi / 20])
+    # every applied voltage within the limits
+    assert np.abs(paper_run.u).max() <= paper_design.params.u_max
+
+
+def test_reference_on_the_circle_at_every_sample(paper_run):
+    radius = np.hypot(paper_run.qr[:, 0], paper_run.qr[:, 2])
+    assert np.abs(radius - 2.0).max() < 1e-6
+
+
+def test_compiled_and_numpy_agree_on_section_5(paper_design, paper_run):
+    slow = omnilpv.simulate(paper_design, Circle(), duration=20.0, rate=1000.0, engine="numpy")
+    for key in ("final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m",
+                "rms_position_error_m", "time_in_saturation_s", "control_effort_V2s", "last_saturation_time_s"):
+        assert slow.metrics[key] == pytest.approx(paper_run.metrics[key], abs=1e-6), key
+
+
+def test_compiled_and_numpy_agree_state_by_state_without_zero_crossings(paper_design):
+    # Heading offset: front and normal velocities keep their signs; omega stays at 2 pi / T.
+    traj = Circle(radius=2.0, period=20.0, heading_offset=0.6)
+    start = traj.initial_reference_state() + np.array([0.01, 0.0, -0.01, 0.02, 0.005, 0.0])
+    runs = [omnilpv.simulate(paper_design, traj, duration=3.0, rate=1000.0, initial_state=start, engine=e)
+            for e in ("compiled", "numpy")]
+    q = runs[0].q
+    s, c = np.sin(q[:, 4]), np.cos(q[:, 4])
+    for v in (q[:, 1] * c + q[:, 3] * s, -q[:, 1] * s + q[:, 3] * c, q[:, 5]):
+        assert np.all(np.abs(v) > 1e-3) and len(np.unique(np.sign(v))) == 1
+    np.testing.assert_allclose(runs[0].q, runs[1].q, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(runs[0].qr, runs[1].qr, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-9, rtol=0)
+
+
+def test_another_plant_runs_and_still_converges(paper_design, paper_params):
+    import dataclasses
+    heavier = dataclasses.replace(paper_params, M=paper_params.M * 1.1, Cv=paper_params.Cv * 0.9)
+    r = omnilpv.simulate(paper_design, Circle(), plant=heavier)
+    assert r.metrics["final_position_error_m"] < 0.05
+
+
+def test_csv_has_the_documented_columns(paper_run, tmp_path):
+    path = paper_run.to_csv(tmp_path / "trajectory.csv")
+    header = path.read_text().splitlines()[0]
+    assert header == ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,"
+                      "u0,u1,u2,u3,ur0,ur1,ur2,ur3")
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert data.shape == (20001, 24)
+    np.testing.assert_allclose(data[:, 16:20], paper_run.u, atol=1e-9)
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"duration": 0}, "duration"), ({"duration": -1}, "duration"), ({"rate": float("inf")}, "rate"),
+    ({"rate": 0}, "rate"), ({"substeps": 0}, "substeps"), ({"engine": "gpu"}, "engine"),
+    ({"initial_state": [0, 0]}, "initial_state"), ({"initial_state": [np.nan] * 6}, "initial_state"),
+])
+def test_bad_simulation_options(paper_design, kw, match):
+    with pytest.raises(ConfigError, match=match):
+        omnilpv.simulate(paper_design, Circle(), **kw)
