@@ -36,91 +36,82 @@ def _sgn(v):
     return 1.0 if v > 0.0 else -1.0
 
 
-@njit(cache=True)
-def _accelerations(coef, theta, omega, vx_s, vy_s, vx, vy, w, u0, u1, u2, u3, out):
-    """(2), (4), (6) / (8), (10), (12): scheduled on (theta, omega, vx_s, vy_s), propagating (vx, vy, w)."""
+@njit(cache=True, inline="always")
+def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
+    """(2), (4), (6) / (8), (10), (12) with the schedule (s, c, omega, signs) given.
+
+    Term-by-term sums: ``b3 u0 + b3 u1 + b3 u2 + b3 u3`` is exactly 0 for (-12, -12, 12, 12).
+    """
     A11, A22, A33, b, b3, K11, K22, K33 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
-    s = math.sin(theta)
-    c = math.cos(theta)
-    front = _sgn(vx_s * c + vy_s * s)
-    normal = _sgn(-vx_s * s + vy_s * c)
     cross = (A11 - A22) * s * c
     # B21 = B14 = b, B12 = B23 = -b
-    out[0] = ((A11 * c * c + A22 * s * s) * vx + (cross - omega) * vy
-              + K11 * c * front - K22 * s * normal
-              - b * s * u0 - b * c * u1 + b * s * u2 + b * c * u3)
-    out[1] = ((cross + omega) * vx + (A11 * s * s + A22 * c * c) * vy
-              + K11 * s * front + K22 * c * normal
-              + b * c * u0 - b * s * u1 - b * c * u2 + b * s * u3)
-    out[2] = A33 * w + b3 * u0 + b3 * u1 + b3 * u2 + b3 * u3 + K33 * _sgn(omega)
+    ax = ((A11 * c * c + A22 * s * s) * vx + (cross - omega) * vy
+          + K11 * c * front - K22 * s * normal
+          - b * s * u0 - b * c * u1 + b * s * u2 + b * c * u3)
+    ay = ((cross + omega) * vx + (A11 * s * s + A22 * c * c) * vy
+          + K11 * s * front + K22 * c * normal
+          + b * c * u0 - b * s * u1 - b * c * u2 + b * s * u3)
+    aw = A33 * w + b3 * u0 + b3 * u1 + b3 * u2 + b3 * u3 + K33 * sgn_w
+    return ax, ay, aw
 
 
-@njit(cache=True)
-def _robot_rhs(coef, q, u, acc, dq):
-    _accelerations(coef, q[4], q[5], q[1], q[3], q[1], q[3], q[5], u[0], u[1], u[2], u[3], acc)
-    dq[0] = q[1]
-    dq[1] = acc[0]
-    dq[2] = q[3]
-    dq[3] = acc[1]
-    dq[4] = q[5]
-    dq[5] = acc[2]
+@njit(cache=True, inline="always")
+def _robot_acc(coef, th, vx, vy, w, u0, u1, u2, u3):
+    """Robot accelerations (2), (4), (6): scheduled on its own state."""
+    s = math.sin(th)
+    c = math.cos(th)
+    return _acc(coef, s, c, w, _sgn(vx * c + vy * s), _sgn(-vx * s + vy * c), _sgn(w), vx, vy, w, u0, u1, u2, u3)
 
 
-@njit(cache=True)
-def _reference_rhs(coef, qr, qs, u, acc, dq):
-    _accelerations(coef, qs[4], qs[5], qs[1], qs[3], qr[1], qr[3], qr[5], u[0], u[1], u[2], u[3], acc)
-    dq[0] = qr[1]
-    dq[1] = acc[0]
-    dq[2] = qr[3]
-    dq[3] = acc[1]
-    dq[4] = qr[5]
-    dq[5] = acc[2]
+@njit(cache=True, inline="always")
+def _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3):
+    """Accelerations at one RK4 stage: the reference model on the held schedule, or the robot on its own."""
+    if held:
+        return _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3)
+    return _robot_acc(coef, th, vx, vy, w, u0, u1, u2, u3)
 
 
-@njit(cache=True)
-def _rk4_step(coef, x, held, u, h, is_reference, k1, k2, k3, k4, tmp, acc):
-    """One classical RK4 step of the robot (or, with ``is_reference``, of the reference model)."""
-    if is_reference:
-        _reference_rhs(coef, x, held, u, acc, k1)
-    else:
-        _robot_rhs(coef, x, u, acc, k1)
-    for i in range(6):
-        tmp[i] = x[i] + 0.5 * h * k1[i]
-    if is_reference:
-        _reference_rhs(coef, tmp, held, u, acc, k2)
-    else:
-        _robot_rhs(coef, tmp, u, acc, k2)
-    for i in range(6):
-        tmp[i] = x[i] + 0.5 * h * k2[i]
-    if is_reference:
-        _reference_rhs(coef, tmp, held, u, acc, k3)
-    else:
-        _robot_rhs(coef, tmp, u, acc, k3)
-    for i in range(6):
-        tmp[i] = x[i] + h * k3[i]
-    if is_reference:
-        _reference_rhs(coef, tmp, held, u, acc, k4)
-    else:
-        _robot_rhs(coef, tmp, u, acc, k4)
-    for i in range(6):
-        x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+@njit(cache=True, inline="always")
+def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w):
+    """One RK4 step, in place on ``q``, with the input ``u`` held.
+
+    ``held=False``: the robot (1)-(6), scheduled on its own stage states.
+    ``held=True``: the reference model (7)-(12) on the held schedule ``(s, c, omega, signs)``.
+    """
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
+    x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
+    a1x, a1y, a1w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3)
+    h2 = 0.5 * h
+    vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+    a2x, a2y, a2w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h2 * w, vx2, vy2, w2,
+                               u0, u1, u2, u3)
+    vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+    a3x, a3y, a3w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h2 * w2, vx3, vy3, w3,
+                               u0, u1, u2, u3)
+    vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+    a4x, a4y, a4w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h * w3, vx4, vy4, w4,
+                               u0, u1, u2, u3)
+    h6 = h / 6.0
+    q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
+    q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    q[2] = y + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
+    q[3] = vy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    q[4] = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+    q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
 
 
-@njit(cache=True)
-def _feedforward(coef, q, d, acc, ur):
+@njit(cache=True, inline="always")
+def _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur):
     """(23)-(26): ``u^r = A_ref^T (A_ref A_ref^T)^-1 beta`` with ``d = (dp, ddp)`` the desired rates.
 
     ``A_ref`` has full row rank; the 3x3 Gram matrix is inverted by cofactors.
     """
     b, b3 = coef[3], coef[4]
-    theta = q[4]
-    s = math.sin(theta)
-    c = math.cos(theta)
     # beta = ddp - accelerations(q, dp, u = 0)
-    _accelerations(coef, theta, q[5], q[1], q[3], d[0], d[1], d[2], 0.0, 0.0, 0.0, 0.0, acc)
-    r0 = d[3] - acc[0]
-    r1 = d[4] - acc[1]
-    r2 = d[5] - acc[2]
+    fx, fy, fw = _acc(coef, s, c, omega, front, normal, sgn_w, d[0], d[1], d[2], 0.0, 0.0, 0.0, 0.0)
+    r0 = d[3] - fx
+    r1 = d[4] - fy
+    r2 = d[5] - fw
     # Rows of A_ref (24).
     a00, a01, a02, a03 = -b * s, -b * c, b * s, b * c
     a10, a11, a12, a13 = b * c, -b * s, -b * c, b * s
@@ -147,51 +138,66 @@ def _feedforward(coef, q, d, acc, ur):
     ur[3] = a03 * y0 + a13 * y1 + a23 * y2
 
 
-@njit(cache=True)
-def _control(coef, box_lo, box_hi, offset, gains, q, qr, ur, u):
+@njit(cache=True, inline="always")
+def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     """(28), (43): ``u = sat(u^r - K(gamma) e)`` with the multilinear schedule and sector switching.
 
     Returns True when at least one wheel saturated.
     """
     A11, A22, u_max = coef[0], coef[1], coef[8]
     theta, omega = q[4], q[5]
-    s = math.sin(theta)
-    c = math.cos(theta)
     cross = (A11 - A22) * s * c
-    th0 = A11 * c * c + A22 * s * s
-    th1 = cross - omega
-    th2 = cross + omega
-    t0 = min(max((th0 - box_lo[0]) / (box_hi[0] - box_lo[0]), 0.0), 1.0)
-    t1 = min(max((th1 - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
-    t2 = min(max((th2 - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
+    t0 = min(max((A11 * c * c + A22 * s * s - box_lo[0]) / (box_hi[0] - box_lo[0]), 0.0), 1.0)
+    t1 = min(max((cross - omega - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
+    t2 = min(max((cross + omega - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
     n_regions = gains.shape[0]
-    width = _TWO_PI / n_regions
-    rel = (theta - offset) % _TWO_PI
-    region = int(rel // width)
+    region = int(((theta - offset) % _TWO_PI) // (_TWO_PI / n_regions))
     if region >= n_regions:
         region = n_regions - 1
+    e0, e1, e2, e3, e4, e5 = qr[0] - q[0], qr[1] - q[1], qr[2] - q[2], qr[3] - q[3], qr[4] - q[4], qr[5] - q[5]
+    k0 = k1 = k2 = k3 = 0.0
+    for v in range(8):
+        # vertex v = (bit 2: th1, bit 1: th2, bit 0: th3), the itertools.product order
+        g = ((t0 if (v >> 2) & 1 else 1.0 - t0) * (t1 if (v >> 1) & 1 else 1.0 - t1)
+             * (t2 if v & 1 else 1.0 - t2))
+        K = gains[region, v]
+        k0 += g * (K[0, 0] * e0 + K[0, 1] * e1 + K[0, 2] * e2 + K[0, 3] * e3 + K[0, 4] * e4 + K[0, 5] * e5)
+        k1 += g * (K[1, 0] * e0 + K[1, 1] * e1 + K[1, 2] * e2 + K[1, 3] * e3 + K[1, 4] * e4 + K[1, 5] * e5)
+        k2 += g * (K[2, 0] * e0 + K[2, 1] * e1 + K[2, 2] * e2 + K[2, 3] * e3 + K[2, 4] * e4 + K[2, 5] * e5)
+        k3 += g * (K[3, 0] * e0 + K[3, 1] * e1 + K[3, 2] * e2 + K[3, 3] * e3 + K[3, 4] * e4 + K[3, 5] * e5)
+    u[0], u[1], u[2], u[3] = ur[0] - k0, ur[1] - k1, ur[2] - k2, ur[3] - k3
     saturated = False
     for j in range(4):
-        acc = 0.0
-        for v in range(8):
-            # vertex v = (bit2 of th0, bit1 of th1, bit0 of th2), itertools.product order
-            g0 = t0 if (v >> 2) & 1 else 1.0 - t0
-            g1 = t1 if (v >> 1) & 1 else 1.0 - t1
-            g2 = t2 if v & 1 else 1.0 - t2
-            gam = g0 * g1 * g2
-            ke = 0.0
-            for i in range(6):
-                ke += gains[region, v, j, i] * (qr[i] - q[i])
-            acc += gam * ke
-        value = ur[j] - acc
-        if value > u_max:
-            value = u_max
+        if u[j] > u_max:
+            u[j] = u_max
             saturated = True
-        elif value < -u_max:
-            value = -u_max
+        elif u[j] < -u_max:
+            u[j] = -u_max
             saturated = True
-        u[j] = value
     return saturated
+
+
+@njit(cache=True, inline="always")
+def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance):
+    """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
+
+    Returns True when a wheel saturated.
+    """
+    s = math.sin(q[4])
+    c = math.cos(q[4])
+    omega = q[5]
+    front = _sgn(q[1] * c + q[3] * s)
+    normal = _sgn(-q[1] * s + q[3] * c)
+    sgn_w = _sgn(omega)
+    _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur)
+    sat = _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u)
+    if advance:
+        # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
+        _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w)
+        h = dt / substeps
+        for _ in range(substeps):
+            _rk4(plant_coef, q, u, h, False, s, c, omega, front, normal, sgn_w)
+    return sat
 
 
 @njit(cache=True)
@@ -201,7 +207,6 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
 
     ``coef`` is the design model (feedforward, reference model, scheduling);
     ``plant_coef`` the robot actually driven (the same for the paper's run).
-
     ``desired[k] = (x_d', y_d', theta_d', x_d'', y_d'', theta_d'')`` at ``t_k + dt/2``
     (the mid-point of the hold interval, so the held feedforward is second-order
     accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
@@ -210,34 +215,18 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
     n = out_q.shape[0]
     q = q0.copy()
     qr = qr0.copy()
-    qs = np.empty(6)
     ur = np.empty(4)
     u = np.empty(4)
-    k1 = np.empty(6)
-    k2 = np.empty(6)
-    k3 = np.empty(6)
-    k4 = np.empty(6)
-    tmp = np.empty(6)
-    acc = np.empty(3)
-    h = dt / substeps
     for k in range(n):
         for i in range(6):
             if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
                 return STATUS_NONFINITE
-        _feedforward(coef, q, desired[k], acc, ur)
-        sat = _control(coef, box_lo, box_hi, offset, gains, q, qr, ur, u)
-        for i in range(6):
             out_q[k, i] = q[i]
             out_qr[k, i] = qr[i]
-            qs[i] = q[i]
+        sat = _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u,
+                      k < n - 1)
         for j in range(4):
             out_u[k, j] = u[j]
             out_ur[k, j] = ur[j]
         out_sat[k] = sat
-        if k == n - 1:
-            break
-        # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
-        _rk4_step(coef, qr, qs, ur, dt, True, k1, k2, k3, k4, tmp, acc)
-        for _ in range(substeps):
-            _rk4_step(plant_coef, q, qs, u, h, False, k1, k2, k3, k4, tmp, acc)
     return STATUS_OK
