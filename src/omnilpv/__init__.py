@@ -12,6 +12,7 @@ switching polytopic partition, and the sampled-data closed loop.
 True
 """
 
+from .batch import BatchResult, simulate_batch
 from .design import Design, design
 from .errors import (
     CertificateError,
@@ -30,7 +31,7 @@ from .trajectory import Circle, Trajectory
 __version__ = "0.1.0"
 
 __all__ = [
-    "design", "Design", "simulate", "Result", "RobotParams", "Coefficients", "Circle", "Trajectory",
+    "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients", "Circle", "Trajectory",
     "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError", "SolverError",
     "CertificateError", "SimulationError", "__version__",
 ]

@@ -17,11 +17,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .robot import SIGN_DEADBAND
 
-__all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop"]
+__all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop", "closed_loop_batch", "BATCH_METRICS"]
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -230,3 +230,114 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
             out_ur[k, j] = ur[j]
         out_sat[k] = sat
     return STATUS_OK
+
+
+#: Columns of the per-run metrics written by :func:`closed_loop_batch`.
+BATCH_METRICS = (
+    "final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m", "rms_position_error_m",
+    "max_position_error_m", "time_in_saturation_s", "last_saturation_time_s", "control_effort_V2s",
+    "settling_time_s", "rms_heading_error_rad", "peak_voltage_0_V", "peak_voltage_1_V", "peak_voltage_2_V",
+    "peak_voltage_3_V", "status",
+)
+
+
+@njit(cache=True, inline="always")
+def _wrap(a):
+    return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
+
+
+@njit(cache=True, parallel=True)
+def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
+                      q0s, qr0s, record_every, out_metrics, out_q, out_qr, out_u):
+    """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
+
+    ``plant_coefs[r]`` and ``q0s[r]``, ``qr0s[r]`` are run ``r``'s plant and initial states;
+    ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every ``record_every``-th sample is
+    stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` when they have room (pass shape
+    ``(R, 0, ...)`` to record nothing). Metrics follow :func:`omnilpv.analysis.tracking_metrics`:
+    the input held on ``[t_k, t_k+1)`` weighs ``dt``, the last sample weighs nothing.
+    """
+    n_runs = q0s.shape[0]
+    n = desired.shape[0]
+    n_rec = out_q.shape[1]
+    for r in prange(n_runs):
+        q = q0s[r].copy()
+        qr = qr0s[r].copy()
+        ur = np.empty(4)
+        u = np.empty(4)
+        pc = plant_coefs[r]
+        e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
+        threshold = 0.02 * max(e_first, 1e-12)
+        last_outside = -1
+        max_ref = 0.0
+        max_pos = 0.0
+        sum_pos2 = 0.0
+        sum_head2 = 0.0
+        sat_time = 0.0
+        last_sat = np.nan
+        effort = 0.0
+        peak0 = peak1 = peak2 = peak3 = 0.0
+        status = STATUS_OK
+        e_pos = 0.0
+        e_head = 0.0
+        for k in range(n):
+            finite = True
+            for i in range(6):
+                if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
+                    finite = False
+            if not finite:
+                status = STATUS_NONFINITE
+                break
+            e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
+            e_head = abs(_wrap(desired_pos[k, 2] - q[4]))
+            ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
+            if ref_dev > max_ref:
+                max_ref = ref_dev
+            if e_pos > max_pos:
+                max_pos = e_pos
+            if e_pos > threshold:
+                last_outside = k
+            record = k % record_every == 0 and k // record_every < n_rec
+            if record:
+                for i in range(6):
+                    out_q[r, k // record_every, i] = q[i]
+                    out_qr[r, k // record_every, i] = qr[i]
+            # u, u^r at t_k are computed before the hold interval advances q and q_r
+            sat = _sample(coef, pc, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u, k < n - 1)
+            if record:
+                for j in range(4):
+                    out_u[r, k // record_every, j] = u[j]
+            peak0 = max(peak0, abs(u[0]))
+            peak1 = max(peak1, abs(u[1]))
+            peak2 = max(peak2, abs(u[2]))
+            peak3 = max(peak3, abs(u[3]))
+            if sat:
+                last_sat = k * dt
+            if k < n - 1:
+                sum_pos2 += dt * e_pos * e_pos
+                sum_head2 += dt * e_head * e_head
+                effort += dt * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
+                if sat:
+                    sat_time += dt
+        total = dt * (n - 1)
+        out = out_metrics[r]
+        out[0] = e_pos
+        out[1] = e_head
+        out[2] = max_ref
+        out[3] = math.sqrt(sum_pos2 / total) if total > 0 else 0.0
+        out[4] = max_pos
+        out[5] = sat_time
+        out[6] = last_sat
+        out[7] = effort
+        if last_outside < 0:
+            out[8] = 0.0
+        elif last_outside == n - 1:
+            out[8] = np.nan
+        else:
+            out[8] = (last_outside + 1) * dt
+        out[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
+        out[10] = peak0
+        out[11] = peak1
+        out[12] = peak2
+        out[13] = peak3
+        out[14] = status
