@@ -29,7 +29,7 @@ def test_batch_metrics_equal_single_runs(paper_design, rng):
             assert values[i] == pytest.approx(expected, abs=1e-9, nan_ok=True), name
         np.testing.assert_allclose(batch.q[i], single.q[::10], atol=1e-12)
         np.testing.assert_allclose(batch.u[i], single.u[::10], atol=1e-12)
-    np.testing.assert_allclose(batch.t_recorded, np.arange(51) * 0.01)
+    np.testing.assert_allclose(batch.t_recorded, np.arange(501) * 0.01, atol=1e-12)
 
 
 def test_batch_without_recording_holds_no_trajectories(paper_design):
