@@ -218,3 +218,46 @@ def test_synthesis_options_are_validated(toy_design):
         synthesize(system, LMIRegion.halfplane(SIGMA), margin=-1.0)
     with pytest.raises(ConfigError, match="state_weight"):
         synthesize(system, LMIRegion.halfplane(SIGMA), state_weight=-np.eye(2))
+
+
+def test_block_stack_equals_block_for_every_region(rng):
+    X = rng.normal(size=(3, 3)); X = X @ X.T + np.eye(3)  # noqa: E702
+    M = rng.normal(size=(5, 3, 3))
+    for region in (LMIRegion.halfplane(0.2), LMIRegion.disk(center=-1.0, radius=2.0), LMIRegion.sector(0.7),
+                   LMIRegion.halfplane(0.1).intersect(LMIRegion.sector(1.0))):
+        stack = region.block_stack(X, M)
+        for k in range(5):
+            np.testing.assert_allclose(stack[k], region.block(X, M[k]), atol=1e-14)
+
+
+def test_stability_lmi_is_dropped_only_when_implied():
+    from omnilpv.lpv.synthesis import _implies_stability
+    assert _implies_stability(LMIRegion.halfplane(0.1)) and _implies_stability(LMIRegion.halfplane(0.0))
+    assert not _implies_stability(LMIRegion.halfplane(-0.5))  # Re z < 0.5 allows unstable poles
+    assert not _implies_stability(LMIRegion.disk(center=-1.0, radius=0.5))
+
+
+def test_gain_bound_is_met():
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    sol = synthesize(system, LMIRegion.halfplane(SIGMA), objective="feasibility", gain_bound=8.0)
+    assert sol.gain_bound <= 8.0 + 1e-6
+    with pytest.raises(ConfigError, match="gain_bound"):
+        synthesize(system, LMIRegion.halfplane(SIGMA), gain_bound=8.0)  # guaranteed_cost has no X >= I
+
+
+def test_decay_rate_family_matches_fresh_builds_and_bisects():
+    from omnilpv.lpv import DecayRateFamily
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    family = DecayRateFamily(system, objective="min_gain")
+    for sigma in (0.2, 0.7):
+        reused = family.solve(sigma)
+        fresh = synthesize(system, LMIRegion.halfplane(sigma), objective="min_gain")
+        assert reused.gain_bound == pytest.approx(fresh.gain_bound, rel=1e-4)
+    bounded = DecayRateFamily(system, objective="feasibility", gain_bound=5.0)
+    best, sol = bounded.max_sigma(upper=50.0, tol=1e-3)
+    certify(system, LMIRegion.halfplane(best), sol.X, sol.gains)
+    assert 0 < best < 50.0
+    with pytest.raises(InfeasibleDesignError):
+        bounded.solve(best + 0.05)

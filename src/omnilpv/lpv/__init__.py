@@ -6,11 +6,11 @@ This subpackage knows nothing about robots; its tests use a toy plant.
 from .lmiregion import LMIRegion
 from .polytope import Box, ConvexPolygon
 from .regions import CirclePartition, Sector, circle_point
-from .synthesis import PolytopicRegion, StateFeedback, SwitchingPolytopicSystem, synthesize
+from .synthesis import DecayRateFamily, PolytopicRegion, StateFeedback, SwitchingPolytopicSystem, synthesize
 from .certificate import Certificate, FrozenSamples, certify
 
 __all__ = [
     "Box", "ConvexPolygon", "CirclePartition", "Sector", "circle_point", "LMIRegion",
-    "PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize",
+    "PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
     "Certificate", "FrozenSamples", "certify",
 ]

@@ -101,7 +101,7 @@ def certify(
         closed = reg.A[:, None] + np.einsum("wnm,imk->iwnk", reg.B, K)
         M = closed @ X
         stab = max(stab, float(np.max(np.linalg.eigvalsh(M + np.swapaxes(M, -1, -2)))))
-        blocks = np.array([region.block(X, Mk) for Mk in M.reshape(-1, n, n)])
+        blocks = region.block_stack(X, M.reshape(-1, n, n))
         reg_lmi = max(reg_lmi, float(np.max(np.linalg.eigvalsh(blocks))))
         count += M.shape[0] * M.shape[1]
 
@@ -118,7 +118,7 @@ def certify(
             real = max(real, float(np.max(eig.real)))
             pole = max(pole, float(np.max(region.margins(eig))))
             M = closed @ X
-            lyap = max(lyap, float(np.max(np.linalg.eigvalsh(np.array([region.block(X, Mk) for Mk in M])))))
+            lyap = max(lyap, float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))))
 
     cert = Certificate(
         min_eig_X=min_eig_X,

@@ -207,31 +207,44 @@ class ClarabelModeller:
             np.add.at(self._objective, expr.idx, expr.coef[0, 0])
 
     # -- solve ---------------------------------------------------------------
-    def solve(self, *, tol: float = 1e-8, max_iter: int = 200) -> SolveOutcome:
-        import clarabel
+    def assemble(self) -> tuple[Any, np.ndarray, np.ndarray, list[int]]:
+        """The conic data ``(A, b, q, cone_sizes)`` of ``min q^T z, b - A z in PSD cones``."""
         from scipy import sparse
 
         A = sparse.csc_matrix(
             (np.concatenate(self._vals), (np.concatenate(self._rows), np.concatenate(self._cols))),
             shape=(self._n_rows, self.n_vars),
         )
-        b = np.concatenate(self._b)
         q = self._objective if self._objective.size == self.n_vars else np.zeros(self.n_vars)
-        P = sparse.csc_matrix((self.n_vars, self.n_vars))
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
-        settings.max_iter = max_iter
-        # Every cone here is a small dense LMI block: chordal decomposition only adds work.
-        settings.chordal_decomposition_enable = False
-        cones = [clarabel.PSDTriangleConeT(n) for n in self._cone_sizes]
-        start = time.perf_counter()
-        solution = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
-        elapsed = time.perf_counter() - start
-        status = _CLARABEL_STATUS.get(str(solution.status).split(".")[-1], "error")
-        z = np.asarray(solution.x, dtype=float)
+        return A, np.concatenate(self._b), q, list(self._cone_sizes)
+
+    def solve(self, *, tol: float = 1e-8, max_iter: int = 200, data: tuple | None = None) -> SolveOutcome:
+        """Solve with Clarabel; ``data`` replaces the assembled ``(A, b, q, cone_sizes)`` (same variables)."""
+        A, b, q, cone_sizes = self.assemble() if data is None else data
+        z, status, elapsed, iterations = solve_conic(A, b, q, cone_sizes, tol=tol, max_iter=max_iter)
         values = {k: v.value(z) for k, v in enumerate(self._variables)}
-        return SolveOutcome(values, status, elapsed, int(getattr(solution, "iterations", -1)))
+        return SolveOutcome(values, status, elapsed, iterations)
+
+
+def solve_conic(A: Any, b: np.ndarray, q: np.ndarray, cone_sizes: Sequence[int], *, tol: float = 1e-8,
+                max_iter: int = 200) -> tuple[np.ndarray, str, float, int]:
+    """``min q^T z  s.t.  b - A z`` in PSD-triangle cones, with Clarabel; returns ``(z, status, time, iters)``."""
+    import clarabel
+    from scipy import sparse
+
+    n_vars = A.shape[1]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
+    settings.max_iter = max_iter
+    # Every cone here is a small dense LMI block: chordal decomposition only adds work.
+    settings.chordal_decomposition_enable = False
+    cones = [clarabel.PSDTriangleConeT(n) for n in cone_sizes]
+    start = time.perf_counter()
+    solution = clarabel.DefaultSolver(sparse.csc_matrix((n_vars, n_vars)), q, A.tocsc(), b, cones, settings).solve()
+    elapsed = time.perf_counter() - start
+    status = _CLARABEL_STATUS.get(str(solution.status).split(".")[-1], "error")
+    return np.asarray(solution.x, dtype=float), status, elapsed, int(getattr(solution, "iterations", -1))
 
 
 #: Clarabel's statuses mapped explicitly onto the three outcomes the synthesis knows.

@@ -94,6 +94,14 @@ class LMIRegion:
         inside = self.margins(z) < 0.0
         return bool(inside[0]) if np.ndim(z) == 0 else inside.reshape(np.shape(z))
 
+    def block_stack(self, X: np.ndarray, M: np.ndarray) -> np.ndarray:
+        """:meth:`block` for a stack ``M`` of shape ``(S, n, n)`` at once (NumPy only)."""
+        m, n = self.order, X.shape[0]
+        out = (np.einsum("kl,ij->kilj", self.alpha, X)[None]
+               + np.einsum("kl,sij->skilj", self.beta, M)
+               + np.einsum("lk,sji->skilj", self.beta, M))
+        return out.reshape(M.shape[0], m * n, m * n)
+
     def block(self, X: Any, M: Any, *, bmat: Callable[[list[list[Any]]], Any] = np.block) -> Any:
         """The block matrix ``[alpha_kl X + beta_kl M + beta_lk M^T]`` of (32), (37), (45).
 

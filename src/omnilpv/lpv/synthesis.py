@@ -45,7 +45,7 @@ from ..errors import ConfigError, SolverError
 from .lmi import ClarabelModeller, CvxpyModeller, raise_for_status
 from .lmiregion import LMIRegion
 
-__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize"]
+__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,67 +120,44 @@ class StateFeedback:
 Objective = Literal["guaranteed_cost", "min_gain", "feasibility"]
 
 
-def synthesize(
-    system: SwitchingPolytopicSystem,
-    region: LMIRegion,
-    *,
-    objective: Objective = "guaranteed_cost",
-    state_weight: np.ndarray | None = None,
-    input_weight: np.ndarray | None = None,
-    margin: float = 1e-6,
-    x_max: float = 1e6,
-    formulation: Literal["clarabel", "cvxpy"] = "clarabel",
-    solver: str = "CLARABEL",
-) -> StateFeedback:
-    """Solve (44)-(45) for a common ``X`` and vertex gains, then recover ``K_i = Gamma_i X^-1``.
+def _implies_stability(region: LMIRegion) -> bool:
+    """True when (45) implies (44): a first-order region ``alpha X + beta He(M) < 0`` with alpha >= 0 < beta."""
+    return region.order == 1 and region.beta[0, 0] > 0 and region.alpha[0, 0] >= 0
 
-    Parameters
-    ----------
-    system
-        Vertex systems of every region.
-    region
-        LMI region for the frozen closed-loop poles (``LMIRegion.halfplane(sigma)`` in the paper).
-    objective
-        ``"guaranteed_cost"`` (default), ``"min_gain"`` or ``"feasibility"``; see the
-        module docstring.
-    state_weight, input_weight
-        ``Q`` (n x n) and ``R`` (m x m), symmetric positive semidefinite, for
-        ``"guaranteed_cost"``; identity when omitted.
-    margin
-        Strictness margin: every LMI ``<= -margin * I``.
-    x_max
-        Upper bound of ``X`` for ``"feasibility"``.
-    formulation
-        ``"clarabel"`` builds Clarabel's conic form directly (fast); ``"cvxpy"``
-        hands the same LMIs to cvxpy with ``solver`` (the reference).
 
-    Raises
-    ------
-    InfeasibleDesignError
-        When the solver proves the LMIs infeasible.
-    SolverError
-        When the solver stops without a solution for another reason.
-    """
+def _check_options(objective: str, margin: float, gain_bound: float | None) -> None:
     if not (np.isfinite(margin) and margin >= 0):
         raise ConfigError(f"synthesize: margin must be finite and >= 0, got {margin!r}")
     if objective not in ("guaranteed_cost", "min_gain", "feasibility"):
         raise ConfigError(
             f"synthesize: objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', got {objective!r}"
         )
+    if gain_bound is not None:
+        if not (np.isfinite(gain_bound) and gain_bound > 0):
+            raise ConfigError(f"synthesize: gain_bound must be finite and > 0, got {gain_bound!r}")
+        if objective == "guaranteed_cost":
+            raise ConfigError("synthesize: gain_bound needs objective 'min_gain' or 'feasibility' (X >= I)")
+
+
+def _make_modeller(formulation: str, solver: str) -> Any:
     if formulation == "clarabel":
         if solver.upper() != "CLARABEL":
             raise ConfigError(f"synthesize: formulation 'clarabel' uses Clarabel; for solver {solver!r} "
                               "use formulation='cvxpy'")
-        modeller: Any = ClarabelModeller()
-    elif formulation == "cvxpy":
-        modeller = CvxpyModeller(solver)
-    else:
-        raise ConfigError(f"synthesize: formulation must be 'clarabel' or 'cvxpy', got {formulation!r}")
+        return ClarabelModeller()
+    if formulation == "cvxpy":
+        return CvxpyModeller(solver)
+    raise ConfigError(f"synthesize: formulation must be 'clarabel' or 'cvxpy', got {formulation!r}")
+
+
+def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegion, objective: str,
+               Q_half: np.ndarray, R_half: np.ndarray, margin: float, x_max: float,
+               gain_bound: float | None) -> tuple[int, list[list[int]]]:
+    """Write the LMIs once, against any modeller; returns the handles of X and of every Gamma_i."""
     n, m = system.n_states, system.n_inputs
-    Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
     eye_n = np.eye(n)
     x_key, X = modeller.symmetric(n)
-    gamma_keys = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
+    gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
     if objective == "guaranteed_cost":
         _, Z = modeller.symmetric(n)
         modeller.psd(X, margin)
@@ -194,7 +171,8 @@ def synthesize(
         modeller.psd(X - eye_n)
         modeller.psd(x_max * eye_n - X)
         modeller.minimize(None)
-    for reg, reg_gammas in zip(system.regions, gamma_keys):
+    skip_44 = _implies_stability(region)
+    for reg, reg_gammas in zip(system.regions, gammas):
         for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
             for B_w in reg.B:
                 M = A_i @ X + B_w @ Gamma_i
@@ -204,23 +182,142 @@ def synthesize(
                         [Q_half @ X, -eye_n, np.zeros((n, m))],
                         [R_half @ Gamma_i, np.zeros((m, n)), -np.eye(m)],
                     ]), margin)
-                else:
+                elif not skip_44:
                     modeller.nsd(M + M.T, margin)  # (44)
                 modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)  # (45)
             if objective == "min_gain":
                 modeller.psd(modeller.bmat([[X, Gamma_i.T], [Gamma_i, modeller.scaled_identity(kappa, m)]]))
+            if gain_bound is not None:  # K X K^T <= g^2 I and X >= I give ||K_i||_2 <= g
+                modeller.psd(modeller.bmat([[X, Gamma_i.T], [Gamma_i, gain_bound**2 * np.eye(m)]]))
+    return x_key, [[key for key, _ in reg_gammas] for reg_gammas in gammas]
 
-    outcome = modeller.solve()
-    raise_for_status(outcome, f"the LMIs (44)-(45) for {region.description}")
+
+def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, objective: str,
+             formulation: str, solver: str) -> StateFeedback:
+    raise_for_status(outcome, what)
     X_val = outcome.values[x_key]
     if X_val is None or not np.all(np.isfinite(X_val)):
         raise SolverError(f"synthesize: the solver reported {outcome.status!r} but returned no usable X")
     X_val = 0.5 * (X_val + X_val.T)
     X_inv = np.linalg.inv(X_val)
-    gains = tuple(np.array([outcome.values[key] @ X_inv for key, _ in reg_gammas]) for reg_gammas in gamma_keys)
+    gains = tuple(np.array([outcome.values[key] @ X_inv for key in keys]) for keys in gamma_keys)
     bound = max(float(np.max(np.linalg.norm(g, ord=2, axis=(1, 2)))) for g in gains)
     return StateFeedback(X=X_val, gains=gains, solver=f"{formulation}:{solver}", status=outcome.status,
                          solve_time_s=outcome.solve_time_s, objective=objective, gain_bound=bound)
+
+
+def synthesize(
+    system: SwitchingPolytopicSystem,
+    region: LMIRegion,
+    *,
+    objective: Objective = "guaranteed_cost",
+    state_weight: np.ndarray | None = None,
+    input_weight: np.ndarray | None = None,
+    margin: float = 1e-6,
+    x_max: float = 1e6,
+    gain_bound: float | None = None,
+    formulation: Literal["clarabel", "cvxpy"] = "clarabel",
+    solver: str = "CLARABEL",
+) -> StateFeedback:
+    """Solve (44)-(45) for a common ``X`` and vertex gains, then recover ``K_i = Gamma_i X^-1``.
+
+    Parameters
+    ----------
+    system
+        Vertex systems of every region.
+    region
+        LMI region for the frozen closed-loop poles (``LMIRegion.halfplane(sigma)`` in the paper).
+        When (45) implies (44) (a half-plane ``Re z < -sigma`` with ``sigma >= 0``), (44) is
+        not passed to the solver; the certificate still checks it.
+    objective
+        ``"guaranteed_cost"`` (default), ``"min_gain"`` or ``"feasibility"``; see the
+        module docstring.
+    state_weight, input_weight
+        ``Q`` (n x n) and ``R`` (m x m), symmetric positive semidefinite, for
+        ``"guaranteed_cost"``; identity when omitted.
+    margin
+        Strictness margin: every LMI ``<= -margin * I``.
+    x_max
+        Upper bound of ``X`` for ``"feasibility"``.
+    gain_bound
+        Require ``||K_i||_2 <= gain_bound`` for every vertex gain (``"min_gain"`` or ``"feasibility"``).
+    formulation
+        ``"clarabel"`` builds Clarabel's conic form directly (fast); ``"cvxpy"``
+        hands the same LMIs to cvxpy with ``solver`` (the reference).
+
+    Raises
+    ------
+    InfeasibleDesignError
+        When the solver proves the LMIs infeasible.
+    SolverError
+        When the solver stops without a solution for another reason.
+    """
+    _check_options(objective, margin, gain_bound)
+    modeller = _make_modeller(formulation, solver)
+    n, m = system.n_states, system.n_inputs
+    Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
+    x_key, gamma_keys = _formulate(modeller, system, region, objective, Q_half, R_half, margin, x_max, gain_bound)
+    outcome = modeller.solve()
+    return _recover(outcome, x_key, gamma_keys, f"the LMIs (44)-(45) for {region.description}", objective,
+                    formulation, solver)
+
+
+class DecayRateFamily:
+    """The LMIs for ``Re z < -sigma`` built once, solved for any ``sigma`` (sweeps, bisection).
+
+    ``sigma`` enters the conic data linearly (the coefficient ``2 sigma`` of ``X`` in (45)),
+    so two builds, at ``sigma = 0`` and ``sigma = 1``, give ``A(sigma) = A0 + sigma (A1 - A0)``
+    for every other value without rebuilding anything.
+    """
+
+    def __init__(self, system: SwitchingPolytopicSystem, *, objective: Objective = "feasibility",
+                 state_weight: np.ndarray | None = None, input_weight: np.ndarray | None = None,
+                 margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None) -> None:
+        _check_options(objective, margin, gain_bound)
+        n, m = system.n_states, system.n_inputs
+        Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
+        self.objective = objective
+        builds = []
+        for sigma in (0.0, 1.0):
+            modeller = ClarabelModeller()
+            keys = _formulate(modeller, system, LMIRegion.halfplane(sigma), objective, Q_half, R_half, margin,
+                              x_max, gain_bound)
+            builds.append((modeller, keys, modeller.assemble()))
+        (self._modeller, (self._x_key, self._gamma_keys), (A0, b, q, cones)), (_, _, (A1, b1, _, cones1)) = builds
+        if cones != cones1 or not np.array_equal(b, b1):
+            raise RuntimeError("DecayRateFamily: the two builds differ in structure")  # cannot happen by construction
+        self._A0, self._dA, self._b, self._q, self._cones = A0, (A1 - A0).tocsc(), b, q, cones
+
+    def solve(self, sigma: float) -> StateFeedback:
+        """Solve for ``Re z < -sigma``; raises :class:`InfeasibleDesignError` when infeasible."""
+        if not (np.isfinite(sigma) and sigma >= 0):
+            raise ConfigError(f"sigma must be a finite number >= 0, got {sigma!r}")
+        A = (self._A0 + sigma * self._dA).tocsc()
+        outcome = self._modeller.solve(data=(A, self._b, self._q, self._cones))
+        return _recover(outcome, self._x_key, self._gamma_keys, f"the LMIs (44)-(45) for Re z < {-sigma:g}",
+                        self.objective, "clarabel", "CLARABEL")
+
+    def max_sigma(self, *, upper: float = 100.0, tol: float = 1e-3) -> tuple[float, StateFeedback]:
+        """Largest feasible ``sigma`` in ``[0, upper]`` by bisection, to ``tol``; with its solution."""
+        from ..errors import InfeasibleDesignError
+
+        try:
+            best = (0.0, self.solve(0.0))
+        except InfeasibleDesignError:
+            raise InfeasibleDesignError("the LMIs are infeasible even for sigma = 0") from None
+        try:
+            return upper, self.solve(upper)
+        except InfeasibleDesignError:
+            pass
+        lo, hi = 0.0, upper
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            try:
+                best = (mid, self.solve(mid))
+                lo = mid
+            except InfeasibleDesignError:
+                hi = mid
+        return best
 
 
 def _weight_root(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:
