@@ -25,7 +25,7 @@ def test_reproduce_writes_every_result(tmp_path, capsys):
     gains = json.loads((out / "gains.json").read_text())
     assert gains["format"] == "omnilpv.design/1"
     assert [np.array(r["K"]).shape for r in gains["regions"]] == [(8, 4, 6)] * 4
-    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporary files
+    assert not list(out.glob(".*.tmp*"))  # atomic writes leave no temporary files
     assert "results written" in capsys.readouterr().out
 
 

@@ -18,7 +18,7 @@ from .design import Design
 from .errors import ConfigError
 from .kernels import BATCH_METRICS, closed_loop_batch
 from .params import RobotParams
-from .simulate import MAX_SAMPLES, _check_positive
+from .simulate import MAX_SAMPLES, _check_positive, check_rate
 from .trajectory import Circle, Trajectory
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -77,6 +77,7 @@ def simulate_batch(
     trajectory = Circle() if trajectory is None else trajectory
     duration = _check_positive("duration", duration, "s")
     rate = _check_positive("rate", rate, "Hz")
+    check_rate(design, rate)
     sizes = {len(x) for x in (initial_states, params) if x is not None}
     if n_runs is not None:
         sizes.add(int(n_runs))

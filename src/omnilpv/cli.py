@@ -7,37 +7,48 @@ Exit status: 0 on success, 2 on bad input (one line on stderr naming the field),
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
+import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from .errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, OmnilpvError
 
-__all__ = ["main", "entry_point"]
+__all__ = ["main", "entry_point", "build_parser"]
+
+_DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost"}
+_SIM_DEFAULTS = {"radius": 2.0, "period": 20.0, "duration": 20.0, "rate": 1000.0}
 
 
 def _add_design_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE", default=None,
                    help="TOML file of robot parameters (Table 1 names: Kt, l, r, R, M, d, J, Bv, Bvn, Bw, "
                         "Cv, Cvn, Cw, u_max); missing keys take the paper's values. Default: the paper's robot.")
-    p.add_argument("--sigma", type=float, default=0.1,
+    p.add_argument("--sigma", type=float, default=None,
                    help="LMI region Re z < -sigma for the closed-loop poles, sigma >= 0 (default: 0.1, the paper's)")
-    p.add_argument("--partition", default="quadrants",
+    p.add_argument("--partition", default=None,
                    help="switching regions of the heading: 'quadrants' (the paper's), 'single' (one polytope; "
                         "infeasible, shown for the record), or an integer N >= 3 of equal sectors (default: quadrants)")
-    p.add_argument("--objective", default="guaranteed_cost", choices=["guaranteed_cost", "min_gain", "feasibility"],
+    p.add_argument("--objective", default=None, choices=["guaranteed_cost", "min_gain", "feasibility"],
                    help="what fixes the scale of the LMI solution: a guaranteed LQ cost (default), the smallest "
                         "vertex gains, or the paper's bare feasibility problem with I <= X <= 1e6 I")
 
 
 def _add_sim_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--radius", type=float, default=2.0, help="circle radius rho [m] (default: 2)")
-    p.add_argument("--period", type=float, default=20.0, help="circle period T [s] (default: 20)")
-    p.add_argument("--duration", type=float, default=20.0, help="simulated time [s] (default: 20)")
-    p.add_argument("--rate", type=float, default=1000.0, help="controller sample rate [Hz] (default: 1000)")
+    p.add_argument("--radius", type=float, default=None, help="circle radius rho [m] (default: 2)")
+    p.add_argument("--period", type=float, default=None, help="circle period T [s] (default: 20)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: 20)")
+    p.add_argument("--rate", type=float, default=None, help="controller sample rate [Hz] (default: 1000)")
     p.add_argument("--engine", default="compiled", choices=["compiled", "numpy"],
                    help="closed-loop engine: compiled numba kernel (default) or the plain NumPy loop")
+
+
+def _add_config(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    p.add_argument("--config", metavar="FILE", required=required, default=None,
+                   help="TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
+                        "It replaces the design and simulation options, which may then not be given.")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,55 +68,89 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sim_options(rep)
 
     des = sub.add_parser("design", help="design and certify a controller, write its gains as JSON",
-                         description="Solve the LMIs (44)-(45), certify the result and write the design file.")
-    des.add_argument("--out", required=True, metavar="FILE", help="design file to write (JSON, omnilpv.design/1)")
+                         description="Solve the LMIs (44)-(45), certify the result and write the design file "
+                                     "(default output: gains.json).")
+    des.add_argument("--out", metavar="FILE", default="gains.json",
+                     help="design file to write (JSON, omnilpv.design/1; default: gains.json)")
+    _add_config(des)
     _add_design_options(des)
 
-    sim = sub.add_parser("simulate", help="simulate a saved design on the circle, write trajectory, metrics, figures",
-                         description="Load a design file (its certificate is checked again), run the closed loop "
-                                     "and write trajectory.csv, metrics.json and Figs. 3-5 into --out.")
-    sim.add_argument("--design", required=True, metavar="FILE", help="design file written by `omnilpv design`")
+    sim = sub.add_parser("simulate", help="simulate a design, write trajectory, metrics and figures",
+                         description="Run the closed loop of a saved design (its certificate is checked again) or "
+                                     "of a config's design, and write trajectory.csv, metrics.json and Figs. 3-5 "
+                                     "into --out.")
+    sim.add_argument("--design", metavar="FILE", default=None,
+                     help="design file written by `omnilpv design`; with --config, the config's robot is simulated "
+                          "with it (a warning if it is not the robot the design was made for)")
     sim.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    _add_config(sim)
     _add_sim_options(sim)
+
+    run = sub.add_parser("run", help="a whole experiment from a TOML file: design, checks, simulation, figures",
+                         description="Design and certify, check the trajectory (feedforward within the saturation, "
+                                     "|omega| within the polytope), simulate, and write gains.json, trajectory.csv, "
+                                     "metrics.json, Figs. 2-5 and an animation (robot.gif) into --out (default: "
+                                     "results/).")
+    _add_config(run, required=True)
+    run.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
+    run.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
     return parser
 
 
-def _design_from_args(args: argparse.Namespace):  # type: ignore[no-untyped-def]
-    from .design import design
+def _given(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
+    return [f"--{n}" for n in names if getattr(args, n, None) is not None]
+
+
+def _experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: ignore[no-untyped-def]
+    """An Experiment from --config, or from the individual options (the paper's run by default)."""
+    from .experiment import Experiment
     from .params import RobotParams
-
-    params = RobotParams.paper() if args.params is None else RobotParams.from_toml(args.params)
-    partition: str | int = args.partition
-    if isinstance(partition, str) and partition.isdigit():
-        partition = int(partition)
-    return design(params, sigma=args.sigma, partition=partition, objective=args.objective)
-
-
-def _simulate_and_write(design_obj, args: argparse.Namespace, out: Path, progress, extra: dict) -> None:  # type: ignore[no-untyped-def]
-    from .io import write_json
-    from .plots import figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
-    from .simulate import simulate
     from .trajectory import Circle
 
-    progress.set_description("simulating")
-    result = simulate(design_obj, Circle(radius=args.radius, period=args.period), duration=args.duration,
-                      rate=args.rate, engine=args.engine)
-    progress.update()
+    if getattr(args, "config", None) is not None:
+        mixed = _given(args, list(_DESIGN_DEFAULTS) + (list(_SIM_DEFAULTS) if with_sim else []))
+        if mixed:
+            raise ConfigError(f"--config replaces {', '.join(mixed)}: put those values in the config file")
+        return Experiment.from_toml(args.config)
+    opt = lambda name, defaults: defaults[name] if getattr(args, name, None) is None else getattr(args, name)  # noqa: E731
+    params = RobotParams.paper() if getattr(args, "params", None) is None else RobotParams.from_toml(args.params)
+    partition: Any = opt("partition", _DESIGN_DEFAULTS)
+    if isinstance(partition, str) and partition.isdigit():
+        partition = int(partition)
+    kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", _DESIGN_DEFAULTS), partition=partition,
+                              objective=opt("objective", _DESIGN_DEFAULTS))
+    if with_sim:
+        kw.update(trajectory=Circle(radius=opt("radius", _SIM_DEFAULTS), period=opt("period", _SIM_DEFAULTS)),
+                  duration=opt("duration", _SIM_DEFAULTS), rate=opt("rate", _SIM_DEFAULTS),
+                  source="command line")
+    return Experiment(**kw)
+
+
+def _write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any], *,  # type: ignore[no-untyped-def]
+               polytopes: bool, animation: bool) -> None:
+    from .io import write_json
+    from .plots import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
+
     progress.set_description("writing results")
     result.to_csv(out / "trajectory.csv")
     metrics = dict(result.metrics)
     metrics["certificate"] = design_obj.certificate.to_dict()
     metrics["synthesis_time_s"] = design_obj.synthesis_time_s
     metrics["max_vertex_gain"] = design_obj.max_gain
-    metrics["rate_hz"] = args.rate
+    metrics["rate_hz"] = exp.rate
+    metrics["trajectory"] = exp.trajectory.to_dict()
     metrics.update(extra)
     write_json(out / "metrics.json", metrics)
     progress.update()
     progress.set_description("drawing figures")
-    save_figure(figure_polytopes(design_obj.partition), out / "fig2_polytopes")
+    if polytopes:
+        save_figure(figure_polytopes(design_obj.partition), out / "fig2_polytopes")
     save_figure(figure_paths(result), out / "fig3_paths")
     save_figure(figure_errors(result), out / "fig4_errors")
-    save_figure(figure_inputs(result, design_obj.params.u_max), out / "fig5_inputs")
+    save_figure(figure_inputs(result, exp.params.u_max), out / "fig5_inputs")
+    if animation:
+        progress.set_description("animating")
+        animate_run(result, exp.params.d, out / "robot.gif")
     progress.update()
     m = result.metrics
     progress.write(
@@ -115,40 +160,74 @@ def _simulate_and_write(design_obj, args: argparse.Namespace, out: Path, progres
     )
 
 
+def _design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "compiled"):  # type: ignore[no-untyped-def]
+    progress.set_description("checking trajectory")
+    check = exp.check()
+    progress.update()
+    progress.set_description("designing")
+    start = time.perf_counter()
+    d = exp.make_design()
+    design_wall = time.perf_counter() - start
+    d.save(out / "gains.json")
+    progress.update()
+    progress.set_description("simulating")
+    result = exp.run(d, engine=engine)
+    progress.update()
+    _write_run(d, exp, result, out, progress, {"design_wall_time_s": design_wall, "trajectory_check": check.to_dict()},
+               polytopes=True, animation=animation)
+    return d, result
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     from tqdm import tqdm
 
     args = build_parser().parse_args(argv)
+    bar = lambda total, desc: tqdm(total=total, desc=desc, unit="step", file=sys.stderr)  # noqa: E731
     try:
-        if args.command == "reproduce":
+        if args.command in ("reproduce", "run"):
+            exp = _experiment_from_args(args, with_sim=True)
             out = Path(args.out)
-            with tqdm(total=5, desc="designing", unit="step", file=sys.stderr) as progress:
-                start = time.perf_counter()
-                d = _design_from_args(args)
-                progress.update()
-                progress.set_description("saving design")
-                d.save(out / "gains.json")
-                progress.update()
-                _simulate_and_write(d, args, out, progress, {"design_wall_time_s": time.perf_counter() - start})
+            with bar(5, "starting") as progress:
+                _design_and_run(exp, out, progress, animation=args.command == "run" and not args.no_animation,
+                                engine=getattr(args, "engine", "compiled"))
             print(f"results written to {out}/")
         elif args.command == "design":
-            with tqdm(total=1, desc="designing and certifying", unit="step", file=sys.stderr) as progress:
-                d = _design_from_args(args)
+            exp = _experiment_from_args(args, with_sim=False)
+            with bar(1, "designing and certifying") as progress:
+                d = exp.make_design()
                 d.save(args.out)
                 progress.update()
             c = d.certificate
             print(f"certified design written to {args.out}: max vertex gain {d.max_gain:.4g}, "
                   f"margins (44) {c.max_eig_stability_lmi:.3g}, (45) {c.max_eig_region_lmi:.3g}, "
-                  f"sampled Re(lambda) <= {c.max_sampled_real_part:.4g}")
+                  f"sampled Re(lambda) <= {c.max_sampled_real_part:.4g}, rate >= {d.min_rate_hz:.0f} Hz")
         elif args.command == "simulate":
             from .design import Design
 
+            if args.design is None and args.config is None:
+                raise ConfigError("simulate needs --design FILE, --config FILE, or both")
+            exp = _experiment_from_args(args, with_sim=True)
             out = Path(args.out)
-            with tqdm(total=4, desc="loading design", unit="step", file=sys.stderr) as progress:
-                d = Design.load(args.design)
+            with bar(4, "loading design") as progress:
+                if args.design is None:
+                    progress.write("no --design given: designing from the config")
+                    d = exp.make_design()
+                else:
+                    d = Design.load(args.design)
+                    if args.config is not None and d.params != exp.params:
+                        message = (f"design {args.design!r} was made for another robot (spec sha256 "
+                                   f"{d.spec_sha256[:12]}); simulating the config's robot with it")
+                        warnings.warn(message, stacklevel=1)
+                        progress.write(f"omnilpv: warning: {message}")
+                if args.config is None:
+                    exp = dataclasses.replace(exp, params=d.params)
+                exp.check()
                 progress.update()
-                _simulate_and_write(d, args, out, progress, {})
+                progress.set_description("simulating")
+                result = exp.run(d, engine=args.engine)
+                progress.update()
+                _write_run(d, exp, result, out, progress, {}, polytopes=True, animation=False)
             print(f"results written to {out}/")
     except (ConfigError, DesignFileError, InfeasibleDesignError, CertificateError) as exc:
         print(f"omnilpv: error: {exc}", file=sys.stderr)

@@ -9,6 +9,7 @@ on the vertices and on a dense sampling of the true parameter set
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -34,8 +35,10 @@ __all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weight
 DESIGN_FORMAT = "omnilpv.design/1"
 
 #: Acceptable sizes for Bryson's rule (``Q = diag(1/e_max^2)``, ``R = I / u_max^2``):
-#: position 0.1 m, velocity 0.5 m/s, heading 0.1 rad, angular rate 1 rad/s.
-DEFAULT_ERROR_SCALES = (0.1, 0.5, 0.1, 1.0)
+#: position 0.1 m and heading 0.1 rad; velocities unweighted (``inf``), which keeps Q of
+#: rank 3 and the cost LMIs small (13 x 13 instead of 16 x 16: about three times faster,
+#: with the same closed loop on the paper's run to within 0.1 mm).
+DEFAULT_ERROR_SCALES = (0.1, math.inf, 0.1, math.inf)
 
 
 def bryson_weights(u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES
@@ -113,6 +116,29 @@ class Design:
         return GainSchedule(self.box, self.partition, self.gains)
 
     @property
+    def min_rate_hz(self) -> float:
+        """Lowest controller rate this design accepts: ``max |lambda|`` of its frozen closed loops.
+
+        The sampled loop holds each input for ``dt``; with ``dt |lambda| <= 1`` the hold's
+        lag stays small against the fastest closed-loop mode. (On the paper's design the
+        loop still converges at 80 Hz and breaks down near 50 Hz, ``dt |lambda| = 2.5``.)
+        """
+        fastest = self.certificate.max_sampled_abs_eig
+        return float(fastest) if np.isfinite(fastest) else 0.0
+
+    @property
+    def spec(self) -> dict[str, Any]:
+        """What the design was made for, besides the robot."""
+        return {"sigma": self.sigma, "partition": self.partition.name, "n_regions": self.partition.n_regions,
+                "objective": self.objective, "theta_box": np.column_stack([self.box.lower, self.box.upper]).tolist()}
+
+    @property
+    def spec_sha256(self) -> str:
+        """SHA-256 of the robot parameters and the specification: compare before reusing a design."""
+        return hashlib.sha256(json.dumps({"params": self.params.to_dict(), "spec": self.spec},
+                                         sort_keys=True).encode()).hexdigest()
+
+    @property
     def max_gain(self) -> float:
         """Largest absolute entry of any vertex gain [V per unit of error]."""
         return float(np.max(np.abs(self.gains)))
@@ -131,6 +157,9 @@ class Design:
             "certificate": self.certificate.to_dict(),
             "convention": "du = K e, u = sat(u^r - du); e = q_r - q; q = (x, vx, y, vy, theta, omega); "
                           "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3",
+            "spec": self.spec,
+            "spec_sha256": self.spec_sha256,
+            "min_rate_hz": self.min_rate_hz,
             "sha256": _digest(numbers),
         }
 
@@ -280,7 +309,8 @@ def design(
     omega_max
         Angular-speed bound of the ``th2, th3`` box; ``omega_bar`` of Section 5 by default.
     error_scales
-        Acceptable (position [m], velocity [m/s], heading [rad], angular rate [rad/s]).
+        Acceptable (position [m], velocity [m/s], heading [rad], angular rate [rad/s]);
+        ``inf`` leaves that error out of the cost.
     margin, formulation, solver
         Passed to :func:`omnilpv.lpv.synthesize`.
 
@@ -295,10 +325,24 @@ def design(
     if not isinstance(params, RobotParams):
         raise ConfigError(f"params must be a RobotParams, got {type(params).__name__}")
     sigma = _check_sigma(sigma)
+    make_partition(partition)  # validates
+    if omega_max is not None and (isinstance(omega_max, bool) or not isinstance(omega_max, (int, float))
+                                  or not (math.isfinite(omega_max) and omega_max >= 0)):
+        raise ConfigError(f"omega_max must be a finite number >= 0 rad/s, got {omega_max!r}")
+    scales = tuple(float(v) for v in error_scales)
+    if len(scales) != 4 or not all(v > 0 for v in scales) or all(math.isinf(v) for v in scales):
+        raise ConfigError(f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
+                          f"at least one finite, got {error_scales!r}")
+    return _design_cached(params, sigma, partition, objective, omega_max, scales, margin, formulation, solver)
+
+
+@functools.lru_cache(maxsize=16)
+def _design_cached(params: RobotParams, sigma: float, partition: Any, objective: str, omega_max: float | None,
+                   error_scales: tuple[float, float, float, float], margin: float, formulation: str,
+                   solver: str) -> Design:
+    """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
     co = params.coefficients()
-    if omega_max is not None and not (math.isfinite(omega_max) and omega_max >= 0):
-        raise ConfigError(f"omega_max must be a finite number >= 0 rad/s, got {omega_max!r}")
     box = theta_box(co, omega_max=omega_max)
     system = polytopic_system(co, box, part)
     Q, R = bryson_weights(co.u_max, error_scales)

@@ -119,3 +119,54 @@ def paper_figures(result: Result, partition: CirclePartition, u_max: float, out_
     written += save_figure(figure_errors(result), out / "fig4_errors")
     written += save_figure(figure_inputs(result, u_max), out / "fig5_inputs")
     return written
+
+
+def animate_run(result: Result, half_width: float, path: str | Path, *, frames: int = 80, fps: int = 10) -> Path:
+    """A GIF of the robot body and its four wheels following the path (drawn to scale).
+
+    ``half_width`` is the distance ``d`` from the centre to the wheels [m].
+    """
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    idx = np.linspace(0, len(result.t) - 1, frames).astype(int)
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.plot(result.desired[:, 0], result.desired[:, 1], "k-", lw=1.5, label="desired")
+    trail, = ax.plot([], [], "b-", lw=1, label="robot")
+    body, = ax.plot([], [], "b-", lw=1.5)
+    wheels = [ax.plot([], [], "r-", lw=3)[0] for _ in range(4)]
+    front, = ax.plot([], [], "g-", lw=1.5)
+    label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=8)
+    xs = np.concatenate([result.desired[:, 0], result.q[:, 0]])
+    ys = np.concatenate([result.desired[:, 1], result.q[:, 2]])
+    pad = 3 * half_width + 0.1
+    ax.set_xlim(xs.min() - pad, xs.max() + pad)
+    ax.set_ylim(ys.min() - pad, ys.max() + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    d = half_width
+    square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * d
+    # wheels 1, 3 on the front axis (rolling along it), wheels 0, 2 on the normal: the "+" layout
+    wheel_segments = [np.array([[-0.4 * d, d], [0.4 * d, d]]), np.array([[d, -0.4 * d], [d, 0.4 * d]]),
+                      np.array([[-0.4 * d, -d], [0.4 * d, -d]]), np.array([[-d, -0.4 * d], [-d, 0.4 * d]])]
+
+    def draw(k: int):  # type: ignore[no-untyped-def]
+        i = idx[k]
+        x, y, th = result.q[i, 0], result.q[i, 2], result.q[i, 4]
+        rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        place = lambda pts: pts @ rot.T + np.array([x, y])  # noqa: E731
+        body.set_data(*place(square).T)
+        for w, seg in zip(wheels, wheel_segments):
+            w.set_data(*place(seg).T)
+        front.set_data(*place(np.array([[0, 0], [1.5 * d, 0]])).T)
+        trail.set_data(result.q[: i + 1, 0], result.q[: i + 1, 2])
+        label.set_text(f"t = {result.t[i]:.1f} s")
+        return [body, trail, front, label, *wheels]
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    out = atomic_write(Path(path), lambda p: anim.save(p, writer=PillowWriter(fps=fps)))
+    plt.close(fig)
+    return out

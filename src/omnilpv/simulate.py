@@ -100,6 +100,16 @@ def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarr
     return arr
 
 
+def check_rate(design: Design, rate: float) -> None:
+    """Refuse a controller rate below the design's bound :attr:`Design.min_rate_hz`."""
+    if rate < design.min_rate_hz:
+        raise ConfigError(
+            f"rate {rate:g} Hz is too low for this design: its fastest frozen closed-loop pole has "
+            f"|lambda| = {design.min_rate_hz:.4g} rad/s and the sampled loop needs rate >= |lambda| "
+            f"(dt |lambda| <= 1), i.e. rate >= {math.ceil(design.min_rate_hz):g} Hz"
+        )
+
+
 def simulate(
     design: Design,
     trajectory: Trajectory | None = None,
@@ -145,6 +155,7 @@ def simulate(
     n_samples = int(round(duration * rate))
     if n_samples < 1 or n_samples > MAX_SAMPLES:
         raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n_samples}")
+    check_rate(design, rate)
     if engine not in ("compiled", "numpy"):
         raise ConfigError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
     plant = design.params if plant is None else plant

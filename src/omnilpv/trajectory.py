@@ -1,25 +1,174 @@
 """Desired trajectories: position, heading and their first two derivatives at any time.
 
-The paper tracks the circle (14)-(16); its derivatives are (17)-(22).
+The paper tracks the circle (14)-(16), whose derivatives are (17)-(22). Beyond it:
+a lemniscate (figure-eight), a rounded rectangle, a C^2 spline through waypoints
+with a time law, and samples from a CSV file (smoothed). The robot is holonomic,
+so the heading is independent of the path: constant, its own profile, or tangent
+to the path.
+
+Every trajectory gives ``evaluate(t) -> (p, dp, ddp)`` with ``p = (x_d, y_d, theta_d)``,
+arrays of shape ``(3,) + t.shape``; that is all the feedforward (23)-(26) needs.
 """
 
 from __future__ import annotations
 
+import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
 from .errors import ConfigError
 
-__all__ = ["Trajectory", "Circle"]
+__all__ = [
+    "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory",
+    "Heading", "ConstantHeading", "RateHeading", "SineHeading", "TangentHeading", "parse_heading",
+]
 
+
+def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{owner}: {name} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ConfigError(f"{owner}: {name} must be > 0, got {value!r}")
+    return float(value)
+
+
+# -- headings ----------------------------------------------------------------------
+
+class Heading:
+    """How the desired heading follows the path. ``evaluate`` gets the planar derivatives ``(2, ...)`` each."""
+
+    def evaluate(self, t: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def to_dict(self) -> Any:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class ConstantHeading(Heading):
+    """``theta_d = value`` [rad]."""
+
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite_number("ConstantHeading", "value", self.value)
+
+    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+        z = np.zeros_like(t)
+        return z + self.value, z, z
+
+    def to_dict(self) -> Any:
+        return self.value
+
+
+@dataclass(frozen=True)
+class RateHeading(Heading):
+    """``theta_d = initial + rate * t`` (the paper's circle has ``rate = 2 pi / T``)."""
+
+    initial: float = 0.0
+    rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite_number("RateHeading", "initial", self.initial)
+        _finite_number("RateHeading", "rate", self.rate)
+
+    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+        z = np.zeros_like(t)
+        return self.initial + self.rate * t, z + self.rate, z
+
+    def to_dict(self) -> Any:
+        return {"kind": "rate", "initial": self.initial, "rate": self.rate}
+
+
+@dataclass(frozen=True)
+class SineHeading(Heading):
+    """``theta_d = mean + amplitude sin(2 pi t / period)``."""
+
+    mean: float = 0.0
+    amplitude: float = 0.5
+    period: float = 10.0
+
+    def __post_init__(self) -> None:
+        _finite_number("SineHeading", "mean", self.mean)
+        _finite_number("SineHeading", "amplitude", self.amplitude)
+        _finite_number("SineHeading", "period", self.period, positive=True)
+
+    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+        w = 2 * math.pi / self.period
+        return (self.mean + self.amplitude * np.sin(w * t), self.amplitude * w * np.cos(w * t),
+                -self.amplitude * w * w * np.sin(w * t))
+
+    def to_dict(self) -> Any:
+        return {"kind": "sine", "mean": self.mean, "amplitude": self.amplitude, "period": self.period}
+
+
+@dataclass(frozen=True)
+class TangentHeading(Heading):
+    """``theta_d = atan2(y', x') + offset``: the robot's front along the velocity.
+
+    ``theta' = (x' y'' - y' x'') / v^2`` and its derivative need the path's third
+    derivative; both are undefined where the speed ``v`` is zero.
+    """
+
+    offset: float = 0.0
+    min_speed: float = 1e-6
+
+    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+        vx, vy = d1
+        ax, ay = d2
+        jx, jy = d3
+        v2 = vx * vx + vy * vy
+        if np.any(np.sqrt(v2) < self.min_speed):
+            where = np.atleast_1d(t)[np.flatnonzero(np.atleast_1d(np.sqrt(v2)) < self.min_speed)[0]]
+            raise ConfigError(
+                f"trajectory: a tangent heading needs a moving path, but the speed is zero at t = {where:g} s; "
+                "use a constant heading or a path that never stops"
+            )
+        cross = vx * ay - vy * ax
+        dot = vx * ax + vy * ay
+        theta = np.unwrap(np.arctan2(vy, vx).ravel()).reshape(np.shape(vx)) + self.offset
+        rate = cross / v2
+        accel = ((vx * jy - vy * jx) * v2 - cross * 2.0 * dot) / (v2 * v2)
+        return theta, rate, accel
+
+    def to_dict(self) -> Any:
+        return "tangent" if self.offset == 0.0 else {"kind": "tangent", "offset": self.offset}
+
+
+def parse_heading(spec: Any, *, owner: str = "trajectory") -> Heading:
+    """``"tangent"``, a number (constant, rad), or a table ``{kind = "rate"|"sine"|"tangent", ...}``."""
+    if isinstance(spec, Heading):
+        return spec
+    if spec == "tangent":
+        return TangentHeading()
+    if isinstance(spec, (int, float)) and not isinstance(spec, bool):
+        return ConstantHeading(float(spec))
+    if isinstance(spec, dict):
+        kinds = {"rate": RateHeading, "sine": SineHeading, "tangent": TangentHeading, "constant": ConstantHeading}
+        spec = dict(spec)
+        kind = spec.pop("kind", None)
+        if kind not in kinds:
+            raise ConfigError(f"{owner}: heading.kind must be one of {sorted(kinds)}, got {kind!r}")
+        cls = kinds[kind]
+        allowed = set(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+        unknown = sorted(set(spec) - allowed)
+        if unknown:
+            raise ConfigError(f"{owner}: unknown heading key(s) {unknown} for kind {kind!r}; allowed: {sorted(allowed)}")
+        return cls(**spec)
+    raise ConfigError(f"{owner}: heading must be 'tangent', a number [rad] or a table with a kind, got {spec!r}")
+
+
+# -- trajectories ------------------------------------------------------------------
 
 class Trajectory:
-    """Base class: a C^2 desired path ``p(t) = (x_d, y_d, theta_d)``.
+    """Base class: a desired path ``p(t) = (x_d, y_d, theta_d)`` with two derivatives.
 
-    Subclasses implement :meth:`evaluate`; everything else (sampling on a grid,
-    the initial reference state) is derived from it.
+    Subclasses implement :meth:`evaluate`; everything else is derived from it.
     """
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -35,12 +184,28 @@ class Trajectory:
         """The reference model's initial state: the desired state at ``t = 0`` (Section 5)."""
         return self.state(0.0)
 
-    def to_dict(self) -> dict[str, object]:
+    def to_dict(self) -> dict[str, Any]:
         raise NotImplementedError
 
 
+class PlanarPath(Trajectory):
+    """A path given by ``(x, y)`` and three derivatives, with a :class:`Heading`."""
+
+    heading: Heading
+
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(xy, xy', xy'', xy''')``, each of shape ``(2,) + t.shape``."""
+        raise NotImplementedError
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        xy, d1, d2, d3 = self.planar(t)
+        th, dth, ddth = self.heading.evaluate(t, d1, d2, d3)
+        return (np.stack([xy[0], xy[1], th]), np.stack([d1[0], d1[1], dth]), np.stack([d2[0], d2[1], ddth]))
+
+
 @dataclass(frozen=True)
-class Circle(Trajectory):
+class Circle(PlanarPath):
     """The circle (14)-(16): ``x = rho cos(2 pi t / T)``, ``y = rho sin(.)``, ``theta = 2 pi t / T``.
 
     Parameters
@@ -48,47 +213,405 @@ class Circle(Trajectory):
     radius : float
         ``rho`` [m], > 0.
     period : float
-        ``T`` [s], time of one revolution, > 0. Negative periods are not allowed;
-        use ``clockwise=True`` to go round the other way.
+        ``T`` [s], time of one revolution, > 0. Use ``clockwise=True`` to go round the other way.
     clockwise : bool
-        Reverse the direction of travel (and of rotation).
+        Reverse the direction of travel (and of the paper's rotation).
     heading_offset : float
-        Constant added to the heading, ``theta_d = 2 pi t / T + offset`` [rad]. The
+        Constant added to the paper's heading, ``theta_d = 2 pi t / T + offset`` [rad]. The
         paper's 0 keeps the robot's front velocity at zero all the way round (its
         Coulomb sign flips constantly); any other value gives velocities whose signs
         never change.
+    heading : Heading, str, number or None
+        Replace the paper's heading (``None``) by another one, e.g. ``"tangent"`` or ``0.0``.
     """
 
     radius: float = 2.0
     period: float = 20.0
     clockwise: bool = False
     heading_offset: float = 0.0
+    heading: Any = None
 
     def __post_init__(self) -> None:
-        for name in ("radius", "period"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ConfigError(f"Circle: {name} must be a finite number > 0, got {value!r}")
-        if isinstance(self.heading_offset, bool) or not isinstance(self.heading_offset, (int, float)) \
-                or not math.isfinite(self.heading_offset):
-            raise ConfigError(f"Circle: heading_offset must be a finite number [rad], got {self.heading_offset!r}")
+        _finite_number("Circle", "radius", self.radius, positive=True)
+        _finite_number("Circle", "period", self.period, positive=True)
+        _finite_number("Circle", "heading_offset", self.heading_offset)
+        if not isinstance(self.clockwise, bool):
+            raise ConfigError(f"Circle: clockwise must be true or false, got {self.clockwise!r}")
+        heading = (RateHeading(self.heading_offset, self.angular_rate) if self.heading is None
+                   else parse_heading(self.heading, owner="Circle"))
+        object.__setattr__(self, "heading", heading)
 
     @property
     def angular_rate(self) -> float:
         """``2 pi / T`` [rad/s], signed by the direction."""
         return (-1.0 if self.clockwise else 1.0) * 2.0 * math.pi / self.period
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = np.asarray(t, dtype=float)
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         w, rho = self.angular_rate, self.radius
-        phase = w * t
-        s, c = np.sin(phase), np.cos(phase)
-        zero = np.zeros_like(t)
-        p = np.stack([rho * c, rho * s, phase + self.heading_offset])  # (14)-(16)
-        dp = np.stack([-rho * w * s, rho * w * c, zero + w])  # (17)-(19)
-        ddp = np.stack([-rho * w**2 * c, -rho * w**2 * s, zero])  # (20)-(22)
-        return p, dp, ddp
+        s, c = np.sin(w * t), np.cos(w * t)
+        return (np.stack([rho * c, rho * s]),  # (14), (15)
+                np.stack([-rho * w * s, rho * w * c]),  # (17), (18)
+                np.stack([-rho * w**2 * c, -rho * w**2 * s]),  # (20), (21)
+                np.stack([rho * w**3 * s, -rho * w**3 * c]))
 
-    def to_dict(self) -> dict[str, object]:
+    def to_dict(self) -> dict[str, Any]:
         return {"kind": "circle", "radius": self.radius, "period": self.period, "clockwise": self.clockwise,
-                "heading_offset": self.heading_offset}
+                "heading": self.heading.to_dict()}
+
+
+@dataclass(frozen=True)
+class Lemniscate(PlanarPath):
+    """Figure-eight ``x = cx + a sin(w t)``, ``y = cy + (b / 2) sin(2 w t)``, ``w = 2 pi / period``."""
+
+    a: float = 2.0
+    b: float = 2.0
+    period: float = 30.0
+    center: tuple[float, float] = (0.0, 0.0)
+    heading: Any = 0.0
+
+    def __post_init__(self) -> None:
+        _finite_number("Lemniscate", "a", self.a, positive=True)
+        _finite_number("Lemniscate", "b", self.b, positive=True)
+        _finite_number("Lemniscate", "period", self.period, positive=True)
+        center = tuple(self.center)
+        if len(center) != 2:
+            raise ConfigError(f"Lemniscate: center must be two numbers [m], got {self.center!r}")
+        for v in center:
+            _finite_number("Lemniscate", "center", v)
+        object.__setattr__(self, "center", (float(center[0]), float(center[1])))
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner="Lemniscate"))
+
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        w, a, h = 2 * math.pi / self.period, self.a, self.b / 2.0
+        s1, c1, s2, c2 = np.sin(w * t), np.cos(w * t), np.sin(2 * w * t), np.cos(2 * w * t)
+        return (np.stack([self.center[0] + a * s1, self.center[1] + h * s2]),
+                np.stack([a * w * c1, 2 * h * w * c2]),
+                np.stack([-a * w**2 * s1, -4 * h * w**2 * s2]),
+                np.stack([-a * w**3 * c1, -8 * h * w**3 * c2]))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "lemniscate", "a": self.a, "b": self.b, "period": self.period, "center": list(self.center),
+                "heading": self.heading.to_dict()}
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointSpline(PlanarPath):
+    """A C^2 cubic spline through waypoints, with a time law.
+
+    Parameters
+    ----------
+    waypoints : (k, 2) array
+        Points ``(x, y)`` [m], consecutive ones distinct; at least 2 (3 when closed).
+    times : (k,) array, optional
+        Strictly increasing times of the waypoints [s]; by default from ``speed``
+        and the chord lengths (``times[0] = 0``).
+    speed : float
+        Nominal speed [m/s] for the default time law.
+    closed : bool
+        Join the last waypoint to the first (periodic spline, periodic in time).
+    boundary : "clamped" or "natural"
+        Open paths only: start and stop at rest (default), or with zero curvature.
+    heading
+        ``"tangent"``, a number (constant [rad]) or a :class:`Heading`.
+
+    After the last time an open path rests at its last point.
+    """
+
+    waypoints: Any
+    times: Any = None
+    speed: float = 0.5
+    closed: bool = False
+    boundary: str = "clamped"
+    heading: Any = 0.0
+    _spline: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        from scipy.interpolate import CubicSpline
+
+        pts = np.asarray(self.waypoints, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < (3 if self.closed else 2):
+            raise ConfigError(f"WaypointSpline: waypoints must be a list of at least {3 if self.closed else 2} "
+                              f"[x, y] pairs, got shape {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise ConfigError("WaypointSpline: waypoints must be finite numbers")
+        if self.boundary not in ("clamped", "natural"):
+            raise ConfigError(f"WaypointSpline: boundary must be 'clamped' or 'natural', got {self.boundary!r}")
+        if self.closed:
+            pts = np.vstack([pts, pts[:1]]) if not np.allclose(pts[0], pts[-1]) else pts
+        chords = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        if np.any(chords <= 1e-9):
+            k = int(np.flatnonzero(chords <= 1e-9)[0])
+            raise ConfigError(f"WaypointSpline: waypoints {k} and {k + 1} coincide; the path's derivatives "
+                              "would not exist there: remove the duplicate")
+        if self.times is None:
+            speed = _finite_number("WaypointSpline", "speed", self.speed, positive=True)
+            times = np.concatenate([[0.0], np.cumsum(chords) / speed])
+        else:
+            times = np.asarray(self.times, dtype=float)
+            if self.closed and times.shape[0] == pts.shape[0] - 1:
+                raise ConfigError("WaypointSpline: a closed path needs one more time than waypoints (the return)")
+            if times.shape != (pts.shape[0],) or not np.all(np.isfinite(times)):
+                raise ConfigError(f"WaypointSpline: times must be {pts.shape[0]} finite numbers, got {self.times!r}")
+            if np.any(np.diff(times) <= 0):
+                raise ConfigError("WaypointSpline: times must be strictly increasing")
+        bc = "periodic" if self.closed else self.boundary
+        spline = CubicSpline(times, pts, axis=0, bc_type=bc)
+        object.__setattr__(self, "waypoints", pts)
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "_spline", spline)
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner="WaypointSpline"))
+
+    @property
+    def duration(self) -> float:
+        """Time of the last waypoint (one lap for a closed path) [s]."""
+        return float(self.times[-1] - self.times[0])
+
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        t0, t1 = self.times[0], self.times[-1]
+        if self.closed:
+            tau = t0 + np.mod(t - t0, t1 - t0)
+            beyond = np.zeros(np.shape(t), dtype=bool)
+        else:
+            tau = np.clip(t, t0, t1)
+            beyond = (t < t0) | (t > t1)
+        out = [np.moveaxis(self._spline(tau, nu), -1, 0) for nu in range(4)]
+        for k in (1, 2, 3):  # at rest outside the time range of an open path
+            out[k] = np.where(beyond, 0.0, out[k])
+        return out[0], out[1], out[2], out[3]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "waypoints", "waypoints": self.waypoints.tolist(), "times": self.times.tolist(),
+                "closed": self.closed, "boundary": self.boundary, "heading": self.heading.to_dict()}
+
+
+# A corner that turns by pi/2 over the length L with curvature kappa(s) = (pi/L) sin^2(pi s/L):
+# curvature and its derivative vanish at both ends, so straights and corners join with a
+# continuous acceleration and jerk (the feedforward, and a tangent heading's angular
+# acceleration, stay continuous; a circular arc would make them jump).
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(6)
+_CORNER_GRID = 1024
+
+
+def _unit_corner_angle(u: np.ndarray) -> np.ndarray:
+    return np.pi * u / 2.0 - np.sin(2.0 * np.pi * u) / 4.0
+
+
+def _gauss_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``int_a^b (cos phi(u), sin phi(u)) du`` by 6-point Gauss-Legendre, shape ``(2,) + a.shape``."""
+    half, mid = (b - a) / 2.0, (b + a) / 2.0
+    nodes = mid[..., None] + half[..., None] * _GAUSS_X
+    phi = _unit_corner_angle(nodes)
+    return np.stack([np.sum(np.cos(phi) * _GAUSS_W, -1) * half, np.sum(np.sin(phi) * _GAUSS_W, -1) * half])
+
+
+_CORNER_KNOTS = np.linspace(0.0, 1.0, _CORNER_GRID + 1)
+_CORNER_TABLE = np.concatenate(
+    [np.zeros((2, 1)), np.cumsum(_gauss_integral(_CORNER_KNOTS[:-1], _CORNER_KNOTS[1:]), axis=1)], axis=1)
+#: Displacement of the unit corner along each axis (by symmetry the same on both).
+_CORNER_EXTENT = float(_CORNER_TABLE[0, -1])
+
+
+def _unit_corner_position(u: np.ndarray) -> np.ndarray:
+    j = np.clip((u * _CORNER_GRID).astype(int), 0, _CORNER_GRID - 1)
+    return _CORNER_TABLE[:, j] + _gauss_integral(_CORNER_KNOTS[j], u)
+
+
+@dataclass(frozen=True, eq=False)
+class RoundedRectangle(PlanarPath):
+    """A rectangle with rounded corners, driven counter-clockwise at constant ``speed``.
+
+    It starts at the middle of the bottom edge heading +x. Each corner turns by pi/2
+    with a curvature that rises and falls smoothly (``kappa ~ sin^2``) and spans
+    ``corner_radius`` along both sides, so the path is C^3: its acceleration and jerk,
+    hence the feedforward, are continuous (at the cost of a corner slightly tighter in
+    the middle than a circular arc: peak curvature 1.84 / corner_radius).
+    """
+
+    width: float = 3.0
+    height: float = 2.0
+    corner_radius: float = 0.5
+    speed: float = 0.4
+    center: tuple[float, float] = (0.0, 0.0)
+    heading: Any = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "corner_radius", "speed"):
+            _finite_number("RoundedRectangle", name, getattr(self, name), positive=True)
+        if 2 * self.corner_radius > min(self.width, self.height):
+            raise ConfigError(f"RoundedRectangle: corner_radius must be at most half the shorter side "
+                              f"({min(self.width, self.height) / 2:g} m), got {self.corner_radius!r}")
+        center = tuple(self.center)
+        if len(center) != 2:
+            raise ConfigError(f"RoundedRectangle: center must be two numbers [m], got {self.center!r}")
+        object.__setattr__(self, "center", tuple(_finite_number("RoundedRectangle", "center", v) for v in center))
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner="RoundedRectangle"))
+
+    @property
+    def corner_length(self) -> float:
+        return self.corner_radius / _CORNER_EXTENT
+
+    @property
+    def perimeter(self) -> float:
+        return 2 * (self.width - 2 * self.corner_radius) + 2 * (self.height - 2 * self.corner_radius) \
+            + 4 * self.corner_length
+
+    @property
+    def duration(self) -> float:
+        """Time of one lap [s]."""
+        return self.perimeter / self.speed
+
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        w, h, r, v, L = self.width, self.height, self.corner_radius, self.speed, self.corner_length
+        s = np.mod(v * np.asarray(t, dtype=float), self.perimeter)
+        # segments: (length, is corner, start point, direction index k: heading k pi/2)
+        straights = [w / 2 - r, h - 2 * r, w - 2 * r, h - 2 * r, w / 2 - r]
+        start = np.array([0.0, -h / 2])
+        segments = []
+        for k in range(5):
+            direction = np.array([math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)]) if k < 4 else np.array([1.0, 0.0])
+            segments.append((straights[k], False, start.copy(), k % 4))
+            start = start + straights[k] * direction
+            if k < 4:
+                segments.append((L, True, start.copy(), k))
+                normal = np.array([-direction[1], direction[0]])
+                start = start + r * direction + r * normal
+        xy, d1, d2, d3 = (np.zeros((2,) + s.shape) for _ in range(4))
+        s0 = 0.0
+        for length, corner, origin, k in segments:
+            mask = (s >= s0) & (s < s0 + length) if length > 0 else np.zeros(s.shape, dtype=bool)
+            if np.any(mask):
+                local = s[mask] - s0
+                ck, sk = math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)
+                rot = np.array([[ck, -sk], [sk, ck]])
+                if corner:
+                    u = local / L
+                    phi = k * math.pi / 2 + _unit_corner_angle(u)
+                    kappa = math.pi / L * np.sin(math.pi * u) ** 2
+                    dkappa = (math.pi / L) ** 2 * np.sin(2 * math.pi * u)
+                    tangent, normal = np.stack([np.cos(phi), np.sin(phi)]), np.stack([-np.sin(phi), np.cos(phi)])
+                    xy[:, mask] = origin[:, None] + L * (rot @ _unit_corner_position(u))
+                    d1[:, mask] = v * tangent
+                    d2[:, mask] = v**2 * kappa * normal
+                    d3[:, mask] = v**3 * (dkappa * normal - kappa**2 * tangent)
+                else:
+                    tangent = rot @ np.array([1.0, 0.0])
+                    xy[:, mask] = origin[:, None] + tangent[:, None] * local
+                    d1[:, mask] = v * tangent[:, None]
+            s0 += length
+        xy += np.array(self.center).reshape((2,) + (1,) * s.ndim)
+        return xy, d1, d2, d3
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "rectangle", "width": self.width, "height": self.height, "corner_radius": self.corner_radius,
+                "speed": self.speed, "center": list(self.center), "heading": self.heading.to_dict()}
+
+
+@dataclass(frozen=True, eq=False)
+class CsvTrajectory(PlanarPath):
+    """Samples ``t, x, y[, theta]`` from a CSV file, smoothed by cubic smoothing splines (C^2).
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file with a header naming at least ``t``, ``x``, ``y`` (``theta`` optional).
+    smoothing : float or None
+        Smoothing weight ``lam`` of :func:`scipy.interpolate.make_smoothing_spline`; ``None``
+        chooses it by generalised cross-validation.
+    heading
+        Used when the file has no ``theta`` column: ``"tangent"``, a number or a :class:`Heading`.
+
+    Before the first sample and after the last the path rests at its end points.
+    """
+
+    path: Any
+    smoothing: float | None = None
+    heading: Any = 0.0
+    _splines: Any = field(default=None, repr=False, compare=False)
+    _range: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        from scipy.interpolate import make_smoothing_spline
+
+        path = Path(self.path)
+        try:
+            with path.open(newline="", encoding="utf-8") as fh:
+                rows = list(csv.reader(fh))
+        except FileNotFoundError:
+            raise ConfigError(f"trajectory CSV {str(path)!r} does not exist") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"trajectory CSV {str(path)!r} cannot be read: {exc}") from None
+        if not rows:
+            raise ConfigError(f"trajectory CSV {str(path)!r} is empty")
+        header = [h.strip() for h in rows[0]]
+        missing = [c for c in ("t", "x", "y") if c not in header]
+        if missing:
+            raise ConfigError(f"trajectory CSV {str(path)!r}: missing column(s) {missing}; the header must name "
+                              f"t, x, y (and optionally theta), got {header}")
+        cols = {name: header.index(name) for name in ("t", "x", "y", "theta") if name in header}
+        data = []
+        for lineno, row in enumerate(rows[1:], start=2):
+            if not any(cell.strip() for cell in row):
+                continue
+            try:
+                data.append([float(row[cols[name]]) for name in cols])
+            except (ValueError, IndexError):
+                raise ConfigError(f"trajectory CSV {str(path)!r}, line {lineno}: not a number in {row}") from None
+        arr = np.array(data, dtype=float).reshape(-1, len(cols))
+        if arr.shape[0] < 5:
+            raise ConfigError(f"trajectory CSV {str(path)!r}: need at least 5 samples, got {arr.shape[0]}")
+        if not np.all(np.isfinite(arr)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0]) + 2
+            raise ConfigError(f"trajectory CSV {str(path)!r}, line {bad}: NaN or infinite value")
+        t = arr[:, 0]
+        if np.any(np.diff(t) <= 0):
+            bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
+            raise ConfigError(f"trajectory CSV {str(path)!r}, line {bad}: time must be strictly increasing")
+        if self.smoothing is not None:
+            _finite_number("CsvTrajectory", "smoothing", self.smoothing)
+            if self.smoothing < 0:
+                raise ConfigError(f"CsvTrajectory: smoothing must be >= 0, got {self.smoothing!r}")
+        names = list(cols)
+        splines = {name: make_smoothing_spline(t, arr[:, names.index(name)] if name != "theta"
+                                               else np.unwrap(arr[:, names.index(name)]), lam=self.smoothing)
+                   for name in names[1:]}
+        object.__setattr__(self, "_splines", splines)
+        object.__setattr__(self, "_range", (float(t[0]), float(t[-1])))
+        heading = (_SplineHeading(splines["theta"], self._range) if "theta" in splines
+                   else parse_heading(self.heading, owner="CsvTrajectory"))
+        object.__setattr__(self, "heading", heading)
+
+    @property
+    def duration(self) -> float:
+        return self._range[1] - self._range[0]
+
+    def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        tau, beyond = _clip_time(t, self._range)
+        out = []
+        for nu in range(4):
+            vals = np.stack([self._splines[c](tau, nu) for c in ("x", "y")])
+            out.append(vals if nu == 0 else np.where(beyond, 0.0, vals))
+        return out[0], out[1], out[2], out[3]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "csv", "path": str(self.path), "smoothing": self.smoothing,
+                "heading": "file" if isinstance(self.heading, _SplineHeading) else self.heading.to_dict()}
+
+
+def _clip_time(t: np.ndarray, time_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t, dtype=float)
+    return np.clip(t, *time_range), (t < time_range[0]) | (t > time_range[1])
+
+
+@dataclass(frozen=True, eq=False)
+class _SplineHeading(Heading):
+    """Heading from a smoothing spline of the file's (unwrapped) theta column."""
+
+    spline: Any
+    time_range: tuple[float, float]
+
+    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+        tau, beyond = _clip_time(t, self.time_range)
+        return (self.spline(tau), np.where(beyond, 0.0, self.spline(tau, 1)), np.where(beyond, 0.0, self.spline(tau, 2)))
+
+    def to_dict(self) -> Any:
+        return "file"

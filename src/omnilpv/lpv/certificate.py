@@ -51,6 +51,8 @@ class Certificate:
     max_sampled_pole_margin: float
     max_sampled_real_part: float
     max_sampled_lyapunov: float
+    max_sampled_abs_eig: float = float("nan")
+    """Largest ``|lambda|`` of the sampled frozen closed loops [rad/s]: how fast the loop is."""
 
     @property
     def passed(self) -> bool:
@@ -105,7 +107,7 @@ def certify(
         reg_lmi = max(reg_lmi, float(np.max(np.linalg.eigvalsh(blocks))))
         count += M.shape[0] * M.shape[1]
 
-    pole, real, lyap, n_samples = -np.inf, -np.inf, -np.inf, 0
+    pole, real, lyap, fastest, n_samples = -np.inf, -np.inf, -np.inf, 0.0, 0
     if samples is not None:
         n_samples = int(len(samples.region))
         for r, K in enumerate(gains):
@@ -116,6 +118,7 @@ def certify(
             closed = samples.A[idx] + samples.B[idx] @ K_sched
             eig = np.linalg.eigvals(closed)
             real = max(real, float(np.max(eig.real)))
+            fastest = max(fastest, float(np.max(np.abs(eig))))
             pole = max(pole, float(np.max(region.margins(eig))))
             M = closed @ X
             lyap = max(lyap, float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))))
@@ -129,6 +132,7 @@ def certify(
         max_sampled_pole_margin=pole if n_samples else float("nan"),
         max_sampled_real_part=real if n_samples else float("nan"),
         max_sampled_lyapunov=lyap if n_samples else float("nan"),
+        max_sampled_abs_eig=fastest if n_samples else float("nan"),
     )
     if raise_on_failure and not cert.passed:
         raise CertificateError(

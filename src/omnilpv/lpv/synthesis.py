@@ -21,12 +21,15 @@ margin ``<= -margin * I``:
 
 * ``"guaranteed_cost"`` (default): minimise ``trace(Z)``, ``Z >= X^-1``, subject to
   ``He(A_i X + B_w Gamma_i) + X Q X + Gamma_i^T R Gamma_i < 0`` (by a Schur
-  complement, an LMI of size ``2n + m``). Then ``V(e) = e^T X^-1 e`` bounds the
-  cost ``int e^T Q e + u^T R u dt`` of every frozen and every time-varying
+  complement, an LMI of size ``n + rank(Q) + m``). Then ``V(e) = e^T X^-1 e`` bounds
+  the cost ``int e^T Q e + u^T R u dt`` of every frozen and every time-varying
   trajectory of the polytope, and ``trace(X^-1)`` is its average over unit
   initial errors: the quadratic terms fix the scale, and ``Q, R`` (Bryson's rule:
   inverse squares of acceptable errors and inputs) balance every loop, so no
-  mode is left barely inside the LMI region. This LMI implies (44).
+  mode is left barely inside the LMI region. This LMI implies (44). For the
+  half-plane ``Re z < -sigma`` the block of (45), ``2 sigma X + He(M)``, takes the
+  place of ``He(M)``: one LMI per vertex pair then implies (44) and (45) and bounds
+  the cost of the loop shifted by ``sigma``.
 * ``"min_gain"``: ``X >= I`` and minimise ``kappa`` with
   ``[[X, Gamma_i^T], [Gamma_i, kappa I]] >= 0``, i.e. ``K_i X K_i^T <= kappa I``,
   hence ``||K_i||_2 <= sqrt(kappa)``. The smallest gains that meet the LMI
@@ -151,10 +154,14 @@ def _make_modeller(formulation: str, solver: str) -> Any:
 
 
 def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegion, objective: str,
-               Q_half: np.ndarray, R_half: np.ndarray, margin: float, x_max: float,
+               Q_factor: np.ndarray, R_half: np.ndarray, margin: float, x_max: float,
                gain_bound: float | None) -> tuple[int, list[list[int]]]:
-    """Write the LMIs once, against any modeller; returns the handles of X and of every Gamma_i."""
+    """Write the LMIs once, against any modeller; returns the handles of X and of every Gamma_i.
+
+    ``Q_factor`` is ``C`` with ``Q = C^T C`` (``r x n``, ``r`` the rank of ``Q``).
+    """
     n, m = system.n_states, system.n_inputs
+    r = Q_factor.shape[0]
     eye_n = np.eye(n)
     x_key, X = modeller.symmetric(n)
     gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
@@ -171,18 +178,24 @@ def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegio
         modeller.psd(X - eye_n)
         modeller.psd(x_max * eye_n - X)
         modeller.minimize(None)
-    skip_44 = _implies_stability(region)
+    first_order = _implies_stability(region)
     for reg, reg_gammas in zip(system.regions, gammas):
         for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
             for B_w in reg.B:
                 M = A_i @ X + B_w @ Gamma_i
-                if objective == "guaranteed_cost":  # implies (44)
+                if objective == "guaranteed_cost":
+                    # For a first-order region (Re z < -sigma) its block alpha X + beta He(M) takes the
+                    # place of He(M): one LMI then implies (44), (45) and the cost bound of the
+                    # sigma-shifted loop. Otherwise the cost LMI implies (44) and (45) stays apart.
+                    top = region.block(X, M, bmat=modeller.bmat) if first_order else M + M.T
                     modeller.nsd(modeller.bmat([
-                        [M + M.T, X @ Q_half, Gamma_i.T @ R_half],
-                        [Q_half @ X, -eye_n, np.zeros((n, m))],
-                        [R_half @ Gamma_i, np.zeros((m, n)), -np.eye(m)],
+                        [top, X @ Q_factor.T, Gamma_i.T @ R_half],
+                        [Q_factor @ X, -np.eye(r), np.zeros((r, m))],
+                        [R_half @ Gamma_i, np.zeros((m, r)), -np.eye(m)],
                     ]), margin)
-                elif not skip_44:
+                    if first_order:
+                        continue
+                elif not first_order:
                     modeller.nsd(M + M.T, margin)  # (44)
                 modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)  # (45)
             if objective == "min_gain":
@@ -255,8 +268,9 @@ def synthesize(
     _check_options(objective, margin, gain_bound)
     modeller = _make_modeller(formulation, solver)
     n, m = system.n_states, system.n_inputs
-    Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
-    x_key, gamma_keys = _formulate(modeller, system, region, objective, Q_half, R_half, margin, x_max, gain_bound)
+    Q_factor = _weight_factor(state_weight, n, "state_weight")
+    R_half = _weight_root(input_weight, m, "input_weight")
+    x_key, gamma_keys = _formulate(modeller, system, region, objective, Q_factor, R_half, margin, x_max, gain_bound)
     outcome = modeller.solve()
     return _recover(outcome, x_key, gamma_keys, f"the LMIs (44)-(45) for {region.description}", objective,
                     formulation, solver)
@@ -275,12 +289,13 @@ class DecayRateFamily:
                  margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None) -> None:
         _check_options(objective, margin, gain_bound)
         n, m = system.n_states, system.n_inputs
-        Q_half, R_half = _weight_root(state_weight, n, "state_weight"), _weight_root(input_weight, m, "input_weight")
+        Q_factor = _weight_factor(state_weight, n, "state_weight")
+        R_half = _weight_root(input_weight, m, "input_weight")
         self.objective = objective
         builds = []
         for sigma in (0.0, 1.0):
             modeller = ClarabelModeller()
-            keys = _formulate(modeller, system, LMIRegion.halfplane(sigma), objective, Q_half, R_half, margin,
+            keys = _formulate(modeller, system, LMIRegion.halfplane(sigma), objective, Q_factor, R_half, margin,
                               x_max, gain_bound)
             builds.append((modeller, keys, modeller.assemble()))
         (self._modeller, (self._x_key, self._gamma_keys), (A0, b, q, cones)), (_, _, (A1, b1, _, cones1)) = builds
@@ -318,6 +333,14 @@ class DecayRateFamily:
             except InfeasibleDesignError:
                 hi = mid
         return best
+
+
+def _weight_factor(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:
+    """``C`` with ``C^T C = weight`` and as many rows as the weight's rank (smaller LMIs)."""
+    root = _weight_root(weight, size, name)
+    vals, vecs = np.linalg.eigh(root)
+    keep = vals > 1e-12 * max(1.0, float(vals.max()))
+    return (vecs[:, keep] * vals[keep]).T if keep.any() else np.zeros((1, size))
 
 
 def _weight_root(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:

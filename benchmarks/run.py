@@ -1,0 +1,189 @@
+"""Benchmarks of omnilpv: each fast path against its baseline, measured in the same run.
+
+Run with ``make bench``; writes ``BENCHMARKS.md`` at the repository root. These are
+not tests: nothing here asserts a time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import omnilpv
+from omnilpv.design import bryson_weights, certify_design
+from omnilpv.errormodel import polytopic_system, theta_box
+from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, synthesize
+from omnilpv.simulate import _run_compiled, _run_numpy
+
+ROOT = Path(__file__).resolve().parents[1]
+IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
+
+
+def median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def loop_inputs(design, duration: float, rate: float = 1000.0):
+    traj = omnilpv.Circle()
+    dt = 1.0 / rate
+    t = np.arange(int(round(duration * rate)) + 1) * dt
+    _, dp, ddp = traj.evaluate(t + dt / 2)
+    return dt, np.ascontiguousarray(np.vstack([dp, ddp]).T), np.zeros(6), traj.initial_reference_state()
+
+
+def solve_ivp_loop(design, duration: float, rate: float = 1000.0) -> None:
+    """The same sampled-data loop with the plant integrated by scipy's solve_ivp (RK45) per hold interval."""
+    from scipy.integrate import solve_ivp
+
+    from omnilpv.reference import feedforward, reference_derivative
+    from omnilpv.robot import robot_derivative
+
+    co = design.coefficients
+    schedule = design.schedule
+    dt, rates, q, qr = loop_inputs(design, duration, rate)
+    for k in range(rates.shape[0] - 1):
+        ur = feedforward(q, rates[k, :3], rates[k, 3:], co)
+        u = np.clip(ur - schedule.gain(q, co) @ (qr - q), -co.u_max, co.u_max)
+        held = q.copy()
+        qr = solve_ivp(lambda _t, x: reference_derivative(x, held, ur, co), (0, dt), qr, rtol=1e-8, atol=1e-10).y[:, -1]
+        q = solve_ivp(lambda _t, x: robot_derivative(x, u, co), (0, dt), q, rtol=1e-8, atol=1e-10).y[:, -1]
+
+
+def peak_memory_of_batch(n_runs: int) -> tuple[float, float]:
+    code = f"""
+import resource, time, numpy as np, omnilpv, json, sys
+d = omnilpv.Design.load(sys.argv[1])
+omnilpv.simulate_batch(d, n_runs=2, duration=0.01)
+start = time.perf_counter()
+omnilpv.simulate_batch(d, n_runs={n_runs}, duration=20.0)
+el = time.perf_counter() - start
+print(json.dumps({{"maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "seconds": el}}))
+"""
+    path = ROOT / "benchmarks" / ".design.json"
+    out = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, check=True)
+    data = json.loads(out.stdout.strip().splitlines()[-1])
+    return data["maxrss_kib"] / 1024.0, data["seconds"]
+
+
+def main() -> int:
+    rows: list[str] = []
+    log = lambda s: (print(s, flush=True), rows.append(s))  # noqa: E731
+    params = omnilpv.RobotParams.paper()
+    co = params.coefficients()
+
+    print("designing (guaranteed cost, direct Clarabel) ...", flush=True)
+    start = time.perf_counter()
+    design = omnilpv.design(params)
+    design_direct = time.perf_counter() - start
+    design.save(ROOT / "benchmarks" / ".design.json")
+
+    # -- closed loop ---------------------------------------------------------------
+    dt, rates, q0, qr0 = loop_inputs(design, 20.0)
+    _run_compiled(design, params, dt, 1, rates, q0, qr0)  # compile / load cache
+    t_kernel = median_time(lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0), 30)
+    t_simulate = median_time(lambda: omnilpv.simulate(design), 10)
+    short = 2.0
+    dt_s, rates_s, _, _ = loop_inputs(design, short)
+    t_numpy = median_time(lambda: _run_numpy(design, params, dt_s, 1, rates_s, q0, qr0), 3) * (20.0 / short)
+    t_ivp = median_time(lambda: solve_ivp_loop(design, IVP_SECONDS), 1) * (20.0 / IVP_SECONDS)
+
+    log("## Closed loop: the Section 5 run (20 s at 1 kHz, 20,000 samples, one core)\n")
+    log("| engine | time per run | ratio to compiled kernel |")
+    log("|---|---|---|")
+    log(f"| compiled kernel (numba) | {t_kernel * 1e3:.2f} ms | 1 |")
+    log(f"| `omnilpv.simulate` (kernel + trajectory sampling + metrics) | {t_simulate * 1e3:.2f} ms | "
+        f"{t_simulate / t_kernel:.2f} |")
+    log(f"| plain NumPy loop (measured on {short:g} s, scaled) | {t_numpy:.2f} s | {t_numpy / t_kernel:.0f} |")
+    log(f"| NumPy model + `scipy.integrate.solve_ivp` per hold interval (measured on {IVP_SECONDS:g} s, scaled) | "
+        f"{t_ivp:.1f} s | {t_ivp / t_kernel:.0f} |")
+    log(f"\nKernel: {t_kernel / 20000 * 1e9:.0f} ns per closed-loop sample (two RK4 steps, feedforward, schedule).\n")
+
+    # -- batch --------------------------------------------------------------------
+    n_batch = 200
+    omnilpv.simulate_batch(design, n_runs=2, duration=0.01)
+    t_batch = median_time(lambda: omnilpv.simulate_batch(design, n_runs=n_batch, duration=20.0), 3)
+    t_singles = median_time(lambda: [_run_compiled(design, params, dt, 1, rates, q0, qr0) for _ in range(20)], 1) \
+        * (n_batch / 20)
+    steps = n_batch * 20000
+    log(f"## Batch: {n_batch} closed loops of 20 s at 1 kHz on {os.cpu_count()} cores\n")
+    log("| path | time | closed-loop steps per second | ratio |")
+    log("|---|---|---|---|")
+    log(f"| `simulate_batch` (parallel kernel, metrics on the fly) | {t_batch:.3f} s | {steps / t_batch:.3g} | 1 |")
+    log(f"| {n_batch} single compiled runs, one after another | {t_singles:.3f} s | {steps / t_singles:.3g} | "
+        f"{t_singles / t_batch:.2f} |")
+    rss, t_10k = peak_memory_of_batch(10_000)
+    log(f"\n10,000-run batch (20 s each, 2e8 steps): {t_10k:.1f} s, {2e8 / t_10k:.3g} steps/s, "
+        f"peak resident memory of the process {rss:.0f} MiB.\n")
+
+    # -- synthesis ------------------------------------------------------------------
+    box = theta_box(co)
+    system = polytopic_system(co, box, CirclePartition.sectors_of(4))
+    region = LMIRegion.halfplane(0.1)
+    synthesize(system, region, objective="feasibility")
+    t_direct = median_time(lambda: synthesize(system, region, objective="feasibility"), 7)
+    t_cvxpy = median_time(lambda: synthesize(system, region, objective="feasibility", formulation="cvxpy"), 3)
+    sol = synthesize(system, region, objective="feasibility")
+    t_cert = median_time(lambda: certify_design(params, 0.1, CirclePartition.sectors_of(4), box, sol.X,
+                                                np.array(sol.gains)), 5)
+    family = DecayRateFamily(system, objective="feasibility")
+    t_family = median_time(lambda: family.solve(0.1), 7)
+    Q, R = bryson_weights(co.u_max)
+    t_gc_cvxpy = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R,
+                                                formulation="cvxpy"), 1)
+    t_gc_direct = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R), 1)
+
+    log("## Synthesis (paper's spec: 4 quadrants, 8 box vertices, 3 triangle vertices, Re z < -0.1)\n")
+    log("| problem | path | time | ratio to cvxpy |")
+    log("|---|---|---|---|")
+    log(f"| paper's LMIs (45), 96 LMIs 6x6, 789 variables | direct Clarabel form (build + solve) | "
+        f"{t_direct * 1e3:.0f} ms | {t_direct / t_cvxpy:.2f} |")
+    log(f"| same | cvxpy + Clarabel, same formulation | {t_cvxpy * 1e3:.0f} ms | 1 |")
+    log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.0f} ms | {t_family / t_cvxpy:.2f} |")
+    log(f"| certificate (96 vertex LMIs + 18,000 frozen closed loops) | NumPy | {t_cert * 1e3:.0f} ms | - |")
+    log(f"| default design: guaranteed cost, 96 LMIs 16x16 + 96 of 6x6 | direct Clarabel form | "
+        f"{t_gc_direct:.2f} s | {t_gc_direct / t_gc_cvxpy:.2f} |")
+    log(f"| same | cvxpy + Clarabel | {t_gc_cvxpy:.2f} s | 1 |")
+    log(f"\n`omnilpv.design()` end to end (guaranteed cost, certificate included): {design_direct:.2f} s.\n")
+
+    log("## Synthesis time against the number of regions (feasibility objective, direct Clarabel)\n")
+    log("| sectors | vertex LMIs | variables | build + solve | certificate |")
+    log("|---|---|---|---|---|")
+    for n_sec in (4, 8, 16, 32):
+        part = CirclePartition.sectors_of(n_sec)
+        sysn = polytopic_system(co, box, part)
+        t_n = median_time(lambda: synthesize(sysn, region, objective="feasibility"), 3)
+        s_n = synthesize(sysn, region, objective="feasibility")
+        t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 1)
+        log(f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {t_n * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |")
+
+    import cvxpy, clarabel, numba, scipy  # noqa: E401
+    header = [
+        "# Benchmarks",
+        "",
+        f"Measured by `make bench` on {time.strftime('%Y-%m-%d')}: {platform.platform()}, "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}, "
+        f"NumPy {np.__version__}, SciPy {scipy.__version__}, numba {numba.__version__}, cvxpy {cvxpy.__version__}, "
+        f"Clarabel {clarabel.__version__}. Medians over repeats; every ratio compares two paths measured in this run.",
+        "",
+    ]
+    (ROOT / "BENCHMARKS.md").write_text("\n".join(header + rows) + "\n", encoding="utf-8")
+    (ROOT / "benchmarks" / ".design.json").unlink(missing_ok=True)
+    print("wrote BENCHMARKS.md")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

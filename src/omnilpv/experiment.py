@@ -1,0 +1,285 @@
+"""Experiments as files: a TOML file names the robot, the design, the trajectory and the run.
+
+.. code-block:: toml
+
+    robot = "paper"                 # or a [robot] table of Table 1 names (missing keys: the paper's)
+
+    [design]
+    sigma = 0.1                     # LMI region Re z < -sigma
+    partition = "quadrants"         # or "single", or an integer number of sectors
+    objective = "guaranteed_cost"   # or "min_gain", "feasibility"
+    # omega_max = 5.0               # tighter box for th2, th3 [rad/s]; default omega_bar
+
+    [trajectory]
+    kind = "circle"                 # circle | lemniscate | rectangle | waypoints | csv
+    radius = 2.0
+    period = 20.0
+
+    [simulation]
+    duration = 20.0                 # [s]
+    rate = 1000.0                   # controller rate [Hz]
+    initial_state = [0, 0, 0, 0, 0, 0]
+
+    [checks]
+    allow_saturating_feedforward = false
+    allow_fast_rotation = false
+
+Unknown keys anywhere are refused with the list of allowed ones.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ConfigError
+from .params import RobotParams
+from .reference import feedforward
+from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
+
+__all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict", "design_spec_hash"]
+
+_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
+_DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max"}
+_SIM_KEYS = {"duration", "rate", "substeps", "initial_state"}
+_CHECK_KEYS = {"allow_saturating_feedforward", "allow_fast_rotation"}
+_TRAJECTORY_KINDS: dict[str, tuple[Any, set[str]]] = {
+    "circle": (Circle, {"radius", "period", "clockwise", "heading_offset", "heading"}),
+    "lemniscate": (Lemniscate, {"a", "b", "period", "center", "heading"}),
+    "rectangle": (RoundedRectangle, {"width", "height", "corner_radius", "speed", "center", "heading"}),
+    "waypoints": (WaypointSpline, {"waypoints", "times", "speed", "closed", "boundary", "heading"}),
+    "csv": (CsvTrajectory, {"path", "smoothing", "heading"}),
+}
+
+
+def _reject_unknown(section: str, data: Mapping[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"{section}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}")
+
+
+def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) -> Trajectory:
+    """Build a trajectory from a ``[trajectory]`` table (``kind`` plus that kind's parameters)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"[trajectory] must be a table, got {type(data).__name__}")
+    data = dict(data)
+    kind = data.pop("kind", None)
+    if kind not in _TRAJECTORY_KINDS:
+        raise ConfigError(f"[trajectory] kind must be one of {', '.join(sorted(_TRAJECTORY_KINDS))}, got {kind!r}")
+    cls, allowed = _TRAJECTORY_KINDS[kind]
+    _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
+    if kind == "csv":
+        if "path" not in data:
+            raise ConfigError("[trajectory] of kind 'csv' needs path = \"file.csv\"")
+        p = Path(data["path"])
+        data["path"] = p if p.is_absolute() or base_dir is None else base_dir / p
+    if "center" in data:
+        data["center"] = tuple(data["center"])
+    try:
+        return cls(**data)
+    except TypeError as exc:
+        raise ConfigError(f"[trajectory] of kind {kind!r}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class TrajectoryCheck:
+    """What a trajectory asks of the robot before any feedback: feedforward voltage and rotation speed."""
+
+    peak_feedforward_V: tuple[float, float, float, float]
+    time_of_peak_s: tuple[float, float, float, float]
+    u_max: float
+    max_abs_omega: float
+    time_of_max_omega_s: float
+    omega_limit: float
+
+    @property
+    def voltage_ok(self) -> bool:
+        return max(self.peak_feedforward_V) <= self.u_max
+
+    @property
+    def omega_ok(self) -> bool:
+        return self.max_abs_omega <= self.omega_limit
+
+    @property
+    def headroom_V(self) -> tuple[float, ...]:
+        """Voltage left to the feedback on each wheel in the worst case over the run."""
+        return tuple(self.u_max - p for p in self.peak_feedforward_V)
+
+    def suggested_omega_max(self, margin: float = 1.2) -> float:
+        """A tighter angular-speed bound for the th2, th3 box: the trajectory's own range, with a margin."""
+        return min(self.omega_limit, margin * self.max_abs_omega + 0.1)
+
+    def problems(self) -> list[str]:
+        out = []
+        if not self.voltage_ok:
+            j = int(np.argmax(self.peak_feedforward_V))
+            out.append(
+                f"the feedforward alone needs {self.peak_feedforward_V[j]:.3g} V on wheel {j} at t = "
+                f"{self.time_of_peak_s[j]:.3g} s, {self.peak_feedforward_V[j] - self.u_max:.3g} V beyond the "
+                f"saturation {self.u_max:g} V: slow the trajectory down (longer period, lower speed)"
+            )
+        if not self.omega_ok:
+            out.append(
+                f"|omega| reaches {self.max_abs_omega:.3g} rad/s at t = {self.time_of_max_omega_s:.3g} s, beyond "
+                f"the {self.omega_limit:.4g} rad/s that the design's polytope assumes"
+            )
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"peak_feedforward_V": list(self.peak_feedforward_V), "time_of_peak_s": list(self.time_of_peak_s),
+                "headroom_V": list(self.headroom_V), "u_max": self.u_max, "max_abs_omega": self.max_abs_omega,
+                "time_of_max_omega_s": self.time_of_max_omega_s, "omega_limit": self.omega_limit,
+                "suggested_omega_max": self.suggested_omega_max()}
+
+
+def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: float, rate: float = 200.0,
+                     omega_limit: float | None = None) -> TrajectoryCheck:
+    """Feedforward voltages and rotation speed along the trajectory, worst case over Coulomb signs.
+
+    The robot is taken on the path (``q = desired state``); the Coulomb terms of the
+    feedforward depend on the signs of the robot's velocities, so every sign
+    combination is tried and the largest voltage kept.
+    """
+    co = params.coefficients()
+    limit = co.omega_bar if omega_limit is None else float(omega_limit)
+    t = np.linspace(0.0, duration, max(2, int(math.ceil(duration * rate)) + 1))
+    p, dp, ddp = trajectory.evaluate(t)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
+        k = int(np.flatnonzero(~(np.all(np.isfinite(dp), axis=0) & np.all(np.isfinite(ddp), axis=0)))[0])
+        raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
+    signs = [np.array(s) for s in ((1, 1, 1), (1, -1, 1), (-1, 1, 1), (-1, -1, 1),
+                                    (1, 1, -1), (1, -1, -1), (-1, 1, -1), (-1, -1, -1))]
+    peak = np.zeros(4)
+    when = np.zeros(4)
+    for k in range(t.size):
+        theta = p[2, k]
+        s, c = math.sin(theta), math.cos(theta)
+        for sign in signs:
+            # a robot state whose front, normal and angular velocities have these signs
+            front, normal, w = sign * 1e-3
+            q = np.array([0.0, front * c - normal * s, 0.0, front * s + normal * c, theta, w])
+            ur = np.abs(feedforward(q, dp[:, k], ddp[:, k], co))
+            better = ur > peak
+            peak = np.where(better, ur, peak)
+            when = np.where(better, t[k], when)
+    k_w = int(np.argmax(np.abs(dp[2])))
+    return TrajectoryCheck(tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])),
+                           float(t[k_w]), limit)
+
+
+def design_spec_hash(params: RobotParams, spec: Mapping[str, Any]) -> str:
+    """SHA-256 of the robot parameters and the design specification (what a design was made for)."""
+    doc = {"params": params.to_dict(), "spec": dict(spec)}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """A whole run described by a TOML file (see the module docstring)."""
+
+    params: RobotParams = field(default_factory=RobotParams.paper)
+    sigma: float = 0.1
+    partition: Any = "quadrants"
+    objective: str = "guaranteed_cost"
+    omega_max: float | None = None
+    trajectory: Trajectory = field(default_factory=Circle)
+    duration: float = 20.0
+    rate: float = 1000.0
+    substeps: int = 1
+    initial_state: tuple[float, ...] = (0.0,) * 6
+    allow_saturating_feedforward: bool = False
+    allow_fast_rotation: bool = False
+    source: str = "experiment"
+
+    @property
+    def design_spec(self) -> dict[str, Any]:
+        return {"sigma": self.sigma, "partition": self.partition, "objective": self.objective,
+                "omega_max": self.omega_max}
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Experiment":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"experiment file {str(path)!r} does not exist") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"experiment file {str(path)!r} cannot be read: {exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"experiment file {str(path)!r} is not valid TOML: {exc}") from None
+        return cls.from_dict(data, base_dir=path.parent, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, base_dir: Path | None = None,
+                  source: str = "experiment") -> "Experiment":
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{source}: expected a table at the top level")
+        _reject_unknown(source, data, _SECTIONS)
+        robot = data.get("robot", "paper")
+        if robot == "paper":
+            params = RobotParams.paper()
+        elif isinstance(robot, Mapping):
+            params = RobotParams.from_mapping(robot, source=f"{source}: [robot]")
+        else:
+            raise ConfigError(f"{source}: robot must be \"paper\" or a [robot] table, got {robot!r}")
+        kw: dict[str, Any] = {"params": params, "source": source}
+        for section, allowed in (("design", _DESIGN_KEYS), ("simulation", _SIM_KEYS), ("checks", _CHECK_KEYS)):
+            table = data.get(section, {})
+            if not isinstance(table, Mapping):
+                raise ConfigError(f"{source}: [{section}] must be a table")
+            _reject_unknown(f"{source}: [{section}]", table, allowed)
+            kw.update(table)
+        for key in _CHECK_KEYS:
+            if key in kw and not isinstance(kw[key], bool):
+                raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")
+        if "initial_state" in kw:
+            state = kw["initial_state"]
+            if (not isinstance(state, (list, tuple)) or len(state) != 6
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                               for v in state)):
+                raise ConfigError(f"{source}: [simulation] initial_state must be 6 finite numbers "
+                                  f"(x, vx, y, vy, theta, omega), got {state!r}")
+            kw["initial_state"] = tuple(float(v) for v in state)
+        for key, unit in (("duration", "s"), ("rate", "Hz")):
+            if key in kw:
+                v = kw[key]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                    raise ConfigError(f"{source}: [simulation] {key} must be a finite number > 0 {unit}, got {v!r}")
+        if "trajectory" in data:
+            kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
+        return cls(**kw)
+
+    def check(self) -> TrajectoryCheck:
+        """:func:`check_trajectory` for this experiment; raises unless the checks allow what it finds."""
+        result = check_trajectory(self.trajectory, self.params, duration=self.duration, omega_limit=self.omega_max)
+        problems = []
+        if not result.voltage_ok and not self.allow_saturating_feedforward:
+            problems += [p for p in result.problems() if "feedforward" in p]
+        if not result.omega_ok and not self.allow_fast_rotation:
+            problems += [p + " (set [checks] allow_fast_rotation = true to run anyway, or raise omega_max)"
+                         for p in result.problems() if "omega" in p]
+        if problems:
+            raise ConfigError(f"{self.source}: trajectory refused: " + "; ".join(problems)
+                              + " ([checks] allow_saturating_feedforward = true overrides the voltage check)")
+        return result
+
+    def make_design(self):  # type: ignore[no-untyped-def]
+        from .design import design
+
+        return design(self.params, sigma=self.sigma, partition=self.partition, objective=self.objective,
+                      omega_max=self.omega_max)
+
+    def run(self, design_obj, *, engine: str = "compiled"):  # type: ignore[no-untyped-def]
+        """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
+        from .simulate import simulate
+
+        return simulate(design_obj, self.trajectory, duration=self.duration, rate=self.rate,
+                        initial_state=np.array(self.initial_state), plant=self.params, substeps=self.substeps,
+                        engine=engine)  # type: ignore[arg-type]

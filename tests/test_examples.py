@@ -1,0 +1,31 @@
+"""Every example configuration runs end to end through the CLI and tracks its path."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from omnilpv.cli import main
+
+EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+
+
+@pytest.mark.parametrize("config", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_example_runs(config, tmp_path):
+    out = tmp_path / config.stem
+    argv = ["run", "--config", str(config), "--out", str(out)]
+    if config.stem != "lemniscate":
+        argv.append("--no-animation")  # one GIF is enough to test the animation
+    assert main(argv) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["certificate"]["passed"]
+    assert metrics["max_reference_deviation_m"] < 1e-3
+    assert metrics["final_position_error_m"] < 0.02
+    assert (out / "fig3_paths.png").is_file() and (out / "trajectory.csv").is_file()
+    if config.stem == "lemniscate":
+        assert (out / "robot.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_there_are_examples_for_each_kind_asked_for():
+    names = {p.stem for p in EXAMPLES}
+    assert {"paper", "lemniscate", "waypoints", "user_robot"} <= names
