@@ -32,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -40,6 +39,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ConfigError
+from .io import read_toml
 from .params import RobotParams
 from .reference import feedforward
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
@@ -206,14 +206,7 @@ class Experiment:
     @classmethod
     def from_toml(cls, path: str | Path) -> "Experiment":
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"experiment file {str(path)!r} does not exist") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"experiment file {str(path)!r} cannot be read: {exc}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"experiment file {str(path)!r} is not valid TOML: {exc}") from None
+        data = read_toml(path, "experiment file")
         return cls.from_dict(data, base_dir=path.parent, source=str(path))
 
     @classmethod

@@ -8,7 +8,6 @@ transcribed positive sign would make a short-circuited robot speed up on its own
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -179,13 +178,9 @@ class RobotParams:
     @classmethod
     def from_toml(cls, path: str | Path) -> "RobotParams":
         """Read parameters from a TOML file: top-level keys, or a ``[robot]`` table."""
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(f"robot file {str(path)!r} does not exist") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"robot file {str(path)!r} is not valid TOML: {exc}") from None
+        from .io import read_toml
+
+        data = read_toml(path, "robot file")
         if set(data) == {"robot"}:
             data = data["robot"]
         return cls.from_mapping(data, source=f"robot file {str(path)!r}")

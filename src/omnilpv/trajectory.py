@@ -36,6 +36,17 @@ def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False)
     return float(value)
 
 
+def _point(owner: str, name: str, value: Any) -> tuple[float, float]:
+    """Two finite numbers, e.g. a centre [m]."""
+    try:
+        pair = tuple(value)
+    except TypeError:
+        pair = ()
+    if len(pair) != 2:
+        raise ConfigError(f"{owner}: {name} must be two numbers [m], got {value!r}")
+    return (_finite_number(owner, name, pair[0]), _finite_number(owner, name, pair[1]))
+
+
 # -- headings ----------------------------------------------------------------------
 
 class Heading:
@@ -273,12 +284,7 @@ class Lemniscate(PlanarPath):
         _finite_number("Lemniscate", "a", self.a, positive=True)
         _finite_number("Lemniscate", "b", self.b, positive=True)
         _finite_number("Lemniscate", "period", self.period, positive=True)
-        center = tuple(self.center)
-        if len(center) != 2:
-            raise ConfigError(f"Lemniscate: center must be two numbers [m], got {self.center!r}")
-        for v in center:
-            _finite_number("Lemniscate", "center", v)
-        object.__setattr__(self, "center", (float(center[0]), float(center[1])))
+        object.__setattr__(self, "center", _point("Lemniscate", "center", self.center))
         object.__setattr__(self, "heading", parse_heading(self.heading, owner="Lemniscate"))
 
     def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -440,10 +446,7 @@ class RoundedRectangle(PlanarPath):
         if 2 * self.corner_radius > min(self.width, self.height):
             raise ConfigError(f"RoundedRectangle: corner_radius must be at most half the shorter side "
                               f"({min(self.width, self.height) / 2:g} m), got {self.corner_radius!r}")
-        center = tuple(self.center)
-        if len(center) != 2:
-            raise ConfigError(f"RoundedRectangle: center must be two numbers [m], got {self.center!r}")
-        object.__setattr__(self, "center", tuple(_finite_number("RoundedRectangle", "center", v) for v in center))
+        object.__setattr__(self, "center", _point("RoundedRectangle", "center", self.center))
         object.__setattr__(self, "heading", parse_heading(self.heading, owner="RoundedRectangle"))
 
     @property
