@@ -76,3 +76,25 @@ def test_help_explains_every_option(command, capsys):
     assert exc.value.code == 0
     text = capsys.readouterr().out
     assert "--out" in text and "default" in text
+
+
+def test_simulate_warns_when_the_design_is_for_another_robot(tmp_path, capsys, paper_design):
+    design_file = paper_design.save(tmp_path / "d.json")
+    config = tmp_path / "heavy.toml"
+    config.write_text("[robot]\nM = 2.6\n[simulation]\nduration = 2.0\n")
+    with pytest.warns(UserWarning, match="another robot"):
+        assert main(["simulate", "--design", str(design_file), "--config", str(config), "--out", str(tmp_path / "o")]) == 0
+
+
+def test_config_and_flags_do_not_mix(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text('robot = "paper"\n')
+    assert main(["design", "--config", str(config), "--sigma", "0.3", "--out", str(tmp_path / "d.json")]) == 2
+    assert "--config replaces --sigma" in capsys.readouterr().err
+
+
+def test_run_refuses_a_trajectory_beyond_the_saturation(tmp_path, capsys):
+    config = tmp_path / "fast.toml"
+    config.write_text('[trajectory]\nkind = "circle"\nradius = 3.0\nperiod = 2.0\n[simulation]\nduration = 2.0\n')
+    assert main(["run", "--config", str(config), "--out", str(tmp_path / "o")]) == 2
+    assert "beyond the saturation" in capsys.readouterr().err

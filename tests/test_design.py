@@ -102,3 +102,29 @@ def test_make_partition_names():
     assert make_partition("quadrants").n_regions == 4
     assert make_partition("sectors6").n_regions == 6
     assert make_partition("single").name == "single"
+
+
+def test_sigma_beyond_a_gain_bound_names_the_nearest_feasible_sigma(paper_params):
+    with pytest.raises(InfeasibleDesignError, match=r"largest sigma found within that bound is (\d\.\d+)") as exc:
+        omnilpv.design(paper_params, sigma=3.0, max_gain=100.0, objective="feasibility")
+    import re
+    best = float(re.search(r"bound is ([0-9.e-]+)", str(exc.value)).group(1))
+    d = omnilpv.design(paper_params, sigma=best * 0.99, max_gain=100.0, objective="feasibility")
+    assert d.certificate.passed
+    assert np.max(np.linalg.norm(d.gains, ord=2, axis=(2, 3))) <= 100.0 + 1e-6
+
+
+def test_max_gain_needs_a_normalised_objective():
+    with pytest.raises(ConfigError, match="max_gain needs"):
+        omnilpv.design(max_gain=100.0)
+    with pytest.raises(ConfigError, match="max_gain"):
+        omnilpv.design(max_gain=-1.0, objective="feasibility")
+
+
+def test_design_file_records_what_it_was_made_for(paper_design, tmp_path):
+    doc = json.loads(paper_design.save(tmp_path / "g.json").read_text())
+    assert doc["spec"]["sigma"] == 0.1 and doc["spec"]["partition"] == "quadrants"
+    assert doc["spec_sha256"] == paper_design.spec_sha256
+    other = omnilpv.design(omnilpv.RobotParams.from_mapping({"M": 3.0}), objective="feasibility")
+    assert other.spec_sha256 != paper_design.spec_sha256
+    assert doc["min_rate_hz"] == pytest.approx(paper_design.min_rate_hz)

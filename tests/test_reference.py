@@ -99,3 +99,11 @@ def test_bad_circles_are_refused(kw):
     from omnilpv import ConfigError
     with pytest.raises(ConfigError):
         Circle(**kw)
+
+
+def test_batched_feedforward_equals_one_by_one(co, rng):
+    from omnilpv.reference import feedforward_batch
+    q, dp, ddp = rng.normal(size=(20, 6)), rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    batch = feedforward_batch(q, dp, ddp, co)
+    for k in range(20):
+        np.testing.assert_allclose(batch[k], feedforward(q[k], dp[k], ddp[k], co), atol=1e-12)

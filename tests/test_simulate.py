@@ -73,3 +73,10 @@ def test_csv_has_the_documented_columns(paper_run, tmp_path):
 def test_bad_simulation_options(paper_design, kw, match):
     with pytest.raises(ConfigError, match=match):
         omnilpv.simulate(paper_design, Circle(), **kw)
+
+
+def test_rate_below_the_designs_bound_is_refused(paper_design):
+    assert 50 < paper_design.min_rate_hz < 200  # the paper's 1 kHz and a 200 Hz campaign both pass
+    with pytest.raises(ConfigError, match=r"rate 50 Hz is too low.*rate >= \d+ Hz"):
+        omnilpv.simulate(paper_design, Circle(), rate=50.0)
+    omnilpv.simulate(paper_design, Circle(), rate=200.0, duration=1.0)

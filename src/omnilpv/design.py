@@ -287,6 +287,7 @@ def design(
     objective: str = "guaranteed_cost",
     omega_max: float | None = None,
     error_scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES,
+    max_gain: float | None = None,
     margin: float = 1e-6,
     formulation: str = "clarabel",
     solver: str = "CLARABEL",
@@ -311,6 +312,10 @@ def design(
     error_scales
         Acceptable (position [m], velocity [m/s], heading [rad], angular rate [rad/s]);
         ``inf`` leaves that error out of the cost.
+    max_gain
+        Bound on the spectral norm of every vertex gain [V per unit error]; needs
+        ``objective="min_gain"`` or ``"feasibility"``. When ``sigma`` cannot be met
+        within it, the error names the largest ``sigma`` that can.
     margin, formulation, solver
         Passed to :func:`omnilpv.lpv.synthesize`.
 
@@ -333,13 +338,21 @@ def design(
     if len(scales) != 4 or not all(v > 0 for v in scales) or all(math.isinf(v) for v in scales):
         raise ConfigError(f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
                           f"at least one finite, got {error_scales!r}")
-    return _design_cached(params, sigma, partition, objective, omega_max, scales, margin, formulation, solver)
+    if max_gain is not None:
+        if isinstance(max_gain, bool) or not isinstance(max_gain, (int, float)) or not (
+                math.isfinite(max_gain) and max_gain > 0):
+            raise ConfigError(f"max_gain must be a finite number > 0 (V per unit error), got {max_gain!r}")
+        if objective == "guaranteed_cost":
+            raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
+                              "which turns K X K^T <= g^2 I into ||K|| <= g)")
+    return _design_cached(params, sigma, partition, objective, omega_max, scales, max_gain, margin, formulation,
+                          solver)
 
 
 @functools.lru_cache(maxsize=16)
 def _design_cached(params: RobotParams, sigma: float, partition: Any, objective: str, omega_max: float | None,
-                   error_scales: tuple[float, float, float, float], margin: float, formulation: str,
-                   solver: str) -> Design:
+                   error_scales: tuple[float, float, float, float], max_gain: float | None, margin: float,
+                   formulation: str, solver: str) -> Design:
     """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
     co = params.coefficients()
@@ -350,8 +363,10 @@ def _design_cached(params: RobotParams, sigma: float, partition: Any, objective:
     try:
         solution = synthesize(system, region, objective=objective,  # type: ignore[arg-type]
                               state_weight=Q, input_weight=R, margin=margin, formulation=formulation,
-                              solver=solver)
+                              solver=solver, gain_bound=max_gain)
     except (InfeasibleDesignError, SolverError) as exc:
+        if max_gain is not None:
+            _explain_gain_bound(system, part, sigma, max_gain, margin)
         # An objective can make the solver stumble on an infeasible problem (numerical
         # error instead of a certificate of infeasibility). The bare LMIs (44)-(45)
         # decide: infeasible there means the specification itself cannot be met.
@@ -366,6 +381,25 @@ def _design_cached(params: RobotParams, sigma: float, partition: Any, objective:
     cert = certify_design(params, sigma, part, box, solution.X, gains)
     return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s,
                   solution.solver)
+
+
+def _explain_gain_bound(system: SwitchingPolytopicSystem, part: CirclePartition, sigma: float, max_gain: float,
+                        margin: float) -> None:
+    """Raise with the largest sigma that the gain bound allows (bisection on the built problem)."""
+    from .lpv.synthesis import DecayRateFamily
+
+    try:
+        best, _ = DecayRateFamily(system, objective="feasibility", gain_bound=max_gain, margin=margin).max_sigma(
+            upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0))
+    except InfeasibleDesignError:
+        raise InfeasibleDesignError(
+            f"no design of partition {part.name!r} keeps every vertex gain within ||K|| <= {max_gain:g}, "
+            "even for sigma = 0: raise max_gain"
+        ) from None
+    raise InfeasibleDesignError(
+        f"sigma = {sigma:g} cannot be met with vertex gains ||K|| <= {max_gain:g}; the largest sigma found "
+        f"within that bound is {best:.4g} (bisection): lower sigma to it, or raise max_gain"
+    )
 
 
 def _infeasibility_reason(co: Coefficients, part: CirclePartition, sigma: float, solver_message: str) -> str:

@@ -30,6 +30,7 @@ Unknown keys anywhere are refused with the list of allowed ones.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ import numpy as np
 from .errors import ConfigError
 from .io import read_toml
 from .params import RobotParams
-from .reference import feedforward
+from .reference import feedforward_batch
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
 
 __all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict", "design_spec_hash"]
@@ -149,26 +150,24 @@ def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: f
     """
     co = params.coefficients()
     limit = co.omega_bar if omega_limit is None else float(omega_limit)
-    t = np.linspace(0.0, duration, max(2, int(math.ceil(duration * rate)) + 1))
+    t = np.linspace(0.0, duration, min(20_001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
         k = int(np.flatnonzero(~(np.all(np.isfinite(dp), axis=0) & np.all(np.isfinite(ddp), axis=0)))[0])
         raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
-    signs = [np.array(s) for s in ((1, 1, 1), (1, -1, 1), (-1, 1, 1), (-1, -1, 1),
-                                    (1, 1, -1), (1, -1, -1), (-1, 1, -1), (-1, -1, -1))]
     peak = np.zeros(4)
     when = np.zeros(4)
-    for k in range(t.size):
-        theta = p[2, k]
-        s, c = math.sin(theta), math.cos(theta)
-        for sign in signs:
-            # a robot state whose front, normal and angular velocities have these signs
-            front, normal, w = sign * 1e-3
-            q = np.array([0.0, front * c - normal * s, 0.0, front * s + normal * c, theta, w])
-            ur = np.abs(feedforward(q, dp[:, k], ddp[:, k], co))
-            better = ur > peak
-            peak = np.where(better, ur, peak)
-            when = np.where(better, t[k], when)
+    s, c = np.sin(p[2]), np.cos(p[2])
+    for sign in itertools.product((1.0, -1.0), repeat=3):
+        # robot states on the path whose front, normal and angular velocities have these signs
+        front, normal, w = (1e-3 * v for v in sign)
+        q = np.column_stack([np.zeros_like(s), front * c - normal * s, np.zeros_like(s), front * s + normal * c,
+                             p[2], np.full_like(s, w)])
+        ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
+        k = np.argmax(ur, axis=0)
+        better = ur[k, range(4)] > peak
+        peak = np.where(better, ur[k, range(4)], peak)
+        when = np.where(better, t[k], when)
     k_w = int(np.argmax(np.abs(dp[2])))
     return TrajectoryCheck(tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])),
                            float(t[k_w]), limit)
@@ -178,6 +177,34 @@ def design_spec_hash(params: RobotParams, spec: Mapping[str, Any]) -> str:
     """SHA-256 of the robot parameters and the design specification (what a design was made for)."""
     doc = {"params": params.to_dict(), "spec": dict(spec)}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _check_design_section(kw: dict[str, Any], source: str) -> None:
+    from .design import make_partition
+
+    def number(key: str, *, positive: bool) -> None:
+        v = kw[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
+            raise ConfigError(f"{source}: [design] {key} must be a finite number {'> 0' if positive else '>= 0'}, "
+                              f"got {v!r}")
+
+    if "sigma" in kw:
+        number("sigma", positive=False)
+    if "omega_max" in kw:
+        number("omega_max", positive=True)
+    if "objective" in kw and kw["objective"] not in ("guaranteed_cost", "min_gain", "feasibility"):
+        raise ConfigError(f"{source}: [design] objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', "
+                          f"got {kw['objective']!r}")
+    if "partition" in kw:
+        try:
+            make_partition(kw["partition"])
+        except (ConfigError, TypeError):
+            raise ConfigError(f"{source}: [design] partition must be 'quadrants', 'single' or an integer >= 3 of "
+                              f"sectors, got {kw['partition']!r}") from None
+    if "substeps" in kw:
+        v = kw["substeps"]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 1000:
+            raise ConfigError(f"{source}: [simulation] substeps must be an integer in [1, 1000], got {v!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -229,6 +256,7 @@ class Experiment:
                 raise ConfigError(f"{source}: [{section}] must be a table")
             _reject_unknown(f"{source}: [{section}]", table, allowed)
             kw.update(table)
+        _check_design_section(kw, source)
         for key in _CHECK_KEYS:
             if key in kw and not isinstance(kw[key], bool):
                 raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")

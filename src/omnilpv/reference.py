@@ -15,7 +15,7 @@ import numpy as np
 from .params import Coefficients
 from .robot import input_matrix, velocity_accelerations
 
-__all__ = ["reference_derivative", "feedforward_rhs", "feedforward"]
+__all__ = ["reference_derivative", "feedforward_rhs", "feedforward", "feedforward_batch"]
 
 
 def reference_derivative(qr: np.ndarray, q: np.ndarray, ur: np.ndarray, co: Coefficients) -> np.ndarray:
@@ -43,3 +43,11 @@ def feedforward(q: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Coefficients
     """
     A_ref = input_matrix(q[4], co)
     return np.linalg.pinv(A_ref) @ feedforward_rhs(q, dp, ddp, co)
+
+
+def feedforward_batch(q: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Coefficients) -> np.ndarray:
+    """:func:`feedforward` for stacks: ``q (N, 6)``, ``dp, ddp (N, 3)`` give ``u^r (N, 4)``."""
+    q, dp, ddp = (np.asarray(a, dtype=float) for a in (q, dp, ddp))
+    beta = ddp.T - velocity_accelerations(q.T, dp.T, np.zeros((4, q.shape[0])), co)
+    A_ref = np.moveaxis(input_matrix(q[:, 4], co), -1, 0)  # (N, 3, 4)
+    return np.einsum("nij,jn->ni", np.linalg.pinv(A_ref), beta)

@@ -42,11 +42,12 @@ def input_matrix(theta: float, co: Coefficients) -> np.ndarray:
     The first two rows are also rows 2 and 4 of ``A_ref`` in (24) and of ``B`` in (13).
     """
     s, c = np.sin(theta), np.cos(theta)
+    b3 = np.full_like(s, co.b3)  # broadcast, so a stack of headings gives shape (3, 4, N)
     return np.array(
         [
             [-co.B21 * s, co.B12 * c, -co.B23 * s, co.B14 * c],
             [co.B21 * c, co.B12 * s, co.B23 * c, co.B14 * s],
-            [co.b3, co.b3, co.b3, co.b3],
+            [b3, b3, b3, b3],
         ]
     )
 
@@ -94,7 +95,9 @@ def velocity_accelerations(
             co.A33 * w,
         ]
     )
-    return viscous + coulomb_accelerations(q, co) + input_matrix(theta, co) @ np.asarray(u, dtype=float)
+    # einsum: one state, or a stack of states along the last axis (batched feedforward checks)
+    return viscous + coulomb_accelerations(q, co) + np.einsum("ij...,j...->i...", input_matrix(theta, co),
+                                                              np.asarray(u, dtype=float))
 
 
 def robot_derivative(q: np.ndarray, u: np.ndarray, co: Coefficients) -> np.ndarray:
