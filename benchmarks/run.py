@@ -153,7 +153,7 @@ def main() -> int:
     log(f"| same | cvxpy + Clarabel, same formulation | {t_cvxpy * 1e3:.0f} ms | 1 |")
     log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.0f} ms | {t_family / t_cvxpy:.2f} |")
     log(f"| certificate (96 vertex LMIs + 18,000 frozen closed loops) | NumPy | {t_cert * 1e3:.0f} ms | - |")
-    log(f"| default design: guaranteed cost, 96 LMIs 16x16 + 96 of 6x6 | direct Clarabel form | "
+    log(f"| default design: guaranteed cost, 96 LMIs 13x13 | direct Clarabel form | "
         f"{t_gc_direct:.2f} s | {t_gc_direct / t_gc_cvxpy:.2f} |")
     log(f"| same | cvxpy + Clarabel | {t_gc_cvxpy:.2f} s | 1 |")
     log(f"\n`omnilpv.design()` end to end (guaranteed cost, certificate included): {design_direct:.2f} s.\n")

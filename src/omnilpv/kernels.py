@@ -56,10 +56,8 @@ def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
 
 
 @njit(cache=True, inline="always")
-def _robot_acc(coef, th, vx, vy, w, u0, u1, u2, u3):
-    """Robot accelerations (2), (4), (6): scheduled on its own state."""
-    s = math.sin(th)
-    c = math.cos(th)
+def _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3):
+    """Robot accelerations (2), (4), (6): scheduled on its own state (``s, c`` of its heading)."""
     return _acc(coef, s, c, w, _sgn(vx * c + vy * s), _sgn(-vx * s + vy * c), _sgn(w), vx, vy, w, u0, u1, u2, u3)
 
 
@@ -68,11 +66,11 @@ def _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0,
     """Accelerations at one RK4 stage: the reference model on the held schedule, or the robot on its own."""
     if held:
         return _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3)
-    return _robot_acc(coef, th, vx, vy, w, u0, u1, u2, u3)
+    return _robot_acc(coef, math.sin(th), math.cos(th), vx, vy, w, u0, u1, u2, u3)
 
 
 @njit(cache=True, inline="always")
-def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w):
+def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w, first_sc):
     """One RK4 step, in place on ``q``, with the input ``u`` held.
 
     ``held=False``: the robot (1)-(6), scheduled on its own stage states.
@@ -80,7 +78,12 @@ def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w):
     """
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
     x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
-    a1x, a1y, a1w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3)
+    if first_sc and not held:
+        # the first stage of a sample's first substep sits at the sample's heading, whose
+        # sine and cosine are already known: the same numbers, two calls fewer
+        a1x, a1y, a1w = _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3)
+    else:
+        a1x, a1y, a1w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3)
     h2 = 0.5 * h
     vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
     a2x, a2y, a2w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h2 * w, vx2, vy2, w2,
@@ -193,10 +196,10 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
     sat = _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u)
     if advance:
         # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
-        _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w)
+        _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w, False)
         h = dt / substeps
-        for _ in range(substeps):
-            _rk4(plant_coef, q, u, h, False, s, c, omega, front, normal, sgn_w)
+        for sub in range(substeps):
+            _rk4(plant_coef, q, u, h, False, s, c, omega, front, normal, sgn_w, sub == 0)
     return sat
 
 
