@@ -18,7 +18,8 @@ from .errors import CertificateError, ConfigError, DesignFileError, InfeasibleDe
 
 __all__ = ["main", "entry_point", "build_parser"]
 
-_DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost"}
+_DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost",
+                    "saturation": "ignore"}
 _SIM_DEFAULTS = {"radius": 2.0, "period": 20.0, "duration": 20.0, "rate": 1000.0}
 
 
@@ -34,6 +35,10 @@ def _add_design_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objective", default=None, choices=["guaranteed_cost", "min_gain", "feasibility"],
                    help="what fixes the scale of the LMI solution: a guaranteed LQ cost (default), the smallest "
                         "vertex gains, or the paper's bare feasibility problem with I <= X <= 1e6 I")
+    p.add_argument("--saturation", default=None, choices=["ignore", "avoid", "allow"],
+                   help="the +-u_max limits: 'ignore' them (the paper's design, default), 'avoid' saturation inside "
+                        "a certified set, or 'allow' it there (generalised sector condition); the voltage budget is "
+                        "what the trajectory's feedforward leaves, and the certified set is written beside the gains")
 
 
 def _add_sim_options(p: argparse.ArgumentParser) -> None:
@@ -118,12 +123,30 @@ def _experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type:
     if isinstance(partition, str) and partition.isdigit():
         partition = int(partition)
     kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", _DESIGN_DEFAULTS), partition=partition,
-                              objective=opt("objective", _DESIGN_DEFAULTS))
+                              objective=opt("objective", _DESIGN_DEFAULTS),
+                              saturation=opt("saturation", _DESIGN_DEFAULTS))
     if with_sim:
         kw.update(trajectory=Circle(radius=opt("radius", _SIM_DEFAULTS), period=opt("period", _SIM_DEFAULTS)),
                   duration=opt("duration", _SIM_DEFAULTS), rate=opt("rate", _SIM_DEFAULTS),
                   source="command line")
     return Experiment(**kw)
+
+
+def _save_design(d, path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The design file, and for a saturation-aware design its certified set beside it."""
+    from .io import write_json
+
+    d.save(path)
+    if "saturation" in d.extra:
+        info = d.extra["saturation"]
+        write_json(path.with_name("certified_set.json"), {
+            "description": "E = {e : e^T X^-1 e <= 1}, e = q_r - q; invariant, and every error starting in E "
+                           f"converges at rate sigma = {d.sigma:g}" + (" without saturating any wheel"
+                                                                       if info["mode"] == "avoid" else ""),
+            "mode": info["mode"], "X": d.X.tolist(), "semi_axes": info["certified_set"],
+            "error_box": info["error_box"], "box_scale": info["box_scale"], "headroom_V": info["headroom_V"],
+            "certificate": info["certificate"],
+        })
 
 
 def _write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any], *,  # type: ignore[no-untyped-def]
@@ -168,7 +191,7 @@ def _design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = 
     start = time.perf_counter()
     d = exp.make_design()
     design_wall = time.perf_counter() - start
-    d.save(out / "gains.json")
+    _save_design(d, out / "gains.json")
     progress.update()
     progress.set_description("simulating")
     result = exp.run(d, engine=engine)
@@ -196,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             exp = _experiment_from_args(args, with_sim=False)
             with bar(1, "designing and certifying") as progress:
                 d = exp.make_design()
-                d.save(args.out)
+                _save_design(d, Path(args.out))
                 progress.update()
             c = d.certificate
             print(f"certified design written to {args.out}: max vertex gain {d.max_gain:.4g}, "

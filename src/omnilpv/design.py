@@ -145,7 +145,8 @@ class Design:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON document of the design (format ``omnilpv.design/1``)."""
-        numbers = _numbers(self.params, self.sigma, self.box, self.partition, self.X, self.gains)
+        numbers = _numbers(self.params, self.sigma, self.box, self.partition, self.X, self.gains,
+                           _saturation_numbers(self.extra))
         return {
             "format": DESIGN_FORMAT,
             **numbers,
@@ -160,6 +161,8 @@ class Design:
             "spec": self.spec,
             "spec_sha256": self.spec_sha256,
             "min_rate_hz": self.min_rate_hz,
+            **({"saturation_certificate": self.extra["saturation"]["certificate"]}
+               if "saturation" in self.extra and "certificate" in self.extra["saturation"] else {}),
             "sha256": _digest(numbers),
         }
 
@@ -214,6 +217,9 @@ class Design:
             solver = str(doc.get("solver", "unknown"))
             synthesis_time = float(doc.get("synthesis_time_s") or float("nan"))
             digest = doc["sha256"]
+            saturation = doc.get("saturation")
+            if saturation is not None and not isinstance(saturation, dict):
+                raise TypeError("saturation must be an object")
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, (ConfigError,)):
                 raise DesignFileError(f"{source}: {exc}") from None
@@ -223,19 +229,36 @@ class Design:
             raise DesignFileError(
                 f"{source}: X must be 6x6 and K must have shape {expected_shape}, got {X.shape} and {gains.shape}"
             )
-        if _digest(_numbers(params, sigma, box, partition, X, gains)) != digest:
+        extra = {"saturation": dict(saturation)} if saturation is not None else {}
+        if _digest(_numbers(params, sigma, box, partition, X, gains, _saturation_numbers(extra))) != digest:
             raise CertificateError(
                 f"{source}: the numbers do not match the checksum written with them (the file was edited); "
                 "redesign with `omnilpv design` instead of editing gains by hand"
             )
         cert = certify_design(params, sigma, partition, box, X, gains)
-        return cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver)
+        loaded = cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver, extra)
+        if saturation is not None:
+            from .saturation import certify_saturation
+
+            try:
+                extra["saturation"]["certificate"] = certify_saturation(loaded)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise DesignFileError(f"{source}: malformed saturation section ({type(exc).__name__}: {exc})") from None
+        return loaded
+
+
+def _saturation_numbers(extra: dict[str, Any]) -> dict[str, Any] | None:
+    """The saturation section of a design, without its (recomputed) certificate."""
+    if "saturation" not in extra:
+        return None
+    return {k: v for k, v in extra["saturation"].items() if k != "certificate"}
 
 
 def _numbers(params: RobotParams, sigma: float, box: Box, partition: CirclePartition,
-             X: np.ndarray, gains: np.ndarray) -> dict[str, Any]:
+             X: np.ndarray, gains: np.ndarray, saturation: dict[str, Any] | None = None) -> dict[str, Any]:
     """The fields that define a design's behaviour, as plain JSON values."""
     return {
+        **({"saturation": saturation} if saturation is not None else {}),
         "params": params.to_dict(),
         "sigma": sigma,
         "X": X.tolist(),

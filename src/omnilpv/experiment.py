@@ -48,7 +48,8 @@ from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Tra
 __all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict", "design_spec_hash"]
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
-_DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max"}
+_DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
+                "omega_spread"}
 _SIM_KEYS = {"duration", "rate", "substeps", "initial_state"}
 _CHECK_KEYS = {"allow_saturating_feedforward", "allow_fast_rotation"}
 _TRAJECTORY_KINDS: dict[str, tuple[Any, set[str]]] = {
@@ -72,7 +73,7 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         raise ConfigError(f"[trajectory] must be a table, got {type(data).__name__}")
     data = dict(data)
     kind = data.pop("kind", None)
-    if kind not in _TRAJECTORY_KINDS:
+    if not isinstance(kind, str) or kind not in _TRAJECTORY_KINDS:
         raise ConfigError(f"[trajectory] kind must be one of {', '.join(sorted(_TRAJECTORY_KINDS))}, got {kind!r}")
     cls, allowed = _TRAJECTORY_KINDS[kind]
     _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
@@ -144,9 +145,9 @@ def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: f
                      omega_limit: float | None = None) -> TrajectoryCheck:
     """Feedforward voltages and rotation speed along the trajectory, worst case over Coulomb signs.
 
-    The robot is taken on the path (``q = desired state``); the Coulomb terms of the
-    feedforward depend on the signs of the robot's velocities, so every sign
-    combination is tried and the largest voltage kept.
+    The robot is taken on the path (its heading and angular speed the path's); the
+    Coulomb terms of the feedforward depend on the signs of the robot's velocities,
+    so every sign combination is tried and the largest voltage kept.
     """
     co = params.coefficients()
     limit = co.omega_bar if omega_limit is None else float(omega_limit)
@@ -155,22 +156,39 @@ def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: f
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
         k = int(np.flatnonzero(~(np.all(np.isfinite(dp), axis=0) & np.all(np.isfinite(ddp), axis=0)))[0])
         raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
-    peak = np.zeros(4)
-    when = np.zeros(4)
-    s, c = np.sin(p[2]), np.cos(p[2])
-    for sign in itertools.product((1.0, -1.0), repeat=3):
-        # robot states on the path whose front, normal and angular velocities have these signs
-        front, normal, w = (1e-3 * v for v in sign)
-        q = np.column_stack([np.zeros_like(s), front * c - normal * s, np.zeros_like(s), front * s + normal * c,
-                             p[2], np.full_like(s, w)])
-        ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
-        k = np.argmax(ur, axis=0)
-        better = ur[k, range(4)] > peak
-        peak = np.where(better, ur[k, range(4)], peak)
-        when = np.where(better, t[k], when)
+    peak, when = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=(0.0,), omega_offsets=(0.0,))
     k_w = int(np.argmax(np.abs(dp[2])))
     return TrajectoryCheck(tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])),
                            float(t[k_w]), limit)
+
+
+def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Any, *,
+                      heading_offsets: Any, omega_offsets: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Largest ``|u^r_j|`` per wheel along a sampled path, and when it occurs.
+
+    The feedforward is computed at the robot's state: the robot is put on the path with
+    its heading and angular speed offset by every given value, and with every
+    combination of the signs of its front, normal (and, where the path does not turn,
+    angular) velocities, which choose the Coulomb terms.
+    """
+    peak = np.zeros(4)
+    when = np.zeros(4)
+    for dtheta in heading_offsets:
+        theta = p[2] + dtheta
+        s, c = np.sin(theta), np.cos(theta)
+        for domega in omega_offsets:
+            for sign in itertools.product((1.0, -1.0), repeat=3):
+                front, normal, w_sign = (1e-3 * v for v in sign)
+                omega = dp[2] + domega
+                omega = np.where(np.abs(omega) < 1e-9, w_sign, omega)  # a sign where the path does not turn
+                q = np.column_stack([np.zeros_like(s), front * c - normal * s, np.zeros_like(s),
+                                     front * s + normal * c, theta, omega])
+                ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
+                k = np.argmax(ur, axis=0)
+                better = ur[k, range(4)] > peak
+                peak = np.where(better, ur[k, range(4)], peak)
+                when = np.where(better, t[k], when)
+    return peak, when
 
 
 def design_spec_hash(params: RobotParams, spec: Mapping[str, Any]) -> str:
@@ -201,6 +219,19 @@ def _check_design_section(kw: dict[str, Any], source: str) -> None:
         except (ConfigError, TypeError):
             raise ConfigError(f"{source}: [design] partition must be 'quadrants', 'single' or an integer >= 3 of "
                               f"sectors, got {kw['partition']!r}") from None
+    if "saturation" in kw and kw["saturation"] not in ("ignore", "avoid", "allow"):
+        raise ConfigError(f"{source}: [design] saturation must be 'ignore', 'avoid' or 'allow', got {kw['saturation']!r}")
+    for key in ("heading_spread", "omega_spread"):
+        if key in kw:
+            number(key, positive=True)
+    if "error_box" in kw:
+        box = kw["error_box"]
+        if (not isinstance(box, (list, tuple)) or len(box) != 6
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+                           for v in box) or not any(v > 0 for v in box)):
+            raise ConfigError(f"{source}: [design] error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega "
+                              f"in m, m/s, rad, rad/s), not all zero, got {box!r}")
+        kw["error_box"] = tuple(float(v) for v in box)
     if "substeps" in kw:
         v = kw["substeps"]
         if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 1000:
@@ -216,6 +247,10 @@ class Experiment:
     partition: Any = "quadrants"
     objective: str = "guaranteed_cost"
     omega_max: float | None = None
+    saturation: str = "ignore"
+    error_box: tuple[float, ...] = (1.0, 0.0, 1.0, 0.0, 0.5, 0.0)
+    heading_spread: float = 1.0
+    omega_spread: float = 1.0
     trajectory: Trajectory = field(default_factory=Circle)
     duration: float = 20.0
     rate: float = 1000.0
@@ -292,6 +327,13 @@ class Experiment:
         return result
 
     def make_design(self):  # type: ignore[no-untyped-def]
+        """The paper's design (``saturation = "ignore"``) or a saturation-aware one for this trajectory."""
+        if self.saturation != "ignore":
+            from .saturation import saturation_design
+
+            return saturation_design(self.params, self.trajectory, mode=self.saturation, sigma=self.sigma,
+                                     partition=self.partition, error_box=self.error_box, duration=self.duration,
+                                     heading_spread=self.heading_spread, omega_spread=self.omega_spread)
         from .design import design
 
         return design(self.params, sigma=self.sigma, partition=self.partition, objective=self.objective,

@@ -163,7 +163,7 @@ def parse_heading(spec: Any, *, owner: str = "trajectory") -> Heading:
         kinds = {"rate": RateHeading, "sine": SineHeading, "tangent": TangentHeading, "constant": ConstantHeading}
         spec = dict(spec)
         kind = spec.pop("kind", None)
-        if kind not in kinds:
+        if not isinstance(kind, str) or kind not in kinds:
             raise ConfigError(f"{owner}: heading.kind must be one of {sorted(kinds)}, got {kind!r}")
         cls = kinds[kind]
         allowed = set(cls.__dataclass_fields__)  # type: ignore[attr-defined]

@@ -160,6 +160,13 @@ class ClarabelModeller:
     def scalar(self) -> tuple[int, Affine]:
         return self.matrix(1, 1)
 
+    def diagonal(self, n: int) -> tuple[int, Affine]:
+        """A diagonal ``n x n`` variable (``n`` scalars)."""
+        idx = self._new(n)
+        coef = np.zeros((n, n, n))
+        coef[np.arange(n), np.arange(n), np.arange(n)] = 1.0
+        return self._register(Affine(np.zeros((n, n)), idx, coef))
+
     def _register(self, var: Affine) -> tuple[int, Affine]:
         self._variables.append(var)
         return len(self._variables) - 1, var
@@ -288,6 +295,9 @@ class CvxpyModeller:
 
     def scalar(self) -> tuple[int, Any]:
         return self._register(self._cp.Variable((1, 1)))
+
+    def diagonal(self, n: int) -> tuple[int, Any]:
+        return self._register(self._cp.Variable((n, n), diag=True))
 
     def bmat(self, blocks: Sequence[Sequence[Any]]) -> Any:
         return self._cp.bmat(blocks)

@@ -48,7 +48,8 @@ from ..errors import ConfigError, SolverError
 from .lmi import ClarabelModeller, CvxpyModeller, raise_for_status
 from .lmiregion import LMIRegion
 
-__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily"]
+__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
+           "SaturatedFeedback", "synthesize_saturated", "box_vertices"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,6 +275,139 @@ def synthesize(
     outcome = modeller.solve()
     return _recover(outcome, x_key, gamma_keys, f"the LMIs (44)-(45) for {region.description}", objective,
                     formulation, solver)
+
+
+@dataclass(frozen=True, eq=False)
+class SaturatedFeedback:
+    """A design that knows the actuator limits, with the set it certifies.
+
+    ``E = {e : e^T X^-1 e <= 1}`` is invariant and every trajectory from it converges
+    at the LMI region's rate. ``mode="avoid"``: inside ``E`` no feedback exceeds its
+    headroom (no saturation at all). ``mode="allow"``: saturation may occur inside
+    ``E``; the generalised sector condition with the auxiliary gains ``G`` and the
+    diagonal multiplier ``S`` keeps it stable. ``box_scale`` is the largest ``rho``
+    with ``rho * box`` inside ``E``.
+    """
+
+    X: np.ndarray
+    gains: tuple[np.ndarray, ...]
+    aux_gains: tuple[np.ndarray, ...] | None
+    S: np.ndarray | None
+    headroom: np.ndarray
+    box: np.ndarray
+    box_scale: float
+    mode: str
+    status: str
+    solve_time_s: float
+
+
+def box_vertices(box: np.ndarray) -> np.ndarray:
+    """Distinct vertices of the box ``|e_k| <= box_k`` (zero widths collapse)."""
+    axes = [sorted({-b, b}) for b in np.asarray(box, dtype=float)]
+    return np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
+
+
+def synthesize_saturated(
+    system: SwitchingPolytopicSystem,
+    region: LMIRegion,
+    *,
+    headroom: np.ndarray,
+    box: np.ndarray,
+    mode: Literal["avoid", "allow"] = "avoid",
+    max_extent: np.ndarray | None = None,
+    margin: float = 1e-6,
+    formulation: Literal["clarabel", "cvxpy"] = "clarabel",
+    solver: str = "CLARABEL",
+) -> SaturatedFeedback:
+    """Saturation-aware synthesis: (44)-(45) plus input limits, with the largest certified set.
+
+    The feedback of every input ``j`` may use ``headroom[j]`` (what the feedforward
+    leaves of the saturation). The set ``E = {e^T X^-1 e <= 1}`` is made as large as
+    possible in the direction of ``box`` (maximise ``rho`` with ``rho * box`` in ``E``:
+    ``[[mu, v^T], [v, X]] >= 0`` for every box vertex ``v``, minimise ``mu = 1/rho^2``).
+
+    * ``"avoid"``: ``K_i X K_i^T`` row by row below ``headroom^2``,
+      ``[[h_j^2, Gamma_ij], [Gamma_ij^T, X]] >= 0``, so ``|K_i,j e| <= h_j`` on ``E``:
+      the loop never saturates from ``E`` and stays the linear one, with (45).
+    * ``"allow"``: the generalised sector condition for the dead-zone
+      ``psi = v - sat(v)`` (Tarbouriech, Garcia, Gomes da Silva, Queinnec, 2011,
+      Lemma 1.6 / Prop. 3.4, here with the switching polytopes): with ``W_i = G_i X``
+      and ``S`` diagonal,
+      ``[[2 sigma X + He(A_i X + B_w Gamma_i), B_w S - W_i^T], [S B_w^T - W_i, -2 S]] < 0``
+      and ``[[X, (Gamma_i - W_i)_j^T], [(Gamma_i - W_i)_j, h_j^2]] >= 0``. Only for
+      half-plane regions ``Re z < -sigma``.
+
+    ``max_extent[k]`` (``inf``: none) bounds the extent of ``E`` along coordinate ``k``,
+    ``X_kk <= max_extent_k^2``: how far the state may stray inside ``E``, e.g. so that
+    the scheduling parameters stay in the polytope the vertices were built for.
+    """
+    h = np.asarray(headroom, dtype=float)
+    b = np.asarray(box, dtype=float)
+    n, m = system.n_states, system.n_inputs
+    if h.shape != (m,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
+        raise ConfigError(f"synthesize_saturated: headroom must be {m} finite numbers > 0 (what the feedforward "
+                          f"leaves of the saturation on each input), got {headroom!r}")
+    if b.shape != (n,) or not np.all(np.isfinite(b)) or np.any(b < 0) or not np.any(b > 0):
+        raise ConfigError(f"synthesize_saturated: box must be {n} finite numbers >= 0, not all zero, got {box!r}")
+    if mode not in ("avoid", "allow"):
+        raise ConfigError(f"synthesize_saturated: mode must be 'avoid' or 'allow', got {mode!r}")
+    if mode == "allow" and not _implies_stability(region):
+        raise ConfigError("synthesize_saturated: mode 'allow' supports half-plane regions Re z < -sigma only")
+    _check_options("feasibility", margin, None)
+    modeller = _make_modeller(formulation, solver)
+    x_key, X = modeller.symmetric(n)
+    _, mu = modeller.scalar()
+    gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
+    aux = ([[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
+           if mode == "allow" else None)
+    s_key, S = modeller.diagonal(m) if mode == "allow" else (None, None)
+    modeller.psd(X, margin)
+    if max_extent is not None:
+        ext = np.asarray(max_extent, dtype=float)
+        if ext.shape != (n,) or np.any(np.isnan(ext)) or np.any(ext <= 0):
+            raise ConfigError(f"synthesize_saturated: max_extent must be {n} numbers > 0 (inf: no bound)")
+        for k in np.flatnonzero(np.isfinite(ext)):
+            pick = np.eye(n)[k:k + 1]
+            modeller.psd(ext[k] ** 2 * np.eye(1) - pick @ X @ pick.T)
+    for v in box_vertices(b):
+        modeller.psd(modeller.bmat([[mu, v[None, :]], [v[:, None], X]]))
+    modeller.minimize(mu)
+    if S is not None:
+        modeller.psd(S, margin)
+    skip_44 = _implies_stability(region)
+    for r, (reg, reg_gammas) in enumerate(zip(system.regions, gammas)):
+        for i, (A_i, (_, Gamma_i)) in enumerate(zip(reg.A, reg_gammas)):
+            W_i = aux[r][i][1] if aux is not None else None
+            for B_w in reg.B:
+                M = A_i @ X + B_w @ Gamma_i
+                if mode == "allow":
+                    modeller.nsd(modeller.bmat([
+                        [region.block(X, M, bmat=modeller.bmat), B_w @ S - W_i.T],
+                        [S @ B_w.T - W_i, -2.0 * S],
+                    ]), margin)
+                    continue
+                if not skip_44:
+                    modeller.nsd(M + M.T, margin)  # (44)
+                modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)  # (45)
+            limited = Gamma_i if W_i is None else Gamma_i - W_i
+            for j in range(m):
+                row = _row(limited, j)
+                modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
+    outcome = modeller.solve()
+    base = _recover(outcome, x_key, [[k for k, _ in g] for g in gammas],
+                    f"the saturation-aware LMIs ({mode}) for {region.description}", "saturation", formulation, solver)
+    X_inv = np.linalg.inv(base.X)
+    G = (tuple(np.array([outcome.values[k] @ X_inv for k, _ in g]) for g in aux) if aux is not None else None)
+    mu_val = float(np.asarray(outcome.values[1]).ravel()[0])
+    S_val = np.diag(np.diag(np.atleast_2d(outcome.values[s_key]))) if s_key is not None else None
+    return SaturatedFeedback(X=base.X, gains=base.gains, aux_gains=tuple(G) if G is not None else None, S=S_val,
+                             headroom=h, box=b, box_scale=1.0 / np.sqrt(mu_val), mode=mode, status=base.status,
+                             solve_time_s=base.solve_time_s)
+
+
+def _row(M: Any, j: int) -> Any:
+    """Row ``j`` of a modeller expression, as a 1 x n matrix."""
+    return np.eye(M.shape[0])[j:j + 1] @ M
 
 
 class DecayRateFamily:

@@ -1,0 +1,109 @@
+"""Saturation-aware designs: budgets, certified sets, and simulations from the boundary of the set."""
+
+import json
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv import CertificateError, ConfigError
+from omnilpv.experiment import check_trajectory
+from omnilpv.saturation import no_saturation_level, saturation_design, voltage_budget
+
+
+@pytest.fixture(scope="module")
+def avoid():
+    return saturation_design(mode="avoid")
+
+
+@pytest.fixture(scope="module")
+def allow():
+    return saturation_design(mode="allow")
+
+
+def test_voltage_budget_is_what_the_feedforward_leaves(paper_params):
+    circle = omnilpv.Circle()
+    on_path = check_trajectory(circle, paper_params, duration=20.0)
+    budget = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1e-9, omega_spread=1e-9)
+    np.testing.assert_allclose(budget, on_path.headroom_V, atol=0.05)
+    wider = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1.0, omega_spread=1.0)
+    assert np.all(wider <= budget + 1e-9) and np.all(wider > 0)
+
+
+def test_avoid_design_keeps_every_feedback_within_its_budget(avoid):
+    info = avoid.extra["saturation"]
+    h = np.asarray(info["headroom_V"])
+    for K_region in avoid.gains:
+        for K in K_region:
+            for j in range(4):
+                assert K[j] @ avoid.X @ K[j] < h[j] ** 2  # max of |K_j e| over E is sqrt(K_j X K_j^T)
+    assert avoid.certificate.passed
+    ext = np.sqrt(np.diag(avoid.X))
+    assert ext[4] < info["heading_spread_rad"] and ext[5] < info["omega_spread_rad_s"]
+    assert info["box_scale"] > 1.0  # E holds 1 m / 0.5 rad errors, scaled up
+
+
+def _boundary_starts(design, n, rng):
+    """Initial robot states whose error lies on the boundary of E (V(e) = 1)."""
+    L = np.linalg.cholesky(design.X)
+    z = rng.normal(size=(n, 6))
+    e0 = (L @ (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
+    qr0 = omnilpv.Circle().initial_reference_state()
+    return qr0 - e0, e0
+
+
+@pytest.mark.parametrize("which", ["avoid", "allow"])
+def test_runs_from_the_boundary_of_the_certified_set_converge(which, avoid, allow, rng):
+    design = avoid if which == "avoid" else allow
+    starts, e0 = _boundary_starts(design, 24, rng)
+    batch = omnilpv.simulate_batch(design, omnilpv.Circle(), initial_states=starts, duration=20.0, record_rate=10.0)
+    assert np.all(batch.status == 0)
+    X_inv = np.linalg.inv(design.X)
+    e_end = batch.qr[:, -1] - batch.q[:, -1]
+    V_end = np.einsum("ri,ij,rj->r", e_end, X_inv, e_end)
+    # V decays at least like exp(-2 sigma t) from V(e0) = 1 (with a little room for the sampled loop)
+    assert np.all(V_end <= 1.05 * np.exp(-2 * design.sigma * 20.0))
+    V_path = np.einsum("rki,ij,rkj->rk", batch.qr - batch.q, X_inv, batch.qr - batch.q)
+    assert np.all(V_path <= 1.0 + 1e-3)  # the error never leaves E
+    if which == "avoid":
+        assert np.all(batch.metrics["time_in_saturation_s"] == 0.0)
+
+
+def test_paper_design_certifies_only_a_tiny_no_saturation_set(paper_design, avoid):
+    h = np.asarray(avoid.extra["saturation"]["headroom_V"])
+    level = no_saturation_level(paper_design.X, paper_design.gains, h)
+    semi_axis_pos = np.sqrt(level * paper_design.X[0, 0])
+    assert semi_axis_pos < 0.1 < np.sqrt(avoid.X[0, 0])
+
+
+def test_saturation_designs_survive_a_save_and_load(allow, tmp_path):
+    path = allow.save(tmp_path / "g.json")
+    loaded = omnilpv.Design.load(path)
+    assert loaded.objective == "saturation_allow"
+    assert loaded.extra["saturation"]["certificate"]["max_eig_sector_lmi"] < 0
+    doc = json.loads(path.read_text())
+    doc["saturation"]["headroom_V"][0] *= 3
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CertificateError):
+        omnilpv.Design.load(path)
+
+
+def test_too_fast_a_path_leaves_no_budget():
+    with pytest.raises(ConfigError, match="too little for any feedback"):
+        saturation_design(trajectory=omnilpv.Circle(radius=3.0, period=3.2), duration=3.2)
+
+
+@pytest.mark.parametrize("kw,match", [({"mode": "sometimes"}, "mode"), ({"error_box": (0,) * 6}, "error_box"),
+                                      ({"heading_spread": 0}, "heading_spread")])
+def test_bad_saturation_options(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        saturation_design(**kw)
+
+
+def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
+    from omnilpv.cli import main
+    assert main(["design", "--saturation", "avoid", "--out", str(tmp_path / "gains.json")]) == 0
+    doc = json.loads((tmp_path / "gains.json").read_text())
+    assert doc["objective"] == "saturation_avoid" and doc["saturation"]["mode"] == "avoid"
+    certified = json.loads((tmp_path / "certified_set.json").read_text())
+    assert certified["semi_axes"]["position_plane_semi_axes_m"][0] > 1.0
