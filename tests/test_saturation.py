@@ -107,3 +107,32 @@ def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
     assert doc["objective"] == "saturation_avoid" and doc["saturation"]["mode"] == "avoid"
     certified = json.loads((tmp_path / "certified_set.json").read_text())
     assert certified["semi_axes"]["position_plane_semi_axes_m"][0] > 1.0
+
+
+def test_governor_starts_the_reference_inside_the_certified_set(avoid):
+    from omnilpv.governor import certified_set, govern
+    circle = omnilpv.Circle()
+    far = np.array([-4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    cset = certified_set(avoid, circle, duration=20.0)
+    assert cset.value(circle.initial_reference_state() - far) > 1.0  # the desired start is not certified
+    g = govern(avoid, circle, far, duration=40.0)
+    assert 0 < g.fraction < 1 and g.initial_value < 1.0
+    r = omnilpv.simulate(avoid, g.trajectory, duration=40.0, initial_state=far)
+    e = r.qr - r.q
+    V = np.einsum("ki,ij,kj->k", e, np.linalg.inv(avoid.X), e)
+    assert V.max() <= 1.0 + 1e-6 and r.metrics["time_in_saturation_s"] == 0.0
+    # the joining path is the desired one from the join time on
+    late = r.t > g.join_time
+    np.testing.assert_allclose(r.desired[late], circle.evaluate(r.t[late])[0].T, atol=1e-12)
+
+
+def test_study_writes_its_tables_and_figures(tmp_path):
+    from omnilpv.study import saturation_study
+    res = saturation_study(tmp_path, sigmas=(0.1,), n_boundary=12)
+    for name in ("designs.csv", "designs.md", "tradeoff.csv", "tradeoff.png", "tradeoff.svg", "ellipse.png",
+                 "governor.csv", "governor.md"):
+        assert (tmp_path / name).is_file(), name
+    assert res["boundary"]["diverged"] == 0 and res["boundary"]["runs_with_saturation"] == 0
+    paper, avoid_row = res["designs"][0], res["designs"][1]
+    assert avoid_row["position_semi_axis_min_m"] > 100 * paper["position_semi_axis_min_m"]
+    assert avoid_row["time_in_saturation_s"] == 0.0 < paper["time_in_saturation_s"]

@@ -99,6 +99,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(run, required=True)
     run.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
     run.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+
+    study = sub.add_parser("saturation-study", help="saturation-aware designs against the paper's: tables and figures",
+                           description="For the paper's spec: the paper's, no-saturation and saturated designs "
+                                       "(largest gain, certified set, saturation and settling on Section 5), the "
+                                       "decay rate against the certified set and the gains, runs from the boundary "
+                                       "of the certified set, and the reference governor against the paper's "
+                                       "controller; CSV, Markdown and PNG/SVG into --out.")
+    study.add_argument("--out", metavar="DIR", default="results/saturation",
+                       help="output folder (default: results/saturation)")
+    study.add_argument("--boundary-runs", type=int, default=200, metavar="N",
+                       help="simulations from the boundary of the certified set (default: 200)")
     return parser
 
 
@@ -215,6 +226,17 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _design_and_run(exp, out, progress, animation=args.command == "run" and not args.no_animation,
                                 engine=getattr(args, "engine", "compiled"))
             print(f"results written to {out}/")
+        elif args.command == "saturation-study":
+            from .io import write_json
+            from .study import saturation_study
+
+            if args.boundary_runs < 1:
+                raise ConfigError(f"--boundary-runs must be >= 1, got {args.boundary_runs}")
+            with bar(4, "saturation study") as progress:
+                res = saturation_study(args.out, n_boundary=args.boundary_runs, progress=progress)
+            write_json(Path(args.out) / "boundary.json", res["boundary"])
+            print(f"results written to {args.out}/ ({res['boundary']['runs']} boundary runs: "
+                  f"{res['boundary']['diverged']} diverged, {res['boundary']['runs_with_saturation']} saturated)")
         elif args.command == "design":
             exp = _experiment_from_args(args, with_sim=False)
             with bar(1, "designing and certifying") as progress:

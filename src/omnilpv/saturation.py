@@ -130,7 +130,8 @@ def saturation_design(
     duration: float | None = None,
     heading_spread: float = 1.0,
     omega_spread: float = 1.0,
-    margin: float = 1e-6,
+    reserve: float = 0.1,
+    margin: float = 1e-5,
 ) -> Design:
     """A certified design that knows the saturation (``mode="avoid"`` or ``"allow"``).
 
@@ -144,6 +145,9 @@ def saturation_design(
     heading_spread, omega_spread
         How far the robot's heading [rad] and angular speed [rad/s] may stray from the
         path's inside ``E``: they set the budget and the ``th2, th3`` box.
+    reserve
+        Share of ``u_max`` kept out of the feedback's budget, for the feedforward of a
+        reference that joins the path from elsewhere (:mod:`omnilpv.governor`).
 
     Raises
     ------
@@ -166,8 +170,10 @@ def saturation_design(
     co = params.coefficients()
     check = check_trajectory(trajectory, params, duration=duration)
     omega_max = min(co.omega_bar, check.max_abs_omega + omega_spread)
+    if isinstance(reserve, bool) or not isinstance(reserve, (int, float)) or not 0 <= reserve < 0.9:
+        raise ConfigError(f"reserve must be a share of u_max in [0, 0.9), got {reserve!r}")
     headroom = voltage_budget(trajectory, params, duration=duration, heading_spread=heading_spread,
-                              omega_spread=omega_spread)
+                              omega_spread=omega_spread) - reserve * co.u_max
     if np.any(headroom <= 0.05 * co.u_max):
         j = int(np.argmin(headroom))
         raise ConfigError(
@@ -185,7 +191,8 @@ def saturation_design(
     gains = np.array(sol.gains)
     cert = certify_design(params, sigma, part, box_theta, sol.X, gains)
     extra: dict[str, Any] = {"saturation": {
-        "mode": mode, "headroom_V": headroom.tolist(), "error_box": box.tolist(), "box_scale": sol.box_scale,
+        "mode": mode, "headroom_V": headroom.tolist(), "reserve_V": reserve * co.u_max, "error_box": box.tolist(),
+        "box_scale": sol.box_scale,
         "heading_spread_rad": heading_spread, "omega_spread_rad_s": float(extent[5]),
         "certified_set": certified_semi_axes(sol.X), "trajectory": trajectory.to_dict(), "duration_s": duration,
     }}

@@ -23,7 +23,7 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = [
-    "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory",
+    "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory", "JoinedTrajectory",
     "Heading", "ConstantHeading", "RateHeading", "SineHeading", "TangentHeading", "parse_heading",
 ]
 
@@ -618,3 +618,54 @@ class _SplineHeading(Heading):
 
     def to_dict(self) -> Any:
         return "file"
+
+
+@dataclass(frozen=True, eq=False)
+class JoinedTrajectory(Trajectory):
+    """A path that starts from a given state and joins ``base`` smoothly by ``join_time``.
+
+    ``p(t) = p_base(t) + dp0 h0(t/T) + dv0 T h1(t/T)`` for ``t < T``, with the quintic
+    Hermite blends ``h0 = 1 - 10 s^3 + 15 s^4 - 6 s^5`` and ``h1 = s - 6 s^3 + 8 s^4 - 3 s^5``:
+    position and velocity offsets ``dp0, dv0`` at ``t = 0``, none (with zero acceleration
+    offset) from ``t = T`` on, so the joined path is C^2 and the feedforward exists.
+    The heading offset is wrapped to ``(-pi, pi]`` (the short way round).
+    """
+
+    base: Trajectory
+    start_state: Any
+    join_time: float
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.start_state, dtype=float)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise ConfigError(f"JoinedTrajectory: start_state must be 6 finite numbers, got {self.start_state!r}")
+        _finite_number("JoinedTrajectory", "join_time", self.join_time, positive=True)
+        object.__setattr__(self, "start_state", q)
+
+    @property
+    def offsets(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.base.state(0.0)
+        dp = np.array([self.start_state[0] - d[0], self.start_state[2] - d[2], self.start_state[4] - d[4]])
+        dp[2] = (dp[2] + math.pi) % (2 * math.pi) - math.pi
+        dv = np.array([self.start_state[1] - d[1], self.start_state[3] - d[3], self.start_state[5] - d[5]])
+        return dp, dv
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        p, dp, ddp = self.base.evaluate(t)
+        T = self.join_time
+        s = np.clip(t / T, 0.0, 1.0)
+        h0 = 1 - 10 * s**3 + 15 * s**4 - 6 * s**5
+        h0d = (-30 * s**2 + 60 * s**3 - 30 * s**4) / T
+        h0dd = (-60 * s + 180 * s**2 - 120 * s**3) / T**2
+        h1 = T * (s - 6 * s**3 + 8 * s**4 - 3 * s**5)
+        h1d = 1 - 18 * s**2 + 32 * s**3 - 15 * s**4
+        h1dd = (-36 * s + 96 * s**2 - 60 * s**3) / T
+        off_p, off_v = self.offsets
+        shape = (3,) + (1,) * t.ndim
+        op, ov = off_p.reshape(shape), off_v.reshape(shape)
+        return p + op * h0 + ov * h1, dp + op * h0d + ov * h1d, ddp + op * h0dd + ov * h1dd
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": "joined", "base": self.base.to_dict(), "start_state": self.start_state.tolist(),
+                "join_time": self.join_time}

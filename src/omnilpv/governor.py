@@ -1,0 +1,145 @@
+"""A reference governor for starts outside the certified set, so the robot never relies on luck.
+
+Inside a certified set ``E_c = {e : e^T X^-1 e <= c}`` the loop is linear (no wheel
+saturates) and ``V(e) = e^T X^-1 e`` decreases, so ``E_c`` is invariant. A start
+outside it is not covered by any guarantee: with the paper's controller the motors
+saturate and, as the paper remarks, the loop may be lost. The governor instead
+
+1. places the reference model's initial state on the segment from the robot's
+   state to the path's, as close to the path as ``E_c`` allows
+   (``q_r(0) = q(0) + lambda (q_d(0) - q(0))``, ``lambda = min(1, sqrt(c / d^T X^-1 d))``),
+2. lets the reference join the desired path along a C^2 quintic blend
+   (:class:`~omnilpv.trajectory.JoinedTrajectory`) whose feedforward stays within
+   the part of the saturation that the certificate leaves to it,
+
+so the error starts in ``E_c`` and, by invariance, stays there while the reference
+joins the path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .design import Design
+from .errors import ConfigError
+from .experiment import feedforward_peaks
+from .saturation import no_saturation_level, voltage_budget
+from .trajectory import JoinedTrajectory, Trajectory
+
+__all__ = ["CertifiedSet", "certified_set", "GovernedStart", "govern"]
+
+
+@dataclass(frozen=True, eq=False)
+class CertifiedSet:
+    """``E_c = {e^T X^-1 e <= level}``, with the voltage budget it was certified for."""
+
+    X: np.ndarray
+    level: float
+    headroom: np.ndarray
+    heading_spread: float
+    omega_spread: float
+
+    def value(self, e: np.ndarray) -> float:
+        """``e^T X^-1 e / level``: at most 1 inside."""
+        return float(e @ np.linalg.solve(self.X, e) / self.level)
+
+
+def certified_set(design: Design, trajectory: Trajectory, *, duration: float, heading_spread: float = 1.0,
+                  omega_spread: float = 1.0, reserve: float = 0.1) -> CertifiedSet:
+    """The certified set of a design along a trajectory.
+
+    A saturation-aware design carries its own (``level = 1``). For any other design the
+    largest level set of its Lyapunov function on which no wheel's feedback exceeds the
+    budget (less ``reserve * u_max`` kept for a joining reference's feedforward), and which
+    keeps heading and angular speed within the spreads, is computed.
+    """
+    if "saturation" in design.extra:
+        info = design.extra["saturation"]
+        return CertifiedSet(design.X, 1.0, np.asarray(info["headroom_V"]), info["heading_spread_rad"],
+                            info["omega_spread_rad_s"])
+    h = voltage_budget(trajectory, design.params, duration=duration, heading_spread=heading_spread,
+                       omega_spread=omega_spread) - reserve * design.params.u_max
+    if np.any(h <= 0):
+        raise ConfigError("the trajectory's feedforward alone reaches the saturation: no certified set exists")
+    level = min(no_saturation_level(design.X, design.gains, h), heading_spread**2 / design.X[4, 4],
+                omega_spread**2 / design.X[5, 5])
+    return CertifiedSet(design.X, level, h, heading_spread, omega_spread)
+
+
+@dataclass(frozen=True, eq=False)
+class GovernedStart:
+    """What the governor chose: the reference's start, the joining path, and how far it had to go."""
+
+    trajectory: JoinedTrajectory
+    reference_start: np.ndarray
+    fraction: float
+    """``lambda``: 1 when the desired start itself is inside the certified set."""
+    join_time: float
+    initial_value: float
+    """``V(e(0)) / c`` of the governed start (at most 1)."""
+
+
+def govern(design: Design, trajectory: Trajectory, initial_state: np.ndarray, *, duration: float,
+           cset: CertifiedSet | None = None, join_time: float | None = None,
+           max_join_time: float = 240.0) -> GovernedStart:
+    """Reference start inside the certified set and a joining path within the budget.
+
+    ``join_time`` is found by doubling from 1 s until the joined path's feedforward
+    (worst case over the set's heading and angular-speed spreads) leaves every wheel
+    the headroom the certificate assumes; ``max_join_time`` bounds the search.
+    """
+    q0 = np.asarray(initial_state, dtype=float)
+    if q0.shape != (6,) or not np.all(np.isfinite(q0)):
+        raise ConfigError(f"initial_state must be 6 finite numbers, got {initial_state!r}")
+    cset = certified_set(design, trajectory, duration=duration) if cset is None else cset
+    qd0 = trajectory.initial_reference_state()
+    d = qd0 - q0
+    d[4] = (d[4] + math.pi) % (2 * math.pi) - math.pi
+    v = cset.value(d) if np.any(d) else 0.0
+    lam = 1.0 if v <= 1.0 else 0.999 / math.sqrt(v)  # a hair inside: strict, not on the boundary
+    qr0 = q0 + lam * d
+    co = design.coefficients
+    allowed = co.u_max - cset.headroom  # what the certificate leaves to the feedforward
+    times = [join_time] if join_time is not None else [2.0**k for k in range(int(math.log2(max_join_time)) + 1)]
+    for T in times:
+        joined = JoinedTrajectory(trajectory, qr0, float(T))
+        t = np.linspace(0.0, min(duration, T) if T else duration, 801)
+        p, dp, ddp = joined.evaluate(t)
+        peak, _ = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=np.linspace(-cset.heading_spread,
+                                                                                   cset.heading_spread, 5),
+                                    omega_offsets=(-cset.omega_spread, 0.0, cset.omega_spread))
+        if np.all(peak <= allowed):
+            return GovernedStart(joined, qr0, lam, float(T), cset.value(qr0 - q0) if np.any(qr0 - q0) else 0.0)
+    raise ConfigError(
+        f"no joining time up to {max_join_time:g} s keeps the feedforward within the certified budget "
+        f"({np.round(allowed, 2).tolist()} V): the desired path itself uses too much of the saturation"
+    )
+
+
+def compare(design_paper: Design, design_governed: Design, trajectory: Trajectory, starts: dict[str, np.ndarray],
+            *, duration: float) -> list[dict[str, Any]]:
+    """The paper's controller (reference at the desired start) against the governed one, start by start."""
+    from .simulate import simulate
+
+    rows = []
+    for name, q0 in starts.items():
+        plain = simulate(design_paper, trajectory, duration=duration, initial_state=q0)
+        g = govern(design_governed, trajectory, q0, duration=duration)
+        governed = simulate(design_governed, g.trajectory, duration=duration, initial_state=q0)
+        for label, r in (("paper", plain), ("governed", governed)):
+            m = r.metrics
+            # errors against the desired path itself (the governed run's reference follows a joining path)
+            p_d = trajectory.evaluate(r.t)[0]
+            err = np.hypot(p_d[0] - r.q[:, 0], p_d[1] - r.q[:, 2])
+            head = np.abs((p_d[2] - r.q[:, 4] + math.pi) % (2 * math.pi) - math.pi)
+            rows.append({"start": name, "controller": label, "final_position_error_m": float(err[-1]),
+                         "final_heading_error_rad": float(head[-1]),
+                         "max_position_error_m": float(err.max()),
+                         "time_in_saturation_s": m["time_in_saturation_s"],
+                         "join_time_s": g.join_time if label == "governed" else None,
+                         "lambda": g.fraction if label == "governed" else None})
+    return rows

@@ -1,0 +1,159 @@
+"""The saturation study of issue "saturation-aware design": tables and pictures in one call.
+
+``saturation_study(out_dir)`` writes, for the paper's spec (Section 5 circle):
+
+* ``designs.csv`` / ``designs.md``: for the paper's design and the no-saturation and
+  saturated designs at sigma = 0.1, the largest vertex gain, the certified set (semi-axes in
+  the position-error plane [m] and along the heading [rad]), and the time in saturation and
+  settling time on the Section 5 run;
+* ``tradeoff.csv`` and ``tradeoff.png/.svg``: the guaranteed decay rate sigma against the size
+  of the certified set and the largest vertex gain;
+* ``ellipse.png/.svg``: the certified ellipse of the no-saturation design in the
+  position-error plane, over error trajectories simulated from its boundary;
+* ``governor.csv`` / ``governor.md``: the paper's controller against the governed
+  saturation-aware one, from far starts, large heading errors and on a fast path.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .design import Design, design
+from .governor import certified_set, compare
+from .io import atomic_write
+from .plots import _pyplot, save_figure
+from .saturation import saturation_design
+from .simulate import simulate
+from .trajectory import Circle
+
+__all__ = ["saturation_study", "set_size"]
+
+
+def set_size(d: Design, circle: Circle, duration: float) -> dict[str, float]:
+    """Certified set of any design: semi-axes in the position plane, heading extent, box scale."""
+    cs = certified_set(d, circle, duration=duration)
+    plane = np.sqrt(cs.level * np.linalg.eigvalsh(d.X[np.ix_([0, 2], [0, 2])]))
+    return {"position_semi_axis_min_m": float(plane[0]), "position_semi_axis_max_m": float(plane[1]),
+            "heading_semi_axis_rad": float(np.sqrt(cs.level * d.X[4, 4]))}
+
+
+def _write_table(rows: Sequence[dict[str, Any]], stem: Path) -> None:
+    keys = list(rows[0])
+    atomic_write(stem.with_suffix(".csv"), lambda p: _csv(p, keys, rows))
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else ("" if v is None else str(v))  # noqa: E731
+    md = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    md += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
+    atomic_write(stem.with_suffix(".md"), lambda p: p.write_text("\n".join(md) + "\n", encoding="utf-8"))
+
+
+def _csv(path: Path, keys: list[str], rows: Sequence[dict[str, Any]]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.1, 0.2, 0.4),
+                     n_boundary: int = 200, progress: Any = None) -> dict[str, Any]:
+    """Run the whole study and write its tables and figures into ``out_dir``; returns the tables."""
+    out = Path(out_dir)
+    circle, duration = Circle(), 20.0
+    step = (lambda msg: progress.set_description(msg) or progress.update()) if progress is not None else (lambda m: None)
+
+    step("designs at sigma = 0.1")
+    designs = {"paper (ignore)": design(), "no saturation (avoid)": saturation_design(mode="avoid"),
+               "saturated (allow)": saturation_design(mode="allow")}
+    table = []
+    for name, d in designs.items():
+        r = simulate(d, circle, duration=duration)
+        table.append({"design": name, "max_vertex_gain": d.max_gain, **set_size(d, circle, duration),
+                      "time_in_saturation_s": r.metrics["time_in_saturation_s"],
+                      "settling_time_s": r.metrics["settling_time_s"],
+                      "final_position_error_m": r.metrics["final_position_error_m"]})
+    _write_table(table, out / "designs")
+
+    step("trade-off sweep")
+    trade = []
+    for sigma in sigmas:
+        for name, make in (("paper (ignore)", lambda s: design(sigma=s)),
+                           ("no saturation (avoid)", lambda s: saturation_design(mode="avoid", sigma=s)),
+                           ("saturated (allow)", lambda s: saturation_design(mode="allow", sigma=s))):
+            try:
+                d = make(sigma)
+            except Exception as exc:  # noqa: BLE001 - an infeasible sigma is a data point, not a failure
+                trade.append({"sigma": sigma, "design": name, "max_vertex_gain": None,
+                              "position_semi_axis_min_m": None, "heading_semi_axis_rad": None, "note": str(exc)[:80]})
+                continue
+            size = set_size(d, circle, duration)
+            trade.append({"sigma": sigma, "design": name, "max_vertex_gain": d.max_gain,
+                          "position_semi_axis_min_m": size["position_semi_axis_min_m"],
+                          "heading_semi_axis_rad": size["heading_semi_axis_rad"], "note": ""})
+    _write_table(trade, out / "tradeoff")
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    for name in designs:
+        rows = [r for r in trade if r["design"] == name and r["max_vertex_gain"] is not None]
+        ax1.semilogy([r["sigma"] for r in rows], [r["position_semi_axis_min_m"] for r in rows], "o-", label=name)
+        ax2.semilogy([r["sigma"] for r in rows], [r["max_vertex_gain"] for r in rows], "o-", label=name)
+    ax1.set_xlabel("guaranteed decay rate σ [1/s]")
+    ax1.set_ylabel("certified set: smallest position semi-axis [m]")
+    ax2.set_xlabel("guaranteed decay rate σ [1/s]")
+    ax2.set_ylabel("largest vertex gain [V per unit error]")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Decay rate against certified set and gain (Section 5 circle, ±12 V)")
+    fig.tight_layout()
+    save_figure(fig, out / "tradeoff")
+
+    step("boundary runs")
+    avoid = designs["no saturation (avoid)"]
+    rng = np.random.default_rng(0)
+    L = np.linalg.cholesky(avoid.X)
+    z = rng.normal(size=(n_boundary, 6))
+    e0 = (L @ (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
+    from .batch import simulate_batch
+
+    batch = simulate_batch(avoid, circle, initial_states=circle.initial_reference_state() - e0, duration=duration,
+                           record_rate=20.0)
+    e = batch.qr - batch.q
+    X_inv = np.linalg.inv(avoid.X)
+    V = np.einsum("rki,ij,rkj->rk", e, X_inv, e)
+    boundary = {"runs": n_boundary, "max_V_along_runs": float(V.max()),
+                "max_V_at_end": float(V[:, -1].max()), "bound_at_end": float(np.exp(-2 * avoid.sigma * duration)),
+                "runs_with_saturation": int(np.sum(batch.metrics["time_in_saturation_s"] > 0)),
+                "diverged": int(np.sum(batch.status != 0))}
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    a = np.linspace(0, 2 * np.pi, 300)
+    P = avoid.X[np.ix_([0, 2], [0, 2])]
+    Lp = np.linalg.cholesky(P)
+    ring = Lp @ np.vstack([np.cos(a), np.sin(a)])
+    for k in range(min(n_boundary, 60)):
+        ax.plot(e[k, :, 0], e[k, :, 2], "b-", lw=0.5, alpha=0.6)
+    ax.plot(ring[0], ring[1], "r-", lw=2, label="certified set E (projection)")
+    ax.plot(e[:60, 0, 0], e[:60, 0, 2], "k.", ms=3, label="starts on the boundary of E")
+    ax.set_xlabel("e1 = x_r - x [m]")
+    ax.set_ylabel("e3 = y_r - y [m]")
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title("No-saturation design: error trajectories from the boundary of E")
+    save_figure(fig, out / "ellipse")
+
+    step("governor")
+    fast = Circle(radius=2.0, period=7.0)
+    gov_rows = compare(designs["paper (ignore)"], avoid, circle, {
+        "paper start (2 m off)": np.zeros(6),
+        "far (6 m off)": np.array([-4.0, 0, 0, 0, 0, 0]),
+        "heading error pi - 0.2": np.array([2.0, 0, 0, 0, np.pi - 0.2, 0]),
+    }, duration=40.0)
+    fast_avoid = saturation_design(trajectory=fast, duration=14.0, mode="avoid")
+    fast_rows = compare(design(), fast_avoid, fast, {"fast circle (T = 7 s), from rest at the origin": np.zeros(6)},
+                        duration=14.0)
+    gov_rows += fast_rows
+    _write_table(gov_rows, out / "governor")
+    return {"designs": table, "tradeoff": trade, "boundary": boundary, "governor": gov_rows}
