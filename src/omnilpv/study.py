@@ -95,10 +95,12 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
     _write_table(trade, out / "tradeoff")
     plt = _pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for name in designs:
+    styles = {"paper (ignore)": "o-", "no saturation (avoid)": "s--", "saturated (allow)": "^:"}
+    for name in designs:  # distinct markers and lines: avoid and allow may coincide on the left
         rows = [r for r in trade if r["design"] == name and r["max_vertex_gain"] is not None]
-        ax1.semilogy([r["sigma"] for r in rows], [r["position_semi_axis_min_m"] for r in rows], "o-", label=name)
-        ax2.semilogy([r["sigma"] for r in rows], [r["max_vertex_gain"] for r in rows], "o-", label=name)
+        ax1.semilogy([r["sigma"] for r in rows], [r["position_semi_axis_min_m"] for r in rows], styles[name],
+                     label=name, ms=7 if "avoid" in name else 5)
+        ax2.semilogy([r["sigma"] for r in rows], [r["max_vertex_gain"] for r in rows], styles[name], label=name)
     ax1.set_xlabel("guaranteed decay rate σ [1/s]")
     ax1.set_ylabel("certified set: smallest position semi-axis [m]")
     ax2.set_xlabel("guaranteed decay rate σ [1/s]")
