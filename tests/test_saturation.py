@@ -132,7 +132,9 @@ def test_study_writes_its_tables_and_figures(tmp_path):
     for name in ("designs.csv", "designs.md", "tradeoff.csv", "tradeoff.png", "tradeoff.svg", "ellipse.png",
                  "governor.csv", "governor.md"):
         assert (tmp_path / name).is_file(), name
-    assert res["boundary"]["diverged"] == 0 and res["boundary"]["runs_with_saturation"] == 0
+    assert all(b["diverged"] == 0 for b in res["boundary"].values())
+    assert res["boundary"]["avoid"]["runs_with_saturation"] == 0
+    assert all(b["max_V_along_runs"] <= 1.0 + 1e-3 for b in res["boundary"].values())
     paper, avoid_row = res["designs"][0], res["designs"][1]
     assert avoid_row["position_semi_axis_min_m"] > 100 * paper["position_semi_axis_min_m"]
     assert avoid_row["time_in_saturation_s"] == 0.0 < paper["time_in_saturation_s"]

@@ -235,8 +235,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             with bar(4, "saturation study") as progress:
                 res = saturation_study(args.out, n_boundary=args.boundary_runs, progress=progress)
             write_json(Path(args.out) / "boundary.json", res["boundary"])
-            print(f"results written to {args.out}/ ({res['boundary']['runs']} boundary runs: "
-                  f"{res['boundary']['diverged']} diverged, {res['boundary']['runs_with_saturation']} saturated)")
+            for mode, b in res["boundary"].items():
+                print(f"{mode}: {b['runs']} runs from the boundary of the certified set: {b['diverged']} diverged, "
+                      f"{b['runs_with_saturation']} saturated, max V along the runs {b['max_V_along_runs']:.4f}")
+            print(f"results written to {args.out}/")
         elif args.command == "design":
             exp = _experiment_from_args(args, with_sim=False)
             with bar(1, "designing and certifying") as progress:

@@ -23,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .design import Design, design
+from .experiment import check_trajectory
 from .governor import certified_set, compare
 from .io import atomic_write
 from .plots import _pyplot, save_figure
@@ -113,22 +114,27 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
     save_figure(fig, out / "tradeoff")
 
     step("boundary runs")
-    avoid = designs["no saturation (avoid)"]
-    rng = np.random.default_rng(0)
-    L = np.linalg.cholesky(avoid.X)
-    z = rng.normal(size=(n_boundary, 6))
-    e0 = (L @ (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
     from .batch import simulate_batch
 
-    batch = simulate_batch(avoid, circle, initial_states=circle.initial_reference_state() - e0, duration=duration,
-                           record_rate=20.0)
-    e = batch.qr - batch.q
-    X_inv = np.linalg.inv(avoid.X)
-    V = np.einsum("rki,ij,rkj->rk", e, X_inv, e)
-    boundary = {"runs": n_boundary, "max_V_along_runs": float(V.max()),
-                "max_V_at_end": float(V[:, -1].max()), "bound_at_end": float(np.exp(-2 * avoid.sigma * duration)),
-                "runs_with_saturation": int(np.sum(batch.metrics["time_in_saturation_s"] > 0)),
-                "diverged": int(np.sum(batch.status != 0))}
+    boundary: dict[str, Any] = {}
+    trajectories: dict[str, np.ndarray] = {}
+    for key, name in (("avoid", "no saturation (avoid)"), ("allow", "saturated (allow)")):
+        d = designs[name]
+        rng = np.random.default_rng(0)
+        L = np.linalg.cholesky(d.X)
+        z = rng.normal(size=(n_boundary, 6))
+        e0 = (L @ (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
+        batch = simulate_batch(d, circle, initial_states=circle.initial_reference_state() - e0, duration=duration,
+                               record_rate=20.0)
+        e = batch.qr - batch.q
+        V = np.einsum("rki,ij,rkj->rk", e, np.linalg.inv(d.X), e)
+        boundary[key] = {"runs": n_boundary, "max_V_along_runs": float(V.max()), "max_V_at_end": float(V[:, -1].max()),
+                         "bound_at_end": float(np.exp(-2 * d.sigma * duration)),
+                         "runs_with_saturation": int(np.sum(batch.metrics["time_in_saturation_s"] > 0)),
+                         "diverged": int(np.sum(batch.status != 0))}
+        trajectories[key] = e
+    avoid = designs["no saturation (avoid)"]
+    e = trajectories["avoid"]
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     a = np.linspace(0, 2 * np.pi, 300)
     P = avoid.X[np.ix_([0, 2], [0, 2])]
@@ -154,7 +160,9 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
         "heading error pi - 0.2": np.array([2.0, 0, 0, 0, np.pi - 0.2, 0]),
     }, duration=40.0)
     fast_avoid = saturation_design(trajectory=fast, duration=14.0, mode="avoid")
-    fast_rows = compare(design(), fast_avoid, fast, {"fast circle (T = 7 s), from rest at the origin": np.zeros(6)},
+    peak = max(check_trajectory(fast, designs["paper (ignore)"].params, duration=7.0).peak_feedforward_V)
+    fast_rows = compare(design(), fast_avoid, fast,
+                        {f"fast circle (T = 7 s, feedforward up to {peak:.1f} V), from rest at the origin": np.zeros(6)},
                         duration=14.0)
     gov_rows += fast_rows
     _write_table(gov_rows, out / "governor")
