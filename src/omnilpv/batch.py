@@ -58,6 +58,12 @@ def simulate_batch(
     rate: float = 1000.0,
     substeps: int = 1,
     record_rate: float | None = None,
+    noise_std: np.ndarray | None = None,
+    seeds: np.ndarray | None = None,
+    delay_samples: np.ndarray | None = None,
+    fault_wheel: np.ndarray | None = None,
+    fault_time: np.ndarray | None = None,
+    fault_gain: np.ndarray | None = None,
 ) -> BatchResult:
     """Run N closed loops of :func:`omnilpv.simulate` in parallel and return per-run metrics.
 
@@ -71,6 +77,15 @@ def simulate_batch(
         Number of runs when neither ``initial_states`` nor ``params`` fixes it.
     record_rate
         Keep the trajectories decimated to this rate [Hz] (must divide ``rate``); none by default.
+    noise_std, seeds
+        Measurement noise: standard deviations ``(6,)`` or ``(N, 6)`` of each measured state
+        ``(x, vx, y, vy, theta, omega)`` [m, m/s, rad, rad/s], drawn from each run's own
+        stream (``seeds``, default the run index): the same numbers on any number of threads.
+    delay_samples
+        Input delay of each run, in controller samples (integers >= 0).
+    fault_wheel, fault_time, fault_gain
+        Actuator faults: from ``fault_time`` [s] on, wheel ``fault_wheel`` (0..3, -1 for none)
+        delivers ``fault_gain`` (in [0, 1]; 0: stuck at 0 V) of its voltage.
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
@@ -116,10 +131,26 @@ def simulate_batch(
     qr0 = trajectory.initial_reference_state()
     qr0s = np.ascontiguousarray(np.broadcast_to(qr0, (n, 6)))
     plant_coefs = np.array([p.coefficients().as_array() for p in plants])
+    noise = np.zeros((n, 6)) if noise_std is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
+    if not np.all(np.isfinite(noise)) or np.any(noise < 0):
+        raise ConfigError("noise_std must be finite standard deviations >= 0, shape (6,) or (N, 6)")
+    seed_arr = np.arange(n, dtype=np.uint64) if seeds is None else np.asarray(seeds).astype(np.uint64)
+    delays = np.zeros(n, dtype=np.int64) if delay_samples is None else np.asarray(delay_samples)
+    if delays.shape != (n,) or not np.issubdtype(delays.dtype, np.integer) or np.any(delays < 0) or np.any(delays > 10_000):
+        raise ConfigError("delay_samples must be N integers in [0, 10000]")
+    wheel = np.full(n, -1, dtype=np.int64) if fault_wheel is None else np.asarray(fault_wheel, dtype=np.int64)
+    f_time = np.full(n, np.inf) if fault_time is None else np.asarray(fault_time, dtype=float)
+    f_gain = np.ones(n) if fault_gain is None else np.asarray(fault_gain, dtype=float)
+    if (seed_arr.shape != (n,) or wheel.shape != (n,) or f_time.shape != (n,) or f_gain.shape != (n,)
+            or np.any((wheel < -1) | (wheel > 3)) or np.any(np.isnan(f_time))
+            or np.any(~np.isfinite(f_gain) | (f_gain < 0) | (f_gain > 1))):
+        raise ConfigError("seeds, fault_wheel (-1..3), fault_time [s] and fault_gain (in [0, 1]) must have N entries")
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr, out_u = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6)), np.empty((n, n_rec, 4))
     closed_loop_batch(np.array(design.coefficients.as_array()), plant_coefs, design.box.lower, design.box.upper,
                       design.partition.offset, np.ascontiguousarray(design.gains), dt, substeps, desired,
-                      desired_pos, q0s, qr0s, every, out_metrics, out_q, out_qr, out_u)
+                      desired_pos, q0s, qr0s, noise, seed_arr, delays.astype(np.int64), wheel, f_time, f_gain,
+                      every, out_metrics, out_q, out_qr, out_u)
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(metrics, t[::every][:n_rec], out_q, out_qr, out_u)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+
+import numpy as np
 import time
 import warnings
 from pathlib import Path
@@ -99,6 +101,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(run, required=True)
     run.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
     run.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+
+    camp = sub.add_parser("campaign", help="a robustness campaign on Dask (or `campaign rerun DIR --run ID`)",
+                          description="Run (or resume) a robustness campaign from a TOML spec: thousands of closed "
+                                      "loops with uncertain parameters, noise, rates, delays and faults, chunked over "
+                                      "a Dask cluster; results stream to DIR/runs/*.parquet, then summary.json and "
+                                      "figures. `omnilpv campaign rerun DIR --run ID` reproduces one run with its "
+                                      "figures.")
+    camp.add_argument("action", nargs="*", metavar="rerun DIR",
+                      help="`rerun DIR` to reproduce one run of the campaign in DIR (with --run)")
+    camp.add_argument("--spec", metavar="FILE", default=None, help="campaign spec (TOML; see examples/campaign_*.toml)")
+    camp.add_argument("--out", metavar="DIR", default=None, help="campaign folder (created; resumed if it exists)")
+    camp.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                      help="address of an existing dask.distributed scheduler (default: a local cluster)")
+    camp.add_argument("--workers", type=int, default=None, metavar="N",
+                      help="workers of the local cluster (default: the number of cores)")
+    camp.add_argument("--in-process", action="store_true", help="no Dask: run the chunks in this process")
+    camp.add_argument("--run", type=int, default=None, metavar="ID", help="with `rerun`: the run to reproduce")
 
     study = sub.add_parser("saturation-study", help="saturation-aware designs against the paper's: tables and figures",
                            description="For the paper's spec: the paper's, no-saturation and saturated designs "
@@ -226,6 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _design_and_run(exp, out, progress, animation=args.command == "run" and not args.no_animation,
                                 engine=getattr(args, "engine", "compiled"))
             print(f"results written to {out}/")
+        elif args.command == "campaign":
+            _campaign(args, bar)
         elif args.command == "saturation-study":
             from .io import write_json
             from .study import saturation_study
@@ -283,6 +304,52 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"omnilpv: failed: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def _campaign(args: argparse.Namespace, bar) -> None:  # type: ignore[no-untyped-def]
+    from .campaign import CampaignSpec, campaign_figures, rerun, run_campaign
+
+    if args.action:
+        if len(args.action) != 2 or args.action[0] != "rerun" or args.run is None:
+            raise ConfigError("use `omnilpv campaign rerun DIR --run ID` or `omnilpv campaign --spec F --out DIR`")
+        from .plots import figure_errors, figure_inputs, figure_paths, save_figure
+        from .simulate import Result
+
+        out = Path(args.action[1])
+        d, trajectory, batch = rerun(out, args.run)
+        # feedforward and saturation flags are not recorded by the batch kernel: shown as zero
+        result = Result(batch.t_recorded, batch.q[0], batch.qr[0], batch.u[0], np.zeros_like(batch.u[0]),
+                        np.ascontiguousarray(trajectory.evaluate(batch.t_recorded)[0].T),
+                        np.zeros(len(batch.t_recorded), dtype=bool), {}, d["rate_hz"], "compiled")
+        target = out / "reruns" / f"run-{args.run:06d}"
+        save_figure(figure_paths(result), target / "paths")
+        save_figure(figure_errors(result), target / "errors")
+        save_figure(figure_inputs(result, 12.0), target / "inputs")
+        from .io import write_json
+
+        write_json(target / "run.json", {**{k: v for k, v in d.items() if k != "params"}, "params": d["params"],
+                                         "metrics": {k: float(v[0]) for k, v in batch.metrics.items()}})
+        print(f"run {args.run} (seed {d['seed']}) reproduced: final position error "
+              f"{batch.metrics['final_position_error_m'][0]:.4g} m; figures in {target}/")
+        return
+    if args.spec is None or args.out is None:
+        raise ConfigError("campaign needs --spec FILE and --out DIR")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    spec = CampaignSpec.from_toml(args.spec)
+    with bar(spec.runs, "runs") as progress:
+        def report(done: int, total: int, elapsed: float) -> None:
+            progress.total = total
+            progress.n = done
+            progress.set_postfix_str(f"{done / max(elapsed, 1e-9):.0f} runs/s")
+            progress.refresh()
+
+        summary = run_campaign(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                               in_process=args.in_process, progress=report)
+    campaign_figures(args.out)
+    print(f"{summary['runs_done']} of {summary['runs_total']} runs done, success rate {summary['success_rate']:.3f} "
+          f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
+          f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json")
 
 
 def entry_point() -> None:

@@ -181,19 +181,26 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
 
 
 @njit(cache=True, inline="always")
+def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
+    """Feedforward and control law at the measured state ``qm``; returns the saturation flag and the schedule."""
+    s = math.sin(qm[4])
+    c = math.cos(qm[4])
+    omega = qm[5]
+    front = _sgn(qm[1] * c + qm[3] * s)
+    normal = _sgn(-qm[1] * s + qm[3] * c)
+    sgn_w = _sgn(omega)
+    _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur)
+    sat = _control(coef, box_lo, box_hi, offset, gains, s, c, qm, qr, ur, u)
+    return sat, s, c, omega, front, normal, sgn_w
+
+
+@njit(cache=True, inline="always")
 def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance):
     """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
 
     Returns True when a wheel saturated.
     """
-    s = math.sin(q[4])
-    c = math.cos(q[4])
-    omega = q[5]
-    front = _sgn(q[1] * c + q[3] * s)
-    normal = _sgn(-q[1] * s + q[3] * c)
-    sgn_w = _sgn(omega)
-    _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur)
-    sat = _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u)
+    sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
     if advance:
         # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
         _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w, False)
@@ -249,16 +256,32 @@ def _wrap(a):
     return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
 
 
+@njit(cache=True, inline="always")
+def _splitmix(state):
+    """splitmix64: the next state and a uniform number in [0, 1) (per-run, thread-independent streams)."""
+    state = (state + np.uint64(0x9E3779B97F4A7C15)) & np.uint64(0xFFFFFFFFFFFFFFFF)
+    z = state
+    z = ((z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)) & np.uint64(0xFFFFFFFFFFFFFFFF)
+    z = ((z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & np.uint64(0xFFFFFFFFFFFFFFFF)
+    z = z ^ (z >> np.uint64(31))
+    return state, float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
 @njit(cache=True, parallel=True)
 def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
-                      q0s, qr0s, record_every, out_metrics, out_q, out_qr, out_u):
+                      q0s, qr0s, noise_std, seeds, delays, fault_wheel, fault_time, fault_gain,
+                      record_every, out_metrics, out_q, out_qr, out_u):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
 
-    ``plant_coefs[r]`` and ``q0s[r]``, ``qr0s[r]`` are run ``r``'s plant and initial states;
-    ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every ``record_every``-th sample is
-    stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` when they have room (pass shape
-    ``(R, 0, ...)`` to record nothing). Metrics follow :func:`omnilpv.analysis.tracking_metrics`:
-    the input held on ``[t_k, t_k+1)`` weighs ``dt``, the last sample weighs nothing.
+    Per run ``r``: plant ``plant_coefs[r]``, initial states ``q0s[r]``, ``qr0s[r]``; measurement
+    noise of standard deviations ``noise_std[r]`` on each state, drawn from the run's own
+    stream seeded by ``seeds[r]`` (the same numbers on any thread); an input delay of
+    ``delays[r]`` samples (zero voltage before the first delayed input arrives); from
+    ``fault_time[r]`` on, wheel ``fault_wheel[r]`` (-1: none) delivers ``fault_gain[r]`` of
+    its voltage (0: stuck at 0 V). The controller sees the measured state; the plant and the
+    metrics use the true one. ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every
+    ``record_every``-th sample is stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` (applied
+    voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.
     """
     n_runs = q0s.shape[0]
     n = desired.shape[0]
@@ -266,9 +289,18 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
     for r in prange(n_runs):
         q = q0s[r].copy()
         qr = qr0s[r].copy()
+        qm = q.copy()
         ur = np.empty(4)
         u = np.empty(4)
+        ua = np.zeros(4)
         pc = plant_coefs[r]
+        delay = delays[r]
+        history = np.zeros((delay + 1, 4))
+        noisy = False
+        for i in range(6):
+            if noise_std[r, i] > 0.0:
+                noisy = True
+        rng_state = np.uint64(seeds[r])
         e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
         threshold = 0.02 * max(e_first, 1e-12)
         last_outside = -1
@@ -283,6 +315,7 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
         status = STATUS_OK
         e_pos = 0.0
         e_head = 0.0
+        h = dt / substeps
         for k in range(n):
             finite = True
             for i in range(6):
@@ -305,23 +338,46 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
                 for i in range(6):
                     out_q[r, k // record_every, i] = q[i]
                     out_qr[r, k // record_every, i] = qr[i]
-            # u, u^r at t_k are computed before the hold interval advances q and q_r
-            sat = _sample(coef, pc, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u, k < n - 1)
+            for i in range(6):
+                qm[i] = q[i]
+            if noisy:
+                for i in range(0, 6, 2):  # Box-Muller: two normals from two uniforms
+                    rng_state, u1 = _splitmix(rng_state)
+                    rng_state, u2 = _splitmix(rng_state)
+                    rad = math.sqrt(-2.0 * math.log(1.0 - u1))
+                    qm[i] += noise_std[r, i] * rad * math.cos(2.0 * math.pi * u2)
+                    qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * u2)
+            # u, u^r at t_k from the measurement, before the hold interval advances q and q_r
+            sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, desired[k],
+                                                                 qm, qr, ur, u)
+            slot = k % (delay + 1)
+            for j in range(4):
+                history[slot, j] = u[j]
+            if k >= delay:
+                src = (k - delay) % (delay + 1)
+                for j in range(4):
+                    ua[j] = history[src, j]
+            if fault_wheel[r] >= 0 and k * dt >= fault_time[r]:
+                ua[fault_wheel[r]] *= fault_gain[r]
             if record:
                 for j in range(4):
-                    out_u[r, k // record_every, j] = u[j]
-            peak0 = max(peak0, abs(u[0]))
-            peak1 = max(peak1, abs(u[1]))
-            peak2 = max(peak2, abs(u[2]))
-            peak3 = max(peak3, abs(u[3]))
+                    out_u[r, k // record_every, j] = ua[j]
+            peak0 = max(peak0, abs(ua[0]))
+            peak1 = max(peak1, abs(ua[1]))
+            peak2 = max(peak2, abs(ua[2]))
+            peak3 = max(peak3, abs(ua[3]))
             if sat:
                 last_sat = k * dt
             if k < n - 1:
                 sum_pos2 += dt * e_pos * e_pos
                 sum_head2 += dt * e_head * e_head
-                effort += dt * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
+                effort += dt * (ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2] + ua[3] * ua[3])
                 if sat:
                     sat_time += dt
+                # reference model on the held (measured) sample, robot on the applied voltages
+                _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w, False)
+                for sub in range(substeps):
+                    _rk4(pc, q, ua, h, False, s, c, omega, front, normal, sgn_w, sub == 0 and not noisy)
         total = dt * (n - 1)
         out = out_metrics[r]
         out[0] = e_pos

@@ -1,0 +1,138 @@
+"""Robustness campaigns: determinism, Dask against in-process, resume without duplicates, failures reported."""
+
+import json
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv import ConfigError, SimulationError
+from omnilpv.campaign import CampaignSpec, draw_run, load_results, rerun, run_campaign
+
+SPEC = {
+    "seed": 11, "runs": 24, "chunk_size": 6, "duration": 3.0,
+    "design": {"sigma": 0.1},
+    "uncertainty": {"levels": [0.0, 0.1], "distribution": "uniform"},
+    "initial_state": {"spread": [0.1, 0.0, 0.1, 0.0, 0.05, 0.0]},
+    "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 1.0]},
+    "rates": {"values": [200.0, 1000.0]},
+    "delay": {"samples": [0, 2]},
+    "faults": {"probability": 0.3, "stuck_probability": 0.5, "effectiveness": [0.3, 0.8], "time": [0.5, 2.0]},
+}
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return CampaignSpec.from_dict(SPEC)
+
+
+@pytest.fixture(scope="module")
+def reference_rows(spec, tmp_path_factory):
+    out = tmp_path_factory.mktemp("inproc")
+    summary = run_campaign(spec, out, in_process=True)
+    assert summary["runs_done"] == 24 and summary["failed_chunks"] == []
+    return load_results(out).to_pylist(), out
+
+
+def test_draws_depend_only_on_seed_and_run(spec):
+    p = omnilpv.RobotParams.paper()
+    a, b = draw_run(spec, p, 5), draw_run(spec, p, 5)
+    assert a == b and draw_run(spec, p, 6) != a
+    other = CampaignSpec.from_dict({**SPEC, "seed": 12})
+    assert draw_run(other, p, 5) != a
+    assert all(0.9 - 1e-12 <= a[f"factor_{k}"] <= 1.1 + 1e-12 for k in ("M", "J", "Cv"))
+
+
+def test_local_cluster_gives_the_same_rows_as_in_process(spec, reference_rows, tmp_path):
+    rows, _ = reference_rows
+    run_campaign(spec, tmp_path, workers=2)
+    assert load_results(tmp_path).to_pylist() == rows
+
+
+def test_interrupted_campaign_resumes_without_redoing_or_duplicating(spec, reference_rows, tmp_path):
+    rows, _ = reference_rows
+    first = run_campaign(spec, tmp_path, in_process=True, max_chunks=2)
+    assert first["runs_done"] == 12
+    done_files = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    stamps = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs").iterdir()}
+    second = run_campaign(spec, tmp_path, in_process=True)
+    assert second["new_runs"] == 12 and second["runs_done"] == 24
+    assert all((tmp_path / "runs" / f).stat().st_mtime_ns == stamps[f] for f in done_files)  # not redone
+    result = load_results(tmp_path).to_pylist()
+    assert result == rows
+    assert len({r["run"] for r in result}) == 24
+
+
+def test_a_failing_chunk_is_retried_then_reported(spec, tmp_path, monkeypatch):
+    import omnilpv.campaign as campaign
+    calls = {"n": 0}
+    real = campaign.run_chunk
+
+    def flaky(spec_, design, chunk):
+        if chunk == 1:
+            calls["n"] += 1
+            raise SimulationError("injected failure")
+        return real(spec_, design, chunk)
+
+    monkeypatch.setattr(campaign, "run_chunk", flaky)
+    summary = run_campaign(spec, tmp_path, in_process=True, retries=2)
+    assert calls["n"] == 3 and summary["failed_chunks"] == [1] and summary["runs_done"] == 18
+    assert "injected failure" in json.loads((tmp_path / "failed_chunks.json").read_text())["1"]
+
+
+def test_rerun_reproduces_a_stored_run(reference_rows):
+    rows, out = reference_rows
+    worst = max(rows, key=lambda r: r["final_position_error_m"])
+    d, _, batch = rerun(out, worst["run"])
+    assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)
+    assert d["noise_seed"] == worst["noise_seed"]
+
+
+def test_summary_has_what_was_asked(reference_rows, spec):
+    from omnilpv.campaign import summarize
+    _, out = reference_rows
+    s = summarize(out, spec)
+    assert 0.0 <= s["success_rate"] <= 1.0 and len(s["worst_runs"]) == 10
+    assert set(s["success_by"]) >= {"uncertainty_level", "noise_level", "rate_hz", "delay_samples", "fault"}
+    assert {"p5", "p50", "p95"} <= set(s["rms_position_error_m"])
+
+
+@pytest.mark.parametrize("change,match", [
+    ({"runz": 3}, "unknown key"), ({"runs": 0}, "runs"), ({"uncertainty": {"levels": [2.0]}}, "levels"),
+    ({"uncertainty": {"distribution": "cauchy"}}, "distribution"), ({"noise": {"std": [0.1]}}, "std"),
+    ({"faults": {"probability": 1.5}}, "probability"), ({"delay": {"samples": [0.5]}}, "integer"),
+    ({"uncertainty": {"parameters": ["mass"]}}, "parameters"), ({"rates": {"hz": [1]}}, "unknown key"),
+])
+def test_bad_specs_name_the_field(change, match):
+    with pytest.raises(ConfigError, match=match):
+        CampaignSpec.from_dict({**SPEC, **change})
+
+
+def test_noise_is_the_same_on_any_batch_composition(paper_design):
+    base = dict(duration=2.0, noise_std=np.array([0.01, 0.05, 0.01, 0.05, 0.01, 0.05]))
+    alone = omnilpv.simulate_batch(paper_design, n_runs=1, seeds=np.array([77], dtype=np.uint64), **base)
+    mixed = omnilpv.simulate_batch(paper_design, n_runs=5, seeds=np.array([1, 2, 77, 3, 4], dtype=np.uint64), **base)
+    for name, values in alone.metrics.items():
+        np.testing.assert_array_equal(values[0], mixed.metrics[name][2], err_msg=name)
+    quiet = omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0)
+    assert quiet.metrics["rms_position_error_m"][0] != alone.metrics["rms_position_error_m"][0]
+
+
+def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
+    b = omnilpv.simulate_batch(paper_design, n_runs=2, duration=2.0, record_rate=1000.0,
+                               delay_samples=np.array([0, 3]), fault_wheel=np.array([2, -1]),
+                               fault_time=np.array([0.5, np.inf]), fault_gain=np.array([0.0, 1.0]))
+    assert np.all(b.u[0, b.t_recorded >= 0.5, 2] == 0.0) and np.any(b.u[0, b.t_recorded < 0.5, 2] != 0.0)
+    assert np.all(b.u[1, :3] == 0.0) and np.any(b.u[1, 3] != 0.0)  # nothing arrives before the delay
+
+
+def test_cli_campaign_and_rerun(tmp_path, capsys):
+    from omnilpv.cli import main
+    spec_file = tmp_path / "c.toml"
+    spec_file.write_text('seed = 1\nruns = 8\nchunk_size = 4\nduration = 2.0\n[rates]\nvalues = [500.0]\n')
+    assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"), "--in-process"]) == 0
+    assert (tmp_path / "camp" / "summary.json").is_file() and (tmp_path / "camp" / "distributions.png").is_file()
+    assert main(["campaign", "rerun", str(tmp_path / "camp"), "--run", "3"]) == 0
+    assert (tmp_path / "camp" / "reruns" / "run-000003" / "paths.png").is_file()
+    assert main(["campaign", "rerun", str(tmp_path / "camp"), "--run", "99"]) == 2
+    assert main(["campaign", "--out", str(tmp_path / "x")]) == 2
