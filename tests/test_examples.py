@@ -7,7 +7,9 @@ import pytest
 
 from omnilpv.cli import main
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+ROOT = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = sorted(p for p in ROOT.glob("*.toml") if not p.stem.startswith("campaign_"))
+CAMPAIGNS = sorted(ROOT.glob("campaign_*.toml"))
 
 
 @pytest.mark.parametrize("config", EXAMPLES, ids=[p.stem for p in EXAMPLES])
@@ -29,3 +31,15 @@ def test_example_runs(config, tmp_path):
 def test_there_are_examples_for_each_kind_asked_for():
     names = {p.stem for p in EXAMPLES}
     assert {"paper", "lemniscate", "waypoints", "user_robot"} <= names
+
+
+@pytest.mark.parametrize("spec", CAMPAIGNS, ids=[p.stem for p in CAMPAIGNS])
+def test_campaign_examples_parse_and_their_first_runs_draw(spec):
+    from omnilpv.campaign import CampaignSpec, draw_run
+    import omnilpv
+
+    campaign = CampaignSpec.from_toml(spec)
+    assert campaign.runs == 10_000 and set(campaign.rates) == {200.0, 1000.0}
+    assert max(campaign.levels) == pytest.approx(0.1)
+    draw = draw_run(campaign, omnilpv.RobotParams.paper(), 0)
+    assert draw["rate_hz"] in (200.0, 1000.0)
