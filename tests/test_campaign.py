@@ -136,3 +136,56 @@ def test_cli_campaign_and_rerun(tmp_path, capsys):
     assert (tmp_path / "camp" / "reruns" / "run-000003" / "paths.png").is_file()
     assert main(["campaign", "rerun", str(tmp_path / "camp"), "--run", "99"]) == 2
     assert main(["campaign", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_several_trajectories_are_drawn_and_reported(tmp_path):
+    spec = CampaignSpec.from_dict({"seed": 5, "runs": 12, "chunk_size": 6, "duration": 2.0,
+                                   "trajectories": [{"kind": "circle"},
+                                                    {"kind": "lemniscate", "period": 40.0, "heading": 0.0}]})
+    summary = run_campaign(spec, tmp_path, in_process=True)
+    rows = load_results(tmp_path).to_pylist()
+    assert {r["trajectory"] for r in rows} == {0, 1}
+    assert set(summary["success_by"]["trajectory"]) == {"0", "1"}
+
+
+def test_a_folder_of_another_campaign_is_not_mixed_in(spec, tmp_path):
+    run_campaign(spec, tmp_path, in_process=True, max_chunks=1)
+    other = CampaignSpec.from_dict({**SPEC, "seed": 99})
+    with pytest.raises(ConfigError, match="another spec"):
+        run_campaign(other, tmp_path, in_process=True)
+
+
+def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(spec, reference_rows, tmp_path):
+    """SIGKILL the CLI while chunks are being written, then resume: same rows, none twice."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    rows, _ = reference_rows
+    spec_file = tmp_path / "spec.toml"
+    lines = []
+    for key, value in SPEC.items():
+        if not isinstance(value, dict):
+            lines.append(f"{key} = {json.dumps(value)}")
+    for key, value in SPEC.items():
+        if isinstance(value, dict):
+            lines.append(f"[{key}]")
+            lines += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
+    spec_file.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "camp"
+    proc = subprocess.Popen([sys.executable, "-m", "omnilpv", "campaign", "--spec", str(spec_file), "--out", str(out),
+                             "--in-process"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline and not list(out.glob("runs/chunk-*.parquet")):
+        time.sleep(0.02)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done_before = len(list((out / "runs").glob("chunk-*.parquet")))
+    assert 1 <= done_before < 4  # killed with some chunks done and some not
+    summary = run_campaign(spec, out, in_process=True)
+    assert summary["new_runs"] == 24 - 6 * done_before
+    result = load_results(out).to_pylist()
+    assert result == rows and len({r["run"] for r in result}) == 24

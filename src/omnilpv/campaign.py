@@ -23,7 +23,7 @@ reported in ``failed_chunks.json`` and the summary.
     [design]                       # as in an experiment file, or  design_file = "gains.json"
     sigma = 0.1
 
-    [trajectory]
+    [trajectory]                   # or several [[trajectories]] tables: each run draws one
     kind = "circle"
 
     [uncertainty]
@@ -73,8 +73,8 @@ __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_result
 
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
-_TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design", "trajectory", "uncertainty",
-        "initial_state", "noise", "rates", "delay", "faults"}
+_TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design", "trajectory", "trajectories",
+        "uncertainty", "initial_state", "noise", "rates", "delay", "faults"}
 
 
 def _num(source: str, name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
@@ -113,7 +113,7 @@ class CampaignSpec:
     success_threshold_m: float = 0.05
     duration: float = 20.0
     design: dict[str, Any] = field(default_factory=dict)
-    trajectory: dict[str, Any] = field(default_factory=lambda: {"kind": "circle"})
+    trajectories: tuple[dict[str, Any], ...] = ({"kind": "circle"},)
     levels: tuple[float, ...] = (0.1,)
     distribution: str = "uniform"
     parameters: tuple[str, ...] = PARAM_NAMES
@@ -158,10 +158,12 @@ class CampaignSpec:
         if not isinstance(design, Mapping):
             raise ConfigError(f"{source}: [design] must be a table")
         kw["design"] = dict(design)
-        traj = data.get("trajectory", {"kind": "circle"})
-        if not isinstance(traj, Mapping):
-            raise ConfigError(f"{source}: [trajectory] must be a table")
-        kw["trajectory"] = dict(traj)
+        if "trajectory" in data and "trajectories" in data:
+            raise ConfigError(f"{source}: give [trajectory] or [[trajectories]], not both")
+        trajs = data.get("trajectories", [data.get("trajectory", {"kind": "circle"})])
+        if not isinstance(trajs, list) or not trajs or not all(isinstance(t, Mapping) for t in trajs):
+            raise ConfigError(f"{source}: [trajectory] must be a table and [[trajectories]] a list of tables")
+        kw["trajectories"] = tuple(dict(t) for t in trajs)
         unc = _table(source, data, "uncertainty", {"levels", "distribution", "parameters"})
         if "levels" in unc:
             kw["levels"] = _list(source, "[uncertainty] levels", unc["levels"], lo=0.0, hi=0.5)
@@ -205,10 +207,16 @@ class CampaignSpec:
             kw["fault_time"] = (min(ft), max(ft))
         return cls(**kw)
 
-    def make_trajectory(self):  # type: ignore[no-untyped-def]
+    def make_trajectory(self, index: int = 0):  # type: ignore[no-untyped-def]
+        """Trajectory number ``index`` of the campaign (runs draw one each)."""
         from .experiment import trajectory_from_dict
 
-        return trajectory_from_dict(self.trajectory, base_dir=Path(self.base_dir))
+        return trajectory_from_dict(self.trajectories[index], base_dir=Path(self.base_dir))
+
+    def check(self) -> None:
+        """Build every trajectory once, so a bad one fails before any work is sent out."""
+        for k in range(len(self.trajectories)):
+            self.make_trajectory(k)
 
     def make_design(self):  # type: ignore[no-untyped-def]
         """Load ``design_file`` (certified again) or design from the [design] table."""
@@ -221,7 +229,7 @@ class CampaignSpec:
                 raise ConfigError("[design] design_file excludes the other design keys")
             path = Path(spec["design_file"])
             return Design.load(path if path.is_absolute() else Path(self.base_dir) / path)
-        exp = Experiment.from_dict({"design": spec, "trajectory": self.trajectory,
+        exp = Experiment.from_dict({"design": spec, "trajectory": self.trajectories[0],
                                     "simulation": {"duration": self.duration}},
                                    base_dir=Path(self.base_dir), source="campaign [design]")
         return exp.make_design()
@@ -259,8 +267,9 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
     gain = 0.0 if stuck else float(rng.uniform(*spec.effectiveness))
     t_fault = float(rng.uniform(*spec.fault_time)) if spec.fault_time[1] > spec.fault_time[0] else spec.fault_time[0]
     noise_seed = int(rng.integers(0, 2**63 - 1))
+    trajectory = int(rng.integers(len(spec.trajectories)))
     return {
-        "run": run, "seed": spec.seed, "noise_seed": noise_seed, "uncertainty_level": level,
+        "run": run, "seed": spec.seed, "noise_seed": noise_seed, "trajectory": trajectory, "uncertainty_level": level,
         **{f"factor_{k}": v for k, v in factors.items()}, "params": values,
         **{f"q0_{n}": float(v) for n, v in zip(STATE_NAMES, state)},
         "noise_level": noise_level, "rate_hz": rate, "delay_samples": delay,
@@ -273,14 +282,13 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
     """Draw and simulate the runs of one chunk; one compiled batch call per controller rate."""
     from .batch import simulate_batch
 
-    trajectory = spec.make_trajectory()
     first, last = chunk * spec.chunk_size, min(spec.runs, (chunk + 1) * spec.chunk_size)
     draws = [draw_run(spec, design.params, r) for r in range(first, last)]
     rows: list[dict[str, Any]] = []
-    for rate in sorted({d["rate_hz"] for d in draws}):
-        group = [d for d in draws if d["rate_hz"] == rate]
+    for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
+        group = [d for d in draws if d["rate_hz"] == rate and d["trajectory"] == index]
         batch = simulate_batch(
-            design, trajectory,
+            design, spec.make_trajectory(index),
             initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
             params=[RobotParams.from_mapping(d["params"]) for d in group],
             duration=spec.duration, rate=rate,
@@ -324,6 +332,15 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
     """
     out = Path(out_dir)
     (out / "runs").mkdir(parents=True, exist_ok=True)
+    for stale in (out / "runs").glob(".chunk-*"):  # temporary files of a chunk killed while being written
+        stale.unlink(missing_ok=True)
+    spec.check()
+    previous = out / "spec.json"
+    identity = lambda d: {k: v for k, v in d.items() if k != "base_dir"}  # noqa: E731 - where files are found is not what is run
+    if previous.is_file() and identity(json.loads(previous.read_text(encoding="utf-8"))) != identity(json.loads(
+            json.dumps(spec.to_dict(), default=list))):
+        raise ConfigError(f"{str(out)!r} holds a campaign with another spec: use a new --out folder to start "
+                          "afresh, or the same spec to resume")
     write_json(out / "spec.json", spec.to_dict())
     design = spec.make_design()
     design.save(out / "gains.json")
@@ -404,7 +421,7 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
     q = lambda x: {f"p{p}": float(np.nanpercentile(x, p)) for p in (5, 50, 95)} if np.any(np.isfinite(x)) else {}  # noqa: E731
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))
     by = {}
-    for factor in ("uncertainty_level", "noise_level", "rate_hz", "delay_samples"):
+    for factor in ("trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples"):
         by[factor] = {str(v): float(np.mean(cols["success"][cols[factor] == v])) for v in np.unique(cols[factor])}
     by["fault"] = {"none": float(np.mean(cols["success"][cols["fault_wheel"] < 0])) if np.any(cols["fault_wheel"] < 0)
                    else None,
@@ -439,8 +456,8 @@ def rerun(out_dir: str | Path, run: int) -> Any:
         raise ConfigError(f"--run must be in [0, {spec.runs - 1}], got {run}")
     design = Design.load(out / "gains.json")
     d = draw_run(spec, design.params, run)
-    return d, spec.make_trajectory(), simulate_batch(
-        design, spec.make_trajectory(), initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
+    return d, spec.make_trajectory(d["trajectory"]), simulate_batch(
+        design, spec.make_trajectory(d["trajectory"]), initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
         params=[RobotParams.from_mapping(d["params"])], duration=spec.duration, rate=d["rate_hz"],
         noise_std=np.array(spec.noise_std) * d["noise_level"], seeds=np.array([d["noise_seed"]], dtype=np.uint64),
         delay_samples=np.array([d["delay_samples"]]), fault_wheel=np.array([d["fault_wheel"]]),
