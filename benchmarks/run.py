@@ -169,6 +169,21 @@ def main() -> int:
         t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 1)
         log(f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {t_n * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |")
 
+    log("## Against the targets of the speed issue\n")
+    log("| target | measured | met |")
+    log("|---|---|---|")
+    targets = [
+        ("Section 5 run (20 s at 1 kHz) in the compiled kernel <= 5 ms", f"{t_kernel * 1e3:.2f} ms", t_kernel <= 5e-3),
+        ("batch throughput >= 6e6 closed-loop steps/s on this machine", f"{steps / t_batch:.3g} steps/s",
+         steps / t_batch >= 6e6),
+        ("peak memory of a 10,000-run batch <= 1 GiB", f"{rss:.0f} MiB", rss <= 1024),
+        ("paper's LMI problem solved and certified <= 50 ms", f"{(t_direct + t_cert) * 1e3:.0f} ms "
+         f"({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms certificate)", t_direct + t_cert <= 0.05),
+    ]
+    for name, value, met in targets:
+        log(f"| {name} | {value} | {'yes' if met else 'no'} |")
+    log("")
+
     import cvxpy, clarabel, numba, scipy  # noqa: E401
     header = [
         "# Benchmarks",

@@ -57,11 +57,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import time
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -520,7 +519,3 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     written += save_figure(fig, out / "worst_runs")
     return written
 
-
-def remove(out_dir: str | Path) -> None:
-    """Delete a campaign folder (its runs, spec and summary)."""
-    shutil.rmtree(out_dir, ignore_errors=True)

@@ -17,7 +17,7 @@ from .lpv.polytope import Box
 from .lpv.regions import CirclePartition
 from .params import Coefficients
 
-__all__ = ["GainSchedule", "control_law", "saturate"]
+__all__ = ["GainSchedule", "saturate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,10 +50,6 @@ class GainSchedule:
 
 
 def saturate(u: np.ndarray, u_max: float) -> np.ndarray:
-    """Symmetric saturation of every motor voltage at ``+-u_max``."""
+    """Symmetric saturation of every motor voltage at ``+-u_max``: the ``sat`` of ``u = sat(u^r - K e)`` (28)."""
     return np.clip(u, -u_max, u_max)
 
-
-def control_law(ur: np.ndarray, K: np.ndarray, e: np.ndarray, u_max: float) -> np.ndarray:
-    """``u = sat(u^r - K e)``."""
-    return saturate(ur - K @ e, u_max)

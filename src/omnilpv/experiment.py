@@ -29,9 +29,7 @@ Unknown keys anywhere are refused with the list of allowed ones.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +43,7 @@ from .params import RobotParams
 from .reference import feedforward_batch
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
 
-__all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict", "design_spec_hash"]
+__all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict"]
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
@@ -191,12 +189,6 @@ def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndar
     return peak, when
 
 
-def design_spec_hash(params: RobotParams, spec: Mapping[str, Any]) -> str:
-    """SHA-256 of the robot parameters and the design specification (what a design was made for)."""
-    doc = {"params": params.to_dict(), "spec": dict(spec)}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
-
-
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
     from .design import make_partition
 
@@ -259,11 +251,6 @@ class Experiment:
     allow_saturating_feedforward: bool = False
     allow_fast_rotation: bool = False
     source: str = "experiment"
-
-    @property
-    def design_spec(self) -> dict[str, Any]:
-        return {"sigma": self.sigma, "partition": self.partition, "objective": self.objective,
-                "omega_max": self.omega_max}
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Experiment":
