@@ -18,7 +18,7 @@ from .design import Design
 from .errors import ConfigError
 from .kernels import BATCH_METRICS, closed_loop_batch
 from .params import RobotParams
-from .simulate import MAX_SAMPLES, _check_positive, check_rate
+from .simulate import MAX_SAMPLES, _check_positive, check_rate, kernel_array
 from .trajectory import Circle, Trajectory
 
 __all__ = ["BatchResult", "simulate_batch"]
@@ -148,9 +148,12 @@ def simulate_batch(
         raise ConfigError("seeds, fault_wheel (-1..3), fault_time [s] and fault_gain (in [0, 1]) must have N entries")
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr, out_u = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6)), np.empty((n, n_rec, 4))
-    closed_loop_batch(np.array(design.coefficients.as_array()), plant_coefs, design.box.lower, design.box.upper,
-                      design.partition.offset, np.ascontiguousarray(design.gains), dt, substeps, desired,
-                      desired_pos, q0s, qr0s, noise, seed_arr, delays.astype(np.int64), wheel, f_time, f_gain,
-                      every, out_metrics, out_q, out_qr, out_u)
+    closed_loop_batch(kernel_array(design.coefficients.as_array()), kernel_array(plant_coefs),
+                      kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
+                      kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired),
+                      kernel_array(desired_pos), kernel_array(q0s), kernel_array(qr0s), kernel_array(noise),
+                      np.array(seed_arr, dtype=np.uint64), np.array(delays, dtype=np.int64),
+                      np.array(wheel, dtype=np.int64), kernel_array(f_time), kernel_array(f_gain), int(every),
+                      out_metrics, out_q, out_qr, out_u)
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(metrics, t[::every][:n_rec], out_q, out_qr, out_u)

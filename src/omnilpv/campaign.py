@@ -466,7 +466,7 @@ def rerun(out_dir: str | Path, run: int) -> Any:
 
 def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     """Distributions of the metrics, success against each factor, and the worst runs' paths (PNG and SVG)."""
-    from .plots import _pyplot, save_figure
+    from .plots import _pyplot, finish_plane, save_figure
 
     plt = _pyplot()
     out = Path(out_dir)
@@ -510,12 +510,7 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
         ax.plot(result.q[0, :, 0], result.q[0, :, 2], lw=1, label=f"run {d['run']} (seed {d['seed']})")
     p = result.qr[0]
     ax.plot(p[:, 0], p[:, 2], "k--", lw=1, label="reference (last run)")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("The worst runs")
+    finish_plane(ax, xlabel="x [m]", ylabel="y [m]", title="The worst runs")
     written += save_figure(fig, out / "worst_runs")
     return written
 

@@ -22,6 +22,17 @@ def _pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
+def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, legend_loc: str = "best") -> None:  # type: ignore[no-untyped-def]
+    """Common look of the planar figures: labels with units, equal axes, a light grid, a legend."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_aspect("equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=legend_loc, fontsize=8)
+    if title:
+        ax.set_title(title)
+
+
 def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-untyped-def]
     """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (atomically) and close it."""
     stem = Path(path_stem)
@@ -46,12 +57,8 @@ def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[
         v = sector.polygon.vertices
         ax.plot(*np.vstack([v, v[:1]]).T, "r--", lw=1.2, label="switching LPV regions" if k == 0 else None)
     ax.plot(0, 0, "kx", ms=8, label="B loses rank (40)")
-    ax.set_xlabel("ϑ4 = sin θ [-]")
-    ax.set_ylabel("ϑ5 = cos θ [-]")
-    ax.set_aspect("equal")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
-    ax.set_title("Fig. 2: polytopic and switching polytopic approximations")
+    finish_plane(ax, xlabel="ϑ4 = sin θ [-]", ylabel="ϑ5 = cos θ [-]", legend_loc="lower left",
+                 title="Fig. 2: polytopic and switching polytopic approximations")
     return fig
 
 
@@ -63,12 +70,7 @@ def figure_paths(result: Result):  # type: ignore[no-untyped-def]
     ax.plot(result.qr[:, 0], result.qr[:, 2], "r--", lw=1.5, label="reference model")
     ax.plot(result.q[:, 0], result.q[:, 2], "b-", lw=1.2, label="robot")
     ax.plot(result.q[0, 0], result.q[0, 2], "bo", ms=5)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_aspect("equal")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title("Fig. 3: tracking of the desired trajectory")
+    finish_plane(ax, xlabel="x [m]", ylabel="y [m]", title="Fig. 3: tracking of the desired trajectory")
     return fig
 
 
@@ -142,11 +144,7 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     pad = 3 * half_width + 0.1
     ax.set_xlim(xs.min() - pad, xs.max() + pad)
     ax.set_ylim(ys.min() - pad, ys.max() + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    finish_plane(ax, xlabel="x [m]", ylabel="y [m]", legend_loc="lower right")
     d = half_width
     square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * d
     # wheels 1, 3 on the front axis (rolling along it), wheels 0, 2 on the normal: the "+" layout

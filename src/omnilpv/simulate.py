@@ -185,14 +185,25 @@ def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, 
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
     out_sat = np.empty(n, dtype=np.bool_)
     status = closed_loop(
-        np.array(design.coefficients.as_array()), np.array(plant.coefficients().as_array()),
-        design.box.lower, design.box.upper, design.partition.offset, np.ascontiguousarray(design.gains),
-        dt, substeps, desired_rates, q0, qr0, out_q, out_qr, out_u, out_ur, out_sat,
+        kernel_array(design.coefficients.as_array()), kernel_array(plant.coefficients().as_array()),
+        kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
+        kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired_rates), kernel_array(q0),
+        kernel_array(qr0), out_q, out_qr, out_u, out_ur, out_sat,
     )
     if status != STATUS_OK:
         raise SimulationError(f"the closed loop diverged (non-finite state, kernel status {status}); "
                               "lower the initial error, raise the rate, or check the plant parameters")
     return out_q, out_qr, out_u, out_ur, out_sat
+
+
+def kernel_array(a: np.ndarray | list[float]) -> np.ndarray:
+    """A fresh, writable, C-contiguous float64 copy: one array type for every kernel call.
+
+    numba compiles one specialisation per argument type, and a read-only or
+    non-contiguous array is another type: normalising here keeps the compiled (and
+    cached) kernels to one each, instead of a new compilation of tens of seconds.
+    """
+    return np.array(a, dtype=np.float64, order="C")
 
 
 def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]

@@ -26,7 +26,7 @@ from .design import Design, design
 from .experiment import check_trajectory
 from .governor import certified_set, compare
 from .io import atomic_write
-from .plots import _pyplot, save_figure
+from .plots import _pyplot, finish_plane, save_figure
 from .saturation import saturation_design
 from .simulate import simulate
 from .trajectory import Circle
@@ -144,12 +144,8 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
         ax.plot(e[k, :, 0], e[k, :, 2], "b-", lw=0.5, alpha=0.6)
     ax.plot(ring[0], ring[1], "r-", lw=2, label="certified set E (projection)")
     ax.plot(e[:60, 0, 0], e[:60, 0, 2], "k.", ms=3, label="starts on the boundary of E")
-    ax.set_xlabel("e1 = x_r - x [m]")
-    ax.set_ylabel("e3 = y_r - y [m]")
-    ax.set_aspect("equal")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
-    ax.set_title("No-saturation design: error trajectories from the boundary of E")
+    finish_plane(ax, xlabel="e1 = x_r - x [m]", ylabel="e3 = y_r - y [m]", legend_loc="lower left",
+                 title="No-saturation design: error trajectories from the boundary of E")
     save_figure(fig, out / "ellipse")
 
     step("governor")
