@@ -119,6 +119,12 @@ def test_region_of_switches_at_k_pi_over_2():
                                         2 * np.pi, -0.1)] == [0, 0, 1, 2, 3, 3, 0, 3]
 
 
+def test_vectorised_region_lookup_equals_the_scalar_one(rng):
+    for part in (CirclePartition.sectors_of(4), CirclePartition.sectors_of(7, offset=0.3), CirclePartition.single()):
+        angles = np.concatenate([rng.uniform(-20, 20, 500), np.arange(-8, 9) * np.pi / 2])
+        np.testing.assert_array_equal(part.regions_of(angles), [part.region_of(a) for a in angles])
+
+
 def test_single_polytope_contains_the_origin():
     assert CirclePartition.single().sectors[0].polygon.contains(np.zeros(2))
 

@@ -284,7 +284,7 @@ def frozen_samples(co: Coefficients, box: Box, partition: CirclePartition, *,
     q[..., 4], q[..., 5] = theta, omega
     th = scheduling_parameters(q.reshape(-1, 6), co)
     A, B = error_matrices(th, co)
-    region = np.array([partition.region_of(a) for a in theta.ravel()])
+    region = partition.regions_of(theta.ravel())
     return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
 
 

@@ -246,6 +246,10 @@ def solve_conic(A: Any, b: np.ndarray, q: np.ndarray, cone_sizes: Sequence[int],
     settings.max_iter = max_iter
     # Every cone here is a small dense LMI block: chordal decomposition only adds work.
     settings.chordal_decomposition_enable = False
+    # Measured on the paper's problems: presolve finds nothing to remove, and iterative refinement of
+    # the KKT solves costs a quarter of the time for no change that the certificate can see.
+    settings.presolve_enable = False
+    settings.iterative_refinement_enable = False
     cones = [clarabel.PSDTriangleConeT(n) for n in cone_sizes]
     start = time.perf_counter()
     solution = clarabel.DefaultSolver(sparse.csc_matrix((n_vars, n_vars)), q, A.tocsc(), b, cones, settings).solve()

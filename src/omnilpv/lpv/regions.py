@@ -96,6 +96,12 @@ class CirclePartition:
         k = int(((angle - self.offset) % TWO_PI) // (TWO_PI / n))
         return min(k, n - 1)  # guards the rounding of an angle a hair below 2 pi
 
+    def regions_of(self, angles: np.ndarray) -> np.ndarray:
+        """:meth:`region_of` for an array of angles at once."""
+        n = len(self.sectors)
+        k = ((np.asarray(angles, dtype=float) - self.offset) % TWO_PI) // (TWO_PI / n)
+        return np.minimum(k.astype(np.int64), n - 1)
+
     def covers_circle(self, *, samples: int = 3600) -> bool:
         """Check that every sector's polygon holds its arc (a property of the construction)."""
         for angle in np.linspace(0.0, TWO_PI, samples, endpoint=False):
