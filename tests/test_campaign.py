@@ -155,8 +155,11 @@ def test_a_folder_of_another_campaign_is_not_mixed_in(spec, tmp_path):
         run_campaign(other, tmp_path, in_process=True)
 
 
-def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(spec, reference_rows, tmp_path):
-    """SIGKILL the CLI while chunks are being written, then resume: same rows, none twice."""
+def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_path):
+    """SIGKILL the CLI while chunks are being written, then resume: same rows, none twice.
+
+    One run per chunk (rows do not depend on the chunking), so the kill lands among 24 chunks.
+    """
     import os
     import signal
     import subprocess
@@ -164,12 +167,10 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(spec, reference_rows
     import time
 
     rows, _ = reference_rows
+    spec_dict = {**SPEC, "chunk_size": 1}
     spec_file = tmp_path / "spec.toml"
-    lines = []
-    for key, value in SPEC.items():
-        if not isinstance(value, dict):
-            lines.append(f"{key} = {json.dumps(value)}")
-    for key, value in SPEC.items():
+    lines = [f"{k} = {json.dumps(v)}" for k, v in spec_dict.items() if not isinstance(v, dict)]
+    for key, value in spec_dict.items():
         if isinstance(value, dict):
             lines.append(f"[{key}]")
             lines += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
@@ -179,13 +180,13 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(spec, reference_rows
                              "--in-process"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while proc.poll() is None and time.time() < deadline and not list(out.glob("runs/chunk-*.parquet")):
-        time.sleep(0.02)
+        time.sleep(0.001)
     if proc.poll() is None:
         os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     done_before = len(list((out / "runs").glob("chunk-*.parquet")))
-    assert 1 <= done_before < 4  # killed with some chunks done and some not
-    summary = run_campaign(spec, out, in_process=True)
-    assert summary["new_runs"] == 24 - 6 * done_before
+    assert 1 <= done_before < 24  # killed with some chunks done and some not
+    summary = run_campaign(CampaignSpec.from_toml(spec_file), out, in_process=True)
+    assert summary["new_runs"] == 24 - done_before
     result = load_results(out).to_pylist()
     assert result == rows and len({r["run"] for r in result}) == 24
