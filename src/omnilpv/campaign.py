@@ -67,6 +67,7 @@ import numpy as np
 from .errors import ConfigError, OmnilpvError
 from .io import atomic_write, read_toml, write_json
 from .params import RobotParams
+from .validate import number
 
 __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun"]
 
@@ -78,11 +79,7 @@ _TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design
 
 def _num(source: str, name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
          integer: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (integer and v != int(v)):
-        raise ConfigError(f"{source}: {name} must be a finite {'integer' if integer else 'number'}, got {v!r}")
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise ConfigError(f"{source}: {name} must be in [{lo}, {hi}], got {v!r}")
-    return float(v)
+    return number(f"{source}: {name}", v, minimum=lo, maximum=hi, integer=integer)
 
 
 def _list(source: str, name: str, v: Any, *, length: int | None = None, lo: float | None = None,

@@ -29,6 +29,7 @@ from .lpv.polytope import Box
 from .lpv.regions import CirclePartition
 from .lpv.synthesis import SwitchingPolytopicSystem, synthesize
 from .params import Coefficients, RobotParams
+from .validate import number
 
 __all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
 
@@ -68,9 +69,7 @@ def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
 
 
 def _check_sigma(sigma: float) -> float:
-    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not math.isfinite(sigma) or sigma < 0:
-        raise ConfigError(f"sigma (decay rate of the LMI region Re z < -sigma) must be a finite number >= 0, got {sigma!r}")
-    return float(sigma)
+    return number("sigma (decay rate of the LMI region Re z < -sigma)", sigma, minimum=0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -354,17 +353,14 @@ def design(
         raise ConfigError(f"params must be a RobotParams, got {type(params).__name__}")
     sigma = _check_sigma(sigma)
     make_partition(partition)  # validates
-    if omega_max is not None and (isinstance(omega_max, bool) or not isinstance(omega_max, (int, float))
-                                  or not (math.isfinite(omega_max) and omega_max >= 0)):
-        raise ConfigError(f"omega_max must be a finite number >= 0 rad/s, got {omega_max!r}")
+    if omega_max is not None:
+        number("omega_max", omega_max, minimum=0.0, unit="rad/s")
     scales = tuple(float(v) for v in error_scales)
     if len(scales) != 4 or not all(v > 0 for v in scales) or all(math.isinf(v) for v in scales):
         raise ConfigError(f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
                           f"at least one finite, got {error_scales!r}")
     if max_gain is not None:
-        if isinstance(max_gain, bool) or not isinstance(max_gain, (int, float)) or not (
-                math.isfinite(max_gain) and max_gain > 0):
-            raise ConfigError(f"max_gain must be a finite number > 0 (V per unit error), got {max_gain!r}")
+        number("max_gain", max_gain, minimum=0.0, exclusive=True, unit="(V per unit error)")
         if objective == "guaranteed_cost":
             raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
                               "which turns K X K^T <= g^2 I into ||K|| <= g)")

@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .io import read_toml
+from .validate import number, state_vector
 from .params import RobotParams
 from .reference import feedforward_batch
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
@@ -192,16 +193,13 @@ def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndar
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
     from .design import make_partition
 
-    def number(key: str, *, positive: bool) -> None:
-        v = kw[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (positive and v == 0):
-            raise ConfigError(f"{source}: [design] {key} must be a finite number {'> 0' if positive else '>= 0'}, "
-                              f"got {v!r}")
+    def check(key: str, *, positive: bool) -> None:
+        number(f"{source}: [design] {key}", kw[key], minimum=0.0, exclusive=positive)
 
     if "sigma" in kw:
-        number("sigma", positive=False)
+        check("sigma", positive=False)
     if "omega_max" in kw:
-        number("omega_max", positive=True)
+        check("omega_max", positive=True)
     if "objective" in kw and kw["objective"] not in ("guaranteed_cost", "min_gain", "feasibility"):
         raise ConfigError(f"{source}: [design] objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', "
                           f"got {kw['objective']!r}")
@@ -215,7 +213,7 @@ def _check_design_section(kw: dict[str, Any], source: str) -> None:
         raise ConfigError(f"{source}: [design] saturation must be 'ignore', 'avoid' or 'allow', got {kw['saturation']!r}")
     for key in ("heading_spread", "omega_spread"):
         if key in kw:
-            number(key, positive=True)
+            check(key, positive=True)
     if "error_box" in kw:
         box = kw["error_box"]
         if (not isinstance(box, (list, tuple)) or len(box) != 6
@@ -283,18 +281,10 @@ class Experiment:
             if key in kw and not isinstance(kw[key], bool):
                 raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")
         if "initial_state" in kw:
-            state = kw["initial_state"]
-            if (not isinstance(state, (list, tuple)) or len(state) != 6
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                               for v in state)):
-                raise ConfigError(f"{source}: [simulation] initial_state must be 6 finite numbers "
-                                  f"(x, vx, y, vy, theta, omega), got {state!r}")
-            kw["initial_state"] = tuple(float(v) for v in state)
+            kw["initial_state"] = tuple(state_vector(f"{source}: [simulation] initial_state", kw["initial_state"]))
         for key, unit in (("duration", "s"), ("rate", "Hz")):
             if key in kw:
-                v = kw[key]
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                    raise ConfigError(f"{source}: [simulation] {key} must be a finite number > 0 {unit}, got {v!r}")
+                number(f"{source}: [simulation] {key}", kw[key], minimum=0.0, exclusive=True, unit=unit)
         if "trajectory" in data:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
         return cls(**kw)

@@ -29,6 +29,7 @@ from .errors import ConfigError
 from .experiment import feedforward_peaks
 from .saturation import no_saturation_level, voltage_budget
 from .trajectory import JoinedTrajectory, Trajectory
+from .validate import state_vector
 
 __all__ = ["CertifiedSet", "certified_set", "GovernedStart", "govern"]
 
@@ -92,9 +93,7 @@ def govern(design: Design, trajectory: Trajectory, initial_state: np.ndarray, *,
     (worst case over the set's heading and angular-speed spreads) leaves every wheel
     the headroom the certificate assumes; ``max_join_time`` bounds the search.
     """
-    q0 = np.asarray(initial_state, dtype=float)
-    if q0.shape != (6,) or not np.all(np.isfinite(q0)):
-        raise ConfigError(f"initial_state must be 6 finite numbers, got {initial_state!r}")
+    q0 = state_vector("initial_state", initial_state)
     cset = certified_set(design, trajectory, duration=duration) if cset is None else cset
     qd0 = trajectory.initial_reference_state()
     d = qd0 - q0

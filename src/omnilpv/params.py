@@ -7,19 +7,18 @@ transcribed positive sign would make a short-circuited robot speed up on its own
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError
+from .validate import number
 
 __all__ = ["RobotParams", "Coefficients"]
 
 # Fields that are physical magnitudes and must be strictly positive.
 _POSITIVE = ("Kt", "l", "r", "R", "M", "d", "J", "u_max")
-# Friction coefficients: zero is allowed (an ideal robot), negative is not.
-_NON_NEGATIVE = ("Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
+# The others (friction coefficients) may be zero (an ideal robot), never negative.
 
 _DESCRIPTIONS = {
     "Kt": "motor torque constant [V s/rad]",
@@ -123,29 +122,10 @@ class RobotParams:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(
-                    f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]}) must be a number, "
-                    f"got {value!r}"
-                )
-            if not math.isfinite(value):
-                raise ConfigError(
-                    f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]}) must be finite, got {value!r}"
-                )
-            object.__setattr__(self, f.name, float(value))
-        for name in _POSITIVE:
-            if getattr(self, name) <= 0.0:
-                raise ConfigError(
-                    f"robot parameter {name!r} ({_DESCRIPTIONS[name]}) must be > 0, "
-                    f"got {getattr(self, name)!r}"
-                )
-        for name in _NON_NEGATIVE:
-            if getattr(self, name) < 0.0:
-                raise ConfigError(
-                    f"robot parameter {name!r} ({_DESCRIPTIONS[name]}) must be >= 0 "
-                    f"(friction opposes motion), got {getattr(self, name)!r}"
-                )
+            # positive magnitudes; friction may be zero (an ideal robot) but never negative
+            value = number(f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]})", getattr(self, f.name),
+                           minimum=0.0, exclusive=f.name in _POSITIVE)
+            object.__setattr__(self, f.name, value)
 
     @classmethod
     def paper(cls) -> "RobotParams":

@@ -36,6 +36,7 @@ from .lpv.lmiregion import LMIRegion
 from .lpv.synthesis import synthesize_saturated
 from .params import RobotParams
 from .trajectory import Circle, Trajectory
+from .validate import number
 
 __all__ = ["voltage_budget", "saturation_design", "certify_saturation", "certified_semi_axes",
            "no_saturation_level", "DEFAULT_ERROR_BOX"]
@@ -160,8 +161,7 @@ def saturation_design(
     if mode not in ("avoid", "allow"):
         raise ConfigError(f"saturation mode must be 'avoid' or 'allow' (or 'ignore' for design()), got {mode!r}")
     for name, value in (("heading_spread", heading_spread), ("omega_spread", omega_spread)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
-            raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+        number(name, value, minimum=0.0, exclusive=True)
     box = np.asarray(error_box, dtype=float)
     if box.shape != (6,) or not np.all(np.isfinite(box)) or np.any(box < 0) or not np.any(box > 0):
         raise ConfigError(f"error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega), not all 0, got {error_box!r}")
@@ -170,7 +170,7 @@ def saturation_design(
     co = params.coefficients()
     check = check_trajectory(trajectory, params, duration=duration)
     omega_max = min(co.omega_bar, check.max_abs_omega + omega_spread)
-    if isinstance(reserve, bool) or not isinstance(reserve, (int, float)) or not 0 <= reserve < 0.9:
+    if number("reserve (share of u_max)", reserve, minimum=0.0, maximum=0.9) == 0.9:
         raise ConfigError(f"reserve must be a share of u_max in [0, 0.9), got {reserve!r}")
     headroom = voltage_budget(trajectory, params, duration=duration, heading_spread=heading_spread,
                               omega_spread=omega_spread) - reserve * co.u_max

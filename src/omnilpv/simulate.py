@@ -34,6 +34,7 @@ from .params import RobotParams
 from .reference import feedforward, reference_derivative
 from .robot import robot_derivative
 from .trajectory import Circle, Trajectory
+from .validate import number, state_vector
 
 __all__ = ["Result", "simulate", "CSV_COLUMNS"]
 
@@ -86,18 +87,11 @@ class Result:
 
 
 def _check_positive(name: str, value: float, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ConfigError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-    return float(value)
+    return number(name, value, minimum=0.0, exclusive=True, unit=unit)
 
 
 def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
-    if value is None:
-        return default.astype(float)
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (6,) or not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{name} must be 6 finite numbers (x, vx, y, vy, theta, omega), got {value!r}")
-    return arr
+    return default.astype(float) if value is None else state_vector(name, value)
 
 
 def check_rate(design: Design, rate: float) -> None:

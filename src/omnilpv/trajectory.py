@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError
+from .validate import number, state_vector
 
 __all__ = [
     "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory", "JoinedTrajectory",
@@ -29,11 +30,7 @@ __all__ = [
 
 
 def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{owner}: {name} must be a finite number, got {value!r}")
-    if positive and value <= 0:
-        raise ConfigError(f"{owner}: {name} must be > 0, got {value!r}")
-    return float(value)
+    return number(f"{owner}: {name}", value, minimum=0.0 if positive else None, exclusive=positive)
 
 
 def _point(owner: str, name: str, value: Any) -> tuple[float, float]:
@@ -636,9 +633,7 @@ class JoinedTrajectory(Trajectory):
     join_time: float
 
     def __post_init__(self) -> None:
-        q = np.asarray(self.start_state, dtype=float)
-        if q.shape != (6,) or not np.all(np.isfinite(q)):
-            raise ConfigError(f"JoinedTrajectory: start_state must be 6 finite numbers, got {self.start_state!r}")
+        q = state_vector("JoinedTrajectory: start_state", self.start_state)
         _finite_number("JoinedTrajectory", "join_time", self.join_time, positive=True)
         object.__setattr__(self, "start_state", q)
 

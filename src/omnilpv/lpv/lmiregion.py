@@ -15,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import ConfigError
+from ..validate import number
 
 __all__ = ["LMIRegion"]
 
@@ -48,15 +49,14 @@ class LMIRegion:
     @classmethod
     def halfplane(cls, sigma: float) -> "LMIRegion":
         """``Re z < -sigma``: ``alpha = 2 sigma``, ``beta = 1`` (the paper's region with sigma = 0.1)."""
-        _check_finite("sigma", sigma)
+        number("LMIRegion.halfplane: sigma", sigma)
         return cls(np.array([[2.0 * sigma]]), np.array([[1.0]]), f"Re z < {-sigma:g}")
 
     @classmethod
     def disk(cls, *, center: float, radius: float) -> "LMIRegion":
         """``|z - center| < radius`` for a real ``center``."""
-        _check_finite("center", center)
-        if not (math.isfinite(radius) and radius > 0):
-            raise ConfigError(f"LMIRegion.disk: radius must be finite and > 0, got {radius!r}")
+        number("LMIRegion.disk: center", center)
+        number("LMIRegion.disk: radius", radius, minimum=0.0, exclusive=True)
         q = -center
         return cls(np.array([[-radius, q], [q, -radius]]), np.array([[0.0, 1.0], [0.0, 0.0]]),
                    f"|z - {center:g}| < {radius:g}")
@@ -113,7 +113,3 @@ class LMIRegion:
         return bmat([[self.alpha[k, l] * X + self.beta[k, l] * M + self.beta[l, k] * M.T
                       for l in range(m)] for k in range(m)])
 
-
-def _check_finite(name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"LMIRegion: {name} must be a finite number, got {value!r}")
