@@ -5,7 +5,7 @@ import string
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import omnilpv
@@ -45,6 +45,8 @@ def configs(draw):
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(configs())
+@example({"trajectory": {"kind": "lemniscate", "center": None}})  # found by CI: tuple(None) escaped as TypeError
+@example({"trajectory": {"kind": "csv", "path": None}})
 def test_random_configs_give_a_clean_error_or_an_experiment(doc):
     try:
         exp = Experiment.from_dict(doc)

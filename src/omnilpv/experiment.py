@@ -77,12 +77,10 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     cls, allowed = _TRAJECTORY_KINDS[kind]
     _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
     if kind == "csv":
-        if "path" not in data:
-            raise ConfigError("[trajectory] of kind 'csv' needs path = \"file.csv\"")
+        if not isinstance(data.get("path"), str) or not data["path"]:
+            raise ConfigError(f"[trajectory] of kind 'csv' needs path = \"file.csv\" (a string), got {data.get('path')!r}")
         p = Path(data["path"])
         data["path"] = p if p.is_absolute() or base_dir is None else base_dir / p
-    if "center" in data:
-        data["center"] = tuple(data["center"])
     try:
         return cls(**data)
     except TypeError as exc:
