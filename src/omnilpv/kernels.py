@@ -28,15 +28,26 @@ STATUS_NONFINITE = 1
 
 _TWO_PI = 2.0 * math.pi
 
+#: Compiler options of every kernel. ``error_model="numpy"``: a division by zero gives
+#: inf/nan instead of a Python exception, so numba drops the zero check (and the branch)
+#: from every division; the loops already watch for non-finite states and return a status.
+#: ``fastmath``: fused multiply-add (``contract``), reciprocals (``arcp``), sign-of-zero
+#: (``nsz``) and reassociation (``reassoc``), which let LLVM fuse and vectorise the sums of
+#: the schedule and the RK4 stages. Left out on purpose: ``nnan``/``ninf`` (they would let
+#: LLVM delete the ``isfinite`` checks) and ``afn`` (libm accuracy for sin and cos). The
+#: results move by a few ulps against a plain build; the tests hold the kernels to the
+#: NumPy path. Together these halve the time of the Section 5 run (BENCHMARKS.md).
+_COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz", "reassoc"})
 
-@njit(cache=True, inline="always")
+
+@njit(**_COMPILE, inline="always")
 def _sgn(v):
     if abs(v) <= SIGN_DEADBAND:
         return 0.0
     return 1.0 if v > 0.0 else -1.0
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     """(2), (4), (6) / (8), (10), (12) with the schedule (s, c, omega, signs) given.
 
@@ -55,45 +66,51 @@ def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     return ax, ay, aw
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3):
     """Robot accelerations (2), (4), (6): scheduled on its own state (``s, c`` of its heading)."""
     return _acc(coef, s, c, w, _sgn(vx * c + vy * s), _sgn(-vx * s + vy * c), _sgn(w), vx, vy, w, u0, u1, u2, u3)
 
 
-@njit(cache=True, inline="always")
-def _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3):
-    """Accelerations at one RK4 stage: the reference model on the held schedule, or the robot on its own."""
-    if held:
-        return _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3)
-    return _robot_acc(coef, math.sin(th), math.cos(th), vx, vy, w, u0, u1, u2, u3)
+@njit(**_COMPILE, inline="always")
+def _rotate(s, c, delta):
+    """sin and cos of (theta + delta) from those of theta: small-angle series, else libm."""
+    if abs(delta) < 0.03:
+        d2 = delta * delta
+        sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)))
+        return s * cd + c * sd, c * cd - s * sd
+    return s * math.cos(delta) + c * math.sin(delta), c * math.cos(delta) - s * math.sin(delta)
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w, first_sc):
-    """One RK4 step, in place on ``q``, with the input ``u`` held.
-
-    ``held=False``: the robot (1)-(6), scheduled on its own stage states.
-    ``held=True``: the reference model (7)-(12) on the held schedule ``(s, c, omega, signs)``.
-    """
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
     x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
-    if first_sc and not held:
-        # the first stage of a sample's first substep sits at the sample's heading, whose
-        # sine and cosine are already known: the same numbers, two calls fewer
-        a1x, a1y, a1w = _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3)
-    else:
-        a1x, a1y, a1w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th, vx, vy, w, u0, u1, u2, u3)
     h2 = 0.5 * h
-    vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
-    a2x, a2y, a2w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h2 * w, vx2, vy2, w2,
-                               u0, u1, u2, u3)
-    vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
-    a3x, a3y, a3w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h2 * w2, vx3, vy3, w3,
-                               u0, u1, u2, u3)
-    vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
-    a4x, a4y, a4w = _stage_acc(coef, held, s, c, omega, front, normal, sgn_w, th + h * w3, vx4, vy4, w4,
-                               u0, u1, u2, u3)
+    if held:
+        a1x, a1y, a1w = _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3)
+        vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+        a2x, a2y, a2w = _acc(coef, s, c, omega, front, normal, sgn_w, vx2, vy2, w2, u0, u1, u2, u3)
+        vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+        a3x, a3y, a3w = _acc(coef, s, c, omega, front, normal, sgn_w, vx3, vy3, w3, u0, u1, u2, u3)
+        vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+        a4x, a4y, a4w = _acc(coef, s, c, omega, front, normal, sgn_w, vx4, vy4, w4, u0, u1, u2, u3)
+    else:
+        if first_sc:
+            s1, c1 = s, c
+        else:
+            s1, c1 = math.sin(th), math.cos(th)
+        a1x, a1y, a1w = _robot_acc(coef, s1, c1, vx, vy, w, u0, u1, u2, u3)
+        vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+        s2, c2 = _rotate(s1, c1, h2 * w)
+        a2x, a2y, a2w = _robot_acc(coef, s2, c2, vx2, vy2, w2, u0, u1, u2, u3)
+        vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+        s3, c3 = _rotate(s1, c1, h2 * w2)
+        a3x, a3y, a3w = _robot_acc(coef, s3, c3, vx3, vy3, w3, u0, u1, u2, u3)
+        vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+        s4, c4 = _rotate(s1, c1, h * w3)
+        a4x, a4y, a4w = _robot_acc(coef, s4, c4, vx4, vy4, w4, u0, u1, u2, u3)
     h6 = h / 6.0
     q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
     q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
@@ -103,7 +120,7 @@ def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w, first_sc):
     q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur):
     """(23)-(26): ``u^r = A_ref^T (A_ref A_ref^T)^-1 beta`` with ``d = (dp, ddp)`` the desired rates.
 
@@ -141,7 +158,7 @@ def _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur):
     ur[3] = a03 * y0 + a13 * y1 + a23 * y2
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     """(28), (43): ``u = sat(u^r - K(gamma) e)`` with the multilinear schedule and sector switching.
 
@@ -154,21 +171,25 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     t1 = min(max((cross - omega - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
     t2 = min(max((cross + omega - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
     n_regions = gains.shape[0]
-    region = int(((theta - offset) % _TWO_PI) // (_TWO_PI / n_regions))
-    if region >= n_regions:
-        region = n_regions - 1
-    e0, e1, e2, e3, e4, e5 = qr[0] - q[0], qr[1] - q[1], qr[2] - q[2], qr[3] - q[3], qr[4] - q[4], qr[5] - q[5]
-    k0 = k1 = k2 = k3 = 0.0
-    for v in range(8):
-        # vertex v = (bit 2: th1, bit 1: th2, bit 0: th3), the itertools.product order
-        g = ((t0 if (v >> 2) & 1 else 1.0 - t0) * (t1 if (v >> 1) & 1 else 1.0 - t1)
-             * (t2 if v & 1 else 1.0 - t2))
-        K = gains[region, v]
-        k0 += g * (K[0, 0] * e0 + K[0, 1] * e1 + K[0, 2] * e2 + K[0, 3] * e3 + K[0, 4] * e4 + K[0, 5] * e5)
-        k1 += g * (K[1, 0] * e0 + K[1, 1] * e1 + K[1, 2] * e2 + K[1, 3] * e3 + K[1, 4] * e4 + K[1, 5] * e5)
-        k2 += g * (K[2, 0] * e0 + K[2, 1] * e1 + K[2, 2] * e2 + K[2, 3] * e3 + K[2, 4] * e4 + K[2, 5] * e5)
-        k3 += g * (K[3, 0] * e0 + K[3, 1] * e1 + K[3, 2] * e2 + K[3, 3] * e3 + K[3, 4] * e4 + K[3, 5] * e5)
-    u[0], u[1], u[2], u[3] = ur[0] - k0, ur[1] - k1, ur[2] - k2, ur[3] - k3
+    # the sector of theta (regions.CirclePartition.region_of), with floor instead of
+    # Python's float % and //, which numba builds from fmod and sign fix-ups
+    a = theta - offset
+    a = a - _TWO_PI * math.floor(a / _TWO_PI)
+    region = min(int(math.floor(a / (_TWO_PI / n_regions))), n_regions - 1)
+    # vertex v = (bit 2: th1, bit 1: th2, bit 0: th3), the itertools.product order
+    s0, s1, s2 = 1.0 - t0, 1.0 - t1, 1.0 - t2
+    g0, g1, g2, g3 = s0 * s1 * s2, s0 * s1 * t2, s0 * t1 * s2, s0 * t1 * t2
+    g4, g5, g6, g7 = t0 * s1 * s2, t0 * s1 * t2, t0 * t1 * s2, t0 * t1 * t2
+    G = gains[region]
+    # the interpolated gain, entry by entry, times the error e = q_r - q (scalar indexing:
+    # a view per vertex would cost a reference count each)
+    for i in range(4):
+        k_e = 0.0
+        for j in range(6):
+            k_ij = (g0 * G[0, i, j] + g1 * G[1, i, j] + g2 * G[2, i, j] + g3 * G[3, i, j]
+                    + g4 * G[4, i, j] + g5 * G[5, i, j] + g6 * G[6, i, j] + g7 * G[7, i, j])
+            k_e += k_ij * (qr[j] - q[j])
+        u[i] = ur[i] - k_e
     saturated = False
     for j in range(4):
         if u[j] > u_max:
@@ -180,7 +201,7 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     return saturated
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     """Feedforward and control law at the measured state ``qm``; returns the saturation flag and the schedule."""
     s = math.sin(qm[4])
@@ -194,7 +215,7 @@ def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     return sat, s, c, omega, front, normal, sgn_w
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance):
     """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
 
@@ -210,7 +231,7 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
     return sat
 
 
-@njit(cache=True)
+@njit(**_COMPILE)
 def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
                 out_q, out_qr, out_u, out_ur, out_sat):
     """The whole sampled-data loop of Section 5, sample by sample.
@@ -251,12 +272,12 @@ BATCH_METRICS = (
 )
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _wrap(a):
     return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
 
 
-@njit(cache=True, inline="always")
+@njit(**_COMPILE, inline="always")
 def _splitmix(state):
     """splitmix64: the next state and a uniform number in [0, 1) (per-run, thread-independent streams)."""
     state = (state + np.uint64(0x9E3779B97F4A7C15)) & np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -267,7 +288,7 @@ def _splitmix(state):
     return state, float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@njit(cache=True, parallel=True)
+@njit(**_COMPILE, parallel=True)
 def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
                       q0s, qr0s, noise_std, seeds, delays, fault_wheel, fault_time, fault_gain,
                       record_every, out_metrics, out_q, out_qr, out_u):
