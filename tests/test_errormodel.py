@@ -77,3 +77,24 @@ def test_vertex_systems_reproduce_the_model_inside_each_region(rng):
         delta = np.linalg.solve(np.vstack([V.T, np.ones(3)]), np.array([th[3], th[4], 1.0]))
         assert np.all(delta >= -1e-12)
         np.testing.assert_allclose(np.tensordot(delta, system.regions[r].B, axes=1), B, atol=1e-12)
+
+
+def test_a_quarter_turn_relabels_the_wheels_so_the_quadrants_are_one_problem(rng):
+    """Wheels 90 degrees apart: B(theta + pi/2) = B(theta) C, C the cyclic wheel shift (wheel j+1 takes j's role).
+
+    So the LMIs of quadrant r are those of quadrant 0 with Gamma relabelled, and the
+    synthesis solves one quadrant (lpv.symmetry); the box (A vertices) is the same for all.
+    """
+    C = np.roll(np.eye(4), 1, axis=0)  # C[j + 1, j] = 1
+    for theta in rng.uniform(0, 2 * np.pi, 20):
+        B0 = input_matrix_lpv(np.sin(theta), np.cos(theta), CO)
+        B1 = input_matrix_lpv(np.sin(theta + np.pi / 2), np.cos(theta + np.pi / 2), CO)
+        np.testing.assert_allclose(B1, B0 @ C, atol=1e-15)
+    from omnilpv.lpv import find_region_symmetry
+    sym = find_region_symmetry(polytopic_system(CO, theta_box(CO), CirclePartition.sectors_of(4)))
+    assert sym.representatives == (0,)
+    for r, P in enumerate(sym.transforms):
+        np.testing.assert_array_equal(P, np.linalg.matrix_power(C, r))
+    # 8 sectors: a quarter turn maps sector k to k + 2, so two sectors are solved
+    assert find_region_symmetry(polytopic_system(CO, theta_box(CO), CirclePartition.sectors_of(8))).representatives \
+        == (0, 1)

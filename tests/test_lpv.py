@@ -19,6 +19,7 @@ from omnilpv.lpv import (
     PolytopicRegion,
     SwitchingPolytopicSystem,
     certify,
+    find_region_symmetry,
     synthesize,
 )
 
@@ -267,3 +268,60 @@ def test_decay_rate_family_matches_fresh_builds_and_bisects():
     assert 0 < best < 50.0
     with pytest.raises(InfeasibleDesignError):
         bounded.solve(best + 0.05)
+
+
+# -- region symmetry ----------------------------------------------------------------
+
+def test_quarter_turn_of_the_toy_plant_is_a_signed_input_permutation():
+    # B(a + pi/2) = [[0, 0], [cos a, -sin a]] = B(a) @ [[0, -1], [1, 0]]: the regions of a
+    # 4-sector partition repeat region 0 with the inputs swapped and one negated.
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    sym = find_region_symmetry(system)
+    assert sym.representatives == (0,) and not sym.is_trivial
+    quarter = np.array([[0.0, -1.0], [1.0, 0.0]])
+    for r, (src, P) in enumerate(zip(sym.source, sym.transforms)):
+        assert src == 0
+        np.testing.assert_array_equal(P, np.linalg.matrix_power(quarter, r))
+        np.testing.assert_allclose(system.regions[r].B, system.regions[0].B @ P, atol=1e-15)
+
+
+def test_a_region_that_is_no_copy_stays_a_representative():
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    regions = list(system.regions)
+    regions[2] = PolytopicRegion(regions[2].A, 1.01 * regions[2].B)
+    sym = find_region_symmetry(SwitchingPolytopicSystem(tuple(regions)))
+    assert sym.representatives == (0, 2)
+    assert sym.source == (0, 0, 2, 0)
+
+
+@pytest.mark.parametrize("objective", ["guaranteed_cost", "min_gain"])
+def test_solving_one_representative_gives_the_optimum_of_the_whole_problem(objective):
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    region = LMIRegion.halfplane(SIGMA)
+    reduced = synthesize(system, region, objective=objective)
+    full = synthesize(system, region, objective=objective, use_symmetry=False)
+    assert (reduced.solved_regions, full.solved_regions) == (1, 4)
+    for sol in (reduced, full):
+        certify(system, region, sol.X, sol.gains)  # every region's LMIs, not only the solved one
+    if objective == "guaranteed_cost":
+        assert np.trace(np.linalg.inv(reduced.X)) == pytest.approx(np.trace(np.linalg.inv(full.X)), rel=1e-4)
+    else:
+        def kappa(sol):
+            L = np.linalg.cholesky(sol.X)
+            return max(np.linalg.norm(K @ L, 2) for g in sol.gains for K in g)
+        assert kappa(reduced) == pytest.approx(kappa(full), rel=1e-4)
+    # the copies' gains are the representative's, relabelled: K_r = P^T K_0
+    sym = find_region_symmetry(system)
+    for K_r, P in zip(reduced.gains, sym.transforms):
+        np.testing.assert_allclose(K_r, np.einsum("jk,ijn->ikn", P, reduced.gains[0]))
+
+
+def test_an_input_weight_the_relabelling_changes_turns_the_reduction_off():
+    part = CirclePartition.sectors_of(4)
+    _, system = toy_system(part)
+    sol = synthesize(system, LMIRegion.halfplane(SIGMA), input_weight=np.diag([1.0, 4.0]))
+    assert sol.solved_regions == 4
+    assert synthesize(system, LMIRegion.halfplane(SIGMA), input_weight=np.eye(2)).solved_regions == 1

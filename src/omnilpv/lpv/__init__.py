@@ -8,9 +8,10 @@ from .polytope import Box, ConvexPolygon
 from .regions import CirclePartition, Sector, circle_point
 from .synthesis import DecayRateFamily, PolytopicRegion, StateFeedback, SwitchingPolytopicSystem, synthesize
 from .certificate import Certificate, FrozenSamples, certify
+from .symmetry import RegionSymmetry, find_region_symmetry
 
 __all__ = [
     "Box", "ConvexPolygon", "CirclePartition", "Sector", "circle_point", "LMIRegion",
     "PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
-    "Certificate", "FrozenSamples", "certify",
+    "Certificate", "FrozenSamples", "certify", "RegionSymmetry", "find_region_symmetry",
 ]

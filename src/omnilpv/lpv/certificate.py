@@ -14,6 +14,8 @@ A design whose margins are not all negative is refused with :class:`CertificateE
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Sequence
 
@@ -67,6 +69,26 @@ class Certificate:
         return out
 
 
+def _workers() -> int:
+    return max(1, min(8, os.cpu_count() or 1))
+
+
+def _chunks_of(samples: FrozenSamples) -> int:
+    """Chunks per region: about 2,000 samples each, at least one per worker."""
+    return max(_workers(), len(samples.region) // 2000 // max(1, len(np.unique(samples.region))))
+
+
+def _sampled_margins(samples: FrozenSamples, idx: np.ndarray, K: np.ndarray, X: np.ndarray,
+                     region: LMIRegion) -> tuple[float, float, float, float]:
+    """Largest real part, largest ``|lambda|``, pole margin and Lyapunov margin over the samples ``idx``."""
+    K_sched = np.einsum("si,imn->smn", samples.gamma[idx], K)
+    closed = samples.A[idx] + samples.B[idx] @ K_sched
+    eig = np.linalg.eigvals(closed)
+    M = closed @ X
+    return (float(np.max(eig.real)), float(np.max(np.abs(eig))), float(np.max(region.margins(eig))),
+            float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))))
+
+
 def certify(
     system: SwitchingPolytopicSystem,
     region: LMIRegion,
@@ -110,18 +132,15 @@ def certify(
     pole, real, lyap, fastest, n_samples = -np.inf, -np.inf, -np.inf, 0.0, 0
     if samples is not None:
         n_samples = int(len(samples.region))
-        for r, K in enumerate(gains):
-            idx = np.flatnonzero(samples.region == r)
-            if idx.size == 0:
-                continue
-            K_sched = np.einsum("si,imn->smn", samples.gamma[idx], np.asarray(K, dtype=float))
-            closed = samples.A[idx] + samples.B[idx] @ K_sched
-            eig = np.linalg.eigvals(closed)
-            real = max(real, float(np.max(eig.real)))
-            fastest = max(fastest, float(np.max(np.abs(eig))))
-            pole = max(pole, float(np.max(region.margins(eig))))
-            M = closed @ X
-            lyap = max(lyap, float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))))
+        chunks = [(idx, np.asarray(K, dtype=float))
+                  for r, K in enumerate(gains)
+                  for idx in np.array_split(np.flatnonzero(samples.region == r), _chunks_of(samples))
+                  if idx.size]
+        # LAPACK releases the GIL: the chunks' eigenvalue problems run on every core
+        with ThreadPoolExecutor(max_workers=_workers()) as pool:
+            results = list(pool.map(lambda chunk: _sampled_margins(samples, chunk[0], chunk[1], X, region), chunks))
+        for c_real, c_fastest, c_pole, c_lyap in results:
+            real, fastest, pole, lyap = max(real, c_real), max(fastest, c_fastest), max(pole, c_pole), max(lyap, c_lyap)
 
     cert = Certificate(
         min_eig_X=min_eig_X,

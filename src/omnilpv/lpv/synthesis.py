@@ -47,6 +47,7 @@ import numpy as np
 from ..errors import ConfigError, SolverError
 from .lmi import ClarabelModeller, CvxpyModeller, raise_for_status
 from .lmiregion import LMIRegion
+from .symmetry import RegionSymmetry, find_region_symmetry
 
 __all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
            "SaturatedFeedback", "synthesize_saturated", "box_vertices"]
@@ -119,6 +120,8 @@ class StateFeedback:
     objective: str
     gain_bound: float
     """Largest spectral norm of a vertex gain."""
+    solved_regions: int = 0
+    """Regions whose LMIs went to the solver (the others are relabelled copies, :mod:`.symmetry`)."""
 
 
 Objective = Literal["guaranteed_cost", "min_gain", "feasibility"]
@@ -207,7 +210,7 @@ def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegio
 
 
 def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, objective: str,
-             formulation: str, solver: str) -> StateFeedback:
+             formulation: str, solver: str, symmetry: RegionSymmetry) -> StateFeedback:
     raise_for_status(outcome, what)
     X_val = outcome.values[x_key]
     if X_val is None or not np.all(np.isfinite(X_val)):
@@ -216,8 +219,18 @@ def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, o
     X_inv = np.linalg.inv(X_val)
     gains = tuple(np.array([outcome.values[key] @ X_inv for key in keys]) for keys in gamma_keys)
     bound = max(float(np.max(np.linalg.norm(g, ord=2, axis=(1, 2)))) for g in gains)
-    return StateFeedback(X=X_val, gains=gains, solver=f"{formulation}:{solver}", status=outcome.status,
-                         solve_time_s=outcome.solve_time_s, objective=objective, gain_bound=bound)
+    return StateFeedback(X=X_val, gains=symmetry.expand(gains), solver=f"{formulation}:{solver}",
+                         status=outcome.status, solve_time_s=outcome.solve_time_s, objective=objective,
+                         gain_bound=bound, solved_regions=len(symmetry.representatives))
+
+
+def _symmetry(system: SwitchingPolytopicSystem, use_symmetry: bool, input_weight: np.ndarray) -> RegionSymmetry:
+    """The region symmetry to exploit: none when switched off or when it would change the input weight."""
+    if use_symmetry:
+        found = find_region_symmetry(system)
+        if not found.is_trivial and found.preserves(input_weight):
+            return found
+    return RegionSymmetry.identity(len(system.regions), system.n_inputs)
 
 
 def synthesize(
@@ -232,6 +245,7 @@ def synthesize(
     gain_bound: float | None = None,
     formulation: Literal["clarabel", "cvxpy"] = "clarabel",
     solver: str = "CLARABEL",
+    use_symmetry: bool = True,
 ) -> StateFeedback:
     """Solve (44)-(45) for a common ``X`` and vertex gains, then recover ``K_i = Gamma_i X^-1``.
 
@@ -258,6 +272,11 @@ def synthesize(
     formulation
         ``"clarabel"`` builds Clarabel's conic form directly (fast); ``"cvxpy"``
         hands the same LMIs to cvxpy with ``solver`` (the reference).
+    use_symmetry
+        Solve only the regions that are not relabelled copies of others
+        (:func:`~omnilpv.lpv.symmetry.find_region_symmetry`; the paper's quadrants
+        are one quadrant and three copies) and map the gains onto the rest. The
+        optimum is the same; ``False`` solves every region.
 
     Raises
     ------
@@ -271,10 +290,12 @@ def synthesize(
     n, m = system.n_states, system.n_inputs
     Q_factor = _weight_factor(state_weight, n, "state_weight")
     R_half = _weight_root(input_weight, m, "input_weight")
-    x_key, gamma_keys = _formulate(modeller, system, region, objective, Q_factor, R_half, margin, x_max, gain_bound)
+    symmetry = _symmetry(system, use_symmetry, R_half)
+    x_key, gamma_keys = _formulate(modeller, symmetry.reduce(system), region, objective, Q_factor, R_half, margin,
+                                   x_max, gain_bound)
     outcome = modeller.solve()
     return _recover(outcome, x_key, gamma_keys, f"the LMIs (44)-(45) for {region.description}", objective,
-                    formulation, solver)
+                    formulation, solver, symmetry)
 
 
 @dataclass(frozen=True, eq=False)
@@ -395,7 +416,8 @@ def synthesize_saturated(
                 modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
     outcome = modeller.solve()
     base = _recover(outcome, x_key, [[k for k, _ in g] for g in gammas],
-                    f"the saturation-aware LMIs ({mode}) for {region.description}", "saturation", formulation, solver)
+                    f"the saturation-aware LMIs ({mode}) for {region.description}", "saturation", formulation, solver,
+                    RegionSymmetry.identity(len(system.regions), m))
     X_inv = np.linalg.inv(base.X)
     G = (tuple(np.array([outcome.values[k] @ X_inv for k, _ in g]) for g in aux) if aux is not None else None)
     mu_val = float(np.asarray(outcome.values[1]).ravel()[0])
@@ -420,12 +442,15 @@ class DecayRateFamily:
 
     def __init__(self, system: SwitchingPolytopicSystem, *, objective: Objective = "feasibility",
                  state_weight: np.ndarray | None = None, input_weight: np.ndarray | None = None,
-                 margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None) -> None:
+                 margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None,
+                 use_symmetry: bool = True) -> None:
         _check_options(objective, margin, gain_bound)
         n, m = system.n_states, system.n_inputs
         Q_factor = _weight_factor(state_weight, n, "state_weight")
         R_half = _weight_root(input_weight, m, "input_weight")
         self.objective = objective
+        self._symmetry = _symmetry(system, use_symmetry, R_half)
+        system = self._symmetry.reduce(system)
         builds = []
         for sigma in (0.0, 1.0):
             modeller = ClarabelModeller()
@@ -444,7 +469,7 @@ class DecayRateFamily:
         A = (self._A0 + sigma * self._dA).tocsc()
         outcome = self._modeller.solve(data=(A, self._b, self._q, self._cones))
         return _recover(outcome, self._x_key, self._gamma_keys, f"the LMIs (44)-(45) for Re z < {-sigma:g}",
-                        self.objective, "clarabel", "CLARABEL")
+                        self.objective, "clarabel", "CLARABEL", self._symmetry)
 
     def max_sigma(self, *, upper: float = 100.0, tol: float = 1e-3) -> tuple[float, StateFeedback]:
         """Largest feasible ``sigma`` in ``[0, upper]`` by bisection, to ``tol``; with its solution."""
