@@ -20,7 +20,7 @@ import numpy as np
 import omnilpv
 from omnilpv.design import bryson_weights, certify_design
 from omnilpv.errormodel import polytopic_system, theta_box
-from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, synthesize
+from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, synthesize
 from omnilpv.simulate import _run_compiled, _run_numpy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,7 +93,7 @@ def main() -> int:
     # -- closed loop ---------------------------------------------------------------
     dt, rates, q0, qr0 = loop_inputs(design, 20.0)
     _run_compiled(design, params, dt, 1, rates, q0, qr0)  # compile / load cache
-    t_kernel = median_time(lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0), 30)
+    t_kernel = median_time(lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0), 200)
     t_simulate = median_time(lambda: omnilpv.simulate(design), 10)
     short = 2.0
     dt_s, rates_s, _, _ = loop_inputs(design, short)
@@ -133,41 +133,58 @@ def main() -> int:
     system = polytopic_system(co, box, CirclePartition.sectors_of(4))
     region = LMIRegion.halfplane(0.1)
     synthesize(system, region, objective="feasibility")
-    t_direct = median_time(lambda: synthesize(system, region, objective="feasibility"), 7)
-    t_cvxpy = median_time(lambda: synthesize(system, region, objective="feasibility", formulation="cvxpy"), 3)
+    t_direct = median_time(lambda: synthesize(system, region, objective="feasibility"), 15)
+    t_direct_full = median_time(lambda: synthesize(system, region, objective="feasibility", use_symmetry=False), 7)
+    t_cvxpy = median_time(lambda: synthesize(system, region, objective="feasibility", formulation="cvxpy",
+                                             use_symmetry=False), 3)
     sol = synthesize(system, region, objective="feasibility")
     t_cert = median_time(lambda: certify_design(params, 0.1, CirclePartition.sectors_of(4), box, sol.X,
-                                                np.array(sol.gains)), 5)
+                                                np.array(sol.gains)), 15)
+    t_cert_lmi = median_time(lambda: certify(system, region, sol.X, sol.gains), 15)
     family = DecayRateFamily(system, objective="feasibility")
-    t_family = median_time(lambda: family.solve(0.1), 7)
+    t_family = median_time(lambda: family.solve(0.1), 15)
     Q, R = bryson_weights(co.u_max)
     t_gc_cvxpy = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R,
-                                                formulation="cvxpy"), 1)
-    t_gc_direct = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R), 1)
+                                                formulation="cvxpy", use_symmetry=False), 1)
+    t_gc_full = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R,
+                                               use_symmetry=False), 1)
+    t_gc_direct = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R), 3)
 
     log("## Synthesis (paper's spec: 4 quadrants, 8 box vertices, 3 triangle vertices, Re z < -0.1)\n")
+    log("The quadrants are one quadrant and three wheel relabellings (`omnilpv.lpv.symmetry`): by default")
+    log("one quadrant's LMIs go to the solver and the certificate checks all four.\n")
     log("| problem | path | time | ratio to cvxpy |")
     log("|---|---|---|---|")
-    log(f"| paper's LMIs (45), 96 LMIs 6x6, 789 variables | direct Clarabel form (build + solve) | "
-        f"{t_direct * 1e3:.0f} ms | {t_direct / t_cvxpy:.2f} |")
-    log(f"| same | cvxpy + Clarabel, same formulation | {t_cvxpy * 1e3:.0f} ms | 1 |")
-    log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.0f} ms | {t_family / t_cvxpy:.2f} |")
-    log(f"| certificate (96 vertex LMIs + 18,000 frozen closed loops) | NumPy | {t_cert * 1e3:.0f} ms | - |")
-    log(f"| default design: guaranteed cost, 96 LMIs 13x13 | direct Clarabel form | "
-        f"{t_gc_direct:.2f} s | {t_gc_direct / t_gc_cvxpy:.2f} |")
-    log(f"| same | cvxpy + Clarabel | {t_gc_cvxpy:.2f} s | 1 |")
+    log(f"| paper's LMIs (45), 96 LMIs 6x6, 789 variables | cvxpy + Clarabel, all four quadrants | "
+        f"{t_cvxpy * 1e3:.0f} ms | 1 |")
+    log(f"| same | direct Clarabel form, all four quadrants | {t_direct_full * 1e3:.0f} ms | "
+        f"{t_direct_full / t_cvxpy:.3f} |")
+    log(f"| same | direct Clarabel form, one quadrant solved (default: 24 LMIs, 213 variables) | "
+        f"{t_direct * 1e3:.1f} ms | {t_direct / t_cvxpy:.3f} |")
+    log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.1f} ms | "
+        f"{t_family / t_cvxpy:.3f} |")
+    log(f"| certificate: X > 0 and the 96 vertex LMIs | NumPy | {t_cert_lmi * 1e3:.2f} ms | - |")
+    log(f"| certificate: the same + 18,000 frozen closed loops (eigenvalues and Lyapunov), "
+        f"{os.cpu_count()} threads | NumPy | {t_cert * 1e3:.0f} ms | - |")
+    log(f"| default design: guaranteed cost, 96 LMIs 13x13 | cvxpy + Clarabel, all four quadrants | "
+        f"{t_gc_cvxpy:.2f} s | 1 |")
+    log(f"| same | direct Clarabel form, all four quadrants | {t_gc_full:.2f} s | {t_gc_full / t_gc_cvxpy:.2f} |")
+    log(f"| same | direct Clarabel form, one quadrant solved | {t_gc_direct:.2f} s | {t_gc_direct / t_gc_cvxpy:.2f} |")
     log(f"\n`omnilpv.design()` end to end (guaranteed cost, certificate included): {design_direct:.2f} s.\n")
 
     log("## Synthesis time against the number of regions (feasibility objective, direct Clarabel)\n")
-    log("| sectors | vertex LMIs | variables | build + solve | certificate |")
-    log("|---|---|---|---|---|")
+    log("| sectors | vertex LMIs | variables | solved sectors | build + solve | all sectors solved | certificate |")
+    log("|---|---|---|---|---|---|---|")
     for n_sec in (4, 8, 16, 32):
         part = CirclePartition.sectors_of(n_sec)
         sysn = polytopic_system(co, box, part)
         t_n = median_time(lambda: synthesize(sysn, region, objective="feasibility"), 3)
+        t_full = median_time(lambda: synthesize(sysn, region, objective="feasibility", use_symmetry=False), 3)
         s_n = synthesize(sysn, region, objective="feasibility")
-        t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 1)
-        log(f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {t_n * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |")
+        t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 3)
+        log(f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {s_n.solved_regions} | {t_n * 1e3:.0f} ms | "
+            f"{t_full * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |")
+    log("")
 
     log("## Against the targets of the speed issue\n")
     log("| target | measured | met |")
@@ -177,8 +194,11 @@ def main() -> int:
         ("batch throughput >= 6e6 closed-loop steps/s on this machine", f"{steps / t_batch:.3g} steps/s",
          steps / t_batch >= 6e6),
         ("peak memory of a 10,000-run batch <= 1 GiB", f"{rss:.0f} MiB", rss <= 1024),
-        ("paper's LMI problem solved and certified <= 50 ms", f"{(t_direct + t_cert) * 1e3:.0f} ms "
-         f"({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms certificate)", t_direct + t_cert <= 0.05),
+        ("paper's LMI problem solved and certified <= 50 ms (certificate with the 18,000 frozen closed loops)",
+         f"{(t_direct + t_cert) * 1e3:.0f} ms ({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms "
+         "certificate)", t_direct + t_cert <= 0.05),
+        ("the same, certificate of X and the 96 vertex LMIs only",
+         f"{(t_direct + t_cert_lmi) * 1e3:.0f} ms", t_direct + t_cert_lmi <= 0.05),
     ]
     for name, value, met in targets:
         log(f"| {name} | {value} | {'yes' if met else 'no'} |")

@@ -31,13 +31,13 @@ _TWO_PI = 2.0 * math.pi
 #: Compiler options of every kernel. ``error_model="numpy"``: a division by zero gives
 #: inf/nan instead of a Python exception, so numba drops the zero check (and the branch)
 #: from every division; the loops already watch for non-finite states and return a status.
-#: ``fastmath``: fused multiply-add (``contract``), reciprocals (``arcp``), sign-of-zero
-#: (``nsz``) and reassociation (``reassoc``), which let LLVM fuse and vectorise the sums of
-#: the schedule and the RK4 stages. Left out on purpose: ``nnan``/``ninf`` (they would let
-#: LLVM delete the ``isfinite`` checks) and ``afn`` (libm accuracy for sin and cos). The
-#: results move by a few ulps against a plain build; the tests hold the kernels to the
-#: NumPy path. Together these halve the time of the Section 5 run (BENCHMARKS.md).
-_COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz", "reassoc"})
+#: ``fastmath``: fused multiply-add (``contract``), reciprocals (``arcp``) and sign-of-zero
+#: (``nsz``). Left out on purpose: ``nnan``/``ninf`` (they would let LLVM delete the
+#: ``isfinite`` checks), ``afn`` (libm accuracy for sin and cos) and ``reassoc``: with it
+#: the code compiled fresh and the code loaded from numba's cache round differently (measured:
+#: 3e-13 apart), so a campaign's workers would disagree with each other. The results move
+#: by a few ulps against a strict IEEE build; the tests hold the kernels to the NumPy path.
+_COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 
 
 @njit(**_COMPILE, inline="always")
@@ -74,7 +74,12 @@ def _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3):
 
 @njit(**_COMPILE, inline="always")
 def _rotate(s, c, delta):
-    """sin and cos of (theta + delta) from those of theta: small-angle series, else libm."""
+    """``sin, cos`` of ``theta + delta`` from those of ``theta`` (angle addition).
+
+    For ``|delta| < 0.03`` the sine and cosine of ``delta`` come from their Taylor
+    series to the ``delta^7`` and ``delta^8`` terms (the first term left out is below
+    ``1e-19``, far under one ulp), else from libm.
+    """
     if abs(delta) < 0.03:
         d2 = delta * delta
         sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
@@ -84,33 +89,31 @@ def _rotate(s, c, delta):
 
 
 @njit(**_COMPILE, inline="always")
-def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w, first_sc):
+def _rk4(coef, q, u, h, s, c, first_sc):
+    """One RK4 step of the robot (1)-(6), in place on ``q``, with the input ``u`` held.
+
+    Each stage is scheduled on its own state. The stages' headings differ from the
+    step's by ``|delta| <= h |omega|``: their sines and cosines come from rotating the
+    step's (:func:`_rotate`), which is exact to rounding and cheaper than libm.
+    ``first_sc``: ``(s, c)`` are already those of ``q``'s heading (the sample's).
+    """
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
     x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
     h2 = 0.5 * h
-    if held:
-        a1x, a1y, a1w = _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3)
-        vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
-        a2x, a2y, a2w = _acc(coef, s, c, omega, front, normal, sgn_w, vx2, vy2, w2, u0, u1, u2, u3)
-        vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
-        a3x, a3y, a3w = _acc(coef, s, c, omega, front, normal, sgn_w, vx3, vy3, w3, u0, u1, u2, u3)
-        vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
-        a4x, a4y, a4w = _acc(coef, s, c, omega, front, normal, sgn_w, vx4, vy4, w4, u0, u1, u2, u3)
+    if first_sc:
+        s1, c1 = s, c
     else:
-        if first_sc:
-            s1, c1 = s, c
-        else:
-            s1, c1 = math.sin(th), math.cos(th)
-        a1x, a1y, a1w = _robot_acc(coef, s1, c1, vx, vy, w, u0, u1, u2, u3)
-        vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
-        s2, c2 = _rotate(s1, c1, h2 * w)
-        a2x, a2y, a2w = _robot_acc(coef, s2, c2, vx2, vy2, w2, u0, u1, u2, u3)
-        vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
-        s3, c3 = _rotate(s1, c1, h2 * w2)
-        a3x, a3y, a3w = _robot_acc(coef, s3, c3, vx3, vy3, w3, u0, u1, u2, u3)
-        vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
-        s4, c4 = _rotate(s1, c1, h * w3)
-        a4x, a4y, a4w = _robot_acc(coef, s4, c4, vx4, vy4, w4, u0, u1, u2, u3)
+        s1, c1 = math.sin(th), math.cos(th)
+    a1x, a1y, a1w = _robot_acc(coef, s1, c1, vx, vy, w, u0, u1, u2, u3)
+    vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+    s2, c2 = _rotate(s1, c1, h2 * w)
+    a2x, a2y, a2w = _robot_acc(coef, s2, c2, vx2, vy2, w2, u0, u1, u2, u3)
+    vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+    s3, c3 = _rotate(s1, c1, h2 * w2)
+    a3x, a3y, a3w = _robot_acc(coef, s3, c3, vx3, vy3, w3, u0, u1, u2, u3)
+    vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+    s4, c4 = _rotate(s1, c1, h * w3)
+    a4x, a4y, a4w = _robot_acc(coef, s4, c4, vx4, vy4, w4, u0, u1, u2, u3)
     h6 = h / 6.0
     q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
     q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
@@ -118,6 +121,34 @@ def _rk4(coef, q, u, h, held, s, c, omega, front, normal, sgn_w, first_sc):
     q[3] = vy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
     q[4] = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
     q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+
+
+@njit(**_COMPILE, inline="always")
+def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
+    """One RK4 step of the reference model (7)-(12) on the held schedule, in closed form.
+
+    With the schedule held, the accelerations are affine in the velocities,
+    ``v' = M v + f``, and the four RK4 stages collapse to
+    ``v+ = v + h z + h^2/2 M z + h^3/6 M^2 z + h^4/24 M^3 z`` and
+    ``p+ = p + h v + h^2/2 z + h^3/6 M z + h^4/24 M^2 z`` with ``z = M v + f``: the same
+    numbers as the staged form up to rounding, with a much shorter dependency chain.
+    """
+    A11, A22, A33 = coef[0], coef[1], coef[2]
+    vx, vy, w = q[1], q[3], q[5]
+    cross = (A11 - A22) * s * c
+    m00, m01 = A11 * c * c + A22 * s * s, cross - omega
+    m10, m11 = cross + omega, A11 * s * s + A22 * c * c
+    zx, zy, zw = _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u[0], u[1], u[2], u[3])
+    z1x, z1y, z1w = m00 * zx + m01 * zy, m10 * zx + m11 * zy, A33 * zw  # M z
+    z2x, z2y, z2w = m00 * z1x + m01 * z1y, m10 * z1x + m11 * z1y, A33 * z1w  # M^2 z
+    z3x, z3y, z3w = m00 * z2x + m01 * z2y, m10 * z2x + m11 * z2y, A33 * z2w  # M^3 z
+    h2, h3, h4 = h * h / 2.0, h * h * h / 6.0, h * h * h * h / 24.0
+    q[0] += h * vx + h2 * zx + h3 * z1x + h4 * z2x
+    q[1] = vx + h * zx + h2 * z1x + h3 * z2x + h4 * z3x
+    q[2] += h * vy + h2 * zy + h3 * z1y + h4 * z2y
+    q[3] = vy + h * zy + h2 * z1y + h3 * z2y + h4 * z3y
+    q[4] += h * w + h2 * zw + h3 * z1w + h4 * z2w
+    q[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
 
 
 @njit(**_COMPILE, inline="always")
@@ -224,10 +255,10 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
     sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
     if advance:
         # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
-        _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w, False)
+        _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
         h = dt / substeps
         for sub in range(substeps):
-            _rk4(plant_coef, q, u, h, False, s, c, omega, front, normal, sgn_w, sub == 0)
+            _rk4(plant_coef, q, u, h, s, c, sub == 0)
     return sat
 
 
@@ -396,9 +427,9 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
                 if sat:
                     sat_time += dt
                 # reference model on the held (measured) sample, robot on the applied voltages
-                _rk4(coef, qr, ur, dt, True, s, c, omega, front, normal, sgn_w, False)
+                _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
                 for sub in range(substeps):
-                    _rk4(pc, q, ua, h, False, s, c, omega, front, normal, sgn_w, sub == 0 and not noisy)
+                    _rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
         total = dt * (n - 1)
         out = out_metrics[r]
         out[0] = e_pos
