@@ -21,6 +21,7 @@ import omnilpv
 from omnilpv.design import bryson_weights, certify_design
 from omnilpv.errormodel import polytopic_system, theta_box
 from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, synthesize
+from omnilpv.lpv.certificate import _workers as certificate_workers
 from omnilpv.simulate import _run_compiled, _run_numpy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,7 +166,7 @@ def main() -> int:
         f"{t_family / t_cvxpy:.3f} |")
     log(f"| certificate: X > 0 and the 96 vertex LMIs | NumPy | {t_cert_lmi * 1e3:.2f} ms | - |")
     log(f"| certificate: the same + 18,000 frozen closed loops (eigenvalues and Lyapunov), "
-        f"{os.cpu_count()} threads | NumPy | {t_cert * 1e3:.0f} ms | - |")
+        f"{certificate_workers()} threads | NumPy | {t_cert * 1e3:.0f} ms | - |")
     log(f"| default design: guaranteed cost, 96 LMIs 13x13 | cvxpy + Clarabel, all four quadrants | "
         f"{t_gc_cvxpy:.2f} s | 1 |")
     log(f"| same | direct Clarabel form, all four quadrants | {t_gc_full:.2f} s | {t_gc_full / t_gc_cvxpy:.2f} |")

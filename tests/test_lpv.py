@@ -313,10 +313,10 @@ def test_solving_one_representative_gives_the_optimum_of_the_whole_problem(objec
             L = np.linalg.cholesky(sol.X)
             return max(np.linalg.norm(K @ L, 2) for g in sol.gains for K in g)
         assert kappa(reduced) == pytest.approx(kappa(full), rel=1e-4)
-    # the copies' gains are the representative's, relabelled: K_r = P^T K_0
-    sym = find_region_symmetry(system)
-    for K_r, P in zip(reduced.gains, sym.transforms):
-        np.testing.assert_allclose(K_r, np.einsum("jk,ijn->ikn", P, reduced.gains[0]))
+    # the copies' gains act through their own B exactly as region 0's through its B
+    for reg, K_r in zip(system.regions, reduced.gains):
+        for B_r, B_0 in zip(reg.B, system.regions[0].B):
+            np.testing.assert_allclose(B_r @ K_r, B_0 @ reduced.gains[0], atol=1e-12)
 
 
 def test_an_input_weight_the_relabelling_changes_turns_the_reduction_off():
@@ -325,3 +325,6 @@ def test_an_input_weight_the_relabelling_changes_turns_the_reduction_off():
     sol = synthesize(system, LMIRegion.halfplane(SIGMA), input_weight=np.diag([1.0, 4.0]))
     assert sol.solved_regions == 4
     assert synthesize(system, LMIRegion.halfplane(SIGMA), input_weight=np.eye(2)).solved_regions == 1
+    # objectives that do not see R keep the reduction
+    assert synthesize(system, LMIRegion.halfplane(SIGMA), objective="min_gain",
+                      input_weight=np.diag([1.0, 4.0])).solved_regions == 1

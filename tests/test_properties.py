@@ -22,7 +22,7 @@ known_keys = {
     "robot": ["M", "J", "r", "Cv", "u_max", "mass"],
     "design": ["sigma", "partition", "objective", "omega_max", "sgima"],
     "trajectory": ["kind", "radius", "period", "a", "b", "waypoints", "speed", "heading", "width", "height",
-                   "corner_radius", "closed", "center"],
+                   "corner_radius", "closed", "center", "path"],
     "simulation": ["duration", "rate", "initial_state", "substeps"],
     "checks": ["allow_fast_rotation", "allow_saturating_feedforward"],
 }
@@ -47,6 +47,7 @@ def configs(draw):
 @given(configs())
 @example({"trajectory": {"kind": "lemniscate", "center": None}})  # found by CI: tuple(None) escaped as TypeError
 @example({"trajectory": {"kind": "csv", "path": None}})
+@example({"trajectory": {"kind": "csv", "path": "a\x00b.csv"}})  # TOML allows "\u0000"
 def test_random_configs_give_a_clean_error_or_an_experiment(doc):
     try:
         exp = Experiment.from_dict(doc)

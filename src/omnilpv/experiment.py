@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -77,8 +78,8 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     cls, allowed = _TRAJECTORY_KINDS[kind]
     _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
     if kind == "csv":
-        if not isinstance(data.get("path"), str) or not data["path"]:
-            raise ConfigError(f"[trajectory] of kind 'csv' needs path = \"file.csv\" (a string), got {data.get('path')!r}")
+        if not isinstance(data.get("path"), (str, os.PathLike)) or not str(data["path"]) or "\x00" in str(data["path"]):
+            raise ConfigError(f"[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), got {data.get('path')!r}")
         p = Path(data["path"])
         data["path"] = p if p.is_absolute() or base_dir is None else base_dir / p
     try:

@@ -51,7 +51,9 @@ def _sgn(v):
 def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     """(2), (4), (6) / (8), (10), (12) with the schedule (s, c, omega, signs) given.
 
-    Term-by-term sums: ``b3 u0 + b3 u1 + b3 u2 + b3 u3`` is exactly 0 for (-12, -12, 12, 12).
+    Term-by-term sums, like the model's equations; with fused multiply-adds (``contract``)
+    the wheel terms of a symmetric input such as (-12, -12, 12, 12) cancel only to
+    rounding (about 1e-15), which the Coulomb sign's dead band absorbs.
     """
     A11, A22, A33, b, b3, K11, K22, K33 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
     cross = (A11 - A22) * s * c
@@ -85,7 +87,8 @@ def _rotate(s, c, delta):
         sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
         cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)))
         return s * cd + c * sd, c * cd - s * sd
-    return s * math.cos(delta) + c * math.sin(delta), c * math.cos(delta) - s * math.sin(delta)
+    sd, cd = math.sin(delta), math.cos(delta)
+    return s * cd + c * sd, c * cd - s * sd
 
 
 @njit(**_COMPILE, inline="always")
@@ -93,8 +96,8 @@ def _rk4(coef, q, u, h, s, c, first_sc):
     """One RK4 step of the robot (1)-(6), in place on ``q``, with the input ``u`` held.
 
     Each stage is scheduled on its own state. The stages' headings differ from the
-    step's by ``|delta| <= h |omega|``: their sines and cosines come from rotating the
-    step's (:func:`_rotate`), which is exact to rounding and cheaper than libm.
+    step's by ``h/2 w``, ``h/2 w2`` and ``h w3`` (small): their sines and cosines come
+    from rotating the step's (:func:`_rotate`), exact to rounding and cheaper than libm.
     ``first_sc``: ``(s, c)`` are already those of ``q``'s heading (the sample's).
     """
     u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
@@ -202,11 +205,14 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     t1 = min(max((cross - omega - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
     t2 = min(max((cross + omega - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
     n_regions = gains.shape[0]
-    # the sector of theta (regions.CirclePartition.region_of), with floor instead of
-    # Python's float % and //, which numba builds from fmod and sign fix-ups
+    # the sector of theta: CirclePartition.region_of, with floor instead of Python's float %
+    # and // (which numba builds from fmod and sign fix-ups); the two may differ within
+    # rounding of a sector boundary, where either neighbour's gains are certified
     a = theta - offset
     a = a - _TWO_PI * math.floor(a / _TWO_PI)
-    region = min(int(math.floor(a / (_TWO_PI / n_regions))), n_regions - 1)
+    region = int(math.floor(a / (_TWO_PI / n_regions)))
+    if region < 0 or region >= n_regions:  # a a hair below 0 or at 2 pi: the last sector, as region_of
+        region = n_regions - 1
     # vertex v = (bit 2: th1, bit 1: th2, bit 0: th3), the itertools.product order
     s0, s1, s2 = 1.0 - t0, 1.0 - t1, 1.0 - t2
     g0, g1, g2, g3 = s0 * s1 * s2, s0 * s1 * t2, s0 * t1 * s2, s0 * t1 * t2

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -532,17 +533,17 @@ class CsvTrajectory(PlanarPath):
     def __post_init__(self) -> None:
         from scipy.interpolate import make_smoothing_spline
 
-        if not isinstance(self.path, (str, Path)) or not str(self.path):
-            raise ConfigError(f"CsvTrajectory: path must be a file name (str or Path), got {self.path!r}")
+        if not isinstance(self.path, (str, os.PathLike)) or not str(self.path) or "\x00" in str(self.path):
+            raise ConfigError(f"CsvTrajectory: path must be a file name (str or path, no NUL), got {self.path!r}")
         path = Path(self.path)
         try:
             with path.open(newline="", encoding="utf-8") as fh:
                 rows = list(csv.reader(fh))
         except FileNotFoundError:
             raise ConfigError(f"trajectory CSV {str(path)!r} does not exist") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"trajectory CSV {str(path)!r} cannot be read as UTF-8 text: {exc}") from None
-        except (OSError, UnicodeDecodeError) as exc:
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"trajectory CSV {str(path)!r} is not UTF-8 text: {exc}") from None
+        except OSError as exc:
             raise ConfigError(f"trajectory CSV {str(path)!r} cannot be read: {exc}") from None
         if not rows:
             raise ConfigError(f"trajectory CSV {str(path)!r} is empty")

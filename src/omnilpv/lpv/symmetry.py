@@ -6,11 +6,12 @@ with ``P`` a signed permutation matrix, then for every vertex pair
 
     ``A_i X + B_w^(r) Gamma_i^(r) = A_i X + B_w^(p) Gamma_i^(p)``   with ``Gamma^(r) = P^T Gamma^(p)``
 
-because ``P P^T = I``. Region ``r``'s LMIs (44)-(45) are then ``p``'s LMIs, word for
-word: the problem restricted to the representative regions is feasible exactly
-when the whole one is, the common ``X`` is the same, and the other regions' gains
-follow as ``K^(r) = P^T K^(p)``. Objectives that see the inputs through a weight
-``R`` keep their value when ``P^T R P = R`` (:meth:`RegionSymmetry.preserves`).
+because ``P P^T = I``. Region ``r``'s LMIs (44)-(45) are then ``p``'s, word for word
+(the guaranteed-cost LMI, which also holds ``R^(1/2) Gamma``, up to the congruence
+``diag(I, I, P)`` when ``P^T R P = R``): the problem restricted to the representative
+regions is feasible exactly when the whole one is, has the same optimum and the same
+common ``X``, and the other regions' gains follow as ``K^(r) = P^T K^(p)``. Objectives
+that see the inputs through ``R`` need ``P^T R P = R`` (:meth:`RegionSymmetry.preserves`).
 
 The paper's robot is the example: its wheels sit 90 degrees apart, so turning the
 heading by a quarter turn relabels the wheels, and the four quadrants of Fig. 2 are

@@ -224,11 +224,15 @@ def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, o
                          gain_bound=bound, solved_regions=len(symmetry.representatives))
 
 
-def _symmetry(system: SwitchingPolytopicSystem, use_symmetry: bool, input_weight: np.ndarray) -> RegionSymmetry:
-    """The region symmetry to exploit: none when switched off or when it would change the input weight."""
+def _symmetry(system: SwitchingPolytopicSystem, use_symmetry: bool, objective: str,
+              R_half: np.ndarray) -> RegionSymmetry:
+    """The region symmetry to exploit: none when switched off, or when the relabelling would
+    change the input weight of a guaranteed-cost objective (``P^T R P = R`` holds exactly when
+    ``P^T R^(1/2) P = R^(1/2)``, the symmetric root being unique). The other objectives do not
+    see ``R``."""
     if use_symmetry:
         found = find_region_symmetry(system)
-        if not found.is_trivial and found.preserves(input_weight):
+        if not found.is_trivial and (objective != "guaranteed_cost" or found.preserves(R_half)):
             return found
     return RegionSymmetry.identity(len(system.regions), system.n_inputs)
 
@@ -290,7 +294,7 @@ def synthesize(
     n, m = system.n_states, system.n_inputs
     Q_factor = _weight_factor(state_weight, n, "state_weight")
     R_half = _weight_root(input_weight, m, "input_weight")
-    symmetry = _symmetry(system, use_symmetry, R_half)
+    symmetry = _symmetry(system, use_symmetry, objective, R_half)
     x_key, gamma_keys = _formulate(modeller, symmetry.reduce(system), region, objective, Q_factor, R_half, margin,
                                    x_max, gain_bound)
     outcome = modeller.solve()
@@ -449,7 +453,7 @@ class DecayRateFamily:
         Q_factor = _weight_factor(state_weight, n, "state_weight")
         R_half = _weight_root(input_weight, m, "input_weight")
         self.objective = objective
-        self._symmetry = _symmetry(system, use_symmetry, R_half)
+        self._symmetry = _symmetry(system, use_symmetry, objective, R_half)
         system = self._symmetry.reduce(system)
         builds = []
         for sigma in (0.0, 1.0):
