@@ -87,6 +87,8 @@ class LMIRegion:
         """Largest eigenvalue of ``f_D(z)`` for every ``z``; negative exactly inside the region."""
         z = np.asarray(z, dtype=complex).ravel()[:, None, None]
         f = self.alpha[None] + z * self.beta[None] + np.conj(z) * self.beta.T[None]
+        if self.order == 1:  # a 1x1 Hermitian matrix is its own (real) eigenvalue
+            return f[:, 0, 0].real
         return np.linalg.eigvalsh(f)[:, -1]
 
     def contains(self, z: complex | np.ndarray) -> bool | np.ndarray:
@@ -97,9 +99,9 @@ class LMIRegion:
     def block_stack(self, X: np.ndarray, M: np.ndarray) -> np.ndarray:
         """:meth:`block` for a stack ``M`` of shape ``(S, n, n)`` at once (NumPy only)."""
         m, n = self.order, X.shape[0]
-        out = (np.einsum("kl,ij->kilj", self.alpha, X)[None]
-               + np.einsum("kl,sij->skilj", self.beta, M)
-               + np.einsum("lk,sji->skilj", self.beta, M))
+        # out[s, k, i, l, j] = alpha_kl X_ij + beta_kl M_sij + beta_lk M_sji, by broadcasting
+        a, b, bt = (c[None, :, None, :, None] for c in (self.alpha, self.beta, self.beta.T))
+        out = a * X[None, None, :, None, :] + b * M[:, None, :, None, :] + bt * np.swapaxes(M, -1, -2)[:, None, :, None, :]
         return out.reshape(M.shape[0], m * n, m * n)
 
     def block(self, X: Any, M: Any, *, bmat: Callable[[list[list[Any]]], Any] = np.block) -> Any:
