@@ -79,7 +79,8 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
     if kind == "csv":
         if not isinstance(data.get("path"), (str, os.PathLike)) or not str(data["path"]) or "\x00" in str(data["path"]):
-            raise ConfigError(f"[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), got {data.get('path')!r}")
+            raise ConfigError("[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), "
+                              f"got {data.get('path')!r}")
         p = Path(data["path"])
         data["path"] = p if p.is_absolute() or base_dir is None else base_dir / p
     try:

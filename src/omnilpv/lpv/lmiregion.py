@@ -101,7 +101,8 @@ class LMIRegion:
         m, n = self.order, X.shape[0]
         # out[s, k, i, l, j] = alpha_kl X_ij + beta_kl M_sij + beta_lk M_sji, by broadcasting
         a, b, bt = (c[None, :, None, :, None] for c in (self.alpha, self.beta, self.beta.T))
-        out = a * X[None, None, :, None, :] + b * M[:, None, :, None, :] + bt * np.swapaxes(M, -1, -2)[:, None, :, None, :]
+        Mt = np.swapaxes(M, -1, -2)
+        out = a * X[None, None, :, None, :] + b * M[:, None, :, None, :] + bt * Mt[:, None, :, None, :]
         return out.reshape(M.shape[0], m * n, m * n)
 
     def block(self, X: Any, M: Any, *, bmat: Callable[[list[list[Any]]], Any] = np.block) -> Any:
