@@ -114,3 +114,39 @@ def test_random_csv_files_give_a_clean_error_or_a_path(tmp_path_factory, header,
         return
     p, dp, ddp = traj.evaluate(np.linspace(0, 1, 5))
     assert p.shape == (3, 5)
+
+
+def _campaign_specs():
+    from test_campaign import SPEC
+
+    sections = {k: sorted(v) for k, v in SPEC.items() if isinstance(v, dict)}
+    sections["trajectory"] = ["kind", "radius", "period", "center"]
+    sections["design"] = ["sigma", "partition", "saturation", "file", "objective"]
+    tops = sorted(set(SPEC) | set(sections) | {"success_threshold_m", "trajectories"})
+
+    @st.composite
+    def specs(draw):
+        doc = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SPEC.items()}
+        for _ in range(draw(st.integers(1, 4))):  # damage one to four places of a valid spec
+            top = draw(st.sampled_from(tops))
+            if top in sections and draw(st.booleans()):
+                table = doc[top] if isinstance(doc.get(top), dict) else {}
+                table[draw(st.sampled_from(sections[top]))] = draw(values)
+                doc[top] = table
+            else:
+                doc[top] = draw(values)
+        return doc
+
+    return specs()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_campaign_specs())
+def test_random_campaign_specs_give_a_clean_error_or_a_spec(doc):
+    from omnilpv.campaign import CampaignSpec
+
+    try:
+        spec = CampaignSpec.from_dict(doc)
+    except ConfigError:
+        return
+    assert spec.runs >= 1
