@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -43,7 +42,7 @@ from .io import read_toml
 from .validate import number, state_vector
 from .params import RobotParams
 from .reference import feedforward_batch
-from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline
+from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline, is_file_name
 
 __all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict"]
 
@@ -78,7 +77,7 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     cls, allowed = _TRAJECTORY_KINDS[kind]
     _reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
     if kind == "csv":
-        if not isinstance(data.get("path"), (str, os.PathLike)) or not str(data["path"]) or "\x00" in str(data["path"]):
+        if not is_file_name(data.get("path")):
             raise ConfigError("[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), "
                               f"got {data.get('path')!r}")
         p = Path(data["path"])

@@ -48,6 +48,17 @@ def _sgn(v):
 
 
 @njit(**_COMPILE, inline="always")
+def _velocity_matrix(coef, s, c, omega):
+    """``[[m00, m01], [m10, m11]]``: how (vx, vy) drive their own accelerations in (2), (4).
+
+    ``m00, m01, m10`` are the scheduling parameters ``th1, th2, th3`` of (13).
+    """
+    A11, A22 = coef[0], coef[1]
+    cross = (A11 - A22) * s * c
+    return A11 * c * c + A22 * s * s, cross - omega, cross + omega, A11 * s * s + A22 * c * c
+
+
+@njit(**_COMPILE, inline="always")
 def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     """(2), (4), (6) / (8), (10), (12) with the schedule (s, c, omega, signs) given.
 
@@ -55,13 +66,13 @@ def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     the wheel terms of a symmetric input such as (-12, -12, 12, 12) cancel only to
     rounding (about 1e-15), which the Coulomb sign's dead band absorbs.
     """
-    A11, A22, A33, b, b3, K11, K22, K33 = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
-    cross = (A11 - A22) * s * c
+    A33, b, b3, K11, K22, K33 = coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
+    m00, m01, m10, m11 = _velocity_matrix(coef, s, c, omega)
     # B21 = B14 = b, B12 = B23 = -b
-    ax = ((A11 * c * c + A22 * s * s) * vx + (cross - omega) * vy
+    ax = (m00 * vx + m01 * vy
           + K11 * c * front - K22 * s * normal
           - b * s * u0 - b * c * u1 + b * s * u2 + b * c * u3)
-    ay = ((cross + omega) * vx + (A11 * s * s + A22 * c * c) * vy
+    ay = (m10 * vx + m11 * vy
           + K11 * s * front + K22 * c * normal
           + b * c * u0 - b * s * u1 - b * c * u2 + b * s * u3)
     aw = A33 * w + b3 * u0 + b3 * u1 + b3 * u2 + b3 * u3 + K33 * sgn_w
@@ -136,11 +147,9 @@ def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
     ``p+ = p + h v + h^2/2 z + h^3/6 M z + h^4/24 M^2 z`` with ``z = M v + f``: the same
     numbers as the staged form up to rounding, with a much shorter dependency chain.
     """
-    A11, A22, A33 = coef[0], coef[1], coef[2]
+    A33 = coef[2]
     vx, vy, w = q[1], q[3], q[5]
-    cross = (A11 - A22) * s * c
-    m00, m01 = A11 * c * c + A22 * s * s, cross - omega
-    m10, m11 = cross + omega, A11 * s * s + A22 * c * c
+    m00, m01, m10, m11 = _velocity_matrix(coef, s, c, omega)
     zx, zy, zw = _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u[0], u[1], u[2], u[3])
     z1x, z1y, z1w = m00 * zx + m01 * zy, m10 * zx + m11 * zy, A33 * zw  # M z
     z2x, z2y, z2w = m00 * z1x + m01 * z1y, m10 * z1x + m11 * z1y, A33 * z1w  # M^2 z
@@ -198,12 +207,12 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
 
     Returns True when at least one wheel saturated.
     """
-    A11, A22, u_max = coef[0], coef[1], coef[8]
+    u_max = coef[8]
     theta, omega = q[4], q[5]
-    cross = (A11 - A22) * s * c
-    t0 = min(max((A11 * c * c + A22 * s * s - box_lo[0]) / (box_hi[0] - box_lo[0]), 0.0), 1.0)
-    t1 = min(max((cross - omega - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
-    t2 = min(max((cross + omega - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
+    th1, th2, th3, _ = _velocity_matrix(coef, s, c, omega)
+    t0 = min(max((th1 - box_lo[0]) / (box_hi[0] - box_lo[0]), 0.0), 1.0)
+    t1 = min(max((th2 - box_lo[1]) / (box_hi[1] - box_lo[1]), 0.0), 1.0)
+    t2 = min(max((th3 - box_lo[2]) / (box_hi[2] - box_lo[2]), 0.0), 1.0)
     n_regions = gains.shape[0]
     # the sector of theta: CirclePartition.region_of, with floor instead of Python's float %
     # and // (which numba builds from fmod and sign fix-ups); the two may differ within

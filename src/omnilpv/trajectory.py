@@ -26,7 +26,7 @@ from .validate import number, state_vector
 
 __all__ = [
     "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory", "JoinedTrajectory",
-    "Heading", "ConstantHeading", "RateHeading", "SineHeading", "TangentHeading", "parse_heading",
+    "Heading", "ConstantHeading", "RateHeading", "SineHeading", "TangentHeading", "parse_heading", "is_file_name",
 ]
 
 
@@ -43,6 +43,11 @@ def _point(owner: str, name: str, value: Any) -> tuple[float, float]:
     if len(pair) != 2:
         raise ConfigError(f"{owner}: {name} must be two numbers [m], got {value!r}")
     return (_finite_number(owner, name, pair[0]), _finite_number(owner, name, pair[1]))
+
+
+def is_file_name(value: Any) -> bool:
+    """A non-empty ``str`` or path without NUL (which ``open`` refuses with a ValueError)."""
+    return isinstance(value, (str, os.PathLike)) and bool(str(value)) and "\x00" not in str(value)
 
 
 # -- headings ----------------------------------------------------------------------
@@ -533,7 +538,7 @@ class CsvTrajectory(PlanarPath):
     def __post_init__(self) -> None:
         from scipy.interpolate import make_smoothing_spline
 
-        if not isinstance(self.path, (str, os.PathLike)) or not str(self.path) or "\x00" in str(self.path):
+        if not is_file_name(self.path):
             raise ConfigError(f"CsvTrajectory: path must be a file name (str or path, no NUL), got {self.path!r}")
         path = Path(self.path)
         try:
