@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 
 import omnilpv
-from omnilpv.design import bryson_weights, certify_design
-from omnilpv.errormodel import polytopic_system, theta_box
+from omnilpv.control.design import bryson_weights, certify_design
+from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, synthesize
 from omnilpv.lpv.certificate import _workers as certificate_workers
-from omnilpv.simulate import _run_compiled, _run_numpy
+from omnilpv.sim.simulate import _run_compiled, _run_numpy
 
 ROOT = Path(__file__).resolve().parents[1]
 IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
@@ -49,8 +49,8 @@ def solve_ivp_loop(design, duration: float, rate: float = 1000.0) -> None:
     """The same sampled-data loop with the plant integrated by scipy's solve_ivp (RK45) per hold interval."""
     from scipy.integrate import solve_ivp
 
-    from omnilpv.reference import feedforward, reference_derivative
-    from omnilpv.robot import robot_derivative
+    from omnilpv.robot.reference import feedforward, reference_derivative
+    from omnilpv.robot.model import robot_derivative
 
     co = design.coefficients
     schedule = design.schedule

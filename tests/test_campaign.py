@@ -7,7 +7,7 @@ import pytest
 
 import omnilpv
 from omnilpv import ConfigError, SimulationError
-from omnilpv.campaign import CampaignSpec, draw_run, load_results, rerun, run_campaign
+from omnilpv.studies.campaign import CampaignSpec, draw_run, load_results, rerun, run_campaign
 
 SPEC = {
     "seed": 11, "runs": 24, "chunk_size": 6, "duration": 3.0,
@@ -64,7 +64,7 @@ def test_interrupted_campaign_resumes_without_redoing_or_duplicating(spec, refer
 
 
 def test_a_failing_chunk_is_retried_then_reported(spec, tmp_path, monkeypatch):
-    import omnilpv.campaign as campaign
+    import omnilpv.studies.campaign as campaign
     calls = {"n": 0}
     real = campaign.run_chunk
 
@@ -89,7 +89,7 @@ def test_rerun_reproduces_a_stored_run(reference_rows):
 
 
 def test_summary_has_what_was_asked(reference_rows, spec):
-    from omnilpv.campaign import summarize
+    from omnilpv.studies.campaign import summarize
     _, out = reference_rows
     s = summarize(out, spec)
     assert 0.0 <= s["success_rate"] <= 1.0 and len(s["worst_runs"]) == 10

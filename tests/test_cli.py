@@ -71,9 +71,7 @@ def test_bad_simulation_option_exits_2(tmp_path, capsys, paper_design):
 
 @pytest.mark.parametrize("command", ["reproduce", "design", "simulate"])
 def test_help_explains_every_option(command, capsys):
-    with pytest.raises(SystemExit) as exc:
-        main([command, "--help"])
-    assert exc.value.code == 0
+    assert main([command, "--help"]) == 0
     text = capsys.readouterr().out
     assert "--out" in text and "default" in text
 
@@ -82,8 +80,9 @@ def test_simulate_warns_when_the_design_is_for_another_robot(tmp_path, capsys, p
     design_file = paper_design.save(tmp_path / "d.json")
     config = tmp_path / "heavy.toml"
     config.write_text("[robot]\nM = 2.6\n[simulation]\nduration = 2.0\n")
-    with pytest.warns(UserWarning, match="another robot"):
-        assert main(["simulate", "--design", str(design_file), "--config", str(config), "--out", str(tmp_path / "o")]) == 0
+    assert main(["simulate", "--design", str(design_file), "--config", str(config), "--out", str(tmp_path / "o")]) == 0
+    warned = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warned) == 1 and "another robot" in warned[0]  # once, on one line
 
 
 def test_config_and_flags_do_not_mix(tmp_path, capsys):

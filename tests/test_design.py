@@ -7,8 +7,8 @@ import pytest
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError
-from omnilpv.design import certify_design, make_partition
-from omnilpv.errormodel import error_matrices, scheduling_parameters
+from omnilpv.control.design import certify_design, make_partition
+from omnilpv.robot.errormodel import error_matrices, scheduling_parameters
 
 
 def test_paper_design_is_certified(paper_design):

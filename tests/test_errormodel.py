@@ -5,11 +5,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omnilpv.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
+from omnilpv.robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
 from omnilpv.lpv import CirclePartition
-from omnilpv.params import RobotParams
-from omnilpv.reference import reference_derivative
-from omnilpv.robot import robot_derivative
+from omnilpv.robot.params import RobotParams
+from omnilpv.robot.reference import reference_derivative
+from omnilpv.robot.model import robot_derivative
 
 CO = RobotParams.paper().coefficients()
 finite = st.floats(-5, 5, allow_nan=False)

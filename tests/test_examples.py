@@ -35,7 +35,7 @@ def test_there_are_examples_for_each_kind_asked_for():
 
 @pytest.mark.parametrize("spec", CAMPAIGNS, ids=[p.stem for p in CAMPAIGNS])
 def test_campaign_examples_parse_and_their_first_runs_draw(spec):
-    from omnilpv.campaign import CampaignSpec, draw_run
+    from omnilpv.studies.campaign import CampaignSpec, draw_run
     import omnilpv
 
     campaign = CampaignSpec.from_toml(spec)

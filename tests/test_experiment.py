@@ -4,8 +4,9 @@ import pytest
 
 import omnilpv
 from omnilpv import ConfigError
-from omnilpv.experiment import Experiment, check_trajectory, trajectory_from_dict
-from omnilpv.trajectory import Circle, Lemniscate
+from omnilpv.robot.feasibility import check_trajectory
+from omnilpv.studies.experiment import Experiment, trajectory_from_dict
+from omnilpv.robot.trajectory import Circle, Lemniscate
 
 
 def write(tmp_path, text):

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError, DesignFileError
-from omnilpv.experiment import Experiment
-from omnilpv.trajectory import CsvTrajectory
+from omnilpv.studies.experiment import Experiment
+from omnilpv.robot.trajectory import CsvTrajectory
 
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=True, allow_infinity=True),
                     st.text(string.ascii_letters, max_size=6))
@@ -143,7 +143,7 @@ def _campaign_specs():
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(_campaign_specs())
 def test_random_campaign_specs_give_a_clean_error_or_a_spec(doc):
-    from omnilpv.campaign import CampaignSpec
+    from omnilpv.studies.campaign import CampaignSpec
 
     try:
         spec = CampaignSpec.from_dict(doc)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from omnilpv import Circle
-from omnilpv.reference import feedforward, feedforward_rhs, reference_derivative
-from omnilpv.robot import coulomb_sign, input_matrix
+from omnilpv.robot.reference import feedforward, feedforward_rhs, reference_derivative
+from omnilpv.robot.model import coulomb_sign, input_matrix
 
 
 def corrected_beta(q, t, rho, T, co):
@@ -102,7 +102,7 @@ def test_bad_circles_are_refused(kw):
 
 
 def test_batched_feedforward_equals_one_by_one(co, rng):
-    from omnilpv.reference import feedforward_batch
+    from omnilpv.robot.reference import feedforward_batch
     q, dp, ddp = rng.normal(size=(20, 6)), rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
     batch = feedforward_batch(q, dp, ddp, co)
     for k in range(20):

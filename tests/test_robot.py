@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from omnilpv.robot import SIGN_DEADBAND, coulomb_sign, robot_derivative
+from omnilpv.robot.model import SIGN_DEADBAND, coulomb_sign, robot_derivative
 
 
 def kinetic_energy(q, p):

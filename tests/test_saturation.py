@@ -7,8 +7,8 @@ import pytest
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError
-from omnilpv.experiment import check_trajectory
-from omnilpv.saturation import no_saturation_level, saturation_design, voltage_budget
+from omnilpv.robot.feasibility import check_trajectory
+from omnilpv.control.saturation import no_saturation_level, saturation_design, voltage_budget
 
 
 @pytest.fixture(scope="module")
@@ -110,7 +110,7 @@ def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
 
 
 def test_governor_starts_the_reference_inside_the_certified_set(avoid):
-    from omnilpv.governor import certified_set, govern
+    from omnilpv.control.governor import certified_set, govern
     circle = omnilpv.Circle()
     far = np.array([-4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     cset = certified_set(avoid, circle, duration=20.0)
@@ -127,7 +127,7 @@ def test_governor_starts_the_reference_inside_the_certified_set(avoid):
 
 
 def test_study_writes_its_tables_and_figures(tmp_path):
-    from omnilpv.study import saturation_study
+    from omnilpv.studies.saturation_study import saturation_study
     res = saturation_study(tmp_path, sigmas=(0.1,), n_boundary=12)
     for name in ("designs.csv", "designs.md", "tradeoff.csv", "tradeoff.png", "tradeoff.svg", "ellipse.png",
                  "governor.csv", "governor.md"):

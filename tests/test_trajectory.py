@@ -7,7 +7,7 @@ import pytest
 
 import omnilpv
 from omnilpv import ConfigError
-from omnilpv.trajectory import (
+from omnilpv.robot.trajectory import (
     Circle, CsvTrajectory, Lemniscate, RoundedRectangle, SineHeading, TangentHeading, WaypointSpline, parse_heading,
 )
 

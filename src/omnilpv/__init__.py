@@ -12,8 +12,8 @@ switching polytopic partition, and the sampled-data closed loop.
 True
 """
 
-from .batch import BatchResult, simulate_batch
-from .design import Design, design
+from ._version import __version__
+from .control import Design, design
 from .errors import (
     CertificateError,
     ConfigError,
@@ -24,14 +24,11 @@ from .errors import (
     SolverError,
 )
 from .lpv import LMIRegion
-from .params import Coefficients, RobotParams
-from .simulate import Result, simulate
-from .trajectory import Circle, Trajectory
-
-__version__ = "0.1.0"
+from .robot import Circle, Coefficients, RobotParams, Trajectory
+from .sim import BatchResult, Result, simulate, simulate_batch
 
 __all__ = [
-    "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients", "Circle", "Trajectory",
-    "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError", "SolverError",
-    "CertificateError", "SimulationError", "__version__",
+    "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
+    "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
+    "SolverError", "CertificateError", "SimulationError", "__version__",
 ]

@@ -12,6 +12,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
+from .errors import ConfigError
+
 __all__ = ["atomic_write", "write_json", "write_text", "read_toml"]
 
 
@@ -53,7 +55,6 @@ def _finite(obj: Any) -> Any:
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     """Parse a TOML file; every failure becomes a one-line :class:`ConfigError` naming ``what`` and the file."""
-    from .errors import ConfigError
 
     path = Path(path)
     try:

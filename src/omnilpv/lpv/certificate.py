@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import CertificateError, ConfigError
 from .lmiregion import LMIRegion
-from .synthesis import SwitchingPolytopicSystem
+from .system import SwitchingPolytopicSystem
 
 __all__ = ["FrozenSamples", "Certificate", "certify"]
 

@@ -22,12 +22,11 @@ The certificate never relies on this: it checks every region's LMIs.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from typing import Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .synthesis import SwitchingPolytopicSystem
+from .system import SwitchingPolytopicSystem
 
 __all__ = ["RegionSymmetry", "find_region_symmetry"]
 
@@ -64,10 +63,8 @@ class RegionSymmetry:
         scale = max(1.0, float(np.max(np.abs(W))))
         return all(np.allclose(P.T @ W @ P, W, rtol=0.0, atol=rtol * scale) for P in self.transforms)
 
-    def reduce(self, system: "SwitchingPolytopicSystem") -> "SwitchingPolytopicSystem":
+    def reduce(self, system: SwitchingPolytopicSystem) -> SwitchingPolytopicSystem:
         """The system of the representative regions only."""
-        from .synthesis import SwitchingPolytopicSystem
-
         return SwitchingPolytopicSystem(tuple(system.regions[p] for p in self.representatives))
 
     def expand(self, gains: Sequence[np.ndarray]) -> tuple[np.ndarray, ...]:
@@ -76,7 +73,7 @@ class RegionSymmetry:
         return tuple(np.einsum("jk,ijn->ikn", P, by_region[p]) for p, P in zip(self.source, self.transforms))
 
 
-def find_region_symmetry(system: "SwitchingPolytopicSystem", *, rtol: float = 1e-9) -> RegionSymmetry:
+def find_region_symmetry(system: SwitchingPolytopicSystem, *, rtol: float = 1e-9) -> RegionSymmetry:
     """Map each region onto an earlier one when their vertex systems differ by a signed input permutation.
 
     Vertices must come in the same order in both regions (a partition built by

@@ -15,25 +15,40 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from .controller import GainSchedule
-from .errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
-from .errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, SolverError
-from .io import write_json
-from .lpv.certificate import Certificate, FrozenSamples, certify
-from .lpv.lmiregion import LMIRegion
-from .lpv.polytope import Box
-from .lpv.regions import CirclePartition
-from .lpv.synthesis import SwitchingPolytopicSystem, synthesize
-from .params import Coefficients, RobotParams
-from .validate import number
+from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, SolverError
+from ..io import write_json
+from ..lpv.certificate import Certificate, FrozenSamples, certify
+from ..lpv.lmiregion import LMIRegion
+from ..lpv.polytope import Box
+from ..lpv.regions import CirclePartition
+from ..lpv.synthesis import DecayRateFamily, SwitchingPolytopicSystem, synthesize
+from ..robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
+from ..robot.params import Coefficients, RobotParams
+from ..validate import number
+from .schedule import GainSchedule
 
 __all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
 
 DESIGN_FORMAT = "omnilpv.design/1"
+
+#: Checkers of the optional sections of a design file, by section name. A module that
+#: adds a section (``saturation`` in :mod:`omnilpv.control.saturation`) registers the
+#: function that re-checks it from the numbers alone, so that loading a file re-certifies
+#: every section without this module importing the ones built on top of it.
+SECTION_CERTIFIERS: dict[str, Callable[["Design"], dict[str, Any]]] = {}
+
+
+def register_section_certifier(section: str, certify_section: Callable[["Design"], dict[str, Any]]) -> None:
+    """Make :meth:`Design.load` re-check the design file section ``section`` with ``certify_section``.
+
+    ``certify_section(design)`` returns the recomputed certificate of the section (stored
+    under ``design.extra[section]["certificate"]``) or raises :class:`CertificateError`.
+    """
+    SECTION_CERTIFIERS[section] = certify_section
 
 #: Acceptable sizes for Bryson's rule (``Q = diag(1/e_max^2)``, ``R = I / u_max^2``):
 #: position 0.1 m and heading 0.1 rad; velocities unweighted (``inf``), which keeps Q of
@@ -237,10 +252,12 @@ class Design:
         cert = certify_design(params, sigma, partition, box, X, gains)
         loaded = cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver, extra)
         if saturation is not None:
-            from .saturation import certify_saturation
-
+            certify_section = SECTION_CERTIFIERS.get("saturation")
+            if certify_section is None:  # never trust a stored certificate: no checker, no design
+                raise DesignFileError(f"{source}: has a 'saturation' section but no checker for it is registered "
+                                      "(import omnilpv.control, which registers it)")
             try:
-                extra["saturation"]["certificate"] = certify_saturation(loaded)
+                extra["saturation"]["certificate"] = certify_section(loaded)
             except (KeyError, TypeError, ValueError) as exc:
                 raise DesignFileError(f"{source}: malformed saturation section ({type(exc).__name__}: {exc})") from None
         return loaded
@@ -405,7 +422,6 @@ def _design_cached(params: RobotParams, sigma: float, partition: Any, objective:
 def _explain_gain_bound(system: SwitchingPolytopicSystem, part: CirclePartition, sigma: float, max_gain: float,
                         margin: float) -> None:
     """Raise with the largest sigma that the gain bound allows (bisection on the built problem)."""
-    from .lpv.synthesis import DecayRateFamily
 
     try:
         best, _ = DecayRateFamily(system, objective="feasibility", gain_bound=max_gain, margin=margin).max_sigma(

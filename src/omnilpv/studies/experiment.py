@@ -29,7 +29,6 @@ Unknown keys anywhere are refused with the list of allowed ones.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,14 +36,25 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .errors import ConfigError
-from .io import read_toml
-from .validate import number, state_vector
-from .params import RobotParams
-from .reference import feedforward_batch
-from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline, is_file_name
+from ..control.design import design, make_partition
+from ..control.saturation import saturation_design
+from ..errors import ConfigError
+from ..io import read_toml
+from ..robot.feasibility import TrajectoryCheck, check_trajectory
+from ..robot.params import RobotParams
+from ..robot.trajectory import (
+    Circle,
+    CsvTrajectory,
+    Lemniscate,
+    RoundedRectangle,
+    Trajectory,
+    WaypointSpline,
+    is_file_name,
+)
+from ..sim.simulate import simulate
+from ..validate import number, state_vector
 
-__all__ = ["Experiment", "TrajectoryCheck", "check_trajectory", "trajectory_from_dict"]
+__all__ = ["Experiment", "trajectory_from_dict"]
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
@@ -88,109 +98,7 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         raise ConfigError(f"[trajectory] of kind {kind!r}: {exc}") from None
 
 
-@dataclass(frozen=True)
-class TrajectoryCheck:
-    """What a trajectory asks of the robot before any feedback: feedforward voltage and rotation speed."""
-
-    peak_feedforward_V: tuple[float, float, float, float]
-    time_of_peak_s: tuple[float, float, float, float]
-    u_max: float
-    max_abs_omega: float
-    time_of_max_omega_s: float
-    omega_limit: float
-
-    @property
-    def voltage_ok(self) -> bool:
-        return max(self.peak_feedforward_V) <= self.u_max
-
-    @property
-    def omega_ok(self) -> bool:
-        return self.max_abs_omega <= self.omega_limit
-
-    @property
-    def headroom_V(self) -> tuple[float, ...]:
-        """Voltage left to the feedback on each wheel in the worst case over the run."""
-        return tuple(self.u_max - p for p in self.peak_feedforward_V)
-
-    def suggested_omega_max(self, margin: float = 1.2) -> float:
-        """A tighter angular-speed bound for the th2, th3 box: the trajectory's own range, with a margin."""
-        return min(self.omega_limit, margin * self.max_abs_omega + 0.1)
-
-    def problems(self) -> list[str]:
-        out = []
-        if not self.voltage_ok:
-            j = int(np.argmax(self.peak_feedforward_V))
-            out.append(
-                f"the feedforward alone needs {self.peak_feedforward_V[j]:.3g} V on wheel {j} at t = "
-                f"{self.time_of_peak_s[j]:.3g} s, {self.peak_feedforward_V[j] - self.u_max:.3g} V beyond the "
-                f"saturation {self.u_max:g} V: slow the trajectory down (longer period, lower speed)"
-            )
-        if not self.omega_ok:
-            out.append(
-                f"|omega| reaches {self.max_abs_omega:.3g} rad/s at t = {self.time_of_max_omega_s:.3g} s, beyond "
-                f"the {self.omega_limit:.4g} rad/s that the design's polytope assumes"
-            )
-        return out
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"peak_feedforward_V": list(self.peak_feedforward_V), "time_of_peak_s": list(self.time_of_peak_s),
-                "headroom_V": list(self.headroom_V), "u_max": self.u_max, "max_abs_omega": self.max_abs_omega,
-                "time_of_max_omega_s": self.time_of_max_omega_s, "omega_limit": self.omega_limit,
-                "suggested_omega_max": self.suggested_omega_max()}
-
-
-def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: float, rate: float = 200.0,
-                     omega_limit: float | None = None) -> TrajectoryCheck:
-    """Feedforward voltages and rotation speed along the trajectory, worst case over Coulomb signs.
-
-    The robot is taken on the path (its heading and angular speed the path's); the
-    Coulomb terms of the feedforward depend on the signs of the robot's velocities,
-    so every sign combination is tried and the largest voltage kept.
-    """
-    co = params.coefficients()
-    limit = co.omega_bar if omega_limit is None else float(omega_limit)
-    t = np.linspace(0.0, duration, min(20_001, max(2, int(math.ceil(duration * rate)) + 1)))
-    p, dp, ddp = trajectory.evaluate(t)
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
-        k = int(np.flatnonzero(~(np.all(np.isfinite(dp), axis=0) & np.all(np.isfinite(ddp), axis=0)))[0])
-        raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
-    peak, when = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=(0.0,), omega_offsets=(0.0,))
-    k_w = int(np.argmax(np.abs(dp[2])))
-    return TrajectoryCheck(tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])),
-                           float(t[k_w]), limit)
-
-
-def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Any, *,
-                      heading_offsets: Any, omega_offsets: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Largest ``|u^r_j|`` per wheel along a sampled path, and when it occurs.
-
-    The feedforward is computed at the robot's state: the robot is put on the path with
-    its heading and angular speed offset by every given value, and with every
-    combination of the signs of its front, normal (and, where the path does not turn,
-    angular) velocities, which choose the Coulomb terms.
-    """
-    peak = np.zeros(4)
-    when = np.zeros(4)
-    for dtheta in heading_offsets:
-        theta = p[2] + dtheta
-        s, c = np.sin(theta), np.cos(theta)
-        for domega in omega_offsets:
-            for sign in itertools.product((1.0, -1.0), repeat=3):
-                front, normal, w_sign = (1e-3 * v for v in sign)
-                omega = dp[2] + domega
-                omega = np.where(np.abs(omega) < 1e-9, w_sign, omega)  # a sign where the path does not turn
-                q = np.column_stack([np.zeros_like(s), front * c - normal * s, np.zeros_like(s),
-                                     front * s + normal * c, theta, omega])
-                ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
-                k = np.argmax(ur, axis=0)
-                better = ur[k, range(4)] > peak
-                peak = np.where(better, ur[k, range(4)], peak)
-                when = np.where(better, t[k], when)
-    return peak, when
-
-
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
-    from .design import make_partition
 
     def check(key: str, *, positive: bool) -> None:
         number(f"{source}: [design] {key}", kw[key], minimum=0.0, exclusive=positive)
@@ -305,19 +213,16 @@ class Experiment:
     def make_design(self):  # type: ignore[no-untyped-def]
         """The paper's design (``saturation = "ignore"``) or a saturation-aware one for this trajectory."""
         if self.saturation != "ignore":
-            from .saturation import saturation_design
 
             return saturation_design(self.params, self.trajectory, mode=self.saturation, sigma=self.sigma,
                                      partition=self.partition, error_box=self.error_box, duration=self.duration,
                                      heading_spread=self.heading_spread, omega_spread=self.omega_spread)
-        from .design import design
 
         return design(self.params, sigma=self.sigma, partition=self.partition, objective=self.objective,
                       omega_max=self.omega_max)
 
     def run(self, design_obj, *, engine: str = "compiled"):  # type: ignore[no-untyped-def]
         """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
-        from .simulate import simulate
 
         return simulate(design_obj, self.trajectory, duration=self.duration, rate=self.rate,
                         initial_state=np.array(self.initial_state), plant=self.params, substeps=self.substeps,

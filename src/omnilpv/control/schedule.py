@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errormodel import scheduling_parameters
-from .lpv.polytope import Box
-from .lpv.regions import CirclePartition
-from .params import Coefficients
+from ..lpv.polytope import Box
+from ..lpv.regions import CirclePartition
+from ..robot.errormodel import scheduling_parameters
+from ..robot.params import Coefficients
 
 __all__ = ["GainSchedule", "saturate"]
 

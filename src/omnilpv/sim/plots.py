@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_write
-from .lpv.regions import CirclePartition
+from ..io import atomic_write
+from ..lpv.regions import CirclePartition
 from .simulate import Result
 
 __all__ = ["figure_polytopes", "figure_paths", "figure_errors", "figure_inputs", "save_figure", "paper_figures"]

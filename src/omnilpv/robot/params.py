@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import ConfigError
-from .validate import number
+from ..errors import ConfigError
+from ..io import read_toml
+from ..validate import number
 
 __all__ = ["RobotParams", "Coefficients"]
 
@@ -158,8 +159,6 @@ class RobotParams:
     @classmethod
     def from_toml(cls, path: str | Path) -> "RobotParams":
         """Read parameters from a TOML file: top-level keys, or a ``[robot]`` table."""
-        from .io import read_toml
-
         data = read_toml(path, "robot file")
         if set(data) == {"robot"}:
             data = data["robot"]

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigError
-from .validate import number, state_vector
+from ..errors import ConfigError
+from ..validate import number, state_vector
 
 __all__ = [
     "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory", "JoinedTrajectory",

@@ -24,17 +24,17 @@ from typing import Literal
 
 import numpy as np
 
-from .analysis import tracking_metrics
-from .controller import saturate
-from .design import Design
-from .errors import ConfigError, SimulationError
-from .io import atomic_write
+from ..control.design import Design
+from ..control.schedule import saturate
+from ..errors import ConfigError, SimulationError
+from ..io import atomic_write
+from ..robot.model import robot_derivative
+from ..robot.params import RobotParams
+from ..robot.reference import feedforward, reference_derivative
+from ..robot.trajectory import Circle, Trajectory
+from ..validate import number, state_vector
 from .kernels import STATUS_OK, closed_loop
-from .params import RobotParams
-from .reference import feedforward, reference_derivative
-from .robot import robot_derivative
-from .trajectory import Circle, Trajectory
-from .validate import number, state_vector
+from .metrics import tracking_metrics
 
 __all__ = ["Result", "simulate", "CSV_COLUMNS"]
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model import input_matrix, velocity_accelerations
 from .params import Coefficients
-from .robot import input_matrix, velocity_accelerations
 
 __all__ = ["reference_derivative", "feedforward_rhs", "feedforward", "feedforward_batch"]
 

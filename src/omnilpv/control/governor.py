@@ -20,16 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigError
+from ..robot.feasibility import feedforward_peaks
+from ..robot.trajectory import JoinedTrajectory, Trajectory
+from ..validate import state_vector
 from .design import Design
-from .errors import ConfigError
-from .experiment import feedforward_peaks
 from .saturation import no_saturation_level, voltage_budget
-from .trajectory import JoinedTrajectory, Trajectory
-from .validate import state_vector
 
 __all__ = ["CertifiedSet", "certified_set", "GovernedStart", "govern"]
 
@@ -117,28 +116,3 @@ def govern(design: Design, trajectory: Trajectory, initial_state: np.ndarray, *,
         f"no joining time up to {max_join_time:g} s keeps the feedforward within the certified budget "
         f"({np.round(allowed, 2).tolist()} V): the desired path itself uses too much of the saturation"
     )
-
-
-def compare(design_paper: Design, design_governed: Design, trajectory: Trajectory, starts: dict[str, np.ndarray],
-            *, duration: float) -> list[dict[str, Any]]:
-    """The paper's controller (reference at the desired start) against the governed one, start by start."""
-    from .simulate import simulate
-
-    rows = []
-    for name, q0 in starts.items():
-        plain = simulate(design_paper, trajectory, duration=duration, initial_state=q0)
-        g = govern(design_governed, trajectory, q0, duration=duration)
-        governed = simulate(design_governed, g.trajectory, duration=duration, initial_state=q0)
-        for label, r in (("paper", plain), ("governed", governed)):
-            m = r.metrics
-            # errors against the desired path itself (the governed run's reference follows a joining path)
-            p_d = trajectory.evaluate(r.t)[0]
-            err = np.hypot(p_d[0] - r.q[:, 0], p_d[1] - r.q[:, 2])
-            head = np.abs((p_d[2] - r.q[:, 4] + math.pi) % (2 * math.pi) - math.pi)
-            rows.append({"start": name, "controller": label, "final_position_error_m": float(err[-1]),
-                         "final_heading_error_rad": float(head[-1]),
-                         "max_position_error_m": float(err.max()),
-                         "time_in_saturation_s": m["time_in_saturation_s"],
-                         "join_time_s": g.join_time if label == "governed" else None,
-                         "lambda": g.fraction if label == "governed" else None})
-    return rows

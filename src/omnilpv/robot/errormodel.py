@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lpv.polytope import Box
-from .lpv.regions import CirclePartition
-from .lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
+from ..lpv.polytope import Box
+from ..lpv.regions import CirclePartition
+from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
 from .params import Coefficients
 
 __all__ = [

@@ -17,21 +17,23 @@
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from .design import Design, design
-from .experiment import check_trajectory
-from .governor import certified_set, compare
-from .io import atomic_write
-from .plots import _pyplot, finish_plane, save_figure
-from .saturation import saturation_design
-from .simulate import simulate
-from .trajectory import Circle
+from ..control.design import Design, design
+from ..control.governor import certified_set, govern
+from ..control.saturation import saturation_design
+from ..io import atomic_write
+from ..robot.feasibility import check_trajectory
+from ..robot.trajectory import Circle, Trajectory
+from ..sim.batch import simulate_batch
+from ..sim.plots import _pyplot, finish_plane, save_figure
+from ..sim.simulate import simulate
 
-__all__ = ["saturation_study", "set_size"]
+__all__ = ["saturation_study", "set_size", "compare"]
 
 
 def set_size(d: Design, circle: Circle, duration: float) -> dict[str, float]:
@@ -114,7 +116,6 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
     save_figure(fig, out / "tradeoff")
 
     step("boundary runs")
-    from .batch import simulate_batch
 
     boundary: dict[str, Any] = {}
     trajectories: dict[str, np.ndarray] = {}
@@ -163,3 +164,27 @@ def saturation_study(out_dir: str | Path, *, sigmas: Sequence[float] = (0.05, 0.
     gov_rows += fast_rows
     _write_table(gov_rows, out / "governor")
     return {"designs": table, "tradeoff": trade, "boundary": boundary, "governor": gov_rows}
+
+
+def compare(design_paper: Design, design_governed: Design, trajectory: Trajectory, starts: dict[str, np.ndarray],
+            *, duration: float) -> list[dict[str, Any]]:
+    """The paper's controller (reference at the desired start) against the governed one, start by start."""
+
+    rows = []
+    for name, q0 in starts.items():
+        plain = simulate(design_paper, trajectory, duration=duration, initial_state=q0)
+        g = govern(design_governed, trajectory, q0, duration=duration)
+        governed = simulate(design_governed, g.trajectory, duration=duration, initial_state=q0)
+        for label, r in (("paper", plain), ("governed", governed)):
+            m = r.metrics
+            # errors against the desired path itself (the governed run's reference follows a joining path)
+            p_d = trajectory.evaluate(r.t)[0]
+            err = np.hypot(p_d[0] - r.q[:, 0], p_d[1] - r.q[:, 2])
+            head = np.abs((p_d[2] - r.q[:, 4] + math.pi) % (2 * math.pi) - math.pi)
+            rows.append({"start": name, "controller": label, "final_position_error_m": float(err[-1]),
+                         "final_heading_error_rad": float(head[-1]),
+                         "max_position_error_m": float(err.max()),
+                         "time_in_saturation_s": m["time_in_saturation_s"],
+                         "join_time_s": g.join_time if label == "governed" else None,
+                         "lambda": g.fraction if label == "governed" else None})
+    return rows

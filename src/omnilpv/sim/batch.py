@@ -14,12 +14,12 @@ from typing import Sequence
 
 import numpy as np
 
-from .design import Design
-from .errors import ConfigError
+from ..control.design import Design
+from ..errors import ConfigError
+from ..robot.params import RobotParams
+from ..robot.trajectory import Circle, Trajectory
 from .kernels import BATCH_METRICS, closed_loop_batch
-from .params import RobotParams
 from .simulate import MAX_SAMPLES, _check_positive, check_rate, kernel_array
-from .trajectory import Circle, Trajectory
 
 __all__ = ["BatchResult", "simulate_batch"]
 

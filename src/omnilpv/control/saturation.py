@@ -28,15 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from .design import Design, certify_design, make_partition, _check_sigma
-from .errormodel import polytopic_system, theta_box
-from .errors import CertificateError, ConfigError
-from .experiment import check_trajectory, feedforward_peaks
-from .lpv.lmiregion import LMIRegion
-from .lpv.synthesis import synthesize_saturated
-from .params import RobotParams
-from .trajectory import Circle, Trajectory
-from .validate import number
+from ..errors import CertificateError, ConfigError
+from ..lpv.lmiregion import LMIRegion
+from ..lpv.synthesis import synthesize_saturated
+from ..robot.errormodel import polytopic_system, theta_box
+from ..robot.feasibility import check_trajectory, feedforward_peaks
+from ..robot.params import RobotParams
+from ..robot.trajectory import Circle, Trajectory
+from ..validate import number
+from .design import Design, _check_sigma, certify_design, make_partition, register_section_certifier
 
 __all__ = ["voltage_budget", "saturation_design", "certify_saturation", "certified_semi_axes",
            "no_saturation_level", "DEFAULT_ERROR_BOX"]
@@ -118,6 +118,9 @@ def certify_saturation(design: Design) -> dict[str, Any]:
             f"(must be <= 1) and E reaches {worst_extent:.4g} of its allowed spread (must be <= 1)"
         )
     return margins
+
+
+register_section_certifier("saturation", certify_saturation)
 
 
 def saturation_design(

@@ -64,10 +64,14 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .errors import ConfigError, OmnilpvError
-from .io import atomic_write, read_toml, write_json
-from .params import RobotParams
-from .validate import number
+from ..control.design import Design
+from ..errors import ConfigError, OmnilpvError
+from ..io import atomic_write, read_toml, write_json
+from ..robot.params import RobotParams
+from ..sim.batch import simulate_batch
+from ..sim.plots import _pyplot, finish_plane, save_figure
+from ..validate import number
+from .experiment import Experiment, trajectory_from_dict
 
 __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun"]
 
@@ -205,7 +209,6 @@ class CampaignSpec:
 
     def make_trajectory(self, index: int = 0):  # type: ignore[no-untyped-def]
         """Trajectory number ``index`` of the campaign (runs draw one each)."""
-        from .experiment import trajectory_from_dict
 
         return trajectory_from_dict(self.trajectories[index], base_dir=Path(self.base_dir))
 
@@ -216,8 +219,6 @@ class CampaignSpec:
 
     def make_design(self):  # type: ignore[no-untyped-def]
         """Load ``design_file`` (certified again) or design from the [design] table."""
-        from .design import Design
-        from .experiment import Experiment
 
         spec = dict(self.design)
         if "design_file" in spec:
@@ -276,7 +277,6 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
 
 def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any]]:
     """Draw and simulate the runs of one chunk; one compiled batch call per controller rate."""
-    from .batch import simulate_batch
 
     first, last = chunk * spec.chunk_size, min(spec.runs, (chunk + 1) * spec.chunk_size)
     draws = [draw_run(spec, design.params, r) for r in range(first, last)]
@@ -439,8 +439,6 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
 
 def rerun(out_dir: str | Path, run: int) -> Any:
     """Reproduce one run of a campaign alone: ``(inputs drawn, trajectory, BatchResult of one run)``."""
-    from .batch import simulate_batch
-    from .design import Design
 
     out = Path(out_dir)
     try:
@@ -463,7 +461,6 @@ def rerun(out_dir: str | Path, run: int) -> Any:
 
 def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     """Distributions of the metrics, success against each factor, and the worst runs' paths (PNG and SVG)."""
-    from .plots import _pyplot, finish_plane, save_figure
 
     plt = _pyplot()
     out = Path(out_dir)

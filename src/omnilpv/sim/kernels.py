@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .robot import SIGN_DEADBAND
+from ..robot.model import SIGN_DEADBAND
 
 __all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop", "closed_loop_batch", "BATCH_METRICS"]
 

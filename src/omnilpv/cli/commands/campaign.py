@@ -1,0 +1,77 @@
+"""``omnilpv campaign``: robustness campaigns on Dask, and ``campaign rerun DIR --run ID``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import ConfigError
+from ...io import write_json
+from ...robot.params import RobotParams
+from ...sim.plots import figure_errors, figure_inputs, figure_paths, save_figure
+from ...sim.simulate import Result
+from ...studies.campaign import CampaignSpec, campaign_figures, rerun, run_campaign
+
+NAME = "campaign"
+HELP = "a robustness campaign on Dask (or `campaign rerun DIR --run ID`)"
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run (or resume) a robustness campaign from a TOML spec: thousands of closed loops with "
+                     "uncertain parameters, noise, rates, delays and faults, chunked over a Dask cluster; results "
+                     "stream to DIR/runs/*.parquet, then summary.json and figures. `omnilpv campaign rerun DIR "
+                     "--run ID` reproduces one run with its figures.")
+    p.add_argument("action", nargs="*", metavar="rerun DIR",
+                   help="`rerun DIR` to reproduce one run of the campaign in DIR (with --run)")
+    p.add_argument("--spec", metavar="FILE", default=None, help="campaign spec (TOML; see examples/campaign_*.toml)")
+    p.add_argument("--out", metavar="DIR", default=None, help="campaign folder (created; resumed if it exists)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="address of an existing dask.distributed scheduler (default: a local cluster)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="workers of the local cluster (default: the number of cores)")
+    p.add_argument("--in-process", action="store_true", help="no Dask: run the chunks in this process")
+    p.add_argument("--run", type=int, default=None, metavar="ID", help="with `rerun`: the run to reproduce")
+
+
+def _rerun(out: Path, run_id: int) -> None:
+    d, trajectory, batch = rerun(out, run_id)
+    # feedforward and saturation flags are not recorded by the batch kernel: shown as zero
+    result = Result(batch.t_recorded, batch.q[0], batch.qr[0], batch.u[0], np.zeros_like(batch.u[0]),
+                    np.ascontiguousarray(trajectory.evaluate(batch.t_recorded)[0].T),
+                    np.zeros(len(batch.t_recorded), dtype=bool), {}, d["rate_hz"], "compiled")
+    target = out / "reruns" / f"run-{run_id:06d}"
+    save_figure(figure_paths(result), target / "paths")
+    save_figure(figure_errors(result), target / "errors")
+    save_figure(figure_inputs(result, RobotParams.from_mapping(d["params"]).u_max), target / "inputs")
+    write_json(target / "run.json", {**{k: v for k, v in d.items() if k != "params"}, "params": d["params"],
+                                     "metrics": {k: float(v[0]) for k, v in batch.metrics.items()}})
+    print(f"run {run_id} (seed {d['seed']}) reproduced: final position error "
+          f"{batch.metrics['final_position_error_m'][0]:.4g} m; figures in {target}/")
+
+
+def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    if args.action:
+        if len(args.action) != 2 or args.action[0] != "rerun" or args.run is None:
+            raise ConfigError("use `omnilpv campaign rerun DIR --run ID` or `omnilpv campaign --spec F --out DIR`")
+        _rerun(Path(args.action[1]), args.run)
+        return
+    if args.spec is None or args.out is None:
+        raise ConfigError("campaign needs --spec FILE and --out DIR")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    spec = CampaignSpec.from_toml(args.spec)
+    with ui.progress(spec.runs, "runs", unit="runs") as progress:
+        def report(done: int, total: int, elapsed: float) -> None:
+            progress.total = total
+            progress.n = done
+            progress.set_postfix_str(f"{done / max(elapsed, 1e-9):.0f} runs/s")
+            progress.refresh()
+
+        summary = run_campaign(spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                               in_process=args.in_process, progress=report)
+    campaign_figures(args.out)
+    print(f"{summary['runs_done']} of {summary['runs_total']} runs done, success rate {summary['success_rate']:.3f} "
+          f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
+          f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json")

@@ -1,0 +1,28 @@
+"""``omnilpv run``: a whole experiment from a TOML file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..common import add_config, design_and_run, experiment_from_args
+
+NAME = "run"
+HELP = "a whole experiment from a TOML file: design, checks, simulation, figures"
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = ("Design and certify, check the trajectory (feedforward within the saturation, |omega| within "
+                     "the polytope), simulate, and write gains.json, trajectory.csv, metrics.json, Figs. 2-5 and an "
+                     "animation (robot.gif) into --out (default: results/).")
+    add_config(p, required=True)
+    p.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
+    p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+
+
+def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    exp = experiment_from_args(args, with_sim=True)
+    out = Path(args.out)
+    with ui.progress(5, "starting") as progress:
+        design_and_run(exp, out, progress, animation=not args.no_animation)
+    print(f"results written to {out}/")

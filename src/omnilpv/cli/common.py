@@ -1,0 +1,143 @@
+"""What the commands share: options, the experiment from the options, writing a run's results."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from ..control.design import Design
+from ..errors import ConfigError
+from ..io import write_json
+from ..robot.params import RobotParams
+from ..robot.trajectory import Circle
+from ..sim.plots import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
+from ..studies.experiment import Experiment
+
+DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost",
+                   "saturation": "ignore"}
+SIM_DEFAULTS = {"radius": 2.0, "period": 20.0, "duration": 20.0, "rate": 1000.0}
+
+
+def add_design_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", metavar="FILE", default=None,
+                   help="TOML file of robot parameters (Table 1 names: Kt, l, r, R, M, d, J, Bv, Bvn, Bw, "
+                        "Cv, Cvn, Cw, u_max); missing keys take the paper's values. Default: the paper's robot.")
+    p.add_argument("--sigma", type=float, default=None,
+                   help="LMI region Re z < -sigma for the closed-loop poles, sigma >= 0 (default: 0.1, the paper's)")
+    p.add_argument("--partition", default=None,
+                   help="switching regions of the heading: 'quadrants' (the paper's), 'single' (one polytope; "
+                        "infeasible, shown for the record), or an integer N >= 3 of equal sectors (default: quadrants)")
+    p.add_argument("--objective", default=None, choices=["guaranteed_cost", "min_gain", "feasibility"],
+                   help="what fixes the scale of the LMI solution: a guaranteed LQ cost (default), the smallest "
+                        "vertex gains, or the paper's bare feasibility problem with I <= X <= 1e6 I")
+    p.add_argument("--saturation", default=None, choices=["ignore", "avoid", "allow"],
+                   help="the +-u_max limits: 'ignore' them (the paper's design, default), 'avoid' saturation inside "
+                        "a certified set, or 'allow' it there (generalised sector condition); the voltage budget is "
+                        "what the trajectory's feedforward leaves, and the certified set is written beside the gains")
+
+
+def add_sim_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--radius", type=float, default=None, help="circle radius rho [m] (default: 2)")
+    p.add_argument("--period", type=float, default=None, help="circle period T [s] (default: 20)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: 20)")
+    p.add_argument("--rate", type=float, default=None, help="controller sample rate [Hz] (default: 1000)")
+    p.add_argument("--engine", default="compiled", choices=["compiled", "numpy"],
+                   help="closed-loop engine: compiled numba kernel (default) or the plain NumPy loop")
+
+
+def add_config(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+    p.add_argument("--config", metavar="FILE", required=required, default=None,
+                   help="TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
+                        "It replaces the design and simulation options, which may then not be given.")
+
+
+def given(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
+    return [f"--{n}" for n in names if getattr(args, n, None) is not None]
+
+
+def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: ignore[no-untyped-def]
+    """An Experiment from --config, or from the individual options (the paper's run by default)."""
+    if getattr(args, "config", None) is not None:
+        mixed = given(args, list(DESIGN_DEFAULTS) + (list(SIM_DEFAULTS) if with_sim else []))
+        if mixed:
+            raise ConfigError(f"--config replaces {', '.join(mixed)}: put those values in the config file")
+        return Experiment.from_toml(args.config)
+    opt = lambda name, defaults: defaults[name] if getattr(args, name, None) is None else getattr(args, name)  # noqa: E731
+    params = RobotParams.paper() if getattr(args, "params", None) is None else RobotParams.from_toml(args.params)
+    partition: Any = opt("partition", DESIGN_DEFAULTS)
+    if isinstance(partition, str) and partition.isdigit():
+        partition = int(partition)
+    kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", DESIGN_DEFAULTS), partition=partition,
+                              objective=opt("objective", DESIGN_DEFAULTS),
+                              saturation=opt("saturation", DESIGN_DEFAULTS))
+    if with_sim:
+        kw.update(trajectory=Circle(radius=opt("radius", SIM_DEFAULTS), period=opt("period", SIM_DEFAULTS)),
+                  duration=opt("duration", SIM_DEFAULTS), rate=opt("rate", SIM_DEFAULTS),
+                  source="command line")
+    return Experiment(**kw)
+
+
+def save_design(d: Design, path: Path) -> None:
+    """The design file, and for a saturation-aware design its certified set beside it."""
+    d.save(path)
+    if "saturation" in d.extra:
+        info = d.extra["saturation"]
+        write_json(path.with_name("certified_set.json"), {
+            "description": "E = {e : e^T X^-1 e <= 1}, e = q_r - q; invariant, and every error starting in E "
+                           f"converges at rate sigma = {d.sigma:g}" + (" without saturating any wheel"
+                                                                       if info["mode"] == "avoid" else ""),
+            "mode": info["mode"], "X": d.X.tolist(), "semi_axes": info["certified_set"],
+            "error_box": info["error_box"], "box_scale": info["box_scale"], "headroom_V": info["headroom_V"],
+            "certificate": info["certificate"],
+        })
+
+
+def write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any], *,  # type: ignore[no-untyped-def]
+              polytopes: bool, animation: bool) -> None:
+    progress.set_description("writing results")
+    result.to_csv(out / "trajectory.csv")
+    metrics = dict(result.metrics)
+    metrics["certificate"] = design_obj.certificate.to_dict()
+    metrics["synthesis_time_s"] = design_obj.synthesis_time_s
+    metrics["max_vertex_gain"] = design_obj.max_gain
+    metrics["rate_hz"] = exp.rate
+    metrics["trajectory"] = exp.trajectory.to_dict()
+    metrics.update(extra)
+    write_json(out / "metrics.json", metrics)
+    progress.update()
+    progress.set_description("drawing figures")
+    if polytopes:
+        save_figure(figure_polytopes(design_obj.partition), out / "fig2_polytopes")
+    save_figure(figure_paths(result), out / "fig3_paths")
+    save_figure(figure_errors(result), out / "fig4_errors")
+    save_figure(figure_inputs(result, exp.params.u_max), out / "fig5_inputs")
+    if animation:
+        progress.set_description("animating")
+        animate_run(result, exp.params.d, out / "robot.gif")
+    progress.update()
+    m = result.metrics
+    progress.write(
+        f"final position error {m['final_position_error_m'] * 1e3:.3f} mm, heading error "
+        f"{m['final_heading_error_rad'] * 1e3:.4f} mrad, reference within {m['max_reference_deviation_m'] * 1e3:.2e} mm "
+        f"of the path, last saturation at {m['last_saturation_time_s']} s"
+    )
+
+
+def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "compiled"):  # type: ignore[no-untyped-def]
+    progress.set_description("checking trajectory")
+    check = exp.check()
+    progress.update()
+    progress.set_description("designing")
+    start = time.perf_counter()
+    d = exp.make_design()
+    design_wall = time.perf_counter() - start
+    save_design(d, out / "gains.json")
+    progress.update()
+    progress.set_description("simulating")
+    result = exp.run(d, engine=engine)
+    progress.update()
+    write_run(d, exp, result, out, progress, {"design_wall_time_s": design_wall, "trajectory_check": check.to_dict()},
+               polytopes=True, animation=animation)
+    return d, result

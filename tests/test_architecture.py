@@ -1,0 +1,141 @@
+"""The package's import graph: layers point down, no cycles, not even inside functions.
+
+The graph is read from the source (every ``import`` and ``from ... import`` anywhere in a
+module, including inside functions and ``TYPE_CHECKING`` blocks), so a lazy import that
+closes a circle fails here even though Python would run it.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "omnilpv"
+
+#: Lower layers first; a module may import its own layer (acyclically) and any layer below.
+LAYERS = {
+    "omnilpv._version": 0, "omnilpv.errors": 0, "omnilpv.validate": 1, "omnilpv.io": 1,
+    "omnilpv.lpv": 2, "omnilpv.robot": 3, "omnilpv.control": 4, "omnilpv.sim": 5, "omnilpv.plants": 6,
+    "omnilpv.fault": 6, "omnilpv.studies": 7, "omnilpv.export": 8, "omnilpv.report": 8, "omnilpv.cli": 9,
+    "omnilpv.__main__": 10, "omnilpv": 10,
+}
+
+
+def module_name(path: Path, root: Path = PACKAGE) -> str:
+    parts = list(path.relative_to(root.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def modules(root: Path = PACKAGE) -> dict[str, Path]:
+    return {module_name(p, root): p for p in sorted(root.rglob("*.py"))}
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
+    """Modules of the package that ``name`` imports, resolved to the most specific known module."""
+    is_package = path.name == "__init__.py"
+    package = name if is_package else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        targets: list[str] = []
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            targets = [f"{mod}.{a.name}" for a in node.names] + [mod]
+        for t in targets:
+            while t and t not in known:
+                t = t.rpartition(".")[0]
+            if t and t != name:
+                found.add(t)
+    return found
+
+
+def graph(root: Path = PACKAGE) -> dict[str, set[str]]:
+    mods = modules(root)
+    known = set(mods)
+    return {name: imports_of(name, path, known) for name, path in mods.items()}
+
+
+def layer(name: str) -> int:
+    while name not in LAYERS:
+        name = name.rpartition(".")[0]
+        if not name:
+            raise AssertionError(f"no layer assigned to {name!r}: add its subpackage to LAYERS")
+    return LAYERS[name]
+
+
+def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
+    WHITE, GREY, BLACK = 0, 1, 2
+    colour = dict.fromkeys(g, WHITE)
+    stack: list[str] = []
+
+    def visit(n: str) -> list[str] | None:
+        colour[n] = GREY
+        stack.append(n)
+        for m in sorted(g.get(n, ())):
+            if colour.get(m, BLACK) == GREY:
+                return stack[stack.index(m):] + [m]
+            if colour.get(m) == WHITE and (c := visit(m)):
+                return c
+        stack.pop()
+        colour[n] = BLACK
+        return None
+
+    for n in sorted(g):
+        if colour[n] == WHITE and (c := visit(n)):
+            return c
+    return None
+
+
+def test_the_graph_is_read_from_every_import_statement():
+    g = graph()
+    # known edges of each kind: top-level relative, package-relative, absolute
+    assert "omnilpv.control.design" in g["omnilpv.sim.simulate"]
+    assert "omnilpv.errors" in g["omnilpv.lpv.synthesis"]
+    assert "omnilpv.cli.main" in g["omnilpv.cli"]
+
+
+def test_cycle_finder_finds_a_planted_cycle_inside_a_function(tmp_path):
+    pkg = tmp_path / "omnilpv"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from .sub.b import x\n")
+    (pkg / "sub" / "b.py").write_text("def f():\n    from ..a import y\n    return y\n")
+    g = graph(pkg)
+    assert g["omnilpv.a"] == {"omnilpv.sub.b"} and g["omnilpv.sub.b"] == {"omnilpv.a"}
+    assert find_cycle(g) == ["omnilpv.a", "omnilpv.sub.b", "omnilpv.a"]
+    (pkg / "sub" / "b.py").write_text("def f():\n    return 1\n")
+    assert find_cycle(graph(pkg)) is None
+
+
+def test_no_import_cycles():
+    cycle = find_cycle(graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+@pytest.mark.parametrize("name", sorted(modules()))
+def test_imports_point_down(name):
+    g = graph()
+    up = [m for m in g[name] if layer(m) > layer(name)]
+    assert not up, f"{name} (layer {layer(name)}) imports higher layers: {up}"
+
+
+def test_the_generic_lpv_layer_knows_nothing_of_the_robot():
+    g = graph()
+    for name, deps in g.items():
+        if name.startswith("omnilpv.lpv"):
+            outside = {m for m in deps if not m.startswith("omnilpv.lpv")}
+            assert outside <= {"omnilpv.errors", "omnilpv.validate"}, (name, outside)
+    text = "\n".join(p.read_text() for p in (PACKAGE / "lpv").rglob("*.py")).lower()
+    for word in ("robotparams", "omnilpv.robot", "from ..robot", "from ..control"):
+        assert word not in text, f"omnilpv.lpv mentions {word!r}"
