@@ -31,3 +31,15 @@ def paper_run(paper_design) -> omnilpv.Result:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261214)
+
+
+@pytest.fixture(scope="session")
+def avoid_design() -> omnilpv.Design:
+    from omnilpv.control.saturation import saturation_design
+    return saturation_design(mode="avoid")
+
+
+@pytest.fixture(scope="session")
+def allow_design() -> omnilpv.Design:
+    from omnilpv.control.saturation import saturation_design
+    return saturation_design(mode="allow")

@@ -12,13 +12,13 @@ from omnilpv.control.saturation import no_saturation_level, saturation_design, v
 
 
 @pytest.fixture(scope="module")
-def avoid():
-    return saturation_design(mode="avoid")
+def avoid(avoid_design):
+    return avoid_design
 
 
 @pytest.fixture(scope="module")
-def allow():
-    return saturation_design(mode="allow")
+def allow(allow_design):
+    return allow_design
 
 
 def test_voltage_budget_is_what_the_feedforward_leaves(paper_params):

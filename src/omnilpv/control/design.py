@@ -308,8 +308,20 @@ def certify_design(params: RobotParams, sigma: float, partition: CirclePartition
                    X: np.ndarray, gains: np.ndarray) -> Certificate:
     """The independent check of item 7: vertex LMIs, X > 0, and the dense frozen sampling."""
     co = params.coefficients()
+    # The vertex LMIs cover only the box: it must hold every (th1, th2, th3) the robot reaches
+    # with |omega| up to the bound the box states (a file whose box was edited smaller on one side
+    # would otherwise pass on the frozen samples alone, with clipped gains the LMIs never saw).
+    omega = _box_omega(co, box)
+    reach = theta_box(co, omega_max=max(omega, 0.0))
+    tol = 2e-9 * (1.0 + np.abs(reach.upper))
+    if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
+        raise CertificateError(
+            f"design refused: its theta box {np.column_stack([box.lower, box.upper]).tolist()} does not contain "
+            f"the scheduling parameters (th1, th2, th3) of this robot for |omega| <= {omega:.6g} rad/s, "
+            f"{np.column_stack([reach.lower, reach.upper]).tolist()}; the vertex LMIs would not cover them. Redesign."
+        )
     system = polytopic_system(co, box, partition)
-    samples = frozen_samples(co, box, partition, omega_max=_box_omega(co, box))
+    samples = frozen_samples(co, box, partition, omega_max=omega)
     return certify(system, LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
 
 
