@@ -1,0 +1,229 @@
+"""The generated C controller compiled with the system's compiler and run from Python (ctypes).
+
+:class:`CController` loads ``omnilpv_controller.c`` as a shared library; :func:`simulate_c`
+closes the Section 5 loop with it around omnilpv's own plant (the compiled kernel's RK4),
+sample for sample like :func:`omnilpv.simulate`, so the two can be compared number by number.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ..control.design import Design
+from ..errors import ConfigError, SimulationError
+from ..robot.params import RobotParams
+from ..robot.trajectory import Circle, Trajectory
+from ..sim.kernels import _rk4
+from ..sim.metrics import tracking_metrics
+from ..sim.simulate import Result, check_rate
+from ..validate import count, number, state_vector
+from .c import STRICT_CFLAGS, CExport, export_c, find_c_compiler
+
+__all__ = ["CController", "compile_shared", "simulate_c", "CompilerNotFound"]
+
+
+class CompilerNotFound(ConfigError):
+    """No C compiler (cc, gcc, clang) on PATH."""
+
+
+def _compiler(compiler: str | None) -> str:
+    found = compiler or find_c_compiler()
+    if found is None or shutil.which(found) is None:
+        raise CompilerNotFound(f"no C compiler found (looked for {compiler or 'cc, gcc, clang'} on PATH); "
+                               "install gcc or clang, or pass compiler=")
+    return found
+
+
+def compile_shared(export: CExport, library: str | Path, *, compiler: str | None = None,
+                   extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile the exported controller into the shared library ``library`` with the strict flags and -Werror.
+
+    Raises :class:`ConfigError` with the compiler's first lines when it fails (a warning fails too).
+    """
+    cc = _compiler(compiler)
+    library = Path(library)
+    cmd = [cc, *STRICT_CFLAGS, "-Werror", "-fPIC", "-shared", *extra_flags, "-o", str(library), str(export.source),
+           "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise ConfigError(f"compiling {export.source} failed ({' '.join(cmd)}): "
+                          + " | ".join(proc.stderr.strip().splitlines()[:5]))
+    return library
+
+
+def _state_type(real: Any) -> type:
+    """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision."""
+    return type(f"omnilpv_state_{real.__name__}", (ctypes.Structure,), {"_fields_": [
+        ("qr", real * 6), ("ur", real * 4), ("region", ctypes.c_int32), ("saturated", ctypes.c_uint32),
+        ("samples", ctypes.c_uint64)]})
+
+
+class CController:
+    """The exported controller, compiled and loaded: ``init(qr0)``, then ``step(q, pd, dpd, ddpd)``.
+
+    Parameters
+    ----------
+    export
+        What :func:`export_c` wrote.
+    compiler
+        C compiler to use; ``cc``, ``gcc`` or ``clang`` from PATH by default.
+    """
+
+    def __init__(self, export: CExport, *, compiler: str | None = None) -> None:
+        self.export = export
+        self.precision = export.precision
+        self.dtype = np.float32 if export.precision == "float" else np.float64
+        real = ctypes.c_float if export.precision == "float" else ctypes.c_double
+        build = Path(tempfile.mkdtemp(prefix="omnilpv-c-"))
+        try:
+            library = compile_shared(export, build / "libomnilpv_controller.so", compiler=compiler)
+            self._lib = ctypes.CDLL(str(library))  # stays mapped after the file is removed
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
+        pointer = self._pointer = ctypes.POINTER(real)
+        self._state = _state_type(real)()
+        self._lib.omnilpv_init.argtypes = [ctypes.c_void_p, pointer]
+        self._lib.omnilpv_init.restype = None
+        self._lib.omnilpv_step.argtypes = [ctypes.c_void_p, pointer, pointer, pointer, pointer, pointer]
+        self._lib.omnilpv_step.restype = ctypes.c_int
+        self._buffers = [np.zeros(n, dtype=self.dtype) for n in (6, 3, 3, 3, 4)]
+        self._pointers = [b.ctypes.data_as(pointer) for b in self._buffers]
+        self._state_ref = ctypes.byref(self._state)
+        self._step = self._lib.omnilpv_step
+
+    def init(self, qr0: np.ndarray) -> None:
+        """``omnilpv_init``: the reference model starts at ``qr0``."""
+        start = np.ascontiguousarray(qr0, dtype=self.dtype)
+        if start.shape != (6,):
+            raise ConfigError(f"qr0 must have 6 entries, got shape {start.shape}")
+        self._lib.omnilpv_init(self._state_ref, start.ctypes.data_as(self._pointer))
+
+    def step(self, q: np.ndarray, pd: np.ndarray, dpd: np.ndarray, ddpd: np.ndarray) -> tuple[int, np.ndarray]:
+        """``omnilpv_step``: the status and the four voltages (a copy)."""
+        bq, bp, bdp, bddp, bu = self._buffers
+        bq[:], bp[:], bdp[:], bddp[:] = q, pd, dpd, ddpd
+        status = self._step(self._state_ref, *self._pointers)
+        return int(status), bu.astype(float)
+
+    def step_into(self, q: np.ndarray, dpd_ddpd: np.ndarray, pd: np.ndarray, u: np.ndarray) -> int:
+        """:meth:`step` without allocation: ``dpd_ddpd`` = (dpd, ddpd), voltages written into ``u``."""
+        bq, bp, bdp, bddp, bu = self._buffers
+        bq[:] = q
+        bp[:] = pd
+        bdp[:] = dpd_ddpd[:3]
+        bddp[:] = dpd_ddpd[3:]
+        status = self._step(self._state_ref, *self._pointers)
+        u[:] = bu
+        return int(status)
+
+    @property
+    def qr(self) -> np.ndarray:
+        """The reference-model state (at the next sample)."""
+        return np.array(self._state.qr[:], dtype=float)
+
+    @property
+    def ur(self) -> np.ndarray:
+        return np.array(self._state.ur[:], dtype=float)
+
+    @property
+    def region(self) -> int:
+        return int(self._state.region)
+
+    @property
+    def saturated(self) -> int:
+        """Bit mask of the wheels clipped at the last sample."""
+        return int(self._state.saturated)
+
+    @property
+    def samples(self) -> int:
+        return int(self._state.samples)
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
+def _plant_hold(plant_coef, q, u, h, substeps):  # type: ignore[no-untyped-def]
+    """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
+    for _ in range(substeps):
+        _rk4(plant_coef, q, u, h, 0.0, 0.0, False)
+
+
+def simulate_c(
+    design: Design,
+    trajectory: Trajectory | None = None,
+    *,
+    duration: float = 20.0,
+    rate: float = 1000.0,
+    initial_state: np.ndarray | None = None,
+    initial_reference: np.ndarray | None = None,
+    plant: RobotParams | None = None,
+    substeps: int = 1,
+    precision: str = "double",
+    compiler: str | None = None,
+) -> Result:
+    """:func:`omnilpv.simulate` with the generated C controller in the loop and omnilpv's plant.
+
+    The controller is exported at ``rate``, compiled with the system's compiler and called
+    once per sample (ctypes); the robot is integrated by the compiled kernel's RK4. Row ``k``
+    of the result holds the state at ``t_k`` and the voltages applied on ``[t_k, t_k+1)``, as
+    in :class:`~omnilpv.Result`; ``engine`` is ``"c"`` (double) or ``"c-float"``.
+    """
+    if not isinstance(design, Design):
+        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
+    trajectory = Circle() if trajectory is None else trajectory
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
+    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
+    substeps = count("substeps", substeps, minimum=1, maximum=1000)
+    check_rate(design, rate)
+    plant = design.params if plant is None else plant
+    if not isinstance(plant, RobotParams):
+        raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
+    n = int(round(duration * rate))
+    if not 1 <= n <= 50_000_000:
+        raise ConfigError(f"duration * rate must give between 1 and 50000000 samples, got {n}")
+    dt = 1.0 / rate
+    t = np.arange(n + 1) * dt
+    q = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state).copy()
+    qr0 = (trajectory.initial_reference_state() if initial_reference is None
+           else state_vector("initial_reference", initial_reference))
+    p_d, _, _ = trajectory.evaluate(t)
+    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
+    desired = np.ascontiguousarray(np.asarray(p_d, dtype=float).T)
+    rates = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
+    if not (np.all(np.isfinite(desired)) and np.all(np.isfinite(rates))):
+        raise ConfigError("trajectory: its positions or derivatives are not finite on the run's time grid")
+
+    with tempfile.TemporaryDirectory(prefix="omnilpv-export-") as folder:
+        controller = CController(export_c(design, folder, precision, rate=rate), compiler=compiler)  # type: ignore[arg-type]
+    controller.init(qr0)
+    coef = np.array(plant.coefficients().as_array(), dtype=np.float64)
+    out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
+    out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
+    out_sat = np.empty(n + 1, dtype=bool)
+    u = np.empty(4)
+    h = dt / substeps
+    for k in range(n + 1):
+        out_q[k] = q
+        out_qr[k] = controller.qr
+        status = controller.step_into(q, rates[k], desired[k], u)
+        if status != 0:
+            raise SimulationError(f"the C controller refused the sample at t = {t[k]:g} s (status {status}: "
+                                  "non-finite state); the loop diverged")
+        out_u[k] = u
+        out_ur[k] = controller.ur
+        out_sat[k] = controller.saturated != 0
+        if k < n:
+            _plant_hold(coef, q, u, h, substeps)
+            if not np.all(np.isfinite(q)):
+                raise SimulationError(f"the closed loop diverged at t = {t[k + 1]:g} s (non-finite robot state)")
+    metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
+    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate,
+                  "c" if precision == "double" else "c-float")
