@@ -23,6 +23,7 @@ from .errors import (
     SimulationError,
     SolverError,
 )
+from .export import export_c
 from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
 from .sim import BatchResult, Result, simulate, simulate_batch
@@ -30,5 +31,5 @@ from .sim import BatchResult, Result, simulate, simulate_batch
 __all__ = [
     "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
     "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
-    "SolverError", "CertificateError", "SimulationError", "__version__",
+    "SolverError", "CertificateError", "SimulationError", "export_c", "__version__",
 ]

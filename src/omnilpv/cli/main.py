@@ -18,11 +18,12 @@ from typing import Any, Iterator, Sequence
 from .._version import __version__
 from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, OmnilpvError
 from .commands import campaign, design, reproduce, run, saturation_study, simulate
+from .commands import export_c
 
 __all__ = ["main", "entry_point", "build_parser", "COMMANDS"]
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS: tuple[ModuleType, ...] = (reproduce, design, simulate, run, campaign, saturation_study)
+COMMANDS: tuple[ModuleType, ...] = (reproduce, design, simulate, run, campaign, saturation_study, export_c)
 
 
 def build_parser() -> argparse.ArgumentParser:
