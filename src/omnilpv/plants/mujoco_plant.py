@@ -1,0 +1,235 @@
+"""The robot in MuJoCo as a plant of the sampled-data closed loop.
+
+:class:`MujocoPlant` compiles the MJCF of :mod:`omnilpv.plants.mjcf`, reads the model's state
+``q = (x, vx, y, vy, theta, omega)`` from the chassis' free joint (heading unwrapped, so it
+runs on past ``pi`` like the model's) and holds four voltages over a controller sample while
+MuJoCo steps. :func:`simulate_mujoco` runs the loop of :func:`omnilpv.simulate` on it, sample
+for sample the same controller: feedforward (23)-(26) at the hold's mid-point, the switched
+gain (43), ``u = sat(u^r - K e)`` (28), the reference model (7)-(12) advanced on the held
+sample (PAPER-NOTES §7).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from ..control.design import Design
+from ..control.schedule import saturate
+from ..errors import ConfigError, SimulationError
+from ..io import write_text
+from ..robot.params import RobotParams
+from ..robot.reference import feedforward, reference_derivative
+from ..robot.trajectory import Circle, Trajectory
+from ..sim.metrics import tracking_metrics
+from ..sim.simulate import MAX_SAMPLES, Result, _rk4, check_rate
+from ..validate import number, state_vector
+from .mjcf import Mechanics, robot_mjcf, wheel_layout
+
+__all__ = ["MujocoPlant", "simulate_mujoco", "SETTLE_S"]
+
+#: Time the robot is left to settle on its rollers before a run [s].
+SETTLE_S = 0.3
+
+
+def _yaw(quat: np.ndarray) -> float:
+    w, x, y, z = quat
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class MujocoPlant:
+    """The robot of ``params`` built in MuJoCo with ``mechanics``.
+
+    Parameters
+    ----------
+    params
+        Table 1 parameters (motors, geometry, mass, inertia, bearing friction).
+    mechanics
+        What Table 1 does not give (:class:`Mechanics`); the defaults keep ``M`` and ``J``.
+
+    Attributes
+    ----------
+    model, data : mujoco.MjModel, mujoco.MjData
+    xml : str
+        The MJCF (:meth:`write_xml` saves it as ``robot.xml``).
+    """
+
+    def __init__(self, params: RobotParams | None = None, *, mechanics: Mechanics | None = None) -> None:
+        self.params = RobotParams.paper() if params is None else params
+        self.mechanics = Mechanics() if mechanics is None else mechanics
+        if not isinstance(self.params, RobotParams):
+            raise ConfigError(f"params must be a RobotParams, got {type(self.params).__name__}")
+        if not isinstance(self.mechanics, Mechanics):
+            raise ConfigError(f"mechanics must be a Mechanics, got {type(self.mechanics).__name__}")
+        self.xml = robot_mjcf(self.params, self.mechanics)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.timestep = float(self.model.opt.timestep)
+        self.chassis = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "chassis")
+        self.wheel_dofs = np.array([self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT,
+                                                                            f"wheel{j}")] for j in range(4)])
+        self.wheel_bodies = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}")
+                                      for j in range(4)])
+        # settle once at rest; every reset starts from this pose moved to the requested state
+        mujoco.mj_resetData(self.model, self.data)
+        for _ in range(int(round(SETTLE_S / self.timestep))):
+            mujoco.mj_step(self.model, self.data)
+        self._settled_qpos = self.data.qpos.copy()
+        self._theta = 0.0
+        self.steps = 0
+        self.step_seconds = 0.0
+
+    def __repr__(self) -> str:
+        m = self.mechanics
+        return (f"MujocoPlant({m.roller_count} {m.roller_shape} rollers per wheel, timestep {m.timestep:g} s, "
+                f"{self.model.nv} dofs)")
+
+    def write_xml(self, path: str | Path) -> Path:
+        """Write the MJCF atomically (``python -m mujoco.viewer --mjcf robot.xml`` opens it)."""
+        return write_text(path, self.xml)
+
+    def reset(self, q0: np.ndarray | None = None) -> None:
+        """Place the settled robot at state ``q0`` (wheels spinning as for rolling without slip)."""
+        q0 = np.zeros(6) if q0 is None else state_vector("initial_state", q0)
+        x, vx, y, vy, theta, omega = q0
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self._settled_qpos
+        self.data.qpos[0], self.data.qpos[1] = x, y
+        self.data.qpos[3:7] = [math.cos(theta / 2.0), 0.0, 0.0, math.sin(theta / 2.0)]
+        self.data.qvel[0:3] = [vx, vy, 0.0]
+        self.data.qvel[3:6] = [0.0, 0.0, omega]  # free joint: angular velocity in the body frame
+        # rolling without slip: wheel j's ground speed along its drive direction, over r
+        _, drive = wheel_layout(self.params)
+        c, s = math.cos(theta), math.sin(theta)
+        v_body = np.array([c * vx + s * vy, -s * vx + c * vy])
+        self.data.qvel[self.wheel_dofs] = (drive @ v_body + self.params.d * omega) / self.params.r
+        mujoco.mj_forward(self.model, self.data)
+        self._theta = theta
+
+    def state(self) -> np.ndarray:
+        """``q = (x, vx, y, vy, theta, omega)`` of the chassis (heading unwrapped)."""
+        qpos, qvel = self.data.qpos, self.data.qvel
+        yaw = _yaw(qpos[3:7])
+        self._theta += math.remainder(yaw - self._theta, 2.0 * math.pi)
+        omega_world = self.data.xmat[self.chassis].reshape(3, 3) @ qvel[3:6]
+        return np.array([qpos[0], qvel[0], qpos[1], qvel[1], self._theta, omega_world[2]])
+
+    def hold(self, u: np.ndarray, duration: float, monitor: Callable[[], None] | None = None) -> None:
+        """Apply the voltages ``u`` (clamped at ``+-u_max`` by the actuators) for ``duration`` seconds."""
+        n = int(round(duration / self.timestep))
+        if n < 1 or abs(n * self.timestep - duration) > 1e-9 * max(duration, 1.0):
+            raise ConfigError(f"sample period {duration:g} s must be a whole number of MuJoCo steps of "
+                              f"{self.timestep:g} s (robot.mechanics.timestep)")
+        self.data.ctrl[:] = u
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            if monitor is not None:
+                monitor()
+        self.step_seconds += time.perf_counter() - t0
+        self.steps += n
+
+    def wheels_in_contact(self) -> np.ndarray:
+        """Which of the four wheels touches the ground now (any roller with an active contact)."""
+        touching = np.zeros(4, dtype=bool)
+        parents = self.model.body_parentid
+        for c in range(self.data.ncon):
+            con = self.data.contact[c]
+            if con.dist > 0.0:  # inside the margin but not touching
+                continue
+            for g in (con.geom1, con.geom2):
+                wheel = np.flatnonzero(self.wheel_bodies == parents[self.model.geom_bodyid[g]])
+                if wheel.size:
+                    touching[wheel[0]] = True
+        return touching
+
+    def wheel_contact_forces(self) -> np.ndarray:
+        """Force of the ground on each wheel's rollers now, ``(4, 3)`` in the world frame [N]."""
+        forces = np.zeros((4, 3))
+        wrench = np.zeros(6)
+        parents = self.model.body_parentid
+        for c in range(self.data.ncon):
+            con = self.data.contact[c]
+            mujoco.mj_contactForce(self.model, self.data, c, wrench)
+            world = con.frame.reshape(3, 3).T @ wrench[:3]  # the force geom1 exerts on geom2
+            for g, sign in ((con.geom2, 1.0), (con.geom1, -1.0)):
+                wheel = np.flatnonzero(self.wheel_bodies == parents[self.model.geom_bodyid[g]])
+                if wheel.size:
+                    forces[wheel[0]] += sign * world
+        return forces
+
+    def chassis_height(self) -> float:
+        return float(self.data.qpos[2])
+
+
+def simulate_mujoco(
+    design: Design,
+    trajectory: Trajectory | None = None,
+    *,
+    plant: MujocoPlant,
+    duration: float = 20.0,
+    rate: float = 1000.0,
+    initial_state: np.ndarray | None = None,
+    initial_reference: np.ndarray | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Result:
+    """The closed loop of :func:`omnilpv.simulate` with the MuJoCo robot as the plant.
+
+    Returns a :class:`~omnilpv.sim.Result` with ``engine = "mujoco"``; ``metrics`` also holds
+    ``mujoco_steps_per_second`` and ``mujoco_real_time_factor``. ``progress`` is called with
+    the fraction done, about a hundred times.
+    """
+    if not isinstance(design, Design):
+        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
+    if not isinstance(plant, MujocoPlant):
+        raise ConfigError(f"plant must be a MujocoPlant, got {type(plant).__name__}")
+    trajectory = Circle() if trajectory is None else trajectory
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
+    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
+    n = int(round(duration * rate))
+    if n < 1 or n > MAX_SAMPLES:
+        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n}")
+    check_rate(design, rate)
+    dt = 1.0 / rate
+    q0 = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
+    qr = (trajectory.initial_reference_state() if initial_reference is None
+          else state_vector("initial_reference", initial_reference)).astype(float)
+    t = np.arange(n + 1) * dt
+    p_d, _, _ = trajectory.evaluate(t)
+    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
+    co, schedule = design.coefficients, design.schedule
+    out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
+    out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
+    out_sat = np.empty(n + 1, dtype=bool)
+    plant.reset(q0)
+    steps0, seconds0 = plant.steps, plant.step_seconds
+    every = max(1, (n + 1) // 100)
+    for k in range(n + 1):
+        q = plant.state()
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qr))):
+            raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
+        ur = feedforward(q, dp_mid[:, k], ddp_mid[:, k], co)
+        command = ur - schedule.gain(q, co) @ (qr - q)  # (28): du = K e, u = u^r - du
+        u = saturate(command, co.u_max)
+        out_q[k], out_qr[k], out_u[k], out_ur[k] = q, qr, u, ur
+        out_sat[k] = bool(np.any(np.abs(command) > co.u_max))
+        if k == n:
+            break
+        held = q.copy()
+        qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
+        plant.hold(u, dt)
+        if progress is not None and k % every == 0:
+            progress(k / n)
+    desired = np.ascontiguousarray(p_d.T)
+    metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
+    steps, seconds = plant.steps - steps0, max(plant.step_seconds - seconds0, 1e-12)
+    metrics["mujoco_steps_per_second"] = steps / seconds
+    metrics["mujoco_real_time_factor"] = steps * plant.timestep / seconds
+    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate, "mujoco")
