@@ -16,6 +16,7 @@ import numpy as np
 
 from ..control.design import Design
 from ..errors import ConfigError
+from ..robot.faults import WheelFault, check_faults, kernel_faults
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from .kernels import BATCH_METRICS, closed_loop_batch
@@ -64,6 +65,7 @@ def simulate_batch(
     fault_wheel: np.ndarray | None = None,
     fault_time: np.ndarray | None = None,
     fault_gain: np.ndarray | None = None,
+    faults: Sequence[Sequence[WheelFault] | WheelFault | None] | None = None,
 ) -> BatchResult:
     """Run N closed loops of :func:`omnilpv.simulate` in parallel and return per-run metrics.
 
@@ -85,7 +87,11 @@ def simulate_batch(
         Input delay of each run, in controller samples (integers >= 0).
     fault_wheel, fault_time, fault_gain
         Actuator faults: from ``fault_time`` [s] on, wheel ``fault_wheel`` (0..3, -1 for none)
-        delivers ``fault_gain`` (in [0, 1]; 0: stuck at 0 V) of its voltage.
+        delivers ``fault_gain`` (in [0, 1]; 0: stuck at 0 V) of its voltage, its back-EMF braking kept.
+    faults
+        Per run, its wheel faults (:class:`omnilpv.robot.faults.WheelFault`: loss of
+        effectiveness, lost, stuck, reversed; abrupt or ramped), or None; N entries. Not
+        together with ``fault_wheel``.
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
@@ -146,6 +152,18 @@ def simulate_batch(
             or np.any((wheel < -1) | (wheel > 3)) or np.any(np.isnan(f_time))
             or np.any(~np.isfinite(f_gain) | (f_gain < 0) | (f_gain > 1))):
         raise ConfigError("seeds, fault_wheel (-1..3), fault_time [s] and fault_gain (in [0, 1]) must have N entries")
+    fault_rows = np.array([kernel_faults((), p) for p in plants])
+    if faults is not None:
+        if fault_wheel is not None:
+            raise ConfigError("simulate_batch: give faults or fault_wheel/fault_time/fault_gain, not both")
+        if len(faults) != n:
+            raise ConfigError(f"faults must have one entry per run (N = {n}), got {len(faults)}")
+        for r, run_faults in enumerate(faults):
+            checked = check_faults(run_faults, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]")
+            fault_rows[r] = kernel_faults(checked, plants[r])
+    else:
+        for r in np.flatnonzero(wheel >= 0):  # the wheel multiplies its voltage by fault_gain, back-EMF kept
+            fault_rows[r, wheel[r], :5] = (f_time[r], 0.0, f_gain[r], 1.0, 0.0)
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr, out_u = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6)), np.empty((n, n_rec, 4))
     closed_loop_batch(kernel_array(design.coefficients.as_array()), kernel_array(plant_coefs),
@@ -153,7 +171,7 @@ def simulate_batch(
                       kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired),
                       kernel_array(desired_pos), kernel_array(q0s), kernel_array(qr0s), kernel_array(noise),
                       np.array(seed_arr, dtype=np.uint64), np.array(delays, dtype=np.int64),
-                      np.array(wheel, dtype=np.int64), kernel_array(f_time), kernel_array(f_gain), int(every),
+                      kernel_array(fault_rows), int(every),
                       out_metrics, out_q, out_qr, out_u)
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(metrics, t[::every][:n_rec], out_q, out_qr, out_u)

@@ -21,7 +21,8 @@ from numba import njit, prange
 
 from ..robot.model import SIGN_DEADBAND
 
-__all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop", "closed_loop_batch", "BATCH_METRICS"]
+__all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop", "closed_loop_batch", "BATCH_METRICS", "fault_levels",
+           "effective_voltages", "rk4_faulty", "plant_step"]
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -163,6 +164,89 @@ def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
     q[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
 
 
+# Wheel faults (omnilpv.robot.faults): the faulty plant is the nominal one driven by the
+# effective voltages u_eff_j = g u_j + s + (1 - m) kappa w_j on the nominal columns, with
+# w_j = e_j . v + d omega the wheel's rolling speed. One row of ``faults`` per wheel:
+# (onset, ramp, g, m, s, kappa, d) (KERNEL_FAULT_COLUMNS); onset = inf: a healthy wheel.
+
+@njit(**_COMPILE, inline="always")
+def fault_levels(faults, t, lev):
+    """Level (0 healthy .. 1 fully faulty) of each wheel's fault at ``t``, into ``lev``; True if any started."""
+    started = False
+    for j in range(4):
+        onset, ramp = faults[j, 0], faults[j, 1]
+        if t < onset:
+            lev[j] = 0.0
+        else:
+            started = True
+            lev[j] = min((t - onset) / ramp, 1.0) if ramp > 0.0 else 1.0
+    return started
+
+
+@njit(**_COMPILE, inline="always")
+def effective_voltages(faults, lev, s, c, vx, vy, w, u, ue):
+    """``ue = g u + s + (1 - m) kappa w`` per wheel at heading ``(s, c)``, the healthy wheels' ``u`` as it is."""
+    for j in range(4):
+        level = lev[j]
+        if level == 0.0:
+            ue[j] = u[j]
+            continue
+        # drive direction e_j at angle theta + (j + 1) pi / 2 (the columns of B over b)
+        if j == 0:
+            ex, ey = -s, c
+        elif j == 1:
+            ex, ey = -c, -s
+        elif j == 2:
+            ex, ey = s, -c
+        else:
+            ex, ey = c, s
+        speed = ex * vx + ey * vy + faults[j, 6] * w
+        g = 1.0 + level * (faults[j, 2] - 1.0)
+        m = 1.0 + level * (faults[j, 3] - 1.0)
+        ue[j] = g * u[j] + level * faults[j, 4] + (1.0 - m) * faults[j, 5] * speed
+
+
+@njit(**_COMPILE, inline="always")
+def rk4_faulty(coef, q, u, h, s, c, first_sc, faults, lev, ue):
+    """:func:`_rk4` on the faulty robot: the effective voltages at every stage (they follow the wheel speeds)."""
+    x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
+    h2 = 0.5 * h
+    if first_sc:
+        s1, c1 = s, c
+    else:
+        s1, c1 = math.sin(th), math.cos(th)
+    effective_voltages(faults, lev, s1, c1, vx, vy, w, u, ue)
+    a1x, a1y, a1w = _robot_acc(coef, s1, c1, vx, vy, w, ue[0], ue[1], ue[2], ue[3])
+    vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+    s2, c2 = _rotate(s1, c1, h2 * w)
+    effective_voltages(faults, lev, s2, c2, vx2, vy2, w2, u, ue)
+    a2x, a2y, a2w = _robot_acc(coef, s2, c2, vx2, vy2, w2, ue[0], ue[1], ue[2], ue[3])
+    vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+    s3, c3 = _rotate(s1, c1, h2 * w2)
+    effective_voltages(faults, lev, s3, c3, vx3, vy3, w3, u, ue)
+    a3x, a3y, a3w = _robot_acc(coef, s3, c3, vx3, vy3, w3, ue[0], ue[1], ue[2], ue[3])
+    vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+    s4, c4 = _rotate(s1, c1, h * w3)
+    effective_voltages(faults, lev, s4, c4, vx4, vy4, w4, u, ue)
+    a4x, a4y, a4w = _robot_acc(coef, s4, c4, vx4, vy4, w4, ue[0], ue[1], ue[2], ue[3])
+    h6 = h / 6.0
+    q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
+    q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    q[2] = y + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
+    q[3] = vy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    q[4] = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+    q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+
+
+@njit(**_COMPILE, inline="always")
+def plant_step(coef, q, u, h, s, c, first_sc, faults, t, lev, ue):
+    """One RK4 step of the robot, faulty from each fault's onset on (the level held at the sample time ``t``)."""
+    if fault_levels(faults, t, lev):
+        rk4_faulty(coef, q, u, h, s, c, first_sc, faults, lev, ue)
+    else:
+        _rk4(coef, q, u, h, s, c, first_sc)
+
+
 @njit(**_COMPILE, inline="always")
 def _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur):
     """(23)-(26): ``u^r = A_ref^T (A_ref A_ref^T)^-1 beta`` with ``d = (dp, ddp)`` the desired rates.
@@ -262,7 +346,8 @@ def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
 
 
 @njit(**_COMPILE, inline="always")
-def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance):
+def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance,
+            faults, t, lev, ue):
     """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
 
     Returns True when a wheel saturated.
@@ -273,13 +358,13 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
         _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
         h = dt / substeps
         for sub in range(substeps):
-            _rk4(plant_coef, q, u, h, s, c, sub == 0)
+            plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, t, lev, ue)
     return sat
 
 
 @njit(**_COMPILE)
 def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
-                out_q, out_qr, out_u, out_ur, out_sat):
+                out_q, out_qr, out_u, out_ur, out_sat, faults):
     """The whole sampled-data loop of Section 5, sample by sample.
 
     ``coef`` is the design model (feedforward, reference model, scheduling);
@@ -287,13 +372,16 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
     ``desired[k] = (x_d', y_d', theta_d', x_d'', y_d'', theta_d'')`` at ``t_k + dt/2``
     (the mid-point of the hold interval, so the held feedforward is second-order
     accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
-    applied on ``[t_k, t_{k+1})``. Returns a status code.
+    applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
+    (:func:`omnilpv.robot.faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
     """
     n = out_q.shape[0]
     q = q0.copy()
     qr = qr0.copy()
     ur = np.empty(4)
     u = np.empty(4)
+    lev = np.zeros(4)
+    ue = np.empty(4)
     for k in range(n):
         for i in range(6):
             if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
@@ -301,7 +389,7 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
             out_q[k, i] = q[i]
             out_qr[k, i] = qr[i]
         sat = _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u,
-                      k < n - 1)
+                      k < n - 1, faults, k * dt, lev, ue)
         for j in range(4):
             out_u[k, j] = u[j]
             out_ur[k, j] = ur[j]
@@ -336,16 +424,15 @@ def _splitmix(state):
 
 @njit(**_COMPILE, parallel=True)
 def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
-                      q0s, qr0s, noise_std, seeds, delays, fault_wheel, fault_time, fault_gain,
+                      q0s, qr0s, noise_std, seeds, delays, faults,
                       record_every, out_metrics, out_q, out_qr, out_u):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
 
     Per run ``r``: plant ``plant_coefs[r]``, initial states ``q0s[r]``, ``qr0s[r]``; measurement
     noise of standard deviations ``noise_std[r]`` on each state, drawn from the run's own
     stream seeded by ``seeds[r]`` (the same numbers on any thread); an input delay of
-    ``delays[r]`` samples (zero voltage before the first delayed input arrives); from
-    ``fault_time[r]`` on, wheel ``fault_wheel[r]`` (-1: none) delivers ``fault_gain[r]`` of
-    its voltage (0: stuck at 0 V). The controller sees the measured state; the plant and the
+    ``delays[r]`` samples (zero voltage before the first delayed input arrives); the wheels'
+    faults ``faults[r]`` (4, 7) (:func:`omnilpv.robot.faults.kernel_faults`). The controller sees the measured state; the plant and the
     metrics use the true one. ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every
     ``record_every``-th sample is stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` (applied
     voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.
@@ -363,6 +450,9 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
         pc = plant_coefs[r]
         delay = delays[r]
         history = np.zeros((delay + 1, 4))
+        fr = faults[r]
+        lev = np.zeros(4)
+        ue = np.empty(4)
         noisy = False
         for i in range(6):
             if noise_std[r, i] > 0.0:
@@ -424,8 +514,6 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
                 src = (k - delay) % (delay + 1)
                 for j in range(4):
                     ua[j] = history[src, j]
-            if fault_wheel[r] >= 0 and k * dt >= fault_time[r]:
-                ua[fault_wheel[r]] *= fault_gain[r]
             if record:
                 for j in range(4):
                     out_u[r, k // record_every, j] = ua[j]
@@ -444,7 +532,7 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
                 # reference model on the held (measured) sample, robot on the applied voltages
                 _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
                 for sub in range(substeps):
-                    _rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
+                    plant_step(pc, q, ua, h, s, c, sub == 0 and not noisy, fr, k * dt, lev, ue)
         total = dt * (n - 1)
         out = out_metrics[r]
         out[0] = e_pos

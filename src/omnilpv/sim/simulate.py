@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from ..control.design import Design
 from ..control.schedule import saturate
 from ..errors import ConfigError, SimulationError
 from ..io import atomic_write
+from ..robot.faults import WheelFault, check_faults, faulty_robot_derivative, kernel_faults
 from ..robot.model import robot_derivative
 from ..robot.params import RobotParams
 from ..robot.reference import feedforward, reference_derivative
@@ -115,6 +116,7 @@ def simulate(
     plant: RobotParams | None = None,
     substeps: int = 1,
     engine: Literal["compiled", "numpy"] = "compiled",
+    faults: "Sequence[WheelFault] | WheelFault | None" = None,
 ) -> Result:
     """Run the sampled-data closed loop of Section 5.
 
@@ -136,6 +138,9 @@ def simulate(
         RK4 steps of the plant per controller sample.
     engine
         ``"compiled"`` (default) or ``"numpy"``.
+    faults
+        Wheel faults of the plant (:class:`omnilpv.robot.faults.WheelFault`, at most one per
+        wheel, onset inside the run); none by default.
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
@@ -155,6 +160,7 @@ def simulate(
     plant = design.params if plant is None else plant
     if not isinstance(plant, RobotParams):
         raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
+    faults = check_faults(faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
     t = np.arange(n_samples + 1) * dt
     q0 = _state("initial_state", initial_state, np.zeros(6))
@@ -166,14 +172,14 @@ def simulate(
         raise ConfigError("trajectory: its derivatives are not finite on the run's time grid")
 
     run = _run_compiled if engine == "compiled" else _run_numpy
-    q, qr, u, ur, sat = run(design, plant, dt, substeps, desired_rates, q0, qr0)
+    q, qr, u, ur, sat = run(design, plant, dt, substeps, desired_rates, q0, qr0, faults)
     desired = np.ascontiguousarray(p_d.T)
     metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
 
 def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
-                  q0: np.ndarray, qr0: np.ndarray) -> tuple[np.ndarray, ...]:
+                  q0: np.ndarray, qr0: np.ndarray, faults: "Sequence[WheelFault]" = ()) -> tuple[np.ndarray, ...]:
     n = desired_rates.shape[0]
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
@@ -182,7 +188,7 @@ def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, 
         kernel_array(design.coefficients.as_array()), kernel_array(plant.coefficients().as_array()),
         kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
         kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired_rates), kernel_array(q0),
-        kernel_array(qr0), out_q, out_qr, out_u, out_ur, out_sat,
+        kernel_array(qr0), out_q, out_qr, out_u, out_ur, out_sat, kernel_array(kernel_faults(faults, plant)),
     )
     if status != STATUS_OK:
         raise SimulationError(f"the closed loop diverged (non-finite state, kernel status {status}); "
@@ -209,7 +215,7 @@ def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-d
 
 
 def _run_numpy(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
-               q0: np.ndarray, qr0: np.ndarray) -> tuple[np.ndarray, ...]:
+               q0: np.ndarray, qr0: np.ndarray, faults: "Sequence[WheelFault]" = ()) -> tuple[np.ndarray, ...]:
     """The plain NumPy loop: matrix products where the kernel has explicit sums."""
     co, co_plant = design.coefficients, plant.coefficients()
     schedule = design.schedule
@@ -232,5 +238,8 @@ def _run_numpy(design: Design, plant: RobotParams, dt: float, substeps: int, des
         held = q.copy()
         qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
         for _ in range(substeps):
-            q = _rk4(lambda x: robot_derivative(x, u, co_plant), q, h)
+            if faults:  # the fault's level held at the sample time, as in the kernel
+                q = _rk4(lambda x: faulty_robot_derivative(x, u, k * dt, faults, plant), q, h)
+            else:
+                q = _rk4(lambda x: robot_derivative(x, u, co_plant), q, h)
     return out_q, out_qr, out_u, out_ur, out_sat

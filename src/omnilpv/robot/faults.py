@@ -1,0 +1,217 @@
+"""Wheel faults: what a failing motor does to the plant (1)-(6).
+
+Each wheel ``j`` pushes along its drive direction ``e_j`` (wheel 0: the robot's normal,
+1: minus its front, 2: minus its normal, 3: its front; angle ``theta + (j + 1) pi / 2``)
+at lever arm ``d``. With the motor's current ``i_j = (u_j - kappa w_j) / R``, where
+``w_j = e_j . v + d omega`` is the wheel's rolling speed and ``kappa = Kt l / r`` its
+back-EMF constant [V s/m], the wheel's force is ``F_j = (l Kt / (r R)) (u_j - kappa w_j)``.
+Summed over the four wheels, the ``u_j`` terms are the columns of ``B`` in (2), (4), (6)
+and the ``kappa w_j`` terms the back-EMF parts of ``A11 = A22`` (``-2 Kt^2 l^2 / (r^2 R M)``,
+as ``sum_j e_j e_j^T = 2 I``) and ``A33`` (``-4 d^2 Kt^2 l^2 / (r^2 R J)``).
+
+A fault changes one wheel's force to ``F_j = (l Kt / (r R)) (g u_j + s - m kappa w_j)``:
+
+* ``effectiveness`` ``gamma`` in ``[-1, 1]``: ``g = gamma``, ``m = |gamma|``, ``s = 0``.
+  A partial open circuit (a series resistance ``R / |gamma|``) scales the current, hence the
+  torque *and* the back-EMF braking; ``gamma = 0`` is a **lost** wheel (a broken motor
+  lead: no torque and no braking, unlike "0 V applied", which still brakes), and
+  ``gamma = -1`` **reversed** polarity (the leads swapped: the torque reverses, the
+  back-EMF braking stays).
+* ``stuck`` at a voltage ``V``: ``g = 0``, ``m = 1``, ``s = V`` (the driver holds ``V``,
+  the motor is still connected and brakes).
+
+Hence the faulty plant is the nominal one driven by the *effective voltages*
+``u_eff_j = g u_j + s + (1 - m) kappa w_j`` on the nominal columns (:func:`effective_voltages`),
+which is how the kernels apply it. A fault starts at ``time`` and is abrupt, or ramps
+linearly from the healthy wheel to the faulty one over ``ramp`` seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..validate import number
+from .model import robot_derivative
+from .params import RobotParams
+
+__all__ = ["FAULT_KINDS", "WheelFault", "check_faults", "fault_levels", "wheel_terms", "back_emf_constant",
+           "drive_directions", "wheel_speeds", "effective_voltages", "faulty_robot_derivative", "kernel_faults",
+           "KERNEL_FAULT_COLUMNS", "N_WHEELS"]
+
+N_WHEELS = 4
+FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed")
+
+#: Row layout of :func:`kernel_faults` (one row per wheel; ``onset = inf``: healthy).
+KERNEL_FAULT_COLUMNS = ("onset_s", "ramp_s", "gain", "emf", "offset_V", "kappa", "d")
+
+
+@dataclass(frozen=True)
+class WheelFault:
+    """One wheel's fault (see the module docstring for the physics).
+
+    Parameters
+    ----------
+    wheel
+        0..3.
+    kind
+        ``"effectiveness"`` (with ``gamma``), ``"lost"`` (``gamma = 0``), ``"reversed"``
+        (``gamma = -1``) or ``"stuck"`` (with ``voltage``).
+    gamma
+        Torque effectiveness in ``[-1, 1]`` of an ``"effectiveness"`` fault.
+    voltage
+        Voltage [V] of a ``"stuck"`` wheel.
+    time
+        Onset [s], ``>= 0``.
+    ramp
+        Duration [s] of the linear transition from healthy to faulty; 0: abrupt.
+    """
+
+    wheel: int
+    kind: str = "lost"
+    gamma: float = 0.0
+    voltage: float = 0.0
+    time: float = 0.0
+    ramp: float = 0.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.wheel, bool) or not isinstance(self.wheel, (int, np.integer)) or not 0 <= self.wheel < 4:
+            raise ConfigError(f"fault wheel must be an integer in 0..3, got {self.wheel!r}")
+        object.__setattr__(self, "wheel", int(self.wheel))
+        if self.kind not in FAULT_KINDS:
+            raise ConfigError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
+        gamma = number("fault gamma (torque effectiveness)", self.gamma, minimum=-1.0, maximum=1.0)
+        if self.kind == "lost":
+            gamma = 0.0
+        elif self.kind == "reversed":
+            gamma = -1.0
+        object.__setattr__(self, "gamma", gamma)
+        object.__setattr__(self, "voltage", number("fault voltage (stuck wheel)", self.voltage, unit="V"))
+        object.__setattr__(self, "time", number("fault time", self.time, minimum=0.0, unit="s"))
+        object.__setattr__(self, "ramp", number("fault ramp", self.ramp, minimum=0.0, unit="s"))
+
+    @property
+    def gain(self) -> float:
+        """``g``: what the wheel makes of its commanded voltage."""
+        return 0.0 if self.kind == "stuck" else self.gamma
+
+    @property
+    def emf(self) -> float:
+        """``m``: the share of the back-EMF braking that remains."""
+        return 1.0 if self.kind == "stuck" else abs(self.gamma)
+
+    @property
+    def offset(self) -> float:
+        """``s``: the voltage the wheel applies regardless of its command."""
+        return self.voltage if self.kind == "stuck" else 0.0
+
+    def level(self, t: float | np.ndarray) -> float | np.ndarray:
+        """How far the fault has developed at ``t``: 0 (healthy) to 1 (fully faulty)."""
+        t = np.asarray(t, dtype=float)
+        if self.ramp > 0.0:
+            out = np.clip((t - self.time) / self.ramp, 0.0, 1.0)
+        else:
+            out = (t >= self.time).astype(float)
+        return out if out.ndim else float(out)
+
+    def describe(self) -> str:
+        """``"wheel 2 lost at 8 s"`` and the like."""
+        what = {"lost": "lost", "reversed": "reversed polarity", "stuck": f"stuck at {self.voltage:g} V",
+                "effectiveness": f"effectiveness {self.gamma:g}"}[self.kind]
+        ramp = f", ramp {self.ramp:g} s" if self.ramp > 0 else ""
+        return f"wheel {self.wheel} {what} at {self.time:g} s{ramp}"
+
+    def to_dict(self) -> dict[str, float | int | str]:
+        return {"wheel": self.wheel, "kind": self.kind, "gamma": self.gamma, "voltage": self.voltage,
+                "time": self.time, "ramp": self.ramp}
+
+
+def check_faults(faults: Iterable[WheelFault] | None, *, duration: float | None = None,
+                 u_max: float | None = None, source: str = "faults") -> tuple[WheelFault, ...]:
+    """Validate a set of faults: at most one per wheel, onset inside the run, stuck voltages within ``u_max``."""
+    if faults is None:
+        return ()
+    if isinstance(faults, WheelFault):
+        faults = (faults,)
+    out = tuple(faults)
+    for k, f in enumerate(out):
+        if not isinstance(f, WheelFault):
+            raise ConfigError(f"{source}[{k}] must be a WheelFault, got {type(f).__name__}")
+        if duration is not None and f.time >= duration:
+            raise ConfigError(f"{source}[{k}].time = {f.time:g} s is outside the run [0, {duration:g}) s")
+        if u_max is not None and f.kind == "stuck" and abs(f.voltage) > u_max:
+            raise ConfigError(f"{source}[{k}].voltage = {f.voltage:g} V is beyond the saturation +-{u_max:g} V")
+    wheels = [f.wheel for f in out]
+    if len(set(wheels)) != len(wheels):
+        raise ConfigError(f"{source}: at most one fault per wheel, got wheels {wheels}")
+    return out
+
+
+def fault_levels(faults: Sequence[WheelFault], t: float) -> np.ndarray:
+    """Level (0..1) of each wheel's fault at ``t``, shape ``(4,)``."""
+    lev = np.zeros(N_WHEELS)
+    for f in faults:
+        lev[f.wheel] = f.level(t)
+    return lev
+
+
+def wheel_terms(faults: Sequence[WheelFault], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(g, m, s)`` of every wheel at ``t``: healthy ``(1, 1, 0)`` blended linearly into the fault."""
+    g, m, s = np.ones(N_WHEELS), np.ones(N_WHEELS), np.zeros(N_WHEELS)
+    for f in faults:
+        lev = float(f.level(t))
+        g[f.wheel] = 1.0 + lev * (f.gain - 1.0)
+        m[f.wheel] = 1.0 + lev * (f.emf - 1.0)
+        s[f.wheel] = lev * f.offset
+    return g, m, s
+
+
+def back_emf_constant(params: RobotParams) -> float:
+    """``kappa = Kt l / r``: volts of back-EMF per m/s of a wheel's rolling speed."""
+    return params.Kt * params.l / params.r
+
+
+def drive_directions(theta: float) -> np.ndarray:
+    """Unit drive directions ``e_j`` of the four wheels in the inertial frame, shape ``(4, 2)``.
+
+    They are the columns of the first two rows of :func:`omnilpv.robot.model.input_matrix`
+    divided by ``b``: wheel ``j`` at angle ``theta + (j + 1) pi / 2``.
+    """
+    angles = theta + (np.arange(N_WHEELS) + 1.0) * (math.pi / 2.0)
+    return np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def wheel_speeds(q: np.ndarray, params: RobotParams) -> np.ndarray:
+    """Rolling speed ``w_j = e_j . v + d omega`` of each wheel [m/s], shape ``(4,)``."""
+    q = np.asarray(q, dtype=float)
+    return drive_directions(q[4]) @ np.array([q[1], q[3]]) + params.d * q[5]
+
+
+def effective_voltages(q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault],
+                       params: RobotParams) -> np.ndarray:
+    """Voltages that, on the *nominal* columns, give the faulty wheels' forces: ``g u + s + (1 - m) kappa w``."""
+    g, m, s = wheel_terms(faults, t)
+    return g * np.asarray(u, dtype=float) + s + (1.0 - m) * back_emf_constant(params) * wheel_speeds(q, params)
+
+
+def faulty_robot_derivative(q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault],
+                            params: RobotParams) -> np.ndarray:
+    """Right-hand side of the faulty robot: (1)-(6) with the effective voltages."""
+    return robot_derivative(q, effective_voltages(q, u, t, faults, params), params.coefficients())
+
+
+def kernel_faults(faults: Sequence[WheelFault], params: RobotParams) -> np.ndarray:
+    """The faults as the ``(4, 7)`` array of the compiled kernels (rows: wheels; :data:`KERNEL_FAULT_COLUMNS`)."""
+    out = np.zeros((N_WHEELS, len(KERNEL_FAULT_COLUMNS)))
+    out[:, 0] = np.inf
+    out[:, 2] = 1.0
+    out[:, 3] = 1.0
+    out[:, 5] = back_emf_constant(params)
+    out[:, 6] = params.d
+    for f in faults:
+        out[f.wheel, :5] = (f.time, f.ramp, f.gain, f.emf, f.offset)
+    return out
