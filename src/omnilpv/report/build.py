@@ -1,0 +1,515 @@
+"""One self-contained HTML report of an output folder: ``build_report`` and ``write_report``.
+
+The sections come from the files present (see :mod:`omnilpv.report.folder`): the
+design's specification and certificate margins and the robot's parameters from a design
+file; the interactive Figs. 3-5 and an animation of the robot from each trajectory CSV;
+distributions, success against each factor and the worst runs (with the command that
+reruns each) from a campaign; every other JSON as tables of results, every other CSV as
+a table or a plot, and the folder's figures embedded.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import shlex
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._version import __version__
+from ..errors import ConfigError
+from ..io import write_text
+from ..robot.params import _DESCRIPTIONS as PARAM_DESCRIPTIONS
+from .decimate import MAX_POINTS
+from .folder import Entry, FolderContents, scan_folder
+from .html import data_uri, dict_table, esc, figure_html, fmt, inline_svg, label, page, table, value_html
+from .plots import (ANIMATION_FRAMES, animation_data, figure_distributions, figure_errors, figure_inputs, figure_paths,
+                    figure_success_by_factor, figure_timeseries)
+
+__all__ = ["build_report", "write_report", "report_path", "REPORT_NAME"]
+
+#: The report's file name inside the folder when no ``out`` is given.
+REPORT_NAME = "report.html"
+_MAX_TABLE_ROWS = 200
+_MAX_SVG_BYTES = 2_000_000       # larger SVGs are embedded as their PNG
+_FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
+
+# What each certificate margin is and the sign it must have (omnilpv.lpv.certificate).
+_CERTIFICATE_ROWS = (
+    ("min_eig_X", "> 0", "smallest eigenvalue of the common Lyapunov matrix X"),
+    ("max_eig_stability_lmi", "< 0", "largest eigenvalue of the stability LMIs (44) over every vertex pair"),
+    ("max_eig_region_lmi", "< 0", "largest eigenvalue of the region LMIs (45): poles in Re z < −σ"),
+    ("n_vertex_lmis", "", "vertex LMIs checked"),
+    ("n_samples", "", "frozen closed loops sampled on the true parameter set"),
+    ("max_sampled_pole_margin", "< 0", "sampled closed loops: largest distance of a pole into the forbidden side"),
+    ("max_sampled_real_part", "≤ −σ", "sampled closed loops: largest real part of a pole [1/s]"),
+    ("max_sampled_lyapunov", "< 0", "sampled closed loops: the region's Lyapunov inequality with the common X"),
+    ("max_sampled_abs_eig", "", "sampled closed loops: fastest pole |λ| [rad/s] (sets the minimum sample rate)"),
+)
+
+
+class _Page:
+    """Sections, plots and animations collected while the report is built."""
+
+    def __init__(self) -> None:
+        self.sections: list[tuple[str, str, str]] = []
+        self.figures: list[dict[str, Any]] = []
+        self.animations: list[dict[str, Any]] = []
+        self.shown: dict[str, str] = {}
+
+    def plot(self, fig: dict[str, Any] | None) -> str:
+        if fig is None:
+            return ""
+        ident = f"plot-{len(self.figures) + 1}"
+        self.figures.append({"id": ident, **fig})
+        title = fig["layout"].get("title", {}).get("text", "plot")
+        return f'<div class="plot" id="{ident}" role="img" aria-label="{esc(title)}"></div>'
+
+    def add(self, anchor: str, title: str, body: str, entries: list[Entry] = ()) -> None:  # type: ignore[assignment]
+        self.sections.append((anchor, title, body))
+        for e in entries:
+            self.shown.setdefault(e.rel, title)
+
+
+def _badge(ok: bool, yes: str, no: str) -> str:
+    return f'<span class="badge {"ok" if ok else "bad"}">{esc(yes if ok else no)}</span>'
+
+
+def _find_params(contents: FolderContents) -> tuple[dict[str, Any] | None, str]:
+    """The robot's parameters: from a design file, else from any JSON that records them."""
+    for entry in contents.of("design") + contents.of("json", "certified_set"):
+        params = entry.data.get("params") if isinstance(entry.data, dict) else None
+        if isinstance(params, dict) and "d" in params:
+            return params, entry.rel
+    return None, ""
+
+
+def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> float | None:
+    if params and isinstance(params.get("u_max"), (int, float)):
+        return float(params["u_max"])
+    for entry in contents.of("json"):
+        check = entry.data.get("trajectory_check") if isinstance(entry.data, dict) else None
+        if isinstance(check, dict) and isinstance(check.get("u_max"), (int, float)):
+            return float(check["u_max"])
+    return None
+
+
+# --- sections ------------------------------------------------------------------------------------------------------
+
+def _glance(contents: FolderContents) -> str:
+    """The few numbers one looks at first, from whatever the folder recorded."""
+    cards: list[tuple[str, str]] = []
+    for entry in contents.of("design"):
+        cert = entry.data.get("certificate", {})
+        cards.append((f"design {entry.rel}", _badge(bool(cert.get("passed")), "certified", "NOT certified")))
+        if isinstance(entry.data.get("min_rate_hz"), (int, float)):
+            cards.append(("minimum sample rate", f"{fmt(float(entry.data['min_rate_hz']))} Hz"))
+    wanted = (("final_position_error_m", "final position error", 1e3, "mm"),
+              ("settling_time_s", "2 % settling time", 1.0, "s"),
+              ("time_in_saturation_s", "time in saturation", 1.0, "s"),
+              ("success_rate", "success rate", 1.0, ""), ("runs_done", "runs done", 1, ""))
+    for entry in contents.of("json"):
+        if not isinstance(entry.data, dict):
+            continue
+        for key, title, scale, unit in wanted:
+            value = entry.data.get(key)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                cards.append((f"{title} ({entry.rel})", f"{fmt(value * scale)} {unit}".strip()))
+    if not cards:
+        return ""
+    return '<div class="glance">' + "".join(f"<div><span class=muted>{esc(t)}</span><b>{v}</b></div>"
+                                            for t, v in cards[:12]) + "</div>"
+
+
+def _design_section(page_: _Page, entry: Entry) -> None:
+    d = entry.data
+    cert = d.get("certificate", {}) if isinstance(d.get("certificate"), dict) else {}
+    sigma = d.get("sigma")
+    part = d.get("partition", {}) if isinstance(d.get("partition"), dict) else {}
+    spec_rows = [
+        ("file", esc(entry.rel)),
+        ("format", esc(d.get("format"))),
+        ("LMI region", f"Re z &lt; −σ, σ = {fmt(sigma)}" if sigma is not None else "–"),
+        ("switching partition of the heading",
+         f"{esc(part.get('name', '–'))}, {fmt(part.get('n_regions'))} regions, offset {fmt(part.get('offset'))} rad"),
+        ("objective", esc(d.get("objective", "–"))), ("solver", esc(d.get("solver", "–"))),
+        ("synthesis time [s]", fmt(d.get("synthesis_time_s"))),
+        ("minimum controller rate [Hz]", fmt(d.get("min_rate_hz"))),
+        ("control law", esc(d.get("convention", "–"))),
+        ("sha256 of the specification", f"<code>{esc(d.get('spec_sha256', '–'))}</code>"),
+        ("sha256 of the file's content", f"<code>{esc(d.get('sha256', '–'))}</code>"),
+    ]
+    spec = "".join(f'<tr><th scope="row">{k}</th><td>{v}</td></tr>' for k, v in spec_rows)
+    rows = []
+    for key, must, meaning in _CERTIFICATE_ROWS:
+        if key not in cert:
+            continue
+        value = cert[key]
+        ok = ""
+        if isinstance(value, (int, float)) and value is not None:
+            if must == "> 0":
+                ok = _badge(value > 0, "✓", "✗")
+            elif must == "< 0":
+                ok = _badge(value < 0, "✓", "✗")
+            elif must == "≤ −σ" and sigma is not None:
+                ok = _badge(value <= -float(sigma) + 1e-9, "✓", "✗")
+        rows.append((esc(key), value_html(value), esc(must), ok, esc(meaning)))
+    margins = table(["margin", "value", "must be", "", "what it is"], rows, raw=True,
+                    caption="Every design is certified again, independently, when it is loaded")
+    box = d.get("theta_box")
+    box_html = ""
+    if isinstance(box, list) and box:
+        box_html = "<h3>Scheduling-parameter box</h3>" + table(
+            ["parameter", "lower bound", "upper bound"],
+            [(f"ϑ{i + 1}", *b) for i, b in enumerate(box) if isinstance(b, list) and len(b) == 2],
+            caption="bounds of the quasi-LPV scheduling parameters over which the vertex LMIs hold")
+    gains = []
+    for i, region in enumerate(d.get("regions", []) if isinstance(d.get("regions"), list) else []):
+        if not isinstance(region, dict):
+            continue
+        inner = []
+        for j, K in enumerate(region.get("K", []) if isinstance(region.get("K"), list) else []):
+            inner.append(f"<p>vertex {j + 1}: K =</p>{value_html(K)}")
+        gains.append(f"<details><summary>region {i + 1}: θ ∈ {_interval(region.get('theta_interval'))} rad, "
+                     f"polygon of (sin θ, cos θ) with vertices {_points(region.get('vertices'))}</summary>"
+                     f"{''.join(inner)}</details>")
+    body = (f"<p>{_badge(bool(cert.get('passed')), 'certified', 'NOT certified')} "
+            f"<span class=muted>({esc(entry.rel)})</span></p>"
+            f'<h3>Specification</h3><div class="scroll"><table class="kv"><tbody>{spec}</tbody></table></div>'
+            f"<h3>Certificate margins</h3>{margins}{box_html}"
+            + (f"<h3>Vertex gains (u = sat(uʳ − K e))</h3>{''.join(gains)}" if gains else ""))
+    page_.add(f"design-{len(page_.sections)}", f"Design ({entry.rel})", body, [entry])
+
+
+def _num(v: Any) -> str:
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return f"{0.0 if abs(v) < 1e-12 else v:.4g}".replace("-", "−")
+    return esc(v)
+
+
+def _interval(v: Any) -> str:
+    return f"[{_num(v[0])}, {_num(v[1])}]" if isinstance(v, list) and len(v) == 2 else esc(v)
+
+
+def _points(v: Any) -> str:
+    if not isinstance(v, list):
+        return esc(v)
+    return ", ".join(f"({', '.join(_num(c) for c in p)})" if isinstance(p, list) else esc(p) for p in v)
+
+
+def _robot_section(page_: _Page, params: dict[str, Any], source: str) -> None:
+    rows = [(esc(k), value_html(v), esc(PARAM_DESCRIPTIONS.get(k, ""))) for k, v in params.items()]
+    page_.add("robot", "Robot", table(["parameter", "value", "meaning [unit]"], rows, raw=True,
+                                      caption=f"Table 1 of the paper's names; values from {source}"))
+
+
+def _certified_set_section(page_: _Page, entry: Entry) -> None:
+    d = dict(entry.data)
+    desc = d.pop("description", "")
+    d.pop("X", None)
+    body = (f"<p>{esc(desc)}</p>" if desc else "") + dict_table(d) + "<p class=note>X itself is in the file.</p>"
+    page_.add(f"certified-set-{len(page_.sections)}", f"Certified set ({entry.rel})", body, [entry])
+
+
+def _read_numeric_csv(entry: Entry) -> dict[str, np.ndarray] | None:
+    try:
+        values = np.loadtxt(entry.path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    header = [h.strip() for h in entry.data]
+    if values.shape[1] != len(header) or values.shape[0] < 2:
+        return None
+    return {name: np.ascontiguousarray(values[:, i]) for i, name in enumerate(header)}
+
+
+def _trajectory_section(page_: _Page, entry: Entry, params: dict[str, Any] | None, u_max: float | None) -> bool:
+    cols = _read_numeric_csv(entry)
+    if cols is None:
+        return False
+    n = len(cols["t"])
+    if params and isinstance(params.get("d"), (int, float)):
+        d, d_note = float(params["d"]), f"d = {params['d']:g} m from the robot's parameters"
+    else:
+        d, d_note = 0.089, "d = 0.089 m, the paper's robot: the folder does not record the robot"
+    anim_id = f"anim-{len(page_.animations) + 1}"
+    page_.animations.append({"id": anim_id, **animation_data(cols, d)})
+    decimation = (f"{n:,} samples; each trace drawn with at most {MAX_POINTS:,} points, keeping the smallest and the "
+                  "largest value of every equal stretch of samples (so peaks and saturation show at their true height)"
+                  if n > MAX_POINTS else f"{n:,} samples, all drawn")
+    anim = (f'<div class="anim" id="{anim_id}"><h3>The robot from above</h3>'
+            '<canvas role="img" aria-label="top view of the robot and its reference"></canvas>'
+            '<div class="controls"><button class="play" type="button">play</button>'
+            '<label>speed <select class="speed"><option value="0.5">0.5×</option><option value="1" selected>1×'
+            '</option><option value="2">2×</option><option value="5">5×</option></select></label>'
+            '<input type="range" min="0" value="0" step="1" aria-label="time">'
+            '<label><input type="checkbox" class="follow"> follow the robot</label></div>'
+            '<p class="key"><span><i style="background:var(--des)"></i>desired</span>'
+            '<span><i style="background:var(--ref)"></i>reference model (dashed: its pose)</span>'
+            '<span><i style="background:var(--robot)"></i>robot (chassis, path)</span>'
+            '<span><i style="background:var(--wheel)"></i>wheels</span>'
+            '<span><i style="background:var(--head)"></i>heading</span></p>'
+            f'<output></output><p class=note>{min(n, ANIMATION_FRAMES):,} frames uniform in time; chassis drawn to '
+            f'scale, {esc(d_note)}.</p></div>')
+    body = (f"<p class=note>From <code>{esc(entry.rel)}</code>: {decimation}.</p>"
+            + page_.plot(figure_paths(cols)) + page_.plot(figure_errors(cols))
+            + page_.plot(figure_inputs(cols, u_max)) + anim)
+    page_.add(f"trajectory-{len(page_.sections)}", f"Trajectory ({entry.rel})", body, [entry])
+    return True
+
+
+def _timeseries_section(page_: _Page, entry: Entry) -> bool:
+    cols = _read_numeric_csv(entry)
+    if cols is None:
+        return False
+    names = list(cols)
+    t = cols.pop(names[0])
+    fig = figure_timeseries(f"{entry.rel}", t, cols, label(names[0]) if names[0] != "t" else "t [s]")
+    note = f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum kept).</p>"
+    page_.add(f"series-{len(page_.sections)}", f"Time series ({entry.rel})", note + page_.plot(fig), [entry])
+    return True
+
+
+def _csv_table(entry: Entry) -> str:
+    try:
+        with entry.path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, [])
+            rows = []
+            total = 0
+            for row in reader:
+                total += 1
+                if len(rows) < _MAX_TABLE_ROWS:
+                    rows.append([_number_or_text(c) for c in row])
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        return f"<p class=note>cannot read {esc(entry.rel)}: {esc(exc)}</p>"
+    more = f"<p class=note>first {_MAX_TABLE_ROWS} of {total:,} rows</p>" if total > _MAX_TABLE_ROWS else ""
+    return table([label(h) for h in header], rows) + more
+
+
+def _number_or_text(cell: str) -> Any:
+    if cell == "":
+        return None
+    try:
+        return int(cell)
+    except ValueError:
+        try:
+            return float(cell)
+        except ValueError:
+            return cell
+
+
+def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -> None:
+    from ..studies.campaign import load_results  # the reader of the campaign's own chunk files
+
+    table_ = load_results(contents.root)
+    runs = contents.of("campaign_runs")
+    if table_.num_rows == 0:
+        page_.add("campaign", "Campaign", "<p>No finished runs yet (runs/ is empty).</p>", runs)
+        return
+    cols = {name: np.asarray(table_.column(name).to_numpy(zero_copy_only=False)) for name in table_.column_names}
+    spec = next((e.data for e in contents.of("campaign_spec") if isinstance(e.data, dict)), {})
+    threshold = spec.get("success_threshold_m")
+    success = cols["success"].astype(bool)
+    head = (f"<p><b>{success.sum():,}</b> of <b>{success.size:,}</b> runs succeeded "
+            f"({fmt(float(success.mean()))})" + (f", success: final position error &lt; {fmt(threshold)} m"
+                                                 if threshold is not None else "")
+            + f"; {esc(spec.get('runs', '?'))} runs in the spec.</p>")
+    groups = []
+    names = {"uncertainty_level": "parameter spread", "noise_level": "noise level", "rate_hz": "controller rate [Hz]",
+             "delay_samples": "input delay [samples]", "trajectory": "trajectory"}
+    for factor, title in names.items():
+        if factor in cols:
+            levels = np.unique(cols[factor])
+            groups.append((title, [(f"{v:g}", int(success[cols[factor] == v].sum()), int(np.sum(cols[factor] == v)))
+                                   for v in levels]))
+    if "fault_wheel" in cols:
+        faulty = cols["fault_wheel"] >= 0
+        groups.append(("wheel fault", [(name, int(success[mask].sum()), int(mask.sum()))
+                                       for name, mask in (("none", ~faulty), ("faulty", faulty)) if mask.any()]))
+    order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))[:10]
+    shown = [c for c in ("run", "seed", "trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples",
+                         "fault_wheel", "fault_gain", "fault_time_s", "final_position_error_m", "rms_position_error_m",
+                         "time_in_saturation_s", "status") if c in cols]
+    rows = []
+    for k in order:
+        command = f"omnilpv campaign rerun {shlex.quote(folder_arg)} --run {int(cols['run'][k])}"
+        cells = [_cell_value(cols[c][k]) for c in shown]
+        rows.append([fmt(v) for v in cells] + [f'<code class="cmd">{esc(command)}</code> '
+                                               f'<button type="button" class="copy" data-text="{esc(command)}">copy'
+                                               "</button>"])
+    worst = table([label(c) for c in shown] + ["reproduce it (copy, paste in a shell)"], rows, raw=True,
+                  caption="The 10 runs of largest final position error (NaN: diverged), worst first")
+    body = (head + page_.plot(figure_distributions(cols, threshold)) + page_.plot(figure_success_by_factor(groups))
+            + "<h3>The worst runs</h3>" + worst
+            + "<p class=note>A rerun draws the run's inputs again from its seed and writes its figures under "
+              "<code>reruns/</code>; a report made afterwards shows them.</p>")
+    page_.add("campaign", "Campaign", body, runs + contents.of("campaign_spec"))
+
+
+def _cell_value(v: Any) -> Any:
+    if isinstance(v, (np.bool_, bool)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
+
+
+def _figures_section(page_: _Page, contents: FolderContents) -> None:
+    stems: dict[str, dict[str, Entry]] = {}
+    for e in contents.of("png", "svg", "gif"):
+        stems.setdefault(e.rel.rsplit(".", 1)[0], {})[e.kind] = e
+    used = 0
+    parts, skipped = [], []
+    for i, (stem, kinds) in enumerate(stems.items()):
+        body, chosen = None, None
+        svg = kinds.get("svg")
+        if svg is not None and svg.size <= _MAX_SVG_BYTES and used + svg.size <= _FIGURE_BUDGET_BYTES:
+            try:
+                body = inline_svg(svg.path.read_text(encoding="utf-8"), f"fig{i}")
+            except (OSError, UnicodeDecodeError):
+                body = None
+            chosen = svg if body else None
+        for kind, mime in (("png", "image/png"), ("gif", "image/gif"), ("svg", "image/svg+xml")):
+            entry = kinds.get(kind)
+            if body is not None or entry is None:
+                continue
+            if kind == "svg" and entry.size > _MAX_SVG_BYTES:
+                continue
+            if used + entry.size * 4 // 3 > _FIGURE_BUDGET_BYTES:
+                continue
+            try:
+                payload = entry.path.read_bytes()
+            except OSError:
+                continue
+            if kind == "svg":
+                continue  # an SVG refused inline (scripts, outside references) is not embedded at all
+            body = f'<img alt="{esc(stem)}" src="{data_uri(payload, mime)}">'
+            chosen = entry
+        if body is None or chosen is None:
+            skipped.extend(kinds.values())
+            continue
+        used += len(body)
+        others = ", ".join(e.rel for e in kinds.values() if e is not chosen)
+        parts.append(figure_html(f"{chosen.rel}" + (f" (also {others})" if others else ""), body))
+        for e in kinds.values():
+            page_.shown.setdefault(e.rel, "Figures")
+    if skipped:
+        parts.append("<p class=note>Not embedded (over the report's size budget of "
+                     f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside references): "
+                     + ", ".join(esc(e.rel) for e in skipped) + "</p>")
+    if parts:
+        page_.add("figures", "Figures of the folder", "".join(parts))
+
+
+def _files_section(page_: _Page, contents: FolderContents) -> None:
+    rows = [(esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size), esc(page_.shown.get(e.rel, e.note or "listed only")))
+            for e in contents.entries]
+    page_.add("files", "Files", table(["file", "kind", "bytes", "shown in"], rows, raw=True))
+
+
+def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple[Path, ...] = ()) -> str:
+    """The HTML report of an output folder, as text.
+
+    Parameters
+    ----------
+    folder : path
+        A folder written by ``omnilpv`` (``reproduce``, ``run``, ``simulate``, ``campaign``,
+        ``saturation-study``, or any with the same kinds of file).
+    title : str, optional
+        The page's title (default: the folder's name).
+    exclude : tuple of paths
+        Files to leave out (the report itself when it is written inside the folder).
+
+    Raises
+    ------
+    ConfigError
+        When ``folder`` is not a folder.
+    """
+    import plotly.offline  # the bundled plotly.js, embedded whole: the report works offline
+
+    contents = scan_folder(folder, exclude=exclude)
+    folder_arg = str(Path(folder).resolve())
+    page_ = _Page()
+    params, params_source = _find_params(contents)
+    u_max = _find_u_max(contents, params)
+    for entry in contents.of("design"):
+        _design_section(page_, entry)
+    if params is not None:
+        _robot_section(page_, params, params_source)
+    for entry in contents.of("certified_set"):
+        _certified_set_section(page_, entry)
+    for entry in contents.of("trajectory"):
+        if not _trajectory_section(page_, entry, params, u_max):
+            page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
+    if contents.campaign:
+        _campaign_section(page_, contents, folder_arg)
+    for entry in contents.of("json", "campaign_spec"):
+        if contents.campaign and entry.kind == "campaign_spec":
+            body = "<details><summary>the campaign's specification</summary>" + dict_table(entry.data) + "</details>"
+        else:
+            body = value_html(entry.data) if not isinstance(entry.data, dict) else dict_table(entry.data)
+        page_.add(f"results-{len(page_.sections)}", f"Results ({entry.rel})", body, [entry])
+    csv_stems = {e.rel.rsplit(".", 1)[0] for e in contents.of("table", "timeseries", "trajectory")}
+    for entry in contents.of("timeseries"):
+        if not _timeseries_section(page_, entry):
+            page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
+    for entry in contents.of("table"):
+        page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
+    for entry in contents.of("markdown"):
+        if entry.rel.rsplit(".", 1)[0] in csv_stems:
+            page_.shown.setdefault(entry.rel, "the table of the CSV of the same name")
+            continue
+        try:
+            text = entry.path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError):
+            continue
+        page_.add(f"text-{len(page_.sections)}", f"Notes ({entry.rel})", f"<pre>{esc(text)}</pre>", [entry])
+    _figures_section(page_, contents)
+    _files_section(page_, contents)
+
+    name = title or f"omnilpv report: {contents.root.resolve().name}"
+    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    kind = ("robustness campaign" if contents.campaign else
+            "design and closed-loop run" if contents.of("design") and contents.of("trajectory") else
+            "closed-loop run" if contents.of("trajectory") else "results")
+    header = (f"<header><h1>{esc(name)}</h1><p class=muted>{esc(kind)} · folder <code>{esc(folder_arg)}</code> · "
+              f"{len(contents.entries)} files · made {now} by omnilpv {esc(__version__)}; "
+              "works offline, nothing outside this file is used.</p>" + _glance(contents) + "</header>")
+    sections = "".join(f'<section id="{esc(a)}"><h2>{esc(t)}</h2>{b}</section>' for a, t, b in page_.sections)
+    footer = ("<footer><p class=muted>Rotondo, Nejjari, Puig: model reference switching quasi-LPV control of a "
+              "four-wheeled omnidirectional robot. Figure numbers are the paper's.</p></footer>")
+    nav = [(a, t.split(" (")[0]) for a, t, _ in page_.sections]
+    return page(title=name, nav=nav, body=header + f"<main>{sections}</main>" + footer, figures=page_.figures,
+                animations=page_.animations, plotly_js=plotly.offline.get_plotlyjs(),
+                generator=f"omnilpv {__version__}")
+
+
+def report_path(folder: str | Path, out: str | Path | None) -> Path:
+    """Where the report goes (``folder/report.html`` by default), checked before any work.
+
+    Raises
+    ------
+    ConfigError
+        When the target exists and is not a regular file, or its folder does not exist.
+    """
+    if not Path(folder).is_dir():
+        raise ConfigError(f"report: {str(folder)!r} is not a folder (give an output folder written by omnilpv)")
+    target = Path(folder) / REPORT_NAME if out is None else Path(out)
+    if target.exists() and not target.is_file():
+        raise ConfigError(f"--out {str(target)!r} exists and is not a regular file: name a file to write")
+    if target.is_symlink():
+        raise ConfigError(f"--out {str(target)!r} is a symbolic link: name a regular file to write")
+    if out is not None and not target.parent.is_dir():
+        raise ConfigError(f"--out {str(target)!r}: its folder {str(target.parent)!r} does not exist")
+    return target
+
+
+def write_report(folder: str | Path, out: str | Path | None = None, *, title: str | None = None) -> Path:
+    """Write the report of ``folder`` (atomically) to ``out``, by default ``folder/report.html``; returns its path."""
+    target = report_path(folder, out)
+    text = build_report(folder, title=title, exclude=(target,))
+    return write_text(target, text)
