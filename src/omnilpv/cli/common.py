@@ -9,11 +9,12 @@ from typing import Any, Sequence
 
 from ..control.design import Design
 from ..errors import ConfigError
-from ..io import write_json
+from ..io import check_output_file, output_folder, write_json
 from ..robot.params import RobotParams
-from ..robot.trajectory import Circle
+from ..robot.trajectory import MAX_LENGTH, MAX_TIME, MIN_PERIOD, Circle
 from ..sim.plots import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
-from ..studies.experiment import Experiment
+from ..studies.experiment import Experiment, check_fields, parse_partition
+from ..validate import number
 
 DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost",
                    "saturation": "ignore"}
@@ -65,10 +66,15 @@ def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: 
             raise ConfigError(f"--config replaces {', '.join(mixed)}: put those values in the config file")
         return Experiment.from_toml(args.config)
     opt = lambda name, defaults: defaults[name] if getattr(args, name, None) is None else getattr(args, name)  # noqa: E731
+    # the options are checked here, by their names, before anything is read or designed
+    check_fields({name: getattr(args, name, None) for name in ("sigma", "duration", "rate")}, lambda k: f"--{k}")
+    if with_sim:
+        check_fields({"duration": opt("duration", SIM_DEFAULTS), "rate": opt("rate", SIM_DEFAULTS)},
+                     lambda k: f"--{k}")
+        number("--radius", opt("radius", SIM_DEFAULTS), minimum=0.0, exclusive=True, maximum=MAX_LENGTH, unit="m")
+        number("--period", opt("period", SIM_DEFAULTS), minimum=MIN_PERIOD, maximum=MAX_TIME, unit="s")
+    partition = parse_partition(opt("partition", DESIGN_DEFAULTS), "--partition")
     params = RobotParams.paper() if getattr(args, "params", None) is None else RobotParams.from_toml(args.params)
-    partition: Any = opt("partition", DESIGN_DEFAULTS)
-    if isinstance(partition, str) and partition.isdigit():
-        partition = int(partition)
     kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", DESIGN_DEFAULTS), partition=partition,
                               objective=opt("objective", DESIGN_DEFAULTS),
                               saturation=opt("saturation", DESIGN_DEFAULTS))
@@ -77,6 +83,23 @@ def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: 
                   duration=opt("duration", SIM_DEFAULTS), rate=opt("rate", SIM_DEFAULTS),
                   source="command line")
     return Experiment(**kw)
+
+
+def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  # type: ignore[no-untyped-def]
+    """:func:`omnilpv.io.output_folder` for ``--out``: checked, locked and given a manifest before long work.
+
+    ``inputs``: the files the results depend on (``config=``, ``design=``, ``spec=``), hashed in the manifest.
+    """
+    return output_folder(args.out, command=command, argv=getattr(args, "cli_argv", None),
+                         inputs={k: v for k, v in inputs.items() if v is not None})
+
+
+def check_design_outputs(path: str | Path, saturation: str) -> Path:
+    """Check ``--out`` of a design file (and the certified set beside it) before designing."""
+    out = check_output_file(path)
+    if saturation != "ignore":
+        check_output_file(out.with_name("certified_set.json"), what="--out (its certified_set.json)")
+    return out
 
 
 def save_design(d: Design, path: Path) -> None:

@@ -7,6 +7,7 @@ transcribed positive sign would make a short-circuited robot speed up on its own
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
@@ -15,11 +16,22 @@ from ..errors import ConfigError
 from ..io import read_toml
 from ..validate import number
 
-__all__ = ["RobotParams", "Coefficients"]
+__all__ = ["RobotParams", "Coefficients", "LIMITS"]
 
 # Fields that are physical magnitudes and must be strictly positive.
 _POSITIVE = ("Kt", "l", "r", "R", "M", "d", "J", "u_max")
 # The others (friction coefficients) may be zero (an ideal robot), never negative.
+
+#: Physical ranges ``[minimum, maximum]`` of every field: from a palm-sized robot of ten
+#: grams to a platform of a hundred tonnes, with room on both sides (friction may be zero:
+#: an ideal robot). Beyond them the coefficients under (6) span so many decades that the
+#: LMIs are numerically meaningless (``M = 1e-308`` makes ``b`` overflow), so such values
+#: are refused here, by name, instead of failing in the solver.
+LIMITS: dict[str, tuple[float, float]] = {
+    "Kt": (1e-5, 10.0), "l": (1e-2, 1e3), "r": (1e-3, 10.0), "R": (1e-4, 1e4), "M": (1e-2, 1e5),
+    "d": (1e-3, 100.0), "J": (1e-7, 1e6), "Bv": (0.0, 1e5), "Bvn": (0.0, 1e5), "Bw": (0.0, 1e5),
+    "Cv": (0.0, 1e6), "Cvn": (0.0, 1e6), "Cw": (0.0, 1e6), "u_max": (1e-2, 1e4),
+}
 
 _DESCRIPTIONS = {
     "Kt": "motor torque constant [V s/rad]",
@@ -124,9 +136,18 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             # positive magnitudes; friction may be zero (an ideal robot) but never negative
-            value = number(f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]})", getattr(self, f.name),
-                           minimum=0.0, exclusive=f.name in _POSITIVE)
+            lo, hi = LIMITS[f.name]
+            what = f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]})"
+            value = number(what, getattr(self, f.name), minimum=0.0, exclusive=f.name in _POSITIVE)
+            if not lo <= value <= hi:
+                raise ConfigError(f"{what} must be in [{lo:g}, {hi:g}] (a physical robot in SI units), "
+                                  f"got {value!r}")
             object.__setattr__(self, f.name, value)
+        co = self.coefficients()
+        if not all(math.isfinite(c) for c in co.as_array()) or co.omega_bar > 1e6:
+            raise ConfigError("robot parameters: these values give model coefficients beyond a physical robot "
+                              f"(A33 = {co.A33:g}, b3 = {co.b3:g}, top angular speed {co.omega_bar:g} rad/s): "
+                              "check the units of Table 1 (SI: kg, m, ohm, V s/rad)")
 
     @classmethod
     def paper(cls) -> "RobotParams":

@@ -12,7 +12,6 @@ arrays of shape ``(3,) + t.shape``; that is all the feedforward (23)-(26) needs.
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..io import read_csv
 from ..validate import number, state_vector
 
 __all__ = [
@@ -30,19 +30,86 @@ __all__ = [
 ]
 
 
-def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False) -> float:
-    return number(f"{owner}: {name}", value, minimum=0.0 if positive else None, exclusive=positive)
+# Magnitudes of a path: far beyond any robot's, small enough that sums and squares of them
+# stay finite in float64 (a radius of 1e308 squared is inf, a period of 5e-324 makes 2 pi / T inf).
+MAX_LENGTH = 1e6  # [m] a coordinate, a radius, a side
+MAX_SPEED = 1e3  # [m/s]
+MIN_PERIOD, MAX_TIME = 1e-3, 1e7  # [s]
+MAX_ANGLE = 1e6  # [rad]
+MAX_TURN_RATE = 1e4  # [rad/s]
+
+
+def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False, limit: float | None = None,
+                   unit: str = "") -> float:
+    """A finite number; ``positive``: in ``(0, limit]``, otherwise in ``[-limit, limit]``."""
+    if limit is None:
+        return number(f"{owner}: {name}", value, minimum=0.0 if positive else None, exclusive=positive, unit=unit)
+    if positive:
+        return number(f"{owner}: {name}", value, minimum=0.0, exclusive=True, maximum=limit, unit=unit)
+    return number(f"{owner}: {name}", value, minimum=-limit, maximum=limit, unit=unit)
+
+
+def _period(owner: str, name: str, value: Any) -> float:
+    return number(f"{owner}: {name}", value, minimum=MIN_PERIOD, maximum=MAX_TIME, unit="s")
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _point(owner: str, name: str, value: Any) -> tuple[float, float]:
     """Two finite numbers, e.g. a centre [m]."""
-    try:
-        pair = tuple(value)
-    except TypeError:
-        pair = ()
+    pair = tuple(value) if isinstance(value, (list, tuple, np.ndarray)) else ()
     if len(pair) != 2:
-        raise ConfigError(f"{owner}: {name} must be two numbers [m], got {value!r}")
-    return (_finite_number(owner, name, pair[0]), _finite_number(owner, name, pair[1]))
+        raise ConfigError(f"{owner}: {name} must be two numbers [m], got {_short(value)}")
+    return (_finite_number(owner, name, pair[0], limit=MAX_LENGTH, unit="m"),
+            _finite_number(owner, name, pair[1], limit=MAX_LENGTH, unit="m"))
+
+
+def _pairs(owner: str, name: str, value: Any) -> np.ndarray:
+    """A list of ``[x, y]`` pairs of finite numbers within ``MAX_LENGTH`` [m], as a ``(k, 2)`` array."""
+    rows = value.tolist() if isinstance(value, np.ndarray) else value
+    if not isinstance(rows, (list, tuple)):
+        raise ConfigError(f"{owner}: {name} must be a list of [x, y] pairs [m], got {_short(value)}")
+    for k, row in enumerate(rows):
+        if not isinstance(row, (list, tuple)) or len(row) != 2 or not all(_is_real(v) for v in row):
+            raise ConfigError(f"{owner}: {name}[{k}] must be an [x, y] pair of numbers [m], got {_short(row)}")
+        if not all(math.isfinite(v) and abs(v) <= MAX_LENGTH for v in row):
+            raise ConfigError(f"{owner}: {name}[{k}] must be finite numbers in [-{MAX_LENGTH:g}, {MAX_LENGTH:g}] m, "
+                              f"got {_short(row)}")
+    return np.array(rows, dtype=float).reshape(-1, 2)
+
+
+def _times(owner: str, name: str, value: Any) -> np.ndarray:
+    """A list of finite numbers within ``[-MAX_TIME, MAX_TIME]`` [s]."""
+    items = value.tolist() if isinstance(value, np.ndarray) else value
+    if not isinstance(items, (list, tuple)) or not all(_is_real(v) for v in items):
+        raise ConfigError(f"{owner}: {name} must be a list of numbers [s], got {_short(value)}")
+    for v in items:
+        number(f"{owner}: {name}", v, minimum=-MAX_TIME, maximum=MAX_TIME, unit="s")
+    return np.array(items, dtype=float)
+
+
+def _boolean(owner: str, name: str, value: Any) -> bool:
+    # not bool(value): "no" is a true string, and a TOML `closed = "no"` must not close the path
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigError(f"{owner}: {name} must be true or false, got {_short(value)}")
+    return bool(value)
+
+
+def _numerical(owner: str, action: str, call: Any) -> Any:
+    """Run a SciPy fit; its numerical failures become a :class:`ConfigError` naming the path."""
+    try:
+        with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+            return call()
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        raise ConfigError(f"{owner}: {action} failed ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+                          "check that the points are distinct, finite and of moderate size") from None
 
 
 def is_file_name(value: Any) -> bool:
@@ -70,7 +137,7 @@ class ConstantHeading(Heading):
     value: float = 0.0
 
     def __post_init__(self) -> None:
-        _finite_number("ConstantHeading", "value", self.value)
+        _finite_number("heading", "value", self.value, limit=MAX_ANGLE, unit="rad")
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         z = np.zeros_like(t)
@@ -88,8 +155,8 @@ class RateHeading(Heading):
     rate: float = 0.0
 
     def __post_init__(self) -> None:
-        _finite_number("RateHeading", "initial", self.initial)
-        _finite_number("RateHeading", "rate", self.rate)
+        _finite_number("heading 'rate'", "initial", self.initial, limit=MAX_ANGLE, unit="rad")
+        _finite_number("heading 'rate'", "rate", self.rate, limit=MAX_TURN_RATE, unit="rad/s")
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         z = np.zeros_like(t)
@@ -108,9 +175,9 @@ class SineHeading(Heading):
     period: float = 10.0
 
     def __post_init__(self) -> None:
-        _finite_number("SineHeading", "mean", self.mean)
-        _finite_number("SineHeading", "amplitude", self.amplitude)
-        _finite_number("SineHeading", "period", self.period, positive=True)
+        _finite_number("heading 'sine'", "mean", self.mean, limit=MAX_ANGLE, unit="rad")
+        _finite_number("heading 'sine'", "amplitude", self.amplitude, limit=MAX_ANGLE, unit="rad")
+        _period("heading 'sine'", "period", self.period)
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         w = 2 * math.pi / self.period
@@ -131,6 +198,10 @@ class TangentHeading(Heading):
 
     offset: float = 0.0
     min_speed: float = 1e-6
+
+    def __post_init__(self) -> None:
+        _finite_number("heading 'tangent'", "offset", self.offset, limit=MAX_ANGLE, unit="rad")
+        _finite_number("heading 'tangent'", "min_speed", self.min_speed, positive=True, limit=MAX_SPEED, unit="m/s")
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         vx, vy = d1
@@ -246,13 +317,13 @@ class Circle(PlanarPath):
     heading: Any = None
 
     def __post_init__(self) -> None:
-        _finite_number("Circle", "radius", self.radius, positive=True)
-        _finite_number("Circle", "period", self.period, positive=True)
-        _finite_number("Circle", "heading_offset", self.heading_offset)
-        if not isinstance(self.clockwise, bool):
-            raise ConfigError(f"Circle: clockwise must be true or false, got {self.clockwise!r}")
+        owner = "trajectory 'circle'"
+        _finite_number(owner, "radius", self.radius, positive=True, limit=MAX_LENGTH, unit="m")
+        _period(owner, "period", self.period)
+        _finite_number(owner, "heading_offset", self.heading_offset, limit=MAX_ANGLE, unit="rad")
+        object.__setattr__(self, "clockwise", _boolean(owner, "clockwise", self.clockwise))
         heading = (RateHeading(self.heading_offset, self.angular_rate) if self.heading is None
-                   else parse_heading(self.heading, owner="Circle"))
+                   else parse_heading(self.heading, owner=owner))
         object.__setattr__(self, "heading", heading)
 
     @property
@@ -262,11 +333,16 @@ class Circle(PlanarPath):
 
     def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         w, rho = self.angular_rate, self.radius
-        s, c = np.sin(w * t), np.cos(w * t)
-        return (np.stack([rho * c, rho * s]),  # (14), (15)
-                np.stack([-rho * w * s, rho * w * c]),  # (17), (18)
-                np.stack([-rho * w**2 * c, -rho * w**2 * s]),  # (20), (21)
-                np.stack([rho * w**3 * s, -rho * w**3 * c]))
+        wt = w * t
+        s, c = np.sin(wt), np.cos(wt)
+        # written into one array: simulate() samples the path at every controller sample, and
+        # a temporary per product and per stack cost more than the sines (same numbers)
+        out = np.empty((4, 2) + np.shape(t))
+        np.multiply(rho, c, out=out[0, 0, ...]), np.multiply(rho, s, out=out[0, 1, ...])  # (14), (15)
+        np.multiply(-rho * w, s, out=out[1, 0, ...]), np.multiply(rho * w, c, out=out[1, 1, ...])  # (17), (18)
+        np.multiply(-rho * w**2, c, out=out[2, 0, ...]), np.multiply(-rho * w**2, s, out=out[2, 1, ...])  # (20), (21)
+        np.multiply(rho * w**3, s, out=out[3, 0, ...]), np.multiply(-rho * w**3, c, out=out[3, 1, ...])
+        return out[0], out[1], out[2], out[3]
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "circle", "radius": self.radius, "period": self.period, "clockwise": self.clockwise,
@@ -284,11 +360,12 @@ class Lemniscate(PlanarPath):
     heading: Any = 0.0
 
     def __post_init__(self) -> None:
-        _finite_number("Lemniscate", "a", self.a, positive=True)
-        _finite_number("Lemniscate", "b", self.b, positive=True)
-        _finite_number("Lemniscate", "period", self.period, positive=True)
-        object.__setattr__(self, "center", _point("Lemniscate", "center", self.center))
-        object.__setattr__(self, "heading", parse_heading(self.heading, owner="Lemniscate"))
+        owner = "trajectory 'lemniscate'"
+        _finite_number(owner, "a", self.a, positive=True, limit=MAX_LENGTH, unit="m")
+        _finite_number(owner, "b", self.b, positive=True, limit=MAX_LENGTH, unit="m")
+        _period(owner, "period", self.period)
+        object.__setattr__(self, "center", _point(owner, "center", self.center))
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner=owner))
 
     def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         w, a, h = 2 * math.pi / self.period, self.a, self.b / 2.0
@@ -337,38 +414,43 @@ class WaypointSpline(PlanarPath):
     def __post_init__(self) -> None:
         from scipy.interpolate import CubicSpline
 
-        pts = np.asarray(self.waypoints, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 2 or pts.shape[0] < (3 if self.closed else 2):
-            raise ConfigError(f"WaypointSpline: waypoints must be a list of at least {3 if self.closed else 2} "
-                              f"[x, y] pairs, got shape {pts.shape}")
-        if not np.all(np.isfinite(pts)):
-            raise ConfigError("WaypointSpline: waypoints must be finite numbers")
-        if self.boundary not in ("clamped", "natural"):
-            raise ConfigError(f"WaypointSpline: boundary must be 'clamped' or 'natural', got {self.boundary!r}")
-        if self.closed:
+        owner = "trajectory 'waypoints'"
+        pts = _pairs(owner, "waypoints", self.waypoints)
+        closed = _boolean(owner, "closed", self.closed)
+        object.__setattr__(self, "closed", closed)
+        if pts.shape[0] < (3 if closed else 2):
+            raise ConfigError(f"{owner}: waypoints must be a list of at least {3 if closed else 2} "
+                              f"[x, y] pairs, got {pts.shape[0]}")
+        if not isinstance(self.boundary, str) or self.boundary not in ("clamped", "natural"):
+            raise ConfigError(f"{owner}: boundary must be 'clamped' or 'natural', got {_short(self.boundary)}")
+        if closed:
             pts = np.vstack([pts, pts[:1]]) if not np.allclose(pts[0], pts[-1]) else pts
         chords = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if np.any(chords <= 1e-9):
             k = int(np.flatnonzero(chords <= 1e-9)[0])
-            raise ConfigError(f"WaypointSpline: waypoints {k} and {k + 1} coincide; the path's derivatives "
+            raise ConfigError(f"{owner}: waypoints {k} and {k + 1} coincide; the path's derivatives "
                               "would not exist there: remove the duplicate")
         if self.times is None:
-            speed = _finite_number("WaypointSpline", "speed", self.speed, positive=True)
+            speed = _finite_number(owner, "speed", self.speed, positive=True, limit=MAX_SPEED, unit="m/s")
             times = np.concatenate([[0.0], np.cumsum(chords) / speed])
         else:
-            times = np.asarray(self.times, dtype=float)
-            if self.closed and times.shape[0] == pts.shape[0] - 1:
-                raise ConfigError("WaypointSpline: a closed path needs one more time than waypoints (the return)")
-            if times.shape != (pts.shape[0],) or not np.all(np.isfinite(times)):
-                raise ConfigError(f"WaypointSpline: times must be {pts.shape[0]} finite numbers, got {self.times!r}")
+            times = _times(owner, "times", self.times)
+            if closed and times.shape[0] == pts.shape[0] - 1:
+                raise ConfigError(f"{owner}: a closed path needs one more time than waypoints (the return)")
+            if times.shape != (pts.shape[0],):
+                raise ConfigError(f"{owner}: times must be {pts.shape[0]} numbers (one per waypoint"
+                                  f"{', and the return' if closed else ''}), got {times.shape[0]}")
             if np.any(np.diff(times) <= 0):
-                raise ConfigError("WaypointSpline: times must be strictly increasing")
+                raise ConfigError(f"{owner}: times must be strictly increasing")
+        if times[-1] - times[0] > MAX_TIME:
+            raise ConfigError(f"{owner}: the path lasts {times[-1] - times[0]:g} s, more than {MAX_TIME:g} s")
         bc = "periodic" if self.closed else self.boundary
-        spline = CubicSpline(times, pts, axis=0, bc_type=bc)
+        spline = _numerical(owner, "the spline through the waypoints",
+                            lambda: CubicSpline(times, pts, axis=0, bc_type=bc))
         object.__setattr__(self, "waypoints", pts)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "_spline", spline)
-        object.__setattr__(self, "heading", parse_heading(self.heading, owner="WaypointSpline"))
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner=owner))
 
     @property
     def duration(self) -> float:
@@ -444,13 +526,15 @@ class RoundedRectangle(PlanarPath):
     heading: Any = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("width", "height", "corner_radius", "speed"):
-            _finite_number("RoundedRectangle", name, getattr(self, name), positive=True)
+        owner = "trajectory 'rectangle'"
+        for name in ("width", "height", "corner_radius"):
+            _finite_number(owner, name, getattr(self, name), positive=True, limit=MAX_LENGTH, unit="m")
+        _finite_number(owner, "speed", self.speed, positive=True, limit=MAX_SPEED, unit="m/s")
         if 2 * self.corner_radius > min(self.width, self.height):
-            raise ConfigError(f"RoundedRectangle: corner_radius must be at most half the shorter side "
+            raise ConfigError(f"{owner}: corner_radius must be at most half the shorter side "
                               f"({min(self.width, self.height) / 2:g} m), got {self.corner_radius!r}")
-        object.__setattr__(self, "center", _point("RoundedRectangle", "center", self.center))
-        object.__setattr__(self, "heading", parse_heading(self.heading, owner="RoundedRectangle"))
+        object.__setattr__(self, "center", _point(owner, "center", self.center))
+        object.__setattr__(self, "heading", parse_heading(self.heading, owner=owner))
 
     @property
     def corner_length(self) -> float:
@@ -538,18 +622,11 @@ class CsvTrajectory(PlanarPath):
     def __post_init__(self) -> None:
         from scipy.interpolate import make_smoothing_spline
 
+        owner = "trajectory 'csv'"
         if not is_file_name(self.path):
-            raise ConfigError(f"CsvTrajectory: path must be a file name (str or path, no NUL), got {self.path!r}")
+            raise ConfigError(f"{owner}: path must be a file name (str or path, no NUL), got {_short(self.path)}")
         path = Path(self.path)
-        try:
-            with path.open(newline="", encoding="utf-8") as fh:
-                rows = list(csv.reader(fh))
-        except FileNotFoundError:
-            raise ConfigError(f"trajectory CSV {str(path)!r} does not exist") from None
-        except UnicodeDecodeError as exc:
-            raise ConfigError(f"trajectory CSV {str(path)!r} is not UTF-8 text: {exc}") from None
-        except OSError as exc:
-            raise ConfigError(f"trajectory CSV {str(path)!r} cannot be read: {exc}") from None
+        rows = read_csv(path, "trajectory CSV")
         if not rows:
             raise ConfigError(f"trajectory CSV {str(path)!r} is empty")
         header = [h.strip() for h in rows[0]]
@@ -572,22 +649,24 @@ class CsvTrajectory(PlanarPath):
         if not np.all(np.isfinite(arr)):
             bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0]) + 2
             raise ConfigError(f"trajectory CSV {str(path)!r}, line {bad}: NaN or infinite value")
+        if np.any(np.abs(arr) > MAX_LENGTH) or arr[-1, 0] - arr[0, 0] > MAX_TIME:
+            raise ConfigError(f"trajectory CSV {str(path)!r}: values beyond {MAX_LENGTH:g} (m, s or rad) "
+                              f"or a time span beyond {MAX_TIME:g} s")
         t = arr[:, 0]
         if np.any(np.diff(t) <= 0):
             bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
             raise ConfigError(f"trajectory CSV {str(path)!r}, line {bad}: time must be strictly increasing")
         if self.smoothing is not None:
-            _finite_number("CsvTrajectory", "smoothing", self.smoothing)
-            if self.smoothing < 0:
-                raise ConfigError(f"CsvTrajectory: smoothing must be >= 0, got {self.smoothing!r}")
+            number(f"{owner}: smoothing", self.smoothing, minimum=0.0, maximum=1e12)
         names = list(cols)
-        splines = {name: make_smoothing_spline(t, arr[:, names.index(name)] if name != "theta"
-                                               else np.unwrap(arr[:, names.index(name)]), lam=self.smoothing)
+        splines = {name: _numerical(owner, f"the smoothing spline of column {name!r}", lambda name=name: (
+            make_smoothing_spline(t, arr[:, names.index(name)] if name != "theta"
+                                  else np.unwrap(arr[:, names.index(name)]), lam=self.smoothing)))
                    for name in names[1:]}
         object.__setattr__(self, "_splines", splines)
         object.__setattr__(self, "_range", (float(t[0]), float(t[-1])))
         heading = (_SplineHeading(splines["theta"], self._range) if "theta" in splines
-                   else parse_heading(self.heading, owner="CsvTrajectory"))
+                   else parse_heading(self.heading, owner=owner))
         object.__setattr__(self, "heading", heading)
 
     @property
@@ -643,8 +722,8 @@ class JoinedTrajectory(Trajectory):
     join_time: float
 
     def __post_init__(self) -> None:
-        q = state_vector("JoinedTrajectory: start_state", self.start_state)
-        _finite_number("JoinedTrajectory", "join_time", self.join_time, positive=True)
+        q = state_vector("joined trajectory: start_state", self.start_state)
+        number("joined trajectory: join_time", self.join_time, minimum=MIN_PERIOD, maximum=MAX_TIME, unit="s")
         object.__setattr__(self, "start_state", q)
 
     @property

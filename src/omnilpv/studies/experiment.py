@@ -36,10 +36,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..control.design import design, make_partition
+from ..control.design import design
 from ..control.saturation import saturation_design
 from ..errors import ConfigError
 from ..io import read_toml
+from ..lpv.regions import CirclePartition
 from ..robot.feasibility import TrajectoryCheck, check_trajectory
 from ..robot.params import RobotParams
 from ..robot.trajectory import (
@@ -51,10 +52,25 @@ from ..robot.trajectory import (
     WaypointSpline,
     is_file_name,
 )
-from ..sim.simulate import simulate
+from ..sim.simulate import MAX_SAMPLES, simulate
 from ..validate import number, state_vector
 
-__all__ = ["Experiment", "trajectory_from_dict"]
+__all__ = ["Experiment", "trajectory_from_dict", "LIMITS", "MAX_SECTORS", "check_fields", "parse_partition"]
+
+#: Physical ranges of an experiment's numbers, ``name: (minimum, minimum excluded, maximum, unit)``.
+#: Far wider than any omnidirectional robot needs, narrow enough that the LMIs and the
+#: simulation stay well scaled: beyond them the solver or the kernel fails, so they are
+#: refused here, naming the field (a decay rate of 1e308 is no design, it is a typo).
+LIMITS: dict[str, tuple[float, bool, float, str]] = {
+    "sigma": (0.0, False, 1000.0, "1/s"),
+    "omega_max": (0.0, True, 1000.0, "rad/s"),
+    "heading_spread": (0.0, True, math.pi, "rad"),
+    "omega_spread": (0.0, True, 1000.0, "rad/s"),
+    "duration": (0.0, True, 1e6, "s"),
+    "rate": (0.0, True, 1e6, "Hz"),
+}
+#: Most heading sectors of a partition (each sector is its own set of LMIs).
+MAX_SECTORS = 64
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
@@ -98,29 +114,46 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
         raise ConfigError(f"[trajectory] of kind {kind!r}: {exc}") from None
 
 
+def parse_partition(value: Any, what: str) -> Any:
+    """``"quadrants"``, ``"single"``, ``"sectorsN"`` or an integer ``N`` in ``[3, MAX_SECTORS]``
+    (a string of digits counts as ``N``); anything else is a :class:`ConfigError` naming ``what``."""
+    n: Any = None
+    if isinstance(value, str) and value.isdecimal():
+        n = value
+    elif isinstance(value, str) and value.startswith("sectors") and value[7:].isdecimal():
+        n = value[7:]
+    elif isinstance(value, int) and not isinstance(value, bool):
+        n = value
+    elif value in ("quadrants", "single"):
+        return value
+    if n is not None and len(str(n)) <= 6 and 3 <= int(n) <= MAX_SECTORS:
+        return int(n)
+    raise ConfigError(f"{what} must be 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}], "
+                      f"got {value!r}")
+
+
+def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
+    """Check the numbers of :data:`LIMITS` present in ``values`` and ``duration * rate``;
+    ``name_of(key)`` is how the user wrote the field (``"--rate"``, ``"[simulation] rate"``)."""
+    for key, (lo, exclusive, hi, unit) in LIMITS.items():
+        if values.get(key) is not None:
+            number(name_of(key), values[key], minimum=lo, exclusive=exclusive, maximum=hi, unit=unit)
+    duration, rate = values.get("duration"), values.get("rate")
+    if duration is not None and rate is not None and not 1 <= round(duration * rate) <= MAX_SAMPLES:
+        raise ConfigError(f"{name_of('duration')} * {name_of('rate')} must give between 1 and {MAX_SAMPLES} "
+                          f"controller samples, got {duration:g} s * {rate:g} Hz = {duration * rate:g}")
+
+
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
-
-    def check(key: str, *, positive: bool) -> None:
-        number(f"{source}: [design] {key}", kw[key], minimum=0.0, exclusive=positive)
-
-    if "sigma" in kw:
-        check("sigma", positive=False)
-    if "omega_max" in kw:
-        check("omega_max", positive=True)
+    sections = {"duration": "simulation", "rate": "simulation"}
+    check_fields(kw, lambda key: f"{source}: [{sections.get(key, 'design')}] {key}")
     if "objective" in kw and kw["objective"] not in ("guaranteed_cost", "min_gain", "feasibility"):
         raise ConfigError(f"{source}: [design] objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', "
                           f"got {kw['objective']!r}")
     if "partition" in kw:
-        try:
-            make_partition(kw["partition"])
-        except (ConfigError, TypeError):
-            raise ConfigError(f"{source}: [design] partition must be 'quadrants', 'single' or an integer >= 3 of "
-                              f"sectors, got {kw['partition']!r}") from None
+        kw["partition"] = parse_partition(kw["partition"], f"{source}: [design] partition")
     if "saturation" in kw and kw["saturation"] not in ("ignore", "avoid", "allow"):
         raise ConfigError(f"{source}: [design] saturation must be 'ignore', 'avoid' or 'allow', got {kw['saturation']!r}")
-    for key in ("heading_spread", "omega_spread"):
-        if key in kw:
-            check(key, positive=True)
     if "error_box" in kw:
         box = kw["error_box"]
         if (not isinstance(box, (list, tuple)) or len(box) != 6
@@ -157,6 +190,17 @@ class Experiment:
     allow_fast_rotation: bool = False
     source: str = "experiment"
 
+    def __post_init__(self) -> None:
+        # an Experiment built in Python (or by the CLI, which names its options first) is checked too
+        if not isinstance(self.params, RobotParams):
+            raise ConfigError(f"{self.source}: params must be a RobotParams, got {type(self.params).__name__}")
+        if not isinstance(self.trajectory, Trajectory):
+            raise ConfigError(f"{self.source}: trajectory must be an omnilpv Trajectory, "
+                              f"got {type(self.trajectory).__name__}")
+        check_fields({k: getattr(self, k) for k in LIMITS}, lambda key: f"{self.source}: {key}")
+        if not isinstance(self.partition, CirclePartition):
+            object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
+
     @classmethod
     def from_toml(cls, path: str | Path) -> "Experiment":
         path = Path(path)
@@ -189,9 +233,6 @@ class Experiment:
                 raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")
         if "initial_state" in kw:
             kw["initial_state"] = tuple(state_vector(f"{source}: [simulation] initial_state", kw["initial_state"]))
-        for key, unit in (("duration", "s"), ("rate", "Hz")):
-            if key in kw:
-                number(f"{source}: [simulation] {key}", kw[key], minimum=0.0, exclusive=True, unit=unit)
         if "trajectory" in data:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
         return cls(**kw)

@@ -8,14 +8,17 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from ...io import write_json
+from ...io import MANIFEST_NAME, output_folder, read_json, write_json
 from ...robot.params import RobotParams
 from ...sim.plots import figure_errors, figure_inputs, figure_paths, save_figure
 from ...sim.simulate import Result
 from ...studies.campaign import CampaignSpec, campaign_figures, rerun, run_campaign
+from ...validate import number
 
 NAME = "campaign"
 HELP = "a robustness campaign on Dask (or `campaign rerun DIR --run ID`)"
+#: Most workers of a local cluster (each is a process with its own compiled kernels).
+MAX_WORKERS = 256
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -35,13 +38,31 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", type=int, default=None, metavar="ID", help="with `rerun`: the run to reproduce")
 
 
-def _rerun(out: Path, run_id: int) -> None:
+def _check_campaign_folder(out: Path) -> None:
+    """``rerun`` reads a campaign folder: refuse anything else before simulating."""
+    if not (out / "spec.json").is_file():
+        raise ConfigError(f"{str(out)!r} is not a campaign folder (no spec.json)")
+    if (out / MANIFEST_NAME).exists():
+        manifest = read_json(out / MANIFEST_NAME, f"{str(out)!r}: its manifest")
+        if not isinstance(manifest, dict) or manifest.get("command") != NAME:
+            command = manifest.get("command") if isinstance(manifest, dict) else None
+            raise ConfigError(f"{str(out)!r} holds the results of `omnilpv {command}`, not of a campaign")
+
+
+def _rerun(out: Path, run_id: int, argv: list[str] | None) -> None:
+    _check_campaign_folder(out)
+    number("--run", run_id, minimum=0, integer=True)
+    target = out / "reruns" / f"run-{run_id:06d}"
+    with output_folder(target, command=f"{NAME} rerun", argv=argv, what="rerun folder"):
+        _write_rerun(out, run_id, target)
+
+
+def _write_rerun(out: Path, run_id: int, target: Path) -> None:
     d, trajectory, batch = rerun(out, run_id)
     # feedforward and saturation flags are not recorded by the batch kernel: shown as zero
     result = Result(batch.t_recorded, batch.q[0], batch.qr[0], batch.u[0], np.zeros_like(batch.u[0]),
                     np.ascontiguousarray(trajectory.evaluate(batch.t_recorded)[0].T),
                     np.zeros(len(batch.t_recorded), dtype=bool), {}, d["rate_hz"], "compiled")
-    target = out / "reruns" / f"run-{run_id:06d}"
     save_figure(figure_paths(result), target / "paths")
     save_figure(figure_errors(result), target / "errors")
     save_figure(figure_inputs(result, RobotParams.from_mapping(d["params"]).u_max), target / "inputs")
@@ -55,23 +76,27 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.action:
         if len(args.action) != 2 or args.action[0] != "rerun" or args.run is None:
             raise ConfigError("use `omnilpv campaign rerun DIR --run ID` or `omnilpv campaign --spec F --out DIR`")
-        _rerun(Path(args.action[1]), args.run)
+        if not args.action[1]:
+            raise ConfigError("campaign rerun DIR: DIR is empty")
+        _rerun(Path(args.action[1]), args.run, getattr(args, "cli_argv", None))
         return
     if args.spec is None or args.out is None:
         raise ConfigError("campaign needs --spec FILE and --out DIR")
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    if args.workers is not None:
+        number("--workers", args.workers, minimum=1, maximum=MAX_WORKERS, integer=True)
     spec = CampaignSpec.from_toml(args.spec)
-    with ui.progress(spec.runs, "runs", unit="runs") as progress:
+    # resume: the chunks of an interrupted campaign into this folder are kept (and listed in the manifest)
+    with output_folder(args.out, command=NAME, argv=getattr(args, "cli_argv", None), inputs={"spec": args.spec},
+                       resume=True), ui.progress(spec.runs, "running the campaign", unit="runs") as progress:
         def report(done: int, total: int, elapsed: float) -> None:
             progress.total = total
             progress.n = done
-            progress.set_postfix_str(f"{done / max(elapsed, 1e-9):.0f} runs/s")
             progress.refresh()
 
         summary = run_campaign(spec, args.out, scheduler=args.scheduler, workers=args.workers,
                                in_process=args.in_process, progress=report)
-    campaign_figures(args.out)
+        progress.set_description("drawing figures")
+        campaign_figures(args.out)
     print(f"{summary['runs_done']} of {summary['runs_total']} runs done, success rate {summary['success_rate']:.3f} "
           f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
           f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json")

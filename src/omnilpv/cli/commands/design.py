@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
-from ..common import add_config, add_design_options, experiment_from_args, save_design
+from ..common import add_config, add_design_options, check_design_outputs, experiment_from_args, save_design
 
 NAME = "design"
 HELP = "design and certify a controller, write its gains as JSON"
@@ -22,9 +20,10 @@ def register(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     exp = experiment_from_args(args, with_sim=False)
+    out = check_design_outputs(args.out, exp.saturation)
     with ui.progress(1, "designing and certifying") as progress:
         d = exp.make_design()
-        save_design(d, Path(args.out))
+        save_design(d, out)
         progress.update()
     c = d.certificate
     print(f"certified design written to {args.out}: max vertex gain {d.max_gain:.4g}, "

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
-from ..common import add_design_options, add_sim_options, design_and_run, experiment_from_args
+from ..common import add_design_options, add_sim_options, design_and_run, experiment_from_args, open_output_folder
 
 NAME = "reproduce"
 HELP = "run the whole of Section 5: design, certificate, simulation, figures"
@@ -22,7 +20,6 @@ def register(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     exp = experiment_from_args(args, with_sim=True)
-    out = Path(args.out)
-    with ui.progress(5, "starting") as progress:
-        design_and_run(exp, out, progress, animation=False, engine=args.engine)
-    print(f"results written to {out}/")
+    with open_output_folder(args, NAME, params=args.params) as folder, ui.progress(5, "starting") as progress:
+        design_and_run(exp, folder.path, progress, animation=False, engine=args.engine)
+    print(f"results written to {folder.path}/")

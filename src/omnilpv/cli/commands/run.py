@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
-from ..common import add_config, design_and_run, experiment_from_args
+from ..common import add_config, design_and_run, experiment_from_args, open_output_folder
 
 NAME = "run"
 HELP = "a whole experiment from a TOML file: design, checks, simulation, figures"
@@ -22,7 +20,6 @@ def register(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     exp = experiment_from_args(args, with_sim=True)
-    out = Path(args.out)
-    with ui.progress(5, "starting") as progress:
-        design_and_run(exp, out, progress, animation=not args.no_animation)
-    print(f"results written to {out}/")
+    with open_output_folder(args, NAME, config=args.config) as folder, ui.progress(5, "starting") as progress:
+        design_and_run(exp, folder.path, progress, animation=not args.no_animation)
+    print(f"results written to {folder.path}/")

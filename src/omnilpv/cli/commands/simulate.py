@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import warnings
-from pathlib import Path
-
 from ...control.design import Design
 from ...errors import ConfigError
-from ..common import add_config, add_sim_options, experiment_from_args, write_run
+from ..common import add_config, add_sim_options, experiment_from_args, open_output_folder, write_run
 
 NAME = "simulate"
 HELP = "simulate a design, write trajectory, metrics and figures"
@@ -30,8 +28,9 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.design is None and args.config is None:
         raise ConfigError("simulate needs --design FILE, --config FILE, or both")
     exp = experiment_from_args(args, with_sim=True)
-    out = Path(args.out)
-    with ui.progress(4, "loading design") as progress:
+    with open_output_folder(args, NAME, design=args.design, config=args.config) as folder, \
+            ui.progress(4, "loading design") as progress:
+        out = folder.path
         if args.design is None:
             progress.write("no --design given: designing from the config")
             d = exp.make_design()
