@@ -9,6 +9,7 @@ from typing import Any, Sequence
 
 from ..control.design import Design
 from ..errors import ConfigError
+from ..export.mcaplog import write_mcap
 from ..io import check_output_file, output_folder, write_json
 from ..robot.params import RobotParams
 from ..robot.trajectory import MAX_LENGTH, MAX_TIME, MIN_PERIOD, Circle
@@ -117,10 +118,32 @@ def save_design(d: Design, path: Path) -> None:
         })
 
 
+LOG_FORMATS = ("csv", "mcap")
+
+
+def add_log_format(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--log-format", default="csv", metavar="FORMAT",
+                   help="trajectory log: csv (trajectory.csv, default), mcap (trajectory.mcap: JSON-schema channels "
+                        "for Foxglove, Lichtblick, Rerun, one message per sample), or csv,mcap for both")
+
+
+def log_formats(text: str) -> tuple[str, ...]:
+    """``--log-format``: ``csv``, ``mcap`` or ``csv,mcap``."""
+    formats = tuple(dict.fromkeys(f.strip() for f in str(text).split(",")))
+    if not formats or any(f not in LOG_FORMATS for f in formats):
+        raise ConfigError(f"--log-format must be csv, mcap or csv,mcap, got {text!r}")
+    return formats
+
+
 def write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any], *,  # type: ignore[no-untyped-def]
-              polytopes: bool, animation: bool) -> None:
+              polytopes: bool, animation: bool, log_format: str = "csv") -> None:
     progress.set_description("writing results")
-    result.to_csv(out / "trajectory.csv")
+    formats = log_formats(log_format)
+    if "csv" in formats:
+        result.to_csv(out / "trajectory.csv")
+    if "mcap" in formats:
+        write_mcap(result, out / "trajectory.mcap", u_max=exp.params.u_max,
+                   metadata={"design_sha256": str(design_obj.to_dict()["sha256"])})
     metrics = dict(result.metrics)
     metrics["certificate"] = design_obj.certificate.to_dict()
     metrics["synthesis_time_s"] = design_obj.synthesis_time_s
@@ -148,7 +171,8 @@ def write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any
     )
 
 
-def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "compiled"):  # type: ignore[no-untyped-def]
+def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "compiled",  # type: ignore[no-untyped-def]
+                   log_format: str = "csv"):
     progress.set_description("checking trajectory")
     check = exp.check()
     progress.update()
@@ -162,5 +186,5 @@ def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "
     result = exp.run(d, engine=engine)
     progress.update()
     write_run(d, exp, result, out, progress, {"design_wall_time_s": design_wall, "trajectory_check": check.to_dict()},
-               polytopes=True, animation=animation)
+               polytopes=True, animation=animation, log_format=log_format)
     return d, result

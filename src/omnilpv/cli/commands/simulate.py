@@ -7,7 +7,8 @@ import dataclasses
 import warnings
 from ...control.design import Design
 from ...errors import ConfigError
-from ..common import add_config, add_sim_options, experiment_from_args, open_output_folder, write_run
+from ..common import (add_config, add_log_format, add_sim_options, experiment_from_args, log_formats, open_output_folder,
+                      write_run)
 
 NAME = "simulate"
 HELP = "simulate a design, write trajectory, metrics and figures"
@@ -22,11 +23,13 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     add_config(p)
     add_sim_options(p)
+    add_log_format(p)
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.design is None and args.config is None:
         raise ConfigError("simulate needs --design FILE, --config FILE, or both")
+    log_formats(args.log_format)  # a bad format is refused before any work
     exp = experiment_from_args(args, with_sim=True)
     with open_output_folder(args, NAME, design=args.design, config=args.config) as folder, \
             ui.progress(4, "loading design") as progress:
@@ -47,5 +50,6 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
         progress.set_description("simulating")
         result = exp.run(d, engine=args.engine)
         progress.update()
-        write_run(d, exp, result, out, progress, {}, polytopes=True, animation=False)
+        write_run(d, exp, result, out, progress, {}, polytopes=True, animation=False,
+                  log_format=args.log_format)
     print(f"results written to {out}/")
