@@ -447,9 +447,13 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
             page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
     if contents.campaign:
         _campaign_section(page_, contents, folder_arg)
+    provenance: list[Entry] = []  # manifests: which command wrote the folder, from which inputs
     for entry in contents.of("json", "campaign_spec"):
         if contents.campaign and entry.kind == "campaign_spec":
             body = "<details><summary>the campaign's specification</summary>" + dict_table(entry.data) + "</details>"
+        elif isinstance(entry.data, dict) and str(entry.data.get("format", "")).startswith("omnilpv.manifest/"):
+            provenance.append(entry)
+            continue
         else:
             body = value_html(entry.data) if not isinstance(entry.data, dict) else dict_table(entry.data)
         page_.add(f"results-{len(page_.sections)}", f"Results ({entry.rel})", body, [entry])
@@ -469,6 +473,8 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
             continue
         page_.add(f"text-{len(page_.sections)}", f"Notes ({entry.rel})", f"<pre>{esc(text)}</pre>", [entry])
     _figures_section(page_, contents)
+    for entry in provenance:
+        page_.add(f"provenance-{len(page_.sections)}", f"Provenance ({entry.rel})", dict_table(entry.data), [entry])
     _files_section(page_, contents)
 
     name = title or f"omnilpv report: {contents.root.resolve().name}"
@@ -488,15 +494,17 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
                 generator=f"omnilpv {__version__}")
 
 
-def report_path(folder: str | Path, out: str | Path | None) -> Path:
+def report_path(folder: str | Path, out: str | Path | None, *, folder_exists: bool = True) -> Path:
     """Where the report goes (``folder/report.html`` by default), checked before any work.
+
+    ``folder_exists=False``: the folder is yet to be written (``--report`` of a command).
 
     Raises
     ------
     ConfigError
-        When the target exists and is not a regular file, or its folder does not exist.
+        When the target exists and is not a regular file, or a folder does not exist.
     """
-    if not Path(folder).is_dir():
+    if folder_exists and not Path(folder).is_dir():
         raise ConfigError(f"report: {str(folder)!r} is not a folder (give an output folder written by omnilpv)")
     target = Path(folder) / REPORT_NAME if out is None else Path(out)
     if target.exists() and not target.is_file():

@@ -123,7 +123,7 @@ def dict_table(data: dict[str, Any], *, depth: int = 0, caption: str = "") -> st
 _SVG_FORBIDDEN = re.compile(r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))|\son\w+\s*=",
                             re.IGNORECASE)
 _EXTERNAL_REF = re.compile(r"(?:xlink:)?href\s*=\s*[\"'](?![#\"']|data:image/)", re.IGNORECASE)
-_MATPLOTLIB_STYLE = re.compile(r"<defs>\s*<style[^>]*>\s*\*\s*\{([^}]*)\}\s*</style>\s*</defs>", re.DOTALL)
+_MATPLOTLIB_STYLE = re.compile(r"<style[^>]*>\s*\*\s*\{([^}]*)\}\s*</style>", re.DOTALL)
 
 
 def inline_svg(text: str, prefix: str) -> str | None:

@@ -57,7 +57,7 @@ def check_report_target(args: argparse.Namespace) -> None:
     if getattr(args, "report", False):
         if getattr(args, "out", None) is None:
             raise ConfigError("--report writes DIR/report.html: give --out DIR")
-        report_path(args.out, None)
+        report_path(args.out, None, folder_exists=False)
 
 
 def report_after(args: argparse.Namespace) -> None:
