@@ -1,0 +1,305 @@
+"""The command line under bad input, bad paths, concurrent writers and signals.
+
+Every case ends with an exit status and one line on stderr naming the field or the path;
+output paths and magnitudes are refused before any long work (no stage line precedes
+the error); an interrupted command leaves no partial file under a final name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from omnilpv.cli import main
+from omnilpv.io import LOCK_NAME, MANIFEST_NAME, output_folder
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+
+def cli(capsys, argv):
+    rc = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return rc, captured.err.splitlines(), captured.out
+
+
+def refused_at_once(capsys, argv, *needles):
+    """Exit 2 with exactly one line on stderr (so no stage began) that names every needle."""
+    rc, err, _ = cli(capsys, argv)
+    assert rc == 2, err
+    assert len(err) == 1 and err[0].startswith("omnilpv: error: "), err
+    for needle in needles:
+        assert needle in err[0], err[0]
+    return err[0]
+
+
+# -- output paths: checked before the design --------------------------------------------
+
+@pytest.fixture
+def places(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    (tmp_path / "dir").mkdir()
+    os.mkfifo(tmp_path / "fifo")
+    return tmp_path
+
+
+@pytest.mark.parametrize("out,reason", [
+    ("dir", "is a directory"),
+    ("/dev/full", "character device"),
+    ("fifo", "is a FIFO"),
+    ("file/gains.json", "which is a file, not a folder"),
+    ("", "is empty"),
+    ("n" * 300 + ".json", "too long"),
+    ("/proc/gains.json", "cannot be written"),
+])
+def test_design_out_is_checked_before_designing(places, capsys, monkeypatch, out, reason):
+    monkeypatch.chdir(places)
+    refused_at_once(capsys, ["design", "--out", out], "--out", reason)
+    assert Path("/dev/full").is_char_device()
+
+
+@pytest.mark.parametrize("command", [["reproduce"], ["run", "--config", EXAMPLES / "paper.toml"],
+                                     ["saturation-study"], ["campaign", "--spec", EXAMPLES / "campaign_paper.toml",
+                                                            "--in-process"]])
+@pytest.mark.parametrize("out,reason", [("file", "is a file, not a folder"), ("fifo", "not a folder"),
+                                        ("file/sub", "which is a file"), ("", "is empty"), ("n" * 300, "too long")])
+def test_folder_outputs_are_checked_before_any_work(places, capsys, monkeypatch, command, out, reason):
+    monkeypatch.chdir(places)
+    refused_at_once(capsys, [*command, "--out", out], reason)
+    assert sorted(p.name for p in places.iterdir()) == ["dir", "fifo", "file"]
+
+
+def test_an_os_error_is_one_line_naming_the_path(tmp_path, capsys, monkeypatch):
+    # an OSError that no check foresaw (here: the folder vanishes into a file under the command)
+    import omnilpv.cli.commands.design as design_command
+
+    def disappearing(d, path):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(design_command, "save_design", disappearing)
+    rc, err, _ = cli(capsys, ["design", "--objective", "feasibility", "--out", tmp_path / "g.json"])
+    assert rc == 2 and err[-1] == f"omnilpv: error: cannot use '{tmp_path / 'g.json'}': Permission denied"
+
+
+# -- magnitudes and counts: refused at the boundary, by name ----------------------------
+
+@pytest.mark.parametrize("argv,needles", [
+    (["reproduce", "--duration", "nan"], ["--duration", "nan"]),
+    (["reproduce", "--rate", "1e308"], ["--rate", "1e+06"]),
+    (["reproduce", "--duration", "1e5", "--rate", "1e6"], ["--duration * --rate", "50000000"]),
+    (["reproduce", "--duration", "1e-9"], ["--duration * --rate", "between 1 and"]),
+    (["reproduce", "--radius", "1e308"], ["--radius"]),
+    (["reproduce", "--period", "5e-324"], ["--period", "0.001"]),
+    (["design", "--sigma", "1e308"], ["--sigma", "1000"]),
+    (["design", "--sigma", "inf"], ["--sigma"]),
+    (["design", "--partition", "1000000"], ["--partition", "[3, 64]"]),
+    (["design", "--partition", "2"], ["--partition"]),
+    (["design", "--partition", "99999999999999999999999"], ["--partition"]),
+    (["saturation-study", "--boundary-runs", "100000000"], ["--boundary-runs", "10000"]),
+    (["saturation-study", "--boundary-runs", "0"], ["--boundary-runs"]),
+    (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "100000"], ["--workers", "256"]),
+    (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "0"], ["--workers"]),
+    (["campaign", "rerun", ".", "--run", "-1"], ["spec.json"]),
+    (["design", "--sigma", "abc"], ["--sigma", "invalid float value"]),
+    (["no-such-command"], ["invalid choice"]),
+])
+def test_absurd_magnitudes_and_counts_name_the_option(tmp_path, capsys, monkeypatch, argv, needles):
+    monkeypatch.chdir(tmp_path)
+    out = [] if argv[0] in ("no-such-command",) or "rerun" in argv else ["--out", tmp_path / "o"]
+    if argv[0] == "design":
+        out = ["--out", tmp_path / "g.json"]
+    refused_at_once(capsys, [*argv, *out], *needles)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("robot,field", [
+    ("M = 1e-308", "'M'"), ("u_max = 1e308", "'u_max'"), ("J = 0.0", "'J'"), ("Kt = nan", "'Kt'"),
+    ("r = 1e3", "'r'"), ("Bv = -1", "'Bv'"),
+])
+def test_robot_magnitudes_are_refused_by_name(tmp_path, capsys, robot, field):
+    params = tmp_path / "robot.toml"
+    params.write_text(robot + "\n")
+    refused_at_once(capsys, ["design", "--params", params, "--out", tmp_path / "g.json"], field)
+
+
+@pytest.mark.parametrize("table,needles", [
+    ("[design]\nomega_max = 1e308\n", ["[design] omega_max", "1000"]),
+    ("[design]\nsigma = 1e308\n", ["[design] sigma"]),
+    ("[design]\npartition = 1000000\n", ["[design] partition", "64"]),
+    ("[design]\nheading_spread = 10.0\n", ["[design] heading_spread"]),
+    ("[simulation]\nrate = 1e308\n", ["[simulation] rate"]),
+    ("[simulation]\nduration = 1e5\nrate = 1e6\n", ["[simulation] duration * ", "[simulation] rate"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\nclosed = "no"\n',
+     ["trajectory 'waypoints': closed must be true or false", "'no'"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0, 3], [1, 1]]\n', ["waypoints[1]"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], ["a", 0]]\n', ["waypoints[1]"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1e308]]\n', ["waypoints[1]", "1e+06"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, "x"]\n', ["times"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, 1, 2]\n', ["times must be 2"]),
+    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\nboundary = 3\n', ["boundary"]),
+    ('[trajectory]\nkind = "circle"\nheading = { kind = "tangent", offset = "x" }\n', ["heading 'tangent': offset"]),
+    ('[trajectory]\nkind = "circle"\nheading = { kind = "tangent", min_speed = -1 }\n', ["min_speed"]),
+    ('[trajectory]\nkind = "circle"\nheading = { kind = "rate", rate = 1e308 }\n', ["heading 'rate': rate"]),
+    ('[trajectory]\nkind = "circle"\nperiod = 5e-324\n', ["trajectory 'circle': period"]),
+    ('[trajectory]\nkind = "circle"\nclockwise = "no"\n', ["clockwise must be true or false"]),
+    ('[trajectory]\nkind = "lemniscate"\na = 1e308\n', ["trajectory 'lemniscate': a"]),
+    ("a = " + "[" * 3000 + "\n", ["nested too deeply"]),
+])
+def test_config_fields_are_refused_by_their_names(tmp_path, capsys, table, needles):
+    config = tmp_path / "c.toml"
+    config.write_text(table)
+    line = refused_at_once(capsys, ["run", "--config", config, "--out", tmp_path / "o"], *needles)
+    for internal in ("Box:", "RateHeading", "WaypointSpline", "Circle:", "TangentHeading", "Traceback"):
+        assert internal not in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_inputs_that_are_devices_or_huge_are_refused(tmp_path, capsys):
+    refused_at_once(capsys, ["run", "--config", "/dev/zero", "--out", tmp_path / "o"], "/dev/zero",
+                    "character device")
+    refused_at_once(capsys, ["design", "--params", tmp_path, "--out", tmp_path / "g.json"], "is a directory")
+    csv = tmp_path / "path.csv"
+    csv.write_text("t,x,y\n0," + "1" * 200_000 + ",0\n")
+    config = tmp_path / "c.toml"
+    config.write_text(f'[trajectory]\nkind = "csv"\npath = "{csv}"\n')
+    refused_at_once(capsys, ["run", "--config", config, "--out", tmp_path / "o"], "field larger than field limit")
+
+
+def test_a_design_file_error_names_the_file_once(tmp_path, capsys, paper_design):
+    doc = paper_design.to_dict()
+    doc["params"]["M"] = 1e-308
+    bad = tmp_path / "d.json"
+    bad.write_text(json.dumps(doc))
+    rc, err, _ = cli(capsys, ["simulate", "--design", bad, "--out", tmp_path / "o"])
+    assert rc == 2 and err[-1].count(str(bad)) == 1 and "'M'" in err[-1]
+
+
+# -- output folders: locks and manifests through the commands ---------------------------
+
+def test_a_second_writer_gets_exit_2_naming_the_holder(tmp_path, capsys):
+    out = tmp_path / "o"
+    with output_folder(out, command="reproduce"):
+        line = refused_at_once(capsys, ["reproduce", "--out", out], "being written by", f"PID {os.getpid()}")
+    assert "reproduce" in line
+
+
+def test_campaign_and_other_commands_do_not_share_folders(tmp_path, capsys):
+    run_folder, campaign_folder = tmp_path / "run", tmp_path / "campaign"
+    with output_folder(run_folder, command="reproduce"):
+        (run_folder / "gains.json").write_text("{}")
+    with output_folder(campaign_folder, command="campaign", resume=True):
+        pass
+    refused_at_once(capsys, ["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--in-process",
+                             "--out", run_folder], "results of `omnilpv reproduce`")
+    assert (run_folder / "gains.json").read_text() == "{}"
+    refused_at_once(capsys, ["reproduce", "--out", campaign_folder], "results of `omnilpv campaign`")
+    (run_folder / "spec.json").write_text("{}")
+    refused_at_once(capsys, ["campaign", "rerun", run_folder, "--run", "0"], "not of a campaign")
+
+
+def test_simulate_writes_a_complete_manifest(tmp_path, capsys, paper_design):
+    design_file = paper_design.save(tmp_path / "d.json")
+    out = tmp_path / "sim"
+    rc, err, _ = cli(capsys, ["simulate", "--design", design_file, "--out", out, "--duration", "0.5"])
+    assert rc == 0, err
+    manifest = json.loads((out / MANIFEST_NAME).read_text())
+    assert manifest["complete"] is True and manifest["command"] == "simulate"
+    assert manifest["inputs"]["design"]["path"] == str(design_file)
+    listed = {f["path"] for f in manifest["files"]}
+    assert {"trajectory.csv", "metrics.json", "fig3_paths.png", "fig5_inputs.svg"} <= listed
+    assert listed == {p.name for p in out.iterdir()} - {MANIFEST_NAME}
+    assert not (out / LOCK_NAME).exists()
+    # stage lines in a log: one per stage, no carriage returns of a progress bar
+    assert all(line.startswith("omnilpv: ") or line.startswith("final position") for line in err)
+    assert not any("\r" in line for line in err)
+
+
+def test_stage_log_counts_runs_in_tenths(capsys):
+    from omnilpv.cli.main import UI
+
+    with UI(bars=False).progress(200, "running the campaign", unit="runs") as progress:
+        for done in range(0, 201, 20):
+            progress.n = done
+            progress.refresh()
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == "omnilpv: running the campaign"
+    assert err[1] == "omnilpv: 20 of 200 runs (10%)" and err[-2] == "omnilpv: 180 of 200 runs (90%)"
+    assert err[-1] == "omnilpv: 200 of 200 runs done" and len(err) == 11
+
+
+def test_progress_bars_name_what_they_count():
+    import io
+
+    from omnilpv.cli.main import UI
+
+    bar = UI(bars=True).progress(100, "running the campaign", unit="runs")
+    bar.fp = io.StringIO()
+    bar.n = 40
+    text = str(bar)
+    bar.close()
+    assert "40/100 runs" in text and "runs/s" in text and "it/s" not in text
+    stages = UI(bars=True).progress(5, "designing")
+    stages.n = 2
+    text = str(stages)
+    stages.close()
+    assert "2/5 stages" in text and "/s" not in text
+
+
+def test_version(capsys):
+    from omnilpv import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"omnilpv {__version__}"
+
+
+# -- Ctrl-C and SIGTERM: one line, exit 130, nothing half-written ------------------------
+
+def _complete_file(path: Path) -> bool:
+    data = path.read_bytes()
+    if path.suffix == ".json":
+        json.loads(data)
+        return True
+    if path.suffix == ".png":
+        return data.startswith(b"\x89PNG") and data.endswith(b"IEND\xaeB`\x82")
+    if path.suffix == ".svg":
+        return data.rstrip().endswith(b"</svg>")
+    return data.endswith(b"\n")  # CSV: whole lines
+
+
+@pytest.mark.parametrize("signum,after", [(signal.SIGINT, "gains.json"), (signal.SIGTERM, "gains.json"),
+                                          pytest.param(signal.SIGTERM, MANIFEST_NAME, marks=pytest.mark.slow)])
+def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
+    out = tmp_path / "o"
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    # long enough to be caught mid-way: 150,000 samples to simulate, write (a 50 MB CSV) and draw
+    proc = subprocess.Popen([sys.executable, "-m", "omnilpv", "reproduce", "--out", str(out), "--duration", "150"],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / after).exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1] == "omnilpv: interrupted" and "Traceback" not in err
+    left = sorted(p for p in out.rglob("*")) if out.exists() else []
+    assert not [p for p in left if "tmp" in p.name or p.name == LOCK_NAME]
+    manifest = json.loads((out / MANIFEST_NAME).read_text()) if out.exists() else {"complete": False, "files": []}
+    assert manifest["complete"] is False
+    for path in left:
+        if path.name != MANIFEST_NAME:
+            assert _complete_file(path), path
+    assert {p.name for p in left} - {MANIFEST_NAME} == {f["path"] for f in manifest["files"]}
+    if after == "gains.json":  # caught after the design file was written: it is kept, complete, and listed
+        assert "gains.json" in {f["path"] for f in manifest["files"]}
