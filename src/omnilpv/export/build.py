@@ -27,7 +27,7 @@ from ..sim.simulate import Result, check_rate
 from ..validate import count, number, state_vector
 from .c import STRICT_CFLAGS, CExport, export_c, find_c_compiler
 
-__all__ = ["CController", "compile_shared", "simulate_c", "CompilerNotFound"]
+__all__ = ["CController", "compile_shared", "simulate_c", "run_c", "CompilerNotFound"]
 
 
 class CompilerNotFound(ConfigError):
@@ -191,7 +191,7 @@ def simulate_c(
         raise ConfigError(f"duration * rate must give between 1 and 50000000 samples, got {n}")
     dt = 1.0 / rate
     t = np.arange(n + 1) * dt
-    q = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state).copy()
+    q = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
     qr0 = (trajectory.initial_reference_state() if initial_reference is None
            else state_vector("initial_reference", initial_reference))
     p_d, _, _ = trajectory.evaluate(t)
@@ -200,30 +200,51 @@ def simulate_c(
     rates = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
     if not (np.all(np.isfinite(desired)) and np.all(np.isfinite(rates))):
         raise ConfigError("trajectory: its positions or derivatives are not finite on the run's time grid")
+    if precision not in ("double", "float"):
+        raise ConfigError(f"precision must be 'double' or 'float', got {precision!r}")
 
+    out_q, out_qr, out_u, out_ur, out_sat = run_c(design, plant, dt, substeps, rates, q, qr0, desired=desired,
+                                                  precision=precision, rate=rate, compiler=compiler)
+    metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
+    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate,
+                  "c" if precision == "double" else "c-float")
+
+
+def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray, q0: np.ndarray,
+          qr0: np.ndarray, *, desired: np.ndarray | None = None, precision: str = "double",
+          rate: float | None = None, compiler: str | None = None) -> tuple[np.ndarray, ...]:
+    """The loop of :func:`simulate_c` on validated arrays: ``(q, qr, u, ur, saturated)``, row ``k`` at ``t_k``.
+
+    The arguments are those of the simulation's engines (``desired_rates[k] = (dp, ddp)`` at
+    ``t_k + dt/2``); ``desired[k]`` is the desired pose at ``t_k`` (zeros when not given: the
+    law does not use it). ``rate`` is the controller rate ``1 / dt`` as the caller wrote it
+    (so that the C code's sample period is the caller's ``dt`` to the last bit).
+    """
+    n = desired_rates.shape[0]
+    poses = np.zeros((n, 3)) if desired is None else desired
     with tempfile.TemporaryDirectory(prefix="omnilpv-export-") as folder:
-        controller = CController(export_c(design, folder, precision, rate=rate), compiler=compiler)  # type: ignore[arg-type]
+        controller = CController(export_c(design, folder, precision, rate=1.0 / dt if rate is None else rate),  # type: ignore[arg-type]
+                                 compiler=compiler)
     controller.init(qr0)
     coef = np.array(plant.coefficients().as_array(), dtype=np.float64)
-    out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
-    out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
-    out_sat = np.empty(n + 1, dtype=bool)
+    out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
+    out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
+    out_sat = np.empty(n, dtype=bool)
+    q = np.array(q0, dtype=np.float64)
     u = np.empty(4)
     h = dt / substeps
-    for k in range(n + 1):
+    for k in range(n):
         out_q[k] = q
         out_qr[k] = controller.qr
-        status = controller.step_into(q, rates[k], desired[k], u)
+        status = controller.step_into(q, desired_rates[k], poses[k], u)
         if status != 0:
-            raise SimulationError(f"the C controller refused the sample at t = {t[k]:g} s (status {status}: "
+            raise SimulationError(f"the C controller refused the sample at t = {k * dt:g} s (status {status}: "
                                   "non-finite state); the loop diverged")
         out_u[k] = u
         out_ur[k] = controller.ur
         out_sat[k] = controller.saturated != 0
-        if k < n:
+        if k < n - 1:
             _plant_hold(coef, q, u, h, substeps)
             if not np.all(np.isfinite(q)):
-                raise SimulationError(f"the closed loop diverged at t = {t[k + 1]:g} s (non-finite robot state)")
-    metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
-    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate,
-                  "c" if precision == "double" else "c-float")
+                raise SimulationError(f"the closed loop diverged at t = {(k + 1) * dt:g} s (non-finite robot state)")
+    return out_q, out_qr, out_u, out_ur, out_sat
