@@ -43,3 +43,19 @@ def avoid_design() -> omnilpv.Design:
 def allow_design() -> omnilpv.Design:
     from omnilpv.control.saturation import saturation_design
     return saturation_design(mode="allow")
+
+
+class NaNPath(omnilpv.Trajectory):
+    """A path whose every sample is NaN (a CSV of blanks, a broken user class)."""
+
+    def evaluate(self, t):
+        z = np.full((3,) + np.shape(t), np.nan)
+        return z, z, z
+
+    def initial_reference_state(self):
+        return np.zeros(6)
+
+
+@pytest.fixture
+def nan_path() -> omnilpv.Trajectory:
+    return NaNPath()

@@ -38,10 +38,45 @@ def test_batch_without_recording_holds_no_trajectories(paper_design):
 
 
 @pytest.mark.parametrize("kw,match", [
-    ({"n_runs": 0}, "at least one"), ({"initial_states": np.zeros((2, 5))}, "shape"),
+    ({"n_runs": 0}, r"n_runs must be an integer in \[1, 1000000\], got 0"),
+    ({"initial_states": np.zeros((2, 5))}, "shape"),
     ({"n_runs": 2, "initial_states": np.zeros((3, 6))}, "disagree"), ({}, "disagree"),
     ({"n_runs": 1, "record_rate": 300.0}, "divide"), ({"n_runs": 1, "duration": -1.0}, "duration"),
 ])
 def test_bad_batch_options(paper_design, kw, match):
     with pytest.raises(ConfigError, match=match):
         simulate_batch(paper_design, **kw)
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"n_runs": 2.5}, "n_runs must be an integer"), ({"n_runs": True}, "n_runs"),
+    ({"n_runs": 2, "seeds": [-1, 3]}, r"seeds must be 2 integers in \[0, "),
+    ({"n_runs": 2, "seeds": [1.5, 3]}, "seeds"),
+    ({"n_runs": 2, "fault_wheel": [0.5, -1]}, r"fault_wheel must be 2 integers in \[-1, 3\]"),
+    ({"n_runs": 1, "fault_wheel": [4]}, "fault_wheel"),
+    ({"n_runs": 1, "fault_wheel": [1], "fault_time": [float("nan")]}, "fault_time"),
+    ({"n_runs": 1, "fault_wheel": [1], "fault_gain": [1.5]}, r"fault_gain must be finite numbers in \[0, 1\]"),
+    ({"n_runs": 1, "delay_samples": [0.5]}, "delay_samples"),
+    ({"n_runs": 1, "noise_std": ["a"] * 6}, "noise_std"), ({"n_runs": 1, "noise_std": [-1.0] * 6}, "noise_std"),
+    ({"n_runs": 1, "rate": 1e308}, r"duration \* rate"), ({"n_runs": 1, "substeps": 1.5}, "substeps"),
+    ({"initial_states": "abcdef"}, "initial_states"), ({"params": 3}, "params must be a sequence"),
+    ({"n_runs": 1, "trajectory": "nan_path"}, "trajectory: its position is not finite at t = 0 s"),
+    ({"n_runs": 1, "trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle"),
+])
+def test_bad_batch_inputs_name_the_argument_and_the_range(paper_design, nan_path, kw, match):
+    kw = dict(kw)
+    traj = kw.pop("trajectory", None)
+    traj = nan_path if traj == "nan_path" else traj
+    with pytest.raises(ConfigError, match=match):
+        simulate_batch(paper_design, traj, duration=0.1, **kw)
+
+
+def test_numpy_scalars_and_large_seeds_are_accepted(paper_design):
+    noise = np.full(6, 1e-3)
+    a = simulate_batch(paper_design, n_runs=np.int64(2), rate=np.int64(1000), duration=np.float32(0.5),
+                       noise_std=noise, seeds=[2**64 - 1, 5])
+    b = simulate_batch(paper_design, n_runs=2, rate=1000.0, duration=0.5, noise_std=noise,
+                       seeds=np.array([2**64 - 1, 5], dtype=np.uint64))
+    for name in a.metrics:
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)
+    assert np.all(a.status == 0)

@@ -122,7 +122,10 @@ def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
     b = omnilpv.simulate_batch(paper_design, n_runs=2, duration=2.0, record_rate=1000.0,
                                delay_samples=np.array([0, 3]), fault_wheel=np.array([2, -1]),
                                fault_time=np.array([0.5, np.inf]), fault_gain=np.array([0.0, 1.0]))
-    assert np.all(b.u[0, b.t_recorded >= 0.5, 2] == 0.0) and np.any(b.u[0, b.t_recorded < 0.5, 2] != 0.0)
+    healthy = omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0, record_rate=1000.0)
+    before, after = b.t_recorded <= 0.5, b.t_recorded > 0.51  # the fault acts in the plant from 0.5 s on
+    np.testing.assert_array_equal(b.q[0, before], healthy.q[0, before])
+    assert np.all(np.any(b.q[0, after] != healthy.q[0, after], axis=1))
     assert np.all(b.u[1, :3] == 0.0) and np.any(b.u[1, 3] != 0.0)  # nothing arrives before the delay
 
 

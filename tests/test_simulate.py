@@ -80,3 +80,60 @@ def test_rate_below_the_designs_bound_is_refused(paper_design):
     with pytest.raises(ConfigError, match=r"rate 50 Hz is too low.*rate >= \d+ Hz"):
         omnilpv.simulate(paper_design, Circle(), rate=50.0)
     omnilpv.simulate(paper_design, Circle(), rate=200.0, duration=1.0)
+
+
+def test_compiled_metrics_equal_the_numpy_metrics(paper_run):
+    from omnilpv.sim.metrics import tracking_metrics
+    r = paper_run
+    reference = tracking_metrics(r.t, r.q, r.qr, r.desired, r.u, r.saturated)
+    assert list(r.metrics) == list(reference)
+    for key, value in reference.items():
+        assert r.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+
+
+def test_compiled_metrics_say_none_where_numpy_does(paper_design):
+    """Not settled within a short run, never saturated from the reference's own state."""
+    from omnilpv.sim.metrics import tracking_metrics
+    traj = Circle()
+    short = omnilpv.simulate(paper_design, traj, duration=0.3)
+    calm = omnilpv.simulate(paper_design, traj, duration=1.0, initial_state=traj.initial_reference_state())
+    for r in (short, calm):
+        reference = tracking_metrics(r.t, r.q, r.qr, r.desired, r.u, r.saturated)
+        for key, value in reference.items():
+            assert (r.metrics[key] is None if value is None
+                    else r.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15)), key
+    assert short.metrics["settling_time_s"] is None and calm.metrics["last_saturation_time_s"] is None
+    assert calm.metrics["time_in_saturation_s"] == 0.0
+
+
+def test_numpy_scalars_are_numbers(paper_design):
+    r = omnilpv.simulate(paper_design, Circle(), rate=np.int64(1000), duration=np.float32(1.0),
+                         substeps=np.int64(1))
+    plain = omnilpv.simulate(paper_design, Circle(), rate=1000.0, duration=1.0)
+    np.testing.assert_array_equal(r.q, plain.q)
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"rate": 1e308}, r"duration \* rate"), ({"duration": float("nan")}, "duration"), ({"substeps": 2.5}, "substeps"),
+    ({"substeps": True}, "substeps"), ({"rate": "1000"}, "rate"), ({"trajectory": "nan_path"}, "not finite"),
+    ({"trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle, .*Lemniscate"),
+])
+def test_bad_inputs_are_config_errors_naming_the_argument(paper_design, nan_path, kw, match):
+    kw = dict(kw)
+    traj = kw.pop("trajectory", Circle())
+    traj = nan_path if traj == "nan_path" else traj
+    with pytest.raises(ConfigError, match=match):
+        omnilpv.simulate(paper_design, traj, **kw)
+    with pytest.raises(ConfigError, match="design must be an omnilpv Design"):
+        omnilpv.simulate("gains.json")
+
+
+@pytest.mark.parametrize("scales", [("a", 1, 1, 1), (1, 1, 1), "abcd", (1, float("nan"), 1, 1), (True, 1, 1, 1)])
+def test_design_refuses_error_scales_that_are_not_four_numbers(scales):
+    with pytest.raises(ConfigError, match="error_scales must be 4 numbers > 0"):
+        omnilpv.design(error_scales=scales)
+
+
+def test_numpy_integers_are_partitions():
+    from omnilpv.control.design import make_partition
+    assert make_partition(np.int64(8)).n_regions == make_partition(8).n_regions == 8

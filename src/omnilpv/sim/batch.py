@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -18,9 +18,14 @@ from ..control.design import Design
 from ..errors import ConfigError
 from ..robot.faults import WheelFault, check_faults, kernel_faults
 from ..robot.params import RobotParams
-from ..robot.trajectory import Circle, Trajectory
+from ..robot.trajectory import Trajectory
+from ..validate import count
 from .kernels import BATCH_METRICS, closed_loop_batch
-from .simulate import MAX_SAMPLES, _check_positive, check_rate, kernel_array
+from .simulate import (_check_positive, check_design, check_rate, check_substeps, check_trajectory_argument,
+                       kernel_array, sample_count, sample_trajectory)
+
+#: Most runs in one call (the per-run arrays and metrics stay well under a GiB).
+MAX_RUNS = 1_000_000
 
 __all__ = ["BatchResult", "simulate_batch"]
 
@@ -46,6 +51,67 @@ class BatchResult:
     @property
     def status(self) -> np.ndarray:
         return self.metrics["status"].astype(int)
+
+
+def _run_count(initial_states: Any, params: Any, n_runs: Any) -> int:
+    """N from whichever of ``initial_states``, ``params`` and ``n_runs`` are given; they must agree."""
+    sizes = {}
+    for name, value in (("initial_states", initial_states), ("params", params)):
+        if value is not None:
+            try:
+                sizes[name] = len(value)
+            except TypeError:
+                raise ConfigError(f"{name} must be a sequence with one entry per run, got "
+                                  f"{type(value).__name__}") from None
+    if n_runs is not None:
+        sizes["n_runs"] = count("n_runs", n_runs, minimum=1, maximum=MAX_RUNS)
+    if len(set(sizes.values())) != 1:
+        raise ConfigError(f"simulate_batch: initial_states, params and n_runs disagree on N (got {sizes}) "
+                          "or none was given")
+    n = next(iter(sizes.values()))
+    if not 1 <= n <= MAX_RUNS:
+        raise ConfigError(f"simulate_batch: need at least one run and at most {MAX_RUNS}, got {n}")
+    return n
+
+
+def _float_array(name: str, value: Any, shape: tuple[int, ...], *, minimum: float | None = None,
+                 maximum: float | None = None, broadcast: bool = False, allow_inf: bool = False) -> np.ndarray:
+    """A float64 array of ``shape`` (``broadcast``: or of the shape of one row), checked element by element."""
+    what = f"{name} must be {'finite ' if not allow_inf else ''}numbers"
+    span = (f" in [{minimum:g}, {maximum:g}]" if minimum is not None and maximum is not None
+            else f" >= {minimum:g}" if minimum is not None else "")
+    rows = f"shape {shape}" + (f" or {shape[1:]}" if broadcast else "")
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "iuf":
+            raise TypeError(arr.dtype)
+        arr = np.array(np.broadcast_to(arr, shape) if broadcast and arr.shape == shape[1:] else arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what}{span}, {rows}, got {value!r:.80}") from None
+    ok = ~np.isnan(arr) if allow_inf else np.isfinite(arr)
+    if minimum is not None:
+        ok &= arr >= minimum
+    if maximum is not None:
+        ok &= arr <= maximum
+    if arr.shape != shape or not np.all(ok):
+        raise ConfigError(f"{what}{span}, {rows}, got {value!r:.80}")
+    return arr
+
+
+def _integers(name: str, value: Any, n: int, lo: int, hi: int) -> np.ndarray:
+    """N integers in ``[lo, hi]`` (integer dtypes only: ``0.5`` is not a wheel, ``-1`` not a seed)."""
+    try:  # a list keeps its Python ints (NumPy would turn [2**64 - 1, 5] into float64)
+        arr = np.array(value, dtype=object) if isinstance(value, (list, tuple)) else np.asarray(value)
+    except (TypeError, ValueError):
+        arr = np.empty(0)
+    if arr.dtype == object and arr.shape == (n,) and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                                                         for v in arr):
+        ok = all(lo <= int(v) <= hi for v in arr)  # Python ints beyond int64 (seeds up to 2**64 - 1)
+        if ok:
+            return np.array([int(v) for v in arr], dtype=np.uint64 if hi > 2**63 - 1 else np.int64)
+    elif arr.dtype.kind in "iu" and arr.shape == (n,) and np.all(arr >= lo) and np.all(arr <= hi):
+        return arr
+    raise ConfigError(f"{name} must be {n} integers in [{lo}, {hi}] (one per run), got {value!r:.80}")
 
 
 def simulate_batch(
@@ -93,32 +159,18 @@ def simulate_batch(
         effectiveness, lost, stuck, reversed; abrupt or ramped), or None; N entries. Not
         together with ``fault_wheel``.
     """
-    if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    trajectory = Circle() if trajectory is None else trajectory
+    design = check_design(design)
+    trajectory = check_trajectory_argument(trajectory)
     duration = _check_positive("duration", duration, "s")
     rate = _check_positive("rate", rate, "Hz")
     check_rate(design, rate)
-    sizes = {len(x) for x in (initial_states, params) if x is not None}
-    if n_runs is not None:
-        sizes.add(int(n_runs))
-    if len(sizes) != 1:
-        raise ConfigError(f"simulate_batch: initial_states, params and n_runs disagree on N (got sizes {sorted(sizes)}) "
-                          "or none was given")
-    n = sizes.pop()
-    if n < 1:
-        raise ConfigError(f"simulate_batch: need at least one run, got {n}")
-    q0s = np.zeros((n, 6)) if initial_states is None else np.ascontiguousarray(initial_states, dtype=float)
-    if q0s.shape != (n, 6) or not np.all(np.isfinite(q0s)):
-        raise ConfigError(f"initial_states must be a finite array of shape (N, 6), got {q0s.shape}")
+    substeps = check_substeps(substeps)
+    n_samples = sample_count(duration, rate)
+    n = _run_count(initial_states, params, n_runs)
+    q0s = np.zeros((n, 6)) if initial_states is None else _float_array("initial_states", initial_states, (n, 6))
     plants = [design.params] * n if params is None else list(params)
     if not all(isinstance(p, RobotParams) for p in plants):
-        raise ConfigError("params must be a sequence of RobotParams")
-    n_samples = int(round(duration * rate))
-    if n_samples < 1 or n_samples > MAX_SAMPLES:
-        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n_samples}")
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
-        raise ConfigError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
+        raise ConfigError("params must be a sequence of RobotParams, one per run")
     if record_rate is None:
         every, n_rec = 1, 0
     else:
@@ -129,29 +181,21 @@ def simulate_batch(
         every = int(round(every))
         n_rec = n_samples // every + 1
     dt = 1.0 / rate
-    t = np.arange(n_samples + 1) * dt
-    p_d, _, _ = trajectory.evaluate(t)
-    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
-    desired = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
-    desired_pos = np.ascontiguousarray(p_d.T)
+    t, desired_pos, desired = sample_trajectory(trajectory, n_samples, dt)
     qr0 = trajectory.initial_reference_state()
     qr0s = np.ascontiguousarray(np.broadcast_to(qr0, (n, 6)))
     plant_coefs = np.array([p.coefficients().as_array() for p in plants])
-    noise = np.zeros((n, 6)) if noise_std is None else np.ascontiguousarray(
-        np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
-    if not np.all(np.isfinite(noise)) or np.any(noise < 0):
-        raise ConfigError("noise_std must be finite standard deviations >= 0, shape (6,) or (N, 6)")
-    seed_arr = np.arange(n, dtype=np.uint64) if seeds is None else np.asarray(seeds).astype(np.uint64)
-    delays = np.zeros(n, dtype=np.int64) if delay_samples is None else np.asarray(delay_samples)
-    if delays.shape != (n,) or not np.issubdtype(delays.dtype, np.integer) or np.any(delays < 0) or np.any(delays > 10_000):
-        raise ConfigError("delay_samples must be N integers in [0, 10000]")
-    wheel = np.full(n, -1, dtype=np.int64) if fault_wheel is None else np.asarray(fault_wheel, dtype=np.int64)
-    f_time = np.full(n, np.inf) if fault_time is None else np.asarray(fault_time, dtype=float)
-    f_gain = np.ones(n) if fault_gain is None else np.asarray(fault_gain, dtype=float)
-    if (seed_arr.shape != (n,) or wheel.shape != (n,) or f_time.shape != (n,) or f_gain.shape != (n,)
-            or np.any((wheel < -1) | (wheel > 3)) or np.any(np.isnan(f_time))
-            or np.any(~np.isfinite(f_gain) | (f_gain < 0) | (f_gain > 1))):
-        raise ConfigError("seeds, fault_wheel (-1..3), fault_time [s] and fault_gain (in [0, 1]) must have N entries")
+    noise = np.zeros((n, 6)) if noise_std is None else _float_array("noise_std", noise_std, (n, 6), minimum=0.0,
+                                                                       broadcast=True)
+    seed_arr = (np.arange(n, dtype=np.uint64) if seeds is None
+                else _integers("seeds", seeds, n, 0, 2**64 - 1).astype(np.uint64))
+    delays = np.zeros(n, dtype=np.int64) if delay_samples is None else _integers("delay_samples", delay_samples, n,
+                                                                                 0, 10_000)
+    wheel = np.full(n, -1, dtype=np.int64) if fault_wheel is None else _integers("fault_wheel", fault_wheel, n, -1, 3)
+    f_time = np.full(n, np.inf) if fault_time is None else _float_array("fault_time", fault_time, (n,), minimum=0.0,
+                                                                         allow_inf=True)
+    f_gain = np.ones(n) if fault_gain is None else _float_array("fault_gain", fault_gain, (n,), minimum=0.0,
+                                                                maximum=1.0)
     fault_rows = np.array([kernel_faults((), p) for p in plants])
     if faults is not None:
         if fault_wheel is not None:

@@ -20,9 +20,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
+from numba import njit
 
 from ..control.design import Design
 from ..control.schedule import saturate
@@ -32,10 +33,10 @@ from ..robot.faults import WheelFault, check_faults, faulty_robot_derivative, ke
 from ..robot.model import robot_derivative
 from ..robot.params import RobotParams
 from ..robot.reference import feedforward, reference_derivative
-from ..robot.trajectory import Circle, Trajectory
-from ..validate import number, state_vector
+from ..robot.trajectory import Circle, PlanarPath, Trajectory
+from ..validate import count, number, state_vector
 from .kernels import STATUS_OK, closed_loop
-from .metrics import tracking_metrics
+from .metrics import tracking_metrics, tracking_metrics_compiled
 
 __all__ = ["Result", "simulate", "CSV_COLUMNS"]
 
@@ -91,6 +92,107 @@ def _check_positive(name: str, value: float, unit: str) -> float:
     return number(name, value, minimum=0.0, exclusive=True, unit=unit)
 
 
+def check_design(design: Any) -> Design:
+    if not isinstance(design, Design):
+        raise ConfigError(f"design must be an omnilpv Design (from omnilpv.design() or Design.load(path)), "
+                          f"got {type(design).__name__} {design!r:.60}")
+    return design
+
+
+def check_trajectory_argument(trajectory: Any) -> Trajectory:
+    """The paper's circle for ``None``; a :class:`Trajectory` as it is; anything else a ConfigError."""
+    if trajectory is None:
+        return Circle()
+    if not isinstance(trajectory, Trajectory):
+        kinds = ", ".join(sorted(cls.__name__ for cls in _trajectory_classes()))
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory object ({kinds}; e.g. omnilpv.Circle()) or "
+                          f"None for the paper's circle, got {type(trajectory).__name__} {trajectory!r:.60}")
+    return trajectory
+
+
+def _trajectory_classes() -> list[type]:
+    found, todo = [], list(Trajectory.__subclasses__())
+    while todo:
+        cls = todo.pop()
+        todo += cls.__subclasses__()
+        if cls.__module__.startswith("omnilpv.") and not cls.__name__.startswith("_") and cls is not PlanarPath:
+            found.append(cls)
+    return found
+
+
+def check_substeps(substeps: Any) -> int:
+    return count("substeps", substeps, minimum=1, maximum=1000)
+
+
+def sample_count(duration: float, rate: float) -> int:
+    """Controller samples of a run, ``round(duration * rate)``, within ``[1, MAX_SAMPLES]``."""
+    product = duration * rate  # both validated finite and > 0; the product may still overflow
+    if not math.isfinite(product) or not 0.5 <= product <= MAX_SAMPLES:
+        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} controller samples, got "
+                          f"{duration:g} s * {rate:g} Hz = {product:g}")
+    return int(round(product))
+
+
+def sample_trajectory(trajectory: Trajectory, n_samples: int, dt: float) -> tuple[np.ndarray, ...]:
+    """The run's time grid and what the loop needs of the path, checked finite.
+
+    Returns ``t`` (N+1,), the desired positions ``(x_d, y_d, theta_d)`` at ``t_k`` (N+1, 3)
+    and the desired rates ``(dp, ddp)`` at the hold interval's mid-point ``t_k + dt/2``
+    (N+1, 6), both C-contiguous float64 (the kernels' one array type).
+    """
+    t = np.arange(n_samples + 1) * dt
+    return t, desired_positions(trajectory, t), desired_rates(trajectory, t, dt)
+
+
+def desired_positions(trajectory: Trajectory, t: np.ndarray) -> np.ndarray:
+    """``(x_d, y_d, theta_d)`` at each ``t_k``, (N+1, 3), checked finite."""
+    desired = np.empty((t.size, 3))
+    _rows_of(_evaluated(trajectory, t)[0], desired, 0)
+    _check_finite("position is", desired, t)
+    return desired
+
+
+def desired_rates(trajectory: Trajectory, t: np.ndarray, dt: float) -> np.ndarray:
+    """``(dp, ddp)`` at the mid-points ``t_k + dt/2`` of the hold intervals, (N+1, 6), checked finite."""
+    rates = np.empty((t.size, 6))
+    t_mid = t + 0.5 * dt
+    _, dp_mid, ddp_mid = _evaluated(trajectory, t_mid)
+    _rows_of(dp_mid, rates, 0)
+    _rows_of(ddp_mid, rates, 3)
+    _check_finite("derivatives are", rates, t_mid)
+    return rates
+
+
+def _evaluated(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``trajectory.evaluate(t)`` as three C-contiguous (3, N+1) float64 arrays, or a ConfigError."""
+    try:
+        out = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in trajectory.evaluate(t))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"trajectory: evaluate(t) must give three (3, N) arrays of numbers: {exc}") from None
+    if len(out) != 3 or any(a.shape != (3, t.size) for a in out):
+        raise ConfigError(f"trajectory: evaluate(t) must give three arrays of shape (3, {t.size}), got shapes "
+                          f"{[a.shape for a in out]}")
+    return out  # type: ignore[return-value]
+
+
+def _check_finite(what: str, values: np.ndarray, times: np.ndarray) -> None:
+    # one contiguous sum first (fast); only when it is not finite, the row-wise look (a huge
+    # but finite path can overflow the sum: the look then finds nothing)
+    if not math.isfinite(float(np.sum(values))):
+        bad = ~np.isfinite(values).all(axis=1)
+        if bad.any():
+            raise ConfigError(f"trajectory: its {what} not finite at t = {times[np.argmax(bad)]:g} s (of the "
+                              "run's time grid); check the path's data")
+
+
+@njit(cache=True)
+def _rows_of(a, out, column):  # pragma: no cover - compiled
+    """``out[:, column:column + 3] = a.T`` in one pass (NumPy's strided copy is several times slower)."""
+    for k in range(a.shape[1]):
+        for i in range(3):
+            out[k, column + i] = a[i, k]
+
+
 def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
     return default.astype(float) if value is None else state_vector(name, value)
 
@@ -142,18 +244,12 @@ def simulate(
         Wheel faults of the plant (:class:`omnilpv.robot.faults.WheelFault`, at most one per
         wheel, onset inside the run); none by default.
     """
-    if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    trajectory = Circle() if trajectory is None else trajectory
-    if not isinstance(trajectory, Trajectory):
-        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    design = check_design(design)
+    trajectory = check_trajectory_argument(trajectory)
     duration = _check_positive("duration", duration, "s")
     rate = _check_positive("rate", rate, "Hz")
-    if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 1000:
-        raise ConfigError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
-    n_samples = int(round(duration * rate))
-    if n_samples < 1 or n_samples > MAX_SAMPLES:
-        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n_samples}")
+    substeps = check_substeps(substeps)
+    n_samples = sample_count(duration, rate)
     check_rate(design, rate)
     if engine not in ("compiled", "numpy"):
         raise ConfigError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
@@ -162,19 +258,17 @@ def simulate(
         raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
     faults = check_faults(faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
-    t = np.arange(n_samples + 1) * dt
     q0 = _state("initial_state", initial_state, np.zeros(6))
     qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
-    p_d, _, _ = trajectory.evaluate(t)
-    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
-    desired_rates = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
-    if not np.all(np.isfinite(desired_rates)):
-        raise ConfigError("trajectory: its derivatives are not finite on the run's time grid")
-
-    run = _run_compiled if engine == "compiled" else _run_numpy
-    q, qr, u, ur, sat = run(design, plant, dt, substeps, desired_rates, q0, qr0, faults)
-    desired = np.ascontiguousarray(p_d.T)
-    metrics = tracking_metrics(t, q, qr, desired, u, sat)
+    t = np.arange(n_samples + 1) * dt
+    rates = desired_rates(trajectory, t, dt)
+    desired = desired_positions(trajectory, t)
+    if engine == "compiled":
+        q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, rates, q0, qr0, faults)
+        metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
+    else:
+        q, qr, u, ur, sat = _run_numpy(design, plant, dt, substeps, rates, q0, qr0, faults)
+        metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
 
@@ -187,7 +281,7 @@ def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, 
     status = closed_loop(
         kernel_array(design.coefficients.as_array()), kernel_array(plant.coefficients().as_array()),
         kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
-        kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired_rates), kernel_array(q0),
+        kernel_array(design.gains), float(dt), int(substeps), kernel_input(desired_rates), kernel_array(q0),
         kernel_array(qr0), out_q, out_qr, out_u, out_ur, out_sat, kernel_array(kernel_faults(faults, plant)),
     )
     if status != STATUS_OK:
@@ -204,6 +298,15 @@ def kernel_array(a: np.ndarray | list[float]) -> np.ndarray:
     cached) kernels to one each, instead of a new compilation of tens of seconds.
     """
     return np.array(a, dtype=np.float64, order="C")
+
+
+def kernel_input(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when it already has the kernels' one array type (C-contiguous, aligned, writable
+    float64): the large per-sample inputs are then not copied again; otherwise :func:`kernel_array`."""
+    if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.aligned
+            and a.flags.writeable):
+        return a
+    return kernel_array(a)
 
 
 def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
