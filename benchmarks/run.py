@@ -24,6 +24,8 @@ from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, sy
 from omnilpv.lpv.certificate import _workers as certificate_workers
 from omnilpv.sim.simulate import _run_compiled, _run_numpy
 
+from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sys.path[0])
+
 ROOT = Path(__file__).resolve().parents[1]
 IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
 
@@ -203,6 +205,9 @@ def main() -> int:
     ]
     for name, value, met in targets:
         log(f"| {name} | {value} | {'yes' if met else 'no'} |")
+    log("")
+
+    bench_export_c(log)
     log("")
 
     import cvxpy, clarabel, numba, scipy  # noqa: E401
