@@ -1,0 +1,370 @@
+"""Identification of the model's lumped coefficients from a log of states and voltages.
+
+Model (1)-(6) is linear in ``p = (A11, A22, A33, b, b3, K11, K22, K33)`` once the velocity
+signs are read from the log. In the robot's frame, with the front and normal speeds
+``v_f = c vx + s vy`` and ``v_n = -s vx + c vy`` (``c, s`` of the heading), (2) and (4) are
+two decoupled equations: the inertial acceleration of (2), (4) is
+``R(theta) (D v_b + k + B_b u) + omega J v`` with ``J = [[0, -1], [1, 0]]``, and since
+``d/dt (R v_b) = R v_b' + omega J R v_b``,
+
+    v_f'   = A11 v_f + K11 sgn(v_f) + b (u3 - u1)
+    v_n'   = A22 v_n + K22 sgn(v_n) + b (u0 - u2)
+    omega' = A33 omega + K33 sgn(omega) + b3 (u0 + u1 + u2 + u3)                  (6)
+
+(Remark: a Newtonian rigid body has ``v_b' = F/M - omega J v_b`` instead; the model's ``omega J v``
+term makes the velocity turn with the body. On a real robot, or the MuJoCo one, that shows as
+a residual wherever it spins and translates at once.)
+
+Derivatives are never taken. Each equation is *integrated* over windows of the log,
+``v(t_b) - v(t_a) = integral of the right-hand side``: state terms by the trapezoidal rule
+over the samples, the voltages exactly as held (zero-order hold, row ``k`` applied on
+``[t_k, t_k+1)``). Noise on the
+velocities then enters the left-hand side once per window instead of being divided by
+the sample period. Windows where a velocity comes near zero are left out of that velocity's
+equation (its sign, hence its Coulomb term, is unknown there). The translation (front and
+normal rows, sharing ``b``) and the rotation are two linear least-squares problems, solved with a Huber loss by iteratively reweighted least
+squares (robust to outliers in the log); the covariance ``s^2 (Phi' W Phi)^-1`` gives
+standard errors and 95 % intervals (consecutive windows share an end sample, so the
+intervals are approximate under white noise). A held-out tail of the log gives the NRMSE of
+each equation. A coefficient whose relative standard error exceeds 10 % is named in a warning.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..io import atomic_write, write_text
+from ..validate import number
+from .model import coulomb_sign
+from .params import Coefficients, RobotParams
+
+__all__ = ["LOG_COLUMNS", "COEFFICIENT_NAMES", "Log", "read_log", "Identification", "identify",
+           "params_from_coefficients"]
+
+LOG_COLUMNS = ("t", "x", "vx", "y", "vy", "theta", "omega", "u0", "u1", "u2", "u3")
+COEFFICIENT_NAMES = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
+_TRANSLATION = ("A11", "A22", "b", "K11", "K22")
+_ROTATION = ("A33", "b3", "K33")
+
+#: Fewest windows of a fit (and of the held-out part) accepted.
+MIN_WINDOWS = 40
+#: Relative standard error above which a coefficient counts as not excited by the log.
+POOR_EXCITATION = 0.10
+#: A log whose |omega| never exceeds this never excites rotation [rad/s].
+MIN_ROTATION = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class Log:
+    """A log: ``t (N,)``, ``q (N, 6)``, ``u (N, 4)`` (voltages held on ``[t_k, t_k+1)``)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    u: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float)
+        q = np.asarray(self.q, dtype=float)
+        u = np.asarray(self.u, dtype=float)
+        if t.ndim != 1 or q.shape != (t.size, 6) or u.shape != (t.size, 4):
+            raise ConfigError(f"log: t, q, u must have shapes (N,), (N, 6), (N, 4), got {t.shape}, {q.shape}, "
+                              f"{u.shape}")
+        for name, column in zip(LOG_COLUMNS, np.column_stack([t, q, u]).T):
+            bad = np.flatnonzero(~np.isfinite(column))
+            if bad.size:
+                raise ConfigError(f"log: column {name!r} is not finite at row {bad[0] + 1} ({column[bad[0]]!r})")
+        if t.size < 3:
+            raise ConfigError(f"log: too short ({t.size} rows); at least {2 * MIN_WINDOWS} windows are needed")
+        steps = np.diff(t)
+        if np.any(steps <= 0.0):
+            row = int(np.flatnonzero(steps <= 0.0)[0]) + 2
+            raise ConfigError(f"log: column 't' must increase strictly; row {row} does not ({t[row - 1]!r})")
+        dt = float(np.median(steps))
+        worst = int(np.argmax(np.abs(steps - dt)))
+        if abs(steps[worst] - dt) > 0.01 * dt:
+            raise ConfigError(f"log: column 't' must be evenly sampled (within 1 %); the step at row {worst + 2} is "
+                              f"{steps[worst]:g} s against {dt:g} s")
+        for name, a in (("t", t), ("q", q), ("u", u)):
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+
+    @property
+    def dt(self) -> float:
+        return float(np.median(np.diff(self.t)))
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the log atomically with the header :data:`LOG_COLUMNS`."""
+        table = np.column_stack([self.t, self.q, self.u])
+        return atomic_write(path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(LOG_COLUMNS),
+                                                       comments="", fmt="%.17g"))
+
+
+def read_log(path: str | Path) -> Log:
+    """Read a log CSV (header :data:`LOG_COLUMNS` in any order; other columns are ignored)."""
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), None)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"log {str(path)!r}: cannot read it ({exc})") from None
+    if not header:
+        raise ConfigError(f"log {str(path)!r}: empty file; expected the header {','.join(LOG_COLUMNS)}")
+    header = [h.strip() for h in header]
+    duplicated = sorted({h for h in header if header.count(h) > 1})
+    if duplicated:
+        raise ConfigError(f"log {str(path)!r}: duplicated column(s) {', '.join(map(repr, duplicated))}")
+    missing = [c for c in LOG_COLUMNS if c not in header]
+    if missing:
+        raise ConfigError(f"log {str(path)!r}: missing column(s) {', '.join(map(repr, missing))}; "
+                          f"expected {','.join(LOG_COLUMNS)}")
+    try:
+        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, invalid_raise=True, ndmin=2)
+    except ValueError as exc:
+        raise ConfigError(f"log {str(path)!r}: rows of the wrong length or unreadable numbers ({exc})") from None
+    if data.size == 0:
+        raise ConfigError(f"log {str(path)!r}: no rows after the header")
+    if data.shape[1] != len(header):
+        raise ConfigError(f"log {str(path)!r}: {data.shape[1]} values per row, {len(header)} columns in the header")
+    col = [header.index(c) for c in LOG_COLUMNS]
+    try:
+        return Log(data[:, col[0]], data[:, col[1:7]], data[:, col[7:]])
+    except ConfigError as exc:
+        raise ConfigError(f"log {str(path)!r}: {str(exc).removeprefix('log: ')}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class Identification:
+    """Result of :func:`identify`.
+
+    Attributes
+    ----------
+    coefficients : Coefficients
+        The estimate (``u_max`` as given to :func:`identify`).
+    stderr, ci95 : dict
+        Standard error and 95 % half-width of every coefficient.
+    nrmse : dict
+        NRMSE of the integrated equations ``x``, ``y``, ``omega`` on the held-out part of the log.
+    poorly_excited : tuple of str
+        Coefficients whose relative standard error exceeds :data:`POOR_EXCITATION`.
+    windows : int
+        Windows used in the fit.
+    """
+
+    coefficients: Coefficients
+    stderr: dict
+    ci95: dict
+    nrmse: dict
+    poorly_excited: tuple
+    windows: int
+    window_s: float
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        co = self.coefficients
+        return {"coefficients": {n: getattr(co, n) for n in COEFFICIENT_NAMES}, "u_max": co.u_max,
+                "stderr": self.stderr, "ci95": self.ci95, "nrmse_holdout": self.nrmse,
+                "poorly_excited": list(self.poorly_excited), "windows": self.windows, "window_s": self.window_s}
+
+    def to_toml(self, path: str | Path) -> Path:
+        """A robot file in the lumped form (``[robot]`` with ``A11 = ...``, ``u_max = ...``)."""
+        co = self.coefficients
+        lines = ["# Lumped coefficients of model (1)-(6), identified by omnilpv from a log;",
+                 "# each with its 95 % interval half-width in the comment.", "[robot]"]
+        for n in COEFFICIENT_NAMES:
+            lines.append(f"{n} = {getattr(co, n)!r}  # +- {self.ci95[n]:.3g}")
+        lines.append(f"u_max = {co.u_max!r}")
+        return write_text(path, "\n".join(lines) + "\n")
+
+
+def _trapezoid_windows(values: np.ndarray, dt: float, edges: np.ndarray) -> np.ndarray:
+    """Integral over each window ``[edges[i], edges[i+1]]`` of samples ``values (N, ...)`` (trapezoid)."""
+    mid = 0.5 * (values[1:] + values[:-1]) * dt  # per sample interval
+    cum = np.concatenate([np.zeros((1,) + mid.shape[1:]), np.cumsum(mid, axis=0)])
+    return cum[edges[1:]] - cum[edges[:-1]]
+
+
+def _window_min(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Smallest value of each window (samples ``edges[i] .. edges[i+1]``, both ends)."""
+    return np.array([values[a:b + 1].min() for a, b in zip(edges[:-1], edges[1:])])
+
+
+def _regressors(log: Log, edges: np.ndarray, newton: bool = False) -> tuple[np.ndarray, ...]:
+    """Rows of the integrated equations, per window.
+
+    Returns ``Phi_front, y_front, Phi_normal, y_normal`` (columns ``A11, A22, b, K11, K22``),
+    ``Phi_rotation, y_rotation`` (columns ``A33, b3, K33``) and the smallest ``|v_f|``,
+    ``|v_n|``, ``|omega|`` of every window.
+    """
+    q, u, dt = log.q, log.u, log.dt
+    vx, vy, theta, omega = q[:, 1], q[:, 3], q[:, 4], q[:, 5]
+    c, s = np.cos(theta), np.sin(theta)
+    v_f, v_n = c * vx + s * vy, -s * vx + c * vy
+
+    def held(values: np.ndarray) -> np.ndarray:  # exact integral of a voltage held over each sample
+        cum = np.concatenate([[0.0], np.cumsum(values[:-1] * dt)])
+        return cum[edges[1:]] - cum[edges[:-1]]
+
+    def integral(values: np.ndarray) -> np.ndarray:
+        return _trapezoid_windows(values, dt, edges)
+
+    def change(values: np.ndarray) -> np.ndarray:
+        return values[edges[1:]] - values[edges[:-1]]
+
+    zero = np.zeros(edges.size - 1)
+    phi_f = np.stack([integral(v_f), zero, held(u[:, 3] - u[:, 1]), integral(coulomb_sign(v_f)), zero], axis=1)
+    phi_n = np.stack([zero, integral(v_n), held(u[:, 0] - u[:, 2]), zero, integral(coulomb_sign(v_n))], axis=1)
+    phi_r = np.stack([integral(omega), held(u.sum(axis=1)), integral(coulomb_sign(omega))], axis=1)
+    minimum = [_window_min(np.abs(v), edges) for v in (v_f, v_n, omega)]
+    y_f, y_n = change(v_f), change(v_n)
+    if newton:  # the body-frame Coriolis terms +omega v_n, -omega v_f, known: to the left-hand side
+        y_f, y_n = y_f - integral(omega * v_n), y_n + integral(omega * v_f)
+    return phi_f, y_f, phi_n, y_n, phi_r, change(omega), *minimum
+
+
+def _huber_fit(phi: np.ndarray, y: np.ndarray, *, robust: bool, iterations: int = 30) -> tuple[np.ndarray, ...]:
+    """Huber IRLS (threshold 1.345 robust sigmas); returns ``(p, covariance, weights)``."""
+    w = np.ones(y.size)
+    p = np.linalg.lstsq(phi, y, rcond=None)[0]
+    for _ in range(iterations if robust else 0):
+        r = y - phi @ p
+        sigma = 1.4826 * np.median(np.abs(r - np.median(r)))
+        if sigma <= 0.0:
+            break
+        k = 1.345 * sigma
+        w_new = np.minimum(1.0, k / np.maximum(np.abs(r), 1e-300))
+        sw = np.sqrt(w_new)
+        p_new = np.linalg.lstsq(phi * sw[:, None], y * sw, rcond=None)[0]
+        done = np.allclose(p_new, p, rtol=1e-10, atol=1e-14)
+        p, w = p_new, w_new
+        if done:
+            break
+    r = y - phi @ p
+    dof = max(y.size - phi.shape[1], 1)
+    s2 = float(np.sum(w * r * r) / dof)
+    normal = phi.T @ (phi * w[:, None])
+    cov = s2 * np.linalg.pinv(normal)
+    return p, cov, w
+
+
+def _nrmse(phi: np.ndarray, y: np.ndarray, p: np.ndarray) -> float:
+    spread = np.linalg.norm(y - y.mean())
+    return float(np.linalg.norm(y - phi @ p) / spread) if spread > 0 else math.inf
+
+
+def identify(log: Log | str | Path, *, u_max: float = 12.0, window: float = 0.05, holdout: float = 0.2,
+             min_speed: float = 0.03, min_spin: float = 0.1, robust: bool = True,
+             structure: str = "model") -> Identification:
+    """Least-squares estimate of the lumped coefficients of model (1)-(6) from a log.
+
+    Parameters
+    ----------
+    log
+        A :class:`Log` or the path of a log CSV (:func:`read_log`).
+    u_max
+        Saturation written into the result (not identifiable from motion) [V].
+    window
+        Length of the integration windows [s] (module docstring).
+    holdout
+        Share of the log, at its end, kept out of the fit for the NRMSE.
+    min_speed, min_spin
+        Windows in which the front or normal speed (translation) or the spin rate (rotation)
+        comes closer to zero than this are left out: there the velocity's sign, and with it the
+        Coulomb term, is not known (a velocity within noise of zero, a sign flip inside the
+        window, or the model's Coulomb chattering while the robot sticks) [m/s, rad/s].
+    robust
+        Huber loss (default) or plain least squares.
+    structure
+        ``"model"``: the equations of (2), (4), (6) as they are (default); ``"newton"``: the same
+        coefficients in a rigid body's equations ``v_b' = ... - omega J v_b`` (module docstring),
+        to measure how much of a log the model's own velocity-turning term fails to explain.
+    """
+    log = read_log(log) if isinstance(log, (str, Path)) else log
+    if not isinstance(log, Log):
+        raise ConfigError(f"log must be a Log or a CSV path, got {type(log).__name__}")
+    u_max = number("u_max", u_max, minimum=0.0, exclusive=True, unit="V")
+    holdout = number("holdout", holdout, minimum=0.0, maximum=0.5)
+    dt = log.dt
+    window = number("window", window, minimum=dt, maximum=10.0, unit="s")
+    m = max(1, int(round(window / dt)))
+    n_windows = (log.t.size - 1) // m
+    n_hold = int(round(holdout * n_windows))
+    if n_windows - n_hold < MIN_WINDOWS or (holdout > 0 and n_hold < MIN_WINDOWS // 4):
+        need = int(math.ceil((MIN_WINDOWS / (1.0 - holdout) if holdout < 1 else MIN_WINDOWS) * m * dt))
+        raise ConfigError(f"log: too short ({log.t[-1] - log.t[0]:g} s gives {n_windows} windows of {m * dt:g} s); "
+                          f"at least about {need} s are needed")
+    if np.max(np.abs(log.q[:, 5])) < MIN_ROTATION:
+        raise ConfigError(f"log: column 'omega' never exceeds {MIN_ROTATION:g} rad/s: the log never excites rotation, "
+                          "so A33, b3 and K33 cannot be identified (drive the wheels with a common voltage too)")
+    edges = np.arange(n_windows + 1) * m
+    min_speed = number("min_speed", min_speed, minimum=0.0, unit="m/s")
+    min_spin = number("min_spin", min_spin, minimum=0.0, unit="rad/s")
+    if structure not in ("model", "newton"):
+        raise ConfigError(f"structure must be 'model' or 'newton', got {structure!r}")
+    phi_f, y_f, phi_n, y_n, phi_r, y_r, speed_f, speed_n, spin = _regressors(log, edges, structure == "newton")
+    fit = n_windows - n_hold
+    rows = {}
+    for name, (phi, y, level, limit) in {"x": (phi_f, y_f, speed_f, min_speed), "y": (phi_n, y_n, speed_n, min_speed),
+                                         "omega": (phi_r, y_r, spin, min_spin)}.items():
+        use = level > limit
+        if use[:fit].sum() < MIN_WINDOWS or (n_hold and use[fit:].sum() < MIN_WINDOWS // 4):
+            what = {"x": "front speed", "y": "normal speed", "omega": "spin rate"}[name]
+            raise ConfigError(f"log: too few windows whose {what} stays away from zero (a known velocity sign): "
+                              f"{int(use[:fit].sum())} to fit, {int(use[fit:].sum())} held out; need {MIN_WINDOWS} "
+                              f"and {MIN_WINDOWS // 4} (a longer or livelier log)")
+        rows[name] = (phi, y, np.flatnonzero(use[:fit]), fit + np.flatnonzero(use[fit:]))
+    fx, fy = rows["x"][2], rows["y"][2]
+    pt, cov_t, _ = _huber_fit(np.vstack([phi_f[fx], phi_n[fy]]), np.concatenate([y_f[fx], y_n[fy]]), robust=robust)
+    fr = rows["omega"][2]
+    pr, cov_r, _ = _huber_fit(phi_r[fr], y_r[fr], robust=robust)
+    values = dict(zip(_TRANSLATION, pt)) | dict(zip(_ROTATION, pr))
+    stderr = dict(zip(_TRANSLATION, np.sqrt(np.diag(cov_t)))) | dict(zip(_ROTATION, np.sqrt(np.diag(cov_r))))
+    stderr = {n: float(stderr[n]) for n in COEFFICIENT_NAMES}
+    ci95 = {n: 1.959964 * stderr[n] for n in COEFFICIENT_NAMES}
+    nrmse = {name: (_nrmse(phi[hold], y[hold], pr if name == "omega" else pt) if n_hold else math.nan)
+             for name, (phi, y, _, hold) in rows.items()}
+    poor = tuple(n for n in COEFFICIENT_NAMES
+                 if not stderr[n] <= POOR_EXCITATION * max(abs(values[n]), 1e-12))
+    if poor:
+        warnings.warn(f"identify: the log barely excites {', '.join(poor)} (relative standard error above "
+                      f"{POOR_EXCITATION:.0%}); excite those motions more, or do not trust those coefficients",
+                      stacklevel=2)
+    co = Coefficients(**{n: float(values[n]) for n in COEFFICIENT_NAMES}, u_max=u_max)
+    return Identification(co, stderr, ci95, nrmse, poor, int(fx.size + fy.size + fr.size), m * dt,
+                          {"windows_per_equation": {name: int(r[2].size) for name, r in rows.items()}})
+
+
+def params_from_coefficients(co: Coefficients, *, like: RobotParams | None = None) -> RobotParams:
+    """A Table 1 robot whose coefficients are ``co``: what design and simulation take.
+
+    The lumped coefficients fix ``M``, ``J`` and the frictions once the motor constant
+    ``s = l Kt / r`` is chosen: ``b = s / (R M)``, ``b3 = s d / (R J)``, back-EMF ``2 s b``
+    (translation) and ``4 d s b3`` (rotation), the rest viscous friction. ``Kt, l, r, R, d``
+    come from ``like`` (the paper's by default); ``Kt`` is lowered where the identified damping
+    is smaller than that back-EMF alone (friction cannot be negative).
+    """
+    like = RobotParams.paper() if like is None else like
+    for n in ("A11", "A22", "A33", "K11", "K22", "K33"):
+        if not getattr(co, n) <= 0.0:
+            raise ConfigError(f"coefficient {n} must be <= 0 for a physical robot (damping, friction), got "
+                              f"{getattr(co, n)!r}")
+    for n in ("b", "b3"):
+        if not getattr(co, n) > 0.0:
+            raise ConfigError(f"coefficient {n} must be > 0 (a positive voltage pushes), got {getattr(co, n)!r}")
+    s = like.l * like.Kt / like.r
+    s = min(s, -co.A11 / (2 * co.b), -co.A22 / (2 * co.b), -co.A33 / (4 * like.d * co.b3))
+    kt = s * like.r / like.l
+    M = s / (like.R * co.b)
+    J = s * like.d / (like.R * co.b3)
+    return RobotParams(
+        Kt=kt, l=like.l, r=like.r, R=like.R, M=M, d=like.d, J=J,
+        Bv=max(M * (-co.A11 - 2 * s * co.b), 0.0), Bvn=max(M * (-co.A22 - 2 * s * co.b), 0.0),
+        Bw=max(J * (-co.A33 - 4 * like.d * s * co.b3), 0.0),
+        Cv=-co.K11 * M, Cvn=-co.K22 * M, Cw=-co.K33 * J, u_max=co.u_max,
+    )

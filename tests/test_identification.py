@@ -1,0 +1,165 @@
+"""Identification of the lumped coefficients: known coefficients back from our own model's logs.
+
+The oracle is the simulated model itself: a log of model (1)-(6) with known coefficients
+(the paper's, and a perturbed robot) must give them back to 1 % (noise-free) and 5 % (with the
+campaign's noise). Bad logs are refused with one line naming the column.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv.errors import ConfigError
+from omnilpv.plants.excite import Excitation, add_noise, excite_model
+from omnilpv.robot.identification import (
+    COEFFICIENT_NAMES, LOG_COLUMNS, Log, identify, params_from_coefficients, read_log,
+)
+
+#: The campaign's realistic noise (examples/campaign_paper.toml): x, vx, y, vy, theta, omega.
+CAMPAIGN_NOISE = [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]
+
+
+@pytest.fixture(scope="module")
+def other_robot() -> omnilpv.RobotParams:
+    return dataclasses.replace(omnilpv.RobotParams.paper(), M=2.9, J=0.031, Bv=0.8, Cvn=1.5, Cw=0.25, R=3.9)
+
+
+@pytest.fixture(scope="module")
+def model_log(other_robot) -> Log:
+    return excite_model(other_robot.coefficients(), duration=12.0, rate=500.0, seed=3)
+
+
+def relative_errors(found, true) -> dict[str, float]:
+    return {n: abs(getattr(found, n) / getattr(true, n) - 1.0) for n in COEFFICIENT_NAMES}
+
+
+def test_noise_free_model_log_gives_the_coefficients_back(model_log, other_robot):
+    result = identify(model_log)
+    errors = relative_errors(result.coefficients, other_robot.coefficients())
+    assert max(errors.values()) < 0.01, errors
+    assert not result.poorly_excited
+    assert max(result.nrmse.values()) < 0.01
+    for n in COEFFICIENT_NAMES:  # intervals are tight and contain the truth (to trapezoid error)
+        assert result.ci95[n] < 0.01 * abs(getattr(other_robot.coefficients(), n))
+
+
+@pytest.mark.slow
+def test_campaign_noise_within_five_percent(paper_params):
+    co = paper_params.coefficients()
+    log = add_noise(excite_model(co, duration=60.0, rate=1000.0, seed=1), CAMPAIGN_NOISE, seed=2)
+    result = identify(log)
+    errors = relative_errors(result.coefficients, co)
+    assert max(errors.values()) < 0.05, errors
+
+
+def test_noise_widens_the_intervals_and_moves_estimates_little(model_log, other_robot):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 12 s of noisy log: A22 and K22 come out loose (tested below)
+        noisy = identify(add_noise(model_log, CAMPAIGN_NOISE, seed=5))
+    clean = identify(model_log)
+    true = other_robot.coefficients()
+    for n in ("A33", "b3", "K33", "b"):
+        assert noisy.ci95[n] > clean.ci95[n]
+        assert abs(getattr(noisy.coefficients, n) / getattr(true, n) - 1.0) < 0.1
+
+
+def test_robust_loss_shrugs_off_outliers(model_log, other_robot):
+    q = np.array(model_log.q)
+    rng = np.random.default_rng(0)
+    rows = rng.choice(q.shape[0], 40, replace=False)
+    q[rows, 1] += rng.choice([-1.0, 1.0], 40) * 2.0  # 2 m/s spikes on vx
+    spiked = Log(model_log.t, q, model_log.u)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        robust = identify(spiked, min_speed=0.0)
+        plain = identify(spiked, min_speed=0.0, robust=False)
+    true = other_robot.coefficients()
+    assert abs(robust.coefficients.b / true.b - 1) < 0.05
+    assert abs(robust.coefficients.b / true.b - 1) < abs(plain.coefficients.b / true.b - 1)
+
+
+def test_params_from_coefficients_reproduce_them(other_robot):
+    co = other_robot.coefficients()
+    equivalent = params_from_coefficients(co)
+    again = equivalent.coefficients()
+    for n in COEFFICIENT_NAMES:
+        assert getattr(again, n) == pytest.approx(getattr(co, n), rel=1e-12)
+
+
+def test_params_from_coefficients_lowers_the_motor_constant_when_damping_is_small(paper_params):
+    co = dataclasses.replace(paper_params.coefficients(), A11=-1.0)  # less than the back-EMF alone
+    equivalent = params_from_coefficients(co)
+    assert equivalent.Kt < paper_params.Kt and equivalent.Bv == pytest.approx(0.0, abs=1e-12)
+    assert equivalent.coefficients().A11 == pytest.approx(-1.0)
+    with pytest.raises(ConfigError, match="A22"):
+        params_from_coefficients(dataclasses.replace(co, A22=0.5))
+
+
+def test_lumped_robot_file_round_trips(tmp_path, model_log):
+    result = identify(model_log)
+    path = result.to_toml(tmp_path / "robot.toml")
+    import tomllib
+    data = tomllib.loads(path.read_text())["robot"]
+    assert data["A11"] == result.coefficients.A11 and data["u_max"] == 12.0
+
+
+def test_excitation_stays_within_the_saturation():
+    ex = Excitation(u_max=10.0, seed=4)
+    sines = ex.multisines(np.linspace(0.0, 100.0, 5001))
+    for row in sines[::50]:
+        assert np.all(np.abs(ex.voltages(row, np.array([5.0, 0, -5.0, 0, 30.0, 0]))) <= 10.0)
+
+
+def write_csv(path, header: str, rows: np.ndarray) -> None:
+    np.savetxt(path, rows, delimiter=",", header=header, comments="")
+
+
+def test_log_csv_round_trips(tmp_path, model_log):
+    model_log.to_csv(tmp_path / "log.csv")
+    again = read_log(tmp_path / "log.csv")
+    assert np.array_equal(again.q, model_log.q) and np.array_equal(again.u, model_log.u)  # %.17g: exact
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda h, d: (h.replace(",u3", ""), d[:, :-1]), "missing column.*u3"),
+    (lambda h, d: (h.replace("vy", "vx"), d), "duplicated column.*vx"),
+    (lambda h, d: (h, np.where(np.arange(d.shape[0])[:, None] == 7, np.nan, d)), "'t' is not finite at row 8"),
+    (lambda h, d: (h, d[::-1]), "'t' must increase"),
+    (lambda h, d: (h, np.delete(d, 100, axis=0)), "evenly sampled"),
+    (lambda h, d: (h, d[:30]), "too short"),
+])
+def test_bad_logs_name_the_field(tmp_path, model_log, mutate, match):
+    data = np.column_stack([model_log.t, model_log.q, model_log.u])
+    header, data = mutate(",".join(LOG_COLUMNS), data)
+    write_csv(tmp_path / "bad.csv", header, data)
+    with pytest.raises(ConfigError, match=match):
+        identify(tmp_path / "bad.csv")
+
+
+def test_a_log_without_rotation_is_refused(model_log):
+    q = np.array(model_log.q)
+    q[:, 4], q[:, 5] = 0.0, 0.0
+    with pytest.raises(ConfigError, match="never excites rotation"):
+        identify(Log(model_log.t, q, model_log.u))
+
+
+def test_a_motion_the_log_does_not_excite_is_refused_by_name(other_robot):
+    ex = Excitation(seed=2)
+    ex.scale[1] = 0.0  # the normal multisine silenced: u0 = u2 apart from the pull
+    log = excite_model(other_robot.coefficients(), duration=12.0, rate=500.0, excitation=ex)
+    with pytest.raises(ConfigError, match="normal speed"):
+        identify(log)
+
+
+def test_coefficients_a_noisy_short_log_barely_excites_are_named(model_log):
+    with pytest.warns(UserWarning, match="barely excites") as record:
+        result = identify(add_noise(model_log, CAMPAIGN_NOISE, seed=5))
+    assert result.poorly_excited and all(n in str(record[0].message) for n in result.poorly_excited)
+    for n in COEFFICIENT_NAMES:
+        relative = result.stderr[n] / abs(getattr(result.coefficients, n))
+        assert (relative > 0.1) == (n in result.poorly_excited)
