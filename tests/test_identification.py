@@ -17,7 +17,7 @@ import omnilpv
 from omnilpv.errors import ConfigError
 from omnilpv.plants.excite import Excitation, add_noise, excite_model
 from omnilpv.robot.identification import (
-    COEFFICIENT_NAMES, LOG_COLUMNS, Log, identify, params_from_coefficients, read_log,
+    COEFFICIENT_NAMES, LOG_COLUMNS, Log, identify, read_log,
 )
 
 #: The campaign's realistic noise (examples/campaign_paper.toml): x, vx, y, vy, theta, omega.
@@ -85,7 +85,7 @@ def test_robust_loss_shrugs_off_outliers(model_log, other_robot):
 
 def test_params_from_coefficients_reproduce_them(other_robot):
     co = other_robot.coefficients()
-    equivalent = params_from_coefficients(co)
+    equivalent = omnilpv.RobotParams.from_coefficients(co)
     again = equivalent.coefficients()
     for n in COEFFICIENT_NAMES:
         assert getattr(again, n) == pytest.approx(getattr(co, n), rel=1e-12)
@@ -93,19 +93,21 @@ def test_params_from_coefficients_reproduce_them(other_robot):
 
 def test_params_from_coefficients_lowers_the_motor_constant_when_damping_is_small(paper_params):
     co = dataclasses.replace(paper_params.coefficients(), A11=-1.0)  # less than the back-EMF alone
-    equivalent = params_from_coefficients(co)
+    equivalent = omnilpv.RobotParams.from_coefficients(co)
     assert equivalent.Kt < paper_params.Kt and equivalent.Bv == pytest.approx(0.0, abs=1e-12)
     assert equivalent.coefficients().A11 == pytest.approx(-1.0)
     with pytest.raises(ConfigError, match="A22"):
-        params_from_coefficients(dataclasses.replace(co, A22=0.5))
+        omnilpv.RobotParams.from_coefficients(dataclasses.replace(co, A22=0.5))
 
 
 def test_lumped_robot_file_round_trips(tmp_path, model_log):
     result = identify(model_log)
     path = result.to_toml(tmp_path / "robot.toml")
-    import tomllib
-    data = tomllib.loads(path.read_text())["robot"]
-    assert data["A11"] == result.coefficients.A11 and data["u_max"] == 12.0
+    again = omnilpv.RobotParams.from_toml(path).coefficients()
+    for n in COEFFICIENT_NAMES:  # the lumped [robot] form is a robot file like any other
+        assert getattr(again, n) == pytest.approx(getattr(result.coefficients, n), rel=1e-12)
+    with pytest.raises(ConfigError, match="missing 'K33'"):
+        omnilpv.RobotParams.from_mapping({n: -1.0 for n in COEFFICIENT_NAMES if n != "K33"} | {"b": 1, "b3": 1})
 
 
 def test_excitation_stays_within_the_saturation():

@@ -43,13 +43,12 @@ from ..errors import ConfigError
 from ..io import atomic_write, write_text
 from ..validate import number
 from .model import coulomb_sign
-from .params import Coefficients, RobotParams
+from .params import LUMPED, Coefficients
 
-__all__ = ["LOG_COLUMNS", "COEFFICIENT_NAMES", "Log", "read_log", "Identification", "identify",
-           "params_from_coefficients"]
+__all__ = ["LOG_COLUMNS", "COEFFICIENT_NAMES", "Log", "read_log", "Identification", "identify"]
 
 LOG_COLUMNS = ("t", "x", "vx", "y", "vy", "theta", "omega", "u0", "u1", "u2", "u3")
-COEFFICIENT_NAMES = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
+COEFFICIENT_NAMES = LUMPED
 _TRANSLATION = ("A11", "A22", "b", "K11", "K22")
 _ROTATION = ("A33", "b3", "K33")
 
@@ -338,33 +337,3 @@ def identify(log: Log | str | Path, *, u_max: float = 12.0, window: float = 0.05
     co = Coefficients(**{n: float(values[n]) for n in COEFFICIENT_NAMES}, u_max=u_max)
     return Identification(co, stderr, ci95, nrmse, poor, int(fx.size + fy.size + fr.size), m * dt,
                           {"windows_per_equation": {name: int(r[2].size) for name, r in rows.items()}})
-
-
-def params_from_coefficients(co: Coefficients, *, like: RobotParams | None = None) -> RobotParams:
-    """A Table 1 robot whose coefficients are ``co``: what design and simulation take.
-
-    The lumped coefficients fix ``M``, ``J`` and the frictions once the motor constant
-    ``s = l Kt / r`` is chosen: ``b = s / (R M)``, ``b3 = s d / (R J)``, back-EMF ``2 s b``
-    (translation) and ``4 d s b3`` (rotation), the rest viscous friction. ``Kt, l, r, R, d``
-    come from ``like`` (the paper's by default); ``Kt`` is lowered where the identified damping
-    is smaller than that back-EMF alone (friction cannot be negative).
-    """
-    like = RobotParams.paper() if like is None else like
-    for n in ("A11", "A22", "A33", "K11", "K22", "K33"):
-        if not getattr(co, n) <= 0.0:
-            raise ConfigError(f"coefficient {n} must be <= 0 for a physical robot (damping, friction), got "
-                              f"{getattr(co, n)!r}")
-    for n in ("b", "b3"):
-        if not getattr(co, n) > 0.0:
-            raise ConfigError(f"coefficient {n} must be > 0 (a positive voltage pushes), got {getattr(co, n)!r}")
-    s = like.l * like.Kt / like.r
-    s = min(s, -co.A11 / (2 * co.b), -co.A22 / (2 * co.b), -co.A33 / (4 * like.d * co.b3))
-    kt = s * like.r / like.l
-    M = s / (like.R * co.b)
-    J = s * like.d / (like.R * co.b3)
-    return RobotParams(
-        Kt=kt, l=like.l, r=like.r, R=like.R, M=M, d=like.d, J=J,
-        Bv=max(M * (-co.A11 - 2 * s * co.b), 0.0), Bvn=max(M * (-co.A22 - 2 * s * co.b), 0.0),
-        Bw=max(J * (-co.A33 - 4 * like.d * s * co.b3), 0.0),
-        Cv=-co.K11 * M, Cvn=-co.K22 * M, Cw=-co.K33 * J, u_max=co.u_max,
-    )

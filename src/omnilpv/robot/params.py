@@ -16,7 +16,10 @@ from ..errors import ConfigError
 from ..io import read_toml
 from ..validate import number
 
-__all__ = ["RobotParams", "Coefficients", "LIMITS"]
+__all__ = ["RobotParams", "Coefficients", "LIMITS", "LUMPED"]
+
+#: Names of the lumped coefficients of model (1)-(6), the lumped form of a ``[robot]`` table.
+LUMPED = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
 
 # Fields that are physical magnitudes and must be strictly positive.
 _POSITIVE = ("Kt", "l", "r", "R", "M", "d", "J", "u_max")
@@ -166,6 +169,12 @@ class RobotParams:
         """
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table of parameters, got {type(data).__name__}")
+        if "mechanics" in data:  # [robot.mechanics]: read by the MuJoCo plant (omnilpv.plants), not a parameter
+            if not isinstance(data["mechanics"], Mapping):
+                raise ConfigError(f"{source}: mechanics must be a [robot.mechanics] table")
+            data = {k: v for k, v in data.items() if k != "mechanics"}
+        if set(data) & set(LUMPED):
+            return cls._from_lumped(data, source)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -176,6 +185,56 @@ class RobotParams:
         values = asdict(cls.paper())
         values.update(data)
         return cls(**values)
+
+    @classmethod
+    def _from_lumped(cls, data: Mapping[str, Any], source: str) -> "RobotParams":
+        """``[robot]`` in the lumped form: the eight coefficients, ``u_max``, and optionally the motor
+        and geometry (``Kt, l, r, R, d``) that :meth:`from_coefficients` keeps."""
+        allowed = set(LUMPED) | {"u_max", "Kt", "l", "r", "R", "d"}
+        unknown = sorted(set(data) - allowed)
+        missing = [n for n in LUMPED if n not in data]
+        if unknown or missing:
+            raise ConfigError(f"{source}: the lumped form needs all of {', '.join(LUMPED)} (and optionally u_max, Kt, "
+                              f"l, r, R, d); {'unknown ' + ', '.join(map(repr, unknown)) if unknown else ''}"
+                              f"{'; ' if unknown and missing else ''}"
+                              f"{'missing ' + ', '.join(map(repr, missing)) if missing else ''}")
+        paper = asdict(cls.paper())
+        like = cls(**{**paper, **{k: data[k] for k in ("Kt", "l", "r", "R", "d") if k in data}})
+        values = {n: number(f"{source}: {n}", data[n]) for n in LUMPED}
+        u_max = number(f"{source}: u_max", data.get("u_max", like.u_max), minimum=0.0, exclusive=True, unit="V")
+        return cls.from_coefficients(Coefficients(**values, u_max=u_max), like=like, source=source)
+
+    @classmethod
+    def from_coefficients(cls, co: Coefficients, *, like: "RobotParams | None" = None,
+                          source: str = "coefficients") -> "RobotParams":
+        """A Table 1 robot whose :meth:`coefficients` are ``co`` (lumped form, e.g. identified from a log).
+
+        With the motor constant ``s = l Kt / r`` chosen, the coefficients fix the rest:
+        ``b = s / (R M)``, ``b3 = s d / (R J)``, back-EMF ``2 s b`` in ``A11, A22`` and
+        ``4 d s b3`` in ``A33``, the remainder viscous friction, ``K`` the Coulomb friction.
+        ``Kt, l, r, R, d`` come from ``like`` (the paper's by default); ``Kt`` is lowered where the
+        coefficients' damping is smaller than that back-EMF alone (friction cannot be negative).
+        """
+        like = cls.paper() if like is None else like
+        for n in ("A11", "A22", "A33", "K11", "K22", "K33"):
+            if not getattr(co, n) <= 0.0:
+                raise ConfigError(f"{source}: coefficient {n} must be <= 0 for a physical robot (damping, friction), "
+                                  f"got {getattr(co, n)!r}")
+        for n in ("b", "b3"):
+            if not getattr(co, n) > 0.0:
+                raise ConfigError(f"{source}: coefficient {n} must be > 0 (a positive voltage pushes), "
+                                  f"got {getattr(co, n)!r}")
+        s = min(like.l * like.Kt / like.r, -co.A11 / (2 * co.b), -co.A22 / (2 * co.b), -co.A33 / (4 * like.d * co.b3))
+        if not s > 0.0:
+            raise ConfigError(f"{source}: coefficients A11, A22, A33 leave no room for a motor (no back-EMF)")
+        M = s / (like.R * co.b)
+        J = s * like.d / (like.R * co.b3)
+        return cls(
+            Kt=s * like.r / like.l, l=like.l, r=like.r, R=like.R, M=M, d=like.d, J=J,
+            Bv=max(M * (-co.A11 - 2 * s * co.b), 0.0), Bvn=max(M * (-co.A22 - 2 * s * co.b), 0.0),
+            Bw=max(J * (-co.A33 - 4 * like.d * s * co.b3), 0.0),
+            Cv=-co.K11 * M, Cvn=-co.K22 * M, Cw=-co.K33 * J, u_max=co.u_max,
+        )
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "RobotParams":
