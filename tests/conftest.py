@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import omnilpv
+import hypothesis_profiles  # noqa: F401  (registers the Hypothesis profiles, loads HYPOTHESIS_PROFILE's)
 
 
 @pytest.fixture(scope="session")
