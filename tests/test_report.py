@@ -59,12 +59,13 @@ def section5(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def campaign(tmp_path_factory) -> Path:
-    """A small campaign (in process) and a rerun of its worst run, then its report."""
+def campaign(tmp_path_factory, section5) -> Path:
+    """A small campaign (in process) of the Section 5 design and a rerun of its worst run, then its report."""
     base = tmp_path_factory.mktemp("report-campaign")
     spec = base / "spec.toml"
     spec.write_text("seed = 11\nruns = 10\nchunk_size = 5\nduration = 5.0\nsuccess_threshold_m = 0.0008\n"
-                    "[design]\nsigma = 0.1\n[trajectory]\nkind = \"circle\"\n"
+                    f"[design]\ndesign_file = {json.dumps(str(section5 / 'gains.json'))}\n"
+                    "[trajectory]\nkind = \"circle\"\n"
                     "[uncertainty]\nlevels = [0.0, 0.1]\n[rates]\nvalues = [200.0, 1000.0]\n"
                     "[noise]\nstd = [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]\nlevels = [0.0, 2.0]\n")
     out = base / "camp"
@@ -195,9 +196,10 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
 
 @needs_chromium
 def test_section5_report_renders_in_chromium(section5):
-    seen = check_in_browser(section5 / "report.html", width=1280, height=1400)
+    seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True)
     print(f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
-          f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms, {seen.cpu_s:.2f} CPU s")
+          f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; main thread {seen.main_thread_s:.2f} CPU s, "
+          f"all processes {seen.cpu_s:.2f} CPU s")
     assert seen.errors == ()
     assert seen.requests == ()
     assert seen.ready
@@ -206,23 +208,30 @@ def test_section5_report_renders_in_chromium(section5):
     assert seen.pixel_std > 10  # not a blank page
     assert seen.background == "rgb(255, 255, 255)"
     assert seen.ready_ms < 60_000  # a sanity bound only; the measured numbers are printed above
+    # printable: the controls go, the pages come (design, robot, three figures, animation, tables, figures)
+    assert "nav" in seen.print_hides and "div.controls" in seen.print_hides
+    assert seen.pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page\b", seen.pdf)) >= 5
 
 
 # --- --report on simulate, and a folder without a design file ------------------------------------------------------
 
-def test_simulate_with_report_and_no_design_in_the_folder(section5, tmp_path, capsys):
+def test_simulate_with_report_shows_the_design_it_used_while_unchanged(section5, tmp_path, capsys):
+    design = tmp_path / "gains.json"
+    design.write_bytes((section5 / "gains.json").read_bytes())
     out = tmp_path / "sim"
-    assert main(["simulate", "--design", str(section5 / "gains.json"), "--duration", "2", "--out", str(out),
-                 "--report"]) == 0
+    assert main(["simulate", "--design", str(design), "--duration", "2", "--out", str(out), "--report"]) == 0
     assert "report written to" in capsys.readouterr().out
     html = (out / "report.html").read_text(encoding="utf-8")
     assert not URL.search(html)
-    assert "Design (" not in html  # no design file in this folder: no design section invented
-    figs = _figures(html)
-    assert len(figs) == 3
+    # the design is outside the folder: found through the manifest, shown because its SHA-256 still matches
+    assert f"Design ({design})" in html and "outside the folder" in html and ">certified<" in html
+    assert len(_figures(html)) == 3
     (anim,) = _animations(html)
     assert anim["t"][-1] == 2.0 and len(anim["t"]) <= 1000
-    assert 'id="results-' in html and "trajectory.csv" in html
+    # edited afterwards: the report says so and shows no design
+    design.write_text(design.read_text().replace('"sigma": 0.1', '"sigma": 0.2', 1))
+    html = build_report(out)
+    assert "Design (" not in html and "has changed since this run" in html
 
 
 def test_report_errors_are_one_line_and_exit_2(tmp_path, capsys):

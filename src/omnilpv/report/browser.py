@@ -70,11 +70,18 @@ class BrowserCheck:
     cpu_s: float
     """CPU time [s] all of Chromium's processes spent from the navigation until the page was ready: what
     the load costs on an idle machine, where wall-clock times on a busy one are inflated by waiting."""
+    main_thread_s: float
+    """CPU time of the page's main thread until ready (DevTools ``ThreadTime``) [s]: a page load is one
+    thread's work, so this is about the wall-clock load time on an idle machine."""
     background: str
     """Computed background colour of the body (theme check)."""
     pixel_std: float
     """Standard deviation of the screenshot's grey levels: zero for a blank page."""
     screenshot: bytes = field(repr=False)
+    pdf: bytes = field(default=b"", repr=False)
+    """The page printed (``pdf=True``): A4, backgrounds as the print style sheet sets them."""
+    print_hides: tuple[str, ...] = ()
+    """With ``pdf=True``: the page's controls (navigation, buttons) hidden by the print style sheet."""
 
     @property
     def ok(self) -> bool:
@@ -208,7 +215,7 @@ def _describe(event: dict[str, Any]) -> str | None:
 
 
 def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600, color_scheme: str = "light",
-                     timeout: float = 60.0, chromium: str | None = None) -> BrowserCheck:
+                     pdf: bool = False, timeout: float = 60.0, chromium: str | None = None) -> BrowserCheck:
     """Load ``path`` in headless Chromium, wait until its plots are drawn, and report what it saw.
 
     Parameters
@@ -219,6 +226,8 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
         Viewport [CSS pixels]; the screenshot is of the viewport.
     color_scheme : {"light", "dark"}
         The emulated ``prefers-color-scheme``.
+    pdf : bool
+        Also print the page to PDF (after the screenshot), as a user's "print" would.
     timeout : float
         Seconds to wait for the page to be ready.
     chromium : str, optional
@@ -250,7 +259,7 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
         proc = subprocess.Popen(["sh", "-c", 'exec "$0" "$@" 3<&0 4>&1 </dev/null >/dev/null', *args],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         try:
-            return _run(_Pipe(proc), proc.pid, url, width, height, color_scheme, timeout)
+            return _run(_Pipe(proc), proc.pid, url, width, height, color_scheme, timeout, pdf)
         finally:
             try:
                 if proc.stdin:
@@ -263,10 +272,11 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
                 proc.wait()
 
 
-def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: str, timeout: float) -> BrowserCheck:
+def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: str, timeout: float,
+         pdf: bool) -> BrowserCheck:
     target_id = cdp.send("Target.createTarget", {"url": "about:blank"})["targetId"]
     session = cdp.send("Target.attachToTarget", {"targetId": target_id, "flatten": True})["sessionId"]
-    for domain in ("Runtime", "Log", "Network", "Page"):
+    for domain in ("Runtime", "Log", "Network", "Page", "Performance"):
         cdp.send(f"{domain}.enable", session=session)
     cdp.send("Emulation.setDeviceMetricsOverride", {"width": width, "height": height, "deviceScaleFactor": 1,
                                                     "mobile": False}, session=session)
@@ -284,10 +294,22 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
             break
         time.sleep(0.05)
     cpu = _cpu_seconds(pid) - cpu_before
+    metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics", session=session)["metrics"]}
     time.sleep(0.1)  # the animation's first frame is drawn on the next resize callback
     result = cdp.send("Runtime.evaluate", {"expression": _MEASURE, "returnByValue": True}, session=session)
     measured = json.loads(result.get("result", {}).get("value") or "{}") or measured
     shot = base64.b64decode(cdp.send("Page.captureScreenshot", {"format": "png"}, session=session)["data"])
+    printed, hidden = b"", ()
+    if pdf:
+        cdp.send("Emulation.setEmulatedMedia", {"media": "print"}, session=session)
+        probe = ("JSON.stringify([...document.querySelectorAll('nav, .controls, button.copy')]"
+                 ".filter(e => getComputedStyle(e).display === 'none').map(e => e.tagName.toLowerCase()"
+                 " + (e.className ? '.' + e.className : '')))")
+        hidden = tuple(json.loads(cdp.send("Runtime.evaluate", {"expression": probe, "returnByValue": True},
+                                           session=session)["result"]["value"]))
+        printed = base64.b64decode(cdp.send("Page.printToPDF", {"printBackground": True, "paperWidth": 8.27,
+                                                                "paperHeight": 11.69}, session=session,
+                                            timeout=timeout)["data"])
     events = cdp.drain()
     try:
         cdp.send("Browser.close", timeout=5)
@@ -302,4 +324,5 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
                         load_ms=float(measured.get("load", -1)), paint_ms=float(measured.get("paint", -1)),
                         script_ms=float(measured.get("scriptMs", -1)),
                         ready_ms=float(measured.get("readyMs", -1)),
-                        cpu_s=cpu, background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot)
+                        cpu_s=cpu, main_thread_s=float(metrics.get("ThreadTime", -1.0)), background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot, pdf=printed,
+                        print_hides=hidden)

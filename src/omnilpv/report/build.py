@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import hashlib
+import json
 import shlex
 from pathlib import Path
 from typing import Any
@@ -77,9 +79,43 @@ def _badge(ok: bool, yes: str, no: str) -> str:
     return f'<span class="badge {"ok" if ok else "bad"}">{esc(yes if ok else no)}</span>'
 
 
-def _find_params(contents: FolderContents) -> tuple[dict[str, Any] | None, str]:
+def _outside_design(contents: FolderContents) -> tuple[Entry | None, str]:
+    """The design a folder's run used when it lives outside the folder (``simulate --design F``).
+
+    The folder's manifest records the design file's path and SHA-256; the file is shown
+    only if it still has that hash (else the note says why not).
+    """
+    if contents.of("design"):
+        return None, ""
+    for entry in contents.of("json"):
+        data = entry.data
+        if not (isinstance(data, dict) and str(data.get("format", "")).startswith("omnilpv.manifest/")):
+            continue
+        recorded = (data.get("inputs") or {}).get("design") if isinstance(data.get("inputs"), dict) else None
+        if not isinstance(recorded, dict) or not isinstance(recorded.get("path"), str):
+            continue
+        path = Path(recorded["path"])
+        try:
+            payload = path.read_bytes() if path.is_file() else None
+        except OSError:
+            payload = None
+        if payload is None:
+            return None, f"the design file {recorded['path']} recorded in {entry.rel} is not there any more"
+        if hashlib.sha256(payload).hexdigest() != recorded.get("sha256"):
+            return None, f"the design file {recorded['path']} has changed since this run (SHA-256 of {entry.rel})"
+        try:
+            design = json.loads(payload.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError):
+            return None, f"the design file {recorded['path']} is not JSON"
+        if isinstance(design, dict) and str(design.get("format", "")).startswith("omnilpv.design/"):
+            return Entry(path, f"{path}", "design", len(payload), design,
+                         note=f"outside the folder; its SHA-256 is the one {entry.rel} recorded"), ""
+    return None, ""
+
+
+def _find_params(contents: FolderContents, outside: list[Entry]) -> tuple[dict[str, Any] | None, str]:
     """The robot's parameters: from a design file, else from any JSON that records them."""
-    for entry in contents.of("design") + contents.of("json", "certified_set"):
+    for entry in contents.of("design") + outside + contents.of("json", "certified_set"):
         params = entry.data.get("params") if isinstance(entry.data, dict) else None
         if isinstance(params, dict) and "d" in params:
             return params, entry.rel
@@ -98,12 +134,12 @@ def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> floa
 
 # --- sections ------------------------------------------------------------------------------------------------------
 
-def _glance(contents: FolderContents) -> str:
+def _glance(contents: FolderContents, outside: list[Entry]) -> str:
     """The few numbers one looks at first, from whatever the folder recorded."""
     cards: list[tuple[str, str]] = []
-    for entry in contents.of("design"):
+    for entry in contents.of("design") + outside:
         cert = entry.data.get("certificate", {})
-        cards.append((f"design {entry.rel}", _badge(bool(cert.get("passed")), "certified", "NOT certified")))
+        cards.append((f"design {Path(entry.rel).name}", _badge(bool(cert.get("passed")), "certified", "NOT certified")))
         if isinstance(entry.data.get("min_rate_hz"), (int, float)):
             cards.append(("minimum sample rate", f"{fmt(float(entry.data['min_rate_hz']))} Hz"))
     wanted = (("final_position_error_m", "final position error", 1e3, "mm"),
@@ -176,7 +212,7 @@ def _design_section(page_: _Page, entry: Entry) -> None:
                      f"polygon of (sin θ, cos θ) with vertices {_points(region.get('vertices'))}</summary>"
                      f"{''.join(inner)}</details>")
     body = (f"<p>{_badge(bool(cert.get('passed')), 'certified', 'NOT certified')} "
-            f"<span class=muted>({esc(entry.rel)})</span></p>"
+            f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span></p>"
             f'<h3>Specification</h3><div class="scroll"><table class="kv"><tbody>{spec}</tbody></table></div>'
             f"<h3>Certificate margins</h3>{margins}{box_html}"
             + (f"<h3>Vertex gains (u = sat(uʳ − K e))</h3>{''.join(gains)}" if gains else ""))
@@ -434,9 +470,10 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
     contents = scan_folder(folder, exclude=exclude)
     folder_arg = str(Path(folder).resolve())
     page_ = _Page()
-    params, params_source = _find_params(contents)
+    outside, outside_note = _outside_design(contents)
+    params, params_source = _find_params(contents, [outside] if outside else [])
     u_max = _find_u_max(contents, params)
-    for entry in contents.of("design"):
+    for entry in contents.of("design") + ([outside] if outside else []):
         _design_section(page_, entry)
     if params is not None:
         _robot_section(page_, params, params_source)
@@ -484,11 +521,14 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
             "closed-loop run" if contents.of("trajectory") else "results")
     header = (f"<header><h1>{esc(name)}</h1><p class=muted>{esc(kind)} · folder <code>{esc(folder_arg)}</code> · "
               f"{len(contents.entries)} files · made {now} by omnilpv {esc(__version__)}; "
-              "works offline, nothing outside this file is used.</p>" + _glance(contents) + "</header>")
+              "works offline, nothing outside this file is used.</p>"
+              + (f"<p class=note>No design shown: {esc(outside_note)}.</p>" if outside_note else "")
+              + _glance(contents, [outside] if outside else []) + "</header>")
     sections = "".join(f'<section id="{esc(a)}"><h2>{esc(t)}</h2>{b}</section>' for a, t, b in page_.sections)
     footer = ("<footer><p class=muted>Rotondo, Nejjari, Puig: model reference switching quasi-LPV control of a "
               "four-wheeled omnidirectional robot. Figure numbers are the paper's.</p></footer>")
-    nav = [(a, t.split(" (")[0]) for a, t, _ in page_.sections]
+    kinds = [t.split(" (")[0] for _, t, _ in page_.sections]
+    nav = [(a, k if kinds.count(k) == 1 else Path(t[len(k) + 2:-1]).name) for (a, t, _), k in zip(page_.sections, kinds)]
     return page(title=name, nav=nav, body=header + f"<main>{sections}</main>" + footer, figures=page_.figures,
                 animations=page_.animations, plotly_js=plotly.offline.get_plotlyjs(),
                 generator=f"omnilpv {__version__}")
