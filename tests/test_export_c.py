@@ -215,12 +215,19 @@ def test_float_build_per_sample_within_its_rounding_bound(c_float, paper_run, pa
 
 
 def test_float_closed_loop_meets_the_section_5_targets(run_c_float, paper_run):
+    """Section 5 with the float controller: the targets, and a reference that does not drift.
+
+    Each sample adds about 3e-4 rad to a reference heading of up to 2 pi, whose float ulp is 4.8e-7: a
+    plain sum rounds the same way every sample and drifts by up to 20,000 x 2.4e-7 = 4.8 mrad (measured
+    0.9 mrad without the compensated sums). With them the error stays a few ulps: below 1e-5 rad and 2e-5 m.
+    """
     m = run_c_float.metrics
     assert m["final_position_error_m"] <= 5e-3
-    assert m["final_heading_error_rad"] <= 5e-3
-    assert m["max_reference_deviation_m"] <= 1e-3
-    # the float reference model drifts from the double one by rounding only: far below a millimetre
-    assert np.max(np.hypot(run_c_float.qr[:, 0] - paper_run.qr[:, 0], run_c_float.qr[:, 2] - paper_run.qr[:, 2])) < 1e-4
+    assert m["final_heading_error_rad"] <= 1e-5
+    assert m["max_reference_deviation_m"] <= 2e-5
+    qr, ref = run_c_float.qr, paper_run.qr
+    assert np.max(np.hypot(qr[:, 0] - ref[:, 0], qr[:, 2] - ref[:, 2])) < 2e-5
+    assert np.max(np.abs(qr[:, 4] - ref[:, 4])) < 1e-5
 
 
 def test_partition_with_an_offset_exports_the_same_way(tmp_path):

@@ -62,7 +62,7 @@ def compile_shared(export: CExport, library: str | Path, *, compiler: str | None
 def _state_type(real: Any) -> type:
     """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision."""
     return type(f"omnilpv_state_{real.__name__}", (ctypes.Structure,), {"_fields_": [
-        ("qr", real * 6), ("ur", real * 4), ("region", ctypes.c_int32), ("saturated", ctypes.c_uint32),
+        ("qr", real * 6), ("ur", real * 4), ("qr_carry", real * 3), ("region", ctypes.c_int32), ("saturated", ctypes.c_uint32),
         ("samples", ctypes.c_uint64)]})
 
 

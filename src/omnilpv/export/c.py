@@ -116,6 +116,16 @@ class _Writer:
 
     def code(self, text: str) -> str:
         """Template code in double spelling turned into this precision's (literals, libm names)."""
+        sums = [("qr[0]", "h1 * v[0] + h2 * z[0] + h3 * z1x + h4 * z2x", 0),
+                ("qr[2]", "h1 * v[1] + h2 * z[1] + h3 * z1y + h4 * z2y", 1),
+                ("qr[4]", "h1 * v[2] + h2 * z[2] + h3 * z1w + h4 * z2w", 2)]
+        if self.single:  # compensated sums: float's x, y, theta would round the same way every sample
+            positions = "\n    ".join(f"{q} = compensated_add({q}, {inc}, &carry[{k}]);" for q, inc, k in sums)
+            text = text.replace("/*@COMPENSATED_ADD@*/", _COMPENSATED_ADD)
+        else:  # exactly the kernel's sums; the carry stays zero
+            positions = "(void)carry;\n    " + "\n    ".join(f"{q} += {inc};" for q, inc, _ in sums)
+            text = text.replace("/*@COMPENSATED_ADD@*/", "")
+        text = text.replace("/*@POSITIONS@*/", positions)
         if not self.single:
             return text
         text = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?)(?![\w.])", r"\1f", text)
@@ -262,6 +272,7 @@ typedef {real_t} omnilpv_real;
 typedef struct {{
     omnilpv_real qr[6];  /* reference-model state (7)-(12) at the next sample, same layout as q */
     omnilpv_real ur[4];  /* feedforward (23)-(26) of the last sample [V] */
+    omnilpv_real qr_carry[3]; /* float build: rounding carried by the compensated sums of x, y, theta (else 0) */
     int32_t region;      /* heading sector whose gains the last sample used */
     uint32_t saturated;  /* bit j set: wheel j was clipped at +-OMNILPV_U_MAX in the last sample */
     uint64_t samples;    /* samples taken since omnilpv_init */
@@ -437,11 +448,11 @@ static uint32_t control(const schedule_t *h, const omnilpv_real q[6], const omni
     return saturated;
 }
 
-/* One RK4 step of length DT of the reference model (7)-(12) on the held schedule, in closed form:
+/*@COMPENSATED_ADD@*//* One RK4 step of length DT of the reference model (7)-(12) on the held schedule, in closed form:
  * with the schedule held the accelerations are affine, v' = M v + f, and the four stages give
  * v+ = v + h z + h^2/2 M z + h^3/6 M^2 z + h^4/24 M^3 z, p+ = p + h v + h^2/2 z + h^3/6 M z
  * + h^4/24 M^2 z, z = M v + f */
-static void reference_step(const schedule_t *h, omnilpv_real qr[6], const omnilpv_real ur[4])
+static void reference_step(const schedule_t *h, omnilpv_real qr[6], omnilpv_real carry[3], const omnilpv_real ur[4])
 {
     omnilpv_real m[4], v[3], z[3];
     omnilpv_real z1x, z1y, z1w, z2x, z2y, z2w, z3x, z3y, z3w;
@@ -455,11 +466,9 @@ static void reference_step(const schedule_t *h, omnilpv_real qr[6], const omnilp
     z1x = m[0] * z[0] + m[1] * z[1]; z1y = m[2] * z[0] + m[3] * z[1]; z1w = A33 * z[2];  /* M z */
     z2x = m[0] * z1x + m[1] * z1y; z2y = m[2] * z1x + m[3] * z1y; z2w = A33 * z1w;      /* M^2 z */
     z3x = m[0] * z2x + m[1] * z2y; z3y = m[2] * z2x + m[3] * z2y; z3w = A33 * z2w;      /* M^3 z */
-    qr[0] += h1 * v[0] + h2 * z[0] + h3 * z1x + h4 * z2x;
+    /*@POSITIONS@*/
     qr[1] = v[0] + h1 * z[0] + h2 * z1x + h3 * z2x + h4 * z3x;
-    qr[2] += h1 * v[1] + h2 * z[1] + h3 * z1y + h4 * z2y;
     qr[3] = v[1] + h1 * z[1] + h2 * z1y + h3 * z2y + h4 * z3y;
-    qr[4] += h1 * v[2] + h2 * z[2] + h3 * z1w + h4 * z2w;
     qr[5] = v[2] + h1 * z[2] + h2 * z1w + h3 * z2w + h4 * z3w;
 }
 
@@ -491,6 +500,9 @@ void omnilpv_init(omnilpv_state *s, const omnilpv_real qr0[6])
     for (i = 0; i < 4; ++i) {
         s->ur[i] = 0.0;
     }
+    for (i = 0; i < 3; ++i) {
+        s->qr_carry[i] = 0.0;
+    }
     s->region = 0;
     s->saturated = 0u;
     s->samples = 0u;
@@ -501,7 +513,7 @@ int omnilpv_step(omnilpv_state *s, const omnilpv_real q[6],
                  omnilpv_real u[4])
 {
     schedule_t h;
-    omnilpv_real ur[4], v[4], qr[6];
+    omnilpv_real ur[4], v[4], qr[6], carry[3];
     int32_t region;
     uint32_t saturated;
     size_t i;
@@ -522,13 +534,19 @@ int omnilpv_step(omnilpv_state *s, const omnilpv_real q[6],
     for (i = 0; i < 6; ++i) {
         qr[i] = s->qr[i];
     }
-    reference_step(&h, qr, ur);
+    for (i = 0; i < 3; ++i) {
+        carry[i] = s->qr_carry[i];
+    }
+    reference_step(&h, qr, carry, ur);
     if (!all_finite(qr, 6) || !all_finite(v, 4)) {
         zero_voltages(u);
         return OMNILPV_STATUS_NONFINITE_REFERENCE;
     }
     for (i = 0; i < 6; ++i) {
         s->qr[i] = qr[i];
+    }
+    for (i = 0; i < 3; ++i) {
+        s->qr_carry[i] = carry[i];
     }
     for (i = 0; i < 4; ++i) {
         s->ur[i] = ur[i];
@@ -539,6 +557,21 @@ int omnilpv_step(omnilpv_state *s, const omnilpv_real q[6],
     s->samples += 1u;
     return OMNILPV_STATUS_OK;
 }
+"""
+
+
+_COMPENSATED_ADD = """/* sum + inc, the rounding of the earlier sums carried in *carry (Kahan). In float the
+ * reference positions grow to metres and radians while each sample adds about 1e-4: without
+ * the carry every addition rounds the same way and the heading drifts by about 1 mrad per
+ * 20 s. Keep value-changing optimisations (-ffast-math) off, or they delete the carry. */
+static omnilpv_real compensated_add(omnilpv_real sum, omnilpv_real inc, omnilpv_real *carry)
+{
+    const omnilpv_real y = inc - *carry;
+    const omnilpv_real t = sum + y;
+    *carry = (t - sum) - y;
+    return t;
+}
+
 """
 
 
@@ -749,6 +782,9 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str) -> str:
     cert = design.certificate.to_dict()
     deadband = FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND
     sat = design.extra.get("saturation", {}).get("mode") if design.extra else None
+    kahan = ("The float build sums the reference's x, y and theta with a carry (Kahan summation, `ctl.qr_carry`), "
+             "so that the small increments of each sample do not round the same way every time: do not compile it "
+             "with `-ffast-math` or `-fassociative-math`, which delete the carry.\n" if w.single else "")
     return f"""\
 # omnilpv controller ({w.precision} precision)
 
@@ -792,7 +828,7 @@ int status = omnilpv_step(&ctl, q, pd, dpd, ddpd, u);
 One step: the schedule (sin, cos of the heading; Coulomb signs with a dead band of {deadband:g}), the
 feedforward (23)-(26), the sector switching and the multilinear gain (43), `u = sat(u^r - K (q_r - q))`,
 then one RK4 step of the reference model (7)-(12) on the held sample (closed form of the affine held model).
-
+{kahan}
 ## Units
 
 SI throughout: m, m/s, rad, rad/s, V, s.
@@ -802,5 +838,6 @@ SI throughout: m, m/s, rad, rad/s, V, s.
 `make` builds `libomnilpv_controller.a` and `example_main` with `{" ".join(STRICT_CFLAGS)}`; `make run` runs
 the Section 5 circle (radius 2 m, period 20 s, 20 s from rest at the origin) against a plant written from the
 model (1)-(6) and prints the final position error. C99; no dynamic memory; no mutable global state; only
-`<math.h>`, `<stdint.h>` and `<stddef.h>`. The float build uses `float` literals and libm functions only.
+`<math.h>`, `<stdint.h>` and `<stddef.h>`. The float build uses `float` literals and the `float` libm functions
+(sinf, cosf, floorf, fabsf) only: no double arithmetic.
 """
