@@ -105,6 +105,10 @@ inline Counted sin(Counted a) { ++ops.sin; return Counted(std::sin(a.v)); }
 inline Counted cos(Counted a) { ++ops.cos; return Counted(std::cos(a.v)); }
 inline Counted floor(Counted a) { ++ops.floor; return Counted(std::floor(a.v)); }
 inline bool isfinite(Counted a) { ++ops.finite; return std::isfinite(a.v); }
+inline Counted fabsf(Counted a) { return fabs(a); }
+inline Counted sinf(Counted a) { return sin(a); }
+inline Counted cosf(Counted a) { return cos(a); }
+inline Counted floorf(Counted a) { return floor(a); }
 """
 
 _COUNTING_MAIN = r"""
@@ -173,8 +177,8 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
             times.append(time.perf_counter() - start)
         out["ns_kernel_sample"] = statistics.median(times) / n * 1e9
         if cxx is not None:
-            ex = export_c(design, root / "count", "double")
-            header = ex.header.read_text().replace("typedef double omnilpv_real;", "typedef Counted omnilpv_real;")
+            ex = export_c(design, root / "count", "float")  # the build an M4F runs
+            header = ex.header.read_text().replace("typedef float omnilpv_real;", "typedef Counted omnilpv_real;")
             ex.header.write_text(header)
             (ex.out_dir / "counted.hpp").write_text(_COUNTING_TYPE)
             (ex.out_dir / "count_main.cpp").write_text('#include "omnilpv_controller.c"\n' + _COUNTING_MAIN)
@@ -201,8 +205,8 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
         m4f = (arith + 14 * out["ops_div"] + 2 * gains_loaded
                + M4F_SINCOS_CYCLES * (out["ops_sin"] + out["ops_cos"]) + M4F_FLOOR_CYCLES * out["ops_floor"])
         out["m4f_cycles"] = m4f
-        log("\nOperations per step (dynamic count: the controller compiled as C++ with a counting number type, "
-            "averaged over the replay):\n")
+        log("\nOperations per step of the float build (dynamic count: the controller compiled as C++ with a "
+            "counting number type, averaged over the replay; the double build has 9 adds fewer, no carried sums):\n")
         log("| adds/subs | multiplies | divisions | negations | comparisons | fabs | sin | cos | floor | isfinite |")
         log("|---|---|---|---|---|---|---|---|---|---|")
         log("| " + " | ".join(f"{out['ops_' + k]:.1f}" for k in
@@ -210,7 +214,8 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
         log(f"\nCortex-M4F at 168 MHz, float build (estimate, not a measurement): {arith:.0f} one-cycle FPU operations "
             f"(VADD/VSUB/VMUL/VNEG/VCMP/VABS, ARM DDI 0439 table 7-1) + {out['ops_div']:.0f} VDIV x 14 cycles + "
             f"{gains_loaded} gain-table loads x 2 cycles (VLDR) + sinf and cosf x {M4F_SINCOS_CYCLES} cycles each "
-            f"(assumed; library code, CMSIS-DSP's table-based arm_sin_f32 is faster) + floorf x {M4F_FLOOR_CYCLES} = about {m4f:.0f} cycles, "
+            f"(assumed; library code, CMSIS-DSP's table-based arm_sin_f32 is faster) + floorf x {M4F_FLOOR_CYCLES} "
+            f"= about {m4f:.0f} cycles, "
             f"{m4f / M4F_CLOCK_HZ * 1e6:.1f} us per step: {m4f / M4F_CLOCK_HZ * 1e3 * 100:.1f} % of a 1 kHz period. "
             "Not counted: integer and address arithmetic, stores, flash wait states (the ART accelerator hides most "
             "on an STM32F4); a fused VFMA (3 cycles) would replace a VMUL + VADD pair. The double build has no FPU "
