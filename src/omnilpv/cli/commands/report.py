@@ -34,7 +34,8 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     print(f"report written to {path} ({path.stat().st_size / 1e6:.1f} MB)")
     if args.check:
         seen = check_in_browser(path)
-        print(f"chromium: {seen.plots} plots drawn, load {seen.load_ms:.0f} ms, plots ready {seen.ready_ms:.0f} ms, "
+        print(f"chromium: {seen.plots} plots drawn; first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, "
+              f"every plot drawn {seen.ready_ms:.0f} ms (main thread {seen.main_thread_s:.2f} CPU s); "
               f"{len(seen.errors)} console errors, {len(seen.requests)} requests outside the file")
         for line in seen.errors + seen.requests:
             print(f"  {line}")
