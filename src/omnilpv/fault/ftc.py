@@ -1,0 +1,370 @@
+"""The fault-tolerant loop: nominal controller, detector, and a switch to a virtual actuator.
+
+Per controller sample, on the measured state: the detector (:mod:`omnilpv.fault.detection`)
+takes the last interval; once it has isolated and estimated a fault, the loop switches to the
+certified virtual actuator of that wheel and fault class (:mod:`omnilpv.control.virtual_actuator`),
+with ``x_D = 0`` at the switch:
+
+* the nominal controller (unchanged gains) sees the error ``e_c = q_r - (q + x_D)`` and commands ``u_c``;
+* the plant receives ``u = sat(N (u_c - c) - M(vartheta) x_D)``, with ``N`` for the estimated
+  effectiveness and ``c`` the estimated extra voltage of the faulty wheel (a stuck wheel's
+  voltage, the braking a weakened wheel lost: ``(1 - |gamma|) kappa w``);
+* ``x_D`` follows ``A x_D + B u_c - (B_f u + B c)`` over the interval, stepped in closed form on
+  the held schedule like the reference model, from the voltages actually applied (after
+  saturation), so the virtual robot ``q + x_D`` obeys the nominal model even when a wheel clips.
+
+Classes of the bank: ``lost`` (estimated ``|gamma| < 0.2``, or a stuck wheel), ``partial``
+(``0.2 <= gamma < 0.9``), ``reversed`` (``gamma <= -0.5``); an estimate ``gamma >= 0.9`` needs
+no reconfiguration, and the detector re-arms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+from numba import njit, prange
+
+from ..control.design import Design
+from ..control.virtual_actuator import VA_KINDS, VirtualActuator, body_input_matrix
+from ..errors import ConfigError
+from ..robot.faults import WheelFault, check_faults, kernel_faults
+from ..robot.params import RobotParams
+from ..robot.trajectory import Circle, Trajectory
+from ..sim.kernels import _control, _controller, _rk4_held, _splitmix, _wrap, plant_step
+from ..sim.simulate import check_rate, kernel_array
+from ..validate import number
+from .detection import (C_KAPPA, C_D, C_NEST, DET_STATE_SIZE, KIND_NAMES, S_ALARMS, S_DECISIONS, S_DETECTED,
+                        S_GAMMA, S_KIND, S_MAXSTAT, S_TDET, S_VOLT, S_WHEEL, W_COLS, DetectorConfig,
+                        detector_config_array, detector_update)
+
+__all__ = ["FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_batch", "BANK_ORDER"]
+
+#: Order of the fault classes in the kernel's bank of gains.
+BANK_ORDER = ("lost", "reversed", "partial")
+_LOST, _REVERSED, _PARTIAL = 0, 1, 2
+
+FTC_METRICS = ("final_position_error_m", "final_heading_error_rad", "rms_position_error_after_m",
+               "max_position_error_after_m", "time_in_saturation_s", "time_in_saturation_after_s", "peak_voltage_V",
+               "control_effort_V2s", "status")
+DETECTION_COLUMNS = ("detected", "detection_time_s", "wheel", "kind", "gamma", "voltage_V", "switch_time_s",
+                     "va_class", "alarms", "decisions", "max_statistic")
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wheel_speed(j, s, c, q, d):
+    fj = (0.0, -1.0, 0.0, 1.0)[j]
+    nj = (1.0, 0.0, -1.0, 0.0)[j]
+    ex, ey = c * fj - s * nj, s * fj + c * nj
+    return ex * q[1] + ey * q[3] + d * q[5]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def ftc_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, va_gains, va_ready, body_B, dt, desired,
+              desired_pos, q0s, qr0s, noise_std, seeds, faults, det_cfg, ftc_on, t_after, record_every,
+              out_metrics, out_det, out_q, out_u):  # pragma: no cover - compiled
+    n_runs = q0s.shape[0]
+    n = desired.shape[0]
+    n_rec = out_q.shape[1]
+    kappa, dlev = det_cfg[C_KAPPA], det_cfg[C_D]
+    for r in prange(n_runs):
+        q = q0s[r].copy()
+        qr = qr0s[r].copy()
+        qm = q.copy()
+        qm_prev = q.copy()
+        ur, uc, u, u_prev = np.empty(4), np.empty(4), np.empty(4), np.zeros(4)
+        vin, win, ghat = np.empty(4), np.empty(4), np.ones(4)
+        xd, qrv, qv, tmp = np.zeros(6), np.empty(6), np.empty(6), np.empty(6)
+        lev, ue = np.zeros(4), np.empty(4)
+        ds = np.zeros(DET_STATE_SIZE)
+        dw = np.zeros((max(int(det_cfg[C_NEST]), 1), W_COLS))
+        N = np.eye(4)
+        active = False
+        wheel, cls, comp_kind = -1, -1, 0
+        g_est, v_est = 1.0, 0.0
+        t_switch = np.nan
+        fr = faults[r]
+        pc = plant_coefs[r]
+        noisy = False
+        for i in range(6):
+            if noise_std[r, i] > 0.0:
+                noisy = True
+        rng_state = np.uint64(seeds[r])
+        sum_after = 0.0
+        span_after = 0.0
+        max_after = 0.0
+        sat_time = sat_after = 0.0
+        peak = 0.0
+        effort = 0.0
+        e_pos = e_head = 0.0
+        status = 0
+        for k in range(n):
+            tk = k * dt
+            finite = True
+            for i in range(6):
+                if not math.isfinite(q[i]) or not math.isfinite(qr[i]) or not math.isfinite(xd[i]):
+                    finite = False
+            if not finite:
+                status = 1
+                break
+            e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
+            e_head = abs(_wrap(desired_pos[k, 2] - q[4]))
+            if tk >= t_after[r]:
+                if e_pos > max_after:
+                    max_after = e_pos
+                if k < n - 1:
+                    sum_after += dt * e_pos * e_pos
+                    span_after += dt
+            for i in range(6):
+                qm[i] = q[i]
+            if noisy:
+                for i in range(0, 6, 2):  # Box-Muller, as simulate_batch
+                    rng_state, a1 = _splitmix(rng_state)
+                    rng_state, a2 = _splitmix(rng_state)
+                    rad = math.sqrt(-2.0 * math.log(1.0 - a1))
+                    qm[i] += noise_std[r, i] * rad * math.cos(2.0 * math.pi * a2)
+                    qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * a2)
+            if k > 0:
+                code = detector_update(det_cfg, coef, ds, dw, qm_prev, u_prev, qm, tk, tmp)
+                if code == 2 and ftc_on:
+                    j = int(ds[S_WHEEL])
+                    kind = int(ds[S_KIND])
+                    g = ds[S_GAMMA]
+                    cls = -1
+                    if kind == 2:  # stuck: no command gets through, the voltage is known
+                        cls, g_use, comp_kind, v_est = _LOST, 0.0, 2, ds[S_VOLT]
+                    elif kind == 3 or g <= -0.5:
+                        cls, g_use, comp_kind = _REVERSED, -1.0, 0
+                    elif g < 0.2:
+                        cls, g_use, comp_kind = _LOST, 0.0, 1
+                    elif g < 0.9:
+                        cls, g_use, comp_kind = _PARTIAL, g, 1
+                    else:
+                        g_use = 1.0
+                    if cls >= 0 and va_ready[j, cls]:
+                        wheel, g_est = j, g
+                        for i in range(4):
+                            ghat[i] = 1.0
+                        ghat[j] = g_use
+                        Bf = body_B.copy()
+                        for i in range(3):
+                            Bf[i, j] *= g_use
+                        N = np.linalg.pinv(Bf) @ body_B
+                        active = True
+                        t_switch = tk
+                        for i in range(6):
+                            xd[i] = 0.0
+                    elif cls < 0:  # no reconfiguration needed: re-arm
+                        keep0, keep1, keep2 = ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT]
+                        ds[:] = 0.0
+                        ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT] = keep0, keep1, keep2
+            if active:
+                for i in range(6):
+                    qrv[i] = qr[i] - xd[i]
+                    qv[i] = qm[i] + xd[i]
+                _, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains,
+                                                                   desired[k], qm, qrv, ur, uc)
+                if comp_kind == 2:
+                    cj = v_est
+                elif comp_kind == 1:
+                    cj = (1.0 - abs(g_est)) * kappa * _wheel_speed(wheel, s, c, qm, dlev)
+                else:
+                    cj = 0.0
+                for i in range(4):
+                    acc = 0.0
+                    for l in range(4):
+                        acc += N[i, l] * (uc[l] - (cj if l == wheel else 0.0))
+                    vin[i] = acc
+                sat = _control(coef, box_lo, box_hi, offset, va_gains[wheel, cls], s, c, qm, qv, vin, u)
+                for l in range(4):
+                    win[l] = uc[l] - ghat[l] * u[l]
+                win[wheel] -= cj
+            else:
+                sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains,
+                                                                     desired[k], qm, qr, ur, u)
+            rec = k % record_every == 0 and k // record_every < n_rec
+            if rec:
+                for i in range(6):
+                    out_q[r, k // record_every, i] = q[i]
+                for j in range(4):
+                    out_u[r, k // record_every, j] = u[j]
+            for j in range(4):
+                peak = max(peak, abs(u[j]))
+                u_prev[j] = u[j]
+            for i in range(6):
+                qm_prev[i] = qm[i]
+            if k < n - 1:
+                effort += dt * (u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
+                if sat:
+                    sat_time += dt
+                    if tk >= t_after[r]:
+                        sat_after += dt
+                _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+                if active:
+                    _rk4_held(coef, xd, win, dt, s, c, omega, 0.0, 0.0, 0.0)
+                plant_step(pc, q, u, dt, s, c, not noisy, fr, tk, lev, ue)
+        out = out_metrics[r]
+        out[0] = e_pos
+        out[1] = e_head
+        out[2] = math.sqrt(sum_after / span_after) if span_after > 0.0 else np.nan
+        out[3] = max_after
+        out[4] = sat_time
+        out[5] = sat_after
+        out[6] = peak
+        out[7] = effort
+        out[8] = status
+        det = out_det[r]
+        det[0] = ds[S_DETECTED] if not active else 1.0
+        det[1] = ds[S_TDET] if (ds[S_DETECTED] > 0.0 or active) else np.inf
+        det[2] = ds[S_WHEEL] if ds[S_KIND] > 0.0 else -1.0
+        det[3] = ds[S_KIND]
+        det[4] = ds[S_GAMMA] if ds[S_KIND] > 0.0 else np.nan
+        det[5] = ds[S_VOLT] if ds[S_KIND] == 2.0 else np.nan
+        det[6] = t_switch
+        det[7] = cls if active else -1.0
+        det[8] = ds[S_ALARMS]
+        det[9] = ds[S_DECISIONS]
+        det[10] = ds[S_MAXSTAT]
+
+
+@dataclass(frozen=True, eq=False)
+class FTCBatchResult:
+    """Per-run metrics (:data:`FTC_METRICS`), detections (:data:`DETECTION_COLUMNS`) and recorded runs.
+
+    ``detection["kind"]`` holds names (:data:`omnilpv.fault.detection.KIND_NAMES`),
+    ``detection["va_class"]`` the bank class switched to (``""``: none).
+    """
+
+    metrics: dict[str, np.ndarray]
+    detection: dict[str, np.ndarray]
+    t_recorded: np.ndarray
+    q: np.ndarray
+    u: np.ndarray
+    desired: np.ndarray
+
+    @property
+    def n_runs(self) -> int:
+        return int(self.metrics["status"].shape[0])
+
+
+def _bank_arrays(design: Design, bank: Mapping[tuple[int, str], VirtualActuator] | None) -> tuple[np.ndarray, ...]:
+    shape = (4, len(BANK_ORDER)) + design.gains.shape
+    gains = np.zeros(shape)
+    ready = np.zeros((4, len(BANK_ORDER)), dtype=np.bool_)
+    for (wheel, kind), va in (bank or {}).items():
+        if kind not in BANK_ORDER or not isinstance(va, VirtualActuator) or va.wheel != wheel:
+            raise ConfigError(f"bank entry {(wheel, kind)!r} must be a VirtualActuator of that wheel, kind among "
+                              f"{', '.join(BANK_ORDER)}")
+        if tuple(va.gamma) != VA_KINDS[kind] or va.gains.shape != design.gains.shape or not va.loop.get("passed"):
+            raise ConfigError(f"bank entry {(wheel, kind)!r} was not certified for this design and class")
+        gains[wheel, BANK_ORDER.index(kind)] = va.gains
+        ready[wheel, BANK_ORDER.index(kind)] = True
+    return gains, ready
+
+
+def simulate_ftc_batch(
+    design: Design,
+    bank: Mapping[tuple[int, str], VirtualActuator] | None,
+    trajectory: Trajectory | None = None,
+    *,
+    faults: Sequence[Sequence[WheelFault] | WheelFault | None],
+    params: Sequence[RobotParams] | None = None,
+    duration: float = 20.0,
+    rate: float = 1000.0,
+    noise_std: np.ndarray | None = None,
+    seeds: np.ndarray | None = None,
+    detector: DetectorConfig | None = None,
+    ftc: bool = True,
+    metrics_after: np.ndarray | None = None,
+    record_rate: float | None = None,
+    initial_states: np.ndarray | None = None,
+) -> FTCBatchResult:
+    """Run N closed loops with faults, the detector, and (``ftc=True``) the switch to the virtual actuators.
+
+    Parameters
+    ----------
+    bank
+        Certified virtual actuators by ``(wheel, class)`` (:func:`omnilpv.control.virtual_actuator_bank`);
+        ``None`` or ``ftc=False``: the nominal controller throughout (the detector still runs).
+    faults
+        Per run, its wheel faults or None.
+    noise_std
+        ``(6,)`` or ``(N, 6)`` standard deviations of the measured states; the detector's
+        noise model is ``detector.noise_std``.
+    metrics_after
+        Per run, the time from which the "after" metrics count (default: its first fault's onset, else 0).
+    record_rate
+        Keep the trajectories at this rate [Hz] (must divide ``rate``).
+    """
+    if not isinstance(design, Design):
+        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
+    trajectory = Circle() if trajectory is None else trajectory
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
+    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
+    check_rate(design, rate)
+    detector = DetectorConfig() if detector is None else detector
+    if not isinstance(detector, DetectorConfig):
+        raise ConfigError(f"detector must be a DetectorConfig, got {type(detector).__name__}")
+    n = len(faults)
+    if n < 1:
+        raise ConfigError("simulate_ftc_batch: faults must have one entry (possibly None) per run")
+    plants = [design.params] * n if params is None else list(params)
+    if len(plants) != n or not all(isinstance(p, RobotParams) for p in plants):
+        raise ConfigError(f"params must be {n} RobotParams (one per run)")
+    checked = [check_faults(f, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]")
+               for r, f in enumerate(faults)]
+    n_samples = int(round(duration * rate))
+    dt = 1.0 / rate
+    if record_rate is None:
+        every, n_rec = 1, 0
+    else:
+        every = rate / number("record_rate", record_rate, minimum=0.0, exclusive=True, unit="Hz")
+        if not math.isclose(every, round(every)) or round(every) < 1:
+            raise ConfigError(f"record_rate must divide the controller rate {rate:g} Hz, got {record_rate!r}")
+        every = int(round(every))
+        n_rec = n_samples // every + 1
+    t = np.arange(n_samples + 1) * dt
+    p_d, _, _ = trajectory.evaluate(t)
+    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
+    desired = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
+    desired_pos = np.ascontiguousarray(p_d.T)
+    q0s = np.zeros((n, 6)) if initial_states is None else np.ascontiguousarray(initial_states, dtype=float)
+    if q0s.shape != (n, 6) or not np.all(np.isfinite(q0s)):
+        raise ConfigError(f"initial_states must be a finite ({n}, 6) array")
+    qr0s = np.ascontiguousarray(np.broadcast_to(trajectory.initial_reference_state(), (n, 6)))
+    noise = np.zeros((n, 6)) if noise_std is None else np.ascontiguousarray(
+        np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
+    if not np.all(np.isfinite(noise)) or np.any(noise < 0):
+        raise ConfigError("noise_std must be finite standard deviations >= 0, shape (6,) or (N, 6)")
+    seed_arr = np.arange(n, dtype=np.uint64) if seeds is None else np.asarray(seeds).astype(np.uint64)
+    if seed_arr.shape != (n,):
+        raise ConfigError(f"seeds must have {n} entries")
+    if metrics_after is None:
+        after = np.array([min((f.time for f in fs), default=0.0) for fs in checked])
+    else:
+        after = np.asarray(metrics_after, dtype=float)
+        if after.shape != (n,) or np.any(np.isnan(after)):
+            raise ConfigError(f"metrics_after must be {n} times [s]")
+    va_gains, va_ready = _bank_arrays(design, bank if ftc else None)
+    out_metrics = np.zeros((n, len(FTC_METRICS)))
+    out_det = np.zeros((n, len(DETECTION_COLUMNS)))
+    out_q, out_u = np.zeros((n, n_rec, 6)), np.zeros((n, n_rec, 4))
+    ftc_batch(kernel_array(design.coefficients.as_array()),
+              kernel_array([p.coefficients().as_array() for p in plants]), kernel_array(design.box.lower),
+              kernel_array(design.box.upper), float(design.partition.offset), kernel_array(design.gains),
+              kernel_array(va_gains), va_ready, kernel_array(body_input_matrix(design.coefficients)), float(dt),
+              desired, desired_pos, q0s, qr0s, noise, seed_arr,
+              kernel_array([kernel_faults(fs, plants[r]) for r, fs in enumerate(checked)]),
+              kernel_array(detector_config_array(detector, design.params, rate)), bool(ftc and bank),
+              kernel_array(after), int(every), out_metrics, out_det, out_q, out_u)
+    metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
+    detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
+    detection["kind"] = np.array([KIND_NAMES[int(v)] for v in detection["kind"]])
+    detection["va_class"] = np.array([BANK_ORDER[int(v)] if v >= 0 else "" for v in detection["va_class"]])
+    detection["detected"] = detection["detected"] > 0
+    detection["wheel"] = detection["wheel"].astype(int)
+    return FTCBatchResult(metrics, detection, t[::every][:n_rec], out_q, out_u, desired_pos[::every][:n_rec])

@@ -1,0 +1,137 @@
+"""Fault detection, isolation and estimation; the fault-tolerant loop against the nominal one."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+import omnilpv
+from omnilpv.control.virtual_actuator import virtual_actuator_bank
+from omnilpv.errors import ConfigError
+from omnilpv.fault import DetectorConfig, detect
+from omnilpv.fault.ftc import simulate_ftc_batch
+from omnilpv.robot.faults import WheelFault
+
+#: The realistic sensor noise of the campaign examples (m, m/s, m, m/s, rad, rad/s).
+NOISE = np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02])
+#: A circle driven at 45 degrees to the wheels: every wheel carries load, no velocity component near zero.
+DIAGONAL = omnilpv.Circle(heading_offset=math.pi / 4)
+
+
+def _noisy(q, rng):
+    return q + rng.normal(size=q.shape) * NOISE
+
+
+@pytest.fixture(scope="module")
+def diagonal_run(paper_design):
+    return omnilpv.simulate(paper_design, DIAGONAL, initial_state=DIAGONAL.initial_reference_state())
+
+
+def test_false_alarm_rate_is_the_stated_one(paper_design, diagonal_run):
+    """No bound is active on this run (every velocity far from zero, exact parameters): the window
+    statistic is chi-square(3), so alarms ~ Binomial(decisions, alpha); 99.9 % two-sided band."""
+    alpha = 0.02
+    cfg = DetectorConfig(noise_std=tuple(NOISE), false_alarm_rate=alpha)
+    rng = np.random.default_rng(11)
+    alarms = decisions = 0
+    for _ in range(6):
+        det = detect(diagonal_run.t, _noisy(diagonal_run.q, rng), diagonal_run.u, paper_design.params, config=cfg,
+                     latch=False)
+        alarms += det.alarms
+        decisions += det.decisions
+    lo, hi = binom.ppf(0.0005, decisions, alpha), binom.ppf(0.9995, decisions, alpha)
+    assert decisions == 6 * 400
+    assert lo <= alarms <= hi, (alarms, lo, hi)
+
+
+def test_false_alarm_rate_is_a_bound_where_coulomb_signs_are_unknown(paper_design, paper_run):
+    """On the Section 5 circle the front velocity stays near zero: its Coulomb term is bounded, not
+    predicted, and the rate can only fall below alpha."""
+    alpha = 0.02
+    cfg = DetectorConfig(noise_std=tuple(NOISE), false_alarm_rate=alpha)
+    rng = np.random.default_rng(12)
+    alarms = decisions = 0
+    for _ in range(4):
+        det = detect(paper_run.t, _noisy(paper_run.q, rng), paper_run.u, paper_design.params, config=cfg, latch=False)
+        alarms += det.alarms
+        decisions += det.decisions
+    assert alarms <= binom.ppf(0.9995, decisions, alpha)
+
+
+@pytest.mark.parametrize("wheel", range(4))
+def test_every_lost_wheel_is_detected_and_isolated(paper_design, wheel):
+    onset = 6.0
+    run = omnilpv.simulate(paper_design, DIAGONAL, duration=9.0, initial_state=DIAGONAL.initial_reference_state(),
+                           faults=[WheelFault(wheel, "lost", time=onset)])
+    cfg = DetectorConfig(noise_std=tuple(NOISE))  # alpha = 1e-6 per 50-sample window
+    det = detect(run.t, _noisy(run.q, np.random.default_rng(wheel)), run.u, paper_design.params, config=cfg)
+    assert det.detected and det.wheel == wheel
+    assert 0.0 < det.delay_s(onset) <= 2 * cfg.window / 1000.0  # within two windows (0.1 s)
+    assert det.kind == "effectiveness" and abs(det.gamma) < 0.15
+
+
+@pytest.mark.parametrize("fault, kind, value", [
+    (WheelFault(0, "effectiveness", gamma=0.5, time=8.0), "effectiveness", 0.5),
+    (WheelFault(2, "stuck", voltage=6.0, time=8.0), "stuck", 6.0),
+    (WheelFault(0, "stuck", voltage=0.0, time=8.0), "stuck", 0.0),
+    (WheelFault(2, "reversed", time=8.0), "reversed", -1.0),
+])
+def test_fault_kind_and_size_are_estimated(paper_design, fault, kind, value):
+    run = omnilpv.simulate(paper_design, duration=10.0, faults=[fault])
+    det = detect(run.t, _noisy(run.q, np.random.default_rng(3)), run.u, paper_design.params,
+                 config=DetectorConfig(noise_std=tuple(NOISE)))
+    assert det.detected and det.wheel == fault.wheel and det.kind == kind
+    estimate = det.voltage if kind == "stuck" else det.gamma
+    assert estimate == pytest.approx(value, abs=0.5 if kind == "stuck" else 0.1)
+
+
+def test_detector_input_checks(paper_design, paper_run):
+    with pytest.raises(ConfigError, match="false_alarm_rate"):
+        DetectorConfig(false_alarm_rate=0.0)
+    with pytest.raises(ConfigError, match="noise_std"):
+        DetectorConfig(noise_std=(1.0, 2.0))
+    with pytest.raises(ConfigError, match="agree"):
+        detect(paper_run.t, paper_run.q[:-1], paper_run.u, paper_design.params)
+
+
+@pytest.fixture(scope="module")
+def wheel0_bank(paper_design):
+    return virtual_actuator_bank(paper_design, wheels=(0,), kinds=("lost", "reversed"))
+
+
+def test_reconfigured_loop_tracks_where_the_nominal_one_degrades(paper_design, wheel0_bank):
+    """Section 5 circle, wheel 0 failing at 8 s, realistic noise. The lost wheel: with the nominal
+    controller alone the robot settles off the path (about 1.7 cm); with FTC within 1 cm. Reversed
+    polarity: the nominal loop loses the circle (error of the order of the radius); with FTC within 1 cm."""
+    faults = [WheelFault(0, "lost", time=8.0), WheelFault(0, "reversed", time=8.0)]
+    kw = dict(faults=faults, noise_std=NOISE, detector=DetectorConfig(noise_std=tuple(NOISE)))
+    nominal = simulate_ftc_batch(paper_design, wheel0_bank, ftc=False, **kw)
+    ftc = simulate_ftc_batch(paper_design, wheel0_bank, ftc=True, **kw)
+    assert np.all(nominal.metrics["status"] == 0) and np.all(ftc.metrics["status"] == 0)
+    assert nominal.metrics["final_position_error_m"][0] > 0.01
+    assert nominal.metrics["final_position_error_m"][1] > 0.3
+    assert np.all(ftc.metrics["final_position_error_m"] < 0.01)
+    assert list(ftc.detection["va_class"]) == ["lost", "reversed"]
+    assert np.all(ftc.detection["wheel"] == 0)
+    assert np.all(ftc.detection["detection_time_s"] - 8.0 <= 0.1)
+    assert np.all(ftc.detection["switch_time_s"] > ftc.detection["detection_time_s"])
+
+
+def test_no_false_alarm_in_fault_free_noisy_runs(paper_design, wheel0_bank):
+    n = 40
+    res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[None] * n, noise_std=NOISE, seeds=np.arange(n) + 100,
+                             detector=DetectorConfig(noise_std=tuple(NOISE)))
+    assert not np.any(res.detection["detected"])
+    assert np.all(res.detection["decisions"] == 400)
+    assert np.all(res.metrics["final_position_error_m"] < 0.01)
+
+
+@pytest.mark.slow
+def test_no_false_alarm_in_200_fault_free_runs_with_doubled_noise(paper_design, wheel0_bank):
+    n = 200
+    res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[None] * n, noise_std=2 * NOISE, seeds=np.arange(n),
+                             detector=DetectorConfig(noise_std=tuple(2 * NOISE)))
+    assert not np.any(res.detection["detected"])
