@@ -193,3 +193,153 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_
     assert summary["new_runs"] == 24 - done_before
     result = load_results(out).to_pylist()
     assert result == rows and len({r["run"] for r in result}) == 24
+
+
+# -- campaign folders are checked before they are trusted (resume and rerun) ------------------
+
+def _copy(folder, tmp_path):
+    import shutil
+    target = tmp_path / "camp"
+    shutil.copytree(folder, target)
+    return target
+
+
+def test_damaged_and_stray_chunks_are_quarantined_and_computed_again(spec, reference_rows, tmp_path):
+    rows, folder = reference_rows
+    out = _copy(folder, tmp_path)
+    runs = out / "runs"
+    whole = (runs / "chunk-00001.parquet").read_bytes()
+    (runs / "chunk-00001.parquet").write_bytes(whole[: len(whole) // 2])  # truncated
+    (runs / "chunk-00002.parquet").write_bytes(b"")  # zero bytes
+    (runs / "chunk-00003.parquet").write_bytes(b"PAR1 not parquet at all PAR1")  # unreadable
+    (runs / "chunk-old.parquet").write_bytes((runs / "chunk-00000.parquet").read_bytes())  # stray name
+    (runs / "chunk-00099.parquet").write_bytes((runs / "chunk-00000.parquet").read_bytes())  # beyond the 4 chunks
+    with pytest.warns(UserWarning, match="5 damaged or foreign file"):
+        summary = run_campaign(spec, out, in_process=True)
+    reasons = {q["file"]: q["reason"] for q in summary["quarantined"]}
+    assert set(reasons) == {f"runs/{n}" for n in ("chunk-00001.parquet", "chunk-00002.parquet", "chunk-00003.parquet",
+                                                  "chunk-old.parquet", "chunk-00099.parquet")}
+    assert "zero bytes" in reasons["runs/chunk-00002.parquet"] and "unreadable" in reasons["runs/chunk-00001.parquet"]
+    assert "not a chunk" in reasons["runs/chunk-old.parquet"] and "beyond" in reasons["runs/chunk-00099.parquet"]
+    assert summary["new_runs"] == 18 and summary["runs_done"] == 24  # chunks 1, 2, 3 computed again
+    assert load_results(out).to_pylist() == rows
+    assert sorted(p.name for p in (out / "quarantine").iterdir()) == sorted(
+        ["chunk-00001.parquet", "chunk-00002.parquet", "chunk-00003.parquet", "chunk-old.parquet",
+         "chunk-00099.parquet"])
+
+
+def test_a_chunk_of_another_campaign_is_quarantined(spec, reference_rows, tmp_path):
+    rows, folder = reference_rows
+    other = tmp_path / "other"
+    run_campaign(CampaignSpec.from_dict({**SPEC, "seed": 99}), other, in_process=True, max_chunks=1)
+    out = _copy(folder, tmp_path)
+    (out / "runs" / "chunk-00000.parquet").write_bytes((other / "runs" / "chunk-00000.parquet").read_bytes())
+    with pytest.warns(UserWarning, match="1 damaged"):
+        summary = run_campaign(spec, out, in_process=True)
+    assert "another spec" in summary["quarantined"][0]["reason"] and summary["new_runs"] == 6
+    assert load_results(out).to_pylist() == rows
+
+
+@pytest.mark.parametrize("damage,match", [
+    (lambda text: text[: len(text) // 2], "not valid JSON"),
+    (lambda text: text.replace('"seed": 11', '"seed": 12', 1), "edited or damaged"),
+    (lambda text: json.dumps(json.loads(text)["spec"]), "no format"),
+    (lambda text: "[]", "no format"),
+])
+def test_a_damaged_or_edited_spec_json_is_refused_on_resume_and_rerun(spec, reference_rows, tmp_path, damage, match):
+    _, folder = reference_rows
+    out = _copy(folder, tmp_path)
+    (out / "spec.json").write_text(damage((out / "spec.json").read_text()))
+    with pytest.raises(ConfigError, match=match):
+        run_campaign(spec, out, in_process=True)
+    with pytest.raises(ConfigError, match=match):
+        rerun(out, 0)
+
+
+def test_a_replaced_gains_json_is_refused(spec, reference_rows, tmp_path):
+    _, folder = reference_rows
+    out = _copy(folder, tmp_path)
+    omnilpv.design(sigma=0.05).save(out / "gains.json")  # another certified design
+    with pytest.raises(ConfigError, match="not the design this campaign's rows were computed with"):
+        run_campaign(spec, out, in_process=True)
+    with pytest.raises(ConfigError, match="not the design"):
+        rerun(out, 0)
+
+
+def _toml(path, text):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+def test_a_replaced_design_file_is_refused_so_rows_of_two_designs_never_mix(paper_design, tmp_path, monkeypatch):
+    folder = tmp_path / "specs"
+    paper_design.save(folder / "gains-in.json")
+    spec_file = _toml(folder / "c.toml", 'runs = 4\nchunk_size = 2\nduration = 1.0\n[design]\n'
+                                         'design_file = "gains-in.json"\n')
+    monkeypatch.chdir(tmp_path)  # relative to the spec file's folder, not to the current directory
+    spec = CampaignSpec.from_toml(spec_file)
+    assert spec.design["design_file"] == str(folder / "gains-in.json")
+    run_campaign(spec, tmp_path / "camp", in_process=True, max_chunks=1)
+    omnilpv.design(sigma=0.05).save(folder / "gains-in.json")
+    with pytest.raises(ConfigError, match=r"design_file .* changed since the campaign started.*two designs"):
+        run_campaign(CampaignSpec.from_toml(spec_file), tmp_path / "camp", in_process=True)
+    assert len(list((tmp_path / "camp" / "runs").iterdir())) == 1
+    rerun(tmp_path / "camp", 0)  # a rerun uses the folder's own gains.json
+
+
+def test_csv_paths_resolve_against_the_spec_file_and_are_checked_on_resume(tmp_path, monkeypatch):
+    folder = tmp_path / "specs"
+    t = np.linspace(0.0, 20.0, 201)
+    csv = folder / "data" / "path.csv"
+    csv.parent.mkdir(parents=True)
+    np.savetxt(csv, np.column_stack([t, 2 * np.cos(np.pi * t / 10), 2 * np.sin(np.pi * t / 10)]), delimiter=",",
+               header="t,x,y", comments="")
+    spec_file = _toml(folder / "c.toml", 'runs = 2\nchunk_size = 1\nduration = 1.0\n[trajectory]\nkind = "csv"\n'
+                                         'path = "data/path.csv"\nsmoothing = 1e-3\n')
+    monkeypatch.chdir(tmp_path)
+    spec = CampaignSpec.from_toml(spec_file)
+    assert spec.trajectories[0]["path"] == str(csv)
+    first = run_campaign(spec, "camp", in_process=True, max_chunks=1)
+    assert first["runs_done"] == 1
+    stored = json.loads((tmp_path / "camp" / "spec.json").read_text())
+    assert stored["spec"]["trajectories"][0]["path"] == str(csv)
+    assert stored["inputs"]["trajectories[0].path"]["path"] == str(csv)
+    rerun(tmp_path / "camp", 0)
+    csv.write_text(csv.read_text().replace("t,x,y\n0.", "t,x,y\n0.00", 1) + "20.1,2,0\n")
+    with pytest.raises(ConfigError, match=r"trajectories\[0\].path .* changed since the campaign started"):
+        run_campaign(CampaignSpec.from_toml(spec_file), "camp", in_process=True)
+    with pytest.raises(ConfigError, match="changed since the campaign started"):
+        rerun(tmp_path / "camp", 0)
+
+
+@pytest.mark.parametrize("address", ["not an address", "tcp://", "127.0.0.1:99999", "foo://x:1", "", 8786])
+def test_a_malformed_scheduler_is_refused_before_the_folder_exists(spec, tmp_path, address):
+    with pytest.raises(ConfigError, match="scheduler must be an address host:port"):
+        run_campaign(spec, tmp_path / "camp", scheduler=address)
+    assert not (tmp_path / "camp").exists()
+
+
+def test_an_unreachable_scheduler_is_refused_quickly_before_the_folder_exists(spec, tmp_path):
+    with pytest.raises(ConfigError, match=r"scheduler 'tcp://127.0.0.1:1': no dask scheduler answered within"):
+        run_campaign(spec, tmp_path / "camp", scheduler="tcp://127.0.0.1:1")
+    assert not (tmp_path / "camp").exists()
+
+
+def test_a_rate_below_the_designs_bound_is_refused_before_any_chunk(paper_design, tmp_path):
+    spec = CampaignSpec.from_dict({**SPEC, "rates": {"values": [1000.0, 20.0]}})
+    with pytest.raises(ConfigError, match=r"\[rates\] values: rate 20 Hz is too low for this design"):
+        run_campaign(spec, tmp_path / "camp", in_process=True)
+    assert not (tmp_path / "camp").exists()
+
+
+def test_a_trajectory_that_run_refuses_is_refused_unless_checks_allow_it(paper_design, tmp_path):
+    fast = {**SPEC, "trajectories": [{"kind": "circle"}, {"kind": "circle", "radius": 2.0, "period": 3.0}]}
+    with pytest.raises(ConfigError, match=r"\[\[trajectories\]\] number 1: trajectory refused: the feedforward"):
+        run_campaign(CampaignSpec.from_dict(fast), tmp_path / "camp", in_process=True)
+    assert not (tmp_path / "camp").exists()
+    allowed = CampaignSpec.from_dict({**fast, "checks": {"allow_saturating_feedforward": True,
+                                                         "allow_fast_rotation": True}})
+    allowed.check_runs(paper_design)
+    with pytest.raises(ConfigError, match=r"\[checks\] allow_fast_rotation must be true or false"):
+        CampaignSpec.from_dict({**SPEC, "checks": {"allow_fast_rotation": "yes"}})

@@ -12,6 +12,17 @@ each finished chunk is written to ``runs/chunk-NNNNN.parquet`` atomically, so an
 campaign resumes where it stopped, with no chunk done twice. A failing chunk is retried, then
 reported in ``failed_chunks.json`` and the summary.
 
+A campaign folder is checked before it is trusted, on resume and on rerun: ``spec.json``
+stores the spec, the SHA-256 of every file the rows depend on (``design_file``, CSV paths,
+resolved against the spec file's folder and stored absolute) and of the design, and a
+checksum of itself; an edited or damaged ``spec.json``, another spec, a changed input file or
+a replaced ``gains.json`` is refused. Every chunk carries the campaign's key in its Parquet
+metadata: a chunk that is truncated, empty, unreadable, of another campaign, or not a chunk
+at all (``chunk-old.parquet``) is moved to ``quarantine/``, reported, and computed again.
+Everything that would make every chunk fail (a controller rate below the design's bound, a
+trajectory that ``omnilpv run`` would refuse, an unreachable ``scheduler``) is refused before
+the folder is touched.
+
 .. code-block:: toml
 
     seed = 7
@@ -50,14 +61,21 @@ reported in ``failed_chunks.json`` and the summary.
     stuck_probability = 0.3        # of those, the share stuck at 0 V
     effectiveness = [0.3, 0.8]     # otherwise a uniform effectiveness in this range
     time = [2.0, 10.0]             # fault time [s], uniform in this range
+
+    [checks]                       # as in an experiment file: what `omnilpv run` would refuse
+    allow_saturating_feedforward = false
+    allow_fast_rotation = false
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import re
 import time
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -66,11 +84,13 @@ import numpy as np
 
 from ..control.design import Design
 from ..errors import ConfigError, OmnilpvError
-from ..io import atomic_write, read_toml, write_json
+from ..io import atomic_write, file_sha256, read_json, read_toml, write_json
 from ..robot.params import RobotParams
+from ..robot.trajectory import is_file_name
 from ..sim.batch import simulate_batch
 from ..sim.plots import _pyplot, finish_plane, save_figure
-from ..validate import number
+from ..sim.simulate import check_rate, sample_count
+from ..validate import count, number
 from .experiment import Experiment, trajectory_from_dict
 
 __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun"]
@@ -78,7 +98,15 @@ __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_result
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
 _TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design", "trajectory", "trajectories",
-        "uncertainty", "initial_state", "noise", "rates", "delay", "faults"}
+        "uncertainty", "initial_state", "noise", "rates", "delay", "faults", "checks"}
+_CHECK_KEYS = ("allow_saturating_feedforward", "allow_fast_rotation")
+#: ``format`` of the spec.json this version writes (and the only one it resumes).
+CAMPAIGN_FORMAT = "omnilpv-campaign-2"
+#: Key of the campaign's identity in every chunk's Parquet metadata.
+_CHUNK_KEY = b"omnilpv_campaign"
+_CHUNK_NAME = re.compile(r"chunk-(\d{5})\.parquet")
+#: Seconds to wait for a ``scheduler`` to answer before the campaign is refused.
+SCHEDULER_TIMEOUT_S = 5.0
 
 
 def _num(source: str, name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
@@ -127,6 +155,7 @@ class CampaignSpec:
     stuck_probability: float = 0.0
     effectiveness: tuple[float, float] = (0.5, 0.5)
     fault_time: tuple[float, float] = (0.0, 0.0)
+    checks: dict[str, bool] = field(default_factory=dict)
     base_dir: str = "."
 
     @classmethod
@@ -157,13 +186,27 @@ class CampaignSpec:
         design = data.get("design", {})
         if not isinstance(design, Mapping):
             raise ConfigError(f"{source}: [design] must be a table")
+        # files are found from the spec file's folder and stored absolute: a resume from another
+        # current directory reads the same files (and their checksums say whether they changed)
+        base = Path(os.path.abspath(base_dir or "."))
         kw["design"] = dict(design)
+        if "design_file" in design:
+            if not is_file_name(design["design_file"]):
+                raise ConfigError(f"{source}: [design] design_file must be a file name, got {design['design_file']!r}")
+            kw["design"]["design_file"] = os.path.abspath(base / design["design_file"])
         if "trajectory" in data and "trajectories" in data:
             raise ConfigError(f"{source}: give [trajectory] or [[trajectories]], not both")
         trajs = data.get("trajectories", [data.get("trajectory", {"kind": "circle"})])
         if not isinstance(trajs, list) or not trajs or not all(isinstance(t, Mapping) for t in trajs):
             raise ConfigError(f"{source}: [trajectory] must be a table and [[trajectories]] a list of tables")
-        kw["trajectories"] = tuple(dict(t) for t in trajs)
+        kw["trajectories"] = tuple(
+            {**t, "path": os.path.abspath(base / t["path"])} if t.get("kind") == "csv" and is_file_name(t.get("path"))
+            else dict(t) for t in trajs)
+        checks = _table(source, data, "checks", set(_CHECK_KEYS))
+        for key, value in checks.items():
+            if not isinstance(value, bool):
+                raise ConfigError(f"{source}: [checks] {key} must be true or false, got {value!r}")
+        kw["checks"] = checks
         unc = _table(source, data, "uncertainty", {"levels", "distribution", "parameters"})
         if "levels" in unc:
             kw["levels"] = _list(source, "[uncertainty] levels", unc["levels"], lo=0.0, hi=0.5)
@@ -217,6 +260,42 @@ class CampaignSpec:
         for k in range(len(self.trajectories)):
             self.make_trajectory(k)
 
+    def check_runs(self, design: Design) -> None:
+        """Refuse what would make every chunk fail: a rate the design does not accept, a run
+        longer than one call allows, a trajectory that ``omnilpv run`` refuses (its [checks])."""
+        for rate in self.rates:
+            try:
+                check_rate(design, rate)
+                sample_count(self.duration, rate)
+            except ConfigError as exc:
+                raise ConfigError(f"campaign spec: [rates] values: {exc}") from None
+        omega_max = self.design.get("omega_max")
+        for k in range(len(self.trajectories)):
+            name = "[trajectory]" if len(self.trajectories) == 1 else f"[[trajectories]] number {k}"
+            Experiment(params=design.params, trajectory=self.make_trajectory(k), duration=self.duration,
+                       omega_max=omega_max, source=f"campaign spec: {name}", **self.checks).check()
+
+    def inputs(self) -> dict[str, dict[str, str]]:
+        """The files the rows depend on, with their SHA-256: ``design_file`` and CSV trajectories."""
+        found = {}
+        if "design_file" in self.design:
+            found["design_file"] = self.design["design_file"]
+        for k, t in enumerate(self.trajectories):
+            if t.get("kind") == "csv" and is_file_name(t.get("path")):
+                found[f"trajectories[{k}].path"] = t["path"]
+        return {name: {"path": str(path), "sha256": file_sha256(path, f"campaign input {name}")}
+                for name, path in found.items()}
+
+    def identity(self) -> dict[str, Any]:
+        """What the rows depend on, without where files are: paths become the input's name
+        (their contents are compared through :meth:`inputs`)."""
+        d = self.to_dict()
+        del d["base_dir"]
+        d["design"] = {k: ("<input design_file>" if k == "design_file" else v) for k, v in d["design"].items()}
+        d["trajectories"] = [{**t, "path": f"<input trajectories[{k}].path>"} if t.get("kind") == "csv" else t
+                             for k, t in enumerate(d["trajectories"])]
+        return json.loads(json.dumps(d, default=list))
+
     def make_design(self):  # type: ignore[no-untyped-def]
         """Load ``design_file`` (certified again) or design from the [design] table."""
 
@@ -224,8 +303,7 @@ class CampaignSpec:
         if "design_file" in spec:
             if len(spec) > 1:
                 raise ConfigError("[design] design_file excludes the other design keys")
-            path = Path(spec["design_file"])
-            return Design.load(path if path.is_absolute() else Path(self.base_dir) / path)
+            return Design.load(spec["design_file"])
         exp = Experiment.from_dict({"design": spec, "trajectory": self.trajectories[0],
                                     "simulation": {"duration": self.duration}},
                                    base_dir=Path(self.base_dir), source="campaign [design]")
@@ -237,6 +315,19 @@ class CampaignSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_stored(cls, stored: Any, *, source: str) -> "CampaignSpec":
+        """The spec as :meth:`to_dict` wrote it to ``spec.json`` (lists become tuples again)."""
+        names = {f.name for f in fields(cls)}
+        if not isinstance(stored, dict) or not set(stored) <= names:
+            raise ConfigError(f"{source}: its spec is not a campaign spec of this omnilpv version")
+        try:
+            kw = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v)
+                  for k, v in stored.items()}
+            return cls(**kw)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{source}: its spec cannot be read ({exc})") from None
 
 
 def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, Any]:
@@ -305,16 +396,158 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
     return rows
 
 
-def _write_chunk(out: Path, chunk: int, rows: list[dict[str, Any]]) -> Path:
+def _write_chunk(out: Path, chunk: int, rows: list[dict[str, Any]], key: str) -> Path:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pa.Table.from_pylist(rows)
+    table = pa.Table.from_pylist(rows).replace_schema_metadata({_CHUNK_KEY: key.encode()})
     return atomic_write(out / "runs" / f"chunk-{chunk:05d}.parquet", lambda p: pq.write_table(table, p))
 
 
+def _chunk_runs(spec: CampaignSpec, chunk: int) -> range:
+    return range(chunk * spec.chunk_size, min(spec.runs, (chunk + 1) * spec.chunk_size))
+
+
+def _chunk_problem(path: Path, spec: CampaignSpec, key: str) -> str | None:
+    """Why ``runs/<path>`` is not a finished chunk of this campaign, or None when it is one."""
+    import pyarrow.parquet as pq
+
+    match = _CHUNK_NAME.fullmatch(path.name)
+    if path.is_symlink() or not path.is_file():
+        return "not a regular file"
+    if match is None:
+        return "not a chunk of a campaign (chunks are named chunk-NNNNN.parquet)"
+    chunk = int(match.group(1))
+    if chunk >= spec.n_chunks:
+        return f"chunk {chunk} is beyond this campaign's {spec.n_chunks} chunks"
+    if path.stat().st_size == 0:
+        return "empty (zero bytes)"
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # noqa: BLE001 - pyarrow raises several types for a damaged file
+        return f"unreadable ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+    if (table.schema.metadata or {}).get(_CHUNK_KEY) != key.encode():
+        return "written for another spec, input file or design (its campaign key differs)"
+    expected = list(_chunk_runs(spec, chunk))
+    if "run" not in table.column_names or table.column("run").to_pylist() != expected:
+        return f"does not hold runs {expected[0]}..{expected[-1]} once each"
+    return None
+
+
+def _quarantine(out: Path, spec: CampaignSpec, key: str) -> list[dict[str, str]]:
+    """Move everything under ``runs/`` that is not a finished chunk of this campaign to ``quarantine/``."""
+    moved = []
+    for path in sorted((out / "runs").iterdir()):
+        if path.name.startswith(".chunk-") and not path.is_symlink() and path.is_file():
+            path.unlink(missing_ok=True)  # the temporary file of a chunk killed while being written
+            continue
+        reason = _chunk_problem(path, spec, key)
+        if reason is None:
+            continue
+        (out / "quarantine").mkdir(exist_ok=True)
+        target = out / "quarantine" / path.name
+        n = 0
+        while target.exists() or target.is_symlink():
+            n += 1
+            target = out / "quarantine" / f"{path.name}.{n}"
+        os.replace(path, target)
+        moved.append({"file": f"runs/{path.name}", "moved_to": f"quarantine/{target.name}", "reason": reason})
+    return moved
+
+
 def _done_chunks(out: Path) -> set[int]:
-    return {int(p.stem.split("-")[1]) for p in (out / "runs").glob("chunk-*.parquet")}
+    """Chunks whose files are in ``runs/`` (checked by :func:`_quarantine` first)."""
+    return {int(m.group(1)) for p in (out / "runs").iterdir() if (m := _CHUNK_NAME.fullmatch(p.name))}
+
+
+def _checksum(doc: Any) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=list).encode()).hexdigest()
+
+
+def _campaign_key(identity: dict[str, Any], inputs: dict[str, dict[str, str]], design_sha256: str) -> str:
+    """What every row of the campaign depends on, in one hash (stored in each chunk)."""
+    return _checksum({"identity": identity, "inputs": {k: v["sha256"] for k, v in inputs.items()},
+                      "design_sha256": design_sha256})
+
+
+def read_campaign_folder(out_dir: str | Path) -> dict[str, Any]:
+    """``spec.json`` of a campaign folder, checked: written by this omnilpv version and not edited since.
+
+    Raises :class:`ConfigError` (what is wrong and what to do) for a folder that is not a
+    campaign, a damaged or hand-edited ``spec.json``, or one of an older format.
+    """
+    out = Path(out_dir)
+    path = out / "spec.json"
+    if not path.exists():
+        raise ConfigError(f"{str(out)!r} is not a campaign folder (no spec.json)")
+    doc = read_json(path, "campaign folder's spec.json")
+    where = f"{str(path)!r}"
+    if not isinstance(doc, dict) or "format" not in doc:
+        raise ConfigError(f"{where} is not the spec.json of a campaign of this omnilpv version (no format); "
+                          "its rows cannot be checked: start the campaign in a new --out folder")
+    if doc.get("format") != CAMPAIGN_FORMAT:
+        raise ConfigError(f"{where} has format {doc.get('format')!r}, this omnilpv reads {CAMPAIGN_FORMAT!r}: "
+                          "start the campaign in a new --out folder")
+    if doc.get("checksum") != _checksum({k: v for k, v in doc.items() if k != "checksum"}):
+        raise ConfigError(f"{where} was edited or damaged (its checksum does not match its content): the rows "
+                          "of this folder can no longer be tied to a spec; restore it or use a new --out folder")
+    for name in ("spec", "identity", "inputs", "design_sha256", "key"):
+        if name not in doc:
+            raise ConfigError(f"{where} lacks {name!r}: start the campaign in a new --out folder")
+    return doc
+
+
+def _check_inputs(stored: dict[str, dict[str, str]], current: dict[str, dict[str, str]], out: Path) -> None:
+    """Each file the rows depend on must have the content it had when the campaign started."""
+    for name in sorted(set(stored) | set(current)):
+        before, now = stored.get(name), current.get(name)
+        if before is None or now is None or before.get("sha256") != now["sha256"]:
+            path = (now or before or {}).get("path")
+            raise ConfigError(
+                f"campaign in {str(out)!r}: {name} {path!r} changed since the campaign started (its SHA-256 "
+                "differs): resuming would mix rows of two inputs"
+                + (" (two designs)" if name == "design_file" else "")
+                + "; restore the file, or start afresh in a new --out folder")
+
+
+def _current_inputs(stored: dict[str, Any], out: Path) -> dict[str, dict[str, str]]:
+    """The stored inputs' files hashed again (for a rerun: the paths spec.json stored)."""
+    current = {}
+    for name, entry in stored.items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("path"), str):
+            raise ConfigError(f"campaign in {str(out)!r}: spec.json has a malformed input {name!r}")
+        current[name] = {"path": entry["path"], "sha256": file_sha256(entry["path"], f"campaign input {name}")}
+    return current
+
+
+def _stored_design(out: Path, design_sha256: str) -> Design:
+    """``gains.json`` of the folder (certified again on load), which must be the design the rows used."""
+    design = Design.load(out / "gains.json")
+    if design.to_dict()["sha256"] != design_sha256:
+        raise ConfigError(f"{str(out / 'gains.json')!r} is not the design this campaign's rows were computed with "
+                          "(its digest differs from spec.json's): restore it, or start afresh in a new --out folder")
+    return design
+
+
+def check_scheduler(address: Any) -> str:
+    """A ``dask.distributed`` scheduler address, ``host:port`` or ``tcp://host:port`` (also tls, ws, wss)."""
+    form = r"(?:(?:tcp|tls|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})"
+    match = re.fullmatch(form, address.strip()) if isinstance(address, str) else None
+    if match is None or not 1 <= int(match.group(1)) <= 65535:
+        raise ConfigError(f"scheduler must be an address host:port or tcp://host:port (port 1..65535), "
+                          f"got {address!r}")
+    return address.strip()
+
+
+def _connect(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Any:
+    from dask.distributed import Client
+
+    try:
+        return Client(address, timeout=timeout)
+    except Exception as exc:  # noqa: BLE001 - distributed raises OSError, TimeoutError, ValueError, even MemoryError
+        raise ConfigError(f"scheduler {address!r}: no dask scheduler answered within {timeout:g} s "
+                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]}); start one (`dask scheduler`) "
+                          "or leave the scheduler out for a local cluster") from None
 
 
 def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
@@ -325,35 +558,77 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
     ``scheduler``: address of an existing ``dask.distributed`` scheduler; otherwise a
     ``LocalCluster`` of ``workers`` processes (default: the cores), or, with ``in_process``,
     no Dask at all. ``max_chunks`` stops after that many new chunks (an interruption on purpose).
+
+    Before the folder is touched: the spec's trajectories and input files are read, a folder
+    of an earlier run is checked (:func:`read_campaign_folder`; same spec, same input files,
+    same design), the design is made or loaded, the rates and trajectories are checked
+    against it (:meth:`CampaignSpec.check_runs`) and the scheduler is reached. Then damaged or
+    foreign files under ``runs/`` go to ``quarantine/`` (listed in the summary) and are computed again.
     """
+    if not isinstance(spec, CampaignSpec):
+        raise ConfigError(f"spec must be a CampaignSpec (CampaignSpec.from_toml(path)), got {type(spec).__name__}")
     out = Path(out_dir)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    for stale in (out / "runs").glob(".chunk-*"):  # temporary files of a chunk killed while being written
-        stale.unlink(missing_ok=True)
+    retries = count("retries", retries, minimum=0, maximum=100)
+    if max_chunks is not None:
+        max_chunks = count("max_chunks", max_chunks, minimum=0, maximum=spec.n_chunks)
+    if workers is not None:
+        workers = count("workers", workers, minimum=1, maximum=1024)
+    address = None if in_process or scheduler is None else check_scheduler(scheduler)
     spec.check()
-    previous = out / "spec.json"
-    identity = lambda d: {k: v for k, v in d.items() if k != "base_dir"}  # noqa: E731 - where files are found is not what is run
-    if previous.is_file() and identity(json.loads(previous.read_text(encoding="utf-8"))) != identity(json.loads(
-            json.dumps(spec.to_dict(), default=list))):
-        raise ConfigError(f"{str(out)!r} holds a campaign with another spec: use a new --out folder to start "
-                          "afresh, or the same spec to resume")
-    write_json(out / "spec.json", spec.to_dict())
-    design = spec.make_design()
-    design.save(out / "gains.json")
+    identity, inputs = spec.identity(), spec.inputs()
+    stored = read_campaign_folder(out) if (out / "spec.json").exists() else None
+    if stored is not None:
+        if stored["identity"] != identity:
+            raise ConfigError(f"{str(out)!r} holds a campaign with another spec: use a new --out folder to start "
+                              "afresh, or the same spec to resume")
+        _check_inputs(stored["inputs"], inputs, out)
+        design = _stored_design(out, stored["design_sha256"]) if (out / "gains.json").exists() else spec.make_design()
+        if design.to_dict()["sha256"] != stored["design_sha256"]:
+            raise ConfigError(f"campaign in {str(out)!r}: its design could not be made again as it was (gains.json "
+                              "is missing and the design now differs): start afresh in a new --out folder")
+    else:
+        design = spec.make_design()
+    spec.check_runs(design)
+    design_sha256 = design.to_dict()["sha256"]
+    key = _campaign_key(identity, inputs, design_sha256)
+    client = None if address is None else _connect(address)
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+        if stored is None:
+            doc = {"format": CAMPAIGN_FORMAT, "spec": spec.to_dict(), "identity": identity, "inputs": inputs,
+                   "design_sha256": design_sha256, "key": key}
+            write_json(out / "spec.json", {**doc, "checksum": _checksum(json.loads(json.dumps(doc, default=list)))})
+        if stored is None or not (out / "gains.json").exists():
+            design.save(out / "gains.json")
+        quarantined = _quarantine(out, spec, key)
+        if quarantined:
+            warnings.warn(f"campaign in {out}: {len(quarantined)} damaged or foreign file(s) under runs/ moved to "
+                          f"quarantine/ and their chunks computed again: "
+                          + "; ".join(f"{q['file']}: {q['reason']}" for q in quarantined), stacklevel=2)
+        return _run_chunks(spec, design, out, key, quarantined, client=client, workers=workers,
+                           in_process=in_process, max_chunks=max_chunks, retries=retries, progress=progress)
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _run_chunks(spec: CampaignSpec, design: Design, out: Path, key: str, quarantined: list[dict[str, str]], *,
+                client: Any, workers: int | None, in_process: bool, max_chunks: int | None, retries: int,
+                progress: Callable[[int, int, float], None] | None) -> dict[str, Any]:
     todo = [c for c in range(spec.n_chunks) if c not in _done_chunks(out)]
     if max_chunks is not None:
         todo = todo[:max_chunks]
     failed: dict[int, str] = {}
     start = time.perf_counter()
     done_runs = 0
+    total = sum(len(_chunk_runs(spec, c)) for c in todo)
 
     def finished(chunk: int, rows: list[dict[str, Any]]) -> None:
         nonlocal done_runs
-        _write_chunk(out, chunk, rows)
+        _write_chunk(out, chunk, rows, key)
         done_runs += len(rows)
         if progress is not None:
-            progress(done_runs, sum(min(spec.chunk_size, spec.runs - c * spec.chunk_size) for c in todo),
-                     time.perf_counter() - start)
+            progress(done_runs, total, time.perf_counter() - start)
 
     if in_process:
         for chunk in todo:
@@ -364,16 +639,14 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
                 except OmnilpvError as exc:
                     if attempt == retries:
                         failed[chunk] = f"{type(exc).__name__}: {exc}"
-    else:
+    elif todo:
         from dask.distributed import Client, LocalCluster, as_completed
 
         cluster = None
-        if scheduler is None:
+        if client is None:
             n_workers = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
-        else:
-            client = Client(scheduler)
         try:
             futures = {client.submit(run_chunk, spec, design, chunk, retries=retries, pure=False): chunk
                        for chunk in todo}
@@ -384,12 +657,13 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
                 except Exception as exc:  # noqa: BLE001 - reported, never dropped silently
                     failed[chunk] = f"{type(exc).__name__}: {exc}"
         finally:
-            client.close()
             if cluster is not None:
+                client.close()
                 cluster.close()
     write_json(out / "failed_chunks.json", {str(k): v for k, v in sorted(failed.items())})
     summary = summarize(out, spec)
     summary["failed_chunks"] = sorted(failed)
+    summary["quarantined"] = quarantined
     summary["wall_time_s"] = time.perf_counter() - start
     summary["new_runs"] = done_runs
     write_json(out / "summary.json", summary)
@@ -401,7 +675,7 @@ def load_results(out_dir: str | Path) -> Any:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    files = sorted((Path(out_dir) / "runs").glob("chunk-*.parquet"))
+    files = sorted(p for p in (Path(out_dir) / "runs").glob("chunk-*.parquet") if _CHUNK_NAME.fullmatch(p.name))
     if not files:
         return pa.table({})
     table = pa.concat_tables([pq.read_table(f) for f in files])
@@ -438,17 +712,18 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
 
 
 def rerun(out_dir: str | Path, run: int) -> Any:
-    """Reproduce one run of a campaign alone: ``(inputs drawn, trajectory, BatchResult of one run)``."""
+    """Reproduce one run of a campaign alone: ``(inputs drawn, trajectory, BatchResult of one run)``.
 
+    The folder is checked first (:func:`read_campaign_folder`), and so are the files the run
+    depends on (``gains.json``, the CSV paths stored): a changed one would give another run.
+    """
     out = Path(out_dir)
-    try:
-        stored = json.loads((out / "spec.json").read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{str(out)!r} is not a campaign folder (no spec.json)") from None
-    spec = replace(CampaignSpec(), **{k: (tuple(v) if isinstance(v, list) else v) for k, v in stored.items()})
-    if not 0 <= run < spec.runs:
-        raise ConfigError(f"--run must be in [0, {spec.runs - 1}], got {run}")
-    design = Design.load(out / "gains.json")
+    doc = read_campaign_folder(out)
+    spec = CampaignSpec.from_stored(doc["spec"], source=f"{str(out / 'spec.json')!r}")
+    run = count("--run", run, minimum=0, maximum=spec.runs - 1)
+    read = {k: v for k, v in doc["inputs"].items() if k != "design_file"}  # the design is gains.json's
+    _check_inputs(read, _current_inputs(read, out), out)
+    design = _stored_design(out, doc["design_sha256"])
     d = draw_run(spec, design.params, run)
     return d, spec.make_trajectory(d["trajectory"]), simulate_batch(
         design, spec.make_trajectory(d["trajectory"]), initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
