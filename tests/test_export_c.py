@@ -19,7 +19,7 @@ import pytest
 import omnilpv
 from omnilpv.cli.main import main
 from omnilpv.export import C_FILES, export_c
-from omnilpv.export.build import CController, simulate_c
+from omnilpv.export.build import CController
 from omnilpv.export.c import FLOAT_SIGN_DEADBAND, STRICT_CFLAGS, find_c_compiler
 from omnilpv.lpv.regions import CirclePartition
 
@@ -47,12 +47,12 @@ def c_float(exports):
 
 @pytest.fixture(scope="module")
 def run_c(paper_design):
-    return simulate_c(paper_design, precision="double")
+    return omnilpv.simulate(paper_design, engine="c")
 
 
 @pytest.fixture(scope="module")
 def run_c_float(paper_design):
-    return simulate_c(paper_design, precision="float")
+    return omnilpv.simulate(paper_design, engine="c-float")
 
 
 def _rates(run):
@@ -158,6 +158,21 @@ def test_double_closed_loop_equals_the_compiled_kernel_sample_by_sample(run_c, p
                                                                     rel=1e-9)
 
 
+def test_the_three_engines_agree_where_no_coulomb_sign_flips(paper_design):
+    """engine="c" against the plain NumPy loop too (the compiled kernel is above), on test_simulate's run."""
+    traj = omnilpv.Circle(radius=2.0, period=20.0, heading_offset=0.6)
+    start = traj.initial_reference_state() + np.array([0.01, 0.0, -0.01, 0.02, 0.005, 0.0])
+    runs = {e: omnilpv.simulate(paper_design, traj, duration=1.0, initial_state=start, engine=e)
+            for e in ("c", "numpy", "compiled")}
+    assert runs["c"].engine == "c"
+    for other in ("numpy", "compiled"):
+        np.testing.assert_allclose(runs["c"].q, runs[other].q, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(runs["c"].qr, runs[other].qr, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(runs["c"].u, runs[other].u, atol=1e-9, rtol=0)
+    with pytest.raises(omnilpv.ConfigError, match="engine"):
+        omnilpv.simulate(paper_design, duration=0.1, engine="fortran")
+
+
 def test_replaying_the_recorded_states_gives_the_same_sectors_and_voltages(c_double, paper_run, paper_design):
     """Fed the kernel's states (no plant), the C step picks the kernel's sector and voltages at every sample."""
     rates = _rates(paper_run)
@@ -233,7 +248,7 @@ def test_float_closed_loop_meets_the_section_5_targets(run_c_float, paper_run):
 def test_partition_with_an_offset_exports_the_same_way(tmp_path):
     d = omnilpv.design(partition=CirclePartition.sectors_of(4, offset=math.pi / 4))
     reference = omnilpv.simulate(d, duration=5.0)
-    run = simulate_c(d, duration=5.0)
+    run = omnilpv.simulate(d, duration=5.0, engine="c")
     assert set(d.partition.regions_of(reference.q[:, 4]).tolist()) >= {0, 3}  # crosses the boundary at pi/4
     scale = np.max(np.abs(reference.u), axis=1)
     assert np.max(np.max(np.abs(run.u - reference.u), axis=1) / scale) <= 1e-12
@@ -249,7 +264,7 @@ def test_saturation_aware_design_exports_the_same_way(request):
     assert "saturation" in d.extra
     start = np.array([0.3, 0.0, -0.2, 0.0, 0.2, 0.0])  # inside the certified set's box scale
     reference = omnilpv.simulate(d, duration=3.0, initial_state=start)
-    run = simulate_c(d, duration=3.0, initial_state=start)
+    run = omnilpv.simulate(d, duration=3.0, initial_state=start, engine="c")
     scale = np.max(np.abs(reference.u), axis=1)
     assert np.max(np.max(np.abs(run.u - reference.u), axis=1) / scale) <= 1e-12
 

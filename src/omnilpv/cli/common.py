@@ -45,8 +45,9 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=float, default=None, help="circle period T [s] (default: 20)")
     p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: 20)")
     p.add_argument("--rate", type=float, default=None, help="controller sample rate [Hz] (default: 1000)")
-    p.add_argument("--engine", default="compiled", choices=["compiled", "numpy"],
-                   help="closed-loop engine: compiled numba kernel (default) or the plain NumPy loop")
+    p.add_argument("--engine", default="compiled", choices=["compiled", "numpy", "c", "c-float"],
+                   help="closed-loop engine: compiled numba kernel (default), the plain NumPy loop, or the C code "
+                        "of `omnilpv export-c` compiled with the system's C compiler (c: double, c-float: float)")
 
 
 def add_config(p: argparse.ArgumentParser, *, required: bool = False) -> None:

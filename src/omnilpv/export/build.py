@@ -1,13 +1,15 @@
 """The generated C controller compiled with the system's compiler and run from Python (ctypes).
 
-:class:`CController` loads ``omnilpv_controller.c`` as a shared library; :func:`simulate_c`
-closes the Section 5 loop with it around omnilpv's own plant (the compiled kernel's RK4),
-sample for sample like :func:`omnilpv.simulate`, so the two can be compared number by number.
+:class:`CController` loads ``omnilpv_controller.c`` as a shared library; :func:`run_c` closes
+the loop with it around omnilpv's own plant (the compiled kernel's RK4), sample for sample like
+the other engines. Importing this module registers it as ``simulate(..., engine="c")`` (double)
+and ``engine="c-float"``, so the C code and the simulation can be compared number by number.
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import shutil
 import subprocess
 import tempfile
@@ -20,14 +22,11 @@ from numba import njit
 from ..control.design import Design
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
-from ..robot.trajectory import Circle, Trajectory
 from ..sim.kernels import _rk4
-from ..sim.metrics import tracking_metrics
-from ..sim.simulate import Result, check_rate
-from ..validate import count, number, state_vector
+from ..sim.simulate import register_engine
 from .c import STRICT_CFLAGS, CExport, export_c, find_c_compiler
 
-__all__ = ["CController", "compile_shared", "simulate_c", "run_c", "CompilerNotFound"]
+__all__ = ["CController", "compile_shared", "run_c", "CompilerNotFound"]
 
 
 class CompilerNotFound(ConfigError):
@@ -154,66 +153,10 @@ def _plant_hold(plant_coef, q, u, h, substeps):  # type: ignore[no-untyped-def]
         _rk4(plant_coef, q, u, h, 0.0, 0.0, False)
 
 
-def simulate_c(
-    design: Design,
-    trajectory: Trajectory | None = None,
-    *,
-    duration: float = 20.0,
-    rate: float = 1000.0,
-    initial_state: np.ndarray | None = None,
-    initial_reference: np.ndarray | None = None,
-    plant: RobotParams | None = None,
-    substeps: int = 1,
-    precision: str = "double",
-    compiler: str | None = None,
-) -> Result:
-    """:func:`omnilpv.simulate` with the generated C controller in the loop and omnilpv's plant.
-
-    The controller is exported at ``rate``, compiled with the system's compiler and called
-    once per sample (ctypes); the robot is integrated by the compiled kernel's RK4. Row ``k``
-    of the result holds the state at ``t_k`` and the voltages applied on ``[t_k, t_k+1)``, as
-    in :class:`~omnilpv.Result`; ``engine`` is ``"c"`` (double) or ``"c-float"``.
-    """
-    if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    trajectory = Circle() if trajectory is None else trajectory
-    if not isinstance(trajectory, Trajectory):
-        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
-    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
-    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
-    substeps = count("substeps", substeps, minimum=1, maximum=1000)
-    check_rate(design, rate)
-    plant = design.params if plant is None else plant
-    if not isinstance(plant, RobotParams):
-        raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
-    n = int(round(duration * rate))
-    if not 1 <= n <= 50_000_000:
-        raise ConfigError(f"duration * rate must give between 1 and 50000000 samples, got {n}")
-    dt = 1.0 / rate
-    t = np.arange(n + 1) * dt
-    q = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
-    qr0 = (trajectory.initial_reference_state() if initial_reference is None
-           else state_vector("initial_reference", initial_reference))
-    p_d, _, _ = trajectory.evaluate(t)
-    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
-    desired = np.ascontiguousarray(np.asarray(p_d, dtype=float).T)
-    rates = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
-    if not (np.all(np.isfinite(desired)) and np.all(np.isfinite(rates))):
-        raise ConfigError("trajectory: its positions or derivatives are not finite on the run's time grid")
-    if precision not in ("double", "float"):
-        raise ConfigError(f"precision must be 'double' or 'float', got {precision!r}")
-
-    out_q, out_qr, out_u, out_ur, out_sat = run_c(design, plant, dt, substeps, rates, q, qr0, desired=desired,
-                                                  precision=precision, rate=rate, compiler=compiler)
-    metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
-    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate,
-                  "c" if precision == "double" else "c-float")
-
-
 def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray, q0: np.ndarray,
           qr0: np.ndarray, *, desired: np.ndarray | None = None, precision: str = "double",
           rate: float | None = None, compiler: str | None = None) -> tuple[np.ndarray, ...]:
-    """The loop of :func:`simulate_c` on validated arrays: ``(q, qr, u, ur, saturated)``, row ``k`` at ``t_k``.
+    """The C-controller loop on validated arrays: ``(q, qr, u, ur, saturated)``, row ``k`` at ``t_k``.
 
     The arguments are those of the simulation's engines (``desired_rates[k] = (dp, ddp)`` at
     ``t_k + dt/2``); ``desired[k]`` is the desired pose at ``t_k`` (zeros when not given: the
@@ -248,3 +191,7 @@ def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_
             if not np.all(np.isfinite(q)):
                 raise SimulationError(f"the closed loop diverged at t = {(k + 1) * dt:g} s (non-finite robot state)")
     return out_q, out_qr, out_u, out_ur, out_sat
+
+
+register_engine("c", functools.partial(run_c, precision="double"))
+register_engine("c-float", functools.partial(run_c, precision="float"))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 from numba import njit
@@ -207,6 +207,17 @@ def check_rate(design: Design, rate: float) -> None:
         )
 
 
+#: Engines beyond ``"compiled"`` and ``"numpy"``, by name: ``run(design, plant, dt, substeps, desired_rates,
+#: q0, qr0, *, desired, rate) -> (q, qr, u, ur, saturated)``. :mod:`omnilpv.export` registers ``"c"`` and
+#: ``"c-float"`` (the generated C controller in the loop, with this plant) without this layer importing it.
+ENGINES: dict[str, Callable[..., tuple[np.ndarray, ...]]] = {}
+
+
+def register_engine(name: str, run: Callable[..., tuple[np.ndarray, ...]]) -> None:
+    """Make ``simulate(..., engine=name)`` run the loop with ``run`` (see :data:`ENGINES`)."""
+    ENGINES[name] = run
+
+
 def simulate(
     design: Design,
     trajectory: Trajectory | None = None,
@@ -239,7 +250,9 @@ def simulate(
     substeps
         RK4 steps of the plant per controller sample.
     engine
-        ``"compiled"`` (default) or ``"numpy"``.
+        ``"compiled"`` (default), ``"numpy"``, or a registered engine: ``"c"`` and ``"c-float"``
+        run the generated C controller (:func:`omnilpv.export_c`, compiled with the system's C
+        compiler) against this plant.
     faults
         Wheel faults of the plant (:class:`omnilpv.robot.faults.WheelFault`, at most one per
         wheel, onset inside the run); none by default.
@@ -251,8 +264,9 @@ def simulate(
     substeps = check_substeps(substeps)
     n_samples = sample_count(duration, rate)
     check_rate(design, rate)
-    if engine not in ("compiled", "numpy"):
-        raise ConfigError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
+    if engine not in ("compiled", "numpy", *ENGINES):
+        names = ", ".join(repr(e) for e in ("compiled", "numpy", *ENGINES))
+        raise ConfigError(f"engine must be one of {names}, got {engine!r}")
     plant = design.params if plant is None else plant
     if not isinstance(plant, RobotParams):
         raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
@@ -266,8 +280,14 @@ def simulate(
     if engine == "compiled":
         q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, rates, q0, qr0, faults)
         metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
-    else:
+    elif engine == "numpy":
         q, qr, u, ur, sat = _run_numpy(design, plant, dt, substeps, rates, q0, qr0, faults)
+        metrics = tracking_metrics(t, q, qr, desired, u, sat)
+    else:
+        if faults:
+            raise ConfigError(f"engine {engine!r} drives a healthy plant; wheel faults need engine 'compiled' or "
+                              "'numpy'")
+        q, qr, u, ur, sat = ENGINES[engine](design, plant, dt, substeps, rates, q0, qr0, desired=desired, rate=rate)
         metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
