@@ -135,3 +135,28 @@ def test_no_false_alarm_in_200_fault_free_runs_with_doubled_noise(paper_design, 
     res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[None] * n, noise_std=2 * NOISE, seeds=np.arange(n),
                              detector=DetectorConfig(noise_std=tuple(2 * NOISE)))
     assert not np.any(res.detection["detected"])
+
+
+@pytest.mark.parametrize("argv, field", [(["--wheel", "4"], "--wheel"), (["--time", "25"], "--time"),
+                                         (["--time", "-1"], "--time")])
+def test_fault_study_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, field):
+    from omnilpv.cli.main import main
+    assert main(["fault-study", "--out", str(tmp_path / "out"), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+
+
+@pytest.mark.slow
+def test_fault_study_meets_the_targets(tmp_path, paper_design):
+    """Issue targets: lost wheel <= 1 cm with FTC; reversed polarity without divergence with FTC."""
+    from omnilpv.fault.study import fault_study, write_fault_study
+    study = fault_study(paper_design)
+    rows = {(r["fault"], r["controller"]): r for r in study.rows}
+    assert rows["lost", "ftc"]["final_position_error_m"] <= 0.01
+    assert rows["lost", "nominal"]["final_position_error_m"] > rows["lost", "ftc"]["final_position_error_m"]
+    assert rows["reversed", "ftc"]["final_position_error_m"] <= 0.01
+    assert rows["reversed", "nominal"]["final_position_error_m"] > 0.3
+    assert all(r["detected"] and r["isolated_wheel"] == 0 for r in study.rows)
+    assert all(f["feasible"] for f in study.feasibility)
+    names = {p.name for p in write_fault_study(study, tmp_path)}
+    assert {"fault_study.csv", "fault_study.md", "fault_errors.png", "fault_voltages.svg"} <= names

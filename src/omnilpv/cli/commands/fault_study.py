@@ -1,0 +1,41 @@
+"""``omnilpv fault-study``: the Section 5 circle with one wheel failing, nominal against fault-tolerant control."""
+
+from __future__ import annotations
+
+import argparse
+
+from ...fault.study import fault_study, write_fault_study
+from ...validate import number
+from ..common import open_output_folder
+
+NAME = "fault-study"
+HELP = "one wheel failing on the Section 5 circle: nominal controller against detection + virtual actuator"
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = ("The Section 5 circle with one wheel failing (loss of effectiveness 0.5, lost, stuck at 0 V, "
+                     "stuck at +6 V, reversed polarity), each run with the nominal controller and with the "
+                     "detector and the certified virtual actuator; fault_study.csv/.md/.json and error and "
+                     "voltage figures (PNG, SVG) into --out.")
+    p.add_argument("--out", metavar="DIR", default="results/faults", help="output folder (default: results/faults)")
+    p.add_argument("--wheel", type=int, default=0, metavar="J", help="the failing wheel, 0..3 (default: 0)")
+    p.add_argument("--time", type=float, default=8.0, metavar="T",
+                   help="fault onset [s], inside the 20 s run (default: 8)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default: 0)")
+
+
+def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    wheel = int(number("--wheel", args.wheel, minimum=0, maximum=3, integer=True))
+    onset = number("--time", args.time, minimum=0.0, exclusive=True, maximum=19.9, unit="s")
+    seed = int(number("--seed", args.seed, minimum=0, integer=True))
+    with open_output_folder(args, NAME) as folder, ui.progress(4, "fault study") as progress:
+        study = fault_study(wheel=wheel, onset=onset, seed=seed, progress=progress)
+        progress.set_description("tables and figures")
+        write_fault_study(study, folder.path)
+        progress.update()
+    for r in study.rows:
+        det = (f"detected after {r['detection_delay_s']:.3f} s, wheel {r['isolated_wheel']}, {r['estimated_kind']} "
+               f"{r['estimate']:.3g}" if r["detected"] else "not detected")
+        print(f"{r['fault']:>11} {r['controller']:>8}: final error {1e3 * r['final_position_error_m']:8.2f} mm, "
+              f"RMS after fault {1e3 * r['rms_position_error_after_fault_m']:8.2f} mm; {det}")
+    print(f"results written to {args.out}/")
