@@ -20,7 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, SolverError
-from ..io import write_json
+from ..io import read_json, write_json
 from ..lpv.certificate import Certificate, FrozenSamples, certify
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
@@ -196,16 +196,8 @@ class Design:
             The numbers do not match their checksum, or fail the certificate.
         """
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise DesignFileError(f"design file {str(path)!r} does not exist") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise DesignFileError(f"design file {str(path)!r} cannot be read: {exc}") from None
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise DesignFileError(f"design file {str(path)!r} is not valid JSON (truncated?): {exc}") from None
+        # capped, regular files or pipes only, nesting and parser limits as one DesignFileError
+        doc = read_json(path, "design file", error=DesignFileError)
         return cls.from_dict(doc, source=f"design file {str(path)!r}")
 
     @classmethod
