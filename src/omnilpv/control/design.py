@@ -15,7 +15,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -25,10 +25,22 @@ from ..lpv.certificate import Certificate, FrozenSamples, certify
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
+from ..lpv.robust import robust_max_sigma
 from ..lpv.synthesis import DecayRateFamily, SwitchingPolytopicSystem, synthesize
-from ..robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
+from ..robot.errormodel import (
+    UNCERTAIN_COEFFICIENTS,
+    ParameterUncertainty,
+    error_matrices,
+    input_matrix_lpv,
+    polytopic_system,
+    scheduling_parameters,
+    theta_box,
+    uncertain_system,
+)
 from ..robot.params import Coefficients, RobotParams
-from ..validate import number
+from ..robot.trajectory import Circle, Trajectory
+from ..validate import is_number, number
+from .robust import certify_uncertainty, feedforward_samples, invariant_promise, promise_text, robust_invariant_design
 from .schedule import GainSchedule
 
 __all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
@@ -76,8 +88,8 @@ def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
         return CirclePartition.single()
     if isinstance(partition, str) and partition.startswith("sectors") and partition[7:].isdigit():
         return CirclePartition.sectors_of(int(partition[7:]))
-    if isinstance(partition, int) and not isinstance(partition, bool):
-        return CirclePartition.sectors_of(partition)
+    if isinstance(partition, (int, np.integer)) and not isinstance(partition, (bool, np.bool_)):
+        return CirclePartition.sectors_of(int(partition))
     raise ConfigError(
         f"partition must be 'quadrants', 'single', 'sectorsN' or an integer N >= 3 of sectors, got {partition!r}"
     )
@@ -160,7 +172,7 @@ class Design:
     def to_dict(self) -> dict[str, Any]:
         """The JSON document of the design (format ``omnilpv.design/1``)."""
         numbers = _numbers(self.params, self.sigma, self.box, self.partition, self.X, self.gains,
-                           _saturation_numbers(self.extra))
+                           _section_numbers(self.extra))
         return {
             "format": DESIGN_FORMAT,
             **numbers,
@@ -175,8 +187,8 @@ class Design:
             "spec": self.spec,
             "spec_sha256": self.spec_sha256,
             "min_rate_hz": self.min_rate_hz,
-            **({"saturation_certificate": self.extra["saturation"]["certificate"]}
-               if "saturation" in self.extra and "certificate" in self.extra["saturation"] else {}),
+            **{f"{name}_certificate": self.extra[name]["certificate"] for name in SECTIONS
+               if name in self.extra and "certificate" in self.extra[name]},
             "sha256": _digest(numbers),
         }
 
@@ -223,9 +235,10 @@ class Design:
             solver = str(doc.get("solver", "unknown"))
             synthesis_time = float(doc.get("synthesis_time_s") or float("nan"))
             digest = doc["sha256"]
-            saturation = doc.get("saturation")
-            if saturation is not None and not isinstance(saturation, dict):
-                raise TypeError("saturation must be an object")
+            sections = {name: doc[name] for name in SECTIONS if doc.get(name) is not None}
+            for name, section in sections.items():
+                if not isinstance(section, dict):
+                    raise TypeError(f"{name} must be an object")
         except (KeyError, TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, (ConfigError,)):
                 raise DesignFileError(f"{source}: {exc}") from None
@@ -235,38 +248,42 @@ class Design:
             raise DesignFileError(
                 f"{source}: X must be 6x6 and K must have shape {expected_shape}, got {X.shape} and {gains.shape}"
             )
-        extra = {"saturation": dict(saturation)} if saturation is not None else {}
-        if _digest(_numbers(params, sigma, box, partition, X, gains, _saturation_numbers(extra))) != digest:
+        extra: dict[str, Any] = {name: dict(section) for name, section in sections.items()}
+        if _digest(_numbers(params, sigma, box, partition, X, gains, _section_numbers(extra))) != digest:
             raise CertificateError(
                 f"{source}: the numbers do not match the checksum written with them (the file was edited); "
                 "redesign with `omnilpv design` instead of editing gains by hand"
             )
         cert = certify_design(params, sigma, partition, box, X, gains)
         loaded = cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver, extra)
-        if saturation is not None:
-            certify_section = SECTION_CERTIFIERS.get("saturation")
+        for name in sections:
+            certify_section = SECTION_CERTIFIERS.get(name)
             if certify_section is None:  # never trust a stored certificate: no checker, no design
-                raise DesignFileError(f"{source}: has a 'saturation' section but no checker for it is registered "
+                raise DesignFileError(f"{source}: has a {name!r} section but no checker for it is registered "
                                       "(import omnilpv.control, which registers it)")
             try:
-                extra["saturation"]["certificate"] = certify_section(loaded)
-            except (KeyError, TypeError, ValueError) as exc:
-                raise DesignFileError(f"{source}: malformed saturation section ({type(exc).__name__}: {exc})") from None
+                extra[name]["certificate"] = certify_section(loaded)
+            except (KeyError, TypeError, ValueError, IndexError) as exc:
+                if isinstance(exc, ConfigError):
+                    raise DesignFileError(f"{source}: {name} section: {exc}") from None
+                raise DesignFileError(f"{source}: malformed {name} section ({type(exc).__name__}: {exc})") from None
         return loaded
 
 
-def _saturation_numbers(extra: dict[str, Any]) -> dict[str, Any] | None:
-    """The saturation section of a design, without its (recomputed) certificate."""
-    if "saturation" not in extra:
-        return None
-    return {k: v for k, v in extra["saturation"].items() if k != "certificate"}
+#: Optional sections of a design file, each re-checked on load by its registered certifier.
+SECTIONS = ("saturation", "uncertainty")
+
+
+def _section_numbers(extra: dict[str, Any]) -> dict[str, Any]:
+    """The optional sections of a design, without their (recomputed) certificates."""
+    return {name: {k: v for k, v in extra[name].items() if k != "certificate"} for name in SECTIONS if name in extra}
 
 
 def _numbers(params: RobotParams, sigma: float, box: Box, partition: CirclePartition,
-             X: np.ndarray, gains: np.ndarray, saturation: dict[str, Any] | None = None) -> dict[str, Any]:
+             X: np.ndarray, gains: np.ndarray, sections: dict[str, Any] | None = None) -> dict[str, Any]:
     """The fields that define a design's behaviour, as plain JSON values."""
     return {
-        **({"saturation": saturation} if saturation is not None else {}),
+        **(sections or {}),
         "params": params.to_dict(),
         "sigma": sigma,
         "X": X.tolist(),
@@ -334,6 +351,11 @@ def design(
     margin: float = 1e-6,
     formulation: str = "clarabel",
     solver: str = "CLARABEL",
+    uncertainty: Mapping[str, float] | None = None,
+    lyapunov: str = "common",
+    trajectory: Trajectory | None = None,
+    heading_spread: float = 0.5,
+    omega_spread: float = 1.0,
 ) -> Design:
     """Design and certify the switching quasi-LPV tracking controller of Section 4.
 
@@ -361,6 +383,20 @@ def design(
         within it, the error names the largest ``sigma`` that can.
     margin, formulation, solver
         Passed to :func:`omnilpv.lpv.synthesize`.
+    uncertainty
+        Relative half-widths of Table 1 parameters (``{"M": 0.1, "J": 0.15, "Bv": 0.3}``) and/or
+        of the lumped coefficients ``A11 ... K33``: the design then holds for every robot of the
+        box (:mod:`omnilpv.control.robust`), and ``design.extra["uncertainty"]`` states what it
+        promises (sets ``E``, ``F`` and the time ``T``) for ``trajectory``. The cost is the
+        nominal robot's; the decay rate ``sigma`` holds for every robot.
+    lyapunov
+        ``"common"`` (one quadratic Lyapunov function for every robot; the only one with the
+        promise) or ``"parameter"`` (a Lyapunov matrix that depends on the constant uncertain
+        coefficients, extended LMIs: less conservative, slower; feasibility objective).
+    trajectory, heading_spread, omega_spread
+        With ``uncertainty``: the path whose nominal feedforward sets the voltage headroom and
+        the mismatch (the paper's circle by default), and how far the robot's heading [rad] and
+        angular speed [rad/s] may stray from the path's inside ``E``.
 
     Raises
     ------
@@ -376,7 +412,9 @@ def design(
     make_partition(partition)  # validates
     if omega_max is not None:
         number("omega_max", omega_max, minimum=0.0, unit="rad/s")
-    scales = tuple(float(v) for v in error_scales)
+    items = list(error_scales) if isinstance(error_scales, (list, tuple, np.ndarray)) else []
+    # numbers only (a string such as 'a' is not a scale; inf is: that error is not weighted)
+    scales = tuple(float(v) if is_number(v) and not math.isnan(v) else math.nan for v in items)
     if len(scales) != 4 or not all(v > 0 for v in scales) or all(math.isinf(v) for v in scales):
         raise ConfigError(f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
                           f"at least one finite, got {error_scales!r}")
@@ -385,8 +423,121 @@ def design(
         if objective == "guaranteed_cost":
             raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
                               "which turns K X K^T <= g^2 I into ||K|| <= g)")
+    if uncertainty is not None or lyapunov != "common":
+        return _robust_design(params, sigma=sigma, partition=partition, objective=objective, omega_max=omega_max,
+                              error_scales=scales, max_gain=max_gain, margin=margin, uncertainty=uncertainty or {},
+                              lyapunov=lyapunov, trajectory=trajectory, heading_spread=heading_spread,
+                              omega_spread=omega_spread)
     return _design_cached(params, sigma, partition, objective, omega_max, scales, max_gain, margin, formulation,
                           solver)
+
+
+def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objective: str, omega_max: float | None,
+                   error_scales: tuple[float, float, float, float], max_gain: float | None, margin: float,
+                   uncertainty: Mapping[str, float], lyapunov: str, trajectory: Trajectory | None,
+                   heading_spread: float, omega_spread: float) -> Design:
+    """The robust design of :func:`design` (``uncertainty=``): invariant-set LMIs, certificate and promise."""
+    if lyapunov != "common":
+        raise ConfigError(f"design(uncertainty=...) makes its promise with a common Lyapunov matrix: lyapunov must "
+                          f"be 'common', got {lyapunov!r} (omnilpv.lpv.synthesize_robust offers "
+                          "lyapunov='parameter' for stability and decay rate alone)")
+    if objective != "guaranteed_cost" or max_gain is not None:
+        raise ConfigError("design(uncertainty=...) has its own objective (the smallest attracting set F inside the "
+                          "largest unsaturated set E): leave objective and max_gain at their defaults")
+    box_widths = ParameterUncertainty(params, uncertainty)  # validates names and widths
+    trajectory = Circle() if trajectory is None else trajectory
+    if not isinstance(trajectory, Trajectory):
+        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    for name, value in (("heading_spread", heading_spread), ("omega_spread", omega_spread)):
+        number(f"{name} (how far the robot may stray from the path inside E)", value, minimum=0.0, exclusive=True)
+    part = make_partition(partition)
+    co = params.coefficients()
+    duration = float(getattr(trajectory, "duration", 20.0))
+    samples = feedforward_samples(trajectory, duration=duration)
+    path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
+    needed = path_omega + omega_spread  # inside E, |omega| stays below this
+    omega_bound = min(box_widths.omega_bar_max(co.u_max), needed) if omega_max is None else omega_max
+    if omega_bound < needed:
+        raise ConfigError(f"omega_max = {omega_bound:g} rad/s is below the path's |omega| plus omega_spread "
+                          f"({needed:.4g} rad/s), which the robot may reach inside E")
+    box = theta_box(co, omega_max=omega_bound)
+    system = uncertain_system(co, box, part, box_widths)
+    try:
+        found = robust_invariant_design(system, co, box_widths, samples, sigma=sigma, heading_spread=heading_spread,
+                                        omega_spread=omega_spread)
+    except InfeasibleDesignError as exc:
+        raise InfeasibleDesignError(_explain_robust(params, box_widths, part, box, sigma, str(exc))) from None
+    solution, alpha, gamma = found["solution"], found["alpha"], found["gamma"]
+    X, gains = solution.X, np.array(solution.gains)
+    cert = certify_design(params, sigma, part, box, X, gains)
+    try:
+        promise = invariant_promise(X, gains, alpha, gamma, headroom=found["headroom"], heading_spread=heading_spread,
+                                    omega_spread=omega_spread)
+    except CertificateError as exc:
+        raise InfeasibleDesignError(
+            f"{exc}. {_largest_promise(params, box_widths, part, box, samples, sigma, heading_spread, omega_spread)}"
+        ) from None
+    section: dict[str, Any] = {
+        "widths": box_widths.to_dict(), "lyapunov": lyapunov, "seed": 0,
+        "coefficient_box": {"names": list(UNCERTAIN_COEFFICIENTS), "lower": box_widths.lower.tolist(),
+                            "upper": box_widths.upper.tolist()},
+        "n_vertex_lmis": solution.n_vertex_lmis, "solve_time_s": found["solve_time_s"],
+        "trajectory": trajectory.to_dict(), "duration_s": duration, "feedforward_samples": samples,
+        "heading_spread_rad": heading_spread, "omega_spread_rad_s": omega_spread, "Q": found["Q"].tolist(),
+        "promise": promise,
+    }
+    section["promise"]["statement"] = promise_text(section)
+    d = Design(params, sigma, part, box, X, gains, cert, "robust_invariant_set", found["solve_time_s"],
+               "clarabel:CLARABEL", {"uncertainty": section})
+    section["certificate"] = certify_uncertainty(d)
+    return d
+
+
+def _largest_promise(params: RobotParams, widths: ParameterUncertainty, part: CirclePartition, box: Box,
+                     samples: dict[str, Any], sigma: float, heading_spread: float, omega_spread: float) -> str:
+    """The largest scaling of the widths for which the promise can be made (bisection; each step rebuilt)."""
+    co = params.coefficients()
+    lo, hi = 0.0, 1.0
+    while hi - lo > 0.05:
+        mid = 0.5 * (lo + hi)
+        scaled = ParameterUncertainty(params, {k: mid * v for k, v in widths.to_dict().items()})
+        try:
+            found = robust_invariant_design(uncertain_system(co, box, part, scaled), co, scaled, samples, sigma=sigma,
+                                            heading_spread=heading_spread, omega_spread=omega_spread, alphas=(2.0,))
+            invariant_promise(found["solution"].X, np.array(found["solution"].gains), found["alpha"], found["gamma"],
+                              headroom=found["headroom"], heading_spread=heading_spread, omega_spread=omega_spread)
+            lo = mid
+        except (InfeasibleDesignError, CertificateError, SolverError):
+            hi = mid
+    largest = {k: round(lo * v, 4) for k, v in widths.to_dict().items()}
+    return (f"The largest box found with a promise is the widths scaled by {lo:.2f} (bisection at alpha = 2): "
+            f"{largest}")
+
+
+def _explain_robust(params: RobotParams, widths: ParameterUncertainty, part: CirclePartition, box: Box, sigma: float,
+                    solver_message: str) -> str:
+    """Why the robust LMIs failed, with the largest sigma (or uncertainty) that is feasible."""
+    co = params.coefficients()
+    system = uncertain_system(co, box, part, widths)
+    try:  # sigma by bisection on the problem built once
+        best, _ = robust_max_sigma(system, upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0))
+        return (f"{solver_message}; the robust LMIs for Re z < {-sigma:g} over the box {widths.to_dict()} alone are "
+                f"feasible up to sigma = {best:.4g} (bisection, common Lyapunov matrix)")
+    except InfeasibleDesignError:
+        pass
+    lo, hi = 0.0, 1.0  # the widths scaled by s: rebuilt for each s (the vertices move with it)
+    while hi - lo > 0.02:
+        mid = 0.5 * (lo + hi)
+        scaled = ParameterUncertainty(params, {k: mid * v for k, v in widths.to_dict().items()})
+        try:
+            robust_max_sigma(uncertain_system(co, box, part, scaled), upper=sigma, tol=max(sigma, 1e-3))
+            lo = mid
+        except InfeasibleDesignError:
+            hi = mid
+    largest = {k: round(lo * v, 4) for k, v in widths.to_dict().items()}
+    return (f"no design of partition {part.name!r} holds for every robot of the uncertainty box {widths.to_dict()}, "
+            f"even for sigma = 0 ({solver_message}); the largest box found feasible (the widths scaled by {lo:.2f}, "
+            f"bisection) is {largest}: narrow the uncertainty")
 
 
 @functools.lru_cache(maxsize=16)
@@ -454,3 +605,6 @@ def _infeasibility_reason(co: Coefficients, part: CirclePartition, sigma: float,
         )
     return (f"{solver_message}. The specification Re z < {-sigma:g} cannot be met with partition "
             f"{part.name!r}; try a smaller sigma, more sectors, or a smaller omega_max")
+
+
+register_section_certifier("uncertainty", certify_uncertainty)

@@ -19,12 +19,18 @@ with no linearisation (PAPER-NOTES §4). ``A`` depends on ``th1..th3``, ``B`` on
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Mapping
+
 import numpy as np
 
+from ..errors import ConfigError
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
+from ..lpv.robust import UncertainRegion, UncertainSwitchingSystem
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
-from .params import Coefficients
+from ..validate import number
+from .params import Coefficients, RobotParams
 
 __all__ = [
     "scheduling_parameters",
@@ -33,6 +39,14 @@ __all__ = [
     "error_matrices",
     "theta_box",
     "polytopic_system",
+    "UNCERTAIN_PARAMETERS",
+    "UNCERTAIN_COEFFICIENTS",
+    "ParameterUncertainty",
+    "coefficient_vector",
+    "coefficients_from_vector",
+    "uncertainty_vertices",
+    "uncertain_system",
+    "true_error_matrices",
 ]
 
 
@@ -103,3 +117,176 @@ def polytopic_system(co: Coefficients, box: Box, partition: CirclePartition) -> 
         poly = sector.polygon.vertices
         regions.append(PolytopicRegion(A_vertices, input_matrix_lpv(poly[:, 0], poly[:, 1], co)))
     return SwitchingPolytopicSystem(tuple(regions))
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameter uncertainty (issue 12): the robot you have lies in a box around the nominal one.
+# ---------------------------------------------------------------------------------------------
+
+#: Table 1 parameters that may be uncertain (``u_max`` is the controller's own limit, not uncertain).
+UNCERTAIN_PARAMETERS = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
+#: Lumped coefficients of (1)-(6) that may be uncertain; every other quantity of the model follows from them.
+UNCERTAIN_COEFFICIENTS = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
+
+
+def coefficient_vector(co: Coefficients) -> np.ndarray:
+    """The uncertain coefficients in :data:`UNCERTAIN_COEFFICIENTS` order."""
+    return np.array([getattr(co, name) for name in UNCERTAIN_COEFFICIENTS])
+
+
+def coefficients_from_vector(vector: np.ndarray, u_max: float) -> Coefficients:
+    return Coefficients(*map(float, vector), u_max=u_max)
+
+
+class ParameterUncertainty:
+    """Relative half-widths of Table 1 parameters and/or lumped coefficients around a nominal robot.
+
+    A robot of the box has parameters ``p_k (1 + e_k)``, ``|e_k| <= width_k``, and then
+    coefficients ``c_j(p) (1 + f_j)``, ``|f_j| <= width_j``. Every coefficient is monotone in
+    every parameter (products and quotients of positive numbers), so its range over the box,
+    :attr:`lower` and :attr:`upper`, is attained at corners of the parameter box.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name, a width that is not a finite number in ``[0, 1)``, or a box in
+        which the input coefficients ``b``, ``b3`` reach zero (``B`` loses rank).
+    """
+
+    def __init__(self, nominal: RobotParams, widths: Mapping[str, float], *, source: str = "uncertainty") -> None:
+        if not isinstance(widths, Mapping):
+            raise ConfigError(f"{source}: expected a table of relative half-widths by parameter name, "
+                              f"got {type(widths).__name__}")
+        allowed = UNCERTAIN_PARAMETERS + UNCERTAIN_COEFFICIENTS
+        unknown = sorted(str(k) for k in widths if k not in allowed)
+        if unknown:
+            raise ConfigError(f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; allowed: Table 1 "
+                              f"parameters {', '.join(UNCERTAIN_PARAMETERS)} or lumped coefficients "
+                              f"{', '.join(UNCERTAIN_COEFFICIENTS)}")
+        checked = {}
+        for name in sorted(widths):
+            w = number(f"{source}.{name} (relative half-width)", widths[name], minimum=0.0, maximum=1.0)
+            if w >= 1.0:
+                raise ConfigError(f"{source}.{name} (relative half-width) must be in [0, 1), got {w!r}")
+            if w > 0:
+                checked[name] = w
+        self.nominal = nominal
+        self.widths = checked
+        self.parameter_names = tuple(k for k in UNCERTAIN_PARAMETERS if k in checked)
+        self.coefficient_names = tuple(k for k in UNCERTAIN_COEFFICIENTS if k in checked)
+        corners = self.coefficient_samples(self._corner_factors())
+        self.lower, self.upper = corners.min(axis=0), corners.max(axis=0)
+        self.center = coefficient_vector(nominal.coefficients())
+        for j, name in enumerate(UNCERTAIN_COEFFICIENTS[3:5], start=3):
+            if self.lower[j] <= 0.0:
+                raise ConfigError(f"{source}: the input coefficient {name} reaches {self.lower[j]:.3g} <= 0 in the "
+                                  "box, where B(theta) loses rank and the robot cannot be driven: narrow the widths")
+
+    @property
+    def is_nominal(self) -> bool:
+        return not self.widths
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.parameter_names + self.coefficient_names
+
+    def to_dict(self) -> dict[str, float]:
+        return dict(self.widths)
+
+    def _corner_factors(self) -> np.ndarray:
+        """Every corner of the factor box ``1 +- width``, shape ``(2**k, k)`` (names in :attr:`names`)."""
+        w = [self.widths[k] for k in self.names]
+        if not w:
+            return np.ones((1, 0))
+        return np.array(list(itertools.product(*[(1.0 - x, 1.0 + x) for x in w])))
+
+    def coefficient_samples(self, factors: np.ndarray) -> np.ndarray:
+        """Coefficient vectors ``(S, 8)`` of robots given by their factors ``(S, k)`` (names in :attr:`names`)."""
+        factors = np.atleast_2d(np.asarray(factors, dtype=float))
+        n_par = len(self.parameter_names)
+        out = np.empty((factors.shape[0], len(UNCERTAIN_COEFFICIENTS)))
+        coef_cols = [UNCERTAIN_COEFFICIENTS.index(k) for k in self.coefficient_names]
+        for s, row in enumerate(factors):
+            out[s] = coefficient_vector(self.robot(row[:n_par]).coefficients())
+            out[s, coef_cols] *= row[n_par:]
+        return out
+
+    def robot(self, parameter_factors: np.ndarray) -> RobotParams:
+        """The robot whose Table 1 parameters are the nominal ones times ``parameter_factors``."""
+        values = self.nominal.to_dict()
+        for name, f in zip(self.parameter_names, parameter_factors):
+            values[name] = values[name] * float(f)
+        return RobotParams(**values)
+
+    def sample_factors(self, n: int, *, seed: int = 0, max_corners: int = 256) -> np.ndarray:
+        """``n`` robots of the box as factors ``(n, k)``: corners first (at most ``max_corners``), then uniform."""
+        rng = np.random.default_rng(seed)
+        corners = self._corner_factors()
+        if len(corners) > max_corners:
+            corners = corners[rng.choice(len(corners), max_corners, replace=False)]
+        corners = corners[:n]
+        w = np.array([self.widths[k] for k in self.names])
+        interior = 1.0 + rng.uniform(-1.0, 1.0, size=(n - len(corners), len(w))) * w
+        return np.vstack([corners, interior])
+
+    def omega_bar_max(self, u_max: float) -> float:
+        """Largest ``omega_bar`` of any robot of the box (interval bound, for the ``th2, th3`` box)."""
+        j = {k: i for i, k in enumerate(UNCERTAIN_COEFFICIENTS)}
+        return abs((4.0 * self.upper[j["b3"]] * u_max + self.upper[j["K33"]]) / self.upper[j["A33"]])
+
+
+def _interval(lo: float, hi: float) -> tuple[float, ...]:
+    """The distinct ends of an interval (one value when it is degenerate)."""
+    return (lo,) if hi - lo <= 1e-15 * max(1.0, abs(lo), abs(hi)) else (lo, hi)
+
+
+def uncertainty_vertices(co: Coefficients, uncertainty: ParameterUncertainty
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertices ``(dA_u, T_u)`` of the model mismatch of (13), shapes ``(U, 6, 6)``, and their Lyapunov index.
+
+    With the true coefficients ``A11 + dA11`` etc. and the gain scheduled on the nominal
+    ``theta`` of (13), ``A_true = A(theta_nominal) + dA(theta)`` where the velocity block of ``dA``
+    is ``R(theta) diag(dA11, dA22) R(theta)^T = m I + rho [[cos 2t, sin 2t], [sin 2t, -cos 2t]]``
+    (``m = (dA11 + dA22)/2``, ``rho = (dA11 - dA22)/2``) and ``dA[5, 5] = dA33``; the point
+    ``rho (cos 2t, sin 2t)`` lies in a disk, covered by a square. ``B_true(theta) =
+    diag(1, lb, 1, lb, 1, lb3) B(theta)``, ``lb = b_true / b``, ``lb3 = b3_true / b3``. The coefficients
+    range over :attr:`ParameterUncertainty.lower` .. ``upper`` independently (their interval hull).
+    The point on the square turns with the heading, so it is not a constant parameter: vertices that
+    differ only there share a Lyapunov index (for a parameter-dependent Lyapunov matrix).
+    """
+    nominal = coefficient_vector(co)
+    lo, hi = uncertainty.lower - nominal, uncertainty.upper - nominal
+    m_values = _interval(0.5 * (lo[0] + lo[1]), 0.5 * (hi[0] + hi[1]))
+    rho = 0.5 * max(abs(lo[0] - hi[1]), abs(hi[0] - lo[1]))
+    square = [(0.0, 0.0)] if rho <= 0 else list(itertools.product((-rho, rho), repeat=2))
+    a33 = _interval(lo[2], hi[2])
+    lb = _interval(uncertainty.lower[3] / nominal[3], uncertainty.upper[3] / nominal[3])
+    lb3 = _interval(uncertainty.lower[4] / nominal[4], uncertainty.upper[4] / nominal[4])
+    dA, T, index = [], [], []
+    constant = list(itertools.product(m_values, a33, lb, lb3))
+    for (m, d33, b_, b3_), (p, q) in itertools.product(constant, square):
+        D = np.zeros((6, 6))
+        D[np.ix_([1, 3], [1, 3])] = m * np.eye(2) + np.array([[p, q], [q, -p]])
+        D[5, 5] = d33
+        dA.append(D)
+        T.append(np.diag([1.0, b_, 1.0, b_, 1.0, b3_]))
+        index.append(constant.index((m, d33, b_, b3_)))
+    return np.array(dA), np.array(T), np.array(index)
+
+
+def uncertain_system(co: Coefficients, box: Box, partition: CirclePartition,
+                     uncertainty: ParameterUncertainty) -> UncertainSwitchingSystem:
+    """The vertex systems (41)-(42) with the mismatch vertices of :func:`uncertainty_vertices` in every region."""
+    nominal = polytopic_system(co, box, partition)
+    dA, T, index = uncertainty_vertices(co, uncertainty)
+    return UncertainSwitchingSystem(tuple(UncertainRegion(r.A, r.B, dA, T, index) for r in nominal.regions))
+
+
+def true_error_matrices(q: np.ndarray, co_nominal: Coefficients, co_true: Coefficients
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, theta_nominal)`` of the error dynamics of a robot with coefficients ``co_true``
+    controlled with the nominal model: ``A`` and ``B`` at the robot's own coefficients (13), the
+    scheduling parameters (on which the gain is scheduled) at the nominal ones. Stacks ``(..., 6)``."""
+    th_true = scheduling_parameters(q, co_true)
+    A, B = error_matrices(th_true, co_true)
+    return A, B, scheduling_parameters(q, co_nominal)

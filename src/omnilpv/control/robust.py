@@ -1,0 +1,390 @@
+"""Robust designs: certified for every robot in a parameter box, with a promise in numbers.
+
+The feedforward (23)-(26) and the reference model (7)-(12) use the *nominal* robot, so
+a robot whose coefficients differ (``A11 + dA11``, ..., ``b3 + db3``, ``K33 + dK33``) sees
+the mismatch twice in its error dynamics. With ``u = u^r - K e`` (no saturation) and the
+reference on the path (``v_r = p_d'``):
+
+    ``e' = (A_true(theta) + B_true(theta) K(gamma_nominal)) e + w``,
+
+1. **in the closed-loop matrix**: the true ``A`` and ``B`` multiply the error and the
+   feedback, while the gain is scheduled on the nominal ``theta``
+   (:func:`omnilpv.robot.errormodel.uncertainty_vertices`); the robust LMIs of
+   :mod:`omnilpv.lpv.robust` hold at every vertex of scheduling x uncertainty;
+2. **as an exogenous term** ``w``, in the velocity rows, what the nominal
+   feedforward gets wrong:
+   ``w_v = -(dV(theta) p_d' + dC(theta, signs) + diag(db/b, db/b, db3/b3) beta_ref)``
+   with ``dV`` the viscous mismatch, ``dC`` the Coulomb mismatch and ``beta_ref = B u^r``
+   of (25) at the robot's state (:func:`mismatch_directions`: ``w_v = -G d``, linear in
+   the coefficient errors ``d``).
+
+**The promise** (an invariant-set argument, S-procedure). Let ``Q`` bound the mismatch,
+``w w^T <= Q`` for every ``w`` the trajectory can produce (:func:`mismatch_bound`: the
+largest ``w`` over the trajectory's samples, the heading within ``heading_spread`` of the
+path's, the angular speed within ``omega_spread``, every Coulomb sign and every corner of
+the coefficient box; ``w`` is multi-affine in all but the heading and time, which are
+sampled). The design (:func:`omnilpv.lpv.robust.synthesize_invariant_set`) finds a common
+``X`` with ``He(A_cl X) + alpha X + nu Q <= 0`` at every vertex of scheduling x uncertainty,
+so ``V = e^T X^-1 e`` obeys ``V' <= -alpha (V - gamma)``, ``gamma = 1 / (alpha nu)``, for every
+robot of the box at every instant. ``E = {V <= 1}`` is kept free of saturation (the feedback
+``|K_ij e| <= h_j``, the feedforward's headroom, as in :mod:`omnilpv.control.saturation`) and
+within the spreads (``X_55 <= heading_spread^2``, ``X_66 <= omega_spread^2``), and the
+polytope is built for ``|omega| <= max |omega_d| + omega_spread``, which holds inside ``E``.
+``F = {V <= gamma_F}``, ``gamma_F = ENTRY_FACTOR^2 gamma``. Hence: **for every robot in the
+box, from every error in E, the error enters F within**
+``T = ln((1 - gamma) / (gamma_F - gamma)) / alpha`` **and stays there.**
+
+:func:`certify_uncertainty` checks all of it again from the numbers of a design file: ``w``
+against ``Q`` on the trajectory samples, the vertex LMIs (recomputing the best ``nu`` and so
+``gamma``), 2,000 sampled robots (box corners and interior; frozen closed-loop eigenvalues and
+the same inequality at each), the headroom and the spreads, and the claimed ``E``, ``F``, ``T``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from typing import Any
+
+import numpy as np
+
+from ..errors import CertificateError, ConfigError
+from ..lpv.certificate import FrozenSamples, certify
+from ..lpv.lmiregion import LMIRegion
+from ..lpv.polytope import Box
+from ..lpv.regions import CirclePartition
+from ..errors import InfeasibleDesignError, SolverError
+from ..lpv.robust import certify_robust, synthesize_invariant_set, vertex_closed_loops
+from ..robot.errormodel import (
+    UNCERTAIN_COEFFICIENTS,
+    ParameterUncertainty,
+    coefficient_vector,
+    coefficients_from_vector,
+    polytopic_system,
+    true_error_matrices,
+    uncertain_system,
+)
+from ..robot.feasibility import feedforward_peaks
+from ..robot.model import velocity_accelerations
+from ..robot.params import Coefficients, RobotParams
+from ..robot.trajectory import Trajectory
+from ..validate import number
+
+__all__ = ["ENTRY_FACTOR", "N_ROBOTS", "mismatch_directions", "mismatch_bound", "mismatch_use", "feedforward_samples",
+           "attraction_level", "invariant_promise", "promise_text", "robust_invariant_design", "certify_uncertainty",
+           "sample_robot_coefficients", "frozen_robot_samples"]
+
+#: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
+ENTRY_FACTOR = 1.25
+#: Robots sampled by the independent check (box corners first, then uniform inside).
+N_ROBOTS = 2000
+#: Frozen (heading, angular speed) points per sampled robot.
+POINTS_PER_ROBOT = 16
+#: Share of the largest admissible E kept back, so the check can demand strict inequalities.
+SAFETY = 0.999
+#: Samples of the trajectory per second for the feedforward and the mismatch.
+SAMPLE_RATE = 20.0
+
+
+def feedforward_samples(trajectory: Trajectory, *, duration: float, rate: float = SAMPLE_RATE) -> dict[str, Any]:
+    """The trajectory sampled for the budget and the mismatch: ``t``, ``p``, ``dp``, ``ddp`` as lists.
+
+    Stored in the design file, so that the independent check recomputes the bounds from them
+    (the control layer cannot rebuild an arbitrary trajectory from its description).
+    """
+    t = np.linspace(0.0, duration, max(2, int(math.ceil(duration * rate)) + 1))
+    p, dp, ddp = trajectory.evaluate(t)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
+        raise ConfigError("trajectory: its derivatives are not finite on the design's time grid")
+    return {"t": t.tolist(), "p": p.tolist(), "dp": dp.tolist(), "ddp": ddp.tolist()}
+
+
+def _samples_arrays(samples: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    t, p, dp, ddp = (np.asarray(samples[k], dtype=float) for k in ("t", "p", "dp", "ddp"))
+    if t.ndim != 1 or p.shape != (3, t.size) or dp.shape != p.shape or ddp.shape != p.shape or \
+            not all(np.all(np.isfinite(a)) for a in (t, p, dp, ddp)):
+        raise ValueError("feedforward samples must be finite arrays t (N,), p, dp, ddp (3, N)")
+    return t, p, dp, ddp
+
+
+def mismatch_directions(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray, dp: np.ndarray, ddp: np.ndarray,
+                        co: Coefficients) -> np.ndarray:
+    """``G`` with ``w_v = -G d`` (rows ``vx', vy', omega'``; ``d`` the coefficient errors), shape ``(S, 3, 8)``.
+
+    ``theta``, ``omega`` (S,): the robot's heading and angular speed; ``signs`` (S, 3): signs of
+    its front, normal and angular velocities (the Coulomb terms); ``dp``, ``ddp`` (S, 3): the
+    desired rates, which the reference model follows. Columns in
+    :data:`~omnilpv.robot.errormodel.UNCERTAIN_COEFFICIENTS` order.
+    """
+    s, c = np.sin(theta), np.cos(theta)
+    front_v = c * dp[:, 0] + s * dp[:, 1]
+    normal_v = -s * dp[:, 0] + c * dp[:, 1]
+    # beta_ref of (25) at the robot's state, Coulomb signs set through tiny velocities of those signs
+    # (the sign of omega is taken as a free +-1 next to omega itself: a superset of the states)
+    q = np.zeros((theta.size, 6))
+    q[:, 1] = 1e-3 * (signs[:, 0] * c - signs[:, 1] * s)
+    q[:, 3] = 1e-3 * (signs[:, 0] * s + signs[:, 1] * c)
+    q[:, 4], q[:, 5] = theta, 1e-3 * signs[:, 2]
+    viscous_omega = np.zeros((3, theta.size))  # the omega coupling of the viscous terms at the true omega
+    viscous_omega[0], viscous_omega[1] = -(omega - q[:, 5]) * dp[:, 1], (omega - q[:, 5]) * dp[:, 0]
+    beta = ddp.T - velocity_accelerations(q.T, dp.T, np.zeros((4, theta.size)), co) - viscous_omega  # (3, S)
+    G = np.zeros((theta.size, 3, 8))
+    front_dir, normal_dir = np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
+    G[:, :2, 0] = front_v[:, None] * front_dir          # A11: viscous along the front axis
+    G[:, :2, 1] = normal_v[:, None] * normal_dir        # A22: along the normal
+    G[:, 2, 2] = dp[:, 2]                               # A33
+    G[:, :2, 3] = beta[:2].T / co.b                     # b: the input gain of the translation
+    G[:, 2, 4] = beta[2] / co.b3                        # b3: of the rotation
+    G[:, :2, 5] = signs[:, 0, None] * front_dir         # K11: Coulomb along the front axis
+    G[:, :2, 6] = signs[:, 1, None] * normal_dir        # K22
+    G[:, 2, 7] = signs[:, 2]                            # K33
+    return G
+
+
+def _mismatch_grid(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
+                   heading_spread: float, omega_spread: float, n_headings: int = 9):  # type: ignore[no-untyped-def]
+    """Every mismatch ``w_v`` (velocity rows) of the grid, one block per (heading, omega, signs) corner."""
+    _, p, dp, ddp = _samples_arrays(samples)
+    nominal = coefficient_vector(co)
+    axes = [sorted({lo - c0, hi - c0}) for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal)]
+    corners = np.array(list(itertools.product(*axes)))  # (C, 8)
+    S = p.shape[1]
+    for dtheta, domega, sign in itertools.product(np.linspace(-heading_spread, heading_spread, n_headings),
+                                                  (-omega_spread, omega_spread),
+                                                  itertools.product((-1.0, 1.0), repeat=3)):
+        G = mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
+        yield -np.einsum("sik,ck->sci", G, corners).reshape(-1, 3)
+
+
+def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
+                   heading_spread: float, omega_spread: float) -> np.ndarray:
+    """``Q`` (6 x 6, on the velocity rows) with ``w^T Q^+ w <= 1`` for every mismatch ``w`` of the grid.
+
+    The shape is ``diag(r_xy^2, r_xy^2, r_w^2)`` (``r_xy``, ``r_w`` the largest translational and
+    angular mismatch), scaled by the largest ``|w_xy|^2 / r_xy^2 + w_w^2 / r_w^2`` (at most 2):
+    an ellipsoid through the worst point. ``w`` is multi-affine in the angular speed, the signs and
+    the coefficient errors, so the corners of those intervals give its extreme points.
+    """
+    blocks = list(_mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread))
+    r_xy = max(float(np.max(np.hypot(b[:, 0], b[:, 1]))) for b in blocks)
+    r_w = max(float(np.max(np.abs(b[:, 2]))) for b in blocks)
+    shape = np.array([max(r_xy, 1e-12) ** 2, max(r_xy, 1e-12) ** 2, max(r_w, 1e-12) ** 2])
+    scale = max(float(np.max(np.sum(b * b / shape, axis=1))) for b in blocks)
+    Q = np.zeros((6, 6))
+    Q[[1, 3, 5], [1, 3, 5]] = shape * max(scale, 1e-300)
+    return Q
+
+
+def mismatch_use(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, Q: np.ndarray, *,
+                 heading_spread: float, omega_spread: float) -> float:
+    """Largest ``w^T Q^-1 w`` over the grid (must be <= 1 for ``Q`` to bound the mismatch)."""
+    Q_v = Q[np.ix_([1, 3, 5], [1, 3, 5])]
+    L = np.linalg.cholesky(0.5 * (Q_v + Q_v.T))
+    worst = 0.0
+    for block in _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread):
+        z = np.linalg.solve(L, block.T)
+        worst = max(worst, float(np.max(np.sum(z * z, axis=0))))
+    return worst
+
+
+def _headroom(samples: dict[str, Any], co: Coefficients, heading_spread: float, omega_spread: float) -> np.ndarray:
+    """``u_max - max |u^r_j|`` over the samples and spreads (as :func:`~omnilpv.control.voltage_budget`)."""
+    t, p, dp, ddp = _samples_arrays(samples)
+    peak, _ = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=np.linspace(-heading_spread, heading_spread, 9),
+                                omega_offsets=(-omega_spread, 0.0, omega_spread))
+    return co.u_max - peak
+
+
+def attraction_level(closed: np.ndarray, X: np.ndarray, alpha: float, Q: np.ndarray) -> float:
+    """``gamma = 1 / (alpha nu)`` with the largest ``nu`` such that ``He(A X) + alpha X + nu Q <= 0``
+    for every closed loop ``A`` of the stack ``(S, n, n)``; ``inf`` when some ``He(A X) + alpha X``
+    is not negative definite."""
+    M = closed @ X
+    M = M + np.swapaxes(M, -1, -2) + alpha * X
+    vals, vecs = np.linalg.eigh(-M)
+    if np.min(vals) <= 0:
+        return math.inf
+    # nu_max = 1 / lambda_max((-M)^-1/2 Q (-M)^-1/2), per closed loop
+    root = vecs / np.sqrt(vals)[:, None, :]
+    worst = float(np.max(np.linalg.eigvalsh(np.swapaxes(root, -1, -2) @ Q @ root)))
+    return worst / alpha if worst > 0 else 0.0
+
+
+def invariant_promise(X: np.ndarray, gains: np.ndarray, alpha: float, gamma: float, *, headroom: np.ndarray,
+                      heading_spread: float, omega_spread: float) -> dict[str, Any]:
+    """``E``, ``F`` and ``T`` from the attraction level ``gamma`` (see the module docstring).
+
+    Raises
+    ------
+    CertificateError
+        When ``F`` would not lie inside ``E`` (``ENTRY_FACTOR^2 gamma >= 1``), ``E`` saturates
+        or leaves the spreads.
+    """
+    use = float(np.max(np.einsum("rijn,nk,rijk->rij", gains, X, gains) / headroom[None, None, :] ** 2))
+    spread = max(X[4, 4] / heading_spread**2, X[5, 5] / omega_spread**2)
+    level_F = ENTRY_FACTOR**2 * gamma
+    if not (use < 1.0 and spread < 1.0 and level_F < 1.0 and np.all(headroom > 0)):
+        raise CertificateError(
+            f"no robust promise: the mismatch is attracted only to e^T X^-1 e <= {gamma:.4g}, and F must lie inside "
+            f"E (e^T X^-1 e <= 1, needs {ENTRY_FACTOR:g}^2 gamma < 1); E uses {use:.4g} of the voltage headroom and "
+            f"{math.sqrt(spread):.4g} of the spreads (both must be < 1): narrow the uncertainty, slow the trajectory, "
+            "or widen the spreads"
+        )
+    T = math.log((1.0 - gamma) / (level_F - gamma)) / alpha
+    return {"level_E": 1.0, "level_F": level_F, "time_T_s": T, "attraction_level": gamma, "alpha": alpha,
+            "headroom_V": headroom.tolist(), "input_use": use, "spread_use": math.sqrt(spread),
+            "E": _extents(X, 1.0), "F": _extents(X, level_F)}
+
+
+def _extents(X: np.ndarray, level: float) -> dict[str, Any]:
+    """Largest error of each coordinate on ``{e^T X^-1 e <= level}`` and the position-plane semi-axes."""
+    ext = np.sqrt(level * np.diag(X))
+    plane = np.sqrt(level * np.linalg.eigvalsh(X[np.ix_([0, 2], [0, 2])]))
+    return {"x_m": float(ext[0]), "vx_m_s": float(ext[1]), "y_m": float(ext[2]), "vy_m_s": float(ext[3]),
+            "heading_rad": float(ext[4]), "omega_rad_s": float(ext[5]),
+            "position_plane_semi_axes_m": plane.tolist()}
+
+
+def promise_text(info: dict[str, Any]) -> str:
+    """The promise in words, for the design file and the CLI."""
+    pr = info["promise"]
+    widths = ", ".join(f"{k} +-{100 * v:g} %" for k, v in sorted(info["widths"].items())) or "none (nominal robot)"
+    return (
+        f"For every robot whose parameters lie in the box ({widths}), tracking the stored trajectory with the "
+        f"reference model started on it: from every error e with e^T X^-1 e <= 1 (E: position error up to "
+        f"{pr['E']['x_m']:.3g} m in x and {pr['E']['y_m']:.3g} m in y, heading {pr['E']['heading_rad']:.3g} rad, "
+        f"velocity {pr['E']['vx_m_s']:.3g} m/s), the error enters e^T X^-1 e <= {pr['level_F']:.4g} (F: position "
+        f"error within {pr['F']['x_m']:.3g} m in x and {pr['F']['y_m']:.3g} m in y, heading "
+        f"{pr['F']['heading_rad']:.3g} rad) within T = {pr['time_T_s']:.3g} s and stays there; no wheel saturates "
+        f"inside E (continuous-time loop: V' <= -{pr['alpha']:g} (V - {pr['attraction_level']:.4g}))."
+    )
+
+
+def sample_robot_coefficients(uncertainty: ParameterUncertainty, n: int = N_ROBOTS, *, seed: int = 0) -> np.ndarray:
+    """Coefficient vectors ``(n, 8)`` of robots of the box: its corners first, then uniform inside."""
+    return uncertainty.coefficient_samples(uncertainty.sample_factors(n, seed=seed))
+
+
+def frozen_robot_samples(co: Coefficients, robots: np.ndarray, box: Box, partition: CirclePartition, *,
+                         omega_max: float, points: int = POINTS_PER_ROBOT, seed: int = 0) -> FrozenSamples:
+    """Frozen error models of sampled robots at random headings and angular speeds ``|omega| <= omega_max``.
+
+    ``A``, ``B`` are each robot's own (13); the gain coordinates and the region come from the
+    nominal model the controller schedules on.
+    """
+    rng = np.random.default_rng(seed)
+    n = len(robots)
+    theta = rng.uniform(0.0, 2.0 * np.pi, size=(n, points))
+    omega = rng.uniform(-omega_max, omega_max, size=(n, points))
+    A, B, th = [], [], []
+    for k, vector in enumerate(robots):
+        q = np.zeros((points, 6))
+        q[:, 4], q[:, 5] = theta[k], omega[k]
+        A_k, B_k, th_k = true_error_matrices(q, co, coefficients_from_vector(vector, co.u_max))
+        A.append(A_k), B.append(B_k), th.append(th_k)
+    th_all = np.concatenate(th)
+    return FrozenSamples(region=partition.regions_of(theta.ravel()), gamma=box.coordinates(th_all[:, :3]),
+                         A=np.concatenate(A), B=np.concatenate(B))
+
+
+def robust_invariant_design(system: Any, co: Coefficients, uncertainty: ParameterUncertainty,
+                            samples: dict[str, Any], *, sigma: float, heading_spread: float, omega_spread: float,
+                            alphas: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[str, Any]:
+    """Solve :func:`~omnilpv.lpv.robust.synthesize_invariant_set` for each ``alpha >= 2 sigma`` of ``alphas``
+    and keep the one with the smallest attraction level ``gamma`` (the tightest ``F`` relative to ``E``)."""
+    headroom = _headroom(samples, co, heading_spread, omega_spread)
+    if np.any(headroom <= 0.05 * co.u_max):
+        j = int(np.argmin(headroom))
+        raise ConfigError(f"the feedforward leaves {headroom[j]:.3g} V of the {co.u_max:g} V on wheel {j} (worst case "
+                          f"over headings within {heading_spread:g} rad): too little for any feedback; slow the "
+                          "trajectory down")
+    Q = mismatch_bound(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread)
+    extent = np.array([np.inf, np.inf, np.inf, np.inf, heading_spread, omega_spread])
+    best: dict[str, Any] | None = None
+    elapsed, last = 0.0, ""
+    for alpha in sorted({max(a, 2.0 * sigma) for a in alphas}):
+        try:
+            # one headroom for every wheel (the smallest): the quarter-turn relabelling of the wheels then
+            # maps region onto region and one quadrant is solved instead of four
+            solution, gamma = synthesize_invariant_set(
+                system, alpha=alpha, headroom=np.full(4, SAFETY * np.min(headroom)), disturbance_bound=Q,
+                max_extent=SAFETY * extent,
+                state_scale=np.array([0.05, 0.2, 0.05, 0.2, 0.05, 0.5]))
+        except (InfeasibleDesignError, SolverError) as exc:
+            last = str(exc)
+            continue
+        elapsed += solution.solve_time_s
+        if best is None or gamma < best["gamma"]:
+            best = {"solution": solution, "gamma": gamma, "alpha": alpha}
+    if best is None:
+        raise InfeasibleDesignError(f"the robust invariant-set LMIs are infeasible for every alpha in {alphas} "
+                                    f"({last})")
+    best.update({"Q": Q, "headroom": headroom, "solve_time_s": elapsed})
+    return best
+
+
+def certify_uncertainty(design: Any) -> dict[str, Any]:
+    """Check a design's ``uncertainty`` section from its numbers alone; raise :class:`CertificateError`.
+
+    1. ``Q`` bounds the mismatch recomputed on the stored trajectory samples (``w^T Q^-1 w <= 1``);
+    2. at every vertex of scheduling x uncertainty, ``He(A_cl X) + alpha X + nu Q <= 0``: the largest
+       such ``nu`` is recomputed, and with it the attraction level ``gamma``;
+    3. 2,000 sampled robots of the box (corners and interior), 16 frozen points each: every
+       closed-loop eigenvalue in ``Re z < -alpha/2`` and the same inequality with the same ``nu``;
+    4. the headroom and the spreads on ``E``, and the claimed ``F`` and ``T`` follow from ``gamma``;
+    5. the polytope covers ``|omega| <= max |omega_d| + omega_spread``.
+    """
+    info = design.extra["uncertainty"]
+    params: RobotParams = design.params
+    co = params.coefficients()
+    uncertainty = ParameterUncertainty(params, info["widths"], source="uncertainty section")
+    heading_spread = number("uncertainty.heading_spread_rad", info["heading_spread_rad"], minimum=0.0, exclusive=True)
+    omega_spread = number("uncertainty.omega_spread_rad_s", info["omega_spread_rad_s"], minimum=0.0, exclusive=True)
+    alpha = number("uncertainty.promise.alpha", info["promise"]["alpha"], minimum=0.0, exclusive=True)
+    Q = np.asarray(info["Q"], dtype=float)
+    if Q.shape != (6, 6):
+        raise ValueError(f"Q must be 6 x 6, got {Q.shape}")
+    ff = info["feedforward_samples"]
+    _, _, dp, _ = _samples_arrays(ff)
+    omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
+    if np.max(np.abs(dp[2])) + omega_spread > omega_box * (1 + 1e-12):
+        raise CertificateError(f"robust design refused: the path's |omega| plus the spread "
+                               f"({np.max(np.abs(dp[2])) + omega_spread:.4g} rad/s) leaves the polytope's "
+                               f"{omega_box:.4g} rad/s")
+    w_use = mismatch_use(ff, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
+    if not w_use <= 1.0 + 1e-9:
+        raise CertificateError(f"robust design refused: the mismatch reaches w^T Q^-1 w = {w_use:.4g} > 1")
+    region = LMIRegion.halfplane(design.sigma)
+    system = uncertain_system(co, design.box, design.partition, uncertainty)
+    vertex = certify_robust(system, region, design.X, list(design.gains))
+    closed = np.concatenate([vertex_closed_loops(reg, K).reshape(-1, 6, 6)
+                             for reg, K in zip(system.regions, design.gains)])
+    gamma = attraction_level(closed, design.X, alpha, Q)
+    robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=int(info.get("seed", 0)))
+    frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box,
+                                  seed=int(info.get("seed", 0)))
+    sampled = certify(polytopic_system(co, design.box, design.partition), LMIRegion.halfplane(alpha / 2.0), design.X,
+                      list(design.gains), samples=frozen, raise_on_failure=False)
+    K_sched = np.einsum("si,simn->smn", frozen.gamma, np.asarray(design.gains)[frozen.region])
+    gamma_sampled = attraction_level(frozen.A + frozen.B @ K_sched, design.X, alpha, Q)
+    if not (sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0 and gamma_sampled <= gamma):
+        raise CertificateError(
+            f"robust design refused: on {len(robots)} sampled robots a frozen closed loop has an eigenvalue margin "
+            f"{sampled.max_sampled_pole_margin:.3g} or Lyapunov margin {sampled.max_sampled_lyapunov:.3g} (must be "
+            f"< 0 for Re z < {-alpha / 2:g}), or attraction level {gamma_sampled:.4g} above the vertices' {gamma:.4g}"
+        )
+    fresh = invariant_promise(design.X, design.gains, alpha, gamma, headroom=_headroom(ff, co, heading_spread,
+                                                                                       omega_spread),
+                              heading_spread=heading_spread, omega_spread=omega_spread)
+    claimed = info["promise"]
+    level_F, T = float(claimed["level_F"]), float(claimed["time_T_s"])
+    if not (claimed["level_E"] == 1.0 and gamma < level_F < 1.0
+            and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)):
+        raise CertificateError(
+            f"robust design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not follow from the "
+            f"recomputed attraction level {gamma:.4g} (alpha {alpha:g})")
+    return {"vertex": vertex.to_dict(), "attraction_level": gamma, "mismatch_use": w_use,
+            "input_use": fresh["input_use"], "spread_use": fresh["spread_use"], "n_robots": int(len(robots)),
+            "n_frozen_samples": sampled.n_samples, "max_sampled_real_part": sampled.max_sampled_real_part,
+            "sampled_attraction_level": gamma_sampled, "max_sampled_abs_eig": sampled.max_sampled_abs_eig,
+            "passed": True}
