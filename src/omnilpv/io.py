@@ -129,8 +129,8 @@ def read_toml(path: str | Path, what: str, *, error: type[Exception] = ConfigErr
     text = read_text(path, what, error=error)
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{what} {_shown(path)} is not valid TOML: {exc}") from None
+    except (tomllib.TOMLDecodeError, ValueError) as exc:  # ValueError: an integer of over 4300 digits
+        raise error(f"{what} {_shown(path)} is not valid TOML: {' '.join(str(exc).split())}") from None
     except RecursionError:
         raise error(f"{what} {_shown(path)} is nested too deeply to be a TOML file omnilpv reads") from None
 
