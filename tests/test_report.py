@@ -267,7 +267,11 @@ def test_campaign_report_worst_runs_and_success_by_factor(campaign):
         assert rate == pytest.approx(rows["success"][mask].mean(), abs=1e-6)
         assert text == f"{int(rows['success'][mask].sum())}/{int(mask.sum())}"
     hist = next(f for t, f in figs.items() if t.startswith("Distributions over 10 runs"))
-    assert sum(hist["data"][0]["y"]) == 10  # every run in the histogram of final errors
+    counts = hist["data"][0]["y"][:-1]  # a step line over the bin edges: one count per bin
+    assert sum(counts) == 10 and len(hist["data"][0]["x"]) == len(counts) + 1  # every run in a bin
+    errors = rows["final_position_error_m"]
+    # the bins span the errors exactly (to the six digits written)
+    assert (hist["data"][0]["x"][0], hist["data"][0]["x"][-1]) == tuple(_sig6([errors.min(), errors.max()]))
     worst = _worst_run(campaign)
     # the rerun's figures and its metrics, found in reruns/ without a word about reruns in the report's code
     assert f"reruns/run-{worst:06d}/paths.svg" in html and f"Results (reruns/run-{worst:06d}/run.json)" in html
@@ -347,3 +351,14 @@ def test_saturation_study_report(tmp_path):
     if CHROMIUM is not None:
         seen = check_in_browser(out / "report.html")
         assert seen.errors == () and seen.requests == () and seen.ready and seen.pixel_std > 10
+
+
+@needs_chromium
+def test_report_check_from_the_command_line(tmp_path, capsys):
+    """``--check``: a folder of results only (no trajectory: no plotly.js, a small page), checked in Chromium."""
+    (tmp_path / "summary.json").write_text(json.dumps({"final_position_error_m": 0.0017, "passed": True}))
+    assert main(["report", str(tmp_path), "--check"]) == 0
+    out = capsys.readouterr().out
+    assert "0 console errors, 0 requests outside the file" in out
+    size = (tmp_path / "report.html").stat().st_size
+    assert size < 100_000 and "plotly.js v" not in (tmp_path / "report.html").read_text()

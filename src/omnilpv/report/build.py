@@ -349,7 +349,7 @@ def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -
     threshold = spec.get("success_threshold_m")
     success = cols["success"].astype(bool)
     head = (f"<p><b>{success.sum():,}</b> of <b>{success.size:,}</b> runs succeeded "
-            f"({fmt(float(success.mean()))})" + (f", success: final position error &lt; {fmt(threshold)} m"
+            f"({100 * success.mean():.1f} %)" + (f", success: final position error &lt; {fmt(threshold)} m"
                                                  if threshold is not None else "")
             + f"; {esc(spec.get('runs', '?'))} runs in the spec.</p>")
     groups = []
@@ -371,11 +371,12 @@ def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -
     rows = []
     for k in order:
         command = f"omnilpv campaign rerun {shlex.quote(folder_arg)} --run {int(cols['run'][k])}"
-        cells = [_cell_value(cols[c][k]) for c in shown]
-        rows.append([fmt(v) for v in cells] + [f'<code class="cmd">{esc(command)}</code> '
-                                               f'<button type="button" class="copy" data-text="{esc(command)}">copy'
-                                               "</button>"])
-    worst = table([label(c) for c in shown] + ["reproduce it (copy, paste in a shell)"], rows, raw=True,
+        cells = [fmt(_cell_value(cols[c][k])) for c in shown]
+        rows.append(cells[:1] + [f'<code class="cmd">{esc(command)}</code> '
+                                 f'<button type="button" class="copy" data-text="{esc(command)}">copy</button>']
+                    + cells[1:])
+    worst = table([label(shown[0]), "reproduce it (copy, paste in a shell)"] + [label(c) for c in shown[1:]], rows,
+                  raw=True,
                   caption="The 10 runs of largest final position error (NaN: diverged), worst first")
     body = (head + page_.plot(figure_distributions(cols, threshold)) + page_.plot(figure_success_by_factor(groups))
             + "<h3>The worst runs</h3>" + worst

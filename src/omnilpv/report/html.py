@@ -230,7 +230,7 @@ button,select{font:inherit;color:inherit;background:var(--card);border:1px solid
 padding:2px 10px;cursor:pointer}
 code,pre{font-family:ui-monospace,SFMono-Regular,Menlo,Consolas,monospace;font-size:.9em}
 pre{background:var(--card);border:1px solid var(--border);border-radius:6px;padding:8px;overflow-x:auto}
-code.cmd{background:var(--card);padding:1px 5px;border-radius:4px;user-select:all}
+code.cmd{background:var(--card);padding:1px 5px;border-radius:4px;user-select:all;white-space:nowrap}
 details{margin:6px 0}summary{cursor:pointer;color:var(--accent)}
 @media print{nav,.controls,.copy,.modebar-container{display:none!important}
 :root{--bg:#fff;--fg:#000;--muted:#444;--card:#f4f4f4;--border:#999;--des:#000;--figbg:#fff}

@@ -160,11 +160,12 @@ def figure_distributions(cols: Mapping[str, np.ndarray], threshold_m: float | No
             counts, edges = np.histogram(finite, bins=np.geomspace(finite.min(), finite.max(), 41))
         else:
             counts, edges = np.histogram(finite, bins=min(40, max(1, finite.size)))
-        centres = np.sqrt(edges[:-1] * edges[1:]) if log else 0.5 * (edges[:-1] + edges[1:])
-        data.append({"type": "bar", "x": compact(centres), "y": counts.astype(int).tolist(),
-                     "width": compact(np.diff(edges)), "name": title, "marker": {"color": "var(--robot)"},
-                     "xaxis": f"x{axis}", "yaxis": f"y{axis}", "showlegend": False,
-                     "hovertemplate": "%{x:.4g}: %{y} runs<extra></extra>"})
+        # a filled step line over the bin edges: contiguous bins on a logarithmic axis too (bars are not)
+        data.append({"type": "scatter", "mode": "lines", "x": compact(edges),
+                     "y": counts.astype(int).tolist() + [int(counts[-1])], "line": {"shape": "hv", "width": 1,
+                     "color": "var(--robot)"}, "fill": "tozeroy", "name": title, "xaxis": f"x{axis}",
+                     "yaxis": f"y{axis}", "showlegend": False,
+                     "hovertemplate": "from %{x:.4g}: %{y} runs<extra></extra>"})
         missing = values.size - finite.size
         layout[f"xaxis{axis}"] = _axis(title + (f" ({missing} runs without a value)" if missing else ""),
                                        **({"type": "log"} if log else {}))
@@ -185,9 +186,9 @@ def figure_success_by_factor(groups: Sequence[tuple[str, list[tuple[str, int, in
         axis = "" if i == 0 else str(i + 1)
         rates = [ok / n if n else None for _, ok, n in levels]
         data.append({"type": "bar", "x": [name for name, _, _ in levels], "y": compact(rates),
-                     "text": [f"{ok}/{n}" for _, ok, n in levels], "textposition": "auto",
+                     "text": [f"{ok}/{n}" for _, ok, n in levels], "textposition": "outside", "cliponaxis": False,
                      "marker": {"color": "var(--robot)"}, "xaxis": f"x{axis}", "yaxis": f"y{axis}",
                      "showlegend": False, "hovertemplate": "%{x}: %{y:.3f} (%{text} runs)<extra></extra>"})
         layout[f"xaxis{axis}"] = _axis(factor, type="category")
-        layout[f"yaxis{axis}"] = _axis("success rate" if i == 0 else "", range=[0, 1.05])
+        layout[f"yaxis{axis}"] = _axis("success rate" if i == 0 else "", range=[0, 1.12])
     return {"data": data, "layout": layout}
