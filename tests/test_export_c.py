@@ -7,6 +7,7 @@ per precision (module fixtures) with the system's C compiler and loaded with cty
 
 from __future__ import annotations
 
+import json
 import math
 import platform
 import re
@@ -357,3 +358,27 @@ def test_cli_export_c(paper_design, tmp_path, capsys):
     assert main(["export-c", "--design", str(tampered), "--out", str(tmp_path / "e")]) == 2
     assert "checksum" in capsys.readouterr().err
     assert not (tmp_path / "e").exists()
+
+
+def test_cli_refuses_a_design_that_fails_its_certificate(paper_design, tmp_path, capsys):
+    """Zero gains with a checksum that matches them: the open loop is not in Re z < -0.1, so load refuses."""
+    from omnilpv.control.design import _digest, _numbers
+
+    d = paper_design
+    doc = d.to_dict()
+    zero = np.zeros_like(d.gains)
+    doc["regions"] = _numbers(d.params, d.sigma, d.box, d.partition, d.X, zero)["regions"]
+    doc["sha256"] = _digest(_numbers(d.params, d.sigma, d.box, d.partition, d.X, zero))
+    path = tmp_path / "uncertified.json"
+    path.write_text(json.dumps(doc))
+    assert main(["export-c", "--design", str(path), "--out", str(tmp_path / "c")]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(errors) == 1 and "certificate" in errors[0]
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_target_that_is_not_a_regular_file_is_never_replaced(paper_design, tmp_path):
+    (tmp_path / "omnilpv_controller.h").mkdir()
+    with pytest.raises(omnilpv.ConfigError, match="not a regular file"):
+        export_c(paper_design, tmp_path, force=True)
+    assert (tmp_path / "omnilpv_controller.h").is_dir()

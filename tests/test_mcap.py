@@ -122,7 +122,8 @@ def test_values_equal_the_csv(log, short_run):
         poses = by_topic[topic]
         np.testing.assert_allclose([m["pose"]["position"]["x"] for m in poses], _column(table, cols[0]), **close)
         np.testing.assert_allclose([m["pose"]["position"]["y"] for m in poses], _column(table, cols[1]), **close)
-        angle = np.array([2.0 * math.atan2(m["pose"]["orientation"]["z"], m["pose"]["orientation"]["w"]) for m in poses])
+        turns = [m["pose"]["orientation"] for m in poses]
+        angle = np.array([2.0 * math.atan2(o["z"], o["w"]) for o in turns])
         np.testing.assert_allclose(np.angle(np.exp(1j * (angle - _column(table, cols[2])))), 0.0, atol=1e-11)
     errors = by_topic["/errors"]
     for field in ("x", "vx", "y", "vy", "theta", "omega"):

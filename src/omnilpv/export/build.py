@@ -61,7 +61,8 @@ def compile_shared(export: CExport, library: str | Path, *, compiler: str | None
 def _state_type(real: Any) -> type:
     """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision."""
     return type(f"omnilpv_state_{real.__name__}", (ctypes.Structure,), {"_fields_": [
-        ("qr", real * 6), ("ur", real * 4), ("qr_carry", real * 3), ("region", ctypes.c_int32), ("saturated", ctypes.c_uint32),
+        ("qr", real * 6), ("ur", real * 4), ("qr_carry", real * 3), ("region", ctypes.c_int32),
+        ("saturated", ctypes.c_uint32),
         ("samples", ctypes.c_uint64)]})
 
 
@@ -166,8 +167,8 @@ def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_
     n = desired_rates.shape[0]
     poses = np.zeros((n, 3)) if desired is None else desired
     with tempfile.TemporaryDirectory(prefix="omnilpv-export-") as folder:
-        controller = CController(export_c(design, folder, precision, rate=1.0 / dt if rate is None else rate),  # type: ignore[arg-type]
-                                 compiler=compiler)
+        exported = export_c(design, folder, precision, rate=1.0 / dt if rate is None else rate)  # type: ignore[arg-type]
+        controller = CController(exported, compiler=compiler)
     controller.init(qr0)
     coef = np.array(plant.coefficients().as_array(), dtype=np.float64)
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))

@@ -609,7 +609,8 @@ static const omnilpv_real DT = {w.real(1.0 / rate)};
 static const omnilpv_real SIGN_DEADBAND = {w.real(deadband)};
 static const omnilpv_real TWO_PI = {w.real(_TWO_PI)};
 
-/* Switching: {n_regions} equal heading sector(s) of partition '{design.partition.name}', the first from OFFSET [rad]. */
+/* Switching: {n_regions} equal heading sector(s) of partition '{design.partition.name}',
+ * the first from OFFSET [rad]. */
 static const omnilpv_real OFFSET = {w.real(design.partition.offset)};
 static const omnilpv_real SECTOR_WIDTH = {w.real(_TWO_PI / n_regions)};
 

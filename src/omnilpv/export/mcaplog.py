@@ -136,7 +136,8 @@ def _finite(value: Any) -> Any:
 
 
 def _messages(result: Result, u_max: float, times_ns: np.ndarray) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    q, qr, d, u, ur = result.q.tolist(), result.qr.tolist(), result.desired.tolist(), result.u.tolist(), result.ur.tolist()
+    q, qr, d = result.q.tolist(), result.qr.tolist(), result.desired.tolist()
+    u, ur = result.u.tolist(), result.ur.tolist()
     e = (result.qr - result.q).tolist()
     pos_err = np.hypot(result.desired[:, 0] - result.q[:, 0], result.desired[:, 1] - result.q[:, 2]).tolist()
     head_err = np.abs(wrap_angle(result.desired[:, 2] - result.q[:, 4])).tolist()
