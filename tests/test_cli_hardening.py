@@ -303,3 +303,32 @@ def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
     assert {p.name for p in left} - {MANIFEST_NAME} == {f["path"] for f in manifest["files"]}
     if after == "gains.json":  # caught after the design file was written: it is kept, complete, and listed
         assert "gains.json" in {f["path"] for f in manifest["files"]}
+
+
+# -- numerical failures of NumPy, SciPy and matplotlib: one clear error --------------------
+
+def test_a_spline_that_cannot_be_fitted_is_a_config_error(tmp_path, capsys):
+    from omnilpv import ConfigError
+    from omnilpv.robot.trajectory import CsvTrajectory, WaypointSpline
+
+    samples = tmp_path / "tiny.csv"  # strictly increasing, but 1e-300 s apart: the fit divides by zero
+    samples.write_text("t,x,y\n" + "".join(f"{k * 1e-300},{k},{k * k}\n" for k in range(8)))
+    with pytest.raises(ConfigError, match="trajectory 'csv': the smoothing spline of column 'x' failed"):
+        CsvTrajectory(samples)
+    with pytest.raises(ConfigError, match="trajectory 'waypoints': the spline through the waypoints failed"):
+        WaypointSpline([[0, 0], [1e-7, 0], [1, 1]], times=[0, 1e-300, 1])
+    config = tmp_path / "c.toml"
+    config.write_text(f'[trajectory]\nkind = "csv"\npath = "{samples}"\n')
+    refused_at_once(capsys, ["run", "--config", config, "--out", tmp_path / "o"], "smoothing spline")
+
+
+def test_a_figure_that_cannot_be_drawn_is_one_error_and_writes_nothing(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from omnilpv.errors import FigureError
+    from omnilpv.sim.plots import save_figure
+
+    fig = plt.figure(figsize=(1e5, 1e5))  # 1.5e7 pixels a side at 150 dpi: beyond what Agg renders
+    with pytest.raises(FigureError, match="figure 'big' could not be drawn.*too large"):
+        save_figure(fig, tmp_path / "big")
+    assert list(tmp_path.iterdir()) == [] and not plt.fignum_exists(fig.number)

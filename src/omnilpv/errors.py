@@ -15,6 +15,7 @@ __all__ = [
     "SolverError",
     "CertificateError",
     "SimulationError",
+    "FigureError",
 ]
 
 
@@ -44,3 +45,7 @@ class CertificateError(OmnilpvError, RuntimeError):
 
 class SimulationError(OmnilpvError, RuntimeError):
     """A simulation kernel reported a non-finite state or another failure."""
+
+
+class FigureError(OmnilpvError, RuntimeError):
+    """A figure or animation could not be drawn (matplotlib failed on the data); the files written before it stand."""

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
+from ..errors import FigureError, OmnilpvError
 from ..io import atomic_write
 from ..lpv.regions import CirclePartition
 from .simulate import Result
@@ -33,14 +36,29 @@ def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, lege
         ax.set_title(title)
 
 
+@contextmanager
+def _drawing(fig, what: str) -> Iterator[None]:  # type: ignore[no-untyped-def]
+    """matplotlib's failures on the data (limits of inf, an image too large, an overflow while
+    rendering) as one :class:`FigureError` naming the figure; the figure is closed either way."""
+    try:
+        yield
+    except OmnilpvError:
+        raise
+    except (ValueError, OverflowError, RuntimeError, np.linalg.LinAlgError) as exc:
+        raise FigureError(f"{what} could not be drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+                          "the files written before it are complete") from None
+    finally:
+        _pyplot().close(fig)
+
+
 def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-untyped-def]
     """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (atomically) and close it."""
     stem = Path(path_stem)
     written = []
-    for ext in ("png", "svg"):
-        written.append(atomic_write(stem.with_suffix(f".{ext}"),
-                                    lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight")))
-    _pyplot().close(fig)
+    with _drawing(fig, f"figure {stem.name!r}"):
+        for ext in ("png", "svg"):
+            written.append(atomic_write(stem.with_suffix(f".{ext}"),
+                                        lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight")))
     return written
 
 
@@ -142,8 +160,9 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     xs = np.concatenate([result.desired[:, 0], result.q[:, 0]])
     ys = np.concatenate([result.desired[:, 1], result.q[:, 2]])
     pad = 3 * half_width + 0.1
-    ax.set_xlim(xs.min() - pad, xs.max() + pad)
-    ax.set_ylim(ys.min() - pad, ys.max() + pad)
+    with _drawing(fig, f"animation {Path(path).name!r}"):
+        ax.set_xlim(xs.min() - pad, xs.max() + pad)
+        ax.set_ylim(ys.min() - pad, ys.max() + pad)
     finish_plane(ax, xlabel="x [m]", ylabel="y [m]", legend_loc="lower right")
     d = half_width
     square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * d
@@ -165,6 +184,5 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
         return [body, trail, front, label, *wheels]
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    out = atomic_write(Path(path), lambda p: anim.save(p, writer=PillowWriter(fps=fps)))
-    plt.close(fig)
-    return out
+    with _drawing(fig, f"animation {Path(path).name!r}"):
+        return atomic_write(Path(path), lambda p: anim.save(p, writer=PillowWriter(fps=fps)))
