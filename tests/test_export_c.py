@@ -256,12 +256,8 @@ def test_partition_with_an_offset_exports_the_same_way(tmp_path):
     assert np.max(np.abs(run.qr - reference.qr)) <= 1e-12 * np.max(np.abs(reference.qr))
 
 
-def test_saturation_aware_design_exports_the_same_way(request):
-    try:  # the session's saturation-aware design where the suite has one, else made here
-        d = request.getfixturevalue("avoid_design")
-    except pytest.FixtureLookupError:
-        from omnilpv.control.saturation import saturation_design
-        d = saturation_design(mode="avoid")
+def test_saturation_aware_design_exports_the_same_way(avoid_design):
+    d = avoid_design  # the session's saturation-aware design (conftest)
     assert "saturation" in d.extra
     start = np.array([0.3, 0.0, -0.2, 0.0, 0.2, 0.0])  # inside the certified set's box scale
     reference = omnilpv.simulate(d, duration=3.0, initial_state=start)
