@@ -18,6 +18,7 @@ from .errors import (
     CertificateError,
     ConfigError,
     DesignFileError,
+    FigureError,
     InfeasibleDesignError,
     OmnilpvError,
     SimulationError,
@@ -31,5 +32,5 @@ from .sim import BatchResult, Result, simulate, simulate_batch
 __all__ = [
     "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
     "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
-    "SolverError", "CertificateError", "SimulationError", "export_c", "__version__",
+    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "__version__",
 ]
