@@ -108,11 +108,12 @@ class _Writer:
         x = float(x)
         if not math.isfinite(x):
             raise ConfigError(f"cannot export a non-finite number ({x!r}) into C")
-        if self.single:
-            text = repr(float(np.float32(x)))
-            return (text if ("." in text or "e" in text) else text + ".0") + "f"
-        text = repr(x)
-        return text if ("." in text or "e" in text) else text + ".0"
+        # the shortest decimal that reads back as the same float32 / float64, always with a point
+        text = str(np.float32(x)) if self.single else repr(x)
+        mantissa, e, exponent = text.partition("e")
+        if "." not in mantissa:
+            mantissa += ".0"
+        return mantissa + e + exponent + ("f" if self.single else "")
 
     def code(self, text: str) -> str:
         """Template code in double spelling turned into this precision's (literals, libm names)."""
