@@ -1,0 +1,61 @@
+"""``omnilpv validate``: the experiment on model (1)-(6) and on the MuJoCo robot, side by side."""
+
+from __future__ import annotations
+
+import argparse
+
+from ...plants.mjcf import robot_mjcf
+from ...studies.experiment import Experiment
+from ...studies.validation import mechanics_from_config, validate
+from ...validate import count, number
+from ..common import open_output_folder
+
+NAME = "validate"
+HELP = "run the experiment on the model and on the MuJoCo robot; identify, redesign, compare"
+
+_STAGES = 9
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = ("Validate the loop on the MuJoCo robot built from the config's robot and [robot.mechanics]: "
+                     "the same design on model (1)-(6) and on MuJoCo, then an excitation log of the MuJoCo robot, "
+                     "identification of the lumped coefficients, a design on them and its run on MuJoCo; physics "
+                     "checks (mass, inertia, steady states, contacts, roller ripple). Writes robot.xml (open it "
+                     "with `python -m mujoco.viewer --mjcf robot.xml`), trajectory_*.csv, excitation_log.csv, "
+                     "robot_identified.toml, steady_states.csv, ripple.csv, metrics.json and Figs. 3-5 with "
+                     "every run into --out.")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="TOML experiment file, with an optional [robot.mechanics] table (default: the paper's "
+                        "Section 5 run on the default mechanics)")
+    p.add_argument("--identify-duration", type=float, default=40.0, metavar="S",
+                   help="length of the excitation log identified from [s] (default: 40)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases (default: 0)")
+    p.add_argument("--no-checks", action="store_true", help="skip the physics checks and the ripple study")
+
+
+def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    duration = number("--identify-duration", args.identify_duration, minimum=10.0, maximum=600.0, unit="s")
+    seed = count("--seed", args.seed, minimum=0, maximum=2**32 - 1)
+    exp = Experiment() if args.config is None else Experiment.from_toml(args.config)
+    mechanics = mechanics_from_config(args.config)
+    robot_mjcf(exp.params, mechanics)  # mechanics that cannot keep M and J, or close the rim: refused before work
+    exp.check()
+    with open_output_folder(args, NAME, config=args.config) as folder, \
+            ui.progress(_STAGES, "building the MuJoCo robot") as progress:
+        first = [True]
+
+        def stage(message: str) -> None:
+            if not first[0]:
+                progress.update()
+            first[0] = False
+            progress.set_description(message)
+
+        result = validate(exp, mechanics, folder.path, identify_duration=duration, seed=seed,
+                          checks=not args.no_checks, progress=stage)
+        progress.update()
+    tracking = result.metrics["tracking"]
+    for name, row in tracking.items():
+        print(f"{name}: final position error {row['final_position_error_m'] * 1e3:.2f} mm, "
+              f"heading {row['final_heading_error_rad'] * 1e3:.2f} mrad")
+    print(f"results written to {folder.path}/")

@@ -1,0 +1,65 @@
+"""``omnilpv validate``: model and MuJoCo side by side, identification, redesign; bad input exits 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from omnilpv.cli import main
+
+SHORT = """
+[robot]
+[robot.mechanics]
+roller_count = {count}
+wheel_mass = {wheel_mass}
+[simulation]
+duration = 2.0
+rate = 1000.0
+"""
+
+
+def test_validate_writes_both_runs_the_identification_and_the_model_file(tmp_path):
+    config = tmp_path / "short.toml"
+    config.write_text(SHORT.format(count=16, wheel_mass=0.05))
+    out = tmp_path / "out"
+    assert main(["validate", "--config", str(config), "--out", str(out), "--identify-duration", "10",
+                 "--no-checks"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["tracking"]) == {"model", "mujoco", "mujoco_identified"}
+    for run in metrics["tracking"].values():  # 2 m off the circle at t = 0, a quarter of that after 2 s
+        assert run["final_position_error_m"] < 0.5
+    assert metrics["identification"]["coefficients"]["b"] > 0 and metrics["identification"]["windows"] > 100
+    assert "<mujoco" in (out / "robot.xml").read_text()
+    for name in ("fig3_paths.png", "fig4_errors.svg", "fig5_inputs.png", "trajectory_mujoco.csv",
+                 "excitation_log.csv", "robot_identified.toml"):
+        assert (out / name).is_file(), name
+
+
+@pytest.mark.parametrize("count, wheel_mass, field", [(12, 0.05, "roller_count"), (16, 0.7, "robot.mechanics")])
+def test_mechanics_that_cannot_be_built_exit_2_naming_the_field(tmp_path, capsys, count, wheel_mass, field):
+    config = tmp_path / "bad.toml"
+    config.write_text(SHORT.format(count=count, wheel_mass=wheel_mass))
+    assert main(["validate", "--config", str(config), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+
+
+def test_unknown_mechanics_key_exits_2(tmp_path, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text("[robot]\n[robot.mechanics]\nroller_cnt = 16\n")
+    assert main(["validate", "--config", str(config), "--out", str(tmp_path / "out")]) == 2
+    assert "roller_cnt" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_validation_study_meets_the_issue_targets(tmp_path):
+    out = tmp_path / "out"
+    assert main(["validate", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert all(metrics["targets"].values()), metrics["targets"]
+    physics = metrics["physics"]
+    assert abs(physics["mass_kg"]["relative_difference"]) < 0.01
+    assert abs(physics["vertical_inertia_kgm2"]["relative_difference"]) < 0.01
+    assert physics["every_wheel_touches_at_every_step"]
+    assert all(r["height_ripple_mm"] < 0.5 for r in metrics["ripple"] if r["roller_shape"] == "ellipsoid")
