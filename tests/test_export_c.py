@@ -94,8 +94,8 @@ def test_the_gain_tables_are_the_designs(exports, paper_design):
         assert "static const omnilpv_real GAINS[" in text
         numbers = np.array([float(v.rstrip("f")) for v in re.findall(r"-?\d+\.\d*(?:e[+-]?\d+)?f?", table)])
         expected = paper_design.gains.ravel()
-        if precision == "float":
-            expected = expected.astype(np.float32).astype(float)
+        if precision == "float":  # the compiler reads each literal as the nearest float
+            numbers, expected = numbers.astype(np.float32), expected.astype(np.float32)
         np.testing.assert_array_equal(numbers, expected)
 
 
