@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -173,3 +174,13 @@ def test_cli_simulate_log_format(paper_design, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--log-format" in err[0]
     assert not (tmp_path / "bad").exists()
+
+
+def test_cli_validate_and_run_refuse_a_bad_log_format_before_any_work(tmp_path, capsys):
+    config = str(Path(__file__).resolve().parents[1] / "examples" / "paper.toml")
+    for command in (["validate"], ["run", "--config", config]):
+        capsys.readouterr()
+        assert main([*command, "--out", str(tmp_path / "out"), "--log-format", "csv,hdf5"]) == 2
+        errors = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+        assert len(errors) == 1 and "--log-format" in errors[0]
+        assert not (tmp_path / "out").exists()

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from ...export.mcaplog import write_mcap
 from ...plants.mjcf import robot_mjcf
 from ...studies.experiment import Experiment
 from ...studies.validation import mechanics_from_config, validate
 from ...validate import count, number
-from ..common import open_output_folder
+from ..common import add_log_format, log_formats, open_output_folder
 
 NAME = "validate"
 HELP = "run the experiment on the model and on the MuJoCo robot; identify, redesign, compare"
@@ -32,9 +33,11 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="length of the excitation log identified from [s] (default: 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases (default: 0)")
     p.add_argument("--no-checks", action="store_true", help="skip the physics checks and the ripple study")
+    add_log_format(p)  # here mcap adds trajectory_*.mcap beside the CSVs the study always writes
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    formats = log_formats(args.log_format)
     duration = number("--identify-duration", args.identify_duration, minimum=10.0, maximum=600.0, unit="s")
     seed = count("--seed", args.seed, minimum=0, maximum=2**32 - 1)
     exp = Experiment() if args.config is None else Experiment.from_toml(args.config)
@@ -53,6 +56,9 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
 
         result = validate(exp, mechanics, folder.path, identify_duration=duration, seed=seed,
                           checks=not args.no_checks, progress=stage)
+        if "mcap" in formats:
+            for name, run_result in result.runs.items():
+                write_mcap(run_result, folder.path / f"trajectory_{name}.mcap", u_max=exp.params.u_max)
         progress.update()
     tracking = result.metrics["tracking"]
     for name, row in tracking.items():
