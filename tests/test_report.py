@@ -302,7 +302,7 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     t = np.linspace(0, 10, 5001)
     series = np.column_stack([t, np.sin(t), np.where(t > 5, 3.0, 0.0)])
     np.savetxt(tmp_path / "signals.csv", series, delimiter=",", header="t,wheel_speed_rad_s,fault", comments="")
-    (tmp_path / "notes.md").write_text("# Notes\nA <b>bold</b> claim.\n")
+    (tmp_path / "notes.md").write_text("# Notes\nA <b>bold</b> claim, see https://example.org/x.\n")
     fig, ax = plt.subplots()
     ax.plot([0, 1], [0, 1])
     fig.savefig(tmp_path / "check.png")
@@ -315,6 +315,7 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     assert "Table (table.csv)" in html and "<td>wheel 2</td>" in html
     assert "Notes (table.md)" not in html  # the Markdown twin of a CSV is not shown twice
     assert "Notes (notes.md)" in html and "&lt;b&gt;bold&lt;/b&gt;" in html  # text, escaped, never markup
+    assert "see https:&#47;&#47;example.org/x." in html  # a URL in the folder's text is shown, not linked
     (series_fig,) = [f for f in _figures(html) if f["layout"]["title"]["text"] == "signals.csv"]
     step = next(tr for tr in series_fig["data"] if tr["name"] == "fault")
     assert len(step["x"]) <= 2000 and max(step["y"]) == 3.0 and min(step["y"]) == 0.0

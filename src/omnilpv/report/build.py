@@ -37,6 +37,7 @@ REPORT_NAME = "report.html"
 _MAX_TABLE_ROWS = 200
 _MAX_SVG_BYTES = 2_000_000       # larger SVGs are embedded as their PNG
 _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
+_MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
 
 # What each certificate margin is and the sign it must have (omnilpv.lpv.certificate).
 _CERTIFICATE_ROWS = (
@@ -480,9 +481,14 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
         _robot_section(page_, params, params_source)
     for entry in contents.of("certified_set"):
         _certified_set_section(page_, entry)
-    for entry in contents.of("trajectory"):
+    trajectories = contents.of("trajectory")
+    for entry in trajectories[:_MAX_TRAJECTORIES]:
         if not _trajectory_section(page_, entry, params, u_max):
             page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
+    if len(trajectories) > _MAX_TRAJECTORIES:
+        page_.add("more-trajectories", "More trajectories", "<p class=note>Only the first "
+                  f"{_MAX_TRAJECTORIES} trajectories are drawn (about 0.5 MB each); not drawn: "
+                  + ", ".join(f"<code>{esc(e.rel)}</code>" for e in trajectories[_MAX_TRAJECTORIES:]) + "</p>")
     if contents.campaign:
         _campaign_section(page_, contents, folder_arg)
     provenance: list[Entry] = []  # manifests: which command wrote the folder, from which inputs

@@ -22,7 +22,8 @@ _UNITS = (("_V2s", "V²·s"), ("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_hz", "Hz"
 
 
 def esc(text: Any) -> str:
-    return html.escape(str(text), quote=True)
+    """Text for HTML; a URL in it is shown, never a URL in the file (``:&#47;&#47;`` reads as ``://``)."""
+    return html.escape(str(text), quote=True).replace("://", ":&#47;&#47;")
 
 
 def fmt(value: Any) -> str:
@@ -154,7 +155,7 @@ def inline_svg(text: str, prefix: str) -> str | None:
     text = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{prefix}-{m.group(1)})", text)
     text = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', text)
     text = re.sub(r"<svg\b", f'<svg role="img" style="{esc(style)}"' if style else '<svg role="img"', text, count=1)
-    return text
+    return text.replace("://", ":&#47;&#47;")  # a URL in a figure's text is shown, not written
 
 
 def data_uri(payload: bytes, mime: str) -> str:
@@ -170,7 +171,7 @@ def figure_html(caption: str, body: str, *, anchor: str = "") -> str:
 
 def script_json(ident: str, data: Any) -> str:
     """Data for the page's scripts, in a block the browser does not execute ("</" escaped)."""
-    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/").replace("://", ":\\/\\/")
     return f'<script type="application/json" id="{esc(ident)}">{text}</script>'
 
 
