@@ -31,7 +31,7 @@ def number(what: str, value: Any, *, minimum: float | None = None, exclusive: bo
     """
     kind = "integer" if integer else "number"
     if minimum is not None and maximum is not None:
-        span = f" in [{minimum:g}, {maximum:g}]"
+        span = f" in {'(' if exclusive else '['}{minimum:g}, {maximum:g}]"
     elif minimum is not None:
         span = f" {'>' if exclusive else '>='} {minimum:g}"
     elif maximum is not None:
