@@ -198,7 +198,8 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
 def test_section5_report_renders_in_chromium(section5):
     seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True)
     print(f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
-          f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; main thread {seen.main_thread_s:.2f} CPU s, "
+          f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; "
+          f"main thread {seen.main_thread_s:.2f} CPU s, "
           f"all processes {seen.cpu_s:.2f} CPU s")
     assert seen.errors == ()
     assert seen.requests == ()

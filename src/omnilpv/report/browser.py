@@ -252,7 +252,8 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
     url = target.as_uri()
     with tempfile.TemporaryDirectory(prefix="omnilpv-chromium-") as profile:
         args = [exe, "--headless=new", "--disable-gpu", "--no-sandbox", "--no-first-run", "--no-default-browser-check",
-                "--disable-extensions", "--disable-background-networking", "--disable-component-update",
+                "--disable-extensions", "--disable-dev-shm-usage", "--disable-background-networking",
+                "--disable-component-update",
                 "--disable-sync", "--metrics-recording-only", "--mute-audio", "--hide-scrollbars",
                 f"--user-data-dir={profile}", "--remote-debugging-pipe", "--enable-logging=stderr", "--v=0"]
         # the protocol wants the pipe on fds 3 (commands in) and 4 (answers out)
@@ -316,13 +317,15 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
     except OmnilpvError:
         pass
     errors = tuple(line for line in map(_describe, events) if line)
-    requests = tuple(e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"
-                     and not (e["params"]["request"]["url"] == url or e["params"]["request"]["url"].startswith("data:")))
+    requested = [e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"]
+    requests = tuple(u for u in requested if u != url and not u.startswith("data:"))
     return BrowserCheck(ready=bool(measured.get("ready")), plots=int(measured.get("plots", 0)),
                         plot_svgs=int(measured.get("svgs", 0)), canvases=int(measured.get("canvases", 0)),
                         animation_text=str(measured.get("anim", "")), errors=errors, requests=requests,
                         load_ms=float(measured.get("load", -1)), paint_ms=float(measured.get("paint", -1)),
                         script_ms=float(measured.get("scriptMs", -1)),
                         ready_ms=float(measured.get("readyMs", -1)),
-                        cpu_s=cpu, main_thread_s=float(metrics.get("ThreadTime", -1.0)), background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot, pdf=printed,
+                        cpu_s=cpu, main_thread_s=float(metrics.get("ThreadTime", -1.0)),
+                        background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot,
+                        pdf=printed,
                         print_hides=hidden)

@@ -303,7 +303,8 @@ def _timeseries_section(page_: _Page, entry: Entry) -> bool:
     names = list(cols)
     t = cols.pop(names[0])
     fig = figure_timeseries(f"{entry.rel}", t, cols, label(names[0]) if names[0] != "t" else "t [s]")
-    note = f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum kept).</p>"
+    note = (f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum "
+            "kept).</p>")
     page_.add(f"series-{len(page_.sections)}", f"Time series ({entry.rel})", note + page_.plot(fig), [entry])
     return True
 
@@ -411,20 +412,15 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
             except (OSError, UnicodeDecodeError):
                 body = None
             chosen = svg if body else None
-        for kind, mime in (("png", "image/png"), ("gif", "image/gif"), ("svg", "image/svg+xml")):
+        # else the PNG (or GIF) as a data: URI; an SVG refused inline (scripts, outside references) is not embedded
+        for kind, mime in (("png", "image/png"), ("gif", "image/gif")):
             entry = kinds.get(kind)
-            if body is not None or entry is None:
-                continue
-            if kind == "svg" and entry.size > _MAX_SVG_BYTES:
-                continue
-            if used + entry.size * 4 // 3 > _FIGURE_BUDGET_BYTES:
+            if body is not None or entry is None or used + entry.size * 4 // 3 > _FIGURE_BUDGET_BYTES:
                 continue
             try:
                 payload = entry.path.read_bytes()
             except OSError:
                 continue
-            if kind == "svg":
-                continue  # an SVG refused inline (scripts, outside references) is not embedded at all
             body = f'<img alt="{esc(stem)}" src="{data_uri(payload, mime)}">'
             chosen = entry
         if body is None or chosen is None:
@@ -437,15 +433,16 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
             page_.shown.setdefault(e.rel, "Figures")
     if skipped:
         parts.append("<p class=note>Not embedded (over the report's size budget of "
-                     f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside references): "
+                     f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside "
+                     "references): "
                      + ", ".join(esc(e.rel) for e in skipped) + "</p>")
     if parts:
         page_.add("figures", "Figures of the folder", "".join(parts))
 
 
 def _files_section(page_: _Page, contents: FolderContents) -> None:
-    rows = [(esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size), esc(page_.shown.get(e.rel, e.note or "listed only")))
-            for e in contents.entries]
+    rows = [(esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size),
+             esc(page_.shown.get(e.rel, e.note or "listed only"))) for e in contents.entries]
     page_.add("files", "Files", table(["file", "kind", "bytes", "shown in"], rows, raw=True))
 
 
@@ -535,7 +532,8 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
     footer = ("<footer><p class=muted>Rotondo, Nejjari, Puig: model reference switching quasi-LPV control of a "
               "four-wheeled omnidirectional robot. Figure numbers are the paper's.</p></footer>")
     kinds = [t.split(" (")[0] for _, t, _ in page_.sections]
-    nav = [(a, k if kinds.count(k) == 1 else Path(t[len(k) + 2:-1]).name) for (a, t, _), k in zip(page_.sections, kinds)]
+    nav = [(a, k if kinds.count(k) == 1 else Path(t[len(k) + 2:-1]).name)
+           for (a, t, _), k in zip(page_.sections, kinds)]
     return page(title=name, nav=nav, body=header + f"<main>{sections}</main>" + footer, figures=page_.figures,
                 animations=page_.animations, plotly_js=plotly.offline.get_plotlyjs(),
                 generator=f"omnilpv {__version__}")

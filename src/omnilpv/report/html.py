@@ -121,8 +121,8 @@ def dict_table(data: dict[str, Any], *, depth: int = 0, caption: str = "") -> st
 
 # --- figures -------------------------------------------------------------------------------------------------------
 
-_SVG_FORBIDDEN = re.compile(r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))|\son\w+\s*=",
-                            re.IGNORECASE)
+_SVG_FORBIDDEN = re.compile(r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))"
+                            r"|\son\w+\s*=", re.IGNORECASE)
 _EXTERNAL_REF = re.compile(r"(?:xlink:)?href\s*=\s*[\"'](?![#\"']|data:image/)", re.IGNORECASE)
 _MATPLOTLIB_STYLE = re.compile(r"<style[^>]*>\s*\*\s*\{([^}]*)\}\s*</style>", re.DOTALL)
 

@@ -123,7 +123,8 @@ def figure_timeseries(title: str, t: np.ndarray, series: Mapping[str, np.ndarray
     return {"data": data, "layout": layout}
 
 
-def animation_data(cols: Mapping[str, np.ndarray], half_width: float, *, frames: int = ANIMATION_FRAMES) -> dict[str, Any]:
+def animation_data(cols: Mapping[str, np.ndarray], half_width: float, *,
+                   frames: int = ANIMATION_FRAMES) -> dict[str, Any]:
     """Poses for the top-view animation: ``frames`` instants uniform in time, the desired path decimated."""
     keep = uniform_indices(len(cols["t"]), frames)
     out: dict[str, Any] = {"d": float(half_width), "t": compact(cols["t"][keep]), "x": compact(cols["x"][keep]),
