@@ -142,18 +142,29 @@ def mismatch_directions(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray,
 
 
 def _mismatch_grid(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
-                   heading_spread: float, omega_spread: float, n_headings: int = 9):  # type: ignore[no-untyped-def]
-    """Every mismatch ``w_v`` (velocity rows) of the grid, one block per (heading, omega, signs) corner."""
+                   heading_spread: float, omega_spread: float, n_headings: int = 9
+                   ) -> tuple[list[np.ndarray], np.ndarray]:
+    """The directions ``G`` of every (heading, omega, signs) corner of the grid, and the coefficient-error
+    corners: the mismatches are ``w_v = -G d`` for every ``d`` of the corners."""
     _, p, dp, ddp = _samples_arrays(samples)
     nominal = coefficient_vector(co)
     axes = [sorted({lo - c0, hi - c0}) for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal)]
     corners = np.array(list(itertools.product(*axes)))  # (C, 8)
     S = p.shape[1]
-    for dtheta, domega, sign in itertools.product(np.linspace(-heading_spread, heading_spread, n_headings),
-                                                  (-omega_spread, omega_spread),
-                                                  itertools.product((-1.0, 1.0), repeat=3)):
-        G = mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
-        yield -np.einsum("sik,ck->sci", G, corners).reshape(-1, 3)
+    directions = [mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
+                  for dtheta, domega, sign in itertools.product(
+                      np.linspace(-heading_spread, heading_spread, n_headings), (-omega_spread, omega_spread),
+                      itertools.product((-1.0, 1.0), repeat=3))]
+    return directions, corners
+
+
+def _largest(directions: list[np.ndarray], corners: np.ndarray, weight: np.ndarray) -> float:
+    """``max (W G d)_k^2`` summed over rows, over the grid and the corners: ``weight`` is ``(r, 3)``."""
+    worst = 0.0
+    for G in directions:
+        w = np.matmul(np.einsum("ri,sik->srk", weight, G), corners.T)  # (S, r, C)
+        worst = max(worst, float(np.max(np.einsum("src,src->sc", w, w))))
+    return worst
 
 
 def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
@@ -165,11 +176,12 @@ def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: Param
     an ellipsoid through the worst point. ``w`` is multi-affine in the angular speed, the signs and
     the coefficient errors, so the corners of those intervals give its extreme points.
     """
-    blocks = list(_mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread))
-    r_xy = max(float(np.max(np.hypot(b[:, 0], b[:, 1]))) for b in blocks)
-    r_w = max(float(np.max(np.abs(b[:, 2]))) for b in blocks)
+    directions, corners = _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread,
+                                         omega_spread=omega_spread)
+    r_xy = math.sqrt(_largest(directions, corners, np.eye(3)[:2]))
+    r_w = math.sqrt(_largest(directions, corners, np.eye(3)[2:]))
     shape = np.array([max(r_xy, 1e-12) ** 2, max(r_xy, 1e-12) ** 2, max(r_w, 1e-12) ** 2])
-    scale = max(float(np.max(np.sum(b * b / shape, axis=1))) for b in blocks)
+    scale = _largest(directions, corners, np.diag(1.0 / np.sqrt(shape)))
     Q = np.zeros((6, 6))
     Q[[1, 3, 5], [1, 3, 5]] = shape * max(scale, 1e-300)
     return Q
@@ -180,11 +192,9 @@ def mismatch_use(samples: dict[str, Any], co: Coefficients, uncertainty: Paramet
     """Largest ``w^T Q^-1 w`` over the grid (must be <= 1 for ``Q`` to bound the mismatch)."""
     Q_v = Q[np.ix_([1, 3, 5], [1, 3, 5])]
     L = np.linalg.cholesky(0.5 * (Q_v + Q_v.T))
-    worst = 0.0
-    for block in _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread):
-        z = np.linalg.solve(L, block.T)
-        worst = max(worst, float(np.max(np.sum(z * z, axis=0))))
-    return worst
+    directions, corners = _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread,
+                                         omega_spread=omega_spread)
+    return _largest(directions, corners, np.linalg.inv(L))  # |L^-1 w|^2 = w^T Q^-1 w
 
 
 def _headroom(samples: dict[str, Any], co: Coefficients, heading_spread: float, omega_spread: float) -> np.ndarray:
@@ -289,7 +299,7 @@ def frozen_robot_samples(co: Coefficients, robots: np.ndarray, box: Box, partiti
 
 def robust_invariant_design(system: Any, co: Coefficients, uncertainty: ParameterUncertainty,
                             samples: dict[str, Any], *, sigma: float, heading_spread: float, omega_spread: float,
-                            alphas: tuple[float, ...] = (1.0, 2.0, 4.0)) -> dict[str, Any]:
+                            alphas: tuple[float, ...] = (2.0,)) -> dict[str, Any]:
     """Solve :func:`~omnilpv.lpv.robust.synthesize_invariant_set` for each ``alpha >= 2 sigma`` of ``alphas``
     and keep the one with the smallest attraction level ``gamma`` (the tightest ``F`` relative to ``E``)."""
     headroom = _headroom(samples, co, heading_spread, omega_spread)

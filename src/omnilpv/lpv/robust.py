@@ -222,7 +222,7 @@ def _formulate_parameter(modeller: Any, system: UncertainSwitchingSystem, sigma:
                 for B_w in reg.B:
                     AG = (A_i + dA_u + sigma * eye) @ G + (T_u @ B_w) @ L_i
                     off = X_u - G.T + eps * AG
-                    modeller.nsd(modeller.bmat([[AG + AG.T, off.T], [off, -eps * (G + G.T)]]), margin)
+                    modeller.nsd(modeller.bmat([[AG + AG.T, off], [off.T, -eps * (G + G.T)]]), margin)
     return [k for k, _ in xs], g_key, [[k for k, _ in reg_ls] for reg_ls in ls]
 
 
@@ -542,8 +542,8 @@ def certify_robust(system: UncertainSwitchingSystem, region: LMIRegion, X: np.nd
                               "Lyapunov indices")
         AG = (vertex_closed_loops(reg, K) + sigma * eye) @ G  # (N, W, U, n, n)
         off = X[reg.lyapunov_index][None, None] - G.T + eps * AG
-        top = np.concatenate([AG + np.swapaxes(AG, -1, -2), np.swapaxes(off, -1, -2)], axis=-1)
-        bottom = np.concatenate([off, np.broadcast_to(-eps * (G + G.T), off.shape)], axis=-1)
+        top = np.concatenate([AG + np.swapaxes(AG, -1, -2), off], axis=-1)
+        bottom = np.concatenate([np.swapaxes(off, -1, -2), np.broadcast_to(-eps * (G + G.T), off.shape)], axis=-1)
         blocks = np.concatenate([top, bottom], axis=-2).reshape(-1, 2 * n, 2 * n)
         worst = max(worst, float(np.max(np.linalg.eigvalsh(blocks))))
         count += blocks.shape[0]

@@ -1,0 +1,346 @@
+"""Robust synthesis over parameter uncertainty: the generic layer on toy plants, the robot's design and promise.
+
+Oracles: eigenvalues and Lyapunov inequalities computed directly; the nonlinear robot and
+reference models (1)-(12) for the mismatch; a switching signal that makes a pair of stable
+matrices diverge (so no common quadratic Lyapunov function exists); closed-loop simulations
+of sampled robots from the boundary of the certified set.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+import omnilpv
+from omnilpv import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError
+from omnilpv.control.robust import certify_uncertainty, mismatch_directions
+from omnilpv.lpv.lmiregion import LMIRegion
+from omnilpv.lpv.robust import (
+    UncertainRegion,
+    UncertainSwitchingSystem,
+    certify_robust,
+    robust_max_sigma,
+    synthesize_invariant_set,
+    synthesize_robust,
+    vertex_closed_loops,
+)
+from omnilpv.robot.errormodel import (
+    UNCERTAIN_COEFFICIENTS,
+    ParameterUncertainty,
+    coefficient_vector,
+    coefficients_from_vector,
+    true_error_matrices,
+    uncertainty_vertices,
+)
+from omnilpv.robot.model import robot_derivative
+from omnilpv.robot.reference import feedforward, reference_derivative
+
+# -- the generic layer, on toy plants ---------------------------------------------------------------
+
+
+def _mass_spring(b_range=(0.5, 1.5), c_range=(0.2, 0.6)):
+    """x'' = -k x - c x' + b u with unknown constant c and b: dA over c, T over b (one region, one A vertex)."""
+    A = np.array([[[0.0, 1.0], [-1.0, -np.mean(c_range)]]])
+    B = np.array([[[0.0], [1.0]]])
+    dA, T = [], []
+    for c in c_range:
+        for b in b_range:
+            dA.append(np.array([[0.0, 0.0], [0.0, np.mean(c_range) - c]]))
+            T.append(np.diag([1.0, b]))
+    return UncertainSwitchingSystem((UncertainRegion(A, B, np.array(dA), np.array(T)),))
+
+
+def test_vertex_closed_loops_are_the_plants_at_the_corners():
+    system = _mass_spring()
+    K = np.array([[[-2.0, -1.5]]])
+    closed = vertex_closed_loops(system.regions[0], K)
+    assert closed.shape == (1, 1, 4, 2, 2)
+    for u, (c, b) in enumerate([(0.2, 0.5), (0.2, 1.5), (0.6, 0.5), (0.6, 1.5)]):
+        direct = np.array([[0.0, 1.0], [-1.0 + b * -2.0, -c + b * -1.5]])
+        np.testing.assert_allclose(closed[0, 0, u], direct, atol=1e-14)
+
+
+def test_robust_design_places_every_plant_of_the_box_in_the_region(rng):
+    system = _mass_spring()
+    sigma = 0.5
+    sol = synthesize_robust(system, LMIRegion.halfplane(sigma), objective="min_gain")
+    cert = certify_robust(system, LMIRegion.halfplane(sigma), sol.X, sol.gains)
+    assert cert.passed and cert.decay_rate >= sigma * (1 - 1e-6)
+    K = sol.gains[0][0]
+    for c, b in zip(rng.uniform(0.2, 0.6, 500), rng.uniform(0.5, 1.5, 500)):
+        A_cl = np.array([[0.0, 1.0], [-1.0 + b * K[0, 0], -c + b * K[0, 1]]])
+        assert np.max(np.linalg.eigvals(A_cl).real) < -sigma
+        M = A_cl @ sol.X
+        assert np.max(np.linalg.eigvalsh(M + M.T + 2 * sigma * sol.X)) < 0  # the common Lyapunov decrease
+
+
+def test_a_nominal_design_can_fail_where_the_robust_one_holds():
+    """A gain tuned for b = 1 with c = 0.4 at the edge of its region leaves it for b = 0.5 (smaller input gain)."""
+    nominal = UncertainSwitchingSystem((UncertainRegion(np.array([[[0.0, 1.0], [-1.0, -0.4]]]),
+                                                        np.array([[[0.0], [1.0]]]), np.zeros((1, 2, 2)),
+                                                        np.eye(2)[None]),))
+    sigma, _ = 2.0, None
+    nominal_sol = synthesize_robust(nominal, LMIRegion.halfplane(sigma), objective="min_gain")
+    K = nominal_sol.gains[0][0]
+    weak = np.array([[0.0, 1.0], [-1.0 + 0.5 * K[0, 0], -0.2 + 0.5 * K[0, 1]]])
+    assert np.max(np.linalg.eigvals(weak).real) > -sigma  # min-gain sits at the region's edge for b = 1
+    robust = _mass_spring()
+    sol = synthesize_robust(robust, LMIRegion.halfplane(sigma), objective="min_gain")
+    K = sol.gains[0][0]
+    weak = np.array([[0.0, 1.0], [-1.0 + 0.5 * K[0, 0], -0.2 + 0.5 * K[0, 1]]])
+    assert np.max(np.linalg.eigvals(weak).real) < -sigma
+
+
+def test_robust_max_sigma_bisects_to_the_analytic_limit_of_a_scalar_plant():
+    """x' = a x + b u, b in [0.5, 1], |K| <= g: the best sigma is -(a + 0.5 g)... at b = 0.5, so with a = 1, g = 4:
+    sigma_max = 0.5 * 4 - 1 = 1 (the slowest plant with the largest allowed gain)."""
+    region = UncertainRegion(np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)),
+                             np.array([[[0.5]], [[1.0]]]))
+    best, sol = robust_max_sigma(UncertainSwitchingSystem((region,)), upper=5.0, tol=1e-4, gain_bound=4.0)
+    assert best == pytest.approx(1.0, abs=2e-3)
+    assert abs(sol.gains[0][0, 0, 0]) <= 4.0 + 1e-6
+
+
+def _switching_pair():
+    """Two stable spirals with crossed ellipses: every convex combination is Hurwitz (a constant
+    parameter), but a switching between them diverges, so no common quadratic Lyapunov function exists."""
+    A0 = np.array([[-0.1, 1.0], [-2.0, -0.1]])
+    A1 = np.array([[-0.1, 2.0], [-1.0, -0.1]])
+    mid = 0.5 * (A0 + A1)
+    region = UncertainRegion(mid[None], np.zeros((1, 2, 1)), np.array([A0 - mid, A1 - mid]), np.array([np.eye(2)] * 2))
+    return A0, A1, UncertainSwitchingSystem((region,))
+
+
+def test_no_common_quadratic_lyapunov_function_exists_for_the_pair():
+    A0, A1, _ = _switching_pair()
+    for mu in np.linspace(0.0, 1.0, 101):
+        assert np.max(np.linalg.eigvals((1 - mu) * A0 + mu * A1).real) < 0
+    x = np.array([1.0, 0.0])
+    step0, step1 = expm(A0 * 0.01), expm(A1 * 0.01)
+    for _ in range(3000):  # follow whichever matrix makes |x| grow faster: the norm grows without bound
+        x = step0 @ x if x @ A0 @ x > x @ A1 @ x else step1 @ x
+    assert np.linalg.norm(x) > 10.0
+
+
+def test_parameter_dependent_lyapunov_certifies_what_the_common_one_cannot():
+    A0, A1, system = _switching_pair()
+    with pytest.raises(InfeasibleDesignError):
+        synthesize_robust(system, LMIRegion.halfplane(0.0), objective="feasibility")
+    sol = synthesize_robust(system, LMIRegion.halfplane(0.0), lyapunov="parameter")
+    cert = certify_robust(system, LMIRegion.halfplane(0.0), sol.X, sol.gains, G=sol.G, eps=sol.eps)
+    assert cert.passed and sol.X.shape == (2, 2, 2)
+    for mu in np.linspace(0.0, 1.0, 51):  # each constant plant has its own Lyapunov matrix X(mu)
+        A, X = (1 - mu) * A0 + mu * A1, (1 - mu) * sol.X[0] + mu * sol.X[1]
+        assert np.max(np.linalg.eigvalsh(A @ X + X @ A.T)) < 0 and np.min(np.linalg.eigvalsh(X)) > 0
+    tampered = sol.X.copy()
+    tampered[1] = tampered[0]
+    with pytest.raises(CertificateError):
+        certify_robust(system, LMIRegion.halfplane(0.0), tampered, sol.gains, G=sol.G, eps=sol.eps)
+
+
+def test_invariant_set_bounds_a_simulated_disturbance(rng):
+    """x'' = -x' ... + b u + w, |w| <= 0.2: V(t) <= gamma + (V0 - gamma) e^(-alpha t) along a simulation."""
+    system = _mass_spring()
+    Q = np.diag([0.0, 0.2**2])
+    sol, gamma = synthesize_invariant_set(system, alpha=1.0, headroom=np.array([5.0]), disturbance_bound=Q)
+    assert 0 < gamma < 1
+    P, K = np.linalg.inv(sol.X), sol.gains[0][0]
+    x = np.linalg.cholesky(sol.X) @ np.array([0.6, 0.8])  # V(x0) = 1
+    c, b, dt = 0.25, 0.7, 1e-3
+    for k in range(8000):
+        w = 0.2 * np.sign(np.sin(3.0 * k * dt))
+        u = K @ x
+        assert abs(u[0]) <= 5.0 + 1e-9 or x @ P @ x > 1.0
+        x = x + dt * np.array([x[1], -x[0] - c * x[1] + b * u[0] + w])
+        bound = gamma + (1.0 - gamma) * np.exp(-(k + 1) * dt)
+        assert x @ P @ x <= bound * 1.01 + 1e-9
+
+
+def test_uncertain_region_refuses_bad_shapes():
+    with pytest.raises(ConfigError, match="dA and T"):
+        UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((3, 2, 2)))
+    with pytest.raises(ConfigError, match="lyapunov_index"):
+        UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((2, 2, 2)),
+                        np.array([0, 2]))
+
+
+# -- the robot's uncertainty box -----------------------------------------------------------------------
+
+
+def test_coefficient_hull_of_a_mass_uncertainty_is_analytic(paper_params):
+    box = ParameterUncertainty(paper_params, {"M": 0.1})
+    co = paper_params.coefficients()
+    names = list(UNCERTAIN_COEFFICIENTS)
+    b = co.b
+    assert box.lower[names.index("b")] == pytest.approx(b / 1.1, rel=1e-12)
+    assert box.upper[names.index("b")] == pytest.approx(b / 0.9, rel=1e-12)
+    # A11 = -(emf M + Bv) / M scales as 1/M
+    assert box.lower[0] == pytest.approx(co.A11 / 0.9, rel=1e-12)
+    assert box.upper[0] == pytest.approx(co.A11 / 1.1, rel=1e-12)
+    assert box.lower[2] == box.upper[2] == pytest.approx(co.A33)  # the mass does not enter the rotation
+
+
+def test_sampled_robots_lie_in_the_hull(paper_params):
+    box = ParameterUncertainty(paper_params, {"M": 0.2, "J": 0.15, "Bv": 0.3, "Cw": 0.3, "K22": 0.1})
+    samples = box.coefficient_samples(box.sample_factors(500, seed=3))
+    assert np.all(samples >= box.lower - 1e-12) and np.all(samples <= box.upper + 1e-12)
+
+
+@pytest.mark.parametrize("widths, match", [
+    ({"Mass": 0.1}, "unknown parameter"), ({"M": -0.1}, "'M'|M"), ({"M": 1.0}, "\\[0, 1\\)"),
+    ({"M": float("nan")}, "M"), ({"J": True}, "J"), ({"u_max": 0.1}, "unknown"), ("M", "table"),
+])
+def test_bad_uncertainty_is_a_config_error_naming_the_field(paper_params, widths, match):
+    with pytest.raises(ConfigError, match=match):
+        ParameterUncertainty(paper_params, widths)
+
+
+def test_error_model_of_a_mismatched_robot_matches_the_nonlinear_models(paper_params, rng):
+    """e' from the robot (true coefficients) and the reference model (nominal) equals
+    A_true e + B_true du + w, with w = -G d from :func:`mismatch_directions`, at random states."""
+    co_n = paper_params.coefficients()
+    box = ParameterUncertainty(paper_params, {"M": 0.2, "J": 0.2, "Bv": 0.3, "Bvn": 0.3, "Bw": 0.3, "Cv": 0.3,
+                                              "Cvn": 0.3, "Cw": 0.3})
+    for vector in box.coefficient_samples(box.sample_factors(20, seed=5, max_corners=4)):
+        co_p = coefficients_from_vector(vector, co_n.u_max)
+        q = rng.normal(size=6)
+        dp, ddp = rng.normal(size=3), rng.normal(size=3)
+        qr = q + rng.normal(size=6)
+        qr[[1, 3, 5]] = dp  # the reference on the path: its velocities are the desired ones
+        e = qr - q
+        ur = feedforward(q, dp, ddp, co_n)
+        du = rng.normal(size=4)
+        e_dot = reference_derivative(qr, q, ur, co_n) - robot_derivative(q, ur - du, co_p)
+        A, B, _ = true_error_matrices(q, co_n, co_p)
+        signs = np.sign([q[1] * np.cos(q[4]) + q[3] * np.sin(q[4]), -q[1] * np.sin(q[4]) + q[3] * np.cos(q[4]), q[5]])
+        G = mismatch_directions(np.array([q[4]]), np.array([q[5]]), signs[None], dp[None], ddp[None], co_n)[0]
+        w = np.zeros(6)
+        w[[1, 3, 5]] = -G @ (vector - coefficient_vector(co_n))
+        np.testing.assert_allclose(e_dot, A @ e + B @ du + w, atol=1e-10)
+
+
+def test_true_matrices_lie_in_the_uncertainty_polytope(paper_params, rng):
+    """A_true - A(theta_nominal) and B_true = T B(theta): inside the hull of the vertices (checked by LP-free
+    coordinates: the velocity block is m I + [[p, q], [q, -p]] with m, p, q within the vertices' ranges)."""
+    co_n = paper_params.coefficients()
+    box = ParameterUncertainty(paper_params, {"M": 0.2, "J": 0.2, "Bv": 0.3, "Bw": 0.3})
+    dA, T, index = uncertainty_vertices(co_n, box)
+    m_v, p_v, q_v = 0.5 * (dA[:, 1, 1] + dA[:, 3, 3]), 0.5 * (dA[:, 1, 1] - dA[:, 3, 3]), dA[:, 1, 3]
+    for vector in box.coefficient_samples(box.sample_factors(50, seed=1)):
+        co_p = coefficients_from_vector(vector, co_n.u_max)
+        q = np.zeros((8, 6))
+        q[:, 4], q[:, 5] = rng.uniform(0, 2 * np.pi, 8), rng.uniform(-5, 5, 8)
+        A_true, B_true, th_n = true_error_matrices(q, co_n, co_p)
+        from omnilpv.robot.errormodel import error_matrices
+        A_nom, B_nom = error_matrices(th_n, co_n)
+        D = A_true - A_nom
+        m, p, qq = 0.5 * (D[:, 1, 1] + D[:, 3, 3]), 0.5 * (D[:, 1, 1] - D[:, 3, 3]), D[:, 1, 3]
+        assert np.all(m >= m_v.min() - 1e-12) and np.all(m <= m_v.max() + 1e-12)
+        assert np.all(np.abs(p) <= p_v.max() + 1e-12) and np.all(np.abs(qq) <= q_v.max() + 1e-12)
+        assert np.all((D[:, 5, 5] >= dA[:, 5, 5].min() - 1e-12) & (D[:, 5, 5] <= dA[:, 5, 5].max() + 1e-12))
+        ratio = B_true[:, 5, 0] / B_nom[:, 5, 0]
+        assert np.all((ratio >= T[:, 5, 5].min() - 1e-12) & (ratio <= T[:, 5, 5].max() + 1e-12))
+    assert index.max() + 1 == len(dA) // 4  # the square's four corners share each constant corner's index
+
+
+# -- the robot's robust design and its promise -----------------------------------------------------------
+
+WIDTHS = {"M": 0.1, "Cw": 0.1}
+
+
+@pytest.fixture(scope="module")
+def robust(paper_params):
+    return omnilpv.design(paper_params, uncertainty=WIDTHS)
+
+
+def test_robust_design_states_its_promise_in_numbers(robust):
+    info = robust.extra["uncertainty"]
+    pr = info["promise"]
+    assert info["widths"] == WIDTHS and robust.certificate.passed and info["certificate"]["passed"]
+    assert 0 < pr["attraction_level"] < pr["level_F"] < 1.0 and pr["time_T_s"] > 0
+    assert pr["F"]["x_m"] < pr["E"]["x_m"] and "within T =" in pr["statement"]
+    assert info["certificate"]["n_robots"] == 2000 and info["certificate"]["n_frozen_samples"] == 32000
+
+
+def test_robust_design_file_is_rechecked_on_load(robust, tmp_path):
+    path = robust.save(tmp_path / "robust.json")
+    loaded = omnilpv.Design.load(path)
+    assert loaded.extra["uncertainty"]["certificate"]["passed"]
+    np.testing.assert_array_equal(loaded.gains, robust.gains)
+    doc = json.loads(path.read_text())
+    doc["uncertainty"]["promise"]["time_T_s"] *= 0.5
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CertificateError, match="checksum"):
+        omnilpv.Design.load(path)
+
+
+@pytest.mark.parametrize("edit", ["short_T", "small_Q", "wide_spread", "wider_box"])
+def test_the_section_checker_refuses_a_promise_that_does_not_follow(robust, edit):
+    """The checker recomputes every bound: a stored claim it cannot rederive is refused."""
+    info = json.loads(json.dumps(robust.extra["uncertainty"]))
+    if edit == "short_T":
+        info["promise"]["time_T_s"] *= 0.5
+    elif edit == "small_Q":
+        info["Q"] = (0.5 * np.asarray(info["Q"])).tolist()
+    elif edit == "wide_spread":
+        info["heading_spread_rad"] = 0.5 * info["promise"]["E"]["heading_rad"]  # E would leave it
+    else:
+        info["widths"] = {k: 3 * v for k, v in info["widths"].items()}
+    tampered = omnilpv.Design(robust.params, robust.sigma, robust.partition, robust.box, robust.X, robust.gains,
+                              robust.certificate, extra={"uncertainty": info})
+    with pytest.raises(CertificateError):
+        certify_uncertainty(tampered)
+
+
+def test_sampled_robots_from_the_boundary_of_E_keep_the_promise(robust, rng):
+    """Closed-loop runs of robots of the box (its corners and inside), from errors on the boundary of E:
+    V(t) stays under gamma + (1 - gamma) e^(-alpha t), enters F by T, stays, and never saturates."""
+    info = robust.extra["uncertainty"]
+    pr = info["promise"]
+    box = ParameterUncertainty(robust.params, info["widths"])
+    factors = box.sample_factors(8, seed=11, max_corners=4)
+    P = np.linalg.inv(robust.X)
+    L = np.linalg.cholesky(robust.X)
+    circle = omnilpv.Circle()
+    duration = max(3.0, 3 * pr["time_T_s"])
+    for f in factors:
+        plant = box.robot(f)
+        z = rng.normal(size=6)
+        e0 = 0.999 * L @ (z / np.linalg.norm(z))
+        run = omnilpv.simulate(robust, circle, duration=duration, rate=1000.0, plant=plant,
+                               initial_state=circle.initial_reference_state() - e0)
+        V = np.einsum("ti,ij,tj->t", run.errors, P, run.errors)
+        bound = pr["attraction_level"] + (1.0 - pr["attraction_level"]) * np.exp(-pr["alpha"] * run.t)
+        assert np.all(V <= bound * 1.02 + 1e-6)
+        assert np.all(V[run.t >= pr["time_T_s"]] <= pr["level_F"])
+        assert not np.any(run.saturated)
+
+
+def test_robust_design_refuses_bad_options(paper_params):
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        omnilpv.design(paper_params, uncertainty={"mass": 0.1})
+    with pytest.raises(ConfigError, match="lyapunov"):
+        omnilpv.design(paper_params, uncertainty=WIDTHS, lyapunov="parameter")
+    with pytest.raises(ConfigError, match="objective"):
+        omnilpv.design(paper_params, uncertainty=WIDTHS, objective="min_gain")
+    with pytest.raises(ConfigError, match="heading_spread"):
+        omnilpv.design(paper_params, uncertainty=WIDTHS, heading_spread=0.0)
+
+
+@pytest.mark.slow
+def test_too_much_uncertainty_names_the_largest_box_with_a_promise(paper_params):
+    wide = {name: 0.3 for name in ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")}
+    with pytest.raises(InfeasibleDesignError, match="largest box"):
+        omnilpv.design(paper_params, uncertainty=wide)
+
+
+def test_designfile_without_checker_is_refused(robust, tmp_path, monkeypatch):
+    import importlib
+    design_module = importlib.import_module("omnilpv.control.design")
+    path = robust.save(tmp_path / "r.json")
+    monkeypatch.delitem(design_module.SECTION_CERTIFIERS, "uncertainty")
+    with pytest.raises(DesignFileError, match="no checker"):
+        omnilpv.Design.load(path)
