@@ -165,3 +165,29 @@ def test_coefficients_a_noisy_short_log_barely_excites_are_named(model_log):
     for n in COEFFICIENT_NAMES:
         relative = result.stderr[n] / abs(getattr(result.coefficients, n))
         assert (relative > 0.1) == (n in result.poorly_excited)
+
+
+def test_identify_cli_writes_a_robot_file_design_takes(tmp_path, model_log, other_robot, capsys):
+    from omnilpv.cli import main
+    model_log.to_csv(tmp_path / "log.csv")
+    assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml"),
+                 "--json", str(tmp_path / "id.json")]) == 0
+    found = omnilpv.RobotParams.from_toml(tmp_path / "robot.toml").coefficients()
+    assert max(relative_errors(found, other_robot.coefficients()).values()) < 0.01
+    assert "NRMSE" in capsys.readouterr().out
+
+
+def test_identify_cli_bad_log_exits_2_with_one_line(tmp_path, capsys):
+    from omnilpv.cli import main
+    (tmp_path / "log.csv").write_text("t,x,vx,y,vy,theta,omega,u0,u1,u2\n0,0,0,0,0,0,0,0,0,0\n")
+    assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1 and "'u3'" in err[0]
+
+
+def test_excite_cli_writes_a_log_identify_reads(tmp_path):
+    from omnilpv.cli import main
+    assert main(["excite", "--plant", "model", "--duration", "2", "--rate", "200", "--out",
+                 str(tmp_path / "log.csv")]) == 0
+    log = read_log(tmp_path / "log.csv")
+    assert log.t.size == 401 and np.max(np.abs(log.u)) <= 12.0 and np.ptp(log.q[:, 5]) > 0.1

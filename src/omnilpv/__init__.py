@@ -27,10 +27,22 @@ from .errors import (
 from .export import export_c
 from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
+from .robot.identification import Identification, Log, identify, read_log
 from .sim import BatchResult, Result, simulate, simulate_batch
 
 __all__ = [
     "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
     "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
-    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "__version__",
+    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "MujocoPlant", "Mechanics", "simulate_mujoco",
+    "identify", "Identification", "Log", "read_log", "__version__",
 ]
+
+#: Names whose modules import MuJoCo (over a second): loaded on first use, not by ``import omnilpv``.
+_LAZY = {"MujocoPlant": "omnilpv.plants", "Mechanics": "omnilpv.plants", "simulate_mujoco": "omnilpv.plants"}
+
+
+def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'omnilpv' has no attribute {name!r}")

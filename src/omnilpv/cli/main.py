@@ -23,14 +23,14 @@ from ..io import sigterm_unwinds
 from .commands import campaign, design, reproduce, run, saturation_study, simulate
 from .commands import export_c
 from .commands import report
-from .commands import validate
+from .commands import excite, identify, validate
 from .commands import fault_study
 
 __all__ = ["main", "entry_point", "build_parser", "COMMANDS"]
 
 #: The subcommands, in the order ``--help`` lists them.
 COMMANDS: tuple[ModuleType, ...] = (reproduce, design, simulate, run, campaign, saturation_study, export_c, report,
-                                     validate, fault_study)
+                                     validate, excite, identify, fault_study)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -5,9 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ...export.mcaplog import write_mcap
-from ...plants.mjcf import robot_mjcf
 from ...studies.experiment import Experiment
-from ...studies.validation import mechanics_from_config, validate
 from ...validate import count, number
 from ..common import add_log_format, log_formats, open_output_folder
 
@@ -37,6 +35,10 @@ def register(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    # MuJoCo takes a second to import: only the commands that use it load it
+    from ...plants.mjcf import robot_mjcf
+    from ...studies.validation import mechanics_from_config, validate
+
     formats = log_formats(args.log_format)
     duration = number("--identify-duration", args.identify_duration, minimum=10.0, maximum=600.0, unit="s")
     seed = count("--seed", args.seed, minimum=0, maximum=2**32 - 1)

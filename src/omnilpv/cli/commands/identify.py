@@ -1,0 +1,42 @@
+"""``omnilpv identify``: the lumped coefficients of model (1)-(6) from a log, as a robot file."""
+
+from __future__ import annotations
+
+import argparse
+
+from ...io import check_output_file, write_json
+from ...robot.identification import COEFFICIENT_NAMES, identify
+from ...validate import number
+
+NAME = "identify"
+HELP = "identify the model's lumped coefficients from a log CSV; write a robot file"
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.description = ("Least-squares estimate (Huber loss) of A11, A22, A33, b, b3, K11, K22, K33 from a log with the "
+                     "header t,x,vx,y,vy,theta,omega,u0,u1,u2,u3 (SI units; voltages held over the sample that "
+                     "starts at t), by integrating the model's equations over windows of the log. Writes the "
+                     "lumped [robot] form (design, simulate and campaigns take it) and prints each coefficient "
+                     "with its 95 % interval and the held-out NRMSE of each equation.")
+    p.add_argument("--log", metavar="LOG.csv", required=True, help="the log (e.g. from `omnilpv excite`)")
+    p.add_argument("--out", metavar="robot.toml", required=True, help="robot file to write")
+    p.add_argument("--u-max", type=float, default=12.0, help="motor voltage saturation written into the file [V]")
+    p.add_argument("--window", type=float, default=0.05, help="integration window [s] (default: 0.05)")
+    p.add_argument("--json", metavar="FILE", default=None, help="also write the estimate, intervals and NRMSE as JSON")
+
+
+def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+    out = check_output_file(args.out)
+    extra = None if args.json is None else check_output_file(args.json, what="--json")
+    number("--u-max", args.u_max, minimum=0.0, exclusive=True, unit="V")
+    with ui.progress(1, "identifying") as progress:
+        result = identify(args.log, u_max=args.u_max, window=args.window)
+        progress.update()
+    result.to_toml(out)
+    if extra is not None:
+        write_json(extra, result.to_dict())
+    co = result.coefficients
+    for n in COEFFICIENT_NAMES:
+        print(f"{n:>4} = {getattr(co, n):+.6g}  +- {result.ci95[n]:.2g} (95 %)")
+    print("held-out NRMSE: " + ", ".join(f"{k} {v:.3g}" for k, v in result.nrmse.items()))
+    print(f"robot file written to {out}")
