@@ -126,9 +126,21 @@ def test_governor_starts_the_reference_inside_the_certified_set(avoid):
     np.testing.assert_allclose(r.desired[late], circle.evaluate(r.t[late])[0].T, atol=1e-12)
 
 
-def test_study_writes_its_tables_and_figures(tmp_path):
-    from omnilpv.studies.saturation_study import saturation_study
-    res = saturation_study(tmp_path, sigmas=(0.1,), n_boundary=12)
+def test_study_writes_its_tables_and_figures(tmp_path, monkeypatch, avoid_design, allow_design):
+    import importlib
+
+    study = importlib.import_module("omnilpv.studies.saturation_study")  # the module, not its function
+
+    built = {"avoid": avoid_design, "allow": allow_design}  # the session's, instead of building them twice more
+    fresh = study.saturation_design
+
+    def reuse(*args, **kw):
+        if not args and set(kw) <= {"mode", "sigma"} and kw.get("sigma", 0.1) == 0.1:
+            return built[kw["mode"]]
+        return fresh(*args, **kw)
+
+    monkeypatch.setattr(study, "saturation_design", reuse)
+    res = study.saturation_study(tmp_path, sigmas=(0.1,), n_boundary=12)
     for name in ("designs.csv", "designs.md", "tradeoff.csv", "tradeoff.png", "tradeoff.svg", "ellipse.png",
                  "governor.csv", "governor.md"):
         assert (tmp_path / name).is_file(), name
