@@ -60,3 +60,15 @@ class NaNPath(omnilpv.Trajectory):
 @pytest.fixture
 def nan_path() -> omnilpv.Trajectory:
     return NaNPath()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fresh_design_cache():
+    """Under `make mutants` each mutant's tests run in a process forked from one that already
+    designed: empty design()'s cache, so that the mutated code runs instead of a cached answer."""
+    import os
+
+    if os.environ.get("MUTANT_UNDER_TEST"):
+        from omnilpv.control.design import _design_cached
+
+        _design_cached.cache_clear()

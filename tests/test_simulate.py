@@ -26,6 +26,7 @@ def test_reference_on_the_circle_at_every_sample(paper_run):
     assert np.abs(radius - 2.0).max() < 1e-6
 
 
+@pytest.mark.slow  # 7 s; tests/test_stepwise.py compares the engines sample by sample through all this run does
 def test_compiled_and_numpy_agree_on_section_5(paper_design, paper_run):
     slow = omnilpv.simulate(paper_design, Circle(), duration=20.0, rate=1000.0, engine="numpy")
     for key in ("final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m",
