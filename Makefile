@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow bench clean
+.PHONY: run test test-slow bench mutants clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,13 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# Mutation testing (MUTANTS.md): mutmut over the modules that carry the guarantees, two workers,
+# then the scripted kernel mutants. Long (about half an hour on 2 cores).
+mutants: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,mutants]"
+	$(BIN)/python tools/mutants/run_mutmut.py --max-children 2
+	$(BIN)/python tools/mutants/kernel_mutants.py
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
