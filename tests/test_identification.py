@@ -44,7 +44,7 @@ def test_noise_free_model_log_gives_the_coefficients_back(model_log, other_robot
     assert max(errors.values()) < 0.01, errors
     assert not result.poorly_excited
     assert max(result.nrmse.values()) < 0.01
-    for n in COEFFICIENT_NAMES:  # intervals are tight and contain the truth (to trapezoid error)
+    for n in COEFFICIENT_NAMES:  # tight intervals (they cover noise; the trapezoid bias is ~1e-5)
         assert result.ci95[n] < 0.01 * abs(getattr(other_robot.coefficients(), n))
 
 

@@ -33,8 +33,8 @@ from .sim import BatchResult, Result, simulate, simulate_batch
 __all__ = [
     "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
     "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
-    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "MujocoPlant", "Mechanics", "simulate_mujoco",
-    "identify", "Identification", "Log", "read_log", "__version__",
+    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "MujocoPlant", "Mechanics",
+    "simulate_mujoco", "identify", "Identification", "Log", "read_log", "__version__",
 ]
 
 #: Names whose modules import MuJoCo (over a second): loaded on first use, not by ``import omnilpv``.

@@ -18,15 +18,17 @@ a residual wherever it spins and translates at once.)
 Derivatives are never taken. Each equation is *integrated* over windows of the log,
 ``v(t_b) - v(t_a) = integral of the right-hand side``: state terms by the trapezoidal rule
 over the samples, the voltages exactly as held (zero-order hold, row ``k`` applied on
-``[t_k, t_k+1)``). Noise on the
-velocities then enters the left-hand side once per window instead of being divided by
-the sample period. Windows where a velocity comes near zero are left out of that velocity's
-equation (its sign, hence its Coulomb term, is unknown there). The translation (front and
-normal rows, sharing ``b``) and the rotation are two linear least-squares problems, solved with a Huber loss by iteratively reweighted least
+``[t_k, t_k+1)``). Noise on the velocities then enters the left-hand side once per window
+instead of being divided by the sample period. Windows where a velocity comes near zero
+are left out of that velocity's equation (its sign, hence its Coulomb term, is unknown
+there). The translation (front and normal rows, sharing ``b``) and the rotation are two
+linear least-squares problems, solved with a Huber loss by iteratively reweighted least
 squares (robust to outliers in the log); the covariance ``s^2 (Phi' W Phi)^-1`` gives
-standard errors and 95 % intervals (consecutive windows share an end sample, so the
-intervals are approximate under white noise). A held-out tail of the log gives the NRMSE of
-each equation. A coefficient whose relative standard error exceeds 10 % is named in a warning.
+standard errors and 95 % intervals. They cover the noise, not the bias of the trapezoidal
+rule (about 1e-5 relative at 500 Hz on a noise-free log) nor a model that is not the
+robot's; consecutive windows share an end sample, so under white noise they are approximate.
+A held-out tail of the log gives the NRMSE of each equation. A coefficient whose relative
+standard error exceeds 10 % is named in a warning.
 """
 
 from __future__ import annotations

@@ -112,7 +112,8 @@ def physics_checks(params: RobotParams, mechanics: Mechanics, *, voltages: tuple
     damping, frictionloss = joint_friction(params)
     return {
         "mass_kg": {"mujoco": mass, "table1": params.M, "relative_difference": mass / params.M - 1.0},
-        "vertical_inertia_kgm2": {"mujoco": inertia, "table1": params.J, "relative_difference": inertia / params.J - 1.0},
+        "vertical_inertia_kgm2": {"mujoco": inertia, "table1": params.J,
+                                  "relative_difference": inertia / params.J - 1.0},
         "steady_states": rows,
         "every_wheel_touches_at_every_step": all_touching,
         "wheel_hinges": {"damping_Nms": damping.tolist(), "frictionloss_Nm": frictionloss.tolist(),
@@ -224,7 +225,8 @@ def _csv(path: Path, rows: list[dict[str, Any]]) -> Path:
         with open(p, "w", encoding="utf-8") as fh:
             fh.write(",".join(header) + "\n")
             for row in rows:
-                fh.write(",".join(f"{row[k]:.10g}" if isinstance(row[k], float) else str(row[k]) for k in header) + "\n")
+                cells = (f"{row[k]:.10g}" if isinstance(row[k], float) else str(row[k]) for k in header)
+                fh.write(",".join(cells) + "\n")
 
     return atomic_write(path, write)
 
