@@ -196,7 +196,10 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
 
 @needs_chromium
 def test_section5_report_renders_in_chromium(section5):
-    seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True)
+    scrub_to_the_end = ("(() => { const s = document.querySelector('.anim input[type=range]'); s.value = s.max; "
+                        "s.dispatchEvent(new Event('input')); return document.querySelector('.anim output').textContent; "
+                        "})()")
+    seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True, evaluate=[scrub_to_the_end])
     print(f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
           f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; "
           f"main thread {seen.main_thread_s:.2f} CPU s, "
@@ -205,7 +208,12 @@ def test_section5_report_renders_in_chromium(section5):
     assert seen.requests == ()
     assert seen.ready
     assert seen.plots == 3 and seen.plot_svgs >= 3  # Figs. 3, 4, 5 drawn by Plotly
-    assert seen.canvases == 1 and seen.animation_text.startswith("t = 0.00 s")
+    assert seen.canvases == 1 and seen.animation_text.startswith("t = 0.00 s, position error 2.00 m")
+    # the slider scrubs the run: at its end the robot is the final tracking error of metrics.json off its reference
+    metrics = json.loads((section5 / "metrics.json").read_text())
+    final_mm = metrics["final_reference_tracking_error_m"] * 1e3
+    assert seen.evaluated == (f"t = 20.00 s, position error {final_mm:#.3g} mm, heading "
+                              f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad",)
     assert seen.pixel_std > 10  # not a blank page
     assert seen.background == "rgb(255, 255, 255)"
     assert seen.ready_ms < 60_000  # a sanity bound only; the measured numbers are printed above

@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from ..errors import ConfigError, OmnilpvError
 
@@ -80,6 +80,8 @@ class BrowserCheck:
     screenshot: bytes = field(repr=False)
     pdf: bytes = field(default=b"", repr=False)
     """The page printed (``pdf=True``): A4, backgrounds as the print style sheet sets them."""
+    evaluated: tuple[Any, ...] = ()
+    """The values of the ``evaluate`` expressions, in order."""
     print_hides: tuple[str, ...] = ()
     """With ``pdf=True``: the page's controls (navigation, buttons) hidden by the print style sheet."""
 
@@ -215,7 +217,8 @@ def _describe(event: dict[str, Any]) -> str | None:
 
 
 def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600, color_scheme: str = "light",
-                     pdf: bool = False, timeout: float = 60.0, chromium: str | None = None) -> BrowserCheck:
+                     pdf: bool = False, evaluate: Sequence[str] = (), timeout: float = 60.0,
+                     chromium: str | None = None) -> BrowserCheck:
     """Load ``path`` in headless Chromium, wait until its plots are drawn, and report what it saw.
 
     Parameters
@@ -228,6 +231,9 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
         The emulated ``prefers-color-scheme``.
     pdf : bool
         Also print the page to PDF (after the screenshot), as a user's "print" would.
+    evaluate : sequence of str
+        JavaScript expressions evaluated in order once the page is ready and photographed (to drive it:
+        move a slider, click a button); their values are returned in ``evaluated``.
     timeout : float
         Seconds to wait for the page to be ready.
     chromium : str, optional
@@ -260,7 +266,7 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
         proc = subprocess.Popen(["sh", "-c", 'exec "$0" "$@" 3<&0 4>&1 </dev/null >/dev/null', *args],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         try:
-            return _run(_Pipe(proc), proc.pid, url, width, height, color_scheme, timeout, pdf)
+            return _run(_Pipe(proc), proc.pid, url, width, height, color_scheme, timeout, pdf, tuple(evaluate))
         finally:
             try:
                 if proc.stdin:
@@ -274,7 +280,7 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
 
 
 def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: str, timeout: float,
-         pdf: bool) -> BrowserCheck:
+         pdf: bool, evaluate: tuple[str, ...]) -> BrowserCheck:
     target_id = cdp.send("Target.createTarget", {"url": "about:blank"})["targetId"]
     session = cdp.send("Target.attachToTarget", {"targetId": target_id, "flatten": True})["sessionId"]
     for domain in ("Runtime", "Log", "Network", "Page", "Performance"):
@@ -300,6 +306,12 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
     result = cdp.send("Runtime.evaluate", {"expression": _MEASURE, "returnByValue": True}, session=session)
     measured = json.loads(result.get("result", {}).get("value") or "{}") or measured
     shot = base64.b64decode(cdp.send("Page.captureScreenshot", {"format": "png"}, session=session)["data"])
+    values = []
+    for expression in evaluate:
+        reply = cdp.send("Runtime.evaluate", {"expression": expression, "returnByValue": True}, session=session)
+        if "exceptionDetails" in reply:
+            raise OmnilpvError(f"evaluate {expression!r}: {reply['exceptionDetails'].get('text')}")
+        values.append(reply.get("result", {}).get("value"))
     printed, hidden = b"", ()
     if pdf:
         cdp.send("Emulation.setEmulatedMedia", {"media": "print"}, session=session)
@@ -327,5 +339,5 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
                         ready_ms=float(measured.get("readyMs", -1)),
                         cpu_s=cpu, main_thread_s=float(metrics.get("ThreadTime", -1.0)),
                         background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot,
-                        pdf=printed,
+                        pdf=printed, evaluated=tuple(values),
                         print_hides=hidden)
