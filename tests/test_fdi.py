@@ -160,3 +160,30 @@ def test_fault_study_meets_the_targets(tmp_path, paper_design):
     assert all(f["feasible"] for f in study.feasibility)
     names = {p.name for p in write_fault_study(study, tmp_path)}
     assert {"fault_study.csv", "fault_study.md", "fault_errors.png", "fault_voltages.svg"} <= names
+
+
+@pytest.mark.slow  # designs the 12 virtual actuators of the bank (about a minute)
+def test_campaign_with_ftc_reports_success_with_and_without_it(tmp_path):
+    from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
+    spec = CampaignSpec.from_dict({
+        "seed": 3, "runs": 6, "chunk_size": 6, "duration": 12.0, "design": {"sigma": 0.1},
+        "uncertainty": {"levels": [0.0]}, "noise": {"std": list(NOISE), "levels": [1.0]},
+        "faults": {"probability": 0.67, "kinds": ["lost", "reversed"], "time": [6.0, 6.0], "ftc": True}})
+    summary = run_campaign(spec, tmp_path, in_process=True)
+    rows = load_results(tmp_path).to_pylist()
+    ftc = summary["ftc"]
+    assert ftc["faulty_runs"] + ftc["fault_free_runs"] == 6 and ftc["false_alarms"] == 0
+    for r in rows:
+        if r["fault_wheel"] >= 0 and r["fault_wheel"] in (0, 2):  # the loaded wheels on this circle
+            assert r["det_detected"] and r["det_wheel"] == r["fault_wheel"] and r["ftc_success"]
+    assert ftc["success_rate_ftc"] >= ftc["success_rate_nominal"]
+
+
+def test_campaign_fault_options_are_checked():
+    from omnilpv.studies.campaign import CampaignSpec
+    with pytest.raises(ConfigError, match="kinds"):
+        CampaignSpec.from_dict({"faults": {"kinds": ["broken"]}})
+    with pytest.raises(ConfigError, match="delay"):
+        CampaignSpec.from_dict({"faults": {"kinds": ["lost"], "ftc": True}, "delay": {"samples": [0, 1]}})
+    with pytest.raises(ConfigError, match="needs kinds"):
+        CampaignSpec.from_dict({"faults": {"ftc": True}})

@@ -61,6 +61,10 @@ the folder is touched.
     stuck_probability = 0.3        # of those, the share stuck at 0 V
     effectiveness = [0.3, 0.8]     # otherwise a uniform effectiveness in this range
     time = [2.0, 10.0]             # fault time [s], uniform in this range
+    # kinds = ["effectiveness", "lost", "stuck", "reversed"]   # instead: draw the kind per faulty run
+    # stuck_voltage = [-6.0, 6.0]  # a stuck wheel's voltage [V], uniform; ramp = [0.0, 1.0]: onset ramp [s]
+    # ftc = true                   # every run again with detection + virtual actuators (omnilpv.fault)
+    # false_alarm_rate = 1e-6      # the detector's, per decision; model_uncertainty = 0.1: parameter spread
 
     [checks]                       # as in an experiment file: what `omnilpv run` would refuse
     allow_saturating_feedforward = false
@@ -69,6 +73,7 @@ the folder is touched.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -84,6 +89,7 @@ import numpy as np
 
 from ..control.design import Design
 from ..errors import ConfigError, OmnilpvError
+from ..fault.campaign import FAULT_OPTION_KEYS, draw_fault, faults_of, ftc_rows, parse_fault_options, summarize_ftc
 from ..io import atomic_write, file_sha256, read_json, read_toml, write_json
 from ..robot.params import RobotParams
 from ..robot.trajectory import is_file_name
@@ -155,6 +161,12 @@ class CampaignSpec:
     stuck_probability: float = 0.0
     effectiveness: tuple[float, float] = (0.5, 0.5)
     fault_time: tuple[float, float] = (0.0, 0.0)
+    fault_kinds: tuple[str, ...] = ()
+    stuck_voltage: tuple[float, float] = (0.0, 0.0)
+    fault_ramp: tuple[float, float] = (0.0, 0.0)
+    ftc: bool = False
+    false_alarm_rate: float = 1e-6
+    detector_model_uncertainty: float = 0.0
     checks: dict[str, bool] = field(default_factory=dict)
     base_dir: str = "."
 
@@ -238,7 +250,8 @@ class CampaignSpec:
         if "samples" in delay:
             kw["delays"] = tuple(int(v) for v in _list(source, "[delay] samples", delay["samples"], lo=0, hi=10_000,
                                                        integer=True))
-        faults = _table(source, data, "faults", {"probability", "stuck_probability", "effectiveness", "time"})
+        faults = _table(source, data, "faults", {"probability", "stuck_probability", "effectiveness", "time"}
+                        | FAULT_OPTION_KEYS)
         for key, name in (("probability", "fault_probability"), ("stuck_probability", "stuck_probability")):
             if key in faults:
                 kw[name] = _num(source, f"[faults] {key}", faults[key], lo=0.0, hi=1.0)
@@ -248,6 +261,7 @@ class CampaignSpec:
         if "time" in faults:
             ft = _list(source, "[faults] time", faults["time"], length=2, lo=0.0)
             kw["fault_time"] = (min(ft), max(ft))
+        kw.update(parse_fault_options(source, faults, delays=kw.get("delays", (0,))))
         return cls(**kw)
 
     def make_trajectory(self, index: int = 0):  # type: ignore[no-untyped-def]
@@ -330,11 +344,16 @@ class CampaignSpec:
             raise ConfigError(f"{source}: its spec cannot be read ({exc})") from None
 
 
+@functools.lru_cache(maxsize=8)
+def _nominal_values(nominal: RobotParams) -> dict[str, float]:
+    return nominal.to_dict()  # dataclasses.asdict is slow: once per design, not once per run
+
+
 def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, Any]:
     """The inputs of run ``run``, from its own stream: identical whatever chunk or worker draws them."""
     rng = np.random.default_rng([spec.seed, run])
     level = float(spec.levels[rng.integers(len(spec.levels))])
-    values = nominal.to_dict()
+    values = dict(_nominal_values(nominal))
     factors = {}
     for name in PARAM_NAMES:
         if spec.distribution == "uniform":
@@ -356,13 +375,17 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
     t_fault = float(rng.uniform(*spec.fault_time)) if spec.fault_time[1] > spec.fault_time[0] else spec.fault_time[0]
     noise_seed = int(rng.integers(0, 2**63 - 1))
     trajectory = int(rng.integers(len(spec.trajectories)))
+    kinds = draw_fault(rng, kinds=spec.fault_kinds, effectiveness=spec.effectiveness, stuck_voltage=spec.stuck_voltage,
+                       ramp=spec.fault_ramp) if spec.fault_kinds else {}
+    if kinds:
+        gain = kinds["fault_gamma"]
     return {
         "run": run, "seed": spec.seed, "noise_seed": noise_seed, "trajectory": trajectory, "uncertainty_level": level,
         **{f"factor_{k}": v for k, v in factors.items()}, "params": values,
         **{f"q0_{n}": float(v) for n, v in zip(STATE_NAMES, state)},
         "noise_level": noise_level, "rate_hz": rate, "delay_samples": delay,
         "fault_wheel": wheel if faulty else -1, "fault_gain": gain if faulty else 1.0,
-        "fault_time_s": t_fault if faulty else math.inf,
+        "fault_time_s": t_fault if faulty else math.inf, **kinds,
     }
 
 
@@ -374,23 +397,35 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
     rows: list[dict[str, Any]] = []
     for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
         group = [d for d in draws if d["rate_hz"] == rate and d["trajectory"] == index]
+        plants = [RobotParams.from_mapping(d["params"]) for d in group]
+        faults = ({"faults": [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants)]} if spec.fault_kinds else
+                  {"fault_wheel": np.array([d["fault_wheel"] for d in group]),
+                   "fault_time": np.array([d["fault_time_s"] for d in group]),
+                   "fault_gain": np.array([d["fault_gain"] for d in group])})
         batch = simulate_batch(
             design, spec.make_trajectory(index),
             initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
-            params=[RobotParams.from_mapping(d["params"]) for d in group],
-            duration=spec.duration, rate=rate,
+            params=plants, duration=spec.duration, rate=rate,
             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
             seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
-            delay_samples=np.array([d["delay_samples"] for d in group], dtype=np.int64),
-            fault_wheel=np.array([d["fault_wheel"] for d in group]),
-            fault_time=np.array([d["fault_time_s"] for d in group]),
-            fault_gain=np.array([d["fault_gain"] for d in group]),
+            delay_samples=np.array([d["delay_samples"] for d in group], dtype=np.int64), **faults,
         )
+        extra: list[dict[str, Any]] = [{} for _ in group]
+        if spec.ftc:
+            extra = ftc_rows(design, spec.make_trajectory(index), group, params=plants,
+                             faults=faults["faults"],
+                             initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
+                             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
+                             seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
+                             duration=spec.duration, rate=rate, nominal_noise_std=np.array(spec.noise_std),
+                             false_alarm_rate=spec.false_alarm_rate,
+                             model_uncertainty=spec.detector_model_uncertainty, threshold_m=spec.success_threshold_m)
         for k, d in enumerate(group):
             row = {key: v for key, v in d.items() if key != "params"}
             row.update({name: float(values[k]) for name, values in batch.metrics.items()})
             row["success"] = bool(batch.metrics["status"][k] == 0
                                   and batch.metrics["final_position_error_m"][k] < spec.success_threshold_m)
+            row.update(extra[k])
             rows.append(row)
     rows.sort(key=lambda r: r["run"])
     return rows
@@ -555,9 +590,13 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
                  progress: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the summary (also written to ``summary.json``).
 
-    ``scheduler``: address of an existing ``dask.distributed`` scheduler; otherwise a
-    ``LocalCluster`` of ``workers`` processes (default: the cores), or, with ``in_process``,
-    no Dask at all. ``max_chunks`` stops after that many new chunks (an interruption on purpose).
+    ``scheduler``: address of an existing ``dask.distributed`` scheduler; ``workers``: a local
+    Dask cluster of that many processes (each chunk's batch kernel then on ``cores / workers``
+    threads); neither (or ``in_process``): the chunks run in this process, each on all cores
+    through the parallel batch kernel. On one machine that is the fastest: a local cluster adds
+    its start-up (processes that import omnilpv and load the compiled kernels; measured in
+    BENCHMARKS.md) and nothing else. ``max_chunks`` stops after that many new chunks (an
+    interruption on purpose).
 
     Before the folder is touched: the spec's trajectories and input files are read, a folder
     of an earlier run is checked (:func:`read_campaign_folder`; same spec, same input files,
@@ -574,6 +613,7 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
     if workers is not None:
         workers = count("workers", workers, minimum=1, maximum=1024)
     address = None if in_process or scheduler is None else check_scheduler(scheduler)
+    in_process = in_process or (scheduler is None and workers is None)
     spec.check()
     identity, inputs = spec.identity(), spec.inputs()
     stored = read_campaign_folder(out) if (out / "spec.json").exists() else None
@@ -612,6 +652,15 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
             client.close()
 
 
+def _run_chunk_on_worker(spec: CampaignSpec, design: Design, chunk: int, threads: int | None) -> list[dict[str, Any]]:
+    """:func:`run_chunk` on a Dask worker, its batch kernel on ``threads`` threads (None: numba's default)."""
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    return run_chunk(spec, design, chunk)
+
+
 def _run_chunks(spec: CampaignSpec, design: Design, out: Path, key: str, quarantined: list[dict[str, str]], *,
                 client: Any, workers: int | None, in_process: bool, max_chunks: int | None, retries: int,
                 progress: Callable[[int, int, float], None] | None) -> dict[str, Any]:
@@ -642,14 +691,15 @@ def _run_chunks(spec: CampaignSpec, design: Design, out: Path, key: str, quarant
     elif todo:
         from dask.distributed import Client, LocalCluster, as_completed
 
-        cluster = None
+        cluster, threads = None, None
         if client is None:
             n_workers = workers or os.cpu_count() or 1
+            threads = max(1, (os.cpu_count() or 1) // n_workers)  # the cores shared out, not oversubscribed
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            futures = {client.submit(run_chunk, spec, design, chunk, retries=retries, pure=False): chunk
-                       for chunk in todo}
+            futures = {client.submit(_run_chunk_on_worker, spec, design, chunk, threads, retries=retries,
+                                     pure=False): chunk for chunk in todo}
             for future in as_completed(futures):
                 chunk = futures[future]
                 try:
@@ -708,6 +758,7 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
         "worst_runs": [{"run": int(cols["run"][k]), "seed": int(cols["seed"][k]),
                         "final_position_error_m": float(cols["final_position_error_m"][k])} for k in order[:10]],
         "steps": int(np.sum(cols["rate_hz"] * spec.duration)),
+        **({"ftc": summarize_ftc(cols)} if "ftc_success" in cols else {}),
     }
 
 
@@ -729,8 +780,10 @@ def rerun(out_dir: str | Path, run: int) -> Any:
         design, spec.make_trajectory(d["trajectory"]), initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
         params=[RobotParams.from_mapping(d["params"])], duration=spec.duration, rate=d["rate_hz"],
         noise_std=np.array(spec.noise_std) * d["noise_level"], seeds=np.array([d["noise_seed"]], dtype=np.uint64),
-        delay_samples=np.array([d["delay_samples"]]), fault_wheel=np.array([d["fault_wheel"]]),
-        fault_time=np.array([d["fault_time_s"]]), fault_gain=np.array([d["fault_gain"]]), record_rate=d["rate_hz"],
+        delay_samples=np.array([d["delay_samples"]]), record_rate=d["rate_hz"],
+        **({"faults": [faults_of(d, design.params.u_max, spec.duration)]} if spec.fault_kinds else
+           {"fault_wheel": np.array([d["fault_wheel"]]), "fault_time": np.array([d["fault_time_s"]]),
+            "fault_gain": np.array([d["fault_gain"]])}),
     )
 
 

@@ -1,0 +1,161 @@
+"""Faults in robustness campaigns: the ``[faults]`` options of every fault kind, and the FTC columns.
+
+Used by :mod:`omnilpv.studies.campaign`. With ``kinds`` in ``[faults]``, a faulty run draws its
+kind among them (``effectiveness`` with gamma uniform in ``effectiveness``, ``lost``,
+``stuck`` with a voltage uniform in ``stuck_voltage``, ``reversed``), its wheel, its onset in
+``time`` and its ramp in ``ramp``. With ``ftc = true`` every run is simulated a second time
+with the detector and the virtual actuators (:mod:`omnilpv.fault.ftc`), and its row gains the
+``ftc_*`` metrics and the detector's findings (``det_*``); the summary then has the success
+with and without FTC, the false alarms (fault-free runs with an alarm) and the missed
+detections (faulty runs without one).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..control.design import Design
+from ..control.virtual_actuator import VirtualActuator, virtual_actuator_bank
+from ..errors import ConfigError
+from ..robot.faults import FAULT_KINDS, WheelFault
+from ..robot.params import RobotParams
+from ..robot.trajectory import Trajectory
+from ..validate import number
+from .detection import DetectorConfig
+from .ftc import simulate_ftc_batch
+
+__all__ = ["FAULT_OPTION_KEYS", "parse_fault_options", "draw_fault", "faults_of", "ftc_rows", "summarize_ftc",
+           "bank_for"]
+
+#: Keys of ``[faults]`` besides the legacy ``probability``, ``stuck_probability``, ``effectiveness``, ``time``.
+FAULT_OPTION_KEYS = {"kinds", "stuck_voltage", "ramp", "ftc", "false_alarm_rate", "model_uncertainty"}
+
+_BANKS: dict[str, dict[tuple[int, str], VirtualActuator]] = {}
+
+
+def parse_fault_options(source: str, table: Mapping[str, Any], *, delays: Sequence[int]) -> dict[str, Any]:
+    """The campaign spec's fields from the ``[faults]`` keys of :data:`FAULT_OPTION_KEYS`, validated."""
+    kw: dict[str, Any] = {}
+    if "kinds" in table:
+        kinds = table["kinds"]
+        if not isinstance(kinds, list) or not kinds or any(k not in FAULT_KINDS for k in kinds):
+            raise ConfigError(f"{source}: [faults] kinds must be a list of {', '.join(FAULT_KINDS)}, got {kinds!r}")
+        kw["fault_kinds"] = tuple(kinds)
+    for key, name, lo, hi in (("stuck_voltage", "stuck_voltage", -1e3, 1e3), ("ramp", "fault_ramp", 0.0, 3600.0)):
+        if key in table:
+            v = table[key]
+            if not isinstance(v, list) or len(v) != 2:
+                raise ConfigError(f"{source}: [faults] {key} must be a list of 2 numbers, got {v!r}")
+            a, b = (number(f"{source}: [faults] {key}[{k}]", x, minimum=lo, maximum=hi) for k, x in enumerate(v))
+            kw[name] = (min(a, b), max(a, b))
+    if "ftc" in table:
+        if not isinstance(table["ftc"], bool):
+            raise ConfigError(f"{source}: [faults] ftc must be true or false, got {table['ftc']!r}")
+        kw["ftc"] = table["ftc"]
+        if table["ftc"] and "kinds" not in table:
+            raise ConfigError(f"{source}: [faults] ftc = true needs kinds (the fault kinds to draw)")
+        if table["ftc"] and any(d != 0 for d in delays):
+            raise ConfigError(f"{source}: [faults] ftc = true needs [delay] samples = [0] (the fault-tolerant loop "
+                              "has no input delay)")
+    if "false_alarm_rate" in table:
+        kw["false_alarm_rate"] = number(f"{source}: [faults] false_alarm_rate", table["false_alarm_rate"],
+                                        minimum=0.0, exclusive=True, maximum=0.5)
+    if "model_uncertainty" in table:
+        kw["detector_model_uncertainty"] = number(f"{source}: [faults] model_uncertainty",
+                                                  table["model_uncertainty"], minimum=0.0, maximum=1.0)
+    return kw
+
+
+def draw_fault(rng: np.random.Generator, *, kinds: Sequence[str], effectiveness: tuple[float, float],
+               stuck_voltage: tuple[float, float], ramp: tuple[float, float]) -> dict[str, Any]:
+    """The kind, gamma, voltage and ramp of a run's fault (drawn for every run, used by the faulty ones)."""
+    kind = str(kinds[int(rng.integers(len(kinds)))])
+    gamma = {"lost": 0.0, "reversed": -1.0, "stuck": 0.0}.get(kind, float(rng.uniform(*effectiveness)))
+    voltage = float(rng.uniform(*stuck_voltage))
+    ramp_s = float(rng.uniform(*ramp))
+    return {"fault_kind": kind, "fault_gamma": gamma, "fault_voltage_V": voltage if kind == "stuck" else 0.0,
+            "fault_ramp_s": ramp_s}
+
+
+def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[WheelFault, ...]:
+    """The run's faults from its drawn row (none when ``fault_wheel < 0`` or the onset is after the run)."""
+    if row["fault_wheel"] < 0 or row["fault_time_s"] >= duration:
+        return ()
+    voltage = min(max(row["fault_voltage_V"], -u_max), u_max)
+    return (WheelFault(int(row["fault_wheel"]), row["fault_kind"], gamma=row["fault_gamma"], voltage=voltage,
+                       time=row["fault_time_s"], ramp=row["fault_ramp_s"]),)
+
+
+def bank_for(design: Design) -> dict[tuple[int, str], VirtualActuator]:
+    """The certified virtual actuators of every wheel and class, designed once per design and process."""
+    key = design.spec_sha256 + hashlib.sha256(design.gains.tobytes()).hexdigest()
+    if key not in _BANKS:
+        _BANKS[key] = virtual_actuator_bank(design)
+    return _BANKS[key]
+
+
+def ftc_rows(design: Design, trajectory: Trajectory, rows: Sequence[Mapping[str, Any]], *,
+             params: Sequence[RobotParams], faults: Sequence[Sequence[WheelFault]], initial_states: np.ndarray,
+             noise_std: np.ndarray, seeds: np.ndarray, duration: float, rate: float, nominal_noise_std: np.ndarray,
+             false_alarm_rate: float, model_uncertainty: float, threshold_m: float) -> list[dict[str, Any]]:
+    """The ``ftc_*`` and ``det_*`` columns of each run of a group (one rate, one trajectory).
+
+    The detector's noise model is the campaign's ``[noise] std`` times the run's level, so its
+    threshold follows the sensors of the run.
+    """
+    out = []
+    res_by_level: dict[float, Any] = {}
+    levels = [float(r["noise_level"]) for r in rows]
+    for level in sorted(set(levels)):
+        idx = [k for k, v in enumerate(levels) if v == level]
+        det = DetectorConfig(noise_std=tuple(np.asarray(nominal_noise_std) * level), false_alarm_rate=false_alarm_rate,
+                             model_uncertainty=model_uncertainty)
+        res_by_level[level] = (idx, simulate_ftc_batch(
+            design, bank_for(design), trajectory, faults=[faults[k] for k in idx], params=[params[k] for k in idx],
+            duration=duration, rate=rate, noise_std=noise_std[idx], seeds=seeds[idx], detector=det,
+            initial_states=initial_states[idx], metrics_after=np.zeros(len(idx))))
+    cols: list[dict[str, Any]] = [{} for _ in rows]
+    for idx, res in res_by_level.values():
+        for pos, k in enumerate(idx):
+            m, d = res.metrics, res.detection
+            cols[k] = {
+                "ftc_final_position_error_m": float(m["final_position_error_m"][pos]),
+                "ftc_time_in_saturation_s": float(m["time_in_saturation_s"][pos]),
+                "ftc_status": float(m["status"][pos]),
+                "ftc_success": bool(m["status"][pos] == 0 and m["final_position_error_m"][pos] < threshold_m),
+                "det_detected": bool(d["detected"][pos]), "det_time_s": float(d["detection_time_s"][pos]),
+                "det_wheel": int(d["wheel"][pos]), "det_kind": str(d["kind"][pos]),
+                "det_gamma": float(d["gamma"][pos]), "det_voltage_V": float(d["voltage_V"][pos]),
+                "det_switch_time_s": float(d["switch_time_s"][pos]), "det_va_class": str(d["va_class"][pos]),
+            }
+    return cols
+
+
+def summarize_ftc(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Success with and without FTC, false alarms and missed detections, delays, isolation."""
+    faulty = cols["fault_wheel"] >= 0
+    healthy = ~faulty
+    detected = cols["det_detected"].astype(bool)
+    with np.errstate(invalid="ignore"):  # inf - inf on the runs without fault or alarm
+        delay = cols["det_time_s"] - cols["fault_time_s"]
+    right_wheel = detected & faulty & (cols["det_wheel"] == cols["fault_wheel"])
+    mean = lambda x: float(np.mean(x)) if x.size else None  # noqa: E731
+    return {
+        "success_rate_nominal": mean(cols["success"]), "success_rate_ftc": mean(cols["ftc_success"]),
+        "faulty_runs": int(np.sum(faulty)),
+        "success_rate_faulty_nominal": mean(cols["success"][faulty]),
+        "success_rate_faulty_ftc": mean(cols["ftc_success"][faulty]),
+        "false_alarms": int(np.sum(detected & healthy)), "fault_free_runs": int(np.sum(healthy)),
+        "missed_detections": int(np.sum(~detected & faulty)),
+        "missed_detections_where_nominal_failed": int(np.sum(~detected & faulty & ~cols["success"].astype(bool))),
+        "isolated_correctly": int(np.sum(right_wheel)),
+        "detection_delay_s": ({f"p{p}": float(np.percentile(delay[detected & faulty], p)) for p in (50, 95)}
+                              if np.any(detected & faulty) else {}),
+        "by_kind": {str(k): {"runs": int(np.sum(faulty & (cols["fault_kind"] == k))),
+                             "nominal": mean(cols["success"][faulty & (cols["fault_kind"] == k)]),
+                             "ftc": mean(cols["ftc_success"][faulty & (cols["fault_kind"] == k)])}
+                    for k in np.unique(cols["fault_kind"][faulty])} if np.any(faulty) else {},
+    }
