@@ -332,3 +332,20 @@ def test_a_figure_that_cannot_be_drawn_is_one_error_and_writes_nothing(tmp_path)
     with pytest.raises(FigureError, match="figure 'big' could not be drawn.*too large"):
         save_figure(fig, tmp_path / "big")
     assert list(tmp_path.iterdir()) == [] and not plt.fignum_exists(fig.number)
+
+
+def test_a_figure_of_overflowing_data_is_a_figure_error(paper_run):
+    import dataclasses
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from omnilpv.errors import FigureError
+    from omnilpv.sim.plots import figure_errors
+
+    q = paper_run.q.copy()
+    q[:, 0] = np.linspace(0.0, 1.7e308, len(q))  # finite, but the tick spacing of its error overflows
+    open_before = set(plt.get_fignums())
+    with pytest.raises(FigureError, match=r"Fig. 4 \(errors\) could not be drawn"):
+        figure_errors(dataclasses.replace(paper_run, q=q))
+    assert set(plt.get_fignums()) == open_before

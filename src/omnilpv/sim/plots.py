@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -36,19 +37,47 @@ def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, lege
         ax.set_title(title)
 
 
+#: What matplotlib raises on data it cannot draw (limits of inf, an image too large, ticks of 1e308).
+_DRAWING_FAILURES = (ValueError, OverflowError, RuntimeError, ArithmeticError, np.linalg.LinAlgError)
+
+
+def _figure_error(what: str, exc: BaseException) -> FigureError:
+    return FigureError(f"{what} could not be drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+                       "the files written before it are complete")
+
+
 @contextmanager
 def _drawing(fig, what: str) -> Iterator[None]:  # type: ignore[no-untyped-def]
-    """matplotlib's failures on the data (limits of inf, an image too large, an overflow while
-    rendering) as one :class:`FigureError` naming the figure; the figure is closed either way."""
+    """matplotlib's failures while rendering as one :class:`FigureError` naming the figure;
+    the figure is closed either way."""
     try:
         yield
     except OmnilpvError:
         raise
-    except (ValueError, OverflowError, RuntimeError, np.linalg.LinAlgError) as exc:
-        raise FigureError(f"{what} could not be drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); "
-                          "the files written before it are complete") from None
+    except _DRAWING_FAILURES as exc:
+        raise _figure_error(what, exc) from None
     finally:
         _pyplot().close(fig)
+
+
+def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A figure function whose matplotlib failures (e.g. in ``tight_layout``) are a :class:`FigureError`;
+    the figures it opened are closed then."""
+    def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(fn)
+        def inner(*args: Any, **kwargs: Any) -> Any:
+            plt = _pyplot()
+            before = set(plt.get_fignums())
+            try:
+                return fn(*args, **kwargs)
+            except OmnilpvError:
+                raise
+            except _DRAWING_FAILURES as exc:
+                for number in set(plt.get_fignums()) - before:
+                    plt.close(number)
+                raise _figure_error(what, exc) from None
+        return inner
+    return wrap
 
 
 def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-untyped-def]
@@ -62,6 +91,7 @@ def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-un
     return written
 
 
+@_draws("Fig. 2 (polytopes)")
 def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[no-untyped-def]
     """Fig. 2: the unit circle of ``(sin theta, cos theta)``, the single polytope and the switching polygons."""
     plt = _pyplot()
@@ -80,6 +110,7 @@ def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[
     return fig
 
 
+@_draws("Fig. 3 (paths)")
 def figure_paths(result: Result):  # type: ignore[no-untyped-def]
     """Fig. 3: desired, reference-model and robot paths in the plane."""
     plt = _pyplot()
@@ -96,6 +127,7 @@ _ERROR_LABELS = ("e1 = x_r - x [m]", "e2 = vx_r - vx [m/s]", "e3 = y_r - y [m]",
                  "e4 = vy_r - vy [m/s]", "e5 = θ_r - θ [rad]", "e6 = ω_r - ω [rad/s]")
 
 
+@_draws("Fig. 4 (errors)")
 def figure_errors(result: Result):  # type: ignore[no-untyped-def]
     """Fig. 4: the six tracking errors."""
     plt = _pyplot()
@@ -112,6 +144,7 @@ def figure_errors(result: Result):  # type: ignore[no-untyped-def]
     return fig
 
 
+@_draws("Fig. 5 (inputs)")
 def figure_inputs(result: Result, u_max: float):  # type: ignore[no-untyped-def]
     """Fig. 5: the four motor voltages with the saturation limits."""
     plt = _pyplot()

@@ -24,6 +24,12 @@
     allow_saturating_feedforward = false
     allow_fast_rotation = false
 
+    [[faults]]                      # optional, one table per faulty wheel (omnilpv.robot.faults)
+    wheel = 0                       # 0..3
+    kind = "lost"                   # effectiveness (with gamma in [-1, 1]) | lost | stuck (with voltage) | reversed
+    time = 8.0                      # onset [s], inside the run
+    ramp = 0.0                      # [s] from healthy to faulty; 0: abrupt
+
 Unknown keys anywhere are refused with the list of allowed ones.
 """
 
@@ -42,6 +48,7 @@ from ..errors import ConfigError
 from ..io import read_toml
 from ..lpv.regions import CirclePartition
 from ..robot.feasibility import TrajectoryCheck, check_trajectory
+from ..robot.faults import check_faults, faults_from_tables
 from ..robot.params import RobotParams
 from ..robot.trajectory import (
     Circle,
@@ -72,7 +79,7 @@ LIMITS: dict[str, tuple[float, bool, float, str]] = {
 #: Most heading sectors of a partition (each sector is its own set of LMIs).
 MAX_SECTORS = 64
 
-_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks"}
+_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
                 "omega_spread"}
 _SIM_KEYS = {"duration", "rate", "substeps", "initial_state"}
@@ -144,6 +151,18 @@ def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
                           f"controller samples, got {duration:g} s * {rate:g} Hz = {duration * rate:g}")
 
 
+#: Largest magnitudes of an initial state (x, vx, y, vy, theta, omega) [m, m/s, m, m/s, rad, rad/s].
+_STATE_LIMITS = (1e6, 1e3, 1e6, 1e3, 1e6, 1e4)
+
+
+def _initial_state(what: str, value: Any) -> tuple[float, ...]:
+    q = state_vector(what, value)
+    if np.any(np.abs(q) > _STATE_LIMITS):
+        limits = ", ".join(f"{v:g}" for v in _STATE_LIMITS)
+        raise ConfigError(f"{what} must be within +-({limits}) (m, m/s, m, m/s, rad, rad/s), got {value!r}")
+    return tuple(float(v) for v in q)
+
+
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
     sections = {"duration": "simulation", "rate": "simulation"}
     check_fields(kw, lambda key: f"{source}: [{sections.get(key, 'design')}] {key}")
@@ -189,6 +208,7 @@ class Experiment:
     allow_saturating_feedforward: bool = False
     allow_fast_rotation: bool = False
     source: str = "experiment"
+    faults: tuple[Any, ...] = ()
 
     def __post_init__(self) -> None:
         # an Experiment built in Python (or by the CLI, which names its options first) is checked too
@@ -198,8 +218,11 @@ class Experiment:
             raise ConfigError(f"{self.source}: trajectory must be an omnilpv Trajectory, "
                               f"got {type(self.trajectory).__name__}")
         check_fields({k: getattr(self, k) for k in LIMITS}, lambda key: f"{self.source}: {key}")
+        object.__setattr__(self, "initial_state", _initial_state(f"{self.source}: initial_state", self.initial_state))
         if not isinstance(self.partition, CirclePartition):
             object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
+        object.__setattr__(self, "faults", check_faults(self.faults, duration=self.duration, u_max=self.params.u_max,
+                                                        source=f"{self.source}: [[faults]]"))
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Experiment":
@@ -232,9 +255,11 @@ class Experiment:
             if key in kw and not isinstance(kw[key], bool):
                 raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")
         if "initial_state" in kw:
-            kw["initial_state"] = tuple(state_vector(f"{source}: [simulation] initial_state", kw["initial_state"]))
+            kw["initial_state"] = _initial_state(f"{source}: [simulation] initial_state", kw["initial_state"])
         if "trajectory" in data:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
+        if "faults" in data:
+            kw["faults"] = faults_from_tables(data["faults"], source=f"{source}: [[faults]]")
         return cls(**kw)
 
     def check(self) -> TrajectoryCheck:
@@ -267,4 +292,4 @@ class Experiment:
 
         return simulate(design_obj, self.trajectory, duration=self.duration, rate=self.rate,
                         initial_state=np.array(self.initial_state), plant=self.params, substeps=self.substeps,
-                        engine=engine)  # type: ignore[arg-type]
+                        engine=engine, faults=self.faults)  # type: ignore[arg-type]
