@@ -146,3 +146,33 @@ def test_batch_faults_match_simulate(paper_design):
         np.testing.assert_allclose(batch.q[r], single.q, atol=1e-9)
     with pytest.raises(ConfigError, match="faults\\[0\\]"):
         omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0, faults=[WheelFault(0, time=3.0)])
+
+
+def test_experiment_faults_tables_reach_the_simulation(paper_design):
+    from omnilpv.studies.experiment import Experiment
+    exp = Experiment.from_dict({"simulation": {"duration": 2.0},
+                                "faults": [{"wheel": 0, "kind": "lost", "time": 1.0},
+                                           {"wheel": 2, "kind": "effectiveness", "gamma": 0.5, "time": 0.5,
+                                            "ramp": 0.5}]})
+    assert exp.faults == (WheelFault(0, "lost", time=1.0), WheelFault(2, "effectiveness", gamma=0.5, time=0.5,
+                                                                      ramp=0.5))
+    faulty = exp.run(paper_design)
+    direct = omnilpv.simulate(paper_design, duration=2.0, faults=list(exp.faults))
+    np.testing.assert_array_equal(faulty.q, direct.q)
+
+
+@pytest.mark.parametrize("table, field", [
+    ({"wheel": 4, "time": 1.0}, "wheel"), ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
+    ({"wheel": 0, "time": 30.0}, "time"), ({"wheel": 0, "kind": "stuck", "voltage": 13.0}, "voltage"),
+    ({"kind": "lost"}, "wheel"), ({"wheel": 0, "size": 1}, "size"),
+])
+def test_bad_faults_table_exits_2_with_one_line_naming_the_field(tmp_path, capsys, table, field):
+    import tomllib  # noqa: F401 - the file below is TOML
+    from omnilpv.cli.main import main
+    lines = ["[simulation]", "duration = 20.0", "", "[[faults]]"]
+    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in table.items()]
+    path = tmp_path / "exp.toml"
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["run", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "[[faults]]" in err[0] and field in err[0], err

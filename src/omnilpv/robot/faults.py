@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -41,7 +41,7 @@ from .params import RobotParams
 
 __all__ = ["FAULT_KINDS", "WheelFault", "check_faults", "fault_levels", "wheel_terms", "back_emf_constant",
            "drive_directions", "wheel_speeds", "effective_voltages", "faulty_robot_derivative", "kernel_faults",
-           "KERNEL_FAULT_COLUMNS", "N_WHEELS"]
+           "KERNEL_FAULT_COLUMNS", "N_WHEELS", "faults_from_tables"]
 
 N_WHEELS = 4
 FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed")
@@ -215,3 +215,33 @@ def kernel_faults(faults: Sequence[WheelFault], params: RobotParams) -> np.ndarr
     for f in faults:
         out[f.wheel, :5] = (f.time, f.ramp, f.gain, f.emf, f.offset)
     return out
+
+
+_TABLE_KEYS = ("wheel", "kind", "gamma", "voltage", "time", "ramp")
+
+
+def faults_from_tables(tables: Any, *, source: str = "[[faults]]") -> tuple[WheelFault, ...]:
+    """Faults from ``[[faults]]`` tables of an experiment file (keys as :class:`WheelFault`'s fields).
+
+    Errors name the table and the field: ``"exp.toml: [[faults]] 1: fault gamma ... got 1.5"``.
+    """
+    if isinstance(tables, Mapping):
+        tables = [tables]
+    if not isinstance(tables, list):
+        raise ConfigError(f"{source}: faults must be [[faults]] tables, got {type(tables).__name__}")
+    out = []
+    for k, table in enumerate(tables):
+        where = f"{source} {k}"
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"{where}: must be a table")
+        unknown = sorted(set(table) - set(_TABLE_KEYS))
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: "
+                              f"{', '.join(_TABLE_KEYS)}")
+        if "wheel" not in table:
+            raise ConfigError(f"{where}: wheel is required (0..3)")
+        try:
+            out.append(WheelFault(**dict(table)))
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+    return tuple(out)
