@@ -151,6 +151,18 @@ def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
                           f"controller samples, got {duration:g} s * {rate:g} Hz = {duration * rate:g}")
 
 
+#: Largest magnitudes of an initial state (x, vx, y, vy, theta, omega) [m, m/s, m, m/s, rad, rad/s].
+_STATE_LIMITS = (1e6, 1e3, 1e6, 1e3, 1e6, 1e4)
+
+
+def _initial_state(what: str, value: Any) -> tuple[float, ...]:
+    q = state_vector(what, value)
+    if np.any(np.abs(q) > _STATE_LIMITS):
+        limits = ", ".join(f"{v:g}" for v in _STATE_LIMITS)
+        raise ConfigError(f"{what} must be within +-({limits}) (m, m/s, m, m/s, rad, rad/s), got {value!r}")
+    return tuple(float(v) for v in q)
+
+
 def _check_design_section(kw: dict[str, Any], source: str) -> None:
     sections = {"duration": "simulation", "rate": "simulation"}
     check_fields(kw, lambda key: f"{source}: [{sections.get(key, 'design')}] {key}")
@@ -206,6 +218,7 @@ class Experiment:
             raise ConfigError(f"{self.source}: trajectory must be an omnilpv Trajectory, "
                               f"got {type(self.trajectory).__name__}")
         check_fields({k: getattr(self, k) for k in LIMITS}, lambda key: f"{self.source}: {key}")
+        object.__setattr__(self, "initial_state", _initial_state(f"{self.source}: initial_state", self.initial_state))
         if not isinstance(self.partition, CirclePartition):
             object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
         object.__setattr__(self, "faults", check_faults(self.faults, duration=self.duration, u_max=self.params.u_max,
@@ -242,7 +255,7 @@ class Experiment:
             if key in kw and not isinstance(kw[key], bool):
                 raise ConfigError(f"{source}: [checks] {key} must be true or false, got {kw[key]!r}")
         if "initial_state" in kw:
-            kw["initial_state"] = tuple(state_vector(f"{source}: [simulation] initial_state", kw["initial_state"]))
+            kw["initial_state"] = _initial_state(f"{source}: [simulation] initial_state", kw["initial_state"])
         if "trajectory" in data:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
         if "faults" in data:
