@@ -151,6 +151,8 @@ def test_robot_magnitudes_are_refused_by_name(tmp_path, capsys, robot, field):
     ('[trajectory]\nkind = "circle"\nclockwise = "no"\n', ["clockwise must be true or false"]),
     ('[trajectory]\nkind = "lemniscate"\na = 1e308\n', ["trajectory 'lemniscate': a"]),
     ("a = " + "[" * 3000 + "\n", ["nested too deeply"]),
+    ("[simulation]\ninitial_state = [1e308, 0, 0, 0, 0, 0]\n", ["[simulation] initial_state", "1e+06"]),
+    ('[design]\nsaturation = "avoid"\nerror_box = [1e308, 0, 1, 0, 0.5, 0]\n', ["[design] error_box"]),
 ])
 def test_config_fields_are_refused_by_their_names(tmp_path, capsys, table, needles):
     config = tmp_path / "c.toml"

@@ -155,6 +155,10 @@ def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
 _STATE_LIMITS = (1e6, 1e3, 1e6, 1e3, 1e6, 1e4)
 
 
+#: Largest half-widths of the error box of a saturation-aware design (a heading error beyond pi is every heading).
+_ERROR_BOX_LIMITS = (1e3, 1e3, 1e3, 1e3, math.pi, 1e3)
+
+
 def _initial_state(what: str, value: Any) -> tuple[float, ...]:
     q = state_vector(what, value)
     if np.any(np.abs(q) > _STATE_LIMITS):
@@ -176,10 +180,11 @@ def _check_design_section(kw: dict[str, Any], source: str) -> None:
     if "error_box" in kw:
         box = kw["error_box"]
         if (not isinstance(box, (list, tuple)) or len(box) != 6
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
-                           for v in box) or not any(v > 0 for v in box)):
-            raise ConfigError(f"{source}: [design] error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega "
-                              f"in m, m/s, rad, rad/s), not all zero, got {box!r}")
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                           and 0 <= v <= hi for v, hi in zip(box, _ERROR_BOX_LIMITS)) or not any(v > 0 for v in box)):
+            limits = ", ".join(f"{v:g}" for v in _ERROR_BOX_LIMITS)
+            raise ConfigError(f"{source}: [design] error_box must be 6 numbers in [0, ({limits})] (x, vx, y, vy, "
+                              f"theta, omega in m, m/s, m, m/s, rad, rad/s), not all zero, got {box!r}")
         kw["error_box"] = tuple(float(v) for v in box)
     if "substeps" in kw:
         v = kw["substeps"]
