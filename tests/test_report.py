@@ -317,6 +317,11 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     fig.savefig(tmp_path / "check.png")
     fig.savefig(tmp_path / "check.svg")
     plt.close(fig)
+    (tmp_path / "robot_identified.toml").write_text("Kt = 0.026\n")
+    # an excitation log: a path with voltages but no reference, so not the paper's Figs. 3 and 5
+    s = np.linspace(0, 2, 201)
+    log = np.column_stack([s, np.sin(s), np.cos(s), 0.1 * s, *(np.full_like(s, v) for v in (1.0, -1.0, 2.0, -2.0))])
+    np.savetxt(tmp_path / "excitation_log.csv", log, delimiter=",", header="t,x,y,theta,u0,u1,u2,u3", comments="")
     (tmp_path / "evil.svg").write_text('<svg xmlns="http://www.w3.org/2000/svg"><script>alert(1)</script></svg>')
     path = write_report(tmp_path)
     html = path.read_text(encoding="utf-8")
@@ -329,6 +334,11 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     step = next(tr for tr in series_fig["data"] if tr["name"] == "fault")
     assert len(step["x"]) <= 2000 and max(step["y"]) == 3.0 and min(step["y"]) == 0.0
     assert "check.svg (also check.png)" in html
+    assert "Text (robot_identified.toml)" in html and "Kt = 0.026" in html
+    titles = [f["layout"]["title"]["text"] for f in _figures(html)]
+    assert "Path of the robot" in titles and "Motor voltages" in titles and not any("Fig." in t for t in titles)
+    (anim,) = _animations(html)
+    assert anim["t"][-1] == 2.0 and "xr" not in anim  # no reference: the robot alone
     assert "alert(1)" not in html and "<script>alert" not in html  # an SVG with a script is never inlined
     assert not URL.search(html)
 

@@ -37,6 +37,7 @@ REPORT_NAME = "report.html"
 _MAX_TABLE_ROWS = 200
 _MAX_SVG_BYTES = 2_000_000       # larger SVGs are embedded as their PNG
 _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
+_MAX_TEXT_BYTES = 200_000  # Markdown, TOML and text files shown as text up to this size
 _MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
 
 # What each certificate margin is and the sign it must have (omnilpv.lpv.certificate).
@@ -504,15 +505,18 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
             page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
     for entry in contents.of("table"):
         page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
-    for entry in contents.of("markdown"):
-        if entry.rel.rsplit(".", 1)[0] in csv_stems:
+    for entry in contents.of("markdown", "text"):
+        if entry.size > _MAX_TEXT_BYTES:
+            continue
+        if entry.kind == "markdown" and entry.rel.rsplit(".", 1)[0] in csv_stems:
             page_.shown.setdefault(entry.rel, "the table of the CSV of the same name")
             continue
         try:
             text = entry.path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError):
             continue
-        page_.add(f"text-{len(page_.sections)}", f"Notes ({entry.rel})", f"<pre>{esc(text)}</pre>", [entry])
+        kind = "Notes" if entry.kind == "markdown" else "Text"
+        page_.add(f"text-{len(page_.sections)}", f"{kind} ({entry.rel})", f"<pre>{esc(text)}</pre>", [entry])
     _figures_section(page_, contents)
     for entry in provenance:
         page_.add(f"provenance-{len(page_.sections)}", f"Provenance ({entry.rel})", dict_table(entry.data), [entry])

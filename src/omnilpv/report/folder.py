@@ -97,8 +97,8 @@ def _classify(path: Path, rel: str, size: int, campaign: bool) -> Entry:
         if header and header[0].strip().lower() in TIME_COLUMNS:
             return Entry(path, rel, "timeseries", size, header)
         return Entry(path, rel, "table", size, header)
-    if suffix == ".md":
-        return Entry(path, rel, "markdown", size)
+    if suffix in (".md", ".txt", ".toml"):
+        return Entry(path, rel, "markdown" if suffix == ".md" else "text", size)
     if suffix == ".parquet" and campaign and rel.startswith("runs/"):
         return Entry(path, rel, "campaign_runs", size)
     return Entry(path, rel, "other", size)

@@ -61,7 +61,9 @@ def figure_paths(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
     data.append(_line(cols["x"], cols["y"], "robot", _ROBOT, width=1.3, keep=minmax_indices(cols["x"], cols["y"])))
     data.append({"type": "scatter", "mode": "markers", "x": compact(cols["x"][:1]), "y": compact(cols["y"][:1]),
                  "name": "start", "marker": {"color": _ROBOT, "size": 8}})
-    layout = {"title": {"text": "Fig. 3: tracking of the desired trajectory"}, "height": 560,
+    # the paper's figure numbers only where the figure is the paper's: a tracking run
+    title = "Fig. 3: tracking of the desired trajectory" if len(data) > 2 else "Path of the robot"
+    layout = {"title": {"text": title}, "height": 560,
               "xaxis": _axis("x [m]"), "yaxis": _axis("y [m]", scaleanchor="x", scaleratio=1),
               "margin": {"l": 70, "r": 20, "t": 60, "b": 50}, "hovermode": "closest"}
     return {"data": data, "layout": layout}
@@ -91,7 +93,8 @@ def figure_inputs(cols: Mapping[str, np.ndarray], u_max: float | None) -> dict[s
     wheels = [j for j in range(4) if f"u{j}" in cols]
     if not wheels:
         return None
-    title = "Fig. 5: control inputs" + (f" (saturation at ±{u_max:g} V)" if u_max is not None else "")
+    title = ("Fig. 5: control inputs" if "xr" in cols else "Motor voltages") + (
+        f" (saturation at ±{u_max:g} V)" if u_max is not None else "")
     layout = _grid_layout(title, len(wheels), 1, 170 * len(wheels) + 110)
     data, shapes = [], []
     t = cols["t"]
