@@ -42,15 +42,29 @@ def all_kinds(tmp_path):
     }
 
 
+def central(f, t, h):
+    return (f(t + h) - f(t - h)) / (2 * h)
+
+
 def test_derivatives_are_consistent_for_every_kind(tmp_path):
-    h = 1e-5
+    """Central differences against the analytic rates, to their own truncation error.
+
+    D(h) - f' = c h^2 + O(h^4) where f is C^3 (and c h / 4 where f'' jumps, at a spline knot),
+    so |D(h) - f'| <= |D(2h) - D(h)| (Richardson: exactly c h^2 / 3 of it when smooth, all of
+    it when the error is first order), plus the rounding of the differences, 8 eps |f| / h.
+    """
+    # The CSV splines have knots every 0.1 s, where a tangent heading's angular acceleration jumps:
+    # t midway between them, 0.05 s from any, with h = 1e-3 (truncation well above rounding).
+    h, eps = 1e-3, np.finfo(float).eps
     for name, traj in all_kinds(tmp_path).items():
-        t = np.linspace(0.3, 17.7, 137) + 0.0123  # off the spline knots, where third derivatives jump
+        t = np.arange(0.35, 17.7, 0.1)
         p, dp, ddp = traj.evaluate(t)
-        pp, dpp, _ = traj.evaluate(t + h)
-        pm, dpm, _ = traj.evaluate(t - h)
-        np.testing.assert_allclose((pp - pm) / (2 * h), dp, atol=2e-5, err_msg=name)
-        np.testing.assert_allclose((dpp - dpm) / (2 * h), ddp, atol=2e-3, err_msg=name)
+        for k, (value, rate) in enumerate(((lambda x: traj.evaluate(x)[0], dp), (lambda x: traj.evaluate(x)[1], ddp))):
+            d1, d2 = central(value, t, h), central(value, t, 2 * h)
+            tol = 1.5 * np.abs(d2 - d1) + 8 * eps * (np.abs(value(t)) + 1) / h
+            assert np.all(np.abs(d1 - rate) <= tol), (name, k, np.max(np.abs(d1 - rate) / tol))
+            # and the check has teeth: a rate off by 1e-6 of its scale would be seen
+            assert np.mean(np.abs(d1 - rate - 1e-6 * (np.abs(rate) + 1)) > tol) > 0.75, (name, k)
 
 
 @pytest.fixture(scope="module")
