@@ -351,3 +351,35 @@ def test_a_figure_of_overflowing_data_is_a_figure_error(paper_run):
     with pytest.raises(FigureError, match=r"Fig. 4 \(errors\) could not be drawn"):
         figure_errors(dataclasses.replace(paper_run, q=q))
     assert set(plt.get_fignums()) == open_before
+
+
+def test_an_interrupted_figure_is_closed(paper_run, monkeypatch):
+    import matplotlib.figure
+    import matplotlib.pyplot as plt
+
+    from omnilpv.sim.plots import figure_errors
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "tight_layout", interrupted)
+    open_before = set(plt.get_fignums())
+    with pytest.raises(KeyboardInterrupt):
+        figure_errors(paper_run)
+    assert set(plt.get_fignums()) == open_before  # a leak here once gave "More than 20 figures" warnings
+
+
+def test_a_warning_raised_from_several_places_is_printed_once(tmp_path, capsys, monkeypatch):
+    import warnings
+
+    import omnilpv.cli.commands.design as design_command
+
+    def warns(args, ui):
+        warnings.warn("More than 20 figures have been opened.", RuntimeWarning)
+        warnings.warn("More than 20 figures have been opened.", RuntimeWarning)  # another line, same text
+        warnings.warn("a second, different\nwarning", UserWarning)
+
+    monkeypatch.setattr(design_command, "run", warns)
+    rc, err, _ = cli(capsys, ["design", "--out", tmp_path / "g.json"])
+    assert rc == 0 and err == ["omnilpv: warning: More than 20 figures have been opened.",
+                               "omnilpv: warning: a second, different warning"]

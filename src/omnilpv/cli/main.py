@@ -127,9 +127,19 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def _show_warning(message: Any, category: Any, filename: str, lineno: int, file: Any = None,
-                  line: Any = None) -> None:
-    print(f"omnilpv: warning: {_one_line(Exception(str(message)))}", file=sys.stderr)
+class _WarningsOnce:
+    """``warnings.showwarning`` for one command: each warning on one line, and a text once only
+    (the "default" filter repeats a message raised from several places, as matplotlib's are)."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+
+    def __call__(self, message: Any, category: Any, filename: str, lineno: int, file: Any = None,
+                 line: Any = None) -> None:
+        text = _one_line(Exception(str(message)))
+        if text not in self.seen:
+            self.seen.add(text)
+            print(f"omnilpv: warning: {text}", file=sys.stderr)
 
 
 def _os_error(exc: OSError) -> str:
@@ -180,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ui = UI(bars=args.progress or sys.stderr.isatty())
         with warnings.catch_warnings():
             warnings.simplefilter("default")
-            warnings.showwarning = _show_warning
+            warnings.showwarning = _WarningsOnce()
             with sigterm_unwinds(force=True):
                 report.check_report_target(args)
                 args.run_command(args, ui)

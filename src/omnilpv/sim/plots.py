@@ -70,12 +70,12 @@ def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
             before = set(plt.get_fignums())
             try:
                 return fn(*args, **kwargs)
-            except OmnilpvError:
-                raise
-            except _DRAWING_FAILURES as exc:
+            except BaseException as exc:  # Ctrl-C included: no half-made figure stays open
                 for number in set(plt.get_fignums()) - before:
                     plt.close(number)
-                raise _figure_error(what, exc) from None
+                if isinstance(exc, _DRAWING_FAILURES) and not isinstance(exc, OmnilpvError):
+                    raise _figure_error(what, exc) from None
+                raise
         return inner
     return wrap
 
