@@ -31,7 +31,7 @@ EPS = np.finfo(float).eps
 
 # --- the circle's feedforward in closed form ----------------------------------------------------------
 
-def circle_feedforward_by_hand(co, rho, w, delta):
+def circle_feedforward_by_hand(co, rho, w, delta, signs=(0.0, 1.0, 1.0)):
     """u^r on the paper's circle, robot on the path at phase theta, desired rates at phase theta + delta.
 
     Projected on the robot's front f = (c, s) and normal n = (-s, c), the accelerations of
@@ -47,12 +47,14 @@ def circle_feedforward_by_hand(co, rho, w, delta):
     beta = desired acceleration - (model at the desired velocities, u = 0), and the least-norm
     u with b (u3 - u1) = beta_f, b (u0 - u2) = beta_n, b3 sum u = beta_w is
     u = (beta_n / 2b + beta_w / 4b3, -beta_f / 2b + ..., -beta_n / 2b + ..., beta_f / 2b + ...).
+    ``signs``: the Coulomb signs (front, normal, angular) of the robot's own velocities.
     """
+    s_f, s_n, s_w = signs
     vf, vn = -rho * w * math.sin(delta), rho * w * math.cos(delta)
     af, an = -rho * w**2 * math.cos(delta), -rho * w**2 * math.sin(delta)
-    beta_f = af - (co.A11 * vf - w * vn)
-    beta_n = an - (co.A22 * vn + w * vf + co.K22)
-    beta_w = -(co.A33 * w + co.K33)
+    beta_f = af - (co.A11 * vf - w * vn + co.K11 * s_f)
+    beta_n = an - (co.A22 * vn + w * vf + co.K22 * s_n)
+    beta_w = -(co.A33 * w + co.K33 * s_w)
     common = beta_w / (4 * co.b3)
     return np.array([beta_n / (2 * co.b) + common, -beta_f / (2 * co.b) + common,
                      -beta_n / (2 * co.b) + common, beta_f / (2 * co.b) + common])

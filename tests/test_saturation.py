@@ -7,7 +7,6 @@ import pytest
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError
-from omnilpv.robot.feasibility import check_trajectory
 from omnilpv.control.saturation import no_saturation_level, saturation_design, voltage_budget
 
 
@@ -22,10 +21,16 @@ def allow(allow_design):
 
 
 def test_voltage_budget_is_what_the_feedforward_leaves(paper_params):
+    """On the paper's circle the feedforward is constant, solved by hand (test_oracles); the budget is
+    u_max less its worst |u^r_j| over the Coulomb signs of the robot's front and normal velocities."""
+    from test_oracles import circle_feedforward_by_hand
+
+    co = paper_params.coefficients()
     circle = omnilpv.Circle()
-    on_path = check_trajectory(circle, paper_params, duration=20.0)
+    worst = np.max([np.abs(circle_feedforward_by_hand(co, 2.0, 2 * np.pi / 20.0, 0.0, (s_f, s_n, 1.0)))
+                    for s_f in (-1.0, 1.0) for s_n in (-1.0, 1.0)], axis=0)
     budget = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1e-9, omega_spread=1e-9)
-    np.testing.assert_allclose(budget, on_path.headroom_V, atol=0.05)
+    np.testing.assert_allclose(budget, co.u_max - worst, rtol=0, atol=1e-7)
     wider = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1.0, omega_spread=1.0)
     assert np.all(wider <= budget + 1e-9) and np.all(wider > 0)
 
