@@ -344,3 +344,52 @@ def test_designfile_without_checker_is_refused(robust, tmp_path, monkeypatch):
     monkeypatch.delitem(design_module.SECTION_CERTIFIERS, "uncertainty")
     with pytest.raises(DesignFileError, match="no checker"):
         omnilpv.Design.load(path)
+
+
+# -- the sampled-data loop -----------------------------------------------------------------------------
+
+
+def test_zoh_of_a_scalar_loop_and_its_exact_minimum_rate():
+    """x' = a x + b u, u = k x_k: Phi = e^(a h) + (e^(a h) - 1) b k / a; with a = -1, b k = -10,
+    |Phi| < 1 exactly for h < ln(11/9): the minimum rate is 1 / ln(11/9) = 4.983 Hz."""
+    from omnilpv.lpv.sampled import certified_min_rate, proven_contraction, zoh_closed_loops
+    A, BK, X = np.array([[[-1.0]]]), np.array([[[-10.0]]]), np.array([[1.0]])
+    for h in (1e-3, 0.05, 0.3):
+        phi = zoh_closed_loops(A, BK, h)[0, 0, 0]
+        assert phi == pytest.approx(np.exp(-h) + (np.exp(-h) - 1.0) * 10.0, rel=1e-13)
+    exact = certified_min_rate(A, BK, X, exact=True, rtol=1e-6)
+    assert exact == pytest.approx(1.0 / np.log(11.0 / 9.0), rel=1e-5)
+    proven = certified_min_rate(A, BK, X, rtol=1e-6)
+    assert proven >= exact  # a bound: never below the exact limit
+    assert proven_contraction(A, BK, X, 1.0 / (1.01 * proven)) < 1.0
+
+
+def test_proven_contraction_bounds_every_discretisation_inside_the_polytope(rng):
+    """The bound from the vertices holds for exact discretisations of interior plants (a 2-state polytope)."""
+    from omnilpv.lpv.sampled import p_norms, proven_contraction, zoh_closed_loops
+    system = _mass_spring()
+    sol = synthesize_robust(system, LMIRegion.halfplane(0.5), objective="min_gain")
+    closed = vertex_closed_loops(system.regions[0], sol.gains[0]).reshape(-1, 2, 2)
+    open_loop = np.broadcast_to(system.regions[0].A[:, None, None] + system.regions[0].dA[None, None],
+                                (1, 1, 4, 2, 2)).reshape(-1, 2, 2)
+    K = sol.gains[0][0]
+    for h in (0.01, 0.05):
+        bound = proven_contraction(open_loop, closed - open_loop, sol.X, h)
+        c, b = rng.uniform(0.2, 0.6, 300), rng.uniform(0.5, 1.5, 300)
+        A = np.zeros((300, 2, 2))
+        A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = 1.0, -1.0, -c
+        BK = np.zeros((300, 2, 2))
+        BK[:, 1, :] = b[:, None] * K[0]
+        assert np.max(p_norms(zoh_closed_loops(A, BK, h), sol.X)) <= bound + 1e-12
+
+
+def test_robust_design_proves_its_sampled_loop_and_raises_min_rate(robust):
+    from omnilpv.control.robust import sampled_data
+    sd = robust.extra["uncertainty"]["certificate"]["sampled_data"]
+    assert sd["proven"] and sd["proven_contraction"] < 1.0 <= sd["rate_hz"] / sd["proven_min_rate_hz"] * 1.0
+    assert sd["vertex_min_rate_hz"] <= sd["proven_min_rate_hz"]
+    assert robust.min_rate_hz >= sd["proven_min_rate_hz"]
+    below = sampled_data(robust, 0.9 * sd["proven_min_rate_hz"])
+    assert below.proven_contraction >= 1.0  # below its minimum rate the proof fails, as documented
+    with pytest.raises(ConfigError, match="too low"):
+        omnilpv.simulate(robust, duration=1.0, rate=0.9 * sd["proven_min_rate_hz"])

@@ -148,9 +148,15 @@ class Design:
         The sampled loop holds each input for ``dt``; with ``dt |lambda| <= 1`` the hold's
         lag stays small against the fastest closed-loop mode. (On the paper's design the
         loop still converges at 80 Hz and breaks down near 50 Hz, ``dt |lambda| = 2.5``.)
+        A robust design (``uncertainty=``) takes the larger of this and the rate below which
+        its sampled-data proof fails (``extra["uncertainty"]["certificate"]["sampled_data"]``).
         """
         fastest = self.certificate.max_sampled_abs_eig
-        return float(fastest) if np.isfinite(fastest) else 0.0
+        rule = float(fastest) if np.isfinite(fastest) else 0.0
+        # a robust design carries a proof of its sampled loop (omnilpv.lpv.sampled): below that rate it fails
+        proven = self.extra.get("uncertainty", {}).get("certificate", {}).get("sampled_data", {}).get(
+            "proven_min_rate_hz")
+        return max(rule, float(proven)) if proven is not None else rule
 
     @property
     def spec(self) -> dict[str, Any]:

@@ -55,6 +55,7 @@ from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
 from ..errors import InfeasibleDesignError, SolverError
 from ..lpv.robust import certify_robust, synthesize_invariant_set, vertex_closed_loops
+from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
 from ..robot.errormodel import (
     UNCERTAIN_COEFFICIENTS,
     ParameterUncertainty,
@@ -72,7 +73,7 @@ from ..validate import number
 
 __all__ = ["ENTRY_FACTOR", "N_ROBOTS", "mismatch_directions", "mismatch_bound", "mismatch_use", "feedforward_samples",
            "attraction_level", "invariant_promise", "promise_text", "robust_invariant_design", "certify_uncertainty",
-           "sample_robot_coefficients", "frozen_robot_samples"]
+           "sample_robot_coefficients", "frozen_robot_samples", "sampled_data"]
 
 #: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
 ENTRY_FACTOR = 1.25
@@ -367,8 +368,8 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     region = LMIRegion.halfplane(design.sigma)
     system = uncertain_system(co, design.box, design.partition, uncertainty)
     vertex = certify_robust(system, region, design.X, list(design.gains))
-    closed = np.concatenate([vertex_closed_loops(reg, K).reshape(-1, 6, 6)
-                             for reg, K in zip(system.regions, design.gains)])
+    open_loop, feedback = _vertex_stacks(system, design.gains)
+    closed = open_loop + feedback
     gamma = attraction_level(closed, design.X, alpha, Q)
     robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=int(info.get("seed", 0)))
     frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box,
@@ -393,8 +394,32 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
         raise CertificateError(
             f"robust design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not follow from the "
             f"recomputed attraction level {gamma:.4g} (alpha {alpha:g})")
+    sampled_loop = sampled_data_certificate(open_loop, feedback, design.X, 1000.0)
     return {"vertex": vertex.to_dict(), "attraction_level": gamma, "mismatch_use": w_use,
+            "sampled_data": sampled_loop.to_dict(),
             "input_use": fresh["input_use"], "spread_use": fresh["spread_use"], "n_robots": int(len(robots)),
             "n_frozen_samples": sampled.n_samples, "max_sampled_real_part": sampled.max_sampled_real_part,
             "sampled_attraction_level": gamma_sampled, "max_sampled_abs_eig": sampled.max_sampled_abs_eig,
             "passed": True}
+
+
+def _vertex_stacks(system: Any, gains: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop ``A_i + dA_u`` and feedback ``T_u B_w K_i`` of every vertex, as stacks ``(S, 6, 6)``."""
+    open_loop, feedback = [], []
+    for reg, K in zip(system.regions, gains):
+        closed = vertex_closed_loops(reg, K)
+        A = np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], closed.shape)
+        open_loop.append(A.reshape(-1, 6, 6))
+        feedback.append((closed - A).reshape(-1, 6, 6))
+    return np.concatenate(open_loop), np.concatenate(feedback)
+
+
+def sampled_data(design: Any, rate_hz: float) -> SampledDataCertificate:
+    """The sampled-data loop of any design at ``rate_hz`` (:mod:`omnilpv.lpv.sampled`): the proven
+    contraction of ``V = e^T X^-1 e`` per sample over its whole polytope (with the uncertainty box
+    of a robust design), the exact vertex discretisations, and both minimum rates."""
+    widths = design.extra["uncertainty"]["widths"] if "uncertainty" in design.extra else {}
+    system = uncertain_system(design.coefficients, design.box, design.partition,
+                              ParameterUncertainty(design.params, widths))
+    open_loop, feedback = _vertex_stacks(system, design.gains)
+    return sampled_data_certificate(open_loop, feedback, design.X, rate_hz)

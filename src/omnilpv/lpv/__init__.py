@@ -7,6 +7,17 @@ from .certificate import Certificate, FrozenSamples, certify
 from .lmiregion import LMIRegion
 from .polytope import Box, ConvexPolygon
 from .regions import CirclePartition, Sector, circle_point
+from .robust import (
+    RobustCertificate,
+    RobustFeedback,
+    UncertainRegion,
+    UncertainSwitchingSystem,
+    certify_robust,
+    robust_max_sigma,
+    synthesize_invariant_set,
+    synthesize_robust,
+)
+from .sampled import SampledDataCertificate, certified_min_rate, sampled_data_certificate, zoh_closed_loops
 from .symmetry import RegionSymmetry, find_region_symmetry
 from .synthesis import DecayRateFamily, PolytopicRegion, StateFeedback, SwitchingPolytopicSystem, synthesize
 
@@ -14,4 +25,7 @@ __all__ = [
     "Box", "ConvexPolygon", "CirclePartition", "Sector", "circle_point", "LMIRegion",
     "PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
     "Certificate", "FrozenSamples", "certify", "RegionSymmetry", "find_region_symmetry",
+    "UncertainRegion", "UncertainSwitchingSystem", "RobustFeedback", "RobustCertificate", "synthesize_robust",
+    "synthesize_invariant_set", "robust_max_sigma", "certify_robust",
+    "SampledDataCertificate", "sampled_data_certificate", "certified_min_rate", "zoh_closed_loops",
 ]

@@ -1,0 +1,184 @@
+"""The sampled-data loop: zero-order-hold discretisation of polytopic closed loops and its certificate.
+
+A controller that samples ``x_k`` and holds ``u = K x_k`` for ``h`` seconds, on a plant
+``x' = A x + B u`` whose parameters are frozen over the sample, gives
+
+    ``x_(k+1) = Phi x_k``,  ``Phi = e^(A h) + Lambda B K = I + Lambda (A + B K)``,
+    ``Lambda = int_0^h e^(A s) ds = sum_(k>=1) h^k / k! A^(k-1)``
+
+(``e^(A h) = I + Lambda A``). With ``P = X^-1`` and the induced norm
+``||M||_P = ||X^-1/2 M X^1/2||_2``, a contraction ``||Phi||_P <= rho < 1`` at every sample
+makes ``V = x^T P x`` fall by ``rho^2`` per sample whatever the parameters do between
+samples (one common quadratic function). Two checks:
+
+* :func:`zoh_contraction` (evidence): the exact ``Phi`` at the vertices (and at any samples):
+  ``Phi`` is not affine in the parameters, so the vertices alone do not prove the interior.
+* :func:`proven_contraction` (proof): ``Phi = (I + h A_cl) + (Lambda - h I) A_cl`` with
+  ``||Lambda - h I||_P <= (e^(h a) - 1 - h a) / a``, ``a = max ||A||_P``, ``c = max ||A_cl||_P``.
+  ``||I + h A_cl||_P`` and ``||A||_P`` are convex in a matrix that is multi-affine in the
+  parameters, so their maxima over the polytope sit at its vertices; hence
+  ``||Phi||_P <= max_v ||I + h A_cl,v||_P + c (e^(h a) - 1 - h a) / a`` everywhere.
+
+:func:`certified_min_rate` bisects the rate at which the bound reaches a target contraction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError
+
+__all__ = ["expm_stack", "zoh_closed_loops", "p_norms", "zoh_contraction", "proven_contraction", "certified_min_rate",
+           "SampledDataCertificate", "sampled_data_certificate"]
+
+
+def _stack(name: str, M: np.ndarray, n: int | None = None) -> np.ndarray:
+    M = np.asarray(M, dtype=float)
+    if M.ndim == 2:
+        M = M[None]
+    if M.ndim != 3 or M.shape[1] != M.shape[2] or (n is not None and M.shape[1] != n) or not np.all(np.isfinite(M)):
+        raise ConfigError(f"{name} must be a finite stack of square matrices (S, n, n), got shape {M.shape}")
+    return M
+
+
+def expm_stack(M: np.ndarray) -> np.ndarray:
+    """``e^M`` for a stack ``(S, n, n)`` by scaling and squaring with a degree-16 Taylor polynomial.
+
+    After scaling, ``||M / 2^s||_1 <= 1/2`` and the truncation error is below
+    ``0.5^17 / 17! < 3e-20`` relative: at rounding level. Vectorised over the stack (SciPy's
+    ``expm`` handles stacks one matrix at a time).
+    """
+    M = np.asarray(M, dtype=float)
+    norm = float(np.max(np.sum(np.abs(M), axis=-2))) if M.size else 0.0
+    squarings = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+    scaled = M / 2.0**squarings
+    eye = np.broadcast_to(np.eye(M.shape[-1]), M.shape)
+    out, term = eye.copy(), eye.copy()
+    for k in range(1, 17):
+        term = term @ scaled / k
+        out = out + term
+    for _ in range(squarings):
+        out = out @ out
+    return out
+
+
+def zoh_closed_loops(A: np.ndarray, BK: np.ndarray, h: float) -> np.ndarray:
+    """``Phi = e^(A h) + int_0^h e^(A s) ds B K`` for stacks ``A``, ``BK`` of shape ``(S, n, n)``.
+
+    One matrix exponential of ``[[A, B K], [0, 0]] h`` per plant (Van Loan): its top blocks are
+    ``e^(A h)`` and ``Lambda B K``.
+    """
+    A = _stack("A", A)
+    BK = _stack("BK", BK, A.shape[1])
+    if not (math.isfinite(h) and h > 0):
+        raise ConfigError(f"zoh_closed_loops: the sample period h must be a finite number > 0, got {h!r}")
+    n = A.shape[1]
+    F = np.zeros((A.shape[0], 2 * n, 2 * n))
+    F[:, :n, :n], F[:, :n, n:] = A, BK
+    E = expm_stack(F * h)
+    return E[:, :n, :n] + E[:, :n, n:]
+
+
+def p_norms(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``||M||_P = ||L^-1 M L||_2`` with ``X = L L^T`` (``P = X^-1``), for a stack ``(S, n, n)``."""
+    L = np.linalg.cholesky(0.5 * (X + X.T))
+    L_inv = np.linalg.inv(L)
+    return np.linalg.norm(L_inv @ _stack("M", M, X.shape[0]) @ L, ord=2, axis=(1, 2))
+
+
+def zoh_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -> float:
+    """Largest ``||Phi||_P`` of the exact discretisations of the given closed loops (evidence, not proof)."""
+    return float(np.max(p_norms(zoh_closed_loops(A, BK, h), X)))
+
+
+def proven_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -> float:
+    """An upper bound of ``||Phi||_P`` on the whole polytope whose *vertices* are ``A + B K`` (module docstring)."""
+    A = _stack("A", A)
+    closed = A + _stack("BK", BK, A.shape[1])
+    a = float(np.max(p_norms(A, X)))
+    c = float(np.max(p_norms(closed, X)))
+    first = float(np.max(p_norms(np.eye(A.shape[1]) + h * closed, X)))
+    ha = h * a
+    remainder = (math.expm1(ha) - ha) / a if a > 0 else 0.0
+    return first + c * remainder
+
+
+def certified_min_rate(A: np.ndarray, BK: np.ndarray, X: np.ndarray, *, contraction: float = 1.0,
+                       exact: bool = False, upper_hz: float = 1e6, rtol: float = 1e-2) -> float:
+    """Lowest rate [Hz] at which the bound (or, with ``exact``, the vertex discretisations) gives
+    ``||Phi||_P < contraction``; ``inf`` when not even ``upper_hz`` does.
+
+    The first-order term ``||I + h A_cl||_P`` falls below one for small ``h`` exactly when
+    ``He(P A_cl) < 0``; the bound is then below ``contraction`` on an interval ``(0, h*)``, found by
+    bisection on ``log h`` to ``rtol`` (the bound grows with ``h`` once past its minimum; the search
+    starts from ``upper_hz``).
+    """
+    A = _stack("A", A)
+    BK = _stack("BK", BK, A.shape[1])
+    if exact:
+        def check(h: float) -> float:
+            return zoh_contraction(A, BK, X, h)
+    else:  # only the first-order term depends on h: the norms a and c once
+        closed = A + BK
+        a, c = float(np.max(p_norms(A, X))), float(np.max(p_norms(closed, X)))
+        L = np.linalg.cholesky(0.5 * (X + X.T))
+        scaled = np.linalg.inv(L) @ closed @ L
+
+        def check(h: float) -> float:
+            first = float(np.max(np.linalg.norm(np.eye(A.shape[1]) + h * scaled, ord=2, axis=(1, 2))))
+            return first + (c * (math.expm1(h * a) - h * a) / a if a > 0 else 0.0)
+    if check(1.0 / upper_hz) >= contraction:
+        return math.inf
+    lo, hi = math.log(1.0 / upper_hz), math.log(1.0)  # h from 1/upper_hz to 1 s
+    if check(math.exp(hi)) < contraction:
+        return 1.0
+    while hi - lo > rtol:
+        mid = 0.5 * (lo + hi)
+        if check(math.exp(mid)) < contraction:
+            lo = mid
+        else:
+            hi = mid
+    return 1.0 / math.exp(lo)
+
+
+@dataclass(frozen=True)
+class SampledDataCertificate:
+    """The sampled loop at ``rate_hz``: contractions of ``V = e^T X^-1 e`` per sample, and certified rates."""
+
+    rate_hz: float
+    proven_contraction: float
+    vertex_contraction: float
+    proven_min_rate_hz: float
+    vertex_min_rate_hz: float
+
+    @property
+    def proven(self) -> bool:
+        return bool(self.proven_contraction < 1.0)
+
+    @property
+    def discrete_decay_rate(self) -> float:
+        """``-ln(rho) rate`` [1/s]: the decay rate of ``sqrt(V)`` that the proof gives at this rate."""
+        return -math.log(self.proven_contraction) * self.rate_hz if self.proven else float("nan")
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out.update(proven=self.proven, discrete_decay_rate=self.discrete_decay_rate)
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+
+
+def sampled_data_certificate(A: np.ndarray, BK: np.ndarray, X: np.ndarray, rate_hz: float) -> SampledDataCertificate:
+    """Both checks at ``rate_hz`` and both minimum rates, for the vertex closed loops ``A + B K``."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ConfigError(f"sampled_data_certificate: rate_hz must be a finite number > 0, got {rate_hz!r}")
+    h = 1.0 / rate_hz
+    return SampledDataCertificate(
+        rate_hz=float(rate_hz),
+        proven_contraction=proven_contraction(A, BK, X, h),
+        vertex_contraction=zoh_contraction(A, BK, X, h),
+        proven_min_rate_hz=certified_min_rate(A, BK, X),
+        vertex_min_rate_hz=certified_min_rate(A, BK, X, exact=True),
+    )
