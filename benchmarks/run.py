@@ -22,7 +22,8 @@ from omnilpv.control.design import bryson_weights, certify_design
 from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, synthesize
 from omnilpv.lpv.certificate import _workers as certificate_workers
-from omnilpv.sim.simulate import _run_compiled, _run_numpy
+from omnilpv.sim.metrics import tracking_metrics, tracking_metrics_compiled
+from omnilpv.sim.simulate import _run_compiled, _run_numpy, desired_positions, desired_rates
 
 from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sys.path[0])
 
@@ -37,6 +38,21 @@ def median_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return statistics.median(times)
+
+
+def interleaved_medians(fns: dict, repeats: int) -> dict:
+    """Median time of each function, the functions called in turn ``repeats`` times.
+
+    The machine is shared: load comes and goes, and interleaving makes each ratio compare
+    two paths measured under the same load.
+    """
+    times: dict = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(v) for name, v in times.items()}
 
 
 def loop_inputs(design, duration: float, rate: float = 1000.0):
@@ -81,12 +97,98 @@ print(json.dumps({{"maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_max
     return data["maxrss_kib"] / 1024.0, data["seconds"]
 
 
+def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
+    """The paper's campaign example against ``simulate_batch`` on the same runs, with a breakdown.
+
+    ``OMNILPV_BENCH_CAMPAIGN_RUNS`` (default 10,000, the example's) sets the size.
+    """
+    import dataclasses
+    import tempfile
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, run_campaign, run_chunk
+
+    spec = CampaignSpec.from_toml(ROOT / "examples" / "campaign_paper.toml")
+    spec = dataclasses.replace(spec, runs=int(os.environ.get("OMNILPV_BENCH_CAMPAIGN_RUNS", spec.runs)))
+    design = spec.make_design()
+    traj = spec.make_trajectory(0)
+    start = time.perf_counter()
+    draws = [draw_run(spec, design.params, r) for r in range(spec.runs)]
+    t_draws = time.perf_counter() - start
+    start = time.perf_counter()
+    plants = [omnilpv.RobotParams.from_mapping(d["params"]) for d in draws]
+    t_params = time.perf_counter() - start
+    steps = sum(d["rate_hz"] * spec.duration for d in draws)
+
+    def batch() -> None:
+        """The same runs, one simulate_batch call per controller rate (what a campaign does per chunk)."""
+        for rate in sorted({d["rate_hz"] for d in draws}):
+            idx = [i for i, d in enumerate(draws) if d["rate_hz"] == rate]
+            g = [draws[i] for i in idx]
+            omnilpv.simulate_batch(
+                design, traj, initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
+                params=[plants[i] for i in idx], duration=spec.duration, rate=rate,
+                noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in g]),
+                seeds=np.array([d["noise_seed"] for d in g], dtype=np.uint64),
+                delay_samples=np.array([d["delay_samples"] for d in g], dtype=np.int64),
+                fault_wheel=np.array([d["fault_wheel"] for d in g]),
+                fault_time=np.array([d["fault_time_s"] for d in g]),
+                fault_gain=np.array([d["fault_gain"] for d in g]))
+
+    omnilpv.simulate_batch(design, n_runs=2, duration=0.01)
+    with tempfile.TemporaryDirectory() as tmp:
+        folders = iter(range(100))
+
+        def campaign(**kw) -> None:  # type: ignore[no-untyped-def]
+            run_campaign(spec, Path(tmp) / f"c{next(folders)}", **kw)
+
+        def cluster() -> None:
+            from dask.distributed import Client, LocalCluster
+            with LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                              dashboard_address=None) as c, Client(c) as client:
+                client.run(lambda d: omnilpv.simulate_batch(d, n_runs=1, duration=0.01), design)
+
+        times = interleaved_medians({"batch": batch, "in_process": lambda: campaign(),
+                                     "dask": lambda: campaign(workers=os.cpu_count() or 1), "cluster": cluster}, 2)
+        rows = run_chunk(spec, design, 0)
+        start = time.perf_counter()
+        for c in range(spec.n_chunks):  # as many chunk files as the campaign writes
+            pq.write_table(pa.Table.from_pylist(rows), Path(tmp) / f"chunk-{c:05d}.parquet")
+        t_parquet = time.perf_counter() - start
+    b = times["batch"]
+    log(f"## Campaign: the paper's example, {spec.runs:,} runs ({steps:.3g} closed-loop steps, rates "
+        f"{'/'.join(f'{r:g}' for r in spec.rates)} Hz, chunks of {spec.chunk_size}) on {os.cpu_count()} cores\n")
+    log("Medians of 2 interleaved repeats of each end-to-end path (the machine is shared; load varies):\n")
+    log("| path | time | closed-loop steps per second | ratio to simulate_batch |")
+    log("|---|---|---|---|")
+    for name, label in (("batch", "`simulate_batch` on the same runs (drawn beforehand), one call per rate"),
+                        ("in_process", "`run_campaign` (default: in process, the batch kernel on all cores)"),
+                        ("dask", f"`run_campaign(workers={os.cpu_count()})`: a local Dask cluster of "
+                                 f"{os.cpu_count()} processes, one kernel thread each")):
+        log(f"| {label} | {times[name]:.2f} s | {steps / times[name]:.3g} | {times[name] / b:.2f} |")
+    log("\nWhere a campaign's time goes besides the batch kernel (each part timed alone, once):\n")
+    log("| part | time | share of simulate_batch's time |")
+    log("|---|---|---|")
+    for label, value in (
+            (f"drawing the runs' inputs (`draw_run`, {spec.runs:,} streams)", t_draws),
+            ("the robots' parameters checked (`RobotParams.from_mapping`)", t_params),
+            (f"writing the {spec.n_chunks} chunks as Parquet", t_parquet),
+            ("starting and stopping the local Dask cluster (workers import omnilpv, load the compiled kernels)",
+             times["cluster"])):
+        log(f"| {label} | {value:.2f} s | {value / b:.2f} |")
+    log("")
+    return {"runs": spec.runs, **times}
+
+
 def main() -> int:
     rows: list[str] = []
     log = lambda s: (print(s, flush=True), rows.append(s))  # noqa: E731
     params = omnilpv.RobotParams.paper()
     co = params.coefficients()
 
+    load_at_start = os.getloadavg()[0]
     print("designing (guaranteed cost, direct Clarabel) ...", flush=True)
     start = time.perf_counter()
     design = omnilpv.design(params)
@@ -96,8 +198,18 @@ def main() -> int:
     # -- closed loop ---------------------------------------------------------------
     dt, rates, q0, qr0 = loop_inputs(design, 20.0)
     _run_compiled(design, params, dt, 1, rates, q0, qr0)  # compile / load cache
-    t_kernel = median_time(lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0), 200)
-    t_simulate = median_time(lambda: omnilpv.simulate(design), 10)
+    run = omnilpv.simulate(design)
+    grid = run.t
+    circle = omnilpv.Circle()
+    loop = interleaved_medians({
+        "kernel": lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0),
+        "simulate": lambda: omnilpv.simulate(design),
+        "rates": lambda: desired_rates(circle, grid, dt),
+        "positions": lambda: desired_positions(circle, grid),
+        "metrics": lambda: tracking_metrics_compiled(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
+        "metrics_numpy": lambda: tracking_metrics(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
+    }, 60)
+    t_kernel, t_simulate = loop["kernel"], loop["simulate"]
     short = 2.0
     dt_s, rates_s, _, _ = loop_inputs(design, short)
     t_numpy = median_time(lambda: _run_numpy(design, params, dt_s, 1, rates_s, q0, qr0), 3) * (20.0 / short)
@@ -113,6 +225,16 @@ def main() -> int:
     log(f"| NumPy model + `scipy.integrate.solve_ivp` per hold interval (measured on {IVP_SECONDS:g} s, scaled) | "
         f"{t_ivp:.1f} s | {t_ivp / t_kernel:.0f} |")
     log(f"\nKernel: {t_kernel / 20000 * 1e9:.0f} ns per closed-loop sample (two RK4 steps, feedforward, schedule).\n")
+    log("Where `simulate()` spends the time around its kernel (medians of 60 interleaved repeats):\n")
+    log("| part | time | share of the kernel's time |")
+    log("|---|---|---|")
+    for name, label in (("rates", "desired rates at the hold mid-points (one `evaluate`, compiled transpose)"),
+                        ("positions", "desired positions at the samples (one `evaluate`)"),
+                        ("metrics", "metrics, one compiled pass"),
+                        ("metrics_numpy", "metrics, the NumPy reference path (not used by the compiled engine)")):
+        log(f"| {label} | {loop[name] * 1e3:.2f} ms | {loop[name] / t_kernel:.2f} |")
+    log(f"| everything else (validation, result) | "
+        f"{(t_simulate - t_kernel - loop['rates'] - loop['positions'] - loop['metrics']) * 1e3:.2f} ms | - |\n")
 
     # -- batch --------------------------------------------------------------------
     n_batch = 200
@@ -130,6 +252,9 @@ def main() -> int:
     rss, t_10k = peak_memory_of_batch(10_000)
     log(f"\n10,000-run batch (20 s each, 2e8 steps): {t_10k:.1f} s, {2e8 / t_10k:.3g} steps/s, "
         f"peak resident memory of the process {rss:.0f} MiB.\n")
+
+    # -- campaign -----------------------------------------------------------------
+    campaign = campaign_benchmark(log)
 
     # -- synthesis ------------------------------------------------------------------
     box = theta_box(co)
@@ -197,6 +322,11 @@ def main() -> int:
         ("batch throughput >= 6e6 closed-loop steps/s on this machine", f"{steps / t_batch:.3g} steps/s",
          steps / t_batch >= 6e6),
         ("peak memory of a 10,000-run batch <= 1 GiB", f"{rss:.0f} MiB", rss <= 1024),
+        ("`simulate()` end to end within 1.25x of its compiled kernel", f"{t_simulate / t_kernel:.2f}x",
+         t_simulate <= 1.25 * t_kernel),
+        (f"a campaign within 1.5x of `simulate_batch` for the same runs ({campaign['runs']:,} runs)",
+         f"{campaign['in_process'] / campaign['batch']:.2f}x by default (in process); "
+         f"{campaign['dask'] / campaign['batch']:.2f}x on a local Dask cluster", campaign["in_process"] <= 1.5 * campaign["batch"]),
         ("paper's LMI problem solved and certified <= 50 ms (certificate with the 18,000 frozen closed loops)",
          f"{(t_direct + t_cert) * 1e3:.0f} ms ({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms "
          "certificate)", t_direct + t_cert <= 0.05),
@@ -217,7 +347,11 @@ def main() -> int:
         f"Measured by `make bench` on {time.strftime('%Y-%m-%d')}: {platform.platform()}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python {platform.python_version()}, "
         f"NumPy {np.__version__}, SciPy {scipy.__version__}, numba {numba.__version__}, cvxpy {cvxpy.__version__}, "
-        f"Clarabel {clarabel.__version__}. Medians over repeats; every ratio compares two paths measured in this run.",
+        f"Clarabel {clarabel.__version__}. Medians over repeats; every ratio compares two paths measured in this run. "
+        "The machine is shared and its load varies: the closed loop and the campaign are timed with interleaved "
+        "repeats (each path in turn), so that a ratio compares two paths under the same load. "
+        f"Load average (1 min) {load_at_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
+        f"on {os.cpu_count()} cores.",
         "",
     ]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(header + rows) + "\n", encoding="utf-8")
