@@ -205,3 +205,27 @@ def test_paper_design_tracks_the_section_5_circle_on_mujoco(paper_design, paper_
     result = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=20.0)
     assert result.metrics["final_position_error_m"] <= 0.02
     assert result.metrics["final_heading_error_rad"] <= 0.01
+
+
+def test_noisy_measurements_still_converge_and_frames_are_recorded(paper_design, paper_params):
+    plant = MujocoPlant(paper_params)
+    frames: list[np.ndarray] = []
+    result = simulate_mujoco(paper_design, plant=plant, duration=3.0, frame_period=0.5, frames=frames,
+                             noise_std=np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02]), seed=1)
+    errors = np.hypot(result.desired[:, 0] - result.q[:, 0], result.desired[:, 1] - result.q[:, 2])
+    assert errors[-1] < 0.25 * errors[0]
+    assert len(frames) == 7 and frames[0].shape == (plant.model.nq,)
+    with pytest.raises(ConfigError, match="noise_std"):
+        simulate_mujoco(paper_design, plant=plant, duration=0.01, noise_std=np.array([-1.0] * 6))
+
+
+def test_render_gif_writes_frames_or_says_why(paper_params, tmp_path):
+    from omnilpv.plants.render import render_gif
+    plant = MujocoPlant(paper_params)
+    plant.reset()
+    frames = [plant.data.qpos.copy(), plant.data.qpos.copy()]
+    path, reason = render_gif(plant, frames, tmp_path / "robot.gif", width=64, height=48)
+    if path is None:  # a machine without EGL or OSMesa: one line, naming the backend
+        assert "OpenGL" in reason and "\n" not in reason
+    else:
+        assert path.read_bytes()[:6] in (b"GIF89a", b"GIF87a") and reason == ""

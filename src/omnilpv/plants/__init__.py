@@ -6,7 +6,16 @@
 logs it (or the model) under a multisine for identification.
 """
 
-from .mjcf import Mechanics, robot_mjcf
-from .mujoco_plant import MujocoPlant, simulate_mujoco
+import os
+import sys
+
+# MuJoCo chooses its OpenGL backend on first import: offscreen EGL on a headless Linux machine,
+# unless the user chose (MUJOCO_GL) or MuJoCo is already loaded.
+if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules
+        and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
+    os.environ["MUJOCO_GL"] = "egl"
+
+from .mjcf import Mechanics, robot_mjcf  # noqa: E402
+from .mujoco_plant import MujocoPlant, simulate_mujoco  # noqa: E402
 
 __all__ = ["Mechanics", "robot_mjcf", "MujocoPlant", "simulate_mujoco"]

@@ -177,12 +177,20 @@ def simulate_mujoco(
     initial_state: np.ndarray | None = None,
     initial_reference: np.ndarray | None = None,
     progress: Callable[[float], None] | None = None,
+    noise_std: np.ndarray | None = None,
+    seed: int = 0,
+    frames: list[np.ndarray] | None = None,
+    frame_period: float = 0.1,
 ) -> Result:
     """The closed loop of :func:`omnilpv.simulate` with the MuJoCo robot as the plant.
 
     Returns a :class:`~omnilpv.sim.Result` with ``engine = "mujoco"``; ``metrics`` also holds
     ``mujoco_steps_per_second`` and ``mujoco_real_time_factor``. ``progress`` is called with
     the fraction done, about a hundred times.
+
+    ``noise_std`` (six standard deviations, the campaign's ``[noise] std``) adds white Gaussian
+    noise to the state the controller reads; the result records the true state. ``frames``, a
+    list, receives the whole ``qpos`` every ``frame_period`` seconds (for :func:`render_gif`).
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
@@ -208,6 +216,15 @@ def simulate_mujoco(
     out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
     out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
     out_sat = np.empty(n + 1, dtype=bool)
+    if noise_std is None:
+        noise = np.zeros(6)
+    else:
+        noise = np.asarray(noise_std, dtype=float)
+        if noise.shape != (6,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
+            raise ConfigError(f"noise_std must be 6 finite numbers >= 0 (x, vx, y, vy, theta, omega), "
+                              f"got {noise_std!r}")
+    rng = np.random.default_rng(seed)
+    frame_every = max(1, int(round(number("frame_period", frame_period, minimum=0.0, exclusive=True) * rate)))
     plant.reset(q0)
     steps0, seconds0 = plant.steps, plant.step_seconds
     every = max(1, (n + 1) // 100)
@@ -215,14 +232,17 @@ def simulate_mujoco(
         q = plant.state()
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qr))):
             raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
-        ur = feedforward(q, dp_mid[:, k], ddp_mid[:, k], co)
-        command = ur - schedule.gain(q, co) @ (qr - q)  # (28): du = K e, u = u^r - du
+        if frames is not None and k % frame_every == 0:
+            frames.append(plant.data.qpos.copy())
+        measured = q + noise * rng.standard_normal(6) if noise_std is not None else q
+        ur = feedforward(measured, dp_mid[:, k], ddp_mid[:, k], co)
+        command = ur - schedule.gain(measured, co) @ (qr - measured)  # (28): du = K e, u = u^r - du
         u = saturate(command, co.u_max)
         out_q[k], out_qr[k], out_u[k], out_ur[k] = q, qr, u, ur
         out_sat[k] = bool(np.any(np.abs(command) > co.u_max))
         if k == n:
             break
-        held = q.copy()
+        held = measured.copy()
         qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
         plant.hold(u, dt)
         if progress is not None and k % every == 0:

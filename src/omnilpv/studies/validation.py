@@ -28,10 +28,11 @@ from ..io import atomic_write, read_toml, write_json
 from ..plants.excite import excite_mujoco
 from ..plants.mjcf import Mechanics, joint_friction
 from ..plants.mujoco_plant import MujocoPlant, simulate_mujoco
+from ..plants.render import render_gif
 from ..robot.identification import COEFFICIENT_NAMES, identify
 from ..robot.params import RobotParams
 from ..sim.metrics import wrap_angle
-from ..sim.plots import _pyplot, finish_plane, save_figure
+from ..sim.plots import _pyplot, animate_run, finish_plane, save_figure
 from ..sim.simulate import Result
 from .experiment import Experiment
 
@@ -257,7 +258,8 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
     runs = {"model": exp.run(d)}
     say("simulating the MuJoCo robot (paper's design)")
     sim = dict(duration=exp.duration, rate=exp.rate, initial_state=np.array(exp.initial_state))
-    runs["mujoco"] = simulate_mujoco(d, exp.trajectory, plant=plant, **sim)
+    frames: list[np.ndarray] = []
+    runs["mujoco"] = simulate_mujoco(d, exp.trajectory, plant=plant, frames=frames, frame_period=0.2, **sim)
     say(f"exciting the MuJoCo robot for {identify_duration:g} s")
     log = excite_mujoco(plant, duration=identify_duration, rate=exp.rate, seed=seed)
     files.append(log.to_csv(out / "excitation_log.csv"))
@@ -301,7 +303,16 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
         ripple = ripple_study(exp.params, mechanics)
         metrics["ripple"] = ripple
         files.append(_csv(out / "ripple.csv", ripple))
-    say("writing figures")
+    say("writing figures and the animation")
     files += _figures(runs, exp.params.u_max, out)
+    gif, reason = render_gif(plant, frames, out / "robot_mujoco.gif")
+    if gif is None:  # the matplotlib top view instead, and one line saying why
+        warnings.warn(f"validate: MuJoCo animation not rendered, {reason}; robot.gif is the matplotlib top view",
+                      stacklevel=2)
+        gif = animate_run(runs["mujoco"], exp.params.d, out / "robot.gif")
+        metrics["animation"] = {"file": gif.name, "renderer": "matplotlib", "reason": reason}
+    else:
+        metrics["animation"] = {"file": gif.name, "renderer": "mujoco offscreen", "frames": len(frames)}
+    files.append(gif)
     files.append(write_json(out / "metrics.json", metrics))
     return Validation(runs, metrics, files)
