@@ -31,10 +31,11 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spec", metavar="FILE", default=None, help="campaign spec (TOML; see examples/campaign_*.toml)")
     p.add_argument("--out", metavar="DIR", default=None, help="campaign folder (created; resumed if it exists)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="address of an existing dask.distributed scheduler (default: a local cluster)")
+                   help="host:port of an existing dask.distributed scheduler (default: in this process)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="workers of the local cluster (default: the number of cores)")
-    p.add_argument("--in-process", action="store_true", help="no Dask: run the chunks in this process")
+                   help="run the chunks on a local Dask cluster of N processes (default: in this process, "
+                        "each chunk's batch kernel on all cores: the fastest on one machine)")
+    p.add_argument("--in-process", action="store_true", help="no Dask: run the chunks in this process (the default)")
     p.add_argument("--run", type=int, default=None, metavar="ID", help="with `rerun`: the run to reproduce")
 
 
