@@ -107,3 +107,30 @@ def test_batched_feedforward_equals_one_by_one(co, rng):
     batch = feedforward_batch(q, dp, ddp, co)
     for k in range(20):
         np.testing.assert_allclose(batch[k], feedforward(q[k], dp[k], ddp[k], co), atol=1e-12)
+
+
+def reference_model_by_hand(qr, q, ur, co):
+    """(7)-(12) term by term (PAPER-NOTES §1-§3): scheduled on the robot's heading, angular speed
+    and velocity signs, propagating the reference's own velocities, driven by u^r."""
+    _, vxr, _, vyr, _, wr = qr
+    _, vx, _, vy, theta, omega = q
+    s, c = np.sin(theta), np.cos(theta)
+    sf, sn, sw = np.sign(vx * c + vy * s), np.sign(-vx * s + vy * c), np.sign(omega)
+    B21 = B14 = co.b
+    B12 = B23 = -co.b
+    u0, u1, u2, u3 = ur
+    ax = ((co.A11 * c**2 + co.A22 * s**2) * vxr + ((co.A11 - co.A22) * s * c - omega) * vyr
+          + co.K11 * c * sf - co.K22 * s * sn - B21 * s * u0 + B12 * c * u1 - B23 * s * u2 + B14 * c * u3)
+    ay = (((co.A11 - co.A22) * s * c + omega) * vxr + (co.A11 * s**2 + co.A22 * c**2) * vyr
+          + co.K11 * s * sf + co.K22 * c * sn + B21 * c * u0 + B12 * s * u1 + B23 * c * u2 + B14 * s * u3)
+    aw = co.A33 * wr + co.K33 * sw + co.b3 * (u0 + u1 + u2 + u3)
+    return np.array([vxr, ax, vyr, ay, wr, aw])
+
+
+def test_reference_model_is_7_to_12_term_by_term(co, rng):
+    """The right-hand side the feedforward and the reference share, against the equations written out."""
+    for _ in range(200):
+        q, qr = rng.normal(size=6) * [3, 1, 3, 1, 4, 2], rng.normal(size=6) * [3, 1, 3, 1, 4, 2]
+        ur = rng.uniform(-12, 12, size=4)
+        np.testing.assert_allclose(reference_derivative(qr, q, ur, co), reference_model_by_hand(qr, q, ur, co),
+                                   rtol=1e-13, atol=1e-12)
