@@ -343,3 +343,18 @@ def test_a_trajectory_that_run_refuses_is_refused_unless_checks_allow_it(paper_d
     allowed.check_runs(paper_design)
     with pytest.raises(ConfigError, match=r"\[checks\] allow_fast_rotation must be true or false"):
         CampaignSpec.from_dict({**SPEC, "checks": {"allow_fast_rotation": "yes"}})
+
+
+def test_a_campaign_whose_every_chunk_fails_still_summarises(spec, tmp_path, monkeypatch):
+    import math
+
+    import omnilpv.studies.campaign as campaign
+
+    def failing(spec_, design, chunk):
+        raise SimulationError("injected failure")
+
+    monkeypatch.setattr(campaign, "run_chunk", failing)
+    summary = run_campaign(spec, tmp_path, in_process=True, retries=0)
+    assert summary["runs_done"] == 0 and summary["failed_chunks"] == [0, 1, 2, 3]
+    assert math.isnan(summary["success_rate"]) and summary["success_threshold_m"] == spec.success_threshold_m
+    assert campaign.campaign_figures(tmp_path) == []

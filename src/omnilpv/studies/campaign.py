@@ -735,8 +735,9 @@ def load_results(out_dir: str | Path) -> Any:
 def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
     """Success rate, quantiles, worst runs (with their seeds) and success against each factor."""
     table = load_results(out_dir)
-    if table.num_rows == 0:
-        return {"runs_done": 0, "runs_total": spec.runs}
+    if table.num_rows == 0:  # every chunk failed (or none ran yet): the same keys, nothing to count
+        return {"runs_done": 0, "runs_total": spec.runs, "success_rate": math.nan,
+                "success_threshold_m": spec.success_threshold_m, "steps": 0}
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     q = lambda x: {f"p{p}": float(np.nanpercentile(x, p)) for p in (5, 50, 95)} if np.any(np.isfinite(x)) else {}  # noqa: E731
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))
@@ -790,9 +791,11 @@ def rerun(out_dir: str | Path, run: int) -> Any:
 def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     """Distributions of the metrics, success against each factor, and the worst runs' paths (PNG and SVG)."""
 
-    plt = _pyplot()
     out = Path(out_dir)
     table = load_results(out)
+    if table.num_rows == 0:
+        return []  # no finished run: nothing to draw (the summary says so)
+    plt = _pyplot()
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     written: list[Path] = []
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
