@@ -27,6 +27,7 @@ from .errors import (
 from .export import export_c
 from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
+from .robot.faults import WheelFault
 from .robot.identification import Identification, Log, identify, read_log
 from .sim import BatchResult, Result, simulate, simulate_batch
 
@@ -34,11 +35,17 @@ __all__ = [
     "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
     "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
     "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "MujocoPlant", "Mechanics",
-    "simulate_mujoco", "identify", "Identification", "Log", "read_log", "__version__",
+    "simulate_mujoco", "identify", "Identification", "Log", "read_log", "__version__", "WheelFault",
+    "DetectorConfig", "detect", "design_virtual_actuator", "virtual_actuator_bank", "simulate_ftc_batch",
+    "fault_study",
 ]
 
 #: Names whose modules import MuJoCo (over a second): loaded on first use, not by ``import omnilpv``.
-_LAZY = {"MujocoPlant": "omnilpv.plants", "Mechanics": "omnilpv.plants", "simulate_mujoco": "omnilpv.plants"}
+_LAZY = {"MujocoPlant": "omnilpv.plants", "Mechanics": "omnilpv.plants", "simulate_mujoco": "omnilpv.plants",
+         # fault-tolerant control: compiled kernels of their own, loaded on first use
+         "DetectorConfig": "omnilpv.fault", "detect": "omnilpv.fault", "simulate_ftc_batch": "omnilpv.fault.ftc",
+         "fault_study": "omnilpv.fault.study", "design_virtual_actuator": "omnilpv.control.virtual_actuator",
+         "virtual_actuator_bank": "omnilpv.control.virtual_actuator"}
 
 
 def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from ..errors import ConfigError
 from ..robot.faults import back_emf_constant
@@ -122,7 +122,7 @@ class DetectorConfig:
     @property
     def threshold(self) -> float:
         """The chi-square (3 degrees of freedom) quantile ``1 - alpha`` a window's statistic is held to."""
-        return float(chi2.isf(self.false_alarm_rate, 3))
+        return float(chdtri(3, self.false_alarm_rate))
 
 
 def detector_config_array(cfg: DetectorConfig, params: RobotParams, rate: float, *, latch: bool = True) -> np.ndarray:
