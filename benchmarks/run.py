@@ -26,6 +26,7 @@ from omnilpv.sim.metrics import tracking_metrics, tracking_metrics_compiled
 from omnilpv.sim.simulate import _run_compiled, _run_numpy, desired_positions, desired_rates
 
 from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sys.path[0])
+from mujoco_bench import bench_mujoco  # benchmarks/mujoco_bench.py
 
 ROOT = Path(__file__).resolve().parents[1]
 IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
@@ -338,6 +339,9 @@ def main() -> int:
     log("")
 
     bench_export_c(log)
+    log("")
+
+    bench_mujoco(log)
     log("")
 
     import cvxpy, clarabel, numba, scipy  # noqa: E401
