@@ -393,3 +393,39 @@ def test_robust_design_proves_its_sampled_loop_and_raises_min_rate(robust):
     assert below.proven_contraction >= 1.0  # below its minimum rate the proof fails, as documented
     with pytest.raises(ConfigError, match="too low"):
         omnilpv.simulate(robust, duration=1.0, rate=0.9 * sd["proven_min_rate_hz"])
+
+
+# -- files and the command line ------------------------------------------------------------------------
+
+
+def test_experiment_file_takes_a_design_uncertainty_table(tmp_path):
+    from omnilpv.studies.experiment import Experiment
+    path = tmp_path / "robust.toml"
+    path.write_text('[design]\nsigma = 0.1\n[design.uncertainty]\nM = 0.1\nCw = 0.1\n')
+    exp = Experiment.from_toml(path)
+    assert exp.uncertainty == {"M": 0.1, "Cw": 0.1}
+    path.write_text('[design.uncertainty]\nmass = 0.1\n')
+    with pytest.raises(ConfigError, match=r"\[design.uncertainty\].*unknown parameter"):
+        Experiment.from_toml(path)
+    path.write_text('[design]\nsaturation = "avoid"\n[design.uncertainty]\nM = 0.1\n')
+    with pytest.raises(ConfigError, match="not supported yet"):
+        Experiment.from_toml(path).make_design()
+
+
+@pytest.mark.parametrize("text", ["M", "M=x", "=0.1", "M=0.1,M=0.2"])
+def test_cli_uncertainty_option_refuses_malformed_pairs(text):
+    from omnilpv.cli.common import parse_uncertainty
+    with pytest.raises(ConfigError, match="--uncertainty"):
+        parse_uncertainty(text)
+    assert parse_uncertainty(" M=0.1, J=0.15") == {"M": 0.1, "J": 0.15}
+
+
+@pytest.mark.slow
+def test_cli_designs_a_robust_controller(tmp_path):
+    from omnilpv.cli.main import main
+    out = tmp_path / "gains.json"
+    assert main(["design", "--uncertainty", "M=0.1,Cw=0.1", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["uncertainty"]["widths"] == {"M": 0.1, "Cw": 0.1} and "within T" in doc["uncertainty"]["promise"][
+        "statement"]
+    assert main(["design", "--uncertainty", "M=1.0", "--out", str(tmp_path / "bad.json")]) == 2

@@ -18,7 +18,7 @@ from ..studies.experiment import Experiment, check_fields, parse_partition
 from ..validate import number
 
 DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost",
-                   "saturation": "ignore"}
+                   "saturation": "ignore", "uncertainty": None}
 SIM_DEFAULTS = {"radius": 2.0, "period": 20.0, "duration": 20.0, "rate": 1000.0}
 
 
@@ -38,6 +38,10 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
                    help="the +-u_max limits: 'ignore' them (the paper's design, default), 'avoid' saturation inside "
                         "a certified set, or 'allow' it there (generalised sector condition); the voltage budget is "
                         "what the trajectory's feedforward leaves, and the certified set is written beside the gains")
+    p.add_argument("--uncertainty", default=None, metavar="NAME=WIDTH,...",
+                   help="design for every robot of a box: relative half-widths of Table 1 parameters or lumped "
+                        "coefficients, e.g. 'M=0.1,J=0.15,Bv=0.3' (each in [0, 1)); the design file then states "
+                        "what it promises (sets E, F and the time T) for the trajectory")
 
 
 def add_sim_options(p: argparse.ArgumentParser) -> None:
@@ -79,12 +83,31 @@ def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: 
     params = RobotParams.paper() if getattr(args, "params", None) is None else RobotParams.from_toml(args.params)
     kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", DESIGN_DEFAULTS), partition=partition,
                               objective=opt("objective", DESIGN_DEFAULTS),
-                              saturation=opt("saturation", DESIGN_DEFAULTS))
+                              saturation=opt("saturation", DESIGN_DEFAULTS),
+                              uncertainty=parse_uncertainty(getattr(args, "uncertainty", None)))
     if with_sim:
         kw.update(trajectory=Circle(radius=opt("radius", SIM_DEFAULTS), period=opt("period", SIM_DEFAULTS)),
                   duration=opt("duration", SIM_DEFAULTS), rate=opt("rate", SIM_DEFAULTS),
                   source="command line")
     return Experiment(**kw)
+
+
+def parse_uncertainty(text: str | None) -> dict[str, float] | None:
+    """``--uncertainty 'M=0.1,J=0.15'`` as a mapping (the names and widths are checked by the design)."""
+    if text is None:
+        return None
+    out: dict[str, float] = {}
+    for item in (part.strip() for part in text.split(",")):
+        name, sep, value = item.partition("=")
+        try:
+            width = float(value)
+        except ValueError:
+            width = None
+        if not sep or not name.strip() or width is None or name.strip() in out:
+            raise ConfigError(f"--uncertainty must be NAME=WIDTH pairs separated by commas, each name once "
+                              f"(e.g. 'M=0.1,J=0.15'), got {text!r}")
+        out[name.strip()] = width
+    return out
 
 
 def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  # type: ignore[no-untyped-def]

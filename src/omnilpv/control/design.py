@@ -362,6 +362,7 @@ def design(
     trajectory: Trajectory | None = None,
     heading_spread: float = 0.5,
     omega_spread: float = 1.0,
+    duration: float | None = None,
 ) -> Design:
     """Design and certify the switching quasi-LPV tracking controller of Section 4.
 
@@ -399,10 +400,11 @@ def design(
         ``"common"`` (one quadratic Lyapunov function for every robot; the only one with the
         promise) or ``"parameter"`` (a Lyapunov matrix that depends on the constant uncertain
         coefficients, extended LMIs: less conservative, slower; feasibility objective).
-    trajectory, heading_spread, omega_spread
+    trajectory, duration, heading_spread, omega_spread
         With ``uncertainty``: the path whose nominal feedforward sets the voltage headroom and
-        the mismatch (the paper's circle by default), and how far the robot's heading [rad] and
-        angular speed [rad/s] may stray from the path's inside ``E``.
+        the mismatch (the paper's circle by default), the stretch of it the promise covers [s]
+        (the path's own duration or period by default, else 20 s), and how far the robot's
+        heading [rad] and angular speed [rad/s] may stray from the path's inside ``E``.
 
     Raises
     ------
@@ -430,18 +432,37 @@ def design(
             raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
                               "which turns K X K^T <= g^2 I into ||K|| <= g)")
     if uncertainty is not None or lyapunov != "common":
-        return _robust_design(params, sigma=sigma, partition=partition, objective=objective, omega_max=omega_max,
-                              error_scales=scales, max_gain=max_gain, margin=margin, uncertainty=uncertainty or {},
-                              lyapunov=lyapunov, trajectory=trajectory, heading_spread=heading_spread,
-                              omega_spread=omega_spread)
+        options = dict(sigma=sigma, partition=partition, objective=objective, omega_max=omega_max,
+                       error_scales=scales, max_gain=max_gain, margin=margin, uncertainty=uncertainty or {},
+                       lyapunov=lyapunov, trajectory=trajectory, heading_spread=heading_spread,
+                       omega_spread=omega_spread, duration=duration)
+        try:  # a design is immutable: equal specifications share one (as _design_cached does)
+            part = make_partition(partition)
+            key = json.dumps([params.to_dict(), part.name, part.offset, sorted(dict(uncertainty or {}).items()),
+                              None if trajectory is None else trajectory.to_dict(),
+                              {k: v for k, v in options.items() if k not in ("partition", "uncertainty", "trajectory")}],
+                             sort_keys=True, default=str)
+        except (TypeError, ValueError, NotImplementedError, AttributeError):
+            key = None
+        if key is not None and key in _ROBUST_CACHE:
+            return _ROBUST_CACHE[key]
+        found = _robust_design(params, **options)  # type: ignore[arg-type]
+        if key is not None:
+            if len(_ROBUST_CACHE) >= 8:
+                _ROBUST_CACHE.pop(next(iter(_ROBUST_CACHE)))
+            _ROBUST_CACHE[key] = found
+        return found
     return _design_cached(params, sigma, partition, objective, omega_max, scales, max_gain, margin, formulation,
                           solver)
+
+
+_ROBUST_CACHE: dict[str, Design] = {}
 
 
 def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objective: str, omega_max: float | None,
                    error_scales: tuple[float, float, float, float], max_gain: float | None, margin: float,
                    uncertainty: Mapping[str, float], lyapunov: str, trajectory: Trajectory | None,
-                   heading_spread: float, omega_spread: float) -> Design:
+                   heading_spread: float, omega_spread: float, duration: float | None) -> Design:
     """The robust design of :func:`design` (``uncertainty=``): invariant-set LMIs, certificate and promise."""
     if lyapunov != "common":
         raise ConfigError(f"design(uncertainty=...) makes its promise with a common Lyapunov matrix: lyapunov must "
@@ -458,7 +479,10 @@ def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objecti
         number(f"{name} (how far the robot may stray from the path inside E)", value, minimum=0.0, exclusive=True)
     part = make_partition(partition)
     co = params.coefficients()
-    duration = float(getattr(trajectory, "duration", 20.0))
+    if duration is None:
+        duration = float(getattr(trajectory, "duration", getattr(trajectory, "period", 20.0)))
+    duration = number("duration (of the trajectory the promise covers)", duration, minimum=0.0, exclusive=True,
+                      maximum=1e5, unit="s")
     samples = feedforward_samples(trajectory, duration=duration)
     path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
     needed = path_omega + omega_spread  # inside E, |omega| stays below this

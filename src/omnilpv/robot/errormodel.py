@@ -165,7 +165,7 @@ class ParameterUncertainty:
                               f"{', '.join(UNCERTAIN_COEFFICIENTS)}")
         checked = {}
         for name in sorted(widths):
-            w = number(f"{source}.{name} (relative half-width)", widths[name], minimum=0.0, maximum=1.0)
+            w = number(f"{source}.{name} (relative half-width, in [0, 1))", widths[name], minimum=0.0)
             if w >= 1.0:
                 raise ConfigError(f"{source}.{name} (relative half-width) must be in [0, 1), got {w!r}")
             if w > 0:

@@ -48,6 +48,7 @@ from ..errors import ConfigError
 from ..io import read_toml
 from ..lpv.regions import CirclePartition
 from ..robot.feasibility import TrajectoryCheck, check_trajectory
+from ..robot.errormodel import ParameterUncertainty
 from ..robot.faults import check_faults, faults_from_tables
 from ..robot.params import RobotParams
 from ..robot.trajectory import (
@@ -81,7 +82,7 @@ MAX_SECTORS = 64
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
-                "omega_spread"}
+                "omega_spread", "uncertainty"}
 _SIM_KEYS = {"duration", "rate", "substeps", "initial_state"}
 _CHECK_KEYS = {"allow_saturating_feedforward", "allow_fast_rotation"}
 _TRAJECTORY_KINDS: dict[str, tuple[Any, set[str]]] = {
@@ -214,6 +215,8 @@ class Experiment:
     allow_fast_rotation: bool = False
     source: str = "experiment"
     faults: tuple[Any, ...] = ()
+    uncertainty: Mapping[str, float] | None = None
+    """``[design.uncertainty]``: relative half-widths of Table 1 parameters or lumped coefficients (issue 12)."""
 
     def __post_init__(self) -> None:
         # an Experiment built in Python (or by the CLI, which names its options first) is checked too
@@ -226,6 +229,9 @@ class Experiment:
         object.__setattr__(self, "initial_state", _initial_state(f"{self.source}: initial_state", self.initial_state))
         if not isinstance(self.partition, CirclePartition):
             object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
+        if self.uncertainty is not None:  # names and widths checked now, by the table's name
+            widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
+            object.__setattr__(self, "uncertainty", widths.to_dict())
         object.__setattr__(self, "faults", check_faults(self.faults, duration=self.duration, u_max=self.params.u_max,
                                                         source=f"{self.source}: [[faults]]"))
 
@@ -283,6 +289,13 @@ class Experiment:
 
     def make_design(self):  # type: ignore[no-untyped-def]
         """The paper's design (``saturation = "ignore"``) or a saturation-aware one for this trajectory."""
+        if self.uncertainty is not None:
+            if self.saturation != "ignore":
+                raise ConfigError(f"{self.source}: [design] uncertainty and saturation = {self.saturation!r} together "
+                                  "are not supported yet; the robust design keeps its set E free of saturation")
+            return design(self.params, sigma=self.sigma, partition=self.partition, omega_max=self.omega_max,
+                          uncertainty=self.uncertainty, trajectory=self.trajectory, duration=self.duration,
+                          heading_spread=self.heading_spread, omega_spread=self.omega_spread)
         if self.saturation != "ignore":
 
             return saturation_design(self.params, self.trajectory, mode=self.saturation, sigma=self.sigma,
