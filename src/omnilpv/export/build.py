@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import shutil
 import subprocess
 import tempfile
@@ -66,6 +67,24 @@ def _state_type(real: Any) -> type:
         ("samples", ctypes.c_uint64)]})
 
 
+#: Loaded libraries by (source checksum, compiler): a library cannot be unloaded safely, so the same
+#: code (one design, precision and rate: a campaign's thousand runs) is compiled and mapped once.
+_LIBRARIES: dict[tuple[str, str], ctypes.CDLL] = {}
+
+
+def _load(export: CExport, compiler: str | None) -> ctypes.CDLL:
+    cc = _compiler(compiler)
+    key = (hashlib.sha256(export.source.read_bytes()).hexdigest(), cc)
+    if key not in _LIBRARIES:
+        build = Path(tempfile.mkdtemp(prefix="omnilpv-c-"))
+        try:
+            library = compile_shared(export, build / "libomnilpv_controller.so", compiler=cc)
+            _LIBRARIES[key] = ctypes.CDLL(str(library))  # stays mapped after the file is removed
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
+    return _LIBRARIES[key]
+
+
 class CController:
     """The exported controller, compiled and loaded: ``init(qr0)``, then ``step(q, pd, dpd, ddpd)``.
 
@@ -82,12 +101,7 @@ class CController:
         self.precision = export.precision
         self.dtype = np.float32 if export.precision == "float" else np.float64
         real = ctypes.c_float if export.precision == "float" else ctypes.c_double
-        build = Path(tempfile.mkdtemp(prefix="omnilpv-c-"))
-        try:
-            library = compile_shared(export, build / "libomnilpv_controller.so", compiler=compiler)
-            self._lib = ctypes.CDLL(str(library))  # stays mapped after the file is removed
-        finally:
-            shutil.rmtree(build, ignore_errors=True)
+        self._lib = _load(export, compiler)
         pointer = self._pointer = ctypes.POINTER(real)
         self._state = _state_type(real)()
         self._lib.omnilpv_init.argtypes = [ctypes.c_void_p, pointer]
