@@ -304,8 +304,9 @@ def test_a_reference_that_would_overflow_is_refused(c_double):
 def test_example_main_runs_section_5_with_the_generated_makefile(exports, paper_run, precision):
     folder = exports[precision].out_dir
     build = subprocess.run(["make", "-s", "-C", str(folder), f"CC={CC}", "CFLAGS=" + " ".join(STRICT_CFLAGS)
-                            + " -Werror", "example_main"], capture_output=True, text=True)
+                            + " -Werror", "all"], capture_output=True, text=True)
     assert build.returncode == 0 and "warning" not in build.stderr, build.stderr
+    assert (folder / "libomnilpv_controller.a").is_file()
     out = subprocess.run([str(folder / "example_main")], capture_output=True, text=True, timeout=60, check=True).stdout
     error = float(re.search(r"final position error: (\S+) m", out).group(1))
     expected = paper_run.metrics["final_position_error_m"]  # 1.70 mm, the Python run
