@@ -279,6 +279,20 @@ def test_a_failed_or_interrupted_run_says_so(tmp_path):
         assert not (out / LOCK_NAME).exists()
 
 
+def test_an_interrupted_rerun_names_the_files_left_from_the_run_before(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+        write_json(out / "metrics.json", {})
+    with pytest.raises(KeyboardInterrupt):
+        with output_folder(out, command="run"):
+            write_json(out / "gains.json", {"new": 1})
+            raise KeyboardInterrupt
+    m = _manifest(out)
+    assert [f["path"] for f in m["files"]] == ["gains.json"]
+    assert [f["path"] for f in m["files_of_the_previous_run"]] == ["metrics.json"]
+
+
 def test_a_folder_created_for_a_run_that_failed_early_is_removed(tmp_path):
     out = tmp_path / "new"
     with pytest.raises(ConfigError):

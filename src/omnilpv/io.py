@@ -532,10 +532,9 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
             _remove_stale_temporaries(folder)
             write_json(manifest_path, doc)
             out = OutputFolder(folder, command)
-            if resume and previous is not None:
-                for old_file in previous.get("files", []):
-                    rel = old_file.get("path") if isinstance(old_file, dict) else None
-                    if isinstance(rel, str) and (folder / rel).is_file():
+            if resume:
+                for rel in _listed(previous):
+                    if (folder / rel).is_file():
                         out._record(Path(os.path.abspath(folder / rel)))
             with _ACTIVE_LOCK:
                 _ACTIVE.append(out)
@@ -545,6 +544,10 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
             except BaseException as exc:
                 doc.update(complete=False, finished_utc=_utc_now(), files=_describe(folder, out.files),
                            error="interrupted" if isinstance(exc, KeyboardInterrupt) else _one_line(exc))
+                # what the previous run wrote and this one did not replace yet: the folder mixes the two
+                older = [rel for rel in _listed(previous) if rel not in set(out.files)]
+                if older:
+                    doc["files_of_the_previous_run"] = _describe(folder, older)
                 if created and not out.files:
                     manifest_path.unlink(missing_ok=True)
                 else:
@@ -554,9 +557,8 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
                 with _ACTIVE_LOCK:
                     _ACTIVE.remove(out)
             written = set(out.files)
-            for old_file in (previous or {}).get("files", []):
-                rel = old_file.get("path") if isinstance(old_file, dict) else None
-                if isinstance(rel, str) and rel not in written:
+            for rel in _listed(previous):
+                if rel not in written:
                     _remove_inside(folder, rel)
             doc.update(complete=True, finished_utc=_utc_now(), files=_describe(folder, out.files))
             write_json(manifest_path, doc)
@@ -567,6 +569,13 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
             except OSError:
                 pass
         raise
+
+
+def _listed(manifest: dict[str, Any] | None) -> list[str]:
+    """The relative paths a manifest lists (nothing for none, or for entries that are not paths)."""
+    files = (manifest or {}).get("files", [])
+    return [f["path"] for f in files if isinstance(f, dict) and isinstance(f.get("path"), str)] \
+        if isinstance(files, list) else []
 
 
 def _write_manifest_quietly(manifest_path: Path, doc: dict[str, Any]) -> None:
