@@ -45,6 +45,14 @@ def test_mechanics_that_cannot_be_built_exit_2_naming_the_field(tmp_path, capsys
     assert len(err) == 1 and field in err[0]
 
 
+def test_a_rate_that_is_not_whole_mujoco_steps_exits_2(tmp_path, capsys):
+    config = tmp_path / "bad.toml"
+    config.write_text("[robot]\n[robot.mechanics]\ntimestep = 0.0005\n[simulation]\nrate = 300.0\n")
+    assert main(["validate", "--config", str(config), "--out", str(tmp_path / "out")]) == 2
+    assert "whole number of MuJoCo steps" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before the output folder was made
+
+
 def test_unknown_mechanics_key_exits_2(tmp_path, capsys):
     config = tmp_path / "bad.toml"
     config.write_text("[robot]\n[robot.mechanics]\nroller_cnt = 16\n")

@@ -31,10 +31,19 @@ from ..sim.simulate import MAX_SAMPLES, Result, _rk4, check_rate
 from ..validate import number, state_vector
 from .mjcf import Mechanics, robot_mjcf, wheel_layout
 
-__all__ = ["MujocoPlant", "simulate_mujoco", "SETTLE_S"]
+__all__ = ["MujocoPlant", "simulate_mujoco", "steps_per_sample", "SETTLE_S"]
 
 #: Time the robot is left to settle on its rollers before a run [s].
 SETTLE_S = 0.3
+
+
+def steps_per_sample(timestep: float, period: float) -> int:
+    """MuJoCo steps in one sample period; :class:`ConfigError` unless it is a whole number of them."""
+    n = int(round(period / timestep))
+    if n < 1 or abs(n * timestep - period) > 1e-9 * max(period, 1.0):
+        raise ConfigError(f"sample period {period:g} s must be a whole number of MuJoCo steps of {timestep:g} s "
+                          "(robot.mechanics.timestep; or change the rate)")
+    return n
 
 
 def _yaw(quat: np.ndarray) -> float:
@@ -121,10 +130,7 @@ class MujocoPlant:
 
     def hold(self, u: np.ndarray, duration: float, monitor: Callable[[], None] | None = None) -> None:
         """Apply the voltages ``u`` (clamped at ``+-u_max`` by the actuators) for ``duration`` seconds."""
-        n = int(round(duration / self.timestep))
-        if n < 1 or abs(n * self.timestep - duration) > 1e-9 * max(duration, 1.0):
-            raise ConfigError(f"sample period {duration:g} s must be a whole number of MuJoCo steps of "
-                              f"{self.timestep:g} s (robot.mechanics.timestep)")
+        n = steps_per_sample(self.timestep, duration)
         self.data.ctrl[:] = u
         t0 = time.perf_counter()
         for _ in range(n):
@@ -206,6 +212,7 @@ def simulate_mujoco(
         raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n}")
     check_rate(design, rate)
     dt = 1.0 / rate
+    steps_per_sample(plant.timestep, dt)
     q0 = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
     qr = (trajectory.initial_reference_state() if initial_reference is None
           else state_vector("initial_reference", initial_reference)).astype(float)

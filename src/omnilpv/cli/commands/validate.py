@@ -37,6 +37,7 @@ def register(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     # MuJoCo takes a second to import: only the commands that use it load it
     from ...plants.mjcf import robot_mjcf
+    from ...plants.mujoco_plant import steps_per_sample
     from ...studies.validation import mechanics_from_config, validate
 
     formats = log_formats(args.log_format)
@@ -45,6 +46,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     exp = Experiment() if args.config is None else Experiment.from_toml(args.config)
     mechanics = mechanics_from_config(args.config)
     robot_mjcf(exp.params, mechanics)  # mechanics that cannot keep M and J, or close the rim: refused before work
+    steps_per_sample(mechanics.timestep, 1.0 / exp.rate)
     exp.check()
     with open_output_folder(args, NAME, config=args.config) as folder, \
             ui.progress(_STAGES, "building the MuJoCo robot") as progress:
