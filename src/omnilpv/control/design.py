@@ -472,6 +472,9 @@ def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objecti
         raise ConfigError("design(uncertainty=...) has its own objective (the smallest attracting set F inside the "
                           "largest unsaturated set E): leave objective and max_gain at their defaults")
     box_widths = ParameterUncertainty(params, uncertainty)  # validates names and widths
+    if box_widths.is_nominal:
+        raise ConfigError("uncertainty has no width > 0: leave it out for the nominal design (there is no mismatch "
+                          "to bound, and the promise would be the nominal certificate)")
     trajectory = Circle() if trajectory is None else trajectory
     if not isinstance(trajectory, Trajectory):
         raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
