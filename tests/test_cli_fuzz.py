@@ -154,6 +154,8 @@ def damaged_argv(draw) -> list[str]:
         elif how == "swap" and len(argv) > 2:
             i, j = draw(st.integers(1, len(argv) - 1)), draw(st.integers(1, len(argv) - 1))
             argv[i], argv[j] = argv[j], argv[i]
+    if draw(st.integers(0, 9)) == 0:  # progress bars (tqdm) written into a captured stderr
+        argv.insert(0, "--progress")
     return argv
 
 
