@@ -32,6 +32,9 @@ def test_number_edges_of_its_range():
         number("b", 4, minimum=1, maximum=3, unit="m")
     with pytest.raises(ConfigError, match=r"in \[1, 3\]"):
         number("b", 0.5, minimum=1, maximum=3)
+    with pytest.raises(ConfigError, match=r"^c must be a finite number in \(0, 1\], got 0$"):
+        number("c", 0, minimum=0, maximum=1, exclusive=True)
+    assert number("c", 1, minimum=0, maximum=1, exclusive=True) == 1.0
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, True, "1.0", None, [1.0]])
@@ -65,8 +68,10 @@ def test_state_vector():
     q = state_vector("initial_state", [0, 1.5, np.float64(2), 3, 4, 5])
     assert q.dtype == float and q.tolist() == [0, 1.5, 2, 3, 4, 5]
     assert state_vector("s", np.arange(6.0)).tolist() == list(range(6))
+    assert state_vector("s", [0, 1, 2, 3, 4, 5]).dtype == float  # integers in, floats out
     assert state_vector("s", (1, 2, 3, 4, 5, 6)).shape == (6,)
     for bad in ([0] * 5, [0] * 7, [0, 0, 0, 0, 0, math.nan], [0, 0, 0, 0, 0, "1"], [0, 0, 0, 0, 0, True],
+                [0, 0, 0, 0, 0, "x"], [0, 0, 0, 0, 0, None],  # not even convertible: still a ConfigError
                 "abcdef", None, 6, {0: 1}):
         with pytest.raises(ConfigError, match=r"^initial_state must be 6 finite numbers \(x, vx, y, vy, theta, "
                                               r"omega\), got "):

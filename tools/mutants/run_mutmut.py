@@ -5,8 +5,11 @@ This script picks the functions that carry the guarantees, runs ``mutmut run`` o
 them with two workers, and prints the score per module as a Markdown table (the one
 in MUTANTS.md).
 
-Usage: ``python tools/mutants/run_mutmut.py [--score-only] [--max-children N] [PATTERN ...]``
-(patterns are mutmut's mutant names with ``*``; the default is the selection below).
+Usage: ``python tools/mutants/run_mutmut.py [--score-only] [--max-children N] [--every K] [PATTERN ...]``
+(patterns are mutmut's mutant names with ``*``; the default is the selection below). ``--every K``
+runs a deterministic sample, every K-th mutant of each module in name order (the mutants
+must have been generated once, by a previous run or ``mutmut run`` on any pattern); the
+score then counts only the mutants run.
 """
 
 from __future__ import annotations
@@ -81,10 +84,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("patterns", nargs="*")
     parser.add_argument("--max-children", type=int, default=2)
     parser.add_argument("--score-only", action="store_true")
+    parser.add_argument("--every", type=int, default=1, help="run every K-th mutant of each module (a sample)")
     args = parser.parse_args(argv)
     selection = {"selected": args.patterns} if args.patterns else SELECTION
     if not args.score_only:
         patterns = [p for group in selection.values() for p in group]
+        if args.every > 1:
+            import fnmatch
+
+            names = sorted(results())
+            patterns = [n for group in selection.values()
+                        for n in [m for m in names if any(fnmatch.fnmatch(m, p) for p in group)][::args.every]]
         code = subprocess.run([*MUTMUT, "run", "--max-children", str(args.max_children), *patterns], cwd=ROOT).returncode
         if code not in (0, 1):
             print(f"mutmut run failed (exit {code})")
