@@ -258,7 +258,8 @@ def test_main_never_escapes_with_a_traceback(design_doc, data):
 @pytest.mark.parametrize("argv", [
     ["design", "--out", "{device}"],
     ["design", "--config", "/dev/zero", "--out", "{out}.json"],
-    ["run", "--config", "{fifo}", "--out", "{out}"],
+    ["design", "--config", "{fifo}", "--out", "{out}.json"],  # a FIFO nobody writes: read as empty, no hang
+    ["run", "--config", "{dir}", "--out", "{out}"],
     ["reproduce", "--out", "{file}/x", "--duration", "0.2"],
     ["simulate", "--design", "{dir}", "--out", "{out}"],
     ["campaign", "--spec", "{spec}", "--out", "{fifo}", "--in-process"],
