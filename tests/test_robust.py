@@ -429,3 +429,12 @@ def test_cli_designs_a_robust_controller(tmp_path):
     assert doc["uncertainty"]["widths"] == {"M": 0.1, "Cw": 0.1} and "within T" in doc["uncertainty"]["promise"][
         "statement"]
     assert main(["design", "--uncertainty", "M=1.0", "--out", str(tmp_path / "bad.json")]) == 2
+
+
+def test_parameter_dependent_design_respects_a_gain_bound_and_reaches_further():
+    """With ||K|| <= g, the parameter-dependent condition certifies at least the common one's sigma."""
+    system = _mass_spring(b_range=(0.3, 1.5), c_range=(0.0, 1.0))
+    common, _ = robust_max_sigma(system, upper=10.0, tol=0.01, gain_bound=3.0)
+    sol = synthesize_robust(system, LMIRegion.halfplane(common), lyapunov="parameter", gain_bound=3.0)
+    assert np.max(np.linalg.norm(sol.gains[0], ord=2, axis=(1, 2))) <= 3.0 + 1e-6
+    assert certify_robust(system, LMIRegion.halfplane(common), sol.X, sol.gains, G=sol.G, eps=sol.eps).passed

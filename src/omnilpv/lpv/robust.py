@@ -200,7 +200,8 @@ def _formulate_common(modeller: Any, system: UncertainSwitchingSystem, region: L
 
 
 def _formulate_parameter(modeller: Any, system: UncertainSwitchingSystem, sigma: float, eps: float,
-                         margin: float, x_max: float) -> tuple[list[int], int, list[list[int]]]:
+                         margin: float, x_max: float, gain_bound: float | None = None
+                         ) -> tuple[list[int], int, list[list[int]]]:
     """The extended LMIs with ``X(mu)``: ``X_u >= I`` normalises the scale (feasibility)."""
     n, m = system.n_states, system.n_inputs
     eye = np.eye(n)
@@ -223,6 +224,10 @@ def _formulate_parameter(modeller: Any, system: UncertainSwitchingSystem, sigma:
                     AG = (A_i + dA_u + sigma * eye) @ G + (T_u @ B_w) @ L_i
                     off = X_u - G.T + eps * AG
                     modeller.nsd(modeller.bmat([[AG + AG.T, off], [off.T, -eps * (G + G.T)]]), margin)
+            if gain_bound is not None:
+                # [[G + G^T - I, L^T], [L, g^2 I]] >= 0 gives L^T L <= g^2 (G + G^T - I) <= g^2 G^T G
+                # ((G - I)^T (G - I) >= 0), hence ||K_i|| = ||L_i G^-1|| <= g
+                modeller.psd(modeller.bmat([[G + G.T - eye, L_i.T], [L_i, gain_bound**2 * np.eye(m)]]))
     return [k for k, _ in xs], g_key, [[k for k, _ in reg_ls] for reg_ls in ls]
 
 
@@ -261,7 +266,8 @@ def synthesize_robust(
         (one per uncertainty vertex, interpolated; see the module docstring).
     objective, state_weight, input_weight, margin, x_max, gain_bound
         As in :func:`~omnilpv.lpv.synthesize`, for ``"common"`` (the cost is the nominal
-        plant's). ``"parameter"`` solves the feasibility problem (``X_u >= I``).
+        plant's). ``"parameter"`` solves the feasibility problem (``X_u >= I``); its gain bound
+        is ``[[G + G^T - I, L_i^T], [L_i, g^2 I]] >= 0``, which gives ``||L_i G^-1|| <= g``.
     eps
         Slack scalar(s) of the extended LMI: each is tried in turn until one is feasible.
 
@@ -275,7 +281,7 @@ def synthesize_robust(
                           f"{type(system).__name__}")
     if lyapunov not in ("common", "parameter"):
         raise ConfigError(f"synthesize_robust: lyapunov must be 'common' or 'parameter', got {lyapunov!r}")
-    _check_options(objective, margin, gain_bound)
+    _check_options(objective if lyapunov == "common" else "feasibility", margin, gain_bound)
     n, m = system.n_states, system.n_inputs
     Q_factor = _weight_factor(state_weight, n, "state_weight")
     R_half = _weight_root(input_weight, m, "input_weight")
@@ -294,15 +300,13 @@ def synthesize_robust(
         return RobustFeedback(X, gains, "common", None, float("nan"), outcome.status, outcome.solve_time_s,
                               objective, system.n_lmis, len(symmetry.representatives))
     sigma = _sigma_of(region)
-    if gain_bound is not None:
-        raise ConfigError("synthesize_robust: gain_bound is supported with lyapunov='common' only")
     eps_values = [float(e) for e in np.atleast_1d(np.asarray(eps, dtype=float))]
     if not eps_values or not all(np.isfinite(e) and e > 0 for e in eps_values):
         raise ConfigError(f"synthesize_robust: eps must be numbers > 0, got {eps!r}")
     elapsed, last = 0.0, ""
     for e in eps_values:
         modeller = ClarabelModeller()
-        x_keys, g_key, l_keys = _formulate_parameter(modeller, reduced, sigma, e, margin, x_max)
+        x_keys, g_key, l_keys = _formulate_parameter(modeller, reduced, sigma, e, margin, x_max, gain_bound)
         outcome = modeller.solve()
         elapsed += outcome.solve_time_s
         try:
