@@ -358,3 +358,14 @@ def test_a_campaign_whose_every_chunk_fails_still_summarises(spec, tmp_path, mon
     assert summary["runs_done"] == 0 and summary["failed_chunks"] == [0, 1, 2, 3]
     assert math.isnan(summary["success_rate"]) and summary["success_threshold_m"] == spec.success_threshold_m
     assert campaign.campaign_figures(tmp_path) == []
+
+
+def test_cli_refuses_a_malformed_scheduler_before_the_folder_exists(tmp_path):
+    from omnilpv.cli import main
+    spec_file = tmp_path / "c.toml"
+    spec_file.write_text('runs = 2\nchunk_size = 1\nduration = 0.5\n')
+    assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"),
+                 "--scheduler", "tcp://nowhere"]) == 2
+    assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"),
+                 "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert not (tmp_path / "camp").exists()

@@ -12,7 +12,7 @@ from ...io import MANIFEST_NAME, output_folder, read_json, write_json
 from ...robot.params import RobotParams
 from ...sim.plots import figure_errors, figure_inputs, figure_paths, save_figure
 from ...sim.simulate import Result
-from ...studies.campaign import CampaignSpec, campaign_figures, rerun, run_campaign
+from ...studies.campaign import CampaignSpec, campaign_figures, check_scheduler, rerun, run_campaign
 from ...validate import number
 
 NAME = "campaign"
@@ -86,6 +86,8 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.workers is not None:
         number("--workers", args.workers, minimum=1, maximum=MAX_WORKERS, integer=True)
     spec = CampaignSpec.from_toml(args.spec)
+    if args.scheduler is not None and not args.in_process:
+        check_scheduler(args.scheduler)  # a malformed address before the folder is created
     # resume: the chunks of an interrupted campaign into this folder are kept (and listed in the manifest)
     with output_folder(args.out, command=NAME, argv=getattr(args, "cli_argv", None), inputs={"spec": args.spec},
                        resume=True), ui.progress(spec.runs, "running the campaign", unit="runs") as progress:
