@@ -99,7 +99,8 @@ from ..sim.simulate import check_rate, sample_count
 from ..validate import count, number
 from .experiment import Experiment, trajectory_from_dict
 
-__all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun"]
+__all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun",
+           "read_campaign_folder", "check_scheduler"]
 
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
