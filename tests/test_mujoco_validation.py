@@ -24,7 +24,7 @@ def test_validate_writes_both_runs_the_identification_and_the_model_file(tmp_pat
     config.write_text(SHORT.format(count=16, wheel_mass=0.05))
     out = tmp_path / "out"
     assert main(["validate", "--config", str(config), "--out", str(out), "--identify-duration", "10",
-                 "--no-checks"]) == 0
+                 "--no-checks", "--no-animation"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["tracking"]) == {"model", "mujoco", "mujoco_identified"}
     for run in metrics["tracking"].values():  # 2 m off the circle at t = 0, a quarter of that after 2 s
@@ -71,3 +71,4 @@ def test_validation_study_meets_the_issue_targets(tmp_path):
     assert abs(physics["vertical_inertia_kgm2"]["relative_difference"]) < 0.01
     assert physics["every_wheel_touches_at_every_step"]
     assert all(r["height_ripple_mm"] < 0.5 for r in metrics["ripple"] if r["roller_shape"] == "ellipsoid")
+    assert (out / metrics["animation"]["file"]).read_bytes()[:6] in (b"GIF89a", b"GIF87a")

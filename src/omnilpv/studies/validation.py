@@ -242,7 +242,8 @@ class Validation:
 
 
 def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify_duration: float = 40.0,
-             seed: int = 0, checks: bool = True, progress: Progress | None = None) -> Validation:
+             seed: int = 0, checks: bool = True, animation: bool = True,
+             progress: Progress | None = None) -> Validation:
     """Run the validation study of the module docstring, writing into the folder ``out``."""
     if not isinstance(exp, Experiment):
         raise ConfigError(f"exp must be an Experiment, got {type(exp).__name__}")
@@ -305,14 +306,17 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
         files.append(_csv(out / "ripple.csv", ripple))
     say("writing figures and the animation")
     files += _figures(runs, exp.params.u_max, out)
-    gif, reason = render_gif(plant, frames, out / "robot_mujoco.gif")
-    if gif is None:  # the matplotlib top view instead, and one line saying why
+    gif, reason = render_gif(plant, frames, out / "robot_mujoco.gif") if animation else (None, "")
+    if not animation:
+        metrics["animation"] = None
+    elif gif is None:  # the matplotlib top view instead, and one line saying why
         warnings.warn(f"validate: MuJoCo animation not rendered, {reason}; robot.gif is the matplotlib top view",
                       stacklevel=2)
         gif = animate_run(runs["mujoco"], exp.params.d, out / "robot.gif")
         metrics["animation"] = {"file": gif.name, "renderer": "matplotlib", "reason": reason}
     else:
         metrics["animation"] = {"file": gif.name, "renderer": "mujoco offscreen", "frames": len(frames)}
-    files.append(gif)
+    if gif is not None:
+        files.append(gif)
     files.append(write_json(out / "metrics.json", metrics))
     return Validation(runs, metrics, files)

@@ -31,6 +31,8 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="length of the excitation log identified from [s] (default: 40)")
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases (default: 0)")
     p.add_argument("--no-checks", action="store_true", help="skip the physics checks and the ripple study")
+    p.add_argument("--no-animation", action="store_true",
+                   help="skip the animation (robot_mujoco.gif rendered offscreen, or robot.gif from matplotlib)")
     add_log_format(p)  # here mcap adds trajectory_*.mcap beside the CSVs the study always writes
 
 
@@ -59,7 +61,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
             progress.set_description(message)
 
         result = validate(exp, mechanics, folder.path, identify_duration=duration, seed=seed,
-                          checks=not args.no_checks, progress=stage)
+                          checks=not args.no_checks, animation=not args.no_animation, progress=stage)
         if "mcap" in formats:
             for name, run_result in result.runs.items():
                 write_mcap(run_result, folder.path / f"trajectory_{name}.mcap", u_max=exp.params.u_max)
