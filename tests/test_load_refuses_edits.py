@@ -114,6 +114,12 @@ def test_the_stored_certificate_is_never_read_back(paper_design, tmp_path):
      "budget cut"),
     # E's heading extent sqrt(X_55) was built just under 1 rad: it exceeds a 0.5 rad spread
     (lambda doc: doc["saturation"].__setitem__("heading_spread_rad", 0.5), "heading spread halved"),
+    # likewise the angular-speed extent sqrt(X_66), built just under its 1 rad/s spread
+    (lambda doc: doc["saturation"].__setitem__("omega_spread_rad_s", 0.5 * doc["saturation"]["omega_spread_rad_s"]),
+     "omega spread halved"),
+    # E exactly as wide as the heading spread: the check is strict, as the LMIs were (0.1 % kept back)
+    (lambda doc: doc["saturation"].__setitem__("heading_spread_rad", float(np.sqrt(doc["X"][4][4]))),
+     "heading spread equal to E's extent"),
     # X scaled up: the LMIs (44)-(45) are homogeneous in X (still certified), E is not (it grows by sqrt(1.05))
     (lambda doc: _set(doc, "X", (1.05 * np.array(doc["X"])).tolist()), "E enlarged"),
 ], ids=lambda v: v if isinstance(v, str) else "")
@@ -154,3 +160,19 @@ def test_the_stored_saturation_certificate_is_recomputed(allow_design, tmp_path)
     margins = loaded.extra["saturation"]["certificate"]
     assert margins == certify_saturation(allow_design)
     assert 0.5 < margins["max_input_use"] < 1.0 and margins["max_eig_sector_lmi"] > -1.0
+
+
+def test_a_shrunken_allow_set_is_still_certified(allow_design, tmp_path):
+    """X and S scaled by c < 1 together: every LMI is homogeneous in (X, S, W = G X), and E shrinks
+    inside its budget and spreads, so load must accept it (no check may refuse a valid design)."""
+    c = 0.2  # takes the multipliers S (about 4.1 here) below 1
+    def shrink(doc):
+        doc["X"] = (c * np.array(doc["X"])).tolist()
+        doc["saturation"]["S"] = (c * np.array(doc["saturation"]["S"])).tolist()
+
+    loaded = load_edited(allow_design, shrink, tmp_path)
+    assert np.min(loaded.extra["saturation"]["S"]) < 1.0
+    margins = loaded.extra["saturation"]["certificate"]
+    original = allow_design.extra["saturation"]["certificate"]
+    assert margins["max_input_use"] == pytest.approx(c * original["max_input_use"], rel=1e-9)  # K X K^T scales by c
+    assert margins["max_eig_sector_lmi"] == pytest.approx(c * original["max_eig_sector_lmi"], rel=1e-6)
