@@ -72,3 +72,27 @@ def test_validation_study_meets_the_issue_targets(tmp_path):
     assert physics["every_wheel_touches_at_every_step"]
     assert all(r["height_ripple_mm"] < 0.5 for r in metrics["ripple"] if r["roller_shape"] == "ellipsoid")
     assert (out / metrics["animation"]["file"]).read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_experiment_files_run_on_the_mujoco_plant(tmp_path):
+    from omnilpv.studies.experiment import Experiment
+    data = {"robot": {"mechanics": {"roller_count": 20}},
+            "simulation": {"plant": "mujoco", "duration": 0.5, "rate": 500.0}}
+    exp = Experiment.from_dict(data)
+    assert exp.plant == "mujoco" and exp.mechanics == {"roller_count": 20}
+    result = exp.run(exp.make_design())
+    assert result.engine == "mujoco" and result.q.shape == (251, 6)
+    config = tmp_path / "mj.toml"
+    config.write_text('[robot]\n[robot.mechanics]\nroller_count = 20\n[simulation]\nplant = "mujoco"\n'
+                      'duration = 0.5\nrate = 500.0\n')
+    assert main(["run", "--config", str(config), "--out", str(tmp_path / "out"), "--no-animation"]) == 0
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["duration_s"] == pytest.approx(0.5)
+
+
+def test_an_unknown_plant_is_refused_by_name():
+    from omnilpv.errors import ConfigError
+    from omnilpv.studies.experiment import Experiment
+    with pytest.raises(ConfigError, match="plant must be one of 'model', 'mujoco'"):
+        Experiment.from_dict({"simulation": {"plant": "gazebo"}})
+    with pytest.raises(ConfigError, match="roller_count"):  # checked when the experiment is read
+        Experiment.from_dict({"robot": {"mechanics": {"roller_count": 10}}, "simulation": {"plant": "mujoco"}})

@@ -83,7 +83,9 @@ MAX_SECTORS = 64
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults"}
 _DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
                 "omega_spread", "uncertainty"}
-_SIM_KEYS = {"duration", "rate", "substeps", "initial_state"}
+_SIM_KEYS = {"duration", "rate", "substeps", "initial_state", "plant"}
+#: ``[simulation] plant``: model (1)-(6), or the robot in MuJoCo built with ``[robot.mechanics]`` (issue 10).
+_PLANTS = ("model", "mujoco")
 _CHECK_KEYS = {"allow_saturating_feedforward", "allow_fast_rotation"}
 _TRAJECTORY_KINDS: dict[str, tuple[Any, set[str]]] = {
     "circle": (Circle, {"radius", "period", "clockwise", "heading_offset", "heading"}),
@@ -215,6 +217,9 @@ class Experiment:
     allow_fast_rotation: bool = False
     source: str = "experiment"
     faults: tuple[Any, ...] = ()
+    plant: str = "model"
+    mechanics: Mapping[str, Any] | None = None
+    """``[robot.mechanics]``: what the MuJoCo robot needs beyond Table 1 (``plant = "mujoco"``)."""
     uncertainty: Mapping[str, float] | None = None
     """``[design.uncertainty]``: relative half-widths of Table 1 parameters or lumped coefficients (issue 12)."""
 
@@ -227,6 +232,13 @@ class Experiment:
                               f"got {type(self.trajectory).__name__}")
         check_fields({k: getattr(self, k) for k in LIMITS}, lambda key: f"{self.source}: {key}")
         object.__setattr__(self, "initial_state", _initial_state(f"{self.source}: initial_state", self.initial_state))
+        if self.plant not in _PLANTS:
+            raise ConfigError(f"{self.source}: [simulation] plant must be one of {', '.join(map(repr, _PLANTS))}, "
+                              f"got {self.plant!r}")
+        if self.plant == "mujoco":  # mechanics that cannot keep M and J or close the rim: refused now, by name
+            from ..plants.mjcf import Mechanics, robot_mjcf
+            robot_mjcf(self.params, Mechanics.from_mapping(self.mechanics or {},
+                                                           source=f"{self.source}: [robot.mechanics]"))
         if not isinstance(self.partition, CirclePartition):
             object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
@@ -255,6 +267,8 @@ class Experiment:
         else:
             raise ConfigError(f"{source}: robot must be \"paper\" or a [robot] table, got {robot!r}")
         kw: dict[str, Any] = {"params": params, "source": source}
+        if isinstance(robot, Mapping) and "mechanics" in robot:
+            kw["mechanics"] = dict(robot["mechanics"])
         for section, allowed in (("design", _DESIGN_KEYS), ("simulation", _SIM_KEYS), ("checks", _CHECK_KEYS)):
             table = data.get(section, {})
             if not isinstance(table, Mapping):
@@ -307,6 +321,13 @@ class Experiment:
 
     def run(self, design_obj, *, engine: str = "compiled"):  # type: ignore[no-untyped-def]
         """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
+        if self.plant == "mujoco":  # imported here: MuJoCo takes a second to load
+            from ..plants import Mechanics, MujocoPlant, simulate_mujoco
+            if self.faults:
+                raise ConfigError(f"{self.source}: [[faults]] are not simulated on plant = \"mujoco\"")
+            mechanics = Mechanics.from_mapping(self.mechanics or {}, source=f"{self.source}: [robot.mechanics]")
+            return simulate_mujoco(design_obj, self.trajectory, plant=MujocoPlant(self.params, mechanics=mechanics),
+                                   duration=self.duration, rate=self.rate, initial_state=np.array(self.initial_state))
 
         return simulate(design_obj, self.trajectory, duration=self.duration, rate=self.rate,
                         initial_state=np.array(self.initial_state), plant=self.params, substeps=self.substeps,
