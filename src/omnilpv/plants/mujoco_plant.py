@@ -46,11 +46,6 @@ def steps_per_sample(timestep: float, period: float) -> int:
     return n
 
 
-def _yaw(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 class MujocoPlant:
     """The robot of ``params`` built in MuJoCo with ``mechanics``.
 
@@ -123,10 +118,14 @@ class MujocoPlant:
     def state(self) -> np.ndarray:
         """``q = (x, vx, y, vy, theta, omega)`` of the chassis (heading unwrapped)."""
         qpos, qvel = self.data.qpos, self.data.qvel
-        yaw = _yaw(qpos[3:7])
+        w, x, y, z = qpos[3:7]
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         self._theta += math.remainder(yaw - self._theta, 2.0 * math.pi)
-        omega_world = self.data.xmat[self.chassis].reshape(3, 3) @ qvel[3:6]
-        return np.array([qpos[0], qvel[0], qpos[1], qvel[1], self._theta, omega_world[2]])
+        # world-z angular rate: the free joint's body-frame rate through the last row of R(quat)
+        # (from qpos itself: xmat is a step old after mj_step)
+        omega = (2.0 * (x * z - w * y) * qvel[3] + 2.0 * (y * z + w * x) * qvel[4]
+                 + (1.0 - 2.0 * (x * x + y * y)) * qvel[5])
+        return np.array([qpos[0], qvel[0], qpos[1], qvel[1], self._theta, omega])
 
     def hold(self, u: np.ndarray, duration: float, monitor: Callable[[], None] | None = None) -> None:
         """Apply the voltages ``u`` (clamped at ``+-u_max`` by the actuators) for ``duration`` seconds."""
