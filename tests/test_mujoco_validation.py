@@ -96,3 +96,23 @@ def test_an_unknown_plant_is_refused_by_name():
         Experiment.from_dict({"simulation": {"plant": "gazebo"}})
     with pytest.raises(ConfigError, match="roller_count"):  # checked when the experiment is read
         Experiment.from_dict({"robot": {"mechanics": {"roller_count": 10}}, "simulation": {"plant": "mujoco"}})
+
+
+def test_campaign_runs_on_the_mujoco_plant(tmp_path):
+    from omnilpv.errors import ConfigError
+    from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
+    data = {"runs": 2, "chunk_size": 2, "duration": 1.0, "plant": "mujoco", "mechanics": {"roller_count": 16},
+            "uncertainty": {"levels": [0.05]}, "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
+            "rates": {"values": [500.0]}}
+    spec = CampaignSpec.from_dict(data)
+    summary = run_campaign(spec, tmp_path / "camp", in_process=True)
+    rows = load_results(tmp_path / "camp")
+    assert len(rows) == 2 and summary is not None
+    table = rows.to_pylist() if hasattr(rows, "to_pylist") else rows.to_dict("records")
+    assert all(r["status"] == 0 and r["final_position_error_m"] < 2.0 for r in table)
+    with pytest.raises(ConfigError, match="without \\[delay\\]"):
+        CampaignSpec.from_dict({**data, "delay": {"samples": [1]}})
+    with pytest.raises(ConfigError, match="plant must be"):
+        CampaignSpec.from_dict({**data, "plant": "gazebo"})
+    with pytest.raises(ConfigError, match="roller_count"):
+        CampaignSpec.from_dict({**data, "mechanics": {"roller_count": 10}})

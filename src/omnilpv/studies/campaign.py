@@ -105,7 +105,7 @@ __all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_result
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
 _TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design", "trajectory", "trajectories",
-        "uncertainty", "initial_state", "noise", "rates", "delay", "faults", "checks"}
+        "uncertainty", "initial_state", "noise", "rates", "delay", "faults", "checks", "plant", "mechanics"}
 _CHECK_KEYS = ("allow_saturating_feedforward", "allow_fast_rotation")
 #: ``format`` of the spec.json this version writes (and the only one it resumes).
 CAMPAIGN_FORMAT = "omnilpv-campaign-2"
@@ -169,6 +169,8 @@ class CampaignSpec:
     false_alarm_rate: float = 1e-6
     detector_model_uncertainty: float = 0.0
     checks: dict[str, bool] = field(default_factory=dict)
+    plant: str = "model"  # or "mujoco": every run on the MuJoCo robot built with ``mechanics`` (issue 10)
+    mechanics: dict[str, Any] = field(default_factory=dict)
     base_dir: str = "."
 
     @classmethod
@@ -263,6 +265,7 @@ class CampaignSpec:
             ft = _list(source, "[faults] time", faults["time"], length=2, lo=0.0)
             kw["fault_time"] = (min(ft), max(ft))
         kw.update(parse_fault_options(source, faults, delays=kw.get("delays", (0,))))
+        _parse_plant(source, data, kw)
         return cls(**kw)
 
     def make_trajectory(self, index: int = 0):  # type: ignore[no-untyped-def]
@@ -345,6 +348,54 @@ class CampaignSpec:
             raise ConfigError(f"{source}: its spec cannot be read ({exc})") from None
 
 
+def _parse_plant(source: str, data: Mapping[str, Any], kw: dict[str, Any]) -> None:
+    """``plant = "model" | "mujoco"`` and the ``[mechanics]`` table of the MuJoCo robot."""
+    plant = data.get("plant", "model")
+    if plant not in ("model", "mujoco"):
+        raise ConfigError(f"{source}: plant must be 'model' or 'mujoco', got {plant!r}")
+    mechanics = data.get("mechanics", {})
+    if not isinstance(mechanics, Mapping):
+        raise ConfigError(f"{source}: [mechanics] must be a table")
+    if plant == "mujoco" or mechanics:
+        from ..plants.mjcf import Mechanics  # MuJoCo is imported only by campaigns that use it
+        Mechanics.from_mapping(mechanics, source=f"{source}: [mechanics]")
+    if plant == "mujoco":
+        if any(kw.get("delays", (0,))) or kw.get("fault_probability", 0.0) > 0 or kw.get("fault_kinds") \
+                or kw.get("ftc"):
+            raise ConfigError(f"{source}: plant = \"mujoco\" runs without [delay] and [faults]; remove them")
+    kw["plant"], kw["mechanics"] = plant, dict(mechanics)
+
+
+def _mujoco_rows(spec: "CampaignSpec", design: Any, draws: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs of a chunk on the MuJoCo robot, one :func:`simulate_mujoco` each (no batch kernel)."""
+    from ..plants import Mechanics, MujocoPlant, simulate_mujoco
+    from ..errors import SimulationError
+    from ..sim.kernels import BATCH_METRICS
+
+    mechanics = Mechanics.from_mapping(spec.mechanics)
+    rows = []
+    for d in draws:
+        plant = MujocoPlant(RobotParams.from_mapping(d["params"]), mechanics=mechanics)
+        values: dict[str, float] = {name: math.nan for name in BATCH_METRICS}
+        try:
+            result = simulate_mujoco(design, spec.make_trajectory(d["trajectory"]), plant=plant,
+                                     duration=spec.duration, rate=d["rate_hz"],
+                                     initial_state=np.array([d[f"q0_{n}"] for n in STATE_NAMES]),
+                                     noise_std=np.array(spec.noise_std) * d["noise_level"],
+                                     seed=int(d["noise_seed"]))
+            values.update({k: math.nan if v is None else float(v) for k, v in result.metrics.items()
+                           if k in BATCH_METRICS})
+            values.update({f"peak_voltage_{j}_V": float(np.max(np.abs(result.u[:, j]))) for j in range(4)})
+            values["status"] = 0.0
+        except SimulationError:
+            values["status"] = 1.0
+        row = {key: v for key, v in d.items() if key != "params"}
+        row.update(values)
+        row["success"] = bool(values["status"] == 0 and values["final_position_error_m"] < spec.success_threshold_m)
+        rows.append(row)
+    return rows
+
+
 @functools.lru_cache(maxsize=8)
 def _nominal_values(nominal: RobotParams) -> dict[str, float]:
     return nominal.to_dict()  # dataclasses.asdict is slow: once per design, not once per run
@@ -395,6 +446,8 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
 
     first, last = chunk * spec.chunk_size, min(spec.runs, (chunk + 1) * spec.chunk_size)
     draws = [draw_run(spec, design.params, r) for r in range(first, last)]
+    if spec.plant == "mujoco":
+        return _mujoco_rows(spec, design, draws)
     rows: list[dict[str, Any]] = []
     for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
         group = [d for d in draws if d["rate_hz"] == rate and d["trajectory"] == index]
