@@ -191,3 +191,8 @@ def test_excite_cli_writes_a_log_identify_reads(tmp_path):
                  str(tmp_path / "log.csv")]) == 0
     log = read_log(tmp_path / "log.csv")
     assert log.t.size == 401 and np.max(np.abs(log.u)) <= 12.0 and np.ptp(log.q[:, 5]) > 0.1
+    config = tmp_path / "exp.toml"  # an experiment file's robot (24 V here) is the one driven
+    config.write_text("[robot]\nu_max = 24.0\n[simulation]\nduration = 5.0\n")
+    assert main(["excite", "--plant", "model", "--duration", "2", "--rate", "200", "--config", str(config),
+                 "--out", str(tmp_path / "log24.csv")]) == 0
+    assert np.max(np.abs(read_log(tmp_path / "log24.csv").u)) > 12.0

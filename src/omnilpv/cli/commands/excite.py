@@ -6,6 +6,7 @@ import argparse
 
 from ...io import check_output_file
 from ...robot.params import RobotParams
+from ...studies.experiment import Experiment
 from ...validate import count, number
 
 NAME = "excite"
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     duration = number("--duration", args.duration, minimum=1.0, maximum=3600.0, unit="s")
     rate = number("--rate", args.rate, minimum=10.0, maximum=1e5, unit="Hz")
     seed = count("--seed", args.seed, minimum=0, maximum=2**32 - 1)
-    params = RobotParams.paper() if args.config is None else RobotParams.from_toml(args.config)
+    params = RobotParams.paper() if args.config is None else Experiment.from_toml(args.config).params
     with ui.progress(1, f"exciting the {args.plant} for {duration:g} s") as progress:
         if args.plant == "model":
             log = excite_model(params.coefficients(), duration=duration, rate=rate, seed=seed)
