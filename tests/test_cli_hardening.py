@@ -383,3 +383,16 @@ def test_a_warning_raised_from_several_places_is_printed_once(tmp_path, capsys, 
     rc, err, _ = cli(capsys, ["design", "--out", tmp_path / "g.json"])
     assert rc == 0 and err == ["omnilpv: warning: More than 20 figures have been opened.",
                                "omnilpv: warning: a second, different warning"]
+
+
+@pytest.mark.parametrize("log,reason", [("/dev/zero", "character device"), ("huge-header", "field larger than"),
+                                        ("dir", "is a directory")])
+def test_identify_reads_its_log_within_the_limits(tmp_path, capsys, log, reason):
+    # `identify --log /dev/zero` read a header line forever
+    if log == "huge-header":
+        log = tmp_path / "log.csv"
+        log.write_text("t," + "x" * 200_000 + "\n1,2\n")
+    elif log == "dir":
+        log = tmp_path
+    rc, err, _ = cli(capsys, ["identify", "--log", log, "--out", tmp_path / "robot.toml"])
+    assert rc == 2 and err[-1].startswith("omnilpv: error: log ") and reason in err[-1], err

@@ -34,6 +34,7 @@ standard error exceeds 10 % is named in a warning.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -42,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..io import atomic_write, write_text
+from ..io import atomic_write, read_text, write_text
 from ..validate import number
 from .model import coulomb_sign
 from .params import LUMPED, Coefficients
@@ -110,11 +111,12 @@ class Log:
 def read_log(path: str | Path) -> Log:
     """Read a log CSV (header :data:`LOG_COLUMNS` in any order; other columns are ignored)."""
     path = Path(path)
+    # capped and regular files (or pipes) only: `--log /dev/zero` once read a header line forever
+    text = read_text(path, "log")
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            header = next(csv.reader(fh), None)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"log {str(path)!r}: cannot read it ({exc})") from None
+        header = next(csv.reader(io.StringIO(text, newline="")), None)
+    except csv.Error as exc:  # a header field over the csv module's limit
+        raise ConfigError(f"log {str(path)!r}, line 1: {exc}") from None
     if not header:
         raise ConfigError(f"log {str(path)!r}: empty file; expected the header {','.join(LOG_COLUMNS)}")
     header = [h.strip() for h in header]
@@ -126,7 +128,8 @@ def read_log(path: str | Path) -> Log:
         raise ConfigError(f"log {str(path)!r}: missing column(s) {', '.join(map(repr, missing))}; "
                           f"expected {','.join(LOG_COLUMNS)}")
     try:
-        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, invalid_raise=True, ndmin=2)
+        data = np.genfromtxt(io.StringIO(text), delimiter=",", skip_header=1, dtype=float, invalid_raise=True,
+                             ndmin=2)
     except ValueError as exc:
         raise ConfigError(f"log {str(path)!r}: rows of the wrong length or unreadable numbers ({exc})") from None
     if data.size == 0:
