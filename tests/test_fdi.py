@@ -187,3 +187,22 @@ def test_campaign_fault_options_are_checked():
         CampaignSpec.from_dict({"faults": {"kinds": ["lost"], "ftc": True}, "delay": {"samples": [0, 1]}})
     with pytest.raises(ConfigError, match="needs kinds"):
         CampaignSpec.from_dict({"faults": {"ftc": True}})
+
+
+def test_stale_numba_cache_of_a_kernel_is_dropped_when_a_dependency_is_newer(tmp_path):
+    import os
+    from omnilpv.fault._cache import drop_stale
+    module, dep = tmp_path / "ftc.py", tmp_path / "dep.py"
+    (tmp_path / "__pycache__").mkdir()
+    cached = [tmp_path / "__pycache__" / n for n in ("ftc.kernel-10.py311.nbi", "ftc.kernel-10.py311.1.nbc")]
+    other = tmp_path / "__pycache__" / "other.kernel-3.py311.nbi"
+    for p in (module, dep, *cached, other):
+        p.write_text("x")
+    for p in (module, *cached, other):
+        os.utime(p, (1000.0, 1000.0))
+    drop_stale(str(module), [str(dep)])  # dep is newer: the cached kernels of ftc.py go, others stay
+    assert not any(p.exists() for p in cached) and other.exists()
+    for p in cached:
+        p.write_text("x")
+    drop_stale(str(module), [])  # nothing newer than the cache: kept
+    assert all(p.exists() for p in cached)

@@ -21,8 +21,8 @@ Gaussian noise and the bounds holding, a fault-free window raises an alarm with 
 at most ``alpha`` (exactly ``alpha`` when no bound is active): the **stated false-alarm rate**,
 per decision, i.e. per ``window`` samples.
 
-**Isolation and estimation.** After the first alarm, ``n_estimate`` further windows are
-collected. The wheel whose column explains them best (least weighted squares) is isolated;
+**Isolation and estimation.** After the first alarm, the windows that follow are collected
+until the last ``n_estimate`` of them agree with one hypothesis (or ``max_windows`` passed). The wheel whose column explains them best (least weighted squares) is isolated;
 its voltage deficits ``d_k`` are fitted against three hypotheses: loss of effectiveness
 ``d = (gamma - 1)(u - kappa w)`` (the current scales, :mod:`omnilpv.robot.faults`), stuck
 ``d = V - u``, reversed ``d = -2 u``; the best fit gives the kind and the estimate. The
@@ -37,6 +37,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pathlib import Path
+
 import numpy as np
 from numba import njit
 from scipy.special import chdtri
@@ -46,6 +48,10 @@ from ..robot.faults import back_emf_constant
 from ..robot.params import RobotParams
 from ..sim.kernels import _rk4_held
 from ..validate import number
+from ._cache import drop_stale
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+drop_stale(__file__, (str(_PACKAGE / "sim" / "kernels.py"), str(_PACKAGE / "robot" / "model.py")))
 
 __all__ = ["DetectorConfig", "Detection", "detect", "KIND_NAMES", "detector_config_array", "DET_STATE_SIZE"]
 
@@ -55,8 +61,8 @@ _COMPILE = dict(cache=True, error_model="numpy")
 KIND_NAMES = ("none", "effectiveness", "stuck", "reversed")
 
 # layout of the configuration array
-C_DT, C_WINDOW, C_THRESHOLD, C_SV, C_SW, C_STH, C_KSIG, C_NEST, C_KAPPA, C_D, C_UNC, C_LATCH = range(12)
-N_CFG = 12
+C_DT, C_WINDOW, C_THRESHOLD, C_SV, C_SW, C_STH, C_KSIG, C_NEST, C_KAPPA, C_D, C_UNC, C_LATCH, C_FIT, C_MAXWIN = range(14)
+N_CFG = 14
 # layout of the state array
 S_COUNT, S_SUM = 0, 1  # sums 1..3
 S_VAR = 4  # 4..6
@@ -88,7 +94,11 @@ class DetectorConfig:
     window
         Samples per decision.
     n_estimate
-        Windows after the first alarm used to isolate and estimate.
+        Windows after the first alarm used to isolate and estimate: the last ``n_estimate``
+        windows, once the best hypothesis fits them (weighted squares below the chi-square
+        0.999 quantile: a fault still ramping in does not), or after ``max_windows``.
+    max_windows
+        Most windows after the alarm before the estimate is taken as it is.
     coulomb_sigmas
         A velocity component within this many noise deviations of zero has an unknown Coulomb sign.
     model_uncertainty
@@ -101,6 +111,7 @@ class DetectorConfig:
     false_alarm_rate: float = 1e-6
     window: int = 50
     n_estimate: int = 4
+    max_windows: int = 30
     coulomb_sigmas: float = 5.0
     model_uncertainty: float = 0.0
     floor: float = 1e-4
@@ -111,7 +122,7 @@ class DetectorConfig:
             raise ConfigError(f"detector noise_std must be 6 standard deviations >= 0, got {self.noise_std!r}")
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
         number("detector false_alarm_rate", self.false_alarm_rate, minimum=0.0, exclusive=True, maximum=0.5)
-        for name in ("window", "n_estimate"):
+        for name in ("window", "n_estimate", "max_windows"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 100_000:
                 raise ConfigError(f"detector {name} must be an integer >= 1, got {v!r}")
@@ -141,6 +152,8 @@ def detector_config_array(cfg: DetectorConfig, params: RobotParams, rate: float,
     out[C_D] = params.d
     out[C_UNC] = cfg.model_uncertainty
     out[C_LATCH] = 1.0 if latch else 0.0
+    out[C_FIT] = float(chdtri(max(cfg.n_estimate - 1, 1), 1e-3))
+    out[C_MAXWIN] = max(cfg.max_windows, cfg.n_estimate)
     return out
 
 
@@ -220,18 +233,20 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
                 ds[S_NWIN] = 0.0
                 code = 1
         else:
-            k = int(ds[S_NWIN])
+            n_est = int(cfg[C_NEST])
+            k = int(ds[S_NWIN]) % n_est  # a ring of the last n_estimate windows
             for ch in range(3):
                 dw[k, ch] = ds[S_SUM + ch] / span
                 dw[k, 3 + ch] = math.sqrt(sig[ch] ** 2 + ds[S_BIAS + ch] ** 2) / span
             for j in range(4):
                 dw[k, 6 + j] = ds[S_U + j] / n_win
                 dw[k, 10 + j] = ds[S_KW + j] / n_win
-            ds[S_NWIN] = k + 1
-            if k + 1 >= cfg[C_NEST]:
-                _isolate_and_estimate(coef, ds, dw, k + 1)
-                ds[S_DONE] = 1.0
-                code = 2
+            ds[S_NWIN] += 1.0
+            if ds[S_NWIN] >= n_est:
+                fit = _isolate_and_estimate(coef, ds, dw, n_est)
+                if fit <= cfg[C_FIT] or ds[S_NWIN] >= cfg[C_MAXWIN]:
+                    ds[S_DONE] = 1.0
+                    code = 2
     for i in range(S_DETECTED):
         ds[i] = 0.0
     return code
@@ -290,6 +305,7 @@ def _isolate_and_estimate(coef, ds, dw, n):
     ds[S_KIND] = kind
     ds[S_GAMMA] = gamma if kind != 2 else 0.0
     ds[S_VOLT] = volt if kind == 2 else np.nan
+    return cost_stuck if kind == 2 else (cost_rev if kind == 3 else cost_eff)
 
 
 @njit(**_COMPILE)

@@ -24,6 +24,8 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
+from pathlib import Path
+
 import numpy as np
 from numba import njit, prange
 
@@ -36,9 +38,14 @@ from ..robot.trajectory import Circle, Trajectory
 from ..sim.kernels import _control, _controller, _rk4_held, _splitmix, _wrap, plant_step
 from ..sim.simulate import check_rate, kernel_array
 from ..validate import number
+from ._cache import drop_stale
 from .detection import (C_KAPPA, C_D, C_NEST, DET_STATE_SIZE, KIND_NAMES, S_ALARMS, S_DECISIONS, S_DETECTED,
                         S_GAMMA, S_KIND, S_MAXSTAT, S_TDET, S_VOLT, S_WHEEL, W_COLS, DetectorConfig,
                         detector_config_array, detector_update)
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+drop_stale(__file__, (str(_PACKAGE / "fault" / "detection.py"), str(_PACKAGE / "sim" / "kernels.py"),
+                      str(_PACKAGE / "robot" / "model.py")))
 
 __all__ = ["FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_batch", "BANK_ORDER"]
 
