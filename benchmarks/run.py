@@ -29,6 +29,10 @@ from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sy
 from mujoco_bench import bench_mujoco  # benchmarks/mujoco_bench.py
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Said in the header when other jobs kept the cores busy: the absolute times (and the absolute
+#: targets) are then the loaded machine's, the ratios still compare paths under the same load.
+LOADED = (" **The cores were busy with other jobs during this run: absolute times are several times a quiet "
+          "machine's, so this run does not judge the absolute targets below; the ratios hold.**")
 IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
 
 
@@ -355,7 +359,8 @@ def main() -> int:
         "The machine is shared and its load varies: the closed loop and the campaign are timed with interleaved "
         "repeats (each path in turn), so that a ratio compares two paths under the same load. "
         f"Load average (1 min) {load_at_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
-        f"on {os.cpu_count()} cores.",
+        f"on {os.cpu_count()} cores." + (LOADED if max(load_at_start, os.getloadavg()[0]) > (os.cpu_count() or 1)
+                                          else ""),
         "",
     ]
     (ROOT / "BENCHMARKS.md").write_text("\n".join(header + rows) + "\n", encoding="utf-8")
