@@ -238,7 +238,8 @@ def main() -> int:
                         ("metrics", "metrics, one compiled pass"),
                         ("metrics_numpy", "metrics, the NumPy reference path (not used by the compiled engine)")):
         log(f"| {label} | {loop[name] * 1e3:.2f} ms | {loop[name] / t_kernel:.2f} |")
-    log(f"| everything else (validation, result) | "
+    log(f"| the rest: `simulate` less the kernel and the parts above (validation, the result, the parts slower "
+        f"inside `simulate` than alone) | "
         f"{(t_simulate - t_kernel - loop['rates'] - loop['positions'] - loop['metrics']) * 1e3:.2f} ms | - |\n")
 
     # -- batch --------------------------------------------------------------------
