@@ -1,6 +1,7 @@
 """Fuzzing the command line: ``main(argv)`` on generated argument lists and generated files.
 
-Each example starts from a valid command (design, reproduce, simulate, run, campaign) with
+Each example starts from a valid command (design, reproduce, simulate, run, campaign, export-c,
+report, identify, excite) with
 valid files (an experiment TOML, a design JSON, a trajectory CSV, a campaign spec), then
 damages it a little: an option's value replaced by an absurd number, a special path
 (``/dev/full``, ``/dev/zero``, a FIFO, a directory, a file where a folder is expected, an
@@ -63,6 +64,10 @@ COMMANDS = [
     ["run", "--config", "{config}", "--out", "{out}", "--no-animation"],
     ["campaign", "--spec", "{spec}", "--out", "{out}", "--in-process"],
     ["campaign", "rerun", "{out}", "--run", "0"],
+    ["export-c", "--design", "{design}", "--out", "{out}"],
+    ["report", "{dir}"],
+    ["identify", "--log", "{csv}", "--out", "{out}.toml"],
+    ["excite", "--plant", "model", "--duration", "1", "--rate", "200", "--out", "{out}"],
 ]
 
 # -- what damages them ----------------------------------------------------------------
