@@ -213,8 +213,20 @@ def test_certificate_rejects_tampered_gains(toy_design):
 
 def test_certificate_rejects_an_indefinite_X(toy_design):
     part, box, system, sol = toy_design
-    with pytest.raises(CertificateError):
+    with pytest.raises(CertificateError, match="certificate failed"):
         certify(system, LMIRegion.halfplane(SIGMA), -sol.X, sol.gains)
+
+
+def test_certificate_names_non_finite_numbers(toy_design):
+    part, box, system, sol = toy_design
+    X = sol.X.copy()
+    X[0, 1] = X[1, 0] = np.nan
+    with pytest.raises(CertificateError, match="^certify: X has non-finite entries$"):
+        certify(system, LMIRegion.halfplane(SIGMA), X, sol.gains)
+    gains = [g.copy() for g in sol.gains]
+    gains[-1][0, 0, 0] = np.inf
+    with pytest.raises(CertificateError, match="^certify: a gain has non-finite entries$"):
+        certify(system, LMIRegion.halfplane(SIGMA), sol.X, gains)
 
 
 def test_synthesis_options_are_validated(toy_design):
