@@ -438,3 +438,16 @@ def test_parameter_dependent_design_respects_a_gain_bound_and_reaches_further():
     sol = synthesize_robust(system, LMIRegion.halfplane(common), lyapunov="parameter", gain_bound=3.0)
     assert np.max(np.linalg.norm(sol.gains[0], ord=2, axis=(1, 2))) <= 3.0 + 1e-6
     assert certify_robust(system, LMIRegion.halfplane(common), sol.X, sol.gains, G=sol.G, eps=sol.eps).passed
+
+
+def test_lpv_example_script_runs_and_its_claims_hold():
+    """examples/lpv/robust_mass_spring.py: the robust gain meets its region on random plants, and the
+    proven sampled-data rate is never below the exact vertex rate."""
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "lpv" / "robust_mass_spring.py"
+    out = runpy.run_path(str(script))["main"]()
+    assert out["decay_rate"] >= 0.5 * (1 - 1e-6) and out["worst_real_part"] < -0.5
+    assert out["max_sigma_gain_4"] > 0.5  # the min-gain design at sigma = 0.5 has |K| < 4, so more is reachable
+    assert out["proven_min_rate_hz"] >= out["vertex_min_rate_hz"] > 0
