@@ -451,3 +451,9 @@ def test_lpv_example_script_runs_and_its_claims_hold():
     assert out["decay_rate"] >= 0.5 * (1 - 1e-6) and out["worst_real_part"] < -0.5
     assert out["max_sigma_gain_4"] > 0.5  # the min-gain design at sigma = 0.5 has |K| < 4, so more is reachable
     assert out["proven_min_rate_hz"] >= out["vertex_min_rate_hz"] > 0
+
+
+def test_robust_spec_hash_names_the_box(robust, paper_design):
+    assert robust.spec["uncertainty"]["widths"] == WIDTHS
+    assert robust.spec_sha256 != paper_design.spec_sha256
+    assert "uncertainty" not in paper_design.spec

@@ -161,8 +161,13 @@ class Design:
     @property
     def spec(self) -> dict[str, Any]:
         """What the design was made for, besides the robot."""
-        return {"sigma": self.sigma, "partition": self.partition.name, "n_regions": self.partition.n_regions,
+        spec = {"sigma": self.sigma, "partition": self.partition.name, "n_regions": self.partition.n_regions,
                 "objective": self.objective, "theta_box": np.column_stack([self.box.lower, self.box.upper]).tolist()}
+        if "uncertainty" in self.extra:  # a robust design is for its box, spreads and trajectory too
+            info = self.extra["uncertainty"]
+            spec["uncertainty"] = {k: info[k] for k in ("widths", "heading_spread_rad", "omega_spread_rad_s",
+                                                        "trajectory", "duration_s") if k in info}
+        return spec
 
     @property
     def spec_sha256(self) -> str:
