@@ -457,3 +457,14 @@ def test_robust_spec_hash_names_the_box(robust, paper_design):
     assert robust.spec["uncertainty"]["widths"] == WIDTHS
     assert robust.spec_sha256 != paper_design.spec_sha256
     assert "uncertainty" not in paper_design.spec
+
+
+def test_campaign_refuses_a_rate_below_the_proven_one_before_any_run(robust):
+    """A campaign of the robust design at a rate where its sampled-data proof fails is refused up front."""
+    from omnilpv.studies.campaign import CampaignSpec
+    low = 0.8 * robust.extra["uncertainty"]["certificate"]["sampled_data"]["proven_min_rate_hz"]
+    assert low > robust.certificate.max_sampled_abs_eig  # the old rule of thumb would have let it through
+    spec = CampaignSpec.from_dict({"runs": 4, "chunk_size": 2, "design": {"uncertainty": dict(WIDTHS)},
+                                   "rates": {"values": [low, 1000.0]}}, source="test")
+    with pytest.raises(ConfigError, match="rates"):
+        spec.check_runs(robust)
