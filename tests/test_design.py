@@ -49,6 +49,8 @@ def test_save_and_load_round_trip(paper_design, tmp_path):
     assert len(doc["regions"]) == 4 and np.array(doc["regions"][0]["K"]).shape == (8, 4, 6)
     assert np.array(doc["X"]).shape == (6, 6) and np.array(doc["theta_box"]).shape == (3, 2)
     assert doc["regions"][1]["theta_interval"] == pytest.approx([np.pi / 2, np.pi])
+    # the quadrant's triangle of (sin, cos): its two axis points and its corner (PAPER-NOTES §6)
+    assert sorted(map(tuple, np.round(doc["regions"][0]["vertices"], 12))) == [(0, 1), (1, 0), (1, 1)]
     loaded = omnilpv.Design.load(path)
     np.testing.assert_array_equal(loaded.gains, paper_design.gains)
     np.testing.assert_array_equal(loaded.X, paper_design.X)

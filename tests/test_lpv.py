@@ -217,6 +217,14 @@ def test_certificate_rejects_an_indefinite_X(toy_design):
         certify(system, LMIRegion.halfplane(SIGMA), -sol.X, sol.gains)
 
 
+def test_a_certificate_without_samples_reports_no_sampled_margins(toy_design):
+    part, box, system, sol = toy_design
+    cert = certify(system, LMIRegion.halfplane(SIGMA), sol.X, sol.gains)
+    assert cert.n_samples == 0 and cert.passed
+    for name in ("max_sampled_pole_margin", "max_sampled_real_part", "max_sampled_lyapunov", "max_sampled_abs_eig"):
+        assert np.isnan(getattr(cert, name)), name
+
+
 def test_certificate_names_non_finite_numbers(toy_design):
     part, box, system, sol = toy_design
     X = sol.X.copy()

@@ -48,6 +48,8 @@ def main(argv: list[str]) -> int:
             rel, old, new = mutant_change(name)
             target = work / rel
             text = target.read_text()
+            if text.count(old) == 0:  # a method: mutmut shows it without its class's indentation
+                old, new = ("\n".join("    " + x if x else x for x in t.split("\n")) for t in (old, new))
             if text.count(old) != 1:
                 print(f"{name}: cannot apply ({text.count(old)} matches)")
                 continue
