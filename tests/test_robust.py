@@ -328,6 +328,10 @@ def test_robust_design_refuses_bad_options(paper_params):
         omnilpv.design(paper_params, uncertainty=WIDTHS, objective="min_gain")
     with pytest.raises(ConfigError, match="heading_spread"):
         omnilpv.design(paper_params, uncertainty=WIDTHS, heading_spread=0.0)
+    with pytest.raises(ConfigError, match="formulation"):
+        omnilpv.design(paper_params, uncertainty=WIDTHS, formulation="cvxpy")
+    with pytest.raises(ConfigError, match="no width > 0"):
+        omnilpv.design(paper_params, uncertainty={"M": 0.0})
 
 
 @pytest.mark.slow

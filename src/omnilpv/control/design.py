@@ -437,6 +437,9 @@ def design(
             raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
                               "which turns K X K^T <= g^2 I into ||K|| <= g)")
     if uncertainty is not None or lyapunov != "common":
+        if formulation != "clarabel" or solver != "CLARABEL":
+            raise ConfigError("design(uncertainty=...) builds its LMIs for Clarabel directly: leave formulation "
+                              "and solver at their defaults")
         options = dict(sigma=sigma, partition=partition, objective=objective, omega_max=omega_max,
                        error_scales=scales, max_gain=max_gain, margin=margin, uncertainty=uncertainty or {},
                        lyapunov=lyapunov, trajectory=trajectory, heading_spread=heading_spread,
