@@ -1,7 +1,7 @@
 """Lyapunov conditions compared on the robot's robust design problem (issue 12, section 2).
 
 For uncertainty half-widths 0, 5, 10, 20, 30 % on the mass M and the front viscous friction Bv
-(they move A11, A22 and the input gain b), with every vertex gain held to ``||K||_2 <= 50`` V per
+(they move A11, A22 and the input gain b), with every vertex gain held to ``||K||_2 <= 200`` V per
 unit error: the largest decay rate sigma certified over the whole box (bisection), by the common
 quadratic Lyapunov matrix and by the parameter-dependent one (``omnilpv.lpv.synthesize_robust``,
 ``lyapunov="parameter"``), and the time of one solve. Prints a Markdown table; not a test.
@@ -19,7 +19,7 @@ from omnilpv.errors import InfeasibleDesignError
 from omnilpv.lpv import LMIRegion, robust_max_sigma, synthesize_robust
 from omnilpv.robot.errormodel import ParameterUncertainty, theta_box, uncertain_system
 
-GAIN_BOUND = 50.0
+GAIN_BOUND = 200.0
 WIDTHS = (0.0, 0.05, 0.10, 0.20, 0.30)
 
 
