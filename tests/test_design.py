@@ -51,7 +51,9 @@ def test_save_and_load_round_trip(paper_design, tmp_path):
     assert doc["regions"][1]["theta_interval"] == pytest.approx([np.pi / 2, np.pi])
     # the quadrant's triangle of (sin, cos): its two axis points and its corner (PAPER-NOTES §6)
     assert sorted(map(tuple, np.round(doc["regions"][0]["vertices"], 12))) == [(0, 1), (1, 0), (1, 1)]
+    assert doc["convention"].startswith("du = K e, u = sat(u^r - du); e = q_r - q")
     loaded = omnilpv.Design.load(path)
+    assert (loaded.solver, loaded.objective) == (paper_design.solver, paper_design.objective)
     np.testing.assert_array_equal(loaded.gains, paper_design.gains)
     np.testing.assert_array_equal(loaded.X, paper_design.X)
     assert loaded.certificate.passed
