@@ -214,10 +214,13 @@ def check_case(case: dict, design_doc: dict) -> None:
         err, out = io.StringIO(), io.StringIO()
         previous = signal.signal(signal.SIGALRM, _interrupt)
         signal.setitimer(signal.ITIMER_REAL, INTERRUPT_AFTER_S)
+        cwd = os.getcwd()
+        os.chdir(root)  # a damaged argument may name a relative output path: it lands in the example's folder
         try:
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
                 rc = main(argv)
         finally:
+            os.chdir(cwd)
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
         lines = [line for line in err.getvalue().replace("\r", "\n").splitlines() if line.strip()]
