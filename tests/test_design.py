@@ -54,6 +54,7 @@ def test_save_and_load_round_trip(paper_design, tmp_path):
     assert doc["convention"].startswith("du = K e, u = sat(u^r - du); e = q_r - q")
     loaded = omnilpv.Design.load(path)
     assert (loaded.solver, loaded.objective) == (paper_design.solver, paper_design.objective)
+    assert loaded.synthesis_time_s == paper_design.synthesis_time_s
     np.testing.assert_array_equal(loaded.gains, paper_design.gains)
     np.testing.assert_array_equal(loaded.X, paper_design.X)
     assert loaded.certificate.passed

@@ -9,6 +9,7 @@ is wrong for a reason stated from the mathematics, not from the code's last outp
 """
 
 import copy
+import math
 import hashlib
 import json
 
@@ -90,7 +91,7 @@ def test_an_intact_file_with_the_rebuilt_checksum_loads(paper_design, tmp_path):
      "th1 box half the physical range"),
     # th2 = (A11 - A22) s c - omega reaches -(half + omega_bar) for the omega bound of the box's upper side
     (lambda doc: _box_side(doc, 1, 0, -1.0), "th2 box one-sided"),
-], ids=lambda v: v if isinstance(v, str) else "")
+], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
 def test_edited_numbers_with_a_valid_checksum_are_refused(paper_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="design refused"):
         load_edited(paper_design, edit, tmp_path)
@@ -122,7 +123,7 @@ def test_the_stored_certificate_is_never_read_back(paper_design, tmp_path):
      "heading spread equal to E's extent"),
     # X scaled up: the LMIs (44)-(45) are homogeneous in X (still certified), E is not (it grows by sqrt(1.05))
     (lambda doc: _set(doc, "X", (1.05 * np.array(doc["X"])).tolist()), "E enlarged"),
-], ids=lambda v: v if isinstance(v, str) else "")
+], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
 def test_edited_saturation_sections_are_refused_by_their_own_certificate(avoid_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="saturation-aware design refused"):
         load_edited(avoid_design, edit, tmp_path)
@@ -144,7 +145,7 @@ def test_the_saturation_check_refuses_what_the_main_certificate_accepts(avoid_de
     (lambda doc: doc["saturation"].__setitem__("G", [r["K"] for r in doc["regions"]]), "G equal to K"),
     # without G the allow design's gains are held to the avoid budget, which they exceed
     (lambda doc: doc["saturation"].__setitem__("mode", "avoid"), "mode changed"),
-], ids=lambda v: v if isinstance(v, str) else "")
+], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
 def test_edited_allow_sections_are_refused(allow_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="design refused"):
         load_edited(allow_design, edit, tmp_path)
@@ -176,3 +177,19 @@ def test_a_shrunken_allow_set_is_still_certified(allow_design, tmp_path):
     original = allow_design.extra["saturation"]["certificate"]
     assert margins["max_input_use"] == pytest.approx(c * original["max_input_use"], rel=1e-9)  # K X K^T scales by c
     assert margins["max_eig_sector_lmi"] == pytest.approx(c * original["max_eig_sector_lmi"], rel=1e-6)
+
+
+def test_optional_fields_may_be_missing_and_a_refusal_names_the_file(paper_design, tmp_path):
+    import re
+
+    doc = copy.deepcopy(paper_design.to_dict())
+    for key in ("solver", "synthesis_time_s", "objective"):  # not part of the checksum
+        del doc[key]
+    path = tmp_path / "minimal.json"
+    path.write_text(json.dumps(doc))
+    loaded = omnilpv.Design.load(path)
+    assert (loaded.solver, loaded.objective) == ("unknown", "unknown") and math.isnan(loaded.synthesis_time_s)
+    doc["regions"][0]["K"][0][0][0] += 1.0  # checksum left as it was
+    path.write_text(json.dumps(doc))
+    with pytest.raises(CertificateError, match=re.escape(repr(str(path))) + ".*redesign with `omnilpv design`"):
+        omnilpv.Design.load(path)
