@@ -138,7 +138,7 @@ def test_no_false_alarm_in_200_fault_free_runs_with_doubled_noise(paper_design, 
 
 
 @pytest.mark.parametrize("argv, field", [(["--wheel", "4"], "--wheel"), (["--time", "25"], "--time"),
-                                         (["--time", "-1"], "--time")])
+                                         (["--time", "-1"], "--time"), (["--seed", "99999999999999999999999"], "--seed")])
 def test_fault_study_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, field):
     from omnilpv.cli.main import main
     assert main(["fault-study", "--out", str(tmp_path / "out"), *argv]) == 2

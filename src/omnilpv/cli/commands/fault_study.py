@@ -27,7 +27,7 @@ def register(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     wheel = int(number("--wheel", args.wheel, minimum=0, maximum=3, integer=True))
     onset = number("--time", args.time, minimum=0.0, exclusive=True, maximum=19.9, unit="s")
-    seed = int(number("--seed", args.seed, minimum=0, integer=True))
+    seed = int(number("--seed", args.seed, minimum=0, maximum=2**63 - 1, integer=True))
     with open_output_folder(args, NAME) as folder, ui.progress(4, "fault study") as progress:
         study = fault_study(wheel=wheel, onset=onset, seed=seed, progress=progress)
         progress.set_description("tables and figures")
