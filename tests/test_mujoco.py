@@ -229,3 +229,19 @@ def test_render_gif_writes_frames_or_says_why(paper_params, tmp_path):
         assert "OpenGL" in reason and "\n" not in reason
     else:
         assert path.read_bytes()[:6] in (b"GIF89a", b"GIF87a") and reason == ""
+
+
+def test_simulate_takes_the_mujoco_plant_and_runs_the_same_loop(paper_design, paper_params):
+    """``omnilpv.simulate(..., plant=MujocoPlant(...))`` is the MuJoCo loop (MuJoCo is deterministic)."""
+    q0 = np.array([0.05, 0.0, -0.05, 0.0, 0.02, 0.0])
+    direct = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)
+    through = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0, plant=MujocoPlant(paper_params))
+    assert through.engine == "mujoco"
+    np.testing.assert_array_equal(through.q, direct.q)
+    np.testing.assert_array_equal(through.u, direct.u)
+    model = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0)
+    assert not np.array_equal(through.q, model.q)  # a different plant, not the model again
+    with pytest.raises(ConfigError, match="substeps"):
+        omnilpv.simulate(paper_design, duration=0.3, plant=MujocoPlant(paper_params), substeps=2)
+    with pytest.raises(ConfigError, match="closed_loop"):
+        omnilpv.simulate(paper_design, duration=0.3, plant="mujoco")

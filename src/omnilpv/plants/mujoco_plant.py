@@ -93,6 +93,13 @@ class MujocoPlant:
         return (f"MujocoPlant({m.roller_count} {m.roller_shape} rollers per wheel, timestep {m.timestep:g} s, "
                 f"{self.model.nv} dofs)")
 
+    def closed_loop(self, design: Design, trajectory: Trajectory | None = None, *, duration: float = 20.0,
+                    rate: float = 1000.0, initial_state: np.ndarray | None = None,
+                    initial_reference: np.ndarray | None = None) -> Result:
+        """The sampled controller on this robot: what ``omnilpv.simulate(..., plant=self)`` runs."""
+        return simulate_mujoco(design, trajectory, plant=self, duration=duration, rate=rate,
+                               initial_state=initial_state, initial_reference=initial_reference)
+
     def write_xml(self, path: str | Path) -> Path:
         """Write the MJCF atomically (``python -m mujoco.viewer --mjcf robot.xml`` opens it)."""
         return write_text(path, self.xml)

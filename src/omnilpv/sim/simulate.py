@@ -226,7 +226,7 @@ def simulate(
     rate: float = 1000.0,
     initial_state: np.ndarray | None = None,
     initial_reference: np.ndarray | None = None,
-    plant: RobotParams | None = None,
+    plant: Any = None,
     substeps: int = 1,
     engine: Literal["compiled", "numpy"] = "compiled",
     faults: "Sequence[WheelFault] | WheelFault | None" = None,
@@ -246,7 +246,10 @@ def simulate(
     initial_reference
         Reference-model state at ``t = 0``; the desired state at ``t = 0`` by default.
     plant
-        Parameters of the robot actually driven, when it differs from the design model.
+        Parameters of the robot actually driven, when it differs from the design model; or a plant
+        object with a ``closed_loop`` method that runs the same sampled controller on itself, such
+        as :class:`omnilpv.plants.MujocoPlant` (then ``substeps``, ``engine`` and ``faults`` keep
+        their defaults).
     substeps
         RK4 steps of the plant per controller sample.
     engine
@@ -269,7 +272,19 @@ def simulate(
         raise ConfigError(f"engine must be one of {names}, got {engine!r}")
     plant = design.params if plant is None else plant
     if not isinstance(plant, RobotParams):
-        raise ConfigError(f"plant must be a RobotParams, got {type(plant).__name__}")
+        # A plant built above this layer (omnilpv.plants.MujocoPlant) runs the loop itself through
+        # its ``closed_loop`` method: the sim layer takes the behaviour as an argument, never imports it.
+        closed_loop = getattr(plant, "closed_loop", None)
+        if not callable(closed_loop):
+            raise ConfigError(f"plant must be a RobotParams or a plant with a closed_loop method (e.g. "
+                              f"omnilpv.plants.MujocoPlant), got {type(plant).__name__}")
+        unsupported = [name for name, value, default in (("substeps", substeps, 1), ("engine", engine, "compiled"),
+                                                          ("faults", faults, None)) if value != default]
+        if unsupported:
+            raise ConfigError(f"{', '.join(unsupported)} cannot be set for a {type(plant).__name__} plant: the "
+                              "physics engine steps the robot between samples itself")
+        return closed_loop(design, trajectory, duration=duration, rate=rate, initial_state=initial_state,
+                           initial_reference=initial_reference)
     faults = check_faults(faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
     q0 = _state("initial_state", initial_state, np.zeros(6))
