@@ -116,3 +116,22 @@ def test_campaign_runs_on_the_mujoco_plant(tmp_path):
         CampaignSpec.from_dict({**data, "plant": "gazebo"})
     with pytest.raises(ConfigError, match="roller_count"):
         CampaignSpec.from_dict({**data, "mechanics": {"roller_count": 10}})
+
+
+@pytest.mark.slow
+def test_a_mujoco_campaign_on_dask_gives_the_in_process_rows(tmp_path):
+    import math
+
+    from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
+    spec = CampaignSpec.from_dict({"runs": 2, "chunk_size": 1, "duration": 1.0, "plant": "mujoco",
+                                   "mechanics": {"roller_count": 16}, "uncertainty": {"levels": [0.05]},
+                                   "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
+                                   "rates": {"values": [500.0]}})
+    run_campaign(spec, tmp_path / "here", in_process=True)
+    run_campaign(spec, tmp_path / "dask", workers=2)
+    here, dask = (load_results(tmp_path / name).to_pylist() for name in ("here", "dask"))
+    assert len(here) == len(dask) == 2
+
+    def same(a, b):
+        return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+    assert all(same(x[k], y[k]) for x, y in zip(here, dask) for k in x)
