@@ -343,6 +343,10 @@ def test_cli_export_c(paper_design, tmp_path, capsys):
     paper_design.save(design_file)
     assert main(["export-c", "--design", str(design_file), "--out", str(tmp_path / "c"), "--precision", "float"]) == 0
     assert "typedef float omnilpv_real;" in (tmp_path / "c" / "omnilpv_controller.h").read_text()
+    manifest = json.loads((tmp_path / "c" / "manifest.json").read_text())
+    assert manifest["command"] == "export-c" and manifest["complete"] is True
+    assert main(["export-c", "--design", str(design_file), "--out", str(tmp_path / "c")]) == 0  # again: replaced
+    assert "typedef double omnilpv_real;" in (tmp_path / "c" / "omnilpv_controller.h").read_text()
     capsys.readouterr()
     assert main(["export-c", "--design", str(design_file), "--out", str(tmp_path / "d"), "--precision", "half"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

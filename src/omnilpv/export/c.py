@@ -32,7 +32,7 @@ import numpy as np
 from .._version import __version__
 from ..control.design import Design
 from ..errors import ConfigError
-from ..io import write_text
+from ..io import LOCK_NAME, MANIFEST_NAME, write_text
 from ..robot.model import SIGN_DEADBAND
 from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
@@ -197,7 +197,8 @@ def check_export_dir(out_dir: str | Path, *, force: bool = False) -> Path:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"out_dir {str(out)!r} exists and is not a folder")
     if out.is_dir():
-        others = sorted(p.name for p in out.iterdir() if p.name not in C_FILES and p.name not in _BUILD_OUTPUTS)
+        others = sorted(p.name for p in out.iterdir()
+                        if p.name not in C_FILES and p.name not in _BUILD_OUTPUTS and p.name not in _FOLDER_FILES)
         if others and not force:
             shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
             raise ConfigError(f"out_dir {str(out)!r} holds other files ({shown}); choose an empty folder or pass "
@@ -211,6 +212,8 @@ def check_export_dir(out_dir: str | Path, *, force: bool = False) -> Path:
 
 #: What the generated Makefile builds (an earlier build in the folder is not "other files").
 _BUILD_OUTPUTS = ("example_main", "omnilpv_controller.o", "libomnilpv_controller.a")
+#: What the CLI's transactional output folder keeps beside the code (its lock and manifest).
+_FOLDER_FILES = (LOCK_NAME, MANIFEST_NAME)
 
 
 def find_c_compiler() -> str | None:

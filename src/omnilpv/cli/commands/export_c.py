@@ -7,6 +7,7 @@ import argparse
 from ...control.design import Design
 from ...errors import ConfigError
 from ...export.c import check_export_dir, export_c
+from ..common import open_output_folder
 
 NAME = "export-c"
 HELP = "generate the C99 controller of a design (equal to the simulated loop)"
@@ -31,7 +32,8 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.precision not in ("double", "float"):  # checked before the design is loaded and certified
         raise ConfigError(f"--precision must be 'double' or 'float', got {args.precision!r}")
     check_export_dir(args.out, force=args.force)
-    with ui.progress(2, "loading and certifying the design") as progress:
+    with open_output_folder(args, NAME, design=args.design), \
+            ui.progress(2, "loading and certifying the design") as progress:
         d = Design.load(args.design)
         progress.update()
         progress.set_description("generating C")
