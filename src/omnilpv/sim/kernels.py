@@ -347,10 +347,11 @@ def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
 
 @njit(**_COMPILE, inline="always")
 def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance,
-            faults, t, lev, ue):
+            faults, t, lev, ue, faulty):
     """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
 
-    Returns True when a wheel saturated.
+    ``faulty`` is a constant at each call site (see :func:`closed_loop`): with ``False`` the
+    compiled loop holds no fault code at all. Returns True when a wheel saturated.
     """
     sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
     if advance:
@@ -358,7 +359,10 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
         _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
         h = dt / substeps
         for sub in range(substeps):
-            plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, t, lev, ue)
+            if faulty:
+                plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, t, lev, ue)
+            else:
+                _rk4(plant_coef, q, u, h, s, c, sub == 0)
     return sat
 
 
@@ -375,6 +379,20 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
     applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
     (:func:`omnilpv.robot.faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
     """
+    # Two specialisations of one loop: the constant flag is folded after inlining, so the paper's run
+    # (no fault) pays nothing for the fault model (a runtime test per step cost ~40 % of the kernel).
+    for j in range(4):
+        if faults[j, 0] < math.inf:
+            return _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
+                         out_q, out_qr, out_u, out_ur, out_sat, faults, True)
+    return _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
+                 out_q, out_qr, out_u, out_ur, out_sat, faults, False)
+
+
+@njit(**_COMPILE, inline="always")
+def _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
+          out_q, out_qr, out_u, out_ur, out_sat, faults, faulty):
+    """The body of :func:`closed_loop`, with ``faulty`` a constant at each of its two call sites."""
     n = out_q.shape[0]
     q = q0.copy()
     qr = qr0.copy()
@@ -389,7 +407,7 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
             out_q[k, i] = q[i]
             out_qr[k, i] = qr[i]
         sat = _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u,
-                      k < n - 1, faults, k * dt, lev, ue)
+                      k < n - 1, faults, k * dt, lev, ue, faulty)
         for j in range(4):
             out_u[k, j] = u[j]
             out_ur[k, j] = ur[j]
