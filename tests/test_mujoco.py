@@ -245,3 +245,8 @@ def test_simulate_takes_the_mujoco_plant_and_runs_the_same_loop(paper_design, pa
         omnilpv.simulate(paper_design, duration=0.3, plant=MujocoPlant(paper_params), substeps=2)
     with pytest.raises(ConfigError, match="closed_loop"):
         omnilpv.simulate(paper_design, duration=0.3, plant="mujoco")
+
+
+def test_a_run_whose_sample_count_overflows_is_refused_by_name(paper_design, paper_params):
+    with pytest.raises(ConfigError, match="duration \\* rate"):
+        simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=1e308, rate=1e308)

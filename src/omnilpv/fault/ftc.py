@@ -34,9 +34,16 @@ from ..control.virtual_actuator import VA_KINDS, VirtualActuator, body_input_mat
 from ..errors import ConfigError
 from ..robot.faults import WheelFault, check_faults, kernel_faults
 from ..robot.params import RobotParams
-from ..robot.trajectory import Circle, Trajectory
+from ..robot.trajectory import Trajectory
 from ..sim.kernels import _control, _controller, _rk4_held, _splitmix, _wrap, plant_step
-from ..sim.simulate import check_rate, kernel_array
+from ..sim.simulate import (
+    check_design,
+    check_rate,
+    check_trajectory_argument,
+    kernel_array,
+    sample_count,
+    sample_trajectory,
+)
 from ..validate import number
 from ._cache import drop_stale
 from .detection import (C_KAPPA, C_D, C_NEST, DET_STATE_SIZE, KIND_NAMES, S_ALARMS, S_DECISIONS, S_DETECTED,
@@ -305,13 +312,11 @@ def simulate_ftc_batch(
     record_rate
         Keep the trajectories at this rate [Hz] (must divide ``rate``).
     """
-    if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    trajectory = Circle() if trajectory is None else trajectory
-    if not isinstance(trajectory, Trajectory):
-        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    design = check_design(design)
+    trajectory = check_trajectory_argument(trajectory)
     duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
     rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
+    n_samples = sample_count(duration, rate)
     check_rate(design, rate)
     detector = DetectorConfig() if detector is None else detector
     if not isinstance(detector, DetectorConfig):
@@ -324,7 +329,6 @@ def simulate_ftc_batch(
         raise ConfigError(f"params must be {n} RobotParams (one per run)")
     checked = [check_faults(f, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]")
                for r, f in enumerate(faults)]
-    n_samples = int(round(duration * rate))
     dt = 1.0 / rate
     if record_rate is None:
         every, n_rec = 1, 0
@@ -334,11 +338,7 @@ def simulate_ftc_batch(
             raise ConfigError(f"record_rate must divide the controller rate {rate:g} Hz, got {record_rate!r}")
         every = int(round(every))
         n_rec = n_samples // every + 1
-    t = np.arange(n_samples + 1) * dt
-    p_d, _, _ = trajectory.evaluate(t)
-    _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
-    desired = np.ascontiguousarray(np.vstack([dp_mid, ddp_mid]).T)
-    desired_pos = np.ascontiguousarray(p_d.T)
+    t, desired_pos, desired = sample_trajectory(trajectory, n_samples, dt)
     q0s = np.zeros((n, 6)) if initial_states is None else np.ascontiguousarray(initial_states, dtype=float)
     if q0s.shape != (n, 6) or not np.all(np.isfinite(q0s)):
         raise ConfigError(f"initial_states must be a finite ({n}, 6) array")

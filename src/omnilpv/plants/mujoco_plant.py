@@ -25,9 +25,9 @@ from ..errors import ConfigError, SimulationError
 from ..io import write_text
 from ..robot.params import RobotParams
 from ..robot.reference import feedforward, reference_derivative
-from ..robot.trajectory import Circle, Trajectory
+from ..robot.trajectory import Trajectory
 from ..sim.metrics import tracking_metrics
-from ..sim.simulate import MAX_SAMPLES, Result, _rk4, check_rate
+from ..sim.simulate import Result, _rk4, check_design, check_rate, check_trajectory_argument, sample_count
 from ..validate import number, state_vector
 from .mjcf import Mechanics, robot_mjcf, wheel_layout
 
@@ -204,18 +204,13 @@ def simulate_mujoco(
     noise to the state the controller reads; the result records the true state. ``frames``, a
     list, receives the whole ``qpos`` every ``frame_period`` seconds (for :func:`render_gif`).
     """
-    if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
+    design = check_design(design)
     if not isinstance(plant, MujocoPlant):
         raise ConfigError(f"plant must be a MujocoPlant, got {type(plant).__name__}")
-    trajectory = Circle() if trajectory is None else trajectory
-    if not isinstance(trajectory, Trajectory):
-        raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
+    trajectory = check_trajectory_argument(trajectory)
     duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
     rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
-    n = int(round(duration * rate))
-    if n < 1 or n > MAX_SAMPLES:
-        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} samples, got {n}")
+    n = sample_count(duration, rate)  # also refuses a product that overflows
     check_rate(design, rate)
     dt = 1.0 / rate
     steps_per_sample(plant.timestep, dt)
