@@ -162,10 +162,15 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
             ex = export_c(design, root / precision, precision)
             (ex.out_dir / "bench.c").write_text(_TIMING_HARNESS)
             exe = ex.out_dir / "bench"
-            subprocess.run([cc, *STRICT_CFLAGS, "-o", str(exe), str(ex.out_dir / "bench.c"), str(ex.source), "-lm"],
-                           check=True, capture_output=True, text=True)
-            lines = subprocess.run([str(exe), str(data), str(n), str(repeats), *qr_args], check=True,
-                                   capture_output=True, text=True).stdout.split()
+            subprocess.run(
+                [cc, *STRICT_CFLAGS, "-o", str(exe), str(ex.out_dir / "bench.c"), str(ex.source), "-lm"],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            lines = subprocess.run(
+                [str(exe), str(data), str(n), str(repeats), *qr_args], check=True, capture_output=True, text=True
+            ).stdout.split()
             out[f"ns_{precision}"] = statistics.median(float(v) for v in lines)
         # baseline in the same run: the compiled kernel's closed-loop sample (controller + plant RK4)
         dt, rates = 1e-3, np.ascontiguousarray(table[:, 9:15])
@@ -183,35 +188,68 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
             (ex.out_dir / "counted.hpp").write_text(_COUNTING_TYPE)
             (ex.out_dir / "count_main.cpp").write_text('#include "omnilpv_controller.c"\n' + _COUNTING_MAIN)
             exe = ex.out_dir / "count"
-            subprocess.run([cxx, "-O1", "-include", str(ex.out_dir / "counted.hpp"), "-x", "c++", "-o", str(exe),
-                            str(ex.out_dir / "count_main.cpp")], check=True, capture_output=True, text=True)
-            counts = subprocess.run([str(exe), str(data), str(n), *qr_args], check=True, capture_output=True,
-                                    text=True).stdout.split()
+            subprocess.run(
+                [
+                    cxx,
+                    "-O1",
+                    "-include",
+                    str(ex.out_dir / "counted.hpp"),
+                    "-x",
+                    "c++",
+                    "-o",
+                    str(exe),
+                    str(ex.out_dir / "count_main.cpp"),
+                ],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            counts = subprocess.run(
+                [str(exe), str(data), str(n), *qr_args], check=True, capture_output=True, text=True
+            ).stdout.split()
             names = ("add", "mul", "div", "neg", "cmp", "abs", "sin", "cos", "floor", "finite")
-            for name, value in zip(names, counts):
+            for name, value in zip(names, counts, strict=False):
                 out[f"ops_{name}"] = int(value) / n
     gains_loaded = 8 * 4 * 6  # the 8 vertex gains of the sector, every entry once per step
     log("\n## Generated C controller (`omnilpv export-c`), one `omnilpv_step` per sample\n")
-    log(f"Replay of the Section 5 run ({n:,} samples) through `omnilpv_step`, compiled with "
-        f"`{cc} {' '.join(STRICT_CFLAGS)}`; baseline: the compiled kernel's closed-loop sample measured in this run.\n")
+    log(
+        f"Replay of the Section 5 run ({n:,} samples) through `omnilpv_step`, compiled with "
+        f"`{cc} {' '.join(STRICT_CFLAGS)}`; baseline: the compiled kernel's closed-loop sample measured in this run.\n"
+    )
     log("| path | time per sample | ratio to the kernel's closed-loop sample |")
     log("|---|---|---|")
     log(f"| compiled kernel (numba): controller + plant RK4 | {out['ns_kernel_sample']:.0f} ns | 1 |")
     for precision in ("double", "float"):
-        log(f"| generated C, {precision}: controller only | {out[f'ns_{precision}']:.0f} ns | "
-            f"{out[f'ns_{precision}'] / out['ns_kernel_sample']:.2f} |")
+        log(
+            f"| generated C, {precision}: controller only | {out[f'ns_{precision}']:.0f} ns | "
+            f"{out[f'ns_{precision}'] / out['ns_kernel_sample']:.2f} |"
+        )
     if "ops_add" in out:
         arith = out["ops_add"] + out["ops_mul"] + out["ops_neg"] + out["ops_cmp"] + out["ops_abs"]
-        m4f = (arith + 14 * out["ops_div"] + 2 * gains_loaded
-               + M4F_SINCOS_CYCLES * (out["ops_sin"] + out["ops_cos"]) + M4F_FLOOR_CYCLES * out["ops_floor"])
+        m4f = (
+            arith
+            + 14 * out["ops_div"]
+            + 2 * gains_loaded
+            + M4F_SINCOS_CYCLES * (out["ops_sin"] + out["ops_cos"])
+            + M4F_FLOOR_CYCLES * out["ops_floor"]
+        )
         out["m4f_cycles"] = m4f
-        log("\nOperations per step of the float build (dynamic count: the controller compiled as C++ with a "
-            "counting number type, averaged over the replay; the double build has 9 adds fewer, no carried sums):\n")
+        log(
+            "\nOperations per step of the float build (dynamic count: the controller compiled as C++ with a "
+            "counting number type, averaged over the replay; the double build has 9 adds fewer, no carried sums):\n"
+        )
         log("| adds/subs | multiplies | divisions | negations | comparisons | fabs | sin | cos | floor | isfinite |")
         log("|---|---|---|---|---|---|---|---|---|---|")
-        log("| " + " | ".join(f"{out['ops_' + k]:.1f}" for k in
-                             ("add", "mul", "div", "neg", "cmp", "abs", "sin", "cos", "floor", "finite")) + " |")
-        log(f"\nCortex-M4F at 168 MHz, float build (estimate, not a measurement): {arith:.0f} one-cycle FPU operations "
+        log(
+            "| "
+            + " | ".join(
+                f"{out['ops_' + k]:.1f}"
+                for k in ("add", "mul", "div", "neg", "cmp", "abs", "sin", "cos", "floor", "finite")
+            )
+            + " |"
+        )
+        log(
+            f"\nCortex-M4F at 168 MHz, float build (estimate, not a measurement): {arith:.0f} one-cycle FPU operations "
             f"(VADD/VSUB/VMUL/VNEG/VCMP/VABS, ARM DDI 0439 table 7-1) + {out['ops_div']:.0f} VDIV x 14 cycles + "
             f"{gains_loaded} gain-table loads x 2 cycles (VLDR) + sinf and cosf x {M4F_SINCOS_CYCLES} cycles each "
             f"(assumed; library code, CMSIS-DSP's table-based arm_sin_f32 is faster) + floorf x {M4F_FLOOR_CYCLES} "
@@ -219,7 +257,8 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
             f"{m4f / M4F_CLOCK_HZ * 1e6:.1f} us per step: {m4f / M4F_CLOCK_HZ * 1e3 * 100:.1f} % of a 1 kHz period. "
             "Not counted: integer and address arithmetic, stores, flash wait states (the ART accelerator hides most "
             "on an STM32F4); a fused VFMA (3 cycles) would replace a VMUL + VADD pair. The double build has no FPU "
-            "there (software floating point, tens of cycles per operation): use the float build on an M4F.")
+            "there (software floating point, tens of cycles per operation): use the float build on an M4F."
+        )
     return out
 
 

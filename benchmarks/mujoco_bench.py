@@ -42,16 +42,22 @@ def bench_mujoco(log, repeats: int = 3) -> None:  # type: ignore[no-untyped-def]
             rows[n]["loop_rtf"].append(SECONDS / wall)
     t_kernel = statistics.median(kernel)
     log("\n## The MuJoCo robot\n")
-    log(f"Section 5 loop, {SECONDS:g} s at 1 kHz, MuJoCo step 0.5 ms (ellipsoid rollers, `implicitfast`); medians "
+    log(
+        f"Section 5 loop, {SECONDS:g} s at 1 kHz, MuJoCo step 0.5 ms (ellipsoid rollers, `implicitfast`); medians "
         f"of {repeats} interleaved repeats. Baseline: the compiled model kernel on the same samples, "
-        f"{t_kernel * 1e3:.2f} ms (real-time factor {SECONDS / t_kernel:,.0f}).\n")
-    log("| rollers per wheel | degrees of freedom | MuJoCo steps/s | MuJoCo real-time factor | whole loop real-time "
-        "factor | whole loop vs compiled model kernel |")
+        f"{t_kernel * 1e3:.2f} ms (real-time factor {SECONDS / t_kernel:,.0f}).\n"
+    )
+    log(
+        "| rollers per wheel | degrees of freedom | MuJoCo steps/s | MuJoCo real-time factor | whole loop real-time "
+        "factor | whole loop vs compiled model kernel |"
+    )
     log("|---|---|---|---|---|---|")
     for n, plant in plants.items():
         loop = statistics.median(rows[n]["loop_rtf"])
-        log(f"| {n} | {plant.model.nv} | {statistics.median(rows[n]['steps_per_s']):,.0f} | "
-            f"{statistics.median(rows[n]['rtf']):.2f} | {loop:.2f} | {SECONDS / t_kernel / loop:,.0f}x slower |")
+        log(
+            f"| {n} | {plant.model.nv} | {statistics.median(rows[n]['steps_per_s']):,.0f} | "
+            f"{statistics.median(rows[n]['rtf']):.2f} | {loop:.2f} | {SECONDS / t_kernel / loop:,.0f}x slower |"
+        )
 
 
 if __name__ == "__main__":

@@ -46,9 +46,17 @@ GAIN_MARGIN = 1e-4
 
 
 def _certify(system, sigma: float, sol) -> bool:  # type: ignore[no-untyped-def]
-    return certify_robust(system, LMIRegion.halfplane(sigma), sol.X, sol.gains, G=sol.G, eps=sol.eps,
-                          lyapunov=sol.lyapunov, mu=sol.mu if sol.lyapunov == "switched" else float("nan"),
-                          raise_on_failure=False).passed
+    return certify_robust(
+        system,
+        LMIRegion.halfplane(sigma),
+        sol.X,
+        sol.gains,
+        G=sol.G,
+        eps=sol.eps,
+        lyapunov=sol.lyapunov,
+        mu=sol.mu if sol.lyapunov == "switched" else float("nan"),
+        raise_on_failure=False,
+    ).passed
 
 
 def _largest_gain(sol) -> float:  # type: ignore[no-untyped-def]
@@ -59,19 +67,32 @@ def row(system, lyapunov: str) -> dict[str, object]:  # type: ignore[no-untyped-
     extended = lyapunov in ("dilated", "parameter")
     tol = 0.04 if extended else 0.01
     start = time.perf_counter()
-    sigma, sol = robust_max_sigma(system, lyapunov=lyapunov, upper=0.8, tol=tol, gain_bound=GAIN_BOUND, eps=EPS,
-                                  mu=MU)
+    sigma, sol = robust_max_sigma(system, lyapunov=lyapunov, upper=0.8, tol=tol, gain_bound=GAIN_BOUND, eps=EPS, mu=MU)
     sigma_ok = _certify(system, sigma, sol)
     single = time.perf_counter()
     try:
-        at = synthesize_robust(system, LMIRegion.halfplane(SIGMA_GAIN), lyapunov=lyapunov, objective="min_gain",
-                               eps=EPS, mu=MU, margin=GAIN_MARGIN)
+        at = synthesize_robust(
+            system,
+            LMIRegion.halfplane(SIGMA_GAIN),
+            lyapunov=lyapunov,
+            objective="min_gain",
+            eps=EPS,
+            mu=MU,
+            margin=GAIN_MARGIN,
+        )
         gain, gain_ok = _largest_gain(at), _certify(system, SIGMA_GAIN, at)
     except (InfeasibleDesignError, SolverError):
         gain, gain_ok = math.inf, False
     per_solve = time.perf_counter() - single
-    return {"sigma": sigma, "sigma_ok": sigma_ok, "gain": gain, "gain_ok": gain_ok, "per_solve": per_solve,
-            "wall": time.perf_counter() - start, "solution": sol}
+    return {
+        "sigma": sigma,
+        "sigma_ok": sigma_ok,
+        "gain": gain,
+        "gain_ok": gain_ok,
+        "per_solve": per_solve,
+        "wall": time.perf_counter() - start,
+        "solution": sol,
+    }
 
 
 def main() -> None:
@@ -81,8 +102,10 @@ def main() -> None:
     params = omnilpv.RobotParams.paper()
     co = params.coefficients()
     part = make_partition("quadrants")
-    print("| width (M, Bv) | condition | largest certified sigma (1/s) | largest vertex gain at sigma = 0.1 | "
-          "s per solve | re-checked |")
+    print(
+        "| width (M, Bv) | condition | largest certified sigma (1/s) | largest vertex gain at sigma = 0.1 | "
+        "s per solve | re-checked |"
+    )
     print("|---|---|---|---|---|---|")
     notes, walls = [], []
     begin = time.perf_counter()
@@ -97,17 +120,28 @@ def main() -> None:
                 print(f"| ±{100 * w:g} % | {lyapunov} | infeasible at sigma = 0 | | | |", flush=True)
                 continue
             ok = "yes" if r["sigma_ok"] and r["gain_ok"] else f"sigma {r['sigma_ok']}, gain {r['gain_ok']}"
-            print(f"| ±{100 * w:g} % | {lyapunov} | {r['sigma']:.3f} | {r['gain']:.1f} | {r['per_solve']:.2f} | "
-                  f"{ok} |", flush=True)
+            print(
+                f"| ±{100 * w:g} % | {lyapunov} | {r['sigma']:.3f} | {r['gain']:.1f} | {r['per_solve']:.2f} | {ok} |",
+                flush=True,
+            )
             walls.append(r["wall"])
             if lyapunov == "switched":
                 sol = r["solution"]
-                cert = certify_robust(system, LMIRegion.halfplane(r["sigma"]), sol.X, sol.gains,
-                                      lyapunov="switched", mu=sol.mu, raise_on_failure=False)
+                cert = certify_robust(
+                    system,
+                    LMIRegion.halfplane(r["sigma"]),
+                    sol.X,
+                    sol.gains,
+                    lyapunov="switched",
+                    mu=sol.mu,
+                    raise_on_failure=False,
+                )
                 heading = (2 * math.pi / part.n_regions) / omega
-                notes.append(f"±{100 * w:g} %: switched jump bound {cert.jump_bound:.4f} (dwell needed "
-                             f"{cert.dwell_time_s:.3f} s); the heading at |omega| <= {omega:.1f} rad/s dwells "
-                             f"{heading:.3f} s between different boundaries, 0 s at one boundary")
+                notes.append(
+                    f"±{100 * w:g} %: switched jump bound {cert.jump_bound:.4f} (dwell needed "
+                    f"{cert.dwell_time_s:.3f} s); the heading at |omega| <= {omega:.1f} rad/s dwells "
+                    f"{heading:.3f} s between different boundaries, 0 s at one boundary"
+                )
     print()
     for note in notes:
         print(f"- {note}")

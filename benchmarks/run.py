@@ -16,23 +16,24 @@ import time
 from pathlib import Path
 
 import numpy as np
+from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sys.path[0])
+from mujoco_bench import bench_mujoco  # benchmarks/mujoco_bench.py
 
 import omnilpv
 from omnilpv.control.design import bryson_weights, certify_design
-from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, synthesize
 from omnilpv.lpv.certificate import _workers as certificate_workers
+from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.sim.metrics import tracking_metrics, tracking_metrics_compiled
 from omnilpv.sim.simulate import _run_compiled, _run_numpy, desired_positions, desired_rates
-
-from export_c import bench_export_c  # benchmarks/export_c.py (this folder is sys.path[0])
-from mujoco_bench import bench_mujoco  # benchmarks/mujoco_bench.py
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Said in the header when other jobs kept the cores busy: the absolute times (and the absolute
 #: targets) are then the loaded machine's, the ratios still compare paths under the same load.
-LOADED = (" **The cores were busy with other jobs during this run: absolute times are several times a quiet "
-          "machine's, so this run does not judge the absolute targets below; the ratios hold.**")
+LOADED = (
+    " **The cores were busy with other jobs during this run: absolute times are several times a quiet "
+    "machine's, so this run does not judge the absolute targets below; the ratios hold.**"
+)
 IVP_SECONDS = 0.1  # solve_ivp crawls through the Coulomb switching: a short stretch, scaled
 
 
@@ -72,8 +73,8 @@ def solve_ivp_loop(design, duration: float, rate: float = 1000.0) -> None:
     """The same sampled-data loop with the plant integrated by scipy's solve_ivp (RK45) per hold interval."""
     from scipy.integrate import solve_ivp
 
-    from omnilpv.robot.reference import feedforward, reference_derivative
     from omnilpv.robot.model import robot_derivative
+    from omnilpv.robot.reference import feedforward, reference_derivative
 
     co = design.coefficients
     schedule = design.schedule
@@ -133,14 +134,19 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
             idx = [i for i, d in enumerate(draws) if d["rate_hz"] == rate]
             g = [draws[i] for i in idx]
             omnilpv.simulate_batch(
-                design, traj, initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
-                params=[plants[i] for i in idx], duration=spec.duration, rate=rate,
+                design,
+                traj,
+                initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
+                params=[plants[i] for i in idx],
+                duration=spec.duration,
+                rate=rate,
                 noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in g]),
                 seeds=np.array([d["noise_seed"] for d in g], dtype=np.uint64),
                 delay_samples=np.array([d["delay_samples"] for d in g], dtype=np.int64),
                 fault_wheel=np.array([d["fault_wheel"] for d in g]),
                 fault_time=np.array([d["fault_time_s"] for d in g]),
-                fault_gain=np.array([d["fault_gain"] for d in g]))
+                fault_gain=np.array([d["fault_gain"] for d in g]),
+            )
 
     omnilpv.simulate_batch(design, n_runs=2, duration=0.01)
     with tempfile.TemporaryDirectory() as tmp:
@@ -151,37 +157,59 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
 
         def cluster() -> None:
             from dask.distributed import Client, LocalCluster
-            with LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                              dashboard_address=None) as c, Client(c) as client:
+
+            with (
+                LocalCluster(
+                    n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True, dashboard_address=None
+                ) as c,
+                Client(c) as client,
+            ):
                 client.run(lambda d: omnilpv.simulate_batch(d, n_runs=1, duration=0.01), design)
 
-        times = interleaved_medians({"batch": batch, "in_process": lambda: campaign(),
-                                     "dask": lambda: campaign(workers=os.cpu_count() or 1), "cluster": cluster}, 2)
+        times = interleaved_medians(
+            {
+                "batch": batch,
+                "in_process": lambda: campaign(),
+                "dask": lambda: campaign(workers=os.cpu_count() or 1),
+                "cluster": cluster,
+            },
+            2,
+        )
         rows = run_chunk(spec, design, 0)
         start = time.perf_counter()
         for c in range(spec.n_chunks):  # as many chunk files as the campaign writes
             pq.write_table(pa.Table.from_pylist(rows), Path(tmp) / f"chunk-{c:05d}.parquet")
         t_parquet = time.perf_counter() - start
     b = times["batch"]
-    log(f"## Campaign: the paper's example, {spec.runs:,} runs ({steps:.3g} closed-loop steps, rates "
-        f"{'/'.join(f'{r:g}' for r in spec.rates)} Hz, chunks of {spec.chunk_size}) on {os.cpu_count()} cores\n")
+    log(
+        f"## Campaign: the paper's example, {spec.runs:,} runs ({steps:.3g} closed-loop steps, rates "
+        f"{'/'.join(f'{r:g}' for r in spec.rates)} Hz, chunks of {spec.chunk_size}) on {os.cpu_count()} cores\n"
+    )
     log("Medians of 2 interleaved repeats of each end-to-end path (the machine is shared; load varies):\n")
     log("| path | time | closed-loop steps per second | ratio to simulate_batch |")
     log("|---|---|---|---|")
-    for name, label in (("batch", "`simulate_batch` on the same runs (drawn beforehand), one call per rate"),
-                        ("in_process", "`run_campaign` (default: in process, the batch kernel on all cores)"),
-                        ("dask", f"`run_campaign(workers={os.cpu_count()})`: a local Dask cluster of "
-                                 f"{os.cpu_count()} processes, one kernel thread each")):
+    for name, label in (
+        ("batch", "`simulate_batch` on the same runs (drawn beforehand), one call per rate"),
+        ("in_process", "`run_campaign` (default: in process, the batch kernel on all cores)"),
+        (
+            "dask",
+            f"`run_campaign(workers={os.cpu_count()})`: a local Dask cluster of "
+            f"{os.cpu_count()} processes, one kernel thread each",
+        ),
+    ):
         log(f"| {label} | {times[name]:.2f} s | {steps / times[name]:.3g} | {times[name] / b:.2f} |")
     log("\nWhere a campaign's time goes besides the batch kernel (each part timed alone, once):\n")
     log("| part | time | share of simulate_batch's time |")
     log("|---|---|---|")
     for label, value in (
-            (f"drawing the runs' inputs (`draw_run`, {spec.runs:,} streams)", t_draws),
-            ("the robots' parameters checked (`RobotParams.from_mapping`)", t_params),
-            (f"writing the {spec.n_chunks} chunks as Parquet", t_parquet),
-            ("starting and stopping the local Dask cluster (workers import omnilpv, load the compiled kernels)",
-             times["cluster"])):
+        (f"drawing the runs' inputs (`draw_run`, {spec.runs:,} streams)", t_draws),
+        ("the robots' parameters checked (`RobotParams.from_mapping`)", t_params),
+        (f"writing the {spec.n_chunks} chunks as Parquet", t_parquet),
+        (
+            "starting and stopping the local Dask cluster (workers import omnilpv, load the compiled kernels)",
+            times["cluster"],
+        ),
+    ):
         log(f"| {label} | {value:.2f} s | {value / b:.2f} |")
     log("")
     return {"runs": spec.runs, **times}
@@ -206,14 +234,17 @@ def main() -> int:
     run = omnilpv.simulate(design)
     grid = run.t
     circle = omnilpv.Circle()
-    loop = interleaved_medians({
-        "kernel": lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0),
-        "simulate": lambda: omnilpv.simulate(design),
-        "rates": lambda: desired_rates(circle, grid, dt),
-        "positions": lambda: desired_positions(circle, grid),
-        "metrics": lambda: tracking_metrics_compiled(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
-        "metrics_numpy": lambda: tracking_metrics(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
-    }, 60)
+    loop = interleaved_medians(
+        {
+            "kernel": lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0),
+            "simulate": lambda: omnilpv.simulate(design),
+            "rates": lambda: desired_rates(circle, grid, dt),
+            "positions": lambda: desired_positions(circle, grid),
+            "metrics": lambda: tracking_metrics_compiled(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
+            "metrics_numpy": lambda: tracking_metrics(run.t, run.q, run.qr, run.desired, run.u, run.saturated),
+        },
+        60,
+    )
     t_kernel, t_simulate = loop["kernel"], loop["simulate"]
     short = 2.0
     dt_s, rates_s, _, _ = loop_inputs(design, short)
@@ -224,40 +255,53 @@ def main() -> int:
     log("| engine | time per run | ratio to compiled kernel |")
     log("|---|---|---|")
     log(f"| compiled kernel (numba) | {t_kernel * 1e3:.2f} ms | 1 |")
-    log(f"| `omnilpv.simulate` (kernel + trajectory sampling + metrics) | {t_simulate * 1e3:.2f} ms | "
-        f"{t_simulate / t_kernel:.2f} |")
+    log(
+        f"| `omnilpv.simulate` (kernel + trajectory sampling + metrics) | {t_simulate * 1e3:.2f} ms | "
+        f"{t_simulate / t_kernel:.2f} |"
+    )
     log(f"| plain NumPy loop (measured on {short:g} s, scaled) | {t_numpy:.2f} s | {t_numpy / t_kernel:.0f} |")
-    log(f"| NumPy model + `scipy.integrate.solve_ivp` per hold interval (measured on {IVP_SECONDS:g} s, scaled) | "
-        f"{t_ivp:.1f} s | {t_ivp / t_kernel:.0f} |")
+    log(
+        f"| NumPy model + `scipy.integrate.solve_ivp` per hold interval (measured on {IVP_SECONDS:g} s, scaled) | "
+        f"{t_ivp:.1f} s | {t_ivp / t_kernel:.0f} |"
+    )
     log(f"\nKernel: {t_kernel / 20000 * 1e9:.0f} ns per closed-loop sample (two RK4 steps, feedforward, schedule).\n")
     log("Where `simulate()` spends the time around its kernel (medians of 60 interleaved repeats):\n")
     log("| part | time | share of the kernel's time |")
     log("|---|---|---|")
-    for name, label in (("rates", "desired rates at the hold mid-points (one `evaluate`, compiled transpose)"),
-                        ("positions", "desired positions at the samples (one `evaluate`)"),
-                        ("metrics", "metrics, one compiled pass"),
-                        ("metrics_numpy", "metrics, the NumPy reference path (not used by the compiled engine)")):
+    for name, label in (
+        ("rates", "desired rates at the hold mid-points (one `evaluate`, compiled transpose)"),
+        ("positions", "desired positions at the samples (one `evaluate`)"),
+        ("metrics", "metrics, one compiled pass"),
+        ("metrics_numpy", "metrics, the NumPy reference path (not used by the compiled engine)"),
+    ):
         log(f"| {label} | {loop[name] * 1e3:.2f} ms | {loop[name] / t_kernel:.2f} |")
-    log(f"| the rest: `simulate` less the kernel and the parts above (validation, the result, the parts slower "
+    log(
+        f"| the rest: `simulate` less the kernel and the parts above (validation, the result, the parts slower "
         f"inside `simulate` than alone) | "
-        f"{(t_simulate - t_kernel - loop['rates'] - loop['positions'] - loop['metrics']) * 1e3:.2f} ms | - |\n")
+        f"{(t_simulate - t_kernel - loop['rates'] - loop['positions'] - loop['metrics']) * 1e3:.2f} ms | - |\n"
+    )
 
     # -- batch --------------------------------------------------------------------
     n_batch = 200
     omnilpv.simulate_batch(design, n_runs=2, duration=0.01)
     t_batch = median_time(lambda: omnilpv.simulate_batch(design, n_runs=n_batch, duration=20.0), 3)
-    t_singles = median_time(lambda: [_run_compiled(design, params, dt, 1, rates, q0, qr0) for _ in range(20)], 1) \
-        * (n_batch / 20)
+    t_singles = median_time(lambda: [_run_compiled(design, params, dt, 1, rates, q0, qr0) for _ in range(20)], 1) * (
+        n_batch / 20
+    )
     steps = n_batch * 20000
     log(f"## Batch: {n_batch} closed loops of 20 s at 1 kHz on {os.cpu_count()} cores\n")
     log("| path | time | closed-loop steps per second | ratio |")
     log("|---|---|---|---|")
     log(f"| `simulate_batch` (parallel kernel, metrics on the fly) | {t_batch:.3f} s | {steps / t_batch:.3g} | 1 |")
-    log(f"| {n_batch} single compiled runs, one after another | {t_singles:.3f} s | {steps / t_singles:.3g} | "
-        f"{t_singles / t_batch:.2f} |")
+    log(
+        f"| {n_batch} single compiled runs, one after another | {t_singles:.3f} s | {steps / t_singles:.3g} | "
+        f"{t_singles / t_batch:.2f} |"
+    )
     rss, t_10k = peak_memory_of_batch(10_000)
-    log(f"\n10,000-run batch (20 s each, 2e8 steps): {t_10k:.1f} s, {2e8 / t_10k:.3g} steps/s, "
-        f"peak resident memory of the process {rss:.0f} MiB.\n")
+    log(
+        f"\n10,000-run batch (20 s each, 2e8 steps): {t_10k:.1f} s, {2e8 / t_10k:.3g} steps/s, "
+        f"peak resident memory of the process {rss:.0f} MiB.\n"
+    )
 
     # -- campaign -----------------------------------------------------------------
     campaign = campaign_benchmark(log)
@@ -269,19 +313,21 @@ def main() -> int:
     synthesize(system, region, objective="feasibility")
     t_direct = median_time(lambda: synthesize(system, region, objective="feasibility"), 15)
     t_direct_full = median_time(lambda: synthesize(system, region, objective="feasibility", use_symmetry=False), 7)
-    t_cvxpy = median_time(lambda: synthesize(system, region, objective="feasibility", formulation="cvxpy",
-                                             use_symmetry=False), 3)
+    t_cvxpy = median_time(
+        lambda: synthesize(system, region, objective="feasibility", formulation="cvxpy", use_symmetry=False), 3
+    )
     sol = synthesize(system, region, objective="feasibility")
-    t_cert = median_time(lambda: certify_design(params, 0.1, CirclePartition.sectors_of(4), box, sol.X,
-                                                np.array(sol.gains)), 15)
+    t_cert = median_time(
+        lambda: certify_design(params, 0.1, CirclePartition.sectors_of(4), box, sol.X, np.array(sol.gains)), 15
+    )
     t_cert_lmi = median_time(lambda: certify(system, region, sol.X, sol.gains), 15)
     family = DecayRateFamily(system, objective="feasibility")
     t_family = median_time(lambda: family.solve(0.1), 15)
     Q, R = bryson_weights(co.u_max)
-    t_gc_cvxpy = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R,
-                                                formulation="cvxpy", use_symmetry=False), 1)
-    t_gc_full = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R,
-                                               use_symmetry=False), 1)
+    t_gc_cvxpy = median_time(
+        lambda: synthesize(system, region, state_weight=Q, input_weight=R, formulation="cvxpy", use_symmetry=False), 1
+    )
+    t_gc_full = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R, use_symmetry=False), 1)
     t_gc_direct = median_time(lambda: synthesize(system, region, state_weight=Q, input_weight=R), 3)
 
     log("## Synthesis (paper's spec: 4 quadrants, 8 box vertices, 3 triangle vertices, Re z < -0.1)\n")
@@ -289,19 +335,28 @@ def main() -> int:
     log("one quadrant's LMIs go to the solver and the certificate checks all four.\n")
     log("| problem | path | time | ratio to cvxpy |")
     log("|---|---|---|---|")
-    log(f"| paper's LMIs (45), 96 LMIs 6x6, 789 variables | cvxpy + Clarabel, all four quadrants | "
-        f"{t_cvxpy * 1e3:.0f} ms | 1 |")
-    log(f"| same | direct Clarabel form, all four quadrants | {t_direct_full * 1e3:.0f} ms | "
-        f"{t_direct_full / t_cvxpy:.3f} |")
-    log(f"| same | direct Clarabel form, one quadrant solved (default: 24 LMIs, 213 variables) | "
-        f"{t_direct * 1e3:.1f} ms | {t_direct / t_cvxpy:.3f} |")
-    log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.1f} ms | "
-        f"{t_family / t_cvxpy:.3f} |")
+    log(
+        f"| paper's LMIs (45), 96 LMIs 6x6, 789 variables | cvxpy + Clarabel, all four quadrants | "
+        f"{t_cvxpy * 1e3:.0f} ms | 1 |"
+    )
+    log(
+        f"| same | direct Clarabel form, all four quadrants | {t_direct_full * 1e3:.0f} ms | "
+        f"{t_direct_full / t_cvxpy:.3f} |"
+    )
+    log(
+        f"| same | direct Clarabel form, one quadrant solved (default: 24 LMIs, 213 variables) | "
+        f"{t_direct * 1e3:.1f} ms | {t_direct / t_cvxpy:.3f} |"
+    )
+    log(f"| same | built once (`DecayRateFamily`), solved again | {t_family * 1e3:.1f} ms | {t_family / t_cvxpy:.3f} |")
     log(f"| certificate: X > 0 and the 96 vertex LMIs | NumPy | {t_cert_lmi * 1e3:.2f} ms | - |")
-    log(f"| certificate: the same + 18,000 frozen closed loops (eigenvalues and Lyapunov), "
-        f"{certificate_workers()} threads | NumPy | {t_cert * 1e3:.0f} ms | - |")
-    log(f"| default design: guaranteed cost, 96 LMIs 13x13 | cvxpy + Clarabel, all four quadrants | "
-        f"{t_gc_cvxpy:.2f} s | 1 |")
+    log(
+        f"| certificate: the same + 18,000 frozen closed loops (eigenvalues and Lyapunov), "
+        f"{certificate_workers()} threads | NumPy | {t_cert * 1e3:.0f} ms | - |"
+    )
+    log(
+        f"| default design: guaranteed cost, 96 LMIs 13x13 | cvxpy + Clarabel, all four quadrants | "
+        f"{t_gc_cvxpy:.2f} s | 1 |"
+    )
     log(f"| same | direct Clarabel form, all four quadrants | {t_gc_full:.2f} s | {t_gc_full / t_gc_cvxpy:.2f} |")
     log(f"| same | direct Clarabel form, one quadrant solved | {t_gc_direct:.2f} s | {t_gc_direct / t_gc_cvxpy:.2f} |")
     log(f"\n`omnilpv.design()` end to end (guaranteed cost, certificate included): {design_direct:.2f} s.\n")
@@ -316,8 +371,10 @@ def main() -> int:
         t_full = median_time(lambda: synthesize(sysn, region, objective="feasibility", use_symmetry=False), 3)
         s_n = synthesize(sysn, region, objective="feasibility")
         t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 3)
-        log(f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {s_n.solved_regions} | {t_n * 1e3:.0f} ms | "
-            f"{t_full * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |")
+        log(
+            f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {s_n.solved_regions} | {t_n * 1e3:.0f} ms | "
+            f"{t_full * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |"
+        )
     log("")
 
     log("## Against the targets of the speed issue\n")
@@ -325,19 +382,34 @@ def main() -> int:
     log("|---|---|---|")
     targets = [
         ("Section 5 run (20 s at 1 kHz) in the compiled kernel <= 5 ms", f"{t_kernel * 1e3:.2f} ms", t_kernel <= 5e-3),
-        ("batch throughput >= 6e6 closed-loop steps/s on this machine", f"{steps / t_batch:.3g} steps/s",
-         steps / t_batch >= 6e6),
+        (
+            "batch throughput >= 6e6 closed-loop steps/s on this machine",
+            f"{steps / t_batch:.3g} steps/s",
+            steps / t_batch >= 6e6,
+        ),
         ("peak memory of a 10,000-run batch <= 1 GiB", f"{rss:.0f} MiB", rss <= 1024),
-        ("`simulate()` end to end within 1.25x of its compiled kernel", f"{t_simulate / t_kernel:.2f}x",
-         t_simulate <= 1.25 * t_kernel),
-        (f"a campaign within 1.5x of `simulate_batch` for the same runs ({campaign['runs']:,} runs)",
-         f"{campaign['in_process'] / campaign['batch']:.2f}x by default (in process); "
-         f"{campaign['dask'] / campaign['batch']:.2f}x on a local Dask cluster", campaign["in_process"] <= 1.5 * campaign["batch"]),
-        ("paper's LMI problem solved and certified <= 50 ms (certificate with the 18,000 frozen closed loops)",
-         f"{(t_direct + t_cert) * 1e3:.0f} ms ({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms "
-         "certificate)", t_direct + t_cert <= 0.05),
-        ("the same, certificate of X and the 96 vertex LMIs only",
-         f"{(t_direct + t_cert_lmi) * 1e3:.0f} ms", t_direct + t_cert_lmi <= 0.05),
+        (
+            "`simulate()` end to end within 1.25x of its compiled kernel",
+            f"{t_simulate / t_kernel:.2f}x",
+            t_simulate <= 1.25 * t_kernel,
+        ),
+        (
+            f"a campaign within 1.5x of `simulate_batch` for the same runs ({campaign['runs']:,} runs)",
+            f"{campaign['in_process'] / campaign['batch']:.2f}x by default (in process); "
+            f"{campaign['dask'] / campaign['batch']:.2f}x on a local Dask cluster",
+            campaign["in_process"] <= 1.5 * campaign["batch"],
+        ),
+        (
+            "paper's LMI problem solved and certified <= 50 ms (certificate with the 18,000 frozen closed loops)",
+            f"{(t_direct + t_cert) * 1e3:.0f} ms ({t_direct * 1e3:.0f} ms build + solve, {t_cert * 1e3:.0f} ms "
+            "certificate)",
+            t_direct + t_cert <= 0.05,
+        ),
+        (
+            "the same, certificate of X and the 96 vertex LMIs only",
+            f"{(t_direct + t_cert_lmi) * 1e3:.0f} ms",
+            t_direct + t_cert_lmi <= 0.05,
+        ),
     ]
     for name, value, met in targets:
         log(f"| {name} | {value} | {'yes' if met else 'no'} |")
@@ -349,7 +421,11 @@ def main() -> int:
     bench_mujoco(log)
     log("")
 
-    import cvxpy, clarabel, numba, scipy  # noqa: E401
+    import clarabel
+    import cvxpy  # noqa: E401
+    import numba
+    import scipy
+
     header = [
         "# Benchmarks",
         "",
@@ -360,8 +436,8 @@ def main() -> int:
         "The machine is shared and its load varies: the closed loop and the campaign are timed with interleaved "
         "repeats (each path in turn), so that a ratio compares two paths under the same load. "
         f"Load average (1 min) {load_at_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, "
-        f"on {os.cpu_count()} cores." + (LOADED if max(load_at_start, os.getloadavg()[0]) > (os.cpu_count() or 1)
-                                          else ""),
+        f"on {os.cpu_count()} cores."
+        + (LOADED if max(load_at_start, os.getloadavg()[0]) > (os.cpu_count() or 1) else ""),
         "",
     ]
     # the long measurements (robust synthesis: a quarter of an hour) are run by their own scripts and kept in

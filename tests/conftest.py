@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import hypothesis_profiles  # noqa: F401  (registers the Hypothesis profiles, loads HYPOTHESIS_PROFILE's)
 import numpy as np
 import pytest
 
 import omnilpv
-import hypothesis_profiles  # noqa: F401  (registers the Hypothesis profiles, loads HYPOTHESIS_PROFILE's)
 
 
 def pytest_configure(config):
@@ -21,8 +21,12 @@ def pytest_configure(config):
         # across exec: the CLI processes the tests start (and interrupt) would never see Ctrl-C.
         signal.signal(signal.SIGINT, signal.default_int_handler)
     workers = getattr(config.option, "numprocesses", None) or 0
-    if workers and not hasattr(config, "workerinput") and not os.environ.get("OMNILPV_NO_WARMUP") \
-            and not config.option.collectonly:
+    if (
+        workers
+        and not hasattr(config, "workerinput")
+        and not os.environ.get("OMNILPV_NO_WARMUP")
+        and not config.option.collectonly
+    ):
         import numba_warmup
 
         numba_warmup.warm_in_parallel(log=lambda line: print(line, flush=True))
@@ -56,12 +60,14 @@ def rng() -> np.random.Generator:
 @pytest.fixture(scope="session")
 def avoid_design() -> omnilpv.Design:
     from omnilpv.control.saturation import saturation_design
+
     return saturation_design(mode="avoid")
 
 
 @pytest.fixture(scope="session")
 def allow_design() -> omnilpv.Design:
     from omnilpv.control.saturation import saturation_design
+
     return saturation_design(mode="allow")
 
 

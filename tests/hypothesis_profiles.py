@@ -14,8 +14,12 @@ if PROFILE not in SCALE:
     raise RuntimeError(f"HYPOTHESIS_PROFILE must be one of {sorted(SCALE)}, got {PROFILE!r}")
 
 for _name in SCALE:
-    settings.register_profile(_name, deadline=None, print_blob=True,
-                              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    settings.register_profile(
+        _name,
+        deadline=None,
+        print_blob=True,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+    )
 settings.load_profile(PROFILE)
 
 

@@ -50,9 +50,17 @@ def warm_in_parallel(log=print) -> None:  # type: ignore[no-untyped-def]
     """Run every group in its own process, all at once; a failure is reported, never raised."""
     start = time.perf_counter()
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-    procs = {g: subprocess.Popen([sys.executable, __file__, g], env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True, cwd=Path(__file__).resolve().parents[1])
-             for g in GROUPS}
+    procs = {
+        g: subprocess.Popen(
+            [sys.executable, __file__, g],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=Path(__file__).resolve().parents[1],
+        )
+        for g in GROUPS
+    }
     for group, proc in procs.items():
         out, _ = proc.communicate()
         if proc.returncode != 0:  # the tests then compile what they need themselves, and show the error

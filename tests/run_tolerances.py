@@ -39,8 +39,9 @@ def voltage_bound(design, dq: float) -> float:  # noqa: ANN001 - an omnilpv Desi
     return 2.0 * float(np.max(np.abs(design.gains).sum(axis=-1))) * dq
 
 
-def metric_tolerance(name: str, value: float, *, dq: float, du: float, duration: float, rate: float,
-                     u_max: float) -> float:
+def metric_tolerance(
+    name: str, value: float, *, dq: float, du: float, duration: float, rate: float, u_max: float
+) -> float:
     """Absolute tolerance on metric ``name`` (of size ``value``) when states agree to ``dq``, voltages to ``du``."""
     steps = duration * rate
     own = steps * EPS * abs(value)

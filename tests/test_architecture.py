@@ -16,10 +16,22 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "omnilpv"
 
 #: Lower layers first; a module may import its own layer (acyclically) and any layer below.
 LAYERS = {
-    "omnilpv._version": 0, "omnilpv.errors": 0, "omnilpv.validate": 1, "omnilpv.io": 1,
-    "omnilpv.lpv": 2, "omnilpv.robot": 3, "omnilpv.control": 4, "omnilpv.sim": 5, "omnilpv.plants": 6,
-    "omnilpv.fault": 6, "omnilpv.studies": 7, "omnilpv.export": 8, "omnilpv.report": 8, "omnilpv.cli": 9,
-    "omnilpv.__main__": 10, "omnilpv": 10,
+    "omnilpv._version": 0,
+    "omnilpv.errors": 0,
+    "omnilpv.validate": 1,
+    "omnilpv.io": 1,
+    "omnilpv.lpv": 2,
+    "omnilpv.robot": 3,
+    "omnilpv.control": 4,
+    "omnilpv.sim": 5,
+    "omnilpv.plants": 6,
+    "omnilpv.fault": 6,
+    "omnilpv.studies": 7,
+    "omnilpv.export": 8,
+    "omnilpv.report": 8,
+    "omnilpv.cli": 9,
+    "omnilpv.__main__": 10,
+    "omnilpv": 10,
 }
 
 
@@ -83,7 +95,7 @@ def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
         stack.append(n)
         for m in sorted(g.get(n, ())):
             if colour.get(m, BLACK) == GREY:
-                return stack[stack.index(m):] + [m]
+                return stack[stack.index(m) :] + [m]
             if colour.get(m) == WHITE and (c := visit(m)):
                 return c
         stack.pop()

@@ -20,16 +20,20 @@ def test_batch_metrics_equal_single_runs(paper_design, rng):
     from run_tolerances import metric_tolerance, state_bound, voltage_bound
 
     q0 = rng.normal(size=(4, 6)) * np.array([0.5, 0.2, 0.5, 0.2, 0.3, 0.2])
-    plants = [dataclasses.replace(paper_design.params, M=paper_design.params.M * f, Cw=paper_design.params.Cw * g)
-              for f, g in [(1.0, 1.0), (1.1, 0.9), (0.9, 1.2), (1.05, 1.0)]]
+    plants = [
+        dataclasses.replace(paper_design.params, M=paper_design.params.M * f, Cw=paper_design.params.Cw * g)
+        for f, g in [(1.0, 1.0), (1.1, 0.9), (0.9, 1.2), (1.05, 1.0)]
+    ]
     duration, rate = 5.0, 1000.0
-    batch = simulate_batch(paper_design, omnilpv.Circle(), initial_states=q0, params=plants, duration=duration,
-                           rate=rate, record_rate=rate)
+    batch = simulate_batch(
+        paper_design, omnilpv.Circle(), initial_states=q0, params=plants, duration=duration, rate=rate, record_rate=rate
+    )
     assert batch.n_runs == 4 and np.all(batch.status == 0)
     np.testing.assert_allclose(batch.t_recorded, np.arange(5001) / rate, rtol=0, atol=5000 * EPS * duration)
     for i in range(4):
-        single = omnilpv.simulate(paper_design, omnilpv.Circle(), initial_state=q0[i], plant=plants[i],
-                                  duration=duration, rate=rate)
+        single = omnilpv.simulate(
+            paper_design, omnilpv.Circle(), initial_state=q0[i], plant=plants[i], duration=duration, rate=rate
+        )
         dq = state_bound(single.q, int(duration * rate))
         du = voltage_bound(paper_design, dq)
         np.testing.assert_allclose(batch.q[i], single.q, rtol=0, atol=dq)
@@ -45,8 +49,9 @@ def test_batch_metrics_equal_single_runs(paper_design, rng):
             if expected is None:
                 assert np.isnan(values[i]), name
                 continue
-            tol = metric_tolerance(name, expected, dq=dq, du=du, duration=duration, rate=rate,
-                                   u_max=paper_design.params.u_max)
+            tol = metric_tolerance(
+                name, expected, dq=dq, du=du, duration=duration, rate=rate, u_max=paper_design.params.u_max
+            )
             assert abs(values[i] - expected) <= tol, (name, values[i], expected, tol)
 
 
@@ -55,32 +60,44 @@ def test_batch_without_recording_holds_no_trajectories(paper_design):
     assert batch.q.shape == (3, 0, 6) and batch.metrics["final_position_error_m"].shape == (3,)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"n_runs": 0}, r"n_runs must be an integer in \[1, 1000000\], got 0"),
-    ({"initial_states": np.zeros((2, 5))}, "shape"),
-    ({"n_runs": 2, "initial_states": np.zeros((3, 6))}, "disagree"), ({}, "disagree"),
-    ({"n_runs": 1, "record_rate": 300.0}, "divide"), ({"n_runs": 1, "duration": -1.0}, "duration"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"n_runs": 0}, r"n_runs must be an integer in \[1, 1000000\], got 0"),
+        ({"initial_states": np.zeros((2, 5))}, "shape"),
+        ({"n_runs": 2, "initial_states": np.zeros((3, 6))}, "disagree"),
+        ({}, "disagree"),
+        ({"n_runs": 1, "record_rate": 300.0}, "divide"),
+        ({"n_runs": 1, "duration": -1.0}, "duration"),
+    ],
+)
 def test_bad_batch_options(paper_design, kw, match):
     with pytest.raises(ConfigError, match=match):
         simulate_batch(paper_design, **kw)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"n_runs": 2.5}, "n_runs must be an integer"), ({"n_runs": True}, "n_runs"),
-    ({"n_runs": 2, "seeds": [-1, 3]}, r"seeds must be 2 integers in \[0, "),
-    ({"n_runs": 2, "seeds": [1.5, 3]}, "seeds"),
-    ({"n_runs": 2, "fault_wheel": [0.5, -1]}, r"fault_wheel must be 2 integers in \[-1, 3\]"),
-    ({"n_runs": 1, "fault_wheel": [4]}, "fault_wheel"),
-    ({"n_runs": 1, "fault_wheel": [1], "fault_time": [float("nan")]}, "fault_time"),
-    ({"n_runs": 1, "fault_wheel": [1], "fault_gain": [1.5]}, r"fault_gain must be finite numbers in \[0, 1\]"),
-    ({"n_runs": 1, "delay_samples": [0.5]}, "delay_samples"),
-    ({"n_runs": 1, "noise_std": ["a"] * 6}, "noise_std"), ({"n_runs": 1, "noise_std": [-1.0] * 6}, "noise_std"),
-    ({"n_runs": 1, "rate": 1e308}, r"duration \* rate"), ({"n_runs": 1, "substeps": 1.5}, "substeps"),
-    ({"initial_states": "abcdef"}, "initial_states"), ({"params": 3}, "params must be a sequence"),
-    ({"n_runs": 1, "trajectory": "nan_path"}, "trajectory: its position is not finite at t = 0 s"),
-    ({"n_runs": 1, "trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"n_runs": 2.5}, "n_runs must be an integer"),
+        ({"n_runs": True}, "n_runs"),
+        ({"n_runs": 2, "seeds": [-1, 3]}, r"seeds must be 2 integers in \[0, "),
+        ({"n_runs": 2, "seeds": [1.5, 3]}, "seeds"),
+        ({"n_runs": 2, "fault_wheel": [0.5, -1]}, r"fault_wheel must be 2 integers in \[-1, 3\]"),
+        ({"n_runs": 1, "fault_wheel": [4]}, "fault_wheel"),
+        ({"n_runs": 1, "fault_wheel": [1], "fault_time": [float("nan")]}, "fault_time"),
+        ({"n_runs": 1, "fault_wheel": [1], "fault_gain": [1.5]}, r"fault_gain must be finite numbers in \[0, 1\]"),
+        ({"n_runs": 1, "delay_samples": [0.5]}, "delay_samples"),
+        ({"n_runs": 1, "noise_std": ["a"] * 6}, "noise_std"),
+        ({"n_runs": 1, "noise_std": [-1.0] * 6}, "noise_std"),
+        ({"n_runs": 1, "rate": 1e308}, r"duration \* rate"),
+        ({"n_runs": 1, "substeps": 1.5}, "substeps"),
+        ({"initial_states": "abcdef"}, "initial_states"),
+        ({"params": 3}, "params must be a sequence"),
+        ({"n_runs": 1, "trajectory": "nan_path"}, "trajectory: its position is not finite at t = 0 s"),
+        ({"n_runs": 1, "trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle"),
+    ],
+)
 def test_bad_batch_inputs_name_the_argument_and_the_range(paper_design, nan_path, kw, match):
     kw = dict(kw)
     traj = kw.pop("trajectory", None)
@@ -91,10 +108,22 @@ def test_bad_batch_inputs_name_the_argument_and_the_range(paper_design, nan_path
 
 def test_numpy_scalars_and_large_seeds_are_accepted(paper_design):
     noise = np.full(6, 1e-3)
-    a = simulate_batch(paper_design, n_runs=np.int64(2), rate=np.int64(1000), duration=np.float32(0.5),
-                       noise_std=noise, seeds=[2**64 - 1, 5])
-    b = simulate_batch(paper_design, n_runs=2, rate=1000.0, duration=0.5, noise_std=noise,
-                       seeds=np.array([2**64 - 1, 5], dtype=np.uint64))
+    a = simulate_batch(
+        paper_design,
+        n_runs=np.int64(2),
+        rate=np.int64(1000),
+        duration=np.float32(0.5),
+        noise_std=noise,
+        seeds=[2**64 - 1, 5],
+    )
+    b = simulate_batch(
+        paper_design,
+        n_runs=2,
+        rate=1000.0,
+        duration=0.5,
+        noise_std=noise,
+        seeds=np.array([2**64 - 1, 5], dtype=np.uint64),
+    )
     for name in a.metrics:
         np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)
     assert np.all(a.status == 0)

@@ -10,7 +10,10 @@ from omnilpv import ConfigError, SimulationError
 from omnilpv.studies.campaign import CampaignSpec, draw_run, load_results, rerun, run_campaign
 
 SPEC = {
-    "seed": 11, "runs": 24, "chunk_size": 6, "duration": 3.0,
+    "seed": 11,
+    "runs": 24,
+    "chunk_size": 6,
+    "duration": 3.0,
     "design": {"sigma": 0.1},
     "uncertainty": {"levels": [0.0, 0.1], "distribution": "uniform"},
     "initial_state": {"spread": [0.1, 0.0, 0.1, 0.0, 0.05, 0.0]},
@@ -65,6 +68,7 @@ def test_interrupted_campaign_resumes_without_redoing_or_duplicating(spec, refer
 
 def test_a_failing_chunk_is_retried_then_reported(spec, tmp_path, monkeypatch):
     import omnilpv.studies.campaign as campaign
+
     calls = {"n": 0}
     real = campaign.run_chunk
 
@@ -90,6 +94,7 @@ def test_rerun_reproduces_a_stored_run(reference_rows):
 
 def test_summary_has_what_was_asked(reference_rows, spec):
     from omnilpv.studies.campaign import summarize
+
     _, out = reference_rows
     s = summarize(out, spec)
     assert 0.0 <= s["success_rate"] <= 1.0 and len(s["worst_runs"]) == 10
@@ -97,12 +102,20 @@ def test_summary_has_what_was_asked(reference_rows, spec):
     assert {"p5", "p50", "p95"} <= set(s["rms_position_error_m"])
 
 
-@pytest.mark.parametrize("change,match", [
-    ({"runz": 3}, "unknown key"), ({"runs": 0}, "runs"), ({"uncertainty": {"levels": [2.0]}}, "levels"),
-    ({"uncertainty": {"distribution": "cauchy"}}, "distribution"), ({"noise": {"std": [0.1]}}, "std"),
-    ({"faults": {"probability": 1.5}}, "probability"), ({"delay": {"samples": [0.5]}}, "integer"),
-    ({"uncertainty": {"parameters": ["mass"]}}, "parameters"), ({"rates": {"hz": [1]}}, "unknown key"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        ({"runz": 3}, "unknown key"),
+        ({"runs": 0}, "runs"),
+        ({"uncertainty": {"levels": [2.0]}}, "levels"),
+        ({"uncertainty": {"distribution": "cauchy"}}, "distribution"),
+        ({"noise": {"std": [0.1]}}, "std"),
+        ({"faults": {"probability": 1.5}}, "probability"),
+        ({"delay": {"samples": [0.5]}}, "integer"),
+        ({"uncertainty": {"parameters": ["mass"]}}, "parameters"),
+        ({"rates": {"hz": [1]}}, "unknown key"),
+    ],
+)
 def test_bad_specs_name_the_field(change, match):
     with pytest.raises(ConfigError, match=match):
         CampaignSpec.from_dict({**SPEC, **change})
@@ -119,9 +132,16 @@ def test_noise_is_the_same_on_any_batch_composition(paper_design):
 
 
 def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
-    b = omnilpv.simulate_batch(paper_design, n_runs=2, duration=2.0, record_rate=1000.0,
-                               delay_samples=np.array([0, 3]), fault_wheel=np.array([2, -1]),
-                               fault_time=np.array([0.5, np.inf]), fault_gain=np.array([0.0, 1.0]))
+    b = omnilpv.simulate_batch(
+        paper_design,
+        n_runs=2,
+        duration=2.0,
+        record_rate=1000.0,
+        delay_samples=np.array([0, 3]),
+        fault_wheel=np.array([2, -1]),
+        fault_time=np.array([0.5, np.inf]),
+        fault_gain=np.array([0.0, 1.0]),
+    )
     healthy = omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0, record_rate=1000.0)
     before, after = b.t_recorded <= 0.5, b.t_recorded > 0.51  # the fault acts in the plant from 0.5 s on
     np.testing.assert_array_equal(b.q[0, before], healthy.q[0, before])
@@ -131,8 +151,9 @@ def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
 
 def test_cli_campaign_and_rerun(tmp_path, capsys):
     from omnilpv.cli import main
+
     spec_file = tmp_path / "c.toml"
-    spec_file.write_text('seed = 1\nruns = 8\nchunk_size = 4\nduration = 2.0\n[rates]\nvalues = [500.0]\n')
+    spec_file.write_text("seed = 1\nruns = 8\nchunk_size = 4\nduration = 2.0\n[rates]\nvalues = [500.0]\n")
     assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"), "--in-process"]) == 0
     assert (tmp_path / "camp" / "summary.json").is_file() and (tmp_path / "camp" / "distributions.png").is_file()
     assert main(["campaign", "rerun", str(tmp_path / "camp"), "--run", "3"]) == 0
@@ -142,9 +163,15 @@ def test_cli_campaign_and_rerun(tmp_path, capsys):
 
 
 def test_several_trajectories_are_drawn_and_reported(tmp_path):
-    spec = CampaignSpec.from_dict({"seed": 5, "runs": 12, "chunk_size": 6, "duration": 2.0,
-                                   "trajectories": [{"kind": "circle"},
-                                                    {"kind": "lemniscate", "period": 40.0, "heading": 0.0}]})
+    spec = CampaignSpec.from_dict(
+        {
+            "seed": 5,
+            "runs": 12,
+            "chunk_size": 6,
+            "duration": 2.0,
+            "trajectories": [{"kind": "circle"}, {"kind": "lemniscate", "period": 40.0, "heading": 0.0}],
+        }
+    )
     summary = run_campaign(spec, tmp_path, in_process=True)
     rows = load_results(tmp_path).to_pylist()
     assert {r["trajectory"] for r in rows} == {0, 1}
@@ -179,8 +206,11 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_
             lines += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
     spec_file.write_text("\n".join(lines) + "\n")
     out = tmp_path / "camp"
-    proc = subprocess.Popen([sys.executable, "-m", "omnilpv", "campaign", "--spec", str(spec_file), "--out", str(out),
-                             "--in-process"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "omnilpv", "campaign", "--spec", str(spec_file), "--out", str(out), "--in-process"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     while proc.poll() is None and time.time() < deadline and not list(out.glob("runs/chunk-*.parquet")):
         time.sleep(0.001)
@@ -197,8 +227,10 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_
 
 # -- campaign folders are checked before they are trusted (resume and rerun) ------------------
 
+
 def _copy(folder, tmp_path):
     import shutil
+
     target = tmp_path / "camp"
     shutil.copytree(folder, target)
     return target
@@ -217,15 +249,29 @@ def test_damaged_and_stray_chunks_are_quarantined_and_computed_again(spec, refer
     with pytest.warns(UserWarning, match="5 damaged or foreign file"):
         summary = run_campaign(spec, out, in_process=True)
     reasons = {q["file"]: q["reason"] for q in summary["quarantined"]}
-    assert set(reasons) == {f"runs/{n}" for n in ("chunk-00001.parquet", "chunk-00002.parquet", "chunk-00003.parquet",
-                                                  "chunk-old.parquet", "chunk-00099.parquet")}
+    assert set(reasons) == {
+        f"runs/{n}"
+        for n in (
+            "chunk-00001.parquet",
+            "chunk-00002.parquet",
+            "chunk-00003.parquet",
+            "chunk-old.parquet",
+            "chunk-00099.parquet",
+        )
+    }
     assert "zero bytes" in reasons["runs/chunk-00002.parquet"] and "unreadable" in reasons["runs/chunk-00001.parquet"]
     assert "not a chunk" in reasons["runs/chunk-old.parquet"] and "beyond" in reasons["runs/chunk-00099.parquet"]
     assert summary["new_runs"] == 18 and summary["runs_done"] == 24  # chunks 1, 2, 3 computed again
     assert load_results(out).to_pylist() == rows
     assert sorted(p.name for p in (out / "quarantine").iterdir()) == sorted(
-        ["chunk-00001.parquet", "chunk-00002.parquet", "chunk-00003.parquet", "chunk-old.parquet",
-         "chunk-00099.parquet"])
+        [
+            "chunk-00001.parquet",
+            "chunk-00002.parquet",
+            "chunk-00003.parquet",
+            "chunk-old.parquet",
+            "chunk-00099.parquet",
+        ]
+    )
 
 
 def test_a_chunk_of_another_campaign_is_quarantined(spec, reference_rows, tmp_path):
@@ -240,12 +286,15 @@ def test_a_chunk_of_another_campaign_is_quarantined(spec, reference_rows, tmp_pa
     assert load_results(out).to_pylist() == rows
 
 
-@pytest.mark.parametrize("damage,match", [
-    (lambda text: text[: len(text) // 2], "not valid JSON"),
-    (lambda text: text.replace('"seed": 11', '"seed": 12', 1), "edited or damaged"),
-    (lambda text: json.dumps(json.loads(text)["spec"]), "no format"),
-    (lambda text: "[]", "no format"),
-])
+@pytest.mark.parametrize(
+    "damage,match",
+    [
+        (lambda text: text[: len(text) // 2], "not valid JSON"),
+        (lambda text: text.replace('"seed": 11', '"seed": 12', 1), "edited or damaged"),
+        (lambda text: json.dumps(json.loads(text)["spec"]), "no format"),
+        (lambda text: "[]", "no format"),
+    ],
+)
 def test_a_damaged_or_edited_spec_json_is_refused_on_resume_and_rerun(spec, reference_rows, tmp_path, damage, match):
     _, folder = reference_rows
     out = _copy(folder, tmp_path)
@@ -275,8 +324,9 @@ def _toml(path, text):
 def test_a_replaced_design_file_is_refused_so_rows_of_two_designs_never_mix(paper_design, tmp_path, monkeypatch):
     folder = tmp_path / "specs"
     paper_design.save(folder / "gains-in.json")
-    spec_file = _toml(folder / "c.toml", 'runs = 4\nchunk_size = 2\nduration = 1.0\n[design]\n'
-                                         'design_file = "gains-in.json"\n')
+    spec_file = _toml(
+        folder / "c.toml", 'runs = 4\nchunk_size = 2\nduration = 1.0\n[design]\ndesign_file = "gains-in.json"\n'
+    )
     monkeypatch.chdir(tmp_path)  # relative to the spec file's folder, not to the current directory
     spec = CampaignSpec.from_toml(spec_file)
     assert spec.design["design_file"] == str(folder / "gains-in.json")
@@ -293,10 +343,18 @@ def test_csv_paths_resolve_against_the_spec_file_and_are_checked_on_resume(tmp_p
     t = np.linspace(0.0, 20.0, 201)
     csv = folder / "data" / "path.csv"
     csv.parent.mkdir(parents=True)
-    np.savetxt(csv, np.column_stack([t, 2 * np.cos(np.pi * t / 10), 2 * np.sin(np.pi * t / 10)]), delimiter=",",
-               header="t,x,y", comments="")
-    spec_file = _toml(folder / "c.toml", 'runs = 2\nchunk_size = 1\nduration = 1.0\n[trajectory]\nkind = "csv"\n'
-                                         'path = "data/path.csv"\nsmoothing = 1e-3\n')
+    np.savetxt(
+        csv,
+        np.column_stack([t, 2 * np.cos(np.pi * t / 10), 2 * np.sin(np.pi * t / 10)]),
+        delimiter=",",
+        header="t,x,y",
+        comments="",
+    )
+    spec_file = _toml(
+        folder / "c.toml",
+        'runs = 2\nchunk_size = 1\nduration = 1.0\n[trajectory]\nkind = "csv"\n'
+        'path = "data/path.csv"\nsmoothing = 1e-3\n',
+    )
     monkeypatch.chdir(tmp_path)
     spec = CampaignSpec.from_toml(spec_file)
     assert spec.trajectories[0]["path"] == str(csv)
@@ -324,11 +382,11 @@ def test_a_malformed_scheduler_is_refused_before_the_folder_exists(spec, tmp_pat
 def short_scheduler_timeout(monkeypatch):
     """The refusal does not depend on how long the client waits: 0.5 s instead of the default 5 s."""
     from omnilpv.studies import campaign
+
     monkeypatch.setattr(campaign._connect, "__defaults__", (0.5,))
 
 
-def test_an_unreachable_scheduler_is_refused_quickly_before_the_folder_exists(spec, tmp_path,
-                                                                              short_scheduler_timeout):
+def test_an_unreachable_scheduler_is_refused_quickly_before_the_folder_exists(spec, tmp_path, short_scheduler_timeout):
     with pytest.raises(ConfigError, match=r"scheduler 'tcp://127.0.0.1:1': no dask scheduler answered within"):
         run_campaign(spec, tmp_path / "camp", scheduler="tcp://127.0.0.1:1")
     assert not (tmp_path / "camp").exists()
@@ -346,8 +404,9 @@ def test_a_trajectory_that_run_refuses_is_refused_unless_checks_allow_it(paper_d
     with pytest.raises(ConfigError, match=r"\[\[trajectories\]\] number 1: trajectory refused: the feedforward"):
         run_campaign(CampaignSpec.from_dict(fast), tmp_path / "camp", in_process=True)
     assert not (tmp_path / "camp").exists()
-    allowed = CampaignSpec.from_dict({**fast, "checks": {"allow_saturating_feedforward": True,
-                                                         "allow_fast_rotation": True}})
+    allowed = CampaignSpec.from_dict(
+        {**fast, "checks": {"allow_saturating_feedforward": True, "allow_fast_rotation": True}}
+    )
     allowed.check_runs(paper_design)
     with pytest.raises(ConfigError, match=r"\[checks\] allow_fast_rotation must be true or false"):
         CampaignSpec.from_dict({**SPEC, "checks": {"allow_fast_rotation": "yes"}})
@@ -370,12 +429,19 @@ def test_a_campaign_whose_every_chunk_fails_still_summarises(spec, tmp_path, mon
 
 def test_cli_refuses_a_malformed_scheduler_before_the_folder_exists(tmp_path, short_scheduler_timeout):
     from omnilpv.cli import main
+
     spec_file = tmp_path / "c.toml"
-    spec_file.write_text('runs = 2\nchunk_size = 1\nduration = 0.5\n')
-    assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"),
-                 "--scheduler", "tcp://nowhere"]) == 2
-    assert main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"),
-                 "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    spec_file.write_text("runs = 2\nchunk_size = 1\nduration = 0.5\n")
+    assert (
+        main(["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"), "--scheduler", "tcp://nowhere"])
+        == 2
+    )
+    assert (
+        main(
+            ["campaign", "--spec", str(spec_file), "--out", str(tmp_path / "camp"), "--scheduler", "tcp://127.0.0.1:1"]
+        )
+        == 2
+    )
     assert not (tmp_path / "camp").exists()
 
 

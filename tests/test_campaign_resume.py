@@ -23,11 +23,17 @@ from omnilpv.studies import campaign
 from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, load_results, run_campaign
 
 TINY = {
-    "seed": 3, "runs": 8, "chunk_size": 3, "duration": 0.4, "design": {"sigma": 0.1},
+    "seed": 3,
+    "runs": 8,
+    "chunk_size": 3,
+    "duration": 0.4,
+    "design": {"sigma": 0.1},
     "success_threshold_m": 1.55,  # the robot starts 2 m from the path: within 0.4 s some runs get this close
-    "uncertainty": {"levels": [0.0, 0.1]}, "initial_state": {"spread": [0.1, 0.0, 0.1, 0.0, 0.05, 0.0]},
+    "uncertainty": {"levels": [0.0, 0.1]},
+    "initial_state": {"spread": [0.1, 0.0, 0.1, 0.0, 0.05, 0.0]},
     "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 1.0]},
-    "rates": {"values": [200.0, 500.0]}, "delay": {"samples": [0, 2]},
+    "rates": {"values": [200.0, 500.0]},
+    "delay": {"samples": [0, 2]},
     "faults": {"probability": 0.5, "stuck_probability": 0.5, "effectiveness": [0.3, 0.8], "time": [0.1, 0.3]},
 }
 CHUNKS = [[0, 1, 2], [3, 4, 5], [6, 7]]
@@ -74,8 +80,10 @@ def spy(monkeypatch):
 
 def results(out):
     """The folder's rows with NaN spelt "NaN" (settling takes longer than these runs: NaN != NaN in a list)."""
-    return [{k: "NaN" if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
-            for r in load_results(out).to_pylist()]
+    return [
+        {k: "NaN" if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+        for r in load_results(out).to_pylist()
+    ]
 
 
 def chunk_files(out):
@@ -104,19 +112,28 @@ def test_every_row_is_the_run_of_the_inputs_it_records(whole, paper_params):
     nominal = paper_params.to_dict()
     design = omnilpv.Design.load(out / "gains.json")
     for r in rows:
-        params = omnilpv.RobotParams.from_mapping({k: v * r[f"factor_{k}"] if f"factor_{k}" in r else v
-                                                   for k, v in nominal.items()})
+        params = omnilpv.RobotParams.from_mapping(
+            {k: v * r[f"factor_{k}"] if f"factor_{k}" in r else v for k, v in nominal.items()}
+        )
         alone = omnilpv.simulate_batch(
-            design, omnilpv.Circle(), initial_states=np.array([[r[f"q0_{n}"] for n in STATE_NAMES]]),
-            params=[params], duration=TINY["duration"], rate=r["rate_hz"],
+            design,
+            omnilpv.Circle(),
+            initial_states=np.array([[r[f"q0_{n}"] for n in STATE_NAMES]]),
+            params=[params],
+            duration=TINY["duration"],
+            rate=r["rate_hz"],
             noise_std=np.array(TINY["noise"]["std"]) * r["noise_level"],
-            seeds=np.array([r["noise_seed"]], dtype=np.uint64), delay_samples=np.array([r["delay_samples"]]),
-            fault_wheel=np.array([r["fault_wheel"]]), fault_time=np.array([r["fault_time_s"]]),
-            fault_gain=np.array([r["fault_gain"]]))
+            seeds=np.array([r["noise_seed"]], dtype=np.uint64),
+            delay_samples=np.array([r["delay_samples"]]),
+            fault_wheel=np.array([r["fault_wheel"]]),
+            fault_time=np.array([r["fault_time_s"]]),
+            fault_gain=np.array([r["fault_gain"]]),
+        )
         for name, values in alone.metrics.items():
             np.testing.assert_array_equal(r[name], values[0], err_msg=f"run {r['run']}: {name}")
-        assert r["success"] == bool(alone.metrics["status"][0] == 0
-                                    and r["final_position_error_m"] < TINY["success_threshold_m"])
+        assert r["success"] == bool(
+            alone.metrics["status"][0] == 0 and r["final_position_error_m"] < TINY["success_threshold_m"]
+        )
 
 
 def test_a_resume_runs_only_the_missing_chunks_once_and_gives_the_uninterrupted_rows(whole, tmp_path, spy):
@@ -158,14 +175,23 @@ def test_a_chunk_killed_while_being_written_leaves_its_temporary_which_resume_re
     assert results(out) == rows
 
 
-@pytest.mark.parametrize("change", [
-    {"seed": 4}, {"runs": 9}, {"chunk_size": 2}, {"duration": 0.5}, {"success_threshold_m": 0.04},
-    {"design": {"sigma": 0.12}}, {"rates": {"values": [200.0, 1000.0]}}, {"delay": {"samples": [0, 1]}},
-    {"noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 2.0]}},
-    {"uncertainty": {"levels": [0.0, 0.1], "distribution": "normal"}},
-    {"faults": {**TINY["faults"], "probability": 0.4}},
-    {"trajectory": {"kind": "circle", "radius": 1.5}},
-])
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"seed": 4},
+        {"runs": 9},
+        {"chunk_size": 2},
+        {"duration": 0.5},
+        {"success_threshold_m": 0.04},
+        {"design": {"sigma": 0.12}},
+        {"rates": {"values": [200.0, 1000.0]}},
+        {"delay": {"samples": [0, 1]}},
+        {"noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 2.0]}},
+        {"uncertainty": {"levels": [0.0, 0.1], "distribution": "normal"}},
+        {"faults": {**TINY["faults"], "probability": 0.4}},
+        {"trajectory": {"kind": "circle", "radius": 1.5}},
+    ],
+)
 def test_a_spec_changed_between_runs_is_refused_and_the_folder_kept(started, tmp_path, spy, change):
     out = copy_of(started, tmp_path)
     before, spec_json = chunk_files(out), (out / "spec.json").read_bytes()
@@ -178,13 +204,19 @@ def test_the_same_spec_from_another_file_resumes(whole, tmp_path):
     """Resume compares what the rows depend on, not how the spec was written: the order of the keys in
     every table (the design's and the trajectory's are stored as written), defaults spelt out."""
     rows, _ = whole
-    first = {**TINY, "design": {"sigma": 0.1, "partition": "quadrants"},
-             "trajectory": {"kind": "circle", "radius": 2.0, "period": 20.0}}
+    first = {
+        **TINY,
+        "design": {"sigma": 0.1, "partition": "quadrants"},
+        "trajectory": {"kind": "circle", "radius": 2.0, "period": 20.0},
+    }
     run_campaign(CampaignSpec.from_dict(first), tmp_path, in_process=True, max_chunks=2)
-    spelt = {**first, "uncertainty": {**TINY["uncertainty"], "distribution": "uniform"},
-             "initial_state": {**TINY["initial_state"], "mean": [0, 0, 0, 0, 0, 0]},
-             "design": {"partition": "quadrants", "sigma": 0.1},
-             "trajectory": {"period": 20.0, "radius": 2.0, "kind": "circle"}}
+    spelt = {
+        **first,
+        "uncertainty": {**TINY["uncertainty"], "distribution": "uniform"},
+        "initial_state": {**TINY["initial_state"], "mean": [0, 0, 0, 0, 0, 0]},
+        "design": {"partition": "quadrants", "sigma": 0.1},
+        "trajectory": {"period": 20.0, "radius": 2.0, "kind": "circle"},
+    }
     reordered = CampaignSpec.from_dict(dict(reversed(list(spelt.items()))))
     summary = run_campaign(reordered, tmp_path, in_process=True)
     assert summary["quarantined"] == [] and summary["new_runs"] == 2 and results(tmp_path) == rows
@@ -211,7 +243,7 @@ def test_another_seed_gives_other_rows_in_every_run(whole, tmp_path):
     run_campaign(tiny(seed=4), tmp_path, in_process=True)
     other = results(tmp_path)
     assert [r["run"] for r in other] == list(range(8)) and all(r["seed"] == 4 for r in other)
-    for a, b in zip(rows, other):
+    for a, b in zip(rows, other, strict=False):
         assert a["noise_seed"] != b["noise_seed"] and a["q0_x"] != b["q0_x"], a["run"]
         assert a["final_position_error_m"] != b["final_position_error_m"], a["run"]
 
@@ -253,9 +285,13 @@ def test_a_link_or_a_folder_in_place_of_a_chunk_is_not_trusted(whole, tmp_path):
         summary = run_campaign(tiny(), out, in_process=True)
     reasons = {q["file"]: q["reason"] for q in summary["quarantined"]}
     assert reasons.pop("runs/chunk-00000.parquet").startswith(
-        f"unreadable ({why.type.__name__}: {' '.join(str(why.value).split())[:40]}")
-    assert reasons == {"runs/chunk-00001.parquet": "not a regular file", "runs/chunk-00002.parquet": "not a regular file",
-                       "runs/chunk-x.parquet": "not a chunk of a campaign (chunks are named chunk-NNNNN.parquet)"}
+        f"unreadable ({why.type.__name__}: {' '.join(str(why.value).split())[:40]}"
+    )
+    assert reasons == {
+        "runs/chunk-00001.parquet": "not a regular file",
+        "runs/chunk-00002.parquet": "not a regular file",
+        "runs/chunk-x.parquet": "not a chunk of a campaign (chunks are named chunk-NNNNN.parquet)",
+    }
     assert summary["new_runs"] == 8 and results(out) == rows
 
 
@@ -280,8 +316,13 @@ def test_a_third_quarantine_of_the_same_name_gets_the_next_number(whole, tmp_pat
     (out / "runs" / "chunk-00001.parquet").write_bytes(b"")
     with pytest.warns(UserWarning, match="1 damaged"):
         summary = run_campaign(tiny(), out, in_process=True)
-    assert summary["quarantined"] == [{"file": "runs/chunk-00001.parquet",
-                                       "moved_to": "quarantine/chunk-00001.parquet.2", "reason": "empty (zero bytes)"}]
+    assert summary["quarantined"] == [
+        {
+            "file": "runs/chunk-00001.parquet",
+            "moved_to": "quarantine/chunk-00001.parquet.2",
+            "reason": "empty (zero bytes)",
+        }
+    ]
     assert (out / "quarantine" / "chunk-00001.parquet.2").read_bytes() == b""
     assert (out / "quarantine" / "chunk-00001.parquet.1").read_bytes() == b"an earlier one"
     assert results(out) == rows
@@ -293,8 +334,9 @@ def test_each_run_draws_from_the_distributions_the_spec_names(paper_params, dist
     sample standard deviation within 5 standard errors), only the listed parameters varied, faults in the
     asked shares and ranges (within 5 binomial standard errors)."""
     n = 400
-    spec = CampaignSpec.from_dict({**TINY, "runs": n, "uncertainty": {"levels": [0.0, 0.1],
-                                                                      "distribution": distribution}})
+    spec = CampaignSpec.from_dict(
+        {**TINY, "runs": n, "uncertainty": {"levels": [0.0, 0.1], "distribution": distribution}}
+    )
     draws = [campaign.draw_run(spec, paper_params, r) for r in range(n)]
     names = campaign.PARAM_NAMES
     level = np.array([d["uncertainty_level"] for d in draws])
@@ -335,12 +377,21 @@ def test_progress_counts_the_runs_this_call_computes_and_the_summary_its_time(wh
     assert all(t >= 0 for *_, t in calls) and summary["wall_time_s"] >= calls[-1][2] > 0
 
 
-@pytest.mark.parametrize("doc,match", [
-    ([], r"is not the spec.json of a campaign of this omnilpv version \(no format\); its rows cannot be checked: "
-         r"start the campaign in a new --out folder"),
-    ({"format": "omnilpv-campaign-1"}, r"has format 'omnilpv-campaign-1', this omnilpv reads 'omnilpv-campaign-2': "
-                                       r"start the campaign in a new --out folder"),
-])
+@pytest.mark.parametrize(
+    "doc,match",
+    [
+        (
+            [],
+            r"is not the spec.json of a campaign of this omnilpv version \(no format\); its rows cannot be checked: "
+            r"start the campaign in a new --out folder",
+        ),
+        (
+            {"format": "omnilpv-campaign-1"},
+            r"has format 'omnilpv-campaign-1', this omnilpv reads 'omnilpv-campaign-2': "
+            r"start the campaign in a new --out folder",
+        ),
+    ],
+)
 def test_a_spec_json_of_another_kind_says_what_to_do(whole, tmp_path, doc, match):
     out = copy_of(whole[1], tmp_path)
     (out / "spec.json").write_text(json.dumps(doc))
@@ -369,8 +420,9 @@ def test_a_chunk_that_fails_twice_on_dask_is_retried_and_its_rows_are_kept(whole
         return real(spec, design, chunk)
 
     monkeypatch.setattr(campaign, "run_chunk", flaky)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None
+    ) as cluster:
         summary = run_campaign(tiny(), tmp_path, scheduler=cluster.scheduler_address, retries=2)
     assert failures["left"] == 0 and summary["failed_chunks"] == [] and summary["runs_done"] == 8
     assert results(tmp_path) == rows

@@ -5,9 +5,9 @@ import re
 
 import numpy as np
 import pytest
+from test_cli_hardening import refused_at_once  # exit 2, exactly one line on stderr
 
 from omnilpv.cli import main
-from test_cli_hardening import refused_at_once  # exit 2, exactly one line on stderr
 
 
 def test_reproduce_writes_every_result(tmp_path, capsys):
@@ -19,8 +19,15 @@ def test_reproduce_writes_every_result(tmp_path, capsys):
         assert (out / f"{fig}.png").stat().st_size > 10_000
         assert (out / f"{fig}.svg").read_text().lstrip().startswith("<?xml")
     metrics = json.loads((out / "metrics.json").read_text())
-    for key in ("final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m",
-                "rms_position_error_m", "last_saturation_time_s", "certificate", "synthesis_time_s"):
+    for key in (
+        "final_position_error_m",
+        "final_heading_error_rad",
+        "max_reference_deviation_m",
+        "rms_position_error_m",
+        "last_saturation_time_s",
+        "certificate",
+        "synthesis_time_s",
+    ):
         assert key in metrics
     assert metrics["certificate"]["passed"] is True
     assert metrics["final_position_error_m"] <= 5e-3
@@ -54,11 +61,14 @@ def refused_in_a_stage(capsys, argv, *needles):
     return last
 
 
-@pytest.mark.parametrize("argv,field", [
-    (["design", "--sigma", "-1", "--out", "x.json"], "sigma"),
-    (["design", "--partition", "two", "--out", "x.json"], "partition"),
-    (["simulate", "--design", "missing.json", "--out", "o"], "does not exist"),
-])
+@pytest.mark.parametrize(
+    "argv,field",
+    [
+        (["design", "--sigma", "-1", "--out", "x.json"], "sigma"),
+        (["design", "--partition", "two", "--out", "x.json"], "partition"),
+        (["simulate", "--design", "missing.json", "--out", "o"], "does not exist"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, monkeypatch, argv, field):
     monkeypatch.chdir(tmp_path)
     refused_at_once(capsys, argv, field)  # stderr is that one line and nothing else (no traceback, no progress)
@@ -105,8 +115,11 @@ def test_simulate_warns_when_the_design_is_for_another_robot(tmp_path, capsys, p
 def test_config_and_flags_do_not_mix(tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text('robot = "paper"\n')
-    refused_at_once(capsys, ["design", "--config", config, "--sigma", "0.3", "--out", tmp_path / "d.json"],
-                    "--config replaces --sigma")
+    refused_at_once(
+        capsys,
+        ["design", "--config", config, "--sigma", "0.3", "--out", tmp_path / "d.json"],
+        "--config replaces --sigma",
+    )
 
 
 def test_run_refuses_a_trajectory_beyond_the_saturation(tmp_path, capsys):

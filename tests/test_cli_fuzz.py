@@ -45,14 +45,18 @@ INTERRUPT_AFTER_S = 15.0
 
 CONFIGS = {
     "circle": '[trajectory]\nkind = "circle"\nradius = 1.0\nperiod = 20.0\n[simulation]\nduration = 0.2\nrate = 500.0\n',
-    "waypoints": ('[design]\nsigma = 0.1\n[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\n'
-                  'closed = true\nspeed = 0.2\nheading = { kind = "tangent", offset = 0.1 }\n'
-                  '[simulation]\nduration = 0.2\nrate = 500.0\ninitial_state = [0, 0, 0, 0, 0, 0]\n'
-                  '[checks]\nallow_fast_rotation = true\n'),
+    "waypoints": (
+        '[design]\nsigma = 0.1\n[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\n'
+        'closed = true\nspeed = 0.2\nheading = { kind = "tangent", offset = 0.1 }\n'
+        "[simulation]\nduration = 0.2\nrate = 500.0\ninitial_state = [0, 0, 0, 0, 0, 0]\n"
+        "[checks]\nallow_fast_rotation = true\n"
+    ),
     "csv": '[trajectory]\nkind = "csv"\npath = "path.csv"\nheading = 0.0\n[simulation]\nduration = 0.2\nrate = 500.0\n',
 }
-SPEC = ("seed = 1\nruns = 4\nchunk_size = 2\nduration = 0.2\n[trajectory]\nkind = \"circle\"\nradius = 1.0\n"
-        "period = 20.0\n[uncertainty]\nlevels = [0.0, 0.05]\n[rates]\nvalues = [500.0]\n")
+SPEC = (
+    'seed = 1\nruns = 4\nchunk_size = 2\nduration = 0.2\n[trajectory]\nkind = "circle"\nradius = 1.0\n'
+    "period = 20.0\n[uncertainty]\nlevels = [0.0, 0.05]\n[rates]\nvalues = [500.0]\n"
+)
 CSV = "t,x,y\n" + "".join(f"{k * 0.5},{0.05 * k},{0.01 * k * k}\n" for k in range(12))
 
 COMMANDS = [
@@ -73,24 +77,122 @@ COMMANDS = [
 # -- what damages them ----------------------------------------------------------------
 
 # absurd, invalid or small valid numbers (no valid *large* ones: a legitimately huge run is not a bug)
-NUMBERS = ["0", "-1", "nan", "inf", "-inf", "1e308", "-1e308", "1e-308", "5e-324", "2.5", "abc", "", " 3", "1_0",
-           "0x10", "1e400", "0.1", "0.3", "2", "3", "1000000", "99999999999999999999999"]
-PATHS = ["{dir}", "{file}", "{fifo}", "{device}", "/dev/zero", "/dev/null", "{missing}", "{file}/x", "{file}/x/y",
-         "", "n" * 300, "{dir}/" + "n" * 300, "a\x00b", "{out}", "{config}", "{design}", "{csv}", "{spec}", "-",
-         "/proc/omnilpv-out"]
-OPTIONS = ["--sigma", "--partition", "--objective", "--saturation", "--params", "--radius", "--period", "--duration",
-           "--rate", "--engine", "--config", "--design", "--out", "--spec", "--workers", "--run", "--no-animation",
-           "--in-process", "--help", "--boundary-runs", "--version"]
+NUMBERS = [
+    "0",
+    "-1",
+    "nan",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1e308",
+    "1e-308",
+    "5e-324",
+    "2.5",
+    "abc",
+    "",
+    " 3",
+    "1_0",
+    "0x10",
+    "1e400",
+    "0.1",
+    "0.3",
+    "2",
+    "3",
+    "1000000",
+    "99999999999999999999999",
+]
+PATHS = [
+    "{dir}",
+    "{file}",
+    "{fifo}",
+    "{device}",
+    "/dev/zero",
+    "/dev/null",
+    "{missing}",
+    "{file}/x",
+    "{file}/x/y",
+    "",
+    "n" * 300,
+    "{dir}/" + "n" * 300,
+    "a\x00b",
+    "{out}",
+    "{config}",
+    "{design}",
+    "{csv}",
+    "{spec}",
+    "-",
+    "/proc/omnilpv-out",
+]
+OPTIONS = [
+    "--sigma",
+    "--partition",
+    "--objective",
+    "--saturation",
+    "--params",
+    "--radius",
+    "--period",
+    "--duration",
+    "--rate",
+    "--engine",
+    "--config",
+    "--design",
+    "--out",
+    "--spec",
+    "--workers",
+    "--run",
+    "--no-animation",
+    "--in-process",
+    "--help",
+    "--boundary-runs",
+    "--version",
+]
 WORDS = ["quadrants", "single", "5", "sectors6", "min_gain", "guaranteed_cost", "avoid", "allow", "numpy", "rerun"]
 tokens = st.sampled_from(NUMBERS + PATHS + OPTIONS + WORDS)
 
-TOML_VALUES = ["1e308", "-1", "0", "nan", "inf", '"no"', '"x"', "true", "[]", "[1, 2]", "[[0, 0], [1]]",
-               '[[0, 0], ["a", 1]]', "{ kind = \"tangent\", offset = \"x\" }", "{ kind = \"rate\", rate = 1e308 }",
-               "5e-324", "1000000", "[" * 2000 + "]" * 2000, '"\\u0000"', "{ kind = \"spin\" }", '"/dev/zero"',
-               '"path.csv"', "[0, 0, 0, 0, 0, 1e308]", "2.5", '"quadrants"', '"single"']
+TOML_VALUES = [
+    "1e308",
+    "-1",
+    "0",
+    "nan",
+    "inf",
+    '"no"',
+    '"x"',
+    "true",
+    "[]",
+    "[1, 2]",
+    "[[0, 0], [1]]",
+    '[[0, 0], ["a", 1]]',
+    '{ kind = "tangent", offset = "x" }',
+    '{ kind = "rate", rate = 1e308 }',
+    "5e-324",
+    "1000000",
+    "[" * 2000 + "]" * 2000,
+    '"\\u0000"',
+    '{ kind = "spin" }',
+    '"/dev/zero"',
+    '"path.csv"',
+    "[0, 0, 0, 0, 0, 1e308]",
+    "2.5",
+    '"quadrants"',
+    '"single"',
+]
 JSON_VALUES = [None, True, -1, 0, 1e308, 2.5, "x", [], {}, [[1, 2], [3]], {"n_regions": 10**9}, [[[]]], "<huge int>"]
-DESIGN_FIELDS = ["format", "params", "sigma", "X", "theta_box", "regions", "partition", "objective", "sha256",
-                 "spec_sha256", "min_rate_hz", "certificate", "saturation", "synthesis_time_s"]
+DESIGN_FIELDS = [
+    "format",
+    "params",
+    "sigma",
+    "X",
+    "theta_box",
+    "regions",
+    "partition",
+    "objective",
+    "sha256",
+    "spec_sha256",
+    "min_rate_hz",
+    "certificate",
+    "saturation",
+    "synthesis_time_s",
+]
 PARAM_FIELDS = ["M", "J", "u_max", "Kt", "Cv", "mass"]
 
 
@@ -106,7 +208,7 @@ def damaged_text(draw, text: str, values: list[str]) -> str:
         lines[k] = f"{key}= {draw(st.sampled_from(values))}" if key else draw(st.sampled_from(values + ["a,b,c"]))
         return "\n".join(lines) + "\n"
     if how == "truncate":
-        return text[:draw(st.integers(0, len(text)))]
+        return text[: draw(st.integers(0, len(text)))]
     if how == "insert":
         at = draw(st.integers(0, len(text)))
         return text[:at] + draw(st.text(max_size=8)) + text[at:]
@@ -122,8 +224,11 @@ def design_damage(draw) -> tuple:
     """How the valid design file is damaged (kept small, so that a failing example reads well)."""
     how = draw(st.sampled_from(["intact", "field", "field", "param", "truncate", "deep"]))
     if how in ("field", "param"):
-        return how, draw(st.sampled_from(DESIGN_FIELDS if how == "field" else PARAM_FIELDS)), \
-            draw(st.sampled_from(JSON_VALUES))
+        return (
+            how,
+            draw(st.sampled_from(DESIGN_FIELDS if how == "field" else PARAM_FIELDS)),
+            draw(st.sampled_from(JSON_VALUES)),
+        )
     if how == "truncate":
         return how, draw(st.floats(0.0, 1.0))
     if how == "deep":
@@ -138,7 +243,7 @@ def damaged_design(doc: dict, damage: tuple) -> str:
         (doc if how == "field" else doc["params"])[damage[1]] = damage[2]
     text = json.dumps(doc).replace('"<huge int>"', "1" + "0" * 5000)  # over Python's 4300-digit limit
     if how == "truncate":
-        return text[:int(damage[1] * len(text))]
+        return text[: int(damage[1] * len(text))]
     if how == "deep":
         return "[" * damage[1]
     return text
@@ -177,6 +282,7 @@ def cases(draw):
 
 # -- the property ---------------------------------------------------------------------
 
+
 def _world(root: Path, case: dict, design_doc: dict) -> dict[str, str]:
     """The files and special paths of one example; returns the placeholders' values."""
     (root / "file").write_text("a plain file\n")
@@ -189,10 +295,18 @@ def _world(root: Path, case: dict, design_doc: dict) -> dict[str, str]:
     (root / "spec.toml").write_text(case["spec"])
     (root / "path.csv").write_text(case["csv"])
     (root / "design.json").write_text(damaged_design(design_doc, case["design"]))
-    return {"{out}": str(root / "out"), "{dir}": str(root / "dir"), "{file}": str(root / "file"),
-            "{fifo}": str(root / "fifo"), "{device}": str(device), "{missing}": str(root / "missing" / "x"),
-            "{config}": str(root / "config.toml"), "{design}": str(root / "design.json"),
-            "{csv}": str(root / "path.csv"), "{spec}": str(root / "spec.toml")}
+    return {
+        "{out}": str(root / "out"),
+        "{dir}": str(root / "dir"),
+        "{file}": str(root / "file"),
+        "{fifo}": str(root / "fifo"),
+        "{device}": str(device),
+        "{missing}": str(root / "missing" / "x"),
+        "{config}": str(root / "config.toml"),
+        "{design}": str(root / "design.json"),
+        "{csv}": str(root / "path.csv"),
+        "{spec}": str(root / "spec.toml"),
+    }
 
 
 def _fill(token: str, places: dict[str, str]) -> str:
@@ -241,8 +355,9 @@ def check_case(case: dict, design_doc: dict) -> None:
         # nothing replaced, nothing left behind
         for path, before in special.items():
             after = os.stat(path)
-            assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode, before.st_rdev), \
+            assert (after.st_ino, after.st_mode, after.st_rdev) == (before.st_ino, before.st_mode, before.st_rdev), (
                 context
+            )
         assert (root / "file").read_text() == "a plain file\n", context
         leftovers = [p for p in root.rglob("*") if "omnilpv-tmp" in p.name or p.name == LOCK_NAME]
         assert not leftovers, (context, leftovers)
@@ -256,26 +371,31 @@ def design_doc(paper_design):
     return paper_design.to_dict()
 
 
-@settings(max_examples=MAX_EXAMPLES, deadline=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.large_base_example])
+@settings(
+    max_examples=MAX_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.large_base_example],
+)
 @given(data=st.data())
 def test_main_never_escapes_with_a_traceback(design_doc, data):
     check_case(data.draw(cases()), design_doc)
 
 
-@pytest.mark.parametrize("argv", [
-    ["design", "--out", "{device}"],
-    ["design", "--config", "/dev/zero", "--out", "{out}.json"],
-    ["design", "--config", "{fifo}", "--out", "{out}.json"],  # a FIFO nobody writes: read as empty, no hang
-    ["run", "--config", "{dir}", "--out", "{out}"],
-    ["reproduce", "--out", "{file}/x", "--duration", "0.2"],
-    ["simulate", "--design", "{dir}", "--out", "{out}"],
-    ["campaign", "--spec", "{spec}", "--out", "{fifo}", "--in-process"],
-    ["design", "--partition", "1000000", "--out", "{out}.json"],
-    ["reproduce", "--out", "{out}", "--duration", "nan"],
-    ["reproduce", "--out", "{out}", "--rate", "1e308"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["design", "--out", "{device}"],
+        ["design", "--config", "/dev/zero", "--out", "{out}.json"],
+        ["design", "--config", "{fifo}", "--out", "{out}.json"],  # a FIFO nobody writes: read as empty, no hang
+        ["run", "--config", "{dir}", "--out", "{out}"],
+        ["reproduce", "--out", "{file}/x", "--duration", "0.2"],
+        ["simulate", "--design", "{dir}", "--out", "{out}"],
+        ["campaign", "--spec", "{spec}", "--out", "{fifo}", "--in-process"],
+        ["design", "--partition", "1000000", "--out", "{out}.json"],
+        ["reproduce", "--out", "{out}", "--duration", "nan"],
+        ["reproduce", "--out", "{out}", "--rate", "1e308"],
+    ],
+)
 def test_pinned_examples(design_doc, argv):
     """Cases the issue names, kept whatever the generator draws."""
-    check_case({"argv": argv, "config": CONFIGS["circle"], "spec": SPEC, "csv": CSV, "design": ("intact",)},
-               design_doc)
+    check_case({"argv": argv, "config": CONFIGS["circle"], "spec": SPEC, "csv": CSV, "design": ("intact",)}, design_doc)

@@ -42,6 +42,7 @@ def refused_at_once(capsys, argv, *needles):
 
 # -- output paths: checked before the design --------------------------------------------
 
+
 @pytest.fixture
 def places(tmp_path):
     (tmp_path / "file").write_text("not a folder")
@@ -50,26 +51,43 @@ def places(tmp_path):
     return tmp_path
 
 
-@pytest.mark.parametrize("out,reason", [
-    ("dir", "is a directory"),
-    ("/dev/full", "character device"),
-    ("fifo", "is a FIFO"),
-    ("file/gains.json", "which is a file, not a folder"),
-    ("", "is empty"),
-    ("n" * 300 + ".json", "too long"),
-    ("/proc/gains.json", "cannot be written"),
-])
+@pytest.mark.parametrize(
+    "out,reason",
+    [
+        ("dir", "is a directory"),
+        ("/dev/full", "character device"),
+        ("fifo", "is a FIFO"),
+        ("file/gains.json", "which is a file, not a folder"),
+        ("", "is empty"),
+        ("n" * 300 + ".json", "too long"),
+        ("/proc/gains.json", "cannot be written"),
+    ],
+)
 def test_design_out_is_checked_before_designing(places, capsys, monkeypatch, out, reason):
     monkeypatch.chdir(places)
     refused_at_once(capsys, ["design", "--out", out], "--out", reason)
     assert Path("/dev/full").is_char_device()
 
 
-@pytest.mark.parametrize("command", [["reproduce"], ["run", "--config", EXAMPLES / "paper.toml"],
-                                     ["saturation-study"], ["campaign", "--spec", EXAMPLES / "campaign_paper.toml",
-                                                            "--in-process"]])
-@pytest.mark.parametrize("out,reason", [("file", "is a file, not a folder"), ("fifo", "not a folder"),
-                                        ("file/sub", "which is a file"), ("", "is empty"), ("n" * 300, "too long")])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["reproduce"],
+        ["run", "--config", EXAMPLES / "paper.toml"],
+        ["saturation-study"],
+        ["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--in-process"],
+    ],
+)
+@pytest.mark.parametrize(
+    "out,reason",
+    [
+        ("file", "is a file, not a folder"),
+        ("fifo", "not a folder"),
+        ("file/sub", "which is a file"),
+        ("", "is empty"),
+        ("n" * 300, "too long"),
+    ],
+)
 def test_folder_outputs_are_checked_before_any_work(places, capsys, monkeypatch, command, out, reason):
     monkeypatch.chdir(places)
     refused_at_once(capsys, [*command, "--out", out], reason)
@@ -90,26 +108,30 @@ def test_an_os_error_is_one_line_naming_the_path(tmp_path, capsys, monkeypatch):
 
 # -- magnitudes and counts: refused at the boundary, by name ----------------------------
 
-@pytest.mark.parametrize("argv,needles", [
-    (["reproduce", "--duration", "nan"], ["--duration", "nan"]),
-    (["reproduce", "--rate", "1e308"], ["--rate", "1e+06"]),
-    (["reproduce", "--duration", "1e5", "--rate", "1e6"], ["--duration * --rate", "50000000"]),
-    (["reproduce", "--duration", "1e-9"], ["--duration * --rate", "between 1 and"]),
-    (["reproduce", "--radius", "1e308"], ["--radius"]),
-    (["reproduce", "--period", "5e-324"], ["--period", "0.001"]),
-    (["design", "--sigma", "1e308"], ["--sigma", "1000"]),
-    (["design", "--sigma", "inf"], ["--sigma"]),
-    (["design", "--partition", "1000000"], ["--partition", "[3, 64]"]),
-    (["design", "--partition", "2"], ["--partition"]),
-    (["design", "--partition", "99999999999999999999999"], ["--partition"]),
-    (["saturation-study", "--boundary-runs", "100000000"], ["--boundary-runs", "10000"]),
-    (["saturation-study", "--boundary-runs", "0"], ["--boundary-runs"]),
-    (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "100000"], ["--workers", "256"]),
-    (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "0"], ["--workers"]),
-    (["campaign", "rerun", ".", "--run", "-1"], ["spec.json"]),
-    (["design", "--sigma", "abc"], ["--sigma", "invalid float value"]),
-    (["no-such-command"], ["invalid choice"]),
-])
+
+@pytest.mark.parametrize(
+    "argv,needles",
+    [
+        (["reproduce", "--duration", "nan"], ["--duration", "nan"]),
+        (["reproduce", "--rate", "1e308"], ["--rate", "1e+06"]),
+        (["reproduce", "--duration", "1e5", "--rate", "1e6"], ["--duration * --rate", "50000000"]),
+        (["reproduce", "--duration", "1e-9"], ["--duration * --rate", "between 1 and"]),
+        (["reproduce", "--radius", "1e308"], ["--radius"]),
+        (["reproduce", "--period", "5e-324"], ["--period", "0.001"]),
+        (["design", "--sigma", "1e308"], ["--sigma", "1000"]),
+        (["design", "--sigma", "inf"], ["--sigma"]),
+        (["design", "--partition", "1000000"], ["--partition", "[3, 64]"]),
+        (["design", "--partition", "2"], ["--partition"]),
+        (["design", "--partition", "99999999999999999999999"], ["--partition"]),
+        (["saturation-study", "--boundary-runs", "100000000"], ["--boundary-runs", "10000"]),
+        (["saturation-study", "--boundary-runs", "0"], ["--boundary-runs"]),
+        (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "100000"], ["--workers", "256"]),
+        (["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--workers", "0"], ["--workers"]),
+        (["campaign", "rerun", ".", "--run", "-1"], ["spec.json"]),
+        (["design", "--sigma", "abc"], ["--sigma", "invalid float value"]),
+        (["no-such-command"], ["invalid choice"]),
+    ],
+)
 def test_absurd_magnitudes_and_counts_name_the_option(tmp_path, capsys, monkeypatch, argv, needles):
     monkeypatch.chdir(tmp_path)
     out = [] if argv[0] in ("no-such-command",) or "rerun" in argv else ["--out", tmp_path / "o"]
@@ -119,41 +141,56 @@ def test_absurd_magnitudes_and_counts_name_the_option(tmp_path, capsys, monkeypa
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("robot,field", [
-    ("M = 1e-308", "'M'"), ("u_max = 1e308", "'u_max'"), ("J = 0.0", "'J'"), ("Kt = nan", "'Kt'"),
-    ("r = 1e3", "'r'"), ("Bv = -1", "'Bv'"),
-])
+@pytest.mark.parametrize(
+    "robot,field",
+    [
+        ("M = 1e-308", "'M'"),
+        ("u_max = 1e308", "'u_max'"),
+        ("J = 0.0", "'J'"),
+        ("Kt = nan", "'Kt'"),
+        ("r = 1e3", "'r'"),
+        ("Bv = -1", "'Bv'"),
+    ],
+)
 def test_robot_magnitudes_are_refused_by_name(tmp_path, capsys, robot, field):
     params = tmp_path / "robot.toml"
     params.write_text(robot + "\n")
     refused_at_once(capsys, ["design", "--params", params, "--out", tmp_path / "g.json"], field)
 
 
-@pytest.mark.parametrize("table,needles", [
-    ("[design]\nomega_max = 1e308\n", ["[design] omega_max", "1000"]),
-    ("[design]\nsigma = 1e308\n", ["[design] sigma"]),
-    ("[design]\npartition = 1000000\n", ["[design] partition", "64"]),
-    ("[design]\nheading_spread = 10.0\n", ["[design] heading_spread"]),
-    ("[simulation]\nrate = 1e308\n", ["[simulation] rate"]),
-    ("[simulation]\nduration = 1e5\nrate = 1e6\n", ["[simulation] duration * ", "[simulation] rate"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\nclosed = "no"\n',
-     ["trajectory 'waypoints': closed must be true or false", "'no'"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0, 3], [1, 1]]\n', ["waypoints[1]"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], ["a", 0]]\n', ["waypoints[1]"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1e308]]\n', ["waypoints[1]", "1e+06"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, "x"]\n', ["times"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, 1, 2]\n', ["times must be 2"]),
-    ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\nboundary = 3\n', ["boundary"]),
-    ('[trajectory]\nkind = "circle"\nheading = { kind = "tangent", offset = "x" }\n', ["heading 'tangent': offset"]),
-    ('[trajectory]\nkind = "circle"\nheading = { kind = "tangent", min_speed = -1 }\n', ["min_speed"]),
-    ('[trajectory]\nkind = "circle"\nheading = { kind = "rate", rate = 1e308 }\n', ["heading 'rate': rate"]),
-    ('[trajectory]\nkind = "circle"\nperiod = 5e-324\n', ["trajectory 'circle': period"]),
-    ('[trajectory]\nkind = "circle"\nclockwise = "no"\n', ["clockwise must be true or false"]),
-    ('[trajectory]\nkind = "lemniscate"\na = 1e308\n', ["trajectory 'lemniscate': a"]),
-    ("a = " + "[" * 3000 + "\n", ["nested too deeply"]),
-    ("[simulation]\ninitial_state = [1e308, 0, 0, 0, 0, 0]\n", ["[simulation] initial_state", "1e+06"]),
-    ('[design]\nsaturation = "avoid"\nerror_box = [1e308, 0, 1, 0, 0.5, 0]\n', ["[design] error_box"]),
-])
+@pytest.mark.parametrize(
+    "table,needles",
+    [
+        ("[design]\nomega_max = 1e308\n", ["[design] omega_max", "1000"]),
+        ("[design]\nsigma = 1e308\n", ["[design] sigma"]),
+        ("[design]\npartition = 1000000\n", ["[design] partition", "64"]),
+        ("[design]\nheading_spread = 10.0\n", ["[design] heading_spread"]),
+        ("[simulation]\nrate = 1e308\n", ["[simulation] rate"]),
+        ("[simulation]\nduration = 1e5\nrate = 1e6\n", ["[simulation] duration * ", "[simulation] rate"]),
+        (
+            '[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\nclosed = "no"\n',
+            ["trajectory 'waypoints': closed must be true or false", "'no'"],
+        ),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 0, 3], [1, 1]]\n', ["waypoints[1]"]),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], ["a", 0]]\n', ["waypoints[1]"]),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1e308]]\n', ["waypoints[1]", "1e+06"]),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, "x"]\n', ["times"]),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\ntimes = [0, 1, 2]\n', ["times must be 2"]),
+        ('[trajectory]\nkind = "waypoints"\nwaypoints = [[0, 0], [1, 1]]\nboundary = 3\n', ["boundary"]),
+        (
+            '[trajectory]\nkind = "circle"\nheading = { kind = "tangent", offset = "x" }\n',
+            ["heading 'tangent': offset"],
+        ),
+        ('[trajectory]\nkind = "circle"\nheading = { kind = "tangent", min_speed = -1 }\n', ["min_speed"]),
+        ('[trajectory]\nkind = "circle"\nheading = { kind = "rate", rate = 1e308 }\n', ["heading 'rate': rate"]),
+        ('[trajectory]\nkind = "circle"\nperiod = 5e-324\n', ["trajectory 'circle': period"]),
+        ('[trajectory]\nkind = "circle"\nclockwise = "no"\n', ["clockwise must be true or false"]),
+        ('[trajectory]\nkind = "lemniscate"\na = 1e308\n', ["trajectory 'lemniscate': a"]),
+        ("a = " + "[" * 3000 + "\n", ["nested too deeply"]),
+        ("[simulation]\ninitial_state = [1e308, 0, 0, 0, 0, 0]\n", ["[simulation] initial_state", "1e+06"]),
+        ('[design]\nsaturation = "avoid"\nerror_box = [1e308, 0, 1, 0, 0.5, 0]\n', ["[design] error_box"]),
+    ],
+)
 def test_config_fields_are_refused_by_their_names(tmp_path, capsys, table, needles):
     config = tmp_path / "c.toml"
     config.write_text(table)
@@ -164,8 +201,7 @@ def test_config_fields_are_refused_by_their_names(tmp_path, capsys, table, needl
 
 
 def test_inputs_that_are_devices_or_huge_are_refused(tmp_path, capsys):
-    refused_at_once(capsys, ["run", "--config", "/dev/zero", "--out", tmp_path / "o"], "/dev/zero",
-                    "character device")
+    refused_at_once(capsys, ["run", "--config", "/dev/zero", "--out", tmp_path / "o"], "/dev/zero", "character device")
     refused_at_once(capsys, ["design", "--params", tmp_path, "--out", tmp_path / "g.json"], "is a directory")
     csv = tmp_path / "path.csv"
     csv.write_text("t,x,y\n0," + "1" * 200_000 + ",0\n")
@@ -185,6 +221,7 @@ def test_a_design_file_error_names_the_file_once(tmp_path, capsys, paper_design)
 
 # -- output folders: locks and manifests through the commands ---------------------------
 
+
 def test_a_second_writer_gets_exit_2_naming_the_holder(tmp_path, capsys):
     out = tmp_path / "o"
     with output_folder(out, command="reproduce"):
@@ -198,8 +235,11 @@ def test_campaign_and_other_commands_do_not_share_folders(tmp_path, capsys):
         (run_folder / "gains.json").write_text("{}")
     with output_folder(campaign_folder, command="campaign", resume=True):
         pass
-    refused_at_once(capsys, ["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--in-process",
-                             "--out", run_folder], "results of `omnilpv reproduce`")
+    refused_at_once(
+        capsys,
+        ["campaign", "--spec", EXAMPLES / "campaign_paper.toml", "--in-process", "--out", run_folder],
+        "results of `omnilpv reproduce`",
+    )
     assert (run_folder / "gains.json").read_text() == "{}"
     refused_at_once(capsys, ["reproduce", "--out", campaign_folder], "results of `omnilpv campaign`")
     (run_folder / "spec.json").write_text("{}")
@@ -263,6 +303,7 @@ def test_version(capsys):
 
 # -- Ctrl-C and SIGTERM: one line, exit 130, nothing half-written ------------------------
 
+
 def _complete_file(path: Path) -> bool:
     data = path.read_bytes()
     if path.suffix == ".json":
@@ -275,14 +316,25 @@ def _complete_file(path: Path) -> bool:
     return data.endswith(b"\n")  # CSV: whole lines
 
 
-@pytest.mark.parametrize("signum,after", [(signal.SIGINT, "gains.json"), (signal.SIGTERM, "gains.json"),
-                                          pytest.param(signal.SIGTERM, MANIFEST_NAME, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "signum,after",
+    [
+        (signal.SIGINT, "gains.json"),
+        (signal.SIGTERM, "gains.json"),
+        pytest.param(signal.SIGTERM, MANIFEST_NAME, marks=pytest.mark.slow),
+    ],
+)
 def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
     out = tmp_path / "o"
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     # long enough to be caught mid-way: 150,000 samples to simulate, write (a 50 MB CSV) and draw
-    proc = subprocess.Popen([sys.executable, "-m", "omnilpv", "reproduce", "--out", str(out), "--duration", "150"],
-                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "omnilpv", "reproduce", "--out", str(out), "--duration", "150"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         deadline = time.monotonic() + 120
         while not (out / after).exists() and proc.poll() is None and time.monotonic() < deadline:
@@ -308,6 +360,7 @@ def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
 
 
 # -- numerical failures of NumPy, SciPy and matplotlib: one clear error --------------------
+
 
 def test_a_spline_that_cannot_be_fitted_is_a_config_error(tmp_path, capsys):
     from omnilpv import ConfigError
@@ -381,12 +434,15 @@ def test_a_warning_raised_from_several_places_is_printed_once(tmp_path, capsys, 
 
     monkeypatch.setattr(design_command, "run", warns)
     rc, err, _ = cli(capsys, ["design", "--out", tmp_path / "g.json"])
-    assert rc == 0 and err == ["omnilpv: warning: More than 20 figures have been opened.",
-                               "omnilpv: warning: a second, different warning"]
+    assert rc == 0 and err == [
+        "omnilpv: warning: More than 20 figures have been opened.",
+        "omnilpv: warning: a second, different warning",
+    ]
 
 
-@pytest.mark.parametrize("log,reason", [("/dev/zero", "character device"), ("huge-header", "field larger than"),
-                                        ("dir", "is a directory")])
+@pytest.mark.parametrize(
+    "log,reason", [("/dev/zero", "character device"), ("huge-header", "field larger than"), ("dir", "is a directory")]
+)
 def test_identify_reads_its_log_within_the_limits(tmp_path, capsys, log, reason):
     # `identify --log /dev/zero` read a header line forever
     if log == "huge-header":

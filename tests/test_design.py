@@ -76,12 +76,15 @@ def test_certificate_rejects_a_tampered_gain(paper_design):
         certify_design(paper_design.params, 0.1, paper_design.partition, paper_design.box, paper_design.X, gains)
 
 
-@pytest.mark.parametrize("content,match", [
-    ('{"format": "omnilpv.design/1", "params"', "not valid JSON"),
-    ("[1, 2]", "JSON object"),
-    ('{"format": "omnilpv.design/9"}', "format"),
-    ('{"format": "omnilpv.design/1"}', "malformed or missing"),
-])
+@pytest.mark.parametrize(
+    "content,match",
+    [
+        ('{"format": "omnilpv.design/1", "params"', "not valid JSON"),
+        ("[1, 2]", "JSON object"),
+        ('{"format": "omnilpv.design/9"}', "format"),
+        ('{"format": "omnilpv.design/1"}', "malformed or missing"),
+    ],
+)
 def test_bad_design_files(tmp_path, content, match):
     path = tmp_path / "bad.json"
     path.write_text(content)
@@ -94,10 +97,17 @@ def test_missing_design_file(tmp_path):
         omnilpv.Design.load(tmp_path / "none.json")
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"sigma": -0.1}, "sigma"), ({"sigma": float("nan")}, "sigma"), ({"partition": "hexagons"}, "partition"),
-    ({"partition": 2}, "sectors"), ({"omega_max": -1.0}, "omega_max"), ({"objective": "fast"}, "objective"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"sigma": -0.1}, "sigma"),
+        ({"sigma": float("nan")}, "sigma"),
+        ({"partition": "hexagons"}, "partition"),
+        ({"partition": 2}, "sectors"),
+        ({"omega_max": -1.0}, "omega_max"),
+        ({"objective": "fast"}, "objective"),
+    ],
+)
 def test_bad_design_options(kw, match):
     with pytest.raises(ConfigError, match=match):
         omnilpv.design(**kw)
@@ -113,6 +123,7 @@ def test_sigma_beyond_a_gain_bound_names_the_nearest_feasible_sigma(paper_params
     with pytest.raises(InfeasibleDesignError, match=r"largest sigma found within that bound is (\d\.\d+)") as exc:
         omnilpv.design(paper_params, sigma=3.0, max_gain=100.0, objective="feasibility")
     import re
+
     best = float(re.search(r"bound is ([0-9.e-]+)", str(exc.value)).group(1))
     d = omnilpv.design(paper_params, sigma=best * 0.99, max_gain=100.0, objective="feasibility")
     assert d.certificate.passed
@@ -148,6 +159,7 @@ def test_dilated_design_is_stored_and_rechecked_on_load(dilated_design, tmp_path
     the main certificate passes; the extended LMI with its G is re-checked on load, and a G it does not hold
     for (-G: then He(G) < 0 and the block -eps He(G) cannot be negative) is refused."""
     from omnilpv.control.robust import certify_lyapunov
+
     d = dilated_design
     assert d.spec["lyapunov"] == "dilated" and d.certificate.passed
     assert d.extra["lyapunov"]["certificate"]["passed"]
@@ -157,8 +169,9 @@ def test_dilated_design_is_stored_and_rechecked_on_load(dilated_design, tmp_path
     assert loaded.spec_sha256 == d.spec_sha256 and loaded.extra["lyapunov"]["certificate"]["passed"]
     for edit in ({"G": (-np.asarray(d.extra["lyapunov"]["G"])).tolist()}, {"condition": "switched"}):
         info = {**{k: v for k, v in d.extra["lyapunov"].items() if k != "certificate"}, **edit}
-        tampered = omnilpv.Design(d.params, d.sigma, d.partition, d.box, d.X, d.gains, d.certificate,
-                                  extra={"lyapunov": info})
+        tampered = omnilpv.Design(
+            d.params, d.sigma, d.partition, d.box, d.X, d.gains, d.certificate, extra={"lyapunov": info}
+        )
         with pytest.raises(CertificateError):
             certify_lyapunov(tampered)
     doc = json.loads(path.read_text())
@@ -173,6 +186,7 @@ def test_dilated_gain_bound_reaches_at_least_the_common_sigma(paper_params):
     when X >= I), so at the common condition's largest sigma the dilated design exists, within the bound."""
     from omnilpv.lpv.robust import UncertainSwitchingSystem, robust_max_sigma
     from omnilpv.robot.errormodel import polytopic_system, theta_box
+
     co = paper_params.coefficients()
     plant = UncertainSwitchingSystem.certain(polytopic_system(co, theta_box(co), make_partition("quadrants")))
     common, _ = robust_max_sigma(plant, upper=2.0, tol=0.005, gain_bound=150.0)
@@ -181,13 +195,16 @@ def test_dilated_gain_bound_reaches_at_least_the_common_sigma(paper_params):
     assert d.certificate.max_sampled_real_part < -common
 
 
-@pytest.mark.parametrize("lyapunov, options, match", [
-    ("switched", {}, "no dwell time.*lyapunov='common'"),
-    ("parameter", {}, "lyapunov='dilated'"),
-    ("dilated", {"uncertainty": {"M": 0.1}}, "lyapunov must be 'common' there"),
-    ("dilated", {}, "objective must be 'min_gain' or 'feasibility'"),
-    ("quadratic", {}, "lyapunov must be one of"),
-])
+@pytest.mark.parametrize(
+    "lyapunov, options, match",
+    [
+        ("switched", {}, "no dwell time.*lyapunov='common'"),
+        ("parameter", {}, "lyapunov='dilated'"),
+        ("dilated", {"uncertainty": {"M": 0.1}}, "lyapunov must be 'common' there"),
+        ("dilated", {}, "objective must be 'min_gain' or 'feasibility'"),
+        ("quadratic", {}, "lyapunov must be one of"),
+    ],
+)
 def test_unsound_lyapunov_combinations_are_refused_naming_what_works(paper_params, lyapunov, options, match):
     with pytest.raises(ConfigError, match=match):
         omnilpv.design(paper_params, lyapunov=lyapunov, **options)
@@ -197,6 +214,7 @@ def test_cli_design_lyapunov_option(tmp_path, capsys, monkeypatch):
     """``omnilpv design --lyapunov dilated`` writes a file whose spec names the condition; an unsound one
     exits 2 with the reason on the last stderr line and writes nothing."""
     from omnilpv.cli import main
+
     monkeypatch.chdir(tmp_path)
     assert main(["design", "--lyapunov", "dilated", "--objective", "min_gain", "--out", "d.json"]) == 0
     assert json.loads((tmp_path / "d.json").read_text())["spec"]["lyapunov"] == "dilated"

@@ -4,12 +4,12 @@ import json
 
 import numpy as np
 import pytest
+from test_cli_hardening import refused_at_once  # exit 2, exactly one line on stderr
 
 import omnilpv
 from omnilpv.cli import main
 from omnilpv.robot.feasibility import check_trajectory
 from omnilpv.studies.fault_feasibility import experiment_trajectories, feasibility_lines, hidden_fault_feasibility
-from test_cli_hardening import refused_at_once  # exit 2, exactly one line on stderr
 
 EXAMPLES = ("examples/paper.toml", "examples/lemniscate.toml")
 
@@ -27,22 +27,40 @@ def test_design_writes_certified_virtual_actuators(tmp_path, capsys):
     assert loaded.extra["virtual_actuators"]["certificate"]["max_real_part"] < -loaded.sigma
 
 
-@pytest.mark.parametrize("spec, needles", [
-    ("lost@5", ("--faults", "wheel '5'", "0..3")),
-    ("broken", ("--faults", "kind 'broken'", "lost, reversed, partial")),
-    ("lost@0,x", ("--faults", "kind 'x'", "lost, reversed, partial")),
-    ("", ("--faults", "KIND[@WHEELS]")),
-])
+@pytest.mark.parametrize(
+    "spec, needles",
+    [
+        ("lost@5", ("--faults", "wheel '5'", "0..3")),
+        ("broken", ("--faults", "kind 'broken'", "lost, reversed, partial")),
+        ("lost@0,x", ("--faults", "kind 'x'", "lost, reversed, partial")),
+        ("", ("--faults", "KIND[@WHEELS]")),
+    ],
+)
 def test_bad_fault_spec_exits_2_with_one_line(tmp_path, capsys, spec, needles):
     refused_at_once(capsys, ["design", "--faults", spec, "--out", str(tmp_path / "d.json")], *needles)
     assert not (tmp_path / "d.json").exists()
 
 
 def test_trajectories_need_faults_and_existing_files(tmp_path, capsys):
-    refused_at_once(capsys, ["design", "--trajectories", EXAMPLES[0], "--out", str(tmp_path / "d.json")],
-                    "--trajectories", "--faults")
-    refused_at_once(capsys, ["design", "--faults", "lost@0", "--trajectories", str(tmp_path / "none.toml"),
-                             "--out", str(tmp_path / "d.json")], "none.toml")
+    refused_at_once(
+        capsys,
+        ["design", "--trajectories", EXAMPLES[0], "--out", str(tmp_path / "d.json")],
+        "--trajectories",
+        "--faults",
+    )
+    refused_at_once(
+        capsys,
+        [
+            "design",
+            "--faults",
+            "lost@0",
+            "--trajectories",
+            str(tmp_path / "none.toml"),
+            "--out",
+            str(tmp_path / "d.json"),
+        ],
+        "none.toml",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +77,9 @@ def _row(rows, trajectory, fault):
 def test_reversed_wheel_asks_for_the_healthy_voltages(rows):
     """Reversed polarity: N = diag(1, ..., -1, ...) and no extra voltage, so |N u^r| = |u^r| wheel by wheel."""
     for name in ("circle", "fast", "lemniscate"):
-        np.testing.assert_allclose(_row(rows, name, "reversed@1")["peak_V"], _row(rows, name, "none")["peak_V"],
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            _row(rows, name, "reversed@1")["peak_V"], _row(rows, name, "none")["peak_V"], rtol=1e-12
+        )
 
 
 def test_lost_wheel_gets_no_voltage_and_healthy_peaks_are_bounded_by_the_trajectory_check(rows, paper_params):

@@ -5,11 +5,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omnilpv.robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
 from omnilpv.lpv import CirclePartition
+from omnilpv.robot.errormodel import (
+    error_matrices,
+    input_matrix_lpv,
+    polytopic_system,
+    scheduling_parameters,
+    theta_box,
+)
+from omnilpv.robot.model import robot_derivative
 from omnilpv.robot.params import RobotParams
 from omnilpv.robot.reference import reference_derivative
-from omnilpv.robot.model import robot_derivative
 
 CO = RobotParams.paper().coefficients()
 finite = st.floats(-5, 5, allow_nan=False)
@@ -31,8 +37,12 @@ def test_error_model_is_exact_at_random_states(rng):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(finite, min_size=6, max_size=6), st.lists(finite, min_size=6, max_size=6),
-       st.lists(st.floats(-12, 12), min_size=4, max_size=4), st.lists(st.floats(-12, 12), min_size=4, max_size=4))
+@given(
+    st.lists(finite, min_size=6, max_size=6),
+    st.lists(finite, min_size=6, max_size=6),
+    st.lists(st.floats(-12, 12), min_size=4, max_size=4),
+    st.lists(st.floats(-12, 12), min_size=4, max_size=4),
+)
 def test_error_model_is_exact_property(q, qr, u, ur):
     lhs, rhs = _error_derivatives(np.array(q), np.array(qr), np.array(u), np.array(ur))
     np.testing.assert_allclose(lhs, rhs, rtol=0, atol=1e-10)
@@ -42,8 +52,9 @@ def test_scheduling_parameters_definition():
     theta, omega = 0.4, -1.3
     th = scheduling_parameters(np.array([0, 0, 0, 0, theta, omega]), CO)
     s, c = np.sin(theta), np.cos(theta)
-    assert th == pytest.approx([CO.A11 * c * c + CO.A22 * s * s, (CO.A11 - CO.A22) * s * c - omega,
-                                (CO.A11 - CO.A22) * s * c + omega, s, c])
+    assert th == pytest.approx(
+        [CO.A11 * c * c + CO.A22 * s * s, (CO.A11 - CO.A22) * s * c - omega, (CO.A11 - CO.A22) * s * c + omega, s, c]
+    )
 
 
 def test_input_matrix_loses_rank_only_at_the_origin():
@@ -91,10 +102,13 @@ def test_a_quarter_turn_relabels_the_wheels_so_the_quadrants_are_one_problem(rng
         B1 = input_matrix_lpv(np.sin(theta + np.pi / 2), np.cos(theta + np.pi / 2), CO)
         np.testing.assert_allclose(B1, B0 @ C, atol=1e-15)
     from omnilpv.lpv import find_region_symmetry
+
     sym = find_region_symmetry(polytopic_system(CO, theta_box(CO), CirclePartition.sectors_of(4)))
     assert sym.representatives == (0,)
     for r, P in enumerate(sym.transforms):
         np.testing.assert_array_equal(P, np.linalg.matrix_power(C, r))
     # 8 sectors: a quarter turn maps sector k to k + 2, so two sectors are solved
-    assert find_region_symmetry(polytopic_system(CO, theta_box(CO), CirclePartition.sectors_of(8))).representatives \
-        == (0, 1)
+    assert find_region_symmetry(polytopic_system(CO, theta_box(CO), CirclePartition.sectors_of(8))).representatives == (
+        0,
+        1,
+    )

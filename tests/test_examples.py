@@ -49,8 +49,8 @@ def test_there_are_examples_for_each_kind_asked_for():
 
 @pytest.mark.parametrize("spec", CAMPAIGNS, ids=[p.stem for p in CAMPAIGNS])
 def test_campaign_examples_parse_and_their_first_runs_draw(spec):
-    from omnilpv.studies.campaign import CampaignSpec, draw_run
     import omnilpv
+    from omnilpv.studies.campaign import CampaignSpec, draw_run
 
     campaign = CampaignSpec.from_toml(spec)
     if spec.stem in ("campaign_paper", "campaign_avoid"):  # the README's 10,000-run campaigns

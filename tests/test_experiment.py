@@ -5,8 +5,8 @@ import pytest
 import omnilpv
 from omnilpv import ConfigError
 from omnilpv.robot.feasibility import check_trajectory
-from omnilpv.studies.experiment import Experiment, trajectory_from_dict
 from omnilpv.robot.trajectory import Circle, Lemniscate
+from omnilpv.studies.experiment import Experiment, trajectory_from_dict
 
 
 def write(tmp_path, text):
@@ -22,7 +22,10 @@ def test_minimal_file_is_the_papers_run(tmp_path):
 
 
 def test_full_file(tmp_path):
-    exp = Experiment.from_toml(write(tmp_path, """
+    exp = Experiment.from_toml(
+        write(
+            tmp_path,
+            """
 [robot]
 M = 3.0
 u_max = 24
@@ -40,33 +43,38 @@ rate = 500.0
 initial_state = [0.1, 0, 0, 0, 0.5, 0]
 [checks]
 allow_fast_rotation = true
-"""))
+""",
+        )
+    )
     assert exp.params.M == 3.0 and exp.params.u_max == 24.0 and exp.partition == 8
     assert isinstance(exp.trajectory, Lemniscate) and exp.rate == 500.0 and exp.allow_fast_rotation
 
 
-@pytest.mark.parametrize("text,match", [
-    ("[desgin]\nsigma = 0.1\n", "unknown key.*'desgin'"),
-    ("[design]\nsgima = 0.1\n", "unknown key.*'sgima'"),
-    ("[robot]\nmass = 1\n", "unknown parameter.*'mass'"),
-    ("[robot]\nM = -1\n", "'M'.*> 0"),
-    ("[robot]\nCv = -0.5\n", "'Cv'.*>= 0"),
-    ("[simulation]\nduration = 0\n", "duration"),
-    ("[simulation]\nduration = -3\n", "duration"),
-    ("[simulation]\nrate = 0\n", "rate"),
-    ("[simulation]\ninitial_state = [0, 0]\n", "initial_state"),
-    ("[trajectory]\nkind = \"spiral\"\n", "kind must be one of"),
-    ("[trajectory]\nkind = \"circle\"\nradus = 2\n", "unknown key.*'radus'"),
-    ("[trajectory]\nkind = \"circle\"\nradius = 0\n", "radius"),
-    ("[trajectory]\nkind = \"lemniscate\"\ncenter = 3\n", "center must be two numbers"),
-    ("[trajectory]\nkind = \"rectangle\"\ncenter = [1, \"a\"]\n", "center"),
-    ("[trajectory]\nkind = \"csv\"\npath = 3\n", "needs path"),
-    ("[checks]\nallow_fast_rotation = \"yes\"\n", "true or false"),
-    ("robot = \"mine\"\n", "robot must be"),
-    ("sigma = = 1", "not valid TOML"),
-    ("[design]\nlyapunov = \"quadratic\"\n", r"\[design\] lyapunov must be one of 'common'"),
-    ("[design]\nlyapunov = \"dilated\"\nsaturation = \"avoid\"\n", "lyapunov = 'dilated' does not combine"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("[desgin]\nsigma = 0.1\n", "unknown key.*'desgin'"),
+        ("[design]\nsgima = 0.1\n", "unknown key.*'sgima'"),
+        ("[robot]\nmass = 1\n", "unknown parameter.*'mass'"),
+        ("[robot]\nM = -1\n", "'M'.*> 0"),
+        ("[robot]\nCv = -0.5\n", "'Cv'.*>= 0"),
+        ("[simulation]\nduration = 0\n", "duration"),
+        ("[simulation]\nduration = -3\n", "duration"),
+        ("[simulation]\nrate = 0\n", "rate"),
+        ("[simulation]\ninitial_state = [0, 0]\n", "initial_state"),
+        ('[trajectory]\nkind = "spiral"\n', "kind must be one of"),
+        ('[trajectory]\nkind = "circle"\nradus = 2\n', "unknown key.*'radus'"),
+        ('[trajectory]\nkind = "circle"\nradius = 0\n', "radius"),
+        ('[trajectory]\nkind = "lemniscate"\ncenter = 3\n', "center must be two numbers"),
+        ('[trajectory]\nkind = "rectangle"\ncenter = [1, "a"]\n', "center"),
+        ('[trajectory]\nkind = "csv"\npath = 3\n', "needs path"),
+        ('[checks]\nallow_fast_rotation = "yes"\n', "true or false"),
+        ('robot = "mine"\n', "robot must be"),
+        ("sigma = = 1", "not valid TOML"),
+        ('[design]\nlyapunov = "quadratic"\n', r"\[design\] lyapunov must be one of 'common'"),
+        ('[design]\nlyapunov = "dilated"\nsaturation = "avoid"\n', "lyapunov = 'dilated' does not combine"),
+    ],
+)
 def test_bad_files_name_the_field(tmp_path, text, match):
     with pytest.raises(ConfigError, match=match):
         Experiment.from_toml(write(tmp_path, text))

@@ -69,11 +69,14 @@ def test_writes_the_documented_files_with_the_api(exports, paper_design):
     for precision, ex in exports.items():
         assert sorted(p.name for p in ex.files) == sorted(C_FILES)
         header = ex.header.read_text()
-        for needle in ("void omnilpv_init(omnilpv_state *s, const omnilpv_real qr0[6]);",
-                       "int omnilpv_step(omnilpv_state *s, const omnilpv_real q[6],",
-                       "#define OMNILPV_RATE_HZ", "#define OMNILPV_U_MAX",
-                       f'#define OMNILPV_DESIGN_SHA256 "{paper_design.to_dict()["sha256"]}"',
-                       f"typedef {precision} omnilpv_real;"):
+        for needle in (
+            "void omnilpv_init(omnilpv_state *s, const omnilpv_real qr0[6]);",
+            "int omnilpv_step(omnilpv_state *s, const omnilpv_real q[6],",
+            "#define OMNILPV_RATE_HZ",
+            "#define OMNILPV_U_MAX",
+            f'#define OMNILPV_DESIGN_SHA256 "{paper_design.to_dict()["sha256"]}"',
+            f"typedef {precision} omnilpv_real;",
+        ):
             assert needle in header
         readme = (ex.out_dir / "README.md").read_text()
         assert "t_k + dt/2" in readme and paper_design.to_dict()["sha256"] in readme
@@ -90,7 +93,7 @@ def test_the_gain_tables_are_the_designs(exports, paper_design):
     """The static const table, parsed back, is the design's gains (to the last bit in double)."""
     for precision, ex in exports.items():
         text = ex.source.read_text()
-        table = text[text.index("GAINS["):].split("=", 1)[1].split(";", 1)[0]
+        table = text[text.index("GAINS[") :].split("=", 1)[1].split(";", 1)[0]
         assert "static const omnilpv_real GAINS[" in text
         numbers = np.array([float(v.rstrip("f")) for v in re.findall(r"-?\d+\.\d*(?:e[+-]?\d+)?f?", table)])
         expected = paper_design.gains.ravel()
@@ -103,35 +106,45 @@ def test_the_gain_tables_are_the_designs(exports, paper_design):
 def test_compiles_without_a_warning_and_holds_no_mutable_globals(exports, precision, tmp_path):
     ex = exports[precision]
     obj = tmp_path / "c.o"
-    proc = subprocess.run([CC, *STRICT_CFLAGS, "-Werror", "-c", "-o", str(obj), str(ex.source)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [CC, *STRICT_CFLAGS, "-Werror", "-c", "-o", str(obj), str(ex.source)], capture_output=True, text=True
+    )
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     nm = shutil.which("nm")
     if nm is None:
         pytest.skip("nm not on PATH")
-    symbols = [line.split() for line in subprocess.run([nm, str(obj)], capture_output=True, text=True,
-                                                       check=True).stdout.splitlines()]
+    symbols = [
+        line.split()
+        for line in subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout.splitlines()
+    ]
     kinds = {s[-2]: s[-1] for s in symbols}
     # no writable data (D/d: .data, B/b: .bss, C: common): every table is read-only
     assert not [s for s in symbols if s[-2] in "DdBbCGgSs"], symbols
     exported = sorted(name for name, kind in ((s[-1], s[-2]) for s in symbols) if kind == "T")
     assert exported == ["omnilpv_init", "omnilpv_step"]
     undefined = {s[-1].split("@")[0] for s in symbols if s[-2] == "U"}
-    assert undefined <= {"sin", "cos", "sincos", "floor", "sinf", "cosf", "sincosf", "floorf", "fabs", "fabsf"}, \
-        kinds
+    assert undefined <= {"sin", "cos", "sincos", "floor", "sinf", "cosf", "sincosf", "floorf", "fabs", "fabsf"}, kinds
 
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="reads x86-64 assembly")
 def test_the_float_build_does_no_double_arithmetic(exports):
-    asm = subprocess.run([CC, *STRICT_CFLAGS, "-Werror", "-S", "-o", "-", str(exports["float"].source)],
-                         capture_output=True, text=True, check=True).stdout
-    double_ops = re.findall(r"\b(?:v?(?:add|sub|mul|div|sqrt|min|max|comi|ucomi|fmadd\w*)sd|cvtss2sd|cvtsd2ss"
-                            r"|cvtsi2sd\w*|cvttsd2si\w*)\b", asm)
+    asm = subprocess.run(
+        [CC, *STRICT_CFLAGS, "-Werror", "-S", "-o", "-", str(exports["float"].source)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    double_ops = re.findall(
+        r"\b(?:v?(?:add|sub|mul|div|sqrt|min|max|comi|ucomi|fmadd\w*)sd|cvtss2sd|cvtsd2ss"
+        r"|cvtsi2sd\w*|cvttsd2si\w*)\b",
+        asm,
+    )
     assert double_ops == []
     calls = set(re.findall(r"call\s+(\w+)", asm))
     assert not calls & {"sin", "cos", "sincos", "floor", "fabs"}, calls
-    double_asm = subprocess.run([CC, *STRICT_CFLAGS, "-S", "-o", "-", str(exports["double"].source)],
-                                capture_output=True, text=True, check=True).stdout
+    double_asm = subprocess.run(
+        [CC, *STRICT_CFLAGS, "-S", "-o", "-", str(exports["double"].source)], capture_output=True, text=True, check=True
+    ).stdout
     assert re.search(r"\bmulsd\b", double_asm)  # the pattern does see double arithmetic
 
 
@@ -155,16 +168,19 @@ def test_double_closed_loop_equals_the_compiled_kernel_sample_by_sample(run_c, p
     assert paper_run.saturated.sum() > 100
     np.testing.assert_array_equal(run_c.saturated, paper_run.saturated)
     assert np.all(np.abs(run_c.u) <= paper_design.params.u_max)
-    assert run_c.metrics["final_position_error_m"] == pytest.approx(paper_run.metrics["final_position_error_m"],
-                                                                    rel=1e-9)
+    assert run_c.metrics["final_position_error_m"] == pytest.approx(
+        paper_run.metrics["final_position_error_m"], rel=1e-9
+    )
 
 
 def test_the_three_engines_agree_where_no_coulomb_sign_flips(paper_design):
     """engine="c" against the plain NumPy loop too (the compiled kernel is above), on test_simulate's run."""
     traj = omnilpv.Circle(radius=2.0, period=20.0, heading_offset=0.6)
     start = traj.initial_reference_state() + np.array([0.01, 0.0, -0.01, 0.02, 0.005, 0.0])
-    runs = {e: omnilpv.simulate(paper_design, traj, duration=1.0, initial_state=start, engine=e)
-            for e in ("c", "numpy", "compiled")}
+    runs = {
+        e: omnilpv.simulate(paper_design, traj, duration=1.0, initial_state=start, engine=e)
+        for e in ("c", "numpy", "compiled")
+    }
     assert runs["c"].engine == "c"
     for other in ("numpy", "compiled"):
         np.testing.assert_allclose(runs["c"].q, runs[other].q, atol=1e-9, rtol=0)
@@ -205,9 +221,11 @@ def test_float_build_per_sample_within_its_rounding_bound(c_float, paper_run, pa
     q, rates = paper_run.q, _rates(paper_run)
     co, schedule = paper_design.coefficients, paper_design.schedule
     s, c = np.sin(q[:, 4]), np.cos(q[:, 4])
-    near_band = ((np.abs(q[:, 1] * c + q[:, 3] * s) < 2 * FLOAT_SIGN_DEADBAND)
-                 | (np.abs(-q[:, 1] * s + q[:, 3] * c) < 2 * FLOAT_SIGN_DEADBAND)
-                 | (np.abs(q[:, 5]) < 2 * FLOAT_SIGN_DEADBAND))
+    near_band = (
+        (np.abs(q[:, 1] * c + q[:, 3] * s) < 2 * FLOAT_SIGN_DEADBAND)
+        | (np.abs(-q[:, 1] * s + q[:, 3] * c) < 2 * FLOAT_SIGN_DEADBAND)
+        | (np.abs(q[:, 5]) < 2 * FLOAT_SIGN_DEADBAND)
+    )
     regions = paper_design.partition.regions_of(q[:, 4])
     worst, other_sector, du_max = 0.0, 0, 0.0
     for k in range(0, paper_run.t.size, 3):
@@ -273,8 +291,12 @@ def test_saturation_aware_design_exports_the_same_way(avoid_design):
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_input_gives_zero_voltages_and_leaves_the_state(c_double, paper_run, which, bad):
     qr0 = paper_run.qr[0]
-    args = {"q": np.zeros(6), "pd": np.array([2.0, 0.0, 0.0]), "dpd": np.array([0.0, 0.6, 0.3]),
-            "ddpd": np.array([-0.2, 0.0, 0.0])}
+    args = {
+        "q": np.zeros(6),
+        "pd": np.array([2.0, 0.0, 0.0]),
+        "dpd": np.array([0.0, 0.6, 0.3]),
+        "ddpd": np.array([-0.2, 0.0, 0.0]),
+    }
     c_double.init(qr0)
     status, u = c_double.step(**args)
     assert status == 0 and np.any(u != 0.0)
@@ -303,8 +325,11 @@ def test_a_reference_that_would_overflow_is_refused(c_double):
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_example_main_runs_section_5_with_the_generated_makefile(exports, paper_run, precision):
     folder = exports[precision].out_dir
-    build = subprocess.run(["make", "-s", "-C", str(folder), f"CC={CC}", "CFLAGS=" + " ".join(STRICT_CFLAGS)
-                            + " -Werror", "all"], capture_output=True, text=True)
+    build = subprocess.run(
+        ["make", "-s", "-C", str(folder), f"CC={CC}", "CFLAGS=" + " ".join(STRICT_CFLAGS) + " -Werror", "all"],
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0 and "warning" not in build.stderr, build.stderr
     assert (folder / "libomnilpv_controller.a").is_file()
     out = subprocess.run([str(folder / "example_main")], capture_output=True, text=True, timeout=60, check=True).stdout

@@ -7,8 +7,14 @@ import pytest
 
 import omnilpv
 from omnilpv.errors import ConfigError
-from omnilpv.robot.faults import (WheelFault, check_faults, effective_voltages, faulty_robot_derivative,
-                                  kernel_faults, wheel_speeds)
+from omnilpv.robot.faults import (
+    WheelFault,
+    check_faults,
+    effective_voltages,
+    faulty_robot_derivative,
+    kernel_faults,
+    wheel_speeds,
+)
 from omnilpv.robot.model import input_matrix, robot_derivative
 
 
@@ -103,13 +109,19 @@ def test_ramp_and_onset(paper_params):
     assert WheelFault(1, "lost", time=3.0).level(3.0) == 1.0
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"wheel": 4}, "wheel"), ({"wheel": -1}, "wheel"), ({"wheel": 1.5}, "wheel"),
-    ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
-    ({"wheel": 0, "kind": "effectiveness", "gamma": -1.01}, "gamma"),
-    ({"wheel": 0, "kind": "broken"}, "kind"), ({"wheel": 0, "time": -1.0}, "time"),
-    ({"wheel": 0, "ramp": float("nan")}, "ramp"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"wheel": 4}, "wheel"),
+        ({"wheel": -1}, "wheel"),
+        ({"wheel": 1.5}, "wheel"),
+        ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
+        ({"wheel": 0, "kind": "effectiveness", "gamma": -1.01}, "gamma"),
+        ({"wheel": 0, "kind": "broken"}, "kind"),
+        ({"wheel": 0, "time": -1.0}, "time"),
+        ({"wheel": 0, "ramp": float("nan")}, "ramp"),
+    ],
+)
 def test_bad_fault_names_the_field(kwargs, match):
     with pytest.raises(ConfigError, match=match):
         WheelFault(**kwargs)
@@ -125,8 +137,14 @@ def test_fault_set_checks(paper_params):
     assert kernel_faults((), paper_params)[:, 0].tolist() == [np.inf] * 4
 
 
-@pytest.mark.parametrize("fault", [WheelFault(0, "lost", time=0.3), WheelFault(3, "stuck", voltage=6.0, time=0.2),
-                                   WheelFault(1, "effectiveness", gamma=0.5, time=0.1, ramp=0.4)])
+@pytest.mark.parametrize(
+    "fault",
+    [
+        WheelFault(0, "lost", time=0.3),
+        WheelFault(3, "stuck", voltage=6.0, time=0.2),
+        WheelFault(1, "effectiveness", gamma=0.5, time=0.1, ramp=0.4),
+    ],
+)
 def test_compiled_kernel_applies_faults_like_the_numpy_path(paper_design, fault):
     # a start away from rest: no velocity crosses zero early (PAPER-NOTES §8)
     q0 = np.array([2.0, 0.05, 0.02, 0.63, 0.05, 0.3])
@@ -150,25 +168,41 @@ def test_batch_faults_match_simulate(paper_design):
 
 def test_experiment_faults_tables_reach_the_simulation(paper_design):
     from omnilpv.studies.experiment import Experiment
-    exp = Experiment.from_dict({"simulation": {"duration": 2.0},
-                                "faults": [{"wheel": 0, "kind": "lost", "time": 1.0},
-                                           {"wheel": 2, "kind": "effectiveness", "gamma": 0.5, "time": 0.5,
-                                            "ramp": 0.5}]})
-    assert exp.faults == (WheelFault(0, "lost", time=1.0), WheelFault(2, "effectiveness", gamma=0.5, time=0.5,
-                                                                      ramp=0.5))
+
+    exp = Experiment.from_dict(
+        {
+            "simulation": {"duration": 2.0},
+            "faults": [
+                {"wheel": 0, "kind": "lost", "time": 1.0},
+                {"wheel": 2, "kind": "effectiveness", "gamma": 0.5, "time": 0.5, "ramp": 0.5},
+            ],
+        }
+    )
+    assert exp.faults == (
+        WheelFault(0, "lost", time=1.0),
+        WheelFault(2, "effectiveness", gamma=0.5, time=0.5, ramp=0.5),
+    )
     faulty = exp.run(paper_design)
     direct = omnilpv.simulate(paper_design, duration=2.0, faults=list(exp.faults))
     np.testing.assert_array_equal(faulty.q, direct.q)
 
 
-@pytest.mark.parametrize("table, field", [
-    ({"wheel": 4, "time": 1.0}, "wheel"), ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
-    ({"wheel": 0, "time": 30.0}, "time"), ({"wheel": 0, "kind": "stuck", "voltage": 13.0}, "voltage"),
-    ({"kind": "lost"}, "wheel"), ({"wheel": 0, "size": 1}, "size"),
-])
+@pytest.mark.parametrize(
+    "table, field",
+    [
+        ({"wheel": 4, "time": 1.0}, "wheel"),
+        ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
+        ({"wheel": 0, "time": 30.0}, "time"),
+        ({"wheel": 0, "kind": "stuck", "voltage": 13.0}, "voltage"),
+        ({"kind": "lost"}, "wheel"),
+        ({"wheel": 0, "size": 1}, "size"),
+    ],
+)
 def test_bad_faults_table_exits_2_with_one_line_naming_the_field(tmp_path, capsys, table, field):
     import tomllib  # noqa: F401 - the file below is TOML
+
     from omnilpv.cli.main import main
+
     lines = ["[simulation]", "duration = 20.0", "", "[[faults]]"]
     lines += [f"{k} = {v!r}".replace("'", '"') for k, v in table.items()]
     path = tmp_path / "exp.toml"

@@ -38,8 +38,9 @@ def test_false_alarm_rate_is_the_stated_one(paper_design, diagonal_run):
     rng = np.random.default_rng(11)
     alarms = decisions = 0
     for _ in range(6):
-        det = detect(diagonal_run.t, _noisy(diagonal_run.q, rng), diagonal_run.u, paper_design.params, config=cfg,
-                     latch=False)
+        det = detect(
+            diagonal_run.t, _noisy(diagonal_run.q, rng), diagonal_run.u, paper_design.params, config=cfg, latch=False
+        )
         alarms += det.alarms
         decisions += det.decisions
     lo, hi = binom.ppf(0.0005, decisions, alpha), binom.ppf(0.9995, decisions, alpha)
@@ -64,8 +65,13 @@ def test_false_alarm_rate_is_a_bound_where_coulomb_signs_are_unknown(paper_desig
 @pytest.mark.parametrize("wheel", range(4))
 def test_every_lost_wheel_is_detected_and_isolated(paper_design, wheel):
     onset = 6.0
-    run = omnilpv.simulate(paper_design, DIAGONAL, duration=9.0, initial_state=DIAGONAL.initial_reference_state(),
-                           faults=[WheelFault(wheel, "lost", time=onset)])
+    run = omnilpv.simulate(
+        paper_design,
+        DIAGONAL,
+        duration=9.0,
+        initial_state=DIAGONAL.initial_reference_state(),
+        faults=[WheelFault(wheel, "lost", time=onset)],
+    )
     cfg = DetectorConfig(noise_std=tuple(NOISE))  # alpha = 1e-6 per 50-sample window
     det = detect(run.t, _noisy(run.q, np.random.default_rng(wheel)), run.u, paper_design.params, config=cfg)
     assert det.detected and det.wheel == wheel
@@ -78,7 +84,9 @@ def test_detectable_load_is_the_noncentral_chi_square_power_of_the_rotation_chan
     rotation residual gains b3 a T against end-sample noise sqrt(2) sigma_omega, so the statistic is
     non-central chi-square(3) with lambda = (b3 a T / (sqrt(2) sigma_omega))^2 (prediction noise ~1e-3 of it)."""
     from scipy.stats import chi2, ncx2
+
     from omnilpv.fault.detection import detectable_load
+
     cfg = DetectorConfig(noise_std=tuple(NOISE))
     a = detectable_load(cfg, paper_params)
     lam = (paper_params.coefficients().b3 * 0.05 * a / (math.sqrt(2.0) * NOISE[5])) ** 2
@@ -93,14 +101,16 @@ def test_every_lost_wheel_carrying_the_detectable_load_is_detected_within_two_wi
     carry ~0.3 and ~0.8 V there (the robot moves along its normal): no delay is stated for them."""
     from omnilpv.fault.detection import detectable_load
     from omnilpv.robot.faults import back_emf_constant, wheel_speeds
+
     cfg = DetectorConfig(noise_std=tuple(NOISE))  # alpha = 1e-6 per window
     need = detectable_load(cfg, paper_params)
     kappa, onset, k0 = back_emf_constant(paper_params), 8.0, 8000
     promised = []
     for wheel in range(4):
         run = omnilpv.simulate(paper_design, duration=8.5, faults=[WheelFault(wheel, "lost", time=onset)])
-        load = np.mean([run.u[k, wheel] - kappa * wheel_speeds(run.q[k], paper_params)[wheel]
-                        for k in range(k0, k0 + cfg.window)])
+        load = np.mean(
+            [run.u[k, wheel] - kappa * wheel_speeds(run.q[k], paper_params)[wheel] for k in range(k0, k0 + cfg.window)]
+        )
         if abs(load) < need:
             continue
         promised.append(wheel)
@@ -111,16 +121,24 @@ def test_every_lost_wheel_carrying_the_detectable_load_is_detected_within_two_wi
     assert promised == [0, 2]  # the loaded wheels on this circle (|a| ~ 4.0 and 2.1 V)
 
 
-@pytest.mark.parametrize("fault, kind, value", [
-    (WheelFault(0, "effectiveness", gamma=0.5, time=8.0), "effectiveness", 0.5),
-    (WheelFault(2, "stuck", voltage=6.0, time=8.0), "stuck", 6.0),
-    (WheelFault(0, "stuck", voltage=0.0, time=8.0), "stuck", 0.0),
-    (WheelFault(2, "reversed", time=8.0), "reversed", -1.0),
-])
+@pytest.mark.parametrize(
+    "fault, kind, value",
+    [
+        (WheelFault(0, "effectiveness", gamma=0.5, time=8.0), "effectiveness", 0.5),
+        (WheelFault(2, "stuck", voltage=6.0, time=8.0), "stuck", 6.0),
+        (WheelFault(0, "stuck", voltage=0.0, time=8.0), "stuck", 0.0),
+        (WheelFault(2, "reversed", time=8.0), "reversed", -1.0),
+    ],
+)
 def test_fault_kind_and_size_are_estimated(paper_design, fault, kind, value):
     run = omnilpv.simulate(paper_design, duration=10.0, faults=[fault])
-    det = detect(run.t, _noisy(run.q, np.random.default_rng(3)), run.u, paper_design.params,
-                 config=DetectorConfig(noise_std=tuple(NOISE)))
+    det = detect(
+        run.t,
+        _noisy(run.q, np.random.default_rng(3)),
+        run.u,
+        paper_design.params,
+        config=DetectorConfig(noise_std=tuple(NOISE)),
+    )
     assert det.detected and det.wheel == fault.wheel and det.kind == kind
     estimate = det.voltage if kind == "stuck" else det.gamma
     assert estimate == pytest.approx(value, abs=0.5 if kind == "stuck" else 0.1)
@@ -165,9 +183,14 @@ def test_a_stuck_wheel_is_told_from_a_weak_one_by_the_refit_across_the_switch(pa
     then changes the wheel's command, which a stuck wheel ignores. The refit across the switch names
     it stuck at its true voltage, and the hidden fault leaves the robot within the lost wheel's 1 cm."""
     cfg = DetectorConfig(noise_std=tuple(NOISE), model_uncertainty=0.1)
-    res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[[WheelFault(0, "stuck", voltage=-2.0, time=8.0,
-                                                                            ramp=ramp)]],
-                             duration=14.0, noise_std=NOISE, detector=cfg)
+    res = simulate_ftc_batch(
+        paper_design,
+        wheel0_bank,
+        faults=[[WheelFault(0, "stuck", voltage=-2.0, time=8.0, ramp=ramp)]],
+        duration=14.0,
+        noise_std=NOISE,
+        detector=cfg,
+    )
     assert res.detection["wheel"][0] == 0 and res.detection["kind"][0] == "stuck"
     assert res.detection["voltage_V"][0] == pytest.approx(-2.0, abs=0.2)
     assert res.detection["va_class"][0] == "lost" and res.detection["switches"][0] >= 1
@@ -201,8 +224,14 @@ def test_fault_tolerant_loop_with_an_input_delay(paper_design, wheel0_bank):
 
 def test_no_false_alarm_in_fault_free_noisy_runs(paper_design, wheel0_bank):
     n = 40
-    res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[None] * n, noise_std=NOISE, seeds=np.arange(n) + 100,
-                             detector=DetectorConfig(noise_std=tuple(NOISE)))
+    res = simulate_ftc_batch(
+        paper_design,
+        wheel0_bank,
+        faults=[None] * n,
+        noise_std=NOISE,
+        seeds=np.arange(n) + 100,
+        detector=DetectorConfig(noise_std=tuple(NOISE)),
+    )
     assert not np.any(res.detection["detected"])
     assert np.all(res.detection["decisions"] == 400)
     assert np.all(res.metrics["final_position_error_m"] < 0.01)
@@ -211,15 +240,29 @@ def test_no_false_alarm_in_fault_free_noisy_runs(paper_design, wheel0_bank):
 @pytest.mark.slow
 def test_no_false_alarm_in_200_fault_free_runs_with_doubled_noise(paper_design, wheel0_bank):
     n = 200
-    res = simulate_ftc_batch(paper_design, wheel0_bank, faults=[None] * n, noise_std=2 * NOISE, seeds=np.arange(n),
-                             detector=DetectorConfig(noise_std=tuple(2 * NOISE)))
+    res = simulate_ftc_batch(
+        paper_design,
+        wheel0_bank,
+        faults=[None] * n,
+        noise_std=2 * NOISE,
+        seeds=np.arange(n),
+        detector=DetectorConfig(noise_std=tuple(2 * NOISE)),
+    )
     assert not np.any(res.detection["detected"])
 
 
-@pytest.mark.parametrize("argv, field", [(["--wheel", "4"], "--wheel"), (["--time", "25"], "--time"),
-                                         (["--time", "-1"], "--time"), (["--seed", "99999999999999999999999"], "--seed")])
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["--wheel", "4"], "--wheel"),
+        (["--time", "25"], "--time"),
+        (["--time", "-1"], "--time"),
+        (["--seed", "99999999999999999999999"], "--seed"),
+    ],
+)
 def test_fault_study_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, field):
     from omnilpv.cli.main import main
+
     assert main(["fault-study", "--out", str(tmp_path / "out"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0]
@@ -229,6 +272,7 @@ def test_fault_study_bad_input_exits_2_naming_the_field(tmp_path, capsys, argv, 
 def test_fault_study_meets_the_targets(tmp_path, paper_design):
     """Issue targets: lost wheel <= 1 cm with FTC; reversed polarity without divergence with FTC."""
     from omnilpv.fault.study import fault_study, write_fault_study
+
     study = fault_study(paper_design)
     rows = {(r["fault"], r["controller"]): r for r in study.rows}
     assert rows["lost", "ftc"]["final_position_error_m"] <= 0.01
@@ -244,10 +288,19 @@ def test_fault_study_meets_the_targets(tmp_path, paper_design):
 @pytest.mark.slow  # designs the 12 virtual actuators of the bank (about a minute)
 def test_campaign_with_ftc_reports_success_with_and_without_it(tmp_path):
     from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
-    spec = CampaignSpec.from_dict({
-        "seed": 3, "runs": 6, "chunk_size": 6, "duration": 12.0, "design": {"sigma": 0.1},
-        "uncertainty": {"levels": [0.0]}, "noise": {"std": list(NOISE), "levels": [1.0]},
-        "faults": {"probability": 0.67, "kinds": ["lost", "reversed"], "time": [6.0, 6.0], "ftc": True}})
+
+    spec = CampaignSpec.from_dict(
+        {
+            "seed": 3,
+            "runs": 6,
+            "chunk_size": 6,
+            "duration": 12.0,
+            "design": {"sigma": 0.1},
+            "uncertainty": {"levels": [0.0]},
+            "noise": {"std": list(NOISE), "levels": [1.0]},
+            "faults": {"probability": 0.67, "kinds": ["lost", "reversed"], "time": [6.0, 6.0], "ftc": True},
+        }
+    )
     summary = run_campaign(spec, tmp_path, in_process=True)
     rows = load_results(tmp_path).to_pylist()
     ftc = summary["ftc"]
@@ -260,6 +313,7 @@ def test_campaign_with_ftc_reports_success_with_and_without_it(tmp_path):
 
 def test_campaign_fault_options_are_checked():
     from omnilpv.studies.campaign import CampaignSpec
+
     with pytest.raises(ConfigError, match="kinds"):
         CampaignSpec.from_dict({"faults": {"kinds": ["broken"]}})
     spec = CampaignSpec.from_dict({"faults": {"kinds": ["lost"], "ftc": True}, "delay": {"samples": [0, 1]}})
@@ -270,7 +324,9 @@ def test_campaign_fault_options_are_checked():
 
 def test_stale_numba_cache_of_a_kernel_is_dropped_when_a_dependency_is_newer(tmp_path):
     import os
+
     from omnilpv.fault._cache import drop_stale
+
     module, dep = tmp_path / "ftc.py", tmp_path / "dep.py"
     (tmp_path / "__pycache__").mkdir()
     cached = [tmp_path / "__pycache__" / n for n in ("ftc.kernel-10.py311.nbi", "ftc.kernel-10.py311.1.nbc")]

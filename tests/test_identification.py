@@ -17,7 +17,11 @@ import omnilpv
 from omnilpv.errors import ConfigError
 from omnilpv.plants.excite import Excitation, add_noise, excite_model
 from omnilpv.robot.identification import (
-    COEFFICIENT_NAMES, LOG_COLUMNS, Log, identify, read_log,
+    COEFFICIENT_NAMES,
+    LOG_COLUMNS,
+    Log,
+    identify,
+    read_log,
 )
 
 #: The campaign's realistic noise (examples/campaign_paper.toml): x, vx, y, vy, theta, omega.
@@ -127,14 +131,17 @@ def test_log_csv_round_trips(tmp_path, model_log):
     assert np.array_equal(again.q, model_log.q) and np.array_equal(again.u, model_log.u)  # %.17g: exact
 
 
-@pytest.mark.parametrize("mutate, match", [
-    (lambda h, d: (h.replace(",u3", ""), d[:, :-1]), "missing column.*u3"),
-    (lambda h, d: (h.replace("vy", "vx"), d), "duplicated column.*vx"),
-    (lambda h, d: (h, np.where(np.arange(d.shape[0])[:, None] == 7, np.nan, d)), "'t' is not finite at row 8"),
-    (lambda h, d: (h, d[::-1]), "'t' must increase"),
-    (lambda h, d: (h, np.delete(d, 100, axis=0)), "evenly sampled"),
-    (lambda h, d: (h, d[:30]), "too short"),
-])
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda h, d: (h.replace(",u3", ""), d[:, :-1]), "missing column.*u3"),
+        (lambda h, d: (h.replace("vy", "vx"), d), "duplicated column.*vx"),
+        (lambda h, d: (h, np.where(np.arange(d.shape[0])[:, None] == 7, np.nan, d)), "'t' is not finite at row 8"),
+        (lambda h, d: (h, d[::-1]), "'t' must increase"),
+        (lambda h, d: (h, np.delete(d, 100, axis=0)), "evenly sampled"),
+        (lambda h, d: (h, d[:30]), "too short"),
+    ],
+)
 def test_bad_logs_name_the_field(tmp_path, model_log, mutate, match):
     data = np.column_stack([model_log.t, model_log.q, model_log.u])
     header, data = mutate(",".join(LOG_COLUMNS), data)
@@ -169,9 +176,22 @@ def test_coefficients_a_noisy_short_log_barely_excites_are_named(model_log):
 
 def test_identify_cli_writes_a_robot_file_design_takes(tmp_path, model_log, other_robot, capsys):
     from omnilpv.cli import main
+
     model_log.to_csv(tmp_path / "log.csv")
-    assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml"),
-                 "--json", str(tmp_path / "id.json")]) == 0
+    assert (
+        main(
+            [
+                "identify",
+                "--log",
+                str(tmp_path / "log.csv"),
+                "--out",
+                str(tmp_path / "robot.toml"),
+                "--json",
+                str(tmp_path / "id.json"),
+            ]
+        )
+        == 0
+    )
     found = omnilpv.RobotParams.from_toml(tmp_path / "robot.toml").coefficients()
     assert max(relative_errors(found, other_robot.coefficients()).values()) < 0.01
     assert "NRMSE" in capsys.readouterr().out
@@ -179,6 +199,7 @@ def test_identify_cli_writes_a_robot_file_design_takes(tmp_path, model_log, othe
 
 def test_identify_cli_bad_log_exits_2_with_one_line(tmp_path, capsys):
     from omnilpv.cli import main
+
     (tmp_path / "log.csv").write_text("t,x,vx,y,vy,theta,omega,u0,u1,u2\n0,0,0,0,0,0,0,0,0,0\n")
     assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml")]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
@@ -187,12 +208,31 @@ def test_identify_cli_bad_log_exits_2_with_one_line(tmp_path, capsys):
 
 def test_excite_cli_writes_a_log_identify_reads(tmp_path):
     from omnilpv.cli import main
-    assert main(["excite", "--plant", "model", "--duration", "2", "--rate", "200", "--out",
-                 str(tmp_path / "log.csv")]) == 0
+
+    assert (
+        main(["excite", "--plant", "model", "--duration", "2", "--rate", "200", "--out", str(tmp_path / "log.csv")])
+        == 0
+    )
     log = read_log(tmp_path / "log.csv")
     assert log.t.size == 401 and np.max(np.abs(log.u)) <= 12.0 and np.ptp(log.q[:, 5]) > 0.1
     config = tmp_path / "exp.toml"  # an experiment file's robot (24 V here) is the one driven
     config.write_text("[robot]\nu_max = 24.0\n[simulation]\nduration = 5.0\n")
-    assert main(["excite", "--plant", "model", "--duration", "2", "--rate", "200", "--config", str(config),
-                 "--out", str(tmp_path / "log24.csv")]) == 0
+    assert (
+        main(
+            [
+                "excite",
+                "--plant",
+                "model",
+                "--duration",
+                "2",
+                "--rate",
+                "200",
+                "--config",
+                str(config),
+                "--out",
+                str(tmp_path / "log24.csv"),
+            ]
+        )
+        == 0
+    )
     assert np.max(np.abs(read_log(tmp_path / "log24.csv").u)) > 12.0

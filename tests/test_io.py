@@ -35,8 +35,18 @@ import sys
 import textwrap
 
 from omnilpv.errors import ConfigError
-from omnilpv.io import (LOCK_NAME, MANIFEST_NAME, MAX_INPUT_BYTES, check_output_dir, check_output_file,
-                        output_folder, read_bytes, read_csv, read_json, read_toml)
+from omnilpv.io import (
+    LOCK_NAME,
+    MANIFEST_NAME,
+    MAX_INPUT_BYTES,
+    check_output_dir,
+    check_output_file,
+    output_folder,
+    read_bytes,
+    read_csv,
+    read_json,
+    read_toml,
+)
 
 
 def _special(tmp_path, kind):
@@ -106,6 +116,7 @@ def test_temporaries_are_removed_on_any_exception(tmp_path, exc):
 
 # -- readers: capped, regular files or pipes, parser limits as one error ----------------
 
+
 def test_dev_zero_and_other_devices_are_refused_without_reading(tmp_path):
     with pytest.raises(ConfigError, match="character device"):
         read_toml("/dev/zero", "experiment file")
@@ -135,14 +146,17 @@ def test_files_over_the_limit_are_refused(tmp_path):
     assert MAX_INPUT_BYTES >= 2**20
 
 
-@pytest.mark.parametrize("reader,text,match", [
-    (read_toml, "a = " + "[" * 5000, "nested too deeply"),
-    (read_toml, "a = " + "{b = " * 5000, "nested too deeply"),
-    (read_json, "[" * 100_000, "nested too deeply"),
-    (read_json, '{"a": NaN}', "NaN is not JSON"),
-    (read_json, '{"a": [1,', "not valid JSON"),
-    (read_csv, "t,x,y\n0," + "9" * 200_000 + ",0\n", "line 2: field larger than field limit"),
-])
+@pytest.mark.parametrize(
+    "reader,text,match",
+    [
+        (read_toml, "a = " + "[" * 5000, "nested too deeply"),
+        (read_toml, "a = " + "{b = " * 5000, "nested too deeply"),
+        (read_json, "[" * 100_000, "nested too deeply"),
+        (read_json, '{"a": NaN}', "NaN is not JSON"),
+        (read_json, '{"a": [1,', "not valid JSON"),
+        (read_csv, "t,x,y\n0," + "9" * 200_000 + ",0\n", "line 2: field larger than field limit"),
+    ],
+)
 def test_parser_limits_are_one_error_naming_the_file(tmp_path, reader, text, match):
     path = tmp_path / "f"
     path.write_text(text)
@@ -153,27 +167,35 @@ def test_parser_limits_are_one_error_naming_the_file(tmp_path, reader, text, mat
 
 @pytest.mark.parametrize("reader", [read_toml, read_json, read_csv])
 def test_readers_name_missing_files_directories_and_bad_names(tmp_path, reader):
-    for path, match in ((tmp_path / "none", "does not exist"), (tmp_path, "is a directory"),
-                        ("", "must be a file name"), (str(tmp_path / "a\x00b"), "NUL"),
-                        (str(tmp_path / ("n" * 300)), "cannot be read: File name too long")):
+    for path, match in (
+        (tmp_path / "none", "does not exist"),
+        (tmp_path, "is a directory"),
+        ("", "must be a file name"),
+        (str(tmp_path / "a\x00b"), "NUL"),
+        (str(tmp_path / ("n" * 300)), "cannot be read: File name too long"),
+    ):
         with pytest.raises(ConfigError, match=match):
             reader(path, "input")
 
 
 # -- output paths checked before long work ----------------------------------------------
 
-@pytest.mark.parametrize("make,check,match", [
-    (lambda t: t, check_output_file, "is a directory"),
-    (lambda t: "/dev/full", check_output_file, "character device"),
-    (lambda t: t / "f", check_output_dir, "is a file, not a folder"),
-    (lambda t: t / "f" / "x.json", check_output_file, "which is a file, not a folder"),
-    (lambda t: t / "f" / "deeper" / "out", check_output_dir, "which is a file, not a folder"),
-    (lambda t: "", check_output_file, "is empty"),
-    (lambda t: "", check_output_dir, "is empty"),
-    (lambda t: t / ("n" * 300), check_output_dir, "too long"),
-    (lambda t: t / ("n" * 300) / "x.json", check_output_file, "too long"),
-    (lambda t: "/proc/omnilpv-out", check_output_dir, "cannot be written"),
-])
+
+@pytest.mark.parametrize(
+    "make,check,match",
+    [
+        (lambda t: t, check_output_file, "is a directory"),
+        (lambda t: "/dev/full", check_output_file, "character device"),
+        (lambda t: t / "f", check_output_dir, "is a file, not a folder"),
+        (lambda t: t / "f" / "x.json", check_output_file, "which is a file, not a folder"),
+        (lambda t: t / "f" / "deeper" / "out", check_output_dir, "which is a file, not a folder"),
+        (lambda t: "", check_output_file, "is empty"),
+        (lambda t: "", check_output_dir, "is empty"),
+        (lambda t: t / ("n" * 300), check_output_dir, "too long"),
+        (lambda t: t / ("n" * 300) / "x.json", check_output_file, "too long"),
+        (lambda t: "/proc/omnilpv-out", check_output_dir, "cannot be written"),
+    ],
+)
 def test_bad_output_paths_are_named_with_the_reason(tmp_path, make, check, match):
     (tmp_path / "f").write_text("a file")
     with pytest.raises(ConfigError, match=match) as info:
@@ -198,6 +220,7 @@ def test_good_output_paths_pass(tmp_path):
 
 # -- output folders: lock, manifest, transactions ---------------------------------------
 
+
 def _manifest(folder):
     return json.loads((folder / MANIFEST_NAME).read_text())
 
@@ -215,6 +238,7 @@ def test_manifest_written_last_lists_the_files(tmp_path):
     assert m["complete"] is True and m["command"] == "run" and m["argv"] == ["run", "--config", str(config)]
     assert [x["path"] for x in m["files"]] == ["metrics.json", "sub/x.json"]
     import hashlib
+
     assert m["inputs"]["config"]["sha256"] == hashlib.sha256(b"x = 1\n").hexdigest()
     assert not (out / LOCK_NAME).exists()
 
@@ -229,13 +253,22 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path):
 
 def test_a_writer_in_another_process_is_named(tmp_path):
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            textwrap.dedent(f"""
         import sys
         from omnilpv.io import output_folder
         with output_folder({str(out)!r}, command="campaign"):
             print("ready", flush=True)
             sys.stdin.readline()
-        """)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        """),
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "ready"
         with pytest.raises(ConfigError, match=rf"`omnilpv campaign` \(PID {holder.pid}\)"):

@@ -9,9 +9,9 @@ is wrong for a reason stated from the mathematics, not from the code's last outp
 """
 
 import copy
-import math
 import hashlib
 import json
+import math
 
 import numpy as np
 import pytest
@@ -73,25 +73,30 @@ def test_an_intact_file_with_the_rebuilt_checksum_loads(paper_design, tmp_path):
     np.testing.assert_array_equal(loaded.gains, paper_design.gains)
 
 
-@pytest.mark.parametrize("edit,why", [
-    # zero gains: the error model's e1' = e2 chain keeps its eigenvalue 0, not left of -sigma
-    (lambda doc: _scale_region(doc, 1, 0.0), "open loop in region 1"),
-    # a vertex gain of the wrong sign: positive feedback at that vertex (K e pushes the error up)
-    (lambda doc: _flip_vertex(doc, 2, 5), "positive feedback at a vertex"),
-    # another quadrant's gains: B(theta) of a quadrant is another's with the wheels relabelled
-    (_swap_regions, "gains of the wrong quadrant"),
-    # X must be positive definite for V(e) = e^T X^-1 e to be a Lyapunov function
-    (lambda doc: _set(doc, "X", (-np.array(doc["X"])).tolist()), "X negative definite"),
-    (_permute_X, "X of the x and y errors exchanged"),
-    # a box ten times larger holds vertex systems (omega = 290 rad/s) these gains never saw
-    (lambda doc: _set(doc, "theta_box", (np.array(doc["theta_box"]) * [[1], [10], [10]]).tolist()),
-     "box enlarged"),
-    # th1 = A11 cos^2 + A22 sin^2 covers [A22, A11] at every heading: a box without it is not a cover
-    (lambda doc: _box_side(doc, 0, 1, 0.5 * (doc["theta_box"][0][0] + doc["theta_box"][0][1])),
-     "th1 box half the physical range"),
-    # th2 = (A11 - A22) s c - omega reaches -(half + omega_bar) for the omega bound of the box's upper side
-    (lambda doc: _box_side(doc, 1, 0, -1.0), "th2 box one-sided"),
-], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    "edit,why",
+    [
+        # zero gains: the error model's e1' = e2 chain keeps its eigenvalue 0, not left of -sigma
+        (lambda doc: _scale_region(doc, 1, 0.0), "open loop in region 1"),
+        # a vertex gain of the wrong sign: positive feedback at that vertex (K e pushes the error up)
+        (lambda doc: _flip_vertex(doc, 2, 5), "positive feedback at a vertex"),
+        # another quadrant's gains: B(theta) of a quadrant is another's with the wheels relabelled
+        (_swap_regions, "gains of the wrong quadrant"),
+        # X must be positive definite for V(e) = e^T X^-1 e to be a Lyapunov function
+        (lambda doc: _set(doc, "X", (-np.array(doc["X"])).tolist()), "X negative definite"),
+        (_permute_X, "X of the x and y errors exchanged"),
+        # a box ten times larger holds vertex systems (omega = 290 rad/s) these gains never saw
+        (lambda doc: _set(doc, "theta_box", (np.array(doc["theta_box"]) * [[1], [10], [10]]).tolist()), "box enlarged"),
+        # th1 = A11 cos^2 + A22 sin^2 covers [A22, A11] at every heading: a box without it is not a cover
+        (
+            lambda doc: _box_side(doc, 0, 1, 0.5 * (doc["theta_box"][0][0] + doc["theta_box"][0][1])),
+            "th1 box half the physical range",
+        ),
+        # th2 = (A11 - A22) s c - omega reaches -(half + omega_bar) for the omega bound of the box's upper side
+        (lambda doc: _box_side(doc, 1, 0, -1.0), "th2 box one-sided"),
+    ],
+    ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "",
+)
 def test_edited_numbers_with_a_valid_checksum_are_refused(paper_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="design refused"):
         load_edited(paper_design, edit, tmp_path)
@@ -99,31 +104,52 @@ def test_edited_numbers_with_a_valid_checksum_are_refused(paper_design, tmp_path
 
 def test_the_stored_certificate_is_never_read_back(paper_design, tmp_path):
     """A file that claims other margins loads with the margins recomputed from its numbers."""
+
     def fake(doc):
         doc["certificate"] = {k: (-1e9 if isinstance(v, float) else v) for k, v in doc["certificate"].items()}
 
     loaded = load_edited(paper_design, fake, tmp_path)
-    fresh = certify_design(paper_design.params, paper_design.sigma, paper_design.partition, paper_design.box,
-                           paper_design.X, paper_design.gains)
+    fresh = certify_design(
+        paper_design.params,
+        paper_design.sigma,
+        paper_design.partition,
+        paper_design.box,
+        paper_design.X,
+        paper_design.gains,
+    )
     assert loaded.certificate == fresh
     assert loaded.certificate.max_eig_region_lmi > -1.0  # not the -1e9 written in the file
 
 
-@pytest.mark.parametrize("edit,why", [
-    # a 10 % smaller budget: the feedback's worst voltage on E, sqrt(K X K^T), exceeds it
-    (lambda doc: doc["saturation"].__setitem__("headroom_V", (0.9 * np.array(doc["saturation"]["headroom_V"])).tolist()),
-     "budget cut"),
-    # E's heading extent sqrt(X_55) was built just under 1 rad: it exceeds a 0.5 rad spread
-    (lambda doc: doc["saturation"].__setitem__("heading_spread_rad", 0.5), "heading spread halved"),
-    # likewise the angular-speed extent sqrt(X_66), built just under its 1 rad/s spread
-    (lambda doc: doc["saturation"].__setitem__("omega_spread_rad_s", 0.5 * doc["saturation"]["omega_spread_rad_s"]),
-     "omega spread halved"),
-    # E exactly as wide as the heading spread: the check is strict, as the LMIs were (0.1 % kept back)
-    (lambda doc: doc["saturation"].__setitem__("heading_spread_rad", float(np.sqrt(doc["X"][4][4]))),
-     "heading spread equal to E's extent"),
-    # X scaled up: the LMIs (44)-(45) are homogeneous in X (still certified), E is not (it grows by sqrt(1.05))
-    (lambda doc: _set(doc, "X", (1.05 * np.array(doc["X"])).tolist()), "E enlarged"),
-], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    "edit,why",
+    [
+        # a 10 % smaller budget: the feedback's worst voltage on E, sqrt(K X K^T), exceeds it
+        (
+            lambda doc: doc["saturation"].__setitem__(
+                "headroom_V", (0.9 * np.array(doc["saturation"]["headroom_V"])).tolist()
+            ),
+            "budget cut",
+        ),
+        # E's heading extent sqrt(X_55) was built just under 1 rad: it exceeds a 0.5 rad spread
+        (lambda doc: doc["saturation"].__setitem__("heading_spread_rad", 0.5), "heading spread halved"),
+        # likewise the angular-speed extent sqrt(X_66), built just under its 1 rad/s spread
+        (
+            lambda doc: doc["saturation"].__setitem__(
+                "omega_spread_rad_s", 0.5 * doc["saturation"]["omega_spread_rad_s"]
+            ),
+            "omega spread halved",
+        ),
+        # E exactly as wide as the heading spread: the check is strict, as the LMIs were (0.1 % kept back)
+        (
+            lambda doc: doc["saturation"].__setitem__("heading_spread_rad", float(np.sqrt(doc["X"][4][4]))),
+            "heading spread equal to E's extent",
+        ),
+        # X scaled up: the LMIs (44)-(45) are homogeneous in X (still certified), E is not (it grows by sqrt(1.05))
+        (lambda doc: _set(doc, "X", (1.05 * np.array(doc["X"])).tolist()), "E enlarged"),
+    ],
+    ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "",
+)
 def test_edited_saturation_sections_are_refused_by_their_own_certificate(avoid_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="saturation-aware design refused"):
         load_edited(avoid_design, edit, tmp_path)
@@ -132,20 +158,25 @@ def test_edited_saturation_sections_are_refused_by_their_own_certificate(avoid_d
 def test_the_saturation_check_refuses_what_the_main_certificate_accepts(avoid_design, tmp_path):
     """X scaled: the main certificate holds (homogeneity), so only the saturation section's check can refuse."""
     scaled = 1.05 * avoid_design.X
-    assert certify_design(avoid_design.params, avoid_design.sigma, avoid_design.partition, avoid_design.box,
-                          scaled, avoid_design.gains).passed
+    assert certify_design(
+        avoid_design.params, avoid_design.sigma, avoid_design.partition, avoid_design.box, scaled, avoid_design.gains
+    ).passed
     with pytest.raises(CertificateError, match="voltage budget"):
         load_edited(avoid_design, lambda doc: _set(doc, "X", scaled.tolist()), tmp_path)
 
 
-@pytest.mark.parametrize("edit,why", [
-    # the sector condition needs a positive definite multiplier S
-    (lambda doc: doc["saturation"].__setitem__("S", (-np.array(doc["saturation"]["S"])).tolist()), "S negative"),
-    # G = K: the dead-zone bound then says nothing, and the sector LMI cannot hold
-    (lambda doc: doc["saturation"].__setitem__("G", [r["K"] for r in doc["regions"]]), "G equal to K"),
-    # without G the allow design's gains are held to the avoid budget, which they exceed
-    (lambda doc: doc["saturation"].__setitem__("mode", "avoid"), "mode changed"),
-], ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    "edit,why",
+    [
+        # the sector condition needs a positive definite multiplier S
+        (lambda doc: doc["saturation"].__setitem__("S", (-np.array(doc["saturation"]["S"])).tolist()), "S negative"),
+        # G = K: the dead-zone bound then says nothing, and the sector LMI cannot hold
+        (lambda doc: doc["saturation"].__setitem__("G", [r["K"] for r in doc["regions"]]), "G equal to K"),
+        # without G the allow design's gains are held to the avoid budget, which they exceed
+        (lambda doc: doc["saturation"].__setitem__("mode", "avoid"), "mode changed"),
+    ],
+    ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "",
+)
 def test_edited_allow_sections_are_refused(allow_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="design refused"):
         load_edited(allow_design, edit, tmp_path)
@@ -167,6 +198,7 @@ def test_a_shrunken_allow_set_is_still_certified(allow_design, tmp_path):
     """X and S scaled by c < 1 together: every LMI is homogeneous in (X, S, W = G X), and E shrinks
     inside its budget and spreads, so load must accept it (no check may refuse a valid design)."""
     c = 0.2  # takes the multipliers S (about 4.1 here) below 1
+
     def shrink(doc):
         doc["X"] = (c * np.array(doc["X"])).tolist()
         doc["saturation"]["S"] = (c * np.array(doc["saturation"]["S"])).tolist()

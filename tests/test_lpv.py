@@ -45,15 +45,20 @@ def toy_samples(box, partition, n=400):
     rng = np.random.default_rng(0)
     p = rng.uniform(-1, 1, n)
     a = rng.uniform(0, 2 * np.pi, n)
-    return FrozenSamples(
-        region=np.array([partition.region_of(x) for x in a]),
-        gamma=box.coordinates(p[:, None]),
-        A=np.array([toy_A(x) for x in p]),
-        B=np.array([toy_B(np.sin(x), np.cos(x)) for x in a]),
-    ), p, a
+    return (
+        FrozenSamples(
+            region=np.array([partition.region_of(x) for x in a]),
+            gamma=box.coordinates(p[:, None]),
+            A=np.array([toy_A(x) for x in p]),
+            B=np.array([toy_B(np.sin(x), np.cos(x)) for x in a]),
+        ),
+        p,
+        a,
+    )
 
 
 # -- polytopes ------------------------------------------------------------------
+
 
 def test_box_vertices_follow_itertools_product_order():
     box = Box([0, 10, 100], [1, 11, 101])
@@ -96,6 +101,7 @@ def test_polygon_contains():
 
 # -- partitions -------------------------------------------------------------------
 
+
 def test_quadrants_are_the_papers_triangles():
     part = CirclePartition.sectors_of(4)
     first = part.sectors[0].polygon.vertices  # theta in [0, pi/2): sin >= 0, cos >= 0
@@ -116,8 +122,10 @@ def test_sector_partitions_hold_their_arcs_and_exclude_the_origin(n):
 
 def test_region_of_switches_at_k_pi_over_2():
     part = CirclePartition.sectors_of(4)
-    assert [part.region_of(a) for a in (0.0, np.pi / 2 - 1e-9, np.pi / 2, np.pi, 3 * np.pi / 2, 2 * np.pi - 1e-12,
-                                        2 * np.pi, -0.1)] == [0, 0, 1, 2, 3, 3, 0, 3]
+    assert [
+        part.region_of(a)
+        for a in (0.0, np.pi / 2 - 1e-9, np.pi / 2, np.pi, 3 * np.pi / 2, 2 * np.pi - 1e-12, 2 * np.pi, -0.1)
+    ] == [0, 0, 1, 2, 3, 3, 0, 3]
 
 
 def test_vectorised_region_lookup_equals_the_scalar_one(rng):
@@ -137,6 +145,7 @@ def test_too_few_sectors_are_refused():
 
 # -- LMI regions ------------------------------------------------------------------
 
+
 def test_lmi_regions_membership():
     assert LMIRegion.halfplane(0.1).contains(-0.2 + 5j)
     assert not LMIRegion.halfplane(0.1).contains(-0.05)
@@ -149,12 +158,14 @@ def test_lmi_regions_membership():
 
 
 def test_region_block_of_the_halfplane_is_the_shifted_lyapunov_matrix(rng):
-    X = np.eye(3) + 0.1 * rng.normal(size=(3, 3)); X = X @ X.T  # noqa: E702
+    X = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+    X = X @ X.T  # noqa: E702
     M = rng.normal(size=(3, 3))
     np.testing.assert_allclose(LMIRegion.halfplane(0.3).block(X, M), 0.6 * X + M + M.T)
 
 
 # -- synthesis and certificate ------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def toy_design():
@@ -170,7 +181,7 @@ def test_switching_design_is_certified_and_places_the_poles(toy_design):
     cert = certify(system, LMIRegion.halfplane(SIGMA), sol.X, sol.gains, samples=samples)
     assert cert.passed and cert.max_eig_region_lmi < 0 and cert.min_eig_X > 0
     # independent of the certificate: frozen closed loops at random points
-    for pk, ak in zip(p, a):
+    for pk, ak in zip(p, a, strict=False):
         r = part.region_of(ak)
         K = np.tensordot(box.coordinates(np.array([pk])), sol.gains[r], axes=1)
         eig = np.linalg.eigvals(toy_A(pk) + toy_B(np.sin(ak), np.cos(ak)) @ K)
@@ -198,6 +209,7 @@ def test_direct_clarabel_form_agrees_with_cvxpy(objective):
         def kappa(sol):
             L = np.linalg.cholesky(sol.X)
             return max(np.linalg.norm(K @ L, 2) for g in sol.gains for K in g)
+
         assert kappa(a) == pytest.approx(kappa(b), rel=1e-4)
 
 
@@ -248,10 +260,15 @@ def test_synthesis_options_are_validated(toy_design):
 
 
 def test_block_stack_equals_block_for_every_region(rng):
-    X = rng.normal(size=(3, 3)); X = X @ X.T + np.eye(3)  # noqa: E702
+    X = rng.normal(size=(3, 3))
+    X = X @ X.T + np.eye(3)  # noqa: E702
     M = rng.normal(size=(5, 3, 3))
-    for region in (LMIRegion.halfplane(0.2), LMIRegion.disk(center=-1.0, radius=2.0), LMIRegion.sector(0.7),
-                   LMIRegion.halfplane(0.1).intersect(LMIRegion.sector(1.0))):
+    for region in (
+        LMIRegion.halfplane(0.2),
+        LMIRegion.disk(center=-1.0, radius=2.0),
+        LMIRegion.sector(0.7),
+        LMIRegion.halfplane(0.1).intersect(LMIRegion.sector(1.0)),
+    ):
         stack = region.block_stack(X, M)
         for k in range(5):
             np.testing.assert_allclose(stack[k], region.block(X, M[k]), atol=1e-14)
@@ -259,6 +276,7 @@ def test_block_stack_equals_block_for_every_region(rng):
 
 def test_stability_lmi_is_dropped_only_when_implied():
     from omnilpv.lpv.synthesis import _implies_stability
+
     assert _implies_stability(LMIRegion.halfplane(0.1)) and _implies_stability(LMIRegion.halfplane(0.0))
     assert not _implies_stability(LMIRegion.halfplane(-0.5))  # Re z < 0.5 allows unstable poles
     assert not _implies_stability(LMIRegion.disk(center=-1.0, radius=0.5))
@@ -275,6 +293,7 @@ def test_gain_bound_is_met():
 
 def test_decay_rate_family_matches_fresh_builds_and_bisects():
     from omnilpv.lpv import DecayRateFamily
+
     part = CirclePartition.sectors_of(4)
     _, system = toy_system(part)
     family = DecayRateFamily(system, objective="min_gain")
@@ -292,6 +311,7 @@ def test_decay_rate_family_matches_fresh_builds_and_bisects():
 
 # -- region symmetry ----------------------------------------------------------------
 
+
 def test_quarter_turn_of_the_toy_plant_is_a_signed_input_permutation():
     # B(a + pi/2) = [[0, 0], [cos a, -sin a]] = B(a) @ [[0, -1], [1, 0]]: the regions of a
     # 4-sector partition repeat region 0 with the inputs swapped and one negated.
@@ -300,7 +320,7 @@ def test_quarter_turn_of_the_toy_plant_is_a_signed_input_permutation():
     sym = find_region_symmetry(system)
     assert sym.representatives == (0,) and not sym.is_trivial
     quarter = np.array([[0.0, -1.0], [1.0, 0.0]])
-    for r, (src, P) in enumerate(zip(sym.source, sym.transforms)):
+    for r, (src, P) in enumerate(zip(sym.source, sym.transforms, strict=False)):
         assert src == 0
         np.testing.assert_array_equal(P, np.linalg.matrix_power(quarter, r))
         np.testing.assert_allclose(system.regions[r].B, system.regions[0].B @ P, atol=1e-15)
@@ -329,13 +349,15 @@ def test_solving_one_representative_gives_the_optimum_of_the_whole_problem(objec
     if objective == "guaranteed_cost":
         assert np.trace(np.linalg.inv(reduced.X)) == pytest.approx(np.trace(np.linalg.inv(full.X)), rel=1e-4)
     else:
+
         def kappa(sol):
             L = np.linalg.cholesky(sol.X)
             return max(np.linalg.norm(K @ L, 2) for g in sol.gains for K in g)
+
         assert kappa(reduced) == pytest.approx(kappa(full), rel=1e-4)
     # the copies' gains act through their own B exactly as region 0's through its B
-    for reg, K_r in zip(system.regions, reduced.gains):
-        for B_r, B_0 in zip(reg.B, system.regions[0].B):
+    for reg, K_r in zip(system.regions, reduced.gains, strict=False):
+        for B_r, B_0 in zip(reg.B, system.regions[0].B, strict=False):
             np.testing.assert_allclose(B_r @ K_r, B_0 @ reduced.gains[0], atol=1e-12)
 
 
@@ -346,8 +368,12 @@ def test_an_input_weight_the_relabelling_changes_turns_the_reduction_off():
     assert sol.solved_regions == 4
     assert synthesize(system, LMIRegion.halfplane(SIGMA), input_weight=np.eye(2)).solved_regions == 1
     # objectives that do not see R keep the reduction
-    assert synthesize(system, LMIRegion.halfplane(SIGMA), objective="min_gain",
-                      input_weight=np.diag([1.0, 4.0])).solved_regions == 1
+    assert (
+        synthesize(
+            system, LMIRegion.halfplane(SIGMA), objective="min_gain", input_weight=np.diag([1.0, 4.0])
+        ).solved_regions
+        == 1
+    )
 
 
 @pytest.mark.parametrize("zeta", [0.25, 0.5])
@@ -356,6 +382,7 @@ def test_max_sigma_of_an_unactuated_oscillator_is_its_damping_and_certified(zeta
     decay rate is exactly zeta. Near it the solver fails numerically or returns boundary iterates; the
     bisection must count only what ``certify`` accepts, so it ends just below zeta, never above."""
     from omnilpv.lpv import DecayRateFamily
+
     A = np.array([[[0.0, 1.0], [-1.0, -2.0 * zeta]]])
     system = SwitchingPolytopicSystem((PolytopicRegion(A, np.zeros((1, 2, 1))),))
     best, sol = DecayRateFamily(system, objective="feasibility", gain_bound=1.0).max_sigma(upper=1.0, tol=1e-3)

@@ -49,6 +49,7 @@ def in_region(z: np.ndarray, *, sigma: float, radius: float | None = None, half_
 
 # -- 1. quasi-LPV pendulum -----------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def pendulum():
     return run("pendulum_lmi_region")
@@ -87,14 +88,20 @@ def test_pendulum_every_part_of_the_region_shapes_the_design(pendulum):
     p = module.Pendulum()
     box = module.sinc_range(out["theta_max"])
     system = module.pendulum_system(p, box)
-    parts = {"halfplane": LMIRegion.halfplane(out["sigma"]),
-             "disk": LMIRegion.disk(center=0.0, radius=out["radius"]),
-             "sector": LMIRegion.sector(out["half_angle"])}
+    parts = {
+        "halfplane": LMIRegion.halfplane(out["sigma"]),
+        "disk": LMIRegion.disk(center=0.0, radius=out["radius"]),
+        "sector": LMIRegion.sector(out["half_angle"]),
+    }
     for dropped in parts:
         kept = [region for name, region in parts.items() if name != dropped]
         design = module.design_for(system, kept[0].intersect(kept[1]))
-        poles = np.array([np.linalg.eigvals(p.A(rho) + p.B @ module.scheduled_gain(design.gains[0], box, rho))
-                          for rho in np.linspace(box.lower[0], 1.0, 201)])
+        poles = np.array(
+            [
+                np.linalg.eigvals(p.A(rho) + p.B @ module.scheduled_gain(design.gains[0], box, rho))
+                for rho in np.linspace(box.lower[0], 1.0, 201)
+            ]
+        )
         assert not in_region(poles, sigma=out["sigma"], radius=out["radius"], half_angle=out["half_angle"]), dropped
 
 
@@ -122,6 +129,7 @@ def test_pendulum_nonlinear_run_obeys_the_lyapunov_decay_and_stays_in_range(pend
 
 
 # -- 2. two tanks, switching -------------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def tanks():
@@ -178,6 +186,7 @@ def test_tank_set_point_step_obeys_the_common_lyapunov_decay(tanks):
 
 # -- 3. quadratic stability margin against its closed form ---------------------------------------
 
+
 @pytest.fixture(scope="module")
 def margins():
     module, out = run("quadratic_stability_margin")
@@ -232,6 +241,7 @@ def test_margin_lmi_is_refused_beyond_the_closed_form(margins):
 
 
 # -- 4. spinning puck: sectors, symmetry, sampled data --------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def puck():
@@ -288,8 +298,9 @@ def test_puck_sampled_data_proof_against_the_exact_discretisation_at_random_head
     L_inv = np.linalg.inv(L)
     phis = np.random.default_rng(4).uniform(0.0, 2 * math.pi, 300)
     gains = out["reduced"].gains
-    BK = np.array([module.B_matrix(math.sin(phi), math.cos(phi)) @ gains[int(phi // (math.pi / 2)) % 4][0]
-                   for phi in phis])
+    BK = np.array(
+        [module.B_matrix(math.sin(phi), math.cos(phi)) @ gains[int(phi // (math.pi / 2)) % 4][0] for phi in phis]
+    )
     for rate, bound in ((1.05 * sampled.proven_min_rate_hz, 1.0), (out["rate_hz"], sampled.proven_contraction)):
         Ad, Lam = puck_zoh(module, 1.0 / rate)
         Phi = Ad + Lam @ BK

@@ -16,8 +16,14 @@ from omnilpv.export import MCAP_TOPICS, write_mcap
 from omnilpv.sim.simulate import CSV_COLUMNS
 
 PER_SAMPLE = [t for t in MCAP_TOPICS if t != "/metrics"]
-_JSON_TYPES = {"number": (float, int), "integer": (int,), "boolean": (bool,), "string": (str,), "array": (list,),
-               "object": (dict,)}
+_JSON_TYPES = {
+    "number": (float, int),
+    "integer": (int,),
+    "boolean": (bool,),
+    "string": (str,),
+    "array": (list,),
+    "object": (dict,),
+}
 
 
 @pytest.fixture(scope="module")
@@ -128,8 +134,12 @@ def test_values_equal_the_csv(log, short_run):
         np.testing.assert_allclose(np.angle(np.exp(1j * (angle - _column(table, cols[2])))), 0.0, atol=1e-11)
     errors = by_topic["/errors"]
     for field in ("x", "vx", "y", "vy", "theta", "omega"):
-        np.testing.assert_allclose([m["e_" + field] for m in errors],
-                                   _column(table, field + "r") - _column(table, field), rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(
+            [m["e_" + field] for m in errors],
+            _column(table, field + "r") - _column(table, field),
+            rtol=1e-9,
+            atol=1e-11,
+        )
     position_error = np.hypot(_column(table, "xd") - _column(table, "x"), _column(table, "yd") - _column(table, "y"))
     np.testing.assert_allclose([m["position_error"] for m in errors], position_error, rtol=1e-10, atol=1e-12)
     volts = by_topic["/voltages"]
@@ -162,15 +172,18 @@ def test_cli_simulate_log_format(paper_design, tmp_path, capsys):
     design_file = tmp_path / "gains.json"
     paper_design.save(design_file)
     out = tmp_path / "out"
-    assert main(["simulate", "--design", str(design_file), "--out", str(out), "--duration", "0.5",
-                 "--log-format", "mcap"]) == 0
+    assert (
+        main(["simulate", "--design", str(design_file), "--out", str(out), "--duration", "0.5", "--log-format", "mcap"])
+        == 0
+    )
     assert (out / "trajectory.mcap").is_file() and not (out / "trajectory.csv").exists()
     with open(out / "trajectory.mcap", "rb") as stream:
         summary = make_reader(stream).get_summary()
     assert summary.statistics.message_count == len(PER_SAMPLE) * 501 + 1
     capsys.readouterr()
-    assert main(["simulate", "--design", str(design_file), "--out", str(tmp_path / "bad"),
-                 "--log-format", "parquet"]) == 2
+    assert (
+        main(["simulate", "--design", str(design_file), "--out", str(tmp_path / "bad"), "--log-format", "parquet"]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--log-format" in err[0]
     assert not (tmp_path / "bad").exists()

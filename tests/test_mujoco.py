@@ -33,8 +33,10 @@ def composed_mass_and_vertical_inertia(model: mujoco.MjModel, data: mujoco.MjDat
     return float(model.body_subtreemass[1]), total_j
 
 
-@pytest.mark.parametrize("mech", [Mechanics(), Mechanics(roller_count=32, wheel_mass=0.08),
-                                  Mechanics(roller_shape="capsule", roller_mass=0.004)])
+@pytest.mark.parametrize(
+    "mech",
+    [Mechanics(), Mechanics(roller_count=32, wheel_mass=0.08), Mechanics(roller_shape="capsule", roller_mass=0.004)],
+)
 def test_total_mass_and_vertical_inertia_are_table_1(paper_params, mech):
     model = mujoco.MjModel.from_xml_string(robot_mjcf(paper_params, mech))
     data = mujoco.MjData(model)
@@ -166,12 +168,19 @@ def test_ellipsoid_rollers_osculate_the_rim(paper_params):
     assert g.centre_distance + g.radius == pytest.approx(paper_params.r)
 
 
-@pytest.mark.parametrize("bad, field", [
-    (dict(roller_count=12), "roller_count"), (dict(roller_count=17), "roller_count"),
-    (dict(wheel_mass=0.6), "robot.mechanics"), (dict(roller_radius=0.0005), "roller_count"),
-    (dict(roller_radius=0.012), "roller_radius"), (dict(timestep=0.002, contact_timeconst=0.003), "contact_timeconst"),
-    (dict(roller_shape="cylinder"), "roller_shape"), (dict(ground_friction=-1), "ground_friction"),
-])
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        (dict(roller_count=12), "roller_count"),
+        (dict(roller_count=17), "roller_count"),
+        (dict(wheel_mass=0.6), "robot.mechanics"),
+        (dict(roller_radius=0.0005), "roller_count"),
+        (dict(roller_radius=0.012), "roller_radius"),
+        (dict(timestep=0.002, contact_timeconst=0.003), "contact_timeconst"),
+        (dict(roller_shape="cylinder"), "roller_shape"),
+        (dict(ground_friction=-1), "ground_friction"),
+    ],
+)
 def test_mechanics_that_cannot_be_built_name_the_field(paper_params, bad, field):
     with pytest.raises(ConfigError, match=field):
         robot_mjcf(paper_params, Mechanics(**bad))
@@ -210,8 +219,15 @@ def test_paper_design_tracks_the_section_5_circle_on_mujoco(paper_design, paper_
 def test_noisy_measurements_still_converge_and_frames_are_recorded(paper_design, paper_params):
     plant = MujocoPlant(paper_params)
     frames: list[np.ndarray] = []
-    result = simulate_mujoco(paper_design, plant=plant, duration=3.0, frame_period=0.5, frames=frames,
-                             noise_std=np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02]), seed=1)
+    result = simulate_mujoco(
+        paper_design,
+        plant=plant,
+        duration=3.0,
+        frame_period=0.5,
+        frames=frames,
+        noise_std=np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02]),
+        seed=1,
+    )
     errors = np.hypot(result.desired[:, 0] - result.q[:, 0], result.desired[:, 1] - result.q[:, 2])
     assert errors[-1] < 0.25 * errors[0]
     assert len(frames) == 7 and frames[0].shape == (plant.model.nq,)
@@ -221,6 +237,7 @@ def test_noisy_measurements_still_converge_and_frames_are_recorded(paper_design,
 
 def test_render_gif_writes_frames_or_says_why(paper_params, tmp_path):
     from omnilpv.plants.render import render_gif
+
     plant = MujocoPlant(paper_params)
     plant.reset()
     frames = [plant.data.qpos.copy(), plant.data.qpos.copy()]
@@ -254,6 +271,7 @@ def test_a_run_whose_sample_count_overflows_is_refused_by_name(paper_design, pap
 
 # ---- wheel faults in the MuJoCo motors (issue 13.1) -------------------------------------------------------------
 
+
 def _actuator_forces(plant: MujocoPlant, u: np.ndarray) -> np.ndarray:
     """The four motors' actuator forces [N m at the motor] now, under the voltages ``u``."""
     plant.data.ctrl[:] = u
@@ -271,13 +289,14 @@ def rolling_plant(paper_params):
 
 def test_a_lost_motor_gives_no_torque_and_no_braking_at_any_voltage(paper_params, rolling_plant):
     from omnilpv.robot.faults import WheelFault
+
     plant, p = rolling_plant, paper_params
     speed = plant.data.qvel[plant.wheel_dofs]
     assert np.all(np.abs(speed) > 1.0)  # rad/s: the wheels turn
     healthy = _actuator_forces(plant, np.zeros(4))
     # 0 V applied is not a lost wheel: the shorted motor brakes, -Kt^2/R times its speed l w
     # (the MJCF's numbers carry 10 significant digits)
-    np.testing.assert_allclose(healthy, -p.Kt**2 / p.R * p.l * speed, rtol=1e-8)
+    np.testing.assert_allclose(healthy, -(p.Kt**2) / p.R * p.l * speed, rtol=1e-8)
     plant.set_faults([WheelFault(2, "lost")])
     for u in (np.zeros(4), np.full(4, 9.0), np.array([3.0, -12.0, 12.0, 1.0])):
         forces = _actuator_forces(plant, u)
@@ -294,6 +313,7 @@ def test_effectiveness_scales_the_current_and_reversal_flips_the_voltage(paper_p
     gamma = 0.5 halves the torque at the same voltage and speed; reversed leads flip the voltage's
     share and keep the braking."""
     from omnilpv.robot.faults import WheelFault
+
     plant, p = rolling_plant, paper_params
     u = np.array([5.0, -3.0, 7.0, 2.0])
     speed = plant.data.qvel[plant.wheel_dofs]
@@ -310,6 +330,7 @@ def test_effectiveness_scales_the_current_and_reversal_flips_the_voltage(paper_p
 
 def test_a_stuck_motor_holds_its_voltage_whatever_the_command(rolling_plant):
     from omnilpv.robot.faults import WheelFault
+
     plant = rolling_plant
     at_4v = _actuator_forces(plant, np.array([0.0, 0.0, 0.0, 4.0]))[3]
     plant.set_faults([WheelFault(3, "stuck", voltage=4.0)])
@@ -319,6 +340,7 @@ def test_a_stuck_motor_holds_its_voltage_whatever_the_command(rolling_plant):
 
 def test_a_ramping_fault_develops_linearly_and_holds_at_its_end(rolling_plant):
     from omnilpv.robot.faults import WheelFault
+
     plant = rolling_plant
     u = np.full(4, 6.0)
     healthy = _actuator_forces(plant, u)[0]
@@ -333,6 +355,7 @@ def test_simulate_passes_faults_to_the_mujoco_plant(paper_design, paper_params):
     lost wheel's motor gives no torque at any sample although the controller commands it; the same
     plant runs healthy again afterwards."""
     from omnilpv.robot.faults import WheelFault
+
     q0 = np.array([0.05, 0.0, -0.05, 0.0, 0.02, 0.0])
     plant = MujocoPlant(paper_params)
     forces: list[float] = []
@@ -341,11 +364,12 @@ def test_simulate_passes_faults_to_the_mujoco_plant(paper_design, paper_params):
     faults = [WheelFault(0, "lost", time=0.1)]
     through = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0, plant=plant, faults=faults)
     n_before = int(round(0.1 / plant.timestep))
-    assert np.all(np.array(forces[n_before + 1:]) == 0.0) and np.any(np.array(forces[:n_before]) != 0.0)
+    assert np.all(np.array(forces[n_before + 1 :]) == 0.0) and np.any(np.array(forces[:n_before]) != 0.0)
     assert np.max(np.abs(through.u[100:, 0])) > 0.1  # commanded, not delivered
     del plant.hold
-    direct = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0,
-                             faults=faults)
+    direct = simulate_mujoco(
+        paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0, faults=faults
+    )
     np.testing.assert_array_equal(through.q, direct.q)
     healthy_again = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0, plant=plant)
     fresh = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)

@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-import omnilpv
 from omnilpv.cli import main
 
 SHORT = """
@@ -25,16 +24,36 @@ def test_validate_writes_both_runs_the_identification_and_the_model_file(tmp_pat
     config = tmp_path / "short.toml"
     config.write_text(SHORT.format(count=16, wheel_mass=0.05))
     out = tmp_path / "out"
-    assert main(["validate", "--config", str(config), "--out", str(out), "--identify-duration", "10",
-                 "--no-checks", "--no-animation"]) == 0
+    assert (
+        main(
+            [
+                "validate",
+                "--config",
+                str(config),
+                "--out",
+                str(out),
+                "--identify-duration",
+                "10",
+                "--no-checks",
+                "--no-animation",
+            ]
+        )
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["tracking"]) == {"model", "mujoco", "mujoco_identified"}
     for run in metrics["tracking"].values():  # 2 m off the circle at t = 0, a quarter of that after 2 s
         assert run["final_position_error_m"] < 0.5
     assert metrics["identification"]["coefficients"]["b"] > 0 and metrics["identification"]["windows"] > 100
     assert "<mujoco" in (out / "robot.xml").read_text()
-    for name in ("fig3_paths.png", "fig4_errors.svg", "fig5_inputs.png", "trajectory_mujoco.csv",
-                 "excitation_log.csv", "robot_identified.toml"):
+    for name in (
+        "fig3_paths.png",
+        "fig4_errors.svg",
+        "fig5_inputs.png",
+        "trajectory_mujoco.csv",
+        "excitation_log.csv",
+        "robot_identified.toml",
+    ):
         assert (out / name).is_file(), name
 
 
@@ -78,15 +97,19 @@ def test_validation_study_meets_the_issue_targets(tmp_path):
 
 def test_experiment_files_run_on_the_mujoco_plant(tmp_path):
     from omnilpv.studies.experiment import Experiment
-    data = {"robot": {"mechanics": {"roller_count": 20}},
-            "simulation": {"plant": "mujoco", "duration": 0.5, "rate": 500.0}}
+
+    data = {
+        "robot": {"mechanics": {"roller_count": 20}},
+        "simulation": {"plant": "mujoco", "duration": 0.5, "rate": 500.0},
+    }
     exp = Experiment.from_dict(data)
     assert exp.plant == "mujoco" and exp.mechanics == {"roller_count": 20}
     result = exp.run(exp.make_design())
     assert result.engine == "mujoco" and result.q.shape == (251, 6)
     config = tmp_path / "mj.toml"
-    config.write_text('[robot]\n[robot.mechanics]\nroller_count = 20\n[simulation]\nplant = "mujoco"\n'
-                      'duration = 0.5\nrate = 500.0\n')
+    config.write_text(
+        '[robot]\n[robot.mechanics]\nroller_count = 20\n[simulation]\nplant = "mujoco"\nduration = 0.5\nrate = 500.0\n'
+    )
     assert main(["run", "--config", str(config), "--out", str(tmp_path / "out"), "--no-animation"]) == 0
     assert json.loads((tmp_path / "out" / "metrics.json").read_text())["duration_s"] == pytest.approx(0.5)
 
@@ -94,6 +117,7 @@ def test_experiment_files_run_on_the_mujoco_plant(tmp_path):
 def test_an_unknown_plant_is_refused_by_name():
     from omnilpv.errors import ConfigError
     from omnilpv.studies.experiment import Experiment
+
     with pytest.raises(ConfigError, match="plant must be one of 'model', 'mujoco'"):
         Experiment.from_dict({"simulation": {"plant": "gazebo"}})
     with pytest.raises(ConfigError, match="roller_count"):  # checked when the experiment is read
@@ -103,9 +127,17 @@ def test_an_unknown_plant_is_refused_by_name():
 def test_campaign_runs_on_the_mujoco_plant(tmp_path):
     from omnilpv.errors import ConfigError
     from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
-    data = {"runs": 2, "chunk_size": 2, "duration": 1.0, "plant": "mujoco", "mechanics": {"roller_count": 16},
-            "uncertainty": {"levels": [0.05]}, "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
-            "rates": {"values": [500.0]}}
+
+    data = {
+        "runs": 2,
+        "chunk_size": 2,
+        "duration": 1.0,
+        "plant": "mujoco",
+        "mechanics": {"roller_count": 16},
+        "uncertainty": {"levels": [0.05]},
+        "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
+        "rates": {"values": [500.0]},
+    }
     spec = CampaignSpec.from_dict(data)
     summary = run_campaign(spec, tmp_path / "camp", in_process=True)
     rows = load_results(tmp_path / "camp")
@@ -132,9 +164,18 @@ def test_a_mujoco_campaign_row_is_the_mujoco_run_with_its_drawn_fault(tmp_path):
     from omnilpv.plants import Mechanics, MujocoPlant, simulate_mujoco
     from omnilpv.robot.params import RobotParams
     from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, load_results, run_campaign
-    spec = CampaignSpec.from_dict({"runs": 1, "chunk_size": 1, "duration": 0.6, "plant": "mujoco",
-                                   "mechanics": {"roller_count": 16}, "rates": {"values": [500.0]},
-                                   "faults": {"probability": 1.0, "kinds": ["reversed"], "time": [0.2, 0.2]}})
+
+    spec = CampaignSpec.from_dict(
+        {
+            "runs": 1,
+            "chunk_size": 1,
+            "duration": 0.6,
+            "plant": "mujoco",
+            "mechanics": {"roller_count": 16},
+            "rates": {"values": [500.0]},
+            "faults": {"probability": 1.0, "kinds": ["reversed"], "time": [0.2, 0.2]},
+        }
+    )
     run_campaign(spec, tmp_path / "camp", in_process=True)
     row = load_results(tmp_path / "camp").to_pylist()[0]
     assert row["fault_kind"] == "reversed" and row["fault_wheel"] >= 0 and row["fault_time_s"] == 0.2
@@ -145,10 +186,16 @@ def test_a_mujoco_campaign_row_is_the_mujoco_run_with_its_drawn_fault(tmp_path):
     mech = Mechanics.from_mapping({"roller_count": 16})
     kw = dict(duration=0.6, rate=500.0, initial_state=np.array([draw[f"q0_{n}"] for n in STATE_NAMES]))
     d = design
-    faulty = simulate_mujoco(d, spec.make_trajectory(draw["trajectory"]), plant=MujocoPlant(params, mechanics=mech),
-                             faults=faults_of(draw, params.u_max, 0.6), **kw)
-    healthy = simulate_mujoco(d, spec.make_trajectory(draw["trajectory"]), plant=MujocoPlant(params, mechanics=mech),
-                              **kw)
+    faulty = simulate_mujoco(
+        d,
+        spec.make_trajectory(draw["trajectory"]),
+        plant=MujocoPlant(params, mechanics=mech),
+        faults=faults_of(draw, params.u_max, 0.6),
+        **kw,
+    )
+    healthy = simulate_mujoco(
+        d, spec.make_trajectory(draw["trajectory"]), plant=MujocoPlant(params, mechanics=mech), **kw
+    )
     assert row["final_position_error_m"] == pytest.approx(faulty.metrics["final_position_error_m"], rel=1e-12)
     # the reversed wheel acts: the run ends centimetres away from the healthy one (0.3 m here)
     assert abs(faulty.metrics["final_position_error_m"] - healthy.metrics["final_position_error_m"]) > 0.05
@@ -159,10 +206,19 @@ def test_a_mujoco_campaign_on_dask_gives_the_in_process_rows(tmp_path):
     import math
 
     from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
-    spec = CampaignSpec.from_dict({"runs": 2, "chunk_size": 1, "duration": 1.0, "plant": "mujoco",
-                                   "mechanics": {"roller_count": 16}, "uncertainty": {"levels": [0.05]},
-                                   "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
-                                   "rates": {"values": [500.0]}})
+
+    spec = CampaignSpec.from_dict(
+        {
+            "runs": 2,
+            "chunk_size": 1,
+            "duration": 1.0,
+            "plant": "mujoco",
+            "mechanics": {"roller_count": 16},
+            "uncertainty": {"levels": [0.05]},
+            "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]},
+            "rates": {"values": [500.0]},
+        }
+    )
     run_campaign(spec, tmp_path / "here", in_process=True)
     run_campaign(spec, tmp_path / "dask", workers=2)
     here, dask = (load_results(tmp_path / name).to_pylist() for name in ("here", "dask"))
@@ -170,4 +226,5 @@ def test_a_mujoco_campaign_on_dask_gives_the_in_process_rows(tmp_path):
 
     def same(a, b):
         return a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
-    assert all(same(x[k], y[k]) for x, y in zip(here, dask) for k in x)
+
+    assert all(same(x[k], y[k]) for x, y in zip(here, dask, strict=False) for k in x)

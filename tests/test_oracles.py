@@ -20,8 +20,8 @@ from scipy import stats
 
 import omnilpv
 from omnilpv import Circle, InfeasibleDesignError
-from omnilpv.lpv import DecayRateFamily, LMIRegion, synthesize
 from omnilpv.control.design import bryson_weights
+from omnilpv.lpv import DecayRateFamily, LMIRegion, synthesize
 from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.robot.reference import feedforward
 from omnilpv.robot.trajectory import JoinedTrajectory, RoundedRectangle, Trajectory
@@ -30,6 +30,7 @@ EPS = np.finfo(float).eps
 
 
 # --- the circle's feedforward in closed form ----------------------------------------------------------
+
 
 def circle_feedforward_by_hand(co, rho, w, delta, signs=(0.0, 1.0, 1.0)):
     """u^r on the paper's circle, robot on the path at phase theta, desired rates at phase theta + delta.
@@ -56,8 +57,14 @@ def circle_feedforward_by_hand(co, rho, w, delta, signs=(0.0, 1.0, 1.0)):
     beta_n = an - (co.A22 * vn + w * vf + co.K22 * s_n)
     beta_w = -(co.A33 * w + co.K33 * s_w)
     common = beta_w / (4 * co.b3)
-    return np.array([beta_n / (2 * co.b) + common, -beta_f / (2 * co.b) + common,
-                     -beta_n / (2 * co.b) + common, beta_f / (2 * co.b) + common])
+    return np.array(
+        [
+            beta_n / (2 * co.b) + common,
+            -beta_f / (2 * co.b) + common,
+            -beta_n / (2 * co.b) + common,
+            beta_f / (2 * co.b) + common,
+        ]
+    )
 
 
 def test_circle_feedforward_equals_the_hand_solution_on_the_path(co):
@@ -75,14 +82,16 @@ def test_compiled_loop_applies_the_hand_feedforward(paper_design, co):
     """The kernel's first sample: robot on the path at t = 0, desired rates at the hold's mid-point."""
     rate = 1000.0
     circle = Circle(radius=2.0, period=20.0)
-    r = omnilpv.simulate(paper_design, circle, duration=2.0 / rate, rate=rate,
-                         initial_state=circle.initial_reference_state())
+    r = omnilpv.simulate(
+        paper_design, circle, duration=2.0 / rate, rate=rate, initial_state=circle.initial_reference_state()
+    )
     w = 2 * np.pi / 20.0
     np.testing.assert_allclose(r.ur[0], circle_feedforward_by_hand(co, 2.0, w, 0.5 * w / rate), rtol=0, atol=1e-12)
     np.testing.assert_allclose(r.u[0], r.ur[0], rtol=0, atol=1e-12)  # no error, no feedback
 
 
 # --- noise, delay and faults of the batch kernel, read off its recorded voltages -------------------------
+
 
 class Standstill(Trajectory):
     """The path that stays at the origin."""
@@ -116,8 +125,17 @@ def measured_noise(paper_design, rows, *, n_runs, duration, rate, noise_std, see
     into saturation within seconds, and a clipped voltage no longer shows the measurement).
     """
     design = readout_design(paper_design, rows, scale=-1.0)
-    b = omnilpv.simulate_batch(design, Standstill(), n_runs=n_runs, duration=duration, rate=rate, record_rate=rate,
-                               noise_std=noise_std, seeds=seeds, initial_states=np.zeros((n_runs, 6)))
+    b = omnilpv.simulate_batch(
+        design,
+        Standstill(),
+        n_runs=n_runs,
+        duration=duration,
+        rate=rate,
+        record_rate=rate,
+        noise_std=noise_std,
+        seeds=seeds,
+        initial_states=np.zeros((n_runs, 6)),
+    )
     assert np.all(b.status == 0) and np.max(np.abs(b.u)) < 0.5 * design.params.u_max
     return -b.u - b.q[:, :, rows]
 
@@ -131,10 +149,21 @@ def test_measurement_noise_has_the_asked_statistics(paper_design):
     """
     std = np.array([0.002, 0.01, 0.003, 0.02, 0.005, 0.04])
     n_runs, rate, duration = 6, 500.0, 4.0
-    noise = np.concatenate([
-        measured_noise(paper_design, rows, n_runs=n_runs, duration=duration, rate=rate,
-                       noise_std=std, seeds=np.arange(100, 100 + n_runs))[..., keep]
-        for rows, keep in (([0, 1, 2, 3], [0, 1, 2, 3]), ([4, 5, 4, 5], [0, 1]))], axis=-1)  # (runs, samples, 6)
+    noise = np.concatenate(
+        [
+            measured_noise(
+                paper_design,
+                rows,
+                n_runs=n_runs,
+                duration=duration,
+                rate=rate,
+                noise_std=std,
+                seeds=np.arange(100, 100 + n_runs),
+            )[..., keep]
+            for rows, keep in (([0, 1, 2, 3], [0, 1, 2, 3]), ([4, 5, 4, 5], [0, 1]))
+        ],
+        axis=-1,
+    )  # (runs, samples, 6)
     flat = noise.reshape(-1, 6)
     M = flat.shape[0]
     np.testing.assert_array_less(np.abs(flat.mean(axis=0)), 5 * std / np.sqrt(M))
@@ -163,8 +192,15 @@ def test_a_delayed_input_is_the_command_of_delay_samples_earlier(paper_design):
     rows = [0, 1, 2, 3]
     d = readout_design(paper_design, rows, scale=2.0)
     start = np.array([[0.3, -0.2, 0.1, 0.4, 0.0, 0.0]] * 3)
-    b = omnilpv.simulate_batch(d, Standstill(), initial_states=start, duration=0.5, rate=200.0, record_rate=200.0,
-                               delay_samples=np.array([0, 1, 4]))
+    b = omnilpv.simulate_batch(
+        d,
+        Standstill(),
+        initial_states=start,
+        duration=0.5,
+        rate=200.0,
+        record_rate=200.0,
+        delay_samples=np.array([0, 1, 4]),
+    )
     for r, D in enumerate((0, 1, 4)):
         u, q = b.u[r], b.q[r]
         np.testing.assert_array_equal(u[:D], 0.0)
@@ -185,8 +221,17 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
     co = d.coefficients
     rate, g, wheel, onset = 200.0, 0.35, 2, 0.1
     start = np.array([[0.3, 0.5, -0.2, 0.4, 0.2, 0.3]])
-    b = omnilpv.simulate_batch(d, Standstill(), initial_states=start, duration=0.6, rate=rate, record_rate=rate,
-                               fault_wheel=np.array([wheel]), fault_time=np.array([onset]), fault_gain=np.array([g]))
+    b = omnilpv.simulate_batch(
+        d,
+        Standstill(),
+        initial_states=start,
+        duration=0.6,
+        rate=rate,
+        record_rate=rate,
+        fault_wheel=np.array([wheel]),
+        fault_time=np.array([onset]),
+        fault_gain=np.array([g]),
+    )
     q = start[0].copy()
     dt = 1.0 / rate
     for k in range(b.q.shape[1]):
@@ -199,6 +244,7 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
         def f(x):
             acc = velocity_accelerations(x, x[[1, 3, 5]], np.zeros(4), co) + input_matrix(x[4], co) @ (column * u)
             return np.array([x[1], acc[0], x[3], acc[1], x[5], acc[2]])
+
         k1 = f(q)
         k2 = f(q + 0.5 * dt * k1)
         k3 = f(q + 0.5 * dt * k2)
@@ -208,13 +254,17 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
 
 # --- the largest sigma within a gain bound, from both sides ------------------------------------------
 
+
 def test_the_bisected_sigma_is_feasible_and_a_little_more_is_not(paper_params):
     with pytest.raises(InfeasibleDesignError, match=r"largest sigma found within that bound is") as exc:
         omnilpv.design(paper_params, sigma=3.0, max_gain=100.0, objective="feasibility")
     reported = float(re.search(r"bound is ([0-9.e+-]+)", str(exc.value)).group(1))
     co = paper_params.coefficients()
-    family = DecayRateFamily(polytopic_system(co, theta_box(co), omnilpv.design(paper_params).partition),
-                             objective="feasibility", gain_bound=100.0)
+    family = DecayRateFamily(
+        polytopic_system(co, theta_box(co), omnilpv.design(paper_params).partition),
+        objective="feasibility",
+        gain_bound=100.0,
+    )
     tol = 3e-3  # the tolerance design() bisects to for sigma = 3: 1e-3 * max(sigma, 1)
     family.solve(reported * (1 - 1e-3))  # below (the message rounds to 4 digits)
     with pytest.raises(InfeasibleDesignError):
@@ -224,6 +274,7 @@ def test_the_bisected_sigma_is_feasible_and_a_little_more_is_not(paper_params):
 
 
 # --- the allow design saturates inside its set and converges ------------------------------------------
+
 
 def test_allow_runs_that_saturate_from_the_boundary_of_their_set_converge(allow_design, rng):
     """Starts on V(e) = 1 whose first command exceeds u_max: saturated from the start, yet V decays.
@@ -257,6 +308,7 @@ def test_allow_runs_that_saturate_from_the_boundary_of_their_set_converge(allow_
 
 
 # --- numerical derivatives at the knots -------------------------------------------------------------
+
 
 def central_difference_bound(h, third, jump=0.0, scale=1.0):
     """Error bound of (f(t+h) - f(t-h)) / 2h against f'(t).
@@ -334,6 +386,7 @@ def test_rounded_rectangle_is_c3_at_the_corner_knots():
 
 
 # --- the symmetry reduction on the robot -------------------------------------------------------------
+
 
 def test_one_quadrant_solved_gives_the_whole_problems_optimum(paper_params):
     co = paper_params.coefficients()

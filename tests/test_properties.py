@@ -26,45 +26,76 @@ from omnilpv.robot.errormodel import error_matrices, scheduling_parameters
 from omnilpv.robot.trajectory import CsvTrajectory
 from omnilpv.studies.experiment import Experiment
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=True, allow_infinity=True),
-                    st.text(string.ascii_letters, max_size=6))
-values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=7),
-                                                       st.dictionaries(st.text(string.ascii_lowercase, max_size=8),
-                                                                       inner, max_size=4)), max_leaves=12)
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-5, 5),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(string.ascii_letters, max_size=6),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=7), st.dictionaries(st.text(string.ascii_lowercase, max_size=8), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
 #: Numbers that break a field that was a valid number: signs, zero, non-finite, huge, tiny.
 bad_numbers = st.sampled_from([0.0, -1.0, -1e-9, float("nan"), float("inf"), -float("inf"), 1e300, 1e-300])
 
 
 # --- experiment configurations: every trajectory kind, valid, then damaged --------------------------------
 
+
 def _headings():
-    return st.one_of(st.just("tangent"), st.floats(-3.0, 3.0),
-                     st.builds(lambda a, p: {"kind": "sine", "amplitude": a, "period": p},
-                               st.floats(0.0, 0.5), st.floats(8.0, 30.0)))
+    return st.one_of(
+        st.just("tangent"),
+        st.floats(-3.0, 3.0),
+        st.builds(
+            lambda a, p: {"kind": "sine", "amplitude": a, "period": p}, st.floats(0.0, 0.5), st.floats(8.0, 30.0)
+        ),
+    )
 
 
 @st.composite
 def trajectory_tables(draw, csv_file):
     kind = draw(st.sampled_from(["circle", "lemniscate", "rectangle", "waypoints", "csv"]))
     if kind == "circle":
-        table = {"radius": draw(st.floats(0.5, 3.0)), "period": draw(st.floats(15.0, 60.0)),
-                 "clockwise": draw(st.booleans())}
+        table = {
+            "radius": draw(st.floats(0.5, 3.0)),
+            "period": draw(st.floats(15.0, 60.0)),
+            "clockwise": draw(st.booleans()),
+        }
         if draw(st.booleans()):
             table["heading"] = draw(_headings())
     elif kind == "lemniscate":
-        table = {"a": draw(st.floats(0.5, 2.5)), "b": draw(st.floats(0.5, 2.5)), "period": draw(st.floats(30.0, 80.0)),
-                 "center": [draw(st.floats(-2, 2)), draw(st.floats(-2, 2))], "heading": draw(_headings())}
+        table = {
+            "a": draw(st.floats(0.5, 2.5)),
+            "b": draw(st.floats(0.5, 2.5)),
+            "period": draw(st.floats(30.0, 80.0)),
+            "center": [draw(st.floats(-2, 2)), draw(st.floats(-2, 2))],
+            "heading": draw(_headings()),
+        }
     elif kind == "rectangle":
         width, height = draw(st.floats(2.0, 4.0)), draw(st.floats(1.5, 3.0))
-        table = {"width": width, "height": height, "corner_radius": draw(st.floats(0.3, 0.7)),
-                 "speed": draw(st.floats(0.1, 0.4)), "heading": draw(st.one_of(st.floats(-3.0, 3.0), st.just(0.0)))}
+        table = {
+            "width": width,
+            "height": height,
+            "corner_radius": draw(st.floats(0.3, 0.7)),
+            "speed": draw(st.floats(0.1, 0.4)),
+            "heading": draw(st.one_of(st.floats(-3.0, 3.0), st.just(0.0))),
+        }
     elif kind == "waypoints":
         n = draw(st.integers(3, 6))
         angles = np.sort(draw(st.lists(st.floats(0.0, 2 * math.pi), min_size=n, max_size=n, unique=True)))
         assume(np.min(np.diff(angles)) > 0.3)
-        table = {"waypoints": [[1.5 * math.cos(a), 1.5 * math.sin(a)] for a in angles],
-                 "speed": draw(st.floats(0.2, 0.4)), "closed": draw(st.booleans()),
-                 "boundary": draw(st.sampled_from(["clamped", "natural"])), "heading": draw(st.floats(-1.0, 1.0))}
+        table = {
+            "waypoints": [[1.5 * math.cos(a), 1.5 * math.sin(a)] for a in angles],
+            "speed": draw(st.floats(0.2, 0.4)),
+            "closed": draw(st.booleans()),
+            "boundary": draw(st.sampled_from(["clamped", "natural"])),
+            "heading": draw(st.floats(-1.0, 1.0)),
+        }
     else:
         table = {"path": str(csv_file), "smoothing": draw(st.sampled_from([0.0, 1e-3, 1.0]))}
     return {"kind": kind, **table}
@@ -73,9 +104,13 @@ def trajectory_tables(draw, csv_file):
 @st.composite
 def damaged_configs(draw, csv_file):
     traj = draw(trajectory_tables(csv_file))
-    doc = {"robot": "paper", "design": {"sigma": 0.1, "partition": "quadrants"}, "trajectory": traj,
-           "simulation": {"duration": 20.0, "rate": 1000.0, "initial_state": [0.0] * 6},
-           "checks": {"allow_saturating_feedforward": False, "allow_fast_rotation": False}}
+    doc = {
+        "robot": "paper",
+        "design": {"sigma": 0.1, "partition": "quadrants"},
+        "trajectory": traj,
+        "simulation": {"duration": 20.0, "rate": 1000.0, "initial_state": [0.0] * 6},
+        "checks": {"allow_saturating_feedforward": False, "allow_fast_rotation": False},
+    }
     damage = draw(st.integers(0, 2))
     for _ in range(damage):
         section = draw(st.sampled_from(["design", "trajectory", "simulation", "checks"]))
@@ -119,8 +154,22 @@ def test_valid_configs_of_every_kind_are_accepted_and_damaged_ones_give_a_clean_
 scalars_keys = {
     "robot": ["M", "J", "r", "Cv", "u_max", "mass"],
     "design": ["sigma", "partition", "objective", "omega_max", "sgima"],
-    "trajectory": ["kind", "radius", "period", "a", "b", "waypoints", "speed", "heading", "width", "height",
-                   "corner_radius", "closed", "center", "path"],
+    "trajectory": [
+        "kind",
+        "radius",
+        "period",
+        "a",
+        "b",
+        "waypoints",
+        "speed",
+        "heading",
+        "width",
+        "height",
+        "corner_radius",
+        "closed",
+        "center",
+        "path",
+    ],
     "simulation": ["duration", "rate", "initial_state", "substeps"],
     "checks": ["allow_fast_rotation", "allow_saturating_feedforward"],
 }
@@ -133,8 +182,9 @@ def random_configs(draw):
         if draw(st.booleans()):
             table = {k: draw(values) for k in draw(st.lists(st.sampled_from(keys), max_size=4, unique=True))}
             if section == "trajectory" and draw(st.booleans()):
-                table["kind"] = draw(st.sampled_from(["circle", "lemniscate", "rectangle", "waypoints", "csv",
-                                                      "spiral"]))
+                table["kind"] = draw(
+                    st.sampled_from(["circle", "lemniscate", "rectangle", "waypoints", "csv", "spiral"])
+                )
             doc[section] = table
     if draw(st.booleans()):
         doc[draw(st.sampled_from(["robot", "extra"]))] = draw(values)
@@ -260,12 +310,16 @@ def test_truncated_or_retyped_design_files_are_refused_cleanly(design_doc, tmp_p
 
 # --- CSV paths: valid files, then damaged ---------------------------------------------------------------
 
+
 @st.composite
 def csv_files(draw):
     n = draw(st.integers(5, 25))
     t = np.cumsum(draw(st.lists(st.floats(0.05, 1.0), min_size=n, max_size=n)))
-    columns = {"t": t, "x": np.array(draw(st.lists(st.floats(-5, 5), min_size=n, max_size=n))),
-               "y": np.array(draw(st.lists(st.floats(-5, 5), min_size=n, max_size=n)))}
+    columns = {
+        "t": t,
+        "x": np.array(draw(st.lists(st.floats(-5, 5), min_size=n, max_size=n))),
+        "y": np.array(draw(st.lists(st.floats(-5, 5), min_size=n, max_size=n))),
+    }
     if draw(st.booleans()):
         columns["theta"] = np.array(draw(st.lists(st.floats(-3, 3), min_size=n, max_size=n)))
     header = draw(st.permutations(list(columns)))
@@ -273,14 +327,15 @@ def csv_files(draw):
     damage = draw(st.sampled_from(["none", "none", "cell", "order", "header", "short"]))
     if damage == "cell":
         rows[draw(st.integers(0, n - 1))][draw(st.integers(0, len(header) - 1))] = draw(
-            st.sampled_from(["", "nan", "inf", "abc", "1e999", "--1"]))
+            st.sampled_from(["", "nan", "inf", "abc", "1e999", "--1"])
+        )
     elif damage == "order":
         i = draw(st.integers(1, n - 1))
         rows[i][header.index("t")] = rows[i - 1][header.index("t")]  # time no longer strictly increasing
     elif damage == "header":
         header = [h if h != "x" else "X" for h in header]
     elif damage == "short":
-        rows = rows[:draw(st.integers(0, 4))]
+        rows = rows[: draw(st.integers(0, 4))]
     text = ",".join(header) + "\n" + "\n".join(",".join(r) for r in rows) + "\n"
     return text, columns, damage
 
@@ -314,6 +369,7 @@ def test_valid_csv_files_interpolate_their_samples_and_damaged_ones_give_a_clean
 
 
 # --- campaign specs ------------------------------------------------------------------------------------
+
 
 def _campaign_specs():
     from test_campaign import SPEC

@@ -48,16 +48,17 @@ def test_every_name_a_readme_example_imports_exists(line, source):
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 importlib.import_module(alias.name)
-        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
-              and node.value.id == "omnilpv"):
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "omnilpv":
             import omnilpv
+
             assert hasattr(omnilpv, node.attr), f"README.md:{line}: omnilpv has no {node.attr}"
 
 
 def _run(source: str, folder: Path, timeout: float) -> subprocess.CompletedProcess:
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-c", source], cwd=folder, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-c", source], cwd=folder, env=env, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_the_lpv_toolbox_example_runs_and_prints_what_it_says(tmp_path):
@@ -74,8 +75,9 @@ def test_the_lpv_toolbox_example_runs_and_prints_what_it_says(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("line,source", BLOCKS, ids=[f"line{line}" for line, _ in BLOCKS])
 def test_every_readme_example_runs(line, source, tmp_path):
-    if "write_report(\"results/\")" in source:  # the report example reads a results folder: make one first
+    if 'write_report("results/")' in source:  # the report example reads a results folder: make one first
         from omnilpv.cli import main
+
         cwd = os.getcwd()
         os.chdir(tmp_path)
         try:

@@ -23,8 +23,10 @@ from omnilpv.report.browser import check_in_browser, find_chromium
 from omnilpv.report.html import inline_svg
 
 CHROMIUM = find_chromium()
-needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (CI installs Debian's "
-                                                               "chromium; locally: apt-get install chromium)")
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None,
+    reason="chromium is not installed (CI installs Debian's chromium; locally: apt-get install chromium)",
+)
 URL = re.compile(r"https?://", re.IGNORECASE)
 
 
@@ -50,6 +52,7 @@ def _sig6(a) -> np.ndarray:
 
 # --- folders written by the CLI ------------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def section5(tmp_path_factory) -> Path:
     """The paper's Section 5 run (20 s at 1 kHz: 20,001 samples), with --report."""
@@ -63,11 +66,13 @@ def campaign(tmp_path_factory, section5) -> Path:
     """A small campaign (in process) of the Section 5 design and a rerun of its worst run, then its report."""
     base = tmp_path_factory.mktemp("report-campaign")
     spec = base / "spec.toml"
-    spec.write_text("seed = 11\nruns = 10\nchunk_size = 5\nduration = 5.0\nsuccess_threshold_m = 0.0008\n"
-                    f"[design]\ndesign_file = {json.dumps(str(section5 / 'gains.json'))}\n"
-                    "[trajectory]\nkind = \"circle\"\n"
-                    "[uncertainty]\nlevels = [0.0, 0.1]\n[rates]\nvalues = [200.0, 1000.0]\n"
-                    "[noise]\nstd = [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]\nlevels = [0.0, 2.0]\n")
+    spec.write_text(
+        "seed = 11\nruns = 10\nchunk_size = 5\nduration = 5.0\nsuccess_threshold_m = 0.0008\n"
+        f"[design]\ndesign_file = {json.dumps(str(section5 / 'gains.json'))}\n"
+        '[trajectory]\nkind = "circle"\n'
+        "[uncertainty]\nlevels = [0.0, 0.1]\n[rates]\nvalues = [200.0, 1000.0]\n"
+        "[noise]\nstd = [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]\nlevels = [0.0, 2.0]\n"
+    )
     out = base / "camp"
     assert main(["campaign", "--spec", str(spec), "--out", str(out), "--in-process"]) == 0
     worst = _worst_run(out)
@@ -90,12 +95,13 @@ def _worst_run(out: Path) -> int:
 
 # --- decimation ----------------------------------------------------------------------------------------------------
 
+
 def test_minmax_decimation_keeps_every_peak_and_both_ends(rng):
     n = 20_001
     t = np.linspace(0, 20, n)
     y = np.sin(t) + 0.01 * rng.standard_normal(n)
     spikes = rng.choice(n, 5, replace=False)
-    y[spikes] = 5.0 + np.arange(5)            # isolated one-sample spikes: a stride would step over them
+    y[spikes] = 5.0 + np.arange(5)  # isolated one-sample spikes: a stride would step over them
     y[rng.choice(n, 3, replace=False)] = -7.0
     keep = minmax_indices(y, max_points=2000)
     assert len(keep) <= 2000 and np.all(np.diff(keep) > 0)
@@ -124,12 +130,13 @@ def test_minmax_decimation_of_a_path_and_of_short_signals():
 
 # --- the Section 5 run ---------------------------------------------------------------------------------------------
 
+
 def test_section5_report_is_one_offline_file_under_10_mb(section5):
     html = (section5 / "report.html").read_text(encoding="utf-8")
     size = len(html.encode())
     print(f"Section 5 report: {size / 1e6:.2f} MB")
     assert size < 10_000_000
-    assert not URL.search(html), URL.search(html) and html[URL.search(html).start() - 80:URL.search(html).end() + 80]
+    assert not URL.search(html), URL.search(html) and html[URL.search(html).start() - 80 : URL.search(html).end() + 80]
     # nothing refers to another file: outside the scripts, every src or href is a data: URI or an anchor
     markup = re.sub(r"<script\b.*?</script>", "", html, flags=re.DOTALL)
     assert all(src.startswith("data:") for src in re.findall(r'\bsrc="([^"]*)"', markup))
@@ -196,14 +203,18 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
 
 @needs_chromium
 def test_section5_report_renders_in_chromium(section5):
-    scrub_to_the_end = ("(() => { const s = document.querySelector('.anim input[type=range]'); s.value = s.max; "
-                        "s.dispatchEvent(new Event('input')); return document.querySelector('.anim output').textContent; "
-                        "})()")
+    scrub_to_the_end = (
+        "(() => { const s = document.querySelector('.anim input[type=range]'); s.value = s.max; "
+        "s.dispatchEvent(new Event('input')); return document.querySelector('.anim output').textContent; "
+        "})()"
+    )
     seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True, evaluate=[scrub_to_the_end])
-    print(f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
-          f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; "
-          f"main thread {seen.main_thread_s:.2f} CPU s, "
-          f"all processes {seen.cpu_s:.2f} CPU s")
+    print(
+        f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
+        f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; "
+        f"main thread {seen.main_thread_s:.2f} CPU s, "
+        f"all processes {seen.cpu_s:.2f} CPU s"
+    )
     assert seen.errors == ()
     assert seen.requests == ()
     assert seen.ready
@@ -212,8 +223,10 @@ def test_section5_report_renders_in_chromium(section5):
     # the slider scrubs the run: at its end the robot is the final tracking error of metrics.json off its reference
     metrics = json.loads((section5 / "metrics.json").read_text())
     final_mm = metrics["final_reference_tracking_error_m"] * 1e3
-    assert seen.evaluated == (f"t = 20.00 s, position error {final_mm:#.3g} mm, heading "
-                              f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad",)
+    assert seen.evaluated == (
+        f"t = 20.00 s, position error {final_mm:#.3g} mm, heading "
+        f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad",
+    )
     assert seen.pixel_std > 10  # not a blank page
     assert seen.background == "rgb(255, 255, 255)"
     assert seen.ready_ms < 60_000  # a sanity bound only; the measured numbers are printed above
@@ -223,6 +236,7 @@ def test_section5_report_renders_in_chromium(section5):
 
 
 # --- --report on simulate, and a folder without a design file ------------------------------------------------------
+
 
 def test_simulate_with_report_shows_the_design_it_used_while_unchanged(section5, tmp_path, capsys):
     design = tmp_path / "gains.json"
@@ -259,19 +273,21 @@ def test_report_errors_are_one_line_and_exit_2(tmp_path, capsys):
 
 # --- a campaign ----------------------------------------------------------------------------------------------------
 
+
 def test_campaign_report_worst_runs_and_success_by_factor(campaign):
     html = (campaign / "report.html").read_text(encoding="utf-8")
     rows = _parquet_rows(campaign)
     assert 0 < rows["success"].mean() < 1  # the threshold splits the runs: the bars have something to show
     order = np.argsort(-np.nan_to_num(rows["final_position_error_m"], nan=np.inf))
     commands = re.findall(r'<code class="cmd">(omnilpv campaign rerun [^<]+)</code>', html)
-    expected = [f"omnilpv campaign rerun {shlex.quote(str(campaign.resolve()))} --run {int(rows['run'][k])}"
-                for k in order[:10]]
+    expected = [
+        f"omnilpv campaign rerun {shlex.quote(str(campaign.resolve()))} --run {int(rows['run'][k])}" for k in order[:10]
+    ]
     assert commands == expected  # worst first, each with the command that reproduces it
     figs = {f["layout"]["title"]["text"]: f for f in _figures(html)}
     success = figs["Success rate against each factor"]
     by_rate = next(tr for tr in success["data"] if tr["xaxis"] == "x3")  # third factor: the controller rate
-    for level, rate, text in zip(by_rate["x"], by_rate["y"], by_rate["text"]):
+    for level, rate, text in zip(by_rate["x"], by_rate["y"], by_rate["text"], strict=False):
         mask = rows["rate_hz"] == float(level)
         assert rate == pytest.approx(rows["success"][mask].mean(), abs=1e-6)
         assert text == f"{int(rows['success'][mask].sum())}/{int(mask.sum())}"
@@ -298,14 +314,17 @@ def test_campaign_report_renders_in_the_dark_theme(campaign):
 
 # --- any folder: the kinds of file, not the command that wrote them -------------------------------------------------
 
+
 def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     """A folder as a later command (validation, fault study) might write it: JSON, CSV tables, series, figures."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    (tmp_path / "summary.json").write_text(json.dumps({"max_deviation_m": 0.0123, "passed": True,
-                                                       "cases": [{"name": "a", "error_m": 1e-4}]}))
+    (tmp_path / "summary.json").write_text(
+        json.dumps({"max_deviation_m": 0.0123, "passed": True, "cases": [{"name": "a", "error_m": 1e-4}]})
+    )
     (tmp_path / "table.csv").write_text("case,error_m,note\nnominal,0.001,ok\nfaulty,0.25,wheel 2\n")
     (tmp_path / "table.md").write_text("| case | error_m |\n|---|---|\n")
     t = np.linspace(0, 10, 5001)
@@ -344,21 +363,28 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
 
 
 def test_inline_svg_is_made_safe_or_refused():
-    svg = ('<?xml version="1.0"?>\n<!DOCTYPE svg PUBLIC "-//W3C//DTD SVG 1.1//EN" "http://www.w3.org/x.dtd">\n'
-           '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink"><metadata>'
-           '<a>http://creativecommons.org</a></metadata><defs><style type="text/css">*{stroke-linecap: butt}</style>'
-           '<path id="p1"/></defs><use xlink:href="#p1"/><g clip-path="url(#p1)"/></svg>')
+    svg = (
+        '<?xml version="1.0"?>\n<!DOCTYPE svg PUBLIC "-//W3C//DTD SVG 1.1//EN" "http://www.w3.org/x.dtd">\n'
+        '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink"><metadata>'
+        '<a>http://creativecommons.org</a></metadata><defs><style type="text/css">*{stroke-linecap: butt}</style>'
+        '<path id="p1"/></defs><use xlink:href="#p1"/><g clip-path="url(#p1)"/></svg>'
+    )
     out = inline_svg(svg, "f3")
     assert out.startswith("<svg") and not URL.search(out)
     assert 'id="f3-p1"' in out and 'href="#f3-p1"' in out and "url(#f3-p1)" in out
     assert 'style="stroke-linecap: butt"' in out and "<style" not in out
-    for bad in ('<svg><script>x</script></svg>', '<svg><rect onload="x()"/></svg>',
-                '<svg><image href="file:///etc/passwd"/></svg>', '<svg><use href="other.svg#a"/></svg>',
-                '<svg><style>@import "x.css";</style></svg>'):
+    for bad in (
+        "<svg><script>x</script></svg>",
+        '<svg><rect onload="x()"/></svg>',
+        '<svg><image href="file:///etc/passwd"/></svg>',
+        '<svg><use href="other.svg#a"/></svg>',
+        '<svg><style>@import "x.css";</style></svg>',
+    ):
         assert inline_svg(bad, "f") is None, bad
 
 
 # --- the saturation study (30 s of designs: `make test-slow`) -------------------------------------------------------
+
 
 @pytest.mark.slow
 def test_saturation_study_report(tmp_path):

@@ -70,7 +70,7 @@ def test_robust_design_places_every_plant_of_the_box_in_the_region(rng):
     cert = certify_robust(system, LMIRegion.halfplane(sigma), sol.X, sol.gains)
     assert cert.passed and cert.decay_rate >= sigma * (1 - 1e-6)
     K = sol.gains[0][0]
-    for c, b in zip(rng.uniform(0.2, 0.6, 500), rng.uniform(0.5, 1.5, 500)):
+    for c, b in zip(rng.uniform(0.2, 0.6, 500), rng.uniform(0.5, 1.5, 500), strict=False):
         A_cl = np.array([[0.0, 1.0], [-1.0 + b * K[0, 0], -c + b * K[0, 1]]])
         assert np.max(np.linalg.eigvals(A_cl).real) < -sigma
         M = A_cl @ sol.X
@@ -79,9 +79,13 @@ def test_robust_design_places_every_plant_of_the_box_in_the_region(rng):
 
 def test_a_nominal_design_can_fail_where_the_robust_one_holds():
     """A gain tuned for b = 1 with c = 0.4 at the edge of its region leaves it for b = 0.5 (smaller input gain)."""
-    nominal = UncertainSwitchingSystem((UncertainRegion(np.array([[[0.0, 1.0], [-1.0, -0.4]]]),
-                                                        np.array([[[0.0], [1.0]]]), np.zeros((1, 2, 2)),
-                                                        np.eye(2)[None]),))
+    nominal = UncertainSwitchingSystem(
+        (
+            UncertainRegion(
+                np.array([[[0.0, 1.0], [-1.0, -0.4]]]), np.array([[[0.0], [1.0]]]), np.zeros((1, 2, 2)), np.eye(2)[None]
+            ),
+        )
+    )
     sigma, _ = 2.0, None
     nominal_sol = synthesize_robust(nominal, LMIRegion.halfplane(sigma), objective="min_gain")
     K = nominal_sol.gains[0][0]
@@ -97,8 +101,9 @@ def test_a_nominal_design_can_fail_where_the_robust_one_holds():
 def test_robust_max_sigma_bisects_to_the_analytic_limit_of_a_scalar_plant():
     """x' = a x + b u, b in [0.5, 1], |K| <= g: the best sigma is -(a + 0.5 g)... at b = 0.5, so with a = 1, g = 4:
     sigma_max = 0.5 * 4 - 1 = 1 (the slowest plant with the largest allowed gain)."""
-    region = UncertainRegion(np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)),
-                             np.array([[[0.5]], [[1.0]]]))
+    region = UncertainRegion(
+        np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)), np.array([[[0.5]], [[1.0]]])
+    )
     best, sol = robust_max_sigma(UncertainSwitchingSystem((region,)), upper=5.0, tol=1e-4, gain_bound=4.0)
     assert best == pytest.approx(1.0, abs=2e-3)
     assert abs(sol.gains[0][0, 0, 0]) <= 4.0 + 1e-6
@@ -144,8 +149,9 @@ def test_parameter_dependent_lyapunov_certifies_what_the_common_one_cannot():
 def _two_region_pair():
     """The crossed spirals of :func:`_switching_pair` as two switching regions (no input)."""
     A0, A1, _ = _switching_pair()
-    regions = tuple(UncertainRegion(A[None], np.zeros((1, 2, 1)), np.zeros((1, 2, 2)), np.eye(2)[None])
-                    for A in (A0, A1))
+    regions = tuple(
+        UncertainRegion(A[None], np.zeros((1, 2, 1)), np.zeros((1, 2, 2)), np.eye(2)[None]) for A in (A0, A1)
+    )
     return A0, A1, UncertainSwitchingSystem(regions)
 
 
@@ -174,13 +180,14 @@ def test_switched_lyapunov_matrices_certify_a_dwell_time_switching_the_common_on
             r, since, jumps = other, 0.0, jumps + 1
         x, since = steps[r] @ x, since + dt
         t = (k + 1) * dt
-        assert x @ P[r] @ x <= cert.jump_bound ** jumps * np.exp(-2 * cert.decay_rate * t) * V0 * (1 + 1e-9)
+        assert x @ P[r] @ x <= cert.jump_bound**jumps * np.exp(-2 * cert.decay_rate * t) * V0 * (1 + 1e-9)
     assert jumps >= 20 and np.linalg.norm(x) < 0.5
     swapped = sol.X[::-1].copy()  # each region with the other's matrix: its LMI fails
     with pytest.raises(CertificateError):
         certify_robust(system, region, swapped, sol.gains, lyapunov="switched", mu=sol.mu)
-    assert not certify_robust(system, region, sol.X, sol.gains, lyapunov="switched", mu=1.0001,
-                              raise_on_failure=False).passed  # the matrices need a larger jump bound
+    assert not certify_robust(
+        system, region, sol.X, sol.gains, lyapunov="switched", mu=1.0001, raise_on_failure=False
+    ).passed  # the matrices need a larger jump bound
 
 
 def test_switched_matrices_on_relabelled_regions_are_one_common_matrix():
@@ -201,8 +208,9 @@ def test_dilated_condition_reaches_the_analytic_limit_and_its_x_is_a_common_lyap
     """x' = x + b u, b in [0.5, 1], |K| <= 4: sigma_max = 0.5 * 4 - 1 = 1 for the dilated form too; on the
     mass-spring its gain bound reaches at least the common sigma, and its X is a common quadratic Lyapunov
     matrix of the closed loop (the projection of the extended LMI), checked by the common certificate."""
-    scalar = UncertainSwitchingSystem((UncertainRegion(np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)),
-                                                       np.array([[[0.5]], [[1.0]]])),))
+    scalar = UncertainSwitchingSystem(
+        (UncertainRegion(np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)), np.array([[[0.5]], [[1.0]]])),)
+    )
     best, sol = robust_max_sigma(scalar, lyapunov="dilated", upper=5.0, tol=1e-4, gain_bound=4.0)
     assert best == pytest.approx(1.0, abs=2e-3) and abs(sol.gains[0][0, 0, 0]) <= 4.0 + 1e-6
     system = _mass_spring(b_range=(0.3, 1.5), c_range=(0.0, 1.0))
@@ -219,8 +227,10 @@ def test_robust_max_scale_bisects_to_the_analytic_box_on_a_problem_built_once():
     """x' = x + b u, b = 1 +- 0.8 s, |K| <= 4, sigma = 1: feasible while b_min g - a >= sigma, i.e.
     1 - 0.8 s >= 0.5, s <= 0.625."""
     from omnilpv.lpv.robust import robust_max_scale, scale_uncertainty
-    region = UncertainRegion(np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)),
-                             np.array([[[0.2]], [[1.8]]]))
+
+    region = UncertainRegion(
+        np.array([[[1.0]]]), np.array([[[1.0]]]), np.zeros((2, 1, 1)), np.array([[[0.2]], [[1.8]]])
+    )
     system = UncertainSwitchingSystem((region,))
     np.testing.assert_allclose(scale_uncertainty(system, 0.5).regions[0].T[:, 0, 0], [0.6, 1.4])
     s, sol = robust_max_scale(system, LMIRegion.halfplane(1.0), tol=1e-3, gain_bound=4.0)
@@ -232,17 +242,24 @@ def test_invariant_set_scale_family_matches_a_rebuild_at_its_answer():
     """The bisection on a problem built once (the bound s^2 Q folded into nu) agrees with rebuilding the
     invariant-set LMIs at the scale it returns, and a slightly larger box misses the level."""
     from omnilpv.lpv.robust import invariant_set_max_scale, scale_uncertainty
+
     system = _mass_spring(b_range=(0.2, 1.8), c_range=(0.0, 0.8))
     Q = np.diag([0.0, 0.5**2])
-    s, gamma = invariant_set_max_scale(system, alpha=1.0, headroom=np.array([3.0]), disturbance_bound=Q,
-                                       level_limit=0.5, tol=1e-3)
+    s, gamma = invariant_set_max_scale(
+        system, alpha=1.0, headroom=np.array([3.0]), disturbance_bound=Q, level_limit=0.5, tol=1e-3
+    )
     assert 0 < s < 1 and gamma < 0.5
-    _, rebuilt = synthesize_invariant_set(scale_uncertainty(system, s), alpha=1.0, headroom=np.array([3.0]),
-                                          disturbance_bound=s**2 * Q)
+    _, rebuilt = synthesize_invariant_set(
+        scale_uncertainty(system, s), alpha=1.0, headroom=np.array([3.0]), disturbance_bound=s**2 * Q
+    )
     assert rebuilt == pytest.approx(gamma, rel=1e-3)
     try:
-        _, above = synthesize_invariant_set(scale_uncertainty(system, s + 0.01), alpha=1.0, headroom=np.array([3.0]),
-                                            disturbance_bound=(s + 0.01) ** 2 * Q)
+        _, above = synthesize_invariant_set(
+            scale_uncertainty(system, s + 0.01),
+            alpha=1.0,
+            headroom=np.array([3.0]),
+            disturbance_bound=(s + 0.01) ** 2 * Q,
+        )
     except InfeasibleDesignError:
         above = np.inf
     assert above >= 0.5 * (1 - 1e-3)
@@ -252,6 +269,7 @@ def test_discrete_dilated_lmi_reaches_the_exact_robust_radius_of_a_scalar_plant(
     """x+ = 2 x + b u with b in {1, 2} and one gain k: max(|2 + k|, |2 + 2 k|) is smallest at k = -4/3,
     radius 2/3 (de Oliveira-Bernussou-Geromel is exact for a scalar plant with X per vertex)."""
     from omnilpv.lpv.discrete import certify_discrete, discrete_min_radius
+
     A, B = np.array([[[2.0]], [[2.0]]]), np.array([[[1.0]], [[2.0]]])
     radius, fb = discrete_min_radius(A, B, tol=1e-5)
     assert radius == pytest.approx(2.0 / 3.0, abs=1e-4) and fb.K[0, 0] == pytest.approx(-4.0 / 3.0, abs=1e-3)
@@ -266,6 +284,7 @@ def test_discrete_condition_gives_the_spectral_radius_not_the_norm():
     eigenvalues 0.5 and 0.3 of a non-normal matrix (||A|| = 1.15) has radius 0.5 about 0 and 0.3 about 0.2;
     and the ZOH of the double integrator is [[1, h], [0, 1]], [h^2/2, h]."""
     from omnilpv.lpv.discrete import discrete_min_radius, synthesize_discrete, zoh_vertices
+
     A = np.array([[0.5, 1.0], [0.0, 0.3]])
     assert np.linalg.norm(A, 2) > 1.1
     for center, exact in ((0.0, 0.5), (0.2, 0.3)):
@@ -303,8 +322,9 @@ def test_uncertain_region_refuses_bad_shapes():
     with pytest.raises(ConfigError, match="dA and T"):
         UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((3, 2, 2)))
     with pytest.raises(ConfigError, match="lyapunov_index"):
-        UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((2, 2, 2)),
-                        np.array([0, 2]))
+        UncertainRegion(
+            np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.array([0, 2])
+        )
 
 
 # -- the robot's uncertainty box -----------------------------------------------------------------------
@@ -329,10 +349,18 @@ def test_sampled_robots_lie_in_the_hull(paper_params):
     assert np.all(samples >= box.lower - 1e-12) and np.all(samples <= box.upper + 1e-12)
 
 
-@pytest.mark.parametrize("widths, match", [
-    ({"Mass": 0.1}, "unknown parameter"), ({"M": -0.1}, "'M'|M"), ({"M": 1.0}, "\\[0, 1\\)"),
-    ({"M": float("nan")}, "M"), ({"J": True}, "J"), ({"u_max": 0.1}, "unknown"), ("M", "table"),
-])
+@pytest.mark.parametrize(
+    "widths, match",
+    [
+        ({"Mass": 0.1}, "unknown parameter"),
+        ({"M": -0.1}, "'M'|M"),
+        ({"M": 1.0}, "\\[0, 1\\)"),
+        ({"M": float("nan")}, "M"),
+        ({"J": True}, "J"),
+        ({"u_max": 0.1}, "unknown"),
+        ("M", "table"),
+    ],
+)
 def test_bad_uncertainty_is_a_config_error_naming_the_field(paper_params, widths, match):
     with pytest.raises(ConfigError, match=match):
         ParameterUncertainty(paper_params, widths)
@@ -342,8 +370,9 @@ def test_error_model_of_a_mismatched_robot_matches_the_nonlinear_models(paper_pa
     """e' from the robot (true coefficients) and the reference model (nominal) equals
     A_true e + B_true du + w, with w = -G d from :func:`mismatch_directions`, at random states."""
     co_n = paper_params.coefficients()
-    box = ParameterUncertainty(paper_params, {"M": 0.2, "J": 0.2, "Bv": 0.3, "Bvn": 0.3, "Bw": 0.3, "Cv": 0.3,
-                                              "Cvn": 0.3, "Cw": 0.3})
+    box = ParameterUncertainty(
+        paper_params, {"M": 0.2, "J": 0.2, "Bv": 0.3, "Bvn": 0.3, "Bw": 0.3, "Cv": 0.3, "Cvn": 0.3, "Cw": 0.3}
+    )
     for vector in box.coefficient_samples(box.sample_factors(20, seed=5, max_corners=4)):
         co_p = coefficients_from_vector(vector, co_n.u_max)
         q = rng.normal(size=6)
@@ -375,6 +404,7 @@ def test_true_matrices_lie_in_the_uncertainty_polytope(paper_params, rng):
         q[:, 4], q[:, 5] = rng.uniform(0, 2 * np.pi, 8), rng.uniform(-5, 5, 8)
         A_true, B_true, th_n = true_error_matrices(q, co_n, co_p)
         from omnilpv.robot.errormodel import error_matrices
+
         A_nom, B_nom = error_matrices(th_n, co_n)
         D = A_true - A_nom
         m, p, qq = 0.5 * (D[:, 1, 1] + D[:, 3, 3]), 0.5 * (D[:, 1, 1] - D[:, 3, 3]), D[:, 1, 3]
@@ -429,8 +459,16 @@ def test_the_section_checker_refuses_a_promise_that_does_not_follow(robust, edit
         info["heading_spread_rad"] = 0.5 * info["promise"]["E"]["heading_rad"]  # E would leave it
     else:
         info["widths"] = {k: 3 * v for k, v in info["widths"].items()}
-    tampered = omnilpv.Design(robust.params, robust.sigma, robust.partition, robust.box, robust.X, robust.gains,
-                              robust.certificate, extra={"uncertainty": info})
+    tampered = omnilpv.Design(
+        robust.params,
+        robust.sigma,
+        robust.partition,
+        robust.box,
+        robust.X,
+        robust.gains,
+        robust.certificate,
+        extra={"uncertainty": info},
+    )
     with pytest.raises(CertificateError):
         certify_uncertainty(tampered)
 
@@ -450,8 +488,14 @@ def test_sampled_robots_from_the_boundary_of_E_keep_the_promise(robust, rng):
         plant = box.robot(f)
         z = rng.normal(size=6)
         e0 = 0.999 * L @ (z / np.linalg.norm(z))
-        run = omnilpv.simulate(robust, circle, duration=duration, rate=1000.0, plant=plant,
-                               initial_state=circle.initial_reference_state() - e0)
+        run = omnilpv.simulate(
+            robust,
+            circle,
+            duration=duration,
+            rate=1000.0,
+            plant=plant,
+            initial_state=circle.initial_reference_state() - e0,
+        )
         V = np.einsum("ti,ij,tj->t", run.errors, P, run.errors)
         bound = pr["attraction_level"] + (1.0 - pr["attraction_level"]) * np.exp(-pr["alpha"] * run.t)
         assert np.all(V <= bound * 1.02 + 1e-6)
@@ -478,16 +522,18 @@ def test_robust_design_refuses_bad_options(paper_params):
 def test_too_much_uncertainty_names_the_largest_box_with_a_promise(paper_params):
     """The refusal names a box (found on one problem built once); the design at that box keeps its promise."""
     import ast
+
     wide = {name: 0.3 for name in ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")}
     with pytest.raises(InfeasibleDesignError, match="largest box.*built once|largest box.*one problem") as info:
         omnilpv.design(paper_params, uncertainty=wide)
-    named = ast.literal_eval(str(info.value)[str(info.value).rindex("{"):])
+    named = ast.literal_eval(str(info.value)[str(info.value).rindex("{") :])
     assert set(named) == set(wide) and all(0 < v < 0.3 for v in named.values())
     assert omnilpv.design(paper_params, uncertainty=named).extra["uncertainty"]["certificate"]["passed"]
 
 
 def test_designfile_without_checker_is_refused(robust, tmp_path, monkeypatch):
     import importlib
+
     design_module = importlib.import_module("omnilpv.control.design")
     path = robust.save(tmp_path / "r.json")
     monkeypatch.delitem(design_module.SECTION_CERTIFIERS, "uncertainty")
@@ -502,6 +548,7 @@ def test_zoh_of_a_scalar_loop_and_its_exact_minimum_rate():
     """x' = a x + b u, u = k x_k: Phi = e^(a h) + (e^(a h) - 1) b k / a; with a = -1, b k = -10,
     |Phi| < 1 exactly for h < ln(11/9): the minimum rate is 1 / ln(11/9) = 4.983 Hz."""
     from omnilpv.lpv.sampled import certified_min_rate, proven_contraction, zoh_closed_loops
+
     A, BK, X = np.array([[[-1.0]]]), np.array([[[-10.0]]]), np.array([[1.0]])
     for h in (1e-3, 0.05, 0.3):
         phi = zoh_closed_loops(A, BK, h)[0, 0, 0]
@@ -516,11 +563,13 @@ def test_zoh_of_a_scalar_loop_and_its_exact_minimum_rate():
 def test_proven_contraction_bounds_every_discretisation_inside_the_polytope(rng):
     """The bound from the vertices holds for exact discretisations of interior plants (a 2-state polytope)."""
     from omnilpv.lpv.sampled import p_norms, proven_contraction, zoh_closed_loops
+
     system = _mass_spring()
     sol = synthesize_robust(system, LMIRegion.halfplane(0.5), objective="min_gain")
     closed = vertex_closed_loops(system.regions[0], sol.gains[0]).reshape(-1, 2, 2)
-    open_loop = np.broadcast_to(system.regions[0].A[:, None, None] + system.regions[0].dA[None, None],
-                                (1, 1, 4, 2, 2)).reshape(-1, 2, 2)
+    open_loop = np.broadcast_to(
+        system.regions[0].A[:, None, None] + system.regions[0].dA[None, None], (1, 1, 4, 2, 2)
+    ).reshape(-1, 2, 2)
     K = sol.gains[0][0]
     for h in (0.01, 0.05):
         bound = proven_contraction(open_loop, closed - open_loop, sol.X, h)
@@ -534,6 +583,7 @@ def test_proven_contraction_bounds_every_discretisation_inside_the_polytope(rng)
 
 def test_robust_design_proves_its_sampled_loop_and_raises_min_rate(robust):
     from omnilpv.control.robust import sampled_data
+
     sd = robust.extra["uncertainty"]["certificate"]["sampled_data"]
     assert sd["proven"] and sd["proven_contraction"] < 1.0 <= sd["rate_hz"] / sd["proven_min_rate_hz"] * 1.0
     assert sd["vertex_min_rate_hz"] <= sd["proven_min_rate_hz"]
@@ -549,11 +599,12 @@ def test_robust_design_proves_its_sampled_loop_and_raises_min_rate(robust):
 
 def test_experiment_file_takes_a_design_uncertainty_table(tmp_path):
     from omnilpv.studies.experiment import Experiment
+
     path = tmp_path / "robust.toml"
-    path.write_text('[design]\nsigma = 0.1\n[design.uncertainty]\nM = 0.1\nCw = 0.1\n')
+    path.write_text("[design]\nsigma = 0.1\n[design.uncertainty]\nM = 0.1\nCw = 0.1\n")
     exp = Experiment.from_toml(path)
     assert exp.uncertainty == {"M": 0.1, "Cw": 0.1}
-    path.write_text('[design.uncertainty]\nmass = 0.1\n')
+    path.write_text("[design.uncertainty]\nmass = 0.1\n")
     with pytest.raises(ConfigError, match=r"\[design.uncertainty\].*unknown parameter"):
         Experiment.from_toml(path)
     # saturation = "avoid"/"allow" with [design.uncertainty] designs now (issue 12.3: tests/test_robust_saturation.py)
@@ -562,6 +613,7 @@ def test_experiment_file_takes_a_design_uncertainty_table(tmp_path):
 @pytest.mark.parametrize("text", ["M", "M=x", "=0.1", "M=0.1,M=0.2"])
 def test_cli_uncertainty_option_refuses_malformed_pairs(text):
     from omnilpv.cli.common import parse_uncertainty
+
     with pytest.raises(ConfigError, match="--uncertainty"):
         parse_uncertainty(text)
     assert parse_uncertainty(" M=0.1, J=0.15") == {"M": 0.1, "J": 0.15}
@@ -570,11 +622,14 @@ def test_cli_uncertainty_option_refuses_malformed_pairs(text):
 @pytest.mark.slow
 def test_cli_designs_a_robust_controller(tmp_path):
     from omnilpv.cli.main import main
+
     out = tmp_path / "gains.json"
     assert main(["design", "--uncertainty", "M=0.1,Cw=0.1", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
-    assert doc["uncertainty"]["widths"] == {"M": 0.1, "Cw": 0.1} and "within T" in doc["uncertainty"]["promise"][
-        "statement"]
+    assert (
+        doc["uncertainty"]["widths"] == {"M": 0.1, "Cw": 0.1}
+        and "within T" in doc["uncertainty"]["promise"]["statement"]
+    )
     assert main(["design", "--uncertainty", "M=1.0", "--out", str(tmp_path / "bad.json")]) == 2
 
 
@@ -609,9 +664,12 @@ def test_robust_spec_hash_names_the_box(robust, paper_design):
 def test_campaign_refuses_a_rate_below_the_proven_one_before_any_run(robust):
     """A campaign of the robust design at a rate where its sampled-data proof fails is refused up front."""
     from omnilpv.studies.campaign import CampaignSpec
+
     low = 0.8 * robust.extra["uncertainty"]["certificate"]["sampled_data"]["proven_min_rate_hz"]
     assert low > robust.certificate.max_sampled_abs_eig  # the old rule of thumb would have let it through
-    spec = CampaignSpec.from_dict({"runs": 4, "chunk_size": 2, "design": {"uncertainty": dict(WIDTHS)},
-                                   "rates": {"values": [low, 1000.0]}}, source="test")
+    spec = CampaignSpec.from_dict(
+        {"runs": 4, "chunk_size": 2, "design": {"uncertainty": dict(WIDTHS)}, "rates": {"values": [low, 1000.0]}},
+        source="test",
+    )
     with pytest.raises(ConfigError, match="rates"):
         spec.check_runs(robust)

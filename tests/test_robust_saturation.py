@@ -30,8 +30,16 @@ SMALL_BOX = {"M": 0.1, "Cw": 0.1}
 
 
 #: The modules whose code makes the design: a change to any of them makes the cached file stale.
-_DESIGN_SOURCES = ("control/saturation.py", "control/robust_saturation.py", "control/robust.py", "lpv/robust.py",
-                   "lpv/robust_saturated.py", "lpv/synthesis.py", "lpv/lmi.py", "robot/errormodel.py")
+_DESIGN_SOURCES = (
+    "control/saturation.py",
+    "control/robust_saturation.py",
+    "control/robust.py",
+    "lpv/robust.py",
+    "lpv/robust_saturated.py",
+    "lpv/synthesis.py",
+    "lpv/lmi.py",
+    "robot/errormodel.py",
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +50,9 @@ def robust_avoid(request) -> omnilpv.Design:
     file is loaded through ``Design.load``, which certifies it again from its numbers."""
     tables = {"design": {"saturation": "avoid", "uncertainty": SMALL_BOX}}
     root = Path(omnilpv.__file__).parent
-    key = hashlib.sha256(json.dumps(tables, sort_keys=True).encode()
-                         + b"".join((root / name).read_bytes() for name in _DESIGN_SOURCES)).hexdigest()[:16]
+    key = hashlib.sha256(
+        json.dumps(tables, sort_keys=True).encode() + b"".join((root / name).read_bytes() for name in _DESIGN_SOURCES)
+    ).hexdigest()[:16]
     path = Path(request.config.cache.mkdir("robust_saturation")) / f"avoid-{key}.json"
     if path.is_file():
         try:
@@ -87,8 +96,15 @@ def test_corner_robots_from_the_boundary_of_E_keep_the_promise(robust_avoid, rng
     robots = [box.robot(f) for f in factors for _ in range(2)]
     e0 = _boundary_errors(robust_avoid.X, len(robots), rng)
     qr0 = omnilpv.Circle().initial_reference_state()
-    batch = omnilpv.simulate_batch(robust_avoid, omnilpv.Circle(), initial_states=qr0 - e0, params=robots,
-                                   duration=4.0, rate=1000.0, record_rate=100.0)
+    batch = omnilpv.simulate_batch(
+        robust_avoid,
+        omnilpv.Circle(),
+        initial_states=qr0 - e0,
+        params=robots,
+        duration=4.0,
+        rate=1000.0,
+        record_rate=100.0,
+    )
     assert np.all(batch.status == 0)
     e = batch.qr - batch.q
     V = np.einsum("rki,ij,rkj->rk", e, np.linalg.inv(robust_avoid.X), e)
@@ -107,21 +123,25 @@ def _with(design: omnilpv.Design, **robust_changes) -> omnilpv.Design:
     return dataclasses.replace(design, extra={"saturation": {**info, "uncertainty": robust}})
 
 
-@pytest.mark.parametrize("change,match", [
-    (lambda r: {"Q": (0.5 * np.asarray(r["Q"])).tolist()}, "mismatch"),
-    (lambda r: {"promise": {**r["promise"], "time_T_s": 0.5 * r["promise"]["time_T_s"]}}, "does not follow"),
-    (lambda r: {"promise": {**r["promise"], "level_F": 0.9 * r["promise"]["attraction_level"]}}, "does not follow"),
-    (lambda r: {"widths": {"M": 0.1, "Cw": 0.1, "J": 0.3}}, "refused|no robust promise"),
-    (lambda r: {"alpha": 3.0}, "refused|no robust promise"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        (lambda r: {"Q": (0.5 * np.asarray(r["Q"])).tolist()}, "mismatch"),
+        (lambda r: {"promise": {**r["promise"], "time_T_s": 0.5 * r["promise"]["time_T_s"]}}, "does not follow"),
+        (lambda r: {"promise": {**r["promise"], "level_F": 0.9 * r["promise"]["attraction_level"]}}, "does not follow"),
+        (lambda r: {"widths": {"M": 0.1, "Cw": 0.1, "J": 0.3}}, "refused|no robust promise"),
+        (lambda r: {"alpha": 3.0}, "refused|no robust promise"),
+    ],
+)
 def test_edited_robust_claims_are_refused(robust_avoid, change, match):
     edited = _with(robust_avoid, **change(robust_avoid.extra["saturation"]["uncertainty"]))
     with pytest.raises(CertificateError, match=match):
         certify_saturation(edited)
 
 
-@pytest.mark.parametrize("widths,match", [({"mass": 0.1}, "unknown parameter"), ({"M": 0.0}, "no width"),
-                                          ({"M": 1.2}, r"\[0, 1\)")])
+@pytest.mark.parametrize(
+    "widths,match", [({"mass": 0.1}, "unknown parameter"), ({"M": 0.0}, "no width"), ({"M": 1.2}, r"\[0, 1\)")]
+)
 def test_bad_uncertainty_is_refused_by_name(widths, match):
     with pytest.raises(ConfigError, match=match):
         saturation_design(uncertainty=widths)
@@ -148,10 +168,9 @@ def test_saturation_allowing_lmis_on_a_toy_plant_hold_in_simulation():
     sol = synthesize_robust_saturated(system, alpha=alpha, headroom=h, disturbance_bound=Q)
     K, G, S, X = sol.gains[0][0], sol.aux_gains[0][0], sol.S[0], sol.X
     reg = system.regions[0]
-    closed = np.array([reg.A[0] + dA + T @ reg.B[0] @ K for dA, T in zip(reg.dA, reg.T)])
+    closed = np.array([reg.A[0] + dA + T @ reg.B[0] @ K for dA, T in zip(reg.dA, reg.T, strict=False)])
     inputs = np.array([T @ reg.B[0] for T in reg.T])
-    blocks = sector_blocks(closed, inputs, X, np.repeat((G @ X)[None], 4, axis=0), np.repeat(S[None], 4, axis=0),
-                           alpha)
+    blocks = sector_blocks(closed, inputs, X, np.repeat((G @ X)[None], 4, axis=0), np.repeat(S[None], 4, axis=0), alpha)
     assert sector_attraction_level(blocks, Q, alpha) == pytest.approx(sol.gamma, rel=1e-4)
     assert sol.gamma < 1.0 and np.all(S > 0)
     limited = K - G  # the sector's region holds on E
@@ -179,11 +198,17 @@ def test_campaign_rows_say_which_runs_the_certificate_covers(robust_avoid):
     there is not covered), started near the path, 200 Hz and 1 kHz, no noise. Every covered run keeps
     the promise; coverage follows the box exactly."""
     qr0 = omnilpv.Circle().initial_reference_state()
-    spec = CampaignSpec.from_dict({
-        "seed": 5, "runs": 8, "chunk_size": 8, "duration": 4.0,
-        "uncertainty": {"levels": [0.1, 0.3], "parameters": ["M", "Cw"]},
-        "initial_state": {"mean": qr0.tolist(), "spread": [0.03, 0.0, 0.03, 0.0, 0.03, 0.0]},
-        "rates": {"values": [200.0, 1000.0]}})
+    spec = CampaignSpec.from_dict(
+        {
+            "seed": 5,
+            "runs": 8,
+            "chunk_size": 8,
+            "duration": 4.0,
+            "uncertainty": {"levels": [0.1, 0.3], "parameters": ["M", "Cw"]},
+            "initial_state": {"mean": qr0.tolist(), "spread": [0.03, 0.0, 0.03, 0.0, 0.03, 0.0]},
+            "rates": {"values": [200.0, 1000.0]},
+        }
+    )
     rows = run_chunk(spec, robust_avoid, 0)
     box = robust_avoid.extra["saturation"]["uncertainty"]["widths"]
     for r in rows:
@@ -202,31 +227,55 @@ def test_campaign_rows_say_which_runs_the_certificate_covers(robust_avoid):
 def test_summary_counts_and_lists_covered_runs_that_broke_the_promise():
     """Planted rows: a covered run that left F (counted, listed with its seed), an uncovered one that
     left (not counted as a breach), and covered ones that kept it."""
-    cols = {"run": np.arange(4), "seed": np.full(4, 11), "noise_seed": np.arange(4) + 100,
-            "noise_level": np.array([0.0, 1.0, 0.0, 0.0]), "cert_on_path": np.ones(4, bool),
-            "cert_covered": np.array([True, True, False, True]), "cert_left": np.array([False, True, True, False]),
-            "cert_in_box": np.array([True, True, False, True]), "cert_in_E": np.ones(4, bool),
-            "cert_rate_ok": np.ones(4, bool), "cert_max_V": np.array([0.5, 0.9, 3.0, 0.4]),
-            "cert_max_V_after_T": np.array([0.2, 0.6, 2.0, 0.1]), "fault_wheel": np.full(4, -1),
-            "delay_samples": np.zeros(4, int)}
+    cols = {
+        "run": np.arange(4),
+        "seed": np.full(4, 11),
+        "noise_seed": np.arange(4) + 100,
+        "noise_level": np.array([0.0, 1.0, 0.0, 0.0]),
+        "cert_on_path": np.ones(4, bool),
+        "cert_covered": np.array([True, True, False, True]),
+        "cert_left": np.array([False, True, True, False]),
+        "cert_in_box": np.array([True, True, False, True]),
+        "cert_in_E": np.ones(4, bool),
+        "cert_rate_ok": np.ones(4, bool),
+        "cert_max_V": np.array([0.5, 0.9, 3.0, 0.4]),
+        "cert_max_V_after_T": np.array([0.2, 0.6, 2.0, 0.1]),
+        "fault_wheel": np.full(4, -1),
+        "delay_samples": np.zeros(4, int),
+    }
     s = summarize_certificate(cols)
     assert s["runs_covered"] == 3 and s["covered_broken"] == 1 and s["covered_noise_free_broken"] == 0
-    assert s["broken_runs"] == [{"run": 1, "seed": 11, "noise_seed": 101, "noise_level": 1.0, "max_V": 0.9,
-                                 "max_V_after_T": 0.6}]
+    assert s["broken_runs"] == [
+        {"run": 1, "seed": 11, "noise_seed": 101, "noise_level": 1.0, "max_V": 0.9, "max_V_after_T": 0.6}
+    ]
     assert s["left_uncovered"] == 1 and s["uncovered"]["outside_box"] == 1
 
 
 def test_promise_violations_catch_a_late_exit_and_a_diverged_run(paper_design):
     """With X = I, V = |e|^2: a run inside F after T keeps the promise; one that leaves F after T, one
     that leaves E before T, and one that turns NaN break it."""
-    promise = CertifiedPromise(X=np.eye(2), lower=np.zeros(8), upper=np.ones(8), u_max=12.0, level_E=1.0,
-                               level_F=0.25, time_T_s=1.0, min_rate_hz=10.0, source="test",
-                               trajectory={"kind": "circle"}, duration_s=5.0)
+    promise = CertifiedPromise(
+        X=np.eye(2),
+        lower=np.zeros(8),
+        upper=np.ones(8),
+        u_max=12.0,
+        level_E=1.0,
+        level_F=0.25,
+        time_T_s=1.0,
+        min_rate_hz=10.0,
+        source="test",
+        trajectory={"kind": "circle"},
+        duration_s=5.0,
+    )
     t = np.array([0.0, 0.5, 1.0, 1.5])
-    radius = np.array([[0.9, 0.6, 0.4, 0.3],        # kept: |e|^2 = 0.16, 0.09 from T on
-                       [0.9, 0.6, 0.4, 0.6],        # back out of F after T
-                       [0.9, 1.1, 0.4, 0.3],        # out of E before T
-                       [0.9, 0.6, np.nan, 0.3]])    # diverged
+    radius = np.array(
+        [
+            [0.9, 0.6, 0.4, 0.3],  # kept: |e|^2 = 0.16, 0.09 from T on
+            [0.9, 0.6, 0.4, 0.6],  # back out of F after T
+            [0.9, 1.1, 0.4, 0.3],  # out of E before T
+            [0.9, 0.6, np.nan, 0.3],
+        ]
+    )  # diverged
     errors = np.stack([radius, np.zeros_like(radius)], axis=-1)
     found = promise_violations(promise, t, errors)
     assert found["left"].tolist() == [False, True, True, True]
@@ -247,8 +296,15 @@ def test_robust_allow_design_on_the_robot_keeps_its_promise_from_E(rng):
     box = ParameterUncertainty(d.params, robust["widths"])
     robots = [box.robot(f) for f in box._corner_factors() for _ in range(3)]
     qr0 = omnilpv.Circle().initial_reference_state()
-    batch = omnilpv.simulate_batch(d, omnilpv.Circle(), initial_states=qr0 - _boundary_errors(d.X, len(robots), rng),
-                                   params=robots, duration=4.0, rate=1000.0, record_rate=100.0)
+    batch = omnilpv.simulate_batch(
+        d,
+        omnilpv.Circle(),
+        initial_states=qr0 - _boundary_errors(d.X, len(robots), rng),
+        params=robots,
+        duration=4.0,
+        rate=1000.0,
+        record_rate=100.0,
+    )
     e = batch.qr - batch.q
     V = np.einsum("rki,ij,rkj->rk", e, np.linalg.inv(d.X), e)
     gamma = d.extra["saturation"]["certificate"]["attraction_level"]

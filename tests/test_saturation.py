@@ -27,8 +27,14 @@ def test_voltage_budget_is_what_the_feedforward_leaves(paper_params):
 
     co = paper_params.coefficients()
     circle = omnilpv.Circle()
-    worst = np.max([np.abs(circle_feedforward_by_hand(co, 2.0, 2 * np.pi / 20.0, 0.0, (s_f, s_n, 1.0)))
-                    for s_f in (-1.0, 1.0) for s_n in (-1.0, 1.0)], axis=0)
+    worst = np.max(
+        [
+            np.abs(circle_feedforward_by_hand(co, 2.0, 2 * np.pi / 20.0, 0.0, (s_f, s_n, 1.0)))
+            for s_f in (-1.0, 1.0)
+            for s_n in (-1.0, 1.0)
+        ],
+        axis=0,
+    )
     budget = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1e-9, omega_spread=1e-9)
     np.testing.assert_allclose(budget, co.u_max - worst, rtol=0, atol=1e-7)
     wider = voltage_budget(circle, paper_params, duration=20.0, heading_spread=1.0, omega_spread=1.0)
@@ -98,8 +104,14 @@ def test_too_fast_a_path_leaves_no_budget():
         saturation_design(trajectory=omnilpv.Circle(radius=3.0, period=3.2), duration=3.2)
 
 
-@pytest.mark.parametrize("kw,match", [({"mode": "sometimes"}, "mode"), ({"error_box": (0,) * 6}, "error_box"),
-                                      ({"heading_spread": 0}, "heading_spread")])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"mode": "sometimes"}, "mode"),
+        ({"error_box": (0,) * 6}, "error_box"),
+        ({"heading_spread": 0}, "heading_spread"),
+    ],
+)
 def test_bad_saturation_options(kw, match):
     with pytest.raises(ConfigError, match=match):
         saturation_design(**kw)
@@ -107,6 +119,7 @@ def test_bad_saturation_options(kw, match):
 
 def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
     from omnilpv.cli import main
+
     assert main(["design", "--saturation", "avoid", "--out", str(tmp_path / "gains.json")]) == 0
     doc = json.loads((tmp_path / "gains.json").read_text())
     assert doc["objective"] == "saturation_avoid" and doc["saturation"]["mode"] == "avoid"
@@ -116,6 +129,7 @@ def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
 
 def test_governor_starts_the_reference_inside_the_certified_set(avoid):
     from omnilpv.control.governor import certified_set, govern
+
     circle = omnilpv.Circle()
     far = np.array([-4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     cset = certified_set(avoid, circle, duration=20.0)
@@ -146,8 +160,16 @@ def test_study_writes_its_tables_and_figures(tmp_path, monkeypatch, avoid_design
 
     monkeypatch.setattr(study, "saturation_design", reuse)
     res = study.saturation_study(tmp_path, sigmas=(0.1,), n_boundary=12)
-    for name in ("designs.csv", "designs.md", "tradeoff.csv", "tradeoff.png", "tradeoff.svg", "ellipse.png",
-                 "governor.csv", "governor.md"):
+    for name in (
+        "designs.csv",
+        "designs.md",
+        "tradeoff.csv",
+        "tradeoff.png",
+        "tradeoff.svg",
+        "ellipse.png",
+        "governor.csv",
+        "governor.md",
+    ):
         assert (tmp_path / name).is_file(), name
     assert all(b["diverged"] == 0 for b in res["boundary"].values())
     assert res["boundary"]["avoid"]["runs_with_saturation"] == 0
@@ -165,8 +187,9 @@ def test_an_edited_headroom_with_a_recomputed_checksum_is_refused_on_load(avoid)
     info = dict(avoid.extra["saturation"])
     info.pop("certificate")
     doc = avoid.to_dict()
-    assert omnilpv.Design.from_dict(doc).extra["saturation"]["certificate"]["headroom_V"] == \
-        pytest.approx(info["headroom_V"], rel=1e-12)  # the recomputation gives back the design's own headroom
+    assert omnilpv.Design.from_dict(doc).extra["saturation"]["certificate"]["headroom_V"] == pytest.approx(
+        info["headroom_V"], rel=1e-12
+    )  # the recomputation gives back the design's own headroom
     info["headroom_V"] = [h * 1.5 for h in info["headroom_V"]]  # more budget than the circle leaves
     forged = dataclasses.replace(avoid, extra={"saturation": info}).to_dict()  # its checksum matches its numbers
     with pytest.raises(CertificateError, match="headroom"):
@@ -194,12 +217,17 @@ def test_the_spec_names_what_a_saturation_design_was_made_for(avoid, allow, pape
     specifications: their ``spec_sha256`` (what callers compare before reusing a design) must differ."""
     import copy
     import dataclasses
+
     assert avoid.spec["saturation"]["mode"] == "avoid" and allow.spec["saturation"]["mode"] == "allow"
     assert "saturation" not in paper_design.spec
     hashes = {avoid.spec_sha256, allow.spec_sha256, paper_design.spec_sha256}
-    for key, change in [("error_box", lambda v: [2 * x for x in v]), ("heading_spread_rad", lambda v: v / 2),
-                        ("omega_spread_rad_s", lambda v: v / 2), ("duration_s", lambda v: v + 1),
-                        ("trajectory", lambda v: {**v, "radius": 2 * v["radius"]})]:
+    for key, change in [
+        ("error_box", lambda v: [2 * x for x in v]),
+        ("heading_spread_rad", lambda v: v / 2),
+        ("omega_spread_rad_s", lambda v: v / 2),
+        ("duration_s", lambda v: v + 1),
+        ("trajectory", lambda v: {**v, "radius": 2 * v["radius"]}),
+    ]:
         extra = copy.deepcopy(avoid.extra)
         extra["saturation"][key] = change(extra["saturation"][key])
         hashes.add(dataclasses.replace(avoid, extra=extra).spec_sha256)

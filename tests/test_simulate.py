@@ -44,8 +44,15 @@ def test_compiled_and_numpy_agree_on_section_5(paper_design, paper_run):
             assert got is None, key
             continue
         expected, got = np.asarray(expected, dtype=float), np.asarray(got, dtype=float)  # peak_voltage_V: 4
-        tol = metric_tolerance(key, float(np.max(np.abs(expected))), dq=dq, du=du, duration=duration, rate=rate,
-                               u_max=paper_design.params.u_max)
+        tol = metric_tolerance(
+            key,
+            float(np.max(np.abs(expected))),
+            dq=dq,
+            du=du,
+            duration=duration,
+            rate=rate,
+            u_max=paper_design.params.u_max,
+        )
         assert got.shape == expected.shape and np.all(np.abs(got - expected) <= tol), (key, got, expected, tol)
 
 
@@ -53,8 +60,10 @@ def test_compiled_and_numpy_agree_state_by_state_without_zero_crossings(paper_de
     # Heading offset: front and normal velocities keep their signs; omega stays at 2 pi / T.
     traj = Circle(radius=2.0, period=20.0, heading_offset=0.6)
     start = traj.initial_reference_state() + np.array([0.01, 0.0, -0.01, 0.02, 0.005, 0.0])
-    runs = [omnilpv.simulate(paper_design, traj, duration=3.0, rate=1000.0, initial_state=start, engine=e)
-            for e in ("compiled", "numpy")]
+    runs = [
+        omnilpv.simulate(paper_design, traj, duration=3.0, rate=1000.0, initial_state=start, engine=e)
+        for e in ("compiled", "numpy")
+    ]
     q = runs[0].q
     s, c = np.sin(q[:, 4]), np.cos(q[:, 4])
     for v in (q[:, 1] * c + q[:, 3] * s, -q[:, 1] * s + q[:, 3] * c, q[:, 5]):
@@ -66,6 +75,7 @@ def test_compiled_and_numpy_agree_state_by_state_without_zero_crossings(paper_de
 
 def test_another_plant_runs_and_still_converges(paper_design, paper_params):
     import dataclasses
+
     heavier = dataclasses.replace(paper_params, M=paper_params.M * 1.1, Cv=paper_params.Cv * 0.9)
     r = omnilpv.simulate(paper_design, Circle(), plant=heavier)
     assert r.metrics["final_position_error_m"] < 0.05
@@ -74,18 +84,25 @@ def test_another_plant_runs_and_still_converges(paper_design, paper_params):
 def test_csv_has_the_documented_columns(paper_run, tmp_path):
     path = paper_run.to_csv(tmp_path / "trajectory.csv")
     header = path.read_text().splitlines()[0]
-    assert header == ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,"
-                      "u0,u1,u2,u3,ur0,ur1,ur2,ur3")
+    assert header == ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,u0,u1,u2,u3,ur0,ur1,ur2,ur3")
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert data.shape == (20001, 24)
     np.testing.assert_allclose(data[:, 16:20], paper_run.u, atol=1e-9)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"duration": 0}, "duration"), ({"duration": -1}, "duration"), ({"rate": float("inf")}, "rate"),
-    ({"rate": 0}, "rate"), ({"substeps": 0}, "substeps"), ({"engine": "gpu"}, "engine"),
-    ({"initial_state": [0, 0]}, "initial_state"), ({"initial_state": [np.nan] * 6}, "initial_state"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"duration": 0}, "duration"),
+        ({"duration": -1}, "duration"),
+        ({"rate": float("inf")}, "rate"),
+        ({"rate": 0}, "rate"),
+        ({"substeps": 0}, "substeps"),
+        ({"engine": "gpu"}, "engine"),
+        ({"initial_state": [0, 0]}, "initial_state"),
+        ({"initial_state": [np.nan] * 6}, "initial_state"),
+    ],
+)
 def test_bad_simulation_options(paper_design, kw, match):
     with pytest.raises(ConfigError, match=match):
         omnilpv.simulate(paper_design, Circle(), **kw)
@@ -100,6 +117,7 @@ def test_rate_below_the_designs_bound_is_refused(paper_design):
 
 def test_compiled_metrics_equal_the_numpy_metrics(paper_run):
     from omnilpv.sim.metrics import tracking_metrics
+
     r = paper_run
     reference = tracking_metrics(r.t, r.q, r.qr, r.desired, r.u, r.saturated)
     assert list(r.metrics) == list(reference)
@@ -110,30 +128,40 @@ def test_compiled_metrics_equal_the_numpy_metrics(paper_run):
 def test_compiled_metrics_say_none_where_numpy_does(paper_design):
     """Not settled within a short run, never saturated from the reference's own state."""
     from omnilpv.sim.metrics import tracking_metrics
+
     traj = Circle()
     short = omnilpv.simulate(paper_design, traj, duration=0.3)
     calm = omnilpv.simulate(paper_design, traj, duration=1.0, initial_state=traj.initial_reference_state())
     for r in (short, calm):
         reference = tracking_metrics(r.t, r.q, r.qr, r.desired, r.u, r.saturated)
         for key, value in reference.items():
-            assert (r.metrics[key] is None if value is None
-                    else r.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15)), key
+            assert (
+                r.metrics[key] is None
+                if value is None
+                else r.metrics[key] == pytest.approx(value, rel=1e-12, abs=1e-15)
+            ), key
     assert short.metrics["settling_time_s"] is None and calm.metrics["last_saturation_time_s"] is None
     assert calm.metrics["time_in_saturation_s"] == 0.0
 
 
 def test_numpy_scalars_are_numbers(paper_design):
-    r = omnilpv.simulate(paper_design, Circle(), rate=np.int64(1000), duration=np.float32(1.0),
-                         substeps=np.int64(1))
+    r = omnilpv.simulate(paper_design, Circle(), rate=np.int64(1000), duration=np.float32(1.0), substeps=np.int64(1))
     plain = omnilpv.simulate(paper_design, Circle(), rate=1000.0, duration=1.0)
     np.testing.assert_array_equal(r.q, plain.q)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"rate": 1e308}, r"duration \* rate"), ({"duration": float("nan")}, "duration"), ({"substeps": 2.5}, "substeps"),
-    ({"substeps": True}, "substeps"), ({"rate": "1000"}, "rate"), ({"trajectory": "nan_path"}, "not finite"),
-    ({"trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle, .*Lemniscate"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"rate": 1e308}, r"duration \* rate"),
+        ({"duration": float("nan")}, "duration"),
+        ({"substeps": 2.5}, "substeps"),
+        ({"substeps": True}, "substeps"),
+        ({"rate": "1000"}, "rate"),
+        ({"trajectory": "nan_path"}, "not finite"),
+        ({"trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle, .*Lemniscate"),
+    ],
+)
 def test_bad_inputs_are_config_errors_naming_the_argument(paper_design, nan_path, kw, match):
     kw = dict(kw)
     traj = kw.pop("trajectory", Circle())
@@ -152,4 +180,5 @@ def test_design_refuses_error_scales_that_are_not_four_numbers(scales):
 
 def test_numpy_integers_are_partitions():
     from omnilpv.control.design import make_partition
+
     assert make_partition(np.int64(8)).n_regions == make_partition(8).n_regions == 8

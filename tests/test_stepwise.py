@@ -34,12 +34,10 @@ def narrow_design():
 
 @pytest.fixture(scope="module")
 def other_plant(paper_params):
-    return dataclasses.replace(paper_params, M=paper_params.M * 1.15, Cv=paper_params.Cv * 0.7,
-                               J=paper_params.J * 0.9)
+    return dataclasses.replace(paper_params, M=paper_params.M * 1.15, Cv=paper_params.Cv * 0.7, J=paper_params.J * 0.9)
 
 
-def test_compiled_equals_numpy_sample_by_sample_through_switching_saturation_and_clipping(narrow_design,
-                                                                                          other_plant):
+def test_compiled_equals_numpy_sample_by_sample_through_switching_saturation_and_clipping(narrow_design, other_plant):
     qr0 = TRAJ.initial_reference_state() + np.array([0.02, 0.0, -0.01, 0.03, 0.01, 0.05])
     q0 = np.array([1.2, 0.1, -0.25, 0.3, 0.3, 0.4])
     kw = dict(duration=4.0, rate=250.0, initial_state=q0, initial_reference=qr0, plant=other_plant, substeps=2)
@@ -96,14 +94,30 @@ def rk4(f, x, h):
 
 def faulty_plant(co, column_gain):
     """The robot (1)-(6) with its input matrix ``B(theta) diag(column_gain)``: a wheel delivering a share."""
+
     def derivative(q, u):
         acc = velocity_accelerations(q, q[[1, 3, 5]], np.zeros(4), co) + input_matrix(q[4], co) @ (column_gain * u)
         return np.array([q[1], acc[0], q[3], acc[1], q[5], acc[2]])
+
     return derivative
 
 
-def numpy_batch_run(design, trajectory, *, q0, plant, duration, rate, substeps, noise_std, seed, delay,
-                    fault_wheel, fault_time, fault_gain):
+def numpy_batch_run(
+    design,
+    trajectory,
+    *,
+    q0,
+    plant,
+    duration,
+    rate,
+    substeps,
+    noise_std,
+    seed,
+    delay,
+    fault_wheel,
+    fault_time,
+    fault_gain,
+):
     """One run of the batch loop, from the definitions: returns (q, qr, u applied by the driver) per sample."""
     co, schedule = design.coefficients, design.schedule
     dt = 1.0 / rate
@@ -135,26 +149,63 @@ def numpy_batch_run(design, trajectory, *, q0, plant, duration, rate, substeps, 
     return Q, QR, U
 
 
-def test_batch_kernel_equals_an_independent_numpy_loop_with_noise_delay_and_faults(narrow_design, other_plant,
-                                                                                  paper_params):
+def test_batch_kernel_equals_an_independent_numpy_loop_with_noise_delay_and_faults(
+    narrow_design, other_plant, paper_params
+):
     runs = [  # (initial state, plant, noise std, seed, delay, fault wheel, fault time, fault gain)
-        (np.array([1.1, 0.0, 0.1, 1.0, 0.1, 1.2]), other_plant, np.array([2e-3, 1e-2, 2e-3, 1e-2, 5e-3, 2e-2]),
-         2**40 + 17, 2, 1, 0.3, 0.4),  # noise, a delay of two samples, wheel 1 at 40 % from 0.3 s
+        (
+            np.array([1.1, 0.0, 0.1, 1.0, 0.1, 1.2]),
+            other_plant,
+            np.array([2e-3, 1e-2, 2e-3, 1e-2, 5e-3, 2e-2]),
+            2**40 + 17,
+            2,
+            1,
+            0.3,
+            0.4,
+        ),  # noise, a delay of two samples, wheel 1 at 40 % from 0.3 s
         (np.array([0.8, 0.2, -0.2, 1.6, -0.2, 1.8]), paper_params, np.zeros(6), 5, 0, 3, 0.0, 0.0),  # stuck wheel
-        (np.array([1.0, 0.0, 0.0, 1.5, 0.0, 1.5]), other_plant, np.array([0.0, 0.0, 0.0, 0.0, 1e-2, 0.0]),
-         123456789, 1, -1, np.inf, 1.0),  # noise on the heading only, one sample of delay
+        (
+            np.array([1.0, 0.0, 0.0, 1.5, 0.0, 1.5]),
+            other_plant,
+            np.array([0.0, 0.0, 0.0, 0.0, 1e-2, 0.0]),
+            123456789,
+            1,
+            -1,
+            np.inf,
+            1.0,
+        ),  # noise on the heading only, one sample of delay
     ]
-    cols = list(zip(*runs))
+    cols = list(zip(*runs, strict=False))
     kw = dict(duration=1.0, rate=250.0, substeps=2)
-    batch = omnilpv.simulate_batch(narrow_design, TRAJ, initial_states=np.array(cols[0]), params=list(cols[1]),
-                                   noise_std=np.array(cols[2]), seeds=np.array(cols[3], dtype=np.uint64),
-                                   delay_samples=np.array(cols[4]), fault_wheel=np.array(cols[5]),
-                                   fault_time=np.array(cols[6]), fault_gain=np.array(cols[7]),
-                                   record_rate=250.0, **kw)
+    batch = omnilpv.simulate_batch(
+        narrow_design,
+        TRAJ,
+        initial_states=np.array(cols[0]),
+        params=list(cols[1]),
+        noise_std=np.array(cols[2]),
+        seeds=np.array(cols[3], dtype=np.uint64),
+        delay_samples=np.array(cols[4]),
+        fault_wheel=np.array(cols[5]),
+        fault_time=np.array(cols[6]),
+        fault_gain=np.array(cols[7]),
+        record_rate=250.0,
+        **kw,
+    )
     assert np.all(batch.status == 0)
     for r, (q0, plant, noise, seed, delay, wheel, f_time, f_gain) in enumerate(runs):
-        Q, QR, U = numpy_batch_run(narrow_design, TRAJ, q0=q0, plant=plant, noise_std=noise, seed=seed, delay=delay,
-                                   fault_wheel=wheel, fault_time=f_time, fault_gain=f_gain, **kw)
+        Q, QR, U = numpy_batch_run(
+            narrow_design,
+            TRAJ,
+            q0=q0,
+            plant=plant,
+            noise_std=noise,
+            seed=seed,
+            delay=delay,
+            fault_wheel=wheel,
+            fault_time=f_time,
+            fault_gain=f_gain,
+            **kw,
+        )
         np.testing.assert_allclose(batch.q[r], Q, atol=1e-9, rtol=0, err_msg=f"run {r}: q")
         np.testing.assert_allclose(batch.qr[r], QR, atol=1e-9, rtol=0, err_msg=f"run {r}: qr")
         np.testing.assert_allclose(batch.u[r], U, atol=1e-9, rtol=0, err_msg=f"run {r}: u")

@@ -8,7 +8,14 @@ import pytest
 import omnilpv
 from omnilpv import ConfigError
 from omnilpv.robot.trajectory import (
-    Circle, CsvTrajectory, Lemniscate, RoundedRectangle, SineHeading, TangentHeading, WaypointSpline, parse_heading,
+    Circle,
+    CsvTrajectory,
+    Lemniscate,
+    RoundedRectangle,
+    SineHeading,
+    TangentHeading,
+    WaypointSpline,
+    parse_heading,
 )
 
 
@@ -33,12 +40,14 @@ def all_kinds(tmp_path):
         "rectangle": RoundedRectangle(width=3.0, height=2.0, corner_radius=0.5, speed=0.4),
         "rectangle-tangent": RoundedRectangle(width=3.0, height=2.0, corner_radius=0.5, speed=0.3, heading="tangent"),
         "waypoints": WaypointSpline([[0, 0], [1, 0.5], [2, 2], [0.5, 3]], speed=0.4, heading=0.2),
-        "waypoints-closed-tangent": WaypointSpline([[0, 0], [2, 0], [2, 2], [0, 2]], speed=0.3, closed=True,
-                                                   heading="tangent"),
+        "waypoints-closed-tangent": WaypointSpline(
+            [[0, 0], [2, 0], [2, 2], [0, 2]], speed=0.3, closed=True, heading="tangent"
+        ),
         "csv-theta": CsvTrajectory(_csv(tmp_path, samples, "t,x,y,theta"), smoothing=1e-3),
-        "csv-tangent": CsvTrajectory(_csv(tmp_path, np.column_stack([samples[:, 0], samples[:, 0] * 0.3,
-                                                                     np.sin(samples[:, 0] * 0.3)]).tolist()),
-                                     heading="tangent"),
+        "csv-tangent": CsvTrajectory(
+            _csv(tmp_path, np.column_stack([samples[:, 0], samples[:, 0] * 0.3, np.sin(samples[:, 0] * 0.3)]).tolist()),
+            heading="tangent",
+        ),
     }
 
 
@@ -102,8 +111,9 @@ def test_rounded_rectangle_is_closed_and_holds_its_shape():
     assert np.abs(p[0]).max() == pytest.approx(1.5, abs=0.01)
     assert np.abs(p[1]).max() == pytest.approx(1.0, abs=0.01)
     assert np.hypot(dp[0], dp[1]).mean() == pytest.approx(0.5, rel=0.02)
-    np.testing.assert_allclose(traj.evaluate(np.array([0.0]))[0], traj.evaluate(np.array([traj.duration]))[0],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        traj.evaluate(np.array([0.0]))[0], traj.evaluate(np.array([traj.duration]))[0], atol=1e-9
+    )
 
 
 def test_open_spline_rests_at_its_ends():
@@ -112,27 +122,33 @@ def test_open_spline_rests_at_its_ends():
     assert p[:2, 0] == pytest.approx([1, 1]) and np.all(dp == 0) and np.all(ddp == 0)
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"waypoints": [[0, 0]]}, "at least 2"),
-    ({"waypoints": [[0, 0], [0, 0], [1, 1]]}, "coincide"),
-    ({"waypoints": [[0, 0], [1, 1]], "times": [0, 0]}, "strictly increasing"),
-    ({"waypoints": [[0, 0], [1, math.nan]]}, "finite"),
-    ({"waypoints": [[0, 0], [1, 1]], "boundary": "free"}, "boundary"),
-    ({"waypoints": [[0, 0], [1, 1]], "speed": 0}, "speed"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"waypoints": [[0, 0]]}, "at least 2"),
+        ({"waypoints": [[0, 0], [0, 0], [1, 1]]}, "coincide"),
+        ({"waypoints": [[0, 0], [1, 1]], "times": [0, 0]}, "strictly increasing"),
+        ({"waypoints": [[0, 0], [1, math.nan]]}, "finite"),
+        ({"waypoints": [[0, 0], [1, 1]], "boundary": "free"}, "boundary"),
+        ({"waypoints": [[0, 0], [1, 1]], "speed": 0}, "speed"),
+    ],
+)
 def test_bad_waypoints(kw, match):
     with pytest.raises(ConfigError, match=match):
         WaypointSpline(**kw)
 
 
-@pytest.mark.parametrize("content,match", [
-    ("t,x\n0,1\n", "missing column"),
-    ("t,x,y\n" + "".join(f"{k},{k},nan\n" for k in range(6)), "NaN"),
-    ("t,x,y\n" + "".join(f"{k % 3},{k},{k}\n" for k in range(6)), "strictly increasing"),
-    ("t,x,y\n0,a,1\n", "not a number"),
-    ("", "empty"),
-    ("t,x,y\n0,0,0\n1,1,1\n", "at least 5"),
-])
+@pytest.mark.parametrize(
+    "content,match",
+    [
+        ("t,x\n0,1\n", "missing column"),
+        ("t,x,y\n" + "".join(f"{k},{k},nan\n" for k in range(6)), "NaN"),
+        ("t,x,y\n" + "".join(f"{k % 3},{k},{k}\n" for k in range(6)), "strictly increasing"),
+        ("t,x,y\n0,a,1\n", "not a number"),
+        ("", "empty"),
+        ("t,x,y\n0,0,0\n1,1,1\n", "at least 5"),
+    ],
+)
 def test_bad_csv_files(tmp_path, content, match):
     path = tmp_path / "bad.csv"
     path.write_text(content)

@@ -9,10 +9,23 @@ from omnilpv import ConfigError
 from omnilpv.validate import count, is_number, number, state_vector
 
 
-@pytest.mark.parametrize("value,expected", [
-    (1, True), (1.5, True), (np.int64(3), True), (np.float32(0.5), True), (-0.0, True), (math.inf, True),
-    (True, False), (np.bool_(False), False), ("1", False), (None, False), ([1.0], False), (1j, False),
-])
+@pytest.mark.parametrize(
+    "value,expected",
+    [
+        (1, True),
+        (1.5, True),
+        (np.int64(3), True),
+        (np.float32(0.5), True),
+        (-0.0, True),
+        (math.inf, True),
+        (True, False),
+        (np.bool_(False), False),
+        ("1", False),
+        (None, False),
+        ([1.0], False),
+        (1j, False),
+    ],
+)
 def test_is_number(value, expected):
     assert is_number(value) is expected
 
@@ -53,8 +66,13 @@ def test_count_edges_and_exact_integers():
     assert count("n", 0) == 0 and count("n", 1000.0) == 1000 and isinstance(count("n", 1000.0), int)
     assert count("n", np.int64(7), minimum=7, maximum=7) == 7
     assert count("seed", 2**64 - 1) == 2**64 - 1  # every digit kept
-    for bad, match in ((-1, r"^n must be an integer >= 0, got -1$"), (2.5, ">= 0"), (True, ">= 0"),
-                       (math.inf, ">= 0"), ("3", ">= 0")):
+    for bad, match in (
+        (-1, r"^n must be an integer >= 0, got -1$"),
+        (2.5, ">= 0"),
+        (True, ">= 0"),
+        (math.inf, ">= 0"),
+        ("3", ">= 0"),
+    ):
         with pytest.raises(ConfigError, match=match):
             count("n", bad)
     with pytest.raises(ConfigError, match=r"^n must be an integer in \[1, 10\] runs, got 11$"):
@@ -70,9 +88,22 @@ def test_state_vector():
     assert state_vector("s", np.arange(6.0)).tolist() == list(range(6))
     assert state_vector("s", [0, 1, 2, 3, 4, 5]).dtype == float  # integers in, floats out
     assert state_vector("s", (1, 2, 3, 4, 5, 6)).shape == (6,)
-    for bad in ([0] * 5, [0] * 7, [0, 0, 0, 0, 0, math.nan], [0, 0, 0, 0, 0, "1"], [0, 0, 0, 0, 0, True],
-                [0, 0, 0, 0, 0, "x"], [0, 0, 0, 0, 0, None],  # not even convertible: still a ConfigError
-                "abcdef", None, 6, {0: 1}):
-        with pytest.raises(ConfigError, match=r"^initial_state must be 6 finite numbers \(x, vx, y, vy, theta, "
-                                              r"omega\), got "):
+    for bad in (
+        [0] * 5,
+        [0] * 7,
+        [0, 0, 0, 0, 0, math.nan],
+        [0, 0, 0, 0, 0, "1"],
+        [0, 0, 0, 0, 0, True],
+        [0, 0, 0, 0, 0, "x"],
+        [0, 0, 0, 0, 0, None],  # not even convertible: still a ConfigError
+        "abcdef",
+        None,
+        6,
+        {0: 1},
+    ):
+        with pytest.raises(
+            ConfigError,
+            match=r"^initial_state must be 6 finite numbers \(x, vx, y, vy, theta, "
+            r"omega\), got ",
+        ):
             state_vector("initial_state", bad)

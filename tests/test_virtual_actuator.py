@@ -5,8 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from omnilpv.control.virtual_actuator import (VirtualActuator, certify_virtual_actuator, design_virtual_actuator,
-                                              hiding_matrix)
+from omnilpv.control.virtual_actuator import (
+    VirtualActuator,
+    certify_virtual_actuator,
+    design_virtual_actuator,
+    hiding_matrix,
+)
 from omnilpv.errors import CertificateError, ConfigError
 from omnilpv.robot.errormodel import error_matrices, scheduling_parameters
 
@@ -97,31 +101,51 @@ import json  # noqa: E402
 
 import omnilpv  # noqa: E402
 from omnilpv.control import virtual_actuator as va_module  # noqa: E402
-from omnilpv.control.virtual_actuator import (add_virtual_actuators, parse_fault_spec, random_point_check,  # noqa: E402
-                                              stored_virtual_actuators, virtual_actuator_bank)
+from omnilpv.control.virtual_actuator import (  # noqa: E402
+    add_virtual_actuators,
+    parse_fault_spec,
+    random_point_check,
+    stored_virtual_actuators,
+    virtual_actuator_bank,
+)
 from omnilpv.errors import DesignFileError  # noqa: E402
 
 #: The fields the checksum of omnilpv.design/1 covers (each section without its certificate).
 CHECKSUMMED = ("virtual_actuators", "params", "sigma", "X", "theta_box", "regions")
 
 
-@pytest.mark.parametrize("spec, pairs", [
-    ("lost@0", [(0, "lost")]),
-    ("reversed@1,3", [(1, "reversed"), (3, "reversed")]),
-    ("lost@all,reversed@1,3", [(0, "lost"), (1, "lost"), (1, "reversed"), (2, "lost"), (3, "lost"), (3, "reversed")]),
-    ("partial", [(w, "partial") for w in range(4)]),
-    ("all@2", [(2, "lost"), (2, "reversed"), (2, "partial")]),
-    (" partial@2 , lost@0 ", [(0, "lost"), (2, "partial")]),
-])
+@pytest.mark.parametrize(
+    "spec, pairs",
+    [
+        ("lost@0", [(0, "lost")]),
+        ("reversed@1,3", [(1, "reversed"), (3, "reversed")]),
+        (
+            "lost@all,reversed@1,3",
+            [(0, "lost"), (1, "lost"), (1, "reversed"), (2, "lost"), (3, "lost"), (3, "reversed")],
+        ),
+        ("partial", [(w, "partial") for w in range(4)]),
+        ("all@2", [(2, "lost"), (2, "reversed"), (2, "partial")]),
+        (" partial@2 , lost@0 ", [(0, "lost"), (2, "partial")]),
+    ],
+)
 def test_fault_spec_names_wheels_and_classes(spec, pairs):
     assert list(parse_fault_spec(spec)) == pairs
     assert list(parse_fault_spec(va_module.format_fault_spec(pairs))) == pairs  # the canonical text reads back
 
 
-@pytest.mark.parametrize("spec, field", [
-    ("", "faults"), ("stuck@0", "kind 'stuck'"), ("lost@4", "wheel '4'"), ("lost@", "wheel ''"), ("lost,", "kind ''"),
-    ("lost@all,1", "kind '1'"), ("lost@-1", "wheel '-1'"), ("lost@\u00b2", "wheel"),
-])
+@pytest.mark.parametrize(
+    "spec, field",
+    [
+        ("", "faults"),
+        ("stuck@0", "kind 'stuck'"),
+        ("lost@4", "wheel '4'"),
+        ("lost@", "wheel ''"),
+        ("lost,", "kind ''"),
+        ("lost@all,1", "kind '1'"),
+        ("lost@-1", "wheel '-1'"),
+        ("lost@\u00b2", "wheel"),
+    ],
+)
 def test_bad_fault_spec_names_the_field_and_the_allowed_values(spec, field):
     with pytest.raises(ConfigError, match="lost, reversed, partial|'all' or an index 0..3") as err:
         parse_fault_spec(spec, what="--faults")
@@ -174,7 +198,9 @@ def test_bank_takes_the_stored_actuators_without_a_solver(va_design, lost_wheel_
     monkeypatch.setattr(va_module, "synthesize", no_solver)
     bank = virtual_actuator_bank(loaded, wheels=(0,), kinds=("lost",))
     # what the FTC loop's kernel receives is the same as with the actuator designed on demand
-    for got, want in zip(_bank_arrays(loaded, bank), _bank_arrays(va_design, {(0, "lost"): lost_wheel_va})):
+    for got, want in zip(
+        _bank_arrays(loaded, bank), _bank_arrays(va_design, {(0, "lost"): lost_wheel_va}), strict=False
+    ):
         np.testing.assert_array_equal(got, want)
     # the actuators the design already holds are kept, not solved again
     again = add_virtual_actuators(loaded, faults=[(0, "lost")])
@@ -195,36 +221,42 @@ def _negate_X(section):
     section["actuators"][0]["X"] = (-np.array(section["actuators"][0]["X"])).tolist()
 
 
-@pytest.mark.parametrize("edit, reason", [
-    # M ten times weaker: the combined loop leaves Re z < -sigma (the LMIs and the poles see it)
-    (lambda s: _scale_M(s, 0.01), "refused"),
-    # X no longer positive definite: no Lyapunov function
-    (_negate_X, "refused"),
-    # the wheel's entry removed while the section still lists it
-    (lambda s: s.update(actuators=[]), "no actuator for lost@0"),
-    # a fault listed with no actuator
-    (lambda s: s.update(faults="lost@0,1"), "no actuator for lost@1"),
-    # an actuator no fault lists
-    (lambda s: s.update(faults="reversed@0"), "not listed: lost@0"),
-    # the gamma range widened: M was certified for gamma = 0 only, the class is [0, 0]
-    (lambda s: s["actuators"][0].update(gamma=[0.0, 0.5]), "gamma"),
-    # the lost wheel given a command (the LMIs cannot see that row, the wheel must get none)
-    (_lost_row, "nonzero row"),
-    # the same wheel and class twice
-    (lambda s: s["actuators"].append(copy.deepcopy(s["actuators"][0])), "second actuator"),
-])
+@pytest.mark.parametrize(
+    "edit, reason",
+    [
+        # M ten times weaker: the combined loop leaves Re z < -sigma (the LMIs and the poles see it)
+        (lambda s: _scale_M(s, 0.01), "refused"),
+        # X no longer positive definite: no Lyapunov function
+        (_negate_X, "refused"),
+        # the wheel's entry removed while the section still lists it
+        (lambda s: s.update(actuators=[]), "no actuator for lost@0"),
+        # a fault listed with no actuator
+        (lambda s: s.update(faults="lost@0,1"), "no actuator for lost@1"),
+        # an actuator no fault lists
+        (lambda s: s.update(faults="reversed@0"), "not listed: lost@0"),
+        # the gamma range widened: M was certified for gamma = 0 only, the class is [0, 0]
+        (lambda s: s["actuators"][0].update(gamma=[0.0, 0.5]), "gamma"),
+        # the lost wheel given a command (the LMIs cannot see that row, the wheel must get none)
+        (_lost_row, "nonzero row"),
+        # the same wheel and class twice
+        (lambda s: s["actuators"].append(copy.deepcopy(s["actuators"][0])), "second actuator"),
+    ],
+)
 def test_edited_section_with_a_recomputed_checksum_is_refused(va_design, tmp_path, edit, reason):
     with pytest.raises(CertificateError, match=reason):
         _load_edited(va_design, edit, tmp_path)
 
 
-@pytest.mark.parametrize("edit", [
-    lambda s: s["actuators"][0].update(wheel=7),
-    lambda s: s["actuators"][0].update(kind="stuck"),
-    lambda s: s["actuators"][0].update(M=[[0.0]]),
-    lambda s: s.pop("actuators"),
-    lambda s: s.update(faults="lost@9"),
-])
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda s: s["actuators"][0].update(wheel=7),
+        lambda s: s["actuators"][0].update(kind="stuck"),
+        lambda s: s["actuators"][0].update(M=[[0.0]]),
+        lambda s: s.pop("actuators"),
+        lambda s: s.update(faults="lost@9"),
+    ],
+)
 def test_malformed_section_is_a_design_file_error(va_design, tmp_path, edit):
     with pytest.raises(DesignFileError, match="virtual_actuators"):
         _load_edited(va_design, edit, tmp_path)
@@ -242,8 +274,16 @@ def test_edited_checksum_alone_is_refused(va_design, tmp_path):
 def test_numbers_changed_in_memory_are_certified_again(va_design):
     edited = copy.deepcopy(va_design.extra["virtual_actuators"])
     _scale_M(edited, 0.01)
-    tampered = omnilpv.Design(va_design.params, va_design.sigma, va_design.partition, va_design.box, va_design.X,
-                              va_design.gains, va_design.certificate, extra={"virtual_actuators": edited})
+    tampered = omnilpv.Design(
+        va_design.params,
+        va_design.sigma,
+        va_design.partition,
+        va_design.box,
+        va_design.X,
+        va_design.gains,
+        va_design.certificate,
+        extra={"virtual_actuators": edited},
+    )
     with pytest.raises(CertificateError, match="refused"):
         stored_virtual_actuators(tampered)  # the stored certificate was for other numbers
 

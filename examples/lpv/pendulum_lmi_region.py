@@ -83,8 +83,7 @@ class Pendulum:
     def rhs(self, x: np.ndarray, u: float) -> np.ndarray:
         """The nonlinear model itself (``sin(theta)``, not the embedding)."""
         theta, omega = x
-        return np.array([omega, self.g / self.l * math.sin(theta) - self.c / self.inertia * omega
-                         + u / self.inertia])
+        return np.array([omega, self.g / self.l * math.sin(theta) - self.c / self.inertia * omega + u / self.inertia])
 
 
 def sinc_range(theta_max: float) -> Box:
@@ -94,15 +93,18 @@ def sinc_range(theta_max: float) -> Box:
 
 def pole_region(*, sigma: float, radius: float, half_angle: float) -> LMIRegion:
     """``Re z < -sigma``, ``|z| < radius`` and ``|arg(-z)| < half_angle``, as one LMI region."""
-    return (LMIRegion.halfplane(sigma)
-            .intersect(LMIRegion.disk(center=0.0, radius=radius))
-            .intersect(LMIRegion.sector(half_angle)))
+    return (
+        LMIRegion.halfplane(sigma)
+        .intersect(LMIRegion.disk(center=0.0, radius=radius))
+        .intersect(LMIRegion.sector(half_angle))
+    )
 
 
 def pendulum_system(plant: Pendulum, box: Box) -> SwitchingPolytopicSystem:
     """One region, the two vertices ``A(rho_min)``, ``A(1)``, the one ``B``."""
-    return SwitchingPolytopicSystem((PolytopicRegion(
-        np.array([plant.A(rho) for rho in box.vertices()[:, 0]]), plant.B[None]),))
+    return SwitchingPolytopicSystem(
+        (PolytopicRegion(np.array([plant.A(rho) for rho in box.vertices()[:, 0]]), plant.B[None]),)
+    )
 
 
 def design_for(system: SwitchingPolytopicSystem, region: LMIRegion) -> StateFeedback:
@@ -115,8 +117,15 @@ def scheduled_gain(gains: np.ndarray, box: Box, rho: float) -> np.ndarray:
     return np.einsum("i,imn->mn", box.coordinates(np.array([rho])), gains)
 
 
-def main(*, theta_max: float = 2.0 * math.pi / 3.0, sigma: float = 6.5, radius: float = 9.0,
-         half_angle: float = math.pi / 6.0, t_end: float = 3.0, verbose: bool = True) -> dict:
+def main(
+    *,
+    theta_max: float = 2.0 * math.pi / 3.0,
+    sigma: float = 6.5,
+    radius: float = 9.0,
+    half_angle: float = math.pi / 6.0,
+    t_end: float = 3.0,
+    verbose: bool = True,
+) -> dict:
     plant = Pendulum()
     box = sinc_range(theta_max)
     system = pendulum_system(plant, box)
@@ -125,8 +134,12 @@ def main(*, theta_max: float = 2.0 * math.pi / 3.0, sigma: float = 6.5, radius: 
     gains = design.gains[0]
 
     rhos = np.linspace(box.lower[0], box.upper[0], 201)
-    samples = FrozenSamples(region=np.zeros(rhos.size, dtype=np.int64), gamma=box.coordinates(rhos[:, None]),
-                            A=np.array([plant.A(r) for r in rhos]), B=np.broadcast_to(plant.B, (rhos.size, 2, 1)))
+    samples = FrozenSamples(
+        region=np.zeros(rhos.size, dtype=np.int64),
+        gamma=box.coordinates(rhos[:, None]),
+        A=np.array([plant.A(r) for r in rhos]),
+        B=np.broadcast_to(plant.B, (rhos.size, 2, 1)),
+    )
     cert = certify(system, region, design.X, design.gains, samples=samples)
     frozen_poles = np.array([np.linalg.eigvals(plant.A(r) + plant.B @ scheduled_gain(gains, box, r)) for r in rhos])
 
@@ -142,26 +155,45 @@ def main(*, theta_max: float = 2.0 * math.pi / 3.0, sigma: float = 6.5, radius: 
     t = np.linspace(0.0, t_end, 401)
     run = solve_ivp(closed_loop, (0.0, t_end), [theta0, 0.0], t_eval=t, rtol=1e-10, atol=1e-12)
     V = np.einsum("it,ij,jt->t", run.y, P, run.y)
-    torque = np.array([float((scheduled_gain(gains, box, math.sin(a) / a if a else 1.0) @ x)[0])
-                       for a, x in zip(run.y[0], run.y.T)])
+    torque = np.array(
+        [
+            float((scheduled_gain(gains, box, math.sin(a) / a if a else 1.0) @ x)[0])
+            for a, x in zip(run.y[0], run.y.T, strict=False)
+        ]
+    )
     out = {
-        "theta_max": theta_max, "sigma": sigma, "radius": radius, "half_angle": half_angle,
-        "gains": gains, "X": design.X, "rho_range": (float(box.lower[0]), float(box.upper[0])),
-        "rhos": rhos, "frozen_poles": frozen_poles, "certificate": cert,
-        "theta0": theta0, "t": run.t, "x": run.y, "V": V, "torque": torque,
+        "theta_max": theta_max,
+        "sigma": sigma,
+        "radius": radius,
+        "half_angle": half_angle,
+        "gains": gains,
+        "X": design.X,
+        "rho_range": (float(box.lower[0]), float(box.upper[0])),
+        "rhos": rhos,
+        "frozen_poles": frozen_poles,
+        "certificate": cert,
+        "theta0": theta0,
+        "t": run.t,
+        "x": run.y,
+        "V": V,
+        "torque": torque,
     }
     if verbose:
         print(f"rho = sin(theta)/theta in [{box.lower[0]:.4f}, 1] for |theta| <= {math.degrees(theta_max):.0f} deg")
         print(f"region: {region.description}")
-        for rho, K in zip(box.vertices()[:, 0], gains):
+        for rho, K in zip(box.vertices()[:, 0], gains, strict=False):
             poles = np.linalg.eigvals(plant.A(rho) + plant.B @ K)
             print(f"  vertex rho = {rho:.4f}: K = {np.round(K.ravel(), 3)}, poles {np.round(poles, 3)}")
-        print(f"certificate passed: {cert.passed} (max eig (45) = {cert.max_eig_region_lmi:.3g}, "
-              f"sampled pole margin {cert.max_sampled_pole_margin:.3g} on {cert.n_samples} frozen rho)")
-        print(f"nonlinear run from theta0 = {math.degrees(theta0):.1f} deg: |theta| <= "
-              f"{math.degrees(np.max(np.abs(run.y[0]))):.1f} deg, theta({t_end:g} s) = {run.y[0, -1]:.2e} rad, "
-              f"V(T)/V(0) = {V[-1] / V[0]:.2e} <= e^(-2 sigma T) = {math.exp(-2 * sigma * t_end):.2e}, "
-              f"peak torque {np.max(np.abs(torque)):.2f} N m")
+        print(
+            f"certificate passed: {cert.passed} (max eig (45) = {cert.max_eig_region_lmi:.3g}, "
+            f"sampled pole margin {cert.max_sampled_pole_margin:.3g} on {cert.n_samples} frozen rho)"
+        )
+        print(
+            f"nonlinear run from theta0 = {math.degrees(theta0):.1f} deg: |theta| <= "
+            f"{math.degrees(np.max(np.abs(run.y[0]))):.1f} deg, theta({t_end:g} s) = {run.y[0, -1]:.2e} rad, "
+            f"V(T)/V(0) = {V[-1] / V[0]:.2e} <= e^(-2 sigma T) = {math.exp(-2 * sigma * t_end):.2e}, "
+            f"peak torque {np.max(np.abs(torque)):.2f} N m"
+        )
     return out
 
 

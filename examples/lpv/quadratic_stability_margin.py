@@ -49,7 +49,7 @@ Run: ``.venv/bin/python examples/lpv/quadratic_stability_margin.py``
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -107,8 +107,13 @@ def grid_decay_rate(zeta: float, k: float, *, tol: float = 1e-6) -> float:
 
 def uncertain_oscillator(zeta: float, k: float) -> UncertainSwitchingSystem:
     """``A0`` with the uncertainty vertices ``-+ k E`` (``T = I``: no input to perturb)."""
-    return UncertainSwitchingSystem((UncertainRegion(oscillator(zeta)[None], NO_INPUT, np.array([-k * E, k * E]),
-                                                     np.array([np.eye(2), np.eye(2)])),))
+    return UncertainSwitchingSystem(
+        (
+            UncertainRegion(
+                oscillator(zeta)[None], NO_INPUT, np.array([-k * E, k * E]), np.array([np.eye(2), np.eye(2)])
+            ),
+        )
+    )
 
 
 def quadratically_stable(zeta: float, k: float) -> bool:
@@ -135,8 +140,9 @@ def parameter_dependent_stable(zeta: float, k: float) -> bool:
         design = synthesize_robust(system, region, lyapunov="parameter")
     except (InfeasibleDesignError, SolverError):
         return False
-    return certify_robust(system, region, design.X, design.gains, G=design.G, eps=design.eps,
-                          raise_on_failure=False).passed
+    return certify_robust(
+        system, region, design.X, design.gains, G=design.G, eps=design.eps, raise_on_failure=False
+    ).passed
 
 
 def bisect(feasible: Callable[[float], bool], *, upper: float = 1.0, tol: float = 1e-4) -> float:
@@ -160,34 +166,40 @@ def main(*, zetas: tuple[float, ...] = (0.1, 0.25, 0.5, 0.8), verbose: bool = Tr
         half = uncertain_oscillator(zeta, 0.5 * k_star)
         sigma_lmi, found = robust_max_sigma(half, upper=1.0, tol=1e-5)
         sigma_cert = certify_robust(half, LMIRegion.halfplane(sigma_lmi), found.X, found.gains, raise_on_failure=False)
-        rows.append({
-            "zeta": zeta,
-            "closed_form": k_star,
-            "frequency_grid": 1.0 / grid_hinf_norm(zeta),
-            "max_scale_lmi": scale,
-            "max_scale_certified": scale_cert.passed,
-            "quadratic_lmi": bisect(lambda k: quadratically_stable(zeta, k)),
-            "parameter_lmi": bisect(lambda k: parameter_dependent_stable(zeta, k)),
-            "decay_closed_form": closed_form_decay_rate(zeta, 0.5 * k_star),
-            "decay_grid": grid_decay_rate(zeta, 0.5 * k_star),
-            "decay_lmi": sigma_lmi,
-            "decay_certified": sigma_cert.decay_rate,
-        })
+        rows.append(
+            {
+                "zeta": zeta,
+                "closed_form": k_star,
+                "frequency_grid": 1.0 / grid_hinf_norm(zeta),
+                "max_scale_lmi": scale,
+                "max_scale_certified": scale_cert.passed,
+                "quadratic_lmi": bisect(lambda k: quadratically_stable(zeta, k)),
+                "parameter_lmi": bisect(lambda k: parameter_dependent_stable(zeta, k)),
+                "decay_closed_form": closed_form_decay_rate(zeta, 0.5 * k_star),
+                "decay_grid": grid_decay_rate(zeta, 0.5 * k_star),
+                "decay_lmi": sigma_lmi,
+                "decay_certified": sigma_cert.decay_rate,
+            }
+        )
     if verbose:
         print("stiffness 1 + theta(t), |theta| <= k: largest k proven (frozen theta: 1)")
         print(" zeta  closed form  1/||G||_inf grid  robust_max_scale  synthesize+certify  X(theta), constant theta")
         for r in rows:
             # robust_max_scale keeps only points that certify_robust accepts; a "*" would mean it did not
             flag = " " if r["max_scale_certified"] else "*"
-            print(f" {r['zeta']:4.2f}  {r['closed_form']:11.5f}  {r['frequency_grid']:16.5f}  "
-                  f"{r['max_scale_lmi']:15.5f}{flag}  {r['quadratic_lmi']:18.5f}  {r['parameter_lmi']:10.5f}")
+            print(
+                f" {r['zeta']:4.2f}  {r['closed_form']:11.5f}  {r['frequency_grid']:16.5f}  "
+                f"{r['max_scale_lmi']:15.5f}{flag}  {r['quadratic_lmi']:18.5f}  {r['parameter_lmi']:10.5f}"
+            )
         if not all(r["max_scale_certified"] for r in rows):
             print(" (* the solver said feasible, certify_robust refuses its X: not a proof)")
         print("largest quadratic decay rate at k = k*/2")
         print(" zeta  zeta - k/(2 sqrt(1-zeta^2))   grid     robust_max_sigma  certified by its X")
         for r in rows:
-            print(f" {r['zeta']:4.2f}  {r['decay_closed_form']:27.5f}  {r['decay_grid']:.5f}  "
-                  f"{r['decay_lmi']:16.5f}  {r['decay_certified']:.5f}")
+            print(
+                f" {r['zeta']:4.2f}  {r['decay_closed_form']:27.5f}  {r['decay_grid']:.5f}  "
+                f"{r['decay_lmi']:16.5f}  {r['decay_certified']:.5f}"
+            )
     return {"rows": rows}
 
 

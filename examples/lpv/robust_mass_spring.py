@@ -44,8 +44,10 @@ def main() -> dict[str, float]:
     cert = certify_robust(system, LMIRegion.halfplane(sigma), sol.X, sol.gains)
     K = sol.gains[0][0]
     rng = np.random.default_rng(0)
-    worst = max(np.max(np.linalg.eigvals(np.array([[0.0, 1.0], [-1.0 + b * K[0, 0], -c + b * K[0, 1]]])).real)
-                for c, b in zip(rng.uniform(0.2, 0.6, 500), rng.uniform(0.5, 1.5, 500)))
+    worst = max(
+        np.max(np.linalg.eigvals(np.array([[0.0, 1.0], [-1.0 + b * K[0, 0], -c + b * K[0, 1]]])).real)
+        for c, b in zip(rng.uniform(0.2, 0.6, 500), rng.uniform(0.5, 1.5, 500), strict=False)
+    )
     best_sigma, _ = robust_max_sigma(system, upper=10.0, tol=1e-3, gain_bound=4.0)
     region = system.regions[0]
     # the vertex closed loops A + dA_u + T_u B K and their open loops A + dA_u (one A, one B vertex here)
@@ -53,12 +55,19 @@ def main() -> dict[str, float]:
     closed = open_loop + region.T @ region.B[0] @ sol.gains[0][0]
     proven = certified_min_rate(open_loop, closed - open_loop, sol.X)
     exact = certified_min_rate(open_loop, closed - open_loop, sol.X, exact=True)
-    print(f"gain K = {K.ravel()}, certified decay rate over the box {cert.decay_rate:.3f} 1/s "
-          f"(asked {sigma}); largest Re(lambda) on 500 random plants: {worst:.3f}")
+    print(
+        f"gain K = {K.ravel()}, certified decay rate over the box {cert.decay_rate:.3f} 1/s "
+        f"(asked {sigma}); largest Re(lambda) on 500 random plants: {worst:.3f}"
+    )
     print(f"largest sigma with |K| <= 4: {best_sigma:.3f} 1/s")
     print(f"sampled loop: proven to contract from {proven:.1f} Hz; exact vertex discretisations from {exact:.1f} Hz")
-    return {"decay_rate": cert.decay_rate, "worst_real_part": worst, "max_sigma_gain_4": best_sigma,
-            "proven_min_rate_hz": proven, "vertex_min_rate_hz": exact}
+    return {
+        "decay_rate": cert.decay_rate,
+        "worst_real_part": worst,
+        "max_sigma_gain_4": best_sigma,
+        "proven_min_rate_hz": proven,
+        "vertex_min_rate_hz": exact,
+    }
 
 
 if __name__ == "__main__":

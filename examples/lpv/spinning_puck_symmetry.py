@@ -79,17 +79,21 @@ def B_matrix(sin_phi: float, cos_phi: float) -> np.ndarray:
 
 def puck_system(partition: CirclePartition) -> SwitchingPolytopicSystem:
     """One region per sector: the constant ``A`` and ``B`` at the vertices of the sector's polygon."""
-    return SwitchingPolytopicSystem(tuple(
-        PolytopicRegion(A_matrix()[None], np.array([B_matrix(*v) for v in sector.polygon.vertices]))
-        for sector in partition.sectors))
+    return SwitchingPolytopicSystem(
+        tuple(
+            PolytopicRegion(A_matrix()[None], np.array([B_matrix(*v) for v in sector.polygon.vertices]))
+            for sector in partition.sectors
+        )
+    )
 
 
-def vertex_closed_loops(system: SwitchingPolytopicSystem, gains: tuple[np.ndarray, ...]
-                        ) -> tuple[np.ndarray, np.ndarray]:
+def vertex_closed_loops(
+    system: SwitchingPolytopicSystem, gains: tuple[np.ndarray, ...]
+) -> tuple[np.ndarray, np.ndarray]:
     """``A_i`` and ``B_w K_i`` at every vertex pair of every region, as two stacks ``(S, n, n)``."""
     A, BK = [], []
-    for region, K in zip(system.regions, gains):
-        for A_i, K_i in zip(region.A, K):
+    for region, K in zip(system.regions, gains, strict=False):
+        for A_i, K_i in zip(region.A, K, strict=False):
             for B_w in region.B:
                 A.append(A_i)
                 BK.append(B_w @ K_i)
@@ -123,25 +127,44 @@ def main(*, sigma: float = 0.5, rate_hz: float = 50.0, verbose: bool = True) -> 
     discrete_cert = certify_discrete(A_d, B_d, discrete)
     discrete_gains = tuple(P.T @ discrete.K for P in symmetry.transforms)
     out = {
-        "sigma": sigma, "rate_hz": rate_hz, "single_feasible": single_feasible, "symmetry": symmetry,
-        "reduced": reduced, "full": full, "cost_reduced": float(np.trace(np.linalg.inv(reduced.X))),
-        "cost_full": float(np.trace(np.linalg.inv(full.X))), "reduced_s": reduced_s, "full_s": full_s,
-        "sampled": sampled, "system": system, "discrete": discrete, "discrete_radius": radius,
-        "discrete_certificate": discrete_cert, "discrete_gains": discrete_gains,
+        "sigma": sigma,
+        "rate_hz": rate_hz,
+        "single_feasible": single_feasible,
+        "symmetry": symmetry,
+        "reduced": reduced,
+        "full": full,
+        "cost_reduced": float(np.trace(np.linalg.inv(reduced.X))),
+        "cost_full": float(np.trace(np.linalg.inv(full.X))),
+        "reduced_s": reduced_s,
+        "full_s": full_s,
+        "sampled": sampled,
+        "system": system,
+        "discrete": discrete,
+        "discrete_radius": radius,
+        "discrete_certificate": discrete_cert,
+        "discrete_gains": discrete_gains,
     }
     if verbose:
-        print(f"one polytope around the circle for {region.description}: "
-              f"{'feasible' if single_feasible else 'infeasible (B = 0 inside it)'}")
-        print(f"quadrants: representatives {symmetry.representatives}, sources {symmetry.source}; "
-              f"solved {reduced.solved_regions} region(s) in {reduced_s * 1e3:.0f} ms, all four in "
-              f"{full_s * 1e3:.0f} ms; guaranteed cost trace(X^-1) {out['cost_reduced']:.6f} vs "
-              f"{out['cost_full']:.6f}")
-        print(f"sampled at {rate_hz:g} Hz: ||Phi||_P <= {sampled.proven_contraction:.4f} over the whole polytope "
-              f"(vertices exactly: {sampled.vertex_contraction:.4f}); proof holds from "
-              f"{sampled.proven_min_rate_hz:.1f} Hz, the vertex discretisations contract from "
-              f"{sampled.vertex_min_rate_hz:.1f} Hz; discrete decay rate {sampled.discrete_decay_rate:.3f} 1/s")
-        print(f"designed in discrete time at {rate_hz:g} Hz with ||K|| <= {reduced.gain_bound:.3f}: |z| < "
-              f"{radius:.4f} (certified {discrete_cert.passed}), decay rate {-np.log(radius) * rate_hz:.3f} 1/s")
+        print(
+            f"one polytope around the circle for {region.description}: "
+            f"{'feasible' if single_feasible else 'infeasible (B = 0 inside it)'}"
+        )
+        print(
+            f"quadrants: representatives {symmetry.representatives}, sources {symmetry.source}; "
+            f"solved {reduced.solved_regions} region(s) in {reduced_s * 1e3:.0f} ms, all four in "
+            f"{full_s * 1e3:.0f} ms; guaranteed cost trace(X^-1) {out['cost_reduced']:.6f} vs "
+            f"{out['cost_full']:.6f}"
+        )
+        print(
+            f"sampled at {rate_hz:g} Hz: ||Phi||_P <= {sampled.proven_contraction:.4f} over the whole polytope "
+            f"(vertices exactly: {sampled.vertex_contraction:.4f}); proof holds from "
+            f"{sampled.proven_min_rate_hz:.1f} Hz, the vertex discretisations contract from "
+            f"{sampled.vertex_min_rate_hz:.1f} Hz; discrete decay rate {sampled.discrete_decay_rate:.3f} 1/s"
+        )
+        print(
+            f"designed in discrete time at {rate_hz:g} Hz with ||K|| <= {reduced.gain_bound:.3f}: |z| < "
+            f"{radius:.4f} (certified {discrete_cert.passed}), decay rate {-np.log(radius) * rate_hz:.3f} 1/s"
+        )
     return out
 
 

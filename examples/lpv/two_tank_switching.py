@@ -68,14 +68,14 @@ from omnilpv.lpv import (
 class TwoTanks:
     """Laboratory-sized numbers, in cm, s and V: orifices ``a1``, ``a2`` [cm^2], pump ``k`` [cm^3/(V s)]."""
 
-    R0: float = 1.5          # radius of the cone at the bottom [cm]
-    tan_a: float = 0.25      # widening of the cone: radius grows 0.25 cm per cm of level
-    S2: float = 32.0         # section of tank 2 [cm^2]
+    R0: float = 1.5  # radius of the cone at the bottom [cm]
+    tan_a: float = 0.25  # widening of the cone: radius grows 0.25 cm per cm of level
+    S2: float = 32.0  # section of tank 2 [cm^2]
     a1: float = 0.071
     a2: float = 0.057
     k: float = 3.33
     g: float = 981.0
-    h_min: float = 2.0       # operating range of both levels and set points [cm]
+    h_min: float = 2.0  # operating range of both levels and set points [cm]
     h_max: float = 20.0
 
     def S1(self, h: float) -> float:
@@ -117,12 +117,13 @@ def region_box(tanks: TwoTanks, h1_lo: float, h1_hi: float) -> tuple[Box, np.nda
 def switching_system(tanks: TwoTanks, edges: list[float]) -> tuple[SwitchingPolytopicSystem, list[Box], list]:
     """One region per interval of ``h1`` between consecutive ``edges``."""
     boxes, betas, regions = [], [], []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in zip(edges[:-1], edges[1:], strict=False):
         box, beta = region_box(tanks, lo, hi)
         boxes.append(box)
         betas.append(beta)
-        regions.append(PolytopicRegion(np.array([tanks.A(*v) for v in box.vertices()]),
-                                       np.array([tanks.B(b) for b in beta])))
+        regions.append(
+            PolytopicRegion(np.array([tanks.A(*v) for v in box.vertices()]), np.array([tanks.B(b) for b in beta]))
+        )
     return SwitchingPolytopicSystem(tuple(regions)), boxes, betas
 
 
@@ -146,7 +147,7 @@ def max_sigma(system: SwitchingPolytopicSystem, radius: float, *, tol: float = 1
 def sigma_upper_bound(system: SwitchingPolytopicSystem, betas: list[np.ndarray], radius: float) -> float:
     """The frozen-pole bound of the module docstring: the smallest over every region and ``A`` vertex."""
     bound = math.inf
-    for region, beta in zip(system.regions, betas):
+    for region, beta in zip(system.regions, betas, strict=False):
         ratio = beta[0] / beta[1]
         for A_i in region.A:
             tau = -float(np.trace(A_i))
@@ -158,8 +159,14 @@ def region_of(edges: list[float], h1: float) -> int:
     return int(np.clip(np.searchsorted(edges, h1, side="right") - 1, 0, len(edges) - 2))
 
 
-def main(*, edges: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0), radius: float = 0.1,
-         step: tuple[float, float] = (6.0, 12.0), t_end: float = 300.0, verbose: bool = True) -> dict:
+def main(
+    *,
+    edges: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0),
+    radius: float = 0.1,
+    step: tuple[float, float] = (6.0, 12.0),
+    t_end: float = 300.0,
+    verbose: bool = True,
+) -> dict:
     tanks = TwoTanks()
     edges = list(edges)
     single, _, single_betas = switching_system(tanks, [tanks.h_min, tanks.h_max])
@@ -180,13 +187,22 @@ def main(*, edges: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0), radius: float = 0
         for h1s in h_grid:
             for h2, h2s in ((a, b) for a in h_grid[::3] for b in h_grid[::3]):
                 rho1, rho2 = 1 / (math.sqrt(h1) + math.sqrt(h1s)), 1 / (math.sqrt(h2) + math.sqrt(h2s))
-                rows.append((r, boxes[r].coordinates(np.array([beta * rho1, rho1, rho2])),
-                             tanks.A(beta * rho1, rho1, rho2), tanks.B(beta)))
-    samples = FrozenSamples(region=np.array([r[0] for r in rows]), gamma=np.array([r[1] for r in rows]),
-                            A=np.array([r[2] for r in rows]), B=np.array([r[3] for r in rows]))
+                rows.append(
+                    (
+                        r,
+                        boxes[r].coordinates(np.array([beta * rho1, rho1, rho2])),
+                        tanks.A(beta * rho1, rho1, rho2),
+                        tanks.B(beta),
+                    )
+                )
+    samples = FrozenSamples(
+        region=np.array([r[0] for r in rows]),
+        gamma=np.array([r[1] for r in rows]),
+        A=np.array([r[2] for r in rows]),
+        B=np.array([r[3] for r in rows]),
+    )
     cert = certify(system, region, design.X, design.gains, samples=samples)
-    K_sched = np.einsum("si,simn->smn", samples.gamma,
-                        np.array([design.gains[r] for r in samples.region]))
+    K_sched = np.einsum("si,simn->smn", samples.gamma, np.array([design.gains[r] for r in samples.region]))
     frozen_poles = np.linalg.eigvals(samples.A + samples.B @ K_sched)
 
     start, _ = tanks.equilibrium(step[0])
@@ -200,30 +216,47 @@ def main(*, edges: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0), radius: float = 0
         return u_star + float((np.einsum("i,imn->mn", gamma, design.gains[r]) @ (h - h_star))[0])
 
     t = np.linspace(0.0, t_end, 601)
-    run = solve_ivp(lambda _t, h: tanks.rhs(h, control(h)), (0.0, t_end), start, t_eval=t,
-                    rtol=1e-9, atol=1e-11, max_step=0.5)
+    run = solve_ivp(
+        lambda _t, h: tanks.rhs(h, control(h)), (0.0, t_end), start, t_eval=t, rtol=1e-9, atol=1e-11, max_step=0.5
+    )
     e = run.y - h_star[:, None]
     P = np.linalg.inv(design.X)
     V = np.einsum("it,ij,jt->t", e, P, e)
     pump = np.array([control(h) for h in run.y.T])
     out = {
-        "edges": edges, "radius": radius, "sigma_single": sigma_single, "sigma_switch": sigma_switch,
+        "edges": edges,
+        "radius": radius,
+        "sigma_single": sigma_single,
+        "sigma_switch": sigma_switch,
         "sigma_bound_single": sigma_upper_bound(single, single_betas, radius),
         "sigma_bound_switch": sigma_upper_bound(system, betas, radius),
-        "sigma": sigma, "design": design, "certificate": cert, "frozen_poles": frozen_poles,
-        "t": run.t, "h": run.y, "h_star": h_star, "V": V, "pump": pump,
+        "sigma": sigma,
+        "design": design,
+        "certificate": cert,
+        "frozen_poles": frozen_poles,
+        "t": run.t,
+        "h": run.y,
+        "h_star": h_star,
+        "V": V,
+        "pump": pump,
         "regions_visited": sorted({region_of(edges, h1) for h1 in run.y[0]}),
     }
     if verbose:
-        print(f"|z| < {radius}: largest sigma with one region {sigma_single:.4f} 1/s (frozen-pole bound "
-              f"{out['sigma_bound_single']:.4f}); with {len(edges) - 1} regions of h1 {sigma_switch:.4f} 1/s "
-              f"(bound {out['sigma_bound_switch']:.4f})")
-        print(f"switching design for {region.description}: certificate passed {cert.passed}, "
-              f"{cert.n_samples} frozen plants, sampled pole margin {cert.max_sampled_pole_margin:.3g}")
-        print(f"step h2* {step[0]:g} -> {step[1]:g} cm: levels in [{run.y.min():.2f}, {run.y.max():.2f}] cm, "
-              f"regions visited {out['regions_visited']}, pump {pump.min():.2f}..{pump.max():.2f} V, "
-              f"|e(T)| = {np.linalg.norm(e[:, -1]):.1e} cm, V(T)/V(0) = {V[-1] / V[0]:.1e} "
-              f"<= e^(-2 sigma T) = {math.exp(-2 * sigma * t_end):.1e}")
+        print(
+            f"|z| < {radius}: largest sigma with one region {sigma_single:.4f} 1/s (frozen-pole bound "
+            f"{out['sigma_bound_single']:.4f}); with {len(edges) - 1} regions of h1 {sigma_switch:.4f} 1/s "
+            f"(bound {out['sigma_bound_switch']:.4f})"
+        )
+        print(
+            f"switching design for {region.description}: certificate passed {cert.passed}, "
+            f"{cert.n_samples} frozen plants, sampled pole margin {cert.max_sampled_pole_margin:.3g}"
+        )
+        print(
+            f"step h2* {step[0]:g} -> {step[1]:g} cm: levels in [{run.y.min():.2f}, {run.y.max():.2f}] cm, "
+            f"regions visited {out['regions_visited']}, pump {pump.min():.2f}..{pump.max():.2f} V, "
+            f"|e(T)| = {np.linalg.norm(e[:, -1]):.1e} cm, V(T)/V(0) = {V[-1] / V[0]:.1e} "
+            f"<= e^(-2 sigma T) = {math.exp(-2 * sigma * t_end):.1e}"
+        )
     return out
 
 

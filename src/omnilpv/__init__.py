@@ -32,25 +32,63 @@ from .robot.identification import Identification, Log, identify, read_log
 from .sim import BatchResult, Result, simulate, simulate_batch
 
 __all__ = [
-    "design", "Design", "simulate", "Result", "simulate_batch", "BatchResult", "RobotParams", "Coefficients",
-    "Circle", "Trajectory", "LMIRegion", "OmnilpvError", "ConfigError", "DesignFileError", "InfeasibleDesignError",
-    "SolverError", "CertificateError", "SimulationError", "FigureError", "export_c", "MujocoPlant", "Mechanics",
-    "simulate_mujoco", "identify", "Identification", "Log", "read_log", "__version__", "WheelFault",
-    "DetectorConfig", "detect", "design_virtual_actuator", "virtual_actuator_bank", "add_virtual_actuators",
-    "simulate_ftc_batch", "fault_study",
+    "design",
+    "Design",
+    "simulate",
+    "Result",
+    "simulate_batch",
+    "BatchResult",
+    "RobotParams",
+    "Coefficients",
+    "Circle",
+    "Trajectory",
+    "LMIRegion",
+    "OmnilpvError",
+    "ConfigError",
+    "DesignFileError",
+    "InfeasibleDesignError",
+    "SolverError",
+    "CertificateError",
+    "SimulationError",
+    "FigureError",
+    "export_c",
+    "MujocoPlant",
+    "Mechanics",
+    "simulate_mujoco",
+    "identify",
+    "Identification",
+    "Log",
+    "read_log",
+    "__version__",
+    "WheelFault",
+    "DetectorConfig",
+    "detect",
+    "design_virtual_actuator",
+    "virtual_actuator_bank",
+    "add_virtual_actuators",
+    "simulate_ftc_batch",
+    "fault_study",
 ]
 
 #: Names whose modules import MuJoCo (over a second): loaded on first use, not by ``import omnilpv``.
-_LAZY = {"MujocoPlant": "omnilpv.plants", "Mechanics": "omnilpv.plants", "simulate_mujoco": "omnilpv.plants",
-         # fault-tolerant control: compiled kernels of their own, loaded on first use
-         "DetectorConfig": "omnilpv.fault", "detect": "omnilpv.fault", "simulate_ftc_batch": "omnilpv.fault.ftc",
-         "fault_study": "omnilpv.fault.study", "design_virtual_actuator": "omnilpv.control.virtual_actuator",
-         "virtual_actuator_bank": "omnilpv.control.virtual_actuator",
-         "add_virtual_actuators": "omnilpv.control.virtual_actuator"}
+_LAZY = {
+    "MujocoPlant": "omnilpv.plants",
+    "Mechanics": "omnilpv.plants",
+    "simulate_mujoco": "omnilpv.plants",
+    # fault-tolerant control: compiled kernels of their own, loaded on first use
+    "DetectorConfig": "omnilpv.fault",
+    "detect": "omnilpv.fault",
+    "simulate_ftc_batch": "omnilpv.fault.ftc",
+    "fault_study": "omnilpv.fault.study",
+    "design_virtual_actuator": "omnilpv.control.virtual_actuator",
+    "virtual_actuator_bank": "omnilpv.control.virtual_actuator",
+    "add_virtual_actuators": "omnilpv.control.virtual_actuator",
+}
 
 
 def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562
     if name in _LAZY:
         import importlib
+
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'omnilpv' has no attribute {name!r}")

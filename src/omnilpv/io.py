@@ -32,18 +32,33 @@ import sys
 import threading
 import time
 import tomllib
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Collection, Iterator, Mapping, Sequence
+from typing import Any
 
 from ._version import __version__
 from .errors import ConfigError
 
 __all__ = [
-    "MAX_INPUT_BYTES", "LOCK_NAME", "MANIFEST_NAME", "MANIFEST_FORMAT",
-    "atomic_write", "write_json", "write_text",
-    "read_bytes", "read_text", "read_toml", "read_json", "read_csv", "file_sha256",
-    "check_output_file", "check_output_dir", "output_folder", "OutputFolder", "sigterm_unwinds",
+    "MAX_INPUT_BYTES",
+    "LOCK_NAME",
+    "MANIFEST_NAME",
+    "MANIFEST_FORMAT",
+    "atomic_write",
+    "write_json",
+    "write_text",
+    "read_bytes",
+    "read_text",
+    "read_toml",
+    "read_json",
+    "read_csv",
+    "file_sha256",
+    "check_output_file",
+    "check_output_dir",
+    "output_folder",
+    "OutputFolder",
+    "sigterm_unwinds",
 ]
 
 #: Largest input file read [bytes]: far above any experiment, spec, design file or trajectory CSV.
@@ -58,10 +73,17 @@ _TMP_MARK = ".omnilpv-tmp"
 
 # -- reading -------------------------------------------------------------------------
 
+
 def _kind_of(mode: int) -> str:
-    for test, name in ((stat.S_ISREG, "a file"), (stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
-                       (stat.S_ISLNK, "a symbolic link")):
+    for test, name in (
+        (stat.S_ISREG, "a file"),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISLNK, "a symbolic link"),
+    ):
         if test(mode):
             return name
     return "not a regular file"
@@ -71,8 +93,9 @@ def _shown(path: Any) -> str:
     return repr(os.fsdecode(path)) if isinstance(path, (str, bytes, os.PathLike)) else repr(path)
 
 
-def read_bytes(path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES,
-               error: type[Exception] = ConfigError) -> bytes:
+def read_bytes(
+    path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES, error: type[Exception] = ConfigError
+) -> bytes:
     """The bytes of a regular file (or a pipe) of at most ``limit`` bytes.
 
     Every failure is one ``error(message)`` naming ``what`` and the path: missing, a
@@ -113,8 +136,9 @@ def read_bytes(path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES,
         os.close(fd)
 
 
-def read_text(path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES,
-              error: type[Exception] = ConfigError) -> str:
+def read_text(
+    path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES, error: type[Exception] = ConfigError
+) -> str:
     """:func:`read_bytes` decoded as UTF-8 (with universal newlines, like ``open``)."""
     data = read_bytes(path, what, limit=limit, error=error)
     try:
@@ -169,6 +193,7 @@ def file_sha256(path: str | Path, what: str = "input file") -> str:
 
 # -- checking output paths before long work ------------------------------------------
 
+
 def _name_max(directory: Path) -> int:
     try:
         return os.pathconf(directory, "PC_NAME_MAX")
@@ -204,8 +229,9 @@ def _existing_ancestor(p: Path, what: str) -> Path:
         except OSError as exc:
             raise ConfigError(f"{what} {str(p)!r}: cannot use {str(ancestor)!r}: {exc.strerror}") from None
     if not stat.S_ISDIR(st.st_mode):
-        raise ConfigError(f"{what} {str(p)!r} is inside {str(ancestor)!r}, which is {_kind_of(st.st_mode)}, "
-                          "not a folder")
+        raise ConfigError(
+            f"{what} {str(p)!r} is inside {str(ancestor)!r}, which is {_kind_of(st.st_mode)}, not a folder"
+        )
     return ancestor
 
 
@@ -228,8 +254,10 @@ def _check_components(p: Path, base: Path, what: str) -> None:
     limit = _name_max(base)
     for part in p.parts:
         if len(os.fsencode(part)) > limit:
-            raise ConfigError(f"{what} {str(p)[:60]!r}: the name {part[:20]!r}... is too long "
-                              f"({len(os.fsencode(part))} bytes; the limit is {limit})")
+            raise ConfigError(
+                f"{what} {str(p)[:60]!r}: the name {part[:20]!r}... is too long "
+                f"({len(os.fsencode(part))} bytes; the limit is {limit})"
+            )
 
 
 def _inspect(path: Any, what: str) -> tuple[Path, Path, os.stat_result | None]:
@@ -254,8 +282,7 @@ def check_output_file(path: str | Path, *, what: str = "--out") -> Path:
     """
     p, ancestor, st = _inspect(path, what)
     if st is not None and not stat.S_ISREG(st.st_mode):
-        hint = ": give a file name inside it" if stat.S_ISDIR(st.st_mode) else \
-            ": omnilpv replaces only regular files"
+        hint = ": give a file name inside it" if stat.S_ISDIR(st.st_mode) else ": omnilpv replaces only regular files"
         raise ConfigError(f"{what} {str(p)!r} is {_kind_of(st.st_mode)}{hint}")
     _check_writable_dir(ancestor, p, what)
     return p
@@ -279,6 +306,7 @@ def check_output_dir(path: str | Path, *, what: str = "--out") -> Path:
 
 # -- atomic writes -------------------------------------------------------------------
 
+
 def _replaceable(path: Path) -> tuple[Path, int | None]:
     """The file a write to ``path`` lands on (a symlink's target), and its mode if it exists.
 
@@ -293,8 +321,10 @@ def _replaceable(path: Path) -> tuple[Path, int | None]:
     except NotADirectoryError:
         raise ConfigError(f"cannot write {str(path)!r}: a folder on its path is a file") from None
     if not stat.S_ISREG(st.st_mode):
-        raise ConfigError(f"{str(path)!r} is {_kind_of(st.st_mode)}, not a regular file: omnilpv replaces only "
-                          "regular files; choose another output path")
+        raise ConfigError(
+            f"{str(path)!r} is {_kind_of(st.st_mode)}, not a regular file: omnilpv replaces only "
+            "regular files; choose another output path"
+        )
     return target, stat.S_IMODE(st.st_mode)
 
 
@@ -347,7 +377,7 @@ def _finite(obj: Any) -> Any:
 
 # -- transactional output folders ----------------------------------------------------
 
-_ACTIVE: list["OutputFolder"] = []
+_ACTIVE: list[OutputFolder] = []
 _ACTIVE_LOCK = threading.Lock()
 
 
@@ -414,8 +444,9 @@ def _lock_folder(folder: Path, command: str, what: str) -> Iterator[None]:
             os.close(fd)
             pid = holder.get("pid") if isinstance(holder, dict) else None
             who = f"`omnilpv {holder.get('command')}` (PID {pid})" if pid else "another omnilpv process"
-            raise ConfigError(f"{what} {str(folder)!r} is being written by {who}; wait until it ends or "
-                              "choose another folder") from None
+            raise ConfigError(
+                f"{what} {str(folder)!r} is being written by {who}; wait until it ends or choose another folder"
+            ) from None
         except BaseException:
             os.close(fd)
             raise
@@ -430,8 +461,12 @@ def _lock_folder(folder: Path, command: str, what: str) -> Iterator[None]:
     try:
         # the previous PID (if any) was a process that died holding the folder: its lock is taken over
         os.ftruncate(fd, 0)
-        os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": command,
-                                 "started_utc": _utc_now()}).encode())
+        os.write(
+            fd,
+            json.dumps(
+                {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "started_utc": _utc_now()}
+            ).encode(),
+        )
         yield
     finally:
         try:
@@ -484,9 +519,16 @@ def _one_line(exc: BaseException) -> str:
 
 
 @contextmanager
-def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None = None,
-                  inputs: Mapping[str, str | Path] | None = None, compatible: Collection[str] = (),
-                  resume: bool = False, what: str = "--out") -> Iterator[OutputFolder]:
+def output_folder(
+    path: str | Path,
+    *,
+    command: str,
+    argv: Sequence[str] | None = None,
+    inputs: Mapping[str, str | Path] | None = None,
+    compatible: Collection[str] = (),
+    resume: bool = False,
+    what: str = "--out",
+) -> Iterator[OutputFolder]:
     """Write a folder of results as one transaction.
 
     Before the body runs (so before any long work): the path is checked
@@ -515,19 +557,31 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
             if manifest_path.exists():
                 old = read_json(manifest_path, f"{what} {str(folder)!r}: its manifest")
                 if not isinstance(old, dict) or old.get("format") != MANIFEST_FORMAT:
-                    raise ConfigError(f"{what} {str(folder)!r} holds a {MANIFEST_NAME} that omnilpv did not write; "
-                                      "choose another folder")
+                    raise ConfigError(
+                        f"{what} {str(folder)!r} holds a {MANIFEST_NAME} that omnilpv did not write; "
+                        "choose another folder"
+                    )
                 if old.get("command") != command and old.get("command") not in compatible:
-                    raise ConfigError(f"{what} {str(folder)!r} holds the results of `omnilpv {old.get('command')}`; "
-                                      f"`omnilpv {command}` needs a folder of its own: choose another {what}")
+                    raise ConfigError(
+                        f"{what} {str(folder)!r} holds the results of `omnilpv {old.get('command')}`; "
+                        f"`omnilpv {command}` needs a folder of its own: choose another {what}"
+                    )
                 previous = old
             doc: dict[str, Any] = {
-                "format": MANIFEST_FORMAT, "command": command,
+                "format": MANIFEST_FORMAT,
+                "command": command,
                 "argv": list(sys.argv[1:] if argv is None else argv),
-                "inputs": {name: {"path": os.path.abspath(p), "sha256": file_sha256(p, f"--{name}")}
-                           for name, p in (inputs or {}).items() if p is not None},
-                "omnilpv_version": __version__, "pid": os.getpid(), "host": socket.gethostname(),
-                "started_utc": _utc_now(), "complete": False, "files": [],
+                "inputs": {
+                    name: {"path": os.path.abspath(p), "sha256": file_sha256(p, f"--{name}")}
+                    for name, p in (inputs or {}).items()
+                    if p is not None
+                },
+                "omnilpv_version": __version__,
+                "pid": os.getpid(),
+                "host": socket.gethostname(),
+                "started_utc": _utc_now(),
+                "complete": False,
+                "files": [],
             }
             _remove_stale_temporaries(folder)
             write_json(manifest_path, doc)
@@ -542,8 +596,12 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
                 with sigterm_unwinds():
                     yield out
             except BaseException as exc:
-                doc.update(complete=False, finished_utc=_utc_now(), files=_describe(folder, out.files),
-                           error="interrupted" if isinstance(exc, KeyboardInterrupt) else _one_line(exc))
+                doc.update(
+                    complete=False,
+                    finished_utc=_utc_now(),
+                    files=_describe(folder, out.files),
+                    error="interrupted" if isinstance(exc, KeyboardInterrupt) else _one_line(exc),
+                )
                 # what the previous run wrote and this one did not replace yet: the folder mixes the two
                 older = [rel for rel in _listed(previous) if rel not in set(out.files)]
                 if older:
@@ -574,8 +632,11 @@ def output_folder(path: str | Path, *, command: str, argv: Sequence[str] | None 
 def _listed(manifest: dict[str, Any] | None) -> list[str]:
     """The relative paths a manifest lists (nothing for none, or for entries that are not paths)."""
     files = (manifest or {}).get("files", [])
-    return [f["path"] for f in files if isinstance(f, dict) and isinstance(f.get("path"), str)] \
-        if isinstance(files, list) else []
+    return (
+        [f["path"] for f in files if isinstance(f, dict) and isinstance(f.get("path"), str)]
+        if isinstance(files, list)
+        else []
+    )
 
 
 def _write_manifest_quietly(manifest_path: Path, doc: dict[str, Any]) -> None:
@@ -601,8 +662,11 @@ def _remove_inside(folder: Path, rel: str) -> None:
     """Remove a file an earlier run listed, only if it is a regular file inside ``folder``."""
     candidate = folder / rel
     try:
-        if Path(os.path.realpath(candidate)).is_relative_to(os.path.realpath(folder)) \
-                and candidate.is_file() and not candidate.is_symlink():
+        if (
+            Path(os.path.realpath(candidate)).is_relative_to(os.path.realpath(folder))
+            and candidate.is_file()
+            and not candidate.is_symlink()
+        ):
             candidate.unlink()
     except OSError as exc:
         if exc.errno not in (errno.ENOENT,):

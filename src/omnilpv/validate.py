@@ -18,12 +18,19 @@ __all__ = ["number", "count", "state_vector", "is_number"]
 
 def is_number(value: Any) -> bool:
     """A Python or NumPy real number; booleans (Python or NumPy) are not numbers."""
-    return (isinstance(value, (int, float, np.integer, np.floating))
-            and not isinstance(value, (bool, np.bool_)))
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
-def number(what: str, value: Any, *, minimum: float | None = None, exclusive: bool = False,
-           maximum: float | None = None, integer: bool = False, unit: str = "") -> float:
+def number(
+    what: str,
+    value: Any,
+    *,
+    minimum: float | None = None,
+    exclusive: bool = False,
+    maximum: float | None = None,
+    integer: bool = False,
+    unit: str = "",
+) -> float:
     """``value`` as a float, or :class:`ConfigError` naming ``what`` and the allowed range.
 
     ``minimum`` is excluded with ``exclusive``; ``maximum`` is included. Booleans are not numbers;
@@ -38,10 +45,13 @@ def number(what: str, value: Any, *, minimum: float | None = None, exclusive: bo
         span = f" <= {maximum:g}"
     else:
         span = ""
-    ok = (is_number(value) and math.isfinite(value)
-          and (not integer or value == int(value))
-          and (minimum is None or value > minimum or (not exclusive and value == minimum))
-          and (maximum is None or value <= maximum))
+    ok = (
+        is_number(value)
+        and math.isfinite(value)
+        and (not integer or value == int(value))
+        and (minimum is None or value > minimum or (not exclusive and value == minimum))
+        and (maximum is None or value <= maximum)
+    )
     if not ok:
         raise ConfigError(f"{what} must be a finite {kind}{span}{' ' + unit if unit else ''}, got {value!r}")
     return float(value)
@@ -50,8 +60,13 @@ def number(what: str, value: Any, *, minimum: float | None = None, exclusive: bo
 def count(what: str, value: Any, *, minimum: int = 0, maximum: int | None = None, unit: str = "") -> int:
     """``value`` as an ``int`` (a Python or NumPy integer, or an integral float such as ``1000.0``),
     or :class:`ConfigError` naming ``what`` and the allowed range: ``n_runs=2.5`` or ``-1`` are refused."""
-    ok = (is_number(value) and math.isfinite(value) and value == int(value) and value >= minimum
-          and (maximum is None or value <= maximum))
+    ok = (
+        is_number(value)
+        and math.isfinite(value)
+        and value == int(value)
+        and value >= minimum
+        and (maximum is None or value <= maximum)
+    )
     if not ok:
         span = f"in [{minimum}, {maximum}]" if maximum is not None else f">= {minimum}"
         raise ConfigError(f"{what} must be an integer {span}{' ' + unit if unit else ''}, got {value!r}")

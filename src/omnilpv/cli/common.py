@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..control.design import Design
 from ..errors import ConfigError
@@ -17,35 +18,69 @@ from ..sim.plots import animate_run, figure_errors, figure_inputs, figure_paths,
 from ..studies.experiment import Experiment, check_fields, parse_partition
 from ..validate import number
 
-DESIGN_DEFAULTS = {"params": None, "sigma": 0.1, "partition": "quadrants", "objective": "guaranteed_cost",
-                   "saturation": "ignore", "uncertainty": None, "lyapunov": "common"}
+DESIGN_DEFAULTS = {
+    "params": None,
+    "sigma": 0.1,
+    "partition": "quadrants",
+    "objective": "guaranteed_cost",
+    "saturation": "ignore",
+    "uncertainty": None,
+    "lyapunov": "common",
+}
 SIM_DEFAULTS = {"radius": 2.0, "period": 20.0, "duration": 20.0, "rate": 1000.0}
 
 
 def add_design_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", metavar="FILE", default=None,
-                   help="TOML file of robot parameters (Table 1 names: Kt, l, r, R, M, d, J, Bv, Bvn, Bw, "
-                        "Cv, Cvn, Cw, u_max); missing keys take the paper's values. Default: the paper's robot.")
-    p.add_argument("--sigma", type=float, default=None,
-                   help="LMI region Re z < -sigma for the closed-loop poles, sigma >= 0 (default: 0.1, the paper's)")
-    p.add_argument("--partition", default=None,
-                   help="switching regions of the heading: 'quadrants' (the paper's), 'single' (one polytope; "
-                        "infeasible, shown for the record), or an integer N >= 3 of equal sectors (default: quadrants)")
-    p.add_argument("--objective", default=None, choices=["guaranteed_cost", "min_gain", "feasibility"],
-                   help="what fixes the scale of the LMI solution: a guaranteed LQ cost (default), the smallest "
-                        "vertex gains, or the paper's bare feasibility problem with I <= X <= 1e6 I")
-    p.add_argument("--saturation", default=None, choices=["ignore", "avoid", "allow"],
-                   help="the +-u_max limits: 'ignore' them (the paper's design, default), 'avoid' saturation inside "
-                        "a certified set, or 'allow' it there (generalised sector condition); the voltage budget is "
-                        "what the trajectory's feedforward leaves, and the certified set is written beside the gains")
-    p.add_argument("--uncertainty", default=None, metavar="NAME=WIDTH,...",
-                   help="design for every robot of a box: relative half-widths of Table 1 parameters or lumped "
-                        "coefficients, e.g. 'M=0.1,J=0.15,Bv=0.3' (each in [0, 1)); the design file then states "
-                        "what it promises (sets E, F and the time T) for the trajectory")
-    p.add_argument("--lyapunov", default=None, choices=["common", "dilated", "parameter", "switched"],
-                   help="Lyapunov condition of the LMIs: one common X (default), or 'dilated' (common X with a slack "
-                        "G, objective min_gain or feasibility: a less conservative gain bound); the others are "
-                        "refused for the robot with the reason")
+    p.add_argument(
+        "--params",
+        metavar="FILE",
+        default=None,
+        help="TOML file of robot parameters (Table 1 names: Kt, l, r, R, M, d, J, Bv, Bvn, Bw, "
+        "Cv, Cvn, Cw, u_max); missing keys take the paper's values. Default: the paper's robot.",
+    )
+    p.add_argument(
+        "--sigma",
+        type=float,
+        default=None,
+        help="LMI region Re z < -sigma for the closed-loop poles, sigma >= 0 (default: 0.1, the paper's)",
+    )
+    p.add_argument(
+        "--partition",
+        default=None,
+        help="switching regions of the heading: 'quadrants' (the paper's), 'single' (one polytope; "
+        "infeasible, shown for the record), or an integer N >= 3 of equal sectors (default: quadrants)",
+    )
+    p.add_argument(
+        "--objective",
+        default=None,
+        choices=["guaranteed_cost", "min_gain", "feasibility"],
+        help="what fixes the scale of the LMI solution: a guaranteed LQ cost (default), the smallest "
+        "vertex gains, or the paper's bare feasibility problem with I <= X <= 1e6 I",
+    )
+    p.add_argument(
+        "--saturation",
+        default=None,
+        choices=["ignore", "avoid", "allow"],
+        help="the +-u_max limits: 'ignore' them (the paper's design, default), 'avoid' saturation inside "
+        "a certified set, or 'allow' it there (generalised sector condition); the voltage budget is "
+        "what the trajectory's feedforward leaves, and the certified set is written beside the gains",
+    )
+    p.add_argument(
+        "--uncertainty",
+        default=None,
+        metavar="NAME=WIDTH,...",
+        help="design for every robot of a box: relative half-widths of Table 1 parameters or lumped "
+        "coefficients, e.g. 'M=0.1,J=0.15,Bv=0.3' (each in [0, 1)); the design file then states "
+        "what it promises (sets E, F and the time T) for the trajectory",
+    )
+    p.add_argument(
+        "--lyapunov",
+        default=None,
+        choices=["common", "dilated", "parameter", "switched"],
+        help="Lyapunov condition of the LMIs: one common X (default), or 'dilated' (common X with a slack "
+        "G, objective min_gain or feasibility: a less conservative gain bound); the others are "
+        "refused for the robot with the reason",
+    )
 
 
 def add_sim_options(p: argparse.ArgumentParser) -> None:
@@ -53,15 +88,24 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=float, default=None, help="circle period T [s] (default: 20)")
     p.add_argument("--duration", type=float, default=None, help="simulated time [s] (default: 20)")
     p.add_argument("--rate", type=float, default=None, help="controller sample rate [Hz] (default: 1000)")
-    p.add_argument("--engine", default="compiled", choices=["compiled", "numpy", "c", "c-float"],
-                   help="closed-loop engine: compiled numba kernel (default), the plain NumPy loop, or the C code "
-                        "of `omnilpv export-c` compiled with the system's C compiler (c: double, c-float: float)")
+    p.add_argument(
+        "--engine",
+        default="compiled",
+        choices=["compiled", "numpy", "c", "c-float"],
+        help="closed-loop engine: compiled numba kernel (default), the plain NumPy loop, or the C code "
+        "of `omnilpv export-c` compiled with the system's C compiler (c: double, c-float: float)",
+    )
 
 
 def add_config(p: argparse.ArgumentParser, *, required: bool = False) -> None:
-    p.add_argument("--config", metavar="FILE", required=required, default=None,
-                   help="TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
-                        "It replaces the design and simulation options, which may then not be given.")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        required=required,
+        default=None,
+        help="TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
+        "It replaces the design and simulation options, which may then not be given.",
+    )
 
 
 def given(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
@@ -79,21 +123,27 @@ def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: 
     # the options are checked here, by their names, before anything is read or designed
     check_fields({name: getattr(args, name, None) for name in ("sigma", "duration", "rate")}, lambda k: f"--{k}")
     if with_sim:
-        check_fields({"duration": opt("duration", SIM_DEFAULTS), "rate": opt("rate", SIM_DEFAULTS)},
-                     lambda k: f"--{k}")
+        check_fields({"duration": opt("duration", SIM_DEFAULTS), "rate": opt("rate", SIM_DEFAULTS)}, lambda k: f"--{k}")
         number("--radius", opt("radius", SIM_DEFAULTS), minimum=0.0, exclusive=True, maximum=MAX_LENGTH, unit="m")
         number("--period", opt("period", SIM_DEFAULTS), minimum=MIN_PERIOD, maximum=MAX_TIME, unit="s")
     partition = parse_partition(opt("partition", DESIGN_DEFAULTS), "--partition")
     params = RobotParams.paper() if getattr(args, "params", None) is None else RobotParams.from_toml(args.params)
-    kw: dict[str, Any] = dict(params=params, sigma=opt("sigma", DESIGN_DEFAULTS), partition=partition,
-                              objective=opt("objective", DESIGN_DEFAULTS),
-                              saturation=opt("saturation", DESIGN_DEFAULTS),
-                              uncertainty=parse_uncertainty(getattr(args, "uncertainty", None)),
-                              lyapunov=opt("lyapunov", DESIGN_DEFAULTS))
+    kw: dict[str, Any] = dict(
+        params=params,
+        sigma=opt("sigma", DESIGN_DEFAULTS),
+        partition=partition,
+        objective=opt("objective", DESIGN_DEFAULTS),
+        saturation=opt("saturation", DESIGN_DEFAULTS),
+        uncertainty=parse_uncertainty(getattr(args, "uncertainty", None)),
+        lyapunov=opt("lyapunov", DESIGN_DEFAULTS),
+    )
     if with_sim:
-        kw.update(trajectory=Circle(radius=opt("radius", SIM_DEFAULTS), period=opt("period", SIM_DEFAULTS)),
-                  duration=opt("duration", SIM_DEFAULTS), rate=opt("rate", SIM_DEFAULTS),
-                  source="command line")
+        kw.update(
+            trajectory=Circle(radius=opt("radius", SIM_DEFAULTS), period=opt("period", SIM_DEFAULTS)),
+            duration=opt("duration", SIM_DEFAULTS),
+            rate=opt("rate", SIM_DEFAULTS),
+            source="command line",
+        )
     return Experiment(**kw)
 
 
@@ -109,8 +159,10 @@ def parse_uncertainty(text: str | None) -> dict[str, float] | None:
         except ValueError:
             width = None
         if not sep or not name.strip() or width is None or name.strip() in out:
-            raise ConfigError(f"--uncertainty must be NAME=WIDTH pairs separated by commas, each name once "
-                              f"(e.g. 'M=0.1,J=0.15'), got {text!r}")
+            raise ConfigError(
+                f"--uncertainty must be NAME=WIDTH pairs separated by commas, each name once "
+                f"(e.g. 'M=0.1,J=0.15'), got {text!r}"
+            )
         out[name.strip()] = width
     return out
 
@@ -120,8 +172,12 @@ def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  
 
     ``inputs``: the files the results depend on (``config=``, ``design=``, ``spec=``), hashed in the manifest.
     """
-    return output_folder(args.out, command=command, argv=getattr(args, "cli_argv", None),
-                         inputs={k: v for k, v in inputs.items() if v is not None})
+    return output_folder(
+        args.out,
+        command=command,
+        argv=getattr(args, "cli_argv", None),
+        inputs={k: v for k, v in inputs.items() if v is not None},
+    )
 
 
 def check_design_outputs(path: str | Path, saturation: str) -> Path:
@@ -137,23 +193,34 @@ def save_design(d: Design, path: Path) -> None:
     d.save(path)
     if "saturation" in d.extra:
         info = d.extra["saturation"]
-        write_json(path.with_name("certified_set.json"), {
-            "description": "E = {e : e^T X^-1 e <= 1}, e = q_r - q; invariant, and every error starting in E "
-                           f"converges at rate sigma = {d.sigma:g}" + (" without saturating any wheel"
-                                                                       if info["mode"] == "avoid" else ""),
-            "mode": info["mode"], "X": d.X.tolist(), "semi_axes": info["certified_set"],
-            "error_box": info["error_box"], "box_scale": info["box_scale"], "headroom_V": info["headroom_V"],
-            "certificate": info["certificate"],
-        })
+        write_json(
+            path.with_name("certified_set.json"),
+            {
+                "description": "E = {e : e^T X^-1 e <= 1}, e = q_r - q; invariant, and every error starting in E "
+                f"converges at rate sigma = {d.sigma:g}"
+                + (" without saturating any wheel" if info["mode"] == "avoid" else ""),
+                "mode": info["mode"],
+                "X": d.X.tolist(),
+                "semi_axes": info["certified_set"],
+                "error_box": info["error_box"],
+                "box_scale": info["box_scale"],
+                "headroom_V": info["headroom_V"],
+                "certificate": info["certificate"],
+            },
+        )
 
 
 LOG_FORMATS = ("csv", "mcap")
 
 
 def add_log_format(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--log-format", default="csv", metavar="FORMAT",
-                   help="trajectory log: csv (trajectory.csv, default), mcap (trajectory.mcap: JSON-schema channels "
-                        "for Foxglove, Lichtblick, Rerun, one message per sample), or csv,mcap for both")
+    p.add_argument(
+        "--log-format",
+        default="csv",
+        metavar="FORMAT",
+        help="trajectory log: csv (trajectory.csv, default), mcap (trajectory.mcap: JSON-schema channels "
+        "for Foxglove, Lichtblick, Rerun, one message per sample), or csv,mcap for both",
+    )
 
 
 def log_formats(text: str) -> tuple[str, ...]:
@@ -164,15 +231,29 @@ def log_formats(text: str) -> tuple[str, ...]:
     return formats
 
 
-def write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any], *,  # type: ignore[no-untyped-def]
-              polytopes: bool, animation: bool, log_format: str = "csv") -> None:
+def write_run(
+    design_obj,
+    exp,
+    result,
+    out: Path,
+    progress,
+    extra: dict[str, Any],
+    *,  # type: ignore[no-untyped-def]
+    polytopes: bool,
+    animation: bool,
+    log_format: str = "csv",
+) -> None:
     progress.set_description("writing results")
     formats = log_formats(log_format)
     if "csv" in formats:
         result.to_csv(out / "trajectory.csv")
     if "mcap" in formats:
-        write_mcap(result, out / "trajectory.mcap", u_max=exp.params.u_max,
-                   metadata={"design_sha256": str(design_obj.to_dict()["sha256"])})
+        write_mcap(
+            result,
+            out / "trajectory.mcap",
+            u_max=exp.params.u_max,
+            metadata={"design_sha256": str(design_obj.to_dict()["sha256"])},
+        )
     metrics = dict(result.metrics)
     metrics["certificate"] = design_obj.certificate.to_dict()
     metrics["synthesis_time_s"] = design_obj.synthesis_time_s
@@ -200,8 +281,15 @@ def write_run(design_obj, exp, result, out: Path, progress, extra: dict[str, Any
     )
 
 
-def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "compiled",  # type: ignore[no-untyped-def]
-                   log_format: str = "csv"):
+def design_and_run(
+    exp,
+    out: Path,
+    progress,
+    *,
+    animation: bool,
+    engine: str = "compiled",  # type: ignore[no-untyped-def]
+    log_format: str = "csv",
+):
     progress.set_description("checking trajectory")
     check = exp.check()
     progress.update()
@@ -214,6 +302,15 @@ def design_and_run(exp, out: Path, progress, *, animation: bool, engine: str = "
     progress.set_description("simulating")
     result = exp.run(d, engine=engine)
     progress.update()
-    write_run(d, exp, result, out, progress, {"design_wall_time_s": design_wall, "trajectory_check": check.to_dict()},
-               polytopes=True, animation=animation, log_format=log_format)
+    write_run(
+        d,
+        exp,
+        result,
+        out,
+        progress,
+        {"design_wall_time_s": design_wall, "trajectory_check": check.to_dict()},
+        polytopes=True,
+        animation=animation,
+        log_format=log_format,
+    )
     return d, result

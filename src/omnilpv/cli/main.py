@@ -12,25 +12,47 @@ import os
 import sys
 import traceback
 import warnings
+from collections.abc import Sequence
 from types import ModuleType
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from .._version import __version__
 from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, OmnilpvError
 from ..io import sigterm_unwinds
-from .commands import campaign, design, reproduce, run, saturation_study, simulate
-from .commands import export_c
-from .commands import report
-from .commands import excite, identify, validate
-from .commands import fault_study
+from .commands import (
+    campaign,
+    design,
+    excite,
+    export_c,
+    fault_study,
+    identify,
+    report,
+    reproduce,
+    run,
+    saturation_study,
+    simulate,
+    validate,
+)
 
 __all__ = ["main", "entry_point", "build_parser", "COMMANDS"]
 
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS: tuple[ModuleType, ...] = (reproduce, design, simulate, run, campaign, saturation_study, export_c, report,
-                                     validate, excite, identify, fault_study)
+COMMANDS: tuple[ModuleType, ...] = (
+    reproduce,
+    design,
+    simulate,
+    run,
+    campaign,
+    saturation_study,
+    export_c,
+    report,
+    validate,
+    excite,
+    identify,
+    fault_study,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,12 +67,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="omnilpv",
         description="Design, certify and simulate the switching quasi-LPV tracking controller of the "
-                    "four-wheeled omnidirectional robot (Rotondo, Nejjari, Puig).",
+        "four-wheeled omnidirectional robot (Rotondo, Nejjari, Puig).",
     )
     parser.add_argument("--version", action="version", version=f"omnilpv {__version__}")
-    parser.add_argument("--progress", action="store_true",
-                        help="progress bars even when stderr is not a terminal (default: bars on a terminal, "
-                             "one line per stage otherwise)")
+    parser.add_argument(
+        "--progress",
+        action="store_true",
+        help="progress bars even when stderr is not a terminal (default: bars on a terminal, "
+        "one line per stage otherwise)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
         p = sub.add_parser(command.NAME, help=command.HELP)
@@ -94,7 +119,7 @@ class _StageLog:
                 self._reported = tenth
                 print(f"omnilpv: {self.n} of {self.total} {self.unit} ({10 * tenth}%)", file=sys.stderr, flush=True)
 
-    def __enter__(self) -> "_StageLog":
+    def __enter__(self) -> _StageLog:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -117,9 +142,15 @@ class UI:
             from tqdm import tqdm  # third-party, loaded only for a terminal
 
             rate = "" if unit == "stages" else ", {rate_fmt}"
-            return tqdm(total=total, desc=desc, unit=f" {unit}", file=sys.stderr, dynamic_ncols=True,
-                        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt}" + f" {unit} "
-                                   "[{elapsed}<{remaining}" + rate + "]")
+            return tqdm(
+                total=total,
+                desc=desc,
+                unit=f" {unit}",
+                file=sys.stderr,
+                dynamic_ncols=True,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt}" + f" {unit} "
+                "[{elapsed}<{remaining}" + rate + "]",
+            )
         return _StageLog(total, desc, unit)
 
 
@@ -134,8 +165,9 @@ class _WarningsOnce:
     def __init__(self) -> None:
         self.seen: set[str] = set()
 
-    def __call__(self, message: Any, category: Any, filename: str, lineno: int, file: Any = None,
-                 line: Any = None) -> None:
+    def __call__(
+        self, message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None
+    ) -> None:
         text = _one_line(Exception(str(message)))
         if text not in self.seen:
             self.seen.add(text)
@@ -164,16 +196,24 @@ def _report(exc: BaseException) -> int:
         print(f"omnilpv: failed: {_one_line(exc)}", file=sys.stderr)
         return 1
     if isinstance(exc, MemoryError):
-        print("omnilpv: failed: out of memory: make the run smaller (fewer runs, a shorter duration, a lower rate)",
-              file=sys.stderr)
+        print(
+            "omnilpv: failed: out of memory: make the run smaller (fewer runs, a shorter duration, a lower rate)",
+            file=sys.stderr,
+        )
         return 1
     if isinstance(exc, (np.linalg.LinAlgError, FloatingPointError, OverflowError)):
-        print(f"omnilpv: failed: numerical failure ({type(exc).__name__}: {_one_line(exc)}); the problem is badly "
-              "scaled: check the magnitudes of the parameters", file=sys.stderr)
+        print(
+            f"omnilpv: failed: numerical failure ({type(exc).__name__}: {_one_line(exc)}); the problem is badly "
+            "scaled: check the magnitudes of the parameters",
+            file=sys.stderr,
+        )
         return 1
     # a bug: one line for the user, the traceback with OMNILPV_TRACEBACK=1 for whoever fixes it
-    print(f"omnilpv: internal error: {type(exc).__name__}: {_one_line(exc)} (a bug in omnilpv: please report it "
-          "with the command line; OMNILPV_TRACEBACK=1 shows where it happened)", file=sys.stderr)
+    print(
+        f"omnilpv: internal error: {type(exc).__name__}: {_one_line(exc)} (a bug in omnilpv: please report it "
+        "with the command line; OMNILPV_TRACEBACK=1 shows where it happened)",
+        file=sys.stderr,
+    )
     return 1
 
 

@@ -11,7 +11,20 @@ from .schedule import GainSchedule, saturate
 from .virtual_actuator import add_virtual_actuators, certify_virtual_actuators  # registers its section's checker
 
 __all__ = [
-    "Design", "design", "make_partition", "DESIGN_FORMAT", "register_section_certifier", "GainSchedule", "saturate",
-    "saturation_design", "certify_saturation", "voltage_budget", "CertifiedSet", "certified_set", "GovernedStart",
-    "govern", "add_virtual_actuators", "certify_virtual_actuators",
+    "Design",
+    "design",
+    "make_partition",
+    "DESIGN_FORMAT",
+    "register_section_certifier",
+    "GainSchedule",
+    "saturate",
+    "saturation_design",
+    "certify_saturation",
+    "voltage_budget",
+    "CertifiedSet",
+    "certified_set",
+    "GovernedStart",
+    "govern",
+    "add_virtual_actuators",
+    "certify_virtual_actuators",
 ]

@@ -13,9 +13,10 @@ import functools
 import hashlib
 import json
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,13 @@ from ..lpv.certificate import Certificate, FrozenSamples, certify
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
-from ..lpv.robust import LYAPUNOV_CONDITIONS, UncertainSwitchingSystem, robust_max_scale, robust_max_sigma, \
-    synthesize_robust
+from ..lpv.robust import (
+    LYAPUNOV_CONDITIONS,
+    UncertainSwitchingSystem,
+    robust_max_scale,
+    robust_max_sigma,
+    synthesize_robust,
+)
 from ..lpv.synthesis import DecayRateFamily, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import (
     UNCERTAIN_COEFFICIENTS,
@@ -41,8 +47,16 @@ from ..robot.errormodel import (
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..validate import is_number, number
-from .robust import certify_lyapunov, certify_uncertainty, feedforward_samples, invariant_promise, \
-    largest_promise_scale, parameter_scale_within, promise_text, robust_invariant_design
+from .robust import (
+    certify_lyapunov,
+    certify_uncertainty,
+    feedforward_samples,
+    invariant_promise,
+    largest_promise_scale,
+    parameter_scale_within,
+    promise_text,
+    robust_invariant_design,
+)
 from .schedule import GainSchedule
 
 __all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
@@ -53,16 +67,17 @@ DESIGN_FORMAT = "omnilpv.design/1"
 #: adds a section (``saturation`` in :mod:`omnilpv.control.saturation`) registers the
 #: function that re-checks it from the numbers alone, so that loading a file re-certifies
 #: every section without this module importing the ones built on top of it.
-SECTION_CERTIFIERS: dict[str, Callable[["Design"], dict[str, Any]]] = {}
+SECTION_CERTIFIERS: dict[str, Callable[[Design], dict[str, Any]]] = {}
 
 
-def register_section_certifier(section: str, certify_section: Callable[["Design"], dict[str, Any]]) -> None:
+def register_section_certifier(section: str, certify_section: Callable[[Design], dict[str, Any]]) -> None:
     """Make :meth:`Design.load` re-check the design file section ``section`` with ``certify_section``.
 
     ``certify_section(design)`` returns the recomputed certificate of the section (stored
     under ``design.extra[section]["certificate"]``) or raises :class:`CertificateError`.
     """
     SECTION_CERTIFIERS[section] = certify_section
+
 
 #: Acceptable sizes for Bryson's rule (``Q = diag(1/e_max^2)``, ``R = I / u_max^2``):
 #: position 0.1 m and heading 0.1 rad; velocities unweighted (``inf``), which keeps Q of
@@ -71,8 +86,9 @@ def register_section_certifier(section: str, certify_section: Callable[["Design"
 DEFAULT_ERROR_SCALES = (0.1, math.inf, 0.1, math.inf)
 
 
-def bryson_weights(u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def bryson_weights(
+    u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES
+) -> tuple[np.ndarray, np.ndarray]:
     """``Q, R`` for the guaranteed-cost objective from acceptable error and voltage sizes."""
     pos, vel, head, rate = scales
     Q = np.diag(1.0 / np.array([pos, vel, pos, vel, head, rate]) ** 2)
@@ -156,24 +172,48 @@ class Design:
         fastest = self.certificate.max_sampled_abs_eig
         rule = float(fastest) if np.isfinite(fastest) else 0.0
         # a robust design carries a proof of its sampled loop (omnilpv.lpv.sampled): below that rate it fails
-        proven = next((section["certificate"]["sampled_data"].get("proven_min_rate_hz") for section in
-                       (self.extra.get(name, {}) for name in SECTIONS)  # robust, or robust saturation-aware
-                       if "sampled_data" in section.get("certificate", {})), None)
+        proven = next(
+            (
+                section["certificate"]["sampled_data"].get("proven_min_rate_hz")
+                for section in (self.extra.get(name, {}) for name in SECTIONS)  # robust, or robust saturation-aware
+                if "sampled_data" in section.get("certificate", {})
+            ),
+            None,
+        )
         return max(rule, float(proven)) if proven is not None else rule
 
     @property
     def spec(self) -> dict[str, Any]:
         """What the design was made for, besides the robot."""
-        spec = {"sigma": self.sigma, "partition": self.partition.name, "n_regions": self.partition.n_regions,
-                "objective": self.objective, "theta_box": np.column_stack([self.box.lower, self.box.upper]).tolist()}
+        spec = {
+            "sigma": self.sigma,
+            "partition": self.partition.name,
+            "n_regions": self.partition.n_regions,
+            "objective": self.objective,
+            "theta_box": np.column_stack([self.box.lower, self.box.upper]).tolist(),
+        }
         if "uncertainty" in self.extra:  # a robust design is for its box, spreads and trajectory too
             info = self.extra["uncertainty"]
-            spec["uncertainty"] = {k: info[k] for k in ("widths", "heading_spread_rad", "omega_spread_rad_s",
-                                                        "trajectory", "duration_s") if k in info}
+            spec["uncertainty"] = {
+                k: info[k]
+                for k in ("widths", "heading_spread_rad", "omega_spread_rad_s", "trajectory", "duration_s")
+                if k in info
+            }
         if "saturation" in self.extra:  # a saturation-aware design is for its mode, box, spreads and trajectory
             info = self.extra["saturation"]
-            spec["saturation"] = {k: info[k] for k in ("mode", "error_box", "reserve_V", "heading_spread_rad",
-                                                       "omega_spread_rad_s", "trajectory", "duration_s") if k in info}
+            spec["saturation"] = {
+                k: info[k]
+                for k in (
+                    "mode",
+                    "error_box",
+                    "reserve_V",
+                    "heading_spread_rad",
+                    "omega_spread_rad_s",
+                    "trajectory",
+                    "duration_s",
+                )
+                if k in info
+            }
             if "uncertainty" in info:
                 spec["saturation"]["uncertainty"] = info["uncertainty"].get("widths")
         if "lyapunov" in self.extra:  # a condition other than the common X (the default) is part of the spec
@@ -183,8 +223,9 @@ class Design:
     @property
     def spec_sha256(self) -> str:
         """SHA-256 of the robot parameters and the specification: compare before reusing a design."""
-        return hashlib.sha256(json.dumps({"params": self.params.to_dict(), "spec": self.spec},
-                                         sort_keys=True).encode()).hexdigest()
+        return hashlib.sha256(
+            json.dumps({"params": self.params.to_dict(), "spec": self.spec}, sort_keys=True).encode()
+        ).hexdigest()
 
     @property
     def max_gain(self) -> float:
@@ -193,24 +234,31 @@ class Design:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON document of the design (format ``omnilpv.design/1``)."""
-        numbers = _numbers(self.params, self.sigma, self.box, self.partition, self.X, self.gains,
-                           _section_numbers(self.extra))
+        numbers = _numbers(
+            self.params, self.sigma, self.box, self.partition, self.X, self.gains, _section_numbers(self.extra)
+        )
         return {
             "format": DESIGN_FORMAT,
             **numbers,
-            "partition": {"name": self.partition.name, "n_regions": self.partition.n_regions,
-                          "offset": self.partition.offset},
+            "partition": {
+                "name": self.partition.name,
+                "n_regions": self.partition.n_regions,
+                "offset": self.partition.offset,
+            },
             "objective": self.objective,
             "solver": self.solver,
             "synthesis_time_s": self.synthesis_time_s,
             "certificate": self.certificate.to_dict(),
             "convention": "du = K e, u = sat(u^r - du); e = q_r - q; q = (x, vx, y, vy, theta, omega); "
-                          "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3",
+            "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3",
             "spec": self.spec,
             "spec_sha256": self.spec_sha256,
             "min_rate_hz": self.min_rate_hz,
-            **{f"{name}_certificate": self.extra[name]["certificate"] for name in SECTIONS
-               if name in self.extra and "certificate" in self.extra[name]},
+            **{
+                f"{name}_certificate": self.extra[name]["certificate"]
+                for name in SECTIONS
+                if name in self.extra and "certificate" in self.extra[name]
+            },
             "sha256": _digest(numbers),
         }
 
@@ -219,7 +267,7 @@ class Design:
         return write_json(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | Path) -> "Design":
+    def load(cls, path: str | Path) -> Design:
         """Read a design file and certify it again; a file whose numbers were edited is refused.
 
         Raises
@@ -235,7 +283,7 @@ class Design:
         return cls.from_dict(doc, source=f"design file {str(path)!r}")
 
     @classmethod
-    def from_dict(cls, doc: Any, *, source: str = "design") -> "Design":
+    def from_dict(cls, doc: Any, *, source: str = "design") -> Design:
         if not isinstance(doc, dict):
             raise DesignFileError(f"{source}: expected a JSON object, got {type(doc).__name__}")
         fmt = doc.get("format")
@@ -281,8 +329,10 @@ class Design:
         for name in sections:
             certify_section = SECTION_CERTIFIERS.get(name)
             if certify_section is None:  # never trust a stored certificate: no checker, no design
-                raise DesignFileError(f"{source}: has a {name!r} section but no checker for it is registered "
-                                      "(import omnilpv.control, which registers it)")
+                raise DesignFileError(
+                    f"{source}: has a {name!r} section but no checker for it is registered "
+                    "(import omnilpv.control, which registers it)"
+                )
             try:
                 extra[name]["certificate"] = certify_section(loaded)
             except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -301,8 +351,15 @@ def _section_numbers(extra: dict[str, Any]) -> dict[str, Any]:
     return {name: {k: v for k, v in extra[name].items() if k != "certificate"} for name in SECTIONS if name in extra}
 
 
-def _numbers(params: RobotParams, sigma: float, box: Box, partition: CirclePartition,
-             X: np.ndarray, gains: np.ndarray, sections: dict[str, Any] | None = None) -> dict[str, Any]:
+def _numbers(
+    params: RobotParams,
+    sigma: float,
+    box: Box,
+    partition: CirclePartition,
+    X: np.ndarray,
+    gains: np.ndarray,
+    sections: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """The fields that define a design's behaviour, as plain JSON values."""
     return {
         **(sections or {}),
@@ -312,7 +369,7 @@ def _numbers(params: RobotParams, sigma: float, box: Box, partition: CircleParti
         "theta_box": np.column_stack([box.lower, box.upper]).tolist(),
         "regions": [
             {"theta_interval": [s.start, s.stop], "vertices": s.polygon.vertices.tolist(), "K": K.tolist()}
-            for s, K in zip(partition.sectors, gains)
+            for s, K in zip(partition.sectors, gains, strict=False)
         ],
     }
 
@@ -321,12 +378,20 @@ def _digest(numbers: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
 
 
-def frozen_samples(co: Coefficients, box: Box, partition: CirclePartition, *,
-                   n_theta: int = 720, n_omega: int = 25, omega_max: float | None = None) -> FrozenSamples:
+def frozen_samples(
+    co: Coefficients,
+    box: Box,
+    partition: CirclePartition,
+    *,
+    n_theta: int = 720,
+    n_omega: int = 25,
+    omega_max: float | None = None,
+) -> FrozenSamples:
     """Dense sampling of the true parameter set: heading over [0, 2 pi), |omega| <= omega_max."""
     w = co.omega_bar if omega_max is None else omega_max
-    theta, omega = np.meshgrid(np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False),
-                               np.linspace(-w, w, n_omega), indexing="ij")
+    theta, omega = np.meshgrid(
+        np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False), np.linspace(-w, w, n_omega), indexing="ij"
+    )
     q = np.zeros(theta.shape + (6,))
     q[..., 4], q[..., 5] = theta, omega
     th = scheduling_parameters(q.reshape(-1, 6), co)
@@ -335,8 +400,9 @@ def frozen_samples(co: Coefficients, box: Box, partition: CirclePartition, *,
     return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
 
 
-def certify_design(params: RobotParams, sigma: float, partition: CirclePartition, box: Box,
-                   X: np.ndarray, gains: np.ndarray) -> Certificate:
+def certify_design(
+    params: RobotParams, sigma: float, partition: CirclePartition, box: Box, X: np.ndarray, gains: np.ndarray
+) -> Certificate:
     """The independent check of item 7: vertex LMIs, X > 0, and the dense frozen sampling."""
     co = params.coefficients()
     # The vertex LMIs cover only the box: it must hold every (th1, th2, th3) the robot reaches
@@ -444,28 +510,53 @@ def design(
     # numbers only (a string such as 'a' is not a scale; inf is: that error is not weighted)
     scales = tuple(float(v) if is_number(v) and not math.isnan(v) else math.nan for v in items)
     if len(scales) != 4 or not all(v > 0 for v in scales) or all(math.isinf(v) for v in scales):
-        raise ConfigError(f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
-                          f"at least one finite, got {error_scales!r}")
+        raise ConfigError(
+            f"error_scales must be 4 numbers > 0 (m, m/s, rad, rad/s; inf: not weighted), "
+            f"at least one finite, got {error_scales!r}"
+        )
     if max_gain is not None:
         number("max_gain", max_gain, minimum=0.0, exclusive=True, unit="(V per unit error)")
         if objective == "guaranteed_cost":
-            raise ConfigError("max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
-                              "which turns K X K^T <= g^2 I into ||K|| <= g)")
+            raise ConfigError(
+                "max_gain needs objective='min_gain' or 'feasibility' (they normalise X >= I, "
+                "which turns K X K^T <= g^2 I into ||K|| <= g)"
+            )
     _check_lyapunov(lyapunov, uncertainty=uncertainty, objective=objective, formulation=formulation, solver=solver)
     if uncertainty is not None:
         if formulation != "clarabel" or solver != "CLARABEL":
-            raise ConfigError("design(uncertainty=...) builds its LMIs for Clarabel directly: leave formulation "
-                              "and solver at their defaults")
-        options = dict(sigma=sigma, partition=partition, objective=objective, omega_max=omega_max,
-                       error_scales=scales, max_gain=max_gain, margin=margin, uncertainty=uncertainty or {},
-                       lyapunov=lyapunov, trajectory=trajectory, heading_spread=heading_spread,
-                       omega_spread=omega_spread, duration=duration)
+            raise ConfigError(
+                "design(uncertainty=...) builds its LMIs for Clarabel directly: leave formulation "
+                "and solver at their defaults"
+            )
+        options = dict(
+            sigma=sigma,
+            partition=partition,
+            objective=objective,
+            omega_max=omega_max,
+            error_scales=scales,
+            max_gain=max_gain,
+            margin=margin,
+            uncertainty=uncertainty or {},
+            lyapunov=lyapunov,
+            trajectory=trajectory,
+            heading_spread=heading_spread,
+            omega_spread=omega_spread,
+            duration=duration,
+        )
         try:  # a design is immutable: equal specifications share one (as _design_cached does)
             part = make_partition(partition)
-            key = json.dumps([params.to_dict(), part.name, part.offset, sorted(dict(uncertainty or {}).items()),
-                              None if trajectory is None else trajectory.to_dict(),
-                              {k: v for k, v in options.items() if k not in ("partition", "uncertainty", "trajectory")}],
-                             sort_keys=True, default=str)
+            key = json.dumps(
+                [
+                    params.to_dict(),
+                    part.name,
+                    part.offset,
+                    sorted(dict(uncertainty or {}).items()),
+                    None if trajectory is None else trajectory.to_dict(),
+                    {k: v for k, v in options.items() if k not in ("partition", "uncertainty", "trajectory")},
+                ],
+                sort_keys=True,
+                default=str,
+            )
         except (TypeError, ValueError, NotImplementedError, AttributeError):
             key = None
         if key is not None and key in _ROBUST_CACHE:
@@ -476,8 +567,9 @@ def design(
                 _ROBUST_CACHE.pop(next(iter(_ROBUST_CACHE)))
             _ROBUST_CACHE[key] = found
         return found
-    return _design_cached(params, sigma, partition, objective, omega_max, scales, max_gain, margin, formulation,
-                          solver, lyapunov)
+    return _design_cached(
+        params, sigma, partition, objective, omega_max, scales, max_gain, margin, formulation, solver, lyapunov
+    )
 
 
 def _check_lyapunov(lyapunov: Any, *, uncertainty: Any, objective: str, formulation: str, solver: str) -> None:
@@ -491,40 +583,65 @@ def _check_lyapunov(lyapunov: Any, *, uncertainty: Any, objective: str, formulat
             "boundary back and forth arbitrarily fast, so no dwell time holds and a jump-free switching needs X_r = "
             "X_s, i.e. the common X; and the quadrants are relabellings of one another, so per-region matrices "
             "certify no more than the common one. Use lyapunov='common' (or 'dilated' without uncertainty); "
-            "omnilpv.lpv.synthesize_robust offers 'switched' for switching signals with a dwell time")
+            "omnilpv.lpv.synthesize_robust offers 'switched' for switching signals with a dwell time"
+        )
     if uncertainty is not None and lyapunov != "common":
         raise ConfigError(
             f"design(uncertainty=...) makes its promise (sets E, F, time T for every robot of the box) with one "
             f"common Lyapunov matrix, so lyapunov must be 'common' there, got {lyapunov!r}; 'dilated' works for the "
             "nominal design (no uncertainty), and omnilpv.lpv.synthesize_robust offers 'parameter' for robust "
-            "stability and decay rate alone")
+            "stability and decay rate alone"
+        )
     if lyapunov == "parameter":
-        raise ConfigError("lyapunov='parameter' depends on the uncertain coefficients, and this design has no "
-                          "uncertainty: with one plant it is lyapunov='dilated' (common X with a slack G)")
+        raise ConfigError(
+            "lyapunov='parameter' depends on the uncertain coefficients, and this design has no "
+            "uncertainty: with one plant it is lyapunov='dilated' (common X with a slack G)"
+        )
     if lyapunov == "dilated":
         if objective not in ("min_gain", "feasibility"):
-            raise ConfigError(f"lyapunov='dilated' normalises its Lyapunov matrix (X >= I): objective must be "
-                              f"'min_gain' or 'feasibility', got {objective!r}")
+            raise ConfigError(
+                f"lyapunov='dilated' normalises its Lyapunov matrix (X >= I): objective must be "
+                f"'min_gain' or 'feasibility', got {objective!r}"
+            )
         if formulation != "clarabel" or solver != "CLARABEL":
-            raise ConfigError("lyapunov='dilated' builds its LMIs for Clarabel directly: leave formulation and "
-                              "solver at their defaults")
+            raise ConfigError(
+                "lyapunov='dilated' builds its LMIs for Clarabel directly: leave formulation and "
+                "solver at their defaults"
+            )
 
 
 _ROBUST_CACHE: dict[str, Design] = {}
 
 
-def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objective: str, omega_max: float | None,
-                   error_scales: tuple[float, float, float, float], max_gain: float | None, margin: float,
-                   uncertainty: Mapping[str, float], lyapunov: str, trajectory: Trajectory | None,
-                   heading_spread: float, omega_spread: float, duration: float | None) -> Design:
+def _robust_design(
+    params: RobotParams,
+    *,
+    sigma: float,
+    partition: Any,
+    objective: str,
+    omega_max: float | None,
+    error_scales: tuple[float, float, float, float],
+    max_gain: float | None,
+    margin: float,
+    uncertainty: Mapping[str, float],
+    lyapunov: str,
+    trajectory: Trajectory | None,
+    heading_spread: float,
+    omega_spread: float,
+    duration: float | None,
+) -> Design:
     """The robust design of :func:`design` (``uncertainty=``): invariant-set LMIs, certificate and promise."""
     if objective != "guaranteed_cost" or max_gain is not None:
-        raise ConfigError("design(uncertainty=...) has its own objective (the smallest attracting set F inside the "
-                          "largest unsaturated set E): leave objective and max_gain at their defaults")
+        raise ConfigError(
+            "design(uncertainty=...) has its own objective (the smallest attracting set F inside the "
+            "largest unsaturated set E): leave objective and max_gain at their defaults"
+        )
     box_widths = ParameterUncertainty(params, uncertainty)  # validates names and widths
     if box_widths.is_nominal:
-        raise ConfigError("uncertainty has no width > 0: leave it out for the nominal design (there is no mismatch "
-                          "to bound, and the promise would be the nominal certificate)")
+        raise ConfigError(
+            "uncertainty has no width > 0: leave it out for the nominal design (there is no mismatch "
+            "to bound, and the promise would be the nominal certificate)"
+        )
     trajectory = Circle() if trajectory is None else trajectory
     if not isinstance(trajectory, Trajectory):
         raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
@@ -534,83 +651,135 @@ def _robust_design(params: RobotParams, *, sigma: float, partition: Any, objecti
     co = params.coefficients()
     if duration is None:
         duration = float(getattr(trajectory, "duration", getattr(trajectory, "period", 20.0)))
-    duration = number("duration (of the trajectory the promise covers)", duration, minimum=0.0, exclusive=True,
-                      maximum=1e5, unit="s")
+    duration = number(
+        "duration (of the trajectory the promise covers)", duration, minimum=0.0, exclusive=True, maximum=1e5, unit="s"
+    )
     samples = feedforward_samples(trajectory, duration=duration)
     path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
     needed = path_omega + omega_spread  # inside E, |omega| stays below this
     omega_bound = min(box_widths.omega_bar_max(co.u_max), needed) if omega_max is None else omega_max
     if omega_bound < needed:
-        raise ConfigError(f"omega_max = {omega_bound:g} rad/s is below the path's |omega| plus omega_spread "
-                          f"({needed:.4g} rad/s), which the robot may reach inside E")
+        raise ConfigError(
+            f"omega_max = {omega_bound:g} rad/s is below the path's |omega| plus omega_spread "
+            f"({needed:.4g} rad/s), which the robot may reach inside E"
+        )
     box = theta_box(co, omega_max=omega_bound)
     system = uncertain_system(co, box, part, box_widths)
     try:
-        found = robust_invariant_design(system, co, box_widths, samples, sigma=sigma, heading_spread=heading_spread,
-                                        omega_spread=omega_spread)
+        found = robust_invariant_design(
+            system, co, box_widths, samples, sigma=sigma, heading_spread=heading_spread, omega_spread=omega_spread
+        )
     except InfeasibleDesignError as exc:
         raise InfeasibleDesignError(_explain_robust(params, box_widths, part, box, sigma, str(exc))) from None
     solution, alpha, gamma = found["solution"], found["alpha"], found["gamma"]
     X, gains = solution.X, np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, X, gains)
     try:
-        promise = invariant_promise(X, gains, alpha, gamma, headroom=found["headroom"], heading_spread=heading_spread,
-                                    omega_spread=omega_spread)
+        promise = invariant_promise(
+            X, gains, alpha, gamma, headroom=found["headroom"], heading_spread=heading_spread, omega_spread=omega_spread
+        )
     except CertificateError as exc:
         raise InfeasibleDesignError(
             f"{exc}. {_largest_promise(params, box_widths, part, box, samples, sigma, heading_spread, omega_spread)}"
         ) from None
     section: dict[str, Any] = {
-        "widths": box_widths.to_dict(), "lyapunov": lyapunov, "seed": 0,
-        "coefficient_box": {"names": list(UNCERTAIN_COEFFICIENTS), "lower": box_widths.lower.tolist(),
-                            "upper": box_widths.upper.tolist()},
-        "n_vertex_lmis": solution.n_vertex_lmis, "solve_time_s": found["solve_time_s"],
-        "trajectory": trajectory.to_dict(), "duration_s": duration, "feedforward_samples": samples,
-        "heading_spread_rad": heading_spread, "omega_spread_rad_s": omega_spread, "Q": found["Q"].tolist(),
+        "widths": box_widths.to_dict(),
+        "lyapunov": lyapunov,
+        "seed": 0,
+        "coefficient_box": {
+            "names": list(UNCERTAIN_COEFFICIENTS),
+            "lower": box_widths.lower.tolist(),
+            "upper": box_widths.upper.tolist(),
+        },
+        "n_vertex_lmis": solution.n_vertex_lmis,
+        "solve_time_s": found["solve_time_s"],
+        "trajectory": trajectory.to_dict(),
+        "duration_s": duration,
+        "feedforward_samples": samples,
+        "heading_spread_rad": heading_spread,
+        "omega_spread_rad_s": omega_spread,
+        "Q": found["Q"].tolist(),
         "promise": promise,
     }
     section["promise"]["statement"] = promise_text(section)
-    d = Design(params, sigma, part, box, X, gains, cert, "robust_invariant_set", found["solve_time_s"],
-               "clarabel:CLARABEL", {"uncertainty": section})
+    d = Design(
+        params,
+        sigma,
+        part,
+        box,
+        X,
+        gains,
+        cert,
+        "robust_invariant_set",
+        found["solve_time_s"],
+        "clarabel:CLARABEL",
+        {"uncertainty": section},
+    )
     section["certificate"] = certify_uncertainty(d)
     return d
 
 
-def _largest_promise(params: RobotParams, widths: ParameterUncertainty, part: CirclePartition, box: Box,
-                     samples: dict[str, Any], sigma: float, heading_spread: float, omega_spread: float) -> str:
+def _largest_promise(
+    params: RobotParams,
+    widths: ParameterUncertainty,
+    part: CirclePartition,
+    box: Box,
+    samples: dict[str, Any],
+    sigma: float,
+    heading_spread: float,
+    omega_spread: float,
+) -> str:
     """The largest box that still has a promise: a bisection on the coefficient box shrunk about the nominal
     robot, on one problem built once (:func:`~omnilpv.control.robust.largest_promise_scale`), then the
     largest parameter box inside it."""
     co = params.coefficients()
     try:
-        scale, gamma = largest_promise_scale(uncertain_system(co, box, part, widths), co, widths, samples, sigma=sigma,
-                                             heading_spread=heading_spread, omega_spread=omega_spread)
+        scale, gamma = largest_promise_scale(
+            uncertain_system(co, box, part, widths),
+            co,
+            widths,
+            samples,
+            sigma=sigma,
+            heading_spread=heading_spread,
+            omega_spread=omega_spread,
+        )
     except (InfeasibleDesignError, SolverError):
         return "No box, however small, was found with a promise at alpha = 2: slow the trajectory or widen the spreads"
     t, largest = _parameter_box_within(params, widths, scale)
-    return (f"The largest box found with a promise is the coefficient box shrunk by {scale:.2f} (attraction level "
-            f"{gamma:.3g}; bisection at alpha = 2 on one problem), which holds the parameter box of the widths scaled "
-            f"by {t:.2f}: {largest}")
+    return (
+        f"The largest box found with a promise is the coefficient box shrunk by {scale:.2f} (attraction level "
+        f"{gamma:.3g}; bisection at alpha = 2 on one problem), which holds the parameter box of the widths scaled "
+        f"by {t:.2f}: {largest}"
+    )
 
 
-def _parameter_box_within(params: RobotParams, widths: ParameterUncertainty, scale: float
-                          ) -> tuple[float, dict[str, float]]:
+def _parameter_box_within(
+    params: RobotParams, widths: ParameterUncertainty, scale: float
+) -> tuple[float, dict[str, float]]:
     """The largest scaling of the widths whose box lies in the coefficient box shrunk by ``scale``, and those
     widths rounded down (so that the named box stays inside)."""
     t = parameter_scale_within(params, widths, scale)
     return t, {k: math.floor(t * v * 1e4) / 1e4 for k, v in widths.to_dict().items()}
 
 
-def _explain_robust(params: RobotParams, widths: ParameterUncertainty, part: CirclePartition, box: Box, sigma: float,
-                    solver_message: str) -> str:
+def _explain_robust(
+    params: RobotParams,
+    widths: ParameterUncertainty,
+    part: CirclePartition,
+    box: Box,
+    sigma: float,
+    solver_message: str,
+) -> str:
     """Why the robust LMIs failed, with the largest sigma (or uncertainty) that is feasible; both
     bisections run on a problem built once."""
     co = params.coefficients()
     system = uncertain_system(co, box, part, widths)
     try:
         best, _ = robust_max_sigma(system, upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0))
-        return (f"{solver_message}; the robust LMIs for Re z < {-sigma:g} over the box {widths.to_dict()} alone are "
-                f"feasible up to sigma = {best:.4g} (bisection, common Lyapunov matrix)")
+        return (
+            f"{solver_message}; the robust LMIs for Re z < {-sigma:g} over the box {widths.to_dict()} alone are "
+            f"feasible up to sigma = {best:.4g} (bisection, common Lyapunov matrix)"
+        )
     except InfeasibleDesignError:
         pass
     try:  # the coefficient box shrunk by s: its vertices are affine in s, so one problem serves every s
@@ -618,16 +787,28 @@ def _explain_robust(params: RobotParams, widths: ParameterUncertainty, part: Cir
     except InfeasibleDesignError:
         scale = 0.0
     t, largest = _parameter_box_within(params, widths, scale)
-    return (f"no design of partition {part.name!r} holds for every robot of the uncertainty box {widths.to_dict()}, "
-            f"even for sigma = 0 ({solver_message}); the largest box found feasible for Re z < {-sigma:g} is the "
-            f"coefficient box shrunk by {scale:.2f} (bisection on one problem), which holds the parameter box of the "
-            f"widths scaled by {t:.2f}: {largest}: narrow the uncertainty")
+    return (
+        f"no design of partition {part.name!r} holds for every robot of the uncertainty box {widths.to_dict()}, "
+        f"even for sigma = 0 ({solver_message}); the largest box found feasible for Re z < {-sigma:g} is the "
+        f"coefficient box shrunk by {scale:.2f} (bisection on one problem), which holds the parameter box of the "
+        f"widths scaled by {t:.2f}: {largest}: narrow the uncertainty"
+    )
 
 
 @functools.lru_cache(maxsize=16)
-def _design_cached(params: RobotParams, sigma: float, partition: Any, objective: str, omega_max: float | None,
-                   error_scales: tuple[float, float, float, float], max_gain: float | None, margin: float,
-                   formulation: str, solver: str, lyapunov: str = "common") -> Design:
+def _design_cached(
+    params: RobotParams,
+    sigma: float,
+    partition: Any,
+    objective: str,
+    omega_max: float | None,
+    error_scales: tuple[float, float, float, float],
+    max_gain: float | None,
+    margin: float,
+    formulation: str,
+    solver: str,
+    lyapunov: str = "common",
+) -> Design:
     """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
     co = params.coefficients()
@@ -638,9 +819,17 @@ def _design_cached(params: RobotParams, sigma: float, partition: Any, objective:
     if lyapunov == "dilated":
         return _dilated_design(params, sigma, part, box, system, objective, max_gain, margin)
     try:
-        solution = synthesize(system, region, objective=objective,  # type: ignore[arg-type]
-                              state_weight=Q, input_weight=R, margin=margin, formulation=formulation,
-                              solver=solver, gain_bound=max_gain)
+        solution = synthesize(
+            system,
+            region,
+            objective=objective,  # type: ignore[arg-type]
+            state_weight=Q,
+            input_weight=R,
+            margin=margin,
+            formulation=formulation,
+            solver=solver,
+            gain_bound=max_gain,
+        )
     except (InfeasibleDesignError, SolverError) as exc:
         if max_gain is not None:
             _explain_gain_bound(system, part, sigma, max_gain, margin)
@@ -648,55 +837,92 @@ def _design_cached(params: RobotParams, sigma: float, partition: Any, objective:
         # error instead of a certificate of infeasibility). The bare LMIs (44)-(45)
         # decide: infeasible there means the specification itself cannot be met.
         try:
-            synthesize(system, region, objective="feasibility", margin=margin, formulation=formulation,
-                       solver=solver)
+            synthesize(system, region, objective="feasibility", margin=margin, formulation=formulation, solver=solver)
         except InfeasibleDesignError as bare:
             raise InfeasibleDesignError(_infeasibility_reason(co, part, sigma, str(bare))) from None
-        raise SolverError(f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
-                          "is what failed: try objective='min_gain' or 'feasibility'") from None
+        raise SolverError(
+            f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
+            "is what failed: try objective='min_gain' or 'feasibility'"
+        ) from None
     gains = np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, solution.X, gains)
-    return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s,
-                  solution.solver)
+    return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s, solution.solver)
 
 
-def _dilated_design(params: RobotParams, sigma: float, part: CirclePartition, box: Box,
-                    system: SwitchingPolytopicSystem, objective: str, max_gain: float | None, margin: float) -> Design:
+def _dilated_design(
+    params: RobotParams,
+    sigma: float,
+    part: CirclePartition,
+    box: Box,
+    system: SwitchingPolytopicSystem,
+    objective: str,
+    max_gain: float | None,
+    margin: float,
+) -> Design:
     """The nominal design with the dilated LMI (common ``X``, slack ``G``, ``K = L G^-1``; Apkarian, Tuan and
     Bernussou 2001): stored with ``G`` and ``eps``, re-checked by the extended LMI and, its ``X`` being a
     common quadratic Lyapunov matrix of the closed loop, by the main certificate."""
     plant = UncertainSwitchingSystem.certain(system)
     try:
-        solution = synthesize_robust(plant, LMIRegion.halfplane(sigma), lyapunov="dilated",  # type: ignore[arg-type]
-                                     objective=objective, margin=margin, gain_bound=max_gain)
+        solution = synthesize_robust(
+            plant,
+            LMIRegion.halfplane(sigma),
+            lyapunov="dilated",  # type: ignore[arg-type]
+            objective=objective,
+            margin=margin,
+            gain_bound=max_gain,
+        )
     except InfeasibleDesignError as exc:
         if max_gain is None:
             raise InfeasibleDesignError(_infeasibility_reason(params.coefficients(), part, sigma, str(exc))) from None
         try:  # the largest sigma within the gain bound, on a problem built once
-            best, _ = robust_max_sigma(plant, lyapunov="dilated", upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0),
-                                       gain_bound=max_gain, margin=margin, eps=0.01)
+            best, _ = robust_max_sigma(
+                plant,
+                lyapunov="dilated",
+                upper=max(sigma, 1e-3),
+                tol=1e-3 * max(sigma, 1.0),
+                gain_bound=max_gain,
+                margin=margin,
+                eps=0.01,
+            )
         except InfeasibleDesignError:
-            raise InfeasibleDesignError(f"no dilated design of partition {part.name!r} keeps every vertex gain within "
-                                        f"||K|| <= {max_gain:g}, even for sigma = 0: raise max_gain") from None
-        raise InfeasibleDesignError(f"sigma = {sigma:g} cannot be met by the dilated LMIs with vertex gains ||K|| <= "
-                                    f"{max_gain:g}; the largest sigma found within that bound is {best:.4g} "
-                                    "(bisection, eps = 0.01): lower sigma to it, or raise max_gain") from None
+            raise InfeasibleDesignError(
+                f"no dilated design of partition {part.name!r} keeps every vertex gain within "
+                f"||K|| <= {max_gain:g}, even for sigma = 0: raise max_gain"
+            ) from None
+        raise InfeasibleDesignError(
+            f"sigma = {sigma:g} cannot be met by the dilated LMIs with vertex gains ||K|| <= "
+            f"{max_gain:g}; the largest sigma found within that bound is {best:.4g} "
+            "(bisection, eps = 0.01): lower sigma to it, or raise max_gain"
+        ) from None
     gains = np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, solution.X, gains)
-    found = Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s,
-                   "clarabel:CLARABEL", {"lyapunov": {"condition": "dilated", "G": solution.G.tolist(),
-                                                      "eps": solution.eps}})
+    found = Design(
+        params,
+        sigma,
+        part,
+        box,
+        solution.X,
+        gains,
+        cert,
+        objective,
+        solution.solve_time_s,
+        "clarabel:CLARABEL",
+        {"lyapunov": {"condition": "dilated", "G": solution.G.tolist(), "eps": solution.eps}},
+    )
     found.extra["lyapunov"]["certificate"] = certify_lyapunov(found)
     return found
 
 
-def _explain_gain_bound(system: SwitchingPolytopicSystem, part: CirclePartition, sigma: float, max_gain: float,
-                        margin: float) -> None:
+def _explain_gain_bound(
+    system: SwitchingPolytopicSystem, part: CirclePartition, sigma: float, max_gain: float, margin: float
+) -> None:
     """Raise with the largest sigma that the gain bound allows (bisection on the built problem)."""
 
     try:
         best, _ = DecayRateFamily(system, objective="feasibility", gain_bound=max_gain, margin=margin).max_sigma(
-            upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0))
+            upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0)
+        )
     except InfeasibleDesignError:
         raise InfeasibleDesignError(
             f"no design of partition {part.name!r} keeps every vertex gain within ||K|| <= {max_gain:g}, "
@@ -719,8 +945,10 @@ def _infeasibility_reason(co: Coefficients, part: CirclePartition, sigma: float,
             "heading row remains), so the translation errors are uncontrollable there and no gain can place "
             f"the poles in Re z < {-sigma:g}. Use partition='quadrants' or more sectors. ({solver_message})"
         )
-    return (f"{solver_message}. The specification Re z < {-sigma:g} cannot be met with partition "
-            f"{part.name!r}; try a smaller sigma, more sectors, or a smaller omega_max")
+    return (
+        f"{solver_message}. The specification Re z < {-sigma:g} cannot be met with partition "
+        f"{part.name!r}; try a smaller sigma, more sectors, or a smaller omega_max"
+    )
 
 
 register_section_certifier("uncertainty", certify_uncertainty)

@@ -48,8 +48,15 @@ class CertifiedSet:
         return float(e @ np.linalg.solve(self.X, e) / self.level)
 
 
-def certified_set(design: Design, trajectory: Trajectory, *, duration: float, heading_spread: float = 1.0,
-                  omega_spread: float = 1.0, reserve: float = 0.1) -> CertifiedSet:
+def certified_set(
+    design: Design,
+    trajectory: Trajectory,
+    *,
+    duration: float,
+    heading_spread: float = 1.0,
+    omega_spread: float = 1.0,
+    reserve: float = 0.1,
+) -> CertifiedSet:
     """The certified set of a design along a trajectory.
 
     A saturation-aware design carries its own (``level = 1``). For any other design the
@@ -59,14 +66,22 @@ def certified_set(design: Design, trajectory: Trajectory, *, duration: float, he
     """
     if "saturation" in design.extra:
         info = design.extra["saturation"]
-        return CertifiedSet(design.X, 1.0, np.asarray(info["headroom_V"]), info["heading_spread_rad"],
-                            info["omega_spread_rad_s"])
-    h = voltage_budget(trajectory, design.params, duration=duration, heading_spread=heading_spread,
-                       omega_spread=omega_spread) - reserve * design.params.u_max
+        return CertifiedSet(
+            design.X, 1.0, np.asarray(info["headroom_V"]), info["heading_spread_rad"], info["omega_spread_rad_s"]
+        )
+    h = (
+        voltage_budget(
+            trajectory, design.params, duration=duration, heading_spread=heading_spread, omega_spread=omega_spread
+        )
+        - reserve * design.params.u_max
+    )
     if np.any(h <= 0):
         raise ConfigError("the trajectory's feedforward alone reaches the saturation: no certified set exists")
-    level = min(no_saturation_level(design.X, design.gains, h), heading_spread**2 / design.X[4, 4],
-                omega_spread**2 / design.X[5, 5])
+    level = min(
+        no_saturation_level(design.X, design.gains, h),
+        heading_spread**2 / design.X[4, 4],
+        omega_spread**2 / design.X[5, 5],
+    )
     return CertifiedSet(design.X, level, h, heading_spread, omega_spread)
 
 
@@ -83,9 +98,16 @@ class GovernedStart:
     """``V(e(0)) / c`` of the governed start (at most 1)."""
 
 
-def govern(design: Design, trajectory: Trajectory, initial_state: np.ndarray, *, duration: float,
-           cset: CertifiedSet | None = None, join_time: float | None = None,
-           max_join_time: float = 240.0) -> GovernedStart:
+def govern(
+    design: Design,
+    trajectory: Trajectory,
+    initial_state: np.ndarray,
+    *,
+    duration: float,
+    cset: CertifiedSet | None = None,
+    join_time: float | None = None,
+    max_join_time: float = 240.0,
+) -> GovernedStart:
     """Reference start inside the certified set and a joining path within the budget.
 
     ``join_time`` is found by doubling from 1 s until the joined path's feedforward
@@ -107,9 +129,15 @@ def govern(design: Design, trajectory: Trajectory, initial_state: np.ndarray, *,
         joined = JoinedTrajectory(trajectory, qr0, float(T))
         t = np.linspace(0.0, min(duration, T) if T else duration, 801)
         p, dp, ddp = joined.evaluate(t)
-        peak, _ = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=np.linspace(-cset.heading_spread,
-                                                                                   cset.heading_spread, 5),
-                                    omega_offsets=(-cset.omega_spread, 0.0, cset.omega_spread))
+        peak, _ = feedforward_peaks(
+            t,
+            p,
+            dp,
+            ddp,
+            co,
+            heading_offsets=np.linspace(-cset.heading_spread, cset.heading_spread, 5),
+            omega_offsets=(-cset.omega_spread, 0.0, cset.omega_spread),
+        )
         if np.all(peak <= allowed):
             return GovernedStart(joined, qr0, lam, float(T), cset.value(qr0 - q0) if np.any(qr0 - q0) else 0.0)
     raise ConfigError(

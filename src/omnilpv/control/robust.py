@@ -48,14 +48,18 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CertificateError, ConfigError
+from ..errors import CertificateError, ConfigError, InfeasibleDesignError, SolverError
 from ..lpv.certificate import FrozenSamples, certify
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
-from ..errors import InfeasibleDesignError, SolverError
-from ..lpv.robust import UncertainSwitchingSystem, certify_robust, invariant_set_max_scale, synthesize_invariant_set, \
-    vertex_closed_loops
+from ..lpv.robust import (
+    UncertainSwitchingSystem,
+    certify_robust,
+    invariant_set_max_scale,
+    synthesize_invariant_set,
+    vertex_closed_loops,
+)
 from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
 from ..robot.errormodel import (
     ParameterUncertainty,
@@ -71,10 +75,25 @@ from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Trajectory
 from ..validate import number
 
-__all__ = ["ENTRY_FACTOR", "N_ROBOTS", "mismatch_directions", "mismatch_bound", "mismatch_use", "feedforward_samples",
-           "attraction_level", "invariant_promise", "promise_text", "robust_invariant_design", "certify_uncertainty",
-           "sample_robot_coefficients", "frozen_robot_samples", "sampled_data", "largest_promise_scale",
-           "parameter_scale_within", "certify_lyapunov"]
+__all__ = [
+    "ENTRY_FACTOR",
+    "N_ROBOTS",
+    "mismatch_directions",
+    "mismatch_bound",
+    "mismatch_use",
+    "feedforward_samples",
+    "attraction_level",
+    "invariant_promise",
+    "promise_text",
+    "robust_invariant_design",
+    "certify_uncertainty",
+    "sample_robot_coefficients",
+    "frozen_robot_samples",
+    "sampled_data",
+    "largest_promise_scale",
+    "parameter_scale_within",
+    "certify_lyapunov",
+]
 
 #: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
 ENTRY_FACTOR = 1.25
@@ -103,14 +122,20 @@ def feedforward_samples(trajectory: Trajectory, *, duration: float, rate: float 
 
 def _samples_arrays(samples: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     t, p, dp, ddp = (np.asarray(samples[k], dtype=float) for k in ("t", "p", "dp", "ddp"))
-    if t.ndim != 1 or p.shape != (3, t.size) or dp.shape != p.shape or ddp.shape != p.shape or \
-            not all(np.all(np.isfinite(a)) for a in (t, p, dp, ddp)):
+    if (
+        t.ndim != 1
+        or p.shape != (3, t.size)
+        or dp.shape != p.shape
+        or ddp.shape != p.shape
+        or not all(np.all(np.isfinite(a)) for a in (t, p, dp, ddp))
+    ):
         raise ValueError("feedforward samples must be finite arrays t (N,), p, dp, ddp (3, N)")
     return t, p, dp, ddp
 
 
-def mismatch_directions(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray, dp: np.ndarray, ddp: np.ndarray,
-                        co: Coefficients) -> np.ndarray:
+def mismatch_directions(
+    theta: np.ndarray, omega: np.ndarray, signs: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Coefficients
+) -> np.ndarray:
     """``G`` with ``w_v = -G d`` (rows ``vx', vy', omega'``; ``d`` the coefficient errors), shape ``(S, 3, 8)``.
 
     ``theta``, ``omega`` (S,): the robot's heading and angular speed; ``signs`` (S, 3): signs of
@@ -132,31 +157,43 @@ def mismatch_directions(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray,
     beta = ddp.T - velocity_accelerations(q.T, dp.T, np.zeros((4, theta.size)), co) - viscous_omega  # (3, S)
     G = np.zeros((theta.size, 3, 8))
     front_dir, normal_dir = np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)
-    G[:, :2, 0] = front_v[:, None] * front_dir          # A11: viscous along the front axis
-    G[:, :2, 1] = normal_v[:, None] * normal_dir        # A22: along the normal
-    G[:, 2, 2] = dp[:, 2]                               # A33
-    G[:, :2, 3] = beta[:2].T / co.b                     # b: the input gain of the translation
-    G[:, 2, 4] = beta[2] / co.b3                        # b3: of the rotation
-    G[:, :2, 5] = signs[:, 0, None] * front_dir         # K11: Coulomb along the front axis
-    G[:, :2, 6] = signs[:, 1, None] * normal_dir        # K22
-    G[:, 2, 7] = signs[:, 2]                            # K33
+    G[:, :2, 0] = front_v[:, None] * front_dir  # A11: viscous along the front axis
+    G[:, :2, 1] = normal_v[:, None] * normal_dir  # A22: along the normal
+    G[:, 2, 2] = dp[:, 2]  # A33
+    G[:, :2, 3] = beta[:2].T / co.b  # b: the input gain of the translation
+    G[:, 2, 4] = beta[2] / co.b3  # b3: of the rotation
+    G[:, :2, 5] = signs[:, 0, None] * front_dir  # K11: Coulomb along the front axis
+    G[:, :2, 6] = signs[:, 1, None] * normal_dir  # K22
+    G[:, 2, 7] = signs[:, 2]  # K33
     return G
 
 
-def _mismatch_grid(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
-                   heading_spread: float, omega_spread: float, n_headings: int = 9
-                   ) -> tuple[list[np.ndarray], np.ndarray]:
+def _mismatch_grid(
+    samples: dict[str, Any],
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    *,
+    heading_spread: float,
+    omega_spread: float,
+    n_headings: int = 9,
+) -> tuple[list[np.ndarray], np.ndarray]:
     """The directions ``G`` of every (heading, omega, signs) corner of the grid, and the coefficient-error
     corners: the mismatches are ``w_v = -G d`` for every ``d`` of the corners."""
     _, p, dp, ddp = _samples_arrays(samples)
     nominal = coefficient_vector(co)
-    axes = [sorted({lo - c0, hi - c0}) for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal)]
+    axes = [
+        sorted({lo - c0, hi - c0}) for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal, strict=False)
+    ]
     corners = np.array(list(itertools.product(*axes)))  # (C, 8)
     S = p.shape[1]
-    directions = [mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
-                  for dtheta, domega, sign in itertools.product(
-                      np.linspace(-heading_spread, heading_spread, n_headings), (-omega_spread, omega_spread),
-                      itertools.product((-1.0, 1.0), repeat=3))]
+    directions = [
+        mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
+        for dtheta, domega, sign in itertools.product(
+            np.linspace(-heading_spread, heading_spread, n_headings),
+            (-omega_spread, omega_spread),
+            itertools.product((-1.0, 1.0), repeat=3),
+        )
+    ]
     return directions, corners
 
 
@@ -169,8 +206,14 @@ def _largest(directions: list[np.ndarray], corners: np.ndarray, weight: np.ndarr
     return worst
 
 
-def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, *,
-                   heading_spread: float, omega_spread: float) -> np.ndarray:
+def mismatch_bound(
+    samples: dict[str, Any],
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    *,
+    heading_spread: float,
+    omega_spread: float,
+) -> np.ndarray:
     """``Q`` (6 x 6, on the velocity rows) with ``w^T Q^+ w <= 1`` for every mismatch ``w`` of the grid.
 
     The shape is ``diag(r_xy^2, r_xy^2, r_w^2)`` (``r_xy``, ``r_w`` the largest translational and
@@ -178,8 +221,9 @@ def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: Param
     an ellipsoid through the worst point. ``w`` is multi-affine in the angular speed, the signs and
     the coefficient errors, so the corners of those intervals give its extreme points.
     """
-    directions, corners = _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread,
-                                         omega_spread=omega_spread)
+    directions, corners = _mismatch_grid(
+        samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread
+    )
     r_xy = math.sqrt(_largest(directions, corners, np.eye(3)[:2]))
     r_w = math.sqrt(_largest(directions, corners, np.eye(3)[2:]))
     shape = np.array([max(r_xy, 1e-12) ** 2, max(r_xy, 1e-12) ** 2, max(r_w, 1e-12) ** 2])
@@ -189,21 +233,36 @@ def mismatch_bound(samples: dict[str, Any], co: Coefficients, uncertainty: Param
     return Q
 
 
-def mismatch_use(samples: dict[str, Any], co: Coefficients, uncertainty: ParameterUncertainty, Q: np.ndarray, *,
-                 heading_spread: float, omega_spread: float) -> float:
+def mismatch_use(
+    samples: dict[str, Any],
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    Q: np.ndarray,
+    *,
+    heading_spread: float,
+    omega_spread: float,
+) -> float:
     """Largest ``w^T Q^-1 w`` over the grid (must be <= 1 for ``Q`` to bound the mismatch)."""
     Q_v = Q[np.ix_([1, 3, 5], [1, 3, 5])]
     L = np.linalg.cholesky(0.5 * (Q_v + Q_v.T))
-    directions, corners = _mismatch_grid(samples, co, uncertainty, heading_spread=heading_spread,
-                                         omega_spread=omega_spread)
+    directions, corners = _mismatch_grid(
+        samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread
+    )
     return _largest(directions, corners, np.linalg.inv(L))  # |L^-1 w|^2 = w^T Q^-1 w
 
 
 def _headroom(samples: dict[str, Any], co: Coefficients, heading_spread: float, omega_spread: float) -> np.ndarray:
     """``u_max - max |u^r_j|`` over the samples and spreads (as :func:`~omnilpv.control.voltage_budget`)."""
     t, p, dp, ddp = _samples_arrays(samples)
-    peak, _ = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=np.linspace(-heading_spread, heading_spread, 9),
-                                omega_offsets=(-omega_spread, 0.0, omega_spread))
+    peak, _ = feedforward_peaks(
+        t,
+        p,
+        dp,
+        ddp,
+        co,
+        heading_offsets=np.linspace(-heading_spread, heading_spread, 9),
+        omega_offsets=(-omega_spread, 0.0, omega_spread),
+    )
     return co.u_max - peak
 
 
@@ -222,8 +281,16 @@ def attraction_level(closed: np.ndarray, X: np.ndarray, alpha: float, Q: np.ndar
     return worst / alpha if worst > 0 else 0.0
 
 
-def invariant_promise(X: np.ndarray, gains: np.ndarray, alpha: float, gamma: float, *, headroom: np.ndarray,
-                      heading_spread: float, omega_spread: float) -> dict[str, Any]:
+def invariant_promise(
+    X: np.ndarray,
+    gains: np.ndarray,
+    alpha: float,
+    gamma: float,
+    *,
+    headroom: np.ndarray,
+    heading_spread: float,
+    omega_spread: float,
+) -> dict[str, Any]:
     """``E``, ``F`` and ``T`` from the attraction level ``gamma`` (see the module docstring).
 
     Raises
@@ -243,18 +310,33 @@ def invariant_promise(X: np.ndarray, gains: np.ndarray, alpha: float, gamma: flo
             "or widen the spreads"
         )
     T = math.log((1.0 - gamma) / (level_F - gamma)) / alpha
-    return {"level_E": 1.0, "level_F": level_F, "time_T_s": T, "attraction_level": gamma, "alpha": alpha,
-            "headroom_V": headroom.tolist(), "input_use": use, "spread_use": math.sqrt(spread),
-            "E": _extents(X, 1.0), "F": _extents(X, level_F)}
+    return {
+        "level_E": 1.0,
+        "level_F": level_F,
+        "time_T_s": T,
+        "attraction_level": gamma,
+        "alpha": alpha,
+        "headroom_V": headroom.tolist(),
+        "input_use": use,
+        "spread_use": math.sqrt(spread),
+        "E": _extents(X, 1.0),
+        "F": _extents(X, level_F),
+    }
 
 
 def _extents(X: np.ndarray, level: float) -> dict[str, Any]:
     """Largest error of each coordinate on ``{e^T X^-1 e <= level}`` and the position-plane semi-axes."""
     ext = np.sqrt(level * np.diag(X))
     plane = np.sqrt(level * np.linalg.eigvalsh(X[np.ix_([0, 2], [0, 2])]))
-    return {"x_m": float(ext[0]), "vx_m_s": float(ext[1]), "y_m": float(ext[2]), "vy_m_s": float(ext[3]),
-            "heading_rad": float(ext[4]), "omega_rad_s": float(ext[5]),
-            "position_plane_semi_axes_m": plane.tolist()}
+    return {
+        "x_m": float(ext[0]),
+        "vx_m_s": float(ext[1]),
+        "y_m": float(ext[2]),
+        "vy_m_s": float(ext[3]),
+        "heading_rad": float(ext[4]),
+        "omega_rad_s": float(ext[5]),
+        "position_plane_semi_axes_m": plane.tolist(),
+    }
 
 
 def promise_text(info: dict[str, Any]) -> str:
@@ -277,8 +359,16 @@ def sample_robot_coefficients(uncertainty: ParameterUncertainty, n: int = N_ROBO
     return uncertainty.coefficient_samples(uncertainty.sample_factors(n, seed=seed))
 
 
-def frozen_robot_samples(co: Coefficients, robots: np.ndarray, box: Box, partition: CirclePartition, *,
-                         omega_max: float, points: int = POINTS_PER_ROBOT, seed: int = 0) -> FrozenSamples:
+def frozen_robot_samples(
+    co: Coefficients,
+    robots: np.ndarray,
+    box: Box,
+    partition: CirclePartition,
+    *,
+    omega_max: float,
+    points: int = POINTS_PER_ROBOT,
+    seed: int = 0,
+) -> FrozenSamples:
     """Frozen error models of sampled robots at random headings and angular speeds ``|omega| <= omega_max``.
 
     ``A``, ``B`` are each robot's own (13); the gain coordinates and the region come from the
@@ -295,8 +385,12 @@ def frozen_robot_samples(co: Coefficients, robots: np.ndarray, box: Box, partiti
         A_k, B_k, th_k = true_error_matrices(q, co, coefficients_from_vector(vector, co.u_max))
         A.append(A_k), B.append(B_k), th.append(th_k)
     th_all = np.concatenate(th)
-    return FrozenSamples(region=partition.regions_of(theta.ravel()), gamma=box.coordinates(th_all[:, :3]),
-                         A=np.concatenate(A), B=np.concatenate(B))
+    return FrozenSamples(
+        region=partition.regions_of(theta.ravel()),
+        gamma=box.coordinates(th_all[:, :3]),
+        A=np.concatenate(A),
+        B=np.concatenate(B),
+    )
 
 
 #: Sizes of the error coordinates (m, m/s, m, m/s, rad, rad/s) the invariant-set LMIs are solved in.
@@ -308,9 +402,18 @@ def _promise_extent(heading_spread: float, omega_spread: float) -> np.ndarray:
     return np.array([np.inf, np.inf, np.inf, np.inf, heading_spread, omega_spread])
 
 
-def largest_promise_scale(system: Any, co: Coefficients, uncertainty: ParameterUncertainty, samples: dict[str, Any],
-                          *, sigma: float, heading_spread: float, omega_spread: float, alpha: float = 2.0,
-                          tol: float = 0.05) -> tuple[float, float]:
+def largest_promise_scale(
+    system: Any,
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    samples: dict[str, Any],
+    *,
+    sigma: float,
+    heading_spread: float,
+    omega_spread: float,
+    alpha: float = 2.0,
+    tol: float = 0.05,
+) -> tuple[float, float]:
     """The largest ``s`` such that the coefficient box shrunk by ``s`` about the nominal robot
     (:func:`~omnilpv.lpv.robust.scale_uncertainty`) still has a promise (``F`` inside ``E``:
     ``ENTRY_FACTOR^2 gamma < 1``), and its ``gamma``: a bisection on one problem built once, for a box
@@ -321,15 +424,22 @@ def largest_promise_scale(system: Any, co: Coefficients, uncertainty: ParameterU
     """
     headroom = _headroom(samples, co, heading_spread, omega_spread)  # checked by robust_invariant_design first
     Q = mismatch_bound(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread)
-    return invariant_set_max_scale(system, alpha=max(alpha, 2.0 * sigma),
-                                   headroom=np.full(4, SAFETY * np.min(headroom)), disturbance_bound=Q,
-                                   level_limit=1.0 / ENTRY_FACTOR**2,
-                                   max_extent=SAFETY * _promise_extent(heading_spread, omega_spread),
-                                   state_scale=STATE_SCALE, tol=tol, full_box_fails=True)
+    return invariant_set_max_scale(
+        system,
+        alpha=max(alpha, 2.0 * sigma),
+        headroom=np.full(4, SAFETY * np.min(headroom)),
+        disturbance_bound=Q,
+        level_limit=1.0 / ENTRY_FACTOR**2,
+        max_extent=SAFETY * _promise_extent(heading_spread, omega_spread),
+        state_scale=STATE_SCALE,
+        tol=tol,
+        full_box_fails=True,
+    )
 
 
-def parameter_scale_within(params: RobotParams, uncertainty: ParameterUncertainty, scale: float, *,
-                           tol: float = 1e-3) -> float:
+def parameter_scale_within(
+    params: RobotParams, uncertainty: ParameterUncertainty, scale: float, *, tol: float = 1e-3
+) -> float:
     """The largest ``t`` in ``[0, 1]`` whose parameter box (every width times ``t``) has its coefficient hull
     inside the coefficient box shrunk by ``scale`` about the nominal robot (bisection, NumPy only).
 
@@ -363,29 +473,42 @@ def certify_lyapunov(design: Any) -> dict[str, Any]:
     info = design.extra["lyapunov"]
     condition = info["condition"]
     if condition != "dilated":
-        raise CertificateError(f"design refused: its lyapunov section names condition {condition!r}; a design file "
-                               "holds 'dilated' only (the others do not fit the heading switching or the promise)")
+        raise CertificateError(
+            f"design refused: its lyapunov section names condition {condition!r}; a design file "
+            "holds 'dilated' only (the others do not fit the heading switching or the promise)"
+        )
     G = np.asarray(info["G"], dtype=float)
     if G.shape != (6, 6):
         raise ValueError(f"G must be 6 x 6, got {G.shape}")
     eps = number("lyapunov.eps", info["eps"], minimum=0.0, exclusive=True)
     system = UncertainSwitchingSystem.certain(polytopic_system(design.coefficients, design.box, design.partition))
-    cert = certify_robust(system, LMIRegion.halfplane(design.sigma), design.X, list(design.gains), G=G, eps=eps,
-                          lyapunov="dilated")
+    cert = certify_robust(
+        system, LMIRegion.halfplane(design.sigma), design.X, list(design.gains), G=G, eps=eps, lyapunov="dilated"
+    )
     return cert.to_dict()
 
 
-def robust_invariant_design(system: Any, co: Coefficients, uncertainty: ParameterUncertainty,
-                            samples: dict[str, Any], *, sigma: float, heading_spread: float, omega_spread: float,
-                            alphas: tuple[float, ...] = (2.0,)) -> dict[str, Any]:
+def robust_invariant_design(
+    system: Any,
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    samples: dict[str, Any],
+    *,
+    sigma: float,
+    heading_spread: float,
+    omega_spread: float,
+    alphas: tuple[float, ...] = (2.0,),
+) -> dict[str, Any]:
     """Solve :func:`~omnilpv.lpv.robust.synthesize_invariant_set` for each ``alpha >= 2 sigma`` of ``alphas``
     and keep the one with the smallest attraction level ``gamma`` (the tightest ``F`` relative to ``E``)."""
     headroom = _headroom(samples, co, heading_spread, omega_spread)
     if np.any(headroom <= 0.05 * co.u_max):
         j = int(np.argmin(headroom))
-        raise ConfigError(f"the feedforward leaves {headroom[j]:.3g} V of the {co.u_max:g} V on wheel {j} (worst case "
-                          f"over headings within {heading_spread:g} rad): too little for any feedback; slow the "
-                          "trajectory down")
+        raise ConfigError(
+            f"the feedforward leaves {headroom[j]:.3g} V of the {co.u_max:g} V on wheel {j} (worst case "
+            f"over headings within {heading_spread:g} rad): too little for any feedback; slow the "
+            "trajectory down"
+        )
     Q = mismatch_bound(samples, co, uncertainty, heading_spread=heading_spread, omega_spread=omega_spread)
     extent = _promise_extent(heading_spread, omega_spread)
     best: dict[str, Any] | None = None
@@ -395,8 +518,13 @@ def robust_invariant_design(system: Any, co: Coefficients, uncertainty: Paramete
             # one headroom for every wheel (the smallest): the quarter-turn relabelling of the wheels then
             # maps region onto region and one quadrant is solved instead of four
             solution, gamma = synthesize_invariant_set(
-                system, alpha=alpha, headroom=np.full(4, SAFETY * np.min(headroom)), disturbance_bound=Q,
-                max_extent=SAFETY * extent, state_scale=STATE_SCALE)
+                system,
+                alpha=alpha,
+                headroom=np.full(4, SAFETY * np.min(headroom)),
+                disturbance_bound=Q,
+                max_extent=SAFETY * extent,
+                state_scale=STATE_SCALE,
+            )
         except (InfeasibleDesignError, SolverError) as exc:
             last = str(exc)
             continue
@@ -404,8 +532,9 @@ def robust_invariant_design(system: Any, co: Coefficients, uncertainty: Paramete
         if best is None or gamma < best["gamma"]:
             best = {"solution": solution, "gamma": gamma, "alpha": alpha}
     if best is None:
-        raise InfeasibleDesignError(f"the robust invariant-set LMIs are infeasible for every alpha in {alphas} "
-                                    f"({last})")
+        raise InfeasibleDesignError(
+            f"the robust invariant-set LMIs are infeasible for every alpha in {alphas} ({last})"
+        )
     best.update({"Q": Q, "headroom": headroom, "solve_time_s": elapsed})
     return best
 
@@ -435,9 +564,11 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     _, _, dp, _ = _samples_arrays(ff)
     omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
     if np.max(np.abs(dp[2])) + omega_spread > omega_box * (1 + 1e-12):
-        raise CertificateError(f"robust design refused: the path's |omega| plus the spread "
-                               f"({np.max(np.abs(dp[2])) + omega_spread:.4g} rad/s) leaves the polytope's "
-                               f"{omega_box:.4g} rad/s")
+        raise CertificateError(
+            f"robust design refused: the path's |omega| plus the spread "
+            f"({np.max(np.abs(dp[2])) + omega_spread:.4g} rad/s) leaves the polytope's "
+            f"{omega_box:.4g} rad/s"
+        )
     w_use = mismatch_use(ff, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
     if not w_use <= 1.0 + 1e-9:
         raise CertificateError(f"robust design refused: the mismatch reaches w^T Q^-1 w = {w_use:.4g} > 1")
@@ -448,10 +579,17 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     closed = open_loop + feedback
     gamma = attraction_level(closed, design.X, alpha, Q)
     robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=int(info.get("seed", 0)))
-    frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box,
-                                  seed=int(info.get("seed", 0)))
-    sampled = certify(polytopic_system(co, design.box, design.partition), LMIRegion.halfplane(alpha / 2.0), design.X,
-                      list(design.gains), samples=frozen, raise_on_failure=False)
+    frozen = frozen_robot_samples(
+        co, robots, design.box, design.partition, omega_max=omega_box, seed=int(info.get("seed", 0))
+    )
+    sampled = certify(
+        polytopic_system(co, design.box, design.partition),
+        LMIRegion.halfplane(alpha / 2.0),
+        design.X,
+        list(design.gains),
+        samples=frozen,
+        raise_on_failure=False,
+    )
     K_sched = np.einsum("si,simn->smn", frozen.gamma, np.asarray(design.gains)[frozen.region])
     gamma_sampled = attraction_level(frozen.A + frozen.B @ K_sched, design.X, alpha, Q)
     if not (sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0 and gamma_sampled <= gamma):
@@ -460,29 +598,47 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
             f"{sampled.max_sampled_pole_margin:.3g} or Lyapunov margin {sampled.max_sampled_lyapunov:.3g} (must be "
             f"< 0 for Re z < {-alpha / 2:g}), or attraction level {gamma_sampled:.4g} above the vertices' {gamma:.4g}"
         )
-    fresh = invariant_promise(design.X, design.gains, alpha, gamma, headroom=_headroom(ff, co, heading_spread,
-                                                                                       omega_spread),
-                              heading_spread=heading_spread, omega_spread=omega_spread)
+    fresh = invariant_promise(
+        design.X,
+        design.gains,
+        alpha,
+        gamma,
+        headroom=_headroom(ff, co, heading_spread, omega_spread),
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+    )
     claimed = info["promise"]
     level_F, T = float(claimed["level_F"]), float(claimed["time_T_s"])
-    if not (claimed["level_E"] == 1.0 and gamma < level_F < 1.0
-            and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)):
+    if not (
+        claimed["level_E"] == 1.0
+        and gamma < level_F < 1.0
+        and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)
+    ):
         raise CertificateError(
             f"robust design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not follow from the "
-            f"recomputed attraction level {gamma:.4g} (alpha {alpha:g})")
+            f"recomputed attraction level {gamma:.4g} (alpha {alpha:g})"
+        )
     sampled_loop = sampled_data_certificate(open_loop, feedback, design.X, 1000.0)
-    return {"vertex": vertex.to_dict(), "attraction_level": gamma, "mismatch_use": w_use,
-            "sampled_data": sampled_loop.to_dict(),
-            "input_use": fresh["input_use"], "spread_use": fresh["spread_use"], "n_robots": int(len(robots)),
-            "n_frozen_samples": sampled.n_samples, "max_sampled_real_part": sampled.max_sampled_real_part,
-            "sampled_attraction_level": gamma_sampled, "max_sampled_abs_eig": sampled.max_sampled_abs_eig,
-            "passed": True}
+    return {
+        "vertex": vertex.to_dict(),
+        "attraction_level": gamma,
+        "mismatch_use": w_use,
+        "sampled_data": sampled_loop.to_dict(),
+        "input_use": fresh["input_use"],
+        "spread_use": fresh["spread_use"],
+        "n_robots": int(len(robots)),
+        "n_frozen_samples": sampled.n_samples,
+        "max_sampled_real_part": sampled.max_sampled_real_part,
+        "sampled_attraction_level": gamma_sampled,
+        "max_sampled_abs_eig": sampled.max_sampled_abs_eig,
+        "passed": True,
+    }
 
 
 def _vertex_stacks(system: Any, gains: Any) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop ``A_i + dA_u`` and feedback ``T_u B_w K_i`` of every vertex, as stacks ``(S, 6, 6)``."""
     open_loop, feedback = [], []
-    for reg, K in zip(system.regions, gains):
+    for reg, K in zip(system.regions, gains, strict=False):
         closed = vertex_closed_loops(reg, K)
         A = np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], closed.shape)
         open_loop.append(A.reshape(-1, 6, 6))
@@ -495,7 +651,8 @@ def sampled_data(design: Any, rate_hz: float) -> SampledDataCertificate:
     contraction of ``V = e^T X^-1 e`` per sample over its whole polytope (with the uncertainty box
     of a robust design), the exact vertex discretisations, and both minimum rates."""
     widths = design.extra["uncertainty"]["widths"] if "uncertainty" in design.extra else {}
-    system = uncertain_system(design.coefficients, design.box, design.partition,
-                              ParameterUncertainty(design.params, widths))
+    system = uncertain_system(
+        design.coefficients, design.box, design.partition, ParameterUncertainty(design.params, widths)
+    )
     open_loop, feedback = _vertex_stacks(system, design.gains)
     return sampled_data_certificate(open_loop, feedback, design.X, rate_hz)

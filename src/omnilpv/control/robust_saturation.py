@@ -28,8 +28,9 @@ spreads, the polytope's angular-speed range, and the stored ``F`` and ``T``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -61,8 +62,16 @@ from .robust import (
     sample_robot_coefficients,
 )
 
-__all__ = ["ALPHA", "STATE_SCALE", "robust_saturated_solution", "certify_robust_saturation", "CertifiedPromise",
-           "promise_of", "promise_levels", "promise_violations"]
+__all__ = [
+    "ALPHA",
+    "STATE_SCALE",
+    "robust_saturated_solution",
+    "certify_robust_saturation",
+    "CertifiedPromise",
+    "promise_of",
+    "promise_levels",
+    "promise_violations",
+]
 
 #: Decay rate of ``V`` towards its attraction level (the robust design's default; at least ``2 sigma``).
 ALPHA = 2.0
@@ -72,8 +81,15 @@ SAFETY = 0.999
 CERTIFIED_RATE_HZ = 1000.0
 
 
-def robust_saturated_solution(system: UncertainSwitchingSystem, *, mode: str, alpha: float, headroom: np.ndarray,
-                              Q: np.ndarray, extent: np.ndarray) -> dict[str, Any]:
+def robust_saturated_solution(
+    system: UncertainSwitchingSystem,
+    *,
+    mode: str,
+    alpha: float,
+    headroom: np.ndarray,
+    Q: np.ndarray,
+    extent: np.ndarray,
+) -> dict[str, Any]:
     """Solve the robust ``avoid`` or ``allow`` LMIs; ``X``, ``gains``, ``G`` and ``S`` (``allow``) and ``gamma``.
 
     One headroom for every wheel (the smallest): the quarter-turn relabelling of the wheels then
@@ -81,38 +97,67 @@ def robust_saturated_solution(system: UncertainSwitchingSystem, *, mode: str, al
     """
     h = np.full(system.n_inputs, SAFETY * float(np.min(headroom)))
     if mode == "avoid":
-        solution, gamma = synthesize_invariant_set(system, alpha=alpha, headroom=h, disturbance_bound=Q,
-                                                   max_extent=SAFETY * extent, state_scale=STATE_SCALE)
-        return {"X": solution.X, "gains": np.array(solution.gains), "gamma": gamma,
-                "solve_time_s": solution.solve_time_s, "n_vertex_lmis": solution.n_vertex_lmis}
-    found = synthesize_robust_saturated(system, alpha=alpha, headroom=h, disturbance_bound=Q,
-                                        max_extent=SAFETY * extent, state_scale=STATE_SCALE)
-    return {"X": found.X, "gains": np.array(found.gains), "G": np.array(found.aux_gains), "S": found.S,
-            "gamma": found.gamma, "solve_time_s": found.solve_time_s, "n_vertex_lmis": found.n_vertex_lmis}
+        solution, gamma = synthesize_invariant_set(
+            system, alpha=alpha, headroom=h, disturbance_bound=Q, max_extent=SAFETY * extent, state_scale=STATE_SCALE
+        )
+        return {
+            "X": solution.X,
+            "gains": np.array(solution.gains),
+            "gamma": gamma,
+            "solve_time_s": solution.solve_time_s,
+            "n_vertex_lmis": solution.n_vertex_lmis,
+        }
+    found = synthesize_robust_saturated(
+        system, alpha=alpha, headroom=h, disturbance_bound=Q, max_extent=SAFETY * extent, state_scale=STATE_SCALE
+    )
+    return {
+        "X": found.X,
+        "gains": np.array(found.gains),
+        "G": np.array(found.aux_gains),
+        "S": found.S,
+        "gamma": found.gamma,
+        "solve_time_s": found.solve_time_s,
+        "n_vertex_lmis": found.n_vertex_lmis,
+    }
 
 
-def _vertex_data(system: UncertainSwitchingSystem, gains: np.ndarray, aux: np.ndarray | None, S: np.ndarray | None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
+def _vertex_data(
+    system: UncertainSwitchingSystem, gains: np.ndarray, aux: np.ndarray | None, S: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray]:
     """Every vertex ``(r, i, w, u)`` as stacks: closed loops, inputs ``T_u B_w``, ``G_i``, ``S_r`` and the
     open loops ``A_i + dA_u`` (for the sampled-data proof)."""
     closed, inputs, dead, mult, open_loop = [], [], [], [], []
-    for r, (reg, K) in enumerate(zip(system.regions, gains)):
+    for r, (reg, K) in enumerate(zip(system.regions, gains, strict=False)):
         cl = vertex_closed_loops(reg, K)  # (N, W, U, n, n)
         N, W, U = cl.shape[:3]
         TB = np.einsum("unp,wpm->wunm", reg.T, reg.B)
         closed.append(cl.reshape(-1, *cl.shape[3:]))
         inputs.append(np.broadcast_to(TB[None], (N, *TB.shape)).reshape(-1, *TB.shape[2:]))
-        open_loop.append(np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], cl.shape).reshape(-1, *cl.shape[3:]))
+        open_loop.append(
+            np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], cl.shape).reshape(-1, *cl.shape[3:])
+        )
         if aux is not None and S is not None:
             dead.append(np.repeat(np.asarray(aux[r]), W * U, axis=0))
             mult.append(np.tile(np.asarray(S[r]), (N * W * U, 1)))
     stack = np.concatenate
-    return (stack(closed), stack(inputs), stack(dead) if dead else None, stack(mult) if mult else None,
-            stack(open_loop))
+    return (
+        stack(closed),
+        stack(inputs),
+        stack(dead) if dead else None,
+        stack(mult) if mult else None,
+        stack(open_loop),
+    )
 
 
-def _level(closed: np.ndarray, inputs: np.ndarray, dead: np.ndarray | None, mult: np.ndarray | None,
-           X: np.ndarray, alpha: float, Q: np.ndarray) -> float:
+def _level(
+    closed: np.ndarray,
+    inputs: np.ndarray,
+    dead: np.ndarray | None,
+    mult: np.ndarray | None,
+    X: np.ndarray,
+    alpha: float,
+    Q: np.ndarray,
+) -> float:
     """The attraction level of the stack: the plain S-procedure (``avoid``) or with the sector terms (``allow``)."""
     if dead is None or mult is None:
         return attraction_level(closed, X, alpha, Q)
@@ -123,8 +168,15 @@ def _uncertainty(design: Any, robust: Mapping[str, Any]) -> ParameterUncertainty
     return ParameterUncertainty(design.params, robust["widths"], source="saturation.uncertainty.widths")
 
 
-def certify_robust_saturation(design: Any, *, headroom: np.ndarray, trajectory: Trajectory, duration: float,
-                              heading_spread: float, omega_spread: float) -> dict[str, Any]:
+def certify_robust_saturation(
+    design: Any,
+    *,
+    headroom: np.ndarray,
+    trajectory: Trajectory,
+    duration: float,
+    heading_spread: float,
+    omega_spread: float,
+) -> dict[str, Any]:
     """Check the robust part of a saturation-aware design from its numbers; raise :class:`CertificateError`.
 
     ``headroom`` is the one recomputed from ``trajectory`` (never the stored one). Checks, in NumPy:
@@ -143,68 +195,111 @@ def certify_robust_saturation(design: Any, *, headroom: np.ndarray, trajectory: 
     uncertainty = _uncertainty(design, robust)
     alpha = number("saturation.uncertainty.alpha", robust["alpha"], minimum=0.0, exclusive=True)
     if alpha < 2.0 * design.sigma * (1 - 1e-12):
-        raise CertificateError(f"robust saturation-aware design refused: alpha = {alpha:g} is below 2 sigma = "
-                               f"{2 * design.sigma:g}, so V's decay does not give the claimed pole region")
+        raise CertificateError(
+            f"robust saturation-aware design refused: alpha = {alpha:g} is below 2 sigma = "
+            f"{2 * design.sigma:g}, so V's decay does not give the claimed pole region"
+        )
     Q = np.asarray(robust["Q"], dtype=float)
     if Q.shape != (6, 6):
         raise ValueError(f"Q must be 6 x 6, got {Q.shape}")
     allow = info["mode"] == "allow"
     aux = np.asarray(info["G"], dtype=float) if allow else None
     S = np.asarray(info["S"], dtype=float) if allow else None
-    if allow and (aux.shape != design.gains.shape or S.shape != (design.partition.n_regions, 4)
-                  or not np.all(S > 0)):
-        raise CertificateError(f"robust saturated design refused: G must have the gains' shape {design.gains.shape} "
-                               f"and S one positive diagonal per region, got {aux.shape} and {S.shape}")
+    if allow and (aux.shape != design.gains.shape or S.shape != (design.partition.n_regions, 4) or not np.all(S > 0)):
+        raise CertificateError(
+            f"robust saturated design refused: G must have the gains' shape {design.gains.shape} "
+            f"and S one positive diagonal per region, got {aux.shape} and {S.shape}"
+        )
     samples = feedforward_samples(trajectory, duration=duration)
     path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
     omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
     if path_omega + omega_spread > omega_box * (1 + 1e-12):
-        raise CertificateError(f"robust saturation-aware design refused: the path's |omega| plus the spread "
-                               f"({path_omega + omega_spread:.4g} rad/s) leaves the polytope's {omega_box:.4g} rad/s")
+        raise CertificateError(
+            f"robust saturation-aware design refused: the path's |omega| plus the spread "
+            f"({path_omega + omega_spread:.4g} rad/s) leaves the polytope's {omega_box:.4g} rad/s"
+        )
     w_use = mismatch_use(samples, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
     if not w_use <= 1.0 + 1e-9:
-        raise CertificateError(f"robust saturation-aware design refused: the mismatch reaches w^T Q^-1 w = "
-                               f"{w_use:.4g} > 1")
+        raise CertificateError(
+            f"robust saturation-aware design refused: the mismatch reaches w^T Q^-1 w = {w_use:.4g} > 1"
+        )
     system = uncertain_system(co, design.box, design.partition, uncertainty)
     closed, inputs, dead, mult, open_loop = _vertex_data(system, design.gains, aux, S)
     gamma = _level(closed, inputs, dead, mult, design.X, alpha, Q)
     limited = design.gains - aux if allow else design.gains
-    fresh = invariant_promise(design.X, limited, alpha, gamma, headroom=headroom, heading_spread=heading_spread,
-                              omega_spread=omega_spread)  # raises when E saturates, leaves a spread, or F is not in E
+    fresh = invariant_promise(
+        design.X, limited, alpha, gamma, headroom=headroom, heading_spread=heading_spread, omega_spread=omega_spread
+    )  # raises when E saturates, leaves a spread, or F is not in E
     claimed = robust["promise"]
     level_F, T = float(claimed["level_F"]), float(claimed["time_T_s"])
-    if not (float(claimed["level_E"]) == 1.0 and gamma < level_F < 1.0
-            and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)):
+    if not (
+        float(claimed["level_E"]) == 1.0
+        and gamma < level_F < 1.0
+        and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)
+    ):
         raise CertificateError(
             f"robust saturation-aware design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not "
-            f"follow from the recomputed attraction level {gamma:.4g} (alpha {alpha:g})")
+            f"follow from the recomputed attraction level {gamma:.4g} (alpha {alpha:g})"
+        )
     seed = int(robust.get("seed", 0))
     robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
     frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box, seed=seed)
-    sampled = certify(polytopic_system(co, design.box, design.partition), LMIRegion.halfplane(alpha / 2.0), design.X,
-                      list(design.gains), samples=frozen, raise_on_failure=False)
+    sampled = certify(
+        polytopic_system(co, design.box, design.partition),
+        LMIRegion.halfplane(alpha / 2.0),
+        design.X,
+        list(design.gains),
+        samples=frozen,
+        raise_on_failure=False,
+    )
     schedule = lambda stack: np.einsum("si,simn->smn", frozen.gamma, stack[frozen.region])  # noqa: E731
     K_sched = schedule(np.asarray(design.gains))
-    gamma_sampled = _level(frozen.A + frozen.B @ K_sched, frozen.B, schedule(aux) if allow else None,
-                           S[frozen.region] if allow else None, design.X, alpha, Q)
-    if not (sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0
-            and gamma_sampled <= gamma * (1 + 1e-9)):
+    gamma_sampled = _level(
+        frozen.A + frozen.B @ K_sched,
+        frozen.B,
+        schedule(aux) if allow else None,
+        S[frozen.region] if allow else None,
+        design.X,
+        alpha,
+        Q,
+    )
+    if not (
+        sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0 and gamma_sampled <= gamma * (1 + 1e-9)
+    ):
         raise CertificateError(
             f"robust saturation-aware design refused: on {len(robots)} sampled robots a frozen closed loop has an "
             f"eigenvalue margin {sampled.max_sampled_pole_margin:.3g} or Lyapunov margin "
             f"{sampled.max_sampled_lyapunov:.3g} (must be < 0), or attraction level {gamma_sampled:.4g} above the "
-            f"vertices' {gamma:.4g}")
+            f"vertices' {gamma:.4g}"
+        )
     # the proof of the sampled loop covers the linear loop (for ``allow``: where no wheel saturates)
     sampled_loop = sampled_data_certificate(open_loop, closed - open_loop, design.X, CERTIFIED_RATE_HZ)
-    return {"attraction_level": gamma, "mismatch_use": w_use, "input_use": fresh["input_use"],
-            "spread_use": fresh["spread_use"], "n_vertices": int(closed.shape[0]), "n_robots": int(len(robots)),
-            "n_frozen_samples": sampled.n_samples, "max_sampled_real_part": sampled.max_sampled_real_part,
-            "sampled_attraction_level": gamma_sampled, "sampled_data": sampled_loop.to_dict()}
+    return {
+        "attraction_level": gamma,
+        "mismatch_use": w_use,
+        "input_use": fresh["input_use"],
+        "spread_use": fresh["spread_use"],
+        "n_vertices": int(closed.shape[0]),
+        "n_robots": int(len(robots)),
+        "n_frozen_samples": sampled.n_samples,
+        "max_sampled_real_part": sampled.max_sampled_real_part,
+        "sampled_attraction_level": gamma_sampled,
+        "sampled_data": sampled_loop.to_dict(),
+    }
 
 
-def robust_section(design_parts: Mapping[str, Any], *, uncertainty: ParameterUncertainty, mode: str, alpha: float,
-                   gamma: float, Q: np.ndarray, headroom: np.ndarray, heading_spread: float,
-                   omega_spread: float) -> dict[str, Any]:
+def robust_section(
+    design_parts: Mapping[str, Any],
+    *,
+    uncertainty: ParameterUncertainty,
+    mode: str,
+    alpha: float,
+    gamma: float,
+    Q: np.ndarray,
+    headroom: np.ndarray,
+    heading_spread: float,
+    omega_spread: float,
+) -> dict[str, Any]:
     """The ``saturation.uncertainty`` section: widths, ``Q``, ``alpha`` and the promise in numbers and words.
 
     Raises
@@ -214,22 +309,40 @@ def robust_section(design_parts: Mapping[str, Any], *, uncertainty: ParameterUnc
     """
     limited = design_parts["gains"] - design_parts["G"] if mode == "allow" else design_parts["gains"]
     try:
-        promise = invariant_promise(design_parts["X"], limited, alpha, gamma, headroom=headroom,
-                                    heading_spread=heading_spread, omega_spread=omega_spread)
+        promise = invariant_promise(
+            design_parts["X"],
+            limited,
+            alpha,
+            gamma,
+            headroom=headroom,
+            heading_spread=heading_spread,
+            omega_spread=omega_spread,
+        )
     except CertificateError as exc:
-        raise InfeasibleDesignError(f"{exc} (robust saturation-aware design, mode {mode!r}, box "
-                                    f"{uncertainty.to_dict()})") from None
-    section = {"widths": uncertainty.to_dict(), "alpha": alpha, "seed": 0, "Q": np.asarray(Q).tolist(),
-               "coefficient_box": {"names": list(UNCERTAIN_COEFFICIENTS), "lower": uncertainty.lower.tolist(),
-                                   "upper": uncertainty.upper.tolist()},
-               "n_vertex_lmis": design_parts["n_vertex_lmis"], "promise": promise}
+        raise InfeasibleDesignError(
+            f"{exc} (robust saturation-aware design, mode {mode!r}, box {uncertainty.to_dict()})"
+        ) from None
+    section = {
+        "widths": uncertainty.to_dict(),
+        "alpha": alpha,
+        "seed": 0,
+        "Q": np.asarray(Q).tolist(),
+        "coefficient_box": {
+            "names": list(UNCERTAIN_COEFFICIENTS),
+            "lower": uncertainty.lower.tolist(),
+            "upper": uncertainty.upper.tolist(),
+        },
+        "n_vertex_lmis": design_parts["n_vertex_lmis"],
+        "promise": promise,
+    }
     text = promise_text(section)
     if mode == "allow":  # the robust design's words say "no wheel saturates"; here the sector condition holds
         said = "no wheel saturates inside E"
         if said not in text:
             raise RuntimeError("promise_text changed its wording: update robust_section")
-        text = text.replace(said, "the wheels may saturate inside E (the dead-zone sector condition holds on all "
-                                  "of it)")
+        text = text.replace(
+            said, "the wheels may saturate inside E (the dead-zone sector condition holds on all of it)"
+        )
     section["promise"]["statement"] = text
     return section
 
@@ -261,8 +374,11 @@ class CertifiedPromise:
         """Whether the robot ``params`` lies in the proven coefficient box."""
         c = coefficient_vector(params.coefficients())
         slack = rtol * np.maximum(np.abs(self.lower), np.abs(self.upper))
-        return bool(np.all(c >= self.lower - slack) and np.all(c <= self.upper + slack)
-                    and math.isclose(params.u_max, self.u_max, rel_tol=1e-12))
+        return bool(
+            np.all(c >= self.lower - slack)
+            and np.all(c <= self.upper + slack)
+            and math.isclose(params.u_max, self.u_max, rel_tol=1e-12)
+        )
 
 
 def promise_of(design: Any) -> CertifiedPromise | None:
@@ -281,11 +397,19 @@ def promise_of(design: Any) -> CertifiedPromise | None:
     proven = cert.get("sampled_data", {}).get("proven_min_rate_hz")
     box = ParameterUncertainty(design.params, section["widths"])
     pr = section["promise"]
-    return CertifiedPromise(X=np.asarray(design.X), lower=box.lower, upper=box.upper, u_max=design.params.u_max,
-                            level_E=float(pr["level_E"]), level_F=float(pr["level_F"]),
-                            time_T_s=float(pr["time_T_s"]),
-                            min_rate_hz=float(proven) if proven is not None else math.inf, source=source,
-                            trajectory=path["trajectory"], duration_s=float(path["duration_s"]))
+    return CertifiedPromise(
+        X=np.asarray(design.X),
+        lower=box.lower,
+        upper=box.upper,
+        u_max=design.params.u_max,
+        level_E=float(pr["level_E"]),
+        level_F=float(pr["level_F"]),
+        time_T_s=float(pr["time_T_s"]),
+        min_rate_hz=float(proven) if proven is not None else math.inf,
+        source=source,
+        trajectory=path["trajectory"],
+        duration_s=float(path["duration_s"]),
+    )
 
 
 def promise_levels(promise: CertifiedPromise, errors: np.ndarray) -> np.ndarray:
@@ -303,5 +427,9 @@ def promise_violations(promise: CertifiedPromise, t: np.ndarray, errors: np.ndar
     after = np.asarray(t) >= promise.time_T_s
     late = np.max(V[:, after], axis=1) if np.any(after) else np.full(V.shape[0], -np.inf)
     peak = np.max(V, axis=1)
-    return {"V0": V[:, 0], "max_V": peak, "max_V_after_T": late,
-            "left": (peak > promise.level_E) | (late > promise.level_F)}
+    return {
+        "V0": V[:, 0],
+        "max_V": peak,
+        "max_V_after_T": late,
+        "left": (peak > promise.level_E) | (late > promise.level_F),
+    }

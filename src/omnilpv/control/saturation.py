@@ -36,7 +36,8 @@ import functools
 import json
 import math
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -50,11 +51,17 @@ from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
 from ..validate import number
 from .design import Design, _check_sigma, certify_design, make_partition, register_section_certifier
-from .robust import mismatch_bound, feedforward_samples
+from .robust import feedforward_samples, mismatch_bound
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
 
-__all__ = ["voltage_budget", "saturation_design", "certify_saturation", "certified_semi_axes",
-           "no_saturation_level", "DEFAULT_ERROR_BOX"]
+__all__ = [
+    "voltage_budget",
+    "saturation_design",
+    "certify_saturation",
+    "certified_semi_axes",
+    "no_saturation_level",
+    "DEFAULT_ERROR_BOX",
+]
 
 #: Share of the voltage budget and of the spreads that the LMIs may use.
 SAFETY = 0.999
@@ -63,8 +70,16 @@ SAFETY = 0.999
 DEFAULT_ERROR_BOX = (1.0, 0.0, 1.0, 0.0, 0.5, 0.0)
 
 
-def voltage_budget(trajectory: Trajectory, params: RobotParams, *, duration: float, heading_spread: float,
-                   omega_spread: float, rate: float = 100.0, n_headings: int = 9) -> np.ndarray:
+def voltage_budget(
+    trajectory: Trajectory,
+    params: RobotParams,
+    *,
+    duration: float,
+    heading_spread: float,
+    omega_spread: float,
+    rate: float = 100.0,
+    n_headings: int = 9,
+) -> np.ndarray:
     """Headroom ``h_j = u_max - max |u^r_j|`` per wheel, worst case over the run [V].
 
     The robot's heading ranges over ``theta_d +- heading_spread`` and its angular speed
@@ -73,9 +88,15 @@ def voltage_budget(trajectory: Trajectory, params: RobotParams, *, duration: flo
     co = params.coefficients()
     t = np.linspace(0.0, duration, min(4001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
-    peak, _ = feedforward_peaks(t, p, dp, ddp, co,
-                                heading_offsets=np.linspace(-heading_spread, heading_spread, n_headings),
-                                omega_offsets=(-omega_spread, 0.0, omega_spread))
+    peak, _ = feedforward_peaks(
+        t,
+        p,
+        dp,
+        ddp,
+        co,
+        heading_offsets=np.linspace(-heading_spread, heading_spread, n_headings),
+        omega_offsets=(-omega_spread, 0.0, omega_spread),
+    )
     return co.u_max - peak
 
 
@@ -83,9 +104,15 @@ def certified_semi_axes(X: np.ndarray) -> dict[str, Any]:
     """Extent of ``E`` per coordinate and its semi-axes in the position-error plane."""
     ext = np.sqrt(np.diag(X))
     plane = np.sqrt(np.linalg.eigvalsh(X[np.ix_([0, 2], [0, 2])]))
-    return {"position_plane_semi_axes_m": plane.tolist(), "x_m": float(ext[0]), "y_m": float(ext[2]),
-            "vx_m_s": float(ext[1]), "vy_m_s": float(ext[3]), "heading_rad": float(ext[4]),
-            "omega_rad_s": float(ext[5])}
+    return {
+        "position_plane_semi_axes_m": plane.tolist(),
+        "x_m": float(ext[0]),
+        "y_m": float(ext[2]),
+        "vx_m_s": float(ext[1]),
+        "vy_m_s": float(ext[3]),
+        "heading_rad": float(ext[4]),
+        "omega_rad_s": float(ext[5]),
+    }
 
 
 def no_saturation_level(X: np.ndarray, gains: np.ndarray, headroom: np.ndarray) -> float:
@@ -95,12 +122,18 @@ def no_saturation_level(X: np.ndarray, gains: np.ndarray, headroom: np.ndarray) 
 
 
 @functools.lru_cache(maxsize=32)
-def _budget_of(trajectory: str, params: RobotParams, duration: float, heading_spread: float,
-               omega_spread: float) -> np.ndarray:
+def _budget_of(
+    trajectory: str, params: RobotParams, duration: float, heading_spread: float, omega_spread: float
+) -> np.ndarray:
     """:func:`voltage_budget` of a trajectory given by its JSON description (a pure function of these
     numbers: the same design loaded again does not pay for it twice)."""
-    budget = voltage_budget(trajectory_from_dict(json.loads(trajectory)), params, duration=duration,
-                            heading_spread=heading_spread, omega_spread=omega_spread)
+    budget = voltage_budget(
+        trajectory_from_dict(json.loads(trajectory)),
+        params,
+        duration=duration,
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+    )
     budget.setflags(write=False)
     return budget
 
@@ -117,18 +150,24 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
     try:
         trajectory = trajectory_from_dict(info["trajectory"])
     except ConfigError as exc:
-        raise CertificateError(f"saturation-aware design refused: its trajectory cannot be rebuilt to recompute the "
-                               f"voltage headroom ({exc})") from None
+        raise CertificateError(
+            f"saturation-aware design refused: its trajectory cannot be rebuilt to recompute the "
+            f"voltage headroom ({exc})"
+        ) from None
     duration = number("saturation.duration_s", info["duration_s"], minimum=0.0, exclusive=True, maximum=1e6)
     reserve = number("saturation.reserve_V", info["reserve_V"], minimum=0.0)
-    spreads = (number("saturation.heading_spread_rad", info["heading_spread_rad"], minimum=0.0, exclusive=True),
-               number("saturation.omega_spread_rad_s", info["omega_spread_rad_s"], minimum=0.0, exclusive=True))
+    spreads = (
+        number("saturation.heading_spread_rad", info["heading_spread_rad"], minimum=0.0, exclusive=True),
+        number("saturation.omega_spread_rad_s", info["omega_spread_rad_s"], minimum=0.0, exclusive=True),
+    )
     if isinstance(info["trajectory"], dict) and info["trajectory"].get("kind") == "csv":  # the file may change
-        budget = voltage_budget(trajectory, design.params, duration=duration, heading_spread=spreads[0],
-                                omega_spread=spreads[1])
+        budget = voltage_budget(
+            trajectory, design.params, duration=duration, heading_spread=spreads[0], omega_spread=spreads[1]
+        )
     else:
-        budget = _budget_of(json.dumps(trajectory.to_dict(), sort_keys=True, default=str), design.params, duration,
-                            *spreads)
+        budget = _budget_of(
+            json.dumps(trajectory.to_dict(), sort_keys=True, default=str), design.params, duration, *spreads
+        )
     fresh = budget - reserve
     stored = np.asarray(info["headroom_V"], dtype=float)
     # the file's headroom must be the trajectory's: more would be a budget the feedforward does not
@@ -137,7 +176,8 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
         raise CertificateError(
             f"saturation-aware design refused: its stored headroom {np.round(stored, 6).tolist()} V is not what its "
             f"trajectory leaves (recomputed {np.round(fresh, 6).tolist()} V after the {reserve:g} V reserve): "
-            "the file was edited; redesign instead")
+            "the file was edited; redesign instead"
+        )
     return fresh, trajectory
 
 
@@ -154,10 +194,14 @@ def certify_saturation(design: Design) -> dict[str, Any]:
     X = design.X
     h, trajectory = stored_headroom(design)
     if "uncertainty" in info:
-        margins = certify_robust_saturation(design, headroom=h, trajectory=trajectory,
-                                            duration=float(info["duration_s"]),
-                                            heading_spread=float(info["heading_spread_rad"]),
-                                            omega_spread=float(info["omega_spread_rad_s"]))
+        margins = certify_robust_saturation(
+            design,
+            headroom=h,
+            trajectory=trajectory,
+            duration=float(info["duration_s"]),
+            heading_spread=float(info["heading_spread_rad"]),
+            omega_spread=float(info["omega_spread_rad_s"]),
+        )
         return {"headroom_V": h.tolist(), **margins}
     ext = np.sqrt(np.diag(X))
     worst_extent = max(ext[4] / info["heading_spread_rad"], ext[5] / info["omega_spread_rad_s"])
@@ -166,16 +210,15 @@ def certify_saturation(design: Design) -> dict[str, Any]:
     else:
         limited = design.gains - np.asarray(info["G"])
     use = float(np.max(np.einsum("rijn,nk,rijk->rij", limited, X, limited) / h[None, None, :] ** 2))
-    margins: dict[str, Any] = {"max_input_use": use, "max_extent_ratio": float(worst_extent),
-                               "headroom_V": h.tolist()}
+    margins: dict[str, Any] = {"max_input_use": use, "max_extent_ratio": float(worst_extent), "headroom_V": h.tolist()}
     if info["mode"] == "allow":
         S = np.diag(info["S"])
         co = design.coefficients
         system = polytopic_system(co, design.box, design.partition)
         worst = -np.inf
         region = LMIRegion.halfplane(design.sigma)
-        for reg, K, G in zip(system.regions, design.gains, np.asarray(info["G"])):
-            for A_i, K_i, G_i in zip(reg.A, K, G):
+        for reg, K, G in zip(system.regions, design.gains, np.asarray(info["G"]), strict=False):
+            for A_i, K_i, G_i in zip(reg.A, K, G, strict=False):
                 W_i = G_i @ X
                 for B_w in reg.B:
                     M = (A_i + B_w @ K_i) @ X
@@ -249,7 +292,9 @@ def saturation_design(
         number(name, value, minimum=0.0, exclusive=True)
     box = np.asarray(error_box, dtype=float)
     if box.shape != (6,) or not np.all(np.isfinite(box)) or np.any(box < 0) or not np.any(box > 0):
-        raise ConfigError(f"error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega), not all 0, got {error_box!r}")
+        raise ConfigError(
+            f"error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega), not all 0, got {error_box!r}"
+        )
     duration = float(getattr(trajectory, "duration", 20.0) if duration is None else duration)
     part = make_partition(partition)
     co = params.coefficients()
@@ -267,8 +312,10 @@ def saturation_design(
     # inside E the angular speed strays by at most the spread the polytope allows (the stored one,
     # which the certificate recomputes the budget with)
     omega_room = omega_max - check.max_abs_omega
-    headroom = voltage_budget(trajectory, params, duration=duration, heading_spread=heading_spread,
-                              omega_spread=omega_room) - reserve * co.u_max
+    headroom = (
+        voltage_budget(trajectory, params, duration=duration, heading_spread=heading_spread, omega_spread=omega_room)
+        - reserve * co.u_max
+    )
     if np.any(headroom <= 0.05 * co.u_max):
         j = int(np.argmin(headroom))
         raise ConfigError(
@@ -278,43 +325,103 @@ def saturation_design(
     box_theta = theta_box(co, omega_max=omega_max)
     extent = np.array([np.inf, np.inf, np.inf, np.inf, heading_spread, omega_room])
     if widths is not None:
-        return _robust_saturation_design(params, trajectory, widths, mode=mode, sigma=sigma, part=part,
-                                         box_theta=box_theta, box=box, duration=duration, headroom=headroom,
-                                         heading_spread=heading_spread, extent=extent, reserve=reserve)
+        return _robust_saturation_design(
+            params,
+            trajectory,
+            widths,
+            mode=mode,
+            sigma=sigma,
+            part=part,
+            box_theta=box_theta,
+            box=box,
+            duration=duration,
+            headroom=headroom,
+            heading_spread=heading_spread,
+            extent=extent,
+            reserve=reserve,
+        )
     system = polytopic_system(co, box_theta, part)
     start = time.perf_counter()
     # 0.1 % kept back, so the independent check can demand a strict inequality against the real limits
-    sol = synthesize_saturated(system, LMIRegion.halfplane(sigma), headroom=SAFETY * headroom, box=box, mode=mode,
-                               max_extent=SAFETY * extent, margin=margin)
+    sol = synthesize_saturated(
+        system,
+        LMIRegion.halfplane(sigma),
+        headroom=SAFETY * headroom,
+        box=box,
+        mode=mode,
+        max_extent=SAFETY * extent,
+        margin=margin,
+    )
     elapsed = time.perf_counter() - start
     gains = np.array(sol.gains)
     cert = certify_design(params, sigma, part, box_theta, sol.X, gains)
-    extra = _section(mode, headroom, reserve * co.u_max, box, sol.box_scale, heading_spread, float(extent[5]),
-                     sol.X, trajectory, duration)
+    extra = _section(
+        mode,
+        headroom,
+        reserve * co.u_max,
+        box,
+        sol.box_scale,
+        heading_spread,
+        float(extent[5]),
+        sol.X,
+        trajectory,
+        duration,
+    )
     if mode == "allow":
         extra["saturation"]["G"] = np.array(sol.aux_gains).tolist()
         extra["saturation"]["S"] = np.diag(sol.S).tolist()
-    d = Design(params, sigma, part, box_theta, sol.X, gains, cert, f"saturation_{mode}", elapsed, "clarabel:CLARABEL",
-               extra)
+    d = Design(
+        params, sigma, part, box_theta, sol.X, gains, cert, f"saturation_{mode}", elapsed, "clarabel:CLARABEL", extra
+    )
     extra["saturation"]["certificate"] = certify_saturation(d)
     return d
 
 
-def _section(mode: str, headroom: np.ndarray, reserve_V: float, box: np.ndarray, box_scale: float,
-             heading_spread: float, omega_spread: float, X: np.ndarray, trajectory: Trajectory,
-             duration: float) -> dict[str, Any]:
+def _section(
+    mode: str,
+    headroom: np.ndarray,
+    reserve_V: float,
+    box: np.ndarray,
+    box_scale: float,
+    heading_spread: float,
+    omega_spread: float,
+    X: np.ndarray,
+    trajectory: Trajectory,
+    duration: float,
+) -> dict[str, Any]:
     """The ``saturation`` section of a design file (without ``G``, ``S`` and the certificate)."""
-    return {"saturation": {
-        "mode": mode, "headroom_V": headroom.tolist(), "reserve_V": reserve_V, "error_box": box.tolist(),
-        "box_scale": box_scale, "heading_spread_rad": heading_spread, "omega_spread_rad_s": omega_spread,
-        "certified_set": certified_semi_axes(X), "trajectory": trajectory.to_dict(), "duration_s": duration,
-    }}
+    return {
+        "saturation": {
+            "mode": mode,
+            "headroom_V": headroom.tolist(),
+            "reserve_V": reserve_V,
+            "error_box": box.tolist(),
+            "box_scale": box_scale,
+            "heading_spread_rad": heading_spread,
+            "omega_spread_rad_s": omega_spread,
+            "certified_set": certified_semi_axes(X),
+            "trajectory": trajectory.to_dict(),
+            "duration_s": duration,
+        }
+    }
 
 
-def _robust_saturation_design(params: RobotParams, trajectory: Trajectory, widths: ParameterUncertainty, *,
-                              mode: str, sigma: float, part: Any, box_theta: Any, box: np.ndarray, duration: float,
-                              headroom: np.ndarray, heading_spread: float, extent: np.ndarray,
-                              reserve: float) -> Design:
+def _robust_saturation_design(
+    params: RobotParams,
+    trajectory: Trajectory,
+    widths: ParameterUncertainty,
+    *,
+    mode: str,
+    sigma: float,
+    part: Any,
+    box_theta: Any,
+    box: np.ndarray,
+    duration: float,
+    headroom: np.ndarray,
+    heading_spread: float,
+    extent: np.ndarray,
+    reserve: float,
+) -> Design:
     """:func:`saturation_design` over an uncertainty box (see :mod:`omnilpv.control.robust_saturation`)."""
     co = params.coefficients()
     alpha = max(ALPHA, 2.0 * sigma)
@@ -326,19 +433,30 @@ def _robust_saturation_design(params: RobotParams, trajectory: Trajectory, width
     found = robust_saturated_solution(system, mode=mode, alpha=alpha, headroom=headroom, Q=Q, extent=extent)
     elapsed = time.perf_counter() - start
     X, gains = found["X"], found["gains"]
-    section = robust_section(found, uncertainty=widths, mode=mode, alpha=alpha, gamma=found["gamma"], Q=Q,
-                             headroom=headroom, heading_spread=heading_spread, omega_spread=omega_spread)
+    section = robust_section(
+        found,
+        uncertainty=widths,
+        mode=mode,
+        alpha=alpha,
+        gamma=found["gamma"],
+        Q=Q,
+        headroom=headroom,
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+    )
     cert = certify_design(params, sigma, part, box_theta, X, gains)
     # the share of the error box inside E (reported; the LMIs maximise the attraction, not this)
     corners = box_vertices(box)
     box_scale = float(1.0 / np.sqrt(np.max(np.einsum("vi,ij,vj->v", corners, np.linalg.inv(X), corners))))
-    extra = _section(mode, headroom, reserve * co.u_max, box, box_scale, heading_spread, omega_spread, X,
-                     trajectory, duration)
+    extra = _section(
+        mode, headroom, reserve * co.u_max, box, box_scale, heading_spread, omega_spread, X, trajectory, duration
+    )
     extra["saturation"]["uncertainty"] = section
     if mode == "allow":
         extra["saturation"]["G"] = found["G"].tolist()
         extra["saturation"]["S"] = np.asarray(found["S"]).tolist()
-    d = Design(params, sigma, part, box_theta, X, gains, cert, f"robust_saturation_{mode}", elapsed,
-               "clarabel:CLARABEL", extra)
+    d = Design(
+        params, sigma, part, box_theta, X, gains, cert, f"robust_saturation_{mode}", elapsed, "clarabel:CLARABEL", extra
+    )
     extra["saturation"]["certificate"] = certify_saturation(d)
     return d

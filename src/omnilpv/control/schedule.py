@@ -52,4 +52,3 @@ class GainSchedule:
 def saturate(u: np.ndarray, u_max: float) -> np.ndarray:
     """Symmetric saturation of every motor voltage at ``+-u_max``: the ``sat`` of ``u = sat(u^r - K e)`` (28)."""
     return np.clip(u, -u_max, u_max)
-

@@ -60,10 +60,24 @@ from ..robot.params import Coefficients
 from ..validate import number
 from .design import Design, _box_omega, bryson_weights, frozen_samples, register_section_certifier
 
-__all__ = ["VirtualActuator", "design_virtual_actuator", "certify_virtual_actuator", "hiding_matrix",
-           "body_input_matrix", "virtual_actuator_bank", "VA_KINDS", "VA_SECTION", "parse_fault_spec",
-           "format_fault_spec", "add_virtual_actuators", "certify_virtual_actuators", "stored_virtual_actuators",
-           "random_point_check", "vertex_loop_check", "FAULT_SPEC_HELP"]
+__all__ = [
+    "VirtualActuator",
+    "design_virtual_actuator",
+    "certify_virtual_actuator",
+    "hiding_matrix",
+    "body_input_matrix",
+    "virtual_actuator_bank",
+    "VA_KINDS",
+    "VA_SECTION",
+    "parse_fault_spec",
+    "format_fault_spec",
+    "add_virtual_actuators",
+    "certify_virtual_actuators",
+    "stored_virtual_actuators",
+    "random_point_check",
+    "vertex_loop_check",
+    "FAULT_SPEC_HELP",
+]
 
 #: Fault classes of a bank: ``lost`` (gamma = 0, also a stuck wheel), ``reversed`` (-1),
 #: ``partial`` (gamma in [0.2, 1]).
@@ -128,8 +142,14 @@ class VirtualActuator:
         return hiding_matrix(_gamma_vector(self.wheel, gamma), co)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"wheel": self.wheel, "gamma": list(self.gamma), "X": self.X.tolist(), "M": self.gains.tolist(),
-                "certificate": self.certificate.to_dict(), "loop": self.loop}
+        return {
+            "wheel": self.wheel,
+            "gamma": list(self.gamma),
+            "X": self.X.tolist(),
+            "M": self.gains.tolist(),
+            "certificate": self.certificate.to_dict(),
+            "loop": self.loop,
+        }
 
 
 def _faulty_system(design: Design, wheel: int, gammas: tuple[float, ...]) -> SwitchingPolytopicSystem:
@@ -146,19 +166,23 @@ def _interval(gamma: float | tuple[float, float]) -> tuple[float, float]:
     lo = number("virtual actuator gamma (lower end)", lo, minimum=-1.0, maximum=1.0)
     hi = number("virtual actuator gamma (upper end)", hi, minimum=-1.0, maximum=1.0)
     if lo > hi or (lo < 0.0 < hi):
-        raise ConfigError(f"virtual actuator gamma interval must be ordered and not contain both signs "
-                          f"(B_f would pass through a lost wheel inside it), got [{lo:g}, {hi:g}]")
+        raise ConfigError(
+            f"virtual actuator gamma interval must be ordered and not contain both signs "
+            f"(B_f would pass through a lost wheel inside it), got [{lo:g}, {hi:g}]"
+        )
     return lo, hi
 
 
 def _nominal_samples(design: Design, n_theta: int, n_omega: int) -> FrozenSamples:
     co = design.coefficients
-    return frozen_samples(co, design.box, design.partition, n_theta=n_theta, n_omega=n_omega,
-                          omega_max=_box_omega(co, design.box))
+    return frozen_samples(
+        co, design.box, design.partition, n_theta=n_theta, n_omega=n_omega, omega_max=_box_omega(co, design.box)
+    )
 
 
-def design_virtual_actuator(design: Design, wheel: int, gamma: float | tuple[float, float] = 0.0, *,
-                            margin: float = 1e-6) -> VirtualActuator:
+def design_virtual_actuator(
+    design: Design, wheel: int, gamma: float | tuple[float, float] = 0.0, *, margin: float = 1e-6
+) -> VirtualActuator:
     """Design and certify ``M(vartheta)`` for wheel ``wheel`` with effectiveness in ``gamma``.
 
     Same LMIs, polytopes, region ``Re z < -sigma`` and Bryson weights as the nominal
@@ -176,8 +200,14 @@ def design_virtual_actuator(design: Design, wheel: int, gamma: float | tuple[flo
         raise ConfigError(f"wheel must be an integer in 0..3, got {wheel!r}")
     lo, hi = _interval(gamma)
     # an actuator is immutable and its solve takes seconds: equal requests share one (as design() does)
-    key = (design.spec_sha256, hashlib.sha256(design.X.tobytes() + design.gains.tobytes()).hexdigest(), int(wheel),
-           lo, hi, float(margin))
+    key = (
+        design.spec_sha256,
+        hashlib.sha256(design.X.tobytes() + design.gains.tobytes()).hexdigest(),
+        int(wheel),
+        lo,
+        hi,
+        float(margin),
+    )
     if key not in _VA_CACHE:
         if len(_VA_CACHE) >= 64:
             _VA_CACHE.pop(next(iter(_VA_CACHE)))
@@ -194,16 +224,23 @@ def _design_virtual_actuator(design: Design, wheel: int, lo: float, hi: float, m
     gammas = (lo,) if lo == hi else (lo, hi)
     system = _faulty_system(design, int(wheel), gammas)
     Q, R = bryson_weights(design.coefficients.u_max)
-    solution = synthesize(system, LMIRegion.halfplane(design.sigma), objective="guaranteed_cost",
-                          state_weight=Q, input_weight=R, margin=margin)
+    solution = synthesize(
+        system,
+        LMIRegion.halfplane(design.sigma),
+        objective="guaranteed_cost",
+        state_weight=Q,
+        input_weight=R,
+        margin=margin,
+    )
     gains = np.array(solution.gains)
     if lo == hi == 0.0:
         gains[:, :, wheel, :] = 0.0
     return certify_virtual_actuator(design, VirtualActuator(int(wheel), (lo, hi), solution.X, gains, _UNCHECKED))
 
 
-def _combined_loop(design: Design, va: VirtualActuator, samples: FrozenSamples, g: np.ndarray,
-                   N: np.ndarray) -> tuple[np.ndarray, float]:
+def _combined_loop(
+    design: Design, va: VirtualActuator, samples: FrozenSamples, g: np.ndarray, N: np.ndarray
+) -> tuple[np.ndarray, float]:
     """Eigenvalues of the combined loop at frozen samples, and the largest ``|B - B_f N|`` there.
 
     ``g`` (S, 4): the effectiveness at each sample; ``N`` (4, 4) or (S, 4, 4). The state
@@ -219,8 +256,9 @@ def _combined_loop(design: Design, va: VirtualActuator, samples: FrozenSamples, 
     return np.linalg.eigvals(np.concatenate([top, bottom], axis=1)), float(np.max(np.abs(gap)))
 
 
-def certify_virtual_actuator(design: Design, va: VirtualActuator, *, n_theta: int = 360, n_omega: int = 13,
-                             n_gamma: int = 3) -> VirtualActuator:
+def certify_virtual_actuator(
+    design: Design, va: VirtualActuator, *, n_theta: int = 360, n_omega: int = 13, n_gamma: int = 3
+) -> VirtualActuator:
     """Re-check a virtual actuator from its numbers alone; returns it with the fresh certificates.
 
     1. ``X > 0`` and the vertex LMIs of ``A + B_f M`` at both ends of the gamma interval,
@@ -255,19 +293,26 @@ def certify_virtual_actuator(design: Design, va: VirtualActuator, *, n_theta: in
         worst_real = max(worst_real, float(np.max(eig.real)))
         worst_abs = max(worst_abs, float(np.max(np.abs(eig))))
     assert cert is not None
-    loop = {"max_real_part": worst_real, "required_real_part": -design.sigma, "max_abs_eig": worst_abs,
-            "max_hiding_residual": worst_hiding, "n_samples": int(cert.n_samples) * (n_gamma if hi > lo else 1),
-            "passed": bool(worst_real < -design.sigma and worst_hiding < 1e-9 and cert.passed)}
+    loop = {
+        "max_real_part": worst_real,
+        "required_real_part": -design.sigma,
+        "max_abs_eig": worst_abs,
+        "max_hiding_residual": worst_hiding,
+        "n_samples": int(cert.n_samples) * (n_gamma if hi > lo else 1),
+        "passed": bool(worst_real < -design.sigma and worst_hiding < 1e-9 and cert.passed),
+    }
     if not loop["passed"]:
         raise CertificateError(
             f"virtual actuator for wheel {va.wheel}, gamma in [{lo:g}, {hi:g}] refused: combined-loop max real part "
             f"{worst_real:.4g} (must be < {-design.sigma:g}), hiding residual {worst_hiding:.3g} (must be ~0), "
-            f"LMI certificate {'passed' if cert.passed else 'failed'}; do not use it")
+            f"LMI certificate {'passed' if cert.passed else 'failed'}; do not use it"
+        )
     return VirtualActuator(va.wheel, va.gamma, va.X, va.gains, cert, loop)
 
 
-def virtual_actuator_bank(design: Design, *, wheels: tuple[int, ...] = (0, 1, 2, 3),
-                          kinds: tuple[str, ...] = ("lost", "reversed", "partial")) -> dict[tuple[int, str], VirtualActuator]:
+def virtual_actuator_bank(
+    design: Design, *, wheels: tuple[int, ...] = (0, 1, 2, 3), kinds: tuple[str, ...] = ("lost", "reversed", "partial")
+) -> dict[tuple[int, str], VirtualActuator]:
     """One certified virtual actuator per wheel and fault class of :data:`VA_KINDS`.
 
     The design file's ``virtual_actuators`` section (:func:`add_virtual_actuators`), where it
@@ -277,8 +322,11 @@ def virtual_actuator_bank(design: Design, *, wheels: tuple[int, ...] = (0, 1, 2,
     if unknown:
         raise ConfigError(f"virtual actuator kinds must be among {', '.join(VA_KINDS)}, got {unknown}")
     stored = stored_virtual_actuators(design)
-    return {(w, k): stored[(w, k)] if (w, k) in stored else design_virtual_actuator(design, w, VA_KINDS[k])
-            for w in wheels for k in kinds}
+    return {
+        (w, k): stored[(w, k)] if (w, k) in stored else design_virtual_actuator(design, w, VA_KINDS[k])
+        for w in wheels
+        for k in kinds
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,8 +339,10 @@ VA_SECTION = "virtual_actuators"
 #: top of the vertex LMIs and the frozen grid of :func:`certify_virtual_actuator`.
 N_RANDOM_POINTS = 2000
 #: What ``--faults`` accepts (one line of help, the same words as the refusals).
-FAULT_SPEC_HELP = ("KIND[@WHEELS],...: KIND one of lost, reversed, partial (gamma in [0.2, 1]) or all; WHEELS 'all' "
-                   "(the default) or wheel indices 0..3 separated by commas, e.g. 'lost@all,reversed@1,3'")
+FAULT_SPEC_HELP = (
+    "KIND[@WHEELS],...: KIND one of lost, reversed, partial (gamma in [0.2, 1]) or all; WHEELS 'all' "
+    "(the default) or wheel indices 0..3 separated by commas, e.g. 'lost@all,reversed@1,3'"
+)
 _SYNTAX = "KIND[@WHEELS],..., e.g. 'lost@all,reversed@1,3'"
 
 
@@ -327,17 +377,19 @@ def parse_fault_spec(spec: str, *, what: str = "faults") -> tuple[tuple[int, str
     pairs: set[tuple[int, str]] = set()
     for kind, wheels in items:
         if kind != "all" and kind not in VA_KINDS:
-            raise ConfigError(f"{what}: kind {kind!r} must be one of {', '.join(VA_KINDS)} or all "
-                              f"({_SYNTAX}), got {spec!r}")
+            raise ConfigError(
+                f"{what}: kind {kind!r} must be one of {', '.join(VA_KINDS)} or all ({_SYNTAX}), got {spec!r}"
+            )
         if wheels == ["all"]:
             chosen = [0, 1, 2, 3]
         elif all(_is_wheel(w) for w in wheels):
             chosen = [int(w) for w in wheels]
         else:
             bad = next(w for w in wheels if not _is_wheel(w))
-            raise ConfigError(f"{what}: wheel {bad!r} of {kind!r} must be 'all' or an index 0..3 "
-                              f"({_SYNTAX}), got {spec!r}")
-        for k in (tuple(VA_KINDS) if kind == "all" else (kind,)):
+            raise ConfigError(
+                f"{what}: wheel {bad!r} of {kind!r} must be 'all' or an index 0..3 ({_SYNTAX}), got {spec!r}"
+            )
+        for k in tuple(VA_KINDS) if kind == "all" else (kind,):
             pairs.update((j, k) for j in chosen)
     return tuple(sorted(pairs, key=lambda p: (p[0], tuple(VA_KINDS).index(p[1]))))
 
@@ -361,8 +413,9 @@ def _fault_pairs(faults: Any) -> tuple[tuple[int, str], ...]:
 
 def _section_digest(info: dict[str, Any]) -> str:
     """SHA-256 of what a section's certificate was computed from (its faults and actuators)."""
-    return hashlib.sha256(json.dumps({"faults": info["faults"], "actuators": info["actuators"]},
-                                     sort_keys=True).encode()).hexdigest()
+    return hashlib.sha256(
+        json.dumps({"faults": info["faults"], "actuators": info["actuators"]}, sort_keys=True).encode()
+    ).hexdigest()
 
 
 def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str], VirtualActuator]:
@@ -382,35 +435,44 @@ def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str
         where = f"{VA_SECTION} section: actuator {i}"
         wheel, kind = entry["wheel"], entry["kind"]
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 0 <= wheel < 4 or kind not in VA_KINDS:
-            raise ConfigError(f"{where}: wheel must be 0..3 and kind one of {', '.join(VA_KINDS)}, "
-                              f"got {wheel!r} and {kind!r}")
+            raise ConfigError(
+                f"{where}: wheel must be 0..3 and kind one of {', '.join(VA_KINDS)}, got {wheel!r} and {kind!r}"
+            )
         if (wheel, kind) in found:
-            raise CertificateError(f"{where}: a second actuator for wheel {wheel}, {kind}: refused (which one "
-                                   "would the loop use?); redesign with `omnilpv design --faults`")
+            raise CertificateError(
+                f"{where}: a second actuator for wheel {wheel}, {kind}: refused (which one "
+                "would the loop use?); redesign with `omnilpv design --faults`"
+            )
         gamma = tuple(float(v) for v in entry["gamma"])
         if gamma != VA_KINDS[kind]:
-            raise CertificateError(f"{where}: gamma {list(gamma)} is not the interval {list(VA_KINDS[kind])} of "
-                                   f"class {kind!r} that the fault-tolerant loop switches to: refused; redesign "
-                                   "with `omnilpv design --faults`")
+            raise CertificateError(
+                f"{where}: gamma {list(gamma)} is not the interval {list(VA_KINDS[kind])} of "
+                f"class {kind!r} that the fault-tolerant loop switches to: refused; redesign "
+                "with `omnilpv design --faults`"
+            )
         X, M = np.array(entry["X"], dtype=float), np.array(entry["M"], dtype=float)
         if X.shape != (6, 6) or M.shape != design.gains.shape:
-            raise ConfigError(f"{where}: X must be 6x6 and M of shape {design.gains.shape}, got {X.shape} and "
-                              f"{M.shape}")
+            raise ConfigError(
+                f"{where}: X must be 6x6 and M of shape {design.gains.shape}, got {X.shape} and {M.shape}"
+            )
         if kind == "lost" and np.any(M[:, :, wheel, :] != 0.0):
-            raise CertificateError(f"{where}: the lost wheel {wheel} has a nonzero row of M (it must get no "
-                                   "command): refused")
+            raise CertificateError(
+                f"{where}: the lost wheel {wheel} has a nonzero row of M (it must get no command): refused"
+            )
         found[(wheel, kind)] = VirtualActuator(wheel, gamma, X, M, certificate=_UNCHECKED)
     missing, unlisted = sorted(set(declared) - set(found)), sorted(set(found) - set(declared))
     if missing or unlisted:
         raise CertificateError(
             f"{VA_SECTION} section: its faults {info['faults']!r} and its actuators disagree (no actuator for "
             f"{format_fault_spec(missing) or '-'}; not listed: {format_fault_spec(unlisted) or '-'}): refused; "
-            "redesign with `omnilpv design --faults`")
+            "redesign with `omnilpv design --faults`"
+        )
     return found
 
 
-def random_point_check(design: Design, va: VirtualActuator, *, n: int = N_RANDOM_POINTS,
-                       seed: int = 0) -> dict[str, Any]:
+def random_point_check(
+    design: Design, va: VirtualActuator, *, n: int = N_RANDOM_POINTS, seed: int = 0
+) -> dict[str, Any]:
     """The combined loop at ``n`` random points of the true parameter set and of the gamma interval.
 
     Heading uniform on [0, 2 pi), angular speed uniform within the design's box, gamma
@@ -429,21 +491,28 @@ def random_point_check(design: Design, va: VirtualActuator, *, n: int = N_RANDOM
     q[:, 4], q[:, 5] = rng.uniform(0.0, 2.0 * np.pi, n), rng.uniform(-w, w, n)
     th = scheduling_parameters(q, co)
     A, B = error_matrices(th, co)
-    samples = FrozenSamples(region=design.partition.regions_of(q[:, 4]), gamma=design.box.coordinates(th[:, :3]),
-                            A=A, B=B)
+    samples = FrozenSamples(
+        region=design.partition.regions_of(q[:, 4]), gamma=design.box.coordinates(th[:, :3]), A=A, B=B
+    )
     g = np.ones((n, 4))
     g[:, va.wheel] = rng.uniform(va.gamma[0], va.gamma[1], n)
     B0 = body_input_matrix(co)
     N = np.linalg.pinv(B0 * g[:, None, :], rcond=1e-9) @ B0
     eig, residual = _combined_loop(design, va, samples, g, N)
     worst = float(np.max(eig.real))
-    result = {"n_points": n, "seed": seed, "max_real_part": worst, "max_hiding_residual": residual,
-              "passed": bool(worst < -design.sigma and residual < 1e-9)}
+    result = {
+        "n_points": n,
+        "seed": seed,
+        "max_real_part": worst,
+        "max_hiding_residual": residual,
+        "passed": bool(worst < -design.sigma and residual < 1e-9),
+    }
     if not result["passed"]:
         raise CertificateError(
             f"virtual actuator for wheel {va.wheel}, gamma in [{va.gamma[0]:g}, {va.gamma[1]:g}] refused at random "
             f"points: combined-loop max real part {worst:.4g} (must be < {-design.sigma:g}), hiding residual "
-            f"{residual:.3g} (must be ~0); do not use it")
+            f"{residual:.3g} (must be ~0); do not use it"
+        )
     return result
 
 
@@ -462,18 +531,24 @@ def vertex_loop_check(design: Design, va: VirtualActuator) -> dict[str, Any]:
     worst, count = -np.inf, 0
     for r, reg in enumerate(nominal.regions):
         n_a, n_b = reg.A.shape[0], reg.B.shape[0]
-        pairs = FrozenSamples(region=np.full(n_a * n_b, r), gamma=np.repeat(np.eye(n_a), n_b, axis=0),
-                              A=np.repeat(reg.A, n_b, axis=0), B=np.tile(reg.B, (n_a, 1, 1)))
+        pairs = FrozenSamples(
+            region=np.full(n_a * n_b, r),
+            gamma=np.repeat(np.eye(n_a), n_b, axis=0),
+            A=np.repeat(reg.A, n_b, axis=0),
+            B=np.tile(reg.B, (n_a, 1, 1)),
+        )
         for g in sorted(set(va.gamma)):
             g_vec = _gamma_vector(va.wheel, g)
-            eig, _ = _combined_loop(design, va, pairs, np.broadcast_to(g_vec, (n_a * n_b, 4)),
-                                    hiding_matrix(g_vec, design.coefficients)[0])
+            eig, _ = _combined_loop(
+                design, va, pairs, np.broadcast_to(g_vec, (n_a * n_b, 4)), hiding_matrix(g_vec, design.coefficients)[0]
+            )
             worst, count = max(worst, float(np.max(eig.real))), count + n_a * n_b
     result = {"n_vertex_pairs": count, "max_real_part": worst, "passed": bool(worst < -design.sigma)}
     if not result["passed"]:
         raise CertificateError(
             f"virtual actuator for wheel {va.wheel}, gamma in [{va.gamma[0]:g}, {va.gamma[1]:g}] refused at the "
-            f"polytope's vertices: combined-loop max real part {worst:.4g} (must be < {-design.sigma:g})")
+            f"polytope's vertices: combined-loop max real part {worst:.4g} (must be < {-design.sigma:g})"
+        )
     return result
 
 
@@ -494,16 +569,29 @@ def certify_virtual_actuators(design: Design) -> dict[str, Any]:
     per = []
     for seed, ((wheel, kind), va) in enumerate(_read_actuators(design, info).items()):
         checked = certify_virtual_actuator(design, va)
-        per.append({"wheel": wheel, "kind": kind,
-                    "gamma": list(va.gamma), "certificate": checked.certificate.to_dict(), "loop": checked.loop,
-                    "vertices": vertex_loop_check(design, checked),
-                    "random_points": random_point_check(design, va, seed=seed)})
+        per.append(
+            {
+                "wheel": wheel,
+                "kind": kind,
+                "gamma": list(va.gamma),
+                "certificate": checked.certificate.to_dict(),
+                "loop": checked.loop,
+                "vertices": vertex_loop_check(design, checked),
+                "random_points": random_point_check(design, va, seed=seed),
+            }
+        )
     worst = max([max(a["loop"]["max_real_part"], a["random_points"]["max_real_part"]) for a in per], default=-np.inf)
-    return {"passed": True, "faults": info["faults"], "n_actuators": len(per), "max_real_part": worst,
-            "vertex_max_real_part": max([a["vertices"]["max_real_part"] for a in per], default=-np.inf),
-            "required_real_part": -design.sigma,
-            "max_hiding_residual": max([a["loop"]["max_hiding_residual"] for a in per], default=0.0),
-            "digest": _section_digest(info), "actuators": per}
+    return {
+        "passed": True,
+        "faults": info["faults"],
+        "n_actuators": len(per),
+        "max_real_part": worst,
+        "vertex_max_real_part": max([a["vertices"]["max_real_part"] for a in per], default=-np.inf),
+        "required_real_part": -design.sigma,
+        "max_hiding_residual": max([a["loop"]["max_hiding_residual"] for a in per], default=0.0),
+        "digest": _section_digest(info),
+        "actuators": per,
+    }
 
 
 register_section_certifier(VA_SECTION, certify_virtual_actuators)
@@ -563,10 +651,18 @@ def add_virtual_actuators(design: Design, *, faults: Any, margin: float = 1e-6) 
     section: dict[str, Any] = {
         "faults": format_fault_spec(keys),
         "convention": "u_f = N (u_c - c) - M(vartheta) x_D, x_D' = (A + B_f M) x_D + (B - B_f N) u_c, the nominal "
-                      "controller sees e - x_D; N = (B0 diag gamma)^+ B0; M of a region in itertools.product order "
-                      "over (th1, th2, th3) in {lo, hi}^3, like K",
-        "actuators": [{"wheel": w, "kind": k, "gamma": list(VA_KINDS[k]), "X": bank[(w, k)].X.tolist(),
-                       "M": bank[(w, k)].gains.tolist()} for w, k in keys],
+        "controller sees e - x_D; N = (B0 diag gamma)^+ B0; M of a region in itertools.product order "
+        "over (th1, th2, th3) in {lo, hi}^3, like K",
+        "actuators": [
+            {
+                "wheel": w,
+                "kind": k,
+                "gamma": list(VA_KINDS[k]),
+                "X": bank[(w, k)].X.tolist(),
+                "M": bank[(w, k)].gains.tolist(),
+            }
+            for w, k in keys
+        ],
     }
     extended = replace(design, extra={**design.extra, VA_SECTION: section})
     section["certificate"] = certify_virtual_actuators(extended)

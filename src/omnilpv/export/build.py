@@ -37,34 +37,58 @@ class CompilerNotFound(ConfigError):
 def _compiler(compiler: str | None) -> str:
     found = compiler or find_c_compiler()
     if found is None or shutil.which(found) is None:
-        raise CompilerNotFound(f"no C compiler found (looked for {compiler or 'cc, gcc, clang'} on PATH); "
-                               "install gcc or clang, or pass compiler=")
+        raise CompilerNotFound(
+            f"no C compiler found (looked for {compiler or 'cc, gcc, clang'} on PATH); "
+            "install gcc or clang, or pass compiler="
+        )
     return found
 
 
-def compile_shared(export: CExport, library: str | Path, *, compiler: str | None = None,
-                   extra_flags: tuple[str, ...] = ()) -> Path:
+def compile_shared(
+    export: CExport, library: str | Path, *, compiler: str | None = None, extra_flags: tuple[str, ...] = ()
+) -> Path:
     """Compile the exported controller into the shared library ``library`` with the strict flags and -Werror.
 
     Raises :class:`ConfigError` with the compiler's first lines when it fails (a warning fails too).
     """
     cc = _compiler(compiler)
     library = Path(library)
-    cmd = [cc, *STRICT_CFLAGS, "-Werror", "-fPIC", "-shared", *extra_flags, "-o", str(library), str(export.source),
-           "-lm"]
+    cmd = [
+        cc,
+        *STRICT_CFLAGS,
+        "-Werror",
+        "-fPIC",
+        "-shared",
+        *extra_flags,
+        "-o",
+        str(library),
+        str(export.source),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
-        raise ConfigError(f"compiling {export.source} failed ({' '.join(cmd)}): "
-                          + " | ".join(proc.stderr.strip().splitlines()[:5]))
+        raise ConfigError(
+            f"compiling {export.source} failed ({' '.join(cmd)}): " + " | ".join(proc.stderr.strip().splitlines()[:5])
+        )
     return library
 
 
 def _state_type(real: Any) -> type:
     """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision."""
-    return type(f"omnilpv_state_{real.__name__}", (ctypes.Structure,), {"_fields_": [
-        ("qr", real * 6), ("ur", real * 4), ("qr_carry", real * 3), ("region", ctypes.c_int32),
-        ("saturated", ctypes.c_uint32),
-        ("samples", ctypes.c_uint64)]})
+    return type(
+        f"omnilpv_state_{real.__name__}",
+        (ctypes.Structure,),
+        {
+            "_fields_": [
+                ("qr", real * 6),
+                ("ur", real * 4),
+                ("qr_carry", real * 3),
+                ("region", ctypes.c_int32),
+                ("saturated", ctypes.c_uint32),
+                ("samples", ctypes.c_uint64),
+            ]
+        },
+    )
 
 
 #: Loaded libraries by (source checksum, compiler): a library cannot be unloaded safely, so the same
@@ -168,9 +192,20 @@ def _plant_hold(plant_coef, q, u, h, substeps):  # type: ignore[no-untyped-def]
         _rk4(plant_coef, q, u, h, 0.0, 0.0, False)
 
 
-def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray, q0: np.ndarray,
-          qr0: np.ndarray, *, desired: np.ndarray | None = None, precision: str = "double",
-          rate: float | None = None, compiler: str | None = None) -> tuple[np.ndarray, ...]:
+def run_c(
+    design: Design,
+    plant: RobotParams,
+    dt: float,
+    substeps: int,
+    desired_rates: np.ndarray,
+    q0: np.ndarray,
+    qr0: np.ndarray,
+    *,
+    desired: np.ndarray | None = None,
+    precision: str = "double",
+    rate: float | None = None,
+    compiler: str | None = None,
+) -> tuple[np.ndarray, ...]:
     """The C-controller loop on validated arrays: ``(q, qr, u, ur, saturated)``, row ``k`` at ``t_k``.
 
     The arguments are those of the simulation's engines (``desired_rates[k] = (dp, ddp)`` at
@@ -196,8 +231,10 @@ def run_c(design: Design, plant: RobotParams, dt: float, substeps: int, desired_
         out_qr[k] = controller.qr
         status = controller.step_into(q, desired_rates[k], poses[k], u)
         if status != 0:
-            raise SimulationError(f"the C controller refused the sample at t = {k * dt:g} s (status {status}: "
-                                  "non-finite state); the loop diverged")
+            raise SimulationError(
+                f"the C controller refused the sample at t = {k * dt:g} s (status {status}: "
+                "non-finite state); the loop diverged"
+            )
         out_u[k] = u
         out_ur[k] = controller.ur
         out_sat[k] = controller.saturated != 0

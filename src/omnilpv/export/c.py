@@ -38,15 +38,22 @@ from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
 from ..validate import number
 
-__all__ = ["export_c", "CExport", "C_FILES", "FLOAT_SIGN_DEADBAND", "STRICT_CFLAGS", "generate_c", "check_export_dir",
-           "find_c_compiler"]
+__all__ = [
+    "export_c",
+    "CExport",
+    "C_FILES",
+    "FLOAT_SIGN_DEADBAND",
+    "STRICT_CFLAGS",
+    "generate_c",
+    "check_export_dir",
+    "find_c_compiler",
+]
 
 #: The files :func:`export_c` writes.
 C_FILES = ("omnilpv_controller.h", "omnilpv_controller.c", "example_main.c", "Makefile", "README.md")
 
 #: The warning flags the generated code is held to (tests compile it with them and ``-Werror``).
-STRICT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion",
-                 "-Wshadow")
+STRICT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow")
 
 #: Dead band of the Coulomb sign in the float build. The double build uses the simulation's
 #: 1e-12; a float velocity computed from terms of order one carries rounding of about
@@ -117,9 +124,11 @@ class _Writer:
 
     def code(self, text: str) -> str:
         """Template code in double spelling turned into this precision's (literals, libm names)."""
-        sums = [("qr[0]", "h1 * v[0] + h2 * z[0] + h3 * z1x + h4 * z2x", 0),
-                ("qr[2]", "h1 * v[1] + h2 * z[1] + h3 * z1y + h4 * z2y", 1),
-                ("qr[4]", "h1 * v[2] + h2 * z[2] + h3 * z1w + h4 * z2w", 2)]
+        sums = [
+            ("qr[0]", "h1 * v[0] + h2 * z[0] + h3 * z1x + h4 * z2x", 0),
+            ("qr[2]", "h1 * v[1] + h2 * z[1] + h3 * z1y + h4 * z2y", 1),
+            ("qr[4]", "h1 * v[2] + h2 * z[2] + h3 * z1w + h4 * z2w", 2),
+        ]
         if self.single:  # compensated sums: float's x, y, theta would round the same way every sample
             positions = "\n    ".join(f"{q} = compensated_add({q}, {inc}, &carry[{k}]);" for q, inc, k in sums)
             text = text.replace("/*@COMPENSATED_ADD@*/", _COMPENSATED_ADD)
@@ -159,8 +168,14 @@ def generate_c(design: Design, *, precision: str = "double", rate: float = 1000.
     }
 
 
-def export_c(design: Design, out_dir: str | Path, precision: Literal["double", "float"] = "double", *,
-             rate: float = 1000.0, force: bool = False) -> CExport:
+def export_c(
+    design: Design,
+    out_dir: str | Path,
+    precision: Literal["double", "float"] = "double",
+    *,
+    rate: float = 1000.0,
+    force: bool = False,
+) -> CExport:
     """Write the C99 controller of ``design`` into ``out_dir``.
 
     Parameters
@@ -197,12 +212,17 @@ def check_export_dir(out_dir: str | Path, *, force: bool = False) -> Path:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"out_dir {str(out)!r} exists and is not a folder")
     if out.is_dir():
-        others = sorted(p.name for p in out.iterdir()
-                        if p.name not in C_FILES and p.name not in _BUILD_OUTPUTS and p.name not in _FOLDER_FILES)
+        others = sorted(
+            p.name
+            for p in out.iterdir()
+            if p.name not in C_FILES and p.name not in _BUILD_OUTPUTS and p.name not in _FOLDER_FILES
+        )
         if others and not force:
             shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
-            raise ConfigError(f"out_dir {str(out)!r} holds other files ({shown}); choose an empty folder or pass "
-                              "force=True (--force) to write beside them")
+            raise ConfigError(
+                f"out_dir {str(out)!r} holds other files ({shown}); choose an empty folder or pass "
+                "force=True (--force) to write beside them"
+            )
         for name in C_FILES:
             target = out / name
             if target.is_symlink() or (target.exists() and not target.is_file()):
@@ -580,10 +600,16 @@ static omnilpv_real compensated_add(omnilpv_real sum, omnilpv_real inc, omnilpv_
 
 
 def _constants(co: Coefficients, w: _Writer, *, plant: bool = False) -> str:
-    names = [("A11", co.A11, "viscous + back-EMF, front [1/s]"), ("A22", co.A22, "viscous + back-EMF, normal [1/s]"),
-             ("A33", co.A33, "viscous + back-EMF, rotation [1/s]"), ("B", co.b, "l Kt / (r R M) [m/(s^2 V)]"),
-             ("B3", co.b3, "l Kt d / (r R J) [rad/(s^2 V)]"), ("K11", co.K11, "Coulomb, front [m/s^2]"),
-             ("K22", co.K22, "Coulomb, normal [m/s^2]"), ("K33", co.K33, "Coulomb, rotation [rad/s^2]")]
+    names = [
+        ("A11", co.A11, "viscous + back-EMF, front [1/s]"),
+        ("A22", co.A22, "viscous + back-EMF, normal [1/s]"),
+        ("A33", co.A33, "viscous + back-EMF, rotation [1/s]"),
+        ("B", co.b, "l Kt / (r R M) [m/(s^2 V)]"),
+        ("B3", co.b3, "l Kt d / (r R J) [rad/(s^2 V)]"),
+        ("K11", co.K11, "Coulomb, front [m/s^2]"),
+        ("K22", co.K22, "Coulomb, normal [m/s^2]"),
+        ("K33", co.K33, "Coulomb, rotation [rad/s^2]"),
+    ]
     real_t = "double" if plant else "omnilpv_real"
     prefix = "PLANT_" if plant else ""
     lit = (lambda x: repr(float(x))) if plant else w.real
@@ -734,7 +760,8 @@ int main(void)
 
 def _example(design: Design, w: _Writer, rate: float) -> str:
     co = design.coefficients
-    return f"""\
+    return (
+        f"""\
 /* example_main.c: the Section 5 run (circle of radius 2 m, period 20 s, 20 s, robot from rest at
  * the origin) with the generated controller against a plant written from the model (1)-(6).
  * Build and run: make && ./example_main. Generated by omnilpv {__version__}. */
@@ -750,7 +777,9 @@ def _example(design: Design, w: _Writer, rate: float) -> str:
 
 /* The plant's coefficients: the design's robot. */
 {_constants(co, w, plant=True)}
-""" + _EXAMPLE_BODY
+"""
+        + _EXAMPLE_BODY
+    )
 
 
 def _makefile(precision: str) -> str:
@@ -787,9 +816,13 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str) -> str:
     cert = design.certificate.to_dict()
     deadband = FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND
     sat = design.extra.get("saturation", {}).get("mode") if design.extra else None
-    kahan = ("The float build sums the reference's x, y and theta with a carry (Kahan summation, `ctl.qr_carry`), "
-             "so that the small increments of each sample do not round the same way every time: do not compile it "
-             "with `-ffast-math` or `-fassociative-math`, which delete the carry.\n" if w.single else "")
+    kahan = (
+        "The float build sums the reference's x, y and theta with a carry (Kahan summation, `ctl.qr_carry`), "
+        "so that the small increments of each sample do not round the same way every time: do not compile it "
+        "with `-ffast-math` or `-fassociative-math`, which delete the carry.\n"
+        if w.single
+        else ""
+    )
     return f"""\
 # omnilpv controller ({w.precision} precision)
 

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -39,24 +40,38 @@ def _number(description: str) -> dict[str, Any]:
 
 
 def _time_schema(description: str) -> dict[str, Any]:
-    return {"type": "object", "title": "time", "description": description,
-            "properties": {"sec": {"type": "integer", "minimum": 0},
-                           "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+    return {
+        "type": "object",
+        "title": "time",
+        "description": description,
+        "properties": {
+            "sec": {"type": "integer", "minimum": 0},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+        },
+    }
 
 
 def _xyz(title: str, description: str, names: str = "xyz") -> dict[str, Any]:
-    return {"title": title, "description": description, "type": "object",
-            "properties": {k: _number(f"{k} component") for k in names}}
+    return {
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {k: _number(f"{k} component") for k in names},
+    }
 
 
 def _vectors(description: str, names: tuple[str, ...], units: tuple[str, ...]) -> dict[str, Any]:
-    return {"type": "object", "description": description,
-            "properties": {n: _number(f"{n} [{u}]") for n, u in zip(names, units)}}
+    return {
+        "type": "object",
+        "description": description,
+        "properties": {n: _number(f"{n} [{u}]") for n, u in zip(names, units, strict=False)},
+    }
 
 
 # The Foxglove message schemas (https://docs.foxglove.dev/docs/visualization/message-schemas), JSON flavour.
 _FRAME_TRANSFORM = {
-    "title": "foxglove.FrameTransform", "description": "A transform between two reference frames in 3D space",
+    "title": "foxglove.FrameTransform",
+    "description": "A transform between two reference frames in 3D space",
     "type": "object",
     "properties": {
         "timestamp": _time_schema("Timestamp of transform"),
@@ -67,33 +82,58 @@ _FRAME_TRANSFORM = {
     },
 }
 _POSE_IN_FRAME = {
-    "title": "foxglove.PoseInFrame", "description": "A timestamped pose for an object or reference frame in 3D space",
+    "title": "foxglove.PoseInFrame",
+    "description": "A timestamped pose for an object or reference frame in 3D space",
     "type": "object",
     "properties": {
         "timestamp": _time_schema("Timestamp of pose"),
         "frame_id": {"type": "string", "description": "Frame of reference for pose position and orientation"},
-        "pose": {"title": "foxglove.Pose", "description": "Pose in 3D space", "type": "object",
-                 "properties": {"position": _xyz("foxglove.Vector3", "Point denoting position in 3D space"),
-                                "orientation": _xyz("foxglove.Quaternion", "Quaternion denoting orientation",
-                                                    "xyzw")}},
+        "pose": {
+            "title": "foxglove.Pose",
+            "description": "Pose in 3D space",
+            "type": "object",
+            "properties": {
+                "position": _xyz("foxglove.Vector3", "Point denoting position in 3D space"),
+                "orientation": _xyz("foxglove.Quaternion", "Quaternion denoting orientation", "xyzw"),
+            },
+        },
     },
 }
-_STATE = {"title": "omnilpv.State", **_vectors("State q = (x, vx, y, vy, theta, omega), inertial frame",
-                                               _STATE_FIELDS, _STATE_UNITS)}
-_ERRORS = {"title": "omnilpv.TrackingErrors", "type": "object",
-           "description": "Errors e = q_r - q of the error model (13), and the robot against the desired path",
-           "properties": {**{f"e_{n}": _number(f"q_r - q, {n} [{u}]") for n, u in zip(_STATE_FIELDS, _STATE_UNITS)},
-                          "position_error": _number("distance of the robot from the desired position [m]"),
-                          "heading_error": _number("|theta_d - theta| wrapped to [0, pi] [rad]")}}
-_VOLTAGES = {"title": "omnilpv.Voltages", "type": "object",
-             "description": "Motor voltages held on [t_k, t_k+1): applied u = sat(u^r - K e) and feedforward u^r",
-             "properties": {**{f"u{j}": _number(f"applied voltage of motor {j} [V]") for j in range(4)},
-                            **{f"ur{j}": _number(f"feedforward (23)-(26) of motor {j} [V]") for j in range(4)},
-                            "saturated": {"type": "boolean", "description": "a wheel was clipped at +-u_max"},
-                            "saturated_wheels": {"type": "array", "items": {"type": "boolean"},
-                                                 "description": "per motor: clipped at +-u_max"}}}
-_METRICS = {"title": "omnilpv.Metrics", "type": "object", "description": "Metrics of the whole run",
-            "additionalProperties": {"type": ["number", "string", "boolean", "array", "object", "null"]}}
+_STATE = {
+    "title": "omnilpv.State",
+    **_vectors("State q = (x, vx, y, vy, theta, omega), inertial frame", _STATE_FIELDS, _STATE_UNITS),
+}
+_ERRORS = {
+    "title": "omnilpv.TrackingErrors",
+    "type": "object",
+    "description": "Errors e = q_r - q of the error model (13), and the robot against the desired path",
+    "properties": {
+        **{f"e_{n}": _number(f"q_r - q, {n} [{u}]") for n, u in zip(_STATE_FIELDS, _STATE_UNITS, strict=False)},
+        "position_error": _number("distance of the robot from the desired position [m]"),
+        "heading_error": _number("|theta_d - theta| wrapped to [0, pi] [rad]"),
+    },
+}
+_VOLTAGES = {
+    "title": "omnilpv.Voltages",
+    "type": "object",
+    "description": "Motor voltages held on [t_k, t_k+1): applied u = sat(u^r - K e) and feedforward u^r",
+    "properties": {
+        **{f"u{j}": _number(f"applied voltage of motor {j} [V]") for j in range(4)},
+        **{f"ur{j}": _number(f"feedforward (23)-(26) of motor {j} [V]") for j in range(4)},
+        "saturated": {"type": "boolean", "description": "a wheel was clipped at +-u_max"},
+        "saturated_wheels": {
+            "type": "array",
+            "items": {"type": "boolean"},
+            "description": "per motor: clipped at +-u_max",
+        },
+    },
+}
+_METRICS = {
+    "title": "omnilpv.Metrics",
+    "type": "object",
+    "description": "Metrics of the whole run",
+    "additionalProperties": {"type": ["number", "string", "boolean", "array", "object", "null"]},
+}
 
 #: Topic -> schema of every channel, in the order they are registered.
 MCAP_TOPICS: dict[str, dict[str, Any]] = {
@@ -118,8 +158,11 @@ def _quaternion(theta: float) -> dict[str, float]:
 
 
 def _pose(stamp: dict[str, int], x: float, y: float, theta: float) -> dict[str, Any]:
-    return {"timestamp": stamp, "frame_id": WORLD_FRAME,
-            "pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": _quaternion(theta)}}
+    return {
+        "timestamp": stamp,
+        "frame_id": WORLD_FRAME,
+        "pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": _quaternion(theta)},
+    }
 
 
 def _finite(value: Any) -> Any:
@@ -146,20 +189,45 @@ def _messages(result: Result, u_max: float, times_ns: np.ndarray) -> Iterator[tu
     for k, ns in enumerate(times_ns.tolist()):
         stamp = _stamp(ns)
         qk, qrk = q[k], qr[k]
-        yield "/tf", ns, {"timestamp": stamp, "parent_frame_id": WORLD_FRAME, "child_frame_id": ROBOT_FRAME,
-                          "translation": {"x": qk[0], "y": qk[2], "z": 0.0}, "rotation": _quaternion(qk[4])}
-        yield "/robot/state", ns, dict(zip(_STATE_FIELDS, qk))
+        yield (
+            "/tf",
+            ns,
+            {
+                "timestamp": stamp,
+                "parent_frame_id": WORLD_FRAME,
+                "child_frame_id": ROBOT_FRAME,
+                "translation": {"x": qk[0], "y": qk[2], "z": 0.0},
+                "rotation": _quaternion(qk[4]),
+            },
+        )
+        yield "/robot/state", ns, dict(zip(_STATE_FIELDS, qk, strict=False))
         yield "/reference/pose", ns, _pose(stamp, qrk[0], qrk[2], qrk[4])
-        yield "/reference/state", ns, dict(zip(_STATE_FIELDS, qrk))
+        yield "/reference/state", ns, dict(zip(_STATE_FIELDS, qrk, strict=False))
         yield "/desired/pose", ns, _pose(stamp, d[k][0], d[k][1], d[k][2])
-        yield "/errors", ns, {**{f"e_{n}": v for n, v in zip(_STATE_FIELDS, e[k])}, "position_error": pos_err[k],
-                              "heading_error": head_err[k]}
-        yield "/voltages", ns, {**{f"u{j}": u[k][j] for j in range(4)}, **{f"ur{j}": ur[k][j] for j in range(4)},
-                                "saturated": bool(saturated[k]), "saturated_wheels": clipped[k]}
+        yield (
+            "/errors",
+            ns,
+            {
+                **{f"e_{n}": v for n, v in zip(_STATE_FIELDS, e[k], strict=False)},
+                "position_error": pos_err[k],
+                "heading_error": head_err[k],
+            },
+        )
+        yield (
+            "/voltages",
+            ns,
+            {
+                **{f"u{j}": u[k][j] for j in range(4)},
+                **{f"ur{j}": ur[k][j] for j in range(4)},
+                "saturated": bool(saturated[k]),
+                "saturated_wheels": clipped[k],
+            },
+        )
 
 
-def write_mcap(result: Result, path: str | Path, *, u_max: float = 12.0,
-               metadata: dict[str, str] | None = None) -> Path:
+def write_mcap(
+    result: Result, path: str | Path, *, u_max: float = 12.0, metadata: dict[str, str] | None = None
+) -> Path:
     """Write ``result`` as an MCAP file (JSON messages with JSON-schema channels), atomically.
 
     Parameters
@@ -185,8 +253,14 @@ def write_mcap(result: Result, path: str | Path, *, u_max: float = 12.0,
     if np.any(np.diff(result.t) <= 0) or result.t[0] < 0:
         raise ConfigError("result: its times must start at t >= 0 and increase (MCAP log times are unsigned)")
     times_ns = np.round(result.t * 1e9).astype(np.int64)
-    info = {"omnilpv_version": __version__, "engine": result.engine, "rate_hz": repr(float(result.rate)),
-            "samples": str(result.t.size), "u_max_V": repr(float(u_max)), **(metadata or {})}
+    info = {
+        "omnilpv_version": __version__,
+        "engine": result.engine,
+        "rate_hz": repr(float(result.rate)),
+        "samples": str(result.t.size),
+        "u_max_V": repr(float(u_max)),
+        **(metadata or {}),
+    }
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
@@ -197,18 +271,30 @@ def write_mcap(result: Result, path: str | Path, *, u_max: float = 12.0,
             for topic, schema in MCAP_TOPICS.items():
                 name = schema["title"]
                 if name not in schema_ids:
-                    schema_ids[name] = writer.register_schema(name=name, encoding=SchemaEncoding.JSONSchema,
-                                                              data=json.dumps(schema).encode())
-                channels[topic] = writer.register_channel(topic=topic, message_encoding=MessageEncoding.JSON,
-                                                          schema_id=schema_ids[name])
+                    schema_ids[name] = writer.register_schema(
+                        name=name, encoding=SchemaEncoding.JSONSchema, data=json.dumps(schema).encode()
+                    )
+                channels[topic] = writer.register_channel(
+                    topic=topic, message_encoding=MessageEncoding.JSON, schema_id=schema_ids[name]
+                )
             sequence = 0
             for topic, ns, message in _messages(result, float(u_max), times_ns):
-                writer.add_message(channels[topic], log_time=ns, publish_time=ns, sequence=sequence,
-                                   data=json.dumps(message, allow_nan=False).encode())
+                writer.add_message(
+                    channels[topic],
+                    log_time=ns,
+                    publish_time=ns,
+                    sequence=sequence,
+                    data=json.dumps(message, allow_nan=False).encode(),
+                )
                 sequence += 1
             end = int(times_ns[-1])
-            writer.add_message(channels["/metrics"], log_time=end, publish_time=end, sequence=sequence,
-                               data=json.dumps(_finite(dict(result.metrics)), allow_nan=False).encode())
+            writer.add_message(
+                channels["/metrics"],
+                log_time=end,
+                publish_time=end,
+                sequence=sequence,
+                data=json.dumps(_finite(dict(result.metrics)), allow_nan=False).encode(),
+            )
             writer.add_metadata("omnilpv", {k: str(v) for k, v in info.items()})
             writer.finish()
 

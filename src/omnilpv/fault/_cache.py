@@ -8,8 +8,8 @@ the first call compiles or loads them.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 
 def drop_stale(module_file: str, dependencies: Iterable[str]) -> None:

@@ -13,7 +13,8 @@ detections (faulty runs without one).
 from __future__ import annotations
 
 import hashlib
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,15 @@ from ..validate import number
 from .detection import DetectorConfig
 from .ftc import simulate_ftc_batch
 
-__all__ = ["FAULT_OPTION_KEYS", "parse_fault_options", "draw_fault", "faults_of", "ftc_rows", "summarize_ftc",
-           "bank_for"]
+__all__ = [
+    "FAULT_OPTION_KEYS",
+    "parse_fault_options",
+    "draw_fault",
+    "faults_of",
+    "ftc_rows",
+    "summarize_ftc",
+    "bank_for",
+]
 
 #: Keys of ``[faults]`` besides the legacy ``probability``, ``stuck_probability``, ``effectiveness``, ``time``.
 FAULT_OPTION_KEYS = {"kinds", "stuck_voltage", "ramp", "ftc", "false_alarm_rate", "model_uncertainty"}
@@ -62,23 +70,35 @@ def parse_fault_options(source: str, table: Mapping[str, Any], *, delays: Sequen
         if table["ftc"] and "kinds" not in table:
             raise ConfigError(f"{source}: [faults] ftc = true needs kinds (the fault kinds to draw)")
     if "false_alarm_rate" in table:
-        kw["false_alarm_rate"] = number(f"{source}: [faults] false_alarm_rate", table["false_alarm_rate"],
-                                        minimum=0.0, exclusive=True, maximum=0.5)
+        kw["false_alarm_rate"] = number(
+            f"{source}: [faults] false_alarm_rate", table["false_alarm_rate"], minimum=0.0, exclusive=True, maximum=0.5
+        )
     if "model_uncertainty" in table:
-        kw["detector_model_uncertainty"] = number(f"{source}: [faults] model_uncertainty",
-                                                  table["model_uncertainty"], minimum=0.0, maximum=1.0)
+        kw["detector_model_uncertainty"] = number(
+            f"{source}: [faults] model_uncertainty", table["model_uncertainty"], minimum=0.0, maximum=1.0
+        )
     return kw
 
 
-def draw_fault(rng: np.random.Generator, *, kinds: Sequence[str], effectiveness: tuple[float, float],
-               stuck_voltage: tuple[float, float], ramp: tuple[float, float]) -> dict[str, Any]:
+def draw_fault(
+    rng: np.random.Generator,
+    *,
+    kinds: Sequence[str],
+    effectiveness: tuple[float, float],
+    stuck_voltage: tuple[float, float],
+    ramp: tuple[float, float],
+) -> dict[str, Any]:
     """The kind, gamma, voltage and ramp of a run's fault (drawn for every run, used by the faulty ones)."""
     kind = str(kinds[int(rng.integers(len(kinds)))])
     gamma = {"lost": 0.0, "reversed": -1.0, "stuck": 0.0}.get(kind, float(rng.uniform(*effectiveness)))
     voltage = float(rng.uniform(*stuck_voltage))
     ramp_s = float(rng.uniform(*ramp))
-    return {"fault_kind": kind, "fault_gamma": gamma, "fault_voltage_V": voltage if kind == "stuck" else 0.0,
-            "fault_ramp_s": ramp_s}
+    return {
+        "fault_kind": kind,
+        "fault_gamma": gamma,
+        "fault_voltage_V": voltage if kind == "stuck" else 0.0,
+        "fault_ramp_s": ramp_s,
+    }
 
 
 def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[WheelFault, ...]:
@@ -86,8 +106,16 @@ def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[Wh
     if row["fault_wheel"] < 0 or row["fault_time_s"] >= duration:
         return ()
     voltage = min(max(row["fault_voltage_V"], -u_max), u_max)
-    return (WheelFault(int(row["fault_wheel"]), row["fault_kind"], gamma=row["fault_gamma"], voltage=voltage,
-                       time=row["fault_time_s"], ramp=row["fault_ramp_s"]),)
+    return (
+        WheelFault(
+            int(row["fault_wheel"]),
+            row["fault_kind"],
+            gamma=row["fault_gamma"],
+            voltage=voltage,
+            time=row["fault_time_s"],
+            ramp=row["fault_ramp_s"],
+        ),
+    )
 
 
 def bank_for(design: Design) -> dict[tuple[int, str], VirtualActuator]:
@@ -98,10 +126,23 @@ def bank_for(design: Design) -> dict[tuple[int, str], VirtualActuator]:
     return _BANKS[key]
 
 
-def ftc_rows(design: Design, trajectory: Trajectory, rows: Sequence[Mapping[str, Any]], *,
-             params: Sequence[RobotParams], faults: Sequence[Sequence[WheelFault]], initial_states: np.ndarray,
-             noise_std: np.ndarray, seeds: np.ndarray, duration: float, rate: float, nominal_noise_std: np.ndarray,
-             false_alarm_rate: float, model_uncertainty: float, threshold_m: float) -> list[dict[str, Any]]:
+def ftc_rows(
+    design: Design,
+    trajectory: Trajectory,
+    rows: Sequence[Mapping[str, Any]],
+    *,
+    params: Sequence[RobotParams],
+    faults: Sequence[Sequence[WheelFault]],
+    initial_states: np.ndarray,
+    noise_std: np.ndarray,
+    seeds: np.ndarray,
+    duration: float,
+    rate: float,
+    nominal_noise_std: np.ndarray,
+    false_alarm_rate: float,
+    model_uncertainty: float,
+    threshold_m: float,
+) -> list[dict[str, Any]]:
     """The ``ftc_*`` and ``det_*`` columns of each run of a group (one rate, one trajectory).
 
     The detector's noise model is the campaign's ``[noise] std`` times the run's level, so its
@@ -111,13 +152,29 @@ def ftc_rows(design: Design, trajectory: Trajectory, rows: Sequence[Mapping[str,
     levels = [float(r["noise_level"]) for r in rows]
     for level in sorted(set(levels)):
         idx = [k for k, v in enumerate(levels) if v == level]
-        det = DetectorConfig(noise_std=tuple(np.asarray(nominal_noise_std) * level), false_alarm_rate=false_alarm_rate,
-                             model_uncertainty=model_uncertainty)
-        res_by_level[level] = (idx, simulate_ftc_batch(
-            design, bank_for(design), trajectory, faults=[faults[k] for k in idx], params=[params[k] for k in idx],
-            duration=duration, rate=rate, noise_std=noise_std[idx], seeds=seeds[idx], detector=det,
-            initial_states=initial_states[idx], metrics_after=np.zeros(len(idx)),
-            delays=np.array([int(rows[k]["delay_samples"]) for k in idx], dtype=np.int64)))
+        det = DetectorConfig(
+            noise_std=tuple(np.asarray(nominal_noise_std) * level),
+            false_alarm_rate=false_alarm_rate,
+            model_uncertainty=model_uncertainty,
+        )
+        res_by_level[level] = (
+            idx,
+            simulate_ftc_batch(
+                design,
+                bank_for(design),
+                trajectory,
+                faults=[faults[k] for k in idx],
+                params=[params[k] for k in idx],
+                duration=duration,
+                rate=rate,
+                noise_std=noise_std[idx],
+                seeds=seeds[idx],
+                detector=det,
+                initial_states=initial_states[idx],
+                metrics_after=np.zeros(len(idx)),
+                delays=np.array([int(rows[k]["delay_samples"]) for k in idx], dtype=np.int64),
+            ),
+        )
     cols: list[dict[str, Any]] = [{} for _ in rows]
     for idx, res in res_by_level.values():
         for pos, k in enumerate(idx):
@@ -127,10 +184,14 @@ def ftc_rows(design: Design, trajectory: Trajectory, rows: Sequence[Mapping[str,
                 "ftc_time_in_saturation_s": float(m["time_in_saturation_s"][pos]),
                 "ftc_status": float(m["status"][pos]),
                 "ftc_success": bool(m["status"][pos] == 0 and m["final_position_error_m"][pos] < threshold_m),
-                "det_detected": bool(d["detected"][pos]), "det_time_s": float(d["detection_time_s"][pos]),
-                "det_wheel": int(d["wheel"][pos]), "det_kind": str(d["kind"][pos]),
-                "det_gamma": float(d["gamma"][pos]), "det_voltage_V": float(d["voltage_V"][pos]),
-                "det_switch_time_s": float(d["switch_time_s"][pos]), "det_va_class": str(d["va_class"][pos]),
+                "det_detected": bool(d["detected"][pos]),
+                "det_time_s": float(d["detection_time_s"][pos]),
+                "det_wheel": int(d["wheel"][pos]),
+                "det_kind": str(d["kind"][pos]),
+                "det_gamma": float(d["gamma"][pos]),
+                "det_voltage_V": float(d["voltage_V"][pos]),
+                "det_switch_time_s": float(d["switch_time_s"][pos]),
+                "det_va_class": str(d["va_class"][pos]),
             }
     return cols
 
@@ -145,18 +206,29 @@ def summarize_ftc(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
     right_wheel = detected & faulty & (cols["det_wheel"] == cols["fault_wheel"])
     mean = lambda x: float(np.mean(x)) if x.size else None  # noqa: E731
     return {
-        "success_rate_nominal": mean(cols["success"]), "success_rate_ftc": mean(cols["ftc_success"]),
+        "success_rate_nominal": mean(cols["success"]),
+        "success_rate_ftc": mean(cols["ftc_success"]),
         "faulty_runs": int(np.sum(faulty)),
         "success_rate_faulty_nominal": mean(cols["success"][faulty]),
         "success_rate_faulty_ftc": mean(cols["ftc_success"][faulty]),
-        "false_alarms": int(np.sum(detected & healthy)), "fault_free_runs": int(np.sum(healthy)),
+        "false_alarms": int(np.sum(detected & healthy)),
+        "fault_free_runs": int(np.sum(healthy)),
         "missed_detections": int(np.sum(~detected & faulty)),
         "missed_detections_where_nominal_failed": int(np.sum(~detected & faulty & ~cols["success"].astype(bool))),
         "isolated_correctly": int(np.sum(right_wheel)),
-        "detection_delay_s": ({f"p{p}": float(np.percentile(delay[detected & faulty], p)) for p in (50, 95)}
-                              if np.any(detected & faulty) else {}),
-        "by_kind": {str(k): {"runs": int(np.sum(faulty & (cols["fault_kind"] == k))),
-                             "nominal": mean(cols["success"][faulty & (cols["fault_kind"] == k)]),
-                             "ftc": mean(cols["ftc_success"][faulty & (cols["fault_kind"] == k)])}
-                    for k in np.unique(cols["fault_kind"][faulty])} if np.any(faulty) else {},
+        "detection_delay_s": (
+            {f"p{p}": float(np.percentile(delay[detected & faulty], p)) for p in (50, 95)}
+            if np.any(detected & faulty)
+            else {}
+        ),
+        "by_kind": {
+            str(k): {
+                "runs": int(np.sum(faulty & (cols["fault_kind"] == k))),
+                "nominal": mean(cols["success"][faulty & (cols["fault_kind"] == k)]),
+                "ftc": mean(cols["ftc_success"][faulty & (cols["fault_kind"] == k)]),
+            }
+            for k in np.unique(cols["fault_kind"][faulty])
+        }
+        if np.any(faulty)
+        else {},
     }

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
 from pathlib import Path
 
 import numpy as np
@@ -59,8 +58,16 @@ from ._cache import drop_stale
 _PACKAGE = Path(__file__).resolve().parents[1]
 drop_stale(__file__, (str(_PACKAGE / "sim" / "kernels.py"), str(_PACKAGE / "robot" / "model.py")))
 
-__all__ = ["DetectorConfig", "Detection", "detect", "KIND_NAMES", "detector_config_array", "detector_ring",
-           "DET_STATE_SIZE", "detectable_load"]
+__all__ = [
+    "DetectorConfig",
+    "Detection",
+    "detect",
+    "KIND_NAMES",
+    "detector_config_array",
+    "detector_ring",
+    "DET_STATE_SIZE",
+    "detectable_load",
+]
 
 _COMPILE = dict(cache=True, error_model="numpy")
 
@@ -68,8 +75,24 @@ _COMPILE = dict(cache=True, error_model="numpy")
 KIND_NAMES = ("none", "effectiveness", "stuck", "reversed")
 
 # layout of the configuration array
-(C_DT, C_WINDOW, C_THRESHOLD, C_SV, C_SW, C_STH, C_KSIG, C_NEST, C_KAPPA, C_D, C_UNC, C_LATCH, C_FIT, C_MAXWIN,
- C_REEST, C_FIT2) = range(16)
+(
+    C_DT,
+    C_WINDOW,
+    C_THRESHOLD,
+    C_SV,
+    C_SW,
+    C_STH,
+    C_KSIG,
+    C_NEST,
+    C_KAPPA,
+    C_D,
+    C_UNC,
+    C_LATCH,
+    C_FIT,
+    C_MAXWIN,
+    C_REEST,
+    C_FIT2,
+) = range(16)
 N_CFG = 16
 # layout of the state array
 S_COUNT, S_SUM = 0, 1  # sums 1..3
@@ -144,8 +167,11 @@ class DetectorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 100_000:
                 raise ConfigError(f"detector {name} must be an integer >= 1, got {v!r}")
-        if isinstance(self.refits, bool) or not isinstance(self.refits, (int, np.integer)) or not 0 <= self.refits \
-                <= 100_000:
+        if (
+            isinstance(self.refits, bool)
+            or not isinstance(self.refits, (int, np.integer))
+            or not 0 <= self.refits <= 100_000
+        ):
             raise ConfigError(f"detector refits must be an integer >= 0, got {self.refits!r}")
         number("detector coulomb_sigmas", self.coulomb_sigmas, minimum=0.0)
         number("detector model_uncertainty", self.model_uncertainty, minimum=0.0, maximum=1.0)
@@ -157,8 +183,9 @@ class DetectorConfig:
         return float(chdtri(3, self.false_alarm_rate))
 
 
-def detectable_load(config: DetectorConfig, params: RobotParams, *, rate: float = 1000.0,
-                    power: float = 0.999) -> float:
+def detectable_load(
+    config: DetectorConfig, params: RobotParams, *, rate: float = 1000.0, power: float = 0.999
+) -> float:
     """Armature voltage [V] a lost wheel must carry for one window to raise the alarm with probability ``power``.
 
     A lost wheel takes away its armature voltage ``a = u_j - kappa w_j`` (its current times R),
@@ -186,8 +213,9 @@ def detectable_load(config: DetectorConfig, params: RobotParams, *, rate: float 
     return math.sqrt(lam) * sigma / (co.b3 * config.window * dt)
 
 
-def detector_config_array(cfg: DetectorConfig, params: RobotParams, rate: float, *, latch: bool = True,
-                          refit: bool = False) -> np.ndarray:
+def detector_config_array(
+    cfg: DetectorConfig, params: RobotParams, rate: float, *, latch: bool = True, refit: bool = False
+) -> np.ndarray:
     """The detector's settings as the float array of the kernels (``refit``: with ``cfg.refits``, the FTC loop's)."""
     std = np.asarray(cfg.noise_std)
     out = np.zeros(N_CFG)
@@ -251,8 +279,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
     # prediction noise of this step: dt times the noise of the predicted acceleration
     a_m = max(abs(A11), abs(A22))
     usum = abs(u0[0]) + abs(u0[1]) + abs(u0[2]) + abs(u0[3])
-    var_t = dt * dt * (a_m * a_m * sv * sv + (vx * vx + vy * vy) * sw * sw + w * w * sv * sv
-                       + (b * usum * sth) ** 2)
+    var_t = dt * dt * (a_m * a_m * sv * sv + (vx * vx + vy * vy) * sw * sw + w * w * sv * sv + (b * usum * sth) ** 2)
     ds[S_VAR] += var_t
     ds[S_VAR + 1] += var_t
     ds[S_VAR + 2] += dt * dt * A33 * A33 * sw * sw
@@ -353,8 +380,9 @@ def _estimate_rows(coef, ds, dw, refit):
             w0, w1, w2 = 1.0 / dw[k, 3] ** 2, 1.0 / dw[k, 4] ** 2, 1.0 / dw[k, 5] ** 2
             den = col0 * col0 * w0 + col1 * col1 * w1 + col2 * col2 * w2
             dk = (col0 * dw[k, 0] * w0 + col1 * dw[k, 1] * w1 + col2 * dw[k, 2] * w2) / den
-            cost += (w0 * (dw[k, 0] - col0 * dk) ** 2 + w1 * (dw[k, 1] - col1 * dk) ** 2
-                     + w2 * (dw[k, 2] - col2 * dk) ** 2)
+            cost += (
+                w0 * (dw[k, 0] - col0 * dk) ** 2 + w1 * (dw[k, 1] - col1 * dk) ** 2 + w2 * (dw[k, 2] - col2 * dk) ** 2
+            )
         if cost < best_cost:
             best_cost, best_j = cost, j
     j = best_j
@@ -450,8 +478,15 @@ class Detection:
         return self.time_s - onset if self.detected else math.inf
 
 
-def detect(t: np.ndarray, q_measured: np.ndarray, u: np.ndarray, params: RobotParams, *,
-           config: DetectorConfig | None = None, latch: bool = True) -> Detection:
+def detect(
+    t: np.ndarray,
+    q_measured: np.ndarray,
+    u: np.ndarray,
+    params: RobotParams,
+    *,
+    config: DetectorConfig | None = None,
+    latch: bool = True,
+) -> Detection:
     """Run the detector over a recorded run: times ``(N,)``, measured states ``(N, 6)``, applied voltages ``(N, 4)``.
 
     Row ``k`` of ``u`` is the voltage applied on ``[t_k, t_{k+1})`` (as in :class:`omnilpv.Result`).
@@ -463,8 +498,9 @@ def detect(t: np.ndarray, q_measured: np.ndarray, u: np.ndarray, params: RobotPa
     qm = np.ascontiguousarray(q_measured, dtype=float)
     u = np.ascontiguousarray(u, dtype=float)
     if t.ndim != 1 or qm.shape != (t.size, 6) or u.shape != (t.size, 4) or t.size < 2:
-        raise ConfigError(f"detect: t (N,), q_measured (N, 6) and u (N, 4) must agree, got {t.shape}, "
-                          f"{qm.shape}, {u.shape}")
+        raise ConfigError(
+            f"detect: t (N,), q_measured (N, 6) and u (N, 4) must agree, got {t.shape}, {qm.shape}, {u.shape}"
+        )
     dts = np.diff(t)
     if not np.allclose(dts, dts[0], rtol=1e-9, atol=0.0) or dts[0] <= 0:
         raise ConfigError("detect: t must be evenly spaced and increasing (one controller sample per row)")
@@ -473,8 +509,14 @@ def detect(t: np.ndarray, q_measured: np.ndarray, u: np.ndarray, params: RobotPa
     ds, n_dec = _detect_run(cfg, np.array(params.coefficients().as_array()), t, qm, u, stats)
     done = ds[S_DONE] > 0.0
     return Detection(
-        detected=bool(ds[S_DETECTED] > 0.0), time_s=float(ds[S_TDET]) if ds[S_DETECTED] > 0.0 else math.inf,
-        wheel=int(ds[S_WHEEL]) if done else -1, kind=KIND_NAMES[int(ds[S_KIND])] if done else "none",
-        gamma=float(ds[S_GAMMA]) if done else math.nan, voltage=float(ds[S_VOLT]) if done else math.nan,
-        alarms=int(ds[S_ALARMS]), decisions=int(ds[S_DECISIONS]), threshold=config.threshold,
-        statistics=stats[:n_dec].copy())
+        detected=bool(ds[S_DETECTED] > 0.0),
+        time_s=float(ds[S_TDET]) if ds[S_DETECTED] > 0.0 else math.inf,
+        wheel=int(ds[S_WHEEL]) if done else -1,
+        kind=KIND_NAMES[int(ds[S_KIND])] if done else "none",
+        gamma=float(ds[S_GAMMA]) if done else math.nan,
+        voltage=float(ds[S_VOLT]) if done else math.nan,
+        alarms=int(ds[S_ALARMS]),
+        decisions=int(ds[S_DECISIONS]),
+        threshold=config.threshold,
+        statistics=stats[:n_dec].copy(),
+    )

@@ -29,9 +29,8 @@ refreshes its estimate (``gamma`` in ``N``, the stuck voltage) and ``x_D`` goes 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
-
 from pathlib import Path
 
 import numpy as np
@@ -54,13 +53,35 @@ from ..sim.simulate import (
 )
 from ..validate import number
 from ._cache import drop_stale
-from .detection import (C_KAPPA, C_D, DET_STATE_SIZE, KIND_NAMES, S_ALARMS, S_DECISIONS, S_DETECTED, S_GAMMA,
-                        S_KIND, S_MAXSTAT, S_TDET, S_VOLT, S_WHEEL, DetectorConfig, detector_config_array,
-                        detector_ring, detector_update)
+from .detection import (
+    C_D,
+    C_KAPPA,
+    DET_STATE_SIZE,
+    KIND_NAMES,
+    S_ALARMS,
+    S_DECISIONS,
+    S_DETECTED,
+    S_GAMMA,
+    S_KIND,
+    S_MAXSTAT,
+    S_TDET,
+    S_VOLT,
+    S_WHEEL,
+    DetectorConfig,
+    detector_config_array,
+    detector_ring,
+    detector_update,
+)
 
 _PACKAGE = Path(__file__).resolve().parents[1]
-drop_stale(__file__, (str(_PACKAGE / "fault" / "detection.py"), str(_PACKAGE / "sim" / "kernels.py"),
-                      str(_PACKAGE / "robot" / "model.py")))
+drop_stale(
+    __file__,
+    (
+        str(_PACKAGE / "fault" / "detection.py"),
+        str(_PACKAGE / "sim" / "kernels.py"),
+        str(_PACKAGE / "robot" / "model.py"),
+    ),
+)
 
 __all__ = ["FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_batch", "BANK_ORDER"]
 
@@ -68,11 +89,31 @@ __all__ = ["FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_b
 BANK_ORDER = ("lost", "reversed", "partial")
 _LOST, _REVERSED, _PARTIAL = 0, 1, 2
 
-FTC_METRICS = ("final_position_error_m", "final_heading_error_rad", "rms_position_error_after_m",
-               "max_position_error_after_m", "time_in_saturation_s", "time_in_saturation_after_s", "peak_voltage_V",
-               "control_effort_V2s", "status")
-DETECTION_COLUMNS = ("detected", "detection_time_s", "wheel", "kind", "gamma", "voltage_V", "switch_time_s",
-                     "va_class", "alarms", "decisions", "max_statistic", "switches")
+FTC_METRICS = (
+    "final_position_error_m",
+    "final_heading_error_rad",
+    "rms_position_error_after_m",
+    "max_position_error_after_m",
+    "time_in_saturation_s",
+    "time_in_saturation_after_s",
+    "peak_voltage_V",
+    "control_effort_V2s",
+    "status",
+)
+DETECTION_COLUMNS = (
+    "detected",
+    "detection_time_s",
+    "wheel",
+    "kind",
+    "gamma",
+    "voltage_V",
+    "switch_time_s",
+    "va_class",
+    "alarms",
+    "decisions",
+    "max_statistic",
+    "switches",
+)
 
 
 _JIT = dict(cache=True, error_model="numpy")
@@ -129,20 +170,97 @@ def _wheel_speed(j, s, c, q, d):  # pragma: no cover - compiled
 
 
 @njit(**_JIT, parallel=True)
-def ftc_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, va_gains, va_ready, body_B, dt, desired,
-              desired_pos, q0s, qr0s, noise_std, seeds, delays, faults, det_cfg, ftc_on, t_after, record_every,
-              out_metrics, out_det, out_q, out_u):  # pragma: no cover - compiled
+def ftc_batch(
+    coef,
+    plant_coefs,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    va_gains,
+    va_ready,
+    body_B,
+    dt,
+    desired,
+    desired_pos,
+    q0s,
+    qr0s,
+    noise_std,
+    seeds,
+    delays,
+    faults,
+    det_cfg,
+    ftc_on,
+    t_after,
+    record_every,
+    out_metrics,
+    out_det,
+    out_q,
+    out_u,
+):  # pragma: no cover - compiled
     """Every run of the batch in parallel: one :func:`_run_one` per run (its own noise stream)."""
     for r in prange(q0s.shape[0]):
-        _run_one(np.int64(r), coef, plant_coefs, box_lo, box_hi, offset, gains, va_gains, va_ready, body_B, dt, desired,
-                 desired_pos, q0s, qr0s, noise_std, seeds, delays, faults, det_cfg, ftc_on, t_after, record_every,
-                 out_metrics, out_det, out_q, out_u)
+        _run_one(
+            np.int64(r),
+            coef,
+            plant_coefs,
+            box_lo,
+            box_hi,
+            offset,
+            gains,
+            va_gains,
+            va_ready,
+            body_B,
+            dt,
+            desired,
+            desired_pos,
+            q0s,
+            qr0s,
+            noise_std,
+            seeds,
+            delays,
+            faults,
+            det_cfg,
+            ftc_on,
+            t_after,
+            record_every,
+            out_metrics,
+            out_det,
+            out_q,
+            out_u,
+        )
 
 
 @njit(**_JIT)
-def _run_one(r, coef, plant_coefs, box_lo, box_hi, offset, gains, va_gains, va_ready, body_B, dt, desired,
-             desired_pos, q0s, qr0s, noise_std, seeds, delays, faults, det_cfg, ftc_on, t_after, record_every,
-             out_metrics, out_det, out_q, out_u):  # pragma: no cover - compiled
+def _run_one(
+    r,
+    coef,
+    plant_coefs,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    va_gains,
+    va_ready,
+    body_B,
+    dt,
+    desired,
+    desired_pos,
+    q0s,
+    qr0s,
+    noise_std,
+    seeds,
+    delays,
+    faults,
+    det_cfg,
+    ftc_on,
+    t_after,
+    record_every,
+    out_metrics,
+    out_det,
+    out_q,
+    out_u,
+):  # pragma: no cover - compiled
     """Run ``r`` of :func:`ftc_batch`: noise, faulty plant, controller, detector, the switch."""
     n = desired.shape[0]
     n_rec = out_q.shape[1]
@@ -236,9 +354,9 @@ def _run_one(r, coef, plant_coefs, box_lo, box_hi, offset, gains, va_gains, va_r
                 qv[i] = qm[i] + xd[i]
         # one call site for both modes: the nominal controller on the virtual error (into u_c) or on
         # the robot's own (straight into u)
-        sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, desired[k],
-                                                                  qm, qrv if active else qr, ur,
-                                                                  uc if active else u)
+        sat, s, c, omega, front, normal, sgn_w = _controller(
+            coef, box_lo, box_hi, offset, gains, desired[k], qm, qrv if active else qr, ur, uc if active else u
+        )
         if active:
             if comp_kind == 2:
                 cj = v_est
@@ -334,8 +452,10 @@ def _bank_arrays(design: Design, bank: Mapping[tuple[int, str], VirtualActuator]
     ready = np.zeros((4, len(BANK_ORDER)), dtype=np.bool_)
     for (wheel, kind), va in (bank or {}).items():
         if kind not in BANK_ORDER or not isinstance(va, VirtualActuator) or va.wheel != wheel:
-            raise ConfigError(f"bank entry {(wheel, kind)!r} must be a VirtualActuator of that wheel, kind among "
-                              f"{', '.join(BANK_ORDER)}")
+            raise ConfigError(
+                f"bank entry {(wheel, kind)!r} must be a VirtualActuator of that wheel, kind among "
+                f"{', '.join(BANK_ORDER)}"
+            )
         if tuple(va.gamma) != VA_KINDS[kind] or va.gains.shape != design.gains.shape or not va.loop.get("passed"):
             raise ConfigError(f"bank entry {(wheel, kind)!r} was not certified for this design and class")
         gains[wheel, BANK_ORDER.index(kind)] = va.gains
@@ -397,8 +517,9 @@ def simulate_ftc_batch(
     plants = [design.params] * n if params is None else list(params)
     if len(plants) != n or not all(isinstance(p, RobotParams) for p in plants):
         raise ConfigError(f"params must be {n} RobotParams (one per run)")
-    checked = [check_faults(f, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]")
-               for r, f in enumerate(faults)]
+    checked = [
+        check_faults(f, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]") for r, f in enumerate(faults)
+    ]
     dt = 1.0 / rate
     if record_rate is None:
         every, n_rec = 1, 0
@@ -415,16 +536,23 @@ def simulate_ftc_batch(
     # kernel_array: a broadcast view is read-only, and for one run np.ascontiguousarray keeps it so: a
     # read-only array is another numba type, i.e. a second compilation of the kernel
     qr0s = kernel_array(np.broadcast_to(trajectory.initial_reference_state(), (n, 6)))
-    noise = np.zeros((n, 6)) if noise_std is None else kernel_array(
-        np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
+    noise = (
+        np.zeros((n, 6))
+        if noise_std is None
+        else kernel_array(np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
+    )
     if not np.all(np.isfinite(noise)) or np.any(noise < 0):
         raise ConfigError("noise_std must be finite standard deviations >= 0, shape (6,) or (N, 6)")
     seed_arr = np.arange(n, dtype=np.uint64) if seeds is None else np.asarray(seeds).astype(np.uint64)
     if seed_arr.shape != (n,):
         raise ConfigError(f"seeds must have {n} entries")
     delay_arr = np.zeros(n, dtype=np.int64) if delays is None else np.asarray(delays)
-    if (delay_arr.shape != (n,) or delay_arr.dtype.kind not in "iu" or np.any(delay_arr < 0)
-            or np.any(delay_arr > n_samples)):
+    if (
+        delay_arr.shape != (n,)
+        or delay_arr.dtype.kind not in "iu"
+        or np.any(delay_arr < 0)
+        or np.any(delay_arr > n_samples)
+    ):
         raise ConfigError(f"delays must be {n} whole numbers of samples in [0, {n_samples}], got {delays!r}")
     delay_arr = delay_arr.astype(np.int64)
     if metrics_after is None:
@@ -437,15 +565,36 @@ def simulate_ftc_batch(
     out_metrics = np.zeros((n, len(FTC_METRICS)))
     out_det = np.zeros((n, len(DETECTION_COLUMNS)))
     out_q, out_u = np.zeros((n, n_rec, 6)), np.zeros((n, n_rec, 4))
-    run_parallel(ftc_batch, _run_one,  # the per-run loop compiled first, outside the parallel passes
-              kernel_array(design.coefficients.as_array()),
-              kernel_array([p.coefficients().as_array() for p in plants]), kernel_array(design.box.lower),
-              kernel_array(design.box.upper), float(design.partition.offset), kernel_array(design.gains),
-              kernel_array(va_gains), va_ready, kernel_array(body_input_matrix(design.coefficients)), float(dt),
-              desired, desired_pos, q0s, qr0s, noise, seed_arr, delay_arr,
-              kernel_array([kernel_faults(fs, plants[r]) for r, fs in enumerate(checked)]),
-              kernel_array(detector_config_array(detector, design.params, rate, refit=True)), bool(ftc and bank),
-              kernel_array(after), int(every), out_metrics, out_det, out_q, out_u)
+    run_parallel(
+        ftc_batch,
+        _run_one,  # the per-run loop compiled first, outside the parallel passes
+        kernel_array(design.coefficients.as_array()),
+        kernel_array([p.coefficients().as_array() for p in plants]),
+        kernel_array(design.box.lower),
+        kernel_array(design.box.upper),
+        float(design.partition.offset),
+        kernel_array(design.gains),
+        kernel_array(va_gains),
+        va_ready,
+        kernel_array(body_input_matrix(design.coefficients)),
+        float(dt),
+        desired,
+        desired_pos,
+        q0s,
+        qr0s,
+        noise,
+        seed_arr,
+        delay_arr,
+        kernel_array([kernel_faults(fs, plants[r]) for r, fs in enumerate(checked)]),
+        kernel_array(detector_config_array(detector, design.params, rate, refit=True)),
+        bool(ftc and bank),
+        kernel_array(after),
+        int(every),
+        out_metrics,
+        out_det,
+        out_q,
+        out_u,
+    )
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
     detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
     detection["kind"] = np.array([KIND_NAMES[int(v)] for v in detection["kind"]])

@@ -12,13 +12,15 @@ feedforward under each fault is checked against the saturation (:func:`fault_fea
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from ..control.design import Design, design as make_design
+from ..control.design import Design
+from ..control.design import design as make_design
 from ..control.virtual_actuator import VirtualActuator, hiding_matrix, virtual_actuator_bank
 from ..errors import ConfigError
 from ..io import atomic_write, write_json
@@ -37,15 +39,18 @@ STUDY_NOISE = (0.002, 0.01, 0.002, 0.01, 0.005, 0.02)
 
 def study_faults(wheel: int = 0, onset: float = 8.0) -> tuple[tuple[str, WheelFault], ...]:
     """The five faults of the study, by label."""
-    return (("gamma 0.5", WheelFault(wheel, "effectiveness", gamma=0.5, time=onset)),
-            ("lost", WheelFault(wheel, "lost", time=onset)),
-            ("stuck 0 V", WheelFault(wheel, "stuck", voltage=0.0, time=onset)),
-            ("stuck +6 V", WheelFault(wheel, "stuck", voltage=6.0, time=onset)),
-            ("reversed", WheelFault(wheel, "reversed", time=onset)))
+    return (
+        ("gamma 0.5", WheelFault(wheel, "effectiveness", gamma=0.5, time=onset)),
+        ("lost", WheelFault(wheel, "lost", time=onset)),
+        ("stuck 0 V", WheelFault(wheel, "stuck", voltage=0.0, time=onset)),
+        ("stuck +6 V", WheelFault(wheel, "stuck", voltage=6.0, time=onset)),
+        ("reversed", WheelFault(wheel, "reversed", time=onset)),
+    )
 
 
-def fault_feasibility(trajectory: Trajectory, design: Design, fault: WheelFault, *, duration: float,
-                      rate: float = 200.0) -> dict[str, Any]:
+def fault_feasibility(
+    trajectory: Trajectory, design: Design, fault: WheelFault, *, duration: float, rate: float = 200.0
+) -> dict[str, Any]:
     """Peak voltages the hidden fault asks for along the path: ``|N (u^r - c)|`` per wheel, against ``u_max``.
 
     The robot is taken on the path (heading, angular speed and velocity signs the path's);
@@ -63,14 +68,20 @@ def fault_feasibility(trajectory: Trajectory, design: Design, fault: WheelFault,
     angle = p[2] + (fault.wheel + 1) * np.pi / 2.0
     speed = np.cos(angle) * dp[0] + np.sin(angle) * dp[1] + design.params.d * dp[2]
     c = np.zeros_like(ur)
-    c[:, fault.wheel] = fault.voltage if fault.kind == "stuck" else (1.0 - abs(fault.gamma)) * back_emf_constant(
-        design.params) * speed
+    c[:, fault.wheel] = (
+        fault.voltage if fault.kind == "stuck" else (1.0 - abs(fault.gamma)) * back_emf_constant(design.params) * speed
+    )
     if fault.kind == "reversed":
         c[:, fault.wheel] = 0.0
     uf = (ur - c) @ N.T
     peak = np.max(np.abs(uf), axis=0)
-    return {"fault": fault.describe(), "peak_V": peak.tolist(), "u_max": co.u_max,
-            "feasible": bool(np.all(peak <= co.u_max)), "hiding_residual": residual}
+    return {
+        "fault": fault.describe(),
+        "peak_V": peak.tolist(),
+        "u_max": co.u_max,
+        "feasible": bool(np.all(peak <= co.u_max)),
+        "hiding_residual": residual,
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,13 +97,23 @@ class FaultStudy:
     u_max: float
 
 
-def fault_study(design: Design | None = None, *, wheel: int = 0, onset: float = 8.0, duration: float = 20.0,
-                rate: float = 1000.0, trajectory: Trajectory | None = None, noise_std: Sequence[float] = STUDY_NOISE,
-                seed: int = 0, bank: Mapping[tuple[int, str], VirtualActuator] | None = None,
-                progress: Any = None) -> FaultStudy:
+def fault_study(
+    design: Design | None = None,
+    *,
+    wheel: int = 0,
+    onset: float = 8.0,
+    duration: float = 20.0,
+    rate: float = 1000.0,
+    trajectory: Trajectory | None = None,
+    noise_std: Sequence[float] = STUDY_NOISE,
+    seed: int = 0,
+    bank: Mapping[tuple[int, str], VirtualActuator] | None = None,
+    progress: Any = None,
+) -> FaultStudy:
     """Run the study (see the module docstring); ``design`` defaults to the paper's."""
-    step: Callable[[str], None] = ((lambda msg: progress.set_description(msg) or progress.update())
-                                   if progress is not None else (lambda m: None))
+    step: Callable[[str], None] = (
+        (lambda msg: progress.set_description(msg) or progress.update()) if progress is not None else (lambda m: None)
+    )
     if not 0.0 < onset < duration:
         raise ConfigError(f"onset must lie inside the run (0, {duration:g}) s, got {onset!r}")
     design = make_design() if design is None else design
@@ -105,8 +126,15 @@ def fault_study(design: Design | None = None, *, wheel: int = 0, onset: float = 
     feasibility = [fault_feasibility(trajectory, design, f, duration=duration) for f in faults]
     noise = np.asarray(noise_std, dtype=float)
     detector = DetectorConfig(noise_std=tuple(noise))
-    kw = dict(faults=list(faults), duration=duration, rate=rate, noise_std=noise,
-              seeds=np.full(len(faults), seed), detector=detector, record_rate=min(rate, 100.0))
+    kw = dict(
+        faults=list(faults),
+        duration=duration,
+        rate=rate,
+        noise_std=noise,
+        seeds=np.full(len(faults), seed),
+        detector=detector,
+        record_rate=min(rate, 100.0),
+    )
     step("nominal controller")
     nominal = simulate_ftc_batch(design, bank, trajectory, ftc=False, **kw)  # type: ignore[arg-type]
     step("nominal controller + detection + virtual actuator")
@@ -116,26 +144,38 @@ def fault_study(design: Design | None = None, *, wheel: int = 0, onset: float = 
         for name, res in (("nominal", nominal), ("ftc", ftc)):
             m, d = res.metrics, res.detection
             estimate = d["voltage_V"][i] if d["kind"][i] == "stuck" else d["gamma"][i]
-            rows.append({
-                "fault": label, "controller": name, "wheel": fault.wheel, "onset_s": fault.time,
-                "final_position_error_m": float(m["final_position_error_m"][i]),
-                "rms_position_error_after_fault_m": float(m["rms_position_error_after_m"][i]),
-                "max_position_error_after_fault_m": float(m["max_position_error_after_m"][i]),
-                "time_in_saturation_after_fault_s": float(m["time_in_saturation_after_s"][i]),
-                "diverged": bool(m["status"][i] != 0),
-                "detected": bool(d["detected"][i]), "detection_time_s": float(d["detection_time_s"][i]),
-                "detection_delay_s": float(d["detection_time_s"][i] - fault.time) if d["detected"][i] else float("inf"),
-                "isolated_wheel": int(d["wheel"][i]), "estimated_kind": str(d["kind"][i]),
-                "estimate": float(estimate), "switch_time_s": float(d["switch_time_s"][i]),
-                "virtual_actuator": str(d["va_class"][i]) or "-",
-                "feedforward_feasible_under_fault": feasibility[i]["feasible"],
-            })
+            rows.append(
+                {
+                    "fault": label,
+                    "controller": name,
+                    "wheel": fault.wheel,
+                    "onset_s": fault.time,
+                    "final_position_error_m": float(m["final_position_error_m"][i]),
+                    "rms_position_error_after_fault_m": float(m["rms_position_error_after_m"][i]),
+                    "max_position_error_after_fault_m": float(m["max_position_error_after_m"][i]),
+                    "time_in_saturation_after_fault_s": float(m["time_in_saturation_after_s"][i]),
+                    "diverged": bool(m["status"][i] != 0),
+                    "detected": bool(d["detected"][i]),
+                    "detection_time_s": float(d["detection_time_s"][i]),
+                    "detection_delay_s": float(d["detection_time_s"][i] - fault.time)
+                    if d["detected"][i]
+                    else float("inf"),
+                    "isolated_wheel": int(d["wheel"][i]),
+                    "estimated_kind": str(d["kind"][i]),
+                    "estimate": float(estimate),
+                    "switch_time_s": float(d["switch_time_s"][i]),
+                    "virtual_actuator": str(d["va_class"][i]) or "-",
+                    "feedforward_feasible_under_fault": feasibility[i]["feasible"],
+                }
+            )
     return FaultStudy(rows, nominal, ftc, labels, faults, feasibility, design.coefficients.u_max)
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
-    head = ("| fault | controller | final error [mm] | RMS after [mm] | max after [mm] | sat. after [s] | detected "
-            "| delay [s] | wheel | kind | estimate | VA |")
+    head = (
+        "| fault | controller | final error [mm] | RMS after [mm] | max after [mm] | sat. after [s] | detected "
+        "| delay [s] | wheel | kind | estimate | VA |"
+    )
     lines = [head, "|" + "---|" * 12]
     for r in rows:
         lines.append(
@@ -143,7 +183,8 @@ def _markdown(rows: list[dict[str, Any]]) -> str:
             f"{1e3 * r['rms_position_error_after_fault_m']:.2f} | {1e3 * r['max_position_error_after_fault_m']:.2f} | "
             f"{r['time_in_saturation_after_fault_s']:.3f} | {'yes' if r['detected'] else 'no'} | "
             f"{r['detection_delay_s']:.3f} | {r['isolated_wheel']} | {r['estimated_kind']} | {r['estimate']:.3f} | "
-            f"{r['virtual_actuator']} |")
+            f"{r['virtual_actuator']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -160,16 +201,23 @@ def write_fault_study(study: FaultStudy, out_dir: str | Path) -> list[Path]:
             writer.writerows(rows)
 
     paths.append(atomic_write(out / "fault_study.csv", write_csv))
-    md = ("# Fault study: Section 5 circle, one wheel failing\n\n" + _markdown(rows)
-          + "\nFeedforward under each hidden fault (peak |N (u^r - c)| per wheel, V):\n\n"
-          + "".join(f"- {f['fault']}: {', '.join(f'{v:.2f}' for v in f['peak_V'])} "
-                    f"({'within' if f['feasible'] else 'beyond'} +-{f['u_max']:g} V)\n" for f in study.feasibility))
+    md = (
+        "# Fault study: Section 5 circle, one wheel failing\n\n"
+        + _markdown(rows)
+        + "\nFeedforward under each hidden fault (peak |N (u^r - c)| per wheel, V):\n\n"
+        + "".join(
+            f"- {f['fault']}: {', '.join(f'{v:.2f}' for v in f['peak_V'])} "
+            f"({'within' if f['feasible'] else 'beyond'} +-{f['u_max']:g} V)\n"
+            for f in study.feasibility
+        )
+    )
     paths.append(atomic_write(out / "fault_study.md", lambda p: Path(p).write_text(md, encoding="utf-8")))
     paths.append(write_json(out / "fault_study.json", {"rows": rows, "feasibility": study.feasibility}))
     plt = _pyplot()
     for what, ylabel in (("errors", "position error [m]"), ("voltages", "voltage [V]")):
-        fig, axes = plt.subplots(len(study.labels), 2, figsize=(10, 2.2 * len(study.labels)), sharex=True,
-                                 squeeze=False)
+        fig, axes = plt.subplots(
+            len(study.labels), 2, figsize=(10, 2.2 * len(study.labels)), sharex=True, squeeze=False
+        )
         for i, label in enumerate(study.labels):
             for col, (name, res) in enumerate((("nominal", study.nominal), ("nominal + FTC", study.ftc))):
                 ax = axes[i, col]

@@ -4,10 +4,17 @@ This subpackage knows nothing about robots; its tests use a toy plant.
 """
 
 from .certificate import Certificate, FrozenSamples, certify
+from .discrete import (
+    DiscreteCertificate,
+    DiscreteFeedback,
+    certify_discrete,
+    discrete_min_radius,
+    synthesize_discrete,
+    zoh_vertices,
+)
 from .lmiregion import LMIRegion
 from .polytope import Box, ConvexPolygon
 from .regions import CirclePartition, Sector, circle_point
-from .discrete import DiscreteCertificate, DiscreteFeedback, certify_discrete, discrete_min_radius, synthesize_discrete, zoh_vertices
 from .robust import (
     LYAPUNOV_CONDITIONS,
     RobustCertificate,
@@ -16,8 +23,8 @@ from .robust import (
     UncertainSwitchingSystem,
     certify_robust,
     dwell_time,
-    jump_bound,
     invariant_set_max_scale,
+    jump_bound,
     robust_max_scale,
     robust_max_sigma,
     scale_uncertainty,
@@ -40,15 +47,50 @@ from .synthesis import (
 )
 
 __all__ = [
-    "Box", "ConvexPolygon", "CirclePartition", "Sector", "circle_point", "LMIRegion",
-    "PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
-    "Certificate", "FrozenSamples", "certify", "RegionSymmetry", "find_region_symmetry",
-    "UncertainRegion", "UncertainSwitchingSystem", "RobustFeedback", "RobustCertificate", "synthesize_robust",
-    "synthesize_invariant_set", "robust_max_sigma", "certify_robust", "LYAPUNOV_CONDITIONS", "dwell_time",
-    "robust_max_scale", "scale_uncertainty", "invariant_set_max_scale", "jump_bound", "vertex_closed_loops",
-    "synthesize_saturated", "SaturatedFeedback", "box_vertices", "synthesize_robust_saturated",
+    "Box",
+    "ConvexPolygon",
+    "CirclePartition",
+    "Sector",
+    "circle_point",
+    "LMIRegion",
+    "PolytopicRegion",
+    "SwitchingPolytopicSystem",
+    "StateFeedback",
+    "synthesize",
+    "DecayRateFamily",
+    "Certificate",
+    "FrozenSamples",
+    "certify",
+    "RegionSymmetry",
+    "find_region_symmetry",
+    "UncertainRegion",
+    "UncertainSwitchingSystem",
+    "RobustFeedback",
+    "RobustCertificate",
+    "synthesize_robust",
+    "synthesize_invariant_set",
+    "robust_max_sigma",
+    "certify_robust",
+    "LYAPUNOV_CONDITIONS",
+    "dwell_time",
+    "robust_max_scale",
+    "scale_uncertainty",
+    "invariant_set_max_scale",
+    "jump_bound",
+    "vertex_closed_loops",
+    "synthesize_saturated",
+    "SaturatedFeedback",
+    "box_vertices",
+    "synthesize_robust_saturated",
     "RobustSaturatedFeedback",
-    "DiscreteFeedback", "DiscreteCertificate", "synthesize_discrete", "certify_discrete", "discrete_min_radius",
+    "DiscreteFeedback",
+    "DiscreteCertificate",
+    "synthesize_discrete",
+    "certify_discrete",
+    "discrete_min_radius",
     "zoh_vertices",
-    "SampledDataCertificate", "sampled_data_certificate", "certified_min_rate", "zoh_closed_loops",
+    "SampledDataCertificate",
+    "sampled_data_certificate",
+    "certified_min_rate",
+    "zoh_closed_loops",
 ]

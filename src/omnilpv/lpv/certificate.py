@@ -15,9 +15,9 @@ A design whose margins are not all negative is refused with :class:`CertificateE
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -78,15 +78,20 @@ def _chunks_of(samples: FrozenSamples) -> int:
     return max(_workers(), len(samples.region) // 2000 // max(1, len(np.unique(samples.region))))
 
 
-def _sampled_margins(samples: FrozenSamples, idx: np.ndarray, K: np.ndarray, X: np.ndarray,
-                     region: LMIRegion) -> tuple[float, float, float, float]:
+def _sampled_margins(
+    samples: FrozenSamples, idx: np.ndarray, K: np.ndarray, X: np.ndarray, region: LMIRegion
+) -> tuple[float, float, float, float]:
     """Largest real part, largest ``|lambda|``, pole margin and Lyapunov margin over the samples ``idx``."""
     K_sched = np.einsum("si,imn->smn", samples.gamma[idx], K)
     closed = samples.A[idx] + samples.B[idx] @ K_sched
     eig = np.linalg.eigvals(closed)
     M = closed @ X
-    return (float(np.max(eig.real)), float(np.max(np.abs(eig))), float(np.max(region.margins(eig))),
-            float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))))
+    return (
+        float(np.max(eig.real)),
+        float(np.max(np.abs(eig))),
+        float(np.max(region.margins(eig))),
+        float(np.max(np.linalg.eigvalsh(region.block_stack(X, M)))),
+    )
 
 
 def certify(
@@ -115,7 +120,7 @@ def certify(
     min_eig_X = float(np.linalg.eigvalsh(X)[0])
     stab, reg_lmi = -np.inf, -np.inf
     count = 0
-    for reg, K in zip(system.regions, gains):
+    for reg, K in zip(system.regions, gains, strict=False):
         K = np.asarray(K, dtype=float)
         if K.shape != (reg.A.shape[0], m, n):
             raise ConfigError(f"certify: gains of a region must have shape {(reg.A.shape[0], m, n)}, got {K.shape}")
@@ -132,10 +137,12 @@ def certify(
     pole, real, lyap, fastest, n_samples = -np.inf, -np.inf, -np.inf, 0.0, 0
     if samples is not None:
         n_samples = int(len(samples.region))
-        chunks = [(idx, np.asarray(K, dtype=float))
-                  for r, K in enumerate(gains)
-                  for idx in np.array_split(np.flatnonzero(samples.region == r), _chunks_of(samples))
-                  if idx.size]
+        chunks = [
+            (idx, np.asarray(K, dtype=float))
+            for r, K in enumerate(gains)
+            for idx in np.array_split(np.flatnonzero(samples.region == r), _chunks_of(samples))
+            if idx.size
+        ]
         # LAPACK releases the GIL: the chunks' eigenvalue problems run on every core
         with ThreadPoolExecutor(max_workers=_workers()) as pool:
             results = list(pool.map(lambda chunk: _sampled_margins(samples, chunk[0], chunk[1], X, region), chunks))
@@ -162,4 +169,3 @@ def certify(
             "Do not use these gains; redesign."
         )
     return cert
-

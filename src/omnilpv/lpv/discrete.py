@@ -34,8 +34,14 @@ from .lmi import ClarabelModeller, raise_for_status
 from .robust import _AffineFamily, _bisect
 from .sampled import expm_stack
 
-__all__ = ["zoh_vertices", "DiscreteFeedback", "DiscreteCertificate", "synthesize_discrete", "certify_discrete",
-           "discrete_min_radius"]
+__all__ = [
+    "zoh_vertices",
+    "DiscreteFeedback",
+    "DiscreteCertificate",
+    "synthesize_discrete",
+    "certify_discrete",
+    "discrete_min_radius",
+]
 
 
 def _vertices(A_d: np.ndarray, B_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -43,10 +49,16 @@ def _vertices(A_d: np.ndarray, B_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     B = np.asarray(B_d, dtype=float)
     if A.ndim == 2:
         A, B = A[None], B[None]
-    if A.ndim != 3 or A.shape[1] != A.shape[2] or B.ndim != 3 or B.shape[:2] != A.shape[:2] or \
-            not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-        raise ConfigError(f"discrete vertices: A_d must be (V, n, n) and B_d (V, n, m), finite; got {A.shape} and "
-                          f"{B.shape}")
+    if (
+        A.ndim != 3
+        or A.shape[1] != A.shape[2]
+        or B.ndim != 3
+        or B.shape[:2] != A.shape[:2]
+        or not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)))
+    ):
+        raise ConfigError(
+            f"discrete vertices: A_d must be (V, n, n) and B_d (V, n, m), finite; got {A.shape} and {B.shape}"
+        )
     return A, B
 
 
@@ -83,13 +95,23 @@ def _check_disk(center: float, radius: float) -> tuple[float, float]:
     c = number("center (of the disk |z - center| < radius)", center)
     r = number("radius (of the disk |z - center| < radius)", radius, minimum=0.0, exclusive=True)
     if abs(c) + r > 1.0 + 1e-12:
-        raise ConfigError(f"the disk |z - {c:g}| < {r:g} leaves the unit disk: it would not imply stability "
-                          "(need |center| + radius <= 1)")
+        raise ConfigError(
+            f"the disk |z - {c:g}| < {r:g} leaves the unit disk: it would not imply stability "
+            "(need |center| + radius <= 1)"
+        )
     return c, r
 
 
-def _formulate(modeller: Any, A: np.ndarray, B: np.ndarray, center: float, radius: float, lyapunov: str,
-               margin: float, gain_bound: float | None) -> tuple[list[int], int, int]:
+def _formulate(
+    modeller: Any,
+    A: np.ndarray,
+    B: np.ndarray,
+    center: float,
+    radius: float,
+    lyapunov: str,
+    margin: float,
+    gain_bound: float | None,
+) -> tuple[list[int], int, int]:
     n, m = A.shape[1], B.shape[2]
     eye = np.eye(n)
     xs = [modeller.symmetric(n) for _ in range(1 if lyapunov == "common" else A.shape[0])]
@@ -115,8 +137,9 @@ def _check(lyapunov: str, margin: float, gain_bound: float | None) -> None:
         number("gain_bound", gain_bound, minimum=0.0, exclusive=True)
 
 
-def _recover(outcome: Any, keys: tuple[list[int], int, int], center: float, radius: float, lyapunov: str,
-             elapsed: float) -> DiscreteFeedback:
+def _recover(
+    outcome: Any, keys: tuple[list[int], int, int], center: float, radius: float, lyapunov: str, elapsed: float
+) -> DiscreteFeedback:
     x_keys, g_key, l_key = keys
     G = np.asarray(outcome.values[g_key], dtype=float)
     X = np.array([0.5 * (outcome.values[k] + outcome.values[k].T) for k in x_keys])
@@ -126,9 +149,16 @@ def _recover(outcome: Any, keys: tuple[list[int], int, int], center: float, radi
     return DiscreteFeedback(K, X, G, center, radius, lyapunov, outcome.status, elapsed)
 
 
-def synthesize_discrete(A_d: np.ndarray, B_d: np.ndarray, *, center: float = 0.0, radius: float = 1.0,
-                        lyapunov: Literal["parameter", "common"] = "parameter", margin: float = 1e-7,
-                        gain_bound: float | None = None) -> DiscreteFeedback:
+def synthesize_discrete(
+    A_d: np.ndarray,
+    B_d: np.ndarray,
+    *,
+    center: float = 0.0,
+    radius: float = 1.0,
+    lyapunov: Literal["parameter", "common"] = "parameter",
+    margin: float = 1e-7,
+    gain_bound: float | None = None,
+) -> DiscreteFeedback:
     """One gain ``K`` placing every ``A_v + B_v K`` in ``|z - center| < radius`` (module docstring).
 
     Raises
@@ -146,9 +176,16 @@ def synthesize_discrete(A_d: np.ndarray, B_d: np.ndarray, *, center: float = 0.0
     return _recover(outcome, keys, c, r, lyapunov, outcome.solve_time_s)
 
 
-def discrete_min_radius(A_d: np.ndarray, B_d: np.ndarray, *, center: float = 0.0,
-                        lyapunov: Literal["parameter", "common"] = "parameter", tol: float = 1e-4,
-                        margin: float = 1e-7, gain_bound: float | None = None) -> tuple[float, DiscreteFeedback]:
+def discrete_min_radius(
+    A_d: np.ndarray,
+    B_d: np.ndarray,
+    *,
+    center: float = 0.0,
+    lyapunov: Literal["parameter", "common"] = "parameter",
+    tol: float = 1e-4,
+    margin: float = 1e-7,
+    gain_bound: float | None = None,
+) -> tuple[float, DiscreteFeedback]:
     """Smallest disk radius about ``center`` that one gain reaches, by bisection on a problem built once
     (the radius multiplies ``X_v`` and ``G`` only, so the conic data is affine in it)."""
     A, B = _vertices(A_d, B_d)
@@ -197,8 +234,9 @@ class DiscreteCertificate:
         return out
 
 
-def certify_discrete(A_d: np.ndarray, B_d: np.ndarray, feedback: DiscreteFeedback, *,
-                     raise_on_failure: bool = True) -> DiscreteCertificate:
+def certify_discrete(
+    A_d: np.ndarray, B_d: np.ndarray, feedback: DiscreteFeedback, *, raise_on_failure: bool = True
+) -> DiscreteCertificate:
     """Re-check a discrete design from ``K``, ``X``, ``G`` (with ``L = K G``) in NumPy; the vertex
     eigenvalues are checked directly too."""
     A, B = _vertices(A_d, B_d)
@@ -209,16 +247,19 @@ def certify_discrete(A_d: np.ndarray, B_d: np.ndarray, feedback: DiscreteFeedbac
         raise ConfigError(f"certify_discrete: {X.shape[0]} Lyapunov matrices for {A.shape[0]} vertices")
     Xv = np.broadcast_to(X, (A.shape[0], n, n)) if X.shape[0] == 1 else X
     M = (A - c * np.eye(n)) @ G + B @ (K @ G)
-    blocks = np.concatenate([np.concatenate([r * Xv, M], axis=-1),
-                             np.concatenate([np.swapaxes(M, -1, -2), r * (G + G.T - Xv)], axis=-1)], axis=-2)
+    blocks = np.concatenate(
+        [np.concatenate([r * Xv, M], axis=-1), np.concatenate([np.swapaxes(M, -1, -2), r * (G + G.T - Xv)], axis=-1)],
+        axis=-2,
+    )
     closed = A + B @ K
     distance = float(np.max(np.abs(np.linalg.eigvals(closed) - c)))
-    cert = DiscreteCertificate(float(np.max(np.linalg.eigvalsh(-blocks))), float(np.min(np.linalg.eigvalsh(X))),
-                               distance, r, int(A.shape[0]))
+    cert = DiscreteCertificate(
+        float(np.max(np.linalg.eigvalsh(-blocks))), float(np.min(np.linalg.eigvalsh(X))), distance, r, int(A.shape[0])
+    )
     if raise_on_failure and not cert.passed:
         raise CertificateError(
             f"discrete design refused: its certificate failed (largest eigenvalue of minus a vertex LMI "
             f"{cert.max_lmi:.3g} must be < 0, min eig X {cert.min_eig_X:.3g} > 0, vertex eigenvalues within "
-            f"{distance:.4g} of {c:g}, must be < {r:g}). Redesign.")
+            f"{distance:.4g} of {c:g}, must be < {r:g}). Redesign."
+        )
     return cert
-

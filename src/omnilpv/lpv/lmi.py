@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -43,26 +44,26 @@ class Affine:
         return self.const.shape  # type: ignore[return-value]
 
     @property
-    def T(self) -> "Affine":
+    def T(self) -> Affine:
         return Affine(self.const.T, self.idx, self.coef.transpose(1, 0, 2))
 
-    def __matmul__(self, other: np.ndarray) -> "Affine":
+    def __matmul__(self, other: np.ndarray) -> Affine:
         other = np.asarray(other, dtype=float)
         return Affine(self.const @ other, self.idx, np.einsum("rck,cd->rdk", self.coef, other))
 
-    def __rmatmul__(self, other: np.ndarray) -> "Affine":
+    def __rmatmul__(self, other: np.ndarray) -> Affine:
         other = np.asarray(other, dtype=float)
         return Affine(other @ self.const, self.idx, np.einsum("ar,rck->ack", other, self.coef))
 
-    def __mul__(self, scalar: float) -> "Affine":
+    def __mul__(self, scalar: float) -> Affine:
         return Affine(scalar * self.const, self.idx, scalar * self.coef)
 
     __rmul__ = __mul__
 
-    def __neg__(self) -> "Affine":
+    def __neg__(self) -> Affine:
         return self * -1.0
 
-    def __add__(self, other: "Affine | np.ndarray") -> "Affine":
+    def __add__(self, other: Affine | np.ndarray) -> Affine:
         if not isinstance(other, Affine):
             return Affine(self.const + np.asarray(other, dtype=float), self.idx, self.coef)
         if self.idx is other.idx or (self.idx.size == other.idx.size and np.array_equal(self.idx, other.idx)):
@@ -75,10 +76,10 @@ class Affine:
 
     __radd__ = __add__
 
-    def __sub__(self, other: "Affine | np.ndarray") -> "Affine":
+    def __sub__(self, other: Affine | np.ndarray) -> Affine:
         return self + (-other if isinstance(other, Affine) else -np.asarray(other, dtype=float))
 
-    def __rsub__(self, other: np.ndarray) -> "Affine":
+    def __rsub__(self, other: np.ndarray) -> Affine:
         return (-self) + other
 
     def value(self, z: np.ndarray) -> np.ndarray:
@@ -102,12 +103,12 @@ def _bmat(blocks: Sequence[Sequence[Any]]) -> Affine:
     const = np.zeros((sum(heights), sum(widths)))
     coef = np.zeros(const.shape + (idx.size,))
     r0 = 0
-    for row, h in zip(rows, heights):
+    for row, h in zip(rows, heights, strict=False):
         c0 = 0
-        for b, w in zip(row, widths):
-            const[r0:r0 + h, c0:c0 + w] = b.const
+        for b, w in zip(row, widths, strict=False):
+            const[r0 : r0 + h, c0 : c0 + w] = b.const
             if b.idx.size:
-                coef[r0:r0 + h, c0:c0 + w][:, :, np.searchsorted(idx, b.idx)] = b.coef
+                coef[r0 : r0 + h, c0 : c0 + w][:, :, np.searchsorted(idx, b.idx)] = b.coef
             c0 += w
         r0 += h
     return Affine(const, idx, coef)
@@ -233,8 +234,9 @@ class ClarabelModeller:
         return SolveOutcome(values, status, elapsed, iterations)
 
 
-def solve_conic(A: Any, b: np.ndarray, q: np.ndarray, cone_sizes: Sequence[int], *, tol: float = 1e-8,
-                max_iter: int = 200) -> tuple[np.ndarray, str, float, int]:
+def solve_conic(
+    A: Any, b: np.ndarray, q: np.ndarray, cone_sizes: Sequence[int], *, tol: float = 1e-8, max_iter: int = 200
+) -> tuple[np.ndarray, str, float, int]:
     """``min q^T z  s.t.  b - A z`` in PSD-triangle cones, with Clarabel; returns ``(z, status, time, iters)``."""
     import clarabel
     from scipy import sparse
@@ -343,5 +345,7 @@ def raise_for_status(outcome: SolveOutcome, what: str) -> None:
         return
     if outcome.status in ("infeasible", "infeasible_inaccurate"):
         raise InfeasibleDesignError(f"{what} are infeasible (solver status {outcome.status!r})")
-    raise SolverError(f"{what}: the solver stopped with status {outcome.status!r}; "
-                      "try another objective, another margin, or formulation='cvxpy'")
+    raise SolverError(
+        f"{what}: the solver stopped with status {outcome.status!r}; "
+        "try another objective, another margin, or formulation='cvxpy'"
+    )

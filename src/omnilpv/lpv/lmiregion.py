@@ -9,8 +9,9 @@ all its eigenvalues in ``D`` if there is ``X > 0`` with
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -47,37 +48,41 @@ class LMIRegion:
         return int(self.alpha.shape[0])
 
     @classmethod
-    def halfplane(cls, sigma: float) -> "LMIRegion":
+    def halfplane(cls, sigma: float) -> LMIRegion:
         """``Re z < -sigma``: ``alpha = 2 sigma``, ``beta = 1`` (the paper's region with sigma = 0.1)."""
         number("LMIRegion.halfplane: sigma", sigma)
         return cls(np.array([[2.0 * sigma]]), np.array([[1.0]]), f"Re z < {-sigma:g}")
 
     @classmethod
-    def disk(cls, *, center: float, radius: float) -> "LMIRegion":
+    def disk(cls, *, center: float, radius: float) -> LMIRegion:
         """``|z - center| < radius`` for a real ``center``."""
         number("LMIRegion.disk: center", center)
         number("LMIRegion.disk: radius", radius, minimum=0.0, exclusive=True)
         q = -center
-        return cls(np.array([[-radius, q], [q, -radius]]), np.array([[0.0, 1.0], [0.0, 0.0]]),
-                   f"|z - {center:g}| < {radius:g}")
+        return cls(
+            np.array([[-radius, q], [q, -radius]]), np.array([[0.0, 1.0], [0.0, 0.0]]), f"|z - {center:g}| < {radius:g}"
+        )
 
     @classmethod
-    def sector(cls, half_angle: float) -> "LMIRegion":
+    def sector(cls, half_angle: float) -> LMIRegion:
         """Conic sector ``|arg(-z)| < half_angle`` around the negative real axis (damping ratio)."""
         if not (0.0 < half_angle < math.pi / 2):
             raise ConfigError(f"LMIRegion.sector: half_angle must be in (0, pi/2) rad, got {half_angle!r}")
         s, c = math.sin(half_angle), math.cos(half_angle)
         return cls(np.zeros((2, 2)), np.array([[s, c], [-c, s]]), f"|arg(-z)| < {half_angle:g}")
 
-    def intersect(self, other: "LMIRegion") -> "LMIRegion":
+    def intersect(self, other: LMIRegion) -> LMIRegion:
         """The intersection of two LMI regions (block-diagonal characteristic matrices)."""
+
         def diag(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             out = np.zeros((a.shape[0] + b.shape[0],) * 2)
             out[: a.shape[0], : a.shape[0]] = a
-            out[a.shape[0]:, a.shape[0]:] = b
+            out[a.shape[0] :, a.shape[0] :] = b
             return out
-        return LMIRegion(diag(self.alpha, other.alpha), diag(self.beta, other.beta),
-                         f"{self.description} and {other.description}")
+
+        return LMIRegion(
+            diag(self.alpha, other.alpha), diag(self.beta, other.beta), f"{self.description} and {other.description}"
+        )
 
     def characteristic(self, z: complex) -> np.ndarray:
         """``f_D(z)`` of (31), a Hermitian matrix."""
@@ -113,6 +118,6 @@ class LMIRegion:
         so synthesis and certificate build the very same matrix.
         """
         m = self.order
-        return bmat([[self.alpha[k, l] * X + self.beta[k, l] * M + self.beta[l, k] * M.T
-                      for l in range(m)] for k in range(m)])
-
+        return bmat(
+            [[self.alpha[k, l] * X + self.beta[k, l] * M + self.beta[l, k] * M.T for l in range(m)] for k in range(m)]
+        )

@@ -52,7 +52,7 @@ class Box:
 
     def vertices(self) -> np.ndarray:
         """Vertices, shape ``(2**dim, dim)``, in ``itertools.product`` order."""
-        return np.array(list(itertools.product(*zip(self.lower, self.upper))), dtype=float)
+        return np.array(list(itertools.product(*zip(self.lower, self.upper, strict=False))), dtype=float)
 
     def contains(self, point: np.ndarray, *, tol: float = 0.0) -> bool:
         p = np.asarray(point, dtype=float)

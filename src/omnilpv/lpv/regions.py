@@ -55,7 +55,7 @@ class CirclePartition:
     name: str
 
     @classmethod
-    def sectors_of(cls, n: int, *, offset: float = 0.0) -> "CirclePartition":
+    def sectors_of(cls, n: int, *, offset: float = 0.0) -> CirclePartition:
         """``n >= 3`` equal sectors, the first starting at angle ``offset`` [rad]."""
         if isinstance(n, bool) or not isinstance(n, int) or n < 3:
             raise ConfigError(
@@ -77,7 +77,7 @@ class CirclePartition:
         return cls(tuple(sectors), name="quadrants" if (n == 4 and offset == 0.0) else f"sectors{n}")
 
     @classmethod
-    def single(cls) -> "CirclePartition":
+    def single(cls) -> CirclePartition:
         """One polytope, the square ``[-1, 1]^2`` around the whole circle (Fig. 2, dash-dot)."""
         square = ConvexPolygon(np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]))
         return cls((Sector(0.0, TWO_PI, square),), name="single")

@@ -77,24 +77,46 @@ The design is checked again in NumPy by :func:`certify_robust` from the numbers 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
 from ..errors import CertificateError, ConfigError, InfeasibleDesignError, SolverError
+from ..validate import number
 from .lmi import ClarabelModeller, raise_for_status
 from .lmiregion import LMIRegion
 from .symmetry import RegionSymmetry
-from ..validate import number
-from .synthesis import _check_options, _formulate, _implies_stability, _make_modeller, _row, _symmetry, \
-    _weight_factor, _weight_root
+from .synthesis import (
+    _check_options,
+    _formulate,
+    _implies_stability,
+    _make_modeller,
+    _row,
+    _symmetry,
+    _weight_factor,
+    _weight_root,
+)
 from .system import PolytopicRegion, SwitchingPolytopicSystem
 
-__all__ = ["UncertainRegion", "UncertainSwitchingSystem", "RobustFeedback", "RobustCertificate",
-           "synthesize_robust", "synthesize_invariant_set", "certify_robust", "robust_max_sigma",
-           "vertex_closed_loops", "LYAPUNOV_CONDITIONS", "dwell_time", "jump_bound", "scale_uncertainty",
-           "robust_max_scale", "invariant_set_max_scale"]
+__all__ = [
+    "UncertainRegion",
+    "UncertainSwitchingSystem",
+    "RobustFeedback",
+    "RobustCertificate",
+    "synthesize_robust",
+    "synthesize_invariant_set",
+    "certify_robust",
+    "robust_max_sigma",
+    "vertex_closed_loops",
+    "LYAPUNOV_CONDITIONS",
+    "dwell_time",
+    "jump_bound",
+    "scale_uncertainty",
+    "robust_max_scale",
+    "invariant_set_max_scale",
+]
 
 Lyapunov = Literal["common", "parameter", "dilated", "switched"]
 #: The Lyapunov conditions :func:`synthesize_robust` offers (module docstring).
@@ -120,15 +142,21 @@ class UncertainRegion:
         n = nominal.A.shape[1]
         dA, T = np.asarray(self.dA, dtype=float), np.asarray(self.T, dtype=float)
         if dA.ndim != 3 or dA.shape[1:] != (n, n) or T.shape != dA.shape:
-            raise ConfigError(f"UncertainRegion: dA and T must both have shape (U, {n}, {n}), got {dA.shape} "
-                              f"and {T.shape}")
+            raise ConfigError(
+                f"UncertainRegion: dA and T must both have shape (U, {n}, {n}), got {dA.shape} and {T.shape}"
+            )
         if not (np.all(np.isfinite(dA)) and np.all(np.isfinite(T))):
             raise ConfigError("UncertainRegion: uncertainty vertices must be finite")
         index = np.arange(dA.shape[0]) if self.lyapunov_index is None else np.asarray(self.lyapunov_index)
-        if index.shape != (dA.shape[0],) or index.dtype.kind not in "iu" or index.min() < 0 or \
-                set(index.tolist()) != set(range(int(index.max()) + 1)):
-            raise ConfigError("UncertainRegion: lyapunov_index must give each uncertainty vertex an index "
-                              "0..L-1, every index used")
+        if (
+            index.shape != (dA.shape[0],)
+            or index.dtype.kind not in "iu"
+            or index.min() < 0
+            or set(index.tolist()) != set(range(int(index.max()) + 1))
+        ):
+            raise ConfigError(
+                "UncertainRegion: lyapunov_index must give each uncertainty vertex an index 0..L-1, every index used"
+            )
         for name, value in (("A", nominal.A), ("B", nominal.B), ("dA", dA), ("T", T), ("lyapunov_index", index)):
             object.__setattr__(self, name, value)
 
@@ -157,7 +185,7 @@ class UncertainSwitchingSystem:
         object.__setattr__(self, "regions", regions)
 
     @classmethod
-    def certain(cls, system: SwitchingPolytopicSystem) -> "UncertainSwitchingSystem":
+    def certain(cls, system: SwitchingPolytopicSystem) -> UncertainSwitchingSystem:
         """``system`` with one uncertainty vertex, the nominal plant (``dA = 0``, ``T = I``): the robust
         conditions then apply to a plant known exactly."""
         n = system.n_states
@@ -187,11 +215,16 @@ class UncertainSwitchingSystem:
         ``B^(r) = B^(p) P`` gives ``T_u B^(r) = T_u B^(p) P``: with equal ``A``, ``dA`` and ``T`` a
         relabelled region's vertex conditions are the representative's, as in :mod:`.symmetry`.
         """
-        return SwitchingPolytopicSystem(tuple(
-            PolytopicRegion(np.concatenate([r.A, r.dA, r.T, r.lyapunov_index[:, None, None] * np.ones_like(r.T)]),
-                            r.B) for r in self.regions))
+        return SwitchingPolytopicSystem(
+            tuple(
+                PolytopicRegion(
+                    np.concatenate([r.A, r.dA, r.T, r.lyapunov_index[:, None, None] * np.ones_like(r.T)]), r.B
+                )
+                for r in self.regions
+            )
+        )
 
-    def reduce(self, symmetry: RegionSymmetry) -> "UncertainSwitchingSystem":
+    def reduce(self, symmetry: RegionSymmetry) -> UncertainSwitchingSystem:
         return UncertainSwitchingSystem(tuple(self.regions[p] for p in symmetry.representatives))
 
 
@@ -228,12 +261,13 @@ class RobustFeedback:
     """``"switched"``: the ordered region pairs the jump bound was imposed on."""
 
 
-def _robust_conditions(modeller: Any, system: UncertainSwitchingSystem, region: LMIRegion, X: Any,
-                       gammas: list[list[Any]], margin: float) -> None:
+def _robust_conditions(
+    modeller: Any, system: UncertainSwitchingSystem, region: LMIRegion, X: Any, gammas: list[list[Any]], margin: float
+) -> None:
     """``alpha X + beta He((A_i + dA_u) X + T_u B_w Gamma_i) <= -margin I`` at every vertex."""
-    for reg, reg_gammas in zip(system.regions, gammas):
-        for A_i, Gamma_i in zip(reg.A, reg_gammas):
-            for dA_u, T_u in zip(reg.dA, reg.T):
+    for reg, reg_gammas in zip(system.regions, gammas, strict=False):
+        for A_i, Gamma_i in zip(reg.A, reg_gammas, strict=False):
+            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
                 if not np.any(dA_u) and np.array_equal(T_u, np.eye(T_u.shape[0])):
                     continue  # the nominal vertex: already written by _formulate
                 for B_w in reg.B:
@@ -241,20 +275,39 @@ def _robust_conditions(modeller: Any, system: UncertainSwitchingSystem, region: 
                     modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)
 
 
-def _formulate_common(modeller: Any, system: UncertainSwitchingSystem, region: LMIRegion, objective: str,
-                      Q_factor: np.ndarray, R_half: np.ndarray, margin: float, x_max: float,
-                      gain_bound: float | None) -> tuple[int, list[list[int]]]:
-    x_key, gamma_keys = _formulate(modeller, system.nominal, region, objective, Q_factor, R_half, margin, x_max,
-                                   gain_bound)
+def _formulate_common(
+    modeller: Any,
+    system: UncertainSwitchingSystem,
+    region: LMIRegion,
+    objective: str,
+    Q_factor: np.ndarray,
+    R_half: np.ndarray,
+    margin: float,
+    x_max: float,
+    gain_bound: float | None,
+) -> tuple[int, list[list[int]]]:
+    x_key, gamma_keys = _formulate(
+        modeller, system.nominal, region, objective, Q_factor, R_half, margin, x_max, gain_bound
+    )
     variables = modeller._variables  # the handles _formulate returned, as expressions
-    _robust_conditions(modeller, system, region, variables[x_key],
-                       [[variables[k] for k in keys] for keys in gamma_keys], margin)
+    _robust_conditions(
+        modeller, system, region, variables[x_key], [[variables[k] for k in keys] for keys in gamma_keys], margin
+    )
     return x_key, gamma_keys
 
 
-def _formulate_parameter(modeller: Any, system: UncertainSwitchingSystem, sigma: float, eps: float,
-                         margin: float, x_max: float, gain_bound: float | None = None, *, single: bool = False,
-                         objective: str = "feasibility") -> tuple[list[int], int, list[list[int]], int | None]:
+def _formulate_parameter(
+    modeller: Any,
+    system: UncertainSwitchingSystem,
+    sigma: float,
+    eps: float,
+    margin: float,
+    x_max: float,
+    gain_bound: float | None = None,
+    *,
+    single: bool = False,
+    objective: str = "feasibility",
+) -> tuple[list[int], int, list[list[int]], int | None]:
     """The extended LMIs with ``X(mu)`` (or, ``single``, one ``X``: the dilated form); ``X_u >= I``
     normalises the scale. Returns the handles of the ``X_u``, of ``G``, of every ``L_i`` and of ``kappa``
     (``"min_gain"``: ``||K_i||^2 <= kappa``, minimised)."""
@@ -269,13 +322,14 @@ def _formulate_parameter(modeller: Any, system: UncertainSwitchingSystem, sigma:
     kappa_key, kappa = modeller.scalar() if objective == "min_gain" else (None, None)
     ls = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
     modeller.minimize(kappa)  # after the last variable: the objective vector has one entry per variable
-    for reg, reg_ls in zip(system.regions, ls):
+    for reg, reg_ls in zip(system.regions, ls, strict=False):
         if not single and not np.array_equal(reg.lyapunov_index, first.lyapunov_index):
-            raise ConfigError("synthesize_robust: lyapunov='parameter' needs the same uncertainty vertices "
-                              "in every region")
+            raise ConfigError(
+                "synthesize_robust: lyapunov='parameter' needs the same uncertainty vertices in every region"
+            )
         index = np.zeros_like(reg.lyapunov_index) if single else reg.lyapunov_index
-        for A_i, (_, L_i) in zip(reg.A, reg_ls):
-            for k, dA_u, T_u in zip(index, reg.dA, reg.T):
+        for A_i, (_, L_i) in zip(reg.A, reg_ls, strict=False):
+            for k, dA_u, T_u in zip(index, reg.dA, reg.T, strict=False):
                 X_u = xs[k][1]
                 for B_w in reg.B:
                     AG = (A_i + dA_u + sigma * eye) @ G + (T_u @ B_w) @ L_i
@@ -298,16 +352,25 @@ def _pairs(adjacency: Sequence[tuple[int, int]] | None, n_regions: int) -> tuple
     for pair in adjacency:
         r, s = (int(v) for v in pair)
         if not (0 <= r < n_regions and 0 <= s < n_regions and r != s):
-            raise ConfigError(f"synthesize_robust: adjacency must list pairs of distinct regions in 0..{n_regions - 1}, "
-                              f"got {pair!r}")
+            raise ConfigError(
+                f"synthesize_robust: adjacency must list pairs of distinct regions in 0..{n_regions - 1}, got {pair!r}"
+            )
         pairs |= {(r, s), (s, r)}
     return tuple(sorted(pairs))
 
 
-def _formulate_switched(modeller: Any, system: UncertainSwitchingSystem, symmetry: RegionSymmetry,
-                        region: LMIRegion, mu: float, pairs: Sequence[tuple[int, int]], margin: float,
-                        x_max: float, gain_bound: float | None, objective: str
-                        ) -> tuple[list[int], list[list[int]], int | None]:
+def _formulate_switched(
+    modeller: Any,
+    system: UncertainSwitchingSystem,
+    symmetry: RegionSymmetry,
+    region: LMIRegion,
+    mu: float,
+    pairs: Sequence[tuple[int, int]],
+    margin: float,
+    x_max: float,
+    gain_bound: float | None,
+    objective: str,
+) -> tuple[list[int], list[list[int]], int | None]:
     """One ``X_p`` per solved region, ``K_i = Gamma_i X_p^-1``, the region LMI at every vertex of the
     region with its own ``X_p``, and ``X_r <= mu X_s`` for every pair that can switch (module docstring).
 
@@ -320,14 +383,13 @@ def _formulate_switched(modeller: Any, system: UncertainSwitchingSystem, symmetr
     kappa_key, kappa = modeller.scalar() if objective == "min_gain" else (None, None)
     gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
     modeller.minimize(kappa)  # after the last variable: the objective vector has one entry per variable
-    for (_, X), reg, reg_gammas in zip(xs, system.regions, gammas):
+    for (_, X), reg, reg_gammas in zip(xs, system.regions, gammas, strict=False):
         modeller.psd(X - eye)
         modeller.psd(x_max * eye - X)
-        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
-            for dA_u, T_u in zip(reg.dA, reg.T):
+        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
+            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
                 for B_w in reg.B:
-                    modeller.nsd(region.block(X, (A_i + dA_u) @ X + (T_u @ B_w) @ Gamma_i, bmat=modeller.bmat),
-                                 margin)
+                    modeller.nsd(region.block(X, (A_i + dA_u) @ X + (T_u @ B_w) @ Gamma_i, bmat=modeller.bmat), margin)
             if gain_bound is not None:  # K X K^T <= g^2 I and X >= I give ||K_i||_2 <= g
                 modeller.psd(modeller.bmat([[X, Gamma_i.T], [Gamma_i, gain_bound**2 * np.eye(m)]]))
             if kappa is not None:
@@ -365,56 +427,107 @@ def dwell_time(mu: float, decay: float) -> float:
 def _condition_options(lyapunov: str, objective: str | None, gain_bound: float | None, margin: float) -> str:
     """The objective each condition takes (``None``: its default), checked."""
     if lyapunov not in LYAPUNOV_CONDITIONS:
-        raise ConfigError(f"synthesize_robust: lyapunov must be one of {', '.join(map(repr, LYAPUNOV_CONDITIONS))}, "
-                          f"got {lyapunov!r}")
+        raise ConfigError(
+            f"synthesize_robust: lyapunov must be one of {', '.join(map(repr, LYAPUNOV_CONDITIONS))}, got {lyapunov!r}"
+        )
     if objective is None:
         objective = "guaranteed_cost" if lyapunov == "common" else "feasibility"
     if lyapunov != "common" and objective not in ("feasibility", "min_gain"):
-        raise ConfigError(f"synthesize_robust: lyapunov={lyapunov!r} takes objective 'feasibility' or 'min_gain' "
-                          f"(its Lyapunov matrices are normalised X >= I), got {objective!r}")
+        raise ConfigError(
+            f"synthesize_robust: lyapunov={lyapunov!r} takes objective 'feasibility' or 'min_gain' "
+            f"(its Lyapunov matrices are normalised X >= I), got {objective!r}"
+        )
     _check_options(objective, margin, gain_bound)
     return objective
 
 
-def _build(modeller: Any, lyapunov: str, system: UncertainSwitchingSystem, symmetry: RegionSymmetry,
-           region: LMIRegion, *, objective: str, Q_factor: np.ndarray, R_half: np.ndarray, margin: float,
-           x_max: float, gain_bound: float | None, eps: float, mu: float,
-           pairs: Sequence[tuple[int, int]]) -> Callable[[Any, float], RobustFeedback]:
+def _build(
+    modeller: Any,
+    lyapunov: str,
+    system: UncertainSwitchingSystem,
+    symmetry: RegionSymmetry,
+    region: LMIRegion,
+    *,
+    objective: str,
+    Q_factor: np.ndarray,
+    R_half: np.ndarray,
+    margin: float,
+    x_max: float,
+    gain_bound: float | None,
+    eps: float,
+    mu: float,
+    pairs: Sequence[tuple[int, int]],
+) -> Callable[[Any, float], RobustFeedback]:
     """Write one condition's LMIs on ``modeller`` (the reduced system); returns ``outcome, time -> feedback``."""
     reduced = system.reduce(symmetry)
     solved = len(symmetry.representatives)
 
     def values(outcome: Any, keys: list[list[int]], inverse: Callable[[int], np.ndarray]) -> tuple[np.ndarray, ...]:
-        return symmetry.expand([np.array([outcome.values[k] @ inverse(r) for k in reg_keys])
-                                for r, reg_keys in enumerate(keys)])
+        return symmetry.expand(
+            [np.array([outcome.values[k] @ inverse(r) for k in reg_keys]) for r, reg_keys in enumerate(keys)]
+        )
 
     if lyapunov == "common":
-        x_key, gamma_keys = _formulate_common(modeller, reduced, region, objective, Q_factor, R_half, margin, x_max,
-                                              gain_bound)
+        x_key, gamma_keys = _formulate_common(
+            modeller, reduced, region, objective, Q_factor, R_half, margin, x_max, gain_bound
+        )
 
         def common(outcome: Any, elapsed: float) -> RobustFeedback:
             X = _symmetric(outcome.values[x_key])
             X_inv = np.linalg.inv(X)
-            return RobustFeedback(X, values(outcome, gamma_keys, lambda r: X_inv), "common", None, float("nan"),
-                                  outcome.status, elapsed, objective, system.n_lmis, solved)
+            return RobustFeedback(
+                X,
+                values(outcome, gamma_keys, lambda r: X_inv),
+                "common",
+                None,
+                float("nan"),
+                outcome.status,
+                elapsed,
+                objective,
+                system.n_lmis,
+                solved,
+            )
+
         return common
     if lyapunov == "switched":
         _sigma_of(region, "switched")
-        x_keys, gamma_keys, _ = _formulate_switched(modeller, reduced, symmetry, region, mu, pairs, margin, x_max,
-                                                    gain_bound, objective)
+        x_keys, gamma_keys, _ = _formulate_switched(
+            modeller, reduced, symmetry, region, mu, pairs, margin, x_max, gain_bound, objective
+        )
 
         def switched(outcome: Any, elapsed: float) -> RobustFeedback:
             Xp = [_symmetric(outcome.values[k]) for k in x_keys]
             inverses = [np.linalg.inv(X) for X in Xp]
             slot = {p: k for k, p in enumerate(symmetry.representatives)}
             X = np.array([Xp[slot[p]] for p in symmetry.source])
-            return RobustFeedback(X, values(outcome, gamma_keys, lambda r: inverses[r]), "switched", None,
-                                  float("nan"), outcome.status, elapsed, objective, system.n_lmis, solved, mu=mu,
-                                  adjacency=tuple(pairs))
+            return RobustFeedback(
+                X,
+                values(outcome, gamma_keys, lambda r: inverses[r]),
+                "switched",
+                None,
+                float("nan"),
+                outcome.status,
+                elapsed,
+                objective,
+                system.n_lmis,
+                solved,
+                mu=mu,
+                adjacency=tuple(pairs),
+            )
+
         return switched
     single = lyapunov == "dilated"
-    x_keys, g_key, l_keys, _ = _formulate_parameter(modeller, reduced, _sigma_of(region, lyapunov), eps, margin,
-                                                    x_max, gain_bound, single=single, objective=objective)
+    x_keys, g_key, l_keys, _ = _formulate_parameter(
+        modeller,
+        reduced,
+        _sigma_of(region, lyapunov),
+        eps,
+        margin,
+        x_max,
+        gain_bound,
+        single=single,
+        objective=objective,
+    )
 
     def extended(outcome: Any, elapsed: float) -> RobustFeedback:
         G = np.asarray(outcome.values[g_key], dtype=float)
@@ -422,8 +535,19 @@ def _build(modeller: Any, lyapunov: str, system: UncertainSwitchingSystem, symme
             raise SolverError("synthesize_robust: the solver returned a non-finite slack G")
         G_inv = np.linalg.inv(G)
         X = np.array([_symmetric(outcome.values[k]) for k in x_keys])
-        return RobustFeedback(X[0] if single else X, values(outcome, l_keys, lambda r: G_inv), lyapunov, G, eps,
-                              outcome.status, elapsed, objective, system.n_lmis, solved)
+        return RobustFeedback(
+            X[0] if single else X,
+            values(outcome, l_keys, lambda r: G_inv),
+            lyapunov,
+            G,
+            eps,
+            outcome.status,
+            elapsed,
+            objective,
+            system.n_lmis,
+            solved,
+        )
+
     return extended
 
 
@@ -482,8 +606,7 @@ def synthesize_robust(
         When the LMIs have no solution (for every ``eps`` or ``mu``).
     """
     if not isinstance(system, UncertainSwitchingSystem):
-        raise ConfigError(f"synthesize_robust: system must be an UncertainSwitchingSystem, got "
-                          f"{type(system).__name__}")
+        raise ConfigError(f"synthesize_robust: system must be an UncertainSwitchingSystem, got {type(system).__name__}")
     objective = _condition_options(lyapunov, objective, gain_bound, margin)
     n, m = system.n_states, system.n_inputs
     Q_factor = _weight_factor(state_weight, n, "state_weight")
@@ -493,24 +616,54 @@ def synthesize_robust(
     what = f"the robust LMIs ({lyapunov} Lyapunov) for {region.description}"
     if lyapunov == "common":
         modeller = _make_modeller(formulation, solver)
-        recover = _build(modeller, lyapunov, system, symmetry, region, objective=objective, Q_factor=Q_factor,
-                         R_half=R_half, margin=margin, x_max=x_max, gain_bound=gain_bound, eps=float("nan"),
-                         mu=float("nan"), pairs=pairs)
+        recover = _build(
+            modeller,
+            lyapunov,
+            system,
+            symmetry,
+            region,
+            objective=objective,
+            Q_factor=Q_factor,
+            R_half=R_half,
+            margin=margin,
+            x_max=x_max,
+            gain_bound=gain_bound,
+            eps=float("nan"),
+            mu=float("nan"),
+            pairs=pairs,
+        )
         outcome = modeller.solve()
         raise_for_status(outcome, what)
         return recover(outcome, outcome.solve_time_s)
     if formulation != "clarabel" or solver.upper() != "CLARABEL":
-        raise ConfigError(f"synthesize_robust: lyapunov={lyapunov!r} builds Clarabel's conic form directly: leave "
-                          "formulation and solver at their defaults")
-    tries = ([("mu", v) for v in sorted(_grid("mu", mu, 1.0))] if lyapunov == "switched"
-             else [("eps", v) for v in _grid("eps", eps, 0.0)])
+        raise ConfigError(
+            f"synthesize_robust: lyapunov={lyapunov!r} builds Clarabel's conic form directly: leave "
+            "formulation and solver at their defaults"
+        )
+    tries = (
+        [("mu", v) for v in sorted(_grid("mu", mu, 1.0))]
+        if lyapunov == "switched"
+        else [("eps", v) for v in _grid("eps", eps, 0.0)]
+    )
     elapsed, last = 0.0, ""
     for name, value in tries:
         modeller = ClarabelModeller()
-        recover = _build(modeller, lyapunov, system, symmetry, region, objective=objective, Q_factor=Q_factor,
-                         R_half=R_half, margin=margin, x_max=x_max, gain_bound=gain_bound,
-                         eps=value if name == "eps" else float("nan"), mu=value if name == "mu" else float("nan"),
-                         pairs=pairs)
+        recover = _build(
+            modeller,
+            lyapunov,
+            system,
+            symmetry,
+            region,
+            objective=objective,
+            Q_factor=Q_factor,
+            R_half=R_half,
+            margin=margin,
+            x_max=x_max,
+            gain_bound=gain_bound,
+            eps=value if name == "eps" else float("nan"),
+            mu=value if name == "mu" else float("nan"),
+            pairs=pairs,
+        )
         outcome = modeller.solve()
         elapsed += outcome.solve_time_s
         try:
@@ -551,9 +704,16 @@ def synthesize_invariant_set(
     poles in ``Re z < -sigma``. ``state_scale`` (``D``, positive) solves in ``x = D z``, which keeps
     the numbers near one when the coordinates have very different sizes. Returns the feedback and ``gamma``.
     """
-    h, Q, D, ext = invariant_set_inputs("synthesize_invariant_set", system, alpha=alpha, headroom=headroom,
-                                        disturbance_bound=disturbance_bound, max_extent=max_extent,
-                                        state_scale=state_scale, margin=margin)
+    h, Q, D, ext = invariant_set_inputs(
+        "synthesize_invariant_set",
+        system,
+        alpha=alpha,
+        headroom=headroom,
+        disturbance_bound=disturbance_bound,
+        max_extent=max_extent,
+        state_scale=state_scale,
+        margin=margin,
+    )
     scaled, Qz, Di = _scaled_problem(system, Q, D)
     # a relabelling of the inputs must keep each input's headroom: P^T diag(h) P = diag(h)
     symmetry = _symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))
@@ -563,14 +723,24 @@ def synthesize_invariant_set(
     raise_for_status(outcome, f"the robust invariant-set LMIs (alpha = {alpha:g})")
     solution, nu_val = recover(outcome, outcome.solve_time_s)
     if not nu_val > 0:
-        raise InfeasibleDesignError(f"the robust invariant-set LMIs (alpha = {alpha:g}) admit no bound on the "
-                                    "exogenous input (nu = 0): lower alpha or the disturbance")
+        raise InfeasibleDesignError(
+            f"the robust invariant-set LMIs (alpha = {alpha:g}) admit no bound on the "
+            "exogenous input (nu = 0): lower alpha or the disturbance"
+        )
     return solution, 1.0 / (alpha * nu_val)
 
 
-def invariant_set_inputs(caller: str, system: UncertainSwitchingSystem, *, alpha: float, headroom: Any,
-                         disturbance_bound: Any, max_extent: Any, state_scale: Any, margin: float
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def invariant_set_inputs(
+    caller: str,
+    system: UncertainSwitchingSystem,
+    *,
+    alpha: float,
+    headroom: Any,
+    disturbance_bound: Any,
+    max_extent: Any,
+    state_scale: Any,
+    margin: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The checked ``(h, Q, D, extent)`` of an invariant-set problem (:func:`synthesize_invariant_set` and the
     saturation-allowing :func:`~omnilpv.lpv.robust_saturated.synthesize_robust_saturated`); errors name ``caller``."""
     h = np.asarray(headroom, dtype=float)
@@ -580,8 +750,12 @@ def invariant_set_inputs(caller: str, system: UncertainSwitchingSystem, *, alpha
         raise ConfigError(f"{caller}: alpha must be a finite number > 0, got {alpha!r}")
     if h.shape != (m,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
         raise ConfigError(f"{caller}: headroom must be {m} finite numbers > 0, got {headroom!r}")
-    if Q.shape != (n, n) or not np.all(np.isfinite(Q)) or not np.allclose(Q, Q.T) or \
-            np.linalg.eigvalsh(Q)[0] < -1e-12 * max(1.0, float(np.max(np.abs(Q)))):
+    if (
+        Q.shape != (n, n)
+        or not np.all(np.isfinite(Q))
+        or not np.allclose(Q, Q.T)
+        or np.linalg.eigvalsh(Q)[0] < -1e-12 * max(1.0, float(np.max(np.abs(Q))))
+    ):
         raise ConfigError(f"{caller}: disturbance_bound must be a symmetric PSD {n}x{n} matrix")
     D = np.ones(n) if state_scale is None else np.asarray(state_scale, dtype=float)
     if D.shape != (n,) or not np.all(np.isfinite(D)) or np.any(D <= 0):
@@ -599,20 +773,39 @@ def _extent(max_extent: np.ndarray | None, n: int, caller: str = "synthesize_inv
     return ext
 
 
-def _scaled_problem(system: UncertainSwitchingSystem, Q: np.ndarray, D: np.ndarray
-                    ) -> tuple[UncertainSwitchingSystem, np.ndarray, np.ndarray]:
+def _scaled_problem(
+    system: UncertainSwitchingSystem, Q: np.ndarray, D: np.ndarray
+) -> tuple[UncertainSwitchingSystem, np.ndarray, np.ndarray]:
     """In ``z = D^-1 x``: ``A -> D^-1 A D``, ``B -> D^-1 B``, ``Q -> D^-1 Q D^-1`` (then ``X -> D^-1 X D^-1``,
     ``K -> K D``)."""
     Di = 1.0 / D
-    scaled = UncertainSwitchingSystem(tuple(
-        UncertainRegion(Di[:, None] * r.A * D, Di[:, None] * r.B, Di[:, None] * r.dA * D, Di[:, None] * r.T * D,
-                        r.lyapunov_index) for r in system.regions))
+    scaled = UncertainSwitchingSystem(
+        tuple(
+            UncertainRegion(
+                Di[:, None] * r.A * D,
+                Di[:, None] * r.B,
+                Di[:, None] * r.dA * D,
+                Di[:, None] * r.T * D,
+                r.lyapunov_index,
+            )
+            for r in system.regions
+        )
+    )
     return scaled, Di[:, None] * Q * Di, Di
 
 
-def _formulate_invariant(modeller: Any, scaled: UncertainSwitchingSystem, symmetry: RegionSymmetry, *, alpha: float,
-                         h: np.ndarray, Qz: np.ndarray, ext: np.ndarray, D: np.ndarray, margin: float
-                         ) -> Callable[[Any, float], tuple[RobustFeedback, float]]:
+def _formulate_invariant(
+    modeller: Any,
+    scaled: UncertainSwitchingSystem,
+    symmetry: RegionSymmetry,
+    *,
+    alpha: float,
+    h: np.ndarray,
+    Qz: np.ndarray,
+    ext: np.ndarray,
+    D: np.ndarray,
+    margin: float,
+) -> Callable[[Any, float], tuple[RobustFeedback, float]]:
     """The invariant-set LMIs of :func:`synthesize_invariant_set` in the scaled coordinates; returns the
     recovery ``outcome, time -> (feedback in x, nu)``."""
     n, m = scaled.n_states, scaled.n_inputs
@@ -624,12 +817,12 @@ def _formulate_invariant(modeller: Any, scaled: UncertainSwitchingSystem, symmet
     modeller.psd(nu)
     modeller.minimize(-1.0 * nu)
     for k in np.flatnonzero(np.isfinite(ext)):
-        pick = np.eye(n)[k:k + 1]
+        pick = np.eye(n)[k : k + 1]
         modeller.psd((ext[k] / D[k]) ** 2 * np.eye(1) - pick @ X @ pick.T)
     nuQ = modeller.bmat([[Qz[a, b] * nu for b in range(n)] for a in range(n)])
-    for reg, reg_gammas in zip(reduced.regions, gammas):
-        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
-            for dA_u, T_u in zip(reg.dA, reg.T):
+    for reg, reg_gammas in zip(reduced.regions, gammas, strict=False):
+        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
+            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
                 for B_w in reg.B:
                     M = (A_i + dA_u) @ X + (T_u @ B_w) @ Gamma_i
                     modeller.nsd(M + M.T + alpha * X + nuQ, margin)
@@ -644,15 +837,38 @@ def _formulate_invariant(modeller: Any, scaled: UncertainSwitchingSystem, symmet
         nu_val = float(np.asarray(outcome.values[nu_key]).ravel()[0])
         X_val = D[:, None] * Xz * D
         gains = tuple(K / D for K in gains_z)
-        return (RobustFeedback(X_val, gains, "common", None, float("nan"), outcome.status, elapsed, "invariant_set",
-                               scaled.n_lmis, len(symmetry.representatives)), nu_val)
+        return (
+            RobustFeedback(
+                X_val,
+                gains,
+                "common",
+                None,
+                float("nan"),
+                outcome.status,
+                elapsed,
+                "invariant_set",
+                scaled.n_lmis,
+                len(symmetry.representatives),
+            ),
+            nu_val,
+        )
+
     return recover
 
 
-def invariant_set_max_scale(system: UncertainSwitchingSystem, *, alpha: float, headroom: np.ndarray,
-                            disturbance_bound: np.ndarray, level_limit: float, max_extent: np.ndarray | None = None,
-                            state_scale: np.ndarray | None = None, tol: float = 0.01, margin: float = 1e-9,
-                            full_box_fails: bool = False) -> tuple[float, float]:
+def invariant_set_max_scale(
+    system: UncertainSwitchingSystem,
+    *,
+    alpha: float,
+    headroom: np.ndarray,
+    disturbance_bound: np.ndarray,
+    level_limit: float,
+    max_extent: np.ndarray | None = None,
+    state_scale: np.ndarray | None = None,
+    tol: float = 0.01,
+    margin: float = 1e-9,
+    full_box_fails: bool = False,
+) -> tuple[float, float]:
     """Largest ``s`` in ``(0, 1]`` for which :func:`synthesize_invariant_set` on :func:`scale_uncertainty`
     ``(system, s)``, with the exogenous bound ``s^2 Q``, attracts to a level ``gamma(s) < level_limit``;
     returns ``(s, gamma(s))``. One problem, built once.
@@ -673,8 +889,9 @@ def invariant_set_max_scale(system: UncertainSwitchingSystem, *, alpha: float, h
     symmetry = _symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))
 
     def build(modeller: Any, s: float) -> Any:
-        return _formulate_invariant(modeller, scale_uncertainty(scaled, s), symmetry, alpha=alpha, h=h, Qz=Qz,
-                                    ext=ext, D=D, margin=margin)
+        return _formulate_invariant(
+            modeller, scale_uncertainty(scaled, s), symmetry, alpha=alpha, h=h, Qz=Qz, ext=ext, D=D, margin=margin
+        )
 
     family = _AffineFamily(build, points=(0.5, 1.0))
 
@@ -686,8 +903,14 @@ def invariant_set_max_scale(system: UncertainSwitchingSystem, *, alpha: float, h
         gamma = s * s / (alpha * nu_prime) if nu_prime > 0 else np.inf
         return gamma if gamma < level_limit else None
 
-    s, gamma = _bisect(solve, min(tol, 1e-3), 1.0, tol, "the robust invariant-set LMIs on the uncertainty scaled by",
-                       upper_known_infeasible=full_box_fails)
+    s, gamma = _bisect(
+        solve,
+        min(tol, 1e-3),
+        1.0,
+        tol,
+        "the robust invariant-set LMIs on the uncertainty scaled by",
+        upper_known_infeasible=full_box_fails,
+    )
     return s, float(gamma)
 
 
@@ -723,29 +946,48 @@ class _AffineFamily:
 
     def solve(self, t: float) -> tuple[Any, Any] | None:
         """``(outcome, feedback)`` at ``t``, or ``None`` when the solver finds no solution."""
-        outcome = self._modeller.solve(data=((self._A0 + (t - self._t0) * self._slope).tocsc(), self._b, self._q,
-                                             self._cones))
+        outcome = self._modeller.solve(
+            data=((self._A0 + (t - self._t0) * self._slope).tocsc(), self._b, self._q, self._cones)
+        )
         self.elapsed += outcome.solve_time_s
         if outcome.status not in ("optimal", "optimal_inaccurate"):
             return None
         return outcome, self._recover(outcome, self.elapsed)
 
 
-def _rechecked(system: UncertainSwitchingSystem, region: LMIRegion, found: RobustFeedback,
-               pairs: Sequence[tuple[int, int]]) -> RobustFeedback | None:
+def _rechecked(
+    system: UncertainSwitchingSystem, region: LMIRegion, found: RobustFeedback, pairs: Sequence[tuple[int, int]]
+) -> RobustFeedback | None:
     """``found`` if its numbers pass :func:`certify_robust`, else ``None``.
 
     A bisection must count a point as feasible only when the NumPy check accepts it: near the limit the
     solver reports "optimal" for iterates whose vertex eigenvalues sit on the boundary (+3e-10 seen on
     a toy plant at ``s = 1``), and the answer would be a scale or rate that no certificate confirms.
     """
-    cert = certify_robust(system, region, found.X, found.gains, G=found.G, eps=found.eps, lyapunov=found.lyapunov,
-                          mu=found.mu, adjacency=pairs or None, raise_on_failure=False)
+    cert = certify_robust(
+        system,
+        region,
+        found.X,
+        found.gains,
+        G=found.G,
+        eps=found.eps,
+        lyapunov=found.lyapunov,
+        mu=found.mu,
+        adjacency=pairs or None,
+        raise_on_failure=False,
+    )
     return found if cert.passed else None
 
 
-def _bisect(solve: Callable[[float], Any], lower: float, upper: float, tol: float, what: str, *,
-            upper_known_infeasible: bool = False) -> tuple[float, Any]:
+def _bisect(
+    solve: Callable[[float], Any],
+    lower: float,
+    upper: float,
+    tol: float,
+    what: str,
+    *,
+    upper_known_infeasible: bool = False,
+) -> tuple[float, Any]:
     """Largest ``t`` in ``[lower, upper]`` with ``solve(t)`` not ``None`` (feasibility falls with ``t``).
 
     ``upper_known_infeasible`` (the caller has just failed there) skips both end solves: ``lower``
@@ -774,10 +1016,20 @@ def _bisect(solve: Callable[[float], Any], lower: float, upper: float, tol: floa
     return lo, best
 
 
-def robust_max_sigma(system: UncertainSwitchingSystem, *, lyapunov: Lyapunov = "common", upper: float = 100.0,
-                     tol: float = 1e-3, margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None,
-                     eps: float = 0.1, mu: float = 2.0, adjacency: Sequence[tuple[int, int]] | None = None,
-                     use_symmetry: bool = True) -> tuple[float, RobustFeedback]:
+def robust_max_sigma(
+    system: UncertainSwitchingSystem,
+    *,
+    lyapunov: Lyapunov = "common",
+    upper: float = 100.0,
+    tol: float = 1e-3,
+    margin: float = 1e-6,
+    x_max: float = 1e6,
+    gain_bound: float | None = None,
+    eps: float = 0.1,
+    mu: float = 2.0,
+    adjacency: Sequence[tuple[int, int]] | None = None,
+    use_symmetry: bool = True,
+) -> tuple[float, RobustFeedback]:
     """Largest ``sigma`` with the robust LMIs of ``lyapunov`` feasible, by bisection on a problem built once.
 
     ``sigma`` enters the conic data linearly (``2 sigma X`` or ``sigma G``), so the builds at
@@ -791,9 +1043,22 @@ def robust_max_sigma(system: UncertainSwitchingSystem, *, lyapunov: Lyapunov = "
     pairs = _pairs(adjacency, len(system.regions))
 
     def build(modeller: Any, sigma: float) -> Any:
-        return _build(modeller, lyapunov, system, symmetry, LMIRegion.halfplane(sigma), objective=objective,
-                      Q_factor=np.zeros((1, system.n_states)), R_half=np.eye(system.n_inputs), margin=margin,
-                      x_max=x_max, gain_bound=gain_bound, eps=eps, mu=mu, pairs=pairs)
+        return _build(
+            modeller,
+            lyapunov,
+            system,
+            symmetry,
+            LMIRegion.halfplane(sigma),
+            objective=objective,
+            Q_factor=np.zeros((1, system.n_states)),
+            R_half=np.eye(system.n_inputs),
+            margin=margin,
+            x_max=x_max,
+            gain_bound=gain_bound,
+            eps=eps,
+            mu=mu,
+            pairs=pairs,
+        )
 
     family = _AffineFamily(build)
 
@@ -812,13 +1077,22 @@ def scale_uncertainty(system: UncertainSwitchingSystem, scale: float) -> Uncerta
     """
     s = number("scale_uncertainty: scale", scale, minimum=0.0)
     eye = np.eye(system.n_states)
-    return UncertainSwitchingSystem(tuple(
-        UncertainRegion(r.A, r.B, s * r.dA, eye + s * (r.T - eye), r.lyapunov_index) for r in system.regions))
+    return UncertainSwitchingSystem(
+        tuple(UncertainRegion(r.A, r.B, s * r.dA, eye + s * (r.T - eye), r.lyapunov_index) for r in system.regions)
+    )
 
 
-def robust_max_scale(system: UncertainSwitchingSystem, region: LMIRegion, *, tol: float = 0.01,
-                     margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None,
-                     use_symmetry: bool = True, full_box_fails: bool = False) -> tuple[float, RobustFeedback]:
+def robust_max_scale(
+    system: UncertainSwitchingSystem,
+    region: LMIRegion,
+    *,
+    tol: float = 0.01,
+    margin: float = 1e-6,
+    x_max: float = 1e6,
+    gain_bound: float | None = None,
+    use_symmetry: bool = True,
+    full_box_fails: bool = False,
+) -> tuple[float, RobustFeedback]:
     """Largest ``s`` in ``[0, 1]`` with the common-``X`` robust LMIs for ``region`` feasible on
     :func:`scale_uncertainty` ``(system, s)``: bisection on a problem built once (at ``s = 1/2`` and ``1``;
     at ``s = 0`` the uncertainty vertices collapse onto the nominal one, which is written once).
@@ -827,9 +1101,22 @@ def robust_max_scale(system: UncertainSwitchingSystem, region: LMIRegion, *, tol
     symmetry = _symmetry(system.proxy(), use_symmetry, objective, np.eye(system.n_inputs))
 
     def build(modeller: Any, s: float) -> Any:
-        return _build(modeller, "common", scale_uncertainty(system, s), symmetry, region, objective=objective,
-                      Q_factor=np.zeros((1, system.n_states)), R_half=np.eye(system.n_inputs), margin=margin,
-                      x_max=x_max, gain_bound=gain_bound, eps=float("nan"), mu=float("nan"), pairs=())
+        return _build(
+            modeller,
+            "common",
+            scale_uncertainty(system, s),
+            symmetry,
+            region,
+            objective=objective,
+            Q_factor=np.zeros((1, system.n_states)),
+            R_half=np.eye(system.n_inputs),
+            margin=margin,
+            x_max=x_max,
+            gain_bound=gain_bound,
+            eps=float("nan"),
+            mu=float("nan"),
+            pairs=(),
+        )
 
     family = _AffineFamily(build, points=(0.5, 1.0))
 
@@ -838,8 +1125,14 @@ def robust_max_scale(system: UncertainSwitchingSystem, region: LMIRegion, *, tol
         return None if found is None else _rechecked(scale_uncertainty(system, s), region, found[1], ())
 
     low = min(tol, 1e-3)  # s = 0 itself has another structure; a tiny box stands for it
-    return _bisect(solve, low, 1.0, tol, f"the robust LMIs for {region.description} on the uncertainty scaled by",
-                   upper_known_infeasible=full_box_fails)
+    return _bisect(
+        solve,
+        low,
+        1.0,
+        tol,
+        f"the robust LMIs for {region.description} on the uncertainty scaled by",
+        upper_known_infeasible=full_box_fails,
+    )
 
 
 @dataclass(frozen=True)
@@ -887,10 +1180,19 @@ def jump_bound(X: np.ndarray, pairs: Sequence[tuple[int, int]]) -> float:
     return worst
 
 
-def certify_robust(system: UncertainSwitchingSystem, region: LMIRegion, X: np.ndarray, gains: Sequence[np.ndarray],
-                   *, G: np.ndarray | None = None, eps: float = float("nan"), lyapunov: str | None = None,
-                   mu: float = float("nan"), adjacency: Sequence[tuple[int, int]] | None = None,
-                   raise_on_failure: bool = True) -> RobustCertificate:
+def certify_robust(
+    system: UncertainSwitchingSystem,
+    region: LMIRegion,
+    X: np.ndarray,
+    gains: Sequence[np.ndarray],
+    *,
+    G: np.ndarray | None = None,
+    eps: float = float("nan"),
+    lyapunov: str | None = None,
+    mu: float = float("nan"),
+    adjacency: Sequence[tuple[int, int]] | None = None,
+    raise_on_failure: bool = True,
+) -> RobustCertificate:
     """Check a robust design from its numbers alone, at every vertex ``(i, w, u)``, in NumPy.
 
     ``lyapunov`` (inferred when ``None``: ``X`` 2-D without ``G`` is ``"common"``, with ``G``
@@ -918,8 +1220,10 @@ def certify_robust(system: UncertainSwitchingSystem, region: LMIRegion, X: np.nd
     if lyapunov in ("common", "switched"):
         per_region = X[None].repeat(len(system.regions), 0) if lyapunov == "common" else X
         if per_region.shape != (len(system.regions), n, n):
-            raise ConfigError(f"certify_robust: lyapunov={lyapunov!r} needs X of shape ({n}, {n}) or, switched, "
-                              f"one per region ({len(system.regions)}, {n}, {n}); got {X.shape}")
+            raise ConfigError(
+                f"certify_robust: lyapunov={lyapunov!r} needs X of shape ({n}, {n}) or, switched, "
+                f"one per region ({len(system.regions)}, {n}, {n}); got {X.shape}"
+            )
         worst, decay, count, min_eig = _region_blocks(system, region, per_region, gains)
         if lyapunov == "common":
             return _finish(RobustCertificate("common", min_eig, worst, count, decay), raise_on_failure)
@@ -934,16 +1238,19 @@ def certify_robust(system: UncertainSwitchingSystem, region: LMIRegion, X: np.nd
     G = np.asarray(G, dtype=float)
     stack = X[None] if lyapunov == "dilated" else X
     if stack.ndim != 3 or stack.shape[1:] != (n, n):
-        raise ConfigError(f"certify_robust: lyapunov={lyapunov!r} needs X of shape "
-                          f"{'(n, n)' if lyapunov == 'dilated' else '(L, n, n)'}, got {X.shape}")
+        raise ConfigError(
+            f"certify_robust: lyapunov={lyapunov!r} needs X of shape "
+            f"{'(n, n)' if lyapunov == 'dilated' else '(L, n, n)'}, got {X.shape}"
+        )
     min_eig = float(np.min(np.linalg.eigvalsh(stack)))
     eye = np.eye(n)
     worst, count = -np.inf, 0
-    for reg, K in zip(system.regions, gains):
+    for reg, K in zip(system.regions, gains, strict=False):
         index = np.zeros_like(reg.lyapunov_index) if lyapunov == "dilated" else reg.lyapunov_index
         if int(index.max()) + 1 != stack.shape[0]:
-            raise ConfigError(f"certify_robust: {stack.shape[0]} Lyapunov matrices for {reg.n_lyapunov} "
-                              "Lyapunov indices")
+            raise ConfigError(
+                f"certify_robust: {stack.shape[0]} Lyapunov matrices for {reg.n_lyapunov} Lyapunov indices"
+            )
         AG = (vertex_closed_loops(reg, K) + sigma * eye) @ G  # (N, W, U, n, n)
         off = stack[index][None, None] - G.T + eps * AG
         top = np.concatenate([AG + np.swapaxes(AG, -1, -2), off], axis=-1)
@@ -957,14 +1264,15 @@ def certify_robust(system: UncertainSwitchingSystem, region: LMIRegion, X: np.nd
     return _finish(RobustCertificate(lyapunov, min_eig, worst, count, decay), raise_on_failure)
 
 
-def _region_blocks(system: UncertainSwitchingSystem, region: LMIRegion, X: np.ndarray, gains: Sequence[np.ndarray]
-                   ) -> tuple[float, float, int, float]:
+def _region_blocks(
+    system: UncertainSwitchingSystem, region: LMIRegion, X: np.ndarray, gains: Sequence[np.ndarray]
+) -> tuple[float, float, int, float]:
     """Largest eigenvalue of the region blocks with each region's ``X_r``, the largest ``sigma`` with
     ``He(A X_r) + 2 sigma X_r <= 0`` at every vertex, the count, and the smallest eigenvalue of the ``X_r``."""
     n = system.n_states
     worst, decay, count = -np.inf, np.inf, 0
     min_eig = float(np.min(np.linalg.eigvalsh(X)))
-    for reg, K, X_r in zip(system.regions, gains, X):
+    for reg, K, X_r in zip(system.regions, gains, X, strict=False):
         closed = vertex_closed_loops(reg, K).reshape(-1, n, n)
         M = closed @ X_r
         worst = max(worst, float(np.max(np.linalg.eigvalsh(region.block_stack(X_r, M)))))
@@ -978,8 +1286,12 @@ def _region_blocks(system: UncertainSwitchingSystem, region: LMIRegion, X: np.nd
 
 def _finish(cert: RobustCertificate, raise_on_failure: bool) -> RobustCertificate:
     if raise_on_failure and not cert.passed:
-        extra = (f", jump bound {cert.jump_bound:.4g} (must not exceed the design's mu) and decay rate "
-                 f"{cert.decay_rate:.3g} (must be > 0)" if cert.lyapunov == "switched" else "")
+        extra = (
+            f", jump bound {cert.jump_bound:.4g} (must not exceed the design's mu) and decay rate "
+            f"{cert.decay_rate:.3g} (must be > 0)"
+            if cert.lyapunov == "switched"
+            else ""
+        )
         raise CertificateError(
             f"robust design refused: its certificate failed (min eig X = {cert.min_eig_X:.3g} must be > 0, "
             f"largest vertex LMI eigenvalue = {cert.max_vertex_lmi:.3g} must be < 0 over "

@@ -32,6 +32,7 @@ relabelling of the inputs (:mod:`.symmetry`) valid: region ``r`` takes ``P^T S P
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import InfeasibleDesignError
@@ -78,9 +79,16 @@ def synthesize_robust_saturated(
     InfeasibleDesignError
         When the LMIs have no solution, or no bound on the exogenous input (``nu = 0``).
     """
-    h, Q, D, ext = invariant_set_inputs("synthesize_robust_saturated", system, alpha=alpha, headroom=headroom,
-                                        disturbance_bound=disturbance_bound, max_extent=max_extent,
-                                        state_scale=state_scale, margin=margin)
+    h, Q, D, ext = invariant_set_inputs(
+        "synthesize_robust_saturated",
+        system,
+        alpha=alpha,
+        headroom=headroom,
+        disturbance_bound=disturbance_bound,
+        max_extent=max_extent,
+        state_scale=state_scale,
+        margin=margin,
+    )
     n, m = system.n_states, system.n_inputs
     scaled, Qz, Di = _scaled_problem(system, Q, D)  # solved in z = D^-1 x, for numbers near one
     symmetry = _symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))  # a relabelling keeps each h_j
@@ -95,18 +103,19 @@ def synthesize_robust_saturated(
     modeller.psd(nu)
     modeller.minimize(-1.0 * nu)
     for k in np.flatnonzero(np.isfinite(ext)):
-        pick = np.eye(n)[k:k + 1]
+        pick = np.eye(n)[k : k + 1]
         modeller.psd((ext[k] / D[k]) ** 2 * np.eye(1) - pick @ X @ pick.T)
     nuQ = modeller.bmat([[Qz[a, b] * nu for b in range(n)] for a in range(n)])
-    for reg, reg_gammas, reg_aux, (_, S) in zip(reduced.regions, gammas, aux, multipliers):
+    for reg, reg_gammas, reg_aux, (_, S) in zip(reduced.regions, gammas, aux, multipliers, strict=False):
         modeller.psd(S, margin)
-        for A_i, (_, Gamma_i), (_, W_i) in zip(reg.A, reg_gammas, reg_aux):
-            for dA_u, T_u in zip(reg.dA, reg.T):
+        for A_i, (_, Gamma_i), (_, W_i) in zip(reg.A, reg_gammas, reg_aux, strict=False):
+            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
                 for B_w in reg.B:
                     TB = T_u @ B_w
                     M = (A_i + dA_u) @ X + TB @ Gamma_i
-                    modeller.nsd(modeller.bmat([[M + M.T + alpha * X + nuQ, TB @ S - W_i.T],
-                                                [S @ TB.T - W_i, -2.0 * S]]), margin)
+                    modeller.nsd(
+                        modeller.bmat([[M + M.T + alpha * X + nuQ, TB @ S - W_i.T], [S @ TB.T - W_i, -2.0 * S]]), margin
+                    )
             limited = Gamma_i - W_i
             for j in range(m):
                 row = _row(limited, j)
@@ -117,31 +126,48 @@ def synthesize_robust_saturated(
     Xz_inv = np.linalg.inv(Xz)
     nu_val = float(np.asarray(outcome.values[nu_key]).ravel()[0])
     if not nu_val > 0:
-        raise InfeasibleDesignError(f"the robust saturation-allowing LMIs (alpha = {alpha:g}) admit no bound on the "
-                                    "exogenous input (nu = 0): lower alpha or the disturbance")
+        raise InfeasibleDesignError(
+            f"the robust saturation-allowing LMIs (alpha = {alpha:g}) admit no bound on the "
+            "exogenous input (nu = 0): lower alpha or the disturbance"
+        )
     gains = symmetry.expand([np.array([outcome.values[k] @ Xz_inv for k, _ in g]) for g in gammas])
     dead = symmetry.expand([np.array([outcome.values[k] @ Xz_inv for k, _ in g]) for g in aux])
-    by_region = dict(zip(symmetry.representatives,
-                         (np.diag(np.atleast_2d(outcome.values[k])) for k, _ in multipliers)))
+    by_region = dict(
+        zip(symmetry.representatives, (np.diag(np.atleast_2d(outcome.values[k])) for k, _ in multipliers), strict=False)
+    )
     # region r repeats p with inputs relabelled by P: its multiplier is P^T S P (a diagonal again)
-    S_all = np.array([np.diag(np.abs(P).T @ np.diag(by_region[p]) @ np.abs(P))
-                      for p, P in zip(symmetry.source, symmetry.transforms)])
+    S_all = np.array(
+        [
+            np.diag(np.abs(P).T @ np.diag(by_region[p]) @ np.abs(P))
+            for p, P in zip(symmetry.source, symmetry.transforms, strict=False)
+        ]
+    )
     return RobustSaturatedFeedback(
-        X=D[:, None] * Xz * D, gains=tuple(K * Di for K in gains), aux_gains=tuple(G * Di for G in dead), S=S_all,
-        gamma=1.0 / (alpha * nu_val), status=outcome.status, solve_time_s=outcome.solve_time_s,
-        n_vertex_lmis=system.n_lmis, solved_regions=len(symmetry.representatives))
+        X=D[:, None] * Xz * D,
+        gains=tuple(K * Di for K in gains),
+        aux_gains=tuple(G * Di for G in dead),
+        S=S_all,
+        gamma=1.0 / (alpha * nu_val),
+        status=outcome.status,
+        solve_time_s=outcome.solve_time_s,
+        n_vertex_lmis=system.n_lmis,
+        solved_regions=len(symmetry.representatives),
+    )
 
 
-def sector_blocks(closed: np.ndarray, inputs: np.ndarray, X: np.ndarray, W: np.ndarray, S: np.ndarray,
-                  alpha: float) -> np.ndarray:
+def sector_blocks(
+    closed: np.ndarray, inputs: np.ndarray, X: np.ndarray, W: np.ndarray, S: np.ndarray, alpha: float
+) -> np.ndarray:
     """The sector matrices without the ``nu Q`` term, for stacks of closed loops ``(N, n, n)``
     (``A + dA + T B K``), their inputs ``T B`` ``(N, n, m)``, ``W = G X`` ``(N, m, n)`` and ``S`` ``(N, m)``."""
     M = closed @ X
     top = M + np.swapaxes(M, -1, -2) + alpha * X
     S_mat = S[:, :, None] * np.eye(S.shape[1])
     off = inputs @ S_mat - np.swapaxes(W, -1, -2)
-    return np.concatenate([np.concatenate([top, off], axis=-1),
-                           np.concatenate([np.swapaxes(off, -1, -2), -2.0 * S_mat], axis=-1)], axis=-2)
+    return np.concatenate(
+        [np.concatenate([top, off], axis=-1), np.concatenate([np.swapaxes(off, -1, -2), -2.0 * S_mat], axis=-1)],
+        axis=-2,
+    )
 
 
 def sector_attraction_level(blocks: np.ndarray, Q: np.ndarray, alpha: float) -> float:

@@ -32,8 +32,16 @@ import numpy as np
 
 from ..errors import ConfigError
 
-__all__ = ["expm_stack", "zoh_closed_loops", "p_norms", "zoh_contraction", "proven_contraction", "certified_min_rate",
-           "SampledDataCertificate", "sampled_data_certificate"]
+__all__ = [
+    "expm_stack",
+    "zoh_closed_loops",
+    "p_norms",
+    "zoh_contraction",
+    "proven_contraction",
+    "certified_min_rate",
+    "SampledDataCertificate",
+    "sampled_data_certificate",
+]
 
 
 def _stack(name: str, M: np.ndarray, n: int | None = None) -> np.ndarray:
@@ -107,8 +115,16 @@ def proven_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -
     return first + c * remainder
 
 
-def certified_min_rate(A: np.ndarray, BK: np.ndarray, X: np.ndarray, *, contraction: float = 1.0,
-                       exact: bool = False, upper_hz: float = 1e6, rtol: float = 1e-2) -> float:
+def certified_min_rate(
+    A: np.ndarray,
+    BK: np.ndarray,
+    X: np.ndarray,
+    *,
+    contraction: float = 1.0,
+    exact: bool = False,
+    upper_hz: float = 1e6,
+    rtol: float = 1e-2,
+) -> float:
     """Lowest rate [Hz] at which the bound (or, with ``exact``, the vertex discretisations) gives
     ``||Phi||_P < contraction``; ``inf`` when not even ``upper_hz`` does.
 
@@ -120,6 +136,7 @@ def certified_min_rate(A: np.ndarray, BK: np.ndarray, X: np.ndarray, *, contract
     A = _stack("A", A)
     BK = _stack("BK", BK, A.shape[1])
     if exact:
+
         def check(h: float) -> float:
             return zoh_contraction(A, BK, X, h)
     else:  # only the first-order term depends on h: the norms a and c once
@@ -131,6 +148,7 @@ def certified_min_rate(A: np.ndarray, BK: np.ndarray, X: np.ndarray, *, contract
         def check(h: float) -> float:
             first = float(np.max(np.linalg.norm(np.eye(A.shape[1]) + h * scaled, ord=2, axis=(1, 2))))
             return first + (c * (math.expm1(h * a) - h * a) / a if a > 0 else 0.0)
+
     if check(1.0 / upper_hz) >= contraction:
         return math.inf
     lo, hi = math.log(1.0 / upper_hz), math.log(1.0)  # h from 1/upper_hz to 1 s

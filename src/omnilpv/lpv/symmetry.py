@@ -21,8 +21,8 @@ The certificate never relies on this: it checks every region's LMIs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ class RegionSymmetry:
     transforms: tuple[np.ndarray, ...]
 
     @classmethod
-    def identity(cls, n_regions: int, n_inputs: int) -> "RegionSymmetry":
+    def identity(cls, n_regions: int, n_inputs: int) -> RegionSymmetry:
         """No symmetry: every region is its own representative."""
         return cls(tuple(range(n_regions)), tuple(np.eye(n_inputs) for _ in range(n_regions)))
 
@@ -69,8 +69,10 @@ class RegionSymmetry:
 
     def expand(self, gains: Sequence[np.ndarray]) -> tuple[np.ndarray, ...]:
         """Gains of every region from those of the representatives: ``K^(r) = P^T K^(p)``."""
-        by_region = dict(zip(self.representatives, gains))
-        return tuple(np.einsum("jk,ijn->ikn", P, by_region[p]) for p, P in zip(self.source, self.transforms))
+        by_region = dict(zip(self.representatives, gains, strict=False))
+        return tuple(
+            np.einsum("jk,ijn->ikn", P, by_region[p]) for p, P in zip(self.source, self.transforms, strict=False)
+        )
 
 
 def find_region_symmetry(system: SwitchingPolytopicSystem, *, rtol: float = 1e-9) -> RegionSymmetry:
@@ -113,8 +115,16 @@ def _signed_permutation(B_from: np.ndarray, B_to: np.ndarray, atol: float) -> np
     P = np.zeros((m, m))
     used = np.zeros(m, dtype=bool)
     for k in range(m):
-        match = next(((l, sign) for l in range(m) if not used[l] for sign in (1.0, -1.0)
-                      if np.allclose(cols_to[k], sign * cols_from[l], rtol=0.0, atol=atol)), None)
+        match = next(
+            (
+                (l, sign)
+                for l in range(m)
+                if not used[l]
+                for sign in (1.0, -1.0)
+                if np.allclose(cols_to[k], sign * cols_from[l], rtol=0.0, atol=atol)
+            ),
+            None,
+        )
         if match is None:
             return None
         P[match[0], k] = match[1]

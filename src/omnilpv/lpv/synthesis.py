@@ -51,8 +51,16 @@ from .lmiregion import LMIRegion
 from .symmetry import RegionSymmetry, find_region_symmetry
 from .system import PolytopicRegion, SwitchingPolytopicSystem
 
-__all__ = ["PolytopicRegion", "SwitchingPolytopicSystem", "StateFeedback", "synthesize", "DecayRateFamily",
-           "SaturatedFeedback", "synthesize_saturated", "box_vertices"]
+__all__ = [
+    "PolytopicRegion",
+    "SwitchingPolytopicSystem",
+    "StateFeedback",
+    "synthesize",
+    "DecayRateFamily",
+    "SaturatedFeedback",
+    "synthesize_saturated",
+    "box_vertices",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,17 +107,26 @@ def _check_options(objective: str, margin: float, gain_bound: float | None) -> N
 def _make_modeller(formulation: str, solver: str) -> Any:
     if formulation == "clarabel":
         if solver.upper() != "CLARABEL":
-            raise ConfigError(f"synthesize: formulation 'clarabel' uses Clarabel; for solver {solver!r} "
-                              "use formulation='cvxpy'")
+            raise ConfigError(
+                f"synthesize: formulation 'clarabel' uses Clarabel; for solver {solver!r} use formulation='cvxpy'"
+            )
         return ClarabelModeller()
     if formulation == "cvxpy":
         return CvxpyModeller(solver)
     raise ConfigError(f"synthesize: formulation must be 'clarabel' or 'cvxpy', got {formulation!r}")
 
 
-def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegion, objective: str,
-               Q_factor: np.ndarray, R_half: np.ndarray, margin: float, x_max: float,
-               gain_bound: float | None) -> tuple[int, list[list[int]]]:
+def _formulate(
+    modeller: Any,
+    system: SwitchingPolytopicSystem,
+    region: LMIRegion,
+    objective: str,
+    Q_factor: np.ndarray,
+    R_half: np.ndarray,
+    margin: float,
+    x_max: float,
+    gain_bound: float | None,
+) -> tuple[int, list[list[int]]]:
     """Write the LMIs once, against any modeller; returns the handles of X and of every Gamma_i.
 
     ``Q_factor`` is ``C`` with ``Q = C^T C`` (``r x n``, ``r`` the rank of ``Q``).
@@ -133,8 +150,8 @@ def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegio
         modeller.psd(x_max * eye_n - X)
         modeller.minimize(None)
     first_order = _implies_stability(region)
-    for reg, reg_gammas in zip(system.regions, gammas):
-        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas):
+    for reg, reg_gammas in zip(system.regions, gammas, strict=False):
+        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
             for B_w in reg.B:
                 M = A_i @ X + B_w @ Gamma_i
                 if objective == "guaranteed_cost":
@@ -142,11 +159,16 @@ def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegio
                     # place of He(M): one LMI then implies (44), (45) and the cost bound of the
                     # sigma-shifted loop. Otherwise the cost LMI implies (44) and (45) stays apart.
                     top = region.block(X, M, bmat=modeller.bmat) if first_order else M + M.T
-                    modeller.nsd(modeller.bmat([
-                        [top, X @ Q_factor.T, Gamma_i.T @ R_half],
-                        [Q_factor @ X, -np.eye(r), np.zeros((r, m))],
-                        [R_half @ Gamma_i, np.zeros((m, r)), -np.eye(m)],
-                    ]), margin)
+                    modeller.nsd(
+                        modeller.bmat(
+                            [
+                                [top, X @ Q_factor.T, Gamma_i.T @ R_half],
+                                [Q_factor @ X, -np.eye(r), np.zeros((r, m))],
+                                [R_half @ Gamma_i, np.zeros((m, r)), -np.eye(m)],
+                            ]
+                        ),
+                        margin,
+                    )
                     if first_order:
                         continue
                 elif not first_order:
@@ -159,8 +181,16 @@ def _formulate(modeller: Any, system: SwitchingPolytopicSystem, region: LMIRegio
     return x_key, [[key for key, _ in reg_gammas] for reg_gammas in gammas]
 
 
-def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, objective: str,
-             formulation: str, solver: str, symmetry: RegionSymmetry) -> StateFeedback:
+def _recover(
+    outcome: Any,
+    x_key: int,
+    gamma_keys: list[list[int]],
+    what: str,
+    objective: str,
+    formulation: str,
+    solver: str,
+    symmetry: RegionSymmetry,
+) -> StateFeedback:
     raise_for_status(outcome, what)
     X_val = outcome.values[x_key]
     if X_val is None or not np.all(np.isfinite(X_val)):
@@ -169,13 +199,21 @@ def _recover(outcome: Any, x_key: int, gamma_keys: list[list[int]], what: str, o
     X_inv = np.linalg.inv(X_val)
     gains = tuple(np.array([outcome.values[key] @ X_inv for key in keys]) for keys in gamma_keys)
     bound = max(float(np.max(np.linalg.norm(g, ord=2, axis=(1, 2)))) for g in gains)
-    return StateFeedback(X=X_val, gains=symmetry.expand(gains), solver=f"{formulation}:{solver}",
-                         status=outcome.status, solve_time_s=outcome.solve_time_s, objective=objective,
-                         gain_bound=bound, solved_regions=len(symmetry.representatives))
+    return StateFeedback(
+        X=X_val,
+        gains=symmetry.expand(gains),
+        solver=f"{formulation}:{solver}",
+        status=outcome.status,
+        solve_time_s=outcome.solve_time_s,
+        objective=objective,
+        gain_bound=bound,
+        solved_regions=len(symmetry.representatives),
+    )
 
 
-def _symmetry(system: SwitchingPolytopicSystem, use_symmetry: bool, objective: str,
-              R_half: np.ndarray) -> RegionSymmetry:
+def _symmetry(
+    system: SwitchingPolytopicSystem, use_symmetry: bool, objective: str, R_half: np.ndarray
+) -> RegionSymmetry:
     """The region symmetry to exploit: none when switched off, or when the relabelling would
     change the input weight of a guaranteed-cost objective (``P^T R P = R`` holds exactly when
     ``P^T R^(1/2) P = R^(1/2)``, the symmetric root being unique). The other objectives do not
@@ -245,11 +283,20 @@ def synthesize(
     Q_factor = _weight_factor(state_weight, n, "state_weight")
     R_half = _weight_root(input_weight, m, "input_weight")
     symmetry = _symmetry(system, use_symmetry, objective, R_half)
-    x_key, gamma_keys = _formulate(modeller, symmetry.reduce(system), region, objective, Q_factor, R_half, margin,
-                                   x_max, gain_bound)
+    x_key, gamma_keys = _formulate(
+        modeller, symmetry.reduce(system), region, objective, Q_factor, R_half, margin, x_max, gain_bound
+    )
     outcome = modeller.solve()
-    return _recover(outcome, x_key, gamma_keys, f"the LMIs (44)-(45) for {region.description}", objective,
-                    formulation, solver, symmetry)
+    return _recover(
+        outcome,
+        x_key,
+        gamma_keys,
+        f"the LMIs (44)-(45) for {region.description}",
+        objective,
+        formulation,
+        solver,
+        symmetry,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -320,8 +367,10 @@ def synthesize_saturated(
     b = np.asarray(box, dtype=float)
     n, m = system.n_states, system.n_inputs
     if h.shape != (m,) or not np.all(np.isfinite(h)) or np.any(h <= 0):
-        raise ConfigError(f"synthesize_saturated: headroom must be {m} finite numbers > 0 (what the feedforward "
-                          f"leaves of the saturation on each input), got {headroom!r}")
+        raise ConfigError(
+            f"synthesize_saturated: headroom must be {m} finite numbers > 0 (what the feedforward "
+            f"leaves of the saturation on each input), got {headroom!r}"
+        )
     if b.shape != (n,) or not np.all(np.isfinite(b)) or np.any(b < 0) or not np.any(b > 0):
         raise ConfigError(f"synthesize_saturated: box must be {n} finite numbers >= 0, not all zero, got {box!r}")
     if mode not in ("avoid", "allow"):
@@ -333,8 +382,9 @@ def synthesize_saturated(
     x_key, X = modeller.symmetric(n)
     _, mu = modeller.scalar()
     gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
-    aux = ([[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
-           if mode == "allow" else None)
+    aux = (
+        [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions] if mode == "allow" else None
+    )
     s_key, S = modeller.diagonal(m) if mode == "allow" else (None, None)
     modeller.psd(X, margin)
     if max_extent is not None:
@@ -342,7 +392,7 @@ def synthesize_saturated(
         if ext.shape != (n,) or np.any(np.isnan(ext)) or np.any(ext <= 0):
             raise ConfigError(f"synthesize_saturated: max_extent must be {n} numbers > 0 (inf: no bound)")
         for k in np.flatnonzero(np.isfinite(ext)):
-            pick = np.eye(n)[k:k + 1]
+            pick = np.eye(n)[k : k + 1]
             modeller.psd(ext[k] ** 2 * np.eye(1) - pick @ X @ pick.T)
     for v in box_vertices(b):
         modeller.psd(modeller.bmat([[mu, v[None, :]], [v[:, None], X]]))
@@ -350,16 +400,21 @@ def synthesize_saturated(
     if S is not None:
         modeller.psd(S, margin)
     skip_44 = _implies_stability(region)
-    for r, (reg, reg_gammas) in enumerate(zip(system.regions, gammas)):
-        for i, (A_i, (_, Gamma_i)) in enumerate(zip(reg.A, reg_gammas)):
+    for r, (reg, reg_gammas) in enumerate(zip(system.regions, gammas, strict=False)):
+        for i, (A_i, (_, Gamma_i)) in enumerate(zip(reg.A, reg_gammas, strict=False)):
             W_i = aux[r][i][1] if aux is not None else None
             for B_w in reg.B:
                 M = A_i @ X + B_w @ Gamma_i
                 if mode == "allow":
-                    modeller.nsd(modeller.bmat([
-                        [region.block(X, M, bmat=modeller.bmat), B_w @ S - W_i.T],
-                        [S @ B_w.T - W_i, -2.0 * S],
-                    ]), margin)
+                    modeller.nsd(
+                        modeller.bmat(
+                            [
+                                [region.block(X, M, bmat=modeller.bmat), B_w @ S - W_i.T],
+                                [S @ B_w.T - W_i, -2.0 * S],
+                            ]
+                        ),
+                        margin,
+                    )
                     continue
                 if not skip_44:
                     modeller.nsd(M + M.T, margin)  # (44)
@@ -369,21 +424,37 @@ def synthesize_saturated(
                 row = _row(limited, j)
                 modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
     outcome = modeller.solve()
-    base = _recover(outcome, x_key, [[k for k, _ in g] for g in gammas],
-                    f"the saturation-aware LMIs ({mode}) for {region.description}", "saturation", formulation, solver,
-                    RegionSymmetry.identity(len(system.regions), m))
+    base = _recover(
+        outcome,
+        x_key,
+        [[k for k, _ in g] for g in gammas],
+        f"the saturation-aware LMIs ({mode}) for {region.description}",
+        "saturation",
+        formulation,
+        solver,
+        RegionSymmetry.identity(len(system.regions), m),
+    )
     X_inv = np.linalg.inv(base.X)
-    G = (tuple(np.array([outcome.values[k] @ X_inv for k, _ in g]) for g in aux) if aux is not None else None)
+    G = tuple(np.array([outcome.values[k] @ X_inv for k, _ in g]) for g in aux) if aux is not None else None
     mu_val = float(np.asarray(outcome.values[1]).ravel()[0])
     S_val = np.diag(np.diag(np.atleast_2d(outcome.values[s_key]))) if s_key is not None else None
-    return SaturatedFeedback(X=base.X, gains=base.gains, aux_gains=tuple(G) if G is not None else None, S=S_val,
-                             headroom=h, box=b, box_scale=1.0 / np.sqrt(mu_val), mode=mode, status=base.status,
-                             solve_time_s=base.solve_time_s)
+    return SaturatedFeedback(
+        X=base.X,
+        gains=base.gains,
+        aux_gains=tuple(G) if G is not None else None,
+        S=S_val,
+        headroom=h,
+        box=b,
+        box_scale=1.0 / np.sqrt(mu_val),
+        mode=mode,
+        status=base.status,
+        solve_time_s=base.solve_time_s,
+    )
 
 
 def _row(M: Any, j: int) -> Any:
     """Row ``j`` of a modeller expression, as a 1 x n matrix."""
-    return np.eye(M.shape[0])[j:j + 1] @ M
+    return np.eye(M.shape[0])[j : j + 1] @ M
 
 
 class DecayRateFamily:
@@ -394,10 +465,18 @@ class DecayRateFamily:
     for every other value without rebuilding anything.
     """
 
-    def __init__(self, system: SwitchingPolytopicSystem, *, objective: Objective = "feasibility",
-                 state_weight: np.ndarray | None = None, input_weight: np.ndarray | None = None,
-                 margin: float = 1e-6, x_max: float = 1e6, gain_bound: float | None = None,
-                 use_symmetry: bool = True) -> None:
+    def __init__(
+        self,
+        system: SwitchingPolytopicSystem,
+        *,
+        objective: Objective = "feasibility",
+        state_weight: np.ndarray | None = None,
+        input_weight: np.ndarray | None = None,
+        margin: float = 1e-6,
+        x_max: float = 1e6,
+        gain_bound: float | None = None,
+        use_symmetry: bool = True,
+    ) -> None:
         _check_options(objective, margin, gain_bound)
         n, m = system.n_states, system.n_inputs
         Q_factor = _weight_factor(state_weight, n, "state_weight")
@@ -409,8 +488,9 @@ class DecayRateFamily:
         builds = []
         for sigma in (0.0, 1.0):
             modeller = ClarabelModeller()
-            keys = _formulate(modeller, system, LMIRegion.halfplane(sigma), objective, Q_factor, R_half, margin,
-                              x_max, gain_bound)
+            keys = _formulate(
+                modeller, system, LMIRegion.halfplane(sigma), objective, Q_factor, R_half, margin, x_max, gain_bound
+            )
             builds.append((modeller, keys, modeller.assemble()))
         (self._modeller, (self._x_key, self._gamma_keys), (A0, b, q, cones)), (_, _, (A1, b1, _, cones1)) = builds
         if cones != cones1 or not np.array_equal(b, b1):
@@ -423,8 +503,16 @@ class DecayRateFamily:
             raise ConfigError(f"sigma must be a finite number >= 0, got {sigma!r}")
         A = (self._A0 + sigma * self._dA).tocsc()
         outcome = self._modeller.solve(data=(A, self._b, self._q, self._cones))
-        return _recover(outcome, self._x_key, self._gamma_keys, f"the LMIs (44)-(45) for Re z < {-sigma:g}",
-                        self.objective, "clarabel", "CLARABEL", self._symmetry)
+        return _recover(
+            outcome,
+            self._x_key,
+            self._gamma_keys,
+            f"the LMIs (44)-(45) for Re z < {-sigma:g}",
+            self.objective,
+            "clarabel",
+            "CLARABEL",
+            self._symmetry,
+        )
 
     def max_sigma(self, *, upper: float = 100.0, tol: float = 1e-3) -> tuple[float, StateFeedback]:
         """Largest ``sigma`` in ``[0, upper]`` whose solution :func:`~.certificate.certify` accepts, by

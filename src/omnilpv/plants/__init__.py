@@ -11,8 +11,13 @@ import sys
 
 # MuJoCo chooses its OpenGL backend on first import: offscreen EGL on a headless Linux machine,
 # unless the user chose (MUJOCO_GL) or MuJoCo is already loaded.
-if (sys.platform.startswith("linux") and "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules
-        and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
+if (
+    sys.platform.startswith("linux")
+    and "MUJOCO_GL" not in os.environ
+    and "mujoco" not in sys.modules
+    and not os.environ.get("DISPLAY")
+    and not os.environ.get("WAYLAND_DISPLAY")
+):
     os.environ["MUJOCO_GL"] = "egl"
 
 from .mjcf import Mechanics, robot_mjcf  # noqa: E402

@@ -14,7 +14,7 @@ the logged voltages, so the log stays an honest input-output record.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -32,8 +32,16 @@ __all__ = ["Excitation", "excite_model", "excite_mujoco", "add_noise"]
 class Excitation:
     """Multisine voltages within ``+-u_max`` (module docstring); call it with ``(t, q)``."""
 
-    def __init__(self, *, u_max: float = 12.0, seed: int = 0, band: tuple[float, float] = (0.1, 4.0),
-                 components: int = 12, amplitude: float = 0.45, pull: float = 1.5) -> None:
+    def __init__(
+        self,
+        *,
+        u_max: float = 12.0,
+        seed: int = 0,
+        band: tuple[float, float] = (0.1, 4.0),
+        components: int = 12,
+        amplitude: float = 0.45,
+        pull: float = 1.5,
+    ) -> None:
         self.u_max = number("u_max", u_max, minimum=0.0, exclusive=True, unit="V")
         self.amplitude = number("amplitude", amplitude, minimum=0.0, exclusive=True, maximum=0.5)
         self.pull = number("pull", pull, minimum=0.0, maximum=10.0, unit="V/m")
@@ -44,15 +52,22 @@ class Excitation:
         self.phases = [rng.uniform(0.0, 2.0 * math.pi, components) for _ in range(3)]
         # each multisine normalised to a peak of one (its crest over a long window)
         grid = np.linspace(0.0, 200.0, 20001)
-        self.scale = [1.0 / np.max(np.abs(np.sin(2 * math.pi * np.outer(grid, f) + p).sum(axis=1)))
-                      for f, p in zip(self.freqs, self.phases)]
+        self.scale = [
+            1.0 / np.max(np.abs(np.sin(2 * math.pi * np.outer(grid, f) + p).sum(axis=1)))
+            for f, p in zip(self.freqs, self.phases, strict=False)
+        ]
 
     def multisines(self, t: np.ndarray) -> np.ndarray:
         """The three multisines ``(front, normal, spin)`` at times ``t``, shape ``(len(t), 3)`` [V]."""
         t = np.asarray(t, dtype=float)
         level = self.amplitude * self.u_max
-        return np.stack([level * k * np.sin(2 * math.pi * np.outer(t, fr) + ph).sum(axis=1)
-                         for fr, ph, k in zip(self.freqs, self.phases, self.scale)], axis=1)
+        return np.stack(
+            [
+                level * k * np.sin(2 * math.pi * np.outer(t, fr) + ph).sum(axis=1)
+                for fr, ph, k in zip(self.freqs, self.phases, self.scale, strict=False)
+            ],
+            axis=1,
+        )
 
     def voltages(self, sines: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Wheel voltages from the multisines at one sample and the pull towards the start."""
@@ -69,8 +84,13 @@ class Excitation:
         return self.voltages(self.multisines(np.array([t]))[0], q)
 
 
-def _run(step: Callable[[np.ndarray, float], np.ndarray], q0: np.ndarray, excitation: Excitation,
-         duration: float, rate: float) -> Log:
+def _run(
+    step: Callable[[np.ndarray, float], np.ndarray],
+    q0: np.ndarray,
+    excitation: Excitation,
+    duration: float,
+    rate: float,
+) -> Log:
     duration = number("duration", duration, minimum=0.0, exclusive=True, maximum=3600.0, unit="s")
     rate = number("rate", rate, minimum=1.0, maximum=1e5, unit="Hz")
     n = int(round(duration * rate))
@@ -87,8 +107,14 @@ def _run(step: Callable[[np.ndarray, float], np.ndarray], q0: np.ndarray, excita
     return Log(t, q, u)
 
 
-def excite_model(co: Coefficients, *, duration: float = 60.0, rate: float = 1000.0, seed: int = 0,
-                 excitation: Excitation | None = None) -> Log:
+def excite_model(
+    co: Coefficients,
+    *,
+    duration: float = 60.0,
+    rate: float = 1000.0,
+    seed: int = 0,
+    excitation: Excitation | None = None,
+) -> Log:
     """Log of model (1)-(6) itself under the excitation (RK4 over each held sample)."""
     if not isinstance(co, Coefficients):
         raise ConfigError(f"co must be Coefficients, got {type(co).__name__}")
@@ -102,8 +128,14 @@ def excite_model(co: Coefficients, *, duration: float = 60.0, rate: float = 1000
     return _run(step, np.zeros(6), excitation, duration, rate)
 
 
-def excite_mujoco(plant: MujocoPlant, *, duration: float = 60.0, rate: float = 1000.0, seed: int = 0,
-                  excitation: Excitation | None = None) -> Log:
+def excite_mujoco(
+    plant: MujocoPlant,
+    *,
+    duration: float = 60.0,
+    rate: float = 1000.0,
+    seed: int = 0,
+    excitation: Excitation | None = None,
+) -> Log:
     """Log of the MuJoCo robot under the excitation (state read from the free joint at every sample)."""
     if not isinstance(plant, MujocoPlant):
         raise ConfigError(f"plant must be a MujocoPlant, got {type(plant).__name__}")
@@ -124,5 +156,3 @@ def add_noise(log: Log, std: np.ndarray | list[float], *, seed: int = 0) -> Log:
         raise ConfigError(f"noise std must be 6 finite numbers >= 0 (x, vx, y, vy, theta, omega), got {std!r}")
     rng = np.random.default_rng(seed)
     return Log(log.t, log.q + rng.standard_normal(log.q.shape) * std, log.u)
-
-

@@ -42,8 +42,9 @@ and vertical inertia. The tests check that against MuJoCo's own composition of t
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Literal, Mapping
+from typing import Any, Literal
 
 import numpy as np
 
@@ -103,42 +104,63 @@ class Mechanics:
 
     def __post_init__(self) -> None:
         w = "robot.mechanics"
-        object.__setattr__(self, "wheel_mass", number(f"{w}.wheel_mass", self.wheel_mass, minimum=0.0,
-                                                      exclusive=True, unit="kg"))
+        object.__setattr__(
+            self, "wheel_mass", number(f"{w}.wheel_mass", self.wheel_mass, minimum=0.0, exclusive=True, unit="kg")
+        )
         n = count(f"{w}.roller_count", self.roller_count, minimum=16, maximum=128)
         if n % 2:
             raise ConfigError(f"{w}.roller_count must be even (two staggered rows), got {n}")
         object.__setattr__(self, "roller_count", n)
-        object.__setattr__(self, "roller_mass", number(f"{w}.roller_mass", self.roller_mass, minimum=0.0,
-                                                       exclusive=True, unit="kg"))
+        object.__setattr__(
+            self, "roller_mass", number(f"{w}.roller_mass", self.roller_mass, minimum=0.0, exclusive=True, unit="kg")
+        )
         if self.roller_radius is not None:
-            object.__setattr__(self, "roller_radius", number(f"{w}.roller_radius", self.roller_radius,
-                                                             minimum=0.0, exclusive=True, unit="m"))
+            object.__setattr__(
+                self,
+                "roller_radius",
+                number(f"{w}.roller_radius", self.roller_radius, minimum=0.0, exclusive=True, unit="m"),
+            )
         if self.roller_shape not in ("ellipsoid", "capsule"):
             raise ConfigError(f"{w}.roller_shape must be 'ellipsoid' or 'capsule', got {self.roller_shape!r}")
-        object.__setattr__(self, "ground_friction", number(f"{w}.ground_friction", self.ground_friction,
-                                                           minimum=0.0, exclusive=True, maximum=5.0))
-        object.__setattr__(self, "chassis_height", number(f"{w}.chassis_height", self.chassis_height,
-                                                          minimum=0.0, exclusive=True, maximum=1.0, unit="m"))
-        object.__setattr__(self, "timestep", number(f"{w}.timestep", self.timestep, minimum=1e-5,
-                                                    maximum=0.005, unit="s"))
+        object.__setattr__(
+            self,
+            "ground_friction",
+            number(f"{w}.ground_friction", self.ground_friction, minimum=0.0, exclusive=True, maximum=5.0),
+        )
+        object.__setattr__(
+            self,
+            "chassis_height",
+            number(f"{w}.chassis_height", self.chassis_height, minimum=0.0, exclusive=True, maximum=1.0, unit="m"),
+        )
+        object.__setattr__(
+            self, "timestep", number(f"{w}.timestep", self.timestep, minimum=1e-5, maximum=0.005, unit="s")
+        )
         if not isinstance(self.bearing_friction, bool):
             raise ConfigError(f"{w}.bearing_friction must be true or false, got {self.bearing_friction!r}")
-        object.__setattr__(self, "roller_damping", number(f"{w}.roller_damping", self.roller_damping,
-                                                          minimum=0.0, maximum=1.0, unit="N m s/rad"))
-        object.__setattr__(self, "contact_timeconst", number(f"{w}.contact_timeconst", self.contact_timeconst,
-                                                             minimum=2.0 * self.timestep, maximum=0.1, unit="s"))
+        object.__setattr__(
+            self,
+            "roller_damping",
+            number(f"{w}.roller_damping", self.roller_damping, minimum=0.0, maximum=1.0, unit="N m s/rad"),
+        )
+        object.__setattr__(
+            self,
+            "contact_timeconst",
+            number(
+                f"{w}.contact_timeconst", self.contact_timeconst, minimum=2.0 * self.timestep, maximum=0.1, unit="s"
+            ),
+        )
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot.mechanics") -> "Mechanics":
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot.mechanics") -> Mechanics:
         """From a ``[robot.mechanics]`` table; unknown keys are refused, missing ones take the defaults."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ConfigError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                              f"allowed: {', '.join(sorted(known))}")
+            raise ConfigError(
+                f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(known))}"
+            )
         return cls(**dict(data))
 
     def to_dict(self) -> dict[str, Any]:
@@ -190,8 +212,9 @@ def roller_geometry(params: RobotParams, mech: Mechanics) -> RollerGeometry:
             lo, hi = (mid, hi) if _half_angle(r, mid) < 0.8 * pitch else (lo, mid)
         rho = 0.5 * (lo + hi)
     if not rho < 0.5 * r:
-        raise ConfigError(f"robot.mechanics.roller_radius must be below half the wheel radius "
-                          f"({0.5 * r:g} m), got {rho:g}")
+        raise ConfigError(
+            f"robot.mechanics.roller_radius must be below half the wheel radius ({0.5 * r:g} m), got {rho:g}"
+        )
     if mech.roller_shape == "ellipsoid":
         half_length = math.sqrt(r * rho)  # osculating: curvature a^2/rho = ... = 1/r at the contact
         half_angle = _half_angle(r, rho)
@@ -200,15 +223,20 @@ def roller_geometry(params: RobotParams, mech: Mechanics) -> RollerGeometry:
         half_angle = _half_angle(r, rho)
         half_length = max((r - rho) * math.tan(half_angle) - rho, 0.2 * rho)
     if half_angle < 0.5 * pitch * 1.05:
-        raise ConfigError(f"robot.mechanics.roller_count: {n} rollers of radius {rho:g} m leave gaps in the rim "
-                          f"(each spans +-{math.degrees(half_angle):.1f} deg, the rim needs "
-                          f"+-{math.degrees(0.5 * pitch):.1f} deg); use more rollers or larger ones")
+        raise ConfigError(
+            f"robot.mechanics.roller_count: {n} rollers of radius {rho:g} m leave gaps in the rim "
+            f"(each spans +-{math.degrees(half_angle):.1f} deg, the rim needs "
+            f"+-{math.degrees(0.5 * pitch):.1f} deg); use more rollers or larger ones"
+        )
     if half_angle > pitch:
-        raise ConfigError(f"robot.mechanics.roller_radius: rollers of radius {rho:g} m span "
-                          f"+-{math.degrees(half_angle):.1f} deg and would overlap their row neighbours "
-                          f"(+-{math.degrees(pitch):.1f} deg at most for {n} rollers); use smaller rollers")
-    return RollerGeometry(radius=rho, half_length=half_length, centre_distance=r - rho,
-                          row_offset=1.05 * rho, half_angle=half_angle)
+        raise ConfigError(
+            f"robot.mechanics.roller_radius: rollers of radius {rho:g} m span "
+            f"+-{math.degrees(half_angle):.1f} deg and would overlap their row neighbours "
+            f"(+-{math.degrees(pitch):.1f} deg at most for {n} rollers); use smaller rollers"
+        )
+    return RollerGeometry(
+        radius=rho, half_length=half_length, centre_distance=r - rho, row_offset=1.05 * rho, half_angle=half_angle
+    )
 
 
 def _roller_inertia(mech: Mechanics, g: RollerGeometry) -> tuple[float, float]:
@@ -250,13 +278,17 @@ def chassis_inertia(params: RobotParams, mech: Mechanics) -> tuple[float, float]
     wheels = 4.0 * mech.wheel_assembly_mass()
     m_c = params.M - wheels
     if m_c <= 0.1 * params.M:
-        raise ConfigError(f"robot.mechanics: four wheels of {mech.wheel_assembly_mass():g} kg (wheel_mass + "
-                          f"roller_count * roller_mass) leave {m_c:g} kg of M = {params.M:g} kg for the chassis; "
-                          "lighter wheels or rollers are needed (at least 10 % of M for the chassis)")
+        raise ConfigError(
+            f"robot.mechanics: four wheels of {mech.wheel_assembly_mass():g} kg (wheel_mass + "
+            f"roller_count * roller_mass) leave {m_c:g} kg of M = {params.M:g} kg for the chassis; "
+            "lighter wheels or rollers are needed (at least 10 % of M for the chassis)"
+        )
     j_c = params.J - 4.0 * (wheel_inertia_about_vertical(params, mech) + mech.wheel_assembly_mass() * params.d**2)
     if j_c <= 0.05 * params.J:
-        raise ConfigError(f"robot.mechanics: the wheels alone have {params.J - j_c:g} kg m^2 of vertical inertia, "
-                          f"J = {params.J:g} kg m^2; lighter wheels or rollers are needed")
+        raise ConfigError(
+            f"robot.mechanics: the wheels alone have {params.J - j_c:g} kg m^2 of vertical inertia, "
+            f"J = {params.J:g} kg m^2; lighter wheels or rollers are needed"
+        )
     return m_c, j_c
 
 
@@ -294,12 +326,12 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
         f'  <option timestep="{_f(mech.timestep)}" integrator="implicitfast" gravity="0 0 {-GRAVITY}" '
         'cone="elliptic"/>',
         '  <visual><global offwidth="1280" offheight="720"/></visual>',
-        '  <asset>',
+        "  <asset>",
         '    <texture name="grid" type="2d" builtin="checker" rgb1=".25 .3 .35" rgb2=".35 .4 .45" '
         'width="512" height="512"/>',
         '    <material name="grid" texture="grid" texrepeat="8 8" texuniform="true"/>',
-        '  </asset>',
-        '  <worldbody>',
+        "  </asset>",
+        "  <worldbody>",
         '    <light pos="0 0 4" dir="0 0 -1" directional="true"/>',
         f'    <geom name="floor" type="plane" size="20 20 0.1" material="grid" contype="0" conaffinity="1" '
         f'friction="{_f(mu)} 0.005 0.0001" condim="3"/>',
@@ -347,15 +379,15 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
                 f'          <geom {shape} contype="1" conaffinity="0" condim="3" friction="{_f(mu)} 0.005 0.0001" '
                 f'solref="{_f(mech.contact_timeconst)} 1" solimp="0.99 0.999 0.0005" '
                 f'rgba="{".1 .1 .1 1" if k % 2 == 0 else ".5 .5 .5 1"}" mass="0"/>',
-                '        </body>',
+                "        </body>",
             ]
-        lines.append('      </body>')
-    lines += ['    </body>', '  </worldbody>', '  <actuator>']
+        lines.append("      </body>")
+    lines += ["    </body>", "  </worldbody>", "  <actuator>"]
     for j in range(4):
         lines.append(
             f'    <general name="motor{j}" joint="wheel{j}" gear="{_f(params.l)}" ctrlrange="{_f(-params.u_max)} '
             f'{_f(params.u_max)}" gaintype="fixed" gainprm="{_f(params.Kt / params.R)}" biastype="affine" '
-            f'biasprm="0 0 {_f(-params.Kt**2 / params.R)}"/>'
+            f'biasprm="0 0 {_f(-(params.Kt**2) / params.R)}"/>'
         )
-    lines += ['  </actuator>', '</mujoco>', '']
+    lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)

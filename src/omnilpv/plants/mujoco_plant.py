@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -54,8 +54,10 @@ def steps_per_sample(timestep: float, period: float) -> int:
     """MuJoCo steps in one sample period; :class:`ConfigError` unless it is a whole number of them."""
     n = int(round(period / timestep))
     if n < 1 or abs(n * timestep - period) > 1e-9 * max(period, 1.0):
-        raise ConfigError(f"sample period {period:g} s must be a whole number of MuJoCo steps of {timestep:g} s "
-                          "(robot.mechanics.timestep; or change the rate)")
+        raise ConfigError(
+            f"sample period {period:g} s must be a whole number of MuJoCo steps of {timestep:g} s "
+            "(robot.mechanics.timestep; or change the rate)"
+        )
     return n
 
 
@@ -88,10 +90,15 @@ class MujocoPlant:
         self.data = mujoco.MjData(self.model)
         self.timestep = float(self.model.opt.timestep)
         self.chassis = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "chassis")
-        self.wheel_dofs = np.array([self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT,
-                                                                            f"wheel{j}")] for j in range(4)])
-        self.wheel_bodies = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}")
-                                      for j in range(4)])
+        self.wheel_dofs = np.array(
+            [
+                self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{j}")]
+                for j in range(4)
+            ]
+        )
+        self.wheel_bodies = np.array(
+            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}") for j in range(4)]
+        )
         # settle once at rest; every reset starts from this pose moved to the requested state
         mujoco.mj_resetData(self.model, self.data)
         for _ in range(int(round(SETTLE_S / self.timestep))):
@@ -107,16 +114,33 @@ class MujocoPlant:
 
     def __repr__(self) -> str:
         m = self.mechanics
-        return (f"MujocoPlant({m.roller_count} {m.roller_shape} rollers per wheel, timestep {m.timestep:g} s, "
-                f"{self.model.nv} dofs)")
+        return (
+            f"MujocoPlant({m.roller_count} {m.roller_shape} rollers per wheel, timestep {m.timestep:g} s, "
+            f"{self.model.nv} dofs)"
+        )
 
-    def closed_loop(self, design: Design, trajectory: Trajectory | None = None, *, duration: float = 20.0,
-                    rate: float = 1000.0, initial_state: np.ndarray | None = None,
-                    initial_reference: np.ndarray | None = None,
-                    faults: Sequence[WheelFault] | WheelFault | None = None) -> Result:
+    def closed_loop(
+        self,
+        design: Design,
+        trajectory: Trajectory | None = None,
+        *,
+        duration: float = 20.0,
+        rate: float = 1000.0,
+        initial_state: np.ndarray | None = None,
+        initial_reference: np.ndarray | None = None,
+        faults: Sequence[WheelFault] | WheelFault | None = None,
+    ) -> Result:
         """The sampled controller on this robot: what ``omnilpv.simulate(..., plant=self)`` runs."""
-        return simulate_mujoco(design, trajectory, plant=self, duration=duration, rate=rate,
-                               initial_state=initial_state, initial_reference=initial_reference, faults=faults)
+        return simulate_mujoco(
+            design,
+            trajectory,
+            plant=self,
+            duration=duration,
+            rate=rate,
+            initial_state=initial_state,
+            initial_reference=initial_reference,
+            faults=faults,
+        )
 
     def set_faults(self, faults: Sequence[WheelFault] | WheelFault | None, *, duration: float | None = None) -> None:
         """Make these the robot's wheel faults (``None``: healthy) and apply their level at ``data.time``.
@@ -164,8 +188,9 @@ class MujocoPlant:
         self._theta += math.remainder(yaw - self._theta, 2.0 * math.pi)
         # world-z angular rate: the free joint's body-frame rate through the last row of R(quat)
         # (from qpos itself: xmat is a step old after mj_step)
-        omega = (2.0 * (x * z - w * y) * qvel[3] + 2.0 * (y * z + w * x) * qvel[4]
-                 + (1.0 - 2.0 * (x * x + y * y)) * qvel[5])
+        omega = (
+            2.0 * (x * z - w * y) * qvel[3] + 2.0 * (y * z + w * x) * qvel[4] + (1.0 - 2.0 * (x * x + y * y)) * qvel[5]
+        )
         return np.array([qpos[0], qvel[0], qpos[1], qvel[1], self._theta, omega])
 
     def hold(self, u: np.ndarray, duration: float, monitor: Callable[[], None] | None = None) -> None:
@@ -252,8 +277,11 @@ def simulate_mujoco(
     dt = 1.0 / rate
     steps_per_sample(plant.timestep, dt)
     q0 = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
-    qr = (trajectory.initial_reference_state() if initial_reference is None
-          else state_vector("initial_reference", initial_reference)).astype(float)
+    qr = (
+        trajectory.initial_reference_state()
+        if initial_reference is None
+        else state_vector("initial_reference", initial_reference)
+    ).astype(float)
     t = np.arange(n + 1) * dt
     p_d, _, _ = trajectory.evaluate(t)
     _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
@@ -266,8 +294,9 @@ def simulate_mujoco(
     else:
         noise = np.asarray(noise_std, dtype=float)
         if noise.shape != (6,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
-            raise ConfigError(f"noise_std must be 6 finite numbers >= 0 (x, vx, y, vy, theta, omega), "
-                              f"got {noise_std!r}")
+            raise ConfigError(
+                f"noise_std must be 6 finite numbers >= 0 (x, vx, y, vy, theta, omega), got {noise_std!r}"
+            )
     rng = np.random.default_rng(seed)
     frame_every = max(1, int(round(number("frame_period", frame_period, minimum=0.0, exclusive=True) * rate)))
     plant.reset(q0)

@@ -20,8 +20,15 @@ from .mujoco_plant import MujocoPlant
 __all__ = ["render_gif"]
 
 
-def render_gif(plant: MujocoPlant, frames: list[np.ndarray], path: str | Path, *, fps: int = 10,
-               width: int = 480, height: int = 360) -> tuple[Path | None, str]:
+def render_gif(
+    plant: MujocoPlant,
+    frames: list[np.ndarray],
+    path: str | Path,
+    *,
+    fps: int = 10,
+    width: int = 480,
+    height: int = 360,
+) -> tuple[Path | None, str]:
     """Render the recorded ``qpos`` frames with a camera that follows the chassis.
 
     Returns ``(path, "")`` on success, ``(None, reason)`` where no offscreen OpenGL exists.
@@ -32,14 +39,17 @@ def render_gif(plant: MujocoPlant, frames: list[np.ndarray], path: str | Path, *
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     if backend not in ("egl", "osmesa") and headless:
         # GLFW without a display may abort the process instead of raising: do not try
-        return None, (f"MuJoCo was loaded with the {backend or 'glfw'} OpenGL backend and there is no display "
-                      "(set MUJOCO_GL=egl or osmesa before MuJoCo is first imported)")
+        return None, (
+            f"MuJoCo was loaded with the {backend or 'glfw'} OpenGL backend and there is no display "
+            "(set MUJOCO_GL=egl or osmesa before MuJoCo is first imported)"
+        )
     try:
         renderer = mujoco.Renderer(plant.model, height, width)
     except Exception as exc:  # noqa: BLE001 - any backend failure means: no offscreen rendering here
         reason = " ".join(str(exc).split()) or type(exc).__name__
-        return None, ("no offscreen OpenGL context (MUJOCO_GL=egl or osmesa needs Debian's libegl1 or "
-                      f"libosmesa6): {reason}")
+        return None, (
+            f"no offscreen OpenGL context (MUJOCO_GL=egl or osmesa needs Debian's libegl1 or libosmesa6): {reason}"
+        )
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
     camera.trackbodyid = plant.chassis
@@ -59,7 +69,6 @@ def render_gif(plant: MujocoPlant, frames: list[np.ndarray], path: str | Path, *
     pictures = [Image.fromarray(img) for img in images]
 
     def write(p: Path) -> None:
-        pictures[0].save(p, format="GIF", save_all=True, append_images=pictures[1:], duration=int(1000 / fps),
-                         loop=0)
+        pictures[0].save(p, format="GIF", save_all=True, append_images=pictures[1:], duration=int(1000 / fps), loop=0)
 
     return atomic_write(path, write), ""

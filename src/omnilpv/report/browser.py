@@ -19,9 +19,10 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..errors import ConfigError, OmnilpvError
 
@@ -96,7 +97,7 @@ class _Pipe:
     def __init__(self, proc: subprocess.Popen) -> None:  # type: ignore[type-arg]
         self.proc, self.next_id = proc, 0
         self.replies: dict[int, dict[str, Any]] = {}
-        self.events: "queue.Queue[dict[str, Any]]" = queue.Queue()
+        self.events: queue.Queue[dict[str, Any]] = queue.Queue()
         self.cond = threading.Condition()
         self.reader = threading.Thread(target=self._read, daemon=True)
         self.reader.start()
@@ -121,8 +122,9 @@ class _Pipe:
                 else:
                     self.events.put(msg)
 
-    def send(self, method: str, params: dict[str, Any] | None = None, *, session: str | None = None,
-             timeout: float = 30.0) -> dict[str, Any]:
+    def send(
+        self, method: str, params: dict[str, Any] | None = None, *, session: str | None = None, timeout: float = 30.0
+    ) -> dict[str, Any]:
         self.next_id += 1
         ident = self.next_id
         msg: dict[str, Any] = {"id": ident, "method": method, "params": params or {}}
@@ -191,9 +193,8 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def _pixel_std(png: bytes) -> float:
-    from PIL import Image  # Pillow comes with matplotlib
-
     import numpy as np
+    from PIL import Image  # Pillow comes with matplotlib
 
     grey = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
     return float(grey.std())
@@ -216,9 +217,17 @@ def _describe(event: dict[str, Any]) -> str | None:
     return None
 
 
-def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600, color_scheme: str = "light",
-                     pdf: bool = False, evaluate: Sequence[str] = (), timeout: float = 60.0,
-                     chromium: str | None = None) -> BrowserCheck:
+def check_in_browser(
+    path: str | Path,
+    *,
+    width: int = 1280,
+    height: int = 1600,
+    color_scheme: str = "light",
+    pdf: bool = False,
+    evaluate: Sequence[str] = (),
+    timeout: float = 60.0,
+    chromium: str | None = None,
+) -> BrowserCheck:
     """Load ``path`` in headless Chromium, wait until its plots are drawn, and report what it saw.
 
     Parameters
@@ -248,8 +257,10 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
     """
     exe = chromium or find_chromium()
     if exe is None:
-        raise ConfigError("no chromium found: install Debian's chromium (apt-get install chromium) or set "
-                          "OMNILPV_CHROMIUM to the browser's path")
+        raise ConfigError(
+            "no chromium found: install Debian's chromium (apt-get install chromium) or set "
+            "OMNILPV_CHROMIUM to the browser's path"
+        )
     target = Path(path).resolve()
     if not target.is_file():
         raise ConfigError(f"check_in_browser: {str(target)!r} is not a file")
@@ -257,14 +268,33 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
         raise ConfigError(f"color_scheme must be 'light' or 'dark', got {color_scheme!r}")
     url = target.as_uri()
     with tempfile.TemporaryDirectory(prefix="omnilpv-chromium-") as profile:
-        args = [exe, "--headless=new", "--disable-gpu", "--no-sandbox", "--no-first-run", "--no-default-browser-check",
-                "--disable-extensions", "--disable-dev-shm-usage", "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync", "--metrics-recording-only", "--mute-audio", "--hide-scrollbars",
-                f"--user-data-dir={profile}", "--remote-debugging-pipe", "--enable-logging=stderr", "--v=0"]
+        args = [
+            exe,
+            "--headless=new",
+            "--disable-gpu",
+            "--no-sandbox",
+            "--no-first-run",
+            "--no-default-browser-check",
+            "--disable-extensions",
+            "--disable-dev-shm-usage",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--metrics-recording-only",
+            "--mute-audio",
+            "--hide-scrollbars",
+            f"--user-data-dir={profile}",
+            "--remote-debugging-pipe",
+            "--enable-logging=stderr",
+            "--v=0",
+        ]
         # the protocol wants the pipe on fds 3 (commands in) and 4 (answers out)
-        proc = subprocess.Popen(["sh", "-c", 'exec "$0" "$@" 3<&0 4>&1 </dev/null >/dev/null', *args],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            ["sh", "-c", 'exec "$0" "$@" 3<&0 4>&1 </dev/null >/dev/null', *args],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             return _run(_Pipe(proc), proc.pid, url, width, height, color_scheme, timeout, pdf, tuple(evaluate))
         finally:
@@ -279,16 +309,31 @@ def check_in_browser(path: str | Path, *, width: int = 1280, height: int = 1600,
                 proc.wait()
 
 
-def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: str, timeout: float,
-         pdf: bool, evaluate: tuple[str, ...]) -> BrowserCheck:
+def _run(
+    cdp: _Pipe,
+    pid: int,
+    url: str,
+    width: int,
+    height: int,
+    color_scheme: str,
+    timeout: float,
+    pdf: bool,
+    evaluate: tuple[str, ...],
+) -> BrowserCheck:
     target_id = cdp.send("Target.createTarget", {"url": "about:blank"})["targetId"]
     session = cdp.send("Target.attachToTarget", {"targetId": target_id, "flatten": True})["sessionId"]
     for domain in ("Runtime", "Log", "Network", "Page", "Performance"):
         cdp.send(f"{domain}.enable", session=session)
-    cdp.send("Emulation.setDeviceMetricsOverride", {"width": width, "height": height, "deviceScaleFactor": 1,
-                                                    "mobile": False}, session=session)
-    cdp.send("Emulation.setEmulatedMedia", {"features": [{"name": "prefers-color-scheme", "value": color_scheme}]},
-             session=session)
+    cdp.send(
+        "Emulation.setDeviceMetricsOverride",
+        {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False},
+        session=session,
+    )
+    cdp.send(
+        "Emulation.setEmulatedMedia",
+        {"features": [{"name": "prefers-color-scheme", "value": color_scheme}]},
+        session=session,
+    )
     cdp.drain()
     cpu_before = _cpu_seconds(pid)
     cdp.send("Page.navigate", {"url": url}, session=session)
@@ -315,14 +360,26 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
     printed, hidden = b"", ()
     if pdf:
         cdp.send("Emulation.setEmulatedMedia", {"media": "print"}, session=session)
-        probe = ("JSON.stringify([...document.querySelectorAll('nav, .controls, button.copy')]"
-                 ".filter(e => getComputedStyle(e).display === 'none').map(e => e.tagName.toLowerCase()"
-                 " + (e.className ? '.' + e.className : '')))")
-        hidden = tuple(json.loads(cdp.send("Runtime.evaluate", {"expression": probe, "returnByValue": True},
-                                           session=session)["result"]["value"]))
-        printed = base64.b64decode(cdp.send("Page.printToPDF", {"printBackground": True, "paperWidth": 8.27,
-                                                                "paperHeight": 11.69}, session=session,
-                                            timeout=timeout)["data"])
+        probe = (
+            "JSON.stringify([...document.querySelectorAll('nav, .controls, button.copy')]"
+            ".filter(e => getComputedStyle(e).display === 'none').map(e => e.tagName.toLowerCase()"
+            " + (e.className ? '.' + e.className : '')))"
+        )
+        hidden = tuple(
+            json.loads(
+                cdp.send("Runtime.evaluate", {"expression": probe, "returnByValue": True}, session=session)["result"][
+                    "value"
+                ]
+            )
+        )
+        printed = base64.b64decode(
+            cdp.send(
+                "Page.printToPDF",
+                {"printBackground": True, "paperWidth": 8.27, "paperHeight": 11.69},
+                session=session,
+                timeout=timeout,
+            )["data"]
+        )
     events = cdp.drain()
     try:
         cdp.send("Browser.close", timeout=5)
@@ -331,13 +388,24 @@ def _run(cdp: _Pipe, pid: int, url: str, width: int, height: int, color_scheme: 
     errors = tuple(line for line in map(_describe, events) if line)
     requested = [e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"]
     requests = tuple(u for u in requested if u != url and not u.startswith("data:"))
-    return BrowserCheck(ready=bool(measured.get("ready")), plots=int(measured.get("plots", 0)),
-                        plot_svgs=int(measured.get("svgs", 0)), canvases=int(measured.get("canvases", 0)),
-                        animation_text=str(measured.get("anim", "")), errors=errors, requests=requests,
-                        load_ms=float(measured.get("load", -1)), paint_ms=float(measured.get("paint", -1)),
-                        script_ms=float(measured.get("scriptMs", -1)),
-                        ready_ms=float(measured.get("readyMs", -1)),
-                        cpu_s=cpu, main_thread_s=float(metrics.get("ThreadTime", -1.0)),
-                        background=str(measured.get("background", "")), pixel_std=_pixel_std(shot), screenshot=shot,
-                        pdf=printed, evaluated=tuple(values),
-                        print_hides=hidden)
+    return BrowserCheck(
+        ready=bool(measured.get("ready")),
+        plots=int(measured.get("plots", 0)),
+        plot_svgs=int(measured.get("svgs", 0)),
+        canvases=int(measured.get("canvases", 0)),
+        animation_text=str(measured.get("anim", "")),
+        errors=errors,
+        requests=requests,
+        load_ms=float(measured.get("load", -1)),
+        paint_ms=float(measured.get("paint", -1)),
+        script_ms=float(measured.get("scriptMs", -1)),
+        ready_ms=float(measured.get("readyMs", -1)),
+        cpu_s=cpu,
+        main_thread_s=float(metrics.get("ThreadTime", -1.0)),
+        background=str(measured.get("background", "")),
+        pixel_std=_pixel_std(shot),
+        screenshot=shot,
+        pdf=printed,
+        evaluated=tuple(values),
+        print_hides=hidden,
+    )

@@ -27,15 +27,23 @@ from ..robot.params import _DESCRIPTIONS as PARAM_DESCRIPTIONS
 from .decimate import MAX_POINTS
 from .folder import Entry, FolderContents, scan_folder
 from .html import data_uri, dict_table, esc, figure_html, fmt, inline_svg, label, page, table, value_html
-from .plots import (ANIMATION_FRAMES, animation_data, figure_distributions, figure_errors, figure_inputs, figure_paths,
-                    figure_success_by_factor, figure_timeseries)
+from .plots import (
+    ANIMATION_FRAMES,
+    animation_data,
+    figure_distributions,
+    figure_errors,
+    figure_inputs,
+    figure_paths,
+    figure_success_by_factor,
+    figure_timeseries,
+)
 
 __all__ = ["build_report", "write_report", "report_path", "REPORT_NAME"]
 
 #: The report's file name inside the folder when no ``out`` is given.
 REPORT_NAME = "report.html"
 _MAX_TABLE_ROWS = 200
-_MAX_SVG_BYTES = 2_000_000       # larger SVGs are embedded as their PNG
+_MAX_SVG_BYTES = 2_000_000  # larger SVGs are embedded as their PNG
 _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
 _MAX_TEXT_BYTES = 200_000  # Markdown, TOML and text files shown as text up to this size
 _MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
@@ -110,8 +118,14 @@ def _outside_design(contents: FolderContents) -> tuple[Entry | None, str]:
         except (UnicodeDecodeError, ValueError):
             return None, f"the design file {recorded['path']} is not JSON"
         if isinstance(design, dict) and str(design.get("format", "")).startswith("omnilpv.design/"):
-            return Entry(path, f"{path}", "design", len(payload), design,
-                         note=f"outside the folder; its SHA-256 is the one {entry.rel} recorded"), ""
+            return Entry(
+                path,
+                f"{path}",
+                "design",
+                len(payload),
+                design,
+                note=f"outside the folder; its SHA-256 is the one {entry.rel} recorded",
+            ), ""
     return None, ""
 
 
@@ -136,6 +150,7 @@ def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> floa
 
 # --- sections ------------------------------------------------------------------------------------------------------
 
+
 def _glance(contents: FolderContents, outside: list[Entry]) -> str:
     """The few numbers one looks at first, from whatever the folder recorded."""
     cards: list[tuple[str, str]] = []
@@ -144,10 +159,13 @@ def _glance(contents: FolderContents, outside: list[Entry]) -> str:
         cards.append((f"design {Path(entry.rel).name}", _badge(bool(cert.get("passed")), "certified", "NOT certified")))
         if isinstance(entry.data.get("min_rate_hz"), (int, float)):
             cards.append(("minimum sample rate", f"{fmt(float(entry.data['min_rate_hz']))} Hz"))
-    wanted = (("final_position_error_m", "final position error", 1e3, "mm"),
-              ("settling_time_s", "2 % settling time", 1.0, "s"),
-              ("time_in_saturation_s", "time in saturation", 1.0, "s"),
-              ("success_rate", "success rate", 1.0, ""), ("runs_done", "runs done", 1, ""))
+    wanted = (
+        ("final_position_error_m", "final position error", 1e3, "mm"),
+        ("settling_time_s", "2 % settling time", 1.0, "s"),
+        ("time_in_saturation_s", "time in saturation", 1.0, "s"),
+        ("success_rate", "success rate", 1.0, ""),
+        ("runs_done", "runs done", 1, ""),
+    )
     for entry in contents.of("json"):
         if not isinstance(entry.data, dict):
             continue
@@ -157,8 +175,11 @@ def _glance(contents: FolderContents, outside: list[Entry]) -> str:
                 cards.append((f"{title} ({entry.rel})", f"{fmt(value * scale)} {unit}".strip()))
     if not cards:
         return ""
-    return '<div class="glance">' + "".join(f"<div><span class=muted>{esc(t)}</span><b>{v}</b></div>"
-                                            for t, v in cards[:12]) + "</div>"
+    return (
+        '<div class="glance">'
+        + "".join(f"<div><span class=muted>{esc(t)}</span><b>{v}</b></div>" for t, v in cards[:12])
+        + "</div>"
+    )
 
 
 def _design_section(page_: _Page, entry: Entry) -> None:
@@ -170,9 +191,12 @@ def _design_section(page_: _Page, entry: Entry) -> None:
         ("file", esc(entry.rel)),
         ("format", esc(d.get("format"))),
         ("LMI region", f"Re z &lt; −σ, σ = {fmt(sigma)}" if sigma is not None else "–"),
-        ("switching partition of the heading",
-         f"{esc(part.get('name', '–'))}, {fmt(part.get('n_regions'))} regions, offset {fmt(part.get('offset'))} rad"),
-        ("objective", esc(d.get("objective", "–"))), ("solver", esc(d.get("solver", "–"))),
+        (
+            "switching partition of the heading",
+            f"{esc(part.get('name', '–'))}, {fmt(part.get('n_regions'))} regions, offset {fmt(part.get('offset'))} rad",
+        ),
+        ("objective", esc(d.get("objective", "–"))),
+        ("solver", esc(d.get("solver", "–"))),
         ("synthesis time [s]", fmt(d.get("synthesis_time_s"))),
         ("minimum controller rate [Hz]", fmt(d.get("min_rate_hz"))),
         ("control law", esc(d.get("convention", "–"))),
@@ -194,15 +218,20 @@ def _design_section(page_: _Page, entry: Entry) -> None:
             elif must == "≤ −σ" and sigma is not None:
                 ok = _badge(value <= -float(sigma) + 1e-9, "✓", "✗")
         rows.append((esc(key), value_html(value), esc(must), ok, esc(meaning)))
-    margins = table(["margin", "value", "must be", "", "what it is"], rows, raw=True,
-                    caption="Every design is certified again, independently, when it is loaded")
+    margins = table(
+        ["margin", "value", "must be", "", "what it is"],
+        rows,
+        raw=True,
+        caption="Every design is certified again, independently, when it is loaded",
+    )
     box = d.get("theta_box")
     box_html = ""
     if isinstance(box, list) and box:
         box_html = "<h3>Scheduling-parameter box</h3>" + table(
             ["parameter", "lower bound", "upper bound"],
             [(f"ϑ{i + 1}", *b) for i, b in enumerate(box) if isinstance(b, list) and len(b) == 2],
-            caption="bounds of the quasi-LPV scheduling parameters over which the vertex LMIs hold")
+            caption="bounds of the quasi-LPV scheduling parameters over which the vertex LMIs hold",
+        )
     gains = []
     for i, region in enumerate(d.get("regions", []) if isinstance(d.get("regions"), list) else []):
         if not isinstance(region, dict):
@@ -210,14 +239,18 @@ def _design_section(page_: _Page, entry: Entry) -> None:
         inner = []
         for j, K in enumerate(region.get("K", []) if isinstance(region.get("K"), list) else []):
             inner.append(f"<p>vertex {j + 1}: K =</p>{value_html(K)}")
-        gains.append(f"<details><summary>region {i + 1}: θ ∈ {_interval(region.get('theta_interval'))} rad, "
-                     f"polygon of (sin θ, cos θ) with vertices {_points(region.get('vertices'))}</summary>"
-                     f"{''.join(inner)}</details>")
-    body = (f"<p>{_badge(bool(cert.get('passed')), 'certified', 'NOT certified')} "
-            f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span></p>"
-            f'<h3>Specification</h3><div class="scroll"><table class="kv"><tbody>{spec}</tbody></table></div>'
-            f"<h3>Certificate margins</h3>{margins}{box_html}"
-            + (f"<h3>Vertex gains (u = sat(uʳ − K e))</h3>{''.join(gains)}" if gains else ""))
+        gains.append(
+            f"<details><summary>region {i + 1}: θ ∈ {_interval(region.get('theta_interval'))} rad, "
+            f"polygon of (sin θ, cos θ) with vertices {_points(region.get('vertices'))}</summary>"
+            f"{''.join(inner)}</details>"
+        )
+    body = (
+        f"<p>{_badge(bool(cert.get('passed')), 'certified', 'NOT certified')} "
+        f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span></p>"
+        f'<h3>Specification</h3><div class="scroll"><table class="kv"><tbody>{spec}</tbody></table></div>'
+        f"<h3>Certificate margins</h3>{margins}{box_html}"
+        + (f"<h3>Vertex gains (u = sat(uʳ − K e))</h3>{''.join(gains)}" if gains else "")
+    )
     page_.add(f"design-{len(page_.sections)}", f"Design ({entry.rel})", body, [entry])
 
 
@@ -239,8 +272,16 @@ def _points(v: Any) -> str:
 
 def _robot_section(page_: _Page, params: dict[str, Any], source: str) -> None:
     rows = [(esc(k), value_html(v), esc(PARAM_DESCRIPTIONS.get(k, ""))) for k, v in params.items()]
-    page_.add("robot", "Robot", table(["parameter", "value", "meaning [unit]"], rows, raw=True,
-                                      caption=f"Table 1 of the paper's names; values from {source}"))
+    page_.add(
+        "robot",
+        "Robot",
+        table(
+            ["parameter", "value", "meaning [unit]"],
+            rows,
+            raw=True,
+            caption=f"Table 1 of the paper's names; values from {source}",
+        ),
+    )
 
 
 def _certified_set_section(page_: _Page, entry: Entry) -> None:
@@ -273,26 +314,35 @@ def _trajectory_section(page_: _Page, entry: Entry, params: dict[str, Any] | Non
         d, d_note = 0.089, "d = 0.089 m, the paper's robot: the folder does not record the robot"
     anim_id = f"anim-{len(page_.animations) + 1}"
     page_.animations.append({"id": anim_id, **animation_data(cols, d)})
-    decimation = (f"{n:,} samples; each trace drawn with at most {MAX_POINTS:,} points, keeping the smallest and the "
-                  "largest value of every equal stretch of samples (so peaks and saturation show at their true height)"
-                  if n > MAX_POINTS else f"{n:,} samples, all drawn")
-    anim = (f'<div class="anim" id="{anim_id}"><h3>The robot from above</h3>'
-            '<canvas role="img" aria-label="top view of the robot and its reference"></canvas>'
-            '<div class="controls"><button class="play" type="button">play</button>'
-            '<label>speed <select class="speed"><option value="0.5">0.5×</option><option value="1" selected>1×'
-            '</option><option value="2">2×</option><option value="5">5×</option></select></label>'
-            '<input type="range" min="0" value="0" step="1" aria-label="time">'
-            '<label><input type="checkbox" class="follow"> follow the robot</label></div>'
-            '<p class="key"><span><i style="background:var(--des)"></i>desired</span>'
-            '<span><i style="background:var(--ref)"></i>reference model (dashed: its pose)</span>'
-            '<span><i style="background:var(--robot)"></i>robot (chassis, path)</span>'
-            '<span><i style="background:var(--wheel)"></i>wheels</span>'
-            '<span><i style="background:var(--head)"></i>heading</span></p>'
-            f'<output></output><p class=note>{min(n, ANIMATION_FRAMES):,} frames uniform in time; chassis drawn to '
-            f'scale, {esc(d_note)}.</p></div>')
-    body = (f"<p class=note>From <code>{esc(entry.rel)}</code>: {decimation}.</p>"
-            + page_.plot(figure_paths(cols)) + page_.plot(figure_errors(cols))
-            + page_.plot(figure_inputs(cols, u_max)) + anim)
+    decimation = (
+        f"{n:,} samples; each trace drawn with at most {MAX_POINTS:,} points, keeping the smallest and the "
+        "largest value of every equal stretch of samples (so peaks and saturation show at their true height)"
+        if n > MAX_POINTS
+        else f"{n:,} samples, all drawn"
+    )
+    anim = (
+        f'<div class="anim" id="{anim_id}"><h3>The robot from above</h3>'
+        '<canvas role="img" aria-label="top view of the robot and its reference"></canvas>'
+        '<div class="controls"><button class="play" type="button">play</button>'
+        '<label>speed <select class="speed"><option value="0.5">0.5×</option><option value="1" selected>1×'
+        '</option><option value="2">2×</option><option value="5">5×</option></select></label>'
+        '<input type="range" min="0" value="0" step="1" aria-label="time">'
+        '<label><input type="checkbox" class="follow"> follow the robot</label></div>'
+        '<p class="key"><span><i style="background:var(--des)"></i>desired</span>'
+        '<span><i style="background:var(--ref)"></i>reference model (dashed: its pose)</span>'
+        '<span><i style="background:var(--robot)"></i>robot (chassis, path)</span>'
+        '<span><i style="background:var(--wheel)"></i>wheels</span>'
+        '<span><i style="background:var(--head)"></i>heading</span></p>'
+        f"<output></output><p class=note>{min(n, ANIMATION_FRAMES):,} frames uniform in time; chassis drawn to "
+        f"scale, {esc(d_note)}.</p></div>"
+    )
+    body = (
+        f"<p class=note>From <code>{esc(entry.rel)}</code>: {decimation}.</p>"
+        + page_.plot(figure_paths(cols))
+        + page_.plot(figure_errors(cols))
+        + page_.plot(figure_inputs(cols, u_max))
+        + anim
+    )
     page_.add(f"trajectory-{len(page_.sections)}", f"Trajectory ({entry.rel})", body, [entry])
     return True
 
@@ -304,8 +354,10 @@ def _timeseries_section(page_: _Page, entry: Entry) -> bool:
     names = list(cols)
     t = cols.pop(names[0])
     fig = figure_timeseries(f"{entry.rel}", t, cols, label(names[0]) if names[0] != "t" else "t [s]")
-    note = (f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum "
-            "kept).</p>")
+    note = (
+        f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum "
+        "kept).</p>"
+    )
     page_.add(f"series-{len(page_.sections)}", f"Time series ({entry.rel})", note + page_.plot(fig), [entry])
     return True
 
@@ -351,40 +403,89 @@ def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -
     spec = next((e.data for e in contents.of("campaign_spec") if isinstance(e.data, dict)), {})
     threshold = spec.get("success_threshold_m")
     success = cols["success"].astype(bool)
-    head = (f"<p><b>{success.sum():,}</b> of <b>{success.size:,}</b> runs succeeded "
-            f"({100 * success.mean():.1f} %)" + (f", success: final position error &lt; {fmt(threshold)} m"
-                                                 if threshold is not None else "")
-            + f"; {esc(spec.get('runs', '?'))} runs in the spec.</p>")
+    head = (
+        f"<p><b>{success.sum():,}</b> of <b>{success.size:,}</b> runs succeeded "
+        f"({100 * success.mean():.1f} %)"
+        + (f", success: final position error &lt; {fmt(threshold)} m" if threshold is not None else "")
+        + f"; {esc(spec.get('runs', '?'))} runs in the spec.</p>"
+    )
     groups = []
-    names = {"uncertainty_level": "parameter spread", "noise_level": "noise level", "rate_hz": "controller rate [Hz]",
-             "delay_samples": "input delay [samples]", "trajectory": "trajectory"}
+    names = {
+        "uncertainty_level": "parameter spread",
+        "noise_level": "noise level",
+        "rate_hz": "controller rate [Hz]",
+        "delay_samples": "input delay [samples]",
+        "trajectory": "trajectory",
+    }
     for factor, title in names.items():
         if factor in cols:
             levels = np.unique(cols[factor])
-            groups.append((title, [(f"{v:g}", int(success[cols[factor] == v].sum()), int(np.sum(cols[factor] == v)))
-                                   for v in levels]))
+            groups.append(
+                (
+                    title,
+                    [(f"{v:g}", int(success[cols[factor] == v].sum()), int(np.sum(cols[factor] == v))) for v in levels],
+                )
+            )
     if "fault_wheel" in cols:
         faulty = cols["fault_wheel"] >= 0
-        groups.append(("wheel fault", [(name, int(success[mask].sum()), int(mask.sum()))
-                                       for name, mask in (("none", ~faulty), ("faulty", faulty)) if mask.any()]))
+        groups.append(
+            (
+                "wheel fault",
+                [
+                    (name, int(success[mask].sum()), int(mask.sum()))
+                    for name, mask in (("none", ~faulty), ("faulty", faulty))
+                    if mask.any()
+                ],
+            )
+        )
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))[:10]
-    shown = [c for c in ("run", "seed", "trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples",
-                         "fault_wheel", "fault_gain", "fault_time_s", "final_position_error_m", "rms_position_error_m",
-                         "time_in_saturation_s", "status") if c in cols]
+    shown = [
+        c
+        for c in (
+            "run",
+            "seed",
+            "trajectory",
+            "uncertainty_level",
+            "noise_level",
+            "rate_hz",
+            "delay_samples",
+            "fault_wheel",
+            "fault_gain",
+            "fault_time_s",
+            "final_position_error_m",
+            "rms_position_error_m",
+            "time_in_saturation_s",
+            "status",
+        )
+        if c in cols
+    ]
     rows = []
     for k in order:
         command = f"omnilpv campaign rerun {shlex.quote(folder_arg)} --run {int(cols['run'][k])}"
         cells = [fmt(_cell_value(cols[c][k])) for c in shown]
-        rows.append(cells[:1] + [f'<code class="cmd">{esc(command)}</code> '
-                                 f'<button type="button" class="copy" data-text="{esc(command)}">copy</button>']
-                    + cells[1:])
-    worst = table([label(shown[0]), "reproduce it (copy, paste in a shell)"] + [label(c) for c in shown[1:]], rows,
-                  raw=True,
-                  caption="The 10 runs of largest final position error (NaN: diverged), worst first")
-    body = (head + page_.plot(figure_distributions(cols, threshold)) + page_.plot(figure_success_by_factor(groups))
-            + "<h3>The worst runs</h3>" + worst
-            + "<p class=note>A rerun draws the run's inputs again from its seed and writes its figures under "
-              "<code>reruns/</code>; a report made afterwards shows them.</p>")
+        rows.append(
+            cells[:1]
+            + [
+                f'<code class="cmd">{esc(command)}</code> '
+                f'<button type="button" class="copy" data-text="{esc(command)}">copy</button>'
+            ]
+            + cells[1:]
+        )
+    worst = table(
+        [label(shown[0]), "reproduce it (copy, paste in a shell)"] + [label(c) for c in shown[1:]],
+        rows,
+        raw=True,
+        caption="The 10 runs of largest final position error (NaN: diverged), worst first",
+    )
+    body = (
+        head
+        + page_.plot(figure_distributions(cols, threshold))
+        + page_.plot(figure_success_by_factor(groups))
+        + "<h3>The worst runs</h3>"
+        + worst
+        + "<p class=note>A rerun draws the run's inputs again from its seed and writes its figures under "
+        "<code>reruns/</code>; a report made afterwards shows them.</p>"
+    )
     page_.add("campaign", "Campaign", body, runs + contents.of("campaign_spec"))
 
 
@@ -433,17 +534,20 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
         for e in kinds.values():
             page_.shown.setdefault(e.rel, "Figures")
     if skipped:
-        parts.append("<p class=note>Not embedded (over the report's size budget of "
-                     f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside "
-                     "references): "
-                     + ", ".join(esc(e.rel) for e in skipped) + "</p>")
+        parts.append(
+            "<p class=note>Not embedded (over the report's size budget of "
+            f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside "
+            "references): " + ", ".join(esc(e.rel) for e in skipped) + "</p>"
+        )
     if parts:
         page_.add("figures", "Figures of the folder", "".join(parts))
 
 
 def _files_section(page_: _Page, contents: FolderContents) -> None:
-    rows = [(esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size),
-             esc(page_.shown.get(e.rel, e.note or "listed only"))) for e in contents.entries]
+    rows = [
+        (esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size), esc(page_.shown.get(e.rel, e.note or "listed only")))
+        for e in contents.entries
+    ]
     page_.add("files", "Files", table(["file", "kind", "bytes", "shown in"], rows, raw=True))
 
 
@@ -484,9 +588,14 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
         if not _trajectory_section(page_, entry, params, u_max):
             page_.add(f"table-{len(page_.sections)}", f"Table ({entry.rel})", _csv_table(entry), [entry])
     if len(trajectories) > _MAX_TRAJECTORIES:
-        page_.add("more-trajectories", "More trajectories", "<p class=note>Only the first "
-                  f"{_MAX_TRAJECTORIES} trajectories are drawn (about 0.5 MB each); not drawn: "
-                  + ", ".join(f"<code>{esc(e.rel)}</code>" for e in trajectories[_MAX_TRAJECTORIES:]) + "</p>")
+        page_.add(
+            "more-trajectories",
+            "More trajectories",
+            "<p class=note>Only the first "
+            f"{_MAX_TRAJECTORIES} trajectories are drawn (about 0.5 MB each); not drawn: "
+            + ", ".join(f"<code>{esc(e.rel)}</code>" for e in trajectories[_MAX_TRAJECTORIES:])
+            + "</p>",
+        )
     if contents.campaign:
         _campaign_section(page_, contents, folder_arg)
     provenance: list[Entry] = []  # manifests: which command wrote the folder, from which inputs
@@ -523,24 +632,43 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
     _files_section(page_, contents)
 
     name = title or f"omnilpv report: {contents.root.resolve().name}"
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    kind = ("robustness campaign" if contents.campaign else
-            "design and closed-loop run" if contents.of("design") and contents.of("trajectory") else
-            "closed-loop run" if contents.of("trajectory") else "results")
-    header = (f"<header><h1>{esc(name)}</h1><p class=muted>{esc(kind)} · folder <code>{esc(folder_arg)}</code> · "
-              f"{len(contents.entries)} files · made {now} by omnilpv {esc(__version__)}; "
-              "works offline, nothing outside this file is used.</p>"
-              + (f"<p class=note>No design shown: {esc(outside_note)}.</p>" if outside_note else "")
-              + _glance(contents, [outside] if outside else []) + "</header>")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    kind = (
+        "robustness campaign"
+        if contents.campaign
+        else "design and closed-loop run"
+        if contents.of("design") and contents.of("trajectory")
+        else "closed-loop run"
+        if contents.of("trajectory")
+        else "results"
+    )
+    header = (
+        f"<header><h1>{esc(name)}</h1><p class=muted>{esc(kind)} · folder <code>{esc(folder_arg)}</code> · "
+        f"{len(contents.entries)} files · made {now} by omnilpv {esc(__version__)}; "
+        "works offline, nothing outside this file is used.</p>"
+        + (f"<p class=note>No design shown: {esc(outside_note)}.</p>" if outside_note else "")
+        + _glance(contents, [outside] if outside else [])
+        + "</header>"
+    )
     sections = "".join(f'<section id="{esc(a)}"><h2>{esc(t)}</h2>{b}</section>' for a, t, b in page_.sections)
-    footer = ("<footer><p class=muted>Rotondo, Nejjari, Puig: model reference switching quasi-LPV control of a "
-              "four-wheeled omnidirectional robot. Figure numbers are the paper's.</p></footer>")
+    footer = (
+        "<footer><p class=muted>Rotondo, Nejjari, Puig: model reference switching quasi-LPV control of a "
+        "four-wheeled omnidirectional robot. Figure numbers are the paper's.</p></footer>"
+    )
     kinds = [t.split(" (")[0] for _, t, _ in page_.sections]
-    nav = [(a, k if kinds.count(k) == 1 else Path(t[len(k) + 2:-1]).name)
-           for (a, t, _), k in zip(page_.sections, kinds)]
-    return page(title=name, nav=nav, body=header + f"<main>{sections}</main>" + footer, figures=page_.figures,
-                animations=page_.animations, plotly_js=plotly.offline.get_plotlyjs(),
-                generator=f"omnilpv {__version__}")
+    nav = [
+        (a, k if kinds.count(k) == 1 else Path(t[len(k) + 2 : -1]).name)
+        for (a, t, _), k in zip(page_.sections, kinds, strict=False)
+    ]
+    return page(
+        title=name,
+        nav=nav,
+        body=header + f"<main>{sections}</main>" + footer,
+        figures=page_.figures,
+        animations=page_.animations,
+        plotly_js=plotly.offline.get_plotlyjs(),
+        generator=f"omnilpv {__version__}",
+    )
 
 
 def report_path(folder: str | Path, out: str | Path | None, *, folder_exists: bool = True) -> Path:

@@ -12,13 +12,23 @@ import html
 import json
 import math
 import re
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 __all__ = ["esc", "fmt", "label", "table", "value_html", "figure_html", "script_json", "safe_script", "page"]
 
 # unit suffixes of the names omnilpv writes (final_position_error_m, rate_hz, ...)
-_UNITS = (("_V2s", "V²·s"), ("_m_s", "m/s"), ("_rad_s", "rad/s"), ("_hz", "Hz"), ("_Hz", "Hz"), ("_rad", "rad"),
-          ("_V", "V"), ("_m", "m"), ("_s", "s"))
+_UNITS = (
+    ("_V2s", "V²·s"),
+    ("_m_s", "m/s"),
+    ("_rad_s", "rad/s"),
+    ("_hz", "Hz"),
+    ("_Hz", "Hz"),
+    ("_rad", "rad"),
+    ("_V", "V"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
 
 
 def esc(text: Any) -> str:
@@ -121,8 +131,11 @@ def dict_table(data: dict[str, Any], *, depth: int = 0, caption: str = "") -> st
 
 # --- figures -------------------------------------------------------------------------------------------------------
 
-_SVG_FORBIDDEN = re.compile(r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))"
-                            r"|\son\w+\s*=", re.IGNORECASE)
+_SVG_FORBIDDEN = re.compile(
+    r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))"
+    r"|\son\w+\s*=",
+    re.IGNORECASE,
+)
 _EXTERNAL_REF = re.compile(r"(?:xlink:)?href\s*=\s*[\"'](?![#\"']|data:image/)", re.IGNORECASE)
 _MATPLOTLIB_STYLE = re.compile(r"<style[^>]*>\s*\*\s*\{([^}]*)\}\s*</style>", re.DOTALL)
 
@@ -142,7 +155,7 @@ def inline_svg(text: str, prefix: str) -> str | None:
     match = _MATPLOTLIB_STYLE.search(text)
     if match:
         style = " ".join(match.group(1).split())
-        text = text[: match.start()] + text[match.end():]
+        text = text[: match.start()] + text[match.end() :]
     if re.search(r"<style|@import|url\(\s*['\"]?(?!#)", text, re.IGNORECASE):
         return None
     start = text.find("<svg")
@@ -168,6 +181,7 @@ def figure_html(caption: str, body: str, *, anchor: str = "") -> str:
 
 
 # --- scripts -------------------------------------------------------------------------------------------------------
+
 
 def script_json(ident: str, data: Any) -> str:
     """Data for the page's scripts, in a block the browser does not execute ("</" escaped)."""
@@ -405,22 +419,30 @@ JS = r"""
 """
 
 
-def page(*, title: str, nav: Sequence[tuple[str, str]], body: str, figures: list[dict[str, Any]],
-         animations: list[dict[str, Any]], plotly_js: str, generator: str) -> str:
+def page(
+    *,
+    title: str,
+    nav: Sequence[tuple[str, str]],
+    body: str,
+    figures: list[dict[str, Any]],
+    animations: list[dict[str, Any]],
+    plotly_js: str,
+    generator: str,
+) -> str:
     """The whole report: one HTML document with its styles, data and scripts inside."""
     links = "".join(f'<a href="#{esc(a)}">{esc(t)}</a>' for a, t in nav)
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
-        "<meta name=\"color-scheme\" content=\"light dark\">"
-        f"<meta name=\"generator\" content=\"{esc(generator)}\">"
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        '<meta name="color-scheme" content="light dark">'
+        f'<meta name="generator" content="{esc(generator)}">'
         # no request may leave the file: the browser enforces it too
         "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline' "
         "'unsafe-eval'; style-src 'unsafe-inline'; img-src data: blob:; font-src data:; connect-src 'none'\">"
         f"<title>{esc(title)}</title><style>{CSS}</style></head><body>"
-        f"<nav aria-label=\"sections\">{links}</nav>{body}"
+        f'<nav aria-label="sections">{links}</nav>{body}'
         f"{script_json('report-figures', figures)}{script_json('report-animations', animations)}"
         "<script>window.PlotlyConfig = {MathJaxConfig: 'local'};</script>"
-        f"<script type=\"text/plain\" id=\"plotly-js\">{safe_script(plotly_js) if figures else ''}</script>"
+        f'<script type="text/plain" id="plotly-js">{safe_script(plotly_js) if figures else ""}</script>'
         f"<script>{JS}</script></body></html>\n"
     )

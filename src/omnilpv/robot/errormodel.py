@@ -88,8 +88,7 @@ def input_matrix_lpv(th4: np.ndarray, th5: np.ndarray, co: Coefficients) -> np.n
 def error_matrices(th: np.ndarray, co: Coefficients) -> tuple[np.ndarray, np.ndarray]:
     """``(A(theta), B(theta))`` of the error model (13) at parameters ``th`` of shape ``(..., 5)``."""
     th = np.asarray(th, dtype=float)
-    return (state_matrix(th[..., 0], th[..., 1], th[..., 2], co),
-            input_matrix_lpv(th[..., 3], th[..., 4], co))
+    return (state_matrix(th[..., 0], th[..., 1], th[..., 2], co), input_matrix_lpv(th[..., 3], th[..., 4], co))
 
 
 def theta_box(co: Coefficients, *, omega_max: float | None = None) -> Box:
@@ -155,14 +154,17 @@ class ParameterUncertainty:
 
     def __init__(self, nominal: RobotParams, widths: Mapping[str, float], *, source: str = "uncertainty") -> None:
         if not isinstance(widths, Mapping):
-            raise ConfigError(f"{source}: expected a table of relative half-widths by parameter name, "
-                              f"got {type(widths).__name__}")
+            raise ConfigError(
+                f"{source}: expected a table of relative half-widths by parameter name, got {type(widths).__name__}"
+            )
         allowed = UNCERTAIN_PARAMETERS + UNCERTAIN_COEFFICIENTS
         unknown = sorted(str(k) for k in widths if k not in allowed)
         if unknown:
-            raise ConfigError(f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; allowed: Table 1 "
-                              f"parameters {', '.join(UNCERTAIN_PARAMETERS)} or lumped coefficients "
-                              f"{', '.join(UNCERTAIN_COEFFICIENTS)}")
+            raise ConfigError(
+                f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; allowed: Table 1 "
+                f"parameters {', '.join(UNCERTAIN_PARAMETERS)} or lumped coefficients "
+                f"{', '.join(UNCERTAIN_COEFFICIENTS)}"
+            )
         checked = {}
         for name in sorted(widths):
             w = number(f"{source}.{name} (relative half-width, in [0, 1))", widths[name], minimum=0.0)
@@ -179,8 +181,10 @@ class ParameterUncertainty:
         self.center = coefficient_vector(nominal.coefficients())
         for j, name in enumerate(UNCERTAIN_COEFFICIENTS[3:5], start=3):
             if self.lower[j] <= 0.0:
-                raise ConfigError(f"{source}: the input coefficient {name} reaches {self.lower[j]:.3g} <= 0 in the "
-                                  "box, where B(theta) loses rank and the robot cannot be driven: narrow the widths")
+                raise ConfigError(
+                    f"{source}: the input coefficient {name} reaches {self.lower[j]:.3g} <= 0 in the "
+                    "box, where B(theta) loses rank and the robot cannot be driven: narrow the widths"
+                )
 
     @property
     def is_nominal(self) -> bool:
@@ -214,7 +218,7 @@ class ParameterUncertainty:
     def robot(self, parameter_factors: np.ndarray) -> RobotParams:
         """The robot whose Table 1 parameters are the nominal ones times ``parameter_factors``."""
         values = self.nominal.to_dict()
-        for name, f in zip(self.parameter_names, parameter_factors):
+        for name, f in zip(self.parameter_names, parameter_factors, strict=False):
             values[name] = values[name] * float(f)
         return RobotParams(**values)
 
@@ -240,8 +244,9 @@ def _interval(lo: float, hi: float) -> tuple[float, ...]:
     return (lo,) if hi - lo <= 1e-15 * max(1.0, abs(lo), abs(hi)) else (lo, hi)
 
 
-def uncertainty_vertices(co: Coefficients, uncertainty: ParameterUncertainty
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def uncertainty_vertices(
+    co: Coefficients, uncertainty: ParameterUncertainty
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertices ``(dA_u, T_u)`` of the model mismatch of (13), shapes ``(U, 6, 6)``, and their Lyapunov index.
 
     With the true coefficients ``A11 + dA11`` etc. and the gain scheduled on the nominal
@@ -274,16 +279,18 @@ def uncertainty_vertices(co: Coefficients, uncertainty: ParameterUncertainty
     return np.array(dA), np.array(T), np.array(index)
 
 
-def uncertain_system(co: Coefficients, box: Box, partition: CirclePartition,
-                     uncertainty: ParameterUncertainty) -> UncertainSwitchingSystem:
+def uncertain_system(
+    co: Coefficients, box: Box, partition: CirclePartition, uncertainty: ParameterUncertainty
+) -> UncertainSwitchingSystem:
     """The vertex systems (41)-(42) with the mismatch vertices of :func:`uncertainty_vertices` in every region."""
     nominal = polytopic_system(co, box, partition)
     dA, T, index = uncertainty_vertices(co, uncertainty)
     return UncertainSwitchingSystem(tuple(UncertainRegion(r.A, r.B, dA, T, index) for r in nominal.regions))
 
 
-def true_error_matrices(q: np.ndarray, co_nominal: Coefficients, co_true: Coefficients
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def true_error_matrices(
+    q: np.ndarray, co_nominal: Coefficients, co_true: Coefficients
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(A, B, theta_nominal)`` of the error dynamics of a robot with coefficients ``co_true``
     controlled with the nominal model: ``A`` and ``B`` at the robot's own coefficients (13), the
     scheduling parameters (on which the gain is scheduled) at the nominal ones. Stacks ``(..., 6)``."""

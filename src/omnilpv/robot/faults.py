@@ -29,8 +29,9 @@ linearly from the healthy wheel to the faulty one over ``ramp`` seconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,9 +40,22 @@ from ..validate import number
 from .model import robot_derivative
 from .params import RobotParams
 
-__all__ = ["FAULT_KINDS", "WheelFault", "check_faults", "fault_levels", "wheel_terms", "back_emf_constant",
-           "drive_directions", "wheel_speeds", "effective_voltages", "faulty_robot_derivative", "kernel_faults",
-           "KERNEL_FAULT_COLUMNS", "N_WHEELS", "faults_from_tables"]
+__all__ = [
+    "FAULT_KINDS",
+    "WheelFault",
+    "check_faults",
+    "fault_levels",
+    "wheel_terms",
+    "back_emf_constant",
+    "drive_directions",
+    "wheel_speeds",
+    "effective_voltages",
+    "faulty_robot_derivative",
+    "kernel_faults",
+    "KERNEL_FAULT_COLUMNS",
+    "N_WHEELS",
+    "faults_from_tables",
+]
 
 N_WHEELS = 4
 FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed")
@@ -120,18 +134,33 @@ class WheelFault:
 
     def describe(self) -> str:
         """``"wheel 2 lost at 8 s"`` and the like."""
-        what = {"lost": "lost", "reversed": "reversed polarity", "stuck": f"stuck at {self.voltage:g} V",
-                "effectiveness": f"effectiveness {self.gamma:g}"}[self.kind]
+        what = {
+            "lost": "lost",
+            "reversed": "reversed polarity",
+            "stuck": f"stuck at {self.voltage:g} V",
+            "effectiveness": f"effectiveness {self.gamma:g}",
+        }[self.kind]
         ramp = f", ramp {self.ramp:g} s" if self.ramp > 0 else ""
         return f"wheel {self.wheel} {what} at {self.time:g} s{ramp}"
 
     def to_dict(self) -> dict[str, float | int | str]:
-        return {"wheel": self.wheel, "kind": self.kind, "gamma": self.gamma, "voltage": self.voltage,
-                "time": self.time, "ramp": self.ramp}
+        return {
+            "wheel": self.wheel,
+            "kind": self.kind,
+            "gamma": self.gamma,
+            "voltage": self.voltage,
+            "time": self.time,
+            "ramp": self.ramp,
+        }
 
 
-def check_faults(faults: Iterable[WheelFault] | None, *, duration: float | None = None,
-                 u_max: float | None = None, source: str = "faults") -> tuple[WheelFault, ...]:
+def check_faults(
+    faults: Iterable[WheelFault] | None,
+    *,
+    duration: float | None = None,
+    u_max: float | None = None,
+    source: str = "faults",
+) -> tuple[WheelFault, ...]:
     """Validate a set of faults: at most one per wheel, onset inside the run, stuck voltages within ``u_max``."""
     if faults is None:
         return ()
@@ -191,15 +220,17 @@ def wheel_speeds(q: np.ndarray, params: RobotParams) -> np.ndarray:
     return drive_directions(q[4]) @ np.array([q[1], q[3]]) + params.d * q[5]
 
 
-def effective_voltages(q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault],
-                       params: RobotParams) -> np.ndarray:
+def effective_voltages(
+    q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault], params: RobotParams
+) -> np.ndarray:
     """Voltages that, on the *nominal* columns, give the faulty wheels' forces: ``g u + s + (1 - m) kappa w``."""
     g, m, s = wheel_terms(faults, t)
     return g * np.asarray(u, dtype=float) + s + (1.0 - m) * back_emf_constant(params) * wheel_speeds(q, params)
 
 
-def faulty_robot_derivative(q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault],
-                            params: RobotParams) -> np.ndarray:
+def faulty_robot_derivative(
+    q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault], params: RobotParams
+) -> np.ndarray:
     """Right-hand side of the faulty robot: (1)-(6) with the effective voltages."""
     return robot_derivative(q, effective_voltages(q, u, t, faults, params), params.coefficients())
 
@@ -236,8 +267,9 @@ def faults_from_tables(tables: Any, *, source: str = "[[faults]]") -> tuple[Whee
             raise ConfigError(f"{where}: must be a table")
         unknown = sorted(set(table) - set(_TABLE_KEYS))
         if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: "
-                              f"{', '.join(_TABLE_KEYS)}")
+            raise ConfigError(
+                f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(_TABLE_KEYS)}"
+            )
         if "wheel" not in table:
             raise ConfigError(f"{where}: wheel is required (0..3)")
         try:

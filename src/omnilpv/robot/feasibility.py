@@ -67,14 +67,26 @@ class TrajectoryCheck:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        return {"peak_feedforward_V": list(self.peak_feedforward_V), "time_of_peak_s": list(self.time_of_peak_s),
-                "headroom_V": list(self.headroom_V), "u_max": self.u_max, "max_abs_omega": self.max_abs_omega,
-                "time_of_max_omega_s": self.time_of_max_omega_s, "omega_limit": self.omega_limit,
-                "suggested_omega_max": self.suggested_omega_max()}
+        return {
+            "peak_feedforward_V": list(self.peak_feedforward_V),
+            "time_of_peak_s": list(self.time_of_peak_s),
+            "headroom_V": list(self.headroom_V),
+            "u_max": self.u_max,
+            "max_abs_omega": self.max_abs_omega,
+            "time_of_max_omega_s": self.time_of_max_omega_s,
+            "omega_limit": self.omega_limit,
+            "suggested_omega_max": self.suggested_omega_max(),
+        }
 
 
-def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: float, rate: float = 200.0,
-                     omega_limit: float | None = None) -> TrajectoryCheck:
+def check_trajectory(
+    trajectory: Trajectory,
+    params: RobotParams,
+    *,
+    duration: float,
+    rate: float = 200.0,
+    omega_limit: float | None = None,
+) -> TrajectoryCheck:
     """Feedforward voltages and rotation speed along the trajectory, worst case over Coulomb signs.
 
     The robot is taken on the path (its heading and angular speed the path's); the
@@ -90,12 +102,14 @@ def check_trajectory(trajectory: Trajectory, params: RobotParams, *, duration: f
         raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
     peak, when = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=(0.0,), omega_offsets=(0.0,))
     k_w = int(np.argmax(np.abs(dp[2])))
-    return TrajectoryCheck(tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])),
-                           float(t[k_w]), limit)
+    return TrajectoryCheck(
+        tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])), float(t[k_w]), limit
+    )
 
 
-def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Any, *,
-                      heading_offsets: Any, omega_offsets: Any) -> tuple[np.ndarray, np.ndarray]:
+def feedforward_peaks(
+    t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Any, *, heading_offsets: Any, omega_offsets: Any
+) -> tuple[np.ndarray, np.ndarray]:
     """Largest ``|u^r_j|`` per wheel along a sampled path, and when it occurs.
 
     The feedforward is computed at the robot's state: the robot is put on the path with
@@ -113,8 +127,9 @@ def feedforward_peaks(t: np.ndarray, p: np.ndarray, dp: np.ndarray, ddp: np.ndar
                 front, normal, w_sign = (1e-3 * v for v in sign)
                 omega = dp[2] + domega
                 omega = np.where(np.abs(omega) < 1e-9, w_sign, omega)  # a sign where the path does not turn
-                q = np.column_stack([np.zeros_like(s), front * c - normal * s, np.zeros_like(s),
-                                     front * s + normal * c, theta, omega])
+                q = np.column_stack(
+                    [np.zeros_like(s), front * c - normal * s, np.zeros_like(s), front * s + normal * c, theta, omega]
+                )
                 ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
                 k = np.argmax(ur, axis=0)
                 better = ur[k, range(4)] > peak

@@ -76,9 +76,10 @@ class Log:
         q = np.asarray(self.q, dtype=float)
         u = np.asarray(self.u, dtype=float)
         if t.ndim != 1 or q.shape != (t.size, 6) or u.shape != (t.size, 4):
-            raise ConfigError(f"log: t, q, u must have shapes (N,), (N, 6), (N, 4), got {t.shape}, {q.shape}, "
-                              f"{u.shape}")
-        for name, column in zip(LOG_COLUMNS, np.column_stack([t, q, u]).T):
+            raise ConfigError(
+                f"log: t, q, u must have shapes (N,), (N, 6), (N, 4), got {t.shape}, {q.shape}, {u.shape}"
+            )
+        for name, column in zip(LOG_COLUMNS, np.column_stack([t, q, u]).T, strict=False):
             bad = np.flatnonzero(~np.isfinite(column))
             if bad.size:
                 raise ConfigError(f"log: column {name!r} is not finite at row {bad[0] + 1} ({column[bad[0]]!r})")
@@ -91,8 +92,10 @@ class Log:
         dt = float(np.median(steps))
         worst = int(np.argmax(np.abs(steps - dt)))
         if abs(steps[worst] - dt) > 0.01 * dt:
-            raise ConfigError(f"log: column 't' must be evenly sampled (within 1 %); the step at row {worst + 2} is "
-                              f"{steps[worst]:g} s against {dt:g} s")
+            raise ConfigError(
+                f"log: column 't' must be evenly sampled (within 1 %); the step at row {worst + 2} is "
+                f"{steps[worst]:g} s against {dt:g} s"
+            )
         for name, a in (("t", t), ("q", q), ("u", u)):
             a.flags.writeable = False
             object.__setattr__(self, name, a)
@@ -104,8 +107,9 @@ class Log:
     def to_csv(self, path: str | Path) -> Path:
         """Write the log atomically with the header :data:`LOG_COLUMNS`."""
         table = np.column_stack([self.t, self.q, self.u])
-        return atomic_write(path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(LOG_COLUMNS),
-                                                       comments="", fmt="%.17g"))
+        return atomic_write(
+            path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(LOG_COLUMNS), comments="", fmt="%.17g")
+        )
 
 
 def read_log(path: str | Path) -> Log:
@@ -125,11 +129,11 @@ def read_log(path: str | Path) -> Log:
         raise ConfigError(f"log {str(path)!r}: duplicated column(s) {', '.join(map(repr, duplicated))}")
     missing = [c for c in LOG_COLUMNS if c not in header]
     if missing:
-        raise ConfigError(f"log {str(path)!r}: missing column(s) {', '.join(map(repr, missing))}; "
-                          f"expected {','.join(LOG_COLUMNS)}")
+        raise ConfigError(
+            f"log {str(path)!r}: missing column(s) {', '.join(map(repr, missing))}; expected {','.join(LOG_COLUMNS)}"
+        )
     try:
-        data = np.genfromtxt(io.StringIO(text), delimiter=",", skip_header=1, dtype=float, invalid_raise=True,
-                             ndmin=2)
+        data = np.genfromtxt(io.StringIO(text), delimiter=",", skip_header=1, dtype=float, invalid_raise=True, ndmin=2)
     except ValueError as exc:
         raise ConfigError(f"log {str(path)!r}: rows of the wrong length or unreadable numbers ({exc})") from None
     if data.size == 0:
@@ -172,15 +176,25 @@ class Identification:
 
     def to_dict(self) -> dict:
         co = self.coefficients
-        return {"coefficients": {n: getattr(co, n) for n in COEFFICIENT_NAMES}, "u_max": co.u_max,
-                "stderr": self.stderr, "ci95": self.ci95, "nrmse_holdout": self.nrmse,
-                "poorly_excited": list(self.poorly_excited), "windows": self.windows, "window_s": self.window_s}
+        return {
+            "coefficients": {n: getattr(co, n) for n in COEFFICIENT_NAMES},
+            "u_max": co.u_max,
+            "stderr": self.stderr,
+            "ci95": self.ci95,
+            "nrmse_holdout": self.nrmse,
+            "poorly_excited": list(self.poorly_excited),
+            "windows": self.windows,
+            "window_s": self.window_s,
+        }
 
     def to_toml(self, path: str | Path) -> Path:
         """A robot file in the lumped form (``[robot]`` with ``A11 = ...``, ``u_max = ...``)."""
         co = self.coefficients
-        lines = ["# Lumped coefficients of model (1)-(6), identified by omnilpv from a log;",
-                 "# each with its 95 % interval half-width in the comment.", "[robot]"]
+        lines = [
+            "# Lumped coefficients of model (1)-(6), identified by omnilpv from a log;",
+            "# each with its 95 % interval half-width in the comment.",
+            "[robot]",
+        ]
         for n in COEFFICIENT_NAMES:
             lines.append(f"{n} = {getattr(co, n)!r}  # +- {self.ci95[n]:.3g}")
         lines.append(f"u_max = {co.u_max!r}")
@@ -196,7 +210,7 @@ def _trapezoid_windows(values: np.ndarray, dt: float, edges: np.ndarray) -> np.n
 
 def _window_min(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """Smallest value of each window (samples ``edges[i] .. edges[i+1]``, both ends)."""
-    return np.array([values[a:b + 1].min() for a, b in zip(edges[:-1], edges[1:])])
+    return np.array([values[a : b + 1].min() for a, b in zip(edges[:-1], edges[1:], strict=False)])
 
 
 def _regressors(log: Log, edges: np.ndarray, newton: bool = False) -> tuple[np.ndarray, ...]:
@@ -262,9 +276,17 @@ def _nrmse(phi: np.ndarray, y: np.ndarray, p: np.ndarray) -> float:
     return float(np.linalg.norm(y - phi @ p) / spread) if spread > 0 else math.inf
 
 
-def identify(log: Log | str | Path, *, u_max: float = 12.0, window: float = 0.05, holdout: float = 0.2,
-             min_speed: float = 0.03, min_spin: float = 0.1, robust: bool = True,
-             structure: str = "model") -> Identification:
+def identify(
+    log: Log | str | Path,
+    *,
+    u_max: float = 12.0,
+    window: float = 0.05,
+    holdout: float = 0.2,
+    min_speed: float = 0.03,
+    min_spin: float = 0.1,
+    robust: bool = True,
+    structure: str = "model",
+) -> Identification:
     """Least-squares estimate of the lumped coefficients of model (1)-(6) from a log.
 
     Parameters
@@ -301,11 +323,15 @@ def identify(log: Log | str | Path, *, u_max: float = 12.0, window: float = 0.05
     n_hold = int(round(holdout * n_windows))
     if n_windows - n_hold < MIN_WINDOWS or (holdout > 0 and n_hold < MIN_WINDOWS // 4):
         need = int(math.ceil((MIN_WINDOWS / (1.0 - holdout) if holdout < 1 else MIN_WINDOWS) * m * dt))
-        raise ConfigError(f"log: too short ({log.t[-1] - log.t[0]:g} s gives {n_windows} windows of {m * dt:g} s); "
-                          f"at least about {need} s are needed")
+        raise ConfigError(
+            f"log: too short ({log.t[-1] - log.t[0]:g} s gives {n_windows} windows of {m * dt:g} s); "
+            f"at least about {need} s are needed"
+        )
     if np.max(np.abs(log.q[:, 5])) < MIN_ROTATION:
-        raise ConfigError(f"log: column 'omega' never exceeds {MIN_ROTATION:g} rad/s: the log never excites rotation, "
-                          "so A33, b3 and K33 cannot be identified (drive the wheels with a common voltage too)")
+        raise ConfigError(
+            f"log: column 'omega' never exceeds {MIN_ROTATION:g} rad/s: the log never excites rotation, "
+            "so A33, b3 and K33 cannot be identified (drive the wheels with a common voltage too)"
+        )
     edges = np.arange(n_windows + 1) * m
     min_speed = number("min_speed", min_speed, minimum=0.0, unit="m/s")
     min_spin = number("min_spin", min_spin, minimum=0.0, unit="rad/s")
@@ -314,31 +340,49 @@ def identify(log: Log | str | Path, *, u_max: float = 12.0, window: float = 0.05
     phi_f, y_f, phi_n, y_n, phi_r, y_r, speed_f, speed_n, spin = _regressors(log, edges, structure == "newton")
     fit = n_windows - n_hold
     rows = {}
-    for name, (phi, y, level, limit) in {"x": (phi_f, y_f, speed_f, min_speed), "y": (phi_n, y_n, speed_n, min_speed),
-                                         "omega": (phi_r, y_r, spin, min_spin)}.items():
+    for name, (phi, y, level, limit) in {
+        "x": (phi_f, y_f, speed_f, min_speed),
+        "y": (phi_n, y_n, speed_n, min_speed),
+        "omega": (phi_r, y_r, spin, min_spin),
+    }.items():
         use = level > limit
         if use[:fit].sum() < MIN_WINDOWS or (n_hold and use[fit:].sum() < MIN_WINDOWS // 4):
             what = {"x": "front speed", "y": "normal speed", "omega": "spin rate"}[name]
-            raise ConfigError(f"log: too few windows whose {what} stays away from zero (a known velocity sign): "
-                              f"{int(use[:fit].sum())} to fit, {int(use[fit:].sum())} held out; need {MIN_WINDOWS} "
-                              f"and {MIN_WINDOWS // 4} (a longer or livelier log)")
+            raise ConfigError(
+                f"log: too few windows whose {what} stays away from zero (a known velocity sign): "
+                f"{int(use[:fit].sum())} to fit, {int(use[fit:].sum())} held out; need {MIN_WINDOWS} "
+                f"and {MIN_WINDOWS // 4} (a longer or livelier log)"
+            )
         rows[name] = (phi, y, np.flatnonzero(use[:fit]), fit + np.flatnonzero(use[fit:]))
     fx, fy = rows["x"][2], rows["y"][2]
     pt, cov_t, _ = _huber_fit(np.vstack([phi_f[fx], phi_n[fy]]), np.concatenate([y_f[fx], y_n[fy]]), robust=robust)
     fr = rows["omega"][2]
     pr, cov_r, _ = _huber_fit(phi_r[fr], y_r[fr], robust=robust)
-    values = dict(zip(_TRANSLATION, pt)) | dict(zip(_ROTATION, pr))
-    stderr = dict(zip(_TRANSLATION, np.sqrt(np.diag(cov_t)))) | dict(zip(_ROTATION, np.sqrt(np.diag(cov_r))))
+    values = dict(zip(_TRANSLATION, pt, strict=False)) | dict(zip(_ROTATION, pr, strict=False))
+    stderr = dict(zip(_TRANSLATION, np.sqrt(np.diag(cov_t)), strict=False)) | dict(
+        zip(_ROTATION, np.sqrt(np.diag(cov_r)), strict=False)
+    )
     stderr = {n: float(stderr[n]) for n in COEFFICIENT_NAMES}
     ci95 = {n: 1.959964 * stderr[n] for n in COEFFICIENT_NAMES}
-    nrmse = {name: (_nrmse(phi[hold], y[hold], pr if name == "omega" else pt) if n_hold else math.nan)
-             for name, (phi, y, _, hold) in rows.items()}
-    poor = tuple(n for n in COEFFICIENT_NAMES
-                 if not stderr[n] <= POOR_EXCITATION * max(abs(values[n]), 1e-12))
+    nrmse = {
+        name: (_nrmse(phi[hold], y[hold], pr if name == "omega" else pt) if n_hold else math.nan)
+        for name, (phi, y, _, hold) in rows.items()
+    }
+    poor = tuple(n for n in COEFFICIENT_NAMES if not stderr[n] <= POOR_EXCITATION * max(abs(values[n]), 1e-12))
     if poor:
-        warnings.warn(f"identify: the log barely excites {', '.join(poor)} (relative standard error above "
-                      f"{POOR_EXCITATION:.0%}); excite those motions more, or do not trust those coefficients",
-                      stacklevel=2)
+        warnings.warn(
+            f"identify: the log barely excites {', '.join(poor)} (relative standard error above "
+            f"{POOR_EXCITATION:.0%}); excite those motions more, or do not trust those coefficients",
+            stacklevel=2,
+        )
     co = Coefficients(**{n: float(values[n]) for n in COEFFICIENT_NAMES}, u_max=u_max)
-    return Identification(co, stderr, ci95, nrmse, poor, int(fx.size + fy.size + fr.size), m * dt,
-                          {"windows_per_equation": {name: int(r[2].size) for name, r in rows.items()}})
+    return Identification(
+        co,
+        stderr,
+        ci95,
+        nrmse,
+        poor,
+        int(fx.size + fy.size + fr.size),
+        m * dt,
+        {"windows_per_equation": {name: int(r[2].size) for name, r in rows.items()}},
+    )

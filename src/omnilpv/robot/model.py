@@ -67,9 +67,7 @@ def coulomb_accelerations(q: np.ndarray, co: Coefficients) -> np.ndarray:
     )
 
 
-def velocity_accelerations(
-    q: np.ndarray, velocities: np.ndarray, u: np.ndarray, co: Coefficients
-) -> np.ndarray:
+def velocity_accelerations(q: np.ndarray, velocities: np.ndarray, u: np.ndarray, co: Coefficients) -> np.ndarray:
     """Accelerations ``(vx', vy', omega')`` of (2), (4), (6) and of (8), (10), (12).
 
     The robot model and the reference model share this right-hand side: both are
@@ -96,8 +94,11 @@ def velocity_accelerations(
         ]
     )
     # einsum: one state, or a stack of states along the last axis (batched feedforward checks)
-    return viscous + coulomb_accelerations(q, co) + np.einsum("ij...,j...->i...", input_matrix(theta, co),
-                                                              np.asarray(u, dtype=float))
+    return (
+        viscous
+        + coulomb_accelerations(q, co)
+        + np.einsum("ij...,j...->i...", input_matrix(theta, co), np.asarray(u, dtype=float))
+    )
 
 
 def robot_derivative(q: np.ndarray, u: np.ndarray, co: Coefficients) -> np.ndarray:

@@ -8,9 +8,10 @@ transcribed positive sign would make a short-circuited robot speed up on its own
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import ConfigError
 from ..io import read_toml
@@ -31,9 +32,20 @@ _POSITIVE = ("Kt", "l", "r", "R", "M", "d", "J", "u_max")
 #: LMIs are numerically meaningless (``M = 1e-308`` makes ``b`` overflow), so such values
 #: are refused here, by name, instead of failing in the solver.
 LIMITS: dict[str, tuple[float, float]] = {
-    "Kt": (1e-5, 10.0), "l": (1e-2, 1e3), "r": (1e-3, 10.0), "R": (1e-4, 1e4), "M": (1e-2, 1e5),
-    "d": (1e-3, 100.0), "J": (1e-7, 1e6), "Bv": (0.0, 1e5), "Bvn": (0.0, 1e5), "Bw": (0.0, 1e5),
-    "Cv": (0.0, 1e6), "Cvn": (0.0, 1e6), "Cw": (0.0, 1e6), "u_max": (1e-2, 1e4),
+    "Kt": (1e-5, 10.0),
+    "l": (1e-2, 1e3),
+    "r": (1e-3, 10.0),
+    "R": (1e-4, 1e4),
+    "M": (1e-2, 1e5),
+    "d": (1e-3, 100.0),
+    "J": (1e-7, 1e6),
+    "Bv": (0.0, 1e5),
+    "Bvn": (0.0, 1e5),
+    "Bw": (0.0, 1e5),
+    "Cv": (0.0, 1e6),
+    "Cvn": (0.0, 1e6),
+    "Cw": (0.0, 1e6),
+    "u_max": (1e-2, 1e4),
 }
 
 _DESCRIPTIONS = {
@@ -107,7 +119,7 @@ class Coefficients:
         """
         return abs((4.0 * self.b3 * self.u_max + self.K33) / self.A33)
 
-    def as_array(self) -> "list[float]":
+    def as_array(self) -> list[float]:
         """The coefficients in the order the compiled kernels expect."""
         return [self.A11, self.A22, self.A33, self.b, self.b3, self.K11, self.K22, self.K33, self.u_max]
 
@@ -143,26 +155,38 @@ class RobotParams:
             what = f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]})"
             value = number(what, getattr(self, f.name), minimum=0.0, exclusive=f.name in _POSITIVE)
             if not lo <= value <= hi:
-                raise ConfigError(f"{what} must be in [{lo:g}, {hi:g}] (a physical robot in SI units), "
-                                  f"got {value!r}")
+                raise ConfigError(f"{what} must be in [{lo:g}, {hi:g}] (a physical robot in SI units), got {value!r}")
             object.__setattr__(self, f.name, value)
         co = self.coefficients()
         if not all(math.isfinite(c) for c in co.as_array()) or co.omega_bar > 1e6:
-            raise ConfigError("robot parameters: these values give model coefficients beyond a physical robot "
-                              f"(A33 = {co.A33:g}, b3 = {co.b3:g}, top angular speed {co.omega_bar:g} rad/s): "
-                              "check the units of Table 1 (SI: kg, m, ohm, V s/rad)")
+            raise ConfigError(
+                "robot parameters: these values give model coefficients beyond a physical robot "
+                f"(A33 = {co.A33:g}, b3 = {co.b3:g}, top angular speed {co.omega_bar:g} rad/s): "
+                "check the units of Table 1 (SI: kg, m, ohm, V s/rad)"
+            )
 
     @classmethod
-    def paper(cls) -> "RobotParams":
+    def paper(cls) -> RobotParams:
         """Table 1 of the paper (values from Oliveira et al., 2009), saturation 12 V."""
         return cls(
-            Kt=0.0259, l=5.0, r=0.0325, R=4.3111, M=2.34, d=0.089, J=0.0228,
-            Bv=0.4978, Bvn=0.6763, Bw=0.0141, Cv=1.8738, Cvn=2.2198, Cw=0.1385,
+            Kt=0.0259,
+            l=5.0,
+            r=0.0325,
+            R=4.3111,
+            M=2.34,
+            d=0.089,
+            J=0.0228,
+            Bv=0.4978,
+            Bvn=0.6763,
+            Bw=0.0141,
+            Cv=1.8738,
+            Cvn=2.2198,
+            Cw=0.1385,
             u_max=12.0,
         )
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot parameters") -> "RobotParams":
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot parameters") -> RobotParams:
         """Build from a mapping of field names to numbers, rejecting unknown keys.
 
         Missing keys take the paper's value, so a file may override only what differs.
@@ -179,25 +203,26 @@ class RobotParams:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(
-                f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; "
-                f"allowed: {', '.join(sorted(known))}"
+                f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(known))}"
             )
         values = asdict(cls.paper())
         values.update(data)
         return cls(**values)
 
     @classmethod
-    def _from_lumped(cls, data: Mapping[str, Any], source: str) -> "RobotParams":
+    def _from_lumped(cls, data: Mapping[str, Any], source: str) -> RobotParams:
         """``[robot]`` in the lumped form: the eight coefficients, ``u_max``, and optionally the motor
         and geometry (``Kt, l, r, R, d``) that :meth:`from_coefficients` keeps."""
         allowed = set(LUMPED) | {"u_max", "Kt", "l", "r", "R", "d"}
         unknown = sorted(set(data) - allowed)
         missing = [n for n in LUMPED if n not in data]
         if unknown or missing:
-            raise ConfigError(f"{source}: the lumped form needs all of {', '.join(LUMPED)} (and optionally u_max, Kt, "
-                              f"l, r, R, d); {'unknown ' + ', '.join(map(repr, unknown)) if unknown else ''}"
-                              f"{'; ' if unknown and missing else ''}"
-                              f"{'missing ' + ', '.join(map(repr, missing)) if missing else ''}")
+            raise ConfigError(
+                f"{source}: the lumped form needs all of {', '.join(LUMPED)} (and optionally u_max, Kt, "
+                f"l, r, R, d); {'unknown ' + ', '.join(map(repr, unknown)) if unknown else ''}"
+                f"{'; ' if unknown and missing else ''}"
+                f"{'missing ' + ', '.join(map(repr, missing)) if missing else ''}"
+            )
         paper = asdict(cls.paper())
         like = cls(**{**paper, **{k: data[k] for k in ("Kt", "l", "r", "R", "d") if k in data}})
         values = {n: number(f"{source}: {n}", data[n]) for n in LUMPED}
@@ -205,8 +230,9 @@ class RobotParams:
         return cls.from_coefficients(Coefficients(**values, u_max=u_max), like=like, source=source)
 
     @classmethod
-    def from_coefficients(cls, co: Coefficients, *, like: "RobotParams | None" = None,
-                          source: str = "coefficients") -> "RobotParams":
+    def from_coefficients(
+        cls, co: Coefficients, *, like: RobotParams | None = None, source: str = "coefficients"
+    ) -> RobotParams:
         """A Table 1 robot whose :meth:`coefficients` are ``co`` (lumped form, e.g. identified from a log).
 
         With the motor constant ``s = l Kt / r`` chosen, the coefficients fix the rest:
@@ -218,26 +244,39 @@ class RobotParams:
         like = cls.paper() if like is None else like
         for n in ("A11", "A22", "A33", "K11", "K22", "K33"):
             if not getattr(co, n) <= 0.0:
-                raise ConfigError(f"{source}: coefficient {n} must be <= 0 for a physical robot (damping, friction), "
-                                  f"got {getattr(co, n)!r}")
+                raise ConfigError(
+                    f"{source}: coefficient {n} must be <= 0 for a physical robot (damping, friction), "
+                    f"got {getattr(co, n)!r}"
+                )
         for n in ("b", "b3"):
             if not getattr(co, n) > 0.0:
-                raise ConfigError(f"{source}: coefficient {n} must be > 0 (a positive voltage pushes), "
-                                  f"got {getattr(co, n)!r}")
+                raise ConfigError(
+                    f"{source}: coefficient {n} must be > 0 (a positive voltage pushes), got {getattr(co, n)!r}"
+                )
         s = min(like.l * like.Kt / like.r, -co.A11 / (2 * co.b), -co.A22 / (2 * co.b), -co.A33 / (4 * like.d * co.b3))
         if not s > 0.0:
             raise ConfigError(f"{source}: coefficients A11, A22, A33 leave no room for a motor (no back-EMF)")
         M = s / (like.R * co.b)
         J = s * like.d / (like.R * co.b3)
         return cls(
-            Kt=s * like.r / like.l, l=like.l, r=like.r, R=like.R, M=M, d=like.d, J=J,
-            Bv=max(M * (-co.A11 - 2 * s * co.b), 0.0), Bvn=max(M * (-co.A22 - 2 * s * co.b), 0.0),
+            Kt=s * like.r / like.l,
+            l=like.l,
+            r=like.r,
+            R=like.R,
+            M=M,
+            d=like.d,
+            J=J,
+            Bv=max(M * (-co.A11 - 2 * s * co.b), 0.0),
+            Bvn=max(M * (-co.A22 - 2 * s * co.b), 0.0),
             Bw=max(J * (-co.A33 - 4 * like.d * s * co.b3), 0.0),
-            Cv=-co.K11 * M, Cvn=-co.K22 * M, Cw=-co.K33 * J, u_max=co.u_max,
+            Cv=-co.K11 * M,
+            Cvn=-co.K22 * M,
+            Cw=-co.K33 * J,
+            u_max=co.u_max,
         )
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "RobotParams":
+    def from_toml(cls, path: str | Path) -> RobotParams:
         """Read parameters from a TOML file: top-level keys, or a ``[robot]`` table."""
         data = read_toml(path, "robot file")
         if set(data) == {"robot"}:

@@ -25,8 +25,20 @@ from ..io import read_csv
 from ..validate import number, state_vector
 
 __all__ = [
-    "Trajectory", "Circle", "Lemniscate", "RoundedRectangle", "WaypointSpline", "CsvTrajectory", "JoinedTrajectory",
-    "Heading", "ConstantHeading", "RateHeading", "SineHeading", "TangentHeading", "parse_heading", "is_file_name",
+    "Trajectory",
+    "Circle",
+    "Lemniscate",
+    "RoundedRectangle",
+    "WaypointSpline",
+    "CsvTrajectory",
+    "JoinedTrajectory",
+    "Heading",
+    "ConstantHeading",
+    "RateHeading",
+    "SineHeading",
+    "TangentHeading",
+    "parse_heading",
+    "is_file_name",
 ]
 
 
@@ -39,8 +51,9 @@ MAX_ANGLE = 1e6  # [rad]
 MAX_TURN_RATE = 1e4  # [rad/s]
 
 
-def _finite_number(owner: str, name: str, value: Any, *, positive: bool = False, limit: float | None = None,
-                   unit: str = "") -> float:
+def _finite_number(
+    owner: str, name: str, value: Any, *, positive: bool = False, limit: float | None = None, unit: str = ""
+) -> float:
     """A finite number; ``positive``: in ``(0, limit]``, otherwise in ``[-limit, limit]``."""
     if limit is None:
         return number(f"{owner}: {name}", value, minimum=0.0 if positive else None, exclusive=positive, unit=unit)
@@ -67,8 +80,10 @@ def _point(owner: str, name: str, value: Any) -> tuple[float, float]:
     pair = tuple(value) if isinstance(value, (list, tuple, np.ndarray)) else ()
     if len(pair) != 2:
         raise ConfigError(f"{owner}: {name} must be two numbers [m], got {_short(value)}")
-    return (_finite_number(owner, name, pair[0], limit=MAX_LENGTH, unit="m"),
-            _finite_number(owner, name, pair[1], limit=MAX_LENGTH, unit="m"))
+    return (
+        _finite_number(owner, name, pair[0], limit=MAX_LENGTH, unit="m"),
+        _finite_number(owner, name, pair[1], limit=MAX_LENGTH, unit="m"),
+    )
 
 
 def _pairs(owner: str, name: str, value: Any) -> np.ndarray:
@@ -80,8 +95,9 @@ def _pairs(owner: str, name: str, value: Any) -> np.ndarray:
         if not isinstance(row, (list, tuple)) or len(row) != 2 or not all(_is_real(v) for v in row):
             raise ConfigError(f"{owner}: {name}[{k}] must be an [x, y] pair of numbers [m], got {_short(row)}")
         if not all(math.isfinite(v) and abs(v) <= MAX_LENGTH for v in row):
-            raise ConfigError(f"{owner}: {name}[{k}] must be finite numbers in [-{MAX_LENGTH:g}, {MAX_LENGTH:g}] m, "
-                              f"got {_short(row)}")
+            raise ConfigError(
+                f"{owner}: {name}[{k}] must be finite numbers in [-{MAX_LENGTH:g}, {MAX_LENGTH:g}] m, got {_short(row)}"
+            )
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
@@ -108,8 +124,10 @@ def _numerical(owner: str, action: str, call: Any) -> Any:
         with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
             return call()
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        raise ConfigError(f"{owner}: {action} failed ({type(exc).__name__}: {' '.join(str(exc).split())}); "
-                          "check that the points are distinct, finite and of moderate size") from None
+        raise ConfigError(
+            f"{owner}: {action} failed ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+            "check that the points are distinct, finite and of moderate size"
+        ) from None
 
 
 def is_file_name(value: Any) -> bool:
@@ -119,11 +137,13 @@ def is_file_name(value: Any) -> bool:
 
 # -- headings ----------------------------------------------------------------------
 
+
 class Heading:
     """How the desired heading follows the path. ``evaluate`` gets the planar derivatives ``(2, ...)`` each."""
 
-    def evaluate(self, t: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(
+        self, t: np.ndarray, d1: np.ndarray, d2: np.ndarray, d3: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
 
     def to_dict(self) -> Any:
@@ -181,8 +201,11 @@ class SineHeading(Heading):
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         w = 2 * math.pi / self.period
-        return (self.mean + self.amplitude * np.sin(w * t), self.amplitude * w * np.cos(w * t),
-                -self.amplitude * w * w * np.sin(w * t))
+        return (
+            self.mean + self.amplitude * np.sin(w * t),
+            self.amplitude * w * np.cos(w * t),
+            -self.amplitude * w * w * np.sin(w * t),
+        )
 
     def to_dict(self) -> Any:
         return {"kind": "sine", "mean": self.mean, "amplitude": self.amplitude, "period": self.period}
@@ -243,12 +266,15 @@ def parse_heading(spec: Any, *, owner: str = "trajectory") -> Heading:
         allowed = set(cls.__dataclass_fields__)  # type: ignore[attr-defined]
         unknown = sorted(set(spec) - allowed)
         if unknown:
-            raise ConfigError(f"{owner}: unknown heading key(s) {unknown} for kind {kind!r}; allowed: {sorted(allowed)}")
+            raise ConfigError(
+                f"{owner}: unknown heading key(s) {unknown} for kind {kind!r}; allowed: {sorted(allowed)}"
+            )
         return cls(**spec)
     raise ConfigError(f"{owner}: heading must be 'tangent', a number [rad] or a table with a kind, got {spec!r}")
 
 
 # -- trajectories ------------------------------------------------------------------
+
 
 class Trajectory:
     """Base class: a desired path ``p(t) = (x_d, y_d, theta_d)`` with two derivatives.
@@ -322,8 +348,11 @@ class Circle(PlanarPath):
         _period(owner, "period", self.period)
         _finite_number(owner, "heading_offset", self.heading_offset, limit=MAX_ANGLE, unit="rad")
         object.__setattr__(self, "clockwise", _boolean(owner, "clockwise", self.clockwise))
-        heading = (RateHeading(self.heading_offset, self.angular_rate) if self.heading is None
-                   else parse_heading(self.heading, owner=owner))
+        heading = (
+            RateHeading(self.heading_offset, self.angular_rate)
+            if self.heading is None
+            else parse_heading(self.heading, owner=owner)
+        )
         object.__setattr__(self, "heading", heading)
 
     @property
@@ -345,8 +374,13 @@ class Circle(PlanarPath):
         return out[0], out[1], out[2], out[3]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "circle", "radius": self.radius, "period": self.period, "clockwise": self.clockwise,
-                "heading": self.heading.to_dict()}
+        return {
+            "kind": "circle",
+            "radius": self.radius,
+            "period": self.period,
+            "clockwise": self.clockwise,
+            "heading": self.heading.to_dict(),
+        }
 
 
 @dataclass(frozen=True)
@@ -370,14 +404,22 @@ class Lemniscate(PlanarPath):
     def planar(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         w, a, h = 2 * math.pi / self.period, self.a, self.b / 2.0
         s1, c1, s2, c2 = np.sin(w * t), np.cos(w * t), np.sin(2 * w * t), np.cos(2 * w * t)
-        return (np.stack([self.center[0] + a * s1, self.center[1] + h * s2]),
-                np.stack([a * w * c1, 2 * h * w * c2]),
-                np.stack([-a * w**2 * s1, -4 * h * w**2 * s2]),
-                np.stack([-a * w**3 * c1, -8 * h * w**3 * c2]))
+        return (
+            np.stack([self.center[0] + a * s1, self.center[1] + h * s2]),
+            np.stack([a * w * c1, 2 * h * w * c2]),
+            np.stack([-a * w**2 * s1, -4 * h * w**2 * s2]),
+            np.stack([-a * w**3 * c1, -8 * h * w**3 * c2]),
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "lemniscate", "a": self.a, "b": self.b, "period": self.period, "center": list(self.center),
-                "heading": self.heading.to_dict()}
+        return {
+            "kind": "lemniscate",
+            "a": self.a,
+            "b": self.b,
+            "period": self.period,
+            "center": list(self.center),
+            "heading": self.heading.to_dict(),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -419,8 +461,9 @@ class WaypointSpline(PlanarPath):
         closed = _boolean(owner, "closed", self.closed)
         object.__setattr__(self, "closed", closed)
         if pts.shape[0] < (3 if closed else 2):
-            raise ConfigError(f"{owner}: waypoints must be a list of at least {3 if closed else 2} "
-                              f"[x, y] pairs, got {pts.shape[0]}")
+            raise ConfigError(
+                f"{owner}: waypoints must be a list of at least {3 if closed else 2} [x, y] pairs, got {pts.shape[0]}"
+            )
         if not isinstance(self.boundary, str) or self.boundary not in ("clamped", "natural"):
             raise ConfigError(f"{owner}: boundary must be 'clamped' or 'natural', got {_short(self.boundary)}")
         if closed:
@@ -428,8 +471,10 @@ class WaypointSpline(PlanarPath):
         chords = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         if np.any(chords <= 1e-9):
             k = int(np.flatnonzero(chords <= 1e-9)[0])
-            raise ConfigError(f"{owner}: waypoints {k} and {k + 1} coincide; the path's derivatives "
-                              "would not exist there: remove the duplicate")
+            raise ConfigError(
+                f"{owner}: waypoints {k} and {k + 1} coincide; the path's derivatives "
+                "would not exist there: remove the duplicate"
+            )
         if self.times is None:
             speed = _finite_number(owner, "speed", self.speed, positive=True, limit=MAX_SPEED, unit="m/s")
             times = np.concatenate([[0.0], np.cumsum(chords) / speed])
@@ -438,15 +483,18 @@ class WaypointSpline(PlanarPath):
             if closed and times.shape[0] == pts.shape[0] - 1:
                 raise ConfigError(f"{owner}: a closed path needs one more time than waypoints (the return)")
             if times.shape != (pts.shape[0],):
-                raise ConfigError(f"{owner}: times must be {pts.shape[0]} numbers (one per waypoint"
-                                  f"{', and the return' if closed else ''}), got {times.shape[0]}")
+                raise ConfigError(
+                    f"{owner}: times must be {pts.shape[0]} numbers (one per waypoint"
+                    f"{', and the return' if closed else ''}), got {times.shape[0]}"
+                )
             if np.any(np.diff(times) <= 0):
                 raise ConfigError(f"{owner}: times must be strictly increasing")
         if times[-1] - times[0] > MAX_TIME:
             raise ConfigError(f"{owner}: the path lasts {times[-1] - times[0]:g} s, more than {MAX_TIME:g} s")
         bc = "periodic" if self.closed else self.boundary
-        spline = _numerical(owner, "the spline through the waypoints",
-                            lambda: CubicSpline(times, pts, axis=0, bc_type=bc))
+        spline = _numerical(
+            owner, "the spline through the waypoints", lambda: CubicSpline(times, pts, axis=0, bc_type=bc)
+        )
         object.__setattr__(self, "waypoints", pts)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "_spline", spline)
@@ -471,8 +519,14 @@ class WaypointSpline(PlanarPath):
         return out[0], out[1], out[2], out[3]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "waypoints", "waypoints": self.waypoints.tolist(), "times": self.times.tolist(),
-                "closed": self.closed, "boundary": self.boundary, "heading": self.heading.to_dict()}
+        return {
+            "kind": "waypoints",
+            "waypoints": self.waypoints.tolist(),
+            "times": self.times.tolist(),
+            "closed": self.closed,
+            "boundary": self.boundary,
+            "heading": self.heading.to_dict(),
+        }
 
 
 # A corner that turns by pi/2 over the length L with curvature kappa(s) = (pi/L) sin^2(pi s/L):
@@ -497,7 +551,8 @@ def _gauss_integral(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 _CORNER_KNOTS = np.linspace(0.0, 1.0, _CORNER_GRID + 1)
 _CORNER_TABLE = np.concatenate(
-    [np.zeros((2, 1)), np.cumsum(_gauss_integral(_CORNER_KNOTS[:-1], _CORNER_KNOTS[1:]), axis=1)], axis=1)
+    [np.zeros((2, 1)), np.cumsum(_gauss_integral(_CORNER_KNOTS[:-1], _CORNER_KNOTS[1:]), axis=1)], axis=1
+)
 #: Displacement of the unit corner along each axis (by symmetry the same on both).
 _CORNER_EXTENT = float(_CORNER_TABLE[0, -1])
 
@@ -531,8 +586,10 @@ class RoundedRectangle(PlanarPath):
             _finite_number(owner, name, getattr(self, name), positive=True, limit=MAX_LENGTH, unit="m")
         _finite_number(owner, "speed", self.speed, positive=True, limit=MAX_SPEED, unit="m/s")
         if 2 * self.corner_radius > min(self.width, self.height):
-            raise ConfigError(f"{owner}: corner_radius must be at most half the shorter side "
-                              f"({min(self.width, self.height) / 2:g} m), got {self.corner_radius!r}")
+            raise ConfigError(
+                f"{owner}: corner_radius must be at most half the shorter side "
+                f"({min(self.width, self.height) / 2:g} m), got {self.corner_radius!r}"
+            )
         object.__setattr__(self, "center", _point(owner, "center", self.center))
         object.__setattr__(self, "heading", parse_heading(self.heading, owner=owner))
 
@@ -542,8 +599,11 @@ class RoundedRectangle(PlanarPath):
 
     @property
     def perimeter(self) -> float:
-        return 2 * (self.width - 2 * self.corner_radius) + 2 * (self.height - 2 * self.corner_radius) \
+        return (
+            2 * (self.width - 2 * self.corner_radius)
+            + 2 * (self.height - 2 * self.corner_radius)
             + 4 * self.corner_length
+        )
 
     @property
     def duration(self) -> float:
@@ -558,7 +618,9 @@ class RoundedRectangle(PlanarPath):
         start = np.array([0.0, -h / 2])
         segments = []
         for k in range(5):
-            direction = np.array([math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)]) if k < 4 else np.array([1.0, 0.0])
+            direction = (
+                np.array([math.cos(k * math.pi / 2), math.sin(k * math.pi / 2)]) if k < 4 else np.array([1.0, 0.0])
+            )
             segments.append((straights[k], False, start.copy(), k % 4))
             start = start + straights[k] * direction
             if k < 4:
@@ -592,8 +654,15 @@ class RoundedRectangle(PlanarPath):
         return xy, d1, d2, d3
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "rectangle", "width": self.width, "height": self.height, "corner_radius": self.corner_radius,
-                "speed": self.speed, "center": list(self.center), "heading": self.heading.to_dict()}
+        return {
+            "kind": "rectangle",
+            "width": self.width,
+            "height": self.height,
+            "corner_radius": self.corner_radius,
+            "speed": self.speed,
+            "center": list(self.center),
+            "heading": self.heading.to_dict(),
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -632,8 +701,10 @@ class CsvTrajectory(PlanarPath):
         header = [h.strip() for h in rows[0]]
         missing = [c for c in ("t", "x", "y") if c not in header]
         if missing:
-            raise ConfigError(f"trajectory CSV {str(path)!r}: missing column(s) {missing}; the header must name "
-                              f"t, x, y (and optionally theta), got {header}")
+            raise ConfigError(
+                f"trajectory CSV {str(path)!r}: missing column(s) {missing}; the header must name "
+                f"t, x, y (and optionally theta), got {header}"
+            )
         cols = {name: header.index(name) for name in ("t", "x", "y", "theta") if name in header}
         data = []
         for lineno, row in enumerate(rows[1:], start=2):
@@ -650,8 +721,10 @@ class CsvTrajectory(PlanarPath):
             bad = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0]) + 2
             raise ConfigError(f"trajectory CSV {str(path)!r}, line {bad}: NaN or infinite value")
         if np.any(np.abs(arr) > MAX_LENGTH) or arr[-1, 0] - arr[0, 0] > MAX_TIME:
-            raise ConfigError(f"trajectory CSV {str(path)!r}: values beyond {MAX_LENGTH:g} (m, s or rad) "
-                              f"or a time span beyond {MAX_TIME:g} s")
+            raise ConfigError(
+                f"trajectory CSV {str(path)!r}: values beyond {MAX_LENGTH:g} (m, s or rad) "
+                f"or a time span beyond {MAX_TIME:g} s"
+            )
         t = arr[:, 0]
         if np.any(np.diff(t) <= 0):
             bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
@@ -659,14 +732,25 @@ class CsvTrajectory(PlanarPath):
         if self.smoothing is not None:
             number(f"{owner}: smoothing", self.smoothing, minimum=0.0, maximum=1e12)
         names = list(cols)
-        splines = {name: _numerical(owner, f"the smoothing spline of column {name!r}", lambda name=name: (
-            make_smoothing_spline(t, arr[:, names.index(name)] if name != "theta"
-                                  else np.unwrap(arr[:, names.index(name)]), lam=self.smoothing)))
-                   for name in names[1:]}
+        splines = {
+            name: _numerical(
+                owner,
+                f"the smoothing spline of column {name!r}",
+                lambda name=name: make_smoothing_spline(
+                    t,
+                    arr[:, names.index(name)] if name != "theta" else np.unwrap(arr[:, names.index(name)]),
+                    lam=self.smoothing,
+                ),
+            )
+            for name in names[1:]
+        }
         object.__setattr__(self, "_splines", splines)
         object.__setattr__(self, "_range", (float(t[0]), float(t[-1])))
-        heading = (_SplineHeading(splines["theta"], self._range) if "theta" in splines
-                   else parse_heading(self.heading, owner=owner))
+        heading = (
+            _SplineHeading(splines["theta"], self._range)
+            if "theta" in splines
+            else parse_heading(self.heading, owner=owner)
+        )
         object.__setattr__(self, "heading", heading)
 
     @property
@@ -682,8 +766,12 @@ class CsvTrajectory(PlanarPath):
         return out[0], out[1], out[2], out[3]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "csv", "path": str(self.path), "smoothing": self.smoothing,
-                "heading": "file" if isinstance(self.heading, _SplineHeading) else self.heading.to_dict()}
+        return {
+            "kind": "csv",
+            "path": str(self.path),
+            "smoothing": self.smoothing,
+            "heading": "file" if isinstance(self.heading, _SplineHeading) else self.heading.to_dict(),
+        }
 
 
 def _clip_time(t: np.ndarray, time_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -700,7 +788,11 @@ class _SplineHeading(Heading):
 
     def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
         tau, beyond = _clip_time(t, self.time_range)
-        return (self.spline(tau), np.where(beyond, 0.0, self.spline(tau, 1)), np.where(beyond, 0.0, self.spline(tau, 2)))
+        return (
+            self.spline(tau),
+            np.where(beyond, 0.0, self.spline(tau, 1)),
+            np.where(beyond, 0.0, self.spline(tau, 2)),
+        )
 
     def to_dict(self) -> Any:
         return "file"
@@ -751,5 +843,9 @@ class JoinedTrajectory(Trajectory):
         return p + op * h0 + ov * h1, dp + op * h0d + ov * h1d, ddp + op * h0dd + ov * h1dd
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": "joined", "base": self.base.to_dict(), "start_state": self.start_state.tolist(),
-                "join_time": self.join_time}
+        return {
+            "kind": "joined",
+            "base": self.base.to_dict(),
+            "start_state": self.start_state.tolist(),
+            "join_time": self.join_time,
+        }

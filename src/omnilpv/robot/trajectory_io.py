@@ -8,8 +8,9 @@ trusting a number stored beside it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from ..errors import ConfigError
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline, is_file_name
@@ -41,12 +42,15 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     cls, allowed = TRAJECTORY_KINDS[kind]
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ConfigError(f"[trajectory] of kind {kind!r}: unknown key(s) {', '.join(map(repr, unknown))}; "
-                          f"allowed: {', '.join(sorted(allowed))}")
+        raise ConfigError(
+            f"[trajectory] of kind {kind!r}: unknown key(s) {', '.join(map(repr, unknown))}; "
+            f"allowed: {', '.join(sorted(allowed))}"
+        )
     if kind == "csv":
         if not is_file_name(data.get("path")):
-            raise ConfigError("[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), "
-                              f"got {data.get('path')!r}")
+            raise ConfigError(
+                f"[trajectory] of kind 'csv' needs path = \"file.csv\" (a file name), got {data.get('path')!r}"
+            )
         p = Path(data["path"])
         data["path"] = p if p.is_absolute() or base_dir is None else base_dir / p
         if data.get("heading") == "file":

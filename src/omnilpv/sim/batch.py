@@ -9,8 +9,9 @@ trajectories are asked for.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -21,8 +22,16 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..validate import count
 from .kernels import BATCH_METRICS, _batch_run, closed_loop_batch, run_parallel
-from .simulate import (_check_positive, check_design, check_rate, check_substeps, check_trajectory_argument,
-                       kernel_array, sample_count, sample_trajectory)
+from .simulate import (
+    _check_positive,
+    check_design,
+    check_rate,
+    check_substeps,
+    check_trajectory_argument,
+    kernel_array,
+    sample_count,
+    sample_trajectory,
+)
 
 #: Most runs in one call (the per-run arrays and metrics stay well under a GiB).
 MAX_RUNS = 1_000_000
@@ -61,25 +70,40 @@ def _run_count(initial_states: Any, params: Any, n_runs: Any) -> int:
             try:
                 sizes[name] = len(value)
             except TypeError:
-                raise ConfigError(f"{name} must be a sequence with one entry per run, got "
-                                  f"{type(value).__name__}") from None
+                raise ConfigError(
+                    f"{name} must be a sequence with one entry per run, got {type(value).__name__}"
+                ) from None
     if n_runs is not None:
         sizes["n_runs"] = count("n_runs", n_runs, minimum=1, maximum=MAX_RUNS)
     if len(set(sizes.values())) != 1:
-        raise ConfigError(f"simulate_batch: initial_states, params and n_runs disagree on N (got {sizes}) "
-                          "or none was given")
+        raise ConfigError(
+            f"simulate_batch: initial_states, params and n_runs disagree on N (got {sizes}) or none was given"
+        )
     n = next(iter(sizes.values()))
     if not 1 <= n <= MAX_RUNS:
         raise ConfigError(f"simulate_batch: need at least one run and at most {MAX_RUNS}, got {n}")
     return n
 
 
-def _float_array(name: str, value: Any, shape: tuple[int, ...], *, minimum: float | None = None,
-                 maximum: float | None = None, broadcast: bool = False, allow_inf: bool = False) -> np.ndarray:
+def _float_array(
+    name: str,
+    value: Any,
+    shape: tuple[int, ...],
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    broadcast: bool = False,
+    allow_inf: bool = False,
+) -> np.ndarray:
     """A float64 array of ``shape`` (``broadcast``: or of the shape of one row), checked element by element."""
     what = f"{name} must be {'finite ' if not allow_inf else ''}numbers"
-    span = (f" in [{minimum:g}, {maximum:g}]" if minimum is not None and maximum is not None
-            else f" >= {minimum:g}" if minimum is not None else "")
+    span = (
+        f" in [{minimum:g}, {maximum:g}]"
+        if minimum is not None and maximum is not None
+        else f" >= {minimum:g}"
+        if minimum is not None
+        else ""
+    )
     rows = f"shape {shape}" + (f" or {shape[1:]}" if broadcast else "")
     try:
         arr = np.asarray(value)
@@ -104,8 +128,11 @@ def _integers(name: str, value: Any, n: int, lo: int, hi: int) -> np.ndarray:
         arr = np.array(value, dtype=object) if isinstance(value, (list, tuple)) else np.asarray(value)
     except (TypeError, ValueError):
         arr = np.empty(0)
-    if arr.dtype == object and arr.shape == (n,) and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-                                                         for v in arr):
+    if (
+        arr.dtype == object
+        and arr.shape == (n,)
+        and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in arr)
+    ):
         ok = all(lo <= int(v) <= hi for v in arr)  # Python ints beyond int64 (seeds up to 2**64 - 1)
         if ok:
             return np.array([int(v) for v in arr], dtype=np.uint64 if hi > 2**63 - 1 else np.int64)
@@ -185,17 +212,28 @@ def simulate_batch(
     qr0 = trajectory.initial_reference_state()
     qr0s = np.ascontiguousarray(np.broadcast_to(qr0, (n, 6)))
     plant_coefs = np.array([p.coefficients().as_array() for p in plants])
-    noise = np.zeros((n, 6)) if noise_std is None else _float_array("noise_std", noise_std, (n, 6), minimum=0.0,
-                                                                       broadcast=True)
-    seed_arr = (np.arange(n, dtype=np.uint64) if seeds is None
-                else _integers("seeds", seeds, n, 0, 2**64 - 1).astype(np.uint64))
-    delays = np.zeros(n, dtype=np.int64) if delay_samples is None else _integers("delay_samples", delay_samples, n,
-                                                                                 0, 10_000)
+    noise = (
+        np.zeros((n, 6))
+        if noise_std is None
+        else _float_array("noise_std", noise_std, (n, 6), minimum=0.0, broadcast=True)
+    )
+    seed_arr = (
+        np.arange(n, dtype=np.uint64) if seeds is None else _integers("seeds", seeds, n, 0, 2**64 - 1).astype(np.uint64)
+    )
+    delays = (
+        np.zeros(n, dtype=np.int64)
+        if delay_samples is None
+        else _integers("delay_samples", delay_samples, n, 0, 10_000)
+    )
     wheel = np.full(n, -1, dtype=np.int64) if fault_wheel is None else _integers("fault_wheel", fault_wheel, n, -1, 3)
-    f_time = np.full(n, np.inf) if fault_time is None else _float_array("fault_time", fault_time, (n,), minimum=0.0,
-                                                                         allow_inf=True)
-    f_gain = np.ones(n) if fault_gain is None else _float_array("fault_gain", fault_gain, (n,), minimum=0.0,
-                                                                maximum=1.0)
+    f_time = (
+        np.full(n, np.inf)
+        if fault_time is None
+        else _float_array("fault_time", fault_time, (n,), minimum=0.0, allow_inf=True)
+    )
+    f_gain = (
+        np.ones(n) if fault_gain is None else _float_array("fault_gain", fault_gain, (n,), minimum=0.0, maximum=1.0)
+    )
     fault_rows = np.array([kernel_faults((), p) for p in plants])
     if faults is not None:
         if fault_wheel is not None:
@@ -210,13 +248,30 @@ def simulate_batch(
             fault_rows[r, wheel[r], :5] = (f_time[r], 0.0, f_gain[r], 1.0, 0.0)
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr, out_u = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6)), np.empty((n, n_rec, 4))
-    run_parallel(closed_loop_batch, _batch_run,  # the per-run loop compiled first (kernels.run_parallel)
-                 kernel_array(design.coefficients.as_array()), kernel_array(plant_coefs),
-                 kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
-                 kernel_array(design.gains), float(dt), int(substeps), kernel_array(desired),
-                 kernel_array(desired_pos), kernel_array(q0s), kernel_array(qr0s), kernel_array(noise),
-                 np.array(seed_arr, dtype=np.uint64), np.array(delays, dtype=np.int64),
-                 kernel_array(fault_rows), int(every),
-                 out_metrics, out_q, out_qr, out_u)
+    run_parallel(
+        closed_loop_batch,
+        _batch_run,  # the per-run loop compiled first (kernels.run_parallel)
+        kernel_array(design.coefficients.as_array()),
+        kernel_array(plant_coefs),
+        kernel_array(design.box.lower),
+        kernel_array(design.box.upper),
+        float(design.partition.offset),
+        kernel_array(design.gains),
+        float(dt),
+        int(substeps),
+        kernel_array(desired),
+        kernel_array(desired_pos),
+        kernel_array(q0s),
+        kernel_array(qr0s),
+        kernel_array(noise),
+        np.array(seed_arr, dtype=np.uint64),
+        np.array(delays, dtype=np.int64),
+        kernel_array(fault_rows),
+        int(every),
+        out_metrics,
+        out_q,
+        out_qr,
+        out_u,
+    )
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(metrics, t[::every][:n_rec], out_q, out_qr, out_u)

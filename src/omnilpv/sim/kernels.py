@@ -22,8 +22,16 @@ from numba import njit, prange
 
 from ..robot.model import SIGN_DEADBAND
 
-__all__ = ["STATUS_OK", "STATUS_NONFINITE", "closed_loop", "closed_loop_batch", "BATCH_METRICS", "fault_levels",
-           "effective_voltages", "plant_step"]
+__all__ = [
+    "STATUS_OK",
+    "STATUS_NONFINITE",
+    "closed_loop",
+    "closed_loop_batch",
+    "BATCH_METRICS",
+    "fault_levels",
+    "effective_voltages",
+    "plant_step",
+]
 
 STATUS_OK = 0
 STATUS_NONFINITE = 1
@@ -79,12 +87,8 @@ def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
     A33, b, b3, K11, K22, K33 = coef[2], coef[3], coef[4], coef[5], coef[6], coef[7]
     m00, m01, m10, m11 = _velocity_matrix(coef, s, c, omega)
     # B21 = B14 = b, B12 = B23 = -b
-    ax = (m00 * vx + m01 * vy
-          + K11 * c * front - K22 * s * normal
-          - b * s * u0 - b * c * u1 + b * s * u2 + b * c * u3)
-    ay = (m10 * vx + m11 * vy
-          + K11 * s * front + K22 * c * normal
-          + b * c * u0 - b * s * u1 - b * c * u2 + b * s * u3)
+    ax = m00 * vx + m01 * vy + K11 * c * front - K22 * s * normal - b * s * u0 - b * c * u1 + b * s * u2 + b * c * u3
+    ay = m10 * vx + m11 * vy + K11 * s * front + K22 * c * normal + b * c * u0 - b * s * u1 - b * c * u2 + b * s * u3
     aw = A33 * w + b3 * u0 + b3 * u1 + b3 * u2 + b3 * u3 + K33 * sgn_w
     return ax, ay, aw
 
@@ -188,6 +192,7 @@ def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
 # effective voltages u_eff_j = g u_j + s + (1 - m) kappa w_j on the nominal columns, with
 # w_j = e_j . v + d omega the wheel's rolling speed. One row of ``faults`` per wheel:
 # (onset, ramp, g, m, s, kappa, d) (KERNEL_FAULT_COLUMNS); onset = inf: a healthy wheel.
+
 
 @njit(**_COMPILE, inline="always")
 def fault_levels(faults, t, lev):
@@ -307,8 +312,16 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     for i in range(4):
         k_e = 0.0
         for j in range(6):
-            k_ij = (g0 * G[0, i, j] + g1 * G[1, i, j] + g2 * G[2, i, j] + g3 * G[3, i, j]
-                    + g4 * G[4, i, j] + g5 * G[5, i, j] + g6 * G[6, i, j] + g7 * G[7, i, j])
+            k_ij = (
+                g0 * G[0, i, j]
+                + g1 * G[1, i, j]
+                + g2 * G[2, i, j]
+                + g3 * G[3, i, j]
+                + g4 * G[4, i, j]
+                + g5 * G[5, i, j]
+                + g6 * G[6, i, j]
+                + g7 * G[7, i, j]
+            )
             k_e += k_ij * (qr[j] - q[j])
         u[i] = ur[i] - k_e
     saturated = False
@@ -337,8 +350,9 @@ def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
 
 
 @njit(**_COMPILE, inline="always")
-def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance,
-            faults, t, lev, ue, faulty):
+def _sample(
+    coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance, faults, t, lev, ue, faulty
+):
     """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
 
     ``faulty`` is a constant at each call site (see :func:`closed_loop`): with ``False`` the
@@ -358,8 +372,25 @@ def _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q,
 
 
 @njit(**_COMPILE)
-def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
-                out_q, out_qr, out_u, out_ur, out_sat, faults):
+def closed_loop(
+    coef,
+    plant_coef,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    dt,
+    substeps,
+    desired,
+    q0,
+    qr0,
+    out_q,
+    out_qr,
+    out_u,
+    out_ur,
+    out_sat,
+    faults,
+):
     """The whole sampled-data loop of Section 5, sample by sample.
 
     ``coef`` is the design model (feedforward, reference model, scheduling);
@@ -375,15 +406,69 @@ def closed_loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d
     # and even an untaken call of plant_step in the loop ~15 %).
     for j in range(4):
         if faults[j, 0] < math.inf:
-            return _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
-                         out_q, out_qr, out_u, out_ur, out_sat, faults, True)
-    return _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
-                 out_q, out_qr, out_u, out_ur, out_sat, faults, False)
+            return _loop(
+                coef,
+                plant_coef,
+                box_lo,
+                box_hi,
+                offset,
+                gains,
+                dt,
+                substeps,
+                desired,
+                q0,
+                qr0,
+                out_q,
+                out_qr,
+                out_u,
+                out_ur,
+                out_sat,
+                faults,
+                True,
+            )
+    return _loop(
+        coef,
+        plant_coef,
+        box_lo,
+        box_hi,
+        offset,
+        gains,
+        dt,
+        substeps,
+        desired,
+        q0,
+        qr0,
+        out_q,
+        out_qr,
+        out_u,
+        out_ur,
+        out_sat,
+        faults,
+        False,
+    )
 
 
 @njit(**_COMPILE, inline="always")
-def _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0,
-          out_q, out_qr, out_u, out_ur, out_sat, faults, faulty):
+def _loop(
+    coef,
+    plant_coef,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    dt,
+    substeps,
+    desired,
+    q0,
+    qr0,
+    out_q,
+    out_qr,
+    out_u,
+    out_ur,
+    out_sat,
+    faults,
+    faulty,
+):
     """The body of :func:`closed_loop`, with ``faulty`` a constant at each of its two call sites."""
     n = out_q.shape[0]
     q = q0.copy()
@@ -398,8 +483,27 @@ def _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired
                 return STATUS_NONFINITE
             out_q[k, i] = q[i]
             out_qr[k, i] = qr[i]
-        sat = _sample(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired[k], q, qr, ur, u,
-                      k < n - 1, faults, k * dt, lev, ue, faulty)
+        sat = _sample(
+            coef,
+            plant_coef,
+            box_lo,
+            box_hi,
+            offset,
+            gains,
+            dt,
+            substeps,
+            desired[k],
+            q,
+            qr,
+            ur,
+            u,
+            k < n - 1,
+            faults,
+            k * dt,
+            lev,
+            ue,
+            faulty,
+        )
         for j in range(4):
             out_u[k, j] = u[j]
             out_ur[k, j] = ur[j]
@@ -409,10 +513,21 @@ def _loop(coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired
 
 #: Columns of the per-run metrics written by :func:`closed_loop_batch`.
 BATCH_METRICS = (
-    "final_position_error_m", "final_heading_error_rad", "max_reference_deviation_m", "rms_position_error_m",
-    "max_position_error_m", "time_in_saturation_s", "last_saturation_time_s", "control_effort_V2s",
-    "settling_time_s", "rms_heading_error_rad", "peak_voltage_0_V", "peak_voltage_1_V", "peak_voltage_2_V",
-    "peak_voltage_3_V", "status",
+    "final_position_error_m",
+    "final_heading_error_rad",
+    "max_reference_deviation_m",
+    "rms_position_error_m",
+    "max_position_error_m",
+    "time_in_saturation_s",
+    "last_saturation_time_s",
+    "control_effort_V2s",
+    "settling_time_s",
+    "rms_heading_error_rad",
+    "peak_voltage_0_V",
+    "peak_voltage_1_V",
+    "peak_voltage_2_V",
+    "peak_voltage_3_V",
+    "status",
 )
 
 
@@ -433,9 +548,29 @@ def _splitmix(state):
 
 
 @njit(**_COMPILE, parallel=True)
-def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
-                      q0s, qr0s, noise_std, seeds, delays, faults,
-                      record_every, out_metrics, out_q, out_qr, out_u):
+def closed_loop_batch(
+    coef,
+    plant_coefs,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    dt,
+    substeps,
+    desired,
+    desired_pos,
+    q0s,
+    qr0s,
+    noise_std,
+    seeds,
+    delays,
+    faults,
+    record_every,
+    out_metrics,
+    out_q,
+    out_qr,
+    out_u,
+):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
 
     Per run ``r``: plant ``plant_coefs[r]``, initial states ``q0s[r]``, ``qr0s[r]``; measurement
@@ -448,8 +583,30 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
     voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.
     """
     for r in prange(q0s.shape[0]):
-        _batch_run(np.int64(r), coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
-                   q0s, qr0s, noise_std, seeds, delays, faults, record_every, out_metrics, out_q, out_qr, out_u)
+        _batch_run(
+            np.int64(r),
+            coef,
+            plant_coefs,
+            box_lo,
+            box_hi,
+            offset,
+            gains,
+            dt,
+            substeps,
+            desired,
+            desired_pos,
+            q0s,
+            qr0s,
+            noise_std,
+            seeds,
+            delays,
+            faults,
+            record_every,
+            out_metrics,
+            out_q,
+            out_qr,
+            out_u,
+        )
 
 
 # Compile time: a ``parallel=True`` kernel runs numba's array analysis and parfor passes over every
@@ -458,8 +615,30 @@ def closed_loop_batch(coef, plant_coefs, box_lo, box_hi, offset, gains, dt, subs
 # (:func:`run_parallel`), so the parallel kernel only links it in; inside it the hot path stays
 # inlined as before, so the arithmetic, hence the numbers, are the same.
 @njit(**_COMPILE)
-def _batch_run(r, coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps, desired, desired_pos,
-               q0s, qr0s, noise_std, seeds, delays, faults, record_every, out_metrics, out_q, out_qr, out_u):
+def _batch_run(
+    r,
+    coef,
+    plant_coefs,
+    box_lo,
+    box_hi,
+    offset,
+    gains,
+    dt,
+    substeps,
+    desired,
+    desired_pos,
+    q0s,
+    qr0s,
+    noise_std,
+    seeds,
+    delays,
+    faults,
+    record_every,
+    out_metrics,
+    out_q,
+    out_qr,
+    out_u,
+):
     """Run ``r`` of :func:`closed_loop_batch`: its states, metrics and records in row ``r`` of the outputs."""
     n = desired.shape[0]
     n_rec = out_q.shape[1]
@@ -531,8 +710,9 @@ def _batch_run(r, coef, plant_coefs, box_lo, box_hi, offset, gains, dt, substeps
                 qm[i] += noise_std[r, i] * rad * math.cos(2.0 * math.pi * u2)
                 qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * u2)
         # u, u^r at t_k from the measurement, before the hold interval advances q and q_r
-        sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, desired[k],
-                                                             qm, qr, ur, u)
+        sat, s, c, omega, front, normal, sgn_w = _controller(
+            coef, box_lo, box_hi, offset, gains, desired[k], qm, qr, ur, u
+        )
         slot = k % (delay + 1)
         for j in range(4):
             history[slot, j] = u[j]

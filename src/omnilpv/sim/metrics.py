@@ -17,10 +17,21 @@ __all__ = ["wrap_angle", "tracking_metrics", "tracking_metrics_compiled"]
 
 #: Scalar metrics of one run in the order the compiled pass writes them (NaN stands for None).
 _SCALAR_METRICS = (
-    "duration_s", "final_position_error_m", "final_heading_error_rad", "final_reference_tracking_error_m",
-    "max_reference_deviation_m", "max_reference_heading_deviation_rad", "rms_position_error_m",
-    "max_position_error_m", "rms_position_error_after_settle_window_m", "max_position_error_after_settle_window_m",
-    "settle_window_s", "rms_heading_error_rad", "settling_time_s", "control_effort_V2s", "time_in_saturation_s",
+    "duration_s",
+    "final_position_error_m",
+    "final_heading_error_rad",
+    "final_reference_tracking_error_m",
+    "max_reference_deviation_m",
+    "max_reference_heading_deviation_rad",
+    "rms_position_error_m",
+    "max_position_error_m",
+    "rms_position_error_after_settle_window_m",
+    "max_position_error_after_settle_window_m",
+    "settle_window_s",
+    "rms_heading_error_rad",
+    "settling_time_s",
+    "control_effort_V2s",
+    "time_in_saturation_s",
     "last_saturation_time_s",
 )
 _MAY_BE_NONE = ("settling_time_s", "last_saturation_time_s")
@@ -32,9 +43,17 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return -((-np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
-def tracking_metrics(t: np.ndarray, q: np.ndarray, qr: np.ndarray, desired: np.ndarray, u: np.ndarray,
-                     saturated: np.ndarray, *, settle_fraction: float = 0.02,
-                     settle_window_s: float = 5.0) -> dict[str, float | list[float] | None]:
+def tracking_metrics(
+    t: np.ndarray,
+    q: np.ndarray,
+    qr: np.ndarray,
+    desired: np.ndarray,
+    u: np.ndarray,
+    saturated: np.ndarray,
+    *,
+    settle_fraction: float = 0.02,
+    settle_window_s: float = 5.0,
+) -> dict[str, float | list[float] | None]:
     """Metrics of one run.
 
     Position and heading errors are the robot against the *desired* path
@@ -160,9 +179,17 @@ def _metrics_pass(t, q, qr, desired, u, saturated, settle_fraction, settle_windo
     out[15] = t[last_sat] if last_sat >= 0 else np.nan
 
 
-def tracking_metrics_compiled(t: np.ndarray, q: np.ndarray, qr: np.ndarray, desired: np.ndarray, u: np.ndarray,
-                              saturated: np.ndarray, *, settle_fraction: float = 0.02,
-                              settle_window_s: float = 5.0) -> dict[str, float | list[float] | None]:
+def tracking_metrics_compiled(
+    t: np.ndarray,
+    q: np.ndarray,
+    qr: np.ndarray,
+    desired: np.ndarray,
+    u: np.ndarray,
+    saturated: np.ndarray,
+    *,
+    settle_fraction: float = 0.02,
+    settle_window_s: float = 5.0,
+) -> dict[str, float | list[float] | None]:
     """:func:`tracking_metrics` in one compiled pass (same keys, same values to rounding).
 
     Takes the arrays as :func:`omnilpv.simulate` makes them: float64 and C-contiguous,
@@ -171,7 +198,7 @@ def tracking_metrics_compiled(t: np.ndarray, q: np.ndarray, qr: np.ndarray, desi
     out, peak = np.empty(len(_SCALAR_METRICS)), np.empty(4)
     _metrics_pass(t, q, qr, desired, u, saturated, float(settle_fraction), float(settle_window_s), out, peak)
     metrics: dict[str, float | list[float] | None] = {}
-    for name, value in zip(_SCALAR_METRICS, out.tolist()):
+    for name, value in zip(_SCALAR_METRICS, out.tolist(), strict=False):
         metrics[name] = None if name in _MAY_BE_NONE and math.isnan(value) else value
     metrics["peak_voltage_V"] = peak.tolist()
     return metrics

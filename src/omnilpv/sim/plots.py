@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -42,8 +43,10 @@ _DRAWING_FAILURES = (ValueError, OverflowError, RuntimeError, ArithmeticError, n
 
 
 def _figure_error(what: str, exc: BaseException) -> FigureError:
-    return FigureError(f"{what} could not be drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); "
-                       "the files written before it are complete")
+    return FigureError(
+        f"{what} could not be drawn ({type(exc).__name__}: {' '.join(str(exc).split())}); "
+        "the files written before it are complete"
+    )
 
 
 @contextmanager
@@ -63,6 +66,7 @@ def _drawing(fig, what: str) -> Iterator[None]:  # type: ignore[no-untyped-def]
 def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """A figure function whose matplotlib failures (e.g. in ``tight_layout``) are a :class:`FigureError`;
     the figures it opened are closed then."""
+
     def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(fn)
         def inner(*args: Any, **kwargs: Any) -> Any:
@@ -76,7 +80,9 @@ def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
                 if isinstance(exc, _DRAWING_FAILURES) and not isinstance(exc, OmnilpvError):
                     raise _figure_error(what, exc) from None
                 raise
+
         return inner
+
     return wrap
 
 
@@ -86,8 +92,12 @@ def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-un
     written = []
     with _drawing(fig, f"figure {stem.name!r}"):
         for ext in ("png", "svg"):
-            written.append(atomic_write(stem.with_suffix(f".{ext}"),
-                                        lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight")))
+            written.append(
+                atomic_write(
+                    stem.with_suffix(f".{ext}"),
+                    lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight"),
+                )
+            )
     return written
 
 
@@ -105,8 +115,13 @@ def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[
         v = sector.polygon.vertices
         ax.plot(*np.vstack([v, v[:1]]).T, "r--", lw=1.2, label="switching LPV regions" if k == 0 else None)
     ax.plot(0, 0, "kx", ms=8, label="B loses rank (40)")
-    finish_plane(ax, xlabel="ϑ4 = sin θ [-]", ylabel="ϑ5 = cos θ [-]", legend_loc="lower left",
-                 title="Fig. 2: polytopic and switching polytopic approximations")
+    finish_plane(
+        ax,
+        xlabel="ϑ4 = sin θ [-]",
+        ylabel="ϑ5 = cos θ [-]",
+        legend_loc="lower left",
+        title="Fig. 2: polytopic and switching polytopic approximations",
+    )
     return fig
 
 
@@ -123,8 +138,14 @@ def figure_paths(result: Result):  # type: ignore[no-untyped-def]
     return fig
 
 
-_ERROR_LABELS = ("e1 = x_r - x [m]", "e2 = vx_r - vx [m/s]", "e3 = y_r - y [m]",
-                 "e4 = vy_r - vy [m/s]", "e5 = θ_r - θ [rad]", "e6 = ω_r - ω [rad/s]")
+_ERROR_LABELS = (
+    "e1 = x_r - x [m]",
+    "e2 = vx_r - vx [m/s]",
+    "e3 = y_r - y [m]",
+    "e4 = vy_r - vy [m/s]",
+    "e5 = θ_r - θ [rad]",
+    "e6 = ω_r - ω [rad/s]",
+)
 
 
 @_draws("Fig. 4 (errors)")
@@ -185,10 +206,10 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     idx = np.linspace(0, len(result.t) - 1, frames).astype(int)
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     ax.plot(result.desired[:, 0], result.desired[:, 1], "k-", lw=1.5, label="desired")
-    trail, = ax.plot([], [], "b-", lw=1, label="robot")
-    body, = ax.plot([], [], "b-", lw=1.5)
+    (trail,) = ax.plot([], [], "b-", lw=1, label="robot")
+    (body,) = ax.plot([], [], "b-", lw=1.5)
     wheels = [ax.plot([], [], "r-", lw=3)[0] for _ in range(4)]
-    front, = ax.plot([], [], "g-", lw=1.5)
+    (front,) = ax.plot([], [], "g-", lw=1.5)
     label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=8)
     xs = np.concatenate([result.desired[:, 0], result.q[:, 0]])
     ys = np.concatenate([result.desired[:, 1], result.q[:, 2]])
@@ -200,8 +221,12 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     d = half_width
     square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * d
     # wheels 1, 3 on the front axis (rolling along it), wheels 0, 2 on the normal: the "+" layout
-    wheel_segments = [np.array([[-0.4 * d, d], [0.4 * d, d]]), np.array([[d, -0.4 * d], [d, 0.4 * d]]),
-                      np.array([[-0.4 * d, -d], [0.4 * d, -d]]), np.array([[-d, -0.4 * d], [-d, 0.4 * d]])]
+    wheel_segments = [
+        np.array([[-0.4 * d, d], [0.4 * d, d]]),
+        np.array([[d, -0.4 * d], [d, 0.4 * d]]),
+        np.array([[-0.4 * d, -d], [0.4 * d, -d]]),
+        np.array([[-d, -0.4 * d], [-d, 0.4 * d]]),
+    ]
 
     def draw(k: int):  # type: ignore[no-untyped-def]
         i = idx[k]
@@ -209,7 +234,7 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
         rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
         place = lambda pts: pts @ rot.T + np.array([x, y])  # noqa: E731
         body.set_data(*place(square).T)
-        for w, seg in zip(wheels, wheel_segments):
+        for w, seg in zip(wheels, wheel_segments, strict=False):
             w.set_data(*place(seg).T)
         front.set_data(*place(np.array([[0, 0], [1.5 * d, 0]])).T)
         trail.set_data(result.q[: i + 1, 0], result.q[: i + 1, 2])

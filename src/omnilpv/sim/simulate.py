@@ -18,9 +18,10 @@ Two engines run the same loop: ``"compiled"`` (numba, :mod:`omnilpv.kernels`) an
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 from numba import njit
@@ -40,8 +41,9 @@ from .metrics import tracking_metrics, tracking_metrics_compiled
 
 __all__ = ["Result", "simulate", "CSV_COLUMNS"]
 
-CSV_COLUMNS = ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,"
-               "u0,u1,u2,u3,ur0,ur1,ur2,ur3").split(",")
+CSV_COLUMNS = ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,u0,u1,u2,u3,ur0,ur1,ur2,ur3").split(
+    ","
+)
 
 #: Longest run accepted in one call, in samples (keeps memory predictable: ~ 200 B per sample).
 MAX_SAMPLES = 50_000_000
@@ -84,8 +86,9 @@ class Result:
     def to_csv(self, path: str | Path) -> Path:
         """Write ``trajectory.csv`` atomically (one row per controller sample)."""
         table = self.table()
-        return atomic_write(path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS),
-                                                       comments="", fmt="%.12g"))
+        return atomic_write(
+            path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
+        )
 
 
 def _check_positive(name: str, value: float, unit: str) -> float:
@@ -94,8 +97,10 @@ def _check_positive(name: str, value: float, unit: str) -> float:
 
 def check_design(design: Any) -> Design:
     if not isinstance(design, Design):
-        raise ConfigError(f"design must be an omnilpv Design (from omnilpv.design() or Design.load(path)), "
-                          f"got {type(design).__name__} {design!r:.60}")
+        raise ConfigError(
+            f"design must be an omnilpv Design (from omnilpv.design() or Design.load(path)), "
+            f"got {type(design).__name__} {design!r:.60}"
+        )
     return design
 
 
@@ -105,8 +110,10 @@ def check_trajectory_argument(trajectory: Any) -> Trajectory:
         return Circle()
     if not isinstance(trajectory, Trajectory):
         kinds = ", ".join(sorted(cls.__name__ for cls in _trajectory_classes()))
-        raise ConfigError(f"trajectory must be an omnilpv Trajectory object ({kinds}; e.g. omnilpv.Circle()) or "
-                          f"None for the paper's circle, got {type(trajectory).__name__} {trajectory!r:.60}")
+        raise ConfigError(
+            f"trajectory must be an omnilpv Trajectory object ({kinds}; e.g. omnilpv.Circle()) or "
+            f"None for the paper's circle, got {type(trajectory).__name__} {trajectory!r:.60}"
+        )
     return trajectory
 
 
@@ -128,8 +135,10 @@ def sample_count(duration: float, rate: float) -> int:
     """Controller samples of a run, ``round(duration * rate)``, within ``[1, MAX_SAMPLES]``."""
     product = duration * rate  # both validated finite and > 0; the product may still overflow
     if not math.isfinite(product) or not 0.5 <= product <= MAX_SAMPLES:
-        raise ConfigError(f"duration * rate must give between 1 and {MAX_SAMPLES} controller samples, got "
-                          f"{duration:g} s * {rate:g} Hz = {product:g}")
+        raise ConfigError(
+            f"duration * rate must give between 1 and {MAX_SAMPLES} controller samples, got "
+            f"{duration:g} s * {rate:g} Hz = {product:g}"
+        )
     return int(round(product))
 
 
@@ -170,8 +179,10 @@ def _evaluated(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.nd
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"trajectory: evaluate(t) must give three (3, N) arrays of numbers: {exc}") from None
     if len(out) != 3 or any(a.shape != (3, t.size) for a in out):
-        raise ConfigError(f"trajectory: evaluate(t) must give three arrays of shape (3, {t.size}), got shapes "
-                          f"{[a.shape for a in out]}")
+        raise ConfigError(
+            f"trajectory: evaluate(t) must give three arrays of shape (3, {t.size}), got shapes "
+            f"{[a.shape for a in out]}"
+        )
     return out  # type: ignore[return-value]
 
 
@@ -181,8 +192,10 @@ def _check_finite(what: str, values: np.ndarray, times: np.ndarray) -> None:
     if not math.isfinite(float(np.sum(values))):
         bad = ~np.isfinite(values).all(axis=1)
         if bad.any():
-            raise ConfigError(f"trajectory: its {what} not finite at t = {times[np.argmax(bad)]:g} s (of the "
-                              "run's time grid); check the path's data")
+            raise ConfigError(
+                f"trajectory: its {what} not finite at t = {times[np.argmax(bad)]:g} s (of the "
+                "run's time grid); check the path's data"
+            )
 
 
 @njit(cache=True)
@@ -229,7 +242,7 @@ def simulate(
     plant: Any = None,
     substeps: int = 1,
     engine: Literal["compiled", "numpy"] = "compiled",
-    faults: "Sequence[WheelFault] | WheelFault | None" = None,
+    faults: Sequence[WheelFault] | WheelFault | None = None,
 ) -> Result:
     """Run the sampled-data closed loop of Section 5.
 
@@ -276,17 +289,31 @@ def simulate(
         # its ``closed_loop`` method: the sim layer takes the behaviour as an argument, never imports it.
         closed_loop = getattr(plant, "closed_loop", None)
         if not callable(closed_loop):
-            raise ConfigError(f"plant must be a RobotParams or a plant with a closed_loop method (e.g. "
-                              f"omnilpv.plants.MujocoPlant), got {type(plant).__name__}")
-        unsupported = [name for name, value, default in (("substeps", substeps, 1), ("engine", engine, "compiled"))
-                       if value != default]
+            raise ConfigError(
+                f"plant must be a RobotParams or a plant with a closed_loop method (e.g. "
+                f"omnilpv.plants.MujocoPlant), got {type(plant).__name__}"
+            )
+        unsupported = [
+            name
+            for name, value, default in (("substeps", substeps, 1), ("engine", engine, "compiled"))
+            if value != default
+        ]
         if unsupported:
-            raise ConfigError(f"{', '.join(unsupported)} cannot be set for a {type(plant).__name__} plant: the "
-                              "physics engine steps the robot between samples itself")
+            raise ConfigError(
+                f"{', '.join(unsupported)} cannot be set for a {type(plant).__name__} plant: the "
+                "physics engine steps the robot between samples itself"
+            )
         # faults only when given: a plant object without faults support still runs healthy
         extra = {} if faults is None else {"faults": faults}
-        return closed_loop(design, trajectory, duration=duration, rate=rate, initial_state=initial_state,
-                           initial_reference=initial_reference, **extra)
+        return closed_loop(
+            design,
+            trajectory,
+            duration=duration,
+            rate=rate,
+            initial_state=initial_state,
+            initial_reference=initial_reference,
+            **extra,
+        )
     faults = check_faults(faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
     q0 = _state("initial_state", initial_state, np.zeros(6))
@@ -302,28 +329,52 @@ def simulate(
         metrics = tracking_metrics(t, q, qr, desired, u, sat)
     else:
         if faults:
-            raise ConfigError(f"engine {engine!r} drives a healthy plant; wheel faults need engine 'compiled' or "
-                              "'numpy'")
+            raise ConfigError(
+                f"engine {engine!r} drives a healthy plant; wheel faults need engine 'compiled' or 'numpy'"
+            )
         q, qr, u, ur, sat = ENGINES[engine](design, plant, dt, substeps, rates, q0, qr0, desired=desired, rate=rate)
         metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
 
-def _run_compiled(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
-                  q0: np.ndarray, qr0: np.ndarray, faults: "Sequence[WheelFault]" = ()) -> tuple[np.ndarray, ...]:
+def _run_compiled(
+    design: Design,
+    plant: RobotParams,
+    dt: float,
+    substeps: int,
+    desired_rates: np.ndarray,
+    q0: np.ndarray,
+    qr0: np.ndarray,
+    faults: Sequence[WheelFault] = (),
+) -> tuple[np.ndarray, ...]:
     n = desired_rates.shape[0]
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
     out_sat = np.empty(n, dtype=np.bool_)
     status = closed_loop(
-        kernel_array(design.coefficients.as_array()), kernel_array(plant.coefficients().as_array()),
-        kernel_array(design.box.lower), kernel_array(design.box.upper), float(design.partition.offset),
-        kernel_array(design.gains), float(dt), int(substeps), kernel_input(desired_rates), kernel_array(q0),
-        kernel_array(qr0), out_q, out_qr, out_u, out_ur, out_sat, kernel_array(kernel_faults(faults, plant)),
+        kernel_array(design.coefficients.as_array()),
+        kernel_array(plant.coefficients().as_array()),
+        kernel_array(design.box.lower),
+        kernel_array(design.box.upper),
+        float(design.partition.offset),
+        kernel_array(design.gains),
+        float(dt),
+        int(substeps),
+        kernel_input(desired_rates),
+        kernel_array(q0),
+        kernel_array(qr0),
+        out_q,
+        out_qr,
+        out_u,
+        out_ur,
+        out_sat,
+        kernel_array(kernel_faults(faults, plant)),
     )
     if status != STATUS_OK:
-        raise SimulationError(f"the closed loop diverged (non-finite state, kernel status {status}); "
-                              "lower the initial error, raise the rate, or check the plant parameters")
+        raise SimulationError(
+            f"the closed loop diverged (non-finite state, kernel status {status}); "
+            "lower the initial error, raise the rate, or check the plant parameters"
+        )
     return out_q, out_qr, out_u, out_ur, out_sat
 
 
@@ -340,8 +391,13 @@ def kernel_array(a: np.ndarray | list[float]) -> np.ndarray:
 def kernel_input(a: np.ndarray) -> np.ndarray:
     """``a`` itself when it already has the kernels' one array type (C-contiguous, aligned, writable
     float64): the large per-sample inputs are then not copied again; otherwise :func:`kernel_array`."""
-    if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.aligned
-            and a.flags.writeable):
+    if (
+        isinstance(a, np.ndarray)
+        and a.dtype == np.float64
+        and a.flags.c_contiguous
+        and a.flags.aligned
+        and a.flags.writeable
+    ):
         return a
     return kernel_array(a)
 
@@ -354,8 +410,16 @@ def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-d
     return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def _run_numpy(design: Design, plant: RobotParams, dt: float, substeps: int, desired_rates: np.ndarray,
-               q0: np.ndarray, qr0: np.ndarray, faults: "Sequence[WheelFault]" = ()) -> tuple[np.ndarray, ...]:
+def _run_numpy(
+    design: Design,
+    plant: RobotParams,
+    dt: float,
+    substeps: int,
+    desired_rates: np.ndarray,
+    q0: np.ndarray,
+    qr0: np.ndarray,
+    faults: Sequence[WheelFault] = (),
+) -> tuple[np.ndarray, ...]:
     """The plain NumPy loop: matrix products where the kernel has explicit sums."""
     co, co_plant = design.coefficients, plant.coefficients()
     schedule = design.schedule

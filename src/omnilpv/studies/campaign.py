@@ -81,9 +81,10 @@ import os
 import re
 import time
 import warnings
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -94,20 +95,48 @@ from ..fault.campaign import FAULT_OPTION_KEYS, draw_fault, faults_of, ftc_rows,
 from ..io import atomic_write, file_sha256, read_json, read_toml, write_json
 from ..robot.params import RobotParams
 from ..robot.trajectory import is_file_name
+from ..robot.trajectory_io import trajectory_from_dict
 from ..sim.batch import simulate_batch
 from ..sim.plots import _pyplot, finish_plane, save_figure
 from ..sim.simulate import check_rate, sample_count
 from ..validate import count, number
-from ..robot.trajectory_io import trajectory_from_dict
 from .experiment import Experiment
 
-__all__ = ["CampaignSpec", "run_campaign", "run_chunk", "draw_run", "load_results", "summarize", "rerun",
-           "read_campaign_folder", "check_scheduler", "certificate_columns", "summarize_certificate"]
+__all__ = [
+    "CampaignSpec",
+    "run_campaign",
+    "run_chunk",
+    "draw_run",
+    "load_results",
+    "summarize",
+    "rerun",
+    "read_campaign_folder",
+    "check_scheduler",
+    "certificate_columns",
+    "summarize_certificate",
+]
 
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
-_TOP = {"seed", "runs", "chunk_size", "success_threshold_m", "duration", "design", "trajectory", "trajectories",
-        "uncertainty", "initial_state", "noise", "rates", "delay", "faults", "checks", "plant", "mechanics"}
+_TOP = {
+    "seed",
+    "runs",
+    "chunk_size",
+    "success_threshold_m",
+    "duration",
+    "design",
+    "trajectory",
+    "trajectories",
+    "uncertainty",
+    "initial_state",
+    "noise",
+    "rates",
+    "delay",
+    "faults",
+    "checks",
+    "plant",
+    "mechanics",
+}
 _CHECK_KEYS = ("allow_saturating_feedforward", "allow_fast_rotation")
 #: ``format`` of the spec.json this version writes (and the only one it resumes).
 CAMPAIGN_FORMAT = "omnilpv-campaign-2"
@@ -118,13 +147,22 @@ _CHUNK_NAME = re.compile(r"chunk-(\d{5})\.parquet")
 SCHEDULER_TIMEOUT_S = 5.0
 
 
-def _num(source: str, name: str, v: Any, *, lo: float | None = None, hi: float | None = None,
-         integer: bool = False) -> float:
+def _num(
+    source: str, name: str, v: Any, *, lo: float | None = None, hi: float | None = None, integer: bool = False
+) -> float:
     return number(f"{source}: {name}", v, minimum=lo, maximum=hi, integer=integer)
 
 
-def _list(source: str, name: str, v: Any, *, length: int | None = None, lo: float | None = None,
-          hi: float | None = None, integer: bool = False) -> tuple[float, ...]:
+def _list(
+    source: str,
+    name: str,
+    v: Any,
+    *,
+    length: int | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    integer: bool = False,
+) -> tuple[float, ...]:
     if not isinstance(v, (list, tuple)) or not v or (length is not None and len(v) != length):
         raise ConfigError(f"{source}: {name} must be a list of {length or 'one or more'} numbers, got {v!r}")
     return tuple(_num(source, f"{name}[{k}]", x, lo=lo, hi=hi, integer=integer) for k, x in enumerate(v))
@@ -176,14 +214,16 @@ class CampaignSpec:
     base_dir: str = "."
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "CampaignSpec":
+    def from_toml(cls, path: str | Path) -> CampaignSpec:
         path = Path(path)
-        return cls.from_dict(read_toml(path, "campaign spec"), source=f"campaign spec {str(path)!r}",
-                             base_dir=path.parent)
+        return cls.from_dict(
+            read_toml(path, "campaign spec"), source=f"campaign spec {str(path)!r}", base_dir=path.parent
+        )
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str = "campaign spec",
-                  base_dir: Path | None = None) -> "CampaignSpec":
+    def from_dict(
+        cls, data: Mapping[str, Any], *, source: str = "campaign spec", base_dir: Path | None = None
+    ) -> CampaignSpec:
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table")
         unknown = sorted(set(data) - _TOP)
@@ -217,8 +257,11 @@ class CampaignSpec:
         if not isinstance(trajs, list) or not trajs or not all(isinstance(t, Mapping) for t in trajs):
             raise ConfigError(f"{source}: [trajectory] must be a table and [[trajectories]] a list of tables")
         kw["trajectories"] = tuple(
-            {**t, "path": os.path.abspath(base / t["path"])} if t.get("kind") == "csv" and is_file_name(t.get("path"))
-            else dict(t) for t in trajs)
+            {**t, "path": os.path.abspath(base / t["path"])}
+            if t.get("kind") == "csv" and is_file_name(t.get("path"))
+            else dict(t)
+            for t in trajs
+        )
         checks = _table(source, data, "checks", set(_CHECK_KEYS))
         for key, value in checks.items():
             if not isinstance(value, bool):
@@ -229,14 +272,16 @@ class CampaignSpec:
             kw["levels"] = _list(source, "[uncertainty] levels", unc["levels"], lo=0.0, hi=0.5)
         if "distribution" in unc:
             if unc["distribution"] not in ("uniform", "normal"):
-                raise ConfigError(f"{source}: [uncertainty] distribution must be 'uniform' or 'normal', "
-                                  f"got {unc['distribution']!r}")
+                raise ConfigError(
+                    f"{source}: [uncertainty] distribution must be 'uniform' or 'normal', got {unc['distribution']!r}"
+                )
             kw["distribution"] = unc["distribution"]
         if "parameters" in unc and unc["parameters"] != "all":
             names = unc["parameters"]
             if not isinstance(names, list) or not names or any(n not in PARAM_NAMES for n in names):
-                raise ConfigError(f"{source}: [uncertainty] parameters must be \"all\" or a list of {PARAM_NAMES}, "
-                                  f"got {names!r}")
+                raise ConfigError(
+                    f'{source}: [uncertainty] parameters must be "all" or a list of {PARAM_NAMES}, got {names!r}'
+                )
             kw["parameters"] = tuple(names)
         init = _table(source, data, "initial_state", {"mean", "spread"})
         if "mean" in init:
@@ -253,10 +298,12 @@ class CampaignSpec:
             kw["rates"] = _list(source, "[rates] values", rates["values"], lo=1.0, hi=1e5)
         delay = _table(source, data, "delay", {"samples"})
         if "samples" in delay:
-            kw["delays"] = tuple(int(v) for v in _list(source, "[delay] samples", delay["samples"], lo=0, hi=10_000,
-                                                       integer=True))
-        faults = _table(source, data, "faults", {"probability", "stuck_probability", "effectiveness", "time"}
-                        | FAULT_OPTION_KEYS)
+            kw["delays"] = tuple(
+                int(v) for v in _list(source, "[delay] samples", delay["samples"], lo=0, hi=10_000, integer=True)
+            )
+        faults = _table(
+            source, data, "faults", {"probability", "stuck_probability", "effectiveness", "time"} | FAULT_OPTION_KEYS
+        )
         for key, name in (("probability", "fault_probability"), ("stuck_probability", "stuck_probability")):
             if key in faults:
                 kw[name] = _num(source, f"[faults] {key}", faults[key], lo=0.0, hi=1.0)
@@ -292,8 +339,14 @@ class CampaignSpec:
         omega_max = self.design.get("omega_max")
         for k in range(len(self.trajectories)):
             name = "[trajectory]" if len(self.trajectories) == 1 else f"[[trajectories]] number {k}"
-            Experiment(params=design.params, trajectory=self.make_trajectory(k), duration=self.duration,
-                       omega_max=omega_max, source=f"campaign spec: {name}", **self.checks).check()
+            Experiment(
+                params=design.params,
+                trajectory=self.make_trajectory(k),
+                duration=self.duration,
+                omega_max=omega_max,
+                source=f"campaign spec: {name}",
+                **self.checks,
+            ).check()
 
     def inputs(self) -> dict[str, dict[str, str]]:
         """The files the rows depend on, with their SHA-256: ``design_file`` and CSV trajectories."""
@@ -303,8 +356,10 @@ class CampaignSpec:
         for k, t in enumerate(self.trajectories):
             if t.get("kind") == "csv" and is_file_name(t.get("path")):
                 found[f"trajectories[{k}].path"] = t["path"]
-        return {name: {"path": str(path), "sha256": file_sha256(path, f"campaign input {name}")}
-                for name, path in found.items()}
+        return {
+            name: {"path": str(path), "sha256": file_sha256(path, f"campaign input {name}")}
+            for name, path in found.items()
+        }
 
     def identity(self) -> dict[str, Any]:
         """What the rows depend on, without where files are: paths become the input's name
@@ -312,8 +367,10 @@ class CampaignSpec:
         d = self.to_dict()
         del d["base_dir"]
         d["design"] = {k: ("<input design_file>" if k == "design_file" else v) for k, v in d["design"].items()}
-        d["trajectories"] = [{**t, "path": f"<input trajectories[{k}].path>"} if t.get("kind") == "csv" else t
-                             for k, t in enumerate(d["trajectories"])]
+        d["trajectories"] = [
+            {**t, "path": f"<input trajectories[{k}].path>"} if t.get("kind") == "csv" else t
+            for k, t in enumerate(d["trajectories"])
+        ]
         return json.loads(json.dumps(d, default=list))
 
     def make_design(self):  # type: ignore[no-untyped-def]
@@ -324,9 +381,11 @@ class CampaignSpec:
             if len(spec) > 1:
                 raise ConfigError("[design] design_file excludes the other design keys")
             return Design.load(spec["design_file"])
-        exp = Experiment.from_dict({"design": spec, "trajectory": self.trajectories[0],
-                                    "simulation": {"duration": self.duration}},
-                                   base_dir=Path(self.base_dir), source="campaign [design]")
+        exp = Experiment.from_dict(
+            {"design": spec, "trajectory": self.trajectories[0], "simulation": {"duration": self.duration}},
+            base_dir=Path(self.base_dir),
+            source="campaign [design]",
+        )
         return exp.make_design()
 
     @property
@@ -337,14 +396,16 @@ class CampaignSpec:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @classmethod
-    def from_stored(cls, stored: Any, *, source: str) -> "CampaignSpec":
+    def from_stored(cls, stored: Any, *, source: str) -> CampaignSpec:
         """The spec as :meth:`to_dict` wrote it to ``spec.json`` (lists become tuples again)."""
         names = {f.name for f in fields(cls)}
         if not isinstance(stored, dict) or not set(stored) <= names:
             raise ConfigError(f"{source}: its spec is not a campaign spec of this omnilpv version")
         try:
-            kw = {k: (tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v)
-                  for k, v in stored.items()}
+            kw = {
+                k: (tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v)
+                for k, v in stored.items()
+            }
             return cls(**kw)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{source}: its spec cannot be read ({exc})") from None
@@ -360,23 +421,25 @@ def _parse_plant(source: str, data: Mapping[str, Any], kw: dict[str, Any]) -> No
         raise ConfigError(f"{source}: [mechanics] must be a table")
     if plant == "mujoco" or mechanics:
         from ..plants.mjcf import Mechanics  # MuJoCo is imported only by campaigns that use it
+
         Mechanics.from_mapping(mechanics, source=f"{source}: [mechanics]")
     if plant == "mujoco":
         # the MuJoCo robot takes wheel faults (WheelFault in its motor actuators) but not the batch kernel's
         # input delay or the FTC loop, which are written for the model (1)-(6)
         if any(kw.get("delays", (0,))) or kw.get("ftc"):
-            raise ConfigError(f"{source}: plant = \"mujoco\" runs without [delay] and without [faults] ftc; "
-                              "remove them")
+            raise ConfigError(f'{source}: plant = "mujoco" runs without [delay] and without [faults] ftc; remove them')
         if kw.get("fault_probability", 0.0) > 0 and not kw.get("fault_kinds"):
-            raise ConfigError(f"{source}: plant = \"mujoco\" takes [faults] with kinds = [...] (the wheel fault "
-                              "kinds to draw), not the kernel's legacy effectiveness faults; add kinds")
+            raise ConfigError(
+                f'{source}: plant = "mujoco" takes [faults] with kinds = [...] (the wheel fault '
+                "kinds to draw), not the kernel's legacy effectiveness faults; add kinds"
+            )
     kw["plant"], kw["mechanics"] = plant, dict(mechanics)
 
 
-def _mujoco_rows(spec: "CampaignSpec", design: Any, draws: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def _mujoco_rows(spec: CampaignSpec, design: Any, draws: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The runs of a chunk on the MuJoCo robot, one :func:`simulate_mujoco` each (no batch kernel)."""
-    from ..plants import Mechanics, MujocoPlant, simulate_mujoco
     from ..errors import SimulationError
+    from ..plants import Mechanics, MujocoPlant, simulate_mujoco
     from ..sim.kernels import BATCH_METRICS
 
     mechanics = Mechanics.from_mapping(spec.mechanics)
@@ -386,13 +449,20 @@ def _mujoco_rows(spec: "CampaignSpec", design: Any, draws: list[dict[str, Any]])
         values: dict[str, float] = {name: math.nan for name in BATCH_METRICS}
         try:
             faults = faults_of(d, plant.params.u_max, spec.duration) if spec.fault_kinds else ()
-            result = simulate_mujoco(design, spec.make_trajectory(d["trajectory"]), plant=plant,
-                                     duration=spec.duration, rate=d["rate_hz"],
-                                     initial_state=np.array([d[f"q0_{n}"] for n in STATE_NAMES]),
-                                     noise_std=np.array(spec.noise_std) * d["noise_level"],
-                                     seed=int(d["noise_seed"]), faults=faults)
-            values.update({k: math.nan if v is None else float(v) for k, v in result.metrics.items()
-                           if k in BATCH_METRICS})
+            result = simulate_mujoco(
+                design,
+                spec.make_trajectory(d["trajectory"]),
+                plant=plant,
+                duration=spec.duration,
+                rate=d["rate_hz"],
+                initial_state=np.array([d[f"q0_{n}"] for n in STATE_NAMES]),
+                noise_std=np.array(spec.noise_std) * d["noise_level"],
+                seed=int(d["noise_seed"]),
+                faults=faults,
+            )
+            values.update(
+                {k: math.nan if v is None else float(v) for k, v in result.metrics.items() if k in BATCH_METRICS}
+            )
             values.update({f"peak_voltage_{j}_V": float(np.max(np.abs(result.u[:, j]))) for j in range(4)})
             values["status"] = 0.0
         except SimulationError:
@@ -435,17 +505,35 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
     t_fault = float(rng.uniform(*spec.fault_time)) if spec.fault_time[1] > spec.fault_time[0] else spec.fault_time[0]
     noise_seed = int(rng.integers(0, 2**63 - 1))
     trajectory = int(rng.integers(len(spec.trajectories)))
-    kinds = draw_fault(rng, kinds=spec.fault_kinds, effectiveness=spec.effectiveness, stuck_voltage=spec.stuck_voltage,
-                       ramp=spec.fault_ramp) if spec.fault_kinds else {}
+    kinds = (
+        draw_fault(
+            rng,
+            kinds=spec.fault_kinds,
+            effectiveness=spec.effectiveness,
+            stuck_voltage=spec.stuck_voltage,
+            ramp=spec.fault_ramp,
+        )
+        if spec.fault_kinds
+        else {}
+    )
     if kinds:
         gain = kinds["fault_gamma"]
     return {
-        "run": run, "seed": spec.seed, "noise_seed": noise_seed, "trajectory": trajectory, "uncertainty_level": level,
-        **{f"factor_{k}": v for k, v in factors.items()}, "params": values,
-        **{f"q0_{n}": float(v) for n, v in zip(STATE_NAMES, state)},
-        "noise_level": noise_level, "rate_hz": rate, "delay_samples": delay,
-        "fault_wheel": wheel if faulty else -1, "fault_gain": gain if faulty else 1.0,
-        "fault_time_s": t_fault if faulty else math.inf, **kinds,
+        "run": run,
+        "seed": spec.seed,
+        "noise_seed": noise_seed,
+        "trajectory": trajectory,
+        "uncertainty_level": level,
+        **{f"factor_{k}": v for k, v in factors.items()},
+        "params": values,
+        **{f"q0_{n}": float(v) for n, v in zip(STATE_NAMES, state, strict=False)},
+        "noise_level": noise_level,
+        "rate_hz": rate,
+        "delay_samples": delay,
+        "fault_wheel": wheel if faulty else -1,
+        "fault_gain": gain if faulty else 1.0,
+        "fault_time_s": t_fault if faulty else math.inf,
+        **kinds,
     }
 
 
@@ -461,38 +549,67 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
     for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
         group = [d for d in draws if d["rate_hz"] == rate and d["trajectory"] == index]
         plants = [RobotParams.from_mapping(d["params"]) for d in group]
-        faults = ({"faults": [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants)]} if spec.fault_kinds else
-                  {"fault_wheel": np.array([d["fault_wheel"] for d in group]),
-                   "fault_time": np.array([d["fault_time_s"] for d in group]),
-                   "fault_gain": np.array([d["fault_gain"] for d in group])})
+        faults = (
+            {"faults": [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants, strict=False)]}
+            if spec.fault_kinds
+            else {
+                "fault_wheel": np.array([d["fault_wheel"] for d in group]),
+                "fault_time": np.array([d["fault_time_s"] for d in group]),
+                "fault_gain": np.array([d["fault_gain"] for d in group]),
+            }
+        )
         batch = simulate_batch(
-            design, spec.make_trajectory(index),
+            design,
+            spec.make_trajectory(index),
             initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
-            params=plants, duration=spec.duration, rate=rate,
+            params=plants,
+            duration=spec.duration,
+            rate=rate,
             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
             seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
-            delay_samples=np.array([d["delay_samples"] for d in group], dtype=np.int64), **faults,
+            delay_samples=np.array([d["delay_samples"] for d in group], dtype=np.int64),
+            **faults,
             record_rate=None if promise is None else _record_rate(rate),
         )
-        extra: list[dict[str, Any]] = [{} for _ in group] if promise is None else \
-            certificate_columns(promise, group, plants, batch,
-                                on_path=(spec.make_trajectory(index).to_dict() == promise.trajectory
-                                         and spec.duration <= promise.duration_s * (1 + 1e-12)))
+        extra: list[dict[str, Any]] = (
+            [{} for _ in group]
+            if promise is None
+            else certificate_columns(
+                promise,
+                group,
+                plants,
+                batch,
+                on_path=(
+                    spec.make_trajectory(index).to_dict() == promise.trajectory
+                    and spec.duration <= promise.duration_s * (1 + 1e-12)
+                ),
+            )
+        )
         if spec.ftc:
-            ftc = ftc_rows(design, spec.make_trajectory(index), group, params=plants,
-                           faults=faults["faults"],
-                           initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
-                           noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
-                           seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
-                           duration=spec.duration, rate=rate, nominal_noise_std=np.array(spec.noise_std),
-                           false_alarm_rate=spec.false_alarm_rate,
-                           model_uncertainty=spec.detector_model_uncertainty, threshold_m=spec.success_threshold_m)
-            extra = [{**mine, **theirs} for mine, theirs in zip(extra, ftc)]
+            ftc = ftc_rows(
+                design,
+                spec.make_trajectory(index),
+                group,
+                params=plants,
+                faults=faults["faults"],
+                initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
+                noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
+                seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
+                duration=spec.duration,
+                rate=rate,
+                nominal_noise_std=np.array(spec.noise_std),
+                false_alarm_rate=spec.false_alarm_rate,
+                model_uncertainty=spec.detector_model_uncertainty,
+                threshold_m=spec.success_threshold_m,
+            )
+            extra = [{**mine, **theirs} for mine, theirs in zip(extra, ftc, strict=False)]
         for k, d in enumerate(group):
             row = {key: v for key, v in d.items() if key != "params"}
             row.update({name: float(values[k]) for name, values in batch.metrics.items()})
-            row["success"] = bool(batch.metrics["status"][k] == 0
-                                  and batch.metrics["final_position_error_m"][k] < spec.success_threshold_m)
+            row["success"] = bool(
+                batch.metrics["status"][k] == 0
+                and batch.metrics["final_position_error_m"][k] < spec.success_threshold_m
+            )
             row.update(extra[k])
             rows.append(row)
     rows.sort(key=lambda r: r["run"])
@@ -508,8 +625,9 @@ def _record_rate(rate: float) -> float:
     return rate / max(1, math.ceil(rate / PROMISE_CHECK_RATE - 1e-9))
 
 
-def certificate_columns(promise: CertifiedPromise, draws: list[dict[str, Any]], plants: list[RobotParams],
-                        batch: Any, *, on_path: bool) -> list[dict[str, Any]]:
+def certificate_columns(
+    promise: CertifiedPromise, draws: list[dict[str, Any]], plants: list[RobotParams], batch: Any, *, on_path: bool
+) -> list[dict[str, Any]]:
     """Per run: whether a robust design's certificate covers it, and whether it broke the promise (issue 12.3).
 
     Covered (``cert_covered``): the run follows the design's trajectory (``on_path``) for no longer
@@ -522,16 +640,25 @@ def certificate_columns(promise: CertifiedPromise, draws: list[dict[str, Any]], 
     """
     found = promise_violations(promise, batch.t_recorded, batch.qr - batch.q)
     out = []
-    for k, (d, plant) in enumerate(zip(draws, plants)):
+    for k, (d, plant) in enumerate(zip(draws, plants, strict=False)):
         in_box = promise.covers_robot(plant)
         in_E = bool(found["V0"][k] <= promise.level_E)
         fast = bool(d["rate_hz"] >= promise.min_rate_hz)
         healthy = bool(d["fault_wheel"] < 0)
         prompt = bool(d["delay_samples"] == 0)
-        out.append({"cert_on_path": on_path, "cert_in_box": in_box, "cert_in_E": in_E, "cert_rate_ok": fast, "cert_V0": float(found["V0"][k]),
-                    "cert_max_V": float(found["max_V"][k]), "cert_max_V_after_T": float(found["max_V_after_T"][k]),
-                    "cert_covered": on_path and in_box and in_E and fast and healthy and prompt,
-                    "cert_left": bool(found["left"][k])})
+        out.append(
+            {
+                "cert_on_path": on_path,
+                "cert_in_box": in_box,
+                "cert_in_E": in_E,
+                "cert_rate_ok": fast,
+                "cert_V0": float(found["V0"][k]),
+                "cert_max_V": float(found["max_V"][k]),
+                "cert_max_V_after_T": float(found["max_V_after_T"][k]),
+                "cert_covered": on_path and in_box and in_E and fast and healthy and prompt,
+                "cert_left": bool(found["left"][k]),
+            }
+        )
     return out
 
 
@@ -542,18 +669,29 @@ def summarize_certificate(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
     quiet = np.asarray(cols["noise_level"]) == 0
     broken = np.flatnonzero(covered & left)
     return {
-        "runs_covered": int(covered.sum()), "runs_covered_noise_free": int((covered & quiet).sum()),
-        "covered_broken": int(broken.size), "covered_noise_free_broken": int((covered & left & quiet).sum()),
-        "broken_runs": [{"run": int(cols["run"][k]), "seed": int(cols["seed"][k]),
-                         "noise_seed": int(cols["noise_seed"][k]), "noise_level": float(cols["noise_level"][k]),
-                         "max_V": float(cols["cert_max_V"][k]),
-                         "max_V_after_T": float(cols["cert_max_V_after_T"][k])} for k in broken[:100]],
-        "uncovered": {"off_path": int(np.sum(~np.asarray(cols["cert_on_path"], dtype=bool))),
-                      "outside_box": int(np.sum(~np.asarray(cols["cert_in_box"], dtype=bool))),
-                      "outside_E": int(np.sum(~np.asarray(cols["cert_in_E"], dtype=bool))),
-                      "rate_below_proven": int(np.sum(~np.asarray(cols["cert_rate_ok"], dtype=bool))),
-                      "faulty": int(np.sum(np.asarray(cols["fault_wheel"]) >= 0)),
-                      "delayed": int(np.sum(np.asarray(cols["delay_samples"]) > 0))},
+        "runs_covered": int(covered.sum()),
+        "runs_covered_noise_free": int((covered & quiet).sum()),
+        "covered_broken": int(broken.size),
+        "covered_noise_free_broken": int((covered & left & quiet).sum()),
+        "broken_runs": [
+            {
+                "run": int(cols["run"][k]),
+                "seed": int(cols["seed"][k]),
+                "noise_seed": int(cols["noise_seed"][k]),
+                "noise_level": float(cols["noise_level"][k]),
+                "max_V": float(cols["cert_max_V"][k]),
+                "max_V_after_T": float(cols["cert_max_V_after_T"][k]),
+            }
+            for k in broken[:100]
+        ],
+        "uncovered": {
+            "off_path": int(np.sum(~np.asarray(cols["cert_on_path"], dtype=bool))),
+            "outside_box": int(np.sum(~np.asarray(cols["cert_in_box"], dtype=bool))),
+            "outside_E": int(np.sum(~np.asarray(cols["cert_in_E"], dtype=bool))),
+            "rate_below_proven": int(np.sum(~np.asarray(cols["cert_rate_ok"], dtype=bool))),
+            "faulty": int(np.sum(np.asarray(cols["fault_wheel"]) >= 0)),
+            "delayed": int(np.sum(np.asarray(cols["delay_samples"]) > 0)),
+        },
         "left_uncovered": int(np.sum(~covered & left)),
     }
 
@@ -628,8 +766,9 @@ def _checksum(doc: Any) -> str:
 
 def _campaign_key(identity: dict[str, Any], inputs: dict[str, dict[str, str]], design_sha256: str) -> str:
     """What every row of the campaign depends on, in one hash (stored in each chunk)."""
-    return _checksum({"identity": identity, "inputs": {k: v["sha256"] for k, v in inputs.items()},
-                      "design_sha256": design_sha256})
+    return _checksum(
+        {"identity": identity, "inputs": {k: v["sha256"] for k, v in inputs.items()}, "design_sha256": design_sha256}
+    )
 
 
 def read_campaign_folder(out_dir: str | Path) -> dict[str, Any]:
@@ -645,14 +784,20 @@ def read_campaign_folder(out_dir: str | Path) -> dict[str, Any]:
     doc = read_json(path, "campaign folder's spec.json")
     where = f"{str(path)!r}"
     if not isinstance(doc, dict) or "format" not in doc:
-        raise ConfigError(f"{where} is not the spec.json of a campaign of this omnilpv version (no format); "
-                          "its rows cannot be checked: start the campaign in a new --out folder")
+        raise ConfigError(
+            f"{where} is not the spec.json of a campaign of this omnilpv version (no format); "
+            "its rows cannot be checked: start the campaign in a new --out folder"
+        )
     if doc.get("format") != CAMPAIGN_FORMAT:
-        raise ConfigError(f"{where} has format {doc.get('format')!r}, this omnilpv reads {CAMPAIGN_FORMAT!r}: "
-                          "start the campaign in a new --out folder")
+        raise ConfigError(
+            f"{where} has format {doc.get('format')!r}, this omnilpv reads {CAMPAIGN_FORMAT!r}: "
+            "start the campaign in a new --out folder"
+        )
     if doc.get("checksum") != _checksum({k: v for k, v in doc.items() if k != "checksum"}):
-        raise ConfigError(f"{where} was edited or damaged (its checksum does not match its content): the rows "
-                          "of this folder can no longer be tied to a spec; restore it or use a new --out folder")
+        raise ConfigError(
+            f"{where} was edited or damaged (its checksum does not match its content): the rows "
+            "of this folder can no longer be tied to a spec; restore it or use a new --out folder"
+        )
     for name in ("spec", "identity", "inputs", "design_sha256", "key"):
         if name not in doc:
             raise ConfigError(f"{where} lacks {name!r}: start the campaign in a new --out folder")
@@ -669,7 +814,8 @@ def _check_inputs(stored: dict[str, dict[str, str]], current: dict[str, dict[str
                 f"campaign in {str(out)!r}: {name} {path!r} changed since the campaign started (its SHA-256 "
                 "differs): resuming would mix rows of two inputs"
                 + (" (two designs)" if name == "design_file" else "")
-                + "; restore the file, or start afresh in a new --out folder")
+                + "; restore the file, or start afresh in a new --out folder"
+            )
 
 
 def _current_inputs(stored: dict[str, Any], out: Path) -> dict[str, dict[str, str]]:
@@ -686,8 +832,10 @@ def _stored_design(out: Path, design_sha256: str) -> Design:
     """``gains.json`` of the folder (certified again on load), which must be the design the rows used."""
     design = Design.load(out / "gains.json")
     if design.to_dict()["sha256"] != design_sha256:
-        raise ConfigError(f"{str(out / 'gains.json')!r} is not the design this campaign's rows were computed with "
-                          "(its digest differs from spec.json's): restore it, or start afresh in a new --out folder")
+        raise ConfigError(
+            f"{str(out / 'gains.json')!r} is not the design this campaign's rows were computed with "
+            "(its digest differs from spec.json's): restore it, or start afresh in a new --out folder"
+        )
     return design
 
 
@@ -696,8 +844,7 @@ def check_scheduler(address: Any) -> str:
     form = r"(?:(?:tcp|tls|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})"
     match = re.fullmatch(form, address.strip()) if isinstance(address, str) else None
     if match is None or not 1 <= int(match.group(1)) <= 65535:
-        raise ConfigError(f"scheduler must be an address host:port or tcp://host:port (port 1..65535), "
-                          f"got {address!r}")
+        raise ConfigError(f"scheduler must be an address host:port or tcp://host:port (port 1..65535), got {address!r}")
     return address.strip()
 
 
@@ -707,14 +854,24 @@ def _connect(address: str, timeout: float = SCHEDULER_TIMEOUT_S) -> Any:
     try:
         return Client(address, timeout=timeout)
     except Exception as exc:  # noqa: BLE001 - distributed raises OSError, TimeoutError, ValueError, even MemoryError
-        raise ConfigError(f"scheduler {address!r}: no dask scheduler answered within {timeout:g} s "
-                          f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]}); start one (`dask scheduler`) "
-                          "or leave the scheduler out for a local cluster") from None
+        raise ConfigError(
+            f"scheduler {address!r}: no dask scheduler answered within {timeout:g} s "
+            f"({type(exc).__name__}: {' '.join(str(exc).split())[:160]}); start one (`dask scheduler`) "
+            "or leave the scheduler out for a local cluster"
+        ) from None
 
 
-def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
-                 in_process: bool = False, max_chunks: int | None = None, retries: int = 2,
-                 progress: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:
+def run_campaign(
+    spec: CampaignSpec,
+    out_dir: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    in_process: bool = False,
+    max_chunks: int | None = None,
+    retries: int = 2,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the summary (also written to ``summary.json``).
 
     ``scheduler``: address of an existing ``dask.distributed`` scheduler; ``workers``: a local
@@ -746,13 +903,17 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
     stored = read_campaign_folder(out) if (out / "spec.json").exists() else None
     if stored is not None:
         if stored["identity"] != identity:
-            raise ConfigError(f"{str(out)!r} holds a campaign with another spec: use a new --out folder to start "
-                              "afresh, or the same spec to resume")
+            raise ConfigError(
+                f"{str(out)!r} holds a campaign with another spec: use a new --out folder to start "
+                "afresh, or the same spec to resume"
+            )
         _check_inputs(stored["inputs"], inputs, out)
         design = _stored_design(out, stored["design_sha256"]) if (out / "gains.json").exists() else spec.make_design()
         if design.to_dict()["sha256"] != stored["design_sha256"]:
-            raise ConfigError(f"campaign in {str(out)!r}: its design could not be made again as it was (gains.json "
-                              "is missing and the design now differs): start afresh in a new --out folder")
+            raise ConfigError(
+                f"campaign in {str(out)!r}: its design could not be made again as it was (gains.json "
+                "is missing and the design now differs): start afresh in a new --out folder"
+            )
     else:
         design = spec.make_design()
     spec.check_runs(design)
@@ -762,18 +923,38 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, *, scheduler: str | No
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)
         if stored is None:
-            doc = {"format": CAMPAIGN_FORMAT, "spec": spec.to_dict(), "identity": identity, "inputs": inputs,
-                   "design_sha256": design_sha256, "key": key}
+            doc = {
+                "format": CAMPAIGN_FORMAT,
+                "spec": spec.to_dict(),
+                "identity": identity,
+                "inputs": inputs,
+                "design_sha256": design_sha256,
+                "key": key,
+            }
             write_json(out / "spec.json", {**doc, "checksum": _checksum(json.loads(json.dumps(doc, default=list)))})
         if stored is None or not (out / "gains.json").exists():
             design.save(out / "gains.json")
         quarantined = _quarantine(out, spec, key)
         if quarantined:
-            warnings.warn(f"campaign in {out}: {len(quarantined)} damaged or foreign file(s) under runs/ moved to "
-                          f"quarantine/ and their chunks computed again: "
-                          + "; ".join(f"{q['file']}: {q['reason']}" for q in quarantined), stacklevel=2)
-        return _run_chunks(spec, design, out, key, quarantined, client=client, workers=workers,
-                           in_process=in_process, max_chunks=max_chunks, retries=retries, progress=progress)
+            warnings.warn(
+                f"campaign in {out}: {len(quarantined)} damaged or foreign file(s) under runs/ moved to "
+                f"quarantine/ and their chunks computed again: "
+                + "; ".join(f"{q['file']}: {q['reason']}" for q in quarantined),
+                stacklevel=2,
+            )
+        return _run_chunks(
+            spec,
+            design,
+            out,
+            key,
+            quarantined,
+            client=client,
+            workers=workers,
+            in_process=in_process,
+            max_chunks=max_chunks,
+            retries=retries,
+            progress=progress,
+        )
     finally:
         if client is not None:
             client.close()
@@ -788,9 +969,20 @@ def _run_chunk_on_worker(spec: CampaignSpec, design: Design, chunk: int, threads
     return run_chunk(spec, design, chunk)
 
 
-def _run_chunks(spec: CampaignSpec, design: Design, out: Path, key: str, quarantined: list[dict[str, str]], *,
-                client: Any, workers: int | None, in_process: bool, max_chunks: int | None, retries: int,
-                progress: Callable[[int, int, float], None] | None) -> dict[str, Any]:
+def _run_chunks(
+    spec: CampaignSpec,
+    design: Design,
+    out: Path,
+    key: str,
+    quarantined: list[dict[str, str]],
+    *,
+    client: Any,
+    workers: int | None,
+    in_process: bool,
+    max_chunks: int | None,
+    retries: int,
+    progress: Callable[[int, int, float], None] | None,
+) -> dict[str, Any]:
     todo = [c for c in range(spec.n_chunks) if c not in _done_chunks(out)]
     if max_chunks is not None:
         todo = todo[:max_chunks]
@@ -825,8 +1017,10 @@ def _run_chunks(spec: CampaignSpec, design: Design, out: Path, key: str, quarant
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
         try:
-            futures = {client.submit(_run_chunk_on_worker, spec, design, chunk, threads, retries=retries,
-                                     pure=False): chunk for chunk in todo}
+            futures = {
+                client.submit(_run_chunk_on_worker, spec, design, chunk, threads, retries=retries, pure=False): chunk
+                for chunk in todo
+            }
             for future in as_completed(futures):
                 chunk = futures[future]
                 try:
@@ -863,28 +1057,42 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
     """Success rate, quantiles, worst runs (with their seeds) and success against each factor."""
     table = load_results(out_dir)
     if table.num_rows == 0:  # every chunk failed (or none ran yet): the same keys, nothing to count
-        return {"runs_done": 0, "runs_total": spec.runs, "success_rate": math.nan,
-                "success_threshold_m": spec.success_threshold_m, "steps": 0}
+        return {
+            "runs_done": 0,
+            "runs_total": spec.runs,
+            "success_rate": math.nan,
+            "success_threshold_m": spec.success_threshold_m,
+            "steps": 0,
+        }
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     q = lambda x: {f"p{p}": float(np.nanpercentile(x, p)) for p in (5, 50, 95)} if np.any(np.isfinite(x)) else {}  # noqa: E731
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))
     by = {}
     for factor in ("trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples"):
         by[factor] = {str(v): float(np.mean(cols["success"][cols[factor] == v])) for v in np.unique(cols[factor])}
-    by["fault"] = {"none": float(np.mean(cols["success"][cols["fault_wheel"] < 0])) if np.any(cols["fault_wheel"] < 0)
-                   else None,
-                   "faulty": float(np.mean(cols["success"][cols["fault_wheel"] >= 0])) if np.any(cols["fault_wheel"] >= 0)
-                   else None}
+    by["fault"] = {
+        "none": float(np.mean(cols["success"][cols["fault_wheel"] < 0])) if np.any(cols["fault_wheel"] < 0) else None,
+        "faulty": float(np.mean(cols["success"][cols["fault_wheel"] >= 0]))
+        if np.any(cols["fault_wheel"] >= 0)
+        else None,
+    }
     return {
-        "runs_done": int(table.num_rows), "runs_total": spec.runs,
+        "runs_done": int(table.num_rows),
+        "runs_total": spec.runs,
         "success_rate": float(np.mean(cols["success"])),
         "success_threshold_m": spec.success_threshold_m,
         "rms_position_error_m": q(cols["rms_position_error_m"]),
         "settling_time_s": q(cols["settling_time_s"]),
         "time_in_saturation_s": q(cols["time_in_saturation_s"]),
         "success_by": by,
-        "worst_runs": [{"run": int(cols["run"][k]), "seed": int(cols["seed"][k]),
-                        "final_position_error_m": float(cols["final_position_error_m"][k])} for k in order[:10]],
+        "worst_runs": [
+            {
+                "run": int(cols["run"][k]),
+                "seed": int(cols["seed"][k]),
+                "final_position_error_m": float(cols["final_position_error_m"][k]),
+            }
+            for k in order[:10]
+        ],
         "steps": int(np.sum(cols["rate_hz"] * spec.duration)),
         **({"ftc": summarize_ftc(cols)} if "ftc_success" in cols else {}),
         **({"certificate": summarize_certificate(cols)} if "cert_covered" in cols else {}),
@@ -905,14 +1113,30 @@ def rerun(out_dir: str | Path, run: int) -> Any:
     _check_inputs(read, _current_inputs(read, out), out)
     design = _stored_design(out, doc["design_sha256"])
     d = draw_run(spec, design.params, run)
-    return d, spec.make_trajectory(d["trajectory"]), simulate_batch(
-        design, spec.make_trajectory(d["trajectory"]), initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
-        params=[RobotParams.from_mapping(d["params"])], duration=spec.duration, rate=d["rate_hz"],
-        noise_std=np.array(spec.noise_std) * d["noise_level"], seeds=np.array([d["noise_seed"]], dtype=np.uint64),
-        delay_samples=np.array([d["delay_samples"]]), record_rate=d["rate_hz"],
-        **({"faults": [faults_of(d, design.params.u_max, spec.duration)]} if spec.fault_kinds else
-           {"fault_wheel": np.array([d["fault_wheel"]]), "fault_time": np.array([d["fault_time_s"]]),
-            "fault_gain": np.array([d["fault_gain"]])}),
+    return (
+        d,
+        spec.make_trajectory(d["trajectory"]),
+        simulate_batch(
+            design,
+            spec.make_trajectory(d["trajectory"]),
+            initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
+            params=[RobotParams.from_mapping(d["params"])],
+            duration=spec.duration,
+            rate=d["rate_hz"],
+            noise_std=np.array(spec.noise_std) * d["noise_level"],
+            seeds=np.array([d["noise_seed"]], dtype=np.uint64),
+            delay_samples=np.array([d["delay_samples"]]),
+            record_rate=d["rate_hz"],
+            **(
+                {"faults": [faults_of(d, design.params.u_max, spec.duration)]}
+                if spec.fault_kinds
+                else {
+                    "fault_wheel": np.array([d["fault_wheel"]]),
+                    "fault_time": np.array([d["fault_time_s"]]),
+                    "fault_gain": np.array([d["fault_gain"]]),
+                }
+            ),
+        ),
     )
 
 
@@ -927,10 +1151,16 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     written: list[Path] = []
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-    for ax, (name, label) in zip(axes.ravel(), (("final_position_error_m", "final position error [m]"),
-                                                ("rms_position_error_m", "RMS position error [m]"),
-                                                ("settling_time_s", "2 % settling time [s]"),
-                                                ("time_in_saturation_s", "time in saturation [s]"))):
+    for ax, (name, label) in zip(
+        axes.ravel(),
+        (
+            ("final_position_error_m", "final position error [m]"),
+            ("rms_position_error_m", "RMS position error [m]"),
+            ("settling_time_s", "2 % settling time [s]"),
+            ("time_in_saturation_s", "time in saturation [s]"),
+        ),
+        strict=False,
+    ):
         values = cols[name][np.isfinite(cols[name])]
         if name.endswith("_m") and values.size and values.min() > 0:
             ax.hist(values, bins=np.logspace(np.log10(values.min()), np.log10(values.max() + 1e-300), 40))
@@ -944,8 +1174,16 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     fig.tight_layout()
     written += save_figure(fig, out / "distributions")
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.5), sharey=True)
-    for ax, (factor, label) in zip(axes, (("uncertainty_level", "parameter spread"), ("noise_level", "noise level"),
-                                         ("rate_hz", "controller rate [Hz]"), ("delay_samples", "input delay [samples]"))):
+    for ax, (factor, label) in zip(
+        axes,
+        (
+            ("uncertainty_level", "parameter spread"),
+            ("noise_level", "noise level"),
+            ("rate_hz", "controller rate [Hz]"),
+            ("delay_samples", "input delay [samples]"),
+        ),
+        strict=False,
+    ):
         levels = np.unique(cols[factor])
         rates = [np.mean(cols["success"][cols[factor] == v]) for v in levels]
         ax.bar([f"{v:g}" for v in levels], rates, color="tab:blue")
@@ -966,4 +1204,3 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     finish_plane(ax, xlabel="x [m]", ylabel="y [m]", title="The worst runs")
     written += save_figure(fig, out / "worst_runs")
     return written
-

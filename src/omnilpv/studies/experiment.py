@@ -36,9 +36,10 @@ Unknown keys anywhere are refused with the list of allowed ones.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -48,9 +49,9 @@ from ..errors import ConfigError
 from ..io import read_toml
 from ..lpv.regions import CirclePartition
 from ..lpv.robust import LYAPUNOV_CONDITIONS
-from ..robot.feasibility import TrajectoryCheck, check_trajectory
 from ..robot.errormodel import ParameterUncertainty
 from ..robot.faults import check_faults, faults_from_tables
+from ..robot.feasibility import TrajectoryCheck, check_trajectory
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
@@ -75,8 +76,18 @@ LIMITS: dict[str, tuple[float, bool, float, str]] = {
 MAX_SECTORS = 64
 
 _SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults"}
-_DESIGN_KEYS = {"sigma", "partition", "objective", "omega_max", "saturation", "error_box", "heading_spread",
-                "omega_spread", "uncertainty", "lyapunov"}
+_DESIGN_KEYS = {
+    "sigma",
+    "partition",
+    "objective",
+    "omega_max",
+    "saturation",
+    "error_box",
+    "heading_spread",
+    "omega_spread",
+    "uncertainty",
+    "lyapunov",
+}
 _SIM_KEYS = {"duration", "rate", "substeps", "initial_state", "plant"}
 #: ``[simulation] plant``: model (1)-(6), or the robot in MuJoCo built with ``[robot.mechanics]`` (issue 10).
 _PLANTS = ("model", "mujoco")
@@ -86,7 +97,9 @@ _CHECK_KEYS = {"allow_saturating_feedforward", "allow_fast_rotation"}
 def _reject_unknown(section: str, data: Mapping[str, Any], allowed: set[str]) -> None:
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ConfigError(f"{section}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}")
+        raise ConfigError(
+            f"{section}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}"
+        )
 
 
 def parse_partition(value: Any, what: str) -> Any:
@@ -103,8 +116,9 @@ def parse_partition(value: Any, what: str) -> Any:
         return value
     if n is not None and len(str(n)) <= 6 and 3 <= int(n) <= MAX_SECTORS:
         return int(n)
-    raise ConfigError(f"{what} must be 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}], "
-                      f"got {value!r}")
+    raise ConfigError(
+        f"{what} must be 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}], got {value!r}"
+    )
 
 
 def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
@@ -115,8 +129,10 @@ def check_fields(values: Mapping[str, Any], name_of: Any) -> None:
             number(name_of(key), values[key], minimum=lo, exclusive=exclusive, maximum=hi, unit=unit)
     duration, rate = values.get("duration"), values.get("rate")
     if duration is not None and rate is not None and not 1 <= round(duration * rate) <= MAX_SAMPLES:
-        raise ConfigError(f"{name_of('duration')} * {name_of('rate')} must give between 1 and {MAX_SAMPLES} "
-                          f"controller samples, got {duration:g} s * {rate:g} Hz = {duration * rate:g}")
+        raise ConfigError(
+            f"{name_of('duration')} * {name_of('rate')} must give between 1 and {MAX_SAMPLES} "
+            f"controller samples, got {duration:g} s * {rate:g} Hz = {duration * rate:g}"
+        )
 
 
 #: Largest magnitudes of an initial state (x, vx, y, vy, theta, omega) [m, m/s, m, m/s, rad, rad/s].
@@ -139,20 +155,32 @@ def _check_design_section(kw: dict[str, Any], source: str) -> None:
     sections = {"duration": "simulation", "rate": "simulation"}
     check_fields(kw, lambda key: f"{source}: [{sections.get(key, 'design')}] {key}")
     if "objective" in kw and kw["objective"] not in ("guaranteed_cost", "min_gain", "feasibility"):
-        raise ConfigError(f"{source}: [design] objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', "
-                          f"got {kw['objective']!r}")
+        raise ConfigError(
+            f"{source}: [design] objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', "
+            f"got {kw['objective']!r}"
+        )
     if "partition" in kw:
         kw["partition"] = parse_partition(kw["partition"], f"{source}: [design] partition")
     if "saturation" in kw and kw["saturation"] not in ("ignore", "avoid", "allow"):
-        raise ConfigError(f"{source}: [design] saturation must be 'ignore', 'avoid' or 'allow', got {kw['saturation']!r}")
+        raise ConfigError(
+            f"{source}: [design] saturation must be 'ignore', 'avoid' or 'allow', got {kw['saturation']!r}"
+        )
     if "error_box" in kw:
         box = kw["error_box"]
-        if (not isinstance(box, (list, tuple)) or len(box) != 6
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                           and 0 <= v <= hi for v, hi in zip(box, _ERROR_BOX_LIMITS)) or not any(v > 0 for v in box)):
+        if (
+            not isinstance(box, (list, tuple))
+            or len(box) != 6
+            or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0 <= v <= hi
+                for v, hi in zip(box, _ERROR_BOX_LIMITS, strict=False)
+            )
+            or not any(v > 0 for v in box)
+        ):
             limits = ", ".join(f"{v:g}" for v in _ERROR_BOX_LIMITS)
-            raise ConfigError(f"{source}: [design] error_box must be 6 numbers in [0, ({limits})] (x, vx, y, vy, "
-                              f"theta, omega in m, m/s, m, m/s, rad, rad/s), not all zero, got {box!r}")
+            raise ConfigError(
+                f"{source}: [design] error_box must be 6 numbers in [0, ({limits})] (x, vx, y, vy, "
+                f"theta, omega in m, m/s, m, m/s, rad, rad/s), not all zero, got {box!r}"
+            )
         kw["error_box"] = tuple(float(v) for v in box)
     if "substeps" in kw:
         v = kw["substeps"]
@@ -195,42 +223,56 @@ class Experiment:
         if not isinstance(self.params, RobotParams):
             raise ConfigError(f"{self.source}: params must be a RobotParams, got {type(self.params).__name__}")
         if not isinstance(self.trajectory, Trajectory):
-            raise ConfigError(f"{self.source}: trajectory must be an omnilpv Trajectory, "
-                              f"got {type(self.trajectory).__name__}")
+            raise ConfigError(
+                f"{self.source}: trajectory must be an omnilpv Trajectory, got {type(self.trajectory).__name__}"
+            )
         check_fields({k: getattr(self, k) for k in LIMITS}, lambda key: f"{self.source}: {key}")
         object.__setattr__(self, "initial_state", _initial_state(f"{self.source}: initial_state", self.initial_state))
         if self.plant not in _PLANTS:
-            raise ConfigError(f"{self.source}: [simulation] plant must be one of {', '.join(map(repr, _PLANTS))}, "
-                              f"got {self.plant!r}")
+            raise ConfigError(
+                f"{self.source}: [simulation] plant must be one of {', '.join(map(repr, _PLANTS))}, got {self.plant!r}"
+            )
         if self.plant == "mujoco":  # mechanics that cannot keep M and J or close the rim: refused now, by name
             from ..plants.mjcf import Mechanics, robot_mjcf
-            robot_mjcf(self.params, Mechanics.from_mapping(self.mechanics or {},
-                                                           source=f"{self.source}: [robot.mechanics]"))
+
+            robot_mjcf(
+                self.params, Mechanics.from_mapping(self.mechanics or {}, source=f"{self.source}: [robot.mechanics]")
+            )
         if not isinstance(self.partition, CirclePartition):
             object.__setattr__(self, "partition", parse_partition(self.partition, f"{self.source}: partition"))
         if self.lyapunov not in LYAPUNOV_CONDITIONS:
-            raise ConfigError(f"{self.source}: [design] lyapunov must be one of "
-                              f"{', '.join(map(repr, LYAPUNOV_CONDITIONS))}, got {self.lyapunov!r}")
+            raise ConfigError(
+                f"{self.source}: [design] lyapunov must be one of "
+                f"{', '.join(map(repr, LYAPUNOV_CONDITIONS))}, got {self.lyapunov!r}"
+            )
         if self.lyapunov != "common" and self.saturation != "ignore":
             # the certified set of a saturation-aware design is a level set of one common X (issue 12.3)
-            raise ConfigError(f"{self.source}: [design] lyapunov = {self.lyapunov!r} does not combine with "
-                              f"saturation = {self.saturation!r}: the certified set needs the common X; "
-                              f"use lyapunov = 'common'")
+            raise ConfigError(
+                f"{self.source}: [design] lyapunov = {self.lyapunov!r} does not combine with "
+                f"saturation = {self.saturation!r}: the certified set needs the common X; "
+                f"use lyapunov = 'common'"
+            )
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
             widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
             object.__setattr__(self, "uncertainty", widths.to_dict())
-        object.__setattr__(self, "faults", check_faults(self.faults, duration=self.duration, u_max=self.params.u_max,
-                                                        source=f"{self.source}: [[faults]]"))
+        object.__setattr__(
+            self,
+            "faults",
+            check_faults(
+                self.faults, duration=self.duration, u_max=self.params.u_max, source=f"{self.source}: [[faults]]"
+            ),
+        )
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "Experiment":
+    def from_toml(cls, path: str | Path) -> Experiment:
         path = Path(path)
         data = read_toml(path, "experiment file")
         return cls.from_dict(data, base_dir=path.parent, source=str(path))
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, base_dir: Path | None = None,
-                  source: str = "experiment") -> "Experiment":
+    def from_dict(
+        cls, data: Mapping[str, Any], *, base_dir: Path | None = None, source: str = "experiment"
+    ) -> Experiment:
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table at the top level")
         _reject_unknown(source, data, _SECTIONS)
@@ -240,7 +282,7 @@ class Experiment:
         elif isinstance(robot, Mapping):
             params = RobotParams.from_mapping(robot, source=f"{source}: [robot]")
         else:
-            raise ConfigError(f"{source}: robot must be \"paper\" or a [robot] table, got {robot!r}")
+            raise ConfigError(f'{source}: robot must be "paper" or a [robot] table, got {robot!r}')
         kw: dict[str, Any] = {"params": params, "source": source}
         if isinstance(robot, Mapping) and "mechanics" in robot:
             kw["mechanics"] = dict(robot["mechanics"])
@@ -269,42 +311,84 @@ class Experiment:
         if not result.voltage_ok and not self.allow_saturating_feedforward:
             problems += [p for p in result.problems() if "feedforward" in p]
         if not result.omega_ok and not self.allow_fast_rotation:
-            problems += [p + " (set [checks] allow_fast_rotation = true to run anyway, or raise omega_max)"
-                         for p in result.problems() if "omega" in p]
+            problems += [
+                p + " (set [checks] allow_fast_rotation = true to run anyway, or raise omega_max)"
+                for p in result.problems()
+                if "omega" in p
+            ]
         if problems:
-            raise ConfigError(f"{self.source}: trajectory refused: " + "; ".join(problems)
-                              + " ([checks] allow_saturating_feedforward = true overrides the voltage check)")
+            raise ConfigError(
+                f"{self.source}: trajectory refused: "
+                + "; ".join(problems)
+                + " ([checks] allow_saturating_feedforward = true overrides the voltage check)"
+            )
         return result
 
     def make_design(self):  # type: ignore[no-untyped-def]
         """The paper's design (``saturation = "ignore"``) or a saturation-aware one for this trajectory;
         robust over ``[design.uncertainty]`` when it is given (either kind)."""
         if self.uncertainty is not None and self.saturation == "ignore":
-            return design(self.params, sigma=self.sigma, partition=self.partition, omega_max=self.omega_max,
-                          uncertainty=self.uncertainty, trajectory=self.trajectory, duration=self.duration,
-                          heading_spread=self.heading_spread, omega_spread=self.omega_spread,
-                          lyapunov=self.lyapunov)
+            return design(
+                self.params,
+                sigma=self.sigma,
+                partition=self.partition,
+                omega_max=self.omega_max,
+                uncertainty=self.uncertainty,
+                trajectory=self.trajectory,
+                duration=self.duration,
+                heading_spread=self.heading_spread,
+                omega_spread=self.omega_spread,
+                lyapunov=self.lyapunov,
+            )
         if self.saturation != "ignore":
-
             # with [design.uncertainty]: the certified set holds for every robot of the box (issue 12.3)
-            return saturation_design(self.params, self.trajectory, mode=self.saturation, sigma=self.sigma,
-                                     partition=self.partition, error_box=self.error_box, duration=self.duration,
-                                     heading_spread=self.heading_spread, omega_spread=self.omega_spread,
-                                     uncertainty=self.uncertainty)
+            return saturation_design(
+                self.params,
+                self.trajectory,
+                mode=self.saturation,
+                sigma=self.sigma,
+                partition=self.partition,
+                error_box=self.error_box,
+                duration=self.duration,
+                heading_spread=self.heading_spread,
+                omega_spread=self.omega_spread,
+                uncertainty=self.uncertainty,
+            )
 
-        return design(self.params, sigma=self.sigma, partition=self.partition, objective=self.objective,
-                      omega_max=self.omega_max, lyapunov=self.lyapunov)
+        return design(
+            self.params,
+            sigma=self.sigma,
+            partition=self.partition,
+            objective=self.objective,
+            omega_max=self.omega_max,
+            lyapunov=self.lyapunov,
+        )
 
     def run(self, design_obj, *, engine: str = "compiled"):  # type: ignore[no-untyped-def]
         """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
         if self.plant == "mujoco":  # imported here: MuJoCo takes a second to load
             from ..plants import Mechanics, MujocoPlant, simulate_mujoco
-            if self.faults:
-                raise ConfigError(f"{self.source}: [[faults]] are not simulated on plant = \"mujoco\"")
-            mechanics = Mechanics.from_mapping(self.mechanics or {}, source=f"{self.source}: [robot.mechanics]")
-            return simulate_mujoco(design_obj, self.trajectory, plant=MujocoPlant(self.params, mechanics=mechanics),
-                                   duration=self.duration, rate=self.rate, initial_state=np.array(self.initial_state))
 
-        return simulate(design_obj, self.trajectory, duration=self.duration, rate=self.rate,
-                        initial_state=np.array(self.initial_state), plant=self.params, substeps=self.substeps,
-                        engine=engine, faults=self.faults)  # type: ignore[arg-type]
+            if self.faults:
+                raise ConfigError(f'{self.source}: [[faults]] are not simulated on plant = "mujoco"')
+            mechanics = Mechanics.from_mapping(self.mechanics or {}, source=f"{self.source}: [robot.mechanics]")
+            return simulate_mujoco(
+                design_obj,
+                self.trajectory,
+                plant=MujocoPlant(self.params, mechanics=mechanics),
+                duration=self.duration,
+                rate=self.rate,
+                initial_state=np.array(self.initial_state),
+            )
+
+        return simulate(
+            design_obj,
+            self.trajectory,
+            duration=self.duration,
+            rate=self.rate,
+            initial_state=np.array(self.initial_state),
+            plant=self.params,
+            substeps=self.substeps,
+            engine=engine,
+            faults=self.faults,
+        )  # type: ignore[arg-type]

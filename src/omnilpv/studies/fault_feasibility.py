@@ -12,8 +12,9 @@ stuck one, whose voltage adds to ``c`` and is not covered here.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -36,8 +37,14 @@ def _faults_of(wheel: int, kind: str, n_gamma: int) -> list[WheelFault]:
     return [WheelFault(wheel, kind)]
 
 
-def hidden_fault_feasibility(design: Design, trajectories: Mapping[str, tuple[Trajectory, float]], *,
-                             faults: str = "all", rate: float = 200.0, n_gamma: int = 9) -> list[dict[str, Any]]:
+def hidden_fault_feasibility(
+    design: Design,
+    trajectories: Mapping[str, tuple[Trajectory, float]],
+    *,
+    faults: str = "all",
+    rate: float = 200.0,
+    n_gamma: int = 9,
+) -> list[dict[str, Any]]:
     """One row per trajectory and fault (and one for the healthy robot): peak voltages against ``u_max``.
 
     Parameters
@@ -66,17 +73,28 @@ def hidden_fault_feasibility(design: Design, trajectories: Mapping[str, tuple[Tr
     for name, (trajectory, duration) in trajectories.items():
         if not isinstance(trajectory, Trajectory):
             raise ConfigError(f"trajectories[{name!r}] must be (Trajectory, duration), got {type(trajectory).__name__}")
-        duration = number(f"trajectories[{name!r}] duration", duration, minimum=0.0, exclusive=True, maximum=1e5,
-                          unit="s")
+        duration = number(
+            f"trajectories[{name!r}] duration", duration, minimum=0.0, exclusive=True, maximum=1e5, unit="s"
+        )
         # gamma = 1 leaves N = I and c = 0: the nominal feedforward, for reference
         cases = [("none", [WheelFault(0, "effectiveness", gamma=1.0)])]
         cases += [(format_fault_spec([(w, k)]), _faults_of(w, k, n_gamma)) for w, k in pairs]
         for label, fault_list in cases:
-            peaks = np.max([fault_feasibility(trajectory, design, f, duration=duration, rate=rate)["peak_V"]
-                            for f in fault_list], axis=0)
-            rows.append({"trajectory": name, "fault": label, "peak_V": peaks.tolist(),
-                         "max_peak_V": float(np.max(peaks)), "worst_wheel": int(np.argmax(peaks)), "u_max_V": u_max,
-                         "feasible": bool(np.all(peaks <= u_max))})
+            peaks = np.max(
+                [fault_feasibility(trajectory, design, f, duration=duration, rate=rate)["peak_V"] for f in fault_list],
+                axis=0,
+            )
+            rows.append(
+                {
+                    "trajectory": name,
+                    "fault": label,
+                    "peak_V": peaks.tolist(),
+                    "max_peak_V": float(np.max(peaks)),
+                    "worst_wheel": int(np.argmax(peaks)),
+                    "u_max_V": u_max,
+                    "feasible": bool(np.all(peaks <= u_max)),
+                }
+            )
     return rows
 
 
@@ -97,10 +115,12 @@ def feasibility_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         ok = [r for r in mine if r["feasible"] and r["fault"] != "none"]
         bad = [r for r in mine if not r["feasible"] and r["fault"] != "none"]
         nominal = next(r for r in mine if r["fault"] == "none")
-        line = (f"{name}: |u| <= {nominal['u_max_V']:g} V; healthy peak {nominal['max_peak_V']:.2f} V; within under "
-                + (", ".join(f"{r['fault']} ({r['max_peak_V']:.2f} V)" for r in ok) or "no fault"))
+        line = f"{name}: |u| <= {nominal['u_max_V']:g} V; healthy peak {nominal['max_peak_V']:.2f} V; within under " + (
+            ", ".join(f"{r['fault']} ({r['max_peak_V']:.2f} V)" for r in ok) or "no fault"
+        )
         if bad:
-            line += "; beyond under " + ", ".join(f"{r['fault']} ({r['max_peak_V']:.2f} V on wheel {r['worst_wheel']})"
-                                                  for r in bad)
+            line += "; beyond under " + ", ".join(
+                f"{r['fault']} ({r['max_peak_V']:.2f} V on wheel {r['worst_wheel']})" for r in bad
+            )
         lines.append(line)
     return lines

@@ -15,9 +15,10 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -64,8 +65,9 @@ def composed_inertia(plant: MujocoPlant) -> tuple[float, float]:
     return float(model.body_subtreemass[plant.chassis]), float(inertia)
 
 
-def _steady(plant: MujocoPlant, u: np.ndarray, theta: float, settle: float = 2.0, average: float = 0.5,
-            monitor: bool = False) -> tuple[np.ndarray, bool]:
+def _steady(
+    plant: MujocoPlant, u: np.ndarray, theta: float, settle: float = 2.0, average: float = 0.5, monitor: bool = False
+) -> tuple[np.ndarray, bool]:
     plant.reset(np.array([0.0, 0.0, 0.0, 0.0, theta, 0.0]))
     plant.hold(u, settle)
     samples, touching = [], []
@@ -78,8 +80,13 @@ def _steady(plant: MujocoPlant, u: np.ndarray, theta: float, settle: float = 2.0
     return body, bool(np.all(touching)) if monitor else True
 
 
-def physics_checks(params: RobotParams, mechanics: Mechanics, *, voltages: tuple[float, ...] = (3.0, 6.0, 9.0),
-                   headings: tuple[float, ...] = (0.0, math.pi / 4)) -> dict[str, Any]:
+def physics_checks(
+    params: RobotParams,
+    mechanics: Mechanics,
+    *,
+    voltages: tuple[float, ...] = (3.0, 6.0, 9.0),
+    headings: tuple[float, ...] = (0.0, math.pi / 4),
+) -> dict[str, Any]:
     """Mass, inertia and steady states of the MuJoCo robot against Table 1 and model (1)-(6)."""
     plant = MujocoPlant(params, mechanics=mechanics)
     mass, inertia = composed_inertia(plant)
@@ -101,37 +108,61 @@ def physics_checks(params: RobotParams, mechanics: Mechanics, *, voltages: tuple
                 if motion == "spin" and mechanics.bearing_friction:
                     # the hinges carry d^2 (Bv + Bvn) and d (Cv + Cvn) in rotation (omnilpv.plants.mjcf)
                     drive = 4 * params.d * params.l * params.Kt * v / (params.r * params.R)
-                    wheel_level = ((drive - params.d * (params.Cv + params.Cvn))
-                                   / (4 * params.d**2 * motor + params.d**2 * (params.Bv + params.Bvn)))
+                    wheel_level = (drive - params.d * (params.Cv + params.Cvn)) / (
+                        4 * params.d**2 * motor + params.d**2 * (params.Bv + params.Bvn)
+                    )
                 else:
                     wheel_level = model
-                rows.append({"motion": motion, "volts": v, "heading_rad": theta, "mujoco": float(body[k]),
-                             "model": float(model), "relative_difference": float(body[k] / model - 1.0),
-                             "wheel_level_prediction": float(wheel_level),
-                             "difference_to_wheel_level": float(body[k] / wheel_level - 1.0),
-                             "cross_motion": float(np.linalg.norm(np.delete(body, k)))})
+                rows.append(
+                    {
+                        "motion": motion,
+                        "volts": v,
+                        "heading_rad": theta,
+                        "mujoco": float(body[k]),
+                        "model": float(model),
+                        "relative_difference": float(body[k] / model - 1.0),
+                        "wheel_level_prediction": float(wheel_level),
+                        "difference_to_wheel_level": float(body[k] / wheel_level - 1.0),
+                        "cross_motion": float(np.linalg.norm(np.delete(body, k))),
+                    }
+                )
     damping, frictionloss = joint_friction(params)
     return {
         "mass_kg": {"mujoco": mass, "table1": params.M, "relative_difference": mass / params.M - 1.0},
-        "vertical_inertia_kgm2": {"mujoco": inertia, "table1": params.J,
-                                  "relative_difference": inertia / params.J - 1.0},
+        "vertical_inertia_kgm2": {
+            "mujoco": inertia,
+            "table1": params.J,
+            "relative_difference": inertia / params.J - 1.0,
+        },
         "steady_states": rows,
         "every_wheel_touches_at_every_step": all_touching,
-        "wheel_hinges": {"damping_Nms": damping.tolist(), "frictionloss_Nm": frictionloss.tolist(),
-                         "rotation_viscous_Nms": params.d**2 * (params.Bv + params.Bvn), "paper_Bw": params.Bw,
-                         "rotation_coulomb_Nm": params.d * (params.Cv + params.Cvn), "paper_Cw": params.Cw},
+        "wheel_hinges": {
+            "damping_Nms": damping.tolist(),
+            "frictionloss_Nm": frictionloss.tolist(),
+            "rotation_viscous_Nms": params.d**2 * (params.Bv + params.Bvn),
+            "paper_Bw": params.Bw,
+            "rotation_coulomb_Nm": params.d * (params.Cv + params.Cvn),
+            "paper_Cw": params.Cw,
+        },
         "explanation": (
             "Front and normal motion: the wheel hinges carry the paper's Bv, Bvn, Cv, Cvn, so MuJoCo should match "
             "the model up to the rim's rolling resistance (roller transitions under soft contacts, a few tenths of "
             "a newton) and the wheels' inertia (transients only). Spin: wheel bearings cannot give three "
             "independent body-level frictions; in rotation they give d^2 (Bv + Bvn) viscous and d (Cv + Cvn) "
             "Coulomb friction instead of the paper's Bw and Cw (2.6 times Cw), so the spin rate is lower than the "
-            "model's, most at low voltage; 'wheel_level_prediction' is the force balance with that friction."),
+            "model's, most at low voltage; 'wheel_level_prediction' is the force balance with that friction."
+        ),
     }
 
 
-def ripple_study(params: RobotParams, mechanics: Mechanics, *, counts: tuple[int, ...] = (16, 24, 32),
-                 shapes: tuple[str, ...] = ("ellipsoid", "capsule"), volts: float = 6.0) -> list[dict[str, Any]]:
+def ripple_study(
+    params: RobotParams,
+    mechanics: Mechanics,
+    *,
+    counts: tuple[int, ...] = (16, 24, 32),
+    shapes: tuple[str, ...] = ("ellipsoid", "capsule"),
+    volts: float = 6.0,
+) -> list[dict[str, Any]]:
     """Chassis-height and heading-rate ripple in steady front motion, per roller count and shape."""
     rows = []
     for shape in shapes:
@@ -151,30 +182,52 @@ def ripple_study(params: RobotParams, mechanics: Mechanics, *, counts: tuple[int
             plant.hold(u, 0.5, monitor=monitor)
             elapsed = time.perf_counter() - t0
             q = plant.state()
-            rows.append({"roller_shape": shape, "roller_count": n, "height_ripple_mm": float(np.ptp(heights) * 1e3),
-                         "heading_rate_ripple_rad_s": float(np.ptp(rates)), "front_speed_m_s": float(q[1]),
-                         "steps_per_second": len(heights) / elapsed,
-                         "real_time_factor": len(heights) * plant.timestep / elapsed})
+            rows.append(
+                {
+                    "roller_shape": shape,
+                    "roller_count": n,
+                    "height_ripple_mm": float(np.ptp(heights) * 1e3),
+                    "heading_rate_ripple_rad_s": float(np.ptp(rates)),
+                    "front_speed_m_s": float(q[1]),
+                    "steps_per_second": len(heights) / elapsed,
+                    "real_time_factor": len(heights) * plant.timestep / elapsed,
+                }
+            )
     return rows
 
 
 def _tracking(result: Result) -> dict[str, Any]:
-    keep = ("final_position_error_m", "final_heading_error_rad", "rms_position_error_after_settle_window_m",
-            "max_position_error_after_settle_window_m", "settling_time_s", "time_in_saturation_s",
-            "control_effort_V2s", "mujoco_steps_per_second", "mujoco_real_time_factor")
+    keep = (
+        "final_position_error_m",
+        "final_heading_error_rad",
+        "rms_position_error_after_settle_window_m",
+        "max_position_error_after_settle_window_m",
+        "settling_time_s",
+        "time_in_saturation_s",
+        "control_effort_V2s",
+        "mujoco_steps_per_second",
+        "mujoco_real_time_factor",
+    )
     return {k: result.metrics[k] for k in keep if k in result.metrics}
 
 
 def _mismatch(a: Result, b: Result) -> dict[str, float]:
     distance = np.hypot(a.q[:, 0] - b.q[:, 0], a.q[:, 2] - b.q[:, 2])
     heading = np.abs(wrap_angle(a.q[:, 4] - b.q[:, 4]))
-    return {"max_path_distance_m": float(distance.max()), "rms_path_distance_m": float(np.sqrt(np.mean(distance**2))),
-            "final_path_distance_m": float(distance[-1]), "max_heading_difference_rad": float(heading.max()),
-            "rms_voltage_difference_V": float(np.sqrt(np.mean((a.u - b.u) ** 2)))}
+    return {
+        "max_path_distance_m": float(distance.max()),
+        "rms_path_distance_m": float(np.sqrt(np.mean(distance**2))),
+        "final_path_distance_m": float(distance[-1]),
+        "max_heading_difference_rad": float(heading.max()),
+        "rms_voltage_difference_V": float(np.sqrt(np.mean((a.u - b.u) ** 2))),
+    }
 
 
-_STYLES = {"model": ("b-", "model (1)-(6)"), "mujoco": ("m-", "MuJoCo, paper's design"),
-           "mujoco_identified": ("g-", "MuJoCo, design on identified coefficients")}
+_STYLES = {
+    "model": ("b-", "model (1)-(6)"),
+    "mujoco": ("m-", "MuJoCo, paper's design"),
+    "mujoco_identified": ("g-", "MuJoCo, design on identified coefficients"),
+}
 
 
 def _figures(runs: dict[str, Result], u_max: float, out: Path) -> list[Path]:
@@ -241,9 +294,17 @@ class Validation:
     files: list
 
 
-def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify_duration: float = 40.0,
-             seed: int = 0, checks: bool = True, animation: bool = True,
-             progress: Progress | None = None) -> Validation:
+def validate(
+    exp: Experiment,
+    mechanics: Mechanics,
+    out: str | Path,
+    *,
+    identify_duration: float = 40.0,
+    seed: int = 0,
+    checks: bool = True,
+    animation: bool = True,
+    progress: Progress | None = None,
+) -> Validation:
     """Run the validation study of the module docstring, writing into the folder ``out``."""
     if not isinstance(exp, Experiment):
         raise ConfigError(f"exp must be an Experiment, got {type(exp).__name__}")
@@ -272,8 +333,9 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
     files.append(ident.to_toml(out / "robot_identified.toml"))
     identified = RobotParams.from_coefficients(ident.coefficients, like=exp.params)
     say("designing on the identified coefficients")
-    d_id = design(identified, sigma=exp.sigma, partition=exp.partition, objective=exp.objective,
-                  omega_max=exp.omega_max)
+    d_id = design(
+        identified, sigma=exp.sigma, partition=exp.partition, objective=exp.objective, omega_max=exp.omega_max
+    )
     say("simulating the MuJoCo robot (identified design)")
     runs["mujoco_identified"] = simulate_mujoco(d_id, exp.trajectory, plant=plant, **sim)
     for name, r in runs.items():
@@ -283,19 +345,27 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
         "mechanics": mechanics.to_dict(),
         "tracking": {name: _tracking(r) for name, r in runs.items()},
         "mismatch_model_vs_mujoco": _mismatch(runs["model"], runs["mujoco"]),
-        "identification": ident.to_dict() | {
-            "relative_to_nominal": {n: getattr(ident.coefficients, n) / getattr(nominal, n) - 1.0
-                                    for n in COEFFICIENT_NAMES},
+        "identification": ident.to_dict()
+        | {
+            "relative_to_nominal": {
+                n: getattr(ident.coefficients, n) / getattr(nominal, n) - 1.0 for n in COEFFICIENT_NAMES
+            },
             "log_s": identify_duration,
-            "newton_structure": {"nrmse_holdout": newton.nrmse,
-                                 "coefficients": newton.to_dict()["coefficients"],
-                                 "note": "the same coefficients in a rigid body's equations (no omega J v term "
-                                         "of (2), (4)); a lower NRMSE here is evidence of that model term"}},
+            "newton_structure": {
+                "nrmse_holdout": newton.nrmse,
+                "coefficients": newton.to_dict()["coefficients"],
+                "note": "the same coefficients in a rigid body's equations (no omega J v term "
+                "of (2), (4)); a lower NRMSE here is evidence of that model term",
+            },
+        },
         "targets": {
             "paper_design_final_position_error_m<=0.02": runs["mujoco"].metrics["final_position_error_m"] <= 0.02,
             "paper_design_final_heading_error_rad<=0.01": runs["mujoco"].metrics["final_heading_error_rad"] <= 0.01,
-            "identified_design_final_position_error_m<=0.01":
-                runs["mujoco_identified"].metrics["final_position_error_m"] <= 0.01},
+            "identified_design_final_position_error_m<=0.01": runs["mujoco_identified"].metrics[
+                "final_position_error_m"
+            ]
+            <= 0.01,
+        },
     }
     if checks:
         say("checking the physics (mass, inertia, steady states, contacts, ripple)")
@@ -310,8 +380,9 @@ def validate(exp: Experiment, mechanics: Mechanics, out: str | Path, *, identify
     if not animation:
         metrics["animation"] = None
     elif gif is None:  # the matplotlib top view instead, and one line saying why
-        warnings.warn(f"validate: MuJoCo animation not rendered, {reason}; robot.gif is the matplotlib top view",
-                      stacklevel=2)
+        warnings.warn(
+            f"validate: MuJoCo animation not rendered, {reason}; robot.gif is the matplotlib top view", stacklevel=2
+        )
         gif = animate_run(runs["mujoco"], exp.params.d, out / "robot.gif")
         metrics["animation"] = {"file": gif.name, "renderer": "matplotlib", "reason": reason}
     else:

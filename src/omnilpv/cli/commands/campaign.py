@@ -22,19 +22,34 @@ MAX_WORKERS = 256
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("Run (or resume) a robustness campaign from a TOML spec: thousands of closed loops with "
-                     "uncertain parameters, noise, rates, delays and faults, chunked over a Dask cluster; results "
-                     "stream to DIR/runs/*.parquet, then summary.json and figures. `omnilpv campaign rerun DIR "
-                     "--run ID` reproduces one run with its figures.")
-    p.add_argument("action", nargs="*", metavar="rerun DIR",
-                   help="`rerun DIR` to reproduce one run of the campaign in DIR (with --run)")
+    p.description = (
+        "Run (or resume) a robustness campaign from a TOML spec: thousands of closed loops with "
+        "uncertain parameters, noise, rates, delays and faults, chunked over a Dask cluster; results "
+        "stream to DIR/runs/*.parquet, then summary.json and figures. `omnilpv campaign rerun DIR "
+        "--run ID` reproduces one run with its figures."
+    )
+    p.add_argument(
+        "action",
+        nargs="*",
+        metavar="rerun DIR",
+        help="`rerun DIR` to reproduce one run of the campaign in DIR (with --run)",
+    )
     p.add_argument("--spec", metavar="FILE", default=None, help="campaign spec (TOML; see examples/campaign_*.toml)")
     p.add_argument("--out", metavar="DIR", default=None, help="campaign folder (created; resumed if it exists)")
-    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="host:port of an existing dask.distributed scheduler (default: in this process)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="run the chunks on a local Dask cluster of N processes (default: in this process, "
-                        "each chunk's batch kernel on all cores: the fastest on one machine)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="host:port of an existing dask.distributed scheduler (default: in this process)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="run the chunks on a local Dask cluster of N processes (default: in this process, "
+        "each chunk's batch kernel on all cores: the fastest on one machine)",
+    )
     p.add_argument("--in-process", action="store_true", help="no Dask: run the chunks in this process (the default)")
     p.add_argument("--run", type=int, default=None, metavar="ID", help="with `rerun`: the run to reproduce")
 
@@ -61,16 +76,33 @@ def _rerun(out: Path, run_id: int, argv: list[str] | None) -> None:
 def _write_rerun(out: Path, run_id: int, target: Path) -> None:
     d, trajectory, batch = rerun(out, run_id)
     # feedforward and saturation flags are not recorded by the batch kernel: shown as zero
-    result = Result(batch.t_recorded, batch.q[0], batch.qr[0], batch.u[0], np.zeros_like(batch.u[0]),
-                    np.ascontiguousarray(trajectory.evaluate(batch.t_recorded)[0].T),
-                    np.zeros(len(batch.t_recorded), dtype=bool), {}, d["rate_hz"], "compiled")
+    result = Result(
+        batch.t_recorded,
+        batch.q[0],
+        batch.qr[0],
+        batch.u[0],
+        np.zeros_like(batch.u[0]),
+        np.ascontiguousarray(trajectory.evaluate(batch.t_recorded)[0].T),
+        np.zeros(len(batch.t_recorded), dtype=bool),
+        {},
+        d["rate_hz"],
+        "compiled",
+    )
     save_figure(figure_paths(result), target / "paths")
     save_figure(figure_errors(result), target / "errors")
     save_figure(figure_inputs(result, RobotParams.from_mapping(d["params"]).u_max), target / "inputs")
-    write_json(target / "run.json", {**{k: v for k, v in d.items() if k != "params"}, "params": d["params"],
-                                     "metrics": {k: float(v[0]) for k, v in batch.metrics.items()}})
-    print(f"run {run_id} (seed {d['seed']}) reproduced: final position error "
-          f"{batch.metrics['final_position_error_m'][0]:.4g} m; figures in {target}/")
+    write_json(
+        target / "run.json",
+        {
+            **{k: v for k, v in d.items() if k != "params"},
+            "params": d["params"],
+            "metrics": {k: float(v[0]) for k, v in batch.metrics.items()},
+        },
+    )
+    print(
+        f"run {run_id} (seed {d['seed']}) reproduced: final position error "
+        f"{batch.metrics['final_position_error_m'][0]:.4g} m; figures in {target}/"
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
@@ -89,22 +121,32 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.scheduler is not None and not args.in_process:
         check_scheduler(args.scheduler)  # a malformed address before the folder is created
     # resume: the chunks of an interrupted campaign into this folder are kept (and listed in the manifest)
-    with output_folder(args.out, command=NAME, argv=getattr(args, "cli_argv", None), inputs={"spec": args.spec},
-                       resume=True), ui.progress(spec.runs, "running the campaign", unit="runs") as progress:
+    with (
+        output_folder(
+            args.out, command=NAME, argv=getattr(args, "cli_argv", None), inputs={"spec": args.spec}, resume=True
+        ),
+        ui.progress(spec.runs, "running the campaign", unit="runs") as progress,
+    ):
+
         def report(done: int, total: int, elapsed: float) -> None:
             progress.total = total
             progress.n = done
             progress.refresh()
 
-        summary = run_campaign(spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                               in_process=args.in_process, progress=report)
+        summary = run_campaign(
+            spec, args.out, scheduler=args.scheduler, workers=args.workers, in_process=args.in_process, progress=report
+        )
         progress.set_description("drawing figures")
         campaign_figures(args.out)
-    print(f"{summary['runs_done']} of {summary['runs_total']} runs done, success rate {summary['success_rate']:.3f} "
-          f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
-          f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json")
+    print(
+        f"{summary['runs_done']} of {summary['runs_total']} runs done, success rate {summary['success_rate']:.3f} "
+        f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
+        f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json"
+    )
     if "certificate" in summary:  # a robust design: its promise checked against the rows (issue 12.3)
         cert = summary["certificate"]
         broken = ", ".join(f"run {b['run']} (seed {b['seed']})" for b in cert["broken_runs"][:5])
-        print(f"certificate: {cert['runs_covered']} runs covered ({cert['runs_covered_noise_free']} noise-free), "
-              f"{cert['covered_broken']} of them broke the promise{': ' + broken if broken else ''}")
+        print(
+            f"certificate: {cert['runs_covered']} runs covered ({cert['runs_covered_noise_free']} noise-free), "
+            f"{cert['covered_broken']} of them broke the promise{': ' + broken if broken else ''}"
+        )

@@ -14,17 +14,27 @@ HELP = "log the robot (MuJoCo or the model) under a multisine excitation, for `o
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("Drive the robot open loop with multisine voltages in its front, normal and spin directions "
-                     "(every lumped coefficient excited, voltages within +-u_max, a weak pull to the start bounding "
-                     "the area covered) and write the log t,x,vx,y,vy,theta,omega,u0..u3 as CSV.")
-    p.add_argument("--plant", choices=("mujoco", "model"), default="mujoco",
-                   help="the MuJoCo robot (default) or model (1)-(6) itself")
+    p.description = (
+        "Drive the robot open loop with multisine voltages in its front, normal and spin directions "
+        "(every lumped coefficient excited, voltages within +-u_max, a weak pull to the start bounding "
+        "the area covered) and write the log t,x,vx,y,vy,theta,omega,u0..u3 as CSV."
+    )
+    p.add_argument(
+        "--plant",
+        choices=("mujoco", "model"),
+        default="mujoco",
+        help="the MuJoCo robot (default) or model (1)-(6) itself",
+    )
     p.add_argument("--out", metavar="LOG.csv", required=True, help="log file to write")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="length of the log [s] (default: 60)")
     p.add_argument("--rate", type=float, default=1000.0, help="sample rate of the log [Hz] (default: 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the multisine phases (default: 0)")
-    p.add_argument("--config", metavar="FILE", default=None,
-                   help="experiment file whose [robot] (and [robot.mechanics]) is driven (default: the paper's)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="experiment file whose [robot] (and [robot.mechanics]) is driven (default: the paper's)",
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]

@@ -14,17 +14,31 @@ HELP = "generate the C99 controller of a design (equal to the simulated loop)"
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("Write omnilpv_controller.h/.c (gain tables as static const data, sector switching, the "
-                     "multilinear gain (43), the reference model (7)-(12), the feedforward (23)-(26), the "
-                     "saturation), example_main.c (the Section 5 run against a plant in C), a Makefile and a "
-                     "README into --out. The design file is certified again before anything is written.")
+    p.description = (
+        "Write omnilpv_controller.h/.c (gain tables as static const data, sector switching, the "
+        "multilinear gain (43), the reference model (7)-(12), the feedforward (23)-(26), the "
+        "saturation), example_main.c (the Section 5 run against a plant in C), a Makefile and a "
+        "README into --out. The design file is certified again before anything is written."
+    )
     p.add_argument("--design", metavar="FILE", required=True, help="design file written by `omnilpv design`")
-    p.add_argument("--out", metavar="DIR", required=True,
-                   help="output folder (created if missing; one holding other files needs --force)")
-    p.add_argument("--precision", default="double", metavar="{double,float}",
-                   help="arithmetic of the generated code: double (default) or float (single-precision FPUs)")
-    p.add_argument("--rate", type=float, default=1000.0,
-                   help="controller rate [Hz] the reference model is stepped at (default: 1000)")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        required=True,
+        help="output folder (created if missing; one holding other files needs --force)",
+    )
+    p.add_argument(
+        "--precision",
+        default="double",
+        metavar="{double,float}",
+        help="arithmetic of the generated code: double (default) or float (single-precision FPUs)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=1000.0,
+        help="controller rate [Hz] the reference model is stepped at (default: 1000)",
+    )
     p.add_argument("--force", action="store_true", help="write into a folder that holds other files")
 
 
@@ -32,12 +46,16 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.precision not in ("double", "float"):  # checked before the design is loaded and certified
         raise ConfigError(f"--precision must be 'double' or 'float', got {args.precision!r}")
     check_export_dir(args.out, force=args.force)
-    with open_output_folder(args, NAME, design=args.design), \
-            ui.progress(2, "loading and certifying the design") as progress:
+    with (
+        open_output_folder(args, NAME, design=args.design),
+        ui.progress(2, "loading and certifying the design") as progress,
+    ):
         d = Design.load(args.design)
         progress.update()
         progress.set_description("generating C")
         result = export_c(d, args.out, args.precision, rate=args.rate, force=args.force)
         progress.update()
-    print(f"{args.precision} controller of design {result.design_sha256[:12]} at {result.rate_hz:g} Hz written to "
-          f"{result.out_dir}/ ({', '.join(p.name for p in result.files)}); build with `make -C {result.out_dir}`")
+    print(
+        f"{args.precision} controller of design {result.design_sha256[:12]} at {result.rate_hz:g} Hz written to "
+        f"{result.out_dir}/ ({', '.join(p.name for p in result.files)}); build with `make -C {result.out_dir}`"
+    )

@@ -13,14 +13,17 @@ HELP = "one wheel failing on the Section 5 circle: nominal controller against de
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("The Section 5 circle with one wheel failing (loss of effectiveness 0.5, lost, stuck at 0 V, "
-                     "stuck at +6 V, reversed polarity), each run with the nominal controller and with the "
-                     "detector and the certified virtual actuator; fault_study.csv/.md/.json and error and "
-                     "voltage figures (PNG, SVG) into --out.")
+    p.description = (
+        "The Section 5 circle with one wheel failing (loss of effectiveness 0.5, lost, stuck at 0 V, "
+        "stuck at +6 V, reversed polarity), each run with the nominal controller and with the "
+        "detector and the certified virtual actuator; fault_study.csv/.md/.json and error and "
+        "voltage figures (PNG, SVG) into --out."
+    )
     p.add_argument("--out", metavar="DIR", default="results/faults", help="output folder (default: results/faults)")
     p.add_argument("--wheel", type=int, default=0, metavar="J", help="the failing wheel, 0..3 (default: 0)")
-    p.add_argument("--time", type=float, default=8.0, metavar="T",
-                   help="fault onset [s], inside the 20 s run (default: 8)")
+    p.add_argument(
+        "--time", type=float, default=8.0, metavar="T", help="fault onset [s], inside the 20 s run (default: 8)"
+    )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default: 0)")
 
 
@@ -34,8 +37,14 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
         write_fault_study(study, folder.path)
         progress.update()
     for r in study.rows:
-        det = (f"detected after {r['detection_delay_s']:.3f} s, wheel {r['isolated_wheel']}, {r['estimated_kind']} "
-               f"{r['estimate']:.3g}" if r["detected"] else "not detected")
-        print(f"{r['fault']:>11} {r['controller']:>8}: final error {1e3 * r['final_position_error_m']:8.2f} mm, "
-              f"RMS after fault {1e3 * r['rms_position_error_after_fault_m']:8.2f} mm; {det}")
+        det = (
+            f"detected after {r['detection_delay_s']:.3f} s, wheel {r['isolated_wheel']}, {r['estimated_kind']} "
+            f"{r['estimate']:.3g}"
+            if r["detected"]
+            else "not detected"
+        )
+        print(
+            f"{r['fault']:>11} {r['controller']:>8}: final error {1e3 * r['final_position_error_m']:8.2f} mm, "
+            f"RMS after fault {1e3 * r['rms_position_error_after_fault_m']:8.2f} mm; {det}"
+        )
     print(f"results written to {args.out}/")

@@ -13,11 +13,13 @@ HELP = "identify the model's lumped coefficients from a log CSV; write a robot f
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("Least-squares estimate (Huber loss) of A11, A22, A33, b, b3, K11, K22, K33 from a log with the "
-                     "header t,x,vx,y,vy,theta,omega,u0,u1,u2,u3 (SI units; voltages held over the sample that "
-                     "starts at t), by integrating the model's equations over windows of the log. Writes the "
-                     "lumped [robot] form (design, simulate and campaigns take it) and prints each coefficient "
-                     "with its 95 % interval and the held-out NRMSE of each equation.")
+    p.description = (
+        "Least-squares estimate (Huber loss) of A11, A22, A33, b, b3, K11, K22, K33 from a log with the "
+        "header t,x,vx,y,vy,theta,omega,u0,u1,u2,u3 (SI units; voltages held over the sample that "
+        "starts at t), by integrating the model's equations over windows of the log. Writes the "
+        "lumped [robot] form (design, simulate and campaigns take it) and prints each coefficient "
+        "with its 95 % interval and the held-out NRMSE of each equation."
+    )
     p.add_argument("--log", metavar="LOG.csv", required=True, help="the log (e.g. from `omnilpv excite`)")
     p.add_argument("--out", metavar="robot.toml", required=True, help="robot file to write")
     p.add_argument("--u-max", type=float, default=12.0, help="motor voltage saturation written into the file [V]")

@@ -18,14 +18,22 @@ HELP = "saturation-aware designs against the paper's: tables and figures"
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("For the paper's spec: the paper's, no-saturation and saturated designs (largest gain, "
-                     "certified set, saturation and settling on Section 5), the decay rate against the certified "
-                     "set and the gains, runs from the boundary of the certified set, and the reference governor "
-                     "against the paper's controller; CSV, Markdown and PNG/SVG into --out.")
-    p.add_argument("--out", metavar="DIR", default="results/saturation",
-                   help="output folder (default: results/saturation)")
-    p.add_argument("--boundary-runs", type=int, default=200, metavar="N",
-                   help=f"simulations from the boundary of the certified set, 1 to {MAX_BOUNDARY_RUNS} (default: 200)")
+    p.description = (
+        "For the paper's spec: the paper's, no-saturation and saturated designs (largest gain, "
+        "certified set, saturation and settling on Section 5), the decay rate against the certified "
+        "set and the gains, runs from the boundary of the certified set, and the reference governor "
+        "against the paper's controller; CSV, Markdown and PNG/SVG into --out."
+    )
+    p.add_argument(
+        "--out", metavar="DIR", default="results/saturation", help="output folder (default: results/saturation)"
+    )
+    p.add_argument(
+        "--boundary-runs",
+        type=int,
+        default=200,
+        metavar="N",
+        help=f"simulations from the boundary of the certified set, 1 to {MAX_BOUNDARY_RUNS} (default: 200)",
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
@@ -34,6 +42,8 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
         res = saturation_study(folder.path, n_boundary=n, progress=progress)
         write_json(Path(folder.path) / "boundary.json", res["boundary"])
     for mode, b in res["boundary"].items():
-        print(f"{mode}: {b['runs']} runs from the boundary of the certified set: {b['diverged']} diverged, "
-              f"{b['runs_with_saturation']} saturated, max V along the runs {b['max_V_along_runs']:.4f}")
+        print(
+            f"{mode}: {b['runs']} runs from the boundary of the certified set: {b['diverged']} diverged, "
+            f"{b['runs_with_saturation']} saturated, max V along the runs {b['max_V_along_runs']:.4f}"
+        )
     print(f"results written to {args.out}/")

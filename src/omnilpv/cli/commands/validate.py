@@ -16,23 +16,37 @@ _STAGES = 9
 
 
 def register(p: argparse.ArgumentParser) -> None:
-    p.description = ("Validate the loop on the MuJoCo robot built from the config's robot and [robot.mechanics]: "
-                     "the same design on model (1)-(6) and on MuJoCo, then an excitation log of the MuJoCo robot, "
-                     "identification of the lumped coefficients, a design on them and its run on MuJoCo; physics "
-                     "checks (mass, inertia, steady states, contacts, roller ripple). Writes robot.xml (open it "
-                     "with `python -m mujoco.viewer --mjcf robot.xml`), trajectory_*.csv, excitation_log.csv, "
-                     "robot_identified.toml, steady_states.csv, ripple.csv, metrics.json and Figs. 3-5 with "
-                     "every run into --out.")
+    p.description = (
+        "Validate the loop on the MuJoCo robot built from the config's robot and [robot.mechanics]: "
+        "the same design on model (1)-(6) and on MuJoCo, then an excitation log of the MuJoCo robot, "
+        "identification of the lumped coefficients, a design on them and its run on MuJoCo; physics "
+        "checks (mass, inertia, steady states, contacts, roller ripple). Writes robot.xml (open it "
+        "with `python -m mujoco.viewer --mjcf robot.xml`), trajectory_*.csv, excitation_log.csv, "
+        "robot_identified.toml, steady_states.csv, ripple.csv, metrics.json and Figs. 3-5 with "
+        "every run into --out."
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    p.add_argument("--config", metavar="FILE", default=None,
-                   help="TOML experiment file, with an optional [robot.mechanics] table (default: the paper's "
-                        "Section 5 run on the default mechanics)")
-    p.add_argument("--identify-duration", type=float, default=40.0, metavar="S",
-                   help="length of the excitation log identified from [s] (default: 40)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="TOML experiment file, with an optional [robot.mechanics] table (default: the paper's "
+        "Section 5 run on the default mechanics)",
+    )
+    p.add_argument(
+        "--identify-duration",
+        type=float,
+        default=40.0,
+        metavar="S",
+        help="length of the excitation log identified from [s] (default: 40)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases (default: 0)")
     p.add_argument("--no-checks", action="store_true", help="skip the physics checks and the ripple study")
-    p.add_argument("--no-animation", action="store_true",
-                   help="skip the animation (robot_mujoco.gif rendered offscreen, or robot.gif from matplotlib)")
+    p.add_argument(
+        "--no-animation",
+        action="store_true",
+        help="skip the animation (robot_mujoco.gif rendered offscreen, or robot.gif from matplotlib)",
+    )
     add_log_format(p)  # here mcap adds trajectory_*.mcap beside the CSVs the study always writes
 
 
@@ -50,8 +64,10 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     robot_mjcf(exp.params, mechanics)  # mechanics that cannot keep M and J, or close the rim: refused before work
     steps_per_sample(mechanics.timestep, 1.0 / exp.rate)
     exp.check()
-    with open_output_folder(args, NAME, config=args.config) as folder, \
-            ui.progress(_STAGES, "building the MuJoCo robot") as progress:
+    with (
+        open_output_folder(args, NAME, config=args.config) as folder,
+        ui.progress(_STAGES, "building the MuJoCo robot") as progress,
+    ):
         first = [True]
 
         def stage(message: str) -> None:
@@ -60,14 +76,24 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
             first[0] = False
             progress.set_description(message)
 
-        result = validate(exp, mechanics, folder.path, identify_duration=duration, seed=seed,
-                          checks=not args.no_checks, animation=not args.no_animation, progress=stage)
+        result = validate(
+            exp,
+            mechanics,
+            folder.path,
+            identify_duration=duration,
+            seed=seed,
+            checks=not args.no_checks,
+            animation=not args.no_animation,
+            progress=stage,
+        )
         if "mcap" in formats:
             for name, run_result in result.runs.items():
                 write_mcap(run_result, folder.path / f"trajectory_{name}.mcap", u_max=exp.params.u_max)
         progress.update()
     tracking = result.metrics["tracking"]
     for name, row in tracking.items():
-        print(f"{name}: final position error {row['final_position_error_m'] * 1e3:.2f} mm, "
-              f"heading {row['final_heading_error_rad'] * 1e3:.2f} mrad")
+        print(
+            f"{name}: final position error {row['final_position_error_m'] * 1e3:.2f} mm, "
+            f"heading {row['final_heading_error_rad'] * 1e3:.2f} mrad"
+        )
     print(f"results written to {folder.path}/")
