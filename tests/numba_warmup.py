@@ -27,7 +27,7 @@ def _warm(group: str) -> None:
     import numpy as np
 
     import omnilpv
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     design = omnilpv.design(omnilpv.RobotParams.paper(), sigma=0.1, partition="quadrants")
     circle = omnilpv.Circle(radius=2.0, period=20.0)

@@ -381,7 +381,7 @@ def test_a_figure_that_cannot_be_drawn_is_one_error_and_writes_nothing(tmp_path)
     import matplotlib.pyplot as plt
 
     from omnilpv.errors import FigureError
-    from omnilpv.sim.plots import save_figure
+    from omnilpv.sim.figures import save_figure
 
     fig = plt.figure(figsize=(1e5, 1e5))  # 1.5e7 pixels a side at 150 dpi: beyond what Agg renders
     with pytest.raises(FigureError, match="figure 'big' could not be drawn.*too large"):
@@ -396,7 +396,7 @@ def test_a_figure_of_overflowing_data_is_a_figure_error(paper_run):
     import numpy as np
 
     from omnilpv.errors import FigureError
-    from omnilpv.sim.plots import figure_errors
+    from omnilpv.sim.figures import figure_errors
 
     q = paper_run.q.copy()
     q[:, 0] = np.linspace(0.0, 1.7e308, len(q))  # finite, but the tick spacing of its error overflows
@@ -410,7 +410,7 @@ def test_an_interrupted_figure_is_closed(paper_run, monkeypatch):
     import matplotlib.figure
     import matplotlib.pyplot as plt
 
-    from omnilpv.sim.plots import figure_errors
+    from omnilpv.sim.figures import figure_errors
 
     def interrupted(self, *args, **kwargs):
         raise KeyboardInterrupt

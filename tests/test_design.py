@@ -158,7 +158,7 @@ def test_dilated_design_is_stored_and_rechecked_on_load(dilated_design, tmp_path
     """The dilated design's X is a common quadratic Lyapunov matrix (the projection of the extended LMI), so
     the main certificate passes; the extended LMI with its G is re-checked on load, and a G it does not hold
     for (-G: then He(G) < 0 and the block -eps He(G) cannot be negative) is refused."""
-    from omnilpv.control.robust import certify_lyapunov
+    from omnilpv.control.robust_design import certify_lyapunov
 
     d = dilated_design
     assert d.spec["lyapunov"] == "dilated" and d.certificate.passed

@@ -29,7 +29,7 @@ def test_example_runs(config, tmp_path):
 def test_the_animation_is_a_gif_with_the_frames_asked_for(paper_run, paper_params, tmp_path):
     from PIL import Image
 
-    from omnilpv.sim.plots import animate_run
+    from omnilpv.sim.figures import animate_run
 
     path = animate_run(paper_run, paper_params.d, tmp_path / "robot.gif", frames=4, fps=5)
     assert path.read_bytes()[:6] in (b"GIF89a", b"GIF87a")

@@ -20,8 +20,8 @@ import pytest
 import omnilpv
 from omnilpv.cli.main import main
 from omnilpv.export import C_FILES, export_c
-from omnilpv.export.build import CController
 from omnilpv.export.c import FLOAT_SIGN_DEADBAND, STRICT_CFLAGS, find_c_compiler
+from omnilpv.export.c_runner import CController
 from omnilpv.lpv.regions import CirclePartition
 
 CC = find_c_compiler()

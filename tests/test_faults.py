@@ -7,7 +7,8 @@ import pytest
 
 import omnilpv
 from omnilpv.errors import ConfigError
-from omnilpv.robot.faults import (
+from omnilpv.robot.model import input_matrix, robot_derivative
+from omnilpv.robot.wheel_faults import (
     WheelFault,
     check_faults,
     effective_voltages,
@@ -15,7 +16,6 @@ from omnilpv.robot.faults import (
     kernel_faults,
     wheel_speeds,
 )
-from omnilpv.robot.model import input_matrix, robot_derivative
 
 
 def _back_emf_of_wheel(q, j, p):

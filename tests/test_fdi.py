@@ -13,7 +13,7 @@ from omnilpv.control.virtual_actuator import virtual_actuator_bank
 from omnilpv.errors import ConfigError
 from omnilpv.fault import DetectorConfig, detect
 from omnilpv.fault.ftc import simulate_ftc_batch
-from omnilpv.robot.faults import WheelFault
+from omnilpv.robot.wheel_faults import WheelFault
 
 #: The realistic sensor noise of the campaign examples (m, m/s, m, m/s, rad, rad/s).
 NOISE = np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02])
@@ -100,7 +100,7 @@ def test_every_lost_wheel_carrying_the_detectable_load_is_detected_within_two_wi
     the alarm when that window closes (delay <= 0.1 s), with probability >= 0.999 per run. Wheels 1 and 3
     carry ~0.3 and ~0.8 V there (the robot moves along its normal): no delay is stated for them."""
     from omnilpv.fault.detection import detectable_load
-    from omnilpv.robot.faults import back_emf_constant, wheel_speeds
+    from omnilpv.robot.wheel_faults import back_emf_constant, wheel_speeds
 
     cfg = DetectorConfig(noise_std=tuple(NOISE))  # alpha = 1e-6 per window
     need = detectable_load(cfg, paper_params)

@@ -288,7 +288,7 @@ def rolling_plant(paper_params):
 
 
 def test_a_lost_motor_gives_no_torque_and_no_braking_at_any_voltage(paper_params, rolling_plant):
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     plant, p = rolling_plant, paper_params
     speed = plant.data.qvel[plant.wheel_dofs]
@@ -312,7 +312,7 @@ def test_effectiveness_scales_the_current_and_reversal_flips_the_voltage(paper_p
     """The current (u - Kt w_m)/R scales by |gamma| (partial open circuit), its direction by sign(gamma):
     gamma = 0.5 halves the torque at the same voltage and speed; reversed leads flip the voltage's
     share and keep the braking."""
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     plant, p = rolling_plant, paper_params
     u = np.array([5.0, -3.0, 7.0, 2.0])
@@ -329,7 +329,7 @@ def test_effectiveness_scales_the_current_and_reversal_flips_the_voltage(paper_p
 
 
 def test_a_stuck_motor_holds_its_voltage_whatever_the_command(rolling_plant):
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     plant = rolling_plant
     at_4v = _actuator_forces(plant, np.array([0.0, 0.0, 0.0, 4.0]))[3]
@@ -339,7 +339,7 @@ def test_a_stuck_motor_holds_its_voltage_whatever_the_command(rolling_plant):
 
 
 def test_a_ramping_fault_develops_linearly_and_holds_at_its_end(rolling_plant):
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     plant = rolling_plant
     u = np.full(4, 6.0)
@@ -354,7 +354,7 @@ def test_simulate_passes_faults_to_the_mujoco_plant(paper_design, paper_params):
     """``simulate(..., plant=MujocoPlant(...), faults=...)`` is the MuJoCo loop with the faulty motor; the
     lost wheel's motor gives no torque at any sample although the controller commands it; the same
     plant runs healthy again afterwards."""
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     q0 = np.array([0.05, 0.0, -0.05, 0.0, 0.02, 0.0])
     plant = MujocoPlant(paper_params)

@@ -160,7 +160,7 @@ def test_a_mujoco_campaign_row_is_the_mujoco_run_with_its_drawn_fault(tmp_path):
     """A campaign on the MuJoCo robot with ``[faults] kinds`` gives each faulty run its drawn wheel fault:
     the row equals ``simulate_mujoco`` of the same robot with that WheelFault, and differs from the run
     without it (a wheel reversed from t = 0.2 s drives against the others)."""
-    from omnilpv.fault.campaign import faults_of
+    from omnilpv.fault.campaign_faults import faults_of
     from omnilpv.plants import Mechanics, MujocoPlant, simulate_mujoco
     from omnilpv.robot.params import RobotParams
     from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, load_results, run_campaign

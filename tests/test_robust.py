@@ -16,7 +16,7 @@ from scipy.linalg import expm
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError
-from omnilpv.control.robust import certify_uncertainty, mismatch_directions
+from omnilpv.control.robust_design import certify_uncertainty, mismatch_directions
 from omnilpv.lpv.lmiregion import LMIRegion
 from omnilpv.lpv.robust import (
     UncertainRegion,
@@ -582,7 +582,7 @@ def test_proven_contraction_bounds_every_discretisation_inside_the_polytope(rng)
 
 
 def test_robust_design_proves_its_sampled_loop_and_raises_min_rate(robust):
-    from omnilpv.control.robust import sampled_data
+    from omnilpv.control.robust_design import sampled_data
 
     sd = robust.extra["uncertainty"]["certificate"]["sampled_data"]
     assert sd["proven"] and sd["proven_contraction"] < 1.0 <= sd["rate_hz"] / sd["proven_min_rate_hz"] * 1.0

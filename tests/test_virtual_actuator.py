@@ -325,7 +325,7 @@ def test_fault_tolerant_loop_runs_on_the_design_files_bank(va_design, lost_wheel
     """Wheel 0 lost at 8 s on the Section 5 circle: the loop with the bank read from the file (no solver
     available) is the loop with the actuator designed on demand, to the last bit, and tracks within 1 cm."""
     from omnilpv.fault.ftc import simulate_ftc_batch
-    from omnilpv.robot.faults import WheelFault
+    from omnilpv.robot.wheel_faults import WheelFault
 
     loaded = omnilpv.Design.load(va_design.save(tmp_path / "d.json"))
     monkeypatch.setattr(va_module, "synthesize", lambda *a, **k: pytest.fail("the bank was designed, not read"))

@@ -27,8 +27,8 @@ from .errors import (
 from .export import export_c
 from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
-from .robot.faults import WheelFault
 from .robot.identification import Identification, Log, identify, read_log
+from .robot.wheel_faults import WheelFault
 from .sim import BatchResult, Result, simulate, simulate_batch
 
 __all__ = [

@@ -14,7 +14,7 @@ from ..export.mcaplog import write_mcap
 from ..io import check_output_file, output_folder, write_json
 from ..robot.params import RobotParams
 from ..robot.trajectory import MAX_LENGTH, MAX_TIME, MIN_PERIOD, Circle
-from ..sim.plots import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
+from ..sim.figures import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
 from ..studies.experiment import Experiment, check_fields, parse_partition
 from ..validate import number
 

@@ -47,7 +47,7 @@ from ..robot.errormodel import (
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..validate import is_number, number
-from .robust import (
+from .robust_design import (
     certify_lyapunov,
     certify_uncertainty,
     feedforward_samples,
@@ -475,7 +475,7 @@ def design(
     uncertainty
         Relative half-widths of Table 1 parameters (``{"M": 0.1, "J": 0.15, "Bv": 0.3}``) and/or
         of the lumped coefficients ``A11 ... K33``: the design then holds for every robot of the
-        box (:mod:`omnilpv.control.robust`), and ``design.extra["uncertainty"]`` states what it
+        box (:mod:`omnilpv.control.robust_design`), and ``design.extra["uncertainty"]`` states what it
         promises (sets ``E``, ``F`` and the time ``T``) for ``trajectory``. The cost is the
         nominal robot's; the decay rate ``sigma`` holds for every robot.
     lyapunov
@@ -730,7 +730,7 @@ def _largest_promise(
     omega_spread: float,
 ) -> str:
     """The largest box that still has a promise: a bisection on the coefficient box shrunk about the nominal
-    robot, on one problem built once (:func:`~omnilpv.control.robust.largest_promise_scale`), then the
+    robot, on one problem built once (:func:`~omnilpv.control.robust_design.largest_promise_scale`), then the
     largest parameter box inside it."""
     co = params.coefficients()
     try:

@@ -3,7 +3,7 @@
 :func:`omnilpv.control.saturation_design` with ``uncertainty=`` solves, over the vertices of
 scheduling x uncertainty (:func:`omnilpv.robot.errormodel.uncertain_system`), for a common
 ``X`` and gains with an attracting invariant set (the S-procedure of
-:mod:`omnilpv.control.robust`: ``V' <= -alpha (V - gamma)`` with ``V = e^T X^-1 e``, for every
+:mod:`omnilpv.control.robust_design`: ``V' <= -alpha (V - gamma)`` with ``V = e^T X^-1 e``, for every
 robot of the box, against the bound ``Q`` on what the nominal feedforward gets wrong):
 
 * ``mode="avoid"``: :func:`omnilpv.lpv.robust.synthesize_invariant_set`: no wheel's feedback
@@ -13,7 +13,7 @@ robot of the box, against the bound ``Q`` on what the nominal feedforward gets w
   (``|(K_ij - G_ij) e| <= h_j``): the wheels may saturate inside ``E``.
 
 Both keep ``E`` within the heading and angular-speed spreads (so the voltage budget and the
-polytope hold inside it). The promise is the robust design's (:func:`~omnilpv.control.robust.invariant_promise`):
+polytope hold inside it). The promise is the robust design's (:func:`~omnilpv.control.robust_design.invariant_promise`):
 for every robot in the box, from every error in ``E``, the error enters
 ``F = {V <= ENTRY_FACTOR^2 gamma}`` within ``T`` and stays there.
 
@@ -50,7 +50,7 @@ from ..robot.errormodel import (
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..validate import number
-from .robust import (
+from .robust_design import (
     N_ROBOTS,
     STATE_SCALE,
     attraction_level,

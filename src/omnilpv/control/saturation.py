@@ -51,7 +51,7 @@ from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
 from ..validate import number
 from .design import Design, _check_sigma, certify_design, make_partition, register_section_certifier
-from .robust import feedforward_samples, mismatch_bound
+from .robust_design import feedforward_samples, mismatch_bound
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
 
 __all__ = [

@@ -2,7 +2,7 @@
 
 After Rotondo, Puig, Nejjari and Romera (IEEE Trans. Ind. Electronics, 2015). With a fault,
 the robot's input matrix becomes ``B_f(theta) = B(theta) diag(gamma)`` (plus the known
-extra voltage ``c`` of :mod:`omnilpv.robot.faults` on the nominal column: a stuck wheel's
+extra voltage ``c`` of :mod:`omnilpv.robot.wheel_faults` on the nominal column: a stuck wheel's
 voltage, the back-EMF a lost wheel no longer brakes with). The virtual actuator sits between
 the nominal controller's command ``u_c`` and the plant::
 

@@ -1,10 +1,10 @@
 """From the simulation to the robot: the controller as C99 code, runs as MCAP logs.
 
 Importing it registers the engines ``"c"`` and ``"c-float"`` of :func:`omnilpv.simulate`
-(:mod:`omnilpv.export.build`: the generated controller, compiled, in the loop).
+(:mod:`omnilpv.export.c_runner`: the generated controller, compiled, in the loop).
 """
 
-from . import build  # noqa: F401  (registers the simulation engines 'c' and 'c-float')
+from . import c_runner  # noqa: F401  (registers the simulation engines 'c' and 'c-float')
 from .c import C_FILES, CExport, export_c, generate_c
 from .mcaplog import MCAP_TOPICS, write_mcap
 

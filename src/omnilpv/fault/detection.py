@@ -25,7 +25,7 @@ per decision, i.e. per ``window`` samples.
 until the last ``n_estimate`` of them agree with one hypothesis (or ``max_windows`` passed). The
 wheel whose column explains them best (least weighted squares) is isolated;
 its voltage deficits ``d_k`` are fitted against three hypotheses: loss of effectiveness
-``d = (gamma - 1)(u - kappa w)`` (the current scales, :mod:`omnilpv.robot.faults`), stuck
+``d = (gamma - 1)(u - kappa w)`` (the current scales, :mod:`omnilpv.robot.wheel_faults`), stuck
 ``d = V - u``, reversed ``d = -2 u``; the best fit gives the kind and the estimate. The
 detection delay is the first alarm's time minus the fault's onset. In the fault-tolerant loop
 the estimate is refitted after the switch over windows that span it (``DetectorConfig.refits``).
@@ -49,8 +49,8 @@ from numba import njit
 from scipy.special import chdtri, chndtrinc
 
 from ..errors import ConfigError
-from ..robot.faults import back_emf_constant
 from ..robot.params import RobotParams
+from ..robot.wheel_faults import back_emf_constant
 from ..sim.kernels import _rk4_held
 from ..validate import number
 from ._cache import drop_stale

@@ -39,9 +39,9 @@ from numba import njit, prange
 from ..control.design import Design
 from ..control.virtual_actuator import VA_KINDS, VirtualActuator, body_input_matrix
 from ..errors import ConfigError
-from ..robot.faults import WheelFault, check_faults, kernel_faults
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
+from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
 from ..sim.kernels import _control, _controller, _rk4_held, _splitmix, _wrap, plant_step, run_parallel
 from ..sim.simulate import (
     check_design,

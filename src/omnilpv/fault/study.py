@@ -24,10 +24,10 @@ from ..control.design import design as make_design
 from ..control.virtual_actuator import VirtualActuator, hiding_matrix, virtual_actuator_bank
 from ..errors import ConfigError
 from ..io import atomic_write, write_json
-from ..robot.faults import WheelFault, back_emf_constant
 from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Circle, Trajectory
-from ..sim.plots import _pyplot, save_figure
+from ..robot.wheel_faults import WheelFault, back_emf_constant
+from ..sim.figures import _pyplot, save_figure
 from .detection import DetectorConfig
 from .ftc import FTCBatchResult, simulate_ftc_batch
 

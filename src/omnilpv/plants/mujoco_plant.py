@@ -8,16 +8,16 @@ for sample the same controller: feedforward (23)-(26) at the hold's mid-point, t
 gain (43), ``u = sat(u^r - K e)`` (28), the reference model (7)-(12) advanced on the held
 sample (PAPER-NOTES §7).
 
-Wheel faults (:class:`omnilpv.robot.faults.WheelFault`) act where the model puts them, in the
+Wheel faults (:class:`omnilpv.robot.wheel_faults.WheelFault`) act where the model puts them, in the
 motor: each wheel's ``general`` actuator is the armature equation ``tau = (Kt/R)(u - Kt w_m)``
 (gain ``Kt/R`` on the volts, bias ``-Kt^2/R`` on the motor speed), and a fault with the terms
-``(g, m, s)`` of :func:`omnilpv.robot.faults.wheel_terms` makes it ``(Kt/R)(g u + s - m Kt w_m)``:
+``(g, m, s)`` of :func:`omnilpv.robot.wheel_faults.wheel_terms` makes it ``(Kt/R)(g u + s - m Kt w_m)``:
 gain ``g Kt/R``, constant bias ``s Kt/R``, speed bias ``-m Kt^2/R``. A lost wheel's motor then
 gives no torque and no braking at any speed, the wheel turns freely on its bearing. The fault
 changes the actuator's parameters, not its control: the driver's clamp at ``+-u_max`` stays on
 the commanded voltage (as on the robot), and the braking follows the motor's real speed in
 MuJoCo (rollers may slip), which the model's effective voltages
-(:func:`~omnilpv.robot.faults.effective_voltages`) can only take from the chassis' rolling
+(:func:`~omnilpv.robot.wheel_faults.effective_voltages`) can only take from the chassis' rolling
 speeds. The level of a ramping fault is held over each controller sample, as in the kernels.
 """
 
@@ -35,10 +35,10 @@ from ..control.design import Design
 from ..control.schedule import saturate
 from ..errors import ConfigError, SimulationError
 from ..io import write_text
-from ..robot.faults import WheelFault, check_faults, wheel_terms
 from ..robot.params import RobotParams
 from ..robot.reference import feedforward, reference_derivative
 from ..robot.trajectory import Trajectory
+from ..robot.wheel_faults import WheelFault, check_faults, wheel_terms
 from ..sim.metrics import tracking_metrics
 from ..sim.simulate import Result, _rk4, check_design, check_rate, check_trajectory_argument, sample_count
 from ..validate import number, state_vector
@@ -145,7 +145,7 @@ class MujocoPlant:
     def set_faults(self, faults: Sequence[WheelFault] | WheelFault | None, *, duration: float | None = None) -> None:
         """Make these the robot's wheel faults (``None``: healthy) and apply their level at ``data.time``.
 
-        Validated as everywhere (:func:`omnilpv.robot.faults.check_faults`: one per wheel, a
+        Validated as everywhere (:func:`omnilpv.robot.wheel_faults.check_faults`: one per wheel, a
         stuck voltage within ``+-u_max``, the onset inside ``duration`` when given).
         """
         self.faults = check_faults(faults, duration=duration, u_max=self.params.u_max)

@@ -5,7 +5,7 @@
 PosixPath('results/report.html')
 """
 
-from .build import REPORT_NAME, build_report, report_path, write_report
+from .assemble import REPORT_NAME, build_report, report_path, write_report
 from .decimate import minmax_indices
 
 __all__ = ["build_report", "write_report", "report_path", "REPORT_NAME", "minmax_indices"]

@@ -17,9 +17,9 @@ import numpy as np
 
 from ..control.design import Design
 from ..errors import ConfigError
-from ..robot.faults import WheelFault, check_faults, kernel_faults
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
+from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
 from ..validate import count
 from .kernels import BATCH_METRICS, _batch_run, closed_loop_batch, run_parallel
 from .simulate import (
@@ -182,7 +182,7 @@ def simulate_batch(
         Actuator faults: from ``fault_time`` [s] on, wheel ``fault_wheel`` (0..3, -1 for none)
         delivers ``fault_gain`` (in [0, 1]; 0: stuck at 0 V) of its voltage, its back-EMF braking kept.
     faults
-        Per run, its wheel faults (:class:`omnilpv.robot.faults.WheelFault`: loss of
+        Per run, its wheel faults (:class:`omnilpv.robot.wheel_faults.WheelFault`: loss of
         effectiveness, lost, stuck, reversed; abrupt or ramped), or None; N entries. Not
         together with ``fault_wheel``.
     """

@@ -188,7 +188,7 @@ def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
     q[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
 
 
-# Wheel faults (omnilpv.robot.faults): the faulty plant is the nominal one driven by the
+# Wheel faults (omnilpv.robot.wheel_faults): the faulty plant is the nominal one driven by the
 # effective voltages u_eff_j = g u_j + s + (1 - m) kappa w_j on the nominal columns, with
 # w_j = e_j . v + d omega the wheel's rolling speed. One row of ``faults`` per wheel:
 # (onset, ramp, g, m, s, kappa, d) (KERNEL_FAULT_COLUMNS); onset = inf: a healthy wheel.
@@ -399,7 +399,7 @@ def closed_loop(
     (the mid-point of the hold interval, so the held feedforward is second-order
     accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
     applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
-    (:func:`omnilpv.robot.faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
+    (:func:`omnilpv.robot.wheel_faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
     """
     # Two specialisations of one loop: the constant flag is folded after inlining, so the paper's run
     # (no fault) pays nothing for the fault model (a runtime test per step cost ~40 % of the kernel,
@@ -577,7 +577,7 @@ def closed_loop_batch(
     noise of standard deviations ``noise_std[r]`` on each state, drawn from the run's own
     stream seeded by ``seeds[r]`` (the same numbers on any thread); an input delay of
     ``delays[r]`` samples (zero voltage before the first delayed input arrives); the wheels'
-    faults ``faults[r]`` (4, 7) (:func:`omnilpv.robot.faults.kernel_faults`). The controller sees the measured state; the plant and the
+    faults ``faults[r]`` (4, 7) (:func:`omnilpv.robot.wheel_faults.kernel_faults`). The controller sees the measured state; the plant and the
     metrics use the true one. ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every
     ``record_every``-th sample is stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` (applied
     voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.

@@ -30,11 +30,11 @@ from ..control.design import Design
 from ..control.schedule import saturate
 from ..errors import ConfigError, SimulationError
 from ..io import atomic_write
-from ..robot.faults import WheelFault, check_faults, faulty_robot_derivative, kernel_faults
 from ..robot.model import robot_derivative
 from ..robot.params import RobotParams
 from ..robot.reference import feedforward, reference_derivative
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
+from ..robot.wheel_faults import WheelFault, check_faults, faulty_robot_derivative, kernel_faults
 from ..validate import count, number, state_vector
 from .kernels import STATUS_OK, closed_loop
 from .metrics import tracking_metrics, tracking_metrics_compiled
@@ -270,7 +270,7 @@ def simulate(
         run the generated C controller (:func:`omnilpv.export_c`, compiled with the system's C
         compiler) against this plant.
     faults
-        Wheel faults of the plant (:class:`omnilpv.robot.faults.WheelFault`, at most one per
+        Wheel faults of the plant (:class:`omnilpv.robot.wheel_faults.WheelFault`, at most one per
         wheel, onset inside the run); none by default.
     """
     design = check_design(design)

@@ -91,13 +91,20 @@ import numpy as np
 from ..control.design import Design
 from ..control.robust_saturation import CertifiedPromise, promise_of, promise_violations
 from ..errors import ConfigError, OmnilpvError
-from ..fault.campaign import FAULT_OPTION_KEYS, draw_fault, faults_of, ftc_rows, parse_fault_options, summarize_ftc
+from ..fault.campaign_faults import (
+    FAULT_OPTION_KEYS,
+    draw_fault,
+    faults_of,
+    ftc_rows,
+    parse_fault_options,
+    summarize_ftc,
+)
 from ..io import atomic_write, file_sha256, read_json, read_toml, write_json
 from ..robot.params import RobotParams
 from ..robot.trajectory import is_file_name
 from ..robot.trajectory_io import trajectory_from_dict
 from ..sim.batch import simulate_batch
-from ..sim.plots import _pyplot, finish_plane, save_figure
+from ..sim.figures import _pyplot, finish_plane, save_figure
 from ..sim.simulate import check_rate, sample_count
 from ..validate import count, number
 from .experiment import Experiment

@@ -24,7 +24,7 @@
     allow_saturating_feedforward = false
     allow_fast_rotation = false
 
-    [[faults]]                      # optional, one table per faulty wheel (omnilpv.robot.faults)
+    [[faults]]                      # optional, one table per faulty wheel (omnilpv.robot.wheel_faults)
     wheel = 0                       # 0..3
     kind = "lost"                   # effectiveness (with gamma in [-1, 1]) | lost | stuck (with voltage) | reversed
     time = 8.0                      # onset [s], inside the run
@@ -50,11 +50,11 @@ from ..io import read_toml
 from ..lpv.regions import CirclePartition
 from ..lpv.robust import LYAPUNOV_CONDITIONS
 from ..robot.errormodel import ParameterUncertainty
-from ..robot.faults import check_faults, faults_from_tables
 from ..robot.feasibility import TrajectoryCheck, check_trajectory
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
+from ..robot.wheel_faults import check_faults, faults_from_tables
 from ..sim.simulate import MAX_SAMPLES, simulate
 from ..validate import number, state_vector
 

@@ -22,8 +22,8 @@ from ..control.design import Design
 from ..control.virtual_actuator import VA_KINDS, format_fault_spec, parse_fault_spec
 from ..errors import ConfigError
 from ..fault.study import fault_feasibility
-from ..robot.faults import WheelFault
 from ..robot.trajectory import Trajectory
+from ..robot.wheel_faults import WheelFault
 from ..validate import number
 from .experiment import Experiment
 

@@ -31,7 +31,7 @@ from ..io import atomic_write
 from ..robot.feasibility import check_trajectory
 from ..robot.trajectory import Circle, Trajectory
 from ..sim.batch import simulate_batch
-from ..sim.plots import _pyplot, finish_plane, save_figure
+from ..sim.figures import _pyplot, finish_plane, save_figure
 from ..sim.simulate import simulate
 
 __all__ = ["saturation_study", "set_size", "compare"]

@@ -10,7 +10,7 @@ import numpy as np
 from ...errors import ConfigError
 from ...io import MANIFEST_NAME, output_folder, read_json, write_json
 from ...robot.params import RobotParams
-from ...sim.plots import figure_errors, figure_inputs, figure_paths, save_figure
+from ...sim.figures import figure_errors, figure_inputs, figure_paths, save_figure
 from ...sim.simulate import Result
 from ...studies.campaign import CampaignSpec, campaign_figures, check_scheduler, rerun, run_campaign
 from ...validate import number

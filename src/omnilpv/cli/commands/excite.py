@@ -41,7 +41,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     # MuJoCo takes a second to import: only the commands that use it load it
     from ...plants.excite import excite_model, excite_mujoco
     from ...plants.mujoco_plant import MujocoPlant
-    from ...studies.validation import mechanics_from_config
+    from ...studies.model_validation import mechanics_from_config
 
     out = check_output_file(args.out)
     duration = number("--duration", args.duration, minimum=1.0, maximum=3600.0, unit="s")

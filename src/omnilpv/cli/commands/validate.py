@@ -54,7 +54,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     # MuJoCo takes a second to import: only the commands that use it load it
     from ...plants.mjcf import robot_mjcf
     from ...plants.mujoco_plant import steps_per_sample
-    from ...studies.validation import mechanics_from_config, validate
+    from ...studies.model_validation import mechanics_from_config, validate
 
     formats = log_formats(args.log_format)
     duration = number("--identify-duration", args.identify_duration, minimum=10.0, maximum=600.0, unit="s")

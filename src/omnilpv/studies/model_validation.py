@@ -32,8 +32,8 @@ from ..plants.mujoco_plant import MujocoPlant, simulate_mujoco
 from ..plants.render import render_gif
 from ..robot.identification import COEFFICIENT_NAMES, identify
 from ..robot.params import RobotParams
+from ..sim.figures import _pyplot, animate_run, finish_plane, save_figure
 from ..sim.metrics import wrap_angle
-from ..sim.plots import _pyplot, animate_run, finish_plane, save_figure
 from ..sim.simulate import Result
 from .experiment import Experiment
 

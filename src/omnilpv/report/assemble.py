@@ -27,7 +27,7 @@ from ..robot.params import _DESCRIPTIONS as PARAM_DESCRIPTIONS
 from .decimate import MAX_POINTS
 from .folder import Entry, FolderContents, scan_folder
 from .html import data_uri, dict_table, esc, figure_html, fmt, inline_svg, label, page, table, value_html
-from .plots import (
+from .interactive import (
     ANIMATION_FRAMES,
     animation_data,
     figure_distributions,

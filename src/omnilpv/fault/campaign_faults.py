@@ -21,9 +21,9 @@ import numpy as np
 from ..control.design import Design
 from ..control.virtual_actuator import VirtualActuator, virtual_actuator_bank
 from ..errors import ConfigError
-from ..robot.faults import FAULT_KINDS, WheelFault
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
+from ..robot.wheel_faults import FAULT_KINDS, WheelFault
 from ..validate import number
 from .detection import DetectorConfig
 from .ftc import simulate_ftc_batch
