@@ -18,7 +18,9 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "omnilpv"
 LAYERS = {
     "omnilpv._version": 0,
     "omnilpv.errors": 0,
+    "omnilpv.extras": 0,
     "omnilpv.validate": 1,
+    "omnilpv.schema": 1,
     "omnilpv.io": 1,
     "omnilpv.lpv": 2,
     "omnilpv.robot": 3,

@@ -16,6 +16,7 @@ __all__ = [
     "CertificateError",
     "SimulationError",
     "FigureError",
+    "MissingExtraError",
 ]
 
 
@@ -49,3 +50,7 @@ class SimulationError(OmnilpvError, RuntimeError):
 
 class FigureError(OmnilpvError, RuntimeError):
     """A figure or animation could not be drawn (matplotlib failed on the data); the files written before it stand."""
+
+
+class MissingExtraError(ConfigError, ImportError):
+    """A feature needs an optional dependency that is not installed; the message names the extra to install."""

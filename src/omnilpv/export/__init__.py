@@ -6,6 +6,16 @@ Importing it registers the engines ``"c"`` and ``"c-float"`` of :func:`omnilpv.s
 
 from . import c_runner  # noqa: F401  (registers the simulation engines 'c' and 'c-float')
 from .c import C_FILES, CExport, export_c, generate_c
-from .mcaplog import MCAP_TOPICS, write_mcap
 
 __all__ = ["export_c", "generate_c", "CExport", "C_FILES", "write_mcap", "MCAP_TOPICS"]
+
+
+def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562: MCAP needs the [mcap] extra
+    if name in ("write_mcap", "MCAP_TOPICS"):
+        from ..extras import require
+
+        require("mcap", extra="mcap", feature="MCAP logs")
+        from . import mcaplog
+
+        return getattr(mcaplog, name)
+    raise AttributeError(f"module 'omnilpv.export' has no attribute {name!r}")

@@ -17,11 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
 
 from .._version import __version__
 from ..errors import ConfigError
+from ..extras import require
 from ..io import atomic_write
 from ..sim.metrics import wrap_angle
 from ..sim.simulate import Result
@@ -241,6 +240,8 @@ def write_mcap(
     metadata
         Extra string pairs for the file's ``omnilpv`` metadata record (design checksum, ...).
 
+    Notes
+    -----
     Channels: ``/tf`` (``foxglove.FrameTransform``, world -> robot), ``/robot/state`` and
     ``/reference/state`` (``omnilpv.State``), ``/reference/pose`` and ``/desired/pose``
     (``foxglove.PoseInFrame``), ``/errors``, ``/voltages``: one message per sample at the
@@ -252,6 +253,10 @@ def write_mcap(
         raise ConfigError(f"u_max must be a number > 0 [V], got {u_max!r}")
     if np.any(np.diff(result.t) <= 0) or result.t[0] < 0:
         raise ConfigError("result: its times must start at t >= 0 and increase (MCAP log times are unsigned)")
+    require("mcap", extra="mcap", feature="MCAP logs")
+    from mcap.well_known import MessageEncoding, SchemaEncoding
+    from mcap.writer import CompressionType, Writer
+
     times_ns = np.round(result.t * 1e9).astype(np.int64)
     info = {
         "omnilpv_version": __version__,

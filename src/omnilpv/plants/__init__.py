@@ -9,6 +9,10 @@ logs it (or the model) under a multisine for identification.
 import os
 import sys
 
+from ..extras import require
+
+require("mujoco", extra="mujoco", feature="the MuJoCo plant")
+
 # MuJoCo chooses its OpenGL backend on first import: offscreen EGL on a headless Linux machine,
 # unless the user chose (MUJOCO_GL) or MuJoCo is already loaded.
 if (

@@ -20,11 +20,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from ..control.design import design
 from ..errors import ConfigError
+from ..extras import require
 from ..io import atomic_write, read_toml, write_json
 from ..plants.excite import excite_mujoco
 from ..plants.mjcf import Mechanics, joint_friction
@@ -36,6 +36,8 @@ from ..sim.figures import _pyplot, animate_run, finish_plane, save_figure
 from ..sim.metrics import wrap_angle
 from ..sim.simulate import Result
 from .experiment import Experiment
+
+mujoco = require("mujoco", extra="mujoco", feature="the validation study")
 
 __all__ = ["mechanics_from_config", "physics_checks", "ripple_study", "validate", "Validation"]
 
