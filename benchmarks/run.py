@@ -83,8 +83,10 @@ def solve_ivp_loop(design, duration: float, rate: float = 1000.0) -> None:
         ur = feedforward(q, rates[k, :3], rates[k, 3:], co)
         u = np.clip(ur - schedule.gain(q, co) @ (qr - q), -co.u_max, co.u_max)
         held = q.copy()
-        qr = solve_ivp(lambda _t, x: reference_derivative(x, held, ur, co), (0, dt), qr, rtol=1e-8, atol=1e-10).y[:, -1]
-        q = solve_ivp(lambda _t, x: robot_derivative(x, u, co), (0, dt), q, rtol=1e-8, atol=1e-10).y[:, -1]
+        qr = solve_ivp(
+            lambda _t, x, held=held, ur=ur: reference_derivative(x, held, ur, co), (0, dt), qr, rtol=1e-8, atol=1e-10
+        ).y[:, -1]
+        q = solve_ivp(lambda _t, x, u=u: robot_derivative(x, u, co), (0, dt), q, rtol=1e-8, atol=1e-10).y[:, -1]
 
 
 def peak_memory_of_batch(n_runs: int) -> tuple[float, float]:
@@ -367,10 +369,12 @@ def main() -> int:
     for n_sec in (4, 8, 16, 32):
         part = CirclePartition.sectors_of(n_sec)
         sysn = polytopic_system(co, box, part)
-        t_n = median_time(lambda: synthesize(sysn, region, objective="feasibility"), 3)
-        t_full = median_time(lambda: synthesize(sysn, region, objective="feasibility", use_symmetry=False), 3)
+        t_n = median_time(lambda sysn=sysn: synthesize(sysn, region, objective="feasibility"), 3)
+        t_full = median_time(lambda sysn=sysn: synthesize(sysn, region, objective="feasibility", use_symmetry=False), 3)
         s_n = synthesize(sysn, region, objective="feasibility")
-        t_c = median_time(lambda: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 3)
+        t_c = median_time(
+            lambda part=part, s_n=s_n: certify_design(params, 0.1, part, box, s_n.X, np.array(s_n.gains)), 3
+        )
         log(
             f"| {n_sec} | {sysn.n_lmis} | {21 + n_sec * 8 * 24} | {s_n.solved_regions} | {t_n * 1e3:.0f} ms | "
             f"{t_full * 1e3:.0f} ms | {t_c * 1e3:.0f} ms |"

@@ -156,7 +156,11 @@ def test_capsule_rollers_make_a_polygon_rim(paper_params):
         plant = settled_robot(paper_params, Mechanics(roller_shape=shape, bearing_friction=False))
         heights: list[float] = []
         plant.hold(np.array([0.0, -6.0, 0.0, 6.0]), 1.0)
-        plant.hold(np.array([0.0, -6.0, 0.0, 6.0]), 0.3, monitor=lambda: heights.append(plant.chassis_height()))
+        plant.hold(
+            np.array([0.0, -6.0, 0.0, 6.0]),
+            0.3,
+            monitor=lambda heights=heights, plant=plant: heights.append(plant.chassis_height()),
+        )
         ripple[shape] = np.ptp(heights)
     assert ripple["capsule"] > 5.0 * ripple["ellipsoid"]
 

@@ -55,7 +55,7 @@ def _drive_reference(beta_fn, co, rng, *, seconds=20.0, dt=1e-3):
         q = q + rng.normal(size=6) * np.array([0, 0.05, 0, 0.05, 0.02, 0.05])  # robot wanders, signs flip
         _, dp, ddp = traj.evaluate(np.array(t + dt / 2))
         ur = np.linalg.pinv(input_matrix(q[4], co)) @ beta_fn(q, t + dt / 2, dp, ddp)
-        f = lambda x: reference_derivative(x, q, ur, co)  # noqa: E731
+        f = lambda x, q=q, ur=ur: reference_derivative(x, q, ur, co)  # noqa: E731
         k1 = f(qr)
         k2 = f(qr + dt / 2 * k1)
         k3 = f(qr + dt / 2 * k2)

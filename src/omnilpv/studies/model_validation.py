@@ -174,9 +174,10 @@ def ripple_study(
             plant.reset()
             u = np.array([0.0, -volts, 0.0, volts])
             plant.hold(u, 1.5)
-            heights, rates = [], []
+            heights: list[float] = []
+            rates: list[float] = []
 
-            def monitor() -> None:
+            def monitor(heights: list[float] = heights, rates: list[float] = rates, plant: MujocoPlant = plant) -> None:
                 heights.append(plant.chassis_height())
                 rates.append(plant.data.qvel[5])
 
