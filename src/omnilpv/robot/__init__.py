@@ -3,8 +3,10 @@
 Imports only :mod:`omnilpv.lpv` and the base modules (errors, validation, files).
 """
 
+from .dynamics import STRUCTURES, dynamics
 from .errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters, theta_box
 from .feasibility import TrajectoryCheck, check_trajectory, feedforward_peaks
+from .geometry import Wheel, WheelLayout
 from .model import SIGN_DEADBAND, coulomb_sign, input_matrix, robot_derivative, velocity_accelerations
 from .params import Coefficients, RobotParams
 from .reference import feedforward, feedforward_batch, feedforward_rhs, reference_derivative
@@ -19,6 +21,10 @@ from .trajectory import (
 )
 
 __all__ = [
+    "dynamics",
+    "STRUCTURES",
+    "Wheel",
+    "WheelLayout",
     "RobotParams",
     "Coefficients",
     "SIGN_DEADBAND",
