@@ -22,6 +22,7 @@ LAYERS = {
     "omnilpv.validate": 1,
     "omnilpv.schema": 1,
     "omnilpv.io": 1,
+    "omnilpv.outputs": 1,
     "omnilpv.lpv": 2,
     "omnilpv.robot": 3,
     "omnilpv.control": 4,
@@ -162,3 +163,52 @@ def test_every_public_name_resolves():
 
     missing = [name for name in omnilpv.__all__ if not hasattr(omnilpv, name)]
     assert not missing, f"omnilpv.__all__ names that do not resolve: {missing}"
+
+
+def private_imports(root: Path = PACKAGE) -> list[tuple[str, str, str]]:
+    """Every ``from X import _name`` of the package where ``X`` is another module: ``(importer, X, name)``.
+
+    Dunder names (``__version__``) are public by convention; a module may import its own names.
+    """
+    mods = modules(root)
+    found = []
+    for name, path in mods.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                source = ".".join(base + ([node.module] if node.module else []))
+            else:
+                source = node.module or ""
+            for alias in node.names:
+                private = alias.name.startswith("_") and not (alias.name.startswith("__") and alias.name.endswith("__"))
+                if private and source != name:
+                    found.append((name, source, alias.name))
+    return found
+
+
+def test_the_private_import_finder_finds_a_planted_one(tmp_path):
+    pkg = tmp_path / "omnilpv"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("from ._version import __version__\n")
+    (pkg / "_version.py").write_text("__version__ = '0'\n")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "sub" / "a.py").write_text("_x = 1\ny = 2\n")
+    (pkg / "sub" / "b.py").write_text("from .a import y\n\ndef f():\n    from ..sub.a import _x\n    return _x\n")
+    assert private_imports(pkg) == [("omnilpv.sub.b", "omnilpv.sub.a", "_x")]
+    (pkg / "sub" / "b.py").write_text("from .a import y\n")
+    assert private_imports(pkg) == []
+
+
+def test_the_lpv_layer_imports_no_private_name_of_another_module():
+    found = [f"{m} takes {n} from {s}" for m, s, n in private_imports() if m.startswith("omnilpv.lpv")]
+    assert not found, "private names imported across modules: " + "; ".join(found)
+
+
+@pytest.mark.xfail(strict=False, reason="other layers still being converted")
+def test_no_module_imports_another_modules_private_name():
+    found = [f"{m} takes {n} from {s}" for m, s, n in private_imports()]
+    assert not found, f"{len(found)} private names imported across modules: " + "; ".join(found)

@@ -275,11 +275,11 @@ def test_block_stack_equals_block_for_every_region(rng):
 
 
 def test_stability_lmi_is_dropped_only_when_implied():
-    from omnilpv.lpv.synthesis import _implies_stability
+    from omnilpv.lpv.problem import implies_stability
 
-    assert _implies_stability(LMIRegion.halfplane(0.1)) and _implies_stability(LMIRegion.halfplane(0.0))
-    assert not _implies_stability(LMIRegion.halfplane(-0.5))  # Re z < 0.5 allows unstable poles
-    assert not _implies_stability(LMIRegion.disk(center=-1.0, radius=0.5))
+    assert implies_stability(LMIRegion.halfplane(0.1)) and implies_stability(LMIRegion.halfplane(0.0))
+    assert not implies_stability(LMIRegion.halfplane(-0.5))  # Re z < 0.5 allows unstable poles
+    assert not implies_stability(LMIRegion.disk(center=-1.0, radius=0.5))
 
 
 def test_gain_bound_is_met():

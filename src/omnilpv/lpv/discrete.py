@@ -1,25 +1,7 @@
-"""Discrete-time robust state feedback with dilated LMIs (de Oliveira, Bernussou and Geromel, 1999).
-
-For the vertex systems ``x_(k+1) = A_v x_k + B_v u_k`` (``v = 1..V``, e.g. the exact zero-order-hold
-discretisations of continuous vertex systems, :func:`zoh_vertices`) and ``u = K x``, the closed loop
-``Phi_v = A_v + B_v K`` has every eigenvalue in the disk ``|z - c| < r`` when (de Oliveira, Bernussou,
-Geromel, Syst. Control Lett. 37, 1999, Thm 1, with ``(Phi - c I) / r`` for the unit disk)
-
-    ``[[r X_v, (A_v - c I) G + B_v L], [G^T (A_v - c I)^T + L^T B_v^T, r (G + G^T - X_v)]] > 0``,
-    ``K = L G^-1``.
-
-*Why it holds.* ``G + G^T - X_v <= G^T X_v^-1 G`` (from ``(G - X_v)^T X_v^-1 (G - X_v) >= 0``), so the
-LMI implies ``[[r X_v, M], [M^T, r G^T X_v^-1 G]] > 0`` with ``M = (Phi_v - c I) G``; a congruence with
-``diag(I, G^-1)`` and a Schur complement give ``(Phi_v - c I) X_v (Phi_v - c I)^T < r^2 X_v``: the
-Stein inequality of the disk. For one matrix the condition is also necessary (take ``G = X``).
-The LMI is affine in ``(X_v, A_v, B_v)`` with ``G`` and ``L`` common, so with
-``X(lambda) = sum lambda_v X_v`` it holds on the whole polytope ``conv{(A_v, B_v)}`` of *constant*
-plants; ``lyapunov="common"`` (one ``X``) also covers parameters that vary at every step.
-
-What it does *not* cover: the discretisation of an interior continuous plant is not in the hull of
-the discretised vertices (``e^(A h)`` is not affine in ``A``); for that, see the bound of
-:mod:`.sampled`. :func:`certify_discrete` re-checks a design in NumPy from its numbers alone.
-"""
+"""Discrete-time robust state feedback with the dilated LMIs of de Oliveira, Bernussou and Geromel (1999):
+every closed loop ``A_v + B_v K`` of the vertex systems (e.g. the exact zero-order-hold discretisations,
+:func:`zoh_vertices`) in a disk ``|z - c| < r``, the smallest radius by bisection on a problem built once, and
+the NumPy re-check :func:`certify_discrete`; why it holds and what it does not cover: ``docs/theory/lyapunov.md``."""
 
 from __future__ import annotations
 
@@ -31,7 +13,7 @@ import numpy as np
 from ..errors import CertificateError, ConfigError, InfeasibleDesignError, SolverError
 from ..validate import number
 from .lmi import ClarabelModeller, raise_for_status
-from .robust import _AffineFamily, _bisect
+from .problem import AffineFamily, bisect_largest
 from .sampled import expm_stack
 
 __all__ = [
@@ -159,7 +141,7 @@ def synthesize_discrete(
     margin: float = 1e-7,
     gain_bound: float | None = None,
 ) -> DiscreteFeedback:
-    """One gain ``K`` placing every ``A_v + B_v K`` in ``|z - center| < radius`` (module docstring).
+    """One gain ``K`` placing every ``A_v + B_v K`` in ``|z - center| < radius`` (``docs/theory/lyapunov.md``).
 
     Raises
     ------
@@ -199,7 +181,7 @@ def discrete_min_radius(
         keys = _formulate(modeller, A, B, c, r, lyapunov, margin, gain_bound)
         return lambda outcome, elapsed: keys
 
-    family = _AffineFamily(build, points=(0.5, 1.0))
+    family = AffineFamily(build, points=(0.5, 1.0))
 
     def solve(shrink: float) -> DiscreteFeedback | None:  # shrink = 1 - r / top: feasibility falls with it
         r = top * (1.0 - shrink)
@@ -207,7 +189,7 @@ def discrete_min_radius(
         return None if found is None else _recover(found[0], found[1], c, r, lyapunov, family.elapsed)
 
     try:
-        shrink, best = _bisect(solve, 0.0, 1.0 - tol, tol / top, "the discrete dilated LMIs")
+        shrink, best = bisect_largest(solve, 0.0, 1.0 - tol, tol / top, "the discrete dilated LMIs")
     except InfeasibleDesignError:
         raise InfeasibleDesignError(f"no gain places every vertex in |z - {c:g}| < {top:g}") from None
     return best.radius, best

@@ -1,15 +1,7 @@
-"""A small modelling layer for LMI problems, with two back ends.
-
-The synthesis writes its LMIs once, against the :class:`Modeller` interface:
-matrix variables, products with constant matrices, transposes, block matrices,
-and constraints ``F <= -margin I`` or ``F >= margin I``. Two back ends implement it:
-
-* :class:`ClarabelModeller` (default) builds the conic form of Clarabel straight
-  from the affine coefficients: ``s = b - A z`` in PSD-triangle cones (upper
-  triangle, column-major, off-diagonals scaled by sqrt 2). No modelling-language
-  canonicalisation, and the built problem can be solved again with new data.
-* :class:`CvxpyModeller` hands the same formulation to cvxpy, the
-  straightforward reference that tests and benchmarks compare against.
+"""A small modelling layer for LMI problems, with two back ends: the synthesis writes its LMIs once against
+:class:`Modeller`, and :class:`ClarabelModeller` (default) builds Clarabel's conic form straight from the affine
+coefficients (no canonicalisation; a built problem can be solved again with new data) while :class:`CvxpyModeller`
+hands the same formulation to cvxpy, the reference that tests and benchmarks compare against.
 """
 
 from __future__ import annotations
@@ -172,6 +164,10 @@ class ClarabelModeller:
         self._variables.append(var)
         return len(self._variables) - 1, var
 
+    def expression(self, key: int) -> Affine:
+        """The variable of handle ``key`` (as returned at its creation), as an expression."""
+        return self._variables[key]
+
     # -- expressions and constraints -----------------------------------------
     bmat = staticmethod(_bmat)
 
@@ -292,6 +288,10 @@ class CvxpyModeller:
     def _register(self, var: Any) -> tuple[int, Any]:
         self._variables.append(var)
         return len(self._variables) - 1, var
+
+    def expression(self, key: int) -> Any:
+        """The variable of handle ``key`` (as returned at its creation)."""
+        return self._variables[key]
 
     def symmetric(self, n: int) -> tuple[int, Any]:
         return self._register(self._cp.Variable((n, n), symmetric=True))

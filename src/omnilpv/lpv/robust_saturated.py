@@ -1,33 +1,7 @@
-"""Robust, saturation-allowing synthesis: an attracting invariant set with the dead-zone inside it.
-
-The plant of :mod:`.robust` (scheduled ``A(gamma)``, input vertices ``B_w``, constant
-uncertainty vertices ``(dA_u, T_u)``) with a bounded exogenous input ``w`` (``w w^T <= Q``)
-and saturated inputs ``u = sat(K x)``:
-
-    ``x' = (A + dA) x + T B sat(K x) + w = (A + dA + T B K) x - T B psi(K x) + w``,
-
-``psi(v) = v - sat(v)`` the dead-zone. The generalised sector condition (Tarbouriech,
-Garcia, Gomes da Silva, Queinnec, *Stability and Stabilization of Linear Systems with
-Saturating Actuators*, Springer 2011, Lemma 1.6): for every ``x`` with
-``|((K - G) x)_j| <= h_j``, ``psi^T S^-1 (psi - G x) <= 0`` for any diagonal ``S > 0``.
-With ``V = x^T X^-1 x``, ``z = X^-1 x``, ``W = G X``, ``Gamma = K X`` and ``xi = S^-1 psi``,
-adding ``-2 psi^T S^-1 (psi - G x) >= 0`` to ``V'`` and the S-procedure term of
-:func:`~omnilpv.lpv.robust.synthesize_invariant_set` gives, at every vertex ``(i, w, u)``
-of scheduling x uncertainty,
-
-    ``[[He((A_i + dA_u) X + T_u B_w Gamma_i) + alpha X + nu Q,  T_u B_w S - W_i^T],
-       [S (T_u B_w)^T - W_i,                                   -2 S            ]] <= 0``
-
-and ``[[X, (Gamma_i - W_i)_j^T], [(Gamma_i - W_i)_j, h_j^2]] >= 0`` (the sector's region
-holds on ``E = {V <= 1}``). Then on ``E``: ``V' <= -alpha (V - gamma)``, ``gamma = 1 / (alpha nu)``,
-for every plant of the polytope, saturated or not: the matrix is affine in the vertex data
-``(A_i, Gamma_i, W_i)``, in ``B_w`` and in ``(dA_u, T_u)`` separately, so the product
-weights carry it from the vertices to the whole polytope. ``S`` may differ from region to
-region (the sector inequality holds pointwise for any ``S``), which keeps the quarter-turn
-relabelling of the inputs (:mod:`.symmetry`) valid: region ``r`` takes ``P^T S P``.
-
-:func:`sector_attraction_level` recomputes ``gamma`` from the numbers alone, in NumPy.
-"""
+"""Robust, saturation-allowing synthesis: an attracting invariant set ``E`` with the dead-zone of saturated
+inputs inside it, by the generalised sector condition at every vertex of scheduling x uncertainty
+(:func:`synthesize_robust_saturated`), and its NumPy re-check (:func:`sector_blocks`,
+:func:`sector_attraction_level`); the derivation is in ``docs/theory/lyapunov.md``."""
 
 from __future__ import annotations
 
@@ -37,8 +11,8 @@ import numpy as np
 
 from ..errors import InfeasibleDesignError
 from .lmi import ClarabelModeller, raise_for_status
-from .robust import UncertainSwitchingSystem, _scaled_problem, _symmetric, invariant_set_inputs
-from .synthesis import _row, _symmetry
+from .problem import matrix_row, region_symmetry, symmetric_value
+from .robust import UncertainSwitchingSystem, invariant_set_inputs, scaled_problem
 
 __all__ = ["RobustSaturatedFeedback", "synthesize_robust_saturated", "sector_blocks", "sector_attraction_level"]
 
@@ -72,7 +46,7 @@ def synthesize_robust_saturated(
     """Robust gains whose saturation is allowed inside ``E``, maximising ``nu`` (the smallest ``gamma``).
 
     ``headroom``, ``disturbance_bound``, ``max_extent`` and ``state_scale`` as in
-    :func:`~omnilpv.lpv.robust.synthesize_invariant_set`; the LMIs are in the module docstring.
+    :func:`~omnilpv.lpv.robust.synthesize_invariant_set`; the LMIs are in ``docs/theory/lyapunov.md``.
 
     Raises
     ------
@@ -90,8 +64,8 @@ def synthesize_robust_saturated(
         margin=margin,
     )
     n, m = system.n_states, system.n_inputs
-    scaled, Qz, Di = _scaled_problem(system, Q, D)  # solved in z = D^-1 x, for numbers near one
-    symmetry = _symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))  # a relabelling keeps each h_j
+    scaled, Qz, Di = scaled_problem(system, Q, D)  # solved in z = D^-1 x, for numbers near one
+    symmetry = region_symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))  # a relabelling keeps each h_j
     reduced = scaled.reduce(symmetry)
     modeller = ClarabelModeller()
     x_key, X = modeller.symmetric(n)
@@ -118,11 +92,11 @@ def synthesize_robust_saturated(
                     )
             limited = Gamma_i - W_i
             for j in range(m):
-                row = _row(limited, j)
+                row = matrix_row(limited, j)
                 modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
     outcome = modeller.solve()
     raise_for_status(outcome, f"the robust saturation-allowing LMIs (alpha = {alpha:g})")
-    Xz = _symmetric(outcome.values[x_key])
+    Xz = symmetric_value(outcome.values[x_key])
     Xz_inv = np.linalg.inv(Xz)
     nu_val = float(np.asarray(outcome.values[nu_key]).ravel()[0])
     if not nu_val > 0:

@@ -1,26 +1,7 @@
-"""The sampled-data loop: zero-order-hold discretisation of polytopic closed loops and its certificate.
-
-A controller that samples ``x_k`` and holds ``u = K x_k`` for ``h`` seconds, on a plant
-``x' = A x + B u`` whose parameters are frozen over the sample, gives
-
-    ``x_(k+1) = Phi x_k``,  ``Phi = e^(A h) + Lambda B K = I + Lambda (A + B K)``,
-    ``Lambda = int_0^h e^(A s) ds = sum_(k>=1) h^k / k! A^(k-1)``
-
-(``e^(A h) = I + Lambda A``). With ``P = X^-1`` and the induced norm
-``||M||_P = ||X^-1/2 M X^1/2||_2``, a contraction ``||Phi||_P <= rho < 1`` at every sample
-makes ``V = x^T P x`` fall by ``rho^2`` per sample whatever the parameters do between
-samples (one common quadratic function). Two checks:
-
-* :func:`zoh_contraction` (evidence): the exact ``Phi`` at the vertices (and at any samples):
-  ``Phi`` is not affine in the parameters, so the vertices alone do not prove the interior.
-* :func:`proven_contraction` (proof): ``Phi = (I + h A_cl) + (Lambda - h I) A_cl`` with
-  ``||Lambda - h I||_P <= (e^(h a) - 1 - h a) / a``, ``a = max ||A||_P``, ``c = max ||A_cl||_P``.
-  ``||I + h A_cl||_P`` and ``||A||_P`` are convex in a matrix that is multi-affine in the
-  parameters, so their maxima over the polytope sit at its vertices; hence
-  ``||Phi||_P <= max_v ||I + h A_cl,v||_P + c (e^(h a) - 1 - h a) / a`` everywhere.
-
-:func:`certified_min_rate` bisects the rate at which the bound reaches a target contraction.
-"""
+"""The sampled-data loop: zero-order-hold discretisation of polytopic closed loops
+``Phi = I + Lambda (A + B K)`` and its certificate, the evidence at the vertices (:func:`zoh_contraction`) and
+the bound that proves a contraction ``||Phi||_P < 1`` over the whole polytope (:func:`proven_contraction`,
+:func:`certified_min_rate`); the derivation is in ``docs/theory/lyapunov.md``."""
 
 from __future__ import annotations
 
@@ -104,7 +85,8 @@ def zoh_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -> f
 
 
 def proven_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -> float:
-    """An upper bound of ``||Phi||_P`` on the whole polytope whose *vertices* are ``A + B K`` (module docstring)."""
+    """An upper bound of ``||Phi||_P`` on the whole polytope whose *vertices* are ``A + B K``
+    (``docs/theory/lyapunov.md``)."""
     A = _stack("A", A)
     closed = A + _stack("BK", BK, A.shape[1])
     a = float(np.max(p_norms(A, X)))

@@ -1,40 +1,7 @@
-"""State-feedback synthesis for switching polytopic LPV systems, LMIs (44)-(45).
-
-The system is ``x' = A(gamma) x + B(delta) u`` in each region ``r`` of a switching
-partition, with ``A`` a convex combination of the region's vertex matrices
-``A_i^(r)`` (coordinates ``gamma``) and ``B`` one of ``B_w^(r)`` (coordinates
-``delta``). The gain ``K^(r)(gamma) = sum_i gamma_i K_i^(r)`` is scheduled on
-``gamma`` only, so ``A + B K = sum_i sum_w gamma_i delta_w (A_i + B_w K_i)`` and
-the vertex LMIs cover every point of each region exactly.
-
-With a common ``X = X^T > 0`` and the change of variables ``Gamma_i = K_i X``:
-
-* (44)  ``A_i X + B_w Gamma_i + (.)^T < 0``                     (quadratic stability)
-* (45)  ``[alpha_kl X + beta_kl (A_i X + B_w Gamma_i) + beta_lk (.)^T] < 0``  (poles in D)
-
-**Normalisation.** The bare LMIs are homogeneous in ``(X, Gamma)``: any feasible
-point scaled by ``c > 0`` is feasible again, so an interior-point solver on the
-feasibility problem wanders toward huge or vanishing scales (YALMIP + SeDuMi
-report "numerical problems" on the paper's problem for this reason). Every
-objective here fixes the scale, and every strict inequality gets an explicit
-margin ``<= -margin * I``:
-
-* ``"guaranteed_cost"`` (default): minimise ``trace(Z)``, ``Z >= X^-1``, subject to
-  ``He(A_i X + B_w Gamma_i) + X Q X + Gamma_i^T R Gamma_i < 0`` (by a Schur
-  complement, an LMI of size ``n + rank(Q) + m``). Then ``V(e) = e^T X^-1 e`` bounds
-  the cost ``int e^T Q e + u^T R u dt`` of every frozen and every time-varying
-  trajectory of the polytope, and ``trace(X^-1)`` is its average over unit
-  initial errors: the quadratic terms fix the scale, and ``Q, R`` (Bryson's rule:
-  inverse squares of acceptable errors and inputs) balance every loop, so no
-  mode is left barely inside the LMI region. This LMI implies (44). For the
-  half-plane ``Re z < -sigma`` the block of (45), ``2 sigma X + He(M)``, takes the
-  place of ``He(M)``: one LMI per vertex pair then implies (44) and (45) and bounds
-  the cost of the loop shifted by ``sigma``.
-* ``"min_gain"``: ``X >= I`` and minimise ``kappa`` with
-  ``[[X, Gamma_i^T], [Gamma_i, kappa I]] >= 0``, i.e. ``K_i X K_i^T <= kappa I``,
-  hence ``||K_i||_2 <= sqrt(kappa)``. The smallest gains that meet the LMI
-  region; the slowest modes then sit close to its boundary.
-* ``"feasibility"``: ``I <= X <= x_max I`` and no objective (the paper's problem).
+"""State-feedback synthesis for switching polytopic LPV systems, LMIs (44)-(45): in each region the gain is scheduled
+on the coordinates of the ``A`` vertices only, so the vertex LMIs with a common ``X`` and ``Gamma_i = K_i X`` cover
+every point of the region exactly, and every objective (guaranteed cost, smallest gain, the paper's feasibility
+problem) fixes the scale that the homogeneous LMIs lack (derivations: docs/theory/lmis.md).
 """
 
 from __future__ import annotations
@@ -46,9 +13,18 @@ import numpy as np
 
 from ..errors import ConfigError, InfeasibleDesignError, SolverError
 from .certificate import certify
-from .lmi import ClarabelModeller, CvxpyModeller, raise_for_status
+from .lmi import ClarabelModeller, raise_for_status
 from .lmiregion import LMIRegion
-from .symmetry import RegionSymmetry, find_region_symmetry
+from .problem import (
+    check_options,
+    implies_stability,
+    make_modeller,
+    matrix_row,
+    region_symmetry,
+    weight_factor,
+    weight_root,
+)
+from .symmetry import RegionSymmetry
 from .system import PolytopicRegion, SwitchingPolytopicSystem
 
 __all__ = [
@@ -60,6 +36,7 @@ __all__ = [
     "SaturatedFeedback",
     "synthesize_saturated",
     "box_vertices",
+    "formulate_lmis",
 ]
 
 
@@ -85,38 +62,7 @@ class StateFeedback:
 Objective = Literal["guaranteed_cost", "min_gain", "feasibility"]
 
 
-def _implies_stability(region: LMIRegion) -> bool:
-    """True when (45) implies (44): a first-order region ``alpha X + beta He(M) < 0`` with alpha >= 0 < beta."""
-    return region.order == 1 and region.beta[0, 0] > 0 and region.alpha[0, 0] >= 0
-
-
-def _check_options(objective: str, margin: float, gain_bound: float | None) -> None:
-    if not (np.isfinite(margin) and margin >= 0):
-        raise ConfigError(f"synthesize: margin must be finite and >= 0, got {margin!r}")
-    if objective not in ("guaranteed_cost", "min_gain", "feasibility"):
-        raise ConfigError(
-            f"synthesize: objective must be 'guaranteed_cost', 'min_gain' or 'feasibility', got {objective!r}"
-        )
-    if gain_bound is not None:
-        if not (np.isfinite(gain_bound) and gain_bound > 0):
-            raise ConfigError(f"synthesize: gain_bound must be finite and > 0, got {gain_bound!r}")
-        if objective == "guaranteed_cost":
-            raise ConfigError("synthesize: gain_bound needs objective 'min_gain' or 'feasibility' (X >= I)")
-
-
-def _make_modeller(formulation: str, solver: str) -> Any:
-    if formulation == "clarabel":
-        if solver.upper() != "CLARABEL":
-            raise ConfigError(
-                f"synthesize: formulation 'clarabel' uses Clarabel; for solver {solver!r} use formulation='cvxpy'"
-            )
-        return ClarabelModeller()
-    if formulation == "cvxpy":
-        return CvxpyModeller(solver)
-    raise ConfigError(f"synthesize: formulation must be 'clarabel' or 'cvxpy', got {formulation!r}")
-
-
-def _formulate(
+def formulate_lmis(
     modeller: Any,
     system: SwitchingPolytopicSystem,
     region: LMIRegion,
@@ -149,7 +95,7 @@ def _formulate(
         modeller.psd(X - eye_n)
         modeller.psd(x_max * eye_n - X)
         modeller.minimize(None)
-    first_order = _implies_stability(region)
+    first_order = implies_stability(region)
     for reg, reg_gammas in zip(system.regions, gammas, strict=False):
         for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
             for B_w in reg.B:
@@ -211,20 +157,6 @@ def _recover(
     )
 
 
-def _symmetry(
-    system: SwitchingPolytopicSystem, use_symmetry: bool, objective: str, R_half: np.ndarray
-) -> RegionSymmetry:
-    """The region symmetry to exploit: none when switched off, or when the relabelling would
-    change the input weight of a guaranteed-cost objective (``P^T R P = R`` holds exactly when
-    ``P^T R^(1/2) P = R^(1/2)``, the symmetric root being unique). The other objectives do not
-    see ``R``."""
-    if use_symmetry:
-        found = find_region_symmetry(system)
-        if not found.is_trivial and (objective != "guaranteed_cost" or found.preserves(R_half)):
-            return found
-    return RegionSymmetry.identity(len(system.regions), system.n_inputs)
-
-
 def synthesize(
     system: SwitchingPolytopicSystem,
     region: LMIRegion,
@@ -277,13 +209,13 @@ def synthesize(
     SolverError
         When the solver stops without a solution for another reason.
     """
-    _check_options(objective, margin, gain_bound)
-    modeller = _make_modeller(formulation, solver)
+    check_options(objective, margin, gain_bound)
+    modeller = make_modeller(formulation, solver)
     n, m = system.n_states, system.n_inputs
-    Q_factor = _weight_factor(state_weight, n, "state_weight")
-    R_half = _weight_root(input_weight, m, "input_weight")
-    symmetry = _symmetry(system, use_symmetry, objective, R_half)
-    x_key, gamma_keys = _formulate(
+    Q_factor = weight_factor(state_weight, n, "state_weight")
+    R_half = weight_root(input_weight, m, "input_weight")
+    symmetry = region_symmetry(system, use_symmetry, objective, R_half)
+    x_key, gamma_keys = formulate_lmis(
         modeller, symmetry.reduce(system), region, objective, Q_factor, R_half, margin, x_max, gain_bound
     )
     outcome = modeller.solve()
@@ -375,10 +307,10 @@ def synthesize_saturated(
         raise ConfigError(f"synthesize_saturated: box must be {n} finite numbers >= 0, not all zero, got {box!r}")
     if mode not in ("avoid", "allow"):
         raise ConfigError(f"synthesize_saturated: mode must be 'avoid' or 'allow', got {mode!r}")
-    if mode == "allow" and not _implies_stability(region):
+    if mode == "allow" and not implies_stability(region):
         raise ConfigError("synthesize_saturated: mode 'allow' supports half-plane regions Re z < -sigma only")
-    _check_options("feasibility", margin, None)
-    modeller = _make_modeller(formulation, solver)
+    check_options("feasibility", margin, None)
+    modeller = make_modeller(formulation, solver)
     x_key, X = modeller.symmetric(n)
     _, mu = modeller.scalar()
     gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in system.regions]
@@ -399,7 +331,7 @@ def synthesize_saturated(
     modeller.minimize(mu)
     if S is not None:
         modeller.psd(S, margin)
-    skip_44 = _implies_stability(region)
+    skip_44 = implies_stability(region)
     for r, (reg, reg_gammas) in enumerate(zip(system.regions, gammas, strict=False)):
         for i, (A_i, (_, Gamma_i)) in enumerate(zip(reg.A, reg_gammas, strict=False)):
             W_i = aux[r][i][1] if aux is not None else None
@@ -421,7 +353,7 @@ def synthesize_saturated(
                 modeller.nsd(region.block(X, M, bmat=modeller.bmat), margin)  # (45)
             limited = Gamma_i if W_i is None else Gamma_i - W_i
             for j in range(m):
-                row = _row(limited, j)
+                row = matrix_row(limited, j)
                 modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
     outcome = modeller.solve()
     base = _recover(
@@ -452,11 +384,6 @@ def synthesize_saturated(
     )
 
 
-def _row(M: Any, j: int) -> Any:
-    """Row ``j`` of a modeller expression, as a 1 x n matrix."""
-    return np.eye(M.shape[0])[j : j + 1] @ M
-
-
 class DecayRateFamily:
     """The LMIs for ``Re z < -sigma`` built once, solved for any ``sigma`` (sweeps, bisection).
 
@@ -477,18 +404,18 @@ class DecayRateFamily:
         gain_bound: float | None = None,
         use_symmetry: bool = True,
     ) -> None:
-        _check_options(objective, margin, gain_bound)
+        check_options(objective, margin, gain_bound)
         n, m = system.n_states, system.n_inputs
-        Q_factor = _weight_factor(state_weight, n, "state_weight")
-        R_half = _weight_root(input_weight, m, "input_weight")
+        Q_factor = weight_factor(state_weight, n, "state_weight")
+        R_half = weight_root(input_weight, m, "input_weight")
         self.objective = objective
         self._system = system  # the whole system: what max_sigma's certificate checks
-        self._symmetry = _symmetry(system, use_symmetry, objective, R_half)
+        self._symmetry = region_symmetry(system, use_symmetry, objective, R_half)
         system = self._symmetry.reduce(system)
         builds = []
         for sigma in (0.0, 1.0):
             modeller = ClarabelModeller()
-            keys = _formulate(
+            keys = formulate_lmis(
                 modeller, system, LMIRegion.halfplane(sigma), objective, Q_factor, R_half, margin, x_max, gain_bound
             )
             builds.append((modeller, keys, modeller.assemble()))
@@ -545,24 +472,3 @@ class DecayRateFamily:
             return None
         check = certify(self._system, LMIRegion.halfplane(sigma), solution.X, solution.gains, raise_on_failure=False)
         return solution if check.passed else None
-
-
-def _weight_factor(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:
-    """``C`` with ``C^T C = weight`` and as many rows as the weight's rank (smaller LMIs)."""
-    root = _weight_root(weight, size, name)
-    vals, vecs = np.linalg.eigh(root)
-    keep = vals > 1e-12 * max(1.0, float(vals.max()))
-    return (vecs[:, keep] * vals[keep]).T if keep.any() else np.zeros((1, size))
-
-
-def _weight_root(weight: np.ndarray | None, size: int, name: str) -> np.ndarray:
-    """Symmetric square root of a PSD weight matrix (identity when ``None``)."""
-    if weight is None:
-        return np.eye(size)
-    W = np.asarray(weight, dtype=float)
-    if W.shape != (size, size) or not np.all(np.isfinite(W)) or not np.allclose(W, W.T):
-        raise ConfigError(f"synthesize: {name} must be a finite symmetric {size}x{size} matrix, got shape {W.shape}")
-    vals, vecs = np.linalg.eigh(W)
-    if vals.min() < -1e-12 * max(1.0, vals.max()):
-        raise ConfigError(f"synthesize: {name} must be positive semidefinite, smallest eigenvalue {vals.min():.3g}")
-    return (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
