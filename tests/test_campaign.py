@@ -67,7 +67,7 @@ def test_interrupted_campaign_resumes_without_redoing_or_duplicating(spec, refer
 
 
 def test_a_failing_chunk_is_retried_then_reported(spec, tmp_path, monkeypatch):
-    import omnilpv.studies.campaign as campaign
+    import omnilpv.studies.campaign.runner as campaign
 
     calls = {"n": 0}
     real = campaign.run_chunk
@@ -381,7 +381,7 @@ def test_a_malformed_scheduler_is_refused_before_the_folder_exists(spec, tmp_pat
 @pytest.fixture
 def short_scheduler_timeout(monkeypatch):
     """The refusal does not depend on how long the client waits: 0.5 s instead of the default 5 s."""
-    from omnilpv.studies import campaign
+    from omnilpv.studies.campaign import runner as campaign
 
     monkeypatch.setattr(campaign._connect, "__defaults__", (0.5,))
 
@@ -416,11 +416,12 @@ def test_a_campaign_whose_every_chunk_fails_still_summarises(spec, tmp_path, mon
     import math
 
     import omnilpv.studies.campaign as campaign
+    from omnilpv.studies.campaign import runner
 
     def failing(spec_, design, chunk):
         raise SimulationError("injected failure")
 
-    monkeypatch.setattr(campaign, "run_chunk", failing)
+    monkeypatch.setattr(runner, "run_chunk", failing)
     summary = run_campaign(spec, tmp_path, in_process=True, retries=0)
     assert summary["runs_done"] == 0 and summary["failed_chunks"] == [0, 1, 2, 3]
     assert math.isnan(summary["success_rate"]) and summary["success_threshold_m"] == spec.success_threshold_m

@@ -20,7 +20,7 @@ import omnilpv
 from omnilpv import ConfigError
 from omnilpv.io import _TMP_MARK
 from omnilpv.studies import campaign
-from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, load_results, run_campaign
+from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, load_results, run_campaign, runner
 
 TINY = {
     "seed": 3,
@@ -74,7 +74,7 @@ def spy(monkeypatch):
         calls.append(chunk)
         return real(spec, design, chunk)
 
-    monkeypatch.setattr(campaign, "run_chunk", counting)
+    monkeypatch.setattr(runner, "run_chunk", counting)
     return calls
 
 
@@ -419,7 +419,7 @@ def test_a_chunk_that_fails_twice_on_dask_is_retried_and_its_rows_are_kept(whole
             raise SimulationError("injected failure")
         return real(spec, design, chunk)
 
-    monkeypatch.setattr(campaign, "run_chunk", flaky)
+    monkeypatch.setattr(runner, "run_chunk", flaky)
     with LocalCluster(
         n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", dashboard_address=None
     ) as cluster:

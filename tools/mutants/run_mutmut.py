@@ -36,10 +36,11 @@ SELECTION = {
     "lpv/certificate.py": ["omnilpv.lpv.certificate.*"],
     "control/saturation.py (certify_saturation)": ["omnilpv.control.saturation.x_certify_saturation__mutmut_*"],
     "validate.py": ["omnilpv.validate.*"],
-    "studies/campaign.py (resume, determinism)": [
+    "studies/campaign/ (resume, determinism)": [
         f"omnilpv.studies.campaign.{name}__mutmut_*" for name in (
-            "x_draw_run", "x_run_chunk", "x__chunk_runs", "x__done_chunks", "x__chunk_problem", "x__campaign_key",
-            "x__checksum", "x__write_chunk", "x__quarantine", "x__run_chunks", "x_read_campaign_folder")
+            "draws.x_draw_run", "runner.x_run_chunk", "spec.x_chunk_runs", "store.x_done_chunks",
+            "store.x_chunk_problem", "store.x_campaign_key", "store.x_checksum", "store.x_write_chunk",
+            "store.x_quarantine", "runner.x__run_chunks", "store.x_read_campaign_folder")
     ],
 }
 

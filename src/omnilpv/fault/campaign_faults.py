@@ -24,12 +24,14 @@ from ..errors import ConfigError
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import FAULT_KINDS, WheelFault
-from ..validate import number
+from ..schema import FAULT_RAMP, FAULT_VOLTAGE, Field, Table
 from .detection import DetectorConfig
 from .ftc import simulate_ftc_batch
 
 __all__ = [
+    "FAULT_OPTIONS",
     "FAULT_OPTION_KEYS",
+    "FAULT_OPTION_FIELDS",
     "parse_fault_options",
     "draw_fault",
     "faults_of",
@@ -38,45 +40,50 @@ __all__ = [
     "bank_for",
 ]
 
-#: Keys of ``[faults]`` besides the legacy ``probability``, ``stuck_probability``, ``effectiveness``, ``time``.
-FAULT_OPTION_KEYS = {"kinds", "stuck_voltage", "ramp", "ftc", "false_alarm_rate", "model_uncertainty"}
+
+def _kinds(what: str, kinds: Any) -> tuple[str, ...]:
+    if not isinstance(kinds, list) or not kinds or any(not isinstance(k, str) or k not in FAULT_KINDS for k in kinds):
+        raise ConfigError(f"{what} must be a list of {', '.join(FAULT_KINDS)}, got {kinds!r}")
+    return tuple(kinds)
+
+
+#: The ``[faults]`` options of a campaign besides the legacy ``probability``, ``stuck_probability``,
+#: ``effectiveness``, ``time``; the voltages, onsets and ramps have the ranges of a ``[[faults]]`` table.
+FAULT_OPTIONS = Table(
+    {
+        "kinds": Field("custom", parse_with=_kinds, expects=f"a list of {', '.join(FAULT_KINDS)}", default=()),
+        "stuck_voltage": FAULT_VOLTAGE.many(length=2, pair=True, default=(0.0, 0.0)),
+        "ramp": FAULT_RAMP.many(length=2, pair=True, default=(0.0, 0.0)),
+        "ftc": Field("flag", default=False),
+        "false_alarm_rate": Field("number", minimum=0.0, exclusive=True, maximum=0.5, default=1e-6),
+        "model_uncertainty": Field("number", minimum=0.0, maximum=1.0, default=0.0),
+    }
+)
+#: Keys of :data:`FAULT_OPTIONS`.
+FAULT_OPTION_KEYS = set(FAULT_OPTIONS.fields)
+#: The campaign spec's field of each key of :data:`FAULT_OPTIONS`.
+FAULT_OPTION_FIELDS = {
+    "kinds": "fault_kinds",
+    "stuck_voltage": "stuck_voltage",
+    "ramp": "fault_ramp",
+    "ftc": "ftc",
+    "false_alarm_rate": "false_alarm_rate",
+    "model_uncertainty": "detector_model_uncertainty",
+}
 
 _BANKS: dict[str, dict[tuple[int, str], VirtualActuator]] = {}
 
 
 def parse_fault_options(source: str, table: Mapping[str, Any], *, delays: Sequence[int]) -> dict[str, Any]:
-    """The campaign spec's fields from the ``[faults]`` keys of :data:`FAULT_OPTION_KEYS`, validated.
+    """The campaign spec's fields from the ``[faults]`` keys of :data:`FAULT_OPTIONS`, validated.
 
     ``delays`` (the ``[delay] samples``): every input delay goes with ``ftc = true`` (the
     fault-tolerant loop applies it as the batch kernel does).
     """
-    kw: dict[str, Any] = {}
-    if "kinds" in table:
-        kinds = table["kinds"]
-        if not isinstance(kinds, list) or not kinds or any(k not in FAULT_KINDS for k in kinds):
-            raise ConfigError(f"{source}: [faults] kinds must be a list of {', '.join(FAULT_KINDS)}, got {kinds!r}")
-        kw["fault_kinds"] = tuple(kinds)
-    for key, name, lo, hi in (("stuck_voltage", "stuck_voltage", -1e3, 1e3), ("ramp", "fault_ramp", 0.0, 3600.0)):
-        if key in table:
-            v = table[key]
-            if not isinstance(v, list) or len(v) != 2:
-                raise ConfigError(f"{source}: [faults] {key} must be a list of 2 numbers, got {v!r}")
-            a, b = (number(f"{source}: [faults] {key}[{k}]", x, minimum=lo, maximum=hi) for k, x in enumerate(v))
-            kw[name] = (min(a, b), max(a, b))
-    if "ftc" in table:
-        if not isinstance(table["ftc"], bool):
-            raise ConfigError(f"{source}: [faults] ftc must be true or false, got {table['ftc']!r}")
-        kw["ftc"] = table["ftc"]
-        if table["ftc"] and "kinds" not in table:
-            raise ConfigError(f"{source}: [faults] ftc = true needs kinds (the fault kinds to draw)")
-    if "false_alarm_rate" in table:
-        kw["false_alarm_rate"] = number(
-            f"{source}: [faults] false_alarm_rate", table["false_alarm_rate"], minimum=0.0, exclusive=True, maximum=0.5
-        )
-    if "model_uncertainty" in table:
-        kw["detector_model_uncertainty"] = number(
-            f"{source}: [faults] model_uncertainty", table["model_uncertainty"], minimum=0.0, maximum=1.0
-        )
+    options = {k: v for k, v in table.items() if k in FAULT_OPTIONS.fields}
+    kw = {FAULT_OPTION_FIELDS[k]: v for k, v in FAULT_OPTIONS.parse(options, where=f"{source}: [faults]").items()}
+    if kw.get("ftc") and "kinds" not in table:
+        raise ConfigError(f"{source}: [faults] ftc = true needs kinds (the fault kinds to draw)")
     return kw
 
 

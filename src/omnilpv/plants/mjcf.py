@@ -50,6 +50,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..robot.params import RobotParams
+from ..schema import reject_unknown
 from ..validate import count, number
 
 __all__ = ["Mechanics", "robot_mjcf", "wheel_layout", "joint_friction", "roller_geometry", "chassis_inertia"]
@@ -155,12 +156,7 @@ class Mechanics:
         """From a ``[robot.mechanics]`` table; unknown keys are refused, missing ones take the defaults."""
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(
-                f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(known))}"
-            )
+        reject_unknown(source, data, {f.name for f in fields(cls)})
         return cls(**dict(data))
 
     def to_dict(self) -> dict[str, Any]:

@@ -1,8 +1,6 @@
-"""Robot parameters (Table 1 of the paper) and the model coefficients derived from them.
-
-The coefficients follow the definitions under equation (6), with one correction
-(PAPER-NOTES §2): the back-EMF term of ``A11`` and ``A22`` is *negative*. The
-transcribed positive sign would make a short-circuited robot speed up on its own.
+"""Robot parameters (Table 1 of the paper) and the model coefficients derived from them, after the definitions under
+equation (6) with one correction: the back-EMF term of ``A11`` and ``A22`` is *negative* (the transcribed positive
+sign would make a short-circuited robot speed up on its own; derivation: docs/theory/model.md, "Correction 2").
 """
 
 from __future__ import annotations
@@ -15,9 +13,9 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..io import read_toml
-from ..validate import number
+from ..schema import Field, Table, reject_unknown
 
-__all__ = ["RobotParams", "Coefficients", "LIMITS", "LUMPED"]
+__all__ = ["RobotParams", "Coefficients", "LIMITS", "LUMPED", "ROBOT", "U_MAX"]
 
 #: Names of the lumped coefficients of model (1)-(6), the lumped form of a ``[robot]`` table.
 LUMPED = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
@@ -64,6 +62,35 @@ _DESCRIPTIONS = {
     "Cw": "angular Coulomb friction [N m]",
     "u_max": "motor voltage saturation [V]",
 }
+
+#: The ``[robot]`` table (Table 1 form): each field's sign, physical range and unit, declared once.
+ROBOT = Table(
+    {
+        name: Field(
+            "number",
+            minimum=lo,
+            maximum=hi,
+            sign="> 0" if name in _POSITIVE else ">= 0",
+            note="a physical robot in SI units",
+            unit=_DESCRIPTIONS[name].rpartition("[")[2].rstrip("]").replace("-", ""),
+            doc=_DESCRIPTIONS[name],
+        )
+        for name, (lo, hi) in LIMITS.items()
+    }
+)
+#: The motor voltage saturation [V] of a robot (``[robot] u_max``, ``identify --u-max``).
+U_MAX = ROBOT.fields["u_max"]
+#: The lumped form of ``[robot]``: the coefficients (their signs are checked by :meth:`RobotParams.from_coefficients`).
+LUMPED_TABLE = Table(
+    {
+        **{n: Field("number", doc=f"coefficient {n} of (1)-(6)") for n in LUMPED},
+        **{n: ROBOT.fields[n] for n in ("u_max", "Kt", "l", "r", "R", "d")},
+    }
+)
+
+
+def _what(name: str, source: str = "") -> str:
+    return f"{source + ': ' if source else ''}robot parameter {name!r} ({_DESCRIPTIONS[name]})"
 
 
 @dataclass(frozen=True)
@@ -151,12 +178,7 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             # positive magnitudes; friction may be zero (an ideal robot) but never negative
-            lo, hi = LIMITS[f.name]
-            what = f"robot parameter {f.name!r} ({_DESCRIPTIONS[f.name]})"
-            value = number(what, getattr(self, f.name), minimum=0.0, exclusive=f.name in _POSITIVE)
-            if not lo <= value <= hi:
-                raise ConfigError(f"{what} must be in [{lo:g}, {hi:g}] (a physical robot in SI units), got {value!r}")
-            object.__setattr__(self, f.name, value)
+            object.__setattr__(self, f.name, ROBOT.fields[f.name].parse(_what(f.name), getattr(self, f.name)))
         co = self.coefficients()
         if not all(math.isfinite(c) for c in co.as_array()) or co.omega_bar > 1e6:
             raise ConfigError(
@@ -199,22 +221,16 @@ class RobotParams:
             data = {k: v for k, v in data.items() if k != "mechanics"}
         if set(data) & set(LUMPED):
             return cls._from_lumped(data, source)
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ConfigError(
-                f"{source}: unknown parameter(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(known))}"
-            )
+        reject_unknown(source, data, ROBOT.fields, noun="parameter")
         values = asdict(cls.paper())
-        values.update(data)
+        values.update({name: ROBOT.fields[name].parse(_what(name, source), v) for name, v in data.items()})
         return cls(**values)
 
     @classmethod
     def _from_lumped(cls, data: Mapping[str, Any], source: str) -> RobotParams:
         """``[robot]`` in the lumped form: the eight coefficients, ``u_max``, and optionally the motor
         and geometry (``Kt, l, r, R, d``) that :meth:`from_coefficients` keeps."""
-        allowed = set(LUMPED) | {"u_max", "Kt", "l", "r", "R", "d"}
-        unknown = sorted(set(data) - allowed)
+        unknown = sorted(str(k) for k in data if k not in LUMPED_TABLE.fields)
         missing = [n for n in LUMPED if n not in data]
         if unknown or missing:
             raise ConfigError(
@@ -223,11 +239,16 @@ class RobotParams:
                 f"{'; ' if unknown and missing else ''}"
                 f"{'missing ' + ', '.join(map(repr, missing)) if missing else ''}"
             )
+        checked = {
+            n: LUMPED_TABLE.fields[n].parse(f"{source}: {n}" if n in LUMPED else _what(n, source), v)
+            for n, v in data.items()
+        }
         paper = asdict(cls.paper())
-        like = cls(**{**paper, **{k: data[k] for k in ("Kt", "l", "r", "R", "d") if k in data}})
-        values = {n: number(f"{source}: {n}", data[n]) for n in LUMPED}
-        u_max = number(f"{source}: u_max", data.get("u_max", like.u_max), minimum=0.0, exclusive=True, unit="V")
-        return cls.from_coefficients(Coefficients(**values, u_max=u_max), like=like, source=source)
+        like = cls(**{**paper, **{k: checked[k] for k in ("Kt", "l", "r", "R", "d") if k in checked}})
+        values = {n: checked[n] for n in LUMPED}
+        return cls.from_coefficients(
+            Coefficients(**values, u_max=checked.get("u_max", like.u_max)), like=like, source=source
+        )
 
     @classmethod
     def from_coefficients(

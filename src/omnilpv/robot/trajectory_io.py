@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..schema import reject_unknown
 from .trajectory import Circle, CsvTrajectory, Lemniscate, RoundedRectangle, Trajectory, WaypointSpline, is_file_name
 
 __all__ = ["trajectory_from_dict", "TRAJECTORY_KINDS"]
@@ -40,12 +41,10 @@ def trajectory_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = Non
     if not isinstance(kind, str) or kind not in TRAJECTORY_KINDS:
         raise ConfigError(f"[trajectory] kind must be one of {', '.join(sorted(TRAJECTORY_KINDS))}, got {kind!r}")
     cls, allowed = TRAJECTORY_KINDS[kind]
-    unknown = sorted(set(data) - allowed)
-    if unknown:
-        raise ConfigError(
-            f"[trajectory] of kind {kind!r}: unknown key(s) {', '.join(map(repr, unknown))}; "
-            f"allowed: {', '.join(sorted(allowed))}"
-        )
+    reject_unknown(f"[trajectory] of kind {kind!r}", data, allowed)
+    for key, value in data.items():  # TOML has no null; JSON and Python do: never "the default" in a table
+        if value is None:
+            raise ConfigError(f"[trajectory] of kind {kind!r}: {key} must be given a value, got None")
     if kind == "csv":
         if not is_file_name(data.get("path")):
             raise ConfigError(

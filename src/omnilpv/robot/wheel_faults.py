@@ -1,29 +1,7 @@
-"""Wheel faults: what a failing motor does to the plant (1)-(6).
-
-Each wheel ``j`` pushes along its drive direction ``e_j`` (wheel 0: the robot's normal,
-1: minus its front, 2: minus its normal, 3: its front; angle ``theta + (j + 1) pi / 2``)
-at lever arm ``d``. With the motor's current ``i_j = (u_j - kappa w_j) / R``, where
-``w_j = e_j . v + d omega`` is the wheel's rolling speed and ``kappa = Kt l / r`` its
-back-EMF constant [V s/m], the wheel's force is ``F_j = (l Kt / (r R)) (u_j - kappa w_j)``.
-Summed over the four wheels, the ``u_j`` terms are the columns of ``B`` in (2), (4), (6)
-and the ``kappa w_j`` terms the back-EMF parts of ``A11 = A22`` (``-2 Kt^2 l^2 / (r^2 R M)``,
-as ``sum_j e_j e_j^T = 2 I``) and ``A33`` (``-4 d^2 Kt^2 l^2 / (r^2 R J)``).
-
-A fault changes one wheel's force to ``F_j = (l Kt / (r R)) (g u_j + s - m kappa w_j)``:
-
-* ``effectiveness`` ``gamma`` in ``[-1, 1]``: ``g = gamma``, ``m = |gamma|``, ``s = 0``.
-  A partial open circuit (a series resistance ``R / |gamma|``) scales the current, hence the
-  torque *and* the back-EMF braking; ``gamma = 0`` is a **lost** wheel (a broken motor
-  lead: no torque and no braking, unlike "0 V applied", which still brakes), and
-  ``gamma = -1`` **reversed** polarity (the leads swapped: the torque reverses, the
-  back-EMF braking stays).
-* ``stuck`` at a voltage ``V``: ``g = 0``, ``m = 1``, ``s = V`` (the driver holds ``V``,
-  the motor is still connected and brakes).
-
-Hence the faulty plant is the nominal one driven by the *effective voltages*
-``u_eff_j = g u_j + s + (1 - m) kappa w_j`` on the nominal columns (:func:`effective_voltages`),
-which is how the kernels apply it. A fault starts at ``time`` and is abrupt, or ramps
-linearly from the healthy wheel to the faulty one over ``ramp`` seconds.
+"""Wheel faults: what a failing motor does to the plant (1)-(6); a fault changes one wheel's force to
+``(l Kt / (r R)) (g u_j + s - m kappa w_j)`` (effectiveness, lost, stuck, reversed), so the faulty plant is the
+nominal one driven by effective voltages, which is how the kernels apply it (derivation:
+docs/theory/fault-tolerance.md, "Wheel faults in the plant").
 """
 
 from __future__ import annotations
@@ -36,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
-from ..validate import number
+from ..schema import FAULT_RAMP, FAULT_TIME, FAULT_VOLTAGE, Field, Table, reject_unknown
 from .model import robot_derivative
 from .params import RobotParams
 
@@ -55,10 +33,31 @@ __all__ = [
     "KERNEL_FAULT_COLUMNS",
     "N_WHEELS",
     "faults_from_tables",
+    "FAULT_TABLE",
 ]
 
 N_WHEELS = 4
 FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed")
+
+
+def _wheel(what: str, wheel: Any) -> int:
+    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < N_WHEELS:
+        raise ConfigError(f"{what} must be an integer in 0..3, got {wheel!r}")
+    return int(wheel)
+
+
+#: A ``[[faults]]`` table of an experiment file: the fields of :class:`WheelFault`, declared once.
+FAULT_TABLE = Table(
+    {
+        "wheel": Field("custom", parse_with=_wheel, expects="an integer in 0..3", doc="the faulty wheel"),
+        "kind": Field("choice", choices=FAULT_KINDS, default="lost"),
+        "gamma": Field("number", minimum=-1.0, maximum=1.0, default=0.0, doc="torque effectiveness"),
+        "voltage": FAULT_VOLTAGE,
+        "time": FAULT_TIME,
+        "ramp": FAULT_RAMP,
+    }
+)
+_NAMES = {"gamma": "gamma (torque effectiveness)", "voltage": "voltage (stuck wheel)"}
 
 #: Row layout of :func:`kernel_faults` (one row per wheel; ``onset = inf``: healthy).
 KERNEL_FAULT_COLUMNS = ("onset_s", "ramp_s", "gain", "emf", "offset_V", "kappa", "d")
@@ -86,27 +85,19 @@ class WheelFault:
     """
 
     wheel: int
-    kind: str = "lost"
-    gamma: float = 0.0
-    voltage: float = 0.0
-    time: float = 0.0
-    ramp: float = 0.0
+    kind: str = FAULT_TABLE.fields["kind"].default
+    gamma: float = FAULT_TABLE.fields["gamma"].default
+    voltage: float = FAULT_TABLE.fields["voltage"].default
+    time: float = FAULT_TABLE.fields["time"].default
+    ramp: float = FAULT_TABLE.fields["ramp"].default
 
     def __post_init__(self) -> None:
-        if isinstance(self.wheel, bool) or not isinstance(self.wheel, (int, np.integer)) or not 0 <= self.wheel < 4:
-            raise ConfigError(f"fault wheel must be an integer in 0..3, got {self.wheel!r}")
-        object.__setattr__(self, "wheel", int(self.wheel))
-        if self.kind not in FAULT_KINDS:
-            raise ConfigError(f"fault kind must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
-        gamma = number("fault gamma (torque effectiveness)", self.gamma, minimum=-1.0, maximum=1.0)
+        for name, f in FAULT_TABLE.fields.items():
+            object.__setattr__(self, name, f.parse(f"fault {_NAMES.get(name, name)}", getattr(self, name)))
         if self.kind == "lost":
-            gamma = 0.0
+            object.__setattr__(self, "gamma", 0.0)
         elif self.kind == "reversed":
-            gamma = -1.0
-        object.__setattr__(self, "gamma", gamma)
-        object.__setattr__(self, "voltage", number("fault voltage (stuck wheel)", self.voltage, unit="V"))
-        object.__setattr__(self, "time", number("fault time", self.time, minimum=0.0, unit="s"))
-        object.__setattr__(self, "ramp", number("fault ramp", self.ramp, minimum=0.0, unit="s"))
+            object.__setattr__(self, "gamma", -1.0)
 
     @property
     def gain(self) -> float:
@@ -248,11 +239,8 @@ def kernel_faults(faults: Sequence[WheelFault], params: RobotParams) -> np.ndarr
     return out
 
 
-_TABLE_KEYS = ("wheel", "kind", "gamma", "voltage", "time", "ramp")
-
-
 def faults_from_tables(tables: Any, *, source: str = "[[faults]]") -> tuple[WheelFault, ...]:
-    """Faults from ``[[faults]]`` tables of an experiment file (keys as :class:`WheelFault`'s fields).
+    """Faults from ``[[faults]]`` tables of an experiment file (:data:`FAULT_TABLE`: :class:`WheelFault`'s fields).
 
     Errors name the table and the field: ``"exp.toml: [[faults]] 1: fault gamma ... got 1.5"``.
     """
@@ -265,11 +253,7 @@ def faults_from_tables(tables: Any, *, source: str = "[[faults]]") -> tuple[Whee
         where = f"{source} {k}"
         if not isinstance(table, Mapping):
             raise ConfigError(f"{where}: must be a table")
-        unknown = sorted(set(table) - set(_TABLE_KEYS))
-        if unknown:
-            raise ConfigError(
-                f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(_TABLE_KEYS)}"
-            )
+        reject_unknown(where, table, FAULT_TABLE.fields)
         if "wheel" not in table:
             raise ConfigError(f"{where}: wheel is required (0..3)")
         try:
