@@ -34,6 +34,12 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks tools examples
 	$(BIN)/mypy
 
+# The documentation site (mkdocs, strict: a broken link, page or reference fails) into build/site/.
+.PHONY: docs
+docs: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	$(BIN)/python -m mkdocs build --strict
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
 
