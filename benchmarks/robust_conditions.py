@@ -1,4 +1,4 @@
-"""Lyapunov conditions compared on the robot's robust design problem (issue 12, section 2).
+"""Lyapunov conditions compared on the robot's robust design problem.
 
 For uncertainty half-widths 0, 5, 10, 20, 30 % on the mass M and the front viscous friction Bv
 (they move A11, A22 and the input gain b), over the Section 5 box with the omega bound of the

@@ -49,7 +49,7 @@ def test_save_and_load_round_trip(paper_design, tmp_path):
     assert len(doc["regions"]) == 4 and np.array(doc["regions"][0]["K"]).shape == (8, 4, 6)
     assert np.array(doc["X"]).shape == (6, 6) and np.array(doc["theta_box"]).shape == (3, 2)
     assert doc["regions"][1]["theta_interval"] == pytest.approx([np.pi / 2, np.pi])
-    # the quadrant's triangle of (sin, cos): its two axis points and its corner (PAPER-NOTES §6)
+    # the quadrant's triangle of (sin, cos): its two axis points and its corner, which holds the arc and excludes the origin
     assert sorted(map(tuple, np.round(doc["regions"][0]["vertices"], 12))) == [(0, 1), (1, 0), (1, 1)]
     assert doc["convention"].startswith("du = K e, u = sat(u^r - du); e = q_r - q")
     loaded = omnilpv.Design.load(path)
@@ -146,7 +146,7 @@ def test_design_file_records_what_it_was_made_for(paper_design, tmp_path):
     assert doc["min_rate_hz"] == pytest.approx(paper_design.min_rate_hz)
 
 
-# -- the Lyapunov condition of the design (issue 12.2) --------------------------------------------
+# -- the Lyapunov condition of the design ---------------------------------------------------------
 
 
 @pytest.fixture(scope="module")

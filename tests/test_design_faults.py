@@ -1,4 +1,4 @@
-"""`omnilpv design --faults SPEC` and the feedforward under hidden faults (issue 13.3)."""
+"""`omnilpv design --faults SPEC` and the feedforward under hidden faults."""
 
 import json
 

@@ -42,7 +42,7 @@ def _acc(dq):
 
 
 def test_back_emf_of_the_four_wheels_is_the_back_emf_of_model_1_to_6(paper_params, rng):
-    """Sum over the wheels = -2 Kt^2 l^2 / (r^2 R M) v and -4 d^2 Kt^2 l^2 / (r^2 R J) omega (PAPER-NOTES §2)."""
+    """Sum over the wheels = -2 Kt^2 l^2 / (r^2 R M) v and -4 d^2 Kt^2 l^2 / (r^2 R J) omega (the back-EMF of A11, A22, A33)."""
     p = paper_params
     for _ in range(20):
         q = _random_state(rng)
@@ -146,7 +146,7 @@ def test_fault_set_checks(paper_params):
     ],
 )
 def test_compiled_kernel_applies_faults_like_the_numpy_path(paper_design, fault):
-    # a start away from rest: no velocity crosses zero early (PAPER-NOTES §8)
+    # a start away from rest: no velocity crosses zero early (where two arithmetic orders may part)
     q0 = np.array([2.0, 0.05, 0.02, 0.63, 0.05, 0.3])
     kw = dict(duration=0.8, rate=1000.0, initial_state=q0, faults=[fault])
     fast = omnilpv.simulate(paper_design, **kw)

@@ -1,7 +1,7 @@
 """The robot in MuJoCo: built right (mass, inertia, wheel signs, rolling) and a plant the loop can drive.
 
 Oracles are physics: Table 1's M and J against MuJoCo's own composition of the bodies; the
-direction in which one wheel pushes against the column of B (derived in PAPER-NOTES §2);
+direction in which one wheel pushes against the column of B (docs/theory/identification.md, "The MJCF");
 steady speeds against the force balance of motors with back-EMF and bearing friction.
 """
 
@@ -273,7 +273,7 @@ def test_a_run_whose_sample_count_overflows_is_refused_by_name(paper_design, pap
         simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=1e308, rate=1e308)
 
 
-# ---- wheel faults in the MuJoCo motors (issue 13.1) -------------------------------------------------------------
+# ---- wheel faults in the MuJoCo motors -------------------------------------------------------------------------
 
 
 def _actuator_forces(plant: MujocoPlant, u: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from omnilpv import ConfigError, RobotParams
 
 
 def test_coefficients_match_the_independent_derivation(co):
-    # PAPER-NOTES §2 and §6: values derived by hand from Table 1, with the physical back-EMF sign.
+    # values derived by hand from Table 1, with the physical back-EMF sign (docs/theory/model.md).
     assert co.A11 == pytest.approx(-3.36048, abs=1e-5)
     assert co.A22 == pytest.approx(-3.43676, abs=1e-5)
     assert co.A33 == pytest.approx(-5.73630, abs=1e-5)

@@ -9,7 +9,7 @@ from omnilpv.robot.reference import feedforward, feedforward_rhs, reference_deri
 
 
 def corrected_beta(q, t, rho, T, co):
-    """(25) derived again by hand for the circle (PAPER-NOTES §5), written out in scalars."""
+    """(25) derived again by hand for the circle (docs/theory/model.md, "Correction 3"), written out in scalars."""
     w = 2 * np.pi / T
     st, ct = np.sin(w * t), np.cos(w * t)
     _, vx, _, vy, theta, omega = q
@@ -124,7 +124,7 @@ def test_batched_feedforward_equals_one_by_one(co, rng):
 
 
 def reference_model_by_hand(qr, q, ur, co):
-    """(7)-(12) term by term (PAPER-NOTES §1-§3): scheduled on the robot's heading, angular speed
+    """(7)-(12) term by term (with the corrected transcription of docs/theory/model.md): scheduled on the robot's heading, angular speed
     and velocity signs, propagating the reference's own velocities, driven by u^r."""
     _, vxr, _, vyr, _, wr = qr
     _, vx, _, vy, theta, omega = q

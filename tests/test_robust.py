@@ -607,7 +607,7 @@ def test_experiment_file_takes_a_design_uncertainty_table(tmp_path):
     path.write_text("[design.uncertainty]\nmass = 0.1\n")
     with pytest.raises(ConfigError, match=r"\[design.uncertainty\].*unknown parameter"):
         Experiment.from_toml(path)
-    # saturation = "avoid"/"allow" with [design.uncertainty] designs now (issue 12.3: tests/test_robust_saturation.py)
+    # saturation = "avoid"/"allow" with [design.uncertainty] designs now (tests/test_robust_saturation.py)
 
 
 @pytest.mark.parametrize("text", ["M", "M=x", "=0.1", "M=0.1,M=0.2"])

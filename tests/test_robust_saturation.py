@@ -1,4 +1,4 @@
-"""Robust saturation-aware designs (issue 12.3): the certified set for every robot of a box, and the
+"""Robust saturation-aware designs: the certified set for every robot of a box, and the
 campaign's rows checked against the promise.
 
 The default tests share one design on a small box (M and Cw +-10 %, about 10 s to design and

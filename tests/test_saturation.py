@@ -180,7 +180,7 @@ def test_study_writes_its_tables_and_figures(tmp_path, monkeypatch, avoid_design
 
 
 def test_an_edited_headroom_with_a_recomputed_checksum_is_refused_on_load(avoid):
-    """The certificate recomputes the headroom from the stored trajectory (issue 15): a file whose
+    """The certificate recomputes the headroom from the stored trajectory: a file whose
     headroom was raised and whose checksum was written again still fails, naming the headroom."""
     import dataclasses
 

@@ -1,19 +1,7 @@
-"""A reference governor for starts outside the certified set, so the robot never relies on luck.
-
-Inside a certified set ``E_c = {e : e^T X^-1 e <= c}`` the loop is linear (no wheel
-saturates) and ``V(e) = e^T X^-1 e`` decreases, so ``E_c`` is invariant. A start
-outside it is not covered by any guarantee: with the paper's controller the motors
-saturate and, as the paper remarks, the loop may be lost. The governor instead
-
-1. places the reference model's initial state on the segment from the robot's
-   state to the path's, as close to the path as ``E_c`` allows
-   (``q_r(0) = q(0) + lambda (q_d(0) - q(0))``, ``lambda = min(1, sqrt(c / d^T X^-1 d))``),
-2. lets the reference join the desired path along a C^2 quintic blend
-   (:class:`~omnilpv.trajectory.JoinedTrajectory`) whose feedforward stays within
-   the part of the saturation that the certificate leaves to it,
-
-so the error starts in ``E_c`` and, by invariance, stays there while the reference
-joins the path.
+"""A reference governor for starts outside the certified set, so the robot never relies on luck: the reference
+model starts on the segment from the robot's state to the path's, as close to the path as the certified set
+``E_c`` allows, and joins the path along a C^2 quintic blend whose feedforward stays within what the certificate
+leaves to it, so the error starts in ``E_c`` and stays there (docs/theory/certificates.md).
 """
 
 from __future__ import annotations

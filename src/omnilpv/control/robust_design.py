@@ -1,43 +1,8 @@
-"""Robust designs: certified for every robot in a parameter box, with a promise in numbers.
-
-The feedforward (23)-(26) and the reference model (7)-(12) use the *nominal* robot, so
-a robot whose coefficients differ (``A11 + dA11``, ..., ``b3 + db3``, ``K33 + dK33``) sees
-the mismatch twice in its error dynamics. With ``u = u^r - K e`` (no saturation) and the
-reference on the path (``v_r = p_d'``):
-
-    ``e' = (A_true(theta) + B_true(theta) K(gamma_nominal)) e + w``,
-
-1. **in the closed-loop matrix**: the true ``A`` and ``B`` multiply the error and the
-   feedback, while the gain is scheduled on the nominal ``theta``
-   (:func:`omnilpv.robot.errormodel.uncertainty_vertices`); the robust LMIs of
-   :mod:`omnilpv.lpv.robust` hold at every vertex of scheduling x uncertainty;
-2. **as an exogenous term** ``w``, in the velocity rows, what the nominal
-   feedforward gets wrong:
-   ``w_v = -(dV(theta) p_d' + dC(theta, signs) + diag(db/b, db/b, db3/b3) beta_ref)``
-   with ``dV`` the viscous mismatch, ``dC`` the Coulomb mismatch and ``beta_ref = B u^r``
-   of (25) at the robot's state (:func:`mismatch_directions`: ``w_v = -G d``, linear in
-   the coefficient errors ``d``).
-
-**The promise** (an invariant-set argument, S-procedure). Let ``Q`` bound the mismatch,
-``w w^T <= Q`` for every ``w`` the trajectory can produce (:func:`mismatch_bound`: the
-largest ``w`` over the trajectory's samples, the heading within ``heading_spread`` of the
-path's, the angular speed within ``omega_spread``, every Coulomb sign and every corner of
-the coefficient box; ``w`` is multi-affine in all but the heading and time, which are
-sampled). The design (:func:`omnilpv.lpv.robust.synthesize_invariant_set`) finds a common
-``X`` with ``He(A_cl X) + alpha X + nu Q <= 0`` at every vertex of scheduling x uncertainty,
-so ``V = e^T X^-1 e`` obeys ``V' <= -alpha (V - gamma)``, ``gamma = 1 / (alpha nu)``, for every
-robot of the box at every instant. ``E = {V <= 1}`` is kept free of saturation (the feedback
-``|K_ij e| <= h_j``, the feedforward's headroom, as in :mod:`omnilpv.control.saturation`) and
-within the spreads (``X_55 <= heading_spread^2``, ``X_66 <= omega_spread^2``), and the
-polytope is built for ``|omega| <= max |omega_d| + omega_spread``, which holds inside ``E``.
-``F = {V <= gamma_F}``, ``gamma_F = ENTRY_FACTOR^2 gamma``. Hence: **for every robot in the
-box, from every error in E, the error enters F within**
-``T = ln((1 - gamma) / (gamma_F - gamma)) / alpha`` **and stays there.**
-
-:func:`certify_uncertainty` checks all of it again from the numbers of a design file: ``w``
-against ``Q`` on the trajectory samples, the vertex LMIs (recomputing the best ``nu`` and so
-``gamma``), 2,000 sampled robots (box corners and interior; frozen closed-loop eigenvalues and
-the same inequality at each), the headroom and the spreads, and the claimed ``E``, ``F``, ``T``.
+"""Robust designs: certified for every robot in a parameter box, with a promise in numbers; the mismatch of the
+nominal feedforward enters the error dynamics in the closed-loop matrix and as a bounded exogenous term, and an
+invariant set with the S-procedure gives: for every robot in the box, from every error in ``E``, the error enters
+``F`` within ``T`` and stays there, which :func:`certify_uncertainty` re-derives from the file's numbers
+(derivation: docs/theory/certificates.md, "The robust promise").
 """
 
 from __future__ import annotations

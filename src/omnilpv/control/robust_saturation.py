@@ -1,28 +1,8 @@
-"""Robust saturation-aware designs: the certified set holds for every robot of a parameter box (issue 12.3).
-
-:func:`omnilpv.control.saturation_design` with ``uncertainty=`` solves, over the vertices of
-scheduling x uncertainty (:func:`omnilpv.robot.errormodel.uncertain_system`), for a common
-``X`` and gains with an attracting invariant set (the S-procedure of
-:mod:`omnilpv.control.robust_design`: ``V' <= -alpha (V - gamma)`` with ``V = e^T X^-1 e``, for every
-robot of the box, against the bound ``Q`` on what the nominal feedforward gets wrong):
-
-* ``mode="avoid"``: :func:`omnilpv.lpv.robust.synthesize_invariant_set`: no wheel's feedback
-  leaves its headroom on ``E = {V <= 1}`` (``|K_ij e| <= h_j``), so the loop stays linear there;
-* ``mode="allow"``: :func:`omnilpv.lpv.robust_saturated.synthesize_robust_saturated`: the
-  dead-zone's generalised sector condition at every vertex, valid on ``E``
-  (``|(K_ij - G_ij) e| <= h_j``): the wheels may saturate inside ``E``.
-
-Both keep ``E`` within the heading and angular-speed spreads (so the voltage budget and the
-polytope hold inside it). The promise is the robust design's (:func:`~omnilpv.control.robust_design.invariant_promise`):
-for every robot in the box, from every error in ``E``, the error enters
-``F = {V <= ENTRY_FACTOR^2 gamma}`` within ``T`` and stays there.
-
-:func:`certify_robust_saturation` re-checks it from the design's numbers and its trajectory
-alone: the mismatch bound on the trajectory's samples, every vertex condition (recomputing
-``gamma``), 2,000 sampled robots with 16 frozen points each, the headroom on ``E``, the
-spreads, the polytope's angular-speed range, and the stored ``F`` and ``T``.
-:func:`promise_of` gives what a campaign needs to check its rows against the promise
-(:func:`promise_violations`).
+"""Robust saturation-aware designs: the certified set holds for every robot of a parameter box, with ``avoid``
+(:func:`omnilpv.lpv.robust.synthesize_invariant_set`) or ``allow`` (the sector condition of
+:mod:`omnilpv.lpv.robust_saturated`) at every vertex of scheduling x uncertainty, the robust design's promise
+(``E``, ``F``, ``T``), and :func:`certify_robust_saturation` to re-check it from the numbers and the trajectory
+alone (docs/theory/certificates.md, "Robust and saturation-aware together").
 """
 
 from __future__ import annotations

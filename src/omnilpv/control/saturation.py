@@ -1,33 +1,8 @@
-"""Saturation-aware designs with a certified region of attraction (the paper's first future work).
-
-The paper's design ignores the ±u_max limits. Here the design knows them:
-
-1. **The voltage budget.** Along a trajectory the feedforward ``u^r`` uses part of
-   the saturation; the rest, ``h_j = u_max - max_t |u^r_j|`` per wheel, is what the
-   feedback may spend. ``u^r`` depends on the robot's own heading and angular speed
-   (it is computed at the robot's state), so the worst case is taken over every
-   heading within ``heading_spread`` of the path's, every angular speed within
-   ``omega_spread`` of the path's, and every Coulomb sign.
-2. **The certified set** ``E = {e : e^T X^-1 e <= 1}`` is kept within those spreads
-   (``X_55 <= heading_spread^2``, ``X_66 <= omega_spread^2``), so inside ``E`` the
-   budget holds, and the scheduling parameters stay in the polytope built for
-   ``|omega| <= max|omega_d| + omega_spread``.
-3. ``mode="avoid"``: no wheel saturates from anywhere in ``E``; ``mode="allow"``:
-   saturation may occur inside ``E`` (generalised sector condition). See
-   :func:`omnilpv.lpv.synthesis.synthesize_saturated`.
-
-Inside ``E`` the error converges at the LMI region's rate; ``E`` is as large as possible
-in the direction of a box of initial errors given in metres, radians and m/s.
-
-With ``uncertainty=`` (issue 12.3) the set holds for every robot of a parameter box: the
-conditions hold at every vertex of scheduling x uncertainty, with the mismatch of the
-nominal feedforward bounded, and the design promises ``E``, ``F`` and ``T`` as the robust
-design does (:mod:`omnilpv.control.robust_saturation`).
-
-The independent check (:func:`certify_saturation`, on design and on load) recomputes the
-headroom from the trajectory stored in the file (rebuilt by
-:func:`omnilpv.robot.trajectory_io.trajectory_from_dict`): a stored ``headroom_V`` other
-than what the trajectory leaves is refused.
+"""Saturation-aware designs with a certified region of attraction (the paper's first future work): the voltage
+budget that the trajectory's feedforward leaves, a certified set ``E = {e^T X^-1 e <= 1}`` kept within the heading
+and angular-speed spreads, and ``mode="avoid"`` (no wheel saturates from ``E``) or ``mode="allow"`` (generalised
+sector condition); with ``uncertainty=`` for every robot of a box, re-checked by :func:`certify_saturation` on
+design and on load (docs/theory/certificates.md, "The saturation section").
 """
 
 from __future__ import annotations

@@ -1,9 +1,7 @@
-"""The switching gain-scheduled error-feedback controller, (28) with gain (43).
-
-Each sample, the region ``r`` is the sector of the robot's heading and the
-gain is ``K = sum_i gamma_i(th1, th2, th3) K_i^(r)`` with ``gamma`` the
-multilinear coordinates of ``(th1, th2, th3)`` in the box. The applied voltage is
-``u = sat(u^r - K e)`` (``du = u^r - u = K e``, PAPER-NOTES §3).
+"""The switching gain-scheduled error-feedback controller, (28) with gain (43): each sample, the region ``r`` is the
+sector of the robot's heading, the gain is ``K = sum_i gamma_i(th1, th2, th3) K_i^(r)`` with ``gamma`` the
+multilinear coordinates of ``(th1, th2, th3)`` in the box, and the applied voltage is ``u = sat(u^r - K e)``
+(``du = u^r - u = K e``).
 """
 
 from __future__ import annotations

@@ -1,45 +1,8 @@
-"""Switching quasi-LPV virtual actuators: hide a faulty wheel from the unchanged nominal controller.
-
-After Rotondo, Puig, Nejjari and Romera (IEEE Trans. Ind. Electronics, 2015). With a fault,
-the robot's input matrix becomes ``B_f(theta) = B(theta) diag(gamma)`` (plus the known
-extra voltage ``c`` of :mod:`omnilpv.robot.wheel_faults` on the nominal column: a stuck wheel's
-voltage, the back-EMF a lost wheel no longer brakes with). The virtual actuator sits between
-the nominal controller's command ``u_c`` and the plant::
-
-    u_f      = N (u_c - c) - M(vartheta) x_D
-    x_D'     = (A(vartheta) + B_f M(vartheta)) x_D + (B - B_f N) u_c
-    e_c      = e - x_D          (the error the nominal controller sees)
-
-Derivation: with ``x_D = x_c - x`` the gap between a *virtual* healthy robot ``x_c`` driven
-by ``u_c`` and the real one, ``x_D' = A x_D + B u_c - (B_f u_f + B c)``; the law above turns
-this into the second line. (The sign of ``M`` is the one that makes ``A + B_f M`` the matrix
-the LMIs place; with ``u_f = N u_c + M x_D`` the gap would obey ``A - B_f M``.) The virtual
-robot obeys the nominal model *exactly*, so the nominal certificate covers ``e_c``; the real
-error is ``e = e_c + x_D``.
-
-**Exact hiding.** ``N = (B0 diag(gamma))^+ B0`` with ``B0`` the input matrix in the robot's
-frame: ``B(theta)`` is ``B0`` with its translation rows rotated by ``theta``, so ``N`` is
-constant, and ``B_f N = B`` holds for every ``theta`` exactly when ``B0 diag(gamma)`` keeps
-rank 3, i.e. when **at most one wheel is lost** (any three of the four columns span the
-accelerations: e.g. ``B_0 = B_1 - B_2 + B_3``). With two wheels lost the rank drops to 2
-(wheels 0 and 2 lost: no force along the robot's normal) and no ``N`` hides the fault;
-:func:`hiding_matrix` reports the residual ``||B - B_f N||``.
-
-**Certified.** ``M(vartheta)`` is designed by the same LMIs (44)-(45) as the nominal gains, in
-the same switching polytopes and the same region ``Re z < -sigma``, with the faulty vertex
-input matrices ``B_w diag(gamma_v)`` (``gamma`` of the faulty wheel at both ends of its
-interval: ``B_f`` is bilinear in the polytope coordinates and ``gamma``, so the vertex LMIs
-cover the interval exactly). :func:`certify_virtual_actuator` re-checks it independently:
-the vertex LMIs and ``X > 0``, the frozen samples of the true parameter set, and the frozen
-eigenvalues of the *combined* loop (nominal controller, virtual actuator and faulty plant,
-a 12-state block-triangular matrix) over the samples and the fault interval.
-
-**In the design file.** :func:`add_virtual_actuators` (``omnilpv design --faults SPEC``, SPEC
-as :func:`parse_fault_spec`) stores a bank as the section ``virtual_actuators``;
-:func:`certify_virtual_actuators` re-checks it from its numbers on design and on every
-:meth:`Design.load` (structure, the checks above, the combined loop at every vertex pair and at
-random points), and :func:`virtual_actuator_bank` then takes the stored actuators: the
-fault-tolerant loop needs no LMI solver.
+"""Switching quasi-LPV virtual actuators (after Rotondo, Puig, Nejjari and Romera, IEEE Trans. Ind. Electronics,
+2015): ``u_f = N (u_c - c) - M(vartheta) x_D`` hides one faulty wheel from the unchanged nominal controller, with
+``N`` constant and exact while at most one wheel is lost and ``M`` designed by the LMIs (44)-(45) over the fault's
+gamma interval, stored in the design file by :func:`add_virtual_actuators` and re-checked on every
+:meth:`Design.load` (derivation: docs/theory/fault-tolerance.md; certificate: docs/theory/certificates.md).
 """
 
 from __future__ import annotations

@@ -1,41 +1,8 @@
-"""Fault detection, isolation and estimation from the measured state and the applied voltages.
-
-**Residual.** Over each controller interval ``[t_{k-1}, t_k)`` the nominal model (1)-(6), held
-on the measured sample ``q_{k-1}`` with the applied voltages ``u_{k-1}`` (the reference model's
-closed-form step), predicts the velocity increment; the residual is the measured increment
-minus the predicted one, turned into the robot's frame (front, normal, rotation), where every
-wheel's input column is constant: ``(b f_j, b n_j, b3)`` with ``(f, n) = (0, 1), (-1, 0),
-(0, -1), (1, 0)`` for wheels 0..3. A wheel whose voltage falls short by ``d`` volts adds
-``d`` times its column to the mean residual acceleration.
-
-**Filter and threshold.** The residuals are summed over windows of ``window`` samples (a
-moving-sum filter; the measured velocities telescope, so the window's noise is that of its two
-end samples, ``2 sigma_v^2``, plus the small prediction noise accumulated inside). Each
-window is one decision: ``S = sum_c (max(|r_c| - beta_c, 0) / sigma_c)^2`` against the
-``1 - alpha`` quantile of chi-square with 3 degrees of freedom. ``sigma_c`` follows from the
-noise model (standard deviations of the measured states); ``beta_c`` bounds what the model
-cannot predict: the Coulomb term of a velocity component within ``coulomb_sigmas`` noise
-deviations of zero (its sign is then unknown, the term is left out and bounded by its size),
-and a relative parameter uncertainty ``model_uncertainty`` of every predicted term. With
-Gaussian noise and the bounds holding, a fault-free window raises an alarm with probability
-at most ``alpha`` (exactly ``alpha`` when no bound is active): the **stated false-alarm rate**,
-per decision, i.e. per ``window`` samples.
-
-**Isolation and estimation.** After the first alarm, the windows that follow are collected
-until the last ``n_estimate`` of them agree with one hypothesis (or ``max_windows`` passed). The
-wheel whose column explains them best (least weighted squares) is isolated;
-its voltage deficits ``d_k`` are fitted against three hypotheses: loss of effectiveness
-``d = (gamma - 1)(u - kappa w)`` (the current scales, :mod:`omnilpv.robot.wheel_faults`), stuck
-``d = V - u``, reversed ``d = -2 u``; the best fit gives the kind and the estimate. The
-detection delay is the first alarm's time minus the fault's onset. In the fault-tolerant loop
-the estimate is refitted after the switch over windows that span it (``DetectorConfig.refits``).
-
-**What can be seen.** A lost wheel takes away its armature voltage ``u_j - kappa w_j``; the
-window's statistic then grows with the square of it (:func:`detectable_load`: the load a lost
-wheel must carry to be detected within one window at a given power, hence the stated delay).
-
-The per-sample update is a numba function shared by the offline :func:`detect` and the
-fault-tolerant loop (:mod:`omnilpv.fault.ftc`).
+"""Fault detection, isolation and estimation from the measured state and the applied voltages: the residual of the
+nominal model's velocity increment in the robot's frame, summed over windows and tested against a chi-square
+threshold of a stated false-alarm rate, then the wheel and the fault kind (effectiveness, stuck, reversed) fitted
+to the windows that follow; the per-sample update is one numba function shared by :func:`detect` and the
+fault-tolerant loop (derivation: docs/theory/fault-tolerance.md, "Detection, isolation and estimation").
 """
 
 from __future__ import annotations
@@ -345,7 +312,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
                     if fit <= cfg[C_FIT2]:
                         code = 3
                     else:  # no hypothesis fits the span (the fault still developing): keep the estimate
-                        # (scalars, not a slice: a slice assignment compiles numba's shape-error path, ~3 s)
+                        # (scalars, not a slice: a slice assignment compiles numba's shape-error path)
                         ds[S_WHEEL], ds[S_KIND], ds[S_GAMMA], ds[S_VOLT] = keep0, keep1, keep2, keep3
     for i in range(S_DETECTED):
         ds[i] = 0.0

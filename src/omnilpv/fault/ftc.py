@@ -1,29 +1,7 @@
-"""The fault-tolerant loop: nominal controller, detector, and a switch to a virtual actuator.
-
-Per controller sample, on the measured state: the detector (:mod:`omnilpv.fault.detection`)
-takes the last interval; once it has isolated and estimated a fault, the loop switches to the
-certified virtual actuator of that wheel and fault class (:mod:`omnilpv.control.virtual_actuator`),
-with ``x_D = 0`` at the switch:
-
-* the nominal controller (unchanged gains) sees the error ``e_c = q_r - (q + x_D)`` and commands ``u_c``;
-* the plant receives ``u = sat(N (u_c - c) - M(vartheta) x_D)``, with ``N`` for the estimated
-  effectiveness and ``c`` the estimated extra voltage of the faulty wheel (a stuck wheel's
-  voltage, the braking a weakened wheel lost: ``(1 - |gamma|) kappa w``);
-* ``x_D`` follows ``A x_D + B u_c - (B_f u + B c)`` over the interval, stepped in closed form on
-  the held schedule like the reference model, from the voltages actually applied (after
-  saturation), so the virtual robot ``q + x_D`` obeys the nominal model even when a wheel clips.
-
-Classes of the bank: ``lost`` (estimated ``|gamma| < 0.2``, or a stuck wheel), ``partial``
-(``0.2 <= gamma < 0.9``), ``reversed`` (``gamma <= -0.5``); an estimate ``gamma >= 0.9`` needs
-no reconfiguration, and the detector re-arms.
-
-After the switch the detector goes on and refits its estimate (``DetectorConfig.refits``) over
-windows that span the switch. The virtual actuator changes the faulty wheel's command, so the
-refit sees what the first estimate could not while the command barely moved: whether the
-wheel's voltage follows its command (weakened, reversed) or not (stuck). A refit of another
-class or wheel switches to that virtual actuator (``x_D = 0`` again); one of the same class
-refreshes its estimate (``gamma`` in ``N``, the stuck voltage) and ``x_D`` goes on.
-``detection["switches"]`` counts the switches.
+"""The fault-tolerant loop: nominal controller, detector, and a switch to a virtual actuator; once the detector has
+isolated and estimated a fault, the loop switches to the certified virtual actuator of that wheel and class with
+``x_D = 0``, the nominal controller sees ``q_r - (q + x_D)``, and refits after the switch may change the class
+(docs/theory/fault-tolerance.md, "The fault-tolerant loop").
 """
 
 from __future__ import annotations
@@ -121,10 +99,10 @@ _JIT = dict(cache=True, error_model="numpy")
 # Compile time. numba's ``inline="always"`` re-types the callee's IR at every call site, and a
 # ``parallel=True`` kernel runs its array analysis and parfor passes over all of it, callees
 # compiled from inside it included: with the controller, the faulty RK4 and the detector inlined
-# into the prange body, the kernel took ~99 s of CPU to compile. Here the prange body is one call
+# into the prange body, its compile was the slowest of the package. Here the prange body is one call
 # of the per-run loop (:func:`_run_one`, a plain nopython function compiled beforehand by
 # :func:`omnilpv.sim.kernels.run_parallel`); in it the hot path stays inlined (the controller, at one
-# call site for both modes, and the reference step: calls cost ~20 % of the run time), the virtual actuator's control law
+# call site for both modes, and the reference step: calls there cost run time), the virtual actuator's control law
 # and the hiding matrix are calls, the plant step is :mod:`omnilpv.sim.kernels`' own compiled
 # function. The same arithmetic either way, so the same numbers.
 
@@ -375,7 +353,7 @@ def _run_one(
             win[wheel] -= cj
         # the input delay: the plant gets the voltages of `delay` samples ago (zero before the first
         # arrives), as in simulate_batch; the detector is given those it got
-        # (entry by entry: a slice assignment compiles numba's shape-error path, ~2 s)
+        # (entry by entry: a slice assignment compiles numba's shape-error path)
         for j in range(4):
             history[k % (delay + 1), j] = u[j]
             if k >= delay:

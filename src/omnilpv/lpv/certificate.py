@@ -1,15 +1,8 @@
-"""Independent check of a switching LPV state-feedback design, in plain NumPy.
-
-Nothing from the solver is trusted but the numbers ``X`` and ``K``: the
-certificate rebuilds ``Gamma_i = K_i X`` and evaluates
-
-1. the smallest eigenvalue of ``X`` (must be > 0);
-2. the largest eigenvalue of every vertex LMI (44) and (45) (must be < 0);
-3. optionally, on samples of the *true* parameter set, the frozen closed loops
-   ``A(p) + B(p) K(gamma(p))``: every eigenvalue inside the LMI region and the
-   region's Lyapunov inequality with the common ``X`` (both margins < 0).
-
-A design whose margins are not all negative is refused with :class:`CertificateError`.
+"""Independent check of a switching LPV state-feedback design, in plain NumPy: from ``X`` and ``K`` alone it rebuilds
+``Gamma_i = K_i X`` and evaluates the smallest eigenvalue of ``X``, the largest eigenvalue of every vertex LMI (44)
+and (45), and optionally the frozen closed loops on samples of the true parameter set (eigenvalues in the LMI
+region, the region's Lyapunov inequality); a design with any margin not negative is refused with
+:class:`CertificateError` (what it proves: docs/theory/certificates.md).
 """
 
 from __future__ import annotations

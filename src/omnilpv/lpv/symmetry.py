@@ -1,22 +1,7 @@
-"""Symmetries between the regions of a switching polytopic system, to solve fewer LMIs.
-
-When region ``r`` has the same ``A`` vertices as region ``p`` and its ``B`` vertices
-are ``p``'s with the inputs permuted (and possibly negated), ``B_w^(r) = B_w^(p) P``
-with ``P`` a signed permutation matrix, then for every vertex pair
-
-    ``A_i X + B_w^(r) Gamma_i^(r) = A_i X + B_w^(p) Gamma_i^(p)``   with ``Gamma^(r) = P^T Gamma^(p)``
-
-because ``P P^T = I``. Region ``r``'s LMIs (44)-(45) are then ``p``'s, word for word
-(the guaranteed-cost LMI, which also holds ``R^(1/2) Gamma``, up to the congruence
-``diag(I, I, P)`` when ``P^T R P = R``): the problem restricted to the representative
-regions is feasible exactly when the whole one is, has the same optimum and the same
-common ``X``, and the other regions' gains follow as ``K^(r) = P^T K^(p)``. Objectives
-that see the inputs through ``R`` need ``P^T R P = R`` (:meth:`RegionSymmetry.preserves`).
-
-The paper's robot is the example: its wheels sit 90 degrees apart, so turning the
-heading by a quarter turn relabels the wheels, and the four quadrants of Fig. 2 are
-one quadrant solved and three relabelled: a problem a quarter of the size.
-The certificate never relies on this: it checks every region's LMIs.
+"""Symmetries between the regions of a switching polytopic system, to solve fewer LMIs: a region whose ``A`` vertices
+are another's and whose ``B`` vertices are the other's with the inputs signed-permuted, ``B^(r) = B^(p) P``, has the
+same LMIs with ``Gamma^(r) = P^T Gamma^(p)``, so only representatives are solved (the robot's four quadrants are
+one; docs/theory/lmis.md, "One quadrant solved, four certified"); the certificate never relies on it.
 """
 
 from __future__ import annotations

@@ -1,42 +1,8 @@
-"""MJCF of the four-wheeled omnidirectional robot, generated from Table 1 plus :class:`Mechanics`.
-
-Geometry and conventions (derived from the input matrix of (2), (4), (6); PAPER-NOTES §2):
-at heading 0, column ``j`` of ``B`` pushes the robot along the body directions
-``(0, +1)``, ``(-1, 0)``, ``(0, -1)``, ``(+1, 0)`` for ``j = 0..3`` and every wheel gives
-``+b3`` of spin. A push ``F t`` at ``p`` has torque ``p x F t``; positive for all four means
-wheel ``j`` sits at angle ``phi_j = j pi/2`` on the circle of radius ``d`` and pushes along the
-counter-clockwise tangent ``t_j = (-sin phi_j, cos phi_j)``. A wheel turning by ``+w`` about the
-*inward* radial axis ``-a_j`` moves its hub by ``+r w t_j`` when the rim does not slip
-(contact velocity ``w (-a_j) x (-r z) = -r w t_j`` relative to the hub, zero relative to the
-ground), so each wheel hinge's axis points to the robot's centre.
-
-Motors: ``general`` actuators, one per wheel, with the DC motor's armature equation at steady
-current (inductance neglected, as in the model). Motor torque ``tau_m = Kt (u - Kt w_m) / R``
-with ``w_m = l w`` (MuJoCo's actuator velocity is ``gear * qvel``) and joint torque
-``l tau_m``: gain ``Kt/R`` on the control (volts), affine bias ``-Kt^2/R`` on the actuator
-velocity, ``gear = l``; the joint then sees ``l Kt u / R - l^2 Kt^2 w / R``, the back-EMF that
-gives the ``-2 Kt^2 l^2 / (r^2 R M)`` of ``A11``. Controls are clamped at ``+-u_max``.
-
-Friction: the wheel hinges carry the bearing and gearbox losses as joint ``damping`` and
-``frictionloss``. A wheel of the pair (1, 3) drives along the body x axis, one of (0, 2) along
-y, so ``damping = Bv r^2 / 2`` on wheels 1, 3 and ``Bvn r^2 / 2`` on wheels 0, 2 (two wheels per
-axis; force ``damping v / r^2``) reproduce the paper's translational viscous friction, and
-``frictionloss = Cv r / 2`` and ``Cvn r / 2`` its Coulomb friction. The rotation then sees
-``d^2 (Bv + Bvn)`` and ``d (Cv + Cvn)``, not the paper's ``Bw`` and ``Cw``: wheel-level losses
-cannot give three independent body-level coefficients (the remainder is what the lumped
-model attributes to the body, e.g. scrubbing). MuJoCo computes everything else (contacts,
-rolling, slip, load transfer); no model equation is applied as a force.
-
-Rollers: ``roller_count`` free rollers per wheel on hinges along the rim's tangent, in two
-rows staggered by half a pitch and offset along the wheel axis. Ellipsoid rollers (spheroids
-about their own axis, so spinning does not change their shape) have their long semi-axis
-``sqrt(r rho)``: the profile's curvature at the contact then equals the rim's (osculating
-circle of radius ``r``), so the rim is round to fourth order in the angle. Capsule rollers have
-a straight (cylindrical) middle: the rim becomes a polygon, the chassis height ripples.
-
-Mass and inertia: every body carries an explicit ``<inertial>``; the chassis takes what the
-wheels leave of ``M`` and ``J`` (parallel-axis theorem), so the whole robot has Table 1's mass
-and vertical inertia. The tests check that against MuJoCo's own composition of the bodies.
+"""MJCF of the four-wheeled omnidirectional robot, generated from Table 1 plus :class:`Mechanics`: four wheels at
+angles ``j pi/2`` on the circle of radius ``d`` pushing along the counter-clockwise tangent (the columns of ``B``
+in (2), (4), (6)), DC motors as ``general`` actuators with the armature equation, the bearing losses as hinge
+damping and friction loss, free rollers on every wheel, and the chassis taking what the wheels leave of ``M`` and
+``J``; no model equation is applied as a force (the derivations: docs/theory/identification.md, "The MJCF").
 """
 
 from __future__ import annotations

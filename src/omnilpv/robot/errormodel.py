@@ -1,20 +1,8 @@
-"""The exact quasi-LPV error model (13) and its switching polytopic bounds (Section 5).
-
-Errors ``e = q_r - q``, new inputs ``du = u^r - u``. Because the reference model
-(7)-(12) is scheduled on the robot's own heading, angular speed and velocity
-signs, the Coulomb terms cancel and, with ``s = sin(theta)``, ``c = cos(theta)``,
-
-.. code-block:: text
-
-    e1' = e2
-    e2' = th1 e2 + th2 e4 + bx(theta) . du,   bx = (-B21 s, B12 c, -B23 s, B14 c)
-    e3' = e4
-    e4' = th3 e2 + (A11 + A22 - th1) e4 + by(theta) . du,   by = (B21 c, B12 s, B23 c, B14 s)
-    e5' = e6
-    e6' = A33 e6 + (B31, B32, B33, B34) . du
-
-with no linearisation (PAPER-NOTES §4). ``A`` depends on ``th1..th3``, ``B`` on
-``th4 = sin(theta)``, ``th5 = cos(theta)`` only.
+"""The exact quasi-LPV error model (13) and its switching polytopic bounds (Section 5): with errors ``e = q_r - q``
+and new inputs ``du = u^r - u``, the Coulomb terms cancel because the reference model is scheduled on the robot's
+own heading, angular speed and velocity signs, so ``e' = A(th1, th2, th3) e + B(th4, th5) du`` with no
+linearisation, ``th4 = sin(theta)``, ``th5 = cos(theta)`` (the equations and their derivation:
+docs/theory/model.md, "The error model (13)").
 """
 
 from __future__ import annotations
@@ -119,7 +107,7 @@ def polytopic_system(co: Coefficients, box: Box, partition: CirclePartition) -> 
 
 
 # ---------------------------------------------------------------------------------------------
-# Parameter uncertainty (issue 12): the robot you have lies in a box around the nominal one.
+# Parameter uncertainty: the robot you have lies in a box around the nominal one.
 # ---------------------------------------------------------------------------------------------
 
 #: Table 1 parameters that may be uncertain (``u_max`` is the controller's own limit, not uncertain).

@@ -16,7 +16,7 @@ from .params import Coefficients
 
 __all__ = ["SIGN_DEADBAND", "coulomb_sign", "input_matrix", "velocity_accelerations", "robot_derivative"]
 
-#: Values within this distance of zero count as zero in ``sign()`` (PAPER-NOTES §8).
+#: Values within this distance of zero count as zero in ``sign()``.
 #: Two arithmetic orders of the same sum differ by a few ulps of its terms
 #: (volts times 3.6 1/s^2, about 1e-14); a velocity that small after one step is
 #: 1e-17. Treating |v| <= 1e-12 as zero makes the Coulomb term independent of the

@@ -1,11 +1,7 @@
-"""Reference model (7)-(12) and the feedforward ``u^r`` of Section 3, (23)-(26).
-
-The right-hand side of (23) is derived again from (8), (10), (12) rather than
-copied from the transcribed (25), which has a sign error in ``beta_ref1`` and the
-wrong parameter in ``beta_ref2`` (PAPER-NOTES §5): with the desired path
-substituted for the reference state,
-
-``A_ref(theta) u^r = p_d'' - [viscous terms at the desired velocities] - [Coulomb terms of the robot]``.
+"""Reference model (7)-(12) and the feedforward ``u^r`` of Section 3, (23)-(26), with the right-hand side of (23)
+derived again from (8), (10), (12) rather than copied from the transcribed (25), which has a sign error in
+``beta_ref1`` and the wrong parameter in ``beta_ref2``: ``A_ref(theta) u^r = p_d'' - [viscous terms at the desired
+velocities] - [Coulomb terms of the robot]`` (derivation: docs/theory/model.md, "Correction 3").
 """
 
 from __future__ import annotations

@@ -442,6 +442,8 @@ class WaypointSpline(PlanarPath):
     heading
         ``"tangent"``, a number (constant [rad]) or a :class:`Heading`.
 
+    Notes
+    -----
     After the last time an open path rests at its last point.
     """
 
@@ -679,6 +681,8 @@ class CsvTrajectory(PlanarPath):
     heading
         Used when the file has no ``theta`` column: ``"tangent"``, a number or a :class:`Heading`.
 
+    Notes
+    -----
     Before the first sample and after the last the path rests at its end points.
     """
 

@@ -51,11 +51,11 @@ _COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "
 
 # Inlining. numba's own inlining (``inline="always"``) copies the callee's IR into the caller
 # before type inference: a function inlined at n places is typed and lowered n times, and the
-# compiler's passes grow faster than linearly with the caller's size. With the faulty plant step
-# (its two RK4 copies) inlined everywhere, a cold cache cost ~100 s of CPU for the single-run loop
-# and ~60 s for the batch loop; with :func:`plant_step` compiled once and called (from here and
-# from the FTC kernel), ~47 s and ~33 s. The hot path stays inlined: the controller, the reference
-# step and the healthy robot's RK4 (calling them instead made the paper's run 1.8x slower).
+# compiler's passes grow faster than linearly with the caller's size. The faulty plant step (its two RK4 copies) is
+# therefore compiled once and called (:func:`plant_step`, from here and from the FTC kernel), which
+# halves the cold compile. The hot path stays inlined: the controller, the reference step and the
+# healthy robot's RK4 (calls there slow the paper's run down; BENCHMARKS.md, "Compile-time and
+# speed history").
 
 
 @njit(**_COMPILE, inline="always")
@@ -360,7 +360,7 @@ def _sample(
     """
     sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
     if advance:
-        # Reference model on the held sample (PAPER-NOTES §7): one step of length dt.
+        # Reference model on the held sample (the Coulomb terms then cancel exactly): one step of length dt.
         _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
         h = dt / substeps
         for sub in range(substeps):
@@ -610,7 +610,7 @@ def closed_loop_batch(
 
 
 # Compile time: a ``parallel=True`` kernel runs numba's array analysis and parfor passes over every
-# callee compiled from inside it (the plant step took ~35 s there against ~9 s alone). The prange
+# callee compiled from inside it (the plant step compiles several times slower there). The prange
 # body is therefore one call of the per-run loop, compiled beforehand for the arguments at hand
 # (:func:`run_parallel`), so the parallel kernel only links it in; inside it the hot path stays
 # inlined as before, so the arithmetic, hence the numbers, are the same.

@@ -1,4 +1,4 @@
-"""Which trajectories stay feasible under which hidden fault (issue 13.3, saturation).
+"""Which trajectories stay feasible under which hidden fault (saturation).
 
 With a wheel hidden by its virtual actuator, the other three do its work: the plant gets
 ``N (u^r - c)`` instead of the feedforward ``u^r`` (23)-(26), with ``N = (B0 diag gamma)^+ B0``

@@ -143,7 +143,7 @@ def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
         f"(final position error < {summary['success_threshold_m']:g} m); failed chunks: "
         f"{summary['failed_chunks'] or 'none'}; summary in {args.out}/summary.json"
     )
-    if "certificate" in summary:  # a robust design: its promise checked against the rows (issue 12.3)
+    if "certificate" in summary:  # a robust design: its promise checked against the rows
         cert = summary["certificate"]
         broken = ", ".join(f"run {b['run']} (seed {b['seed']})" for b in cert["broken_runs"][:5])
         print(
