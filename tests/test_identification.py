@@ -236,3 +236,100 @@ def test_excite_cli_writes_a_log_identify_reads(tmp_path):
         == 0
     )
     assert np.max(np.abs(read_log(tmp_path / "log24.csv").u)) > 12.0
+
+
+# -- an impossible robot is never written; outliers of any size; magnitudes --------------------------------------
+
+
+@pytest.mark.parametrize("column, name", [(1, "vx"), (5, "omega")])
+@pytest.mark.parametrize("size", [3.0, 100.0, 900.0])
+def test_a_gross_outlier_of_any_size_moves_nothing_and_keeps_honest_intervals(
+    model_log, other_robot, column, name, size
+):
+    clean = identify(model_log)
+    q = np.array(model_log.q)
+    q[2000, column] += size  # one absurd sample; 900 m/s is within the log's bound of 1000 m/s
+    with pytest.warns(UserWarning, match=rf"column '{name}' \(first at row 2001"):
+        spiked = identify(Log(model_log.t, q, model_log.u))
+    # the same 1 % as the clean log, and intervals neither collapsed (a leverage point) nor blown up
+    assert max(relative_errors(spiked.coefficients, other_robot.coefficients()).values()) < 0.01
+    for n in COEFFICIENT_NAMES:
+        assert 0.5 * clean.ci95[n] <= spiked.ci95[n] <= 2.0 * clean.ci95[n], n
+    assert max(spiked.nrmse.values()) < 0.01 and spiked.extra["windows_with_outliers"] >= 1
+    assert any("gross outliers" in w for w in spiked.warnings)
+
+
+@pytest.mark.parametrize("size, name, bound", [(1e12, "vx", "1000 m/s"), (1e200, "omega", "10000 rad/s")])
+def test_magnitudes_beyond_the_physical_bound_are_refused_by_column_and_row(tmp_path, model_log, size, name, bound):
+    data = np.column_stack([model_log.t, model_log.q, model_log.u])
+    data[41, LOG_COLUMNS.index(name)] = size
+    write_csv(tmp_path / "log.csv", ",".join(LOG_COLUMNS), data)
+    with pytest.raises(ConfigError, match=rf"column '{name}' at row 42 is .*beyond the physical bound of {bound}"):
+        identify(tmp_path / "log.csv")
+
+
+def test_a_time_reversed_log_is_refused_naming_the_damping(model_log):
+    reversed_log = Log(model_log.t, np.array(model_log.q)[::-1], np.array(model_log.u)[::-1])
+    with pytest.raises(ConfigError, match=r"coefficient A11 = [0-9.]+ .* must be < 0 .*time-reversed"):
+        identify(reversed_log)
+
+
+@pytest.mark.parametrize(
+    "order, match",
+    [
+        ([2, 3, 0, 1], r"coefficient b = -[0-9.]+ .* must be > 0 .*voltage columns u0..u3 swapped"),
+        ([0, 3, 2, 1], r"coefficient A22 = [0-9.]+ .* must be < 0 .*voltage columns swapped"),
+    ],
+)
+def test_swapped_voltage_labels_are_refused_naming_the_coefficient(model_log, order, match):
+    with pytest.raises(ConfigError, match=match):
+        identify(Log(model_log.t, model_log.q, np.array(model_log.u)[:, order]))
+
+
+def test_a_fit_that_explains_nothing_warns_into_both_files_and_widens_its_intervals(tmp_path, model_log):
+    rng = np.random.default_rng(7)
+    q = np.array(model_log.q)
+    hold = int(0.8 * q.shape[0])  # the held-out tail's vx replaced by a random walk the model cannot predict
+    q[hold:, 1] = 0.5 + np.cumsum(0.02 * rng.standard_normal(q.shape[0] - hold))
+    clean = identify(model_log)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        bad = identify(Log(model_log.t, q, model_log.u), min_speed=0.0)
+    assert bad.nrmse["x"] > 1.0
+    assert any("no better than the mean" in w for w in bad.warnings)
+    assert bad.ci95["A11"] > 10 * clean.ci95["A11"]
+    text = bad.to_toml(tmp_path / "robot.toml").read_text()
+    assert "# warning: the x equation predicts the held-out log no better than the mean" in text
+    assert omnilpv.RobotParams.from_toml(tmp_path / "robot.toml")  # the file itself stays a robot file
+    assert bad.to_dict()["warnings"] == list(bad.warnings)
+
+
+def test_a_header_of_a_million_columns_is_refused_fast(tmp_path):
+    import time
+
+    names = [f"c{k}" for k in range(1_000_000)]
+    (tmp_path / "wide.csv").write_text(",".join(names) + "\n" + ",".join("0" for _ in names) + "\n")
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match="1000000 columns, more than the 10000"):
+        read_log(tmp_path / "wide.csv")
+    assert time.perf_counter() - start < 5.0
+
+
+def test_duplicate_columns_are_found_in_linear_time(tmp_path):
+    import time
+
+    names = list(LOG_COLUMNS) + [f"extra{k}" for k in range(9_000)] + ["extra17"]
+    (tmp_path / "dup.csv").write_text(",".join(names) + "\n")
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match="duplicated column.*'extra17'"):
+        read_log(tmp_path / "dup.csv")
+    assert time.perf_counter() - start < 1.0  # header.count per name took minutes at this width
+
+
+def test_identify_cli_refuses_an_impossible_robot_and_writes_nothing(tmp_path, model_log, capsys):
+    from omnilpv.cli import main
+
+    Log(model_log.t, model_log.q, -np.array(model_log.u)).to_csv(tmp_path / "log.csv")
+    assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1 and "coefficient b = -" in err[0] and not (tmp_path / "robot.toml").exists()

@@ -68,7 +68,9 @@ def test_derivatives_are_consistent_for_every_kind(tmp_path):
     for name, traj in all_kinds(tmp_path).items():
         t = np.arange(0.35, 17.7, 0.1)
         p, dp, ddp = traj.evaluate(t)
-        for k, (value, rate) in enumerate(((lambda x: traj.evaluate(x)[0], dp), (lambda x: traj.evaluate(x)[1], ddp))):
+        for k, (value, rate) in enumerate(
+            ((lambda x, traj=traj: traj.evaluate(x)[0], dp), (lambda x, traj=traj: traj.evaluate(x)[1], ddp))
+        ):
             d1, d2 = central(value, t, h), central(value, t, 2 * h)
             tol = 1.5 * np.abs(d2 - d1) + 8 * eps * (np.abs(value(t)) + 1) / h
             assert np.all(np.abs(d1 - rate) <= tol), (name, k, np.max(np.abs(d1 - rate) / tol))
@@ -147,6 +149,8 @@ def test_bad_waypoints(kw, match):
         ("t,x,y\n0,a,1\n", "not a number"),
         ("", "empty"),
         ("t,x,y\n0,0,0\n1,1,1\n", "at least 5"),
+        ("t,x,y,x\n" + "".join(f"{k},{k},{k},{-k}\n" for k in range(6)), "column 'x' is named twice"),
+        ("t,x,y,note,note\n" + "".join(f"{k},{k},{k},a,b\n" for k in range(6)), "column 'note' is named twice"),
     ],
 )
 def test_bad_csv_files(tmp_path, content, match):
@@ -166,3 +170,15 @@ def test_parse_heading():
         parse_heading({"kind": "sine", "freq": 1.0})
     with pytest.raises(ConfigError):
         parse_heading("sideways")
+
+
+def test_a_header_of_a_million_columns_is_read_in_linear_time(tmp_path):
+    import time
+
+    names = ["t", "x", "y"] + [f"c{k}" for k in range(1_000_000)] + ["c5"]
+    path = tmp_path / "wide.csv"
+    path.write_text(",".join(names) + "\n")
+    start = time.perf_counter()
+    with pytest.raises(ConfigError, match="column 'c5' is named twice"):
+        CsvTrajectory(path)
+    assert time.perf_counter() - start < 5.0

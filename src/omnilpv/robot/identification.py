@@ -23,12 +23,17 @@ instead of being divided by the sample period. Windows where a velocity comes ne
 are left out of that velocity's equation (its sign, hence its Coulomb term, is unknown
 there). The translation (front and normal rows, sharing ``b``) and the rotation are two
 linear least-squares problems, solved with a Huber loss by iteratively reweighted least
-squares (robust to outliers in the log); the covariance ``s^2 (Phi' W Phi)^-1`` gives
-standard errors and 95 % intervals. They cover the noise, not the bias of the trapezoidal
-rule (about 1e-5 relative at 500 Hz on a noise-free log) nor a model that is not the
-robot's; consecutive windows share an end sample, so under white noise they are approximate.
-A held-out tail of the log gives the NRMSE of each equation. A coefficient whose relative
-standard error exceeds 10 % is named in a warning.
+squares; a velocity or heading sample that jumps away from its neighbours and back (a gross
+outlier, :data:`SPIKE_SIGMAS`) takes its windows out of the fit, and values beyond physical
+bounds (:data:`LOG_BOUNDS`) are refused, so outliers of any size neither move the estimate far
+nor shrink its intervals. The covariance ``s^2 (Phi' W Phi)^-1`` gives standard errors and 95 %
+intervals, widened by the ratio of held-out to fitted residual variance when the model predicts
+the held-out tail worse than the data it was fitted to. They cover the noise, not the bias of
+the trapezoidal rule (about 1e-5 relative at 500 Hz on a noise-free log); consecutive windows
+share an end sample, so under white noise they are approximate. The held-out tail gives the
+NRMSE of each equation (a warning above :data:`POOR_FIT_NRMSE`, written into the files).
+Coefficients of an impossible robot (the signs and ranges ``[robot]``
+enforces) are refused, naming the coefficient and the log's likely fault.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import csv
 import io
 import math
 import warnings
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,7 +52,8 @@ from ..errors import ConfigError
 from ..io import atomic_write, read_text, write_text
 from ..validate import number
 from .model import coulomb_sign
-from .params import LUMPED, Coefficients
+from .params import LIMITS, LUMPED, Coefficients, RobotParams
+from .trajectory import MAX_ANGLE, MAX_LENGTH, MAX_SPEED, MAX_TIME, MAX_TURN_RATE
 
 __all__ = ["LOG_COLUMNS", "COEFFICIENT_NAMES", "Log", "read_log", "Identification", "identify"]
 
@@ -61,6 +68,27 @@ MIN_WINDOWS = 40
 POOR_EXCITATION = 0.10
 #: A log whose |omega| never exceeds this never excites rotation [rad/s].
 MIN_ROTATION = 0.05
+#: Most columns of a log (the eleven of :data:`LOG_COLUMNS` and any others, which are ignored).
+MAX_LOG_COLUMNS = 10_000
+#: Largest magnitude of each column of a log, and its unit: far beyond any robot's (the bounds of a
+#: trajectory, and of ``[robot] u_max`` for the voltages), so that a value past them is a broken log.
+LOG_BOUNDS: dict[str, tuple[float, str]] = {
+    "t": (MAX_TIME, "s"),
+    "x": (MAX_LENGTH, "m"),
+    "y": (MAX_LENGTH, "m"),
+    "vx": (MAX_SPEED, "m/s"),
+    "vy": (MAX_SPEED, "m/s"),
+    "theta": (MAX_ANGLE, "rad"),
+    "omega": (MAX_TURN_RATE, "rad/s"),
+    **{f"u{j}": (LIMITS["u_max"][1], "V") for j in range(4)},
+}
+#: A velocity or heading sample further than this many robust standard deviations from the median of
+#: its four neighbours (and further than half the column's interquartile range) is a gross outlier:
+#: no velocity jumps and comes back within one sample. The windows holding it are left out of the fit.
+SPIKE_SIGMAS = 50.0
+#: Held-out NRMSE above which an equation predicts the held-out log no better than the mean of its
+#: changes: a warning, written into the robot file and the JSON (the intervals are widened meanwhile).
+POOR_FIT_NRMSE = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,6 +111,13 @@ class Log:
             bad = np.flatnonzero(~np.isfinite(column))
             if bad.size:
                 raise ConfigError(f"log: column {name!r} is not finite at row {bad[0] + 1} ({column[bad[0]]!r})")
+            bound, unit = LOG_BOUNDS[name]
+            beyond = np.flatnonzero(np.abs(column) > bound)
+            if beyond.size:
+                raise ConfigError(
+                    f"log: column {name!r} at row {beyond[0] + 1} is {column[beyond[0]]:g}, beyond the physical "
+                    f"bound of {bound:g} {unit} (|{name}| <= {bound:g}); check the log's units"
+                )
         if t.size < 3:
             raise ConfigError(f"log: too short ({t.size} rows); at least {2 * MIN_WINDOWS} windows are needed")
         steps = np.diff(t)
@@ -123,8 +158,10 @@ def read_log(path: str | Path) -> Log:
         raise ConfigError(f"log {str(path)!r}, line 1: {exc}") from None
     if not header:
         raise ConfigError(f"log {str(path)!r}: empty file; expected the header {','.join(LOG_COLUMNS)}")
+    if len(header) > MAX_LOG_COLUMNS:
+        raise ConfigError(f"log {str(path)!r}: {len(header)} columns, more than the {MAX_LOG_COLUMNS} a log may have")
     header = [h.strip() for h in header]
-    duplicated = sorted({h for h in header if header.count(h) > 1})
+    duplicated = sorted(name for name, n in Counter(header).items() if n > 1)
     if duplicated:
         raise ConfigError(f"log {str(path)!r}: duplicated column(s) {', '.join(map(repr, duplicated))}")
     missing = [c for c in LOG_COLUMNS if c not in header]
@@ -140,7 +177,8 @@ def read_log(path: str | Path) -> Log:
         raise ConfigError(f"log {str(path)!r}: no rows after the header")
     if data.shape[1] != len(header):
         raise ConfigError(f"log {str(path)!r}: {data.shape[1]} values per row, {len(header)} columns in the header")
-    col = [header.index(c) for c in LOG_COLUMNS]
+    position = {name: k for k, name in enumerate(header)}
+    col = [position[c] for c in LOG_COLUMNS]
     try:
         return Log(data[:, col[0]], data[:, col[1:7]], data[:, col[7:]])
     except ConfigError as exc:
@@ -163,6 +201,9 @@ class Identification:
         Coefficients whose relative standard error exceeds :data:`POOR_EXCITATION`.
     windows : int
         Windows used in the fit.
+    warnings : tuple of str
+        What the fit found wrong with the log (gross outliers left out, a poor held-out fit);
+        written into the robot file and the JSON too.
     """
 
     coefficients: Coefficients
@@ -173,6 +214,7 @@ class Identification:
     windows: int
     window_s: float
     extra: dict = field(default_factory=dict)
+    warnings: tuple = ()
 
     def to_dict(self) -> dict:
         co = self.coefficients
@@ -185,6 +227,7 @@ class Identification:
             "poorly_excited": list(self.poorly_excited),
             "windows": self.windows,
             "window_s": self.window_s,
+            "warnings": list(self.warnings),
         }
 
     def to_toml(self, path: str | Path) -> Path:
@@ -193,6 +236,7 @@ class Identification:
         lines = [
             "# Lumped coefficients of model (1)-(6), identified by omnilpv from a log;",
             "# each with its 95 % interval half-width in the comment.",
+            *(f"# warning: {w}" for w in self.warnings),
             "[robot]",
         ]
         for n in COEFFICIENT_NAMES:
@@ -271,6 +315,38 @@ def _huber_fit(phi: np.ndarray, y: np.ndarray, *, robust: bool, iterations: int 
     return p, cov, w
 
 
+def _spikes(values: np.ndarray) -> np.ndarray:
+    """Samples of one column that are gross outliers (:data:`SPIKE_SIGMAS`): a boolean mask."""
+    n = values.size
+    if n < 5:
+        return np.zeros(n, dtype=bool)
+    padded = np.pad(values, 2, mode="edge")
+    local = np.median(np.lib.stride_tricks.sliding_window_view(padded, 5), axis=1)
+    departure = np.abs(values - local)
+    sigma = 1.4826 * float(np.median(departure))
+    q1, q3 = np.percentile(values, [25.0, 75.0])
+    return departure > max(SPIKE_SIGMAS * sigma, 0.5 * float(q3 - q1), 1e-12 * float(np.max(np.abs(values))))
+
+
+def _spiked_windows(log: Log, edges: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Windows holding a gross outlier of a velocity or the heading, and one line per column that has any."""
+    hit = np.zeros(edges.size - 1, dtype=bool)
+    notes = []
+    for name, k in (("vx", 1), ("vy", 3), ("theta", 4), ("omega", 5)):
+        rows = np.flatnonzero(_spikes(log.q[:, k]))
+        if rows.size:
+            # sample r lies in window i when edges[i] <= r <= edges[i+1] (windows share their end samples)
+            first = np.clip(np.searchsorted(edges, rows, side="left") - 1, 0, hit.size - 1)
+            last = np.clip(np.searchsorted(edges, rows, side="right") - 1, 0, hit.size - 1)
+            for a, b in zip(first, last, strict=True):
+                hit[a : b + 1] = True
+            notes.append(
+                f"{rows.size} sample(s) of column {name!r} (first at row {rows[0] + 1}: {log.q[rows[0], k]:g}) jump "
+                "away from their neighbours and back: gross outliers, their windows left out"
+            )
+    return hit, notes
+
+
 def _nrmse(phi: np.ndarray, y: np.ndarray, p: np.ndarray) -> float:
     spread = np.linalg.norm(y - y.mean())
     return float(np.linalg.norm(y - phi @ p) / spread) if spread > 0 else math.inf
@@ -338,6 +414,7 @@ def identify(
     if structure not in ("model", "newton"):
         raise ConfigError(f"structure must be 'model' or 'newton', got {structure!r}")
     phi_f, y_f, phi_n, y_n, phi_r, y_r, speed_f, speed_n, spin = _regressors(log, edges, structure == "newton")
+    spiked, notes = _spiked_windows(log, edges) if robust else (np.zeros(n_windows, dtype=bool), [])
     fit = n_windows - n_hold
     rows = {}
     for name, (phi, y, level, limit) in {
@@ -345,7 +422,7 @@ def identify(
         "y": (phi_n, y_n, speed_n, min_speed),
         "omega": (phi_r, y_r, spin, min_spin),
     }.items():
-        use = level > limit
+        use = (level > limit) & ~spiked
         if use[:fit].sum() < MIN_WINDOWS or (n_hold and use[fit:].sum() < MIN_WINDOWS // 4):
             what = {"x": "front speed", "y": "normal speed", "omega": "spin rate"}[name]
             raise ConfigError(
@@ -362,12 +439,25 @@ def identify(
     stderr = dict(zip(_TRANSLATION, np.sqrt(np.diag(cov_t)), strict=False)) | dict(
         zip(_ROTATION, np.sqrt(np.diag(cov_r)), strict=False)
     )
-    stderr = {n: float(stderr[n]) for n in COEFFICIENT_NAMES}
-    ci95 = {n: 1.959964 * stderr[n] for n in COEFFICIENT_NAMES}
     nrmse = {
         name: (_nrmse(phi[hold], y[hold], pr if name == "omega" else pt) if n_hold else math.nan)
         for name, (phi, y, _, hold) in rows.items()
     }
+    # the intervals of the fit's noise, widened by how much worse the model predicts the held-out log
+    for names, equations, p in ((_TRANSLATION, ("x", "y"), pt), (_ROTATION, ("omega",), pr)):
+        widen = math.sqrt(max(1.0, _held_out_ratio([rows[e] for e in equations], p)))
+        for n in names:
+            stderr[n] = stderr[n] * widen
+    stderr = {n: float(stderr[n]) for n in COEFFICIENT_NAMES}
+    ci95 = {n: 1.959964 * stderr[n] for n in COEFFICIENT_NAMES}
+    _check_physical(values)
+    for name, value in nrmse.items():
+        if value > POOR_FIT_NRMSE:
+            notes.append(
+                f"the {name} equation predicts the held-out log no better than the mean of its changes (NRMSE "
+                f"{value:.3g} > {POOR_FIT_NRMSE:g}): a damaged log, or a robot this model does not describe; its "
+                "intervals are widened, but do not trust its coefficients"
+            )
     poor = tuple(n for n in COEFFICIENT_NAMES if not stderr[n] <= POOR_EXCITATION * max(abs(values[n]), 1e-12))
     if poor:
         warnings.warn(
@@ -376,6 +466,14 @@ def identify(
             stacklevel=2,
         )
     co = Coefficients(**{n: float(values[n]) for n in COEFFICIENT_NAMES}, u_max=u_max)
+    try:  # the ranges [robot] enforces: what identify writes, design reads
+        RobotParams.from_coefficients(co, source="identify")
+    except ConfigError as exc:
+        raise ConfigError(
+            f"{exc}; the log does not describe a physical robot (check its units and the order of its columns)"
+        ) from None
+    for note in notes:
+        warnings.warn(f"identify: {note}", stacklevel=2)
     return Identification(
         co,
         stderr,
@@ -384,5 +482,50 @@ def identify(
         poor,
         int(fx.size + fy.size + fr.size),
         m * dt,
-        {"windows_per_equation": {name: int(r[2].size) for name, r in rows.items()}},
+        {
+            "windows_per_equation": {name: int(r[2].size) for name, r in rows.items()},
+            "windows_with_outliers": int(spiked.sum()),
+        },
+        tuple(notes),
     )
+
+
+def _held_out_ratio(equations: list[tuple[np.ndarray, ...]], p: np.ndarray) -> float:
+    """Mean squared residual of the held-out windows over that of the fitted ones (1 without a held-out part)."""
+    fitted = np.concatenate([y[f] - phi[f] @ p for phi, y, f, _ in equations])
+    held = np.concatenate([y[h] - phi[h] @ p for phi, y, _, h in equations])
+    if held.size == 0 or fitted.size == 0:
+        return 1.0
+    inside = float(np.mean(fitted**2))
+    return float(np.mean(held**2)) / inside if inside > 0.0 else 1.0
+
+
+#: Coefficients of a physical robot, their sign, and what a log that breaks it most likely holds.
+_SIGNS = {
+    "A11": ("< 0", "damping of the front speed"),
+    "A22": ("< 0", "damping of the normal speed"),
+    "A33": ("< 0", "damping of the spin"),
+    "b": ("> 0", "push of the wheels' voltages on the translation"),
+    "b3": ("> 0", "push of the wheels' voltages on the spin"),
+    "K11": ("<= 0", "Coulomb friction of the front speed"),
+    "K22": ("<= 0", "Coulomb friction of the normal speed"),
+    "K33": ("<= 0", "Coulomb friction of the spin"),
+}
+
+
+def _check_physical(values: dict) -> None:
+    """Refuse coefficients of an impossible robot, naming the coefficient and the log's likely fault."""
+    for n, (sign, meaning) in _SIGNS.items():
+        v = float(values[n])
+        ok = {"< 0": v < 0.0, "> 0": v > 0.0, "<= 0": v <= 0.0}[sign]
+        if ok:
+            continue
+        if n in ("b", "b3"):
+            cause = (
+                "are the voltage columns u0..u3 swapped or their signs flipped? (a positive voltage must push forward)"
+            )
+        else:
+            cause = "is the log time-reversed (its rows reversed, t relabelled), or are its voltage columns swapped?"
+        raise ConfigError(
+            f"identify: coefficient {n} = {v:.4g} ({meaning}) must be {sign} for a physical robot; {cause}"
+        )

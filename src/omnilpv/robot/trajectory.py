@@ -703,7 +703,14 @@ class CsvTrajectory(PlanarPath):
         if not rows:
             raise ConfigError(f"trajectory CSV {str(path)!r} is empty")
         header = [h.strip() for h in rows[0]]
-        missing = [c for c in ("t", "x", "y") if c not in header]
+        seen: set[str] = set()
+        for name in header:  # one pass: a header of a million names takes a second, not hours
+            if name in seen:
+                raise ConfigError(
+                    f"trajectory CSV {str(path)!r}: the column {name!r} is named twice; each column once"
+                )
+            seen.add(name)
+        missing = [c for c in ("t", "x", "y") if c not in seen]
         if missing:
             raise ConfigError(
                 f"trajectory CSV {str(path)!r}: missing column(s) {missing}; the header must name "
