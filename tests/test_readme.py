@@ -132,6 +132,35 @@ def test_the_cli_reference_lists_every_command_and_option_of_the_parser():
     walk(build_parser(), "omnilpv")
 
 
+#: Dotted names in the docs that are not Python: the JSON schemas of the MCAP channels.
+_MCAP_SCHEMAS = {"omnilpv.State", "omnilpv.TrackingErrors", "omnilpv.Voltages"}
+
+
+def _resolves(name: str) -> bool:
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attribute in parts[i:]:
+            if not hasattr(obj, attribute):
+                return False
+            obj = getattr(obj, attribute)
+        return True
+    return False
+
+
+def test_every_dotted_name_the_docs_mention_exists():
+    """A module, class or function named in the prose (`omnilpv.x.y`) that was renamed or removed fails here."""
+    missing = []
+    for page in [README, *sorted(DOCS.rglob("*.md"))]:
+        for name in sorted(set(re.findall(r"`(omnilpv(?:\.[A-Za-z_]\w*)+)", page.read_text(encoding="utf-8")))):
+            if name not in _MCAP_SCHEMAS and not _resolves(name):
+                missing.append(f"{page.relative_to(ROOT)}: {name}")
+    assert not missing, "the docs name what the package does not have:\n" + "\n".join(missing)
+
+
 # What the repository does not hold must not be cited: the project's private notes by section, or tracker issues.
 _NOT_HELD = re.compile(r"PAPER-NOTES|[Ii]ssues? \d+|(?<![&\w])#\d{1,2}\b")
 
