@@ -1,5 +1,4 @@
 """Exceptions of omnilpv.
-
 Every exception subclasses a built-in, so ``except ValueError`` keeps working for
 callers that do not know this package. Messages name the argument, the value
 received and what to do about it.

@@ -1,5 +1,4 @@
 """Optional dependencies: the core install is light, and a feature whose extra is missing says so in one line.
-
 :func:`require` imports an optional module or raises :class:`~omnilpv.errors.MissingExtraError`
 naming the feature and the ``pip install "omnilpv[extra]"`` that brings it.
 """

@@ -1,5 +1,4 @@
 """Config tables declared once: each field's type, range, unit and default, and the messages made from them.
-
 A :class:`Field` declares one value (a number and its range, a count, a flag, a choice, a list of
 numbers, a state, or a check of its own) and a :class:`Table` the fields of one table; parsing a
 table refuses what is not a table, every unknown key (:func:`reject_unknown`, the one place that

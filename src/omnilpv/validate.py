@@ -1,5 +1,4 @@
 """Validation at the boundary: one way to check a number or a state, one form of message.
-
 Every message names the field, the allowed range and the value received, so that the
 CLI can print it as its one-line error.
 """

@@ -1,5 +1,4 @@
 """The controller: LMI design and design files, the gain schedule (43), saturation-aware designs, governor.
-
 Importing this package registers the saturation and virtual-actuator sections' checkers with
 :meth:`Design.load` (see :func:`~omnilpv.control.design.register_section_certifier`).
 """

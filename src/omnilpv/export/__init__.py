@@ -1,5 +1,4 @@
 """From the simulation to the robot: the controller as C99 code, runs as MCAP logs.
-
 Importing it registers the engines ``"c"`` and ``"c-float"`` of :func:`omnilpv.simulate`
 (:mod:`omnilpv.export.c_runner`: the generated controller, compiled, in the loop).
 """

@@ -1,5 +1,4 @@
 """Runs as MCAP: the log format that Foxglove, Lichtblick and Rerun open.
-
 :func:`write_mcap` writes one closed-loop run (:class:`omnilpv.Result`) with JSON messages
 whose channels carry a JSON schema, one message per controller sample, stamped with the
 simulation clock (``t = 0`` is the Unix epoch). The robot's pose is a

@@ -1,5 +1,4 @@
 """numba's on-disk cache keys a compiled function on its own source file only.
-
 The kernels here inline functions of other modules (the detector, the plant and controller of
 :mod:`omnilpv.sim.kernels`); after an edit of one of those, numba would load the stale machine
 code. :func:`drop_stale` removes this module's cached kernels when a dependency is newer, before

@@ -1,5 +1,4 @@
 """Generic switching polytopic LPV machinery: polytopes, partitions, LMI regions, synthesis, certificates.
-
 This subpackage knows nothing about robots; its tests use a toy plant.
 """
 

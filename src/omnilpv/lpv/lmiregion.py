@@ -1,5 +1,4 @@
 """LMI regions of the complex plane (Chilali and Gahinet, 1996), equations (30)-(32).
-
 ``D = {z : f_D(z) = alpha + z beta + conj(z) beta^T < 0}``. A matrix ``A_cl`` has
 all its eigenvalues in ``D`` if there is ``X > 0`` with
 ``[alpha_kl X + beta_kl A_cl X + beta_lk X A_cl^T]_kl < 0``, the block matrix of

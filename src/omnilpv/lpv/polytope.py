@@ -1,5 +1,4 @@
 """Polytopes of scheduling parameters: boxes with multilinear coordinates, and convex polygons.
-
 Nothing here knows about robots; the coordinates are the ``gamma_i`` of (33) and
 (41), the vertices the corners at which the vertex systems of (44)-(45) are taken.
 """

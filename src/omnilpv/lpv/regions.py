@@ -1,5 +1,4 @@
 """Switching partitions of a scheduling angle (Section 4, Fig. 2).
-
 A parameter pair ``(sin a, cos a)`` lives on the unit circle. Any single convex
 polytope around the whole circle contains the origin; a system whose input matrix
 is linear in the pair loses rank there. Splitting the circle into sectors of

@@ -1,5 +1,4 @@
 """Switching polytopic LPV systems: the vertex matrices of each switching region (Section 4).
-
 ``x' = A(theta) x + B(theta) u`` with ``A`` and ``B`` convex combinations of vertex
 matrices inside each region of a switching partition; this is what the synthesis
 and the certificate take, and what the symmetry reduction relabels.

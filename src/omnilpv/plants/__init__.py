@@ -1,5 +1,4 @@
 """Plants other than the design model: the robot in the MuJoCo physics engine.
-
 :class:`Mechanics` says what Table 1 does not (wheels, rollers, ground, timestep);
 :func:`robot_mjcf` writes the MJCF; :class:`MujocoPlant` steps it under held voltages;
 :func:`simulate_mujoco` runs the sampled-data loop on it; :mod:`omnilpv.plants.excite`

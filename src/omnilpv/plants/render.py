@@ -1,5 +1,4 @@
 """Offscreen rendering of MuJoCo runs (EGL or OSMesa), as an animated GIF.
-
 MuJoCo picks its OpenGL backend when it is first imported: :mod:`omnilpv.plants` asks for
 EGL on a Linux machine without a display unless ``MUJOCO_GL`` says otherwise. Where no
 offscreen context can be made, :func:`render_gif` says why in one line instead of failing.

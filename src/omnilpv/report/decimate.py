@@ -1,5 +1,4 @@
 """Fewer points for display, the same picture: min-max decimation of long traces.
-
 A 20 s run at 1 kHz has 20,001 samples per signal; a browser draws 2,000 as well and
 the eye cannot tell them apart, provided the peaks survive. :func:`minmax_indices`
 cuts the samples into equal buckets and keeps, in each, the sample of the smallest

@@ -1,5 +1,4 @@
 """The robot: Table 1 parameters, model (1)-(6), paths, reference model and feedforward, error model.
-
 Imports only :mod:`omnilpv.lpv` and the base modules (errors, validation, files).
 """
 

@@ -1,5 +1,4 @@
 """The model a rigid body obeys, for any wheel layout: ``dynamics(params, q, u) -> q'``, vectorised.
-
 With the rim-speed matrix ``G`` of :class:`~omnilpv.robot.geometry.WheelLayout` and the body twist
 ``nu = (R(theta)^T v, omega)``, the wheels' generalized force is ``G (k_u u) - G diag(k_e) G^T nu``
 (``k_u = l Kt / (r R)``, ``k_e = (Kt l / r)^2 / R`` per wheel); friction acts along the body axes as in the

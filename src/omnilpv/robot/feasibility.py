@@ -1,5 +1,4 @@
 """What a trajectory asks of the robot before any feedback: feedforward voltages and rotation speed.
-
 The feedforward (23)-(26) of a desired path, computed at the robot's state with every
 combination of Coulomb signs, against the saturation ``u_max``; and the path's ``|omega|``
 against the bound the polytopes of the error model (39)-(42) assume.

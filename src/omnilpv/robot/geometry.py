@@ -1,5 +1,4 @@
 """Where the wheels are: any omnidirectional base of 3 to 8 omni or mecanum wheels, and its rim-speed matrix G.
-
 A :class:`Wheel` touches the ground at ``(x, y)`` in the body frame, pushes along ``drive_deg`` for a positive
 voltage and rolls freely along ``drive_deg + free_deg`` (90 for an omni wheel, +-45 for a mecanum wheel).
 :class:`WheelLayout` checks a layout and gives ``G`` (3 x N), whose column ``g_j`` maps the body twist to the

@@ -1,9 +1,7 @@
 """Dynamic model (1)-(6) of the four-wheeled omnidirectional robot.
-
 State ``q = (x, vx, y, vy, theta, omega)`` in the inertial frame; input ``u`` the
 four motor voltages ``(u0, u1, u2, u3)``. Wheels 1 and 3 push along the robot's
 front axis, wheels 0 and 2 along its normal, all at lever arm ``d``.
-
 This is the plain NumPy path of the model, written term by term after the
 equations; the compiled kernel in :mod:`omnilpv.kernels` is tested against it.
 """

@@ -1,11 +1,9 @@
 """Desired trajectories: position, heading and their first two derivatives at any time.
-
 The paper tracks the circle (14)-(16), whose derivatives are (17)-(22). Beyond it:
 a lemniscate (figure-eight), a rounded rectangle, a C^2 spline through waypoints
 with a time law, and samples from a CSV file (smoothed). The robot is holonomic,
 so the heading is independent of the path: constant, its own profile, or tangent
 to the path.
-
 Every trajectory gives ``evaluate(t) -> (p, dp, ddp)`` with ``p = (x_d, y_d, theta_d)``,
 arrays of shape ``(3,) + t.shape``; that is all the feedforward (23)-(26) needs.
 """

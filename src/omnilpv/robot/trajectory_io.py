@@ -1,5 +1,4 @@
 """Trajectories from their descriptions: a ``[trajectory]`` table or a stored ``Trajectory.to_dict()``.
-
 It lives in the robot layer (not in :mod:`omnilpv.studies`, where experiment files are read)
 so that the control layer can rebuild the trajectory a design file names and recompute from
 it what the design was made for (the saturation design's voltage headroom), instead of

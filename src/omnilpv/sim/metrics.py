@@ -1,5 +1,4 @@
 """Metrics of a closed-loop run: tracking, reference fidelity, saturation, effort.
-
 Two paths compute the same numbers: :func:`tracking_metrics` (plain NumPy, the
 reference) and :func:`tracking_metrics_compiled` (one compiled pass over the run, no
 temporaries: what :func:`omnilpv.simulate` uses after the compiled kernel). They agree

@@ -1,5 +1,4 @@
 """Validation of the loop on a robot that is not its own model: the MuJoCo robot.
-
 :func:`validate` runs an experiment (the paper's Section 5 by default) twice with the same
 design, once on model (1)-(6) and once on the MuJoCo robot, then logs the MuJoCo robot under
 an open-loop excitation, identifies the lumped coefficients from that log, designs on them

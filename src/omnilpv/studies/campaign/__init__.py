@@ -1,5 +1,4 @@
 """Robustness campaigns: thousands of closed loops on robots that are not quite the model, on Dask.
-
 :mod:`.spec` reads a campaign spec, :mod:`.draws` draws each run's inputs from its own seed,
 :mod:`.store` keeps the folder (checked ``spec.json``, chunks, quarantine), :mod:`.runner` runs the
 chunks in this process or on Dask and resumes, and :mod:`.summary` summarises and draws them.

@@ -1,5 +1,4 @@
 """What each run of a campaign draws, from its own seed ``SeedSequence([seed, run])``, and one run reproduced.
-
 The draws are the same whatever the chunking and the number of workers, so :func:`rerun` gives
 one stored run again on its own.
 """

@@ -1,5 +1,4 @@
 """Running a campaign: chunks of runs (one compiled batch call per controller rate) in this process or on Dask.
-
 Everything that would make every chunk fail (a controller rate below the design's bound, a
 trajectory that ``omnilpv run`` would refuse, an unreachable ``scheduler``) is refused before the
 folder is touched; a failing chunk is retried, then reported in ``failed_chunks.json`` and the

@@ -1,5 +1,4 @@
 """A campaign folder: its checked ``spec.json``, the chunks under ``runs/`` and the quarantine of what is not one.
-
 ``spec.json`` stores the spec, the SHA-256 of every file the rows depend on and of the design, and
 a checksum of itself; every chunk carries the campaign's key in its Parquet metadata, so a chunk
 that is truncated, empty, unreadable, of another campaign or not a chunk at all is moved to
