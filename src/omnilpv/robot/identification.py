@@ -1,39 +1,8 @@
-"""Identification of the model's lumped coefficients from a log of states and voltages.
-
-Model (1)-(6) is linear in ``p = (A11, A22, A33, b, b3, K11, K22, K33)`` once the velocity
-signs are read from the log. In the robot's frame, with the front and normal speeds
-``v_f = c vx + s vy`` and ``v_n = -s vx + c vy`` (``c, s`` of the heading), (2) and (4) are
-two decoupled equations: the inertial acceleration of (2), (4) is
-``R(theta) (D v_b + k + B_b u) + omega J v`` with ``J = [[0, -1], [1, 0]]``, and since
-``d/dt (R v_b) = R v_b' + omega J R v_b``,
-
-    v_f'   = A11 v_f + K11 sgn(v_f) + b (u3 - u1)
-    v_n'   = A22 v_n + K22 sgn(v_n) + b (u0 - u2)
-    omega' = A33 omega + K33 sgn(omega) + b3 (u0 + u1 + u2 + u3)                  (6)
-
-(Remark: a Newtonian rigid body has ``v_b' = F/M - omega J v_b`` instead; the model's ``omega J v``
-term makes the velocity turn with the body. On a real robot, or the MuJoCo one, that shows as
-a residual wherever it spins and translates at once.)
-
-Derivatives are never taken. Each equation is *integrated* over windows of the log,
-``v(t_b) - v(t_a) = integral of the right-hand side``: state terms by the trapezoidal rule
-over the samples, the voltages exactly as held (zero-order hold, row ``k`` applied on
-``[t_k, t_k+1)``). Noise on the velocities then enters the left-hand side once per window
-instead of being divided by the sample period. Windows where a velocity comes near zero
-are left out of that velocity's equation (its sign, hence its Coulomb term, is unknown
-there). The translation (front and normal rows, sharing ``b``) and the rotation are two
-linear least-squares problems, solved with a Huber loss by iteratively reweighted least
-squares; a velocity or heading sample that jumps away from its neighbours and back (a gross
-outlier, :data:`SPIKE_SIGMAS`) takes its windows out of the fit, and values beyond physical
-bounds (:data:`LOG_BOUNDS`) are refused, so outliers of any size neither move the estimate far
-nor shrink its intervals. The covariance ``s^2 (Phi' W Phi)^-1`` gives standard errors and 95 %
-intervals, widened by the ratio of held-out to fitted residual variance when the model predicts
-the held-out tail worse than the data it was fitted to. They cover the noise, not the bias of
-the trapezoidal rule (about 1e-5 relative at 500 Hz on a noise-free log); consecutive windows
-share an end sample, so under white noise they are approximate. The held-out tail gives the
-NRMSE of each equation (a warning above :data:`POOR_FIT_NRMSE`, written into the files).
-Coefficients of an impossible robot (the signs and ranges ``[robot]``
-enforces) are refused, naming the coefficient and the log's likely fault.
+"""Identification of the model's lumped coefficients ``(A11, A22, A33, b, b3, K11, K22, K33)`` from a log of states
+and voltages: (2), (4), (6) in the robot's frame are linear in them once the velocity signs are read from the log,
+each equation is integrated over windows (no derivatives), and a Huber-weighted least-squares fit gives the
+estimate, 95 % intervals and the held-out NRMSE; ``structure="newton"`` fits a rigid body's equations instead
+(docs/theory/identification.md, and docs/theory/model.md on the ``omega J v`` term).
 """
 
 from __future__ import annotations

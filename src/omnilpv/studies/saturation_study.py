@@ -1,17 +1,8 @@
-"""The saturation study of issue "saturation-aware design": tables and pictures in one call.
-
-``saturation_study(out_dir)`` writes, for the paper's spec (Section 5 circle):
-
-* ``designs.csv`` / ``designs.md``: for the paper's design and the no-saturation and
-  saturated designs at sigma = 0.1, the largest vertex gain, the certified set (semi-axes in
-  the position-error plane [m] and along the heading [rad]), and the time in saturation and
-  settling time on the Section 5 run;
-* ``tradeoff.csv`` and ``tradeoff.png/.svg``: the guaranteed decay rate sigma against the size
-  of the certified set and the largest vertex gain;
-* ``ellipse.png/.svg``: the certified ellipse of the no-saturation design in the
-  position-error plane, over error trajectories simulated from its boundary;
-* ``governor.csv`` / ``governor.md``: the paper's controller against the governed
-  saturation-aware one, from far starts, large heading errors and on a fast path.
+"""The saturation study in one call: ``saturation_study(out_dir)`` writes, for the paper's spec (Section 5 circle),
+the designs compared (``designs.csv``/``.md``: largest vertex gain, certified set, time in saturation, settling
+time), the decay rate against the set's size and the gain (``tradeoff.csv``, ``tradeoff.png/.svg``), the certified
+ellipse over error trajectories from its boundary (``ellipse.png/.svg``), and the governor against the paper's
+controller (``governor.csv``/``.md``).
 """
 
 from __future__ import annotations

@@ -1,57 +1,7 @@
-"""The campaign spec: a TOML file of a design, trajectories and the distributions of what a real robot changes.
-
-Each table is declared once (:mod:`omnilpv.schema`): its fields, their ranges and units, and the
-messages. The quantities an experiment file shares (duration, rates, initial state, fault
-onsets, ramps and voltages, the ``[design]`` and ``[checks]`` tables) have the experiment's
-declarations, so a value refused in one is refused in the other.
-
-.. code-block:: toml
-
-    seed = 7
-    runs = 10000
-    chunk_size = 250
-    success_threshold_m = 0.05     # final position error below this counts as a success
-    duration = 20.0
-
-    [design]                       # as in an experiment file, or  design_file = "gains.json"
-    sigma = 0.1
-
-    [trajectory]                   # or several [[trajectories]] tables: each run draws one
-    kind = "circle"
-
-    [uncertainty]
-    levels = [0.0, 0.05, 0.1]      # relative spread of every parameter, drawn per run
-    distribution = "uniform"       # or "normal" (the level is then the standard deviation)
-    parameters = "all"             # or a list of names of Table 1
-
-    [initial_state]
-    mean = [0, 0, 0, 0, 0, 0]
-    spread = [0.2, 0.0, 0.2, 0.0, 0.1, 0.0]   # uniform +- spread
-
-    [noise]
-    std = [0.002, 0.01, 0.002, 0.01, 0.005, 0.02]   # x, vx, y, vy, theta, omega
-    levels = [0.0, 1.0]            # multipliers of std, drawn per run
-
-    [rates]
-    values = [200.0, 1000.0]       # controller rate [Hz], drawn per run
-
-    [delay]
-    samples = [0, 1]               # input delay [samples], drawn per run
-
-    [faults]
-    probability = 0.1              # share of runs with a faulty wheel
-    stuck_probability = 0.3        # of those, the share stuck at 0 V
-    effectiveness = [0.3, 0.8]     # otherwise a uniform effectiveness in this range
-    time = [2.0, 10.0]             # fault time [s], uniform in this range
-    # kinds = ["effectiveness", "lost", "stuck", "reversed"]   # instead: draw the kind per faulty run
-    # stuck_voltage = [-6.0, 6.0]  # a stuck wheel's voltage [V], uniform, within the robot's u_max
-    # ramp = [0.0, 1.0]            # onset ramp [s]
-    # ftc = true                   # every run again with detection + virtual actuators (omnilpv.fault)
-    # false_alarm_rate = 1e-6      # the detector's, per decision; model_uncertainty = 0.1: parameter spread
-
-    [checks]                       # as in an experiment file: what `omnilpv run` would refuse
-    allow_saturating_feedforward = false
-    allow_fast_rotation = false
+"""The campaign spec: a TOML file of a design, trajectories and the distributions of what a real robot changes, each
+table declared once (:mod:`omnilpv.schema`) with the experiment's declarations for the quantities an experiment
+file shares, so a value refused in one is refused in the other (the format, with an example:
+docs/tutorials/campaigns.md, "Write a spec").
 """
 
 from __future__ import annotations
