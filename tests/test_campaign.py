@@ -188,7 +188,9 @@ def test_a_folder_of_another_campaign_is_not_mixed_in(spec, tmp_path):
 def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_path):
     """SIGKILL the CLI while chunks are being written, then resume: same rows, none twice.
 
-    One run per chunk (rows do not depend on the chunking), so the kill lands among 24 chunks.
+    One run per chunk (rows do not depend on the chunking). The CLI runs in a child whose third
+    chunk never ends, so the kill lands after exactly two chunks however loaded the machine is
+    (racing a poll against the chunks' own speed made the count depend on the load).
     """
     import os
     import signal
@@ -206,19 +208,31 @@ def test_a_campaign_killed_mid_run_resumes_to_the_same_rows(reference_rows, tmp_
             lines += [f"{k} = {json.dumps(v)}" for k, v in value.items()]
     spec_file.write_text("\n".join(lines) + "\n")
     out = tmp_path / "camp"
+    child = (
+        "import sys, time\n"
+        "from omnilpv.studies.campaign import runner\n"
+        "real = runner.run_chunk\n"
+        "def stalling(spec, design, chunk):\n"
+        "    if chunk >= 2:\n"
+        "        time.sleep(3600)\n"
+        "    return real(spec, design, chunk)\n"
+        "runner.run_chunk = stalling\n"
+        "from omnilpv.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
     proc = subprocess.Popen(
-        [sys.executable, "-m", "omnilpv", "campaign", "--spec", str(spec_file), "--out", str(out), "--in-process"],
+        [sys.executable, "-c", child, "campaign", "--spec", str(spec_file), "--out", str(out), "--in-process"],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.time() + 120
-    while proc.poll() is None and time.time() < deadline and not list(out.glob("runs/chunk-*.parquet")):
-        time.sleep(0.001)
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 1800  # only a broken child gets here: a cold numba compile takes minutes at most
+    while proc.poll() is None and time.monotonic() < deadline and len(list(out.glob("runs/chunk-*.parquet"))) < 2:
+        time.sleep(0.01)
+    assert proc.poll() is None, "the campaign ended before it was killed"
+    os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     done_before = len(list((out / "runs").glob("chunk-*.parquet")))
-    assert 1 <= done_before < 24  # killed with some chunks done and some not
+    assert done_before == 2  # killed with two chunks done and 22 not
     summary = run_campaign(CampaignSpec.from_toml(spec_file), out, in_process=True)
     assert summary["new_runs"] == 24 - done_before
     result = load_results(out).to_pylist()

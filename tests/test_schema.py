@@ -54,7 +54,7 @@ def test_absent_fields_take_the_declared_defaults():
 
 @pytest.mark.parametrize("key", sorted(ROBOT.fields))
 def test_none_in_any_robot_field_is_refused_by_name(key):
-    with pytest.raises(ConfigError, match=rf"^exp\.toml: \[robot\]: robot parameter '{key}' .*got None$"):
+    with pytest.raises(ConfigError, match=rf"^robot parameter '{key}' .*got None$"):
         Experiment.from_dict({"robot": {key: None}}, source="exp.toml")
     values = RobotParams.paper().to_dict()
     with pytest.raises(ConfigError, match=rf"'{key}' .*got None$"):

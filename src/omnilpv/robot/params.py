@@ -89,8 +89,8 @@ LUMPED_TABLE = Table(
 )
 
 
-def _what(name: str, source: str = "") -> str:
-    return f"{source + ': ' if source else ''}robot parameter {name!r} ({_DESCRIPTIONS[name]})"
+def _what(name: str) -> str:
+    return f"robot parameter {name!r} ({_DESCRIPTIONS[name]})"
 
 
 @dataclass(frozen=True)
@@ -223,7 +223,7 @@ class RobotParams:
             return cls._from_lumped(data, source)
         reject_unknown(source, data, ROBOT.fields, noun="parameter")
         values = asdict(cls.paper())
-        values.update({name: ROBOT.fields[name].parse(_what(name, source), v) for name, v in data.items()})
+        values.update(data)  # each value checked by the constructor, by its name (ROBOT)
         return cls(**values)
 
     @classmethod
@@ -240,8 +240,7 @@ class RobotParams:
                 f"{'missing ' + ', '.join(map(repr, missing)) if missing else ''}"
             )
         checked = {
-            n: LUMPED_TABLE.fields[n].parse(f"{source}: {n}" if n in LUMPED else _what(n, source), v)
-            for n, v in data.items()
+            n: LUMPED_TABLE.fields[n].parse(f"{source}: {n}" if n in LUMPED else _what(n), v) for n, v in data.items()
         }
         paper = asdict(cls.paper())
         like = cls(**{**paper, **{k: checked[k] for k in ("Kt", "l", "r", "R", "d") if k in checked}})

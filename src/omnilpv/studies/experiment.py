@@ -254,7 +254,7 @@ class Experiment:
         _check_samples(
             kw.get("duration", DURATION.default),
             kw.get("rate", RATE.default),
-            f"{source}: [simulation] duration * rate",
+            f"{source}: [simulation] duration * [simulation] rate",
         )
         if "trajectory" in data:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
