@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_report_attacks import axe_script, serious, vnu_errors
 
 from omnilpv.cli import main
 from omnilpv.errors import ConfigError
 from omnilpv.report import build_report, minmax_indices, write_report
 from omnilpv.report.browser import check_in_browser, find_chromium
-from omnilpv.report.html import inline_svg
 
 CHROMIUM = find_chromium()
 needs_chromium = pytest.mark.skipif(
@@ -197,8 +197,8 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
     assert html.count('<figure class="file-figure"') == len(stems)
     for stem in stems:
         assert f"<figcaption>{stem}.svg (also {stem}.png)</figcaption>" in html
-    ids = re.findall(r'\bid="([^"]+)"', html)
-    assert len(ids) == len(set(ids))  # inline SVGs' ids prefixed: no clash between figures
+    ids = re.findall(r'\bid="([^"]+)"', re.sub(r"<script\b.*?</script>", "", html, flags=re.DOTALL))
+    assert len(ids) == len(set(ids))  # no two elements of the page share an id
 
 
 @needs_chromium
@@ -261,7 +261,8 @@ def test_report_errors_are_one_line_and_exit_2(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "is not a folder" in capsys.readouterr().err
     (tmp_path / "d").mkdir()
-    assert main(["report", str(tmp_path), "--out", str(tmp_path / "d")]) == 2
+    (tmp_path / "folder").mkdir()
+    assert main(["report", str(tmp_path / "folder"), "--out", str(tmp_path / "d")]) == 2
     assert "not a regular file" in capsys.readouterr().err
     (tmp_path / "results" / "report.html").mkdir(parents=True)
     assert main(["simulate", "--design", "x.json", "--out", str(tmp_path / "results"), "--report"]) == 2
@@ -358,29 +359,30 @@ def test_a_folder_of_any_command_gets_sections_from_its_files(tmp_path):
     assert "Path of the robot" in titles and "Motor voltages" in titles and not any("Fig." in t for t in titles)
     (anim,) = _animations(html)
     assert anim["t"][-1] == 2.0 and "xr" not in anim  # no reference: the robot alone
-    assert "alert(1)" not in html and "<script>alert" not in html  # an SVG with a script is never inlined
+    assert "alert(1)" not in html and "<script>alert" not in html  # an SVG is an image (base64), never inlined
     assert not URL.search(html)
 
 
-def test_inline_svg_is_made_safe_or_refused():
-    svg = (
-        '<?xml version="1.0"?>\n<!DOCTYPE svg PUBLIC "-//W3C//DTD SVG 1.1//EN" "http://www.w3.org/x.dtd">\n'
-        '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink"><metadata>'
-        '<a>http://creativecommons.org</a></metadata><defs><style type="text/css">*{stroke-linecap: butt}</style>'
-        '<path id="p1"/></defs><use xlink:href="#p1"/><g clip-path="url(#p1)"/></svg>'
-    )
-    out = inline_svg(svg, "f3")
-    assert out.startswith("<svg") and not URL.search(out)
-    assert 'id="f3-p1"' in out and 'href="#f3-p1"' in out and "url(#f3-p1)" in out
-    assert 'style="stroke-linecap: butt"' in out and "<style" not in out
-    for bad in (
-        "<svg><script>x</script></svg>",
-        '<svg><rect onload="x()"/></svg>',
-        '<svg><image href="file:///etc/passwd"/></svg>',
-        '<svg><use href="other.svg#a"/></svg>',
-        '<svg><style>@import "x.css";</style></svg>',
-    ):
-        assert inline_svg(bad, "f") is None, bad
+def test_figures_of_the_folder_are_images_of_the_files_bytes(section5):
+    """An SVG is shown as ``<img>`` (it runs no script, loads nothing), its bytes exactly, with a text alternative."""
+    import base64
+
+    html = (section5 / "report.html").read_text(encoding="utf-8")
+    images = dict(re.findall(r'<img alt="([^"]+)" src="data:image/svg\+xml;base64,([^"]+)">', html))
+    assert "<svg" not in re.sub(r"<script\b.*?</script>", "", html, flags=re.DOTALL)  # none inline
+    for stem in ("fig2_polytopes", "fig3_paths", "fig4_errors", "fig5_inputs"):
+        payload = images[f"figure {stem} of the folder ({stem}.svg)"]
+        assert base64.b64decode(payload) == (section5 / f"{stem}.svg").read_bytes()
+
+
+def test_section5_and_campaign_reports_are_valid_html(section5, campaign):
+    assert vnu_errors(section5 / "report.html", campaign / "report.html") == []
+
+
+@needs_chromium
+def test_axe_finds_nothing_serious_in_the_section5_report(section5):
+    seen = check_in_browser(section5 / "report.html", evaluate=[axe_script()], timeout=120)
+    assert serious(seen.evaluated[0]) == []
 
 
 # --- the saturation study (30 s of designs: `make test-slow`) -------------------------------------------------------

@@ -5,7 +5,9 @@ design's specification and certificate margins and the robot's parameters from a
 file; the interactive Figs. 3-5 and an animation of the robot from each trajectory CSV;
 distributions, success against each factor and the worst runs (with the command that
 reruns each) from a campaign; every other JSON as tables of results, every other CSV as
-a table or a plot, and the folder's figures embedded.
+a table or a plot, and the folder's figures embedded. A design is shown as
+``Design.load`` judges it (certified again, or refused with the reason), never as the
+file says.
 """
 
 from __future__ import annotations
@@ -13,20 +15,22 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import hashlib
-import json
+import html as _html
+import math
 import shlex
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .._version import __version__
-from ..errors import ConfigError
-from ..io import write_text
+from ..errors import ConfigError, OmnilpvError
+from ..io import read_bytes, write_text
 from ..robot.params import _DESCRIPTIONS as PARAM_DESCRIPTIONS
 from .decimate import MAX_POINTS
-from .folder import Entry, FolderContents, scan_folder
-from .html import data_uri, dict_table, esc, figure_html, fmt, inline_svg, label, page, table, value_html
+from .folder import Entry, FolderContents, parse_json, scan_folder
+from .html import dict_table, esc, figure_html, fmt, image_html, label, page, table, value_html
 from .interactive import (
     ANIMATION_FRAMES,
     animation_data,
@@ -44,6 +48,9 @@ __all__ = ["build_report", "write_report", "report_path", "REPORT_NAME"]
 REPORT_NAME = "report.html"
 _MAX_TABLE_ROWS = 200
 _MAX_SVG_BYTES = 2_000_000  # larger SVGs are embedded as their PNG
+_MAX_PLOTTED_COLUMNS = 24  # traces of one time-series plot; the table shows as many columns
+_MAX_TABLE_COLUMNS = 40
+_MAX_CSV_BYTES = 100_000_000  # CSVs are read whole to be drawn; a larger one is listed only
 _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
 _MAX_TEXT_BYTES = 200_000  # Markdown, TOML and text files shown as text up to this size
 _MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
@@ -76,8 +83,9 @@ class _Page:
             return ""
         ident = f"plot-{len(self.figures) + 1}"
         self.figures.append({"id": ident, **fig})
-        title = fig["layout"].get("title", {}).get("text", "plot")
-        return f'<div class="plot" id="{ident}" role="img" aria-label="{esc(title)}"></div>'
+        title = _html.unescape(fig["layout"].get("title", {}).get("text", "plot"))  # plot titles are escaped
+        # a figure, not an image: the plot holds the buttons of its mode bar
+        return f'<div class="plot" id="{ident}" role="figure" aria-label="{esc(title)}"></div>'
 
     def add(self, anchor: str, title: str, body: str, entries: list[Entry] = ()) -> None:  # type: ignore[assignment]
         self.sections.append((anchor, title, body))
@@ -89,11 +97,38 @@ def _badge(ok: bool, yes: str, no: str) -> str:
     return f'<span class="badge {"ok" if ok else "bad"}">{esc(yes if ok else no)}</span>'
 
 
+@dataclass(frozen=True)
+class _CheckedDesign:
+    """A design file as ``Design.load`` judged it: the design it certified again, or why it refused the file."""
+
+    entry: Entry
+    doc: dict[str, Any] | None
+    """The loaded design's own document (``Design.to_dict``: every margin recomputed), ``None`` when refused."""
+    refused: str = ""
+
+
+def _check_design(entry: Entry) -> _CheckedDesign:
+    """What ``Design.load`` concludes of a design file: nothing the file claims is shown otherwise."""
+    from ..control.design import Design  # certifies the file again (LMIs, sampled closed loops, checksum)
+
+    try:
+        loaded = Design.load(entry.path)
+        doc = loaded.to_dict()
+    except OmnilpvError as exc:
+        return _CheckedDesign(entry, None, str(exc))
+    except (ValueError, TypeError, ArithmeticError, RecursionError, np.linalg.LinAlgError) as exc:
+        return _CheckedDesign(entry, None, f"could not be checked ({type(exc).__name__}: {exc})")
+    if not doc.get("certificate", {}).get("passed"):
+        return _CheckedDesign(entry, None, "its certificate fails when checked again")
+    return _CheckedDesign(entry, doc)
+
+
 def _outside_design(contents: FolderContents) -> tuple[Entry | None, str]:
     """The design a folder's run used when it lives outside the folder (``simulate --design F``).
 
     The folder's manifest records the design file's path and SHA-256; the file is shown
-    only if it still has that hash (else the note says why not).
+    only if it still has that hash (else the note says why not), and then as ``Design.load``
+    judges it.
     """
     if contents.of("design"):
         return None, ""
@@ -106,17 +141,14 @@ def _outside_design(contents: FolderContents) -> tuple[Entry | None, str]:
             continue
         path = Path(recorded["path"])
         try:
-            payload = path.read_bytes() if path.is_file() else None
-        except OSError:
+            payload = read_bytes(path, "design file")
+        except OmnilpvError:
             payload = None
         if payload is None:
             return None, f"the design file {recorded['path']} recorded in {entry.rel} is not there any more"
         if hashlib.sha256(payload).hexdigest() != recorded.get("sha256"):
             return None, f"the design file {recorded['path']} has changed since this run (SHA-256 of {entry.rel})"
-        try:
-            design = json.loads(payload.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError):
-            return None, f"the design file {recorded['path']} is not JSON"
+        design, note = parse_json(payload.decode("utf-8", errors="replace"))
         if isinstance(design, dict) and str(design.get("format", "")).startswith("omnilpv.design/"):
             return Entry(
                 path,
@@ -126,12 +158,18 @@ def _outside_design(contents: FolderContents) -> tuple[Entry | None, str]:
                 design,
                 note=f"outside the folder; its SHA-256 is the one {entry.rel} recorded",
             ), ""
+        return None, f"the design file {recorded['path']} recorded in {entry.rel} is not a design" + (
+            f" ({note})" if note else ""
+        )
     return None, ""
 
 
-def _find_params(contents: FolderContents, outside: list[Entry]) -> tuple[dict[str, Any] | None, str]:
-    """The robot's parameters: from a design file, else from any JSON that records them."""
-    for entry in contents.of("design") + outside + contents.of("json", "certified_set"):
+def _find_params(designs: list[_CheckedDesign], contents: FolderContents) -> tuple[dict[str, Any] | None, str]:
+    """The robot's parameters: from a design that loaded, else from any JSON that records them."""
+    for checked in designs:
+        if checked.doc is not None:
+            return checked.doc["params"], checked.entry.rel
+    for entry in contents.of("json", "certified_set"):
         params = entry.data.get("params") if isinstance(entry.data, dict) else None
         if isinstance(params, dict) and "d" in params:
             return params, entry.rel
@@ -139,11 +177,11 @@ def _find_params(contents: FolderContents, outside: list[Entry]) -> tuple[dict[s
 
 
 def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> float | None:
-    if params and isinstance(params.get("u_max"), (int, float)):
+    if params and isinstance(params.get("u_max"), (int, float)) and math.isfinite(params["u_max"]):
         return float(params["u_max"])
     for entry in contents.of("json"):
         check = entry.data.get("trajectory_check") if isinstance(entry.data, dict) else None
-        if isinstance(check, dict) and isinstance(check.get("u_max"), (int, float)):
+        if isinstance(check, dict) and isinstance(check.get("u_max"), (int, float)) and math.isfinite(check["u_max"]):
             return float(check["u_max"])
     return None
 
@@ -151,28 +189,33 @@ def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> floa
 # --- sections ------------------------------------------------------------------------------------------------------
 
 
-def _glance(contents: FolderContents, outside: list[Entry]) -> str:
+def _design_badge(checked: _CheckedDesign) -> str:
+    return _badge(checked.doc is not None, "certified", "refused")
+
+
+def _glance(contents: FolderContents, designs: list[_CheckedDesign]) -> str:
     """The few numbers one looks at first, from whatever the folder recorded."""
     cards: list[tuple[str, str]] = []
-    for entry in contents.of("design") + outside:
-        cert = entry.data.get("certificate", {})
-        cards.append((f"design {Path(entry.rel).name}", _badge(bool(cert.get("passed")), "certified", "NOT certified")))
-        if isinstance(entry.data.get("min_rate_hz"), (int, float)):
-            cards.append(("minimum sample rate", f"{fmt(float(entry.data['min_rate_hz']))} Hz"))
+    for checked in designs:
+        cards.append((f"design {Path(checked.entry.rel).name}", _design_badge(checked)))
+        if checked.doc is not None:
+            cards.append(("minimum sample rate", f"{fmt(float(checked.doc['min_rate_hz']))} Hz"))
     wanted = (
-        ("final_position_error_m", "final position error", 1e3, "mm"),
-        ("settling_time_s", "2 % settling time", 1.0, "s"),
-        ("time_in_saturation_s", "time in saturation", 1.0, "s"),
-        ("success_rate", "success rate", 1.0, ""),
-        ("runs_done", "runs done", 1, ""),
+        ("final_position_error_m", "final position error", 1e3, "mm", "m"),
+        ("settling_time_s", "2 % settling time", 1.0, "s", "s"),
+        ("time_in_saturation_s", "time in saturation", 1.0, "s", "s"),
+        ("success_rate", "success rate", 1.0, "", ""),
+        ("runs_done", "runs done", 1, "", ""),
     )
     for entry in contents.of("json"):
         if not isinstance(entry.data, dict):
             continue
-        for key, title, scale, unit in wanted:
+        for key, title, scale, unit, base in wanted:
             value = entry.data.get(key)
             if isinstance(value, (int, float)) and not isinstance(value, bool):
-                cards.append((f"{title} ({entry.rel})", f"{fmt(value * scale)} {unit}".strip()))
+                scaled = value * scale  # values are within a double's range (folder.parse_json)
+                shown = f"{fmt(scaled)} {unit}" if math.isfinite(scaled) else f"{fmt(float(value))} {base}"
+                cards.append((f"{title} ({entry.rel})", shown.strip()))
     if not cards:
         return ""
     return (
@@ -182,26 +225,35 @@ def _glance(contents: FolderContents, outside: list[Entry]) -> str:
     )
 
 
-def _design_section(page_: _Page, entry: Entry) -> None:
-    d = entry.data
-    cert = d.get("certificate", {}) if isinstance(d.get("certificate"), dict) else {}
-    sigma = d.get("sigma")
-    part = d.get("partition", {}) if isinstance(d.get("partition"), dict) else {}
+def _design_section(page_: _Page, checked: _CheckedDesign) -> None:
+    entry, d = checked.entry, checked.doc
+    where = f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span>"
+    if d is None:
+        body = (
+            f"<p>{_design_badge(checked)} {where}</p><p>Loading the file refused it: {esc(checked.refused)}</p>"
+            "<p class=note>Nothing this file states is shown: a design is shown only as loading it certifies "
+            "it again (checksum, vertex LMIs, sampled closed loops, every section).</p>"
+        )
+        page_.add(f"design-{len(page_.sections)}", f"Design ({entry.rel})", body, [entry])
+        return
+    cert = d["certificate"]
+    sigma = d["sigma"]
+    part = d["partition"]
     spec_rows = [
         ("file", esc(entry.rel)),
-        ("format", esc(d.get("format"))),
-        ("LMI region", f"Re z &lt; −σ, σ = {fmt(sigma)}" if sigma is not None else "–"),
+        ("format", esc(d["format"])),
+        ("LMI region", f"Re z &lt; −σ, σ = {fmt(sigma)}"),
         (
             "switching partition of the heading",
-            f"{esc(part.get('name', '–'))}, {fmt(part.get('n_regions'))} regions, offset {fmt(part.get('offset'))} rad",
+            f"{esc(part['name'])}, {fmt(part['n_regions'])} regions, offset {fmt(part['offset'])} rad",
         ),
-        ("objective", esc(d.get("objective", "–"))),
-        ("solver", esc(d.get("solver", "–"))),
-        ("synthesis time [s]", fmt(d.get("synthesis_time_s"))),
-        ("minimum controller rate [Hz]", fmt(d.get("min_rate_hz"))),
-        ("control law", esc(d.get("convention", "–"))),
-        ("sha256 of the specification", f"<code>{esc(d.get('spec_sha256', '–'))}</code>"),
-        ("sha256 of the file's content", f"<code>{esc(d.get('sha256', '–'))}</code>"),
+        ("objective", esc(d["objective"])),
+        ("solver", esc(d["solver"])),
+        ("synthesis time [s]", fmt(d["synthesis_time_s"])),
+        ("minimum controller rate [Hz]", fmt(d["min_rate_hz"])),
+        ("control law", esc(d["convention"])),
+        ("sha256 of the specification", f"<code>{esc(d['spec_sha256'])}</code>"),
+        ("sha256 of the file's content", f"<code>{esc(d['sha256'])}</code>"),
     ]
     spec = "".join(f'<tr><th scope="row">{k}</th><td>{v}</td></tr>' for k, v in spec_rows)
     rows = []
@@ -215,38 +267,31 @@ def _design_section(page_: _Page, entry: Entry) -> None:
                 ok = _badge(value > 0, "✓", "✗")
             elif must == "< 0":
                 ok = _badge(value < 0, "✓", "✗")
-            elif must == "≤ −σ" and sigma is not None:
+            elif must == "≤ −σ":
                 ok = _badge(value <= -float(sigma) + 1e-9, "✓", "✗")
         rows.append((esc(key), value_html(value), esc(must), ok, esc(meaning)))
     margins = table(
-        ["margin", "value", "must be", "", "what it is"],
+        ["margin", "value", "must be", "met", "what it is"],
         rows,
         raw=True,
-        caption="Every design is certified again, independently, when it is loaded",
+        caption="Margins computed again when the report loaded the file (the file's own are not shown)",
     )
-    box = d.get("theta_box")
-    box_html = ""
-    if isinstance(box, list) and box:
-        box_html = "<h3>Scheduling-parameter box</h3>" + table(
-            ["parameter", "lower bound", "upper bound"],
-            [(f"ϑ{i + 1}", *b) for i, b in enumerate(box) if isinstance(b, list) and len(b) == 2],
-            caption="bounds of the quasi-LPV scheduling parameters over which the vertex LMIs hold",
-        )
+    box = d["theta_box"]
+    box_html = "<h3>Scheduling-parameter box</h3>" + table(
+        ["parameter", "lower bound", "upper bound"],
+        [(f"ϑ{i + 1}", *b) for i, b in enumerate(box)],
+        caption="bounds of the quasi-LPV scheduling parameters over which the vertex LMIs hold",
+    )
     gains = []
-    for i, region in enumerate(d.get("regions", []) if isinstance(d.get("regions"), list) else []):
-        if not isinstance(region, dict):
-            continue
-        inner = []
-        for j, K in enumerate(region.get("K", []) if isinstance(region.get("K"), list) else []):
-            inner.append(f"<p>vertex {j + 1}: K =</p>{value_html(K)}")
+    for i, region in enumerate(d["regions"]):
+        inner = [f"<p>vertex {j + 1}: K =</p>{value_html(K)}" for j, K in enumerate(region["K"])]
         gains.append(
-            f"<details><summary>region {i + 1}: θ ∈ {_interval(region.get('theta_interval'))} rad, "
-            f"polygon of (sin θ, cos θ) with vertices {_points(region.get('vertices'))}</summary>"
+            f"<details><summary>region {i + 1}: θ ∈ {_interval(region['theta_interval'])} rad, "
+            f"polygon of (sin θ, cos θ) with vertices {_points(region['vertices'])}</summary>"
             f"{''.join(inner)}</details>"
         )
     body = (
-        f"<p>{_badge(bool(cert.get('passed')), 'certified', 'NOT certified')} "
-        f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span></p>"
+        f"<p>{_design_badge(checked)} {where}</p>"
         f'<h3>Specification</h3><div class="scroll"><table class="kv"><tbody>{spec}</tbody></table></div>'
         f"<h3>Certificate margins</h3>{margins}{box_html}"
         + (f"<h3>Vertex gains (u = sat(uʳ − K e))</h3>{''.join(gains)}" if gains else "")
@@ -284,15 +329,46 @@ def _robot_section(page_: _Page, params: dict[str, Any], source: str) -> None:
     )
 
 
-def _certified_set_section(page_: _Page, entry: Entry) -> None:
+def _certified_set_section(page_: _Page, entry: Entry, designs: list[_CheckedDesign]) -> None:
+    """An ellipsoid file: called certified only when a design of the folder that loaded certifies that very set."""
     d = dict(entry.data)
     desc = d.pop("description", "")
-    d.pop("X", None)
-    body = (f"<p>{esc(desc)}</p>" if desc else "") + dict_table(d) + "<p class=note>X itself is in the file.</p>"
-    page_.add(f"certified-set-{len(page_.sections)}", f"Certified set ({entry.rel})", body, [entry])
+    X = d.pop("X", None)
+    d.pop("certificate", None)  # the file's own claim; the design's saturation section is checked on load
+    by = next(
+        (
+            c
+            for c in designs
+            if c.doc is not None and "saturation_certificate" in c.doc and c.doc["X"] == X and X is not None
+        ),
+        None,
+    )
+    if by is None:
+        head = (
+            f"<p>{_badge(False, '', 'not certified')} No design of this folder that loads certifies this set "
+            "(its X is not the X of a saturation-aware design that loading certified again): what it states "
+            "is shown as the file states it.</p>"
+        )
+        title = f"Ellipsoid ({entry.rel})"
+    else:
+        head = (
+            f"<p>{_badge(True, 'certified', '')} by the design {esc(by.entry.rel)}: its X, and the design's "
+            "saturation section certified again when the report loaded it.</p>"
+        )
+        title = f"Certified set ({entry.rel})"
+    body = head + (f"<p>{esc(desc)}</p>" if desc else "") + dict_table(d) + "<p class=note>X itself is in the file.</p>"
+    page_.add(f"certified-set-{len(page_.sections)}", title, body, [entry])
+
+
+def _duplicated(header: list[str]) -> list[str]:
+    names = [h.strip() for h in header]
+    return sorted({n for n in names if names.count(n) > 1}) if len(set(names)) != len(names) else []
 
 
 def _read_numeric_csv(entry: Entry) -> dict[str, np.ndarray] | None:
+    """The columns of a numeric CSV; ``None`` (then shown as a table) if not numeric, too large or ambiguous."""
+    if entry.size > _MAX_CSV_BYTES or _duplicated(entry.data):
+        return None
     try:
         values = np.loadtxt(entry.path, delimiter=",", skiprows=1, ndmin=2, encoding="utf-8")
     except (OSError, ValueError, UnicodeDecodeError):
@@ -328,11 +404,11 @@ def _trajectory_section(page_: _Page, entry: Entry, params: dict[str, Any] | Non
         '</option><option value="2">2×</option><option value="5">5×</option></select></label>'
         '<input type="range" min="0" value="0" step="1" aria-label="time">'
         '<label><input type="checkbox" class="follow"> follow the robot</label></div>'
-        '<p class="key"><span><i style="background:var(--des)"></i>desired</span>'
-        '<span><i style="background:var(--ref)"></i>reference model (dashed: its pose)</span>'
-        '<span><i style="background:var(--robot)"></i>robot (chassis, path)</span>'
-        '<span><i style="background:var(--wheel)"></i>wheels</span>'
-        '<span><i style="background:var(--head)"></i>heading</span></p>'
+        '<p class="key"><span><i class="k-des"></i>desired</span>'
+        '<span><i class="k-ref"></i>reference model (dashed: its pose)</span>'
+        '<span><i class="k-robot"></i>robot (chassis, path)</span>'
+        '<span><i class="k-wheel"></i>wheels</span>'
+        '<span><i class="k-head"></i>heading</span></p>'
         f"<output></output><p class=note>{min(n, ANIMATION_FRAMES):,} frames uniform in time; chassis drawn to "
         f"scale, {esc(d_note)}.</p></div>"
     )
@@ -353,10 +429,13 @@ def _timeseries_section(page_: _Page, entry: Entry) -> bool:
         return False
     names = list(cols)
     t = cols.pop(names[0])
-    fig = figure_timeseries(f"{entry.rel}", t, cols, label(names[0]) if names[0] != "t" else "t [s]")
+    drawn = dict(list(cols.items())[:_MAX_PLOTTED_COLUMNS])
+    fig = figure_timeseries(f"{entry.rel}", t, drawn, label(names[0]) if names[0] != "t" else "t [s]")
     note = (
         f"<p class=note>{len(t):,} rows; traces decimated to at most {MAX_POINTS:,} points (minimum and maximum "
-        "kept).</p>"
+        "kept)"
+        + (f"; the first {_MAX_PLOTTED_COLUMNS} of {len(cols)} columns drawn" if len(cols) > len(drawn) else "")
+        + ".</p>"
     )
     page_.add(f"series-{len(page_.sections)}", f"Time series ({entry.rel})", note + page_.plot(fig), [entry])
     return True
@@ -375,8 +454,18 @@ def _csv_table(entry: Entry) -> str:
                     rows.append([_number_or_text(c) for c in row])
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         return f"<p class=note>cannot read {esc(entry.rel)}: {esc(exc)}</p>"
-    more = f"<p class=note>first {_MAX_TABLE_ROWS} of {total:,} rows</p>" if total > _MAX_TABLE_ROWS else ""
-    return table([label(h) for h in header], rows) + more
+    notes = []
+    if total > _MAX_TABLE_ROWS:
+        notes.append(f"first {_MAX_TABLE_ROWS} of {total:,} rows")
+    if len(header) > _MAX_TABLE_COLUMNS:
+        notes.append(f"first {_MAX_TABLE_COLUMNS} of {len(header):,} columns")
+    twice = _duplicated(header)
+    if twice:
+        notes.append("not drawn: columns named more than once (" + ", ".join(twice[:5]) + ")")
+    if entry.size > _MAX_CSV_BYTES:
+        notes.append(f"not drawn: over {_MAX_CSV_BYTES // 1_000_000} MB")
+    more = f"<p class=note>{esc('; '.join(notes))}</p>" if notes else ""
+    return table([label(h) for h in header[:_MAX_TABLE_COLUMNS]], [r[:_MAX_TABLE_COLUMNS] for r in rows]) + more
 
 
 def _number_or_text(cell: str) -> Any:
@@ -500,31 +589,28 @@ def _cell_value(v: Any) -> Any:
 
 
 def _figures_section(page_: _Page, contents: FolderContents) -> None:
+    """The folder's figures as images (an SVG as ``<img>`` runs no script and loads nothing), within a size budget."""
     stems: dict[str, dict[str, Entry]] = {}
     for e in contents.of("png", "svg", "gif"):
         stems.setdefault(e.rel.rsplit(".", 1)[0], {})[e.kind] = e
     used = 0
     parts, skipped = [], []
-    for i, (stem, kinds) in enumerate(stems.items()):
+    for stem, kinds in stems.items():
         body, chosen = None, None
-        svg = kinds.get("svg")
-        if svg is not None and svg.size <= _MAX_SVG_BYTES and used + svg.size <= _FIGURE_BUDGET_BYTES:
-            try:
-                body = inline_svg(svg.path.read_text(encoding="utf-8"), f"fig{i}")
-            except (OSError, UnicodeDecodeError):
-                body = None
-            chosen = svg if body else None
-        # else the PNG (or GIF) as a data: URI; an SVG refused inline (scripts, outside references) is not embedded
-        for kind, mime in (("png", "image/png"), ("gif", "image/gif")):
+        for kind, mime, limit in (
+            ("svg", "image/svg+xml", _MAX_SVG_BYTES),
+            ("png", "image/png", _FIGURE_BUDGET_BYTES),
+            ("gif", "image/gif", _FIGURE_BUDGET_BYTES),
+        ):
             entry = kinds.get(kind)
-            if body is not None or entry is None or used + entry.size * 4 // 3 > _FIGURE_BUDGET_BYTES:
+            if entry is None or entry.size > limit or used + entry.size * 4 // 3 > _FIGURE_BUDGET_BYTES:
                 continue
             try:
-                payload = entry.path.read_bytes()
-            except OSError:
+                payload = read_bytes(entry.path, "figure")
+            except OmnilpvError:
                 continue
-            body = f'<img alt="{esc(stem)}" src="{data_uri(payload, mime)}">'
-            chosen = entry
+            body, chosen = image_html(payload, mime, f"figure {Path(stem).name} of the folder ({entry.rel})"), entry
+            break
         if body is None or chosen is None:
             skipped.extend(kinds.values())
             continue
@@ -536,8 +622,9 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
     if skipped:
         parts.append(
             "<p class=note>Not embedded (over the report's size budget of "
-            f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or an SVG with scripts or outside "
-            "references): " + ", ".join(esc(e.rel) for e in skipped) + "</p>"
+            f"{_FIGURE_BUDGET_BYTES // 1_000_000} MB of figures, or unreadable): "
+            + ", ".join(esc(e.rel) for e in skipped)
+            + "</p>"
         )
     if parts:
         page_.add("figures", "Figures of the folder", "".join(parts))
@@ -548,7 +635,15 @@ def _files_section(page_: _Page, contents: FolderContents) -> None:
         (esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size), esc(page_.shown.get(e.rel, e.note or "listed only")))
         for e in contents.entries
     ]
-    page_.add("files", "Files", table(["file", "kind", "bytes", "shown in"], rows, raw=True))
+    left_out = [e for e in contents.entries if e.note and e.rel not in page_.shown]
+    notes = (
+        "<p>Left out of this report:</p><ul>"
+        + "".join(f"<li><code>{esc(e.rel)}</code>: {esc(e.note)}</li>" for e in left_out)
+        + "</ul>"
+        if left_out
+        else ""
+    )
+    page_.add("files", "Files", notes + table(["file", "kind", "bytes", "shown in"], rows, raw=True))
 
 
 def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple[Path, ...] = ()) -> str:
@@ -575,14 +670,15 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
     folder_arg = str(Path(folder).resolve())
     page_ = _Page()
     outside, outside_note = _outside_design(contents)
-    params, params_source = _find_params(contents, [outside] if outside else [])
+    designs = [_check_design(e) for e in contents.of("design") + ([outside] if outside else [])]
+    params, params_source = _find_params(designs, contents)
     u_max = _find_u_max(contents, params)
-    for entry in contents.of("design") + ([outside] if outside else []):
-        _design_section(page_, entry)
+    for checked in designs:
+        _design_section(page_, checked)
     if params is not None:
         _robot_section(page_, params, params_source)
     for entry in contents.of("certified_set"):
-        _certified_set_section(page_, entry)
+        _certified_set_section(page_, entry, designs)
     trajectories = contents.of("trajectory")
     for entry in trajectories[:_MAX_TRAJECTORIES]:
         if not _trajectory_section(page_, entry, params, u_max):
@@ -647,7 +743,7 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
         f"{len(contents.entries)} files · made {now} by omnilpv {esc(__version__)}; "
         "works offline, nothing outside this file is used.</p>"
         + (f"<p class=note>No design shown: {esc(outside_note)}.</p>" if outside_note else "")
-        + _glance(contents, [outside] if outside else [])
+        + _glance(contents, designs)
         + "</header>"
     )
     sections = "".join(f'<section id="{esc(a)}"><h2>{esc(t)}</h2>{b}</section>' for a, t, b in page_.sections)

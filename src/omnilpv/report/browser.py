@@ -85,6 +85,8 @@ class BrowserCheck:
     """The values of the ``evaluate`` expressions, in order."""
     print_hides: tuple[str, ...] = ()
     """With ``pdf=True``: the page's controls (navigation, buttons) hidden by the print style sheet."""
+    console: tuple[str, ...] = ()
+    """Every console message of the page, of any level (``console.log`` too), as ``type: text``."""
 
     @property
     def ok(self) -> bool:
@@ -200,6 +202,10 @@ def _pixel_std(png: bytes) -> float:
     return float(grey.std())
 
 
+def _console_text(params: dict[str, Any]) -> str:
+    return " ".join(str(a.get("value", a.get("description", ""))) for a in params.get("args", []))
+
+
 def _describe(event: dict[str, Any]) -> str | None:
     """One line for an event that is an error or a warning of the page, else ``None``."""
     method, p = event.get("method"), event.get("params", {})
@@ -207,8 +213,7 @@ def _describe(event: dict[str, Any]) -> str | None:
         d = p.get("exceptionDetails", {})
         return f"uncaught: {d.get('exception', {}).get('description') or d.get('text')}"
     if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "warning", "assert"):
-        args = " ".join(str(a.get("value", a.get("description", ""))) for a in p.get("args", []))
-        return f"console.{p['type']}: {args}"
+        return f"console.{p['type']}: {_console_text(p)}"
     if method == "Log.entryAdded" and p.get("entry", {}).get("level") in ("error", "warning"):
         e = p["entry"]
         return f"log {e.get('level')} ({e.get('source')}): {e.get('text')}"
@@ -242,7 +247,8 @@ def check_in_browser(
         Also print the page to PDF (after the screenshot), as a user's "print" would.
     evaluate : sequence of str
         JavaScript expressions evaluated in order once the page is ready and photographed (to drive it:
-        move a slider, click a button); their values are returned in ``evaluated``.
+        move a slider, click a button); their values (a promise's once it settles) are returned in
+        ``evaluated``.
     timeout : float
         Seconds to wait for the page to be ready.
     chromium : str, optional
@@ -353,7 +359,12 @@ def _run(
     shot = base64.b64decode(cdp.send("Page.captureScreenshot", {"format": "png"}, session=session)["data"])
     values = []
     for expression in evaluate:
-        reply = cdp.send("Runtime.evaluate", {"expression": expression, "returnByValue": True}, session=session)
+        reply = cdp.send(
+            "Runtime.evaluate",
+            {"expression": expression, "returnByValue": True, "awaitPromise": True},
+            session=session,
+            timeout=timeout,
+        )
         if "exceptionDetails" in reply:
             raise OmnilpvError(f"evaluate {expression!r}: {reply['exceptionDetails'].get('text')}")
         values.append(reply.get("result", {}).get("value"))
@@ -386,6 +397,11 @@ def _run(
     except OmnilpvError:
         pass
     errors = tuple(line for line in map(_describe, events) if line)
+    console = tuple(
+        f"{e['params'].get('type')}: {_console_text(e['params'])}"
+        for e in events
+        if e.get("method") == "Runtime.consoleAPICalled"
+    )
     requested = [e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"]
     requests = tuple(u for u in requested if u != url and not u.startswith("data:"))
     return BrowserCheck(
@@ -408,4 +424,5 @@ def _run(
         pdf=printed,
         evaluated=tuple(values),
         print_hides=hidden,
+        console=console,
     )

@@ -1,13 +1,15 @@
 """HTML pieces of a report: escaped text, tables of numbers with units, embedded figures, the page.
 
-Everything a report shows is inside its one file: figures as ``data:`` URIs (PNG, GIF)
-or as inline SVG, the Plotly library inline, the data as JSON in ``<script
-type="application/json">`` blocks. Nothing refers to another file or to the network.
+Everything a report shows is inside its one file: figures as ``data:`` URIs in ``<img>``
+(an SVG shown as an image runs no script), the Plotly library inline, the data as JSON
+in ``<script type="application/json">`` blocks. Nothing refers to another file or to the
+network, and the page's policy lets only its own scripts run (by their SHA-256).
 """
 
 from __future__ import annotations
 
 import base64
+import hashlib
 import html
 import json
 import math
@@ -15,7 +17,19 @@ import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-__all__ = ["esc", "fmt", "label", "table", "value_html", "figure_html", "script_json", "safe_script", "page"]
+__all__ = [
+    "esc",
+    "fmt",
+    "label",
+    "table",
+    "value_html",
+    "figure_html",
+    "image_html",
+    "json_for_script",
+    "script_json",
+    "safe_script",
+    "page",
+]
 
 # unit suffixes of the names omnilpv writes (final_position_error_m, rate_hz, ...)
 _UNITS = (
@@ -31,9 +45,20 @@ _UNITS = (
 )
 
 
+# code points an HTML document may not hold (controls other than whitespace, surrogates, noncharacters)
+_FORBIDDEN = re.compile(
+    "[\x00-\x08\x0b\x0e-\x1f\x7f-\x9f\ud800-\udfff\ufdd0-\ufdef"
+    + "".join(f"{chr(plane * 0x10000 + 0xFFFE)}{chr(plane * 0x10000 + 0xFFFF)}" for plane in range(17))
+    + "]"
+)
+
+
 def esc(text: Any) -> str:
-    """Text for HTML; a URL in it is shown, never a URL in the file (``:&#47;&#47;`` reads as ``://``)."""
-    return html.escape(str(text), quote=True).replace("://", ":&#47;&#47;")
+    """Text for HTML; a URL in it is shown, never a URL in the file (``:&#47;&#47;`` reads as ``://``).
+
+    A code point HTML forbids (a control character, a lone surrogate, a noncharacter) is shown as U+FFFD.
+    """
+    return _FORBIDDEN.sub("\ufffd", html.escape(str(text), quote=True)).replace("://", ":&#47;&#47;")
 
 
 def fmt(value: Any) -> str:
@@ -47,7 +72,7 @@ def fmt(value: Any) -> str:
             return "–" if math.isnan(value) else ("∞" if value > 0 else "−∞")
         if value != 0.0 and (abs(value) < 1e-3 or abs(value) >= 1e6):
             mantissa, exponent = f"{value:.3e}".split("e")
-            return f"{mantissa}·10<sup>{int(exponent)}</sup>"
+            return f"{mantissa.replace('-', '−')}·10<sup>{int(exponent)}</sup>"
         return f"{value:.4g}".replace("-", "−")
     return esc(value)
 
@@ -131,44 +156,10 @@ def dict_table(data: dict[str, Any], *, depth: int = 0, caption: str = "") -> st
 
 # --- figures -------------------------------------------------------------------------------------------------------
 
-_SVG_FORBIDDEN = re.compile(
-    r"<\s*(script|foreignObject|iframe|image\b[^>]*href\s*=\s*[\"'](?!data:image/))"
-    r"|\son\w+\s*=",
-    re.IGNORECASE,
-)
-_EXTERNAL_REF = re.compile(r"(?:xlink:)?href\s*=\s*[\"'](?![#\"']|data:image/)", re.IGNORECASE)
-_MATPLOTLIB_STYLE = re.compile(r"<style[^>]*>\s*\*\s*\{([^}]*)\}\s*</style>", re.DOTALL)
 
-
-def inline_svg(text: str, prefix: str) -> str | None:
-    """An SVG file made safe to place inside the page, or ``None`` when it cannot be.
-
-    The XML prolog, the DOCTYPE, ``<metadata>`` and the ``xmlns`` declarations go (the
-    HTML parser knows SVG without them, and they hold URLs); every ``id`` gets
-    ``prefix`` so that two figures' ids never meet; matplotlib's one global style rule
-    moves onto the root element. An SVG with scripts, event handlers, a style sheet of
-    its own or references outside itself is refused (it is then embedded as PNG).
-    """
-    if _SVG_FORBIDDEN.search(text) or _EXTERNAL_REF.search(text):
-        return None
-    style = ""
-    match = _MATPLOTLIB_STYLE.search(text)
-    if match:
-        style = " ".join(match.group(1).split())
-        text = text[: match.start()] + text[match.end() :]
-    if re.search(r"<style|@import|url\(\s*['\"]?(?!#)", text, re.IGNORECASE):
-        return None
-    start = text.find("<svg")
-    if start < 0:
-        return None
-    text = text[start:]
-    text = re.sub(r"<metadata>.*?</metadata>", "", text, flags=re.DOTALL)
-    text = re.sub(r'\s+xmlns(?::\w+)?="[^"]*"', "", text)
-    text = re.sub(r'\bid="([^"]+)"', lambda m: f'id="{prefix}-{m.group(1)}"', text)
-    text = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{prefix}-{m.group(1)})", text)
-    text = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', text)
-    text = re.sub(r"<svg\b", f'<svg role="img" style="{esc(style)}"' if style else '<svg role="img"', text, count=1)
-    return text.replace("://", ":&#47;&#47;")  # a URL in a figure's text is shown, not written
+def image_html(payload: bytes, mime: str, alt: str) -> str:
+    """A figure file as an ``<img>`` of a ``data:`` URI: an SVG shown as an image runs no script, loads nothing."""
+    return f'<img alt="{esc(alt)}" src="{data_uri(payload, mime)}">'
 
 
 def data_uri(payload: bytes, mime: str) -> str:
@@ -183,25 +174,70 @@ def figure_html(caption: str, body: str, *, anchor: str = "") -> str:
 # --- scripts -------------------------------------------------------------------------------------------------------
 
 
+def json_for_script(data: Any) -> str:
+    """JSON that can sit inside any ``<script>`` block: the one way data enters the page's scripts.
+
+    ``<``, ``>`` and ``&`` are written as ``\\u003c``, ``\\u003e`` and ``\\u0026`` (so no ``</script``,
+    ``<!--`` or ``<script`` can end or re-open the block), U+2028 and U+2029 as escapes (so the text is
+    also a JavaScript literal), every other non-ASCII character as an escape, and ``://`` as
+    ``:\\/\\/``. JSON reads all of these as the same characters. NaN and infinities are refused.
+    """
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False, ensure_ascii=True)
+    for raw, escaped in _SCRIPT_JSON_ESCAPES:
+        text = text.replace(raw, escaped)
+    return text
+
+
+_SCRIPT_JSON_ESCAPES = (
+    ("<", "\\u003c"),
+    (">", "\\u003e"),
+    ("&", "\\u0026"),
+    ("\u2028", "\\u2028"),
+    ("\u2029", "\\u2029"),
+    ("://", ":\\/\\/"),
+)
+
+
 def script_json(ident: str, data: Any) -> str:
-    """Data for the page's scripts, in a block the browser does not execute ("</" escaped)."""
-    text = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/").replace("://", ":\\/\\/")
-    return f'<script type="application/json" id="{esc(ident)}">{text}</script>'
+    """Data for the page's scripts, in a block the browser does not execute (:func:`json_for_script`)."""
+    return f'<script type="application/json" id="{esc(ident)}">{json_for_script(data)}</script>'
+
+
+_JS_CONTROL = re.compile("[\x00-\x08\x0b\x0e-\x1f\x7f-\x9f]")
+_JS_MARKUP = re.compile(r"<(?=!--|/?script)", re.IGNORECASE)
 
 
 def safe_script(js: str) -> str:
-    """JavaScript that can sit inside ``<script>`` with no URL scheme spelt out.
+    """JavaScript that can sit inside ``<script>``: no URL scheme spelt out, no markup, no raw control character.
 
     Plotly's bundle names the XML namespaces (``http://www.w3.org/2000/svg``, needed by
     ``createElementNS``) and carries URLs of features a report never uses (map tiles,
     the plotly.com link of the mode bar, which the report turns off). In JavaScript
-    string, template and regular-expression literals, ``\\/`` is ``/``; writing ``://``
-    as ``:\\/\\/`` keeps every value the same and leaves no ``http://`` in the file.
-    (Minified code has no ``:`` before a ``//`` comment, where this would not hold; the
-    browser test would see the syntax error.)
+    string, template and regular-expression literals, ``\\/`` is ``/``, ``\\x3C`` is ``<`` and
+    ``\\u0001`` is U+0001: writing ``://`` as ``:\\/\\/``, the ``<`` of ``<!--``, ``<script`` and
+    ``</script`` as ``\\x3C`` and a raw control character (which HTML forbids; plotly.js has two,
+    in a PNG and a PSD signature) as its escape keeps every value the same. Carriage returns
+    become line feeds, as HTML's parser would make them (the script's hash is of what the
+    browser sees). (Minified code has these only inside literals; the browser test would see
+    the syntax error if one were not.)
     """
-    js = js.replace("://", ":\\/\\/")
-    return re.sub(r"</(script)", r"<\\/\1", js, flags=re.IGNORECASE)
+    js = js.replace("\r\n", "\n").replace("\r", "\n").replace("://", ":\\/\\/")
+    js = _JS_CONTROL.sub(lambda m: f"\\u{ord(m.group()):04x}", js)
+    return _JS_MARKUP.sub(r"\\x3C", js)
+
+
+def script_hash(js: str) -> str:
+    """The Content-Security-Policy source that lets exactly this script (or style sheet) text run."""
+    return "'sha256-" + base64.b64encode(hashlib.sha256(js.encode("utf-8")).digest()).decode("ascii") + "'"
+
+
+# plotly.js's style sheets: the one its rules go into, and those it fills once, each created only if no element of
+# its id is in the page (``if(!document.getElementById("<id>")){var e=document.createElement("style")``)
+_PLOTLY_SHEET = re.compile(r'getElementById\("([\w.-]+)"\)\)\{var \w+=document\.createElement\("style"\)')
+
+
+def _plotly_style_ids(library: str) -> list[str]:
+    return ["plotly.js-style-global", *dict.fromkeys(_PLOTLY_SHEET.findall(library))]
 
 
 CSS = """
@@ -241,6 +277,8 @@ figure{margin:14px 0}
 .controls input[type=range]{flex:1;min-width:200px}
 .key span{margin-right:14px;white-space:nowrap}.key i{display:inline-block;width:18px;height:3px;vertical-align:middle;
 margin-right:4px}
+.k-des{background:var(--des)}.k-ref{background:var(--ref)}.k-robot{background:var(--robot)}
+.k-wheel{background:var(--wheel)}.k-head{background:var(--head)}
 button,select{font:inherit;color:inherit;background:var(--card);border:1px solid var(--border);border-radius:6px;
 padding:2px 10px;cursor:pointer}
 code,pre{font-family:ui-monospace,SFMono-Regular,Menlo,Consolas,monospace;font-size:.9em}
@@ -295,8 +333,9 @@ JS = r"""
   // plotly.js (4.8 MB) is run after the first paint: tables, figures and the animation show at once
   const start = () => {
     if (figures.length) {
+      window.PlotlyConfig = {MathJaxConfig: "local"};
       const lib = document.createElement("script");
-      lib.textContent = document.getElementById("plotly-js").textContent;
+      lib.textContent = document.getElementById("plotly-js").textContent;  // allowed by its hash
       document.head.appendChild(lib);
       window.reportScriptMs = performance.now();
       plotted = true;
@@ -307,6 +346,12 @@ JS = r"""
     });
   };
   requestAnimationFrame(() => setTimeout(start, 0));
+  // a table wider than the page scrolls: reachable by keyboard then (and only then)
+  const scrollable = () => document.querySelectorAll(".scroll").forEach((el) => {
+    if (el.scrollWidth > el.clientWidth) el.tabIndex = 0; else el.removeAttribute("tabindex");
+  });
+  scrollable();
+  window.addEventListener("resize", scrollable);
   const retheme = () => { renderAll(); animators.forEach((redraw) => redraw()); };
   window.matchMedia("(prefers-color-scheme: dark)").addEventListener("change", retheme);
   window.addEventListener("beforeprint", () => {
@@ -429,20 +474,35 @@ def page(
     plotly_js: str,
     generator: str,
 ) -> str:
-    """The whole report: one HTML document with its styles, data and scripts inside."""
+    """The whole report: one HTML document with its styles, data and scripts inside.
+
+    Its Content-Security-Policy runs only the page's own script and plotly.js, and applies
+    only the page's own style sheet, each by its SHA-256 (no ``'unsafe-inline'``, no
+    ``'unsafe-eval'``); nothing is loaded from outside the file. plotly.js adds its rules to
+    style sheets it finds by id, or else creates: they are in the page from the start, empty
+    (allowed by the hash of the empty text), so it creates none.
+    """
     links = "".join(f'<a href="#{esc(a)}">{esc(t)}</a>' for a, t in nav)
+    library = safe_script(plotly_js) if figures else ""
+    scripts = " ".join(script_hash(js) for js in ((JS, library) if library else (JS,)))
+    sheets = _plotly_style_ids(library) if library else []
+    styles = " ".join(script_hash(css) for css in ((CSS, "") if sheets else (CSS,)))
+    policy = (
+        f"default-src 'none'; script-src {scripts}; style-src {styles}; img-src data: blob:; "
+        "font-src data:; connect-src 'none'; base-uri 'none'; form-action 'none'"
+    )
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
         '<meta name="color-scheme" content="light dark">'
         f'<meta name="generator" content="{esc(generator)}">'
-        # no request may leave the file: the browser enforces it too
-        "<meta http-equiv=\"Content-Security-Policy\" content=\"default-src 'none'; script-src 'unsafe-inline' "
-        "'unsafe-eval'; style-src 'unsafe-inline'; img-src data: blob:; font-src data:; connect-src 'none'\">"
-        f"<title>{esc(title)}</title><style>{CSS}</style></head><body>"
+        # no request may leave the file, and no script but the page's own may run: the browser enforces both
+        f'<meta http-equiv="Content-Security-Policy" content="{esc(policy)}">'
+        f"<title>{esc(title)}</title><style>{CSS}</style>"
+        + "".join(f'<style id="{esc(ident)}"></style>' for ident in sheets)
+        + "</head><body>"
         f'<nav aria-label="sections">{links}</nav>{body}'
         f"{script_json('report-figures', figures)}{script_json('report-animations', animations)}"
-        "<script>window.PlotlyConfig = {MathJaxConfig: 'local'};</script>"
-        f'<script type="text/plain" id="plotly-js">{safe_script(plotly_js) if figures else ""}</script>'
+        f'<script type="text/plain" id="plotly-js">{library}</script>'
         f"<script>{JS}</script></body></html>\n"
     )

@@ -1,11 +1,14 @@
 """The report's interactive plots, as Plotly figure specifications (plain dicts, drawn by plotly.js in the page).
 
 Colours named ``var(--...)`` are the page's theme colours, resolved by the page's
-script, so a plot follows the browser's light or dark theme and prints in black.
+script, so a plot follows the browser's light or dark theme and prints in black. Text
+from a folder (a file or column name) is passed through :func:`plot_text`: plotly.js
+reads ``<b>``, ``<a href>`` and the like in its labels as markup.
 """
 
 from __future__ import annotations
 
+import html
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -16,6 +19,7 @@ from .decimate import MAX_POINTS, minmax_indices, uniform_indices
 
 __all__ = [
     "compact",
+    "plot_text",
     "figure_paths",
     "figure_errors",
     "figure_inputs",
@@ -39,6 +43,11 @@ ERROR_LABELS = (
     "e₆ = ω_r − ω [rad/s]",
 )
 _ROBOT, _REF, _DES, _FF, _LIMIT = "var(--robot)", "var(--ref)", "var(--des)", "#2da44e", "var(--bad)"
+
+
+def plot_text(text: Any) -> str:
+    """Text of a folder for a plotly.js label: shown as written, never read as markup (plotly decodes the entities)."""
+    return html.escape(str(text), quote=False)
 
 
 def compact(values: Any) -> list[float | None]:
@@ -235,11 +244,13 @@ def figure_timeseries(title: str, t: np.ndarray, series: Mapping[str, np.ndarray
         "#bcbd22",
         "#17becf",
     )
-    data = [_line(t, y, name, palette[i % len(palette)], width=1.2) for i, (name, y) in enumerate(series.items())]
+    data = [
+        _line(t, y, plot_text(name), palette[i % len(palette)], width=1.2) for i, (name, y) in enumerate(series.items())
+    ]
     layout = {
-        "title": {"text": title},
+        "title": {"text": plot_text(title)},
         "height": 460,
-        "xaxis": _axis(time_label),
+        "xaxis": _axis(plot_text(time_label)),
         "yaxis": _axis("value"),
         "margin": {"l": 70, "r": 20, "t": 60, "b": 50},
         "hovermode": "x unified",
@@ -342,7 +353,7 @@ def figure_success_by_factor(groups: Sequence[tuple[str, list[tuple[str, int, in
         data.append(
             {
                 "type": "bar",
-                "x": [name for name, _, _ in levels],
+                "x": [plot_text(name) for name, _, _ in levels],
                 "y": compact(rates),
                 "text": [f"{ok}/{n}" for _, ok, n in levels],
                 "textposition": "outside",
