@@ -1,5 +1,4 @@
 """One self-contained HTML report of an output folder: ``build_report`` and ``write_report``.
-
 The sections come from the files present (see :mod:`omnilpv.report.folder`): the
 design's specification and certificate margins and the robot's parameters from a design
 file; the interactive Figs. 3-5 and an animation of the robot from each trajectory CSV;

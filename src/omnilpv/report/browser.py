@@ -1,5 +1,4 @@
 """Load a report in headless Chromium and say what the browser saw: plots, errors, requests, timings.
-
 Chromium is driven over the DevTools protocol on a pipe (``--remote-debugging-pipe``:
 JSON messages ended by NUL on file descriptors 3 and 4), so nothing beyond the standard
 library is needed and no port is opened. The page is loaded from its file, the script

@@ -1,5 +1,4 @@
 """What an output folder holds, told apart by content, not by the command that wrote it.
-
 The report is generic: a folder is a set of files, and each file is read for what it
 is. A JSON file in the ``omnilpv.design/1`` format is a design; one with an ellipsoid
 ``X`` and ``semi_axes`` a certified set; any other JSON a set of results (metrics,

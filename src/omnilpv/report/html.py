@@ -1,5 +1,4 @@
 """HTML pieces of a report: escaped text, tables of numbers with units, embedded figures, the page.
-
 Everything a report shows is inside its one file: figures as ``data:`` URIs in ``<img>``
 (an SVG shown as an image runs no script), the Plotly library inline, the data as JSON
 in ``<script type="application/json">`` blocks. Nothing refers to another file or to the

@@ -1,5 +1,4 @@
 """The report's interactive plots, as Plotly figure specifications (plain dicts, drawn by plotly.js in the page).
-
 Colours named ``var(--...)`` are the page's theme colours, resolved by the page's
 script, so a plot follows the browser's light or dark theme and prints in black. Text
 from a folder (a file or column name) is passed through :func:`plot_text`: plotly.js
