@@ -201,6 +201,26 @@ def test_section5_figures_of_the_folder_are_embedded_once_each(section5):
     assert len(ids) == len(set(ids))  # no two elements of the page share an id
 
 
+_HOVER_AND_ZOOM = """(async () => {
+  const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+  const plot = document.getElementById("plot-1"), drag = plot.querySelector(".nsewdrag");
+  plot.scrollIntoView();
+  await sleep(100);
+  const r = drag.getBoundingClientRect(), at = (x, y) => ({bubbles: true, clientX: r.left + x, clientY: r.top + y});
+  for (let i = 0; i < 10; i++) {
+    drag.dispatchEvent(new MouseEvent("mousemove", at(r.width * (0.1 + 0.08 * i), r.height / 2)));
+    await sleep(30);
+  }
+  const hover = plot.querySelectorAll(".hoverlayer *").length, before = plot.layout.xaxis.range.slice();
+  drag.dispatchEvent(new MouseEvent("mousedown", at(r.width * 0.3, r.height * 0.3)));
+  document.dispatchEvent(new MouseEvent("mousemove", at(r.width * 0.5, r.height * 0.5)));
+  document.dispatchEvent(new MouseEvent("mouseup", at(r.width * 0.5, r.height * 0.5)));
+  await sleep(300);
+  const buttons = plot.querySelectorAll(".modebar-btn").length;
+  return JSON.stringify({hover, buttons, before, after: plot.layout.xaxis.range});
+})()"""
+
+
 @needs_chromium
 def test_section5_report_renders_in_chromium(section5):
     scrub_to_the_end = (
@@ -208,7 +228,9 @@ def test_section5_report_renders_in_chromium(section5):
         "s.dispatchEvent(new Event('input')); return document.querySelector('.anim output').textContent; "
         "})()"
     )
-    seen = check_in_browser(section5 / "report.html", width=1280, height=1400, pdf=True, evaluate=[scrub_to_the_end])
+    seen = check_in_browser(
+        section5 / "report.html", width=1280, height=1400, pdf=True, evaluate=[scrub_to_the_end, _HOVER_AND_ZOOM]
+    )
     print(
         f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
         f"run {seen.script_ms:.0f} ms, every plot drawn {seen.ready_ms:.0f} ms; "
@@ -223,10 +245,15 @@ def test_section5_report_renders_in_chromium(section5):
     # the slider scrubs the run: at its end the robot is the final tracking error of metrics.json off its reference
     metrics = json.loads((section5 / "metrics.json").read_text())
     final_mm = metrics["final_reference_tracking_error_m"] * 1e3
-    assert seen.evaluated == (
+    assert seen.evaluated[0] == (
         f"t = 20.00 s, position error {final_mm:#.3g} mm, heading "
-        f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad",
+        f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad"
     )
+    # Fig. 3 under the policy (no inline style, no eval): the hover label shows, a drag zooms into the path
+    hover = json.loads(seen.evaluated[1])
+    assert hover["hover"] > 0 and hover["buttons"] >= 5
+    width = [b - a for a, b in (hover["before"], hover["after"])]
+    assert 0 < width[1] < width[0] / 2  # a drag over a fifth of the plot's width
     assert seen.pixel_std > 10  # not a blank page
     assert seen.background == "rgb(255, 255, 255)"
     assert seen.ready_ms < 60_000  # a sanity bound only; the measured numbers are printed above

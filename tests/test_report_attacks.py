@@ -123,6 +123,17 @@ def attack(tmp_path_factory, paper_design) -> Path:
     (folder / "claim.json").write_text(
         json.dumps({"format": "omnilpv.design/1", "certificate": {"passed": True, "min_eig_X": 1.0}, "sigma": 0.1})
     )
+    # an ellipsoid file that says it is certified, with no design of the folder to certify it
+    (folder / "certified_set.json").write_text(
+        json.dumps(
+            {
+                "description": "certified",
+                "X": np.eye(6).tolist(),
+                "semi_axes": [1.0] * 6,
+                "certificate": {"passed": True},
+            }
+        )
+    )
     # links out of the folder (a file, a folder, a figure, one that points nowhere) and a named pipe
     (folder / "secret.json").symlink_to(outside / "secret.json")
     (folder / "outside_dir").symlink_to(outside, target_is_directory=True)
@@ -225,6 +236,10 @@ def test_designs_are_shown_as_loading_them_concludes(attack):
     assert ">certified<" not in glance and glance.count(">refused<") == 3
     # the robot's parameters are not taken from a refused design
     assert '<section id="robot">' not in html
+    # nor is an ellipsoid called certified because its file says so
+    assert "Certified set (" not in html
+    ellipsoid = re.search(r"<h2>Ellipsoid \(certified_set.json\)</h2>(.*?)</section>", html).group(1)
+    assert 'badge bad">not certified' in ellipsoid and "passed" not in ellipsoid
 
 
 def test_links_pipes_deep_json_and_huge_numbers_get_one_line_each(attack):
