@@ -24,7 +24,8 @@ import omnilpv
 from omnilpv import CertificateError, ConfigError, DesignFileError
 from omnilpv.robot.errormodel import error_matrices, scheduling_parameters
 from omnilpv.robot.trajectory import CsvTrajectory
-from omnilpv.studies.experiment import Experiment
+from omnilpv.schema import STATE_LIMITS
+from omnilpv.studies.experiment import FIELDS, Experiment
 
 scalars = st.one_of(
     st.none(),
@@ -196,11 +197,14 @@ def random_configs(draw):
 @example({"trajectory": {"kind": "lemniscate", "center": None}})  # found by CI: tuple(None) escaped as TypeError
 @example({"trajectory": {"kind": "csv", "path": None}})
 @example({"trajectory": {"kind": "csv", "path": "a\x00b.csv"}})  # TOML allows "\u0000"
+@example({"simulation": {"duration": None}})  # found by CI (seeds 0, 56): None reached check_trajectory's arithmetic
 def test_random_configs_give_a_clean_error_or_an_experiment(doc):
     try:
         exp = Experiment.from_dict(doc)
     except ConfigError:
         return
+    # what a table accepted is a value of its declaration: nothing absent or None reaches the arithmetic
+    assert all(getattr(exp, key) is not None for key, f in FIELDS.items() if not f.nullable)
     try:
         check = exp.check()
     except ConfigError:
@@ -397,13 +401,18 @@ def _campaign_specs():
 
 @settings(max_examples=examples(120))
 @given(_campaign_specs())
+@example({"initial_state": {"mean": [1e308, 0.0, 0.0, 0.0, 0.0, 0.0]}})  # accepted, and every run "done"
+@example({"duration": None})
 def test_random_campaign_specs_give_a_clean_error_or_a_spec(doc):
     from omnilpv.studies.campaign import CampaignSpec
 
     try:
         spec = CampaignSpec.from_dict(doc)
-    except ConfigError:
+    except ConfigError as exc:
+        assert "\n" not in str(exc)
         event("refused")
         return
     event("accepted")
-    assert spec.runs >= 1
+    assert spec.runs >= 1 and spec.duration > 0 and all(r > 0 for r in spec.rates)
+    # every state a run can draw is one an experiment file takes
+    assert all(abs(m) + s <= hi for m, s, hi in zip(spec.state_mean, spec.state_spread, STATE_LIMITS, strict=True))
