@@ -39,9 +39,9 @@ def _warm(group: str) -> None:
         detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())
     elif group == "batch":
         omnilpv.simulate_batch(design, circle, n_runs=2, duration=0.05)  # closed_loop_batch, plant_step
-        from omnilpv.fault.ftc import simulate_ftc_batch
+        from omnilpv.fault.ftc import FTC
 
-        simulate_ftc_batch(design, None, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4))
+        omnilpv.simulate_batch(design, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
     else:
         raise SystemExit(f"numba_warmup: group must be one of {GROUPS}, got {group!r}")
 

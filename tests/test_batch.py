@@ -26,10 +26,10 @@ def test_batch_metrics_equal_single_runs(paper_design, rng):
     ]
     duration, rate = 5.0, 1000.0
     batch = simulate_batch(
-        paper_design, omnilpv.Circle(), initial_states=q0, params=plants, duration=duration, rate=rate, record_rate=rate
+        paper_design, omnilpv.Circle(), initial_state=q0, plant=plants, duration=duration, rate=rate, record_rate=rate
     )
     assert batch.n_runs == 4 and np.all(batch.status == 0)
-    np.testing.assert_allclose(batch.t_recorded, np.arange(5001) / rate, rtol=0, atol=5000 * EPS * duration)
+    np.testing.assert_allclose(batch.t, np.arange(5001) / rate, rtol=0, atol=5000 * EPS * duration)
     for i in range(4):
         single = omnilpv.simulate(
             paper_design, omnilpv.Circle(), initial_state=q0[i], plant=plants[i], duration=duration, rate=rate
@@ -64,8 +64,8 @@ def test_batch_without_recording_holds_no_trajectories(paper_design):
     "kw,match",
     [
         ({"n_runs": 0}, r"n_runs must be an integer in \[1, 1000000\], got 0"),
-        ({"initial_states": np.zeros((2, 5))}, "shape"),
-        ({"n_runs": 2, "initial_states": np.zeros((3, 6))}, "disagree"),
+        ({"initial_state": np.zeros((2, 5))}, "shape"),
+        ({"n_runs": 2, "initial_state": np.zeros((3, 6))}, "disagree"),
         ({}, "disagree"),
         ({"n_runs": 1, "record_rate": 300.0}, "divide"),
         ({"n_runs": 1, "duration": -1.0}, "duration"),
@@ -81,19 +81,18 @@ def test_bad_batch_options(paper_design, kw, match):
     [
         ({"n_runs": 2.5}, "n_runs must be an integer"),
         ({"n_runs": True}, "n_runs"),
-        ({"n_runs": 2, "seeds": [-1, 3]}, r"seeds must be 2 integers in \[0, "),
-        ({"n_runs": 2, "seeds": [1.5, 3]}, "seeds"),
-        ({"n_runs": 2, "fault_wheel": [0.5, -1]}, r"fault_wheel must be 2 integers in \[-1, 3\]"),
-        ({"n_runs": 1, "fault_wheel": [4]}, "fault_wheel"),
-        ({"n_runs": 1, "fault_wheel": [1], "fault_time": [float("nan")]}, "fault_time"),
-        ({"n_runs": 1, "fault_wheel": [1], "fault_gain": [1.5]}, r"fault_gain must be finite numbers in \[0, 1\]"),
-        ({"n_runs": 1, "delay_samples": [0.5]}, "delay_samples"),
+        ({"n_runs": 2, "seed": [-1, 3]}, r"seed must be an integer in \[0, .* or 2 of them"),
+        ({"n_runs": 2, "seed": [1.5, 3]}, "seed"),
+        ({"n_runs": 2, "seed": 1.5}, "seed"),
+        ({"n_runs": 1, "delay": [0.5]}, "delay"),
+        ({"n_runs": 2, "delay": [1, -1]}, r"delay must be an integer in \[0, "),
+        ({"n_runs": 2, "faults": [None]}, "disagree"),
         ({"n_runs": 1, "noise_std": ["a"] * 6}, "noise_std"),
         ({"n_runs": 1, "noise_std": [-1.0] * 6}, "noise_std"),
         ({"n_runs": 1, "rate": 1e308}, r"duration \* rate"),
         ({"n_runs": 1, "substeps": 1.5}, "substeps"),
-        ({"initial_states": "abcdef"}, "initial_states"),
-        ({"params": 3}, "params must be a sequence"),
+        ({"initial_state": "abcdef"}, "initial_state"),
+        ({"plant": 3}, "plant must be a sequence"),
         ({"n_runs": 1, "trajectory": "nan_path"}, "trajectory: its position is not finite at t = 0 s"),
         ({"n_runs": 1, "trajectory": "circle"}, r"trajectory must be an omnilpv Trajectory object \(Circle"),
     ],
@@ -114,7 +113,7 @@ def test_numpy_scalars_and_large_seeds_are_accepted(paper_design):
         rate=np.int64(1000),
         duration=np.float32(0.5),
         noise_std=noise,
-        seeds=[2**64 - 1, 5],
+        seed=[2**64 - 1, 5],
     )
     b = simulate_batch(
         paper_design,
@@ -122,8 +121,29 @@ def test_numpy_scalars_and_large_seeds_are_accepted(paper_design):
         rate=1000.0,
         duration=0.5,
         noise_std=noise,
-        seeds=np.array([2**64 - 1, 5], dtype=np.uint64),
+        seed=np.array([2**64 - 1, 5], dtype=np.uint64),
     )
     for name in a.metrics:
         np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)
     assert np.all(a.status == 0)
+
+
+def test_the_deprecated_fault_arguments_still_act_and_warn(paper_design):
+    """``fault_wheel/fault_time/fault_gain``: a wheel that delivers ``fault_gain`` of its voltage, its braking
+    kept; with gain 1 the run is the healthy one to rounding (the faulty plant step computes the same
+    voltages another way), with gain 0 from t = 0 it differs, and the healthy run is untouched."""
+    from run_tolerances import state_bound
+
+    kw = dict(n_runs=2, duration=0.5, record_rate=1000.0)
+    healthy = simulate_batch(paper_design, **kw)
+    with pytest.warns(DeprecationWarning, match="faults="):
+        same = simulate_batch(paper_design, fault_wheel=[0, 1], fault_time=[0.0, 0.1], fault_gain=[1.0, 1.0], **kw)
+    with pytest.warns(DeprecationWarning):
+        cut = simulate_batch(paper_design, fault_wheel=[0, -1], fault_time=[0.0, 0.0], fault_gain=[0.0, 0.0], **kw)
+    np.testing.assert_allclose(same.q, healthy.q, rtol=0, atol=state_bound(healthy.q, 500))
+    assert np.max(np.abs(cut.q[0] - healthy.q[0])) > 1e3 * state_bound(healthy.q, 500)
+    np.testing.assert_array_equal(cut.q[1], healthy.q[1])
+    with pytest.warns(DeprecationWarning), pytest.raises(ConfigError, match="fault_gain must be finite numbers in"):
+        simulate_batch(paper_design, n_runs=1, duration=0.1, fault_wheel=[1], fault_gain=[1.5])
+    with pytest.warns(DeprecationWarning), pytest.raises(ConfigError, match="fault_wheel"):
+        simulate_batch(paper_design, n_runs=1, duration=0.1, fault_wheel=[4])

@@ -9,10 +9,11 @@ import pytest
 from scipy.stats import binom
 
 import omnilpv
+from omnilpv import simulate_batch
 from omnilpv.control.virtual_actuator import virtual_actuator_bank
 from omnilpv.errors import ConfigError
 from omnilpv.fault import DetectorConfig, detect
-from omnilpv.fault.ftc import simulate_ftc_batch
+from omnilpv.fault.ftc import FTC
 from omnilpv.robot.wheel_faults import WheelFault
 
 #: The realistic sensor noise of the campaign examples (m, m/s, m, m/s, rad, rad/s).
@@ -163,9 +164,10 @@ def test_reconfigured_loop_tracks_where_the_nominal_one_degrades(paper_design, w
     controller alone the robot settles off the path (about 1.7 cm); with FTC within 1 cm. Reversed
     polarity: the nominal loop loses the circle (error of the order of the radius); with FTC within 1 cm."""
     faults = [WheelFault(0, "lost", time=8.0), WheelFault(0, "reversed", time=8.0)]
-    kw = dict(faults=faults, noise_std=NOISE, detector=DetectorConfig(noise_std=tuple(NOISE)))
-    nominal = simulate_ftc_batch(paper_design, wheel0_bank, ftc=False, **kw)
-    ftc = simulate_ftc_batch(paper_design, wheel0_bank, ftc=True, **kw)
+    det = DetectorConfig(noise_std=tuple(NOISE))
+    kw = dict(faults=faults, noise_std=NOISE)
+    nominal = simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det, reconfigure=False), **kw)
+    ftc = simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det), **kw)
     assert np.all(nominal.metrics["status"] == 0) and np.all(ftc.metrics["status"] == 0)
     assert nominal.metrics["final_position_error_m"][0] > 0.01
     assert nominal.metrics["final_position_error_m"][1] > 0.3
@@ -183,13 +185,12 @@ def test_a_stuck_wheel_is_told_from_a_weak_one_by_the_refit_across_the_switch(pa
     then changes the wheel's command, which a stuck wheel ignores. The refit across the switch names
     it stuck at its true voltage, and the hidden fault leaves the robot within the lost wheel's 1 cm."""
     cfg = DetectorConfig(noise_std=tuple(NOISE), model_uncertainty=0.1)
-    res = simulate_ftc_batch(
+    res = simulate_batch(
         paper_design,
-        wheel0_bank,
         faults=[[WheelFault(0, "stuck", voltage=-2.0, time=8.0, ramp=ramp)]],
         duration=14.0,
         noise_std=NOISE,
-        detector=cfg,
+        ftc=FTC(wheel0_bank, detector=cfg),
     )
     assert res.detection["wheel"][0] == 0 and res.detection["kind"][0] == "stuck"
     assert res.detection["voltage_V"][0] == pytest.approx(-2.0, abs=0.2)
@@ -207,30 +208,32 @@ def test_fault_tolerant_loop_with_an_input_delay(paper_design, wheel0_bank):
     the detector is given those. Zero delay is the loop without one, number for number; with the delay
     the lost wheel is still detected, isolated and hidden within the issue's 1 cm."""
     faults = [[WheelFault(0, "lost", time=8.0)]] * 2
-    kw = dict(faults=faults, duration=12.0, noise_std=NOISE, detector=DetectorConfig(noise_std=tuple(NOISE)))
-    plain = simulate_ftc_batch(paper_design, wheel0_bank, **kw)
-    zero = simulate_ftc_batch(paper_design, wheel0_bank, delays=np.zeros(2, dtype=int), **kw)
+    det = DetectorConfig(noise_std=tuple(NOISE))
+    kw = dict(faults=faults, duration=12.0, noise_std=NOISE)
+    plain = simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det), **kw)
+    zero = simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det), delay=np.zeros(2, dtype=int), **kw)
     for name in plain.metrics:
         np.testing.assert_array_equal(plain.metrics[name], zero.metrics[name])
-    delayed = simulate_ftc_batch(paper_design, wheel0_bank, delays=np.array([2, 2]), **kw)
-    nominal = simulate_ftc_batch(paper_design, wheel0_bank, delays=np.array([2, 2]), ftc=False, **kw)
+    delayed = simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det), delay=np.array([2, 2]), **kw)
+    nominal = simulate_batch(
+        paper_design, ftc=FTC(wheel0_bank, detector=det, reconfigure=False), delay=np.array([2, 2]), **kw
+    )
     assert np.all(delayed.detection["wheel"] == 0) and list(delayed.detection["va_class"]) == ["lost", "lost"]
     assert np.all(delayed.detection["detection_time_s"] - 8.0 <= 0.1)
     assert np.all(delayed.metrics["final_position_error_m"] < 0.01)
     assert np.all(nominal.metrics["final_position_error_m"] > delayed.metrics["final_position_error_m"])
-    with pytest.raises(ConfigError, match="delays"):
-        simulate_ftc_batch(paper_design, wheel0_bank, delays=np.array([-1, 0]), **kw)
+    with pytest.raises(ConfigError, match="delay"):
+        simulate_batch(paper_design, ftc=FTC(wheel0_bank, detector=det), delay=np.array([-1, 0]), **kw)
 
 
 def test_no_false_alarm_in_fault_free_noisy_runs(paper_design, wheel0_bank):
     n = 40
-    res = simulate_ftc_batch(
+    res = simulate_batch(
         paper_design,
-        wheel0_bank,
         faults=[None] * n,
         noise_std=NOISE,
-        seeds=np.arange(n) + 100,
-        detector=DetectorConfig(noise_std=tuple(NOISE)),
+        seed=np.arange(n) + 100,
+        ftc=FTC(wheel0_bank, detector=DetectorConfig(noise_std=tuple(NOISE))),
     )
     assert not np.any(res.detection["detected"])
     assert np.all(res.detection["decisions"] == 400)
@@ -240,13 +243,12 @@ def test_no_false_alarm_in_fault_free_noisy_runs(paper_design, wheel0_bank):
 @pytest.mark.slow
 def test_no_false_alarm_in_200_fault_free_runs_with_doubled_noise(paper_design, wheel0_bank):
     n = 200
-    res = simulate_ftc_batch(
+    res = simulate_batch(
         paper_design,
-        wheel0_bank,
         faults=[None] * n,
         noise_std=2 * NOISE,
-        seeds=np.arange(n),
-        detector=DetectorConfig(noise_std=tuple(2 * NOISE)),
+        seed=np.arange(n),
+        ftc=FTC(wheel0_bank, detector=DetectorConfig(noise_std=tuple(2 * NOISE))),
     )
     assert not np.any(res.detection["detected"])
 

@@ -133,8 +133,8 @@ def measured_noise(paper_design, rows, *, n_runs, duration, rate, noise_std, see
         rate=rate,
         record_rate=rate,
         noise_std=noise_std,
-        seeds=seeds,
-        initial_states=np.zeros((n_runs, 6)),
+        seed=seeds,
+        initial_state=np.zeros((n_runs, 6)),
     )
     assert np.all(b.status == 0) and np.max(np.abs(b.u)) < 0.5 * design.params.u_max
     return -b.u - b.q[:, :, rows]
@@ -195,11 +195,11 @@ def test_a_delayed_input_is_the_command_of_delay_samples_earlier(paper_design):
     b = omnilpv.simulate_batch(
         d,
         Standstill(),
-        initial_states=start,
+        initial_state=start,
         duration=0.5,
         rate=200.0,
         record_rate=200.0,
-        delay_samples=np.array([0, 1, 4]),
+        delay=np.array([0, 1, 4]),
     )
     for r, D in enumerate((0, 1, 4)):
         u, q = b.u[r], b.q[r]
@@ -221,17 +221,18 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
     co = d.coefficients
     rate, g, wheel, onset = 200.0, 0.35, 2, 0.1
     start = np.array([[0.3, 0.5, -0.2, 0.4, 0.2, 0.3]])
-    b = omnilpv.simulate_batch(
-        d,
-        Standstill(),
-        initial_states=start,
-        duration=0.6,
-        rate=rate,
-        record_rate=rate,
-        fault_wheel=np.array([wheel]),
-        fault_time=np.array([onset]),
-        fault_gain=np.array([g]),
-    )
+    with pytest.warns(DeprecationWarning, match="fault_wheel"):  # the deprecated voltage-gain fault
+        b = omnilpv.simulate_batch(
+            d,
+            Standstill(),
+            initial_state=start,
+            duration=0.6,
+            rate=rate,
+            record_rate=rate,
+            fault_wheel=np.array([wheel]),
+            fault_time=np.array([onset]),
+            fault_gain=np.array([g]),
+        )
     q = start[0].copy()
     dt = 1.0 / rate
     for k in range(b.q.shape[1]):
@@ -241,7 +242,7 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
         if k * dt >= onset:
             column[wheel] = g
 
-        def f(x):
+        def f(x, column=column, u=u):
             acc = velocity_accelerations(x, x[[1, 3, 5]], np.zeros(4), co) + input_matrix(x[4], co) @ (column * u)
             return np.array([x[1], acc[0], x[3], acc[1], x[5], acc[2]])
 
@@ -298,7 +299,7 @@ def test_allow_runs_that_saturate_from_the_boundary_of_their_set_converge(allow_
     order = np.argsort(-first)[:8]
     assert np.all(first[order] > co.u_max)
     chosen = starts[order]
-    b = omnilpv.simulate_batch(d, circle, initial_states=chosen, duration=20.0, record_rate=50.0)
+    b = omnilpv.simulate_batch(d, circle, initial_state=chosen, duration=20.0, record_rate=50.0)
     assert np.all(b.status == 0)
     assert np.all(b.metrics["time_in_saturation_s"] > 0)
     e = b.qr - b.q

@@ -142,10 +142,10 @@ def numpy_batch_run(
         U[k] = u  # what the driver applies; the faulty wheel delivers column_gain of it
         if k == n - 1:
             break
-        qr = rk4(lambda x: reference_derivative(x, measured, ur, co), qr, dt)
+        qr = rk4(lambda x, measured=measured, ur=ur: reference_derivative(x, measured, ur, co), qr, dt)
         f = faulty_plant(plant.coefficients(), column_gain)
         for _ in range(substeps):
-            q = rk4(lambda x: f(x, u), q, dt / substeps)
+            q = rk4(lambda x, f=f, u=u: f(x, u), q, dt / substeps)
     return Q, QR, U
 
 
@@ -177,20 +177,21 @@ def test_batch_kernel_equals_an_independent_numpy_loop_with_noise_delay_and_faul
     ]
     cols = list(zip(*runs, strict=False))
     kw = dict(duration=1.0, rate=250.0, substeps=2)
-    batch = omnilpv.simulate_batch(
-        narrow_design,
-        TRAJ,
-        initial_states=np.array(cols[0]),
-        params=list(cols[1]),
-        noise_std=np.array(cols[2]),
-        seeds=np.array(cols[3], dtype=np.uint64),
-        delay_samples=np.array(cols[4]),
-        fault_wheel=np.array(cols[5]),
-        fault_time=np.array(cols[6]),
-        fault_gain=np.array(cols[7]),
-        record_rate=250.0,
-        **kw,
-    )
+    with pytest.warns(DeprecationWarning, match="fault_wheel"):  # the deprecated voltage-gain fault
+        batch = omnilpv.simulate_batch(
+            narrow_design,
+            TRAJ,
+            initial_state=np.array(cols[0]),
+            plant=list(cols[1]),
+            noise_std=np.array(cols[2]),
+            seed=np.array(cols[3], dtype=np.uint64),
+            delay=np.array(cols[4]),
+            fault_wheel=np.array(cols[5]),
+            fault_time=np.array(cols[6]),
+            fault_gain=np.array(cols[7]),
+            record_rate=250.0,
+            **kw,
+        )
     assert np.all(batch.status == 0)
     for r, (q0, plant, noise, seed, delay, wheel, f_time, f_gain) in enumerate(runs):
         Q, QR, U = numpy_batch_run(

@@ -14,6 +14,7 @@ True
 
 from ._version import __version__
 from .control import Design, design
+from .control.controller import Controller
 from .errors import (
     CertificateError,
     ConfigError,
@@ -29,7 +30,7 @@ from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
 from .robot.identification import Identification, Log, identify, read_log
 from .robot.wheel_faults import WheelFault
-from .sim import BatchResult, Result, simulate, simulate_batch
+from .sim import BatchResult, Plant, Result, simulate, simulate_batch
 
 __all__ = [
     "design",
@@ -38,6 +39,9 @@ __all__ = [
     "Result",
     "simulate_batch",
     "BatchResult",
+    "Plant",
+    "Controller",
+    "FTC",
     "RobotParams",
     "Coefficients",
     "Circle",
@@ -79,6 +83,7 @@ _LAZY = {
     "DetectorConfig": "omnilpv.fault",
     "detect": "omnilpv.fault",
     "simulate_ftc_batch": "omnilpv.fault.ftc",
+    "FTC": "omnilpv.fault.ftc",
     "fault_study": "omnilpv.fault.study",
     "design_virtual_actuator": "omnilpv.control.virtual_actuator",
     "virtual_actuator_bank": "omnilpv.control.virtual_actuator",

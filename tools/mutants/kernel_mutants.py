@@ -46,10 +46,10 @@ MUTANTS = [
     ("partial-fault-stuck", "every partial loss of effectiveness turned into a dead wheel", KERNELS,
      "g = 1.0 + level * (faults[j, 2] - 1.0)", "g = 1.0 + level * (0.0 - 1.0)"),
     ("noise-scale", "measurement noise three times too large on x, y, theta", KERNELS,
-     "qm[i] += noise_std[r, i] * rad", "qm[i] += 3.0 * noise_std[r, i] * rad"),
+     "qm[i] += std[i] * rad", "qm[i] += 3.0 * std[i] * rad"),
     ("noise-pairing", "the second normal of a Box-Muller pair drawn from the cosine", KERNELS,
-     "qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * u2)",
-     "qm[i + 1] += noise_std[r, i + 1] * rad * math.cos(2.0 * math.pi * u2)"),
+     "qm[i + 1] += std[i + 1] * rad * math.sin(2.0 * math.pi * u2)",
+     "qm[i + 1] += std[i + 1] * rad * math.cos(2.0 * math.pi * u2)"),
     ("feedforward-sign", "beta_x = ddp_x + f_x instead of - f_x", KERNELS, "r0 = d[3] - fx", "r0 = d[3] + fx"),
     ("rk4-weight", "one RK4 stage weighted 1 instead of 2 (the healthy robot's vx)", KERNELS,
      "u0, u1, u2, u3)\n    h6 = h / 6.0\n    q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)\n"
@@ -62,8 +62,8 @@ MUTANTS = [
     ("sign-deadband", "sign() without its dead band (sign(0) = -1)", KERNELS,
      "    if abs(v) <= SIGN_DEADBAND:\n        return 0.0", "    if abs(v) < 0.0:\n        return 0.0"),
     ("reference-schedule", "the reference model scheduled on omega = 0", KERNELS,
-     "_rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)\n        h = dt / substeps",
-     "_rk4_held(coef, qr, ur, dt, s, c, 0.0, front, normal, sgn_w)\n        h = dt / substeps"),
+     "rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)\n        h = dt / substeps",
+     "rk4_held(coef, qr, ur, dt, s, c, 0.0, front, normal, sgn_w)\n        h = dt / substeps"),
 ]
 
 

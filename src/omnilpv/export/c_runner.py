@@ -1,6 +1,6 @@
 """The generated C controller compiled with the system's compiler and run from Python (ctypes).
 
-:class:`CController` loads ``omnilpv_controller.c`` as a shared library; :func:`run_c` closes
+:class:`CController` loads ``omnilpv_controller.c`` as a shared library; the engine closes
 the loop with it around omnilpv's own plant (the compiled kernel's RK4), sample for sample like
 the other engines. Importing this module registers it as ``simulate(..., engine="c")`` (double)
 and ``engine="c-float"``, so the C code and the simulation can be compared number by number.
@@ -14,6 +14,7 @@ import hashlib
 import shutil
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from numba import njit
 from ..control.design import Design
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
-from ..sim.kernels import _rk4
+from ..sim.kernels import robot_rk4
 from ..sim.simulate import register_engine
 from .c import STRICT_CFLAGS, CExport, export_c, find_c_compiler
 
@@ -189,10 +190,10 @@ class CController:
 def _plant_hold(plant_coef, q, u, h, substeps):  # type: ignore[no-untyped-def]
     """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
     for _ in range(substeps):
-        _rk4(plant_coef, q, u, h, 0.0, 0.0, False)
+        robot_rk4(plant_coef, q, u, h, 0.0, 0.0, False)
 
 
-def run_c(
+def _run_c(
     design: Design,
     plant: RobotParams,
     dt: float,
@@ -245,5 +246,15 @@ def run_c(
     return out_q, out_qr, out_u, out_ur, out_sat
 
 
-register_engine("c", functools.partial(run_c, precision="double"))
-register_engine("c-float", functools.partial(run_c, precision="float"))
+def run_c(*args: Any, **kwargs: Any) -> tuple[np.ndarray, ...]:
+    """Deprecated: run the C controller with ``omnilpv.simulate(design, engine="c")`` (or ``"c-float"``)."""
+    warnings.warn(
+        'run_c is deprecated; use omnilpv.simulate(design, engine="c") or engine="c-float"',
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return _run_c(*args, **kwargs)
+
+
+register_engine("c", functools.partial(_run_c, precision="double"))
+register_engine("c-float", functools.partial(_run_c, precision="float"))

@@ -25,8 +25,9 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import FAULT_KINDS, WheelFault
 from ..schema import FAULT_RAMP, FAULT_VOLTAGE, Field, Table
+from ..sim.batch import simulate_batch
 from .detection import DetectorConfig
-from .ftc import simulate_ftc_batch
+from .ftc import FTC
 
 __all__ = [
     "FAULT_OPTIONS",
@@ -166,20 +167,18 @@ def ftc_rows(
         )
         res_by_level[level] = (
             idx,
-            simulate_ftc_batch(
+            simulate_batch(
                 design,
-                bank_for(design),
                 trajectory,
                 faults=[faults[k] for k in idx],
-                params=[params[k] for k in idx],
+                plant=[params[k] for k in idx],
                 duration=duration,
                 rate=rate,
                 noise_std=noise_std[idx],
-                seeds=seeds[idx],
-                detector=det,
-                initial_states=initial_states[idx],
-                metrics_after=np.zeros(len(idx)),
-                delays=np.array([int(rows[k]["delay_samples"]) for k in idx], dtype=np.int64),
+                seed=seeds[idx],
+                initial_state=initial_states[idx],
+                delay=np.array([int(rows[k]["delay_samples"]) for k in idx], dtype=np.int64),
+                ftc=FTC(bank_for(design), detector=det, metrics_after=0.0),
             ),
         )
     cols: list[dict[str, Any]] = [{} for _ in rows]

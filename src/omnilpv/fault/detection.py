@@ -18,7 +18,7 @@ from scipy.special import chdtri, chndtrinc
 from ..errors import ConfigError
 from ..robot.params import RobotParams
 from ..robot.wheel_faults import back_emf_constant
-from ..sim.kernels import _rk4_held
+from ..sim.kernels import rk4_held
 from ..validate import number
 from ._cache import drop_stale
 
@@ -238,7 +238,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
     front, normal, sgn_w = _dead_sign(vf, ksig * sv), _dead_sign(vn, ksig * sv), _dead_sign(w, ksig * sw)
     for i in range(6):
         tmp[i] = qm0[i]
-    _rk4_held(coef, tmp, u0, dt, s, c, w, front, normal, sgn_w)  # the predicted state at t1
+    rk4_held(coef, tmp, u0, dt, s, c, w, front, normal, sgn_w)  # the predicted state at t1
     rx, ry, rw = qm1[1] - tmp[1], qm1[3] - tmp[3], qm1[5] - tmp[5]
     ds[S_SUM] += c * rx + s * ry
     ds[S_SUM + 1] += -s * rx + c * ry

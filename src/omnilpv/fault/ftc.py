@@ -7,6 +7,7 @@ isolated and estimated a fault, the loop switches to the certified virtual actua
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,17 +20,10 @@ from ..control.virtual_actuator import VA_KINDS, VirtualActuator, body_input_mat
 from ..errors import ConfigError
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
-from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
-from ..sim.kernels import _control, _controller, _rk4_held, _splitmix, _wrap, plant_step, run_parallel
-from ..sim.simulate import (
-    check_design,
-    check_rate,
-    check_trajectory_argument,
-    kernel_array,
-    sample_count,
-    sample_trajectory,
-)
-from ..validate import number
+from ..robot.wheel_faults import WheelFault
+from ..sim.batch import simulate_batch
+from ..sim.kernels import add_noise, control_law, controller_step, plant_step, rk4_held, run_parallel, wrap_pi
+from ..sim.runs import BatchResult, Runs, kernel_array
 from ._cache import drop_stale
 from .detection import (
     C_D,
@@ -61,7 +55,7 @@ drop_stale(
     ),
 )
 
-__all__ = ["FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_batch", "BANK_ORDER"]
+__all__ = ["FTC", "FTC_METRICS", "DETECTION_COLUMNS", "FTCBatchResult", "simulate_ftc_batch", "BANK_ORDER"]
 
 #: Order of the fault classes in the kernel's bank of gains.
 BANK_ORDER = ("lost", "reversed", "partial")
@@ -109,7 +103,7 @@ _JIT = dict(cache=True, error_model="numpy")
 
 @njit(**_JIT)
 def _control_call(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):  # pragma: no cover - compiled
-    return _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u)
+    return control_law(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u)
 
 
 @njit(**_JIT)
@@ -174,7 +168,10 @@ def ftc_batch(
     out_metrics,
     out_det,
     out_q,
+    out_qr,
     out_u,
+    out_ur,
+    out_sat,
 ):  # pragma: no cover - compiled
     """Every run of the batch in parallel: one :func:`_run_one` per run (its own noise stream)."""
     for r in prange(q0s.shape[0]):
@@ -205,7 +202,10 @@ def ftc_batch(
             out_metrics,
             out_det,
             out_q,
+            out_qr,
             out_u,
+            out_ur,
+            out_sat,
         )
 
 
@@ -237,7 +237,10 @@ def _run_one(
     out_metrics,
     out_det,
     out_q,
+    out_qr,
     out_u,
+    out_ur,
+    out_sat,
 ):  # pragma: no cover - compiled
     """Run ``r`` of :func:`ftc_batch`: noise, faulty plant, controller, detector, the switch."""
     n = desired.shape[0]
@@ -286,7 +289,7 @@ def _run_one(
             status = 1
             break
         e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
-        e_head = abs(_wrap(desired_pos[k, 2] - q[4]))
+        e_head = abs(wrap_pi(desired_pos[k, 2] - q[4]))
         if tk >= t_after[r]:
             if e_pos > max_after:
                 max_after = e_pos
@@ -296,12 +299,7 @@ def _run_one(
         for i in range(6):
             qm[i] = q[i]
         if noisy:
-            for i in range(0, 6, 2):  # Box-Muller, as simulate_batch
-                rng_state, a1 = _splitmix(rng_state)
-                rng_state, a2 = _splitmix(rng_state)
-                rad = math.sqrt(-2.0 * math.log(1.0 - a1))
-                qm[i] += noise_std[r, i] * rad * math.cos(2.0 * math.pi * a2)
-                qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * a2)
+            rng_state = add_noise(rng_state, noise_std[r], qm)  # the stream of every loop
         if k > 0:
             code = detector_update(det_cfg, coef, ds, dw, qm_prev, u_prev, qm, tk, tmp)
             if (code == 2 or code == 3) and ftc_on:  # an estimate, or a refit of it
@@ -332,7 +330,7 @@ def _run_one(
                 qv[i] = qm[i] + xd[i]
         # one call site for both modes: the nominal controller on the virtual error (into u_c) or on
         # the robot's own (straight into u)
-        sat, s, c, omega, front, normal, sgn_w = _controller(
+        sat, s, c, omega, front, normal, sgn_w = controller_step(
             coef, box_lo, box_hi, offset, gains, desired[k], qm, qrv if active else qr, ur, uc if active else u
         )
         if active:
@@ -362,8 +360,11 @@ def _run_one(
         if rec:
             for i in range(6):
                 out_q[r, k // record_every, i] = q[i]
+                out_qr[r, k // record_every, i] = qr[i]
             for j in range(4):
                 out_u[r, k // record_every, j] = ua[j]
+                out_ur[r, k // record_every, j] = ur[j]
+            out_sat[r, k // record_every] = sat
         for j in range(4):
             peak = max(peak, abs(ua[j]))
             u_prev[j] = ua[j]
@@ -375,9 +376,9 @@ def _run_one(
                 sat_time += dt
                 if tk >= t_after[r]:
                     sat_after += dt
-            _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+            rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
             if active:
-                _rk4_held(coef, xd, win, dt, s, c, omega, 0.0, 0.0, 0.0)
+                rk4_held(coef, xd, win, dt, s, c, omega, 0.0, 0.0, 0.0)
             plant_step(pc, q, ua, dt, s, c, not noisy, fr, tk, lev, ue)  # compiled once, called
     out = out_metrics[r]
     out[0] = e_pos
@@ -404,24 +405,122 @@ def _run_one(
     det[11] = switches
 
 
-@dataclass(frozen=True, eq=False)
-class FTCBatchResult:
-    """Per-run metrics (:data:`FTC_METRICS`), detections (:data:`DETECTION_COLUMNS`) and recorded runs.
+#: Old name of the FTC runs' result type: they are :class:`omnilpv.sim.runs.BatchResult` like every batch.
+FTCBatchResult = BatchResult
 
-    ``detection["kind"]`` holds names (:data:`omnilpv.fault.detection.KIND_NAMES`),
-    ``detection["va_class"]`` the bank class switched to (``""``: none).
+
+@dataclass(frozen=True, eq=False)
+class FTC:
+    """Fault-tolerant control for ``simulate(..., ftc=FTC(bank))`` and ``simulate_batch(..., ftc=...)``.
+
+    Parameters
+    ----------
+    bank
+        Certified virtual actuators by ``(wheel, class)`` (:func:`omnilpv.control.virtual_actuator_bank`);
+        ``None``: the nominal controller throughout (the detector still runs).
+    detector
+        The detector's settings (:class:`~omnilpv.fault.detection.DetectorConfig`; its defaults when None).
+    reconfigure
+        Switch to the bank's virtual actuators once a fault is isolated (``False``: detect only).
+    metrics_after
+        Time [s] from which the "after" metrics count: one for all runs or one per run; by default
+        each run's first fault onset (0 without a fault).
+
+    Notes
+    -----
+    The result's ``metrics`` hold :data:`FTC_METRICS`, its ``detection`` :data:`DETECTION_COLUMNS`
+    (``kind`` as names of :data:`omnilpv.fault.detection.KIND_NAMES`, ``va_class`` the bank class
+    switched to, ``""`` for none). An input delay acts on the plant and the detector is given the
+    voltages the plant got; the virtual actuators are the ones designed without delay.
     """
 
-    metrics: dict[str, np.ndarray]
-    detection: dict[str, np.ndarray]
-    t_recorded: np.ndarray
-    q: np.ndarray
-    u: np.ndarray
-    desired: np.ndarray
+    bank: Mapping[tuple[int, str], VirtualActuator] | None = None
+    detector: DetectorConfig | None = None
+    reconfigure: bool = True
+    metrics_after: float | Sequence[float] | np.ndarray | None = None
 
-    @property
-    def n_runs(self) -> int:
-        return int(self.metrics["status"].shape[0])
+    def __post_init__(self) -> None:
+        if self.detector is not None and not isinstance(self.detector, DetectorConfig):
+            raise ConfigError(f"ftc.detector must be a DetectorConfig, got {type(self.detector).__name__}")
+        if not isinstance(self.reconfigure, bool):
+            raise ConfigError(f"ftc.reconfigure must be True or False, got {self.reconfigure!r}")
+
+    def run_batch(self, design: Design, runs: Runs) -> BatchResult:
+        """Every run of ``runs`` with the detector and, when ``reconfigure``, the switch (the FTC kernel)."""
+        if runs.substeps != 1:
+            raise ConfigError(
+                f"substeps must be 1 with ftc (the FTC loop steps the plant once per sample), got {runs.substeps}"
+            )
+        n, n_rec = runs.n_runs, runs.n_rec
+        detector = DetectorConfig() if self.detector is None else self.detector
+        if self.metrics_after is None:
+            after = np.array([min((f.time for f in fs), default=0.0) for fs in runs.faults])
+        else:
+            try:
+                after = np.array(np.broadcast_to(np.asarray(self.metrics_after, dtype=float), (n,)))
+            except (TypeError, ValueError):
+                after = np.full(n, np.nan)
+            if np.any(np.isnan(after)):
+                raise ConfigError(f"ftc.metrics_after must be a time [s] or {n} of them, got {self.metrics_after!r}")
+        switch = bool(self.reconfigure and self.bank)
+        va_gains, va_ready = _bank_arrays(design, self.bank if self.reconfigure else None)
+        out_metrics = np.zeros((n, len(FTC_METRICS)))
+        out_det = np.zeros((n, len(DETECTION_COLUMNS)))
+        out_q, out_qr = np.zeros((n, n_rec, 6)), np.zeros((n, n_rec, 6))
+        out_u, out_ur = np.zeros((n, n_rec, 4)), np.zeros((n, n_rec, 4))
+        out_sat = np.zeros((n, n_rec), dtype=np.bool_)
+        run_parallel(
+            ftc_batch,
+            _run_one,  # the per-run loop compiled first, outside the parallel passes
+            kernel_array(design.coefficients.as_array()),
+            runs.plant_coefs,
+            kernel_array(design.box.lower),
+            kernel_array(design.box.upper),
+            float(design.partition.offset),
+            kernel_array(design.gains),
+            kernel_array(va_gains),
+            va_ready,
+            kernel_array(body_input_matrix(design.coefficients)),
+            float(runs.dt),
+            runs.desired,
+            runs.desired_pos,
+            runs.q0,
+            runs.qr0,
+            runs.noise_std,
+            runs.seed,
+            runs.delay,
+            runs.fault_rows,
+            kernel_array(detector_config_array(detector, design.params, runs.rate, refit=True)),
+            switch,
+            kernel_array(after),
+            int(runs.record_every),
+            out_metrics,
+            out_det,
+            out_q,
+            out_qr,
+            out_u,
+            out_ur,
+            out_sat,
+        )
+        metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
+        detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
+        detection["kind"] = np.array([KIND_NAMES[int(v)] for v in detection["kind"]])
+        detection["va_class"] = np.array([BANK_ORDER[int(v)] if v >= 0 else "" for v in detection["va_class"]])
+        detection["detected"] = detection["detected"] > 0
+        detection["wheel"] = detection["wheel"].astype(int)
+        return BatchResult(
+            runs.t_recorded,
+            out_q,
+            out_qr,
+            out_u,
+            out_ur,
+            runs.desired_recorded,
+            out_sat,
+            metrics,
+            runs.rate,
+            "compiled",
+            detection,
+        )
 
 
 def _bank_arrays(design: Design, bank: Mapping[tuple[int, str], VirtualActuator] | None) -> tuple[np.ndarray, ...]:
@@ -458,125 +557,24 @@ def simulate_ftc_batch(
     record_rate: float | None = None,
     initial_states: np.ndarray | None = None,
     delays: np.ndarray | None = None,
-) -> FTCBatchResult:
-    """Run N closed loops with faults, the detector, and (``ftc=True``) the switch to the virtual actuators.
-
-    Parameters
-    ----------
-    bank
-        Certified virtual actuators by ``(wheel, class)`` (:func:`omnilpv.control.virtual_actuator_bank`);
-        ``None`` or ``ftc=False``: the nominal controller throughout (the detector still runs).
-    faults
-        Per run, its wheel faults or None.
-    noise_std
-        ``(6,)`` or ``(N, 6)`` standard deviations of the measured states; the detector's
-        noise model is ``detector.noise_std``.
-    metrics_after
-        Per run, the time from which the "after" metrics count (default: its first fault's onset, else 0).
-    record_rate
-        Keep the trajectories at this rate [Hz] (must divide ``rate``).
-    delays
-        Per run, an input delay in samples (``simulate_batch``'s: the plant gets the voltages of
-        ``delay`` samples ago, zero before); the detector is given the voltages the plant got,
-        the virtual actuator is the one designed without delay.
-    """
-    design = check_design(design)
-    trajectory = check_trajectory_argument(trajectory)
-    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
-    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
-    n_samples = sample_count(duration, rate)
-    check_rate(design, rate)
-    detector = DetectorConfig() if detector is None else detector
-    if not isinstance(detector, DetectorConfig):
-        raise ConfigError(f"detector must be a DetectorConfig, got {type(detector).__name__}")
-    n = len(faults)
-    if n < 1:
-        raise ConfigError("simulate_ftc_batch: faults must have one entry (possibly None) per run")
-    plants = [design.params] * n if params is None else list(params)
-    if len(plants) != n or not all(isinstance(p, RobotParams) for p in plants):
-        raise ConfigError(f"params must be {n} RobotParams (one per run)")
-    checked = [
-        check_faults(f, duration=duration, u_max=plants[r].u_max, source=f"faults[{r}]") for r, f in enumerate(faults)
-    ]
-    dt = 1.0 / rate
-    if record_rate is None:
-        every, n_rec = 1, 0
-    else:
-        every = rate / number("record_rate", record_rate, minimum=0.0, exclusive=True, unit="Hz")
-        if not math.isclose(every, round(every)) or round(every) < 1:
-            raise ConfigError(f"record_rate must divide the controller rate {rate:g} Hz, got {record_rate!r}")
-        every = int(round(every))
-        n_rec = n_samples // every + 1
-    t, desired_pos, desired = sample_trajectory(trajectory, n_samples, dt)
-    q0s = np.zeros((n, 6)) if initial_states is None else kernel_array(initial_states)
-    if q0s.shape != (n, 6) or not np.all(np.isfinite(q0s)):
-        raise ConfigError(f"initial_states must be a finite ({n}, 6) array")
-    # kernel_array: a broadcast view is read-only, and for one run np.ascontiguousarray keeps it so: a
-    # read-only array is another numba type, i.e. a second compilation of the kernel
-    qr0s = kernel_array(np.broadcast_to(trajectory.initial_reference_state(), (n, 6)))
-    noise = (
-        np.zeros((n, 6))
-        if noise_std is None
-        else kernel_array(np.broadcast_to(np.asarray(noise_std, dtype=float), (n, 6)))
+) -> BatchResult:
+    """Deprecated: ``simulate_batch(design, trajectory, faults=..., ftc=FTC(bank, ...))`` (same numbers)."""
+    warnings.warn(
+        "simulate_ftc_batch is deprecated; use omnilpv.simulate_batch(..., ftc=omnilpv.fault.ftc.FTC(bank, ...))",
+        DeprecationWarning,
+        stacklevel=2,
     )
-    if not np.all(np.isfinite(noise)) or np.any(noise < 0):
-        raise ConfigError("noise_std must be finite standard deviations >= 0, shape (6,) or (N, 6)")
-    seed_arr = np.arange(n, dtype=np.uint64) if seeds is None else np.asarray(seeds).astype(np.uint64)
-    if seed_arr.shape != (n,):
-        raise ConfigError(f"seeds must have {n} entries")
-    delay_arr = np.zeros(n, dtype=np.int64) if delays is None else np.asarray(delays)
-    if (
-        delay_arr.shape != (n,)
-        or delay_arr.dtype.kind not in "iu"
-        or np.any(delay_arr < 0)
-        or np.any(delay_arr > n_samples)
-    ):
-        raise ConfigError(f"delays must be {n} whole numbers of samples in [0, {n_samples}], got {delays!r}")
-    delay_arr = delay_arr.astype(np.int64)
-    if metrics_after is None:
-        after = np.array([min((f.time for f in fs), default=0.0) for fs in checked])
-    else:
-        after = np.asarray(metrics_after, dtype=float)
-        if after.shape != (n,) or np.any(np.isnan(after)):
-            raise ConfigError(f"metrics_after must be {n} times [s]")
-    va_gains, va_ready = _bank_arrays(design, bank if ftc else None)
-    out_metrics = np.zeros((n, len(FTC_METRICS)))
-    out_det = np.zeros((n, len(DETECTION_COLUMNS)))
-    out_q, out_u = np.zeros((n, n_rec, 6)), np.zeros((n, n_rec, 4))
-    run_parallel(
-        ftc_batch,
-        _run_one,  # the per-run loop compiled first, outside the parallel passes
-        kernel_array(design.coefficients.as_array()),
-        kernel_array([p.coefficients().as_array() for p in plants]),
-        kernel_array(design.box.lower),
-        kernel_array(design.box.upper),
-        float(design.partition.offset),
-        kernel_array(design.gains),
-        kernel_array(va_gains),
-        va_ready,
-        kernel_array(body_input_matrix(design.coefficients)),
-        float(dt),
-        desired,
-        desired_pos,
-        q0s,
-        qr0s,
-        noise,
-        seed_arr,
-        delay_arr,
-        kernel_array([kernel_faults(fs, plants[r]) for r, fs in enumerate(checked)]),
-        kernel_array(detector_config_array(detector, design.params, rate, refit=True)),
-        bool(ftc and bank),
-        kernel_array(after),
-        int(every),
-        out_metrics,
-        out_det,
-        out_q,
-        out_u,
+    return simulate_batch(
+        design,
+        trajectory,
+        faults=faults,
+        plant=params,
+        duration=duration,
+        rate=rate,
+        noise_std=noise_std,
+        seed=0 if seeds is None else seeds,
+        record_rate=record_rate,
+        initial_state=initial_states,
+        delay=0 if delays is None else delays,
+        ftc=FTC(bank, detector=detector, reconfigure=ftc, metrics_after=metrics_after),
     )
-    metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
-    detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
-    detection["kind"] = np.array([KIND_NAMES[int(v)] for v in detection["kind"]])
-    detection["va_class"] = np.array([BANK_ORDER[int(v)] if v >= 0 else "" for v in detection["va_class"]])
-    detection["detected"] = detection["detected"] > 0
-    detection["wheel"] = detection["wheel"].astype(int)
-    return FTCBatchResult(metrics, detection, t[::every][:n_rec], out_q, out_u, desired_pos[::every][:n_rec])

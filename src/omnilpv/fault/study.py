@@ -27,9 +27,11 @@ from ..io import atomic_write, write_json
 from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constant
-from ..sim.figures import _pyplot, save_figure
+from ..sim.batch import simulate_batch
+from ..sim.figures import pyplot, save_figure
+from ..sim.runs import BatchResult
 from .detection import DetectorConfig
-from .ftc import FTCBatchResult, simulate_ftc_batch
+from .ftc import FTC
 
 __all__ = ["STUDY_NOISE", "study_faults", "fault_feasibility", "FaultStudy", "fault_study", "write_fault_study"]
 
@@ -89,8 +91,8 @@ class FaultStudy:
     """The runs of the study: ``rows`` (one per fault and controller), the two batches, the feasibility checks."""
 
     rows: list[dict[str, Any]]
-    nominal: FTCBatchResult
-    ftc: FTCBatchResult
+    nominal: BatchResult
+    ftc: BatchResult
     labels: tuple[str, ...]
     faults: tuple[WheelFault, ...]
     feasibility: list[dict[str, Any]]
@@ -126,19 +128,18 @@ def fault_study(
     feasibility = [fault_feasibility(trajectory, design, f, duration=duration) for f in faults]
     noise = np.asarray(noise_std, dtype=float)
     detector = DetectorConfig(noise_std=tuple(noise))
-    kw = dict(
+    kw: dict[str, Any] = dict(
         faults=list(faults),
         duration=duration,
         rate=rate,
         noise_std=noise,
-        seeds=np.full(len(faults), seed),
-        detector=detector,
+        seed=np.full(len(faults), seed),
         record_rate=min(rate, 100.0),
     )
     step("nominal controller")
-    nominal = simulate_ftc_batch(design, bank, trajectory, ftc=False, **kw)  # type: ignore[arg-type]
+    nominal = simulate_batch(design, trajectory, ftc=FTC(bank, detector=detector, reconfigure=False), **kw)
     step("nominal controller + detection + virtual actuator")
-    ftc = simulate_ftc_batch(design, bank, trajectory, ftc=True, **kw)  # type: ignore[arg-type]
+    ftc = simulate_batch(design, trajectory, ftc=FTC(bank, detector=detector), **kw)
     rows = []
     for i, (label, fault) in enumerate(labelled):
         for name, res in (("nominal", nominal), ("ftc", ftc)):
@@ -213,7 +214,7 @@ def write_fault_study(study: FaultStudy, out_dir: str | Path) -> list[Path]:
     )
     paths.append(atomic_write(out / "fault_study.md", lambda p: Path(p).write_text(md, encoding="utf-8")))
     paths.append(write_json(out / "fault_study.json", {"rows": rows, "feasibility": study.feasibility}))
-    plt = _pyplot()
+    plt = pyplot()
     for what, ylabel in (("errors", "position error [m]"), ("voltages", "voltage [V]")):
         fig, axes = plt.subplots(
             len(study.labels), 2, figsize=(10, 2.2 * len(study.labels)), sharex=True, squeeze=False
@@ -221,7 +222,7 @@ def write_fault_study(study: FaultStudy, out_dir: str | Path) -> list[Path]:
         for i, label in enumerate(study.labels):
             for col, (name, res) in enumerate((("nominal", study.nominal), ("nominal + FTC", study.ftc))):
                 ax = axes[i, col]
-                t = res.t_recorded
+                t = res.t
                 if what == "errors":
                     err = np.hypot(res.desired[:, 0] - res.q[i, :, 0], res.desired[:, 1] - res.q[i, :, 2])
                     ax.semilogy(t, np.maximum(err, 1e-5), lw=1.0)

@@ -18,11 +18,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..control.controller import rk4_step
 from ..errors import ConfigError
 from ..robot.identification import Log
 from ..robot.model import robot_derivative
 from ..robot.params import Coefficients
-from ..sim.simulate import _rk4
 from ..validate import number
 from .mujoco_plant import MujocoPlant
 
@@ -122,7 +122,7 @@ def excite_model(
     state = [np.zeros(6)]
 
     def step(u: np.ndarray, dt: float) -> np.ndarray:
-        state[0] = _rk4(lambda x: robot_derivative(x, u, co), state[0], dt)
+        state[0] = rk4_step(lambda x: robot_derivative(x, u, co), state[0], dt)
         return state[0]
 
     return _run(step, np.zeros(6), excitation, duration, rate)

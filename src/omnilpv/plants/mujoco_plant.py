@@ -3,10 +3,10 @@
 :class:`MujocoPlant` compiles the MJCF of :mod:`omnilpv.plants.mjcf`, reads the model's state
 ``q = (x, vx, y, vy, theta, omega)`` from the chassis' free joint (heading unwrapped, so it
 runs on past ``pi`` like the model's) and holds four voltages over a controller sample while
-MuJoCo steps. :func:`simulate_mujoco` runs the loop of :func:`omnilpv.simulate` on it, sample
-for sample the same controller: feedforward (23)-(26) at the hold's mid-point, the switched
-gain (43), ``u = sat(u^r - K e)`` (28), the reference model (7)-(12) advanced on the held
-sample (PAPER-NOTES §7).
+MuJoCo steps. ``omnilpv.simulate(design, plant=MujocoPlant(...))`` runs the loop on it with the
+same controller object as the NumPy engine (:class:`omnilpv.control.controller.Controller`),
+the same measurement-noise stream as the kernels (:class:`omnilpv.sim.kernels.NoiseStream`)
+and the same input delay.
 
 Wheel faults (:class:`omnilpv.robot.wheel_faults.WheelFault`) act where the model puts them, in the
 motor: each wheel's ``general`` actuator is the armature equation ``tau = (Kt/R)(u - Kt w_m)``
@@ -25,22 +25,23 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from ..control.controller import STATUS_OK, Controller
 from ..control.design import Design
-from ..control.schedule import saturate
 from ..errors import ConfigError, SimulationError
 from ..io import write_text
 from ..robot.params import RobotParams
-from ..robot.reference import feedforward, reference_derivative
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, wheel_terms
+from ..sim.kernels import NoiseStream
 from ..sim.metrics import tracking_metrics
-from ..sim.simulate import Result, _rk4, check_design, check_rate, check_trajectory_argument, sample_count
+from ..sim.simulate import Result, simulate
 from ..validate import number, state_vector
 from .mjcf import Mechanics, robot_mjcf, wheel_layout
 
@@ -111,6 +112,9 @@ class MujocoPlant:
         self.faults: tuple[WheelFault, ...] = ()
         self.steps = 0
         self.step_seconds = 0.0
+        self.frames: list[np.ndarray] | None = None
+        self.frame_period = 0.1
+        self.progress: Callable[[float], None] | None = None
 
     def __repr__(self) -> str:
         m = self.mechanics
@@ -122,25 +126,41 @@ class MujocoPlant:
     def closed_loop(
         self,
         design: Design,
-        trajectory: Trajectory | None = None,
+        trajectory: Trajectory,
         *,
-        duration: float = 20.0,
-        rate: float = 1000.0,
+        duration: float,
+        rate: float,
         initial_state: np.ndarray | None = None,
         initial_reference: np.ndarray | None = None,
-        faults: Sequence[WheelFault] | WheelFault | None = None,
+        faults: Sequence[WheelFault] = (),
+        noise_std: np.ndarray | None = None,
+        seed: int = 0,
+        delay: int = 0,
     ) -> Result:
-        """The sampled controller on this robot: what ``omnilpv.simulate(..., plant=self)`` runs."""
-        return simulate_mujoco(
+        """The sampled controller on this robot: what ``omnilpv.simulate(..., plant=self)`` runs.
+
+        The options come checked from :func:`omnilpv.simulate`. Returns a :class:`~omnilpv.sim.Result`
+        with ``engine = "mujoco"``; ``metrics`` also hold ``mujoco_steps_per_second`` and
+        ``mujoco_real_time_factor``. :meth:`record_frames` and :attr:`progress` apply.
+        """
+        return _run_mujoco(
+            self,
             design,
             trajectory,
-            plant=self,
             duration=duration,
             rate=rate,
             initial_state=initial_state,
             initial_reference=initial_reference,
             faults=faults,
+            noise_std=noise_std,
+            seed=seed,
+            delay=delay,
         )
+
+    def record_frames(self, frames: list[np.ndarray] | None, period: float = 0.1) -> None:
+        """Append the whole ``qpos`` to ``frames`` every ``period`` seconds of the next runs (None: stop)."""
+        self.frame_period = number("frame_period", period, minimum=0.0, exclusive=True, unit="s")
+        self.frames = frames
 
     def set_faults(self, faults: Sequence[WheelFault] | WheelFault | None, *, duration: float | None = None) -> None:
         """Make these the robot's wheel faults (``None``: healthy) and apply their level at ``data.time``.
@@ -243,41 +263,48 @@ def simulate_mujoco(
     trajectory: Trajectory | None = None,
     *,
     plant: MujocoPlant,
-    duration: float = 20.0,
-    rate: float = 1000.0,
-    initial_state: np.ndarray | None = None,
-    initial_reference: np.ndarray | None = None,
     progress: Callable[[float], None] | None = None,
-    noise_std: np.ndarray | None = None,
-    seed: int = 0,
     frames: list[np.ndarray] | None = None,
     frame_period: float = 0.1,
-    faults: Sequence[WheelFault] | WheelFault | None = None,
+    **options: object,
 ) -> Result:
-    """The closed loop of :func:`omnilpv.simulate` with the MuJoCo robot as the plant.
-
-    Returns a :class:`~omnilpv.sim.Result` with ``engine = "mujoco"``; ``metrics`` also holds
-    ``mujoco_steps_per_second`` and ``mujoco_real_time_factor``. ``progress`` is called with
-    the fraction done, about a hundred times.
-
-    ``noise_std`` (six standard deviations, the campaign's ``[noise] std``) adds white Gaussian
-    noise to the state the controller reads; the result records the true state. ``frames``, a
-    list, receives the whole ``qpos`` every ``frame_period`` seconds (for :func:`render_gif`).
-    ``faults``: wheel faults of the robot in this run (:meth:`MujocoPlant.set_faults`; the plant
-    is healthy again for a run without them).
-    """
-    design = check_design(design)
+    """Deprecated: ``omnilpv.simulate(design, trajectory, plant=plant, ...)`` (frames: :meth:`MujocoPlant.record_frames`)."""
+    warnings.warn(
+        "simulate_mujoco is deprecated; use omnilpv.simulate(design, trajectory, plant=MujocoPlant(...))",
+        DeprecationWarning,
+        stacklevel=2,
+    )
     if not isinstance(plant, MujocoPlant):
         raise ConfigError(f"plant must be a MujocoPlant, got {type(plant).__name__}")
-    trajectory = check_trajectory_argument(trajectory)
-    duration = number("duration", duration, minimum=0.0, exclusive=True, unit="s")
-    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
-    n = sample_count(duration, rate)  # also refuses a product that overflows
-    check_rate(design, rate)
+    kept = plant.frames, plant.frame_period, plant.progress
+    plant.record_frames(frames, frame_period)
+    plant.progress = progress
+    try:
+        return simulate(design, trajectory, plant=plant, **options)  # type: ignore[arg-type]
+    finally:
+        plant.frames, plant.frame_period, plant.progress = kept
+
+
+def _run_mujoco(
+    plant: MujocoPlant,
+    design: Design,
+    trajectory: Trajectory,
+    *,
+    duration: float,
+    rate: float,
+    initial_state: np.ndarray | None,
+    initial_reference: np.ndarray | None,
+    faults: Sequence[WheelFault],
+    noise_std: np.ndarray | None,
+    seed: int,
+    delay: int,
+) -> Result:
+    """The closed loop of :func:`omnilpv.simulate` with the MuJoCo robot as the plant (checked options)."""
+    n = int(round(duration * rate))
     dt = 1.0 / rate
     steps_per_sample(plant.timestep, dt)
     q0 = np.zeros(6) if initial_state is None else state_vector("initial_state", initial_state)
-    qr = (
+    qr0 = (
         trajectory.initial_reference_state()
         if initial_reference is None
         else state_vector("initial_reference", initial_reference)
@@ -285,46 +312,41 @@ def simulate_mujoco(
     t = np.arange(n + 1) * dt
     p_d, _, _ = trajectory.evaluate(t)
     _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
-    co, schedule = design.coefficients, design.schedule
+    desired = np.ascontiguousarray(p_d.T)
     out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
     out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
     out_sat = np.empty(n + 1, dtype=bool)
-    if noise_std is None:
-        noise = np.zeros(6)
-    else:
-        noise = np.asarray(noise_std, dtype=float)
-        if noise.shape != (6,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
-            raise ConfigError(
-                f"noise_std must be 6 finite numbers >= 0 (x, vx, y, vy, theta, omega), got {noise_std!r}"
-            )
-    rng = np.random.default_rng(seed)
-    frame_every = max(1, int(round(number("frame_period", frame_period, minimum=0.0, exclusive=True) * rate)))
+    noise = NoiseStream(seed, np.zeros(6) if noise_std is None else noise_std)
+    controller = Controller(design, rate)
+    controller.init(qr0)
+    history = [np.zeros(4)] * (delay + 1)
+    frames = plant.frames
+    frame_every = max(1, int(round(plant.frame_period * rate)))
     plant.reset(q0)
     plant.set_faults(faults, duration=duration)
     steps0, seconds0 = plant.steps, plant.step_seconds
     every = max(1, (n + 1) // 100)
     for k in range(n + 1):
         q = plant.state()
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qr))):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(controller.qr))):
             raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
         if frames is not None and k % frame_every == 0:
             frames.append(plant.data.qpos.copy())
-        measured = q + noise * rng.standard_normal(6) if noise_std is not None else q
-        ur = feedforward(measured, dp_mid[:, k], ddp_mid[:, k], co)
-        command = ur - schedule.gain(measured, co) @ (qr - measured)  # (28): du = K e, u = u^r - du
-        u = saturate(command, co.u_max)
-        out_q[k], out_qr[k], out_u[k], out_ur[k] = q, qr, u, ur
-        out_sat[k] = bool(np.any(np.abs(command) > co.u_max))
+        out_q[k], out_qr[k] = q, controller.qr
+        command = controller.step(noise.measure(q), desired[k], dp_mid[:, k], ddp_mid[:, k])
+        if controller.status != STATUS_OK:
+            raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
+        history[k % (delay + 1)] = command
+        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(4)
+        out_u[k], out_ur[k] = u, controller.ur
+        out_sat[k] = controller.saturated != 0
         if k == n:
             break
-        held = measured.copy()
-        qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
         if plant.faults:
             plant.apply_faults(k * dt)
         plant.hold(u, dt)
-        if progress is not None and k % every == 0:
-            progress(k / n)
-    desired = np.ascontiguousarray(p_d.T)
+        if plant.progress is not None and k % every == 0:
+            plant.progress(k / n)
     metrics = tracking_metrics(t, out_q, out_qr, desired, out_u, out_sat)
     steps, seconds = plant.steps - steps0, max(plant.step_seconds - seconds0, 1e-12)
     metrics["mujoco_steps_per_second"] = steps / seconds

@@ -15,16 +15,30 @@ from ..io import atomic_write
 from ..lpv.regions import CirclePartition
 from .simulate import Result
 
-__all__ = ["figure_polytopes", "figure_paths", "figure_errors", "figure_inputs", "save_figure", "paper_figures"]
+__all__ = [
+    "pyplot",
+    "finish_plane",
+    "figure_polytopes",
+    "figure_paths",
+    "figure_errors",
+    "figure_inputs",
+    "save_figure",
+    "paper_figures",
+]
 
 
-def _pyplot():  # type: ignore[no-untyped-def]
+def pyplot():  # type: ignore[no-untyped-def]
+    """``matplotlib.pyplot`` on the file-only Agg backend (imported on first use)."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only, never a window
     import matplotlib.pyplot as plt
 
     return plt
+
+
+#: Old name of :func:`pyplot`, kept until its callers move.
+_pyplot = pyplot
 
 
 def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, legend_loc: str = "best") -> None:  # type: ignore[no-untyped-def]
@@ -60,7 +74,7 @@ def _drawing(fig, what: str) -> Iterator[None]:  # type: ignore[no-untyped-def]
     except _DRAWING_FAILURES as exc:
         raise _figure_error(what, exc) from None
     finally:
-        _pyplot().close(fig)
+        pyplot().close(fig)
 
 
 def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -70,7 +84,7 @@ def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
         @functools.wraps(fn)
         def inner(*args: Any, **kwargs: Any) -> Any:
-            plt = _pyplot()
+            plt = pyplot()
             before = set(plt.get_fignums())
             try:
                 return fn(*args, **kwargs)
@@ -104,7 +118,7 @@ def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-un
 @_draws("Fig. 2 (polytopes)")
 def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[no-untyped-def]
     """Fig. 2: the unit circle of ``(sin theta, cos theta)``, the single polytope and the switching polygons."""
-    plt = _pyplot()
+    plt = pyplot()
     partition = CirclePartition.sectors_of(4) if partition is None else partition
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     a = np.linspace(0, 2 * np.pi, 400)
@@ -128,7 +142,7 @@ def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[
 @_draws("Fig. 3 (paths)")
 def figure_paths(result: Result):  # type: ignore[no-untyped-def]
     """Fig. 3: desired, reference-model and robot paths in the plane."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(result.desired[:, 0], result.desired[:, 1], "k-", lw=2.5, label="desired")
     ax.plot(result.qr[:, 0], result.qr[:, 2], "r--", lw=1.5, label="reference model")
@@ -151,7 +165,7 @@ _ERROR_LABELS = (
 @_draws("Fig. 4 (errors)")
 def figure_errors(result: Result):  # type: ignore[no-untyped-def]
     """Fig. 4: the six tracking errors."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(9, 7), sharex=True)
     e = result.errors
     for i, ax in enumerate(axes.T.ravel()):
@@ -168,7 +182,7 @@ def figure_errors(result: Result):  # type: ignore[no-untyped-def]
 @_draws("Fig. 5 (inputs)")
 def figure_inputs(result: Result, u_max: float):  # type: ignore[no-untyped-def]
     """Fig. 5: the four motor voltages with the saturation limits."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
     for j, ax in enumerate(axes):
         ax.plot(result.t, result.u[:, j], "b-", lw=1, label="applied u")
@@ -179,7 +193,7 @@ def figure_inputs(result: Result, u_max: float):  # type: ignore[no-untyped-def]
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle("Fig. 5: control inputs (saturation at ±%g V)" % u_max)
+    fig.suptitle(f"Fig. 5: control inputs (saturation at ±{u_max:g} V)")
     fig.tight_layout()
     return fig
 
@@ -200,7 +214,7 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
 
     ``half_width`` is the distance ``d`` from the centre to the wheels [m].
     """
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     idx = np.linspace(0, len(result.t) - 1, frames).astype(int)

@@ -31,6 +31,16 @@ __all__ = [
     "fault_levels",
     "effective_voltages",
     "plant_step",
+    "batch_run",
+    "splitmix64",
+    "add_noise",
+    "NoiseStream",
+    "rk4_held",
+    "robot_rk4",
+    "control_law",
+    "controller_step",
+    "wrap_pi",
+    "run_parallel",
 ]
 
 STATUS_OK = 0
@@ -117,7 +127,7 @@ def _rotate(s, c, delta):
 
 
 @njit(**_COMPILE, inline="always")
-def _rk4(coef, q, u, h, s, c, first_sc, faults=None, lev=None, ue=None):
+def robot_rk4(coef, q, u, h, s, c, first_sc, faults=None, lev=None, ue=None):
     """One RK4 step of the robot (1)-(6), in place on ``q``, with the input ``u`` held.
 
     Each stage is scheduled on its own state. The stages' headings differ from the
@@ -163,7 +173,7 @@ def _rk4(coef, q, u, h, s, c, first_sc, faults=None, lev=None, ue=None):
 
 
 @njit(**_COMPILE, inline="always")
-def _rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
+def rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
     """One RK4 step of the reference model (7)-(12) on the held schedule, in closed form.
 
     With the schedule held, the accelerations are affine in the velocities,
@@ -238,9 +248,9 @@ def effective_voltages(faults, lev, s, c, vx, vy, w, u, ue):
 def plant_step(coef, q, u, h, s, c, first_sc, faults, t, lev, ue):
     """One RK4 step of the robot, faulty from each fault's onset on (the level held at the sample time ``t``)."""
     if fault_levels(faults, t, lev):
-        _rk4(coef, q, u, h, s, c, first_sc, faults, lev, ue)
+        robot_rk4(coef, q, u, h, s, c, first_sc, faults, lev, ue)
     else:
-        _rk4(coef, q, u, h, s, c, first_sc)
+        robot_rk4(coef, q, u, h, s, c, first_sc)
 
 
 @njit(**_COMPILE, inline="always")
@@ -282,7 +292,7 @@ def _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur):
 
 
 @njit(**_COMPILE, inline="always")
-def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
+def control_law(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
     """(28), (43): ``u = sat(u^r - K(gamma) e)`` with the multilinear schedule and sector switching.
 
     Returns True when at least one wheel saturated.
@@ -336,7 +346,7 @@ def _control(coef, box_lo, box_hi, offset, gains, s, c, q, qr, ur, u):
 
 
 @njit(**_COMPILE, inline="always")
-def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
+def controller_step(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     """Feedforward and control law at the measured state ``qm``; returns the saturation flag and the schedule."""
     s = math.sin(qm[4])
     c = math.cos(qm[4])
@@ -345,7 +355,7 @@ def _controller(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     normal = _sgn(-qm[1] * s + qm[3] * c)
     sgn_w = _sgn(omega)
     _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur)
-    sat = _control(coef, box_lo, box_hi, offset, gains, s, c, qm, qr, ur, u)
+    sat = control_law(coef, box_lo, box_hi, offset, gains, s, c, qm, qr, ur, u)
     return sat, s, c, omega, front, normal, sgn_w
 
 
@@ -358,16 +368,16 @@ def _sample(
     ``faulty`` is a constant at each call site (see :func:`closed_loop`): with ``False`` the
     compiled loop holds no fault code at all. Returns True when a wheel saturated.
     """
-    sat, s, c, omega, front, normal, sgn_w = _controller(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
+    sat, s, c, omega, front, normal, sgn_w = controller_step(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
     if advance:
         # Reference model on the held sample (the Coulomb terms then cancel exactly): one step of length dt.
-        _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+        rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
         h = dt / substeps
         for sub in range(substeps):
             if faulty:
                 plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, t, lev, ue)
             else:
-                _rk4(plant_coef, q, u, h, s, c, sub == 0)
+                robot_rk4(plant_coef, q, u, h, s, c, sub == 0)
     return sat
 
 
@@ -532,12 +542,12 @@ BATCH_METRICS = (
 
 
 @njit(**_COMPILE, inline="always")
-def _wrap(a):
+def wrap_pi(a):
     return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
 
 
 @njit(**_COMPILE, inline="always")
-def _splitmix(state):
+def splitmix64(state):
     """splitmix64: the next state and a uniform number in [0, 1) (per-run, thread-independent streams)."""
     state = (state + np.uint64(0x9E3779B97F4A7C15)) & np.uint64(0xFFFFFFFFFFFFFFFF)
     z = state
@@ -545,6 +555,49 @@ def _splitmix(state):
     z = ((z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)) & np.uint64(0xFFFFFFFFFFFFFFFF)
     z = z ^ (z >> np.uint64(31))
     return state, float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@njit(**_COMPILE, inline="always")
+def add_noise(state, std, qm):
+    """Add Gaussian measurement noise of standard deviations ``std`` (6,) to ``qm`` in place; the next state.
+
+    Box-Muller: each pair of states ``(x, vx)``, ``(y, vy)``, ``(theta, omega)`` takes two normals
+    from two uniforms of the splitmix64 stream (:func:`splitmix64`) started at the run's seed. Every
+    plant's loop draws from here (:class:`NoiseStream` for the Python loops), so one seed gives one
+    noise sequence everywhere.
+    """
+    for i in range(0, 6, 2):
+        state, u1 = splitmix64(state)
+        state, u2 = splitmix64(state)
+        rad = math.sqrt(-2.0 * math.log(1.0 - u1))
+        qm[i] += std[i] * rad * math.cos(2.0 * math.pi * u2)
+        qm[i + 1] += std[i + 1] * rad * math.sin(2.0 * math.pi * u2)
+    return state
+
+
+class NoiseStream:
+    """The measurement noise of one run for the Python loops: the kernels' stream (:func:`add_noise`).
+
+    Parameters
+    ----------
+    seed
+        The run's seed (an integer in ``[0, 2**64)``).
+    std
+        Six standard deviations ``(x, vx, y, vy, theta, omega)``; all zero: no draw at all, as in the kernels.
+    """
+
+    def __init__(self, seed: int, std: np.ndarray) -> None:
+        self.state = np.uint64(seed)
+        self.std = np.array(std, dtype=np.float64, order="C")
+        self.active = bool(np.any(self.std > 0.0))
+
+    def measure(self, q: np.ndarray) -> np.ndarray:
+        """``q`` plus the next noise sample (a new array; ``q`` itself when there is no noise)."""
+        if not self.active:
+            return q
+        qm = np.array(q, dtype=np.float64, order="C")
+        self.state = np.uint64(add_noise(self.state, self.std, qm))
+        return qm
 
 
 @njit(**_COMPILE, parallel=True)
@@ -570,6 +623,8 @@ def closed_loop_batch(
     out_q,
     out_qr,
     out_u,
+    out_ur,
+    out_sat,
 ):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
 
@@ -583,7 +638,7 @@ def closed_loop_batch(
     voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.
     """
     for r in prange(q0s.shape[0]):
-        _batch_run(
+        batch_run(
             np.int64(r),
             coef,
             plant_coefs,
@@ -606,6 +661,8 @@ def closed_loop_batch(
             out_q,
             out_qr,
             out_u,
+            out_ur,
+            out_sat,
         )
 
 
@@ -615,7 +672,7 @@ def closed_loop_batch(
 # (:func:`run_parallel`), so the parallel kernel only links it in; inside it the hot path stays
 # inlined as before, so the arithmetic, hence the numbers, are the same.
 @njit(**_COMPILE)
-def _batch_run(
+def batch_run(
     r,
     coef,
     plant_coefs,
@@ -638,6 +695,8 @@ def _batch_run(
     out_q,
     out_qr,
     out_u,
+    out_ur,
+    out_sat,
 ):
     """Run ``r`` of :func:`closed_loop_batch`: its states, metrics and records in row ``r`` of the outputs."""
     n = desired.shape[0]
@@ -687,7 +746,7 @@ def _batch_run(
             status = STATUS_NONFINITE
             break
         e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
-        e_head = abs(_wrap(desired_pos[k, 2] - q[4]))
+        e_head = abs(wrap_pi(desired_pos[k, 2] - q[4]))
         ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
         if ref_dev > max_ref:
             max_ref = ref_dev
@@ -703,14 +762,9 @@ def _batch_run(
         for i in range(6):
             qm[i] = q[i]
         if noisy:
-            for i in range(0, 6, 2):  # Box-Muller: two normals from two uniforms
-                rng_state, u1 = _splitmix(rng_state)
-                rng_state, u2 = _splitmix(rng_state)
-                rad = math.sqrt(-2.0 * math.log(1.0 - u1))
-                qm[i] += noise_std[r, i] * rad * math.cos(2.0 * math.pi * u2)
-                qm[i + 1] += noise_std[r, i + 1] * rad * math.sin(2.0 * math.pi * u2)
+            rng_state = add_noise(rng_state, noise_std[r], qm)
         # u, u^r at t_k from the measurement, before the hold interval advances q and q_r
-        sat, s, c, omega, front, normal, sgn_w = _controller(
+        sat, s, c, omega, front, normal, sgn_w = controller_step(
             coef, box_lo, box_hi, offset, gains, desired[k], qm, qr, ur, u
         )
         slot = k % (delay + 1)
@@ -723,6 +777,8 @@ def _batch_run(
         if record:
             for j in range(4):
                 out_u[r, k // record_every, j] = ua[j]
+                out_ur[r, k // record_every, j] = ur[j]
+            out_sat[r, k // record_every] = sat
         peak0 = max(peak0, abs(ua[0]))
         peak1 = max(peak1, abs(ua[1]))
         peak2 = max(peak2, abs(ua[2]))
@@ -736,12 +792,12 @@ def _batch_run(
             if sat:
                 sat_time += dt
             # reference model on the held (measured) sample, robot on the applied voltages
-            _rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+            rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
             for sub in range(substeps):
                 if faulty:
                     plant_step(pc, q, ua, h, s, c, sub == 0 and not noisy, fr, k * dt, lev, ue)
                 else:
-                    _rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
+                    robot_rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
     total = dt * (n - 1)
     out = out_metrics[r]
     out[0] = e_pos
@@ -772,7 +828,7 @@ _PER_RUN_READY: set[tuple] = set()
 def run_parallel(kernel, per_run, *args) -> None:  # type: ignore[no-untyped-def]
     """``kernel(*args)``, a ``parallel=True`` kernel whose prange body calls ``per_run(r, *args)``, with
     ``per_run`` compiled (or loaded from the cache) first for these argument types, outside the parallel
-    kernel's passes (see :func:`_batch_run`)."""
+    kernel's passes (see :func:`batch_run`)."""
     sig = tuple(numba.typeof(a) for a in args)
     if hasattr(per_run, "compile") and (per_run, sig) not in _PER_RUN_READY:  # NUMBA_DISABLE_JIT: plain Python
         per_run.compile((numba.types.int64, *sig))

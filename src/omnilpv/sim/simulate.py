@@ -1,223 +1,102 @@
 """Sampled-data closed-loop simulation: the Section 5 experiment and any other run.
 
-Each controller sample ``t_k = k / rate``:
-
-1. read the robot state ``q_k``;
-2. compute ``u^r_k`` from (23)-(26) with the desired rates at the mid-point
-   ``t_k + dt/2`` of the hold interval (second-order accurate hold);
-3. schedule the gain on ``(th1, th2, th3)`` and the heading's region and apply
-   ``u_k = sat(u^r_k - K e_k)``;
-4. advance the reference model one step on the held sample ``q_k`` (PAPER-NOTES §7:
-   the Coulomb cancellation then holds exactly and the reference stays on the path);
-5. integrate the robot with ``u_k`` held (RK4, ``substeps`` steps per sample).
-
-Two engines run the same loop: ``"compiled"`` (numba, :mod:`omnilpv.kernels`) and
-``"numpy"`` (the plain reference path, about 500 times slower).
+Each controller sample ``t_k = k / rate``: read the robot state ``q_k`` (plus measurement
+noise, if any); compute ``u^r_k`` from (23)-(26) with the desired rates at the mid-point
+``t_k + dt/2`` of the hold interval; schedule the gain on ``(th1, th2, th3)`` and the heading's
+region and apply ``u_k = sat(u^r_k - K e_k)`` (after the input delay, if any); advance the
+reference model one step on the held sample ``q_k``; integrate the robot with ``u_k`` held (RK4,
+``substeps`` steps per sample). Engines: ``"compiled"`` (numba, :mod:`omnilpv.sim.kernels`),
+``"numpy"`` (the plain reference path around :class:`omnilpv.control.controller.Controller`),
+and registered ones (``"c"``); plants: the model or any :class:`Plant`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
-from numba import njit
 
+from ..control.controller import STATUS_OK as CONTROLLER_OK
+from ..control.controller import Controller, rk4_step
 from ..control.design import Design
-from ..control.schedule import saturate
 from ..errors import ConfigError, SimulationError
-from ..io import atomic_write
 from ..robot.model import robot_derivative
 from ..robot.params import RobotParams
-from ..robot.reference import feedforward, reference_derivative
-from ..robot.trajectory import Circle, PlanarPath, Trajectory
+from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, faulty_robot_derivative, kernel_faults
-from ..validate import count, number, state_vector
-from .kernels import STATUS_OK, closed_loop
+from ..validate import state_vector
+from .kernels import STATUS_OK, NoiseStream, closed_loop
 from .metrics import tracking_metrics, tracking_metrics_compiled
-
-__all__ = ["Result", "simulate", "CSV_COLUMNS"]
-
-CSV_COLUMNS = ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad,u0,u1,u2,u3,ur0,ur1,ur2,ur3").split(
-    ","
+from .runs import (
+    CSV_COLUMNS,
+    MAX_DELAY,
+    MAX_SAMPLES,
+    FaultTolerance,
+    Result,
+    Runs,
+    check_design,
+    check_positive,
+    check_rate,
+    check_substeps,
+    check_trajectory_argument,
+    desired_positions,
+    desired_rates,
+    integers,
+    kernel_array,
+    kernel_input,
+    prepare_runs,
+    run_model_batch,
+    sample_count,
+    sample_trajectory,
 )
 
-#: Longest run accepted in one call, in samples (keeps memory predictable: ~ 200 B per sample).
-MAX_SAMPLES = 50_000_000
+__all__ = [
+    "Result",
+    "simulate",
+    "Plant",
+    "register_engine",
+    "ENGINES",
+    "CSV_COLUMNS",
+    "MAX_SAMPLES",
+    "check_design",
+    "check_rate",
+    "check_substeps",
+    "check_trajectory_argument",
+    "sample_count",
+    "sample_trajectory",
+    "desired_positions",
+    "desired_rates",
+    "kernel_array",
+    "kernel_input",
+    "result_of_run",
+]
 
 
-@dataclass(frozen=True, eq=False)
-class Result:
-    """One closed-loop run. Row ``k`` holds the state at ``t[k]`` and the input on ``[t_k, t_k+1)``.
+@runtime_checkable
+class Plant(Protocol):
+    """A robot that runs the sampled controller on itself, such as :class:`omnilpv.plants.MujocoPlant`.
 
-    Attributes
-    ----------
-    t : (N+1,) time [s]
-    q, qr : (N+1, 6) robot and reference-model states
-    u, ur : (N+1, 4) applied voltages and feedforward [V]
-    desired : (N+1, 3) desired ``(x_d, y_d, theta_d)``
-    saturated : (N+1,) whether any wheel was clipped at that sample
-    metrics : dict of the run's metrics (:func:`omnilpv.analysis.tracking_metrics`)
+    ``simulate(design, plant=p, ...)`` calls ``p.closed_loop`` with the checked options; the
+    plant steps its own physics between samples (so ``substeps`` and ``engine`` do not apply).
     """
 
-    t: np.ndarray
-    q: np.ndarray
-    qr: np.ndarray
-    u: np.ndarray
-    ur: np.ndarray
-    desired: np.ndarray
-    saturated: np.ndarray
-    metrics: dict
-    rate: float
-    engine: str
-
-    @property
-    def errors(self) -> np.ndarray:
-        """Tracking errors ``e = q_r - q`` (the paper's Fig. 4)."""
-        return self.qr - self.q
-
-    def table(self) -> np.ndarray:
-        """The run as one array in the column order of :data:`CSV_COLUMNS`."""
-        return np.column_stack([self.t, self.q, self.qr, self.desired, self.u, self.ur])
-
-    def to_csv(self, path: str | Path) -> Path:
-        """Write ``trajectory.csv`` atomically (one row per controller sample)."""
-        table = self.table()
-        return atomic_write(
-            path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
-        )
-
-
-def _check_positive(name: str, value: float, unit: str) -> float:
-    return number(name, value, minimum=0.0, exclusive=True, unit=unit)
-
-
-def check_design(design: Any) -> Design:
-    if not isinstance(design, Design):
-        raise ConfigError(
-            f"design must be an omnilpv Design (from omnilpv.design() or Design.load(path)), "
-            f"got {type(design).__name__} {design!r:.60}"
-        )
-    return design
-
-
-def check_trajectory_argument(trajectory: Any) -> Trajectory:
-    """The paper's circle for ``None``; a :class:`Trajectory` as it is; anything else a ConfigError."""
-    if trajectory is None:
-        return Circle()
-    if not isinstance(trajectory, Trajectory):
-        kinds = ", ".join(sorted(cls.__name__ for cls in _trajectory_classes()))
-        raise ConfigError(
-            f"trajectory must be an omnilpv Trajectory object ({kinds}; e.g. omnilpv.Circle()) or "
-            f"None for the paper's circle, got {type(trajectory).__name__} {trajectory!r:.60}"
-        )
-    return trajectory
-
-
-def _trajectory_classes() -> list[type]:
-    found, todo = [], list(Trajectory.__subclasses__())
-    while todo:
-        cls = todo.pop()
-        todo += cls.__subclasses__()
-        if cls.__module__.startswith("omnilpv.") and not cls.__name__.startswith("_") and cls is not PlanarPath:
-            found.append(cls)
-    return found
-
-
-def check_substeps(substeps: Any) -> int:
-    return count("substeps", substeps, minimum=1, maximum=1000)
-
-
-def sample_count(duration: float, rate: float) -> int:
-    """Controller samples of a run, ``round(duration * rate)``, within ``[1, MAX_SAMPLES]``."""
-    product = duration * rate  # both validated finite and > 0; the product may still overflow
-    if not math.isfinite(product) or not 0.5 <= product <= MAX_SAMPLES:
-        raise ConfigError(
-            f"duration * rate must give between 1 and {MAX_SAMPLES} controller samples, got "
-            f"{duration:g} s * {rate:g} Hz = {product:g}"
-        )
-    return int(round(product))
-
-
-def sample_trajectory(trajectory: Trajectory, n_samples: int, dt: float) -> tuple[np.ndarray, ...]:
-    """The run's time grid and what the loop needs of the path, checked finite.
-
-    Returns ``t`` (N+1,), the desired positions ``(x_d, y_d, theta_d)`` at ``t_k`` (N+1, 3)
-    and the desired rates ``(dp, ddp)`` at the hold interval's mid-point ``t_k + dt/2``
-    (N+1, 6), both C-contiguous float64 (the kernels' one array type).
-    """
-    t = np.arange(n_samples + 1) * dt
-    return t, desired_positions(trajectory, t), desired_rates(trajectory, t, dt)
-
-
-def desired_positions(trajectory: Trajectory, t: np.ndarray) -> np.ndarray:
-    """``(x_d, y_d, theta_d)`` at each ``t_k``, (N+1, 3), checked finite."""
-    desired = np.empty((t.size, 3))
-    _rows_of(_evaluated(trajectory, t)[0], desired, 0)
-    _check_finite("position is", desired, t)
-    return desired
-
-
-def desired_rates(trajectory: Trajectory, t: np.ndarray, dt: float) -> np.ndarray:
-    """``(dp, ddp)`` at the mid-points ``t_k + dt/2`` of the hold intervals, (N+1, 6), checked finite."""
-    rates = np.empty((t.size, 6))
-    t_mid = t + 0.5 * dt
-    _, dp_mid, ddp_mid = _evaluated(trajectory, t_mid)
-    _rows_of(dp_mid, rates, 0)
-    _rows_of(ddp_mid, rates, 3)
-    _check_finite("derivatives are", rates, t_mid)
-    return rates
-
-
-def _evaluated(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``trajectory.evaluate(t)`` as three C-contiguous (3, N+1) float64 arrays, or a ConfigError."""
-    try:
-        out = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in trajectory.evaluate(t))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"trajectory: evaluate(t) must give three (3, N) arrays of numbers: {exc}") from None
-    if len(out) != 3 or any(a.shape != (3, t.size) for a in out):
-        raise ConfigError(
-            f"trajectory: evaluate(t) must give three arrays of shape (3, {t.size}), got shapes "
-            f"{[a.shape for a in out]}"
-        )
-    return out  # type: ignore[return-value]
-
-
-def _check_finite(what: str, values: np.ndarray, times: np.ndarray) -> None:
-    # one contiguous sum first (fast); only when it is not finite, the row-wise look (a huge
-    # but finite path can overflow the sum: the look then finds nothing)
-    if not math.isfinite(float(np.sum(values))):
-        bad = ~np.isfinite(values).all(axis=1)
-        if bad.any():
-            raise ConfigError(
-                f"trajectory: its {what} not finite at t = {times[np.argmax(bad)]:g} s (of the "
-                "run's time grid); check the path's data"
-            )
-
-
-@njit(cache=True)
-def _rows_of(a, out, column):  # pragma: no cover - compiled
-    """``out[:, column:column + 3] = a.T`` in one pass (NumPy's strided copy is several times slower)."""
-    for k in range(a.shape[1]):
-        for i in range(3):
-            out[k, column + i] = a[i, k]
-
-
-def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
-    return default.astype(float) if value is None else state_vector(name, value)
-
-
-def check_rate(design: Design, rate: float) -> None:
-    """Refuse a controller rate below the design's bound :attr:`Design.min_rate_hz`."""
-    if rate < design.min_rate_hz:
-        raise ConfigError(
-            f"rate {rate:g} Hz is too low for this design: its fastest frozen closed-loop pole has "
-            f"|lambda| = {design.min_rate_hz:.4g} rad/s and the sampled loop needs rate >= |lambda| "
-            f"(dt |lambda| <= 1), i.e. rate >= {math.ceil(design.min_rate_hz):g} Hz"
-        )
+    def closed_loop(
+        self,
+        design: Design,
+        trajectory: Trajectory,
+        *,
+        duration: float,
+        rate: float,
+        initial_state: np.ndarray | None,
+        initial_reference: np.ndarray | None,
+        faults: Sequence[WheelFault],
+        noise_std: np.ndarray | None,
+        seed: int,
+        delay: int,
+    ) -> Result:
+        """The closed loop on this plant."""
+        ...
 
 
 #: Engines beyond ``"compiled"`` and ``"numpy"``, by name: ``run(design, plant, dt, substeps, desired_rates,
@@ -231,6 +110,24 @@ def register_engine(name: str, run: Callable[..., tuple[np.ndarray, ...]]) -> No
     ENGINES[name] = run
 
 
+def check_engine(engine: Any) -> str:
+    """``engine`` when it is ``"compiled"``, ``"numpy"`` or a registered one, else a ConfigError."""
+    if engine not in ("compiled", "numpy", *ENGINES):
+        names = ", ".join(repr(e) for e in ("compiled", "numpy", *ENGINES))
+        raise ConfigError(f"engine must be one of {names}, got {engine!r}")
+    return engine
+
+
+def refuse_for_plant(plant: Any, **given: tuple[Any, Any]) -> None:
+    """A ConfigError naming the options (``name=(value, default)``) a :class:`Plant` object cannot take."""
+    unsupported = [name for name, (value, default) in given.items() if value is not default and value != default]
+    if unsupported:
+        raise ConfigError(
+            f"{', '.join(unsupported)} cannot be set for a {type(plant).__name__} plant: the "
+            "physics engine steps the robot between samples itself"
+        )
+
+
 def simulate(
     design: Design,
     trajectory: Trajectory | None = None,
@@ -239,17 +136,21 @@ def simulate(
     rate: float = 1000.0,
     initial_state: np.ndarray | None = None,
     initial_reference: np.ndarray | None = None,
-    plant: Any = None,
+    plant: RobotParams | Plant | None = None,
     substeps: int = 1,
-    engine: Literal["compiled", "numpy"] = "compiled",
+    engine: Literal["compiled", "numpy"] | str = "compiled",
     faults: Sequence[WheelFault] | WheelFault | None = None,
+    noise_std: np.ndarray | None = None,
+    seed: int = 0,
+    delay: int = 0,
+    ftc: FaultTolerance | None = None,
 ) -> Result:
-    """Run the sampled-data closed loop of Section 5.
+    """Run the sampled-data closed loop of Section 5 once.
 
     Parameters
     ----------
     design
-        A certified :class:`~omnilpv.design.Design`.
+        A certified :class:`~omnilpv.control.design.Design`.
     trajectory
         Desired path; the paper's ``Circle(radius=2, period=20)`` by default.
     duration, rate
@@ -259,60 +160,92 @@ def simulate(
     initial_reference
         Reference-model state at ``t = 0``; the desired state at ``t = 0`` by default.
     plant
-        Parameters of the robot actually driven, when it differs from the design model; or a plant
-        object with a ``closed_loop`` method that runs the same sampled controller on itself, such
-        as :class:`omnilpv.plants.MujocoPlant` (then ``substeps`` and ``engine`` keep their defaults;
-        ``faults`` go to its ``closed_loop``).
+        The robot driven: the design's model (default), other :class:`RobotParams`, or a
+        :class:`Plant` object such as :class:`omnilpv.plants.MujocoPlant`.
     substeps
-        RK4 steps of the plant per controller sample.
+        RK4 steps of the model plant per controller sample.
     engine
-        ``"compiled"`` (default), ``"numpy"``, or a registered engine: ``"c"`` and ``"c-float"``
-        run the generated C controller (:func:`omnilpv.export_c`, compiled with the system's C
-        compiler) against this plant.
+        ``"compiled"`` (default), ``"numpy"``, or a registered engine (``"c"``, ``"c-float"``:
+        the generated C controller, :mod:`omnilpv.export.c_runner`).
     faults
-        Wheel faults of the plant (:class:`omnilpv.robot.wheel_faults.WheelFault`, at most one per
-        wheel, onset inside the run); none by default.
+        Wheel faults of the plant (:class:`~omnilpv.robot.wheel_faults.WheelFault`, at most one
+        per wheel, onset inside the run).
+    noise_std, seed
+        Measurement noise: six standard deviations ``(x, vx, y, vy, theta, omega)`` of the state
+        the controller reads, drawn from the splitmix64 stream of ``seed`` (the same numbers in
+        every engine and plant, and as run 0 of ``simulate_batch(seed=seed)``).
+    delay
+        Input delay in controller samples: the plant gets the voltages of ``delay`` samples
+        ago (zero before the first arrives); ``u`` records what it got.
+    ftc
+        A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`: detector and virtual actuators);
+        ``detection`` then holds the detector's findings.
+
+    Returns
+    -------
+    Result
+        The run, sample by sample. A run that leaves the finite numbers raises
+        :class:`~omnilpv.errors.SimulationError`.
     """
     design = check_design(design)
     trajectory = check_trajectory_argument(trajectory)
-    duration = _check_positive("duration", duration, "s")
-    rate = _check_positive("rate", rate, "Hz")
+    duration = check_positive("duration", duration, "s")
+    rate = check_positive("rate", rate, "Hz")
     substeps = check_substeps(substeps)
     n_samples = sample_count(duration, rate)
     check_rate(design, rate)
-    if engine not in ("compiled", "numpy", *ENGINES):
-        names = ", ".join(repr(e) for e in ("compiled", "numpy", *ENGINES))
-        raise ConfigError(f"engine must be one of {names}, got {engine!r}")
-    plant = design.params if plant is None else plant
-    if not isinstance(plant, RobotParams):
-        # A plant built above this layer (omnilpv.plants.MujocoPlant) runs the loop itself through
-        # its ``closed_loop`` method: the sim layer takes the behaviour as an argument, never imports it.
-        closed_loop = getattr(plant, "closed_loop", None)
-        if not callable(closed_loop):
+    engine = check_engine(engine)
+    if ftc is not None and not isinstance(ftc, FaultTolerance):
+        raise ConfigError(
+            f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
+        )
+    if plant is not None and not isinstance(plant, RobotParams):
+        if not isinstance(plant, Plant):
             raise ConfigError(
-                f"plant must be a RobotParams or a plant with a closed_loop method (e.g. "
+                "plant must be a RobotParams or a Plant with a closed_loop method (e.g. "
                 f"omnilpv.plants.MujocoPlant), got {type(plant).__name__}"
             )
-        unsupported = [
-            name
-            for name, value, default in (("substeps", substeps, 1), ("engine", engine, "compiled"))
-            if value != default
-        ]
-        if unsupported:
-            raise ConfigError(
-                f"{', '.join(unsupported)} cannot be set for a {type(plant).__name__} plant: the "
-                "physics engine steps the robot between samples itself"
-            )
-        # faults only when given: a plant object without faults support still runs healthy
-        extra = {} if faults is None else {"faults": faults}
-        return closed_loop(
+        refuse_for_plant(plant, substeps=(substeps, 1), engine=(engine, "compiled"), ftc=(ftc, None))
+        # the same checks as for the model, so that every plant sees checked options
+        runs = prepare_runs(
+            design,
+            trajectory,
+            **_run_options(duration, rate, initial_state, initial_reference, None, 1, faults, noise_std, seed, delay),
+        )
+        return plant.closed_loop(
             design,
             trajectory,
             duration=duration,
             rate=rate,
-            initial_state=initial_state,
-            initial_reference=initial_reference,
-            **extra,
+            initial_state=None if initial_state is None else runs.q0[0].copy(),
+            initial_reference=None if initial_reference is None else runs.qr0[0].copy(),
+            faults=runs.faults[0],
+            noise_std=None if noise_std is None else runs.noise_std[0].copy(),
+            seed=int(runs.seed[0]),
+            delay=int(runs.delay[0]),
+        )
+    plant = design.params if plant is None else plant
+    integers("seed", seed, 1, 0, 2**64 - 1)  # checked on every path, used where there is noise
+    plain = noise_std is None and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0 and ftc is None
+    if not plain or engine == "numpy":
+        runs = prepare_runs(
+            design,
+            trajectory,
+            **_run_options(
+                duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
+            ),
+        )
+        if ftc is not None:
+            if engine != "compiled":
+                raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
+            return result_of_run(ftc.run_batch(design, runs), engine)
+        if engine == "compiled":
+            return result_of_run(run_model_batch(design, runs), engine)
+        if engine == "numpy":
+            return _numpy_result(design, runs)
+        raise ConfigError(
+            f"engine {engine!r} runs without noise_std and delay; measurement noise and input delays need "
+            "engine 'compiled' or 'numpy'"
         )
     faults = check_faults(faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
@@ -324,9 +257,6 @@ def simulate(
     if engine == "compiled":
         q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, rates, q0, qr0, faults)
         metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
-    elif engine == "numpy":
-        q, qr, u, ur, sat = _run_numpy(design, plant, dt, substeps, rates, q0, qr0, faults)
-        metrics = tracking_metrics(t, q, qr, desired, u, sat)
     else:
         if faults:
             raise ConfigError(
@@ -335,6 +265,75 @@ def simulate(
         q, qr, u, ur, sat = ENGINES[engine](design, plant, dt, substeps, rates, q0, qr0, desired=desired, rate=rate)
         metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
+
+
+def _run_options(
+    duration: float,
+    rate: float,
+    initial_state: Any,
+    initial_reference: Any,
+    plant: Any,
+    substeps: int,
+    faults: Any,
+    noise_std: Any,
+    seed: Any,
+    delay: Any,
+) -> dict[str, Any]:
+    return dict(
+        n_runs=1,
+        duration=duration,
+        rate=rate,
+        initial_state=initial_state,
+        initial_reference=initial_reference,
+        plant=plant,
+        substeps=substeps,
+        faults=faults,
+        noise_std=noise_std,
+        seed=seed,
+        delay=delay,
+        record_rate=None,
+        single=True,
+    )
+
+
+def result_of_run(batch: Any, engine: str) -> Result:
+    """Run 0 of a fully recorded :class:`~omnilpv.sim.runs.BatchResult` as a :class:`Result` (metrics from its
+    trajectories, plus the batch's own that they do not give); a ConfigError-free SimulationError if it diverged."""
+    if int(batch.metrics["status"][0]) != STATUS_OK:
+        raise SimulationError(
+            "the closed loop diverged (non-finite state); lower the initial error, raise the rate, or check "
+            "the plant parameters"
+        )
+    q, qr, u, ur, sat = batch.q[0], batch.qr[0], batch.u[0], batch.ur[0], batch.saturated[0]
+    metrics = tracking_metrics_compiled(batch.t, q, qr, batch.desired, u, sat)
+    for name, values in batch.metrics.items():
+        if name != "status" and name not in metrics:
+            metrics[name] = float(values[0])
+    detection = {name: values[0] for name, values in batch.detection.items()}
+    return Result(batch.t, q, qr, u, ur, batch.desired, sat, metrics, batch.rate, engine, detection)
+
+
+def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
+    return default.astype(float) if value is None else state_vector(name, value)
+
+
+def _numpy_result(design: Design, runs: Runs) -> Result:
+    """One run of ``runs`` (N = 1) in the plain NumPy loop, with its noise and delay."""
+    q, qr, u, ur, sat = _run_numpy(
+        design,
+        runs.plants[0],
+        runs.dt,
+        runs.substeps,
+        runs.desired,
+        runs.q0[0],
+        runs.qr0[0],
+        runs.faults[0],
+        noise=NoiseStream(int(runs.seed[0]), runs.noise_std[0]),
+        delay=int(runs.delay[0]),
+        desired=runs.desired_pos,
+    )
+    metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
+    return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy")
 
 
 def _run_compiled(
@@ -378,38 +377,6 @@ def _run_compiled(
     return out_q, out_qr, out_u, out_ur, out_sat
 
 
-def kernel_array(a: np.ndarray | list[float]) -> np.ndarray:
-    """A fresh, writable, C-contiguous float64 copy: one array type for every kernel call.
-
-    numba compiles one specialisation per argument type, and a read-only or
-    non-contiguous array is another type: normalising here keeps the compiled (and
-    cached) kernels to one each, instead of a new compilation of tens of seconds.
-    """
-    return np.array(a, dtype=np.float64, order="C")
-
-
-def kernel_input(a: np.ndarray) -> np.ndarray:
-    """``a`` itself when it already has the kernels' one array type (C-contiguous, aligned, writable
-    float64): the large per-sample inputs are then not copied again; otherwise :func:`kernel_array`."""
-    if (
-        isinstance(a, np.ndarray)
-        and a.dtype == np.float64
-        and a.flags.c_contiguous
-        and a.flags.aligned
-        and a.flags.writeable
-    ):
-        return a
-    return kernel_array(a)
-
-
-def _rk4(f, x: np.ndarray, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
 def _run_numpy(
     design: Design,
     plant: RobotParams,
@@ -419,31 +386,45 @@ def _run_numpy(
     q0: np.ndarray,
     qr0: np.ndarray,
     faults: Sequence[WheelFault] = (),
+    *,
+    noise: NoiseStream | None = None,
+    delay: int = 0,
+    desired: np.ndarray | None = None,
 ) -> tuple[np.ndarray, ...]:
-    """The plain NumPy loop: matrix products where the kernel has explicit sums."""
-    co, co_plant = design.coefficients, plant.coefficients()
-    schedule = design.schedule
+    """The plain NumPy loop around :class:`Controller` (matrix products where the kernel has explicit sums).
+
+    ``noise`` adds the measurement noise the controller reads; ``delay`` holds the voltages
+    back that many samples (zero before the first arrives); ``u`` records what the plant got.
+    """
+    co_plant = plant.coefficients()
     n = desired_rates.shape[0]
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
     out_sat = np.empty(n, dtype=bool)
-    q, qr = q0.copy(), qr0.copy()
+    controller = Controller(design, 1.0 / dt)
+    controller.dt = dt  # the caller's sample period to the last bit
+    controller.init(qr0)
+    poses = np.zeros((n, 3)) if desired is None else desired
+    q = np.array(q0, dtype=float)
+    history = [np.zeros(4)] * (delay + 1)
     h = dt / substeps
     for k in range(n):
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qr))):
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(controller.qr))):
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
-        ur = feedforward(q, desired_rates[k, :3], desired_rates[k, 3:], co)
-        command = ur - schedule.gain(q, co) @ (qr - q)  # (28): du = K e, u = u^r - du
-        u = saturate(command, co.u_max)
-        out_q[k], out_qr[k], out_u[k], out_ur[k] = q, qr, u, ur
-        out_sat[k] = bool(np.any(np.abs(command) > co.u_max))
+        out_q[k], out_qr[k] = q, controller.qr
+        measured = q if noise is None else noise.measure(q)
+        command = controller.step(measured, poses[k], desired_rates[k, :3], desired_rates[k, 3:])
+        if controller.status != CONTROLLER_OK:
+            raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
+        history[k % (delay + 1)] = command
+        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(4)
+        out_u[k], out_ur[k] = u, controller.ur
+        out_sat[k] = controller.saturated != 0
         if k == n - 1:
             break
-        held = q.copy()
-        qr = _rk4(lambda x: reference_derivative(x, held, ur, co), qr, dt)
         for _ in range(substeps):
             if faults:  # the fault's level held at the sample time, as in the kernel
-                q = _rk4(lambda x: faulty_robot_derivative(x, u, k * dt, faults, plant), q, h)
+                q = rk4_step(lambda x, u=u, t=k * dt: faulty_robot_derivative(x, u, t, faults, plant), q, h)
             else:
-                q = _rk4(lambda x: robot_derivative(x, u, co_plant), q, h)
+                q = rk4_step(lambda x, u=u: robot_derivative(x, u, co_plant), q, h)
     return out_q, out_qr, out_u, out_ur, out_sat
