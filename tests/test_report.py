@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_report_attacks import axe_script, serious, vnu_errors
+from test_report_attacks import AXE_JS, axe_script, serious, vnu_errors
 
 from omnilpv.cli import main
 from omnilpv.errors import ConfigError
@@ -333,8 +333,10 @@ def test_campaign_report_worst_runs_and_success_by_factor(campaign):
 
 @needs_chromium
 def test_campaign_report_renders_in_the_dark_theme(campaign):
-    seen = check_in_browser(campaign / "report.html", color_scheme="dark", width=1100, height=1200)
+    axe = [axe_script()] if AXE_JS.is_file() else []  # and axe-core, where installed: nothing serious
+    seen = check_in_browser(campaign / "report.html", color_scheme="dark", width=1100, height=1200, evaluate=axe)
     assert seen.errors == () and seen.requests == () and seen.ready
+    assert [serious(found) for found in seen.evaluated] in ([], [[]])
     assert seen.plots == 2
     assert seen.background == "rgb(13, 17, 23)"  # the dark palette of the page
     assert seen.pixel_std > 10
