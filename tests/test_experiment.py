@@ -1,5 +1,7 @@
 """Experiment files: parsing, refusal of unknown keys and bad values, trajectory checks."""
 
+import math
+
 import pytest
 
 import omnilpv
@@ -128,3 +130,13 @@ def test_design_lyapunov_key_reaches_the_design(tmp_path):
     d.save(tmp_path / "d.json")
     assert omnilpv.Design.load(tmp_path / "d.json").spec == d.spec
     assert "lyapunov" not in Experiment.from_toml(write(tmp_path, 'robot = "paper"\n')).make_design().extra
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [({"duration": None}, "duration"), ({"rate": None}, "rate"), ({"omega_limit": math.nan}, "omega_limit")],
+)
+def test_check_trajectory_refuses_what_is_not_a_number_by_name(kw, field):
+    """The API takes None where TOML cannot: it is refused by name before any arithmetic."""
+    with pytest.raises(ConfigError, match=rf"^check_trajectory: {field} must be a finite number"):
+        check_trajectory(Circle(), omnilpv.RobotParams.paper(), **{"duration": 20.0, **kw})

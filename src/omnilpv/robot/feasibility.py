@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import DURATION, RATE
+from ..validate import number
 from .params import RobotParams
 from .reference import feedforward_batch
 from .trajectory import Trajectory
@@ -92,8 +94,10 @@ def check_trajectory(
     Coulomb terms of the feedforward depend on the signs of the robot's velocities,
     so every sign combination is tried and the largest voltage kept.
     """
+    duration = DURATION.parse("check_trajectory: duration", duration)
+    rate = RATE.parse("check_trajectory: rate", rate)
     co = params.coefficients()
-    limit = co.omega_bar if omega_limit is None else float(omega_limit)
+    limit = co.omega_bar if omega_limit is None else number("check_trajectory: omega_limit", omega_limit, minimum=0.0)
     t = np.linspace(0.0, duration, min(20_001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dp)) and np.all(np.isfinite(ddp))):
