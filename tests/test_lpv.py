@@ -388,3 +388,89 @@ def test_max_sigma_of_an_unactuated_oscillator_is_its_damping_and_certified(zeta
     best, sol = DecayRateFamily(system, objective="feasibility", gain_bound=1.0).max_sigma(upper=1.0, tol=1e-3)
     assert zeta - 2e-3 <= best <= zeta
     assert certify(system, LMIRegion.halfplane(best), sol.X, sol.gains).passed
+
+
+# -- symmetries inside a region, and the invariant-set LMIs written once per orbit -------------------------
+
+
+def twin_oscillators():
+    """Two damped oscillators (states x1, v1, x2, v2), stiffness k1, k2 in [0.5, 1.5] scheduled, each damping
+    uncertain by +-0.1 and each input gain by +-10 %, inputs coupled by b in {0, 0.2}: swapping the oscillators
+    and the inputs maps the vertex set onto itself."""
+    from omnilpv.lpv import UncertainRegion, UncertainSwitchingSystem
+
+    def block(k1, k2, d1=0.0, d2=0.0):
+        A = np.zeros((4, 4))
+        A[0, 1] = A[2, 3] = 1.0
+        A[1, 0], A[1, 1], A[3, 2], A[3, 3] = -k1, d1, -k2, d2
+        return A
+
+    A = np.array([block(k1, k2, -0.5, -0.5) for k1, k2 in itertools.product((0.5, 1.5), repeat=2)])
+    B = np.array([[[0, 0], [1, b], [0, 0], [b, 1]] for b in (0.0, 0.2)], dtype=float)
+    corners = list(itertools.product((-0.1, 0.1), (-0.1, 0.1), (0.9, 1.1), (0.9, 1.1)))
+    dA = np.array([block(0, 0, d1, d2) for d1, d2, _, _ in corners])
+    T = np.array([np.diag([1.0, t1, 1.0, t2]) for _, _, t1, t2 in corners])
+    return UncertainSwitchingSystem((UncertainRegion(A, B, dA, T),))
+
+
+def test_the_twin_oscillators_swap_is_found_and_every_element_maps_vertices_onto_vertices():
+    from omnilpv.lpv.robust.vertex_symmetry import find_vertex_symmetry
+
+    reg = twin_oscillators().regions[0]
+    Q = np.diag([0.0, 1.0, 0.0, 1.0])
+    group = find_vertex_symmetry(reg, state_invariants=[Q], input_vectors=[np.ones(2)])
+    swap = np.eye(4)[[2, 3, 0, 1]]
+    assert any(np.array_equal(S, swap) for S in group.states)  # the swap itself
+    for S, P, gain_map, vertex_map in zip(group.states, group.inputs, group.gain_map, group.vertex_map, strict=True):
+        assert np.allclose(S @ Q @ S.T, Q)
+        for i, u, w in itertools.product(range(4), range(16), range(2)):
+            uu, ww = vertex_map[u, w]
+            assert np.allclose(S @ (reg.A[i] + reg.dA[u]) @ S.T, reg.A[gain_map[i]] + reg.dA[uu])
+            assert np.allclose(S @ reg.T[u] @ reg.B[w] @ P, reg.T[uu] @ reg.B[ww])
+    orbits = group.vertex_orbits()
+    assert sum(size for _, size in orbits) == 4 * 16 * 2  # every vertex in exactly one orbit
+    assert len(orbits) < 4 * 16 * 2
+    # a bound that the swap does not keep leaves only the identity and the sign flip
+    lopsided = find_vertex_symmetry(reg, state_invariants=[np.diag([0.0, 1.0, 0.0, 2.0])])
+    assert all(np.allclose(np.abs(S), np.eye(4)) for S in lopsided.states)
+
+
+@pytest.mark.parametrize("alpha", [0.5, 1.0])
+def test_the_invariant_set_written_once_per_orbit_has_the_full_optimum_and_holds_at_every_vertex(alpha):
+    from omnilpv.lpv import synthesize_invariant_set, vertex_closed_loops
+
+    system = twin_oscillators()
+    Q = np.diag([0.0, 0.04, 0.0, 0.04])
+    found = {
+        flag: synthesize_invariant_set(
+            system, alpha=alpha, headroom=np.full(2, 5.0), disturbance_bound=Q, vertex_symmetry=flag
+        )
+        for flag in (True, False)
+    }
+    (reduced, gamma), (_, gamma_full) = found[True], found[False]
+    assert gamma == pytest.approx(gamma_full, rel=1e-6)  # the same optimum: the orbits lose nothing
+    # every vertex, not only the orbit representatives, in NumPy: He(A_cl X) + alpha X + nu Q <= 0
+    nu = 1.0 / (alpha * gamma)
+    closed = vertex_closed_loops(system.regions[0], reduced.gains[0]).reshape(-1, 4, 4)
+    M = closed @ reduced.X
+    worst = np.max(np.linalg.eigvalsh(M + np.swapaxes(M, -1, -2) + alpha * reduced.X + nu * Q))
+    assert worst <= 1e-7 * np.max(np.abs(reduced.X))
+
+
+def test_the_zoh_blocks_give_van_loans_exponential_for_repeated_and_colliding_plants():
+    from omnilpv.lpv.sampled import expm_stack, zoh_closed_loops
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 3, 3))
+    A = A[[0, 1, 2, 0, 3, 4, 1, 5]]  # repeated plants, as a vertex stack repeats them over inputs
+    # two plants whose weighted entry sums agree (weights 1 + k/9 over the flat entries): still told apart
+    A[6], A[7] = 0.0, 0.0
+    A[7, 1, 0] = 1.5
+    A[6, 0, 0] = 1.5 * (1.0 + 3.0 / 9.0)
+    BK = rng.normal(size=(8, 3, 3))
+    for h in (1e-3, 0.1, 2.0):  # 2.0: several squarings
+        F = np.zeros((8, 6, 6))
+        F[:, :3, :3], F[:, :3, 3:] = A, BK
+        E = expm_stack(F * h)
+        reference = E[:, :3, :3] + E[:, :3, 3:]
+        assert np.allclose(zoh_closed_loops(A, BK, h), reference, rtol=0, atol=1e-12 * np.max(np.abs(reference)))

@@ -160,6 +160,17 @@ class ClarabelModeller:
         coef[np.arange(n), np.arange(n), np.arange(n)] = 1.0
         return self._register(Affine(np.zeros((n, n)), idx, coef))
 
+    def structured(self, basis: np.ndarray) -> tuple[int, Affine]:
+        """A variable ``sum_k z_k basis[k]`` on the span of the given matrices ``(K, rows, cols)``
+        (``K`` scalars), e.g. the matrices a symmetry group leaves unchanged."""
+        basis = np.asarray(basis, dtype=float)
+        idx = self._new(basis.shape[0])
+        return self._register(Affine(np.zeros(basis.shape[1:]), idx, np.moveaxis(basis, 0, -1).copy()))
+
+    def track(self, expr: Affine) -> int:
+        """A handle under which the outcome reports the value of ``expr`` (an expression of the variables)."""
+        return self._register(expr)[0]
+
     def _register(self, var: Affine) -> tuple[int, Affine]:
         self._variables.append(var)
         return len(self._variables) - 1, var

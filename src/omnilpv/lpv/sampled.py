@@ -16,6 +16,7 @@ from ..errors import ConfigError
 __all__ = [
     "expm_stack",
     "zoh_closed_loops",
+    "zoh_blocks",
     "p_norms",
     "zoh_contraction",
     "proven_contraction",
@@ -56,27 +57,73 @@ def expm_stack(M: np.ndarray) -> np.ndarray:
 
 
 def zoh_closed_loops(A: np.ndarray, BK: np.ndarray, h: float) -> np.ndarray:
-    """``Phi = e^(A h) + int_0^h e^(A s) ds B K`` for stacks ``A``, ``BK`` of shape ``(S, n, n)``.
+    """``Phi = e^(A h) + Lambda B K`` for stacks ``A``, ``BK`` of shape ``(S, n, n)``,
+    ``Lambda = int_0^h e^(A s) ds``.
 
-    One matrix exponential of ``[[A, B K], [0, 0]] h`` per plant (Van Loan): its top blocks are
-    ``e^(A h)`` and ``Lambda B K``.
+    The top blocks of the exponential of ``[[A, B K], [0, 0]] h`` (Van Loan), computed on the ``n x n``
+    blocks: ``e^(A h)`` and ``Lambda`` depend on ``A`` alone, so they are computed once per distinct
+    ``A`` of the stack (vertex stacks repeat each plant over the inputs and the regions).
     """
     A = _stack("A", A)
     BK = _stack("BK", BK, A.shape[1])
     if not (math.isfinite(h) and h > 0):
         raise ConfigError(f"zoh_closed_loops: the sample period h must be a finite number > 0, got {h!r}")
-    n = A.shape[1]
-    F = np.zeros((A.shape[0], 2 * n, 2 * n))
-    F[:, :n, :n], F[:, :n, n:] = A, BK
-    E = expm_stack(F * h)
-    return E[:, :n, :n] + E[:, :n, n:]
+    if A.shape[0] != BK.shape[0]:
+        raise ConfigError(f"zoh_closed_loops: A and BK must be stacks of the same length, got {A.shape} and {BK.shape}")
+    distinct, inverse = _distinct(A)
+    E, Lam = zoh_blocks(distinct, h)
+    return E[inverse] + Lam[inverse] @ BK
+
+
+def _distinct(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct matrices of a stack (bit for bit) and the index of each entry among them."""
+    flat = A.reshape(len(A), -1)
+    keys = flat @ (1.0 + np.arange(flat.shape[1]) / flat.shape[1])  # equal matrices, equal keys
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    if np.array_equal(flat[first][inverse], flat):
+        return A[first], inverse.ravel()
+    index: dict[bytes, int] = {}  # two distinct matrices share a key: compare them whole
+    rows: list[int] = []
+    inverse = np.empty(len(A), dtype=np.int64)
+    for k, M in enumerate(np.ascontiguousarray(flat)):
+        inverse[k] = index.setdefault(M.tobytes(), len(rows))
+        if inverse[k] == len(rows):
+            rows.append(k)
+    return A[rows], inverse
+
+
+def zoh_blocks(A: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``e^(A h)`` and ``Lambda = int_0^h e^(A s) ds`` for a stack ``(S, n, n)``: the degree-16 Taylor
+    polynomials of both at ``h / 2^s`` with ``||A h / 2^s||_1 <= 1/2`` (as :func:`expm_stack`), then ``s``
+    doublings ``Lambda <- (I + E) Lambda``, ``E <- E E``."""
+    A = _stack("A", A)
+    norm = float(np.max(np.sum(np.abs(A), axis=-2))) * h if A.size else 0.0
+    squarings = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+    tau = h / 2.0**squarings
+    scaled = A * tau
+    eye = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
+    E, term = eye.copy(), eye.copy()
+    Lam = eye * tau  # tau sum_k (A tau)^k / (k + 1)!
+    for k in range(1, 17):
+        term = term @ scaled / k
+        E = E + term
+        Lam = Lam + term * (tau / (k + 1))
+    for _ in range(squarings):
+        Lam = Lam + E @ Lam
+        E = E @ E
+    return E, Lam
 
 
 def p_norms(M: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``||M||_P = ||L^-1 M L||_2`` with ``X = L L^T`` (``P = X^-1``), for a stack ``(S, n, n)``."""
+    """``||M||_P = ||L^-1 M L||_2`` with ``X = L L^T`` (``P = X^-1``), for a stack ``(S, n, n)``: the square
+    root of the largest eigenvalue of ``N^T N``, ``N = L^-1 M L``."""
     L = np.linalg.cholesky(0.5 * (X + X.T))
     L_inv = np.linalg.inv(L)
-    return np.linalg.norm(L_inv @ _stack("M", M, X.shape[0]) @ L, ord=2, axis=(1, 2))
+    return _spectral_norms(L_inv @ _stack("M", M, X.shape[0]) @ L)
+
+
+def _spectral_norms(N: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(np.swapaxes(N, -1, -2) @ N)[:, -1], 0.0))
 
 
 def zoh_contraction(A: np.ndarray, BK: np.ndarray, X: np.ndarray, h: float) -> float:
@@ -128,7 +175,7 @@ def certified_min_rate(
         scaled = np.linalg.inv(L) @ closed @ L
 
         def check(h: float) -> float:
-            first = float(np.max(np.linalg.norm(np.eye(A.shape[1]) + h * scaled, ord=2, axis=(1, 2))))
+            first = float(np.max(_spectral_norms(np.eye(A.shape[1]) + h * scaled)))
             return first + (c * (math.expm1(h * a) - h * a) / a if a > 0 else 0.0)
 
     if check(1.0 / upper_hz) >= contraction:

@@ -5,7 +5,8 @@ at every vertex of scheduling x uncertainty, so that for an exogenous input ``w 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import itertools
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from ..problem import AffineFamily, bisect_largest, check_options, matrix_row, r
 from ..symmetry import RegionSymmetry
 from .conditions import RobustFeedback
 from .uncertain import UncertainRegion, UncertainSwitchingSystem, scale_uncertainty
+from .vertex_symmetry import VertexSymmetry, find_vertex_symmetry
 
 __all__ = ["synthesize_invariant_set", "invariant_set_inputs", "invariant_set_max_scale", "scaled_problem"]
 
@@ -30,6 +32,7 @@ def synthesize_invariant_set(
     max_extent: np.ndarray | None = None,
     state_scale: np.ndarray | None = None,
     margin: float = 1e-9,
+    vertex_symmetry: bool = True,
 ) -> tuple[RobustFeedback, float]:
     """Robust gains with an attracting invariant set ``F`` for a bounded exogenous input, inside a set ``E``.
 
@@ -48,7 +51,9 @@ def synthesize_invariant_set(
     for every plant of the polytope at every instant: ``V(t) <= gamma + (V(0) - gamma) e^(-alpha t)``,
     and every level set above ``gamma`` is invariant. ``alpha >= 2 sigma`` also places the frozen
     poles in ``Re z < -sigma``. ``state_scale`` (``D``, positive) solves in ``x = D z``, which keeps
-    the numbers near one when the coordinates have very different sizes. Returns the feedback and ``gamma``.
+    the numbers near one when the coordinates have very different sizes. ``vertex_symmetry`` writes one
+    vertex LMI per orbit of the symmetries inside each region, on the solutions they leave unchanged (the
+    same optimum; ``False``: every vertex). Returns the feedback and ``gamma``.
     """
     h, Q, D, ext = invariant_set_inputs(
         "synthesize_invariant_set",
@@ -64,7 +69,18 @@ def synthesize_invariant_set(
     # a relabelling of the inputs must keep each input's headroom: P^T diag(h) P = diag(h)
     symmetry = region_symmetry(scaled.proxy(), True, "guaranteed_cost", np.diag(h))
     modeller = ClarabelModeller()
-    recover = _formulate_invariant(modeller, scaled, symmetry, alpha=alpha, h=h, Qz=Qz, ext=ext, D=D, margin=margin)
+    recover = _formulate_invariant(
+        modeller,
+        scaled,
+        symmetry,
+        alpha=alpha,
+        h=h,
+        Qz=Qz,
+        ext=ext,
+        D=D,
+        margin=margin,
+        vertex_symmetry=vertex_symmetry,
+    )
     outcome = modeller.solve()
     raise_for_status(outcome, f"the robust invariant-set LMIs (alpha = {alpha:g})")
     solution, nu_val = recover(outcome, outcome.solve_time_s)
@@ -151,14 +167,34 @@ def _formulate_invariant(
     ext: np.ndarray,
     D: np.ndarray,
     margin: float,
+    vertex_symmetry: bool = False,
 ) -> Callable[[Any, float], tuple[RobustFeedback, float]]:
     """The invariant-set LMIs of :func:`synthesize_invariant_set` in the scaled coordinates; returns the
-    recovery ``outcome, time -> (feedback in x, nu)``."""
+    recovery ``outcome, time -> (feedback in x, nu)``. ``vertex_symmetry``: one LMI per orbit of the
+    symmetries inside each region (:mod:`omnilpv.lpv.robust.vertex_symmetry`), on invariant ``X`` and gains."""
     n, m = scaled.n_states, scaled.n_inputs
     reduced = scaled.reduce(symmetry)
-    x_key, X = modeller.symmetric(n)
-    nu_key, nu = modeller.scalar()
-    gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in reduced.regions]
+    groups = (
+        [
+            find_vertex_symmetry(reg, state_invariants=[Qz], state_vectors=[ext / D], input_vectors=[h])
+            for reg in reduced.regions
+        ]
+        if vertex_symmetry
+        else None
+    )
+    if groups is None:
+        x_key, X = modeller.symmetric(n)
+        nu_key, nu = modeller.scalar()
+        gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in reduced.regions]
+        vertices = [
+            [(v, 1) for v in itertools.product(range(reg.A.shape[0]), range(reg.dA.shape[0]), range(reg.B.shape[0]))]
+            for reg in reduced.regions
+        ]
+    else:  # one LMI per orbit, on the solutions the groups leave unchanged (exact: docs/theory/lyapunov.md)
+        x_key, X = modeller.structured(invariant_basis([S for g in groups for S in g.states], symmetric=True))
+        nu_key, nu = modeller.scalar()
+        gammas = [_invariant_gains(modeller, g, m, n) for g in groups]
+        vertices = [g.vertex_orbits() for g in groups]
     modeller.psd(X, margin)
     modeller.psd(nu)
     modeller.minimize(-1.0 * nu)
@@ -166,12 +202,11 @@ def _formulate_invariant(
         pick = np.eye(n)[k : k + 1]
         modeller.psd((ext[k] / D[k]) ** 2 * np.eye(1) - pick @ X @ pick.T)
     nuQ = modeller.bmat([[Qz[a, b] * nu for b in range(n)] for a in range(n)])
-    for reg, reg_gammas in zip(reduced.regions, gammas, strict=False):
-        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
-            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
-                for B_w in reg.B:
-                    M = (A_i + dA_u) @ X + (T_u @ B_w) @ Gamma_i
-                    modeller.nsd(M + M.T + alpha * X + nuQ, margin)
+    for reg, reg_gammas, reg_vertices in zip(reduced.regions, gammas, vertices, strict=True):
+        for (i, u, w), _ in reg_vertices:
+            M = (reg.A[i] + reg.dA[u]) @ X + (reg.T[u] @ reg.B[w]) @ reg_gammas[i][1]
+            modeller.nsd(M + M.T + alpha * X + nuQ, margin)
+        for _, Gamma_i in reg_gammas:
             for j in range(m):
                 row = matrix_row(Gamma_i, j)
                 modeller.psd(modeller.bmat([[X, row.T], [row, h[j] ** 2 * np.eye(1)]]))
@@ -258,3 +293,46 @@ def invariant_set_max_scale(
         upper_known_infeasible=full_box_fails,
     )
     return s, float(gamma)
+
+
+def invariant_basis(
+    states: Sequence[np.ndarray], *, symmetric: bool = False, inputs: Sequence[np.ndarray] = ()
+) -> np.ndarray:
+    """An orthonormal basis ``(K, rows, cols)`` of the matrices ``Y`` with ``P^T Y S^T = Y`` for every pair
+    ``(S, P)`` (``X = S X S^T`` with ``symmetric`` and no ``inputs``)."""
+    n = states[0].shape[0]
+    rows = inputs[0].shape[0] if inputs else n
+    if symmetric:
+        iu, ju = np.triu_indices(n)
+        start = np.zeros((iu.size, n, n))
+        start[np.arange(iu.size), iu, ju] = start[np.arange(iu.size), ju, iu] = 1.0
+    else:
+        start = np.eye(rows * n).reshape(rows * n, rows, n)
+    lefts = [P.T for P in inputs] if inputs else list(states)
+    flat = start.reshape(len(start), -1).T  # columns: the starting matrices
+    moved = [
+        np.einsum("ab,kbc,dc->kad", L, start, S).reshape(len(start), -1).T - flat
+        for L, S in zip(lefts, states, strict=True)
+    ]
+    _, sv, vt = np.linalg.svd(np.vstack(moved))
+    keep = np.concatenate([sv, np.zeros(vt.shape[0] - sv.size)]) <= 1e-9 * max(1.0, float(sv.max(initial=0.0)))
+    coefficients = vt[keep]  # combinations of the starting matrices in the null space
+    basis = np.einsum("kc,cab->kab", coefficients, start)
+    norms = np.sqrt(np.sum(basis**2, axis=(1, 2)))
+    return basis / norms[:, None, None]
+
+
+def _invariant_gains(modeller: Any, group: VertexSymmetry, m: int, n: int) -> list[tuple[int, Any]]:
+    """Gains ``Gamma_i`` with ``Gamma_(g i) = P_g^T Gamma_i S_g^T``: one structured variable per orbit of the
+    scheduling vertices (invariant under its stabiliser), the others its images; ``(handle, expression)``."""
+    out: dict[int, tuple[int, Any]] = {}
+    for i0, stabiliser, image in group.gain_orbits():
+        key, Gamma = modeller.structured(
+            invariant_basis([group.states[g] for g in stabiliser], inputs=[group.inputs[g] for g in stabiliser])
+        )
+        out[i0] = (key, Gamma)
+        for i, g in image.items():
+            if i != i0:
+                expr = group.inputs[g].T @ Gamma @ group.states[g].T
+                out[i] = (modeller.track(expr), expr)
+    return [out[i] for i in range(group.gain_map.shape[1])]
