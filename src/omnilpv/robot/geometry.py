@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..schema import reject_unknown
 from ..validate import number
 
 __all__ = ["Wheel", "WheelLayout", "MIN_WHEELS", "MAX_WHEELS"]
@@ -85,9 +86,7 @@ def _wheel_from_mapping(j: int, data: Any) -> Wheel:
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: expected a table with x, y, drive_deg (and free_deg), got {type(data).__name__}")
     allowed = ("x", "y", "drive_deg", "free_deg", *_PER_WHEEL)
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
+    reject_unknown(where, data, allowed)
     missing = [k for k in ("x", "y", "drive_deg") if k not in data]
     if missing:
         raise ConfigError(f"{where}: missing {', '.join(missing)}")

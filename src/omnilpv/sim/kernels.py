@@ -412,8 +412,8 @@ def closed_loop(
     (:func:`omnilpv.robot.wheel_faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
     """
     # Two specialisations of one loop: the constant flag is folded after inlining, so the paper's run
-    # (no fault) pays nothing for the fault model (a runtime test per step cost ~40 % of the kernel,
-    # and even an untaken call of plant_step in the loop ~15 %).
+    # (no fault) pays nothing for the fault model (a runtime test per step, or even an untaken call of
+    # plant_step in the loop, costs a large share of the kernel: BENCHMARKS.md, speed history).
     for j in range(4):
         if faults[j, 0] < math.inf:
             return _loop(
