@@ -379,3 +379,14 @@ def test_axe_finds_nothing_serious_in_the_report_of_the_attack_folder(attack):
     # after the page was poked: hovered and clicked as a reader would
     seen = check_in_browser(attack / "report.html", evaluate=[_POKE, axe_script()], timeout=120)
     assert serious(seen.evaluated[1]) == []
+
+
+def test_a_folder_of_many_design_files_gets_eight_checked(tmp_path):
+    """Each design is certified again (about a second each): a folder of many is not a way to stall the report."""
+    claim = {"format": "omnilpv.design/1", "certificate": {"passed": True}}
+    for i in range(9):
+        (tmp_path / f"design_{i}.json").write_text(json.dumps(claim))
+    html = build_report(tmp_path)
+    assert html.count("<p>Loading the file refused it: design file ") == 8
+    assert html.count('badge bad">not checked') == 2  # the ninth file, in its section and at a glance
+    assert "Not checked: a report certifies its first 8 design files only." in html

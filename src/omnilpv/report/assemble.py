@@ -53,6 +53,7 @@ _MAX_CSV_BYTES = 100_000_000  # CSVs are read whole to be drawn; a larger one is
 _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded: the file stays small
 _MAX_TEXT_BYTES = 200_000  # Markdown, TOML and text files shown as text up to this size
 _MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
+_MAX_DESIGNS = 8  # each design file is certified again (about 1 s each)
 
 # What each certificate margin is and the sign it must have (omnilpv.lpv.certificate).
 _CERTIFICATE_ROWS = (
@@ -104,6 +105,8 @@ class _CheckedDesign:
     doc: dict[str, Any] | None
     """The loaded design's own document (``Design.to_dict``: every margin recomputed), ``None`` when refused."""
     refused: str = ""
+    """Why it is not shown, as a sentence."""
+    checked: bool = True
 
 
 def _check_design(entry: Entry) -> _CheckedDesign:
@@ -114,11 +117,11 @@ def _check_design(entry: Entry) -> _CheckedDesign:
         loaded = Design.load(entry.path)
         doc = loaded.to_dict()
     except OmnilpvError as exc:
-        return _CheckedDesign(entry, None, str(exc))
+        return _CheckedDesign(entry, None, f"Loading the file refused it: {exc}")
     except (ValueError, TypeError, ArithmeticError, RecursionError, np.linalg.LinAlgError) as exc:
-        return _CheckedDesign(entry, None, f"could not be checked ({type(exc).__name__}: {exc})")
+        return _CheckedDesign(entry, None, f"Loading the file failed ({type(exc).__name__}: {exc})")
     if not doc.get("certificate", {}).get("passed"):
-        return _CheckedDesign(entry, None, "its certificate fails when checked again")
+        return _CheckedDesign(entry, None, "Loading the file refused it: its certificate fails when checked again")
     return _CheckedDesign(entry, doc)
 
 
@@ -189,7 +192,7 @@ def _find_u_max(contents: FolderContents, params: dict[str, Any] | None) -> floa
 
 
 def _design_badge(checked: _CheckedDesign) -> str:
-    return _badge(checked.doc is not None, "certified", "refused")
+    return _badge(checked.doc is not None, "certified", "refused" if checked.checked else "not checked")
 
 
 def _glance(contents: FolderContents, designs: list[_CheckedDesign]) -> str:
@@ -229,7 +232,7 @@ def _design_section(page_: _Page, checked: _CheckedDesign) -> None:
     where = f"<span class=muted>({esc(entry.rel)}{': ' + esc(entry.note) if entry.note else ''})</span>"
     if d is None:
         body = (
-            f"<p>{_design_badge(checked)} {where}</p><p>Loading the file refused it: {esc(checked.refused)}</p>"
+            f"<p>{_design_badge(checked)} {where}</p><p>{esc(checked.refused)}</p>"
             "<p class=note>Nothing this file states is shown: a design is shown only as loading it certifies "
             "it again (checksum, vertex LMIs, sampled closed loops, every section).</p>"
         )
@@ -669,7 +672,12 @@ def build_report(folder: str | Path, *, title: str | None = None, exclude: tuple
     folder_arg = str(Path(folder).resolve())
     page_ = _Page()
     outside, outside_note = _outside_design(contents)
-    designs = [_check_design(e) for e in contents.of("design") + ([outside] if outside else [])]
+    design_files = contents.of("design") + ([outside] if outside else [])
+    designs = [_check_design(e) for e in design_files[:_MAX_DESIGNS]]
+    designs += [
+        _CheckedDesign(e, None, f"Not checked: a report certifies its first {_MAX_DESIGNS} design files only.", False)
+        for e in design_files[_MAX_DESIGNS:]
+    ]
     params, params_source = _find_params(designs, contents)
     u_max = _find_u_max(contents, params)
     for checked in designs:
