@@ -26,7 +26,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import ConfigError, OmnilpvError
 from ..io import read_bytes, write_text
-from ..robot.params import _DESCRIPTIONS as PARAM_DESCRIPTIONS
+from ..robot.params import ROBOT
 from .decimate import MAX_POINTS
 from .folder import Entry, FolderContents, parse_json, scan_folder
 from .html import dict_table, esc, figure_html, fmt, image_html, label, page, table, value_html
@@ -318,7 +318,8 @@ def _points(v: Any) -> str:
 
 
 def _robot_section(page_: _Page, params: dict[str, Any], source: str) -> None:
-    rows = [(esc(k), value_html(v), esc(PARAM_DESCRIPTIONS.get(k, ""))) for k, v in params.items()]
+    meaning = {name: f.doc for name, f in ROBOT.fields.items()}  # Table 1: name, meaning and unit
+    rows = [(esc(k), value_html(v), esc(meaning.get(k, ""))) for k, v in params.items()]
     page_.add(
         "robot",
         "Robot",
