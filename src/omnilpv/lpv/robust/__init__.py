@@ -9,6 +9,7 @@ from .invariant import invariant_set_inputs, invariant_set_max_scale, scaled_pro
 from .solve import robust_max_scale, robust_max_sigma, synthesize_robust
 from .switched import dwell_time, jump_bound
 from .uncertain import UncertainRegion, UncertainSwitchingSystem, scale_uncertainty, vertex_closed_loops
+from .vertex_symmetry import VertexSymmetry, find_vertex_symmetry
 
 __all__ = [
     "UncertainRegion",
@@ -28,4 +29,6 @@ __all__ = [
     "invariant_set_max_scale",
     "invariant_set_inputs",
     "scaled_problem",
+    "VertexSymmetry",
+    "find_vertex_symmetry",
 ]

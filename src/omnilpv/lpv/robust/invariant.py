@@ -191,7 +191,7 @@ def _formulate_invariant(
             for reg in reduced.regions
         ]
     else:  # one LMI per orbit, on the solutions the groups leave unchanged (exact: docs/theory/lyapunov.md)
-        x_key, X = modeller.structured(invariant_basis([S for g in groups for S in g.states], symmetric=True))
+        x_key, X = modeller.structured(_invariant_basis([S for g in groups for S in g.states], symmetric=True))
         nu_key, nu = modeller.scalar()
         gammas = [_invariant_gains(modeller, g, m, n) for g in groups]
         vertices = [g.vertex_orbits() for g in groups]
@@ -295,7 +295,7 @@ def invariant_set_max_scale(
     return s, float(gamma)
 
 
-def invariant_basis(
+def _invariant_basis(
     states: Sequence[np.ndarray], *, symmetric: bool = False, inputs: Sequence[np.ndarray] = ()
 ) -> np.ndarray:
     """An orthonormal basis ``(K, rows, cols)`` of the matrices ``Y`` with ``P^T Y S^T = Y`` for every pair
@@ -314,9 +314,9 @@ def invariant_basis(
         np.einsum("ab,kbc,dc->kad", L, start, S).reshape(len(start), -1).T - flat
         for L, S in zip(lefts, states, strict=True)
     ]
-    _, sv, vt = np.linalg.svd(np.vstack(moved))
-    keep = np.concatenate([sv, np.zeros(vt.shape[0] - sv.size)]) <= 1e-9 * max(1.0, float(sv.max(initial=0.0)))
-    coefficients = vt[keep]  # combinations of the starting matrices in the null space
+    gram = sum(M.T @ M for M in moved)  # integer entries: the null space is exact
+    vals, vecs = np.linalg.eigh(gram)
+    coefficients = vecs[:, vals <= 1e-9 * max(1.0, float(vals.max()))].T  # null-space combinations
     basis = np.einsum("kc,cab->kab", coefficients, start)
     norms = np.sqrt(np.sum(basis**2, axis=(1, 2)))
     return basis / norms[:, None, None]
@@ -328,7 +328,7 @@ def _invariant_gains(modeller: Any, group: VertexSymmetry, m: int, n: int) -> li
     out: dict[int, tuple[int, Any]] = {}
     for i0, stabiliser, image in group.gain_orbits():
         key, Gamma = modeller.structured(
-            invariant_basis([group.states[g] for g in stabiliser], inputs=[group.inputs[g] for g in stabiliser])
+            _invariant_basis([group.states[g] for g in stabiliser], inputs=[group.inputs[g] for g in stabiliser])
         )
         out[i0] = (key, Gamma)
         for i, g in image.items():

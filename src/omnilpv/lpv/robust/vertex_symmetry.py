@@ -76,6 +76,10 @@ def _match(moved: np.ndarray, targets: np.ndarray, atol: float) -> np.ndarray | 
     reach = atol * float(np.sum(np.abs(direction))) * 2.0
     lo = np.searchsorted(key_t[order], key_m - reach, side="left")
     hi = np.searchsorted(key_t[order], key_m + reach, side="right")
+    if np.all(hi > lo):  # the usual case: the first candidate of each window is the one
+        first = order[np.minimum(lo, len(order) - 1)]
+        if np.all(np.abs(flat_t[first] - flat_m) <= atol):
+            return first
     out = np.empty(len(moved), dtype=np.int64)
     for k in range(len(moved)):
         candidates = order[lo[k] : hi[k]]
