@@ -82,7 +82,7 @@ def test_certificate_rejects_a_tampered_gain(paper_design):
         ('{"format": "omnilpv.design/1", "params"', "not valid JSON"),
         ("[1, 2]", "JSON object"),
         ('{"format": "omnilpv.design/9"}', "format"),
-        ('{"format": "omnilpv.design/1"}', "malformed or missing"),
+        ('{"format": "omnilpv.design/1"}', "lacks the field"),
     ],
 )
 def test_bad_design_files(tmp_path, content, match):

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import omnilpv
-from omnilpv import CertificateError
+from omnilpv import CertificateError, DesignFileError
 from omnilpv.control.design import certify_design
 from omnilpv.control.saturation import certify_saturation
 
@@ -172,14 +172,33 @@ def test_the_saturation_check_refuses_what_the_main_certificate_accepts(avoid_de
         (lambda doc: doc["saturation"].__setitem__("S", (-np.array(doc["saturation"]["S"])).tolist()), "S negative"),
         # G = K: the dead-zone bound then says nothing, and the sector LMI cannot hold
         (lambda doc: doc["saturation"].__setitem__("G", [r["K"] for r in doc["regions"]]), "G equal to K"),
-        # without G the allow design's gains are held to the avoid budget, which they exceed
-        (lambda doc: doc["saturation"].__setitem__("mode", "avoid"), "mode changed"),
     ],
     ids=lambda v: v.replace(" ", "_").replace("'", "") if isinstance(v, str) else "",
 )
 def test_edited_allow_sections_are_refused(allow_design, tmp_path, edit, why):
     with pytest.raises(CertificateError, match="design refused"):
         load_edited(allow_design, edit, tmp_path)
+
+
+def test_an_allow_section_relabelled_avoid_is_refused(allow_design, tmp_path):
+    """Mode 'avoid' with the allow design's G and S, and the objective of 'allow': a file no design makes
+    (without G the allow design's gains would be held to the avoid budget, which they exceed)."""
+    with pytest.raises(DesignFileError, match="saturation section.*mode 'avoid'"):
+        load_edited(allow_design, lambda doc: doc["saturation"].__setitem__("mode", "avoid"), tmp_path)
+
+    def relabel(doc):
+        doc["saturation"]["mode"] = "avoid"
+        doc["objective"] = "saturation_avoid"
+
+    with pytest.raises(DesignFileError, match="mode 'avoid' has no G or S"):
+        load_edited(allow_design, relabel, tmp_path)
+
+    def strip(doc):
+        relabel(doc)
+        del doc["saturation"]["G"], doc["saturation"]["S"]
+
+    with pytest.raises(CertificateError, match="voltage budget"):
+        load_edited(allow_design, strip, tmp_path)
 
 
 def test_the_stored_saturation_certificate_is_recomputed(allow_design, tmp_path):
@@ -196,12 +215,18 @@ def test_the_stored_saturation_certificate_is_recomputed(allow_design, tmp_path)
 
 def test_a_shrunken_allow_set_is_still_certified(allow_design, tmp_path):
     """X and S scaled by c < 1 together: every LMI is homogeneous in (X, S, W = G X), and E shrinks
-    inside its budget and spreads, so load must accept it (no check may refuse a valid design)."""
+    inside its budget and spreads, so load must accept it (no check may refuse a valid design) once the
+    claims about E follow: each extent of E = {e^T X^-1 e <= 1} and the box scale shrink by sqrt(c)."""
     c = 0.2  # takes the multipliers S (about 4.1 here) below 1
 
     def shrink(doc):
         doc["X"] = (c * np.array(doc["X"])).tolist()
         doc["saturation"]["S"] = (c * np.array(doc["saturation"]["S"])).tolist()
+        doc["saturation"]["box_scale"] *= math.sqrt(c)
+        semi = doc["saturation"]["certified_set"]
+        doc["saturation"]["certified_set"] = {
+            k: (np.sqrt(c) * np.array(v)).tolist() if isinstance(v, list) else math.sqrt(c) * v for k, v in semi.items()
+        }
 
     loaded = load_edited(allow_design, shrink, tmp_path)
     assert np.min(loaded.extra["saturation"]["S"]) < 1.0
@@ -209,13 +234,22 @@ def test_a_shrunken_allow_set_is_still_certified(allow_design, tmp_path):
     original = allow_design.extra["saturation"]["certificate"]
     assert margins["max_input_use"] == pytest.approx(c * original["max_input_use"], rel=1e-9)  # K X K^T scales by c
     assert margins["max_eig_sector_lmi"] == pytest.approx(c * original["max_eig_sector_lmi"], rel=1e-6)
+    # the set's claims unscaled are refused: E is sqrt(c) times smaller than they say
+    with pytest.raises(CertificateError, match=r"saturation section: saturation\.box_scale"):
+
+        def stale(doc):
+            doc["X"] = (c * np.array(doc["X"])).tolist()
+            doc["saturation"]["S"] = (c * np.array(doc["saturation"]["S"])).tolist()
+
+        load_edited(allow_design, stale, tmp_path)
 
 
 def test_optional_fields_may_be_missing_and_a_refusal_names_the_file(paper_design, tmp_path):
     import re
 
     doc = copy.deepcopy(paper_design.to_dict())
-    for key in ("solver", "synthesis_time_s", "objective"):  # not part of the checksum
+    # not part of the checksum; the spec (which names the objective) is what the loaded design recomputes
+    for key in ("solver", "synthesis_time_s", "objective", "spec", "spec_sha256"):
         del doc[key]
     path = tmp_path / "minimal.json"
     path.write_text(json.dumps(doc))

@@ -33,8 +33,11 @@ SMALL_BOX = {"M": 0.1, "Cw": 0.1}
 _DESIGN_SOURCES = (
     "control/saturation.py",
     "control/robust_saturation.py",
-    "control/robust.py",
+    "control/robust_design.py",
+    "control/design.py",
+    "lpv/certificate.py",
     "lpv/robust.py",
+    "lpv/robust",  # the module above, once split into a package
     "lpv/robust_saturated.py",
     "lpv/synthesis.py",
     "lpv/lmi.py",
@@ -51,7 +54,7 @@ def robust_avoid(request) -> omnilpv.Design:
     tables = {"design": {"saturation": "avoid", "uncertainty": SMALL_BOX}}
     root = Path(omnilpv.__file__).parent
     key = hashlib.sha256(
-        json.dumps(tables, sort_keys=True).encode() + b"".join((root / name).read_bytes() for name in _DESIGN_SOURCES)
+        json.dumps(tables, sort_keys=True).encode() + b"".join(_source_bytes(root / name) for name in _DESIGN_SOURCES)
     ).hexdigest()[:16]
     path = Path(request.config.cache.mkdir("robust_saturation")) / f"avoid-{key}.json"
     if path.is_file():
@@ -62,6 +65,13 @@ def robust_avoid(request) -> omnilpv.Design:
     made = Experiment.from_dict(tables).make_design()
     made.save(path)
     return made
+
+
+def _source_bytes(path: Path) -> bytes:
+    """A module's bytes, a package's (every ``.py`` under it), or nothing for a name that is not there."""
+    if path.is_dir():
+        return b"".join(p.read_bytes() for p in sorted(path.rglob("*.py")))
+    return path.read_bytes() if path.is_file() else b""
 
 
 def _boundary_errors(X: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -127,9 +137,11 @@ def _with(design: omnilpv.Design, **robust_changes) -> omnilpv.Design:
     "change,match",
     [
         (lambda r: {"Q": (0.5 * np.asarray(r["Q"])).tolist()}, "mismatch"),
-        (lambda r: {"promise": {**r["promise"], "time_T_s": 0.5 * r["promise"]["time_T_s"]}}, "does not follow"),
-        (lambda r: {"promise": {**r["promise"], "level_F": 0.9 * r["promise"]["attraction_level"]}}, "does not follow"),
-        (lambda r: {"widths": {"M": 0.1, "Cw": 0.1, "J": 0.3}}, "refused|no robust promise"),
+        # T and F follow from the attraction level (V' <= -alpha (V - gamma)): each claim is refused by name
+        (lambda r: {"promise": {**r["promise"], "time_T_s": 0.5 * r["promise"]["time_T_s"]}}, "promise.time_T_s"),
+        (lambda r: {"promise": {**r["promise"], "level_F": 0.9 * r["promise"]["attraction_level"]}}, "promise.level_F"),
+        # a wider box: its coefficient box and mismatch are not those the file states
+        (lambda r: {"widths": {"M": 0.1, "Cw": 0.1, "J": 0.3}}, "coefficient_box|mismatch|no robust promise"),
         (lambda r: {"alpha": 3.0}, "refused|no robust promise"),
     ],
 )

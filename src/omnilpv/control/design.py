@@ -9,6 +9,7 @@ on the vertices and on a dense sampling of the true parameter set
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -22,7 +23,15 @@ import numpy as np
 
 from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, SolverError
 from ..io import read_json, write_json
-from ..lpv.certificate import Certificate, FrozenSamples, certify
+from ..lpv.certificate import (
+    Certificate,
+    FrozenSamples,
+    certify,
+    check_fields,
+    check_file_numbers,
+    file_array,
+    verify_claims,
+)
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
@@ -35,7 +44,6 @@ from ..lpv.robust import (
 )
 from ..lpv.synthesis import DecayRateFamily, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import (
-    UNCERTAIN_COEFFICIENTS,
     ParameterUncertainty,
     error_matrices,
     input_matrix_lpv,
@@ -46,20 +54,37 @@ from ..robot.errormodel import (
 )
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Circle, Trajectory
-from ..validate import is_number, number
+from ..validate import count, is_number, number
 from .robust_design import (
     certify_lyapunov,
     certify_uncertainty,
+    coefficient_box,
     feedforward_samples,
     invariant_promise,
     largest_promise_scale,
     parameter_scale_within,
-    promise_text,
+    promise_statement,
     robust_invariant_design,
 )
 from .schedule import GainSchedule
 
-__all__ = ["Design", "design", "make_partition", "DESIGN_FORMAT", "bryson_weights"]
+__all__ = [
+    "Design",
+    "design",
+    "make_partition",
+    "DESIGN_FORMAT",
+    "bryson_weights",
+    "GAIN_RESOLUTION",
+    "gain_limit",
+    "read_gains",
+    "lyapunov_matrix",
+    "check_sigma",
+    "box_omega",
+    "certify_design",
+    "frozen_samples",
+    "register_section_certifier",
+    "UNCHECKED",
+]
 
 DESIGN_FORMAT = "omnilpv.design/1"
 
@@ -113,7 +138,7 @@ def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
     )
 
 
-def _check_sigma(sigma: float) -> float:
+def check_sigma(sigma: float) -> float:
     return number("sigma (decay rate of the LMI region Re z < -sigma)", sigma, minimum=0.0)
 
 
@@ -249,8 +274,7 @@ class Design:
             "solver": self.solver,
             "synthesis_time_s": self.synthesis_time_s,
             "certificate": self.certificate.to_dict(),
-            "convention": "du = K e, u = sat(u^r - du); e = q_r - q; q = (x, vx, y, vy, theta, omega); "
-            "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3",
+            "convention": CONVENTION,
             "spec": self.spec,
             "spec_sha256": self.spec_sha256,
             "min_rate_hz": self.min_rate_hz,
@@ -270,12 +294,20 @@ class Design:
     def load(cls, path: str | Path) -> Design:
         """Read a design file and certify it again; a file whose numbers were edited is refused.
 
+        Nothing the file states is taken from it: the certificates are recomputed, and every other
+        claim (each section's promise, sets and scales, the spec) is recomputed from the stored inputs
+        (robot, box, partition, ``X``, gains, each section's inputs) and must agree with what is stored
+        (:data:`~omnilpv.lpv.certificate.CLAIM_RTOL`); the loaded design holds the recomputed values.
+        Every message names the file and the section.
+
         Raises
         ------
         DesignFileError
-            Missing, truncated, not JSON, of another format, or malformed.
+            Missing, truncated, not JSON, of another format, malformed, with an unknown field, or with
+            a number out of its range (named with the range, before any numerical work).
         CertificateError
-            The numbers do not match their checksum, or fail the certificate.
+            The numbers do not match their checksum, fail the certificate, or a stored claim is not
+            what they give.
         """
         path = Path(path)
         # capped, regular files or pipes only, nesting and parser limits as one DesignFileError
@@ -284,48 +316,62 @@ class Design:
 
     @classmethod
     def from_dict(cls, doc: Any, *, source: str = "design") -> Design:
+        """The design of a design file's JSON document, certified again (see :meth:`load`)."""
+        try:
+            return cls._from_dict(doc, source)
+        except (np.linalg.LinAlgError, FloatingPointError, OverflowError, ZeroDivisionError) as exc:
+            # the ranges below keep the checks' arithmetic finite; a file that still breaks it is refused
+            raise CertificateError(
+                f"{source}: its numbers could not be checked ({type(exc).__name__}: {exc}): refused; "
+                "redesign with `omnilpv design`"
+            ) from None
+
+    @classmethod
+    def _from_dict(cls, doc: Any, source: str) -> Design:
         if not isinstance(doc, dict):
             raise DesignFileError(f"{source}: expected a JSON object, got {type(doc).__name__}")
         fmt = doc.get("format")
         if fmt != DESIGN_FORMAT:
             raise DesignFileError(f"{source}: format {fmt!r} is not supported; expected {DESIGN_FORMAT!r}")
         try:
-            params = RobotParams.from_mapping(doc["params"], source=f"{source}: params")
-            sigma = _check_sigma(doc["sigma"])
-            part = doc["partition"]
-            if part["name"] == "single":
-                partition = CirclePartition.single()
-            else:
-                partition = CirclePartition.sectors_of(int(part["n_regions"]), offset=float(part["offset"]))
-            lo_hi = np.array(doc["theta_box"], dtype=float)
+            check_fields("the file", doc, FILE_FIELDS, required=("params", "sigma", "partition", "theta_box", "X"))
+            check_file_numbers(doc)  # finite, within MAGNITUDE_BOUND, not nested deeper than the format
+            params = RobotParams.from_mapping(doc["params"], source="params")
+            sigma = number("sigma (decay rate of the LMI region Re z < -sigma)", doc["sigma"], minimum=0.0)
+            partition = _read_partition(doc["partition"])
+            lo_hi = file_array("theta_box", doc["theta_box"], shape=(3, 2), unit="(th1, th2, th3 bounds)")
+            if np.any(lo_hi[:, 0] > lo_hi[:, 1]):
+                raise DesignFileError(f"theta_box: each row must be [lower, upper] with lower <= upper, got {lo_hi}")
             box = Box(lo_hi[:, 0], lo_hi[:, 1])
-            X = np.array(doc["X"], dtype=float)
-            gains = np.array([r["K"] for r in doc["regions"]], dtype=float)
-            objective = str(doc.get("objective", "unknown"))
-            solver = str(doc.get("solver", "unknown"))
-            synthesis_time = float(doc.get("synthesis_time_s") or float("nan"))
+            X = lyapunov_matrix("X", doc["X"])
+            gains = _read_gains(doc.get("regions"), partition, params.u_max)
+            objective, solver, synthesis_time = _read_provenance(doc)
             digest = doc["sha256"]
             sections = {name: doc[name] for name in SECTIONS if doc.get(name) is not None}
             for name, section in sections.items():
                 if not isinstance(section, dict):
-                    raise TypeError(f"{name} must be an object")
+                    raise DesignFileError(f"{name} must be a table, got {type(section).__name__}")
+            _check_objective(objective, sections)
+        except CertificateError as exc:  # a stated claim about the partition that is not its own
+            raise CertificateError(f"{source}: {exc}") from None
+        except (DesignFileError, ConfigError) as exc:
+            raise DesignFileError(f"{source}: {exc}") from None
         except (KeyError, TypeError, ValueError, IndexError) as exc:
-            if isinstance(exc, (ConfigError,)):
-                raise DesignFileError(f"{source}: {exc}") from None
             raise DesignFileError(f"{source}: malformed or missing field ({type(exc).__name__}: {exc})") from None
-        expected_shape = (partition.n_regions, box.n_vertices, 4, 6)
-        if X.shape != (6, 6) or gains.shape != expected_shape or box.dim != 3:
-            raise DesignFileError(
-                f"{source}: X must be 6x6 and K must have shape {expected_shape}, got {X.shape} and {gains.shape}"
-            )
         extra: dict[str, Any] = {name: dict(section) for name, section in sections.items()}
         if _digest(_numbers(params, sigma, box, partition, X, gains, _section_numbers(extra))) != digest:
             raise CertificateError(
                 f"{source}: the numbers do not match the checksum written with them (the file was edited); "
                 "redesign with `omnilpv design` instead of editing gains by hand"
             )
-        cert = certify_design(params, sigma, partition, box, X, gains)
-        loaded = cls(params, sigma, partition, box, X, gains, cert, objective, synthesis_time, solver, extra)
+        # what to_dict wrote for readers and follows from the inputs alone: checked before any numerical work
+        unchecked = cls(params, sigma, partition, box, X, gains, UNCHECKED, objective, synthesis_time, solver, extra)
+        try:
+            _verify_stored_spec(doc, unchecked)
+            cert = certify_design(params, sigma, partition, box, X, gains)
+        except CertificateError as exc:
+            raise CertificateError(f"{source}: {exc}") from None
+        loaded = dataclasses.replace(unchecked, certificate=cert)
         for name in sections:
             certify_section = SECTION_CERTIFIERS.get(name)
             if certify_section is None:  # never trust a stored certificate: no checker, no design
@@ -333,17 +379,217 @@ class Design:
                     f"{source}: has a {name!r} section but no checker for it is registered "
                     "(import omnilpv.control, which registers it)"
                 )
+            where = f"{source}: {name} section"
             try:
+                # the certifier also replaces the section's claims by their recomputation (after comparing)
                 extra[name]["certificate"] = certify_section(loaded)
+            except CertificateError as exc:
+                raise CertificateError(f"{where}: {exc}") from None
+            except (DesignFileError, ConfigError) as exc:
+                raise DesignFileError(f"{where}: {exc}") from None
             except (KeyError, TypeError, ValueError, IndexError) as exc:
-                if isinstance(exc, ConfigError):
-                    raise DesignFileError(f"{source}: {name} section: {exc}") from None
-                raise DesignFileError(f"{source}: malformed {name} section ({type(exc).__name__}: {exc})") from None
+                raise DesignFileError(f"{where}: malformed ({type(exc).__name__}: {exc})") from None
+        try:
+            _verify_stored_summary(doc, loaded)
+        except CertificateError as exc:
+            raise CertificateError(f"{source}: {exc}") from None
         return loaded
 
 
+#: The certificate of a design not yet checked (read from a file): it passes nothing.
+UNCHECKED = Certificate(0.0, math.nan, math.nan, 0, 0, math.nan, math.nan, math.nan)
+
 #: Optional sections of a design file, each re-checked on load by its registered certifier.
 SECTIONS = ("saturation", "uncertainty", "virtual_actuators", "lyapunov")
+
+
+#: Top-level fields of a design file: the inputs read back, the provenance, and what :meth:`Design.to_dict`
+#: writes for readers of the JSON (certificates, spec, rate), which :meth:`Design.load` recomputes.
+FILE_FIELDS = frozenset(
+    {
+        "format",
+        "params",
+        "sigma",
+        "X",
+        "theta_box",
+        "regions",
+        "partition",
+        "objective",
+        "solver",
+        "synthesis_time_s",
+        "certificate",
+        "convention",
+        "spec",
+        "spec_sha256",
+        "min_rate_hz",
+        "sha256",
+        *SECTIONS,
+        *(f"{name}_certificate" for name in SECTIONS),
+    }
+)
+#: The meaning of the stored gains, as :meth:`Design.to_dict` writes it (a file stating another is refused).
+CONVENTION = (
+    "du = K e, u = sat(u^r - du); e = q_r - q; q = (x, vx, y, vy, theta, omega); "
+    "K of a region in itertools.product order over (th1, th2, th3) in {lo, hi}^3"
+)
+#: Objectives a design file may name: :func:`design`'s, the robust design's and the saturation-aware ones.
+OBJECTIVES = (
+    "guaranteed_cost",
+    "min_gain",
+    "feasibility",
+    "robust_invariant_set",
+    "saturation_avoid",
+    "saturation_allow",
+    "robust_saturation_avoid",
+    "robust_saturation_allow",
+)
+#: The smallest error [m, m/s, rad, rad/s] that a stored gain may turn into the whole voltage ``u_max``:
+#: ``|K_ij| <= u_max / GAIN_RESOLUTION``. A nanometre (nanoradian) is far below any sensor's resolution
+#: and below the simulation's own rounding of a position of metres (about 1e-15 m): a gain beyond it
+#: saturates every wheel on noise alone, so no design is near it (the paper's largest gain, 157 V/m, is
+#: 7.6e7 times below the bound of u_max = 12 V). Virtual actuators' ``M`` and the saturation ``G`` obey it too.
+GAIN_RESOLUTION = 1e-9
+#: Smallest eigenvalue of a stored Lyapunov matrix: ``sqrt(eig X)`` are the semi-axes of ``e^T X^-1 e <= 1``
+#: in the error's units, and 1e-12 is a semi-axis of a micrometre (microradian). Its largest entries are
+#: bounded by :data:`~omnilpv.lpv.certificate.MAGNITUDE_BOUND` (1000 km); together they keep ``X^-1``
+#: within 1e12, so the checks that invert it stay finite.
+LYAPUNOV_MIN_EIG = 1e-12
+#: Relative tolerance of the stored ``min_rate_hz``: the proven sampled-data rate is a bisection on
+#: ``log h`` to 1e-2 (:func:`omnilpv.lpv.sampled.certified_min_rate`), so a recomputation on another
+#: machine may land one step away (a factor e^0.01); twice that is allowed.
+MIN_RATE_RTOL = 2e-2
+
+
+def gain_limit(u_max: float) -> float:
+    """Largest magnitude of a stored gain entry [V per unit error] (:data:`GAIN_RESOLUTION`)."""
+    return float(u_max) / GAIN_RESOLUTION
+
+
+def read_gains(where: str, value: Any, *, shape: tuple[int, ...], u_max: float) -> np.ndarray:
+    """Gains ``K`` (or ``M``, ``G``) of a design file, each entry within ``+-u_max / GAIN_RESOLUTION``."""
+    return file_array(
+        where,
+        value,
+        shape=shape,
+        bound=gain_limit(u_max),
+        unit="V per unit error",
+        why=f"u_max / {GAIN_RESOLUTION:g}: a larger gain turns a nanometre of error into the whole {u_max:g} V",
+    )
+
+
+def lyapunov_matrix(where: str, value: Any, n: int = 6) -> np.ndarray:
+    """A stored Lyapunov matrix: ``n x n``, symmetric, entries within the magnitude bound and, when it is
+    positive definite, eigenvalues at least :data:`LYAPUNOV_MIN_EIG` (one that is not positive definite is
+    left to the certificate, which refuses it with its margin)."""
+    X = file_array(where, value, shape=(n, n), why="squared semi-axes of e^T X^-1 e <= 1 in SI units")
+    if np.max(np.abs(X - X.T)) > 1e-12 * np.max(np.abs(X)):
+        raise DesignFileError(
+            f"{where} must be symmetric (V = e^T X^-1 e), got max |X - X^T| = {np.max(np.abs(X - X.T)):.3g}"
+        )
+    low = float(np.linalg.eigvalsh(X)[0])
+    if 0.0 < low < LYAPUNOV_MIN_EIG:
+        raise DesignFileError(
+            f"{where} has its smallest eigenvalue {low:.3g} below {LYAPUNOV_MIN_EIG:g} (a set "
+            "e^T X^-1 e <= 1 narrower than a micrometre): out of range"
+        )
+    return X
+
+
+def _read_partition(part: Any) -> CirclePartition:
+    check_fields("partition", part, {"name", "n_regions", "offset"}, required=("name",))
+    name = part["name"]
+    if name == "single":
+        return CirclePartition.single()
+    n = count("partition.n_regions", part.get("n_regions"), minimum=3, maximum=MAX_REGIONS)
+    offset = number("partition.offset", part.get("offset", 0.0), minimum=-2 * math.pi, maximum=2 * math.pi, unit="rad")
+    partition = CirclePartition.sectors_of(n, offset=offset)
+    if name != partition.name:
+        raise DesignFileError(
+            f"partition.name {name!r} is not the name of {n} sectors from offset {offset:g} rad ({partition.name!r})"
+        )
+    return partition
+
+
+#: Most switching regions a design file may hold (one per degree; the paper uses 4).
+MAX_REGIONS = 360
+
+
+def _read_gains(regions: Any, partition: CirclePartition, u_max: float) -> np.ndarray:
+    if not isinstance(regions, list) or len(regions) != partition.n_regions:
+        got = f"{len(regions)} entries" if isinstance(regions, list) else type(regions).__name__
+        raise DesignFileError(f"regions must be a list of {partition.n_regions} (one per region), got {got}")
+    gains = []
+    for r, (region, sector) in enumerate(zip(regions, partition.sectors, strict=True)):
+        where = f"regions[{r}]"
+        check_fields(where, region, {"theta_interval", "vertices", "K"}, required=("K",))
+        # the region's interval and polygon follow from the partition: stated otherwise, they are refused
+        fresh = {"theta_interval": [sector.start, sector.stop], "vertices": sector.polygon.vertices.tolist()}
+        verify_claims(where, {k: v for k, v in region.items() if k != "K"}, fresh)
+        gains.append(read_gains(f"{where}.K", region["K"], shape=(8, 4, 6), u_max=u_max))
+    return np.array(gains)
+
+
+def _read_provenance(doc: dict[str, Any]) -> tuple[str, str, float]:
+    """``objective``, ``solver`` and ``synthesis_time_s`` (optional; how the design was made, not a claim
+    about it, but each within its range)."""
+    objective = doc.get("objective", "unknown")
+    if objective != "unknown" and objective not in OBJECTIVES:
+        raise DesignFileError(f"objective must be one of {', '.join(OBJECTIVES)}, got {_short(objective)}")
+    solver = doc.get("solver", "unknown")
+    if not isinstance(solver, str) or not 0 < len(solver) <= 64 or not solver.isprintable():
+        raise DesignFileError(f"solver must be a name of at most 64 printable characters, got {_short(solver)}")
+    time_s = doc.get("synthesis_time_s")
+    synthesis_time = math.nan if time_s is None else number("synthesis_time_s", time_s, minimum=0.0, unit="s")
+    return objective, solver, synthesis_time
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:60]}..."
+
+
+def _check_objective(objective: str, sections: dict[str, Any]) -> None:
+    """The objective must be the one the sections were made with (a robust file names its own)."""
+    if objective == "unknown":
+        return
+    if "uncertainty" in sections:
+        expected: tuple[str, ...] = ("robust_invariant_set",)
+        made_by = "its uncertainty section"
+    elif "saturation" in sections:
+        sat = sections["saturation"]
+        expected = (f"{'robust_' if 'uncertainty' in sat else ''}saturation_{sat.get('mode')}",)
+        made_by = (
+            f"its saturation section (mode {sat.get('mode')!r}{', with uncertainty' if 'uncertainty' in sat else ''})"
+        )
+    elif "lyapunov" in sections:
+        expected = ("min_gain", "feasibility")
+        made_by = "its lyapunov section"
+    else:
+        expected = ("guaranteed_cost", "min_gain", "feasibility")
+        made_by = "a nominal design"
+    if objective not in expected:
+        raise DesignFileError(
+            f"objective {objective!r} is not the one {made_by} is made with ({' or '.join(expected)})"
+        )
+
+
+def _verify_stored_spec(doc: dict[str, Any], unchecked: Design) -> None:
+    """The file's ``convention``, ``spec`` and ``spec_sha256`` (written for readers of the JSON) must be what
+    the design's inputs give."""
+    if "convention" in doc:
+        verify_claims("convention", doc["convention"], CONVENTION)
+    if "spec" in doc:
+        verify_claims("spec", doc["spec"], json.loads(json.dumps(unchecked.spec)))
+    if "spec_sha256" in doc:
+        verify_claims("spec_sha256", doc["spec_sha256"], unchecked.spec_sha256)
+
+
+def _verify_stored_summary(doc: dict[str, Any], loaded: Design) -> None:
+    """The file's ``min_rate_hz`` (written for readers of the JSON) must be the certified design's; the
+    certificates are replaced, never compared."""
+    if "min_rate_hz" in doc:  # write_json stores an infinite rate as null
+        rate = loaded.min_rate_hz
+        verify_claims("min_rate_hz", doc["min_rate_hz"], rate if math.isfinite(rate) else None, rtol=MIN_RATE_RTOL)
 
 
 def _section_numbers(extra: dict[str, Any]) -> dict[str, Any]:
@@ -408,7 +654,7 @@ def certify_design(
     # The vertex LMIs cover only the box: it must hold every (th1, th2, th3) the robot reaches
     # with |omega| up to the bound the box states (a file whose box was edited smaller on one side
     # would otherwise pass on the frozen samples alone, with clipped gains the LMIs never saw).
-    omega = _box_omega(co, box)
+    omega = box_omega(co, box)
     reach = theta_box(co, omega_max=max(omega, 0.0))
     tol = 2e-9 * (1.0 + np.abs(reach.upper))
     if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
@@ -422,7 +668,7 @@ def certify_design(
     return certify(system, LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
 
 
-def _box_omega(co: Coefficients, box: Box) -> float:
+def box_omega(co: Coefficients, box: Box) -> float:
     """The angular-speed bound a box was built for (inverse of :func:`theta_box`)."""
     return float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
 
@@ -502,7 +748,7 @@ def design(
     params = RobotParams.paper() if params is None else params
     if not isinstance(params, RobotParams):
         raise ConfigError(f"params must be a RobotParams, got {type(params).__name__}")
-    sigma = _check_sigma(sigma)
+    sigma = check_sigma(sigma)
     make_partition(partition)  # validates
     if omega_max is not None:
         number("omega_max", omega_max, minimum=0.0, unit="rad/s")
@@ -682,26 +928,20 @@ def _robust_design(
         raise InfeasibleDesignError(
             f"{exc}. {_largest_promise(params, box_widths, part, box, samples, sigma, heading_spread, omega_spread)}"
         ) from None
+    # the inputs of the promise; certify_uncertainty recomputes the promise and the coefficient box from them
+    # and stores those (the solver's gamma is replaced by the one recomputed from X and the gains)
     section: dict[str, Any] = {
         "widths": box_widths.to_dict(),
         "lyapunov": lyapunov,
         "seed": 0,
-        "coefficient_box": {
-            "names": list(UNCERTAIN_COEFFICIENTS),
-            "lower": box_widths.lower.tolist(),
-            "upper": box_widths.upper.tolist(),
-        },
-        "n_vertex_lmis": solution.n_vertex_lmis,
-        "solve_time_s": found["solve_time_s"],
+        "coefficient_box": coefficient_box(box_widths),
         "trajectory": trajectory.to_dict(),
         "duration_s": duration,
-        "feedforward_samples": samples,
         "heading_spread_rad": heading_spread,
         "omega_spread_rad_s": omega_spread,
         "Q": found["Q"].tolist(),
-        "promise": promise,
+        "promise": {**promise, "statement": promise_statement(box_widths.to_dict(), promise)},
     }
-    section["promise"]["statement"] = promise_text(section)
     d = Design(
         params,
         sigma,

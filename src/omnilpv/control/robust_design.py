@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CertificateError, ConfigError, InfeasibleDesignError, SolverError
-from ..lpv.certificate import FrozenSamples, certify
+from ..lpv.certificate import FrozenSamples, certify, check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.polytope import Box
 from ..lpv.regions import CirclePartition
@@ -27,6 +27,7 @@ from ..lpv.robust import (
 )
 from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
 from ..robot.errormodel import (
+    UNCERTAIN_COEFFICIENTS,
     ParameterUncertainty,
     coefficient_vector,
     coefficients_from_vector,
@@ -38,7 +39,8 @@ from ..robot.feasibility import feedforward_peaks
 from ..robot.model import velocity_accelerations
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Trajectory
-from ..validate import number
+from ..robot.trajectory_io import trajectory_from_dict
+from ..validate import count, number
 
 __all__ = [
     "ENTRY_FACTOR",
@@ -58,6 +60,13 @@ __all__ = [
     "largest_promise_scale",
     "parameter_scale_within",
     "certify_lyapunov",
+    "coefficient_box",
+    "rebuild_trajectory",
+    "promise_statement",
+    "verify_promise",
+    "check_stored_promise",
+    "section_uncertainty",
+    "checked_mismatch_use",
 ]
 
 #: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
@@ -75,8 +84,8 @@ SAMPLE_RATE = 20.0
 def feedforward_samples(trajectory: Trajectory, *, duration: float, rate: float = SAMPLE_RATE) -> dict[str, Any]:
     """The trajectory sampled for the budget and the mismatch: ``t``, ``p``, ``dp``, ``ddp`` as lists.
 
-    Stored in the design file, so that the independent check recomputes the bounds from them
-    (the control layer cannot rebuild an arbitrary trajectory from its description).
+    A pure function of the trajectory and the duration: the independent check recomputes them
+    from the trajectory a design file names (older files also stored them; they must be these).
     """
     t = np.linspace(0.0, duration, max(2, int(math.ceil(duration * rate)) + 1))
     p, dp, ddp = trajectory.evaluate(t)
@@ -267,12 +276,21 @@ def invariant_promise(
     use = float(np.max(np.einsum("rijn,nk,rijk->rij", gains, X, gains) / headroom[None, None, :] ** 2))
     spread = max(X[4, 4] / heading_spread**2, X[5, 5] / omega_spread**2)
     level_F = ENTRY_FACTOR**2 * gamma
-    if not (use < 1.0 and spread < 1.0 and level_F < 1.0 and np.all(headroom > 0)):
+    failed = []
+    if not np.all(headroom > 0):
+        failed.append(f"the feedforward leaves no voltage on wheel(s) {np.flatnonzero(headroom <= 0).tolist()}")
+    if not use < 1.0:
+        failed.append(f"E uses {use:.4g} of the voltage headroom (must be < 1)")
+    if not spread < 1.0:
+        failed.append(f"E reaches {math.sqrt(spread):.4g} of the heading and angular-speed spreads (must be < 1)")
+    if not level_F < 1.0:
+        failed.append(
+            f"the mismatch is attracted only to e^T X^-1 e <= {gamma:.4g}, so F (level {ENTRY_FACTOR:g}^2 gamma = "
+            f"{level_F:.4g}) is not inside E (level 1)"
+        )
+    if failed:
         raise CertificateError(
-            f"no robust promise: the mismatch is attracted only to e^T X^-1 e <= {gamma:.4g}, and F must lie inside "
-            f"E (e^T X^-1 e <= 1, needs {ENTRY_FACTOR:g}^2 gamma < 1); E uses {use:.4g} of the voltage headroom and "
-            f"{math.sqrt(spread):.4g} of the spreads (both must be < 1): narrow the uncertainty, slow the trajectory, "
-            "or widen the spreads"
+            f"no robust promise: {'; '.join(failed)}: narrow the uncertainty, slow the trajectory, or widen the spreads"
         )
     T = math.log((1.0 - gamma) / (level_F - gamma)) / alpha
     return {
@@ -435,16 +453,19 @@ def certify_lyapunov(design: Any) -> dict[str, Any]:
     NumPy (:func:`~omnilpv.lpv.robust.certify_robust`). The design's ``X`` is also checked as a common
     quadratic Lyapunov matrix by the main certificate, which the extended LMI implies.
     """
-    info = design.extra["lyapunov"]
+    info = check_fields(
+        "lyapunov",
+        design.extra["lyapunov"],
+        {"condition", "G", "eps", "certificate"},
+        required=("condition", "G", "eps"),
+    )
     condition = info["condition"]
     if condition != "dilated":
         raise CertificateError(
             f"design refused: its lyapunov section names condition {condition!r}; a design file "
             "holds 'dilated' only (the others do not fit the heading switching or the promise)"
         )
-    G = np.asarray(info["G"], dtype=float)
-    if G.shape != (6, 6):
-        raise ValueError(f"G must be 6 x 6, got {G.shape}")
+    G = file_array("lyapunov.G", info["G"], shape=(6, 6), unit="(the dilated LMI's slack, like X)")
     eps = number("lyapunov.eps", info["eps"], minimum=0.0, exclusive=True)
     system = UncertainSwitchingSystem.certain(polytopic_system(design.coefficients, design.box, design.partition))
     cert = certify_robust(
@@ -504,28 +525,187 @@ def robust_invariant_design(
     return best
 
 
-def certify_uncertainty(design: Any) -> dict[str, Any]:
-    """Check a design's ``uncertainty`` section from its numbers alone; raise :class:`CertificateError`.
+#: Fields of a design file's ``uncertainty`` section. Inputs: ``widths``, ``lyapunov``, ``seed``, ``trajectory``,
+#: ``duration_s``, the spreads, ``Q`` and ``promise.alpha``; everything else in ``promise`` and
+#: ``coefficient_box`` is recomputed on load and compared; ``feedforward_samples`` (recomputed from the
+#: trajectory), ``n_vertex_lmis`` and ``solve_time_s`` are read from older files only, and dropped.
+UNCERTAINTY_FIELDS = frozenset(
+    {
+        "widths",
+        "lyapunov",
+        "seed",
+        "trajectory",
+        "duration_s",
+        "heading_spread_rad",
+        "omega_spread_rad_s",
+        "Q",
+        "promise",
+        "coefficient_box",
+        "certificate",
+        *("feedforward_samples", "n_vertex_lmis", "solve_time_s"),
+    }
+)
+#: Fields of older files that are not claims (provenance, or recomputed from the trajectory): dropped on load.
+LEGACY_FIELDS = ("feedforward_samples", "n_vertex_lmis", "solve_time_s")
+#: Fields of a stored promise: ``alpha`` (an input) and what :func:`invariant_promise` recomputes.
+PROMISE_FIELDS = frozenset(
+    {
+        "level_E",
+        "level_F",
+        "time_T_s",
+        "attraction_level",
+        "alpha",
+        "headroom_V",
+        "input_use",
+        "spread_use",
+        "E",
+        "F",
+        "statement",
+    }
+)
 
-    1. ``Q`` bounds the mismatch recomputed on the stored trajectory samples (``w^T Q^-1 w <= 1``);
+
+def coefficient_box(uncertainty: ParameterUncertainty) -> dict[str, Any]:
+    """The coefficient box of the parameter box, as a design file states it (recomputed on load)."""
+    return {
+        "names": list(UNCERTAIN_COEFFICIENTS),
+        "lower": uncertainty.lower.tolist(),
+        "upper": uncertainty.upper.tolist(),
+    }
+
+
+def rebuild_trajectory(where: str, description: Any) -> Trajectory:
+    """The trajectory a design file's section names (:func:`~omnilpv.robot.trajectory_io.trajectory_from_dict`);
+    :class:`CertificateError` when it cannot be rebuilt, since then nothing of the section can be re-derived."""
+    try:
+        return trajectory_from_dict(description)
+    except ConfigError as exc:
+        raise CertificateError(
+            f"{where}: its trajectory cannot be rebuilt to recompute what the design was made for ({exc}); "
+            "give the trajectory's file where the design names it, or redesign"
+        ) from None
+
+
+def promise_statement(widths: dict[str, float], promise: dict[str, Any], *, saturating: bool = False) -> str:
+    """The promise in words (:func:`promise_text`); ``saturating``: the wheels may saturate inside ``E``
+    (a saturation-allowing design, whose sector condition holds on all of it)."""
+    text = promise_text({"widths": widths, "promise": promise})
+    if saturating:
+        said = "no wheel saturates inside E"
+        if said not in text:
+            raise RuntimeError("promise_text changed its wording: update promise_statement")
+        text = text.replace(
+            said, "the wheels may saturate inside E (the dead-zone sector condition holds on all of it)"
+        )
+    return text
+
+
+def check_stored_promise(
+    where: str,
+    stored: Any,
+    X: np.ndarray,
+    gains: np.ndarray,
+    widths: dict[str, float],
+    *,
+    heading_spread: float,
+    omega_spread: float,
+    saturating: bool = False,
+) -> None:
+    """The stored promise must be its own consequence (cheap, before anything is recomputed): ``E``, ``F``,
+    ``T``, the input and spread use and the words follow from ``X``, the gains and the stored ``alpha``,
+    attraction level and headroom (:func:`invariant_promise`). :func:`verify_promise` then compares those
+    three with their recomputation."""
+    check_fields(where, stored, PROMISE_FIELDS, required=("alpha", "attraction_level", "headroom_V"))
+    alpha = number(f"{where}.alpha", stored["alpha"], minimum=0.0, exclusive=True)
+    gamma = number(f"{where}.attraction_level", stored["attraction_level"], minimum=0.0, exclusive=True)
+    headroom = file_array(f"{where}.headroom_V", stored["headroom_V"], shape=(4,), unit="V")
+    own = invariant_promise(
+        X, gains, alpha, gamma, headroom=headroom, heading_spread=heading_spread, omega_spread=omega_spread
+    )  # raises when the stored numbers make no promise
+    numbers = {k: v for k, v in stored.items() if k != "statement"}
+    verify_claims(where, numbers, own, basis="its own X, gains, alpha, attraction level and headroom give")
+    if "statement" in stored:
+        # the words of the stored numbers (to CLAIM_RTOL: a digit of a file written before the promise was
+        # stored as recomputed may round the other way, so the words of the exact ones pass too)
+        texts = {promise_statement(widths, {**own, **numbers}, saturating=saturating)}
+        texts.add(promise_statement(widths, own, saturating=saturating))
+        if stored["statement"] not in texts:
+            raise CertificateError(
+                f"{where}.statement is not the promise's numbers in words (it reads "
+                f"{str(stored['statement'])[:90]!r}...; the numbers say {min(texts)[:90]!r}...): the file was "
+                "edited; redesign with `omnilpv design` instead of editing a design file"
+            )
+
+
+def verify_promise(
+    where: str, stored: dict[str, Any], fresh: dict[str, Any], widths: dict[str, float], *, saturating: bool = False
+) -> dict[str, Any]:
+    """Compare a stored promise (checked by :func:`check_stored_promise`) with its recomputation ``fresh``
+    (numbers to ``CLAIM_RTOL``); returns ``fresh`` with its words, which replaces the stored one."""
+    # what the rest follows from first (alpha is an input, equal by construction), then the rest
+    verify_claims(where, {k: stored[k] for k in ("alpha", "attraction_level", "headroom_V")}, fresh)
+    verify_claims(where, {k: v for k, v in stored.items() if k != "statement"}, fresh)
+    return {**fresh, "statement": promise_statement(widths, fresh, saturating=saturating)}
+
+
+def section_uncertainty(where: str, params: RobotParams, widths: Any) -> ParameterUncertainty:
+    """The parameter box of a section (names and widths checked); a box of no width is refused."""
+    uncertainty = ParameterUncertainty(params, widths, source=where)
+    if uncertainty.is_nominal:
+        raise ConfigError(f"{where} has no width > 0: a robust section needs an uncertainty box")
+    return uncertainty
+
+
+def certify_uncertainty(design: Any) -> dict[str, Any]:
+    """Check a design's ``uncertainty`` section from its inputs alone; raise :class:`CertificateError`.
+
+    0. the trajectory is rebuilt from its description and sampled again (older files' stored samples
+       must be those);
+    1. ``Q`` bounds the mismatch recomputed on those samples (``w^T Q^-1 w <= 1``);
     2. at every vertex of scheduling x uncertainty, ``He(A_cl X) + alpha X + nu Q <= 0``: the largest
        such ``nu`` is recomputed, and with it the attraction level ``gamma``;
     3. 2,000 sampled robots of the box (corners and interior), 16 frozen points each: every
        closed-loop eigenvalue in ``Re z < -alpha/2`` and the same inequality with the same ``nu``;
-    4. the headroom and the spreads on ``E``, and the claimed ``F`` and ``T`` follow from ``gamma``;
+    4. the headroom and the spreads on ``E``; the promise (``E``, ``F``, ``T``, their extents and the
+       words) is recomputed from ``gamma`` and must be the stored one (:func:`verify_promise`), which
+       it then replaces in the section, as does the recomputed coefficient box;
     5. the polytope covers ``|omega| <= max |omega_d| + omega_spread``.
     """
-    info = design.extra["uncertainty"]
+    info = check_fields(
+        "uncertainty",
+        design.extra["uncertainty"],
+        UNCERTAINTY_FIELDS,
+        required=("widths", "trajectory", "duration_s", "heading_spread_rad", "omega_spread_rad_s", "Q", "promise"),
+    )
+    if info.get("lyapunov", "common") != "common":
+        raise ConfigError(
+            f"uncertainty.lyapunov must be 'common' (the promise needs one common X), got {info['lyapunov']!r}"
+        )
     params: RobotParams = design.params
     co = params.coefficients()
-    uncertainty = ParameterUncertainty(params, info["widths"], source="uncertainty section")
+    uncertainty = section_uncertainty("uncertainty.widths", params, info["widths"])
+    seed = count("uncertainty.seed", info.get("seed", 0), minimum=0, maximum=2**32 - 1)
     heading_spread = number("uncertainty.heading_spread_rad", info["heading_spread_rad"], minimum=0.0, exclusive=True)
     omega_spread = number("uncertainty.omega_spread_rad_s", info["omega_spread_rad_s"], minimum=0.0, exclusive=True)
-    alpha = number("uncertainty.promise.alpha", info["promise"]["alpha"], minimum=0.0, exclusive=True)
-    Q = np.asarray(info["Q"], dtype=float)
-    if Q.shape != (6, 6):
-        raise ValueError(f"Q must be 6 x 6, got {Q.shape}")
-    ff = info["feedforward_samples"]
+    duration = number("uncertainty.duration_s", info["duration_s"], minimum=0.0, exclusive=True, maximum=1e5, unit="s")
+    stored_promise = check_fields("uncertainty.promise", info["promise"], PROMISE_FIELDS, required=("alpha",))
+    alpha = number("uncertainty.promise.alpha", stored_promise["alpha"], minimum=0.0, exclusive=True)
+    Q = file_array("uncertainty.Q", info["Q"], shape=(6, 6), unit="(m/s^2)^2, (rad/s^2)^2")
+    widths = uncertainty.to_dict()
+    if "coefficient_box" in info:
+        verify_claims("uncertainty.coefficient_box", info["coefficient_box"], coefficient_box(uncertainty))
+    check_stored_promise(
+        "uncertainty.promise",
+        stored_promise,
+        design.X,
+        design.gains,
+        widths,
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+    )
+    ff = feedforward_samples(rebuild_trajectory("uncertainty", info["trajectory"]), duration=duration)
+    if "feedforward_samples" in info:  # an older file: its samples must be the trajectory's
+        verify_claims("uncertainty.feedforward_samples", info["feedforward_samples"], ff)
     _, _, dp, _ = _samples_arrays(ff)
     omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
     if np.max(np.abs(dp[2])) + omega_spread > omega_box * (1 + 1e-12):
@@ -534,19 +714,34 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
             f"({np.max(np.abs(dp[2])) + omega_spread:.4g} rad/s) leaves the polytope's "
             f"{omega_box:.4g} rad/s"
         )
-    w_use = mismatch_use(ff, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
-    if not w_use <= 1.0 + 1e-9:
-        raise CertificateError(f"robust design refused: the mismatch reaches w^T Q^-1 w = {w_use:.4g} > 1")
+    w_use = checked_mismatch_use("uncertainty.Q", ff, co, uncertainty, Q, heading_spread, omega_spread)
     region = LMIRegion.halfplane(design.sigma)
     system = uncertain_system(co, design.box, design.partition, uncertainty)
     vertex = certify_robust(system, region, design.X, list(design.gains))
     open_loop, feedback = _vertex_stacks(system, design.gains)
     closed = open_loop + feedback
     gamma = attraction_level(closed, design.X, alpha, Q)
-    robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=int(info.get("seed", 0)))
-    frozen = frozen_robot_samples(
-        co, robots, design.box, design.partition, omega_max=omega_box, seed=int(info.get("seed", 0))
-    )
+    if not math.isfinite(gamma):
+        raise CertificateError(
+            f"robust design refused: He(A_cl X) + {alpha:g} X is not negative definite at some vertex of "
+            "scheduling x uncertainty, so V does not decay at the promise's rate alpha"
+        )
+    # the stored claims first (a cheap refusal of an edited file), then the 2,000 sampled robots
+    fresh = invariant_promise(
+        design.X,
+        design.gains,
+        alpha,
+        gamma,
+        headroom=_headroom(ff, co, heading_spread, omega_spread),
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+    )  # raises when E saturates, leaves a spread, or F is not inside E
+    info["promise"] = verify_promise("uncertainty.promise", stored_promise, fresh, widths)
+    info["coefficient_box"] = coefficient_box(uncertainty)
+    for name in LEGACY_FIELDS:
+        info.pop(name, None)
+    robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
+    frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box, seed=seed)
     sampled = certify(
         polytopic_system(co, design.box, design.partition),
         LMIRegion.halfplane(alpha / 2.0),
@@ -563,26 +758,6 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
             f"{sampled.max_sampled_pole_margin:.3g} or Lyapunov margin {sampled.max_sampled_lyapunov:.3g} (must be "
             f"< 0 for Re z < {-alpha / 2:g}), or attraction level {gamma_sampled:.4g} above the vertices' {gamma:.4g}"
         )
-    fresh = invariant_promise(
-        design.X,
-        design.gains,
-        alpha,
-        gamma,
-        headroom=_headroom(ff, co, heading_spread, omega_spread),
-        heading_spread=heading_spread,
-        omega_spread=omega_spread,
-    )
-    claimed = info["promise"]
-    level_F, T = float(claimed["level_F"]), float(claimed["time_T_s"])
-    if not (
-        claimed["level_E"] == 1.0
-        and gamma < level_F < 1.0
-        and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)
-    ):
-        raise CertificateError(
-            f"robust design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not follow from the "
-            f"recomputed attraction level {gamma:.4g} (alpha {alpha:g})"
-        )
     sampled_loop = sampled_data_certificate(open_loop, feedback, design.X, 1000.0)
     return {
         "vertex": vertex.to_dict(),
@@ -598,6 +773,29 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
         "max_sampled_abs_eig": sampled.max_sampled_abs_eig,
         "passed": True,
     }
+
+
+def checked_mismatch_use(
+    where: str,
+    samples: dict[str, Any],
+    co: Coefficients,
+    uncertainty: ParameterUncertainty,
+    Q: np.ndarray,
+    heading_spread: float,
+    omega_spread: float,
+) -> float:
+    """:func:`mismatch_use`, refusing a ``Q`` that does not bound the mismatch (or is not positive definite
+    on the velocity rows, where the mismatch acts)."""
+    Q_v = Q[np.ix_([1, 3, 5], [1, 3, 5])]
+    if np.max(np.abs(Q - Q.T)) > 1e-12 * np.max(np.abs(Q)) or np.min(np.linalg.eigvalsh(Q_v)) <= 0:
+        raise CertificateError(f"{where} must be symmetric and positive definite on the velocity rows (1, 3, 5)")
+    w_use = mismatch_use(samples, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
+    if not w_use <= 1.0 + 1e-9:
+        raise CertificateError(
+            f"{where} does not bound the mismatch of the nominal feedforward on the trajectory: w^T Q^-1 w "
+            f"reaches {w_use:.4g} > 1 (recomputed on the trajectory's samples over the uncertainty box)"
+        )
+    return w_use
 
 
 def _vertex_stacks(system: Any, gains: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -15,13 +15,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import CertificateError, InfeasibleDesignError
-from ..lpv.certificate import certify
+from ..lpv.certificate import certify, check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.robust import UncertainSwitchingSystem, synthesize_invariant_set, vertex_closed_loops
 from ..lpv.robust_saturated import sector_attraction_level, sector_blocks, synthesize_robust_saturated
 from ..lpv.sampled import sampled_data_certificate
 from ..robot.errormodel import (
-    UNCERTAIN_COEFFICIENTS,
     ParameterUncertainty,
     coefficient_vector,
     polytopic_system,
@@ -29,17 +28,21 @@ from ..robot.errormodel import (
 )
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
-from ..validate import number
+from ..validate import count, number
 from .robust_design import (
     N_ROBOTS,
     STATE_SCALE,
     attraction_level,
+    check_stored_promise,
+    checked_mismatch_use,
+    coefficient_box,
     feedforward_samples,
     frozen_robot_samples,
     invariant_promise,
-    mismatch_use,
-    promise_text,
+    promise_statement,
     sample_robot_coefficients,
+    section_uncertainty,
+    verify_promise,
 )
 
 __all__ = [
@@ -144,8 +147,10 @@ def _level(
     return sector_attraction_level(sector_blocks(closed, inputs, X, dead @ X, mult, alpha), Q, alpha)
 
 
-def _uncertainty(design: Any, robust: Mapping[str, Any]) -> ParameterUncertainty:
-    return ParameterUncertainty(design.params, robust["widths"], source="saturation.uncertainty.widths")
+#: Fields of the ``saturation.uncertainty`` subsection: the inputs (``widths``, ``alpha``, ``seed``, ``Q``),
+#: the claims recomputed on load and compared (``promise`` but its ``alpha``, ``coefficient_box``), and
+#: ``n_vertex_lmis``, written by older versions (the solver's count, not a claim: dropped on load).
+ROBUST_FIELDS = frozenset({"widths", "alpha", "seed", "Q", "coefficient_box", "promise", "n_vertex_lmis"})
 
 
 def certify_robust_saturation(
@@ -170,18 +175,23 @@ def certify_robust_saturation(
     5. ``E`` within the headroom (``K``, or ``K - G`` for ``allow``) and the spreads; ``F``, ``T`` follow.
     """
     info = design.extra["saturation"]
-    robust = info["uncertainty"]
+    robust = check_fields(
+        "saturation.uncertainty",
+        info["uncertainty"],
+        ROBUST_FIELDS,
+        required=("widths", "alpha", "Q", "promise"),
+    )
     co = design.coefficients
-    uncertainty = _uncertainty(design, robust)
+    uncertainty = section_uncertainty("saturation.uncertainty.widths", design.params, robust["widths"])
+    seed = count("saturation.uncertainty.seed", robust.get("seed", 0), minimum=0, maximum=2**32 - 1)
     alpha = number("saturation.uncertainty.alpha", robust["alpha"], minimum=0.0, exclusive=True)
     if alpha < 2.0 * design.sigma * (1 - 1e-12):
         raise CertificateError(
             f"robust saturation-aware design refused: alpha = {alpha:g} is below 2 sigma = "
             f"{2 * design.sigma:g}, so V's decay does not give the claimed pole region"
         )
-    Q = np.asarray(robust["Q"], dtype=float)
-    if Q.shape != (6, 6):
-        raise ValueError(f"Q must be 6 x 6, got {Q.shape}")
+    Q = file_array("saturation.uncertainty.Q", robust["Q"], shape=(6, 6), unit="(m/s^2)^2, (rad/s^2)^2")
+    stored_promise = robust["promise"]
     allow = info["mode"] == "allow"
     aux = np.asarray(info["G"], dtype=float) if allow else None
     S = np.asarray(info["S"], dtype=float) if allow else None
@@ -190,6 +200,19 @@ def certify_robust_saturation(
             f"robust saturated design refused: G must have the gains' shape {design.gains.shape} "
             f"and S one positive diagonal per region, got {aux.shape} and {S.shape}"
         )
+    widths = uncertainty.to_dict()
+    if "coefficient_box" in robust:
+        verify_claims("saturation.uncertainty.coefficient_box", robust["coefficient_box"], coefficient_box(uncertainty))
+    check_stored_promise(
+        "saturation.uncertainty.promise",
+        stored_promise,
+        design.X,
+        design.gains - aux if allow else design.gains,
+        widths,
+        heading_spread=heading_spread,
+        omega_spread=omega_spread,
+        saturating=allow,
+    )
     samples = feedforward_samples(trajectory, duration=duration)
     path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
     omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
@@ -198,30 +221,25 @@ def certify_robust_saturation(
             f"robust saturation-aware design refused: the path's |omega| plus the spread "
             f"({path_omega + omega_spread:.4g} rad/s) leaves the polytope's {omega_box:.4g} rad/s"
         )
-    w_use = mismatch_use(samples, co, uncertainty, Q, heading_spread=heading_spread, omega_spread=omega_spread)
-    if not w_use <= 1.0 + 1e-9:
-        raise CertificateError(
-            f"robust saturation-aware design refused: the mismatch reaches w^T Q^-1 w = {w_use:.4g} > 1"
-        )
+    w_use = checked_mismatch_use("saturation.uncertainty.Q", samples, co, uncertainty, Q, heading_spread, omega_spread)
     system = uncertain_system(co, design.box, design.partition, uncertainty)
     closed, inputs, dead, mult, open_loop = _vertex_data(system, design.gains, aux, S)
     gamma = _level(closed, inputs, dead, mult, design.X, alpha, Q)
+    if not math.isfinite(gamma):
+        raise CertificateError(
+            f"robust saturation-aware design refused: at some vertex of scheduling x uncertainty V does not "
+            f"decay at the promise's rate alpha = {alpha:g} (its S-procedure block is not negative definite)"
+        )
     limited = design.gains - aux if allow else design.gains
     fresh = invariant_promise(
         design.X, limited, alpha, gamma, headroom=headroom, heading_spread=heading_spread, omega_spread=omega_spread
     )  # raises when E saturates, leaves a spread, or F is not in E
-    claimed = robust["promise"]
-    level_F, T = float(claimed["level_F"]), float(claimed["time_T_s"])
-    if not (
-        float(claimed["level_E"]) == 1.0
-        and gamma < level_F < 1.0
-        and T >= math.log((1.0 - gamma) / (level_F - gamma)) / alpha * (1 - 1e-9)
-    ):
-        raise CertificateError(
-            f"robust saturation-aware design refused: its promise (F level {level_F:.4g}, T {T:.4g} s) does not "
-            f"follow from the recomputed attraction level {gamma:.4g} (alpha {alpha:g})"
-        )
-    seed = int(robust.get("seed", 0))
+    # the stored claims first (a cheap refusal of an edited file), then the 2,000 sampled robots
+    robust["promise"] = verify_promise(
+        "saturation.uncertainty.promise", stored_promise, fresh, widths, saturating=allow
+    )
+    robust["coefficient_box"] = coefficient_box(uncertainty)
+    robust.pop("n_vertex_lmis", None)  # written by older versions: how many LMIs the solver had, not a claim
     robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
     frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box, seed=seed)
     sampled = certify(
@@ -302,29 +320,18 @@ def robust_section(
         raise InfeasibleDesignError(
             f"{exc} (robust saturation-aware design, mode {mode!r}, box {uncertainty.to_dict()})"
         ) from None
-    section = {
+    # the inputs and the promise; certify_robust_saturation recomputes the promise and stores that
+    return {
         "widths": uncertainty.to_dict(),
         "alpha": alpha,
         "seed": 0,
         "Q": np.asarray(Q).tolist(),
-        "coefficient_box": {
-            "names": list(UNCERTAIN_COEFFICIENTS),
-            "lower": uncertainty.lower.tolist(),
-            "upper": uncertainty.upper.tolist(),
+        "coefficient_box": coefficient_box(uncertainty),
+        "promise": {
+            **promise,
+            "statement": promise_statement(uncertainty.to_dict(), promise, saturating=mode == "allow"),
         },
-        "n_vertex_lmis": design_parts["n_vertex_lmis"],
-        "promise": promise,
     }
-    text = promise_text(section)
-    if mode == "allow":  # the robust design's words say "no wheel saturates"; here the sector condition holds
-        said = "no wheel saturates inside E"
-        if said not in text:
-            raise RuntimeError("promise_text changed its wording: update robust_section")
-        text = text.replace(
-            said, "the wheels may saturate inside E (the dead-zone sector condition holds on all of it)"
-        )
-    section["promise"]["statement"] = text
-    return section
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CertificateError, ConfigError
+from ..lpv.certificate import check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import box_vertices, synthesize_saturated
 from ..robot.errormodel import ParameterUncertainty, polytopic_system, theta_box, uncertain_system
@@ -25,8 +26,8 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
 from ..validate import number
-from .design import Design, _check_sigma, certify_design, make_partition, register_section_certifier
-from .robust_design import feedforward_samples, mismatch_bound
+from .design import Design, certify_design, check_sigma, make_partition, read_gains, register_section_certifier
+from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
 
 __all__ = [
@@ -122,13 +123,7 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
         When the stored ``headroom_V`` is not what the trajectory leaves on some wheel.
     """
     info = design.extra["saturation"]
-    try:
-        trajectory = trajectory_from_dict(info["trajectory"])
-    except ConfigError as exc:
-        raise CertificateError(
-            f"saturation-aware design refused: its trajectory cannot be rebuilt to recompute the "
-            f"voltage headroom ({exc})"
-        ) from None
+    trajectory = rebuild_trajectory("saturation-aware design refused", info["trajectory"])
     duration = number("saturation.duration_s", info["duration_s"], minimum=0.0, exclusive=True, maximum=1e6)
     reserve = number("saturation.reserve_V", info["reserve_V"], minimum=0.0)
     spreads = (
@@ -144,7 +139,7 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
             json.dumps(trajectory.to_dict(), sort_keys=True, default=str), design.params, duration, *spreads
         )
     fresh = budget - reserve
-    stored = np.asarray(info["headroom_V"], dtype=float)
+    stored = file_array("saturation.headroom_V", info["headroom_V"], shape=(4,), unit="V")
     # the file's headroom must be the trajectory's: more would be a budget the feedforward does not
     # leave, less a claim about the file that is not true of it
     if stored.shape != (4,) or not np.all(np.abs(stored - fresh) <= 1e-9 * design.params.u_max):
@@ -156,6 +151,70 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
     return fresh, trajectory
 
 
+#: Fields of a design file's ``saturation`` section: the inputs (mode, reserve, error box, spreads,
+#: trajectory, duration, ``G`` and ``S`` of ``allow``, the robust subsection), and the claims recomputed on
+#: load and compared (``headroom_V`` from the trajectory, ``box_scale`` and ``certified_set`` from ``X``).
+SATURATION_FIELDS = frozenset(
+    {
+        "mode",
+        "headroom_V",
+        "reserve_V",
+        "error_box",
+        "box_scale",
+        "heading_spread_rad",
+        "omega_spread_rad_s",
+        "certified_set",
+        "trajectory",
+        "duration_s",
+        "G",
+        "S",
+        "uncertainty",
+        "certificate",
+    }
+)
+
+
+def box_scale_of(X: np.ndarray, error_box: np.ndarray) -> float:
+    """The largest ``rho`` with ``rho * error_box`` inside ``E = {e^T X^-1 e <= 1}`` (its corners inside)."""
+    corners = box_vertices(error_box)
+    return float(1.0 / np.sqrt(np.max(np.einsum("vi,ij,vj->v", corners, np.linalg.inv(X), corners))))
+
+
+def _read_section(design: Design) -> dict[str, Any]:
+    """The ``saturation`` section with its fields and ranges checked (before any numerical work)."""
+    info = check_fields(
+        "saturation",
+        design.extra["saturation"],
+        SATURATION_FIELDS,
+        required=(
+            "mode",
+            "headroom_V",
+            "reserve_V",
+            "error_box",
+            "heading_spread_rad",
+            "omega_spread_rad_s",
+            "trajectory",
+            "duration_s",
+        ),
+    )
+    mode = info["mode"]
+    if mode not in ("avoid", "allow"):
+        raise ConfigError(f"saturation.mode must be 'avoid' or 'allow', got {mode!r}")
+    if mode == "allow" and not ("G" in info and "S" in info):
+        raise ConfigError("saturation: mode 'allow' needs its dead-zone gains G and multipliers S")
+    if mode == "avoid" and ("G" in info or "S" in info):
+        raise ConfigError("saturation: mode 'avoid' has no G or S (they belong to mode 'allow')")
+    box = file_array("saturation.error_box", info["error_box"], shape=(6,), minimum=0.0, unit="(m, m/s, rad, rad/s)")
+    if not np.any(box > 0):
+        raise ConfigError("saturation.error_box must have a width > 0")
+    if mode == "allow":
+        read_gains("saturation.G", info["G"], shape=design.gains.shape, u_max=design.params.u_max)
+        shape = (design.partition.n_regions, 4) if "uncertainty" in info else (4,)
+        file_array("saturation.S", info["S"], shape=shape, unit="(sector multipliers)")
+    number("saturation.reserve_V", info["reserve_V"], minimum=0.0, maximum=0.9 * design.params.u_max, unit="V")
+    return info
+
+
 def certify_saturation(design: Design) -> dict[str, Any]:
     """Check the saturation part of a design independently; raise :class:`CertificateError` if it fails.
 
@@ -163,9 +222,10 @@ def certify_saturation(design: Design) -> dict[str, Any]:
     ``K_ij X K_ij^T <= h_j^2`` at every vertex gain. ``allow``: the sector LMIs at every vertex
     pair and the validity of ``G`` on ``E``. Both: ``E`` within the spreads. With an uncertainty
     box: :func:`~omnilpv.control.robust_saturation.certify_robust_saturation` instead, over
-    scheduling x uncertainty.
+    scheduling x uncertainty. The section's ``box_scale`` and ``certified_set`` are recomputed from
+    ``X`` and must be the stored ones; the section then holds the recomputed values.
     """
-    info = design.extra["saturation"]
+    info = _read_section(design)
     X = design.X
     h, trajectory = stored_headroom(design)
     if "uncertainty" in info:
@@ -177,7 +237,23 @@ def certify_saturation(design: Design) -> dict[str, Any]:
             heading_spread=float(info["heading_spread_rad"]),
             omega_spread=float(info["omega_spread_rad_s"]),
         )
-        return {"headroom_V": h.tolist(), **margins}
+        margins = {"headroom_V": h.tolist(), **margins}
+    else:
+        margins = _certify_nominal_saturation(design, info, h)
+    # what E holds, recomputed from X (the solver's box scale is a lower bound of it, to its precision)
+    claims = {
+        "box_scale": box_scale_of(X, np.asarray(info["error_box"], dtype=float)),
+        "certified_set": certified_semi_axes(X),
+    }
+    for name, fresh in claims.items():
+        if name in info:
+            verify_claims(f"saturation.{name}", info[name], fresh)
+        info[name] = fresh
+    return margins
+
+
+def _certify_nominal_saturation(design: Design, info: dict[str, Any], h: np.ndarray) -> dict[str, Any]:
+    X = design.X
     ext = np.sqrt(np.diag(X))
     worst_extent = max(ext[4] / info["heading_spread_rad"], ext[5] / info["omega_spread_rad_s"])
     if info["mode"] == "avoid":
@@ -201,11 +277,14 @@ def certify_saturation(design: Design) -> dict[str, Any]:
                     worst = max(worst, float(np.max(np.linalg.eigvalsh(block))))
         margins["max_eig_sector_lmi"] = worst
         if worst >= 0 or np.min(np.diag(S)) <= 0:
-            raise CertificateError(f"saturated design refused: a sector LMI has eigenvalue {worst:.3g} >= 0")
+            raise CertificateError(
+                f"saturated design refused: a sector LMI has eigenvalue {worst:.3g} (must be < 0) or a "
+                f"multiplier S is not positive (smallest {np.min(np.diag(S)):.3g})"
+            )
     if use >= 1.0 or worst_extent >= 1.0:
         raise CertificateError(
             f"saturation-aware design refused: the feedback uses {use:.4g} of its voltage budget on E "
-            f"(must be <= 1) and E reaches {worst_extent:.4g} of its allowed spread (must be <= 1)"
+            f"(must be < 1) and E reaches {worst_extent:.4g} of its allowed spread (must be < 1)"
         )
     return margins
 
@@ -260,7 +339,7 @@ def saturation_design(
     """
     params = RobotParams.paper() if params is None else params
     trajectory = Circle() if trajectory is None else trajectory
-    sigma = _check_sigma(sigma)
+    sigma = check_sigma(sigma)
     if mode not in ("avoid", "allow"):
         raise ConfigError(f"saturation mode must be 'avoid' or 'allow' (or 'ignore' for design()), got {mode!r}")
     for name, value in (("heading_spread", heading_spread), ("omega_spread", omega_spread)):

@@ -15,13 +15,22 @@ from typing import Any
 import numpy as np
 
 from ..errors import CertificateError, ConfigError
-from ..lpv.certificate import Certificate, FrozenSamples, certify
+from ..lpv.certificate import Certificate, FrozenSamples, certify, check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters
 from ..robot.params import Coefficients
 from ..validate import number
-from .design import Design, _box_omega, bryson_weights, frozen_samples, register_section_certifier
+from .design import (
+    UNCHECKED,
+    Design,
+    box_omega,
+    bryson_weights,
+    frozen_samples,
+    lyapunov_matrix,
+    read_gains,
+    register_section_certifier,
+)
 
 __all__ = [
     "VirtualActuator",
@@ -139,7 +148,7 @@ def _interval(gamma: float | tuple[float, float]) -> tuple[float, float]:
 def _nominal_samples(design: Design, n_theta: int, n_omega: int) -> FrozenSamples:
     co = design.coefficients
     return frozen_samples(
-        co, design.box, design.partition, n_theta=n_theta, n_omega=n_omega, omega_max=_box_omega(co, design.box)
+        co, design.box, design.partition, n_theta=n_theta, n_omega=n_omega, omega_max=box_omega(co, design.box)
     )
 
 
@@ -179,8 +188,6 @@ def design_virtual_actuator(
 
 
 _VA_CACHE: dict[tuple[Any, ...], VirtualActuator] = {}
-#: The certificate of an actuator not yet checked (solved, or read from a file): it passes nothing.
-_UNCHECKED = Certificate(0.0, np.nan, np.nan, 0, 0, np.nan, np.nan, np.nan)
 
 
 def _design_virtual_actuator(design: Design, wheel: int, lo: float, hi: float, margin: float) -> VirtualActuator:
@@ -198,7 +205,7 @@ def _design_virtual_actuator(design: Design, wheel: int, lo: float, hi: float, m
     gains = np.array(solution.gains)
     if lo == hi == 0.0:
         gains[:, :, wheel, :] = 0.0
-    return certify_virtual_actuator(design, VirtualActuator(int(wheel), (lo, hi), solution.X, gains, _UNCHECKED))
+    return certify_virtual_actuator(design, VirtualActuator(int(wheel), (lo, hi), solution.X, gains, UNCHECKED))
 
 
 def _combined_loop(
@@ -298,6 +305,12 @@ def virtual_actuator_bank(
 
 #: Name of the design file section that holds a bank of virtual actuators.
 VA_SECTION = "virtual_actuators"
+#: The meaning of the stored ``M`` and ``X``, as the section states it (a file stating another is refused).
+VA_CONVENTION = (
+    "u_f = N (u_c - c) - M(vartheta) x_D, x_D' = (A + B_f M) x_D + (B - B_f N) u_c, the nominal "
+    "controller sees e - x_D; N = (B0 diag gamma)^+ B0; M of a region in itertools.product order "
+    "over (th1, th2, th3) in {lo, hi}^3, like K"
+)
 #: Random points of the true parameter set (and of the gamma interval) checked per actuator, on
 #: top of the vertex LMIs and the frozen grid of :func:`certify_virtual_actuator`.
 N_RANDOM_POINTS = 2000
@@ -389,13 +402,27 @@ def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str
     the one the FTC loop switches to); a lost wheel's row of ``M`` must be zero (it gets no
     command: the certificate of ``A + B_f M`` cannot see that row, since ``B_f``'s column is zero).
     """
+    check_fields(
+        VA_SECTION, info, {"faults", "convention", "actuators", "certificate"}, required=("faults", "actuators")
+    )
+    if "convention" in info:  # the meaning of M: a file stating another is not the file this code reads
+        verify_claims(f"{VA_SECTION}.convention", info["convention"], VA_CONVENTION)
     declared = parse_fault_spec(info["faults"], what=f"{VA_SECTION} section: faults")
     entries = info["actuators"]
-    if not isinstance(entries, list):
-        raise ConfigError(f"{VA_SECTION} section: actuators must be a list, got {type(entries).__name__}")
+    if not isinstance(entries, list) or len(entries) > 3 * 4:
+        raise ConfigError(
+            f"{VA_SECTION} section: actuators must be a list of at most 12 (one per wheel and fault class), got "
+            f"{len(entries) if isinstance(entries, list) else type(entries).__name__}"
+        )
     found: dict[tuple[int, str], VirtualActuator] = {}
     for i, entry in enumerate(entries):
         where = f"{VA_SECTION} section: actuator {i}"
+        check_fields(
+            f"{VA_SECTION}.actuators[{i}]",
+            entry,
+            {"wheel", "kind", "gamma", "X", "M"},
+            required=("wheel", "kind", "gamma", "X", "M"),
+        )
         wheel, kind = entry["wheel"], entry["kind"]
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 0 <= wheel < 4 or kind not in VA_KINDS:
             raise ConfigError(
@@ -406,23 +433,22 @@ def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str
                 f"{where}: a second actuator for wheel {wheel}, {kind}: refused (which one "
                 "would the loop use?); redesign with `omnilpv design --faults`"
             )
-        gamma = tuple(float(v) for v in entry["gamma"])
+        gamma = tuple(file_array(f"{VA_SECTION}.actuators[{i}].gamma", entry["gamma"], shape=(2,)).tolist())
         if gamma != VA_KINDS[kind]:
             raise CertificateError(
                 f"{where}: gamma {list(gamma)} is not the interval {list(VA_KINDS[kind])} of "
                 f"class {kind!r} that the fault-tolerant loop switches to: refused; redesign "
                 "with `omnilpv design --faults`"
             )
-        X, M = np.array(entry["X"], dtype=float), np.array(entry["M"], dtype=float)
-        if X.shape != (6, 6) or M.shape != design.gains.shape:
-            raise ConfigError(
-                f"{where}: X must be 6x6 and M of shape {design.gains.shape}, got {X.shape} and {M.shape}"
-            )
+        X = lyapunov_matrix(f"{VA_SECTION}.actuators[{i}].X", entry["X"])
+        M = read_gains(
+            f"{VA_SECTION}.actuators[{i}].M", entry["M"], shape=design.gains.shape, u_max=design.params.u_max
+        )
         if kind == "lost" and np.any(M[:, :, wheel, :] != 0.0):
             raise CertificateError(
                 f"{where}: the lost wheel {wheel} has a nonzero row of M (it must get no command): refused"
             )
-        found[(wheel, kind)] = VirtualActuator(wheel, gamma, X, M, certificate=_UNCHECKED)
+        found[(wheel, kind)] = VirtualActuator(wheel, gamma, X, M, certificate=UNCHECKED)
     missing, unlisted = sorted(set(declared) - set(found)), sorted(set(found) - set(declared))
     if missing or unlisted:
         raise CertificateError(
@@ -449,7 +475,7 @@ def random_point_check(
     """
     co = design.coefficients
     rng = np.random.default_rng(seed)
-    w = _box_omega(co, design.box)
+    w = box_omega(co, design.box)
     q = np.zeros((n, 6))
     q[:, 4], q[:, 5] = rng.uniform(0.0, 2.0 * np.pi, n), rng.uniform(-w, w, n)
     th = scheduling_parameters(q, co)
@@ -613,9 +639,7 @@ def add_virtual_actuators(design: Design, *, faults: Any, margin: float = 1e-6) 
     keys = parse_fault_spec(format_fault_spec(bank), what="faults")  # canonical order
     section: dict[str, Any] = {
         "faults": format_fault_spec(keys),
-        "convention": "u_f = N (u_c - c) - M(vartheta) x_D, x_D' = (A + B_f M) x_D + (B - B_f N) u_c, the nominal "
-        "controller sees e - x_D; N = (B0 diag gamma)^+ B0; M of a region in itertools.product order "
-        "over (th1, th2, th3) in {lo, hi}^3, like K",
+        "convention": VA_CONVENTION,
         "actuators": [
             {
                 "wheel": w,

@@ -7,18 +7,31 @@ region, the region's Lyapunov inequality); a design with any margin not negative
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
-from ..errors import CertificateError, ConfigError
+from ..errors import CertificateError, ConfigError, DesignFileError
 from .lmiregion import LMIRegion
 from .system import SwitchingPolytopicSystem
 
-__all__ = ["FrozenSamples", "Certificate", "certify"]
+__all__ = [
+    "FrozenSamples",
+    "Certificate",
+    "certify",
+    "MAGNITUDE_BOUND",
+    "MAX_DEPTH",
+    "CLAIM_RTOL",
+    "check_file_numbers",
+    "file_array",
+    "check_fields",
+    "verify_claims",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,3 +175,169 @@ def certify(
             "Do not use these gains; redesign."
         )
     return cert
+
+
+# -- numbers read from an untrusted file, and the claims stored beside them ---------------------------
+
+#: Largest magnitude of any number in a file whose claims are re-derived (a design file), unless its
+#: field has a narrower range. No quantity of the robot's problem comes near: the largest are Lyapunov
+#: matrices and slacks (squared semi-axes of ``e^T X^-1 e <= 1`` in SI units, at most about 2.5e5 in the
+#: designs ``omnilpv.design`` makes; 1e12 would be a semi-axis of 1000 km). It keeps every product the
+#: checks form (``K X K^T``: ``1e10 * 1e12 * 1e10``) far below float64's overflow at 1.8e308, so a file
+#: is refused as bad input before any arithmetic could overflow.
+MAGNITUDE_BOUND = 1e12
+#: Deepest nesting of lists and tables in such a file (the design format uses 6: ``actuators[i].M[r][v][j]``).
+MAX_DEPTH = 16
+#: Relative tolerance of a stored claim against its recomputation. A file written by this version holds
+#: exactly what the recomputation gives (the same functions of the same numbers, so rounding alone:
+#: about 1e-15). Files written before held the solver's attraction level and box scale, which the
+#: recomputation from ``X`` and the gains matches to the interior-point solver's precision (Clarabel's
+#: default relative gap and feasibility tolerances are 1e-8; measured 3e-10 and 3e-9 on the robust and
+#: saturation designs). 1e-6 leaves a factor 100 above that, and is 1000 times below the last digit the
+#: promise's words print (3 or 4 significant digits): no edit that shows can pass.
+CLAIM_RTOL = 1e-6
+
+
+def check_file_numbers(doc: Any, *, error: type[Exception] = DesignFileError) -> None:
+    """Refuse (``error``) any number of ``doc`` that is not finite or is above :data:`MAGNITUDE_BOUND`,
+    and nesting deeper than :data:`MAX_DEPTH`, naming the field (``regions[2].K[0][1][3]``)."""
+    stack: list[tuple[Any, str, int]] = [(doc, "", 0)]
+    while stack:
+        value, where, depth = stack.pop()
+        if isinstance(value, dict):
+            if depth >= MAX_DEPTH:
+                raise error(
+                    f"{where or 'the file'} is nested deeper than {MAX_DEPTH} levels (no field of the format is)"
+                )
+            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in value.items())
+        elif isinstance(value, list):
+            if depth >= MAX_DEPTH:
+                raise error(
+                    f"{where or 'the file'} is nested deeper than {MAX_DEPTH} levels (no field of the format is)"
+                )
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(value))
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            try:
+                ok = math.isfinite(value) and abs(value) <= MAGNITUDE_BOUND
+            except OverflowError:  # an integer of hundreds of digits
+                ok = False
+            if not ok:
+                shown = repr(value) if len(repr(value)) <= 24 else f"{repr(value)[:12]}... ({len(repr(value))} digits)"
+                raise error(
+                    f"{where} = {shown} is out of range: every number of the file must be finite and within "
+                    f"+-{MAGNITUDE_BOUND:g} (fields with a narrower range say so)"
+                )
+        elif not (value is None or isinstance(value, (str, bool))):
+            raise error(f"{where} holds a {type(value).__name__}, which is not a JSON value")
+
+
+def file_array(
+    where: str,
+    value: Any,
+    *,
+    shape: tuple[int, ...] | None = None,
+    bound: float = MAGNITUDE_BOUND,
+    unit: str = "",
+    why: str = "",
+    minimum: float | None = None,
+) -> np.ndarray:
+    """``value`` (nested lists of JSON numbers) as a float array, or :class:`DesignFileError` naming ``where``,
+    the shape and the allowed range. No strings, booleans or nulls; every entry finite, ``|v| <= bound``
+    (and ``>= minimum`` when given)."""
+
+    def leaves(v: Any) -> bool:
+        if isinstance(v, list):
+            return all(leaves(x) for x in v)
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    span = f"[{minimum:g}, {bound:g}]" if minimum is not None else f"+-{bound:g}"
+    described = f"finite numbers within {span}{' ' + unit if unit else ''}{' (' + why + ')' if why else ''}"
+    if not leaves(value):
+        raise DesignFileError(f"{where} must hold {described} only, got {_excerpt(value)}")
+    try:
+        arr = np.array(value, dtype=float)
+    except (ValueError, OverflowError):
+        raise DesignFileError(f"{where} must be a regular array of {described}, got {_excerpt(value)}") from None
+    if shape is not None and arr.shape != shape:
+        raise DesignFileError(f"{where} must have shape {shape}, got {arr.shape}")
+    bad = ~np.isfinite(arr) | (np.abs(arr) > bound) | (arr < minimum if minimum is not None else False)
+    if np.any(bad):
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise DesignFileError(
+            f"{where}{''.join(f'[{i}]' for i in index)} = {arr[index]!r} is out of range: it must hold {described}"
+        )
+    return arr
+
+
+def check_fields(where: str, table: Any, allowed: Any, *, required: Any = ()) -> dict[str, Any]:
+    """``table`` as a dict whose keys are all in ``allowed`` and include ``required``, or
+    :class:`DesignFileError` naming the unknown or missing ones: a field the reader does not re-derive
+    or use cannot stand in the file as a claim."""
+    if not isinstance(table, dict):
+        raise DesignFileError(f"{where} must be a table, got {type(table).__name__}")
+    unknown = sorted(str(k) for k in table if k not in allowed)
+    if unknown:
+        raise DesignFileError(
+            f"{where} has unknown field(s) {', '.join(map(repr, unknown))} (not a number omnilpv re-derives or "
+            f"uses); allowed: {', '.join(sorted(allowed))}"
+        )
+    missing = [k for k in required if k not in table]
+    if missing:
+        raise DesignFileError(f"{where} lacks the field(s) {', '.join(map(repr, missing))}")
+    return table
+
+
+def verify_claims(
+    where: str, stored: Any, fresh: Any, *, rtol: float = CLAIM_RTOL, basis: str = "the design's own numbers give"
+) -> None:
+    """Refuse (:class:`CertificateError`) a stored claim that is not its recomputation ``fresh``: numbers to
+    ``rtol`` (:data:`CLAIM_RTOL`), texts, booleans and keys exactly. A key of ``fresh`` missing from
+    ``stored`` is not a claim (the recomputation fills it); a key of ``stored`` missing from ``fresh`` is
+    refused (nothing re-derives it). ``basis`` says what ``fresh`` was recomputed from."""
+    found = _mismatch(stored, fresh, where, rtol)
+    if found is not None:
+        path, said, recomputed = found
+        raise CertificateError(
+            f"{path} is {said}, but {basis} {recomputed} (recomputed on load): the file "
+            "was edited; redesign with `omnilpv design` instead of editing a design file"
+        )
+
+
+def _excerpt(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}..."
+
+
+def _mismatch(stored: Any, fresh: Any, where: str, rtol: float) -> tuple[str, str, str] | None:
+    if isinstance(fresh, np.ndarray):
+        fresh = fresh.tolist()
+    if isinstance(fresh, dict):
+        if not isinstance(stored, dict):
+            return where, _excerpt(stored), "a table"
+        for key, value in stored.items():
+            if key not in fresh:
+                return (
+                    f"{where}.{key}",
+                    _excerpt(value),
+                    "no such field (it is not re-derived, so it cannot be a claim)",
+                )
+            found = _mismatch(value, fresh[key], f"{where}.{key}", rtol)
+            if found is not None:
+                return found
+        return None
+    if isinstance(fresh, (list, tuple)):
+        if not isinstance(stored, list) or len(stored) != len(fresh):
+            return where, _excerpt(stored), f"{len(fresh)} entries"
+        for i, (s, f) in enumerate(zip(stored, fresh, strict=True)):
+            found = _mismatch(s, f, f"{where}[{i}]", rtol)
+            if found is not None:
+                return found
+        return None
+    if isinstance(fresh, np.bool_):
+        fresh = bool(fresh)
+    if isinstance(fresh, (bool, str)) or fresh is None:
+        return None if type(stored) is type(fresh) and stored == fresh else (where, _excerpt(stored), _excerpt(fresh))
+    number_ok = isinstance(stored, (int, float)) and not isinstance(stored, bool)
+    if number_ok and (stored == fresh or math.isclose(stored, float(fresh), rel_tol=rtol, abs_tol=0.0)):
+        return None
+    return where, _excerpt(stored), f"{float(fresh):.9g}"
