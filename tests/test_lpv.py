@@ -5,6 +5,7 @@ B(a) = [[0, 0], [sin a, cos a]]: B vanishes at the origin of (sin a, cos a), lik
 """
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -474,3 +475,16 @@ def test_the_zoh_blocks_give_van_loans_exponential_for_repeated_and_colliding_pl
         E = expm_stack(F * h)
         reference = E[:, :3, :3] + E[:, :3, 3:]
         assert np.allclose(zoh_closed_loops(A, BK, h), reference, rtol=0, atol=1e-12 * np.max(np.abs(reference)))
+
+
+def test_the_symmetry_search_gives_up_on_too_many_lookalike_states():
+    from omnilpv.lpv import UncertainRegion
+    from omnilpv.lpv.robust.vertex_symmetry import MAX_CANDIDATES, find_vertex_symmetry
+
+    n = 8  # 8! orders of 8 identical states, times 2^8 signs: far above the limit
+    assert math.factorial(n) * 2**n > MAX_CANDIDATES
+    reg = UncertainRegion(
+        np.array([-1.0 * np.eye(n), -2.0 * np.eye(n)]), np.eye(n)[None], np.zeros((1, n, n)), np.eye(n)[None]
+    )
+    group = find_vertex_symmetry(reg)
+    assert group.order == 1 and len(group.vertex_orbits()) == 2

@@ -7,6 +7,7 @@ the robot's quadrant has a group of 16, orbits of 4 vertices)."""
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,7 +15,11 @@ import numpy as np
 
 from .uncertain import UncertainRegion
 
-__all__ = ["VertexSymmetry", "find_vertex_symmetry"]
+__all__ = ["VertexSymmetry", "find_vertex_symmetry", "MAX_CANDIDATES"]
+
+#: Most signed state permutations :func:`find_vertex_symmetry` tries (states that look alike, times the signs);
+#: beyond it the search returns the identity and every vertex is written. The robot's six states try 256.
+MAX_CANDIDATES = 20_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,6 +145,9 @@ def find_vertex_symmetry(
     inv = [np.asarray(M, dtype=float) for M in state_invariants]
     sig = _signatures([A, dA, T, *[M[None] for M in inv]], [flat_TB], state_vectors)
     classes = [[j for j in range(n) if sig[j] == sig[k]] for k in range(n)]
+    sizes = [len(c) for c in {tuple(c) for c in classes}]
+    if math.prod(math.factorial(k) for k in sizes) * 2**n > MAX_CANDIDATES:
+        return identity  # too many candidate permutations to try: solve every vertex instead
     states, inputs, gain_maps, vertex_maps = [], [], [], []
     for perm in itertools.product(*classes):
         if len(set(perm)) != n:
