@@ -1,5 +1,4 @@
 """omnilpv: switching quasi-LPV model-reference tracking control of a four-wheeled omnidirectional robot.
-
 Implements Rotondo, Nejjari and Puig, *Model Reference Switching Quasi-LPV Control
 of a Four Wheeled Omnidirectional Robot*: robot and reference models, the exact
 quasi-LPV error model, certified LMI synthesis with pole clustering over a

@@ -1,5 +1,4 @@
 """The controller as one object that runs sample by sample: ``init(qr0)``, then ``step(q, pd, dpd, ddpd)``.
-
 The Python twin of the generated C controller (``omnilpv_init`` / ``omnilpv_step`` of
 :func:`omnilpv.export_c`) and of the compiled kernels' controller: feedforward (23)-(26),
 the switched scheduled gain (43), ``u = sat(u^r - K e)`` (28), then the reference model

@@ -1,5 +1,4 @@
 """Certified switching quasi-LPV design for the robot: ``design()`` and the ``Design`` file.
-
 ``design(params)`` builds the vertex systems (41)-(42) of the error model (13)
 over the Section 5 box and the chosen switching partition, solves the LMIs
 (44)-(45), and certifies the answer independently (:mod:`omnilpv.lpv.certificate`)

@@ -1,5 +1,4 @@
 """The generated C controller compiled with the system's compiler and run from Python (ctypes).
-
 :class:`CController` loads ``omnilpv_controller.c`` as a shared library; the engine closes
 the loop with it around omnilpv's own plant (the compiled kernel's RK4), sample for sample like
 the other engines. Importing this module registers it as ``simulate(..., engine="c")`` (double)

@@ -1,5 +1,4 @@
 """Faults in robustness campaigns: the ``[faults]`` options of every fault kind, and the FTC columns.
-
 Used by :mod:`omnilpv.studies.campaign`. With ``kinds`` in ``[faults]``, a faulty run draws its
 kind among them (``effectiveness`` with gamma uniform in ``effectiveness``, ``lost``,
 ``stuck`` with a voltage uniform in ``stuck_voltage``, ``reversed``), its wheel, its onset in

@@ -1,5 +1,4 @@
 """The fault study: the Section 5 circle with one wheel failing, nominal against fault-tolerant control.
-
 For each fault kind (``gamma = 0.5``, lost, stuck at 0 V, stuck at +6 V, reversed polarity)
 the same run twice, with realistic measurement noise: the nominal controller alone, and the
 nominal controller with the detector and the switch to the certified virtual actuator. A table

@@ -1,5 +1,4 @@
 """Open-loop excitation of the robot for identification, and the logs it produces.
-
 Three multisines, one per body-frame motion (front, normal, spin), on disjoint sets of
 frequencies (so the three motions are uncorrelated) with random phases, are mapped to the
 wheels through the input structure of (2), (4), (6):

@@ -1,24 +1,9 @@
-"""The robot in MuJoCo as a plant of the sampled-data closed loop.
-
-:class:`MujocoPlant` compiles the MJCF of :mod:`omnilpv.plants.mjcf`, reads the model's state
-``q = (x, vx, y, vy, theta, omega)`` from the chassis' free joint (heading unwrapped, so it
-runs on past ``pi`` like the model's) and holds four voltages over a controller sample while
-MuJoCo steps. ``omnilpv.simulate(design, plant=MujocoPlant(...))`` runs the loop on it with the
-same controller object as the NumPy engine (:class:`omnilpv.control.controller.Controller`),
-the same measurement-noise stream as the kernels (:class:`omnilpv.sim.kernels.NoiseStream`)
-and the same input delay.
-
-Wheel faults (:class:`omnilpv.robot.wheel_faults.WheelFault`) act where the model puts them, in the
-motor: each wheel's ``general`` actuator is the armature equation ``tau = (Kt/R)(u - Kt w_m)``
-(gain ``Kt/R`` on the volts, bias ``-Kt^2/R`` on the motor speed), and a fault with the terms
-``(g, m, s)`` of :func:`omnilpv.robot.wheel_faults.wheel_terms` makes it ``(Kt/R)(g u + s - m Kt w_m)``:
-gain ``g Kt/R``, constant bias ``s Kt/R``, speed bias ``-m Kt^2/R``. A lost wheel's motor then
-gives no torque and no braking at any speed, the wheel turns freely on its bearing. The fault
-changes the actuator's parameters, not its control: the driver's clamp at ``+-u_max`` stays on
-the commanded voltage (as on the robot), and the braking follows the motor's real speed in
-MuJoCo (rollers may slip), which the model's effective voltages
-(:func:`~omnilpv.robot.wheel_faults.effective_voltages`) can only take from the chassis' rolling
-speeds. The level of a ramping fault is held over each controller sample, as in the kernels.
+"""The robot in MuJoCo as a plant of the sampled-data closed loop: :class:`MujocoPlant` compiles the MJCF of
+:mod:`omnilpv.plants.mjcf`, reads ``q = (x, vx, y, vy, theta, omega)`` from the chassis' free joint (heading
+unwrapped) and holds four voltages over a controller sample while MuJoCo steps, so
+``omnilpv.simulate(design, plant=MujocoPlant(...))`` runs the same controller, noise stream and delay as the
+model; wheel faults act inside each wheel's motor actuator (docs/theory/fault-tolerance.md, "Faults in the
+MuJoCo plant").
 """
 
 from __future__ import annotations

@@ -1,5 +1,4 @@
 """Many closed loops at once: ``simulate_batch`` runs N sampled-data loops, on the model in parallel over the cores.
-
 Its keywords are those of :func:`omnilpv.simulate`, each per run or shared; the design, the
 trajectory, the rate and the duration are shared. On the model robot the per-run metrics
 are computed inside the compiled kernel, so memory stays ``O(N)`` unless decimated

@@ -1,5 +1,4 @@
 """Sampled-data closed-loop simulation: the Section 5 experiment and any other run.
-
 Each controller sample ``t_k = k / rate``: read the robot state ``q_k`` (plus measurement
 noise, if any); compute ``u^r_k`` from (23)-(26) with the desired rates at the mid-point
 ``t_k + dt/2`` of the hold interval; schedule the gain on ``(th1, th2, th3)`` and the heading's
