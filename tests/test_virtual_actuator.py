@@ -316,7 +316,7 @@ def test_every_wheel_and_class_round_trips(paper_design, tmp_path):
     loaded = omnilpv.Design.load(d.save(tmp_path / "d.json"))
     bank = virtual_actuator_bank(loaded, wheels=(0, 1, 2, 3), kinds=("lost",))
     assert set(bank) == {(w, "lost") for w in range(4)}
-    for (w, k), va in stored_virtual_actuators(loaded).items():
+    for (_w, k), va in stored_virtual_actuators(loaded).items():
         assert va.loop["passed"] and va.loop["max_hiding_residual"] < 1e-12 and va.gamma == va_module.VA_KINDS[k]
 
 

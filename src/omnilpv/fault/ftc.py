@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections import namedtuple
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,8 +23,22 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault
 from ..sim.batch import simulate_batch
-from ..sim.kernels import add_noise, control_law, controller_step, plant_step, rk4_held, run_parallel, wrap_pi
-from ..sim.runs import BatchResult, Runs, kernel_array
+from ..sim.kernels import (
+    RunRecords,
+    control_law,
+    controller_step,
+    delay_line,
+    finite6,
+    measure,
+    plant_step,
+    record_sample,
+    rk4_held,
+    run_parallel,
+    run_start,
+    tracking_errors,
+    voltage_power,
+)
+from ..sim.runs import BatchResult, Runs, control_arrays, kernel_array, run_arrays
 from ._cache import drop_stale
 from .detection import (
     C_D,
@@ -141,121 +156,40 @@ def _wheel_speed(j, s, c, q, d):  # pragma: no cover - compiled
     return ex * q[1] + ey * q[3] + d * q[5]
 
 
+#: The fault-tolerant part of the loop (one packed argument): the bank's gains ``va_gains[wheel, class]``
+#: and which are certified (``va_ready``), the body input matrix, the detector's settings
+#: (:func:`~omnilpv.fault.detection.detector_config_array`), whether to switch (``ftc_on``) and
+#: per run the time from which the "after" metrics count (``t_after``).
+FTCArrays = namedtuple("FTCArrays", ["va_gains", "va_ready", "body_B", "det_cfg", "ftc_on", "t_after"])
+
+
 @njit(**_JIT, parallel=True)
-def ftc_batch(
-    coef,
-    plant_coefs,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    va_gains,
-    va_ready,
-    body_B,
-    dt,
-    desired,
-    desired_pos,
-    q0s,
-    qr0s,
-    noise_std,
-    seeds,
-    delays,
-    faults,
-    det_cfg,
-    ftc_on,
-    t_after,
-    record_every,
-    out_metrics,
-    out_det,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-):  # pragma: no cover - compiled
-    """Every run of the batch in parallel: one :func:`_run_one` per run (its own noise stream)."""
-    for r in prange(q0s.shape[0]):
-        _run_one(
-            np.int64(r),
-            coef,
-            plant_coefs,
-            box_lo,
-            box_hi,
-            offset,
-            gains,
-            va_gains,
-            va_ready,
-            body_B,
-            dt,
-            desired,
-            desired_pos,
-            q0s,
-            qr0s,
-            noise_std,
-            seeds,
-            delays,
-            faults,
-            det_cfg,
-            ftc_on,
-            t_after,
-            record_every,
-            out_metrics,
-            out_det,
-            out_q,
-            out_qr,
-            out_u,
-            out_ur,
-            out_sat,
-        )
+def ftc_batch(ctl, runs, ftc, out, out_det):  # pragma: no cover - compiled
+    """Every run of the batch in parallel: one :func:`_run_one` per run (its own noise stream).
+
+    ``ctl``, ``runs``, ``out``: :data:`omnilpv.sim.kernels.ControlArrays`, ``RunArrays``, ``RunRecords``
+    (metrics :data:`FTC_METRICS`); ``ftc``: :data:`FTCArrays`; ``out_det`` (N, :data:`DETECTION_COLUMNS`).
+    """
+    for r in prange(runs.q0s.shape[0]):
+        _run_one(np.int64(r), ctl, runs, ftc, out, out_det)
 
 
 @njit(**_JIT)
-def _run_one(
-    r,
-    coef,
-    plant_coefs,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    va_gains,
-    va_ready,
-    body_B,
-    dt,
-    desired,
-    desired_pos,
-    q0s,
-    qr0s,
-    noise_std,
-    seeds,
-    delays,
-    faults,
-    det_cfg,
-    ftc_on,
-    t_after,
-    record_every,
-    out_metrics,
-    out_det,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-):  # pragma: no cover - compiled
+def _run_one(r, ctl, runs, ftc, out, out_det):  # pragma: no cover - compiled
     """Run ``r`` of :func:`ftc_batch`: noise, faulty plant, controller, detector, the switch."""
+    coef, box_lo, box_hi, offset, gains = ctl.coef, ctl.box_lo, ctl.box_hi, ctl.offset, ctl.gains
+    va_gains, va_ready, body_B, det_cfg, ftc_on = ftc.va_gains, ftc.va_ready, ftc.body_B, ftc.det_cfg, ftc.ftc_on
+    t_after = ftc.t_after[r]
+    dt, desired, desired_pos = runs.dt, runs.desired, runs.desired_pos
     n = desired.shape[0]
-    n_rec = out_q.shape[1]
     kappa, dlev = det_cfg[C_KAPPA], det_cfg[C_D]
-    q = q0s[r].copy()
-    qr = qr0s[r].copy()
-    qm = q.copy()
+    q, qr, qm, delay, history, ua, noisy, rng_state = run_start(r, runs)
+    std = runs.noise_std[r]
     qm_prev = q.copy()
     ur, uc, u, u_prev = np.empty(4), np.empty(4), np.empty(4), np.zeros(4)
     vin, win, ghat = np.empty(4), np.empty(4), np.ones(4)
     xd, qrv, qv, tmp = np.zeros(6), np.empty(6), np.empty(6), np.empty(6)
     lev, ue = np.zeros(4), np.empty(4)
-    delay = delays[r]
-    history, ua = np.zeros((delay + 1, 4)), np.zeros(4)
     ds = np.zeros(DET_STATE_SIZE)
     dw = detector_ring(det_cfg)
     N = np.eye(4)
@@ -264,13 +198,8 @@ def _run_one(
     g_est, v_est = 1.0, 0.0
     t_switch = np.nan
     switches = 0
-    fr = faults[r]
-    pc = plant_coefs[r]
-    noisy = False
-    for i in range(6):
-        if noise_std[r, i] > 0.0:
-            noisy = True
-    rng_state = np.uint64(seeds[r])
+    fr = runs.faults[r]
+    pc = runs.plant_coefs[r]
     sum_after = 0.0
     span_after = 0.0
     max_after = 0.0
@@ -281,25 +210,17 @@ def _run_one(
     status = 0
     for k in range(n):
         tk = k * dt
-        finite = True
-        for i in range(6):
-            if not math.isfinite(q[i]) or not math.isfinite(qr[i]) or not math.isfinite(xd[i]):
-                finite = False
-        if not finite:
+        if not (finite6(q) and finite6(qr) and finite6(xd)):
             status = 1
             break
-        e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
-        e_head = abs(wrap_pi(desired_pos[k, 2] - q[4]))
-        if tk >= t_after[r]:
+        e_pos, e_head = tracking_errors(desired_pos, k, q)
+        if tk >= t_after:
             if e_pos > max_after:
                 max_after = e_pos
             if k < n - 1:
                 sum_after += dt * e_pos * e_pos
                 span_after += dt
-        for i in range(6):
-            qm[i] = q[i]
-        if noisy:
-            rng_state = add_noise(rng_state, noise_std[r], qm)  # the stream of every loop
+        rng_state = measure(q, qm, noisy, rng_state, std)  # the stream of every loop
         if k > 0:
             code = detector_update(det_cfg, coef, ds, dw, qm_prev, u_prev, qm, tk, tmp)
             if (code == 2 or code == 3) and ftc_on:  # an estimate, or a refit of it
@@ -351,45 +272,33 @@ def _run_one(
             win[wheel] -= cj
         # the input delay: the plant gets the voltages of `delay` samples ago (zero before the first
         # arrives), as in simulate_batch; the detector is given those it got
-        # (entry by entry: a slice assignment compiles numba's shape-error path)
-        for j in range(4):
-            history[k % (delay + 1), j] = u[j]
-            if k >= delay:
-                ua[j] = history[(k - delay) % (delay + 1), j]
-        rec = k % record_every == 0 and k // record_every < n_rec
-        if rec:
-            for i in range(6):
-                out_q[r, k // record_every, i] = q[i]
-                out_qr[r, k // record_every, i] = qr[i]
-            for j in range(4):
-                out_u[r, k // record_every, j] = ua[j]
-                out_ur[r, k // record_every, j] = ur[j]
-            out_sat[r, k // record_every] = sat
+        delay_line(history, k, delay, u, ua)
+        record_sample(out, r, k, runs.record_every, q, qr, ua, ur, sat)
         for j in range(4):
             peak = max(peak, abs(ua[j]))
             u_prev[j] = ua[j]
         for i in range(6):
             qm_prev[i] = qm[i]
         if k < n - 1:
-            effort += dt * (ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2] + ua[3] * ua[3])
+            effort += dt * voltage_power(ua)
             if sat:
                 sat_time += dt
-                if tk >= t_after[r]:
+                if tk >= t_after:
                     sat_after += dt
             rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
             if active:
                 rk4_held(coef, xd, win, dt, s, c, omega, 0.0, 0.0, 0.0)
             plant_step(pc, q, ua, dt, s, c, not noisy, fr, tk, lev, ue)  # compiled once, called
-    out = out_metrics[r]
-    out[0] = e_pos
-    out[1] = e_head
-    out[2] = math.sqrt(sum_after / span_after) if span_after > 0.0 else np.nan
-    out[3] = max_after
-    out[4] = sat_time
-    out[5] = sat_after
-    out[6] = peak
-    out[7] = effort
-    out[8] = status
+    m = out.metrics[r]
+    m[0] = e_pos
+    m[1] = e_head
+    m[2] = math.sqrt(sum_after / span_after) if span_after > 0.0 else np.nan
+    m[3] = max_after
+    m[4] = sat_time
+    m[5] = sat_after
+    m[6] = peak
+    m[7] = effort
+    m[8] = status
     det = out_det[r]
     det[0] = ds[S_DETECTED] if not active else 1.0
     det[1] = ds[S_TDET] if (ds[S_DETECTED] > 0.0 or active) else np.inf
@@ -472,35 +381,18 @@ class FTC:
         run_parallel(
             ftc_batch,
             _run_one,  # the per-run loop compiled first, outside the parallel passes
-            kernel_array(design.coefficients.as_array()),
-            runs.plant_coefs,
-            kernel_array(design.box.lower),
-            kernel_array(design.box.upper),
-            float(design.partition.offset),
-            kernel_array(design.gains),
-            kernel_array(va_gains),
-            va_ready,
-            kernel_array(body_input_matrix(design.coefficients)),
-            float(runs.dt),
-            runs.desired,
-            runs.desired_pos,
-            runs.q0,
-            runs.qr0,
-            runs.noise_std,
-            runs.seed,
-            runs.delay,
-            runs.fault_rows,
-            kernel_array(detector_config_array(detector, design.params, runs.rate, refit=True)),
-            switch,
-            kernel_array(after),
-            int(runs.record_every),
-            out_metrics,
+            control_arrays(design),
+            run_arrays(runs),
+            FTCArrays(
+                kernel_array(va_gains),
+                va_ready,
+                kernel_array(body_input_matrix(design.coefficients)),
+                kernel_array(detector_config_array(detector, design.params, runs.rate, refit=True)),
+                switch,
+                kernel_array(after),
+            ),
+            RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
             out_det,
-            out_q,
-            out_qr,
-            out_u,
-            out_ur,
-            out_sat,
         )
         metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
         detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}

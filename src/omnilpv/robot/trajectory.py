@@ -704,9 +704,7 @@ class CsvTrajectory(PlanarPath):
         seen: set[str] = set()
         for name in header:  # one pass: a header of a million names takes a second, not hours
             if name in seen:
-                raise ConfigError(
-                    f"trajectory CSV {str(path)!r}: the column {name!r} is named twice; each column once"
-                )
+                raise ConfigError(f"trajectory CSV {str(path)!r}: the column {name!r} is named twice; each column once")
             seen.add(name)
         missing = [c for c in ("t", "x", "y") if c not in seen]
         if missing:

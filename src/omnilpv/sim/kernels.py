@@ -15,6 +15,7 @@ Layout of ``coef``: ``(A11, A22, A33, b, b3, K11, K22, K33, u_max)``, see
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba
 import numpy as np
@@ -41,6 +42,16 @@ __all__ = [
     "controller_step",
     "wrap_pi",
     "run_parallel",
+    "ControlArrays",
+    "RunArrays",
+    "RunRecords",
+    "run_start",
+    "finite6",
+    "measure",
+    "delay_line",
+    "tracking_errors",
+    "voltage_power",
+    "record_sample",
 ]
 
 STATUS_OK = 0
@@ -600,128 +611,155 @@ class NoiseStream:
         return qm
 
 
+#: The design's control law as the batch loops read it (one packed argument): the coefficients,
+#: the scheduling box, the partition's offset and the vertex gains of every region.
+ControlArrays = namedtuple("ControlArrays", ["coef", "box_lo", "box_hi", "offset", "gains"])
+
+#: The runs' inputs (one packed argument): per run ``r`` its plant ``plant_coefs[r]``, initial states
+#: ``q0s[r]``, ``qr0s[r]``, noise ``noise_std[r]`` from the stream of ``seeds[r]``, input delay
+#: ``delays[r]`` [samples] and wheel faults ``faults[r]`` (4, 7); shared: ``dt``, ``substeps``, the
+#: desired rates ``desired`` at the hold mid-points, the desired poses ``desired_pos`` at the samples
+#: and ``record_every`` (every that many samples is recorded while the records have room).
+RunArrays = namedtuple(
+    "RunArrays",
+    [
+        "plant_coefs",
+        "dt",
+        "substeps",
+        "desired",
+        "desired_pos",
+        "q0s",
+        "qr0s",
+        "noise_std",
+        "seeds",
+        "delays",
+        "faults",
+        "record_every",
+    ],
+)
+
+#: What a batch loop writes, row ``r`` per run: its ``metrics`` and the recorded states ``q``, ``qr``,
+#: the applied voltages ``u``, the feedforward ``ur`` and the saturation flags ``sat``.
+RunRecords = namedtuple("RunRecords", ["metrics", "q", "qr", "u", "ur", "sat"])
+
+
+# The per-run loop's pieces, shared by batch_run and the fault-tolerant loop (omnilpv.fault.ftc):
+# inlined, so each loop compiles them under its own flags and the arithmetic is the loops' own.
+
+
+@njit(**_COMPILE, inline="always")
+def run_start(r, runs):
+    """Run ``r``'s working state: ``q, qr``, the measurement ``qm``, its delay line and applied
+    voltages (zero until the first command arrives), whether it is noisy, its noise stream's state."""
+    q = runs.q0s[r].copy()
+    qr = runs.qr0s[r].copy()
+    qm = q.copy()
+    delay = runs.delays[r]
+    history = np.zeros((delay + 1, 4))
+    ua = np.zeros(4)
+    noisy = False
+    for i in range(6):
+        if runs.noise_std[r, i] > 0.0:
+            noisy = True
+    return q, qr, qm, delay, history, ua, noisy, np.uint64(runs.seeds[r])
+
+
+@njit(**_COMPILE, inline="always")
+def finite6(a):
+    """All six entries of ``a`` finite."""
+    for i in range(6):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@njit(**_COMPILE, inline="always")
+def measure(q, qm, noisy, state, std):
+    """``qm = q`` plus, when ``noisy``, the next measurement noise (:func:`add_noise`); the stream's next state."""
+    for i in range(6):
+        qm[i] = q[i]
+    if noisy:
+        state = add_noise(state, std, qm)
+    return state
+
+
+@njit(**_COMPILE, inline="always")
+def delay_line(history, k, delay, u, ua):
+    """Sample ``k``'s command ``u`` into the line; ``ua`` becomes the command of ``delay`` samples ago
+    (left as it is, zero, before the first arrives)."""
+    slot = k % (delay + 1)
+    for j in range(4):
+        history[slot, j] = u[j]
+    if k >= delay:
+        src = (k - delay) % (delay + 1)
+        for j in range(4):
+            ua[j] = history[src, j]
+
+
+@njit(**_COMPILE, inline="always")
+def tracking_errors(desired_pos, k, q):
+    """Position and (wrapped, absolute) heading errors of ``q`` against the desired pose of sample ``k``."""
+    e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
+    e_head = abs(wrap_pi(desired_pos[k, 2] - q[4]))
+    return e_pos, e_head
+
+
+@njit(**_COMPILE, inline="always")
+def voltage_power(ua):
+    """``sum_j ua_j^2``, the integrand of the control effort."""
+    return ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2] + ua[3] * ua[3]
+
+
+@njit(**_COMPILE, inline="always")
+def record_sample(out, r, k, every, q, qr, ua, ur, sat):
+    """Sample ``k`` of run ``r`` into the records when it is an ``every``-th one and they have room."""
+    if k % every == 0 and k // every < out.q.shape[1]:
+        m = k // every
+        for i in range(6):
+            out.q[r, m, i] = q[i]
+            out.qr[r, m, i] = qr[i]
+        for j in range(4):
+            out.u[r, m, j] = ua[j]
+            out.ur[r, m, j] = ur[j]
+        out.sat[r, m] = sat
+
+
 @njit(**_COMPILE, parallel=True)
-def closed_loop_batch(
-    coef,
-    plant_coefs,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    dt,
-    substeps,
-    desired,
-    desired_pos,
-    q0s,
-    qr0s,
-    noise_std,
-    seeds,
-    delays,
-    faults,
-    record_every,
-    out_metrics,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-):
+def closed_loop_batch(ctl, runs, out):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
 
-    Per run ``r``: plant ``plant_coefs[r]``, initial states ``q0s[r]``, ``qr0s[r]``; measurement
-    noise of standard deviations ``noise_std[r]`` on each state, drawn from the run's own
-    stream seeded by ``seeds[r]`` (the same numbers on any thread); an input delay of
-    ``delays[r]`` samples (zero voltage before the first delayed input arrives); the wheels'
-    faults ``faults[r]`` (4, 7) (:func:`omnilpv.robot.wheel_faults.kernel_faults`). The controller sees the measured state; the plant and the
-    metrics use the true one. ``desired_pos[k] = (x_d, y_d, theta_d)`` at ``t_k``. Every
-    ``record_every``-th sample is stored in ``out_q[r]``, ``out_qr[r]``, ``out_u[r]`` (applied
-    voltages) when they have room. Metrics follow :func:`omnilpv.analysis.tracking_metrics`.
+    ``ctl`` (:data:`ControlArrays`), ``runs`` (:data:`RunArrays`), ``out`` (:data:`RunRecords`). The
+    controller sees the measured state (the run's own noise stream: the same numbers on any thread);
+    the plant, after the input delay, and the metrics use the true one. Metrics follow
+    :func:`omnilpv.sim.metrics.tracking_metrics`, in the order of :data:`BATCH_METRICS`.
     """
-    for r in prange(q0s.shape[0]):
-        batch_run(
-            np.int64(r),
-            coef,
-            plant_coefs,
-            box_lo,
-            box_hi,
-            offset,
-            gains,
-            dt,
-            substeps,
-            desired,
-            desired_pos,
-            q0s,
-            qr0s,
-            noise_std,
-            seeds,
-            delays,
-            faults,
-            record_every,
-            out_metrics,
-            out_q,
-            out_qr,
-            out_u,
-            out_ur,
-            out_sat,
-        )
+    for r in prange(runs.q0s.shape[0]):
+        batch_run(np.int64(r), ctl, runs, out)
 
 
 # Compile time: a ``parallel=True`` kernel runs numba's array analysis and parfor passes over every
-# callee compiled from inside it (the plant step compiles several times slower there). The prange
-# body is therefore one call of the per-run loop, compiled beforehand for the arguments at hand
-# (:func:`run_parallel`), so the parallel kernel only links it in; inside it the hot path stays
-# inlined as before, so the arithmetic, hence the numbers, are the same.
+# callee compiled from inside it. The prange body is therefore one call of the per-run loop, compiled
+# beforehand for the arguments at hand (:func:`run_parallel`), so the parallel kernel only links it in;
+# inside it the hot path stays inlined.
 @njit(**_COMPILE)
-def batch_run(
-    r,
-    coef,
-    plant_coefs,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    dt,
-    substeps,
-    desired,
-    desired_pos,
-    q0s,
-    qr0s,
-    noise_std,
-    seeds,
-    delays,
-    faults,
-    record_every,
-    out_metrics,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-):
-    """Run ``r`` of :func:`closed_loop_batch`: its states, metrics and records in row ``r`` of the outputs."""
-    n = desired.shape[0]
-    n_rec = out_q.shape[1]
-    q = q0s[r].copy()
-    qr = qr0s[r].copy()
-    qm = q.copy()
+def batch_run(r, ctl, runs, out):
+    """Run ``r`` of :func:`closed_loop_batch`: its states, metrics and records in row ``r`` of ``out``."""
+    n = runs.desired.shape[0]
+    dt = runs.dt
+    substeps = runs.substeps
+    desired_pos = runs.desired_pos
+    q, qr, qm, delay, history, ua, noisy, rng_state = run_start(r, runs)
+    std = runs.noise_std[r]
     ur = np.empty(4)
     u = np.empty(4)
-    ua = np.zeros(4)
-    pc = plant_coefs[r]
-    delay = delays[r]
-    history = np.zeros((delay + 1, 4))
-    fr = faults[r]
+    pc = runs.plant_coefs[r]
+    fr = runs.faults[r]
     faulty = False  # a healthy run steps the inlined RK4, a faulty one calls plant_step
     for j in range(4):
         if fr[j, 0] < math.inf:
             faulty = True
     lev = np.zeros(4)
     ue = np.empty(4)
-    noisy = False
-    for i in range(6):
-        if noise_std[r, i] > 0.0:
-            noisy = True
-    rng_state = np.uint64(seeds[r])
     e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
     threshold = 0.02 * max(e_first, 1e-12)
     last_outside = -1
@@ -738,15 +776,10 @@ def batch_run(
     e_head = 0.0
     h = dt / substeps
     for k in range(n):
-        finite = True
-        for i in range(6):
-            if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
-                finite = False
-        if not finite:
+        if not (finite6(q) and finite6(qr)):
             status = STATUS_NONFINITE
             break
-        e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
-        e_head = abs(wrap_pi(desired_pos[k, 2] - q[4]))
+        e_pos, e_head = tracking_errors(desired_pos, k, q)
         ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
         if ref_dev > max_ref:
             max_ref = ref_dev
@@ -754,31 +787,13 @@ def batch_run(
             max_pos = e_pos
         if e_pos > threshold:
             last_outside = k
-        record = k % record_every == 0 and k // record_every < n_rec
-        if record:
-            for i in range(6):
-                out_q[r, k // record_every, i] = q[i]
-                out_qr[r, k // record_every, i] = qr[i]
-        for i in range(6):
-            qm[i] = q[i]
-        if noisy:
-            rng_state = add_noise(rng_state, noise_std[r], qm)
+        rng_state = measure(q, qm, noisy, rng_state, std)
         # u, u^r at t_k from the measurement, before the hold interval advances q and q_r
         sat, s, c, omega, front, normal, sgn_w = controller_step(
-            coef, box_lo, box_hi, offset, gains, desired[k], qm, qr, ur, u
+            ctl.coef, ctl.box_lo, ctl.box_hi, ctl.offset, ctl.gains, runs.desired[k], qm, qr, ur, u
         )
-        slot = k % (delay + 1)
-        for j in range(4):
-            history[slot, j] = u[j]
-        if k >= delay:
-            src = (k - delay) % (delay + 1)
-            for j in range(4):
-                ua[j] = history[src, j]
-        if record:
-            for j in range(4):
-                out_u[r, k // record_every, j] = ua[j]
-                out_ur[r, k // record_every, j] = ur[j]
-            out_sat[r, k // record_every] = sat
+        delay_line(history, k, delay, u, ua)
+        record_sample(out, r, k, runs.record_every, q, qr, ua, ur, sat)
         peak0 = max(peak0, abs(ua[0]))
         peak1 = max(peak1, abs(ua[1]))
         peak2 = max(peak2, abs(ua[2]))
@@ -788,38 +803,38 @@ def batch_run(
         if k < n - 1:
             sum_pos2 += dt * e_pos * e_pos
             sum_head2 += dt * e_head * e_head
-            effort += dt * (ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2] + ua[3] * ua[3])
+            effort += dt * voltage_power(ua)
             if sat:
                 sat_time += dt
             # reference model on the held (measured) sample, robot on the applied voltages
-            rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+            rk4_held(ctl.coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
             for sub in range(substeps):
                 if faulty:
                     plant_step(pc, q, ua, h, s, c, sub == 0 and not noisy, fr, k * dt, lev, ue)
                 else:
                     robot_rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
     total = dt * (n - 1)
-    out = out_metrics[r]
-    out[0] = e_pos
-    out[1] = e_head
-    out[2] = max_ref
-    out[3] = math.sqrt(sum_pos2 / total) if total > 0 else 0.0
-    out[4] = max_pos
-    out[5] = sat_time
-    out[6] = last_sat
-    out[7] = effort
+    m = out.metrics[r]
+    m[0] = e_pos
+    m[1] = e_head
+    m[2] = max_ref
+    m[3] = math.sqrt(sum_pos2 / total) if total > 0 else 0.0
+    m[4] = max_pos
+    m[5] = sat_time
+    m[6] = last_sat
+    m[7] = effort
     if last_outside < 0:
-        out[8] = 0.0
+        m[8] = 0.0
     elif last_outside == n - 1:
-        out[8] = np.nan
+        m[8] = np.nan
     else:
-        out[8] = (last_outside + 1) * dt
-    out[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
-    out[10] = peak0
-    out[11] = peak1
-    out[12] = peak2
-    out[13] = peak3
-    out[14] = status
+        m[8] = (last_outside + 1) * dt
+    m[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
+    m[10] = peak0
+    m[11] = peak1
+    m[12] = peak2
+    m[13] = peak3
+    m[14] = status
 
 
 _PER_RUN_READY: set[tuple] = set()

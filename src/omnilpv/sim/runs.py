@@ -26,7 +26,16 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
 from ..validate import count, number, state_vector
-from .kernels import BATCH_METRICS, STATUS_OK, batch_run, closed_loop_batch, run_parallel
+from .kernels import (
+    BATCH_METRICS,
+    STATUS_OK,
+    ControlArrays,
+    RunArrays,
+    RunRecords,
+    batch_run,
+    closed_loop_batch,
+    run_parallel,
+)
 
 __all__ = [
     "Result",
@@ -35,6 +44,8 @@ __all__ = [
     "FaultTolerance",
     "prepare_runs",
     "run_model_batch",
+    "control_arrays",
+    "run_arrays",
     "renamed_keywords",
     "CSV_COLUMNS",
     "MAX_SAMPLES",
@@ -597,22 +608,21 @@ def prepare_runs(
     )
 
 
-def run_model_batch(design: Design, runs: Runs) -> BatchResult:
-    """Every run of ``runs`` on the model robot, in the parallel compiled kernel."""
-    n, n_rec = runs.n_runs, runs.n_rec
-    out_metrics = np.empty((n, len(BATCH_METRICS)))
-    out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
-    out_u, out_ur = np.empty((n, n_rec, 4)), np.empty((n, n_rec, 4))
-    out_sat = np.empty((n, n_rec), dtype=np.bool_)
-    run_parallel(
-        closed_loop_batch,
-        batch_run,  # the per-run loop compiled first (kernels.run_parallel)
+def control_arrays(design: Design) -> ControlArrays:
+    """The design's control law packed for the batch kernels (kernel-ready arrays)."""
+    return ControlArrays(
         kernel_array(design.coefficients.as_array()),
-        runs.plant_coefs,
         kernel_array(design.box.lower),
         kernel_array(design.box.upper),
         float(design.partition.offset),
         kernel_array(design.gains),
+    )
+
+
+def run_arrays(runs: Runs) -> RunArrays:
+    """The runs' inputs packed for the batch kernels."""
+    return RunArrays(
+        runs.plant_coefs,
         float(runs.dt),
         int(runs.substeps),
         runs.desired,
@@ -624,12 +634,22 @@ def run_model_batch(design: Design, runs: Runs) -> BatchResult:
         runs.delay,
         runs.fault_rows,
         int(runs.record_every),
-        out_metrics,
-        out_q,
-        out_qr,
-        out_u,
-        out_ur,
-        out_sat,
+    )
+
+
+def run_model_batch(design: Design, runs: Runs) -> BatchResult:
+    """Every run of ``runs`` on the model robot, in the parallel compiled kernel."""
+    n, n_rec = runs.n_runs, runs.n_rec
+    out_metrics = np.empty((n, len(BATCH_METRICS)))
+    out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
+    out_u, out_ur = np.empty((n, n_rec, 4)), np.empty((n, n_rec, 4))
+    out_sat = np.empty((n, n_rec), dtype=np.bool_)
+    run_parallel(
+        closed_loop_batch,
+        batch_run,  # the per-run loop compiled first (kernels.run_parallel)
+        control_arrays(design),
+        run_arrays(runs),
+        RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
     )
     metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(

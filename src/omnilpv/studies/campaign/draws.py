@@ -105,13 +105,13 @@ def rerun(out_dir: str | Path, run: int) -> Any:
         simulate_batch(
             design,
             spec.make_trajectory(d["trajectory"]),
-            initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
-            params=[RobotParams.from_mapping(d["params"])],
+            initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES]]),
+            plant=[RobotParams.from_mapping(d["params"])],
             duration=spec.duration,
             rate=d["rate_hz"],
             noise_std=np.array(spec.noise_std) * d["noise_level"],
-            seeds=np.array([d["noise_seed"]], dtype=np.uint64),
-            delay_samples=np.array([d["delay_samples"]]),
+            seed=np.array([d["noise_seed"]], dtype=np.uint64),
+            delay=np.array([d["delay_samples"]]),
             record_rate=d["rate_hz"],
             **(
                 {"faults": [faults_of(d, design.params.u_max, spec.duration)]}
@@ -121,6 +121,8 @@ def rerun(out_dir: str | Path, run: int) -> Any:
                     "fault_time": np.array([d["fault_time_s"]]),
                     "fault_gain": np.array([d["fault_gain"]]),
                 }
+                if d["fault_wheel"] >= 0
+                else {}
             ),
         ),
     )

@@ -75,21 +75,24 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
             {"faults": [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants, strict=False)]}
             if spec.fault_kinds
             else {
+                # the kernel's effectiveness fault (back-EMF braking kept), which no WheelFault kind is
                 "fault_wheel": np.array([d["fault_wheel"] for d in group]),
                 "fault_time": np.array([d["fault_time_s"] for d in group]),
                 "fault_gain": np.array([d["fault_gain"] for d in group]),
             }
+            if any(d["fault_wheel"] >= 0 for d in group)
+            else {}  # no faulty run: the healthy rows, without the legacy arguments
         )
         batch = simulate_batch(
             design,
             spec.make_trajectory(index),
-            initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
-            params=plants,
+            initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
+            plant=plants,
             duration=spec.duration,
             rate=rate,
             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
-            seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
-            delay_samples=np.array([d["delay_samples"] for d in group], dtype=np.int64),
+            seed=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
+            delay=np.array([d["delay_samples"] for d in group], dtype=np.int64),
             **faults,
             record_rate=None if promise is None else _record_rate(rate),
         )
