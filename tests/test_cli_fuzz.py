@@ -1,8 +1,9 @@
 """Fuzzing the command line: ``main(argv)`` on generated argument lists and generated files.
 
-Each example starts from a valid command (design, reproduce, simulate, run, campaign, export-c,
-report, identify, excite) with
-valid files (an experiment TOML, a design JSON, a trajectory CSV, a campaign spec), then
+Each example starts from a valid command (design, also with ``--faults`` and ``--uncertainty``;
+reproduce, simulate, run, also with ``--log-format mcap``; campaign, export-c, report, identify,
+excite, validate, fault-study) with valid files (an experiment TOML, one with ``[robot.mechanics]``,
+a design JSON, a trajectory CSV, a campaign spec, a log), then
 damages it a little: an option's value replaced by an absurd number, a special path
 (``/dev/full``, ``/dev/zero``, a FIFO, a directory, a file where a folder is expected, an
 empty or over-long name), an option dropped, added or moved, a file truncated, a field
@@ -10,9 +11,10 @@ replaced by a value of the wrong type or magnitude, nesting too deep. So most ex
 are near-valid and reach deep into the commands.
 
 The property, for every example: exit 0, 1 or 2 with the reason as one last line on
-stderr, or 130 (interrupted); never a traceback or an internal error; no special file
-replaced, no temporary file or lock left behind, and a folder whose command succeeded
-has a complete manifest.
+stderr, or 130 (interrupted: nothing hangs past :data:`INTERRUPT_AFTER_S`); never a traceback
+or an internal error; no special file replaced, no file changed but one the command line
+names as an output (``--out``, ``--json``), no temporary file or lock left behind, and a
+folder whose command succeeded has a complete manifest whose checksums are its files'.
 
 Examples: 30 under the ``ci`` profile (the default; most examples stop at the boundary, and
 the runs that go through are 0.2 s long), 20 times as many with ``HYPOTHESIS_PROFILE=long``.
@@ -21,6 +23,7 @@ the runs that go through are 0.2 s long), 20 times as many with ``HYPOTHESIS_PRO
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import os
@@ -29,13 +32,14 @@ import stat
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis_profiles import examples
 
 from omnilpv.cli import main
-from omnilpv.io import LOCK_NAME, MANIFEST_NAME
+from omnilpv.outputs import LOCK_NAME, MANIFEST_NAME
 
 MAX_EXAMPLES = examples(30)
 #: A run that outlives this is interrupted (SIGALRM -> KeyboardInterrupt): exit 130 is one of the outcomes.
@@ -52,12 +56,31 @@ CONFIGS = {
         "[checks]\nallow_fast_rotation = true\n"
     ),
     "csv": '[trajectory]\nkind = "csv"\npath = "path.csv"\nheading = 0.0\n[simulation]\nduration = 0.2\nrate = 500.0\n',
+    "mechanics": (
+        "[robot]\nu_max = 12.0\n[robot.mechanics]\nwheel_mass = 0.05\nroller_count = 16\nroller_mass = 0.002\n"
+        'roller_shape = "ellipsoid"\nground_friction = 1.0\ntimestep = 0.0005\nbearing_friction = true\n'
+        "[simulation]\nduration = 0.2\nrate = 500.0\n"
+    ),
 }
 SPEC = (
     'seed = 1\nruns = 4\nchunk_size = 2\nduration = 0.2\n[trajectory]\nkind = "circle"\nradius = 1.0\n'
     "period = 20.0\n[uncertainty]\nlevels = [0.0, 0.05]\n[rates]\nvalues = [500.0]\n"
 )
 CSV = "t,x,y\n" + "".join(f"{k * 0.5},{0.05 * k},{0.01 * k * k}\n" for k in range(12))
+
+
+def _log_text() -> str:
+    """A short log of model (1)-(6) under the multisine (12 s at 200 Hz): what identify reads."""
+    import omnilpv
+    from omnilpv.plants.excite import excite_model
+    from omnilpv.robot.identification import LOG_COLUMNS
+
+    log = excite_model(omnilpv.RobotParams.paper().coefficients(), duration=12.0, rate=200.0, seed=3)
+    rows = np.column_stack([log.t, log.q, log.u])
+    return ",".join(LOG_COLUMNS) + "\n" + "".join(",".join(f"{v:.17g}" for v in row) + "\n" for row in rows)
+
+
+LOG = _log_text()
 
 COMMANDS = [
     ["design", "--objective", "feasibility", "--out", "{out}.json"],
@@ -72,6 +95,27 @@ COMMANDS = [
     ["report", "{dir}"],
     ["identify", "--log", "{csv}", "--out", "{out}.toml"],
     ["excite", "--plant", "model", "--duration", "1", "--rate", "200", "--out", "{out}"],
+    # the commands and options of the second round
+    ["design", "--objective", "feasibility", "--faults", "lost@0", "--out", "{out}.json"],
+    ["design", "--objective", "feasibility", "--uncertainty", "M=0.1", "--out", "{out}.json"],
+    ["simulate", "--design", "{design}", "--out", "{out}", "--duration", "0.2", "--log-format", "mcap"],
+    ["run", "--config", "{config}", "--out", "{out}", "--no-animation", "--log-format", "csv,mcap"],
+    ["export-c", "--design", "{design}", "--out", "{out}", "--precision", "float", "--rate", "500", "--force"],
+    ["report", "{dir}", "--out", "{out}.html"],
+    ["identify", "--log", "{log}", "--out", "{out}.toml", "--json", "{out}.json", "--u-max", "12"],
+    ["excite", "--plant", "mujoco", "--duration", "1", "--rate", "200", "--config", "{config}", "--out", "{out}"],
+    [
+        "validate",
+        "--config",
+        "{config}",
+        "--out",
+        "{out}",
+        "--identify-duration",
+        "10",
+        "--no-checks",
+        "--no-animation",
+    ],
+    ["fault-study", "--out", "{out}", "--wheel", "1", "--time", "8"],
 ]
 
 # -- what damages them ----------------------------------------------------------------
@@ -120,6 +164,9 @@ PATHS = [
     "{design}",
     "{csv}",
     "{spec}",
+    "{log}",
+    "{out}/report.html",
+    "{out}/manifest.json",
     "-",
     "/proc/omnilpv-out",
 ]
@@ -145,8 +192,52 @@ OPTIONS = [
     "--help",
     "--boundary-runs",
     "--version",
+    "--log",
+    "--json",
+    "--u-max",
+    "--window",
+    "--force",
+    "--precision",
+    "--log-format",
+    "--faults",
+    "--uncertainty",
+    "--lyapunov",
+    "--report",
+    "--plant",
+    "--seed",
+    "--identify-duration",
+    "--wheel",
+    "--time",
+    "--no-checks",
+    "--title",
 ]
-WORDS = ["quadrants", "single", "5", "sectors6", "min_gain", "guaranteed_cost", "avoid", "allow", "numpy", "rerun"]
+WORDS = [
+    "quadrants",
+    "single",
+    "5",
+    "sectors6",
+    "min_gain",
+    "guaranteed_cost",
+    "avoid",
+    "allow",
+    "numpy",
+    "rerun",
+    "mcap",
+    "csv,mcap",
+    "csv,csv",
+    "float",
+    "half",
+    "model",
+    "mujoco",
+    "M=0.1,J=0.15",
+    "M=2",
+    "M=0.1,M=0.2",
+    "lost@all",
+    "reversed@1,3",
+    "partial@9",
+    "dilated",
+    "switched",
+]
 tokens = st.sampled_from(NUMBERS + PATHS + OPTIONS + WORDS)
 
 TOML_VALUES = [
@@ -277,6 +368,7 @@ def cases(draw):
         "spec": draw(damaged_text(SPEC, TOML_VALUES)),
         "csv": draw(damaged_text(CSV, ["a", "nan", "1e308", "", "1,2,3,4"])),
         "design": draw(design_damage()),
+        "log": draw(damaged_text(LOG, ["1e200", "-1e12", "nan", "a", "", "1,2"])),
     }
 
 
@@ -295,6 +387,7 @@ def _world(root: Path, case: dict, design_doc: dict) -> dict[str, str]:
     (root / "spec.toml").write_text(case["spec"])
     (root / "path.csv").write_text(case["csv"])
     (root / "design.json").write_text(damaged_design(design_doc, case["design"]))
+    (root / "log.csv").write_text(case.get("log", LOG))
     return {
         "{out}": str(root / "out"),
         "{dir}": str(root / "dir"),
@@ -306,6 +399,7 @@ def _world(root: Path, case: dict, design_doc: dict) -> dict[str, str]:
         "{design}": str(root / "design.json"),
         "{csv}": str(root / "path.csv"),
         "{spec}": str(root / "spec.toml"),
+        "{log}": str(root / "log.csv"),
     }
 
 
@@ -325,6 +419,7 @@ def check_case(case: dict, design_doc: dict) -> None:
         places = _world(root, case, design_doc)
         argv = [_fill(t, places) for t in case["argv"]]
         special = {p: os.stat(p) for p in (places["{fifo}"], places["{device}"], places["{dir}"])}
+        inputs = {p: p.read_bytes() for p in root.iterdir() if p.is_file() and not p.is_symlink()}
         err, out = io.StringIO(), io.StringIO()
         previous = signal.signal(signal.SIGALRM, _interrupt)
         signal.setitimer(signal.ITIMER_REAL, INTERRUPT_AFTER_S)
@@ -359,11 +454,22 @@ def check_case(case: dict, design_doc: dict) -> None:
                 context
             )
         assert (root / "file").read_text() == "a plain file\n", context
+        # a file changed only where the command line names it as an output
+        named = {os.path.realpath(b) for a, b in zip(argv, argv[1:], strict=False) if a in ("--out", "--json") and b}
+        for path, before in inputs.items():
+            if not path.is_file() or path.read_bytes() != before:
+                assert os.path.realpath(path) in named, (context, path)
         leftovers = [p for p in root.rglob("*") if "omnilpv-tmp" in p.name or p.name == LOCK_NAME]
         assert not leftovers, (context, leftovers)
         manifest = root / "out" / MANIFEST_NAME
         if rc == 0 and manifest.is_file() and argv[:2] != ["campaign", "rerun"]:
-            assert json.loads(manifest.read_text())["complete"] is True, context
+            doc = json.loads(manifest.read_text())
+            if not (isinstance(doc, dict) and str(doc.get("format", "")).startswith("omnilpv.manifest/")):
+                return  # a file the command line named manifest.json (a design file, a log): not a folder's
+            assert doc["complete"] is True, context
+            for entry in doc["files"]:  # every file it lists is what it wrote
+                digest = hashlib.sha256((root / "out" / entry["path"]).read_bytes()).hexdigest()
+                assert entry["sha256"] == digest, (context, entry)
 
 
 @pytest.fixture(scope="module")
@@ -394,8 +500,22 @@ def test_main_never_escapes_with_a_traceback(design_doc, data):
         ["design", "--partition", "1000000", "--out", "{out}.json"],
         ["reproduce", "--out", "{out}", "--duration", "nan"],
         ["reproduce", "--out", "{out}", "--rate", "1e308"],
+        # outputs that are inputs, absurd ranges, the second round's options
+        ["identify", "--log", "{log}", "--out", "{log}"],
+        ["identify", "--log", "{log}", "--out", "{out}.toml", "--json", "{out}.toml"],
+        ["identify", "--log", "{log}", "--out", "{out}.toml", "--u-max", "1e308"],
+        ["export-c", "--design", "{design}", "--out", "{out}", "--rate", "1e308"],
+        ["export-c", "--design", "{design}", "--out", "{dir}/..", "--force"],
+        ["design", "--config", "{config}", "--out", "{config}"],
+        ["report", "{dir}", "--out", "{dir}"],
+        ["run", "--config", "{config}", "--out", "{out}", "--log-format", "mcap,pdf"],
+        ["design", "--uncertainty", "M=1e308", "--out", "{out}.json"],
+        ["design", "--faults", "lost@7", "--out", "{out}.json"],
     ],
 )
 def test_pinned_examples(design_doc, argv):
     """Cases the issue names, kept whatever the generator draws."""
-    check_case({"argv": argv, "config": CONFIGS["circle"], "spec": SPEC, "csv": CSV, "design": ("intact",)}, design_doc)
+    check_case(
+        {"argv": argv, "config": CONFIGS["circle"], "spec": SPEC, "csv": CSV, "design": ("intact",), "log": LOG},
+        design_doc,
+    )

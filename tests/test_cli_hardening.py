@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from omnilpv.cli import main
-from omnilpv.io import LOCK_NAME, MANIFEST_NAME, output_folder
+from omnilpv.outputs import LOCK_NAME, MANIFEST_NAME, output_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -428,9 +428,9 @@ def test_a_warning_raised_from_several_places_is_printed_once(tmp_path, capsys, 
     import omnilpv.cli.commands.design as design_command
 
     def warns(args, ui):
-        warnings.warn("More than 20 figures have been opened.", RuntimeWarning)
-        warnings.warn("More than 20 figures have been opened.", RuntimeWarning)  # another line, same text
-        warnings.warn("a second, different\nwarning", UserWarning)
+        warnings.warn("More than 20 figures have been opened.", RuntimeWarning, stacklevel=1)
+        warnings.warn("More than 20 figures have been opened.", RuntimeWarning, stacklevel=1)  # another line, same text
+        warnings.warn("a second, different\nwarning", UserWarning, stacklevel=1)
 
     monkeypatch.setattr(design_command, "run", warns)
     rc, err, _ = cli(capsys, ["design", "--out", tmp_path / "g.json"])

@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from omnilpv.io import atomic_write, write_json
+from omnilpv.io import atomic_write, write_json, write_text
 
 
 def test_failed_write_leaves_nothing_behind(tmp_path):
@@ -36,17 +36,15 @@ import textwrap
 
 from omnilpv.errors import ConfigError
 from omnilpv.io import (
-    LOCK_NAME,
-    MANIFEST_NAME,
     MAX_INPUT_BYTES,
     check_output_dir,
     check_output_file,
-    output_folder,
     read_bytes,
     read_csv,
     read_json,
     read_toml,
 )
+from omnilpv.outputs import LOCK_NAME, MANIFEST_NAME, output_folder
 
 
 def _special(tmp_path, kind):
@@ -251,6 +249,18 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path):
                 pass
 
 
+def test_the_api_joins_the_folder_its_command_line_writes(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="export-c") as outer:
+        with output_folder(out, command="export-c", join=True) as inner:  # one transaction, one manifest
+            assert inner is outer
+            write_json(out / "gains.json", {})
+        with pytest.raises(ConfigError, match="being written by `omnilpv export-c`"):
+            with output_folder(out, command="campaign", join=True):
+                pass
+    assert [f["path"] for f in _manifest(out)["files"]] == ["gains.json"]
+
+
 def test_a_writer_in_another_process_is_named(tmp_path):
     out = tmp_path / "out"
     holder = subprocess.Popen(
@@ -259,7 +269,7 @@ def test_a_writer_in_another_process_is_named(tmp_path):
             "-c",
             textwrap.dedent(f"""
         import sys
-        from omnilpv.io import output_folder
+        from omnilpv.outputs import output_folder
         with output_folder({str(out)!r}, command="campaign"):
             print("ready", flush=True)
             sys.stdin.readline()
@@ -372,3 +382,179 @@ def test_temporaries_of_a_killed_writer_are_removed_and_sigterm_unwinds(tmp_path
             atomic_write(out / "trajectory.csv", killed)
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST_NAME]
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+
+
+# -- a folder is omnilpv's only where its files' own SHA-256 says so ----------------------------------------------
+
+
+def _sha(path):
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _planted(folder, files, *, command="run", fmt="omnilpv.manifest/2"):
+    folder.mkdir(exist_ok=True)
+    doc = {"format": fmt, "command": command, "complete": True, "files": files}
+    (folder / MANIFEST_NAME).write_text(json.dumps(doc))
+
+
+def test_the_manifest_records_each_file_s_sha256_as_soon_as_it_is_written(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {"k": 1})
+        # a run killed now (SIGKILL) still leaves a manifest that proves this file
+        assert _manifest(out)["files"] == [
+            {"path": "gains.json", "bytes": (out / "gains.json").stat().st_size, "sha256": _sha(out / "gains.json")}
+        ]
+    assert _manifest(out)["format"] == "omnilpv.manifest/2"
+
+
+def test_a_folder_omnilpv_did_not_write_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("years of work")
+    with pytest.raises(ConfigError, match=r"holds other files, which omnilpv did not write \(thesis.tex\)"):
+        with output_folder(out, command="run"):
+            raise AssertionError("the body must not run")
+    assert sorted(p.name for p in out.iterdir()) == ["thesis.tex"]
+
+
+def test_an_edited_output_is_refused_before_any_work_and_kept(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {"k": 1})
+    (out / "gains.json").write_text('{"k": 2, "tuned": "by hand"}')
+    with pytest.raises(ConfigError, match="gains.json cannot be proven omnilpv's .*changed since"):
+        with output_folder(out, command="run"):
+            raise AssertionError("the body must not run")
+    assert "by hand" in (out / "gains.json").read_text()
+
+
+@pytest.mark.parametrize("sha", [None, "0" * 64, "not a hash"])
+def test_a_planted_manifest_never_makes_omnilpv_replace_or_remove_user_files(tmp_path, sha):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "Makefile").write_text("all:\n\tmy build\n")
+    (out / "notes.txt").write_text("mine")
+    entries = [{"path": n, "bytes": 4} | ({} if sha is None else {"sha256": sha}) for n in ("Makefile", "notes.txt")]
+    _planted(out, entries + [{"path": "../outside.txt"}, {"path": "/etc/passwd"}])
+    (tmp_path / "outside.txt").write_text("outside")
+    with pytest.raises(ConfigError, match="Makefile, notes.txt cannot be proven omnilpv's"):
+        with output_folder(out, command="run"):
+            pass
+    # resumed (a campaign keeps what it cannot prove and moves on): still nothing of theirs is removed
+    with output_folder(out, command="run", resume=True):
+        write_json(out / "metrics.json", {})
+        with pytest.raises(ConfigError, match="Makefile exists and omnilpv did not write it"):
+            write_text(out / "Makefile", "replaced")
+    assert (out / "Makefile").read_text() == "all:\n\tmy build\n" and (out / "notes.txt").read_text() == "mine"
+    assert (tmp_path / "outside.txt").read_text() == "outside"
+    assert [f["path"] for f in _manifest(out)["files"]] == ["metrics.json"]
+
+
+def test_an_old_manifest_without_checksums_proves_nothing(tmp_path):
+    out = tmp_path / "out"
+    (out).mkdir()
+    (out / "gains.json").write_text("{}")
+    _planted(out, [{"path": "gains.json", "bytes": 2}], fmt="omnilpv.manifest/1")
+    with pytest.raises(ConfigError, match="gains.json cannot be proven omnilpv's .*older omnilpv"):
+        with output_folder(out, command="run"):
+            pass
+    assert (out / "gains.json").read_text() == "{}"
+
+
+def test_a_file_put_beside_the_results_is_kept_and_never_written_over(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+    (out / "metrics.json").write_text("the user's own")
+    with pytest.raises(ConfigError, match="metrics.json exists and omnilpv did not write it"):
+        with output_folder(out, command="run"):
+            write_json(out / "gains.json", {"new": 1})
+            write_json(out / "metrics.json", {})
+    assert (out / "metrics.json").read_text() == "the user's own"
+    with pytest.raises(ConfigError, match="holds metrics.json, which omnilpv did not write"):
+        with output_folder(out, command="run", writes=("metrics.json",)):  # known names: refused before work
+            raise AssertionError("the body must not run")
+
+
+def test_links_in_a_folder_are_never_written_through(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (out / "trajectory.csv").symlink_to(victim)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (out / "figures").symlink_to(elsewhere, target_is_directory=True)
+    with output_folder(out, command="run"):
+        with pytest.raises(ConfigError, match="trajectory.csv is a symbolic link that omnilpv did not make"):
+            write_text(out / "trajectory.csv", "t,x\n")
+        with pytest.raises(ConfigError, match="a link inside the folder leads out of it"):
+            write_text(out / "figures" / "fig.svg", "<svg/>")
+        write_json(out / "gains.json", {"again": 1})
+    assert victim.read_text() == "precious" and list(elsewhere.iterdir()) == []
+    (out / "gains.json").unlink()
+    (out / "gains.json").symlink_to(victim)  # a listed file replaced by a link: not proven any more
+    with pytest.raises(ConfigError, match="gains.json cannot be proven"):
+        with output_folder(out, command="run"):
+            pass
+    assert victim.read_text() == "precious"
+
+
+def test_an_input_is_never_written_or_removed(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+    with pytest.raises(ConfigError, match="--design .*gains.json' is a file `omnilpv run` wrote into --out"):
+        with output_folder(out, command="run", inputs={"design": out / "gains.json"}):
+            pass
+    config = out / "exp.toml"  # the user's own file inside the folder, read as an input
+    config.write_text("x = 1\n")
+    with output_folder(out, command="run", inputs={"config": config}):
+        with pytest.raises(ConfigError, match="exp.toml is the input --config"):
+            write_text(config, "overwritten")
+        write_json(out / "gains.json", {"k": 1})
+    assert config.read_text() == "x = 1\n"
+    with pytest.raises(ConfigError, match="--out .* is the same file as --config"):
+        with output_folder(config, command="run", inputs={"config": config}):
+            pass
+
+
+def test_a_rerun_removes_only_what_it_proves_it_wrote(tmp_path):
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "robot.gif", {})
+        write_json(out / "old.json", {})
+    (out / "old.json").write_text("edited")  # listed, but no longer what omnilpv wrote
+    with pytest.raises(ConfigError, match="old.json cannot be proven"):
+        with output_folder(out, command="run"):
+            pass
+    (out / "old.json").unlink()
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+    assert sorted(p.name for p in out.iterdir()) == ["gains.json", MANIFEST_NAME]
+
+
+def test_an_amended_folder_lists_the_new_file_and_a_rerun_replaces_it(tmp_path):
+    from omnilpv.outputs import amend_folder
+
+    out = tmp_path / "out"
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {})
+    with amend_folder(out, command="report"):
+        write_text(out / "report.html", "<html></html>")
+    m = _manifest(out)
+    assert [f["path"] for f in m["files"]] == ["gains.json", "report.html"] and m["command"] == "run"
+    assert m["amended"][0]["command"] == "report" and m["amended"][0]["files"] == ["report.html"]
+    with amend_folder(out, command="report"):
+        write_text(out / "report.html", "<html>again</html>")  # its own earlier page: replaced
+    with output_folder(out, command="run"):
+        write_json(out / "gains.json", {"new": 1})
+    assert sorted(p.name for p in out.iterdir()) == ["gains.json", MANIFEST_NAME]  # the stale page went with the run
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    with amend_folder(bare, command="report") as folder:  # a folder omnilpv did not write: nothing recorded
+        assert folder is None

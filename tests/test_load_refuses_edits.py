@@ -36,6 +36,10 @@ def with_recomputed_checksum(doc: dict) -> dict:
 def load_edited(design, edit, tmp_path):
     doc = copy.deepcopy(design.to_dict())
     edit(doc)
+    # the spec written for readers repeats the inputs (sigma, box, spreads...): dropped, as a user editing
+    # them would, so that the certificates are what refuses (a stale spec is refused on its own)
+    doc.pop("spec", None)
+    doc.pop("spec_sha256", None)
     path = tmp_path / "edited.json"
     path.write_text(json.dumps(with_recomputed_checksum(doc)))
     return omnilpv.Design.load(path)

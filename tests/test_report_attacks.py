@@ -390,3 +390,14 @@ def test_a_folder_of_many_design_files_gets_eight_checked(tmp_path):
     assert html.count("<p>Loading the file refused it: design file ") == 8
     assert html.count('badge bad">not checked') == 2  # the ninth file, in its section and at a glance
     assert "Not checked: a report certifies its first 8 design files only." in html
+
+
+def test_a_folder_of_many_files_gives_a_page_of_bounded_size(tmp_path):
+    """3,000 results files: 200 sections and the files' list, the first 2,000 files listed, the rest counted."""
+    for i in range(3000):
+        (tmp_path / f"r{i:04d}.json").write_text(json.dumps({"final_position_error_m": 1e-3, "i": i}))
+    html = build_report(tmp_path)
+    assert html.count("<section id=") == 200 + 1
+    assert html.count("not shown: a report has at most 200 sections") == 2000 - 200  # in the list
+    assert "1,000 more files not listed" in html
+    assert len(html.encode()) < 3_000_000

@@ -10,41 +10,31 @@ Writing: :func:`atomic_write` writes a temporary file beside the target and rena
 over the target, so a crash, Ctrl-C or a full disk never leaves a half-written result
 under the final name; it replaces only regular files (never ``/dev/full``, a FIFO, a
 directory), and new files get the mode the umask gives. :func:`check_output_file` and
-:func:`check_output_dir` check an output path before long work starts;
-:func:`output_folder` makes a folder of results transactional: a lock file with the PID
-while it is written, and a ``manifest.json`` written last.
+:func:`check_output_dir` check an output path before long work starts; the folders a
+command owns (lock, manifest, checksums) are :mod:`omnilpv.outputs`.
 """
 
 from __future__ import annotations
 
 import csv
-import errno
-import fcntl
 import hashlib
 import io as _io
 import json
 import os
 import secrets
 import signal
-import socket
 import stat
-import sys
 import threading
-import time
 import tomllib
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ._version import __version__
 from .errors import ConfigError
 
 __all__ = [
     "MAX_INPUT_BYTES",
-    "LOCK_NAME",
-    "MANIFEST_NAME",
-    "MANIFEST_FORMAT",
     "atomic_write",
     "write_json",
     "write_text",
@@ -56,25 +46,22 @@ __all__ = [
     "file_sha256",
     "check_output_file",
     "check_output_dir",
-    "output_folder",
-    "OutputFolder",
+    "add_write_guard",
+    "kind_of",
+    "remove_write_guard",
     "sigterm_unwinds",
 ]
 
 #: Largest input file read [bytes]: far above any experiment, spec, design file or trajectory CSV.
 MAX_INPUT_BYTES = 64 * 2**20
-#: Lock file held (``flock``) while a command writes a folder; it holds the writer's PID.
-LOCK_NAME = ".omnilpv.lock"
-#: Written when a command starts writing a folder (``complete: false``) and again last.
-MANIFEST_NAME = "manifest.json"
-MANIFEST_FORMAT = "omnilpv.manifest/1"
 _TMP_MARK = ".omnilpv-tmp"
 
 
 # -- reading -------------------------------------------------------------------------
 
 
-def _kind_of(mode: int) -> str:
+def kind_of(mode: int) -> str:
+    """What a file of mode ``mode`` is, in words: ``a file``, ``a directory``, ``a FIFO``, ..."""
     for test, name in (
         (stat.S_ISREG, "a file"),
         (stat.S_ISDIR, "a directory"),
@@ -116,7 +103,7 @@ def read_bytes(
     try:
         st = os.fstat(fd)
         if not (stat.S_ISREG(st.st_mode) or stat.S_ISFIFO(st.st_mode)):
-            raise error(f"{what} {shown} is {_kind_of(st.st_mode)}, not a file")
+            raise error(f"{what} {shown} is {kind_of(st.st_mode)}, not a file")
         if stat.S_ISREG(st.st_mode) and st.st_size > limit:
             raise error(f"{what} {shown} is {st.st_size} bytes, more than the limit of {limit} bytes")
         os.set_blocking(fd, True)
@@ -230,7 +217,7 @@ def _existing_ancestor(p: Path, what: str) -> Path:
             raise ConfigError(f"{what} {str(p)!r}: cannot use {str(ancestor)!r}: {exc.strerror}") from None
     if not stat.S_ISDIR(st.st_mode):
         raise ConfigError(
-            f"{what} {str(p)!r} is inside {str(ancestor)!r}, which is {_kind_of(st.st_mode)}, not a folder"
+            f"{what} {str(p)!r} is inside {str(ancestor)!r}, which is {kind_of(st.st_mode)}, not a folder"
         )
     return ancestor
 
@@ -283,7 +270,7 @@ def check_output_file(path: str | Path, *, what: str = "--out") -> Path:
     p, ancestor, st = _inspect(path, what)
     if st is not None and not stat.S_ISREG(st.st_mode):
         hint = ": give a file name inside it" if stat.S_ISDIR(st.st_mode) else ": omnilpv replaces only regular files"
-        raise ConfigError(f"{what} {str(p)!r} is {_kind_of(st.st_mode)}{hint}")
+        raise ConfigError(f"{what} {str(p)!r} is {kind_of(st.st_mode)}{hint}")
     _check_writable_dir(ancestor, p, what)
     return p
 
@@ -299,7 +286,7 @@ def check_output_dir(path: str | Path, *, what: str = "--out") -> Path:
         _check_writable_dir(ancestor, p, what)
         return p
     if not stat.S_ISDIR(st.st_mode):
-        raise ConfigError(f"{what} {str(p)!r} is {_kind_of(st.st_mode)}, not a folder")
+        raise ConfigError(f"{what} {str(p)!r} is {kind_of(st.st_mode)}, not a folder")
     _check_writable_dir(p.absolute(), p, what)
     return p
 
@@ -322,20 +309,27 @@ def _replaceable(path: Path) -> tuple[Path, int | None]:
         raise ConfigError(f"cannot write {str(path)!r}: a folder on its path is a file") from None
     if not stat.S_ISREG(st.st_mode):
         raise ConfigError(
-            f"{str(path)!r} is {_kind_of(st.st_mode)}, not a regular file: omnilpv replaces only "
+            f"{str(path)!r} is {kind_of(st.st_mode)}, not a regular file: omnilpv replaces only "
             "regular files; choose another output path"
         )
     return target, stat.S_IMODE(st.st_mode)
 
 
-def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> Path:
+def atomic_write(path: str | Path, writer: Callable[[Path], None], *, guard: bool = True) -> Path:
     """Call ``writer(tmp_path)`` and move the result onto ``path`` in one rename.
 
     The temporary file lies beside the target and keeps its suffix (writers that pick a
     format by extension still work); it is removed on any exception, Ctrl-C included. A
     new file gets the mode the umask gives (like ``open``); a replaced file keeps its mode.
+    Inside an output folder being written (:func:`omnilpv.outputs.output_folder`) the folder
+    may refuse the write first, and records the file's SHA-256 after it (``guard=False``: the
+    folder's own manifest).
     """
     path = Path(path)
+    with _GUARDS_LOCK:
+        guards = list(_GUARDS) if guard else []
+    for g in guards:
+        g.check(path)
     target, mode = _replaceable(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}{_TMP_MARK}{target.suffix}")
@@ -345,6 +339,8 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> Path:
         writer(tmp)
         if mode is not None:
             os.chmod(tmp, mode)
+        watching = [g for g in guards if g.wants_digest(path)]
+        digest = _sha256_of_file(tmp) if watching else ""
         os.replace(tmp, target)
     except BaseException:
         try:
@@ -352,17 +348,23 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> Path:
         except OSError:
             pass
         raise
-    _note_written(target)
+    for g in watching:
+        g.written(path, digest)
     return path
 
 
-def write_text(path: str | Path, text: str) -> Path:
-    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+def _sha256_of_file(path: Path) -> str:
+    with open(path, "rb") as stream:
+        return hashlib.file_digest(stream, "sha256").hexdigest()
 
 
-def write_json(path: str | Path, data: Any) -> Path:
+def write_text(path: str | Path, text: str, *, guard: bool = True) -> Path:
+    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"), guard=guard)
+
+
+def write_json(path: str | Path, data: Any, *, guard: bool = True) -> Path:
     """JSON with NaN and infinities written as ``null`` so that every JSON reader opens it."""
-    return write_text(path, json.dumps(_finite(data), indent=2) + "\n")
+    return write_text(path, json.dumps(_finite(data), indent=2) + "\n", guard=guard)
 
 
 def _finite(obj: Any) -> Any:
@@ -375,108 +377,26 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
-# -- transactional output folders ----------------------------------------------------
+# -- the guard of output folders ---------------------------------------------------------
 
-_ACTIVE: list[OutputFolder] = []
-_ACTIVE_LOCK = threading.Lock()
-
-
-def _note_written(target: Path) -> None:
-    with _ACTIVE_LOCK:
-        folders = list(_ACTIVE)
-    if not folders:
-        return
-    absolute = Path(os.path.abspath(target))
-    for folder in folders:
-        folder._record(absolute)
+_GUARDS: list[Any] = []
+_GUARDS_LOCK = threading.Lock()
 
 
-def _pid_alive(pid: Any) -> bool:
-    if not isinstance(pid, int) or pid <= 0:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+def add_write_guard(guard: Any) -> None:
+    """Have :func:`atomic_write` consult ``guard`` (:mod:`omnilpv.outputs` registers the folders it writes).
+
+    ``guard.check(path)`` runs before a write and may refuse it by raising; ``guard.wants_digest(path)``
+    says whether ``guard.written(path, sha256)`` wants the SHA-256 of the bytes written, after the rename.
+    """
+    with _GUARDS_LOCK:
+        _GUARDS.append(guard)
 
 
-class OutputFolder:
-    """A folder being written by one command; see :func:`output_folder`."""
-
-    def __init__(self, path: Path, command: str) -> None:
-        self.path = path
-        self.command = command
-        self._root = Path(os.path.abspath(path))
-        self._written: dict[str, None] = {}
-        self._lock = threading.Lock()
-
-    def _record(self, absolute: Path) -> None:
-        try:
-            rel = absolute.relative_to(self._root)
-        except ValueError:
-            return
-        if rel.parts and rel.parts[0] not in (LOCK_NAME, MANIFEST_NAME):
-            with self._lock:
-                self._written[rel.as_posix()] = None
-
-    @property
-    def files(self) -> list[str]:
-        """Files written so far through :func:`atomic_write`, relative to the folder."""
-        with self._lock:
-            return list(self._written)
-
-
-@contextmanager
-def _lock_folder(folder: Path, command: str, what: str) -> Iterator[None]:
-    lock_path = folder / LOCK_NAME
-    while True:
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            try:
-                holder = json.loads(os.read(fd, 4096) or b"{}")
-            except ValueError:
-                holder = {}
-            os.close(fd)
-            pid = holder.get("pid") if isinstance(holder, dict) else None
-            who = f"`omnilpv {holder.get('command')}` (PID {pid})" if pid else "another omnilpv process"
-            raise ConfigError(
-                f"{what} {str(folder)!r} is being written by {who}; wait until it ends or choose another folder"
-            ) from None
-        except BaseException:
-            os.close(fd)
-            raise
-        # a writer that finished between our open and our flock unlinked that lock file: retry on the new one
-        try:
-            same = os.stat(lock_path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(fd)
-    try:
-        # the previous PID (if any) was a process that died holding the folder: its lock is taken over
-        os.ftruncate(fd, 0)
-        os.write(
-            fd,
-            json.dumps(
-                {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "started_utc": _utc_now()}
-            ).encode(),
-        )
-        yield
-    finally:
-        try:
-            lock_path.unlink(missing_ok=True)
-        finally:
-            os.close(fd)
-
-
-def _utc_now() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+def remove_write_guard(guard: Any) -> None:
+    with _GUARDS_LOCK:
+        if guard in _GUARDS:
+            _GUARDS.remove(guard)
 
 
 @contextmanager
@@ -503,171 +423,3 @@ def sigterm_unwinds(*, force: bool = False) -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
-
-
-def _remove_stale_temporaries(folder: Path) -> None:
-    for tmp in folder.rglob(f".*{_TMP_MARK}*"):
-        try:
-            if tmp.is_file() and not tmp.is_symlink():
-                tmp.unlink()
-        except OSError:
-            pass
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
-
-@contextmanager
-def output_folder(
-    path: str | Path,
-    *,
-    command: str,
-    argv: Sequence[str] | None = None,
-    inputs: Mapping[str, str | Path] | None = None,
-    compatible: Collection[str] = (),
-    resume: bool = False,
-    what: str = "--out",
-) -> Iterator[OutputFolder]:
-    """Write a folder of results as one transaction.
-
-    Before the body runs (so before any long work): the path is checked
-    (:func:`check_output_dir`), the folder created, locked (``.omnilpv.lock`` holds the PID;
-    a second writer gets a :class:`ConfigError` naming the holder; the lock of a process that
-    died is taken over), refused if its ``manifest.json`` says another command wrote it
-    (``compatible`` lists commands whose folders this one may write into), cleared of
-    temporaries left by a killed writer, and given a manifest with ``complete: false``.
-    Files written with :func:`atomic_write` under the folder are recorded. On success,
-    files the folder's previous run of the same command wrote and this one did not are
-    removed (unless ``resume``: a resumed campaign keeps and lists what its earlier runs
-    wrote), and ``manifest.json`` is written last with ``complete: true``; on an error or
-    an interruption it says ``complete: false`` and why, and a folder created here and left
-    empty is removed again. SIGTERM unwinds like Ctrl-C meanwhile.
-
-    ``inputs`` names the files the results depend on (a config, a spec, a design file):
-    the manifest stores their paths and SHA-256.
-    """
-    folder = check_output_dir(path, what=what)
-    created = not folder.exists()
-    folder.mkdir(parents=True, exist_ok=True)
-    try:
-        with _lock_folder(folder, command, what):
-            manifest_path = folder / MANIFEST_NAME
-            previous: dict[str, Any] | None = None
-            if manifest_path.exists():
-                old = read_json(manifest_path, f"{what} {str(folder)!r}: its manifest")
-                if not isinstance(old, dict) or old.get("format") != MANIFEST_FORMAT:
-                    raise ConfigError(
-                        f"{what} {str(folder)!r} holds a {MANIFEST_NAME} that omnilpv did not write; "
-                        "choose another folder"
-                    )
-                if old.get("command") != command and old.get("command") not in compatible:
-                    raise ConfigError(
-                        f"{what} {str(folder)!r} holds the results of `omnilpv {old.get('command')}`; "
-                        f"`omnilpv {command}` needs a folder of its own: choose another {what}"
-                    )
-                previous = old
-            doc: dict[str, Any] = {
-                "format": MANIFEST_FORMAT,
-                "command": command,
-                "argv": list(sys.argv[1:] if argv is None else argv),
-                "inputs": {
-                    name: {"path": os.path.abspath(p), "sha256": file_sha256(p, f"--{name}")}
-                    for name, p in (inputs or {}).items()
-                    if p is not None
-                },
-                "omnilpv_version": __version__,
-                "pid": os.getpid(),
-                "host": socket.gethostname(),
-                "started_utc": _utc_now(),
-                "complete": False,
-                "files": [],
-            }
-            _remove_stale_temporaries(folder)
-            write_json(manifest_path, doc)
-            out = OutputFolder(folder, command)
-            if resume:
-                for rel in _listed(previous):
-                    if (folder / rel).is_file():
-                        out._record(Path(os.path.abspath(folder / rel)))
-            with _ACTIVE_LOCK:
-                _ACTIVE.append(out)
-            try:
-                with sigterm_unwinds():
-                    yield out
-            except BaseException as exc:
-                doc.update(
-                    complete=False,
-                    finished_utc=_utc_now(),
-                    files=_describe(folder, out.files),
-                    error="interrupted" if isinstance(exc, KeyboardInterrupt) else _one_line(exc),
-                )
-                # what the previous run wrote and this one did not replace yet: the folder mixes the two
-                older = [rel for rel in _listed(previous) if rel not in set(out.files)]
-                if older:
-                    doc["files_of_the_previous_run"] = _describe(folder, older)
-                if created and not out.files:
-                    manifest_path.unlink(missing_ok=True)
-                else:
-                    _write_manifest_quietly(manifest_path, doc)
-                raise
-            finally:
-                with _ACTIVE_LOCK:
-                    _ACTIVE.remove(out)
-            written = set(out.files)
-            for rel in _listed(previous):
-                if rel not in written:
-                    _remove_inside(folder, rel)
-            doc.update(complete=True, finished_utc=_utc_now(), files=_describe(folder, out.files))
-            write_json(manifest_path, doc)
-    except BaseException:
-        if created:
-            try:
-                folder.rmdir()  # only when empty: nothing was written
-            except OSError:
-                pass
-        raise
-
-
-def _listed(manifest: dict[str, Any] | None) -> list[str]:
-    """The relative paths a manifest lists (nothing for none, or for entries that are not paths)."""
-    files = (manifest or {}).get("files", [])
-    return (
-        [f["path"] for f in files if isinstance(f, dict) and isinstance(f.get("path"), str)]
-        if isinstance(files, list)
-        else []
-    )
-
-
-def _write_manifest_quietly(manifest_path: Path, doc: dict[str, Any]) -> None:
-    """The failure that is being reported matters more than a manifest that cannot be written."""
-    try:
-        write_json(manifest_path, doc)
-    except (OSError, ConfigError):
-        pass
-
-
-def _describe(folder: Path, files: list[str]) -> list[dict[str, Any]]:
-    described = []
-    for rel in sorted(files):
-        try:
-            size = (folder / rel).stat().st_size
-        except OSError:
-            continue
-        described.append({"path": rel, "bytes": size})
-    return described
-
-
-def _remove_inside(folder: Path, rel: str) -> None:
-    """Remove a file an earlier run listed, only if it is a regular file inside ``folder``."""
-    candidate = folder / rel
-    try:
-        if (
-            Path(os.path.realpath(candidate)).is_relative_to(os.path.realpath(folder))
-            and candidate.is_file()
-            and not candidate.is_symlink()
-        ):
-            candidate.unlink()
-    except OSError as exc:
-        if exc.errno not in (errno.ENOENT,):
-            raise

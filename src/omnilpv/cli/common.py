@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 from ..control.design import Design
 from ..errors import ConfigError
 from ..export.mcaplog import write_mcap
-from ..io import check_output_file, output_folder, write_json
+from ..io import check_output_file, write_json
+from ..outputs import amend_folder, check_distinct, output_folder, same_file
+from ..report import REPORT_NAME
 from ..robot.params import RobotParams
 from ..robot.trajectory import MAX_LENGTH, MAX_TIME, MIN_PERIOD, Circle
 from ..sim.figures import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
@@ -168,7 +172,7 @@ def parse_uncertainty(text: str | None) -> dict[str, float] | None:
 
 
 def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  # type: ignore[no-untyped-def]
-    """:func:`omnilpv.io.output_folder` for ``--out``: checked, locked and given a manifest before long work.
+    """:func:`omnilpv.outputs.output_folder` for ``--out``: checked, locked and given a manifest before long work.
 
     ``inputs``: the files the results depend on (``config=``, ``design=``, ``spec=``), hashed in the manifest.
     """
@@ -177,7 +181,25 @@ def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  
         command=command,
         argv=getattr(args, "cli_argv", None),
         inputs={k: v for k, v in inputs.items() if v is not None},
+        writes=RUN_FILES,
     )
+
+
+#: Files a run's folder holds (:func:`write_run`, :func:`save_design`): one that omnilpv did not write, or that
+#: changed since, is refused before any work (any other name is refused when it is about to be written).
+RUN_FILES = (
+    "gains.json",
+    "certified_set.json",
+    "trajectory.csv",
+    "trajectory.mcap",
+    "metrics.json",
+    *(
+        f"{name}.{ext}"
+        for name in ("fig2_polytopes", "fig3_paths", "fig4_errors", "fig5_inputs")
+        for ext in ("png", "svg")
+    ),
+    "robot.gif",
+)
 
 
 def check_design_outputs(path: str | Path, saturation: str) -> Path:
@@ -314,3 +336,76 @@ def design_and_run(
         log_format=log_format,
     )
     return d, result
+
+
+#: Options that name a file or folder a command writes, and options that name what it reads.
+OUTPUT_OPTIONS = ("out", "json")
+INPUT_OPTIONS = ("log", "config", "params", "design", "spec", "trajectories")
+
+
+def check_output_paths(args: argparse.Namespace) -> None:
+    """Before any work: no output path is an input path (links resolved, hard links by inode).
+
+    A report's inputs are every file of its folder: ``--out`` may be an existing file there only if it
+    is the folder's own ``report.html``.
+    """
+    outputs = {f"--{n}": getattr(args, n) for n in OUTPUT_OPTIONS if getattr(args, n, None) is not None}
+    inputs = {f"--{n}": getattr(args, n) for n in INPUT_OPTIONS if getattr(args, n, None) is not None}
+    if getattr(args, "command", None) == "report" and isinstance(getattr(args, "folder", None), str):
+        inputs["DIR"] = args.folder
+        if args.out is not None:
+            _check_report_out(Path(args.folder), Path(args.out))
+    check_distinct(outputs, inputs)  # an empty or NUL-bearing name is refused where it is used
+
+
+def _check_report_out(folder: Path, out: Path) -> None:
+    if not folder.is_dir() or not (out.exists() or out.is_symlink()):
+        return
+    default = folder / REPORT_NAME
+    if same_file(out, default):
+        return
+    inside = Path(os.path.realpath(out)).is_relative_to(os.path.realpath(folder))
+    if not inside:
+        try:
+            st = os.stat(out)
+        except OSError:
+            return
+        inside = st.st_nlink > 1 and any(
+            (e.stat(follow_symlinks=False).st_ino, e.stat(follow_symlinks=False).st_dev) == (st.st_ino, st.st_dev)
+            for e in _files_below(folder)
+        )
+    if inside:
+        raise ConfigError(
+            f"--out {str(out)!r} is a file of DIR {str(folder)!r}, which the report reads: choose another --out "
+            f"(the default is DIR/{REPORT_NAME})"
+        )
+
+
+def _files_below(folder: Path, most: int = 200_000) -> Iterator[os.DirEntry]:
+    stack, seen = [folder], 0
+    while stack and seen < most:
+        try:
+            entries = list(os.scandir(stack.pop()))
+        except OSError:
+            continue
+        for entry in entries:
+            seen += 1
+            if entry.is_dir(follow_symlinks=False):
+                stack.append(Path(entry.path))
+            elif entry.is_file(follow_symlinks=False):
+                yield entry
+
+
+def report_folder(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """``omnilpv report``: the folder its page lands in, if omnilpv wrote it, lists the page (:func:`amend_folder`)."""
+    if getattr(args, "command", None) != "report":
+        return nullcontext()
+    target = Path(args.folder) / REPORT_NAME if args.out is None else Path(args.out)
+    return amend_folder(target.parent, command="report")
+
+
+def report_beside(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """``--report`` of a command: ``DIR/report.html`` joins the manifest of the folder the command wrote."""
+    if not getattr(args, "report", False) or getattr(args, "out", None) is None:
+        return nullcontext()
+    return amend_folder(Path(args.out), command="report")

@@ -35,6 +35,7 @@ from .commands import (
     simulate,
     validate,
 )
+from .common import check_output_paths, report_beside, report_folder
 
 __all__ = ["main", "entry_point", "build_parser", "COMMANDS"]
 
@@ -233,8 +234,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.showwarning = _WarningsOnce()
             with sigterm_unwinds(force=True):
                 report.check_report_target(args)
-                args.run_command(args, ui)
-                report.report_after(args)
+                check_output_paths(args)  # an output that is an input: refused before any work
+                with report_folder(args):
+                    args.run_command(args, ui)
+                with report_beside(args):
+                    report.report_after(args)
     except BaseException as exc:  # noqa: B036 - every ending is one line and a status, never a traceback
         if isinstance(exc, SystemExit):
             raise

@@ -25,17 +25,19 @@ from __future__ import annotations
 import math
 import re
 import shutil
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from .._version import __version__
 from ..control.design import Design
 from ..errors import ConfigError
-from ..io import LOCK_NAME, MANIFEST_NAME, write_text
+from ..io import write_text
+from ..outputs import check_folder, output_folder
 from ..robot.model import SIGN_DEADBAND
 from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
@@ -47,8 +49,11 @@ __all__ = [
     "C_FILES",
     "FLOAT_SIGN_DEADBAND",
     "STRICT_CFLAGS",
+    "MIN_RATE",
+    "MAX_RATE",
     "generate_c",
     "check_export_dir",
+    "export_folder",
     "find_c_compiler",
 ]
 
@@ -65,6 +70,10 @@ STRICT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconvers
 FLOAT_SIGN_DEADBAND = 1e-6
 
 _TWO_PI = 2.0 * math.pi
+
+#: Controller rates [Hz] an export accepts: from 1 Hz (slower than any design's bound) to 1 MHz (beyond any
+#: robot's controller; 1 / rate and its powers up to the fourth in the RK4 step stay normal doubles and floats).
+MIN_RATE, MAX_RATE = 1.0, 1e6
 
 
 @dataclass(frozen=True)
@@ -158,7 +167,7 @@ def generate_c(design: Design, *, precision: str = "double", rate: float = 1000.
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
     precision = _check_precision(precision)
-    rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
+    rate = number("rate", rate, minimum=MIN_RATE, maximum=MAX_RATE, unit="Hz")
     check_rate(design, rate)
     w = _Writer(precision)
     sha = str(design.to_dict()["sha256"])
@@ -186,8 +195,7 @@ def export_c(
     design
         A certified :class:`~omnilpv.Design` (a loaded design file was certified again on load).
     out_dir
-        Folder to write into; created if missing. A folder holding other files is refused
-        unless ``force`` (files of an earlier export are replaced either way).
+        Folder to write into: new, or one an earlier export wrote (:func:`export_folder`).
     precision
         ``"double"`` (bit-for-bit the simulation's arithmetic up to the compilers' rounding)
         or ``"float"`` (for single-precision FPUs such as the Cortex-M4F).
@@ -195,7 +203,7 @@ def export_c(
         Controller rate [Hz]: the reference model is stepped by ``1 / rate`` per sample.
         Must meet the design's bound :attr:`Design.min_rate_hz`.
     force
-        Write into a folder that holds other files too.
+        Write into a folder that holds other files too (they are left as they are).
 
     Returns
     -------
@@ -203,40 +211,48 @@ def export_c(
         The paths written and the design's identity.
     """
     files = generate_c(design, precision=precision, rate=rate)
-    out = check_export_dir(out_dir, force=force)
-    out.mkdir(parents=True, exist_ok=True)
-    written = tuple(write_text(out / name, text) for name, text in files.items())
-    return CExport(out, written, precision, float(rate), str(design.to_dict()["sha256"]))
+    with export_folder(out_dir, force=force, join=True) as folder:
+        written = tuple(write_text(folder.path / name, text) for name, text in files.items())
+    return CExport(Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]))
+
+
+def _folder_rules(force: bool) -> dict[str, Any]:
+    return {
+        "command": "export-c",
+        "force": bool(force),
+        "others": "refuse",
+        "writes": C_FILES,
+        "tolerated": _BUILD_OUTPUTS,
+    }
+
+
+def export_folder(
+    out_dir: str | Path,
+    *,
+    force: bool = False,
+    inputs: Mapping[str, Any] | None = None,
+    argv: Sequence[str] | None = None,
+    join: bool = False,
+):  # type: ignore[no-untyped-def]
+    """The output folder of an export (:func:`omnilpv.outputs.output_folder`).
+
+    New, or written by an earlier export: its files are replaced only where their bytes hash to
+    what that export's manifest recorded, so a user's own ``Makefile``, ``README.md`` or an edited
+    source is never overwritten, ``force`` or not. A folder holding other files (not what the
+    generated Makefile builds) is refused unless ``force``; they are then left as they are.
+    ``join``: inside the export folder this process writes already (the CLI's), write into it.
+    """
+    return output_folder(out_dir, inputs=inputs, argv=argv, join=join, **_folder_rules(force))
 
 
 def check_export_dir(out_dir: str | Path, *, force: bool = False) -> Path:
-    """Refuse an output folder that is a file, holds other files (unless ``force``) or non-regular targets."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"out_dir {str(out)!r} exists and is not a folder")
-    if out.is_dir():
-        others = sorted(
-            p.name
-            for p in out.iterdir()
-            if p.name not in C_FILES and p.name not in _BUILD_OUTPUTS and p.name not in _FOLDER_FILES
-        )
-        if others and not force:
-            shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
-            raise ConfigError(
-                f"out_dir {str(out)!r} holds other files ({shown}); choose an empty folder or pass "
-                "force=True (--force) to write beside them"
-            )
-        for name in C_FILES:
-            target = out / name
-            if target.is_symlink() or (target.exists() and not target.is_file()):
-                raise ConfigError(f"{str(target)!r} exists and is not a regular file; it is not replaced")
-    return out
+    """Check ``out_dir`` as :func:`export_folder` will, before any work; returns it as a Path."""
+    check_folder(out_dir, what="out_dir", **_folder_rules(force))
+    return Path(out_dir)
 
 
 #: What the generated Makefile builds (an earlier build in the folder is not "other files").
 _BUILD_OUTPUTS = ("example_main", "omnilpv_controller.o", "libomnilpv_controller.a")
-#: What the CLI's transactional output folder keeps beside the code (its lock and manifest).
-_FOLDER_FILES = (LOCK_NAME, MANIFEST_NAME)
 
 
 def find_c_compiler() -> str | None:

@@ -54,6 +54,8 @@ _FIGURE_BUDGET_BYTES = 4_000_000  # figures beyond this are listed, not embedded
 _MAX_TEXT_BYTES = 200_000  # Markdown, TOML and text files shown as text up to this size
 _MAX_TRAJECTORIES = 8  # each drawn trajectory (Figs. 3-5 and the animation) adds about 0.5 MB
 _MAX_DESIGNS = 8  # each design file is certified again (about 1 s each)
+_MAX_SECTIONS = 200  # a folder of many files gives a page one can still open; the rest are listed
+_MAX_LISTED = 2000  # rows of the table of files
 
 # What each certificate margin is and the sign it must have (omnilpv.lpv.certificate).
 _CERTIFICATE_ROWS = (
@@ -88,9 +90,11 @@ class _Page:
         return f'<div class="plot" id="{ident}" role="figure" aria-label="{esc(title)}"></div>'
 
     def add(self, anchor: str, title: str, body: str, entries: list[Entry] = ()) -> None:  # type: ignore[assignment]
-        self.sections.append((anchor, title, body))
+        full = len(self.sections) >= _MAX_SECTIONS and anchor != "files"
+        if not full:
+            self.sections.append((anchor, title, body))
         for e in entries:
-            self.shown.setdefault(e.rel, title)
+            self.shown.setdefault(e.rel, f"not shown: a report has at most {_MAX_SECTIONS} sections" if full else title)
 
 
 def _badge(ok: bool, yes: str, no: str) -> str:
@@ -636,9 +640,11 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
 def _files_section(page_: _Page, contents: FolderContents) -> None:
     rows = [
         (esc(e.rel), esc(e.kind.replace("_", " ")), fmt(e.size), esc(page_.shown.get(e.rel, e.note or "listed only")))
-        for e in contents.entries
+        for e in contents.entries[:_MAX_LISTED]
     ]
-    left_out = [e for e in contents.entries if e.note and e.rel not in page_.shown]
+    if len(contents.entries) > _MAX_LISTED:
+        rows.append(("…", "", "", f"{len(contents.entries) - _MAX_LISTED:,} more files not listed"))
+    left_out = [e for e in contents.entries if e.note and e.rel not in page_.shown][:_MAX_LISTED]
     notes = (
         "<p>Left out of this report:</p><ul>"
         + "".join(f"<li><code>{esc(e.rel)}</code>: {esc(e.note)}</li>" for e in left_out)

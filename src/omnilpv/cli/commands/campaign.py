@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from ...io import MANIFEST_NAME, output_folder, read_json, write_json
+from ...io import read_json, write_json
+from ...outputs import MANIFEST_NAME, output_folder
 from ...robot.params import RobotParams
 from ...sim.figures import figure_errors, figure_inputs, figure_paths, save_figure
 from ...sim.simulate import Result

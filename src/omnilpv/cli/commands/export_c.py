@@ -6,8 +6,8 @@ import argparse
 
 from ...control.design import Design
 from ...errors import ConfigError
-from ...export.c import check_export_dir, export_c
-from ..common import open_output_folder
+from ...export.c import MAX_RATE, MIN_RATE, export_c, export_folder
+from ...validate import number
 
 NAME = "export-c"
 HELP = "generate the C99 controller of a design (equal to the simulated loop)"
@@ -37,23 +37,28 @@ def register(p: argparse.ArgumentParser) -> None:
         "--rate",
         type=float,
         default=1000.0,
-        help="controller rate [Hz] the reference model is stepped at (default: 1000)",
+        help="controller rate [Hz] the reference model is stepped at, 1 to 1e6 (default: 1000)",
     )
-    p.add_argument("--force", action="store_true", help="write into a folder that holds other files")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into a folder that holds other files (left as they are; a file omnilpv did not write, or "
+        "one edited since, is never replaced)",
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     if args.precision not in ("double", "float"):  # checked before the design is loaded and certified
         raise ConfigError(f"--precision must be 'double' or 'float', got {args.precision!r}")
-    check_export_dir(args.out, force=args.force)
+    rate = number("--rate", args.rate, minimum=MIN_RATE, maximum=MAX_RATE, unit="Hz")
     with (
-        open_output_folder(args, NAME, design=args.design),
+        export_folder(args.out, force=args.force, inputs={"design": args.design}, argv=getattr(args, "cli_argv", None)),
         ui.progress(2, "loading and certifying the design") as progress,
     ):
         d = Design.load(args.design)
         progress.update()
         progress.set_description("generating C")
-        result = export_c(d, args.out, args.precision, rate=args.rate, force=args.force)
+        result = export_c(d, args.out, args.precision, rate=rate, force=args.force)
         progress.update()
     print(
         f"{args.precision} controller of design {result.design_sha256[:12]} at {result.rate_hz:g} Hz written to "

@@ -6,7 +6,11 @@ import argparse
 
 from ...io import check_output_file, write_json
 from ...robot.identification import COEFFICIENT_NAMES, identify
+from ...robot.params import LIMITS
 from ...validate import number
+
+#: ``--u-max`` [V]: the range of ``[robot] u_max``.
+U_MAX_RANGE = LIMITS["u_max"]
 
 NAME = "identify"
 HELP = "identify the model's lumped coefficients from a log CSV; write a robot file"
@@ -22,7 +26,13 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--log", metavar="LOG.csv", required=True, help="the log (e.g. from `omnilpv excite`)")
     p.add_argument("--out", metavar="robot.toml", required=True, help="robot file to write")
-    p.add_argument("--u-max", type=float, default=12.0, help="motor voltage saturation written into the file [V]")
+    p.add_argument(
+        "--u-max",
+        type=float,
+        default=12.0,
+        help=f"motor voltage saturation written into the file [V], {U_MAX_RANGE[0]:g} to {U_MAX_RANGE[1]:g} "
+        "(default: 12)",
+    )
     p.add_argument("--window", type=float, default=0.05, help="integration window [s] (default: 0.05)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the estimate, intervals and NRMSE as JSON")
 
@@ -30,9 +40,10 @@ def register(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
     out = check_output_file(args.out)
     extra = None if args.json is None else check_output_file(args.json, what="--json")
-    number("--u-max", args.u_max, minimum=0.0, exclusive=True, unit="V")
+    u_max = number("--u-max", args.u_max, minimum=U_MAX_RANGE[0], maximum=U_MAX_RANGE[1], unit="V")
+    window = number("--window", args.window, minimum=0.0, exclusive=True, maximum=10.0, unit="s")
     with ui.progress(1, "identifying") as progress:
-        result = identify(args.log, u_max=args.u_max, window=args.window)
+        result = identify(args.log, u_max=u_max, window=window)
         progress.update()
     result.to_toml(out)
     if extra is not None:
