@@ -203,12 +203,6 @@ def test_the_private_import_finder_finds_a_planted_one(tmp_path):
     assert private_imports(pkg) == []
 
 
-def test_the_lpv_layer_imports_no_private_name_of_another_module():
-    found = [f"{m} takes {n} from {s}" for m, s, n in private_imports() if m.startswith("omnilpv.lpv")]
-    assert not found, "private names imported across modules: " + "; ".join(found)
-
-
-@pytest.mark.xfail(strict=False, reason="other layers still being converted")
 def test_no_module_imports_another_modules_private_name():
     found = [f"{m} takes {n} from {s}" for m, s, n in private_imports()]
     assert not found, f"{len(found)} private names imported across modules: " + "; ".join(found)

@@ -37,10 +37,6 @@ def pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
-#: Old name of :func:`pyplot`, kept until its callers move.
-_pyplot = pyplot
-
-
 def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, legend_loc: str = "best") -> None:  # type: ignore[no-untyped-def]
     """Common look of the planar figures: labels with units, equal axes, a light grid, a legend."""
     ax.set_xlabel(xlabel)

@@ -31,7 +31,7 @@ from ..plants.mujoco_plant import MujocoPlant, simulate_mujoco
 from ..plants.render import render_gif
 from ..robot.identification import COEFFICIENT_NAMES, identify
 from ..robot.params import RobotParams
-from ..sim.figures import _pyplot, animate_run, finish_plane, save_figure
+from ..sim.figures import animate_run, finish_plane, pyplot, save_figure
 from ..sim.metrics import wrap_angle
 from ..sim.simulate import Result
 from .experiment import Experiment
@@ -233,7 +233,7 @@ _STYLES = {
 
 
 def _figures(runs: dict[str, Result], u_max: float, out: Path) -> list[Path]:
-    plt = _pyplot()
+    plt = pyplot()
     written: list[Path] = []
     first = next(iter(runs.values()))
     fig, ax = plt.subplots(figsize=(6, 6))

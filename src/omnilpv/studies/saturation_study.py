@@ -22,7 +22,7 @@ from ..io import atomic_write
 from ..robot.feasibility import check_trajectory
 from ..robot.trajectory import Circle, Trajectory
 from ..sim.batch import simulate_batch
-from ..sim.figures import _pyplot, finish_plane, save_figure
+from ..sim.figures import finish_plane, pyplot, save_figure
 from ..sim.simulate import simulate
 
 __all__ = ["saturation_study", "set_size", "compare"]
@@ -120,7 +120,7 @@ def saturation_study(
                 }
             )
     _write_table(trade, out / "tradeoff")
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     styles = {"paper (ignore)": "o-", "no saturation (avoid)": "s--", "saturated (allow)": "^:"}
     for name in designs:  # distinct markers and lines: avoid and allow may coincide on the left

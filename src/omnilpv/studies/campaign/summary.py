@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ...fault.campaign_faults import summarize_ftc
-from ...sim.figures import _pyplot, finish_plane, save_figure
+from ...sim.figures import finish_plane, pyplot, save_figure
 from .draws import rerun
 from .spec import CampaignSpec
 from .store import load_results
@@ -105,7 +105,7 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     table = load_results(out)
     if table.num_rows == 0:
         return []  # no finished run: nothing to draw (the summary says so)
-    plt = _pyplot()
+    plt = pyplot()
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     written: list[Path] = []
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
