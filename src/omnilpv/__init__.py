@@ -90,7 +90,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562
+def __getattr__(name: str):  # PEP 562
     if name in _LAZY:
         import importlib
 

@@ -229,7 +229,7 @@ class Table:
     def defaults(self) -> dict[str, Any]:
         return {key: f.default for key, f in self.fields.items()}
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
+    def __iter__(self):
         return iter(self.fields)
 
 

@@ -116,7 +116,7 @@ def given(args: argparse.Namespace, names: Sequence[str]) -> list[str]:
     return [f"--{n}" for n in names if getattr(args, n, None) is not None]
 
 
-def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):  # type: ignore[no-untyped-def]
+def experiment_from_args(args: argparse.Namespace, *, with_sim: bool):
     """An Experiment from --config, or from the individual options (the paper's run by default)."""
     if getattr(args, "config", None) is not None:
         mixed = given(args, list(DESIGN_DEFAULTS) + (list(SIM_DEFAULTS) if with_sim else []))
@@ -171,7 +171,7 @@ def parse_uncertainty(text: str | None) -> dict[str, float] | None:
     return out
 
 
-def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):  # type: ignore[no-untyped-def]
+def open_output_folder(args: argparse.Namespace, command: str, **inputs: Any):
     """:func:`omnilpv.outputs.output_folder` for ``--out``: checked, locked and given a manifest before long work.
 
     ``inputs``: the files the results depend on (``config=``, ``design=``, ``spec=``), hashed in the manifest.
@@ -260,7 +260,7 @@ def write_run(
     out: Path,
     progress,
     extra: dict[str, Any],
-    *,  # type: ignore[no-untyped-def]
+    *,
     polytopes: bool,
     animation: bool,
     log_format: str = "csv",
@@ -309,7 +309,7 @@ def design_and_run(
     progress,
     *,
     animation: bool,
-    engine: str = "compiled",  # type: ignore[no-untyped-def]
+    engine: str = "compiled",
     log_format: str = "csv",
 ):
     progress.set_description("checking trajectory")
@@ -396,7 +396,7 @@ def _files_below(folder: Path, most: int = 200_000) -> Iterator[os.DirEntry]:
                 yield entry
 
 
-def report_folder(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def report_folder(args: argparse.Namespace):
     """``omnilpv report``: the folder its page lands in, if omnilpv wrote it, lists the page (:func:`amend_folder`)."""
     if getattr(args, "command", None) != "report":
         return nullcontext()
@@ -404,7 +404,7 @@ def report_folder(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     return amend_folder(target.parent, command="report")
 
 
-def report_beside(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+def report_beside(args: argparse.Namespace):
     """``--report`` of a command: ``DIR/report.html`` joins the manifest of the folder the command wrote."""
     if not getattr(args, "report", False) or getattr(args, "out", None) is None:
         return nullcontext()

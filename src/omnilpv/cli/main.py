@@ -138,7 +138,7 @@ class UI:
     def __init__(self, *, bars: bool) -> None:
         self.bars = bars
 
-    def progress(self, total: int, desc: str, *, unit: str = "stages"):  # type: ignore[no-untyped-def]
+    def progress(self, total: int, desc: str, *, unit: str = "stages"):
         if self.bars:
             from tqdm import tqdm  # third-party, loaded only for a terminal
 

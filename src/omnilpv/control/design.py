@@ -1106,7 +1106,7 @@ def _dilated_design(
         solution = synthesize_robust(
             plant,
             LMIRegion.halfplane(sigma),
-            lyapunov="dilated",  # type: ignore[arg-type]
+            lyapunov="dilated",
             objective=objective,
             margin=margin,
             gain_bound=max_gain,

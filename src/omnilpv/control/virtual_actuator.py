@@ -134,7 +134,7 @@ def _faulty_system(design: Design, wheel: int, gammas: tuple[float, ...]) -> Swi
 
 
 def _interval(gamma: float | tuple[float, float]) -> tuple[float, float]:
-    lo, hi = (gamma, gamma) if np.isscalar(gamma) else tuple(gamma)  # type: ignore[misc]
+    lo, hi = (gamma, gamma) if np.isscalar(gamma) else tuple(gamma)
     lo = number("virtual actuator gamma (lower end)", lo, minimum=-1.0, maximum=1.0)
     hi = number("virtual actuator gamma (upper end)", hi, minimum=-1.0, maximum=1.0)
     if lo > hi or (lo < 0.0 < hi):

@@ -9,7 +9,7 @@ from .c import C_FILES, CExport, export_c, generate_c
 __all__ = ["export_c", "generate_c", "CExport", "C_FILES", "write_mcap", "MCAP_TOPICS"]
 
 
-def __getattr__(name: str):  # type: ignore[no-untyped-def]  # PEP 562: MCAP needs the [mcap] extra
+def __getattr__(name: str):  # PEP 562: MCAP needs the [mcap] extra
     if name in ("write_mcap", "MCAP_TOPICS"):
         from ..extras import require
 

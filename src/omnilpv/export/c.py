@@ -233,7 +233,7 @@ def export_folder(
     inputs: Mapping[str, Any] | None = None,
     argv: Sequence[str] | None = None,
     join: bool = False,
-):  # type: ignore[no-untyped-def]
+):
     """The output folder of an export (:func:`omnilpv.outputs.output_folder`).
 
     New, or written by an earlier export: its files are replaced only where their bytes hash to

@@ -186,7 +186,7 @@ class CController:
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
-def _plant_hold(plant_coef, q, u, h, substeps):  # type: ignore[no-untyped-def]
+def _plant_hold(plant_coef, q, u, h, substeps):
     """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
     for _ in range(substeps):
         robot_rk4(plant_coef, q, u, h, 0.0, 0.0, False)

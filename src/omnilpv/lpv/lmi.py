@@ -33,7 +33,7 @@ class Affine:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.const.shape  # type: ignore[return-value]
+        return self.const.shape
 
     @property
     def T(self) -> Affine:

@@ -95,7 +95,7 @@ class BrowserCheck:
 class _Pipe:
     """The DevTools protocol over Chromium's pipe: commands with ids, events queued."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:  # type: ignore[type-arg]
+    def __init__(self, proc: subprocess.Popen) -> None:
         self.proc, self.next_id = proc, 0
         self.replies: dict[int, dict[str, Any]] = {}
         self.events: queue.Queue[dict[str, Any]] = queue.Queue()

@@ -157,7 +157,7 @@ class ConstantHeading(Heading):
     def __post_init__(self) -> None:
         _finite_number("heading", "value", self.value, limit=MAX_ANGLE, unit="rad")
 
-    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+    def evaluate(self, t, d1, d2, d3):
         z = np.zeros_like(t)
         return z + self.value, z, z
 
@@ -176,7 +176,7 @@ class RateHeading(Heading):
         _finite_number("heading 'rate'", "initial", self.initial, limit=MAX_ANGLE, unit="rad")
         _finite_number("heading 'rate'", "rate", self.rate, limit=MAX_TURN_RATE, unit="rad/s")
 
-    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+    def evaluate(self, t, d1, d2, d3):
         z = np.zeros_like(t)
         return self.initial + self.rate * t, z + self.rate, z
 
@@ -197,7 +197,7 @@ class SineHeading(Heading):
         _finite_number("heading 'sine'", "amplitude", self.amplitude, limit=MAX_ANGLE, unit="rad")
         _period("heading 'sine'", "period", self.period)
 
-    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+    def evaluate(self, t, d1, d2, d3):
         w = 2 * math.pi / self.period
         return (
             self.mean + self.amplitude * np.sin(w * t),
@@ -224,7 +224,7 @@ class TangentHeading(Heading):
         _finite_number("heading 'tangent'", "offset", self.offset, limit=MAX_ANGLE, unit="rad")
         _finite_number("heading 'tangent'", "min_speed", self.min_speed, positive=True, limit=MAX_SPEED, unit="m/s")
 
-    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+    def evaluate(self, t, d1, d2, d3):
         vx, vy = d1
         ax, ay = d2
         jx, jy = d3
@@ -793,7 +793,7 @@ class _SplineHeading(Heading):
     spline: Any
     time_range: tuple[float, float]
 
-    def evaluate(self, t, d1, d2, d3):  # type: ignore[no-untyped-def]
+    def evaluate(self, t, d1, d2, d3):
         tau, beyond = _clip_time(t, self.time_range)
         return (
             self.spline(tau),

@@ -41,12 +41,12 @@ _RENAMED = {"initial_states": "initial_state", "params": "plant", "seeds": "seed
 _LEGACY_FAULTS = ("fault_wheel", "fault_time", "fault_gain")
 
 
-def _accept_legacy_faults(func):  # type: ignore[no-untyped-def]
+def _accept_legacy_faults(func):
     """The deprecated ``fault_wheel/fault_time/fault_gain`` (a wheel that delivers a fraction of its voltage,
     its back-EMF braking kept), turned into the kernel's fault rows with a DeprecationWarning."""
 
     @functools.wraps(func)
-    def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+    def wrapper(*args, **kwargs):
         legacy = {name: kwargs.pop(name) for name in _LEGACY_FAULTS if name in kwargs}
         if legacy:
             warnings.warn(

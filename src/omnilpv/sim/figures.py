@@ -27,7 +27,7 @@ __all__ = [
 ]
 
 
-def pyplot():  # type: ignore[no-untyped-def]
+def pyplot():
     """``matplotlib.pyplot`` on the file-only Agg backend (imported on first use)."""
     import matplotlib
 
@@ -37,7 +37,7 @@ def pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
-def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, legend_loc: str = "best") -> None:  # type: ignore[no-untyped-def]
+def finish_plane(ax, *, xlabel: str, ylabel: str, title: str | None = None, legend_loc: str = "best") -> None:
     """Common look of the planar figures: labels with units, equal axes, a light grid, a legend."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
@@ -60,7 +60,7 @@ def _figure_error(what: str, exc: BaseException) -> FigureError:
 
 
 @contextmanager
-def _drawing(fig, what: str) -> Iterator[None]:  # type: ignore[no-untyped-def]
+def _drawing(fig, what: str) -> Iterator[None]:
     """matplotlib's failures while rendering as one :class:`FigureError` naming the figure;
     the figure is closed either way."""
     try:
@@ -96,7 +96,7 @@ def _draws(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     return wrap
 
 
-def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-untyped-def]
+def save_figure(fig, path_stem: str | Path) -> list[Path]:
     """Save ``fig`` as ``<stem>.png`` and ``<stem>.svg`` (atomically) and close it."""
     stem = Path(path_stem)
     written = []
@@ -112,7 +112,7 @@ def save_figure(fig, path_stem: str | Path) -> list[Path]:  # type: ignore[no-un
 
 
 @_draws("Fig. 2 (polytopes)")
-def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[no-untyped-def]
+def figure_polytopes(partition: CirclePartition | None = None):
     """Fig. 2: the unit circle of ``(sin theta, cos theta)``, the single polytope and the switching polygons."""
     plt = pyplot()
     partition = CirclePartition.sectors_of(4) if partition is None else partition
@@ -136,7 +136,7 @@ def figure_polytopes(partition: CirclePartition | None = None):  # type: ignore[
 
 
 @_draws("Fig. 3 (paths)")
-def figure_paths(result: Result):  # type: ignore[no-untyped-def]
+def figure_paths(result: Result):
     """Fig. 3: desired, reference-model and robot paths in the plane."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -159,7 +159,7 @@ _ERROR_LABELS = (
 
 
 @_draws("Fig. 4 (errors)")
-def figure_errors(result: Result):  # type: ignore[no-untyped-def]
+def figure_errors(result: Result):
     """Fig. 4: the six tracking errors."""
     plt = pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(9, 7), sharex=True)
@@ -176,7 +176,7 @@ def figure_errors(result: Result):  # type: ignore[no-untyped-def]
 
 
 @_draws("Fig. 5 (inputs)")
-def figure_inputs(result: Result, u_max: float):  # type: ignore[no-untyped-def]
+def figure_inputs(result: Result, u_max: float):
     """Fig. 5: the four motor voltages with the saturation limits."""
     plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
@@ -238,7 +238,7 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
         np.array([[-d, -0.4 * d], [-d, 0.4 * d]]),
     ]
 
-    def draw(k: int):  # type: ignore[no-untyped-def]
+    def draw(k: int):
         i = idx[k]
         x, y, th = result.q[i, 0], result.q[i, 2], result.q[i, 4]
         rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])

@@ -840,7 +840,7 @@ def batch_run(r, ctl, runs, out):
 _PER_RUN_READY: set[tuple] = set()
 
 
-def run_parallel(kernel, per_run, *args) -> None:  # type: ignore[no-untyped-def]
+def run_parallel(kernel, per_run, *args) -> None:
     """``kernel(*args)``, a ``parallel=True`` kernel whose prange body calls ``per_run(r, *args)``, with
     ``per_run`` compiled (or loaded from the cache) first for these argument types, outside the parallel
     kernel's passes (see :func:`batch_run`)."""

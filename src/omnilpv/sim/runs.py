@@ -317,7 +317,7 @@ def _evaluated(trajectory: Trajectory, t: np.ndarray) -> tuple[np.ndarray, np.nd
             f"trajectory: evaluate(t) must give three arrays of shape (3, {t.size}), got shapes "
             f"{[a.shape for a in out]}"
         )
-    return out  # type: ignore[return-value]
+    return out
 
 
 def _check_finite(what: str, values: np.ndarray, times: np.ndarray) -> None:

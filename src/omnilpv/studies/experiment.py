@@ -282,7 +282,7 @@ class Experiment:
             )
         return result
 
-    def make_design(self):  # type: ignore[no-untyped-def]
+    def make_design(self):
         """The paper's design (``saturation = "ignore"``) or a saturation-aware one for this trajectory;
         robust over ``[design.uncertainty]`` when it is given (either kind)."""
         if self.uncertainty is not None and self.saturation == "ignore":
@@ -322,7 +322,7 @@ class Experiment:
             lyapunov=self.lyapunov,
         )
 
-    def run(self, design_obj, *, engine: str = "compiled"):  # type: ignore[no-untyped-def]
+    def run(self, design_obj, *, engine: str = "compiled"):
         """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
         if self.plant == "mujoco":  # imported here: MuJoCo takes a second to load
             from ..plants import Mechanics, MujocoPlant, simulate_mujoco
@@ -349,4 +349,4 @@ class Experiment:
             substeps=self.substeps,
             engine=engine,
             faults=self.faults,
-        )  # type: ignore[arg-type]
+        )

@@ -106,7 +106,7 @@ def _write_rerun(out: Path, run_id: int, target: Path) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     if args.action:
         if len(args.action) != 2 or args.action[0] != "rerun" or args.run is None:
             raise ConfigError("use `omnilpv campaign rerun DIR --run ID` or `omnilpv campaign --spec F --out DIR`")

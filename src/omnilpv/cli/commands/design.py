@@ -46,7 +46,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     exp = experiment_from_args(args, with_sim=False)
     if args.trajectories is not None and args.faults is None:
         raise ConfigError("--trajectories needs --faults (the faults to check the trajectories under)")

@@ -37,7 +37,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     # MuJoCo takes a second to import: only the commands that use it load it
     from ...plants.excite import excite_model, excite_mujoco
     from ...plants.mujoco_plant import MujocoPlant

@@ -47,7 +47,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     if args.precision not in ("double", "float"):  # checked before the design is loaded and certified
         raise ConfigError(f"--precision must be 'double' or 'float', got {args.precision!r}")
     rate = number("--rate", args.rate, minimum=MIN_RATE, maximum=MAX_RATE, unit="Hz")

@@ -27,7 +27,7 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default: 0)")
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     wheel = int(number("--wheel", args.wheel, minimum=0, maximum=3, integer=True))
     onset = number("--time", args.time, minimum=0.0, exclusive=True, maximum=19.9, unit="s")
     seed = int(number("--seed", args.seed, minimum=0, maximum=2**63 - 1, integer=True))

@@ -37,7 +37,7 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", default=None, help="also write the estimate, intervals and NRMSE as JSON")
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     out = check_output_file(args.out)
     extra = None if args.json is None else check_output_file(args.json, what="--json")
     u_max = number("--u-max", args.u_max, minimum=U_MAX_RANGE[0], maximum=U_MAX_RANGE[1], unit="V")

@@ -31,7 +31,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     target = report_path(args.folder, args.out)
     with ui.progress(1, "writing the report") as progress:
         path = write_report(args.folder, target, title=args.title)

@@ -21,7 +21,7 @@ def register(p: argparse.ArgumentParser) -> None:
     add_sim_options(p)
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     exp = experiment_from_args(args, with_sim=True)
     with open_output_folder(args, NAME, params=args.params) as folder, ui.progress(5, "starting") as progress:
         design_and_run(exp, folder.path, progress, animation=False, engine=args.engine)

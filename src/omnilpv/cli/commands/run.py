@@ -22,7 +22,7 @@ def register(p: argparse.ArgumentParser) -> None:
     add_log_format(p)
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     log_formats(args.log_format)  # a bad format is refused before any work
     exp = experiment_from_args(args, with_sim=True)
     with open_output_folder(args, NAME, config=args.config) as folder, ui.progress(5, "starting") as progress:

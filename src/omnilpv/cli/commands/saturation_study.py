@@ -36,7 +36,7 @@ def register(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     n = int(number("--boundary-runs", args.boundary_runs, minimum=1, maximum=MAX_BOUNDARY_RUNS, integer=True))
     with open_output_folder(args, NAME) as folder, ui.progress(4, "saturation study") as progress:
         res = saturation_study(folder.path, n_boundary=n, progress=progress)

@@ -40,7 +40,7 @@ def register(p: argparse.ArgumentParser) -> None:
     add_log_format(p)
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     if args.design is None and args.config is None:
         raise ConfigError("simulate needs --design FILE, --config FILE, or both")
     log_formats(args.log_format)  # a bad format is refused before any work

@@ -50,7 +50,7 @@ def register(p: argparse.ArgumentParser) -> None:
     add_log_format(p)  # here mcap adds trajectory_*.mcap beside the CSVs the study always writes
 
 
-def run(args: argparse.Namespace, ui) -> None:  # type: ignore[no-untyped-def]
+def run(args: argparse.Namespace, ui) -> None:
     # MuJoCo takes a second to import: only the commands that use it load it
     from ...plants.mjcf import robot_mjcf
     from ...plants.mujoco_plant import steps_per_sample

@@ -253,7 +253,7 @@ class CampaignSpec:
         _parse_plant(source, data, kw)
         return cls(**kw)
 
-    def make_trajectory(self, index: int = 0):  # type: ignore[no-untyped-def]
+    def make_trajectory(self, index: int = 0):
         """Trajectory number ``index`` of the campaign (runs draw one each)."""
 
         return trajectory_from_dict(self.trajectories[index], base_dir=Path(self.base_dir))
@@ -317,7 +317,7 @@ class CampaignSpec:
         ]
         return json.loads(json.dumps(d, default=list))
 
-    def make_design(self):  # type: ignore[no-untyped-def]
+    def make_design(self):
         """Load ``design_file`` (certified again) or design from the [design] table."""
 
         spec = dict(self.design)
