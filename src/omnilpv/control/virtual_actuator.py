@@ -58,7 +58,7 @@ VA_KINDS = {"lost": (0.0, 0.0), "reversed": (-1.0, -1.0), "partial": (0.2, 1.0)}
 
 def body_input_matrix(co: Coefficients) -> np.ndarray:
     """``B0``: the rows (vx', vy', omega') of ``B(theta)`` (13) at ``theta = 0``, shape (3, 4)."""
-    return input_matrix_lpv(0.0, 1.0, co)[[1, 3, 5]]
+    return input_matrix_lpv(np.asarray(0.0), np.asarray(1.0), co)[[1, 3, 5]]
 
 
 def _gamma_vector(wheel: int, gamma: float) -> np.ndarray:
@@ -134,7 +134,7 @@ def _faulty_system(design: Design, wheel: int, gammas: tuple[float, ...]) -> Swi
 
 
 def _interval(gamma: float | tuple[float, float]) -> tuple[float, float]:
-    lo, hi = (gamma, gamma) if np.isscalar(gamma) else tuple(gamma)
+    lo, hi = (gamma, gamma) if isinstance(gamma, int | float | np.number) else tuple(gamma)
     lo = number("virtual actuator gamma (lower end)", lo, minimum=-1.0, maximum=1.0)
     hi = number("virtual actuator gamma (upper end)", hi, minimum=-1.0, maximum=1.0)
     if lo > hi or (lo < 0.0 < hi):
@@ -348,8 +348,8 @@ def parse_fault_spec(spec: str, *, what: str = "faults") -> tuple[tuple[int, str
         if _is_wheel(token) and items and items[-1][1] != ["all"]:
             items[-1][1].append(token)  # a bare index continues the previous item's wheel list
             continue
-        kind, at, wheels = (part.strip() for part in token.partition("@"))
-        items.append((kind, [wheels] if at else ["all"]))
+        kind, at, wheel = (part.strip() for part in token.partition("@"))
+        items.append((kind, [wheel] if at else ["all"]))
     pairs: set[tuple[int, str]] = set()
     for kind, wheels in items:
         if kind != "all" and kind not in VA_KINDS:
@@ -555,7 +555,7 @@ def certify_virtual_actuators(design: Design) -> dict[str, Any]:
         When any actuator fails, or the section's faults and actuators disagree.
     """
     info = design.extra[VA_SECTION]
-    per = []
+    per: list[dict[str, Any]] = []
     for seed, ((wheel, kind), va) in enumerate(_read_actuators(design, info).items()):
         checked = certify_virtual_actuator(design, va)
         per.append(

@@ -45,7 +45,11 @@ def _write_table(rows: Sequence[dict[str, Any]], stem: Path) -> None:
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else ("" if v is None else str(v))  # noqa: E731
     md = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
     md += ["| " + " | ".join(fmt(r[k]) for k in keys) + " |" for r in rows]
-    atomic_write(stem.with_suffix(".md"), lambda p: p.write_text("\n".join(md) + "\n", encoding="utf-8"))
+
+    def _md(p: Path) -> None:
+        p.write_text("\n".join(md) + "\n", encoding="utf-8")
+
+    atomic_write(stem.with_suffix(".md"), _md)
 
 
 def _csv(path: Path, keys: list[str], rows: Sequence[dict[str, Any]]) -> None:
@@ -155,7 +159,7 @@ def saturation_study(
         z = rng.normal(size=(n_boundary, 6))
         e0 = (L @ (z / np.linalg.norm(z, axis=1, keepdims=True)).T).T
         batch = simulate_batch(
-            d, circle, initial_states=circle.initial_reference_state() - e0, duration=duration, record_rate=20.0
+            d, circle, initial_state=circle.initial_reference_state() - e0, duration=duration, record_rate=20.0
         )
         e = batch.qr - batch.q
         V = np.einsum("rki,ij,rkj->rk", e, np.linalg.inv(d.X), e)
