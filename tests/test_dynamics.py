@@ -174,7 +174,7 @@ def test_a_mecanum_base_driven_sideways_moves_sideways():
         (lambda: WheelLayout.ring([0, float("nan"), 200], 0.1), r"angles_deg\[1\]"),
         (
             lambda: WheelLayout((Wheel(0.1, 0, 90), Wheel(0.1, 0, 0), Wheel(-0.1, 0, 270))),
-            r"wheels\[1\]: at the same place",
+            r"wheels\[1\].x, y: at the same place",
         ),
         (
             lambda: WheelLayout((Wheel(0.1, 0, 90), Wheel(0, 0.1, 180, free_deg=0.0), Wheel(-0.1, 0, 270))),

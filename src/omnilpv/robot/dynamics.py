@@ -15,12 +15,9 @@ import numpy as np
 from ..errors import ConfigError
 from .geometry import WheelLayout
 from .model import coulomb_sign
-from .params import RobotParams
+from .params import STRUCTURES, RobotParams
 
 __all__ = ["STRUCTURES", "dynamics", "wheel_coefficients"]
-
-#: ``"paper"``: equations (1)-(6) as published (with their omega x v term); ``"rigid"``: a rigid body.
-STRUCTURES = ("paper", "rigid")
 
 
 def wheel_coefficients(params: RobotParams, layout: WheelLayout) -> tuple[np.ndarray, np.ndarray]:
@@ -33,10 +30,11 @@ def wheel_coefficients(params: RobotParams, layout: WheelLayout) -> tuple[np.nda
     return gear * Kt / (radius * R), (Kt * gear / radius) ** 2 / R
 
 
-def _check(params: Any, q: Any, u: Any, layout: Any, structure: Any) -> tuple[WheelLayout, np.ndarray, np.ndarray]:
+def _check(params: Any, q: Any, u: Any, layout: Any, structure: Any) -> tuple[WheelLayout, str, np.ndarray, np.ndarray]:
     if not isinstance(params, RobotParams):
         raise ConfigError(f"params must be RobotParams, got {type(params).__name__}")
-    layout = WheelLayout.paper(params.d) if layout is None else layout
+    layout = params.wheels if layout is None else layout
+    structure = params.structure if structure is None else structure
     if not isinstance(layout, WheelLayout):
         raise ConfigError(f"layout must be a WheelLayout or None (the paper's ring), got {type(layout).__name__}")
     if structure not in STRUCTURES:
@@ -47,7 +45,7 @@ def _check(params: Any, q: Any, u: Any, layout: Any, structure: Any) -> tuple[Wh
         raise ConfigError(f"q must have 6 states (x, vx, y, vy, theta, omega) on its last axis, got shape {q.shape}")
     if u.shape[-1:] != (layout.n_wheels,):
         raise ConfigError(f"u must have {layout.n_wheels} voltages (one per wheel) on its last axis, got {u.shape}")
-    return layout, q, u
+    return layout, structure, q, u
 
 
 def dynamics(
@@ -56,7 +54,7 @@ def dynamics(
     u: Any,
     *,
     layout: WheelLayout | None = None,
-    structure: str = "paper",
+    structure: str | None = None,
 ) -> np.ndarray:
     """The state derivative ``q' = f(q, u)`` of an omnidirectional base, over any leading axes.
 
@@ -69,16 +67,17 @@ def dynamics(
     u : array_like, shape (..., N)
         Motor voltages, one per wheel, in the layout's order.
     layout : WheelLayout, optional
-        The wheels; ``None`` is the paper's ring of four at lever arm ``params.d``.
-    structure : {"paper", "rigid"}
+        The wheels; ``None`` is the robot's own (:attr:`RobotParams.wheels`: the paper's ring of four at
+        lever arm ``params.d`` unless it has wheels of its own).
+    structure : {"paper", "rigid"}, optional
         ``"paper"`` reproduces equations (1)-(6) (including their ``omega x v`` term); ``"rigid"`` is the
-        rigid body.
+        rigid body; ``None`` is the robot's own (:attr:`RobotParams.structure`).
 
     Returns
     -------
     numpy.ndarray, shape broadcast of (..., 6)
     """
-    layout, q, u = _check(params, q, u, layout, structure)
+    layout, structure, q, u = _check(params, q, u, layout, structure)
     G = layout.G
     k_u, k_e = wheel_coefficients(params, layout)
     theta, omega = q[..., 4], q[..., 5]

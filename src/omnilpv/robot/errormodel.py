@@ -7,6 +7,7 @@ docs/theory/model.md, "The error model (13)").
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Mapping
 
@@ -205,10 +206,11 @@ class ParameterUncertainty:
 
     def robot(self, parameter_factors: np.ndarray) -> RobotParams:
         """The robot whose Table 1 parameters are the nominal ones times ``parameter_factors``."""
-        values = self.nominal.to_dict()
-        for name, f in zip(self.parameter_names, parameter_factors, strict=False):
-            values[name] = values[name] * float(f)
-        return RobotParams(**values)
+        values = {
+            name: getattr(self.nominal, name) * float(f)
+            for name, f in zip(self.parameter_names, parameter_factors, strict=False)
+        }
+        return dataclasses.replace(self.nominal, **values)
 
     def sample_factors(self, n: int, *, seed: int = 0, max_corners: int = 256) -> np.ndarray:
         """``n`` robots of the box as factors ``(n, k)``: corners first (at most ``max_corners``), then uniform."""

@@ -135,7 +135,10 @@ class WheelLayout:
         for j in range(len(wheels)):
             for k in range(j):
                 if np.linalg.norm(pos[j] - pos[k]) < _SAME_PLACE:
-                    raise ConfigError(f"robot.wheels[{j}]: at the same place as robot.wheels[{k}] ({pos[j].tolist()})")
+                    raise ConfigError(
+                        f"robot.wheels[{j}].x, y: at the same place as robot.wheels[{k}] ({pos[j].tolist()} m; "
+                        f"two wheels must be at least {_SAME_PLACE:g} m apart)"
+                    )
         G = self.G
         _, sv, vt = np.linalg.svd(G.T)
         if sv[-1] < _RANK_TOLERANCE * sv[0]:

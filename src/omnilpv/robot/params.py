@@ -5,6 +5,7 @@ sign would make a short-circuited robot speed up on its own; derivation: docs/th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
@@ -14,8 +15,16 @@ from typing import Any
 from ..errors import ConfigError
 from ..io import read_toml
 from ..schema import Field, Table, reject_unknown
+from .geometry import Wheel, WheelLayout
 
-__all__ = ["RobotParams", "Coefficients", "LIMITS", "LUMPED", "ROBOT", "U_MAX"]
+__all__ = ["RobotParams", "Coefficients", "LIMITS", "LUMPED", "ROBOT", "U_MAX", "STRUCTURES", "PER_WHEEL"]
+
+#: ``"paper"``: equations (1)-(6) as published (with their omega x v term); ``"rigid"``: a rigid body.
+STRUCTURES = ("paper", "rigid")
+#: Motor parameters a wheel may have of its own (``[[robot.wheels]]``), each within its :data:`LIMITS`.
+PER_WHEEL = ("Kt", "l", "r", "R")
+#: Keys of ``[robot]`` that describe the base rather than Table 1.
+_LAYOUT_KEYS = ("wheels", "ring", "structure")
 
 #: Names of the lumped coefficients of model (1)-(6), the lumped form of a ``[robot]`` table.
 LUMPED = ("A11", "A22", "A33", "b", "b3", "K11", "K22", "K33")
@@ -89,6 +98,12 @@ LUMPED_TABLE = Table(
 )
 
 
+def _wheel_dict(w: Wheel) -> dict[str, float]:
+    out = {"x": w.x, "y": w.y, "drive_deg": w.drive_deg, "free_deg": w.free_deg}
+    out.update({k: getattr(w, k) for k in PER_WHEEL if getattr(w, k) is not None})
+    return out
+
+
 def _what(name: str) -> str:
     return f"robot parameter {name!r} ({_DESCRIPTIONS[name]})"
 
@@ -153,11 +168,14 @@ class Coefficients:
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Physical parameters of a four-wheeled omnidirectional robot (Table 1).
+    """Physical parameters of an omnidirectional robot (Table 1) and its base.
 
     Use :meth:`paper` for the values of the paper, :meth:`from_toml` or
     :meth:`from_mapping` for a robot of your own. Every field is validated on
-    construction; the object is immutable.
+    construction; the object is immutable. ``layout`` is the robot's wheels
+    (:class:`~omnilpv.robot.geometry.WheelLayout`; ``None``: the paper's ring of four at
+    lever arm ``d``) and ``structure`` its model: ``"paper"``, equations (1)-(6) as
+    published, or ``"rigid"``, a rigid body (docs/theory/wheel-layouts.md).
     """
 
     Kt: float
@@ -174,12 +192,31 @@ class RobotParams:
     Cvn: float
     Cw: float
     u_max: float = 12.0
+    structure: str = "paper"
+    layout: WheelLayout | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
+            if f.name in ("structure", "layout"):
+                continue
             # positive magnitudes; friction may be zero (an ideal robot) but never negative
             object.__setattr__(self, f.name, ROBOT.fields[f.name].parse(_what(f.name), getattr(self, f.name)))
-        co = self.coefficients()
+        if self.structure not in STRUCTURES:
+            raise ConfigError(
+                f'robot.structure must be one of {", ".join(map(repr, STRUCTURES))} ("paper": equations (1)-(6) '
+                f'as published, "rigid": a rigid body), got {self.structure!r}'
+            )
+        if self.layout is not None:
+            if not isinstance(self.layout, WheelLayout):
+                raise ConfigError(
+                    f"robot layout must be a WheelLayout or None (the paper's ring), got {type(self.layout).__name__}"
+                )
+            for j, w in enumerate(self.layout.wheels):
+                for name in PER_WHEEL:
+                    value = getattr(w, name)
+                    if value is not None:
+                        ROBOT.fields[name].parse(f"robot.wheels[{j}].{name} ({_DESCRIPTIONS[name]})", value)
+        co = self.coefficients_table1()
         if not all(math.isfinite(c) for c in co.as_array()) or co.omega_bar > 1e6:
             raise ConfigError(
                 "robot parameters: these values give model coefficients beyond a physical robot "
@@ -211,7 +248,10 @@ class RobotParams:
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "robot parameters") -> RobotParams:
         """Build from a mapping of field names to numbers, rejecting unknown keys.
 
-        Missing keys take the paper's value, so a file may override only what differs.
+        Missing keys take the paper's value, so a file may override only what differs. The base is
+        ``[[robot.wheels]]`` or ``[robot.ring]`` (:class:`~omnilpv.robot.geometry.WheelLayout`), the paper's
+        ring of four at lever arm ``d`` when neither is given; ``structure`` is ``"paper"`` for the paper's
+        ring and ``"rigid"`` for a base with wheels of its own, unless the table names it.
         """
         if not isinstance(data, Mapping):
             raise ConfigError(f"{source}: expected a table of parameters, got {type(data).__name__}")
@@ -219,11 +259,26 @@ class RobotParams:
             if not isinstance(data["mechanics"], Mapping):
                 raise ConfigError(f"{source}: mechanics must be a [robot.mechanics] table")
             data = {k: v for k, v in data.items() if k != "mechanics"}
+        base = {k: data[k] for k in _LAYOUT_KEYS if k in data}
+        data = {k: v for k, v in data.items() if k not in _LAYOUT_KEYS}
+        layout = WheelLayout.from_mapping(base)
+        structure = base.get("structure", "paper" if layout is None else "rigid")
+        if structure not in STRUCTURES:
+            raise ConfigError(
+                f"{source}: robot.structure must be one of {', '.join(map(repr, STRUCTURES))}, got {structure!r}"
+            )
         if set(data) & set(LUMPED):
-            return cls._from_lumped(data, source)
+            if layout is not None:
+                raise ConfigError(
+                    f"{source}: the lumped form ({', '.join(LUMPED)}) describes the paper's ring of four wheels; "
+                    "give Table 1 parameters with [[robot.wheels]] or [robot.ring]"
+                )
+            found = cls._from_lumped(data, source)
+            return found if structure == found.structure else dataclasses.replace(found, structure=structure)
         reject_unknown(source, data, ROBOT.fields, noun="parameter")
-        values = asdict(cls.paper())
+        values: dict[str, Any] = asdict(cls.paper())
         values.update(data)  # each value checked by the constructor, by its name (ROBOT)
+        values.update(structure=structure, layout=layout)
         return cls(**values)
 
     @classmethod
@@ -242,8 +297,9 @@ class RobotParams:
         checked = {
             n: LUMPED_TABLE.fields[n].parse(f"{source}: {n}" if n in LUMPED else _what(n), v) for n, v in data.items()
         }
-        paper = asdict(cls.paper())
-        like = cls(**{**paper, **{k: checked[k] for k in ("Kt", "l", "r", "R", "d") if k in checked}})
+        paper: dict[str, Any] = asdict(cls.paper())
+        paper.update({k: checked[k] for k in ("Kt", "l", "r", "R", "d") if k in checked})
+        like = cls(**paper)
         values = {n: checked[n] for n in LUMPED}
         return cls.from_coefficients(
             Coefficients(**values, u_max=checked.get("u_max", like.u_max)), like=like, source=source
@@ -303,12 +359,62 @@ class RobotParams:
             data = data["robot"]
         return cls.from_mapping(data, source=f"robot file {str(path)!r}")
 
-    def to_dict(self) -> dict[str, float]:
-        """Plain dictionary of the fields (for JSON files)."""
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dictionary of the fields (for JSON files), which :meth:`from_mapping` reads back.
+
+        The paper's ring with the paper's structure writes the Table 1 fields alone (as before wheel
+        layouts existed, so the digests of older design files still hold); any other base adds
+        ``structure`` and, for wheels of its own, ``wheels`` (one table per wheel, its own motor
+        parameters only where it has them).
+        """
+        out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self) if f.name in ROBOT.fields}
+        if self.structure != "paper" or self.layout is not None:
+            out["structure"] = self.structure
+        if self.layout is not None:
+            out["wheels"] = [_wheel_dict(w) for w in self.layout.wheels]
+        return out
+
+    @property
+    def wheels(self) -> WheelLayout:
+        """The base's wheels: :attr:`layout`, or the paper's ring of four at lever arm :attr:`d`."""
+        return WheelLayout.paper(self.d) if self.layout is None else self.layout
+
+    @property
+    def n_wheels(self) -> int:
+        return self.wheels.n_wheels
+
+    @property
+    def is_paper_ring(self) -> bool:
+        """True for the paper's ring of four wheels at lever arm ``d`` with the robot's own motors, the base
+        whose lumped :meth:`coefficients` (A11 ... K33) describe it."""
+        if self.layout is None:
+            return True
+        return self.layout == WheelLayout.paper(self.d)
 
     def coefficients(self) -> Coefficients:
-        """Model coefficients under equation (6), with the physical back-EMF sign."""
+        """Model coefficients under equation (6), with the physical back-EMF sign.
+
+        They describe the paper's ring of four wheels (:attr:`is_paper_ring`) with the paper's structure;
+        another base has no such lumped form (its model is :func:`omnilpv.robot.model.base_model`), and
+        asking for it is refused.
+        """
+        if not self.is_paper_ring:
+            raise ConfigError(
+                f"this robot has {self.n_wheels} wheels that are not the paper's ring of four at lever arm d: "
+                "the lumped coefficients A11 ... K33 (and the compiled kernels built on them) describe only that "
+                "ring; use the NumPy path (omnilpv.robot.dynamics, engine='numpy')"
+            )
+        if self.structure != "paper":
+            raise ConfigError(
+                "this robot has structure 'rigid': the lumped coefficients A11 ... K33 (and the compiled kernels "
+                "built on them) are equations (1)-(6) of the paper's ring, with their omega x v term; use the "
+                "NumPy path (omnilpv.robot.dynamics, engine='numpy')"
+            )
+        return self.coefficients_table1()
+
+    def coefficients_table1(self) -> Coefficients:
+        """The coefficients under equation (6) of these Table 1 numbers on the paper's ring (lever arm ``d``),
+        whatever this robot's own wheels."""
         emf = 2.0 * self.Kt**2 * self.l**2 / (self.r**2 * self.R * self.M)
         return Coefficients(
             A11=-emf - self.Bv / self.M,
