@@ -27,6 +27,7 @@ import re
 import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from decimal import Decimal, localcontext
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -48,7 +49,11 @@ __all__ = [
     "CExport",
     "C_FILES",
     "FLOAT_SIGN_DEADBAND",
+    "HEADING_LIMIT",
+    "HEADING_WRAP_TURNS",
+    "STATUS",
     "STRICT_CFLAGS",
+    "DEFAULT_PREFIX",
     "MIN_RATE",
     "MAX_RATE",
     "generate_c",
@@ -71,6 +76,45 @@ FLOAT_SIGN_DEADBAND = 1e-6
 
 _TWO_PI = 2.0 * math.pi
 
+#: The largest measured heading [rad] a step accepts, by precision: beyond it the heading's own
+#: resolution (one ulp) is coarser than 2^-10 rad (about 1 mrad), so the sample is refused
+#: (``OMNILPV_STATUS_HEADING_RANGE``) instead of being controlled on a heading that precise to a
+#: milliradian no longer. Pass a wrapped heading, or one unwrapped in double: the controller
+#: unwraps it against its own reference heading.
+HEADING_LIMIT = {"float": 2.0**13, "double": 2.0**42}
+
+#: The status codes of ``omnilpv_step`` (``OMNILPV_STATUS_<NAME>`` in the header). Every code but OK
+#: writes zero voltages and leaves the controller's state as it was.
+STATUS = {
+    "OK": 0,
+    "NONFINITE_INPUT": 1,
+    "NONFINITE_REFERENCE": 2,
+    "OUTSIDE_CERTIFIED_SET": 3,
+    "HEADING_RANGE": 4,
+}
+
+#: The symbol prefix of a default export: ``omnilpv_step``, ``omnilpv_state``, ``OMNILPV_RATE_HZ``.
+DEFAULT_PREFIX = "omnilpv"
+
+_PREFIX = re.compile(r"[a-z][a-z0-9_]{0,30}")
+
+#: The half-width [rad] of the interval the reference heading is kept in, by precision: float, pi (the
+#: finest resolution, 2.4e-7 rad); double, 32 pi (16 turns each way, where one ulp is 1.4e-14 rad), so
+#: that the first 16 turns are the simulation's sums bit for bit (the simulation does not wrap).
+HEADING_WRAP_TURNS = {"float": 1, "double": 32}
+
+#: The heading wrap of the reference model, after its sums: kept in (-WRAP_HALF, WRAP_HALF]. The
+#: subtraction of WRAP_SPAN = 2 WRAP_HALF is exact (Sterbenz: |qr| is within a factor 2 of it); the
+#: rounding of WRAP_SPAN itself goes to the carry, so ``qr[4] - carry[2]`` stays the unwrapped heading
+#: minus a multiple of 2 pi.
+_WRAP_HEADING = """if (qr[4] > WRAP_HALF) { /* the reference heading stays bounded, for runs of any length */
+        qr[4] -= WRAP_SPAN;
+        carry[2] -= WRAP_ERR;
+    } else if (qr[4] <= -WRAP_HALF) {
+        qr[4] += WRAP_SPAN;
+        carry[2] += WRAP_ERR;
+    }"""
+
 #: Controller rates [Hz] an export accepts: from 1 Hz (slower than any design's bound) to 1 MHz (beyond any
 #: robot's controller; 1 / rate and its powers up to the fourth in the RK4 step stay normal doubles and floats).
 MIN_RATE, MAX_RATE = 1.0, 1e6
@@ -92,6 +136,8 @@ class CExport:
         Controller rate the reference model is stepped at.
     design_sha256 : str
         Checksum of the design's numbers (the design file's ``sha256``), also ``OMNILPV_DESIGN_SHA256``.
+    prefix : str
+        Symbol prefix (``omnilpv``: ``omnilpv_step``, ``OMNILPV_RATE_HZ``).
     """
 
     out_dir: Path
@@ -99,6 +145,7 @@ class CExport:
     precision: str
     rate_hz: float
     design_sha256: str
+    prefix: str = DEFAULT_PREFIX
 
     @property
     def header(self) -> Path:
@@ -113,6 +160,38 @@ def _check_precision(precision: str) -> str:
     if precision not in ("double", "float"):
         raise ConfigError(f"precision must be 'double' or 'float', got {precision!r}")
     return precision
+
+
+def check_prefix(prefix: str) -> str:
+    """``prefix`` if it is a valid symbol prefix: a lower-case C identifier of 1 to 31 characters, not
+    ending in ``_`` (the export adds it). Raises :class:`ConfigError` naming the field otherwise."""
+    if not isinstance(prefix, str) or not _PREFIX.fullmatch(prefix) or prefix.endswith("_"):
+        raise ConfigError(
+            f"prefix must be a lower-case C identifier of 1 to 31 characters ([a-z][a-z0-9_]*, not ending in '_'), "
+            f"got {prefix!r}"
+        )
+    return prefix
+
+
+def _prefixed(text: str, prefix: str) -> str:
+    """``text`` with the symbols ``omnilpv_*`` and macros ``OMNILPV_*`` renamed to ``prefix``; the file
+    names (``omnilpv_controller.h``) stay."""
+    if prefix == DEFAULT_PREFIX:
+        return text
+    text = re.sub(r"\bomnilpv_(?!controller\b)", prefix + "_", text)
+    return re.sub(r"\bOMNILPV_", prefix.upper() + "_", text)
+
+
+def _two_pi_parts(single: bool) -> tuple[float, float, float]:
+    """``(hi, lo, err)``: 2 pi = hi + lo with hi of 13 significant bits or fewer (so n hi is exact for
+    every n a heading within :data:`HEADING_LIMIT` needs), and err = TWO_PI - 2 pi, the rounding of
+    2 pi to the precision; from 2 pi to 40 digits."""
+    with localcontext() as ctx:
+        ctx.prec = 50
+        two_pi = 2 * Decimal("3.141592653589793238462643383279502884197169399375")
+        hi = 6.28125 if single else 6.283203125  # 201/32 (8 bits), 6434/1024 (13 bits)
+        rounded = float(np.float32(_TWO_PI)) if single else _TWO_PI
+        return hi, float(two_pi - Decimal(hi)), float(Decimal(rounded) - two_pi)
 
 
 class _Writer:
@@ -144,10 +223,11 @@ class _Writer:
         if self.single:  # compensated sums: float's x, y, theta would round the same way every sample
             positions = "\n    ".join(f"{q} = compensated_add({q}, {inc}, &carry[{k}]);" for q, inc, k in sums)
             text = text.replace("@COMPENSATED_ADD@", _template("compensated_add.c.in"))
-        else:  # exactly the kernel's sums; the carry stays zero
-            positions = "(void)carry;\n    " + "\n    ".join(f"{q} += {inc};" for q, inc, _ in sums)
+        else:  # exactly the kernel's sums; the carry holds the wrap's rounding alone
+            positions = "\n    ".join(f"{q} += {inc};" for q, inc, _ in sums)
             text = text.replace("@COMPENSATED_ADD@", "")
         text = text.replace("@POSITIONS@", positions)
+        text = text.replace("@WRAP_HEADING@", _WRAP_HEADING)
         if not self.single:
             return text
         text = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?)(?![\w.])", r"\1f", text)
@@ -162,22 +242,26 @@ class _Writer:
         return "{" + inner + "}"
 
 
-def generate_c(design: Design, *, precision: str = "double", rate: float = 1000.0) -> dict[str, str]:
+def generate_c(
+    design: Design, *, precision: str = "double", rate: float = 1000.0, prefix: str = DEFAULT_PREFIX
+) -> dict[str, str]:
     """The text of every file of the export, by file name (nothing is written)."""
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
     precision = _check_precision(precision)
+    prefix = check_prefix(prefix)
     rate = number("rate", rate, minimum=MIN_RATE, maximum=MAX_RATE, unit="Hz")
     check_rate(design, rate)
     w = _Writer(precision)
     sha = str(design.to_dict()["sha256"])
-    return {
-        "omnilpv_controller.h": _header(design, w, rate, sha),
+    files = {
+        "omnilpv_controller.h": _header(design, w, rate, sha, prefix),
         "omnilpv_controller.c": _source(design, w, rate, sha),
         "example_main.c": _example(design, w, rate),
         "Makefile": _makefile(precision),
-        "README.md": _readme(design, w, rate, sha),
+        "README.md": _readme(design, w, rate, sha, prefix),
     }
+    return {name: _prefixed(text, prefix) for name, text in files.items()}
 
 
 def export_c(
@@ -186,6 +270,7 @@ def export_c(
     precision: Literal["double", "float"] = "double",
     *,
     rate: float = 1000.0,
+    prefix: str = DEFAULT_PREFIX,
     force: bool = False,
 ) -> CExport:
     """Write the C99 controller of ``design`` into ``out_dir``.
@@ -202,6 +287,10 @@ def export_c(
     rate
         Controller rate [Hz]: the reference model is stepped by ``1 / rate`` per sample.
         Must meet the design's bound :attr:`Design.min_rate_hz`.
+    prefix
+        Symbol prefix: the export's functions, types and macros are ``<prefix>_step``,
+        ``<prefix>_state``, ``<PREFIX>_RATE_HZ`` (default ``omnilpv``), so that two designs or two
+        precisions link into one program; the file names stay.
     force
         Write into a folder that holds other files too (they are left as they are).
 
@@ -210,10 +299,10 @@ def export_c(
     CExport
         The paths written and the design's identity.
     """
-    files = generate_c(design, precision=precision, rate=rate)
+    files = generate_c(design, precision=precision, rate=rate, prefix=prefix)
     with export_folder(out_dir, force=force, join=True) as folder:
         written = tuple(write_text(folder.path / name, text) for name, text in files.items())
-    return CExport(Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]))
+    return CExport(Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]), prefix)
 
 
 def _folder_rules(force: bool) -> dict[str, Any]:
@@ -302,7 +391,15 @@ def _constants(co: Coefficients, w: _Writer, *, plant: bool = False) -> str:
     return "\n".join(f"static const {real_t} {prefix}{n} = {lit(v)}; /* {d} */" for n, v, d in names)
 
 
-def _header(design: Design, w: _Writer, rate: float, sha: str) -> str:
+def _omega_bound(design: Design) -> float:
+    """The largest |omega| [rad/s] with (th2, th3) = (cross -+ omega) in the box for every heading."""
+    co = design.coefficients
+    half = abs(co.A11 - co.A22) / 2.0
+    lo, hi = design.box.lower, design.box.upper
+    return float(min(hi[1] - half, -lo[1] - half, hi[2] - half, -lo[2] - half))
+
+
+def _header(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
     return _fill(
         _template("omnilpv_controller.h.in"),
         VERSION=__version__,
@@ -312,12 +409,21 @@ def _header(design: Design, w: _Writer, rate: float, sha: str) -> str:
         RATE_HZ=w.real(rate),
         U_MAX=w.real(design.coefficients.u_max),
         N_REGIONS=str(design.partition.n_regions),
+        HEADING_LIMIT=w.real(HEADING_LIMIT[w.precision]),
+        HEADING_WRAP=w.real(HEADING_WRAP_TURNS[w.precision] * math.pi),
+        OMEGA_BOUND=w.real(_omega_bound(design)),
+        PREFIX=prefix,
+        **{f"STATUS_{name}": str(code) for name, code in STATUS.items()},
     )
 
 
 def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
     n_regions = design.partition.n_regions
     gains = np.asarray(design.gains, dtype=float)
+    hi, lo, err = _two_pi_parts(w.single)
+    turns = HEADING_WRAP_TURNS[w.precision]
+    unit = 2.0**-24 if w.single else 2.0**-53
+    box_tol = 16.0 * unit * (np.abs(design.box.lower) + np.abs(design.box.upper))
     return _fill(
         w.code(_template("omnilpv_controller.c.in")),
         VERSION=__version__,
@@ -327,6 +433,13 @@ def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
         DT=w.real(1.0 / rate),
         SIGN_DEADBAND=w.real(FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND),
         TWO_PI=w.real(_TWO_PI),
+        TWO_PI_HI=w.real(hi),
+        TWO_PI_LO=w.real(lo),
+        WRAP_HALF=w.real(turns * (float(np.float32(_TWO_PI)) if w.single else _TWO_PI) / 2.0),
+        WRAP_SPAN=w.real(turns * (float(np.float32(_TWO_PI)) if w.single else _TWO_PI)),
+        WRAP_ERR=w.real(turns * err),
+        HEADING_LIMIT=w.real(HEADING_LIMIT[w.precision]),
+        BOX_TOL=w.array(box_tol),
         N_REGIONS=str(n_regions),
         PARTITION=design.partition.name,
         OFFSET=w.real(design.partition.offset),
@@ -350,7 +463,7 @@ def _makefile(precision: str) -> str:
     return _fill(_template("Makefile.in"), PRECISION=precision, CFLAGS=" ".join(STRICT_CFLAGS))
 
 
-def _readme(design: Design, w: _Writer, rate: float, sha: str) -> str:
+def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
     co = design.coefficients
     cert = design.certificate.to_dict()
     sat = design.extra.get("saturation", {}).get("mode") if design.extra else None

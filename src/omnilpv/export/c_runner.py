@@ -25,9 +25,11 @@ from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
 from ..sim.kernels import robot_rk4
 from ..sim.simulate import register_engine
-from .c import STRICT_CFLAGS, CExport, export_c, find_c_compiler
+from .c import STATUS, STRICT_CFLAGS, CExport, export_c, find_c_compiler
 
 __all__ = ["CController", "compile_shared", "run_c", "CompilerNotFound"]
+
+_STATUS_NAMES = {code: name.lower().replace("_", " ") for name, code in STATUS.items()}
 
 
 class CompilerNotFound(ConfigError):
@@ -128,21 +130,22 @@ class CController:
         self._lib = _load(export, compiler)
         pointer = self._pointer = ctypes.POINTER(real)
         self._state = _state_type(real)()
-        self._lib.omnilpv_init.argtypes = [ctypes.c_void_p, pointer]
-        self._lib.omnilpv_init.restype = None
-        self._lib.omnilpv_step.argtypes = [ctypes.c_void_p, pointer, pointer, pointer, pointer, pointer]
-        self._lib.omnilpv_step.restype = ctypes.c_int
+        self._init = getattr(self._lib, f"{export.prefix}_init")
+        self._init.argtypes = [ctypes.c_void_p, pointer]
+        self._init.restype = None
+        self._step = getattr(self._lib, f"{export.prefix}_step")
+        self._step.argtypes = [ctypes.c_void_p, pointer, pointer, pointer, pointer, pointer]
+        self._step.restype = ctypes.c_int
         self._buffers = [np.zeros(n, dtype=self.dtype) for n in (6, 3, 3, 3, 4)]
         self._pointers = [b.ctypes.data_as(pointer) for b in self._buffers]
         self._state_ref = ctypes.byref(self._state)
-        self._step = self._lib.omnilpv_step
 
     def init(self, qr0: np.ndarray) -> None:
         """``omnilpv_init``: the reference model starts at ``qr0``."""
         start = np.ascontiguousarray(qr0, dtype=self.dtype)
         if start.shape != (6,):
             raise ConfigError(f"qr0 must have 6 entries, got shape {start.shape}")
-        self._lib.omnilpv_init(self._state_ref, start.ctypes.data_as(self._pointer))
+        self._init(self._state_ref, start.ctypes.data_as(self._pointer))
 
     def step(self, q: np.ndarray, pd: np.ndarray, dpd: np.ndarray, ddpd: np.ndarray) -> tuple[int, np.ndarray]:
         """``omnilpv_step``: the status and the four voltages (a copy)."""
@@ -164,8 +167,13 @@ class CController:
 
     @property
     def qr(self) -> np.ndarray:
-        """The reference-model state (at the next sample)."""
+        """The reference-model state (at the next sample), as the C holds it: heading in (-pi, pi]."""
         return np.array(self._state.qr[:], dtype=float)
+
+    @property
+    def qr_carry(self) -> np.ndarray:
+        """The rounding the C carries for the reference's x, y and heading (``qr - carry`` is the sum)."""
+        return np.array(self._state.qr_carry[:], dtype=float)
 
     @property
     def ur(self) -> np.ndarray:
@@ -226,14 +234,16 @@ def _run_c(
     q = np.array(q0, dtype=np.float64)
     u = np.empty(4)
     h = dt / substeps
+    carry = np.empty(n)
     for k in range(n):
         out_q[k] = q
         out_qr[k] = controller.qr
+        carry[k] = controller.qr_carry[2]
         status = controller.step_into(q, desired_rates[k], poses[k], u)
         if status != 0:
             raise SimulationError(
                 f"the C controller refused the sample at t = {k * dt:g} s (status {status}: "
-                "non-finite state); the loop diverged"
+                f"{_STATUS_NAMES.get(status, 'unknown')}); the loop left what the controller accepts"
             )
         out_u[k] = u
         out_ur[k] = controller.ur
@@ -242,6 +252,10 @@ def _run_c(
             _plant_hold(coef, q, u, h, substeps)
             if not np.all(np.isfinite(q)):
                 raise SimulationError(f"the closed loop diverged at t = {(k + 1) * dt:g} s (non-finite robot state)")
+    # the C keeps its reference heading in (-pi, pi]; the result holds it unwrapped, as the other engines
+    # do: the carried rounding put back (float's compensated sum), then the 2 pi jumps of the wraps removed
+    heading = out_qr[:, 4] - carry
+    out_qr[:, 4] = np.unwrap(heading) + (float(qr0[4]) - heading[0] if n else 0.0)
     return out_q, out_qr, out_u, out_ur, out_sat
 
 
