@@ -128,22 +128,34 @@ def test_numpy_scalars_and_large_seeds_are_accepted(paper_design):
     assert np.all(a.status == 0)
 
 
-def test_the_deprecated_fault_arguments_still_act_and_warn(paper_design):
-    """``fault_wheel/fault_time/fault_gain``: a wheel that delivers ``fault_gain`` of its voltage, its braking
-    kept; with gain 1 the run is the healthy one to rounding (the faulty plant step computes the same
-    voltages another way), with gain 0 from t = 0 it differs, and the healthy run is untouched."""
+def test_the_old_fault_arguments_are_gone_and_their_fault_is_a_wheel_fault_kind(paper_design):
+    """``fault_wheel/fault_time/fault_gain`` are refused; their fault, a wheel driven at ``gamma`` of its voltage
+    with its back-EMF braking whole, is ``WheelFault(kind="attenuated")``: the kernel's terms
+    ``(g, m, s) = (gamma, 1, 0)``. Gamma 1 is the healthy robot to rounding (the faulty plant step computes the
+    same voltages another way); gamma 0 is a wheel stuck at 0 V, bit for bit (the same terms)."""
     from run_tolerances import state_bound
 
-    kw = dict(n_runs=2, duration=0.5, record_rate=1000.0)
-    healthy = simulate_batch(paper_design, **kw)
-    with pytest.warns(DeprecationWarning, match="faults="):
-        same = simulate_batch(paper_design, fault_wheel=[0, 1], fault_time=[0.0, 0.1], fault_gain=[1.0, 1.0], **kw)
-    with pytest.warns(DeprecationWarning):
-        cut = simulate_batch(paper_design, fault_wheel=[0, -1], fault_time=[0.0, 0.0], fault_gain=[0.0, 0.0], **kw)
-    np.testing.assert_allclose(same.q, healthy.q, rtol=0, atol=state_bound(healthy.q, 500))
+    from omnilpv import WheelFault
+
+    for old in ("fault_wheel", "fault_time", "fault_gain"):
+        with pytest.raises(TypeError, match=old):
+            simulate_batch(paper_design, n_runs=1, duration=0.1, **{old: [0]})
+    kw = dict(duration=0.5, record_rate=1000.0)
+    healthy = simulate_batch(paper_design, n_runs=2, **kw)
+    one = simulate_batch(
+        paper_design,
+        faults=[[WheelFault(0, "attenuated", gamma=1.0)], [WheelFault(1, "attenuated", gamma=1.0, time=0.1)]],
+        **kw,
+    )
+    np.testing.assert_allclose(one.q, healthy.q, rtol=0, atol=state_bound(healthy.q, 500))
+    cut = simulate_batch(paper_design, faults=[[WheelFault(0, "attenuated", gamma=0.0)], None], **kw)
+    stuck = simulate_batch(paper_design, faults=[[WheelFault(0, "stuck", voltage=0.0)], None], **kw)
     assert np.max(np.abs(cut.q[0] - healthy.q[0])) > 1e3 * state_bound(healthy.q, 500)
+    np.testing.assert_array_equal(cut.q, stuck.q)
     np.testing.assert_array_equal(cut.q[1], healthy.q[1])
-    with pytest.warns(DeprecationWarning), pytest.raises(ConfigError, match="fault_gain must be finite numbers in"):
-        simulate_batch(paper_design, n_runs=1, duration=0.1, fault_wheel=[1], fault_gain=[1.5])
-    with pytest.warns(DeprecationWarning), pytest.raises(ConfigError, match="fault_wheel"):
-        simulate_batch(paper_design, n_runs=1, duration=0.1, fault_wheel=[4])
+    f = WheelFault(2, "attenuated", gamma=0.4)
+    assert (f.gain, f.emf, f.offset) == (0.4, 1.0, 0.0)
+    assert WheelFault(2, "effectiveness", gamma=0.4).emf == 0.4
+    assert f.describe() == "wheel 2 driven at 0.4 of its voltage at 0 s"
+    with pytest.raises(ConfigError, match="gamma"):
+        WheelFault(1, "attenuated", gamma=1.5)

@@ -123,8 +123,8 @@ def test_bad_specs_name_the_field(change, match):
 
 def test_noise_is_the_same_on_any_batch_composition(paper_design):
     base = dict(duration=2.0, noise_std=np.array([0.01, 0.05, 0.01, 0.05, 0.01, 0.05]))
-    alone = omnilpv.simulate_batch(paper_design, n_runs=1, seeds=np.array([77], dtype=np.uint64), **base)
-    mixed = omnilpv.simulate_batch(paper_design, n_runs=5, seeds=np.array([1, 2, 77, 3, 4], dtype=np.uint64), **base)
+    alone = omnilpv.simulate_batch(paper_design, n_runs=1, seed=np.array([77], dtype=np.uint64), **base)
+    mixed = omnilpv.simulate_batch(paper_design, n_runs=5, seed=np.array([1, 2, 77, 3, 4], dtype=np.uint64), **base)
     for name, values in alone.metrics.items():
         np.testing.assert_array_equal(values[0], mixed.metrics[name][2], err_msg=name)
     quiet = omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0)
@@ -137,13 +137,11 @@ def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
         n_runs=2,
         duration=2.0,
         record_rate=1000.0,
-        delay_samples=np.array([0, 3]),
-        fault_wheel=np.array([2, -1]),
-        fault_time=np.array([0.5, np.inf]),
-        fault_gain=np.array([0.0, 1.0]),
+        delay=np.array([0, 3]),
+        faults=[[omnilpv.WheelFault(2, "attenuated", gamma=0.0, time=0.5)], None],
     )
     healthy = omnilpv.simulate_batch(paper_design, n_runs=1, duration=2.0, record_rate=1000.0)
-    before, after = b.t_recorded <= 0.5, b.t_recorded > 0.51  # the fault acts in the plant from 0.5 s on
+    before, after = b.t <= 0.5, b.t > 0.51  # the fault acts in the plant from 0.5 s on
     np.testing.assert_array_equal(b.q[0, before], healthy.q[0, before])
     assert np.all(np.any(b.q[0, after] != healthy.q[0, after], axis=1))
     assert np.all(b.u[1, :3] == 0.0) and np.any(b.u[1, 3] != 0.0)  # nothing arrives before the delay

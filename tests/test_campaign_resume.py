@@ -118,16 +118,19 @@ def test_every_row_is_the_run_of_the_inputs_it_records(whole, paper_params):
         alone = omnilpv.simulate_batch(
             design,
             omnilpv.Circle(),
-            initial_states=np.array([[r[f"q0_{n}"] for n in STATE_NAMES]]),
-            params=[params],
+            initial_state=np.array([[r[f"q0_{n}"] for n in STATE_NAMES]]),
+            plant=[params],
             duration=TINY["duration"],
             rate=r["rate_hz"],
             noise_std=np.array(TINY["noise"]["std"]) * r["noise_level"],
-            seeds=np.array([r["noise_seed"]], dtype=np.uint64),
-            delay_samples=np.array([r["delay_samples"]]),
-            fault_wheel=np.array([r["fault_wheel"]]),
-            fault_time=np.array([r["fault_time_s"]]),
-            fault_gain=np.array([r["fault_gain"]]),
+            seed=np.array([r["noise_seed"]], dtype=np.uint64),
+            delay=np.array([r["delay_samples"]]),
+            # the campaign's fault without kinds: the wheel driven at fault_gain of its voltage, braking whole
+            faults=[
+                [omnilpv.WheelFault(int(r["fault_wheel"]), "attenuated", gamma=r["fault_gain"], time=r["fault_time_s"])]
+                if r["fault_wheel"] >= 0 and r["fault_time_s"] < TINY["duration"]
+                else None
+            ],
         )
         for name, values in alone.metrics.items():
             np.testing.assert_array_equal(r[name], values[0], err_msg=f"run {r['run']}: {name}")

@@ -16,7 +16,7 @@ import pytest
 import omnilpv
 from omnilpv.errors import ConfigError
 from omnilpv.plants.mjcf import Mechanics, joint_friction, robot_mjcf, roller_geometry
-from omnilpv.plants.mujoco_plant import MujocoPlant, simulate_mujoco
+from omnilpv.plants.mujoco_plant import MujocoPlant
 from omnilpv.robot.model import input_matrix
 
 
@@ -206,7 +206,7 @@ def test_state_round_trips_through_the_free_joint(paper_params):
 
 def test_short_closed_loop_on_mujoco_converges(paper_design, paper_params):
     plant = MujocoPlant(paper_params)
-    result = simulate_mujoco(paper_design, plant=plant, duration=4.0)
+    result = omnilpv.simulate(paper_design, plant=plant, duration=4.0)
     errors = np.hypot(result.desired[:, 0] - result.q[:, 0], result.desired[:, 1] - result.q[:, 2])
     assert errors[0] == pytest.approx(2.0)  # starts 2 m off the circle (the paper's q(0) = 0)
     assert errors[-1] < 0.05
@@ -215,7 +215,7 @@ def test_short_closed_loop_on_mujoco_converges(paper_design, paper_params):
 
 @pytest.mark.slow
 def test_paper_design_tracks_the_section_5_circle_on_mujoco(paper_design, paper_params):
-    result = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=20.0)
+    result = omnilpv.simulate(paper_design, plant=MujocoPlant(paper_params), duration=20.0)
     assert result.metrics["final_position_error_m"] <= 0.02
     assert result.metrics["final_heading_error_rad"] <= 0.01
 
@@ -223,20 +223,20 @@ def test_paper_design_tracks_the_section_5_circle_on_mujoco(paper_design, paper_
 def test_noisy_measurements_still_converge_and_frames_are_recorded(paper_design, paper_params):
     plant = MujocoPlant(paper_params)
     frames: list[np.ndarray] = []
-    result = simulate_mujoco(
+    plant.record_frames(frames, 0.5)
+    result = omnilpv.simulate(
         paper_design,
         plant=plant,
         duration=3.0,
-        frame_period=0.5,
-        frames=frames,
         noise_std=np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02]),
         seed=1,
     )
     errors = np.hypot(result.desired[:, 0] - result.q[:, 0], result.desired[:, 1] - result.q[:, 2])
     assert errors[-1] < 0.25 * errors[0]
     assert len(frames) == 7 and frames[0].shape == (plant.model.nq,)
+    plant.record_frames(None)
     with pytest.raises(ConfigError, match="noise_std"):
-        simulate_mujoco(paper_design, plant=plant, duration=0.01, noise_std=np.array([-1.0] * 6))
+        omnilpv.simulate(paper_design, plant=plant, duration=0.01, noise_std=np.array([-1.0] * 6))
 
 
 def test_render_gif_writes_frames_or_says_why(paper_params, tmp_path):
@@ -253,9 +253,17 @@ def test_render_gif_writes_frames_or_says_why(paper_params, tmp_path):
 
 
 def test_simulate_takes_the_mujoco_plant_and_runs_the_same_loop(paper_design, paper_params):
-    """``omnilpv.simulate(..., plant=MujocoPlant(...))`` is the MuJoCo loop (MuJoCo is deterministic)."""
+    """``omnilpv.simulate(..., plant=MujocoPlant(...))`` is the plant's own loop (MuJoCo is deterministic); the
+    deprecated ``simulate_mujoco`` warns and forwards to it."""
+    from omnilpv.plants import simulate_mujoco
+
     q0 = np.array([0.05, 0.0, -0.05, 0.0, 0.02, 0.0])
-    direct = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)
+    direct = MujocoPlant(paper_params).closed_loop(
+        paper_design, omnilpv.Circle(), duration=0.3, rate=1000.0, initial_state=q0
+    )
+    with pytest.warns(DeprecationWarning, match="simulate_mujoco is deprecated"):
+        alias = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)
+    np.testing.assert_array_equal(alias.q, direct.q)
     through = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0, plant=MujocoPlant(paper_params))
     assert through.engine == "mujoco"
     np.testing.assert_array_equal(through.q, direct.q)
@@ -270,7 +278,7 @@ def test_simulate_takes_the_mujoco_plant_and_runs_the_same_loop(paper_design, pa
 
 def test_a_run_whose_sample_count_overflows_is_refused_by_name(paper_design, paper_params):
     with pytest.raises(ConfigError, match="duration \\* rate"):
-        simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=1e308, rate=1e308)
+        omnilpv.simulate(paper_design, plant=MujocoPlant(paper_params), duration=1e308, rate=1e308)
 
 
 # ---- wheel faults in the MuJoCo motors -------------------------------------------------------------------------
@@ -371,15 +379,15 @@ def test_simulate_passes_faults_to_the_mujoco_plant(paper_design, paper_params):
     assert np.all(np.array(forces[n_before + 1 :]) == 0.0) and np.any(np.array(forces[:n_before]) != 0.0)
     assert np.max(np.abs(through.u[100:, 0])) > 0.1  # commanded, not delivered
     del plant.hold
-    direct = simulate_mujoco(
+    direct = omnilpv.simulate(
         paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0, faults=faults
     )
     np.testing.assert_array_equal(through.q, direct.q)
     healthy_again = omnilpv.simulate(paper_design, duration=0.3, initial_state=q0, plant=plant)
-    fresh = simulate_mujoco(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)
+    fresh = omnilpv.simulate(paper_design, plant=MujocoPlant(paper_params), duration=0.3, initial_state=q0)
     np.testing.assert_array_equal(healthy_again.q, fresh.q)
     assert not np.array_equal(through.q, fresh.q)
     with pytest.raises(ConfigError, match="outside the run"):
         omnilpv.simulate(paper_design, duration=0.3, plant=plant, faults=[WheelFault(0, "lost", time=0.5)])
     with pytest.raises(ConfigError, match="beyond the saturation"):
-        simulate_mujoco(paper_design, plant=plant, duration=0.3, faults=[WheelFault(1, "stuck", voltage=13.0)])
+        omnilpv.simulate(paper_design, plant=plant, duration=0.3, faults=[WheelFault(1, "stuck", voltage=13.0)])

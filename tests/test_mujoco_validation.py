@@ -158,10 +158,11 @@ def test_campaign_runs_on_the_mujoco_plant(tmp_path):
 
 def test_a_mujoco_campaign_row_is_the_mujoco_run_with_its_drawn_fault(tmp_path):
     """A campaign on the MuJoCo robot with ``[faults] kinds`` gives each faulty run its drawn wheel fault:
-    the row equals ``simulate_mujoco`` of the same robot with that WheelFault, and differs from the run
+    the row equals ``omnilpv.simulate`` of the same robot with that WheelFault, and differs from the run
     without it (a wheel reversed from t = 0.2 s drives against the others)."""
+    from omnilpv import simulate
     from omnilpv.fault.campaign_faults import faults_of
-    from omnilpv.plants import Mechanics, MujocoPlant, simulate_mujoco
+    from omnilpv.plants import Mechanics, MujocoPlant
     from omnilpv.robot.params import RobotParams
     from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, load_results, run_campaign
 
@@ -186,16 +187,14 @@ def test_a_mujoco_campaign_row_is_the_mujoco_run_with_its_drawn_fault(tmp_path):
     mech = Mechanics.from_mapping({"roller_count": 16})
     kw = dict(duration=0.6, rate=500.0, initial_state=np.array([draw[f"q0_{n}"] for n in STATE_NAMES]))
     d = design
-    faulty = simulate_mujoco(
+    faulty = simulate(
         d,
         spec.make_trajectory(draw["trajectory"]),
         plant=MujocoPlant(params, mechanics=mech),
         faults=faults_of(draw, params.u_max, 0.6),
         **kw,
     )
-    healthy = simulate_mujoco(
-        d, spec.make_trajectory(draw["trajectory"]), plant=MujocoPlant(params, mechanics=mech), **kw
-    )
+    healthy = simulate(d, spec.make_trajectory(draw["trajectory"]), plant=MujocoPlant(params, mechanics=mech), **kw)
     assert row["final_position_error_m"] == pytest.approx(faulty.metrics["final_position_error_m"], rel=1e-12)
     # the reversed wheel acts: the run ends centimetres away from the healthy one (0.3 m here)
     assert abs(faulty.metrics["final_position_error_m"] - healthy.metrics["final_position_error_m"]) > 0.05

@@ -209,7 +209,7 @@ def test_a_delayed_input_is_the_command_of_delay_samples_earlier(paper_design):
 
 
 def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_params):
-    """fault_gain g on wheel j: the robot moves as if B's column j were g times B's column j.
+    """An attenuated wheel j (gain g, braking whole): the robot moves as if B's column j were g times B's column j.
 
     With the read-out controller the command is known in closed form from the recorded state;
     the plant is integrated here by RK4 with that column scaled, independently of the kernel.
@@ -221,18 +221,15 @@ def test_a_partial_wheel_fault_is_a_scaled_column_of_B(paper_design, paper_param
     co = d.coefficients
     rate, g, wheel, onset = 200.0, 0.35, 2, 0.1
     start = np.array([[0.3, 0.5, -0.2, 0.4, 0.2, 0.3]])
-    with pytest.warns(DeprecationWarning, match="fault_wheel"):  # the deprecated voltage-gain fault
-        b = omnilpv.simulate_batch(
-            d,
-            Standstill(),
-            initial_state=start,
-            duration=0.6,
-            rate=rate,
-            record_rate=rate,
-            fault_wheel=np.array([wheel]),
-            fault_time=np.array([onset]),
-            fault_gain=np.array([g]),
-        )
+    b = omnilpv.simulate_batch(
+        d,
+        Standstill(),
+        initial_state=start,
+        duration=0.6,
+        rate=rate,
+        record_rate=rate,
+        faults=[[omnilpv.WheelFault(wheel, "attenuated", gamma=g, time=onset)]],
+    )
     q = start[0].copy()
     dt = 1.0 / rate
     for k in range(b.q.shape[1]):

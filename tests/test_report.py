@@ -207,11 +207,13 @@ _HOVER_AND_ZOOM = """(async () => {
   plot.scrollIntoView();
   await sleep(100);
   const r = drag.getBoundingClientRect(), at = (x, y) => ({bubbles: true, clientX: r.left + x, clientY: r.top + y});
-  for (let i = 0; i < 10; i++) {
-    drag.dispatchEvent(new MouseEvent("mousemove", at(r.width * (0.1 + 0.08 * i), r.height / 2)));
+  let hover = 0;  // the most hover-label elements seen on a sweep across the middle (the path crosses it twice)
+  for (let i = 0; i < 40; i++) {
+    drag.dispatchEvent(new MouseEvent("mousemove", at(r.width * (0.02 + 0.024 * i), r.height / 2)));
     await sleep(30);
+    hover = Math.max(hover, plot.querySelectorAll(".hoverlayer *").length);
   }
-  const hover = plot.querySelectorAll(".hoverlayer *").length, before = plot.layout.xaxis.range.slice();
+  const before = plot.layout.xaxis.range.slice();
   drag.dispatchEvent(new MouseEvent("mousedown", at(r.width * 0.3, r.height * 0.3)));
   document.dispatchEvent(new MouseEvent("mousemove", at(r.width * 0.5, r.height * 0.5)));
   document.dispatchEvent(new MouseEvent("mouseup", at(r.width * 0.5, r.height * 0.5)));

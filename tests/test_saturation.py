@@ -67,7 +67,7 @@ def _boundary_starts(design, n, rng):
 def test_runs_from_the_boundary_of_the_certified_set_converge(which, avoid, allow, rng):
     design = avoid if which == "avoid" else allow
     starts, e0 = _boundary_starts(design, 24, rng)
-    batch = omnilpv.simulate_batch(design, omnilpv.Circle(), initial_states=starts, duration=20.0, record_rate=10.0)
+    batch = omnilpv.simulate_batch(design, omnilpv.Circle(), initial_state=starts, duration=20.0, record_rate=10.0)
     assert np.all(batch.status == 0)
     X_inv = np.linalg.inv(design.X)
     e_end = batch.qr[:, -1] - batch.q[:, -1]

@@ -102,6 +102,11 @@ def faulty_plant(co, column_gain):
     return derivative
 
 
+def runs_faults(runs):
+    """``(wheel, onset, gain)`` of each run's fault (wheel -1: none)."""
+    return [(int(r[5]), float(r[6]), float(r[7])) for r in runs]
+
+
 def numpy_batch_run(
     design,
     trajectory,
@@ -177,21 +182,22 @@ def test_batch_kernel_equals_an_independent_numpy_loop_with_noise_delay_and_faul
     ]
     cols = list(zip(*runs, strict=False))
     kw = dict(duration=1.0, rate=250.0, substeps=2)
-    with pytest.warns(DeprecationWarning, match="fault_wheel"):  # the deprecated voltage-gain fault
-        batch = omnilpv.simulate_batch(
-            narrow_design,
-            TRAJ,
-            initial_state=np.array(cols[0]),
-            plant=list(cols[1]),
-            noise_std=np.array(cols[2]),
-            seed=np.array(cols[3], dtype=np.uint64),
-            delay=np.array(cols[4]),
-            fault_wheel=np.array(cols[5]),
-            fault_time=np.array(cols[6]),
-            fault_gain=np.array(cols[7]),
-            record_rate=250.0,
-            **kw,
-        )
+    # the wheel driven at a fraction of its voltage, its back-EMF braking whole
+    faults = [
+        None if w < 0 else [omnilpv.WheelFault(w, "attenuated", gamma=g, time=t)] for w, t, g in runs_faults(runs)
+    ]
+    batch = omnilpv.simulate_batch(
+        narrow_design,
+        TRAJ,
+        initial_state=np.array(cols[0]),
+        plant=list(cols[1]),
+        noise_std=np.array(cols[2]),
+        seed=np.array(cols[3], dtype=np.uint64),
+        delay=np.array(cols[4]),
+        faults=faults,
+        record_rate=250.0,
+        **kw,
+    )
     assert np.all(batch.status == 0)
     for r, (q0, plant, noise, seed, delay, wheel, f_time, f_gain) in enumerate(runs):
         Q, QR, U = numpy_batch_run(

@@ -324,15 +324,15 @@ def test_every_wheel_and_class_round_trips(paper_design, tmp_path):
 def test_fault_tolerant_loop_runs_on_the_design_files_bank(va_design, lost_wheel_va, tmp_path, monkeypatch):
     """Wheel 0 lost at 8 s on the Section 5 circle: the loop with the bank read from the file (no solver
     available) is the loop with the actuator designed on demand, to the last bit, and tracks within 1 cm."""
-    from omnilpv.fault.ftc import simulate_ftc_batch
+    from omnilpv.fault.ftc import FTC
     from omnilpv.robot.wheel_faults import WheelFault
 
     loaded = omnilpv.Design.load(va_design.save(tmp_path / "d.json"))
     monkeypatch.setattr(va_module, "synthesize", lambda *a, **k: pytest.fail("the bank was designed, not read"))
     stored = virtual_actuator_bank(loaded, wheels=(0,), kinds=("lost",))
     kw = dict(faults=[WheelFault(0, "lost", time=8.0)], noise_std=np.array([0.002, 0.01, 0.002, 0.01, 0.005, 0.02]))
-    from_file = simulate_ftc_batch(loaded, stored, **kw)
-    on_demand = simulate_ftc_batch(va_design, {(0, "lost"): lost_wheel_va}, **kw)
+    from_file = omnilpv.simulate_batch(loaded, ftc=FTC(stored), **kw)
+    on_demand = omnilpv.simulate_batch(va_design, ftc=FTC({(0, "lost"): lost_wheel_va}), **kw)
     assert from_file.detection["va_class"][0] == "lost"
     for name, values in from_file.metrics.items():
         np.testing.assert_array_equal(values, on_demand.metrics[name])

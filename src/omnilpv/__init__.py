@@ -29,7 +29,7 @@ from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
 from .robot.identification import Identification, Log, identify, read_log
 from .robot.wheel_faults import WheelFault
-from .sim import BatchResult, Plant, Result, simulate, simulate_batch
+from .sim import BatchResult, Estimator, FullState, Passthrough, Plant, Result, Sensors, simulate, simulate_batch
 
 __all__ = [
     "design",
@@ -39,6 +39,10 @@ __all__ = [
     "simulate_batch",
     "BatchResult",
     "Plant",
+    "Sensors",
+    "Estimator",
+    "FullState",
+    "Passthrough",
     "Controller",
     "FTC",
     "RobotParams",

@@ -109,9 +109,15 @@ def draw_fault(
 
 
 def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[WheelFault, ...]:
-    """The run's faults from its drawn row (none when ``fault_wheel < 0`` or the onset is after the run)."""
+    """The run's faults from its drawn row (none when ``fault_wheel < 0`` or the onset is after the run).
+
+    A row drawn without ``kinds`` (no ``fault_kind``) holds the campaign's original fault: a wheel
+    driven at ``fault_gain`` of its voltage, its back-EMF braking whole, i.e. ``"attenuated"``.
+    """
     if row["fault_wheel"] < 0 or row["fault_time_s"] >= duration:
         return ()
+    if "fault_kind" not in row:
+        return (WheelFault(int(row["fault_wheel"]), "attenuated", gamma=row["fault_gain"], time=row["fault_time_s"]),)
     voltage = min(max(row["fault_voltage_V"], -u_max), u_max)
     return (
         WheelFault(
@@ -138,11 +144,11 @@ def ftc_rows(
     trajectory: Trajectory,
     rows: Sequence[Mapping[str, Any]],
     *,
-    params: Sequence[RobotParams],
+    plant: Sequence[RobotParams],
     faults: Sequence[Sequence[WheelFault]],
-    initial_states: np.ndarray,
+    initial_state: np.ndarray,
     noise_std: np.ndarray,
-    seeds: np.ndarray,
+    seed: np.ndarray,
     duration: float,
     rate: float,
     nominal_noise_std: np.ndarray,
@@ -170,12 +176,12 @@ def ftc_rows(
                 design,
                 trajectory,
                 faults=[faults[k] for k in idx],
-                plant=[params[k] for k in idx],
+                plant=[plant[k] for k in idx],
                 duration=duration,
                 rate=rate,
                 noise_std=noise_std[idx],
-                seed=seeds[idx],
-                initial_state=initial_states[idx],
+                seed=seed[idx],
+                initial_state=initial_state[idx],
                 delay=np.array([int(rows[k]["delay_samples"]) for k in idx], dtype=np.int64),
                 ftc=FTC(bank_for(design), detector=det, metrics_after=0.0),
             ),

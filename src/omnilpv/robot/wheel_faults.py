@@ -1,5 +1,5 @@
 """Wheel faults: what a failing motor does to the plant (1)-(6); a fault changes one wheel's force to
-``(l Kt / (r R)) (g u_j + s - m kappa w_j)`` (effectiveness, lost, stuck, reversed), so the faulty plant is the
+``(l Kt / (r R)) (g u_j + s - m kappa w_j)`` (effectiveness, lost, stuck, reversed, attenuated), so the faulty plant is the
 nominal one driven by effective voltages, which is how the kernels apply it (derivation:
 docs/theory/fault-tolerance.md, "Wheel faults in the plant").
 """
@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 N_WHEELS = 4
-FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed")
+FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed", "attenuated")
 
 
 def _wheel(what: str, wheel: Any) -> int:
@@ -72,10 +72,14 @@ class WheelFault:
     wheel
         0..3.
     kind
-        ``"effectiveness"`` (with ``gamma``), ``"lost"`` (``gamma = 0``), ``"reversed"``
-        (``gamma = -1``) or ``"stuck"`` (with ``voltage``).
+        ``"effectiveness"`` (with ``gamma``: the motor's torque constant scaled, so its back-EMF
+        braking scales with ``|gamma|`` too), ``"lost"`` (``gamma = 0``), ``"reversed"``
+        (``gamma = -1``), ``"stuck"`` (with ``voltage``) or ``"attenuated"`` (with ``gamma``: the
+        driver delivers ``gamma`` times the commanded voltage to an intact motor, whose back-EMF
+        braking stays whole; ``g = gamma``, ``m = 1``).
     gamma
-        Torque effectiveness in ``[-1, 1]`` of an ``"effectiveness"`` fault.
+        Torque effectiveness in ``[-1, 1]`` of an ``"effectiveness"`` fault, or the voltage gain of an
+        ``"attenuated"`` one.
     voltage
         Voltage [V] of a ``"stuck"`` wheel.
     time
@@ -107,7 +111,7 @@ class WheelFault:
     @property
     def emf(self) -> float:
         """``m``: the share of the back-EMF braking that remains."""
-        return 1.0 if self.kind == "stuck" else abs(self.gamma)
+        return 1.0 if self.kind in ("stuck", "attenuated") else abs(self.gamma)
 
     @property
     def offset(self) -> float:
@@ -130,6 +134,7 @@ class WheelFault:
             "reversed": "reversed polarity",
             "stuck": f"stuck at {self.voltage:g} V",
             "effectiveness": f"effectiveness {self.gamma:g}",
+            "attenuated": f"driven at {self.gamma:g} of its voltage",
         }[self.kind]
         ramp = f", ramp {self.ramp:g} s" if self.ramp > 0 else ""
         return f"wheel {self.wheel} {what} at {self.time:g} s{ramp}"

@@ -1,8 +1,10 @@
-"""Closed loops: compiled kernels and their NumPy twins, single and batch runs, metrics, figures."""
+"""Closed loops: compiled kernels and their NumPy twins, single and batch runs, sensors and estimators, metrics,
+figures."""
 
 from .batch import simulate_batch
 from .metrics import tracking_metrics, wrap_angle
 from .runs import BatchResult, FaultTolerance, Result
+from .sensing import Estimator, FullState, Passthrough, Sensors
 from .simulate import Plant, simulate
 
 __all__ = [
@@ -12,6 +14,10 @@ __all__ = [
     "simulate_batch",
     "Plant",
     "FaultTolerance",
+    "Sensors",
+    "Estimator",
+    "FullState",
+    "Passthrough",
     "tracking_metrics",
     "wrap_angle",
 ]

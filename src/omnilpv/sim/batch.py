@@ -7,8 +7,6 @@ trajectories are asked for; other engines and plants run the N loops one after a
 
 from __future__ import annotations
 
-import functools
-import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,64 +16,25 @@ from ..control.design import Design
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
-from ..robot.wheel_faults import WheelFault, kernel_faults
+from ..robot.wheel_faults import WheelFault
 from .runs import (
     MAX_RUNS,
     BatchResult,
     FaultTolerance,
     Runs,
     check_design,
-    float_rows,
-    integers,
     prepare_runs,
     renamed_keywords,
     run_model_batch,
     stack_results,
 )
-from .simulate import Plant, check_engine, refuse_for_plant, simulate
+from .sensing import Estimator, Sensors
+from .simulate import Plant, check_engine, check_sensing, refuse_for_plant, simulate
 
 __all__ = ["BatchResult", "simulate_batch", "MAX_RUNS"]
 
 #: Old keyword names of :func:`simulate_batch` (deprecated) and their new ones.
 _RENAMED = {"initial_states": "initial_state", "params": "plant", "seeds": "seed", "delay_samples": "delay"}
-_LEGACY_FAULTS = ("fault_wheel", "fault_time", "fault_gain")
-
-
-def _accept_legacy_faults(func):
-    """The deprecated ``fault_wheel/fault_time/fault_gain`` (a wheel that delivers a fraction of its voltage,
-    its back-EMF braking kept), turned into the kernel's fault rows with a DeprecationWarning."""
-
-    @functools.wraps(func)
-    def wrapper(*args, **kwargs):
-        legacy = {name: kwargs.pop(name) for name in _LEGACY_FAULTS if name in kwargs}
-        if legacy:
-            warnings.warn(
-                "simulate_batch(fault_wheel=, fault_time=, fault_gain=) is deprecated; use faults= "
-                "(omnilpv.WheelFault per run)",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            if kwargs.get("faults") is not None:
-                raise ConfigError("simulate_batch: give faults or fault_wheel/fault_time/fault_gain, not both")
-            return _batch(*args, **kwargs, legacy_faults=legacy)
-        return func(*args, **kwargs)
-
-    return wrapper
-
-
-def _legacy_rows(legacy: dict[str, Any], runs_plants: Sequence[RobotParams], n: int) -> np.ndarray:
-    wheel = legacy.get("fault_wheel")
-    wheel = np.full(n, -1, dtype=np.int64) if wheel is None else integers("fault_wheel", wheel, n, -1, 3)
-    f_time = legacy.get("fault_time")
-    f_time = (
-        np.full(n, np.inf) if f_time is None else float_rows("fault_time", f_time, (n,), minimum=0.0, allow_inf=True)
-    )
-    f_gain = legacy.get("fault_gain")
-    f_gain = np.ones(n) if f_gain is None else float_rows("fault_gain", f_gain, (n,), minimum=0.0, maximum=1.0)
-    rows = np.array([kernel_faults((), p) for p in runs_plants])
-    for r in np.flatnonzero(wheel >= 0):
-        rows[r, wheel[r], :5] = (f_time[r], 0.0, f_gain[r], 1.0, 0.0)
-    return rows
 
 
 def simulate_batch(
@@ -95,6 +54,8 @@ def simulate_batch(
     seed: int | np.ndarray = 0,
     delay: int | np.ndarray = 0,
     ftc: FaultTolerance | None = None,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
     record_rate: float | None = None,
 ) -> BatchResult:
     """Run N closed loops of :func:`omnilpv.simulate`; the same keywords, each per run or shared.
@@ -122,6 +83,9 @@ def simulate_batch(
     ftc
         A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`); ``detection`` then holds the
         detector's findings per run.
+    sensors, estimator
+        As in :func:`omnilpv.simulate` (the runs one after another in the NumPy loop, the same objects reset
+        for each run with its seed); ``q_hat`` then holds the estimates.
     record_rate
         Keep the trajectories decimated to this rate [Hz] (must divide ``rate``); none by default.
 
@@ -147,6 +111,8 @@ def simulate_batch(
         seed=seed,
         delay=delay,
         ftc=ftc,
+        sensors=sensors,
+        estimator=estimator,
         record_rate=record_rate,
     )
 
@@ -168,11 +134,15 @@ def _batch(
     seed: Any = 0,
     delay: Any = 0,
     ftc: Any = None,
+    sensors: Any = None,
+    estimator: Any = None,
     record_rate: Any = None,
-    legacy_faults: dict[str, Any] | None = None,
 ) -> BatchResult:
     design = check_design(design)
     engine = check_engine(engine)
+    sensing = check_sensing(
+        sensors, estimator, engine=engine, ftc=ftc, plant=None if isinstance(plant, (list, tuple)) else plant
+    )
     if ftc is not None and not isinstance(ftc, FaultTolerance):
         raise ConfigError(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
@@ -196,24 +166,23 @@ def _batch(
         delay=delay,
         record_rate=record_rate,
     )
-    if legacy_faults is not None:
-        rows = _legacy_rows(legacy_faults, runs.plants, runs.n_runs)
-        runs = Runs(**{**runs.__dict__, "fault_rows": rows})
     if ftc is not None:
         if engine != "compiled":
             raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
         return ftc.run_batch(design, runs)
+    if sensing:
+        return _one_by_one(design, runs, None, "numpy", sensors=sensors, estimator=estimator)
     if engine == "compiled" and not other_plant:
         return run_model_batch(design, runs)
-    if legacy_faults is not None:
-        raise ConfigError("fault_wheel/fault_time/fault_gain need engine 'compiled' on the model robot; use faults=")
     return _one_by_one(design, runs, plant if other_plant else None, engine)
 
 
-simulate_batch = renamed_keywords(_RENAMED, owner="simulate_batch")(_accept_legacy_faults(simulate_batch))
+simulate_batch = renamed_keywords(_RENAMED, owner="simulate_batch")(simulate_batch)
 
 
-def _one_by_one(design: Design, runs: Runs, plant: Any, engine: str) -> BatchResult:
+def _one_by_one(
+    design: Design, runs: Runs, plant: Any, engine: str, *, sensors: Any = None, estimator: Any = None
+) -> BatchResult:
     """The runs through :func:`simulate`, one after another (a diverged run: ``status`` 1)."""
     results = []
     for r in range(runs.n_runs):
@@ -233,6 +202,8 @@ def _one_by_one(design: Design, runs: Runs, plant: Any, engine: str) -> BatchRes
                     noise_std=runs.noise_std[r] if np.any(runs.noise_std[r] > 0) else None,
                     seed=int(runs.seed[r]),
                     delay=int(runs.delay[r]),
+                    sensors=sensors,
+                    estimator=estimator,
                 )
             )
         except SimulationError:

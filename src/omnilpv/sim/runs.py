@@ -96,6 +96,7 @@ class Result:
     rate : controller rate [Hz]
     engine : what ran the loop (``"compiled"``, ``"numpy"``, ``"c"``, ``"mujoco"`` ...)
     detection : the fault detector's findings (``ftc=`` runs; empty otherwise)
+    q_hat : (N+1, 6) the state estimate the controller read (runs with ``sensors`` or ``estimator``; else None)
     """
 
     t: np.ndarray
@@ -109,6 +110,7 @@ class Result:
     rate: float
     engine: str
     detection: dict = field(default_factory=dict)
+    q_hat: np.ndarray | None = None
 
     @property
     def status(self) -> int:
@@ -147,6 +149,7 @@ class BatchResult:
     rate : controller rate [Hz]
     engine : what ran the loops
     detection : per-run findings of the fault detector (``ftc=`` runs; empty otherwise)
+    q_hat : (N, M, 6) the state estimates at ``t`` (runs with ``sensors`` or ``estimator``; else None)
     """
 
     t: np.ndarray
@@ -160,6 +163,7 @@ class BatchResult:
     rate: float
     engine: str
     detection: dict = field(default_factory=dict)
+    q_hat: np.ndarray | None = None
 
     @property
     def n_runs(self) -> int:
@@ -514,13 +518,11 @@ def prepare_runs(
     delay: Any,
     record_rate: float | None,
     single: bool = False,
-    fault_rows: np.ndarray | None = None,
 ) -> Runs:
     """Check the keywords of :func:`omnilpv.simulate_batch` (or, ``single``, of one run) into :class:`Runs`.
 
     ``plant`` is a :class:`RobotParams` (every run), N of them, or None (the design's robot).
     ``record_rate=None`` records nothing unless ``single`` (then every sample).
-    ``fault_rows`` replaces the kernel rows of ``faults`` (the deprecated batch fault arguments).
     """
     trajectory = check_trajectory_argument(trajectory)
     duration = check_positive("duration", duration, "s")
@@ -570,8 +572,6 @@ def prepare_runs(
         for r, f in enumerate(faults)
     )
     rows = np.array([kernel_faults(fs, p) for fs, p in zip(checked, plants, strict=True)])
-    if fault_rows is not None:
-        rows = fault_rows
     if single:
         every, n_rec = 1, n_samples + 1
     elif record_rate is None:
@@ -663,6 +663,8 @@ def stack_results(results: Sequence[Result | None], runs: Runs, engine: str) -> 
     q, qr = np.full((n, n_rec, 6), np.nan), np.full((n, n_rec, 6), np.nan)
     u, ur = np.full((n, n_rec, 4), np.nan), np.full((n, n_rec, 4), np.nan)
     sat = np.zeros((n, n_rec), dtype=bool)
+    estimated = any(r is not None and r.q_hat is not None for r in results)
+    q_hat = np.full((n, n_rec, 6), np.nan) if estimated else None
     names = sorted({k for r in results if r is not None for k, v in r.metrics.items() if np.ndim(v) == 0})
     metrics = {k: np.full(n, np.nan) for k in names}
     metrics["status"] = np.ones(n)
@@ -677,4 +679,8 @@ def stack_results(results: Sequence[Result | None], runs: Runs, engine: str) -> 
             q[i], qr[i] = res.q[::every][:n_rec], res.qr[::every][:n_rec]
             u[i], ur[i] = res.u[::every][:n_rec], res.ur[::every][:n_rec]
             sat[i] = res.saturated[::every][:n_rec]
-    return BatchResult(runs.t_recorded, q, qr, u, ur, runs.desired_recorded, sat, metrics, runs.rate, engine)
+            if q_hat is not None and res.q_hat is not None:
+                q_hat[i] = res.q_hat[::every][:n_rec]
+    return BatchResult(
+        runs.t_recorded, q, qr, u, ur, runs.desired_recorded, sat, metrics, runs.rate, engine, q_hat=q_hat
+    )

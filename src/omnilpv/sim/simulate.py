@@ -49,6 +49,7 @@ from .runs import (
     sample_count,
     sample_trajectory,
 )
+from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry
 
 __all__ = [
     "Result",
@@ -69,6 +70,10 @@ __all__ = [
     "kernel_array",
     "kernel_input",
     "result_of_run",
+    "Sensors",
+    "Estimator",
+    "FullState",
+    "Passthrough",
 ]
 
 
@@ -143,6 +148,8 @@ def simulate(
     seed: int = 0,
     delay: int = 0,
     ftc: FaultTolerance | None = None,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
 ) -> Result:
     """Run the sampled-data closed loop of Section 5 once.
 
@@ -179,6 +186,12 @@ def simulate(
     ftc
         A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`: detector and virtual actuators);
         ``detection`` then holds the detector's findings.
+    sensors, estimator
+        What the controller reads (:class:`~omnilpv.sim.sensing.Sensors`, :class:`~omnilpv.sim.sensing.Estimator`;
+        defaults :class:`~omnilpv.sim.sensing.FullState` with the run's noise and
+        :class:`~omnilpv.sim.sensing.Passthrough`). When either is given, the run goes through the NumPy
+        engine's loop: at each sample the sensors measure the true state and the wheel angles, the
+        estimator turns that into ``q_hat`` (recorded as :attr:`Result.q_hat`), and the controller reads it.
 
     Returns
     -------
@@ -198,6 +211,9 @@ def simulate(
         raise ConfigError(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
         )
+    sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
+    if sensing:
+        engine = "numpy"
     if plant is not None and not isinstance(plant, RobotParams):
         if not isinstance(plant, Plant):
             raise ConfigError(
@@ -241,7 +257,7 @@ def simulate(
         if engine == "compiled":
             return result_of_run(run_model_batch(design, runs), engine)
         if engine == "numpy":
-            return _numpy_result(design, runs)
+            return _numpy_result(design, runs, sensors=sensors, estimator=estimator, sensing=sensing)
         raise ConfigError(
             f"engine {engine!r} runs without noise_std and delay; measurement noise and input delays need "
             "engine 'compiled' or 'numpy'"
@@ -312,25 +328,66 @@ def result_of_run(batch: Any, engine: str) -> Result:
     return Result(batch.t, q, qr, u, ur, batch.desired, sat, metrics, batch.rate, engine, detection)
 
 
+def check_sensing(sensors: Any, estimator: Any, *, engine: str, ftc: Any, plant: Any) -> bool:
+    """Whether the run has sensors or an estimator (checked: their protocols, and the loop that runs them)."""
+    if sensors is None and estimator is None:
+        return False
+    if sensors is not None and not isinstance(sensors, Sensors):
+        raise ConfigError(
+            "sensors must have reset(q0, *, seed) and measure(t, q, wheel_angles) (omnilpv.sim.Sensors, e.g. "
+            f"omnilpv.FullState()), got {type(sensors).__name__}"
+        )
+    if estimator is not None and not isinstance(estimator, Estimator):
+        raise ConfigError(
+            "estimator must have reset(q0, *, rate) and update(t, u_applied, measurement) (omnilpv.sim.Estimator, "
+            f"e.g. omnilpv.Passthrough()), got {type(estimator).__name__}"
+        )
+    if engine not in ("compiled", "numpy"):
+        raise ConfigError(f"sensors and estimator run in engine 'numpy' (the Controller loop), got engine {engine!r}")
+    if ftc is not None:
+        raise ConfigError("ftc cannot be combined with sensors or estimator: the fault-tolerant loop reads the state")
+    if plant is not None and not isinstance(plant, RobotParams):
+        raise ConfigError(
+            f"sensors and estimator run on the model robot for now (plant a RobotParams), got plant "
+            f"{type(plant).__name__}"
+        )
+    return True
+
+
 def _state(name: str, value: np.ndarray | None, default: np.ndarray) -> np.ndarray:
     return default.astype(float) if value is None else state_vector(name, value)
 
 
-def _numpy_result(design: Design, runs: Runs) -> Result:
-    """One run of ``runs`` (N = 1) in the plain NumPy loop, with its noise and delay."""
-    q, qr, u, ur, sat = _run_numpy(
-        design,
-        runs.plants[0],
-        runs.dt,
-        runs.substeps,
-        runs.desired,
-        runs.q0[0],
-        runs.qr0[0],
-        runs.faults[0],
-        noise=NoiseStream(int(runs.seed[0]), runs.noise_std[0]),
-        delay=int(runs.delay[0]),
-        desired=runs.desired_pos,
-    )
+def _numpy_result(
+    design: Design,
+    runs: Runs,
+    *,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
+    sensing: bool = False,
+) -> Result:
+    """One run of ``runs`` (N = 1) in the plain NumPy loop, with its noise and delay (and its sensors and
+    estimator, when ``sensing``: their defaults :class:`FullState` with the run's noise and :class:`Passthrough`)."""
+    positional = (design, runs.plants[0], runs.dt, runs.substeps, runs.desired, runs.q0[0], runs.qr0[0], runs.faults[0])
+    args: dict[str, Any] = {"delay": int(runs.delay[0]), "desired": runs.desired_pos}
+    if sensing:
+        if sensors is None:
+            sensors = FullState()
+        if isinstance(sensors, FullState) and sensors.noise_std is None:
+            sensors.use_run_noise(runs.noise_std[0])
+        elif np.any(runs.noise_std[0] > 0.0):
+            raise ConfigError(
+                "noise_std is the noise of the default FullState sensors; with sensors= give the noise to the "
+                "sensors (e.g. FullState(noise_std=...))"
+            )
+        args["sensors"] = sensors
+        args["estimator"] = Passthrough() if estimator is None else estimator
+        args["seed"] = int(runs.seed[0])
+        q, qr, u, ur, sat, q_hat = _run_numpy(*positional, **args)
+        metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
+        return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy", q_hat=q_hat)
+    args["noise"] = NoiseStream(int(runs.seed[0]), runs.noise_std[0])
+    q, qr, u, ur, sat = _run_numpy(*positional, **args)
     metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
     return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy")
 
@@ -389,11 +446,18 @@ def _run_numpy(
     noise: NoiseStream | None = None,
     delay: int = 0,
     desired: np.ndarray | None = None,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
+    seed: int = 0,
 ) -> tuple[np.ndarray, ...]:
     """The plain NumPy loop around :class:`Controller` (matrix products where the kernel has explicit sums).
 
     ``noise`` adds the measurement noise the controller reads; ``delay`` holds the voltages
     back that many samples (zero before the first arrives); ``u`` records what the plant got.
+    With ``sensors`` and ``estimator`` (both, or neither): at each sample ``t_k`` the sensors measure the
+    true state and the wheel angles (integrated on the plant's RK4 stages, :class:`WheelOdometry`), the
+    estimator is given the voltages of the previous hold and the measurement, and the controller reads its
+    ``q_hat``; the estimates are returned as a sixth array.
     """
     co_plant = plant.coefficients()
     n = desired_rates.shape[0]
@@ -407,11 +471,29 @@ def _run_numpy(
     q = np.array(q0, dtype=float)
     history = [np.zeros(4)] * (delay + 1)
     h = dt / substeps
+    odometry = None if sensors is None or estimator is None else WheelOdometry(plant)
+    if odometry is not None:
+        assert sensors is not None and estimator is not None
+        out_q_hat = np.empty((n, 6))
+        sensors.reset(q.copy(), seed=seed)
+        estimator.reset(q.copy(), rate=1.0 / dt)
+        step = odometry.rk4_step
+    else:
+        step = rk4_step
+    u = np.zeros(4)
     for k in range(n):
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(controller.qr))):
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
         out_q[k], out_qr[k] = q, controller.qr
-        measured = q if noise is None else noise.measure(q)
+        if odometry is not None:
+            assert sensors is not None and estimator is not None
+            measurement = sensors.measure(k * dt, q.copy(), odometry.angles.copy())
+            measured = np.asarray(estimator.update(k * dt, u.copy(), measurement), dtype=float)
+            if measured.shape != (6,):
+                raise ConfigError(f"estimator.update must return q_hat of shape (6,), got shape {measured.shape}")
+            out_q_hat[k] = measured
+        else:
+            measured = q if noise is None else noise.measure(q)
         command = controller.step(measured, poses[k], desired_rates[k, :3], desired_rates[k, 3:])
         if controller.status != CONTROLLER_OK:
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
@@ -423,7 +505,9 @@ def _run_numpy(
             break
         for _ in range(substeps):
             if faults:  # the fault's level held at the sample time, as in the kernel
-                q = rk4_step(lambda x, u=u, t=k * dt: faulty_robot_derivative(x, u, t, faults, plant), q, h)
+                q = step(lambda x, u=u, t=k * dt: faulty_robot_derivative(x, u, t, faults, plant), q, h)
             else:
-                q = rk4_step(lambda x, u=u: robot_derivative(x, u, co_plant), q, h)
+                q = step(lambda x, u=u: robot_derivative(x, u, co_plant), q, h)
+    if odometry is not None:
+        return out_q, out_qr, out_u, out_ur, out_sat, out_q_hat
     return out_q, out_qr, out_u, out_ur, out_sat

@@ -325,12 +325,12 @@ class Experiment:
     def run(self, design_obj, *, engine: str = "compiled"):
         """Simulate this experiment's robot, trajectory and initial state with ``design_obj``."""
         if self.plant == "mujoco":  # imported here: MuJoCo takes a second to load
-            from ..plants import Mechanics, MujocoPlant, simulate_mujoco
+            from ..plants import Mechanics, MujocoPlant
 
             if self.faults:
                 raise ConfigError(f'{self.source}: [[faults]] are not simulated on plant = "mujoco"')
             mechanics = Mechanics.from_mapping(self.mechanics or {}, source=f"{self.source}: [robot.mechanics]")
-            return simulate_mujoco(
+            return simulate(
                 design_obj,
                 self.trajectory,
                 plant=MujocoPlant(self.params, mechanics=mechanics),

@@ -113,16 +113,6 @@ def rerun(out_dir: str | Path, run: int) -> Any:
             seed=np.array([d["noise_seed"]], dtype=np.uint64),
             delay=np.array([d["delay_samples"]]),
             record_rate=d["rate_hz"],
-            **(
-                {"faults": [faults_of(d, design.params.u_max, spec.duration)]}
-                if spec.fault_kinds
-                else {
-                    "fault_wheel": np.array([d["fault_wheel"]]),
-                    "fault_time": np.array([d["fault_time_s"]]),
-                    "fault_gain": np.array([d["fault_gain"]]),
-                }
-                if d["fault_wheel"] >= 0
-                else {}
-            ),
+            faults=[faults_of(d, design.params.u_max, spec.duration)],
         ),
     )

@@ -71,29 +71,18 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
     for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
         group = [d for d in draws if d["rate_hz"] == rate and d["trajectory"] == index]
         plants = [RobotParams.from_mapping(d["params"]) for d in group]
-        faults = (
-            {"faults": [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants, strict=False)]}
-            if spec.fault_kinds
-            else {
-                # the kernel's effectiveness fault (back-EMF braking kept), which no WheelFault kind is
-                "fault_wheel": np.array([d["fault_wheel"] for d in group]),
-                "fault_time": np.array([d["fault_time_s"] for d in group]),
-                "fault_gain": np.array([d["fault_gain"] for d in group]),
-            }
-            if any(d["fault_wheel"] >= 0 for d in group)
-            else {}  # no faulty run: the healthy rows, without the legacy arguments
-        )
+        faults = [faults_of(d, p.u_max, spec.duration) for d, p in zip(group, plants, strict=True)]
         batch = simulate_batch(
             design,
             spec.make_trajectory(index),
             initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
             plant=plants,
+            faults=faults,
             duration=spec.duration,
             rate=rate,
             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
             seed=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
             delay=np.array([d["delay_samples"] for d in group], dtype=np.int64),
-            **faults,
             record_rate=None if promise is None else _record_rate(rate),
         )
         extra: list[dict[str, Any]] = (
@@ -115,11 +104,11 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
                 design,
                 spec.make_trajectory(index),
                 group,
-                params=plants,
-                faults=faults["faults"],
-                initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
+                plant=plants,
+                faults=faults,
+                initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in group]),
                 noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
-                seeds=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
+                seed=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
                 duration=spec.duration,
                 rate=rate,
                 nominal_noise_std=np.array(spec.noise_std),
@@ -142,10 +131,11 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
 
 
 def _mujoco_rows(spec: CampaignSpec, design: Any, draws: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The runs of a chunk on the MuJoCo robot, one :func:`simulate_mujoco` each (no batch kernel)."""
+    """The runs of a chunk on the MuJoCo robot, one :func:`omnilpv.simulate` each (no batch kernel)."""
     from ...errors import SimulationError
-    from ...plants import Mechanics, MujocoPlant, simulate_mujoco
+    from ...plants import Mechanics, MujocoPlant
     from ...sim.kernels import BATCH_METRICS
+    from ...sim.simulate import simulate
 
     mechanics = Mechanics.from_mapping(spec.mechanics)
     rows = []
@@ -153,8 +143,8 @@ def _mujoco_rows(spec: CampaignSpec, design: Any, draws: list[dict[str, Any]]) -
         plant = MujocoPlant(RobotParams.from_mapping(d["params"]), mechanics=mechanics)
         values: dict[str, float] = {name: math.nan for name in BATCH_METRICS}
         try:
-            faults = faults_of(d, plant.params.u_max, spec.duration) if spec.fault_kinds else ()
-            result = simulate_mujoco(
+            faults = faults_of(d, plant.params.u_max, spec.duration)
+            result = simulate(
                 design,
                 spec.make_trajectory(d["trajectory"]),
                 plant=plant,
@@ -197,7 +187,7 @@ def certificate_columns(
     Broke the promise (``cert_left``): ``V > 1`` at some recorded sample, or ``V > level_F`` at some
     sample from ``T`` on (checked at the recorded rate, :data:`PROMISE_CHECK_RATE` at most).
     """
-    found = promise_violations(promise, batch.t_recorded, batch.qr - batch.q)
+    found = promise_violations(promise, batch.t, batch.qr - batch.q)
     out = []
     for k, (d, plant) in enumerate(zip(draws, plants, strict=False)):
         in_box = promise.covers_robot(plant)
