@@ -14,20 +14,10 @@ import numpy as np
 
 from ..errors import ConfigError
 from .geometry import WheelLayout
-from .model import coulomb_sign
+from .model import coulomb_sign, wheel_coefficients
 from .params import STRUCTURES, RobotParams
 
 __all__ = ["STRUCTURES", "dynamics", "wheel_coefficients"]
-
-
-def wheel_coefficients(params: RobotParams, layout: WheelLayout) -> tuple[np.ndarray, np.ndarray]:
-    """Per wheel, the force per volt ``k_u = l Kt / (r R)`` [N/V] and the back-EMF drag ``k_e = (Kt l / r)^2 / R``
-    [N s/m], from the wheel's own ``Kt, l, r, R`` where it has them and the robot's otherwise."""
-    Kt = layout.per_wheel("Kt", params.Kt)
-    gear = layout.per_wheel("l", params.l)
-    radius = layout.per_wheel("r", params.r)
-    R = layout.per_wheel("R", params.R)
-    return gear * Kt / (radius * R), (Kt * gear / radius) ** 2 / R
 
 
 def _check(params: Any, q: Any, u: Any, layout: Any, structure: Any) -> tuple[WheelLayout, str, np.ndarray, np.ndarray]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -19,6 +20,7 @@ from ..lpv.regions import CirclePartition
 from ..lpv.robust import UncertainRegion, UncertainSwitchingSystem
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
 from ..validate import number
+from .model import BaseModel
 from .params import Coefficients, RobotParams
 
 __all__ = [
@@ -36,6 +38,15 @@ __all__ = [
     "uncertainty_vertices",
     "uncertain_system",
     "true_error_matrices",
+    "lpv_scheduling",
+    "lpv_coordinates",
+    "lpv_box",
+    "lpv_box_omega",
+    "lpv_state_matrix",
+    "lpv_input_matrix",
+    "lpv_matrices",
+    "lpv_full",
+    "lpv_system",
 ]
 
 
@@ -287,3 +298,142 @@ def true_error_matrices(
     th_true = scheduling_parameters(q, co_true)
     A, B = error_matrices(th_true, co_true)
     return A, B, scheduling_parameters(q, co_nominal)
+
+
+# ---------------------------------------------------------------------------------------------
+# Any base: the error model (13) of a BaseModel, its scheduling variables and polytope.
+# ---------------------------------------------------------------------------------------------
+
+
+def lpv_scheduling(q: np.ndarray, model: BaseModel) -> np.ndarray:
+    """The scheduling variables ``(th1, ..., th5)`` of any base at robot states ``q`` (``(..., 6)``).
+
+    ``th1`` and ``th2, th3`` are the world-frame velocity block's ``[0, 0]``, ``[0, 1]`` and ``[1, 0]``
+    (``th2 = th3`` for the rigid structure, which has no ``omega`` there), ``th4, th5 = sin, cos theta``.
+    For the paper's ring they are the parameters below (13), computed with the same arithmetic.
+    """
+    q = np.asarray(q, dtype=float)
+    theta, omega = q[..., 4], q[..., 5]
+    s, c = np.sin(theta), np.cos(theta)
+    (a11, a12, _), (_, a22, _), _ = model.P
+    th1 = a11 * c**2 + a22 * s**2
+    cross = (a11 - a22) * s * c
+    if a12 != 0.0:
+        th1 = th1 - 2.0 * a12 * s * c
+        cross = cross + a12 * (c**2 - s**2)
+    if model.structure == "paper":
+        return np.stack([th1, cross - omega, cross + omega, s, c], axis=-1)
+    return np.stack([th1, cross, cross, s, c], axis=-1)
+
+
+def lpv_coordinates(model: BaseModel) -> tuple[int, ...]:
+    """Which scheduling variables the state matrix ``A`` depends on: the axes of the design's box.
+
+    ``th1`` unless the translation damping is isotropic; ``th2, th3`` for the paper's structure (they
+    carry ``omega``), ``th2`` alone for the rigid one (``th3 = th2``) unless it is isotropic; ``th4, th5``
+    where translation and rotation are coupled.
+    """
+    axes: list[int] = [] if model.isotropic else [0]
+    if model.structure == "paper":
+        axes += [1, 2]
+    elif not model.isotropic:
+        axes.append(1)
+    if model.coupled:
+        axes += [3, 4]
+    return tuple(axes)
+
+
+def _spread(model: BaseModel) -> tuple[float, float, float]:
+    """``(lo1, hi1, half)``: the range of ``th1`` and the half-width of the ``cross`` term over headings."""
+    (a11, a12, _), (_, a22, _), _ = model.P
+    if a12 == 0.0:
+        return min(a11, a22), max(a11, a22), abs(a11 - a22) / 2.0
+    rho = math.hypot((a11 - a22) / 2.0, a12)
+    mid = (a11 + a22) / 2.0
+    return mid - rho, mid + rho, rho
+
+
+def lpv_box(model: BaseModel, *, omega_max: float | None = None) -> Box:
+    """Bounds of the scheduling variables of :func:`lpv_coordinates` (for the paper's ring: :func:`theta_box`).
+
+    ``th1`` over ``[mid - rho, mid + rho]`` (``[min, max]`` of the diagonal for an axis-aligned damping),
+    ``th2, th3`` over ``+-(rho + omega_max)`` (``+-rho`` for the rigid structure), ``th4, th5`` over
+    ``[-1, 1]``. The default ``omega_max`` is :attr:`BaseModel.omega_bar`.
+    """
+    w = model.omega_bar if omega_max is None else float(omega_max)
+    lo1, hi1, half = _spread(model)
+    bounds = {0: (lo1, hi1), 3: (-1.0, 1.0), 4: (-1.0, 1.0)}
+    if model.structure == "paper":
+        bounds[1] = bounds[2] = (-half - w, half + w)
+    else:
+        bounds[1] = (-half, half)
+    axes = lpv_coordinates(model)
+    return Box(np.array([bounds[k][0] for k in axes]), np.array([bounds[k][1] for k in axes]))
+
+
+def lpv_box_omega(model: BaseModel, box: Box) -> float:
+    """The angular-speed bound a box was built for (inverse of :func:`lpv_box`; 0 for the rigid structure)."""
+    if model.structure != "paper":
+        return 0.0
+    return float(box.upper[lpv_coordinates(model).index(1)] - _spread(model)[2])
+
+
+def lpv_state_matrix(th: np.ndarray, model: BaseModel) -> np.ndarray:
+    """``A(theta)`` of the error model of any base at full scheduling vectors ``th`` (``(..., 5)``)."""
+    th = np.asarray(th, dtype=float)
+    P = model.P
+    A = np.zeros(th.shape[:-1] + (6, 6))
+    A[..., 0, 1] = 1.0
+    A[..., 1, 1], A[..., 1, 3] = th[..., 0], th[..., 1]
+    A[..., 2, 3] = 1.0
+    A[..., 3, 1], A[..., 3, 3] = th[..., 2], P[0, 0] + P[1, 1] - th[..., 0]
+    A[..., 4, 5] = 1.0
+    A[..., 5, 5] = P[2, 2]
+    if model.coupled:
+        s, c = th[..., 3], th[..., 4]
+        A[..., 1, 5] = c * P[0, 2] - s * P[1, 2]
+        A[..., 3, 5] = s * P[0, 2] + c * P[1, 2]
+        A[..., 5, 1] = c * P[2, 0] - s * P[2, 1]
+        A[..., 5, 3] = s * P[2, 0] + c * P[2, 1]
+    return A
+
+
+def lpv_input_matrix(th4: np.ndarray, th5: np.ndarray, model: BaseModel) -> np.ndarray:
+    """``B(theta)`` of any base: linear in ``th4 = sin``, ``th5 = cos`` (shape ``(..., 6, N)``)."""
+    s, c = np.broadcast_arrays(np.asarray(th4, dtype=float), np.asarray(th5, dtype=float))
+    bx, by, bw = model.Bb
+    B = np.zeros(s.shape + (6, model.n_wheels))
+    B[..., 1, :] = c[..., None] * bx - s[..., None] * by
+    B[..., 3, :] = s[..., None] * bx + c[..., None] * by
+    B[..., 5, :] = bw
+    return B
+
+
+def lpv_matrices(th: np.ndarray, model: BaseModel) -> tuple[np.ndarray, np.ndarray]:
+    """``(A(theta), B(theta))`` of any base at full scheduling vectors ``th`` (``(..., 5)``)."""
+    th = np.asarray(th, dtype=float)
+    return lpv_state_matrix(th, model), lpv_input_matrix(th[..., 3], th[..., 4], model)
+
+
+def lpv_full(points: np.ndarray, model: BaseModel) -> np.ndarray:
+    """Full scheduling vectors ``(..., 5)`` of points of the box (``(..., k)``, axes :func:`lpv_coordinates`):
+    an axis the box leaves out takes its constant (``th1`` of an isotropic base), ``th3 = th2`` for the rigid
+    structure, ``sin, cos = 0`` where nothing depends on them."""
+    points = np.asarray(points, dtype=float)
+    full = np.zeros(points.shape[:-1] + (5,))
+    full[..., 0] = model.P[0, 0]
+    for j, k in enumerate(lpv_coordinates(model)):
+        full[..., k] = points[..., j]
+    if model.structure != "paper":
+        full[..., 2] = full[..., 1]
+    return full
+
+
+def lpv_system(model: BaseModel, box: Box, partition: CirclePartition) -> SwitchingPolytopicSystem:
+    """Vertex systems (41)-(42) of any base: ``A`` at the box corners, ``B`` at each region's polygon vertices."""
+    A_vertices = lpv_state_matrix(lpv_full(box.vertices(), model), model)
+    regions = []
+    for sector in partition.sectors:
+        poly = sector.polygon.vertices
+        regions.append(PolytopicRegion(A_vertices, lpv_input_matrix(poly[:, 0], poly[:, 1], model)))
+    return SwitchingPolytopicSystem(tuple(regions))

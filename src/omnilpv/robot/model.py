@@ -1,18 +1,34 @@
-"""Dynamic model (1)-(6) of the four-wheeled omnidirectional robot.
+"""Dynamic model (1)-(6) of the four-wheeled omnidirectional robot, and the lumped model of any base.
 State ``q = (x, vx, y, vy, theta, omega)`` in the inertial frame; input ``u`` the
 four motor voltages ``(u0, u1, u2, u3)``. Wheels 1 and 3 push along the robot's
 front axis, wheels 0 and 2 along its normal, all at lever arm ``d``.
 This is the plain NumPy path of the model, written term by term after the
 equations; the compiled kernel in :mod:`omnilpv.kernels` is tested against it.
+:class:`BaseModel` (from :func:`base_model`) is the same model for any wheel layout and structure.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
-from .params import Coefficients
+from .geometry import WheelLayout
+from .params import Coefficients, RobotParams
 
-__all__ = ["SIGN_DEADBAND", "coulomb_sign", "input_matrix", "velocity_accelerations", "robot_derivative"]
+__all__ = [
+    "SIGN_DEADBAND",
+    "coulomb_sign",
+    "input_matrix",
+    "velocity_accelerations",
+    "robot_derivative",
+    "BaseModel",
+    "base_model",
+    "wheel_coefficients",
+]
 
 #: Values within this distance of zero count as zero in ``sign()``.
 #: Two arithmetic orders of the same sum differ by a few ulps of its terms
@@ -104,3 +120,152 @@ def robot_derivative(q: np.ndarray, u: np.ndarray, co: Coefficients) -> np.ndarr
     q = np.asarray(q, dtype=float)
     acc = velocity_accelerations(q, q[[1, 3, 5]], u, co)
     return np.array([q[1], acc[0], q[3], acc[1], q[5], acc[2]])
+
+
+def wheel_coefficients(params: RobotParams, layout: WheelLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Per wheel, the force per volt ``k_u = l Kt / (r R)`` [N/V] and the back-EMF drag ``k_e = (Kt l / r)^2 / R``
+    [N s/m], from the wheel's own ``Kt, l, r, R`` where it has them and the robot's otherwise."""
+    Kt = layout.per_wheel("Kt", params.Kt)
+    gear = layout.per_wheel("l", params.l)
+    radius = layout.per_wheel("r", params.r)
+    R = layout.per_wheel("R", params.R)
+    return gear * Kt / (radius * R), (Kt * gear / radius) ** 2 / R
+
+
+#: Entries of a base's lumped matrices below this fraction of their largest are rounding (``cos 90 deg``).
+_ROUNDING = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class BaseModel:
+    """The lumped model of any base, in the body frame: ``nu' = P nu + Bb u + K sign(nu)``.
+
+    ``nu = (front, normal, omega)`` is the body twist. In the world frame the velocity block of the
+    model is ``T(theta) P T(theta)^T`` (``T = blockdiag(R(theta), 1)``), plus ``omega x v`` for the
+    paper's structure; the derivation is in ``docs/theory/wheel-layouts.md``. :func:`base_model` builds
+    it from a robot; for the paper's ring its entries are the coefficients under equation (6) exactly.
+
+    Attributes
+    ----------
+    P : ndarray (3, 3)
+        Viscous friction and back-EMF [1/s]; its translation block is symmetric.
+    Bb : ndarray (3, N)
+        Body-frame accelerations per volt of each wheel.
+    K : ndarray (3,)
+        Coulomb accelerations along front, normal and rotation (``<= 0``).
+    u_max : float
+        Saturation of every motor voltage [V].
+    structure : {"paper", "rigid"}
+    omega_bar : float
+        Bound on ``|omega|`` under saturation [rad/s].
+    """
+
+    P: np.ndarray
+    Bb: np.ndarray
+    K: np.ndarray
+    u_max: float
+    structure: str
+    omega_bar: float
+
+    @property
+    def n_wheels(self) -> int:
+        return int(self.Bb.shape[1])
+
+    @property
+    def coupled(self) -> bool:
+        """True where translation and rotation are coupled (``P`` not block diagonal)."""
+        return bool(np.any(self.P[:2, 2] != 0.0) or np.any(self.P[2, :2] != 0.0))
+
+    @property
+    def isotropic(self) -> bool:
+        """True where the translation damping is the same in every direction."""
+        return bool(self.P[0, 1] == 0.0 and self.P[0, 0] == self.P[1, 1])
+
+    def world_input_matrix(self, theta: Any) -> np.ndarray:
+        """World-frame accelerations ``(vx', vy', omega')`` per volt, shape ``(3, N)`` (``(3, N, ...)`` for a
+        stack of headings): the ``A_ref`` of (24) for any base."""
+        s, c = np.sin(theta), np.cos(theta)
+        bx, by, bw = self.Bb
+        s_, c_ = np.asarray(s)[..., None], np.asarray(c)[..., None]
+        rows = np.stack(np.broadcast_arrays(c_ * bx - s_ * by, s_ * bx + c_ * by, bw + 0.0 * s_), axis=0)
+        return np.moveaxis(rows, -1, 1)  # (3, N, ...)
+
+    def viscous(self, q: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+        """``L(theta, omega) v``: the world-frame velocity block at the robot state ``q`` times ``velocities``."""
+        theta, omega = q[4], q[5]
+        s, c = np.sin(theta), np.cos(theta)
+        vx, vy, w = velocities
+        (a11, a12, a13), (_, a22, a23), (a31, a32, a33) = self.P
+        th1 = a11 * c**2 + a22 * s**2
+        th4 = a11 * s**2 + a22 * c**2
+        cross = (a11 - a22) * s * c
+        if a12 != 0.0:
+            th1 = th1 - 2.0 * a12 * s * c
+            th4 = th4 + 2.0 * a12 * s * c
+            cross = cross + a12 * (c**2 - s**2)
+        spin = omega if self.structure == "paper" else 0.0
+        rows = [th1 * vx + (cross - spin) * vy, (cross + spin) * vx + th4 * vy, a33 * w]
+        if self.coupled:
+            rows[0] = rows[0] + (c * a13 - s * a23) * w
+            rows[1] = rows[1] + (s * a13 + c * a23) * w
+            rows[2] = rows[2] + (c * a31 - s * a32) * vx + (s * a31 + c * a32) * vy
+        return np.array(rows)
+
+    def coulomb(self, q: np.ndarray) -> np.ndarray:
+        """Coulomb friction in the world frame, scheduled on the robot's own state ``q``."""
+        _, vx, _, vy, theta, omega = q
+        s, c = np.sin(theta), np.cos(theta)
+        front = coulomb_sign(vx * c + vy * s)
+        normal = coulomb_sign(-vx * s + vy * c)
+        kx, ky, kw = self.K
+        return np.array([kx * c * front - ky * s * normal, kx * s * front + ky * c * normal, kw * coulomb_sign(omega)])
+
+    def accelerations(self, q: np.ndarray, velocities: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """World-frame ``(vx', vy', omega')`` of the velocities being propagated under input ``u``, scheduled
+        on the robot state ``q`` (the robot model and the reference model of any base share it)."""
+        return (
+            self.viscous(q, velocities)
+            + self.coulomb(q)
+            + np.einsum("ij...,j...->i...", self.world_input_matrix(q[4]), np.asarray(u, dtype=float))
+        )
+
+
+def _clean(a: np.ndarray) -> np.ndarray:
+    scale = float(np.max(np.abs(a))) if a.size else 0.0
+    return np.where(np.abs(a) <= _ROUNDING * scale, 0.0, a) + 0.0
+
+
+def base_model(params: RobotParams) -> BaseModel:
+    """The :class:`BaseModel` of a robot: from its wheels, or, for the paper's ring, from the coefficients under
+    equation (6) (``P = diag(A11, A22, A33)``, ``Bb`` of ``b`` and ``b3``, ``K = (K11, K22, K33)``), exactly."""
+    if params.is_paper_ring:
+        co = params.coefficients_table1()
+        b, b3 = co.b, co.b3
+        return BaseModel(
+            P=np.diag([co.A11, co.A22, co.A33]),
+            Bb=np.array([[0.0, -b, 0.0, b], [b, 0.0, -b, 0.0], [b3, b3, b3, b3]]),
+            K=np.array([co.K11, co.K22, co.K33]),
+            u_max=co.u_max,
+            structure=params.structure,
+            omega_bar=co.omega_bar,
+        )
+    layout = params.wheels
+    G = layout.G
+    k_u, k_e = wheel_coefficients(params, layout)
+    inertia = np.array([params.M, params.M, params.J])
+    D = (G * k_e) @ G.T + np.diag([params.Bv, params.Bvn, params.Bw])
+    D = _clean(0.5 * (D + D.T))
+    P = -D / inertia[:, None]
+    Bb = _clean((G * k_u) / inertia[:, None])
+    K = -np.array([params.Cv, params.Cvn, params.Cw]) / inertia
+    coupled = bool(np.any(D[:2, 2] != 0.0))
+    if not coupled:  # the rotation alone: omega' = P33 omega + sum_j Bb_3j u_j + K3 sign(omega)
+        omega_bar = abs((float(np.sum(np.abs(Bb[2]))) * params.u_max + K[2]) / P[2, 2])
+    else:  # kinetic energy: it falls wherever |nu|_M > |f|_{M^-1} / lambda_min(M^-1/2 D M^-1/2)
+        scaled = D / np.sqrt(np.outer(inertia, inertia))
+        lam = float(np.linalg.eigvalsh(scaled)[0])
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=layout.n_wheels))) * params.u_max
+        force = corners @ (G * k_u).T  # (2^N, 3): the wheels' generalized force
+        reach = float(np.sqrt(np.max(np.sum(force**2 / inertia, axis=1)))) / lam
+        omega_bar = reach / math.sqrt(params.J)
+    return BaseModel(P=P, Bb=Bb, K=K, u_max=params.u_max, structure=params.structure, omega_bar=omega_bar)
