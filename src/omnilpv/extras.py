@@ -18,6 +18,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "campaign": ("dask", "distributed", "pyarrow"),
     "report": ("plotly",),
     "mcap": ("mcap",),
+    "rosbag2": ("rosbags",),
 }
 
 
