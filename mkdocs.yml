@@ -83,6 +83,7 @@ nav:
       - The LPV toolbox: guides/lpv-toolbox.md
       - Tests that fail when the code is wrong: guides/testing.md
       - Performance: guides/performance.md
+      - Sensors: guides/sensors.md
   - Theory:
       - The model and its corrections: theory/model.md
       - The LMIs: theory/lmis.md
@@ -92,6 +93,7 @@ nav:
       - Fault tolerance, the equations: theory/fault-tolerance.md
       - The MuJoCo robot and identification: theory/identification.md
       - Any wheel layout: theory/wheel-layouts.md
+      - State from encoders and a gyro: theory/estimation.md
   - Reference:
       - Command line: cli.md
       - Package layout: layout.md
@@ -100,6 +102,7 @@ nav:
           - omnilpv.lpv: api/lpv.md
           - omnilpv.robot: api/robot.md
           - omnilpv.control: api/control.md
+          - omnilpv.estimation: api/estimation.md
           - omnilpv.sim: api/sim.md
           - omnilpv.plants: api/plants.md
           - omnilpv.fault: api/fault.md

@@ -26,6 +26,7 @@ LAYERS = {
     "omnilpv.lpv": 2,
     "omnilpv.robot": 3,
     "omnilpv.control": 4,
+    "omnilpv.estimation": 4,
     "omnilpv.sim": 5,
     "omnilpv.plants": 6,
     "omnilpv.fault": 6,
