@@ -228,3 +228,40 @@ def test_the_filter_model_is_the_dynamics_in_its_coordinates(rng, structure):
     assert np.allclose(model.wheel_speeds(s), model.twist(q) @ model.wheel_rate.T, rtol=0, atol=1e-12)
     T = model.world_jacobian(s)
     assert np.allclose(np.einsum("bij,bjk->bik", T, model.filter_jacobian(q)), np.eye(6), atol=1e-12)
+
+
+def test_an_experiment_with_a_sensors_table_runs_the_filter_and_logs_both_states(paper_design, tmp_path):
+    """``[sensors]`` empty is the realistic suite; the run reads the EKF's estimate; ``trajectory.csv`` keeps the
+    true state in ``x ... omega`` and adds ``x_hat ... omega_hat``."""
+    from omnilpv.studies.experiment import Experiment
+
+    exp = Experiment.from_dict({"simulation": {"duration": 0.3}, "sensors": {}}, source="exp.toml")
+    assert exp.sensors == SensorSuite.realistic()
+    run = exp.run(paper_design)
+    assert run.q_hat is not None and run.engine == "numpy"
+    path = run.to_csv(tmp_path / "trajectory.csv")
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[1:7] == ["x", "vx", "y", "vy", "theta", "omega"]
+    assert header[-6:] == ["x_hat", "vx_hat", "y_hat", "vy_hat", "theta_hat", "omega_hat"]
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert np.allclose(table[:, 1:7], run.q, rtol=1e-11, atol=1e-12)
+    assert np.allclose(table[:, -6:], run.q_hat, rtol=1e-11, atol=1e-12)
+    assert not np.allclose(run.q_hat, run.q)  # an estimate, not the state
+    plain = omnilpv.simulate(paper_design, omnilpv.Circle(), duration=0.3, rate=RATE)
+    assert plain.q_hat is None and len(plain.columns()) == 24
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        ({"sensors": {"gyro": {"noise_density": -1.0}}}, r"exp\.toml: sensors\.gyro\.noise_density"),
+        ({"sensors": {"lidar": {}}}, r"lidar"),
+        ({"sensors": [1]}, r"sensors must be a table"),
+        ({"sensors": {}, "simulation": {"plant": "mujoco"}}, r"\[sensors\] runs on plant = 'model'"),
+    ],
+)
+def test_a_bad_sensors_table_is_refused_by_name(data, match):
+    from omnilpv.studies.experiment import Experiment
+
+    with pytest.raises(ConfigError, match=match):
+        Experiment.from_dict(data, source="exp.toml")

@@ -10,6 +10,8 @@ from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..control.design import Design
 from ..errors import ConfigError
 from ..export.mcaplog import write_mcap
@@ -19,6 +21,7 @@ from ..report import REPORT_NAME
 from ..robot.params import RobotParams
 from ..robot.trajectory import MAX_LENGTH, MAX_TIME, MIN_PERIOD, Circle
 from ..sim.figures import animate_run, figure_errors, figure_inputs, figure_paths, figure_polytopes, save_figure
+from ..sim.metrics import wrap_angle
 from ..studies.experiment import Experiment, check_fields, parse_partition
 from ..validate import number
 
@@ -282,6 +285,11 @@ def write_run(
     metrics["max_vertex_gain"] = design_obj.max_gain
     metrics["rate_hz"] = exp.rate
     metrics["trajectory"] = exp.trajectory.to_dict()
+    if result.q_hat is not None:  # the errors above are the true state's; these are the estimate's
+        gap = result.q_hat - result.q
+        metrics["sensors"] = exp.sensors.to_dict() if getattr(exp, "sensors", None) is not None else None
+        metrics["estimate_position_rms_m"] = float(np.sqrt(np.mean(gap[:, 0] ** 2 + gap[:, 2] ** 2)))
+        metrics["estimate_heading_rms_rad"] = float(np.sqrt(np.mean(wrap_angle(gap[:, 4]) ** 2)))
     metrics.update(extra)
     write_json(out / "metrics.json", metrics)
     progress.update()

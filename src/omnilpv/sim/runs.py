@@ -71,6 +71,9 @@ CSV_COLUMNS = ("t,x,vx,y,vy,theta,omega,xr,vxr,yr,vyr,thetar,omegar,xd,yd,thetad
     ","
 )
 
+#: Columns appended to ``trajectory.csv`` by a run with an estimator: the estimate the controller read.
+ESTIMATE_COLUMNS = ("x_hat", "vx_hat", "y_hat", "vy_hat", "theta_hat", "omega_hat")
+
 #: Longest run accepted in one call, in samples (keeps memory predictable: ~ 200 B per sample).
 MAX_SAMPLES = 50_000_000
 
@@ -123,14 +126,20 @@ class Result:
         return self.qr - self.q
 
     def table(self) -> np.ndarray:
-        """The run as one array in the column order of :data:`CSV_COLUMNS`."""
-        return np.column_stack([self.t, self.q, self.qr, self.desired, self.u, self.ur])
+        """The run as one array in the column order of :meth:`columns`."""
+        parts = [self.t, self.q, self.qr, self.desired, self.u, self.ur]
+        return np.column_stack(parts if self.q_hat is None else [*parts, self.q_hat])
+
+    def columns(self) -> tuple[str, ...]:
+        """:data:`CSV_COLUMNS`, then :data:`ESTIMATE_COLUMNS` for a run with an estimator (the true state keeps
+        its ``x ... omega`` columns)."""
+        return tuple(CSV_COLUMNS) + (ESTIMATE_COLUMNS if self.q_hat is not None else ())
 
     def to_csv(self, path: str | Path) -> Path:
         """Write ``trajectory.csv`` atomically (one row per controller sample)."""
-        table = self.table()
+        table, header = self.table(), ",".join(self.columns())
         return atomic_write(
-            path, lambda p: np.savetxt(p, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.12g")
+            path, lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.12g")
         )
 
 

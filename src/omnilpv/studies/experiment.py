@@ -1,5 +1,5 @@
 """Experiments as files: a TOML file names the robot, the design, the trajectory and the run (sections ``robot``,
-``[design]``, ``[trajectory]``, ``[simulation]``, ``[checks]``, ``[[faults]]``), and every unknown key is refused
+``[design]``, ``[trajectory]``, ``[simulation]``, ``[checks]``, ``[[faults]]``, ``[sensors]``), and every unknown key is refused
 with the list of allowed ones (the format, with an example: docs/guides/experiments.md).
 """
 
@@ -16,6 +16,7 @@ import numpy as np
 from ..control.design import design
 from ..control.saturation import saturation_design
 from ..errors import ConfigError
+from ..estimation import ExtendedKalmanFilter, SensorSuite
 from ..io import read_toml
 from ..lpv.regions import CirclePartition
 from ..lpv.robust import LYAPUNOV_CONDITIONS
@@ -130,7 +131,7 @@ CHECKS = Table({key: Field("flag", default=False) for key in _CHECK_KEYS})
 #: Every field of an experiment by name, and the table it is written in.
 FIELDS: dict[str, Field] = {**DESIGN.fields, **SIMULATION.fields, **CHECKS.fields}
 FIELDS_TABLE = Table(FIELDS)
-_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults"}
+_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults", "sensors"}
 
 #: Ranges of an experiment's numbers, ``name: (minimum, minimum excluded, maximum, unit)`` (from the tables).
 LIMITS: dict[str, tuple[float, bool, float, str]] = {
@@ -187,6 +188,9 @@ class Experiment:
     """``[design.uncertainty]``: relative half-widths of Table 1 parameters or lumped coefficients."""
     lyapunov: str = FIELDS["lyapunov"].default
     """``[design] lyapunov``: the Lyapunov condition of :func:`omnilpv.design` (``"common"`` or ``"dilated"``)."""
+    sensors: SensorSuite | None = None
+    """``[sensors]``: what the controller reads, through :class:`~omnilpv.estimation.ExtendedKalmanFilter`
+    (an empty table: :meth:`SensorSuite.realistic`); ``None``: the full state."""
 
     def __post_init__(self) -> None:
         # an Experiment built in Python (or by the CLI, which names its options first) is checked too
@@ -215,6 +219,16 @@ class Experiment:
                 f"saturation = {self.saturation!r}: the certified set needs the common X; "
                 f"use lyapunov = 'common'"
             )
+        if self.sensors is not None:
+            if not isinstance(self.sensors, SensorSuite):
+                raise ConfigError(
+                    f"{self.source}: sensors must be an omnilpv.estimation.SensorSuite, got {type(self.sensors).__name__}"
+                )
+            if self.plant != "model":
+                raise ConfigError(
+                    f"{self.source}: [sensors] runs on plant = 'model' for now (the estimator's loop), "
+                    f"got plant = {self.plant!r}"
+                )
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
             widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
             object.__setattr__(self, "uncertainty", widths.to_dict())
@@ -260,6 +274,8 @@ class Experiment:
             kw["trajectory"] = trajectory_from_dict(data["trajectory"], base_dir=base_dir)
         if "faults" in data:
             kw["faults"] = faults_from_tables(data["faults"], source=f"{source}: [[faults]]")
+        if "sensors" in data:
+            kw["sensors"] = SensorSuite.from_mapping(data["sensors"], where=f"{source}: sensors")
         return cls(**kw)
 
     def check(self) -> TrajectoryCheck:
@@ -349,4 +365,11 @@ class Experiment:
             substeps=self.substeps,
             engine=engine,
             faults=self.faults,
+            **self._sensing(),
         )
+
+    def _sensing(self) -> dict[str, Any]:
+        """``sensors=`` and ``estimator=`` for :func:`simulate` (none without ``[sensors]``)."""
+        if self.sensors is None:
+            return {}
+        return {"sensors": self.sensors, "estimator": ExtendedKalmanFilter(self.params, self.sensors)}
