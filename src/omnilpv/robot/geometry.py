@@ -7,6 +7,7 @@ wheel's rim speed; the derivation is in ``docs/theory/wheel-layouts.md``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -164,8 +165,11 @@ class WheelLayout:
 
     @classmethod
     def paper(cls, d: float) -> WheelLayout:
-        """The paper's "+": wheels 0..3 at 0, 90, 180 and 270 deg, lever arm ``d``."""
-        return cls.ring([0.0, 90.0, 180.0, 270.0], d)
+        """The paper's "+": wheels 0..3 at 0, 90, 180 and 270 deg, lever arm ``d`` (one shared, immutable
+        layout per ``d``: every model evaluation of a robot without wheels of its own asks for it)."""
+        if cls is not WheelLayout:
+            return cls.ring([0.0, 90.0, 180.0, 270.0], d)
+        return _paper_ring(float(d))
 
     @classmethod
     def from_mapping(cls, robot: Mapping[str, Any]) -> WheelLayout | None:
@@ -191,10 +195,12 @@ class WheelLayout:
     def n_wheels(self) -> int:
         return len(self.wheels)
 
-    @property
+    @functools.cached_property
     def G(self) -> np.ndarray:
-        """Rim-speed matrix (3, N): column ``j`` is ``g_j``, so the rim speeds are ``G^T nu``."""
-        return np.array([w.rim_row for w in self.wheels]).T
+        """Rim-speed matrix (3, N), read-only: column ``j`` is ``g_j``, so the rim speeds are ``G^T nu``."""
+        G = np.array([w.rim_row for w in self.wheels]).T
+        G.setflags(write=False)
+        return G
 
     def per_wheel(self, name: str, default: float) -> np.ndarray:
         """The wheels' values of a motor parameter (``Kt``, ``l``, ``r`` or ``R``), the robot's where not given."""
@@ -219,3 +225,8 @@ class WheelLayout:
                 for w in self.wheels
             )
         )
+
+
+@functools.lru_cache(maxsize=64)
+def _paper_ring(d: float) -> WheelLayout:
+    return WheelLayout.ring([0.0, 90.0, 180.0, 270.0], d)
