@@ -8,6 +8,7 @@ closes a circle fails here even though Python would run it.
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,7 @@ LAYERS = {
     "omnilpv.studies": 7,
     "omnilpv.export": 8,
     "omnilpv.report": 8,
+    "omnilpv.ros2": 8,
     "omnilpv.cli": 9,
     "omnilpv.__main__": 10,
     "omnilpv": 10,
@@ -81,12 +83,21 @@ def graph(root: Path = PACKAGE) -> dict[str, set[str]]:
     return {name: imports_of(name, path, known) for name, path in mods.items()}
 
 
+@functools.lru_cache(maxsize=1)
+def package_graph() -> dict[str, set[str]]:
+    """:func:`graph` of the package, read once per process (every parametrised test reads it)."""
+    return graph()
+
+
 def layer(name: str) -> int:
-    while name not in LAYERS:
-        name = name.rpartition(".")[0]
-        if not name:
+    """The layer of the most specific entry of :data:`LAYERS` above ``name``; the top-level ``omnilpv``
+    entry is the package's own ``__init__`` only, so a new subpackage must be given its layer."""
+    probe = name
+    while probe not in LAYERS or (probe == "omnilpv" and name != "omnilpv"):
+        probe = probe.rpartition(".")[0]
+        if not probe:
             raise AssertionError(f"no layer assigned to {name!r}: add its subpackage to LAYERS")
-    return LAYERS[name]
+    return LAYERS[probe]
 
 
 def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
@@ -113,7 +124,7 @@ def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
 
 
 def test_the_graph_is_read_from_every_import_statement():
-    g = graph()
+    g = package_graph()
     # known edges of each kind: top-level relative, package-relative, absolute
     assert "omnilpv.control.design" in g["omnilpv.sim.simulate"]
     assert "omnilpv.errors" in g["omnilpv.lpv.synthesis"]
@@ -135,19 +146,19 @@ def test_cycle_finder_finds_a_planted_cycle_inside_a_function(tmp_path):
 
 
 def test_no_import_cycles():
-    cycle = find_cycle(graph())
+    cycle = find_cycle(package_graph())
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
 @pytest.mark.parametrize("name", sorted(modules()))
 def test_imports_point_down(name):
-    g = graph()
+    g = package_graph()
     up = [m for m in g[name] if layer(m) > layer(name)]
     assert not up, f"{name} (layer {layer(name)}) imports higher layers: {up}"
 
 
 def test_the_generic_lpv_layer_knows_nothing_of_the_robot():
-    g = graph()
+    g = package_graph()
     for name, deps in g.items():
         if name.startswith("omnilpv.lpv"):
             outside = {m for m in deps if not m.startswith("omnilpv.lpv")}

@@ -309,3 +309,36 @@ def test_the_api_export_obeys_the_same_rules(paper_design, tmp_path):
     assert (out / "README.md").read_text() == "my readme\n"
     with pytest.raises(ConfigError, match="rate"):
         export_c(paper_design, tmp_path / "d", rate=1e308)
+
+
+def test_an_engine_the_plant_does_not_run_is_refused_as_the_api_refuses_it(capsys, tmp_path, design_file):
+    """``simulate --engine c`` with ``plant = "mujoco"`` in the config: the MuJoCo loop runs the Python
+    controller, so the CLI refuses, as ``simulate(plant=MujocoPlant(...), engine="c")`` does."""
+    pytest.importorskip("mujoco")
+    config = tmp_path / "exp.toml"
+    config.write_text('[simulation]\nplant = "mujoco"\nduration = 0.2\n')
+    refused(
+        capsys,
+        ["simulate", "--design", design_file, "--config", config, "--engine", "c", "--out", tmp_path / "o"],
+        "engine",
+    )
+    assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_every_run_records_what_ran(capsys, tmp_path, design_file):
+    """``metrics.json`` names the engine, the controller's implementation, the plant and the estimator."""
+    config = tmp_path / "exp.toml"
+    config.write_text("[simulation]\nduration = 0.3\n")
+    out = tmp_path / "o"
+    rc, lines = run_cli(capsys, ["simulate", "--design", design_file, "--config", config, "--out", out])
+    assert rc == 0, lines
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert (metrics["engine"], metrics["controller"]) == ("compiled", "numba kernel")
+    assert metrics["plant"] == "model (paper structure)" and metrics["estimator"] == "full state"
+    config.write_text("[simulation]\nduration = 0.3\n[sensors]\n")
+    rc, lines = run_cli(capsys, ["simulate", "--design", design_file, "--config", config, "--out", tmp_path / "s"])
+    assert rc == 0, lines
+    metrics = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    assert (metrics["engine"], metrics["controller"]) == ("numpy", "Python Controller")
+    assert metrics["estimator"] == "extended Kalman filter" and metrics["sensors"]["encoders"]["counts_per_rev"] == 2048
+    assert metrics["estimate_position_rms_m"] > 0.0

@@ -256,6 +256,27 @@ def log_formats(text: str) -> tuple[str, ...]:
     return formats
 
 
+#: Which implementation of the controller each engine runs (the MuJoCo plant's loop runs the Python one).
+CONTROLLER_OF_ENGINE = {
+    "compiled": "numba kernel",
+    "numpy": "Python Controller",
+    "c": "exported C (double)",
+    "c-float": "exported C (float)",
+    "mujoco": "Python Controller",
+}
+
+
+def what_ran(result, exp) -> dict[str, Any]:
+    """What a run's outputs record of what ran: the engine, the controller's implementation, the plant and the
+    estimator (``"full state"`` without ``[sensors]``)."""
+    return {
+        "engine": result.engine,
+        "controller": CONTROLLER_OF_ENGINE.get(result.engine, result.engine),
+        "plant": "mujoco" if result.engine == "mujoco" else f"model ({exp.params.structure} structure)",
+        "estimator": "full state" if result.q_hat is None else "extended Kalman filter",
+    }
+
+
 def write_run(
     design_obj,
     exp,
@@ -285,6 +306,7 @@ def write_run(
     metrics["max_vertex_gain"] = design_obj.max_gain
     metrics["rate_hz"] = exp.rate
     metrics["trajectory"] = exp.trajectory.to_dict()
+    metrics.update(what_ran(result, exp))
     if result.q_hat is not None:  # the errors above are the true state's; these are the estimate's
         gap = result.q_hat - result.q
         metrics["sensors"] = exp.sensors.to_dict() if getattr(exp, "sensors", None) is not None else None

@@ -353,6 +353,7 @@ class Experiment:
                 duration=self.duration,
                 rate=self.rate,
                 initial_state=np.array(self.initial_state),
+                engine=engine,  # the API refuses an engine the plant does not run (e.g. "c")
             )
 
         return simulate(
