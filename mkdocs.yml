@@ -84,6 +84,7 @@ nav:
       - Tests that fail when the code is wrong: guides/testing.md
       - Performance: guides/performance.md
       - Sensors: guides/sensors.md
+      - On a ROS 2 robot: guides/ros2.md
   - Theory:
       - The model and its corrections: theory/model.md
       - The LMIs: theory/lmis.md
@@ -109,3 +110,4 @@ nav:
           - omnilpv.studies: api/studies.md
           - omnilpv.export: api/export.md
           - omnilpv.report: api/report.md
+          - omnilpv.ros2: api/ros2.md

@@ -19,6 +19,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "report": ("plotly",),
     "mcap": ("mcap",),
     "rosbag2": ("rosbags",),
+    "ros2": ("rclpy",),
 }
 
 

@@ -30,6 +30,7 @@ from .commands import (
     identify,
     report,
     reproduce,
+    ros2_node,
     run,
     saturation_study,
     simulate,
@@ -53,6 +54,7 @@ COMMANDS: tuple[ModuleType, ...] = (
     excite,
     identify,
     fault_study,
+    ros2_node,
 )
 
 

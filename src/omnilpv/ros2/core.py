@@ -119,7 +119,7 @@ class NodeCore:
         self.design = design
         self.trajectory = trajectory
         self.u_max = design.params.u_max
-        self._say = say or (lambda line: None)
+        self.say = say or (lambda line: None)
         self._controller = Controller(design, self.rate)
         self._filter = ExtendedKalmanFilter(design.params, self.sensors)
         self._resolution = self.sensors.encoders.resolution
@@ -141,14 +141,14 @@ class NodeCore:
             index = {name: i for i, name in enumerate(names)}
             missing = [j for j in self.joints if j not in index]
             if missing:
-                self._bad(f"/joint_states lacks the wheel joints {', '.join(missing)} (configured: {self.joints})")
+                self.reject(f"/joint_states lacks the wheel joints {', '.join(missing)} (configured: {self.joints})")
                 return
             angles = np.array([float(positions[index[j]]) for j in self.joints])
             if not (np.all(np.isfinite(angles)) and math.isfinite(float(stamp))):
-                self._bad("/joint_states carries a non-finite wheel position or stamp")
+                self.reject("/joint_states carries a non-finite wheel position or stamp")
                 return
         except (TypeError, ValueError, IndexError, OverflowError):
-            self._bad("/joint_states: names and positions do not match (a malformed message)")
+            self.reject("/joint_states: names and positions do not match (a malformed message)")
             return
         self._angles = (float(stamp), angles)
 
@@ -157,10 +157,10 @@ class NodeCore:
         try:
             rate, stamp = float(angular_velocity_z), float(stamp)
         except (TypeError, ValueError, OverflowError):
-            self._bad("/imu/data: the angular velocity is not a number")
+            self.reject("/imu/data: the angular velocity is not a number")
             return
         if not (math.isfinite(rate) and math.isfinite(stamp)):
-            self._bad("/imu/data carries a non-finite angular velocity or stamp")
+            self.reject("/imu/data carries a non-finite angular velocity or stamp")
             return
         self._gyro = (stamp, rate)
 
@@ -172,10 +172,10 @@ class NodeCore:
             value = np.array([float(x), float(y), float(theta)])
             stamp = float(stamp)
         except (TypeError, ValueError, OverflowError):
-            self._bad("the pose is not three numbers")
+            self.reject("the pose is not three numbers")
             return
         if not (np.all(np.isfinite(value)) and math.isfinite(stamp)):
-            self._bad("the pose carries a non-finite value or stamp")
+            self.reject("the pose carries a non-finite value or stamp")
             return
         self._pose, self._pose_new = (stamp, value), True
 
@@ -235,7 +235,7 @@ class NodeCore:
         self._k += 1
         self._u = np.clip(np.asarray(u, dtype=float), -self.u_max, self.u_max)
         if self._said is not None:
-            self._say("controlling again")
+            self.say("controlling again")
             self._said = None
         return Command(t, self._u.copy(), self.q_hat.copy(), None)
 
@@ -256,13 +256,13 @@ class NodeCore:
 
     def _zero(self, t: float, reason: str) -> Command:
         if reason != self._said:
-            self._say(f"commanding 0 V: {reason}")
+            self.say(f"commanding 0 V: {reason}")
             self._said = reason
         self._u = np.zeros_like(self._u)
         return Command(t, self._u.copy(), None if self.q_hat is None else self.q_hat.copy(), reason)
 
-    def _bad(self, reason: str) -> None:
+    def reject(self, reason: str) -> None:
         """A malformed message: dropped; said once (the tick then finds the data missing or stale)."""
         if reason != self._said:
-            self._say(f"ignoring a message: {reason}")
+            self.say(f"ignoring a message: {reason}")
             self._said = reason
