@@ -2,7 +2,8 @@
 
 Each example starts from a valid command (design, also with ``--faults`` and ``--uncertainty``;
 reproduce, simulate, run, also with ``--log-format mcap``; campaign, export-c, report, identify,
-excite, validate, fault-study) with valid files (an experiment TOML, one with ``[robot.mechanics]``,
+excite, validate, fault-study) with valid files (an experiment TOML, one with ``[robot.mechanics]``, one
+with ``[sensors]``,
 a design JSON, a trajectory CSV, a campaign spec, a log), then
 damages it a little: an option's value replaced by an absurd number, a special path
 (``/dev/full``, ``/dev/zero``, a FIFO, a directory, a file where a folder is expected, an
@@ -60,6 +61,12 @@ CONFIGS = {
         "[robot]\nu_max = 12.0\n[robot.mechanics]\nwheel_mass = 0.05\nroller_count = 16\nroller_mass = 0.002\n"
         'roller_shape = "ellipsoid"\nground_friction = 1.0\ntimestep = 0.0005\nbearing_friction = true\n'
         "[simulation]\nduration = 0.2\nrate = 500.0\n"
+    ),
+    # this round's table: the controller reads the filter's estimate from encoders, gyro and a delayed pose
+    "sensors": (
+        '[simulation]\nduration = 0.2\nrate = 500.0\n[sensors]\npreset = "realistic"\n'
+        "[sensors.encoders]\ncounts_per_rev = 1024\n[sensors.gyro]\nnoise_density = 1e-4\n"
+        "[sensors.pose]\nrate = 50.0\nlatency = 0.02\n"
     ),
 }
 SPEC = (
