@@ -441,7 +441,8 @@ def test_a_warning_raised_from_several_places_is_printed_once(tmp_path, capsys, 
 
 
 @pytest.mark.parametrize(
-    "log,reason", [("/dev/zero", "character device"), ("huge-header", "field larger than"), ("dir", "is a directory")]
+    "log,reason",
+    [("/dev/zero", "character device"), ("huge-header", "field larger than"), ("dir", "not a rosbag2 folder")],
 )
 def test_identify_reads_its_log_within_the_limits(tmp_path, capsys, log, reason):
     # `identify --log /dev/zero` read a header line forever

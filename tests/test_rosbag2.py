@@ -248,3 +248,51 @@ def test_a_missing_extra_names_the_pip_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "rosbags", None)  # import rosbags now raises ImportError
     with pytest.raises(ConfigError, match=r'a rosbag2 log needs .*pip install "omnilpv\[rosbag2\]"'):
         rb.read_rosbag2(".")
+
+
+# -- the command line ---------------------------------------------------------------------------
+
+
+def test_simulate_writes_a_bag_beside_the_csv_with_the_same_voltages(paper_design, tmp_path):
+    from omnilpv.cli import main
+
+    design = paper_design.save(tmp_path / "gains.json")
+    out = tmp_path / "run"
+    argv = ["simulate", "--design", str(design), "--duration", "0.2", "--log-format", "csv,rosbag2", "--out", str(out)]
+    assert main(argv) == 0
+    assert sorted(p.name for p in (out / "trajectory_bag").iterdir()) == ["metadata.yaml", "trajectory_bag.mcap"]
+    bag = rb.read_rosbag2(out / "trajectory_bag")
+    table = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(bag.u, table[:, 16:20], rtol=1e-11, atol=1e-12)  # the CSV's %.12g against float64
+    from omnilpv.outputs import MANIFEST_NAME
+
+    manifest = (out / MANIFEST_NAME).read_text()
+    assert "trajectory_bag/metadata.yaml" in manifest and "trajectory_bag/trajectory_bag.mcap" in manifest
+    assert main(argv) == 0  # a rerun replaces its own bag
+
+
+def test_identify_reads_a_bag_of_encoders_and_gyro(tmp_path, capsys):
+    """``identify --log BAG``: a bag of the paper robot's excitation gives the coefficients within 1 %."""
+    from omnilpv.cli import main
+
+    params = omnilpv.RobotParams.paper()
+    log = excite_model(params.coefficients(), duration=20.0, rate=200.0, seed=5)
+    bag = rb.write_rosbag2(log, tmp_path / "robot_bag")
+    assert main(["identify", "--log", str(bag), "--out", str(tmp_path / "robot.toml")]) == 0
+    found = omnilpv.RobotParams.from_toml(tmp_path / "robot.toml").coefficients()
+    true = params.coefficients()
+    for n in COEFFICIENT_NAMES:
+        assert abs(getattr(found, n) / getattr(true, n) - 1.0) < 0.01, n
+    capsys.readouterr()
+    assert main(["identify", "--log", str(tmp_path), "--out", str(tmp_path / "r2.toml")]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("omnilpv: error")]
+    assert len(err) == 1 and "not a rosbag2 folder" in err[0]
+
+
+def test_a_bad_log_format_is_refused_before_any_work(capsys, tmp_path):
+    from omnilpv.cli import main
+
+    argv = ["simulate", "--config", str(tmp_path / "x.toml"), "--log-format", "csv,bag", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--log-format must be csv, mcap or rosbag2" in err and not (tmp_path / "o").exists()

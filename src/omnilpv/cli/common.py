@@ -15,6 +15,8 @@ import numpy as np
 from ..control.design import Design
 from ..errors import ConfigError
 from ..export.mcaplog import write_mcap
+from ..export.rosbag2 import write_rosbag2
+from ..extras import require
 from ..io import check_output_file, write_json
 from ..outputs import amend_folder, check_distinct, output_folder, same_file
 from ..report import REPORT_NAME
@@ -195,6 +197,8 @@ RUN_FILES = (
     "certified_set.json",
     "trajectory.csv",
     "trajectory.mcap",
+    "trajectory_bag/metadata.yaml",
+    "trajectory_bag/trajectory_bag.mcap",
     "metrics.json",
     *(
         f"{name}.{ext}"
@@ -235,7 +239,7 @@ def save_design(d: Design, path: Path) -> None:
         )
 
 
-LOG_FORMATS = ("csv", "mcap")
+LOG_FORMATS = ("csv", "mcap", "rosbag2")
 
 
 def add_log_format(p: argparse.ArgumentParser) -> None:
@@ -244,15 +248,20 @@ def add_log_format(p: argparse.ArgumentParser) -> None:
         default="csv",
         metavar="FORMAT",
         help="trajectory log: csv (trajectory.csv, default), mcap (trajectory.mcap: JSON-schema channels "
-        "for Foxglove, Lichtblick, Rerun, one message per sample), or csv,mcap for both",
+        "for Foxglove, Lichtblick, Rerun, one message per sample), rosbag2 (trajectory_bag/: a ROS 2 bag of "
+        "JointState, Imu, Odometry and the voltages, CDR in MCAP storage; the rosbag2 extra), or several, "
+        "comma-separated (csv,rosbag2)",
     )
 
 
 def log_formats(text: str) -> tuple[str, ...]:
-    """``--log-format``: ``csv``, ``mcap`` or ``csv,mcap``."""
+    """``--log-format``: one or more of ``csv``, ``mcap``, ``rosbag2``, comma-separated (checked before any
+    work, the rosbag2 extra included)."""
     formats = tuple(dict.fromkeys(f.strip() for f in str(text).split(",")))
     if not formats or any(f not in LOG_FORMATS for f in formats):
-        raise ConfigError(f"--log-format must be csv, mcap or csv,mcap, got {text!r}")
+        raise ConfigError(f"--log-format must be csv, mcap or rosbag2, or several comma-separated, got {text!r}")
+    if "rosbag2" in formats:
+        require("rosbags", extra="rosbag2", feature="--log-format rosbag2")
     return formats
 
 
@@ -293,6 +302,13 @@ def write_run(
     formats = log_formats(log_format)
     if "csv" in formats:
         result.to_csv(out / "trajectory.csv")
+    if "rosbag2" in formats:
+        write_rosbag2(
+            result,
+            out / "trajectory_bag",
+            params=exp.params,
+            metadata={"design_sha256": str(design_obj.to_dict()["sha256"])},
+        )
     if "mcap" in formats:
         write_mcap(
             result,

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+from ...export.rosbag2 import log_from_rosbag2
 from ...io import check_output_file, write_json
 from ...robot.identification import COEFFICIENT_NAMES, identify
 from ...robot.params import LIMITS
@@ -13,7 +15,7 @@ from ...validate import number
 U_MAX_RANGE = LIMITS["u_max"]
 
 NAME = "identify"
-HELP = "identify the model's lumped coefficients from a log CSV; write a robot file"
+HELP = "identify the model's lumped coefficients from a log (CSV or rosbag2); write a robot file"
 
 
 def register(p: argparse.ArgumentParser) -> None:
@@ -24,7 +26,13 @@ def register(p: argparse.ArgumentParser) -> None:
         "lumped [robot] form (design, simulate and campaigns take it) and prints each coefficient "
         "with its 95 % interval and the held-out NRMSE of each equation."
     )
-    p.add_argument("--log", metavar="LOG.csv", required=True, help="the log (e.g. from `omnilpv excite`)")
+    p.add_argument(
+        "--log",
+        metavar="LOG",
+        required=True,
+        help="the log: a CSV (e.g. from `omnilpv excite`), or a rosbag2 folder whose voltages, joint states "
+        "and gyro stand in for the full state (the paper's wheels; the rosbag2 extra)",
+    )
     p.add_argument("--out", metavar="robot.toml", required=True, help="robot file to write")
     p.add_argument(
         "--u-max",
@@ -43,7 +51,10 @@ def run(args: argparse.Namespace, ui) -> None:
     u_max = number("--u-max", args.u_max, minimum=U_MAX_RANGE[0], maximum=U_MAX_RANGE[1], unit="V")
     window = number("--window", args.window, minimum=0.0, exclusive=True, maximum=10.0, unit="s")
     with ui.progress(1, "identifying") as progress:
-        result = identify(args.log, u_max=u_max, window=window)
+        log = args.log
+        if Path(log).is_dir():  # a rosbag2 folder: voltages, encoders and gyro in place of the full state
+            log = log_from_rosbag2(log)
+        result = identify(log, u_max=u_max, window=window)
         progress.update()
     result.to_toml(out)
     if extra is not None:
