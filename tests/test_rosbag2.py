@@ -286,7 +286,7 @@ def test_identify_reads_a_bag_of_encoders_and_gyro(tmp_path, capsys):
     capsys.readouterr()
     assert main(["identify", "--log", str(tmp_path), "--out", str(tmp_path / "r2.toml")]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("omnilpv: error")]
-    assert len(err) == 1 and "not a rosbag2 folder" in err[0]
+    assert len(err) == 1 and "not a rosbag2 folder" in err[0] and err[0].startswith("omnilpv: error: log ")
 
 
 def test_a_bad_log_format_is_refused_before_any_work(capsys, tmp_path):

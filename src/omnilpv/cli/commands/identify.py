@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ...errors import ConfigError
 from ...export.rosbag2 import log_from_rosbag2
 from ...io import check_output_file, write_json
 from ...robot.identification import COEFFICIENT_NAMES, identify
@@ -53,6 +54,8 @@ def run(args: argparse.Namespace, ui) -> None:
     with ui.progress(1, "identifying") as progress:
         log = args.log
         if Path(log).is_dir():  # a rosbag2 folder: voltages, encoders and gyro in place of the full state
+            if not (Path(log) / "metadata.yaml").is_file():
+                raise ConfigError(f"log {log!r} is a directory, but not a rosbag2 folder (no metadata.yaml)")
             log = log_from_rosbag2(log)
         result = identify(log, u_max=u_max, window=window)
         progress.update()
