@@ -134,6 +134,14 @@ class NodeCore:
         self._said: str | None = None
         self.q_hat: np.ndarray | None = None
 
+    @property
+    def stamps(self) -> tuple[float | None, float | None]:
+        """The stamps [s] of the newest wheel angles and gyro rate taken (None before the first)."""
+        return (
+            None if self._angles is None else self._angles[0],
+            None if self._gyro is None else self._gyro[0],
+        )
+
     # -- what arrives --------------------------------------------------------------------------------------
     def joint_state(self, stamp: float, names: Sequence[str], positions: Sequence[float]) -> None:
         """A ``sensor_msgs/JointState``: the wheel angles [rad] by joint name (other joints are ignored)."""

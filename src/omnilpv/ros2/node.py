@@ -87,7 +87,7 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
 
                 self.create_subscription(PoseStamped, topics.pose, self._pose_stamped, 10)
             self.ticks = 0
-            self.timer = self.create_timer(1.0 / core.rate, self._tick)
+            self.timer = self.create_timer(1.0 / core.rate, self.tick)
 
         def _now(self) -> float:
             return self.get_clock().now().nanoseconds * 1e-9
@@ -117,7 +117,8 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
         def _pose_stamped(self, msg: Any) -> None:
             self._pose(msg.header.stamp, msg.pose)
 
-        def _tick(self) -> None:
+        def tick(self) -> None:
+            """One control step: the timer's callback (a test may call it in lock-step with a simulated robot)."""
             command = core.tick(self._now())
             self.ticks += 1
             self.commands.publish(Float64MultiArray(data=[float(v) for v in command.voltages]))
