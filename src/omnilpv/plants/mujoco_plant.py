@@ -26,6 +26,7 @@ from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, wheel_terms
 from ..sim.kernels import NoiseStream
 from ..sim.metrics import tracking_metrics
+from ..sim.sensing import Estimator, Sensors, sensing_pair
 from ..sim.simulate import Result, simulate
 from ..validate import number, state_vector
 from .mjcf import Mechanics, robot_mjcf, wheel_layout
@@ -64,6 +65,9 @@ class MujocoPlant:
         The MJCF (:meth:`write_xml` saves it as ``robot.xml``).
     """
 
+    #: It measures its own sensors: the wheel joints' angles and the chassis's rate, from the physics.
+    takes_sensors = True
+
     def __init__(self, params: RobotParams | None = None, *, mechanics: Mechanics | None = None) -> None:
         self.params = RobotParams.paper() if params is None else params
         self.mechanics = Mechanics() if mechanics is None else mechanics
@@ -82,6 +86,13 @@ class MujocoPlant:
                 for j in range(4)
             ]
         )
+        self.wheel_qpos = np.array(
+            [
+                self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{j}")]
+                for j in range(4)
+            ]
+        )
+        self._wheel_zero = np.zeros(4)
         self.wheel_bodies = np.array(
             [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}") for j in range(4)]
         )
@@ -121,10 +132,14 @@ class MujocoPlant:
         noise_std: np.ndarray | None = None,
         seed: int = 0,
         delay: int = 0,
+        sensors: Sensors | None = None,
+        estimator: Estimator | None = None,
     ) -> Result:
         """The sampled controller on this robot: what ``omnilpv.simulate(..., plant=self)`` runs.
 
-        The options come checked from :func:`omnilpv.simulate`. Returns a :class:`~omnilpv.sim.Result`
+        The options come checked from :func:`omnilpv.simulate`. With ``sensors`` or ``estimator``, the sensors
+        measure this robot's own state and wheel joint angles at each sample and the controller reads the
+        estimate (``Result.q_hat``). Returns a :class:`~omnilpv.sim.Result`
         with ``engine = "mujoco"``; ``metrics`` also hold ``mujoco_steps_per_second`` and
         ``mujoco_real_time_factor``. :meth:`record_frames` and :attr:`progress` apply.
         """
@@ -140,6 +155,8 @@ class MujocoPlant:
             noise_std=noise_std,
             seed=seed,
             delay=delay,
+            sensors=sensors,
+            estimator=estimator,
         )
 
     def record_frames(self, frames: list[np.ndarray] | None, period: float = 0.1) -> None:
@@ -184,6 +201,12 @@ class MujocoPlant:
         self.data.qvel[self.wheel_dofs] = (drive @ v_body + self.params.d * omega) / self.params.r
         mujoco.mj_forward(self.model, self.data)
         self._theta = theta
+        self._wheel_zero = self.data.qpos[self.wheel_qpos].copy()
+
+    def wheel_angles(self) -> np.ndarray:
+        """Each wheel joint's angle since :meth:`reset` [rad], from MuJoCo's own ``qpos`` (what encoders count;
+        positive as the wheel drives the robot along its drive direction)."""
+        return self.data.qpos[self.wheel_qpos] - self._wheel_zero
 
     def state(self) -> np.ndarray:
         """``q = (x, vx, y, vy, theta, omega)`` of the chassis (heading unwrapped)."""
@@ -283,6 +306,8 @@ def _run_mujoco(
     noise_std: np.ndarray | None,
     seed: int,
     delay: int,
+    sensors: Sensors | None = None,
+    estimator: Estimator | None = None,
 ) -> Result:
     """The closed loop of :func:`omnilpv.simulate` with the MuJoCo robot as the plant (checked options)."""
     n = int(round(duration * rate))
@@ -302,12 +327,21 @@ def _run_mujoco(
     out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
     out_sat = np.empty(n + 1, dtype=bool)
     noise = NoiseStream(seed, np.zeros(6) if noise_std is None else noise_std)
+    sensing = sensors is not None or estimator is not None
+    if sensing:
+        sensors, estimator = sensing_pair(sensors, estimator, np.zeros(6) if noise_std is None else noise_std)
+        out_q_hat = np.empty((n + 1, 6))
     controller = Controller(design, rate)
     controller.init(qr0)
     history = [np.zeros(4)] * (delay + 1)
     frames = plant.frames
     frame_every = max(1, int(round(plant.frame_period * rate)))
     plant.reset(q0)
+    if sensing:
+        assert sensors is not None and estimator is not None
+        sensors.reset(plant.state(), seed=seed)
+        estimator.reset(q0.copy(), rate=rate)
+    u = np.zeros(4)
     plant.set_faults(faults, duration=duration)
     steps0, seconds0 = plant.steps, plant.step_seconds
     every = max(1, (n + 1) // 100)
@@ -318,7 +352,16 @@ def _run_mujoco(
         if frames is not None and k % frame_every == 0:
             frames.append(plant.data.qpos.copy())
         out_q[k], out_qr[k] = q, controller.qr
-        command = controller.step(noise.measure(q), desired[k], dp_mid[:, k], ddp_mid[:, k])
+        if sensing:
+            assert sensors is not None and estimator is not None
+            measurement = sensors.measure(k * dt, q.copy(), plant.wheel_angles())
+            measured = np.asarray(estimator.update(k * dt, u.copy(), measurement), dtype=float)
+            if measured.shape != (6,):
+                raise ConfigError(f"estimator.update must return q_hat of shape (6,), got shape {measured.shape}")
+            out_q_hat[k] = measured
+        else:
+            measured = noise.measure(q)
+        command = controller.step(measured, desired[k], dp_mid[:, k], ddp_mid[:, k])
         if controller.status != STATUS_OK:
             raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
         history[k % (delay + 1)] = command
@@ -336,4 +379,6 @@ def _run_mujoco(
     steps, seconds = plant.steps - steps0, max(plant.step_seconds - seconds0, 1e-12)
     metrics["mujoco_steps_per_second"] = steps / seconds
     metrics["mujoco_real_time_factor"] = steps * plant.timestep / seconds
-    return Result(t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate, "mujoco")
+    return Result(
+        t, out_q, out_qr, out_u, out_ur, desired, out_sat, metrics, rate, "mujoco", q_hat=out_q_hat if sensing else None
+    )

@@ -19,7 +19,16 @@ from ..robot.geometry import WheelLayout
 from ..robot.params import RobotParams
 from .kernels import NoiseStream
 
-__all__ = ["Sensors", "Estimator", "FullState", "Passthrough", "WheelOdometry", "wheel_rates", "body_twist"]
+__all__ = [
+    "sensing_pair",
+    "Sensors",
+    "Estimator",
+    "FullState",
+    "Passthrough",
+    "WheelOdometry",
+    "wheel_rates",
+    "body_twist",
+]
 
 
 @runtime_checkable
@@ -160,3 +169,20 @@ class WheelOdometry:
             self.rates(x) + 2.0 * self.rates(x2) + 2.0 * self.rates(x3) + self.rates(x4)
         )
         return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def sensing_pair(
+    sensors: Sensors | None, estimator: Estimator | None, noise_std: np.ndarray
+) -> tuple[Sensors, Estimator]:
+    """What a loop with sensors reads: ``sensors`` (default :class:`FullState` with the run's ``noise_std``) and
+    ``estimator`` (default :class:`Passthrough`); the run's ``noise_std`` belongs to the default sensors only."""
+    if sensors is None:
+        sensors = FullState()
+    if isinstance(sensors, FullState) and sensors.noise_std is None:
+        sensors.use_run_noise(noise_std)
+    elif np.any(np.asarray(noise_std) > 0.0):
+        raise ConfigError(
+            "noise_std is the noise of the default FullState sensors; with sensors= give the noise to the "
+            "sensors (e.g. FullState(noise_std=...))"
+        )
+    return sensors, Passthrough() if estimator is None else estimator

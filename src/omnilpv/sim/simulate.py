@@ -49,7 +49,7 @@ from .runs import (
     sample_count,
     sample_trajectory,
 )
-from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry
+from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry, sensing_pair
 
 __all__ = [
     "Result",
@@ -82,7 +82,9 @@ class Plant(Protocol):
     """A robot that runs the sampled controller on itself, such as :class:`omnilpv.plants.MujocoPlant`.
 
     ``simulate(design, plant=p, ...)`` calls ``p.closed_loop`` with the checked options; the
-    plant steps its own physics between samples (so ``substeps`` and ``engine`` do not apply).
+    plant steps its own physics between samples (so ``substeps`` and ``engine`` do not apply). A plant
+    that measures its own sensors sets ``takes_sensors = True`` and takes ``sensors=`` and ``estimator=``
+    too (given only when the run has them).
     """
 
     def closed_loop(
@@ -212,8 +214,6 @@ def simulate(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
         )
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
-    if sensing:
-        engine = "numpy"
     if plant is not None and not isinstance(plant, RobotParams):
         if not isinstance(plant, Plant):
             raise ConfigError(
@@ -238,7 +238,10 @@ def simulate(
             noise_std=None if noise_std is None else runs.noise_std[0].copy(),
             seed=int(runs.seed[0]),
             delay=int(runs.delay[0]),
+            **({"sensors": sensors, "estimator": estimator} if sensing else {}),
         )
+    if sensing:
+        engine = "numpy"
     plant = design.params if plant is None else plant
     integers("seed", seed, 1, 0, 2**64 - 1)  # checked on every path, used where there is noise
     plain = noise_std is None and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0 and ftc is None
@@ -346,10 +349,10 @@ def check_sensing(sensors: Any, estimator: Any, *, engine: str, ftc: Any, plant:
         raise ConfigError(f"sensors and estimator run in engine 'numpy' (the Controller loop), got engine {engine!r}")
     if ftc is not None:
         raise ConfigError("ftc cannot be combined with sensors or estimator: the fault-tolerant loop reads the state")
-    if plant is not None and not isinstance(plant, RobotParams):
+    if plant is not None and not isinstance(plant, RobotParams) and not getattr(plant, "takes_sensors", False):
         raise ConfigError(
-            f"sensors and estimator run on the model robot for now (plant a RobotParams), got plant "
-            f"{type(plant).__name__}"
+            f"sensors and estimator run on the model robot or on a plant that reads them (takes_sensors = True, "
+            f"as omnilpv.plants.MujocoPlant), got plant {type(plant).__name__}"
         )
     return True
 
@@ -371,17 +374,7 @@ def _numpy_result(
     positional = (design, runs.plants[0], runs.dt, runs.substeps, runs.desired, runs.q0[0], runs.qr0[0], runs.faults[0])
     args: dict[str, Any] = {"delay": int(runs.delay[0]), "desired": runs.desired_pos}
     if sensing:
-        if sensors is None:
-            sensors = FullState()
-        if isinstance(sensors, FullState) and sensors.noise_std is None:
-            sensors.use_run_noise(runs.noise_std[0])
-        elif np.any(runs.noise_std[0] > 0.0):
-            raise ConfigError(
-                "noise_std is the noise of the default FullState sensors; with sensors= give the noise to the "
-                "sensors (e.g. FullState(noise_std=...))"
-            )
-        args["sensors"] = sensors
-        args["estimator"] = Passthrough() if estimator is None else estimator
+        args["sensors"], args["estimator"] = sensing_pair(sensors, estimator, runs.noise_std[0])
         args["seed"] = int(runs.seed[0])
         q, qr, u, ur, sat, q_hat = _run_numpy(*positional, **args)
         metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
