@@ -315,7 +315,7 @@ def _replaceable(path: Path) -> tuple[Path, int | None]:
     return target, stat.S_IMODE(st.st_mode)
 
 
-def atomic_write(path: str | Path, writer: Callable[[Path], None], *, guard: bool = True) -> Path:
+def atomic_write(path: str | Path, writer: Callable[[Path], object], *, guard: bool = True) -> Path:
     """Call ``writer(tmp_path)`` and move the result onto ``path`` in one rename.
 
     The temporary file lies beside the target and keeps its suffix (writers that pick a

@@ -16,7 +16,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -1065,7 +1065,7 @@ def _design_cached(
             state_weight=Q,
             input_weight=R,
             margin=margin,
-            formulation=formulation,
+            formulation=formulation,  # type: ignore[arg-type]  # any str: synthesize checks it
             solver=solver,
             gain_bound=max_gain,
         )
@@ -1076,7 +1076,14 @@ def _design_cached(
         # error instead of a certificate of infeasibility). The bare LMIs (44)-(45)
         # decide: infeasible there means the specification itself cannot be met.
         try:
-            synthesize(system, region, objective="feasibility", margin=margin, formulation=formulation, solver=solver)
+            synthesize(
+                system,
+                region,
+                objective="feasibility",
+                margin=margin,
+                formulation=formulation,  # type: ignore[arg-type]  # any str: synthesize checks it
+                solver=solver,
+            )
         except InfeasibleDesignError as bare:
             raise InfeasibleDesignError(_infeasibility_reason(co, part, sigma, str(bare))) from None
         raise SolverError(
@@ -1107,7 +1114,7 @@ def _dilated_design(
             plant,
             LMIRegion.halfplane(sigma),
             lyapunov="dilated",
-            objective=objective,
+            objective=cast("Literal['min_gain', 'feasibility']", objective),  # _check_lyapunov checked it
             margin=margin,
             gain_bound=max_gain,
         )
@@ -1134,6 +1141,7 @@ def _dilated_design(
             f"{max_gain:g}; the largest sigma found within that bound is {best:.4g} "
             "(bisection, eps = 0.01): lower sigma to it, or raise max_gain"
         ) from None
+    assert solution.G is not None  # the dilated condition returns its slack G
     gains = np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, solution.X, gains)
     found = Design(

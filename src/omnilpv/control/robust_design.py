@@ -366,7 +366,9 @@ def frozen_robot_samples(
         q = np.zeros((points, 6))
         q[:, 4], q[:, 5] = theta[k], omega[k]
         A_k, B_k, th_k = true_error_matrices(q, co, coefficients_from_vector(vector, co.u_max))
-        A.append(A_k), B.append(B_k), th.append(th_k)
+        A.append(A_k)
+        B.append(B_k)
+        th.append(th_k)
     th_all = np.concatenate(th)
     return FrozenSamples(
         region=partition.regions_of(theta.ravel()),

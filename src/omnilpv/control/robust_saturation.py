@@ -195,7 +195,11 @@ def certify_robust_saturation(
     allow = info["mode"] == "allow"
     aux = np.asarray(info["G"], dtype=float) if allow else None
     S = np.asarray(info["S"], dtype=float) if allow else None
-    if allow and (aux.shape != design.gains.shape or S.shape != (design.partition.n_regions, 4) or not np.all(S > 0)):
+    if (
+        aux is not None
+        and S is not None
+        and (aux.shape != design.gains.shape or S.shape != (design.partition.n_regions, 4) or not np.all(S > 0))
+    ):
         raise CertificateError(
             f"robust saturated design refused: G must have the gains' shape {design.gains.shape} "
             f"and S one positive diagonal per region, got {aux.shape} and {S.shape}"
@@ -255,8 +259,8 @@ def certify_robust_saturation(
     gamma_sampled = _level(
         frozen.A + frozen.B @ K_sched,
         frozen.B,
-        schedule(aux) if allow else None,
-        S[frozen.region] if allow else None,
+        schedule(aux) if aux is not None else None,
+        S[frozen.region] if S is not None else None,
         design.X,
         alpha,
         Q,

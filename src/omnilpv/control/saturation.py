@@ -12,7 +12,7 @@ import json
 import math
 import time
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -402,7 +402,7 @@ def saturation_design(
         LMIRegion.halfplane(sigma),
         headroom=SAFETY * headroom,
         box=box,
-        mode=mode,
+        mode=cast("Literal['avoid', 'allow']", mode),  # checked above
         max_extent=SAFETY * extent,
         margin=margin,
     )
@@ -422,6 +422,7 @@ def saturation_design(
         duration,
     )
     if mode == "allow":
+        assert sol.S is not None  # synthesize_saturated returns S with mode 'allow'
         extra["saturation"]["G"] = np.array(sol.aux_gains).tolist()
         extra["saturation"]["S"] = np.diag(sol.S).tolist()
     d = Design(

@@ -395,7 +395,7 @@ class FTC:
             out_det,
         )
         metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(FTC_METRICS)}
-        detection = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
+        detection: dict[str, np.ndarray] = {name: out_det[:, i].copy() for i, name in enumerate(DETECTION_COLUMNS)}
         detection["kind"] = np.array([KIND_NAMES[int(v)] for v in detection["kind"]])
         detection["va_class"] = np.array([BANK_ORDER[int(v)] if v >= 0 else "" for v in detection["va_class"]])
         detection["detected"] = detection["detected"] > 0

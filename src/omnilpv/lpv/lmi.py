@@ -346,7 +346,10 @@ class CvxpyModeller:
         except cp.error.SolverError as exc:
             return SolveOutcome({}, f"error: {exc}", time.perf_counter() - start, -1)
         elapsed = time.perf_counter() - start
-        values = {k: (None if v.value is None else np.atleast_2d(v.value)) for k, v in enumerate(self._variables)}
+        # None where cvxpy left a variable without a value (a failed solve); read after raise_for_status
+        values: dict[int, Any] = {
+            k: (None if v.value is None else np.atleast_2d(v.value)) for k, v in enumerate(self._variables)
+        }
         return SolveOutcome(values, str(problem.status), elapsed, -1)
 
 

@@ -87,7 +87,7 @@ class LMIRegion:
         """``f_D(z)`` of (31), a Hermitian matrix."""
         return self.alpha + z * self.beta + np.conj(z) * self.beta.T
 
-    def margins(self, z: np.ndarray) -> np.ndarray:
+    def margins(self, z: complex | np.ndarray) -> np.ndarray:
         """Largest eigenvalue of ``f_D(z)`` for every ``z``; negative exactly inside the region."""
         z = np.asarray(z, dtype=complex).ravel()[:, None, None]
         f = self.alpha[None] + z * self.beta[None] + np.conj(z) * self.beta.T[None]

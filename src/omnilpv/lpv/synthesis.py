@@ -338,6 +338,7 @@ def synthesize_saturated(
             for B_w in reg.B:
                 M = A_i @ X + B_w @ Gamma_i
                 if mode == "allow":
+                    assert W_i is not None and S is not None  # both made above when mode == "allow"
                     modeller.nsd(
                         modeller.bmat(
                             [

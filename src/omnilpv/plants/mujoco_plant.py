@@ -170,7 +170,9 @@ class MujocoPlant:
         Validated as everywhere (:func:`omnilpv.robot.wheel_faults.check_faults`: one per wheel, a
         stuck voltage within ``+-u_max``, the onset inside ``duration`` when given).
         """
-        self.faults = check_faults(faults, duration=duration, u_max=self.params.u_max)
+        self.faults = check_faults(
+            (faults,) if isinstance(faults, WheelFault) else faults, duration=duration, u_max=self.params.u_max
+        )
         self.apply_faults(float(self.data.time))
 
     def apply_faults(self, t: float) -> None:

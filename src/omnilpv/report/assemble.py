@@ -453,7 +453,7 @@ def _csv_table(entry: Entry) -> str:
         with entry.path.open(newline="", encoding="utf-8") as fh:
             reader = csv.reader(fh)
             header = next(reader, [])
-            rows = []
+            rows: list[list[Any]] = []
             total = 0
             for row in reader:
                 total += 1
@@ -601,7 +601,8 @@ def _figures_section(page_: _Page, contents: FolderContents) -> None:
     for e in contents.of("png", "svg", "gif"):
         stems.setdefault(e.rel.rsplit(".", 1)[0], {})[e.kind] = e
     used = 0
-    parts, skipped = [], []
+    parts: list[str] = []
+    skipped: list[Entry] = []
     for stem, kinds in stems.items():
         body, chosen = None, None
         for kind, mime, limit in (

@@ -21,7 +21,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from ..errors import ConfigError, OmnilpvError
 
@@ -106,8 +106,9 @@ class _Pipe:
     def _read(self) -> None:
         buf = b""
         assert self.proc.stdout is not None
+        stdout = cast("io.BufferedReader", self.proc.stdout)  # stdout=PIPE with default buffering
         while True:
-            chunk = self.proc.stdout.read1(1 << 16)
+            chunk = stdout.read1(1 << 16)
             if not chunk:
                 with self.cond:
                     self.cond.notify_all()

@@ -75,7 +75,7 @@ def state_matrix(th1: np.ndarray, th2: np.ndarray, th3: np.ndarray, co: Coeffici
     return A
 
 
-def input_matrix_lpv(th4: np.ndarray, th5: np.ndarray, co: Coefficients) -> np.ndarray:
+def input_matrix_lpv(th4: float | np.ndarray, th5: float | np.ndarray, co: Coefficients) -> np.ndarray:
     """``B(theta)`` of (13): linear in ``th4 = sin`` and ``th5 = cos`` (shape ``(..., 6, 4)``)."""
     s, c = np.broadcast_arrays(np.asarray(th4, dtype=float), np.asarray(th5, dtype=float))
     B = np.zeros(s.shape + (6, 4))
@@ -134,7 +134,8 @@ def coefficient_vector(co: Coefficients) -> np.ndarray:
 
 
 def coefficients_from_vector(vector: np.ndarray, u_max: float) -> Coefficients:
-    return Coefficients(*map(float, vector), u_max=u_max)
+    # mypy cannot count *vector (the 8 coefficients before u_max)
+    return Coefficients(*map(float, vector), u_max=u_max)  # type: ignore[misc]
 
 
 class ParameterUncertainty:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -105,8 +105,13 @@ def check_trajectory(
         raise ConfigError(f"trajectory: its derivatives do not exist (not finite) at t = {t[k]:g} s")
     peak, when = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=(0.0,), omega_offsets=(0.0,))
     k_w = int(np.argmax(np.abs(dp[2])))
-    return TrajectoryCheck(
-        tuple(map(float, peak)), tuple(map(float, when)), co.u_max, float(abs(dp[2, k_w])), float(t[k_w]), limit
+    return TrajectoryCheck(  # peak and when have one entry per wheel
+        cast("tuple[float, float, float, float]", tuple(map(float, peak))),
+        cast("tuple[float, float, float, float]", tuple(map(float, when))),
+        co.u_max,
+        float(abs(dp[2, k_w])),
+        float(t[k_w]),
+        limit,
     )
 
 

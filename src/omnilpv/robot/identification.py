@@ -249,9 +249,13 @@ def _regressors(log: Log, edges: np.ndarray, newton: bool = False) -> tuple[np.n
         return values[edges[1:]] - values[edges[:-1]]
 
     zero = np.zeros(edges.size - 1)
-    phi_f = np.stack([integral(v_f), zero, held(u[:, 3] - u[:, 1]), integral(coulomb_sign(v_f)), zero], axis=1)
-    phi_n = np.stack([zero, integral(v_n), held(u[:, 0] - u[:, 2]), zero, integral(coulomb_sign(v_n))], axis=1)
-    phi_r = np.stack([integral(omega), held(u.sum(axis=1)), integral(coulomb_sign(omega))], axis=1)
+    phi_f = np.stack(
+        [integral(v_f), zero, held(u[:, 3] - u[:, 1]), integral(np.asarray(coulomb_sign(v_f))), zero], axis=1
+    )
+    phi_n = np.stack(
+        [zero, integral(v_n), held(u[:, 0] - u[:, 2]), zero, integral(np.asarray(coulomb_sign(v_n)))], axis=1
+    )
+    phi_r = np.stack([integral(omega), held(u.sum(axis=1)), integral(np.asarray(coulomb_sign(omega)))], axis=1)
     minimum = [_window_min(np.abs(v), edges) for v in (v_f, v_n, omega)]
     y_f, y_n = change(v_f), change(v_n)
     if newton:  # the body-frame Coriolis terms +omega v_n, -omega v_f, known: to the left-hand side

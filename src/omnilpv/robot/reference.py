@@ -45,5 +45,6 @@ def feedforward_batch(q: np.ndarray, dp: np.ndarray, ddp: np.ndarray, co: Coeffi
     """:func:`feedforward` for stacks: ``q (N, 6)``, ``dp, ddp (N, 3)`` give ``u^r (N, 4)``."""
     q, dp, ddp = (np.asarray(a, dtype=float) for a in (q, dp, ddp))
     beta = ddp.T - velocity_accelerations(q.T, dp.T, np.zeros((4, q.shape[0])), co)
-    A_ref = np.moveaxis(input_matrix(q[:, 4], co), -1, 0)  # (N, 3, 4)
+    # input_matrix broadcasts over an array of headings; its annotation (robot/model.py) says float
+    A_ref = np.moveaxis(input_matrix(q[:, 4], co), -1, 0)  # type: ignore[arg-type]  # (N, 3, 4)
     return np.einsum("nij,jn->ni", np.linalg.pinv(A_ref), beta)

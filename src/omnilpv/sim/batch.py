@@ -21,6 +21,7 @@ from .runs import (
     MAX_RUNS,
     BatchResult,
     FaultTolerance,
+    Result,
     Runs,
     check_design,
     prepare_runs,
@@ -184,7 +185,7 @@ def _one_by_one(
     design: Design, runs: Runs, plant: Any, engine: str, *, sensors: Any = None, estimator: Any = None
 ) -> BatchResult:
     """The runs through :func:`simulate`, one after another (a diverged run: ``status`` 1)."""
-    results = []
+    results: list[Result | None] = []
     for r in range(runs.n_runs):
         try:
             results.append(

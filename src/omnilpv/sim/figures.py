@@ -102,12 +102,11 @@ def save_figure(fig, path_stem: str | Path) -> list[Path]:
     written = []
     with _drawing(fig, f"figure {stem.name!r}"):
         for ext in ("png", "svg"):
-            written.append(
-                atomic_write(
-                    stem.with_suffix(f".{ext}"),
-                    lambda p, ext=ext: fig.savefig(p, format=ext, dpi=150, bbox_inches="tight"),
-                )
-            )
+
+            def save(p: Path, ext: str = ext) -> None:
+                fig.savefig(p, format=ext, dpi=150, bbox_inches="tight")
+
+            written.append(atomic_write(stem.with_suffix(f".{ext}"), save))
     return written
 
 

@@ -353,7 +353,7 @@ def _rows_of(a, out, column):  # pragma: no cover - compiled
             out[k, column + i] = a[i, k]
 
 
-def kernel_array(a: np.ndarray | list[float]) -> np.ndarray:
+def kernel_array(a: np.ndarray | Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
     """A fresh, writable, C-contiguous float64 copy: one array type for every kernel call.
 
     numba compiles one specialisation per argument type, and a read-only or
@@ -572,7 +572,7 @@ def prepare_runs(
         if noise_std is None
         else float_rows("noise_std", noise_std, (n, 6), minimum=0.0, broadcast=True)
     )
-    seeds = integers("seed", 0 if seed is None else seed, n, 0, 2**64 - 1).astype(np.uint64)
+    seeds: np.ndarray = integers("seed", 0 if seed is None else seed, n, 0, 2**64 - 1).astype(np.uint64)
     if not single and (seed is None or np.ndim(seed) == 0):
         seeds = seeds + np.arange(n, dtype=np.uint64)  # one stream per run: seed, seed + 1, ...
     delays = integers("delay", 0 if delay is None else delay, n, 0, min(MAX_DELAY, n_samples)).astype(np.int64)

@@ -265,7 +265,7 @@ def simulate(
             f"engine {engine!r} runs without noise_std and delay; measurement noise and input delays need "
             "engine 'compiled' or 'numpy'"
         )
-    faults = check_faults(faults, duration=duration, u_max=plant.u_max)
+    faults = check_faults((faults,) if isinstance(faults, WheelFault) else faults, duration=duration, u_max=plant.u_max)
     dt = 1.0 / rate
     q0 = _state("initial_state", initial_state, np.zeros(6))
     qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
@@ -498,9 +498,17 @@ def _run_numpy(
             break
         for _ in range(substeps):
             if faults:  # the fault's level held at the sample time, as in the kernel
-                q = step(lambda x, u=u, t=k * dt: faulty_robot_derivative(x, u, t, faults, plant), q, h)
+
+                def faulty(x: np.ndarray, u: np.ndarray = u, t: float = k * dt) -> np.ndarray:
+                    return faulty_robot_derivative(x, u, t, faults, plant)
+
+                q = step(faulty, q, h)
             else:
-                q = step(lambda x, u=u: robot_derivative(x, u, co_plant), q, h)
+
+                def healthy(x: np.ndarray, u: np.ndarray = u) -> np.ndarray:
+                    return robot_derivative(x, u, co_plant)
+
+                q = step(healthy, q, h)
     if odometry is not None:
         return out_q, out_qr, out_u, out_ur, out_sat, out_q_hat
     return out_q, out_qr, out_u, out_ur, out_sat

@@ -17,7 +17,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -161,7 +161,7 @@ def ripple_study(
     mechanics: Mechanics,
     *,
     counts: tuple[int, ...] = (16, 24, 32),
-    shapes: tuple[str, ...] = ("ellipsoid", "capsule"),
+    shapes: tuple[Literal["ellipsoid", "capsule"], ...] = ("ellipsoid", "capsule"),
     volts: float = 6.0,
 ) -> list[dict[str, Any]]:
     """Chassis-height and heading-rate ripple in steady front motion, per roller count and shape."""
@@ -321,7 +321,7 @@ def validate(
     say("simulating the model")
     runs = {"model": exp.run(d)}
     say("simulating the MuJoCo robot (paper's design)")
-    sim = dict(duration=exp.duration, rate=exp.rate, initial_state=np.array(exp.initial_state))
+    sim: dict[str, Any] = dict(duration=exp.duration, rate=exp.rate, initial_state=np.array(exp.initial_state))
     frames: list[np.ndarray] = []
     runs["mujoco"] = simulate_mujoco(d, exp.trajectory, plant=plant, frames=frames, frame_period=0.2, **sim)
     say(f"exciting the MuJoCo robot for {identify_duration:g} s")

@@ -119,7 +119,7 @@ def certify_robust(
     eye = np.eye(n)
     worst, count = -np.inf, 0
     for reg, K in zip(system.regions, gains, strict=False):
-        index = np.zeros_like(reg.lyapunov_index) if lyapunov == "dilated" else reg.lyapunov_index
+        index = np.zeros_like(reg.lyapunov_indices) if lyapunov == "dilated" else reg.lyapunov_indices
         if int(index.max()) + 1 != stack.shape[0]:
             raise ConfigError(
                 f"certify_robust: {stack.shape[0]} Lyapunov matrices for {reg.n_lyapunov} Lyapunov indices"

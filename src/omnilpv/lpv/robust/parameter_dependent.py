@@ -29,7 +29,7 @@ def formulate_parameter(
     """The extended LMIs with ``X(mu)``: every region must list the same uncertainty vertices (handles as
     :func:`~omnilpv.lpv.robust.dilated.formulate_extended`)."""
     first = system.regions[0]
-    if any(not np.array_equal(reg.lyapunov_index, first.lyapunov_index) for reg in system.regions):
+    if any(not np.array_equal(reg.lyapunov_indices, first.lyapunov_indices) for reg in system.regions):
         raise ConfigError("synthesize_robust: lyapunov='parameter' needs the same uncertainty vertices in every region")
     return formulate_extended(
         modeller,
@@ -40,6 +40,6 @@ def formulate_parameter(
         x_max,
         gain_bound,
         n_lyapunov=first.n_lyapunov,
-        index_of=lambda reg: reg.lyapunov_index,
+        index_of=lambda reg: reg.lyapunov_indices,
         objective=objective,
     )

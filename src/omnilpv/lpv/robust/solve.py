@@ -78,11 +78,11 @@ def synthesize_robust(
     """
     if not isinstance(system, UncertainSwitchingSystem):
         raise ConfigError(f"synthesize_robust: system must be an UncertainSwitchingSystem, got {type(system).__name__}")
-    objective = condition_options(lyapunov, objective, gain_bound, margin)
+    chosen = condition_options(lyapunov, objective, gain_bound, margin)
     n, m = system.n_states, system.n_inputs
     Q_factor = weight_factor(state_weight, n, "state_weight")
     R_half = weight_root(input_weight, m, "input_weight")
-    symmetry = region_symmetry(system.proxy(), use_symmetry, objective, R_half)
+    symmetry = region_symmetry(system.proxy(), use_symmetry, chosen, R_half)
     pairs = region_pairs(adjacency, len(system.regions))
     what = f"the robust LMIs ({lyapunov} Lyapunov) for {region.description}"
     if lyapunov == "common":
@@ -93,7 +93,7 @@ def synthesize_robust(
             system,
             symmetry,
             region,
-            objective=objective,
+            objective=chosen,
             Q_factor=Q_factor,
             R_half=R_half,
             margin=margin,
@@ -125,7 +125,7 @@ def synthesize_robust(
             system,
             symmetry,
             region,
-            objective=objective,
+            objective=chosen,
             Q_factor=Q_factor,
             R_half=R_half,
             margin=margin,

@@ -55,8 +55,14 @@ class UncertainRegion:
             object.__setattr__(self, name, value)
 
     @property
+    def lyapunov_indices(self) -> np.ndarray:
+        """:attr:`lyapunov_index` as validated, never ``None`` (``__post_init__`` fills it in)."""
+        assert self.lyapunov_index is not None
+        return self.lyapunov_index
+
+    @property
     def n_lyapunov(self) -> int:
-        return int(self.lyapunov_index.max()) + 1
+        return int(self.lyapunov_indices.max()) + 1
 
     @property
     def nominal(self) -> PolytopicRegion:
@@ -112,7 +118,7 @@ class UncertainSwitchingSystem:
         return SwitchingPolytopicSystem(
             tuple(
                 PolytopicRegion(
-                    np.concatenate([r.A, r.dA, r.T, r.lyapunov_index[:, None, None] * np.ones_like(r.T)]), r.B
+                    np.concatenate([r.A, r.dA, r.T, r.lyapunov_indices[:, None, None] * np.ones_like(r.T)]), r.B
                 )
                 for r in self.regions
             )

@@ -281,6 +281,7 @@ class CampaignSpec:
                 f"+-{u_max:g} V of the design's robot"
             )
         omega_max = self.design.get("omega_max")
+        checks: dict[str, Any] = self.checks  # keyword arguments of Experiment: its bool check switches
         for k in range(len(self.trajectories)):
             name = "[trajectory]" if len(self.trajectories) == 1 else f"[[trajectories]] number {k}"
             Experiment(
@@ -289,7 +290,7 @@ class CampaignSpec:
                 duration=self.duration,
                 omega_max=omega_max,
                 source=f"campaign spec: {name}",
-                **self.checks,
+                **checks,
             ).check()
 
     def inputs(self) -> dict[str, dict[str, str]]:
@@ -346,7 +347,7 @@ class CampaignSpec:
         if not isinstance(stored, dict) or not set(stored) <= names:
             raise ConfigError(f"{source}: its spec is not a campaign spec of this omnilpv version")
         try:
-            kw = {
+            kw: dict[str, Any] = {
                 k: (tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v)
                 for k, v in stored.items()
             }

@@ -32,7 +32,7 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
     cols = {name: np.asarray(table.column(name).to_numpy(zero_copy_only=False)) for name in table.column_names}
     q = lambda x: {f"p{p}": float(np.nanpercentile(x, p)) for p in (5, 50, 95)} if np.any(np.isfinite(x)) else {}  # noqa: E731
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))
-    by = {}
+    by: dict[str, dict[str, float | None]] = {}
     for factor in ("trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples"):
         by[factor] = {str(v): float(np.mean(cols["success"][cols[factor] == v])) for v in np.unique(cols[factor])}
     by["fault"] = {
