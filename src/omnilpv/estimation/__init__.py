@@ -4,6 +4,7 @@ an extended Kalman filter on the robot's model, and an LPV observer whose error 
 
 from .ekf import BatchEKF, ExtendedKalmanFilter, Innovation, ProcessNoise
 from .model import RobotModel
+from .observer import LPVObserver
 from .sensors import PRESETS, Accelerometer, Encoders, Gyro, PoseSensor, SensorSuite, wrap_angle
 
 __all__ = [
@@ -19,4 +20,5 @@ __all__ = [
     "BatchEKF",
     "ExtendedKalmanFilter",
     "Innovation",
+    "LPVObserver",
 ]

@@ -367,7 +367,7 @@ class SensorSuite:
                 gyro=gyr,
                 pose=pos,
                 accel=acc,
-                gyro_bias=g.initial_bias + g.initial_bias_std * gyr.standard_normal(B),
+                gyro_bias=np.asarray(g.initial_bias + g.initial_bias_std * gyr.standard_normal(B), dtype=float),
                 accel_bias=(a.initial_bias_std * acc.standard_normal((B, 2))) if a is not None else np.zeros((B, 2)),
             )
         ]
@@ -426,8 +426,8 @@ class SensorSuite:
             run.next_frame = t
         if t >= run.next_frame - _TIME_TOL:  # a frame is captured on this sample
             noise = run.pose.standard_normal((B, 3)) * np.array([p.position_noise, p.position_noise, p.heading_noise])
-            kept = run.pose.uniform(size=B) >= p.dropout_probability
-            reading = q[:, [0, 2, 4]] + noise
+            kept = np.asarray(run.pose.uniform(size=B) >= p.dropout_probability)
+            reading = np.asarray(q[:, [0, 2, 4]] + noise)
             reading[:, 2] = wrap_angle(reading[:, 2])
             run.queue.append((t + p.latency, t, reading, kept))
             while run.next_frame <= t + _TIME_TOL:  # frames due before this sample are this one

@@ -66,26 +66,26 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import Float64MultiArray
 
-    topics = Topics() if topics is None else topics
-    if not isinstance(topics, Topics):
-        raise ConfigError(f"topics must be an omnilpv.ros2.node.Topics, got {type(topics).__name__}")
+    names: Topics = Topics() if topics is None else topics
+    if not isinstance(names, Topics):
+        raise ConfigError(f"topics must be an omnilpv.ros2.node.Topics, got {type(names).__name__}")
 
-    class OmnilpvNode(rclpy_node.Node):  # type: ignore[misc, name-defined]
+    class OmnilpvNode(rclpy_node.Node):  # type: ignore[name-defined]
         def __init__(self) -> None:
             super().__init__(name, context=context)
             self.core = core
             log = self.get_logger()
             core.say = lambda line: log.warning(line)  # the core's reasons, once each, on the node's logger
-            self.commands = self.create_publisher(Float64MultiArray, topics.commands, 10)
-            self.odometry = self.create_publisher(Odometry, topics.odometry, 10)
-            self.create_subscription(JointState, topics.joint_states, self._joint_state, 50)
-            self.create_subscription(Imu, topics.imu, self._imu, 50)
-            if topics.pose_type == "odometry":
-                self.create_subscription(Odometry, topics.pose, self._odometry, 10)
-            elif topics.pose_type == "pose":
+            self.commands = self.create_publisher(Float64MultiArray, names.commands, 10)
+            self.odometry = self.create_publisher(Odometry, names.odometry, 10)
+            self.create_subscription(JointState, names.joint_states, self._joint_state, 50)
+            self.create_subscription(Imu, names.imu, self._imu, 50)
+            if names.pose_type == "odometry":
+                self.create_subscription(Odometry, names.pose, self._odometry, 10)
+            elif names.pose_type == "pose":
                 from geometry_msgs.msg import PoseStamped
 
-                self.create_subscription(PoseStamped, topics.pose, self._pose_stamped, 10)
+                self.create_subscription(PoseStamped, names.pose, self._pose_stamped, 10)
             self.ticks = 0
             self.timer = self.create_timer(1.0 / core.rate, self.tick)
 
@@ -109,7 +109,7 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
                 o = pose.orientation
                 core.pose(_seconds(stamp, self._now()), pose.position.x, pose.position.y, yaw_of(o.x, o.y, o.z, o.w))
             except Exception as exc:
-                core.reject(f"{topics.pose}: {type(exc).__name__}")
+                core.reject(f"{names.pose}: {type(exc).__name__}")
 
         def _odometry(self, msg: Any) -> None:
             self._pose(msg.header.stamp, msg.pose.pose)
@@ -128,8 +128,8 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
         def _odometry_message(self, q: Any) -> Any:
             msg = Odometry()
             msg.header.stamp = self.get_clock().now().to_msg()
-            msg.header.frame_id = topics.odom_frame
-            msg.child_frame_id = topics.base_frame
+            msg.header.frame_id = names.odom_frame
+            msg.child_frame_id = names.base_frame
             x, vx, y, vy, theta, omega = (float(v) for v in q)
             msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
             o = msg.pose.pose.orientation
