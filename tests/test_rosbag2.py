@@ -296,3 +296,25 @@ def test_a_bad_log_format_is_refused_before_any_work(capsys, tmp_path):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "--log-format must be csv, mcap or rosbag2" in err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_identification_from_a_bag_of_mujoco_s_own_sensors_lands_near_the_full_state(tmp_path):
+    """MuJoCo excited for 30 s; the bag carries its wheel joints' angles (slip included) and its chassis rate,
+    no pose: the coefficients identified from it land within 10 % of those from MuJoCo's full state."""
+    pytest.importorskip("mujoco")
+    import warnings
+
+    from omnilpv.plants import MujocoPlant
+    from omnilpv.plants.excite import excite_mujoco
+
+    angles: list[np.ndarray] = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the excitation's own warnings about weakly excited coefficients
+        log = excite_mujoco(MujocoPlant(), duration=30.0, rate=200.0, seed=2, wheel_angles=angles)
+        bag = rb.write_rosbag2(log, tmp_path / "mujoco_bag", wheel_angles=np.array(angles))
+        full = identify(log).coefficients
+        found = identify(rb.log_from_rosbag2(bag)).coefficients
+    assert len(angles) == log.t.size
+    for n in COEFFICIENT_NAMES:
+        assert abs(getattr(found, n) / getattr(full, n) - 1.0) < 0.10, (n, getattr(found, n), getattr(full, n))

@@ -247,6 +247,7 @@ def write_rosbag2(
     params: RobotParams | None = None,
     layout: WheelLayout | None = None,
     metadata: Mapping[str, str] | None = None,
+    wheel_angles: np.ndarray | None = None,
 ) -> Path:
     """Write ``result`` as a rosbag2 folder (``metadata.yaml`` + MCAP storage, CDR messages).
 
@@ -263,6 +264,9 @@ def write_rosbag2(
         default): the wheels' radii and rim-speed matrix turn the state into encoder readings.
     metadata
         Extra string pairs for the bag's ``custom_data`` (design checksum, ...).
+    wheel_angles
+        ``(T, N)`` measured wheel angles [rad] for the joint states (e.g. the MuJoCo robot's own joints, slip
+        included), in place of the rolling of the state; their rates are then their central differences.
 
     Notes
     -----
@@ -285,8 +289,16 @@ def write_rosbag2(
     path = Path(path)
     _check_bag_target(path)
     rosbag2, store = _rosbags()
-    rates = wheel_rates(result.q, params=params, layout=lay)
-    angles = _cumulative_trapezoid(rates, result.t)
+    if wheel_angles is None:
+        rates = wheel_rates(result.q, params=params, layout=lay)
+        angles = _cumulative_trapezoid(rates, result.t)
+    else:
+        angles = np.asarray(wheel_angles, dtype=float)
+        if angles.shape != (result.t.size, lay.n_wheels) or not np.all(np.isfinite(angles)):
+            raise ConfigError(
+                f"wheel_angles must be {result.t.size} x {lay.n_wheels} finite angles [rad], got shape {angles.shape}"
+            )
+        rates = np.gradient(angles, result.t, axis=0)
     messages = _messages(result, rates, angles, store.types)
     path.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))

@@ -134,15 +134,27 @@ def excite_mujoco(
     rate: float = 1000.0,
     seed: int = 0,
     excitation: Excitation | None = None,
+    wheel_angles: list[np.ndarray] | None = None,
 ) -> Log:
-    """Log of the MuJoCo robot under the excitation (state read from the free joint at every sample)."""
+    """Log of the MuJoCo robot under the excitation (state read from the free joint at every sample).
+
+    ``wheel_angles``, a list, receives the wheel joints' angles of every sample (:meth:`MujocoPlant.wheel_angles`:
+    what encoders on the physics engine's wheels count, slip included), for a log of what a robot measures.
+    """
     if not isinstance(plant, MujocoPlant):
         raise ConfigError(f"plant must be a MujocoPlant, got {type(plant).__name__}")
+    if wheel_angles is not None and not isinstance(wheel_angles, list):
+        raise ConfigError(f"wheel_angles must be a list to fill, got {type(wheel_angles).__name__}")
     excitation = Excitation(u_max=plant.params.u_max, seed=seed) if excitation is None else excitation
     plant.reset()
+    if wheel_angles is not None:
+        wheel_angles.clear()
+        wheel_angles.append(plant.wheel_angles().copy())
 
     def step(u: np.ndarray, dt: float) -> np.ndarray:
         plant.hold(u, dt)
+        if wheel_angles is not None:
+            wheel_angles.append(plant.wheel_angles().copy())
         return plant.state()
 
     return _run(step, plant.state(), excitation, duration, rate)
