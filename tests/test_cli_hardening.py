@@ -320,7 +320,15 @@ def _complete_file(path: Path) -> bool:
     "signum,after",
     [
         (signal.SIGINT, "gains.json"),
-        (signal.SIGTERM, "gains.json"),
+        pytest.param(
+            signal.SIGTERM,
+            "gains.json",
+            marks=pytest.mark.known_flake(
+                "2026-12-25, once in 13 suite runs, with mypy and mkdocs beside the two workers: the process "
+                "printed 'omnilpv: interrupted' and then ended by SIGINT (returncode -2), not 130; not reproduced "
+                "in 8 runs of this test under three CPU-bound jobs"
+            ),
+        ),
         pytest.param(signal.SIGTERM, MANIFEST_NAME, marks=pytest.mark.slow),
     ],
 )
