@@ -46,6 +46,7 @@ def test_draws_depend_only_on_seed_and_run(spec):
     assert all(0.9 - 1e-12 <= a[f"factor_{k}"] <= 1.1 + 1e-12 for k in ("M", "J", "Cv"))
 
 
+@pytest.mark.slow  # an end-to-end run: `make test-slow`
 def test_local_cluster_gives_the_same_rows_as_in_process(spec, reference_rows, tmp_path):
     rows, _ = reference_rows
     run_campaign(spec, tmp_path, workers=2)

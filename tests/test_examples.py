@@ -13,6 +13,7 @@ EXAMPLES = sorted(p for p in ROOT.glob("*.toml") if not p.stem.startswith("campa
 CAMPAIGNS = sorted(ROOT.glob("campaign_*.toml"))
 
 
+@pytest.mark.slow  # every example end to end: `make test-slow`
 @pytest.mark.parametrize("config", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_example_runs(config, tmp_path):
     out = tmp_path / config.stem

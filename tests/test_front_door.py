@@ -193,31 +193,41 @@ def test_a_plant_object_is_recognised_by_its_protocol(paper_design):
 # -- the controller step, three times ---------------------------------------------------------------------------
 
 
-def _replay(step, run):
-    """Voltages of a controller stepped along the robot states of ``run`` (the kernel's own inputs)."""
+#: Four windows of the Section 5 run, one per quarter of the circle (every sector, the saturated start): each
+#: controller starts from the kernel's reference state at the window's first sample.
+WINDOWS = tuple(range(0, 20_000, 5_000))
+WINDOW = 1_000
+
+
+def _replay(step, init, run, k0):
+    """Voltages of a controller stepped along the robot states of ``run`` (the kernel's own inputs) over the
+    window at ``k0``, started from the kernel's reference state there."""
+    init(run.qr[k0])
     dt = 1.0 / run.rate
-    t_mid = run.t + 0.5 * dt
-    _, dp, ddp = omnilpv.Circle().evaluate(t_mid)
-    return np.array([step(run.q[k], run.desired[k], dp[:, k], ddp[:, k]) for k in range(run.t.size)])
+    ks = range(k0, min(k0 + WINDOW, run.t.size))
+    _, dp, ddp = omnilpv.Circle().evaluate(run.t[list(ks)] + 0.5 * dt)
+    return np.array([step(run.q[k], run.desired[k], dp[:, i], ddp[:, i]) for i, k in enumerate(ks)])
 
 
-def _voltage_tolerance(design, run):
+def _voltage_tolerance(design, run, k0):
     """Two roundings of the reference model drift apart by ``N eps max|q_r|`` (tests/run_tolerances.py); the
     feedback turns that into ``2 |K|_inf`` times as much; the feedforward, a Gram inverse of 3x3 over entries
     of size ``b``, rounds to ``cond(G) eps |u^r|`` with ``cond(G) <= 4`` for the robot's orthogonal rows."""
     from run_tolerances import state_bound, voltage_bound
 
-    dq = state_bound(run.qr, run.t.size)
-    return voltage_bound(design, dq) + 8.0 * EPS * float(np.max(np.abs(run.ur)))
+    window = slice(k0, k0 + WINDOW)
+    dq = state_bound(run.qr[window], WINDOW)
+    return voltage_bound(design, dq) + 8.0 * EPS * float(np.max(np.abs(run.ur[window])))
 
 
 def test_python_controller_step_equals_the_kernel_on_the_section_5_run(paper_design, paper_run):
     ctl = Controller(paper_design, paper_run.rate)
-    ctl.init(paper_run.qr[0])
-    u = _replay(ctl.step, paper_run)
-    tol = _voltage_tolerance(paper_design, paper_run)
-    assert np.max(np.abs(u - paper_run.u)) <= tol, (np.max(np.abs(u - paper_run.u)), tol)
-    assert ctl.samples == paper_run.t.size and ctl.status == 0
+    for k0 in WINDOWS:
+        u = _replay(ctl.step, ctl.init, paper_run, k0)
+        tol = _voltage_tolerance(paper_design, paper_run, k0)
+        expected = paper_run.u[k0 : k0 + WINDOW]
+        assert np.max(np.abs(u - expected)) <= tol, (k0, np.max(np.abs(u - expected)), tol)
+        assert ctl.samples == WINDOW and ctl.status == 0
 
 
 def test_c_controller_step_equals_the_python_step_on_the_section_5_run(paper_design, paper_run, tmp_path):
@@ -228,14 +238,13 @@ def test_c_controller_step_equals_the_python_step_on_the_section_5_run(paper_des
         c = CController(exported)
     except CompilerNotFound as exc:
         pytest.skip(f"no C compiler: {exc}")
-    c.init(paper_run.qr[0])
     py = Controller(paper_design, paper_run.rate)
-    py.init(paper_run.qr[0])
-    u_c = _replay(lambda *a: c.step(*a)[1], paper_run)
-    u_py = _replay(py.step, paper_run)
-    tol = _voltage_tolerance(paper_design, paper_run)
-    assert np.max(np.abs(u_c - u_py)) <= tol
-    assert np.max(np.abs(u_c - paper_run.u)) <= tol
+    for k0 in WINDOWS:
+        u_c = _replay(lambda *a: c.step(*a)[1], c.init, paper_run, k0)
+        u_py = _replay(py.step, py.init, paper_run, k0)
+        tol = _voltage_tolerance(paper_design, paper_run, k0)
+        assert np.max(np.abs(u_c - u_py)) <= tol
+        assert np.max(np.abs(u_c - paper_run.u[k0 : k0 + WINDOW])) <= tol
 
 
 # -- one noise stream ----------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ rate = 1000.0
 """
 
 
+@pytest.mark.slow  # an end-to-end run: `make test-slow`
 def test_validate_writes_both_runs_the_identification_and_the_model_file(tmp_path):
     config = tmp_path / "short.toml"
     config.write_text(SHORT.format(count=16, wheel_mass=0.05))

@@ -145,6 +145,7 @@ def test_governor_starts_the_reference_inside_the_certified_set(avoid):
     np.testing.assert_allclose(r.desired[late], circle.evaluate(r.t[late])[0].T, atol=1e-12)
 
 
+@pytest.mark.slow  # an end-to-end run: `make test-slow`
 def test_study_writes_its_tables_and_figures(tmp_path, monkeypatch, avoid_design, allow_design):
     import importlib
 
