@@ -281,6 +281,5 @@ def test_one_seed_gives_one_noise_stream_in_mujoco(paper_design):
     run = simulate(paper_design, plant=MujocoPlant(paper_design.params), duration=0.05, noise_std=std, seed=seed)
     stream = NoiseStream(seed, std)
     ctl = Controller(paper_design, run.rate)
-    ctl.init(run.qr[0])
-    u = _replay(lambda q, *a: ctl.step(stream.measure(q), *a), run)
+    u = _replay(lambda q, *a: ctl.step(stream.measure(q), *a), ctl.init, run, 0)  # the whole 0.05 s run
     np.testing.assert_array_equal(u, run.u)  # the same controller on the same measurements, bit for bit
