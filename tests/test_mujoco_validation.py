@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -37,12 +38,20 @@ def test_validate_writes_both_runs_the_identification_and_the_model_file(tmp_pat
                 "10",
                 "--no-checks",
                 "--no-animation",
+                "--log-format",
+                "csv,rosbag2",
             ]
         )
         == 0
     )
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["tracking"]) == {"model", "mujoco", "mujoco_identified"}
+    if importlib.util.find_spec("rosbags") is not None:  # one bag per run, read back
+        from omnilpv.export.rosbag2 import read_rosbag2
+
+        for name in metrics["tracking"]:
+            bag = read_rosbag2(out / f"trajectory_{name}_bag")
+            assert bag.u.shape[1] == 4 and bag.t_command.size > 100
     for run in metrics["tracking"].values():  # 2 m off the circle at t = 0, a quarter of that after 2 s
         assert run["final_position_error_m"] < 0.5
     assert metrics["identification"]["coefficients"]["b"] > 0 and metrics["identification"]["windows"] > 100

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ...export.mcaplog import write_mcap
+from ...export.rosbag2 import write_rosbag2
 from ...studies.experiment import Experiment
 from ...validate import count, number
 from ..common import add_log_format, log_formats, open_output_folder
@@ -47,7 +48,7 @@ def register(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="skip the animation (robot_mujoco.gif rendered offscreen, or robot.gif from matplotlib)",
     )
-    add_log_format(p)  # here mcap adds trajectory_*.mcap beside the CSVs the study always writes
+    add_log_format(p)  # mcap and rosbag2 add trajectory_*.mcap, trajectory_*_bag/ beside the CSVs it always writes
 
 
 def run(args: argparse.Namespace, ui) -> None:
@@ -89,6 +90,9 @@ def run(args: argparse.Namespace, ui) -> None:
         if "mcap" in formats:
             for name, run_result in result.runs.items():
                 write_mcap(run_result, folder.path / f"trajectory_{name}.mcap", u_max=exp.params.u_max)
+        if "rosbag2" in formats:  # the joint states are the rolling of each run's state
+            for name, run_result in result.runs.items():
+                write_rosbag2(run_result, folder.path / f"trajectory_{name}_bag", params=exp.params)
         progress.update()
     tracking = result.metrics["tracking"]
     for name, row in tracking.items():
