@@ -148,6 +148,7 @@ def test_stuck_wheel_and_delay_reach_the_plant(paper_design):
     assert np.all(b.u[1, :3] == 0.0) and np.any(b.u[1, 3] != 0.0)  # nothing arrives before the delay
 
 
+@pytest.mark.slow  # an end-to-end run: `make test-slow`
 def test_cli_campaign_and_rerun(tmp_path, capsys):
     from omnilpv.cli import main
 

@@ -323,11 +323,14 @@ def _complete_file(path: Path) -> bool:
         pytest.param(
             signal.SIGTERM,
             "gains.json",
-            marks=pytest.mark.known_flake(
-                "2026-12-25, once in 13 suite runs, with mypy and mkdocs beside the two workers: the process "
-                "printed 'omnilpv: interrupted' and then ended by SIGINT (returncode -2), not 130; not reproduced "
-                "in 8 runs of this test under three CPU-bound jobs"
-            ),
+            marks=[
+                pytest.mark.slow,
+                pytest.mark.known_flake(
+                    "2026-12-25, once in 13 suite runs, with mypy and mkdocs beside the two workers: the process "
+                    "printed 'omnilpv: interrupted' and then ended by SIGINT (returncode -2), not 130; not reproduced "
+                    "in 8 runs of this test under three CPU-bound jobs; in make test-slow until understood"
+                ),
+            ],
         ),
         pytest.param(signal.SIGTERM, MANIFEST_NAME, marks=pytest.mark.slow),
     ],

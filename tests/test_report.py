@@ -334,6 +334,7 @@ def test_campaign_report_worst_runs_and_success_by_factor(campaign):
 
 
 @needs_chromium
+@pytest.mark.slow  # an end-to-end run: `make test-slow`
 def test_campaign_report_renders_in_the_dark_theme(campaign):
     axe = [axe_script()] if AXE_JS.is_file() else []  # and axe-core, where installed: nothing serious
     seen = check_in_browser(campaign / "report.html", color_scheme="dark", width=1100, height=1200, evaluate=axe)
