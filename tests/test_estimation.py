@@ -27,10 +27,10 @@ from omnilpv.estimation import (
     ProcessNoise,
     RobotModel,
     SensorSuite,
-    wrap_angle,
 )
 from omnilpv.robot import RobotParams
 from omnilpv.robot.dynamics import dynamics
+from omnilpv.sim import wrap_angle
 
 PAPER = RobotParams.paper()
 RATE = 1000.0

@@ -23,8 +23,9 @@ from test_ros2_core import step_robot  # noqa: E402
 import omnilpv  # noqa: E402
 from omnilpv.cli import main  # noqa: E402
 from omnilpv.estimation import SensorSuite  # noqa: E402
+from omnilpv.robot.angles import quaternion_of, yaw_of  # noqa: E402
 from omnilpv.ros2 import DEFAULT_JOINTS, NodeCore  # noqa: E402
-from omnilpv.ros2.node import Topics, make_node, quaternion_of, yaw_of  # noqa: E402
+from omnilpv.ros2.node import Topics, make_node  # noqa: E402
 
 RATE = 250.0
 CIRCLE = omnilpv.Circle(radius=2.0, period=20.0)

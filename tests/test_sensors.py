@@ -10,7 +10,8 @@ import pytest
 from scipy.stats import binom, chi2
 
 from omnilpv.errors import ConfigError
-from omnilpv.estimation import Encoders, Gyro, PoseSensor, SensorSuite, wrap_angle
+from omnilpv.estimation import Encoders, Gyro, PoseSensor, SensorSuite
+from omnilpv.sim import wrap_angle
 
 RATE = 1000.0
 

@@ -5,7 +5,7 @@ an extended Kalman filter on the robot's model, and an LPV observer whose error 
 from .ekf import BatchEKF, ExtendedKalmanFilter, Innovation, ProcessNoise
 from .model import RobotModel
 from .observer import LPVObserver
-from .sensors import PRESETS, Accelerometer, Encoders, Gyro, PoseSensor, SensorSuite, wrap_angle
+from .sensors import PRESETS, Accelerometer, Encoders, Gyro, PoseSensor, SensorSuite
 
 __all__ = [
     "Encoders",
@@ -14,7 +14,6 @@ __all__ = [
     "Accelerometer",
     "SensorSuite",
     "PRESETS",
-    "wrap_angle",
     "RobotModel",
     "ProcessNoise",
     "BatchEKF",

@@ -16,11 +16,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..robot.angles import wrap_angle
 from ..robot.geometry import WheelLayout
 from ..robot.params import RobotParams
 from ..validate import number
 from .model import RobotModel
-from .sensors import SensorSuite, wrap_angle
+from .sensors import SensorSuite
 
 __all__ = ["ProcessNoise", "BatchEKF", "ExtendedKalmanFilter", "Innovation", "N_MAIN"]
 

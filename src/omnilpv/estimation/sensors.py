@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError
+from ..robot.angles import wrap_angle
 from ..schema import Field, Table, reject_unknown
 
 __all__ = [
@@ -28,17 +29,10 @@ __all__ = [
     "POSE",
     "ACCELEROMETER",
     "PRESETS",
-    "wrap_angle",
 ]
 
 #: Two event times closer than this count as one instant [s] (a sample at ``k / rate`` in floating point).
 _TIME_TOL = 1e-9
-
-
-def wrap_angle(a: Any) -> Any:
-    """``a`` wrapped into ``(-pi, pi]``, as an IMU or ``atan2`` delivers a heading."""
-    w = np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
-    return float(w) if np.ndim(w) == 0 else w
 
 
 # -- declarations: one range and unit per field, used by the constructors and by [sensors] -----------------

@@ -14,7 +14,6 @@ dead-reckoned from both, so no full state is needed (the fit reads only body-fra
 from __future__ import annotations
 
 import functools
-import math
 import os
 import shutil
 import tempfile
@@ -29,6 +28,7 @@ from .._version import __version__
 from ..errors import ConfigError
 from ..extras import require
 from ..io import atomic_write, check_output_dir
+from ..robot.angles import quaternion_of, yaw_of
 from ..robot.geometry import WheelLayout
 from ..robot.identification import Log
 from ..robot.params import RobotParams
@@ -134,7 +134,8 @@ def _header(types: Mapping[str, Any], ns: int, frame: str) -> Any:
 
 
 def _quaternion(types: Mapping[str, Any], theta: float) -> Any:
-    return types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(0.5 * theta), w=math.cos(0.5 * theta))
+    x, y, z, w = quaternion_of(theta)
+    return types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
 
 
 def _check_result(result: Any) -> Result | Log:
@@ -353,10 +354,6 @@ class Bag:
     twist: np.ndarray
 
 
-def _yaw(qx: float, qy: float, qz: float, qw: float) -> float:
-    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-
-
 def _stamp_seconds(header: Any, ns: int) -> float:
     stamp = header.stamp
     sec, nsec = int(stamp.sec), int(stamp.nanosec)
@@ -482,7 +479,7 @@ def read_rosbag2(
             (
                 m.pose.pose.position.x,
                 m.pose.pose.position.y,
-                _yaw(
+                yaw_of(
                     m.pose.pose.orientation.x,
                     m.pose.pose.orientation.y,
                     m.pose.pose.orientation.z,

@@ -21,12 +21,13 @@ from ..control.controller import STATUS_OK, Controller
 from ..control.design import Design
 from ..errors import ConfigError, SimulationError
 from ..io import write_text
+from ..robot.angles import yaw_of
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, wheel_terms
 from ..sim.kernels import NoiseStream
 from ..sim.metrics import tracking_metrics
-from ..sim.sensing import Estimator, Sensors, sensing_pair
+from ..sim.sensing import Estimator, Sensors, read_estimate, sensing_pair
 from ..sim.simulate import Result, simulate
 from ..validate import number, state_vector
 from .mjcf import Mechanics, robot_mjcf, wheel_layout
@@ -214,7 +215,7 @@ class MujocoPlant:
         """``q = (x, vx, y, vy, theta, omega)`` of the chassis (heading unwrapped)."""
         qpos, qvel = self.data.qpos, self.data.qvel
         w, x, y, z = qpos[3:7]
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        yaw = yaw_of(x, y, z, w)
         self._theta += math.remainder(yaw - self._theta, 2.0 * math.pi)
         # world-z angular rate: the free joint's body-frame rate through the last row of R(quat)
         # (from qpos itself: xmat is a step old after mj_step)
@@ -356,10 +357,7 @@ def _run_mujoco(
         out_q[k], out_qr[k] = q, controller.qr
         if sensing:
             assert sensors is not None and estimator is not None
-            measurement = sensors.measure(k * dt, q.copy(), plant.wheel_angles())
-            measured = np.asarray(estimator.update(k * dt, u.copy(), measurement), dtype=float)
-            if measured.shape != (6,):
-                raise ConfigError(f"estimator.update must return q_hat of shape (6,), got shape {measured.shape}")
+            measured = read_estimate(sensors, estimator, k * dt, q, plant.wheel_angles(), u)
             out_q_hat[k] = measured
         else:
             measured = noise.measure(q)

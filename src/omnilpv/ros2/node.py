@@ -17,9 +17,10 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..extras import require
+from ..robot.angles import quaternion_of, yaw_of
 from .core import NodeCore
 
-__all__ = ["Topics", "make_node", "run_node", "yaw_of", "quaternion_of"]
+__all__ = ["Topics", "make_node", "run_node"]
 
 
 @dataclass(frozen=True)
@@ -42,16 +43,6 @@ class Topics:
                 raise ConfigError(f"topics.{name} must be an absolute topic name such as '/imu/data', got {value!r}")
         if self.pose_type not in ("odometry", "pose", "none"):
             raise ConfigError(f"topics.pose_type must be 'odometry', 'pose' or 'none', got {self.pose_type!r}")
-
-
-def yaw_of(x: float, y: float, z: float, w: float) -> float:
-    """The heading of a unit quaternion about z (its yaw), in (-pi, pi]."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def quaternion_of(yaw: float) -> tuple[float, float, float, float]:
-    """``(x, y, z, w)`` of a rotation by ``yaw`` about z."""
-    return 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
 
 
 def _seconds(stamp: Any, fallback: float) -> float:

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..robot.angles import wrap_angle
+
 __all__ = ["wrap_angle", "tracking_metrics", "tracking_metrics_compiled"]
 
 #: Scalar metrics of one run in the order the compiled pass writes them (NaN stands for None).
@@ -35,11 +37,6 @@ _SCALAR_METRICS = (
 )
 _MAY_BE_NONE = ("settling_time_s", "last_saturation_time_s")
 _TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles mapped to ``(-pi, pi]``."""
-    return -((-np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 def tracking_metrics(

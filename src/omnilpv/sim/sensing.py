@@ -186,3 +186,16 @@ def sensing_pair(
             "sensors (e.g. FullState(noise_std=...))"
         )
     return sensors, Passthrough() if estimator is None else estimator
+
+
+def read_estimate(
+    sensors: Sensors, estimator: Estimator, t: float, q: np.ndarray, wheel_angles: np.ndarray, u_applied: np.ndarray
+) -> np.ndarray:
+    """One sample of a loop with sensors: the sensors measure the true state ``q`` and the wheel angles at
+    ``t``, the estimator takes that with the voltages of the hold that ended, and returns ``q_hat`` (checked
+    ``(6,)``); every loop that reads sensors (the NumPy engine, the MuJoCo plant) runs this."""
+    measurement = sensors.measure(t, q.copy(), np.array(wheel_angles, dtype=float))
+    q_hat = np.asarray(estimator.update(t, u_applied.copy(), measurement), dtype=float)
+    if q_hat.shape != (6,):
+        raise ConfigError(f"estimator.update must return q_hat of shape (6,), got shape {q_hat.shape}")
+    return q_hat

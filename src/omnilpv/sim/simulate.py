@@ -49,7 +49,7 @@ from .runs import (
     sample_count,
     sample_trajectory,
 )
-from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry, sensing_pair
+from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry, read_estimate, sensing_pair
 
 __all__ = [
     "Result",
@@ -480,10 +480,7 @@ def _run_numpy(
         out_q[k], out_qr[k] = q, controller.qr
         if odometry is not None:
             assert sensors is not None and estimator is not None
-            measurement = sensors.measure(k * dt, q.copy(), odometry.angles.copy())
-            measured = np.asarray(estimator.update(k * dt, u.copy(), measurement), dtype=float)
-            if measured.shape != (6,):
-                raise ConfigError(f"estimator.update must return q_hat of shape (6,), got shape {measured.shape}")
+            measured = read_estimate(sensors, estimator, k * dt, q, odometry.angles, u)
             out_q_hat[k] = measured
         else:
             measured = q if noise is None else noise.measure(q)
