@@ -106,13 +106,15 @@ def add_sim_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_config(p: argparse.ArgumentParser, *, required: bool = False) -> None:
+def add_config(p: argparse.ArgumentParser, *, required: bool = False, help: str | None = None) -> None:
+    """``--config FILE``: the experiment file (``help``: what this command reads of it)."""
     p.add_argument(
         "--config",
         metavar="FILE",
         required=required,
         default=None,
-        help="TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
+        help=help
+        or "TOML experiment file (robot, design, trajectory, simulation, checks; see examples/). "
         "It replaces the design and simulation options, which may then not be given.",
     )
 
@@ -325,7 +327,7 @@ def write_run(
     metrics.update(what_ran(result, exp))
     if result.q_hat is not None:  # the errors above are the true state's; these are the estimate's
         gap = result.q_hat - result.q
-        metrics["sensors"] = exp.sensors.to_dict() if getattr(exp, "sensors", None) is not None else None
+        metrics["sensors"] = None if exp.sensors is None else exp.sensors.to_dict()
         metrics["estimate_position_rms_m"] = float(np.sqrt(np.mean(gap[:, 0] ** 2 + gap[:, 2] ** 2)))
         metrics["estimate_heading_rms_rad"] = float(np.sqrt(np.mean(wrap_angle(gap[:, 4]) ** 2)))
     metrics.update(extra)

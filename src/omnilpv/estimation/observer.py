@@ -75,15 +75,14 @@ class LPVObserver:
         self.gain_bound = number("observer gain_bound", gain_bound, minimum=0.0, exclusive=True, maximum=1e9)
         self.omega_max = number("observer omega_max [rad/s]", omega_max, minimum=0.0, maximum=1e4)
         self.model = base_model(params)
-        dual, self.box = _dual(self.model, self.omega_max)
+        self._dual, self.box = _dual(self.model, self.omega_max)
         region = LMIRegion.halfplane(self.sigma)
-        fb = synthesize(dual, region, objective="feasibility", gain_bound=self.gain_bound)
+        fb = synthesize(self._dual, region, objective="feasibility", gain_bound=self.gain_bound)
         self._install(fb.X, fb.gains[0])
 
     def _install(self, X: np.ndarray, K: np.ndarray) -> None:
         """Check ``(X, K)`` of the dual independently, then keep ``L_i = -K_i^T``; raises when it fails."""
-        dual, _ = _dual(self.model, self.omega_max)
-        self.certificate = certify(dual, LMIRegion.halfplane(self.sigma), X, [K])
+        self.certificate = certify(self._dual, LMIRegion.halfplane(self.sigma), X, [K])
         self.X = np.array(X, dtype=float)
         self.dual_gains = np.array(K, dtype=float)
         self.L = -np.swapaxes(self.dual_gains, 1, 2)  # (V, 6, 4)
@@ -121,7 +120,7 @@ class LPVObserver:
         obs.gain_bound = number(f"{source}: gain_bound", doc["gain_bound"], minimum=0.0, exclusive=True, maximum=1e9)
         obs.omega_max = number(f"{source}: omega_max", doc["omega_max"], minimum=0.0, maximum=1e4)
         obs.model = base_model(obs.params)
-        _, obs.box = _dual(obs.model, obs.omega_max)
+        obs._dual, obs.box = _dual(obs.model, obs.omega_max)
         try:
             X = np.array(doc["X"], dtype=float)
             K = np.array(doc["dual_gains"], dtype=float)

@@ -229,11 +229,9 @@ class NodeCore:
             self._filter.reset(q0, rate=self.rate)
         t = self._k / self.rate  # the control rate's grid: the filter and the reference step by 1 / rate
         self.q_hat = self._filter.update(t, self._u.copy(), self._measurement(now))
-        pd, dp, ddp = (np.asarray(a, dtype=float)[:, 0] for a in self.trajectory.evaluate(np.array([t])))
-        _, dpm, ddpm = (
-            np.asarray(a, dtype=float)[:, 0] for a in self.trajectory.evaluate(np.array([t + 0.5 / self.rate]))
-        )
-        u = self._controller.step(self.q_hat, pd, dpm, ddpm)
+        # the pose at the sample, its rates at the hold's mid-point (as every loop samples the path), in one call
+        p, dp, ddp = (np.asarray(a, dtype=float) for a in self.trajectory.evaluate(np.array([t, t + 0.5 / self.rate])))
+        u = self._controller.step(self.q_hat, p[:, 0], dp[:, 1], ddp[:, 1])
         if self._controller.status != STATUS_OK:
             self._stopped = (
                 f"stopped: the controller's status is {self._controller.status} (a non-finite estimate or "

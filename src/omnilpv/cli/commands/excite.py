@@ -8,6 +8,7 @@ from ...io import check_output_file
 from ...robot.params import RobotParams
 from ...studies.experiment import Experiment
 from ...validate import count, number
+from ..common import add_config
 
 NAME = "excite"
 HELP = "log the robot (MuJoCo or the model) under a multisine excitation, for `omnilpv identify`"
@@ -29,12 +30,7 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="length of the log [s] (default: 60)")
     p.add_argument("--rate", type=float, default=1000.0, help="sample rate of the log [Hz] (default: 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the multisine phases (default: 0)")
-    p.add_argument(
-        "--config",
-        metavar="FILE",
-        default=None,
-        help="experiment file whose [robot] (and [robot.mechanics]) is driven (default: the paper's)",
-    )
+    add_config(p, help="experiment file whose [robot] (and [robot.mechanics]) is driven (default: the paper's)")
 
 
 def run(args: argparse.Namespace, ui) -> None:

@@ -10,6 +10,7 @@ from ...errors import ConfigError
 from ...extras import require
 from ...studies.experiment import Experiment
 from ...validate import number
+from ..common import add_config
 
 NAME = "ros2-node"
 HELP = "run a design as a ROS 2 node: joint states, IMU and pose in, wheel voltages out"
@@ -23,10 +24,8 @@ def register(p: argparse.ArgumentParser) -> None:
         "(nav_msgs/Odometry on /omnilpv/odom). It commands 0 V, and says why once, whenever it cannot control."
     )
     p.add_argument("--design", required=True, metavar="FILE", help="design file written by `omnilpv design`")
-    p.add_argument(
-        "--config",
-        metavar="FILE",
-        default=None,
+    add_config(
+        p,
         help="experiment file: its [trajectory], [simulation] rate and initial_state, and [sensors] (the "
         "filter's sensor model; pose = false for no pose topic)",
     )

@@ -8,7 +8,7 @@ from ...export.mcaplog import write_mcap
 from ...export.rosbag2 import write_rosbag2
 from ...studies.experiment import Experiment
 from ...validate import count, number
-from ..common import add_log_format, log_formats, open_output_folder
+from ..common import add_config, add_log_format, log_formats, open_output_folder
 
 NAME = "validate"
 HELP = "run the experiment on the model and on the MuJoCo robot; identify, redesign, compare"
@@ -27,10 +27,8 @@ def register(p: argparse.ArgumentParser) -> None:
         "every run into --out."
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
-    p.add_argument(
-        "--config",
-        metavar="FILE",
-        default=None,
+    add_config(
+        p,
         help="TOML experiment file, with an optional [robot.mechanics] table (default: the paper's "
         "Section 5 run on the default mechanics)",
     )
