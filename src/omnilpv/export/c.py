@@ -53,6 +53,11 @@ __all__ = [
     "HEADING_WRAP_TURNS",
     "STATUS",
     "STRICT_CFLAGS",
+    "CLANG_CFLAGS",
+    "CLANG_DISABLED_WARNINGS",
+    "CROSS_TARGET",
+    "CROSS_OUTPUTS",
+    "cross_cflags",
     "DEFAULT_PREFIX",
     "MIN_RATE",
     "MAX_RATE",
@@ -67,6 +72,52 @@ C_FILES = ("omnilpv_controller.h", "omnilpv_controller.c", "example_main.c", "Ma
 
 #: The warning flags the generated code is held to (tests compile it with them and ``-Werror``).
 STRICT_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow")
+
+#: The warnings of clang's ``-Weverything`` the generated C is not held to, each with its reason (the
+#: export's README lists them from here). Every other warning clang has is an error: the tests compile
+#: the controller, both precisions, with and without a prefix, with :data:`CLANG_CFLAGS` and ``-Werror``.
+CLANG_DISABLED_WARNINGS: dict[str, str] = {
+    "padded": (
+        "reports where the compiler pads a struct for alignment, which is no defect: the float "
+        "`omnilpv_state` has 4 bytes before its 64-bit sample counter. Reordering the fields or adding a "
+        "padding member would change the layout the header defines and callers (and the tests' ctypes mirror) "
+        "rely on"
+    ),
+    "unsafe-buffer-usage": (
+        "(clang 16 and later) flags every subscript of a pointer, for C++'s bounds-checked containers; C99 has "
+        "none. The API's arrays have fixed sizes (`q[6]`, `u[4]`, ...) and every index is a constant or a loop "
+        "counter below them"
+    ),
+    "unknown-warning-option": (
+        "lets the same flags build with clang 14 (Debian 12), which does not know -Wunsafe-buffer-usage; it "
+        "silences nothing in the code"
+    ),
+}
+
+#: clang with every warning but :data:`CLANG_DISABLED_WARNINGS` (add ``-Werror`` to hold the code to them).
+CLANG_CFLAGS = ("-std=c99", "-O2", "-Weverything", *(f"-Wno-{name}" for name in CLANG_DISABLED_WARNINGS))
+
+#: The microcontroller ``make cross`` builds the controller for by default (``CROSS_TARGET`` in the
+#: Makefile): a Cortex-M4F, whose FPU (FPv4-SP) does single precision only.
+CROSS_TARGET = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard")
+
+#: What ``make cross`` builds: the controller's object and static library for the target.
+CROSS_OUTPUTS = ("omnilpv_controller_cross.o", "libomnilpv_controller_cross.a")
+
+
+def _cross_extra(precision: str) -> tuple[str, ...]:
+    """Flags of the cross build beside the target's: no fused multiply-adds (the host build's numbers; GCC's
+    ``-std=c99`` implies it, clang's does not), and in float, unsuffixed constants as float (every literal
+    of the float build has its ``f`` already: belt and braces for code a user adds)."""
+    return ("-ffp-contract=off", "-fsingle-precision-constant") if precision == "float" else ("-ffp-contract=off",)
+
+
+def cross_cflags(precision: str, target: Sequence[str] = CROSS_TARGET) -> tuple[str, ...]:
+    """The compiler flags of ``make cross`` for an export of ``precision`` (the Makefile's default
+    ``CROSS_CFLAGS``, with ``CROSS_TARGET`` = ``target``): :data:`STRICT_CFLAGS`, the target, and
+    ``-ffp-contract=off`` (float: ``-fsingle-precision-constant`` too)."""
+    return (*STRICT_CFLAGS, *target, *_cross_extra(_check_precision(precision)))
+
 
 #: Dead band of the Coulomb sign in the float build. The double build uses the simulation's
 #: 1e-12; a float velocity computed from terms of order one carries rounding of about
@@ -175,10 +226,10 @@ def check_prefix(prefix: str) -> str:
 
 def _prefixed(text: str, prefix: str) -> str:
     """``text`` with the symbols ``omnilpv_*`` and macros ``OMNILPV_*`` renamed to ``prefix``; the file
-    names (``omnilpv_controller.h``) stay."""
+    names (``omnilpv_controller.h``, ``omnilpv_controller_cross.o``) stay."""
     if prefix == DEFAULT_PREFIX:
         return text
-    text = re.sub(r"\bomnilpv_(?!controller\b)", prefix + "_", text)
+    text = re.sub(r"\bomnilpv_(?!controller(?:_cross)?\b)", prefix + "_", text)
     return re.sub(r"\bOMNILPV_", prefix.upper() + "_", text)
 
 
@@ -341,7 +392,7 @@ def check_export_dir(out_dir: str | Path, *, force: bool = False) -> Path:
 
 
 #: What the generated Makefile builds (an earlier build in the folder is not "other files").
-_BUILD_OUTPUTS = ("example_main", "omnilpv_controller.o", "libomnilpv_controller.a")
+_BUILD_OUTPUTS = ("example_main", "omnilpv_controller.o", "libomnilpv_controller.a", *CROSS_OUTPUTS)
 
 
 def find_c_compiler() -> str | None:
@@ -460,7 +511,20 @@ def _example(design: Design, w: _Writer, rate: float) -> str:
 
 
 def _makefile(precision: str) -> str:
-    return _fill(_template("Makefile.in"), PRECISION=precision, CFLAGS=" ".join(STRICT_CFLAGS))
+    return _fill(
+        _template("Makefile.in"),
+        PRECISION=precision,
+        CFLAGS=" ".join(STRICT_CFLAGS),
+        CROSS_TARGET=" ".join(CROSS_TARGET),
+        CROSS_EXTRA=" ".join(_cross_extra(precision)),
+        CROSS_O=CROSS_OUTPUTS[0],
+        CROSS_A=CROSS_OUTPUTS[1],
+    )
+
+
+def _clang_warnings() -> str:
+    """The README's list of the clang warnings the code is not held to, and why."""
+    return "\n".join(f"- `-Wno-{name}`: {why}." for name, why in CLANG_DISABLED_WARNINGS.items())
 
 
 def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
@@ -486,4 +550,12 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
         DEADBAND=f"{FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND:g}",
         FLOAT_NOTE=_template("float_note.md.in") if w.single else "",
         CFLAGS=" ".join(STRICT_CFLAGS),
+        CLANG_CFLAGS=" ".join(CLANG_CFLAGS),
+        CLANG_WARNINGS=_clang_warnings(),
+        CROSS_CFLAGS=" ".join(cross_cflags(w.precision)),
+        CROSS_O=CROSS_OUTPUTS[0],
+        CROSS_A=CROSS_OUTPUTS[1],
+        GAIN_BYTES=str(np.asarray(design.gains).size * (4 if w.single else 8)),
+        GAIN_SHAPE=" x ".join(str(n) for n in np.asarray(design.gains).shape),
+        REAL_BYTES="4" if w.single else "8",
     )
