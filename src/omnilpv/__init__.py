@@ -29,7 +29,18 @@ from .lpv import LMIRegion
 from .robot import Circle, Coefficients, RobotParams, Trajectory
 from .robot.identification import Identification, Log, identify, read_log
 from .robot.wheel_faults import WheelFault
-from .sim import BatchResult, Estimator, FullState, Passthrough, Plant, Result, Sensors, simulate, simulate_batch
+from .sim import (
+    BatchResult,
+    Estimator,
+    FullState,
+    Passthrough,
+    Plant,
+    Result,
+    Sensors,
+    Timing,
+    simulate,
+    simulate_batch,
+)
 
 __all__ = [
     "design",
@@ -43,6 +54,7 @@ __all__ = [
     "Estimator",
     "FullState",
     "Passthrough",
+    "Timing",
     "Controller",
     "FTC",
     "RobotParams",

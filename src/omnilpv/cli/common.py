@@ -279,12 +279,13 @@ CONTROLLER_OF_ENGINE = {
 
 def what_ran(result, exp) -> dict[str, Any]:
     """What a run's outputs record of what ran: the engine, the controller's implementation, the plant and the
-    estimator (``"full state"`` without ``[sensors]``)."""
+    estimator (``"full state"`` without ``[sensors]``) and the controller hardware's timing."""
     return {
         "engine": result.engine,
         "controller": CONTROLLER_OF_ENGINE.get(result.engine, result.engine),
         "plant": "mujoco" if result.engine == "mujoco" else f"model ({exp.params.structure} structure)",
         "estimator": "full state" if result.q_hat is None else "extended Kalman filter",
+        "timing": "ideal" if exp.timing is None or exp.timing.ideal else exp.timing.to_dict(),
     }
 
 

@@ -27,6 +27,7 @@ from .._version import __version__
 from ..errors import ConfigError, OmnilpvError
 from ..io import read_bytes, write_text
 from ..robot.params import ROBOT
+from ..sim.timing import TIMING_FACTORS
 from .decimate import MAX_POINTS
 from .folder import Entry, FolderContents, parse_json, scan_folder
 from .html import dict_table, esc, figure_html, fmt, image_html, label, page, table, value_html
@@ -513,6 +514,8 @@ def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -
         "delay_samples": "input delay [samples]",
         "trajectory": "trajectory",
     }
+    # the controller hardware's factors, where the campaign varies them
+    names.update({f: t for f, t in TIMING_FACTORS.items() if f in cols and np.unique(cols[f]).size > 1})
     for factor, title in names.items():
         if factor in cols:
             levels = np.unique(cols[factor])
@@ -545,6 +548,7 @@ def _campaign_section(page_: _Page, contents: FolderContents, folder_arg: str) -
             "noise_level",
             "rate_hz",
             "delay_samples",
+            *(f for f in TIMING_FACTORS if f in cols and np.unique(cols[f]).size > 1),
             "fault_wheel",
             "fault_gain",
             "fault_time_s",

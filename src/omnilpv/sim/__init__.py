@@ -6,6 +6,7 @@ from .metrics import tracking_metrics, wrap_angle
 from .runs import BatchResult, FaultTolerance, Result
 from .sensing import Estimator, FullState, Passthrough, Sensors
 from .simulate import Plant, simulate
+from .timing import Timing
 
 __all__ = [
     "Result",
@@ -18,6 +19,7 @@ __all__ = [
     "Estimator",
     "FullState",
     "Passthrough",
+    "Timing",
     "tracking_metrics",
     "wrap_angle",
 ]

@@ -30,7 +30,8 @@ from .runs import (
     stack_results,
 )
 from .sensing import Estimator, Sensors
-from .simulate import Plant, check_engine, check_sensing, refuse_for_plant, simulate
+from .simulate import Plant, check_engine, check_sensing, refuse_for_plant, refuse_timing_with_ftc, simulate
+from .timing import Timing
 
 __all__ = ["BatchResult", "simulate_batch", "MAX_RUNS"]
 
@@ -54,6 +55,7 @@ def simulate_batch(
     noise_std: np.ndarray | None = None,
     seed: int | np.ndarray = 0,
     delay: int | np.ndarray = 0,
+    timing: Timing | Sequence[Timing] | None = None,
     ftc: FaultTolerance | None = None,
     sensors: Sensors | None = None,
     estimator: Estimator | None = None,
@@ -81,6 +83,9 @@ def simulate_batch(
         an integer (run ``r`` gets ``seed + r``) or N of them; the same numbers on any thread.
     delay
         Input delay in samples, one for all or N of them.
+    timing
+        The controller's hardware (:class:`~omnilpv.sim.timing.Timing`), one for all or N of them; the
+        jitter of run ``r`` is drawn from its own seed.
     ftc
         A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`); ``detection`` then holds the
         detector's findings per run.
@@ -111,6 +116,7 @@ def simulate_batch(
         noise_std=noise_std,
         seed=seed,
         delay=delay,
+        timing=timing,
         ftc=ftc,
         sensors=sensors,
         estimator=estimator,
@@ -134,6 +140,7 @@ def _batch(
     noise_std: Any = None,
     seed: Any = 0,
     delay: Any = 0,
+    timing: Any = None,
     ftc: Any = None,
     sensors: Any = None,
     estimator: Any = None,
@@ -150,7 +157,9 @@ def _batch(
         )
     other_plant = plant is not None and not isinstance(plant, RobotParams) and isinstance(plant, Plant)
     if other_plant:
-        refuse_for_plant(plant, substeps=(substeps, 1), engine=(engine, "compiled"), ftc=(ftc, None))
+        refuse_for_plant(
+            plant, substeps=(substeps, 1), engine=(engine, "compiled"), ftc=(ftc, None), timing=(timing, None)
+        )
     runs = prepare_runs(
         design,
         trajectory,
@@ -166,10 +175,12 @@ def _batch(
         seed=seed,
         delay=delay,
         record_rate=record_rate,
+        timing=timing,
     )
     if ftc is not None:
         if engine != "compiled":
             raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
+        refuse_timing_with_ftc(runs)
         return ftc.run_batch(design, runs)
     if sensing:
         return _one_by_one(design, runs, None, "numpy", sensors=sensors, estimator=estimator)
@@ -203,6 +214,7 @@ def _one_by_one(
                     noise_std=runs.noise_std[r] if np.any(runs.noise_std[r] > 0) else None,
                     seed=int(runs.seed[r]),
                     delay=int(runs.delay[r]),
+                    timing=None if runs.timing[r].ideal else runs.timing[r],
                     sensors=sensors,
                     estimator=estimator,
                 )

@@ -52,6 +52,10 @@ __all__ = [
     "tracking_errors",
     "voltage_power",
     "record_sample",
+    "TIMING_COLUMNS",
+    "JITTER_STREAM",
+    "hardware_voltages",
+    "timed_advance",
 ]
 
 STATUS_OK = 0
@@ -617,7 +621,8 @@ ControlArrays = namedtuple("ControlArrays", ["coef", "box_lo", "box_hi", "offset
 
 #: The runs' inputs (one packed argument): per run ``r`` its plant ``plant_coefs[r]``, initial states
 #: ``q0s[r]``, ``qr0s[r]``, noise ``noise_std[r]`` from the stream of ``seeds[r]``, input delay
-#: ``delays[r]`` [samples] and wheel faults ``faults[r]`` (4, 7); shared: ``dt``, ``substeps``, the
+#: ``delays[r]`` [samples], wheel faults ``faults[r]`` (4, 7) and the controller hardware's timing
+#: ``timing[r]`` (:data:`TIMING_COLUMNS`); shared: ``dt``, ``substeps``, the
 #: desired rates ``desired`` at the hold mid-points, the desired poses ``desired_pos`` at the samples
 #: and ``record_every`` (every that many samples is recorded while the records have room).
 RunArrays = namedtuple(
@@ -635,6 +640,7 @@ RunArrays = namedtuple(
         "delays",
         "faults",
         "record_every",
+        "timing",
     ],
 )
 
@@ -694,6 +700,90 @@ def delay_line(history, k, delay, u, ua):
         src = (k - delay) % (delay + 1)
         for j in range(4):
             ua[j] = history[src, j]
+
+
+#: Columns of a run's timing row (:class:`omnilpv.sim.timing.Timing`): sample jitter and computation delay
+#: (fractions of the period), PWM levels per polarity (0: none), the battery's open-circuit voltage [V] and
+#: internal resistance [Ohm], the plant's back-EMF constant [V s/m], wheel distance [m] and armature
+#: resistance [Ohm], and whether any of it departs from the ideal hardware (1.0) or not (0.0).
+TIMING_COLUMNS = (
+    "jitter",
+    "compute_delay",
+    "pwm_levels",
+    "battery_voltage",
+    "battery_resistance",
+    "emf_constant",
+    "wheel_distance",
+    "armature_resistance",
+    "active",
+)
+#: XOR-ed into a run's seed for its sample-jitter stream, so the jitter never shifts the noise stream.
+JITTER_STREAM = 0xD1B54A32D192ED03
+
+
+@njit(**_COMPILE)
+def hardware_voltages(tm, q, u, out):
+    """What the H-bridges apply for the commands ``u`` at the state ``q``; the bus voltage.
+
+    The bus sags under the wheels' current: ``V = V_oc - R_b I`` with the battery current
+    ``I = sum_j (u_j / V) i_j`` and the armature currents ``i_j = (u_j - kappa w_j) / R``; a wheel whose
+    command exceeds the bus gets ``+-V``. That is a quadratic in ``V`` for each set of saturated wheels
+    (docs/theory/timing.md); the set is iterated to its fixed point. The applied voltages are then
+    rounded to the PWM's ``levels`` steps of ``V`` per polarity.
+    """
+    v_oc, rb = tm[3], tm[4]
+    v = v_oc
+    if rb > 0.0:
+        kappa, d, res = tm[5], tm[6], tm[7]
+        s, c = math.sin(q[4]), math.cos(q[4])
+        vx, vy, wd = q[1], q[3], d * q[5]
+        # the wheels' back-EMF: kappa times the rolling speed e_j . v + d omega, e_j at theta + (j + 1) pi / 2
+        e0 = kappa * (-s * vx + c * vy + wd)
+        e1 = kappa * (-c * vx - s * vy + wd)
+        e2 = kappa * (s * vx - c * vy + wd)
+        e3 = kappa * (c * vx + s * vy + wd)
+        for _ in range(6):
+            n_sat = 0
+            sum_se = 0.0
+            p_free = 0.0
+            for j in range(4):
+                ej = e0 if j == 0 else (e1 if j == 1 else (e2 if j == 2 else e3))
+                if abs(u[j]) >= v:
+                    n_sat += 1
+                    sum_se += ej if u[j] > 0.0 else -ej
+                else:
+                    p_free += u[j] * (u[j] - ej) / res
+            a = 1.0 + rb * n_sat / res
+            b = v_oc + rb * sum_se / res
+            disc = b * b - 4.0 * a * rb * p_free
+            v_new = 0.5 * (b + math.sqrt(max(disc, 0.0))) / a
+            v_new = max(v_new, 0.0)
+            if v_new == v:
+                break
+            v = v_new
+    levels = tm[2]
+    for j in range(4):
+        x = min(max(u[j], -v), v)
+        if levels > 0.0:
+            step = v / levels
+            x = math.copysign(math.floor(abs(x) / step + 0.5) * step, x) if step > 0.0 else 0.0
+        out[j] = x
+    return v
+
+
+@njit(**_COMPILE)
+def timed_advance(pc, q, prev, ua, h_hold, compute, substeps, s, c, first_sc, fr, t, lev, ue):
+    """The robot over one hold of length ``h_hold`` whose new voltages ``ua`` arrive after the computation
+    time ``compute`` (the previous ``prev`` until then), ``substeps`` RK4 steps for each part."""
+    h1 = min(compute, h_hold)
+    h2 = h_hold - h1
+    if h1 > 0.0:
+        for sub in range(substeps):
+            plant_step(pc, q, prev, h1 / substeps, s, c, first_sc and sub == 0, fr, t, lev, ue)
+        first_sc = False
+    if h2 > 0.0:
+        for sub in range(substeps):
+            plant_step(pc, q, ua, h2 / substeps, s, c, first_sc and sub == 0, fr, t, lev, ue)
 
 
 @njit(**_COMPILE, inline="always")
@@ -760,6 +850,12 @@ def batch_run(r, ctl, runs, out):
             faulty = True
     lev = np.zeros(4)
     ue = np.empty(4)
+    tm = runs.timing[r]
+    timed = tm[8] != 0.0  # the ideal hardware takes none of the branches below
+    ucmd = np.zeros(4)
+    prev = np.zeros(4)
+    jitter_state = np.uint64(runs.seeds[r]) ^ np.uint64(JITTER_STREAM)
+    eps = 0.0  # this sample's offset from k dt [s]
     e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
     threshold = 0.02 * max(e_first, 1e-12)
     last_outside = -1
@@ -793,6 +889,13 @@ def batch_run(r, ctl, runs, out):
             ctl.coef, ctl.box_lo, ctl.box_hi, ctl.offset, ctl.gains, runs.desired[k], qm, qr, ur, u
         )
         delay_line(history, k, delay, u, ua)
+        if timed:  # ua becomes what the bridges apply; prev, what they applied over the last hold
+            for j in range(4):
+                prev[j] = ucmd[j]
+                ucmd[j] = ua[j]
+            hardware_voltages(tm, q, ucmd, ua)
+            for j in range(4):
+                ucmd[j] = ua[j]
         record_sample(out, r, k, runs.record_every, q, qr, ua, ur, sat)
         peak0 = max(peak0, abs(ua[0]))
         peak1 = max(peak1, abs(ua[1]))
@@ -808,6 +911,16 @@ def batch_run(r, ctl, runs, out):
                 sat_time += dt
             # reference model on the held (measured) sample, robot on the applied voltages
             rk4_held(ctl.coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+            if timed:
+                t_k = k * dt + eps  # the sample's true time; the controller's clock says k dt
+                h_hold = dt
+                if tm[0] > 0.0:
+                    jitter_state, uniform = splitmix64(jitter_state)
+                    eps_next = tm[0] * dt * (2.0 * uniform - 1.0)
+                    h_hold = dt + eps_next - eps
+                    eps = eps_next
+                timed_advance(pc, q, prev, ua, h_hold, tm[1] * dt, substeps, s, c, not noisy, fr, t_k, lev, ue)
+                continue
             for sub in range(substeps):
                 if faulty:
                     plant_step(pc, q, ua, h, s, c, sub == 0 and not noisy, fr, k * dt, lev, ue)

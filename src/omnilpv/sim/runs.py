@@ -36,6 +36,7 @@ from .kernels import (
     closed_loop_batch,
     run_parallel,
 )
+from .timing import Timing, timing_rows
 
 __all__ = [
     "Result",
@@ -468,6 +469,8 @@ class Runs:
     fault_rows: np.ndarray
     record_every: int
     n_rec: int
+    timing: tuple[Timing, ...]
+    timing_rows: np.ndarray
 
     @property
     def n_runs(self) -> int:
@@ -527,6 +530,7 @@ def prepare_runs(
     delay: Any,
     record_rate: float | None,
     single: bool = False,
+    timing: Any = None,
 ) -> Runs:
     """Check the keywords of :func:`omnilpv.simulate_batch` (or, ``single``, of one run) into :class:`Runs`.
 
@@ -547,7 +551,8 @@ def prepare_runs(
     else:
         per_run_plant = None if plant is None or isinstance(plant, RobotParams) else plant
         per_run_state = None if _is_single_state(initial_state) else initial_state
-        n = _run_count(n_runs, initial_state=per_run_state, plant=per_run_plant, faults=faults)
+        per_run_timing = timing if isinstance(timing, (list, tuple)) else None
+        n = _run_count(n_runs, initial_state=per_run_state, plant=per_run_plant, faults=faults, timing=per_run_timing)
         if initial_state is None:
             q0s = np.zeros((n, 6))
         elif per_run_state is None:
@@ -593,6 +598,7 @@ def prepare_runs(
         every = int(round(every_f))
         n_rec = n_samples // every + 1
     dt = 1.0 / rate
+    timings, timing_table = timing_rows(timing, tuple(plants))
     t, desired_pos, desired = sample_trajectory(trajectory, n_samples, dt)
     return Runs(
         trajectory=trajectory,
@@ -614,6 +620,8 @@ def prepare_runs(
         fault_rows=kernel_array(rows),
         record_every=every,
         n_rec=n_rec,
+        timing=timings,
+        timing_rows=timing_table,
     )
 
 
@@ -643,6 +651,7 @@ def run_arrays(runs: Runs) -> RunArrays:
         runs.delay,
         runs.fault_rows,
         int(runs.record_every),
+        runs.timing_rows,
     )
 
 

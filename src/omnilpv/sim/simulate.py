@@ -50,6 +50,7 @@ from .runs import (
     sample_trajectory,
 )
 from .sensing import Estimator, FullState, Passthrough, Sensors, WheelOdometry, read_estimate, sensing_pair
+from .timing import IDEAL, Timing, applied_voltages, sample_offsets
 
 __all__ = [
     "Result",
@@ -149,6 +150,7 @@ def simulate(
     noise_std: np.ndarray | None = None,
     seed: int = 0,
     delay: int = 0,
+    timing: Timing | None = None,
     ftc: FaultTolerance | None = None,
     sensors: Sensors | None = None,
     estimator: Estimator | None = None,
@@ -185,6 +187,10 @@ def simulate(
     delay
         Input delay in controller samples: the plant gets the voltages of ``delay`` samples
         ago (zero before the first arrives); ``u`` records what it got.
+    timing
+        The controller's hardware (:class:`~omnilpv.sim.timing.Timing`): sample jitter, computation delay,
+        PWM resolution and a sagging battery; ideal by default. ``u`` then records what the bridges apply
+        once the computation is done. Engines ``"compiled"`` and ``"numpy"``, on the model.
     ftc
         A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`: detector and virtual actuators);
         ``detection`` then holds the detector's findings.
@@ -220,7 +226,9 @@ def simulate(
                 "plant must be a RobotParams or a Plant with a closed_loop method (e.g. "
                 f"omnilpv.plants.MujocoPlant), got {type(plant).__name__}"
             )
-        refuse_for_plant(plant, substeps=(substeps, 1), engine=(engine, "compiled"), ftc=(ftc, None))
+        refuse_for_plant(
+            plant, substeps=(substeps, 1), engine=(engine, "compiled"), ftc=(ftc, None), timing=(timing, None)
+        )
         # the same checks as for the model, so that every plant sees checked options
         runs = prepare_runs(
             design,
@@ -244,7 +252,9 @@ def simulate(
         engine = "numpy"
     plant = design.params if plant is None else plant
     integers("seed", seed, 1, 0, 2**64 - 1)  # checked on every path, used where there is noise
-    plain = noise_std is None and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0 and ftc is None
+    plain = (
+        noise_std is None and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0 and ftc is None and timing is None
+    )
     if not plain or engine == "numpy":
         runs = prepare_runs(
             design,
@@ -252,17 +262,20 @@ def simulate(
             **_run_options(
                 duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
             ),
+            timing=timing,
         )
         if ftc is not None:
             if engine != "compiled":
                 raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
+            refuse_timing_with_ftc(runs)
             return result_of_run(ftc.run_batch(design, runs), engine)
         if engine == "compiled":
             return result_of_run(run_model_batch(design, runs), engine)
         if engine == "numpy":
             return _numpy_result(design, runs, sensors=sensors, estimator=estimator, sensing=sensing)
         raise ConfigError(
-            f"engine {engine!r} runs without noise_std and delay; measurement noise and input delays need "
+            f"engine {engine!r} runs without noise_std, delay and timing; measurement noise, input delays and the "
+            "controller's timing need "
             "engine 'compiled' or 'numpy'"
         )
     faults = check_faults((faults,) if isinstance(faults, WheelFault) else faults, duration=duration, u_max=plant.u_max)
@@ -283,6 +296,21 @@ def simulate(
         q, qr, u, ur, sat = ENGINES[engine](design, plant, dt, substeps, rates, q0, qr0, desired=desired, rate=rate)
         metrics = tracking_metrics(t, q, qr, desired, u, sat)
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
+
+
+def _plant_rhs(
+    plant: RobotParams, co_plant: Any, faults: Sequence[WheelFault], u: np.ndarray, t: float
+) -> Callable[[np.ndarray], np.ndarray]:
+    """The plant's right-hand side with ``u`` held (faulty at the fault levels of ``t``)."""
+    if faults:
+        return lambda x: faulty_robot_derivative(x, u, t, faults, plant)
+    return lambda x: robot_derivative(x, u, co_plant)
+
+
+def refuse_timing_with_ftc(runs: Runs) -> None:
+    """The fault-tolerant loop runs on ideal hardware: a timing other than the ideal is refused by name."""
+    if any(not t.ideal for t in runs.timing):
+        raise ConfigError("timing runs without ftc (the fault-tolerant loop assumes the ideal hardware); drop one")
 
 
 def _run_options(
@@ -372,10 +400,14 @@ def _numpy_result(
     """One run of ``runs`` (N = 1) in the plain NumPy loop, with its noise and delay (and its sensors and
     estimator, when ``sensing``: their defaults :class:`FullState` with the run's noise and :class:`Passthrough`)."""
     positional = (design, runs.plants[0], runs.dt, runs.substeps, runs.desired, runs.q0[0], runs.qr0[0], runs.faults[0])
-    args: dict[str, Any] = {"delay": int(runs.delay[0]), "desired": runs.desired_pos}
+    args: dict[str, Any] = {
+        "delay": int(runs.delay[0]),
+        "desired": runs.desired_pos,
+        "timing": runs.timing[0],
+        "seed": int(runs.seed[0]),
+    }
     if sensing:
         args["sensors"], args["estimator"] = sensing_pair(sensors, estimator, runs.noise_std[0])
-        args["seed"] = int(runs.seed[0])
         q, qr, u, ur, sat, q_hat = _run_numpy(*positional, **args)
         metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
         return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy", q_hat=q_hat)
@@ -442,6 +474,7 @@ def _run_numpy(
     sensors: Sensors | None = None,
     estimator: Estimator | None = None,
     seed: int = 0,
+    timing: Timing = IDEAL,
 ) -> tuple[np.ndarray, ...]:
     """The plain NumPy loop around :class:`Controller` (matrix products where the kernel has explicit sums).
 
@@ -450,7 +483,9 @@ def _run_numpy(
     With ``sensors`` and ``estimator`` (both, or neither): at each sample ``t_k`` the sensors measure the
     true state and the wheel angles (integrated on the plant's RK4 stages, :class:`WheelOdometry`), the
     estimator is given the voltages of the previous hold and the measurement, and the controller reads its
-    ``q_hat``; the estimates are returned as a sixth array.
+    ``q_hat``; the estimates are returned as a sixth array. ``timing``: the hold from ``t_k`` (jittered,
+    :func:`~omnilpv.sim.timing.sample_offsets` of ``seed``) to ``t_(k+1)`` drives the previous sample's applied
+    voltages until the computation is done, then :func:`~omnilpv.sim.timing.applied_voltages`.
     """
     co_plant = plant.coefficients()
     n = desired_rates.shape[0]
@@ -474,6 +509,8 @@ def _run_numpy(
     else:
         step = rk4_step
     u = np.zeros(4)
+    timed = not timing.ideal
+    eps = sample_offsets(timing, seed, n, dt)
     for k in range(n):
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(controller.qr))):
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
@@ -488,11 +525,23 @@ def _run_numpy(
         if controller.status != CONTROLLER_OK:
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
         history[k % (delay + 1)] = command
+        before = u
         u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(4)
+        if timed:
+            u = applied_voltages(timing, plant, q, u)
         out_u[k], out_ur[k] = u, controller.ur
         out_sat[k] = controller.saturated != 0
         if k == n - 1:
             break
+        if timed:
+            hold = dt + eps[k + 1] - eps[k]
+            first = min(timing.compute_delay * dt, hold)
+            t_true = k * dt + eps[k]
+            for voltages, length in ((before if k > 0 else np.zeros(4), first), (u, hold - first)):
+                if length > 0.0:
+                    for _ in range(substeps):
+                        q = step(_plant_rhs(plant, co_plant, faults, voltages, t_true), q, length / substeps)
+            continue
         for _ in range(substeps):
             if faults:  # the fault's level held at the sample time, as in the kernel
 

@@ -1,5 +1,5 @@
 """Experiments as files: a TOML file names the robot, the design, the trajectory and the run (sections ``robot``,
-``[design]``, ``[trajectory]``, ``[simulation]``, ``[checks]``, ``[[faults]]``, ``[sensors]``), and every unknown key is refused
+``[design]``, ``[trajectory]``, ``[simulation]``, ``[checks]``, ``[[faults]]``, ``[sensors]``, ``[timing]``), and every unknown key is refused
 with the list of allowed ones (the format, with an example: docs/guides/experiments.md).
 """
 
@@ -28,6 +28,7 @@ from ..robot.trajectory_io import trajectory_from_dict
 from ..robot.wheel_faults import check_faults, faults_from_tables
 from ..schema import DURATION, INITIAL_STATE, RATE, SUBSTEPS, Field, Table, reject_unknown
 from ..sim.simulate import MAX_SAMPLES, simulate
+from ..sim.timing import Timing
 
 __all__ = [
     "Experiment",
@@ -131,7 +132,7 @@ CHECKS = Table({key: Field("flag", default=False) for key in _CHECK_KEYS})
 #: Every field of an experiment by name, and the table it is written in.
 FIELDS: dict[str, Field] = {**DESIGN.fields, **SIMULATION.fields, **CHECKS.fields}
 FIELDS_TABLE = Table(FIELDS)
-_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults", "sensors"}
+_SECTIONS = {"robot", "design", "trajectory", "simulation", "checks", "faults", "sensors", "timing"}
 
 #: Ranges of an experiment's numbers, ``name: (minimum, minimum excluded, maximum, unit)`` (from the tables).
 LIMITS: dict[str, tuple[float, bool, float, str]] = {
@@ -191,6 +192,8 @@ class Experiment:
     sensors: SensorSuite | None = None
     """``[sensors]``: what the controller reads, through :class:`~omnilpv.estimation.ExtendedKalmanFilter`
     (an empty table: :meth:`SensorSuite.realistic`); ``None``: the full state."""
+    timing: Timing | None = None
+    """``[timing]``: the controller hardware (:class:`~omnilpv.sim.timing.Timing`); ``None``: the ideal one."""
 
     def __post_init__(self) -> None:
         # an Experiment built in Python (or by the CLI, which names its options first) is checked too
@@ -229,6 +232,11 @@ class Experiment:
                     f"{self.source}: [sensors] runs on plant = 'model' for now (the estimator's loop), "
                     f"got plant = {self.plant!r}"
                 )
+        if self.timing is not None:
+            if not isinstance(self.timing, Timing):
+                raise ConfigError(f"{self.source}: timing must be an omnilpv.Timing, got {type(self.timing).__name__}")
+            if self.plant != "model":
+                raise ConfigError(f"{self.source}: [timing] runs on plant = 'model', got plant = {self.plant!r}")
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
             widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
             object.__setattr__(self, "uncertainty", widths.to_dict())
@@ -276,6 +284,8 @@ class Experiment:
             kw["faults"] = faults_from_tables(data["faults"], source=f"{source}: [[faults]]")
         if "sensors" in data:
             kw["sensors"] = SensorSuite.from_mapping(data["sensors"], where=f"{source}: sensors")
+        if "timing" in data:
+            kw["timing"] = Timing.from_mapping(data["timing"], where=f"{source}: [timing]")
         return cls(**kw)
 
     def check(self) -> TrajectoryCheck:
@@ -366,6 +376,7 @@ class Experiment:
             substeps=self.substeps,
             engine=engine,
             faults=self.faults,
+            timing=self.timing,
             **self._sensing(),
         )
 

@@ -16,7 +16,7 @@ from ...fault.campaign_faults import draw_fault, faults_of
 from ...robot.params import RobotParams
 from ...sim.batch import simulate_batch
 from ...validate import count
-from .spec import PARAM_NAMES, STATE_NAMES, CampaignSpec
+from .spec import PARAM_NAMES, STATE_NAMES, CampaignSpec, timing_of
 from .store import check_inputs, current_inputs, read_campaign_folder, stored_design
 
 __all__ = ["draw_run", "rerun"]
@@ -66,6 +66,16 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
     )
     if kinds:
         gain = kinds["fault_gamma"]
+    # drawn last, so that a spec without [timing] draws every other value as it always did
+    timing = {
+        "jitter": float(spec.timing_jitter[rng.integers(len(spec.timing_jitter))]),
+        "compute_delay": float(spec.timing_compute_delay[rng.integers(len(spec.timing_compute_delay))]),
+        "pwm_bits": int(spec.timing_pwm_bits[rng.integers(len(spec.timing_pwm_bits))]),
+        "battery_level": float(spec.timing_battery_level[rng.integers(len(spec.timing_battery_level))]),
+        "battery_resistance_ohm": float(
+            spec.timing_battery_resistance[rng.integers(len(spec.timing_battery_resistance))]
+        ),
+    }
     return {
         "run": run,
         "seed": spec.seed,
@@ -78,6 +88,7 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
         "noise_level": noise_level,
         "rate_hz": rate,
         "delay_samples": delay,
+        **timing,
         "fault_wheel": wheel if faulty else -1,
         "fault_gain": gain if faulty else 1.0,
         "fault_time_s": t_fault if faulty else math.inf,
@@ -112,6 +123,7 @@ def rerun(out_dir: str | Path, run: int) -> Any:
             noise_std=np.array(spec.noise_std) * d["noise_level"],
             seed=np.array([d["noise_seed"]], dtype=np.uint64),
             delay=np.array([d["delay_samples"]]),
+            timing=[timing_of(d)],
             record_rate=d["rate_hz"],
             faults=[faults_of(d, design.params.u_max, spec.duration)],
         ),

@@ -28,7 +28,7 @@ from ...robot.params import RobotParams
 from ...sim.batch import simulate_batch
 from ...validate import count
 from .draws import draw_run
-from .spec import STATE_NAMES, CampaignSpec, chunk_runs
+from .spec import STATE_NAMES, CampaignSpec, chunk_runs, timing_of
 from .store import (
     CAMPAIGN_FORMAT,
     campaign_key,
@@ -83,6 +83,7 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
             noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in group]),
             seed=np.array([d["noise_seed"] for d in group], dtype=np.uint64),
             delay=np.array([d["delay_samples"] for d in group], dtype=np.int64),
+            timing=[timing_of(d) for d in group],
             record_rate=None if promise is None else _record_rate(rate),
         )
         extra: list[dict[str, Any]] = (
@@ -182,7 +183,7 @@ def certificate_columns(
     Covered (``cert_covered``): the run follows the design's trajectory (``on_path``) for no longer
     than the design covers, the robot's coefficients lie in the proven box, the initial error
     ``e = q_r - q`` has ``V <= 1`` (inside ``E``), the rate is at least the proven sampled-data
-    rate, and there is no fault and no input delay (the proof has neither). Measurement noise is
+    rate, and there is no fault, no input delay and the ideal hardware timing (the proof has none of them). Measurement noise is
     not in the proof either: the summary counts noise-free covered runs on their own.
     Broke the promise (``cert_left``): ``V > 1`` at some recorded sample, or ``V > level_F`` at some
     sample from ``T`` on (checked at the recorded rate, :data:`PROMISE_CHECK_RATE` at most).
@@ -194,7 +195,7 @@ def certificate_columns(
         in_E = bool(found["V0"][k] <= promise.level_E)
         fast = bool(d["rate_hz"] >= promise.min_rate_hz)
         healthy = bool(d["fault_wheel"] < 0)
-        prompt = bool(d["delay_samples"] == 0)
+        prompt = bool(d["delay_samples"] == 0 and timing_of(d).ideal)  # the proof has no delay, jitter or PWM
         out.append(
             {
                 "cert_on_path": on_path,

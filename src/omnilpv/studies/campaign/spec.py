@@ -32,9 +32,10 @@ from ...schema import (
     Table,
 )
 from ...sim.simulate import check_rate, sample_count
+from ...sim.timing import TIMING_LIMITS, Timing
 from ..experiment import CHECKS, DESIGN, Experiment
 
-__all__ = ["CampaignSpec", "PARAM_NAMES", "STATE_NAMES", "chunk_runs", "SPEC", "SECTIONS"]
+__all__ = ["CampaignSpec", "PARAM_NAMES", "STATE_NAMES", "chunk_runs", "SPEC", "SECTIONS", "timing_of"]
 
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
@@ -104,6 +105,20 @@ NOISE = Table(
 RATES = Table({"values": RATE.many(default=(RATE.default,))})
 #: ``[delay]``: input delays [samples].
 DELAY = Table({"samples": Field("numbers", minimum=0, maximum=10_000, integer=True, default=(0,))})
+#: ``[timing]``: the controller hardware's values (:class:`omnilpv.sim.timing.Timing`), one of each list drawn per run.
+TIMING = Table(
+    {
+        "jitter": Field("numbers", minimum=0.0, maximum=TIMING_LIMITS["jitter"][1], default=(0.0,)),
+        "compute_delay": Field("numbers", minimum=0.0, maximum=TIMING_LIMITS["compute_delay"][1], default=(0.0,)),
+        "pwm_bits": Field("numbers", minimum=0, maximum=TIMING_LIMITS["pwm_bits"][1], integer=True, default=(0,)),
+        "battery_level": Field(
+            "numbers", minimum=TIMING_LIMITS["battery_level"][0], maximum=1.0, default=(1.0,), doc="of u_max"
+        ),
+        "battery_resistance": Field(
+            "numbers", minimum=0.0, maximum=TIMING_LIMITS["battery_resistance"][1], default=(0.0,), unit="Ohm"
+        ),
+    }
+)
 #: ``[faults]``: the legacy effectiveness faults of the batch kernel, and :data:`FAULT_OPTIONS`.
 FAULTS = Table(
     {
@@ -130,6 +145,7 @@ SPEC = Table(
         "noise": Field("table", table=NOISE),
         "rates": Field("table", table=RATES),
         "delay": Field("table", table=DELAY),
+        "timing": Field("table", table=TIMING),
         "faults": Field("table", table=FAULTS),
         "checks": Field("table", table=CHECKS),
         "plant": Field("choice", choices=("model", "mujoco"), default="model"),
@@ -143,6 +159,16 @@ SECTIONS: dict[str, tuple[Table, dict[str, str]]] = {
     "noise": (NOISE, {"std": "noise_std", "levels": "noise_levels"}),
     "rates": (RATES, {"values": "rates"}),
     "delay": (DELAY, {"samples": "delays"}),
+    "timing": (
+        TIMING,
+        {
+            "jitter": "timing_jitter",
+            "compute_delay": "timing_compute_delay",
+            "pwm_bits": "timing_pwm_bits",
+            "battery_level": "timing_battery_level",
+            "battery_resistance": "timing_battery_resistance",
+        },
+    ),
     "faults": (
         FAULTS,
         {
@@ -179,6 +205,11 @@ class CampaignSpec:
     noise_levels: tuple[float, ...] = _F["noise_levels"].default
     rates: tuple[float, ...] = _F["rates"].default
     delays: tuple[int, ...] = _F["delays"].default
+    timing_jitter: tuple[float, ...] = _F["timing_jitter"].default
+    timing_compute_delay: tuple[float, ...] = _F["timing_compute_delay"].default
+    timing_pwm_bits: tuple[int, ...] = _F["timing_pwm_bits"].default
+    timing_battery_level: tuple[float, ...] = _F["timing_battery_level"].default
+    timing_battery_resistance: tuple[float, ...] = _F["timing_battery_resistance"].default
     fault_probability: float = _F["fault_probability"].default
     stuck_probability: float = _F["stuck_probability"].default
     effectiveness: tuple[float, float] = _F["effectiveness"].default
@@ -227,6 +258,7 @@ class CampaignSpec:
         kw.update({SECTIONS["faults"][1][k]: v for k, v in faults.items() if k not in FAULT_OPTIONS.fields})
         kw.update(parse_fault_options(source, data.get("faults", {}), delays=kw.get("delays", (0,))))
         kw["delays"] = tuple(int(v) for v in kw.get("delays", (0,)))
+        _check_timing(source, kw, data)
         if "initial_state" in top:  # every drawn state is one an experiment file takes
             mean = kw.get("state_mean", INITIAL_STATE.default)
             spread = kw.get("state_spread", INITIAL.fields["spread"].default)
@@ -354,6 +386,30 @@ class CampaignSpec:
             return cls(**kw)
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"{source}: its spec cannot be read ({exc})") from None
+
+
+def _check_timing(source: str, kw: dict[str, Any], data: Mapping[str, Any]) -> None:
+    """Every value of ``[timing]`` is one a :class:`Timing` takes; the table goes with the model plant, without ftc."""
+    kw["timing_pwm_bits"] = tuple(int(v) for v in kw.get("timing_pwm_bits", (0,)))
+    if 1 in kw["timing_pwm_bits"]:
+        raise ConfigError(f"{source}: [timing] pwm_bits must be 0 (ideal) or in [2, 24], got 1")
+    if "timing" in data and kw.get("ftc"):
+        raise ConfigError(
+            f"{source}: [timing] runs without [faults] ftc (the fault-tolerant loop is ideal); remove one"
+        )
+    if "timing" in data and data.get("plant", "model") == "mujoco":
+        raise ConfigError(f'{source}: plant = "mujoco" runs without [timing]; remove it')
+
+
+def timing_of(d: Mapping[str, Any]) -> Timing:
+    """The :class:`Timing` of a drawn run (:func:`omnilpv.studies.campaign.draws.draw_run`)."""
+    return Timing(
+        jitter=d["jitter"],
+        compute_delay=d["compute_delay"],
+        pwm_bits=d["pwm_bits"],
+        battery_level=d["battery_level"],
+        battery_resistance=d["battery_resistance_ohm"],
+    )
 
 
 def _parse_plant(source: str, data: Mapping[str, Any], kw: dict[str, Any]) -> None:

@@ -11,6 +11,7 @@ import numpy as np
 
 from ...fault.campaign_faults import summarize_ftc
 from ...sim.figures import finish_plane, pyplot, save_figure
+from ...sim.timing import TIMING_FACTORS
 from .draws import rerun
 from .spec import CampaignSpec
 from .store import load_results
@@ -33,8 +34,9 @@ def summarize(out_dir: str | Path, spec: CampaignSpec) -> dict[str, Any]:
     q = lambda x: {f"p{p}": float(np.nanpercentile(x, p)) for p in (5, 50, 95)} if np.any(np.isfinite(x)) else {}  # noqa: E731
     order = np.argsort(-np.nan_to_num(cols["final_position_error_m"], nan=np.inf))
     by: dict[str, dict[str, float | None]] = {}
-    for factor in ("trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples"):
-        by[factor] = {str(v): float(np.mean(cols["success"][cols[factor] == v])) for v in np.unique(cols[factor])}
+    for factor in ("trajectory", "uncertainty_level", "noise_level", "rate_hz", "delay_samples", *TIMING_FACTORS):
+        if factor in cols:  # a folder written before the timing factors has none of them
+            by[factor] = {str(v): float(np.mean(cols["success"][cols[factor] == v])) for v in np.unique(cols[factor])}
     by["fault"] = {
         "none": float(np.mean(cols["success"][cols["fault_wheel"] < 0])) if np.any(cols["fault_wheel"] < 0) else None,
         "faulty": float(np.mean(cols["success"][cols["fault_wheel"] >= 0]))
@@ -131,17 +133,16 @@ def campaign_figures(out_dir: str | Path, *, worst: int = 3) -> list[Path]:
     fig.suptitle(f"Campaign: {table.num_rows} runs")
     fig.tight_layout()
     written += save_figure(fig, out / "distributions")
-    fig, axes = plt.subplots(1, 4, figsize=(13, 3.5), sharey=True)
-    for ax, (factor, label) in zip(
-        axes,
-        (
-            ("uncertainty_level", "parameter spread"),
-            ("noise_level", "noise level"),
-            ("rate_hz", "controller rate [Hz]"),
-            ("delay_samples", "input delay [samples]"),
-        ),
-        strict=False,
-    ):
+    panels = [
+        ("uncertainty_level", "parameter spread"),
+        ("noise_level", "noise level"),
+        ("rate_hz", "controller rate [Hz]"),
+        ("delay_samples", "input delay [samples]"),
+    ]
+    # a timing factor gets its panel when the campaign varies it
+    panels += [(f, label) for f, label in TIMING_FACTORS.items() if f in cols and len(np.unique(cols[f])) > 1]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.25 * len(panels), 3.5), sharey=True)
+    for ax, (factor, label) in zip(axes, panels, strict=True):
         levels = np.unique(cols[factor])
         rates = [np.mean(cols["success"][cols[factor] == v]) for v in levels]
         ax.bar([f"{v:g}" for v in levels], rates, color="tab:blue")
