@@ -172,3 +172,66 @@ def test_without_a_pose_the_node_runs_on_odometry(paper_design):
     q_hat = np.array([c.q_hat for c in commands])
     # dead reckoning from the right start: the estimate drifts, slowly
     assert np.max(np.hypot(q_hat[:, 0] - states[:, 0], q_hat[:, 2] - states[:, 2])) < 2e-2
+
+
+# -- a reference from nav_msgs/Path ------------------------------------------------------------------------
+
+
+def _line(n=11, duration=5.0):
+    """Poses from the origin to (1 m, 0.5 m) while turning by 0.5 rad, with a smoothstep time law (at rest
+    at both ends)."""
+    t = np.linspace(0.0, duration, n)
+    s = 3 * (t / duration) ** 2 - 2 * (t / duration) ** 3
+    return t, np.column_stack([1.0 * s, 0.5 * s, 0.5 * s])
+
+
+def test_a_path_message_becomes_the_reference_and_is_tracked(paper_design):
+    from omnilpv.robot.trajectory import pose_path
+
+    times, poses = _line()
+    said = []
+    core = NodeCore(paper_design, CIRCLE, rate=RATE, say=said.append)
+    core.path(5.0, times + 123.0, poses)  # stamps: only their differences count
+    states, commands = drive(core, 3.0)
+    assert core.paths == 1 and not any("ignoring" in line for line in said)
+    path = pose_path(times, poses)
+    # the trajectory passes through every pose at its time (an interpolating spline), heading included
+    for t, pose in zip(times, poses, strict=True):
+        assert np.allclose(path.state(t)[[0, 2, 4]], pose, atol=1e-12)
+    run = [(q, c) for q, c in zip(states, commands, strict=True) if c.reason is None]
+    q_end, c_end = run[-1]
+    desired = path.state(c_end.t)
+    # the robot started on the path at rest: it follows within the Section 5 accuracy (1 cm)
+    assert np.hypot(q_end[0] - desired[0], q_end[2] - desired[2]) < 1e-2
+    assert abs(q_end[4] - desired[4]) < 1e-2
+
+
+def test_an_unstamped_path_moves_at_the_nominal_speed(paper_design):
+    from omnilpv.ros2.core import PATH_SPEED
+
+    _, poses = _line()
+    core = NodeCore(paper_design, CIRCLE, rate=RATE)
+    core.path(0.0, None, poses)
+    drive(core, 0.05)
+    length = float(np.sum(np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1)))
+    assert core.trajectory.duration == pytest.approx(length / PATH_SPEED, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("times", "poses", "needle"),
+    [
+        ([0.0, 1.0], [[0.0, 0.0, 0.0]], "at least 2"),
+        ([0.0, 1.0], [[0.0, 0.0, 0.0], [1.0, math.nan, 0.0]], "at least 2 finite poses"),
+        ([0.0, 0.0], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "strictly increasing"),
+        ([0.0], [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], "one finite time per pose"),
+        ([0.0, 1.0], [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], "coincide"),
+        ([0.0, 1.0], "not poses", "path"),
+    ],
+)
+def test_a_path_that_is_no_trajectory_is_dropped_and_said_once(paper_design, times, poses, needle):
+    said = []
+    core = NodeCore(paper_design, CIRCLE, rate=RATE, say=said.append)
+    for _ in range(3):
+        core.path(0.0, times, poses)
+    assert core.trajectory is CIRCLE and core.paths == 0
+    assert len(said) == 1 and "the path is no trajectory" in said[0] and needle in said[0], said

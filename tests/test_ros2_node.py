@@ -184,3 +184,54 @@ def test_the_command_runs_the_node_on_its_timer_and_stops_at_zero(capsys, tmp_pa
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert seen and all(c == [0.0] * 4 for c in seen)
+
+
+def test_a_path_over_topics_reaches_the_core_with_its_times_and_headings(paper_design):
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        core = NodeCore(paper_design, CIRCLE, sensors=SensorSuite.odometry(), rate=RATE)
+        node = make_node(core, topics=Topics(pose_type="none"), context=context)
+        node.timer.cancel()
+        said: list[str] = []
+        core.say = said.append
+        received = []
+        real = core.path
+        core.path = lambda stamp, times, poses: (received.append((times, poses)), real(stamp, times, poses))
+        planner = rclpy.create_node("planner", context=context)
+        publisher = planner.create_publisher(Path, "/omnilpv/path", 10)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        executor.add_node(planner)
+        poses = [(0.0, 0.0, 0.0), (0.5, 0.2, 3.0), (1.0, 0.4, -3.0)]  # the heading crosses +-pi
+        for stamped in (True, False):
+            msg = Path()
+            for i, (x, y, yaw) in enumerate(poses):
+                p = PoseStamped()
+                p.header.stamp.sec = 100 + 2 * i if stamped else 0
+                p.pose.position.x, p.pose.position.y = x, y
+                qx, qy, qz, qw = quaternion_of(yaw)
+                p.pose.orientation.x, p.pose.orientation.y = qx, qy
+                p.pose.orientation.z, p.pose.orientation.w = qz, qw
+                msg.poses.append(p)
+            before = len(received)
+            for _ in range(200):
+                if len(received) > before:
+                    break
+                publisher.publish(msg)
+                executor.spin_once(timeout_sec=0.02)
+        executor.shutdown()
+        node.destroy_node()
+        planner.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert len(received) >= 2
+    stamped_times, stamped_poses = received[0]
+    assert stamped_times == [100.0, 102.0, 104.0]
+    assert np.allclose(stamped_poses, poses, atol=1e-12)
+    assert received[-1][0] is None  # unstamped poses: the core's nominal speed sets the times
+    assert not [line for line in said if "ignoring" in line], said  # both became trajectories

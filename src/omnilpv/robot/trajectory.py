@@ -35,6 +35,8 @@ __all__ = [
     "RateHeading",
     "SineHeading",
     "TangentHeading",
+    "SampledHeading",
+    "pose_path",
     "parse_heading",
     "is_file_name",
 ]
@@ -246,6 +248,69 @@ class TangentHeading(Heading):
         return "tangent" if self.offset == 0.0 else {"kind": "tangent", "offset": self.offset}
 
 
+@dataclass(frozen=True, eq=False)
+class SampledHeading(Heading):
+    """``theta_d`` through headings given at times: a C^2 cubic spline of the unwrapped angles, at rest at both
+    ends and outside them (the heading of a ``nav_msgs/Path``'s poses)."""
+
+    times: Any
+    angles: Any
+    _spline: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        from scipy.interpolate import CubicSpline
+
+        owner = "heading 'samples'"
+        times = _times(owner, "times", self.times)
+        angles = _times(owner, "angles", self.angles)  # the same check: finite, within MAX_TIME (>> MAX_ANGLE)
+        if np.any(np.abs(angles) > MAX_ANGLE):
+            raise ConfigError(f"{owner}: angles must be within +-{MAX_ANGLE:g} rad")
+        if times.shape != angles.shape or times.size < 2:
+            raise ConfigError(f"{owner}: times and angles must be two lists of the same length >= 2")
+        if np.any(np.diff(times) <= 0):
+            raise ConfigError(f"{owner}: times must be strictly increasing")
+        unwrapped = np.unwrap(angles)
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "angles", angles)
+        object.__setattr__(self, "_spline", CubicSpline(times, unwrapped, bc_type="clamped"))
+
+    def evaluate(self, t, d1, d2, d3):
+        tau, beyond = _clip_time(t, (float(self.times[0]), float(self.times[-1])))
+        return (
+            self._spline(tau),
+            np.where(beyond, 0.0, self._spline(tau, 1)),
+            np.where(beyond, 0.0, self._spline(tau, 2)),
+        )
+
+    def to_dict(self) -> Any:
+        return {"kind": "samples", "times": self.times.tolist(), "angles": self.angles.tolist()}
+
+
+def pose_path(times: Any, poses: Any) -> WaypointSpline:
+    """The trajectory through timed poses ``(x, y, theta)`` (a ``nav_msgs/Path``): the positions by a clamped
+    C^2 spline (:class:`WaypointSpline`, at rest at both ends), the heading by :class:`SampledHeading`."""
+    arr = np.asarray(poses, dtype=float) if _is_real_array(poses) else np.empty((0, 0))
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 2:
+        raise ConfigError(f"a path must be at least 2 poses (x, y, theta), got {_short(poses)}")
+    t = _times("path", "times", times)
+    if t.shape[0] != arr.shape[0]:
+        raise ConfigError(f"path: times must be {arr.shape[0]} numbers (one per pose), got {t.shape[0]}")
+    return WaypointSpline(
+        waypoints=arr[:, :2].tolist(),
+        times=t.tolist(),
+        boundary="clamped",
+        heading=SampledHeading(t, arr[:, 2]),
+    )
+
+
+def _is_real_array(value: Any) -> bool:
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return False
+    return arr.dtype.kind in "iuf"
+
+
 def parse_heading(spec: Any, *, owner: str = "trajectory") -> Heading:
     """``"tangent"``, a number (constant, rad), or a table ``{kind = "rate"|"sine"|"tangent", ...}``."""
     if isinstance(spec, Heading):
@@ -255,7 +320,13 @@ def parse_heading(spec: Any, *, owner: str = "trajectory") -> Heading:
     if isinstance(spec, (int, float)) and not isinstance(spec, bool):
         return ConstantHeading(float(spec))
     if isinstance(spec, dict):
-        kinds = {"rate": RateHeading, "sine": SineHeading, "tangent": TangentHeading, "constant": ConstantHeading}
+        kinds = {
+            "rate": RateHeading,
+            "sine": SineHeading,
+            "tangent": TangentHeading,
+            "constant": ConstantHeading,
+            "samples": SampledHeading,
+        }
         spec = dict(spec)
         kind = spec.pop("kind", None)
         if not isinstance(kind, str) or kind not in kinds:

@@ -24,10 +24,13 @@ from ..control.controller import STATUS_OK, Controller
 from ..control.design import Design
 from ..errors import ConfigError
 from ..estimation import ExtendedKalmanFilter, SensorSuite
-from ..robot.trajectory import Trajectory
+from ..robot.trajectory import Trajectory, pose_path
 from ..validate import number
 
-__all__ = ["NodeCore", "Command", "DEFAULT_JOINTS"]
+__all__ = ["NodeCore", "Command", "DEFAULT_JOINTS", "PATH_SPEED"]
+
+#: Speed [m/s] along a path that carries no times (a planner's ``nav_msgs/Path`` with its poses unstamped).
+PATH_SPEED = 0.3
 
 #: Wheel joint names the node expects in ``/joint_states``, in the order of the voltages u0..u3.
 DEFAULT_JOINTS = ("wheel_0_joint", "wheel_1_joint", "wheel_2_joint", "wheel_3_joint")
@@ -127,9 +130,12 @@ class NodeCore:
         self._gyro: tuple[float, float] | None = None
         self._pose: tuple[float, np.ndarray] | None = None
         self._pose_new = False
+        self._pending: Trajectory | None = None
         self._t0: float | None = None
         self._k = 0
         self._u = np.zeros(n)
+        self._path_start = 0.0  # the node time [s] at which the trajectory's time 0 is
+        self.paths = 0  # reference paths taken
         self._stopped: str | None = None
         self._said: str | None = None
         self.q_hat: np.ndarray | None = None
@@ -187,6 +193,30 @@ class NodeCore:
             return
         self._pose, self._pose_new = (stamp, value), True
 
+    def path(self, stamp: float, times: Sequence[float] | None, poses: Sequence[Sequence[float]]) -> None:
+        """A new reference (``nav_msgs/Path``): the poses ``(x, y, theta)`` at ``times`` [s] after the path's
+        stamp, or, with ``times`` None (a planner's path carries no time law), at the design's nominal
+        speed :data:`PATH_SPEED` along the chords. It starts at the next tick: the reference restarts on its
+        first pose (send a path that starts where the robot is). A path that is no trajectory is dropped and
+        said once; the one being followed stays."""
+        try:
+            arr = np.asarray(poses, dtype=float)
+            if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 2 or not np.all(np.isfinite(arr)):
+                raise ConfigError(f"a path needs at least 2 finite poses (x, y, theta), got shape {arr.shape}")
+            if times is None:
+                chords = np.linalg.norm(np.diff(arr[:, :2], axis=0), axis=1)
+                t = np.concatenate([[0.0], np.cumsum(chords) / PATH_SPEED])
+            else:
+                t = np.asarray(times, dtype=float)
+                if t.shape != (arr.shape[0],) or not np.all(np.isfinite(t)):
+                    raise ConfigError(f"a path needs one finite time per pose, got {t.shape[0]} for {arr.shape[0]}")
+                t = t - t[0]
+            trajectory = pose_path(t, arr)
+        except (ConfigError, ValueError, TypeError) as exc:
+            self.reject(f"the path is no trajectory ({exc})")
+            return
+        self._pending = trajectory
+
     # -- the tick ------------------------------------------------------------------------------------------
     def tick(self, now: float) -> Command:
         """Decide the voltages at time ``now`` [s, the clock the stamps use]; never raises."""
@@ -229,8 +259,15 @@ class NodeCore:
             self._filter.reset(q0, rate=self.rate)
         t = self._k / self.rate  # the control rate's grid: the filter and the reference step by 1 / rate
         self.q_hat = self._filter.update(t, self._u.copy(), self._measurement(now))
+        if self._pending is not None:  # a new path: its time 0 is now, and the reference restarts on it
+            self.trajectory, self._pending, self._path_start = self._pending, None, t
+            self._controller.init(self.trajectory.initial_reference_state())
+            self.paths += 1
         # the pose at the sample, its rates at the hold's mid-point (as every loop samples the path), in one call
-        p, dp, ddp = (np.asarray(a, dtype=float) for a in self.trajectory.evaluate(np.array([t, t + 0.5 / self.rate])))
+        tau = t - self._path_start
+        p, dp, ddp = (
+            np.asarray(a, dtype=float) for a in self.trajectory.evaluate(np.array([tau, tau + 0.5 / self.rate]))
+        )
         u = self._controller.step(self.q_hat, p[:, 0], dp[:, 1], ddp[:, 1])
         if self._controller.status != STATUS_OK:
             self._stopped = (

@@ -2,7 +2,8 @@
 the control rate, and the two publishers.
 
 It subscribes ``/joint_states`` (``sensor_msgs/JointState``), ``/imu/data`` (``sensor_msgs/Imu``) and,
-with a pose sensor, a pose (``nav_msgs/Odometry`` by default, or ``geometry_msgs/PoseStamped``). It
+with a pose sensor, a pose (``nav_msgs/Odometry`` by default, or ``geometry_msgs/PoseStamped``), and a new
+reference as ``nav_msgs/Path`` on ``/omnilpv/path`` (its poses' stamps the times; unstamped, a nominal speed). It
 publishes the wheel voltages as ``std_msgs/Float64MultiArray`` (the ``forward_command_controller``
 convention: ``/<controller>/commands``) and its estimate as ``nav_msgs/Odometry`` on ``/omnilpv/odom``.
 Stamps are the messages' own (the receive time where a driver leaves them zero). A callback never raises:
@@ -33,11 +34,12 @@ class Topics:
     pose_type: str = "odometry"
     commands: str = "/wheel_voltage_controller/commands"
     odometry: str = "/omnilpv/odom"
+    path: str = "/omnilpv/path"
     odom_frame: str = "odom"
     base_frame: str = "base_link"
 
     def __post_init__(self) -> None:
-        for name in ("joint_states", "imu", "pose", "commands", "odometry"):
+        for name in ("joint_states", "imu", "pose", "commands", "odometry", "path"):
             value = getattr(self, name)
             if not isinstance(value, str) or not value.startswith("/") or any(c.isspace() for c in value):
                 raise ConfigError(f"topics.{name} must be an absolute topic name such as '/imu/data', got {value!r}")
@@ -53,7 +55,7 @@ def _seconds(stamp: Any, fallback: float) -> float:
 def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omnilpv", context: Any = None) -> Any:
     """An ``rclpy.node.Node`` running ``core`` (rclpy initialised by the caller, in ``context`` or the default)."""
     rclpy_node = require("rclpy.node", extra="ros2", feature="the ROS 2 node")
-    from nav_msgs.msg import Odometry
+    from nav_msgs.msg import Odometry, Path
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -77,6 +79,7 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
                 from geometry_msgs.msg import PoseStamped
 
                 self.create_subscription(PoseStamped, names.pose, self._pose_stamped, 10)
+            self.create_subscription(Path, names.path, self._path, 10)
             self.ticks = 0
             self.timer = self.create_timer(1.0 / core.rate, self.tick)
 
@@ -107,6 +110,20 @@ def make_node(core: NodeCore, *, topics: Topics | None = None, name: str = "omni
 
         def _pose_stamped(self, msg: Any) -> None:
             self._pose(msg.header.stamp, msg.pose)
+
+        def _path(self, msg: Any) -> None:
+            """A ``nav_msgs/Path``: its poses' stamps after the header's are the times; all equal (a planner's
+            path), the core's nominal speed sets them."""
+            try:
+                poses = [
+                    (p.pose.position.x, p.pose.position.y, yaw_of(*(getattr(p.pose.orientation, c) for c in "xyzw")))
+                    for p in msg.poses
+                ]
+                stamps = [float(p.header.stamp.sec) + 1e-9 * float(p.header.stamp.nanosec) for p in msg.poses]
+                timed = len(set(stamps)) == len(stamps)
+                core.path(self._now(), stamps if timed else None, poses)
+            except Exception as exc:
+                core.reject(f"{names.path}: {type(exc).__name__}")
 
         def tick(self) -> None:
             """One control step: the timer's callback (a test may call it in lock-step with a simulated robot)."""
