@@ -78,6 +78,7 @@ nav:
       - Experiments as files: guides/experiments.md
       - Saturation-aware and robust designs: guides/saturation-robust.md
       - C code and MCAP logs: guides/export.md
+      - The estimator in C: guides/c-estimator.md
       - The HTML report: guides/report.md
       - MuJoCo, identification, validation: guides/mujoco.md
       - The LPV toolbox: guides/lpv-toolbox.md
@@ -95,6 +96,7 @@ nav:
       - The MuJoCo robot and identification: theory/identification.md
       - Any wheel layout: theory/wheel-layouts.md
       - State from encoders and a gyro: theory/estimation.md
+      - Timing and the power stage: theory/timing.md
   - Reference:
       - Command line: cli.md
       - Package layout: layout.md

@@ -3,7 +3,7 @@
 What is asserted is what the certificate proves: every frozen ``A(theta) - L(theta) C`` of the box has its
 poles left of ``-sigma``; and with ``V = e^T P e`` decreasing at ``2 sigma`` along the error dynamics, the
 error of a robot without Coulomb friction (where those dynamics are exact) obeys
-``||e(t)|| <= sqrt(cond P) exp(-sigma t) ||e(0)||``, checked on a closed-loop run from a wrong estimate.
+``||e(t)|| <= sqrt(cond X) exp(-sigma t) ||e(0)||``, checked on a closed-loop run from a wrong estimate.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class WrongStart(LPVObserver):
 
 def test_the_error_decays_within_the_certified_envelope(paper_design):
     """No Coulomb friction (so the error dynamics are exactly the certified LPV ones), exact pose and gyro at
-    every sample: from a wrong start the error stays under ``sqrt(cond P) exp(-sigma t) ||e(0)||``, up to the
+    every sample: from a wrong start the error stays under ``sqrt(cond X) exp(-sigma t) ||e(0)||``, up to the
     O(h^4) of the integration."""
     smooth = RobotParams(**{**PAPER.to_dict(), "Cv": 0.0, "Cvn": 0.0, "Cw": 0.0})
     obs = WrongStart(smooth, sigma=2.0)

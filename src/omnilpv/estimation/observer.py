@@ -9,7 +9,7 @@ the Coulomb mismatch ``c(q) - c(q_hat)``, zero for a robot without Coulomb frict
 ``L_i`` come from the dual of the controller's LMIs (``A^T + C^T K``, ``L = -K^T``) with one common Lyapunov
 matrix, so every frozen ``A(theta) - L(theta) C`` of the box has its poles left of ``-sigma``. The
 certificate is checked again, independently, on construction and on load (:meth:`LPVObserver.from_dict`),
-and ``||e(t)|| <= sqrt(cond P) exp(-sigma t) ||e(0)||`` follows (``docs/theory/estimation.md``).
+and ``||e(t)|| <= sqrt(cond X) exp(-sigma t) ||e(0)||`` follows (``docs/theory/estimation.md``).
 """
 
 from __future__ import annotations
@@ -86,9 +86,10 @@ class LPVObserver:
         self.X = np.array(X, dtype=float)
         self.dual_gains = np.array(K, dtype=float)
         self.L = -np.swapaxes(self.dual_gains, 1, 2)  # (V, 6, 4)
-        eig = np.linalg.eigvalsh(np.linalg.inv(0.5 * (self.X + self.X.T)))
+        eig = np.linalg.eigvalsh(0.5 * (self.X + self.X.T))
         self.overshoot = float(np.sqrt(eig[-1] / eig[0]))
-        """``sqrt(cond P)``, ``P = X^-1``: the bound ``||e(t)|| <= overshoot exp(-sigma t) ||e(0)||``."""
+        """``sqrt(cond X)``: the dual's ``X`` is the error's Lyapunov matrix (``(A - LC)^T X + X (A - LC) <
+        -2 sigma X``), so ``||e(t)|| <= overshoot exp(-sigma t) ||e(0)||``."""
         self._axes = list(lpv_coordinates(self.model))
         self._q = np.zeros(6)
         self._y: np.ndarray | None = None

@@ -23,12 +23,10 @@ take the design's numbers.
 from __future__ import annotations
 
 import math
-import re
 import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from decimal import Decimal, localcontext
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -37,15 +35,38 @@ import numpy as np
 from .._version import __version__
 from ..control.design import Design
 from ..errors import ConfigError
+from ..estimation.observer import LPVObserver
 from ..io import write_text
 from ..outputs import check_folder, output_folder
 from ..robot.model import SIGN_DEADBAND
 from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
 from ..validate import number
+from .c_estimator import ESTIMATOR_FILES, generate_observer_c
+from .c_text import (
+    DEFAULT_PREFIX,
+    FLOAT_SIGN_DEADBAND,
+    HEADING_WRAP_TURNS,
+    MAX_RATE,
+    MIN_RATE,
+    c_array,
+    c_literal,
+    check_prefix,
+    fill_template,
+    float_spelling,
+    rename_symbols,
+    template_text,
+)
 
 __all__ = [
     "export_c",
+    "rename_symbols",
+    "c_literal",
+    "c_array",
+    "float_spelling",
+    "template_text",
+    "fill_template",
+    "check_prefix",
     "CExport",
     "C_FILES",
     "FLOAT_SIGN_DEADBAND",
@@ -119,12 +140,6 @@ def cross_cflags(precision: str, target: Sequence[str] = CROSS_TARGET) -> tuple[
     return (*STRICT_CFLAGS, *target, *_cross_extra(_check_precision(precision)))
 
 
-#: Dead band of the Coulomb sign in the float build. The double build uses the simulation's
-#: 1e-12; a float velocity computed from terms of order one carries rounding of about
-#: ``FLT_EPSILON`` = 1.2e-7, so the band is a few ulps of that: 1e-6 m/s (rad/s), still far
-#: below any velocity a wheel encoder resolves.
-FLOAT_SIGN_DEADBAND = 1e-6
-
 _TWO_PI = 2.0 * math.pi
 
 #: The largest measured heading [rad] a step accepts, by precision: beyond it the heading's own
@@ -144,16 +159,6 @@ STATUS = {
     "HEADING_RANGE": 4,
 }
 
-#: The symbol prefix of a default export: ``omnilpv_step``, ``omnilpv_state``, ``OMNILPV_RATE_HZ``.
-DEFAULT_PREFIX = "omnilpv"
-
-_PREFIX = re.compile(r"[a-z][a-z0-9_]{0,30}")
-
-#: The half-width [rad] of the interval the reference heading is kept in, by precision: float, pi (the
-#: finest resolution, 2.4e-7 rad); double, 32 pi (16 turns each way, where one ulp is 1.4e-14 rad), so
-#: that the first 16 turns are the simulation's sums bit for bit (the simulation does not wrap).
-HEADING_WRAP_TURNS = {"float": 1, "double": 32}
-
 #: The heading wrap of the reference model, after its sums: kept in (-WRAP_HALF, WRAP_HALF]. The
 #: subtraction of WRAP_SPAN = 2 WRAP_HALF is exact (Sterbenz: |qr| is within a factor 2 of it); the
 #: rounding of WRAP_SPAN itself goes to the carry, so ``qr[4] - carry[2]`` stays the unwrapped heading
@@ -165,10 +170,6 @@ _WRAP_HEADING = """if (qr[4] > WRAP_HALF) { /* the reference heading stays bound
         qr[4] += WRAP_SPAN;
         carry[2] += WRAP_ERR;
     }"""
-
-#: Controller rates [Hz] an export accepts: from 1 Hz (slower than any design's bound) to 1 MHz (beyond any
-#: robot's controller; 1 / rate and its powers up to the fourth in the RK4 step stay normal doubles and floats).
-MIN_RATE, MAX_RATE = 1.0, 1e6
 
 
 @dataclass(frozen=True)
@@ -213,26 +214,6 @@ def _check_precision(precision: str) -> str:
     return precision
 
 
-def check_prefix(prefix: str) -> str:
-    """``prefix`` if it is a valid symbol prefix: a lower-case C identifier of 1 to 31 characters, not
-    ending in ``_`` (the export adds it). Raises :class:`ConfigError` naming the field otherwise."""
-    if not isinstance(prefix, str) or not _PREFIX.fullmatch(prefix) or prefix.endswith("_"):
-        raise ConfigError(
-            f"prefix must be a lower-case C identifier of 1 to 31 characters ([a-z][a-z0-9_]*, not ending in '_'), "
-            f"got {prefix!r}"
-        )
-    return prefix
-
-
-def _prefixed(text: str, prefix: str) -> str:
-    """``text`` with the symbols ``omnilpv_*`` and macros ``OMNILPV_*`` renamed to ``prefix``; the file
-    names (``omnilpv_controller.h``, ``omnilpv_controller_cross.o``) stay."""
-    if prefix == DEFAULT_PREFIX:
-        return text
-    text = re.sub(r"\bomnilpv_(?!controller(?:_cross)?\b)", prefix + "_", text)
-    return re.sub(r"\bOMNILPV_", prefix.upper() + "_", text)
-
-
 def _two_pi_parts(single: bool) -> tuple[float, float, float]:
     """``(hi, lo, err)``: 2 pi = hi + lo with hi of 13 significant bits or fewer (so n hi is exact for
     every n a heading within :data:`HEADING_LIMIT` needs), and err = TWO_PI - 2 pi, the rounding of
@@ -254,15 +235,7 @@ class _Writer:
 
     def real(self, x: float) -> str:
         """A literal that the compiler reads back as exactly the stored value."""
-        x = float(x)
-        if not math.isfinite(x):
-            raise ConfigError(f"cannot export a non-finite number ({x!r}) into C")
-        # the shortest decimal that reads back as the same float32 / float64, always with a point
-        text = str(np.float32(x)) if self.single else repr(x)
-        mantissa, e, exponent = text.partition("e")
-        if "." not in mantissa:
-            mantissa += ".0"
-        return mantissa + e + exponent + ("f" if self.single else "")
+        return c_literal(x, self.single)
 
     def code(self, text: str) -> str:
         """Template code in double spelling turned into this precision's (literals, libm names)."""
@@ -273,24 +246,17 @@ class _Writer:
         ]
         if self.single:  # compensated sums: float's x, y, theta would round the same way every sample
             positions = "\n    ".join(f"{q} = compensated_add({q}, {inc}, &carry[{k}]);" for q, inc, k in sums)
-            text = text.replace("@COMPENSATED_ADD@", _template("compensated_add.c.in"))
+            text = text.replace("@COMPENSATED_ADD@", template_text("compensated_add.c.in"))
         else:  # exactly the kernel's sums; the carry holds the wrap's rounding alone
             positions = "\n    ".join(f"{q} += {inc};" for q, inc, _ in sums)
             text = text.replace("@COMPENSATED_ADD@", "")
         text = text.replace("@POSITIONS@", positions)
         text = text.replace("@WRAP_HEADING@", _WRAP_HEADING)
-        if not self.single:
-            return text
-        text = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?)(?![\w.])", r"\1f", text)
-        return re.sub(r"\b(sin|cos|floor|fabs)\(", r"\1f(", text)
+        return float_spelling(text) if self.single else text
 
     def array(self, values: np.ndarray, indent: str = "    ") -> str:
         """A nested C initialiser of ``values`` (any shape)."""
-        values = np.asarray(values, dtype=float)
-        if values.ndim == 1:
-            return "{" + ", ".join(self.real(v) for v in values) + "}"
-        inner = (",\n" + indent + " ").join(self.array(v, indent + " ") for v in values)
-        return "{" + inner + "}"
+        return c_array(values, self.single, indent)
 
 
 def generate_c(
@@ -312,7 +278,7 @@ def generate_c(
         "Makefile": _makefile(precision),
         "README.md": _readme(design, w, rate, sha, prefix),
     }
-    return {name: _prefixed(text, prefix) for name, text in files.items()}
+    return {name: rename_symbols(text, prefix) for name, text in files.items()}
 
 
 def export_c(
@@ -323,6 +289,7 @@ def export_c(
     rate: float = 1000.0,
     prefix: str = DEFAULT_PREFIX,
     force: bool = False,
+    observer: LPVObserver | None = None,
 ) -> CExport:
     """Write the C99 controller of ``design`` into ``out_dir``.
 
@@ -344,6 +311,10 @@ def export_c(
         precisions link into one program; the file names stay.
     force
         Write into a folder that holds other files too (they are left as they are).
+    observer
+        A certified :class:`~omnilpv.estimation.LPVObserver` whose C unit (``omnilpv_estimator.h`` / ``.c``,
+        :mod:`omnilpv.export.c_estimator`) is written beside the controller, in the same precision, rate and
+        prefix; none by default.
 
     Returns
     -------
@@ -351,6 +322,12 @@ def export_c(
         The paths written and the design's identity.
     """
     files = generate_c(design, precision=precision, rate=rate, prefix=prefix)
+    if observer is not None:
+        if observer.params.n_wheels != design.params.n_wheels:
+            raise ConfigError(
+                f"observer: its robot has {observer.params.n_wheels} wheels, the design's {design.params.n_wheels}"
+            )
+        files.update(generate_observer_c(observer, precision=precision, rate=rate, prefix=prefix))
     with export_folder(out_dir, force=force, join=True) as folder:
         written = tuple(write_text(folder.path / name, text) for name, text in files.items())
     return CExport(Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]), prefix)
@@ -361,7 +338,7 @@ def _folder_rules(force: bool) -> dict[str, Any]:
         "command": "export-c",
         "force": bool(force),
         "others": "refuse",
-        "writes": C_FILES,
+        "writes": (*C_FILES, *ESTIMATOR_FILES),
         "tolerated": _BUILD_OUTPUTS,
     }
 
@@ -408,23 +385,6 @@ def find_c_compiler() -> str | None:
 # the files, from the templates in omnilpv/export/templates
 
 
-_PLACEHOLDER = re.compile(r"@([A-Z][A-Z0-9_]*)@")
-
-
-def _template(name: str) -> str:
-    """The text of a template file shipped with the package (``omnilpv/export/templates``)."""
-    return (resources.files(__package__) / "templates" / name).read_text(encoding="utf-8")
-
-
-def _fill(template: str, **values: str) -> str:
-    """``template`` with every ``@NAME@`` replaced by ``values[NAME]``; each placeholder must be given, and
-    each value used (a misspelt name fails here instead of leaving ``@NAME@`` in the C)."""
-    used = set(_PLACEHOLDER.findall(template))
-    if used != set(values):
-        raise RuntimeError(f"template placeholders {sorted(used)} do not match the values {sorted(values)}")
-    return _PLACEHOLDER.sub(lambda m: values[m.group(1)], template)
-
-
 def _constants(co: Coefficients, w: _Writer, *, plant: bool = False) -> str:
     names = [
         ("A11", co.A11, "viscous + back-EMF, front [1/s]"),
@@ -451,8 +411,8 @@ def _omega_bound(design: Design) -> float:
 
 
 def _header(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
-    return _fill(
-        _template("omnilpv_controller.h.in"),
+    return fill_template(
+        template_text("omnilpv_controller.h.in"),
         VERSION=__version__,
         DESIGN_SHA256=sha,
         PRECISION=w.precision,
@@ -475,8 +435,8 @@ def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
     turns = HEADING_WRAP_TURNS[w.precision]
     unit = 2.0**-24 if w.single else 2.0**-53
     box_tol = 16.0 * unit * (np.abs(design.box.lower) + np.abs(design.box.upper))
-    return _fill(
-        w.code(_template("omnilpv_controller.c.in")),
+    return fill_template(
+        w.code(template_text("omnilpv_controller.c.in")),
         VERSION=__version__,
         DESIGN_SHA256=sha,
         PRECISION=w.precision,
@@ -503,16 +463,16 @@ def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
 
 
 def _example(design: Design, w: _Writer, rate: float) -> str:
-    return _fill(
-        _template("example_main.c.in"),
+    return fill_template(
+        template_text("example_main.c.in"),
         VERSION=__version__,
         PLANT_CONSTANTS=_constants(design.coefficients, w, plant=True),
     )
 
 
 def _makefile(precision: str) -> str:
-    return _fill(
-        _template("Makefile.in"),
+    return fill_template(
+        template_text("Makefile.in"),
         PRECISION=precision,
         CFLAGS=" ".join(STRICT_CFLAGS),
         CROSS_TARGET=" ".join(CROSS_TARGET),
@@ -531,8 +491,8 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
     co = design.coefficients
     cert = design.certificate.to_dict()
     sat = design.extra.get("saturation", {}).get("mode") if design.extra else None
-    return _fill(
-        _template("README.md.in"),
+    return fill_template(
+        template_text("README.md.in"),
         PRECISION=w.precision,
         VERSION=__version__,
         DESIGN_SHA256=sha,
@@ -548,7 +508,7 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
         MIN_RATE=f"{design.min_rate_hz:.4g}",
         U_MAX=f"{co.u_max:g}",
         DEADBAND=f"{FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND:g}",
-        FLOAT_NOTE=_template("float_note.md.in") if w.single else "",
+        FLOAT_NOTE=template_text("float_note.md.in") if w.single else "",
         CFLAGS=" ".join(STRICT_CFLAGS),
         CLANG_CFLAGS=" ".join(CLANG_CFLAGS),
         CLANG_WARNINGS=_clang_warnings(),
