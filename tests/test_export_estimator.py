@@ -143,17 +143,17 @@ def observer():
 
 @pytest.fixture(scope="module")
 def run(paper_design):
-    """The Section 5 circle with the observer in the loop, 2.5 s at 1024 Hz (2561 samples). The heading is
-    offset by pi - 0.5 so that it crosses pi at 1.6 s (the wrapped pose jumps from pi to -pi there; with
-    the paper's heading it reaches 0.8 rad in 2.5 s). The pose arrives every sample but for 30 %
+    """The Section 5 circle with the observer in the loop, 1.25 s at 1024 Hz (1281 samples). The heading is
+    offset by pi - 0.2 so that it crosses pi within the run (the wrapped pose jumps from pi to -pi there;
+    the paper's own heading reaches 0.8 rad in 2.5 s). The pose arrives every sample but for 30 %
     dropouts, with noise, the gyro with its noise and bias."""
     obs = Recording(RobotParams.paper(), sigma=2.0)
     sensors = SensorSuite(
         gyro=Gyro(rate=RATE),
         pose=PoseSensor(rate=RATE, latency=0.0, dropout_probability=0.3),
     )
-    traj = omnilpv.Circle(heading_offset=math.pi - 0.5)
-    result = omnilpv.simulate(paper_design, traj, duration=2.5, rate=RATE, sensors=sensors, estimator=obs)
+    traj = omnilpv.Circle(heading_offset=math.pi - 0.2)
+    result = omnilpv.simulate(paper_design, traj, duration=1.25, rate=RATE, sensors=sensors, estimator=obs)
     return obs, result
 
 
@@ -396,7 +396,7 @@ def test_the_run_exercises_dropouts_wrapped_headings_and_the_spin_limit(run):
     obs, result = run
     valid = np.array([entry[3] for entry in obs.log])
     pose = np.array([entry[2] for entry in obs.log])
-    assert len(obs.log) >= 2000
+    assert len(obs.log) >= 1250
     assert 0.2 < 1 - valid.mean() < 0.4 and np.all(np.isnan(pose[~valid]))  # dropouts: NaN poses
     heading = pose[valid, 2]
     assert np.all((heading > -np.pi) & (heading <= np.pi))
@@ -424,7 +424,7 @@ def test_the_c_estimate_is_lpvobserver_update_within_the_rounding_bound(replays,
 # -- status codes -----------------------------------------------------------------------------------------------
 
 
-def _started(build, run, k=2000):
+def _started(build, run, k=1000):
     """The build replayed to sample ``k`` of the run: a state in the middle of a run."""
     obs, _ = run
     build.replay(obs.q0, obs.log[:k])

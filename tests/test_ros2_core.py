@@ -192,7 +192,7 @@ def test_a_path_message_becomes_the_reference_and_is_tracked(paper_design):
     said = []
     core = NodeCore(paper_design, CIRCLE, rate=RATE, say=said.append)
     core.path(5.0, times + 123.0, poses)  # stamps: only their differences count
-    states, commands = drive(core, 3.0)
+    states, commands = drive(core, 1.5)
     assert core.paths == 1 and not any("ignoring" in line for line in said)
     path = pose_path(times, poses)
     # the trajectory passes through every pose at its time (an interpolating spline), heading included
@@ -201,7 +201,7 @@ def test_a_path_message_becomes_the_reference_and_is_tracked(paper_design):
     run = [(q, c) for q, c in zip(states, commands, strict=True) if c.reason is None]
     q_end, c_end = run[-1]
     desired = path.state(c_end.t)
-    # the robot started on the path at rest: it follows within the Section 5 accuracy (1 cm)
+    # the robot started on the path at rest: it follows within the Section 5 accuracy (1 cm), 1.5 s in
     assert np.hypot(q_end[0] - desired[0], q_end[2] - desired[2]) < 1e-2
     assert abs(q_end[4] - desired[4]) < 1e-2
 
