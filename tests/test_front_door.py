@@ -104,9 +104,6 @@ OPTIONS = {
 #: (engine, option) -> the field a refusal must name; absent: the combination runs.
 REFUSED = {
     ("numpy", "ftc"): "ftc",
-    ("c", "noise"): "noise_std",
-    ("c", "delay"): "delay",
-    ("c", "faults"): "faults",
     ("c", "ftc"): "ftc",
     ("mujoco", "ftc"): "ftc",
 }

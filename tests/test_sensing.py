@@ -148,8 +148,8 @@ def test_what_cannot_run_with_sensors_is_refused_by_name(paper_design):
         simulate(paper_design, duration=0.05, sensors=Bad())
     with pytest.raises(ConfigError, match="estimator must have"):
         simulate(paper_design, duration=0.05, estimator=Bad())
-    with pytest.raises(ConfigError, match="engine"):
-        simulate(paper_design, duration=0.05, sensors=FullState(), engine="c")
+    with pytest.raises(ConfigError, match="engine must be one of"):
+        simulate(paper_design, duration=0.05, sensors=FullState(), engine="gpu")
     with pytest.raises(ConfigError, match="ftc"):
         from omnilpv.fault.ftc import FTC
 

@@ -164,8 +164,8 @@ def test_bad_timing_arguments_are_refused(paper_design):
         omnilpv.simulate(paper_design, duration=0.01, timing={"jitter": 0.1})  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"timing\[2\] must be an omnilpv.Timing"):
         omnilpv.simulate_batch(paper_design, n_runs=3, duration=0.01, timing=(Timing(), Timing(), "x"))
-    with pytest.raises(ConfigError, match="engine 'c'"):
-        omnilpv.simulate(paper_design, duration=0.01, timing=Timing(jitter=0.1), engine="c")
+    with pytest.raises(ConfigError, match="engine must be one of"):
+        omnilpv.simulate(paper_design, duration=0.01, timing=Timing(jitter=0.1), engine="gpu")
 
 
 def test_timing_with_fault_tolerance_is_refused(paper_design):

@@ -26,8 +26,9 @@ from ..robot.params import RobotParams
 from ..sim.kernels import robot_rk4
 from ..sim.simulate import register_engine
 from .c import STATUS, STRICT_CFLAGS, CExport, export_c, find_c_compiler
+from .c_estimator import ESTIMATOR_STATUS, EstimatorExport
 
-__all__ = ["CController", "compile_shared", "run_c", "CompilerNotFound"]
+__all__ = ["CController", "CEstimator", "compile_shared", "run_c", "CompilerNotFound"]
 
 _STATUS_NAMES = {code: name.lower().replace("_", " ") for name, code in STATUS.items()}
 
@@ -47,9 +48,13 @@ def _compiler(compiler: str | None) -> str:
 
 
 def compile_shared(
-    export: CExport, library: str | Path, *, compiler: str | None = None, extra_flags: tuple[str, ...] = ()
+    export: CExport | EstimatorExport,
+    library: str | Path,
+    *,
+    compiler: str | None = None,
+    extra_flags: tuple[str, ...] = (),
 ) -> Path:
-    """Compile the exported controller into the shared library ``library`` with the strict flags and -Werror.
+    """Compile the exported controller (or estimator) into the shared library ``library`` with the strict flags and -Werror.
 
     Raises :class:`ConfigError` with the compiler's first lines when it fails (a warning fails too).
     """
@@ -98,13 +103,13 @@ def _state_type(real: Any) -> type:
 _LIBRARIES: dict[tuple[str, str], ctypes.CDLL] = {}
 
 
-def _load(export: CExport, compiler: str | None) -> ctypes.CDLL:
+def _load(export: CExport | EstimatorExport, compiler: str | None) -> ctypes.CDLL:
     cc = _compiler(compiler)
     key = (hashlib.sha256(export.source.read_bytes()).hexdigest(), cc)
     if key not in _LIBRARIES:
         build = Path(tempfile.mkdtemp(prefix="omnilpv-c-"))
         try:
-            library = compile_shared(export, build / "libomnilpv_controller.so", compiler=cc)
+            library = compile_shared(export, build / f"lib{export.source.stem}.so", compiler=cc)
             _LIBRARIES[key] = ctypes.CDLL(str(library))  # stays mapped after the file is removed
         finally:
             shutil.rmtree(build, ignore_errors=True)
@@ -193,6 +198,116 @@ class CController:
         return int(self._state.samples)
 
 
+class CEstimator:
+    """The exported LPV observer (:func:`omnilpv.export.export_observer_c`), compiled and loaded, as an
+    estimator of :func:`omnilpv.simulate` (``reset(q0, rate=...)``, ``update(t, u_applied, measurement)``).
+
+    It reads the measurement's ``"pose"``, ``"pose_valid"`` and ``"gyro"`` (:class:`~omnilpv.estimation.SensorSuite`
+    with a pose at the control rate), and steps the C's fixed hold ``1 / rate_hz``; ``outside`` counts the
+    samples whose spin left the certified ``omega_max``. A non-finite input or estimate, which the C refuses,
+    raises :class:`~omnilpv.errors.SimulationError`.
+
+    Parameters
+    ----------
+    export
+        What :func:`~omnilpv.export.export_observer_c` (or ``export_c(observer=...)``) wrote.
+    compiler
+        C compiler to use; ``cc``, ``gcc`` or ``clang`` from PATH by default.
+    """
+
+    def __init__(self, export: EstimatorExport, *, compiler: str | None = None) -> None:
+        if not isinstance(export, EstimatorExport):
+            raise ConfigError(f"export must be an EstimatorExport (export_observer_c), got {type(export).__name__}")
+        self.export = export
+        real = ctypes.c_float if export.precision == "float" else ctypes.c_double
+        self._real = real
+        self._lib = _load(export, compiler)
+        self._state = type(
+            "omnilpv_estimator_state",
+            (ctypes.Structure,),
+            {
+                "_fields_": [
+                    ("q", real * 6),
+                    ("y", real * 4),
+                    ("started", ctypes.c_int32),
+                    ("samples", ctypes.c_uint64),
+                    ("outside", ctypes.c_uint64),
+                ]
+            },
+        )()
+        vec = ctypes.POINTER(real)
+        self._init = getattr(self._lib, f"{export.prefix}_estimator_init")
+        self._init.argtypes = [ctypes.c_void_p, vec]
+        self._init.restype = None
+        self._update = getattr(self._lib, f"{export.prefix}_estimator_update")
+        self._update.argtypes = [ctypes.c_void_p, vec, vec, ctypes.c_int, real, vec]
+        self._update.restype = ctypes.c_int
+        self._u, self._pose, self._out = (real * export.n_wheels)(), (real * 3)(), (real * 6)()
+        self.outside = 0
+
+    def reset(self, q0: np.ndarray, *, rate: float) -> None:
+        if not abs(float(rate) - self.export.rate_hz) <= 1e-12 * self.export.rate_hz:
+            raise ConfigError(
+                f"the C estimator was exported for {self.export.rate_hz:g} Hz and steps 1 / that; the loop runs at "
+                f"{float(rate):g} Hz: export it at the loop's rate"
+            )
+        start = (self._real * 6)(*(float(v) for v in np.asarray(q0, dtype=float).reshape(6)))
+        self._init(ctypes.byref(self._state), start)
+        self.outside = 0
+
+    def update(self, t: float, u_applied: np.ndarray, measurement: Any) -> np.ndarray:
+        u = np.asarray(u_applied, dtype=float).reshape(-1)
+        if u.shape != (self.export.n_wheels,):
+            raise ConfigError(f"u_applied must be {self.export.n_wheels} voltages, got shape {u.shape}")
+        pose = np.asarray(measurement["pose"], dtype=float).reshape(3)
+        valid = bool(np.asarray(measurement.get("pose_valid", [True])).reshape(-1)[0])
+        gyro = float(np.asarray(measurement["gyro"], dtype=float).reshape(-1)[0])
+        self._u[:] = [float(v) for v in u]
+        self._pose[:] = [float(v) if np.isfinite(v) else 0.0 for v in pose]
+        status = self._update(ctypes.byref(self._state), self._u, self._pose, int(valid), gyro, self._out)
+        if status in (ESTIMATOR_STATUS["NONFINITE_INPUT"], ESTIMATOR_STATUS["NONFINITE_ESTIMATE"]):
+            raise SimulationError(f"the C estimator refused the sample at t = {t:g} s (status {status})")
+        if status == ESTIMATOR_STATUS["OUTSIDE_CERTIFIED_SET"]:
+            self.outside += 1
+        return np.array(self._out[:], dtype=float)
+
+
+class _LoopController:
+    """The C controller behind the Python :class:`~omnilpv.control.Controller`'s loop interface (``init``,
+    ``step -> u``, ``status``, ``qr``, ``ur``, ``saturated``), for the loop with sensors and an estimator. Its
+    ``qr`` heading is unwrapped as the other engines hold it (the C keeps it in (-pi, pi])."""
+
+    def __init__(self, design: Design, rate: float, precision: str) -> None:
+        with tempfile.TemporaryDirectory(prefix="omnilpv-export-") as folder:
+            self._c = CController(export_c(design, folder, precision, rate=rate))  # type: ignore[arg-type]
+        self.status = 0
+        self._heading = 0.0
+
+    def init(self, qr0: np.ndarray) -> None:
+        self._c.init(qr0)
+        self._heading = float(qr0[4])
+
+    def step(self, q: np.ndarray, pd: np.ndarray, dpd: np.ndarray, ddpd: np.ndarray) -> np.ndarray:
+        self.status, u = self._c.step(q, pd, dpd, ddpd)
+        return u
+
+    @property
+    def qr(self) -> np.ndarray:
+        qr = self._c.qr
+        wrapped = qr[4] - self._c.qr_carry[2]
+        self._heading += float(np.remainder(wrapped - self._heading + np.pi, 2 * np.pi) - np.pi)
+        qr[4] = self._heading
+        return qr
+
+    @property
+    def ur(self) -> np.ndarray:
+        return self._c.ur
+
+    @property
+    def saturated(self) -> int:
+        return self._c.saturated
+
+
 @njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 def _plant_hold(plant_coef, q, u, h, substeps):
     """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
@@ -269,5 +384,13 @@ def run_c(*args: Any, **kwargs: Any) -> tuple[np.ndarray, ...]:
     return _run_c(*args, **kwargs)
 
 
-register_engine("c", functools.partial(_run_c, precision="double"))
-register_engine("c-float", functools.partial(_run_c, precision="float"))
+register_engine(
+    "c",
+    functools.partial(_run_c, precision="double"),
+    controller=functools.partial(_LoopController, precision="double"),
+)
+register_engine(
+    "c-float",
+    functools.partial(_run_c, precision="float"),
+    controller=functools.partial(_LoopController, precision="float"),
+)

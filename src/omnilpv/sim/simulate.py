@@ -112,9 +112,20 @@ class Plant(Protocol):
 ENGINES: dict[str, Callable[..., tuple[np.ndarray, ...]]] = {}
 
 
-def register_engine(name: str, run: Callable[..., tuple[np.ndarray, ...]]) -> None:
-    """Make ``simulate(..., engine=name)`` run the loop with ``run`` (see :data:`ENGINES`)."""
+#: Registered engines whose controller also runs in the loop with sensors and an estimator: ``name -> factory``,
+#: ``factory(design, rate)`` an object with :class:`~omnilpv.control.Controller`'s ``init``, ``step``, ``status``,
+#: ``qr``, ``ur`` and ``saturated``.
+LOOP_CONTROLLERS: dict[str, Callable[[Design, float], Any]] = {}
+
+
+def register_engine(
+    name: str, run: Callable[..., tuple[np.ndarray, ...]], *, controller: Callable[[Design, float], Any] | None = None
+) -> None:
+    """Make ``simulate(..., engine=name)`` run the loop with ``run`` (see :data:`ENGINES`); with
+    ``controller``, its controller runs the loop with sensors and an estimator too (:data:`LOOP_CONTROLLERS`)."""
     ENGINES[name] = run
+    if controller is not None:
+        LOOP_CONTROLLERS[name] = controller
 
 
 def check_engine(engine: Any) -> str:
@@ -176,7 +187,8 @@ def simulate(
         RK4 steps of the model plant per controller sample.
     engine
         ``"compiled"`` (default), ``"numpy"``, or a registered engine (``"c"``, ``"c-float"``:
-        the generated C controller, :mod:`omnilpv.export.c_runner`).
+        the generated C controller, :mod:`omnilpv.export.c_runner`; with noise, a delay, faults or a timing,
+        in the NumPy loop).
     faults
         Wheel faults of the plant (:class:`~omnilpv.robot.wheel_faults.WheelFault`, at most one
         per wheel, onset inside the run).
@@ -198,7 +210,8 @@ def simulate(
         What the controller reads (:class:`~omnilpv.sim.sensing.Sensors`, :class:`~omnilpv.sim.sensing.Estimator`;
         defaults :class:`~omnilpv.sim.sensing.FullState` with the run's noise and
         :class:`~omnilpv.sim.sensing.Passthrough`). When either is given, the run goes through the NumPy
-        engine's loop: at each sample the sensors measure the true state and the wheel angles, the
+        loop, around the Python controller (engines ``"compiled"`` and ``"numpy"``) or the generated C one
+        (``"c"``, ``"c-float"``; :class:`omnilpv.export.c_runner.CEstimator` runs the C estimator): at each sample the sensors measure the true state and the wheel angles, the
         estimator turns that into ``q_hat`` (recorded as :attr:`Result.q_hat`), and the controller reads it.
 
     Returns
@@ -248,14 +261,18 @@ def simulate(
             delay=int(runs.delay[0]),
             **({"sensors": sensors, "estimator": estimator} if sensing else {}),
         )
-    if sensing:
-        engine = "numpy"
+    if sensing and engine not in LOOP_CONTROLLERS:
+        engine = "numpy"  # the loop with sensors runs the Python Controller, or a registered engine's (the C)
     plant = design.params if plant is None else plant
     integers("seed", seed, 1, 0, 2**64 - 1)  # checked on every path, used where there is noise
     plain = (
-        noise_std is None and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0 and ftc is None and timing is None
+        noise_std is None
+        and int(integers("delay", delay, 1, 0, MAX_DELAY)[0]) == 0
+        and ftc is None
+        and timing is None
+        and not (faults and engine in LOOP_CONTROLLERS)  # the C controller drives a faulty plant in the NumPy loop
     )
-    if not plain or engine == "numpy":
+    if not plain or engine == "numpy" or sensing:
         runs = prepare_runs(
             design,
             trajectory,
@@ -271,8 +288,8 @@ def simulate(
             return result_of_run(ftc.run_batch(design, runs), engine)
         if engine == "compiled":
             return result_of_run(run_model_batch(design, runs), engine)
-        if engine == "numpy":
-            return _numpy_result(design, runs, sensors=sensors, estimator=estimator, sensing=sensing)
+        if engine == "numpy" or engine in LOOP_CONTROLLERS:
+            return _numpy_result(design, runs, sensors=sensors, estimator=estimator, sensing=sensing, engine=engine)
         raise ConfigError(
             f"engine {engine!r} runs without noise_std, delay and timing; measurement noise, input delays and the "
             "controller's timing need "
@@ -373,8 +390,9 @@ def check_sensing(sensors: Any, estimator: Any, *, engine: str, ftc: Any, plant:
             "estimator must have reset(q0, *, rate) and update(t, u_applied, measurement) (omnilpv.sim.Estimator, "
             f"e.g. omnilpv.Passthrough()), got {type(estimator).__name__}"
         )
-    if engine not in ("compiled", "numpy"):
-        raise ConfigError(f"sensors and estimator run in engine 'numpy' (the Controller loop), got engine {engine!r}")
+    if engine not in ("compiled", "numpy", *LOOP_CONTROLLERS):
+        names = ", ".join(repr(e) for e in ("compiled", "numpy", *LOOP_CONTROLLERS))
+        raise ConfigError(f"sensors and estimator run in engine {names}, got engine {engine!r}")
     if ftc is not None:
         raise ConfigError("ftc cannot be combined with sensors or estimator: the fault-tolerant loop reads the state")
     if plant is not None and not isinstance(plant, RobotParams) and not getattr(plant, "takes_sensors", False):
@@ -396,6 +414,7 @@ def _numpy_result(
     sensors: Sensors | None = None,
     estimator: Estimator | None = None,
     sensing: bool = False,
+    engine: str = "numpy",
 ) -> Result:
     """One run of ``runs`` (N = 1) in the plain NumPy loop, with its noise and delay (and its sensors and
     estimator, when ``sensing``: their defaults :class:`FullState` with the run's noise and :class:`Passthrough`)."""
@@ -408,13 +427,17 @@ def _numpy_result(
     }
     if sensing:
         args["sensors"], args["estimator"] = sensing_pair(sensors, estimator, runs.noise_std[0])
+        if engine in LOOP_CONTROLLERS:
+            args["controller"] = LOOP_CONTROLLERS[engine](design, runs.rate)
         q, qr, u, ur, sat, q_hat = _run_numpy(*positional, **args)
         metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
-        return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy", q_hat=q_hat)
+        return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, engine, q_hat=q_hat)
     args["noise"] = NoiseStream(int(runs.seed[0]), runs.noise_std[0])
+    if engine in LOOP_CONTROLLERS:
+        args["controller"] = LOOP_CONTROLLERS[engine](design, runs.rate)
     q, qr, u, ur, sat = _run_numpy(*positional, **args)
     metrics = tracking_metrics(runs.t, q, qr, runs.desired_pos, u, sat)
-    return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, "numpy")
+    return Result(runs.t, q, qr, u, ur, runs.desired_pos, sat, metrics, runs.rate, engine)
 
 
 def _run_compiled(
@@ -475,6 +498,7 @@ def _run_numpy(
     estimator: Estimator | None = None,
     seed: int = 0,
     timing: Timing = IDEAL,
+    controller: Any = None,
 ) -> tuple[np.ndarray, ...]:
     """The plain NumPy loop around :class:`Controller` (matrix products where the kernel has explicit sums).
 
@@ -492,8 +516,9 @@ def _run_numpy(
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
     out_sat = np.empty(n, dtype=bool)
-    controller = Controller(design, 1.0 / dt)
-    controller.dt = dt  # the caller's sample period to the last bit
+    if controller is None:  # else a registered engine's (the C controller behind the Controller interface)
+        controller = Controller(design, 1.0 / dt)
+        controller.dt = dt  # the caller's sample period to the last bit
     controller.init(qr0)
     poses = np.zeros((n, 3)) if desired is None else desired
     q = np.array(q0, dtype=float)
