@@ -133,19 +133,39 @@ class Mechanics:
 
 
 def wheel_layout(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
-    """Wheel centres ``(4, 2)`` in the body plane and their drive directions ``(4, 2)`` (module docstring)."""
-    phi = np.arange(4) * (math.pi / 2.0)
-    centres = params.d * np.column_stack([np.cos(phi), np.sin(phi)])
-    drive = np.column_stack([-np.sin(phi), np.cos(phi)])
-    return centres, drive
+    """Wheel centres ``(N, 2)`` in the body plane and their drive directions ``(N, 2)`` (module docstring): the
+    paper's ring at angles ``j pi/2`` on the circle of radius ``d``, or the robot's own wheels."""
+    if params.layout is None:
+        phi = np.arange(4) * (math.pi / 2.0)
+        centres = params.d * np.column_stack([np.cos(phi), np.sin(phi)])
+        drive = np.column_stack([-np.sin(phi), np.cos(phi)])
+        return centres, drive
+    wheels = params.layout.wheels
+    return np.array([w.position for w in wheels]), np.array([w.drive for w in wheels])
 
 
 def joint_friction(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
-    """Damping [N m s/rad] and friction loss [N m] of the four wheel hinges (module docstring)."""
+    """Damping [N m s/rad] and friction loss [N m] of the four wheel hinges of the paper's ring (module
+    docstring). Another base has its friction along the body axes, which no set of wheel bearings
+    reproduces in general: it is refused here (build its MuJoCo robot with ``bearing_friction = false``)."""
+    if params.layout is not None and not params.is_paper_ring:
+        raise ConfigError(
+            "robot.mechanics.bearing_friction: the model's friction acts along the body axes, and the wheel "
+            "bearings of a base other than the paper's ring cannot reproduce it; set bearing_friction = false "
+            "(MuJoCo's robot then loses energy in its motors and contacts only, as the model does with zero "
+            "friction terms)"
+        )
     r = params.r
     damping = np.array([params.Bvn, params.Bv, params.Bvn, params.Bv]) * r**2 / 2.0
     frictionloss = np.array([params.Cvn, params.Cv, params.Cvn, params.Cv]) * r / 2.0
     return damping, frictionloss
+
+
+def roller_free_angles(params: RobotParams) -> np.ndarray:
+    """Each wheel's free-rolling direction from its drive direction [rad]: pi/2 for omni wheels."""
+    if params.layout is None:
+        return np.full(4, math.pi / 2.0)
+    return np.array([math.radians(w.free_deg) for w in params.layout.wheels])
 
 
 @dataclass(frozen=True)
@@ -184,6 +204,10 @@ def roller_geometry(params: RobotParams, mech: Mechanics) -> RollerGeometry:
         # capsule: same angular span, straight middle segment plus the hemispherical caps
         half_angle = _half_angle(r, rho)
         half_length = max((r - rho) * math.tan(half_angle) - rho, 0.2 * rho)
+    if not _omni_rollers(params):  # tilted rollers of a mecanum base: one row, free to overlap (they never collide)
+        return RollerGeometry(
+            radius=rho, half_length=half_length, centre_distance=r - rho, row_offset=0.0, half_angle=half_angle
+        )
     if half_angle < 0.5 * pitch * 1.05:
         raise ConfigError(
             f"robot.mechanics.roller_count: {n} rollers of radius {rho:g} m leave gaps in the rim "
@@ -201,6 +225,11 @@ def roller_geometry(params: RobotParams, mech: Mechanics) -> RollerGeometry:
     )
 
 
+def _omni_rollers(params: RobotParams) -> bool:
+    """Every wheel an omni wheel (rollers at 90 deg to the drive), as on the paper's ring."""
+    return bool(np.all(np.abs(np.cos(roller_free_angles(params))) < 1e-12))
+
+
 def _roller_inertia(mech: Mechanics, g: RollerGeometry) -> tuple[float, float]:
     """(about the roller's axis, about a perpendicular axis) through its centre."""
     m, rho, a = mech.roller_mass, g.radius, g.half_length
@@ -212,7 +241,8 @@ def _roller_inertia(mech: Mechanics, g: RollerGeometry) -> tuple[float, float]:
 
 def _hub(params: RobotParams, g: RollerGeometry) -> tuple[float, float]:
     """Hub radius and half-width (a disc inside the rollers)."""
-    return max(params.r - 2.2 * g.radius, 0.3 * params.r), 2.0 * g.row_offset
+    # the two rows of an omni wheel are 2 row_offset apart; a mecanum wheel's one row as wide as theirs would be
+    return max(params.r - 2.2 * g.radius, 0.3 * params.r), 2.0 * g.row_offset if g.row_offset > 0 else 2.1 * g.radius
 
 
 def wheel_inertia_about_vertical(params: RobotParams, mech: Mechanics) -> float:
@@ -237,15 +267,18 @@ def wheel_inertia_about_vertical(params: RobotParams, mech: Mechanics) -> float:
 
 def chassis_inertia(params: RobotParams, mech: Mechanics) -> tuple[float, float]:
     """Mass and vertical inertia left for the chassis; :class:`ConfigError` if the wheels take too much."""
-    wheels = 4.0 * mech.wheel_assembly_mass()
+    n = params.n_wheels
+    wheels = n * mech.wheel_assembly_mass()
     m_c = params.M - wheels
     if m_c <= 0.1 * params.M:
         raise ConfigError(
-            f"robot.mechanics: four wheels of {mech.wheel_assembly_mass():g} kg (wheel_mass + "
+            f"robot.mechanics: {n} wheels of {mech.wheel_assembly_mass():g} kg (wheel_mass + "
             f"roller_count * roller_mass) leave {m_c:g} kg of M = {params.M:g} kg for the chassis; "
             "lighter wheels or rollers are needed (at least 10 % of M for the chassis)"
         )
-    j_c = params.J - 4.0 * (wheel_inertia_about_vertical(params, mech) + mech.wheel_assembly_mass() * params.d**2)
+    centres, _ = wheel_layout(params)
+    arms = float(np.sum(centres**2))  # sum of the wheels' squared distances to the centre
+    j_c = params.J - n * wheel_inertia_about_vertical(params, mech) - mech.wheel_assembly_mass() * arms
     if j_c <= 0.05 * params.J:
         raise ConfigError(
             f"robot.mechanics: the wheels alone have {params.J - j_c:g} kg m^2 of vertical inertia, "
@@ -272,8 +305,22 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
     g = roller_geometry(params, mech)
     m_c, j_c = chassis_inertia(params, mech)
     r, n = params.r, mech.roller_count
-    damping, frictionloss = joint_friction(params) if mech.bearing_friction else (np.zeros(4), np.zeros(4))
-    centres, _ = wheel_layout(params)
+    n_wheels = params.n_wheels
+    radii = params.wheels.per_wheel("r", params.r)
+    for j, rj in enumerate(radii):
+        if rj != params.r:
+            raise ConfigError(
+                f"robot.wheels[{j}].r: the MuJoCo robot has one wheel radius (robot r = {params.r:g} m), got {rj:g}"
+            )
+    damping, frictionloss = (
+        joint_friction(params) if mech.bearing_friction else (np.zeros(n_wheels), np.zeros(n_wheels))
+    )
+    centres, drives = wheel_layout(params)
+    free = roller_free_angles(params)
+    gears = params.wheels.per_wheel("l", params.l)
+    torque_constants = params.wheels.per_wheel("Kt", params.Kt)
+    resistances = params.wheels.per_wheel("R", params.R)
+    reach = params.d if params.layout is None else float(np.max(np.hypot(centres[:, 0], centres[:, 1])))
     hub_r, hub_w = _hub(params, g)
     i_axis, i_perp = _roller_inertia(mech, g)
     hub_axis = mech.wheel_mass * hub_r**2 / 2.0
@@ -301,17 +348,22 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
         '      <freejoint name="root"/>',
         f'      <inertial pos="0 0 {_f(com_z)}" mass="{_f(m_c)}" '
         f'diaginertia="{_f(i_c_horizontal)} {_f(i_c_horizontal)} {_f(j_c)}"/>',
-        f'      <geom name="plate" type="cylinder" size="{_f(params.d - 2.2 * hub_w)} {_f(plate / 2)}" '
+        f'      <geom name="plate" type="cylinder" size="{_f(reach - 2.2 * hub_w)} {_f(plate / 2)}" '
         f'pos="0 0 {_f(com_z)}" rgba=".8 .5 .2 1" contype="0" conaffinity="0" mass="0"/>',
-        f'      <geom name="front" type="box" size="{_f(0.3 * params.d)} 0.004 0.002" '
-        f'pos="{_f(0.5 * params.d)} 0 {_f(com_z + plate / 2 + 0.002)}" rgba=".9 .1 .1 1" contype="0" '
+        f'      <geom name="front" type="box" size="{_f(0.3 * reach)} 0.004 0.002" '
+        f'pos="{_f(0.5 * reach)} 0 {_f(com_z + plate / 2 + 0.002)}" rgba=".9 .1 .1 1" contype="0" '
         'conaffinity="0" mass="0"/>',
     ]
-    for j in range(4):
+    for j in range(n_wheels):
         cx, cy = centres[j]
-        cphi, sphi = cx / params.d, cy / params.d
-        # local x: inward radial (the hinge axis), local y: the drive tangent, z = x cross y (down)
-        xyaxes = _vec([-cphi, -sphi, 0.0, -sphi, cphi, 0.0])
+        dx, dy = drives[j]
+        # local x: the hinge axis, the drive direction turned by +90 deg (inward radial on the paper's ring),
+        # local y: the drive direction, z = x cross y (down)
+        xyaxes = _vec([-dy, dx, 0.0, dx, dy, 0.0])
+        # the rollers' axes at the contact are normal to the free-rolling direction (docs/theory/identification.md,
+        # "The MJCF"): the rim tangent for an omni wheel, tilted towards the hinge axis for a mecanum wheel
+        sf, cf = math.sin(free[j]), math.cos(free[j])
+        omni = abs(cf) < 1e-12
         lines += [
             f'      <body name="wheel{j}" pos="{_f(cx)} {_f(cy)} 0" xyaxes="{xyaxes}">',
             f'        <joint name="wheel{j}" type="hinge" axis="1 0 0" damping="{_f(damping[j])}" '
@@ -324,10 +376,15 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
         for k in range(n):
             alpha = 2.0 * math.pi * k / n
             ca, sa = math.cos(alpha), math.sin(alpha)
-            offset = g.row_offset if k % 2 == 0 else -g.row_offset
+            # omni: two staggered rows; mecanum: one row of tilted rollers (rollers never collide with each other)
+            offset = (g.row_offset if k % 2 == 0 else -g.row_offset) if omni else 0.0
             pos = _vec([offset, g.centre_distance * ca, g.centre_distance * sa])
-            # roller frame: x along the wheel axis, y radial outward, z the rim's tangent (its hinge axis)
-            axes = _vec([1.0, 0.0, 0.0, 0.0, ca, sa])
+            # roller frame: y radial outward, z its hinge axis (sin(free) t + cos(free) x with t the rim's tangent
+            # (0, -sa, ca) and x the wheel axis), x = y cross z
+            if omni:
+                axes = _vec([1.0, 0.0, 0.0, 0.0, ca, sa])
+            else:
+                axes = _vec([sf, cf * sa, -cf * ca, 0.0, ca, sa])
             if mech.roller_shape == "ellipsoid":
                 shape = f'type="ellipsoid" size="{_f(g.radius)} {_f(g.radius)} {_f(g.half_length)}"'
             else:
@@ -345,11 +402,12 @@ def robot_mjcf(params: RobotParams, mech: Mechanics | None = None) -> str:
             ]
         lines.append("      </body>")
     lines += ["    </body>", "  </worldbody>", "  <actuator>"]
-    for j in range(4):
+    for j in range(n_wheels):
+        kt, res = float(torque_constants[j]), float(resistances[j])
         lines.append(
-            f'    <general name="motor{j}" joint="wheel{j}" gear="{_f(params.l)}" ctrlrange="{_f(-params.u_max)} '
-            f'{_f(params.u_max)}" gaintype="fixed" gainprm="{_f(params.Kt / params.R)}" biastype="affine" '
-            f'biasprm="0 0 {_f(-(params.Kt**2) / params.R)}"/>'
+            f'    <general name="motor{j}" joint="wheel{j}" gear="{_f(gears[j])}" ctrlrange="{_f(-params.u_max)} '
+            f'{_f(params.u_max)}" gaintype="fixed" gainprm="{_f(kt / res)}" biastype="affine" '
+            f'biasprm="0 0 {_f(-(kt**2) / res)}"/>'
         )
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)

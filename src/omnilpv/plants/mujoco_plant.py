@@ -80,22 +80,23 @@ class MujocoPlant:
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.timestep = float(self.model.opt.timestep)
+        self.n_wheels = n_wheels = self.params.n_wheels
         self.chassis = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "chassis")
         self.wheel_dofs = np.array(
             [
                 self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{j}")]
-                for j in range(4)
+                for j in range(n_wheels)
             ]
         )
         self.wheel_qpos = np.array(
             [
                 self.model.jnt_qposadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, f"wheel{j}")]
-                for j in range(4)
+                for j in range(n_wheels)
             ]
         )
-        self._wheel_zero = np.zeros(4)
+        self._wheel_zero = np.zeros(n_wheels)
         self.wheel_bodies = np.array(
-            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}") for j in range(4)]
+            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"wheel{j}") for j in range(n_wheels)]
         )
         # settle once at rest; every reset starts from this pose moved to the requested state
         mujoco.mj_resetData(self.model, self.data)
@@ -197,11 +198,16 @@ class MujocoPlant:
         self.data.qpos[3:7] = [math.cos(theta / 2.0), 0.0, 0.0, math.sin(theta / 2.0)]
         self.data.qvel[0:3] = [vx, vy, 0.0]
         self.data.qvel[3:6] = [0.0, 0.0, omega]  # free joint: angular velocity in the body frame
-        # rolling without slip: wheel j's ground speed along its drive direction, over r
-        _, drive = wheel_layout(self.params)
+        # rolling without slip: wheel j's rim speed over r (the paper's ring: its ground speed along its drive
+        # direction; any base: g_j . nu, docs/theory/wheel-layouts.md)
         c, s = math.cos(theta), math.sin(theta)
         v_body = np.array([c * vx + s * vy, -s * vx + c * vy])
-        self.data.qvel[self.wheel_dofs] = (drive @ v_body + self.params.d * omega) / self.params.r
+        if self.params.layout is None:
+            _, drive = wheel_layout(self.params)
+            self.data.qvel[self.wheel_dofs] = (drive @ v_body + self.params.d * omega) / self.params.r
+        else:
+            nu = np.array([v_body[0], v_body[1], omega])
+            self.data.qvel[self.wheel_dofs] = nu @ self.params.wheels.G / self.params.r
         mujoco.mj_forward(self.model, self.data)
         self._theta = theta
         self._wheel_zero = self.data.qpos[self.wheel_qpos].copy()
@@ -237,8 +243,8 @@ class MujocoPlant:
         self.steps += n
 
     def wheels_in_contact(self) -> np.ndarray:
-        """Which of the four wheels touches the ground now (any roller with an active contact)."""
-        touching = np.zeros(4, dtype=bool)
+        """Which wheels touch the ground now (any roller with an active contact)."""
+        touching = np.zeros(self.n_wheels, dtype=bool)
         parents = self.model.body_parentid
         for c in range(self.data.ncon):
             con = self.data.contact[c]
@@ -251,8 +257,8 @@ class MujocoPlant:
         return touching
 
     def wheel_contact_forces(self) -> np.ndarray:
-        """Force of the ground on each wheel's rollers now, ``(4, 3)`` in the world frame [N]."""
-        forces = np.zeros((4, 3))
+        """Force of the ground on each wheel's rollers now, ``(N, 3)`` in the world frame [N]."""
+        forces = np.zeros((self.n_wheels, 3))
         wrench = np.zeros(6)
         parents = self.model.body_parentid
         for c in range(self.data.ncon):
