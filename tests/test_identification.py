@@ -333,3 +333,79 @@ def test_identify_cli_refuses_an_impossible_robot_and_writes_nothing(tmp_path, m
     assert main(["identify", "--log", str(tmp_path / "log.csv"), "--out", str(tmp_path / "robot.toml")]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
     assert len(err) == 1 and "coefficient b = -" in err[0] and not (tmp_path / "robot.toml").exists()
+
+
+# -- the structure, chosen by the held-out fit -------------------------------------------------------------
+
+
+def rigid_log(params: omnilpv.RobotParams, *, duration: float, rate: float, seed: int) -> Log:
+    """A log of the rigid body (:func:`omnilpv.robot.dynamics`, ``structure="rigid"``) under the excitation."""
+    from omnilpv.control.controller import rk4_step
+    from omnilpv.robot.dynamics import dynamics
+
+    excitation = Excitation(u_max=params.u_max, seed=seed)
+    n = int(round(duration * rate))
+    t = np.arange(n + 1) / rate
+    q, u = np.zeros((n + 1, 6)), np.zeros((n + 1, 4))
+    sines = excitation.multisines(t)
+    for k in range(n + 1):
+        u[k] = excitation.voltages(sines[k], q[k])
+        if k < n:
+            q[k + 1] = rk4_step(lambda x, v=u[k]: dynamics(params, x, v, structure="rigid"), q[k], 1.0 / rate)
+    return Log(t, q, u)
+
+
+def test_auto_keeps_the_structure_that_made_the_log_and_reports_both(model_log, other_robot):
+    paper = identify(model_log, structure="auto")
+    assert paper.structure == "paper" and paper.structure_nrmse["paper"] < paper.structure_nrmse["rigid"]
+    rigid_made = rigid_log(other_robot, duration=12.0, rate=500.0, seed=3)
+    rigid = identify(rigid_made, structure="auto")
+    assert rigid.structure == "rigid" and rigid.structure_nrmse["rigid"] < rigid.structure_nrmse["paper"]
+    # fitted in the structure that made it, the rigid log gives the same coefficients back (noise-free: 1 %)
+    true = other_robot.coefficients_table1()
+    for n in COEFFICIENT_NAMES:
+        assert getattr(rigid.coefficients, n) == pytest.approx(getattr(true, n), rel=0.01, abs=1e-9)
+    assert rigid.to_dict()["structure"] == "rigid"
+
+
+def test_a_rigid_fit_writes_its_structure_into_the_robot_file(tmp_path, other_robot):
+    result = identify(rigid_log(other_robot, duration=12.0, rate=500.0, seed=4), structure="auto")
+    path = result.to_toml(tmp_path / "robot.toml")
+    robot = omnilpv.RobotParams.from_mapping(__import__("tomllib").loads(path.read_text())["robot"])
+    assert robot.structure == "rigid" and "chosen by the held-out fit" in path.read_text()
+
+
+def test_the_mujoco_robot_without_bearing_friction_is_a_rigid_body(paper_params):
+    pytest.importorskip("mujoco")
+    from omnilpv.plants.excite import excite_mujoco
+    from omnilpv.plants.mjcf import Mechanics
+    from omnilpv.plants.mujoco_plant import MujocoPlant
+
+    plant = MujocoPlant(paper_params, mechanics=Mechanics(bearing_friction=False))
+    log = excite_mujoco(plant, duration=12.0, rate=500.0, seed=5)
+    result = identify(log, structure="auto")
+    assert result.structure == "rigid", (result.structure_nrmse, result.extra)
+    # the paper's equations cannot explain it: their fit is ruled out, or predicts the held-out log worse
+    paper = result.structure_nrmse.get("paper")
+    assert paper is None and "paper" in result.extra["structure_refused"] or paper > result.structure_nrmse["rigid"]
+
+
+def test_auto_needs_a_held_out_part(model_log):
+    with pytest.raises(ConfigError, match="holdout must be > 0"):
+        identify(model_log, structure="auto", holdout=0.0)
+    with pytest.raises(ConfigError, match="'paper', 'rigid' or 'auto'"):
+        identify(model_log, structure="newton")
+
+
+def test_identify_cli_reports_the_structure_it_chose(tmp_path, other_robot, capsys):
+    from omnilpv.cli import main
+
+    log = tmp_path / "log.csv"
+    rigid_log(other_robot, duration=12.0, rate=500.0, seed=6).to_csv(log)
+    robot = tmp_path / "robot.toml"
+    assert main(["identify", "--log", str(log), "--out", str(robot), "--structure", "auto"]) == 0
+    out = capsys.readouterr().out
+    assert "structure: rigid (held-out NRMSE of the translation: paper" in out
+    assert 'structure = "rigid"' in robot.read_text()
+    assert main(["identify", "--log", str(log), "--out", str(tmp_path / "r2.toml"), "--structure", "x"]) == 2
+    assert "--structure must be" in capsys.readouterr().err

@@ -1,8 +1,9 @@
 """Identification of the model's lumped coefficients ``(A11, A22, A33, b, b3, K11, K22, K33)`` from a log of states
 and voltages: (2), (4), (6) in the robot's frame are linear in them once the velocity signs are read from the log,
 each equation is integrated over windows (no derivatives), and a Huber-weighted least-squares fit gives the
-estimate, 95 % intervals and the held-out NRMSE; ``structure="newton"`` fits a rigid body's equations instead
-(docs/theory/identification.md, and docs/theory/model.md on the ``omega J v`` term).
+estimate, 95 % intervals and the held-out NRMSE; ``structure="rigid"`` fits a rigid body's equations instead, and
+``structure="auto"`` fits both and keeps the one that predicts the held-out log better (docs/theory/identification.md,
+and docs/theory/model.md on the ``omega J v`` term).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import io
 import math
 import warnings
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +174,12 @@ class Identification:
     warnings : tuple of str
         What the fit found wrong with the log (gross outliers left out, a poor held-out fit);
         written into the robot file and the JSON too.
+    structure : str
+        The equations fitted: ``"paper"`` ((2), (4), (6) as published) or ``"rigid"`` (a rigid body's).
+    structure_nrmse : dict
+        With ``structure="auto"``: each structure's held-out NRMSE of the translation equations (the mean
+        of ``x`` and ``y``; the rotation equation is the same in both), by which the structure was chosen. A
+        structure whose fit is no physical robot is left out, and ``extra["structure_refused"]`` says why.
     """
 
     coefficients: Coefficients
@@ -184,6 +191,8 @@ class Identification:
     window_s: float
     extra: dict = field(default_factory=dict)
     warnings: tuple = ()
+    structure: str = "paper"
+    structure_nrmse: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         co = self.coefficients
@@ -197,6 +206,8 @@ class Identification:
             "windows": self.windows,
             "window_s": self.window_s,
             "warnings": list(self.warnings),
+            "structure": self.structure,
+            "structure_nrmse_holdout": dict(self.structure_nrmse),
         }
 
     def to_toml(self, path: str | Path) -> Path:
@@ -211,6 +222,15 @@ class Identification:
         for n in COEFFICIENT_NAMES:
             lines.append(f"{n} = {getattr(co, n)!r}  # +- {self.ci95[n]:.3g}")
         lines.append(f"u_max = {co.u_max!r}")
+        if self.structure != "paper":
+            chosen = (
+                " (chosen by the held-out fit: NRMSE "
+                + ", ".join(f"{k} {v:.4g}" for k, v in self.structure_nrmse.items())
+                + ")"
+                if self.structure_nrmse
+                else ""
+            )
+            lines.append(f'structure = "{self.structure}"  # the equations the coefficients were fitted in{chosen}')
         return write_text(path, "\n".join(lines) + "\n")
 
 
@@ -334,7 +354,7 @@ def identify(
     min_speed: float = 0.03,
     min_spin: float = 0.1,
     robust: bool = True,
-    structure: str = "model",
+    structure: str = "paper",
 ) -> Identification:
     """Least-squares estimate of the lumped coefficients of model (1)-(6) from a log.
 
@@ -356,10 +376,34 @@ def identify(
     robust
         Huber loss (default) or plain least squares.
     structure
-        ``"model"``: the equations of (2), (4), (6) as they are (default); ``"newton"``: the same
-        coefficients in a rigid body's equations ``v_b' = ... - omega J v_b`` (module docstring),
-        to measure how much of a log the model's own velocity-turning term fails to explain.
+        ``"paper"``: the equations of (2), (4), (6) as they are (default); ``"rigid"``: the same
+        coefficients in a rigid body's equations ``v_b' = ... - omega J v_b`` (module docstring), the
+        structure a rigid body obeys; ``"auto"``: both, keeping the one whose translation equations predict
+        the held-out part of the log better (``holdout`` must be > 0), and reporting both NRMSEs.
     """
+    if structure == "auto":
+        if not (isinstance(holdout, (int, float)) and holdout > 0):
+            raise ConfigError(f'structure "auto" chooses by the held-out fit: holdout must be > 0, got {holdout!r}')
+        options = dict(u_max=u_max, window=window, holdout=holdout, min_speed=min_speed, min_spin=min_spin)
+        log = read_log(log) if isinstance(log, (str, Path)) else log
+        fits, said, refused = {}, {}, {}
+        for kind in ("paper", "rigid"):
+            with warnings.catch_warnings(record=True) as caught:  # said once, for the structure kept
+                warnings.simplefilter("always")
+                try:
+                    fits[kind] = identify(log, robust=robust, structure=kind, **options)
+                except ConfigError as exc:  # its coefficients are no physical robot: that structure is ruled out
+                    refused[kind] = str(exc)
+            said[kind] = list(caught)
+        if not fits:
+            raise ConfigError(f"identify: neither structure describes the log: {refused['paper']}")
+        score = {kind: 0.5 * (fit.nrmse["x"] + fit.nrmse["y"]) for kind, fit in fits.items()}
+        best = min(score, key=lambda kind: score[kind])
+        for w in said[best]:
+            warnings.warn(w.message, w.category, stacklevel=2)
+        kept = fits[best]
+        extra = dict(kept.extra, structure_refused=refused) if refused else kept.extra
+        return replace(kept, structure_nrmse={s: float(v) for s, v in score.items()}, extra=extra)
     log = read_log(log) if isinstance(log, (str, Path)) else log
     if not isinstance(log, Log):
         raise ConfigError(f"log must be a Log or a CSV path, got {type(log).__name__}")
@@ -384,9 +428,9 @@ def identify(
     edges = np.arange(n_windows + 1) * m
     min_speed = number("min_speed", min_speed, minimum=0.0, unit="m/s")
     min_spin = number("min_spin", min_spin, minimum=0.0, unit="rad/s")
-    if structure not in ("model", "newton"):
-        raise ConfigError(f"structure must be 'model' or 'newton', got {structure!r}")
-    phi_f, y_f, phi_n, y_n, phi_r, y_r, speed_f, speed_n, spin = _regressors(log, edges, structure == "newton")
+    if structure not in ("paper", "rigid"):
+        raise ConfigError(f"structure must be 'paper', 'rigid' or 'auto', got {structure!r}")
+    phi_f, y_f, phi_n, y_n, phi_r, y_r, speed_f, speed_n, spin = _regressors(log, edges, structure == "rigid")
     spiked, notes = _spiked_windows(log, edges) if robust else (np.zeros(n_windows, dtype=bool), [])
     fit = n_windows - n_hold
     rows = {}
@@ -423,6 +467,10 @@ def identify(
             stderr[n] = stderr[n] * widen
     stderr = {n: float(stderr[n]) for n in COEFFICIENT_NAMES}
     ci95 = {n: 1.959964 * stderr[n] for n in COEFFICIENT_NAMES}
+    for n in ("K11", "K22", "K33"):  # a Coulomb friction within its interval of zero is zero: a log of a robot
+        if 0.0 < values[n] <= ci95[n]:  # without one (MuJoCo's without bearings) gives it within noise
+            notes.append(f"{n} = {values[n]:.3g} is zero within its 95 % interval (+- {ci95[n]:.3g}): written as 0")
+            values[n] = 0.0
     _check_physical(values)
     for name, value in nrmse.items():
         if value > POOR_FIT_NRMSE:
@@ -460,6 +508,7 @@ def identify(
             "windows_with_outliers": int(spiked.sum()),
         },
         tuple(notes),
+        structure,
     )
 
 

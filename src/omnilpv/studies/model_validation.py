@@ -331,7 +331,7 @@ def validate(
     ident = identify(log, u_max=exp.params.u_max)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a diagnostic fit: its warnings would repeat the first one's
-        newton = identify(log, u_max=exp.params.u_max, structure="newton")
+        newton = identify(log, u_max=exp.params.u_max, structure="rigid")
     files.append(ident.to_toml(out / "robot_identified.toml"))
     identified = RobotParams.from_coefficients(ident.coefficients, like=exp.params)
     say("designing on the identified coefficients")

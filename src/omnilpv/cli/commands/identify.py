@@ -44,6 +44,13 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--window", type=float, default=0.05, help="integration window [s] (default: 0.05)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the estimate, intervals and NRMSE as JSON")
+    p.add_argument(
+        "--structure",
+        default="paper",
+        metavar="{paper,rigid,auto}",
+        help="the equations fitted: paper ((2), (4), (6) as published; what design takes, the default), rigid "
+        "(a rigid body's), or auto (both; the one that predicts the held-out log better is kept and reported)",
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:
@@ -51,13 +58,15 @@ def run(args: argparse.Namespace, ui) -> None:
     extra = None if args.json is None else check_output_file(args.json, what="--json")
     u_max = number("--u-max", args.u_max, minimum=U_MAX_RANGE[0], maximum=U_MAX_RANGE[1], unit="V")
     window = number("--window", args.window, minimum=0.0, exclusive=True, maximum=10.0, unit="s")
+    if args.structure not in ("paper", "rigid", "auto"):
+        raise ConfigError(f"--structure must be 'paper', 'rigid' or 'auto', got {args.structure!r}")
     with ui.progress(1, "identifying") as progress:
         log = args.log
         if Path(log).is_dir():  # a rosbag2 folder: voltages, encoders and gyro in place of the full state
             if not (Path(log) / "metadata.yaml").is_file():
                 raise ConfigError(f"log {log!r} is a directory, but not a rosbag2 folder (no metadata.yaml)")
             log = log_from_rosbag2(log)
-        result = identify(log, u_max=u_max, window=window)
+        result = identify(log, u_max=u_max, window=window, structure=args.structure)
         progress.update()
     result.to_toml(out)
     if extra is not None:
@@ -66,4 +75,14 @@ def run(args: argparse.Namespace, ui) -> None:
     for n in COEFFICIENT_NAMES:
         print(f"{n:>4} = {getattr(co, n):+.6g}  +- {result.ci95[n]:.2g} (95 %)")
     print("held-out NRMSE: " + ", ".join(f"{k} {v:.3g}" for k, v in result.nrmse.items()))
+    if result.structure_nrmse:
+        scores = ", ".join(f"{k} {v:.3g}" for k, v in result.structure_nrmse.items())
+        refused = "; ".join(f"{k} ruled out ({v})" for k, v in result.extra.get("structure_refused", {}).items())
+        print(
+            f"structure: {result.structure} (held-out NRMSE of the translation: {scores}{'; ' + refused if refused else ''})"
+        )
+    if result.structure != "paper":
+        print(
+            f"note: design takes the paper structure of this base for now; the robot file records {result.structure!r}"
+        )
     print(f"robot file written to {out}")
