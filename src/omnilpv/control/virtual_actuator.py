@@ -19,7 +19,7 @@ from ..lpv.certificate import Certificate, FrozenSamples, certify, check_fields,
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters
-from ..robot.params import Coefficients
+from ..robot.params import Coefficients, RobotParams
 from ..validate import number
 from .design import (
     UNCHECKED,
@@ -280,6 +280,20 @@ def certify_virtual_actuator(
     return VirtualActuator(va.wheel, va.gamma, va.X, va.gains, cert, loop)
 
 
+def check_redundancy(params: RobotParams, wheel: int) -> None:
+    """Refuse, with what can still be done, to hide the loss of ``wheel`` on a base whose other wheels do not
+    span every body twist (a three-wheel omni base): no virtual actuator can give back a direction no wheel
+    drives."""
+    missing = params.wheels.twist_lost_without(wheel)
+    if missing is not None:
+        raise ConfigError(
+            f"wheel {wheel}: once it is lost, the other {params.n_wheels - 1} wheels cannot drive the body twist "
+            f"(vx, vy, omega) ~ ({missing[0]:.3g}, {missing[1]:.3g}, {missing[2]:.3g}), so no virtual actuator can "
+            "hide the loss on this base; what can still be done: detect and isolate the fault (the residual "
+            "detector of omnilpv.fault) and stop the robot safely (command 0 V)"
+        )
+
+
 def virtual_actuator_bank(
     design: Design, *, wheels: tuple[int, ...] = (0, 1, 2, 3), kinds: tuple[str, ...] = ("lost", "reversed", "partial")
 ) -> dict[tuple[int, str], VirtualActuator]:
@@ -291,6 +305,8 @@ def virtual_actuator_bank(
     unknown = sorted(set(kinds) - set(VA_KINDS))
     if unknown:
         raise ConfigError(f"virtual actuator kinds must be among {', '.join(VA_KINDS)}, got {unknown}")
+    for w in wheels:
+        check_redundancy(design.params, w)
     stored = stored_virtual_actuators(design)
     return {
         (w, k): stored[(w, k)] if (w, k) in stored else design_virtual_actuator(design, w, VA_KINDS[k])

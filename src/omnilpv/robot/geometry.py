@@ -195,6 +195,22 @@ class WheelLayout:
     def n_wheels(self) -> int:
         return len(self.wheels)
 
+    def twist_lost_without(self, wheel: int) -> np.ndarray | None:
+        """The body twist ``(vx, vy, omega)`` the other wheels cannot produce once ``wheel`` is lost (largest
+        component 1), or ``None`` when they still span every twist (``G`` without its column keeps rank 3):
+        the condition for a virtual actuator to hide the loss."""
+        if not 0 <= wheel < self.n_wheels:
+            raise ConfigError(f"wheel must be 0..{self.n_wheels - 1}, got {wheel!r}")
+        rest = np.delete(self.G, wheel, axis=1)
+        if rest.shape[1] < 3:
+            _, _, vt = np.linalg.svd(rest.T, full_matrices=True)
+        else:
+            _, sv, vt = np.linalg.svd(rest.T, full_matrices=True)
+            if sv[-1] >= _RANK_TOLERANCE * sv[0]:
+                return None
+        missing = vt[-1] / vt[-1][np.argmax(np.abs(vt[-1]))]
+        return np.where(np.abs(missing) < 1e-9, 0.0, missing) + 0.0
+
     @functools.cached_property
     def G(self) -> np.ndarray:
         """Rim-speed matrix (3, N), read-only: column ``j`` is ``g_j``, so the rim speeds are ``G^T nu``."""

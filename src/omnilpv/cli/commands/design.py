@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ...control.virtual_actuator import FAULT_SPEC_HELP, add_virtual_actuators, parse_fault_spec
+from ...control.virtual_actuator import FAULT_SPEC_HELP, add_virtual_actuators, check_redundancy, parse_fault_spec
 from ...errors import ConfigError
 from ...studies.fault_feasibility import experiment_trajectories, feasibility_lines, hidden_fault_feasibility
 from ..common import add_config, add_design_options, check_design_outputs, experiment_from_args, save_design
@@ -51,6 +51,8 @@ def run(args: argparse.Namespace, ui) -> None:
     if args.trajectories is not None and args.faults is None:
         raise ConfigError("--trajectories needs --faults (the faults to check the trajectories under)")
     faults = None if args.faults is None else parse_fault_spec(args.faults, what="--faults")  # before any solve
+    for wheel in sorted({w for w, _ in faults or ()}):  # a base that cannot hide a lost wheel says so first
+        check_redundancy(exp.params, wheel)
     own = Path(args.config).stem if args.config is not None else "circle (paper, Section 5)"
     trajectories = (
         {own: (exp.trajectory, exp.duration)}

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 
+from ...control.virtual_actuator import check_redundancy
+from ...errors import ConfigError
 from ...fault.study import fault_study, write_fault_study
+from ...robot.params import RobotParams
+from ...studies.experiment import Experiment
 from ...validate import number
 from ..common import open_output_folder
 
@@ -25,14 +29,33 @@ def register(p: argparse.ArgumentParser) -> None:
         "--time", type=float, default=8.0, metavar="T", help="fault onset [s], inside the 20 s run (default: 8)"
     )
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the measurement noise (default: 0)")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        default=None,
+        help="an experiment file (as for `omnilpv run`): its robot, design, trajectory, duration and rate "
+        "instead of the paper's Section 5 run",
+    )
 
 
 def run(args: argparse.Namespace, ui) -> None:
-    wheel = int(number("--wheel", args.wheel, minimum=0, maximum=3, integer=True))
-    onset = number("--time", args.time, minimum=0.0, exclusive=True, maximum=19.9, unit="s")
+    exp = None if args.config is None else Experiment.from_toml(args.config)
+    params = RobotParams.paper() if exp is None else exp.params
+    duration = 20.0 if exp is None else exp.duration
+    wheel = int(number("--wheel", args.wheel, minimum=0, maximum=params.n_wheels - 1, integer=True))
+    onset = number("--time", args.time, minimum=0.0, exclusive=True, maximum=duration, unit="s")
+    if not onset < duration:
+        raise ConfigError(f"--time must lie inside the run (0, {duration:g}) s, got {args.time!r}")
     seed = int(number("--seed", args.seed, minimum=0, maximum=2**63 - 1, integer=True))
-    with open_output_folder(args, NAME) as folder, ui.progress(4, "fault study") as progress:
-        study = fault_study(wheel=wheel, onset=onset, seed=seed, progress=progress)
+    check_redundancy(params, wheel)  # a base that cannot hide a lost wheel says so before any work
+    with open_output_folder(args, NAME, config=args.config) as folder, ui.progress(5, "fault study") as progress:
+        options: dict = {}
+        if exp is not None:
+            progress.set_description("designing and certifying")
+            exp.check()
+            options = dict(design=exp.make_design(), trajectory=exp.trajectory, duration=duration, rate=exp.rate)
+        progress.update()
+        study = fault_study(wheel=wheel, onset=onset, seed=seed, progress=progress, **options)
         progress.set_description("tables and figures")
         write_fault_study(study, folder.path)
         progress.update()
