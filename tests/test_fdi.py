@@ -311,6 +311,8 @@ def test_campaign_with_ftc_reports_success_with_and_without_it(tmp_path):
         if r["fault_wheel"] >= 0 and r["fault_wheel"] in (0, 2):  # the loaded wheels on this circle
             assert r["det_detected"] and r["det_wheel"] == r["fault_wheel"] and r["ftc_success"]
     assert ftc["success_rate_ftc"] >= ftc["success_rate_nominal"]
+    assert all(r["ftc_feasible"] == (r["ftc_voltage_needed_V"] <= 12.0) for r in rows)
+    assert ftc["failing_ftc_runs_infeasible"] <= ftc["failing_ftc_runs"]
 
 
 def test_campaign_fault_options_are_checked():

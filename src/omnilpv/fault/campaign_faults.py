@@ -27,6 +27,7 @@ from ..schema import FAULT_RAMP, FAULT_VOLTAGE, Field, Table
 from ..sim.batch import simulate_batch
 from .detection import DetectorConfig
 from .ftc import FTC
+from .study import fault_feasibility
 
 __all__ = [
     "FAULT_OPTIONS",
@@ -187,6 +188,7 @@ def ftc_rows(
             ),
         )
     cols: list[dict[str, Any]] = [{} for _ in rows]
+    needed = _voltages_needed(design, trajectory, faults, duration)
     for idx, res in res_by_level.values():
         for pos, k in enumerate(idx):
             m, d = res.metrics, res.detection
@@ -203,8 +205,38 @@ def ftc_rows(
                 "det_voltage_V": float(d["voltage_V"][pos]),
                 "det_switch_time_s": float(d["switch_time_s"][pos]),
                 "det_va_class": str(d["va_class"][pos]),
+                "ftc_voltage_needed_V": needed[k],
+                "ftc_feasible": bool(needed[k] <= design.params.u_max),
             }
     return cols
+
+
+def _voltages_needed(
+    design: Design, trajectory: Trajectory, faults: Sequence[Sequence[WheelFault]], duration: float
+) -> list[float]:
+    """Per run, the largest voltage that hiding its fault asks for along the path (:func:`fault_feasibility`,
+    on the nominal robot, from the fault's onset on; the nominal feedforward's peak for a healthy run)."""
+    cache: dict[Any, float] = {}
+    out = []
+    for fs in faults:
+        if not fs:
+            key: Any = None
+        else:
+            f = fs[0]
+            key = (f.wheel, f.kind, round(float(f.gamma), 12), round(float(f.voltage), 12), round(float(f.time), 12))
+        if key not in cache:
+            if not fs:
+                from ..robot.reference import feedforward_batch
+
+                t = np.linspace(0.0, duration, max(2, int(np.ceil(duration * 200.0)) + 1))
+                p, dp, ddp = trajectory.evaluate(t)
+                q = np.column_stack([p[0], dp[0], p[1], dp[1], p[2], dp[2]])
+                cache[key] = float(np.max(np.abs(feedforward_batch(q, dp.T, ddp.T, design.coefficients))))
+            else:
+                found = fault_feasibility(trajectory, design, fs[0], duration=duration, start=fs[0].time)
+                cache[key] = float(max(found["peak_V"]))
+        out.append(cache[key])
+    return out
 
 
 def summarize_ftc(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
@@ -216,7 +248,18 @@ def summarize_ftc(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
         delay = cols["det_time_s"] - cols["fault_time_s"]
     right_wheel = detected & faulty & (cols["det_wheel"] == cols["fault_wheel"])
     mean = lambda x: float(np.mean(x)) if x.size else None  # noqa: E731
+    failing = faulty & ~cols["ftc_success"].astype(bool) if "ftc_feasible" in cols else np.zeros(0, dtype=bool)
+    feasibility: dict[str, Any] = {}
+    if "ftc_feasible" in cols:  # a folder written before these columns has none
+        feasible = cols["ftc_feasible"].astype(bool)
+        feasibility = {
+            "success_rate_ftc_feasible": mean(cols["ftc_success"][feasible]),
+            "infeasible_runs": int(np.sum(faulty & ~feasible)),
+            "failing_ftc_runs": int(np.sum(failing)),
+            "failing_ftc_runs_infeasible": int(np.sum(failing & ~feasible)),
+        }
     return {
+        **feasibility,
         "success_rate_nominal": mean(cols["success"]),
         "success_rate_ftc": mean(cols["ftc_success"]),
         "faulty_runs": int(np.sum(faulty)),

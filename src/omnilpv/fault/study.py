@@ -50,16 +50,23 @@ def study_faults(wheel: int = 0, onset: float = 8.0) -> tuple[tuple[str, WheelFa
 
 
 def fault_feasibility(
-    trajectory: Trajectory, design: Design, fault: WheelFault, *, duration: float, rate: float = 200.0
+    trajectory: Trajectory,
+    design: Design,
+    fault: WheelFault,
+    *,
+    duration: float,
+    rate: float = 200.0,
+    start: float = 0.0,
 ) -> dict[str, Any]:
     """Peak voltages the hidden fault asks for along the path: ``|N (u^r - c)|`` per wheel, against ``u_max``.
 
-    The robot is taken on the path (heading, angular speed and velocity signs the path's);
-    ``u^r`` is the feedforward (23)-(26), ``N`` and ``c`` those of the virtual actuator for the
-    fault (:mod:`omnilpv.fault.ftc`). Feasible when every peak stays within the saturation.
+    The robot is taken on the path (heading, angular speed and velocity signs the path's) from ``start`` [s]
+    to ``duration``; ``u^r`` is the feedforward (23)-(26), ``N`` and ``c`` those of the virtual actuator for
+    the fault (:mod:`omnilpv.fault.ftc`). Feasible when every peak stays within the saturation.
     """
     co = design.coefficients
-    t = np.linspace(0.0, duration, max(2, int(np.ceil(duration * rate)) + 1))
+    start = min(max(float(start), 0.0), float(duration))
+    t = np.linspace(start, duration, max(2, int(np.ceil((duration - start) * rate)) + 1))
     p, dp, ddp = trajectory.evaluate(t)
     q = np.column_stack([p[0], dp[0], p[1], dp[1], p[2], dp[2]])
     ur = feedforward_batch(q, dp.T, ddp.T, co)
