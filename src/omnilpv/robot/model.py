@@ -229,6 +229,19 @@ class BaseModel:
             + np.einsum("ij...,j...->i...", self.world_input_matrix(q[4]), np.asarray(u, dtype=float))
         )
 
+    def feedforward(self, q: np.ndarray, dp: np.ndarray, ddp: np.ndarray) -> np.ndarray:
+        """The least-norm voltages ``u^r = A_ref^+ beta_ref`` of (23)-(26) for any base: the ``N`` voltages of
+        smallest norm that give the desired accelerations ``ddp`` to the reference on the path (state ``q``,
+        rates ``dp``), ``beta_ref = ddp - L(theta, omega) dp - c(q)``. ``A_ref`` (:meth:`world_input_matrix`)
+        has rank 3 at every heading (a base whose wheels span every twist), so ``A_ref u^r = beta_ref`` holds
+        exactly; with more than three wheels ``u^r`` is orthogonal to the voltages that move nothing. ``q``
+        ``(6,)`` or ``(6, ...)``, ``dp, ddp`` ``(3,)`` or ``(3, ...)``; returns ``(N,)`` or ``(N, ...)``."""
+        q, dp, ddp = (np.asarray(a, dtype=float) for a in (q, dp, ddp))
+        beta = ddp - self.accelerations(q, dp, np.zeros((self.n_wheels, *q.shape[1:])))
+        A_ref = np.moveaxis(self.world_input_matrix(q[4]), (0, 1), (-2, -1))  # (..., 3, N)
+        u = np.linalg.pinv(A_ref) @ np.moveaxis(beta, 0, -1)[..., None]
+        return np.moveaxis(u[..., 0], -1, 0)
+
 
 def _clean(a: np.ndarray) -> np.ndarray:
     scale = float(np.max(np.abs(a))) if a.size else 0.0
