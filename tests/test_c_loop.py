@@ -38,7 +38,9 @@ def _sensors():
 
 
 def test_the_c_controller_and_estimator_close_the_loop_as_python_does(paper_design, observer, c_estimator):
-    python = omnilpv.simulate(paper_design, duration=0.5, rate=RATE, sensors=_sensors(), estimator=observer, seed=3)
+    python = omnilpv.simulate(  # the NumPy loop: the suite's numpy.random streams, as the C engine's loop draws
+        paper_design, duration=0.5, rate=RATE, sensors=_sensors(), estimator=observer, seed=3, engine="numpy"
+    )
     c = omnilpv.simulate(
         paper_design, duration=0.5, rate=RATE, sensors=_sensors(), estimator=c_estimator, seed=3, engine="c"
     )

@@ -17,6 +17,7 @@ from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault
+from .compiled_sensing import takes_compiled_sensing
 from .runs import (
     MAX_RUNS,
     BatchResult,
@@ -30,7 +31,15 @@ from .runs import (
     stack_results,
 )
 from .sensing import Estimator, Sensors
-from .simulate import Plant, check_engine, check_sensing, refuse_for_plant, refuse_timing_with_ftc, simulate
+from .simulate import (
+    Plant,
+    check_engine,
+    check_sensing,
+    compiled_sensing_batch,
+    refuse_for_plant,
+    refuse_timing_with_ftc,
+    simulate,
+)
 from .timing import Timing
 
 __all__ = ["BatchResult", "simulate_batch", "MAX_RUNS"]
@@ -57,7 +66,7 @@ def simulate_batch(
     delay: int | np.ndarray = 0,
     timing: Timing | Sequence[Timing] | None = None,
     ftc: FaultTolerance | None = None,
-    sensors: Sensors | None = None,
+    sensors: Sensors | Sequence[Sensors] | None = None,
     estimator: Estimator | None = None,
     record_rate: float | None = None,
 ) -> BatchResult:
@@ -90,8 +99,12 @@ def simulate_batch(
         A fault-tolerant scheme (:class:`omnilpv.fault.ftc.FTC`); ``detection`` then holds the
         detector's findings per run.
     sensors, estimator
-        As in :func:`omnilpv.simulate` (the runs one after another in the NumPy loop, the same objects reset
-        for each run with its seed); ``q_hat`` then holds the estimates.
+        As in :func:`omnilpv.simulate`; ``q_hat`` then holds the estimates (decimated as ``q``). An
+        :class:`~omnilpv.estimation.LPVObserver` with a :class:`~omnilpv.estimation.SensorSuite` (with a pose)
+        or :class:`~omnilpv.sim.compiled_sensing.SplitmixSensors` on the model with the ideal timing: the runs in
+        parallel in the compiled sensing kernel, run ``r`` the single run of its seed, and ``sensors`` may then
+        be one per run (N of them). Otherwise the runs one after another in the NumPy loop, the same objects
+        reset for each run with its seed.
     record_rate
         Keep the trajectories decimated to this rate [Hz] (must divide ``rate``); none by default.
 
@@ -148,8 +161,18 @@ def _batch(
 ) -> BatchResult:
     design = check_design(design)
     engine = check_engine(engine)
+    compiled = takes_compiled_sensing(sensors, estimator, engine=engine, ftc=ftc)
+    if isinstance(sensors, (list, tuple)) and not compiled:
+        raise ConfigError(
+            "sensors: one per run runs in the compiled sensing kernel only (engine 'compiled', an LPVObserver, each "
+            "a SensorSuite with a pose or SplitmixSensors); give one Sensors object for the NumPy loop"
+        )
     sensing = check_sensing(
-        sensors, estimator, engine=engine, ftc=ftc, plant=None if isinstance(plant, (list, tuple)) else plant
+        sensors[0] if isinstance(sensors, (list, tuple)) else sensors,
+        estimator,
+        engine=engine,
+        ftc=ftc,
+        plant=None if isinstance(plant, (list, tuple)) else plant,
     )
     if ftc is not None and not isinstance(ftc, FaultTolerance):
         raise ConfigError(
@@ -182,6 +205,10 @@ def _batch(
             raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
         refuse_timing_with_ftc(runs)
         return ftc.run_batch(design, runs)
+    if sensing and compiled and not other_plant and all(t.ideal for t in runs.timing):
+        return compiled_sensing_batch(design, runs, sensors, estimator)
+    if isinstance(sensors, (list, tuple)):
+        raise ConfigError("sensors: one per run runs on the model robot with the ideal timing only")
     if sensing:
         return _one_by_one(design, runs, None, "numpy", sensors=sensors, estimator=estimator)
     if engine == "compiled" and not other_plant:

@@ -25,6 +25,7 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, faulty_robot_derivative, kernel_faults
 from ..validate import state_vector
+from .compiled_sensing import compiled_sensors, run_sensing_batch, takes_compiled_sensing
 from .kernels import STATUS_OK, NoiseStream, closed_loop
 from .metrics import tracking_metrics, tracking_metrics_compiled
 from .runs import (
@@ -209,10 +210,16 @@ def simulate(
     sensors, estimator
         What the controller reads (:class:`~omnilpv.sim.sensing.Sensors`, :class:`~omnilpv.sim.sensing.Estimator`;
         defaults :class:`~omnilpv.sim.sensing.FullState` with the run's noise and
-        :class:`~omnilpv.sim.sensing.Passthrough`). When either is given, the run goes through the NumPy
-        loop, around the Python controller (engines ``"compiled"`` and ``"numpy"``) or the generated C one
-        (``"c"``, ``"c-float"``; :class:`omnilpv.export.c_runner.CEstimator` runs the C estimator): at each sample the sensors measure the true state and the wheel angles, the
-        estimator turns that into ``q_hat`` (recorded as :attr:`Result.q_hat`), and the controller reads it.
+        :class:`~omnilpv.sim.sensing.Passthrough`). At each sample the sensors measure the true state and the
+        wheel angles, the estimator turns that into ``q_hat`` (recorded as :attr:`Result.q_hat`), and the
+        controller reads it. With ``engine="compiled"``, an :class:`~omnilpv.estimation.LPVObserver` and a
+        :class:`~omnilpv.estimation.SensorSuite` with a pose (or
+        :class:`~omnilpv.sim.compiled_sensing.SplitmixSensors`) on the model robot, the run is the compiled
+        sensing kernel (``engine == "compiled"``; the suite's gyro and pose drawn from splitmix64 streams of
+        ``seed``, so other draws than the NumPy loop's ``numpy.random`` ones: :mod:`omnilpv.sim.compiled_sensing`);
+        with a ``timing``, another estimator or other sensors, the NumPy loop around the Python controller
+        (``engine == "numpy"``), or around the generated C one (``"c"``, ``"c-float"``;
+        :class:`omnilpv.export.c_runner.CEstimator` runs the C estimator).
 
     Returns
     -------
@@ -261,6 +268,17 @@ def simulate(
             delay=int(runs.delay[0]),
             **({"sensors": sensors, "estimator": estimator} if sensing else {}),
         )
+    if sensing and takes_compiled_sensing(sensors, estimator, engine=engine, ftc=ftc):
+        runs = prepare_runs(
+            design,
+            trajectory,
+            **_run_options(
+                duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
+            ),
+            timing=timing,
+        )
+        if all(t.ideal for t in runs.timing):  # with a timing: the NumPy loop below
+            return result_of_run(compiled_sensing_batch(design, runs, sensors, estimator), engine)
     if sensing and engine not in LOOP_CONTROLLERS:
         engine = "numpy"  # the loop with sensors runs the Python Controller, or a registered engine's (the C)
     plant = design.params if plant is None else plant
@@ -373,7 +391,18 @@ def result_of_run(batch: Any, engine: str) -> Result:
         if name != "status" and name not in metrics:
             metrics[name] = float(values[0])
     detection = {name: values[0] for name, values in batch.detection.items()}
-    return Result(batch.t, q, qr, u, ur, batch.desired, sat, metrics, batch.rate, engine, detection)
+    q_hat = None if batch.q_hat is None else batch.q_hat[0]
+    return Result(batch.t, q, qr, u, ur, batch.desired, sat, metrics, batch.rate, engine, detection, q_hat)
+
+
+def compiled_sensing_batch(design: Design, runs: Runs, sensors: Any, estimator: Any) -> Any:
+    """The runs in the compiled sensing kernel (:func:`~omnilpv.sim.compiled_sensing.run_sensing_batch`), for
+    sensors and an estimator that :func:`~omnilpv.sim.compiled_sensing.takes_compiled_sensing` accepted:
+    ``sensors`` one for all or one per run; the run's ``noise_std`` refused as in the NumPy loop."""
+    many = sensors if isinstance(sensors, (list, tuple)) else [sensors]
+    sensing_pair(many[0], estimator, np.max(runs.noise_std, axis=0))  # noise_std is FullState's, refused here
+    chosen = [s for s in map(compiled_sensors, many) if s is not None]  # all of them, as they were accepted
+    return run_sensing_batch(design, runs, chosen if isinstance(sensors, (list, tuple)) else chosen[0], estimator)
 
 
 def check_sensing(sensors: Any, estimator: Any, *, engine: str, ftc: Any, plant: Any) -> bool:

@@ -16,10 +16,10 @@ from ...fault.campaign_faults import draw_fault, faults_of
 from ...robot.params import RobotParams
 from ...sim.batch import simulate_batch
 from ...validate import count
-from .spec import PARAM_NAMES, STATE_NAMES, CampaignSpec, timing_of
+from .spec import PARAM_NAMES, STATE_NAMES, CampaignSpec, observer_of, sensors_of, timing_of
 from .store import check_inputs, current_inputs, read_campaign_folder, stored_design
 
-__all__ = ["draw_run", "rerun"]
+__all__ = ["draw_run", "rerun", "sensing_of"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -76,6 +76,12 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
             spec.timing_battery_resistance[rng.integers(len(spec.timing_battery_resistance))]
         ),
     }
+    # [sensors], drawn after everything else: a spec without it draws what it always did
+    sensing = {
+        f"{part}_{name}": float(values[rng.integers(len(values))])
+        for part in ("gyro", "pose")
+        for name, values in spec.sensors.get(part, {}).items()
+    }
     return {
         "run": run,
         "seed": spec.seed,
@@ -89,11 +95,21 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
         "rate_hz": rate,
         "delay_samples": delay,
         **timing,
+        **sensing,
         "fault_wheel": wheel if faulty else -1,
         "fault_gain": gain if faulty else 1.0,
         "fault_time_s": t_fault if faulty else math.inf,
         **kinds,
     }
+
+
+def sensing_of(spec: CampaignSpec, design: Any, group: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``sensors`` (one per run) and ``estimator`` keywords of ``simulate_batch`` for the drawn runs
+    ``group``: none without ``[sensors]``, else the compiled sensing kernel with the campaign's LPV observer."""
+    observer = observer_of(spec, design)
+    if observer is None:
+        return {}
+    return {"sensors": [sensors_of(spec, d) for d in group], "estimator": observer}
 
 
 def rerun(out_dir: str | Path, run: int) -> Any:
@@ -126,5 +142,6 @@ def rerun(out_dir: str | Path, run: int) -> Any:
             timing=[timing_of(d)],
             record_rate=d["rate_hz"],
             faults=[faults_of(d, design.params.u_max, spec.duration)],
+            **sensing_of(spec, design, [d]),
         ),
     )

@@ -27,7 +27,7 @@ from ...io import write_json
 from ...robot.params import RobotParams
 from ...sim.batch import simulate_batch
 from ...validate import count
-from .draws import draw_run
+from .draws import draw_run, sensing_of
 from .spec import STATE_NAMES, CampaignSpec, chunk_runs, timing_of
 from .store import (
     CAMPAIGN_FORMAT,
@@ -85,6 +85,7 @@ def run_chunk(spec: CampaignSpec, design: Any, chunk: int) -> list[dict[str, Any
             delay=np.array([d["delay_samples"] for d in group], dtype=np.int64),
             timing=[timing_of(d) for d in group],
             record_rate=None if promise is None else _record_rate(rate),
+            **sensing_of(spec, design, group),
         )
         extra: list[dict[str, Any]] = (
             [{} for _ in group]

@@ -6,6 +6,7 @@ docs/tutorials/campaigns.md, "Write a spec").
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -16,8 +17,11 @@ from typing import Any
 
 from ...control.design import Design
 from ...errors import ConfigError
+from ...estimation.observer import LPVObserver
+from ...estimation.sensors import GYRO, POSE, Gyro, PoseSensor
 from ...fault.campaign_faults import FAULT_OPTION_FIELDS, FAULT_OPTIONS, parse_fault_options
 from ...io import file_sha256, read_toml
+from ...robot.params import RobotParams
 from ...robot.trajectory import is_file_name
 from ...robot.trajectory_io import trajectory_from_dict
 from ...schema import (
@@ -31,11 +35,23 @@ from ...schema import (
     Field,
     Table,
 )
+from ...sim.compiled_sensing import SplitmixSensors
 from ...sim.simulate import check_rate, sample_count
 from ...sim.timing import TIMING_LIMITS, Timing
 from ..experiment import CHECKS, DESIGN, Experiment
 
-__all__ = ["CampaignSpec", "PARAM_NAMES", "STATE_NAMES", "chunk_runs", "SPEC", "SECTIONS", "timing_of"]
+__all__ = [
+    "CampaignSpec",
+    "PARAM_NAMES",
+    "STATE_NAMES",
+    "chunk_runs",
+    "SPEC",
+    "SECTIONS",
+    "SENSORS",
+    "sensors_of",
+    "observer_of",
+    "timing_of",
+]
 
 PARAM_NAMES = ("Kt", "l", "r", "R", "M", "d", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw")
 STATE_NAMES = ("x", "vx", "y", "vy", "theta", "omega")
@@ -119,6 +135,24 @@ TIMING = Table(
         ),
     }
 )
+#: ``[sensors]``: the LPV observer's ``sigma`` and ``omega_max`` (one observer for the campaign, designed for the
+#: design's robot), and ``[sensors.gyro]`` / ``[sensors.pose]``: each field of :class:`~omnilpv.estimation.Gyro`
+#: and :class:`~omnilpv.estimation.PoseSensor` as a list of values, one drawn per run (the realistic sensors'
+#: values by default).
+SENSORS = Table(
+    {
+        "observer_sigma": Field(
+            "number", minimum=0.0, exclusive=True, maximum=1e4, unit="1/s", default=2.0, doc="certified decay rate"
+        ),
+        "observer_omega_max": Field(
+            "number", minimum=0.0, maximum=1e4, unit="rad/s", default=5.0, doc="spin the certificate covers"
+        ),
+        "gyro": Field("table", table=Table({k: f.many(default=(getattr(Gyro(), k),)) for k, f in GYRO.fields.items()})),
+        "pose": Field(
+            "table", table=Table({k: f.many(default=(getattr(PoseSensor(), k),)) for k, f in POSE.fields.items()})
+        ),
+    }
+)
 #: ``[faults]``: the legacy effectiveness faults of the batch kernel, and :data:`FAULT_OPTIONS`.
 FAULTS = Table(
     {
@@ -146,6 +180,7 @@ SPEC = Table(
         "rates": Field("table", table=RATES),
         "delay": Field("table", table=DELAY),
         "timing": Field("table", table=TIMING),
+        "sensors": Field("table", table=SENSORS),
         "faults": Field("table", table=FAULTS),
         "checks": Field("table", table=CHECKS),
         "plant": Field("choice", choices=("model", "mujoco"), default="model"),
@@ -221,6 +256,7 @@ class CampaignSpec:
     false_alarm_rate: float = _F["false_alarm_rate"].default
     detector_model_uncertainty: float = _F["detector_model_uncertainty"].default
     checks: dict[str, bool] = field(default_factory=dict)
+    sensors: dict[str, Any] = field(default_factory=dict)  # [sensors], filled with its defaults; {}: none
     plant: str = SPEC.fields["plant"].default  # or "mujoco": every run on the MuJoCo robot built with ``mechanics``
     mechanics: dict[str, Any] = field(default_factory=dict)
     base_dir: str = "."
@@ -259,6 +295,8 @@ class CampaignSpec:
         kw.update(parse_fault_options(source, data.get("faults", {}), delays=kw.get("delays", (0,))))
         kw["delays"] = tuple(int(v) for v in kw.get("delays", (0,)))
         _check_timing(source, kw, data)
+        if "sensors" in top:
+            kw["sensors"] = _sensors(source, top["sensors"], kw, data)
         if "initial_state" in top:  # every drawn state is one an experiment file takes
             mean = kw.get("state_mean", INITIAL_STATE.default)
             spread = kw.get("state_spread", INITIAL.fields["spread"].default)
@@ -343,6 +381,8 @@ class CampaignSpec:
         (their contents are compared through :meth:`inputs`)."""
         d = self.to_dict()
         del d["base_dir"]
+        if not d["sensors"]:
+            del d["sensors"]  # a spec without [sensors] keeps the identity it always had
         d["design"] = {k: ("<input design_file>" if k == "design_file" else v) for k, v in d["design"].items()}
         d["trajectories"] = [
             {**t, "path": f"<input trajectories[{k}].path>"} if t.get("kind") == "csv" else t
@@ -399,6 +439,48 @@ def _check_timing(source: str, kw: dict[str, Any], data: Mapping[str, Any]) -> N
         )
     if "timing" in data and data.get("plant", "model") == "mujoco":
         raise ConfigError(f'{source}: plant = "mujoco" runs without [timing]; remove it')
+
+
+def _sensors(source: str, table: Mapping[str, Any], kw: Mapping[str, Any], data: Mapping[str, Any]) -> dict[str, Any]:
+    """``[sensors]`` with every default filled in (lists, for ``spec.json``); the table goes with the model plant,
+    the ideal timing, no ftc and no full-state ``[noise]`` (the sensors are the noise)."""
+    for present, why in (
+        (data.get("plant", "model") == "mujoco", 'plant = "mujoco" (its sensors are its own)'),
+        ("timing" in data, "[timing] (the compiled sensing kernel runs on the ideal hardware)"),
+        (bool(kw.get("ftc")), "[faults] ftc (the fault-tolerant loop reads the state)"),
+        (any(v > 0 for v in kw.get("noise_std", ())), "a [noise] std (the noise of the full-state measurement)"),
+    ):
+        if present:
+            raise ConfigError(f"{source}: [sensors] runs without {why}; remove one")
+    out: dict[str, Any] = {k: table.get(k, SENSORS.fields[k].default) for k in ("observer_sigma", "observer_omega_max")}
+    for part in ("gyro", "pose"):
+        fields_ = SENSORS.fields[part].table
+        assert fields_ is not None
+        given = table.get(part, {})
+        out[part] = {k: list(given.get(k, f.default)) for k, f in fields_.fields.items()}
+    return out
+
+
+def sensors_of(spec: CampaignSpec, d: Mapping[str, Any]) -> Any:
+    """The sensors of a drawn run (:func:`omnilpv.studies.campaign.draws.draw_run`), for the compiled kernel."""
+    return SplitmixSensors(
+        Gyro(**{k: d[f"gyro_{k}"] for k in spec.sensors["gyro"]}),
+        PoseSensor(**{k: d[f"pose_{k}"] for k in spec.sensors["pose"]}),
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _observer(robot: str, sigma: float, omega_max: float) -> LPVObserver:
+    return LPVObserver(RobotParams.from_mapping(json.loads(robot)), sigma=sigma, omega_max=omega_max)
+
+
+def observer_of(spec: CampaignSpec, design: Design) -> LPVObserver | None:
+    """The campaign's LPV observer, for the design's robot (None without ``[sensors]``); one synthesis per
+    process and design."""
+    if not spec.sensors:
+        return None
+    robot = json.dumps(design.params.to_dict(), sort_keys=True)
+    return _observer(robot, float(spec.sensors["observer_sigma"]), float(spec.sensors["observer_omega_max"]))
 
 
 def timing_of(d: Mapping[str, Any]) -> Timing:
