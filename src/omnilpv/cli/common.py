@@ -342,7 +342,14 @@ def write_run(
     save_figure(figure_inputs(result, exp.params.u_max), out / "fig5_inputs")
     if animation:
         progress.set_description("animating")
-        animate_run(result, exp.params.d, out / "robot.gif")
+        if exp.params.layout is None:
+            animate_run(result, exp.params.d, out / "robot.gif")
+        else:  # a base of its own: every wheel where it is
+            layout = exp.params.layout
+            positions = np.array([w.position for w in layout.wheels])
+            drives = np.array([w.drive for w in layout.wheels])
+            reach = float(np.max(np.hypot(positions[:, 0], positions[:, 1])))
+            animate_run(result, reach, out / "robot.gif", wheels=(positions, drives))
     progress.update()
     m = result.metrics
     progress.write(

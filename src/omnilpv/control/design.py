@@ -46,11 +46,18 @@ from ..robot.errormodel import (
     ParameterUncertainty,
     error_matrices,
     input_matrix_lpv,
+    lpv_box,
+    lpv_box_omega,
+    lpv_coordinates,
+    lpv_matrices,
+    lpv_scheduling,
+    lpv_system,
     polytopic_system,
     scheduling_parameters,
     theta_box,
     uncertain_system,
 )
+from ..robot.model import BaseModel, base_model
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..validate import count, is_number, number
@@ -111,13 +118,25 @@ DEFAULT_ERROR_SCALES = (0.1, math.inf, 0.1, math.inf)
 
 
 def bryson_weights(
-    u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES
+    u_max: float, scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES, *, n_inputs: int = 4
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``Q, R`` for the guaranteed-cost objective from acceptable error and voltage sizes."""
+    """``Q, R`` for the guaranteed-cost objective from acceptable error and voltage sizes (``n_inputs`` wheels)."""
     pos, vel, head, rate = scales
     Q = np.diag(1.0 / np.array([pos, vel, pos, vel, head, rate]) ** 2)
-    R = np.eye(4) / u_max**2
+    R = np.eye(n_inputs) / u_max**2
     return Q, R
+
+
+def is_paper_model(params: RobotParams) -> bool:
+    """The paper's ring with the paper's structure: the base whose lumped coefficients A11 ... K33, compiled
+    kernels and C export describe it. Any other base is designed and certified on its
+    :class:`~omnilpv.robot.model.BaseModel` (docs/theory/wheel-layouts.md)."""
+    return params.is_paper_ring and params.structure == "paper"
+
+
+def box_axes(params: RobotParams) -> int:
+    """Number of scheduling variables of a robot's box: 3 on the paper's ring, :func:`lpv_coordinates` else."""
+    return 3 if is_paper_model(params) else len(lpv_coordinates(base_model(params)))
 
 
 def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
@@ -178,6 +197,11 @@ class Design:
     @property
     def coefficients(self) -> Coefficients:
         return self.params.coefficients()
+
+    @property
+    def model(self) -> BaseModel:
+        """The lumped model of the robot's base (:func:`omnilpv.robot.model.base_model`), for any wheel layout."""
+        return base_model(self.params)
 
     @property
     def schedule(self) -> GainSchedule:
@@ -338,12 +362,13 @@ class Design:
             params = RobotParams.from_mapping(doc["params"], source="params")
             sigma = number("sigma (decay rate of the LMI region Re z < -sigma)", doc["sigma"], minimum=0.0)
             partition = _read_partition(doc["partition"])
-            lo_hi = file_array("theta_box", doc["theta_box"], shape=(3, 2), unit="(th1, th2, th3 bounds)")
+            axes = box_axes(params)
+            lo_hi = file_array("theta_box", doc["theta_box"], shape=(axes, 2), unit="(scheduling variable bounds)")
             if np.any(lo_hi[:, 0] > lo_hi[:, 1]):
                 raise DesignFileError(f"theta_box: each row must be [lower, upper] with lower <= upper, got {lo_hi}")
             box = Box(lo_hi[:, 0], lo_hi[:, 1])
             X = lyapunov_matrix("X", doc["X"])
-            gains = _read_gains(doc.get("regions"), partition, params.u_max)
+            gains = _read_gains(doc.get("regions"), partition, params.u_max, vertices=2**axes, n_wheels=params.n_wheels)
             objective, solver, synthesis_time = _read_provenance(doc)
             digest = doc["sha256"]
             sections = {name: doc[name] for name in SECTIONS if doc.get(name) is not None}
@@ -513,7 +538,9 @@ def _read_partition(part: Any) -> CirclePartition:
 MAX_REGIONS = 360
 
 
-def _read_gains(regions: Any, partition: CirclePartition, u_max: float) -> np.ndarray:
+def _read_gains(
+    regions: Any, partition: CirclePartition, u_max: float, *, vertices: int = 8, n_wheels: int = 4
+) -> np.ndarray:
     if not isinstance(regions, list) or len(regions) != partition.n_regions:
         got = f"{len(regions)} entries" if isinstance(regions, list) else type(regions).__name__
         raise DesignFileError(f"regions must be a list of {partition.n_regions} (one per region), got {got}")
@@ -524,7 +551,7 @@ def _read_gains(regions: Any, partition: CirclePartition, u_max: float) -> np.nd
         # the region's interval and polygon follow from the partition: stated otherwise, they are refused
         fresh = {"theta_interval": [sector.start, sector.stop], "vertices": sector.polygon.vertices.tolist()}
         verify_claims(where, {k: v for k, v in region.items() if k != "K"}, fresh)
-        gains.append(read_gains(f"{where}.K", region["K"], shape=(8, 4, 6), u_max=u_max))
+        gains.append(read_gains(f"{where}.K", region["K"], shape=(vertices, n_wheels, 6), u_max=u_max))
     return np.array(gains)
 
 
@@ -649,6 +676,8 @@ def certify_design(
     params: RobotParams, sigma: float, partition: CirclePartition, box: Box, X: np.ndarray, gains: np.ndarray
 ) -> Certificate:
     """The independent check of item 7: vertex LMIs, X > 0, and the dense frozen sampling."""
+    if not is_paper_model(params):
+        return _certify_base(params, sigma, partition, box, X, gains)
     co = params.coefficients()
     # The vertex LMIs cover only the box: it must hold every (th1, th2, th3) the robot reaches
     # with |omega| up to the bound the box states (a file whose box was edited smaller on one side
@@ -665,6 +694,38 @@ def certify_design(
     system = polytopic_system(co, box, partition)
     samples = frozen_samples(co, box, partition, omega_max=omega)
     return certify(system, LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
+
+
+def _certify_base(
+    params: RobotParams, sigma: float, partition: CirclePartition, box: Box, X: np.ndarray, gains: np.ndarray
+) -> Certificate:
+    """:func:`certify_design` for any base, on its :class:`BaseModel`: the box must hold the scheduling variables
+    the robot reaches (for the paper's structure, with ``|omega|`` up to the bound the box states), then the
+    vertex LMIs and the frozen closed loops over the heading and that spin, as for the paper's ring."""
+    model = base_model(params)
+    axes = lpv_coordinates(model)
+    if box.lower.shape != (len(axes),):
+        raise CertificateError(f"design refused: its box has {box.lower.size} axes, this base schedules {len(axes)}")
+    omega = lpv_box_omega(model, box) if model.structure == "paper" else model.omega_bar
+    reach = lpv_box(model, omega_max=max(omega, 0.0))
+    tol = 2e-9 * (1.0 + np.abs(reach.upper))
+    if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
+        raise CertificateError(
+            f"design refused: its box {np.column_stack([box.lower, box.upper]).tolist()} does not contain the "
+            f"scheduling variables {axes} of this base for |omega| <= {omega:.6g} rad/s, "
+            f"{np.column_stack([reach.lower, reach.upper]).tolist()}; the vertex LMIs would not cover them. Redesign."
+        )
+    theta, spin = np.meshgrid(
+        np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False), np.linspace(-omega, omega, 25), indexing="ij"
+    )
+    q = np.zeros(theta.shape + (6,))
+    q[..., 4], q[..., 5] = theta, spin
+    th = lpv_scheduling(q.reshape(-1, 6), model)
+    A, B = lpv_matrices(th, model)
+    samples = FrozenSamples(
+        region=partition.regions_of(theta.ravel()), gamma=box.coordinates(th[:, list(axes)]), A=A, B=B
+    )
+    return certify(lpv_system(model, box, partition), LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
 
 
 def box_omega(co: Coefficients, box: Box) -> float:
@@ -1050,6 +1111,10 @@ def _design_cached(
 ) -> Design:
     """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
+    if not is_paper_model(params):
+        return _base_design(
+            params, sigma, part, objective, omega_max, error_scales, max_gain, margin, formulation, solver, lyapunov
+        )
     co = params.coefficients()
     box = theta_box(co, omega_max=omega_max)
     system = polytopic_system(co, box, part)
@@ -1089,6 +1154,53 @@ def _design_cached(
         raise SolverError(
             f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
             "is what failed: try objective='min_gain' or 'feasibility'"
+        ) from None
+    gains = np.array(solution.gains)
+    cert = certify_design(params, sigma, part, box, solution.X, gains)
+    return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s, solution.solver)
+
+
+def _base_design(
+    params: RobotParams,
+    sigma: float,
+    part: CirclePartition,
+    objective: str,
+    omega_max: float | None,
+    error_scales: tuple[float, float, float, float],
+    max_gain: float | None,
+    margin: float,
+    formulation: str,
+    solver: str,
+    lyapunov: str,
+) -> Design:
+    """The design of any other base: the vertex systems of its quasi-LPV model (:func:`lpv_system`: ``N``
+    inputs, the scheduling variables its geometry and structure need), the same LMIs and objective, and the
+    same independent certificate (:func:`certify_design`)."""
+    if lyapunov != "common":
+        raise ConfigError(f"lyapunov={lyapunov!r} is built for the paper's ring; a base of its own takes 'common'")
+    model = base_model(params)
+    box = lpv_box(model, omega_max=omega_max)
+    system = lpv_system(model, box, part)
+    Q, R = bryson_weights(model.u_max, error_scales, n_inputs=model.n_wheels)
+    region = LMIRegion.halfplane(sigma)
+    try:
+        solution = synthesize(
+            system,
+            region,
+            objective=objective,  # type: ignore[arg-type]
+            state_weight=Q,
+            input_weight=R,
+            margin=margin,
+            formulation=formulation,  # type: ignore[arg-type]  # any str: synthesize checks it
+            solver=solver,
+            gain_bound=max_gain,
+        )
+    except (InfeasibleDesignError, SolverError) as exc:
+        if max_gain is not None:
+            _explain_gain_bound(system, part, sigma, max_gain, margin)
+        raise type(exc)(
+            f"{exc}; for this base of {model.n_wheels} wheels ({model.structure} structure) try a smaller sigma, "
+            "more sectors (partition), or objective='feasibility'"
         ) from None
     gains = np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, solution.X, gains)

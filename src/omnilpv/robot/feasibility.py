@@ -9,13 +9,14 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
 from ..errors import ConfigError
 from ..schema import DURATION, RATE
 from ..validate import number
+from .model import BaseModel, base_model
 from .params import RobotParams
 from .reference import feedforward_batch
 from .trajectory import Trajectory
@@ -27,8 +28,8 @@ __all__ = ["TrajectoryCheck", "check_trajectory", "feedforward_peaks"]
 class TrajectoryCheck:
     """What a trajectory asks of the robot before any feedback: feedforward voltage and rotation speed."""
 
-    peak_feedforward_V: tuple[float, float, float, float]
-    time_of_peak_s: tuple[float, float, float, float]
+    peak_feedforward_V: tuple[float, ...]
+    time_of_peak_s: tuple[float, ...]
     u_max: float
     max_abs_omega: float
     time_of_max_omega_s: float
@@ -96,7 +97,8 @@ def check_trajectory(
     """
     duration = DURATION.parse("check_trajectory: duration", duration)
     rate = RATE.parse("check_trajectory: rate", rate)
-    co = params.coefficients()
+    ring = params.is_paper_ring and params.structure == "paper"
+    co: Any = params.coefficients() if ring else base_model(params)  # any base: its BaseModel's feedforward
     limit = co.omega_bar if omega_limit is None else number("check_trajectory: omega_limit", omega_limit, minimum=0.0)
     t = np.linspace(0.0, duration, min(20_001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
@@ -106,8 +108,8 @@ def check_trajectory(
     peak, when = feedforward_peaks(t, p, dp, ddp, co, heading_offsets=(0.0,), omega_offsets=(0.0,))
     k_w = int(np.argmax(np.abs(dp[2])))
     return TrajectoryCheck(  # peak and when have one entry per wheel
-        cast("tuple[float, float, float, float]", tuple(map(float, peak))),
-        cast("tuple[float, float, float, float]", tuple(map(float, when))),
+        tuple(map(float, peak)),
+        tuple(map(float, when)),
         co.u_max,
         float(abs(dp[2, k_w])),
         float(t[k_w]),
@@ -125,8 +127,9 @@ def feedforward_peaks(
     combination of the signs of its front, normal (and, where the path does not turn,
     angular) velocities, which choose the Coulomb terms.
     """
-    peak = np.zeros(4)
-    when = np.zeros(4)
+    n_wheels = co.n_wheels if isinstance(co, BaseModel) else 4
+    peak = np.zeros(n_wheels)
+    when = np.zeros(n_wheels)
     for dtheta in heading_offsets:
         theta = p[2] + dtheta
         s, c = np.sin(theta), np.cos(theta)
@@ -138,9 +141,12 @@ def feedforward_peaks(
                 q = np.column_stack(
                     [np.zeros_like(s), front * c - normal * s, np.zeros_like(s), front * s + normal * c, theta, omega]
                 )
-                ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
+                if isinstance(co, BaseModel):  # any base: the least-norm voltages of its model
+                    ur = np.abs(co.feedforward(q.T, dp, ddp)).T
+                else:
+                    ur = np.abs(feedforward_batch(q, dp.T, ddp.T, co))
                 k = np.argmax(ur, axis=0)
-                better = ur[k, range(4)] > peak
-                peak = np.where(better, ur[k, range(4)], peak)
+                better = ur[k, range(n_wheels)] > peak
+                peak = np.where(better, ur[k, range(n_wheels)], peak)
                 when = np.where(better, t[k], when)
     return peak, when

@@ -94,7 +94,8 @@ def _wheel_from_mapping(j: int, data: Any) -> Wheel:
     values: dict[str, Any] = {
         "x": number(f"{where}.x [m]", data["x"], minimum=-10.0, maximum=10.0),
         "y": number(f"{where}.y [m]", data["y"], minimum=-10.0, maximum=10.0),
-        "drive_deg": number(f"{where}.drive_deg [deg]", data["drive_deg"], minimum=-360.0, maximum=360.0),
+        # +-720: a ring wheel at angle a drives along a + 90, up to 450 deg (the ring takes angles within +-360)
+        "drive_deg": number(f"{where}.drive_deg [deg]", data["drive_deg"], minimum=-720.0, maximum=720.0),
         "free_deg": number(f"{where}.free_deg [deg]", data.get("free_deg", 90.0), minimum=-180.0, maximum=180.0),
     }
     for k in _PER_WHEEL:

@@ -176,9 +176,11 @@ def figure_errors(result: Result):
 
 @_draws("Fig. 5 (inputs)")
 def figure_inputs(result: Result, u_max: float):
-    """Fig. 5: the four motor voltages with the saturation limits."""
+    """Fig. 5: the motor voltages, one panel per wheel, with the saturation limits."""
     plt = pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
+    n = int(result.u.shape[1])
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.75 * n), sharex=True, squeeze=False)
+    axes = axes[:, 0]
     for j, ax in enumerate(axes):
         ax.plot(result.t, result.u[:, j], "b-", lw=1, label="applied u")
         ax.plot(result.t, result.ur[:, j], "g:", lw=1, label="feedforward u^r")
@@ -204,10 +206,20 @@ def paper_figures(result: Result, partition: CirclePartition, u_max: float, out_
     return written
 
 
-def animate_run(result: Result, half_width: float, path: str | Path, *, frames: int = 80, fps: int = 10) -> Path:
-    """A GIF of the robot body and its four wheels following the path (drawn to scale).
+def animate_run(
+    result: Result,
+    half_width: float,
+    path: str | Path,
+    *,
+    frames: int = 80,
+    fps: int = 10,
+    wheels: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Path:
+    """A GIF of the robot body and its wheels following the path (drawn to scale).
 
-    ``half_width`` is the distance ``d`` from the centre to the wheels [m].
+    ``half_width`` is the distance ``d`` from the centre to the wheels [m] (the paper's "+" of four wheels);
+    ``wheels``, the positions ``(N, 2)`` and drive directions ``(N, 2)`` of a base of its own, each wheel
+    drawn where it is, along its drive direction.
     """
     plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
@@ -217,7 +229,8 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     ax.plot(result.desired[:, 0], result.desired[:, 1], "k-", lw=1.5, label="desired")
     (trail,) = ax.plot([], [], "b-", lw=1, label="robot")
     (body,) = ax.plot([], [], "b-", lw=1.5)
-    wheels = [ax.plot([], [], "r-", lw=3)[0] for _ in range(4)]
+    n_wheels = 4 if wheels is None else len(wheels[0])
+    wheel_lines = [ax.plot([], [], "r-", lw=3)[0] for _ in range(n_wheels)]
     (front,) = ax.plot([], [], "g-", lw=1.5)
     label = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=8)
     xs = np.concatenate([result.desired[:, 0], result.q[:, 0]])
@@ -230,12 +243,15 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
     d = half_width
     square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * d
     # wheels 1, 3 on the front axis (rolling along it), wheels 0, 2 on the normal: the "+" layout
-    wheel_segments = [
-        np.array([[-0.4 * d, d], [0.4 * d, d]]),
-        np.array([[d, -0.4 * d], [d, 0.4 * d]]),
-        np.array([[-0.4 * d, -d], [0.4 * d, -d]]),
-        np.array([[-d, -0.4 * d], [-d, 0.4 * d]]),
-    ]
+    if wheels is None:
+        wheel_segments = [
+            np.array([[-0.4 * d, d], [0.4 * d, d]]),
+            np.array([[d, -0.4 * d], [d, 0.4 * d]]),
+            np.array([[-0.4 * d, -d], [0.4 * d, -d]]),
+            np.array([[-d, -0.4 * d], [-d, 0.4 * d]]),
+        ]
+    else:  # each wheel a segment along its drive direction, centred where it touches the ground
+        wheel_segments = [np.array([p - 0.4 * d * u, p + 0.4 * d * u]) for p, u in zip(*wheels, strict=True)]
 
     def draw(k: int):
         i = idx[k]
@@ -243,12 +259,12 @@ def animate_run(result: Result, half_width: float, path: str | Path, *, frames: 
         rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
         place = lambda pts: pts @ rot.T + np.array([x, y])  # noqa: E731
         body.set_data(*place(square).T)
-        for w, seg in zip(wheels, wheel_segments, strict=False):
+        for w, seg in zip(wheel_lines, wheel_segments, strict=True):
             w.set_data(*place(seg).T)
         front.set_data(*place(np.array([[0, 0], [1.5 * d, 0]])).T)
         trail.set_data(result.q[: i + 1, 0], result.q[: i + 1, 2])
         label.set_text(f"t = {result.t[i]:.1f} s")
-        return [body, trail, front, label, *wheels]
+        return [body, trail, front, label, *wheel_lines]
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
     with _drawing(fig, f"animation {Path(path).name!r}"):

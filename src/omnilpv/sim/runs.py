@@ -19,7 +19,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numba import njit
 
-from ..control.design import Design
+from ..control.design import Design, is_paper_model
 from ..errors import ConfigError
 from ..io import atomic_write
 from ..robot.params import RobotParams
@@ -612,7 +612,10 @@ def prepare_runs(
         q0=kernel_array(q0s),
         qr0=kernel_array(qr0s),
         plants=tuple(plants),
-        plant_coefs=kernel_array([p.coefficients().as_array() for p in plants]),
+        # the kernels' plant (the paper's ring); a base of its own runs the NumPy loop on robot.dynamics
+        plant_coefs=kernel_array(
+            np.array([p.coefficients().as_array() if is_paper_model(p) else np.zeros(9) for p in plants])
+        ),
         noise_std=kernel_array(noise),
         seed=np.array(seeds, dtype=np.uint64),
         delay=np.array(delays, dtype=np.int64),

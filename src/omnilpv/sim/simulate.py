@@ -18,8 +18,9 @@ import numpy as np
 
 from ..control.controller import STATUS_OK as CONTROLLER_OK
 from ..control.controller import Controller, rk4_step
-from ..control.design import Design
+from ..control.design import Design, is_paper_model
 from ..errors import ConfigError, SimulationError
+from ..robot.dynamics import dynamics
 from ..robot.model import robot_derivative
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
@@ -239,6 +240,8 @@ def simulate(
         raise ConfigError(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
         )
+    if not is_paper_model(design.params):  # a base of its own runs the NumPy loop (its kernels are not built)
+        engine = check_base_run(design, engine=engine, plant=plant, faults=faults, ftc=ftc, timing=timing)
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
     if plant is not None and not isinstance(plant, RobotParams):
         if not isinstance(plant, Plant):
@@ -333,6 +336,10 @@ def simulate(
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
 
+def _base_derivative(plant: RobotParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return dynamics(plant, x, u)
+
+
 def _plant_rhs(
     plant: RobotParams, co_plant: Any, faults: Sequence[WheelFault], u: np.ndarray, t: float
 ) -> Callable[[np.ndarray], np.ndarray]:
@@ -340,6 +347,24 @@ def _plant_rhs(
     if faults:
         return lambda x: faulty_robot_derivative(x, u, t, faults, plant)
     return lambda x: robot_derivative(x, u, co_plant)
+
+
+def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc: Any, timing: Any) -> str:
+    """The engine that runs a design for a base other than the paper's ring (``"numpy"``: the compiled kernels
+    and the C are written for the ring's four wheels), or a ConfigError naming what such a run cannot take."""
+    if engine not in ("compiled", "numpy"):
+        raise ConfigError(
+            f"engine {engine!r} is built for the paper's ring of four wheels; this design's base has "
+            f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'numpy'"
+        )
+    if plant is not None and not isinstance(plant, RobotParams):
+        raise ConfigError(f"a design for a base of its own runs on the model robot, got plant {type(plant).__name__}")
+    if isinstance(plant, RobotParams) and plant.n_wheels != design.params.n_wheels:
+        raise ConfigError(f"plant has {plant.n_wheels} wheels, the design's base {design.params.n_wheels}")
+    for name, value in (("faults", faults), ("ftc", ftc), ("timing", timing)):
+        if value not in (None, (), []):
+            raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
+    return "numpy"
 
 
 def refuse_timing_with_ftc(runs: Runs) -> None:
@@ -540,10 +565,12 @@ def _run_numpy(
     :func:`~omnilpv.sim.timing.sample_offsets` of ``seed``) to ``t_(k+1)`` drives the previous sample's applied
     voltages until the computation is done, then :func:`~omnilpv.sim.timing.applied_voltages`.
     """
-    co_plant = plant.coefficients()
+    ring = is_paper_model(plant)
+    co_plant = plant.coefficients() if ring else None
+    n_wheels = plant.n_wheels
     n = desired_rates.shape[0]
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
-    out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
+    out_u, out_ur = np.empty((n, n_wheels)), np.empty((n, n_wheels))
     out_sat = np.empty(n, dtype=bool)
     if controller is None:  # else a registered engine's (the C controller behind the Controller interface)
         controller = Controller(design, 1.0 / dt)
@@ -551,7 +578,7 @@ def _run_numpy(
     controller.init(qr0)
     poses = np.zeros((n, 3)) if desired is None else desired
     q = np.array(q0, dtype=float)
-    history = [np.zeros(4)] * (delay + 1)
+    history = [np.zeros(n_wheels)] * (delay + 1)
     h = dt / substeps
     odometry = None if sensors is None or estimator is None else WheelOdometry(plant)
     if odometry is not None:
@@ -562,7 +589,7 @@ def _run_numpy(
         step = odometry.rk4_step
     else:
         step = rk4_step
-    u = np.zeros(4)
+    u = np.zeros(n_wheels)
     timed = not timing.ideal
     eps = sample_offsets(timing, seed, n, dt)
     for k in range(n):
@@ -580,7 +607,7 @@ def _run_numpy(
             raise SimulationError(f"the closed loop diverged at t = {k * dt:g} s (non-finite state)")
         history[k % (delay + 1)] = command
         before = u
-        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(4)
+        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(n_wheels)
         if timed:
             u = applied_voltages(timing, plant, q, u)
         out_u[k], out_ur[k] = u, controller.ur
@@ -606,6 +633,8 @@ def _run_numpy(
             else:
 
                 def healthy(x: np.ndarray, u: np.ndarray = u) -> np.ndarray:
+                    if co_plant is None:  # any base: the rigid body's (or the paper's) model of its wheels
+                        return _base_derivative(plant, x, u)
                     return robot_derivative(x, u, co_plant)
 
                 q = step(healthy, q, h)

@@ -1,0 +1,113 @@
+"""Bases other than the paper's ring, from design to tracking: the three example robots (three omni wheels at
+120 deg, a RoboCup layout, a mecanum platform) and random layouts of 3 to 8 wheels each get their own design,
+certified independently, re-checked on reload, and run in the NumPy loop on the model of their wheels
+(:func:`omnilpv.robot.dynamics`). The run's first seconds must close the loop: the error that starts at the
+circle's radius shrinks; the 20 s targets (<= 5 mm) are the slow tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv.cli import main
+from omnilpv.control.design import Design
+from omnilpv.errors import ConfigError
+from omnilpv.robot import RobotParams
+from omnilpv.robot.geometry import Wheel, WheelLayout
+from omnilpv.studies.experiment import Experiment
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+BASES = ("three_wheel", "robocup", "mecanum")
+
+
+@pytest.fixture(scope="module")
+def designs():
+    out = {}
+    for name in BASES:
+        exp = Experiment.from_toml(EXAMPLES / f"{name}.toml")
+        out[name] = (exp, exp.make_design())
+    return out
+
+
+@pytest.mark.parametrize("name", BASES)
+def test_each_example_base_gets_a_certified_design_that_reloads(designs, name):
+    exp, d = designs[name]
+    assert exp.params.structure == "rigid" and not exp.params.is_paper_ring
+    assert d.certificate.passed and d.gains.shape[2] == exp.params.n_wheels
+    again = Design.from_dict(json.loads(json.dumps(d.to_dict())))  # through JSON, re-certified
+    assert np.array_equal(again.gains, d.gains) and again.certificate.passed
+    edited = d.to_dict()
+    edited["regions"][0]["K"][0][0][0] *= 1.5
+    with pytest.raises(omnilpv.CertificateError):
+        Design.from_dict(edited)
+
+
+@pytest.mark.parametrize("name", BASES)
+def test_each_example_base_closes_the_loop(designs, name):
+    exp, d = designs[name]
+    run = omnilpv.simulate(d, exp.trajectory, duration=2.0, rate=exp.rate, plant=exp.params)
+    assert run.engine == "numpy" and run.u.shape == (2001, exp.params.n_wheels)
+    start = float(np.hypot(run.desired[0, 0] - run.q[0, 0], run.desired[0, 1] - run.q[0, 2]))
+    assert run.metrics["final_position_error_m"] < 0.05 * start  # 1 m to the circle, closed in the first 2 s
+    assert np.max(np.abs(run.u)) <= exp.params.u_max
+
+
+def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
+    _, d = designs["three_wheel"]
+    with pytest.raises(ConfigError, match="engine 'c' is built for the paper's ring"):
+        omnilpv.simulate(d, duration=0.1, engine="c")
+    with pytest.raises(ConfigError, match="timing runs on the paper's ring"):
+        omnilpv.simulate(d, duration=0.1, timing=omnilpv.Timing(jitter=0.1))
+    with pytest.raises(ConfigError, match="plant has 4 wheels"):
+        omnilpv.simulate(d, duration=0.1, plant=RobotParams.paper())
+
+
+def random_layout(rng: np.random.Generator) -> WheelLayout:
+    """3 to 8 omni wheels at random angles on a circle of random radius, driving along random directions
+    (redrawn until they span every twist)."""
+    while True:
+        n = int(rng.integers(3, 9))
+        angles = np.sort(rng.uniform(0.0, 360.0, n))
+        radius = rng.uniform(0.06, 0.2)
+        wheels = []
+        for a in angles:
+            t = np.radians(a)
+            drive = a + 90.0 + rng.uniform(-25.0, 25.0)
+            wheels.append(Wheel(x=radius * np.cos(t), y=radius * np.sin(t), drive_deg=drive, free_deg=90.0))
+        try:
+            return WheelLayout(tuple(wheels))
+        except ConfigError:
+            continue
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_random_base_designs_certifies_reloads_and_tracks(seed):
+    rng = np.random.default_rng(seed)
+    layout = random_layout(rng)
+    params = RobotParams.from_mapping(
+        {
+            **RobotParams.paper().to_dict(),
+            "structure": "rigid",
+            "wheels": [{"x": w.x, "y": w.y, "drive_deg": w.drive_deg, "free_deg": w.free_deg} for w in layout.wheels],
+        }
+    )
+    d = omnilpv.design(params, sigma=0.3, objective="feasibility")
+    assert d.certificate.passed and Design.from_dict(d.to_dict()).certificate.passed
+    circle = omnilpv.Circle(radius=1.0, period=20.0)
+    rate = max(1000.0, float(np.ceil(d.min_rate_hz)))  # the design's own bound on the sample rate
+    start = circle.initial_reference_state()
+    run = omnilpv.simulate(d, circle, duration=2.0, rate=rate, initial_state=start, plant=params)
+    assert run.metrics["max_position_error_m"] < 0.01  # started on the circle: it stays on it
+
+
+@pytest.mark.slow  # three 20 s runs in the NumPy loop, about 15 s each
+@pytest.mark.parametrize("name", BASES)
+def test_each_example_ends_within_5_mm_of_its_circle(tmp_path, name):
+    out = tmp_path / name
+    assert main(["run", "--config", str(EXAMPLES / f"{name}.toml"), "--out", str(out), "--no-animation"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["certificate"]["passed"] and metrics["final_position_error_m"] <= 5e-3
