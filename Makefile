@@ -17,12 +17,13 @@ $(STAMP): pyproject.toml | $(BIN)/python
 run: $(STAMP)
 	$(BIN)/omnilpv reproduce --out results/
 
-# The default suite on TEST_WORKERS processes (pytest-xdist; 0: in this process), each test file on one
-# worker (its module fixtures built once). numba's on-disk cache is shared: a kernel compiled by one
-# worker is loaded by the other.
+# The default suite on TEST_WORKERS processes (pytest-xdist; 0: in this process). Work stealing: an idle worker
+# takes tests from the other's queue, so the two finish together (a file's module fixtures may then be built
+# on both; measured from a cold cache: 113 s of tests against 123 s with one worker per file). numba's
+# on-disk cache is shared: a kernel compiled by one worker is loaded by the other.
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow

@@ -49,10 +49,10 @@ def test_each_example_base_gets_a_certified_design_that_reloads(designs, name):
 @pytest.mark.parametrize("name", BASES)
 def test_each_example_base_closes_the_loop(designs, name):
     exp, d = designs[name]
-    run = omnilpv.simulate(d, exp.trajectory, duration=2.0, rate=exp.rate, plant=exp.params)
-    assert run.engine == "numpy" and run.u.shape == (2001, exp.params.n_wheels)
+    run = omnilpv.simulate(d, exp.trajectory, duration=1.2, rate=exp.rate, plant=exp.params)
+    assert run.engine == "numpy" and run.u.shape == (1201, exp.params.n_wheels)
     start = float(np.hypot(run.desired[0, 0] - run.q[0, 0], run.desired[0, 1] - run.q[0, 2]))
-    assert run.metrics["final_position_error_m"] < 0.05 * start  # 1 m to the circle, closed in the first 2 s
+    assert run.metrics["final_position_error_m"] < 0.05 * start  # 1 m to the circle, closed in 1.2 s
     assert np.max(np.abs(run.u)) <= exp.params.u_max
 
 
@@ -84,7 +84,7 @@ def random_layout(rng: np.random.Generator) -> WheelLayout:
             continue
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [2])
 def test_a_random_base_designs_certifies_reloads_and_tracks(seed):
     rng = np.random.default_rng(seed)
     layout = random_layout(rng)

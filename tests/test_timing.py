@@ -22,7 +22,7 @@ from omnilpv.robot.wheel_faults import back_emf_constant, wheel_speeds
 from omnilpv.sim.kernels import TIMING_COLUMNS, hardware_voltages
 from omnilpv.sim.timing import applied_voltages, bus_voltage, sample_offsets
 
-SHORT = 1.0  # [s]: the NumPy loop is the slow one
+SHORT = 0.6  # [s]: the NumPy loop is the slow one
 
 
 def test_the_ideal_hardware_is_the_run_without_timing_bit_for_bit(paper_design):
