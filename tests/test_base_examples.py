@@ -111,3 +111,23 @@ def test_each_example_ends_within_5_mm_of_its_circle(tmp_path, name):
     assert main(["run", "--config", str(EXAMPLES / f"{name}.toml"), "--out", str(out), "--no-animation"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["certificate"]["passed"] and metrics["final_position_error_m"] <= 5e-3
+
+
+def test_the_logs_of_a_three_wheel_run_hold_three_voltages(designs, tmp_path):
+    exp, d = designs["three_wheel"]
+    run = omnilpv.simulate(d, exp.trajectory, duration=0.05, plant=exp.params)
+    path = run.to_csv(tmp_path / "trajectory.csv")
+    header = path.read_text().splitlines()[0].split(",")
+    assert header[16:] == ["u0", "u1", "u2", "ur0", "ur1", "ur2"]
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert table.shape == (run.t.size, 22)
+    assert np.allclose(table[:, 16:19], run.u, rtol=1e-11, atol=1e-12)  # %.12g
+    pytest.importorskip("mcap")
+    from mcap.reader import make_reader
+
+    from omnilpv.export.mcaplog import write_mcap
+
+    mcap_path = write_mcap(run, tmp_path / "trajectory.mcap")
+    with open(mcap_path, "rb") as f:
+        voltages = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages() if ch.topic == "/voltages"]
+    assert voltages and set(voltages[0]) >= {"u0", "u1", "u2"} and "u3" not in voltages[0]

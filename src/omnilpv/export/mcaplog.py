@@ -111,21 +111,28 @@ _ERRORS = {
         "heading_error": _number("|theta_d - theta| wrapped to [0, pi] [rad]"),
     },
 }
-_VOLTAGES = {
-    "title": "omnilpv.Voltages",
-    "type": "object",
-    "description": "Motor voltages held on [t_k, t_k+1): applied u = sat(u^r - K e) and feedforward u^r",
-    "properties": {
-        **{f"u{j}": _number(f"applied voltage of motor {j} [V]") for j in range(4)},
-        **{f"ur{j}": _number(f"feedforward (23)-(26) of motor {j} [V]") for j in range(4)},
-        "saturated": {"type": "boolean", "description": "a wheel was clipped at +-u_max"},
-        "saturated_wheels": {
-            "type": "array",
-            "items": {"type": "boolean"},
-            "description": "per motor: clipped at +-u_max",
+
+
+def _voltages_schema(n: int) -> dict[str, Any]:
+    """The ``/voltages`` schema of a base of ``n`` wheels (``u0 ... u{n-1}``, ``ur0 ...``)."""
+    return {
+        "title": "omnilpv.Voltages",
+        "type": "object",
+        "description": "Motor voltages held on [t_k, t_k+1): applied u = sat(u^r - K e) and feedforward u^r",
+        "properties": {
+            **{f"u{j}": _number(f"applied voltage of motor {j} [V]") for j in range(n)},
+            **{f"ur{j}": _number(f"feedforward (23)-(26) of motor {j} [V]") for j in range(n)},
+            "saturated": {"type": "boolean", "description": "a wheel was clipped at +-u_max"},
+            "saturated_wheels": {
+                "type": "array",
+                "items": {"type": "boolean"},
+                "description": "per motor: clipped at +-u_max",
+            },
         },
-    },
-}
+    }
+
+
+_VOLTAGES = _voltages_schema(4)
 _METRICS = {
     "title": "omnilpv.Metrics",
     "type": "object",
@@ -215,8 +222,8 @@ def _messages(result: Result, u_max: float, times_ns: np.ndarray) -> Iterator[tu
             "/voltages",
             ns,
             {
-                **{f"u{j}": u[k][j] for j in range(4)},
-                **{f"ur{j}": ur[k][j] for j in range(4)},
+                **{f"u{j}": u[k][j] for j in range(len(u[k]))},
+                **{f"ur{j}": ur[k][j] for j in range(len(ur[k]))},
                 "saturated": bool(saturated[k]),
                 "saturated_wheels": clipped[k],
             },
@@ -272,7 +279,7 @@ def write_mcap(
             writer.start(profile="", library=f"omnilpv {__version__}")
             channels = {}
             schema_ids: dict[str, int] = {}
-            for topic, schema in MCAP_TOPICS.items():
+            for topic, schema in {**MCAP_TOPICS, "/voltages": _voltages_schema(int(result.u.shape[1]))}.items():
                 name = schema["title"]
                 if name not in schema_ids:
                     schema_ids[name] = writer.register_schema(

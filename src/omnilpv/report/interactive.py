@@ -168,7 +168,7 @@ def figure_errors(cols: Mapping[str, np.ndarray]) -> dict[str, Any] | None:
 
 def figure_inputs(cols: Mapping[str, np.ndarray], u_max: float | None) -> dict[str, Any] | None:
     """Fig. 5: the four motor voltages (applied and feedforward) with the saturation limits."""
-    wheels = [j for j in range(4) if f"u{j}" in cols]
+    wheels = [j for j in range(8) if f"u{j}" in cols]  # the 3 to 8 wheels of the run's base
     if not wheels:
         return None
     title = ("Fig. 5: control inputs" if "xr" in cols else "Motor voltages") + (

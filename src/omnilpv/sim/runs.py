@@ -132,9 +132,11 @@ class Result:
         return np.column_stack(parts if self.q_hat is None else [*parts, self.q_hat])
 
     def columns(self) -> tuple[str, ...]:
-        """:data:`CSV_COLUMNS`, then :data:`ESTIMATE_COLUMNS` for a run with an estimator (the true state keeps
-        its ``x ... omega`` columns)."""
-        return tuple(CSV_COLUMNS) + (ESTIMATE_COLUMNS if self.q_hat is not None else ())
+        """:data:`CSV_COLUMNS` (``u0 ... u{N-1}``, ``ur0 ... ur{N-1}`` for a base of ``N`` wheels), then
+        :data:`ESTIMATE_COLUMNS` for a run with an estimator (the true state keeps its ``x ... omega`` columns)."""
+        n = int(self.u.shape[1]) if self.u.ndim == 2 else 4
+        head = tuple(CSV_COLUMNS[:16]) + tuple(f"u{j}" for j in range(n)) + tuple(f"ur{j}" for j in range(n))
+        return head + (ESTIMATE_COLUMNS if self.q_hat is not None else ())
 
     def to_csv(self, path: str | Path) -> Path:
         """Write ``trajectory.csv`` atomically (one row per controller sample)."""
