@@ -133,3 +133,34 @@ def test_a_base_of_its_own_cannot_have_bearing_friction_or_mixed_wheel_radii():
     mixed = RobotParams.from_mapping({**FRICTIONLESS, "wheels": wheels, "structure": "rigid"})
     with pytest.raises(ConfigError, match=r"robot.wheels\[2\].r"):
         robot_mjcf(mixed, Mechanics(bearing_friction=False))
+
+
+@pytest.mark.slow  # three 20 s runs on MuJoCo, about 17 s each
+@pytest.mark.parametrize("name", ["three_wheel", "robocup", "mecanum"])
+def test_each_example_base_tracks_its_circle_on_mujoco_within_2_cm(name):
+    """The example robots with their own designs on MuJoCo (no bearing friction: the model's friction along
+    the body axes has no wheel-bearing equivalent; measured 19.3, 18.9 and 11.0 mm final)."""
+    from pathlib import Path
+
+    import omnilpv
+    from omnilpv.studies.experiment import Experiment
+
+    exp = Experiment.from_toml(Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml")
+    mech = MECANUM_MECHANICS if name == "mecanum" else Mechanics(bearing_friction=False)
+    run = omnilpv.simulate(
+        exp.make_design(), exp.trajectory, duration=20.0, rate=exp.rate, plant=MujocoPlant(exp.params, mechanics=mech)
+    )
+    assert run.engine == "mujoco" and run.metrics["final_position_error_m"] <= 0.02
+
+
+def test_a_base_design_runs_on_its_mujoco_robot():
+    """The loop of a three-wheel design closes on MuJoCo: 1 m from the circle at the start, much closer after 1.5 s."""
+    from pathlib import Path
+
+    import omnilpv
+    from omnilpv.studies.experiment import Experiment
+
+    exp = Experiment.from_toml(Path(__file__).resolve().parents[1] / "examples" / "three_wheel.toml")
+    plant = MujocoPlant(exp.params, mechanics=Mechanics(bearing_friction=False))
+    run = omnilpv.simulate(exp.make_design(), exp.trajectory, duration=1.5, rate=exp.rate, plant=plant)
+    assert run.u.shape[1] == 3 and run.metrics["final_position_error_m"] < 0.1

@@ -179,7 +179,7 @@ class MujocoPlant:
 
     def apply_faults(self, t: float) -> None:
         """Set the motors' actuator parameters to the faults' terms ``(g, m, s)`` at time ``t`` [s]."""
-        g, m, s = wheel_terms(self.faults, t)
+        g, m, s = wheel_terms(self.faults, t, n_wheels=self.n_wheels)
         self.model.actuator_gainprm[:, 0] = g * self._gain
         self.model.actuator_biasprm[:, 0] = s * self._gain
         self.model.actuator_biasprm[:, 2] = m * self._braking
@@ -333,7 +333,8 @@ def _run_mujoco(
     _, dp_mid, ddp_mid = trajectory.evaluate(t + 0.5 * dt)
     desired = np.ascontiguousarray(p_d.T)
     out_q, out_qr = np.empty((n + 1, 6)), np.empty((n + 1, 6))
-    out_u, out_ur = np.empty((n + 1, 4)), np.empty((n + 1, 4))
+    n_wheels = plant.n_wheels
+    out_u, out_ur = np.empty((n + 1, n_wheels)), np.empty((n + 1, n_wheels))
     out_sat = np.empty(n + 1, dtype=bool)
     noise = NoiseStream(seed, np.zeros(6) if noise_std is None else noise_std)
     sensing = sensors is not None or estimator is not None
@@ -342,7 +343,7 @@ def _run_mujoco(
         out_q_hat = np.empty((n + 1, 6))
     controller = Controller(design, rate)
     controller.init(qr0)
-    history = [np.zeros(4)] * (delay + 1)
+    history = [np.zeros(n_wheels)] * (delay + 1)
     frames = plant.frames
     frame_every = max(1, int(round(plant.frame_period * rate)))
     plant.reset(q0)
@@ -350,7 +351,7 @@ def _run_mujoco(
         assert sensors is not None and estimator is not None
         sensors.reset(plant.state(), seed=seed)
         estimator.reset(q0.copy(), rate=rate)
-    u = np.zeros(4)
+    u = np.zeros(n_wheels)
     plant.set_faults(faults, duration=duration)
     steps0, seconds0 = plant.steps, plant.step_seconds
     every = max(1, (n + 1) // 100)
@@ -371,7 +372,7 @@ def _run_mujoco(
         if controller.status != STATUS_OK:
             raise SimulationError(f"the MuJoCo closed loop diverged at t = {k * dt:g} s (non-finite state)")
         history[k % (delay + 1)] = command
-        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(4)
+        u = history[(k - delay) % (delay + 1)] if k >= delay else np.zeros(n_wheels)
         out_u[k], out_ur[k] = u, controller.ur
         out_sat[k] = controller.saturated != 0
         if k == n:

@@ -184,9 +184,11 @@ def fault_levels(faults: Sequence[WheelFault], t: float) -> np.ndarray:
     return lev
 
 
-def wheel_terms(faults: Sequence[WheelFault], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wheel_terms(
+    faults: Sequence[WheelFault], t: float, *, n_wheels: int = N_WHEELS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(g, m, s)`` of every wheel at ``t``: healthy ``(1, 1, 0)`` blended linearly into the fault."""
-    g, m, s = np.ones(N_WHEELS), np.ones(N_WHEELS), np.zeros(N_WHEELS)
+    g, m, s = np.ones(n_wheels), np.ones(n_wheels), np.zeros(n_wheels)
     for f in faults:
         lev = float(f.level(t))
         g[f.wheel] = 1.0 + lev * (f.gain - 1.0)

@@ -357,14 +357,17 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
             f"engine {engine!r} is built for the paper's ring of four wheels; this design's base has "
             f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'numpy'"
         )
-    if plant is not None and not isinstance(plant, RobotParams):
-        raise ConfigError(f"a design for a base of its own runs on the model robot, got plant {type(plant).__name__}")
-    if isinstance(plant, RobotParams) and plant.n_wheels != design.params.n_wheels:
-        raise ConfigError(f"plant has {plant.n_wheels} wheels, the design's base {design.params.n_wheels}")
+    robot = plant if isinstance(plant, RobotParams) else getattr(plant, "params", None)
+    if plant is not None and not isinstance(robot, RobotParams):
+        raise ConfigError(
+            f"a design for a base of its own runs on the model robot or a MuJoCo robot, got plant {type(plant).__name__}"
+        )
+    if robot is not None and robot.n_wheels != design.params.n_wheels:
+        raise ConfigError(f"plant has {robot.n_wheels} wheels, the design's base {design.params.n_wheels}")
     for name, value in (("faults", faults), ("ftc", ftc), ("timing", timing)):
         if value not in (None, (), []):
             raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
-    return "numpy"
+    return engine if plant is not None and not isinstance(plant, RobotParams) else "numpy"  # MuJoCo: its own loop
 
 
 def refuse_timing_with_ftc(runs: Runs) -> None:
