@@ -19,8 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-#: Groups of about equal compile time (CPU seconds on a cold cache, measured one by one: single 60 s, batch
-#: 46 s + 13 s for the sensing kernel).
+#: Groups of about equal compile time (wall seconds on a cold cache, the two at once on two cores: single 42 s,
+#: batch 39 s).
 GROUPS = ("single", "batch")
 
 
@@ -43,12 +43,9 @@ def _warm(group: str) -> None:
         from omnilpv.fault.ftc import FTC
 
         omnilpv.simulate_batch(design, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
-        # the loop with sensors and the LPV observer (sensing_run, closed_loop_batch_sensing): it shares plant_step
-        # with the kernels above, so about 13 s here, against 24 s alone (cold, measured)
-        from omnilpv.estimation import LPVObserver, SensorSuite
-
-        observer = LPVObserver(design.params, sigma=2.0)
-        omnilpv.simulate(design, circle, duration=0.05, sensors=SensorSuite(), estimator=observer)
+        # the loop with sensors and the LPV observer (sensing_run) is left to the worker whose test needs it: it
+        # shares plant_step with the kernels above (13 s then, 24 s alone), and work stealing keeps the other
+        # worker busy meanwhile, where in this group it lengthened the whole warm-up (52 s against single's 42 s)
     else:
         raise SystemExit(f"numba_warmup: group must be one of {GROUPS}, got {group!r}")
 

@@ -24,16 +24,24 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 BASES = ("three_wheel", "robocup", "mecanum")
 
 
+#: The RoboCup layout's box has 16 vertices (its design takes 4 s): the slow tests run it.
+FAST = ("three_wheel", "mecanum")
+
+
 @pytest.fixture(scope="module")
 def designs():
+    return _designs(FAST)
+
+
+def _designs(names):
     out = {}
-    for name in BASES:
+    for name in names:
         exp = Experiment.from_toml(EXAMPLES / f"{name}.toml")
         out[name] = (exp, exp.make_design())
     return out
 
 
-@pytest.mark.parametrize("name", BASES)
+@pytest.mark.parametrize("name", FAST)
 def test_each_example_base_gets_a_certified_design_that_reloads(designs, name):
     exp, d = designs[name]
     assert exp.params.structure == "rigid" and not exp.params.is_paper_ring
@@ -46,7 +54,7 @@ def test_each_example_base_gets_a_certified_design_that_reloads(designs, name):
         Design.from_dict(edited)
 
 
-@pytest.mark.parametrize("name", BASES)
+@pytest.mark.parametrize("name", FAST)
 def test_each_example_base_closes_the_loop(designs, name):
     exp, d = designs[name]
     run = omnilpv.simulate(d, exp.trajectory, duration=1.2, rate=exp.rate, plant=exp.params)

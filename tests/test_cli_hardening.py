@@ -350,7 +350,8 @@ def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
         deadline = time.monotonic() + 120
         while not (out / after).exists() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
-        time.sleep(0.3)
+        # at once: what is left after the design (simulating, writing 50 MB, drawing) took 0.3 s or less on a
+        # warm cache (measured: a run that had finished when the signal came, exit 0)
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=120)
     finally:
