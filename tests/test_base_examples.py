@@ -92,6 +92,7 @@ def random_layout(rng: np.random.Generator) -> WheelLayout:
             continue
 
 
+@pytest.mark.slow  # 3.4 s: a design whose poles ask for a faster loop, run at its own rate
 @pytest.mark.parametrize("seed", [2])
 def test_a_random_base_designs_certifies_reloads_and_tracks(seed):
     rng = np.random.default_rng(seed)

@@ -38,6 +38,7 @@ def pair(paper_design, observer):
     return omnilpv.simulate(paper_design, CIRCLE, **kw), omnilpv.simulate(paper_design, CIRCLE, engine="numpy", **kw)
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 def test_the_compiled_loop_is_the_numpy_loop_to_rounding(paper_design, pair):
     compiled, numpy_loop = pair
     assert compiled.engine == "compiled" and numpy_loop.engine == "numpy"
@@ -50,6 +51,7 @@ def test_the_compiled_loop_is_the_numpy_loop_to_rounding(paper_design, pair):
     assert np.max(np.abs(compiled.q_hat[:, 0] - compiled.q[:, 0])) > 1e-4
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 def test_a_suite_in_the_compiled_path_is_its_model_on_the_splitmix_streams(paper_design, observer):
     suite = SensorSuite(pose=LATE)
     kw = dict(duration=0.5, estimator=observer, seed=3)
@@ -62,6 +64,7 @@ def test_a_suite_in_the_compiled_path_is_its_model_on_the_splitmix_streams(paper
     assert timed.engine == "numpy"
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 def test_a_batch_run_is_the_single_run_of_its_seed(paper_design, observer):
     kw = dict(duration=0.5, estimator=observer, delay=1)
     sensors = SplitmixSensors(Gyro(), LATE)
@@ -147,6 +150,7 @@ def _errors(run):
     return e[-1], float(np.sqrt(np.mean(e[run.t >= run.metrics["settling_time_s"]] ** 2)))
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 def test_the_late_pose_lags_the_estimate_by_its_age(section5):
     """The observer takes a pose as current (it reads no stamp) and holds it between frames: its estimate lags
     the robot by the pose's mean age, ``latency + 1 / (2 rate)`` = 30 ms, times the speed ``2 pi R / T`` (0.63
@@ -160,6 +164,7 @@ def test_the_late_pose_lags_the_estimate_by_its_age(section5):
     assert final <= lag + 3 * pose.position_noise  # the loop tracks its estimate: the robot ends that far off
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 @pytest.mark.xfail(
     strict=True,
     reason="the LPV observer takes the 20 ms-late pose as current: the lag of its age (18.8 mm) exceeds 1 cm",
@@ -185,6 +190,7 @@ CAMPAIGN = {
 }
 
 
+@pytest.mark.slow  # compiles the sensing kernel (13-24 s cold): make test-slow
 def test_a_campaign_with_sensors_runs_the_compiled_kernel_and_reruns(tmp_path):
     spec = CampaignSpec.from_dict(CAMPAIGN)
     summary = run_campaign(spec, tmp_path / "c", in_process=True)
