@@ -43,6 +43,10 @@ def _warm(group: str) -> None:
         from omnilpv.fault.ftc import FTC
 
         omnilpv.simulate_batch(design, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
+        from omnilpv.export.c import find_c_compiler
+
+        if find_c_compiler() is not None:  # the C engine's plant (export.c_runner._plant_hold), 5 s cold
+            omnilpv.simulate(design, circle, duration=0.05, engine="c")
         # the loop with sensors and the LPV observer (sensing_run) is left to the worker whose test needs it: it
         # shares plant_step with the kernels above (13 s then, 24 s alone), and work stealing keeps the other
         # worker busy meanwhile, where in this group it lengthened the whole warm-up (52 s against single's 42 s)

@@ -168,6 +168,7 @@ def test_bad_arguments(short_run, tmp_path):
     assert not (tmp_path / "a.mcap").exists()
 
 
+@pytest.mark.slow  # 3 s end to end through the CLI; the writer itself is tested above
 def test_cli_simulate_log_format(paper_design, tmp_path, capsys):
     design_file = tmp_path / "gains.json"
     paper_design.save(design_file)

@@ -73,6 +73,7 @@ def test_reference_stays_on_the_circle_whatever_the_robot_does(co):
     assert worst < 1e-6
 
 
+@pytest.mark.slow  # 3.4 s: a 20 s run of the transcription error (docs/theory/model.md)
 def test_the_transcribed_25_would_leave_the_circle(co):
     """With the K22 sign of the transcription the same run drifts: the test above can fail."""
 

@@ -253,6 +253,7 @@ def test_a_missing_extra_names_the_pip_install(monkeypatch):
 # -- the command line ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # 3 s end to end through the CLI; the bag writer is tested above
 def test_simulate_writes_a_bag_beside_the_csv_with_the_same_voltages(paper_design, tmp_path):
     from omnilpv.cli import main
 
