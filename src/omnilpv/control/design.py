@@ -1111,14 +1111,18 @@ def _design_cached(
 ) -> Design:
     """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
-    if not is_paper_model(params):
-        return _base_design(
-            params, sigma, part, objective, omega_max, error_scales, max_gain, margin, formulation, solver, lyapunov
-        )
-    co = params.coefficients()
-    box = theta_box(co, omega_max=omega_max)
-    system = polytopic_system(co, box, part)
-    Q, R = bryson_weights(co.u_max, error_scales)
+    ring = is_paper_model(params)
+    if ring:
+        co = params.coefficients()
+        box = theta_box(co, omega_max=omega_max)
+        system = polytopic_system(co, box, part)
+    else:  # any other base: the vertex systems of its quasi-LPV model, N inputs (docs/theory/wheel-layouts.md)
+        if lyapunov != "common":
+            raise ConfigError(f"lyapunov={lyapunov!r} is built for the paper's ring; a base of its own takes 'common'")
+        model = base_model(params)
+        box = lpv_box(model, omega_max=omega_max)
+        system = lpv_system(model, box, part)
+    Q, R = bryson_weights(params.u_max, error_scales, n_inputs=params.n_wheels)
     region = LMIRegion.halfplane(sigma)
     if lyapunov == "dilated":
         return _dilated_design(params, sigma, part, box, system, objective, max_gain, margin)
@@ -1137,6 +1141,11 @@ def _design_cached(
     except (InfeasibleDesignError, SolverError) as exc:
         if max_gain is not None:
             _explain_gain_bound(system, part, sigma, max_gain, margin)
+        if not ring:
+            raise type(exc)(
+                f"{exc}; for this base of {params.n_wheels} wheels ({params.structure} structure) try a smaller "
+                "sigma, more sectors (partition), or objective='feasibility'"
+            ) from None
         # An objective can make the solver stumble on an infeasible problem (numerical
         # error instead of a certificate of infeasibility). The bare LMIs (44)-(45)
         # decide: infeasible there means the specification itself cannot be met.
@@ -1154,53 +1163,6 @@ def _design_cached(
         raise SolverError(
             f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
             "is what failed: try objective='min_gain' or 'feasibility'"
-        ) from None
-    gains = np.array(solution.gains)
-    cert = certify_design(params, sigma, part, box, solution.X, gains)
-    return Design(params, sigma, part, box, solution.X, gains, cert, objective, solution.solve_time_s, solution.solver)
-
-
-def _base_design(
-    params: RobotParams,
-    sigma: float,
-    part: CirclePartition,
-    objective: str,
-    omega_max: float | None,
-    error_scales: tuple[float, float, float, float],
-    max_gain: float | None,
-    margin: float,
-    formulation: str,
-    solver: str,
-    lyapunov: str,
-) -> Design:
-    """The design of any other base: the vertex systems of its quasi-LPV model (:func:`lpv_system`: ``N``
-    inputs, the scheduling variables its geometry and structure need), the same LMIs and objective, and the
-    same independent certificate (:func:`certify_design`)."""
-    if lyapunov != "common":
-        raise ConfigError(f"lyapunov={lyapunov!r} is built for the paper's ring; a base of its own takes 'common'")
-    model = base_model(params)
-    box = lpv_box(model, omega_max=omega_max)
-    system = lpv_system(model, box, part)
-    Q, R = bryson_weights(model.u_max, error_scales, n_inputs=model.n_wheels)
-    region = LMIRegion.halfplane(sigma)
-    try:
-        solution = synthesize(
-            system,
-            region,
-            objective=objective,  # type: ignore[arg-type]
-            state_weight=Q,
-            input_weight=R,
-            margin=margin,
-            formulation=formulation,  # type: ignore[arg-type]  # any str: synthesize checks it
-            solver=solver,
-            gain_bound=max_gain,
-        )
-    except (InfeasibleDesignError, SolverError) as exc:
-        if max_gain is not None:
-            _explain_gain_bound(system, part, sigma, max_gain, margin)
-        raise type(exc)(
-            f"{exc}; for this base of {model.n_wheels} wheels ({model.structure} structure) try a smaller sigma, "
-            "more sectors (partition), or objective='feasibility'"
         ) from None
     gains = np.array(solution.gains)
     cert = certify_design(params, sigma, part, box, solution.X, gains)
