@@ -2,6 +2,7 @@
 figures."""
 
 from .batch import simulate_batch
+from .compiled_sensing import SplitmixSensors
 from .metrics import tracking_metrics, wrap_angle
 from .runs import BatchResult, FaultTolerance, Result
 from .sensing import Estimator, FullState, Passthrough, Sensors
@@ -19,6 +20,7 @@ __all__ = [
     "Estimator",
     "FullState",
     "Passthrough",
+    "SplitmixSensors",
     "Timing",
     "tracking_metrics",
     "wrap_angle",
