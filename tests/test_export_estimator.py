@@ -38,6 +38,7 @@ import omnilpv
 from omnilpv.estimation import Gyro, LPVObserver, PoseSensor, SensorSuite
 from omnilpv.export.c import STRICT_CFLAGS, find_c_compiler
 from omnilpv.export.c_estimator import ESTIMATOR_FILES, ESTIMATOR_STATUS, export_observer_c
+from omnilpv.export.c_runner import estimator_state_type
 from omnilpv.robot import RobotParams
 from omnilpv.robot.errormodel import lpv_matrices, lpv_scheduling
 
@@ -82,19 +83,7 @@ class CEstimator:
         )
         self.lib = ctypes.CDLL(str(lib))
         self.real, self.n = real, export.n_wheels
-        self.State = type(
-            "State",
-            (ctypes.Structure,),
-            {
-                "_fields_": [
-                    ("q", real * 6),
-                    ("y", real * 4),
-                    ("started", ctypes.c_int32),
-                    ("samples", ctypes.c_uint64),
-                    ("outside", ctypes.c_uint64),
-                ]
-            },
-        )
+        self.State = estimator_state_type(real)
         self.s = self.State()
         p = export.prefix
         self._init = getattr(self.lib, f"{p}_estimator_init")

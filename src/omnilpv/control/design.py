@@ -660,16 +660,36 @@ def frozen_samples(
     omega_max: float | None = None,
 ) -> FrozenSamples:
     """Dense sampling of the true parameter set: heading over [0, 2 pi), |omega| <= omega_max."""
-    w = co.omega_bar if omega_max is None else omega_max
+    q = _sample_states(co.omega_bar if omega_max is None else omega_max, n_theta, n_omega)
+    th = scheduling_parameters(q, co)
+    A, B = error_matrices(th, co)
+    return FrozenSamples(region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, :3]), A=A, B=B)
+
+
+def _sample_states(omega_max: float, n_theta: int = 720, n_omega: int = 25) -> np.ndarray:
+    """Robot states ``(n_theta * n_omega, 6)`` at rest in translation, on the grid of headings over [0, 2 pi) and
+    spins over ``[-omega_max, omega_max]`` that every certificate samples its frozen closed loops on."""
     theta, omega = np.meshgrid(
-        np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False), np.linspace(-w, w, n_omega), indexing="ij"
+        np.linspace(0.0, 2.0 * np.pi, n_theta, endpoint=False),
+        np.linspace(-omega_max, omega_max, n_omega),
+        indexing="ij",
     )
     q = np.zeros(theta.shape + (6,))
     q[..., 4], q[..., 5] = theta, omega
-    th = scheduling_parameters(q.reshape(-1, 6), co)
-    A, B = error_matrices(th, co)
-    region = partition.regions_of(theta.ravel())
-    return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
+    return q.reshape(-1, 6)
+
+
+def _check_box_reach(box: Box, reach: Box, omega: float, box_name: str, variables: str) -> None:
+    """The vertex LMIs cover only the box: it must hold every scheduling value the robot reaches with
+    ``|omega|`` up to the bound the box states (a file whose box was edited smaller on one side would otherwise
+    pass on the frozen samples alone, with clipped gains the LMIs never saw)."""
+    tol = 2e-9 * (1.0 + np.abs(reach.upper))
+    if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
+        raise CertificateError(
+            f"design refused: its {box_name} {np.column_stack([box.lower, box.upper]).tolist()} does not contain "
+            f"the {variables} for |omega| <= {omega:.6g} rad/s, "
+            f"{np.column_stack([reach.lower, reach.upper]).tolist()}; the vertex LMIs would not cover them. Redesign."
+        )
 
 
 def certify_design(
@@ -679,18 +699,9 @@ def certify_design(
     if not is_paper_model(params):
         return _certify_base(params, sigma, partition, box, X, gains)
     co = params.coefficients()
-    # The vertex LMIs cover only the box: it must hold every (th1, th2, th3) the robot reaches
-    # with |omega| up to the bound the box states (a file whose box was edited smaller on one side
-    # would otherwise pass on the frozen samples alone, with clipped gains the LMIs never saw).
     omega = box_omega(co, box)
     reach = theta_box(co, omega_max=max(omega, 0.0))
-    tol = 2e-9 * (1.0 + np.abs(reach.upper))
-    if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
-        raise CertificateError(
-            f"design refused: its theta box {np.column_stack([box.lower, box.upper]).tolist()} does not contain "
-            f"the scheduling parameters (th1, th2, th3) of this robot for |omega| <= {omega:.6g} rad/s, "
-            f"{np.column_stack([reach.lower, reach.upper]).tolist()}; the vertex LMIs would not cover them. Redesign."
-        )
+    _check_box_reach(box, reach, omega, "theta box", "scheduling parameters (th1, th2, th3) of this robot")
     system = polytopic_system(co, box, partition)
     samples = frozen_samples(co, box, partition, omega_max=omega)
     return certify(system, LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
@@ -708,23 +719,11 @@ def _certify_base(
         raise CertificateError(f"design refused: its box has {box.lower.size} axes, this base schedules {len(axes)}")
     omega = lpv_box_omega(model, box) if model.structure == "paper" else model.omega_bar
     reach = lpv_box(model, omega_max=max(omega, 0.0))
-    tol = 2e-9 * (1.0 + np.abs(reach.upper))
-    if omega < 0 or np.any(box.lower > reach.lower + tol) or np.any(box.upper < reach.upper - tol):
-        raise CertificateError(
-            f"design refused: its box {np.column_stack([box.lower, box.upper]).tolist()} does not contain the "
-            f"scheduling variables {axes} of this base for |omega| <= {omega:.6g} rad/s, "
-            f"{np.column_stack([reach.lower, reach.upper]).tolist()}; the vertex LMIs would not cover them. Redesign."
-        )
-    theta, spin = np.meshgrid(
-        np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False), np.linspace(-omega, omega, 25), indexing="ij"
-    )
-    q = np.zeros(theta.shape + (6,))
-    q[..., 4], q[..., 5] = theta, spin
-    th = lpv_scheduling(q.reshape(-1, 6), model)
+    _check_box_reach(box, reach, omega, "box", f"scheduling variables {axes} of this base")
+    q = _sample_states(omega)
+    th = lpv_scheduling(q, model)
     A, B = lpv_matrices(th, model)
-    samples = FrozenSamples(
-        region=partition.regions_of(theta.ravel()), gamma=box.coordinates(th[:, list(axes)]), A=A, B=B
-    )
+    samples = FrozenSamples(region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, list(axes)]), A=A, B=B)
     return certify(lpv_system(model, box, partition), LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
 
 

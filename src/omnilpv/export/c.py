@@ -58,15 +58,9 @@ from .c_text import (
     template_text,
 )
 
+# the C spelling shared with the estimator's unit lives in (and is exported by) omnilpv.export.c_text
 __all__ = [
     "export_c",
-    "rename_symbols",
-    "c_literal",
-    "c_array",
-    "float_spelling",
-    "template_text",
-    "fill_template",
-    "check_prefix",
     "CExport",
     "C_FILES",
     "FLOAT_SIGN_DEADBAND",

@@ -28,7 +28,7 @@ from ..sim.simulate import register_engine
 from .c import STATUS, STRICT_CFLAGS, CExport, export_c, find_c_compiler
 from .c_estimator import ESTIMATOR_STATUS, EstimatorExport
 
-__all__ = ["CController", "CEstimator", "compile_shared", "run_c", "CompilerNotFound"]
+__all__ = ["CController", "CEstimator", "estimator_state_type", "compile_shared", "run_c", "CompilerNotFound"]
 
 _STATUS_NAMES = {code: name.lower().replace("_", " ") for name, code in STATUS.items()}
 
@@ -93,6 +93,23 @@ def _state_type(real: Any) -> type:
                 ("region", ctypes.c_int32),
                 ("saturated", ctypes.c_uint32),
                 ("samples", ctypes.c_uint64),
+            ]
+        },
+    )
+
+
+def estimator_state_type(real: Any) -> type:
+    """Mirror of ``omnilpv_estimator_state`` (the layout of omnilpv_estimator.h) for one precision."""
+    return type(
+        f"omnilpv_estimator_state_{real.__name__}",
+        (ctypes.Structure,),
+        {
+            "_fields_": [
+                ("q", real * 6),
+                ("y", real * 4),
+                ("started", ctypes.c_int32),
+                ("samples", ctypes.c_uint64),
+                ("outside", ctypes.c_uint64),
             ]
         },
     )
@@ -222,19 +239,7 @@ class CEstimator:
         real = ctypes.c_float if export.precision == "float" else ctypes.c_double
         self._real = real
         self._lib = _load(export, compiler)
-        self._state = type(
-            "omnilpv_estimator_state",
-            (ctypes.Structure,),
-            {
-                "_fields_": [
-                    ("q", real * 6),
-                    ("y", real * 4),
-                    ("started", ctypes.c_int32),
-                    ("samples", ctypes.c_uint64),
-                    ("outside", ctypes.c_uint64),
-                ]
-            },
-        )()
+        self._state = estimator_state_type(real)()
         vec = ctypes.POINTER(real)
         self._init = getattr(self._lib, f"{export.prefix}_estimator_init")
         self._init.argtypes = [ctypes.c_void_p, vec]
