@@ -336,16 +336,15 @@ def simulate(
     return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
 
 
-def _base_derivative(plant: RobotParams, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-    return dynamics(plant, x, u)
-
-
 def _plant_rhs(
     plant: RobotParams, co_plant: Any, faults: Sequence[WheelFault], u: np.ndarray, t: float
 ) -> Callable[[np.ndarray], np.ndarray]:
-    """The plant's right-hand side with ``u`` held (faulty at the fault levels of ``t``)."""
+    """The plant's right-hand side with ``u`` held (faulty at the fault levels of ``t``); ``co_plant`` None: a base
+    of its own, on the model of its wheels (:func:`omnilpv.robot.dynamics`)."""
     if faults:
         return lambda x: faulty_robot_derivative(x, u, t, faults, plant)
+    if co_plant is None:
+        return lambda x: dynamics(plant, x, u)
     return lambda x: robot_derivative(x, u, co_plant)
 
 
@@ -621,26 +620,16 @@ def _run_numpy(
             hold = dt + eps[k + 1] - eps[k]
             first = min(timing.compute_delay * dt, hold)
             t_true = k * dt + eps[k]
-            for voltages, length in ((before if k > 0 else np.zeros(4), first), (u, hold - first)):
+            for voltages, length in ((before, first), (u, hold - first)):
                 if length > 0.0:
                     for _ in range(substeps):
                         q = step(_plant_rhs(plant, co_plant, faults, voltages, t_true), q, length / substeps)
             continue
+        rhs = _plant_rhs(
+            plant, co_plant, faults, u, k * dt
+        )  # a fault's level held at the sample time, as in the kernel
         for _ in range(substeps):
-            if faults:  # the fault's level held at the sample time, as in the kernel
-
-                def faulty(x: np.ndarray, u: np.ndarray = u, t: float = k * dt) -> np.ndarray:
-                    return faulty_robot_derivative(x, u, t, faults, plant)
-
-                q = step(faulty, q, h)
-            else:
-
-                def healthy(x: np.ndarray, u: np.ndarray = u) -> np.ndarray:
-                    if co_plant is None:  # any base: the rigid body's (or the paper's) model of its wheels
-                        return _base_derivative(plant, x, u)
-                    return robot_derivative(x, u, co_plant)
-
-                q = step(healthy, q, h)
+            q = step(rhs, q, h)
     if odometry is not None:
         return out_q, out_qr, out_u, out_ur, out_sat, out_q_hat
     return out_q, out_qr, out_u, out_ur, out_sat
