@@ -21,6 +21,7 @@ from ..control.design import Design
 from ..control.virtual_actuator import VirtualActuator, virtual_actuator_bank
 from ..errors import ConfigError
 from ..robot.params import RobotParams
+from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Trajectory
 from ..robot.wheel_faults import FAULT_KINDS, WheelFault
 from ..schema import FAULT_RAMP, FAULT_VOLTAGE, Field, Table
@@ -226,8 +227,6 @@ def _voltages_needed(
             key = (f.wheel, f.kind, round(float(f.gamma), 12), round(float(f.voltage), 12), round(float(f.time), 12))
         if key not in cache:
             if not fs:
-                from ..robot.reference import feedforward_batch
-
                 t = np.linspace(0.0, duration, max(2, int(np.ceil(duration * 200.0)) + 1))
                 p, dp, ddp = trajectory.evaluate(t)
                 q = np.column_stack([p[0], dp[0], p[1], dp[1], p[2], dp[2]])
