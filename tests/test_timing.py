@@ -257,3 +257,14 @@ def test_an_experiment_file_takes_a_timing_table(tmp_path):
         Experiment.from_dict({"timing": {"compute_delay": 2}})
     with pytest.raises(ConfigError, match=r"\[timing\] runs on plant = 'model'"):
         Experiment.from_dict({"simulation": {"plant": "mujoco"}, "timing": {"jitter": 0.1}})
+
+
+def test_an_experiment_of_another_base_refuses_timing_before_designing(tmp_path):
+    from omnilpv.studies.experiment import Experiment
+
+    robot = {"structure": "rigid", "ring": {"angles_deg": [0.0, 120.0, 240.0], "radius": 0.1}}
+    with pytest.raises(ConfigError, match=r"\[timing\] runs on the paper's ring"):
+        Experiment.from_dict({"robot": robot, "timing": {"jitter": 0.1}})
+    assert Experiment.from_dict({"robot": robot, "timing": {}}).timing.ideal  # the ideal hardware is no timing
+    with pytest.raises(ConfigError, match=r"\[\[faults\]\] run on the paper's ring"):
+        Experiment.from_dict({"robot": robot, "faults": [{"wheel": 0, "kind": "lost", "time": 1.0}]})
