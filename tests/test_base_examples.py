@@ -1,7 +1,7 @@
 """Bases other than the paper's ring, from design to tracking: the three example robots (three omni wheels at
 120 deg, a RoboCup layout, a mecanum platform) and random layouts of 3 to 8 wheels each get their own design,
-certified independently, re-checked on reload, and run in the NumPy loop on the model of their wheels
-(:func:`omnilpv.robot.dynamics`). The run's first seconds must close the loop: the error that starts at the
+certified independently, re-checked on reload, and run on the model of their wheels
+(:func:`omnilpv.robot.dynamics`) in the compiled loop of any base, which the NumPy loop checks. The run's first seconds must close the loop: the error that starts at the
 circle's radius shrinks; the 20 s targets (<= 5 mm) are the slow tests."""
 
 from __future__ import annotations
@@ -58,10 +58,35 @@ def test_each_example_base_gets_a_certified_design_that_reloads(designs, name):
 def test_each_example_base_closes_the_loop(designs, name):
     exp, d = designs[name]
     run = omnilpv.simulate(d, exp.trajectory, duration=1.2, rate=exp.rate, plant=exp.params)
-    assert run.engine == "numpy" and run.u.shape == (1201, exp.params.n_wheels)
+    assert run.engine == "compiled" and run.u.shape == (1201, exp.params.n_wheels)
     start = float(np.hypot(run.desired[0, 0] - run.q[0, 0], run.desired[0, 1] - run.q[0, 2]))
     assert run.metrics["final_position_error_m"] < 0.05 * start  # 1 m to the circle, closed in 1.2 s
     assert np.max(np.abs(run.u)) <= exp.params.u_max
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_the_compiled_loop_of_a_base_is_the_numpy_loop(designs, name):
+    """The same law in two arithmetics (explicit sums against matrix products and a pseudo-inverse per sample):
+    they may part by rounding only. A few ulps a step, carried by a stable loop over 600 samples, stays far
+    below 1e-9 of each signal's scale (the issue's bound for a path that is not the same code)."""
+    exp, d = designs[name]
+    n_wheels = exp.params.n_wheels
+    kw = dict(duration=0.6, rate=exp.rate, noise_std=np.full(6, 1e-3), delay=2, substeps=2)
+    compiled = omnilpv.simulate(d, exp.trajectory, seed=7, **kw)
+    numpy_loop = omnilpv.simulate(d, exp.trajectory, seed=7, engine="numpy", **kw)
+    assert compiled.engine == "compiled" and numpy_loop.engine == "numpy"
+    for field in ("q", "qr", "u", "ur"):
+        a, b = getattr(compiled, field), getattr(numpy_loop, field)
+        assert a.shape == b.shape and np.allclose(a, b, rtol=0.0, atol=1e-9 * np.max(np.abs(b))), field
+    assert np.array_equal(compiled.saturated, numpy_loop.saturated)
+    batch = omnilpv.simulate_batch(d, exp.trajectory, n_runs=2, seed=[7, 8], record_rate=exp.rate, **kw)
+    assert batch.engine == "compiled" and batch.u.shape == (2, 601, n_wheels)
+    assert np.array_equal(batch.q[0], compiled.q) and np.array_equal(batch.u[0], compiled.u)  # one per-run loop
+    assert not np.array_equal(batch.q[1], compiled.q)  # seed 8: another noise stream
+    peaks = [batch.metrics[f"peak_voltage_{j}_V"][0] for j in range(n_wheels)]
+    assert f"peak_voltage_{n_wheels}_V" not in batch.metrics
+    assert peaks == compiled.metrics["peak_voltage_V"] == list(np.max(np.abs(compiled.u), axis=0))
+    assert batch.metrics["final_position_error_m"][0] == compiled.metrics["final_position_error_m"]
 
 
 def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
@@ -72,6 +97,12 @@ def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
         omnilpv.simulate(d, duration=0.1, timing=omnilpv.Timing(jitter=0.1))
     with pytest.raises(ConfigError, match="plant has 4 wheels"):
         omnilpv.simulate(d, duration=0.1, plant=RobotParams.paper())
+    from omnilpv.fault.ftc import FTC
+
+    with pytest.raises(ConfigError, match="ftc runs on the paper's ring"):
+        omnilpv.simulate_batch(d, n_runs=2, duration=0.1, ftc=FTC())
+    with pytest.raises(ConfigError, match="plant has 4 wheels"):
+        omnilpv.simulate_batch(d, duration=0.1, plant=[RobotParams.paper(), d.params])
 
 
 def random_layout(rng: np.random.Generator) -> WheelLayout:

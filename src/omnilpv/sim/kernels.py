@@ -24,11 +24,13 @@ from numba import njit, prange
 from ..robot.model import SIGN_DEADBAND
 
 __all__ = [
+    "KERNEL_OPTIONS",
     "STATUS_OK",
     "STATUS_NONFINITE",
     "closed_loop",
     "closed_loop_batch",
     "BATCH_METRICS",
+    "batch_metric_names",
     "fault_levels",
     "effective_voltages",
     "plant_step",
@@ -52,6 +54,7 @@ __all__ = [
     "tracking_errors",
     "voltage_power",
     "record_sample",
+    "run_metrics",
     "TIMING_COLUMNS",
     "JITTER_STREAM",
     "hardware_voltages",
@@ -73,6 +76,8 @@ _TWO_PI = 2.0 * math.pi
 #: 3e-13 apart), so a campaign's workers would disagree with each other. The results move
 #: by a few ulps against a strict IEEE build; the tests hold the kernels to the NumPy path.
 _COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
+#: The compiler options above, for the kernels of the other modules (one set of flags for every loop).
+KERNEL_OPTIONS = _COMPILE
 
 # Inlining. numba's own inlining (``inline="always"``) copies the callee's IR into the caller
 # before type inference: a function inlined at n places is typed and lowered n times, and the
@@ -536,24 +541,26 @@ def _loop(
     return STATUS_OK
 
 
+def batch_metric_names(n_wheels: int) -> tuple[str, ...]:
+    """Columns of the per-run metrics of a batch kernel for a base of ``n_wheels`` wheels (one peak each)."""
+    return (
+        "final_position_error_m",
+        "final_heading_error_rad",
+        "max_reference_deviation_m",
+        "rms_position_error_m",
+        "max_position_error_m",
+        "time_in_saturation_s",
+        "last_saturation_time_s",
+        "control_effort_V2s",
+        "settling_time_s",
+        "rms_heading_error_rad",
+        *(f"peak_voltage_{j}_V" for j in range(n_wheels)),
+        "status",
+    )
+
+
 #: Columns of the per-run metrics written by :func:`closed_loop_batch`.
-BATCH_METRICS = (
-    "final_position_error_m",
-    "final_heading_error_rad",
-    "max_reference_deviation_m",
-    "rms_position_error_m",
-    "max_position_error_m",
-    "time_in_saturation_s",
-    "last_saturation_time_s",
-    "control_effort_V2s",
-    "settling_time_s",
-    "rms_heading_error_rad",
-    "peak_voltage_0_V",
-    "peak_voltage_1_V",
-    "peak_voltage_2_V",
-    "peak_voltage_3_V",
-    "status",
-)
+BATCH_METRICS = batch_metric_names(4)
 
 
 @njit(**_COMPILE, inline="always")
@@ -814,6 +821,29 @@ def record_sample(out, r, k, every, q, qr, ua, ur, sat):
         out.sat[r, m] = sat
 
 
+@njit(**_COMPILE, inline="always")
+def run_metrics(
+    m, n, dt, e_pos, e_head, max_ref, sum_pos2, max_pos, sat_time, last_sat, effort, last_outside, sum_head2
+):
+    """The first ten of :data:`BATCH_METRICS` into ``m`` from a run's sums over its ``n`` samples of ``dt``."""
+    total = dt * (n - 1)
+    m[0] = e_pos
+    m[1] = e_head
+    m[2] = max_ref
+    m[3] = math.sqrt(sum_pos2 / total) if total > 0 else 0.0
+    m[4] = max_pos
+    m[5] = sat_time
+    m[6] = last_sat
+    m[7] = effort
+    if last_outside < 0:
+        m[8] = 0.0
+    elif last_outside == n - 1:
+        m[8] = np.nan
+    else:
+        m[8] = (last_outside + 1) * dt
+    m[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
+
+
 @njit(**_COMPILE, parallel=True)
 def closed_loop_batch(ctl, runs, out):
     """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
@@ -926,23 +956,10 @@ def batch_run(r, ctl, runs, out):
                     plant_step(pc, q, ua, h, s, c, sub == 0 and not noisy, fr, k * dt, lev, ue)
                 else:
                     robot_rk4(pc, q, ua, h, s, c, sub == 0 and not noisy)
-    total = dt * (n - 1)
     m = out.metrics[r]
-    m[0] = e_pos
-    m[1] = e_head
-    m[2] = max_ref
-    m[3] = math.sqrt(sum_pos2 / total) if total > 0 else 0.0
-    m[4] = max_pos
-    m[5] = sat_time
-    m[6] = last_sat
-    m[7] = effort
-    if last_outside < 0:
-        m[8] = 0.0
-    elif last_outside == n - 1:
-        m[8] = np.nan
-    else:
-        m[8] = (last_outside + 1) * dt
-    m[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
+    run_metrics(
+        m, n, dt, e_pos, e_head, max_ref, sum_pos2, max_pos, sat_time, last_sat, effort, last_outside, sum_head2
+    )
     m[10] = peak0
     m[11] = peak1
     m[12] = peak2

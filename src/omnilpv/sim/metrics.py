@@ -124,7 +124,8 @@ def _metrics_pass(t, q, qr, desired, u, saturated, settle_fraction, settle_windo
     last_outside = -1
     last_sat = -1
     pos = head = 0.0
-    for j in range(4):
+    n_wheels = peak.shape[0]
+    for j in range(n_wheels):
         peak[j] = 0.0
     for k in range(n):
         dt = t[k + 1] - t[k] if k < n - 1 else 0.0
@@ -145,7 +146,7 @@ def _metrics_pass(t, q, qr, desired, u, saturated, settle_fraction, settle_windo
         if pos > threshold:
             last_outside = k
         uu = 0.0
-        for j in range(4):
+        for j in range(n_wheels):
             uu += u[k, j] * u[k, j]
             peak[j] = max(peak[j], abs(u[k, j]))
         effort += dt * uu
@@ -191,7 +192,7 @@ def tracking_metrics_compiled(
     Takes the arrays as :func:`omnilpv.simulate` makes them: float64 and C-contiguous,
     ``saturated`` boolean.
     """
-    out, peak = np.empty(len(_SCALAR_METRICS)), np.empty(4)
+    out, peak = np.empty(len(_SCALAR_METRICS)), np.empty(u.shape[1])
     _metrics_pass(t, q, qr, desired, u, saturated, float(settle_fraction), float(settle_window_s), out, peak)
     metrics: dict[str, float | list[float] | None] = {}
     for name, value in zip(_SCALAR_METRICS, out.tolist(), strict=False):

@@ -22,16 +22,20 @@ from numba import njit
 from ..control.design import Design, is_paper_model
 from ..errors import ConfigError
 from ..io import atomic_write
+from ..robot.errormodel import lpv_coordinates
+from ..robot.model import wheel_coefficients
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
 from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
 from ..validate import count, number, state_vector
+from .base_kernels import BASE_PLANT_COLUMNS, BaseControl, base_batch, base_run
 from .kernels import (
     BATCH_METRICS,
     STATUS_OK,
     ControlArrays,
     RunArrays,
     RunRecords,
+    batch_metric_names,
     batch_run,
     closed_loop_batch,
     run_parallel,
@@ -45,6 +49,8 @@ __all__ = [
     "FaultTolerance",
     "prepare_runs",
     "run_model_batch",
+    "base_control_arrays",
+    "base_plant_rows",
     "control_arrays",
     "run_arrays",
     "renamed_keywords",
@@ -154,7 +160,7 @@ class BatchResult:
     ----------
     t : (M,) recorded times [s] (every run's; empty when nothing was recorded)
     q, qr : (N, M, 6) robot and reference-model states at ``t``
-    u, ur : (N, M, 4) applied voltages and feedforward [V]
+    u, ur : (N, M, n_wheels) applied voltages and feedforward [V]
     desired : (M, 3) desired ``(x_d, y_d, theta_d)`` at ``t``
     saturated : (N, M) whether any wheel was clipped
     metrics : per-run metrics, ``metrics[name]`` of shape ``(N,)``, ``metrics["status"]`` among them
@@ -661,7 +667,9 @@ def run_arrays(runs: Runs) -> RunArrays:
 
 
 def run_model_batch(design: Design, runs: Runs) -> BatchResult:
-    """Every run of ``runs`` on the model robot, in the parallel compiled kernel."""
+    """Every run of ``runs`` on the model robot, in the parallel compiled kernel (the ring's, or any base's)."""
+    if not is_paper_model(design.params):
+        return _run_base_batch(design, runs)
     n, n_rec = runs.n_runs, runs.n_rec
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
@@ -680,11 +688,71 @@ def run_model_batch(design: Design, runs: Runs) -> BatchResult:
     )
 
 
+def base_control_arrays(design: Design) -> BaseControl:
+    """A design for any base packed for :mod:`omnilpv.sim.base_kernels` (kernel-ready arrays)."""
+    model = design.model
+    head = np.concatenate([model.P.ravel(), model.K, [model.u_max, 1.0 if model.structure == "paper" else 0.0]])
+    return BaseControl(
+        kernel_array(head),
+        kernel_array(model.Bb),
+        kernel_array(np.linalg.pinv(model.Bb)),
+        np.ascontiguousarray(lpv_coordinates(model), dtype=np.int64),
+        kernel_array(design.box.lower),
+        kernel_array(design.box.upper),
+        float(design.partition.offset),
+        kernel_array(design.gains),
+    )
+
+
+def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
+    """The robots driven, one row each (:data:`~omnilpv.sim.base_kernels.BASE_PLANT_COLUMNS`, then ``k_u``, ``k_e``
+    and the rim-speed matrix ``G``): the model :func:`omnilpv.robot.dynamics` integrates."""
+    rows = []
+    for p in plants:
+        layout = p.wheels
+        k_u, k_e = wheel_coefficients(p, layout)
+        head = [getattr(p, name) for name in BASE_PLANT_COLUMNS[:-1]] + [1.0 if p.structure == "paper" else 0.0]
+        rows.append(np.concatenate([head, k_u, k_e, layout.G.ravel()]))
+    return kernel_array(np.array(rows))
+
+
+def _run_base_batch(design: Design, runs: Runs) -> BatchResult:
+    """Every run on the model of its wheels, in the compiled loop of any base (no faults, the ideal timing)."""
+    n_wheels = design.params.n_wheels
+    for r in range(runs.n_runs):
+        if runs.faults[r]:
+            raise ConfigError("faults run on the paper's ring for now; leave them out for a base of its own")
+        if not runs.timing[r].ideal:
+            raise ConfigError("timing runs on the paper's ring for now; leave it out for a base of its own")
+        if runs.plants[r].n_wheels != n_wheels:
+            raise ConfigError(f"plant has {runs.plants[r].n_wheels} wheels, the design's base {n_wheels}")
+    names = batch_metric_names(n_wheels)
+    n, n_rec = runs.n_runs, runs.n_rec
+    out_metrics = np.empty((n, len(names)))
+    out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
+    out_u, out_ur = np.empty((n, n_rec, n_wheels)), np.empty((n, n_rec, n_wheels))
+    out_sat = np.empty((n, n_rec), dtype=np.bool_)
+    args = (
+        base_control_arrays(design),
+        run_arrays(runs)._replace(plant_coefs=base_plant_rows(runs.plants)),
+        RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
+    )
+    if n == 1:  # one run (simulate): the per-run loop alone, without compiling the parallel kernel around it
+        base_run(0, *args)
+    else:
+        run_parallel(base_batch, base_run, *args)
+    metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(names)}
+    return BatchResult(
+        runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, metrics, runs.rate, "compiled"
+    )
+
+
 def stack_results(results: Sequence[Result | None], runs: Runs, engine: str) -> BatchResult:
     """Single runs (``None``: one that diverged) as one :class:`BatchResult`, decimated as ``runs`` asks."""
     n, every, n_rec = len(results), runs.record_every, runs.n_rec
     q, qr = np.full((n, n_rec, 6), np.nan), np.full((n, n_rec, 6), np.nan)
-    u, ur = np.full((n, n_rec, 4), np.nan), np.full((n, n_rec, 4), np.nan)
+    n_wheels = runs.plants[0].n_wheels
+    u, ur = np.full((n, n_rec, n_wheels), np.nan), np.full((n, n_rec, n_wheels), np.nan)
     sat = np.zeros((n, n_rec), dtype=bool)
     estimated = any(r is not None and r.q_hat is not None for r in results)
     q_hat = np.full((n, n_rec, 6), np.nan) if estimated else None

@@ -240,8 +240,19 @@ def simulate(
         raise ConfigError(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
         )
-    if not is_paper_model(design.params):  # a base of its own runs the NumPy loop (its kernels are not built)
+    if not is_paper_model(design.params):  # a base of its own: its compiled loop, the NumPy one, or MuJoCo's
         engine = check_base_run(design, engine=engine, plant=plant, faults=faults, ftc=ftc, timing=timing)
+        if engine == "compiled" and (sensors is not None or estimator is not None):
+            engine = "numpy"  # sensors and an estimator on a base of its own: the NumPy loop
+        if engine == "compiled" and (plant is None or isinstance(plant, RobotParams)):
+            runs = prepare_runs(
+                design,
+                trajectory,
+                **_run_options(
+                    duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
+                ),
+            )
+            return result_of_run(run_model_batch(design, runs), engine)
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
     if plant is not None and not isinstance(plant, RobotParams):
         if not isinstance(plant, Plant):
@@ -349,12 +360,12 @@ def _plant_rhs(
 
 
 def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc: Any, timing: Any) -> str:
-    """The engine that runs a design for a base other than the paper's ring (``"numpy"``: the compiled kernels
-    and the C are written for the ring's four wheels), or a ConfigError naming what such a run cannot take."""
+    """The engine that runs a design for a base other than the paper's ring (``"compiled"``: the loop of
+    :mod:`omnilpv.sim.base_kernels`), or a ConfigError naming what such a run cannot take."""
     if engine not in ("compiled", "numpy"):
         raise ConfigError(
             f"engine {engine!r} is built for the paper's ring of four wheels; this design's base has "
-            f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'numpy'"
+            f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'compiled' or 'numpy'"
         )
     robot = plant if isinstance(plant, RobotParams) else getattr(plant, "params", None)
     if plant is not None and not isinstance(robot, RobotParams):
@@ -366,7 +377,7 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
     for name, value in (("faults", faults), ("ftc", ftc), ("timing", timing)):
         if value not in (None, (), []):
             raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
-    return engine if plant is not None and not isinstance(plant, RobotParams) else "numpy"  # MuJoCo: its own loop
+    return engine
 
 
 def refuse_timing_with_ftc(runs: Runs) -> None:

@@ -1,0 +1,341 @@
+"""Compiled (numba) closed loop of any base: N wheels anywhere, the rigid or the paper's structure.
+
+The plant is :func:`omnilpv.robot.dynamics` of each run's robot, from its rim-speed matrix ``G`` and per-wheel
+``k_u, k_e`` (:data:`BASE_PLANT_COLUMNS`); the controller is :class:`omnilpv.control.Controller` for a base of its
+own: the least-norm feedforward ``u^r = Bb^+ T(theta)^T beta`` (``A_ref = T Bb`` with ``T`` a rotation, so its
+pseudo-inverse is ``Bb^+ T^T``), the multilinear schedule over the design's box axes and the sector's gains,
+``u = sat(u^r - K e)``, and the base's reference model (7)-(12) on the held sample, one RK4 step in closed form.
+One per-run loop serves :func:`omnilpv.simulate` (one run, every sample recorded) and
+:func:`omnilpv.simulate_batch` (in parallel, the metrics on the fly), with measurement noise and an input delay as
+in the ring's kernels (:mod:`omnilpv.sim.kernels`, whose noise stream, checks and metrics it shares). The tests
+hold it to the NumPy loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit, prange
+
+from ..robot.model import SIGN_DEADBAND
+from .kernels import (
+    KERNEL_OPTIONS,
+    STATUS_NONFINITE,
+    STATUS_OK,
+    finite6,
+    measure,
+    run_metrics,
+    tracking_errors,
+)
+
+__all__ = [
+    "BASE_MODEL_COLUMNS",
+    "BASE_PLANT_COLUMNS",
+    "BaseControl",
+    "base_acc",
+    "base_rk4",
+    "base_run",
+    "base_batch",
+]
+
+#: The scalar head of a plant row; then ``k_u`` (N), ``k_e`` (N) and ``G`` (3 x N, row-major).
+BASE_PLANT_COLUMNS = ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw", "paper")
+#: The design model's row: the body-frame ``P`` (3 x 3, row-major), ``K`` (3), ``u_max`` and the structure flag.
+BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K0", "K1", "K2", "u_max", "paper")
+
+#: The design's control law for the base kernels: ``model`` (:data:`BASE_MODEL_COLUMNS`), ``Bb`` (3, N),
+#: ``Bpinv`` (N, 3) its pseudo-inverse, ``axes`` (k,) the scheduling variables of the box, ``box_lo``, ``box_hi``
+#: (k,), the partition's ``offset`` and the vertex gains ``gains`` (regions, 2^k, N, 6).
+BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
+
+_TWO_PI = 2.0 * math.pi
+_HEAD = len(BASE_PLANT_COLUMNS)
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _sign(v):
+    if abs(v) <= SIGN_DEADBAND:
+        return 0.0
+    return 1.0 if v > 0.0 else -1.0
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def base_acc(pr, n, s, c, vx, vy, w, u):
+    """World-frame ``(vx', vy', omega')`` of the plant row ``pr`` (N = ``n`` wheels) at heading ``(s, c)``:
+    :func:`omnilpv.robot.dynamics` term by term."""
+    front = c * vx + s * vy
+    normal = -s * vx + c * vy
+    fx = fy = tq = 0.0
+    gk = _HEAD + 2 * n
+    for j in range(n):
+        g0, g1, g2 = pr[gk + j], pr[gk + n + j], pr[gk + 2 * n + j]
+        f = u[j] * pr[_HEAD + j] - (front * g0 + normal * g1 + w * g2) * pr[_HEAD + n + j]
+        fx += f * g0
+        fy += f * g1
+        tq += f * g2
+    fx = fx - pr[2] * front - pr[5] * _sign(front)
+    fy = fy - pr[3] * normal - pr[6] * _sign(normal)
+    tq = tq - pr[4] * w - pr[7] * _sign(w)
+    ax = (c * fx - s * fy) / pr[0]
+    ay = (s * fx + c * fy) / pr[0]
+    if pr[8] != 0.0:  # the paper's (2), (4): the omega x v term
+        ax = ax - w * vy
+        ay = ay + w * vx
+    return ax, ay, tq / pr[1]
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def base_rk4(pr, n, q, u, h):
+    """One RK4 step of the plant, in place on ``q``, with the voltages ``u`` held; each stage on its own state."""
+    x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
+    h2 = 0.5 * h
+    a1x, a1y, a1w = base_acc(pr, n, math.sin(th), math.cos(th), vx, vy, w, u)
+    vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
+    th2 = th + h2 * w
+    a2x, a2y, a2w = base_acc(pr, n, math.sin(th2), math.cos(th2), vx2, vy2, w2, u)
+    vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
+    th3 = th + h2 * w2
+    a3x, a3y, a3w = base_acc(pr, n, math.sin(th3), math.cos(th3), vx3, vy3, w3, u)
+    vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
+    th4 = th + h * w3
+    a4x, a4y, a4w = base_acc(pr, n, math.sin(th4), math.cos(th4), vx4, vy4, w4, u)
+    h6 = h / 6.0
+    q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
+    q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
+    q[2] = y + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4)
+    q[3] = vy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
+    q[4] = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+    q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _velocity_block(mo, s, c, omega, L):
+    """``L(theta, omega)``, the world-frame velocity block of the design model (``BaseModel.viscous``), into ``L``."""
+    # the translation block is symmetric (P10 = P01): mo[3] is not read
+    a11, a12, a13, a22, a23, a31, a32, a33 = mo[0], mo[1], mo[2], mo[4], mo[5], mo[6], mo[7], mo[8]
+    spin = omega if mo[13] != 0.0 else 0.0
+    cross = (a11 - a22) * s * c + a12 * (c * c - s * s)
+    L[0, 0] = a11 * c * c + a22 * s * s - 2.0 * a12 * s * c
+    L[0, 1] = cross - spin
+    L[0, 2] = c * a13 - s * a23
+    L[1, 0] = cross + spin
+    L[1, 1] = a11 * s * s + a22 * c * c + 2.0 * a12 * s * c
+    L[1, 2] = s * a13 + c * a23
+    L[2, 0] = c * a31 - s * a32
+    L[2, 1] = s * a31 + c * a32
+    L[2, 2] = a33
+    return cross
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _apply(L, x, y, z):
+    return (
+        L[0, 0] * x + L[0, 1] * y + L[0, 2] * z,
+        L[1, 0] * x + L[1, 1] * y + L[1, 2] * z,
+        L[2, 0] * x + L[2, 1] * y + L[2, 2] * z,
+    )
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _controller(ctl, n, d, qm, qr, ur, u, L, f, t, gam):
+    """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm``; the reference model then advanced one
+    sample ``d[6]`` on the held ``qm``. ``L`` and ``f`` get the held model (``v' = L v + f``). True when a wheel
+    saturated."""
+    mo = ctl.model
+    s, c, omega = math.sin(qm[4]), math.cos(qm[4]), qm[5]
+    cross = _velocity_block(mo, s, c, omega, L)
+    sf = _sign(qm[1] * c + qm[3] * s)
+    sn = _sign(-qm[1] * s + qm[3] * c)
+    cx = mo[9] * c * sf - mo[10] * s * sn
+    cy = mo[9] * s * sf + mo[10] * c * sn
+    cw = mo[11] * _sign(omega)
+    # beta = ddp - L dp - c(q), then u^r = Bb^+ T^T beta
+    lx, ly, lw = _apply(L, d[0], d[1], d[2])
+    bx, by, bw = d[3] - lx - cx, d[4] - ly - cy, d[5] - lw - cw
+    b0, b1 = c * bx + s * by, -s * bx + c * by
+    Bp = ctl.Bpinv
+    for i in range(n):
+        ur[i] = Bp[i, 0] * b0 + Bp[i, 1] * b1 + Bp[i, 2] * bw
+    # the schedule: (th1, th2, th3, sin, cos) as lpv_scheduling, on the box's axes; multilinear coordinates, clipped
+    spin = omega if mo[13] != 0.0 else 0.0
+    k = ctl.axes.shape[0]
+    for i in range(k):
+        a = ctl.axes[i]
+        if a == 0:
+            v = L[0, 0]
+        elif a == 1:
+            v = cross - spin
+        elif a == 2:
+            v = cross + spin
+        elif a == 3:
+            v = s
+        else:
+            v = c
+        t[i] = min(max((v - ctl.box_lo[i]) / (ctl.box_hi[i] - ctl.box_lo[i]), 0.0), 1.0)
+    n_vert = gam.shape[0]
+    for vtx in range(n_vert):
+        g = 1.0
+        for i in range(k):  # the first axis the most significant bit, as Box.vertices
+            g *= t[i] if (vtx >> (k - 1 - i)) & 1 else 1.0 - t[i]
+        gam[vtx] = g
+    gains = ctl.gains
+    n_regions = gains.shape[0]
+    a = qm[4] - ctl.offset
+    a = a - _TWO_PI * math.floor(a / _TWO_PI)
+    region = int(math.floor(a / (_TWO_PI / n_regions)))
+    if region < 0 or region >= n_regions:
+        region = n_regions - 1
+    u_max = mo[12]
+    saturated = False
+    for i in range(n):
+        du = 0.0
+        for j in range(6):
+            kij = 0.0
+            for vtx in range(n_vert):
+                kij += gam[vtx] * gains[region, vtx, i, j]
+            du += kij * (qr[j] - qm[j])
+        ui = ur[i] - du
+        if ui > u_max:
+            ui = u_max
+            saturated = True
+        elif ui < -u_max:
+            ui = -u_max
+            saturated = True
+        u[i] = ui
+    # the reference model on the held sample: v' = L v + f, f = c(q) + T Bb u^r, one RK4 step in closed form
+    Bb = ctl.Bb
+    e0 = e1 = e2 = 0.0
+    for i in range(n):
+        e0 += Bb[0, i] * ur[i]
+        e1 += Bb[1, i] * ur[i]
+        e2 += Bb[2, i] * ur[i]
+    f[0] = cx + c * e0 - s * e1
+    f[1] = cy + s * e0 + c * e1
+    f[2] = cw + e2
+    _reference_step(L, f, qr, d[6])
+    return saturated
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _reference_step(L, f, qr, h):
+    """RK4 of ``p' = v, v' = L v + f`` over ``h``, collapsed (the model is linear with the schedule held)."""
+    vx, vy, w = qr[1], qr[3], qr[5]
+    lx, ly, lw = _apply(L, vx, vy, w)
+    zx, zy, zw = lx + f[0], ly + f[1], lw + f[2]
+    z1x, z1y, z1w = _apply(L, zx, zy, zw)
+    z2x, z2y, z2w = _apply(L, z1x, z1y, z1w)
+    z3x, z3y, z3w = _apply(L, z2x, z2y, z2w)
+    h2, h3, h4 = h * h / 2.0, h * h * h / 6.0, h * h * h * h / 24.0
+    qr[0] += h * vx + h2 * zx + h3 * z1x + h4 * z2x
+    qr[1] = vx + h * zx + h2 * z1x + h3 * z2x + h4 * z3x
+    qr[2] += h * vy + h2 * zy + h3 * z1y + h4 * z2y
+    qr[3] = vy + h * zy + h2 * z1y + h3 * z2y + h4 * z3y
+    qr[4] += h * w + h2 * zw + h3 * z1w + h4 * z2w
+    qr[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
+
+
+@njit(**KERNEL_OPTIONS)
+def base_run(r, ctl, runs, out):
+    """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`) and records in row ``r`` of ``out``
+    (:data:`omnilpv.sim.kernels.RunRecords`); ``runs`` is :data:`omnilpv.sim.kernels.RunArrays` with the plant rows
+    of :data:`BASE_PLANT_COLUMNS` as ``plant_coefs``."""
+    n = runs.desired.shape[0]
+    dt = runs.dt
+    substeps = runs.substeps
+    h = dt / substeps
+    desired_pos = runs.desired_pos
+    nw = ctl.Bb.shape[1]
+    pr = runs.plant_coefs[r]
+    std = runs.noise_std[r]
+    q = runs.q0s[r].copy()
+    qr = runs.qr0s[r].copy()
+    qm = q.copy()
+    noisy = False
+    for i in range(6):
+        if std[i] > 0.0:
+            noisy = True
+    rng_state = np.uint64(runs.seeds[r])
+    delay = runs.delays[r]
+    history = np.zeros((delay + 1, nw))
+    ua = np.zeros(nw)
+    ur = np.empty(nw)
+    u = np.empty(nw)
+    peak = np.zeros(nw)
+    L = np.empty((3, 3))
+    f = np.empty(3)
+    t = np.empty(ctl.axes.shape[0])
+    gam = np.empty(ctl.gains.shape[1])
+    d = np.empty(7)
+    d[6] = dt
+    e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
+    threshold = 0.02 * max(e_first, 1e-12)
+    last_outside = -1
+    max_ref = max_pos = sum_pos2 = sum_head2 = sat_time = effort = 0.0
+    last_sat = np.nan
+    status = STATUS_OK
+    e_pos = e_head = 0.0
+    every = runs.record_every
+    n_rec = out.q.shape[1]
+    for k in range(n):
+        if not (finite6(q) and finite6(qr)):
+            status = STATUS_NONFINITE
+            break
+        e_pos, e_head = tracking_errors(desired_pos, k, q)
+        ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
+        max_ref = max(max_ref, ref_dev)
+        max_pos = max(max_pos, e_pos)
+        if e_pos > threshold:
+            last_outside = k
+        rng_state = measure(q, qm, noisy, rng_state, std)
+        for i in range(6):
+            d[i] = runs.desired[k, i]
+        qr_k0, qr_k1, qr_k2, qr_k3, qr_k4, qr_k5 = qr[0], qr[1], qr[2], qr[3], qr[4], qr[5]
+        sat = _controller(ctl, nw, d, qm, qr, ur, u, L, f, t, gam)
+        slot = k % (delay + 1)
+        for j in range(nw):
+            history[slot, j] = u[j]
+        if k >= delay:
+            src = (k - delay) % (delay + 1)
+            for j in range(nw):
+                ua[j] = history[src, j]
+        if k % every == 0 and k // every < n_rec:
+            m = k // every
+            out.q[r, m, 0], out.q[r, m, 1], out.q[r, m, 2] = q[0], q[1], q[2]
+            out.q[r, m, 3], out.q[r, m, 4], out.q[r, m, 5] = q[3], q[4], q[5]
+            out.qr[r, m, 0], out.qr[r, m, 1], out.qr[r, m, 2] = qr_k0, qr_k1, qr_k2
+            out.qr[r, m, 3], out.qr[r, m, 4], out.qr[r, m, 5] = qr_k3, qr_k4, qr_k5
+            for j in range(nw):
+                out.u[r, m, j] = ua[j]
+                out.ur[r, m, j] = ur[j]
+            out.sat[r, m] = sat
+        power = 0.0
+        for j in range(nw):
+            peak[j] = max(peak[j], abs(ua[j]))
+            power += ua[j] * ua[j]
+        if sat:
+            last_sat = k * dt
+        if k == n - 1:
+            break
+        sum_pos2 += dt * e_pos * e_pos
+        sum_head2 += dt * e_head * e_head
+        effort += dt * power
+        if sat:
+            sat_time += dt
+        for _ in range(substeps):
+            base_rk4(pr, nw, q, ua, h)
+    row = out.metrics[r]
+    run_metrics(
+        row, n, dt, e_pos, e_head, max_ref, sum_pos2, max_pos, sat_time, last_sat, effort, last_outside, sum_head2
+    )
+    for j in range(nw):
+        row[10 + j] = peak[j]
+    row[10 + nw] = status
+
+
+@njit(**KERNEL_OPTIONS, parallel=True)
+def base_batch(ctl, runs, out):
+    """Every run of ``runs`` (:func:`base_run`) in parallel, one thread-independent noise stream each."""
+    for r in prange(runs.q0s.shape[0]):
+        base_run(np.int64(r), ctl, runs, out)
