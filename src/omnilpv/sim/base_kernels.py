@@ -26,6 +26,7 @@ from .kernels import (
     STATUS_OK,
     finite6,
     measure,
+    rotate_heading,
     run_metrics,
     tracking_errors,
 )
@@ -36,22 +37,25 @@ __all__ = [
     "BaseControl",
     "base_acc",
     "base_rk4",
+    "base_controller",
     "base_run",
     "base_batch",
 ]
 
-#: The scalar head of a plant row; then ``k_u`` (N), ``k_e`` (N) and ``G`` (3 x N, row-major).
+#: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3) and the wrench per
+#: volt ``G diag(k_u)`` (3 x N), both row-major.
 BASE_PLANT_COLUMNS = ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw", "paper")
 #: The design model's row: the body-frame ``P`` (3 x 3, row-major), ``K`` (3), ``u_max`` and the structure flag.
 BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K0", "K1", "K2", "u_max", "paper")
 
 #: The design's control law for the base kernels: ``model`` (:data:`BASE_MODEL_COLUMNS`), ``Bb`` (3, N),
 #: ``Bpinv`` (N, 3) its pseudo-inverse, ``axes`` (k,) the scheduling variables of the box, ``box_lo``, ``box_hi``
-#: (k,), the partition's ``offset`` and the vertex gains ``gains`` (regions, 2^k, N, 6).
+#: (k,), the partition's ``offset`` and the vertex gains ``gains`` (regions, 2^k * N * 6: each region's (2^k, N, 6)
+#: gains in one row).
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-_HEAD = len(BASE_PLANT_COLUMNS)
+_HEAD = len(BASE_PLANT_COLUMNS) + 9  # where the wrench per volt starts
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
@@ -62,22 +66,15 @@ def _sign(v):
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
-def base_acc(pr, n, s, c, vx, vy, w, u):
-    """World-frame ``(vx', vy', omega')`` of the plant row ``pr`` (N = ``n`` wheels) at heading ``(s, c)``:
-    :func:`omnilpv.robot.dynamics` term by term."""
+def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
+    """World-frame ``(vx', vy', omega')`` of the plant row ``pr`` at heading ``(s, c)`` under the motors' held body
+    wrench ``(f0, f1, f2) = G (k_u u)``: :func:`omnilpv.robot.dynamics` with its back-EMF ``G diag(k_e) G^T nu``
+    as the 3 x 3 product ``D nu``."""
     front = c * vx + s * vy
     normal = -s * vx + c * vy
-    fx = fy = tq = 0.0
-    gk = _HEAD + 2 * n
-    for j in range(n):
-        g0, g1, g2 = pr[gk + j], pr[gk + n + j], pr[gk + 2 * n + j]
-        f = u[j] * pr[_HEAD + j] - (front * g0 + normal * g1 + w * g2) * pr[_HEAD + n + j]
-        fx += f * g0
-        fy += f * g1
-        tq += f * g2
-    fx = fx - pr[2] * front - pr[5] * _sign(front)
-    fy = fy - pr[3] * normal - pr[6] * _sign(normal)
-    tq = tq - pr[4] * w - pr[7] * _sign(w)
+    fx = f0 - (pr[9] * front + pr[10] * normal + pr[11] * w) - pr[2] * front - pr[5] * _sign(front)
+    fy = f1 - (pr[12] * front + pr[13] * normal + pr[14] * w) - pr[3] * normal - pr[6] * _sign(normal)
+    tq = f2 - (pr[15] * front + pr[16] * normal + pr[17] * w) - pr[4] * w - pr[7] * _sign(w)
     ax = (c * fx - s * fy) / pr[0]
     ay = (s * fx + c * fy) / pr[0]
     if pr[8] != 0.0:  # the paper's (2), (4): the omega x v term
@@ -87,20 +84,31 @@ def base_acc(pr, n, s, c, vx, vy, w, u):
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
-def base_rk4(pr, n, q, u, h):
-    """One RK4 step of the plant, in place on ``q``, with the voltages ``u`` held; each stage on its own state."""
+def base_rk4(pr, n, q, u, h, s, c, first_sc):
+    """One RK4 step of the plant, in place on ``q``, with the voltages ``u`` held; each stage on its own state, the
+    stages' headings rotated from the step's (:func:`~omnilpv.sim.kernels.rotate_heading`). ``first_sc``: ``(s, c)``
+    are already those of ``q``'s heading."""
+    f0 = f1 = f2 = 0.0
+    for j in range(n):  # the motors' body wrench G (k_u u), held over the step
+        f0 += pr[_HEAD + j] * u[j]
+        f1 += pr[_HEAD + n + j] * u[j]
+        f2 += pr[_HEAD + 2 * n + j] * u[j]
     x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
     h2 = 0.5 * h
-    a1x, a1y, a1w = base_acc(pr, n, math.sin(th), math.cos(th), vx, vy, w, u)
+    if first_sc:
+        s1, c1 = s, c
+    else:
+        s1, c1 = math.sin(th), math.cos(th)
+    a1x, a1y, a1w = base_acc(pr, s1, c1, vx, vy, w, f0, f1, f2)
     vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
-    th2 = th + h2 * w
-    a2x, a2y, a2w = base_acc(pr, n, math.sin(th2), math.cos(th2), vx2, vy2, w2, u)
+    s2, c2 = rotate_heading(s1, c1, h2 * w)
+    a2x, a2y, a2w = base_acc(pr, s2, c2, vx2, vy2, w2, f0, f1, f2)
     vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
-    th3 = th + h2 * w2
-    a3x, a3y, a3w = base_acc(pr, n, math.sin(th3), math.cos(th3), vx3, vy3, w3, u)
+    s3, c3 = rotate_heading(s1, c1, h2 * w2)
+    a3x, a3y, a3w = base_acc(pr, s3, c3, vx3, vy3, w3, f0, f1, f2)
     vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
-    th4 = th + h * w3
-    a4x, a4y, a4w = base_acc(pr, n, math.sin(th4), math.cos(th4), vx4, vy4, w4, u)
+    s4, c4 = rotate_heading(s1, c1, h * w3)
+    a4x, a4y, a4w = base_acc(pr, s4, c4, vx4, vy4, w4, f0, f1, f2)
     h6 = h / 6.0
     q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
     q[1] = vx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x)
@@ -139,12 +147,13 @@ def _apply(L, x, y, z):
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
-def _controller(ctl, n, d, qm, qr, ur, u, L, f, t, gam):
-    """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm``; the reference model then advanced one
-    sample ``d[6]`` on the held ``qm``. ``L`` and ``f`` get the held model (``v' = L v + f``). True when a wheel
-    saturated."""
+def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
+    """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm`` (``s, c``: its heading's); the
+    reference model then advanced one sample ``d[6]`` on the held ``qm``. Scratch: ``L`` and ``f`` get the held model
+    (``v' = L v + f``), ``th`` (5,) the scheduling variables, ``gam`` (2^k,) the box coordinates, ``K`` (6 N,) the
+    gain. True when a wheel saturated."""
     mo = ctl.model
-    s, c, omega = math.sin(qm[4]), math.cos(qm[4]), qm[5]
+    omega = qm[5]
     cross = _velocity_block(mo, s, c, omega, L)
     sf = _sign(qm[1] * c + qm[3] * s)
     sn = _sign(-qm[1] * s + qm[3] * c)
@@ -158,44 +167,43 @@ def _controller(ctl, n, d, qm, qr, ur, u, L, f, t, gam):
     Bp = ctl.Bpinv
     for i in range(n):
         ur[i] = Bp[i, 0] * b0 + Bp[i, 1] * b1 + Bp[i, 2] * bw
-    # the schedule: (th1, th2, th3, sin, cos) as lpv_scheduling, on the box's axes; multilinear coordinates, clipped
+    # the schedule: (th1, th2, th3, sin, cos) as lpv_scheduling, on the box's axes; multilinear coordinates, clipped,
+    # built as Box.coordinates builds them (the first axis the most significant bit of a vertex's index)
     spin = omega if mo[13] != 0.0 else 0.0
-    k = ctl.axes.shape[0]
-    for i in range(k):
-        a = ctl.axes[i]
-        if a == 0:
-            v = L[0, 0]
-        elif a == 1:
-            v = cross - spin
-        elif a == 2:
-            v = cross + spin
-        elif a == 3:
-            v = s
-        else:
-            v = c
-        t[i] = min(max((v - ctl.box_lo[i]) / (ctl.box_hi[i] - ctl.box_lo[i]), 0.0), 1.0)
-    n_vert = gam.shape[0]
-    for vtx in range(n_vert):
-        g = 1.0
-        for i in range(k):  # the first axis the most significant bit, as Box.vertices
-            g *= t[i] if (vtx >> (k - 1 - i)) & 1 else 1.0 - t[i]
-        gam[vtx] = g
-    gains = ctl.gains
-    n_regions = gains.shape[0]
-    a = qm[4] - ctl.offset
-    a = a - _TWO_PI * math.floor(a / _TWO_PI)
-    region = int(math.floor(a / (_TWO_PI / n_regions)))
+    th[0], th[1], th[2], th[3], th[4] = L[0, 0], cross - spin, cross + spin, s, c
+    gam[0] = 1.0
+    size = 1
+    for i in range(ctl.axes.shape[0]):
+        ti = min(max((th[ctl.axes[i]] - ctl.box_lo[i]) / (ctl.box_hi[i] - ctl.box_lo[i]), 0.0), 1.0)
+        for vtx in range(size - 1, -1, -1):
+            g = gam[vtx]
+            gam[2 * vtx] = g * (1.0 - ti)
+            gam[2 * vtx + 1] = g * ti
+        size *= 2
+    n_vert = size
+    n_regions = ctl.gains.shape[0]
+    arc = qm[4] - ctl.offset
+    arc = arc - _TWO_PI * math.floor(arc / _TWO_PI)
+    region = int(math.floor(arc / (_TWO_PI / n_regions)))
     if region < 0 or region >= n_regions:
         region = n_regions - 1
+    # K = sum_v gamma_v K_v^(r), one contiguous sweep per vertex (the vertex gains of a region are one row of
+    # n_vert * n * 6), then u = sat(u^r - K e)
+    gr = ctl.gains[region]
+    size = n * 6
+    for idx in range(size):
+        K[idx] = 0.0
+    for vtx in range(n_vert):
+        g = gam[vtx]
+        base = vtx * size
+        for idx in range(size):
+            K[idx] += g * gr[base + idx]
+    e0, e1, e2, e3, e4, e5 = qr[0] - qm[0], qr[1] - qm[1], qr[2] - qm[2], qr[3] - qm[3], qr[4] - qm[4], qr[5] - qm[5]
     u_max = mo[12]
     saturated = False
     for i in range(n):
-        du = 0.0
-        for j in range(6):
-            kij = 0.0
-            for vtx in range(n_vert):
-                kij += gam[vtx] * gains[region, vtx, i, j]
-            du += kij * (qr[j] - qm[j])
+        o = 6 * i
+        du = K[o] * e0 + K[o + 1] * e1 + K[o + 2] * e2 + K[o + 3] * e3 + K[o + 4] * e4 + K[o + 5] * e5
         ui = ur[i] - du
         if ui > u_max:
             ui = u_max
@@ -236,9 +244,20 @@ def _reference_step(L, f, qr, h):
     qr[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
 
 
+@njit(**KERNEL_OPTIONS, inline="always")
+def _peaks_and_power(ua, peak):
+    """The peaks of the applied voltages ``ua`` updated; their power ``sum_j ua_j^2``."""
+    power = 0.0
+    for j in range(ua.shape[0]):
+        peak[j] = max(peak[j], abs(ua[j]))
+        power += ua[j] * ua[j]
+    return power
+
+
 @njit(**KERNEL_OPTIONS)
 def base_run(r, ctl, runs, out):
-    """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`) and records in row ``r`` of ``out``
+    """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`, or with one metrics column
+    its status alone) and records in row ``r`` of ``out``
     (:data:`omnilpv.sim.kernels.RunRecords`); ``runs`` is :data:`omnilpv.sim.kernels.RunArrays` with the plant rows
     of :data:`BASE_PLANT_COLUMNS` as ``plant_coefs``."""
     n = runs.desired.shape[0]
@@ -265,8 +284,9 @@ def base_run(r, ctl, runs, out):
     peak = np.zeros(nw)
     L = np.empty((3, 3))
     f = np.empty(3)
-    t = np.empty(ctl.axes.shape[0])
-    gam = np.empty(ctl.gains.shape[1])
+    th = np.empty(5)
+    gam = np.empty(ctl.gains.shape[1] // (6 * nw))
+    K = np.empty(6 * nw)
     d = np.empty(7)
     d[6] = dt
     e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
@@ -278,21 +298,24 @@ def base_run(r, ctl, runs, out):
     e_pos = e_head = 0.0
     every = runs.record_every
     n_rec = out.q.shape[1]
+    track = out.metrics.shape[1] > 1  # one column: the status alone (a fully recorded run, measured afterwards)
     for k in range(n):
         if not (finite6(q) and finite6(qr)):
             status = STATUS_NONFINITE
             break
-        e_pos, e_head = tracking_errors(desired_pos, k, q)
-        ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
-        max_ref = max(max_ref, ref_dev)
-        max_pos = max(max_pos, e_pos)
-        if e_pos > threshold:
-            last_outside = k
+        if track:
+            e_pos, e_head = tracking_errors(desired_pos, k, q)
+            ref_dev = math.hypot(qr[0] - desired_pos[k, 0], qr[2] - desired_pos[k, 1])
+            max_ref = max(max_ref, ref_dev)
+            max_pos = max(max_pos, e_pos)
+            if e_pos > threshold:
+                last_outside = k
         rng_state = measure(q, qm, noisy, rng_state, std)
         for i in range(6):
             d[i] = runs.desired[k, i]
         qr_k0, qr_k1, qr_k2, qr_k3, qr_k4, qr_k5 = qr[0], qr[1], qr[2], qr[3], qr[4], qr[5]
-        sat = _controller(ctl, nw, d, qm, qr, ur, u, L, f, t, gam)
+        s_k, c_k = math.sin(qm[4]), math.cos(qm[4])  # the sample's heading (the true one without noise)
+        sat = base_controller(ctl, nw, d, s_k, c_k, qm, qr, ur, u, L, f, th, gam, K)
         slot = k % (delay + 1)
         for j in range(nw):
             history[slot, j] = u[j]
@@ -311,21 +334,24 @@ def base_run(r, ctl, runs, out):
                 out.ur[r, m, j] = ur[j]
             out.sat[r, m] = sat
         power = 0.0
-        for j in range(nw):
-            peak[j] = max(peak[j], abs(ua[j]))
-            power += ua[j] * ua[j]
-        if sat:
-            last_sat = k * dt
+        if track:
+            power = _peaks_and_power(ua, peak)
+            if sat:
+                last_sat = k * dt
         if k == n - 1:
             break
-        sum_pos2 += dt * e_pos * e_pos
-        sum_head2 += dt * e_head * e_head
-        effort += dt * power
-        if sat:
-            sat_time += dt
-        for _ in range(substeps):
-            base_rk4(pr, nw, q, ua, h)
+        if track:
+            if sat:
+                sat_time += dt
+            sum_pos2 += dt * e_pos * e_pos
+            sum_head2 += dt * e_head * e_head
+            effort += dt * power
+        for sub in range(substeps):
+            base_rk4(pr, nw, q, ua, h, s_k, c_k, sub == 0 and not noisy)
     row = out.metrics[r]
+    if not track:
+        row[0] = status
+        return
     run_metrics(
         row, n, dt, e_pos, e_head, max_ref, sum_pos2, max_pos, sat_time, last_sat, effort, last_outside, sum_head2
     )

@@ -40,6 +40,7 @@ __all__ = [
     "NoiseStream",
     "rk4_held",
     "robot_rk4",
+    "rotate_heading",
     "control_law",
     "controller_step",
     "wrap_pi",
@@ -130,7 +131,7 @@ def _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3):
 
 
 @njit(**_COMPILE, inline="always")
-def _rotate(s, c, delta):
+def rotate_heading(s, c, delta):
     """``sin, cos`` of ``theta + delta`` from those of ``theta`` (angle addition).
 
     For ``|delta| < 0.03`` the sine and cosine of ``delta`` come from their Taylor
@@ -152,7 +153,7 @@ def robot_rk4(coef, q, u, h, s, c, first_sc, faults=None, lev=None, ue=None):
 
     Each stage is scheduled on its own state. The stages' headings differ from the
     step's by ``h/2 w``, ``h/2 w2`` and ``h w3`` (small): their sines and cosines come
-    from rotating the step's (:func:`_rotate`), exact to rounding and cheaper than libm.
+    from rotating the step's (:func:`rotate_heading`), exact to rounding and cheaper than libm.
     ``first_sc``: ``(s, c)`` are already those of ``q``'s heading (the sample's).
     With ``faults`` (4, 7) and the levels ``lev`` (:func:`fault_levels`), the faulty robot:
     each stage is driven by its own effective voltages (they follow the wheel speeds), into
@@ -169,17 +170,17 @@ def robot_rk4(coef, q, u, h, s, c, first_sc, faults=None, lev=None, ue=None):
         u0, u1, u2, u3 = effective_voltages(faults, lev, s1, c1, vx, vy, w, u, ue)
     a1x, a1y, a1w = _robot_acc(coef, s1, c1, vx, vy, w, u0, u1, u2, u3)
     vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
-    s2, c2 = _rotate(s1, c1, h2 * w)
+    s2, c2 = rotate_heading(s1, c1, h2 * w)
     if faults is not None:
         u0, u1, u2, u3 = effective_voltages(faults, lev, s2, c2, vx2, vy2, w2, u, ue)
     a2x, a2y, a2w = _robot_acc(coef, s2, c2, vx2, vy2, w2, u0, u1, u2, u3)
     vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
-    s3, c3 = _rotate(s1, c1, h2 * w2)
+    s3, c3 = rotate_heading(s1, c1, h2 * w2)
     if faults is not None:
         u0, u1, u2, u3 = effective_voltages(faults, lev, s3, c3, vx3, vy3, w3, u, ue)
     a3x, a3y, a3w = _robot_acc(coef, s3, c3, vx3, vy3, w3, u0, u1, u2, u3)
     vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
-    s4, c4 = _rotate(s1, c1, h * w3)
+    s4, c4 = rotate_heading(s1, c1, h * w3)
     if faults is not None:
         u0, u1, u2, u3 = effective_voltages(faults, lev, s4, c4, vx4, vy4, w4, u, ue)
     a4x, a4y, a4w = _robot_acc(coef, s4, c4, vx4, vy4, w4, u0, u1, u2, u3)

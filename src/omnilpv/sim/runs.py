@@ -700,19 +700,19 @@ def base_control_arrays(design: Design) -> BaseControl:
         kernel_array(design.box.lower),
         kernel_array(design.box.upper),
         float(design.partition.offset),
-        kernel_array(design.gains),
+        kernel_array(design.gains.reshape(design.gains.shape[0], -1)),
     )
 
 
 def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
-    """The robots driven, one row each (:data:`~omnilpv.sim.base_kernels.BASE_PLANT_COLUMNS`, then ``k_u``, ``k_e``
-    and the rim-speed matrix ``G``): the model :func:`omnilpv.robot.dynamics` integrates."""
+    """The robots driven, one row each (:data:`~omnilpv.sim.base_kernels.BASE_PLANT_COLUMNS`, then ``G diag(k_e) G^T``
+    and ``G diag(k_u)`` of the rim-speed matrix ``G``): the model :func:`omnilpv.robot.dynamics` integrates."""
     rows = []
     for p in plants:
-        layout = p.wheels
-        k_u, k_e = wheel_coefficients(p, layout)
+        G = p.wheels.G
+        k_u, k_e = wheel_coefficients(p, p.wheels)
         head = [getattr(p, name) for name in BASE_PLANT_COLUMNS[:-1]] + [1.0 if p.structure == "paper" else 0.0]
-        rows.append(np.concatenate([head, k_u, k_e, layout.G.ravel()]))
+        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel()]))
     return kernel_array(np.array(rows))
 
 
@@ -726,8 +726,9 @@ def _run_base_batch(design: Design, runs: Runs) -> BatchResult:
             raise ConfigError("timing runs on the paper's ring for now; leave it out for a base of its own")
         if runs.plants[r].n_wheels != n_wheels:
             raise ConfigError(f"plant has {runs.plants[r].n_wheels} wheels, the design's base {n_wheels}")
-    names = batch_metric_names(n_wheels)
     n, n_rec = runs.n_runs, runs.n_rec
+    # one fully recorded run (simulate): the status alone, the metrics measured on its records afterwards
+    names = ("status",) if n == 1 and n_rec == runs.t.size else batch_metric_names(n_wheels)
     out_metrics = np.empty((n, len(names)))
     out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
     out_u, out_ur = np.empty((n, n_rec, n_wheels)), np.empty((n, n_rec, n_wheels))
