@@ -91,8 +91,6 @@ def test_the_compiled_loop_of_a_base_is_the_numpy_loop(designs, name):
 
 def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
     _, d = designs["three_wheel"]
-    with pytest.raises(ConfigError, match="engine 'c' is built for the paper's ring"):
-        omnilpv.simulate(d, duration=0.1, engine="c")
     with pytest.raises(ConfigError, match="timing runs on the paper's ring"):
         omnilpv.simulate(d, duration=0.1, timing=omnilpv.Timing(jitter=0.1))
     with pytest.raises(ConfigError, match="plant has 4 wheels"):

@@ -33,12 +33,13 @@ from typing import Any, Literal
 import numpy as np
 
 from .._version import __version__
-from ..control.design import Design
+from ..control.design import Design, is_paper_model
 from ..errors import ConfigError
 from ..estimation.observer import LPVObserver
 from ..io import write_text
 from ..outputs import check_folder, output_folder
-from ..robot.model import SIGN_DEADBAND
+from ..robot.errormodel import lpv_box_omega, lpv_coordinates
+from ..robot.model import SIGN_DEADBAND, wheel_coefficients
 from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
 from ..validate import number
@@ -184,6 +185,8 @@ class CExport:
         Checksum of the design's numbers (the design file's ``sha256``), also ``OMNILPV_DESIGN_SHA256``.
     prefix : str
         Symbol prefix (``omnilpv``: ``omnilpv_step``, ``OMNILPV_RATE_HZ``).
+    n_wheels : int
+        Voltages per step (``OMNILPV_N_WHEELS``): 4 on the paper's ring, the base's own otherwise.
     """
 
     out_dir: Path
@@ -192,6 +195,7 @@ class CExport:
     rate_hz: float
     design_sha256: str
     prefix: str = DEFAULT_PREFIX
+    n_wheels: int = 4
 
     @property
     def header(self) -> Path:
@@ -324,7 +328,9 @@ def export_c(
         files.update(generate_observer_c(observer, precision=precision, rate=rate, prefix=prefix))
     with export_folder(out_dir, force=force, join=True) as folder:
         written = tuple(write_text(folder.path / name, text) for name, text in files.items())
-    return CExport(Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]), prefix)
+    return CExport(
+        Path(out_dir), written, precision, float(rate), str(design.to_dict()["sha256"]), prefix, design.params.n_wheels
+    )
 
 
 def _folder_rules(force: bool) -> dict[str, Any]:
@@ -397,14 +403,35 @@ def _constants(co: Coefficients, w: _Writer, *, plant: bool = False) -> str:
 
 
 def _omega_bound(design: Design) -> float:
-    """The largest |omega| [rad/s] with (th2, th3) = (cross -+ omega) in the box for every heading."""
+    """The largest |omega| [rad/s] with (th2, th3) = (cross -+ omega) in the box for every heading; for a rigid
+    base (no omega in the box), the bound under saturation."""
+    if not is_paper_model(design.params):
+        model = design.model
+        return lpv_box_omega(model, design.box) if model.structure == "paper" else float(model.omega_bar)
     co = design.coefficients
     half = abs(co.A11 - co.A22) / 2.0
     lo, hi = design.box.lower, design.box.upper
     return float(min(hi[1] - half, -lo[1] - half, hi[2] - half, -lo[2] - half))
 
 
+#: What the header says of the certified set: on the paper's ring, on a base of the paper's structure (omega in
+#: the box), on a rigid base (omega not in A).
+_CERTIFIED_SET = {
+    "ring": """The design's certificate holds while the scheduling parameters
+ * (th1, th2, th3) of (13), computed from the measured heading and omega, lie in the design's box;
+ * for th2, th3 = (A11 - A22) sin cos -+ omega that is |omega| <= OMNILPV_OMEGA_MAX.""",
+    "paper": """The design's certificate holds while the scheduling variables of
+ * the design's box, computed from the measured heading and omega, lie in it; for th2, th3 =
+ * cross(theta) -+ omega that is |omega| <= OMNILPV_OMEGA_MAX.""",
+    "rigid": """The design's certificate holds while the scheduling variables of
+ * the design's box, computed from the measured heading, lie in it (the rigid body's A carries no omega:
+ * OMNILPV_OMEGA_MAX is the bound on |omega| that saturated motors reach, not a limit of the check).""",
+}
+
+
 def _header(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
+    ring = is_paper_model(design.params)
+    params = design.params
     return fill_template(
         template_text("omnilpv_controller.h.in"),
         VERSION=__version__,
@@ -412,8 +439,11 @@ def _header(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
         PRECISION=w.precision,
         REAL_T="float" if w.single else "double",
         RATE_HZ=w.real(rate),
-        U_MAX=w.real(design.coefficients.u_max),
+        U_MAX=w.real(params.u_max),
         N_REGIONS=str(design.partition.n_regions),
+        N_WHEELS=str(params.n_wheels),
+        BASE="the paper's ring" if ring else f"a base of its own, {params.structure} structure",
+        CERTIFIED_SET=_CERTIFIED_SET["ring" if ring else params.structure],
         HEADING_LIMIT=w.real(HEADING_LIMIT[w.precision]),
         HEADING_WRAP=w.real(HEADING_WRAP_TURNS[w.precision] * math.pi),
         OMEGA_BOUND=w.real(_omega_bound(design)),
@@ -422,46 +452,138 @@ def _header(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
     )
 
 
-def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
+def _common(design: Design, w: _Writer, rate: float, sha: str) -> dict[str, str]:
+    """The placeholders the ring's and any base's controller sources share: identity, timing, headings, sectors."""
     n_regions = design.partition.n_regions
-    gains = np.asarray(design.gains, dtype=float)
     hi, lo, err = _two_pi_parts(w.single)
     turns = HEADING_WRAP_TURNS[w.precision]
-    unit = 2.0**-24 if w.single else 2.0**-53
-    box_tol = 16.0 * unit * (np.abs(design.box.lower) + np.abs(design.box.upper))
-    return fill_template(
-        w.code(template_text("omnilpv_controller.c.in")),
+    span = turns * (float(np.float32(_TWO_PI)) if w.single else _TWO_PI)
+    return dict(
         VERSION=__version__,
         DESIGN_SHA256=sha,
         PRECISION=w.precision,
-        CONSTANTS=_constants(design.coefficients, w),
         DT=w.real(1.0 / rate),
         SIGN_DEADBAND=w.real(FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND),
         TWO_PI=w.real(_TWO_PI),
         TWO_PI_HI=w.real(hi),
         TWO_PI_LO=w.real(lo),
-        WRAP_HALF=w.real(turns * (float(np.float32(_TWO_PI)) if w.single else _TWO_PI) / 2.0),
-        WRAP_SPAN=w.real(turns * (float(np.float32(_TWO_PI)) if w.single else _TWO_PI)),
+        WRAP_HALF=w.real(span / 2.0),
+        WRAP_SPAN=w.real(span),
         WRAP_ERR=w.real(turns * err),
         HEADING_LIMIT=w.real(HEADING_LIMIT[w.precision]),
-        BOX_TOL=w.array(box_tol),
         N_REGIONS=str(n_regions),
         PARTITION=design.partition.name,
         OFFSET=w.real(design.partition.offset),
         SECTOR_WIDTH=w.real(_TWO_PI / n_regions),
+        N_VERTICES=str(np.asarray(design.gains).shape[1]),
+        GAINS=w.array(np.asarray(design.gains, dtype=float)),
+    )
+
+
+def _box_tolerance(design: Design, w: _Writer) -> np.ndarray:
+    """16 unit roundoffs of ``|lo| + |hi|`` per box axis: how far rounding alone may put a computed parameter."""
+    unit = 2.0**-24 if w.single else 2.0**-53
+    return 16.0 * unit * (np.abs(design.box.lower) + np.abs(design.box.upper))
+
+
+def _source(design: Design, w: _Writer, rate: float, sha: str) -> str:
+    if not is_paper_model(design.params):
+        return _base_source(design, w, rate, sha)
+    return fill_template(
+        w.code(template_text("omnilpv_controller.c.in")),
+        **_common(design, w, rate, sha),
+        CONSTANTS=_constants(design.coefficients, w),
+        BOX_TOL=w.array(_box_tolerance(design, w)),
         BOX_LO=w.array(design.box.lower),
         BOX_HI=w.array(design.box.upper),
-        N_VERTICES=str(gains.shape[1]),
-        GAINS=w.array(gains),
+    )
+
+
+def _base_box(design: Design, w: _Writer) -> str:
+    """The box part of a base's controller: its bounds, the certified-set check and the multilinear coordinates,
+    unrolled over the box's axes (none: every state is in the set, one vertex)."""
+    axes = lpv_coordinates(design.model)
+    if not axes:
+        return (
+            "static int in_certified_box(const omnilpv_real th[5])\n{\n    (void)th;\n    return 1;\n}\n\n"
+            "static void box_coordinates(const omnilpv_real th[5], omnilpv_real gam[N_VERTICES])\n{\n"
+            "    (void)th;\n    gam[0] = 1.0;\n}"
+        )
+    k = len(axes)
+    checks = "\n        && ".join(
+        f"th[{a}] >= BOX_LO[{i}] - BOX_TOL[{i}] && th[{a}] <= BOX_HI[{i}] + BOX_TOL[{i}]" for i, a in enumerate(axes)
+    )
+    steps = "\n".join(
+        f"    t = unit_clip((th[{a}] - BOX_LO[{i}]) / (BOX_HI[{i}] - BOX_LO[{i}]));\n"
+        f"    for (v = {2**i}u; v-- > 0u;) {{\n"
+        "        const omnilpv_real g = gam[v];\n"
+        "        gam[2u * v] = g * (1.0 - t);\n"
+        "        gam[2u * v + 1u] = g * t;\n"
+        "    }"
+        for i, a in enumerate(axes)
+    )
+    names = ", ".join(("th1", "th2", "th3", "sin theta", "cos theta")[a] for a in axes)
+    return (
+        f"/* axes: {names} */\n"
+        f"static const omnilpv_real BOX_LO[{k}] = {w.array(design.box.lower)};\n"
+        f"static const omnilpv_real BOX_HI[{k}] = {w.array(design.box.upper)};\n"
+        f"static const omnilpv_real BOX_TOL[{k}] = {w.array(_box_tolerance(design, w))};\n\n"
+        "static omnilpv_real unit_clip(omnilpv_real t)\n{\n"
+        "    return t < 0.0 ? 0.0 : (t > 1.0 ? 1.0 : t);\n}\n\n"
+        "/* 1 when every scheduling variable of the box lies in it, widened by BOX_TOL: the certified set. A NaN is\n"
+        " * outside. */\n"
+        "static int in_certified_box(const omnilpv_real th[5])\n{\n"
+        f"    return ({checks});\n}}\n\n"
+        "/* The multilinear coordinates of th in the box, clipped, built axis by axis as Box.coordinates builds them\n"
+        " * (the first axis the most significant bit of a vertex's index). */\n"
+        "static void box_coordinates(const omnilpv_real th[5], omnilpv_real gam[N_VERTICES])\n{\n"
+        "    omnilpv_real t;\n    size_t v;\n    gam[0] = 1.0;\n"
+        f"{steps}\n}}"
+    )
+
+
+def _base_source(design: Design, w: _Writer, rate: float, sha: str) -> str:
+    """The controller of a base of its own (``omnilpv_base_controller.c.in``): the sample of the compiled loop of
+    any base (:mod:`omnilpv.sim.base_kernels`), the same API as the ring's with ``OMNILPV_N_WHEELS`` voltages."""
+    model = design.model
+    return fill_template(
+        w.code(template_text("omnilpv_base_controller.c.in")),
+        **_common(design, w, rate, sha),
+        N_WHEELS=str(model.n_wheels),
+        STRUCTURE=model.structure,
+        P=w.array(model.P),
+        BB=w.array(model.Bb),
+        K_COULOMB=w.array(model.K),
+        SPIN=w.real(1.0 if model.structure == "paper" else 0.0),
+        BB_PINV=w.array(np.linalg.pinv(model.Bb)),
+        BOX=w.code(_base_box(design, w)),
     )
 
 
 def _example(design: Design, w: _Writer, rate: float) -> str:
-    return fill_template(
-        template_text("example_main.c.in"),
-        VERSION=__version__,
-        PLANT_CONSTANTS=_constants(design.coefficients, w, plant=True),
-    )
+    if is_paper_model(design.params):
+        plant = fill_template(
+            template_text("example_plant_ring.c.in"), PLANT_CONSTANTS=_constants(design.coefficients, w, plant=True)
+        )
+    else:
+        plant = fill_template(template_text("example_plant_base.c.in"), PLANT_CONSTANTS=_base_plant(design.params))
+    return fill_template(template_text("example_main.c.in"), VERSION=__version__, PLANT=plant)
+
+
+def _base_plant(params: Any) -> str:
+    """The example's plant constants for a base of its own, in double (the model of its wheels)."""
+    G = params.wheels.G
+    k_u, k_e = wheel_coefficients(params, params.wheels)
+    friction = [params.Bv, params.Bvn, params.Bw, params.Cv, params.Cvn, params.Cw]
+    rows = [
+        ("PLANT_WRENCH[3][OMNILPV_N_WHEELS]", c_array(G * k_u, False, "    "), "G diag(l Kt / (r R)) [N/V, N m/V]"),
+        ("PLANT_D[3][3]", c_array((G * k_e) @ G.T, False, "    "), "G diag((Kt l / r)^2 / R) G^T [N s/m]"),
+        ("PLANT_FRICTION[6]", c_array(np.array(friction), False, "    "), "Bv, Bvn, Bw, Cv, Cvn, Cw"),
+        ("PLANT_M", repr(float(params.M)), "mass [kg]"),
+        ("PLANT_J", repr(float(params.J)), "inertia [kg m^2]"),
+        ("PLANT_OMEGA_X_V", "1.0" if params.structure == "paper" else "0.0", "the paper's structure: 1"),
+    ]
+    return "\n".join(f"static const double {name} = {value}; /* {what} */" for name, value, what in rows)
 
 
 def _makefile(precision: str) -> str:
@@ -482,7 +604,6 @@ def _clang_warnings() -> str:
 
 
 def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> str:
-    co = design.coefficients
     cert = design.certificate.to_dict()
     sat = design.extra.get("saturation", {}).get("mode") if design.extra else None
     return fill_template(
@@ -500,7 +621,7 @@ def _readme(design: Design, w: _Writer, rate: float, sha: str, prefix: str) -> s
         CERTIFIED=str(cert.get("passed", "n/a")),
         RATE=f"{rate:g}",
         MIN_RATE=f"{design.min_rate_hz:.4g}",
-        U_MAX=f"{co.u_max:g}",
+        U_MAX=f"{design.params.u_max:g}",
         DEADBAND=f"{FLOAT_SIGN_DEADBAND if w.single else SIGN_DEADBAND:g}",
         FLOAT_NOTE=template_text("float_note.md.in") if w.single else "",
         CFLAGS=" ".join(STRICT_CFLAGS),

@@ -20,10 +20,12 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..control.design import Design
+from ..control.design import Design, is_paper_model
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
+from ..sim.base_kernels import base_rk4
 from ..sim.kernels import robot_rk4
+from ..sim.runs import base_plant_rows
 from ..sim.simulate import register_engine
 from .c import STATUS, STRICT_CFLAGS, CExport, export_c, find_c_compiler
 from .c_estimator import ESTIMATOR_STATUS, EstimatorExport
@@ -80,15 +82,15 @@ def compile_shared(
     return library
 
 
-def _state_type(real: Any) -> type:
-    """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision."""
+def _state_type(real: Any, n_wheels: int = 4) -> type:
+    """Mirror of ``omnilpv_state`` (the layout of omnilpv_controller.h) for one precision and number of wheels."""
     return type(
-        f"omnilpv_state_{real.__name__}",
+        f"omnilpv_state_{real.__name__}_{n_wheels}",
         (ctypes.Structure,),
         {
             "_fields_": [
                 ("qr", real * 6),
-                ("ur", real * 4),
+                ("ur", real * n_wheels),
                 ("qr_carry", real * 3),
                 ("region", ctypes.c_int32),
                 ("saturated", ctypes.c_uint32),
@@ -151,14 +153,14 @@ class CController:
         real = ctypes.c_float if export.precision == "float" else ctypes.c_double
         self._lib = _load(export, compiler)
         pointer = self._pointer = ctypes.POINTER(real)
-        self._state = _state_type(real)()
+        self._state = _state_type(real, export.n_wheels)()
         self._init = getattr(self._lib, f"{export.prefix}_init")
         self._init.argtypes = [ctypes.c_void_p, pointer]
         self._init.restype = None
         self._step = getattr(self._lib, f"{export.prefix}_step")
         self._step.argtypes = [ctypes.c_void_p, pointer, pointer, pointer, pointer, pointer]
         self._step.restype = ctypes.c_int
-        self._buffers = [np.zeros(n, dtype=self.dtype) for n in (6, 3, 3, 3, 4)]
+        self._buffers = [np.zeros(n, dtype=self.dtype) for n in (6, 3, 3, 3, export.n_wheels)]
         self._pointers = [b.ctypes.data_as(pointer) for b in self._buffers]
         self._state_ref = ctypes.byref(self._state)
 
@@ -170,7 +172,7 @@ class CController:
         self._init(self._state_ref, start.ctypes.data_as(self._pointer))
 
     def step(self, q: np.ndarray, pd: np.ndarray, dpd: np.ndarray, ddpd: np.ndarray) -> tuple[int, np.ndarray]:
-        """``omnilpv_step``: the status and the four voltages (a copy)."""
+        """``omnilpv_step``: the status and the ``n_wheels`` voltages (a copy)."""
         bq, bp, bdp, bddp, bu = self._buffers
         bq[:], bp[:], bdp[:], bddp[:] = q, pd, dpd, ddpd
         status = self._step(self._state_ref, *self._pointers)
@@ -314,6 +316,13 @@ class _LoopController:
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
+def _base_plant_hold(row, n_wheels, q, u, h, substeps):
+    """The compiled loop of any base's plant RK4 over one hold interval (``substeps`` steps of ``h``)."""
+    for _ in range(substeps):
+        base_rk4(row, n_wheels, q, u, h, 0.0, 0.0, False)
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 def _plant_hold(plant_coef, q, u, h, substeps):
     """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
     for _ in range(substeps):
@@ -347,12 +356,15 @@ def _run_c(
         exported = export_c(design, folder, precision, rate=1.0 / dt if rate is None else rate)  # type: ignore[arg-type]
         controller = CController(exported, compiler=compiler)
     controller.init(qr0)
-    coef = np.array(plant.coefficients().as_array(), dtype=np.float64)
+    ring = is_paper_model(design.params)
+    n_wheels = design.params.n_wheels
+    # the plant: the ring's kernel RK4, or the compiled loop's of any base on the model of its wheels
+    coef = np.array(plant.coefficients().as_array(), dtype=np.float64) if ring else base_plant_rows([plant])[0]
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
-    out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
+    out_u, out_ur = np.empty((n, n_wheels)), np.empty((n, n_wheels))
     out_sat = np.empty(n, dtype=bool)
     q = np.array(q0, dtype=np.float64)
-    u = np.empty(4)
+    u = np.empty(n_wheels)
     h = dt / substeps
     carry = np.empty(n)
     for k in range(n):
@@ -369,7 +381,10 @@ def _run_c(
         out_ur[k] = controller.ur
         out_sat[k] = controller.saturated != 0
         if k < n - 1:
-            _plant_hold(coef, q, u, h, substeps)
+            if ring:
+                _plant_hold(coef, q, u, h, substeps)
+            else:
+                _base_plant_hold(coef, n_wheels, q, u, h, substeps)
             if not np.all(np.isfinite(q)):
                 raise SimulationError(f"the closed loop diverged at t = {(k + 1) * dt:g} s (non-finite robot state)")
     # the C keeps its reference heading in (-pi, pi]; the result holds it unwrapped, as the other engines

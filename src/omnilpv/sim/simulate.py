@@ -362,10 +362,11 @@ def _plant_rhs(
 def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc: Any, timing: Any) -> str:
     """The engine that runs a design for a base other than the paper's ring (``"compiled"``: the loop of
     :mod:`omnilpv.sim.base_kernels`), or a ConfigError naming what such a run cannot take."""
-    if engine not in ("compiled", "numpy"):
+    if engine not in ("compiled", "numpy", *LOOP_CONTROLLERS):
         raise ConfigError(
             f"engine {engine!r} is built for the paper's ring of four wheels; this design's base has "
-            f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'compiled' or 'numpy'"
+            f"{design.params.n_wheels} wheels ({design.params.structure} structure): use engine 'compiled', "
+            "'numpy' or the C ('c', 'c-float')"
         )
     robot = plant if isinstance(plant, RobotParams) else getattr(plant, "params", None)
     if plant is not None and not isinstance(robot, RobotParams):
