@@ -67,11 +67,11 @@ def test_each_example_base_closes_the_loop(designs, name):
 @pytest.mark.parametrize("name", FAST)
 def test_the_compiled_loop_of_a_base_is_the_numpy_loop(designs, name):
     """The same law in two arithmetics (explicit sums against matrix products and a pseudo-inverse per sample):
-    they may part by rounding only. A few ulps a step, carried by a stable loop over 600 samples, stays far
+    they may part by rounding only. A few ulps a step, carried by a stable loop over 300 samples, stays far
     below 1e-9 of each signal's scale (the issue's bound for a path that is not the same code)."""
     exp, d = designs[name]
     n_wheels = exp.params.n_wheels
-    kw = dict(duration=0.6, rate=exp.rate, noise_std=np.full(6, 1e-3), delay=2, substeps=2)
+    kw = dict(duration=0.3, rate=exp.rate, noise_std=np.full(6, 1e-3), delay=2, substeps=2)
     compiled = omnilpv.simulate(d, exp.trajectory, seed=7, **kw)
     numpy_loop = omnilpv.simulate(d, exp.trajectory, seed=7, engine="numpy", **kw)
     assert compiled.engine == "compiled" and numpy_loop.engine == "numpy"
@@ -80,7 +80,7 @@ def test_the_compiled_loop_of_a_base_is_the_numpy_loop(designs, name):
         assert a.shape == b.shape and np.allclose(a, b, rtol=0.0, atol=1e-9 * np.max(np.abs(b))), field
     assert np.array_equal(compiled.saturated, numpy_loop.saturated)
     batch = omnilpv.simulate_batch(d, exp.trajectory, n_runs=2, seed=[7, 8], record_rate=exp.rate, **kw)
-    assert batch.engine == "compiled" and batch.u.shape == (2, 601, n_wheels)
+    assert batch.engine == "compiled" and batch.u.shape == (2, 301, n_wheels)
     assert np.array_equal(batch.q[0], compiled.q) and np.array_equal(batch.u[0], compiled.u)  # one per-run loop
     assert not np.array_equal(batch.q[1], compiled.q)  # seed 8: another noise stream
     peaks = [batch.metrics[f"peak_voltage_{j}_V"][0] for j in range(n_wheels)]

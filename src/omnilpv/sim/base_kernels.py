@@ -55,17 +55,20 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
+# No numba inlining here (``inline="always"`` copies a callee's IR into each caller before typing): the helpers
+# are compiled once and LLVM inlines them while optimising. Measured against the inlined form: the cold
+# compile of the single run 5.9 s instead of 7.3 s, and the three-wheel run 1.41x the ring's instead of 1.84x.
 _HEAD = len(BASE_PLANT_COLUMNS) + 9  # where the wrench per volt starts
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def _sign(v):
     if abs(v) <= SIGN_DEADBAND:
         return 0.0
     return 1.0 if v > 0.0 else -1.0
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
     """World-frame ``(vx', vy', omega')`` of the plant row ``pr`` at heading ``(s, c)`` under the motors' held body
     wrench ``(f0, f1, f2) = G (k_u u)``: :func:`omnilpv.robot.dynamics` with its back-EMF ``G diag(k_e) G^T nu``
@@ -83,7 +86,7 @@ def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
     return ax, ay, tq / pr[1]
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def base_rk4(pr, n, q, u, h, s, c, first_sc):
     """One RK4 step of the plant, in place on ``q``, with the voltages ``u`` held; each stage on its own state, the
     stages' headings rotated from the step's (:func:`~omnilpv.sim.kernels.rotate_heading`). ``first_sc``: ``(s, c)``
@@ -118,7 +121,7 @@ def base_rk4(pr, n, q, u, h, s, c, first_sc):
     q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def _velocity_block(mo, s, c, omega, L):
     """``L(theta, omega)``, the world-frame velocity block of the design model (``BaseModel.viscous``), into ``L``."""
     # the translation block is symmetric (P10 = P01): mo[3] is not read
@@ -137,7 +140,7 @@ def _velocity_block(mo, s, c, omega, L):
     return cross
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def _apply(L, x, y, z):
     return (
         L[0, 0] * x + L[0, 1] * y + L[0, 2] * z,
@@ -146,7 +149,7 @@ def _apply(L, x, y, z):
     )
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm`` (``s, c``: its heading's); the
     reference model then advanced one sample ``d[6]`` on the held ``qm``. Scratch: ``L`` and ``f`` get the held model
@@ -226,7 +229,7 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     return saturated
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def _reference_step(L, f, qr, h):
     """RK4 of ``p' = v, v' = L v + f`` over ``h``, collapsed (the model is linear with the schedule held)."""
     vx, vy, w = qr[1], qr[3], qr[5]
@@ -244,7 +247,7 @@ def _reference_step(L, f, qr, h):
     qr[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
 
 
-@njit(**KERNEL_OPTIONS, inline="always")
+@njit(**KERNEL_OPTIONS)
 def _peaks_and_power(ua, peak):
     """The peaks of the applied voltages ``ua`` updated; their power ``sum_j ua_j^2``."""
     power = 0.0
