@@ -139,7 +139,7 @@ def test_a_base_of_its_own_cannot_have_bearing_friction_or_mixed_wheel_radii():
 @pytest.mark.parametrize("name", ["three_wheel", "robocup", "mecanum"])
 def test_each_example_base_tracks_its_circle_on_mujoco_within_2_cm(name):
     """The example robots with their own designs on MuJoCo (no bearing friction: the model's friction along
-    the body axes has no wheel-bearing equivalent; measured 19.3, 18.9 and 11.0 mm final)."""
+    the body axes has no wheel-bearing equivalent; measured 17.2, 18.9 and 11.0 mm final)."""
     from pathlib import Path
 
     import omnilpv

@@ -30,7 +30,7 @@ from ..validate import number
 DESIGN_DEFAULTS = {
     "params": None,
     "sigma": 0.1,
-    "partition": "quadrants",
+    "partition": "symmetric",
     "objective": "guaranteed_cost",
     "saturation": "ignore",
     "uncertainty": None,
@@ -56,8 +56,9 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--partition",
         default=None,
-        help="switching regions of the heading: 'quadrants' (the paper's), 'single' (one polytope; "
-        "infeasible, shown for the record), or an integer N >= 3 of equal sectors (default: quadrants)",
+        help="switching regions of the heading: 'symmetric' (sectors that follow the base's symmetry; the "
+        "paper's quadrants on its ring), 'quadrants' (the paper's), 'single' (one polytope; infeasible, shown "
+        "for the record), or an integer N >= 3 of equal sectors (default: symmetric)",
     )
     p.add_argument(
         "--objective",

@@ -139,10 +139,24 @@ def box_axes(params: RobotParams) -> int:
     return 3 if is_paper_model(params) else len(lpv_coordinates(base_model(params)))
 
 
-def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
-    """``"quadrants"`` (the paper), ``"single"`` (the standard LPV polytope), or a number of sectors."""
+def symmetric_sectors(params: RobotParams) -> int:
+    """The number of heading sectors that follows a base's symmetry: the paper's four on its ring, else the
+    smallest multiple of the base's rotation order (:meth:`~omnilpv.robot.model.BaseModel.rotation_order`) that
+    is at least four, so the sectors a turn of the base maps onto each other are relabellings solved once (three
+    wheels at 120 deg: six sectors of 60 deg, one solved; a six-wheel ring: six, one solved)."""
+    if is_paper_model(params):
+        return 4
+    k = base_model(params).rotation_order()
+    return k * math.ceil(4 / k)
+
+
+def make_partition(partition: str | int | CirclePartition, params: RobotParams | None = None) -> CirclePartition:
+    """``"symmetric"`` (sectors that follow the base's symmetry, :func:`symmetric_sectors`: the paper's quadrants
+    on its ring), ``"quadrants"`` (the paper), ``"single"`` (the standard LPV polytope), or a number of sectors."""
     if isinstance(partition, CirclePartition):
         return partition
+    if partition == "symmetric":
+        return CirclePartition.sectors_of(4 if params is None else symmetric_sectors(params))
     if partition == "quadrants":
         return CirclePartition.sectors_of(4)
     if partition == "single":
@@ -152,7 +166,8 @@ def make_partition(partition: str | int | CirclePartition) -> CirclePartition:
     if isinstance(partition, (int, np.integer)) and not isinstance(partition, (bool, np.bool_)):
         return CirclePartition.sectors_of(int(partition))
     raise ConfigError(
-        f"partition must be 'quadrants', 'single', 'sectorsN' or an integer N >= 3 of sectors, got {partition!r}"
+        f"partition must be 'symmetric', 'quadrants', 'single', 'sectorsN' or an integer N >= 3 of sectors, "
+        f"got {partition!r}"
     )
 
 
@@ -736,7 +751,7 @@ def design(
     params: RobotParams | None = None,
     *,
     sigma: float = 0.1,
-    partition: str | int | CirclePartition = "quadrants",
+    partition: str | int | CirclePartition = "symmetric",
     objective: str = "guaranteed_cost",
     omega_max: float | None = None,
     error_scales: tuple[float, float, float, float] = DEFAULT_ERROR_SCALES,
@@ -760,8 +775,9 @@ def design(
     sigma
         Pole region ``Re z < -sigma`` of (45); the paper uses 0.1.
     partition
-        ``"quadrants"`` (the paper's four regions, switching at ``theta = k pi/2``),
-        an integer ``N >= 3`` of equal sectors, or ``"single"`` (one polytope around
+        ``"symmetric"`` (default: sectors that follow the base's symmetry, :func:`symmetric_sectors`; on the
+        paper's ring its four quadrants), ``"quadrants"`` (the paper's four regions, switching at
+        ``theta = k pi/2``), an integer ``N >= 3`` of equal sectors, or ``"single"`` (one polytope around
         the circle, which contains the origin and is infeasible).
     objective
         ``"guaranteed_cost"`` (default; Bryson weights from ``error_scales`` and
@@ -808,7 +824,7 @@ def design(
     if not isinstance(params, RobotParams):
         raise ConfigError(f"params must be a RobotParams, got {type(params).__name__}")
     sigma = check_sigma(sigma)
-    make_partition(partition)  # validates
+    partition = make_partition(partition, params)  # validates; "symmetric" follows the base's symmetry
     if omega_max is not None:
         number("omega_max", omega_max, minimum=0.0, unit="rad/s")
     items = list(error_scales) if isinstance(error_scales, (list, tuple, np.ndarray)) else []

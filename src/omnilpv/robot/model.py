@@ -181,6 +181,29 @@ class BaseModel:
         """True where the translation damping is the same in every direction."""
         return bool(self.P[0, 1] == 0.0 and self.P[0, 0] == self.P[1, 1])
 
+    def rotation_order(self, *, rtol: float = 1e-9) -> int:
+        """The largest ``k`` in 1..8 such that turning the base by ``2 pi / k`` only relabels its wheels: the
+        rotated inputs ``T(2 pi / k) Bb`` are the columns of ``Bb`` permuted, each up to its sign (compared to
+        ``rtol`` times the largest entry). Then ``B(theta + 2 pi / k) = B(theta) P`` for a signed permutation
+        ``P``, and heading sectors that far apart have the same LMIs up to the relabelling."""
+        Bb = self.Bb
+        atol = rtol * max(float(np.max(np.abs(Bb))), 1e-300)
+        for k in range(8, 1, -1):
+            c, s = math.cos(2.0 * math.pi / k), math.sin(2.0 * math.pi / k)
+            turned = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ Bb
+            free = list(range(Bb.shape[1]))
+            for col in turned.T:
+                match = next(
+                    (j for j in free for sign in (1.0, -1.0) if np.allclose(col, sign * Bb[:, j], rtol=0.0, atol=atol)),
+                    None,
+                )
+                if match is None:
+                    break
+                free.remove(match)
+            else:
+                return k
+        return 1
+
     def world_input_matrix(self, theta: Any) -> np.ndarray:
         """World-frame accelerations ``(vx', vy', omega')`` per volt, shape ``(3, N)`` (``(3, N, ...)`` for a
         stack of headings): the ``A_ref`` of (24) for any base."""

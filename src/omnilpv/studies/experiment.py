@@ -55,7 +55,7 @@ _ERROR_BOX_LIMITS = (1e3, 1e3, 1e3, 1e3, math.pi, 1e3)
 
 
 def parse_partition(value: Any, what: str) -> Any:
-    """``"quadrants"``, ``"single"``, ``"sectorsN"`` or an integer ``N`` in ``[3, MAX_SECTORS]``
+    """``"symmetric"``, ``"quadrants"``, ``"single"``, ``"sectorsN"`` or an integer ``N`` in ``[3, MAX_SECTORS]``
     (a string of digits counts as ``N``); anything else is a :class:`ConfigError` naming ``what``."""
     n: Any = None
     if isinstance(value, str) and value.isdecimal():
@@ -64,12 +64,13 @@ def parse_partition(value: Any, what: str) -> Any:
         n = value[7:]
     elif isinstance(value, int) and not isinstance(value, bool):
         n = value
-    elif value in ("quadrants", "single"):
+    elif value in ("symmetric", "quadrants", "single"):
         return value
     if n is not None and len(str(n)) <= 6 and 3 <= int(n) <= MAX_SECTORS:
         return int(n)
     raise ConfigError(
-        f"{what} must be 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}], got {value!r}"
+        f"{what} must be 'symmetric', 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}], "
+        f"got {value!r}"
     )
 
 
@@ -99,9 +100,9 @@ DESIGN = Table(
         "sigma": Field("number", minimum=0.0, maximum=1000.0, unit="1/s", default=0.1, doc="LMI region Re z < -sigma"),
         "partition": Field(
             "custom",
-            default="quadrants",
+            default="symmetric",
             parse_with=lambda what, v: parse_partition(v, what),
-            expects=f"'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}]",
+            expects=f"'symmetric', 'quadrants', 'single' or an integer number of sectors in [3, {MAX_SECTORS}]",
         ),
         "objective": Field("choice", choices=("guaranteed_cost", "min_gain", "feasibility"), default="guaranteed_cost"),
         "omega_max": Field(
