@@ -86,7 +86,9 @@ KERNEL_OPTIONS = _COMPILE
 # therefore compiled once and called (:func:`plant_step`, from here and from the FTC kernel), which
 # halves the cold compile. The hot path stays inlined: the controller, the reference step and the
 # healthy robot's RK4 (calls there slow the paper's run down; BENCHMARKS.md, "Compile-time and
-# speed history").
+# speed history"). Everything else is compiled once and called: the noise draw, the measurement, the
+# delay line, the records, the metrics, the fault levels and effective voltages (same numbers, bit for
+# bit; a third less cold compile, and no slower).
 
 
 @njit(**_COMPILE, inline="always")
@@ -225,7 +227,7 @@ def rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
 # (onset, ramp, g, m, s, kappa, d) (KERNEL_FAULT_COLUMNS); onset = inf: a healthy wheel.
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def fault_levels(faults, t, lev):
     """Level (0 healthy .. 1 fully faulty) of each wheel's fault at ``t``, into ``lev``; True if any started."""
     started = False
@@ -239,7 +241,7 @@ def fault_levels(faults, t, lev):
     return started
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def effective_voltages(faults, lev, s, c, vx, vy, w, u, ue):
     """``ue = g u + s + (1 - m) kappa w`` per wheel at heading ``(s, c)``, the healthy wheels' ``u`` as it is.
 
@@ -564,12 +566,12 @@ def batch_metric_names(n_wheels: int) -> tuple[str, ...]:
 BATCH_METRICS = batch_metric_names(4)
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def wrap_pi(a):
     return a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def splitmix64(state):
     """splitmix64: the next state and a uniform number in [0, 1) (per-run, thread-independent streams)."""
     state = (state + np.uint64(0x9E3779B97F4A7C15)) & np.uint64(0xFFFFFFFFFFFFFFFF)
@@ -580,7 +582,7 @@ def splitmix64(state):
     return state, float(z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def add_noise(state, std, qm):
     """Add Gaussian measurement noise of standard deviations ``std`` (6,) to ``qm`` in place; the next state.
 
@@ -658,10 +660,11 @@ RunRecords = namedtuple("RunRecords", ["metrics", "q", "qr", "u", "ur", "sat"])
 
 
 # The per-run loop's pieces, shared by batch_run and the fault-tolerant loop (omnilpv.fault.ftc):
-# inlined, so each loop compiles them under its own flags and the arithmetic is the loops' own.
+# compiled once and called (a call costs nothing measurable once per sample; inlined, they were typed
+# and lowered again in every loop).
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def run_start(r, runs):
     """Run ``r``'s working state: ``q, qr``, the measurement ``qm``, its delay line and applied
     voltages (zero until the first command arrives), whether it is noisy, its noise stream's state."""
@@ -678,7 +681,7 @@ def run_start(r, runs):
     return q, qr, qm, delay, history, ua, noisy, np.uint64(runs.seeds[r])
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def finite6(a):
     """All six entries of ``a`` finite."""
     for i in range(6):
@@ -687,7 +690,7 @@ def finite6(a):
     return True
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def measure(q, qm, noisy, state, std):
     """``qm = q`` plus, when ``noisy``, the next measurement noise (:func:`add_noise`); the stream's next state."""
     for i in range(6):
@@ -697,7 +700,7 @@ def measure(q, qm, noisy, state, std):
     return state
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def delay_line(history, k, delay, u, ua):
     """Sample ``k``'s command ``u`` into the line; ``ua`` becomes the command of ``delay`` samples ago
     (left as it is, zero, before the first arrives)."""
@@ -794,7 +797,7 @@ def timed_advance(pc, q, prev, ua, h_hold, compute, substeps, s, c, first_sc, fr
             plant_step(pc, q, ua, h2 / substeps, s, c, first_sc and sub == 0, fr, t, lev, ue)
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def tracking_errors(desired_pos, k, q):
     """Position and (wrapped, absolute) heading errors of ``q`` against the desired pose of sample ``k``."""
     e_pos = math.hypot(desired_pos[k, 0] - q[0], desired_pos[k, 1] - q[2])
@@ -802,13 +805,13 @@ def tracking_errors(desired_pos, k, q):
     return e_pos, e_head
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def voltage_power(ua):
     """``sum_j ua_j^2``, the integrand of the control effort."""
     return ua[0] * ua[0] + ua[1] * ua[1] + ua[2] * ua[2] + ua[3] * ua[3]
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def record_sample(out, r, k, every, q, qr, ua, ur, sat):
     """Sample ``k`` of run ``r`` into the records when it is an ``every``-th one and they have room."""
     if k % every == 0 and k // every < out.q.shape[1]:
@@ -822,7 +825,7 @@ def record_sample(out, r, k, every, q, qr, ua, ur, sat):
         out.sat[r, m] = sat
 
 
-@njit(**_COMPILE, inline="always")
+@njit(**_COMPILE)
 def run_metrics(
     m, n, dt, e_pos, e_head, max_ref, sum_pos2, max_pos, sat_time, last_sat, effort, last_outside, sum_head2
 ):
