@@ -169,3 +169,35 @@ def test_the_logs_of_a_three_wheel_run_hold_three_voltages(designs, tmp_path):
     with open(mcap_path, "rb") as f:
         voltages = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages() if ch.topic == "/voltages"]
     assert voltages and set(voltages[0]) >= {"u0", "u1", "u2"} and "u3" not in voltages[0]
+
+
+def test_a_campaign_of_a_base_runs_in_its_compiled_loop_and_reruns(designs, tmp_path):
+    """A campaign of the three-wheel design (parameters off by 5 %, noise, a sample of delay): every run in the
+    compiled loop of any base, one peak column per wheel, and a stored run rerun to the same final error."""
+    from omnilpv.studies.campaign import CampaignSpec, load_results, rerun, run_campaign
+
+    exp, d = designs["three_wheel"]
+    design_file = d.save(tmp_path / "three_wheel.json")
+    spec = CampaignSpec.from_dict(
+        {
+            "seed": 3,
+            "runs": 8,
+            "chunk_size": 4,
+            "duration": 1.0,
+            "success_threshold_m": 0.5,
+            "design": {"design_file": str(design_file)},
+            "trajectory": {"kind": "circle", "radius": 1.0, "period": 20.0},
+            "uncertainty": {"levels": [0.0, 0.05], "distribution": "uniform"},
+            "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 1.0]},
+            "delay": {"samples": [0, 1]},
+        }
+    )
+    summary = run_campaign(spec, tmp_path / "campaign", in_process=True)
+    assert summary["runs_done"] == 8 and summary["failed_chunks"] == []
+    rows = load_results(tmp_path / "campaign").to_pylist()
+    assert {"peak_voltage_0_V", "peak_voltage_2_V"} <= set(rows[0]) and "peak_voltage_3_V" not in rows[0]
+    assert all(r["status"] == 0 and r["peak_voltage_2_V"] <= exp.params.u_max for r in rows)
+    worst = max(rows, key=lambda r: r["final_position_error_m"])
+    _, _, batch = rerun(tmp_path / "campaign", worst["run"])
+    assert batch.engine == "compiled" and batch.u.shape[-1] == 3
+    assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)

@@ -666,10 +666,12 @@ def run_arrays(runs: Runs) -> RunArrays:
     )
 
 
-def run_model_batch(design: Design, runs: Runs) -> BatchResult:
-    """Every run of ``runs`` on the model robot, in the parallel compiled kernel (the ring's, or any base's)."""
+def run_model_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
+    """Every run of ``runs`` on the model robot, in the parallel compiled kernel (the ring's, or any base's).
+    ``metrics=False``: a base's loop computes the status alone (for a fully recorded run whose metrics are
+    measured on its records afterwards, as :func:`omnilpv.simulate` does); the ring's kernel always has them."""
     if not is_paper_model(design.params):
-        return _run_base_batch(design, runs)
+        return _run_base_batch(design, runs, metrics=metrics)
     n, n_rec = runs.n_runs, runs.n_rec
     out_metrics = np.empty((n, len(BATCH_METRICS)))
     out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
@@ -716,7 +718,7 @@ def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
     return kernel_array(np.array(rows))
 
 
-def _run_base_batch(design: Design, runs: Runs) -> BatchResult:
+def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
     """Every run on the model of its wheels, in the compiled loop of any base (no faults, the ideal timing)."""
     n_wheels = design.params.n_wheels
     for r in range(runs.n_runs):
@@ -727,8 +729,7 @@ def _run_base_batch(design: Design, runs: Runs) -> BatchResult:
         if runs.plants[r].n_wheels != n_wheels:
             raise ConfigError(f"plant has {runs.plants[r].n_wheels} wheels, the design's base {n_wheels}")
     n, n_rec = runs.n_runs, runs.n_rec
-    # one fully recorded run (simulate): the status alone, the metrics measured on its records afterwards
-    names = ("status",) if n == 1 and n_rec == runs.t.size else batch_metric_names(n_wheels)
+    names = batch_metric_names(n_wheels) if metrics else ("status",)
     out_metrics = np.empty((n, len(names)))
     out_q, out_qr = np.empty((n, n_rec, 6)), np.empty((n, n_rec, 6))
     out_u, out_ur = np.empty((n, n_rec, n_wheels)), np.empty((n, n_rec, n_wheels))

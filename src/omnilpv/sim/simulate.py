@@ -252,7 +252,7 @@ def simulate(
                     duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
                 ),
             )
-            return result_of_run(run_model_batch(design, runs), engine)
+            return result_of_run(run_model_batch(design, runs, metrics=False), engine)  # measured on the records
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
     if plant is not None and not isinstance(plant, RobotParams):
         if not isinstance(plant, Plant):
