@@ -684,9 +684,9 @@ def run_model_batch(design: Design, runs: Runs, *, metrics: bool = True) -> Batc
         run_arrays(runs),
         RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
     )
-    metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
+    table = {name: out_metrics[:, i].copy() for i, name in enumerate(BATCH_METRICS)}
     return BatchResult(
-        runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, metrics, runs.rate, "compiled"
+        runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, table, runs.rate, "compiled"
     )
 
 
@@ -743,9 +743,9 @@ def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> Batc
         base_run(0, *args)
     else:
         run_parallel(base_batch, base_run, *args)
-    metrics = {name: out_metrics[:, i].copy() for i, name in enumerate(names)}
+    table = {name: out_metrics[:, i].copy() for i, name in enumerate(names)}
     return BatchResult(
-        runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, metrics, runs.rate, "compiled"
+        runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, table, runs.rate, "compiled"
     )
 
 
