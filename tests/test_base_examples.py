@@ -201,3 +201,49 @@ def test_a_campaign_of_a_base_runs_in_its_compiled_loop_and_reruns(designs, tmp_
     _, _, batch = rerun(tmp_path / "campaign", worst["run"])
     assert batch.engine == "compiled" and batch.u.shape[-1] == 3
     assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)
+
+
+def test_a_lost_wheel_of_a_base_pushes_nothing_and_a_stuck_one_its_voltage():
+    """The faulty plant of any base from the physics of one wheel: a lost wheel (no torque, no back-EMF braking)
+    contributes no force, so the base moves as the same base without that wheel; a stuck wheel is driven at its
+    voltage whatever it is commanded. Both to the rounding of the sums."""
+    from omnilpv.robot.dynamics import dynamics
+    from omnilpv.robot.wheel_faults import WheelFault, faulty_robot_derivative
+
+    params = Experiment.from_toml(EXAMPLES / "mecanum.toml").params
+    rng = np.random.default_rng(4)
+    q, u = rng.normal(size=6) * [1, 0.5, 1, 0.5, 3, 1], rng.uniform(-12, 12, 4)
+    without = RobotParams.from_mapping(
+        {
+            **params.to_dict(),
+            "wheels": [dict(params.to_dict()["wheels"][j]) for j in (0, 2, 3)],
+        }
+    )
+    lost = faulty_robot_derivative(q, u, 1.0, [WheelFault(1, "lost", time=0.5)], params)
+    assert np.allclose(lost, dynamics(without, q, u[[0, 2, 3]]), rtol=1e-12, atol=1e-12)
+    stuck = faulty_robot_derivative(q, u, 1.0, [WheelFault(3, "stuck", voltage=-5.0, time=0.5)], params)
+    assert np.allclose(stuck, dynamics(params, q, np.r_[u[:3], -5.0]), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_wheel_faults_of_a_base_run_compiled_as_in_the_numpy_loop(designs, name):
+    """Each kind of fault, with a ramp, in the compiled loop of any base against the NumPy loop: apart by rounding
+    only (1e-9 of each signal's scale; measured 2e-14)."""
+    from omnilpv.robot.wheel_faults import WheelFault
+
+    exp, d = designs[name]
+    faults = [
+        WheelFault(1, "lost", time=0.1),
+        WheelFault(0, "stuck", voltage=-5.0, time=0.05, ramp=0.1),
+        WheelFault(2, "effectiveness", gamma=0.5, time=0.1),
+    ]
+    for fault in faults:
+        kw = dict(duration=0.3, rate=exp.rate, faults=[fault], substeps=2)
+        compiled = omnilpv.simulate(d, exp.trajectory, **kw)
+        numpy_loop = omnilpv.simulate(d, exp.trajectory, engine="numpy", **kw)
+        assert compiled.engine == "compiled"
+        for field in ("q", "qr", "u", "ur"):
+            a, b = getattr(compiled, field), getattr(numpy_loop, field)
+            assert np.allclose(a, b, rtol=0.0, atol=1e-9 * np.max(np.abs(b))), (fault.kind, field)
+    with pytest.raises(ConfigError, match=rf"wheel = {exp.params.n_wheels}: the robot has {exp.params.n_wheels}"):
+        omnilpv.simulate(d, duration=0.1, faults=[WheelFault(exp.params.n_wheels, "lost", time=0.05)])

@@ -112,7 +112,7 @@ def test_ramp_and_onset(paper_params):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"wheel": 4}, "wheel"),
+        ({"wheel": 8}, "wheel"),  # 3 to 8 wheels: 0..7 (the robot's own count is check_faults')
         ({"wheel": -1}, "wheel"),
         ({"wheel": 1.5}, "wheel"),
         ({"wheel": 0, "kind": "effectiveness", "gamma": 1.5}, "gamma"),
@@ -128,6 +128,8 @@ def test_bad_fault_names_the_field(kwargs, match):
 
 
 def test_fault_set_checks(paper_params):
+    with pytest.raises(ConfigError, match=r"faults\[0\]\.wheel = 4: the robot has 4 wheels \(0\.\.3\)"):
+        check_faults([WheelFault(4)], n_wheels=paper_params.n_wheels)
     with pytest.raises(ConfigError, match="outside the run"):
         check_faults([WheelFault(0, time=25.0)], duration=20.0)
     with pytest.raises(ConfigError, match="voltage"):

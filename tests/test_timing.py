@@ -266,5 +266,7 @@ def test_an_experiment_of_another_base_refuses_timing_before_designing(tmp_path)
     with pytest.raises(ConfigError, match=r"\[timing\] runs on the paper's ring"):
         Experiment.from_dict({"robot": robot, "timing": {"jitter": 0.1}})
     assert Experiment.from_dict({"robot": robot, "timing": {}}).timing.ideal  # the ideal hardware is no timing
-    with pytest.raises(ConfigError, match=r"\[\[faults\]\] run on the paper's ring"):
-        Experiment.from_dict({"robot": robot, "faults": [{"wheel": 0, "kind": "lost", "time": 1.0}]})
+    exp = Experiment.from_dict({"robot": robot, "faults": [{"wheel": 2, "kind": "lost", "time": 1.0}]})
+    assert exp.faults[0].wheel == 2  # its wheel faults run (the compiled loop of any base)
+    with pytest.raises(ConfigError, match=r"\[\[faults\]\]\[0\]\.wheel = 3: the robot has 3 wheels \(0\.\.2\)"):
+        Experiment.from_dict({"robot": robot, "faults": [{"wheel": 3, "kind": "lost", "time": 1.0}]})

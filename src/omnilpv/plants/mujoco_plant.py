@@ -173,7 +173,10 @@ class MujocoPlant:
         stuck voltage within ``+-u_max``, the onset inside ``duration`` when given).
         """
         self.faults = check_faults(
-            (faults,) if isinstance(faults, WheelFault) else faults, duration=duration, u_max=self.params.u_max
+            (faults,) if isinstance(faults, WheelFault) else faults,
+            duration=duration,
+            u_max=self.params.u_max,
+            n_wheels=self.n_wheels,
         )
         self.apply_faults(float(self.data.time))
 

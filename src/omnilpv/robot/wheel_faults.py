@@ -15,6 +15,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..schema import FAULT_RAMP, FAULT_TIME, FAULT_VOLTAGE, Field, Table, reject_unknown
+from .dynamics import dynamics
+from .geometry import MAX_WHEELS
 from .model import robot_derivative
 from .params import RobotParams
 
@@ -25,6 +27,7 @@ __all__ = [
     "fault_levels",
     "wheel_terms",
     "back_emf_constant",
+    "back_emf_constants",
     "drive_directions",
     "wheel_speeds",
     "effective_voltages",
@@ -41,15 +44,19 @@ FAULT_KINDS = ("effectiveness", "lost", "stuck", "reversed", "attenuated")
 
 
 def _wheel(what: str, wheel: Any) -> int:
-    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < N_WHEELS:
-        raise ConfigError(f"{what} must be an integer in 0..3, got {wheel!r}")
+    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < MAX_WHEELS:
+        raise ConfigError(
+            f"{what} must be an integer in 0..{MAX_WHEELS - 1} (0..3 on the paper's robot), got {wheel!r}"
+        )
     return int(wheel)
 
 
 #: A ``[[faults]]`` table of an experiment file: the fields of :class:`WheelFault`, declared once.
 FAULT_TABLE = Table(
     {
-        "wheel": Field("custom", parse_with=_wheel, expects="an integer in 0..3", doc="the faulty wheel"),
+        "wheel": Field(
+            "custom", parse_with=_wheel, expects=f"an integer in 0..{MAX_WHEELS - 1}", doc="the faulty wheel"
+        ),
         "kind": Field("choice", choices=FAULT_KINDS, default="lost"),
         "gamma": Field("number", minimum=-1.0, maximum=1.0, default=0.0, doc="torque effectiveness"),
         "voltage": FAULT_VOLTAGE,
@@ -70,7 +77,8 @@ class WheelFault:
     Parameters
     ----------
     wheel
-        0..3.
+        The wheel's index, in the order of the voltages (0..3 on the paper's robot; below the robot's number of
+        wheels, which :func:`check_faults` checks).
     kind
         ``"effectiveness"`` (with ``gamma``: the motor's torque constant scaled, so its back-EMF
         braking scales with ``|gamma|`` too), ``"lost"`` (``gamma = 0``), ``"reversed"``
@@ -156,8 +164,10 @@ def check_faults(
     duration: float | None = None,
     u_max: float | None = None,
     source: str = "faults",
+    n_wheels: int | None = None,
 ) -> tuple[WheelFault, ...]:
-    """Validate a set of faults: at most one per wheel, onset inside the run, stuck voltages within ``u_max``."""
+    """Validate a set of faults: at most one per wheel, onset inside the run, stuck voltages within ``u_max``, and
+    (with ``n_wheels``, the robot's) every wheel one the robot has."""
     if faults is None:
         return ()
     if isinstance(faults, WheelFault):
@@ -168,6 +178,8 @@ def check_faults(
             raise ConfigError(f"{source}[{k}] must be a WheelFault, got {type(f).__name__}")
         if duration is not None and f.time >= duration:
             raise ConfigError(f"{source}[{k}].time = {f.time:g} s is outside the run [0, {duration:g}) s")
+        if n_wheels is not None and f.wheel >= n_wheels:
+            raise ConfigError(f"{source}[{k}].wheel = {f.wheel}: the robot has {n_wheels} wheels (0..{n_wheels - 1})")
         if u_max is not None and f.kind == "stuck" and abs(f.voltage) > u_max:
             raise ConfigError(f"{source}[{k}].voltage = {f.voltage:g} V is beyond the saturation +-{u_max:g} V")
     wheels = [f.wheel for f in out]
@@ -176,9 +188,9 @@ def check_faults(
     return out
 
 
-def fault_levels(faults: Sequence[WheelFault], t: float) -> np.ndarray:
-    """Level (0..1) of each wheel's fault at ``t``, shape ``(4,)``."""
-    lev = np.zeros(N_WHEELS)
+def fault_levels(faults: Sequence[WheelFault], t: float, *, n_wheels: int = N_WHEELS) -> np.ndarray:
+    """Level (0..1) of each wheel's fault at ``t``, shape ``(n_wheels,)``."""
+    lev = np.zeros(n_wheels)
     for f in faults:
         lev[f.wheel] = f.level(t)
     return lev
@@ -202,6 +214,14 @@ def back_emf_constant(params: RobotParams) -> float:
     return params.Kt * params.l / params.r
 
 
+def back_emf_constants(params: RobotParams) -> np.ndarray:
+    """``kappa_j = Kt_j l_j / r_j`` of every wheel (its own motor where it has one), shape ``(N,)``."""
+    if params.is_paper_ring:
+        return np.full(N_WHEELS, back_emf_constant(params))
+    layout = params.wheels
+    return layout.per_wheel("Kt", params.Kt) * layout.per_wheel("l", params.l) / layout.per_wheel("r", params.r)
+
+
 def drive_directions(theta: float) -> np.ndarray:
     """Unit drive directions ``e_j`` of the four wheels in the inertial frame, shape ``(4, 2)``.
 
@@ -213,34 +233,48 @@ def drive_directions(theta: float) -> np.ndarray:
 
 
 def wheel_speeds(q: np.ndarray, params: RobotParams) -> np.ndarray:
-    """Rolling speed ``w_j = e_j . v + d omega`` of each wheel [m/s], shape ``(4,)``."""
+    """Rolling speed of each wheel [m/s], shape ``(N,)``: ``w_j = e_j . v + d omega`` on the paper's ring, the rim
+    speeds ``G^T nu`` of any other base (``nu`` the body twist)."""
     q = np.asarray(q, dtype=float)
-    return drive_directions(q[4]) @ np.array([q[1], q[3]]) + params.d * q[5]
+    if params.is_paper_ring:
+        return drive_directions(q[4]) @ np.array([q[1], q[3]]) + params.d * q[5]
+    s, c = math.sin(q[4]), math.cos(q[4])
+    nu = np.array([c * q[1] + s * q[3], -s * q[1] + c * q[3], q[5]])
+    return nu @ params.wheels.G
 
 
 def effective_voltages(
     q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault], params: RobotParams
 ) -> np.ndarray:
     """Voltages that, on the *nominal* columns, give the faulty wheels' forces: ``g u + s + (1 - m) kappa w``."""
-    g, m, s = wheel_terms(faults, t)
-    return g * np.asarray(u, dtype=float) + s + (1.0 - m) * back_emf_constant(params) * wheel_speeds(q, params)
+    g, m, s = wheel_terms(faults, t, n_wheels=params.n_wheels)
+    kappa = back_emf_constant(params) if params.is_paper_ring else back_emf_constants(params)
+    return g * np.asarray(u, dtype=float) + s + (1.0 - m) * kappa * wheel_speeds(q, params)
 
 
 def faulty_robot_derivative(
     q: np.ndarray, u: np.ndarray, t: float, faults: Sequence[WheelFault], params: RobotParams
 ) -> np.ndarray:
-    """Right-hand side of the faulty robot: (1)-(6) with the effective voltages."""
-    return robot_derivative(q, effective_voltages(q, u, t, faults, params), params.coefficients())
+    """Right-hand side of the faulty robot: (1)-(6) with the effective voltages (any other base: the model of its
+    wheels, :func:`omnilpv.robot.dynamics`, with them)."""
+    ue = effective_voltages(q, u, t, faults, params)
+    if params.is_paper_ring and params.structure == "paper":
+        return robot_derivative(q, ue, params.coefficients())
+    return dynamics(params, q, ue)
 
 
 def kernel_faults(faults: Sequence[WheelFault], params: RobotParams) -> np.ndarray:
-    """The faults as the ``(4, 7)`` array of the compiled kernels (rows: wheels; :data:`KERNEL_FAULT_COLUMNS`)."""
-    out = np.zeros((N_WHEELS, len(KERNEL_FAULT_COLUMNS)))
+    """The faults as the ``(N, 7)`` array of the compiled kernels (rows: wheels; :data:`KERNEL_FAULT_COLUMNS`; a base
+    of its own has each wheel's ``kappa`` and no ``d``: its kernel takes the rim speeds from ``G``)."""
+    out = np.zeros((params.n_wheels, len(KERNEL_FAULT_COLUMNS)))
     out[:, 0] = np.inf
     out[:, 2] = 1.0
     out[:, 3] = 1.0
-    out[:, 5] = back_emf_constant(params)
-    out[:, 6] = params.d
+    if params.is_paper_ring:
+        out[:, 5] = back_emf_constant(params)
+        out[:, 6] = params.d
+    else:
+        out[:, 5] = back_emf_constants(params)
     for f in faults:
         out[f.wheel, :5] = (f.time, f.ramp, f.gain, f.emf, f.offset)
     return out
@@ -262,7 +296,7 @@ def faults_from_tables(tables: Any, *, source: str = "[[faults]]") -> tuple[Whee
             raise ConfigError(f"{where}: must be a table")
         reject_unknown(where, table, FAULT_TABLE.fields)
         if "wheel" not in table:
-            raise ConfigError(f"{where}: wheel is required (0..3)")
+            raise ConfigError(f"{where}: wheel is required (0..3 on the paper's robot)")
         try:
             out.append(WheelFault(**dict(table)))
         except ConfigError as exc:

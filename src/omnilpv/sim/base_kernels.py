@@ -24,6 +24,7 @@ from .kernels import (
     KERNEL_OPTIONS,
     STATUS_NONFINITE,
     STATUS_OK,
+    fault_levels,
     finite6,
     measure,
     rotate_heading,
@@ -42,8 +43,8 @@ __all__ = [
     "base_batch",
 ]
 
-#: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3) and the wrench per
-#: volt ``G diag(k_u)`` (3 x N), both row-major.
+#: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3), the wrench per
+#: volt ``G diag(k_u)`` (3 x N) and the rim-speed matrix ``G`` (3 x N), all row-major.
 BASE_PLANT_COLUMNS = ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw", "paper")
 #: The design model's row: the body-frame ``P`` (3 x 3, row-major), ``K`` (3), ``u_max`` and the structure flag.
 BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K0", "K1", "K2", "u_max", "paper")
@@ -87,30 +88,41 @@ def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
 
 
 @njit(**KERNEL_OPTIONS)
-def base_rk4(pr, n, q, u, h, s, c, first_sc):
+def base_rk4(pr, n, q, u, h, s, c, first_sc, fr=None, lev=None):
     """One RK4 step of the plant, in place on ``q``, with the voltages ``u`` held; each stage on its own state, the
     stages' headings rotated from the step's (:func:`~omnilpv.sim.kernels.rotate_heading`). ``first_sc``: ``(s, c)``
-    are already those of ``q``'s heading."""
+    are already those of ``q``'s heading. With the wheels' fault rows ``fr`` and levels ``lev``, the faulty plant:
+    each stage driven by its own effective voltages (they follow the rim speeds); without, a compiled copy that holds
+    no fault code."""
     f0 = f1 = f2 = 0.0
-    for j in range(n):  # the motors' body wrench G (k_u u), held over the step
-        f0 += pr[_HEAD + j] * u[j]
-        f1 += pr[_HEAD + n + j] * u[j]
-        f2 += pr[_HEAD + 2 * n + j] * u[j]
+    if fr is None:
+        for j in range(n):  # the motors' body wrench G (k_u u), held over the step
+            f0 += pr[_HEAD + j] * u[j]
+            f1 += pr[_HEAD + n + j] * u[j]
+            f2 += pr[_HEAD + 2 * n + j] * u[j]
     x, vx, y, vy, th, w = q[0], q[1], q[2], q[3], q[4], q[5]
     h2 = 0.5 * h
     if first_sc:
         s1, c1 = s, c
     else:
         s1, c1 = math.sin(th), math.cos(th)
+    if fr is not None:
+        f0, f1, f2 = _faulty_wrench(pr, n, s1, c1, vx, vy, w, u, fr, lev)
     a1x, a1y, a1w = base_acc(pr, s1, c1, vx, vy, w, f0, f1, f2)
     vx2, vy2, w2 = vx + h2 * a1x, vy + h2 * a1y, w + h2 * a1w
     s2, c2 = rotate_heading(s1, c1, h2 * w)
+    if fr is not None:
+        f0, f1, f2 = _faulty_wrench(pr, n, s2, c2, vx2, vy2, w2, u, fr, lev)
     a2x, a2y, a2w = base_acc(pr, s2, c2, vx2, vy2, w2, f0, f1, f2)
     vx3, vy3, w3 = vx + h2 * a2x, vy + h2 * a2y, w + h2 * a2w
     s3, c3 = rotate_heading(s1, c1, h2 * w2)
+    if fr is not None:
+        f0, f1, f2 = _faulty_wrench(pr, n, s3, c3, vx3, vy3, w3, u, fr, lev)
     a3x, a3y, a3w = base_acc(pr, s3, c3, vx3, vy3, w3, f0, f1, f2)
     vx4, vy4, w4 = vx + h * a3x, vy + h * a3y, w + h * a3w
     s4, c4 = rotate_heading(s1, c1, h * w3)
+    if fr is not None:
+        f0, f1, f2 = _faulty_wrench(pr, n, s4, c4, vx4, vy4, w4, u, fr, lev)
     a4x, a4y, a4w = base_acc(pr, s4, c4, vx4, vy4, w4, f0, f1, f2)
     h6 = h / 6.0
     q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)
@@ -119,6 +131,28 @@ def base_rk4(pr, n, q, u, h, s, c, first_sc):
     q[3] = vy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y)
     q[4] = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
     q[5] = w + h6 * (a1w + 2.0 * a2w + 2.0 * a3w + a4w)
+
+
+@njit(**KERNEL_OPTIONS)
+def _faulty_wrench(pr, n, s, c, vx, vy, w, u, fr, lev):
+    """The motors' body wrench ``G diag(k_u) u_e`` under the effective voltages of the faulty wheels,
+    ``u_e = g u + s + (1 - m) kappa w_j`` (``w_j`` the rim speed ``G^T nu``; :mod:`omnilpv.robot.wheel_faults`)."""
+    front = c * vx + s * vy
+    normal = -s * vx + c * vy
+    gk = _HEAD + 3 * n
+    f0 = f1 = f2 = 0.0
+    for j in range(n):
+        ue = u[j]
+        level = lev[j]
+        if level != 0.0:
+            rim = front * pr[gk + j] + normal * pr[gk + n + j] + w * pr[gk + 2 * n + j]
+            g = 1.0 + level * (fr[j, 2] - 1.0)
+            m = 1.0 + level * (fr[j, 3] - 1.0)
+            ue = g * u[j] + level * fr[j, 4] + (1.0 - m) * fr[j, 5] * rim
+        f0 += pr[_HEAD + j] * ue
+        f1 += pr[_HEAD + n + j] * ue
+        f2 += pr[_HEAD + 2 * n + j] * ue
+    return f0, f1, f2
 
 
 @njit(**KERNEL_OPTIONS)
@@ -270,6 +304,12 @@ def base_run(r, ctl, runs, out):
     desired_pos = runs.desired_pos
     nw = ctl.Bb.shape[1]
     pr = runs.plant_coefs[r]
+    fr = runs.faults[r]
+    lev = np.zeros(nw)
+    faulty = False
+    for j in range(nw):
+        if fr[j, 0] < math.inf:
+            faulty = True
     std = runs.noise_std[r]
     q = runs.q0s[r].copy()
     qr = runs.qr0s[r].copy()
@@ -349,6 +389,10 @@ def base_run(r, ctl, runs, out):
             sum_pos2 += dt * e_pos * e_pos
             sum_head2 += dt * e_head * e_head
             effort += dt * power
+        if faulty and fault_levels(fr, k * dt, lev):  # a fault's level held at the sample time, as the ring's
+            for sub in range(substeps):
+                base_rk4(pr, nw, q, ua, h, s_k, c_k, sub == 0 and not noisy, fr, lev)
+            continue
         for sub in range(substeps):
             base_rk4(pr, nw, q, ua, h, s_k, c_k, sub == 0 and not noisy)
     row = out.metrics[r]

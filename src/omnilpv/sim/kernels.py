@@ -231,7 +231,7 @@ def rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
 def fault_levels(faults, t, lev):
     """Level (0 healthy .. 1 fully faulty) of each wheel's fault at ``t``, into ``lev``; True if any started."""
     started = False
-    for j in range(4):
+    for j in range(faults.shape[0]):  # four on the paper's ring, the base's own number elsewhere
         onset, ramp = faults[j, 0], faults[j, 1]
         if t < onset:
             lev[j] = 0.0

@@ -574,6 +574,9 @@ def prepare_runs(
             "plant must be a RobotParams (or, for simulate_batch, one per run) or a Plant such as "
             f"omnilpv.plants.MujocoPlant, got {type(plants[0]).__name__}"
         )
+    for p in plants:
+        if p.n_wheels != design.params.n_wheels:
+            raise ConfigError(f"plant has {p.n_wheels} wheels, the design's base {design.params.n_wheels}")
     if initial_reference is None:
         qr0s = np.tile(trajectory.initial_reference_state().astype(float), (n, 1))
     elif _is_single_state(initial_reference):
@@ -590,7 +593,13 @@ def prepare_runs(
         seeds = seeds + np.arange(n, dtype=np.uint64)  # one stream per run: seed, seed + 1, ...
     delays = integers("delay", 0 if delay is None else delay, n, 0, min(MAX_DELAY, n_samples)).astype(np.int64)
     checked = tuple(
-        check_faults(f, duration=duration, u_max=plants[r].u_max, source="faults" if single else f"faults[{r}]")
+        check_faults(
+            f,
+            duration=duration,
+            u_max=plants[r].u_max,
+            source="faults" if single else f"faults[{r}]",
+            n_wheels=plants[r].n_wheels,
+        )
         for r, f in enumerate(faults)
     )
     rows = np.array([kernel_faults(fs, p) for fs, p in zip(checked, plants, strict=True)])
@@ -707,23 +716,21 @@ def base_control_arrays(design: Design) -> BaseControl:
 
 
 def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
-    """The robots driven, one row each (:data:`~omnilpv.sim.base_kernels.BASE_PLANT_COLUMNS`, then ``G diag(k_e) G^T``
-    and ``G diag(k_u)`` of the rim-speed matrix ``G``): the model :func:`omnilpv.robot.dynamics` integrates."""
+    """The robots driven, one row each (:data:`~omnilpv.sim.base_kernels.BASE_PLANT_COLUMNS`, then ``G diag(k_e) G^T``,
+    ``G diag(k_u)`` and the rim-speed matrix ``G`` itself): the model :func:`omnilpv.robot.dynamics` integrates."""
     rows = []
     for p in plants:
         G = p.wheels.G
         k_u, k_e = wheel_coefficients(p, p.wheels)
         head = [getattr(p, name) for name in BASE_PLANT_COLUMNS[:-1]] + [1.0 if p.structure == "paper" else 0.0]
-        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel()]))
+        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel(), G.ravel()]))
     return kernel_array(np.array(rows))
 
 
 def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
-    """Every run on the model of its wheels, in the compiled loop of any base (no faults, the ideal timing)."""
+    """Every run on the model of its wheels, in the compiled loop of any base (its wheel faults, the ideal timing)."""
     n_wheels = design.params.n_wheels
     for r in range(runs.n_runs):
-        if runs.faults[r]:
-            raise ConfigError("faults run on the paper's ring for now; leave them out for a base of its own")
         if not runs.timing[r].ideal:
             raise ConfigError("timing runs on the paper's ring for now; leave it out for a base of its own")
         if runs.plants[r].n_wheels != n_wheels:

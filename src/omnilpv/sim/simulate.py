@@ -327,7 +327,12 @@ def simulate(
             "controller's timing need "
             "engine 'compiled' or 'numpy'"
         )
-    faults = check_faults((faults,) if isinstance(faults, WheelFault) else faults, duration=duration, u_max=plant.u_max)
+    faults = check_faults(
+        (faults,) if isinstance(faults, WheelFault) else faults,
+        duration=duration,
+        u_max=plant.u_max,
+        n_wheels=plant.n_wheels,
+    )
     dt = 1.0 / rate
     q0 = _state("initial_state", initial_state, np.zeros(6))
     qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
@@ -375,7 +380,7 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
         )
     if robot is not None and robot.n_wheels != design.params.n_wheels:
         raise ConfigError(f"plant has {robot.n_wheels} wheels, the design's base {design.params.n_wheels}")
-    for name, value in (("faults", faults), ("ftc", ftc), ("timing", timing)):
+    for name, value in (("ftc", ftc), ("timing", timing)):
         if value not in (None, (), []):
             raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
     return engine

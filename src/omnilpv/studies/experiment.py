@@ -245,15 +245,15 @@ class Experiment:
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
             widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
             object.__setattr__(self, "uncertainty", widths.to_dict())
-        if self.faults and not is_paper_model(self.params):  # refused before any design, by name
-            raise ConfigError(
-                f"{self.source}: [[faults]] run on the paper's ring for now; leave them out for this base"
-            )
         object.__setattr__(
             self,
             "faults",
             check_faults(
-                self.faults, duration=self.duration, u_max=self.params.u_max, source=f"{self.source}: [[faults]]"
+                self.faults,
+                duration=self.duration,
+                u_max=self.params.u_max,
+                source=f"{self.source}: [[faults]]",
+                n_wheels=self.params.n_wheels,
             ),
         )
 
