@@ -178,29 +178,39 @@ def test_a_campaign_of_a_base_runs_in_its_compiled_loop_and_reruns(designs, tmp_
 
     exp, d = designs["three_wheel"]
     design_file = d.save(tmp_path / "three_wheel.json")
-    spec = CampaignSpec.from_dict(
-        {
-            "seed": 3,
-            "runs": 8,
-            "chunk_size": 4,
-            "duration": 1.0,
-            "success_threshold_m": 0.5,
-            "design": {"design_file": str(design_file)},
-            "trajectory": {"kind": "circle", "radius": 1.0, "period": 20.0},
-            "uncertainty": {"levels": [0.0, 0.05], "distribution": "uniform"},
-            "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 1.0]},
-            "delay": {"samples": [0, 1]},
-        }
-    )
+    spec_dict = {
+        "seed": 3,
+        "runs": 8,
+        "chunk_size": 4,
+        "duration": 1.0,
+        "success_threshold_m": 0.5,
+        "design": {"design_file": str(design_file)},
+        "trajectory": {"kind": "circle", "radius": 1.0, "period": 20.0},
+        "uncertainty": {"levels": [0.0, 0.05], "distribution": "uniform"},
+        "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [0.0, 1.0]},
+        "delay": {"samples": [0, 1]},
+        "faults": {"probability": 0.5, "stuck_probability": 0.5, "effectiveness": [0.3, 0.8], "time": [0.2, 0.6]},
+    }
+    spec = CampaignSpec.from_dict(spec_dict)
     summary = run_campaign(spec, tmp_path / "campaign", in_process=True)
     assert summary["runs_done"] == 8 and summary["failed_chunks"] == []
     rows = load_results(tmp_path / "campaign").to_pylist()
     assert {"peak_voltage_0_V", "peak_voltage_2_V"} <= set(rows[0]) and "peak_voltage_3_V" not in rows[0]
     assert all(r["status"] == 0 and r["peak_voltage_2_V"] <= exp.params.u_max for r in rows)
+    faulty = [r["fault_wheel"] for r in rows if r["fault_wheel"] >= 0]
+    assert faulty and set(faulty) <= {0, 1, 2}  # drawn among the base's own wheels
     worst = max(rows, key=lambda r: r["final_position_error_m"])
     _, _, batch = rerun(tmp_path / "campaign", worst["run"])
     assert batch.engine == "compiled" and batch.u.shape[-1] == 3
     assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)
+    for extra, what in (
+        ({"faults": {"probability": 0.5, "ftc": True, "kinds": ["lost"]}}, r"\[faults\] ftc"),
+        ({"timing": {"jitter": [0.1]}}, r"\[timing\]"),
+    ):
+        bad = CampaignSpec.from_dict({**spec_dict, **extra})
+        with pytest.raises(ConfigError, match=rf"{what} runs on the paper's ring for now"):
+            run_campaign(bad, tmp_path / "refused", in_process=True)
+    assert not (tmp_path / "refused").exists() or not any((tmp_path / "refused").iterdir())
 
 
 def test_a_lost_wheel_of_a_base_pushes_nothing_and_a_stuck_one_its_voltage():

@@ -47,7 +47,7 @@ def draw_run(spec: CampaignSpec, nominal: RobotParams, run: int) -> dict[str, An
     rate = float(spec.rates[rng.integers(len(spec.rates))])
     delay = int(spec.delays[rng.integers(len(spec.delays))])
     faulty = rng.uniform() < spec.fault_probability
-    wheel = int(rng.integers(4))
+    wheel = int(rng.integers(nominal.n_wheels))  # four on the paper's ring: the draws it always had
     stuck = rng.uniform() < spec.stuck_probability
     gain = 0.0 if stuck else float(rng.uniform(*spec.effectiveness))
     t_fault = float(rng.uniform(*spec.fault_time)) if spec.fault_time[1] > spec.fault_time[0] else spec.fault_time[0]

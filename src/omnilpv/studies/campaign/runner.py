@@ -136,14 +136,15 @@ def _mujoco_rows(spec: CampaignSpec, design: Any, draws: list[dict[str, Any]]) -
     """The runs of a chunk on the MuJoCo robot, one :func:`omnilpv.simulate` each (no batch kernel)."""
     from ...errors import SimulationError
     from ...plants import Mechanics, MujocoPlant
-    from ...sim.kernels import BATCH_METRICS
+    from ...sim.kernels import batch_metric_names
     from ...sim.simulate import simulate
 
     mechanics = Mechanics.from_mapping(spec.mechanics)
     rows = []
     for d in draws:
         plant = MujocoPlant(RobotParams.from_mapping(d["params"]), mechanics=mechanics)
-        values: dict[str, float] = {name: math.nan for name in BATCH_METRICS}
+        names = batch_metric_names(design.params.n_wheels)
+        values: dict[str, float] = {name: math.nan for name in names}
         try:
             faults = faults_of(d, plant.params.u_max, spec.duration)
             result = simulate(
@@ -157,10 +158,10 @@ def _mujoco_rows(spec: CampaignSpec, design: Any, draws: list[dict[str, Any]]) -
                 seed=int(d["noise_seed"]),
                 faults=faults,
             )
+            values.update({k: math.nan if v is None else float(v) for k, v in result.metrics.items() if k in names})
             values.update(
-                {k: math.nan if v is None else float(v) for k, v in result.metrics.items() if k in BATCH_METRICS}
+                {f"peak_voltage_{j}_V": float(np.max(np.abs(result.u[:, j]))) for j in range(result.u.shape[1])}
             )
-            values.update({f"peak_voltage_{j}_V": float(np.max(np.abs(result.u[:, j]))) for j in range(4)})
             values["status"] = 0.0
         except SimulationError:
             values["status"] = 1.0

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ...control.design import Design
+from ...control.design import Design, is_paper_model
 from ...errors import ConfigError
 from ...estimation.observer import LPVObserver
 from ...estimation.sensors import GYRO, POSE, Gyro, PoseSensor
@@ -342,6 +342,20 @@ class CampaignSpec:
                 sample_count(self.duration, rate)
             except ConfigError as exc:
                 raise ConfigError(f"campaign spec: [rates] values: {exc}") from None
+        if not is_paper_model(design.params):  # a base of its own: its compiled loop takes faults, not these
+            timed = (
+                any(v > 0 for v in self.timing_jitter)
+                or any(v > 0 for v in self.timing_compute_delay)
+                or any(v > 0 for v in self.timing_pwm_bits)
+                or any(v < 1 for v in self.timing_battery_level)
+                or any(v > 0 for v in self.timing_battery_resistance)
+            )
+            for given, what in ((self.ftc, "[faults] ftc"), (timed, "[timing]"), (bool(self.sensors), "[sensors]")):
+                if given:
+                    raise ConfigError(
+                        f"campaign spec: {what} runs on the paper's ring for now; the design is for a base of its own "
+                        f"({design.params.n_wheels} wheels): remove it"
+                    )
         u_max = design.params.u_max
         if "stuck" in self.fault_kinds and max(map(abs, self.stuck_voltage)) > u_max:
             # as a [[faults]] table of an experiment: a stuck wheel holds at most the saturation
