@@ -91,8 +91,6 @@ def test_the_compiled_loop_of_a_base_is_the_numpy_loop(designs, name):
 
 def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
     _, d = designs["three_wheel"]
-    with pytest.raises(ConfigError, match="timing runs on the paper's ring"):
-        omnilpv.simulate(d, duration=0.1, timing=omnilpv.Timing(jitter=0.1))
     with pytest.raises(ConfigError, match="plant has 4 wheels"):
         omnilpv.simulate(d, duration=0.1, plant=RobotParams.paper())
     from omnilpv.fault.ftc import FTC
@@ -203,10 +201,7 @@ def test_a_campaign_of_a_base_runs_in_its_compiled_loop_and_reruns(designs, tmp_
     _, _, batch = rerun(tmp_path / "campaign", worst["run"])
     assert batch.engine == "compiled" and batch.u.shape[-1] == 3
     assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)
-    for extra, what in (
-        ({"faults": {"probability": 0.5, "ftc": True, "kinds": ["lost"]}}, r"\[faults\] ftc"),
-        ({"timing": {"jitter": [0.1]}}, r"\[timing\]"),
-    ):
+    for extra, what in (({"faults": {"probability": 0.5, "ftc": True, "kinds": ["lost"]}}, r"\[faults\] ftc"),):
         bad = CampaignSpec.from_dict({**spec_dict, **extra})
         with pytest.raises(ConfigError, match=rf"{what} runs on the paper's ring for now"):
             run_campaign(bad, tmp_path / "refused", in_process=True)
@@ -257,3 +252,48 @@ def test_wheel_faults_of_a_base_run_compiled_as_in_the_numpy_loop(designs, name)
             assert np.allclose(a, b, rtol=0.0, atol=1e-9 * np.max(np.abs(b))), (fault.kind, field)
     with pytest.raises(ConfigError, match=rf"wheel = {exp.params.n_wheels}: the robot has {exp.params.n_wheels}"):
         omnilpv.simulate(d, duration=0.1, faults=[WheelFault(exp.params.n_wheels, "lost", time=0.05)])
+
+
+def test_the_bus_of_a_base_balances_the_power_its_wheels_draw():
+    """The battery's bus voltage under a base's wheels, from its defining balance: ``V_oc - V = R_b I`` with the
+    battery current ``I = sum_j (a_j / V) i_j`` (power in equals power out), ``a_j`` the applied voltage (the command
+    clipped to the bus) and ``i_j = (a_j - kappa_j w_j) / R_j`` each wheel's armature current at its rim speed
+    ``w_j`` (one wheel with a motor of its own resistance)."""
+    from omnilpv.robot.wheel_faults import back_emf_constants, wheel_speeds
+    from omnilpv.sim.timing import applied_voltages, bus_voltage
+
+    base = Experiment.from_toml(EXAMPLES / "mecanum.toml").params
+    wheels = base.to_dict()["wheels"]
+    wheels[2] = {**wheels[2], "R": 2.5 * base.R}
+    params = RobotParams.from_mapping({**base.to_dict(), "wheels": wheels})
+    timing = omnilpv.Timing(battery_level=0.8, battery_resistance=0.4)
+    rng = np.random.default_rng(9)
+    resistance = np.array([base.R, base.R, 2.5 * base.R, base.R])
+    for _ in range(50):
+        q = rng.normal(size=6) * [1, 0.6, 1, 0.6, 3, 2]
+        u = rng.uniform(-14, 14, 4)
+        v = bus_voltage(timing, params, q, u)
+        applied = np.clip(u, -v, v)
+        current = (applied - back_emf_constants(params) * wheel_speeds(q, params)) / resistance
+        v_oc = timing.battery_level * params.u_max
+        assert v_oc - v == pytest.approx(timing.battery_resistance * float(applied @ current) / v, abs=1e-9)
+        assert np.array_equal(applied_voltages(timing, params, q, u), applied)  # no PWM: the clipped commands
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_the_timing_of_a_base_runs_compiled_as_in_the_numpy_loop(designs, name):
+    """Jitter, a computation delay, PWM and a sagging battery, with a wheel fault, in the compiled loop of any base
+    against the NumPy loop: apart by rounding only (1e-9 of each signal's scale; measured 2e-14)."""
+    from omnilpv.robot.wheel_faults import WheelFault
+
+    exp, d = designs[name]
+    timing = omnilpv.Timing(jitter=0.2, compute_delay=0.5, pwm_bits=10, battery_level=0.7, battery_resistance=0.3)
+    kw = dict(duration=0.3, rate=exp.rate, timing=timing, seed=3, substeps=2, faults=[WheelFault(1, "lost", time=0.1)])
+    compiled = omnilpv.simulate(d, exp.trajectory, **kw)
+    numpy_loop = omnilpv.simulate(d, exp.trajectory, engine="numpy", **kw)
+    ideal = omnilpv.simulate(d, exp.trajectory, **{**kw, "timing": None})
+    assert compiled.engine == "compiled" and not np.array_equal(compiled.u, ideal.u)
+    for field in ("q", "qr", "u", "ur"):
+        a, b = getattr(compiled, field), getattr(numpy_loop, field)
+        assert np.allclose(a, b, rtol=0.0, atol=1e-9 * np.max(np.abs(b))), field
+    assert np.max(np.abs(compiled.u)) <= timing.battery_level * exp.params.u_max  # the bus caps every voltage

@@ -259,12 +259,11 @@ def test_an_experiment_file_takes_a_timing_table(tmp_path):
         Experiment.from_dict({"simulation": {"plant": "mujoco"}, "timing": {"jitter": 0.1}})
 
 
-def test_an_experiment_of_another_base_refuses_timing_before_designing(tmp_path):
+def test_an_experiment_of_another_base_takes_timing_and_faults_of_its_wheels(tmp_path):
     from omnilpv.studies.experiment import Experiment
 
     robot = {"structure": "rigid", "ring": {"angles_deg": [0.0, 120.0, 240.0], "radius": 0.1}}
-    with pytest.raises(ConfigError, match=r"\[timing\] runs on the paper's ring"):
-        Experiment.from_dict({"robot": robot, "timing": {"jitter": 0.1}})
+    assert Experiment.from_dict({"robot": robot, "timing": {"jitter": 0.1}}).timing == Timing(jitter=0.1)
     assert Experiment.from_dict({"robot": robot, "timing": {}}).timing.ideal  # the ideal hardware is no timing
     exp = Experiment.from_dict({"robot": robot, "faults": [{"wheel": 2, "kind": "lost", "time": 1.0}]})
     assert exp.faults[0].wheel == 2  # its wheel faults run (the compiled loop of any base)

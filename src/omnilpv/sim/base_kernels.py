@@ -21,14 +21,17 @@ from numba import njit, prange
 
 from ..robot.model import SIGN_DEADBAND
 from .kernels import (
+    JITTER_STREAM,
     KERNEL_OPTIONS,
     STATUS_NONFINITE,
     STATUS_OK,
+    bridge_voltages,
     fault_levels,
     finite6,
     measure,
     rotate_heading,
     run_metrics,
+    splitmix64,
     tracking_errors,
 )
 
@@ -39,12 +42,14 @@ __all__ = [
     "base_acc",
     "base_rk4",
     "base_controller",
+    "base_hardware_voltages",
     "base_run",
     "base_batch",
 ]
 
 #: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3), the wrench per
-#: volt ``G diag(k_u)`` (3 x N) and the rim-speed matrix ``G`` (3 x N), all row-major.
+#: volt ``G diag(k_u)`` (3 x N) and the rim-speed matrix ``G`` (3 x N), all row-major, and each wheel's back-EMF
+#: constant ``kappa_j = Kt l / r`` (N) and armature resistance ``R_j`` (N).
 BASE_PLANT_COLUMNS = ("M", "J", "Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw", "paper")
 #: The design model's row: the body-frame ``P`` (3 x 3, row-major), ``K`` (3), ``u_max`` and the structure flag.
 BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K0", "K1", "K2", "u_max", "paper")
@@ -292,6 +297,51 @@ def _peaks_and_power(ua, peak):
 
 
 @njit(**KERNEL_OPTIONS)
+def base_hardware_voltages(tm, pr, n, q, u, out):
+    """What the H-bridges apply for the commands ``u`` at the state ``q`` (the timing row ``tm``,
+    :data:`~omnilpv.sim.kernels.TIMING_COLUMNS`); the bus voltage. As :func:`~omnilpv.sim.kernels.hardware_voltages`
+    of the ring, with each wheel's back-EMF ``kappa_j`` times its rim speed and its own armature resistance
+    ``R_j``: the bus ``V = V_oc - R_b I`` is a quadratic for each set of saturated wheels, iterated to its fixed
+    point, then the voltages are clipped to it and rounded to the PWM's steps."""
+    v_oc, rb = tm[3], tm[4]
+    v = v_oc
+    if rb > 0.0:
+        s, c = math.sin(q[4]), math.cos(q[4])
+        front, normal, w = c * q[1] + s * q[3], -s * q[1] + c * q[3], q[5]
+        gk, kk, rk = _HEAD + 3 * n, _HEAD + 6 * n, _HEAD + 7 * n
+        for _ in range(6):
+            a = 1.0
+            b = v_oc
+            p_free = 0.0
+            for j in range(n):
+                ej = pr[kk + j] * (front * pr[gk + j] + normal * pr[gk + n + j] + w * pr[gk + 2 * n + j])
+                res = pr[rk + j]
+                if abs(u[j]) >= v:
+                    a += rb / res
+                    b += rb * (ej if u[j] > 0.0 else -ej) / res
+                else:
+                    p_free += u[j] * (u[j] - ej) / res
+            disc = b * b - 4.0 * a * rb * p_free
+            v_new = max(0.5 * (b + math.sqrt(max(disc, 0.0))) / a, 0.0)
+            if v_new == v:
+                break
+            v = v_new
+    bridge_voltages(v, tm[2], u, out)
+    return v
+
+
+@njit(**KERNEL_OPTIONS)
+def _hold(pr, n, q, volts, length, substeps, s, c, first_sc, fr, lev, faulty):
+    """The plant over ``length`` with ``volts`` held, in ``substeps`` RK4 steps (faulty at the levels ``lev``)."""
+    h = length / substeps
+    for sub in range(substeps):
+        if faulty:
+            base_rk4(pr, n, q, volts, h, s, c, first_sc and sub == 0, fr, lev)
+        else:
+            base_rk4(pr, n, q, volts, h, s, c, first_sc and sub == 0)
+
+
+@njit(**KERNEL_OPTIONS)
 def base_run(r, ctl, runs, out):
     """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`, or with one metrics column
     its status alone) and records in row ``r`` of ``out``
@@ -339,6 +389,12 @@ def base_run(r, ctl, runs, out):
     last_sat = np.nan
     status = STATUS_OK
     e_pos = e_head = 0.0
+    tm = runs.timing[r]
+    timed = tm[8] != 0.0  # the ideal hardware takes none of the timed branches
+    ucmd = np.zeros(nw)
+    prev = np.zeros(nw)
+    jitter_state = np.uint64(runs.seeds[r]) ^ np.uint64(JITTER_STREAM)
+    eps = 0.0  # this sample's offset from k dt [s]
     every = runs.record_every
     n_rec = out.q.shape[1]
     track = out.metrics.shape[1] > 1  # one column: the status alone (a fully recorded run, measured afterwards)
@@ -366,6 +422,13 @@ def base_run(r, ctl, runs, out):
             src = (k - delay) % (delay + 1)
             for j in range(nw):
                 ua[j] = history[src, j]
+        if timed:  # ua becomes what the bridges apply; prev, what they applied over the last hold
+            for j in range(nw):
+                prev[j] = ucmd[j]
+                ucmd[j] = ua[j]
+            base_hardware_voltages(tm, pr, nw, q, ucmd, ua)
+            for j in range(nw):
+                ucmd[j] = ua[j]
         if k % every == 0 and k // every < n_rec:
             m = k // every
             out.q[r, m, 0], out.q[r, m, 1], out.q[r, m, 2] = q[0], q[1], q[2]
@@ -389,6 +452,21 @@ def base_run(r, ctl, runs, out):
             sum_pos2 += dt * e_pos * e_pos
             sum_head2 += dt * e_head * e_head
             effort += dt * power
+        if timed:  # the hold from the sample's true time: the previous voltages until the computation is done
+            t_k = k * dt + eps
+            h_hold = dt
+            if tm[0] > 0.0:
+                jitter_state, uniform = splitmix64(jitter_state)
+                eps_next = tm[0] * dt * (2.0 * uniform - 1.0)
+                h_hold = dt + eps_next - eps
+                eps = eps_next
+            started = faulty and fault_levels(fr, t_k, lev)
+            h1 = min(tm[1] * dt, h_hold)
+            if h1 > 0.0:
+                _hold(pr, nw, q, prev, h1, substeps, s_k, c_k, not noisy, fr, lev, started)
+            if h_hold - h1 > 0.0:
+                _hold(pr, nw, q, ua, h_hold - h1, substeps, s_k, c_k, not noisy and h1 <= 0.0, fr, lev, started)
+            continue
         if faulty and fault_levels(fr, k * dt, lev):  # a fault's level held at the sample time, as the ring's
             for sub in range(substeps):
                 base_rk4(pr, nw, q, ua, h, s_k, c_k, sub == 0 and not noisy, fr, lev)

@@ -59,6 +59,7 @@ __all__ = [
     "TIMING_COLUMNS",
     "JITTER_STREAM",
     "hardware_voltages",
+    "bridge_voltages",
     "timed_advance",
 ]
 
@@ -772,14 +773,20 @@ def hardware_voltages(tm, q, u, out):
             if v_new == v:
                 break
             v = v_new
-    levels = tm[2]
-    for j in range(4):
+    bridge_voltages(v, tm[2], u, out)
+    return v
+
+
+@njit(**_COMPILE)
+def bridge_voltages(v, levels, u, out):
+    """The commands ``u`` as the bridges apply them on a bus of ``v``: clipped to it and rounded to the PWM's
+    ``levels`` steps of ``v`` per polarity (0: exact), into ``out``."""
+    for j in range(u.shape[0]):
         x = min(max(u[j], -v), v)
         if levels > 0.0:
             step = v / levels
             x = math.copysign(math.floor(abs(x) / step + 0.5) * step, x) if step > 0.0 else 0.0
         out[j] = x
-    return v
 
 
 @njit(**_COMPILE)

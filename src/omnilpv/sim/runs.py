@@ -26,7 +26,7 @@ from ..robot.errormodel import lpv_coordinates
 from ..robot.model import wheel_coefficients
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
-from ..robot.wheel_faults import WheelFault, check_faults, kernel_faults
+from ..robot.wheel_faults import WheelFault, back_emf_constants, check_faults, kernel_faults
 from ..validate import count, number, state_vector
 from .base_kernels import BASE_PLANT_COLUMNS, BaseControl, base_batch, base_run
 from .kernels import (
@@ -723,16 +723,16 @@ def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
         G = p.wheels.G
         k_u, k_e = wheel_coefficients(p, p.wheels)
         head = [getattr(p, name) for name in BASE_PLANT_COLUMNS[:-1]] + [1.0 if p.structure == "paper" else 0.0]
-        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel(), G.ravel()]))
+        kappa = back_emf_constants(p)
+        resistance = p.wheels.per_wheel("R", p.R)
+        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel(), G.ravel(), kappa, resistance]))
     return kernel_array(np.array(rows))
 
 
 def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
-    """Every run on the model of its wheels, in the compiled loop of any base (its wheel faults, the ideal timing)."""
+    """Every run on the model of its wheels, in the compiled loop of any base (its wheel faults and timing)."""
     n_wheels = design.params.n_wheels
     for r in range(runs.n_runs):
-        if not runs.timing[r].ideal:
-            raise ConfigError("timing runs on the paper's ring for now; leave it out for a base of its own")
         if runs.plants[r].n_wheels != n_wheels:
             raise ConfigError(f"plant has {runs.plants[r].n_wheels} wheels, the design's base {n_wheels}")
     n, n_rec = runs.n_runs, runs.n_rec

@@ -251,6 +251,7 @@ def simulate(
                 **_run_options(
                     duration, rate, initial_state, initial_reference, plant, substeps, faults, noise_std, seed, delay
                 ),
+                timing=timing,
             )
             return result_of_run(run_model_batch(design, runs, metrics=False), engine)  # measured on the records
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
@@ -380,7 +381,7 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
         )
     if robot is not None and robot.n_wheels != design.params.n_wheels:
         raise ConfigError(f"plant has {robot.n_wheels} wheels, the design's base {design.params.n_wheels}")
-    for name, value in (("ftc", ftc), ("timing", timing)):
+    for name, value in (("ftc", ftc),):
         if value not in (None, (), []):
             raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
     return engine

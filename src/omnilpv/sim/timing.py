@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..robot.params import RobotParams
-from ..robot.wheel_faults import back_emf_constant, wheel_speeds
+from ..robot.wheel_faults import back_emf_constant, back_emf_constants, wheel_speeds
 from ..validate import count, number
 from .kernels import JITTER_STREAM, TIMING_COLUMNS, splitmix64
 
@@ -165,7 +165,8 @@ def bus_voltage(timing: Timing, plant: RobotParams, q: np.ndarray, u: np.ndarray
     """The battery's bus voltage while the bridges are asked for ``u`` at the state ``q``.
 
     Solved directly: for every set ``S`` of wheels driven at ``+-V`` (the rest at their command), the
-    quadratic ``V (V_oc - V) = R_b P_S(V)`` is solved for its larger root, and the answer is the root whose
+    quadratic ``V (V_oc - V) = R_b P_S(V)`` (``P_S`` the wheels' electrical power, each wheel with its own back-EMF
+    ``kappa_j w_j`` and armature resistance ``R_j``) is solved for its larger root, and the answer is the root whose
     set is the one it implies (``|u_j| >= V`` exactly for ``j`` in ``S``), found by trying every set.
     """
     v_oc = timing.battery_level * plant.u_max
@@ -173,14 +174,25 @@ def bus_voltage(timing: Timing, plant: RobotParams, q: np.ndarray, u: np.ndarray
     if rb == 0.0:
         return v_oc
     u = np.asarray(u, dtype=float)
-    emf = back_emf_constant(plant) * wheel_speeds(q, plant)
+    n = plant.n_wheels
+    if plant.is_paper_ring:  # the arithmetic the ring's kernel does
+        emf = back_emf_constant(plant) * wheel_speeds(q, plant)
+        res = np.full(n, plant.R)
+    else:  # each wheel's own kappa_j and armature resistance R_j, its rim speed G^T nu
+        emf = back_emf_constants(plant) * wheel_speeds(q, plant)
+        res = plant.wheels.per_wheel("R", plant.R)
     best = None
-    for mask in range(16):
-        sat = np.array([(mask >> j) & 1 for j in range(4)], dtype=bool)
+    for mask in range(2**n):
+        sat = np.array([(mask >> j) & 1 for j in range(n)], dtype=bool)
         sign = np.sign(u)
-        a = 1.0 + rb * np.count_nonzero(sat) / plant.R
-        b = v_oc + rb / plant.R * float(np.sum(sign[sat] * emf[sat]))
-        c = rb / plant.R * float(np.sum(u[~sat] * (u[~sat] - emf[~sat])))
+        if plant.is_paper_ring:
+            a = 1.0 + rb * float(np.count_nonzero(sat)) / plant.R
+            b = v_oc + rb / plant.R * float(np.sum(sign[sat] * emf[sat]))
+            c = rb / plant.R * float(np.sum(u[~sat] * (u[~sat] - emf[~sat])))
+        else:
+            a = 1.0 + rb * float(np.sum(1.0 / res[sat]))
+            b = v_oc + rb * float(np.sum(sign[sat] * emf[sat] / res[sat]))
+            c = rb * float(np.sum(u[~sat] * (u[~sat] - emf[~sat]) / res[~sat]))
         v = max(0.0, (b + math.sqrt(max(b * b - 4.0 * a * c, 0.0))) / (2.0 * a))
         if np.array_equal(np.abs(u) >= v * (1.0 - 1e-12), sat) or np.array_equal(np.abs(u) >= v, sat):
             best = v if best is None else max(best, v)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.design import design, is_paper_model
+from ..control.design import design
 from ..control.saturation import saturation_design
 from ..errors import ConfigError
 from ..estimation import ExtendedKalmanFilter, SensorSuite
@@ -238,10 +238,6 @@ class Experiment:
                 raise ConfigError(f"{self.source}: timing must be an omnilpv.Timing, got {type(self.timing).__name__}")
             if self.plant != "model":
                 raise ConfigError(f"{self.source}: [timing] runs on plant = 'model', got plant = {self.plant!r}")
-            if not self.timing.ideal and not is_paper_model(self.params):  # refused before any design, by name
-                raise ConfigError(
-                    f"{self.source}: [timing] runs on the paper's ring for now; leave it out for this base"
-                )
         if self.uncertainty is not None:  # names and widths checked now, by the table's name
             widths = ParameterUncertainty(self.params, self.uncertainty, source=f"{self.source}: [design.uncertainty]")
             object.__setattr__(self, "uncertainty", widths.to_dict())
