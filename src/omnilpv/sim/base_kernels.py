@@ -6,9 +6,9 @@ own: the least-norm feedforward ``u^r = Bb^+ T(theta)^T beta`` (``A_ref = T Bb``
 pseudo-inverse is ``Bb^+ T^T``), the multilinear schedule over the design's box axes and the sector's gains,
 ``u = sat(u^r - K e)``, and the base's reference model (7)-(12) on the held sample, one RK4 step in closed form.
 One per-run loop serves :func:`omnilpv.simulate` (one run, every sample recorded) and
-:func:`omnilpv.simulate_batch` (in parallel, the metrics on the fly), with measurement noise and an input delay as
-in the ring's kernels (:mod:`omnilpv.sim.kernels`, whose noise stream, checks and metrics it shares). The tests
-hold it to the NumPy loop.
+:func:`omnilpv.simulate_batch` (in parallel, the metrics on the fly), with measurement noise, an input delay, wheel
+faults and the controller's timing as in the ring's kernels (:mod:`omnilpv.sim.kernels`, whose noise and jitter
+streams, checks, metrics and PWM rounding it shares). The tests hold it to the NumPy loop.
 """
 
 from __future__ import annotations
