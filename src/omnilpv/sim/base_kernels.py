@@ -28,6 +28,7 @@ from .kernels import (
     bridge_voltages,
     fault_levels,
     finite6,
+    held_update,
     measure,
     rotate_heading,
     run_metrics,
@@ -277,13 +278,7 @@ def _reference_step(L, f, qr, h):
     z1x, z1y, z1w = _apply(L, zx, zy, zw)
     z2x, z2y, z2w = _apply(L, z1x, z1y, z1w)
     z3x, z3y, z3w = _apply(L, z2x, z2y, z2w)
-    h2, h3, h4 = h * h / 2.0, h * h * h / 6.0, h * h * h * h / 24.0
-    qr[0] += h * vx + h2 * zx + h3 * z1x + h4 * z2x
-    qr[1] = vx + h * zx + h2 * z1x + h3 * z2x + h4 * z3x
-    qr[2] += h * vy + h2 * zy + h3 * z1y + h4 * z2y
-    qr[3] = vy + h * zy + h2 * z1y + h3 * z2y + h4 * z3y
-    qr[4] += h * w + h2 * zw + h3 * z1w + h4 * z2w
-    qr[5] = w + h * zw + h2 * z1w + h3 * z2w + h4 * z3w
+    held_update(qr, h, zx, zy, zw, z1x, z1y, z1w, z2x, z2y, z2w, z3x, z3y, z3w)
 
 
 @njit(**KERNEL_OPTIONS)

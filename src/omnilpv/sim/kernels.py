@@ -39,6 +39,7 @@ __all__ = [
     "add_noise",
     "NoiseStream",
     "rk4_held",
+    "held_update",
     "robot_rk4",
     "rotate_heading",
     "control_law",
@@ -213,6 +214,15 @@ def rk4_held(coef, q, u, h, s, c, omega, front, normal, sgn_w):
     z1x, z1y, z1w = m00 * zx + m01 * zy, m10 * zx + m11 * zy, A33 * zw  # M z
     z2x, z2y, z2w = m00 * z1x + m01 * z1y, m10 * z1x + m11 * z1y, A33 * z1w  # M^2 z
     z3x, z3y, z3w = m00 * z2x + m01 * z2y, m10 * z2x + m11 * z2y, A33 * z2w  # M^3 z
+    held_update(q, h, zx, zy, zw, z1x, z1y, z1w, z2x, z2y, z2w, z3x, z3y, z3w)
+
+
+@njit(**_COMPILE, inline="always")
+def held_update(q, h, zx, zy, zw, z1x, z1y, z1w, z2x, z2y, z2w, z3x, z3y, z3w):
+    """The closed-form RK4 step of ``p' = v, v' = M v + f`` from ``z = M v + f`` and ``M z``, ``M^2 z``, ``M^3 z``:
+    ``v+ = v + h z + h^2/2 M z + h^3/6 M^2 z + h^4/24 M^3 z``, ``p+ = p + h v + h^2/2 z + h^3/6 M z
+    + h^4/24 M^2 z``, in place on ``q`` (the reference model of the ring and of any base)."""
+    vx, vy, w = q[1], q[3], q[5]
     h2, h3, h4 = h * h / 2.0, h * h * h / 6.0, h * h * h * h / 24.0
     q[0] += h * vx + h2 * zx + h3 * z1x + h4 * z2x
     q[1] = vx + h * zx + h2 * z1x + h3 * z2x + h4 * z3x
