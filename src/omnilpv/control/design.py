@@ -843,6 +843,11 @@ def design(
                 "which turns K X K^T <= g^2 I into ||K|| <= g)"
             )
     _check_lyapunov(lyapunov, uncertainty=uncertainty, objective=objective, formulation=formulation, solver=solver)
+    if uncertainty is not None and not is_paper_model(params):
+        raise ConfigError(
+            f"uncertainty: robust designs run on the paper's ring for now; this robot has {params.n_wheels} wheels "
+            f"({params.structure} structure): leave uncertainty out for its nominal design"
+        )
     if uncertainty is not None:
         if formulation != "clarabel" or solver != "CLARABEL":
             raise ConfigError(

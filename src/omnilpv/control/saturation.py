@@ -26,7 +26,15 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
 from ..validate import number
-from .design import Design, certify_design, check_sigma, make_partition, read_gains, register_section_certifier
+from .design import (
+    Design,
+    certify_design,
+    check_sigma,
+    is_paper_model,
+    make_partition,
+    read_gains,
+    register_section_certifier,
+)
 from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
 
@@ -338,6 +346,11 @@ def saturation_design(
         When no gains meet the conditions, or (with ``uncertainty``) they make no promise.
     """
     params = RobotParams.paper() if params is None else params
+    if isinstance(params, RobotParams) and not is_paper_model(params):
+        raise ConfigError(
+            f"saturation-aware designs run on the paper's ring for now; this robot has {params.n_wheels} wheels "
+            f"({params.structure} structure): design it with saturation 'ignore'"
+        )
     trajectory = Circle() if trajectory is None else trajectory
     sigma = check_sigma(sigma)
     if mode not in ("avoid", "allow"):

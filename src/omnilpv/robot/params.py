@@ -401,14 +401,14 @@ class RobotParams:
         if not self.is_paper_ring:
             raise ConfigError(
                 f"this robot has {self.n_wheels} wheels that are not the paper's ring of four at lever arm d: "
-                "the lumped coefficients A11 ... K33 (and the compiled kernels built on them) describe only that "
-                "ring; use the NumPy path (omnilpv.robot.dynamics, engine='numpy')"
+                "the lumped coefficients A11 ... K33 describe only that ring; a base of its own has its BaseModel "
+                "(omnilpv.robot.model.base_model) and the model of its wheels (omnilpv.robot.dynamics)"
             )
         if self.structure != "paper":
             raise ConfigError(
-                "this robot has structure 'rigid': the lumped coefficients A11 ... K33 (and the compiled kernels "
-                "built on them) are equations (1)-(6) of the paper's ring, with their omega x v term; use the "
-                "NumPy path (omnilpv.robot.dynamics, engine='numpy')"
+                "this robot has structure 'rigid': the lumped coefficients A11 ... K33 are equations (1)-(6) of "
+                "the paper's ring, with their omega x v term; the rigid body has its BaseModel "
+                "(omnilpv.robot.model.base_model) and omnilpv.robot.dynamics"
             )
         return self.coefficients_table1()
 
