@@ -30,9 +30,9 @@ from .kernels import (
     finite6,
     held_update,
     measure,
+    next_sample,
     rotate_heading,
     run_metrics,
-    splitmix64,
     tracking_errors,
 )
 
@@ -337,11 +337,52 @@ def _hold(pr, n, q, volts, length, substeps, s, c, first_sc, fr, lev, faulty):
 
 
 @njit(**KERNEL_OPTIONS)
+def _bridges(tm, pr, n, q, ucmd, ua, prev):
+    """The timed sample's voltages: ``prev`` what the bridges applied over the last hold, ``ua`` (the command in)
+    what they apply now (:func:`base_hardware_voltages`), ``ucmd`` kept for the next sample."""
+    for j in range(n):
+        prev[j] = ucmd[j]
+        ucmd[j] = ua[j]
+    base_hardware_voltages(tm, pr, n, q, ucmd, ua)
+    for j in range(n):
+        ucmd[j] = ua[j]
+
+
+@njit(**KERNEL_OPTIONS)
+def _timed_hold(tm, pr, n, q, prev, ua, t, dt, eps, jitter_state, substeps, s, c, first_sc, fr, lev, faulty):
+    """The plant from the sample's true time ``t + eps`` to the next one (jittered from the run's stream): ``prev``
+    until the computation is done, then ``ua``; faults at that true time. Returns the stream's state and the next
+    sample's offset."""
+    t_k = t + eps
+    jitter_state, h_hold, eps = next_sample(tm, dt, eps, jitter_state)
+    started = faulty and fault_levels(fr, t_k, lev)
+    h1 = min(tm[1] * dt, h_hold)
+    if h1 > 0.0:
+        _hold(pr, n, q, prev, h1, substeps, s, c, first_sc, fr, lev, started)
+    if h_hold - h1 > 0.0:
+        _hold(pr, n, q, ua, h_hold - h1, substeps, s, c, first_sc and h1 <= 0.0, fr, lev, started)
+    return jitter_state, eps
+
+
+@njit(**KERNEL_OPTIONS)
 def base_run(r, ctl, runs, out):
     """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`, or with one metrics column
     its status alone) and records in row ``r`` of ``out``
     (:data:`omnilpv.sim.kernels.RunRecords`); ``runs`` is :data:`omnilpv.sim.kernels.RunArrays` with the plant rows
-    of :data:`BASE_PLANT_COLUMNS` as ``plant_coefs``."""
+    of :data:`BASE_PLANT_COLUMNS` as ``plant_coefs``.
+
+    Two specialisations of one loop, on whether the run's hardware is timed (a constant folded after inlining, as
+    the ring's kernel does with its faults): the ideal run holds none of the timed code, which measured 1.4 times
+    the loop's time when it was only an untaken branch."""
+    if runs.timing[r][8] != 0.0:
+        _base_loop(r, ctl, runs, out, True)
+    else:
+        _base_loop(r, ctl, runs, out, False)
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def _base_loop(r, ctl, runs, out, timed):
+    """The body of :func:`base_run`, with ``timed`` a constant at each of its two call sites."""
     n = runs.desired.shape[0]
     dt = runs.dt
     substeps = runs.substeps
@@ -385,7 +426,6 @@ def base_run(r, ctl, runs, out):
     status = STATUS_OK
     e_pos = e_head = 0.0
     tm = runs.timing[r]
-    timed = tm[8] != 0.0  # the ideal hardware takes none of the timed branches
     ucmd = np.zeros(nw)
     prev = np.zeros(nw)
     jitter_state = np.uint64(runs.seeds[r]) ^ np.uint64(JITTER_STREAM)
@@ -418,12 +458,7 @@ def base_run(r, ctl, runs, out):
             for j in range(nw):
                 ua[j] = history[src, j]
         if timed:  # ua becomes what the bridges apply; prev, what they applied over the last hold
-            for j in range(nw):
-                prev[j] = ucmd[j]
-                ucmd[j] = ua[j]
-            base_hardware_voltages(tm, pr, nw, q, ucmd, ua)
-            for j in range(nw):
-                ucmd[j] = ua[j]
+            _bridges(tm, pr, nw, q, ucmd, ua, prev)
         if k % every == 0 and k // every < n_rec:
             m = k // every
             out.q[r, m, 0], out.q[r, m, 1], out.q[r, m, 2] = q[0], q[1], q[2]
@@ -448,19 +483,9 @@ def base_run(r, ctl, runs, out):
             sum_head2 += dt * e_head * e_head
             effort += dt * power
         if timed:  # the hold from the sample's true time: the previous voltages until the computation is done
-            t_k = k * dt + eps
-            h_hold = dt
-            if tm[0] > 0.0:
-                jitter_state, uniform = splitmix64(jitter_state)
-                eps_next = tm[0] * dt * (2.0 * uniform - 1.0)
-                h_hold = dt + eps_next - eps
-                eps = eps_next
-            started = faulty and fault_levels(fr, t_k, lev)
-            h1 = min(tm[1] * dt, h_hold)
-            if h1 > 0.0:
-                _hold(pr, nw, q, prev, h1, substeps, s_k, c_k, not noisy, fr, lev, started)
-            if h_hold - h1 > 0.0:
-                _hold(pr, nw, q, ua, h_hold - h1, substeps, s_k, c_k, not noisy and h1 <= 0.0, fr, lev, started)
+            jitter_state, eps = _timed_hold(
+                tm, pr, nw, q, prev, ua, k * dt, dt, eps, jitter_state, substeps, s_k, c_k, not noisy, fr, lev, faulty
+            )
             continue
         if faulty and fault_levels(fr, k * dt, lev):  # a fault's level held at the sample time, as the ring's
             for sub in range(substeps):

@@ -62,6 +62,7 @@ __all__ = [
     "hardware_voltages",
     "bridge_voltages",
     "timed_advance",
+    "next_sample",
 ]
 
 STATUS_OK = 0
@@ -799,6 +800,19 @@ def bridge_voltages(v, levels, u, out):
         out[j] = x
 
 
+@njit(**_COMPILE, inline="always")
+def next_sample(tm, dt, eps, jitter_state):
+    """The hold from this sample (offset ``eps`` from ``k dt``) to the next, jittered by the timing row ``tm`` from
+    the run's jitter stream: the stream's next state, the hold's length and the next sample's offset."""
+    h_hold = dt
+    if tm[0] > 0.0:
+        jitter_state, uniform = splitmix64(jitter_state)
+        eps_next = tm[0] * dt * (2.0 * uniform - 1.0)
+        h_hold = dt + eps_next - eps
+        eps = eps_next
+    return jitter_state, h_hold, eps
+
+
 @njit(**_COMPILE)
 def timed_advance(pc, q, prev, ua, h_hold, compute, substeps, s, c, first_sc, fr, t, lev, ue):
     """The robot over one hold of length ``h_hold`` whose new voltages ``ua`` arrive after the computation
@@ -964,12 +978,7 @@ def batch_run(r, ctl, runs, out):
             rk4_held(ctl.coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
             if timed:
                 t_k = k * dt + eps  # the sample's true time; the controller's clock says k dt
-                h_hold = dt
-                if tm[0] > 0.0:
-                    jitter_state, uniform = splitmix64(jitter_state)
-                    eps_next = tm[0] * dt * (2.0 * uniform - 1.0)
-                    h_hold = dt + eps_next - eps
-                    eps = eps_next
+                jitter_state, h_hold, eps = next_sample(tm, dt, eps, jitter_state)
                 timed_advance(pc, q, prev, ua, h_hold, tm[1] * dt, substeps, s, c, not noisy, fr, t_k, lev, ue)
                 continue
             for sub in range(substeps):
