@@ -13,7 +13,7 @@ import numpy as np
 
 from .system import SwitchingPolytopicSystem
 
-__all__ = ["RegionSymmetry", "find_region_symmetry"]
+__all__ = ["RegionSymmetry", "find_region_symmetry", "signed_permutation"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,7 +81,7 @@ def find_region_symmetry(system: SwitchingPolytopicSystem, *, rtol: float = 1e-9
                 continue
             if not np.allclose(reg.A, rep.A, rtol=0.0, atol=rtol * max(1.0, float(np.max(np.abs(rep.A))))):
                 continue
-            P = _signed_permutation(rep.B, reg.B, atol)
+            P = signed_permutation(rep.B, reg.B, atol)
             if P is not None:
                 found = (p, P)
                 break
@@ -92,8 +92,9 @@ def find_region_symmetry(system: SwitchingPolytopicSystem, *, rtol: float = 1e-9
     return RegionSymmetry(tuple(source), tuple(transforms))
 
 
-def _signed_permutation(B_from: np.ndarray, B_to: np.ndarray, atol: float) -> np.ndarray | None:
-    """``P`` (signed permutation) with ``B_to[w] = B_from[w] @ P`` for every vertex ``w``, or None."""
+def signed_permutation(B_from: np.ndarray, B_to: np.ndarray, atol: float) -> np.ndarray | None:
+    """``P`` (signed permutation) with ``B_to[w] = B_from[w] @ P`` for every vertex ``w`` (arrays ``(W, n, m)``),
+    each column matched to ``atol``; or None."""
     m = B_from.shape[2]
     cols_from = B_from.transpose(2, 0, 1).reshape(m, -1)  # input column l over all vertices
     cols_to = B_to.transpose(2, 0, 1).reshape(m, -1)

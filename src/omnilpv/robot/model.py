@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..lpv.symmetry import signed_permutation
 from .geometry import WheelLayout
 from .params import Coefficients, RobotParams
 
@@ -28,6 +29,7 @@ __all__ = [
     "BaseModel",
     "base_model",
     "wheel_coefficients",
+    "wheel_matrices",
 ]
 
 #: Values within this distance of zero count as zero in ``sign()``.
@@ -132,6 +134,14 @@ def wheel_coefficients(params: RobotParams, layout: WheelLayout) -> tuple[np.nda
     return gear * Kt / (radius * R), (Kt * gear / radius) ** 2 / R
 
 
+def wheel_matrices(params: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """The wheels of a robot as two matrices of its rim-speed matrix ``G``: the body wrench per volt
+    ``G diag(k_u)`` (3, N) and the back-EMF drag ``G diag(k_e) G^T`` (3, 3) [N s/m] (:func:`wheel_coefficients`)."""
+    G = params.wheels.G
+    k_u, k_e = wheel_coefficients(params, params.wheels)
+    return G * k_u, (G * k_e) @ G.T
+
+
 #: Entries of a base's lumped matrices below this fraction of their largest are rounding (``cos 90 deg``).
 _ROUNDING = 1e-12
 
@@ -191,16 +201,7 @@ class BaseModel:
         for k in range(8, 1, -1):
             c, s = math.cos(2.0 * math.pi / k), math.sin(2.0 * math.pi / k)
             turned = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ Bb
-            free = list(range(Bb.shape[1]))
-            for col in turned.T:
-                match = next(
-                    (j for j in free for sign in (1.0, -1.0) if np.allclose(col, sign * Bb[:, j], rtol=0.0, atol=atol)),
-                    None,
-                )
-                if match is None:
-                    break
-                free.remove(match)
-            else:
+            if signed_permutation(Bb[None], turned[None], atol) is not None:
                 return k
         return 1
 
@@ -285,14 +286,12 @@ def base_model(params: RobotParams) -> BaseModel:
             structure=params.structure,
             omega_bar=co.omega_bar,
         )
-    layout = params.wheels
-    G = layout.G
-    k_u, k_e = wheel_coefficients(params, layout)
+    wrench, drag = wheel_matrices(params)
     inertia = np.array([params.M, params.M, params.J])
-    D = (G * k_e) @ G.T + np.diag([params.Bv, params.Bvn, params.Bw])
+    D = drag + np.diag([params.Bv, params.Bvn, params.Bw])
     D = _clean(0.5 * (D + D.T))
     P = -D / inertia[:, None]
-    Bb = _clean((G * k_u) / inertia[:, None])
+    Bb = _clean(wrench / inertia[:, None])
     K = -np.array([params.Cv, params.Cvn, params.Cw]) / inertia
     coupled = bool(np.any(D[:2, 2] != 0.0))
     if not coupled:  # the rotation alone: omega' = P33 omega + sum_j Bb_3j u_j + K3 sign(omega)
@@ -300,8 +299,8 @@ def base_model(params: RobotParams) -> BaseModel:
     else:  # kinetic energy: it falls wherever |nu|_M > |f|_{M^-1} / lambda_min(M^-1/2 D M^-1/2)
         scaled = D / np.sqrt(np.outer(inertia, inertia))
         lam = float(np.linalg.eigvalsh(scaled)[0])
-        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=layout.n_wheels))) * params.u_max
-        force = corners @ (G * k_u).T  # (2^N, 3): the wheels' generalized force
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=params.n_wheels))) * params.u_max
+        force = corners @ wrench.T  # (2^N, 3): the wheels' generalized force
         reach = float(np.sqrt(np.max(np.sum(force**2 / inertia, axis=1)))) / lam
         omega_bar = reach / math.sqrt(params.J)
     return BaseModel(P=P, Bb=Bb, K=K, u_max=params.u_max, structure=params.structure, omega_bar=omega_bar)
