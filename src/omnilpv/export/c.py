@@ -39,7 +39,7 @@ from ..estimation.observer import LPVObserver
 from ..io import write_text
 from ..outputs import check_folder, output_folder
 from ..robot.errormodel import lpv_box_omega, lpv_coordinates
-from ..robot.model import SIGN_DEADBAND, wheel_coefficients
+from ..robot.model import SIGN_DEADBAND, wheel_matrices
 from ..robot.params import Coefficients
 from ..sim.simulate import check_rate
 from ..validate import number
@@ -572,12 +572,11 @@ def _example(design: Design, w: _Writer, rate: float) -> str:
 
 def _base_plant(params: Any) -> str:
     """The example's plant constants for a base of its own, in double (the model of its wheels)."""
-    G = params.wheels.G
-    k_u, k_e = wheel_coefficients(params, params.wheels)
+    wrench, drag = wheel_matrices(params)
     friction = [params.Bv, params.Bvn, params.Bw, params.Cv, params.Cvn, params.Cw]
     rows = [
-        ("PLANT_WRENCH[3][OMNILPV_N_WHEELS]", c_array(G * k_u, False, "    "), "G diag(l Kt / (r R)) [N/V, N m/V]"),
-        ("PLANT_D[3][3]", c_array((G * k_e) @ G.T, False, "    "), "G diag((Kt l / r)^2 / R) G^T [N s/m]"),
+        ("PLANT_WRENCH[3][OMNILPV_N_WHEELS]", c_array(wrench, False, "    "), "G diag(l Kt / (r R)) [N/V, N m/V]"),
+        ("PLANT_D[3][3]", c_array(drag, False, "    "), "G diag((Kt l / r)^2 / R) G^T [N s/m]"),
         ("PLANT_FRICTION[6]", c_array(np.array(friction), False, "    "), "Bv, Bvn, Bw, Cv, Cvn, Cw"),
         ("PLANT_M", repr(float(params.M)), "mass [kg]"),
         ("PLANT_J", repr(float(params.J)), "inertia [kg m^2]"),

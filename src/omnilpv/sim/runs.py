@@ -23,7 +23,7 @@ from ..control.design import Design, is_paper_model
 from ..errors import ConfigError
 from ..io import atomic_write
 from ..robot.errormodel import lpv_coordinates
-from ..robot.model import wheel_coefficients
+from ..robot.model import wheel_matrices
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constants, check_faults, kernel_faults
@@ -720,21 +720,17 @@ def base_plant_rows(plants: Sequence[RobotParams]) -> np.ndarray:
     ``G diag(k_u)`` and the rim-speed matrix ``G`` itself): the model :func:`omnilpv.robot.dynamics` integrates."""
     rows = []
     for p in plants:
-        G = p.wheels.G
-        k_u, k_e = wheel_coefficients(p, p.wheels)
+        wrench, drag = wheel_matrices(p)
         head = [getattr(p, name) for name in BASE_PLANT_COLUMNS[:-1]] + [1.0 if p.structure == "paper" else 0.0]
-        kappa = back_emf_constants(p)
-        resistance = p.wheels.per_wheel("R", p.R)
-        rows.append(np.concatenate([head, ((G * k_e) @ G.T).ravel(), (G * k_u).ravel(), G.ravel(), kappa, resistance]))
+        per_wheel = [back_emf_constants(p), p.wheels.per_wheel("R", p.R)]
+        rows.append(np.concatenate([head, drag.ravel(), wrench.ravel(), p.wheels.G.ravel(), *per_wheel]))
     return kernel_array(np.array(rows))
 
 
 def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
-    """Every run on the model of its wheels, in the compiled loop of any base (its wheel faults and timing)."""
+    """Every run on the model of its wheels, in the compiled loop of any base (its wheel faults and timing; every
+    plant has the design's wheels, as :func:`prepare_runs` checked)."""
     n_wheels = design.params.n_wheels
-    for r in range(runs.n_runs):
-        if runs.plants[r].n_wheels != n_wheels:
-            raise ConfigError(f"plant has {runs.plants[r].n_wheels} wheels, the design's base {n_wheels}")
     n, n_rec = runs.n_runs, runs.n_rec
     names = batch_metric_names(n_wheels) if metrics else ("status",)
     out_metrics = np.empty((n, len(names)))
