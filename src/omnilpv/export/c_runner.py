@@ -23,7 +23,7 @@ from numba import njit
 from ..control.design import Design, is_paper_model
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
-from ..sim.base_kernels import base_rk4
+from ..sim.base_kernels import base_hold
 from ..sim.kernels import robot_rk4
 from ..sim.runs import base_plant_rows
 from ..sim.simulate import register_engine
@@ -316,13 +316,6 @@ class _LoopController:
 
 
 @njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
-def _base_plant_hold(row, n_wheels, q, u, h, substeps):
-    """The compiled loop of any base's plant RK4 over one hold interval (``substeps`` steps of ``h``)."""
-    for _ in range(substeps):
-        base_rk4(row, n_wheels, q, u, h, 0.0, 0.0, False)
-
-
-@njit(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 def _plant_hold(plant_coef, q, u, h, substeps):
     """The compiled kernel's robot RK4 over one hold interval (``substeps`` steps of ``h``)."""
     for _ in range(substeps):
@@ -366,6 +359,7 @@ def _run_c(
     q = np.array(q0, dtype=np.float64)
     u = np.empty(n_wheels)
     h = dt / substeps
+    healthy, levels = np.zeros((n_wheels, 7)), np.zeros(n_wheels)
     carry = np.empty(n)
     for k in range(n):
         out_q[k] = q
@@ -383,8 +377,8 @@ def _run_c(
         if k < n - 1:
             if ring:
                 _plant_hold(coef, q, u, h, substeps)
-            else:
-                _base_plant_hold(coef, n_wheels, q, u, h, substeps)
+            else:  # the healthy plant of the compiled loop of any base (its fault rows unread)
+                base_hold(coef, n_wheels, q, u, dt, substeps, 0.0, 0.0, False, healthy, levels, False)
             if not np.all(np.isfinite(q)):
                 raise SimulationError(f"the closed loop diverged at t = {(k + 1) * dt:g} s (non-finite robot state)")
     # the C keeps its reference heading in (-pi, pi]; the result holds it unwrapped, as the other engines

@@ -216,8 +216,6 @@ def back_emf_constant(params: RobotParams) -> float:
 
 def back_emf_constants(params: RobotParams) -> np.ndarray:
     """``kappa_j = Kt_j l_j / r_j`` of every wheel (its own motor where it has one), shape ``(N,)``."""
-    if params.is_paper_ring:
-        return np.full(N_WHEELS, back_emf_constant(params))
     layout = params.wheels
     return layout.per_wheel("Kt", params.Kt) * layout.per_wheel("l", params.l) / layout.per_wheel("r", params.r)
 
@@ -248,8 +246,7 @@ def effective_voltages(
 ) -> np.ndarray:
     """Voltages that, on the *nominal* columns, give the faulty wheels' forces: ``g u + s + (1 - m) kappa w``."""
     g, m, s = wheel_terms(faults, t, n_wheels=params.n_wheels)
-    kappa = back_emf_constant(params) if params.is_paper_ring else back_emf_constants(params)
-    return g * np.asarray(u, dtype=float) + s + (1.0 - m) * kappa * wheel_speeds(q, params)
+    return g * np.asarray(u, dtype=float) + s + (1.0 - m) * back_emf_constants(params) * wheel_speeds(q, params)
 
 
 def faulty_robot_derivative(
@@ -270,11 +267,8 @@ def kernel_faults(faults: Sequence[WheelFault], params: RobotParams) -> np.ndarr
     out[:, 0] = np.inf
     out[:, 2] = 1.0
     out[:, 3] = 1.0
-    if params.is_paper_ring:
-        out[:, 5] = back_emf_constant(params)
-        out[:, 6] = params.d
-    else:
-        out[:, 5] = back_emf_constants(params)
+    out[:, 5] = back_emf_constants(params)
+    out[:, 6] = params.d if params.is_paper_ring else 0.0
     for f in faults:
         out[f.wheel, :5] = (f.time, f.ramp, f.gain, f.emf, f.offset)
     return out

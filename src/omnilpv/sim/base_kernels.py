@@ -44,6 +44,7 @@ __all__ = [
     "base_rk4",
     "base_controller",
     "base_hardware_voltages",
+    "base_hold",
     "base_run",
     "base_batch",
 ]
@@ -326,7 +327,7 @@ def base_hardware_voltages(tm, pr, n, q, u, out):
 
 
 @njit(**KERNEL_OPTIONS)
-def _hold(pr, n, q, volts, length, substeps, s, c, first_sc, fr, lev, faulty):
+def base_hold(pr, n, q, volts, length, substeps, s, c, first_sc, fr, lev, faulty):
     """The plant over ``length`` with ``volts`` held, in ``substeps`` RK4 steps (faulty at the levels ``lev``)."""
     h = length / substeps
     for sub in range(substeps):
@@ -358,9 +359,9 @@ def _timed_hold(tm, pr, n, q, prev, ua, t, dt, eps, jitter_state, substeps, s, c
     started = faulty and fault_levels(fr, t_k, lev)
     h1 = min(tm[1] * dt, h_hold)
     if h1 > 0.0:
-        _hold(pr, n, q, prev, h1, substeps, s, c, first_sc, fr, lev, started)
+        base_hold(pr, n, q, prev, h1, substeps, s, c, first_sc, fr, lev, started)
     if h_hold - h1 > 0.0:
-        _hold(pr, n, q, ua, h_hold - h1, substeps, s, c, first_sc and h1 <= 0.0, fr, lev, started)
+        base_hold(pr, n, q, ua, h_hold - h1, substeps, s, c, first_sc and h1 <= 0.0, fr, lev, started)
     return jitter_state, eps
 
 

@@ -175,17 +175,13 @@ def bus_voltage(timing: Timing, plant: RobotParams, q: np.ndarray, u: np.ndarray
         return v_oc
     u = np.asarray(u, dtype=float)
     n = plant.n_wheels
-    if plant.is_paper_ring:  # the arithmetic the ring's kernel does
-        emf = back_emf_constant(plant) * wheel_speeds(q, plant)
-        res = np.full(n, plant.R)
-    else:  # each wheel's own kappa_j and armature resistance R_j, its rim speed G^T nu
-        emf = back_emf_constants(plant) * wheel_speeds(q, plant)
-        res = plant.wheels.per_wheel("R", plant.R)
+    emf = back_emf_constants(plant) * wheel_speeds(q, plant)  # each wheel's kappa_j times its rolling speed
+    res = plant.wheels.per_wheel("R", plant.R)  # and its armature resistance
     best = None
     for mask in range(2**n):
         sat = np.array([(mask >> j) & 1 for j in range(n)], dtype=bool)
         sign = np.sign(u)
-        if plant.is_paper_ring:
+        if plant.is_paper_ring:  # the arithmetic the ring's kernel does (one R)
             a = 1.0 + rb * float(np.count_nonzero(sat)) / plant.R
             b = v_oc + rb / plant.R * float(np.sum(sign[sat] * emf[sat]))
             c = rb / plant.R * float(np.sum(u[~sat] * (u[~sat] - emf[~sat])))
