@@ -63,20 +63,21 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-# No numba inlining here (``inline="always"`` copies a callee's IR into each caller before typing): the helpers
-# are compiled once and LLVM inlines them while optimising. Measured against the inlined form: the cold
-# compile of the single run 5.9 s instead of 7.3 s, and the three-wheel run 1.41x the ring's instead of 1.84x.
+# The small arithmetic helpers (`_sign`, `base_acc`, `_velocity_block`, `_apply`) are inlined by numba; the
+# larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round differently
+# compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py); inlining everything cost
+# 457 s of cold compile (BENCHMARKS.md, "Compile-time and speed history").
 _HEAD = len(BASE_PLANT_COLUMNS) + 9  # where the wrench per volt starts
 
 
-@njit(**KERNEL_OPTIONS)
+@njit(**KERNEL_OPTIONS, inline="always")
 def _sign(v):
     if abs(v) <= SIGN_DEADBAND:
         return 0.0
     return 1.0 if v > 0.0 else -1.0
 
 
-@njit(**KERNEL_OPTIONS)
+@njit(**KERNEL_OPTIONS, inline="always")
 def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
     """World-frame ``(vx', vy', omega')`` of the plant row ``pr`` at heading ``(s, c)`` under the motors' held body
     wrench ``(f0, f1, f2) = G (k_u u)``: :func:`omnilpv.robot.dynamics` with its back-EMF ``G diag(k_e) G^T nu``
@@ -162,7 +163,7 @@ def _faulty_wrench(pr, n, s, c, vx, vy, w, u, fr, lev):
     return f0, f1, f2
 
 
-@njit(**KERNEL_OPTIONS)
+@njit(**KERNEL_OPTIONS, inline="always")
 def _velocity_block(mo, s, c, omega, L):
     """``L(theta, omega)``, the world-frame velocity block of the design model (``BaseModel.viscous``), into ``L``."""
     # the translation block is symmetric (P10 = P01): mo[3] is not read
@@ -181,7 +182,7 @@ def _velocity_block(mo, s, c, omega, L):
     return cross
 
 
-@njit(**KERNEL_OPTIONS)
+@njit(**KERNEL_OPTIONS, inline="always")
 def _apply(L, x, y, z):
     return (
         L[0, 0] * x + L[0, 1] * y + L[0, 2] * z,
