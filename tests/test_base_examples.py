@@ -299,13 +299,9 @@ def test_the_timing_of_a_base_runs_compiled_as_in_the_numpy_loop(designs, name):
     assert np.max(np.abs(compiled.u)) <= timing.battery_level * exp.params.u_max  # the bus caps every voltage
 
 
-def test_robust_and_saturation_aware_designs_of_a_base_are_refused_by_name(designs):
-    from omnilpv.control.saturation import saturation_design
-
+def test_robust_designs_of_a_base_are_refused_by_name(designs):
     exp, _ = designs["three_wheel"]
     with pytest.raises(
         ConfigError, match="uncertainty: robust designs run on the paper's ring for now; this robot has 3"
     ):
         omnilpv.design(exp.params, uncertainty={"M": 0.1})
-    with pytest.raises(ConfigError, match="saturation-aware designs run on the paper's ring for now; this robot has 3"):
-        saturation_design(exp.params, exp.trajectory)

@@ -128,19 +128,26 @@ def test_cli_records_the_mode_and_writes_the_certified_set(tmp_path):
 
 
 def test_governor_starts_the_reference_inside_the_certified_set(avoid):
-    from omnilpv.control.governor import certified_set, govern
+    from omnilpv.control.governor import certified_set
 
     circle = omnilpv.Circle()
     far = np.array([-4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     cset = certified_set(avoid, circle, duration=20.0)
     assert cset.value(circle.initial_reference_state() - far) > 1.0  # the desired start is not certified
-    g = govern(avoid, circle, far, duration=40.0)
+    assert_governed_run_stays_in_its_set(avoid, circle, far)
+
+
+def assert_governed_run_stays_in_its_set(design, circle, far):
+    """The governed start from ``far``: the error stays in E, no wheel saturates, and the joining path is the
+    desired one from the join time on."""
+    from omnilpv.control.governor import govern
+
+    g = govern(design, circle, far, duration=40.0)
     assert 0 < g.fraction < 1 and g.initial_value < 1.0
-    r = omnilpv.simulate(avoid, g.trajectory, duration=40.0, initial_state=far)
+    r = omnilpv.simulate(design, g.trajectory, duration=40.0, initial_state=far)
     e = r.qr - r.q
-    V = np.einsum("ki,ij,kj->k", e, np.linalg.inv(avoid.X), e)
+    V = np.einsum("ki,ij,kj->k", e, np.linalg.inv(design.X), e)
     assert V.max() <= 1.0 + 1e-6 and r.metrics["time_in_saturation_s"] == 0.0
-    # the joining path is the desired one from the join time on
     late = r.t > g.join_time
     np.testing.assert_allclose(r.desired[late], circle.evaluate(r.t[late])[0].T, atol=1e-12)
 

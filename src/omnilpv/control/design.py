@@ -8,6 +8,7 @@ on the vertices and on a dense sampling of the true parameter set
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import hashlib
@@ -88,6 +89,8 @@ __all__ = [
     "box_omega",
     "certify_design",
     "frozen_samples",
+    "scheduling_box",
+    "vertex_system",
     "register_section_certifier",
     "UNCHECKED",
 ]
@@ -137,6 +140,22 @@ def is_paper_model(params: RobotParams) -> bool:
 def box_axes(params: RobotParams) -> int:
     """Number of scheduling variables of a robot's box: 3 on the paper's ring, :func:`lpv_coordinates` else."""
     return 3 if is_paper_model(params) else len(lpv_coordinates(base_model(params)))
+
+
+def scheduling_box(params: RobotParams, *, omega_max: float | None = None) -> Box:
+    """The box of a robot's scheduling variables for ``|omega| <= omega_max``: :func:`theta_box` of the paper's
+    ring, :func:`~omnilpv.robot.errormodel.lpv_box` of any other base (its axes, :func:`lpv_coordinates`)."""
+    if is_paper_model(params):
+        return theta_box(params.coefficients(), omega_max=omega_max)
+    return lpv_box(base_model(params), omega_max=omega_max)
+
+
+def vertex_system(params: RobotParams, box: Box, partition: CirclePartition) -> SwitchingPolytopicSystem:
+    """The vertex systems of a robot's error model over ``box`` and ``partition``: (41)-(42) of the paper's ring,
+    the quasi-LPV model of any other base, with one input per wheel (docs/theory/wheel-layouts.md)."""
+    if is_paper_model(params):
+        return polytopic_system(params.coefficients(), box, partition)
+    return lpv_system(base_model(params), box, partition)
 
 
 def symmetric_sectors(params: RobotParams) -> int:
@@ -296,11 +315,12 @@ class Design:
         return float(np.max(np.abs(self.gains)))
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON document of the design (format ``omnilpv.design/1``)."""
+        """The JSON document of the design (format ``omnilpv.design/1``): a copy, so that editing it leaves the
+        design as it was."""
         numbers = _numbers(
             self.params, self.sigma, self.box, self.partition, self.X, self.gains, _section_numbers(self.extra)
         )
-        return {
+        doc = {
             "format": DESIGN_FORMAT,
             **numbers,
             "partition": {
@@ -323,6 +343,7 @@ class Design:
             },
             "sha256": _digest(numbers),
         }
+        return copy.deepcopy(doc)  # the sections' lists are the design's own
 
     def save(self, path: str | Path) -> Path:
         """Write the design as JSON, atomically."""
@@ -1132,16 +1153,10 @@ def _design_cached(
     """The solve and certificate behind :func:`design`; a design is immutable, so equal specs share one."""
     part = make_partition(partition)
     ring = is_paper_model(params)
-    if ring:
-        co = params.coefficients()
-        box = theta_box(co, omega_max=omega_max)
-        system = polytopic_system(co, box, part)
-    else:  # any other base: the vertex systems of its quasi-LPV model, N inputs (docs/theory/wheel-layouts.md)
-        if lyapunov != "common":
-            raise ConfigError(f"lyapunov={lyapunov!r} is built for the paper's ring; a base of its own takes 'common'")
-        model = base_model(params)
-        box = lpv_box(model, omega_max=omega_max)
-        system = lpv_system(model, box, part)
+    if not ring and lyapunov != "common":
+        raise ConfigError(f"lyapunov={lyapunov!r} is built for the paper's ring; a base of its own takes 'common'")
+    box = scheduling_box(params, omega_max=omega_max)
+    system = vertex_system(params, box, part)
     Q, R = bryson_weights(params.u_max, error_scales, n_inputs=params.n_wheels)
     region = LMIRegion.halfplane(sigma)
     if lyapunov == "dilated":
@@ -1179,7 +1194,7 @@ def _design_cached(
                 solver=solver,
             )
         except InfeasibleDesignError as bare:
-            raise InfeasibleDesignError(_infeasibility_reason(co, part, sigma, str(bare))) from None
+            raise InfeasibleDesignError(_infeasibility_reason(params.coefficients(), part, sigma, str(bare))) from None
         raise SolverError(
             f"{exc}; the bare LMIs (44)-(45) are feasible, so objective {objective!r} "
             "is what failed: try objective='min_gain' or 'feasibility'"

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from ..robot.feasibility import feedforward_peaks
+from ..robot.feasibility import feedforward_model, feedforward_peaks
 from ..robot.trajectory import JoinedTrajectory, Trajectory
 from ..validate import state_vector
 from .design import Design
@@ -110,7 +110,7 @@ def govern(
     v = cset.value(d) if np.any(d) else 0.0
     lam = 1.0 if v <= 1.0 else 0.999 / math.sqrt(v)  # a hair inside: strict, not on the boundary
     qr0 = q0 + lam * d
-    co = design.coefficients
+    co = feedforward_model(design.params)  # the ring's coefficients or any base's BaseModel
     allowed = co.u_max - cset.headroom  # what the certificate leaves to the feedforward
     times = [join_time] if join_time is not None else [2.0**k for k in range(int(math.log2(max_join_time)) + 1)]
     for T in times:

@@ -20,8 +20,8 @@ from ..errors import CertificateError, ConfigError
 from ..lpv.certificate import check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import box_vertices, synthesize_saturated
-from ..robot.errormodel import ParameterUncertainty, polytopic_system, theta_box, uncertain_system
-from ..robot.feasibility import check_trajectory, feedforward_peaks
+from ..robot.errormodel import ParameterUncertainty, uncertain_system
+from ..robot.feasibility import check_trajectory, feedforward_model, feedforward_peaks
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
@@ -34,6 +34,8 @@ from .design import (
     make_partition,
     read_gains,
     register_section_certifier,
+    scheduling_box,
+    vertex_system,
 )
 from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
@@ -69,7 +71,7 @@ def voltage_budget(
     The robot's heading ranges over ``theta_d +- heading_spread`` and its angular speed
     over ``omega_d +- omega_spread``; every Coulomb sign combination is tried.
     """
-    co = params.coefficients()
+    co = feedforward_model(params)  # the ring's coefficients or any base's BaseModel
     t = np.linspace(0.0, duration, min(4001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
     peak, _ = feedforward_peaks(
@@ -147,10 +149,11 @@ def stored_headroom(design: Design) -> tuple[np.ndarray, Trajectory]:
             json.dumps(trajectory.to_dict(), sort_keys=True, default=str), design.params, duration, *spreads
         )
     fresh = budget - reserve
-    stored = file_array("saturation.headroom_V", info["headroom_V"], shape=(4,), unit="V")
+    n_wheels = design.params.n_wheels
+    stored = file_array("saturation.headroom_V", info["headroom_V"], shape=(n_wheels,), unit="V")
     # the file's headroom must be the trajectory's: more would be a budget the feedforward does not
     # leave, less a claim about the file that is not true of it
-    if stored.shape != (4,) or not np.all(np.abs(stored - fresh) <= 1e-9 * design.params.u_max):
+    if stored.shape != (n_wheels,) or not np.all(np.abs(stored - fresh) <= 1e-9 * design.params.u_max):
         raise CertificateError(
             f"saturation-aware design refused: its stored headroom {np.round(stored, 6).tolist()} V is not what its "
             f"trajectory leaves (recomputed {np.round(fresh, 6).tolist()} V after the {reserve:g} V reserve): "
@@ -217,7 +220,8 @@ def _read_section(design: Design) -> dict[str, Any]:
         raise ConfigError("saturation.error_box must have a width > 0")
     if mode == "allow":
         read_gains("saturation.G", info["G"], shape=design.gains.shape, u_max=design.params.u_max)
-        shape = (design.partition.n_regions, 4) if "uncertainty" in info else (4,)
+        n_wheels = design.params.n_wheels
+        shape = (design.partition.n_regions, n_wheels) if "uncertainty" in info else (n_wheels,)
         file_array("saturation.S", info["S"], shape=shape, unit="(sector multipliers)")
     number("saturation.reserve_V", info["reserve_V"], minimum=0.0, maximum=0.9 * design.params.u_max, unit="V")
     return info
@@ -272,8 +276,7 @@ def _certify_nominal_saturation(design: Design, info: dict[str, Any], h: np.ndar
     margins: dict[str, Any] = {"max_input_use": use, "max_extent_ratio": float(worst_extent), "headroom_V": h.tolist()}
     if info["mode"] == "allow":
         S = np.diag(info["S"])
-        co = design.coefficients
-        system = polytopic_system(co, design.box, design.partition)
+        system = vertex_system(design.params, design.box, design.partition)
         worst = -np.inf
         region = LMIRegion.halfplane(design.sigma)
         for reg, K, G in zip(system.regions, design.gains, np.asarray(info["G"]), strict=False):
@@ -306,7 +309,7 @@ def saturation_design(
     *,
     mode: str = "avoid",
     sigma: float = 0.1,
-    partition: Any = "quadrants",
+    partition: Any = "symmetric",
     error_box: tuple[float, ...] = DEFAULT_ERROR_BOX,
     duration: float | None = None,
     heading_spread: float = 1.0,
@@ -346,10 +349,11 @@ def saturation_design(
         When no gains meet the conditions, or (with ``uncertainty``) they make no promise.
     """
     params = RobotParams.paper() if params is None else params
-    if isinstance(params, RobotParams) and not is_paper_model(params):
+    if uncertainty is not None and isinstance(params, RobotParams) and not is_paper_model(params):
         raise ConfigError(
-            f"saturation-aware designs run on the paper's ring for now; this robot has {params.n_wheels} wheels "
-            f"({params.structure} structure): design it with saturation 'ignore'"
+            f"uncertainty: robust saturation-aware designs run on the paper's ring for now; this robot has "
+            f"{params.n_wheels} wheels ({params.structure} structure): leave uncertainty out for its nominal "
+            "saturation-aware design"
         )
     trajectory = Circle() if trajectory is None else trajectory
     sigma = check_sigma(sigma)
@@ -363,8 +367,8 @@ def saturation_design(
             f"error_box must be 6 numbers >= 0 (x, vx, y, vy, theta, omega), not all 0, got {error_box!r}"
         )
     duration = float(getattr(trajectory, "duration", 20.0) if duration is None else duration)
-    part = make_partition(partition)
-    co = params.coefficients()
+    part = make_partition(partition, params)
+    co = feedforward_model(params)  # u_max and omega_bar: the ring's coefficients or any base's BaseModel
     widths = None
     if uncertainty is not None:
         widths = ParameterUncertainty(params, uncertainty, source="uncertainty")  # names and widths checked
@@ -389,7 +393,7 @@ def saturation_design(
             f"the feedforward leaves {headroom[j]:.3g} V of the {co.u_max:g} V on wheel {j} (worst case over headings "
             f"within {heading_spread:g} rad): too little for any feedback; slow the trajectory down"
         )
-    box_theta = theta_box(co, omega_max=omega_max)
+    box_theta = scheduling_box(params, omega_max=omega_max)
     extent = np.array([np.inf, np.inf, np.inf, np.inf, heading_spread, omega_room])
     if widths is not None:
         return _robust_saturation_design(
@@ -407,7 +411,7 @@ def saturation_design(
             extent=extent,
             reserve=reserve,
         )
-    system = polytopic_system(co, box_theta, part)
+    system = vertex_system(params, box_theta, part)
     start = time.perf_counter()
     # 0.1 % kept back, so the independent check can demand a strict inequality against the real limits
     sol = synthesize_saturated(
@@ -427,7 +431,7 @@ def saturation_design(
         headroom,
         reserve * co.u_max,
         box,
-        sol.box_scale,
+        box_scale_of(sol.X, box),  # what E holds, from X (the solver's scale is a lower bound, to its precision)
         heading_spread,
         float(extent[5]),
         sol.X,

@@ -21,7 +21,7 @@ from .params import RobotParams
 from .reference import feedforward_batch
 from .trajectory import Trajectory
 
-__all__ = ["TrajectoryCheck", "check_trajectory", "feedforward_peaks"]
+__all__ = ["TrajectoryCheck", "check_trajectory", "feedforward_peaks", "feedforward_model"]
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,13 @@ class TrajectoryCheck:
         }
 
 
+def feedforward_model(params: RobotParams) -> Any:
+    """The model whose feedforward :func:`feedforward_peaks` computes: the lumped coefficients of the paper's ring
+    with the paper's structure, the :class:`~omnilpv.robot.model.BaseModel` of any other base. Both have ``u_max``
+    and ``omega_bar``."""
+    return params.coefficients() if params.is_paper_ring and params.structure == "paper" else base_model(params)
+
+
 def check_trajectory(
     trajectory: Trajectory,
     params: RobotParams,
@@ -97,8 +104,7 @@ def check_trajectory(
     """
     duration = DURATION.parse("check_trajectory: duration", duration)
     rate = RATE.parse("check_trajectory: rate", rate)
-    ring = params.is_paper_ring and params.structure == "paper"
-    co: Any = params.coefficients() if ring else base_model(params)  # any base: its BaseModel's feedforward
+    co = feedforward_model(params)
     limit = co.omega_bar if omega_limit is None else number("check_trajectory: omega_limit", omega_limit, minimum=0.0)
     t = np.linspace(0.0, duration, min(20_001, max(2, int(math.ceil(duration * rate)) + 1)))
     p, dp, ddp = trajectory.evaluate(t)
