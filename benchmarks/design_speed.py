@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 import omnilpv
-from omnilpv.control.design import certify_design, make_partition
+from omnilpv.control.design import box_omega, certify_design, frozen_samples, make_partition
 from omnilpv.lpv import LMIRegion, synthesize
 from omnilpv.lpv import sampled as sampled_module
 from omnilpv.robot.errormodel import polytopic_system, theta_box
@@ -84,6 +84,13 @@ def bench_feasibility(repeats: int) -> list[str]:
     found["certificate"] = interleaved(
         {"certificate": lambda: certify_design(params, 0.1, part, box, d.X, d.gains)}, repeats
     )["certificate"]
+    # what bounds the certificate: LAPACK's eigenvalues of the 18,000 frozen closed loops, on one core
+    samples = frozen_samples(co, box, part, omega_max=box_omega(co, box))
+    gains = np.einsum("sv,svmn->smn", samples.gamma, d.gains[samples.region])
+    closed = samples.A + samples.B @ gains
+    found["eigenvalues of the frozen closed loops alone, one core"] = interleaved(
+        {"eig": lambda: np.linalg.eigvals(closed)}, repeats
+    )["eig"]
     total = found["design"][0]
     lines = [
         '## Design speed: `design(objective="feasibility")` with its full certificate',
@@ -91,7 +98,13 @@ def bench_feasibility(repeats: int) -> list[str]:
         "| path | wall | CPU | share of the design (wall) |",
         "|---|---|---|---|",
     ]
-    for name in ("design", "lmis, one quadrant solved", "lmis, all four solved", "certificate"):
+    for name in (
+        "design",
+        "lmis, one quadrant solved",
+        "lmis, all four solved",
+        "certificate",
+        "eigenvalues of the frozen closed loops alone, one core",
+    ):
         wall, cpu, _ = found[name]
         lines.append(f"| {name} | {wall * 1e3:.1f} ms | {cpu * 1e3:.1f} ms | {wall / total:.2f} |")
     lines += [
