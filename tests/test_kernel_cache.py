@@ -26,6 +26,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCRIPT = r"""
 import hashlib, json, sys
 import numpy as np
+import omnilpv
 from omnilpv.robot.wheel_faults import WheelFault
 from omnilpv.studies.experiment import Experiment
 

@@ -63,10 +63,11 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-# The small arithmetic helpers (`_sign`, `base_acc`, `_velocity_block`, `_apply`) are inlined by numba; the
-# larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round differently
-# compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py); inlining everything cost
-# 457 s of cold compile (BENCHMARKS.md, "Compile-time and speed history").
+# The small helpers (`_sign`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by numba;
+# the larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round
+# differently compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py), and a call of the
+# reference step cost a sixth of the controller's sample. Inlining the controller or everything was slower or cost
+# minutes of compile (BENCHMARKS.md, "Compile-time and speed history").
 _HEAD = len(BASE_PLANT_COLUMNS) + 9  # where the wrench per volt starts
 
 
@@ -271,7 +272,7 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     return saturated
 
 
-@njit(**KERNEL_OPTIONS)
+@njit(**KERNEL_OPTIONS, inline="always")
 def _reference_step(L, f, qr, h):
     """RK4 of ``p' = v, v' = L v + f`` over ``h``, collapsed (the model is linear with the schedule held)."""
     vx, vy, w = qr[1], qr[3], qr[5]
