@@ -18,17 +18,18 @@ import pytest
 
 import omnilpv
 from omnilpv import CertificateError, DesignFileError
-from omnilpv.control.design import certify_design
+from omnilpv.control.design import SECTIONS, certify_design
 from omnilpv.control.saturation import certify_saturation
 
-#: The fields the checksum covers (``omnilpv.design/1``); a saturation section without its certificate.
-CHECKSUMMED = ("saturation", "params", "sigma", "X", "theta_box", "regions")
+#: The fields the checksum covers (``omnilpv.design/1``); the optional sections without their certificates.
+CHECKSUMMED = ("params", "sigma", "X", "theta_box", "regions", *SECTIONS)
 
 
 def with_recomputed_checksum(doc: dict) -> dict:
     numbers = {k: doc[k] for k in CHECKSUMMED if k in doc}
-    if "saturation" in numbers:
-        numbers["saturation"] = {k: v for k, v in numbers["saturation"].items() if k != "certificate"}
+    for name in SECTIONS:
+        if name in numbers:
+            numbers[name] = {k: v for k, v in numbers[name].items() if k != "certificate"}
     doc["sha256"] = hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
     return doc
 

@@ -7,6 +7,7 @@ import pytest
 
 from omnilpv.control.virtual_actuator import (
     VirtualActuator,
+    body_input_matrix,
     certify_virtual_actuator,
     design_virtual_actuator,
     hiding_matrix,
@@ -25,7 +26,7 @@ def _gamma(wheel, value):
 @pytest.mark.parametrize("value", [0.0, -1.0, 0.5])
 def test_one_faulty_wheel_is_hidden_exactly_at_every_heading(co, rng, wheel, value):
     g = _gamma(wheel, value)
-    N, residual = hiding_matrix(g, co)
+    N, residual = hiding_matrix(g, body_input_matrix(co))
     assert residual < 1e-12
     for theta in rng.uniform(-np.pi, np.pi, 20):
         q = np.array([0, 0, 0, 0, theta, rng.normal()])
@@ -35,7 +36,7 @@ def test_one_faulty_wheel_is_hidden_exactly_at_every_heading(co, rng, wheel, val
 
 def test_a_lost_wheel_is_replaced_by_the_other_three(co):
     """Opposite wheels push in opposite directions with the same torque: B_0 = B_1 - B_2 + B_3."""
-    N, _ = hiding_matrix(_gamma(0, 0.0), co)
+    N, _ = hiding_matrix(_gamma(0, 0.0), body_input_matrix(co))
     np.testing.assert_allclose(N[:, 0], [0.0, 1.0, -1.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(N[:, 1:], np.eye(4)[:, 1:], atol=1e-12)
 
@@ -44,7 +45,7 @@ def test_a_lost_wheel_is_replaced_by_the_other_three(co):
 def test_two_lost_wheels_cannot_be_hidden(co, lost):
     g = np.ones(4)
     g[list(lost)] = 0.0
-    _, residual = hiding_matrix(g, co)
+    _, residual = hiding_matrix(g, body_input_matrix(co))
     assert residual > 0.1  # rank 2: some acceleration direction is out of reach
 
 
@@ -83,7 +84,7 @@ def test_bad_virtual_actuator_arguments(paper_design, co):
     with pytest.raises(ConfigError, match="both signs"):
         design_virtual_actuator(paper_design, 0, (-0.5, 0.5))
     with pytest.raises(ConfigError, match="gamma"):
-        hiding_matrix(np.array([1.0, 1.0, 2.0, 1.0]), co)
+        hiding_matrix(np.array([1.0, 1.0, 2.0, 1.0]), body_input_matrix(co))
 
 
 @pytest.mark.slow

@@ -91,6 +91,9 @@ __all__ = [
     "frozen_samples",
     "scheduling_box",
     "vertex_system",
+    "box_spin",
+    "frozen_at",
+    "sample_states",
     "register_section_certifier",
     "UNCHECKED",
 ]
@@ -696,13 +699,13 @@ def frozen_samples(
     omega_max: float | None = None,
 ) -> FrozenSamples:
     """Dense sampling of the true parameter set: heading over [0, 2 pi), |omega| <= omega_max."""
-    q = _sample_states(co.omega_bar if omega_max is None else omega_max, n_theta, n_omega)
+    q = sample_states(co.omega_bar if omega_max is None else omega_max, n_theta, n_omega)
     th = scheduling_parameters(q, co)
     A, B = error_matrices(th, co)
     return FrozenSamples(region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, :3]), A=A, B=B)
 
 
-def _sample_states(omega_max: float, n_theta: int = 720, n_omega: int = 25) -> np.ndarray:
+def sample_states(omega_max: float, n_theta: int = 720, n_omega: int = 25) -> np.ndarray:
     """Robot states ``(n_theta * n_omega, 6)`` at rest in translation, on the grid of headings over [0, 2 pi) and
     spins over ``[-omega_max, omega_max]`` that every certificate samples its frozen closed loops on."""
     theta, omega = np.meshgrid(
@@ -753,14 +756,37 @@ def _certify_base(
     axes = lpv_coordinates(model)
     if box.lower.shape != (len(axes),):
         raise CertificateError(f"design refused: its box has {box.lower.size} axes, this base schedules {len(axes)}")
-    omega = lpv_box_omega(model, box) if model.structure == "paper" else model.omega_bar
+    omega = box_spin(params, box)
     reach = lpv_box(model, omega_max=max(omega, 0.0))
     _check_box_reach(box, reach, omega, "box", f"scheduling variables {axes} of this base")
-    q = _sample_states(omega)
+    samples = frozen_at(params, box, partition, sample_states(omega))
+    return certify(lpv_system(model, box, partition), LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
+
+
+def box_spin(params: RobotParams, box: Box) -> float:
+    """The largest ``|omega|`` a design's box holds the robot's scheduling variables for: :func:`box_omega` of the
+    paper's ring, :func:`~omnilpv.robot.errormodel.lpv_box_omega` of a base with the paper's structure, and the
+    base's ``omega_bar`` for the rigid structure (whose box does not depend on the spin)."""
+    if is_paper_model(params):
+        return box_omega(params.coefficients(), box)
+    model = base_model(params)
+    return lpv_box_omega(model, box) if model.structure == "paper" else float(model.omega_bar)
+
+
+def frozen_at(params: RobotParams, box: Box, partition: CirclePartition, q: np.ndarray) -> FrozenSamples:
+    """The frozen error models at robot states ``q`` (``(S, 6)``): each state's region, gain coordinates in
+    ``box`` and ``A``, ``B`` there, for the paper's ring (its coefficients) or any base (its quasi-LPV model)."""
+    q = np.asarray(q, dtype=float)
+    region = partition.regions_of(q[:, 4])
+    if is_paper_model(params):
+        co = params.coefficients()
+        th = scheduling_parameters(q, co)
+        A, B = error_matrices(th, co)
+        return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
+    model = base_model(params)
     th = lpv_scheduling(q, model)
     A, B = lpv_matrices(th, model)
-    samples = FrozenSamples(region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, list(axes)]), A=A, B=B)
-    return certify(lpv_system(model, box, partition), LMIRegion.halfplane(sigma), X, list(gains), samples=samples)
+    return FrozenSamples(region=region, gamma=box.coordinates(th[:, list(lpv_coordinates(model))]), A=A, B=B)
 
 
 def box_omega(co: Coefficients, box: Box) -> float:

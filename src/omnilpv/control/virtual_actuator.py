@@ -18,18 +18,21 @@ from ..errors import CertificateError, ConfigError
 from ..lpv.certificate import Certificate, FrozenSamples, certify, check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem, synthesize
-from ..robot.errormodel import error_matrices, input_matrix_lpv, polytopic_system, scheduling_parameters
+from ..robot.errormodel import input_matrix_lpv
 from ..robot.params import Coefficients, RobotParams
 from ..validate import number
 from .design import (
     UNCHECKED,
     Design,
-    box_omega,
+    box_spin,
     bryson_weights,
-    frozen_samples,
+    frozen_at,
+    is_paper_model,
     lyapunov_matrix,
     read_gains,
     register_section_certifier,
+    sample_states,
+    vertex_system,
 )
 
 __all__ = [
@@ -38,6 +41,7 @@ __all__ = [
     "certify_virtual_actuator",
     "hiding_matrix",
     "body_input_matrix",
+    "design_body_matrix",
     "virtual_actuator_bank",
     "VA_KINDS",
     "VA_SECTION",
@@ -61,22 +65,34 @@ def body_input_matrix(co: Coefficients) -> np.ndarray:
     return input_matrix_lpv(np.asarray(0.0), np.asarray(1.0), co)[[1, 3, 5]]
 
 
-def _gamma_vector(wheel: int, gamma: float) -> np.ndarray:
-    g = np.ones(4)
+def design_body_matrix(params: RobotParams) -> np.ndarray:
+    """``B0`` of a design's robot, in the robot's frame: :func:`body_input_matrix` of the paper's ring, the
+    ``Bb`` (3, N) of any other base's :class:`~omnilpv.robot.model.BaseModel`."""
+    if is_paper_model(params):
+        return body_input_matrix(params.coefficients())
+    from ..robot.model import base_model
+
+    return base_model(params).Bb
+
+
+def _gamma_vector(wheel: int, gamma: float, n_wheels: int) -> np.ndarray:
+    g = np.ones(n_wheels)
     g[wheel] = gamma
     return g
 
 
-def hiding_matrix(gamma: np.ndarray, co: Coefficients, *, rank_tol: float = 1e-9) -> tuple[np.ndarray, float]:
+def hiding_matrix(gamma: np.ndarray, B0: np.ndarray, *, rank_tol: float = 1e-9) -> tuple[np.ndarray, float]:
     """``N = (B0 diag(gamma))^+ B0`` and the hiding residual ``max |B0 - B0 diag(gamma) N|``.
 
-    The residual is zero (to rounding) exactly when ``B0 diag(gamma)`` has rank 3; then
+    ``B0`` is the robot-frame input matrix (3, N) (:func:`design_body_matrix`), ``gamma`` the N wheels'
+    effectiveness. The residual is zero (to rounding) exactly when ``B0 diag(gamma)`` has rank 3; then
     ``B_f(theta) N = B(theta)`` at every heading.
     """
+    B0 = np.asarray(B0, dtype=float)
+    n_wheels = B0.shape[1]
     gamma = np.asarray(gamma, dtype=float)
-    if gamma.shape != (4,) or not np.all(np.isfinite(gamma)) or np.any(np.abs(gamma) > 1.0):
-        raise ConfigError(f"gamma must be 4 effectiveness values in [-1, 1], got {gamma!r}")
-    B0 = body_input_matrix(co)
+    if gamma.shape != (n_wheels,) or not np.all(np.isfinite(gamma)) or np.any(np.abs(gamma) > 1.0):
+        raise ConfigError(f"gamma must be {n_wheels} effectiveness values in [-1, 1], got {gamma!r}")
     Bf = B0 * gamma
     N = np.linalg.pinv(Bf, rcond=rank_tol) @ B0
     return N, float(np.max(np.abs(B0 - Bf @ N)))
@@ -94,7 +110,7 @@ class VirtualActuator:
         The interval of its effectiveness that ``M`` is certified for.
     X : (6, 6)
         Common Lyapunov matrix of ``A + B_f M``.
-    gains : (R, 8, 4, 6)
+    gains : (R, V, N, 6)
         Vertex gains ``M_i^(r)`` in the layout of :attr:`Design.gains` (same box, same regions).
     certificate : Certificate
         The vertex LMIs and frozen samples of ``A + B_f M``.
@@ -109,9 +125,9 @@ class VirtualActuator:
     certificate: Certificate
     loop: dict[str, Any] = field(default_factory=dict)
 
-    def hiding(self, gamma: float, co: Coefficients) -> tuple[np.ndarray, float]:
-        """``N`` and its residual for the wheel's estimated effectiveness ``gamma``."""
-        return hiding_matrix(_gamma_vector(self.wheel, gamma), co)
+    def hiding(self, gamma: float, B0: np.ndarray) -> tuple[np.ndarray, float]:
+        """``N`` and its residual for the wheel's estimated effectiveness ``gamma`` (``B0``: :func:`hiding_matrix`)."""
+        return hiding_matrix(_gamma_vector(self.wheel, gamma, np.shape(B0)[1]), B0)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -125,10 +141,11 @@ class VirtualActuator:
 
 
 def _faulty_system(design: Design, wheel: int, gammas: tuple[float, ...]) -> SwitchingPolytopicSystem:
-    nominal = polytopic_system(design.coefficients, design.box, design.partition)
+    nominal = vertex_system(design.params, design.box, design.partition)
+    n_wheels = design.params.n_wheels
     regions = []
     for reg in nominal.regions:
-        B = np.concatenate([reg.B * _gamma_vector(wheel, g) for g in gammas])
+        B = np.concatenate([reg.B * _gamma_vector(wheel, g, n_wheels) for g in gammas])
         regions.append(PolytopicRegion(reg.A, B))
     return SwitchingPolytopicSystem(tuple(regions))
 
@@ -146,10 +163,8 @@ def _interval(gamma: float | tuple[float, float]) -> tuple[float, float]:
 
 
 def _nominal_samples(design: Design, n_theta: int, n_omega: int) -> FrozenSamples:
-    co = design.coefficients
-    return frozen_samples(
-        co, design.box, design.partition, n_theta=n_theta, n_omega=n_omega, omega_max=box_omega(co, design.box)
-    )
+    q = sample_states(box_spin(design.params, design.box), n_theta, n_omega)
+    return frozen_at(design.params, design.box, design.partition, q)
 
 
 def design_virtual_actuator(
@@ -168,8 +183,9 @@ def design_virtual_actuator(
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < 4:
-        raise ConfigError(f"wheel must be an integer in 0..3, got {wheel!r}")
+    n_wheels = design.params.n_wheels
+    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < n_wheels:
+        raise ConfigError(f"wheel must be an integer in 0..{n_wheels - 1}, got {wheel!r}")
     lo, hi = _interval(gamma)
     # an actuator is immutable and its solve takes seconds: equal requests share one (as design() does)
     key = (
@@ -193,7 +209,7 @@ _VA_CACHE: dict[tuple[Any, ...], VirtualActuator] = {}
 def _design_virtual_actuator(design: Design, wheel: int, lo: float, hi: float, margin: float) -> VirtualActuator:
     gammas = (lo,) if lo == hi else (lo, hi)
     system = _faulty_system(design, int(wheel), gammas)
-    Q, R = bryson_weights(design.coefficients.u_max)
+    Q, R = bryson_weights(design.params.u_max, n_inputs=design.params.n_wheels)
     solution = synthesize(
         system,
         LMIRegion.halfplane(design.sigma),
@@ -213,7 +229,7 @@ def _combined_loop(
 ) -> tuple[np.ndarray, float]:
     """Eigenvalues of the combined loop at frozen samples, and the largest ``|B - B_f N|`` there.
 
-    ``g`` (S, 4): the effectiveness at each sample; ``N`` (4, 4) or (S, 4, 4). The state
+    ``g`` (S, N): the effectiveness at each sample; ``N`` (N, N) or (S, N, N). The state
     ``(e_c, x_D)`` obeys ``[[A + B K, 0], [-(B - B_f N) K, A + B_f M]]`` (module docstring);
     the full 12 x 12 matrix is formed and its eigenvalues computed, without using its structure.
     """
@@ -247,18 +263,18 @@ def certify_virtual_actuator(
     gammas = (lo,) if lo == hi else (lo, hi)
     system = _faulty_system(design, va.wheel, gammas)
     region = LMIRegion.halfplane(design.sigma)
-    co = design.coefficients
+    B0, n_wheels = design_body_matrix(design.params), design.params.n_wheels
     cert = None
     worst_real, worst_abs, worst_hiding = -np.inf, 0.0, 0.0
     base = _nominal_samples(design, n_theta, n_omega)
     for g in np.linspace(lo, hi, n_gamma if hi > lo else 1):
-        g_vec = _gamma_vector(va.wheel, float(g))
+        g_vec = _gamma_vector(va.wheel, float(g), n_wheels)
         samples = FrozenSamples(region=base.region, gamma=base.gamma, A=base.A, B=base.B * g_vec)
         c = certify(system, region, va.X, list(va.gains), samples=samples, raise_on_failure=False)
         if cert is None or not c.passed or c.max_sampled_pole_margin > cert.max_sampled_pole_margin:
             cert = c
-        N, residual = hiding_matrix(g_vec, co)
-        eig, hidden = _combined_loop(design, va, base, np.broadcast_to(g_vec, (len(base.region), 4)), N)
+        N, residual = hiding_matrix(g_vec, B0)
+        eig, hidden = _combined_loop(design, va, base, np.broadcast_to(g_vec, (len(base.region), n_wheels)), N)
         worst_hiding = max(worst_hiding, residual, hidden)
         worst_real = max(worst_real, float(np.max(eig.real)))
         worst_abs = max(worst_abs, float(np.max(np.abs(eig))))
@@ -295,9 +311,13 @@ def check_redundancy(params: RobotParams, wheel: int) -> None:
 
 
 def virtual_actuator_bank(
-    design: Design, *, wheels: tuple[int, ...] = (0, 1, 2, 3), kinds: tuple[str, ...] = ("lost", "reversed", "partial")
+    design: Design,
+    *,
+    wheels: tuple[int, ...] | None = None,
+    kinds: tuple[str, ...] = ("lost", "reversed", "partial"),
 ) -> dict[tuple[int, str], VirtualActuator]:
-    """One certified virtual actuator per wheel and fault class of :data:`VA_KINDS`.
+    """One certified virtual actuator per wheel (every wheel of the design's robot by default) and fault class of
+    :data:`VA_KINDS`.
 
     The design file's ``virtual_actuators`` section (:func:`add_virtual_actuators`), where it
     has the pair, supplies it (certified on load, no LMI solver needed); the others are designed.
@@ -305,8 +325,10 @@ def virtual_actuator_bank(
     unknown = sorted(set(kinds) - set(VA_KINDS))
     if unknown:
         raise ConfigError(f"virtual actuator kinds must be among {', '.join(VA_KINDS)}, got {unknown}")
-    for w in wheels:
-        check_redundancy(design.params, w)
+    wheels = tuple(range(design.params.n_wheels)) if wheels is None else wheels
+    if "lost" in kinds:  # a weakened or reversed wheel still pushes: only its loss can take a direction away
+        for w in wheels:
+            check_redundancy(design.params, w)
     stored = stored_virtual_actuators(design)
     return {
         (w, k): stored[(w, k)] if (w, k) in stored else design_virtual_actuator(design, w, VA_KINDS[k])
@@ -333,21 +355,21 @@ N_RANDOM_POINTS = 2000
 #: What ``--faults`` accepts (one line of help, the same words as the refusals).
 FAULT_SPEC_HELP = (
     "KIND[@WHEELS],...: KIND one of lost, reversed, partial (gamma in [0.2, 1]) or all; WHEELS 'all' "
-    "(the default) or wheel indices 0..3 separated by commas, e.g. 'lost@all,reversed@1,3'"
+    "(the default) or wheel indices (0..3 on the paper's robot) separated by commas, e.g. 'lost@all,reversed@1,3'"
 )
 _SYNTAX = "KIND[@WHEELS],..., e.g. 'lost@all,reversed@1,3'"
 
 
-def _is_wheel(text: str) -> bool:
-    return text in ("0", "1", "2", "3")
+def _is_wheel(text: str, n_wheels: int) -> bool:
+    return text in {str(j) for j in range(n_wheels)}
 
 
-def parse_fault_spec(spec: str, *, what: str = "faults") -> tuple[tuple[int, str], ...]:
+def parse_fault_spec(spec: str, *, what: str = "faults", n_wheels: int = 4) -> tuple[tuple[int, str], ...]:
     """The ``(wheel, kind)`` pairs of a fault specification, in canonical order.
 
     ``spec`` is a comma-separated list of ``KIND[@WHEELS]``: ``KIND`` one of
     :data:`VA_KINDS` (``lost``, ``reversed``, ``partial``) or ``all`` (the three of them);
-    ``WHEELS`` is ``all`` (the default) or wheel indices 0..3; a bare index after a comma
+    ``WHEELS`` is ``all`` (the default) or wheel indices ``0 .. n_wheels - 1``; a bare index after a comma
     continues the previous item's list (``lost@all,reversed@1,3`` is ``lost`` on every wheel
     and ``reversed`` on wheels 1 and 3). A stuck wheel is hidden by its ``lost`` actuator
     (the FTC loop's class for it).
@@ -361,7 +383,7 @@ def parse_fault_spec(spec: str, *, what: str = "faults") -> tuple[tuple[int, str
         raise ConfigError(f"{what} must be a text {FAULT_SPEC_HELP}, got {spec!r}")
     items: list[tuple[str, list[str]]] = []
     for token in (t.strip() for t in spec.split(",")):
-        if _is_wheel(token) and items and items[-1][1] != ["all"]:
+        if _is_wheel(token, n_wheels) and items and items[-1][1] != ["all"]:
             items[-1][1].append(token)  # a bare index continues the previous item's wheel list
             continue
         kind, at, wheel = (part.strip() for part in token.partition("@"))
@@ -373,13 +395,14 @@ def parse_fault_spec(spec: str, *, what: str = "faults") -> tuple[tuple[int, str
                 f"{what}: kind {kind!r} must be one of {', '.join(VA_KINDS)} or all ({_SYNTAX}), got {spec!r}"
             )
         if wheels == ["all"]:
-            chosen = [0, 1, 2, 3]
-        elif all(_is_wheel(w) for w in wheels):
+            chosen = list(range(n_wheels))
+        elif all(_is_wheel(w, n_wheels) for w in wheels):
             chosen = [int(w) for w in wheels]
         else:
-            bad = next(w for w in wheels if not _is_wheel(w))
+            bad = next(w for w in wheels if not _is_wheel(w, n_wheels))
             raise ConfigError(
-                f"{what}: wheel {bad!r} of {kind!r} must be 'all' or an index 0..3 ({_SYNTAX}), got {spec!r}"
+                f"{what}: wheel {bad!r} of {kind!r} must be 'all' or an index 0..{n_wheels - 1} ({_SYNTAX}), "
+                f"got {spec!r}"
             )
         for k in tuple(VA_KINDS) if kind == "all" else (kind,):
             pairs.update((j, k) for j in chosen)
@@ -392,15 +415,15 @@ def format_fault_spec(pairs: Any) -> str:
     return ",".join(f"{k}@{','.join(map(str, wheels))}" for k, wheels in by_kind.items() if wheels)
 
 
-def _fault_pairs(faults: Any) -> tuple[tuple[int, str], ...]:
+def _fault_pairs(faults: Any, n_wheels: int) -> tuple[tuple[int, str], ...]:
     if isinstance(faults, str):
-        return parse_fault_spec(faults, what="faults")
+        return parse_fault_spec(faults, what="faults", n_wheels=n_wheels)
     try:
         pairs = [(w, k) for w, k in faults]
     except (TypeError, ValueError):
         raise ConfigError(f"faults must be a text {FAULT_SPEC_HELP}, or (wheel, kind) pairs, got {faults!r}") from None
     # the same checks and order as the text form
-    return parse_fault_spec(",".join(f"{k}@{w}" for w, k in pairs), what="faults") if pairs else ()
+    return parse_fault_spec(",".join(f"{k}@{w}" for w, k in pairs), what="faults", n_wheels=n_wheels) if pairs else ()
 
 
 def _section_digest(info: dict[str, Any]) -> str:
@@ -423,12 +446,13 @@ def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str
     )
     if "convention" in info:  # the meaning of M: a file stating another is not the file this code reads
         verify_claims(f"{VA_SECTION}.convention", info["convention"], VA_CONVENTION)
-    declared = parse_fault_spec(info["faults"], what=f"{VA_SECTION} section: faults")
+    n_wheels = design.params.n_wheels
+    declared = parse_fault_spec(info["faults"], what=f"{VA_SECTION} section: faults", n_wheels=n_wheels)
     entries = info["actuators"]
-    if not isinstance(entries, list) or len(entries) > 3 * 4:
+    if not isinstance(entries, list) or len(entries) > len(VA_KINDS) * n_wheels:
         raise ConfigError(
-            f"{VA_SECTION} section: actuators must be a list of at most 12 (one per wheel and fault class), got "
-            f"{len(entries) if isinstance(entries, list) else type(entries).__name__}"
+            f"{VA_SECTION} section: actuators must be a list of at most {len(VA_KINDS) * n_wheels} (one per wheel and "
+            f"fault class), got {len(entries) if isinstance(entries, list) else type(entries).__name__}"
         )
     found: dict[tuple[int, str], VirtualActuator] = {}
     for i, entry in enumerate(entries):
@@ -440,9 +464,10 @@ def _read_actuators(design: Design, info: dict[str, Any]) -> dict[tuple[int, str
             required=("wheel", "kind", "gamma", "X", "M"),
         )
         wheel, kind = entry["wheel"], entry["kind"]
-        if isinstance(wheel, bool) or not isinstance(wheel, int) or not 0 <= wheel < 4 or kind not in VA_KINDS:
+        if isinstance(wheel, bool) or not isinstance(wheel, int) or not 0 <= wheel < n_wheels or kind not in VA_KINDS:
             raise ConfigError(
-                f"{where}: wheel must be 0..3 and kind one of {', '.join(VA_KINDS)}, got {wheel!r} and {kind!r}"
+                f"{where}: wheel must be 0..{n_wheels - 1} and kind one of {', '.join(VA_KINDS)}, got {wheel!r} and "
+                f"{kind!r}"
             )
         if (wheel, kind) in found:
             raise CertificateError(
@@ -489,19 +514,14 @@ def random_point_check(
     CertificateError
         When a frozen combined loop has a pole at ``Re z >= -sigma`` or the hiding is not exact.
     """
-    co = design.coefficients
     rng = np.random.default_rng(seed)
-    w = box_omega(co, design.box)
+    w = box_spin(design.params, design.box)
     q = np.zeros((n, 6))
     q[:, 4], q[:, 5] = rng.uniform(0.0, 2.0 * np.pi, n), rng.uniform(-w, w, n)
-    th = scheduling_parameters(q, co)
-    A, B = error_matrices(th, co)
-    samples = FrozenSamples(
-        region=design.partition.regions_of(q[:, 4]), gamma=design.box.coordinates(th[:, :3]), A=A, B=B
-    )
-    g = np.ones((n, 4))
+    samples = frozen_at(design.params, design.box, design.partition, q)
+    g = np.ones((n, design.params.n_wheels))
     g[:, va.wheel] = rng.uniform(va.gamma[0], va.gamma[1], n)
-    B0 = body_input_matrix(co)
+    B0 = design_body_matrix(design.params)
     N = np.linalg.pinv(B0 * g[:, None, :], rcond=1e-9) @ B0
     eig, residual = _combined_loop(design, va, samples, g, N)
     worst = float(np.max(eig.real))
@@ -532,7 +552,8 @@ def vertex_loop_check(design: Design, va: VirtualActuator) -> dict[str, Any]:
     CertificateError
         When a vertex loop has a pole at ``Re z >= -sigma``.
     """
-    nominal = polytopic_system(design.coefficients, design.box, design.partition)
+    nominal = vertex_system(design.params, design.box, design.partition)
+    B0, n_wheels = design_body_matrix(design.params), design.params.n_wheels
     worst, count = -np.inf, 0
     for r, reg in enumerate(nominal.regions):
         n_a, n_b = reg.A.shape[0], reg.B.shape[0]
@@ -543,9 +564,9 @@ def vertex_loop_check(design: Design, va: VirtualActuator) -> dict[str, Any]:
             B=np.tile(reg.B, (n_a, 1, 1)),
         )
         for g in sorted(set(va.gamma)):
-            g_vec = _gamma_vector(va.wheel, g)
+            g_vec = _gamma_vector(va.wheel, g, n_wheels)
             eig, _ = _combined_loop(
-                design, va, pairs, np.broadcast_to(g_vec, (n_a * n_b, 4)), hiding_matrix(g_vec, design.coefficients)[0]
+                design, va, pairs, np.broadcast_to(g_vec, (n_a * n_b, n_wheels)), hiding_matrix(g_vec, B0)[0]
             )
             worst, count = max(worst, float(np.max(eig.real))), count + n_a * n_b
     result = {"n_vertex_pairs": count, "max_real_part": worst, "passed": bool(worst < -design.sigma)}
@@ -645,14 +666,16 @@ def add_virtual_actuators(design: Design, *, faults: Any, margin: float = 1e-6) 
     ------
     ConfigError, InfeasibleDesignError, CertificateError
     """
-    pairs = _fault_pairs(faults)
+    pairs = _fault_pairs(faults, design.params.n_wheels)
     if not pairs:
         raise ConfigError(f"faults must name at least one fault ({FAULT_SPEC_HELP})")
+    for wheel in sorted({w for w, k in pairs if k == "lost"}):  # only a loss can take a direction away
+        check_redundancy(design.params, wheel)
     bank = stored_virtual_actuators(design)
     for wheel, kind in pairs:
         if (wheel, kind) not in bank:
             bank[(wheel, kind)] = design_virtual_actuator(design, wheel, VA_KINDS[kind], margin=margin)
-    keys = parse_fault_spec(format_fault_spec(bank), what="faults")  # canonical order
+    keys = parse_fault_spec(format_fault_spec(bank), what="faults", n_wheels=design.params.n_wheels)  # canonical order
     section: dict[str, Any] = {
         "faults": format_fault_spec(keys),
         "convention": VA_CONVENTION,

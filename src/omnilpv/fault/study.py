@@ -18,14 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from ..control.design import Design
+from ..control.design import Design, is_paper_model
 from ..control.design import design as make_design
-from ..control.virtual_actuator import VirtualActuator, hiding_matrix, virtual_actuator_bank
+from ..control.virtual_actuator import VirtualActuator, design_body_matrix, hiding_matrix, virtual_actuator_bank
 from ..errors import ConfigError
 from ..io import atomic_write, write_json
+from ..robot.feasibility import feedforward_model
 from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Circle, Trajectory
-from ..robot.wheel_faults import WheelFault, back_emf_constant
+from ..robot.wheel_faults import WheelFault, back_emf_constant, back_emf_constants
 from ..sim.batch import simulate_batch
 from ..sim.figures import pyplot, save_figure
 from ..sim.runs import BatchResult
@@ -64,21 +65,27 @@ def fault_feasibility(
     to ``duration``; ``u^r`` is the feedforward (23)-(26), ``N`` and ``c`` those of the virtual actuator for
     the fault (:mod:`omnilpv.fault.ftc`). Feasible when every peak stays within the saturation.
     """
-    co = design.coefficients
+    params = design.params
     start = min(max(float(start), 0.0), float(duration))
     t = np.linspace(start, duration, max(2, int(np.ceil((duration - start) * rate)) + 1))
     p, dp, ddp = trajectory.evaluate(t)
     q = np.column_stack([p[0], dp[0], p[1], dp[1], p[2], dp[2]])
-    ur = feedforward_batch(q, dp.T, ddp.T, co)
-    g = np.ones(4)
+    g = np.ones(params.n_wheels)
     g[fault.wheel] = 0.0 if fault.kind in ("stuck", "lost") or abs(fault.gamma) < 0.2 else fault.gamma
-    N, residual = hiding_matrix(g, co)
-    angle = p[2] + (fault.wheel + 1) * np.pi / 2.0
-    speed = np.cos(angle) * dp[0] + np.sin(angle) * dp[1] + design.params.d * dp[2]
+    N, residual = hiding_matrix(g, design_body_matrix(params))
+    if is_paper_model(params):
+        ur = feedforward_batch(q, dp.T, ddp.T, params.coefficients())
+        angle = p[2] + (fault.wheel + 1) * np.pi / 2.0
+        speed = np.cos(angle) * dp[0] + np.sin(angle) * dp[1] + params.d * dp[2]
+        kappa = back_emf_constant(params)
+    else:  # any base: its least-norm feedforward, the wheel's rim speed g_j . nu and its own kappa_j
+        ur = feedforward_model(params).feedforward(q.T, dp, ddp).T
+        s, c_ = np.sin(p[2]), np.cos(p[2])
+        nu = np.stack([c_ * dp[0] + s * dp[1], -s * dp[0] + c_ * dp[1], dp[2]], axis=1)
+        speed = nu @ params.wheels.G[:, fault.wheel]
+        kappa = float(back_emf_constants(params)[fault.wheel])
     c = np.zeros_like(ur)
-    c[:, fault.wheel] = (
-        fault.voltage if fault.kind == "stuck" else (1.0 - abs(fault.gamma)) * back_emf_constant(design.params) * speed
-    )
+    c[:, fault.wheel] = fault.voltage if fault.kind == "stuck" else (1.0 - abs(fault.gamma)) * kappa * speed
     if fault.kind == "reversed":
         c[:, fault.wheel] = 0.0
     uf = (ur - c) @ N.T
@@ -86,8 +93,8 @@ def fault_feasibility(
     return {
         "fault": fault.describe(),
         "peak_V": peak.tolist(),
-        "u_max": co.u_max,
-        "feasible": bool(np.all(peak <= co.u_max)),
+        "u_max": params.u_max,
+        "feasible": bool(np.all(peak <= params.u_max)),
         "hiding_residual": residual,
     }
 

@@ -63,11 +63,11 @@ def hidden_fault_feasibility(
     """
     if not isinstance(design, Design):
         raise ConfigError(f"design must be an omnilpv Design, got {type(design).__name__}")
-    pairs = parse_fault_spec(faults, what="faults")
+    pairs = parse_fault_spec(faults, what="faults", n_wheels=design.params.n_wheels)
     rate = number("rate", rate, minimum=1.0, maximum=1e4, unit="Hz")
     if isinstance(n_gamma, bool) or not isinstance(n_gamma, int) or not 2 <= n_gamma <= 101:
         raise ConfigError(f"n_gamma must be an integer in [2, 101], got {n_gamma!r}")
-    u_max = design.coefficients.u_max
+    u_max = design.params.u_max
     rows = []
     for name, (trajectory, duration) in trajectories.items():
         if not isinstance(trajectory, Trajectory):

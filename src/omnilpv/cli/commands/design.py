@@ -50,8 +50,11 @@ def run(args: argparse.Namespace, ui) -> None:
     exp = experiment_from_args(args, with_sim=False)
     if args.trajectories is not None and args.faults is None:
         raise ConfigError("--trajectories needs --faults (the faults to check the trajectories under)")
-    faults = None if args.faults is None else parse_fault_spec(args.faults, what="--faults")  # before any solve
-    for wheel in sorted({w for w, _ in faults or ()}):  # a base that cannot hide a lost wheel says so first
+    n_wheels = exp.params.n_wheels
+    faults = (  # before any solve
+        None if args.faults is None else parse_fault_spec(args.faults, what="--faults", n_wheels=n_wheels)
+    )
+    for wheel in sorted({w for w, k in faults or () if k == "lost"}):  # a base that cannot hide a loss says so first
         check_redundancy(exp.params, wheel)
     own = Path(args.config).stem if args.config is not None else "circle (paper, Section 5)"
     trajectories = (
