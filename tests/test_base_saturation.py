@@ -70,7 +70,9 @@ def test_the_budget_of_three_wheels_is_what_the_dynamics_leave_to_the_feedback(t
     follow the path, over every sign of the robot's front and normal velocities (and of its spin where the path
     does not turn), which choose the Coulomb terms."""
     params, circle = three_wheel.params, three_wheel.trajectory
-    t = np.linspace(0.0, 20.0, 4001)[::50]  # every 50th of the budget's own samples
+    # every 400th of the budget's own samples: on this circle the path is the same in the robot's frame all the way
+    # round (constant speed and turn), so any sample holds the worst case
+    t = np.linspace(0.0, 20.0, 4001)[::400]
     p, dp, ddp = circle.evaluate(t)
     worst = np.zeros(params.n_wheels)
     for k in range(t.size):

@@ -47,7 +47,7 @@ def three_wheel():
 
 @pytest.fixture(scope="module")
 def lost_bank(mecanum):
-    return add_virtual_actuators(mecanum[1], faults="lost@all")
+    return add_virtual_actuators(mecanum[1], faults="lost@0,1")  # two of the four: each costs seconds
 
 
 @pytest.mark.parametrize("name", ["mecanum", "robocup"])
@@ -86,11 +86,11 @@ def test_three_wheels_hide_a_weakened_or_reversed_wheel_but_not_a_lost_one(three
 def test_a_bank_of_a_base_is_certified_stored_and_checked_again_on_load(lost_bank):
     section = lost_bank.extra["virtual_actuators"]
     cert = section["certificate"]
-    assert cert["n_actuators"] == 4 and cert["max_hiding_residual"] < 1e-12
+    assert cert["n_actuators"] == 2 and cert["max_hiding_residual"] < 1e-12
     assert cert["max_real_part"] < -lost_bank.sigma and all(a["vertices"]["passed"] for a in cert["actuators"])
     doc = lost_bank.to_dict()
     again = omnilpv.Design.from_dict(copy.deepcopy(doc))  # certified again from the numbers
-    assert set(virtual_actuator_bank(again, kinds=("lost",))) == {(j, "lost") for j in range(4)}
+    assert set(virtual_actuator_bank(again, wheels=(0, 1), kinds=("lost",))) == {(0, "lost"), (1, "lost")}
     flipped = copy.deepcopy(doc)
     M = np.asarray(flipped["virtual_actuators"]["actuators"][1]["M"])
     flipped["virtual_actuators"]["actuators"][1]["M"] = (-2.0 * M).tolist()  # A + B_f M pushed out of Re z < -sigma

@@ -230,8 +230,14 @@ def test_section5_report_renders_in_chromium(section5):
         "s.dispatchEvent(new Event('input')); return document.querySelector('.anim output').textContent; "
         "})()"
     )
+    # one browser for the render, the controls and axe-core (each launch of Chromium costs seconds)
     seen = check_in_browser(
-        section5 / "report.html", width=1280, height=1400, pdf=True, evaluate=[scrub_to_the_end, _HOVER_AND_ZOOM]
+        section5 / "report.html",
+        width=1280,
+        height=1400,
+        pdf=True,
+        evaluate=[axe_script(), scrub_to_the_end, _HOVER_AND_ZOOM],  # axe on the page as it opens
+        timeout=120,
     )
     print(
         f"chromium, Section 5 report: first paint {seen.paint_ms:.0f} ms, load {seen.load_ms:.0f} ms, plotly.js "
@@ -242,17 +248,19 @@ def test_section5_report_renders_in_chromium(section5):
     assert seen.errors == ()
     assert seen.requests == ()
     assert seen.ready
+    axe, *evaluated = seen.evaluated
+    assert serious(axe) == []  # axe-core finds nothing serious
     assert seen.plots == 3 and seen.plot_svgs >= 3  # Figs. 3, 4, 5 drawn by Plotly
     assert seen.canvases == 1 and seen.animation_text.startswith("t = 0.00 s, position error 2.00 m")
     # the slider scrubs the run: at its end the robot is the final tracking error of metrics.json off its reference
     metrics = json.loads((section5 / "metrics.json").read_text())
     final_mm = metrics["final_reference_tracking_error_m"] * 1e3
-    assert seen.evaluated[0] == (
+    assert evaluated[0] == (
         f"t = 20.00 s, position error {final_mm:#.3g} mm, heading "
         f"{_csv(section5 / 'trajectory.csv')['theta'][-1]:.3f} rad"
     )
     # Fig. 3 under the policy (no inline style, no eval): the hover label shows, a drag zooms into the path
-    hover = json.loads(seen.evaluated[1])
+    hover = json.loads(evaluated[1])
     assert hover["hover"] > 0 and hover["buttons"] >= 5
     width = [b - a for a, b in (hover["before"], hover["after"])]
     assert 0 < width[1] < width[0] / 2  # a drag over a fifth of the plot's width
@@ -409,12 +417,6 @@ def test_figures_of_the_folder_are_images_of_the_files_bytes(section5):
 
 def test_section5_and_campaign_reports_are_valid_html(section5, campaign):
     assert vnu_errors(section5 / "report.html", campaign / "report.html") == []
-
-
-@needs_chromium
-def test_axe_finds_nothing_serious_in_the_section5_report(section5):
-    seen = check_in_browser(section5 / "report.html", evaluate=[axe_script()], timeout=120)
-    assert serious(seen.evaluated[0]) == []
 
 
 # --- the saturation study (30 s of designs: `make test-slow`) -------------------------------------------------------

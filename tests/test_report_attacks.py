@@ -299,7 +299,10 @@ _POKE = (
 def seen(attack):
     if CHROMIUM is None:
         pytest.skip("chromium is not installed (CI installs Debian's chromium; locally: apt-get install chromium)")
-    return check_in_browser(attack / "report.html", evaluate=[_POKE, _PROBE], timeout=90)
+    # one browser for the probe and axe-core (each launch of Chromium costs seconds); axe runs after the poke, on
+    # the page as a reader left it
+    axe = [axe_script()] if AXE_JS.is_file() else []
+    return check_in_browser(attack / "report.html", evaluate=[_POKE, _PROBE, *axe], timeout=120)
 
 
 @needs_chromium
@@ -375,10 +378,10 @@ def test_the_report_of_the_attack_folder_is_valid_html(attack):
 
 
 @needs_chromium
-def test_axe_finds_nothing_serious_in_the_report_of_the_attack_folder(attack):
+def test_axe_finds_nothing_serious_in_the_report_of_the_attack_folder(seen):
     # after the page was poked: hovered and clicked as a reader would
-    seen = check_in_browser(attack / "report.html", evaluate=[_POKE, axe_script()], timeout=120)
-    assert serious(seen.evaluated[1]) == []
+    axe_script()  # skips when axe-core is not installed
+    assert serious(seen.evaluated[2]) == []
 
 
 def test_a_folder_of_many_design_files_gets_eight_checked(tmp_path):
