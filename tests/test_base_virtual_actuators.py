@@ -76,8 +76,7 @@ def test_three_wheels_hide_a_weakened_or_reversed_wheel_but_not_a_lost_one(three
         assert (residual < 1e-12) == hidden
     with pytest.raises(ConfigError, match="wheel 0: once it is lost, the other 2 wheels cannot drive"):
         add_virtual_actuators(d, faults="lost@0")
-    partial = add_virtual_actuators(d, faults="partial@0")  # gamma in [0.2, 1]: rank 3 kept, certified
-    assert partial.extra["virtual_actuators"]["certificate"]["n_actuators"] == 1
+    # the weakened wheel's actuator is built and certified from the command line (tests/test_fault_layouts.py)
     with pytest.raises(ConfigError, match=r"wheel '3' of 'lost' must be 'all' or an index 0\.\.2"):
         parse_fault_spec("lost@3", n_wheels=3)
     assert parse_fault_spec("lost@all", n_wheels=5) == tuple((j, "lost") for j in range(5))

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from test_base_model import BASES, BODY
 
+import omnilpv
 from omnilpv.cli import main
 from omnilpv.control.virtual_actuator import check_redundancy
 from omnilpv.errors import ConfigError
@@ -63,6 +64,19 @@ def test_a_base_that_cannot_hide_a_loss_says_so_in_one_line(tmp_path, capsys, ar
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no virtual actuator can hide the loss" in err[0] and "Traceback" not in err[0], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["three.toml"]  # nothing written
+
+
+def test_a_base_that_cannot_hide_a_loss_still_hides_a_weakened_wheel(tmp_path, capsys):
+    """A weakened wheel still pushes: three wheels keep rank 3 under it, so ``design --faults partial@0`` builds
+    and certifies that actuator where ``lost@0`` is refused; the file reloads with it."""
+    out = tmp_path / "gains.json"
+    config = _three_wheel_config(tmp_path)
+    assert main(["design", "--config", str(config), "--faults", "partial@0", "--out", str(out)]) == 0
+    assert "virtual actuators (1: partial@0)" in capsys.readouterr().out
+    loaded = omnilpv.Design.load(out)
+    assert loaded.extra["virtual_actuators"]["certificate"]["n_actuators"] == 1 and loaded.params.n_wheels == 3
+    assert main(["design", "--config", str(config), "--faults", "lost@3", "--out", str(out)]) == 2
+    assert "wheel '3' of 'lost' must be 'all' or an index 0..2" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # 14 s: the study designs three virtual actuators and runs ten fault-tolerant loops
