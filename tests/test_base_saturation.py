@@ -116,6 +116,12 @@ def test_a_saturation_aware_design_of_three_wheels_is_certified_and_reloads(desi
     with pytest.raises(DesignFileError, match=r"saturation\.headroom_V must have shape \(3,\), got \(4,\)"):
         omnilpv.Design.from_dict(with_recomputed_checksum(four))
     assert d.extra["saturation"]["headroom_V"] == info["headroom_V"] == again.extra["saturation"]["headroom_V"]
+    robust = d.to_dict()
+    robust["saturation"]["uncertainty"] = {"widths": {"M": 0.1}}  # a robust subsection, which only the ring has
+    robust["objective"] = f"robust_saturation_{mode}"  # and the objective that goes with it
+    robust.pop("spec"), robust.pop("spec_sha256")  # the readers' copy of the inputs, dropped as an editor would
+    with pytest.raises(DesignFileError, match="saturation.uncertainty: robust saturation-aware designs run on"):
+        omnilpv.Design.from_dict(with_recomputed_checksum(robust))
 
 
 @pytest.mark.parametrize("mode", ["avoid", "allow"])

@@ -25,6 +25,7 @@ from omnilpv.control.virtual_actuator import (
     virtual_actuator_bank,
 )
 from omnilpv.errors import CertificateError, ConfigError
+from omnilpv.fault.study import fault_feasibility, fault_study
 from omnilpv.robot.errormodel import lpv_coordinates, lpv_matrices, lpv_scheduling
 from omnilpv.robot.model import base_model
 from omnilpv.robot.wheel_faults import WheelFault, back_emf_constants, faulty_robot_derivative, wheel_speeds
@@ -79,6 +80,19 @@ def test_three_wheels_hide_a_weakened_or_reversed_wheel_but_not_a_lost_one(three
     # the weakened wheel's actuator is built and certified from the command line (tests/test_fault_layouts.py)
     with pytest.raises(ConfigError, match=r"wheel '3' of 'lost' must be 'all' or an index 0\.\.2"):
         parse_fault_spec("lost@3", n_wheels=3)
+    with pytest.raises(ConfigError, match=r"n_wheels must be the robot's number of wheels, an integer in 3\.\.8"):
+        parse_fault_spec("lost@0", n_wheels=0)
+    with pytest.raises(ConfigError, match="B0 must be the robot-frame input matrix"):
+        hiding_matrix(np.ones(3), d.params.coefficients_table1())  # the coefficients where B0 belongs
+    # a fault the other wheels cannot hide is never feasible, whatever voltages its N would ask for
+    circle = omnilpv.Circle(radius=1.0, period=20.0)
+    feasible = {
+        kind: fault_feasibility(circle, d, WheelFault(0, kind, **kw), duration=2.0)["feasible"]
+        for kind, kw in (("lost", {}), ("effectiveness", {"gamma": 0.5}))
+    }
+    assert feasible == {"lost": False, "effectiveness": True}
+    with pytest.raises(ConfigError, match="fault-study runs the fault-tolerant loop, which is the paper's ring's"):
+        fault_study(d)
     assert parse_fault_spec("lost@all", n_wheels=5) == tuple((j, "lost") for j in range(5))
 
 

@@ -208,6 +208,11 @@ def _read_section(design: Design) -> dict[str, Any]:
             "duration_s",
         ),
     )
+    if "uncertainty" in info and not is_paper_model(design.params):
+        raise ConfigError(
+            f"saturation.uncertainty: robust saturation-aware designs run on the paper's ring for now; this robot "
+            f"has {design.params.n_wheels} wheels: a design file for it cannot hold one"
+        )
     mode = info["mode"]
     if mode not in ("avoid", "allow"):
         raise ConfigError(f"saturation.mode must be 'avoid' or 'allow', got {mode!r}")
@@ -329,7 +334,7 @@ def saturation_design(
         inside ``E`` is maximised (``design.extra["saturation"]["box_scale"]``).
     heading_spread, omega_spread
         How far the robot's heading [rad] and angular speed [rad/s] may stray from the
-        path's inside ``E``: they set the budget and the ``th2, th3`` box.
+        path's inside ``E``: they set the budget and the box of the scheduling variables.
     reserve
         Share of ``u_max`` kept out of the feedback's budget, for the feedforward of a
         reference that joins the path from elsewhere (:mod:`omnilpv.governor`).

@@ -1,7 +1,7 @@
 """Switching quasi-LPV virtual actuators (after Rotondo, Puig, Nejjari and Romera, IEEE Trans. Ind. Electronics,
 2015): ``u_f = N (u_c - c) - M(vartheta) x_D`` hides one faulty wheel from the unchanged nominal controller, with
-``N`` constant and exact while at most one wheel is lost and ``M`` designed by the LMIs (44)-(45) over the fault's
-gamma interval, stored in the design file by :func:`add_virtual_actuators` and re-checked on every
+``N`` constant and exact while the other wheels span the body twists and ``M`` designed by the LMIs (44)-(45)
+over the fault's gamma interval, stored in the design file by :func:`add_virtual_actuators` and re-checked on every
 :meth:`Design.load` (derivation: docs/theory/fault-tolerance.md; certificate: docs/theory/certificates.md).
 """
 
@@ -75,6 +75,20 @@ def design_body_matrix(params: RobotParams) -> np.ndarray:
     return base_model(params).Bb
 
 
+def _body_matrix(B0: Any) -> np.ndarray:
+    """``B0`` as a (3, N) float array, or a ConfigError naming it."""
+    try:
+        out = np.asarray(B0, dtype=float)
+    except (TypeError, ValueError):
+        out = np.zeros(0)
+    if out.ndim != 2 or out.shape[0] != 3 or not 3 <= out.shape[1] <= 8 or not np.all(np.isfinite(out)):
+        raise ConfigError(
+            "B0 must be the robot-frame input matrix, 3 rows by one column per wheel (3 to 8) of finite numbers "
+            f"(design_body_matrix(params)), got {type(B0).__name__} of shape {np.shape(out)}"
+        )
+    return out
+
+
 def _gamma_vector(wheel: int, gamma: float, n_wheels: int) -> np.ndarray:
     g = np.ones(n_wheels)
     g[wheel] = gamma
@@ -88,7 +102,7 @@ def hiding_matrix(gamma: np.ndarray, B0: np.ndarray, *, rank_tol: float = 1e-9) 
     effectiveness. The residual is zero (to rounding) exactly when ``B0 diag(gamma)`` has rank 3; then
     ``B_f(theta) N = B(theta)`` at every heading.
     """
-    B0 = np.asarray(B0, dtype=float)
+    B0 = _body_matrix(B0)
     n_wheels = B0.shape[1]
     gamma = np.asarray(gamma, dtype=float)
     if gamma.shape != (n_wheels,) or not np.all(np.isfinite(gamma)) or np.any(np.abs(gamma) > 1.0):
@@ -127,7 +141,10 @@ class VirtualActuator:
 
     def hiding(self, gamma: float, B0: np.ndarray) -> tuple[np.ndarray, float]:
         """``N`` and its residual for the wheel's estimated effectiveness ``gamma`` (``B0``: :func:`hiding_matrix`)."""
-        return hiding_matrix(_gamma_vector(self.wheel, gamma, np.shape(B0)[1]), B0)
+        B0 = _body_matrix(B0)
+        if self.wheel >= B0.shape[1]:
+            raise ConfigError(f"B0 has {B0.shape[1]} wheels; this actuator is for wheel {self.wheel}")
+        return hiding_matrix(_gamma_vector(self.wheel, gamma, B0.shape[1]), B0)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -379,6 +396,8 @@ def parse_fault_spec(spec: str, *, what: str = "faults", n_wheels: int = 4) -> t
     ConfigError
         Naming ``what``, the item and the allowed values.
     """
+    if isinstance(n_wheels, bool) or not isinstance(n_wheels, (int, np.integer)) or not 3 <= n_wheels <= 8:
+        raise ConfigError(f"n_wheels must be the robot's number of wheels, an integer in 3..8, got {n_wheels!r}")
     if not isinstance(spec, str) or not spec.strip():
         raise ConfigError(f"{what} must be a text {FAULT_SPEC_HELP}, got {spec!r}")
     items: list[tuple[str, list[str]]] = []

@@ -24,6 +24,7 @@ from ..control.virtual_actuator import VirtualActuator, design_body_matrix, hidi
 from ..errors import ConfigError
 from ..io import atomic_write, write_json
 from ..robot.feasibility import feedforward_model
+from ..robot.params import RobotParams
 from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constant, back_emf_constants
@@ -33,7 +34,15 @@ from ..sim.runs import BatchResult
 from .detection import DetectorConfig
 from .ftc import FTC
 
-__all__ = ["STUDY_NOISE", "study_faults", "fault_feasibility", "FaultStudy", "fault_study", "write_fault_study"]
+__all__ = [
+    "STUDY_NOISE",
+    "study_faults",
+    "fault_feasibility",
+    "FaultStudy",
+    "fault_study",
+    "ring_only_study",
+    "write_fault_study",
+]
 
 #: Realistic sensors (as the campaign examples): 2 mm and 5 mrad on pose, 1 cm/s and 0.02 rad/s on velocities.
 STUDY_NOISE = (0.002, 0.01, 0.002, 0.01, 0.005, 0.02)
@@ -60,6 +69,7 @@ def fault_feasibility(
     start: float = 0.0,
 ) -> dict[str, Any]:
     """Peak voltages the hidden fault asks for along the path: ``|N (u^r - c)|`` per wheel, against ``u_max``.
+    Feasible only where ``N`` hides the fault exactly (the other wheels span the body twists).
 
     The robot is taken on the path (heading, angular speed and velocity signs the path's) from ``start`` [s]
     to ``duration``; ``u^r`` is the feedforward (23)-(26), ``N`` and ``c`` those of the virtual actuator for
@@ -94,7 +104,8 @@ def fault_feasibility(
         "fault": fault.describe(),
         "peak_V": peak.tolist(),
         "u_max": params.u_max,
-        "feasible": bool(np.all(peak <= params.u_max)),
+        # a fault the other wheels cannot hide (a lost wheel of three) is never feasible, whatever the voltages
+        "feasible": bool(np.all(peak <= params.u_max) and residual < 1e-9),
         "hiding_residual": residual,
     }
 
@@ -110,6 +121,15 @@ class FaultStudy:
     faults: tuple[WheelFault, ...]
     feasibility: list[dict[str, Any]]
     u_max: float
+
+
+def ring_only_study(params: RobotParams) -> str:
+    """Why the study refuses a base of its own (its fault-tolerant loop is the paper's ring's for now)."""
+    return (
+        f"fault-study runs the fault-tolerant loop, which is the paper's ring's for now; this robot has "
+        f"{params.n_wheels} wheels ({params.structure} structure): `omnilpv design --config F --faults all` "
+        "builds and certifies its virtual actuators"
+    )
 
 
 def fault_study(
@@ -132,6 +152,8 @@ def fault_study(
     if not 0.0 < onset < duration:
         raise ConfigError(f"onset must lie inside the run (0, {duration:g}) s, got {onset!r}")
     design = make_design() if design is None else design
+    if not is_paper_model(design.params):
+        raise ConfigError(ring_only_study(design.params))
     trajectory = Circle() if trajectory is None else trajectory
     step("virtual actuators (LMIs and certificates)")
     bank = virtual_actuator_bank(design, wheels=(wheel,)) if bank is None else bank

@@ -1,5 +1,5 @@
 """Which trajectories stay feasible under which hidden fault (saturation).
-With a wheel hidden by its virtual actuator, the other three do its work: the plant gets
+With a wheel hidden by its virtual actuator, the other wheels do its work: the plant gets
 ``N (u^r - c)`` instead of the feedforward ``u^r`` (23)-(26), with ``N = (B0 diag gamma)^+ B0``
 and ``c`` the faulty wheel's extra voltage (:func:`omnilpv.fault.study.fault_feasibility`).
 A trajectory is feasible under a fault when that voltage stays within ``+-u_max`` on every

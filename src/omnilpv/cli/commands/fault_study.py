@@ -7,7 +7,7 @@ import argparse
 from ...control.design import is_paper_model
 from ...control.virtual_actuator import check_redundancy
 from ...errors import ConfigError
-from ...fault.study import fault_study, write_fault_study
+from ...fault.study import fault_study, ring_only_study, write_fault_study
 from ...robot.params import RobotParams
 from ...studies.experiment import Experiment
 from ...validate import number
@@ -48,13 +48,9 @@ def run(args: argparse.Namespace, ui) -> None:
     if not onset < duration:
         raise ConfigError(f"--time must lie inside the run (0, {duration:g}) s, got {args.time!r}")
     seed = int(number("--seed", args.seed, minimum=0, maximum=2**63 - 1, integer=True))
-    check_redundancy(params, wheel)  # a base that cannot hide a lost wheel says so before any work
-    if not is_paper_model(params):
-        raise ConfigError(
-            f"fault-study runs the fault-tolerant loop, which is the paper's ring's for now; this robot has "
-            f"{params.n_wheels} wheels ({params.structure} structure): `omnilpv design --config F --faults all` "
-            "builds and certifies its virtual actuators"
-        )
+    check_redundancy(params, wheel)  # a base that cannot hide a lost wheel says so (and what it still can) first
+    if not is_paper_model(params):  # then: the fault-tolerant loop is the ring's, before any work
+        raise ConfigError(ring_only_study(params))
     with open_output_folder(args, NAME, config=args.config) as folder, ui.progress(5, "fault study") as progress:
         options: dict = {}
         if exp is not None:
