@@ -700,6 +700,11 @@ def frozen_samples(
 ) -> FrozenSamples:
     """Dense sampling of the true parameter set: heading over [0, 2 pi), |omega| <= omega_max."""
     q = sample_states(co.omega_bar if omega_max is None else omega_max, n_theta, n_omega)
+    return _frozen_ring(co, box, partition, q)
+
+
+def _frozen_ring(co: Coefficients, box: Box, partition: CirclePartition, q: np.ndarray) -> FrozenSamples:
+    """The paper's ring's frozen error models (13) at robot states ``q``."""
     th = scheduling_parameters(q, co)
     A, B = error_matrices(th, co)
     return FrozenSamples(region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, :3]), A=A, B=B)
@@ -777,16 +782,14 @@ def frozen_at(params: RobotParams, box: Box, partition: CirclePartition, q: np.n
     """The frozen error models at robot states ``q`` (``(S, 6)``): each state's region, gain coordinates in
     ``box`` and ``A``, ``B`` there, for the paper's ring (its coefficients) or any base (its quasi-LPV model)."""
     q = np.asarray(q, dtype=float)
-    region = partition.regions_of(q[:, 4])
     if is_paper_model(params):
-        co = params.coefficients()
-        th = scheduling_parameters(q, co)
-        A, B = error_matrices(th, co)
-        return FrozenSamples(region=region, gamma=box.coordinates(th[:, :3]), A=A, B=B)
+        return _frozen_ring(params.coefficients(), box, partition, q)
     model = base_model(params)
     th = lpv_scheduling(q, model)
     A, B = lpv_matrices(th, model)
-    return FrozenSamples(region=region, gamma=box.coordinates(th[:, list(lpv_coordinates(model))]), A=A, B=B)
+    return FrozenSamples(
+        region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, list(lpv_coordinates(model))]), A=A, B=B
+    )
 
 
 def box_omega(co: Coefficients, box: Box) -> float:

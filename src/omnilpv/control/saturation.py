@@ -523,8 +523,7 @@ def _robust_saturation_design(
     )
     cert = certify_design(params, sigma, part, box_theta, X, gains)
     # the share of the error box inside E (reported; the LMIs maximise the attraction, not this)
-    corners = box_vertices(box)
-    box_scale = float(1.0 / np.sqrt(np.max(np.einsum("vi,ij,vj->v", corners, np.linalg.inv(X), corners))))
+    box_scale = box_scale_of(X, box)
     extra = _section(
         mode, headroom, reserve * co.u_max, box, box_scale, heading_spread, omega_spread, X, trajectory, duration
     )

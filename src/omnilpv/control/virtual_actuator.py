@@ -19,6 +19,7 @@ from ..lpv.certificate import Certificate, FrozenSamples, certify, check_fields,
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import input_matrix_lpv
+from ..robot.model import base_model
 from ..robot.params import Coefficients, RobotParams
 from ..validate import number
 from .design import (
@@ -70,8 +71,6 @@ def design_body_matrix(params: RobotParams) -> np.ndarray:
     ``Bb`` (3, N) of any other base's :class:`~omnilpv.robot.model.BaseModel`."""
     if is_paper_model(params):
         return body_input_matrix(params.coefficients())
-    from ..robot.model import base_model
-
     return base_model(params).Bb
 
 
