@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_load_refuses_edits import with_recomputed_checksum
+from test_design_file_attacks import rebuild_checksum
 from test_saturation import assert_governed_run_stays_in_its_set
 
 import omnilpv
@@ -110,18 +110,18 @@ def test_a_saturation_aware_design_of_three_wheels_is_certified_and_reloads(desi
     edited = d.to_dict()
     edited["saturation"]["headroom_V"][2] *= 1.5
     with pytest.raises(CertificateError, match="stored headroom .* is not what its trajectory leaves"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(edited))
+        omnilpv.Design.from_dict(rebuild_checksum(edited))
     four = d.to_dict()
     four["saturation"]["headroom_V"] = four["saturation"]["headroom_V"] + [1.0]
     with pytest.raises(DesignFileError, match=r"saturation\.headroom_V must have shape \(3,\), got \(4,\)"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(four))
+        omnilpv.Design.from_dict(rebuild_checksum(four))
     assert d.extra["saturation"]["headroom_V"] == info["headroom_V"] == again.extra["saturation"]["headroom_V"]
     robust = d.to_dict()
     robust["saturation"]["uncertainty"] = {"widths": {"M": 0.1}}  # a robust subsection, which only the ring has
     robust["objective"] = f"robust_saturation_{mode}"  # and the objective that goes with it
     robust.pop("spec"), robust.pop("spec_sha256")  # the readers' copy of the inputs, dropped as an editor would
     with pytest.raises(DesignFileError, match="saturation.uncertainty: robust saturation-aware designs run on"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(robust))
+        omnilpv.Design.from_dict(rebuild_checksum(robust))
 
 
 @pytest.mark.parametrize("mode", ["avoid", "allow"])

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_load_refuses_edits import with_recomputed_checksum
+from test_design_file_attacks import rebuild_checksum
 
 import omnilpv
 from omnilpv.control.controller import Controller, rk4_step
@@ -108,15 +108,15 @@ def test_a_bank_of_a_base_is_certified_stored_and_checked_again_on_load(lost_ban
     M = np.asarray(flipped["virtual_actuators"]["actuators"][1]["M"])
     flipped["virtual_actuators"]["actuators"][1]["M"] = (-2.0 * M).tolist()  # A + B_f M pushed out of Re z < -sigma
     with pytest.raises(CertificateError, match="virtual actuator for wheel 1"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(flipped))
+        omnilpv.Design.from_dict(rebuild_checksum(flipped))
     commanded = copy.deepcopy(doc)
     commanded["virtual_actuators"]["actuators"][1]["M"][0][0][1][0] = 1.0  # the lost wheel 1 given a command
     with pytest.raises(CertificateError, match="the lost wheel 1 has a nonzero row of M"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(commanded))
+        omnilpv.Design.from_dict(rebuild_checksum(commanded))
     bad = copy.deepcopy(doc)
     bad["virtual_actuators"]["actuators"][0]["wheel"] = 4
     with pytest.raises(omnilpv.DesignFileError, match=r"wheel must be 0\.\.3"):
-        omnilpv.Design.from_dict(with_recomputed_checksum(bad))
+        omnilpv.Design.from_dict(rebuild_checksum(bad))
 
 
 def _run(design, trajectory, *, duration, rate, fault=None, va=None):

@@ -9,29 +9,17 @@ is wrong for a reason stated from the mathematics, not from the code's last outp
 """
 
 import copy
-import hashlib
 import json
 import math
 
 import numpy as np
 import pytest
+from test_design_file_attacks import rebuild_checksum
 
 import omnilpv
 from omnilpv import CertificateError, DesignFileError
-from omnilpv.control.design import SECTIONS, certify_design
+from omnilpv.control.design import certify_design
 from omnilpv.control.saturation import certify_saturation
-
-#: The fields the checksum covers (``omnilpv.design/1``); the optional sections without their certificates.
-CHECKSUMMED = ("params", "sigma", "X", "theta_box", "regions", *SECTIONS)
-
-
-def with_recomputed_checksum(doc: dict) -> dict:
-    numbers = {k: doc[k] for k in CHECKSUMMED if k in doc}
-    for name in SECTIONS:
-        if name in numbers:
-            numbers[name] = {k: v for k, v in numbers[name].items() if k != "certificate"}
-    doc["sha256"] = hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
-    return doc
 
 
 def load_edited(design, edit, tmp_path):
@@ -42,7 +30,7 @@ def load_edited(design, edit, tmp_path):
     doc.pop("spec", None)
     doc.pop("spec_sha256", None)
     path = tmp_path / "edited.json"
-    path.write_text(json.dumps(with_recomputed_checksum(doc)))
+    path.write_text(json.dumps(rebuild_checksum(doc)))
     return omnilpv.Design.load(path)
 
 

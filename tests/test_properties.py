@@ -9,7 +9,6 @@ times as many examples (see ``hypothesis_profiles.py``).
 """
 
 import copy
-import hashlib
 import json
 import math
 import string
@@ -19,6 +18,7 @@ import pytest
 from hypothesis import assume, event, example, given, settings, target
 from hypothesis import strategies as st
 from hypothesis_profiles import examples
+from test_design_file_attacks import rebuild_checksum
 
 import omnilpv
 from omnilpv import CertificateError, ConfigError, DesignFileError
@@ -213,13 +213,6 @@ def test_random_configs_give_a_clean_error_or_an_experiment(doc):
 
 
 # --- design files: valid, then numbers changed field by field ---------------------------------------------
-
-CHECKSUMMED = ("saturation", "params", "sigma", "X", "theta_box", "regions")
-
-
-def rebuild_checksum(doc):
-    numbers = {k: doc[k] for k in CHECKSUMMED if k in doc}
-    doc["sha256"] = hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
 
 
 @st.composite

@@ -97,8 +97,9 @@ def test_partial_and_reversed_virtual_actuators_are_certified(paper_design):
 # --- the design file's virtual_actuators section -----------------------------------------------
 
 import copy  # noqa: E402
-import hashlib  # noqa: E402
 import json  # noqa: E402
+
+from test_design_file_attacks import rebuild_checksum  # noqa: E402
 
 import omnilpv  # noqa: E402
 from omnilpv.control import virtual_actuator as va_module  # noqa: E402
@@ -110,9 +111,6 @@ from omnilpv.control.virtual_actuator import (  # noqa: E402
     virtual_actuator_bank,
 )
 from omnilpv.errors import DesignFileError  # noqa: E402
-
-#: The fields the checksum of omnilpv.design/1 covers (each section without its certificate).
-CHECKSUMMED = ("virtual_actuators", "params", "sigma", "X", "theta_box", "regions")
 
 
 @pytest.mark.parametrize(
@@ -158,18 +156,11 @@ def va_design(paper_design, lost_wheel_va):
     return add_virtual_actuators(paper_design, faults="lost@0")
 
 
-def _checksummed(doc):
-    numbers = {k: doc[k] for k in CHECKSUMMED if k in doc}
-    numbers["virtual_actuators"] = {k: v for k, v in numbers["virtual_actuators"].items() if k != "certificate"}
-    doc["sha256"] = hashlib.sha256(json.dumps(numbers, sort_keys=True).encode()).hexdigest()
-    return doc
-
-
 def _load_edited(design, edit, tmp_path):
     doc = copy.deepcopy(design.to_dict())
     edit(doc["virtual_actuators"])
     path = tmp_path / "edited.json"
-    path.write_text(json.dumps(_checksummed(doc)))
+    path.write_text(json.dumps(rebuild_checksum(doc)))
     return omnilpv.Design.load(path)
 
 
