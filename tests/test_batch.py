@@ -159,3 +159,49 @@ def test_the_old_fault_arguments_are_gone_and_their_fault_is_a_wheel_fault_kind(
     assert f.describe() == "wheel 2 driven at 0.4 of its voltage at 0 s"
     with pytest.raises(ConfigError, match="gamma"):
         WheelFault(1, "attenuated", gamma=1.5)
+
+
+def test_a_batch_gives_the_same_numbers_on_one_thread_as_on_two(paper_design):
+    """Batches run their per-run loop on threads (``kernels.run_parallel``); each run draws its own noise stream, so
+    the records and metrics cannot depend on how many threads took the runs, nor on which took which."""
+    import numba
+
+    from omnilpv.robot.wheel_faults import WheelFault
+
+    kw = dict(
+        duration=0.5,
+        record_rate=1000.0,
+        noise_std=np.full(6, 1e-3),
+        seed=11,
+        faults=[None, [WheelFault(1, "stuck", time=0.2, voltage=-2.0)], None, None, None],
+    )
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = simulate_batch(paper_design, None, **kw)
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        two = simulate_batch(paper_design, None, **kw)
+    finally:
+        numba.set_num_threads(before)
+    for name in ("q", "qr", "u", "ur", "saturated"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert all(np.array_equal(one.metrics[k], two.metrics[k], equal_nan=True) for k in one.metrics)
+    assert not np.array_equal(one.q[0], one.q[2])  # the runs differ: their noise streams are their own
+
+
+def test_an_error_in_one_run_of_a_threaded_batch_reaches_the_caller():
+    from omnilpv.sim.kernels import run_parallel
+
+    class Runs:
+        q0s = np.zeros((6, 6))
+
+    done = []
+
+    def per_run(r, ctl, runs):
+        if r == 3:
+            raise RuntimeError("run 3 failed")
+        done.append(r)
+
+    with pytest.raises(RuntimeError, match="run 3 failed"):
+        run_parallel(per_run, None, Runs())
+    assert 3 not in done

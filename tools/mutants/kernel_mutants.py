@@ -57,13 +57,14 @@ MUTANTS = [
      "u0, u1, u2, u3)\n    h6 = h / 6.0\n    q[0] = x + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4)\n"
      "    q[1] = vx + h6 * (a1x + 2.0 * a2x + a3x + a4x)"),
     ("substeps", "the robot stepped by dt in every substep", KERNELS,
-     "        h = dt / substeps\n        for sub in range(substeps):",
-     "        h = dt\n        for sub in range(substeps):"),
+     "        h = dt / substeps\n        for k in range(n):",
+     "        h = dt\n        for k in range(n):"),
     ("sign-deadband", "sign() without its dead band (sign(0) = -1)", KERNELS,
-     "    if abs(v) <= SIGN_DEADBAND:\n        return 0.0", "    if abs(v) < 0.0:\n        return 0.0"),
+     "    return 1.0 * (v > SIGN_DEADBAND) - 1.0 * (v < -SIGN_DEADBAND)",
+     "    return 1.0 * (v > 0.0) - 1.0 * (v <= 0.0)"),
     ("reference-schedule", "the reference model scheduled on omega = 0", KERNELS,
-     "rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)\n        h = dt / substeps",
-     "rk4_held(coef, qr, ur, dt, s, c, 0.0, front, normal, sgn_w)\n        h = dt / substeps"),
+     "rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)\n                for sub in range(substeps):",
+     "rk4_held(coef, qr, ur, dt, s, c, 0.0, front, normal, sgn_w)\n                for sub in range(substeps):"),
 ]
 
 

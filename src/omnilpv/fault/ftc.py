@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..control.design import Design
 from ..control.virtual_actuator import VA_KINDS, VirtualActuator, body_input_matrix
@@ -103,17 +103,13 @@ DETECTION_COLUMNS = (
 )
 
 
-_JIT = dict(cache=True, error_model="numpy")
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
 
-# Compile time. numba's ``inline="always"`` re-types the callee's IR at every call site, and a
-# ``parallel=True`` kernel runs its array analysis and parfor passes over all of it, callees
-# compiled from inside it included: with the controller, the faulty RK4 and the detector inlined
-# into the prange body, its compile was the slowest of the package. Here the prange body is one call
-# of the per-run loop (:func:`_run_one`, a plain nopython function compiled beforehand by
-# :func:`omnilpv.sim.kernels.run_parallel`); in it the hot path stays inlined (the controller, at one
-# call site for both modes, and the reference step: calls there cost run time), the virtual actuator's control law
-# and the hiding matrix are calls, the plant step is :mod:`omnilpv.sim.kernels`' own compiled
-# function. The same arithmetic either way, so the same numbers.
+# Compile time. numba's ``inline="always"`` copies and re-types the callee's IR at every call site. In the per-run
+# loop (:func:`_run_one`, run side by side by :func:`omnilpv.sim.kernels.run_parallel`) the hot path stays inlined
+# (the controller, at one call site for both modes, and the reference step: calls there cost run time), the virtual
+# actuator's control law and the hiding matrix are calls, the plant step is :mod:`omnilpv.sim.kernels`' own
+# compiled function. The same arithmetic either way, so the same numbers.
 
 
 @njit(**_JIT)
@@ -163,20 +159,9 @@ def _wheel_speed(j, s, c, q, d):  # pragma: no cover - compiled
 FTCArrays = namedtuple("FTCArrays", ["va_gains", "va_ready", "body_B", "det_cfg", "ftc_on", "t_after"])
 
 
-@njit(**_JIT, parallel=True)
-def ftc_batch(ctl, runs, ftc, out, out_det):  # pragma: no cover - compiled
-    """Every run of the batch in parallel: one :func:`_run_one` per run (its own noise stream).
-
-    ``ctl``, ``runs``, ``out``: :data:`omnilpv.sim.kernels.ControlArrays`, ``RunArrays``, ``RunRecords``
-    (metrics :data:`FTC_METRICS`); ``ftc``: :data:`FTCArrays`; ``out_det`` (N, :data:`DETECTION_COLUMNS`).
-    """
-    for r in prange(runs.q0s.shape[0]):
-        _run_one(np.int64(r), ctl, runs, ftc, out, out_det)
-
-
 @njit(**_JIT)
 def _run_one(r, ctl, runs, ftc, out, out_det):  # pragma: no cover - compiled
-    """Run ``r`` of :func:`ftc_batch`: noise, faulty plant, controller, detector, the switch."""
+    """Run ``r`` of a fault-tolerant batch (:func:`omnilpv.sim.kernels.run_parallel`): noise, faulty plant, controller, detector, the switch."""
     coef, box_lo, box_hi, offset, gains = ctl.coef, ctl.box_lo, ctl.box_hi, ctl.offset, ctl.gains
     va_gains, va_ready, body_B, det_cfg, ftc_on = ftc.va_gains, ftc.va_ready, ftc.body_B, ftc.det_cfg, ftc.ftc_on
     t_after = ftc.t_after[r]
@@ -379,8 +364,7 @@ class FTC:
         out_u, out_ur = np.zeros((n, n_rec, 4)), np.zeros((n, n_rec, 4))
         out_sat = np.zeros((n, n_rec), dtype=np.bool_)
         run_parallel(
-            ftc_batch,
-            _run_one,  # the per-run loop compiled first, outside the parallel passes
+            _run_one,
             control_arrays(design),
             run_arrays(runs),
             FTCArrays(

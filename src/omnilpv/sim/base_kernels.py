@@ -17,9 +17,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from ..robot.model import SIGN_DEADBAND
 from .kernels import (
     JITTER_STREAM,
     KERNEL_OPTIONS,
@@ -33,6 +32,7 @@ from .kernels import (
     next_sample,
     rotate_heading,
     run_metrics,
+    sign_deadband,
     tracking_errors,
 )
 
@@ -46,7 +46,6 @@ __all__ = [
     "base_hardware_voltages",
     "base_hold",
     "base_run",
-    "base_batch",
 ]
 
 #: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3), the wrench per
@@ -63,19 +62,12 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-# The small helpers (`_sign`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by numba;
+# The small helpers (`sign_deadband`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by numba;
 # the larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round
 # differently compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py), and a call of the
 # reference step cost a sixth of the controller's sample. Inlining the controller or everything was slower or cost
 # minutes of compile (BENCHMARKS.md, "Compile-time and speed history").
 _HEAD = len(BASE_PLANT_COLUMNS) + 9  # where the wrench per volt starts
-
-
-@njit(**KERNEL_OPTIONS, inline="always")
-def _sign(v):
-    if abs(v) <= SIGN_DEADBAND:
-        return 0.0
-    return 1.0 if v > 0.0 else -1.0
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
@@ -85,9 +77,9 @@ def base_acc(pr, s, c, vx, vy, w, f0, f1, f2):
     as the 3 x 3 product ``D nu``."""
     front = c * vx + s * vy
     normal = -s * vx + c * vy
-    fx = f0 - (pr[9] * front + pr[10] * normal + pr[11] * w) - pr[2] * front - pr[5] * _sign(front)
-    fy = f1 - (pr[12] * front + pr[13] * normal + pr[14] * w) - pr[3] * normal - pr[6] * _sign(normal)
-    tq = f2 - (pr[15] * front + pr[16] * normal + pr[17] * w) - pr[4] * w - pr[7] * _sign(w)
+    fx = f0 - (pr[9] * front + pr[10] * normal + pr[11] * w) - pr[2] * front - pr[5] * sign_deadband(front)
+    fy = f1 - (pr[12] * front + pr[13] * normal + pr[14] * w) - pr[3] * normal - pr[6] * sign_deadband(normal)
+    tq = f2 - (pr[15] * front + pr[16] * normal + pr[17] * w) - pr[4] * w - pr[7] * sign_deadband(w)
     ax = (c * fx - s * fy) / pr[0]
     ay = (s * fx + c * fy) / pr[0]
     if pr[8] != 0.0:  # the paper's (2), (4): the omega x v term
@@ -201,11 +193,11 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     mo = ctl.model
     omega = qm[5]
     cross = _velocity_block(mo, s, c, omega, L)
-    sf = _sign(qm[1] * c + qm[3] * s)
-    sn = _sign(-qm[1] * s + qm[3] * c)
+    sf = sign_deadband(qm[1] * c + qm[3] * s)
+    sn = sign_deadband(-qm[1] * s + qm[3] * c)
     cx = mo[9] * c * sf - mo[10] * s * sn
     cy = mo[9] * s * sf + mo[10] * c * sn
-    cw = mo[11] * _sign(omega)
+    cw = mo[11] * sign_deadband(omega)
     # beta = ddp - L dp - c(q), then u^r = Bb^+ T^T beta
     lx, ly, lw = _apply(L, d[0], d[1], d[2])
     bx, by, bw = d[3] - lx - cx, d[4] - ly - cy, d[5] - lw - cw
@@ -506,10 +498,3 @@ def _base_loop(r, ctl, runs, out, timed):
     for j in range(nw):
         row[10 + j] = peak[j]
     row[10 + nw] = status
-
-
-@njit(**KERNEL_OPTIONS, parallel=True)
-def base_batch(ctl, runs, out):
-    """Every run of ``runs`` (:func:`base_run`) in parallel, one thread-independent noise stream each."""
-    for r in prange(runs.q0s.shape[0]):
-        base_run(np.int64(r), ctl, runs, out)

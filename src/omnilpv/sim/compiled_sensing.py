@@ -44,7 +44,6 @@ from .sensing_kernels import (
     POSE_TIME_TOL,
     ObserverArrays,
     SensorArrays,
-    closed_loop_batch_sensing,
     normal_pair,
     sensing_run,
 )
@@ -224,7 +223,6 @@ def run_sensing_batch(
     out_u, out_ur = np.empty((n, n_rec, 4)), np.empty((n, n_rec, 4))
     out_sat = np.empty((n, n_rec), dtype=np.bool_)
     run_parallel(
-        closed_loop_batch_sensing,
         sensing_run,
         control_arrays(design),
         run_arrays(runs),

@@ -14,12 +14,15 @@ Layout of ``coef``: ``(A11, A22, A33, b, b3, K11, K22, K33, u_max)``, see
 
 from __future__ import annotations
 
+import itertools
 import math
+import threading
 from collections import namedtuple
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..robot.model import SIGN_DEADBAND
 
@@ -28,12 +31,12 @@ __all__ = [
     "STATUS_OK",
     "STATUS_NONFINITE",
     "closed_loop",
-    "closed_loop_batch",
     "BATCH_METRICS",
     "batch_metric_names",
     "fault_levels",
     "effective_voltages",
     "plant_step",
+    "sign_deadband",
     "batch_run",
     "splitmix64",
     "add_noise",
@@ -79,7 +82,7 @@ _TWO_PI = 2.0 * math.pi
 #: the code compiled fresh and the code loaded from numba's cache round differently (measured:
 #: 3e-13 apart), so a campaign's workers would disagree with each other. The results move
 #: by a few ulps against a strict IEEE build; the tests hold the kernels to the NumPy path.
-_COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
+_COMPILE = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 #: The compiler options above, for the kernels of the other modules (one set of flags for every loop).
 KERNEL_OPTIONS = _COMPILE
 
@@ -95,10 +98,14 @@ KERNEL_OPTIONS = _COMPILE
 
 
 @njit(**_COMPILE, inline="always")
-def _sgn(v):
-    if abs(v) <= SIGN_DEADBAND:
-        return 0.0
-    return 1.0 if v > 0.0 else -1.0
+def sign_deadband(v):
+    """:func:`omnilpv.robot.model.coulomb_sign` of one number, without a branch.
+
+    Branch-free on purpose: numba copies an inlined function's whole variable scope once per basic block, so the
+    branches of this helper, inlined dozens of times per loop, cost most of the cold compile (BENCHMARKS.md,
+    "Cold compile"). A NaN gives 0 here (the loop stops on it anyway).
+    """
+    return 1.0 * (v > SIGN_DEADBAND) - 1.0 * (v < -SIGN_DEADBAND)
 
 
 @njit(**_COMPILE, inline="always")
@@ -132,7 +139,22 @@ def _acc(coef, s, c, omega, front, normal, sgn_w, vx, vy, w, u0, u1, u2, u3):
 @njit(**_COMPILE, inline="always")
 def _robot_acc(coef, s, c, vx, vy, w, u0, u1, u2, u3):
     """Robot accelerations (2), (4), (6): scheduled on its own state (``s, c`` of its heading)."""
-    return _acc(coef, s, c, w, _sgn(vx * c + vy * s), _sgn(-vx * s + vy * c), _sgn(w), vx, vy, w, u0, u1, u2, u3)
+    return _acc(
+        coef,
+        s,
+        c,
+        w,
+        sign_deadband(vx * c + vy * s),
+        sign_deadband(-vx * s + vy * c),
+        sign_deadband(w),
+        vx,
+        vy,
+        w,
+        u0,
+        u1,
+        u2,
+        u3,
+    )
 
 
 @njit(**_COMPILE, inline="always")
@@ -386,92 +408,23 @@ def controller_step(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     s = math.sin(qm[4])
     c = math.cos(qm[4])
     omega = qm[5]
-    front = _sgn(qm[1] * c + qm[3] * s)
-    normal = _sgn(-qm[1] * s + qm[3] * c)
-    sgn_w = _sgn(omega)
+    front = sign_deadband(qm[1] * c + qm[3] * s)
+    normal = sign_deadband(-qm[1] * s + qm[3] * c)
+    sgn_w = sign_deadband(omega)
     _feedforward(coef, s, c, omega, front, normal, sgn_w, d, ur)
     sat = control_law(coef, box_lo, box_hi, offset, gains, s, c, qm, qr, ur, u)
     return sat, s, c, omega, front, normal, sgn_w
 
 
-@njit(**_COMPILE, inline="always")
-def _sample(
-    coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, d, q, qr, ur, u, advance, faults, t, lev, ue, faulty
-):
-    """One controller sample: feedforward and control at ``q``; then, if ``advance``, the hold interval.
+def _loop_kernel(faulty: bool):
+    """The compiled loop of :func:`closed_loop`, one copy per value of ``faulty`` (a constant of each copy).
 
-    ``faulty`` is a constant at each call site (see :func:`closed_loop`): with ``False`` the
-    compiled loop holds no fault code at all. Returns True when a wheel saturated.
+    ``faulty`` is a closure constant, so numba prunes the branch it decides before it inlines anything: the healthy
+    copy holds no fault code at all (a runtime test per step, or even an untaken call of :func:`plant_step`,
+    costs a large share of the kernel: BENCHMARKS.md, speed history), and the faulty copy no inlined healthy RK4.
     """
-    sat, s, c, omega, front, normal, sgn_w = controller_step(coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u)
-    if advance:
-        # Reference model on the held sample (the Coulomb terms then cancel exactly): one step of length dt.
-        rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
-        h = dt / substeps
-        for sub in range(substeps):
-            if faulty:
-                plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, t, lev, ue)
-            else:
-                robot_rk4(plant_coef, q, u, h, s, c, sub == 0)
-    return sat
 
-
-@njit(**_COMPILE)
-def closed_loop(
-    coef,
-    plant_coef,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    dt,
-    substeps,
-    desired,
-    q0,
-    qr0,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-    faults,
-):
-    """The whole sampled-data loop of Section 5, sample by sample.
-
-    ``coef`` is the design model (feedforward, reference model, scheduling);
-    ``plant_coef`` the robot actually driven (the same for the paper's run).
-    ``desired[k] = (x_d', y_d', theta_d', x_d'', y_d'', theta_d'')`` at ``t_k + dt/2``
-    (the mid-point of the hold interval, so the held feedforward is second-order
-    accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
-    applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
-    (:func:`omnilpv.robot.wheel_faults.kernel_faults`; ``onset = inf`` for none). Returns a status code.
-    """
-    # Two specialisations of one loop: the constant flag is folded after inlining, so the paper's run
-    # (no fault) pays nothing for the fault model (a runtime test per step, or even an untaken call of
-    # plant_step in the loop, costs a large share of the kernel: BENCHMARKS.md, speed history).
-    for j in range(4):
-        if faults[j, 0] < math.inf:
-            return _loop(
-                coef,
-                plant_coef,
-                box_lo,
-                box_hi,
-                offset,
-                gains,
-                dt,
-                substeps,
-                desired,
-                q0,
-                qr0,
-                out_q,
-                out_qr,
-                out_u,
-                out_ur,
-                out_sat,
-                faults,
-                True,
-            )
-    return _loop(
+    def loop(
         coef,
         plant_coef,
         box_lo,
@@ -489,71 +442,62 @@ def closed_loop(
         out_ur,
         out_sat,
         faults,
-        False,
-    )
+    ):
+        n = out_q.shape[0]
+        q = q0.copy()
+        qr = qr0.copy()
+        ur = np.empty(4)
+        u = np.empty(4)
+        lev = np.zeros(4)
+        ue = np.empty(4)
+        h = dt / substeps
+        for k in range(n):
+            for i in range(6):
+                if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
+                    return STATUS_NONFINITE
+                out_q[k, i] = q[i]
+                out_qr[k, i] = qr[i]
+            sat, s, c, omega, front, normal, sgn_w = controller_step(
+                coef, box_lo, box_hi, offset, gains, desired[k], q, qr, ur, u
+            )
+            if k < n - 1:
+                # Reference model on the held sample (the Coulomb terms then cancel exactly): one step of length dt.
+                rk4_held(coef, qr, ur, dt, s, c, omega, front, normal, sgn_w)
+                for sub in range(substeps):
+                    if faulty:
+                        plant_step(plant_coef, q, u, h, s, c, sub == 0, faults, k * dt, lev, ue)
+                    else:
+                        robot_rk4(plant_coef, q, u, h, s, c, sub == 0)
+            for j in range(4):
+                out_u[k, j] = u[j]
+                out_ur[k, j] = ur[j]
+            out_sat[k] = sat
+        return STATUS_OK
+
+    loop.__name__ = loop.__qualname__ = "closed_loop_faulty" if faulty else "closed_loop_healthy"
+    return njit(**_COMPILE)(loop)
 
 
-@njit(**_COMPILE, inline="always")
-def _loop(
-    coef,
-    plant_coef,
-    box_lo,
-    box_hi,
-    offset,
-    gains,
-    dt,
-    substeps,
-    desired,
-    q0,
-    qr0,
-    out_q,
-    out_qr,
-    out_u,
-    out_ur,
-    out_sat,
-    faults,
-    faulty,
-):
-    """The body of :func:`closed_loop`, with ``faulty`` a constant at each of its two call sites."""
-    n = out_q.shape[0]
-    q = q0.copy()
-    qr = qr0.copy()
-    ur = np.empty(4)
-    u = np.empty(4)
-    lev = np.zeros(4)
-    ue = np.empty(4)
-    for k in range(n):
-        for i in range(6):
-            if not math.isfinite(q[i]) or not math.isfinite(qr[i]):
-                return STATUS_NONFINITE
-            out_q[k, i] = q[i]
-            out_qr[k, i] = qr[i]
-        sat = _sample(
-            coef,
-            plant_coef,
-            box_lo,
-            box_hi,
-            offset,
-            gains,
-            dt,
-            substeps,
-            desired[k],
-            q,
-            qr,
-            ur,
-            u,
-            k < n - 1,
-            faults,
-            k * dt,
-            lev,
-            ue,
-            faulty,
-        )
-        for j in range(4):
-            out_u[k, j] = u[j]
-            out_ur[k, j] = ur[j]
-        out_sat[k] = sat
-    return STATUS_OK
+_CLOSED_LOOP = {False: _loop_kernel(False), True: _loop_kernel(True)}
+
+
+def closed_loop(*args):
+    """The whole sampled-data loop of Section 5, sample by sample; returns a status code.
+
+    Arguments: ``coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0, out_q, out_qr,
+    out_u, out_ur, out_sat, faults``.
+
+    ``coef`` is the design model (feedforward, reference model, scheduling);
+    ``plant_coef`` the robot actually driven (the same for the paper's run).
+    ``desired[k] = (x_d', y_d', theta_d', x_d'', y_d'', theta_d'')`` at ``t_k + dt/2``
+    (the mid-point of the hold interval, so the held feedforward is second-order
+    accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
+    applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
+    (:func:`omnilpv.robot.wheel_faults.kernel_faults`; ``onset = inf`` for none): a run with none runs the copy
+    of the loop that holds no fault code.
+    """
+    faults = args[-1]
+    return _CLOSED_LOOP[bool(np.any(faults[:, 0] < math.inf))](*args)
 
 
 def batch_metric_names(n_wheels: int) -> tuple[str, ...]:
@@ -574,7 +518,7 @@ def batch_metric_names(n_wheels: int) -> tuple[str, ...]:
     )
 
 
-#: Columns of the per-run metrics written by :func:`closed_loop_batch`.
+#: Columns of the per-run metrics written by :func:`batch_run`.
 BATCH_METRICS = batch_metric_names(4)
 
 
@@ -879,26 +823,15 @@ def run_metrics(
     m[9] = math.sqrt(sum_head2 / total) if total > 0 else 0.0
 
 
-@njit(**_COMPILE, parallel=True)
-def closed_loop_batch(ctl, runs, out):
-    """Many closed loops in parallel; per-run metrics computed on the fly (no full trajectories held).
+@njit(**_COMPILE)
+def batch_run(r, ctl, runs, out):
+    """Run ``r`` of a batch (:func:`run_parallel`): its states, metrics and records in row ``r`` of ``out``.
 
     ``ctl`` (:data:`ControlArrays`), ``runs`` (:data:`RunArrays`), ``out`` (:data:`RunRecords`). The
     controller sees the measured state (the run's own noise stream: the same numbers on any thread);
     the plant, after the input delay, and the metrics use the true one. Metrics follow
     :func:`omnilpv.sim.metrics.tracking_metrics`, in the order of :data:`BATCH_METRICS`.
     """
-    for r in prange(runs.q0s.shape[0]):
-        batch_run(np.int64(r), ctl, runs, out)
-
-
-# Compile time: a ``parallel=True`` kernel runs numba's array analysis and parfor passes over every
-# callee compiled from inside it. The prange body is therefore one call of the per-run loop, compiled
-# beforehand for the arguments at hand (:func:`run_parallel`), so the parallel kernel only links it in;
-# inside it the hot path stays inlined.
-@njit(**_COMPILE)
-def batch_run(r, ctl, runs, out):
-    """Run ``r`` of :func:`closed_loop_batch`: its states, metrics and records in row ``r`` of ``out``."""
     n = runs.desired.shape[0]
     dt = runs.dt
     substeps = runs.substeps
@@ -997,15 +930,39 @@ def batch_run(r, ctl, runs, out):
     m[14] = status
 
 
-_PER_RUN_READY: set[tuple] = set()
+def run_parallel(per_run, *args) -> None:
+    """``per_run(r, *args)`` for every run ``r`` of ``args[1]`` (a :data:`RunArrays`), on numba's thread count.
 
+    The per-run loops release the GIL (``nogil``), so Python threads run them side by side, each taking the next
+    run when it is done with one. Every run draws its own noise stream, so its numbers do not depend on the thread
+    that ran it. A ``parallel=True`` kernel around the loop would cost a cold compile of its own (numba's parfor
+    passes, and LLVM optimising the whole linked loop again: BENCHMARKS.md, "Cold compile"); the runs are long
+    and independent, so threads run them as fast.
+    """
+    n = int(args[1].q0s.shape[0])
+    threads = min(numba.get_num_threads(), n)
+    if threads <= 1:
+        for r in range(n):
+            per_run(r, *args)
+        return
+    runs = itertools.count()  # next() under the GIL: each run is taken by one thread
+    stop = threading.Event()
 
-def run_parallel(kernel, per_run, *args) -> None:
-    """``kernel(*args)``, a ``parallel=True`` kernel whose prange body calls ``per_run(r, *args)``, with
-    ``per_run`` compiled (or loaded from the cache) first for these argument types, outside the parallel
-    kernel's passes (see :func:`batch_run`)."""
-    sig = tuple(numba.typeof(a) for a in args)
-    if hasattr(per_run, "compile") and (per_run, sig) not in _PER_RUN_READY:  # NUMBA_DISABLE_JIT: plain Python
-        per_run.compile((numba.types.int64, *sig))
-        _PER_RUN_READY.add((per_run, sig))
-    kernel(*args)
+    def work() -> None:
+        while not stop.is_set():
+            r = next(runs)
+            if r >= n:
+                return
+            try:
+                per_run(r, *args)
+            except BaseException:
+                stop.set()
+                raise
+
+    with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="omnilpv-run") as pool:
+        futures = [pool.submit(work) for _ in range(threads)]
+        try:
+            for f in futures:
+                f.result()
+        finally:
+            stop.set()

@@ -28,7 +28,7 @@ from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, PlanarPath, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constants, check_faults, kernel_faults
 from ..validate import count, number, state_vector
-from .base_kernels import BASE_PLANT_COLUMNS, BaseControl, base_batch, base_run
+from .base_kernels import BASE_PLANT_COLUMNS, BaseControl, base_run
 from .kernels import (
     BATCH_METRICS,
     STATUS_OK,
@@ -37,7 +37,6 @@ from .kernels import (
     RunRecords,
     batch_metric_names,
     batch_run,
-    closed_loop_batch,
     run_parallel,
 )
 from .timing import Timing, timing_rows
@@ -687,8 +686,7 @@ def run_model_batch(design: Design, runs: Runs, *, metrics: bool = True) -> Batc
     out_u, out_ur = np.empty((n, n_rec, 4)), np.empty((n, n_rec, 4))
     out_sat = np.empty((n, n_rec), dtype=np.bool_)
     run_parallel(
-        closed_loop_batch,
-        batch_run,  # the per-run loop compiled first (kernels.run_parallel)
+        batch_run,
         control_arrays(design),
         run_arrays(runs),
         RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
@@ -742,10 +740,7 @@ def _run_base_batch(design: Design, runs: Runs, *, metrics: bool = True) -> Batc
         run_arrays(runs)._replace(plant_coefs=base_plant_rows(runs.plants)),
         RunRecords(out_metrics, out_q, out_qr, out_u, out_ur, out_sat),
     )
-    if n == 1:  # one run (simulate): the per-run loop alone, without compiling the parallel kernel around it
-        base_run(0, *args)
-    else:
-        run_parallel(base_batch, base_run, *args)
+    run_parallel(base_run, *args)
     table = {name: out_metrics[:, i].copy() for i, name in enumerate(names)}
     return BatchResult(
         runs.t_recorded, out_q, out_qr, out_u, out_ur, runs.desired_recorded, out_sat, table, runs.rate, "compiled"

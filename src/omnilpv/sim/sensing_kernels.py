@@ -1,8 +1,8 @@
 """Compiled (numba) kernels of the closed loop with sensors: a gyro and an external pose measured, the certified LPV
 observer (:class:`omnilpv.estimation.LPVObserver`) turning them into the estimate the controller reads.
 
-The loop is its own per-run function (:func:`sensing_run`) and parallel kernel (:func:`closed_loop_batch_sensing`),
-beside :func:`omnilpv.sim.kernels.batch_run`: the loop without sensors keeps its code, its compile time and its numbers.
+The loop is its own per-run function (:func:`sensing_run`, run side by side by
+:func:`~omnilpv.sim.kernels.run_parallel`), beside :func:`omnilpv.sim.kernels.batch_run`: the loop without sensors keeps its code, its compile time and its numbers.
 It reuses that loop's inlined pieces (:func:`~omnilpv.sim.kernels.run_start`, ``controller_step``, ``rk4_held``,
 ``robot_rk4``, ``plant_step``, ``delay_line``, ``record_sample`` ...), so the controller, the reference model and the
 plant are the same arithmetic in both.
@@ -30,9 +30,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from ..robot.model import SIGN_DEADBAND
 from .kernels import (
     STATUS_NONFINITE,
     STATUS_OK,
@@ -43,6 +42,7 @@ from .kernels import (
     record_sample,
     rk4_held,
     run_start,
+    sign_deadband,
     splitmix64,
     tracking_errors,
     voltage_power,
@@ -59,7 +59,6 @@ __all__ = [
     "gyro_reading",
     "pose_reading",
     "sensing_run",
-    "closed_loop_batch_sensing",
 ]
 
 #: XOR-ed into a run's seed for its gyro's stream (the measurement-noise stream is the seed itself, the jitter's
@@ -110,13 +109,6 @@ def normal_pair(state):
     state, u2 = splitmix64(state)
     rad = math.sqrt(-2.0 * math.log(1.0 - u1))
     return state, rad * math.cos(_TWO_PI * u2), rad * math.sin(_TWO_PI * u2)
-
-
-@njit(**_COMPILE, inline="always")
-def _sign(v):
-    if abs(v) <= SIGN_DEADBAND:
-        return 0.0
-    return 1.0 if v > 0.0 else -1.0
 
 
 # -- the observer ------------------------------------------------------------------------------------------------
@@ -192,11 +184,11 @@ def _derivative(obs, row, G, q, u, y, out):
     out[5] += aq5 + bu5
     sq = math.sin(q[4])
     cq = math.cos(q[4])
-    front = _sign(q[1] * cq + q[3] * sq)
-    normal = _sign(-q[1] * sq + q[3] * cq)
+    front = sign_deadband(q[1] * cq + q[3] * sq)
+    normal = sign_deadband(-q[1] * sq + q[3] * cq)
     out[1] += K[0] * cq * front - K[1] * sq * normal
     out[3] += K[0] * sq * front + K[1] * cq * normal
-    out[5] += K[2] * _sign(q[5])
+    out[5] += K[2] * sign_deadband(q[5])
 
 
 @njit(**_COMPILE)
@@ -359,22 +351,9 @@ def _control(ctl, d, qm, qr, ur, u):
 # -- the loop -----------------------------------------------------------------------------------------------------
 
 
-@njit(**_COMPILE, parallel=True)
-def closed_loop_batch_sensing(ctl, runs, sens, obs, out, q_hat):
-    """Many closed loops with sensors and the LPV observer in parallel (:func:`sensing_run` per run).
-
-    ``ctl`` (:data:`~omnilpv.sim.kernels.ControlArrays`), ``runs`` (:data:`~omnilpv.sim.kernels.RunArrays`; its
-    noise and timing are not read: the sensors are the noise, the hardware is ideal), ``sens``
-    (:data:`SensorArrays`), ``obs`` (:data:`ObserverArrays`), ``out`` (:data:`~omnilpv.sim.kernels.RunRecords`)
-    and ``q_hat`` (N, M, 6), the estimates recorded as ``out.q``.
-    """
-    for r in prange(runs.q0s.shape[0]):
-        sensing_run(np.int64(r), ctl, runs, sens, obs, out, q_hat)
-
-
 @njit(**_COMPILE)
 def sensing_run(r, ctl, runs, sens, obs, out, q_hat):
-    """Run ``r`` of :func:`closed_loop_batch_sensing`; the order of ``omnilpv.sim.simulate._run_numpy`` with
+    """Run ``r`` of a batch with sensors (:func:`~omnilpv.sim.kernels.run_parallel`); the order of ``omnilpv.sim.simulate._run_numpy`` with
     sensors: at ``t_k`` the sensors read the true state, the observer takes them with the voltages of the hold
     that ended, the controller reads its estimate; the plant then gets the (delayed) voltages over the hold."""
     n = runs.desired.shape[0]
