@@ -25,6 +25,7 @@ from omnilpv.lpv import CirclePartition, DecayRateFamily, LMIRegion, certify, sy
 from omnilpv.lpv.certificate import _workers as certificate_workers
 from omnilpv.robot.errormodel import polytopic_system, theta_box
 from omnilpv.sim.metrics import tracking_metrics, tracking_metrics_compiled
+from omnilpv.sim.runs import circle_path
 from omnilpv.sim.simulate import _run_compiled, _run_numpy, desired_positions, desired_rates
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -236,9 +237,11 @@ def main() -> int:
     run = omnilpv.simulate(design)
     grid = run.t
     circle = omnilpv.Circle()
+    path, circle_desired = circle_path(circle, grid, dt)
     loop = interleaved_medians(
         {
-            "kernel": lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0),
+            "kernel": lambda: _run_compiled(design, params, dt, 1, None, q0, qr0, circle=(path, grid, circle_desired)),
+            "kernel_arrays": lambda: _run_compiled(design, params, dt, 1, rates, q0, qr0),
             "simulate": lambda: omnilpv.simulate(design),
             "rates": lambda: desired_rates(circle, grid, dt),
             "positions": lambda: desired_positions(circle, grid),
@@ -256,7 +259,11 @@ def main() -> int:
     log("## Closed loop: the Section 5 run (20 s at 1 kHz, 20,000 samples, one core)\n")
     log("| engine | time per run | ratio to compiled kernel |")
     log("|---|---|---|")
-    log(f"| compiled kernel (numba) | {t_kernel * 1e3:.2f} ms | 1 |")
+    log(f"| compiled kernel (numba), sampling the circle itself: what `simulate` runs | {t_kernel * 1e3:.2f} ms | 1 |")
+    log(
+        f"| compiled kernel on the desired rates sampled beforehand (any other path) | "
+        f"{loop['kernel_arrays'] * 1e3:.2f} ms | {loop['kernel_arrays'] / t_kernel:.2f} |"
+    )
     log(
         f"| `omnilpv.simulate` (kernel + trajectory sampling + metrics) | {t_simulate * 1e3:.2f} ms | "
         f"{t_simulate / t_kernel:.2f} |"
@@ -266,21 +273,24 @@ def main() -> int:
         f"| NumPy model + `scipy.integrate.solve_ivp` per hold interval (measured on {IVP_SECONDS:g} s, scaled) | "
         f"{t_ivp:.1f} s | {t_ivp / t_kernel:.0f} |"
     )
-    log(f"\nKernel: {t_kernel / 20000 * 1e9:.0f} ns per closed-loop sample (two RK4 steps, feedforward, schedule).\n")
+    log(
+        f"\nKernel: {t_kernel / 20000 * 1e9:.0f} ns per closed-loop sample (two RK4 steps, feedforward, schedule, "
+        "and the circle at the sample and at the hold's mid-point: the numbers of `Circle.evaluate`, bit for bit).\n"
+    )
     log("Where `simulate()` spends the time around its kernel (medians of 60 interleaved repeats):\n")
     log("| part | time | share of the kernel's time |")
     log("|---|---|---|")
     for name, label in (
-        ("rates", "desired rates at the hold mid-points (one `evaluate`, compiled transpose)"),
-        ("positions", "desired positions at the samples (one `evaluate`)"),
+        ("rates", "desired rates at the hold mid-points, for any other path (one `evaluate`, compiled transpose)"),
+        ("positions", "desired positions at the samples, for any other path (one `evaluate`)"),
         ("metrics", "metrics, one compiled pass"),
         ("metrics_numpy", "metrics, the NumPy reference path (not used by the compiled engine)"),
     ):
         log(f"| {label} | {loop[name] * 1e3:.2f} ms | {loop[name] / t_kernel:.2f} |")
     log(
-        f"| the rest: `simulate` less the kernel and the parts above (validation, the result, the parts slower "
-        f"inside `simulate` than alone) | "
-        f"{(t_simulate - t_kernel - loop['rates'] - loop['positions'] - loop['metrics']) * 1e3:.2f} ms | - |\n"
+        f"| the rest: `simulate` less the kernel and the compiled metrics (validation, the headings, the result, "
+        f"the parts slower inside `simulate` than alone) | "
+        f"{(t_simulate - t_kernel - loop['metrics']) * 1e3:.2f} ms | - |\n"
     )
 
     # -- batch --------------------------------------------------------------------

@@ -182,3 +182,65 @@ def test_numpy_integers_are_partitions():
     from omnilpv.control.design import make_partition
 
     assert make_partition(np.int64(8)).n_regions == make_partition(8).n_regions == 8
+
+
+@pytest.mark.parametrize(
+    "circle",
+    [
+        Circle(),
+        Circle(radius=1.3, period=17.0, clockwise=True, heading_offset=0.7),
+        Circle(radius=0.8, period=12.0, heading=0.4),
+    ],
+    ids=["paper", "clockwise-offset", "constant-heading"],
+)
+@pytest.mark.parametrize("faulty", [False, True], ids=["healthy", "stuck-wheel"])
+def test_the_loop_samples_the_circle_as_circle_evaluate_does(paper_design, circle, faulty):
+    """``simulate`` lets the compiled loop sample the circle itself (``kernels.circle_sample``): ``x_d, y_d`` are
+    libm's cosine and sine times the radius, and the run is the loop on the rates NumPy samples from
+    ``Circle.evaluate``, bit for bit wherever NumPy's sine is libm's (else to rounding)."""
+    import math
+
+    from run_tolerances import state_bound
+
+    from omnilpv.robot.wheel_faults import WheelFault
+    from omnilpv.sim.runs import circle_path, desired_positions, desired_rates
+    from omnilpv.sim.simulate import _run_compiled
+
+    faults = [WheelFault(2, "stuck", time=0.4, voltage=-3.0)] if faulty else None
+    run = omnilpv.simulate(paper_design, circle, duration=1.0, rate=800.0, faults=faults)
+    t, dt = run.t, 1.0 / 800.0
+    assert circle_path(circle, t, dt) is not None  # this run took the sampling loop
+    w = circle.angular_rate
+    libm_xy = np.array([[circle.radius * math.cos(w * tk), circle.radius * math.sin(w * tk)] for tk in t])
+    assert np.array_equal(run.desired[:, :2], libm_xy)
+    assert np.array_equal(run.desired[:, 2], desired_positions(circle, t)[:, 2])
+    rates = desired_rates(circle, t, dt)
+    q, qr, u, ur, sat = _run_compiled(
+        paper_design, paper_design.params, dt, 1, rates, run.q[0], run.qr[0], faults or ()
+    )
+    mid = t + 0.5 * dt
+    numpy_is_libm = np.array_equal(np.sin(w * mid), [math.sin(x) for x in w * mid]) and np.array_equal(
+        np.cos(w * mid), [math.cos(x) for x in w * mid]
+    )
+    if numpy_is_libm:
+        assert np.array_equal(run.q, q) and np.array_equal(run.u, u) and np.array_equal(run.qr, qr)
+    else:  # NumPy's own vectorised sine: the same loop on rates an ulp apart
+        assert np.max(np.abs(run.q - q)) <= state_bound(q, q.shape[0])
+
+
+def test_a_path_the_loop_cannot_sample_is_sampled_by_numpy(paper_design):
+    from omnilpv.robot.trajectory import Lemniscate
+    from omnilpv.sim.runs import circle_path
+
+    t = np.arange(11) * 1e-3
+    assert circle_path(Circle(heading="tangent"), t, 1e-3) is None
+    assert circle_path(Lemniscate(), t, 1e-3) is None
+
+    class Shifted(Circle):  # a subclass may change the path: never sampled as the circle
+        def planar(self, t):
+            xy, d1, d2, d3 = super().planar(t)
+            return xy + 1.0, d1, d2, d3
+
+    assert circle_path(Shifted(), t, 1e-3) is None
+    run = omnilpv.simulate(paper_design, Shifted(), duration=0.2)
+    assert np.allclose(run.desired[:, 0], 1.0 + 2.0 * np.cos(2 * np.pi * run.t / 20.0), atol=1e-12)

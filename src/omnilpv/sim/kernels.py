@@ -31,6 +31,8 @@ __all__ = [
     "STATUS_OK",
     "STATUS_NONFINITE",
     "closed_loop",
+    "circle_sample",
+    "CIRCLE_PATH",
     "BATCH_METRICS",
     "batch_metric_names",
     "fault_levels",
@@ -416,6 +418,36 @@ def controller_step(coef, box_lo, box_hi, offset, gains, d, qm, qr, ur, u):
     return sat, s, c, omega, front, normal, sgn_w
 
 
+#: Entries of the ``path`` of a circle sampled inside the loop (:func:`circle_sample`): its radius, angular rate,
+#: the heading's rate, half the sample time and the three products of (14)-(21) as NumPy's ``Circle.planar``
+#: forms them, so that the loop's samples are its numbers.
+CIRCLE_PATH = ("rho", "w", "heading_rate", "half_dt", "-rho w", "rho w", "-rho w^2")
+
+
+@njit(**_COMPILE, inline="always")
+def circle_sample(path, t, pos, d):
+    """The circle (14)-(21) at the sample ``t``: ``x_d, y_d`` into ``pos[0:2]``, and the desired rates at the
+    hold's mid-point ``t + dt/2`` into ``d`` (returned), each a product of a sine or cosine and a constant.
+
+    Only products (and the one sum ``t + dt/2``, of a loaded time and a given half step), so the fused
+    multiply-adds that ``contract`` allows cannot form: the numbers are those of
+    :meth:`omnilpv.robot.trajectory.Circle.evaluate` wherever NumPy's sine is libm's.
+    """
+    w = path[1]
+    wt = w * t
+    pos[0] = path[0] * math.cos(wt)
+    pos[1] = path[0] * math.sin(wt)
+    wm = w * (t + path[3])
+    sm, cm = math.sin(wm), math.cos(wm)
+    d[0] = path[4] * sm
+    d[1] = path[5] * cm
+    d[2] = path[2]
+    d[3] = path[6] * cm
+    d[4] = path[6] * sm
+    d[5] = 0.0
+    return d
+
+
 def _loop_kernel(faulty: bool):
     """The compiled loop of :func:`closed_loop`, one copy per value of ``faulty`` (a constant of each copy).
 
@@ -441,9 +473,14 @@ def _loop_kernel(faulty: bool):
         out_u,
         out_ur,
         out_sat,
+        path,
+        grid,
+        out_pos,
         faults,
     ):
         n = out_q.shape[0]
+        sampled = path.size > 0  # the circle sampled here (circle_path), else the rows of desired
+        d_k = np.empty(6)
         q = q0.copy()
         qr = qr0.copy()
         ur = np.empty(4)
@@ -457,8 +494,12 @@ def _loop_kernel(faulty: bool):
                     return STATUS_NONFINITE
                 out_q[k, i] = q[i]
                 out_qr[k, i] = qr[i]
+            if sampled:
+                d = circle_sample(path, grid[k], out_pos[k], d_k)
+            else:
+                d = desired[k]
             sat, s, c, omega, front, normal, sgn_w = controller_step(
-                coef, box_lo, box_hi, offset, gains, desired[k], q, qr, ur, u
+                coef, box_lo, box_hi, offset, gains, d, q, qr, ur, u
             )
             if k < n - 1:
                 # Reference model on the held sample (the Coulomb terms then cancel exactly): one step of length dt.
@@ -485,14 +526,16 @@ def closed_loop(*args):
     """The whole sampled-data loop of Section 5, sample by sample; returns a status code.
 
     Arguments: ``coef, plant_coef, box_lo, box_hi, offset, gains, dt, substeps, desired, q0, qr0, out_q, out_qr,
-    out_u, out_ur, out_sat, faults``.
+    out_u, out_ur, out_sat, path, grid, out_pos, faults``.
 
     ``coef`` is the design model (feedforward, reference model, scheduling);
     ``plant_coef`` the robot actually driven (the same for the paper's run).
     ``desired[k] = (x_d', y_d', theta_d', x_d'', y_d'', theta_d'')`` at ``t_k + dt/2``
     (the mid-point of the hold interval, so the held feedforward is second-order
     accurate). Row ``k`` of the outputs holds the state at ``t_k`` and the input
-    applied on ``[t_k, t_{k+1})``. ``faults`` (4, 7): the wheels' faults
+    applied on ``[t_k, t_{k+1})``. With a ``path`` (:data:`CIRCLE_PATH`), the loop samples the circle itself at
+    the times ``grid`` instead (``desired`` is not read), and writes ``x_d, y_d`` into the first two columns of
+    ``out_pos``; an empty ``path`` reads ``desired``. ``faults`` (4, 7): the wheels' faults
     (:func:`omnilpv.robot.wheel_faults.kernel_faults`; ``onset = inf`` for none): a run with none runs the copy
     of the loop that holds no fault code.
     """

@@ -25,7 +25,7 @@ from ..io import atomic_write
 from ..robot.errormodel import lpv_coordinates
 from ..robot.model import wheel_matrices
 from ..robot.params import RobotParams
-from ..robot.trajectory import Circle, PlanarPath, Trajectory
+from ..robot.trajectory import Circle, ConstantHeading, PlanarPath, RateHeading, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constants, check_faults, kernel_faults
 from ..validate import count, number, state_vector
 from .base_kernels import BASE_PLANT_COLUMNS, BaseControl, base_run
@@ -67,6 +67,7 @@ __all__ = [
     "check_rate",
     "sample_count",
     "sample_trajectory",
+    "circle_path",
     "desired_positions",
     "desired_rates",
     "kernel_array",
@@ -306,6 +307,25 @@ def sample_trajectory(trajectory: Trajectory, n_samples: int, dt: float) -> tupl
     """
     t = np.arange(n_samples + 1) * dt
     return t, desired_positions(trajectory, t), desired_rates(trajectory, t, dt)
+
+
+def circle_path(trajectory: Trajectory, t: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The Section 5 circle as the compiled single-run loop samples it itself: its ``path``
+    (:data:`~omnilpv.sim.kernels.CIRCLE_PATH`) and the desired positions (N+1, 3) with the heading filled in, the
+    loop to write ``x_d, y_d``; None for any other path (a subclass of :class:`Circle` included), or a circle
+    whose heading depends on the path.
+
+    The constants are NumPy's products in :meth:`Circle.planar`, so the loop's samples are the numbers of
+    :func:`desired_positions` and :func:`desired_rates` wherever NumPy's sine is libm's.
+    """
+    if type(trajectory) is not Circle or not isinstance(trajectory.heading, (RateHeading, ConstantHeading)):
+        return None
+    _, dtheta, _ = trajectory.heading.evaluate(t[:1], t[:1], t[:1], t[:1])  # neither heading reads the path
+    rho, w = trajectory.radius, trajectory.angular_rate
+    path = np.array([rho, w, float(dtheta[0]), 0.5 * dt, -rho * w, rho * w, -rho * w**2])
+    desired = np.empty((t.size, 3))
+    desired[:, 2] = trajectory.heading.evaluate(t, t, t, t)[0]
+    return path, desired
 
 
 def desired_positions(trajectory: Trajectory, t: np.ndarray) -> np.ndarray:

@@ -41,6 +41,7 @@ from .runs import (
     check_rate,
     check_substeps,
     check_trajectory_argument,
+    circle_path,
     desired_positions,
     desired_rates,
     integers,
@@ -338,6 +339,12 @@ def simulate(
     q0 = _state("initial_state", initial_state, np.zeros(6))
     qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
     t = np.arange(n_samples + 1) * dt
+    circle = circle_path(trajectory, t, dt) if engine == "compiled" else None
+    if circle is not None:  # the Section 5 circle: the loop samples it itself, NumPy only the heading
+        path, desired = circle
+        q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, None, q0, qr0, faults, circle=(path, t, desired))
+        metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
+        return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
     rates = desired_rates(trajectory, t, dt)
     desired = desired_positions(trajectory, t)
     if engine == "compiled":
@@ -519,12 +526,25 @@ def _run_compiled(
     plant: RobotParams,
     dt: float,
     substeps: int,
-    desired_rates: np.ndarray,
+    desired_rates: np.ndarray | None,
     q0: np.ndarray,
     qr0: np.ndarray,
     faults: Sequence[WheelFault] = (),
+    *,
+    circle: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, ...]:
-    n = desired_rates.shape[0]
+    """The compiled loop on ``desired_rates`` (N, 6); or, with ``circle = (path, t, desired)``
+    (:func:`~omnilpv.sim.runs.circle_path`), on the circle the loop samples itself, writing ``x_d, y_d`` into
+    ``desired``."""
+    if circle is None:
+        assert desired_rates is not None
+        n = desired_rates.shape[0]
+        path, grid, out_pos = np.empty(0), np.empty(0), np.empty((0, 3))
+        rates = kernel_input(desired_rates)
+    else:
+        path, grid, out_pos = circle
+        n = grid.size
+        rates = np.empty((0, 6))
     out_q, out_qr = np.empty((n, 6)), np.empty((n, 6))
     out_u, out_ur = np.empty((n, 4)), np.empty((n, 4))
     out_sat = np.empty(n, dtype=np.bool_)
@@ -537,7 +557,7 @@ def _run_compiled(
         kernel_array(design.gains),
         float(dt),
         int(substeps),
-        kernel_input(desired_rates),
+        rates,
         kernel_array(q0),
         kernel_array(qr0),
         out_q,
@@ -545,6 +565,9 @@ def _run_compiled(
         out_u,
         out_ur,
         out_sat,
+        path,
+        grid,
+        out_pos,
         kernel_array(kernel_faults(faults, plant)),
     )
     if status != STATUS_OK:
