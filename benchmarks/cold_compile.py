@@ -4,13 +4,16 @@ baseline commit measured in the same run.
 Each source tree (the baseline, from ``git archive``, and this checkout) gets its own empty ``NUMBA_CACHE_DIR``.
 In it, one process after the other, each timed by the CPU its child process used (``RUSAGE_CHILDREN``):
 
-* the test warm-up's two groups (``tests/numba_warmup.py single``, then ``batch``): the ring's single-run loop,
-  its faulty copy and the detector; the batch loop, the fault-tolerant loop and the C engine's plant;
+* the test warm-up's two groups (``tests/numba_warmup.py single``, then ``batch``, as each tree has them): the
+  ring's single-run loops, the detector, the batch loop, the fault-tolerant loop and the C engine's plant (and, in
+  this checkout, the loop of any base);
 * ``bases``: the kernels the default suite compiles outside the warm-up, the loop of any base (the three-wheel and
   the mecanum examples: a run, a run with a stuck wheel, a batch with noise).
 
-The trees are measured in turn, ``--rounds`` times each (the machine is shared: interleaving makes the ratio
-compare the two under the same load); the minimum per part is reported. Prints Markdown; asserts nothing.
+Each part gives the CPU of its whole process (start, imports, designs included) and the CPU numba spent
+compiling in it (its compile events, outermost only); the ratio compares the compiling. The trees are measured in
+turn, ``--rounds`` times each (the machine is shared: interleaving makes the ratio compare the two under the same
+load); the minimum per part is reported. Prints Markdown; asserts nothing.
 Run: ``.venv/bin/python benchmarks/cold_compile.py [--baseline 77a50fd] [--rounds 1]``
 """
 
@@ -43,24 +46,49 @@ for name in ("three_wheel", "mecanum"):
 """
 
 
-def _cpu(cmd: list[str], env: dict[str, str], cwd: Path) -> float:
-    """CPU seconds (user + system) the command's process tree used."""
+#: Run in each child before its work: numba's compile events, outermost only, summed into CPU seconds and printed
+#: as the last line when the process exits.
+METER = r"""
+import atexit, sys, time
+from numba.core import event
+
+class _Meter(event.Listener):
+    depth, start, total = 0, 0.0, 0.0
+    def on_start(self, ev):
+        if self.depth == 0:
+            self.start = time.process_time()
+        self.depth += 1
+    def on_end(self, ev):
+        self.depth -= 1
+        if self.depth == 0:
+            self.total += time.process_time() - self.start
+
+_meter = _Meter()
+event.register("numba:compile", _meter)
+atexit.register(lambda: print(f"numba-compile-cpu {_meter.total:.3f}"))
+"""
+
+
+def _cpu(code: str, env: dict[str, str], cwd: Path) -> tuple[float, float]:
+    """CPU seconds (user + system) of a process running ``code``, and of numba compiling in it."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    done = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-c", METER + code], env=env, cwd=cwd, capture_output=True, text=True)
     if done.returncode != 0:
-        raise SystemExit(f"cold_compile: {' '.join(cmd)} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+        raise SystemExit(f"cold_compile: a child failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    compiling = float(done.stdout.strip().splitlines()[-1].split()[-1])
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime), compiling
 
 
-def measure(tree: Path) -> dict[str, float]:
-    """CPU seconds of each part, from an empty numba cache, for the sources under ``tree``."""
+def measure(tree: Path) -> dict[str, tuple[float, float]]:
+    """(process CPU, compile CPU) seconds of each part, from an empty numba cache, for the sources under ``tree``."""
     with tempfile.TemporaryDirectory(prefix="omnilpv-cold-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(tree / "src"), PYTHONDONTWRITEBYTECODE="1")
         parts = {}
         for group in ("single", "batch"):
-            parts[group] = _cpu([sys.executable, str(tree / "tests" / "numba_warmup.py"), group], env, tree)
-        parts["bases"] = _cpu([sys.executable, "-c", BASES], env, tree)
+            warm = f"sys.path.insert(0, 'tests'); import numba_warmup; numba_warmup._warm({group!r})"
+            parts[group] = _cpu(warm, env, tree)
+        parts["bases"] = _cpu(BASES, env, tree)
     return parts
 
 
@@ -81,16 +109,22 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.rounds):
             for name, tree in trees.items():
                 runs[name].append(measure(tree))
-    best = {name: {part: min(r[part] for r in rs) for part in rs[0]} for name, rs in runs.items()}
+    best = {
+        name: {part: tuple(min(r[part][i] for r in rs) for i in (0, 1)) for part in rs[0]} for name, rs in runs.items()
+    }
     load = os.getloadavg()[0]
     print(f"Cold numba compile, CPU seconds (min of {args.rounds} round(s); load average {load:.1f} at the end)\n")
-    print(f"| part | baseline ({args.baseline}) | this checkout | ratio |")
+    print(f"| part | baseline ({args.baseline}): process / compiling | this checkout: process / compiling | ratio |")
     print("|---|---|---|---|")
-    for part in ("single", "batch", "bases"):
-        old_s, new_s = best["baseline"][part], best["this checkout"][part]
-        print(f"| {part} | {old_s:.1f} s | {new_s:.1f} s | {new_s / old_s:.2f} |")
-    old_t, new_t = sum(best["baseline"].values()), sum(best["this checkout"].values())
-    print(f"| all | {old_t:.1f} s | {new_t:.1f} s | {new_t / old_t:.2f} |")
+    for part in ("single", "batch", "bases", "all"):
+        if part == "all":
+            old_s, new_s = (tuple(sum(v[i] for v in best[n].values()) for i in (0, 1)) for n in trees)
+        else:
+            old_s, new_s = best["baseline"][part], best["this checkout"][part]
+        print(
+            f"| {part} | {old_s[0]:.1f} s / {old_s[1]:.1f} s | {new_s[0]:.1f} s / {new_s[1]:.1f} s | "
+            f"{new_s[1] / old_s[1]:.2f} |"
+        )
     return 0
 
 

@@ -19,8 +19,9 @@ import sys
 import time
 from pathlib import Path
 
-#: Groups of about equal compile time (wall seconds on a cold cache, the two at once on two cores: single 42 s,
-#: batch 39 s).
+#: Groups of about equal compile time, run at once. Each kernel both need is compiled by one of them first while the
+#: other compiles something of its own, so that the other loads it from the cache: the faulty plant step by
+#: "single", the detector by "batch".
 GROUPS = ("single", "batch")
 
 
@@ -28,28 +29,37 @@ def _warm(group: str) -> None:
     import numpy as np
 
     import omnilpv
+    from omnilpv.fault.detection import detect
     from omnilpv.robot.wheel_faults import WheelFault
 
     design = omnilpv.design(omnilpv.RobotParams.paper(), sigma=0.1, partition="quadrants")
     circle = omnilpv.Circle(radius=2.0, period=20.0)
+    lost = [WheelFault(0, "lost", time=0.02)]
     if group == "single":
-        omnilpv.simulate(design, circle, duration=0.05)  # closed_loop, compiled metrics, sampling helpers
-        from omnilpv.fault.detection import detect
+        omnilpv.simulate(design, circle, duration=0.05, faults=lost)  # plant_step first: the batch group needs it
+        run = omnilpv.simulate(design, circle, duration=0.05)  # the healthy loop, compiled metrics, sampling helpers
+        from omnilpv.export.c import find_c_compiler
 
-        run = omnilpv.simulate(design, circle, duration=0.05, faults=[WheelFault(0, "lost", time=0.02)])
-        detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())
+        if find_c_compiler() is not None:  # the C engine's plant (export.c_runner._plant_hold)
+            omnilpv.simulate(design, circle, duration=0.05, engine="c")
+        # the loop of any base, which the tests of other bases would otherwise compile on both workers
+        from omnilpv.studies.experiment import Experiment
+
+        examples = Path(__file__).resolve().parents[1] / "examples"
+        for name in ("three_wheel", "mecanum"):
+            base = omnilpv.design(Experiment.from_toml(examples / f"{name}.toml").params, sigma=0.1)
+            omnilpv.simulate(base, circle, duration=0.05)
+            omnilpv.simulate_batch(base, circle, n_runs=2, duration=0.05, noise_std=np.full(6, 1e-4))
+        detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())  # compiled by the batch group meanwhile
     elif group == "batch":
-        omnilpv.simulate_batch(design, circle, n_runs=2, duration=0.05)  # closed_loop_batch, plant_step
+        run = omnilpv.simulate(design, circle, duration=0.05)  # (loaded or compiled at once by the other group)
+        detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())  # the detector first: the single group needs it
+        omnilpv.simulate_batch(design, circle, n_runs=2, duration=0.05)  # batch_run, with plant_step by then cached
         from omnilpv.fault.ftc import FTC
 
         omnilpv.simulate_batch(design, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
-        from omnilpv.export.c import find_c_compiler
-
-        if find_c_compiler() is not None:  # the C engine's plant (export.c_runner._plant_hold), 5 s cold
-            omnilpv.simulate(design, circle, duration=0.05, engine="c")
-        # the loop with sensors and the LPV observer (sensing_run) is left to the worker whose test needs it: it
-        # shares plant_step with the kernels above (13 s then, 24 s alone), and work stealing keeps the other
-        # worker busy meanwhile, where in this group it lengthened the whole warm-up (52 s against single's 42 s)
+        # the loop with sensors and the LPV observer (sensing_run) is left to the worker whose test needs it (the
+        # slow tests): the default suite does not compile it
     else:
         raise SystemExit(f"numba_warmup: group must be one of {GROUPS}, got {group!r}")
 

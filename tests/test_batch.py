@@ -205,3 +205,26 @@ def test_an_error_in_one_run_of_a_threaded_batch_reaches_the_caller():
     with pytest.raises(RuntimeError, match="run 3 failed"):
         run_parallel(per_run, None, Runs())
     assert 3 not in done
+
+
+def test_every_per_run_loop_releases_the_gil_and_one_that_does_not_is_refused():
+    """Threads run a batch side by side only if its per-run loop releases the GIL (else the runs take turns)."""
+    from numba import njit
+
+    from omnilpv.fault.ftc import _run_one
+    from omnilpv.sim.base_kernels import base_run
+    from omnilpv.sim.kernels import batch_run, run_parallel
+    from omnilpv.sim.sensing_kernels import sensing_run
+
+    for loop in (batch_run, base_run, _run_one, sensing_run):
+        assert loop.targetoptions.get("nogil") is True, loop.__name__
+
+    @njit
+    def holds_the_gil(r, ctl, runs):  # pragma: no cover - never run
+        return None
+
+    class Runs:
+        q0s = np.zeros((2, 6))
+
+    with pytest.raises(TypeError, match="holds_the_gil must be compiled with nogil=True"):
+        run_parallel(holds_the_gil, None, Runs())

@@ -22,7 +22,7 @@ from omnilpv.studies.experiment import Experiment
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 # Each configuration runs its own specialisation of the loop: noise and delay; a stuck wheel; the timed loop with
-# a lost wheel; PWM alone; the parallel batch. A digest of the records of each, printed as JSON.
+# a lost wheel; PWM alone; the threaded batch. A digest of the records of each, printed as JSON.
 SCRIPT = r"""
 import hashlib, json, sys
 import numpy as np

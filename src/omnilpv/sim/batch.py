@@ -82,8 +82,9 @@ def simulate_batch(
         The design's model (default), a :class:`RobotParams` for every run, N of them, or a
         :class:`~omnilpv.sim.simulate.Plant` object (its runs one after another).
     substeps, engine
-        As in :func:`omnilpv.simulate`; ``engine="compiled"`` runs the parallel kernel, any
-        other engine the runs one after another.
+        As in :func:`omnilpv.simulate`; ``engine="compiled"`` runs the compiled per-run loop on
+        all of numba's threads (:func:`~omnilpv.sim.kernels.run_parallel`), any other engine the runs one after
+        another.
     faults
         N entries, each the run's wheel faults (a :class:`~omnilpv.robot.wheel_faults.WheelFault`,
         several, or None).
@@ -101,8 +102,8 @@ def simulate_batch(
     sensors, estimator
         As in :func:`omnilpv.simulate`; ``q_hat`` then holds the estimates (decimated as ``q``). An
         :class:`~omnilpv.estimation.LPVObserver` with a :class:`~omnilpv.estimation.SensorSuite` (with a pose)
-        or :class:`~omnilpv.sim.compiled_sensing.SplitmixSensors` on the model with the ideal timing: the runs in
-        parallel in the compiled sensing kernel, run ``r`` the single run of its seed, and ``sensors`` may then
+        or :class:`~omnilpv.sim.compiled_sensing.SplitmixSensors` on the model with the ideal timing: the runs side
+        by side in the compiled sensing loop, run ``r`` the single run of its seed, and ``sensors`` may then
         be one per run (N of them). Otherwise the runs one after another in the NumPy loop, the same objects
         reset for each run with its seed.
     record_rate

@@ -207,8 +207,8 @@ def observer_arrays(observer: LPVObserver) -> ObserverArrays:
 def run_sensing_batch(
     design: Design, runs: Runs, sensors: SplitmixSensors | Sequence[SplitmixSensors], observer: LPVObserver
 ) -> BatchResult:
-    """Every run of ``runs`` with ``sensors`` (one for all, or one per run) and ``observer``, in the parallel
-    compiled sensing kernel; ``q_hat`` recorded with ``q``. The runs' timing must be ideal and their
+    """Every run of ``runs`` with ``sensors`` (one for all, or one per run) and ``observer``, side by side in
+    the compiled sensing loop (:func:`~omnilpv.sim.kernels.run_parallel`); ``q_hat`` recorded with ``q``. The runs' timing must be ideal and their
     ``noise_std`` zero (the sensors are the noise)."""
     n, n_rec = runs.n_runs, runs.n_rec
     many = [sensors] * n if isinstance(sensors, SplitmixSensors) else list(sensors)

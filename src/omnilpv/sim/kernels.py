@@ -982,6 +982,9 @@ def run_parallel(per_run, *args) -> None:
     passes, and LLVM optimising the whole linked loop again: BENCHMARKS.md, "Cold compile"); the runs are long
     and independent, so threads run them as fast.
     """
+    options = getattr(per_run, "targetoptions", None)  # None: NUMBA_DISABLE_JIT, a plain Python function
+    if options is not None and not options.get("nogil"):
+        raise TypeError(f"run_parallel: {per_run.__name__} must be compiled with nogil=True, or its runs take turns")
     n = int(args[1].q0s.shape[0])
     threads = min(numba.get_num_threads(), n)
     if threads <= 1:

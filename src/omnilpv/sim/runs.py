@@ -695,7 +695,8 @@ def run_arrays(runs: Runs) -> RunArrays:
 
 
 def run_model_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
-    """Every run of ``runs`` on the model robot, in the parallel compiled kernel (the ring's, or any base's).
+    """Every run of ``runs`` on the model robot, in the compiled per-run loop (the ring's, or any base's) on
+    numba's threads.
     ``metrics=False``: a base's loop computes the status alone (for a fully recorded run whose metrics are
     measured on its records afterwards, as :func:`omnilpv.simulate` does); the ring's kernel always has them."""
     if not is_paper_model(design.params):

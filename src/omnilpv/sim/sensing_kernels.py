@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from .kernels import (
+    KERNEL_OPTIONS,
     STATUS_NONFINITE,
     STATUS_OK,
     controller_step,
@@ -98,8 +99,9 @@ ObserverArrays = namedtuple("ObserverArrays", ["P", "Bb", "K", "flags", "box_lo"
 
 _TWO_PI = 2.0 * math.pi
 
-#: The options of every kernel of :mod:`omnilpv.sim.kernels` (see there: no ``reassoc``, no ``nnan``/``ninf``).
-_COMPILE = dict(cache=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
+#: The options of every kernel of :mod:`omnilpv.sim.kernels` (see there: no ``reassoc``, no ``nnan``/``ninf``;
+#: ``nogil``, so that :func:`~omnilpv.sim.kernels.run_parallel` runs the runs side by side).
+_COMPILE = KERNEL_OPTIONS
 
 
 @njit(**_COMPILE, inline="always")

@@ -252,7 +252,7 @@ def run_campaign(
     ``scheduler``: address of an existing ``dask.distributed`` scheduler; ``workers``: a local
     Dask cluster of that many processes (each chunk's batch kernel then on ``cores / workers``
     threads); neither (or ``in_process``): the chunks run in this process, each on all cores
-    through the parallel batch kernel. On one machine that is the fastest: a local cluster adds
+    through the batch kernel's threads. On one machine that is the fastest: a local cluster adds
     its start-up (processes that import omnilpv and load the compiled kernels; measured in
     BENCHMARKS.md) and nothing else. ``max_chunks`` stops after that many new chunks (an
     interruption on purpose).
