@@ -39,7 +39,9 @@ def test_three_omni_wheels_lose_a_twist_with_any_wheel():
         assert missing is not None and np.max(np.abs(missing)) == 1.0
         # the missing twist is the one the two remaining wheels cannot feel: their rim speeds are zero there
         assert np.allclose(np.delete(layout.G, j, axis=1).T @ missing, 0.0, atol=1e-12)
-        with pytest.raises(ConfigError, match=rf"wheel {j}: once it is lost.*detect and isolate.*stop the robot"):
+        with pytest.raises(
+            ConfigError, match=rf"wheel {j}: once it is lost.*weakened or reversed wheel.*stop the robot"
+        ):
             check_redundancy(base("three"), j)
 
 
@@ -94,3 +96,16 @@ def test_fault_study_takes_an_experiment_file(tmp_path, capsys):
     assert "config" in json.dumps(manifest["inputs"])  # the file the results depend on, hashed
     assert main(["fault-study", "--config", str(config), "--time", "3.0", "--out", str(tmp_path / "x")]) == 2
     assert "--time" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["three", "mecanum"])
+def test_the_residual_detector_refuses_a_base_s_log_in_one_line(name):
+    """The detector predicts with the paper's ring: a base's log (three voltages, or four of another geometry) is
+    refused by name before any work, never run through the ring's model."""
+    from omnilpv.fault.detection import detect
+
+    params = base(name)
+    n = params.n_wheels
+    t = np.arange(50) * 1e-3
+    with pytest.raises(ConfigError, match=rf"detect: .*paper's ring of four wheels; this robot has {n} wheels"):
+        detect(t, np.zeros((50, 6)), np.zeros((50, n)), params)

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.special import chdtri, chndtrinc
 
+from ..control.design import is_paper_model
 from ..errors import ConfigError
 from ..robot.params import RobotParams
 from ..robot.wheel_faults import back_emf_constant
@@ -460,6 +461,11 @@ def detect(
     With ``latch=False`` every window is a decision and the run never stops at an alarm
     (for counting false alarms).
     """
+    if not is_paper_model(params):
+        raise ConfigError(
+            f"detect: the residual detector predicts with the paper's ring of four wheels; this robot has "
+            f"{params.n_wheels} wheels ({params.structure} structure), and its log cannot be checked by it"
+        )
     config = DetectorConfig() if config is None else config
     t = np.ascontiguousarray(t, dtype=float)
     qm = np.ascontiguousarray(q_measured, dtype=float)
