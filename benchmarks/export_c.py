@@ -91,6 +91,9 @@ struct Counted {
     Counted(double x) : v(x) {}
     explicit operator int() const { return (int)v; }
     Counted &operator+=(Counted o) { ++ops.add; v += o.v; return *this; }
+    Counted &operator-=(Counted o) { ++ops.add; v -= o.v; return *this; }
+    Counted &operator*=(Counted o) { ++ops.mul; v *= o.v; return *this; }
+    Counted &operator/=(Counted o) { ++ops.div; v /= o.v; return *this; }
 };
 inline Counted operator+(Counted a, Counted b) { ++ops.add; return Counted(a.v + b.v); }
 inline Counted operator-(Counted a, Counted b) { ++ops.add; return Counted(a.v - b.v); }
@@ -100,6 +103,9 @@ inline Counted operator-(Counted a) { ++ops.neg; return Counted(-a.v); }
 inline bool operator<(Counted a, Counted b) { ++ops.cmp; return a.v < b.v; }
 inline bool operator>(Counted a, Counted b) { ++ops.cmp; return a.v > b.v; }
 inline bool operator<=(Counted a, Counted b) { ++ops.cmp; return a.v <= b.v; }
+inline bool operator>=(Counted a, Counted b) { ++ops.cmp; return a.v >= b.v; }
+inline bool operator==(Counted a, Counted b) { ++ops.cmp; return a.v == b.v; }
+inline bool operator!=(Counted a, Counted b) { ++ops.cmp; return a.v != b.v; }
 inline Counted fabs(Counted a) { ++ops.abs; return Counted(std::fabs(a.v)); }
 inline Counted sin(Counted a) { ++ops.sin; return Counted(std::sin(a.v)); }
 inline Counted cos(Counted a) { ++ops.cos; return Counted(std::cos(a.v)); }
@@ -184,6 +190,8 @@ def bench_export_c(log, repeats: int = 15) -> dict[str, float]:  # type: ignore[
         if cxx is not None:
             ex = export_c(design, root / "count", "float")  # the build an M4F runs
             header = ex.header.read_text().replace("typedef float omnilpv_real;", "typedef Counted omnilpv_real;")
+            # the header's check that its real is a float (8-byte Counted stands in for it here)
+            header = header.replace("[(sizeof(omnilpv_real) == sizeof(float)) ? 1 : -1]", "[1]")
             ex.header.write_text(header)
             (ex.out_dir / "counted.hpp").write_text(_COUNTING_TYPE)
             (ex.out_dir / "count_main.cpp").write_text('#include "omnilpv_controller.c"\n' + _COUNTING_MAIN)

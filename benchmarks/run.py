@@ -117,7 +117,9 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from omnilpv.fault.campaign_faults import faults_of
     from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, run_campaign, run_chunk
+    from omnilpv.studies.campaign.spec import timing_of
 
     spec = CampaignSpec.from_toml(ROOT / "examples" / "campaign_paper.toml")
     spec = dataclasses.replace(spec, runs=int(os.environ.get("OMNILPV_BENCH_CAMPAIGN_RUNS", spec.runs)))
@@ -139,16 +141,15 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
             omnilpv.simulate_batch(
                 design,
                 traj,
-                initial_states=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
-                params=[plants[i] for i in idx],
+                initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
+                plant=[plants[i] for i in idx],
+                faults=[faults_of(d, plants[i].u_max, spec.duration) for d, i in zip(g, idx, strict=True)],
                 duration=spec.duration,
                 rate=rate,
                 noise_std=np.array([np.array(spec.noise_std) * d["noise_level"] for d in g]),
-                seeds=np.array([d["noise_seed"] for d in g], dtype=np.uint64),
-                delay_samples=np.array([d["delay_samples"] for d in g], dtype=np.int64),
-                fault_wheel=np.array([d["fault_wheel"] for d in g]),
-                fault_time=np.array([d["fault_time_s"] for d in g]),
-                fault_gain=np.array([d["fault_gain"] for d in g]),
+                seed=np.array([d["noise_seed"] for d in g], dtype=np.uint64),
+                delay=np.array([d["delay_samples"] for d in g], dtype=np.int64),
+                timing=[timing_of(d) for d in g],
             )
 
     omnilpv.simulate_batch(design, n_runs=2, duration=0.01)
@@ -304,7 +305,9 @@ def main() -> int:
     log(f"## Batch: {n_batch} closed loops of 20 s at 1 kHz on {os.cpu_count()} cores\n")
     log("| path | time | closed-loop steps per second | ratio |")
     log("|---|---|---|---|")
-    log(f"| `simulate_batch` (parallel kernel, metrics on the fly) | {t_batch:.3f} s | {steps / t_batch:.3g} | 1 |")
+    log(
+        f"| `simulate_batch` (the per-run loop on 2 threads, metrics on the fly) | {t_batch:.3f} s | {steps / t_batch:.3g} | 1 |"
+    )
     log(
         f"| {n_batch} single compiled runs, one after another | {t_singles:.3f} s | {steps / t_singles:.3g} | "
         f"{t_singles / t_batch:.2f} |"

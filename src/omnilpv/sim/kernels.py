@@ -84,6 +84,7 @@ _TWO_PI = 2.0 * math.pi
 #: the code compiled fresh and the code loaded from numba's cache round differently (measured:
 #: 3e-13 apart), so a campaign's workers would disagree with each other. The results move
 #: by a few ulps against a strict IEEE build; the tests hold the kernels to the NumPy path.
+#: ``nogil``: :func:`run_parallel` runs the per-run loops of a batch on threads, side by side.
 _COMPILE = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract", "arcp", "nsz"})
 #: The compiler options above, for the kernels of the other modules (one set of flags for every loop).
 KERNEL_OPTIONS = _COMPILE
