@@ -117,14 +117,15 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from omnilpv.control.robust_saturation import promise_of
     from omnilpv.fault.campaign_faults import faults_of
     from omnilpv.studies.campaign import STATE_NAMES, CampaignSpec, draw_run, run_campaign, run_chunk
+    from omnilpv.studies.campaign.draws import sensing_of
     from omnilpv.studies.campaign.spec import timing_of
 
     spec = CampaignSpec.from_toml(ROOT / "examples" / "campaign_paper.toml")
     spec = dataclasses.replace(spec, runs=int(os.environ.get("OMNILPV_BENCH_CAMPAIGN_RUNS", spec.runs)))
     design = spec.make_design()
-    traj = spec.make_trajectory(0)
     start = time.perf_counter()
     draws = [draw_run(spec, design.params, r) for r in range(spec.runs)]
     t_draws = time.perf_counter() - start
@@ -133,14 +134,19 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
     t_params = time.perf_counter() - start
     steps = sum(d["rate_hz"] * spec.duration for d in draws)
 
+    if promise_of(design) is not None:  # run_chunk then records at its own rate and adds the certificate's columns
+        raise SystemExit(
+            "campaign benchmark: the example's design carries a promise; this mirror of run_chunk has none"
+        )
+
     def batch() -> None:
-        """The same runs, one simulate_batch call per controller rate (what a campaign does per chunk)."""
-        for rate in sorted({d["rate_hz"] for d in draws}):
-            idx = [i for i, d in enumerate(draws) if d["rate_hz"] == rate]
+        """The same runs, one simulate_batch call per controller rate and path (what a campaign does per chunk)."""
+        for rate, index in sorted({(d["rate_hz"], d["trajectory"]) for d in draws}):
+            idx = [i for i, d in enumerate(draws) if d["rate_hz"] == rate and d["trajectory"] == index]
             g = [draws[i] for i in idx]
             omnilpv.simulate_batch(
                 design,
-                traj,
+                spec.make_trajectory(index),
                 initial_state=np.array([[d[f"q0_{n}"] for n in STATE_NAMES] for d in g]),
                 plant=[plants[i] for i in idx],
                 faults=[faults_of(d, plants[i].u_max, spec.duration) for d, i in zip(g, idx, strict=True)],
@@ -150,6 +156,7 @@ def campaign_benchmark(log) -> dict:  # type: ignore[no-untyped-def]
                 seed=np.array([d["noise_seed"] for d in g], dtype=np.uint64),
                 delay=np.array([d["delay_samples"] for d in g], dtype=np.int64),
                 timing=[timing_of(d) for d in g],
+                **sensing_of(spec, design, g),
             )
 
     omnilpv.simulate_batch(design, n_runs=2, duration=0.01)

@@ -209,6 +209,7 @@ def test_an_error_in_one_run_of_a_threaded_batch_reaches_the_caller():
 
 def test_every_per_run_loop_releases_the_gil_and_one_that_does_not_is_refused():
     """Threads run a batch side by side only if its per-run loop releases the GIL (else the runs take turns)."""
+    import numba
     from numba import njit
 
     from omnilpv.fault.ftc import _run_one
@@ -216,6 +217,8 @@ def test_every_per_run_loop_releases_the_gil_and_one_that_does_not_is_refused():
     from omnilpv.sim.kernels import batch_run, run_parallel
     from omnilpv.sim.sensing_kernels import sensing_run
 
+    if numba.config.DISABLE_JIT:
+        pytest.skip("with the JIT off the loops are plain Python functions")
     for loop in (batch_run, base_run, _run_one, sensing_run):
         assert loop.targetoptions.get("nogil") is True, loop.__name__
 

@@ -2,8 +2,9 @@
 
 ``make bench`` is not part of the suite (it takes minutes and asserts nothing), so a keyword renamed or
 retired in :func:`omnilpv.simulate` or :func:`omnilpv.simulate_batch` would break it unseen. Here every
-call of either in ``benchmarks/`` is read from the source (not run) and its keywords checked against the
-signature.
+direct call of either in the Python source of ``benchmarks/`` (``omnilpv.simulate(...)`` or a bare
+``simulate(...)``) is read (not run) and its named keywords checked against the signature. Not read: scripts held
+as strings for a subprocess, aliases of the module, ``**kwargs``.
 """
 
 from __future__ import annotations
@@ -25,9 +26,10 @@ def _calls(path: Path):
         if isinstance(node, ast.Call):
             f = node.func
             name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else None
-            if name in FRONT_DOORS and not (
-                isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id not in {"omnilpv"}
-            ):
+            direct = isinstance(f, ast.Name) or (
+                isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "omnilpv"
+            )
+            if name in FRONT_DOORS and direct:
                 yield name, node
 
 
@@ -42,7 +44,10 @@ def test_every_front_door_call_of_a_benchmark_uses_keywords_it_takes(path):
 
 def test_the_check_sees_the_calls_and_catches_a_retired_keyword(tmp_path):
     script = tmp_path / "old.py"
-    script.write_text("import omnilpv\nomnilpv.simulate_batch(d, None, fault_wheel=[0], duration=1.0)\n")
+    script.write_text(
+        "import omnilpv\nomnilpv.simulate_batch(d, None, fault_wheel=[0], duration=1.0)\n"
+        "plant.simulate(x=1)\nomnilpv.sim.simulate(y=2)\n"  # not the front doors: not read
+    )
     found = list(_calls(script))
     assert [n for n, _ in found] == ["simulate_batch"]
     with pytest.raises(AssertionError, match="takes no keyword 'fault_wheel'"):

@@ -244,3 +244,20 @@ def test_a_path_the_loop_cannot_sample_is_sampled_by_numpy(paper_design):
     assert circle_path(Shifted(), t, 1e-3) is None
     run = omnilpv.simulate(paper_design, Shifted(), duration=0.2)
     assert np.allclose(run.desired[:, 0], 1.0 + 2.0 * np.cos(2 * np.pi * run.t / 20.0), atol=1e-12)
+
+
+def test_a_heading_of_its_own_is_never_sampled_as_the_circle_s(paper_design):
+    """A subclass of a heading may evaluate otherwise: its circle is sampled by NumPy, through its own
+    ``evaluate``, never by the loop's closed form."""
+    from omnilpv.robot.trajectory import RateHeading
+    from omnilpv.sim.runs import circle_path
+
+    class Wobbling(RateHeading):
+        def evaluate(self, t, d1, d2, d3):
+            th, dth, ddth = super().evaluate(t, d1, d2, d3)
+            return th + 0.3 * np.sin(t), dth + 0.3 * np.cos(t), ddth - 0.3 * np.sin(t)
+
+    circle = Circle(heading=Wobbling(0.0, 2 * np.pi / 20.0))
+    assert circle_path(circle, np.arange(5) * 1e-3, 1e-3) is None
+    run = omnilpv.simulate(paper_design, circle, duration=5.0)
+    assert np.max(np.abs(run.q[:, 4] - run.desired[:, 2])) < 0.2  # it tracks the wobbling heading

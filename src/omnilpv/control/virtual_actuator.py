@@ -321,9 +321,10 @@ def check_redundancy(params: RobotParams, wheel: int) -> None:
         raise ConfigError(
             f"wheel {wheel}: once it is lost, the other {params.n_wheels - 1} wheels cannot drive the body twist "
             f"(vx, vy, omega) ~ ({missing[0]:.3g}, {missing[1]:.3g}, {missing[2]:.3g}), so no virtual actuator can "
-            "hide the loss on this base; what can still be done: hide a weakened or reversed wheel (the virtual "
-            "actuators 'partial' and 'reversed', `--faults partial@J`), and stop the robot safely on a loss "
-            "(command 0 V); the residual detector of omnilpv.fault is the paper's ring's for now"
+            "hide the loss on this base; what can still be done: design and certify virtual actuators for a "
+            "weakened or reversed wheel (`--faults partial@J,reversed@J`; the fault-tolerant loop that switches "
+            "to them, and the residual detector, are the paper's ring's for now), and stop the robot safely on a "
+            "loss (command 0 V)"
         )
 
 

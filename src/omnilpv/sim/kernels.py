@@ -430,9 +430,11 @@ def circle_sample(path, t, pos, d):
     """The circle (14)-(21) at the sample ``t``: ``x_d, y_d`` into ``pos[0:2]``, and the desired rates at the
     hold's mid-point ``t + dt/2`` into ``d`` (returned), each a product of a sine or cosine and a constant.
 
-    Only products (and the one sum ``t + dt/2``, of a loaded time and a given half step), so the fused
-    multiply-adds that ``contract`` allows cannot form: the numbers are those of
-    :meth:`omnilpv.robot.trajectory.Circle.evaluate` wherever NumPy's sine is libm's.
+    Only products (and the one sum ``t + dt/2``, of a loaded time and a given half step), each as NumPy forms
+    it: the numbers are those of :meth:`omnilpv.robot.trajectory.Circle.evaluate` wherever NumPy's sine is libm's.
+    The rates then meet the feedforward's subtractions; a compiler that fused one of those products into them
+    (``contract`` allows it; LLVM does not do it here) would move the run by an ulp, and
+    ``tests/test_simulate.py`` holds the run to the loop on NumPy's samples bit for bit.
     """
     w = path[1]
     wt = w * t

@@ -313,13 +313,13 @@ def circle_path(trajectory: Trajectory, t: np.ndarray, dt: float) -> tuple[np.nd
     """The Section 5 circle as the compiled single-run loop samples it itself: its ``path``
     (:data:`~omnilpv.sim.kernels.CIRCLE_PATH`) and the desired positions (N+1, 3) with the heading filled in, the
     loop to write ``x_d, y_d``; None for any other path (a subclass of :class:`Circle` included), or a circle
-    whose heading depends on the path.
+    with another heading (a subclass of those two included).
 
     The constants are NumPy's products in :meth:`Circle.planar`, so the loop's samples are the numbers of
     :func:`desired_positions` and :func:`desired_rates` wherever NumPy's sine is libm's.
     """
-    if type(trajectory) is not Circle or not isinstance(trajectory.heading, (RateHeading, ConstantHeading)):
-        return None
+    if type(trajectory) is not Circle or type(trajectory.heading) not in (RateHeading, ConstantHeading):
+        return None  # exact types: a subclass may evaluate otherwise
     _, dtheta, _ = trajectory.heading.evaluate(t[:1], t[:1], t[:1], t[:1])  # neither heading reads the path
     rho, w = trajectory.radius, trajectory.angular_rate
     path = np.array([rho, w, float(dtheta[0]), 0.5 * dt, -rho * w, rho * w, -rho * w**2])
