@@ -161,7 +161,8 @@ FTCArrays = namedtuple("FTCArrays", ["va_gains", "va_ready", "body_B", "det_cfg"
 
 @njit(**_JIT)
 def _run_one(r, ctl, runs, ftc, out, out_det):  # pragma: no cover - compiled
-    """Run ``r`` of a fault-tolerant batch (:func:`omnilpv.sim.kernels.run_parallel`): noise, faulty plant, controller, detector, the switch."""
+    """Run ``r`` of a fault-tolerant batch (:func:`omnilpv.sim.kernels.run_parallel`): noise, faulty plant,
+    controller, detector, the switch."""
     coef, box_lo, box_hi, offset, gains = ctl.coef, ctl.box_lo, ctl.box_hi, ctl.offset, ctl.gains
     va_gains, va_ready, body_B, det_cfg, ftc_on = ftc.va_gains, ftc.va_ready, ftc.body_B, ftc.det_cfg, ftc.ftc_on
     t_after = ftc.t_after[r]

@@ -62,8 +62,8 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-# The small helpers (`sign_deadband`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by numba;
-# the larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round
+# The small helpers (`sign_deadband`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by
+# numba; the larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round
 # differently compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py), and a call of the
 # reference step cost a sixth of the controller's sample. Inlining the controller or everything was slower or cost
 # minutes of compile (BENCHMARKS.md, "Compile-time and speed history").

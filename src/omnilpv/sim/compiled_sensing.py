@@ -208,8 +208,8 @@ def run_sensing_batch(
     design: Design, runs: Runs, sensors: SplitmixSensors | Sequence[SplitmixSensors], observer: LPVObserver
 ) -> BatchResult:
     """Every run of ``runs`` with ``sensors`` (one for all, or one per run) and ``observer``, side by side in
-    the compiled sensing loop (:func:`~omnilpv.sim.kernels.run_parallel`); ``q_hat`` recorded with ``q``. The runs' timing must be ideal and their
-    ``noise_std`` zero (the sensors are the noise)."""
+    the compiled sensing loop (:func:`~omnilpv.sim.kernels.run_parallel`); ``q_hat`` recorded with ``q``. The
+    runs' timing must be ideal and their ``noise_std`` zero (the sensors are the noise)."""
     n, n_rec = runs.n_runs, runs.n_rec
     many = [sensors] * n if isinstance(sensors, SplitmixSensors) else list(sensors)
     if len(many) != n:

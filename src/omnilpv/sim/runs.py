@@ -320,11 +320,11 @@ def circle_path(trajectory: Trajectory, t: np.ndarray, dt: float) -> tuple[np.nd
     """
     if type(trajectory) is not Circle or type(trajectory.heading) not in (RateHeading, ConstantHeading):
         return None  # exact types: a subclass may evaluate otherwise
-    _, dtheta, _ = trajectory.heading.evaluate(t[:1], t[:1], t[:1], t[:1])  # neither heading reads the path
+    theta, dtheta, _ = trajectory.heading.evaluate(t, t, t, t)  # neither heading reads the path
     rho, w = trajectory.radius, trajectory.angular_rate
     path = np.array([rho, w, float(dtheta[0]), 0.5 * dt, -rho * w, rho * w, -rho * w**2])
     desired = np.empty((t.size, 3))
-    desired[:, 2] = trajectory.heading.evaluate(t, t, t, t)[0]
+    desired[:, 2] = theta
     return path, desired
 
 
@@ -696,9 +696,9 @@ def run_arrays(runs: Runs) -> RunArrays:
 
 def run_model_batch(design: Design, runs: Runs, *, metrics: bool = True) -> BatchResult:
     """Every run of ``runs`` on the model robot, in the compiled per-run loop (the ring's, or any base's) on
-    numba's threads.
-    ``metrics=False``: a base's loop computes the status alone (for a fully recorded run whose metrics are
-    measured on its records afterwards, as :func:`omnilpv.simulate` does); the ring's kernel always has them."""
+    numba's threads. ``metrics=False``: a base's loop computes the status alone (for a fully recorded run whose
+    metrics are measured on its records afterwards, as :func:`omnilpv.simulate` does); the ring's kernel always has
+    them."""
     if not is_paper_model(design.params):
         return _run_base_batch(design, runs, metrics=metrics)
     n, n_rec = runs.n_runs, runs.n_rec

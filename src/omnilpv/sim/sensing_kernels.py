@@ -2,7 +2,8 @@
 observer (:class:`omnilpv.estimation.LPVObserver`) turning them into the estimate the controller reads.
 
 The loop is its own per-run function (:func:`sensing_run`, run side by side by
-:func:`~omnilpv.sim.kernels.run_parallel`), beside :func:`omnilpv.sim.kernels.batch_run`: the loop without sensors keeps its code, its compile time and its numbers.
+:func:`~omnilpv.sim.kernels.run_parallel`), beside :func:`omnilpv.sim.kernels.batch_run`: the loop without sensors
+keeps its code, its compile time and its numbers.
 It reuses that loop's inlined pieces (:func:`~omnilpv.sim.kernels.run_start`, ``controller_step``, ``rk4_held``,
 ``robot_rk4``, ``plant_step``, ``delay_line``, ``record_sample`` ...), so the controller, the reference model and the
 plant are the same arithmetic in both.
@@ -355,9 +356,10 @@ def _control(ctl, d, qm, qr, ur, u):
 
 @njit(**_COMPILE)
 def sensing_run(r, ctl, runs, sens, obs, out, q_hat):
-    """Run ``r`` of a batch with sensors (:func:`~omnilpv.sim.kernels.run_parallel`); the order of ``omnilpv.sim.simulate._run_numpy`` with
-    sensors: at ``t_k`` the sensors read the true state, the observer takes them with the voltages of the hold
-    that ended, the controller reads its estimate; the plant then gets the (delayed) voltages over the hold."""
+    """Run ``r`` of a batch with sensors (:func:`~omnilpv.sim.kernels.run_parallel`); the order of
+    ``omnilpv.sim.simulate._run_numpy`` with sensors: at ``t_k`` the sensors read the true state, the observer takes
+    them with the voltages of the hold that ended, the controller reads its estimate; the plant then gets the
+    (delayed) voltages over the hold."""
     n = runs.desired.shape[0]
     dt = runs.dt
     substeps = runs.substeps

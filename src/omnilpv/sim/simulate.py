@@ -340,15 +340,13 @@ def simulate(
     qr0 = _state("initial_reference", initial_reference, trajectory.initial_reference_state())
     t = np.arange(n_samples + 1) * dt
     circle = circle_path(trajectory, t, dt) if engine == "compiled" else None
-    if circle is not None:  # the Section 5 circle: the loop samples it itself, NumPy only the heading
-        path, desired = circle
-        q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, None, q0, qr0, faults, circle=(path, t, desired))
-        metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
-        return Result(t, q, qr, u, ur, desired, sat, metrics, rate, engine)
-    rates = desired_rates(trajectory, t, dt)
-    desired = desired_positions(trajectory, t)
+    if circle is None:
+        rates, desired = desired_rates(trajectory, t, dt), desired_positions(trajectory, t)
+    else:  # the Section 5 circle: the loop samples it itself, NumPy only the heading
+        rates, desired = None, circle[1]
     if engine == "compiled":
-        q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, rates, q0, qr0, faults)
+        sampled = None if circle is None else (circle[0], t, desired)
+        q, qr, u, ur, sat = _run_compiled(design, plant, dt, substeps, rates, q0, qr0, faults, circle=sampled)
         metrics = tracking_metrics_compiled(t, q, qr, desired, u, sat)
     else:
         if faults:
