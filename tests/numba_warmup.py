@@ -58,6 +58,9 @@ def _warm(group: str) -> None:
         from omnilpv.fault.ftc import FTC
 
         omnilpv.simulate_batch(design, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
+        # the detector of any base (its own kernel: the base's held model), on a three-wheel log
+        three = omnilpv.RobotParams.from_mapping({"ring": {"angles_deg": [90.0, 210.0, 330.0], "radius": 0.1}})
+        detect(run.t, run.q, np.zeros((run.t.size, 3)), three)
         # the loop with sensors and the LPV observer (sensing_run) is left to the worker whose test needs it (the
         # slow tests): the default suite does not compile it
     else:

@@ -96,16 +96,3 @@ def test_fault_study_takes_an_experiment_file(tmp_path, capsys):
     assert "config" in json.dumps(manifest["inputs"])  # the file the results depend on, hashed
     assert main(["fault-study", "--config", str(config), "--time", "3.0", "--out", str(tmp_path / "x")]) == 2
     assert "--time" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("name", ["three", "mecanum"])
-def test_the_residual_detector_refuses_a_base_s_log_in_one_line(name):
-    """The detector predicts with the paper's ring: a base's log (three voltages, or four of another geometry) is
-    refused by name before any work, never run through the ring's model."""
-    from omnilpv.fault.detection import detect
-
-    params = base(name)
-    n = params.n_wheels
-    t = np.arange(50) * 1e-3
-    with pytest.raises(ConfigError, match=rf"detect: .*paper's ring of four wheels; this robot has {n} wheels"):
-        detect(t, np.zeros((50, 6)), np.zeros((50, n)), params)

@@ -17,14 +17,20 @@ from scipy.special import chdtri, chndtrinc
 
 from ..control.design import is_paper_model
 from ..errors import ConfigError
+from ..robot.geometry import MAX_WHEELS
+from ..robot.model import base_model
 from ..robot.params import RobotParams
-from ..robot.wheel_faults import back_emf_constant
+from ..robot.wheel_faults import back_emf_constant, back_emf_constants
+from ..sim.base_kernels import reference_step, velocity_block
 from ..sim.kernels import rk4_held
 from ..validate import number
 from ._cache import drop_stale
 
 _PACKAGE = Path(__file__).resolve().parents[1]
-drop_stale(__file__, (str(_PACKAGE / "sim" / "kernels.py"), str(_PACKAGE / "robot" / "model.py")))
+drop_stale(
+    __file__,
+    tuple(str(_PACKAGE / name) for name in ("sim/kernels.py", "sim/base_kernels.py", "robot/model.py")),
+)
 
 __all__ = [
     "DetectorConfig",
@@ -33,6 +39,8 @@ __all__ = [
     "KIND_NAMES",
     "detector_config_array",
     "detector_ring",
+    "detector_model",
+    "base_detector_update",
     "DET_STATE_SIZE",
     "detectable_load",
 ]
@@ -62,19 +70,22 @@ KIND_NAMES = ("none", "effectiveness", "stuck", "reversed")
     C_FIT2,
 ) = range(16)
 N_CFG = 16
-# layout of the state array
+# layout of the state array: the window's sums first (cleared when it closes), one slot per wheel up to MAX_WHEELS
 S_COUNT, S_SUM = 0, 1  # sums 1..3
 S_VAR = 4  # 4..6
 S_BIAS = 7  # 7..9
-S_U = 10  # 10..13
-S_KW = 14  # 14..17
-S_DETECTED, S_TDET, S_NWIN, S_DONE, S_WHEEL, S_KIND, S_GAMMA, S_VOLT = 18, 19, 20, 21, 22, 23, 24, 25
-S_MAXSTAT, S_ALARMS, S_DECISIONS, S_TEST = 26, 27, 28, 29
-S_ROUND, S_NPOST = 30, 31  # refits done after the first estimate; windows since the last one
-DET_STATE_SIZE = 32
-# columns of a stored window: mean residual (3), effective sigma (3), mean u (4), mean kappa w (4)
-W_COLS = 14
-# body-frame columns of the wheels over b: (front, normal)
+S_U = 10  # 10 .. 10 + MAX_WHEELS - 1
+S_KW = S_U + MAX_WHEELS
+S_DETECTED = S_KW + MAX_WHEELS
+S_TDET, S_NWIN, S_DONE, S_WHEEL, S_KIND, S_GAMMA, S_VOLT = range(S_DETECTED + 1, S_DETECTED + 8)
+S_MAXSTAT, S_ALARMS, S_DECISIONS, S_TEST = range(S_DETECTED + 8, S_DETECTED + 12)
+S_ROUND, S_NPOST = S_DETECTED + 12, S_DETECTED + 13  # refits done after the first estimate; windows since the last
+DET_STATE_SIZE = S_DETECTED + 14
+# columns of a stored window: mean residual (3), effective sigma (3), mean u (N), mean back-EMF voltage (N)
+W_U = 6
+W_KW = W_U + MAX_WHEELS
+W_COLS = W_KW + MAX_WHEELS
+# body-frame columns of the ring's wheels over b: (front, normal)
 #: How much better (in weighted squares) "stuck" must fit than the other hypotheses.
 _STUCK_MARGIN = 10.83
 _FN = np.array([[0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
@@ -167,18 +178,31 @@ def detectable_load(
     has no bound active (``|omega|`` beyond ``coulomb_sigmas`` noise deviations,
     ``model_uncertainty = 0``); the translational channels only add to ``lambda``.
 
+    On any other base wheel ``j`` drives the rotation with ``Bb[2, j]``, and the answer is the
+    largest over the wheels (``inf`` where one has no lever arm); the rotation channel's noise
+    inside the window is ``dt^2 (P20^2 sv^2 + P21^2 sv^2 + P22^2 sw^2)`` per sample
+    (:func:`base_detector_update`), which holds as stated where the rotation is decoupled from the
+    translation (``P[2, :2] = 0``, any base at equal angles) and otherwise at low speed.
+
     Hence the stated delay, conditional on the load: a lost wheel whose mean armature voltage
     over the first whole window after the onset is at least this is detected when that window
     closes, at most two windows after the onset, with probability at least ``power``.
     """
     power = number("power", power, minimum=0.0, exclusive=True, maximum=1.0)
     rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
-    co = params.coefficients()
     dt = 1.0 / rate
     sw = max(config.noise_std[5], config.floor)
-    sigma = math.sqrt(2.0 * sw * sw + config.window * (dt * co.A33 * sw) ** 2)
     lam = float(chndtrinc(config.threshold, 3, 1.0 - power))
-    return math.sqrt(lam) * sigma / (co.b3 * config.window * dt)
+    if is_paper_model(params):
+        co = params.coefficients()
+        sigma = math.sqrt(2.0 * sw * sw + config.window * (dt * co.A33 * sw) ** 2)
+        return math.sqrt(lam) * sigma / (co.b3 * config.window * dt)
+    sv = max(config.noise_std[1], config.noise_std[3], config.floor)
+    model = base_model(params)
+    (p0, p1, p2) = model.P[2]
+    sigma = math.sqrt(2.0 * sw * sw + config.window * dt * dt * ((p0 * p0 + p1 * p1) * sv * sv + p2 * p2 * sw * sw))
+    lever = float(np.min(np.abs(model.Bb[2])))
+    return math.inf if lever == 0.0 else math.sqrt(lam) * sigma / (lever * config.window * dt)
 
 
 def detector_config_array(
@@ -221,7 +245,8 @@ def _dead_sign(v, band):
 
 @njit(**_COMPILE)
 def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
-    """One interval of the detector: ``qm0`` measured at ``t_{k-1}``, ``u0`` applied over it, ``qm1`` at ``t1``.
+    """One interval of the paper's ring's detector: ``qm0`` measured at ``t_{k-1}``, ``u0`` applied over it, ``qm1``
+    at ``t1``.
 
     Returns 0, or 1 when this interval closed a window that raised the first alarm, or 2
     when it completed the estimate (``ds[S_WHEEL]``, ``ds[S_KIND]``, ``ds[S_GAMMA]``, ``ds[S_VOLT]``),
@@ -262,8 +287,84 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
     ds[S_COUNT] += 1.0
     if ds[S_COUNT] < cfg[C_WINDOW]:
         return 0
-    # the window closes: one decision
+    cols = np.empty((3, 4))  # the wheels' body-frame accelerations per volt, for the estimate
+    for j in range(4):
+        cols[0, j], cols[1, j], cols[2, j] = b * _FN[j, 0], b * _FN[j, 1], b3
+    return _close_window(cfg, cols, ds, dw, t1)
+
+
+@njit(**_COMPILE)
+def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, f):
+    """One interval of the detector of any base (as :func:`detector_update`; the same codes): the prediction is the
+    base's model ``mo`` (:data:`~omnilpv.sim.base_kernels.BASE_MODEL_COLUMNS`) on the held schedule, ``cols`` (3, N)
+    its ``Bb``, ``rimk`` (3, N) the back-EMF voltage per body twist of each wheel (``kappa_j G[:, j]``). Scratch:
+    ``tmp`` (6,), ``L`` (3, 3), ``f`` (3,). Derivation: docs/theory/fault-tolerance.md, "Any base"."""
+    if ds[S_DONE] > 0.0 and ds[S_ROUND] >= cfg[C_REEST]:
+        return 0
+    n = cols.shape[1]
+    dt = cfg[C_DT]
+    sv, sw, sth = cfg[C_SV], cfg[C_SW], cfg[C_STH]
+    ksig, unc = cfg[C_KSIG], cfg[C_UNC]
+    th, vx, vy, w = qm0[4], qm0[1], qm0[3], qm0[5]
+    s, c = math.sin(th), math.cos(th)
+    vf, vn = c * vx + s * vy, -s * vx + c * vy
+    sf, sn, sg = _dead_sign(vf, ksig * sv), _dead_sign(vn, ksig * sv), _dead_sign(w, ksig * sw)
+    velocity_block(mo, s, c, w, L)
+    e0 = e1 = e2 = 0.0  # the body-frame acceleration of the voltages, Bb u, and its terms' sizes
+    m0 = m1 = m2 = 0.0
+    for j in range(n):
+        b0, b1, b2 = cols[0, j] * u0[j], cols[1, j] * u0[j], cols[2, j] * u0[j]
+        e0, e1, e2 = e0 + b0, e1 + b1, e2 + b2
+        m0, m1, m2 = m0 + abs(b0), m1 + abs(b1), m2 + abs(b2)
+    k0, k1, k2 = mo[9] * sf, mo[10] * sn, mo[11] * sg
+    f[0] = c * (e0 + k0) - s * (e1 + k1)
+    f[1] = s * (e0 + k0) + c * (e1 + k1)
+    f[2] = e2 + k2
+    for i in range(6):
+        tmp[i] = qm0[i]
+    reference_step(L, f, tmp, dt)  # the predicted state at t1
+    rx, ry, rw = qm1[1] - tmp[1], qm1[3] - tmp[3], qm1[5] - tmp[5]
+    ds[S_SUM] += c * rx + s * ry
+    ds[S_SUM + 1] += -s * rx + c * ry
+    ds[S_SUM + 2] += rw
+    spin = 1.0 if mo[13] != 0.0 else 0.0  # the paper's omega x v, in the body frame (-omega vn, omega vf)
+    dt2 = dt * dt
+    # body-frame velocity terms P nu, and their change with the heading (d nu / d theta = (vn, -vf, 0))
+    for ch in range(3):
+        p0, p1, p2 = mo[3 * ch], mo[3 * ch + 1], mo[3 * ch + 2]
+        turn = p0 * vn - p1 * vf
+        var = p0 * p0 * sv * sv + p1 * p1 * sv * sv + p2 * p2 * sw * sw + turn * turn * sth * sth
+        size = abs(p0 * vf) + abs(p1 * vn) + abs(p2 * w)
+        if ch < 2:
+            var += spin * ((vx * vx + vy * vy) * sw * sw + w * w * sv * sv)
+            size += spin * abs(w * (vf if ch == 1 else vn))
+        ds[S_VAR + ch] += dt2 * var
+        sign = sf if ch == 0 else (sn if ch == 1 else sg)
+        kc = abs(mo[9 + ch])
+        used = m0 if ch == 0 else (m1 if ch == 1 else m2)
+        ds[S_BIAS + ch] += dt * (kc * (1.0 - abs(sign)) + unc * (size + kc + used))
+    # the measured heading turns the predicted translational acceleration: |a_xy| sth per step
+    ax = mo[0] * vf + mo[1] * vn + mo[2] * w + e0 + k0 - spin * w * vn
+    ay = mo[3] * vf + mo[4] * vn + mo[5] * w + e1 + k1 + spin * w * vf
+    turned = (ax * ax + ay * ay) * sth * sth
+    ds[S_VAR] += dt2 * turned
+    ds[S_VAR + 1] += dt2 * turned
+    for j in range(n):
+        ds[S_U + j] += u0[j]
+        ds[S_KW + j] += rimk[0, j] * vf + rimk[1, j] * vn + rimk[2, j] * w
+    ds[S_COUNT] += 1.0
+    if ds[S_COUNT] < cfg[C_WINDOW]:
+        return 0
+    return _close_window(cfg, cols, ds, dw, t1)
+
+
+@njit(**_COMPILE)
+def _close_window(cfg, cols, ds, dw, t1):
+    """The window's decision, and after an alarm its storage, the estimate and the refits; the sums cleared."""
+    n = cols.shape[1]
     n_win = ds[S_COUNT]
+    dt = cfg[C_DT]
+    sv, sw = cfg[C_SV], cfg[C_SW]
     span = n_win * dt
     stat = 0.0
     sig = np.empty(3)
@@ -293,13 +394,13 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
             for ch in range(3):
                 dw[k, ch] = ds[S_SUM + ch] / span
                 dw[k, 3 + ch] = math.sqrt(sig[ch] ** 2 + ds[S_BIAS + ch] ** 2) / span
-            for j in range(4):
-                dw[k, 6 + j] = ds[S_U + j] / n_win
-                dw[k, 10 + j] = ds[S_KW + j] / n_win
+            for j in range(n):
+                dw[k, W_U + j] = ds[S_U + j] / n_win
+                dw[k, W_KW + j] = ds[S_KW + j] / n_win
             ds[S_NWIN] += 1.0
             if ds[S_DONE] == 0.0:
                 if ds[S_NWIN] >= n_est:
-                    fit = _isolate_and_estimate(coef, ds, dw, k + 1, n_est)
+                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, n_est)
                     if fit <= cfg[C_FIT] or ds[S_NWIN] >= cfg[C_MAXWIN]:
                         ds[S_DONE] = 1.0
                         code = 2
@@ -309,7 +410,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
                     ds[S_NPOST] = 0.0
                     ds[S_ROUND] += 1.0
                     keep0, keep1, keep2, keep3 = ds[S_WHEEL], ds[S_KIND], ds[S_GAMMA], ds[S_VOLT]
-                    fit = _isolate_and_estimate(coef, ds, dw, k + 1, dw.shape[0], True)
+                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, dw.shape[0], True)
                     if fit <= cfg[C_FIT2]:
                         code = 3
                     else:  # no hypothesis fits the span (the fault still developing): keep the estimate
@@ -321,7 +422,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
 
 
 @njit(**_COMPILE)
-def _isolate_and_estimate(coef, ds, dw, end, n, refit=False):
+def _isolate_and_estimate(cols, ds, dw, end, n, refit=False):
     """Isolate and estimate from the ``n`` windows of the ring ``dw`` before position ``end``; returns the fit.
 
     A ``refit`` keeps the isolated wheel, changes the kind only when another fits clearly better
@@ -330,32 +431,29 @@ def _isolate_and_estimate(coef, ds, dw, end, n, refit=False):
     rows = np.empty(n, dtype=np.int64)
     for i in range(n):
         rows[i] = (end - 1 - i) % dw.shape[0]
-    return _estimate_rows(coef, ds, dw[rows], refit)
+    return _estimate_rows(cols, ds, dw[rows], refit)
 
 
 @njit(**_COMPILE)
-def _estimate_rows(coef, ds, dw, refit):
+def _column_cost(cols, j, dw):
+    """Weighted squares of the windows' residual means off wheel ``j``'s column (its deficit free)."""
+    col0, col1, col2 = cols[0, j], cols[1, j], cols[2, j]
+    cost = 0.0
+    for k in range(dw.shape[0]):
+        w0, w1, w2 = 1.0 / dw[k, 3] ** 2, 1.0 / dw[k, 4] ** 2, 1.0 / dw[k, 5] ** 2
+        den = col0 * col0 * w0 + col1 * col1 * w1 + col2 * col2 * w2
+        dk = (col0 * dw[k, 0] * w0 + col1 * dw[k, 1] * w1 + col2 * dw[k, 2] * w2) / den
+        cost += w0 * (dw[k, 0] - col0 * dk) ** 2 + w1 * (dw[k, 1] - col1 * dk) ** 2 + w2 * (dw[k, 2] - col2 * dk) ** 2
+    return cost
+
+
+@njit(**_COMPILE)
+def _kind_fit(cols, j, dw, out):
+    """Wheel ``j``'s deficits (volts, one per window) fitted by the three kinds: ``out`` gets gamma (the
+    effectiveness fit, clipped to [-1, 1]), the stuck voltage, ``sxx`` (the effectiveness fit's information) and the
+    weighted squares of the effectiveness, stuck and reversed hypotheses."""
     n = dw.shape[0]
-    b, b3 = coef[3], coef[4]
-    best_j, best_cost = 0, np.inf
-    # a refit keeps the wheel: after the switch the healthy wheels carry larger voltages, and with
-    # the parameter spread their prediction errors would compete with the faulty wheel's column
-    j_lo, j_hi = (int(ds[S_WHEEL]), int(ds[S_WHEEL]) + 1) if refit else (0, 4)
-    for j in range(j_lo, j_hi):
-        col0, col1, col2 = b * _FN[j, 0], b * _FN[j, 1], b3
-        cost = 0.0
-        for k in range(n):
-            w0, w1, w2 = 1.0 / dw[k, 3] ** 2, 1.0 / dw[k, 4] ** 2, 1.0 / dw[k, 5] ** 2
-            den = col0 * col0 * w0 + col1 * col1 * w1 + col2 * col2 * w2
-            dk = (col0 * dw[k, 0] * w0 + col1 * dw[k, 1] * w1 + col2 * dw[k, 2] * w2) / den
-            cost += (
-                w0 * (dw[k, 0] - col0 * dk) ** 2 + w1 * (dw[k, 1] - col1 * dk) ** 2 + w2 * (dw[k, 2] - col2 * dk) ** 2
-            )
-        if cost < best_cost:
-            best_cost, best_j = cost, j
-    j = best_j
-    col0, col1, col2 = b * _FN[j, 0], b * _FN[j, 1], b3
-    # deficits and their weights
+    col0, col1, col2 = cols[0, j], cols[1, j], cols[2, j]
     sxx = sxd = s1 = sdu = 0.0
     dks = np.empty(n)
     wts = np.empty(n)
@@ -364,21 +462,57 @@ def _estimate_rows(coef, ds, dw, refit):
         den = col0 * col0 * w0 + col1 * col1 * w1 + col2 * col2 * w2
         dks[k] = (col0 * dw[k, 0] * w0 + col1 * dw[k, 1] * w1 + col2 * dw[k, 2] * w2) / den
         wts[k] = den
-        x = dw[k, 6 + j] - dw[k, 10 + j]
+        x = dw[k, W_U + j] - dw[k, W_KW + j]
         sxx += den * x * x
         sxd += den * x * dks[k]
         s1 += den
-        sdu += den * (dks[k] + dw[k, 6 + j])
+        sdu += den * (dks[k] + dw[k, W_U + j])
     a = sxd / sxx if sxx > 0.0 else 0.0
     gamma = min(max(1.0 + a, -1.0), 1.0)
     volt = sdu / s1
     cost_eff = cost_stuck = cost_rev = 0.0
     for k in range(n):
-        u, kw = dw[k, 6 + j], dw[k, 10 + j]
+        u, kw = dw[k, W_U + j], dw[k, W_KW + j]
         m = abs(gamma)
         cost_eff += wts[k] * (dks[k] - ((gamma - 1.0) * u + (1.0 - m) * kw)) ** 2
         cost_stuck += wts[k] * (dks[k] - (volt - u)) ** 2
         cost_rev += wts[k] * (dks[k] + 2.0 * u) ** 2
+    out[0], out[1], out[2], out[3], out[4], out[5] = gamma, volt, sxx, cost_eff, cost_stuck, cost_rev
+
+
+@njit(**_COMPILE)
+def _estimate_rows(cols, ds, dw, refit):
+    n_wheels = cols.shape[1]
+    fit = np.empty(6)
+    if refit:
+        # a refit keeps the wheel: after the switch the healthy wheels carry larger voltages, and with
+        # the parameter spread their prediction errors would compete with the faulty wheel's column
+        j = int(ds[S_WHEEL])
+    else:
+        best_j, best_cost = 0, np.inf
+        costs = np.empty(n_wheels)
+        for j in range(n_wheels):
+            costs[j] = _column_cost(cols, j, dw)
+            if costs[j] < best_cost:
+                best_cost, best_j = costs[j], j
+        j = best_j
+        # wheels whose columns fit about as well (within the chi-square 1-dof 0.999 quantile: the columns of a
+        # mecanum base differ in one small translational entry) are told apart by how well their deficits fit
+        # one of the three kinds: the hypothesis with the smallest whole weighted squares
+        close = 0
+        for i in range(n_wheels):
+            if costs[i] <= best_cost + _STUCK_MARGIN:
+                close += 1
+        if close > 1:
+            best_total = np.inf
+            for i in range(n_wheels):
+                if costs[i] <= best_cost + _STUCK_MARGIN:
+                    _kind_fit(cols, i, dw, fit)
+                    total = costs[i] + min(fit[3], fit[4], fit[5])
+                    if total < best_total:
+                        best_total, j = total, i
+    _kind_fit(cols, j, dw, fit)
+    gamma, volt, sxx, cost_eff, cost_stuck, cost_rev = fit[0], fit[1], fit[2], fit[3], fit[4], fit[5]
     # a command that barely moves makes the hypotheses look alike (a lost wheel is "stuck at its
     # back-EMF voltage"): "stuck" must then fit clearly better, by the chi-square (1 dof) 0.999 quantile
     kind = 1
@@ -405,13 +539,18 @@ def _estimate_rows(coef, ds, dw, refit):
 
 
 @njit(**_COMPILE)
-def _detect_run(cfg, coef, t, qm, u, out_stats):
+def _detect_run(cfg, coef, mo, cols, rimk, ring, t, qm, u, out_stats):
+    """The detector over a log: the ring's update (``coef``) where ``ring``, else that of any base (``mo``, ``cols``,
+    ``rimk`` of :func:`detector_model`). Stops at the estimate when latched."""
     ds = np.zeros(DET_STATE_SIZE)
     dw = detector_ring(cfg)
-    tmp = np.empty(6)
+    tmp, L, f = np.empty(6), np.empty((3, 3)), np.empty(3)
     n_dec = 0
     for k in range(1, qm.shape[0]):
-        code = detector_update(cfg, coef, ds, dw, qm[k - 1], u[k - 1], qm[k], t[k], tmp)
+        if ring:
+            code = detector_update(cfg, coef, ds, dw, qm[k - 1], u[k - 1], qm[k], t[k], tmp)
+        else:
+            code = base_detector_update(cfg, mo, cols, rimk, ds, dw, qm[k - 1], u[k - 1], qm[k], t[k], tmp, L, f)
         if ds[S_COUNT] == 0.0 and n_dec < out_stats.shape[0]:  # a window just closed
             out_stats[n_dec] = ds[S_TEST]
             n_dec += 1
@@ -446,6 +585,16 @@ class Detection:
         return self.time_s - onset if self.detected else math.inf
 
 
+def detector_model(params: RobotParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What the detector of any base predicts with: the row of its :class:`~omnilpv.robot.model.BaseModel`
+    (:data:`~omnilpv.sim.base_kernels.BASE_MODEL_COLUMNS`), the wheels' body-frame accelerations per volt ``Bb``
+    (3, N) and their back-EMF voltages per body twist ``kappa_j G[:, j]`` (3, N)."""
+    model = base_model(params)
+    row = np.concatenate([model.P.ravel(), model.K, [model.u_max, 1.0 if model.structure == "paper" else 0.0]])
+    rimk = params.wheels.G * back_emf_constants(params)
+    return row, np.ascontiguousarray(model.Bb, dtype=float), np.ascontiguousarray(rimk, dtype=float)
+
+
 def detect(
     t: np.ndarray,
     q_measured: np.ndarray,
@@ -455,31 +604,39 @@ def detect(
     config: DetectorConfig | None = None,
     latch: bool = True,
 ) -> Detection:
-    """Run the detector over a recorded run: times ``(N,)``, measured states ``(N, 6)``, applied voltages ``(N, 4)``.
+    """Run the detector over a recorded run: times ``(N,)``, measured states ``(N, 6)``, applied voltages
+    ``(N, n_wheels)``, on the paper's ring or any base (its own model, :func:`detector_model`).
 
     Row ``k`` of ``u`` is the voltage applied on ``[t_k, t_{k+1})`` (as in :class:`omnilpv.Result`).
     With ``latch=False`` every window is a decision and the run never stops at an alarm
     (for counting false alarms).
     """
-    if not is_paper_model(params):
-        raise ConfigError(
-            f"detect: the residual detector predicts with the paper's ring of four wheels; this robot has "
-            f"{params.n_wheels} wheels ({params.structure} structure), and its log cannot be checked by it"
-        )
+    if not isinstance(params, RobotParams):
+        raise ConfigError(f"detect: params must be RobotParams, got {type(params).__name__}")
     config = DetectorConfig() if config is None else config
+    if not isinstance(config, DetectorConfig):
+        raise ConfigError(f"detect: config must be a DetectorConfig, got {type(config).__name__}")
+    n = params.n_wheels
     t = np.ascontiguousarray(t, dtype=float)
     qm = np.ascontiguousarray(q_measured, dtype=float)
     u = np.ascontiguousarray(u, dtype=float)
-    if t.ndim != 1 or qm.shape != (t.size, 6) or u.shape != (t.size, 4) or t.size < 2:
+    if t.ndim != 1 or qm.shape != (t.size, 6) or u.shape != (t.size, n) or t.size < 2:
         raise ConfigError(
-            f"detect: t (N,), q_measured (N, 6) and u (N, 4) must agree, got {t.shape}, {qm.shape}, {u.shape}"
+            f"detect: t (N,), q_measured (N, 6) and u (N, {n}: one voltage per wheel of this robot) must agree, "
+            f"got {t.shape}, {qm.shape}, {u.shape}"
         )
+    for name, a in (("t", t), ("q_measured", qm), ("u", u)):
+        bad = np.flatnonzero(~np.all(np.isfinite(a.reshape(t.size, -1)), axis=1))
+        if bad.size:
+            raise ConfigError(f"detect: {name} must be finite; row {int(bad[0])} is not")
     dts = np.diff(t)
     if not np.allclose(dts, dts[0], rtol=1e-9, atol=0.0) or dts[0] <= 0:
         raise ConfigError("detect: t must be evenly spaced and increasing (one controller sample per row)")
     cfg = detector_config_array(config, params, 1.0 / dts[0], latch=latch)
     stats = np.zeros(t.size // config.window + 1)
-    ds, n_dec = _detect_run(cfg, np.array(params.coefficients().as_array()), t, qm, u, stats)
+    ring = is_paper_model(params)
+    coef = np.array(params.coefficients().as_array()) if ring else np.zeros(8)  # the ring's lumped coefficients
+    ds, n_dec = _detect_run(cfg, coef, *detector_model(params), ring, t, qm, u, stats)
     done = ds[S_DONE] > 0.0
     return Detection(
         detected=bool(ds[S_DETECTED] > 0.0),

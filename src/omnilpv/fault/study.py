@@ -128,7 +128,7 @@ def ring_only_study(params: RobotParams) -> str:
     return (
         f"fault-study runs the fault-tolerant loop, which is the paper's ring's for now; this robot has "
         f"{params.n_wheels} wheels ({params.structure} structure): `omnilpv design --config F --faults all` "
-        "builds and certifies its virtual actuators"
+        "builds and certifies its virtual actuators, and `omnilpv.fault.detect` checks its logs"
     )
 
 

@@ -46,6 +46,8 @@ __all__ = [
     "base_hardware_voltages",
     "base_hold",
     "base_run",
+    "reference_step",
+    "velocity_block",
 ]
 
 #: The scalar head of a plant row; then the back-EMF matrix ``D = G diag(k_e) G^T`` (3 x 3), the wrench per
@@ -62,7 +64,7 @@ BASE_MODEL_COLUMNS = tuple(f"P{i}{j}" for i in range(3) for j in range(3)) + ("K
 BaseControl = namedtuple("BaseControl", ["model", "Bb", "Bpinv", "axes", "box_lo", "box_hi", "offset", "gains"])
 
 _TWO_PI = 2.0 * math.pi
-# The small helpers (`sign_deadband`, `base_acc`, `_velocity_block`, `_apply`, `_reference_step`) are inlined by
+# The small helpers (`sign_deadband`, `base_acc`, `velocity_block`, `_apply`, `reference_step`) are inlined by
 # numba; the larger ones are compiled once and called. Left to LLVM's inliner, the small ones made the loop round
 # differently compiled fresh than loaded from numba's cache (one ulp; tests/test_kernel_cache.py), and a call of the
 # reference step cost a sixth of the controller's sample. Inlining the controller or everything was slower or cost
@@ -157,7 +159,7 @@ def _faulty_wrench(pr, n, s, c, vx, vy, w, u, fr, lev):
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
-def _velocity_block(mo, s, c, omega, L):
+def velocity_block(mo, s, c, omega, L):
     """``L(theta, omega)``, the world-frame velocity block of the design model (``BaseModel.viscous``), into ``L``."""
     # the translation block is symmetric (P10 = P01): mo[3] is not read
     a11, a12, a13, a22, a23, a31, a32, a33 = mo[0], mo[1], mo[2], mo[4], mo[5], mo[6], mo[7], mo[8]
@@ -192,7 +194,7 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     gain. True when a wheel saturated."""
     mo = ctl.model
     omega = qm[5]
-    cross = _velocity_block(mo, s, c, omega, L)
+    cross = velocity_block(mo, s, c, omega, L)
     sf = sign_deadband(qm[1] * c + qm[3] * s)
     sn = sign_deadband(-qm[1] * s + qm[3] * c)
     cx = mo[9] * c * sf - mo[10] * s * sn
@@ -260,12 +262,12 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
     f[0] = cx + c * e0 - s * e1
     f[1] = cy + s * e0 + c * e1
     f[2] = cw + e2
-    _reference_step(L, f, qr, d[6])
+    reference_step(L, f, qr, d[6])
     return saturated
 
 
 @njit(**KERNEL_OPTIONS, inline="always")
-def _reference_step(L, f, qr, h):
+def reference_step(L, f, qr, h):
     """RK4 of ``p' = v, v' = L v + f`` over ``h``, collapsed (the model is linear with the schedule held)."""
     vx, vy, w = qr[1], qr[3], qr[5]
     lx, ly, lw = _apply(L, vx, vy, w)
