@@ -51,6 +51,11 @@ def _warm(group: str) -> None:
             omnilpv.simulate(base, circle, duration=0.05)
             omnilpv.simulate_batch(base, circle, n_runs=2, duration=0.05, noise_std=np.full(6, 1e-4))
         detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())  # compiled by the batch group meanwhile
+        from omnilpv.fault.ftc import FTC
+
+        # the fault-tolerant loop of any base, last: its controller and plant are the loop's, its detector the batch
+        # group's by now
+        omnilpv.simulate_batch(base, circle, faults=[None], duration=0.05, noise_std=np.full(6, 1e-4), ftc=FTC())
     elif group == "batch":
         run = omnilpv.simulate(design, circle, duration=0.05)  # (loaded or compiled at once by the other group)
         detect(run.t, run.q, run.u, omnilpv.RobotParams.paper())  # the detector first: the single group needs it

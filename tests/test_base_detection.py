@@ -144,6 +144,7 @@ def test_every_lost_wheel_carrying_the_detectable_load_is_detected_and_isolated(
             det = detect(run.t, _noisy(run.q, np.random.default_rng(10 * wheel + seed)), run.u, params, config=cfg)
             assert det.detected and 0.0 < det.delay_s(onset) <= 2 * WINDOW_S, (wheel, seed)
             assert det.wheel == wheel and det.kind == "effectiveness" and abs(det.gamma) < 0.15, (wheel, seed, det)
+            assert det.candidates == (wheel,)
 
 
 def test_detectable_load_of_a_base_is_the_power_of_its_rotation_channel(designs):
@@ -212,3 +213,24 @@ def test_a_base_s_log_is_checked_at_the_boundary(designs):
         detect(t, q, np.zeros((60, 3)), params)
     with pytest.raises(ConfigError, match="config must be a DetectorConfig"):
         detect(t, np.zeros((60, 6)), np.zeros((60, 3)), params, config={"window": 10})
+
+
+def test_where_the_windows_cannot_tell_wheels_apart_the_estimate_says_so():
+    """On the mecanum example's own circle the robot's front velocity stays at zero, so the front channel's
+    Coulomb term has an unknown sign and is bounded, not predicted: the channel that tells wheels 0 and 1 (and 2
+    and 3) apart carries little weight. The estimate then lists every wheel whose hypothesis fits as well, and the
+    failing wheel is always among them; the fault-tolerant loop switches only once one wheel is isolated."""
+    exp = Experiment.from_toml(EXAMPLES / "mecanum.toml")
+    design = exp.make_design()
+    cfg = DetectorConfig(noise_std=tuple(NOISE))
+    seen = []
+    for wheel in (1, 2):
+        run = omnilpv.simulate(design, exp.trajectory, duration=10.0, faults=[WheelFault(wheel, "lost", time=8.0)])
+        assert np.max(np.abs(run.q[7000:, 1] * np.cos(run.q[7000:, 4]) + run.q[7000:, 3] * np.sin(run.q[7000:, 4]))) < (
+            cfg.coulomb_sigmas * NOISE[1]
+        )
+        for seed in range(2):
+            det = detect(run.t, _noisy(run.q, np.random.default_rng(seed)), run.u, design.params, config=cfg)
+            assert det.detected and wheel in det.candidates and det.wheel in det.candidates, (wheel, seed, det)
+            seen.append(len(det.candidates))
+    assert max(seen) > 1  # and it does happen here

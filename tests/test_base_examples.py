@@ -95,8 +95,8 @@ def test_what_a_base_of_its_own_cannot_run_is_refused_by_name(designs):
         omnilpv.simulate(d, duration=0.1, plant=RobotParams.paper())
     from omnilpv.fault.ftc import FTC
 
-    with pytest.raises(ConfigError, match="ftc runs on the paper's ring"):
-        omnilpv.simulate_batch(d, n_runs=2, duration=0.1, ftc=FTC())
+    with pytest.raises(ConfigError, match="ftc runs in engine 'compiled' only"):
+        omnilpv.simulate(d, duration=0.1, engine="numpy", ftc=FTC())
     with pytest.raises(ConfigError, match="plant has 4 wheels"):
         omnilpv.simulate_batch(d, duration=0.1, plant=[RobotParams.paper(), d.params])
 

@@ -3,7 +3,7 @@ stored and re-checked on load, and what they do for a robot that lost a wheel.
 
 The loop of the last test is written here from the equations of docs/theory/fault-tolerance.md alone (the plant
 :func:`omnilpv.robot.wheel_faults.faulty_robot_derivative`, the Python :class:`~omnilpv.control.Controller`),
-not from the fault-tolerant kernel, which is the paper's ring's for now.
+not from the fault-tolerant kernel (tests/test_base_ftc.py runs that one).
 """
 
 from __future__ import annotations
@@ -91,8 +91,8 @@ def test_three_wheels_hide_a_weakened_or_reversed_wheel_but_not_a_lost_one(three
         for kind, kw in (("lost", {}), ("effectiveness", {"gamma": 0.5}))
     }
     assert feasible == {"lost": False, "effectiveness": True}
-    with pytest.raises(ConfigError, match="fault-study runs the fault-tolerant loop, which is the paper's ring's"):
-        fault_study(d)
+    with pytest.raises(ConfigError, match="wheel 0: once it is lost, the other 2 wheels cannot drive"):
+        fault_study(d)  # its study loses the wheel too: refused before any work, with what can still be done
     assert parse_fault_spec("lost@all", n_wheels=5) == tuple((j, "lost") for j in range(5))
 
 
@@ -173,13 +173,3 @@ def test_a_mecanum_robot_that_lost_a_wheel_tracks_as_the_healthy_one_behind_its_
     # wheel's back-EMF it stands for moves within it: measured 1.7e-9 m apart at 250 Hz (1.6e-11 m at 500 Hz)
     assert healthy < 1e-3 and abs(hidden - healthy) < 1e-3 * healthy, (healthy, hidden)
     assert alone > 0.01, alone  # the other three wheels alone, with the nominal gains: centimetres off
-
-
-def test_fault_study_of_a_base_is_refused_before_any_work(tmp_path, capsys):
-    from omnilpv.cli import main
-
-    out = tmp_path / "study"
-    assert main(["fault-study", "--config", str(EXAMPLES / "mecanum.toml"), "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "fault-tolerant loop, which is the paper's ring's for now" in err and "--faults all" in err
-    assert len(err.strip().splitlines()) == 1 and not out.exists()

@@ -321,10 +321,10 @@ def check_redundancy(params: RobotParams, wheel: int) -> None:
         raise ConfigError(
             f"wheel {wheel}: once it is lost, the other {params.n_wheels - 1} wheels cannot drive the body twist "
             f"(vx, vy, omega) ~ ({missing[0]:.3g}, {missing[1]:.3g}, {missing[2]:.3g}), so no virtual actuator can "
-            "hide the loss on this base; what can still be done: detect and isolate it from the log "
-            "(`omnilpv.fault.detect`, on this base's own model), design and certify virtual actuators for a "
-            "weakened or reversed wheel (`--faults partial@J,reversed@J`; the fault-tolerant loop that switches "
-            "to them is the paper's ring's for now), and stop the robot safely on a loss (command 0 V)"
+            "hide the loss on this base; what can still be done: detect and isolate it (`omnilpv.fault.detect`, "
+            "on this base's own model), design and certify virtual actuators for a weakened or reversed wheel "
+            "(`--faults partial@J,reversed@J`) for the fault-tolerant loop, and stop the robot safely on a loss "
+            "(command 0 V)"
         )
 
 

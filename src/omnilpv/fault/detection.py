@@ -39,6 +39,7 @@ __all__ = [
     "KIND_NAMES",
     "detector_config_array",
     "detector_ring",
+    "isolated",
     "detector_model",
     "base_detector_update",
     "DET_STATE_SIZE",
@@ -80,7 +81,8 @@ S_DETECTED = S_KW + MAX_WHEELS
 S_TDET, S_NWIN, S_DONE, S_WHEEL, S_KIND, S_GAMMA, S_VOLT = range(S_DETECTED + 1, S_DETECTED + 8)
 S_MAXSTAT, S_ALARMS, S_DECISIONS, S_TEST = range(S_DETECTED + 8, S_DETECTED + 12)
 S_ROUND, S_NPOST = S_DETECTED + 12, S_DETECTED + 13  # refits done after the first estimate; windows since the last
-DET_STATE_SIZE = S_DETECTED + 14
+S_CAND = S_DETECTED + 14  # the wheels the estimate cannot tell apart, as a bit mask (one bit: isolated)
+DET_STATE_SIZE = S_DETECTED + 15
 # columns of a stored window: mean residual (3), effective sigma (3), mean u (N), mean back-EMF voltage (N)
 W_U = 6
 W_KW = W_U + MAX_WHEELS
@@ -410,12 +412,14 @@ def _close_window(cfg, cols, ds, dw, t1):
                     ds[S_NPOST] = 0.0
                     ds[S_ROUND] += 1.0
                     keep0, keep1, keep2, keep3 = ds[S_WHEEL], ds[S_KIND], ds[S_GAMMA], ds[S_VOLT]
+                    keep4 = ds[S_CAND]
                     fit = _isolate_and_estimate(cols, ds, dw, k + 1, dw.shape[0], True)
                     if fit <= cfg[C_FIT2]:
                         code = 3
                     else:  # no hypothesis fits the span (the fault still developing): keep the estimate
                         # (scalars, not a slice: a slice assignment compiles numba's shape-error path)
                         ds[S_WHEEL], ds[S_KIND], ds[S_GAMMA], ds[S_VOLT] = keep0, keep1, keep2, keep3
+                        ds[S_CAND] = keep4
     for i in range(S_DETECTED):
         ds[i] = 0.0
     return code
@@ -432,6 +436,13 @@ def _isolate_and_estimate(cols, ds, dw, end, n, refit=False):
     for i in range(n):
         rows[i] = (end - 1 - i) % dw.shape[0]
     return _estimate_rows(cols, ds, dw[rows], refit)
+
+
+@njit(**_COMPILE, inline="always")
+def isolated(ds):
+    """True when the estimate in ``ds`` names one wheel: no other wheel's hypothesis fits the windows as well."""
+    m = int(ds[S_CAND])
+    return m != 0 and (m & (m - 1)) == 0
 
 
 @njit(**_COMPILE)
@@ -484,6 +495,8 @@ def _kind_fit(cols, j, dw, out):
 def _estimate_rows(cols, ds, dw, refit):
     n_wheels = cols.shape[1]
     fit = np.empty(6)
+    if refit and not isolated(ds):
+        refit = False  # the wheel was not isolated: every refit chooses again, as the first estimate did
     if refit:
         # a refit keeps the wheel: after the switch the healthy wheels carry larger voltages, and with
         # the parameter spread their prediction errors would compete with the faulty wheel's column
@@ -503,14 +516,22 @@ def _estimate_rows(cols, ds, dw, refit):
         for i in range(n_wheels):
             if costs[i] <= best_cost + _STUCK_MARGIN:
                 close += 1
+        mask = 2.0**j
         if close > 1:
+            totals = np.full(n_wheels, np.inf)
             best_total = np.inf
             for i in range(n_wheels):
                 if costs[i] <= best_cost + _STUCK_MARGIN:
                     _kind_fit(cols, i, dw, fit)
-                    total = costs[i] + min(fit[3], fit[4], fit[5])
-                    if total < best_total:
-                        best_total, j = total, i
+                    totals[i] = costs[i] + min(fit[3], fit[4], fit[5])
+                    if totals[i] < best_total:
+                        best_total, j = totals[i], i
+            # the wheels whose whole hypotheses fit as well as the best one (within the margin): not told apart
+            mask = 0.0
+            for i in range(n_wheels):
+                if totals[i] <= best_total + _STUCK_MARGIN:
+                    mask += 2.0**i
+        ds[S_CAND] = mask
     _kind_fit(cols, j, dw, fit)
     gamma, volt, sxx, cost_eff, cost_stuck, cost_rev = fit[0], fit[1], fit[2], fit[3], fit[4], fit[5]
     # a command that barely moves makes the hypotheses look alike (a lost wheel is "stuck at its
@@ -565,8 +586,11 @@ class Detection:
 
     ``detected``: an alarm was raised; ``time_s``: the first alarm; ``wheel``, ``kind``
     (:data:`KIND_NAMES`), ``gamma`` and ``voltage`` (a stuck wheel's): the estimate, once
-    ``n_estimate`` windows after the alarm were seen (``wheel = -1`` before). ``statistics``:
-    every window's test statistic; ``alarms``, ``decisions``: counts (all windows when not latched).
+    ``n_estimate`` windows after the alarm were seen (``wheel = -1`` before). ``candidates``: the wheels
+    whose hypotheses fit the windows as well as the estimate's (within the chi-square 1-dof 0.999 quantile);
+    ``(wheel,)`` when the wheel is isolated, more where the windows cannot tell them apart (``()`` before the
+    estimate). ``statistics``: every window's test statistic; ``alarms``, ``decisions``: counts (all windows
+    when not latched).
     """
 
     detected: bool
@@ -579,6 +603,7 @@ class Detection:
     decisions: int
     threshold: float
     statistics: np.ndarray
+    candidates: tuple[int, ...] = ()
 
     def delay_s(self, onset: float) -> float:
         """Detection delay after a fault's onset (``inf`` when never detected)."""
@@ -649,4 +674,5 @@ def detect(
         decisions=int(ds[S_DECISIONS]),
         threshold=config.threshold,
         statistics=stats[:n_dec].copy(),
+        candidates=tuple(j for j in range(n) if int(ds[S_CAND]) >> j & 1) if done else (),
     )

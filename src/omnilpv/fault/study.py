@@ -20,11 +20,16 @@ import numpy as np
 
 from ..control.design import Design, is_paper_model
 from ..control.design import design as make_design
-from ..control.virtual_actuator import VirtualActuator, design_body_matrix, hiding_matrix, virtual_actuator_bank
+from ..control.virtual_actuator import (
+    VirtualActuator,
+    check_redundancy,
+    design_body_matrix,
+    hiding_matrix,
+    virtual_actuator_bank,
+)
 from ..errors import ConfigError
 from ..io import atomic_write, write_json
 from ..robot.feasibility import feedforward_model
-from ..robot.params import RobotParams
 from ..robot.reference import feedforward_batch
 from ..robot.trajectory import Circle, Trajectory
 from ..robot.wheel_faults import WheelFault, back_emf_constant, back_emf_constants
@@ -40,7 +45,6 @@ __all__ = [
     "fault_feasibility",
     "FaultStudy",
     "fault_study",
-    "ring_only_study",
     "write_fault_study",
 ]
 
@@ -123,15 +127,6 @@ class FaultStudy:
     u_max: float
 
 
-def ring_only_study(params: RobotParams) -> str:
-    """Why the study refuses a base of its own (its fault-tolerant loop is the paper's ring's for now)."""
-    return (
-        f"fault-study runs the fault-tolerant loop, which is the paper's ring's for now; this robot has "
-        f"{params.n_wheels} wheels ({params.structure} structure): `omnilpv design --config F --faults all` "
-        "builds and certifies its virtual actuators, and `omnilpv.fault.detect` checks its logs"
-    )
-
-
 def fault_study(
     design: Design | None = None,
     *,
@@ -152,8 +147,7 @@ def fault_study(
     if not 0.0 < onset < duration:
         raise ConfigError(f"onset must lie inside the run (0, {duration:g}) s, got {onset!r}")
     design = make_design() if design is None else design
-    if not is_paper_model(design.params):
-        raise ConfigError(ring_only_study(design.params))
+    check_redundancy(design.params, wheel)  # a base that cannot hide a lost wheel says so, before any work
     trajectory = Circle() if trajectory is None else trajectory
     step("virtual actuators (LMIs and certificates)")
     bank = virtual_actuator_bank(design, wheels=(wheel,)) if bank is None else bank
@@ -197,6 +191,7 @@ def fault_study(
                     if d["detected"][i]
                     else float("inf"),
                     "isolated_wheel": int(d["wheel"][i]),
+                    "isolated": bool(d["isolated"][i]),
                     "estimated_kind": str(d["kind"][i]),
                     "estimate": float(estimate),
                     "switch_time_s": float(d["switch_time_s"][i]),
@@ -204,7 +199,7 @@ def fault_study(
                     "feedforward_feasible_under_fault": feasibility[i]["feasible"],
                 }
             )
-    return FaultStudy(rows, nominal, ftc, labels, faults, feasibility, design.coefficients.u_max)
+    return FaultStudy(rows, nominal, ftc, labels, faults, feasibility, design.params.u_max)
 
 
 def _markdown(rows: list[dict[str, Any]]) -> str:
@@ -238,7 +233,7 @@ def write_fault_study(study: FaultStudy, out_dir: str | Path) -> list[Path]:
 
     paths.append(atomic_write(out / "fault_study.csv", write_csv))
     md = (
-        "# Fault study: Section 5 circle, one wheel failing\n\n"
+        "# Fault study: one wheel failing\n\n"
         + _markdown(rows)
         + "\nFeedforward under each hidden fault (peak |N (u^r - c)| per wheel, V):\n\n"
         + "".join(
@@ -262,7 +257,7 @@ def write_fault_study(study: FaultStudy, out_dir: str | Path) -> list[Path]:
                     err = np.hypot(res.desired[:, 0] - res.q[i, :, 0], res.desired[:, 1] - res.q[i, :, 2])
                     ax.semilogy(t, np.maximum(err, 1e-5), lw=1.0)
                 else:
-                    for j in range(4):
+                    for j in range(res.u.shape[2]):
                         ax.plot(t, res.u[i, :, j], lw=0.8, label=f"u{j}")
                     ax.axhline(study.u_max, color="k", lw=0.5, ls=":")
                     ax.axhline(-study.u_max, color="k", lw=0.5, ls=":")

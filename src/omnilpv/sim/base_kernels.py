@@ -25,11 +25,13 @@ from .kernels import (
     STATUS_NONFINITE,
     STATUS_OK,
     bridge_voltages,
+    delay_line,
     fault_levels,
     finite6,
     held_update,
     measure,
     next_sample,
+    record_sample,
     rotate_heading,
     run_metrics,
     sign_deadband,
@@ -42,7 +44,10 @@ __all__ = [
     "BaseControl",
     "base_acc",
     "base_rk4",
+    "base_run_start",
     "base_controller",
+    "base_feedback",
+    "base_gain",
     "base_hardware_voltages",
     "base_hold",
     "base_run",
@@ -186,31 +191,14 @@ def _apply(L, x, y, z):
     )
 
 
-@njit(**KERNEL_OPTIONS)
-def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
-    """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm`` (``s, c``: its heading's); the
-    reference model then advanced one sample ``d[6]`` on the held ``qm``. Scratch: ``L`` and ``f`` get the held model
-    (``v' = L v + f``), ``th`` (5,) the scheduling variables, ``gam`` (2^k,) the box coordinates, ``K`` (6 N,) the
-    gain. True when a wheel saturated."""
-    mo = ctl.model
-    omega = qm[5]
-    cross = velocity_block(mo, s, c, omega, L)
-    sf = sign_deadband(qm[1] * c + qm[3] * s)
-    sn = sign_deadband(-qm[1] * s + qm[3] * c)
-    cx = mo[9] * c * sf - mo[10] * s * sn
-    cy = mo[9] * s * sf + mo[10] * c * sn
-    cw = mo[11] * sign_deadband(omega)
-    # beta = ddp - L dp - c(q), then u^r = Bb^+ T^T beta
-    lx, ly, lw = _apply(L, d[0], d[1], d[2])
-    bx, by, bw = d[3] - lx - cx, d[4] - ly - cy, d[5] - lw - cw
-    b0, b1 = c * bx + s * by, -s * bx + c * by
-    Bp = ctl.Bpinv
-    for i in range(n):
-        ur[i] = Bp[i, 0] * b0 + Bp[i, 1] * b1 + Bp[i, 2] * bw
-    # the schedule: (th1, th2, th3, sin, cos) as lpv_scheduling, on the box's axes; multilinear coordinates, clipped,
-    # built as Box.coordinates builds them (the first axis the most significant bit of a vertex's index)
-    spin = omega if mo[13] != 0.0 else 0.0
-    th[0], th[1], th[2], th[3], th[4] = L[0, 0], cross - spin, cross + spin, s, c
+@njit(**KERNEL_OPTIONS, inline="always")
+def base_gain(ctl, gains, n, heading, s, c, L, th, gam, K):
+    """The gain scheduled at the held model ``L`` (:func:`velocity_block`) and the heading, into ``K`` (6 N): the
+    vertex gains ``gains`` (one row per region, as ``BaseControl.gains``) of the heading's region, blended by the
+    multilinear coordinates of ``th = (th1, th2, th3, sin, cos)`` (:func:`~omnilpv.robot.errormodel.lpv_scheduling`)
+    on the box's axes, clipped, built as ``Box.coordinates`` builds them (the first axis the most significant bit of
+    a vertex's index). The nominal gains and a virtual actuator's are scheduled alike."""
+    th[0], th[1], th[2], th[3], th[4] = L[0, 0], L[0, 1], L[1, 0], s, c
     gam[0] = 1.0
     size = 1
     for i in range(ctl.axes.shape[0]):
@@ -221,15 +209,15 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
             gam[2 * vtx + 1] = g * ti
         size *= 2
     n_vert = size
-    n_regions = ctl.gains.shape[0]
-    arc = qm[4] - ctl.offset
+    n_regions = gains.shape[0]
+    arc = heading - ctl.offset
     arc = arc - _TWO_PI * math.floor(arc / _TWO_PI)
     region = int(math.floor(arc / (_TWO_PI / n_regions)))
     if region < 0 or region >= n_regions:
         region = n_regions - 1
     # K = sum_v gamma_v K_v^(r), one contiguous sweep per vertex (the vertex gains of a region are one row of
-    # n_vert * n * 6), then u = sat(u^r - K e)
-    gr = ctl.gains[region]
+    # n_vert * n * 6)
+    gr = gains[region]
     size = n * 6
     for idx in range(size):
         K[idx] = 0.0
@@ -238,8 +226,11 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
         base = vtx * size
         for idx in range(size):
             K[idx] += g * gr[base + idx]
-    e0, e1, e2, e3, e4, e5 = qr[0] - qm[0], qr[1] - qm[1], qr[2] - qm[2], qr[3] - qm[3], qr[4] - qm[4], qr[5] - qm[5]
-    u_max = mo[12]
+
+
+@njit(**KERNEL_OPTIONS, inline="always")
+def base_feedback(K, n, u_max, e0, e1, e2, e3, e4, e5, ur, u):
+    """``u = sat(ur - K e)`` per wheel (``K`` of :func:`base_gain`); True when a wheel saturated."""
     saturated = False
     for i in range(n):
         o = 6 * i
@@ -252,6 +243,33 @@ def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
             ui = -u_max
             saturated = True
         u[i] = ui
+    return saturated
+
+
+@njit(**KERNEL_OPTIONS)
+def base_controller(ctl, n, d, s, c, qm, qr, ur, u, L, f, th, gam, K):
+    """Feedforward, schedule and ``u = sat(u^r - K e)`` at the measured ``qm`` (``s, c``: its heading's); the
+    reference model then advanced one sample ``d[6]`` on the held ``qm``. Scratch: ``L`` and ``f`` get the held model
+    (``v' = L v + f``), ``th`` (5,) the scheduling variables, ``gam`` (2^k,) the box coordinates, ``K`` (6 N,) the
+    gain. True when a wheel saturated."""
+    mo = ctl.model
+    omega = qm[5]
+    velocity_block(mo, s, c, omega, L)
+    sf = sign_deadband(qm[1] * c + qm[3] * s)
+    sn = sign_deadband(-qm[1] * s + qm[3] * c)
+    cx = mo[9] * c * sf - mo[10] * s * sn
+    cy = mo[9] * s * sf + mo[10] * c * sn
+    cw = mo[11] * sign_deadband(omega)
+    # beta = ddp - L dp - c(q), then u^r = Bb^+ T^T beta
+    lx, ly, lw = _apply(L, d[0], d[1], d[2])
+    bx, by, bw = d[3] - lx - cx, d[4] - ly - cy, d[5] - lw - cw
+    b0, b1 = c * bx + s * by, -s * bx + c * by
+    Bp = ctl.Bpinv
+    for i in range(n):
+        ur[i] = Bp[i, 0] * b0 + Bp[i, 1] * b1 + Bp[i, 2] * bw
+    base_gain(ctl, ctl.gains, n, qm[4], s, c, L, th, gam, K)
+    e0, e1, e2, e3, e4, e5 = qr[0] - qm[0], qr[1] - qm[1], qr[2] - qm[2], qr[3] - qm[3], qr[4] - qm[4], qr[5] - qm[5]
+    saturated = base_feedback(K, n, mo[12], e0, e1, e2, e3, e4, e5, ur, u)
     # the reference model on the held sample: v' = L v + f, f = c(q) + T Bb u^r, one RK4 step in closed form
     Bb = ctl.Bb
     e0 = e1 = e2 = 0.0
@@ -361,6 +379,31 @@ def _timed_hold(tm, pr, n, q, prev, ua, t, dt, eps, jitter_state, substeps, s, c
     return jitter_state, eps
 
 
+@njit(**KERNEL_OPTIONS, inline="always")
+def base_run_start(r, runs, nw):
+    """Run ``r``'s working state on ``nw`` wheels: ``q, qr``, the measurement ``qm``, the input delay and its line,
+    the applied voltages (zero until the first command arrives), whether it is noisy, its noise stream's state, its
+    plant row, fault rows and levels, and whether any wheel is faulty."""
+    pr = runs.plant_coefs[r]
+    fr = runs.faults[r]
+    lev = np.zeros(nw)
+    faulty = False
+    for j in range(nw):
+        if fr[j, 0] < math.inf:
+            faulty = True
+    q = runs.q0s[r].copy()
+    qr = runs.qr0s[r].copy()
+    qm = q.copy()
+    noisy = False
+    for i in range(6):
+        if runs.noise_std[r, i] > 0.0:
+            noisy = True
+    delay = runs.delays[r]
+    history = np.zeros((delay + 1, nw))
+    ua = np.zeros(nw)
+    return q, qr, qm, delay, history, ua, noisy, np.uint64(runs.seeds[r]), pr, fr, lev, faulty
+
+
 @njit(**KERNEL_OPTIONS)
 def base_run(r, ctl, runs, out):
     """Run ``r``: its states, metrics (:func:`~omnilpv.sim.kernels.batch_metric_names`, or with one metrics column
@@ -386,25 +429,8 @@ def _base_loop(r, ctl, runs, out, timed):
     h = dt / substeps
     desired_pos = runs.desired_pos
     nw = ctl.Bb.shape[1]
-    pr = runs.plant_coefs[r]
-    fr = runs.faults[r]
-    lev = np.zeros(nw)
-    faulty = False
-    for j in range(nw):
-        if fr[j, 0] < math.inf:
-            faulty = True
+    q, qr, qm, delay, history, ua, noisy, rng_state, pr, fr, lev, faulty = base_run_start(r, runs, nw)
     std = runs.noise_std[r]
-    q = runs.q0s[r].copy()
-    qr = runs.qr0s[r].copy()
-    qm = q.copy()
-    noisy = False
-    for i in range(6):
-        if std[i] > 0.0:
-            noisy = True
-    rng_state = np.uint64(runs.seeds[r])
-    delay = runs.delays[r]
-    history = np.zeros((delay + 1, nw))
-    ua = np.zeros(nw)
     ur = np.empty(nw)
     u = np.empty(nw)
     peak = np.zeros(nw)
@@ -415,6 +441,7 @@ def _base_loop(r, ctl, runs, out, timed):
     K = np.empty(6 * nw)
     d = np.empty(7)
     d[6] = dt
+    qr_rec = np.empty(6)  # the sample's reference, recorded after the controller advanced it
     e_first = math.hypot(desired_pos[0, 0] - q[0], desired_pos[0, 1] - q[2])
     threshold = 0.02 * max(e_first, 1e-12)
     last_outside = -1
@@ -428,7 +455,6 @@ def _base_loop(r, ctl, runs, out, timed):
     jitter_state = np.uint64(runs.seeds[r]) ^ np.uint64(JITTER_STREAM)
     eps = 0.0  # this sample's offset from k dt [s]
     every = runs.record_every
-    n_rec = out.q.shape[1]
     track = out.metrics.shape[1] > 1  # one column: the status alone (a fully recorded run, measured afterwards)
     for k in range(n):
         if not (finite6(q) and finite6(qr)):
@@ -444,28 +470,14 @@ def _base_loop(r, ctl, runs, out, timed):
         rng_state = measure(q, qm, noisy, rng_state, std)
         for i in range(6):
             d[i] = runs.desired[k, i]
-        qr_k0, qr_k1, qr_k2, qr_k3, qr_k4, qr_k5 = qr[0], qr[1], qr[2], qr[3], qr[4], qr[5]
+        for i in range(6):
+            qr_rec[i] = qr[i]
         s_k, c_k = math.sin(qm[4]), math.cos(qm[4])  # the sample's heading (the true one without noise)
         sat = base_controller(ctl, nw, d, s_k, c_k, qm, qr, ur, u, L, f, th, gam, K)
-        slot = k % (delay + 1)
-        for j in range(nw):
-            history[slot, j] = u[j]
-        if k >= delay:
-            src = (k - delay) % (delay + 1)
-            for j in range(nw):
-                ua[j] = history[src, j]
+        delay_line(history, k, delay, u, ua)
         if timed:  # ua becomes what the bridges apply; prev, what they applied over the last hold
             _bridges(tm, pr, nw, q, ucmd, ua, prev)
-        if k % every == 0 and k // every < n_rec:
-            m = k // every
-            out.q[r, m, 0], out.q[r, m, 1], out.q[r, m, 2] = q[0], q[1], q[2]
-            out.q[r, m, 3], out.q[r, m, 4], out.q[r, m, 5] = q[3], q[4], q[5]
-            out.qr[r, m, 0], out.qr[r, m, 1], out.qr[r, m, 2] = qr_k0, qr_k1, qr_k2
-            out.qr[r, m, 3], out.qr[r, m, 4], out.qr[r, m, 5] = qr_k3, qr_k4, qr_k5
-            for j in range(nw):
-                out.u[r, m, j] = ua[j]
-                out.ur[r, m, j] = ur[j]
-            out.sat[r, m] = sat
+        record_sample(out, r, k, every, q, qr_rec, ua, ur, sat)
         power = 0.0
         if track:
             power = _peaks_and_power(ua, peak)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control.design import Design, is_paper_model
+from ..control.design import Design
 from ..errors import ConfigError, SimulationError
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
@@ -204,8 +204,6 @@ def _batch(
     if ftc is not None:
         if engine != "compiled":
             raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
-        if not is_paper_model(design.params):
-            raise ConfigError("ftc runs on the paper's ring for now; leave it out for a base of its own")
         refuse_timing_with_ftc(runs)
         return ftc.run_batch(design, runs)
     if sensing and compiled and not other_plant and all(t.ideal for t in runs.timing):

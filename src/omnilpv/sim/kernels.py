@@ -707,11 +707,11 @@ def delay_line(history, k, delay, u, ua):
     """Sample ``k``'s command ``u`` into the line; ``ua`` becomes the command of ``delay`` samples ago
     (left as it is, zero, before the first arrives)."""
     slot = k % (delay + 1)
-    for j in range(4):
+    for j in range(u.shape[0]):  # four on the paper's ring, the base's own number elsewhere
         history[slot, j] = u[j]
     if k >= delay:
         src = (k - delay) % (delay + 1)
-        for j in range(4):
+        for j in range(u.shape[0]):
             ua[j] = history[src, j]
 
 
@@ -840,7 +840,7 @@ def record_sample(out, r, k, every, q, qr, ua, ur, sat):
         for i in range(6):
             out.q[r, m, i] = q[i]
             out.qr[r, m, i] = qr[i]
-        for j in range(4):
+        for j in range(ua.shape[0]):
             out.u[r, m, j] = ua[j]
             out.ur[r, m, j] = ur[j]
         out.sat[r, m] = sat

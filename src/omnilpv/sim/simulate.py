@@ -254,6 +254,9 @@ def simulate(
                 ),
                 timing=timing,
             )
+            if ftc is not None:
+                refuse_timing_with_ftc(runs)
+                return result_of_run(ftc.run_batch(design, runs), engine)
             return result_of_run(run_model_batch(design, runs, metrics=False), engine)  # measured on the records
     sensing = check_sensing(sensors, estimator, engine=engine, ftc=ftc, plant=plant)
     if plant is not None and not isinstance(plant, RobotParams):
@@ -386,9 +389,8 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
         )
     if robot is not None and robot.n_wheels != design.params.n_wheels:
         raise ConfigError(f"plant has {robot.n_wheels} wheels, the design's base {design.params.n_wheels}")
-    for name, value in (("ftc", ftc),):
-        if value not in (None, (), []):
-            raise ConfigError(f"{name} runs on the paper's ring for now; leave it out for a base of its own")
+    if ftc is not None and engine != "compiled":
+        raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
     return engine
 
 

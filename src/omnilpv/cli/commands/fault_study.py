@@ -4,28 +4,27 @@ from __future__ import annotations
 
 import argparse
 
-from ...control.design import is_paper_model
 from ...control.virtual_actuator import check_redundancy
 from ...errors import ConfigError
-from ...fault.study import fault_study, ring_only_study, write_fault_study
+from ...fault.study import fault_study, write_fault_study
 from ...robot.params import RobotParams
 from ...studies.experiment import Experiment
 from ...validate import number
 from ..common import open_output_folder
 
 NAME = "fault-study"
-HELP = "one wheel failing on the Section 5 circle: nominal controller against detection + virtual actuator"
+HELP = "one wheel failing on a circle: the nominal controller against detection + virtual actuator"
 
 
 def register(p: argparse.ArgumentParser) -> None:
     p.description = (
-        "The Section 5 circle with one wheel failing (loss of effectiveness 0.5, lost, stuck at 0 V, "
+        "The Section 5 circle (or an experiment file's robot and path) with one wheel failing (loss of effectiveness 0.5, lost, stuck at 0 V, "
         "stuck at +6 V, reversed polarity), each run with the nominal controller and with the "
         "detector and the certified virtual actuator; fault_study.csv/.md/.json and error and "
         "voltage figures (PNG, SVG) into --out."
     )
     p.add_argument("--out", metavar="DIR", default="results/faults", help="output folder (default: results/faults)")
-    p.add_argument("--wheel", type=int, default=0, metavar="J", help="the failing wheel, 0..3 (default: 0)")
+    p.add_argument("--wheel", type=int, default=0, metavar="J", help="the failing wheel, 0..N-1 (default: 0)")
     p.add_argument(
         "--time", type=float, default=8.0, metavar="T", help="fault onset [s], inside the 20 s run (default: 8)"
     )
@@ -49,8 +48,6 @@ def run(args: argparse.Namespace, ui) -> None:
         raise ConfigError(f"--time must lie inside the run (0, {duration:g}) s, got {args.time!r}")
     seed = int(number("--seed", args.seed, minimum=0, maximum=2**63 - 1, integer=True))
     check_redundancy(params, wheel)  # a base that cannot hide a lost wheel says so (and what it still can) first
-    if not is_paper_model(params):  # then: the fault-tolerant loop is the ring's, before any work
-        raise ConfigError(ring_only_study(params))
     with open_output_folder(args, NAME, config=args.config) as folder, ui.progress(5, "fault study") as progress:
         options: dict = {}
         if exp is not None:
