@@ -201,11 +201,6 @@ def test_a_campaign_of_a_base_runs_in_its_compiled_loop_and_reruns(designs, tmp_
     _, _, batch = rerun(tmp_path / "campaign", worst["run"])
     assert batch.engine == "compiled" and batch.u.shape[-1] == 3
     assert batch.metrics["final_position_error_m"][0] == pytest.approx(worst["final_position_error_m"], abs=1e-12)
-    for extra, what in (({"faults": {"probability": 0.5, "ftc": True, "kinds": ["lost"]}}, r"\[faults\] ftc"),):
-        bad = CampaignSpec.from_dict({**spec_dict, **extra})
-        with pytest.raises(ConfigError, match=rf"{what} runs on the paper's ring for now"):
-            run_campaign(bad, tmp_path / "refused", in_process=True)
-    assert not (tmp_path / "refused").exists() or not any((tmp_path / "refused").iterdir())
 
 
 def test_a_lost_wheel_of_a_base_pushes_nothing_and_a_stuck_one_its_voltage():
@@ -305,3 +300,34 @@ def test_robust_designs_of_a_base_are_refused_by_name(designs):
         ConfigError, match="uncertainty: robust designs run on the paper's ring for now; this robot has 3"
     ):
         omnilpv.design(exp.params, uncertainty={"M": 0.1})
+
+
+@pytest.mark.slow
+def test_a_fault_campaign_of_a_base_runs_the_fault_tolerant_loop(designs, tmp_path):
+    """``[faults] ftc = true`` on three wheels: every run a second time in the fault-tolerant loop of any base, with
+    the bank the wheels allow (reversed and partial actuators: a lost wheel of three cannot be hidden)."""
+    from omnilpv.studies.campaign import CampaignSpec, load_results, run_campaign
+
+    exp, d = designs["three_wheel"]
+    spec = CampaignSpec.from_dict(
+        {
+            "seed": 5,
+            "runs": 6,
+            "chunk_size": 6,
+            "duration": 4.0,
+            "success_threshold_m": 0.05,
+            "design": {"design_file": str(d.save(tmp_path / "three_wheel.json"))},
+            "trajectory": {"kind": "circle", "radius": 1.0, "period": 20.0},
+            "noise": {"std": [0.002, 0.01, 0.002, 0.01, 0.005, 0.02], "levels": [1.0]},
+            "faults": {"probability": 1.0, "ftc": True, "kinds": ["effectiveness", "reversed"], "time": [1.0, 2.0]},
+        }
+    )
+    summary = run_campaign(spec, tmp_path / "campaign", in_process=True)
+    assert summary["runs_done"] == 6 and summary["failed_chunks"] == []
+    rows = load_results(tmp_path / "campaign").to_pylist()
+    for r in rows:  # each fault detected after its onset (within two windows), isolated and hidden
+        assert r["det_detected"] and r["det_wheel"] == r["fault_wheel"], r
+        assert 0.0 < r["det_time_s"] - r["fault_time_s"] <= 0.1, r
+        assert r["det_va_class"] == ("reversed" if r["fault_kind"] == "reversed" else "partial"), r
+        assert r["ftc_success"] and r["ftc_final_position_error_m"] < 5e-3, r
+    assert not all(r["success"] for r in rows)  # a reversed wheel loses the circle without the switch

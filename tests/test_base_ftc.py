@@ -4,7 +4,6 @@ controller alone (docs/theory/fault-tolerance.md, "The fault-tolerant loop" and 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ from omnilpv.control.virtual_actuator import virtual_actuator_bank
 from omnilpv.errors import ConfigError
 from omnilpv.fault import DetectorConfig
 from omnilpv.fault.ftc import FTC
+from omnilpv.fault.study import fault_study
 from omnilpv.robot.wheel_faults import WheelFault
 from omnilpv.studies.experiment import Experiment
 
@@ -133,16 +133,14 @@ def test_three_wheels_hide_a_weakened_wheel_and_stop_safely_on_a_lost_one():
         omnilpv.simulate(design, duration=0.1, ftc=FTC({(3, "partial"): bank[(2, "partial")]}))
 
 
-def test_fault_study_of_a_base_runs_from_the_command_line(tmp_path, capsys):
-    from omnilpv.cli import main
-
-    out = tmp_path / "study"
-    argv = ["fault-study", "--config", str(EXAMPLES / "mecanum.toml"), "--wheel", "1", "--out", str(out)]
-    assert main(argv) == 0
-    rows = json.loads((out / "fault_study.json").read_text())["rows"]
-    ftc = [r for r in rows if r["controller"] == "ftc"]
-    assert len(ftc) == 5 and all(r["isolated_wheel"] == 1 and r["detected"] for r in ftc)
+def test_the_fault_study_of_a_base_hides_every_fault_of_its_wheel(mecanum):
+    """The study's five faults of one wheel (weakened, lost, stuck at 0 V and +6 V, reversed) on the mecanum base's
+    own circle, with the same bank: each is detected and isolated, and with FTC the robot ends within 5 mm."""
+    exp, design, bank = mecanum
+    study = fault_study(design, wheel=0, bank=bank, trajectory=exp.trajectory, duration=exp.duration, rate=exp.rate)
+    ftc = [r for r in study.rows if r["controller"] == "ftc"]
+    assert len(ftc) == 5 and all(r["detected"] and r["isolated_wheel"] == 0 and r["isolated"] for r in ftc), ftc
     assert all(r["final_position_error_m"] < FINAL_MM for r in ftc), [r["final_position_error_m"] for r in ftc]
-    assert (out / "fault_voltages.png").is_file()
-    printed = capsys.readouterr().out
-    assert "results written to" in printed
+    nominal = {r["fault"]: r["final_position_error_m"] for r in study.rows if r["controller"] == "nominal"}
+    assert nominal["reversed"] > 0.3  # the nominal controller alone loses the circle
+    assert study.ftc.u.shape[2] == 4

@@ -134,10 +134,14 @@ def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[Wh
 
 
 def bank_for(design: Design) -> dict[tuple[int, str], VirtualActuator]:
-    """The certified virtual actuators of every wheel and class, designed once per design and process."""
+    """The certified virtual actuators of every wheel and class, designed once per design and process; on a base
+    whose other wheels cannot hide a loss (three omni wheels) the reversed and partial ones only."""
     key = design.spec_sha256 + hashlib.sha256(design.gains.tobytes()).hexdigest()
     if key not in _BANKS:
-        _BANKS[key] = virtual_actuator_bank(design)
+        layout = design.params.wheels
+        hides_loss = all(layout.twist_lost_without(j) is None for j in range(layout.n_wheels))
+        kinds = ("lost", "reversed", "partial") if hides_loss else ("reversed", "partial")
+        _BANKS[key] = virtual_actuator_bank(design, kinds=kinds)
     return _BANKS[key]
 
 

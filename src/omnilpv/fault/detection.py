@@ -310,7 +310,6 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
     th, vx, vy, w = qm0[4], qm0[1], qm0[3], qm0[5]
     s, c = math.sin(th), math.cos(th)
     vf, vn = c * vx + s * vy, -s * vx + c * vy
-    sf, sn, sg = _dead_sign(vf, ksig * sv), _dead_sign(vn, ksig * sv), _dead_sign(w, ksig * sw)
     velocity_block(mo, s, c, w, L)
     e0 = e1 = e2 = 0.0  # the body-frame acceleration of the voltages, Bb u, and its terms' sizes
     m0 = m1 = m2 = 0.0
@@ -318,6 +317,14 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
         b0, b1, b2 = cols[0, j] * u0[j], cols[1, j] * u0[j], cols[2, j] * u0[j]
         e0, e1, e2 = e0 + b0, e1 + b1, e2 + b2
         m0, m1, m2 = m0 + abs(b0), m1 + abs(b1), m2 + abs(b2)
+    # a Coulomb sign is unknown within the noise's band, and where the velocity can cross zero inside the step:
+    # its size at most dt times the acceleration's (every term but the Coulomb one, plus its full size)
+    spin = 1.0 if mo[13] != 0.0 else 0.0
+    g0 = abs(mo[0] * vf + mo[1] * vn + mo[2] * w + e0 - spin * w * vn) + abs(mo[9])
+    g1 = abs(mo[3] * vf + mo[4] * vn + mo[5] * w + e1 + spin * w * vf) + abs(mo[10])
+    g2 = abs(mo[6] * vf + mo[7] * vn + mo[8] * w + e2) + abs(mo[11])
+    sf, sn = _dead_sign(vf, ksig * sv + dt * g0), _dead_sign(vn, ksig * sv + dt * g1)
+    sg = _dead_sign(w, ksig * sw + dt * g2)
     k0, k1, k2 = mo[9] * sf, mo[10] * sn, mo[11] * sg
     f[0] = c * (e0 + k0) - s * (e1 + k1)
     f[1] = s * (e0 + k0) + c * (e1 + k1)
@@ -329,8 +336,7 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
     ds[S_SUM] += c * rx + s * ry
     ds[S_SUM + 1] += -s * rx + c * ry
     ds[S_SUM + 2] += rw
-    spin = 1.0 if mo[13] != 0.0 else 0.0  # the paper's omega x v, in the body frame (-omega vn, omega vf)
-    dt2 = dt * dt
+    dt2 = dt * dt  # (spin: the paper's omega x v, in the body frame (-omega vn, omega vf))
     # body-frame velocity terms P nu, and their change with the heading (d nu / d theta = (vn, -vf, 0))
     for ch in range(3):
         p0, p1, p2 = mo[3 * ch], mo[3 * ch + 1], mo[3 * ch + 2]

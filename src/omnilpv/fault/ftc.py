@@ -203,12 +203,20 @@ def _on_estimate(code, ds, sw, va_ready, stop, body_B, ghat, xd, tk, N):  # prag
     """The switch on an estimate naming one wheel (``code`` 2) or a refit of it (3): to the certified virtual
     actuator of that wheel and class (``x_D`` restarts when it is another), or with ``stop`` to 0 V where the bank
     has none; the detector re-armed where no reconfiguration is needed. Returns the hiding matrix ``N``."""
-    if not ((code == 2 or code == 3) and isolated(ds)) or sw[W_CLASS] == _STOP:
+    if not (code == 2 or code == 3) or sw[W_CLASS] == _STOP:
         return N
     j = int(ds[S_WHEEL])
     g = ds[S_GAMMA]
     new_cls, g_use, new_comp = _bank_class(int(ds[S_KIND]), g)
-    if new_cls >= 0 and va_ready[j, new_cls]:
+    if new_cls < 0:  # no reconfiguration needed (whichever wheel it names): re-arm after a first estimate
+        if code == 2:
+            keep0, keep1, keep2 = ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT]
+            ds[:] = 0.0
+            ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT] = keep0, keep1, keep2
+        return N
+    if not isolated(ds):  # the windows do not name one wheel: no switch until a refit does
+        return N
+    if va_ready[j, new_cls]:
         if not (sw[W_ACTIVE] > 0.0 and j == int(sw[W_WHEEL]) and new_cls == int(sw[W_CLASS])):
             for i in range(6):  # another virtual actuator: x_D restarts
                 xd[i] = 0.0
@@ -222,15 +230,11 @@ def _on_estimate(code, ds, sw, va_ready, stop, body_B, ghat, xd, tk, N):  # prag
             ghat[i] = 1.0
         ghat[j] = g_use
         return _hiding_matrix(body_B, j, g_use)
-    if new_cls >= 0 and stop:  # a fault the bank cannot hide: 0 V on every wheel from now on
+    if stop:  # a fault the bank cannot hide: 0 V on every wheel from now on
         if sw[W_ACTIVE] == 0.0:
             sw[W_TIME] = tk
         sw[W_ACTIVE], sw[W_WHEEL], sw[W_CLASS] = 1.0, j, _STOP
         sw[W_COUNT] += 1.0
-    elif new_cls < 0 and code == 2:  # no reconfiguration needed: re-arm
-        keep0, keep1, keep2 = ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT]
-        ds[:] = 0.0
-        ds[S_ALARMS], ds[S_DECISIONS], ds[S_MAXSTAT] = keep0, keep1, keep2
     return N
 
 

@@ -342,8 +342,8 @@ class CampaignSpec:
                 sample_count(self.duration, rate)
             except ConfigError as exc:
                 raise ConfigError(f"campaign spec: [rates] values: {exc}") from None
-        if not is_paper_model(design.params):  # a base of its own: its compiled loop takes faults and timing
-            for given, what in ((self.ftc, "[faults] ftc"), (bool(self.sensors), "[sensors]")):
+        if not is_paper_model(design.params):  # a base of its own: its compiled loops take faults, timing, ftc
+            for given, what in ((bool(self.sensors), "[sensors]"),):
                 if given:
                     raise ConfigError(
                         f"campaign spec: {what} runs on the paper's ring for now; the design is for a base of its own "
