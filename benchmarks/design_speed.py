@@ -8,6 +8,8 @@ uncertain parameters, each against its baseline measured in the same run.
   paths swapped back in: every vertex LMI written (``vertex_symmetry=False``) and the sampled-data
   certificate by Van Loan's exponential of every vertex loop with SVD norms. Target 5 s. Both designs must
   pass their certificates; their attraction levels and largest gains are printed side by side.
+* ``design`` of six-wheel bases (at 60 degrees and at unequal angles, both objectives) against the paper's ring
+  designed in the same run. Target 2 s.
 
 Times are medians of interleaved repeats (wall clock and CPU of this process). Prints Markdown; asserts
 nothing. Run: ``.venv/bin/python benchmarks/design_speed.py [--repeats 3]``
@@ -192,12 +194,54 @@ def bench_robust(repeats: int) -> list[str]:
     return lines
 
 
+#: Six omni wheels: at 60 degrees (a relabelling symmetry of order 6: one sector solved) and at unequal angles
+#: (no symmetry: every sector solved, and translation coupled to rotation: four box axes).
+SIX_WHEELS = {
+    "six at 60 deg": [0.0, 60.0, 120.0, 180.0, 240.0, 300.0],
+    "six at unequal angles": [10.0, 50.0, 130.0, 170.0, 250.0, 300.0],
+}
+SIX_TARGET_S = 2.0
+
+
+def bench_six_wheels(repeats: int) -> list[str]:
+    """``design`` of six-wheel bases (the default guaranteed-cost objective and feasibility), each certified, against
+    the paper's ring designed in the same run."""
+    robots = {
+        name: omnilpv.RobotParams.from_mapping({"structure": "rigid", "ring": {"angles_deg": a, "radius": 0.12}})
+        for name, a in SIX_WHEELS.items()
+    }
+    fns: dict[str, Callable[[], object]] = {
+        "paper's ring (baseline)": _uncached(lambda: omnilpv.design(omnilpv.RobotParams.paper(), sigma=0.3))
+    }
+    for name, robot in robots.items():
+        for objective in ("guaranteed_cost", "feasibility"):
+            fns[f"{name}, {objective}"] = _uncached(
+                lambda robot=robot, objective=objective: omnilpv.design(robot, sigma=0.3, objective=objective)
+            )
+    found = interleaved(fns, repeats)
+    base = found["paper's ring (baseline)"][0]
+    lines = [
+        "## Design speed: six-wheel bases, `design(robot, sigma=0.3)` with its certificate",
+        "",
+        "| design | sectors x box vertices | wall | CPU | against the paper's ring | against the 2 s target |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, (wall, cpu, d) in found.items():
+        shape = f"{d.gains.shape[0]} x {d.gains.shape[1]}"  # type: ignore[attr-defined]
+        lines.append(
+            f"| {name} | {shape} | {wall:.2f} s | {cpu:.2f} s | {wall / base:.2f} | {wall / SIX_TARGET_S:.2f} |"
+        )
+    lines.append("")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     omnilpv.design(objective="feasibility")  # imports, first-call costs
-    print("\n".join(bench_feasibility(max(args.repeats, 1) * 5) + bench_robust(max(args.repeats, 1))))
+    repeats = max(args.repeats, 1)
+    print("\n".join(bench_feasibility(repeats * 5) + bench_robust(repeats) + bench_six_wheels(repeats)))
 
 
 if __name__ == "__main__":
