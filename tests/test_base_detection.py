@@ -180,26 +180,19 @@ def test_fault_kind_and_size_are_estimated_on_a_base(designs, name, fault, kind,
     assert estimate == pytest.approx(value, abs=0.5 if kind == "stuck" else 0.1)
 
 
-def test_a_mecanum_wheel_is_told_from_its_neighbour_by_its_deficit(designs):
+def test_a_mecanum_wheel_is_told_from_its_neighbour(designs):
     """Wheels 0 and 1 of the mecanum base differ in one small translational entry of their columns (the rotation
-    lever dominates both): their column fits are within the chi-square margin, and the loss is isolated by which
-    wheel's deficit fits a kind (a lost wheel's is its own armature voltage)."""
+    lever dominates both); on the Section 5 circle a lost wheel 0 is still isolated, alone. Where column fits come
+    within the margin, the deficits' fits of a kind decide: a lost wheel's deficit is its own armature voltage."""
     design = designs["mecanum"]
     model = base_model(design.params)
     c0, c1 = model.Bb[:, 0], model.Bb[:, 1]
     assert abs(c0[2]) > 10 * abs(c0[0]) and np.allclose(np.abs(c0), np.abs(c1))
-    found = []
+    run = omnilpv.simulate(design, duration=10.0, faults=[WheelFault(0, "lost", time=8.0)])
+    cfg = DetectorConfig(noise_std=tuple(NOISE))
     for seed in range(3):
-        run = omnilpv.simulate(design, duration=10.0, faults=[WheelFault(0, "lost", time=8.0)])
-        det = detect(
-            run.t,
-            _noisy(run.q, np.random.default_rng(seed + 1)),
-            run.u,
-            design.params,
-            config=DetectorConfig(noise_std=tuple(NOISE)),
-        )
-        found.append((det.wheel, det.kind))
-    assert found == [(0, "effectiveness")] * 3
+        det = detect(run.t, _noisy(run.q, np.random.default_rng(seed + 1)), run.u, design.params, config=cfg)
+        assert (det.wheel, det.kind, det.candidates) == (0, "effectiveness", (0,)), (seed, det)
 
 
 def test_a_base_s_log_is_checked_at_the_boundary(designs):

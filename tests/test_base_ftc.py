@@ -47,8 +47,8 @@ def test_a_base_s_fault_tolerant_loop_hides_what_the_nominal_controller_cannot(m
     ftc = omnilpv.simulate_batch(design, exp.trajectory, ftc=FTC(bank, detector=det), **kw)
     nominal = omnilpv.simulate_batch(design, exp.trajectory, ftc=FTC(bank, detector=det, reconfigure=False), **kw)
     assert np.all(ftc.metrics["status"] == 0) and np.all(nominal.metrics["status"] == 0)
-    assert np.all(ftc.detection["wheel"] == 0)
-    assert np.all(ftc.detection["detection_time_s"] - 8.0 <= 0.1)
+    assert np.all(ftc.detection["wheel"] == 0) and np.all(ftc.detection["isolated"])
+    assert np.all((ftc.detection["detection_time_s"] > 8.0) & (ftc.detection["detection_time_s"] - 8.0 <= 0.1))
     assert np.all(ftc.detection["switch_time_s"] > ftc.detection["detection_time_s"])
     assert ftc.detection["va_class"][0] == "lost" and ftc.detection["va_class"][1] == "partial"
     assert np.all(ftc.metrics["final_position_error_m"] < FINAL_MM), ftc.metrics["final_position_error_m"]
@@ -128,7 +128,17 @@ def test_three_wheels_hide_a_weakened_wheel_and_stop_safely_on_a_lost_one():
     assert stopped.detection["va_class"] == "stop" and 6.0 < t_stop < 6.5
     after = stopped.t >= t_stop + 1e-9
     assert np.all(stopped.u[after] == 0.0) and np.any(stopped.u[~after] != 0.0)
-    assert np.hypot(stopped.q[-1, 1], stopped.q[-1, 3]) < 0.05  # friction and the motors' back-EMF brake it
+    # with 0 V the Coulomb friction alone decelerates the body by at least min(Cv, Cvn) / M (the shorted motors'
+    # back-EMF and the viscous terms only add), so it is at rest within v0 / that; at rest the Coulomb force flips
+    # within a step, which leaves at most one step of its deceleration, dt max(Cv, Cvn) / M
+    p = design.params
+    speed = np.hypot(stopped.q[:, 1], stopped.q[:, 3])
+    k0 = int(np.searchsorted(stopped.t, t_stop))
+    k_rest = k0 + int(np.ceil(speed[k0] / (min(p.Cv, p.Cvn) / p.M) * 1000.0))
+    assert k_rest < stopped.t.size
+    assert np.all(speed[k_rest:] <= 1e-3 * max(p.Cv, p.Cvn) / p.M)
+    with pytest.raises(ConfigError, match="ftc.stop needs reconfigure=True"):
+        FTC(bank, stop=True, reconfigure=False)
     with pytest.raises(ConfigError, match="wheel 0 to 2"):
         omnilpv.simulate(design, duration=0.1, ftc=FTC({(3, "partial"): bank[(2, "partial")]}))
 
@@ -144,3 +154,6 @@ def test_the_fault_study_of_a_base_hides_every_fault_of_its_wheel(mecanum):
     nominal = {r["fault"]: r["final_position_error_m"] for r in study.rows if r["controller"] == "nominal"}
     assert nominal["reversed"] > 0.3  # the nominal controller alone loses the circle
     assert study.ftc.u.shape[2] == 4
+    for wheel in (4, 1.5, True):
+        with pytest.raises(ConfigError, match=r"wheel must be an integer in 0\.\.3"):
+            fault_study(design, wheel=wheel, bank=bank)

@@ -324,7 +324,7 @@ def check_redundancy(params: RobotParams, wheel: int) -> None:
             "hide the loss on this base; what can still be done: detect and isolate it (`omnilpv.fault.detect`, "
             "on this base's own model), design and certify virtual actuators for a weakened or reversed wheel "
             "(`--faults partial@J,reversed@J`) for the fault-tolerant loop, and stop the robot safely on a loss "
-            "(command 0 V)"
+            "(command 0 V: `FTC(stop=True)` in the loop)"
         )
 
 

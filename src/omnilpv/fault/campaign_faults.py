@@ -134,14 +134,17 @@ def faults_of(row: Mapping[str, Any], u_max: float, duration: float) -> tuple[Wh
 
 
 def bank_for(design: Design) -> dict[tuple[int, str], VirtualActuator]:
-    """The certified virtual actuators of every wheel and class, designed once per design and process; on a base
-    whose other wheels cannot hide a loss (three omni wheels) the reversed and partial ones only."""
+    """The certified virtual actuators of every wheel and class, designed once per design and process; for a wheel
+    whose loss the other wheels cannot hide (any wheel of three omni wheels) the reversed and partial ones only."""
     key = design.spec_sha256 + hashlib.sha256(design.gains.tobytes()).hexdigest()
     if key not in _BANKS:
         layout = design.params.wheels
-        hides_loss = all(layout.twist_lost_without(j) is None for j in range(layout.n_wheels))
-        kinds = ("lost", "reversed", "partial") if hides_loss else ("reversed", "partial")
-        _BANKS[key] = virtual_actuator_bank(design, kinds=kinds)
+        hidden = tuple(j for j in range(layout.n_wheels) if layout.twist_lost_without(j) is None)
+        others = tuple(j for j in range(layout.n_wheels) if j not in hidden)
+        bank = virtual_actuator_bank(design, wheels=hidden) if hidden else {}
+        if others:  # wheels whose loss the others cannot hide: their weakened and reversed classes
+            bank = {**bank, **virtual_actuator_bank(design, wheels=others, kinds=("reversed", "partial"))}
+        _BANKS[key] = bank
     return _BANKS[key]
 
 
@@ -205,6 +208,7 @@ def ftc_rows(
                 "det_detected": bool(d["detected"][pos]),
                 "det_time_s": float(d["detection_time_s"][pos]),
                 "det_wheel": int(d["wheel"][pos]),
+                "det_isolated": bool(d["isolated"][pos]),
                 "det_kind": str(d["kind"][pos]),
                 "det_gamma": float(d["gamma"][pos]),
                 "det_voltage_V": float(d["voltage_V"][pos]),
@@ -250,6 +254,8 @@ def summarize_ftc(cols: Mapping[str, np.ndarray]) -> dict[str, Any]:
     with np.errstate(invalid="ignore"):  # inf - inf on the runs without fault or alarm
         delay = cols["det_time_s"] - cols["fault_time_s"]
     right_wheel = detected & faulty & (cols["det_wheel"] == cols["fault_wheel"])
+    if "det_isolated" in cols:  # an estimate naming several wheels is not an isolation (older folders lack it)
+        right_wheel &= cols["det_isolated"].astype(bool)
     mean = lambda x: float(np.mean(x)) if x.size else None  # noqa: E731
     failing = faulty & ~cols["ftc_success"].astype(bool) if "ftc_feasible" in cols else np.zeros(0, dtype=bool)
     feasibility: dict[str, Any] = {}

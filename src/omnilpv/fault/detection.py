@@ -184,12 +184,18 @@ def detectable_load(
     largest over the wheels (``inf`` where one has no lever arm); the rotation channel's noise
     inside the window is ``dt^2 (P20^2 sv^2 + P21^2 sv^2 + P22^2 sw^2)`` per sample
     (:func:`base_detector_update`), which holds as stated where the rotation is decoupled from the
-    translation (``P[2, :2] = 0``, any base at equal angles) and otherwise at low speed.
+    translation (``P[2, :2] = 0``, any base at equal angles) and otherwise at low speed. There the
+    rotation channel's bound is inactive where ``|omega| > coulomb_sigmas sigma_w + dt |omega'|``
+    (the band also covers a sign that can change within the step).
 
     Hence the stated delay, conditional on the load: a lost wheel whose mean armature voltage
     over the first whole window after the onset is at least this is detected when that window
     closes, at most two windows after the onset, with probability at least ``power``.
     """
+    if not isinstance(config, DetectorConfig):
+        raise ConfigError(f"detectable_load: config must be a DetectorConfig, got {type(config).__name__}")
+    if not isinstance(params, RobotParams):
+        raise ConfigError(f"detectable_load: params must be RobotParams, got {type(params).__name__}")
     power = number("power", power, minimum=0.0, exclusive=True, maximum=1.0)
     rate = number("rate", rate, minimum=0.0, exclusive=True, unit="Hz")
     dt = 1.0 / rate
@@ -292,7 +298,7 @@ def detector_update(cfg, coef, ds, dw, qm0, u0, qm1, t1, tmp):
     cols = np.empty((3, 4))  # the wheels' body-frame accelerations per volt, for the estimate
     for j in range(4):
         cols[0, j], cols[1, j], cols[2, j] = b * _FN[j, 0], b * _FN[j, 1], b3
-    return _close_window(cfg, cols, ds, dw, t1)
+    return _close_window(cfg, cols, ds, dw, t1, False)  # the ring's rule: no ties
 
 
 @njit(**_COMPILE)
@@ -363,12 +369,15 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
     ds[S_COUNT] += 1.0
     if ds[S_COUNT] < cfg[C_WINDOW]:
         return 0
-    return _close_window(cfg, cols, ds, dw, t1)
+    return _close_window(cfg, cols, ds, dw, t1, True)
 
 
 @njit(**_COMPILE)
-def _close_window(cfg, cols, ds, dw, t1):
-    """The window's decision, and after an alarm its storage, the estimate and the refits; the sums cleared."""
+def _close_window(cfg, cols, ds, dw, t1, ties):
+    """The window's decision, and after an alarm its storage, the estimate and the refits; the sums cleared.
+    ``ties``: wheels whose column fits are within the margin are told apart by their kinds' fits, and the estimate
+    lists them all (any base); without, the best column fit names the wheel alone (the paper's ring, whose
+    numbers are kept)."""
     n = cols.shape[1]
     n_win = ds[S_COUNT]
     dt = cfg[C_DT]
@@ -408,7 +417,7 @@ def _close_window(cfg, cols, ds, dw, t1):
             ds[S_NWIN] += 1.0
             if ds[S_DONE] == 0.0:
                 if ds[S_NWIN] >= n_est:
-                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, n_est)
+                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, n_est, False, ties)
                     if fit <= cfg[C_FIT] or ds[S_NWIN] >= cfg[C_MAXWIN]:
                         ds[S_DONE] = 1.0
                         code = 2
@@ -419,7 +428,7 @@ def _close_window(cfg, cols, ds, dw, t1):
                     ds[S_ROUND] += 1.0
                     keep0, keep1, keep2, keep3 = ds[S_WHEEL], ds[S_KIND], ds[S_GAMMA], ds[S_VOLT]
                     keep4 = ds[S_CAND]
-                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, dw.shape[0], True)
+                    fit = _isolate_and_estimate(cols, ds, dw, k + 1, dw.shape[0], True, ties)
                     if fit <= cfg[C_FIT2]:
                         code = 3
                     else:  # no hypothesis fits the span (the fault still developing): keep the estimate
@@ -432,7 +441,7 @@ def _close_window(cfg, cols, ds, dw, t1):
 
 
 @njit(**_COMPILE)
-def _isolate_and_estimate(cols, ds, dw, end, n, refit=False):
+def _isolate_and_estimate(cols, ds, dw, end, n, refit, ties):
     """Isolate and estimate from the ``n`` windows of the ring ``dw`` before position ``end``; returns the fit.
 
     A ``refit`` keeps the isolated wheel, changes the kind only when another fits clearly better
@@ -441,7 +450,7 @@ def _isolate_and_estimate(cols, ds, dw, end, n, refit=False):
     rows = np.empty(n, dtype=np.int64)
     for i in range(n):
         rows[i] = (end - 1 - i) % dw.shape[0]
-    return _estimate_rows(cols, ds, dw[rows], refit)
+    return _estimate_rows(cols, ds, dw[rows], refit, ties)
 
 
 @njit(**_COMPILE, inline="always")
@@ -498,7 +507,7 @@ def _kind_fit(cols, j, dw, out):
 
 
 @njit(**_COMPILE)
-def _estimate_rows(cols, ds, dw, refit):
+def _estimate_rows(cols, ds, dw, refit, ties):
     n_wheels = cols.shape[1]
     fit = np.empty(6)
     if refit and not isolated(ds):
@@ -523,7 +532,7 @@ def _estimate_rows(cols, ds, dw, refit):
             if costs[i] <= best_cost + _STUCK_MARGIN:
                 close += 1
         mask = 2.0**j
-        if close > 1:
+        if ties and close > 1:
             totals = np.full(n_wheels, np.inf)
             best_total = np.inf
             for i in range(n_wheels):
@@ -620,6 +629,8 @@ def detector_model(params: RobotParams) -> tuple[np.ndarray, np.ndarray, np.ndar
     """What the detector of any base predicts with: the row of its :class:`~omnilpv.robot.model.BaseModel`
     (:data:`~omnilpv.sim.base_kernels.BASE_MODEL_COLUMNS`), the wheels' body-frame accelerations per volt ``Bb``
     (3, N) and their back-EMF voltages per body twist ``kappa_j G[:, j]`` (3, N)."""
+    if not isinstance(params, RobotParams):
+        raise ConfigError(f"detector_model: params must be RobotParams, got {type(params).__name__}")
     model = base_model(params)
     row = np.concatenate([model.P.ravel(), model.K, [model.u_max, 1.0 if model.structure == "paper" else 0.0]])
     rimk = params.wheels.G * back_emf_constants(params)

@@ -544,6 +544,8 @@ class FTC:
             raise ConfigError(f"ftc.reconfigure must be True or False, got {self.reconfigure!r}")
         if not isinstance(self.stop, bool):
             raise ConfigError(f"ftc.stop must be True or False, got {self.stop!r}")
+        if self.stop and not self.reconfigure:
+            raise ConfigError("ftc.stop needs reconfigure=True: a stop reconfigures the loop (0 V on every wheel)")
 
     def run_batch(self, design: Design, runs: Runs) -> BatchResult:
         """Every run of ``runs`` with the detector and, when ``reconfigure``, the switch (the FTC kernel)."""
@@ -616,8 +618,9 @@ def _bank_arrays(design: Design, bank: Mapping[tuple[int, str], VirtualActuator]
         if (
             kind not in BANK_ORDER
             or not isinstance(va, VirtualActuator)
-            or va.wheel != wheel
+            or isinstance(wheel, bool)
             or not isinstance(wheel, (int, np.integer))
+            or va.wheel != wheel
             or not 0 <= wheel < nw
         ):
             raise ConfigError(
