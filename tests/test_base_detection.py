@@ -33,10 +33,11 @@ WINDOW_S = DetectorConfig().window / 1000.0
 
 @pytest.fixture(scope="module")
 def designs():
-    return {
-        name: Experiment.from_toml(EXAMPLES / f"{name}.toml").make_design()
-        for name in ("three_wheel", "mecanum", "robocup")
-    }
+    """The example bases and their own designs; the RoboCup layout's is a feasibility design (the detector checks the
+    robot's model, whatever the gains; that layout's default guaranteed-cost design takes 20 times as long)."""
+    out = {name: Experiment.from_toml(EXAMPLES / f"{name}.toml").make_design() for name in ("three_wheel", "mecanum")}
+    robocup = Experiment.from_toml(EXAMPLES / "robocup.toml").params
+    return {**out, "robocup": omnilpv.design(robocup, sigma=0.3, objective="feasibility")}
 
 
 def _run(design, **kw):
