@@ -3,9 +3,9 @@
 For the paper's ring (its own kernels) and the three example bases (the loop of any base and its fault-tolerant
 loop), a batch of runs with realistic noise and one wheel failing at 8 s on a 20 s circle: ``simulate_batch``
 without ``ftc`` (the nominal loop) against ``simulate_batch(..., ftc=FTC(bank))`` (the detector every sample, the
-switch to the wheel's virtual actuator once it is isolated). Medians of interleaved repeats, one thread
-(``NUMBA_NUM_THREADS`` is left alone: the batch runs its runs on Python threads). Prints Markdown; asserts
-nothing. Run: ``.venv/bin/python benchmarks/ftc_timing.py [--repeats 5]``
+switch to the wheel's virtual actuator once it is isolated). Medians of interleaved repeats; "per run" is a
+batch's wall time over its runs, on as many threads as numba has (the batch runs its runs on Python threads), so
+a throughput. Prints Markdown; asserts nothing. Run: ``.venv/bin/python benchmarks/ftc_timing.py [--repeats 5]``
 """
 
 from __future__ import annotations

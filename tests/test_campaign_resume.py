@@ -390,7 +390,7 @@ def test_progress_counts_the_runs_this_call_computes_and_the_summary_its_time(wh
         ),
         (
             {"format": "omnilpv-campaign-1"},
-            r"has format 'omnilpv-campaign-1', this omnilpv reads 'omnilpv-campaign-2': "
+            r"has format 'omnilpv-campaign-1', this omnilpv reads 'omnilpv-campaign-3': "
             r"start the campaign in a new --out folder",
         ),
     ],

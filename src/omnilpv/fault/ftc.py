@@ -56,6 +56,7 @@ from ..sim.runs import (
     kernel_array,
     run_arrays,
 )
+from ..sim.simulate import refuse_timing_with_ftc
 from ._cache import drop_stale
 from .detection import (
     C_D,
@@ -517,8 +518,8 @@ class FTC:
         Switch to the bank's virtual actuators once a fault is isolated (``False``: detect only).
     stop
         Once a fault is isolated that no certified actuator of the bank hides (a lost wheel of three, say),
-        command 0 V on every wheel from then on: a safe stop (``va_class`` "stop"). ``False``: the nominal
-        controller goes on.
+        command 0 V on every wheel from then on (the plant gets them after the input delay): a safe stop
+        (``va_class`` "stop"). ``False``: the nominal controller goes on.
     metrics_after
         Time [s] from which the "after" metrics count: one for all runs or one per run; by default
         each run's first fault onset (0 without a fault).
@@ -553,6 +554,7 @@ class FTC:
             raise ConfigError(
                 f"substeps must be 1 with ftc (the FTC loop steps the plant once per sample), got {runs.substeps}"
             )
+        refuse_timing_with_ftc(runs)  # the loop assumes the ideal hardware
         n, n_rec = runs.n_runs, runs.n_rec
         detector = DetectorConfig() if self.detector is None else self.detector
         if self.metrics_after is None:

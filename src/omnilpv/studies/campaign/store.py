@@ -36,7 +36,9 @@ __all__ = [
 ]
 
 #: ``format`` of the spec.json this version writes (and the only one it resumes).
-CAMPAIGN_FORMAT = "omnilpv-campaign-2"
+#: Bumped when a chunk's columns change (3: the fault-tolerant runs' ``det_isolated``), so that a folder's chunks
+#: always share one schema: an older folder is refused on resume, with what to do.
+CAMPAIGN_FORMAT = "omnilpv-campaign-3"
 
 
 #: Key of the campaign's identity in every chunk's Parquet metadata.
