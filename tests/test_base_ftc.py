@@ -155,5 +155,5 @@ def test_the_fault_study_of_a_base_hides_every_fault_of_its_wheel(mecanum):
     assert nominal["reversed"] > 0.3  # the nominal controller alone loses the circle
     assert study.ftc.u.shape[2] == 4
     for wheel in (4, 1.5, True):
-        with pytest.raises(ConfigError, match=r"wheel must be an integer in 0\.\.3"):
+        with pytest.raises(ConfigError, match=r"wheel must be a finite integer in \[0, 3\]"):
             fault_study(design, wheel=wheel, bank=bank)

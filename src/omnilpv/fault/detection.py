@@ -326,9 +326,12 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
     # a Coulomb sign is unknown within the noise's band, and where the velocity can cross zero inside the step:
     # its size at most dt times the acceleration's (every term but the Coulomb one, plus its full size)
     spin = 1.0 if mo[13] != 0.0 else 0.0
-    g0 = abs(mo[0] * vf + mo[1] * vn + mo[2] * w + e0 - spin * w * vn) + abs(mo[9])
-    g1 = abs(mo[3] * vf + mo[4] * vn + mo[5] * w + e1 + spin * w * vf) + abs(mo[10])
-    g2 = abs(mo[6] * vf + mo[7] * vn + mo[8] * w + e2) + abs(mo[11])
+    pv0 = mo[0] * vf + mo[1] * vn + mo[2] * w  # the body-frame velocity terms P nu
+    pv1 = mo[3] * vf + mo[4] * vn + mo[5] * w
+    pv2 = mo[6] * vf + mo[7] * vn + mo[8] * w
+    g0 = abs(pv0 + e0 - spin * w * vn) + abs(mo[9])
+    g1 = abs(pv1 + e1 + spin * w * vf) + abs(mo[10])
+    g2 = abs(pv2 + e2) + abs(mo[11])
     sf, sn = _dead_sign(vf, ksig * sv + dt * g0), _dead_sign(vn, ksig * sv + dt * g1)
     sg = _dead_sign(w, ksig * sw + dt * g2)
     k0, k1, k2 = mo[9] * sf, mo[10] * sn, mo[11] * sg
@@ -358,8 +361,8 @@ def base_detector_update(cfg, mo, cols, rimk, ds, dw, qm0, u0, qm1, t1, tmp, L, 
         used = m0 if ch == 0 else (m1 if ch == 1 else m2)
         ds[S_BIAS + ch] += dt * (kc * (1.0 - abs(sign)) + unc * (size + kc + used))
     # the measured heading turns the predicted translational acceleration: |a_xy| sth per step
-    ax = mo[0] * vf + mo[1] * vn + mo[2] * w + e0 + k0 - spin * w * vn
-    ay = mo[3] * vf + mo[4] * vn + mo[5] * w + e1 + k1 + spin * w * vf
+    ax = pv0 + e0 + k0 - spin * w * vn
+    ay = pv1 + e1 + k1 + spin * w * vf
     turned = (ax * ax + ay * ay) * sth * sth
     ds[S_VAR] += dt2 * turned
     ds[S_VAR + 1] += dt2 * turned

@@ -36,6 +36,7 @@ from ..robot.wheel_faults import WheelFault, back_emf_constant, back_emf_constan
 from ..sim.batch import simulate_batch
 from ..sim.figures import pyplot, save_figure
 from ..sim.runs import BatchResult
+from ..validate import number
 from .detection import DetectorConfig
 from .ftc import FTC
 
@@ -147,10 +148,8 @@ def fault_study(
     if not 0.0 < onset < duration:
         raise ConfigError(f"onset must lie inside the run (0, {duration:g}) s, got {onset!r}")
     design = make_design() if design is None else design
-    n = design.params.n_wheels
-    if isinstance(wheel, bool) or not isinstance(wheel, (int, np.integer)) or not 0 <= wheel < n:
-        raise ConfigError(f"wheel must be an integer in 0..{n - 1} (the robot's wheels), got {wheel!r}")
-    check_redundancy(design.params, int(wheel))  # a base that cannot hide a lost wheel says so, before any work
+    wheel = int(number("wheel", wheel, minimum=0, maximum=design.params.n_wheels - 1, integer=True))
+    check_redundancy(design.params, wheel)  # a base that cannot hide a lost wheel says so, before any work
     trajectory = Circle() if trajectory is None else trajectory
     step("virtual actuators (LMIs and certificates)")
     bank = virtual_actuator_bank(design, wheels=(wheel,)) if bank is None else bank

@@ -242,7 +242,7 @@ def simulate(
             f"ftc must be a fault-tolerant scheme such as omnilpv.fault.ftc.FTC, got {type(ftc).__name__}"
         )
     if not is_paper_model(design.params):  # a base of its own: its compiled loop, the NumPy one, or MuJoCo's
-        engine = check_base_run(design, engine=engine, plant=plant, faults=faults, ftc=ftc, timing=timing)
+        engine = check_base_run(design, engine=engine, plant=plant)
         if engine == "compiled" and (sensors is not None or estimator is not None):
             engine = "numpy"  # sensors and an estimator on a base of its own: the NumPy loop
         if engine == "compiled" and (plant is None or isinstance(plant, RobotParams)):
@@ -373,7 +373,7 @@ def _plant_rhs(
     return lambda x: robot_derivative(x, u, co_plant)
 
 
-def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc: Any, timing: Any) -> str:
+def check_base_run(design: Design, *, engine: str, plant: Any) -> str:
     """The engine that runs a design for a base other than the paper's ring (``"compiled"``: the loop of
     :mod:`omnilpv.sim.base_kernels`), or a ConfigError naming what such a run cannot take."""
     if engine not in ("compiled", "numpy", *LOOP_CONTROLLERS):
@@ -389,8 +389,6 @@ def check_base_run(design: Design, *, engine: str, plant: Any, faults: Any, ftc:
         )
     if robot is not None and robot.n_wheels != design.params.n_wheels:
         raise ConfigError(f"plant has {robot.n_wheels} wheels, the design's base {design.params.n_wheels}")
-    if ftc is not None and engine != "compiled":
-        raise ConfigError(f"ftc runs in engine 'compiled' only, got engine {engine!r}")
     return engine
 
 
