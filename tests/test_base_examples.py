@@ -294,14 +294,6 @@ def test_the_timing_of_a_base_runs_compiled_as_in_the_numpy_loop(designs, name):
     assert np.max(np.abs(compiled.u)) <= timing.battery_level * exp.params.u_max  # the bus caps every voltage
 
 
-def test_robust_designs_of_a_base_are_refused_by_name(designs):
-    exp, _ = designs["three_wheel"]
-    with pytest.raises(
-        ConfigError, match="uncertainty: robust designs run on the paper's ring for now; this robot has 3"
-    ):
-        omnilpv.design(exp.params, uncertainty={"M": 0.1})
-
-
 @pytest.mark.slow
 def test_a_fault_campaign_of_a_base_runs_the_fault_tolerant_loop(designs, tmp_path):
     """``[faults] ftc = true`` on three wheels: every run a second time in the fault-tolerant loop of any base, with

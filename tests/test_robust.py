@@ -321,6 +321,8 @@ def test_invariant_set_bounds_a_simulated_disturbance(rng):
 def test_uncertain_region_refuses_bad_shapes():
     with pytest.raises(ConfigError, match="dA and T"):
         UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((3, 2, 2)))
+    with pytest.raises(ConfigError, match="one stack per scheduling vertex"):  # dA per vertex: one per A vertex
+        UncertainRegion(np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 3, 2, 2)), np.zeros((3, 2, 2)))
     with pytest.raises(ConfigError, match="lyapunov_index"):
         UncertainRegion(
             np.zeros((1, 2, 2)), np.zeros((1, 2, 1)), np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.array([0, 2])

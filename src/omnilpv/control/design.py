@@ -58,6 +58,7 @@ from ..robot.errormodel import (
     theta_box,
     uncertain_system,
 )
+from ..robot.feasibility import feedforward_model
 from ..robot.model import BaseModel, base_model
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Circle, Trajectory
@@ -72,6 +73,7 @@ from .robust_design import (
     parameter_scale_within,
     promise_statement,
     robust_invariant_design,
+    robust_system,
 )
 from .schedule import GainSchedule
 
@@ -893,11 +895,6 @@ def design(
                 "which turns K X K^T <= g^2 I into ||K|| <= g)"
             )
     _check_lyapunov(lyapunov, uncertainty=uncertainty, objective=objective, formulation=formulation, solver=solver)
-    if uncertainty is not None and not is_paper_model(params):
-        raise ConfigError(
-            f"uncertainty: robust designs run on the paper's ring for now; this robot has {params.n_wheels} wheels "
-            f"({params.structure} structure): leave uncertainty out for its nominal design"
-        )
     if uncertainty is not None:
         if formulation != "clarabel" or solver != "CLARABEL":
             raise ConfigError(
@@ -1023,8 +1020,8 @@ def _robust_design(
         raise ConfigError(f"trajectory must be an omnilpv Trajectory, got {type(trajectory).__name__}")
     for name, value in (("heading_spread", heading_spread), ("omega_spread", omega_spread)):
         number(f"{name} (how far the robot may stray from the path inside E)", value, minimum=0.0, exclusive=True)
-    part = make_partition(partition)
-    co = params.coefficients()
+    part = make_partition(partition, params)
+    co = feedforward_model(params)  # the ring's coefficients, or any base's BaseModel
     if duration is None:
         duration = float(getattr(trajectory, "duration", getattr(trajectory, "period", 20.0)))
     duration = number(
@@ -1033,14 +1030,19 @@ def _robust_design(
     samples = feedforward_samples(trajectory, duration=duration)
     path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
     needed = path_omega + omega_spread  # inside E, |omega| stays below this
-    omega_bound = min(box_widths.omega_bar_max(co.u_max), needed) if omega_max is None else omega_max
+    if omega_max is not None:
+        omega_bound = omega_max
+    elif box_widths.base:  # inside E |omega| stays below what is needed: the box covers that
+        omega_bound = needed
+    else:
+        omega_bound = min(box_widths.omega_bar_max(co.u_max), needed)
     if omega_bound < needed:
         raise ConfigError(
             f"omega_max = {omega_bound:g} rad/s is below the path's |omega| plus omega_spread "
             f"({needed:.4g} rad/s), which the robot may reach inside E"
         )
-    box = theta_box(co, omega_max=omega_bound)
-    system = uncertain_system(co, box, part, box_widths)
+    box = scheduling_box(params, omega_max=omega_bound)
+    system = robust_system(params, box, part, box_widths)
     try:
         found = robust_invariant_design(
             system, co, box_widths, samples, sigma=sigma, heading_spread=heading_spread, omega_spread=omega_spread

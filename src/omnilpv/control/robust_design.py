@@ -26,17 +26,20 @@ from ..lpv.robust import (
     vertex_closed_loops,
 )
 from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
+from ..robot.base_uncertainty import base_mismatch_directions, base_parts, distinct_corners
 from ..robot.errormodel import (
-    UNCERTAIN_COEFFICIENTS,
     ParameterUncertainty,
-    coefficient_vector,
+    base_true_error_matrices,
+    base_uncertain_system,
     coefficients_from_vector,
+    lpv_box_omega,
+    lpv_coordinates,
     polytopic_system,
     true_error_matrices,
     uncertain_system,
 )
-from ..robot.feasibility import feedforward_peaks
-from ..robot.model import velocity_accelerations
+from ..robot.feasibility import feedforward_model, feedforward_peaks
+from ..robot.model import BaseModel, base_model, velocity_accelerations
 from ..robot.params import Coefficients, RobotParams
 from ..robot.trajectory import Trajectory
 from ..robot.trajectory_io import trajectory_from_dict
@@ -67,6 +70,9 @@ __all__ = [
     "check_stored_promise",
     "section_uncertainty",
     "checked_mismatch_use",
+    "robust_system",
+    "frozen_box_samples",
+    "box_spin_of",
 ]
 
 #: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
@@ -152,16 +158,31 @@ def _mismatch_grid(
     n_headings: int = 9,
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """The directions ``G`` of every (heading, omega, signs) corner of the grid, and the coefficient-error
-    corners: the mismatches are ``w_v = -G d`` for every ``d`` of the corners."""
+    corners: the mismatches are ``w_v = -G d`` for every ``d`` of the corners. On a base, ``d`` are the model's
+    deviations at the corners of the factor box (the mismatch is multi-affine in the factors, so its largest
+    norm is at one of them; docs/theory/wheel-layouts.md)."""
     _, p, dp, ddp = _samples_arrays(samples)
-    nominal = coefficient_vector(co)
-    axes = [
-        sorted({lo - c0, hi - c0}) for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal, strict=False)
-    ]
-    corners = np.array(list(itertools.product(*axes)))  # (C, 8)
+    if uncertainty.base:
+        parts = base_parts(uncertainty.nominal)
+        corners = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper))  # (C, 13)
+
+        def directions_at(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray) -> np.ndarray:
+            return base_mismatch_directions(parts.model, theta, omega, signs, dp.T, ddp.T)
+
+    else:
+        nominal = uncertainty.center
+        axes = [
+            sorted({lo - c0, hi - c0})
+            for lo, hi, c0 in zip(uncertainty.lower, uncertainty.upper, nominal, strict=False)
+        ]
+        corners = np.array(list(itertools.product(*axes)))  # (C, 8)
+
+        def directions_at(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray) -> np.ndarray:
+            return mismatch_directions(theta, omega, signs, dp.T, ddp.T, co)
+
     S = p.shape[1]
     directions = [
-        mismatch_directions(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)), dp.T, ddp.T, co)
+        directions_at(p[2] + dtheta, dp[2] + domega, np.tile(sign, (S, 1)))
         for dtheta, domega, sign in itertools.product(
             np.linspace(-heading_spread, heading_spread, n_headings),
             (-omega_spread, omega_spread),
@@ -200,7 +221,11 @@ def mismatch_bound(
     )
     r_xy = math.sqrt(_largest(directions, corners, np.eye(3)[:2]))
     r_w = math.sqrt(_largest(directions, corners, np.eye(3)[2:]))
-    shape = np.array([max(r_xy, 1e-12) ** 2, max(r_xy, 1e-12) ** 2, max(r_w, 1e-12) ** 2])
+    # a mismatch that vanishes (J alone on a path that does not turn: the torques scale together) is rounding; on
+    # a base a floor relative to the other keeps its noise from dominating the scale (the ring keeps its floor, and
+    # its designs their numbers: its arithmetic cancels such a mismatch exactly)
+    floor = max(1e-12, 1e-6 * max(r_xy, r_w)) if uncertainty.base else 1e-12
+    shape = np.array([max(r_xy, floor) ** 2, max(r_xy, floor) ** 2, max(r_w, floor) ** 2])
     scale = _largest(directions, corners, np.diag(1.0 / np.sqrt(shape)))
     Q = np.zeros((6, 6))
     Q[[1, 3, 5], [1, 3, 5]] = shape * max(scale, 1e-300)
@@ -225,7 +250,9 @@ def mismatch_use(
     return _largest(directions, corners, np.linalg.inv(L))  # |L^-1 w|^2 = w^T Q^-1 w
 
 
-def _headroom(samples: dict[str, Any], co: Coefficients, heading_spread: float, omega_spread: float) -> np.ndarray:
+def _headroom(
+    samples: dict[str, Any], co: Coefficients | BaseModel, heading_spread: float, omega_spread: float
+) -> np.ndarray:
     """``u_max - max |u^r_j|`` over the samples and spreads (as :func:`~omnilpv.control.voltage_budget`)."""
     t, p, dp, ddp = _samples_arrays(samples)
     peak, _ = feedforward_peaks(
@@ -412,7 +439,7 @@ def largest_promise_scale(
     return invariant_set_max_scale(
         system,
         alpha=max(alpha, 2.0 * sigma),
-        headroom=np.full(4, SAFETY * np.min(headroom)),
+        headroom=np.full(headroom.size, SAFETY * np.min(headroom)),
         disturbance_bound=Q,
         level_limit=1.0 / ENTRY_FACTOR**2,
         max_extent=SAFETY * _promise_extent(heading_spread, omega_spread),
@@ -431,7 +458,7 @@ def parameter_scale_within(
     The coefficients are not affine in the parameters, so the parameter box at ``t = scale`` need not
     lie inside the shrunk coefficient box; this ``t`` does (a hull only grows with ``t``).
     """
-    nominal = coefficient_vector(params.coefficients())
+    nominal = uncertainty.center
     lower = nominal + scale * (uncertainty.lower - nominal)
     upper = nominal + scale * (uncertainty.upper - nominal)
     widths = uncertainty.to_dict()
@@ -508,7 +535,7 @@ def robust_invariant_design(
             solution, gamma = synthesize_invariant_set(
                 system,
                 alpha=alpha,
-                headroom=np.full(4, SAFETY * np.min(headroom)),
+                headroom=np.full(headroom.size, SAFETY * np.min(headroom)),
                 disturbance_bound=Q,
                 max_extent=SAFETY * extent,
                 state_scale=STATE_SCALE,
@@ -570,7 +597,7 @@ PROMISE_FIELDS = frozenset(
 def coefficient_box(uncertainty: ParameterUncertainty) -> dict[str, Any]:
     """The coefficient box of the parameter box, as a design file states it (recomputed on load)."""
     return {
-        "names": list(UNCERTAIN_COEFFICIENTS),
+        "names": list(uncertainty.box_names),
         "lower": uncertainty.lower.tolist(),
         "upper": uncertainty.upper.tolist(),
     }
@@ -620,7 +647,7 @@ def check_stored_promise(
     check_fields(where, stored, PROMISE_FIELDS, required=("alpha", "attraction_level", "headroom_V"))
     alpha = number(f"{where}.alpha", stored["alpha"], minimum=0.0, exclusive=True)
     gamma = number(f"{where}.attraction_level", stored["attraction_level"], minimum=0.0, exclusive=True)
-    headroom = file_array(f"{where}.headroom_V", stored["headroom_V"], shape=(4,), unit="V")
+    headroom = file_array(f"{where}.headroom_V", stored["headroom_V"], shape=(np.shape(gains)[2],), unit="V")
     own = invariant_promise(
         X, gains, alpha, gamma, headroom=headroom, heading_spread=heading_spread, omega_spread=omega_spread
     )  # raises when the stored numbers make no promise
@@ -684,7 +711,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
             f"uncertainty.lyapunov must be 'common' (the promise needs one common X), got {info['lyapunov']!r}"
         )
     params: RobotParams = design.params
-    co = params.coefficients()
+    co = feedforward_model(params)
     uncertainty = section_uncertainty("uncertainty.widths", params, info["widths"])
     seed = count("uncertainty.seed", info.get("seed", 0), minimum=0, maximum=2**32 - 1)
     heading_spread = number("uncertainty.heading_spread_rad", info["heading_spread_rad"], minimum=0.0, exclusive=True)
@@ -708,17 +735,10 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     ff = feedforward_samples(rebuild_trajectory("uncertainty", info["trajectory"]), duration=duration)
     if "feedforward_samples" in info:  # an older file: its samples must be the trajectory's
         verify_claims("uncertainty.feedforward_samples", info["feedforward_samples"], ff)
-    _, _, dp, _ = _samples_arrays(ff)
-    omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
-    if np.max(np.abs(dp[2])) + omega_spread > omega_box * (1 + 1e-12):
-        raise CertificateError(
-            f"robust design refused: the path's |omega| plus the spread "
-            f"({np.max(np.abs(dp[2])) + omega_spread:.4g} rad/s) leaves the polytope's "
-            f"{omega_box:.4g} rad/s"
-        )
+    omega_box = box_spin_of(params, design.box, ff, omega_spread, where="robust design")
     w_use = checked_mismatch_use("uncertainty.Q", ff, co, uncertainty, Q, heading_spread, omega_spread)
     region = LMIRegion.halfplane(design.sigma)
-    system = uncertain_system(co, design.box, design.partition, uncertainty)
+    system = robust_system(params, design.box, design.partition, uncertainty)
     vertex = certify_robust(system, region, design.X, list(design.gains))
     open_loop, feedback = _vertex_stacks(system, design.gains)
     closed = open_loop + feedback
@@ -742,10 +762,9 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     info["coefficient_box"] = coefficient_box(uncertainty)
     for name in LEGACY_FIELDS:
         info.pop(name, None)
-    robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
-    frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box, seed=seed)
+    frozen = frozen_box_samples(params, uncertainty, design.box, design.partition, omega_max=omega_box, seed=seed)
     sampled = certify(
-        polytopic_system(co, design.box, design.partition),
+        robust_system(params, design.box, design.partition, None).nominal,
         LMIRegion.halfplane(alpha / 2.0),
         design.X,
         list(design.gains),
@@ -756,7 +775,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     gamma_sampled = attraction_level(frozen.A + frozen.B @ K_sched, design.X, alpha, Q)
     if not (sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0 and gamma_sampled <= gamma):
         raise CertificateError(
-            f"robust design refused: on {len(robots)} sampled robots a frozen closed loop has an eigenvalue margin "
+            f"robust design refused: on {N_ROBOTS} sampled robots a frozen closed loop has an eigenvalue margin "
             f"{sampled.max_sampled_pole_margin:.3g} or Lyapunov margin {sampled.max_sampled_lyapunov:.3g} (must be "
             f"< 0 for Re z < {-alpha / 2:g}), or attraction level {gamma_sampled:.4g} above the vertices' {gamma:.4g}"
         )
@@ -768,7 +787,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
         "sampled_data": sampled_loop.to_dict(),
         "input_use": fresh["input_use"],
         "spread_use": fresh["spread_use"],
-        "n_robots": int(len(robots)),
+        "n_robots": N_ROBOTS,
         "n_frozen_samples": sampled.n_samples,
         "max_sampled_real_part": sampled.max_sampled_real_part,
         "sampled_attraction_level": gamma_sampled,
@@ -805,7 +824,7 @@ def _vertex_stacks(system: Any, gains: Any) -> tuple[np.ndarray, np.ndarray]:
     open_loop, feedback = [], []
     for reg, K in zip(system.regions, gains, strict=False):
         closed = vertex_closed_loops(reg, K)
-        A = np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], closed.shape)
+        A = np.broadcast_to(reg.open_loops(), closed.shape)
         open_loop.append(A.reshape(-1, 6, 6))
         feedback.append((closed - A).reshape(-1, 6, 6))
     return np.concatenate(open_loop), np.concatenate(feedback)
@@ -816,8 +835,79 @@ def sampled_data(design: Any, rate_hz: float) -> SampledDataCertificate:
     contraction of ``V = e^T X^-1 e`` per sample over its whole polytope (with the uncertainty box
     of a robust design), the exact vertex discretisations, and both minimum rates."""
     widths = design.extra["uncertainty"]["widths"] if "uncertainty" in design.extra else {}
-    system = uncertain_system(
-        design.coefficients, design.box, design.partition, ParameterUncertainty(design.params, widths)
-    )
+    system = robust_system(design.params, design.box, design.partition, ParameterUncertainty(design.params, widths))
     open_loop, feedback = _vertex_stacks(system, design.gains)
     return sampled_data_certificate(open_loop, feedback, design.X, rate_hz)
+
+
+def robust_system(
+    params: RobotParams, box: Any, partition: CirclePartition, uncertainty: ParameterUncertainty | None
+) -> UncertainSwitchingSystem:
+    """The vertex systems of a robot over ``box`` and ``partition`` with the mismatch of an uncertainty box (``None``:
+    the nominal robot alone): :func:`~omnilpv.robot.errormodel.uncertain_system` on the paper's ring,
+    :func:`~omnilpv.robot.errormodel.base_uncertain_system` on any other base."""
+    if uncertainty is None:
+        uncertainty = ParameterUncertainty(params, {})
+    if uncertainty.base:
+        return base_uncertain_system(base_parts(params), box, partition, uncertainty)
+    return uncertain_system(params.coefficients(), box, partition, uncertainty)
+
+
+def box_spin_of(params: RobotParams, box: Any, samples: dict[str, Any], omega_spread: float, *, where: str) -> float:
+    """The angular speed the frozen robots are sampled up to: the box's (it must hold the path's ``|omega|`` plus
+    the spread, which the robot may reach inside ``E``), or, for a rigid base whose box does not depend on
+    ``omega``, that speed itself."""
+    _, _, dp, _ = _samples_arrays(samples)
+    needed = float(np.max(np.abs(dp[2]))) + omega_spread
+    if params.is_paper_ring and params.structure == "paper":
+        co = params.coefficients()
+        omega_box = float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
+    else:
+        model = base_model(params)
+        if model.structure != "paper":
+            return needed
+        omega_box = lpv_box_omega(model, box)
+    if needed > omega_box * (1 + 1e-12):
+        raise CertificateError(
+            f"{where} refused: the path's |omega| plus the spread ({needed:.4g} rad/s) leaves the polytope's "
+            f"{omega_box:.4g} rad/s"
+        )
+    return omega_box
+
+
+def frozen_box_samples(
+    params: RobotParams,
+    uncertainty: ParameterUncertainty,
+    box: Any,
+    partition: CirclePartition,
+    *,
+    omega_max: float,
+    seed: int,
+) -> FrozenSamples:
+    """:data:`N_ROBOTS` robots of the box (corners first), :data:`POINTS_PER_ROBOT` frozen points each: on the
+    ring through their coefficients (:func:`frozen_robot_samples`); on a base each robot is built from its Table 1
+    parameters (:meth:`~omnilpv.robot.errormodel.ParameterUncertainty.robot`) and its own model
+    (:func:`~omnilpv.robot.model.base_model`), not from the factors the vertices were built from."""
+    if not uncertainty.base:
+        robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
+        return frozen_robot_samples(params.coefficients(), robots, box, partition, omega_max=omega_max, seed=seed)
+    nominal = base_model(params)
+    axes = list(lpv_coordinates(nominal))
+    rng = np.random.default_rng(seed)
+    factors = uncertainty.sample_factors(N_ROBOTS, seed=seed)
+    theta = rng.uniform(0.0, 2.0 * np.pi, size=(len(factors), POINTS_PER_ROBOT))
+    omega = rng.uniform(-omega_max, omega_max, size=(len(factors), POINTS_PER_ROBOT))
+    A, B, th = [], [], []
+    for k, f in enumerate(factors):
+        q = np.zeros((POINTS_PER_ROBOT, 6))
+        q[:, 4], q[:, 5] = theta[k], omega[k]
+        A_k, B_k, th_k = base_true_error_matrices(q, nominal, base_model(uncertainty.robot(f)))
+        A.append(A_k)
+        B.append(B_k)
+        th.append(th_k)
+    return FrozenSamples(
+        region=partition.regions_of(theta.ravel()),
+        gamma=box.coordinates(np.concatenate(th)[:, axes]),
+        A=np.concatenate(A),
+        B=np.concatenate(B),
+    )

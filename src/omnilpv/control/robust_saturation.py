@@ -116,9 +116,7 @@ def _vertex_data(
         TB = np.einsum("unp,wpm->wunm", reg.T, reg.B)
         closed.append(cl.reshape(-1, *cl.shape[3:]))
         inputs.append(np.broadcast_to(TB[None], (N, *TB.shape)).reshape(-1, *TB.shape[2:]))
-        open_loop.append(
-            np.broadcast_to(reg.A[:, None, None] + reg.dA[None, None], cl.shape).reshape(-1, *cl.shape[3:])
-        )
+        open_loop.append(np.broadcast_to(reg.open_loops(), cl.shape).reshape(-1, *cl.shape[3:]))
         if aux is not None and S is not None:
             dead.append(np.repeat(np.asarray(aux[r]), W * U, axis=0))
             mult.append(np.tile(np.asarray(S[r]), (N * W * U, 1)))

@@ -82,8 +82,8 @@ def synthesize_robust_saturated(
     nuQ = modeller.bmat([[Qz[a, b] * nu for b in range(n)] for a in range(n)])
     for reg, reg_gammas, reg_aux, (_, S) in zip(reduced.regions, gammas, aux, multipliers, strict=False):
         modeller.psd(S, margin)
-        for A_i, (_, Gamma_i), (_, W_i) in zip(reg.A, reg_gammas, reg_aux, strict=False):
-            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
+        for i, (A_i, (_, Gamma_i), (_, W_i)) in enumerate(zip(reg.A, reg_gammas, reg_aux, strict=False)):
+            for dA_u, T_u in zip(reg.dA_at(i), reg.T, strict=False):
                 for B_w in reg.B:
                     TB = T_u @ B_w
                     M = (A_i + dA_u) @ X + TB @ Gamma_i

@@ -20,8 +20,10 @@ from ..lpv.regions import CirclePartition
 from ..lpv.robust import UncertainRegion, UncertainSwitchingSystem
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
 from ..validate import number
+from .base_uncertainty import BASE_FACTORS, BaseParts, base_factors, check_base_widths, distinct_corners
+from .geometry import WheelLayout
 from .model import BaseModel
-from .params import Coefficients, RobotParams
+from .params import PER_WHEEL, Coefficients, RobotParams
 
 __all__ = [
     "scheduling_parameters",
@@ -47,6 +49,9 @@ __all__ = [
     "lpv_matrices",
     "lpv_full",
     "lpv_system",
+    "base_uncertainty_vertices",
+    "base_uncertain_system",
+    "base_true_error_matrices",
 ]
 
 
@@ -177,6 +182,14 @@ class ParameterUncertainty:
         self.widths = checked
         self.parameter_names = tuple(k for k in UNCERTAIN_PARAMETERS if k in checked)
         self.coefficient_names = tuple(k for k in UNCERTAIN_COEFFICIENTS if k in checked)
+        #: a base of its own (not the paper's ring with the paper's structure): its box is in BASE_FACTORS
+        self.base = not (nominal.is_paper_ring and nominal.structure == "paper")
+        if self.base:
+            check_base_widths(tuple(checked), source)
+            corners = self.factor_samples(self._corner_factors())
+            self.lower, self.upper = corners.min(axis=0), corners.max(axis=0)
+            self.center = np.ones(len(BASE_FACTORS))
+            return
         corners = self.coefficient_samples(self._corner_factors())
         self.lower, self.upper = corners.min(axis=0), corners.max(axis=0)
         self.center = coefficient_vector(nominal.coefficients())
@@ -216,13 +229,32 @@ class ParameterUncertainty:
             out[s, coef_cols] *= row[n_par:]
         return out
 
+    @property
+    def box_names(self) -> tuple[str, ...]:
+        """The names of :attr:`lower` and :attr:`upper`: the ring's coefficients, or a base's factors."""
+        return BASE_FACTORS if self.base else UNCERTAIN_COEFFICIENTS
+
+    def factor_samples(self, factors: np.ndarray) -> np.ndarray:
+        """A base's :data:`BASE_FACTORS` ``(S, 10)`` of robots given by their parameter factors ``(S, k)``."""
+        factors = np.atleast_2d(np.asarray(factors, dtype=float))
+        return np.array([base_factors(dict(zip(self.parameter_names, row, strict=True))) for row in factors])
+
     def robot(self, parameter_factors: np.ndarray) -> RobotParams:
-        """The robot whose Table 1 parameters are the nominal ones times ``parameter_factors``."""
-        values = {
-            name: getattr(self.nominal, name) * float(f)
-            for name, f in zip(self.parameter_names, parameter_factors, strict=False)
-        }
-        return dataclasses.replace(self.nominal, **values)
+        """The robot whose Table 1 parameters are the nominal ones times ``parameter_factors``; on a base, a
+        wheel's own ``Kt, l, r, R`` scale with the robot's (one factor for every wheel)."""
+        factor = {name: float(f) for name, f in zip(self.parameter_names, parameter_factors, strict=False)}
+        values: dict[str, object] = {name: getattr(self.nominal, name) * f for name, f in factor.items()}
+        layout = self.nominal.layout
+        if layout is not None and any(k in factor for k in PER_WHEEL):
+            values["layout"] = WheelLayout(
+                tuple(
+                    dataclasses.replace(
+                        w, **{k: getattr(w, k) * f for k, f in factor.items() if k in PER_WHEEL and getattr(w, k)}
+                    )
+                    for w in layout.wheels
+                )
+            )
+        return dataclasses.replace(self.nominal, **values)  # type: ignore[arg-type]
 
     def sample_factors(self, n: int, *, seed: int = 0, max_corners: int = 256) -> np.ndarray:
         """``n`` robots of the box as factors ``(n, k)``: corners first (at most ``max_corners``), then uniform."""
@@ -236,7 +268,7 @@ class ParameterUncertainty:
         return np.vstack([corners, interior])
 
     def omega_bar_max(self, u_max: float) -> float:
-        """Largest ``omega_bar`` of any robot of the box (interval bound, for the ``th2, th3`` box)."""
+        """Largest ``omega_bar`` of any robot of the box (interval bound, for the ``th2, th3`` box of the ring)."""
         j = {k: i for i, k in enumerate(UNCERTAIN_COEFFICIENTS)}
         return abs((4.0 * self.upper[j["b3"]] * u_max + self.upper[j["K33"]]) / self.upper[j["A33"]])
 
@@ -438,3 +470,101 @@ def lpv_system(model: BaseModel, box: Box, partition: CirclePartition) -> Switch
         poly = sector.polygon.vertices
         regions.append(PolytopicRegion(A_vertices, lpv_input_matrix(poly[:, 0], poly[:, 1], model)))
     return SwitchingPolytopicSystem(tuple(regions))
+
+
+# ---------------------------------------------------------------------------------------------
+# Any base with an uncertainty box: the mismatch of its error model at every scheduling vertex.
+# ---------------------------------------------------------------------------------------------
+
+#: The factors that change ``A`` and ``B`` (the Coulomb ones enter the feedforward's mismatch alone).
+_MATRIX_FACTORS = np.array([True] * 7 + [False] * 3)
+
+
+def _turning(model: BaseModel, full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos 2 theta, sin 2 theta)`` and ``(cos theta, sin theta)`` as affine functions of the scheduling variables,
+    at full scheduling vectors ``(N, 5)``: the translation block gives ``th1 - mid = a C2 - b S2`` and ``cross = a S2
+    + b C2`` (``a = (P00 - P11) / 2``, ``b = P01``; ``cross = (th2 + th3) / 2``), solved where the base is not
+    isotropic; ``th5, th4`` are the heading's cosine and sine where the base is coupled. ``nan`` where the box has
+    no such axis."""
+    P = model.P
+    a, b, mid = (P[0, 0] - P[1, 1]) / 2.0, P[0, 1], (P[0, 0] + P[1, 1]) / 2.0
+    double = np.full((full.shape[0], 2), np.nan)
+    if not model.isotropic:
+        rhs = np.stack([full[:, 0] - mid, 0.5 * (full[:, 1] + full[:, 2])], axis=-1)
+        double = np.linalg.solve(np.array([[a, -b], [b, a]]), rhs.T).T
+    single = np.stack([full[:, 4], full[:, 3]], axis=-1) if model.coupled else np.full((full.shape[0], 2), np.nan)
+    return double, single
+
+
+def _world_deviation(d: np.ndarray, double: np.ndarray, single: np.ndarray) -> np.ndarray:
+    """``dA`` (6 x 6) of deviations ``d`` (:data:`~omnilpv.robot.base_uncertainty.BASE_DEVIATIONS`) seen in the world
+    frame, ``T dP T^T`` on the velocity rows, at heading features ``(C2, S2)`` and ``(c, s)``."""
+    d00, d01, d11, d02, d12, d20, d21, d22 = d[:8]
+    m, p, q = 0.5 * (d00 + d11), 0.5 * (d00 - d11), d01
+    C2, S2 = double
+    D = np.zeros((6, 6))
+    D[1, 1], D[1, 3] = m + p * C2 - q * S2, p * S2 + q * C2
+    D[3, 1], D[3, 3] = D[1, 3], m - p * C2 + q * S2
+    D[5, 5] = d22
+    if d02 or d12 or d20 or d21:
+        c, s = single
+        D[1, 5], D[3, 5] = c * d02 - s * d12, s * d02 + c * d12
+        D[5, 1], D[5, 3] = c * d20 - s * d21, s * d20 + c * d21
+    return D
+
+
+def base_uncertainty_vertices(
+    parts: BaseParts, box: Box, uncertainty: ParameterUncertainty
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``dA`` at every scheduling vertex and uncertainty vertex ``(N, U, 6, 6)``, ``T`` ``(U, 6, 6)`` and their
+    Lyapunov index, for a base (docs/theory/wheel-layouts.md, "Robust designs of a base").
+
+    A robot of the box has ``A_true = A(theta) + T dP T^T`` and ``B_true = diag(1, lambda, 1, lambda, 1, lambda3)
+    B(theta)``, multi-affine in the factors, so the corners of the factor box are the uncertainty vertices. ``T dP
+    T^T`` turns with the heading as ``A`` does: at each scheduling vertex it is the affine function of the box's
+    coordinates that equals it on the robot's path (:func:`_turning`), so the vertex combination that gives the
+    robot's ``A`` gives its mismatch too. Where the box has no coordinate for the turning (an isotropic base whose
+    mismatch is not), ``(cos 2 theta, sin 2 theta)`` is covered by the square of side 2 and its four corners share
+    one Lyapunov index, as they do not stay put.
+    """
+    corners = distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS)
+    devs = parts.deviations(corners)  # (U0, 13)
+    full = lpv_full(box.vertices(), parts.model)
+    double, single = _turning(parts.model, full)
+    if parts.model.isotropic:  # no coordinate turns at 2 theta: the square, or nothing to turn
+        anisotropic = bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
+        squares = [np.array(c) for c in itertools.product((-1.0, 1.0), repeat=2)] if anisotropic else [np.zeros(2)]
+        doubles = [np.broadcast_to(c, double.shape) for c in squares]
+    else:
+        doubles = [double]
+    if not parts.model.coupled:
+        if np.any(devs[:, 3:7]):
+            raise AssertionError("a base without coupling has a coupled mismatch: the back-EMF split is wrong")
+        single = np.zeros_like(single)
+    n_vertex = full.shape[0]
+    dA = np.zeros((n_vertex, len(devs) * len(doubles), 6, 6))
+    T, index = [], []
+    for u, (d, turned) in enumerate(itertools.product(devs, doubles)):
+        for i in range(n_vertex):
+            dA[i, u] = _world_deviation(d, turned[i], single[i])
+        T.append(np.diag([1.0, 1.0 + d[8], 1.0, 1.0 + d[8], 1.0, 1.0 + d[9]]))
+        index.append(u // len(doubles))
+    return dA, np.array(T), np.array(index)
+
+
+def base_uncertain_system(
+    parts: BaseParts, box: Box, partition: CirclePartition, uncertainty: ParameterUncertainty
+) -> UncertainSwitchingSystem:
+    """The vertex systems of a base (:func:`lpv_system`) with the mismatch of :func:`base_uncertainty_vertices`."""
+    nominal = lpv_system(parts.model, box, partition)
+    dA, T, index = base_uncertainty_vertices(parts, box, uncertainty)
+    return UncertainSwitchingSystem(tuple(UncertainRegion(r.A, r.B, dA, T, index) for r in nominal.regions))
+
+
+def base_true_error_matrices(
+    q: np.ndarray, nominal: BaseModel, true: BaseModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`true_error_matrices` of a base: ``A``, ``B`` at the robot's own model, the scheduling variables (on
+    which the gain is scheduled) at the nominal one. Stacks ``(..., 6)``."""
+    A, B = lpv_matrices(lpv_scheduling(q, true), true)
+    return A, B, lpv_scheduling(q, nominal)

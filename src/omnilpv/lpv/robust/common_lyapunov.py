@@ -20,8 +20,8 @@ def _robust_conditions(
 ) -> None:
     """``alpha X + beta He((A_i + dA_u) X + T_u B_w Gamma_i) <= -margin I`` at every vertex."""
     for reg, reg_gammas in zip(system.regions, gammas, strict=False):
-        for A_i, Gamma_i in zip(reg.A, reg_gammas, strict=False):
-            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
+        for i, (A_i, Gamma_i) in enumerate(zip(reg.A, reg_gammas, strict=False)):
+            for dA_u, T_u in zip(reg.dA_at(i), reg.T, strict=False):
                 if not np.any(dA_u) and np.array_equal(T_u, np.eye(T_u.shape[0])):
                     continue  # the nominal vertex: already written by formulate_lmis
                 for B_w in reg.B:

@@ -43,8 +43,8 @@ def formulate_extended(
     modeller.minimize(kappa)  # after the last variable: the objective vector has one entry per variable
     for reg, reg_ls in zip(system.regions, ls, strict=False):
         index = index_of(reg)
-        for A_i, (_, L_i) in zip(reg.A, reg_ls, strict=False):
-            for k, dA_u, T_u in zip(index, reg.dA, reg.T, strict=False):
+        for i, (A_i, (_, L_i)) in enumerate(zip(reg.A, reg_ls, strict=False)):
+            for k, dA_u, T_u in zip(index, reg.dA_at(i), reg.T, strict=False):
                 X_u = xs[k][1]
                 for B_w in reg.B:
                     AG = (A_i + dA_u + sigma * eye) @ G + (T_u @ B_w) @ L_i

@@ -187,7 +187,7 @@ def _formulate_invariant(
         nu_key, nu = modeller.scalar()
         gammas = [[modeller.matrix(m, n) for _ in range(reg.A.shape[0])] for reg in reduced.regions]
         vertices = [
-            [(v, 1) for v in itertools.product(range(reg.A.shape[0]), range(reg.dA.shape[0]), range(reg.B.shape[0]))]
+            [(v, 1) for v in itertools.product(range(reg.A.shape[0]), range(reg.n_uncertain), range(reg.B.shape[0]))]
             for reg in reduced.regions
         ]
     else:  # one LMI per orbit, on the solutions the groups leave unchanged (exact: docs/theory/lyapunov.md)
@@ -204,7 +204,7 @@ def _formulate_invariant(
     nuQ = modeller.bmat([[Qz[a, b] * nu for b in range(n)] for a in range(n)])
     for reg, reg_gammas, reg_vertices in zip(reduced.regions, gammas, vertices, strict=True):
         for (i, u, w), _ in reg_vertices:
-            M = (reg.A[i] + reg.dA[u]) @ X + (reg.T[u] @ reg.B[w]) @ reg_gammas[i][1]
+            M = (reg.A[i] + reg.dA_at(i)[u]) @ X + (reg.T[u] @ reg.B[w]) @ reg_gammas[i][1]
             modeller.nsd(M + M.T + alpha * X + nuQ, margin)
         for _, Gamma_i in reg_gammas:
             for j in range(m):

@@ -59,8 +59,8 @@ def formulate_switched(
     for (_, X), reg, reg_gammas in zip(xs, system.regions, gammas, strict=False):
         modeller.psd(X - eye)
         modeller.psd(x_max * eye - X)
-        for A_i, (_, Gamma_i) in zip(reg.A, reg_gammas, strict=False):
-            for dA_u, T_u in zip(reg.dA, reg.T, strict=False):
+        for i, (A_i, (_, Gamma_i)) in enumerate(zip(reg.A, reg_gammas, strict=False)):
+            for dA_u, T_u in zip(reg.dA_at(i), reg.T, strict=False):
                 for B_w in reg.B:
                     modeller.nsd(region.block(X, (A_i + dA_u) @ X + (T_u @ B_w) @ Gamma_i, bmat=modeller.bmat), margin)
             if gain_bound is not None:  # K X K^T <= g^2 I and X >= I give ||K_i||_2 <= g

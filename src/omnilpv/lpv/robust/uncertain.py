@@ -20,7 +20,9 @@ __all__ = ["UncertainRegion", "UncertainSwitchingSystem", "vertex_closed_loops",
 @dataclass(frozen=True, eq=False)
 class UncertainRegion:
     """One switching region: scheduled ``A`` ``(N, n, n)``, inputs ``B`` ``(W, n, m)``,
-    uncertainty vertices ``dA`` ``(U, n, n)`` and ``T`` ``(U, n, n)`` (pairs)."""
+    uncertainty vertices ``dA`` ``(U, n, n)`` and ``T`` ``(U, n, n)`` (pairs). ``dA`` may also differ at each
+    scheduling vertex, shape ``(N, U, n, n)``: a mismatch that is affine in the scheduling variables (it turns
+    with the heading as ``A`` does) is then exact at every point of the polytope, with no cover of its own."""
 
     A: np.ndarray
     B: np.ndarray
@@ -35,15 +37,21 @@ class UncertainRegion:
         nominal = PolytopicRegion(self.A, self.B)  # validates A and B
         n = nominal.A.shape[1]
         dA, T = np.asarray(self.dA, dtype=float), np.asarray(self.T, dtype=float)
-        if dA.ndim != 3 or dA.shape[1:] != (n, n) or T.shape != dA.shape:
+        if (
+            dA.ndim not in (3, 4)
+            or dA.shape[-2:] != (n, n)
+            or T.shape != dA.shape[-3:]
+            or (dA.ndim == 4 and dA.shape[0] != nominal.A.shape[0])
+        ):
             raise ConfigError(
-                f"UncertainRegion: dA and T must both have shape (U, {n}, {n}), got {dA.shape} and {T.shape}"
+                f"UncertainRegion: dA and T must both have shape (U, {n}, {n}) (dA may also be "
+                f"({nominal.A.shape[0]}, U, {n}, {n}), one stack per scheduling vertex), got {dA.shape} and {T.shape}"
             )
         if not (np.all(np.isfinite(dA)) and np.all(np.isfinite(T))):
             raise ConfigError("UncertainRegion: uncertainty vertices must be finite")
-        index = np.arange(dA.shape[0]) if self.lyapunov_index is None else np.asarray(self.lyapunov_index)
+        index = np.arange(T.shape[0]) if self.lyapunov_index is None else np.asarray(self.lyapunov_index)
         if (
-            index.shape != (dA.shape[0],)
+            index.shape != (T.shape[0],)
             or index.dtype.kind not in "iu"
             or index.min() < 0
             or set(index.tolist()) != set(range(int(index.max()) + 1))
@@ -70,7 +78,21 @@ class UncertainRegion:
 
     @property
     def n_uncertain(self) -> int:
-        return int(self.dA.shape[0])
+        return int(self.T.shape[0])
+
+    @property
+    def per_vertex(self) -> bool:
+        """True where ``dA`` differs at each scheduling vertex (shape ``(N, U, n, n)``)."""
+        return bool(self.dA.ndim == 4)
+
+    def dA_at(self, i: int) -> np.ndarray:
+        """The uncertainty vertices ``dA_u`` at scheduling vertex ``i``, shape ``(U, n, n)``."""
+        return self.dA[i] if self.dA.ndim == 4 else self.dA
+
+    def open_loops(self) -> np.ndarray:
+        """``A_i + dA_u`` at every pair, shape ``(N, 1, U, n, n)`` (broadcasts against the inputs' axis)."""
+        dA = self.dA[:, None] if self.dA.ndim == 4 else self.dA[None, None]
+        return self.A[:, None, None] + dA
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,7 +140,15 @@ class UncertainSwitchingSystem:
         return SwitchingPolytopicSystem(
             tuple(
                 PolytopicRegion(
-                    np.concatenate([r.A, r.dA, r.T, r.lyapunov_indices[:, None, None] * np.ones_like(r.T)]), r.B
+                    np.concatenate(
+                        [
+                            r.A,
+                            r.dA.reshape(-1, *r.T.shape[1:]),
+                            r.T,
+                            r.lyapunov_indices[:, None, None] * np.ones_like(r.T),
+                        ]
+                    ),
+                    r.B,
                 )
                 for r in self.regions
             )
@@ -133,7 +163,7 @@ def vertex_closed_loops(region: UncertainRegion, K: np.ndarray) -> np.ndarray:
     K = np.asarray(K, dtype=float)
     BK = np.einsum("wnm,imk->iwnk", region.B, K)  # (N, W, n, n)
     TBK = np.einsum("unp,iwpk->iwunk", region.T, BK)
-    return region.A[:, None, None] + region.dA[None, None] + TBK
+    return region.open_loops() + TBK
 
 
 def scale_uncertainty(system: UncertainSwitchingSystem, scale: float) -> UncertainSwitchingSystem:

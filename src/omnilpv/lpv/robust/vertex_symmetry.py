@@ -132,8 +132,10 @@ def find_vertex_symmetry(
         (np.eye(n),),
         (np.eye(m),),
         np.arange(A.shape[0])[None],
-        np.stack(np.meshgrid(np.arange(dA.shape[0]), np.arange(B.shape[0]), indexing="ij"), axis=-1)[None],
+        np.stack(np.meshgrid(np.arange(T.shape[0]), np.arange(B.shape[0]), indexing="ij"), axis=-1)[None],
     )
+    if region.per_vertex:  # a mismatch that turns with the scheduling: no symmetry is sought among its vertices
+        return identity
     scale = max(1.0, float(np.max(np.abs(A))), float(np.max(np.abs(dA))), float(np.max(np.abs(T))))
     atol = rtol * scale
     gaps = np.max(np.abs(A[:, None] - A[None]), axis=(-2, -1)) + np.diag(np.full(len(A), np.inf))

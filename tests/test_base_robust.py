@@ -1,0 +1,281 @@
+"""Robust designs of a base of its own: the factor model of the uncertainty box, its vertices, the feedforward's
+mismatch, and the promise kept by robots of the box.
+
+The references are independent of the construction under test: each robot of the box is built from its Table 1
+parameters and its own model (:func:`omnilpv.robot.model.base_model`, :func:`omnilpv.robot.dynamics`), never from
+the factors the vertices and the mismatch are built from (docs/theory/wheel-layouts.md, "Robust designs of a base").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import omnilpv
+from omnilpv.control.design import box_spin, make_partition, scheduling_box
+from omnilpv.control.robust_design import certify_uncertainty, feedforward_samples, mismatch_use
+from omnilpv.errors import CertificateError, ConfigError
+from omnilpv.robot import dynamics
+from omnilpv.robot.base_uncertainty import BASE_UNCERTAIN_PARAMETERS, base_mismatch_directions, base_parts
+from omnilpv.robot.errormodel import (
+    ParameterUncertainty,
+    base_true_error_matrices,
+    base_uncertain_system,
+    lpv_coordinates,
+    lpv_input_matrix,
+)
+from omnilpv.robot.model import base_model, coulomb_sign
+from omnilpv.studies.experiment import Experiment
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+#: Every parameter a base's box takes, each with its own width.
+ALL_WIDTHS = {k: 0.02 + 0.01 * j for j, k in enumerate(BASE_UNCERTAIN_PARAMETERS)}
+#: Inertias alone: each corner of the parameter box is a corner of the factor box (g_M = 1 / f_M, g_J = 1 / f_J).
+INERTIAS = {"M": 0.1, "J": 0.15}
+
+
+@pytest.fixture(scope="module")
+def examples():
+    return {name: Experiment.from_toml(EXAMPLES / f"{name}.toml") for name in ("three_wheel", "robocup", "mecanum")}
+
+
+def _with_own_wheel_motor(params):
+    """The base with wheel 0 given a motor of its own (its ``Kt`` and ``R``), which the box must scale too."""
+    wheels = list(params.layout.wheels)
+    wheels[0] = dataclasses.replace(wheels[0], Kt=1.2 * params.Kt, R=0.9 * params.R)
+    return dataclasses.replace(params, layout=type(params.layout)(tuple(wheels)))
+
+
+@pytest.mark.parametrize("name", ["three_wheel", "robocup", "mecanum"])
+def test_factor_model_is_the_model_of_each_robot_of_the_box(examples, name):
+    """``dP``, the input scalings and ``dK`` from the ten factors equal the differences of the robots' own models,
+    and ``Bb`` of every robot is ``diag(lambda, lambda, lambda3)`` times the nominal one (one motor factor for all
+    wheels, also a wheel with a motor of its own)."""
+    for params in (examples[name].params, _with_own_wheel_motor(examples[name].params)):
+        box = ParameterUncertainty(params, ALL_WIDTHS)
+        parts, nominal = base_parts(params), base_model(params)
+        for f in box.sample_factors(40, seed=3, max_corners=16):
+            true = base_model(box.robot(f))
+            d = parts.deviations(box.factor_samples(f[None])[0])
+            dP = true.P - nominal.P
+            scale = np.max(np.abs(nominal.P))
+            np.testing.assert_allclose(
+                d[:8], dP[[0, 0, 1, 0, 1, 2, 2, 2], [0, 1, 1, 2, 2, 0, 1, 2]], atol=1e-12 * scale
+            )
+            np.testing.assert_allclose(dP[1, 0], dP[0, 1], atol=1e-12 * scale)  # the translation block stays symmetric
+            S = np.diag([1.0 + d[8], 1.0 + d[8], 1.0 + d[9]])
+            np.testing.assert_allclose(true.Bb, S @ nominal.Bb, atol=1e-12 * np.max(np.abs(nominal.Bb)))
+            np.testing.assert_allclose(true.K - nominal.K, d[10:], atol=1e-12 * np.max(np.abs(nominal.K)))
+
+
+@pytest.mark.parametrize("name", ["three_wheel", "robocup"])
+@pytest.mark.parametrize("structure", ["rigid", "paper"])
+def test_vertices_give_the_true_error_model_at_every_heading(examples, name, structure, rng):
+    """At a robot on a corner of the box, the vertex combination that gives the nominal ``A(theta)`` gives the
+    robot's own ``A`` (the mismatch turns with the heading as the box's coordinates do), and ``T_u B(theta)`` is its
+    ``B``: exact, not a cover. RoboCup's unequal angles couple translation and rotation; the paper's structure has
+    ``omega`` in its box."""
+    params = dataclasses.replace(examples[name].params, structure=structure)
+    box_u = ParameterUncertainty(params, INERTIAS)
+    nominal = base_model(params)
+    box = scheduling_box(params)
+    part = make_partition("symmetric", params)
+    system = base_uncertain_system(base_parts(params), box, part, box_u)
+    axes = list(lpv_coordinates(nominal))
+    corner_factors = box_u.factor_samples(box_u.sample_factors(4, seed=0))  # the 4 corners
+    u_of = {}
+    matrix = np.array([True] * 7 + [False] * 3)
+    for u, T_u in enumerate(system.regions[0].T):
+        for c, f in enumerate(corner_factors):
+            if np.isclose(T_u[1, 1], f[1] * f[2]) and np.isclose(T_u[5, 5], f[1] * f[3]):
+                u_of[c] = u
+    assert sorted(u_of) == [0, 1, 2, 3] and matrix.sum() == 7
+    for c, f in enumerate(box_u.sample_factors(4, seed=0)):
+        true = base_model(box_u.robot(f))
+        q = np.zeros((12, 6))
+        q[:, 4] = rng.uniform(0.0, 2.0 * np.pi, 12)
+        q[:, 5] = rng.uniform(-0.9, 0.9, 12) * box_spin(params, box)
+        A, B, th = base_true_error_matrices(q, nominal, true)
+        gamma = box.coordinates(th[:, axes])
+        for k in range(len(q)):
+            reg = system.regions[part.regions_of(q[k : k + 1, 4])[0]]
+            u = u_of[c]
+            combined = np.einsum("i,ijk->jk", gamma[k], reg.A + reg.dA[:, u])
+            np.testing.assert_allclose(combined, A[k], atol=1e-12 * np.max(np.abs(reg.A)))
+            B_nominal = lpv_input_matrix(np.sin(q[k, 4]), np.cos(q[k, 4]), nominal)
+            np.testing.assert_allclose(reg.T[u] @ B_nominal, B[k], atol=1e-12 * np.max(np.abs(B_nominal)))
+
+
+@pytest.mark.parametrize("name", ["three_wheel", "robocup"])
+@pytest.mark.parametrize("structure", ["rigid", "paper"])
+def test_mismatch_is_the_error_dynamics_of_a_robot_on_its_path(examples, name, structure, rng):
+    """A robot of the box on the path (its state the reference's), driven by the nominal feedforward: its error
+    changes at ``e_v' = ddp - a_true(q, u^r)`` (:func:`omnilpv.robot.dynamics`), which must be ``-G d``."""
+    params = dataclasses.replace(examples[name].params, structure=structure)
+    box_u = ParameterUncertainty(params, ALL_WIDTHS)
+    parts = base_parts(params)
+    circle = examples[name].trajectory
+    t = rng.uniform(0.0, 20.0, 16)
+    p, dp, ddp = circle.evaluate(t)
+    for f in box_u.sample_factors(6, seed=7, max_corners=3):
+        robot = box_u.robot(f)
+        d = parts.deviations(box_u.factor_samples(f[None])[0])
+        for k in range(t.size):
+            theta = p[2, k]
+            q = np.array([p[0, k], dp[0, k], p[1, k], dp[1, k], theta, dp[2, k]])
+            ur = parts.model.feedforward(q, dp[:, k], ddp[:, k])
+            acc = dynamics(robot, q, ur)[[1, 3, 5]]
+            nu = np.array(
+                [
+                    np.cos(theta) * dp[0, k] + np.sin(theta) * dp[1, k],
+                    -np.sin(theta) * dp[0, k] + np.cos(theta) * dp[1, k],
+                ]
+            )
+            signs = coulomb_sign(np.array([nu[0], nu[1], dp[2, k]]))  # the model's: its front velocity is 0 here
+            G = base_mismatch_directions(
+                parts.model, np.array([theta]), np.array([dp[2, k]]), signs[None], dp[:, k][None], ddp[:, k][None]
+            )[0]
+            np.testing.assert_allclose(-G @ d, ddp[:, k] - acc, atol=1e-10 * (1.0 + np.max(np.abs(acc))))
+
+
+#: The example's circle with its heading turned by 0.5 rad (as in test_base_saturation): on the example's own heading
+#: the front velocity stays at zero, where the Coulomb sign flips within a sample and the plant's friction is not the
+#: one the sampled controller cancelled; the promise is the continuous-time loop's.
+CIRCLE = omnilpv.Circle(radius=1.0, period=20.0, heading_offset=0.5)
+
+
+@pytest.fixture(scope="module")
+def robust(examples):
+    exp = dataclasses.replace(examples["three_wheel"], trajectory=CIRCLE)
+    return exp, omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty=INERTIAS)
+
+
+def test_robust_design_of_a_base_states_its_promise(robust):
+    _, d = robust
+    info = d.extra["uncertainty"]
+    pr = info["promise"]
+    assert d.certificate.passed and info["certificate"]["passed"] and d.objective == "robust_invariant_set"
+    assert 0 < pr["attraction_level"] < pr["level_F"] < 1.0 and pr["time_T_s"] > 0
+    assert len(pr["headroom_V"]) == 3 and d.gains.shape[2] == 3
+    assert info["coefficient_box"]["names"][:4] == ["f_e", "f_u", "g_M", "g_J"]
+    # g_M = 1 / f_M over M +-10 %: [1 / 1.1, 1 / 0.9]
+    np.testing.assert_allclose(
+        [info["coefficient_box"]["lower"][2], info["coefficient_box"]["upper"][2]], [1 / 1.1, 1 / 0.9]
+    )
+    assert (
+        info["certificate"]["n_robots"] == 2000
+        and info["certificate"]["sampled_attraction_level"] <= (pr["attraction_level"])
+    )
+
+
+def test_robust_design_of_a_base_is_rechecked_on_load(robust, tmp_path):
+    _, d = robust
+    loaded = omnilpv.Design.load(d.save(tmp_path / "robust.json"))
+    assert loaded.extra["uncertainty"]["certificate"]["passed"]
+    np.testing.assert_array_equal(loaded.gains, d.gains)
+
+
+@pytest.mark.parametrize("edit", ["short_T", "small_Q", "wider_box"])
+def test_the_checker_refuses_a_base_promise_that_does_not_follow(robust, edit):
+    _, d = robust
+    info = json.loads(json.dumps(d.extra["uncertainty"]))
+    if edit == "short_T":
+        info["promise"]["time_T_s"] *= 0.5
+    elif edit == "small_Q":
+        info["Q"] = (0.5 * np.asarray(info["Q"])).tolist()
+    else:
+        info["widths"] = {k: 3 * v for k, v in info["widths"].items()}
+    tampered = dataclasses.replace(d, extra={"uncertainty": info})
+    with pytest.raises(CertificateError):
+        certify_uncertainty(tampered)
+
+
+def test_q_bounds_the_mismatch_of_robots_inside_the_box(robust):
+    """The stored ``Q`` holds the mismatch of the box's corners exactly at its edge (``max w^T Q^-1 w = 1``) and of
+    a box half as wide well inside."""
+    exp, d = robust
+    info = d.extra["uncertainty"]
+    Q = np.asarray(info["Q"])
+    samples = feedforward_samples(exp.trajectory, duration=info["duration_s"])
+    spreads = {"heading_spread": info["heading_spread_rad"], "omega_spread": info["omega_spread_rad_s"]}
+    full = mismatch_use(samples, d.model, ParameterUncertainty(d.params, INERTIAS), Q, **spreads)
+    half = mismatch_use(samples, d.model, ParameterUncertainty(d.params, {"M": 0.05, "J": 0.075}), Q, **spreads)
+    assert full == pytest.approx(1.0, abs=1e-9) and half < 0.5
+
+
+def _keeps_promise(d, traj, plant, e0, *, duration):
+    """Run ``plant`` from error ``e0`` and check the promise: ``V(t)`` under ``gamma + (V0 - gamma) e^(-alpha t)``
+    (2 % for the sampled hold), inside ``F`` from ``T`` on (when it started in ``E``), and no wheel saturated."""
+    pr = d.extra["uncertainty"]["promise"]
+    P = np.linalg.inv(d.X)
+    run = omnilpv.simulate(
+        d, traj, duration=duration, rate=1000.0, plant=plant, initial_state=traj.initial_reference_state() - e0
+    )
+    V = np.einsum("ti,ij,tj->t", run.errors, P, run.errors)
+    gamma = pr["attraction_level"]
+    bound = gamma + (V[0] - gamma) * np.exp(-pr["alpha"] * run.t)
+    assert np.all(V <= bound * 1.02 + 1e-6)
+    assert np.all(V[run.t >= pr["time_T_s"]] <= pr["level_F"])
+    assert not np.any(run.saturated)
+    return run
+
+
+def _robots_of_the_box_keep_the_promise(d, rng, *, fraction, n):
+    """``n`` robots of the box (corners first), each from a random error ``fraction`` of the way to the boundary of
+    ``E``, each checked by :func:`_keeps_promise` for 1.5 ``T``; returns the runs."""
+    pr = d.extra["uncertainty"]["promise"]
+    box = ParameterUncertainty(d.params, INERTIAS)
+    L = np.linalg.cholesky(d.X)
+    runs = []
+    for f in box.sample_factors(n, seed=11, max_corners=2):
+        z = rng.normal(size=6)
+        e0 = fraction * L @ (z / np.linalg.norm(z))
+        runs.append(_keeps_promise(d, CIRCLE, box.robot(f), e0, duration=1.5 * pr["time_T_s"]))
+    return runs
+
+
+def test_robots_without_coulomb_friction_keep_the_promise_from_the_boundary_of_E(examples, rng):
+    """Closed-loop runs of robots of the box (corners and inside), each built from its parameters, from errors on
+    the boundary of ``E``: ``V(t)`` stays under ``gamma + (1 - gamma) e^(-alpha t)``, enters ``F`` by ``T`` and
+    stays, and no wheel saturates. Without Coulomb friction the error model is exact at every state; with it, a
+    velocity that reaches zero can stick there (next test)."""
+    exp = examples["three_wheel"]
+    params = dataclasses.replace(exp.params, Cv=0.0, Cvn=0.0, Cw=0.0)
+    d = omnilpv.design(params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty=INERTIAS)
+    _robots_of_the_box_keep_the_promise(d, rng, fraction=0.999, n=3)
+
+
+def test_robots_with_coulomb_friction_keep_the_promise_while_no_velocity_sticks(robust, rng):
+    """With Coulomb friction the error model is exact while the robot's friction is the one the reference model
+    cancels: a velocity may pass through zero, but one that stops there sticks, held by the plant's friction, and
+    the promise does not cover that (docs/theory/wheel-layouts.md). From errors a tenth of the way to the boundary of
+    ``E`` the angular speed stays near the path's (checked) and the promise holds."""
+    _, d = robust
+    for run in _robots_of_the_box_keep_the_promise(d, rng, fraction=0.1, n=3):
+        assert np.min(np.abs(run.q[:, 5])) > 0.1  # the path turns at 0.314 rad/s
+
+
+@pytest.mark.parametrize(
+    "widths, match",
+    [
+        ({"d": 0.1}, r"'d' cannot be uncertain on a base of its own.*wheel list"),
+        ({"A11": 0.1}, r"'A11' cannot be uncertain on a base of its own.*paper's ring"),
+        ({"M": 1.5}, r"uncertainty\.M \(relative half-width\) must be in \[0, 1\)"),
+    ],
+)
+def test_bad_uncertainty_of_a_base_names_the_field(examples, widths, match):
+    with pytest.raises(ConfigError, match=match):
+        omnilpv.design(examples["three_wheel"].params, uncertainty=widths)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["robocup", "mecanum"])
+def test_robust_designs_of_the_other_examples_keep_their_promise(examples, name, rng, tmp_path):
+    exp = dataclasses.replace(examples[name], trajectory=CIRCLE)
+    d = omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty=INERTIAS)
+    assert omnilpv.Design.load(d.save(tmp_path / "d.json")).extra["uncertainty"]["certificate"]["passed"]
+    _robots_of_the_box_keep_the_promise(d, rng, fraction=0.1, n=2)
