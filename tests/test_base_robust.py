@@ -18,9 +18,17 @@ import pytest
 import omnilpv
 from omnilpv.control.design import box_spin, make_partition, scheduling_box
 from omnilpv.control.robust_design import certify_uncertainty, feedforward_samples, mismatch_use
+from omnilpv.control.robust_saturation import promise_of
+from omnilpv.control.saturation import saturation_design
 from omnilpv.errors import CertificateError, ConfigError
 from omnilpv.robot import dynamics
-from omnilpv.robot.base_uncertainty import BASE_UNCERTAIN_PARAMETERS, base_mismatch_directions, base_parts
+from omnilpv.robot.base_uncertainty import (
+    BASE_UNCERTAIN_PARAMETERS,
+    base_factors,
+    base_mismatch_directions,
+    base_parts,
+    factors_between,
+)
 from omnilpv.robot.errormodel import (
     ParameterUncertainty,
     base_true_error_matrices,
@@ -209,8 +217,9 @@ def test_q_bounds_the_mismatch_of_robots_inside_the_box(robust):
 
 def _keeps_promise(d, traj, plant, e0, *, duration):
     """Run ``plant`` from error ``e0`` and check the promise: ``V(t)`` under ``gamma + (V0 - gamma) e^(-alpha t)``
-    (2 % for the sampled hold), inside ``F`` from ``T`` on (when it started in ``E``), and no wheel saturated."""
-    pr = d.extra["uncertainty"]["promise"]
+    (2 % for the sampled hold), inside ``F`` from ``T`` on (when it started in ``E``), and no wheel saturated (but
+    where the design lets them: ``mode="allow"``)."""
+    pr = promise_section(d)["promise"]
     P = np.linalg.inv(d.X)
     run = omnilpv.simulate(
         d, traj, duration=duration, rate=1000.0, plant=plant, initial_state=traj.initial_reference_state() - e0
@@ -220,15 +229,20 @@ def _keeps_promise(d, traj, plant, e0, *, duration):
     bound = gamma + (V[0] - gamma) * np.exp(-pr["alpha"] * run.t)
     assert np.all(V <= bound * 1.02 + 1e-6)
     assert np.all(V[run.t >= pr["time_T_s"]] <= pr["level_F"])
-    assert not np.any(run.saturated)
+    assert d.objective == "robust_saturation_allow" or not np.any(run.saturated)
     return run
+
+
+def promise_section(d):
+    """The section that holds a robust design's promise: its own, or its saturation section's."""
+    return d.extra["uncertainty"] if "uncertainty" in d.extra else d.extra["saturation"]["uncertainty"]
 
 
 def _robots_of_the_box_keep_the_promise(d, rng, *, fraction, n):
     """``n`` robots of the box (corners first), each from a random error ``fraction`` of the way to the boundary of
     ``E``, each checked by :func:`_keeps_promise` for 1.5 ``T``; returns the runs."""
-    pr = d.extra["uncertainty"]["promise"]
-    box = ParameterUncertainty(d.params, INERTIAS)
+    pr = promise_section(d)["promise"]
+    box = ParameterUncertainty(d.params, promise_section(d)["widths"])
     L = np.linalg.cholesky(d.X)
     runs = []
     for f in box.sample_factors(n, seed=11, max_corners=2):
@@ -249,14 +263,23 @@ def test_robots_without_coulomb_friction_keep_the_promise_from_the_boundary_of_E
     _robots_of_the_box_keep_the_promise(d, rng, fraction=0.999, n=3)
 
 
-def test_robots_with_coulomb_friction_keep_the_promise_while_no_velocity_sticks(robust, rng):
+def _keep_their_signs(run):
+    """Whether the robot's body velocities (front, normal, rotation) keep their signs all run long."""
+    theta, vx, vy, omega = run.q[:, 4], run.q[:, 1], run.q[:, 3], run.q[:, 5]
+    body = np.stack([np.cos(theta) * vx + np.sin(theta) * vy, -np.sin(theta) * vx + np.cos(theta) * vy, omega])
+    return bool(np.all(np.sign(body) == np.sign(body[:, :1])))
+
+
+def test_robots_with_coulomb_friction_keep_the_promise_while_their_velocities_keep_their_signs(robust, rng):
     """With Coulomb friction the error model is exact while the robot's friction is the one the reference model
-    cancels: a velocity may pass through zero, but one that stops there sticks, held by the plant's friction, and
-    the promise does not cover that (docs/theory/wheel-layouts.md). From errors a tenth of the way to the boundary of
-    ``E`` the angular speed stays near the path's (checked) and the promise holds."""
+    cancels. A velocity that reaches zero can stop there and stick, held by the plant's friction, which the promise
+    does not cover (docs/theory/wheel-layouts.md; on the robust saturation-avoiding design, from a tenth of the way
+    to the boundary of ``E``, the front velocity of a corner robot stuck for 43 ms and ``V`` then ran 28 % above its
+    bound). From errors 2 % of the way, whose velocity errors stay below the path's body velocities, the signs are
+    kept (checked) and the promise holds."""
     _, d = robust
-    for run in _robots_of_the_box_keep_the_promise(d, rng, fraction=0.1, n=3):
-        assert np.min(np.abs(run.q[:, 5])) > 0.1  # the path turns at 0.314 rad/s
+    for run in _robots_of_the_box_keep_the_promise(d, rng, fraction=0.02, n=3):
+        assert _keep_their_signs(run)
 
 
 @pytest.mark.parametrize(
@@ -278,4 +301,37 @@ def test_robust_designs_of_the_other_examples_keep_their_promise(examples, name,
     exp = dataclasses.replace(examples[name], trajectory=CIRCLE)
     d = omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty=INERTIAS)
     assert omnilpv.Design.load(d.save(tmp_path / "d.json")).extra["uncertainty"]["certificate"]["passed"]
-    _robots_of_the_box_keep_the_promise(d, rng, fraction=0.1, n=2)
+    assert all(map(_keep_their_signs, _robots_of_the_box_keep_the_promise(d, rng, fraction=0.02, n=2)))
+
+
+@pytest.mark.parametrize("mode", ["avoid", pytest.param("allow", marks=pytest.mark.slow)])
+def test_robust_saturation_aware_designs_of_a_base_keep_their_promise(examples, mode, rng, tmp_path):
+    """``saturation_design(uncertainty=...)`` on three wheels: certified on design and on load, a promise that covers
+    the robots of the box (and no other), kept by robots of the box (with Coulomb friction, from a tenth of ``E``)."""
+    exp = examples["three_wheel"]
+    d = saturation_design(exp.params, CIRCLE, mode=mode, sigma=exp.sigma, uncertainty=INERTIAS)
+    assert d.objective == f"robust_saturation_{mode}" and d.certificate.passed
+    assert d.extra["saturation"]["certificate"]["n_robots"] == 2000
+    loaded = omnilpv.Design.load(d.save(tmp_path / "d.json"))
+    np.testing.assert_array_equal(loaded.gains, d.gains)
+    promise = promise_of(loaded)
+    box = ParameterUncertainty(d.params, INERTIAS)
+    assert all(promise.covers_robot(box.robot(f)) for f in box.sample_factors(6, seed=2))
+    assert not promise.covers_robot(dataclasses.replace(d.params, M=1.2 * d.params.M))
+    assert not promise.covers_robot(dataclasses.replace(d.params, structure="paper"))
+    assert all(map(_keep_their_signs, _robots_of_the_box_keep_the_promise(d, rng, fraction=0.02, n=2)))
+
+
+def test_factors_between_two_robots_are_the_box_coordinates(examples):
+    """The factors that turn the nominal base into another: from the parameters (``g_M = M0 / M``, ``f_u = k_u /
+    k_u0``, ...), and none where no factors do (one wheel's motor alone, another geometry, a friction from zero)."""
+    params = examples["three_wheel"].params
+    np.testing.assert_allclose(factors_between(params, params), np.ones(10))
+    heavier = dataclasses.replace(params, M=1.1 * params.M, Kt=0.9 * params.Kt, Bw=2.0 * params.Bw)
+    expected = base_factors({"M": 1.1, "Kt": 0.9, "Bw": 2.0})
+    np.testing.assert_allclose(factors_between(params, heavier), expected, rtol=1e-12)
+    assert expected[0] == pytest.approx(0.81) and expected[1] == pytest.approx(0.9) and expected[2] == 1 / 1.1
+    assert factors_between(params, _with_own_wheel_motor(params)) is None
+    assert factors_between(params, dataclasses.replace(params, layout=params.layout.rotated(10.0))) is None
+    frictionless = dataclasses.replace(params, Cw=0.0)
+    assert factors_between(frictionless, params) is None

@@ -19,7 +19,7 @@ from test_saturation import assert_governed_run_stays_in_its_set
 
 import omnilpv
 from omnilpv.control.saturation import saturation_design, voltage_budget
-from omnilpv.errors import CertificateError, ConfigError, DesignFileError
+from omnilpv.errors import CertificateError, DesignFileError
 from omnilpv.robot import dynamics
 from omnilpv.studies.experiment import Experiment
 
@@ -117,10 +117,10 @@ def test_a_saturation_aware_design_of_three_wheels_is_certified_and_reloads(desi
         omnilpv.Design.from_dict(rebuild_checksum(four))
     assert d.extra["saturation"]["headroom_V"] == info["headroom_V"] == again.extra["saturation"]["headroom_V"]
     robust = d.to_dict()
-    robust["saturation"]["uncertainty"] = {"widths": {"M": 0.1}}  # a robust subsection, which only the ring has
+    robust["saturation"]["uncertainty"] = {"widths": {"M": 0.1}}  # a robust subsection grafted on, with no proof
     robust["objective"] = f"robust_saturation_{mode}"  # and the objective that goes with it
     robust.pop("spec"), robust.pop("spec_sha256")  # the readers' copy of the inputs, dropped as an editor would
-    with pytest.raises(DesignFileError, match="saturation.uncertainty: robust saturation-aware designs run on"):
+    with pytest.raises(DesignFileError, match=r"saturation\.(uncertainty lacks the field|S must have shape \(6, 3\))"):
         omnilpv.Design.from_dict(rebuild_checksum(robust))
 
 
@@ -157,13 +157,6 @@ def test_the_governor_starts_a_three_wheel_reference_inside_its_set(designs):
     far = qd0 - 3.0 * np.sqrt(np.diag(avoid.X)) * np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # three extents away
     assert certified_set(avoid, CIRCLE, duration=20.0).value(qd0 - far) > 1.0  # the desired start is not certified
     assert_governed_run_stays_in_its_set(avoid, CIRCLE, far)
-
-
-def test_a_robust_saturation_aware_design_of_a_base_is_refused_by_name(three_wheel):
-    with pytest.raises(
-        ConfigError, match="robust saturation-aware designs run on the paper's ring for now; this robot"
-    ):
-        saturation_design(three_wheel.params, three_wheel.trajectory, uncertainty={"M": 0.1})
 
 
 def test_the_cli_designs_a_saturation_aware_base(tmp_path):

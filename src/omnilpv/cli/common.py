@@ -79,8 +79,8 @@ def add_design_options(p: argparse.ArgumentParser) -> None:
         "--uncertainty",
         default=None,
         metavar="NAME=WIDTH,...",
-        help="design for every robot of a box: relative half-widths of Table 1 parameters or lumped "
-        "coefficients, e.g. 'M=0.1,J=0.15,Bv=0.3' (each in [0, 1)); the design file then states "
+        help="design for every robot of a box: relative half-widths of Table 1 parameters or (on the paper's "
+        "ring) lumped coefficients, e.g. 'M=0.1,J=0.15,Bv=0.3' (each in [0, 1)); the design file then states "
         "what it promises (sets E, F and the time T) for the trajectory",
     )
     p.add_argument(

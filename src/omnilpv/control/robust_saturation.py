@@ -20,12 +20,9 @@ from ..lpv.lmiregion import LMIRegion
 from ..lpv.robust import UncertainSwitchingSystem, synthesize_invariant_set, vertex_closed_loops
 from ..lpv.robust_saturated import sector_attraction_level, sector_blocks, synthesize_robust_saturated
 from ..lpv.sampled import sampled_data_certificate
-from ..robot.errormodel import (
-    ParameterUncertainty,
-    coefficient_vector,
-    polytopic_system,
-    uncertain_system,
-)
+from ..robot.base_uncertainty import factors_between
+from ..robot.errormodel import ParameterUncertainty, coefficient_vector
+from ..robot.feasibility import feedforward_model
 from ..robot.params import RobotParams
 from ..robot.trajectory import Trajectory
 from ..validate import count, number
@@ -33,14 +30,15 @@ from .robust_design import (
     N_ROBOTS,
     STATE_SCALE,
     attraction_level,
+    box_spin_of,
     check_stored_promise,
     checked_mismatch_use,
     coefficient_box,
     feedforward_samples,
-    frozen_robot_samples,
+    frozen_box_samples,
     invariant_promise,
     promise_statement,
-    sample_robot_coefficients,
+    robust_system,
     section_uncertainty,
     verify_promise,
 )
@@ -179,7 +177,7 @@ def certify_robust_saturation(
         ROBUST_FIELDS,
         required=("widths", "alpha", "Q", "promise"),
     )
-    co = design.coefficients
+    co = feedforward_model(design.params)
     uncertainty = section_uncertainty("saturation.uncertainty.widths", design.params, robust["widths"])
     seed = count("saturation.uncertainty.seed", robust.get("seed", 0), minimum=0, maximum=2**32 - 1)
     alpha = number("saturation.uncertainty.alpha", robust["alpha"], minimum=0.0, exclusive=True)
@@ -196,7 +194,11 @@ def certify_robust_saturation(
     if (
         aux is not None
         and S is not None
-        and (aux.shape != design.gains.shape or S.shape != (design.partition.n_regions, 4) or not np.all(S > 0))
+        and (
+            aux.shape != design.gains.shape
+            or S.shape != (design.partition.n_regions, design.params.n_wheels)
+            or not np.all(S > 0)
+        )
     ):
         raise CertificateError(
             f"robust saturated design refused: G must have the gains' shape {design.gains.shape} "
@@ -216,15 +218,9 @@ def certify_robust_saturation(
         saturating=allow,
     )
     samples = feedforward_samples(trajectory, duration=duration)
-    path_omega = float(np.max(np.abs(np.asarray(samples["dp"])[2])))
-    omega_box = float(design.box.upper[1] - abs(co.A11 - co.A22) / 2.0)
-    if path_omega + omega_spread > omega_box * (1 + 1e-12):
-        raise CertificateError(
-            f"robust saturation-aware design refused: the path's |omega| plus the spread "
-            f"({path_omega + omega_spread:.4g} rad/s) leaves the polytope's {omega_box:.4g} rad/s"
-        )
+    omega_box = box_spin_of(design.params, design.box, samples, omega_spread, where="robust saturation-aware design")
     w_use = checked_mismatch_use("saturation.uncertainty.Q", samples, co, uncertainty, Q, heading_spread, omega_spread)
-    system = uncertain_system(co, design.box, design.partition, uncertainty)
+    system = robust_system(design.params, design.box, design.partition, uncertainty)
     closed, inputs, dead, mult, open_loop = _vertex_data(system, design.gains, aux, S)
     gamma = _level(closed, inputs, dead, mult, design.X, alpha, Q)
     if not math.isfinite(gamma):
@@ -242,10 +238,11 @@ def certify_robust_saturation(
     )
     robust["coefficient_box"] = coefficient_box(uncertainty)
     robust.pop("n_vertex_lmis", None)  # written by older versions: how many LMIs the solver had, not a claim
-    robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
-    frozen = frozen_robot_samples(co, robots, design.box, design.partition, omega_max=omega_box, seed=seed)
+    frozen = frozen_box_samples(
+        design.params, uncertainty, design.box, design.partition, omega_max=omega_box, seed=seed
+    )
     sampled = certify(
-        polytopic_system(co, design.box, design.partition),
+        robust_system(design.params, design.box, design.partition, None).nominal,
         LMIRegion.halfplane(alpha / 2.0),
         design.X,
         list(design.gains),
@@ -267,7 +264,7 @@ def certify_robust_saturation(
         sampled.max_sampled_pole_margin < 0 and sampled.max_sampled_lyapunov < 0 and gamma_sampled <= gamma * (1 + 1e-9)
     ):
         raise CertificateError(
-            f"robust saturation-aware design refused: on {len(robots)} sampled robots a frozen closed loop has an "
+            f"robust saturation-aware design refused: on {N_ROBOTS} sampled robots a frozen closed loop has an "
             f"eigenvalue margin {sampled.max_sampled_pole_margin:.3g} or Lyapunov margin "
             f"{sampled.max_sampled_lyapunov:.3g} (must be < 0), or attraction level {gamma_sampled:.4g} above the "
             f"vertices' {gamma:.4g}"
@@ -280,7 +277,7 @@ def certify_robust_saturation(
         "input_use": fresh["input_use"],
         "spread_use": fresh["spread_use"],
         "n_vertices": int(closed.shape[0]),
-        "n_robots": int(len(robots)),
+        "n_robots": N_ROBOTS,
         "n_frozen_samples": sampled.n_samples,
         "max_sampled_real_part": sampled.max_sampled_real_part,
         "sampled_attraction_level": gamma_sampled,
@@ -358,10 +355,20 @@ class CertifiedPromise:
     source: str
     trajectory: Mapping[str, Any]
     duration_s: float
+    nominal: RobotParams | None = None
+    """A base's nominal robot (its box is in :data:`~omnilpv.robot.base_uncertainty.BASE_FACTORS` relative to it);
+    ``None`` on the paper's ring, whose box is in its coefficients."""
 
     def covers_robot(self, params: RobotParams, *, rtol: float = 1e-9) -> bool:
-        """Whether the robot ``params`` lies in the proven coefficient box."""
-        c = coefficient_vector(params.coefficients())
+        """Whether the robot ``params`` lies in the proven box (on a base: the same wheels and structure, and the
+        factors from the nominal robot inside the factor box)."""
+        if self.nominal is not None:
+            found = factors_between(self.nominal, params)
+            if found is None:
+                return False
+            c = found
+        else:
+            c = coefficient_vector(params.coefficients())
         slack = rtol * np.maximum(np.abs(self.lower), np.abs(self.upper))
         return bool(
             np.all(c >= self.lower - slack)
@@ -398,6 +405,7 @@ def promise_of(design: Any) -> CertifiedPromise | None:
         source=source,
         trajectory=path["trajectory"],
         duration_s=float(path["duration_s"]),
+        nominal=design.params if box.base else None,
     )
 
 

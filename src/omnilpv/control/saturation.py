@@ -20,7 +20,7 @@ from ..errors import CertificateError, ConfigError
 from ..lpv.certificate import check_fields, file_array, verify_claims
 from ..lpv.lmiregion import LMIRegion
 from ..lpv.synthesis import box_vertices, synthesize_saturated
-from ..robot.errormodel import ParameterUncertainty, uncertain_system
+from ..robot.errormodel import ParameterUncertainty
 from ..robot.feasibility import check_trajectory, feedforward_model, feedforward_peaks
 from ..robot.params import RobotParams
 from ..robot.trajectory import Circle, Trajectory
@@ -30,14 +30,13 @@ from .design import (
     Design,
     certify_design,
     check_sigma,
-    is_paper_model,
     make_partition,
     read_gains,
     register_section_certifier,
     scheduling_box,
     vertex_system,
 )
-from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory
+from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory, robust_system
 from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
 
 __all__ = [
@@ -208,11 +207,6 @@ def _read_section(design: Design) -> dict[str, Any]:
             "duration_s",
         ),
     )
-    if "uncertainty" in info and not is_paper_model(design.params):
-        raise ConfigError(
-            f"saturation.uncertainty: robust saturation-aware designs run on the paper's ring for now; this robot "
-            f"has {design.params.n_wheels} wheels: a design file for it cannot hold one"
-        )
     mode = info["mode"]
     if mode not in ("avoid", "allow"):
         raise ConfigError(f"saturation.mode must be 'avoid' or 'allow', got {mode!r}")
@@ -354,12 +348,6 @@ def saturation_design(
         When no gains meet the conditions, or (with ``uncertainty``) they make no promise.
     """
     params = RobotParams.paper() if params is None else params
-    if uncertainty is not None and isinstance(params, RobotParams) and not is_paper_model(params):
-        raise ConfigError(
-            f"uncertainty: robust saturation-aware designs run on the paper's ring for now; this robot has "
-            f"{params.n_wheels} wheels ({params.structure} structure): leave uncertainty out for its nominal "
-            "saturation-aware design"
-        )
     trajectory = Circle() if trajectory is None else trajectory
     sigma = check_sigma(sigma)
     if mode not in ("avoid", "allow"):
@@ -381,7 +369,11 @@ def saturation_design(
             raise ConfigError("uncertainty has no width > 0: leave it out for the nominal saturation-aware design")
     check = check_trajectory(trajectory, params, duration=duration)
     # the polytope must hold for every robot of the box: the largest omega_bar there bounds |omega|
-    omega_limit = co.omega_bar if widths is None else widths.omega_bar_max(co.u_max)
+    # (on a base, the box covers the path's |omega| plus the spread, which E keeps: no such bound is needed)
+    if widths is None:
+        omega_limit = co.omega_bar
+    else:
+        omega_limit = math.inf if widths.base else widths.omega_bar_max(co.u_max)
     omega_max = min(omega_limit, check.max_abs_omega + omega_spread)
     if number("reserve (share of u_max)", reserve, minimum=0.0, maximum=0.9) == 0.9:
         raise ConfigError(f"reserve must be a share of u_max in [0, 0.9), got {reserve!r}")
@@ -500,12 +492,12 @@ def _robust_saturation_design(
     reserve: float,
 ) -> Design:
     """:func:`saturation_design` over an uncertainty box (see :mod:`omnilpv.control.robust_saturation`)."""
-    co = params.coefficients()
+    co = feedforward_model(params)
     alpha = max(ALPHA, 2.0 * sigma)
     omega_spread = float(extent[5])
     samples = feedforward_samples(trajectory, duration=duration)
     Q = mismatch_bound(samples, co, widths, heading_spread=heading_spread, omega_spread=omega_spread)
-    system = uncertain_system(co, box_theta, part, widths)
+    system = robust_system(params, box_theta, part, widths)
     start = time.perf_counter()
     found = robust_saturated_solution(system, mode=mode, alpha=alpha, headroom=headroom, Q=Q, extent=extent)
     elapsed = time.perf_counter() - start

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConfigError
-from .model import BaseModel, base_model, wheel_matrices
+from .model import BaseModel, base_model, wheel_coefficients, wheel_matrices
 from .params import RobotParams
 
 __all__ = [
@@ -26,6 +26,7 @@ __all__ = [
     "distinct_corners",
     "base_mismatch_directions",
     "check_base_widths",
+    "factors_between",
 ]
 
 #: Table 1 parameters a base's box may name: its geometry is its wheel list (``d`` is the paper ring's lever arm).
@@ -170,3 +171,32 @@ def check_base_widths(names: tuple[str, ...], source: str) -> None:
             f"Table 1 parameters {', '.join(BASE_UNCERTAIN_PARAMETERS)} (its geometry is its wheel list, and the "
             "lumped coefficients A11 ... K33 describe only the paper's ring)"
         )
+
+
+def factors_between(nominal: RobotParams, robot: RobotParams, *, rtol: float = 1e-9) -> np.ndarray | None:
+    """The :data:`BASE_FACTORS` that turn ``nominal`` into ``robot``, or ``None`` where no factors do: another
+    structure or wheel geometry, wheels whose motors changed by different factors, or a friction that the nominal
+    robot does not have."""
+    if robot.structure != nominal.structure or robot.n_wheels != nominal.n_wheels:
+        return None
+    if not np.allclose(
+        robot.wheels.G, nominal.wheels.G, rtol=rtol, atol=rtol * float(np.max(np.abs(nominal.wheels.G)))
+    ):
+        return None
+    ratios = []
+    for a, b in zip(wheel_coefficients(robot, robot.wheels), wheel_coefficients(nominal, nominal.wheels), strict=True):
+        r = a / b
+        if not np.allclose(r, r[0], rtol=rtol, atol=0.0):
+            return None
+        ratios.append(float(r[0]))
+    k_u, k_e = ratios
+    friction = []
+    for name in ("Bv", "Bvn", "Bw", "Cv", "Cvn", "Cw"):
+        n, t = getattr(nominal, name), getattr(robot, name)
+        if n == 0.0:
+            if t != 0.0:
+                return None
+            friction.append(1.0)
+        else:
+            friction.append(t / n)
+    return np.array([k_e, k_u, nominal.M / robot.M, nominal.J / robot.J, *friction])
