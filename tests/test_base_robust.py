@@ -8,7 +8,9 @@ the factors the vertices and the mismatch are built from (docs/theory/wheel-layo
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import itertools
 import json
 from pathlib import Path
 
@@ -20,7 +22,7 @@ from omnilpv.control.design import box_spin, make_partition, scheduling_box
 from omnilpv.control.robust_design import certify_uncertainty, feedforward_samples, mismatch_use
 from omnilpv.control.robust_saturation import promise_of
 from omnilpv.control.saturation import saturation_design
-from omnilpv.errors import CertificateError, ConfigError
+from omnilpv.errors import CertificateError, ConfigError, InfeasibleDesignError
 from omnilpv.robot import dynamics
 from omnilpv.robot.base_uncertainty import (
     BASE_UNCERTAIN_PARAMETERS,
@@ -28,6 +30,7 @@ from omnilpv.robot.base_uncertainty import (
     base_mismatch_directions,
     base_parts,
     factors_between,
+    in_hull,
 )
 from omnilpv.robot.errormodel import (
     ParameterUncertainty,
@@ -335,3 +338,23 @@ def test_factors_between_two_robots_are_the_box_coordinates(examples):
     assert factors_between(params, dataclasses.replace(params, layout=params.layout.rotated(10.0))) is None
     frictionless = dataclasses.replace(params, Cw=0.0)
     assert factors_between(frictionless, params) is None
+
+
+def test_in_hull_is_the_convex_hull():
+    square = np.array(list(itertools.product((-1.0, 1.0), repeat=2)))
+    assert in_hull(square, np.array([[0.0, 0.0], [1.0, 1.0], [0.5, -0.99]]))
+    assert not in_hull(square, np.array([[0.0, 0.0], [1.01, 0.0]]))
+    assert not in_hull(square[:3], np.array([[0.9, 0.9]]))  # the triangle leaves the corner (1, 1) out
+
+
+@pytest.mark.slow
+def test_too_much_uncertainty_on_a_base_names_a_box_that_has_a_promise(examples):
+    """The box the refusal names is one a design then holds a promise for (its corners lie in the hull of the shrunk
+    vertices that had one)."""
+    exp = examples["three_wheel"]
+    with pytest.raises(InfeasibleDesignError, match="hull of the uncertainty vertices shrunk by") as info:
+        omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty={"Kt": 0.6, "M": 0.6})
+    named = ast.literal_eval(str(info.value).rsplit("scaled by ", 1)[1].split(": ", 1)[1])
+    assert set(named) == {"Kt", "M"} and 0 < named["M"] < 0.6
+    d = omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty=named)
+    assert d.extra["uncertainty"]["promise"]["level_F"] < 1.0

@@ -56,7 +56,6 @@ from ..robot.errormodel import (
     polytopic_system,
     scheduling_parameters,
     theta_box,
-    uncertain_system,
 )
 from ..robot.feasibility import feedforward_model
 from ..robot.model import BaseModel, base_model
@@ -1104,10 +1103,10 @@ def _largest_promise(
     """The largest box that still has a promise: a bisection on the coefficient box shrunk about the nominal
     robot, on one problem built once (:func:`~omnilpv.control.robust_design.largest_promise_scale`), then the
     largest parameter box inside it."""
-    co = params.coefficients()
+    co = feedforward_model(params)
     try:
         scale, gamma = largest_promise_scale(
-            uncertain_system(co, box, part, widths),
+            robust_system(params, box, part, widths),
             co,
             widths,
             samples,
@@ -1119,10 +1118,16 @@ def _largest_promise(
         return "No box, however small, was found with a promise at alpha = 2: slow the trajectory or widen the spreads"
     t, largest = _parameter_box_within(params, widths, scale)
     return (
-        f"The largest box found with a promise is the coefficient box shrunk by {scale:.2f} (attraction level "
+        f"The largest box found with a promise is the {_shrunk(widths)} shrunk by {scale:.2f} (attraction level "
         f"{gamma:.3g}; bisection at alpha = 2 on one problem), which holds the parameter box of the widths scaled "
         f"by {t:.2f}: {largest}"
     )
+
+
+def _shrunk(widths: ParameterUncertainty) -> str:
+    """What a bisection on the box shrinks: the ring's coefficient box, or a base's vertices (its deviations at the
+    corners of the factor box)."""
+    return "hull of the uncertainty vertices" if widths.base else "coefficient box"
 
 
 def _parameter_box_within(
@@ -1144,8 +1149,7 @@ def _explain_robust(
 ) -> str:
     """Why the robust LMIs failed, with the largest sigma (or uncertainty) that is feasible; both
     bisections run on a problem built once."""
-    co = params.coefficients()
-    system = uncertain_system(co, box, part, widths)
+    system = robust_system(params, box, part, widths)
     try:
         best, _ = robust_max_sigma(system, upper=max(sigma, 1e-3), tol=1e-3 * max(sigma, 1.0))
         return (
@@ -1162,7 +1166,7 @@ def _explain_robust(
     return (
         f"no design of partition {part.name!r} holds for every robot of the uncertainty box {widths.to_dict()}, "
         f"even for sigma = 0 ({solver_message}); the largest box found feasible for Re z < {-sigma:g} is the "
-        f"coefficient box shrunk by {scale:.2f} (bisection on one problem), which holds the parameter box of the "
+        f"{_shrunk(widths)} shrunk by {scale:.2f} (bisection on one problem), which holds the parameter box of the "
         f"widths scaled by {t:.2f}: {largest}: narrow the uncertainty"
     )
 

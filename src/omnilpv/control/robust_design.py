@@ -26,7 +26,7 @@ from ..lpv.robust import (
     vertex_closed_loops,
 )
 from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
-from ..robot.base_uncertainty import base_mismatch_directions, base_parts, distinct_corners
+from ..robot.base_uncertainty import base_mismatch_directions, base_parts, distinct_corners, in_hull
 from ..robot.errormodel import (
     ParameterUncertainty,
     base_true_error_matrices,
@@ -150,7 +150,7 @@ def mismatch_directions(
 
 def _mismatch_grid(
     samples: dict[str, Any],
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     *,
     heading_spread: float,
@@ -178,6 +178,7 @@ def _mismatch_grid(
         corners = np.array(list(itertools.product(*axes)))  # (C, 8)
 
         def directions_at(theta: np.ndarray, omega: np.ndarray, signs: np.ndarray) -> np.ndarray:
+            assert isinstance(co, Coefficients)  # the ring's box is in its coefficients
             return mismatch_directions(theta, omega, signs, dp.T, ddp.T, co)
 
     S = p.shape[1]
@@ -203,7 +204,7 @@ def _largest(directions: list[np.ndarray], corners: np.ndarray, weight: np.ndarr
 
 def mismatch_bound(
     samples: dict[str, Any],
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     *,
     heading_spread: float,
@@ -234,7 +235,7 @@ def mismatch_bound(
 
 def mismatch_use(
     samples: dict[str, Any],
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     Q: np.ndarray,
     *,
@@ -416,7 +417,7 @@ def _promise_extent(heading_spread: float, omega_spread: float) -> np.ndarray:
 
 def largest_promise_scale(
     system: Any,
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     samples: dict[str, Any],
     *,
@@ -456,18 +457,27 @@ def parameter_scale_within(
     inside the coefficient box shrunk by ``scale`` about the nominal robot (bisection, NumPy only).
 
     The coefficients are not affine in the parameters, so the parameter box at ``t = scale`` need not
-    lie inside the shrunk coefficient box; this ``t`` does (a hull only grows with ``t``).
+    lie inside the shrunk coefficient box; this ``t`` does (a hull only grows with ``t``). On a base the vertices
+    are the model's deviations at the corners of the factor box, and the shrunk problem holds on their hull scaled
+    by ``scale`` (the mismatch is linear in them): ``t``'s corners must lie in that hull (a linear program each).
     """
     nominal = uncertainty.center
     lower = nominal + scale * (uncertainty.lower - nominal)
     upper = nominal + scale * (uncertainty.upper - nominal)
     widths = uncertainty.to_dict()
+    if uncertainty.base:  # the LMIs hold on the hull of the deviations at the factor corners, shrunk by scale
+        parts = base_parts(params)
+        shrunk = scale * parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper))
     lo, hi = 0.0, 1.0
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         box = ParameterUncertainty(params, {k: mid * v for k, v in widths.items()})
-        slack = 1e-12 * (1.0 + np.abs(nominal))
-        if np.all(box.lower >= lower - slack) and np.all(box.upper <= upper + slack):
+        if uncertainty.base:
+            inside = in_hull(shrunk, parts.deviations(distinct_corners(box.lower, box.upper)))
+        else:
+            slack = 1e-12 * (1.0 + np.abs(nominal))
+            inside = bool(np.all(box.lower >= lower - slack) and np.all(box.upper <= upper + slack))
+        if inside:
             lo = mid
         else:
             hi = mid
@@ -505,7 +515,7 @@ def certify_lyapunov(design: Any) -> dict[str, Any]:
 
 def robust_invariant_design(
     system: Any,
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     samples: dict[str, Any],
     *,
@@ -799,7 +809,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
 def checked_mismatch_use(
     where: str,
     samples: dict[str, Any],
-    co: Coefficients,
+    co: Coefficients | BaseModel,
     uncertainty: ParameterUncertainty,
     Q: np.ndarray,
     heading_spread: float,

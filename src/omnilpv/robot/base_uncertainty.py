@@ -27,6 +27,7 @@ __all__ = [
     "base_mismatch_directions",
     "check_base_widths",
     "factors_between",
+    "in_hull",
 ]
 
 #: Table 1 parameters a base's box may name: its geometry is its wheel list (``d`` is the paper ring's lever arm).
@@ -200,3 +201,24 @@ def factors_between(nominal: RobotParams, robot: RobotParams, *, rtol: float = 1
         else:
             friction.append(t / n)
     return np.array([k_e, k_u, nominal.M / robot.M, nominal.J / robot.J, *friction])
+
+
+def in_hull(points: np.ndarray, targets: np.ndarray) -> bool:
+    """Whether every row of ``targets`` ``(T, k)`` is a convex combination of the rows of ``points`` ``(P, k)``
+    (a feasibility linear program each, to a tolerance relative to the points' size)."""
+    from scipy.optimize import linprog
+
+    points, targets = np.atleast_2d(points), np.atleast_2d(targets)
+    scale = max(float(np.max(np.abs(points))), 1e-300)
+    A_eq = np.vstack([points.T / scale, np.ones(len(points))])
+    for target in targets:
+        found = linprog(
+            np.zeros(len(points)),
+            A_eq=A_eq,
+            b_eq=np.append(target / scale, 1.0),
+            bounds=(0.0, None),
+            method="highs",
+        )
+        if found.status != 0:
+            return False
+    return True
