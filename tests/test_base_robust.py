@@ -19,7 +19,14 @@ import pytest
 
 import omnilpv
 from omnilpv.control.design import box_spin, make_partition, scheduling_box
-from omnilpv.control.robust_design import certify_uncertainty, feedforward_samples, mismatch_use
+from omnilpv.control.robust_design import (
+    STICKING,
+    certify_uncertainty,
+    check_vertex_cover,
+    feedforward_samples,
+    mismatch_use,
+    robust_system,
+)
 from omnilpv.control.robust_saturation import promise_of
 from omnilpv.control.saturation import saturation_design
 from omnilpv.errors import CertificateError, ConfigError, InfeasibleDesignError
@@ -36,6 +43,7 @@ from omnilpv.robot.errormodel import (
     ParameterUncertainty,
     base_true_error_matrices,
     base_uncertain_system,
+    base_vertex_weights,
     lpv_coordinates,
     lpv_input_matrix,
 )
@@ -205,17 +213,81 @@ def test_the_checker_refuses_a_base_promise_that_does_not_follow(robust, edit):
         certify_uncertainty(tampered)
 
 
-def test_q_bounds_the_mismatch_of_robots_inside_the_box(robust):
-    """The stored ``Q`` holds the mismatch of the box's corners exactly at its edge (``max w^T Q^-1 w = 1``) and of
-    a box half as wide well inside."""
+def test_q_is_the_mismatch_a_heavier_robot_makes_on_the_circle(robust):
+    """With ``M`` and ``J`` alone, a robot of the box follows the nominal feedforward with its own mass: its
+    translational mismatch is ``-(g_M - 1) p_d''`` (every force scales with ``g_M``) and its rotational one is ``-(g_J
+    - 1) omega_d'``, zero on a circle turning at a constant rate. So ``Q``'s translational entries are ``((1 / 0.9 - 1)
+    R (2 pi / T)^2)^2`` and its rotational one the floor, ``(1e-4)^2``; a box half as wide uses ``((1 / 0.95 - 1) /
+    (1 / 0.9 - 1))^2`` of it."""
     exp, d = robust
     info = d.extra["uncertainty"]
     Q = np.asarray(info["Q"])
+    r_xy = (1 / 0.9 - 1) * 1.0 * (2 * np.pi / 20.0) ** 2
+    np.testing.assert_allclose(np.diag(Q)[[1, 3, 5]], [r_xy**2, r_xy**2, 1e-8], rtol=1e-9)
     samples = feedforward_samples(exp.trajectory, duration=info["duration_s"])
     spreads = {"heading_spread": info["heading_spread_rad"], "omega_spread": info["omega_spread_rad_s"]}
-    full = mismatch_use(samples, d.model, ParameterUncertainty(d.params, INERTIAS), Q, **spreads)
     half = mismatch_use(samples, d.model, ParameterUncertainty(d.params, {"M": 0.05, "J": 0.075}), Q, **spreads)
-    assert full == pytest.approx(1.0, abs=1e-9) and half < 0.5
+    assert half == pytest.approx(((1 / 0.95 - 1) / (1 / 0.9 - 1)) ** 2, rel=1e-6)
+
+
+def test_a_box_of_j_alone_has_the_floor_for_its_mismatch(examples):
+    """``J`` alone leaves no mismatch on a circle turning at a constant rate (above): the bound is the floor, the
+    LMIs stay bounded, and the promise's words say what it does not cover."""
+    exp = examples["three_wheel"]
+    d = omnilpv.design(exp.params, sigma=exp.sigma, trajectory=CIRCLE, uncertainty={"J": 0.15})
+    info = d.extra["uncertainty"]
+    np.testing.assert_allclose(np.diag(info["Q"])[[1, 3, 5]], [1e-8, 1e-8, 1e-8], rtol=1e-9)
+    assert info["promise"]["statement"].endswith(STICKING) and info["promise"]["level_F"] < 1e-6
+
+
+@pytest.mark.parametrize("widths", [{"Bv": 0.3, "M": 0.1}, ALL_WIDTHS])
+def test_an_isotropic_base_covers_its_turning_mismatch_with_the_square(examples, widths, rng):
+    """Three wheels with ``Bvn = Bv`` are isotropic: the box has no coordinate that turns at ``2 theta``, and a box
+    with ``Bv`` apart from ``Bvn`` is not. ``(cos 2 theta, sin 2 theta)`` is then covered by the square: at robots
+    inside the box, at random headings, the vertices' weights are a convex combination that gives each robot's own
+    ``A`` and ``B``."""
+    params = dataclasses.replace(examples["three_wheel"].params, Bvn=examples["three_wheel"].params.Bv)
+    nominal, parts = base_model(params), base_parts(params)
+    assert nominal.isotropic
+    box_u = ParameterUncertainty(params, widths)
+    box = scheduling_box(params)
+    system = base_uncertain_system(parts, box, make_partition("symmetric", params), box_u)
+    region = system.regions[0]
+    for f in box_u.sample_factors(6, seed=4, max_corners=2):
+        q = np.zeros((5, 6))
+        q[:, 4] = rng.uniform(0.0, 2.0 * np.pi, 5)
+        A, B, th = base_true_error_matrices(q, nominal, base_model(box_u.robot(f)))
+        mu = base_vertex_weights(parts, box_u, np.tile(box_u.factor_samples(f[None])[0], (5, 1)), q[:, 4])
+        assert mu.shape[1] == region.n_uncertain and np.all(mu >= -1e-15)
+        np.testing.assert_allclose(mu.sum(axis=1), 1.0, rtol=1e-12)
+        alpha = box.coordinates(th[:, list(lpv_coordinates(nominal))])
+        combined = np.einsum("pi,ijk->pjk", alpha, region.A) + np.einsum("pi,pu,iujk->pjk", alpha, mu, region.dA)
+        np.testing.assert_allclose(combined, A, atol=1e-12 * np.max(np.abs(A)))
+        B0 = lpv_input_matrix(np.sin(q[:, 4]), np.cos(q[:, 4]), nominal)
+        np.testing.assert_allclose(np.einsum("pu,ujk,pkm->pjm", mu, region.T, B0), B, atol=1e-12 * np.max(np.abs(B)))
+
+
+def test_the_certificate_refuses_vertices_that_miss_robots_of_the_box(robust):
+    """The check that rebuilds robots of the box from their parameters refuses the vertices of a box half as wide."""
+    _, d = robust
+    box_u = ParameterUncertainty(d.params, INERTIAS)
+    narrow = ParameterUncertainty(d.params, {"M": 0.05, "J": 0.075})
+    assert (
+        check_vertex_cover(
+            d.params, box_u, robust_system(d.params, d.box, d.partition, box_u), d.box, omega_max=1.0, seed=0, where="x"
+        )
+        <= 1e-9
+    )
+    with pytest.raises(CertificateError, match="do not hold the robots of the box"):
+        check_vertex_cover(
+            d.params,
+            box_u,
+            robust_system(d.params, d.box, d.partition, narrow),
+            d.box,
+            omega_max=1.0,
+            seed=0,
+            where="x",
+        )
 
 
 def _keeps_promise(d, traj, plant, e0, *, duration):
@@ -314,7 +386,6 @@ def test_robust_saturation_aware_designs_of_a_base_keep_their_promise(examples, 
     exp = examples["three_wheel"]
     d = saturation_design(exp.params, CIRCLE, mode=mode, sigma=exp.sigma, uncertainty=INERTIAS)
     assert d.objective == f"robust_saturation_{mode}" and d.certificate.passed
-    assert d.extra["saturation"]["certificate"]["n_robots"] == 2000
     loaded = omnilpv.Design.load(d.save(tmp_path / "d.json"))
     np.testing.assert_array_equal(loaded.gains, d.gains)
     promise = promise_of(loaded)

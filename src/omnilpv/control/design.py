@@ -73,6 +73,7 @@ from .robust_design import (
     promise_statement,
     robust_invariant_design,
     robust_system,
+    vertex_attraction_level,
 )
 from .schedule import GainSchedule
 
@@ -1050,6 +1051,8 @@ def _robust_design(
         raise InfeasibleDesignError(_explain_robust(params, box_widths, part, box, sigma, str(exc))) from None
     solution, alpha, gamma = found["solution"], found["alpha"], found["gamma"]
     X, gains = solution.X, np.array(solution.gains)
+    if box_widths.base:  # the level the certificate derives, not the solver's (a tiny one differs in its 6th digit)
+        gamma = vertex_attraction_level(system, X, gains, alpha, found["Q"])
     cert = certify_design(params, sigma, part, box, X, gains)
     try:
         promise = invariant_promise(
@@ -1071,7 +1074,7 @@ def _robust_design(
         "heading_spread_rad": heading_spread,
         "omega_spread_rad_s": omega_spread,
         "Q": found["Q"].tolist(),
-        "promise": {**promise, "statement": promise_statement(box_widths.to_dict(), promise)},
+        "promise": {**promise, "statement": promise_statement(box_widths.to_dict(), promise, base=box_widths.base)},
     }
     d = Design(
         params,

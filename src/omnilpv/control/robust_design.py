@@ -26,14 +26,22 @@ from ..lpv.robust import (
     vertex_closed_loops,
 )
 from ..lpv.sampled import SampledDataCertificate, sampled_data_certificate
-from ..robot.base_uncertainty import base_mismatch_directions, base_parts, distinct_corners, in_hull
+from ..robot.base_uncertainty import (
+    base_mismatch_directions,
+    base_parts,
+    distinct_corners,
+    factors_between,
+    in_hull,
+)
 from ..robot.errormodel import (
     ParameterUncertainty,
     base_true_error_matrices,
     base_uncertain_system,
+    base_vertex_weights,
     coefficients_from_vector,
     lpv_box_omega,
     lpv_coordinates,
+    lpv_input_matrix,
     polytopic_system,
     true_error_matrices,
     uncertain_system,
@@ -73,6 +81,8 @@ __all__ = [
     "robust_system",
     "frozen_box_samples",
     "box_spin_of",
+    "vertex_attraction_level",
+    "check_vertex_cover",
 ]
 
 #: ``F`` is this many times the ultimate bound (radius in ``sqrt(e^T X^-1 e)``): entry takes finite time.
@@ -85,6 +95,8 @@ POINTS_PER_ROBOT = 16
 SAFETY = 0.999
 #: Samples of the trajectory per second for the feedforward and the mismatch.
 SAMPLE_RATE = 20.0
+#: The smallest mismatch a base's bound ``Q`` takes along an axis [m/s^2, rad/s^2]: below it, rounding.
+_MISMATCH_FLOOR = 1e-4
 
 
 def feedforward_samples(trajectory: Trajectory, *, duration: float, rate: float = SAMPLE_RATE) -> dict[str, Any]:
@@ -222,14 +234,17 @@ def mismatch_bound(
     )
     r_xy = math.sqrt(_largest(directions, corners, np.eye(3)[:2]))
     r_w = math.sqrt(_largest(directions, corners, np.eye(3)[2:]))
-    # a mismatch that vanishes (J alone on a path that does not turn: the torques scale together) is rounding; on
-    # a base a floor relative to the other keeps its noise from dominating the scale (the ring keeps its floor, and
-    # its designs their numbers: its arithmetic cancels such a mismatch exactly)
-    floor = max(1e-12, 1e-6 * max(r_xy, r_w)) if uncertainty.base else 1e-12
+    # a mismatch that vanishes is rounding (J alone: the torques scale together, and w = (1 - g_J) omega_d', zero at
+    # a constant rate). On a base a floor relative to the other keeps its noise from dominating the scale, and one of
+    # 1e-4 m/s^2 (rad/s^2) keeps the S-procedure bounded where all of it vanishes (the ring keeps its floor, and its
+    # designs their numbers)
+    floor = max(_MISMATCH_FLOOR, 1e-6 * max(r_xy, r_w)) if uncertainty.base else 1e-12
     shape = np.array([max(r_xy, floor) ** 2, max(r_xy, floor) ** 2, max(r_w, floor) ** 2])
     scale = _largest(directions, corners, np.diag(1.0 / np.sqrt(shape)))
     Q = np.zeros((6, 6))
-    Q[[1, 3, 5], [1, 3, 5]] = shape * max(scale, 1e-300)
+    # the ellipsoid passes through the worst point, so scale >= 1 wherever the mismatch is above the floors; where
+    # all of it is below them, the floors themselves bound it (a base; the ring keeps its arithmetic)
+    Q[[1, 3, 5], [1, 3, 5]] = shape * (max(scale, 1.0) if uncertainty.base else max(scale, 1e-300))
     return Q
 
 
@@ -625,10 +640,20 @@ def rebuild_trajectory(where: str, description: Any) -> Trajectory:
         ) from None
 
 
-def promise_statement(widths: dict[str, float], promise: dict[str, Any], *, saturating: bool = False) -> str:
+#: What a base's promise says it does not cover (docs/theory/wheel-layouts.md, "Robust designs of a base").
+STICKING = (
+    " Not covered: a velocity of the robot that stops at zero and sticks there, held by its Coulomb friction "
+    "(the error model is exact while each velocity has a sign)."
+)
+
+
+def promise_statement(
+    widths: dict[str, float], promise: dict[str, Any], *, saturating: bool = False, base: bool = False
+) -> str:
     """The promise in words (:func:`promise_text`); ``saturating``: the wheels may saturate inside ``E``
-    (a saturation-allowing design, whose sector condition holds on all of it)."""
-    text = promise_text({"widths": widths, "promise": promise})
+    (a saturation-allowing design, whose sector condition holds on all of it); ``base``: a base of its own, whose
+    words also say what the promise does not cover (:data:`STICKING`)."""
+    text = promise_text({"widths": widths, "promise": promise}) + (STICKING if base else "")
     if saturating:
         said = "no wheel saturates inside E"
         if said not in text:
@@ -649,6 +674,7 @@ def check_stored_promise(
     heading_spread: float,
     omega_spread: float,
     saturating: bool = False,
+    base: bool = False,
 ) -> None:
     """The stored promise must be its own consequence (cheap, before anything is recomputed): ``E``, ``F``,
     ``T``, the input and spread use and the words follow from ``X``, the gains and the stored ``alpha``,
@@ -666,8 +692,8 @@ def check_stored_promise(
     if "statement" in stored:
         # the words of the stored numbers (to CLAIM_RTOL: a digit of a file written before the promise was
         # stored as recomputed may round the other way, so the words of the exact ones pass too)
-        texts = {promise_statement(widths, {**own, **numbers}, saturating=saturating)}
-        texts.add(promise_statement(widths, own, saturating=saturating))
+        texts = {promise_statement(widths, {**own, **numbers}, saturating=saturating, base=base)}
+        texts.add(promise_statement(widths, own, saturating=saturating, base=base))
         if stored["statement"] not in texts:
             raise CertificateError(
                 f"{where}.statement is not the promise's numbers in words (it reads "
@@ -677,14 +703,20 @@ def check_stored_promise(
 
 
 def verify_promise(
-    where: str, stored: dict[str, Any], fresh: dict[str, Any], widths: dict[str, float], *, saturating: bool = False
+    where: str,
+    stored: dict[str, Any],
+    fresh: dict[str, Any],
+    widths: dict[str, float],
+    *,
+    saturating: bool = False,
+    base: bool = False,
 ) -> dict[str, Any]:
     """Compare a stored promise (checked by :func:`check_stored_promise`) with its recomputation ``fresh``
     (numbers to ``CLAIM_RTOL``); returns ``fresh`` with its words, which replaces the stored one."""
     # what the rest follows from first (alpha is an input, equal by construction), then the rest
     verify_claims(where, {k: stored[k] for k in ("alpha", "attraction_level", "headroom_V")}, fresh)
     verify_claims(where, {k: v for k, v in stored.items() if k != "statement"}, fresh)
-    return {**fresh, "statement": promise_statement(widths, fresh, saturating=saturating)}
+    return {**fresh, "statement": promise_statement(widths, fresh, saturating=saturating, base=base)}
 
 
 def section_uncertainty(where: str, params: RobotParams, widths: Any) -> ParameterUncertainty:
@@ -741,6 +773,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
         widths,
         heading_spread=heading_spread,
         omega_spread=omega_spread,
+        base=uncertainty.base,
     )
     ff = feedforward_samples(rebuild_trajectory("uncertainty", info["trajectory"]), duration=duration)
     if "feedforward_samples" in info:  # an older file: its samples must be the trajectory's
@@ -749,6 +782,9 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
     w_use = checked_mismatch_use("uncertainty.Q", ff, co, uncertainty, Q, heading_spread, omega_spread)
     region = LMIRegion.halfplane(design.sigma)
     system = robust_system(params, design.box, design.partition, uncertainty)
+    check_vertex_cover(
+        params, uncertainty, system, design.box, omega_max=omega_box, seed=seed, where="robust design refused"
+    )
     vertex = certify_robust(system, region, design.X, list(design.gains))
     open_loop, feedback = _vertex_stacks(system, design.gains)
     closed = open_loop + feedback
@@ -768,7 +804,7 @@ def certify_uncertainty(design: Any) -> dict[str, Any]:
         heading_spread=heading_spread,
         omega_spread=omega_spread,
     )  # raises when E saturates, leaves a spread, or F is not inside E
-    info["promise"] = verify_promise("uncertainty.promise", stored_promise, fresh, widths)
+    info["promise"] = verify_promise("uncertainty.promise", stored_promise, fresh, widths, base=uncertainty.base)
     info["coefficient_box"] = coefficient_box(uncertainty)
     for name in LEGACY_FIELDS:
         info.pop(name, None)
@@ -827,6 +863,13 @@ def checked_mismatch_use(
             f"reaches {w_use:.4g} > 1 (recomputed on the trajectory's samples over the uncertainty box)"
         )
     return w_use
+
+
+def vertex_attraction_level(system: Any, X: np.ndarray, gains: Any, alpha: float, Q: np.ndarray) -> float:
+    """:func:`attraction_level` at every vertex of scheduling x uncertainty of ``system`` with ``gains``: the
+    ``gamma`` the certificate derives from a design's numbers (a base's promise is written with it)."""
+    open_loop, feedback = _vertex_stacks(system, gains)
+    return attraction_level(open_loop + feedback, X, alpha, Q)
 
 
 def _vertex_stacks(system: Any, gains: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -921,3 +964,60 @@ def frozen_box_samples(
         A=np.concatenate(A),
         B=np.concatenate(B),
     )
+
+
+#: Robots (the first of the sampled ones, corners first) and headings at which :func:`check_vertex_cover` rebuilds
+#: a base's error model from its vertices.
+COVER_ROBOTS, COVER_POINTS = 64, 8
+
+
+def check_vertex_cover(
+    params: RobotParams,
+    uncertainty: ParameterUncertainty,
+    system: Any,
+    box: Any,
+    *,
+    omega_max: float,
+    seed: int,
+    where: str,
+) -> float:
+    """On a base, that the vertices hold the robots of the box: at :data:`COVER_ROBOTS` robots built from their
+    Table 1 parameters, at random headings and spins, the combination of vertices with the box's weights and the
+    factors' (:func:`~omnilpv.robot.errormodel.base_vertex_weights`, from the factors the robot's own parameters
+    give, :func:`~omnilpv.robot.base_uncertainty.factors_between`) must be the robot's own ``A`` and ``B``
+    (:func:`~omnilpv.robot.errormodel.base_true_error_matrices`). Returns the largest relative difference;
+    raises :class:`CertificateError` above 1e-9. The ring's vertices are checked by its sampled robots alone."""
+    if not uncertainty.base:
+        return 0.0
+    nominal = base_model(params)
+    parts = base_parts(params)
+    axes = list(lpv_coordinates(nominal))
+    region = system.regions[0]  # every region has the same A and mismatch; B is checked at the heading itself
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for f in uncertainty.sample_factors(COVER_ROBOTS, seed=seed):
+        robot = uncertainty.robot(f)
+        factors = factors_between(params, robot)
+        if factors is None:
+            raise CertificateError(f"{where}: a robot of the box is not the nominal base with other factors")
+        q = np.zeros((COVER_POINTS, 6))
+        q[:, 4] = rng.uniform(0.0, 2.0 * np.pi, COVER_POINTS)
+        q[:, 5] = rng.uniform(-omega_max, omega_max, COVER_POINTS)
+        A, B, th = base_true_error_matrices(q, nominal, base_model(robot))
+        alpha = box.coordinates(th[:, axes])  # (P, N)
+        mu = base_vertex_weights(parts, uncertainty, np.tile(factors, (COVER_POINTS, 1)), q[:, 4])  # (P, U)
+        dA = region.dA if region.dA.ndim == 4 else np.broadcast_to(region.dA, (len(region.A), *region.dA.shape))
+        A_vertices = np.einsum("pi,ijk->pjk", alpha, region.A) + np.einsum("pi,pu,iujk->pjk", alpha, mu, dA)
+        B_nominal = lpv_input_matrix(np.sin(q[:, 4]), np.cos(q[:, 4]), nominal)  # (P, 6, N)
+        B_vertices = np.einsum("pu,ujk,pkm->pjm", mu, region.T, B_nominal)
+        worst = max(
+            worst,
+            float(np.max(np.abs(A_vertices - A))) / max(float(np.max(np.abs(A))), 1e-300),
+            float(np.max(np.abs(B_vertices - B))) / max(float(np.max(np.abs(B))), 1e-300),
+        )
+    if not worst <= 1e-9:
+        raise CertificateError(
+            f"{where}: the uncertainty vertices do not hold the robots of the box: a robot built from its parameters "
+            f"differs from the vertices' combination by {worst:.3g} (relative) in A or B"
+        )
+    return worst

@@ -32,6 +32,7 @@ from .robust_design import (
     attraction_level,
     box_spin_of,
     check_stored_promise,
+    check_vertex_cover,
     checked_mismatch_use,
     coefficient_box,
     feedforward_samples,
@@ -52,6 +53,7 @@ __all__ = [
     "promise_of",
     "promise_levels",
     "promise_violations",
+    "vertex_level",
 ]
 
 #: Decay rate of ``V`` towards its attraction level (the robust design's default; at least ``2 sigma``).
@@ -143,6 +145,22 @@ def _level(
     return sector_attraction_level(sector_blocks(closed, inputs, X, dead @ X, mult, alpha), Q, alpha)
 
 
+def vertex_level(
+    system: UncertainSwitchingSystem,
+    X: np.ndarray,
+    gains: np.ndarray,
+    alpha: float,
+    Q: np.ndarray,
+    *,
+    aux: np.ndarray | None = None,
+    S: np.ndarray | None = None,
+) -> float:
+    """The attraction level the checker derives at every vertex of ``system`` (with the sector terms of the dead-zone
+    gains ``aux`` and multipliers ``S`` for ``allow``): a base's promise is written with it."""
+    closed, inputs, dead, mult, _ = _vertex_data(system, gains, aux, S)
+    return _level(closed, inputs, dead, mult, X, alpha, Q)
+
+
 #: Fields of the ``saturation.uncertainty`` subsection: the inputs (``widths``, ``alpha``, ``seed``, ``Q``),
 #: the claims recomputed on load and compared (``promise`` but its ``alpha``, ``coefficient_box``), and
 #: ``n_vertex_lmis``, written by older versions (the solver's count, not a claim: dropped on load).
@@ -216,11 +234,21 @@ def certify_robust_saturation(
         heading_spread=heading_spread,
         omega_spread=omega_spread,
         saturating=allow,
+        base=uncertainty.base,
     )
     samples = feedforward_samples(trajectory, duration=duration)
     omega_box = box_spin_of(design.params, design.box, samples, omega_spread, where="robust saturation-aware design")
     w_use = checked_mismatch_use("saturation.uncertainty.Q", samples, co, uncertainty, Q, heading_spread, omega_spread)
     system = robust_system(design.params, design.box, design.partition, uncertainty)
+    check_vertex_cover(
+        design.params,
+        uncertainty,
+        system,
+        design.box,
+        omega_max=omega_box,
+        seed=seed,
+        where="robust saturation-aware design refused",
+    )
     closed, inputs, dead, mult, open_loop = _vertex_data(system, design.gains, aux, S)
     gamma = _level(closed, inputs, dead, mult, design.X, alpha, Q)
     if not math.isfinite(gamma):
@@ -234,7 +262,7 @@ def certify_robust_saturation(
     )  # raises when E saturates, leaves a spread, or F is not in E
     # the stored claims first (a cheap refusal of an edited file), then the 2,000 sampled robots
     robust["promise"] = verify_promise(
-        "saturation.uncertainty.promise", stored_promise, fresh, widths, saturating=allow
+        "saturation.uncertainty.promise", stored_promise, fresh, widths, saturating=allow, base=uncertainty.base
     )
     robust["coefficient_box"] = coefficient_box(uncertainty)
     robust.pop("n_vertex_lmis", None)  # written by older versions: how many LMIs the solver had, not a claim
@@ -328,7 +356,9 @@ def robust_section(
         "coefficient_box": coefficient_box(uncertainty),
         "promise": {
             **promise,
-            "statement": promise_statement(uncertainty.to_dict(), promise, saturating=mode == "allow"),
+            "statement": promise_statement(
+                uncertainty.to_dict(), promise, saturating=mode == "allow", base=uncertainty.base
+            ),
         },
     }
 

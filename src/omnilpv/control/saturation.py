@@ -37,7 +37,13 @@ from .design import (
     vertex_system,
 )
 from .robust_design import feedforward_samples, mismatch_bound, rebuild_trajectory, robust_system
-from .robust_saturation import ALPHA, certify_robust_saturation, robust_saturated_solution, robust_section
+from .robust_saturation import (
+    ALPHA,
+    certify_robust_saturation,
+    robust_saturated_solution,
+    robust_section,
+    vertex_level,
+)
 
 __all__ = [
     "voltage_budget",
@@ -502,12 +508,16 @@ def _robust_saturation_design(
     found = robust_saturated_solution(system, mode=mode, alpha=alpha, headroom=headroom, Q=Q, extent=extent)
     elapsed = time.perf_counter() - start
     X, gains = found["X"], found["gains"]
+    gamma = found["gamma"]
+    if widths.base:  # the level the checker derives, not the solver's (a tiny one differs in its 6th digit)
+        aux, S = (found["G"], np.asarray(found["S"])) if mode == "allow" else (None, None)
+        gamma = vertex_level(system, X, gains, alpha, Q, aux=aux, S=S)
     section = robust_section(
         found,
         uncertainty=widths,
         mode=mode,
         alpha=alpha,
-        gamma=found["gamma"],
+        gamma=gamma,
         Q=Q,
         headroom=headroom,
         heading_spread=heading_spread,

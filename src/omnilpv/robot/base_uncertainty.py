@@ -105,6 +105,10 @@ def base_parts(params: RobotParams) -> BaseParts:
     De = 0.5 * (drag + drag.T)
     off = ~np.eye(3, dtype=bool)
     De = np.where(off & (model.P == 0.0), 0.0, De) + 0.0
+    mid = 0.5 * (De[0, 0] + De[1, 1])
+    if np.hypot(0.5 * (De[0, 0] - De[1, 1]), De[0, 1]) <= 1e-9 * abs(mid):  # isotropic up to rounding
+        De[0, 0] = De[1, 1] = mid
+        De[0, 1] = De[1, 0] = 0.0
     return BaseParts(
         De=De,
         Dv=np.array([params.Bv, params.Bvn, params.Bw]),
@@ -170,7 +174,7 @@ def check_base_widths(names: tuple[str, ...], source: str) -> None:
         raise ConfigError(
             f"{source}: {', '.join(map(repr, refused))} cannot be uncertain on a base of its own: its box takes the "
             f"Table 1 parameters {', '.join(BASE_UNCERTAIN_PARAMETERS)} (its geometry is its wheel list, and the "
-            "lumped coefficients A11 ... K33 describe only the paper's ring)"
+            "lumped coefficients A11 ... K33 describe only the paper's ring with the paper's structure)"
         )
 
 

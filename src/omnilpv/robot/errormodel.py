@@ -52,6 +52,7 @@ __all__ = [
     "base_uncertainty_vertices",
     "base_uncertain_system",
     "base_true_error_matrices",
+    "base_vertex_weights",
 ]
 
 
@@ -269,6 +270,8 @@ class ParameterUncertainty:
 
     def omega_bar_max(self, u_max: float) -> float:
         """Largest ``omega_bar`` of any robot of the box (interval bound, for the ``th2, th3`` box of the ring)."""
+        if self.base:
+            raise ValueError("omega_bar_max: the interval bound is the ring's; a base's box is in its factors")
         j = {k: i for i, k in enumerate(UNCERTAIN_COEFFICIENTS)}
         return abs((4.0 * self.upper[j["b3"]] * u_max + self.upper[j["K33"]]) / self.upper[j["A33"]])
 
@@ -513,6 +516,15 @@ def _world_deviation(d: np.ndarray, double: np.ndarray, single: np.ndarray) -> n
     return D
 
 
+def _square_cover(parts: BaseParts, uncertainty: ParameterUncertainty) -> bool:
+    """Whether ``(cos 2 theta, sin 2 theta)`` needs the square: an isotropic base (no coordinate of its box turns at
+    ``2 theta``) whose mismatch is not isotropic at some corner of the factor box."""
+    if not parts.model.isotropic:
+        return False
+    devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))
+    return bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
+
+
 def base_uncertainty_vertices(
     parts: BaseParts, box: Box, uncertainty: ParameterUncertainty
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -527,14 +539,13 @@ def base_uncertainty_vertices(
     mismatch is not), ``(cos 2 theta, sin 2 theta)`` is covered by the square of side 2 and its four corners share
     one Lyapunov index, as they do not stay put.
     """
-    corners = distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS)
-    devs = parts.deviations(corners)  # (U0, 13)
+    devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))  # (U0, 13)
     full = lpv_full(box.vertices(), parts.model)
     double, single = _turning(parts.model, full)
-    if parts.model.isotropic:  # no coordinate turns at 2 theta: the square, or nothing to turn
-        anisotropic = bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
-        squares = [np.array(c) for c in itertools.product((-1.0, 1.0), repeat=2)] if anisotropic else [np.zeros(2)]
-        doubles = [np.broadcast_to(c, double.shape) for c in squares]
+    if _square_cover(parts, uncertainty):  # no coordinate turns at 2 theta, but the mismatch does
+        doubles = [np.broadcast_to(np.array(c), double.shape) for c in itertools.product((-1.0, 1.0), repeat=2)]
+    elif parts.model.isotropic:  # nothing turns at 2 theta
+        doubles = [np.zeros_like(double)]
     else:
         doubles = [double]
     if not parts.model.coupled:
@@ -568,3 +579,25 @@ def base_true_error_matrices(
     which the gain is scheduled) at the nominal one. Stacks ``(..., 6)``."""
     A, B = lpv_matrices(lpv_scheduling(q, true), true)
     return A, B, lpv_scheduling(q, nominal)
+
+
+def base_vertex_weights(
+    parts: BaseParts, uncertainty: ParameterUncertainty, factors: np.ndarray, theta: np.ndarray
+) -> np.ndarray:
+    """The weights ``(S, U)`` of the uncertainty vertices of :func:`base_uncertainty_vertices` that give robots of
+    factors ``(S, 10)`` at headings ``theta`` ``(S,)``: the multilinear interpolation of each factor between the ends
+    of its interval (the model is multi-affine in them), times, where the square covers ``(cos 2 theta, sin 2
+    theta)``, the bilinear weights of that point in the square."""
+    factors, theta = np.atleast_2d(factors), np.atleast_1d(theta)
+    weights = np.ones((len(factors), 1))
+    for k in np.flatnonzero(_MATRIX_FACTORS):
+        ends = distinct_corners(uncertainty.lower[k : k + 1], uncertainty.upper[k : k + 1])[:, 0]
+        if len(ends) == 1:
+            continue
+        t = (factors[:, k] - ends[0]) / (ends[1] - ends[0])
+        weights = (weights[:, :, None] * np.stack([1.0 - t, t], axis=-1)[:, None, :]).reshape(len(factors), -1)
+    if _square_cover(parts, uncertainty):
+        C2, S2 = np.cos(2.0 * theta), np.sin(2.0 * theta)
+        square = np.stack([(1 - C2) * (1 - S2), (1 - C2) * (1 + S2), (1 + C2) * (1 - S2), (1 + C2) * (1 + S2)], -1) / 4
+        weights = (weights[:, :, None] * square[:, None, :]).reshape(len(factors), -1)
+    return weights
