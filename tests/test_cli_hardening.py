@@ -371,6 +371,28 @@ def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
         assert "gains.json" in {f["path"] for f in manifest["files"]}
 
 
+def test_an_interrupt_a_c_callback_swallows_takes_effect_at_the_next_stage(capsys):
+    """Ctrl-C that lands in a callback from C (numba's object cache, loading a kernel) is only reported there, and the
+    run would go on to the end: it is kept instead, without the "Exception ignored" traceback, and the next stage
+    raises it, so the command ends as interrupted."""
+    import ctypes
+
+    from omnilpv.cli.main import UI
+    from omnilpv.io import interrupts_not_lost
+
+    def boom():
+        raise KeyboardInterrupt
+
+    callback = ctypes.CFUNCTYPE(None)(boom)
+    with interrupts_not_lost():
+        bar = UI(bars=False).progress(3, "simulating")
+        callback()  # ctypes can only report it
+        with pytest.raises(KeyboardInterrupt):
+            bar.set_description("writing results")
+        bar.set_description("drawing figures")  # raised once
+    assert "Traceback" not in capsys.readouterr().err
+
+
 # -- numerical failures of NumPy, SciPy and matplotlib: one clear error --------------------
 
 

@@ -24,6 +24,7 @@ import os
 import secrets
 import signal
 import stat
+import sys
 import threading
 import tomllib
 from collections.abc import Callable, Iterator
@@ -50,6 +51,8 @@ __all__ = [
     "kind_of",
     "remove_write_guard",
     "sigterm_unwinds",
+    "interrupts_not_lost",
+    "raise_if_interrupted",
 ]
 
 #: Largest input file read [bytes]: far above any experiment, spec, design file or trajectory CSV.
@@ -420,6 +423,39 @@ def sigterm_unwinds(*, force: bool = False) -> Iterator[None]:
 
     signal.signal(signal.SIGTERM, handler)
     try:
-        yield
+        with interrupts_not_lost():
+            yield
     finally:
         signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+#: Set when a KeyboardInterrupt was raised where Python could only report it and go on (a callback from C, such
+#: as numba's object cache): :func:`raise_if_interrupted` raises it again at the next checkpoint.
+_LOST_INTERRUPT = threading.Event()
+
+
+@contextmanager
+def interrupts_not_lost() -> Iterator[None]:
+    """Meanwhile an interrupt that lands in a callback from C, where Python prints "Exception ignored" with its
+    traceback and carries on, is kept silently instead, and :func:`raise_if_interrupted` raises it again."""
+    _LOST_INTERRUPT.clear()
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            _LOST_INTERRUPT.set()
+            return
+        previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
+def raise_if_interrupted() -> None:
+    """Raise the :class:`KeyboardInterrupt` that a callback from C swallowed (:func:`interrupts_not_lost`), once."""
+    if _LOST_INTERRUPT.is_set():
+        _LOST_INTERRUPT.clear()
+        raise KeyboardInterrupt

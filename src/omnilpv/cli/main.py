@@ -20,7 +20,7 @@ import numpy as np
 
 from .._version import __version__
 from ..errors import CertificateError, ConfigError, DesignFileError, InfeasibleDesignError, OmnilpvError
-from ..io import sigterm_unwinds
+from ..io import raise_if_interrupted, sigterm_unwinds
 from .commands import (
     campaign,
     design,
@@ -101,11 +101,13 @@ class _StageLog:
         self.set_description(desc)
 
     def set_description(self, desc: str) -> None:
+        raise_if_interrupted()  # each stage a checkpoint: an interrupt a C callback swallowed takes effect here
         if desc != self._desc:
             self._desc = desc
             print(f"omnilpv: {desc}", file=sys.stderr, flush=True)
 
     def update(self, n: int = 1) -> None:
+        raise_if_interrupted()
         self.n += n
         self.refresh()
 
@@ -145,7 +147,19 @@ class UI:
             from tqdm import tqdm  # third-party, loaded only for a terminal
 
             rate = "" if unit == "stages" else ", {rate_fmt}"
-            return tqdm(
+
+            class Bar(tqdm):
+                """A bar whose stages and steps are checkpoints, as :class:`_StageLog`'s."""
+
+                def set_description(self, *args: Any, **kwargs: Any) -> None:
+                    raise_if_interrupted()
+                    super().set_description(*args, **kwargs)
+
+                def update(self, *args: Any, **kwargs: Any) -> Any:
+                    raise_if_interrupted()
+                    return super().update(*args, **kwargs)
+
+            return Bar(
                 total=total,
                 desc=desc,
                 unit=f" {unit}",
