@@ -55,11 +55,21 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 ALL_WIDTHS = {k: 0.02 + 0.01 * j for j, k in enumerate(BASE_UNCERTAIN_PARAMETERS)}
 #: Inertias alone: each corner of the parameter box is a corner of the factor box (g_M = 1 / f_M, g_J = 1 / f_J).
 INERTIAS = {"M": 0.1, "J": 0.15}
+#: The example's circle with its heading turned by 0.5 rad (as in test_base_saturation): on the example's own heading
+#: the front velocity stays at zero, where the Coulomb sign flips within a sample and the plant's friction is not the
+#: one the sampled controller cancelled; the promise is the continuous-time loop's.
+CIRCLE = omnilpv.Circle(radius=1.0, period=20.0, heading_offset=0.5)
 
 
 @pytest.fixture(scope="module")
 def examples():
-    return {name: Experiment.from_toml(EXAMPLES / f"{name}.toml") for name in ("three_wheel", "robocup", "mecanum")}
+    found = {name: Experiment.from_toml(EXAMPLES / f"{name}.toml") for name in ("three_wheel", "robocup", "mecanum")}
+    # RoboCup turned by 20 degrees on its body: the translation damping gets an off-diagonal entry (P01), which
+    # the examples' axis-aligned layouts leave at zero
+    robocup = found["robocup"]
+    turned = dataclasses.replace(robocup.params, layout=robocup.params.layout.rotated(20.0))
+    found["robocup_turned"] = dataclasses.replace(robocup, params=turned)
+    return found
 
 
 def _with_own_wheel_motor(params):
@@ -69,7 +79,7 @@ def _with_own_wheel_motor(params):
     return dataclasses.replace(params, layout=type(params.layout)(tuple(wheels)))
 
 
-@pytest.mark.parametrize("name", ["three_wheel", "robocup", "mecanum"])
+@pytest.mark.parametrize("name", ["three_wheel", "robocup", "mecanum", "robocup_turned"])
 def test_factor_model_is_the_model_of_each_robot_of_the_box(examples, name):
     """``dP``, the input scalings and ``dK`` from the ten factors equal the differences of the robots' own models,
     and ``Bb`` of every robot is ``diag(lambda, lambda, lambda3)`` times the nominal one (one motor factor for all
@@ -91,7 +101,7 @@ def test_factor_model_is_the_model_of_each_robot_of_the_box(examples, name):
             np.testing.assert_allclose(true.K - nominal.K, d[10:], atol=1e-12 * np.max(np.abs(nominal.K)))
 
 
-@pytest.mark.parametrize("name", ["three_wheel", "robocup"])
+@pytest.mark.parametrize("name", ["three_wheel", "robocup", "robocup_turned"])
 @pytest.mark.parametrize("structure", ["rigid", "paper"])
 def test_vertices_give_the_true_error_model_at_every_heading(examples, name, structure, rng):
     """At a robot on a corner of the box, the vertex combination that gives the nominal ``A(theta)`` gives the
@@ -129,7 +139,7 @@ def test_vertices_give_the_true_error_model_at_every_heading(examples, name, str
             np.testing.assert_allclose(reg.T[u] @ B_nominal, B[k], atol=1e-12 * np.max(np.abs(B_nominal)))
 
 
-@pytest.mark.parametrize("name", ["three_wheel", "robocup"])
+@pytest.mark.parametrize("name", ["three_wheel", "robocup", "robocup_turned"])
 @pytest.mark.parametrize("structure", ["rigid", "paper"])
 def test_mismatch_is_the_error_dynamics_of_a_robot_on_its_path(examples, name, structure, rng):
     """A robot of the box on the path (its state the reference's), driven by the nominal feedforward: its error
@@ -137,7 +147,8 @@ def test_mismatch_is_the_error_dynamics_of_a_robot_on_its_path(examples, name, s
     params = dataclasses.replace(examples[name].params, structure=structure)
     box_u = ParameterUncertainty(params, ALL_WIDTHS)
     parts = base_parts(params)
-    circle = examples[name].trajectory
+    circle = CIRCLE  # its heading turned by 0.5 rad: both body velocities move (on the examples' own, the front one
+    # stays at zero), so every entry of dP acts
     t = rng.uniform(0.0, 20.0, 16)
     p, dp, ddp = circle.evaluate(t)
     for f in box_u.sample_factors(6, seed=7, max_corners=3):
@@ -154,17 +165,11 @@ def test_mismatch_is_the_error_dynamics_of_a_robot_on_its_path(examples, name, s
                     -np.sin(theta) * dp[0, k] + np.cos(theta) * dp[1, k],
                 ]
             )
-            signs = coulomb_sign(np.array([nu[0], nu[1], dp[2, k]]))  # the model's: its front velocity is 0 here
+            signs = coulomb_sign(np.array([nu[0], nu[1], dp[2, k]]))  # the model's signs
             G = base_mismatch_directions(
                 parts.model, np.array([theta]), np.array([dp[2, k]]), signs[None], dp[:, k][None], ddp[:, k][None]
             )[0]
             np.testing.assert_allclose(-G @ d, ddp[:, k] - acc, atol=1e-10 * (1.0 + np.max(np.abs(acc))))
-
-
-#: The example's circle with its heading turned by 0.5 rad (as in test_base_saturation): on the example's own heading
-#: the front velocity stays at zero, where the Coulomb sign flips within a sample and the plant's friction is not the
-#: one the sampled controller cancelled; the promise is the continuous-time loop's.
-CIRCLE = omnilpv.Circle(radius=1.0, period=20.0, heading_offset=0.5)
 
 
 @pytest.fixture(scope="module")
