@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_design_file_attacks import rebuild_checksum
 
 import omnilpv
 from omnilpv.control.design import box_spin, make_partition, scheduling_box
@@ -203,6 +204,20 @@ def test_robust_design_of_a_base_is_rechecked_on_load(robust, tmp_path):
     np.testing.assert_array_equal(loaded.gains, d.gains)
 
 
+def test_a_base_file_whose_words_predate_the_caveat_loads_and_gets_them(robust):
+    """A robust base design written before its promise's words said what they do not cover loads, and the words it
+    gets are the full ones; other words are refused as an edit."""
+    _, d = robust
+    doc = d.to_dict()
+    words = doc["uncertainty"]["promise"]["statement"]
+    doc["uncertainty"]["promise"]["statement"] = words.removesuffix(STICKING)
+    loaded = omnilpv.Design.from_dict(rebuild_checksum(doc))
+    assert loaded.extra["uncertainty"]["promise"]["statement"] == words
+    doc["uncertainty"]["promise"]["statement"] = words.replace("enters", "never leaves")
+    with pytest.raises(CertificateError, match="statement is not the promise's numbers in words"):
+        omnilpv.Design.from_dict(rebuild_checksum(doc))
+
+
 @pytest.mark.parametrize("edit", ["short_T", "small_Q", "wider_box"])
 def test_the_checker_refuses_a_base_promise_that_does_not_follow(robust, edit):
     _, d = robust
@@ -247,17 +262,21 @@ def test_a_box_of_j_alone_has_the_floor_for_its_mismatch(examples):
 
 @pytest.mark.parametrize("widths", [{"Bv": 0.3, "M": 0.1}, ALL_WIDTHS])
 def test_an_isotropic_base_covers_its_turning_mismatch_with_the_square(examples, widths, rng):
-    """Three wheels with ``Bvn = Bv`` are isotropic: the box has no coordinate that turns at ``2 theta``, and a box
-    with ``Bv`` apart from ``Bvn`` is not. ``(cos 2 theta, sin 2 theta)`` is then covered by the square: at robots
-    inside the box, at random headings, the vertices' weights are a convex combination that gives each robot's own
-    ``A`` and ``B``."""
+    """Three wheels at 120 degrees with ``Bvn = Bv`` are isotropic but for rounding (their ``th1`` axis is 1e-15 of the
+    damping wide, too narrow to tell the heading by), and a box with ``Bv`` apart from ``Bvn`` is not.
+    ``(cos 2 theta, sin 2 theta)`` is then covered by the square, four vertices for each corner of the factor box: at
+    robots inside the box, at random headings, the vertices' weights are a convex combination that gives each robot's
+    own ``A`` and ``B``."""
     params = dataclasses.replace(examples["three_wheel"].params, Bvn=examples["three_wheel"].params.Bv)
     nominal, parts = base_model(params), base_parts(params)
-    assert nominal.isotropic
+    P = nominal.P
+    assert np.hypot(P[0, 0] - P[1, 1], P[0, 1]) <= 1e-12 * abs(P[0, 0])
     box_u = ParameterUncertainty(params, widths)
     box = scheduling_box(params)
     system = base_uncertain_system(parts, box, make_partition("symmetric", params), box_u)
     region = system.regions[0]
+    corners = np.prod([2 if hi > lo else 1 for lo, hi in zip(box_u.lower[:7], box_u.upper[:7], strict=True)])
+    assert region.n_uncertain == 4 * corners
     for f in box_u.sample_factors(6, seed=4, max_corners=2):
         q = np.zeros((5, 6))
         q[:, 4] = rng.uniform(0.0, 2.0 * np.pi, 5)

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from omnilpv.cli import main
+from omnilpv.io import interrupts_not_lost, sigterm_unwinds
 from omnilpv.outputs import LOCK_NAME, MANIFEST_NAME, output_folder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -371,26 +372,48 @@ def test_a_signal_mid_run_leaves_no_partial_file(tmp_path, signum, after):
         assert "gains.json" in {f["path"] for f in manifest["files"]}
 
 
-def test_an_interrupt_a_c_callback_swallows_takes_effect_at_the_next_stage(capsys):
-    """Ctrl-C that lands in a callback from C (numba's object cache, loading a kernel) is only reported there, and the
-    run would go on to the end: it is kept instead, without the "Exception ignored" traceback, and the next stage
-    raises it, so the command ends as interrupted."""
+def _c_callback_that_interrupts():
+    """A function called from C (through ctypes) that raises KeyboardInterrupt: Python can only report it, as it does
+    for numba's object-cache callback when Ctrl-C lands there."""
     import ctypes
-
-    from omnilpv.cli.main import UI
-    from omnilpv.io import interrupts_not_lost
 
     def boom():
         raise KeyboardInterrupt
 
-    callback = ctypes.CFUNCTYPE(None)(boom)
-    with interrupts_not_lost():
+    return ctypes.CFUNCTYPE(None)(boom)
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+def test_an_interrupt_a_c_callback_swallows_takes_effect_at_the_next_stage(capsys):
+    """Ctrl-C that lands in a callback from C (numba's object cache, loading a kernel) is only reported there, and the
+    run would go on to the end. Under the CLI's signal context it is kept instead, without the "Exception ignored"
+    report, and the next stage raises it, so the command ends as interrupted; the hook is put back after."""
+    from omnilpv.cli.main import UI
+
+    callback = _c_callback_that_interrupts()
+    hook = sys.unraisablehook
+    with sigterm_unwinds(force=True):  # what main() runs every command in
         bar = UI(bars=False).progress(3, "simulating")
-        callback()  # ctypes can only report it
+        callback()
         with pytest.raises(KeyboardInterrupt):
             bar.set_description("writing results")
         bar.set_description("drawing figures")  # raised once
+    assert sys.unraisablehook is hook
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_an_interrupt_kept_after_the_last_stage_is_raised_on_leaving():
+    """A kept interrupt that no later stage raised is raised when the command's signal context ends, not lost; a
+    nested context (a library output folder inside a command) shares the outer one's."""
+    callback = _c_callback_that_interrupts()
+    with pytest.raises(KeyboardInterrupt):
+        with sigterm_unwinds(force=True):
+            with interrupts_not_lost():
+                callback()
+            # the nested context left without raising: the outer one holds it
+    from omnilpv.cli.main import UI
+
+    UI(bars=False).progress(1, "a later command")  # nothing stale is left to raise
 
 
 # -- numerical failures of NumPy, SciPy and matplotlib: one clear error --------------------

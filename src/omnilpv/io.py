@@ -432,12 +432,22 @@ def sigterm_unwinds(*, force: bool = False) -> Iterator[None]:
 #: Set when a KeyboardInterrupt was raised where Python could only report it and go on (a callback from C, such
 #: as numba's object cache): :func:`raise_if_interrupted` raises it again at the next checkpoint.
 _LOST_INTERRUPT = threading.Event()
+#: How many :func:`interrupts_not_lost` contexts are open (the outermost one holds the hook).
+_KEEPERS = [0]
 
 
 @contextmanager
 def interrupts_not_lost() -> Iterator[None]:
     """Meanwhile an interrupt that lands in a callback from C, where Python prints "Exception ignored" with its
-    traceback and carries on, is kept silently instead, and :func:`raise_if_interrupted` raises it again."""
+    traceback and carries on, is kept silently instead: :func:`raise_if_interrupted` raises it at the next
+    checkpoint, and the outermost context on leaving, if none did. Nested contexts share the outermost's."""
+    if _KEEPERS[0]:
+        _KEEPERS[0] += 1
+        try:
+            yield
+        finally:
+            _KEEPERS[0] -= 1
+        return
     _LOST_INTERRUPT.clear()
     previous = sys.unraisablehook
 
@@ -448,10 +458,16 @@ def interrupts_not_lost() -> Iterator[None]:
         previous(unraisable)
 
     sys.unraisablehook = hook
+    _KEEPERS[0] = 1
     try:
         yield
     finally:
+        _KEEPERS[0] = 0
         sys.unraisablehook = previous
+        kept = _LOST_INTERRUPT.is_set()
+        _LOST_INTERRUPT.clear()
+    if kept:  # after the last checkpoint: not lost, but raised here (the work it interrupted is done)
+        raise KeyboardInterrupt
 
 
 def raise_if_interrupted() -> None:

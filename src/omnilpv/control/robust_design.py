@@ -692,8 +692,11 @@ def check_stored_promise(
     if "statement" in stored:
         # the words of the stored numbers (to CLAIM_RTOL: a digit of a file written before the promise was
         # stored as recomputed may round the other way, so the words of the exact ones pass too)
-        texts = {promise_statement(widths, {**own, **numbers}, saturating=saturating, base=base)}
-        texts.add(promise_statement(widths, own, saturating=saturating, base=base))
+        texts = {
+            promise_statement(widths, values, saturating=saturating, base=said)
+            for values in ({**own, **numbers}, own)
+            for said in {base, False}  # a base's file written before its words said what is not covered
+        }
         if stored["statement"] not in texts:
             raise CertificateError(
                 f"{where}.statement is not the promise's numbers in words (it reads "
@@ -985,8 +988,10 @@ def check_vertex_cover(
     Table 1 parameters, at random headings and spins, the combination of vertices with the box's weights and the
     factors' (:func:`~omnilpv.robot.errormodel.base_vertex_weights`, from the factors the robot's own parameters
     give, :func:`~omnilpv.robot.base_uncertainty.factors_between`) must be the robot's own ``A`` and ``B``
-    (:func:`~omnilpv.robot.errormodel.base_true_error_matrices`). Returns the largest relative difference;
-    raises :class:`CertificateError` above 1e-9. The ring's vertices are checked by its sampled robots alone."""
+    (:func:`~omnilpv.robot.errormodel.base_true_error_matrices`), with weights that are a convex combination (the
+    model is multi-affine, so weights beyond the vertices would reproduce it too). Returns the largest relative
+    difference; raises :class:`CertificateError` above 1e-9. The ring's vertices are checked by its sampled robots
+    alone."""
     if not uncertainty.base:
         return 0.0
     nominal = base_model(params)
@@ -1006,6 +1011,11 @@ def check_vertex_cover(
         A, B, th = base_true_error_matrices(q, nominal, base_model(robot))
         alpha = box.coordinates(th[:, axes])  # (P, N)
         mu = base_vertex_weights(parts, uncertainty, np.tile(factors, (COVER_POINTS, 1)), q[:, 4])  # (P, U)
+        if np.min(mu) < -1e-9:  # the multi-affine model extends beyond its vertices: the robot must lie among them
+            raise CertificateError(
+                f"{where}: a robot of the box has factors {np.round(factors, 6).tolist()} outside the vertices' "
+                f"factor box {np.round(uncertainty.lower, 6).tolist()} .. {np.round(uncertainty.upper, 6).tolist()}"
+            )
         dA = region.dA if region.dA.ndim == 4 else np.broadcast_to(region.dA, (len(region.A), *region.dA.shape))
         A_vertices = np.einsum("pi,ijk->pjk", alpha, region.A) + np.einsum("pi,pu,iujk->pjk", alpha, mu, dA)
         B_nominal = lpv_input_matrix(np.sin(q[:, 4]), np.cos(q[:, 4]), nominal)  # (P, 6, N)

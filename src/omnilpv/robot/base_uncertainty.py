@@ -105,10 +105,6 @@ def base_parts(params: RobotParams) -> BaseParts:
     De = 0.5 * (drag + drag.T)
     off = ~np.eye(3, dtype=bool)
     De = np.where(off & (model.P == 0.0), 0.0, De) + 0.0
-    mid = 0.5 * (De[0, 0] + De[1, 1])
-    if np.hypot(0.5 * (De[0, 0] - De[1, 1]), De[0, 1]) <= 1e-9 * abs(mid):  # isotropic up to rounding
-        De[0, 0] = De[1, 1] = mid
-        De[0, 1] = De[1, 0] = 0.0
     return BaseParts(
         De=De,
         Dv=np.array([params.Bv, params.Bvn, params.Bw]),

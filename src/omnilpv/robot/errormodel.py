@@ -492,7 +492,7 @@ def _turning(model: BaseModel, full: np.ndarray) -> tuple[np.ndarray, np.ndarray
     P = model.P
     a, b, mid = (P[0, 0] - P[1, 1]) / 2.0, P[0, 1], (P[0, 0] + P[1, 1]) / 2.0
     double = np.full((full.shape[0], 2), np.nan)
-    if not model.isotropic:
+    if not _nearly_isotropic(model):
         rhs = np.stack([full[:, 0] - mid, 0.5 * (full[:, 1] + full[:, 2])], axis=-1)
         double = np.linalg.solve(np.array([[a, -b], [b, a]]), rhs.T).T
     single = np.stack([full[:, 4], full[:, 3]], axis=-1) if model.coupled else np.full((full.shape[0], 2), np.nan)
@@ -516,10 +516,22 @@ def _world_deviation(d: np.ndarray, double: np.ndarray, single: np.ndarray) -> n
     return D
 
 
+#: A translation damping whose anisotropy is below this share of its mean turns its box's ``th1`` coordinate too
+#: little to tell the heading by: ``(cos 2 theta, sin 2 theta)`` solved from it would amplify rounding (a symmetric
+#: layout with ``Bv = Bvn`` has an anisotropy of 1e-15).
+_NEARLY_ISOTROPIC = 1e-6
+
+
+def _nearly_isotropic(model: BaseModel) -> bool:
+    P = model.P
+    mid = 0.5 * (P[0, 0] + P[1, 1])
+    return model.isotropic or math.hypot(0.5 * (P[0, 0] - P[1, 1]), P[0, 1]) <= _NEARLY_ISOTROPIC * abs(mid)
+
+
 def _square_cover(parts: BaseParts, uncertainty: ParameterUncertainty) -> bool:
-    """Whether ``(cos 2 theta, sin 2 theta)`` needs the square: an isotropic base (no coordinate of its box turns at
-    ``2 theta``) whose mismatch is not isotropic at some corner of the factor box."""
-    if not parts.model.isotropic:
+    """Whether ``(cos 2 theta, sin 2 theta)`` needs the square: a base (nearly) isotropic, whose box has no coordinate
+    that turns at ``2 theta`` well enough, and whose mismatch is not isotropic at some corner of the factor box."""
+    if not _nearly_isotropic(parts.model):
         return False
     devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))
     return bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
@@ -542,9 +554,9 @@ def base_uncertainty_vertices(
     devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))  # (U0, 13)
     full = lpv_full(box.vertices(), parts.model)
     double, single = _turning(parts.model, full)
-    if _square_cover(parts, uncertainty):  # no coordinate turns at 2 theta, but the mismatch does
+    if _square_cover(parts, uncertainty):  # no coordinate turns at 2 theta well enough, but the mismatch does
         doubles = [np.broadcast_to(np.array(c), double.shape) for c in itertools.product((-1.0, 1.0), repeat=2)]
-    elif parts.model.isotropic:  # nothing turns at 2 theta
+    elif _nearly_isotropic(parts.model):  # nothing of the mismatch turns at 2 theta
         doubles = [np.zeros_like(double)]
     else:
         doubles = [double]

@@ -267,21 +267,6 @@ class BaseModel:
         return np.moveaxis(u[..., 0], -1, 0)
 
 
-#: A translation damping whose anisotropy ``hypot((P00 - P11) / 2, P01)`` is below this fraction of its mean is
-#: rounding (a symmetric layout with ``Bv = Bvn``): the scheduling box would get an axis as wide as the rounding,
-#: whose coordinates are noise.
-_ISOTROPIC = 1e-9
-
-
-def _isotropic_if_rounding(P: np.ndarray) -> np.ndarray:
-    mid = 0.5 * (P[0, 0] + P[1, 1])
-    if math.hypot(0.5 * (P[0, 0] - P[1, 1]), P[0, 1]) <= _ISOTROPIC * abs(mid):
-        P = P.copy()
-        P[0, 0] = P[1, 1] = mid
-        P[0, 1] = P[1, 0] = 0.0
-    return P
-
-
 def _clean(a: np.ndarray) -> np.ndarray:
     scale = float(np.max(np.abs(a))) if a.size else 0.0
     return np.where(np.abs(a) <= _ROUNDING * scale, 0.0, a) + 0.0
@@ -305,7 +290,7 @@ def base_model(params: RobotParams) -> BaseModel:
     inertia = np.array([params.M, params.M, params.J])
     D = drag + np.diag([params.Bv, params.Bvn, params.Bw])
     D = _clean(0.5 * (D + D.T))
-    P = _isotropic_if_rounding(-D / inertia[:, None])
+    P = -D / inertia[:, None]
     Bb = _clean(wrench / inertia[:, None])
     K = -np.array([params.Cv, params.Cvn, params.Cw]) / inertia
     coupled = bool(np.any(D[:2, 2] != 0.0))

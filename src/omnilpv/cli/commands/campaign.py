@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ConfigError
-from ...io import read_json, write_json
+from ...io import raise_if_interrupted, read_json, write_json
 from ...outputs import MANIFEST_NAME, output_folder
 from ...robot.params import RobotParams
 from ...sim.figures import figure_errors, figure_inputs, figure_paths, save_figure
@@ -130,6 +130,7 @@ def run(args: argparse.Namespace, ui) -> None:
     ):
 
         def report(done: int, total: int, elapsed: float) -> None:
+            raise_if_interrupted()  # each chunk a checkpoint (the bar's count is set, not stepped)
             progress.total = total
             progress.n = done
             progress.refresh()
