@@ -10,9 +10,11 @@ uncertain parameters, each against its baseline measured in the same run.
   pass their certificates; their attraction levels and largest gains are printed side by side.
 * ``design`` of six-wheel bases (at 60 degrees and at unequal angles, both objectives) against the paper's ring
   designed in the same run. Target 2 s.
+* ``design(uncertainty={M, J})`` of the three example bases against the paper's ring's with the same box
+  (``--only robust-bases``; no target: the time a robust design of a base takes, as a ratio).
 
 Times are medians of interleaved repeats (wall clock and CPU of this process). Prints Markdown; asserts
-nothing. Run: ``.venv/bin/python benchmarks/design_speed.py [--repeats 3]``
+nothing. Run: ``.venv/bin/python benchmarks/design_speed.py [--repeats 3] [--only SECTION ...]``
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import importlib
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -235,13 +238,61 @@ def bench_six_wheels(repeats: int) -> list[str]:
     return lines
 
 
+#: The bases' box: their inertias (as in tests/test_base_robust.py), on the examples' circle turned by 0.5 rad.
+BASE_WIDTHS = {"M": 0.1, "J": 0.15}
+BASE_EXAMPLES = ("three_wheel", "mecanum", "robocup")
+
+
+def bench_robust_bases(repeats: int) -> list[str]:
+    """Robust designs of the three example bases, each certified, against the paper's ring's robust design with the
+    same widths and circle, measured in the same run (interleaved)."""
+    from omnilpv.studies.experiment import Experiment
+
+    circle = omnilpv.Circle(radius=1.0, period=20.0, heading_offset=0.5)
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    robots = {"paper's ring (baseline)": omnilpv.RobotParams.paper()}
+    robots.update({name: Experiment.from_toml(examples / f"{name}.toml").params for name in BASE_EXAMPLES})
+
+    def designer(params: omnilpv.RobotParams) -> Callable[[], object]:
+        return _uncached(lambda: omnilpv.design(params, sigma=0.3, trajectory=circle, uncertainty=BASE_WIDTHS))
+
+    found = interleaved({name: designer(p) for name, p in robots.items()}, repeats)
+    ref = found["paper's ring (baseline)"][0]
+    lines = [
+        "## Design speed: robust designs of a base, `design(robot, sigma=0.3, uncertainty={M: 0.1, J: 0.15})`",
+        "",
+        "The examples' circle with its heading turned by 0.5 rad; each design with its certificate (2,000 sampled "
+        "robots, the vertex check of 64), against the paper's ring designed with the same box in the same run "
+        f"({repeats} interleaved repeats, medians).",
+        "",
+        "| robot | wall | CPU | ratio to the ring | `F` in x | `T` |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, (wall, cpu, d) in found.items():
+        pr = d.extra["uncertainty"]["promise"]  # type: ignore[attr-defined]
+        lines.append(
+            f"| {name} | {wall:.2f} s | {cpu:.2f} s | {wall / ref:.2f} | {1000 * pr['F']['x_m']:.1f} mm | "
+            f"{pr['time_T_s']:.2f} s |"
+        )
+    return [*lines, ""]
+
+
+SECTIONS = {
+    "feasibility": lambda r: bench_feasibility(r * 5),
+    "robust": bench_robust,
+    "six-wheels": bench_six_wheels,
+    "robust-bases": bench_robust_bases,
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--only", choices=sorted(SECTIONS), action="append", help="sections to run (default: all)")
     args = parser.parse_args()
     omnilpv.design(objective="feasibility")  # imports, first-call costs
     repeats = max(args.repeats, 1)
-    print("\n".join(bench_feasibility(repeats * 5) + bench_robust(repeats) + bench_six_wheels(repeats)))
+    print("\n".join(line for name in (args.only or SECTIONS) for line in SECTIONS[name](repeats)))
 
 
 if __name__ == "__main__":
