@@ -45,6 +45,7 @@ from ..lpv.robust import (
 from ..lpv.synthesis import DecayRateFamily, SwitchingPolytopicSystem, synthesize
 from ..robot.errormodel import (
     ParameterUncertainty,
+    box_omega,
     error_matrices,
     input_matrix_lpv,
     lpv_box,
@@ -792,11 +793,6 @@ def frozen_at(params: RobotParams, box: Box, partition: CirclePartition, q: np.n
     return FrozenSamples(
         region=partition.regions_of(q[:, 4]), gamma=box.coordinates(th[:, list(lpv_coordinates(model))]), A=A, B=B
     )
-
-
-def box_omega(co: Coefficients, box: Box) -> float:
-    """The angular-speed bound a box was built for (inverse of :func:`theta_box`)."""
-    return float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
 
 
 def design(

@@ -38,6 +38,7 @@ from ..robot.errormodel import (
     base_true_error_matrices,
     base_uncertain_system,
     base_vertex_weights,
+    box_omega,
     coefficients_from_vector,
     lpv_box_omega,
     lpv_coordinates,
@@ -400,22 +401,40 @@ def frozen_robot_samples(
     ``A``, ``B`` are each robot's own (13); the gain coordinates and the region come from the
     nominal model the controller schedules on.
     """
+    return _frozen_points(
+        [
+            lambda q, vector=vector: true_error_matrices(q, co, coefficients_from_vector(vector, co.u_max))
+            for vector in robots
+        ],
+        box,
+        partition,
+        axes=slice(0, 3),
+        omega_max=omega_max,
+        points=points,
+        seed=seed,
+    )
+
+
+def _frozen_points(
+    robots: list[Any], box: Any, partition: CirclePartition, *, axes: Any, omega_max: float, points: int, seed: int
+) -> FrozenSamples:
+    """The frozen error models of ``robots`` (each ``q -> (A, B, theta_nominal)``) at ``points`` random headings and
+    angular speeds ``|omega| <= omega_max`` each, drawn from ``seed``; ``axes`` picks the box's coordinates from
+    ``theta_nominal``."""
     rng = np.random.default_rng(seed)
-    n = len(robots)
-    theta = rng.uniform(0.0, 2.0 * np.pi, size=(n, points))
-    omega = rng.uniform(-omega_max, omega_max, size=(n, points))
+    theta = rng.uniform(0.0, 2.0 * np.pi, size=(len(robots), points))
+    omega = rng.uniform(-omega_max, omega_max, size=(len(robots), points))
     A, B, th = [], [], []
-    for k, vector in enumerate(robots):
+    for k, matrices in enumerate(robots):
         q = np.zeros((points, 6))
         q[:, 4], q[:, 5] = theta[k], omega[k]
-        A_k, B_k, th_k = true_error_matrices(q, co, coefficients_from_vector(vector, co.u_max))
+        A_k, B_k, th_k = matrices(q)
         A.append(A_k)
         B.append(B_k)
         th.append(th_k)
-    th_all = np.concatenate(th)
     return FrozenSamples(
         region=partition.regions_of(theta.ravel()),
-        gamma=box.coordinates(th_all[:, :3]),
+        gamma=box.coordinates(np.concatenate(th)[:, axes]),
         A=np.concatenate(A),
         B=np.concatenate(B),
     )
@@ -476,23 +495,27 @@ def parameter_scale_within(
     are the model's deviations at the corners of the factor box, and the shrunk problem holds on their hull scaled
     by ``scale`` (the mismatch is linear in them): ``t``'s corners must lie in that hull (a linear program each).
     """
-    nominal = uncertainty.center
-    lower = nominal + scale * (uncertainty.lower - nominal)
-    upper = nominal + scale * (uncertainty.upper - nominal)
-    widths = uncertainty.to_dict()
     if uncertainty.base:  # the LMIs hold on the hull of the deviations at the factor corners, shrunk by scale
         parts = base_parts(params)
         shrunk = scale * parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper))
+
+        def inside(box: ParameterUncertainty) -> bool:
+            return in_hull(shrunk, parts.deviations(distinct_corners(box.lower, box.upper)))
+
+    else:
+        nominal = uncertainty.center
+        lower = nominal + scale * (uncertainty.lower - nominal)
+        upper = nominal + scale * (uncertainty.upper - nominal)
+        slack = 1e-12 * (1.0 + np.abs(nominal))
+
+        def inside(box: ParameterUncertainty) -> bool:
+            return bool(np.all(box.lower >= lower - slack) and np.all(box.upper <= upper + slack))
+
+    widths = uncertainty.to_dict()
     lo, hi = 0.0, 1.0
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        box = ParameterUncertainty(params, {k: mid * v for k, v in widths.items()})
-        if uncertainty.base:
-            inside = in_hull(shrunk, parts.deviations(distinct_corners(box.lower, box.upper)))
-        else:
-            slack = 1e-12 * (1.0 + np.abs(nominal))
-            inside = bool(np.all(box.lower >= lower - slack) and np.all(box.upper <= upper + slack))
-        if inside:
+        if inside(ParameterUncertainty(params, {k: mid * v for k, v in widths.items()})):
             lo = mid
         else:
             hi = mid
@@ -916,8 +939,7 @@ def box_spin_of(params: RobotParams, box: Any, samples: dict[str, Any], omega_sp
     _, _, dp, _ = _samples_arrays(samples)
     needed = float(np.max(np.abs(dp[2]))) + omega_spread
     if params.is_paper_ring and params.structure == "paper":
-        co = params.coefficients()
-        omega_box = float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
+        omega_box = box_omega(params.coefficients(), box)
     else:
         model = base_model(params)
         if model.structure != "paper":
@@ -948,24 +970,15 @@ def frozen_box_samples(
         robots = sample_robot_coefficients(uncertainty, N_ROBOTS, seed=seed)
         return frozen_robot_samples(params.coefficients(), robots, box, partition, omega_max=omega_max, seed=seed)
     nominal = base_model(params)
-    axes = list(lpv_coordinates(nominal))
-    rng = np.random.default_rng(seed)
-    factors = uncertainty.sample_factors(N_ROBOTS, seed=seed)
-    theta = rng.uniform(0.0, 2.0 * np.pi, size=(len(factors), POINTS_PER_ROBOT))
-    omega = rng.uniform(-omega_max, omega_max, size=(len(factors), POINTS_PER_ROBOT))
-    A, B, th = [], [], []
-    for k, f in enumerate(factors):
-        q = np.zeros((POINTS_PER_ROBOT, 6))
-        q[:, 4], q[:, 5] = theta[k], omega[k]
-        A_k, B_k, th_k = base_true_error_matrices(q, nominal, base_model(uncertainty.robot(f)))
-        A.append(A_k)
-        B.append(B_k)
-        th.append(th_k)
-    return FrozenSamples(
-        region=partition.regions_of(theta.ravel()),
-        gamma=box.coordinates(np.concatenate(th)[:, axes]),
-        A=np.concatenate(A),
-        B=np.concatenate(B),
+    models = [base_model(uncertainty.robot(f)) for f in uncertainty.sample_factors(N_ROBOTS, seed=seed)]
+    return _frozen_points(
+        [lambda q, true=true: base_true_error_matrices(q, nominal, true) for true in models],
+        box,
+        partition,
+        axes=list(lpv_coordinates(nominal)),
+        omega_max=omega_max,
+        points=POINTS_PER_ROBOT,
+        seed=seed,
     )
 
 
@@ -1016,8 +1029,8 @@ def check_vertex_cover(
                 f"{where}: a robot of the box has factors {np.round(factors, 6).tolist()} outside the vertices' "
                 f"factor box {np.round(uncertainty.lower, 6).tolist()} .. {np.round(uncertainty.upper, 6).tolist()}"
             )
-        dA = region.dA if region.dA.ndim == 4 else np.broadcast_to(region.dA, (len(region.A), *region.dA.shape))
-        A_vertices = np.einsum("pi,ijk->pjk", alpha, region.A) + np.einsum("pi,pu,iujk->pjk", alpha, mu, dA)
+        # a base's mismatch is one stack per scheduling vertex (base_uncertain_system)
+        A_vertices = np.einsum("pi,ijk->pjk", alpha, region.A) + np.einsum("pi,pu,iujk->pjk", alpha, mu, region.dA)
         B_nominal = lpv_input_matrix(np.sin(q[:, 4]), np.cos(q[:, 4]), nominal)  # (P, 6, N)
         B_vertices = np.einsum("pu,ujk,pkm->pjm", mu, region.T, B_nominal)
         worst = max(

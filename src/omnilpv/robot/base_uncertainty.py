@@ -24,6 +24,7 @@ __all__ = [
     "BaseParts",
     "base_parts",
     "distinct_corners",
+    "interval_ends",
     "base_mismatch_directions",
     "check_base_widths",
     "factors_between",
@@ -114,15 +115,17 @@ def base_parts(params: RobotParams) -> BaseParts:
     )
 
 
+def interval_ends(lo: float, hi: float) -> tuple[float, ...]:
+    """The distinct ends of an interval (one value when it is degenerate)."""
+    return (lo,) if hi - lo <= 1e-15 * max(1.0, abs(lo), abs(hi)) else (lo, hi)
+
+
 def distinct_corners(lower: np.ndarray, upper: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
-    """Every corner of the box ``lower .. upper``, an axis of no width (or outside ``keep``) at its one value
-    (``lower``, which is then the nominal 1 where ``keep`` leaves it out): shape ``(C, k)``."""
+    """Every corner of the box ``lower .. upper``, an axis of no width at its one value and one outside ``keep`` at
+    the nominal 1 (:func:`interval_ends`): shape ``(C, k)``."""
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     keep = np.ones(lower.shape, dtype=bool) if keep is None else np.asarray(keep, dtype=bool)
-    axes = [
-        (lo, hi) if k and hi - lo > 1e-15 * max(1.0, abs(lo), abs(hi)) else ((lo,) if k else (1.0,))
-        for lo, hi, k in zip(lower, upper, keep, strict=True)
-    ]
+    axes = [interval_ends(lo, hi) if k else (1.0,) for lo, hi, k in zip(lower, upper, keep, strict=True)]
     return np.array(list(itertools.product(*axes)))
 
 

@@ -20,7 +20,14 @@ from ..lpv.regions import CirclePartition
 from ..lpv.robust import UncertainRegion, UncertainSwitchingSystem
 from ..lpv.synthesis import PolytopicRegion, SwitchingPolytopicSystem
 from ..validate import number
-from .base_uncertainty import BASE_FACTORS, BaseParts, base_factors, check_base_widths, distinct_corners
+from .base_uncertainty import (
+    BASE_FACTORS,
+    BaseParts,
+    base_factors,
+    check_base_widths,
+    distinct_corners,
+    interval_ends,
+)
 from .geometry import WheelLayout
 from .model import BaseModel
 from .params import PER_WHEEL, Coefficients, RobotParams
@@ -31,6 +38,7 @@ __all__ = [
     "input_matrix_lpv",
     "error_matrices",
     "theta_box",
+    "box_omega",
     "polytopic_system",
     "UNCERTAIN_PARAMETERS",
     "UNCERTAIN_COEFFICIENTS",
@@ -111,6 +119,11 @@ def theta_box(co: Coefficients, *, omega_max: float | None = None) -> Box:
     if hi1 == lo1:  # an isotropic robot: th1 is constant; keep a non-degenerate box
         lo1, hi1 = lo1 - 1e-9, hi1 + 1e-9
     return Box(np.array([lo1, -half - w, -half - w]), np.array([hi1, half + w, half + w]))
+
+
+def box_omega(co: Coefficients, box: Box) -> float:
+    """The angular-speed bound a box was built for (inverse of :func:`theta_box`)."""
+    return float(box.upper[1] - abs(co.A11 - co.A22) / 2.0)
 
 
 def polytopic_system(co: Coefficients, box: Box, partition: CirclePartition) -> SwitchingPolytopicSystem:
@@ -276,11 +289,6 @@ class ParameterUncertainty:
         return abs((4.0 * self.upper[j["b3"]] * u_max + self.upper[j["K33"]]) / self.upper[j["A33"]])
 
 
-def _interval(lo: float, hi: float) -> tuple[float, ...]:
-    """The distinct ends of an interval (one value when it is degenerate)."""
-    return (lo,) if hi - lo <= 1e-15 * max(1.0, abs(lo), abs(hi)) else (lo, hi)
-
-
 def uncertainty_vertices(
     co: Coefficients, uncertainty: ParameterUncertainty
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -298,12 +306,12 @@ def uncertainty_vertices(
     """
     nominal = coefficient_vector(co)
     lo, hi = uncertainty.lower - nominal, uncertainty.upper - nominal
-    m_values = _interval(0.5 * (lo[0] + lo[1]), 0.5 * (hi[0] + hi[1]))
+    m_values = interval_ends(0.5 * (lo[0] + lo[1]), 0.5 * (hi[0] + hi[1]))
     rho = 0.5 * max(abs(lo[0] - hi[1]), abs(hi[0] - lo[1]))
     square = [(0.0, 0.0)] if rho <= 0 else list(itertools.product((-rho, rho), repeat=2))
-    a33 = _interval(lo[2], hi[2])
-    lb = _interval(uncertainty.lower[3] / nominal[3], uncertainty.upper[3] / nominal[3])
-    lb3 = _interval(uncertainty.lower[4] / nominal[4], uncertainty.upper[4] / nominal[4])
+    a33 = interval_ends(lo[2], hi[2])
+    lb = interval_ends(uncertainty.lower[3] / nominal[3], uncertainty.upper[3] / nominal[3])
+    lb3 = interval_ends(uncertainty.lower[4] / nominal[4], uncertainty.upper[4] / nominal[4])
     dA, T, index = [], [], []
     constant = list(itertools.product(m_values, a33, lb, lb3))
     for (m, d33, b_, b3_), (p, q) in itertools.product(constant, square):
@@ -523,18 +531,19 @@ _NEARLY_ISOTROPIC = 1e-6
 
 
 def _nearly_isotropic(model: BaseModel) -> bool:
-    P = model.P
-    mid = 0.5 * (P[0, 0] + P[1, 1])
-    return model.isotropic or math.hypot(0.5 * (P[0, 0] - P[1, 1]), P[0, 1]) <= _NEARLY_ISOTROPIC * abs(mid)
+    lo, hi, rho = _spread(model)
+    return model.isotropic or rho <= _NEARLY_ISOTROPIC * abs(0.5 * (lo + hi))
 
 
-def _square_cover(parts: BaseParts, uncertainty: ParameterUncertainty) -> bool:
+def _matrix_deviations(parts: BaseParts, uncertainty: ParameterUncertainty) -> np.ndarray:
+    """The deviations ``(U0, 13)`` at the corners of the factor box that change ``A`` and ``B``."""
+    return parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))
+
+
+def _square_cover(model: BaseModel, devs: np.ndarray) -> bool:
     """Whether ``(cos 2 theta, sin 2 theta)`` needs the square: a base (nearly) isotropic, whose box has no coordinate
-    that turns at ``2 theta`` well enough, and whose mismatch is not isotropic at some corner of the factor box."""
-    if not _nearly_isotropic(parts.model):
-        return False
-    devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))
-    return bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
+    that turns at ``2 theta`` well enough, and whose mismatch (``devs``) is not isotropic at some corner."""
+    return _nearly_isotropic(model) and bool(np.any(np.abs(devs[:, 0] - devs[:, 2]) + np.abs(devs[:, 1]) > 0.0))
 
 
 def base_uncertainty_vertices(
@@ -551,10 +560,10 @@ def base_uncertainty_vertices(
     mismatch is not), ``(cos 2 theta, sin 2 theta)`` is covered by the square of side 2 and its four corners share
     one Lyapunov index, as they do not stay put.
     """
-    devs = parts.deviations(distinct_corners(uncertainty.lower, uncertainty.upper, _MATRIX_FACTORS))  # (U0, 13)
+    devs = _matrix_deviations(parts, uncertainty)  # (U0, 13)
     full = lpv_full(box.vertices(), parts.model)
     double, single = _turning(parts.model, full)
-    if _square_cover(parts, uncertainty):  # no coordinate turns at 2 theta well enough, but the mismatch does
+    if _square_cover(parts.model, devs):  # no coordinate turns at 2 theta well enough, but the mismatch does
         doubles = [np.broadcast_to(np.array(c), double.shape) for c in itertools.product((-1.0, 1.0), repeat=2)]
     elif _nearly_isotropic(parts.model):  # nothing of the mismatch turns at 2 theta
         doubles = [np.zeros_like(double)]
@@ -603,12 +612,12 @@ def base_vertex_weights(
     factors, theta = np.atleast_2d(factors), np.atleast_1d(theta)
     weights = np.ones((len(factors), 1))
     for k in np.flatnonzero(_MATRIX_FACTORS):
-        ends = distinct_corners(uncertainty.lower[k : k + 1], uncertainty.upper[k : k + 1])[:, 0]
+        ends = interval_ends(uncertainty.lower[k], uncertainty.upper[k])
         if len(ends) == 1:
             continue
         t = (factors[:, k] - ends[0]) / (ends[1] - ends[0])
         weights = (weights[:, :, None] * np.stack([1.0 - t, t], axis=-1)[:, None, :]).reshape(len(factors), -1)
-    if _square_cover(parts, uncertainty):
+    if _square_cover(parts.model, _matrix_deviations(parts, uncertainty)):
         C2, S2 = np.cos(2.0 * theta), np.sin(2.0 * theta)
         square = np.stack([(1 - C2) * (1 - S2), (1 - C2) * (1 + S2), (1 + C2) * (1 - S2), (1 + C2) * (1 + S2)], -1) / 4
         weights = (weights[:, :, None] * square[:, None, :]).reshape(len(factors), -1)
